@@ -1,0 +1,1 @@
+"""Quadric-surface grasp planning for parallel grippers (no ROS imports here)."""
