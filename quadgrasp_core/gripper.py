@@ -1,0 +1,300 @@
+"""
+Parallel-jaw gripper model: dimensions, pad material, presets loaded from YAML.
+
+Gripper frame (the convention of ``PlanGrasps.srv``): the origin lies midway between the pad
+centres, +z is the approach direction (palm towards object), +y the closing direction, and
+x = y cross z. The geometry used by the collision checks (``collision.py``):
+
+- Pads: rectangles ``pad_width`` along x by ``pad_length`` along z, centred on
+  (0, -+opening/2, 0); the pad at -y faces +y. The pad face is flush with the inner face of its
+  finger and its far edge is flush with the fingertip, so the fingertip lies at
+  z = +pad_length / 2.
+- Fingers: boxes ``finger_width`` (x) by ``finger_thickness`` (y, pad included) by
+  ``finger_depth`` (z, from the palm face to the fingertip) behind each pad.
+- Palm: a box ``palm_depth`` (x) by ``palm_width`` (y, the direction the fingers travel in) by
+  ``palm_thickness`` (z) whose face towards the object lies at z = pad_length/2 - finger_depth.
+
+Presets live in ``config/grippers/<name>.yaml`` (one mapping of the field names below, SI
+units). ``load_gripper`` looks them up in the directories of ``gripper_dirs()``; callers that
+know better (the ROS node with its package share directory) pass their own directories.
+"""
+
+import dataclasses
+import math
+import os
+import pathlib
+
+from quadgrasp_core.errors import GripperError
+import yaml
+
+#: Names of the presets shipped in ``config/grippers``.
+GRIPPER_PRESETS = ('franka_hand', 'robotiq_2f85', 'robotiq_2f140')
+#: Preset used when nothing else is asked for (the node's default ``gripper`` parameter).
+DEFAULT_GRIPPER = 'robotiq_2f85'
+#: Environment variable with extra preset directories (``os.pathsep`` separated), searched first.
+GRIPPER_PATH_ENV = 'QUADGRASP_GRIPPER_PATH'
+
+# Upper bounds that catch unit mistakes (millimetres given as metres and the like). A value
+# beyond these is rejected with a message naming the field.
+_MAX_LENGTH = 2.0  # m: no parallel gripper is two metres wide
+_MAX_FRICTION = 5.0  # dimensionless: rubber on rubber is about 1-2
+_MAX_STIFFNESS = 1.0e13  # Pa/m: a 1 mm layer of steel; anything stiffer is no soft pad
+_MAX_FORCE = 1.0e5  # N
+
+_LENGTH_FIELDS = ('max_opening', 'pad_width', 'pad_length', 'finger_depth', 'finger_thickness',
+                  'finger_width', 'palm_width', 'palm_depth', 'palm_thickness',
+                  'indentation_depth')
+
+
+@dataclasses.dataclass(frozen=True)
+class Gripper:
+    """
+    A parallel-jaw gripper with soft planar pads (all values SI, validated on creation).
+
+    Attributes
+    ----------
+    name : str
+        Preset or user name.
+    min_opening, max_opening : float, metres
+        Range of the distance between the pad faces.
+    pad_width : float, metres
+        Pad extent across the finger (gripper x).
+    pad_length : float, metres
+        Pad extent along the approach axis (gripper z).
+    finger_depth : float, metres
+        Finger length from the palm face to the fingertip along z.
+    finger_thickness : float, metres
+        Finger thickness along the closing axis, pad included.
+    finger_width : float, metres
+        Finger extent along x (at least ``pad_width``).
+    palm_width : float, metres
+        Palm extent along the closing axis y (at least ``max_opening``).
+    palm_depth : float, metres
+        Palm extent along x.
+    palm_thickness : float, metres
+        Palm extent along z (only the part near the fingers matters for collisions).
+    friction_coefficient : float
+        Coulomb friction between pad and object, dimensionless.
+    indentation_depth : float, metres
+        Depth the pads are pressed into the surface (the paper uses 0.002).
+    pad_stiffness : float, Pa/m
+        Winkler foundation modulus of the pad: pressure per metre of local penetration.
+    max_grip_force : float, newtons
+        Largest force the gripper can squeeze with.
+
+    """
+
+    name: str
+    min_opening: float
+    max_opening: float
+    pad_width: float
+    pad_length: float
+    finger_depth: float
+    finger_thickness: float
+    finger_width: float
+    palm_width: float
+    palm_depth: float
+    palm_thickness: float
+    friction_coefficient: float
+    indentation_depth: float = 0.002
+    pad_stiffness: float = 2.5e8
+    max_grip_force: float = 100.0
+
+    def __post_init__(self):
+        """Validate every field; raise ``GripperError`` naming the field and the bad value."""
+        if not isinstance(self.name, str) or not self.name:
+            raise GripperError(f'gripper name must be a non-empty string, got {self.name!r}')
+        for field in dataclasses.fields(self):
+            if field.name == 'name':
+                continue
+            value = getattr(self, field.name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise GripperError(
+                    f'gripper {self.name!r}: {field.name} must be a number, got {value!r}')
+            if not math.isfinite(value):
+                raise GripperError(
+                    f'gripper {self.name!r}: {field.name} must be finite, got {value!r}')
+            object.__setattr__(self, field.name, float(value))
+        if self.min_opening < 0.0:
+            raise GripperError(
+                f'gripper {self.name!r}: min_opening must be >= 0 m, got {self.min_opening!r}')
+        for name in _LENGTH_FIELDS:
+            value = getattr(self, name)
+            if not 0.0 < value <= _MAX_LENGTH:
+                raise GripperError(
+                    f'gripper {self.name!r}: {name} must be in (0, {_MAX_LENGTH}] m '
+                    f'(metres, not millimetres), got {value!r}')
+        if self.min_opening >= self.max_opening:
+            raise GripperError(
+                f'gripper {self.name!r}: min_opening ({self.min_opening!r} m) must be smaller '
+                f'than max_opening ({self.max_opening!r} m)')
+        if self.finger_width < self.pad_width:
+            raise GripperError(
+                f'gripper {self.name!r}: finger_width ({self.finger_width!r} m) must be at '
+                f'least pad_width ({self.pad_width!r} m)')
+        if self.finger_depth < self.pad_length:
+            raise GripperError(
+                f'gripper {self.name!r}: finger_depth ({self.finger_depth!r} m) must be at '
+                f'least pad_length ({self.pad_length!r} m)')
+        if self.palm_width < self.max_opening:
+            raise GripperError(
+                f'gripper {self.name!r}: palm_width ({self.palm_width!r} m) must be at least '
+                f'max_opening ({self.max_opening!r} m): the fingers travel on the palm')
+        half_pad = 0.5 * min(self.pad_width, self.pad_length)
+        if self.indentation_depth >= half_pad:
+            raise GripperError(
+                f'gripper {self.name!r}: indentation_depth ({self.indentation_depth!r} m) must '
+                f'be smaller than half the smaller pad side ({half_pad!r} m)')
+        if 2.0 * self.indentation_depth >= self.max_opening - self.min_opening:
+            raise GripperError(
+                f'gripper {self.name!r}: indentation_depth ({self.indentation_depth!r} m) '
+                'leaves no usable opening range')
+        if not 0.0 < self.friction_coefficient <= _MAX_FRICTION:
+            raise GripperError(
+                f'gripper {self.name!r}: friction_coefficient must be in (0, {_MAX_FRICTION}], '
+                f'got {self.friction_coefficient!r}')
+        if not 0.0 < self.pad_stiffness <= _MAX_STIFFNESS:
+            raise GripperError(
+                f'gripper {self.name!r}: pad_stiffness must be in (0, {_MAX_STIFFNESS:g}] Pa/m, '
+                f'got {self.pad_stiffness!r}')
+        if not 0.0 < self.max_grip_force <= _MAX_FORCE:
+            raise GripperError(
+                f'gripper {self.name!r}: max_grip_force must be in (0, {_MAX_FORCE:g}] N, '
+                f'got {self.max_grip_force!r}')
+
+    @property
+    def fingertip_z(self):
+        """Return the z of the fingertips in the gripper frame, metres."""
+        return 0.5 * self.pad_length
+
+    @property
+    def palm_z(self):
+        """Return the z of the palm face (towards the object) in the gripper frame, metres."""
+        return 0.5 * self.pad_length - self.finger_depth
+
+    def with_overrides(self, **values):
+        """
+        Return a copy with some fields replaced; values <= 0 (or None) keep the current one.
+
+        Raises ``GripperError`` for an unknown field name, and for a combination the
+        validation of the new gripper rejects (e.g. a pad wider than its finger).
+        """
+        names = {field.name for field in dataclasses.fields(self)}
+        changes = {}
+        for key, value in values.items():
+            if key not in names or key == 'name':
+                raise GripperError(
+                    f'unknown gripper override {key!r}; known: {sorted(names - {"name"})}')
+            if value is None:
+                continue
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise GripperError(f'gripper override {key} must be a number, got {value!r}')
+            if math.isnan(value):
+                raise GripperError(f'gripper override {key} must not be NaN')
+            if value <= 0.0:
+                continue
+            changes[key] = float(value)
+        if not changes:
+            return self
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self):
+        """Return the fields as a plain dict (the YAML preset format)."""
+        return dataclasses.asdict(self)
+
+
+def gripper_dirs():
+    """
+    Return the directories searched for preset YAML files, in search order.
+
+    1. The directories of the environment variable ``QUADGRASP_GRIPPER_PATH``.
+    2. ``config/grippers`` of the source tree (beside this package).
+    3. ``share/quadgrasp_ros/config/grippers`` of the install prefix this package runs from
+       (``<prefix>/lib/pythonX.Y/site-packages/quadgrasp_core``), which is where setup.py
+       installs the presets; found without importing ROS.
+    """
+    dirs = []
+    env = os.environ.get(GRIPPER_PATH_ENV, '')
+    dirs.extend(pathlib.Path(part) for part in env.split(os.pathsep) if part)
+    here = pathlib.Path(__file__).resolve().parent
+    dirs.append(here.parent / 'config' / 'grippers')
+    if len(here.parents) > 3:
+        dirs.append(here.parents[3] / 'share' / 'quadgrasp_ros' / 'config' / 'grippers')
+    return dirs
+
+
+def gripper_from_dict(values, name=None):
+    """
+    Return a ``Gripper`` from a mapping of field names to values (SI).
+
+    ``name`` is used when the mapping has no ``name`` entry. Raises ``GripperError`` for
+    missing or unknown fields and for bad values.
+    """
+    if not isinstance(values, dict):
+        raise GripperError(f'gripper description must be a mapping, got {type(values).__name__}')
+    values = dict(values)
+    if 'name' not in values:
+        if name is None:
+            raise GripperError('gripper description has no name')
+        values['name'] = name
+    fields = {field.name: field for field in dataclasses.fields(Gripper)}
+    unknown = sorted(set(values) - set(fields))
+    if unknown:
+        raise GripperError(f'gripper {values["name"]!r}: unknown fields {unknown}')
+    missing = sorted(
+        key for key, field in fields.items()
+        if key not in values and field.default is dataclasses.MISSING)
+    if missing:
+        raise GripperError(f'gripper {values["name"]!r}: missing fields {missing}')
+    return Gripper(**values)
+
+
+def available_grippers(dirs=None):
+    """Return the sorted names of the preset files in ``dirs`` (default ``gripper_dirs()``)."""
+    names = set()
+    for directory in (gripper_dirs() if dirs is None else dirs):
+        directory = pathlib.Path(directory)
+        if directory.is_dir():
+            names.update(path.stem for path in directory.glob('*.yaml'))
+    return sorted(names)
+
+
+def load_gripper(name_or_path=DEFAULT_GRIPPER, dirs=None):
+    """
+    Return the gripper of a preset name or of a YAML file path.
+
+    Parameters
+    ----------
+    name_or_path : str or os.PathLike
+        A preset name (``'robotiq_2f85'``) looked up as ``<name>.yaml`` in ``dirs``, or the
+        path of a YAML file with the fields of ``Gripper``.
+    dirs : sequence of path-like, optional
+        Directories to search for presets; default ``gripper_dirs()``.
+
+    Raises ``GripperError`` when no such preset or file exists or its content is invalid.
+
+    """
+    text = os.fspath(name_or_path)
+    if not text:
+        raise GripperError('gripper name must not be empty')
+    path = pathlib.Path(text)
+    looks_like_path = path.suffix in ('.yaml', '.yml') or os.sep in text
+    if not looks_like_path:
+        search = gripper_dirs() if dirs is None else [pathlib.Path(d) for d in dirs]
+        for directory in search:
+            candidate = directory / f'{text}.yaml'
+            if candidate.is_file():
+                path = candidate
+                break
+        else:
+            raise GripperError(
+                f'unknown gripper preset {text!r}; available: {available_grippers(search)} '
+                f'(searched {[str(d) for d in search]}), or give a YAML file path')
+    if not path.is_file():
+        raise GripperError(f'gripper file {str(path)!r} does not exist')
+    try:
+        with open(path, encoding='utf-8') as stream:
+            values = yaml.safe_load(stream)
+    except (OSError, yaml.YAMLError) as error:
+        raise GripperError(f'cannot read gripper file {str(path)!r}: {error}') from error
+    return gripper_from_dict(values, name=path.stem)
