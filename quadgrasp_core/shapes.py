@@ -23,10 +23,9 @@ boolean engine (``pip install manifold3d``); the others need only numpy and trim
 import math
 
 import numpy as np
+from quadgrasp_core.errors import ParameterError
 import scipy.spatial
 import trimesh
-
-from quadgrasp_core.errors import ParameterError
 
 # Names accepted by builtin_object(), demo objects first, then the test primitives.
 BUILTIN_OBJECTS = (

@@ -4,11 +4,10 @@ import math
 
 import numpy as np
 import pytest
-from scipy import integrate, special
-import trimesh
-
 from quadgrasp_core import shapes
 from quadgrasp_core.errors import ParameterError
+from scipy import integrate, special
+import trimesh
 
 
 def _mesh(vertices, faces):
