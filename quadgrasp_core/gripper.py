@@ -24,6 +24,7 @@ import math
 import os
 import pathlib
 
+import numpy as np
 from quadgrasp_core.errors import GripperError
 import yaml
 
@@ -298,3 +299,21 @@ def load_gripper(name_or_path=DEFAULT_GRIPPER, dirs=None):
     except (OSError, yaml.YAMLError) as error:
         raise GripperError(f'cannot read gripper file {str(path)!r}: {error}') from error
     return gripper_from_dict(values, name=path.stem)
+
+
+def gripper_rotation(closing, approach):
+    """
+    Return the rotation whose columns are x = y cross z, y = closing, z = approach.
+
+    ``closing``, ``approach`` : (3,) float64, unit, orthogonal. Raises ``ValueError`` when
+    they are not (within 1e-6).
+    """
+    y = np.asarray(closing, dtype=np.float64)
+    z = np.asarray(approach, dtype=np.float64)
+    if y.shape != (3,) or z.shape != (3,):
+        raise ValueError(f'closing and approach must have shape (3,), got {y.shape}, {z.shape}')
+    if (abs(np.linalg.norm(y) - 1.0) > 1e-6 or abs(np.linalg.norm(z) - 1.0) > 1e-6
+            or abs(float(y @ z)) > 1e-6):
+        raise ValueError('closing and approach must be orthogonal unit vectors')
+    x = np.cross(y, z)
+    return np.column_stack([x, y, z])

@@ -1,0 +1,222 @@
+"""
+Closing the pads on the mesh, and python-fcl collision checks of fingers and palm.
+
+``ObjectGeometry`` holds one mesh with its fcl BVH and its ray intersector (embree through
+trimesh when ``embreex`` is installed), built once per mesh and reused for every candidate.
+
+Pad closing (``close_pads``): each pad is a rectangle ``pad_width`` (x) by ``pad_length`` (z);
+a grid of ``PAD_RAY_GRID`` x ``PAD_RAY_GRID`` rays over it, cast along the closing axis from
+outside the object towards the grasp centre, finds where the pad first touches the mesh (the
+ray with the least distance). That fixes the touch width (distance between the pad faces when
+both just touch) and the grasp centre along the closing axis, so non-symmetric contacts are
+handled. The centre ray tells which face, hence which region, the pad centre lands on.
+
+Collision model (``collides``), in the gripper frame at the touch width ``w``, with the
+fingers moving in from the fully open position:
+
+- finger at -y: box x in [-finger_width/2, finger_width/2], z in [palm_z, fingertip_z],
+  y in [-(max_opening/2 + finger_thickness), -(w/2 + clearance)]: the finger body and the
+  volume it sweeps while closing from ``max_opening`` to ``w``. ``clearance`` (the planner
+  uses the indentation depth) leaves out the soft layer of the pad, so the intended pad
+  contact, pressed ``indentation_depth`` into the surface, does not count as collision;
+  anything protruding further towards the finger does. The finger at +y is the mirror image.
+- palm: box ``palm_depth`` (x) by ``palm_width`` (y), from the palm face z = palm_z back to
+  palm_z - palm_thickness - approach_length: the palm and the corridor it travels along +z
+  to get there from outside the object (``approach_length`` = the mesh's bounding-box
+  diagonal by default), so postures that put the palm inside a concavity or behind a handle
+  collide.
+"""
+
+import fcl
+import numpy as np
+import trimesh
+
+# Rays per side of a pad (odd, so that the pad centre is one of them): 5 x 5 = 25 rays per pad.
+PAD_RAY_GRID = 5
+# A ray origin is put this many mesh bounding-box diagonals beyond the object.
+RAY_START_FACTOR = 1.5
+
+
+class ObjectGeometry:
+    """
+    A triangle mesh prepared for ray casts and fcl collision queries (built once, reused).
+
+    Parameters
+    ----------
+    vertices : (n, 3) float64, metres
+    faces : (m, 3) int64, indices into ``vertices``
+
+    """
+
+    def __init__(self, vertices, faces):
+        vertices = np.ascontiguousarray(vertices, dtype=np.float64)
+        faces = np.ascontiguousarray(faces, dtype=np.int64)
+        if vertices.ndim != 2 or vertices.shape[1] != 3 or len(vertices) < 3:
+            raise ValueError(f'vertices must have shape (n >= 3, 3), got {vertices.shape}')
+        if faces.ndim != 2 or faces.shape[1] != 3 or len(faces) < 1:
+            raise ValueError(f'faces must have shape (m >= 1, 3), got {faces.shape}')
+        if not np.all(np.isfinite(vertices)):
+            raise ValueError('vertices must be finite')
+        if faces.min() < 0 or faces.max() >= len(vertices):
+            raise ValueError(f'face indices must be in [0, {len(vertices)}), got '
+                             f'[{faces.min()}, {faces.max()}]')
+        self.vertices = vertices
+        self.faces = faces
+        self.bounds = np.array([vertices.min(axis=0), vertices.max(axis=0)])
+        self.center = self.bounds.mean(axis=0)
+        self.diagonal = float(np.linalg.norm(self.bounds[1] - self.bounds[0]))
+        self._mesh = trimesh.Trimesh(vertices=vertices, faces=faces, process=False)
+        self._intersector = self._mesh.ray
+        bvh = fcl.BVHModel()
+        bvh.beginModel(len(vertices), len(faces))
+        bvh.addSubModel(vertices, faces.astype(np.int32))
+        bvh.endModel()
+        self._bvh = bvh
+        self._object = fcl.CollisionObject(bvh, fcl.Transform())
+
+    def first_hits(self, origins, directions):
+        """
+        Return the first face each ray hits and the distance to it.
+
+        ``origins`` : (r, 3) float64, metres; ``directions`` : (r, 3) float64, unit.
+        Returns ``(faces, distances)``: (r,) int64 face index or -1 for a miss, and (r,)
+        float64 metres along the ray, ``inf`` for a miss.
+        """
+        origins = np.asarray(origins, dtype=np.float64).reshape(-1, 3)
+        directions = np.asarray(directions, dtype=np.float64).reshape(-1, 3)
+        faces = np.full(len(origins), -1, dtype=np.int64)
+        distances = np.full(len(origins), np.inf)
+        if len(origins) == 0:
+            return faces, distances
+        tri, ray, locations = self._intersector.intersects_id(
+            origins, directions, multiple_hits=False, return_locations=True)
+        if len(tri):
+            tri = np.asarray(tri, dtype=np.int64)
+            ray = np.asarray(ray, dtype=np.int64)
+            dist = np.einsum('ij,ij->i', np.asarray(locations) - origins[ray], directions[ray])
+            # Keep the nearest hit per ray (a backend may report more than one).
+            order = np.lexsort((dist, ray))
+            ray, tri, dist = ray[order], tri[order], dist[order]
+            first = np.ones(len(ray), dtype=bool)
+            first[1:] = ray[1:] != ray[:-1]
+            faces[ray[first]] = tri[first]
+            distances[ray[first]] = dist[first]
+        return faces, distances
+
+    def close_pads(self, gripper, positions, rotations):
+        """
+        Close both pads of each posture on the mesh along its closing axis.
+
+        Parameters
+        ----------
+        gripper : gripper.Gripper
+            Pad size.
+        positions : (n, 3) float64, metres
+            Nominal grasp centres.
+        rotations : (n, 3, 3) float64
+            Columns gripper x, y, z in the mesh frame.
+
+        Returns
+        -------
+        dict of arrays
+            With the pad at -y first on axis 1:
+            ``offset (n, 2)`` metres, the y coordinate (gripper frame of the nominal pose) of
+            each pad face when it first touches, ``nan`` when none of its rays hits;
+            ``center_face (n, 2)`` int64 face the pad centre ray hits (-1: miss);
+            ``center_gap (n, 2)`` metres, how much further the centre ray travels than the
+            first touching ray (0 when the pad centre touches first, ``inf`` when it misses);
+            ``width (n,)`` metres, touch width (``nan`` unless both pads touch);
+            ``position (n, 3)`` metres, grasp centre midway between the touching pad faces.
+
+        """
+        positions = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
+        rotations = np.asarray(rotations, dtype=np.float64).reshape(-1, 3, 3)
+        n = len(positions)
+        count = PAD_RAY_GRID
+        u = np.linspace(-0.5, 0.5, count) * gripper.pad_width
+        v = np.linspace(-0.5, 0.5, count) * gripper.pad_length
+        uu, vv = np.meshgrid(u, v, indexing='ij')
+        uu, vv = uu.ravel(), vv.ravel()
+        centre = (count * count) // 2
+        x_axis, y_axis, z_axis = rotations[:, :, 0], rotations[:, :, 1], rotations[:, :, 2]
+        reach = (np.linalg.norm(positions - self.center, axis=1)
+                 + RAY_START_FACTOR * self.diagonal)
+        grid = (positions[:, None, :] + uu[None, :, None] * x_axis[:, None, :]
+                + vv[None, :, None] * z_axis[:, None, :])
+        offsets = np.full((n, 2), np.nan)
+        center_face = np.full((n, 2), -1, dtype=np.int64)
+        center_gap = np.full((n, 2), np.inf)
+        for side, sign in enumerate((-1.0, 1.0)):
+            origins = grid + (sign * reach)[:, None, None] * y_axis[:, None, :]
+            directions = np.broadcast_to(-sign * y_axis[:, None, :], origins.shape)
+            faces, dist = self.first_hits(origins.reshape(-1, 3), directions.reshape(-1, 3))
+            faces = faces.reshape(n, -1)
+            dist = dist.reshape(n, -1)
+            nearest = dist.min(axis=1)
+            hit = np.isfinite(nearest)
+            offsets[hit, side] = sign * (reach[hit] - nearest[hit])
+            center_face[:, side] = faces[:, centre]
+            center_gap[hit, side] = dist[hit, centre] - nearest[hit]
+        width = offsets[:, 1] - offsets[:, 0]
+        middle = 0.5 * (offsets[:, 0] + offsets[:, 1])
+        position = positions + np.where(np.isfinite(middle), middle, 0.0)[:, None] * y_axis
+        return {'offset': offsets, 'center_face': center_face, 'center_gap': center_gap,
+                'width': width, 'position': position}
+
+    def gripper_boxes(self, gripper, position, rotation, width, clearance,
+                      approach_length=None):
+        """
+        Return the collision boxes of a grasp as ``(part, half_extents (3,), centre (3,))``.
+
+        ``position`` (3,) metres and ``rotation`` (3, 3) give the grasp pose, ``width`` the
+        touch width (metres), ``clearance`` (metres) the pad layer left out of the fingers,
+        ``approach_length`` (metres, default the mesh diagonal) the palm corridor. Centres are
+        in the mesh frame; the boxes' axes are the columns of ``rotation``.
+        """
+        if approach_length is None:
+            approach_length = self.diagonal
+        boxes = []
+        inner = 0.5 * width + clearance
+        outer = 0.5 * gripper.max_opening + gripper.finger_thickness
+        if outer > inner:
+            z0, z1 = gripper.palm_z, gripper.fingertip_z
+            half = np.array([0.5 * gripper.finger_width, 0.5 * (outer - inner), 0.5 * (z1 - z0)])
+            for part, sign in (('finger_-y', -1.0), ('finger_+y', 1.0)):
+                local = np.array([0.0, sign * 0.5 * (outer + inner), 0.5 * (z0 + z1)])
+                boxes.append((part, half, position + rotation @ local))
+        z1 = gripper.palm_z
+        z0 = z1 - gripper.palm_thickness - approach_length
+        half = np.array([0.5 * gripper.palm_depth, 0.5 * gripper.palm_width, 0.5 * (z1 - z0)])
+        local = np.array([0.0, 0.0, 0.5 * (z0 + z1)])
+        boxes.append(('palm', half, position + rotation @ local))
+        return boxes
+
+    def collides(self, gripper, position, rotation, width, clearance, approach_length=None):
+        """
+        Return the name of the first gripper part that collides with the mesh, or ''.
+
+        Parts are checked in the order fingers (-y, +y), palm; see ``gripper_boxes`` for the
+        arguments and the module docstring for the model.
+        """
+        rotation = np.asarray(rotation, dtype=np.float64)
+        request = fcl.CollisionRequest()
+        for part, half, centre in self.gripper_boxes(
+                gripper, np.asarray(position, dtype=np.float64), rotation, width, clearance,
+                approach_length):
+            box = fcl.CollisionObject(
+                fcl.Box(*(2.0 * half)), fcl.Transform(rotation, centre))
+            result = fcl.CollisionResult()
+            if fcl.collide(box, self._object, request, result) > 0:
+                return part
+        return ''
+
+
+def point_in_box(points, half, centre, rotation):
+    """
+    Return which points lie inside an oriented box (a brute-force reference for tests).
+
+    ``points`` (p, 3) metres; ``half`` (3,) half extents; ``centre`` (3,); ``rotation``
+    (3, 3) box axes as columns. Returns (p,) bool.
+    """
+    local = (np.asarray(points, dtype=np.float64) - centre) @ rotation
+    return np.all(np.abs(local) <= half, axis=1)

@@ -1,0 +1,174 @@
+"""Tests of pad closing by rays and of the fcl gripper collision checks."""
+
+import fcl
+import numpy as np
+import pytest
+from quadgrasp_core import shapes
+from quadgrasp_core.collision import ObjectGeometry, point_in_box
+from quadgrasp_core.gripper import gripper_rotation, load_gripper
+
+
+@pytest.fixture(scope='module')
+def gripper():
+    return load_gripper('robotiq_2f85')
+
+
+def _pose(closing, approach):
+    return gripper_rotation(np.asarray(closing, float), np.asarray(approach, float))
+
+
+def test_close_pads_on_a_box_finds_its_width_and_centre(gripper):
+    vertices, faces = shapes.box((0.05, 0.07, 0.1))
+    geometry = ObjectGeometry(vertices, faces)
+    rotation = _pose([1, 0, 0], [0, -1, 0])
+    # Nominal centres off the box centre along the closing axis: the pads re-centre the grasp.
+    positions = np.array([[0.0, 0.0, 0.05], [0.012, 0.0, 0.04], [-0.02, 0.01, 0.06]])
+    out = geometry.close_pads(gripper, positions, np.stack([rotation] * 3))
+    np.testing.assert_allclose(out['width'], 0.05, atol=1e-6)
+    np.testing.assert_allclose(out['position'][:, 0], 0.0, atol=1e-6)
+    np.testing.assert_allclose(out['position'][:, 1:], positions[:, 1:], atol=1e-9)
+    np.testing.assert_allclose(out['center_gap'], 0.0, atol=1e-6)
+    # The pad centre rays hit the faces x = -0.025 and x = +0.025.
+    centres = vertices[faces[out['center_face']]].mean(axis=2)
+    np.testing.assert_allclose(centres[:, 0, 0], -0.025, atol=1e-9)
+    np.testing.assert_allclose(centres[:, 1, 0], 0.025, atol=1e-9)
+
+
+def test_close_pads_on_a_sphere_touches_with_the_pad_centre(gripper):
+    radius = 0.03
+    vertices, faces = shapes.sphere(radius, subdivisions=4)
+    geometry = ObjectGeometry(vertices, faces)
+    rng = np.random.default_rng(3)
+    rotations = []
+    for _ in range(6):
+        q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+        rotations.append(_pose(q[:, 0], q[:, 1]))
+    out = geometry.close_pads(gripper, np.zeros((6, 3)), np.stack(rotations))
+    # An icosphere of level 4 lies within 0.05 % of its radius inside the sphere.
+    np.testing.assert_allclose(out['width'], 2 * radius, rtol=2e-3)
+    assert np.all(out['center_gap'] < 2e-5)
+
+
+def test_close_pads_misses_outside_the_object(gripper):
+    vertices, faces = shapes.sphere(0.02, subdivisions=2)
+    geometry = ObjectGeometry(vertices, faces)
+    out = geometry.close_pads(gripper, np.array([[0.0, 0.0, 0.2]]), _pose([1, 0, 0], [0, 1, 0]))
+    assert np.all(np.isnan(out['offset']))
+    assert np.isnan(out['width'][0])
+    assert np.all(out['center_face'] == -1)
+
+
+def test_short_bottle_neck_makes_the_pad_touch_the_shoulder_first(gripper):
+    # Closing along x, approach along y: pad width (22 mm) along the bottle axis z.
+    rotation = _pose([1, 0, 0], [0, 1, 0])
+    for neck_height, short in ((0.010, True), (0.06, False)):
+        vertices, faces = shapes.bottle(neck_radius=0.012, neck_height=neck_height,
+                                        shoulder_height=0.03)
+        geometry = ObjectGeometry(vertices, faces)
+        neck_middle = 0.13 + 0.03 + 0.5 * neck_height
+        out = geometry.close_pads(gripper, np.array([[0.0, 0.0, neck_middle]]), rotation)
+        if short:
+            # The shoulder, wider than the neck, stops the pad far outside the neck.
+            assert out['width'][0] > 2 * 0.012 + 0.004
+            assert np.all(out['center_gap'][0] > gripper.indentation_depth)
+        else:
+            assert out['width'][0] == pytest.approx(2 * 0.012, rel=0.01)
+            assert np.all(out['center_gap'][0] < 1e-4)
+
+
+def test_mug_handle_side_collides_other_side_is_free(gripper):
+    vertices, faces = shapes.mug()
+    geometry = ObjectGeometry(vertices, faces)
+    centre = np.array([[0.0, 0.0, 0.095 / 2]])
+    # Approach along -x: the palm comes from the handle side (+x).
+    from_handle = _pose([0, 1, 0], [-1, 0, 0])
+    from_opposite = _pose([0, 1, 0], [1, 0, 0])
+    for rotation, expected in ((from_handle, 'palm'), (from_opposite, '')):
+        out = geometry.close_pads(gripper, centre, rotation)
+        assert out['width'][0] == pytest.approx(0.08, abs=1e-3)
+        assert np.all(out['center_gap'][0] < 1e-4)
+        part = geometry.collides(gripper, out['position'][0], rotation, out['width'][0],
+                                 clearance=gripper.indentation_depth)
+        assert part == expected
+
+
+def test_pads_pressing_a_box_are_not_a_collision_but_a_wider_box_is(gripper):
+    vertices, faces = shapes.box((0.05, 0.07, 0.1))
+    geometry = ObjectGeometry(vertices, faces)
+    rotation = _pose([1, 0, 0], [0, -1, 0])
+    position = np.array([0.0, 0.0, 0.05])
+    clearance = gripper.indentation_depth
+    assert geometry.collides(gripper, position, rotation, 0.05, clearance) == ''
+    # Fingers placed as if the object were 10 mm thinner: the -y finger cuts into the box.
+    assert geometry.collides(gripper, position, rotation, 0.04, clearance) == 'finger_-y'
+
+
+def _box_meets_sphere_surface(half, centre, rotation, radius):
+    """Return +1 when the solid box meets the sphere surface, -1 when not, 0 when too close."""
+    local = -centre @ rotation
+    nearest = np.linalg.norm(local - np.clip(local, -half, half))
+    corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+    farthest = np.max(np.linalg.norm(corners * half - local, axis=1))
+    band = 1e-3
+    if nearest < radius - band and farthest > radius + band:
+        return 1
+    if nearest > radius + band or farthest < radius - band:
+        return -1
+    return 0
+
+
+def test_fcl_boxes_against_a_closed_form_sphere_reference(gripper):
+    radius = 0.03
+    vertices, faces = shapes.sphere(radius, subdivisions=4)
+    geometry = ObjectGeometry(vertices, faces)
+    rng = np.random.default_rng(7)
+    checked = {1: 0, -1: 0}
+    for _ in range(200):
+        q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+        rotation = _pose(q[:, 0], q[:, 1])
+        position = rng.uniform(-0.06, 0.06, size=3)
+        width = rng.uniform(0.0, gripper.max_opening)
+        for part, half, centre in geometry.gripper_boxes(gripper, position, rotation, width,
+                                                         0.0, approach_length=0.01):
+            expected = _box_meets_sphere_surface(half, centre, rotation, radius)
+            if expected == 0:
+                continue
+            hit = _fcl_box_hits(geometry, half, centre, rotation)
+            assert hit == (expected == 1), (part, position, width)
+            checked[expected] += 1
+    assert checked[1] > 20 and checked[-1] > 20
+
+
+def _fcl_box_hits(geometry, half, centre, rotation):
+    box = fcl.CollisionObject(fcl.Box(*(2 * half)), fcl.Transform(rotation, centre))
+    return fcl.collide(box, geometry._object, fcl.CollisionRequest(), fcl.CollisionResult()) > 0
+
+
+def test_gripper_boxes_follow_the_documented_geometry(gripper):
+    vertices, faces = shapes.sphere(0.02, subdivisions=1)
+    geometry = ObjectGeometry(vertices, faces)
+    rotation = _pose([0, 0, 1], [1, 0, 0])
+    position = np.array([0.1, 0.2, 0.3])
+    width = 0.04
+    boxes = {part: (half, centre) for part, half, centre in geometry.gripper_boxes(
+        gripper, position, rotation, width, 0.002, approach_length=0.1)}
+    assert set(boxes) == {'finger_-y', 'finger_+y', 'palm'}
+    # A point just outside the -y pad face (gripper y = -w/2 - 3 mm, z = 0) is in the finger,
+    # one 1 mm outside the face (inside the clearance) is not, nor is the grasp centre.
+    for y, inside in ((-0.023, True), (-0.021, False), (0.0, False)):
+        point = position + rotation @ np.array([0.0, y, 0.0])
+        assert point_in_box(point[None], *boxes['finger_-y'], rotation)[0] == inside
+    # The palm face lies at z = pad_length / 2 - finger_depth.
+    palm_z = gripper.pad_length / 2 - gripper.finger_depth
+    for z, inside in ((palm_z - 0.001, True), (palm_z + 0.001, False), (palm_z - 0.1, True)):
+        point = position + rotation @ np.array([0.0, 0.0, z])
+        assert point_in_box(point[None], *boxes['palm'], rotation)[0] == inside
+
+
+def test_bad_meshes_raise_value_errors():
+    with pytest.raises(ValueError, match='shape'):
+        ObjectGeometry(np.zeros((2, 3)), np.array([[0, 1, 1]]))
+    with pytest.raises(ValueError, match='finite'):
+        ObjectGeometry(np.array([[0, 0, 0], [1, 0, 0], [0, np.nan, 0]]), np.array([[0, 1, 2]]))
+    with pytest.raises(ValueError, match='indices'):
+        ObjectGeometry(np.eye(3), np.array([[0, 1, 3]]))
