@@ -1,0 +1,159 @@
+"""
+Grasp quality metrics over linearised contact wrench sets (Ferrari and Canny, 1992).
+
+Every metric has the same signature ``metric(wrenches, contact_slices) -> float``:
+
+- ``wrenches : (w, 6) float64``: the stacked wrench sets of all contacts at unit normal force
+  (``wrenches.soft_finger_wrenches``), torques already divided by the torque scale;
+- ``contact_slices``: one ``slice`` (or integer index array) of rows per contact
+  (``wrenches.contact_slices``).
+
+The Ferrari-Canny epsilon is the radius of the largest origin-centred ball inside the grasp
+wrench space (GWS), i.e. the smallest distance from the origin to a facet of its convex hull:
+
+- ``epsilon_l1``: GWS = hull of the union of the contact wrench sets (total normal force 1),
+- ``epsilon_linf``: GWS = hull of the Minkowski sum of the contact sets, each with the origin
+  added (each normal force anywhere in [0, 1]).
+
+Both are 0.0 when the grasp is not force closure: the origin is not strictly inside the hull
+(by more than ``QUALITY_INSIDE_TOLERANCE``), or the wrenches do not span all six dimensions
+(qhull finds the hull degenerate). Hulls are computed by qhull (``scipy.spatial.ConvexHull``).
+"""
+
+import numpy as np
+from quadgrasp_core.errors import ParameterError
+import scipy.spatial
+
+__all__ = ['METRICS', 'MAX_MINKOWSKI_POINTS', 'QUALITY_INSIDE_TOLERANCE', 'epsilon_l1',
+           'epsilon_linf', 'metric_by_name']
+
+# Distance (in wrench units, dimensionless) by which the origin must lie inside every facet of
+# the hull to count as force closure; below it the grasp is on the boundary (epsilon 0).
+QUALITY_INSIDE_TOLERANCE = 1e-9
+#: Largest Minkowski sum the L-infinity metric builds (qhull time grows fast with points).
+MAX_MINKOWSKI_POINTS = 20000
+
+
+def _wrench_array(wrenches):
+    """Return ``wrenches`` as a checked (w, 6) float64 array."""
+    wrenches = np.asarray(wrenches, dtype=np.float64)
+    if wrenches.ndim != 2 or wrenches.shape[1] != 6:
+        raise ParameterError(f'wrenches must have shape (w, 6), got {wrenches.shape}')
+    if not np.all(np.isfinite(wrenches)):
+        raise ParameterError('wrenches must be finite')
+    return wrenches
+
+
+def _contact_sets(wrenches, contact_slices):
+    """Return the list of per-contact wrench arrays selected by ``contact_slices``."""
+    if contact_slices is None:
+        raise ParameterError('contact_slices is required (one slice of rows per contact)')
+    sets = []
+    for item in contact_slices:
+        if isinstance(item, slice):
+            rows = wrenches[item]
+        else:
+            index = np.asarray(item)
+            if index.ndim != 1 or not np.issubdtype(index.dtype, np.integer):
+                raise ParameterError(
+                    f'each contact slice must be a slice or a 1-D integer array, got {item!r}')
+            if len(index) and (index.min() < -len(wrenches) or index.max() >= len(wrenches)):
+                raise ParameterError(
+                    f'contact rows {index.tolist()} out of range for {len(wrenches)} wrenches')
+            rows = wrenches[index]
+        if len(rows) == 0:
+            raise ParameterError('every contact needs at least one wrench')
+        sets.append(rows)
+    if not sets:
+        raise ParameterError('contact_slices must name at least one contact')
+    return sets
+
+
+def _epsilon_of_hull(points):
+    """Return the Ferrari-Canny epsilon of the hull of ``points (w, 6)`` about the origin."""
+    if len(points) < 7:
+        return 0.0
+    try:
+        hull = scipy.spatial.ConvexHull(points)
+    except scipy.spatial.QhullError:
+        return 0.0  # degenerate: the wrenches span fewer than six dimensions
+    # Facets n . x + c <= 0 inside, unit n: the origin's distance to a facet is -c.
+    distance = -hull.equations[:, -1]
+    smallest = float(distance.min())
+    if smallest <= QUALITY_INSIDE_TOLERANCE:
+        return 0.0
+    return smallest
+
+
+def epsilon_l1(wrenches, contact_slices=None):
+    """
+    Return the L1 Ferrari-Canny epsilon: hull of the union of the contact wrench sets.
+
+    Parameters
+    ----------
+    wrenches : (w, 6) float64
+        Stacked contact wrenches at unit normal force, torques divided by the torque scale.
+    contact_slices : sequence of slice or (r,) int arrays, optional
+        Rows of each contact; the union uses every row named (all rows when None).
+
+    Returns
+    -------
+    float
+        Epsilon (dimensionless), 0.0 when not force closure.
+
+    """
+    wrenches = _wrench_array(wrenches)
+    if contact_slices is not None:
+        wrenches = np.concatenate(_contact_sets(wrenches, contact_slices))
+    return _epsilon_of_hull(wrenches)
+
+
+def epsilon_linf(wrenches, contact_slices):
+    """
+    Return the L-infinity Ferrari-Canny epsilon: hull of the Minkowski sum of the contact sets.
+
+    Parameters
+    ----------
+    wrenches : (w, 6) float64
+        Stacked contact wrenches at unit normal force, torques divided by the torque scale.
+    contact_slices : sequence of slice or (r,) int arrays
+        Rows of each contact.
+
+    Returns
+    -------
+    float
+        Epsilon (dimensionless), 0.0 when not force closure.
+
+    Raises
+    ------
+    ParameterError
+        When the Minkowski sum would exceed ``MAX_MINKOWSKI_POINTS`` points.
+
+    """
+    wrenches = _wrench_array(wrenches)
+    sets = _contact_sets(wrenches, contact_slices)
+    count = int(np.prod([len(s) + 1 for s in sets]))
+    if count > MAX_MINKOWSKI_POINTS:
+        raise ParameterError(
+            f'the Minkowski sum of {len(sets)} contact sets has {count} points, more than '
+            f'{MAX_MINKOWSKI_POINTS}: use fewer friction edges or the l1 metric')
+    # Each contact pushes with a normal force anywhere in [0, 1]: its set is the hull of its
+    # wrenches and the origin.
+    sets = [np.vstack([np.zeros((1, 6)), s]) for s in sets]
+    total = sets[0]
+    for other in sets[1:]:
+        total = (total[:, None, :] + other[None, :, :]).reshape(-1, 6)
+    return _epsilon_of_hull(total)
+
+
+#: Metrics by name (the planner's ``metric`` parameter).
+METRICS = {'l1': epsilon_l1, 'linf': epsilon_linf}
+
+
+def metric_by_name(name):
+    """Return the metric function called ``name`` (``'l1'`` or ``'linf'``)."""
+    try:
+        return METRICS[name]
+    except (KeyError, TypeError):
+        raise ParameterError(
+            f'unknown quality metric {name!r}; choose one of {sorted(METRICS)}') from None
