@@ -8,14 +8,13 @@ accumulating it; ids are stable: a region's id is its region id in namespaces ``
 
 from geometry_msgs.msg import Point
 from geometry_msgs.msg import Pose
+from msg_adapters.poses import pose_msg
+from msg_adapters.poses import quaternions_from_matrices
+from msg_adapters.poses import transformed_poses
 import numpy as np
 from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker
 from visualization_msgs.msg import MarkerArray
-
-from msg_adapters.poses import pose_msg
-from msg_adapters.poses import quaternions_from_matrices
-from msg_adapters.poses import transformed_poses
 
 #: Marker namespace of the decomposition's regions (one triangle list per region).
 NS_REGIONS = 'regions'
