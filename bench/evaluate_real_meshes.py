@@ -1,0 +1,180 @@
+"""
+Evaluate the planner on every real mesh of ../shared/meshes with the default gripper.
+
+Writes ``bench/results/real_meshes.md`` (a Markdown table in the spirit of Fig. 10 of the
+paper) and prints it: object, faces, surfaces by type, candidates, rejections, feasible grasps,
+best epsilon, the best grasp's contact areas, and wall time per stage. Runs single-threaded
+(the BLAS thread variables are set before numpy is imported) so the times are one-core times.
+Times are also given as ratios to a fixed numpy reference workload run in the same process,
+so runs on different machines compare.
+
+Usage::
+
+    python bench/evaluate_real_meshes.py [--meshes DIR] [--gripper NAME] [--out FILE]
+        [--repeat N] [--only NAME ...]
+"""
+
+import argparse
+import json
+import os
+import pathlib
+import platform
+import sys
+import time
+
+for _var in ('OMP_NUM_THREADS', 'OPENBLAS_NUM_THREADS', 'MKL_NUM_THREADS', 'NUMBA_NUM_THREADS'):
+    os.environ.setdefault(_var, '1')
+
+import numpy as np  # noqa: E402
+
+REPO = pathlib.Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from quadgrasp_core.errors import QuadgraspError  # noqa: E402
+from quadgrasp_core.gripper import DEFAULT_GRIPPER, load_gripper  # noqa: E402
+from quadgrasp_core.planner import plan_grasps  # noqa: E402
+from quadgrasp_core.surfaces import SurfaceType  # noqa: E402
+import trimesh  # noqa: E402
+
+_SHORT = {SurfaceType.PLANE: 'P', SurfaceType.ELLIPSOID: 'E',
+          SurfaceType.ELLIPTIC_CYLINDER: 'C'}
+
+
+def reference_seconds(repeat=5):
+    """Return the best time of a fixed numpy workload (sort 1e6 doubles + 300^3 matmul)."""
+    rng = np.random.default_rng(0)
+    data = rng.random(1_000_000)
+    a = rng.random((300, 300))
+    best = float('inf')
+    for _ in range(repeat):
+        start = time.perf_counter()
+        np.sort(data)
+        a @ a
+        best = min(best, time.perf_counter() - start)
+    return best
+
+
+def load_mesh(path):
+    """Return (vertices (n, 3) float64 m, faces (m, 3) int64) of an OBJ file, as stored."""
+    mesh = trimesh.load(str(path), force='mesh', process=False)
+    return np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int64)
+
+
+def surfaces_by_type(decomposition):
+    """Return a compact count of the regions by type, e.g. ``P3 E2 C1 o5``."""
+    counts = {}
+    for region in decomposition.regions:
+        key = _SHORT.get(SurfaceType(int(region.surface_type)), 'o')
+        counts[key] = counts.get(key, 0) + 1
+    return ' '.join(f'{key}{counts[key]}' for key in ('P', 'E', 'C', 'o') if key in counts)
+
+
+def evaluate(path, gripper, repeat):
+    """Plan on one mesh ``repeat`` times; return a dict of table values (best-time run)."""
+    vertices, faces = load_mesh(path)
+    best = None
+    for _ in range(repeat):
+        result = plan_grasps(vertices, faces, gripper)
+        if best is None or result.timings['total'] < best.timings['total']:
+            best = result
+    row = {'object': path.stem, 'faces': len(faces),
+           'surfaces': surfaces_by_type(best.decomposition), 'counts': best.counts,
+           'timings': best.timings, 'torque_scale': best.torque_scale}
+    if best.grasps:
+        grasp = best.grasps[0]
+        row['best'] = {
+            'epsilon': grasp.quality, 'epsilon_linf': grasp.quality_linf,
+            'areas_mm2': [c.area * 1e6 for c in grasp.contacts],
+            'e_n_mm': [c.e_n * 1e3 for c in grasp.contacts],
+            'width_mm': grasp.opening_width * 1e3,
+            'surface': f'{grasp.surface_id} {SurfaceType(grasp.surface_type).name.lower()}'}
+    extents = vertices.max(axis=0) - vertices.min(axis=0)
+    row['extents_mm'] = [float(e) * 1e3 for e in extents]
+    return row
+
+
+def markdown(rows, gripper, ref, machine):
+    """Return the Markdown report of the evaluated rows."""
+    lines = [
+        '# Planner on the real meshes of ../shared/meshes',
+        '',
+        f'Gripper `{gripper.name}` (opening {gripper.min_opening * 1e3:g}-'
+        f'{gripper.max_opening * 1e3:g} mm, pad {gripper.pad_width * 1e3:g} x '
+        f'{gripper.pad_length * 1e3:g} mm, mu {gripper.friction_coefficient:g}, '
+        f'indentation {gripper.indentation_depth * 1e3:g} mm), default `PlanParams` '
+        '(mesh contact model, stress-based e_n, L1 epsilon). One core. '
+        f'Machine: {machine}; reference workload {ref * 1e3:.1f} ms (times / ref in brackets).',
+        '',
+        'Surfaces: P plane, E ellipsoid, C elliptic cylinder, o other types. Rejections: '
+        'open(ing), coll(ision), off (surface), curv(ature), qual(ity). Areas: the best '
+        "grasp's two pads. Times in ms: decomposition, postures + collision, contact + "
+        'quality, total.',
+        '',
+        '| object | faces | size mm | surfaces | cand | open | coll | off | curv | qual '
+        '| feasible | best eps (L1 / Linf) | areas mm^2 | width mm | target | t dec | t pos '
+        '| t qual | t total (x ref) |',
+        '|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|',
+    ]
+    for row in rows:
+        if 'error' in row:
+            lines.append(f"| {row['object']} | {row.get('faces', '')} | | error: "
+                         f"{row['error']} |" + ' |' * 15)
+            continue
+        c, t = row['counts'], row['timings']
+        size = ' x '.join(f'{e:.0f}' for e in row['extents_mm'])
+        if 'best' in row:
+            b = row['best']
+            best = f"{b['epsilon']:.4f} / {b['epsilon_linf']:.4f}"
+            areas = ' / '.join(f'{a:.0f}' for a in b['areas_mm2'])
+            width = f"{b['width_mm']:.1f}"
+            target = b['surface']
+        else:
+            best, areas, width, target = 'none', '', '', ''
+        lines.append(
+            f"| {row['object']} | {row['faces']} | {size} | {row['surfaces']} | "
+            f"{c['candidates_generated']} | {c['rejected_opening']} | "
+            f"{c['rejected_collision']} | {c['rejected_off_surface']} | "
+            f"{c['rejected_curvature']} | {c['rejected_quality']} | {c['feasible']} | {best} | "
+            f"{areas} | {width} | {target} | {t['decomposition'] * 1e3:.0f} | "
+            f"{t['postures'] * 1e3:.0f} | {t['quality'] * 1e3:.0f} | "
+            f"{t['total'] * 1e3:.0f} ({t['total'] / ref:.0f}) |")
+    return '\n'.join(lines) + '\n'
+
+
+def main(argv=None):
+    """Run the evaluation and write the table."""
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    parser.add_argument('--meshes', type=pathlib.Path,
+                        default=pathlib.Path(os.environ.get(
+                            'QUADGRASP_SHARED_MESHES', REPO.parent / 'shared' / 'meshes')))
+    parser.add_argument('--gripper', default=DEFAULT_GRIPPER)
+    parser.add_argument('--out', type=pathlib.Path,
+                        default=REPO / 'bench' / 'results' / 'real_meshes.md')
+    parser.add_argument('--repeat', type=int, default=2, help='runs per mesh (best time kept)')
+    parser.add_argument('--only', nargs='*', help='object names to evaluate (default: all)')
+    args = parser.parse_args(argv)
+    catalogue = json.loads((args.meshes / 'meshes.json').read_text())
+    gripper = load_gripper(args.gripper)
+    ref = reference_seconds()
+    machine = f'{platform.processor() or platform.machine()}, {os.cpu_count()} cores, ' \
+              f'Python {platform.python_version()}'
+    rows = []
+    for entry in catalogue:
+        name = entry['name']
+        if args.only and name not in args.only:
+            continue
+        path = args.meshes / entry['file']
+        try:
+            rows.append(evaluate(path, gripper, args.repeat))
+        except QuadgraspError as error:
+            rows.append({'object': name, 'faces': entry.get('faces'), 'error': str(error)})
+        print(f'{name}: done', file=sys.stderr)
+    text = markdown(rows, gripper, ref, machine)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(text)
+    print(text)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,193 @@
+"""
+Candidate gripper postures per surface region (Sec. V of the paper, plus planes).
+
+A posture is a nominal gripper pose (gripper frame convention of ``gripper.py``: origin midway
+between the pad centres, +z approach, +y closing, x = y cross z) before the pads are closed on
+the mesh. The planner then closes the pads on the actual mesh (``collision.py``), which fixes
+the opening width and the grasp centre along the closing axis for non-symmetric contacts.
+
+- Ellipsoid (Sec. V-A), 24 postures: approach along +r1, -r1, +r2, -r2, +r3, -r3; for each, the
+  closing axis is the first remaining principal axis rotated about the approach axis by 0, 90,
+  180 and 270 degrees. Grasp centre: the ellipsoid centre; nominal opening: twice the
+  semi-axis along the closing axis.
+- Elliptic cylinder (Sec. V-B), 24 postures: approach along +r1, -r1, +r2, -r2 (end-ellipse
+  axes); closing along +- the other end-ellipse axis (two directions, 180 degrees apart); grasp
+  centre at the middle of the covered axis and at +l/4, -l/4 along r3 (l = covered length).
+- Plane (an extension beyond the paper, which has no plane postures): the pad at -y is laid on
+  the plane, so the closing direction is the inward normal (-r3) and the opposite pad lands
+  wherever a ray through the object leaves it. Approach along +r1, -r1, +r2, -r2 (in the
+  plane), at the region centroid and, when different, at the deepest point the fingers reach
+  from the region's near edge with the palm clear of it: up to 8 postures.
+
+Candidate indices are stable: the position of the posture in the lists above, so a posture
+keeps its index when other postures of its region are rejected.
+"""
+
+import dataclasses
+import math
+
+import numpy as np
+from quadgrasp_core.gripper import gripper_rotation
+from quadgrasp_core.surfaces import SurfaceType
+
+#: Surface types postures are generated for.
+GRASPABLE_TYPES = frozenset(
+    {SurfaceType.ELLIPSOID, SurfaceType.ELLIPTIC_CYLINDER, SurfaceType.PLANE})
+
+# Clearance between the palm face and a plane region's near edge in the shallow plane
+# posture, metres: the palm stops this far short of the edge.
+PLANE_PALM_CLEARANCE = 0.005
+# Two plane postures closer than this along the approach axis are one, metres.
+PLANE_POSITION_MERGE = 0.001
+
+
+@dataclasses.dataclass(frozen=True)
+class Posture:
+    """
+    One candidate gripper pose on a region, before the pads are closed on the mesh.
+
+    Attributes
+    ----------
+    surface_id : int
+        Id of the target region.
+    surface_type : SurfaceType
+        Type of the target region.
+    index : int
+        Candidate index within the region (see the module docstring).
+    position : (3,) float64, metres
+        Nominal grasp centre in the mesh frame.
+    rotation : (3, 3) float64
+        Columns: gripper x, y (closing), z (approach) in the mesh frame; right-handed.
+    nominal_opening : float or None, metres
+        Opening the quadric predicts (twice the semi-axis along the closing axis); None for
+        planes, whose opposite side is not part of the region.
+    both_pads_on_target : bool
+        True when both pads must land on the target region (ellipsoid, cylinder); False when
+        only the pad at -y must (plane).
+
+    """
+
+    surface_id: int
+    surface_type: SurfaceType
+    index: int
+    position: np.ndarray
+    rotation: np.ndarray
+    nominal_opening: object
+    both_pads_on_target: bool
+
+
+def _axes(region):
+    rotation = np.asarray(region.rotation, dtype=np.float64)
+    if rotation.shape != (3, 3) or not np.all(np.isfinite(rotation)):
+        raise ValueError(f'region {region.id}: rotation must be a finite (3, 3) array')
+    # Re-orthonormalise (fits come with round-off), keeping r1 and the handedness.
+    q, r = np.linalg.qr(rotation)
+    q = q * np.sign(np.diag(r))
+    if np.linalg.det(q) < 0.0:
+        q[:, 2] = -q[:, 2]
+    return q
+
+
+def _ellipsoid_postures(region):
+    axes = _axes(region)
+    center = np.asarray(region.center, dtype=np.float64)
+    semi = np.asarray(region.semi_axes, dtype=np.float64)
+    postures = []
+    index = 0
+    for axis in range(3):
+        for sign in (1.0, -1.0):
+            approach = sign * axes[:, axis]
+            first = (axis + 1) % 3
+            y0 = axes[:, first]
+            side = np.cross(approach, y0)
+            for quarter in range(4):
+                angle = 0.5 * math.pi * quarter
+                closing = math.cos(angle) * y0 + math.sin(angle) * side
+                closing_axis = first if quarter % 2 == 0 else 3 - axis - first
+                postures.append(Posture(
+                    surface_id=int(region.id), surface_type=SurfaceType.ELLIPSOID, index=index,
+                    position=center.copy(), rotation=gripper_rotation(closing, approach),
+                    nominal_opening=2.0 * float(semi[closing_axis]), both_pads_on_target=True))
+                index += 1
+    return postures
+
+
+def _cylinder_postures(region):
+    axes = _axes(region)
+    center = np.asarray(region.center, dtype=np.float64)
+    semi = np.asarray(region.semi_axes, dtype=np.float64)
+    length = float(region.length)
+    offsets = (0.0, 0.25 * length, -0.25 * length)
+    postures = []
+    index = 0
+    for axis in (0, 1):
+        other = 1 - axis
+        for sign in (1.0, -1.0):
+            approach = sign * axes[:, axis]
+            for closing_sign in (1.0, -1.0):
+                closing = closing_sign * axes[:, other]
+                rotation = gripper_rotation(closing, approach)
+                for offset in offsets:
+                    postures.append(Posture(
+                        surface_id=int(region.id), surface_type=SurfaceType.ELLIPTIC_CYLINDER,
+                        index=index, position=center + offset * axes[:, 2], rotation=rotation,
+                        nominal_opening=2.0 * float(semi[other]), both_pads_on_target=True))
+                    index += 1
+    return postures
+
+
+def _plane_postures(region, gripper):
+    axes = _axes(region)
+    centroid = np.asarray(region.centroid, dtype=np.float64)
+    semi = np.asarray(region.semi_axes, dtype=np.float64)
+    closing = -axes[:, 2]
+    # Deepest pad centre (from the near edge) with the palm PLANE_PALM_CLEARANCE short of it,
+    # but with the whole pad on the plane.
+    reach = gripper.finger_depth - 0.5 * gripper.pad_length - PLANE_PALM_CLEARANCE
+    reach = max(reach, 0.5 * gripper.pad_length)
+    postures = []
+    index = 0
+    for axis in (0, 1):
+        for sign in (1.0, -1.0):
+            approach = sign * axes[:, axis]
+            rotation = gripper_rotation(closing, approach)
+            half = float(semi[axis])
+            depths = [0.0]
+            shallow = half - min(reach, half)
+            if shallow > PLANE_POSITION_MERGE:
+                depths.append(shallow)
+            for slot in range(2):
+                if slot < len(depths):
+                    postures.append(Posture(
+                        surface_id=int(region.id), surface_type=SurfaceType.PLANE, index=index,
+                        position=centroid - depths[slot] * approach, rotation=rotation,
+                        nominal_opening=None, both_pads_on_target=False))
+                index += 1
+    return postures
+
+
+def postures_for_region(region, gripper):
+    """
+    Return the candidate postures of one region (list of ``Posture``, in index order).
+
+    ``region`` is a ``surfaces.Region``; ``gripper`` a ``gripper.Gripper`` (used by the plane
+    postures' reach). Regions of other types than ``GRASPABLE_TYPES``, and ellipsoid or
+    cylinder regions that are not convex (the inside of a mug's wall), give no postures.
+    """
+    surface_type = SurfaceType(int(region.surface_type))
+    if surface_type not in GRASPABLE_TYPES:
+        return []
+    if surface_type == SurfaceType.PLANE:
+        return _plane_postures(region, gripper)
+    if not bool(region.convex):
+        return []
+    semi = np.asarray(region.semi_axes, dtype=np.float64)
+    if surface_type == SurfaceType.ELLIPSOID:
+        if not np.all(np.isfinite(semi)) or np.any(semi <= 0.0):
+            return []
+        return _ellipsoid_postures(region)
+    if not np.all(np.isfinite(semi[:2])) or np.any(semi[:2] <= 0.0):
+        return []
+    if not math.isfinite(float(region.length)) or float(region.length) < 0.0:
+        return []
+    return _cylinder_postures(region)
