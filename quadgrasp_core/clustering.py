@@ -1,0 +1,401 @@
+"""
+Hierarchical face clustering after Garland, Willmott and Heckbert (2001), with quadrics.
+
+Every face starts as a cluster. The dual graph joins clusters that share an edge; each dual
+edge carries the cost of merging its two clusters. The edge of least cost is contracted, the
+costs of the edges of the merged cluster are re-evaluated, and so on, in exact greedy order,
+until the least cost exceeds a ceiling. Every merge is recorded in a :class:`MergeTree`, so
+the clustering can be cut at any tolerance up to the ceiling without running it again.
+
+Cost of merging clusters A and B. Let F be the best fit of A u B: the Taubin quadric when
+it is not a pair of planes, else the least-squares plane (a pair of planes would join the
+two sides of a crease into one "surface", which the paper rejects). The cost is the larger
+of the mean squared distances of A and of B to F (both in the normalised frame of the whole
+object, unit bounding-box diagonal; see :mod:`quadgrasp_core.fitting`). The mean over the
+union alone would let a large cluster swallow a small one that does not fit (the union's
+mean barely moves); the larger of the two parts' means does not, and the union's mean never
+exceeds it. The plane and quadric costs are compared and the smaller taken, so planar
+clusters stay planes.
+
+Two exact shortcuts skip the 9x9 solve: merges of fewer than three faces (two triangles
+always lie exactly on the pair of their planes, which is rejected), and, when
+``plane_skip`` > 0, unions whose plane error is below it (there the quadric can lower the
+cost by at most ``plane_skip``, far below any tolerance).
+
+The loop is compiled with numba (``cache=True``): a 9x9 solve by inverse iteration
+(:func:`quadgrasp_core.fitting.nb_taubin_smallest`) warm-started from the eigenvector of the
+larger cluster, an indexed binary heap of dual edges, and incidence lists that are spliced
+on each merge.
+"""
+
+import dataclasses
+
+import numba
+import numpy as np
+
+from quadgrasp_core import tolerances
+from quadgrasp_core.errors import ParameterError
+from quadgrasp_core.fitting import nb_plane_fit, nb_plane_pair_measure, nb_plane_residual
+from quadgrasp_core.fitting import nb_quadric_residual, nb_taubin_smallest
+
+# Smallest merged cluster (faces) for which the quadric is solved; see the module docstring.
+MIN_QUADRIC_FACES = 3
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class MergeTree:
+    """
+    The merge hierarchy of a greedy clustering.
+
+    Leaves 0..n_leaves-1 are faces; merge k creates node ``n_leaves + k`` from nodes
+    ``left[k]`` and ``right[k]`` at cost ``cost[k]``.
+
+    Attributes
+    ----------
+    n_leaves : int, number of faces
+    left, right : (k,) int64, merged node ids
+    cost : (k,) float64, merge costs as RMS distance relative to the object's bounding-box
+        diagonal (dimensionless), in the order the merges were made (not monotone)
+    ceiling : float, the clustering stopped when the least cost exceeded this value (same
+        units); :meth:`cut` is exact for any tolerance up to it
+    solves : int, number of 9x9 eigen-solves made
+    evaluations : int, number of merge costs evaluated
+
+    """
+
+    n_leaves: int
+    left: np.ndarray
+    right: np.ndarray
+    cost: np.ndarray
+    ceiling: float
+    solves: int = 0
+    evaluations: int = 0
+
+    @property
+    def n_merges(self):
+        """Return the number of recorded merges."""
+        return int(len(self.cost))
+
+    def merges_below(self, tolerance):
+        """Return how many merges greedy clustering makes before a cost exceeds tolerance."""
+        tol = float(tolerance)
+        if not np.isfinite(tol) or tol < 0.0:
+            raise ParameterError(f'tolerance must be finite and >= 0, got {tolerance}')
+        if tol > self.ceiling * (1.0 + 1e-12):
+            raise ParameterError(
+                f'tolerance {tol:g} is above the ceiling {self.ceiling:g} this hierarchy was '
+                f'built to; decompose again with a larger hierarchy_factor')
+        over = np.flatnonzero(self.cost > tol)
+        return int(over[0]) if len(over) else self.n_merges
+
+    def cut(self, tolerance):
+        """
+        Return face labels after greedy clustering stops at a tolerance.
+
+        Parameters
+        ----------
+        tolerance : float, RMS fit distance relative to the bounding-box diagonal, at most
+            ``ceiling``
+
+        Returns
+        -------
+        (n_leaves,) int64 cluster ids 0..R-1, numbered in order of each cluster's first face.
+
+        """
+        k = self.merges_below(tolerance)
+        return _cut(self.n_leaves, self.left[:k], self.right[:k])
+
+
+@numba.njit(cache=True)
+def _cut(n_leaves, left, right):
+    k = left.shape[0]
+    parent = np.arange(n_leaves + k)
+    for i in range(k):
+        parent[left[i]] = n_leaves + i
+        parent[right[i]] = n_leaves + i
+    labels = np.empty(n_leaves, dtype=np.int64)
+    root_label = np.full(n_leaves + k, -1, dtype=np.int64)
+    n = 0
+    for f in range(n_leaves):
+        r = f
+        while parent[r] != r:
+            r = parent[r]
+        # path compression
+        x = f
+        while parent[x] != r:
+            nx = parent[x]
+            parent[x] = r
+            x = nx
+        if root_label[r] < 0:
+            root_label[r] = n
+            n += 1
+        labels[f] = root_label[r]
+    return labels
+
+
+# ---------------------------------------------------------------------------------------------
+# indexed binary min-heap over edge ids, keyed by (cost[e], e)
+
+
+@numba.njit(cache=True, inline='always')
+def _less(cost, a, b):
+    ca = cost[a]
+    cb = cost[b]
+    return ca < cb or (ca == cb and a < b)
+
+
+@numba.njit(cache=True)
+def _sift_up(heap, pos, cost, i):
+    e = heap[i]
+    while i > 0:
+        p = (i - 1) >> 1
+        q = heap[p]
+        if _less(cost, e, q):
+            heap[i] = q
+            pos[q] = i
+            i = p
+        else:
+            break
+    heap[i] = e
+    pos[e] = i
+
+
+@numba.njit(cache=True)
+def _sift_down(heap, pos, cost, i, n):
+    e = heap[i]
+    while True:
+        c = 2 * i + 1
+        if c >= n:
+            break
+        if c + 1 < n and _less(cost, heap[c + 1], heap[c]):
+            c += 1
+        q = heap[c]
+        if _less(cost, q, e):
+            heap[i] = q
+            pos[q] = i
+            i = c
+        else:
+            break
+    heap[i] = e
+    pos[e] = i
+
+
+@numba.njit(cache=True)
+def _heap_remove(heap, pos, cost, e, n):
+    """Remove edge e; return the new heap size."""
+    i = pos[e]
+    pos[e] = -1
+    n -= 1
+    if i == n:
+        return n
+    last = heap[n]
+    heap[i] = last
+    pos[last] = i
+    if i > 0 and _less(cost, last, heap[(i - 1) >> 1]):
+        _sift_up(heap, pos, cost, i)
+    else:
+        _sift_down(heap, pos, cost, i, n)
+    return n
+
+
+@numba.njit(cache=True)
+def _heap_update(heap, pos, cost, e, n):
+    i = pos[e]
+    if i > 0 and _less(cost, e, heap[(i - 1) >> 1]):
+        _sift_up(heap, pos, cost, i)
+    else:
+        _sift_down(heap, pos, cost, i, n)
+
+
+# ---------------------------------------------------------------------------------------------
+# merge cost
+
+
+@numba.njit(cache=True)
+def _merge_cost(mom, nfaces, vec, a, b, out_vec, scratch_mom, normal, point, coef,
+                big_m, big_v, mr, vr, chol, work, plane_skip, plane_pair, counters):
+    """Return the cost of merging clusters a and b; write the eigenvector to out_vec."""
+    for k in range(35):
+        scratch_mom[k] = mom[a, k] + mom[b, k]
+    counters[0] += 1
+    ep = nb_plane_fit(scratch_mom, normal, point)
+    ra = nb_plane_residual(mom[a], normal, point)
+    rb = nb_plane_residual(mom[b], normal, point)
+    cost = ra if ra > rb else rb
+    big = a if nfaces[a] >= nfaces[b] else b
+    for k in range(9):
+        out_vec[k] = vec[big, k]
+    if nfaces[a] + nfaces[b] < MIN_QUADRIC_FACES or ep <= plane_skip:
+        return cost
+    counters[1] += 1
+    lam, it = nb_taubin_smallest(scratch_mom, out_vec, coef, big_m, big_v, mr, vr, chol, work)
+    counters[2] += it
+    if not np.isfinite(lam):
+        for k in range(9):
+            out_vec[k] = vec[big, k]
+        return cost
+    if nb_plane_pair_measure(coef) < plane_pair:
+        return cost
+    qa = nb_quadric_residual(mom[a], coef)
+    qb = nb_quadric_residual(mom[b], coef)
+    q = qa if qa > qb else qb
+    return q if q < cost else cost
+
+
+@numba.njit(cache=True)
+def _greedy(face_mom, adjacency, ceiling, plane_skip, plane_pair):
+    m = face_mom.shape[0]
+    n_e = adjacency.shape[0]
+    mom = face_mom.copy()
+    eu = adjacency[:, 0].copy()
+    ev = adjacency[:, 1].copy()
+    alive = np.ones(n_e, dtype=np.bool_)
+    nxt = np.full(2 * n_e, -1, dtype=np.int64)
+    head = np.full(m, -1, dtype=np.int64)
+    for e in range(n_e):
+        s = 2 * e
+        nxt[s] = head[eu[e]]
+        head[eu[e]] = s
+        s = 2 * e + 1
+        nxt[s] = head[ev[e]]
+        head[ev[e]] = s
+    node = np.arange(m)
+    nfaces = np.ones(m, dtype=np.int64)
+    vec = np.zeros((m, 9))
+    for i in range(m):
+        vec[i, 0] = 1.0
+        vec[i, 1] = 1.0
+        vec[i, 2] = 1.0
+    evec = np.empty((n_e, 9))
+    cost = np.empty(n_e)
+    # scratch
+    scratch_mom = np.empty(35)
+    normal = np.empty(3)
+    point = np.empty(3)
+    coef = np.empty(10)
+    big_m = np.empty((10, 10))
+    big_v = np.empty((10, 10))
+    mr = np.empty((9, 9))
+    vr = np.empty((9, 9))
+    chol = np.zeros((9, 9))
+    work = np.empty(9)
+    counters = np.zeros(3, dtype=np.int64)
+    for e in range(n_e):
+        cost[e] = _merge_cost(mom, nfaces, vec, eu[e], ev[e], evec[e], scratch_mom, normal,
+                              point, coef, big_m, big_v, mr, vr, chol, work, plane_skip,
+                              plane_pair, counters)
+    heap = np.arange(n_e)
+    pos = np.arange(n_e)
+    n_heap = n_e
+    for i in range((n_e >> 1) - 1, -1, -1):
+        _sift_down(heap, pos, cost, i, n_heap)
+    left = np.empty(max(m - 1, 0), dtype=np.int64)
+    right = np.empty(max(m - 1, 0), dtype=np.int64)
+    mcost = np.empty(max(m - 1, 0))
+    mark = np.full(m, -1, dtype=np.int64)
+    nm = 0
+    while n_heap > 0:
+        e = heap[0]
+        c = cost[e]
+        if c > ceiling:
+            break
+        n_heap = _heap_remove(heap, pos, cost, e, n_heap)
+        alive[e] = False
+        a = eu[e]
+        b = ev[e]
+        if nfaces[b] > nfaces[a]:
+            a, b = b, a
+        left[nm] = node[a]
+        right[nm] = node[b]
+        mcost[nm] = c
+        node[a] = m + nm
+        nm += 1
+        for k in range(35):
+            mom[a, k] += mom[b, k]
+        nfaces[a] += nfaces[b]
+        for k in range(9):
+            vec[a, k] = evec[e, k]
+        # move b's incidences to a
+        s = head[b]
+        last = -1
+        while s != -1:
+            e2 = s >> 1
+            if s & 1:
+                ev[e2] = a
+            else:
+                eu[e2] = a
+            last = s
+            s = nxt[s]
+        if last != -1:
+            nxt[last] = head[a]
+            head[a] = head[b]
+        head[b] = -1
+        # walk a's incidences: drop dead edges, self loops and duplicates; re-cost the rest
+        stamp = nm
+        prev = -1
+        s = head[a]
+        while s != -1:
+            e2 = s >> 1
+            s_next = nxt[s]
+            remove = False
+            if not alive[e2]:
+                remove = True
+            else:
+                o = ev[e2] if (s & 1) == 0 else eu[e2]
+                if o == a or mark[o] == stamp:
+                    alive[e2] = False
+                    n_heap = _heap_remove(heap, pos, cost, e2, n_heap)
+                    remove = True
+                else:
+                    mark[o] = stamp
+                    cost[e2] = _merge_cost(mom, nfaces, vec, a, o, evec[e2], scratch_mom,
+                                           normal, point, coef, big_m, big_v, mr, vr, chol,
+                                           work, plane_skip, plane_pair, counters)
+                    _heap_update(heap, pos, cost, e2, n_heap)
+            if remove:
+                if prev == -1:
+                    head[a] = s_next
+                else:
+                    nxt[prev] = s_next
+            else:
+                prev = s
+            s = s_next
+    return left[:nm].copy(), right[:nm].copy(), mcost[:nm].copy(), counters
+
+
+def greedy_clustering(face_moments, adjacency, ceiling, plane_skip=0.0,
+                      plane_pair=tolerances.PLANE_PAIR_ADJUGATE):
+    """
+    Cluster faces greedily by quadric fit error and return the merge hierarchy.
+
+    Parameters
+    ----------
+    face_moments : (m, 35) float64, per-face moments in the object's normalised frame
+        (centred, unit bounding-box diagonal), see :func:`quadgrasp_core.moments.face_moments`
+    adjacency
+        (e, 2) int64, pairs of adjacent faces (dual graph edges)
+    ceiling : float, stop when the least merge cost (RMS distance relative to the diagonal)
+        exceeds this value
+    plane_skip : float, RMS relative distance under which a union's plane fit is taken
+        without solving for the quadric (0 disables the shortcut)
+    plane_pair
+        Float, plane-pair rejection threshold (:data:`tolerances.PLANE_PAIR_ADJUGATE`)
+
+    Returns
+    -------
+    MergeTree
+
+    """
+    mom = np.ascontiguousarray(face_moments, dtype=np.float64)
+    adj = np.ascontiguousarray(adjacency, dtype=np.int64).reshape(-1, 2)
+    if mom.ndim != 2 or mom.shape[1] != 35:
+        raise ValueError(f'face_moments must have shape (m, 35), got {mom.shape}')
+    if len(adj) and (adj.min() < 0 or adj.max() >= len(mom)):
+        raise ValueError(f'adjacency indices must be in 0..{len(mom) - 1}')
+    ceil = float(ceiling)
+    if not np.isfinite(ceil) or ceil < 0.0:
+        raise ParameterError(f'ceiling must be finite and >= 0, got {ceiling}')
+    left, right, cost, counters = _greedy(mom, adj, ceil * ceil, float(plane_skip) ** 2,
+                                          float(plane_pair))
+    return MergeTree(n_leaves=len(mom), left=left, right=right, cost=np.sqrt(cost),
+                     ceiling=ceil, solves=int(counters[1]), evaluations=int(counters[0]))

@@ -1,0 +1,207 @@
+"""
+Quadric surface decomposition of a triangle mesh (Sec. IV of the paper).
+
+``decompose(vertices, faces)`` cleans the mesh (:mod:`quadgrasp_core.meshes`), computes exact
+per-face moments in the object's normalised frame (:mod:`quadgrasp_core.moments`), clusters
+the faces greedily by quadric fit error (:mod:`quadgrasp_core.clustering`), and fits,
+classifies and brings to canonical form every region (:mod:`quadgrasp_core.surfaces`).
+"""
+
+import dataclasses
+import math
+import time
+
+import numpy as np
+
+from quadgrasp_core.clustering import greedy_clustering, MergeTree
+from quadgrasp_core.errors import ParameterError
+from quadgrasp_core.meshes import clean_mesh, CleanMesh
+from quadgrasp_core.moments import face_moments, region_moments
+from quadgrasp_core.surfaces import fit_region, Region  # noqa: F401 (re-exported)
+
+
+@dataclasses.dataclass(frozen=True)
+class DecompositionParams:
+    """
+    Thresholds of the decomposition, dimensionless (relative to the object's size).
+
+    Attributes
+    ----------
+    fit_tolerance : float, in (0, 0.1]. Merging stops when the least merge cost exceeds it.
+        A merge costs the larger of the RMS distances of its two parts to the union's fitted
+        quadric (or plane), relative to the bounding-box diagonal: 0.004 lets a region
+        deviate about 0.4 mm RMS from its quadric on a 10 cm object. Raise it for noisy
+        scans, lower it to separate surfaces that meet smoothly.
+    plane_tolerance : float, in (0, 0.1]. A region whose RMS distance to its best plane,
+        relative to the diagonal, is at most this is a PLANE (the paper's plane exception).
+    hierarchy_factor : float, in [1, 100]. The merge hierarchy is built up to
+        ``fit_tolerance * hierarchy_factor`` so it can be cut again at any tolerance up to that
+        without clustering again.
+    plane_skip : float, in [0, plane_tolerance]. Speed shortcut: unions whose plane RMS
+        distance is below it are costed as planes without solving for the quadric (the
+        quadric could lower their cost by at most this). 0 disables it.
+
+    """
+
+    fit_tolerance: float = 0.004
+    plane_tolerance: float = 0.002
+    hierarchy_factor: float = 4.0
+    plane_skip: float = 0.0
+
+    def __post_init__(self):
+        """Validate the ranges; raise ParameterError naming the offending field."""
+        def check(name, lo, hi, lo_open):
+            value = getattr(self, name)
+            try:
+                x = float(value)
+            except (TypeError, ValueError):
+                raise ParameterError(f'{name} must be a number, got {value!r}') from None
+            bad = not math.isfinite(x) or x > hi or (x <= lo if lo_open else x < lo)
+            if bad:
+                bracket = '(' if lo_open else '['
+                raise ParameterError(f'{name} must be in {bracket}{lo}, {hi}], got {value!r}')
+            object.__setattr__(self, name, x)
+
+        check('fit_tolerance', 0.0, 0.1, True)
+        check('plane_tolerance', 0.0, 0.1, True)
+        check('hierarchy_factor', 1.0, 100.0, False)
+        check('plane_skip', 0.0, self.plane_tolerance, False)
+
+    @property
+    def ceiling(self):
+        """Return the tolerance up to which the hierarchy is built."""
+        return self.fit_tolerance * self.hierarchy_factor
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Decomposition:
+    """
+    Result of :func:`decompose`.
+
+    Attributes
+    ----------
+    mesh : CleanMesh, the cleaned mesh all indices refer to
+    regions : list[Region], region i has id i
+    face_labels : (m,) int64, region id of every face of ``mesh.faces``
+    hierarchy : MergeTree, ``hierarchy.cut(tolerance)`` gives face labels at another
+        tolerance (up to ``params.ceiling``); :meth:`recut` gives a whole Decomposition
+    params : DecompositionParams
+    timings : dict[str, float], seconds per stage (intake, moments, clustering, fitting,
+        total)
+
+    """
+
+    mesh: CleanMesh
+    regions: list
+    face_labels: np.ndarray
+    hierarchy: MergeTree
+    params: DecompositionParams
+    timings: dict
+
+    def recut(self, fit_tolerance):
+        """Return the decomposition at another fit tolerance, reusing the hierarchy."""
+        params = dataclasses.replace(self.params, fit_tolerance=fit_tolerance,
+                                     hierarchy_factor=max(
+                                         1.0, self.params.ceiling / float(fit_tolerance)))
+        t0 = time.perf_counter()
+        labels = self.hierarchy.cut(fit_tolerance)
+        regions = fit_regions(self.mesh, labels, params)
+        timings = {'fitting': time.perf_counter() - t0}
+        return Decomposition(mesh=self.mesh, regions=regions, face_labels=labels,
+                             hierarchy=self.hierarchy, params=params, timings=timings)
+
+
+def normalised_frame(mesh):
+    """Return (origin (3,) m, scale m) of the normalised frame (centred, unit diagonal)."""
+    lo, hi = mesh.bounds
+    return 0.5 * (lo + hi), mesh.scale
+
+
+def fit_regions(mesh, labels, params):
+    """
+    Fit and classify every region of a labelling.
+
+    Parameters
+    ----------
+    mesh
+        CleanMesh
+    labels
+        (m,) int64, region id per face, ids 0..R-1
+    params
+        DecompositionParams
+
+    Returns
+    -------
+    list[Region], region i has id i. Each region is fitted in its own centred frame scaled
+    to its RMS radius, for conditioning.
+
+    """
+    labels = np.asarray(labels, dtype=np.int64)
+    n_regions = int(labels.max()) + 1
+    areas = mesh.face_areas
+    cent = mesh.vertices[mesh.faces].mean(axis=1)
+    region_area = np.bincount(labels, weights=areas, minlength=n_regions)
+    origins = np.stack([np.bincount(labels, weights=areas * cent[:, d], minlength=n_regions)
+                        for d in range(3)], axis=1) / region_area[:, None]
+    # RMS radius about the centroid, from face vertices (never zero for a real triangle)
+    d2 = ((mesh.vertices[mesh.faces] - origins[labels][:, None, :]) ** 2).sum(axis=2).mean(1)
+    scales = np.sqrt(np.bincount(labels, weights=areas * d2, minlength=n_regions)
+                     / region_area)
+    scales = np.maximum(scales, 1e-12 * mesh.scale)
+    moms = region_moments(mesh.vertices, mesh.faces, labels, origins, scales)
+    order = np.argsort(labels, kind='stable')
+    bounds = np.searchsorted(labels[order], np.arange(n_regions + 1))
+    regions = []
+    for r in range(n_regions):
+        fi = order[bounds[r]:bounds[r + 1]]
+        regions.append(fit_region(r, mesh, fi, moms[r], origins[r], scales[r],
+                                  params.fit_tolerance, params.plane_tolerance))
+    return regions
+
+
+def decompose(vertices, faces, params=None):
+    """
+    Decompose a triangle mesh into quadric surface regions.
+
+    Parameters
+    ----------
+    vertices
+        (n, 3) float64, metres
+    faces
+        (m, 3) integer, vertex indices of triangles
+    params
+        DecompositionParams or None (defaults)
+
+    Returns
+    -------
+    Decomposition
+
+    Raises
+    ------
+    MeshError
+        The mesh is unusable (see :func:`quadgrasp_core.meshes.clean_mesh`).
+    ParameterError
+        ``params`` is not a DecompositionParams.
+
+    """
+    if params is None:
+        params = DecompositionParams()
+    if not isinstance(params, DecompositionParams):
+        raise ParameterError(f'params must be a DecompositionParams, got {type(params).__name__}')
+    t0 = time.perf_counter()
+    mesh = clean_mesh(vertices, faces)
+    t1 = time.perf_counter()
+    origin, scale = normalised_frame(mesh)
+    fm = face_moments(mesh.vertices, mesh.faces, origin, scale)
+    t2 = time.perf_counter()
+    tree = greedy_clustering(fm, mesh.face_adjacency, params.ceiling,
+                             plane_skip=params.plane_skip)
+    del fm
+    labels = tree.cut(params.fit_tolerance)
+    t3 = time.perf_counter()
+    regions = fit_regions(mesh, labels, params)
+    t4 = time.perf_counter()
+    timings = {'intake': t1 - t0, 'moments': t2 - t1, 'clustering': t3 - t2,
+               'fitting': t4 - t3, 'total': t4 - t0}
+    return Decomposition(mesh=mesh, regions=regions, face_labels=labels, hierarchy=tree,
+                         params=params, timings=timings)

@@ -1,0 +1,507 @@
+"""
+Taubin quadric fitting with Halir's reduction (Eq. 2-10) and plane fitting, from moments.
+
+A region is summarised by its 35 moments (see :mod:`quadgrasp_core.moments`). The Taubin fit
+minimises ``a^T M a`` subject to ``a^T V a = 1``; its smallest generalized eigenvalue is the
+fit error, which to first order is the area-weighted mean squared distance of the region to
+the quadric (a length squared in the frame of the moments). Eliminating the constant term
+(Eq. 9) leaves the 9x9 pencil of Eq. 10, ``(M~ - m2 m2^T / m3) a~ = lambda V~ a~``.
+
+``V~`` is singular on planar regions, so the pencil is solved from the other side: ``M~'``
+(regularised, always positive definite) is factorised and the largest eigenvalue ``1/lambda``
+of ``V~`` relative to it is found. Solutions that are a pair of planes (the 4x4 quadric matrix
+has rank <= 2, e.g. the two planes of an L-shaped region) are rejected, as the paper asks.
+
+The plane fit error is the area-weighted mean squared distance to the best plane. It is never
+smaller than the Taubin error (a plane is a quadric), and both are in the same units, so
+clustering can compare them directly.
+
+The numba kernels here (prefix ``nb_``) are shared with :mod:`quadgrasp_core.clustering`.
+"""
+
+import dataclasses
+
+import numba
+import numpy as np
+from quadgrasp_core import tolerances
+from quadgrasp_core.moments import M_INDEX, MONOMIAL_INDEX, N_MOMENTS, taubin_matrices
+from quadgrasp_core.moments import V_COEF, V_INDEX
+import scipy.linalg
+
+_I_X = MONOMIAL_INDEX[1, 0, 0]
+_I_Y = MONOMIAL_INDEX[0, 1, 0]
+_I_Z = MONOMIAL_INDEX[0, 0, 1]
+_I_XX = MONOMIAL_INDEX[2, 0, 0]
+_I_YY = MONOMIAL_INDEX[0, 2, 0]
+_I_ZZ = MONOMIAL_INDEX[0, 0, 2]
+_I_XY = MONOMIAL_INDEX[1, 1, 0]
+_I_YZ = MONOMIAL_INDEX[0, 1, 1]
+_I_ZX = MONOMIAL_INDEX[1, 0, 1]
+
+
+@dataclasses.dataclass(frozen=True)
+class PlaneFit:
+    """
+    Least-squares plane of a region, in the frame of its moments.
+
+    Attributes
+    ----------
+    normal : (3,) float64, unit (sign arbitrary)
+    point : (3,) float64, the area-weighted centroid (on the plane)
+    error : float, area-weighted mean squared distance to the plane (length^2)
+    covariance : (3, 3) float64, area-weighted second central moments (length^4)
+
+    """
+
+    normal: np.ndarray
+    point: np.ndarray
+    error: float
+    covariance: np.ndarray
+
+
+@dataclasses.dataclass(frozen=True)
+class QuadricFit:
+    """
+    Taubin quadric of a region, in the frame of its moments.
+
+    Attributes
+    ----------
+    coefficients : (10,) float64, ``[x2, y2, z2, xy, yz, zx, x, y, z, 1]`` coefficients,
+        scaled so that the area-weighted mean squared gradient norm over the region is 1
+        (so the quadric's value approximates signed distance near the region)
+    error : float, Taubin error (smallest accepted generalized eigenvalue, length^2)
+    rejected_plane_pairs : int, smaller eigenvalues skipped because their solution was a pair
+        of planes
+
+    """
+
+    coefficients: np.ndarray
+    error: float
+    rejected_plane_pairs: int
+
+
+# ---------------------------------------------------------------------------------------------
+# numba kernels
+
+
+@numba.njit(cache=True, inline='always')
+def nb_taubin_matrices(mom, big_m, big_v):
+    """Fill the 10x10 Taubin matrices from 35 moments (in place)."""
+    for i in range(10):
+        for j in range(10):
+            big_m[i, j] = mom[M_INDEX[i, j]]
+            s = 0.0
+            for d in range(3):
+                c = V_COEF[i, j, d]
+                if c != 0.0:
+                    s += c * mom[V_INDEX[i, j, d]]
+            big_v[i, j] = s
+
+
+@numba.njit(cache=True)
+def nb_plane_fit(mom, normal, point):
+    """Return the plane fit error of moments; write unit normal and centroid (in place)."""
+    area = mom[0]
+    gx = mom[_I_X] / area
+    gy = mom[_I_Y] / area
+    gz = mom[_I_Z] / area
+    point[0] = gx
+    point[1] = gy
+    point[2] = gz
+    cxx = mom[_I_XX] - area * gx * gx
+    cyy = mom[_I_YY] - area * gy * gy
+    czz = mom[_I_ZZ] - area * gz * gz
+    cxy = mom[_I_XY] - area * gx * gy
+    cyz = mom[_I_YZ] - area * gy * gz
+    czx = mom[_I_ZX] - area * gz * gx
+    # smallest eigenvalue of the symmetric 3x3 matrix (trigonometric closed form)
+    q = (cxx + cyy + czz) / 3.0
+    p1 = cxy * cxy + cyz * cyz + czx * czx
+    p2 = (cxx - q) ** 2 + (cyy - q) ** 2 + (czz - q) ** 2 + 2.0 * p1
+    if p2 <= 0.0:
+        lam = q
+    else:
+        p = np.sqrt(p2 / 6.0)
+        bxx, byy, bzz = (cxx - q) / p, (cyy - q) / p, (czz - q) / p
+        bxy, byz, bzx = cxy / p, cyz / p, czx / p
+        det = (bxx * (byy * bzz - byz * byz) - bxy * (bxy * bzz - byz * bzx)
+               + bzx * (bxy * byz - byy * bzx))
+        r = det / 2.0
+        if r <= -1.0:
+            phi = np.pi / 3.0
+        elif r >= 1.0:
+            phi = 0.0
+        else:
+            phi = np.arccos(r) / 3.0
+        lam = q + 2.0 * p * np.cos(phi + 2.0 * np.pi / 3.0)
+    # eigenvector: largest cross product of two rows of (C - lam I)
+    r0x, r0y, r0z = cxx - lam, cxy, czx
+    r1x, r1y, r1z = cxy, cyy - lam, cyz
+    r2x, r2y, r2z = czx, cyz, czz - lam
+    ax, ay, az = r0y * r1z - r0z * r1y, r0z * r1x - r0x * r1z, r0x * r1y - r0y * r1x
+    bx, by, bz = r0y * r2z - r0z * r2y, r0z * r2x - r0x * r2z, r0x * r2y - r0y * r2x
+    cx, cy, cz = r1y * r2z - r1z * r2y, r1z * r2x - r1x * r2z, r1x * r2y - r1y * r2x
+    na = ax * ax + ay * ay + az * az
+    nbb = bx * bx + by * by + bz * bz
+    nc = cx * cx + cy * cy + cz * cz
+    if na >= nbb and na >= nc:
+        nx, ny, nz, nn = ax, ay, az, na
+    elif nbb >= nc:
+        nx, ny, nz, nn = bx, by, bz, nbb
+    else:
+        nx, ny, nz, nn = cx, cy, cz, nc
+    if nn <= 0.0:
+        # rank <= 1 deviation matrix (a needle): any vector orthogonal to the largest row
+        nx, ny, nz = -r0y, r0x, 0.0
+        nn = nx * nx + ny * ny
+        if nn <= 0.0:
+            nx, ny, nz, nn = 0.0, 0.0, 1.0, 1.0
+    s = 1.0 / np.sqrt(nn)
+    nx, ny, nz = nx * s, ny * s, nz * s
+    normal[0] = nx
+    normal[1] = ny
+    normal[2] = nz
+    # Rayleigh quotient: accurate even when lam is tiny relative to the trace
+    err = (nx * (cxx * nx + cxy * ny + czx * nz) + ny * (cxy * nx + cyy * ny + cyz * nz)
+           + nz * (czx * nx + cyz * ny + czz * nz))
+    if err < 0.0:
+        err = 0.0
+    return err / area
+
+
+@numba.njit(cache=True)
+def nb_plane_residual(mom, normal, point):
+    """Return the mean squared distance of a region (moments) to a given plane."""
+    area = mom[0]
+    nx, ny, nz = normal[0], normal[1], normal[2]
+    d = -(nx * point[0] + ny * point[1] + nz * point[2])
+    # int (n.x + d)^2 = n^T S n + 2 d n.m1 + d^2 area
+    s = (nx * nx * mom[_I_XX] + ny * ny * mom[_I_YY] + nz * nz * mom[_I_ZZ]
+         + 2.0 * (nx * ny * mom[_I_XY] + ny * nz * mom[_I_YZ] + nz * nx * mom[_I_ZX]))
+    s += 2.0 * d * (nx * mom[_I_X] + ny * mom[_I_Y] + nz * mom[_I_Z]) + d * d * area
+    if s < 0.0:
+        s = 0.0
+    return s / area
+
+
+@numba.njit(cache=True)
+def nb_quadric_residual(mom, a):
+    """Return the Taubin ratio a^T M a / a^T V a of a region (moments) for quadric a (10,)."""
+    num = 0.0
+    den = 0.0
+    for i in range(10):
+        ai = a[i]
+        if ai == 0.0:
+            continue
+        for j in range(10):
+            aj = a[j]
+            num += ai * aj * mom[M_INDEX[i, j]]
+            s = 0.0
+            for d in range(3):
+                c = V_COEF[i, j, d]
+                if c != 0.0:
+                    s += c * mom[V_INDEX[i, j, d]]
+            den += ai * aj * s
+    if num < 0.0:
+        num = 0.0
+    if den <= 0.0:
+        return np.inf
+    return num / den
+
+
+@numba.njit(cache=True)
+def nb_plane_pair_measure(a):
+    """Return ||adj(Q)||_F / ||Q||_F^3 of the 4x4 matrix of quadric a (10,): 0 for plane pairs."""
+    q = np.empty((4, 4))
+    q[0, 0] = a[0]
+    q[1, 1] = a[1]
+    q[2, 2] = a[2]
+    q[0, 1] = q[1, 0] = 0.5 * a[3]
+    q[1, 2] = q[2, 1] = 0.5 * a[4]
+    q[0, 2] = q[2, 0] = 0.5 * a[5]
+    q[0, 3] = q[3, 0] = 0.5 * a[6]
+    q[1, 3] = q[3, 1] = 0.5 * a[7]
+    q[2, 3] = q[3, 2] = 0.5 * a[8]
+    q[3, 3] = a[9]
+    norm2 = 0.0
+    for i in range(4):
+        for j in range(4):
+            norm2 += q[i, j] * q[i, j]
+    if norm2 <= 0.0:
+        return 0.0
+    adj2 = 0.0
+    rows = np.empty(3, dtype=np.int64)
+    cols = np.empty(3, dtype=np.int64)
+    for i in range(4):
+        k = 0
+        for r in range(4):
+            if r != i:
+                rows[k] = r
+                k += 1
+        for j in range(i, 4):
+            k = 0
+            for c in range(4):
+                if c != j:
+                    cols[k] = c
+                    k += 1
+            r0, r1, r2 = rows[0], rows[1], rows[2]
+            c0, c1, c2 = cols[0], cols[1], cols[2]
+            det = (q[r0, c0] * (q[r1, c1] * q[r2, c2] - q[r1, c2] * q[r2, c1])
+                   - q[r0, c1] * (q[r1, c0] * q[r2, c2] - q[r1, c2] * q[r2, c0])
+                   + q[r0, c2] * (q[r1, c0] * q[r2, c1] - q[r1, c1] * q[r2, c0]))
+            w = 1.0 if i == j else 2.0
+            adj2 += w * det * det
+    return np.sqrt(adj2) / norm2 ** 1.5
+
+
+@numba.njit(cache=True)
+def nb_taubin_smallest(mom, x, a_out, big_m, big_v, mr, vr, chol, work):
+    """
+    Return (lambda, iterations) of the smallest Taubin eigenvalue by inverse iteration.
+
+    ``x`` (9,) is the start vector (a warm start from a child region) and is overwritten with
+    the eigenvector of Eq. 10; ``a_out`` (10,) receives the full coefficient vector. The other
+    arguments are scratch arrays: (10, 10), (10, 10), (9, 9), (9, 9), (9, 9), (9,).
+    Returns lambda = inf when the region has no area.
+    """
+    nb_taubin_matrices(mom, big_m, big_v)
+    m3 = big_m[9, 9]
+    if m3 <= 0.0:
+        return np.inf, 0
+    dmax = 0.0
+    for i in range(9):
+        for j in range(9):
+            mr[i, j] = big_m[i, j] - big_m[i, 9] * big_m[j, 9] / m3
+            vr[i, j] = big_v[i, j]
+        if mr[i, i] > dmax:
+            dmax = mr[i, i]
+    if dmax <= 0.0:
+        return np.inf, 0
+    shift = tolerances.CHOLESKY_SHIFT_RELATIVE * dmax
+    ok = False
+    for attempt in range(6):
+        ok = True
+        for j in range(9):
+            s = mr[j, j] + shift
+            for k in range(j):
+                s -= chol[j, k] * chol[j, k]
+            if s <= 0.0:
+                ok = False
+                break
+            d = np.sqrt(s)
+            chol[j, j] = d
+            for i in range(j + 1, 9):
+                t = mr[i, j]
+                for k in range(j):
+                    t -= chol[i, k] * chol[j, k]
+                chol[i, j] = t / d
+        if ok:
+            break
+        shift *= 100.0
+    if not ok:
+        return np.inf, 0
+    nrm = 0.0
+    for i in range(9):
+        nrm += x[i] * x[i]
+    if nrm <= 0.0:
+        for i in range(9):
+            x[i] = 1.0 if i < 3 else 0.0
+    lam_prev = np.inf
+    lam = np.inf
+    it = 0
+    for it in range(1, tolerances.EIGEN_MAX_ITERATIONS + 1):
+        # work = Vr x
+        for i in range(9):
+            s = 0.0
+            for j in range(9):
+                s += vr[i, j] * x[j]
+            work[i] = s
+        # solve L y = work, L^T x = y
+        for i in range(9):
+            s = work[i]
+            for k in range(i):
+                s -= chol[i, k] * work[k]
+            work[i] = s / chol[i, i]
+        for i in range(8, -1, -1):
+            s = work[i]
+            for k in range(i + 1, 9):
+                s -= chol[k, i] * x[k]
+            x[i] = s / chol[i, i]
+        nrm = 0.0
+        for i in range(9):
+            nrm += x[i] * x[i]
+        if not nrm > 0.0 or not np.isfinite(nrm):
+            return np.inf, it
+        nrm = 1.0 / np.sqrt(nrm)
+        for i in range(9):
+            x[i] *= nrm
+        num = 0.0
+        den = 0.0
+        for i in range(9):
+            si = 0.0
+            ti = 0.0
+            for j in range(9):
+                si += mr[i, j] * x[j]
+                ti += vr[i, j] * x[j]
+            num += x[i] * si
+            den += x[i] * ti
+        if den <= 0.0:
+            return np.inf, it
+        lam = max(num, 0.0) / den
+        if abs(lam_prev - lam) <= tolerances.EIGEN_RELATIVE_CHANGE * lam:
+            break
+        lam_prev = lam
+    s = 0.0
+    for i in range(9):
+        a_out[i] = x[i]
+        s += big_m[9, i] * x[i]
+    a_out[9] = -s / m3
+    return lam, it
+
+
+# ---------------------------------------------------------------------------------------------
+# Python API
+
+
+def plane_fit(moments):
+    """
+    Return the least-squares plane of a region from its 35 moments.
+
+    Parameters
+    ----------
+    moments
+        (35,) float64, region moments (:mod:`quadgrasp_core.moments`)
+
+    Returns
+    -------
+    PlaneFit, in the frame of the moments.
+
+    """
+    mom = np.asarray(moments, dtype=np.float64)
+    if mom.shape != (N_MOMENTS,):
+        raise ValueError(f'moments must have shape ({N_MOMENTS},), got {mom.shape}')
+    area = mom[0]
+    if not area > 0.0:
+        raise ValueError(f'region has no area (moment 0 = {area})')
+    g = np.array([mom[_I_X], mom[_I_Y], mom[_I_Z]]) / area
+    s = np.array([
+        [mom[_I_XX], mom[_I_XY], mom[_I_ZX]],
+        [mom[_I_XY], mom[_I_YY], mom[_I_YZ]],
+        [mom[_I_ZX], mom[_I_YZ], mom[_I_ZZ]]])
+    cov = s - area * np.outer(g, g)
+    w, vecs = np.linalg.eigh(cov)
+    n = vecs[:, 0]
+    err = max(float(n @ cov @ n), 0.0) / area
+    return PlaneFit(normal=n, point=g, error=err, covariance=cov)
+
+
+def plane_pair_measure(coefficients):
+    """
+    Return how far a quadric is from a pair of planes (0 for a pair or a double plane).
+
+    Parameters
+    ----------
+    coefficients
+        (10,) float64, quadric ``[x2, y2, z2, xy, yz, zx, x, y, z, 1]``
+
+    Returns
+    -------
+    float, ``||adj(Q)||_F / ||Q||_F^3`` of the 4x4 symmetric matrix Q of the quadric; scale
+    invariant in the coefficients (but not in the coordinate frame).
+
+    """
+    a = np.asarray(coefficients, dtype=np.float64).reshape(10)
+    return float(nb_plane_pair_measure(a))
+
+
+def taubin_fit(moments, plane_pair_threshold=tolerances.PLANE_PAIR_ADJUGATE):
+    """
+    Return the Taubin quadric fit of a region from its 35 moments (Eq. 2-10).
+
+    Solves the reduced 9x9 pencil of Eq. 10 completely (LAPACK) and returns the solution of
+    smallest eigenvalue that is not a pair of planes.
+
+    Parameters
+    ----------
+    moments
+        (35,) float64, region moments in a centred and scaled frame
+    plane_pair_threshold : float, solutions with :func:`plane_pair_measure` below it are
+        rejected
+
+    Returns
+    -------
+    QuadricFit, in the frame of the moments. ``error`` is inf when every solution is a pair
+    of planes (a region of at most two planes).
+
+    """
+    big_m, big_v = taubin_matrices(moments)
+    m3 = big_m[9, 9]
+    if not m3 > 0.0:
+        raise ValueError(f'region has no area (moment 0 = {m3})')
+    m2 = big_m[:9, 9]
+    mr = big_m[:9, :9] - np.outer(m2, m2) / m3
+    vr = big_v[:9, :9]
+    shift = tolerances.CHOLESKY_SHIFT_RELATIVE * max(float(np.max(np.diag(mr))), 1e-300)
+    # V~ a = mu (M~' + shift) a, mu = 1 / lambda: well posed even when V~ is singular
+    mu, vecs = scipy.linalg.eigh(vr, mr + shift * np.eye(9))
+    rejected = 0
+    for k in range(8, -1, -1):
+        if not mu[k] > 0.0:
+            break
+        at = vecs[:, k]
+        a = np.append(at, -(m2 @ at) / m3)
+        if nb_plane_pair_measure(a) < plane_pair_threshold:
+            rejected += 1
+            continue
+        den = float(a @ big_v @ a)
+        lam = max(float(a @ big_m @ a), 0.0) / den
+        a = a * np.sqrt(m3 / den)
+        return QuadricFit(coefficients=a, error=lam, rejected_plane_pairs=rejected)
+    return QuadricFit(coefficients=np.full(10, np.nan), error=np.inf,
+                      rejected_plane_pairs=rejected)
+
+
+def quadric_to_world(coefficients, origin, scale):
+    """
+    Return quadric coefficients in world coordinates from those of a scaled frame.
+
+    Parameters
+    ----------
+    coefficients
+        (10,) float64, quadric in the frame ``x' = (x - origin) / scale``
+    origin
+        (3,) float64, metres
+    scale
+        Float, metres
+
+    Returns
+    -------
+    (10,) float64, the same surface in metres, normalised to unit Euclidean norm (sign kept).
+
+    """
+    a = np.asarray(coefficients, dtype=np.float64)
+    o = np.asarray(origin, dtype=np.float64)
+    s = float(scale)
+    big_a, b, c = quadric_parts(a)
+    a_w = big_a / (s * s)
+    b_w = b / s - 2.0 * a_w @ o
+    c_w = float(o @ a_w @ o - (b @ o) / s + c)
+    out = quadric_from_parts(a_w, b_w, c_w)
+    return out / np.linalg.norm(out)
+
+
+def quadric_parts(coefficients):
+    """Return (A (3, 3), b (3,), c) with f(x) = x^T A x + b^T x + c for a coefficient vector."""
+    a = np.asarray(coefficients, dtype=np.float64)
+    big_a = np.array([
+        [a[0], 0.5 * a[3], 0.5 * a[5]],
+        [0.5 * a[3], a[1], 0.5 * a[4]],
+        [0.5 * a[5], 0.5 * a[4], a[2]]])
+    return big_a, a[6:9].copy(), float(a[9])
+
+
+def quadric_from_parts(big_a, b, c):
+    """Return the (10,) coefficient vector of f(x) = x^T A x + b^T x + c."""
+    return np.array([
+        big_a[0, 0], big_a[1, 1], big_a[2, 2], 2.0 * big_a[0, 1], 2.0 * big_a[1, 2],
+        2.0 * big_a[0, 2], b[0], b[1], b[2], c], dtype=np.float64)

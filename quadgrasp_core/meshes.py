@@ -1,0 +1,291 @@
+"""
+Mesh intake: validate, clean and orient a triangle mesh before it is decomposed.
+
+Real meshes arrive with duplicate vertices (UV seams), collapsed and zero-area faces, duplicate
+faces, stray fragments, open boundaries, non-manifold edges and, for some scans, inward-facing
+normals. :func:`clean_mesh` repairs what can be repaired without changing the geometry and
+reports every repair in an :class:`IntakeReport`; what cannot be used raises
+:class:`~quadgrasp_core.errors.MeshError`.
+"""
+
+import dataclasses
+
+import numpy as np
+from quadgrasp_core import tolerances
+from quadgrasp_core.errors import MeshError
+from scipy import sparse
+from scipy.sparse import csgraph
+
+
+@dataclasses.dataclass(frozen=True)
+class IntakeReport:
+    """What :func:`clean_mesh` found and changed (counts)."""
+
+    input_vertices: int
+    input_faces: int
+    merged_vertices: int
+    unreferenced_vertices: int
+    collapsed_faces: int
+    zero_area_faces: int
+    duplicate_faces: int
+    components: int
+    flipped_components: int
+    small_components: int
+    boundary_edges: int
+    nonmanifold_edges: int
+    inconsistent_edges: int
+
+    @property
+    def dropped_faces(self):
+        """Return the number of input faces that are not in the cleaned mesh."""
+        return self.collapsed_faces + self.zero_area_faces + self.duplicate_faces
+
+    def summary(self):
+        """Return a one-line human-readable account of the repairs."""
+        return (
+            f'{self.input_faces} faces in, {self.input_faces - self.dropped_faces} kept '
+            f'(dropped {self.collapsed_faces} collapsed, {self.zero_area_faces} zero-area, '
+            f'{self.duplicate_faces} duplicate); merged {self.merged_vertices} duplicate '
+            f'vertices, removed {self.unreferenced_vertices} unreferenced; '
+            f'{self.components} components ({self.small_components} small), flipped '
+            f'{self.flipped_components} inward-facing; {self.boundary_edges} boundary, '
+            f'{self.nonmanifold_edges} non-manifold, {self.inconsistent_edges} '
+            f'inconsistently wound edges')
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class CleanMesh:
+    """
+    A validated, cleaned and outward-oriented triangle mesh.
+
+    Attributes
+    ----------
+    vertices : (n, 3) float64, metres
+    faces : (m, 3) int64, indices into ``vertices``, counter-clockwise seen from outside
+    face_normals : (m, 3) float64, outward unit normals
+    face_areas : (m,) float64, square metres
+    source_faces : (m,) int64, index of each face in the input ``faces``
+    face_components : (m,) int64, connected component (shared edges) of each face
+    face_adjacency : (e, 2) int64, pairs of faces sharing an edge, first index smaller
+    report : IntakeReport
+    scale : float, metres, bounding-box diagonal of ``vertices``
+
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    face_normals: np.ndarray
+    face_areas: np.ndarray
+    source_faces: np.ndarray
+    face_components: np.ndarray
+    face_adjacency: np.ndarray
+    report: IntakeReport
+    scale: float
+
+    @property
+    def bounds(self):
+        """Return the axis-aligned bounds, (2, 3) float64, metres (min row, max row)."""
+        return np.array([self.vertices.min(axis=0), self.vertices.max(axis=0)])
+
+    @property
+    def area(self):
+        """Return the total surface area, square metres."""
+        return float(self.face_areas.sum())
+
+
+def _validated_arrays(vertices, faces):
+    try:
+        v = np.asarray(vertices, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise MeshError(f'vertices are not numeric: {exc}') from None
+    f_raw = np.asarray(faces)
+    if v.ndim != 2 or v.shape[1] != 3:
+        raise MeshError(f'vertices must have shape (n, 3), got {v.shape}')
+    if f_raw.ndim != 2 or f_raw.shape[1] != 3:
+        raise MeshError(f'faces must have shape (m, 3) (triangles), got {f_raw.shape}')
+    if len(v) == 0 or len(f_raw) == 0:
+        raise MeshError(
+            f'the mesh is empty ({len(v)} vertices, {len(f_raw)} faces); '
+            f'need at least {tolerances.MIN_FACES} triangles')
+    if f_raw.dtype.kind not in 'iu':
+        if f_raw.dtype.kind == 'f' and np.all(np.isfinite(f_raw)) and np.all(
+                f_raw == np.round(f_raw)):
+            f_raw = f_raw.astype(np.int64)
+        else:
+            raise MeshError(f'face indices must be integers, got dtype {f_raw.dtype}')
+    f = f_raw.astype(np.int64, copy=False)
+    bad = (f < 0) | (f >= len(v))
+    if bad.any():
+        i = int(np.flatnonzero(bad.any(axis=1))[0])
+        raise MeshError(
+            f'face index out of range: face {i} is {f[i].tolist()} but there are '
+            f'{len(v)} vertices (valid indices 0..{len(v) - 1}); '
+            f'{int(bad.any(axis=1).sum())} faces affected')
+    used = np.zeros(len(v), dtype=bool)
+    used[f.ravel()] = True
+    finite = np.isfinite(v).all(axis=1)
+    bad_v = used & ~finite
+    if bad_v.any():
+        i = int(np.flatnonzero(bad_v)[0])
+        raise MeshError(
+            f'vertex {i} has a non-finite coordinate {v[i].tolist()}; '
+            f'{int(bad_v.sum())} used vertices are NaN or infinite')
+    return v, f, used
+
+
+def _merge_vertices(v, f, used):
+    """Snap used vertices to a fine grid and merge those in one cell; drop unused ones."""
+    idx_used = np.flatnonzero(used)
+    vu = v[idx_used]
+    lo = vu.min(axis=0)
+    diag = float(np.linalg.norm(vu.max(axis=0) - lo))
+    if not diag > 0.0:
+        raise MeshError('all vertices of the mesh coincide (zero size)')
+    step = tolerances.MERGE_VERTICES_RELATIVE * diag
+    q = np.floor((vu - lo) / step + 0.5).astype(np.int64)
+    q = np.ascontiguousarray(q)
+    keys = q.view(np.dtype((np.void, q.dtype.itemsize * 3))).ravel()
+    _, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
+    # keep unique vertices in order of first appearance, so results do not depend on hashing
+    order = np.argsort(first, kind='stable')
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    new_of_used = rank[inverse.ravel()]
+    remap = np.full(len(v), -1, dtype=np.int64)
+    remap[idx_used] = new_of_used
+    new_v = vu[first[order]]
+    merged = len(idx_used) - len(new_v)
+    unreferenced = len(v) - len(idx_used)
+    return new_v, remap[f], merged, unreferenced
+
+
+def _edge_structure(faces, n_vertices):
+    """Return face adjacency pairs and edge statistics."""
+    a = faces[:, [0, 1, 2]].ravel()
+    b = faces[:, [1, 2, 0]].ravel()
+    lo = np.minimum(a, b)
+    hi = np.maximum(a, b)
+    forward = a < b
+    key = lo * np.int64(n_vertices) + hi
+    order = np.argsort(key, kind='stable')
+    ks = key[order]
+    face_of = order // 3
+    start = np.flatnonzero(np.r_[True, ks[1:] != ks[:-1]])
+    counts = np.diff(np.r_[start, len(ks)])
+    boundary = int((counts == 1).sum())
+    nonmanifold = int((counts > 2).sum())
+    # consecutive entries of a run of equal edges are adjacent faces
+    same = ks[1:] == ks[:-1]
+    pairs = np.stack([face_of[:-1][same], face_of[1:][same]], axis=1)
+    # an edge shared by two faces is consistently wound when they traverse it oppositely
+    fw = forward[order]
+    two = start[counts == 2]
+    inconsistent = int((fw[two] == fw[two + 1]).sum())
+    if len(pairs):
+        pairs = np.sort(pairs, axis=1)
+        pairs = pairs[pairs[:, 0] != pairs[:, 1]]
+        pairs = np.unique(pairs, axis=0)
+    else:
+        pairs = np.zeros((0, 2), dtype=np.int64)
+    return pairs.astype(np.int64), boundary, nonmanifold, inconsistent
+
+
+def clean_mesh(vertices, faces):
+    """
+    Return a validated, cleaned, outward-oriented copy of a triangle mesh.
+
+    Duplicate vertices (closer than ``MERGE_VERTICES_RELATIVE`` of the diagonal) are merged,
+    unreferenced vertices removed, collapsed, zero-area and duplicate faces dropped, and every
+    connected component (faces sharing edges) whose signed volume about the mesh centre is
+    negative is flipped, so that normals face outward. Open meshes, several shells, stray
+    fragments and non-manifold edges are accepted and counted in the report.
+
+    Parameters
+    ----------
+    vertices
+        (n, 3) float64, metres
+    faces
+        (m, 3) integer, vertex indices of triangles
+
+    Returns
+    -------
+    CleanMesh
+
+    Raises
+    ------
+    MeshError
+        Empty mesh, wrong shapes, non-integer or out-of-range indices, NaN or infinite
+        coordinates of a used vertex, zero size, or fewer than ``MIN_FACES`` usable faces.
+
+    """
+    v, f, used = _validated_arrays(vertices, faces)
+    n_in, m_in = len(v), len(f)
+    v, f, merged, unreferenced = _merge_vertices(v, f, used)
+    source = np.arange(m_in, dtype=np.int64)
+
+    collapsed = (f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 2] == f[:, 0])
+    f, source = f[~collapsed], source[~collapsed]
+    diag = float(np.linalg.norm(v.max(axis=0) - v.min(axis=0)))
+    cross = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    area = 0.5 * np.linalg.norm(cross, axis=1)
+    zero = area <= tolerances.DEGENERATE_AREA_RELATIVE * diag * diag
+    f, source, cross, area = f[~zero], source[~zero], cross[~zero], area[~zero]
+
+    if len(f):
+        sorted_f = np.ascontiguousarray(np.sort(f, axis=1))
+        keys = sorted_f.view(np.dtype((np.void, sorted_f.dtype.itemsize * 3))).ravel()
+        _, first = np.unique(keys, return_index=True)
+        keep = np.zeros(len(f), dtype=bool)
+        keep[first] = True
+    else:
+        keep = np.zeros(0, dtype=bool)
+    duplicates = int((~keep).sum())
+    f, source, cross, area = f[keep], source[keep], cross[keep], area[keep]
+
+    if len(f) < tolerances.MIN_FACES:
+        raise MeshError(
+            f'only {len(f)} usable faces after cleaning (of {m_in}: {int(collapsed.sum())} '
+            f'collapsed, {int(zero.sum())} zero-area, {duplicates} duplicate); need at least '
+            f'{tolerances.MIN_FACES}')
+
+    # vertices no longer referenced after dropping faces
+    used2 = np.zeros(len(v), dtype=bool)
+    used2[f.ravel()] = True
+    if not used2.all():
+        remap = np.cumsum(used2) - 1
+        unreferenced += int((~used2).sum())
+        v = v[used2]
+        f = remap[f]
+    f = f.astype(np.int64)
+
+    pairs, boundary, nonmanifold, inconsistent = _edge_structure(f, len(v))
+    m = len(f)
+    graph = sparse.coo_matrix(
+        (np.ones(len(pairs), dtype=np.int8), (pairs[:, 0], pairs[:, 1])), shape=(m, m))
+    n_comp, comp = csgraph.connected_components(graph, directed=False)
+    comp = comp.astype(np.int64)
+
+    centre = 0.5 * (v.min(axis=0) + v.max(axis=0))
+    vc = v - centre
+    tri_vol = np.einsum('ij,ij->i', vc[f[:, 0]], np.cross(vc[f[:, 1]], vc[f[:, 2]])) / 6.0
+    comp_vol = np.bincount(comp, weights=tri_vol, minlength=n_comp)
+    flip_comp = comp_vol < 0.0
+    flipped = int(flip_comp.sum())
+    flip = flip_comp[comp]
+    if flipped:
+        f[flip] = f[flip][:, [0, 2, 1]]
+        cross[flip] = -cross[flip]
+    normals = cross / (2.0 * area)[:, None]
+    comp_sizes = np.bincount(comp, minlength=n_comp)
+    small = int((comp_sizes < max(tolerances.MIN_FACES, 0.01 * m)).sum())
+
+    report = IntakeReport(
+        input_vertices=n_in, input_faces=m_in, merged_vertices=int(merged),
+        unreferenced_vertices=int(unreferenced), collapsed_faces=int(collapsed.sum()),
+        zero_area_faces=int(zero.sum()), duplicate_faces=duplicates, components=int(n_comp),
+        flipped_components=flipped, small_components=small, boundary_edges=boundary,
+        nonmanifold_edges=nonmanifold, inconsistent_edges=inconsistent)
+    scale = float(np.linalg.norm(v.max(axis=0) - v.min(axis=0)))
+    return CleanMesh(
+        vertices=v, faces=f, face_normals=normals, face_areas=area, source_faces=source,
+        face_components=comp, face_adjacency=pairs, report=report, scale=scale)

@@ -1,0 +1,47 @@
+"""
+Numeric tolerances of quadgrasp_core, one commented constant each.
+
+Lengths written as fractions are relative to the object's size (the bounding-box diagonal of
+the cleaned mesh), so the same value works for a 1 mm part and a 1 m crate.
+"""
+
+# Vertices closer than this fraction of the bounding-box diagonal are merged into one
+# (duplicate vertices of exported meshes, seams of scans).
+MERGE_VERTICES_RELATIVE = 1e-9
+
+# A face whose area is below this fraction of diagonal^2 is degenerate (zero-area sliver or
+# collapsed triangle) and is dropped at intake.
+DEGENERATE_AREA_RELATIVE = 1e-14
+
+# A cleaned mesh needs at least this many faces to be decomposed (a tetrahedron).
+MIN_FACES = 4
+
+# Relative diagonal shift added to a 9x9 moment matrix before its Cholesky factorisation
+# (times its largest diagonal entry): regularises exact fits, where the matrix is singular.
+CHOLESKY_SHIFT_RELATIVE = 1e-13
+
+# Inverse iteration for the smallest Taubin eigenvalue stops when the Rayleigh quotient
+# changes by less than this fraction between two iterations.
+EIGEN_RELATIVE_CHANGE = 1e-6
+
+# Inverse iteration gives up after this many iterations and keeps its Rayleigh quotient,
+# which is an upper bound of the smallest eigenvalue.
+EIGEN_MAX_ITERATIONS = 16
+
+# A fitted quadric is a pair of planes (or a double plane) when the Frobenius norm of the
+# adjugate of its 4x4 matrix, divided by the cube of the matrix norm, is below this value
+# (computed in the normalised frame, unit diagonal). A circular cylinder of radius r gives
+# r^2 / 2^1.5, so cylinders thinner than about 0.3 % of the diagonal read as plane pairs.
+PLANE_PAIR_ADJUGATE = 1e-6
+
+# Geometric zero test of a canonical coefficient: a quadratic term (or a linear one, for
+# paraboloids) is zero when it moves the surface by less than this multiple of the fit
+# tolerance over the region's extent along that axis.
+CANONICAL_ZERO_FACTOR = 1.0
+
+# Newton steps that move a query point onto the quadric before its curvatures are computed.
+CURVATURE_NEWTON_STEPS = 2
+
+# Smallest gradient norm (relative to the quadric's scale) accepted when normalising a
+# surface normal; below it a point sits on a singular point of the quadric (cone apex).
+GRADIENT_EPSILON = 1e-12
