@@ -661,21 +661,35 @@ def _box_positive_part(value, half_x, half_z):
     Return the cell fraction where a linear field is positive, and the mean of its positive part.
 
     The field over a cell is ``value + X + Z`` with X, Z uniform on ``[-half_x, half_x]`` and
-    ``[-half_z, half_z]`` (half the change across the cell along each side). Exact for a linear
-    field: the mixed second difference of ``max(0, t)^2 / 2`` and ``max(0, t)^3 / 6``.
+    ``[-half_z, half_z]`` (half the change across the cell along each side). Cells entirely
+    above zero get (1, value), cells entirely below (0, 0); for the cells the zero line crosses
+    the result is exact for a linear field: the mixed second difference of ``max(0, t)^2 / 2``
+    and ``max(0, t)^3 / 6`` over the cell's corners.
     """
-    scale = np.abs(value) + half_x + half_z + 1e-300
-    hx = np.maximum(half_x, 1e-4 * scale)
-    hz = np.maximum(half_z, 1e-4 * scale)
-    corners = ((1.0, hx + hz), (-1.0, hx - hz), (-1.0, -hx + hz), (1.0, -hx - hz))
-    frac = np.zeros_like(value)
-    mean = np.zeros_like(value)
-    for sign, shift in corners:
-        t = np.maximum(value + shift, 0.0)
-        frac += sign * t ** 2 / 2.0
-        mean += sign * t ** 3 / 6.0
+    value = np.asarray(value, dtype=np.float64)
+    half_x = np.broadcast_to(half_x, value.shape)
+    half_z = np.broadcast_to(half_z, value.shape)
+    spread = half_x + half_z
+    frac = (value - spread >= 0.0).astype(np.float64)
+    mean = np.where(frac > 0.0, value, 0.0)
+    cross = (value - spread < 0.0) & (value + spread > 0.0)
+    if not np.any(cross):
+        return frac, mean
+    v = value[cross]
+    scale = np.abs(v) + spread[cross]
+    hx = np.maximum(half_x[cross], 1e-4 * scale)
+    hz = np.maximum(half_z[cross], 1e-4 * scale)
+    f2 = np.zeros_like(v)
+    f3 = np.zeros_like(v)
+    for sign, shift in ((1.0, hx + hz), (-1.0, hx - hz), (-1.0, hz - hx), (1.0, -hx - hz)):
+        t = np.maximum(v + shift, 0.0)
+        t2 = t * t
+        f2 += sign * t2
+        f3 += sign * (t2 * t)
     norm = 4.0 * hx * hz
-    return np.clip(frac / norm, 0.0, 1.0), np.maximum(mean / norm, 0.0)
+    frac[cross] = np.clip(f2 / (2.0 * norm), 0.0, 1.0)
+    mean[cross] = np.maximum(f3 / (6.0 * norm), 0.0)
+    return frac, mean
 
 
 def _curvature_correction(field, frac):
@@ -688,10 +702,10 @@ def _curvature_correction(field, frac):
     """
     full = frac >= 1.0
     correction = np.zeros_like(frac)
-    for axis in (0, 1):
-        lo = [slice(None)] * 2
-        mid = [slice(None)] * 2
-        hi = [slice(None)] * 2
+    for axis in (frac.ndim - 2, frac.ndim - 1):
+        lo = [slice(None)] * frac.ndim
+        mid = [slice(None)] * frac.ndim
+        hi = [slice(None)] * frac.ndim
         lo[axis] = slice(0, -2)
         mid[axis] = slice(1, -1)
         hi[axis] = slice(2, None)
@@ -735,6 +749,90 @@ def _refined_minimum(gap, hx, hz):
     value = (g0 + gx * step_x + gz * step_z
              + 0.5 * (hxx * step_x ** 2 + 2.0 * hxz * step_x * step_z + hzz * step_z ** 2))
     return min(g0, value)
+
+
+def _no_contact(normal):
+    """Return the patch of a pad that touches nothing."""
+    nan3 = np.full(3, np.nan)
+    return ContactPatch(area=0.0, normal_force=0.0, e_n=math.nan, e_n_ciocarlie=math.nan,
+                        centroid=nan3, normal=normal, max_pressure=0.0, method='mesh',
+                        shape='none', in_contact=False)
+
+
+def _integrate_pads(gap, gx, gz, hx, hz, depth, stiffness, centers, normals, e1, e2):
+    """
+    Integrate sampled gaps of ``k`` pads into contact patches.
+
+    Parameters
+    ----------
+    gap : (k, nx, nz) float64, metres
+        Gap from the given pad plane to the surface at each cell centre (inf: no surface).
+    gx, gz : (nx, nz) float64, metres
+        Cell-centre coordinates along the pad's width and length axes.
+    hx, hz : float, metres
+        Cell sizes.
+    depth, stiffness : float
+        Indentation (m) and Winkler modulus (Pa/m).
+    centers, normals, e1, e2 : (k, 3) float64
+        Pad centres (m), normals (unit, into the object) and in-plane axes (unit).
+
+    Returns
+    -------
+    list of ContactPatch
+
+    """
+    k = len(gap)
+    hit = np.isfinite(gap)
+    touch = np.array([_refined_minimum(g, hx, hz) if np.any(h) else 0.0
+                      for g, h in zip(gap, hit)])
+    field = np.where(hit, depth - (gap - touch[:, None, None]), np.nan)
+    slope_x = _cell_slopes(field, 1)
+    slope_z = _cell_slopes(field, 2)
+    value = np.where(hit, field, -1.0)
+    frac, mean = _box_positive_part(value, 0.5 * np.abs(slope_x), 0.5 * np.abs(slope_z))
+    frac = np.where(hit, frac, 0.0)
+    mean = np.where(hit, mean, 0.0)
+    mean = mean + _curvature_correction(field, frac)
+    cell = hx * hz
+    area = frac.reshape(k, -1).sum(axis=1) * cell
+    # Cells the patch boundary crosses: split into sub-cells of the same linear field so that
+    # their load sits where the penetration is, not at the cell centre.
+    edge = hit & (frac > 0.0) & (frac < 1.0)
+    inner = ~edge & (mean > 0.0)
+    sub = (np.arange(_EDGE_SUBCELLS) + 0.5) / _EDGE_SUBCELLS - 0.5
+    ox, oz = (o.ravel() for o in np.meshgrid(sub, sub, indexing='ij'))
+    pad_of = np.broadcast_to(np.arange(k)[:, None, None], gap.shape)
+    gxk = np.broadcast_to(gx, gap.shape)
+    gzk = np.broadcast_to(gz, gap.shape)
+    sx_e = slope_x[edge][:, None]
+    sz_e = slope_z[edge][:, None]
+    f_sub = value[edge][:, None] + sx_e * ox[None] + sz_e * oz[None]
+    _, m_sub = _box_positive_part(
+        f_sub, np.broadcast_to(0.5 * np.abs(sx_e) / _EDGE_SUBCELLS, f_sub.shape),
+        np.broadcast_to(0.5 * np.abs(sz_e) / _EDGE_SUBCELLS, f_sub.shape))
+    n_sub = len(ox)
+    load = np.concatenate([mean[inner], (m_sub / n_sub).ravel()]) * cell
+    px = np.concatenate([gxk[inner], (gxk[edge][:, None] + hx * ox[None]).ravel()])
+    pz = np.concatenate([gzk[inner], (gzk[edge][:, None] + hz * oz[None]).ravel()])
+    owner = np.concatenate([pad_of[inner], np.repeat(pad_of[edge], n_sub)])
+    total = np.bincount(owner, load, minlength=k)
+    with np.errstate(invalid='ignore', divide='ignore'):
+        cx = np.bincount(owner, load * px, minlength=k) / total
+        cz = np.bincount(owner, load * pz, minlength=k) / total
+    torsion = np.bincount(owner, load * np.hypot(px - cx[owner], pz - cz[owner]), minlength=k)
+    result = []
+    for i in range(k):
+        if not (np.any(hit[i]) and total[i] > 0.0 and area[i] > 0.0):
+            result.append(_no_contact(normals[i]))
+            continue
+        centroid = centers[i] + touch[i] * normals[i] + cx[i] * e1[i] + cz[i] * e2[i]
+        result.append(ContactPatch(
+            area=float(area[i]), normal_force=float(total[i] * stiffness),
+            e_n=float(torsion[i] / total[i]),
+            e_n_ciocarlie=float(e_n_ciocarlie_from_area(area[i])), centroid=centroid,
+            normal=normals[i].copy(), max_pressure=float(stiffness * depth), method='mesh',
+            shape='mesh', in_contact=True))
+    return result
 
 
 class MeshContact:
@@ -912,11 +1010,7 @@ class MeshContact:
         gap = dist.reshape(k, nx, nz) - search
         gap[gap > search] = np.inf
 
-        result = []
-        for i in range(k):
-            result.append(self._integrate(gap[i], gx, gz, hx, hz, depth, stiffness,
-                                          centers[i], normals[i], e1[i], e2[i]))
-        return result
+        return _integrate_pads(gap, gx, gz, hx, hz, depth, stiffness, centers, normals, e1, e2)
 
     def patch(self, pad_center, pad_normal, pad_x, pad_size, indentation, stiffness,
               resolution=DEFAULT_MESH_RESOLUTION, search_distance=DEFAULT_SEARCH_DISTANCE):
@@ -925,58 +1019,6 @@ class MeshContact:
                             np.asarray(pad_normal, dtype=np.float64)[None],
                             np.asarray(pad_x, dtype=np.float64)[None], pad_size, indentation,
                             stiffness, resolution, search_distance)[0]
-
-    @staticmethod
-    def _integrate(gap, gx, gz, hx, hz, depth, stiffness, center, normal, e1, e2):
-        """Integrate one pad's sampled gaps ``(nx, nz)`` into a ``ContactPatch``."""
-        hit = np.isfinite(gap)
-        if not np.any(hit):
-            nan3 = np.full(3, np.nan)
-            return ContactPatch(area=0.0, normal_force=0.0, e_n=math.nan,
-                                e_n_ciocarlie=math.nan, centroid=nan3, normal=normal,
-                                max_pressure=0.0, method='mesh', shape='none', in_contact=False)
-        touch = _refined_minimum(gap, hx, hz)
-        field = np.where(hit, depth - (gap - touch), np.nan)
-        slope_x = _cell_slopes(field, 0)
-        slope_z = _cell_slopes(field, 1)
-        value = np.where(hit, field, -1.0)
-        frac, mean = _box_positive_part(value, 0.5 * np.abs(slope_x), 0.5 * np.abs(slope_z))
-        frac = np.where(hit, frac, 0.0)
-        mean = np.where(hit, mean, 0.0)
-        mean = mean + _curvature_correction(field, frac)
-        cell = hx * hz
-        area = float(frac.sum() * cell)
-        # Cells the patch boundary crosses: split into sub-cells of the same linear field so that
-        # their load sits where the penetration is, not at the cell centre.
-        edge = hit & (frac > 0.0) & (frac < 1.0)
-        inner = ~edge & (mean > 0.0)
-        sub = (np.arange(_EDGE_SUBCELLS) + 0.5) / _EDGE_SUBCELLS - 0.5
-        ox, oz = (o.ravel() for o in np.meshgrid(sub, sub, indexing='ij'))
-        f_sub = (value[edge][:, None] + slope_x[edge][:, None] * ox[None]
-                 + slope_z[edge][:, None] * oz[None])
-        _, m_sub = _box_positive_part(
-            f_sub, np.broadcast_to(0.5 * np.abs(slope_x[edge])[:, None] / _EDGE_SUBCELLS,
-                                   f_sub.shape),
-            np.broadcast_to(0.5 * np.abs(slope_z[edge])[:, None] / _EDGE_SUBCELLS, f_sub.shape))
-        load = np.concatenate([mean[inner], (m_sub / _EDGE_SUBCELLS ** 2).ravel()]) * cell
-        px = np.concatenate([gx[inner], (gx[edge][:, None] + hx * ox[None]).ravel()])
-        pz = np.concatenate([gz[inner], (gz[edge][:, None] + hz * oz[None]).ravel()])
-        total = load.sum()
-        if not total > 0.0:
-            nan3 = np.full(3, np.nan)
-            return ContactPatch(area=0.0, normal_force=0.0, e_n=math.nan,
-                                e_n_ciocarlie=math.nan, centroid=nan3, normal=normal,
-                                max_pressure=0.0, method='mesh', shape='none', in_contact=False)
-        force = float(total * stiffness)
-        cx = float((load * px).sum() / total)
-        cz = float((load * pz).sum() / total)
-        torsion = float((load * np.hypot(px - cx, pz - cz)).sum())
-        centroid = center + touch * normal + cx * e1 + cz * e2
-        return ContactPatch(
-            area=area, normal_force=force, e_n=torsion / total,
-            e_n_ciocarlie=float(e_n_ciocarlie_from_area(area)), centroid=centroid,
-            normal=normal, max_pressure=float(stiffness * depth), method='mesh',
-            shape='mesh', in_contact=True)
 
 
 def mesh_patch(mesh, pad_center, pad_normal, pad_x, pad_size, indentation, stiffness,

@@ -1,0 +1,468 @@
+"""Tests of quadgrasp_core.contact: e_n closed forms, analytic and mesh-based Winkler patches."""
+
+import math
+
+import numpy as np
+import pytest
+from quadgrasp_core import contact
+from quadgrasp_core.errors import MeshError, ParameterError
+from scipy.integrate import dblquad, quad
+import trimesh
+
+DEPTH = 0.002  # m, the paper's indentation
+STIFFNESS = 2.5e8  # Pa/m
+
+
+# ---------------------------------------------------------------------------------------------
+# independent references: 2-D numerical integration of r * s / integral of s
+
+def _ellipse_e_n_numeric(a, b):
+    """Return e_n of the paraboloid stress on an ellipse by dblquad in elliptic polar coords."""
+    def weight(rho, t):
+        return (1.0 - rho * rho) * a * b * rho
+
+    def moment(rho, t):
+        x = a * rho * math.cos(t)
+        y = b * rho * math.sin(t)
+        return math.hypot(x, y) * weight(rho, t)
+
+    opts = {'epsabs': 0.0, 'epsrel': 1e-12}
+    num = dblquad(moment, 0.0, math.pi / 2.0, 0.0, 1.0, **opts)[0]
+    den = dblquad(weight, 0.0, math.pi / 2.0, 0.0, 1.0, **opts)[0]
+    return num / den
+
+
+def _rectangle_e_n_numeric(a, b, uniform=False):
+    """Return e_n of the stress 1 - x^2/a^2 (or uniform) on [-a, a] x [-b, b] by dblquad."""
+    def stress(y, x):
+        return 1.0 if uniform else 1.0 - (x / a) ** 2
+
+    opts = {'epsabs': 0.0, 'epsrel': 1e-12}
+    num = dblquad(lambda y, x: math.hypot(x, y) * stress(y, x), 0.0, a, 0.0, b, **opts)[0]
+    den = dblquad(stress, 0.0, a, 0.0, b, **opts)[0]
+    return num / den
+
+
+ELLIPSES = [(1.0, 1.0), (2.0, 1.0), (1.0, 2.0), (4.0, 1.0), (8.0, 1.0), (16.0, 1.0),
+            (0.011, 0.011), (0.02, 0.0025), (0.00125, 0.02)]
+RECTANGLES = [(1.0, 1.0), (1.0, 2.0), (2.0, 1.0), (0.5, 3.0), (3.0, 0.2), (1.0, 16.0),
+              (0.0045, 0.0175), (0.011, 0.002)]
+
+
+@pytest.mark.parametrize('a, b', ELLIPSES)
+def test_e_n_ellipse_exact_matches_numerical_integration(a, b):
+    assert contact.e_n_ellipse_exact(a, b) == pytest.approx(_ellipse_e_n_numeric(a, b),
+                                                            rel=1e-9)
+
+
+@pytest.mark.parametrize('a, b', ELLIPSES)
+def test_e_n_ellipse_approx_is_eq17_within_its_error(a, b):
+    numeric = _ellipse_e_n_numeric(a, b)
+    approx = contact.e_n_ellipse_approx(a, b)
+    # Eq. 17 is an approximation: within 1.4 % of the exact value (NOTES.md), exact for circles.
+    assert approx == pytest.approx(numeric, rel=0.014)
+    if a == b:
+        assert approx == pytest.approx(numeric, rel=1e-9)
+
+
+def test_e_n_ellipse_approx_as_printed():
+    # Eq. 17 literally: 8 / (15 pi) sqrt(4 (a - b)^2 + pi^2 a b), symmetric in a, b.
+    a, b = 4.0, 0.25
+    expected = 8.0 / (15.0 * math.pi) * math.sqrt(4.0 * 3.75 ** 2 + math.pi ** 2 * 1.0)
+    assert contact.e_n_ellipse_approx(a, b) == pytest.approx(expected, rel=1e-14)
+    assert contact.e_n_ellipse_approx(b, a) == pytest.approx(expected, rel=1e-14)
+    ratios = np.linspace(1.0, 16.0, 301)
+    err = np.abs(contact.e_n_ellipse_approx(ratios, 1.0) / contact.e_n_ellipse_exact(ratios, 1.0)
+                 - 1.0)
+    assert err.max() < 0.014
+    assert 4.5 < ratios[np.argmax(err)] < 6.5  # worst near a/b = 5.5
+
+
+@pytest.mark.parametrize('a, b', RECTANGLES)
+def test_e_n_rectangle_matches_numerical_integration(a, b):
+    assert contact.e_n_rectangle(a, b) == pytest.approx(_rectangle_e_n_numeric(a, b), rel=1e-8)
+
+
+@pytest.mark.parametrize('a, b', RECTANGLES)
+def test_e_n_rectangle_uniform_matches_numerical_integration(a, b):
+    assert contact.e_n_rectangle_uniform(a, b) == pytest.approx(
+        _rectangle_e_n_numeric(a, b, uniform=True), rel=1e-8)
+
+
+def test_eq19_as_printed_is_wrong_and_corrected_form_is_not():
+    # The printed Eq. 19 has 8 a^2 where 8 a^5 belongs: it disagrees with the integral.
+    a, b = 0.5, 3.0
+    r = math.hypot(a, b)
+    printed = (a * b * (22 * a * a - 3 * b * b) * r + 8 * a ** 2 * math.log((b + r) / a)
+               + b ** 3 * (20 * a * a + 3 * b * b) * math.log((a + r) / b)) / (80 * a ** 3 * b)
+    numeric = _rectangle_e_n_numeric(a, b)
+    assert abs(printed / numeric - 1.0) > 0.01
+    assert contact.e_n_rectangle(a, b) == pytest.approx(numeric, rel=1e-8)
+
+
+def test_e_n_ciocarlie_and_the_papers_claim():
+    assert contact.e_n_ciocarlie(2.0, 0.5) == pytest.approx(8.0 / 15.0, rel=1e-15)
+    # Circle: all models agree on 8 a / 15.
+    circle = contact.e_n_ellipse_exact(0.01, 0.01)
+    assert contact.e_n_ciocarlie(0.01, 0.01) == pytest.approx(circle)
+    # Elongated ellipses with a b = 1 (the paper's Fig. 8): the stress-based e_n grows with a/b,
+    # Ciocarlie's stays 8/15; at a/b = 16 it is 0.39 of the exact value (NOTES.md).
+    ratio = np.array([1.0, 4.0, 16.0, 64.0])
+    a, b = np.sqrt(ratio), 1.0 / np.sqrt(ratio)
+    exact = contact.e_n_ellipse_exact(a, b)
+    cio = contact.e_n_ciocarlie(a, b)
+    assert np.all(np.diff(exact) > 0.0)
+    assert np.allclose(cio, 8.0 / 15.0)
+    assert cio[2] / exact[2] == pytest.approx(0.39, abs=0.005)
+    assert contact.e_n_ciocarlie_from_area(math.pi * 3.0 * 0.5) == pytest.approx(
+        contact.e_n_ciocarlie(3.0, 0.5))
+
+
+def test_closed_forms_are_vectorised():
+    a = np.array([[1.0, 2.0], [3.0, 0.5]])
+    b = np.array([0.5, 1.5])
+    for fn in (contact.e_n_ellipse_exact, contact.e_n_ellipse_approx, contact.e_n_rectangle,
+               contact.e_n_rectangle_uniform, contact.e_n_ciocarlie):
+        out = fn(a, b)
+        assert out.shape == (2, 2)
+        for i in range(2):
+            for j in range(2):
+                assert out[i, j] == pytest.approx(fn(a[i, j], b[j]), rel=1e-15)
+        assert isinstance(fn(1.0, 2.0), float)
+
+
+@pytest.mark.parametrize('a, b', [(-1.0, 1.0), (0.0, 1.0), (1.0, math.nan), (math.inf, 1.0)])
+def test_closed_forms_reject_bad_semi_axes(a, b):
+    for fn in (contact.e_n_ellipse_exact, contact.e_n_ellipse_approx, contact.e_n_rectangle,
+               contact.e_n_rectangle_uniform, contact.e_n_ciocarlie):
+        with pytest.raises(ParameterError):
+            fn(a, b)
+
+
+# ---------------------------------------------------------------------------------------------
+# analytic patches
+
+X = np.array([1.0, 0.0, 0.0])
+Y = np.array([0.0, 1.0, 0.0])
+Z = np.array([0.0, 0.0, 1.0])
+
+
+def _brute_force(quad_form, in_pad, half_w, half_l, center=(0.0, 0.0), n=1500):
+    """
+    Integrate the Winkler stress d (1 - w^T Q w)+ over a pad by a fine midpoint grid.
+
+    The pad is [cx - half_w, cx + half_w] x [cz - half_l, cz + half_l] in pad coordinates
+    (first touch at the origin); ``in_pad(x, z)`` masks further clipping. Returns area, load
+    (integral of the stress / (stiffness depth)), centroid, e_n.
+    """
+    cx, cz = center
+    xs = cx - half_w + (np.arange(n) + 0.5) * (2 * half_w / n)
+    zs = cz - half_l + (np.arange(n) + 0.5) * (2 * half_l / n)
+    gx, gz = np.meshgrid(xs, zs, indexing='ij')
+    cell = (2 * half_w / n) * (2 * half_l / n)
+    form = quad_form[0, 0] * gx ** 2 + 2 * quad_form[0, 1] * gx * gz + quad_form[1, 1] * gz ** 2
+    stress = np.clip(1.0 - form, 0.0, None) * in_pad(gx, gz)
+    area = float(np.count_nonzero(stress > 0.0) * cell)
+    load = float(stress.sum() * cell)
+    centroid = np.array([(stress * gx).sum(), (stress * gz).sum()]) * cell / load
+    torsion = float((stress * np.hypot(gx - centroid[0], gz - centroid[1])).sum() * cell)
+    return area, load, centroid, torsion / load
+
+
+def _everywhere(gx, gz):
+    return np.ones_like(gx)
+
+
+def test_analytic_sphere_patch_is_the_contact_ellipse():
+    radius = 0.04
+    patch = contact.analytic_patch(1 / radius, 1 / radius, X, Z, [0, -radius, 0], Y,
+                                   [0, -radius, 0], X, (0.04, 0.05), DEPTH, STIFFNESS)
+    a = math.sqrt(2 * radius * DEPTH)
+    assert patch.shape == 'ellipse' and patch.method == 'analytic' and patch.in_contact
+    assert patch.area == pytest.approx(math.pi * a * a, rel=1e-12)
+    # Paraboloid pressure: force = volume = p_max * area / 2.
+    assert patch.normal_force == pytest.approx(STIFFNESS * DEPTH * math.pi * a * a / 2, rel=1e-12)
+    assert patch.max_pressure == pytest.approx(STIFFNESS * DEPTH)
+    assert patch.e_n == pytest.approx(_ellipse_e_n_numeric(a, a), rel=1e-9)
+    assert patch.e_n_ciocarlie == pytest.approx(8 / 15 * a, rel=1e-12)
+    np.testing.assert_allclose(patch.centroid, [0, -radius, 0], atol=1e-15)
+    np.testing.assert_allclose(patch.normal, Y)
+
+
+def test_analytic_ellipsoid_patch_any_orientation():
+    # Principal directions at 30 degrees to the pad axes: same ellipse, same values.
+    k1, k2 = 1 / 0.01, 1 / 0.08
+    th = math.radians(30)
+    d1 = np.array([math.cos(th), 0, math.sin(th)])
+    d2 = np.array([-math.sin(th), 0, math.cos(th)])
+    patch = contact.analytic_patch(k2, k1, d2, d1, [0, 0, 0], Y, [0, 0, 0], X, (0.05, 0.05),
+                                   DEPTH, STIFFNESS)  # arguments in either order
+    a, b = math.sqrt(2 * 0.01 * DEPTH), math.sqrt(2 * 0.08 * DEPTH)
+    assert patch.shape == 'ellipse'
+    assert patch.area == pytest.approx(math.pi * a * b, rel=1e-12)
+    assert patch.e_n == pytest.approx(_ellipse_e_n_numeric(a, b), rel=1e-9)
+    assert patch.e_n > patch.e_n_ciocarlie
+
+
+def test_analytic_clipped_ellipse_matches_brute_force():
+    # A flat ellipsoid whose contact ellipse (a = 8.9 mm, b = 22.6 mm) overflows a 22 x 35 mm pad
+    # placed off-centre and rotated: the closed form no longer holds.
+    k1, k2 = 1 / 0.02, 1 / 0.128
+    th = math.radians(20)
+    d1 = np.array([math.cos(th), 0, math.sin(th)])
+    d2 = np.array([-math.sin(th), 0, math.cos(th)])
+    center = np.array([0.003, 0, -0.004])
+    patch = contact.analytic_patch(k1, k2, d1, d2, [0, 0, 0], Y, center, X, (0.022, 0.035),
+                                   DEPTH, STIFFNESS)
+    assert patch.shape == 'clipped'
+    # Pad coordinates: width along x, length along x cross normal = x cross y = z.
+    u1 = np.array([d1 @ X, d1 @ Z])
+    u2 = np.array([d2 @ X, d2 @ Z])
+    form = (k1 * np.outer(u1, u1) + k2 * np.outer(u2, u2)) / (2 * DEPTH)
+    area, load, centroid, e_n = _brute_force(form, _everywhere, 0.011, 0.0175,
+                                             center=(0.003, -0.004))
+    assert patch.area == pytest.approx(area, rel=2e-4)
+    assert patch.normal_force == pytest.approx(STIFFNESS * DEPTH * load, rel=2e-5)
+    np.testing.assert_allclose(patch.centroid[[0, 2]], centroid, atol=2e-6)
+    assert patch.e_n == pytest.approx(e_n, rel=2e-5)
+    assert patch.e_n_ciocarlie == pytest.approx(8 / 15 * math.sqrt(patch.area / math.pi))
+
+
+def test_analytic_cylinder_strip_is_eq19():
+    radius = 0.005
+    patch = contact.analytic_patch(1 / radius, 0.0, X, Z, [0, -radius, 0], Y, [0, -radius, 0],
+                                   X, (0.022, 0.035), DEPTH, STIFFNESS)
+    a_c = math.sqrt(2 * radius * DEPTH)  # across the axis
+    b_c = 0.0175  # along the axis: the pad's half-length
+    assert patch.shape == 'strip'
+    assert patch.area == pytest.approx(4 * a_c * b_c, rel=1e-12)
+    assert patch.normal_force == pytest.approx(STIFFNESS * DEPTH * 8 / 3 * a_c * b_c, rel=1e-12)
+    assert patch.e_n == pytest.approx(_rectangle_e_n_numeric(a_c, b_c), rel=1e-8)
+    # The elongated strip resists torsion far better than its area alone says.
+    assert patch.e_n > 1.5 * patch.e_n_ciocarlie
+
+
+def test_analytic_strip_bounded_by_the_covered_length():
+    radius = 0.005
+    patch = contact.analytic_patch(1 / radius, 0.0, X, Z, [0, 0, 0], Y, [0, 0, 0], X,
+                                   (0.022, 0.035), DEPTH, STIFFNESS, d2_limits=(-0.004, 0.03))
+    a_c = math.sqrt(2 * radius * DEPTH)
+    # Along the axis: from -4 mm (end of the cylinder) to +17.5 mm (end of the pad).
+    b_c = (0.0175 + 0.004) / 2
+    assert patch.shape == 'strip'
+    assert patch.area == pytest.approx(4 * a_c * b_c, rel=1e-12)
+    assert patch.e_n == pytest.approx(_rectangle_e_n_numeric(a_c, b_c), rel=1e-8)
+    np.testing.assert_allclose(patch.centroid, [0, 0, (0.0175 - 0.004) / 2], atol=1e-15)
+
+
+def test_analytic_strip_under_a_rotated_pad_matches_brute_force():
+    radius = 0.008
+    th = math.radians(35)
+    pad_x = np.array([math.cos(th), 0, math.sin(th)])
+    patch = contact.analytic_patch(1 / radius, 0.0, X, Z, [0, 0, 0], Y, [0, 0, 0], pad_x,
+                                   (0.022, 0.035), DEPTH, STIFFNESS, d2_limits=(-0.01, 0.012))
+    assert patch.shape == 'clipped'
+    e1 = pad_x
+    e2 = np.cross(pad_x, Y)
+    u1 = np.array([X @ e1, X @ e2])
+    u2 = np.array([Z @ e1, Z @ e2])
+    form = np.outer(u1, u1) / (radius * 2 * DEPTH)
+
+    def covered(gx, gz):
+        along = gx * u2[0] + gz * u2[1]
+        return ((along >= -0.01) & (along <= 0.012)).astype(float)
+
+    area, load, centroid, e_n = _brute_force(form, covered, 0.011, 0.0175)
+    assert patch.area == pytest.approx(area, rel=5e-4)
+    assert patch.normal_force == pytest.approx(STIFFNESS * DEPTH * load, rel=5e-4)
+    assert patch.e_n == pytest.approx(e_n, rel=5e-4)
+    got = np.array([patch.centroid @ e1, patch.centroid @ e2])
+    np.testing.assert_allclose(got, centroid, atol=5e-6)
+
+
+def test_analytic_plane_is_the_whole_pad_at_uniform_pressure():
+    patch = contact.analytic_patch(0.0, 0.0, X, Z, [0, 0, 0], Y, [0.002, 0, 0.001], X,
+                                   (0.022, 0.035), DEPTH, STIFFNESS)
+    assert patch.shape == 'plane'
+    assert patch.area == pytest.approx(0.022 * 0.035, rel=1e-12)
+    assert patch.normal_force == pytest.approx(STIFFNESS * DEPTH * 0.022 * 0.035, rel=1e-12)
+    assert patch.e_n == pytest.approx(_rectangle_e_n_numeric(0.011, 0.0175, uniform=True),
+                                      rel=1e-8)
+    np.testing.assert_allclose(patch.centroid, [0.002, 0, 0.001], atol=1e-15)
+
+
+def test_analytic_nearly_flat_curvature_is_continuous():
+    # A tiny curvature uses the numerical path and must agree with the plane's closed form.
+    flat = contact.analytic_patch(0.0, 0.0, X, Z, [0, 0, 0], Y, [0, 0, 0], X, (0.02, 0.03),
+                                  DEPTH, STIFFNESS)
+    curved = contact.analytic_patch(0.05, 0.02, X, Z, [0, 0, 0], Y, [0, 0, 0], X, (0.02, 0.03),
+                                    DEPTH, STIFFNESS)
+    assert curved.shape == 'clipped'
+    assert curved.area == pytest.approx(flat.area, rel=1e-12)
+    assert curved.e_n == pytest.approx(flat.e_n, rel=1e-3)
+    assert curved.normal_force < flat.normal_force
+
+
+@pytest.mark.parametrize('kwargs, message', [
+    ({'k1': -10.0, 'k2': -20.0}, 'convex or flat'),
+    ({'k1': 10.0, 'k2': -20.0}, 'convex or flat'),
+    ({'indentation': 0.0}, 'indentation'),
+    ({'stiffness': -1.0}, 'stiffness'),
+    ({'pad_size': (0.02, -0.01)}, 'pad_size'),
+    ({'point': [0, 0, 0.05]}, 'outside the pad'),
+    ({'normal': [0, 0, 0]}, 'normal'),
+    ({'pad_x': [0, 1, 0]}, 'parallel'),
+    ({'k1': math.nan}, 'finite'),
+    ({'d2_limits': (0.01, -0.01)}, 'd2_limits'),
+])
+def test_analytic_patch_rejects_bad_input(kwargs, message):
+    args = {'k1': 50.0, 'k2': 20.0, 'd1': X, 'd2': Z, 'point': [0, 0, 0], 'normal': Y,
+            'pad_center': [0, 0, 0], 'pad_x': X, 'pad_size': (0.02, 0.03),
+            'indentation': DEPTH, 'stiffness': STIFFNESS}
+    args.update(kwargs)
+    with pytest.raises(ParameterError, match=message):
+        contact.analytic_patch(**args)
+
+
+# ---------------------------------------------------------------------------------------------
+# mesh patches
+
+
+@pytest.fixture(scope='module')
+def sphere():
+    """Return a finely meshed sphere of radius 0.08 m (81920 faces) centred at the origin."""
+    return trimesh.creation.icosphere(subdivisions=6, radius=0.08)
+
+
+@pytest.fixture(scope='module')
+def sphere_contact(sphere):
+    return contact.MeshContact(sphere.vertices, sphere.faces)
+
+
+def _sphere_cap_reference(radius, depth):
+    """Return area, load, e_n of a plane pressed ``depth`` into an exact sphere (1-D quad)."""
+    r0 = math.sqrt(2 * radius * depth - depth * depth)
+
+    def pen(r):
+        return depth - (radius - math.sqrt(radius * radius - r * r))
+
+    load = quad(lambda r: pen(r) * 2 * math.pi * r, 0, r0, epsabs=0, epsrel=1e-12)[0]
+    torsion = quad(lambda r: pen(r) * 2 * math.pi * r * r, 0, r0, epsabs=0, epsrel=1e-12)[0]
+    return math.pi * r0 * r0, load, torsion / load
+
+
+def test_mesh_sphere_patch_matches_analytic(sphere_contact):
+    radius = 0.08
+    pad = (0.05, 0.05)
+    # The pad starts 1 mm off the surface, slightly off-centre: first touch is found by the rays.
+    mesh = sphere_contact.patch([0.0004, -radius - 0.001, -0.0007], Y, X, pad, DEPTH, STIFFNESS,
+                                resolution=(32, 32))
+    analytic = contact.analytic_patch(1 / radius, 1 / radius, X, Z, [0, -radius, 0], Y,
+                                      [0.0004, -radius, -0.0007], X, pad, DEPTH, STIFFNESS)
+    assert analytic.shape == 'ellipse'
+    assert mesh.method == 'mesh' and mesh.in_contact
+    assert mesh.area == pytest.approx(analytic.area, rel=0.03)
+    assert mesh.e_n == pytest.approx(analytic.e_n, rel=0.03)
+    assert mesh.normal_force == pytest.approx(analytic.normal_force, rel=0.03)
+    np.testing.assert_allclose(mesh.centroid, [0, -radius, 0], atol=2e-4)
+    # Against the exact sphere (not its paraboloid), tighter.
+    area, load, e_n = _sphere_cap_reference(radius, DEPTH)
+    assert mesh.area == pytest.approx(area, rel=0.01)
+    assert mesh.normal_force == pytest.approx(STIFFNESS * load, rel=0.01)
+    assert mesh.e_n == pytest.approx(e_n, rel=0.01)
+
+
+def test_mesh_clipped_sphere_patch_matches_analytic_clipped(sphere_contact):
+    radius = 0.08
+    pad = (0.022, 0.035)  # the ideal 17.9 mm contact circle overflows the 22 mm pad width
+    mesh = sphere_contact.patch([0, -radius - 0.001, 0], Y, X, pad, DEPTH, STIFFNESS)
+    analytic = contact.analytic_patch(1 / radius, 1 / radius, X, Z, [0, -radius, 0], Y,
+                                      [0, -radius, 0], X, pad, DEPTH, STIFFNESS)
+    assert analytic.shape == 'clipped'
+    assert mesh.area == pytest.approx(analytic.area, rel=0.03)
+    assert mesh.e_n == pytest.approx(analytic.e_n, rel=0.03)
+
+
+def test_mesh_cylinder_strip_matches_analytic():
+    radius = 0.05
+    cyl = trimesh.creation.cylinder(radius=radius, height=0.2, sections=720)
+    mc = contact.MeshContact(cyl.vertices, cyl.faces)
+    pad = (0.04, 0.03)  # wider than the strip (2 a_c = 28 mm); along the axis the pad bounds it
+    mesh = mc.patch([-radius - 0.0005, 0.001, 0.002], X, Y, pad, DEPTH, STIFFNESS)
+    # Pad normal +x, width along y (across the axis z), length along y cross x = -z.
+    analytic = contact.analytic_patch(1 / radius, 0.0, Y, Z, [-radius, 0, 0], X,
+                                      [-radius, 0.001, 0.002], Y, pad, DEPTH, STIFFNESS)
+    assert analytic.shape == 'strip'
+    assert mesh.area == pytest.approx(analytic.area, rel=0.03)
+    assert mesh.e_n == pytest.approx(analytic.e_n, rel=0.03)
+    assert mesh.normal_force == pytest.approx(analytic.normal_force, rel=0.03)
+
+
+def test_mesh_box_face_and_edge():
+    box = trimesh.creation.box(extents=(0.1, 0.1, 0.1))
+    mc = contact.MeshContact(box.vertices, box.faces)
+    pad = (0.02, 0.03)
+    inside, over_edge = mc.patches([[0, -0.06, 0], [0.045, -0.06, 0]], [Y, Y], [X, X], pad,
+                                   DEPTH, STIFFNESS, resolution=(16, 24))
+    assert inside.area == pytest.approx(0.02 * 0.03, rel=1e-9)
+    assert inside.normal_force == pytest.approx(STIFFNESS * DEPTH * 0.02 * 0.03, rel=1e-9)
+    assert inside.e_n == pytest.approx(contact.e_n_rectangle_uniform(0.01, 0.015), rel=0.01)
+    np.testing.assert_allclose(inside.centroid, [0, -0.05, 0], atol=1e-9)
+    # Pad from x = 0.035 to 0.055 over a face ending at x = 0.05: 15 of 20 mm in contact.
+    assert over_edge.area == pytest.approx(0.015 * 0.03, rel=0.02)
+    assert over_edge.e_n == pytest.approx(contact.e_n_rectangle_uniform(0.0075, 0.015),
+                                          rel=0.02)
+    assert over_edge.centroid[0] == pytest.approx(0.0425, abs=2e-4)
+
+
+def test_mesh_patches_batch_equals_single_and_misses(sphere_contact):
+    radius = 0.08
+    centers = np.array([[0, -radius - 0.001, 0], [0, radius + 0.002, 0], [0.5, 0.5, 0.5]])
+    normals = np.array([Y, -Y, Y])
+    batch = sphere_contact.patches(centers, normals, [X, X, X], (0.02, 0.03), DEPTH, STIFFNESS)
+    single = sphere_contact.patch(centers[1], normals[1], X, (0.02, 0.03), DEPTH, STIFFNESS)
+    assert batch[1].area == single.area and batch[1].e_n == single.e_n
+    # Both sides of the sphere give the same patch (by symmetry, up to the mesh).
+    assert batch[0].area == pytest.approx(batch[1].area, rel=0.01)
+    assert batch[1].centroid[1] == pytest.approx(radius, abs=1e-4)
+    miss = batch[2]
+    assert not miss.in_contact and miss.shape == 'none'
+    assert miss.area == 0.0 and miss.normal_force == 0.0 and math.isnan(miss.e_n)
+
+
+def test_mesh_patch_function_and_rigid_motion(sphere):
+    rng = np.random.default_rng(7)
+    rot = trimesh.transformations.random_rotation_matrix(rng.random(3))
+    rot[:3, 3] = [0.3, -0.2, 0.1]
+    moved = sphere.copy()
+    moved.apply_transform(rot)
+    center = np.array([0, -0.0815, 0.003])
+    base = contact.mesh_patch(sphere, center, Y, X, (0.02, 0.03), DEPTH, STIFFNESS)
+    r = rot[:3, :3]
+    other = contact.mesh_patch(moved, r @ center + rot[:3, 3], r @ Y, r @ X, (0.02, 0.03),
+                               DEPTH, STIFFNESS)
+    assert other.area == pytest.approx(base.area, rel=1e-4)
+    # Up to which facet a ray near an edge reports (float32 in embree): 1e-4.
+    assert other.e_n == pytest.approx(base.e_n, rel=1e-4)
+    np.testing.assert_allclose(other.centroid, r @ base.centroid + rot[:3, 3], atol=1e-7)
+
+
+@pytest.mark.parametrize('vertices, faces', [
+    (np.zeros((0, 3)), np.zeros((0, 3), dtype=int)),
+    (np.array([[0, 0, 0], [1, 0, 0], [0, math.nan, 0]]), np.array([[0, 1, 2]])),
+    (np.eye(3), np.array([[0, 1, 3]])),
+    (np.eye(3), np.array([[0.0, 1.0, 2.0]])),
+])
+def test_mesh_contact_rejects_bad_meshes(vertices, faces):
+    with pytest.raises(MeshError):
+        contact.MeshContact(vertices, faces)
+
+
+def test_mesh_patches_reject_bad_parameters(sphere_contact):
+    good = {'pad_centers': [[0, -0.081, 0]], 'pad_normals': [Y], 'pad_xs': [X],
+            'pad_size': (0.02, 0.03), 'indentation': DEPTH, 'stiffness': STIFFNESS}
+    for bad in ({'pad_centers': [[0, 0]]}, {'pad_normals': [[0, 0, 0]]},
+                {'indentation': -1.0}, {'resolution': (1, 8)}, {'search_distance': 0.001},
+                {'pad_xs': [[math.inf, 0, 0]]}):
+        with pytest.raises(ParameterError):
+            sphere_contact.patches(**{**good, **bad})
