@@ -1,0 +1,1 @@
+"""ROS 2 front end of quadgrasp: the ``grasp_planner`` node and the ``quadgrasp`` CLI."""
