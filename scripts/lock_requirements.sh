@@ -24,7 +24,7 @@ from importlib.metadata import distributions
 seen = set()
 for dist in distributions():
     name = dist.metadata['Name']
-    if (dist.read_text('INSTALLER') or '').strip() != 'pip' or name.lower() == 'pip':
+    if (dist.read_text('INSTALLER') or '').strip() != 'pip':
         continue
     if name.lower() not in seen:
         seen.add(name.lower())

@@ -81,6 +81,12 @@ if stamp_ok requirements "${requirements_hash}"; then
   say 'requirements: up to date'
 else
   say 'requirements: installing requirements.txt (first time: about a minute)'
+  # The pinned pip first, so that the same pip installs everything else.
+  pip_pin="$(grep -E '^pip==' "${repo}/requirements.txt" || true)"
+  if [[ -n "${pip_pin}" ]]; then
+    run_logged "${stamps}/pip.log" "${py}" -m pip install --disable-pip-version-check \
+      --no-input "${pip_pin}"
+  fi
   run_logged "${stamps}/pip.log" "${py}" -m pip install --disable-pip-version-check \
     --no-input -r "${repo}/requirements.txt"
   stamp_write requirements "${requirements_hash}"
