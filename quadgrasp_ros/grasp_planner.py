@@ -206,7 +206,7 @@ def _planner_threshold_specs(plan):
     return [
         ParameterSpec('max_curvature', float(plan.max_curvature),
                       'Surfaces curved more than this (1/m) at a contact are skipped.',
-                      0.0, 1.0e6),
+                      1.0e-3, 1.0e6),
         ParameterSpec('metric', str(plan.metric), 'Quality metric used for ranking.',
                       choices=('l1', 'linf')),
         ParameterSpec('contact_model', str(plan.contact_model),
