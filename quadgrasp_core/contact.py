@@ -37,6 +37,7 @@ import dataclasses
 import math
 
 import numpy as np
+from quadgrasp_core import tolerances
 from quadgrasp_core.errors import MeshError, ParameterError
 import scipy.special
 import trimesh
@@ -51,11 +52,6 @@ __all__ = [
 DEFAULT_MESH_RESOLUTION = (24, 24)
 #: Default distance (m) behind and beyond the given pad plane searched for the surface.
 DEFAULT_SEARCH_DISTANCE = 0.01
-
-# A principal curvature counts as zero when the sag it causes over the pad's half-diagonal is
-# below this fraction of the indentation (the closed forms of strips and planes then apply; the
-# error in area and e_n is of the same relative size).
-CONTACT_FLAT_SAG_RELATIVE = 1e-6
 
 # Gauss-Legendre rule of the angular integration of clipped patches, per angular piece.
 _GAUSS_NODES, _GAUSS_WEIGHTS = np.polynomial.legendre.leggauss(24)
@@ -468,7 +464,7 @@ def analytic_patch(k1, k2, d1, d2, point, normal, pad_center, pad_x, pad_size, i
     - ``k1 = k2 = 0`` (plane): the whole pad (clipped by ``d2_limits``) at uniform pressure.
 
     A curvature counts as zero when its sag over the pad is below
-    ``CONTACT_FLAT_SAG_RELATIVE`` of the indentation. When the ideal patch does not
+    ``tolerances.CONTACT_FLAT_SAG_RELATIVE`` of the indentation. When the ideal patch does not
     fit in the pad (or in ``d2_limits``), or the pad is not aligned with a strip's axis, the stress
     is integrated numerically over the clipped patch (``shape = 'clipped'``).
 
@@ -526,7 +522,7 @@ def analytic_patch(k1, k2, d1, d2, point, normal, pad_center, pad_x, pad_size, i
     if k1 < k2:
         k1, k2, d1, d2 = k2, k1, d2, d1
     half_diag = 0.5 * math.hypot(width, length)
-    flat = 2.0 * CONTACT_FLAT_SAG_RELATIVE * depth / half_diag ** 2
+    flat = 2.0 * tolerances.CONTACT_FLAT_SAG_RELATIVE * depth / half_diag ** 2
     if k2 < -flat:
         raise ParameterError(
             f'analytic_patch needs a convex or flat surface at the contact, got principal '

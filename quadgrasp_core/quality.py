@@ -16,20 +16,18 @@ wrench space (GWS), i.e. the smallest distance from the origin to a facet of its
   added (each normal force anywhere in [0, 1]).
 
 Both are 0.0 when the grasp is not force closure: the origin is not strictly inside the hull
-(by more than ``QUALITY_INSIDE_TOLERANCE``), or the wrenches do not span all six dimensions
-(qhull finds the hull degenerate). Hulls are computed by qhull (``scipy.spatial.ConvexHull``).
+(by more than ``tolerances.QUALITY_INSIDE_TOLERANCE``), or the wrenches do not span all six
+dimensions (qhull finds the hull degenerate). Hulls are computed by qhull
+(``scipy.spatial.ConvexHull``).
 """
 
 import numpy as np
+from quadgrasp_core import tolerances
 from quadgrasp_core.errors import ParameterError
 import scipy.spatial
 
-__all__ = ['METRICS', 'MAX_MINKOWSKI_POINTS', 'QUALITY_INSIDE_TOLERANCE', 'epsilon_l1',
-           'epsilon_linf', 'metric_by_name']
+__all__ = ['METRICS', 'MAX_MINKOWSKI_POINTS', 'epsilon_l1', 'epsilon_linf', 'metric_by_name']
 
-# Distance (in wrench units, dimensionless) by which the origin must lie inside every facet of
-# the hull to count as force closure; below it the grasp is on the boundary (epsilon 0).
-QUALITY_INSIDE_TOLERANCE = 1e-9
 #: Largest Minkowski sum the L-infinity metric builds (qhull time grows fast with points).
 MAX_MINKOWSKI_POINTS = 20000
 
@@ -80,7 +78,7 @@ def _epsilon_of_hull(points):
     # Facets n . x + c <= 0 inside, unit n: the origin's distance to a facet is -c.
     distance = -hull.equations[:, -1]
     smallest = float(distance.min())
-    if smallest <= QUALITY_INSIDE_TOLERANCE:
+    if smallest <= tolerances.QUALITY_INSIDE_TOLERANCE:
         return 0.0
     return smallest
 

@@ -45,3 +45,14 @@ CURVATURE_NEWTON_STEPS = 2
 # Smallest gradient norm (relative to the quadric's scale) accepted when normalising a
 # surface normal; below it a point sits on a singular point of the quadric (cone apex).
 GRADIENT_EPSILON = 1e-12
+
+# ---- contact, wrenches, quality (contact-quality engineer: contact.py, quality.py) ----
+
+# A principal curvature counts as zero in the analytic contact model when the sag it causes
+# over the pad's half-diagonal is below this fraction of the indentation (the closed forms of
+# strips and planes then apply; the error in area and e_n is of the same relative size).
+CONTACT_FLAT_SAG_RELATIVE = 1e-6
+
+# Distance (in wrench units, dimensionless) by which the origin must lie inside every facet of
+# the grasp wrench space to count as force closure; nearer the boundary epsilon is 0.
+QUALITY_INSIDE_TOLERANCE = 1e-9
