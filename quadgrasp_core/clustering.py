@@ -243,7 +243,7 @@ def _merge_cost(mom, nfaces, vec, a, b, out_vec, scratch_mom, normal, point, coe
 
 
 @numba.njit(cache=True)
-def _greedy(face_mom, adjacency, ceiling, plane_skip, plane_pair):
+def _greedy(face_mom, adjacency, ceiling, plane_skip, plane_pair, lazy):
     m = face_mom.shape[0]
     n_e = adjacency.shape[0]
     mom = face_mom.copy()
@@ -279,7 +279,10 @@ def _greedy(face_mom, adjacency, ceiling, plane_skip, plane_pair):
     vr = np.empty((9, 9))
     chol = np.zeros((9, 9))
     work = np.empty(9)
-    counters = np.zeros(3, dtype=np.int64)
+    counters = np.zeros(4, dtype=np.int64)
+    version = np.zeros(m, dtype=np.int64)
+    ver_u = np.zeros(n_e, dtype=np.int64)
+    ver_v = np.zeros(n_e, dtype=np.int64)
     for e in range(n_e):
         cost[e] = _merge_cost(mom, nfaces, vec, eu[e], ev[e], evec[e], scratch_mom, normal,
                               point, coef, big_m, big_v, mr, vr, chol, work, plane_skip,
@@ -299,6 +302,16 @@ def _greedy(face_mom, adjacency, ceiling, plane_skip, plane_pair):
         c = cost[e]
         if c > ceiling:
             break
+        if lazy and (ver_u[e] != version[eu[e]] or ver_v[e] != version[ev[e]]):
+            # stale cost: re-evaluate and let the heap decide again
+            counters[3] += 1
+            cost[e] = _merge_cost(mom, nfaces, vec, eu[e], ev[e], evec[e], scratch_mom,
+                                  normal, point, coef, big_m, big_v, mr, vr, chol, work,
+                                  plane_skip, plane_pair, counters)
+            ver_u[e] = version[eu[e]]
+            ver_v[e] = version[ev[e]]
+            _heap_update(heap, pos, cost, e, n_heap)
+            continue
         n_heap = _heap_remove(heap, pos, cost, e, n_heap)
         alive[e] = False
         a = eu[e]
@@ -313,6 +326,7 @@ def _greedy(face_mom, adjacency, ceiling, plane_skip, plane_pair):
         for k in range(35):
             mom[a, k] += mom[b, k]
         nfaces[a] += nfaces[b]
+        version[a] = nm  # unique per merge, so relabelled edges read stale
         for k in range(9):
             vec[a, k] = evec[e, k]
         # move b's incidences to a
@@ -348,10 +362,11 @@ def _greedy(face_mom, adjacency, ceiling, plane_skip, plane_pair):
                     remove = True
                 else:
                     mark[o] = stamp
-                    cost[e2] = _merge_cost(mom, nfaces, vec, a, o, evec[e2], scratch_mom,
-                                           normal, point, coef, big_m, big_v, mr, vr, chol,
-                                           work, plane_skip, plane_pair, counters)
-                    _heap_update(heap, pos, cost, e2, n_heap)
+                    if not lazy:
+                        cost[e2] = _merge_cost(mom, nfaces, vec, a, o, evec[e2], scratch_mom,
+                                               normal, point, coef, big_m, big_v, mr, vr,
+                                               chol, work, plane_skip, plane_pair, counters)
+                        _heap_update(heap, pos, cost, e2, n_heap)
             if remove:
                 if prev == -1:
                     head[a] = s_next
@@ -364,7 +379,7 @@ def _greedy(face_mom, adjacency, ceiling, plane_skip, plane_pair):
 
 
 def greedy_clustering(face_moments, adjacency, ceiling, plane_skip=0.0,
-                      plane_pair=tolerances.PLANE_PAIR_ADJUGATE):
+                      plane_pair=tolerances.PLANE_PAIR_ADJUGATE, lazy=True):
     """
     Cluster faces greedily by quadric fit error and return the merge hierarchy.
 
@@ -380,6 +395,9 @@ def greedy_clustering(face_moments, adjacency, ceiling, plane_skip=0.0,
         without solving for the quadric (0 disables the shortcut)
     plane_pair
         Float, plane-pair rejection threshold (:data:`tolerances.PLANE_PAIR_ADJUGATE`)
+    lazy : bool, re-evaluate a cost only when its edge reaches the top of the heap (exact
+        greedy order when merging never lowers a neighbour's cost); False re-evaluates every
+        edge of a merged cluster at once (exact greedy order always, slower)
 
     Returns
     -------
@@ -396,6 +414,6 @@ def greedy_clustering(face_moments, adjacency, ceiling, plane_skip=0.0,
     if not np.isfinite(ceil) or ceil < 0.0:
         raise ParameterError(f'ceiling must be finite and >= 0, got {ceiling}')
     left, right, cost, counters = _greedy(mom, adj, ceil * ceil, float(plane_skip) ** 2,
-                                          float(plane_pair))
+                                          float(plane_pair), bool(lazy))
     return MergeTree(n_leaves=len(mom), left=left, right=right, cost=np.sqrt(cost),
                      ceiling=ceil, solves=int(counters[1]), evaluations=int(counters[0]))

@@ -269,7 +269,10 @@ def clean_mesh(vertices, faces):
     vc = v - centre
     tri_vol = np.einsum('ij,ij->i', vc[f[:, 0]], np.cross(vc[f[:, 1]], vc[f[:, 2]])) / 6.0
     comp_vol = np.bincount(comp, weights=tri_vol, minlength=n_comp)
-    flip_comp = comp_vol < 0.0
+    # flip a component only when its signed volume is clearly negative: an open flat sheet
+    # has (almost) none, and then the input's winding is the only information
+    comp_area = np.bincount(comp, weights=area, minlength=n_comp)
+    flip_comp = comp_vol < -tolerances.ORIENTATION_VOLUME_RELATIVE * comp_area ** 1.5
     flipped = int(flip_comp.sum())
     flip = flip_comp[comp]
     if flipped:

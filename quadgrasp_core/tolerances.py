@@ -13,6 +13,10 @@ MERGE_VERTICES_RELATIVE = 1e-9
 # collapsed triangle) and is dropped at intake.
 DEGENERATE_AREA_RELATIVE = 1e-14
 
+# A connected component is flipped (read as inward-facing) only when its signed volume is below
+# minus this fraction of area^1.5 (a sphere gives 0.094; an open flat sheet about 0).
+ORIENTATION_VOLUME_RELATIVE = 1e-3
+
 # A cleaned mesh needs at least this many faces to be decomposed (a tetrahedron).
 MIN_FACES = 4
 

@@ -1,0 +1,341 @@
+"""Tests of the quadric decomposition on meshes of known quadrics and composite objects."""
+
+import numpy as np
+import pytest
+from quadgrasp_core.clustering import greedy_clustering
+from quadgrasp_core.decomposition import decompose, DecompositionParams, normalised_frame
+from quadgrasp_core.errors import MeshError, ParameterError
+from quadgrasp_core.moments import face_moments
+from quadgrasp_core.surfaces import principal_curvatures_at, SurfaceType
+from scipy.spatial.transform import Rotation
+import trimesh
+
+
+def _grid(nu, nv, closed_u=False):
+    """Return faces of a (nu x nv) vertex grid, optionally closed in u."""
+    faces = []
+    cols = nu if closed_u else nu - 1
+    for i in range(cols):
+        i2 = (i + 1) % nu
+        for j in range(nv - 1):
+            a, b, c, d = i * nv + j, i2 * nv + j, i2 * nv + j + 1, i * nv + j + 1
+            faces += [[a, b, c], [a, c, d]]
+    return np.array(faces, dtype=np.int64)
+
+
+def ellipsoid_mesh(a, b, c, subdivisions=4):
+    s = trimesh.creation.icosphere(subdivisions=subdivisions)
+    return s.vertices * [a, b, c], np.asarray(s.faces, dtype=np.int64)
+
+
+def elliptic_tube(a, b, length, nu=96, nv=40):
+    t = np.linspace(0.0, 2 * np.pi, nu, endpoint=False)
+    z = np.linspace(-length / 2, length / 2, nv)
+    tt, zz = np.meshgrid(t, z, indexing='ij')
+    v = np.stack([a * np.cos(tt).ravel(), b * np.sin(tt).ravel(), zz.ravel()], axis=1)
+    return v, _grid(nu, nv, closed_u=True)
+
+
+def plane_patch(w, h, n=30):
+    x, y = np.meshgrid(np.linspace(-w / 2, w / 2, n), np.linspace(-h / 2, h / 2, n),
+                       indexing='ij')
+    v = np.stack([x.ravel(), y.ravel(), np.zeros(n * n)], axis=1)
+    return v, _grid(n, n)
+
+
+def _transform(v, seed, noise=0.0, size=1.0):
+    rng = np.random.default_rng(seed)
+    rot = Rotation.random(random_state=seed).as_matrix()
+    shift = rng.normal(scale=size, size=3)
+    if noise:
+        v = v + rng.normal(scale=noise, size=v.shape)
+    return v @ rot.T + shift, rot, shift
+
+
+def _angle_deg(u, w):
+    c = abs(float(np.dot(u, w)) / np.linalg.norm(u) / np.linalg.norm(w))
+    return np.degrees(np.arccos(min(c, 1.0)))
+
+
+def _largest(dec):
+    return max(dec.regions, key=lambda r: r.area)
+
+
+def _check_partition(dec):
+    labels = dec.face_labels
+    assert labels.shape == (len(dec.mesh.faces),)
+    seen = np.zeros(len(dec.mesh.faces), dtype=int)
+    for i, r in enumerate(dec.regions):
+        assert r.id == i
+        seen[r.face_indices] += 1
+        assert np.all(labels[r.face_indices] == i)
+        assert r.rotation @ r.rotation.T == pytest.approx(np.eye(3), abs=1e-9)
+        assert np.linalg.det(r.rotation) == pytest.approx(1.0)
+        assert np.linalg.norm(r.coefficients) == pytest.approx(1.0)
+    assert np.all(seen == 1)
+
+
+SCALES = [0.001, 1.0]
+
+
+@pytest.mark.parametrize('scale', SCALES)
+@pytest.mark.parametrize('noise', [0.0, 0.001])
+def test_sphere(scale, noise):
+    r = 0.8 * scale
+    v, f = ellipsoid_mesh(r, r, r)
+    vt, rot, shift = _transform(v, seed=11, noise=noise * r, size=scale)
+    dec = decompose(vt, f)
+    _check_partition(dec)
+    assert len(dec.regions) == 1
+    reg = dec.regions[0]
+    assert reg.surface_type == SurfaceType.ELLIPSOID
+    np.testing.assert_allclose(reg.semi_axes, r, rtol=0.005)
+    np.testing.assert_allclose(reg.center, shift, atol=0.005 * r)
+    assert reg.convex
+    k1, k2, d1, d2 = principal_curvatures_at(reg, vt[:50])
+    np.testing.assert_allclose(k1, 1 / r, rtol=0.01)
+    np.testing.assert_allclose(k2, 1 / r, rtol=0.01)
+
+
+@pytest.mark.parametrize('scale', SCALES)
+@pytest.mark.parametrize('noise', [0.0, 0.001])
+def test_triaxial_ellipsoid(scale, noise):
+    axes = np.array([1.0, 0.7, 0.45]) * scale
+    v, f = ellipsoid_mesh(*axes, subdivisions=5)
+    vt, rot, shift = _transform(v, seed=12, noise=noise * axes[2], size=scale)
+    dec = decompose(vt, f)
+    _check_partition(dec)
+    reg = _largest(dec)
+    assert reg.face_count == len(dec.mesh.faces)
+    assert reg.surface_type == SurfaceType.ELLIPSOID
+    np.testing.assert_allclose(reg.semi_axes, axes, rtol=0.005)
+    for i in range(3):
+        assert _angle_deg(reg.rotation[:, i], rot[:, i]) < 0.5
+    np.testing.assert_allclose(reg.center, shift, atol=0.005 * axes[2])
+    # curvature at the tip of the longest axis: k = a / b^2 and a / c^2 (closed form)
+    tip = shift + rot[:, 0] * axes[0]
+    k1, k2, d1, d2 = principal_curvatures_at(reg, tip[None, :])
+    assert k1[0] == pytest.approx(axes[0] / axes[2] ** 2, rel=0.02)
+    assert k2[0] == pytest.approx(axes[0] / axes[1] ** 2, rel=0.02)
+    assert _angle_deg(d1[0], rot[:, 2]) < 1.0
+
+
+@pytest.mark.parametrize('scale', SCALES)
+@pytest.mark.parametrize('noise', [0.0, 0.001])
+def test_elliptic_cylinder(scale, noise):
+    a, b, length = 0.5 * scale, 0.3 * scale, 1.2 * scale
+    v, f = elliptic_tube(a, b, length, nu=160, nv=60)
+    vt, rot, shift = _transform(v, seed=13, noise=noise * b, size=scale)
+    dec = decompose(vt, f)
+    _check_partition(dec)
+    assert len(dec.regions) == 1
+    reg = dec.regions[0]
+    assert reg.surface_type == SurfaceType.ELLIPTIC_CYLINDER
+    assert reg.semi_axes[0] == pytest.approx(a, rel=0.005)
+    assert reg.semi_axes[1] == pytest.approx(b, rel=0.005)
+    assert reg.semi_axes[2] == np.inf
+    assert reg.uvw[2] == 0.0
+    assert _angle_deg(reg.rotation[:, 2], rot[:, 2]) < 0.5
+    assert _angle_deg(reg.rotation[:, 0], rot[:, 0]) < 0.5
+    assert reg.length == pytest.approx(length, rel=0.01)
+    np.testing.assert_allclose(reg.center, shift, atol=0.01 * b)
+    assert reg.convex
+    # along the axis the curvature is 0; across it, largest at the ends of the minor axis
+    assert abs(reg.curvature_range[0]) < 1e-3 / b
+    assert reg.curvature_range[1] == pytest.approx(a / b ** 2, rel=0.02)
+    # at the end of the major axis the curvature across the axis is a / b^2 (closed form)
+    k1, k2, d1, d2 = principal_curvatures_at(reg, shift + rot[:, 0] * a)
+    assert k1[0] == pytest.approx(a / b ** 2, rel=0.02)
+    assert _angle_deg(d2[0], rot[:, 2]) < 1.0
+
+
+@pytest.mark.parametrize('scale', SCALES)
+@pytest.mark.parametrize('noise', [0.0, 0.001])
+def test_plane_patch(scale, noise):
+    w, h = 1.0 * scale, 0.6 * scale
+    v, f = plane_patch(w, h)
+    vt, rot, shift = _transform(v, seed=14, noise=noise * h, size=scale)
+    dec = decompose(vt, f)
+    _check_partition(dec)
+    assert len(dec.regions) == 1
+    reg = dec.regions[0]
+    assert reg.surface_type == SurfaceType.PLANE
+    # the patch's normal is +z of the grid (counter-clockwise faces)
+    assert np.dot(reg.rotation[:, 2], rot[:, 2]) > 0
+    assert _angle_deg(reg.rotation[:, 2], rot[:, 2]) < 0.5
+    assert _angle_deg(reg.rotation[:, 0], rot[:, 0]) < 0.5
+    np.testing.assert_allclose(reg.semi_axes[:2], [w / 2, h / 2], rtol=0.01)
+    np.testing.assert_allclose(reg.center, shift, atol=0.01 * h)
+    assert reg.area == pytest.approx(w * h, rel=0.01)
+
+
+def _count_types(dec, min_faces=1):
+    out = {}
+    for r in dec.regions:
+        if r.face_count >= min_faces:
+            out[r.surface_type] = out.get(r.surface_type, 0) + 1
+    return out
+
+
+def capsule_mesh():
+    cap = trimesh.creation.capsule(height=0.1, radius=0.03, count=[64, 64])
+    return np.asarray(cap.vertices), np.asarray(cap.faces, dtype=np.int64)
+
+
+def test_capsule():
+    v, f = capsule_mesh()
+    dec = decompose(*_transform(v, seed=21, size=0.1)[:1], f)
+    _check_partition(dec)
+    assert _count_types(dec) == {SurfaceType.ELLIPSOID: 2, SurfaceType.ELLIPTIC_CYLINDER: 1}
+    for r in dec.regions:
+        np.testing.assert_allclose(r.semi_axes[:2], 0.03, rtol=0.005)
+        if r.surface_type == SurfaceType.ELLIPTIC_CYLINDER:
+            assert r.length == pytest.approx(0.1, rel=0.01)
+
+
+def bottle_mesh(sections=96):
+    """Revolve a profile: bottom disc, body, conical shoulder, neck, top disc."""
+    body_r, neck_r = 0.035, 0.012
+    prof = [(0.0, 0.0)]
+    prof += [(body_r * t, 0.0) for t in np.linspace(0.1, 1.0, 10)]
+    prof += [(body_r, z) for z in np.linspace(0.0, 0.14, 36)[1:]]
+    prof += [(body_r + (neck_r - body_r) * t, 0.14 + 0.04 * t) for t in np.linspace(0, 1, 14)[1:]]
+    prof += [(neck_r, z) for z in np.linspace(0.18, 0.22, 12)[1:]]
+    prof += [(neck_r * t, 0.22) for t in np.linspace(1.0, 0.0, 6)[1:]]
+    prof = np.array(prof)
+    mesh = trimesh.creation.revolve(prof, sections=sections)
+    return np.asarray(mesh.vertices), np.asarray(mesh.faces, dtype=np.int64)
+
+
+def test_bottle():
+    v, f = bottle_mesh()
+    dec = decompose(v, f)
+    _check_partition(dec)
+    assert _count_types(dec) == {SurfaceType.PLANE: 2, SurfaceType.ELLIPTIC_CYLINDER: 2,
+                                 SurfaceType.ELLIPTIC_CONE: 1}
+    radii = sorted(r.semi_axes[0] for r in dec.regions
+                   if r.surface_type == SurfaceType.ELLIPTIC_CYLINDER)
+    np.testing.assert_allclose(radii, [0.012, 0.035], rtol=0.005)
+
+
+def test_box():
+    box = trimesh.creation.box((0.06, 0.08, 0.12)).subdivide().subdivide()
+    v, rot, shift = _transform(np.asarray(box.vertices), seed=22, size=0.1)
+    dec = decompose(v, box.faces)
+    _check_partition(dec)
+    assert _count_types(dec) == {SurfaceType.PLANE: 6}
+    normals = np.array([r.rotation[:, 2] for r in dec.regions])
+    cent = np.array([r.centroid for r in dec.regions]) - shift
+    assert np.all(np.einsum('ij,ij->i', normals, cent) > 0)   # outward
+
+
+def duck_mesh():
+    """Union of a body and a head ellipsoid: each keeps the faces outside the other."""
+    bv, bf = ellipsoid_mesh(0.05, 0.035, 0.03, subdivisions=5)
+    hv, hf = ellipsoid_mesh(0.022, 0.02, 0.02, subdivisions=5)
+    hc = np.array([0.035, 0.0, 0.035])
+    hv = hv + hc
+
+    def inside(p, axes, c):
+        return (((p - c) / axes) ** 2).sum(axis=1) < 1.0
+
+    keep_b = ~inside(bv[bf].mean(axis=1), np.array([0.022, 0.02, 0.02]), hc)
+    keep_h = ~inside(hv[hf].mean(axis=1), np.array([0.05, 0.035, 0.03]), 0.0)
+    v = np.vstack([bv, hv])
+    f = np.vstack([bf[keep_b], hf[keep_h] + len(bv)])
+    return v, f
+
+
+def test_duck_of_two_ellipsoids():
+    v, f = duck_mesh()
+    dec = decompose(v, f)
+    _check_partition(dec)
+    assert _count_types(dec) == {SurfaceType.ELLIPSOID: 2}
+    axes = sorted((tuple(np.round(r.semi_axes, 4)) for r in dec.regions), reverse=True)
+    np.testing.assert_allclose(axes[0], [0.05, 0.035, 0.03], rtol=0.005)
+    np.testing.assert_allclose(axes[1], [0.022, 0.02, 0.02], rtol=0.005)
+
+
+def test_inverted_mesh_gives_same_regions():
+    v, f = capsule_mesh()
+    dec = decompose(v, f[:, ::-1])
+    assert dec.mesh.report.flipped_components == 1
+    assert _count_types(dec) == {SurfaceType.ELLIPSOID: 2, SurfaceType.ELLIPTIC_CYLINDER: 1}
+    assert all(r.convex for r in dec.regions)
+
+
+def test_concave_inner_wall_is_not_convex():
+    # a tube wall joined by a rim at the top, open at the bottom: the inner face of the wall
+    # faces the axis (the inside of a mug)
+    nu, nv = 96, 40
+    outer, f_grid = elliptic_tube(0.04, 0.04, 0.1, nu, nv)
+    inner = elliptic_tube(0.03, 0.03, 0.1, nu, nv)[0]
+    v_all = np.vstack([outer, inner])
+    rim = []
+    for i in range(nu):
+        i2 = (i + 1) % nu
+        o1, o2 = i * nv + nv - 1, i2 * nv + nv - 1
+        rim += [[o1, o2, o2 + len(outer)], [o1, o2 + len(outer), o1 + len(outer)]]
+    f_all = np.vstack([f_grid, f_grid[:, ::-1] + len(outer), np.array(rim)])
+    dec = decompose(v_all, f_all)
+    assert dec.mesh.report.components == 1
+    assert dec.mesh.report.flipped_components == 0
+    cyl = [r for r in dec.regions if r.surface_type == SurfaceType.ELLIPTIC_CYLINDER]
+    assert len(cyl) == 2
+    inner_r = min(cyl, key=lambda r: r.semi_axes[0])
+    outer_r = max(cyl, key=lambda r: r.semi_axes[0])
+    assert inner_r.semi_axes[0] == pytest.approx(0.03, rel=0.005)
+    assert not inner_r.convex
+    assert outer_r.convex
+    assert inner_r.curvature_range[0] == pytest.approx(-1 / 0.03, rel=0.02)
+
+
+def test_hierarchy_recut_matches_fresh_clustering():
+    v, f = bottle_mesh()
+    dec = decompose(v, f, DecompositionParams(fit_tolerance=0.004, hierarchy_factor=8.0))
+    coarse = dec.hierarchy.cut(0.02)
+    fresh = decompose(v, f, DecompositionParams(fit_tolerance=0.02, hierarchy_factor=1.0))
+    assert np.array_equal(coarse, fresh.face_labels)
+    assert coarse.max() + 1 <= len(dec.regions)
+    again = dec.recut(0.02)
+    assert len(again.regions) == coarse.max() + 1
+    with pytest.raises(ParameterError, match='ceiling'):
+        dec.hierarchy.cut(0.5)
+
+
+def test_lazy_and_eager_greedy_agree():
+    # lazy re-evaluation makes the same merges as exact (eager) greedy on these objects
+    box = trimesh.creation.box((0.06, 0.08, 0.12)).subdivide().subdivide()
+    sphere = ellipsoid_mesh(0.05, 0.05, 0.05, subdivisions=3)
+    for v, f in (capsule_mesh(), (np.asarray(box.vertices), box.faces), sphere):
+        dec = decompose(v, f)
+        origin, scale = normalised_frame(dec.mesh)
+        fm = face_moments(dec.mesh.vertices, dec.mesh.faces, origin, scale)
+        eager = greedy_clustering(fm, dec.mesh.face_adjacency, 0.004, lazy=False).cut(0.004)
+        assert np.array_equal(eager, dec.face_labels)
+
+
+def test_deterministic():
+    v, f = duck_mesh()
+    a = decompose(v, f)
+    b = decompose(v, f)
+    assert np.array_equal(a.face_labels, b.face_labels)
+    for ra, rb in zip(a.regions, b.regions):
+        assert np.array_equal(ra.coefficients, rb.coefficients)
+
+
+@pytest.mark.parametrize('kwargs', [
+    {'fit_tolerance': 0.0}, {'fit_tolerance': -1.0}, {'fit_tolerance': float('nan')},
+    {'plane_tolerance': 1.0}, {'hierarchy_factor': 0.5}, {'plane_skip': 0.5},
+    {'fit_tolerance': 'x'},
+])
+def test_bad_params(kwargs):
+    with pytest.raises(ParameterError):
+        DecompositionParams(**kwargs)
+
+
+def test_bad_input():
+    with pytest.raises(MeshError):
+        decompose(np.zeros((0, 3)), np.zeros((0, 3), dtype=int))
+    with pytest.raises(ParameterError):
+        decompose(*capsule_mesh(), params={'fit_tolerance': 0.1})

@@ -1,0 +1,110 @@
+"""Tests of mesh intake (quadgrasp_core.meshes)."""
+
+import numpy as np
+import pytest
+from quadgrasp_core.errors import MeshError
+from quadgrasp_core.meshes import clean_mesh
+import trimesh
+
+
+def _box():
+    box = trimesh.creation.box((0.1, 0.2, 0.3))
+    return np.asarray(box.vertices, dtype=np.float64), np.asarray(box.faces, dtype=np.int64)
+
+
+def test_clean_box_is_unchanged_and_outward():
+    v, f = _box()
+    mesh = clean_mesh(v, f)
+    assert len(mesh.faces) == 12
+    assert mesh.report.dropped_faces == 0
+    assert mesh.report.components == 1
+    assert mesh.report.flipped_components == 0
+    assert mesh.report.boundary_edges == 0
+    # outward: normals point away from the centre, signed volume = box volume
+    cent = mesh.vertices[mesh.faces].mean(axis=1)
+    assert np.all(np.einsum('ij,ij->i', mesh.face_normals, cent) > 0)
+    assert mesh.area == pytest.approx(2 * (0.1 * 0.2 + 0.2 * 0.3 + 0.1 * 0.3))
+    assert mesh.scale == pytest.approx(np.sqrt(0.01 + 0.04 + 0.09))
+    assert len(mesh.face_adjacency) == 18
+
+
+def test_duplicates_degenerate_and_unreferenced_are_reported():
+    v, f = _box()
+    # split every face onto its own copy of the vertices (UV seams), add junk
+    v_split = v[f.ravel()]
+    f_split = np.arange(len(v_split)).reshape(-1, 3)
+    v_all = np.vstack([v_split, [[5.0, 5.0, 5.0]]])       # unreferenced far vertex
+    f_all = np.vstack([f_split, f_split[:2],               # two duplicate faces
+                       [[0, 0, 1]],                        # collapsed
+                       [[0, 1, 1]]])                       # collapsed after index check
+    mesh = clean_mesh(v_all, f_all)
+    r = mesh.report
+    assert len(mesh.vertices) == 8
+    assert len(mesh.faces) == 12
+    assert r.merged_vertices == len(v_split) - 8
+    assert r.unreferenced_vertices == 1
+    assert r.duplicate_faces == 2
+    assert r.collapsed_faces == 2
+    assert np.array_equal(np.sort(mesh.source_faces), np.arange(12))
+    assert mesh.scale == pytest.approx(np.sqrt(0.14))  # the far vertex does not count
+
+
+def test_zero_area_face_dropped():
+    v, f = _box()
+    # a collinear triangle: three distinct vertices on one line
+    v2 = np.vstack([v, [[0.0, 0.0, 0.0], [0.01, 0.0, 0.0], [0.02, 0.0, 0.0]]])
+    f2 = np.vstack([f, [[8, 9, 10]]])
+    mesh = clean_mesh(v2, f2)
+    assert mesh.report.zero_area_faces == 1
+    assert len(mesh.faces) == 12
+
+
+def test_inward_component_is_flipped_per_component():
+    v, f = _box()
+    # second shell far away, inside out
+    v2 = np.vstack([v, v + [1.0, 0.0, 0.0]])
+    f2 = np.vstack([f, f[:, ::-1] + len(v)])
+    mesh = clean_mesh(v2, f2)
+    assert mesh.report.components == 2
+    assert mesh.report.flipped_components == 1
+    cent = mesh.vertices[mesh.faces].mean(axis=1)
+    shell_centre = np.where((cent[:, 0] > 0.5)[:, None], [1.0, 0, 0], [0.0, 0, 0])
+    assert np.all(np.einsum('ij,ij->i', mesh.face_normals, cent - shell_centre) > 0)
+
+
+def test_open_mesh_and_nonmanifold_edge_are_tolerated():
+    v, f = _box()
+    f_open = f[:-1]
+    mesh = clean_mesh(v, f_open)
+    assert mesh.report.boundary_edges == 3
+    # a fin: a third face on an existing edge
+    a, b = f[0, 0], f[0, 1]
+    v3 = np.vstack([v, [[0.3, 0.3, 0.3]]])
+    f3 = np.vstack([f, [[a, b, 8]]])
+    mesh = clean_mesh(v3, f3)
+    assert mesh.report.nonmanifold_edges == 1
+
+
+@pytest.mark.parametrize('vertices, faces, words', [
+    (np.zeros((0, 3)), np.zeros((0, 3), dtype=int), 'empty'),
+    (np.zeros((4, 2)), np.zeros((2, 3), dtype=int), r'shape \(n, 3\)'),
+    (np.zeros((4, 3)), np.zeros((2, 4), dtype=int), r'shape \(m, 3\)'),
+    (np.eye(3), np.array([[0, 1, 3]]), 'out of range'),
+    (np.eye(3), np.array([[0, 1, -1]]), 'out of range'),
+    (np.array([[0, 0, 0], [1, 0, 0], [np.nan, 1, 0]]), np.array([[0, 1, 2]]), 'non-finite'),
+    (np.array([[0, 0, 0], [1, 0, 0], [np.inf, 1, 0]]), np.array([[0, 1, 2]]), 'non-finite'),
+    (np.eye(3), np.array([[0.5, 1, 2]]), 'integers'),
+    (np.eye(3), np.array([[0, 1, 2]]), 'at least 4'),
+    (np.zeros((3, 3)), np.array([[0, 1, 2]] * 5), 'zero size'),
+])
+def test_bad_meshes_raise_mesh_error(vertices, faces, words):
+    with pytest.raises(MeshError, match=words):
+        clean_mesh(vertices, faces)
+
+
+def test_nan_in_unused_vertex_is_ignored():
+    v, f = _box()
+    v2 = np.vstack([v, [[np.nan, 0.0, 0.0]]])
+    mesh = clean_mesh(v2, f)
+    assert mesh.report.unreferenced_vertices == 1
+    assert np.all(np.isfinite(mesh.vertices))

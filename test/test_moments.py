@@ -1,0 +1,97 @@
+"""Tests of exact triangle moments (quadgrasp_core.moments) against independent integrals."""
+
+import math
+
+import numpy as np
+import pytest
+from quadgrasp_core import moments
+import trimesh
+
+
+def _exact_triangle_moment(tri, exps):
+    """Integrate x^a y^b z^c over a triangle by expanding in barycentric monomials."""
+    area = 0.5 * np.linalg.norm(np.cross(tri[1] - tri[0], tri[2] - tri[0]))
+    poly = {(0, 0, 0): 1.0}
+    for d, e in enumerate(exps):
+        for _ in range(e):
+            new = {}
+            for key, coef in poly.items():
+                for t in range(3):
+                    k = list(key)
+                    k[t] += 1
+                    new[tuple(k)] = new.get(tuple(k), 0.0) + coef * tri[t, d]
+            poly = new
+    total = 0.0
+    for (p, q, r), coef in poly.items():
+        total += coef * 2.0 * area * math.factorial(p) * math.factorial(q) * math.factorial(r) \
+            / math.factorial(p + q + r + 2)
+    return total
+
+
+def test_tables():
+    assert moments.N_MOMENTS == 35
+    assert moments.MONOMIALS.sum(axis=1).max() == 4
+    assert len({tuple(e) for e in moments.MONOMIALS}) == 35
+    assert moments.DUNAVANT4_WEIGHTS.sum() == pytest.approx(1.0, abs=1e-12)
+
+
+def test_triangle_moments_exact_degree_4():
+    rng = np.random.default_rng(1)
+    v = rng.normal(size=(9, 3))
+    f = np.arange(9).reshape(3, 3)
+    origin = np.array([0.3, -0.2, 0.1])
+    scale = 1.7
+    got = moments.face_moments(v, f, origin, scale)
+    for i in range(3):
+        tri = (v[f[i]] - origin) / scale
+        ref = np.array([_exact_triangle_moment(tri, e) for e in moments.MONOMIALS])
+        np.testing.assert_allclose(got[i], ref, rtol=1e-12, atol=1e-14)
+
+
+def test_region_moments_sum_faces_in_own_frames():
+    rng = np.random.default_rng(2)
+    v = rng.normal(size=(30, 3))
+    f = rng.integers(0, 30, size=(20, 3))
+    f = f[(f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])]
+    labels = np.arange(len(f)) % 3
+    origins = rng.normal(size=(3, 3))
+    scales = np.array([0.5, 1.0, 2.0])
+    got = moments.region_moments(v, f, labels, origins, scales)
+    for r in range(3):
+        ref = moments.face_moments(v, f[labels == r], origins[r], scales[r]).sum(axis=0)
+        np.testing.assert_allclose(got[r], ref, rtol=1e-12, atol=1e-14)
+
+
+def test_taubin_matrices_match_quadrature_of_p_and_gradient():
+    # M = int p p^T, V = int Dp Dp^T over a triangle by the 6-point rule directly
+    tri = np.array([[0.1, 0.2, 0.3], [0.9, -0.1, 0.4], [0.2, 0.8, -0.5]])
+    mom = moments.face_moments(tri, np.array([[0, 1, 2]]))[0]
+    big_m, big_v = moments.taubin_matrices(mom)
+    area = 0.5 * np.linalg.norm(np.cross(tri[1] - tri[0], tri[2] - tri[0]))
+    ref_m = np.zeros((10, 10))
+    ref_v = np.zeros((10, 10))
+    for bary, w in zip(moments.DUNAVANT4_POINTS, moments.DUNAVANT4_WEIGHTS):
+        x, y, z = bary @ tri
+        p = np.array([x * x, y * y, z * z, x * y, y * z, z * x, x, y, z, 1.0])
+        dp = np.array([
+            [2 * x, 0, 0, y, 0, z, 1, 0, 0, 0],
+            [0, 2 * y, 0, x, z, 0, 0, 1, 0, 0],
+            [0, 0, 2 * z, 0, y, x, 0, 0, 1, 0]]).T
+        ref_m += w * area * np.outer(p, p)
+        ref_v += w * area * dp @ dp.T
+    np.testing.assert_allclose(big_m, ref_m, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(big_v, ref_v, rtol=1e-12, atol=1e-15)
+    assert big_v[9].max() == 0.0
+
+
+def test_sphere_surface_integrals_converge_to_closed_form():
+    # int x^2 dA over a sphere of radius r is 4 pi r^4 / 3; int 1 dA = 4 pi r^2
+    r = 0.7
+    s = trimesh.creation.icosphere(subdivisions=6, radius=r)
+    mom = moments.face_moments(s.vertices, s.faces).sum(axis=0)
+    i_xx = moments.MONOMIAL_INDEX[2, 0, 0]
+    i_xxyy = moments.MONOMIAL_INDEX[2, 2, 0]
+    assert mom[0] == pytest.approx(4 * np.pi * r ** 2, rel=2e-4)
+    assert mom[i_xx] == pytest.approx(4 * np.pi * r ** 4 / 3, rel=4e-4)
+    # int x^2 y^2 dA = 4 pi r^6 / 15
+    assert mom[i_xxyy] == pytest.approx(4 * np.pi * r ** 6 / 15, rel=6e-4)
