@@ -17,11 +17,12 @@ finger_depth) to the fingertip (z = pad_length/2); palm ``palm_depth`` (x) by ``
 
 import os
 import pathlib
-import tempfile
+import secrets
 
 from matplotlib import patches
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from mpl_toolkits.mplot3d import proj3d
 from mpl_toolkits.mplot3d.art3d import Line3DCollection
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 import numpy as np
@@ -131,7 +132,12 @@ _BOX_EDGES = ((0, 1), (2, 3), (4, 5), (6, 7), (0, 2), (1, 3), (4, 6), (5, 7),
 
 
 def _gripper_segments(gripper, opening_width, position, rotation):
-    """Return the pads (2, 4, 3), outline segments (s, 2, 3) and label anchor (3,) in world."""
+    """
+    Return a grasp's drawing in the world frame.
+
+    Returns pads (2, 4, 3), finger and approach-axis segments (s, 2, 3), palm-face segments
+    (4, 2, 3) and the label anchor (3,), metres.
+    """
     pads, fingers, palm = gripper_boxes(gripper, opening_width)
     rotation = np.asarray(rotation, dtype=np.float64)
     position = np.asarray(position, dtype=np.float64)
@@ -140,11 +146,29 @@ def _gripper_segments(gripper, opening_width, position, rotation):
         return points @ rotation.T + position
 
     segments = [fingers[f][list(edge)] for f in range(2) for edge in _BOX_EDGES]
-    segments += [palm[[k, (k + 1) % 4]] for k in range(4)]
     # The approach axis from the palm face to the origin, so the direction reads at a glance.
     segments.append(np.array([[0.0, 0.0, palm[0, 2]], [0.0, 0.0, 0.0]]))
+    palm_segments = np.array([palm[[k, (k + 1) % 4]] for k in range(4)])
     anchor = np.array([0.0, 0.0, palm[0, 2]])
-    return world(pads), world(np.array(segments)), world(anchor)
+    return world(pads), world(np.array(segments)), world(palm_segments), world(anchor)
+
+
+def _region_boundaries(vertices, faces, face_labels, towards_viewer):
+    """Return segments (s, 2, 3) of mesh edges between regions, on the side facing the viewer."""
+    edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    owner = np.tile(np.arange(len(faces)), 3)
+    edges = np.sort(edges, axis=1)
+    order = np.lexsort((edges[:, 1], edges[:, 0]))
+    edges, owner = edges[order], owner[order]
+    same = np.all(edges[1:] == edges[:-1], axis=1)
+    first, second = owner[:-1][same], owner[1:][same]
+    between = face_labels[first] != face_labels[second]
+    if not between.any():
+        return np.zeros((0, 2, 3))
+    a, b, c = vertices[faces[:, 0]], vertices[faces[:, 1]], vertices[faces[:, 2]]
+    facing = np.cross(b - a, c - a) @ towards_viewer > 0.0
+    keep = between & (facing[first] | facing[second])
+    return vertices[edges[:-1][same][keep]]
 
 
 def _direction(elevation, azimuth):
@@ -168,7 +192,26 @@ def _shaded_colors(vertices, faces, base):
     return np.column_stack([rgb, np.ones(len(rgb))])
 
 
-def render_figure(vertices, faces, face_labels=None, region_types=None, grasps=(), gripper=None,
+def _place_labels(axes, labels):
+    """Draw grasp labels at 3D anchors, moving a label down while it would cover another."""
+    projection = axes.get_proj()
+    placed = []
+    step = 20.0  # pixels between stacked labels
+    for anchor, text, color in labels:
+        x, y, _ = proj3d.proj_transform(anchor[0], anchor[1], anchor[2], projection)
+        px, py = axes.transData.transform((x, y))
+        offset = 0.0
+        while any(abs(px - qx) < 95.0 and abs(py - offset - qy) < step for qx, qy in placed):
+            offset += step
+        placed.append((px, py - offset))
+        axes.annotate(text, xy=(x, y), xytext=(4.0, -offset), textcoords='offset pixels',
+                      color=color, fontsize=11, fontweight='bold', zorder=5, va='center',
+                      bbox={'facecolor': 'white', 'edgecolor': color, 'alpha': 0.9, 'pad': 1.5},
+                      arrowprops=({'arrowstyle': '-', 'color': color, 'linewidth': 0.8}
+                                  if offset else None))
+
+
+def render_figure(vertices, faces, face_labels=None, region_types=None, grasps=None, gripper=None,
                   title='', subtitle='', max_grasps=DEFAULT_DRAWN_GRASPS):
     """
     Return a matplotlib Figure of the mesh coloured by region type with the top grasps.
@@ -184,8 +227,9 @@ def render_figure(vertices, faces, face_labels=None, region_types=None, grasps=(
     region_types : (r,) integer, optional
         SURFACE_* type of every region id (``[region.surface_type for region in regions]``);
         required with ``face_labels``.
-    grasps : sequence
-        Grasps, best first, with attributes (or keys) ``rank``, ``position`` (3,) m,
+    grasps : sequence or None
+        None: a decomposition picture without a grasp panel; a sequence (possibly empty:
+        "No grasps"): grasps, best first, with attributes (or keys) ``rank``, ``position`` (3,) m,
         ``rotation`` (3, 3) (columns gripper x, y, z), ``quality``, ``opening_width`` m, and
         optionally ``surface_type``; ``quadgrasp_core.planner.Grasp`` objects qualify.
     gripper : quadgrasp_core.gripper.Gripper, optional
@@ -211,7 +255,8 @@ def render_figure(vertices, faces, face_labels=None, region_types=None, grasps=(
         raise ParameterError('faces index vertices out of range')
     if not np.isfinite(vertices).all():
         raise ParameterError('vertices must be finite')
-    grasps = list(grasps)[:max(0, int(max_grasps))]
+    planned = grasps is not None
+    grasps = list(grasps or ())[:max(0, int(max_grasps))]
     if grasps and gripper is None:
         raise ParameterError('a gripper is needed to draw grasps')
 
@@ -243,26 +288,34 @@ def render_figure(vertices, faces, face_labels=None, region_types=None, grasps=(
     mesh = Poly3DCollection(vertices[faces], facecolors=colors, edgecolors=colors,
                             linewidths=0.3, zorder=1)
     axes.add_collection3d(mesh)
+    if face_labels is not None:
+        boundaries = _region_boundaries(vertices, faces, face_labels,
+                                        _direction(_ELEVATION, _AZIMUTH))
+        if len(boundaries):
+            axes.add_collection3d(Line3DCollection(boundaries, colors=['0.15'],
+                                                   linewidths=0.9, zorder=2))
 
     low, high = vertices.min(axis=0), vertices.max(axis=0)
-    rows = []
+    rows, labels = [], []
     for index, grasp in enumerate(grasps):
         color = GRASP_COLORS[index % len(GRASP_COLORS)]
         rank = int(_grasp_attr(grasp, 'rank'))
         quality = float(_grasp_attr(grasp, 'quality'))
         opening = float(_grasp_attr(grasp, 'opening_width'))
-        pads, segments, anchor = _gripper_segments(
+        pads, segments, palm, anchor = _gripper_segments(
             gripper, opening, _grasp_attr(grasp, 'position'), _grasp_attr(grasp, 'rotation'))
         axes.add_collection3d(Poly3DCollection(pads, facecolors=[color + (0.55,)] * 2,
                                                edgecolors=[color] * 2, linewidths=1.5,
                                                zorder=3))
         axes.add_collection3d(Line3DCollection(segments, colors=[color], linewidths=1.6,
                                                zorder=4))
-        axes.text(*anchor, f' #{rank} {quality:.3g}', color=color, fontsize=11,
-                  fontweight='bold', zorder=5,
-                  bbox={'facecolor': 'white', 'edgecolor': color, 'alpha': 0.85, 'pad': 1.5})
-        low = np.minimum(low, segments.reshape(-1, 3).min(axis=0))
-        high = np.maximum(high, segments.reshape(-1, 3).max(axis=0))
+        # The palm face is large next to the pads: thin and dashed, so the fingers stand out.
+        axes.add_collection3d(Line3DCollection(palm, colors=[color + (0.7,)], linewidths=0.9,
+                                               linestyles='dashed', zorder=4))
+        labels.append((anchor, f'#{rank} {quality:.3g}', color))
+        drawn = np.concatenate([segments.reshape(-1, 3), palm.reshape(-1, 3)])
+        low = np.minimum(low, drawn.min(axis=0))
+        high = np.maximum(high, drawn.max(axis=0))
         surface = ''
         try:
             surface_type = int(_grasp_attr(grasp, 'surface_type'))
@@ -283,6 +336,7 @@ def render_figure(vertices, faces, face_labels=None, region_types=None, grasps=(
     axes.set_ylabel('y (m)')
     axes.set_zlabel('z (m)')
     axes.tick_params(labelsize=8)
+    _place_labels(axes, labels)
 
     figure.text(0.02, 0.955, title, fontsize=18, fontweight='bold', va='center')
     if subtitle:
@@ -303,9 +357,10 @@ def render_figure(vertices, faces, face_labels=None, region_types=None, grasps=(
         figure.text(0.72, y, f'{SURFACE_NAMES[surface_type]}  ({count} {plural})', fontsize=11)
         y -= 0.04
     y -= 0.03
-    figure.text(0.69, y, 'Grasps drawn' if rows else 'No grasps', fontsize=12,
-                fontweight='bold')
-    y -= 0.045
+    if planned:
+        figure.text(0.69, y, 'Grasps drawn' if rows else 'No grasps found', fontsize=12,
+                    fontweight='bold')
+        y -= 0.045
     if rows:
         figure.text(0.69, y, f'{"rank":<4s}{"quality":>8s}{"opening":>10s}  surface',
                     fontsize=10, color='0.3', family='monospace')
@@ -315,10 +370,28 @@ def render_figure(vertices, faces, face_labels=None, region_types=None, grasps=(
         y -= 0.038
     if rows:
         figure.text(0.69, y - 0.01,
-                    'Filled: pads. Lines: fingers, palm face and approach axis.\n'
+                    'Filled: pads. Lines: fingers, approach axis.\n'
+                    'Dashed: palm face. Dark lines: region borders.\n'
                     'Quality: Ferrari-Canny epsilon (dimensionless).',
                     fontsize=9, color='0.3', va='top')
     return figure
+
+
+def open_temporary(path):
+    """
+    Create a new hidden temporary file beside ``path``; return ``(descriptor, its path)``.
+
+    The file gets the permissions a plain ``open(path, 'w')`` would give (0o666 less the
+    umask), unlike ``tempfile.mkstemp`` (0o600), so that renaming it onto ``path`` yields an
+    ordinary file.
+    """
+    path = pathlib.Path(path)
+    while True:
+        temporary = path.parent / f'.{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp'
+        try:
+            return os.open(temporary, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666), str(temporary)
+        except FileExistsError:
+            continue
 
 
 def save_png(figure, path):
@@ -336,8 +409,7 @@ def save_png(figure, path):
     """
     path = pathlib.Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(prefix='.' + path.name + '.', suffix='.tmp',
-                                         dir=path.parent)
+    handle, temporary = open_temporary(path)
     try:
         with os.fdopen(handle, 'wb') as stream:
             figure.savefig(stream, format='png', dpi=_DPI, facecolor='white')

@@ -25,7 +25,6 @@ import math
 import os
 import pathlib
 import sys
-import tempfile
 import time
 
 import numpy as np
@@ -302,7 +301,7 @@ def _input_face_labels(decomposition, input_faces):
     return labels
 
 
-def _render_decomposition(mesh, decomposition, grasps=(), gripper=None, title='', subtitle='',
+def _render_decomposition(mesh, decomposition, grasps=None, gripper=None, title='', subtitle='',
                           max_grasps=None):
     """Return a figure of the cleaned mesh coloured by region type, with grasps."""
     from quadgrasp_core import rendering
@@ -334,6 +333,7 @@ class _Outputs:
 
     def commit(self):
         """Write every queued file; on any failure remove them all and raise CliError."""
+        from quadgrasp_core.rendering import open_temporary
         temporaries = []
         try:
             for kind, path, payload in self.pending:
@@ -343,8 +343,7 @@ class _Outputs:
                 if target.is_dir():
                     raise CliError(f'cannot write {path}: it is a directory')
                 target.parent.mkdir(parents=True, exist_ok=True)
-                handle, temporary = tempfile.mkstemp(prefix=f'.{target.name}.', suffix='.tmp',
-                                                     dir=target.parent)
+                handle, temporary = open_temporary(target)
                 temporaries.append((temporary, target))
                 with os.fdopen(handle, 'wb') as stream:
                     if kind == 'text':
@@ -554,7 +553,9 @@ def cmd_plan(args):
         for index, mesh in enumerate(meshes):
             tag = f'[{index + 1}/{len(meshes)}] {mesh.name}' if len(meshes) > 1 else mesh.name
             progress.stage(f'{tag}: decomposing')
+            started = time.perf_counter()
             decomposition = _decompose(mesh)
+            decomposition_seconds = time.perf_counter() - started
             progress.advance()
             progress.stage(f'{tag}: planning')
             try:
@@ -568,13 +569,17 @@ def cmd_plan(args):
             progress.advance()
             grasps = list(result.grasps)
             message = (f'{len(grasps)} grasps' if grasps else _no_grasp_message(result.counts))
-            results.append((mesh, decomposition, result, message))
+            # The planner got the decomposition ready-made: account for its time here.
+            timings = dict(result.timings)
+            timings['decomposition'] = decomposition_seconds
+            timings['total'] = decomposition_seconds + float(result.timings.get('total', 0.0))
+            results.append((mesh, decomposition, result, message, timings))
             if png_paths[index]:
                 progress.stage(f'{tag}: rendering')
                 subtitle = (f'{len(decomposition.mesh.faces)} faces, '
                             f'{len(decomposition.regions)} regions, {len(grasps)} grasps '
-                            f'for {gripper.name}; planned in '
-                            f'{result.timings.get("total", 0.0):.2f} s')
+                            f'for {gripper.name}; decomposed and planned in '
+                            f'{timings["total"]:.2f} s')
                 outputs.add_figure(png_paths[index], _render_decomposition(
                     mesh, decomposition, grasps, gripper,
                     title=f'{mesh.name}: top grasps', subtitle=subtitle,
@@ -596,16 +601,17 @@ def cmd_plan(args):
                 'message': message,
                 'grasps': [grasp_json(g) for g in result.grasps],
                 'counts': _plain(result.counts),
-                'timings': _plain(result.timings),
+                'timings': _plain(timings),
+                'decomposition_timings': _plain(decomposition.timings),
                 'torque_scale': _finite(result.torque_scale),
-            } for mesh, decomposition, result, message in results],
+            } for mesh, decomposition, result, message, timings in results],
         }
         outputs.add_text(args.json, json.dumps(document, indent=1, allow_nan=False) + '\n')
     outputs.commit()
     if args.json != '-':
-        for mesh, decomposition, result, message in results:
+        for mesh, decomposition, result, message, timings in results:
             print(f'{mesh.name} ({mesh.source}): {len(decomposition.regions)} regions, '
-                  f'{message} [{gripper.name}, {result.timings.get("total", 0.0):.2f} s]')
+                  f'{message} [{gripper.name}, {timings["total"]:.2f} s]')
             if result.grasps:
                 rows = [(g.rank, g.quality, g.opening_width, _surface_name(g.surface_type),
                          g.surface_id, g.position, g.quaternion_xyzw) for g in result.grasps]
@@ -613,7 +619,7 @@ def cmd_plan(args):
         for path in [args.json] + [p for p in png_paths if p]:
             if path:
                 print(f'wrote {path}')
-    if any(not result.grasps for _, _, result, _ in results):
+    if any(not entry[2].grasps for entry in results):
         return EXIT_NO_GRASP
     return EXIT_OK
 
@@ -815,6 +821,8 @@ def build_parser():
         epilog='MESH: a mesh file (STL, OBJ, PLY, GLB, ...) in metres (else use --scale) or a '
                'built-in object name (quadgrasp objects). Exit status: 0 ok, 1 error, '
                '2 usage, 3 no grasp found for some mesh.')
+    parser.add_argument('--debug', action='store_true',
+                        help='show the traceback of an unexpected internal error')
     sub = parser.add_subparsers(dest='command', metavar='COMMAND', parser_class=_Parser)
     sub.required = True
 
@@ -890,6 +898,13 @@ def main(argv=None):
     except KeyboardInterrupt:
         print(f'quadgrasp {args.command}: interrupted', file=sys.stderr)
         return 130
+    except Exception as error:  # a bug, not bad input: one line unless --debug
+        if args.debug:
+            raise
+        first = (str(error).strip().splitlines() or [''])[0]
+        print(f'quadgrasp {args.command}: internal error: {type(error).__name__}: {first} '
+              f'(run with --debug for the traceback and report it)', file=sys.stderr)
+        return EXIT_ERROR
 
 
 if __name__ == '__main__':

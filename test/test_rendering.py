@@ -138,3 +138,30 @@ def test_bad_input_raises_parameter_error(change):
     arguments.update(change)
     with pytest.raises(ParameterError):
         rendering.render_figure(**arguments)
+
+
+def test_png_gets_ordinary_file_permissions(tmp_path):
+    import os
+    vertices, faces = shapes.sphere(0.04, subdivisions=1)
+    path = rendering.render_png(tmp_path / 'p.png', vertices, faces)
+    mask = os.umask(0)
+    os.umask(mask)
+    assert (path.stat().st_mode & 0o777) == (0o666 & ~mask)
+
+
+def test_region_borders_lie_on_the_box_edges(box_regions):
+    vertices, faces, labels, _ = box_regions
+    view = np.array([0.5, -0.7, 0.5])
+    segments = rendering._region_boundaries(vertices, faces, labels, view)
+    points = segments.reshape(-1, 3)
+    half = np.array([0.03, 0.04, 0.06])
+    centred = points - np.array([0.0, 0.0, 0.06])
+    on_face = np.isclose(np.abs(centred), half)
+    assert np.all(on_face.sum(axis=1) >= 2)  # every end point on an edge of the box
+    # Only edges with a face towards the viewer: none on the hidden corner (-x, +y, -z) edges.
+    middles = segments.mean(axis=1) - np.array([0.0, 0.0, 0.06])
+    hidden = np.isclose(middles[:, 0], -0.03) & np.isclose(middles[:, 1], 0.04)
+    assert not hidden.any()
+    # All 9 visible edges of the box are there: total length of the segments.
+    length = np.linalg.norm(segments[:, 1] - segments[:, 0], axis=1).sum()
+    assert length == pytest.approx(3 * 0.06 + 3 * 0.08 + 3 * 0.12, rel=1e-9)
