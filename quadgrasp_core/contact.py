@@ -718,14 +718,26 @@ def _refined_minimum(gap, hx, hz):
 
     The first touch of a curved surface usually falls between sample centres, where the sampled
     minimum overestimates it by up to ``k h^2 / 4``. A quadratic through the 3 x 3 samples around
-    the smallest one gives the minimum between them (kept within that sample's cell); at the pad
-    border, next to a miss, or where the quadratic is not convex, the sampled minimum is used.
+    the smallest one gives the minimum between them (kept within that sample's cell). At the pad
+    border the gap is extrapolated linearly to the pad's edge (a pad tilted against the surface
+    first touches with its edge). Next to a miss, or where the quadratic is not convex, the
+    sampled minimum is used.
     """
     flat = np.where(np.isfinite(gap), gap, np.inf)
     i, j = np.unravel_index(np.argmin(flat), flat.shape)
     g0 = flat[i, j]
-    if not (0 < i < gap.shape[0] - 1 and 0 < j < gap.shape[1] - 1):
-        return g0
+    nx, nz = gap.shape
+    if not (0 < i < nx - 1 and 0 < j < nz - 1):
+        # At the pad border: the surface may keep approaching beyond the last sample, up to
+        # the pad's edge half a cell further; extrapolate linearly along each border axis.
+        value = g0
+        for at_border, inner in ((i == 0, (1, j)), (i == nx - 1, (nx - 2, j)),
+                                 (j == 0, (i, 1)), (j == nz - 1, (i, nz - 2))):
+            if at_border and 0 <= inner[0] < nx and 0 <= inner[1] < nz:
+                rise = flat[inner] - g0
+                if np.isfinite(rise) and rise > 0.0:
+                    value -= 0.5 * rise
+        return value
     patch = flat[i - 1:i + 2, j - 1:j + 2]
     if not np.all(np.isfinite(patch)):
         return g0

@@ -466,3 +466,34 @@ def test_mesh_patches_reject_bad_parameters(sphere_contact):
                 {'pad_xs': [[math.inf, 0, 0]]}):
         with pytest.raises(ParameterError):
             sphere_contact.patches(**{**good, **bad})
+
+
+def test_mesh_patch_on_an_inclined_plane_touches_with_the_pad_edge():
+    # A box face inclined 5 degrees about the pad's width axis: the pad first touches with its
+    # edge, the penetration falls off linearly, and the patch ends l = d / tan(5 deg) = 22.9 mm
+    # from the edge, inside the 35 mm pad.
+    tilt = math.radians(5.0)
+    box = trimesh.creation.box(extents=(0.2, 0.2, 0.2))
+    rot = trimesh.transformations.rotation_matrix(tilt, X)
+    box.apply_transform(rot)
+    width, length = 0.022, 0.035
+    # Pad normal +y below the box's -y face; length along x cross y = z.
+    surface_y = -0.1 / math.cos(tilt)
+    mc = contact.MeshContact(box.vertices, box.faces)
+    patch = mc.patch([0, surface_y - 0.004, 0], Y, X, (width, length), DEPTH, STIFFNESS)
+    # Penetration d - tan(t) s at distance s from the touching edge, over the pad's width.
+    reach = DEPTH / math.tan(tilt)
+    assert reach < length
+
+    def stress(y, x):
+        return max(0.0, DEPTH - math.tan(tilt) * y)
+
+    opts = {'epsabs': 0.0, 'epsrel': 1e-10}
+    load = dblquad(stress, -width / 2, width / 2, 0.0, reach, **opts)[0]
+    cy = dblquad(lambda y, x: y * stress(y, x), -width / 2, width / 2, 0.0, reach, **opts)[0]
+    cy /= load
+    torsion = dblquad(lambda y, x: math.hypot(x, y - cy) * stress(y, x), -width / 2, width / 2,
+                      0.0, reach, **opts)[0]
+    assert patch.area == pytest.approx(width * reach, rel=0.01)
+    assert patch.normal_force == pytest.approx(STIFFNESS * load, rel=0.01)
+    assert patch.e_n == pytest.approx(torsion / load, rel=0.01)
