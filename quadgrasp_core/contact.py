@@ -61,7 +61,7 @@ _EDGE_SUBCELLS = 4
 _MAX_PIECE = math.pi / 8.0
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True, eq=False)
 class ContactPatch:
     """
     Contact patch of one pad pressed into the object (SI units, world frame of the mesh).
@@ -104,6 +104,13 @@ class ContactPatch:
     method: str
     shape: str = 'ellipse'
     in_contact: bool = True
+
+    def __post_init__(self):
+        """Store ``centroid`` and ``normal`` as read-only (3,) float64 copies."""
+        for name in ('centroid', 'normal'):
+            vec = np.array(getattr(self, name), dtype=np.float64).reshape(3)
+            vec.flags.writeable = False
+            object.__setattr__(self, name, vec)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -859,7 +866,7 @@ class MeshContact:
     Uses embree (``embreex``) when available, else trimesh's pure-python intersector.
     """
 
-    def __init__(self, vertices, faces):
+    def __init__(self, vertices, faces, use_embree=True):
         """
         Build the ray intersector of a triangle mesh.
 
@@ -869,6 +876,9 @@ class MeshContact:
             Mesh vertices.
         faces : (m, 3) integer
             Triangles, indices into ``vertices``.
+        use_embree : bool
+            Use embree when the ``embreex`` wheel is installed (False: always trimesh's own,
+            much slower, intersector; ``backend`` tells which one is in use).
 
         Raises
         ------
@@ -895,13 +905,17 @@ class MeshContact:
         normals = self.mesh.face_normals
         self._plane_points = self.mesh.triangles[:, 0, :]
         self._plane_normals = normals
-        try:
-            from trimesh.ray.ray_pyembree import RayMeshIntersector
-            self._intersector = RayMeshIntersector(self.mesh)
-            self.backend = 'embree'
-        except ImportError:  # pragma: no cover - depends on the installed wheels
-            from trimesh.ray.ray_triangle import RayMeshIntersector
-            self._intersector = RayMeshIntersector(self.mesh)
+        self._intersector = None
+        if use_embree:
+            try:
+                from trimesh.ray import ray_pyembree
+                self._intersector = ray_pyembree.RayMeshIntersector(self.mesh)
+                self.backend = 'embree'
+            except (ImportError, AttributeError):  # pragma: no cover - no embreex wheel
+                self._intersector = None
+        if self._intersector is None:
+            from trimesh.ray import ray_triangle
+            self._intersector = ray_triangle.RayMeshIntersector(self.mesh)
             self.backend = 'trimesh'
 
     @classmethod

@@ -497,3 +497,24 @@ def test_mesh_patch_on_an_inclined_plane_touches_with_the_pad_edge():
     assert patch.area == pytest.approx(width * reach, rel=0.01)
     assert patch.normal_force == pytest.approx(STIFFNESS * load, rel=0.01)
     assert patch.e_n == pytest.approx(torsion / load, rel=0.01)
+
+
+def test_trimesh_fallback_intersector_gives_the_same_patch():
+    ball = trimesh.creation.icosphere(subdivisions=3, radius=0.05)
+    fast = contact.MeshContact(ball.vertices, ball.faces)
+    slow = contact.MeshContact(ball.vertices, ball.faces, use_embree=False)
+    assert slow.backend == 'trimesh'
+    args = ([0.001, -0.051, 0.0], Y, X, (0.02, 0.03), DEPTH, STIFFNESS)
+    a = fast.patch(*args, resolution=(8, 8))
+    b = slow.patch(*args, resolution=(8, 8))
+    assert b.area == pytest.approx(a.area, rel=1e-6)
+    assert b.e_n == pytest.approx(a.e_n, rel=1e-6)
+    np.testing.assert_allclose(b.centroid, a.centroid, atol=1e-9)
+
+
+def test_contact_patch_vectors_are_read_only():
+    patch = contact.analytic_patch(50.0, 20.0, X, Z, [0, 0, 0], Y, [0, 0, 0], X, (0.05, 0.05),
+                                   DEPTH, STIFFNESS)
+    with pytest.raises(ValueError):
+        patch.centroid[0] = 1.0
+    assert patch.normal.shape == (3,) and patch.normal.dtype == np.float64
