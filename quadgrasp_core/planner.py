@@ -8,7 +8,10 @@ Grasp planning entry point: decomposition, postures, collision, contact, quality
 2. Graspable regions: ellipsoids and elliptic cylinders that are convex (the paper), plus planes
    (an extension, see ``postures.py``), of the requested types, whose median largest principal
    curvature over the region's faces is at most ``max_curvature`` (Sec. V: "surfaces curved
-   more than a threshold are skipped").
+   more than a threshold are skipped"). When planes are requested, regions of other types
+   that are flat within the indentation depth are planned on as planes (a scanned box face
+   that the decomposition fitted with a nearly flat quadric); their grasps report the
+   region's own type.
 3. Candidate postures per region (``postures.py``: 24 per ellipsoid and per cylinder).
 4. Each candidate is checked in this order; the first failing check counts its rejection:
 
@@ -53,7 +56,8 @@ from quadgrasp_core.collision import ObjectGeometry
 from quadgrasp_core.decomposition import decompose, DecompositionParams
 from quadgrasp_core.errors import ParameterError, PlanningTimeout
 from quadgrasp_core.gripper import Gripper
-from quadgrasp_core.postures import GRASPABLE_TYPES, postures_for_region
+from quadgrasp_core.postures import (
+    flat_postures, flat_region_frame, GRASPABLE_TYPES, postures_for_region)
 from quadgrasp_core.surfaces import principal_curvatures_at, SurfaceType
 from quadgrasp_core.wrenches import contact_slices, soft_finger_wrenches, wrenches_per_contact
 from scipy.spatial.transform import Rotation
@@ -250,6 +254,9 @@ class PlanResult:
         Length the torques were divided by (see the module docstring).
     torque_reference : (3,) float64, metres
         Point the torques were taken about.
+    verdicts : dict of (int, int) to str
+        For every candidate, keyed by (surface_id, candidate index): the count that rejected it
+        (``'rejected_opening'``, ...) or ``'feasible'``.
 
     """
 
@@ -259,6 +266,7 @@ class PlanResult:
     timings: dict
     torque_scale: float
     torque_reference: np.ndarray
+    verdicts: dict = dataclasses.field(default_factory=dict)
 
 
 def _finite_number(value):
@@ -328,20 +336,19 @@ def _region_curvature(mesh, region):
     return float(np.median(k1))
 
 
-def graspable_regions(decomposition, params=None):
-    """
-    Return the regions of a decomposition that postures are generated for, in id order.
-
-    Ellipsoids and elliptic cylinders that are convex, and planes, of ``params.surface_types``,
-    whose median largest principal curvature over the region is at most
-    ``params.max_curvature`` (planes are flat and always pass).
-    """
-    params = PlanParams() if params is None else params
+def _graspable(decomposition, params, flat_tolerance):
+    """Return ``[(region, plane_frame_or_None)]`` of the regions postures are made for."""
     allowed = GRASPABLE_TYPES if params.surface_types is None else (
         GRASPABLE_TYPES & params.surface_types)
-    regions = []
+    selected = []
     for region in decomposition.regions:
         surface_type = SurfaceType(int(region.surface_type))
+        if surface_type not in GRASPABLE_TYPES:
+            if SurfaceType.PLANE in allowed:
+                frame = flat_region_frame(decomposition.mesh, region, flat_tolerance)
+                if frame is not None:
+                    selected.append((region, frame))
+            continue
         if surface_type not in allowed:
             continue
         if surface_type != SurfaceType.PLANE:
@@ -349,8 +356,24 @@ def graspable_regions(decomposition, params=None):
                 continue
             if _region_curvature(decomposition.mesh, region) > params.max_curvature:
                 continue
-        regions.append(region)
-    return regions
+        selected.append((region, None))
+    return selected
+
+
+def graspable_regions(decomposition, params=None, gripper=None):
+    """
+    Return the regions of a decomposition that postures are generated for, in id order.
+
+    Ellipsoids and elliptic cylinders that are convex, and planes, of ``params.surface_types``,
+    whose median largest principal curvature over the region is at most
+    ``params.max_curvature`` (planes are flat and always pass); and, when planes are allowed,
+    regions of the other types that are flat within the gripper's indentation depth
+    (``postures.flat_region_frame``; default gripper indentation 2 mm when ``gripper`` is
+    None), which get plane postures.
+    """
+    params = PlanParams() if params is None else params
+    tolerance = 0.002 if gripper is None else gripper.indentation_depth
+    return [region for region, _ in _graspable(decomposition, params, tolerance)]
 
 
 def _d2_limits(region, point, d2):
@@ -477,6 +500,7 @@ def plan_grasps(vertices, faces, gripper, params=None, decomposition=None, timeo
     params = _check_inputs(gripper, params)
     timings = dict.fromkeys(TIMING_KEYS, 0.0)
     counts = dict.fromkeys(COUNT_KEYS, 0)
+    verdicts = {}
 
     if decomposition is None:
         decomposition = decompose(vertices, faces, params.decomposition)
@@ -488,11 +512,14 @@ def plan_grasps(vertices, faces, gripper, params=None, decomposition=None, timeo
 
     # ---- postures, pad closing and collision filtering
     stage = time.perf_counter()
-    regions = graspable_regions(decomposition, params)
+    regions = _graspable(decomposition, params, gripper.indentation_depth)
     counts['surfaces_graspable'] = len(regions)
     postures = []
-    for region in regions:
-        postures.extend(postures_for_region(region, gripper))
+    for region, frame in regions:
+        if frame is None:
+            postures.extend(postures_for_region(region, gripper))
+        else:
+            postures.extend(flat_postures(frame, gripper))
     counts['candidates_generated'] = len(postures)
     reference, torque_scale = torque_reference_and_scale(mesh)
     deadline.check('posture generation')
@@ -504,6 +531,7 @@ def plan_grasps(vertices, faces, gripper, params=None, decomposition=None, timeo
                 posture.nominal_opening > gripper.max_opening
                 or posture.nominal_opening - 2.0 * d < gripper.min_opening):
             counts['rejected_opening'] += 1
+            verdicts[(posture.surface_id, posture.index)] = 'rejected_opening'
         else:
             candidates.append(posture)
     feasible = []
@@ -520,6 +548,7 @@ def plan_grasps(vertices, faces, gripper, params=None, decomposition=None, timeo
                 feasible.append((posture, i))
             else:
                 counts[verdict] += 1
+                verdicts[(posture.surface_id, posture.index)] = verdict
     timings['postures'] = time.perf_counter() - stage
 
     # ---- contact patches, wrench sets, quality
@@ -541,16 +570,20 @@ def plan_grasps(vertices, faces, gripper, params=None, decomposition=None, timeo
                            gripper, params, reference, torque_scale)
             if grasp is None:
                 counts['rejected_quality'] += 1
+                verdicts[(posture.surface_id, posture.index)] = 'rejected_quality'
             else:
                 scored.append(grasp)
     scored.sort(key=lambda g: (-g.quality, g.surface_id, g.candidate_index))
     counts['feasible'] = len(scored)
+    for grasp in scored:
+        verdicts[(grasp.surface_id, grasp.candidate_index)] = 'feasible'
     grasps = [dataclasses.replace(g, rank=rank)
               for rank, g in enumerate(scored[:params.max_grasps])]
     timings['quality'] = time.perf_counter() - stage
     timings['total'] = time.perf_counter() - start
     return PlanResult(grasps=grasps, decomposition=decomposition, counts=counts,
-                      timings=timings, torque_scale=torque_scale, torque_reference=reference)
+                      timings=timings, torque_scale=torque_scale, torque_reference=reference,
+                      verdicts=verdicts)
 
 
 def _check_candidate(posture, closed, i, geometry, gripper, params, decomposition, labels):
@@ -570,7 +603,7 @@ def _check_candidate(posture, closed, i, geometry, gripper, params, decompositio
         return 'rejected_off_surface'
     position = closed['position'][i]
     rotation = posture.rotation
-    if posture.surface_type != SurfaceType.PLANE:
+    if posture.both_pads_on_target:
         region = decomposition.regions[posture.surface_id]
         points = _centre_hits(closed, i, rotation)
         k1 = np.asarray(principal_curvatures_at(region, points)[0], dtype=np.float64)

@@ -18,6 +18,8 @@ the opening width and the grasp centre along the closing axis for non-symmetric 
   wherever a ray through the object leaves it. Approach along +r1, -r1, +r2, -r2 (in the
   plane), at the region centroid and, when different, at the deepest point the fingers reach
   from the region's near edge with the palm clear of it: up to 8 postures.
+- Flat regions of other types (``flat_region_frame``: a scanned box face the decomposition
+  fitted with a nearly flat quadric) get the plane postures too, in their own plane frame.
 
 Candidate indices are stable: the position of the posture in the lists above, so a posture
 keeps its index when other postures of its region are rejected.
@@ -39,6 +41,14 @@ GRASPABLE_TYPES = frozenset(
 PLANE_PALM_CLEARANCE = 0.005
 # Two plane postures closer than this along the approach axis are one, metres.
 PLANE_POSITION_MERGE = 0.001
+# A region is flat enough for plane postures when the length of its area-weighted mean face
+# normal is at least this fraction of its area (its normals spread by less than about 11
+# degrees).
+FLAT_NORMAL_COHERENCE = 0.98
+# ... and when its vertices spread along that normal by at most this fraction of the region's
+# largest in-plane extent (or the indentation depth, when larger): a scanned carton's face
+# bulging 7 mm over 200 mm passes, a quarter of a cylinder does not.
+FLAT_THICKNESS_RELATIVE = 0.05
 
 
 @dataclasses.dataclass(frozen=True)
@@ -136,9 +146,10 @@ def _cylinder_postures(region):
     return postures
 
 
-def _plane_postures(region, gripper):
+def _plane_postures(region, gripper, surface_type=SurfaceType.PLANE):
     axes = _axes(region)
     centroid = np.asarray(region.centroid, dtype=np.float64)
+    center = np.asarray(region.center, dtype=np.float64)
     semi = np.asarray(region.semi_axes, dtype=np.float64)
     closing = -axes[:, 2]
     # Deepest pad centre (from the near edge) with the palm PLANE_PALM_CLEARANCE short of it,
@@ -152,18 +163,109 @@ def _plane_postures(region, gripper):
             approach = sign * axes[:, axis]
             rotation = gripper_rotation(closing, approach)
             half = float(semi[axis])
-            depths = [0.0]
-            shallow = half - min(reach, half)
-            if shallow > PLANE_POSITION_MERGE:
-                depths.append(shallow)
+            # Along the approach: the region spans center +- half; the gripper comes from the
+            # side of center - half * approach (its near edge).
+            near_edge = float((center - centroid) @ approach) - half
+            positions = [centroid]
+            shallow = near_edge + min(reach, half)
+            if shallow < -PLANE_POSITION_MERGE:
+                positions.append(centroid + shallow * approach)
             for slot in range(2):
-                if slot < len(depths):
+                if slot < len(positions):
                     postures.append(Posture(
-                        surface_id=int(region.id), surface_type=SurfaceType.PLANE, index=index,
-                        position=centroid - depths[slot] * approach, rotation=rotation,
+                        surface_id=int(region.id), surface_type=surface_type, index=index,
+                        position=positions[slot], rotation=rotation,
                         nominal_opening=None, both_pads_on_target=False))
                 index += 1
     return postures
+
+
+@dataclasses.dataclass(frozen=True)
+class PlaneFrame:
+    """
+    The plane frame of a nearly flat region of any type (``flat_region_frame``).
+
+    Attributes
+    ----------
+    id : int
+        Region id.
+    surface_type : SurfaceType
+        The region's own type.
+    centroid : (3,) float64, metres
+        Area-weighted centroid of the region's faces.
+    center : (3,) float64, metres
+        Middle of the region's extent in the plane.
+    rotation : (3, 3) float64
+        Columns r1, r2 (in-plane principal directions), r3 (outward normal).
+    semi_axes : (3,) float64, metres
+        Half extents along r1, r2; 0 along r3.
+    thickness : float, metres
+        Spread of the region's vertices along the normal.
+
+    """
+
+    id: int  # noqa: A003 (the field name of surfaces.Region)
+    surface_type: SurfaceType
+    centroid: np.ndarray
+    center: np.ndarray
+    rotation: np.ndarray
+    semi_axes: np.ndarray
+    thickness: float
+
+
+def flat_region_frame(mesh, region, tolerance):
+    """
+    Return the ``PlaneFrame`` of a region whose faces are flat within ``tolerance``, or None.
+
+    ``mesh`` is the decomposition's ``CleanMesh`` (``vertices``, ``faces``, ``face_normals``,
+    ``face_areas``). The region's area-weighted mean normal must be at least
+    ``FLAT_NORMAL_COHERENCE`` of its area long, and the spread of its vertices along it at most
+    ``tolerance`` (metres) or ``FLAT_THICKNESS_RELATIVE`` of its largest in-plane extent.
+    This is how the planner grasps regions that the decomposition fitted with a nearly flat
+    quadric of another type (a scanned box face, a bottle's flat side).
+    """
+    faces = np.asarray(region.face_indices, dtype=np.int64)
+    if len(faces) == 0:
+        return None
+    areas = np.asarray(mesh.face_areas, dtype=np.float64)[faces]
+    total = float(areas.sum())
+    if not total > 0.0:
+        return None
+    mean = (areas[:, None] * np.asarray(mesh.face_normals, dtype=np.float64)[faces]).sum(axis=0)
+    if np.linalg.norm(mean) < FLAT_NORMAL_COHERENCE * total:
+        return None
+    normal = mean / np.linalg.norm(mean)
+    corners = np.asarray(mesh.vertices, dtype=np.float64)[np.asarray(mesh.faces)[faces]]
+    centroid = (areas[:, None] * corners.mean(axis=1)).sum(axis=0) / total
+    points = corners.reshape(-1, 3) - centroid
+    along = points @ normal
+    thickness = float(along.max() - along.min())
+    flat = points - np.outer(along, normal)
+    weights = np.repeat(areas, 3)
+    covariance = (weights[:, None] * flat).T @ flat
+    _, vectors = np.linalg.eigh(covariance)
+    r1 = vectors[:, 2] - (vectors[:, 2] @ normal) * normal
+    r1 /= np.linalg.norm(r1)
+    # A deterministic sign for r1 (eigenvectors come with either): a fixed direction that
+    # turns with the region, towards the farthest vertex.
+    if (flat[np.argmax(np.abs(flat @ r1))] @ r1) < 0.0:
+        r1 = -r1
+    r2 = np.cross(normal, r1)
+    rotation = np.column_stack([r1, r2, normal])
+    local = flat @ rotation[:, :2]
+    lo, hi = local.min(axis=0), local.max(axis=0)
+    if thickness > max(tolerance, FLAT_THICKNESS_RELATIVE * float(np.max(hi - lo))):
+        return None
+    center = centroid + rotation[:, :2] @ (0.5 * (lo + hi))
+    semi = np.array([0.5 * (hi[0] - lo[0]), 0.5 * (hi[1] - lo[1]), 0.0])
+    return PlaneFrame(id=int(region.id), surface_type=SurfaceType(int(region.surface_type)),
+                      centroid=centroid, center=center, rotation=rotation, semi_axes=semi,
+                      thickness=thickness)
+
+
+def flat_postures(frame, gripper):
+    """Return the plane postures (see the module docstring) of a ``PlaneFrame``."""
+    return _plane_postures(frame, gripper, surface_type=frame.surface_type)
 
 
 def postures_for_region(region, gripper):

@@ -126,7 +126,7 @@ def test_plane_postures_close_along_the_inward_normal(gripper):
     along = [p for p in postures if np.allclose(p.rotation[:, 2], approach)]
     assert len(along) == 2
     shallow = along[1]
-    depth_from_edge = (shallow.position - (region.centroid - 0.1 * approach)) @ approach
+    depth_from_edge = (shallow.position - (region.center - 0.1 * approach)) @ approach
     palm_to_edge = depth_from_edge - (gripper.finger_depth - gripper.pad_length / 2)
     assert palm_to_edge == pytest.approx(-0.005)
     # Along r2 (0.03 m) the centroid is within reach: one posture only.

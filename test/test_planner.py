@@ -1,0 +1,302 @@
+"""Tests of plan_grasps: rejections, invariance, determinism, parameters."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+from quadgrasp_core import shapes
+from quadgrasp_core.collision import ObjectGeometry, point_in_box
+from quadgrasp_core.decomposition import decompose, Decomposition
+from quadgrasp_core.errors import ParameterError, PlanningTimeout
+from quadgrasp_core.gripper import load_gripper
+from quadgrasp_core.meshes import clean_mesh
+from quadgrasp_core.planner import (
+    COUNT_KEYS, graspable_regions, plan_grasps, PlanParams, torque_reference_and_scale)
+from quadgrasp_core.surfaces import Region, SurfaceType
+
+
+@pytest.fixture(scope='module')
+def gripper():
+    return load_gripper('robotiq_2f85')
+
+
+def _approach(grasp):
+    return grasp.rotation[:, 2]
+
+
+def _check_counts(result, max_grasps=10):
+    counts = result.counts
+    assert set(COUNT_KEYS) <= set(counts)
+    rejected = sum(counts[k] for k in COUNT_KEYS if k.startswith('rejected_'))
+    assert rejected + counts['feasible'] == counts['candidates_generated']
+    assert len(result.verdicts) == counts['candidates_generated']
+    assert len(result.grasps) == min(counts['feasible'], max_grasps)
+
+
+def test_box_grasps_close_across_the_only_side_that_fits(gripper):
+    size = (0.05, 0.1, 0.12)
+    vertices, faces = shapes.box(size)
+    result = plan_grasps(vertices, faces, gripper)
+    _check_counts(result)
+    assert result.grasps
+    for grasp in result.grasps:
+        # Only the 50 mm side fits the 85 mm opening: closing along x, width 50 mm.
+        assert abs(grasp.rotation[0, 1]) == pytest.approx(1.0, abs=1e-6)
+        assert grasp.opening_width == pytest.approx(size[0], abs=1e-5)
+        assert grasp.quality > 0.0
+        assert all(contact.area > 0.0 for contact in grasp.contacts)
+        # Grasp centre on the box's mid-plane x = 0.
+        assert grasp.position[0] == pytest.approx(0.0, abs=1e-5)
+    assert result.counts['rejected_opening'] > 0
+
+
+def test_box_wider_than_the_opening_gives_no_grasp(gripper):
+    vertices, faces = shapes.box((0.09, 0.1, 0.12))
+    result = plan_grasps(vertices, faces, gripper)
+    _check_counts(result)
+    assert result.grasps == []
+    assert result.counts['candidates_generated'] > 0
+    assert result.counts['rejected_opening'] == result.counts['candidates_generated']
+    # The same box fits the 140 mm Robotiq 2F-140, across any of its sides.
+    wide = plan_grasps(vertices, faces, load_gripper('robotiq_2f140'),
+                       decomposition=result.decomposition)
+    assert wide.grasps
+    for grasp in wide.grasps:
+        assert min(abs(grasp.opening_width - s) for s in (0.09, 0.1, 0.12)) < 1e-5
+
+
+def test_mug_handle_never_inside_a_returned_gripper(gripper):
+    vertices, faces = shapes.mug()
+    result = plan_grasps(vertices, faces, gripper, params=PlanParams(max_grasps=100))
+    _check_counts(result, 100)
+    assert result.grasps
+    assert result.counts['rejected_collision'] > 0
+    mesh = result.decomposition.mesh
+    geometry = ObjectGeometry(mesh.vertices, mesh.faces)
+    # The handle: vertices beyond the cup's outer radius (0.04 m) on the +x side.
+    handle = mesh.vertices[(mesh.vertices[:, 0] > 0.042)]
+    assert len(handle) > 20
+    for grasp in result.grasps:
+        for part, half, centre in geometry.gripper_boxes(
+                gripper, grasp.position, grasp.rotation, grasp.opening_width,
+                gripper.indentation_depth):
+            inside = point_in_box(handle, half, centre, grasp.rotation)
+            assert not np.any(inside), (part, grasp.rank)
+    # Grasps on the outer wall exist only with the palm away from the handle.
+    wall = [g for g in result.grasps if g.surface_type == SurfaceType.ELLIPTIC_CYLINDER]
+    assert wall
+    assert all(_approach(g)[0] > -0.5 for g in wall)
+
+
+def _neck_decomposition(vertices, faces, radius, z_range):
+    """Return a decomposition whose region 0 is the exact neck cylinder, the rest region 1."""
+    mesh = clean_mesh(vertices, faces)
+    centres = mesh.vertices[mesh.faces].mean(axis=1)
+    on_neck = ((np.abs(np.hypot(centres[:, 0], centres[:, 1]) - radius) < 5e-4)
+               & (centres[:, 2] > z_range[0]) & (centres[:, 2] < z_range[1])
+               & (np.abs(mesh.face_normals[:, 2]) < 0.2))
+    labels = np.where(on_neck, 0, 1).astype(np.int64)
+    coefficients = np.array([1.0, 1.0, 0, 0, 0, 0, 0, 0, 0, -radius ** 2])
+    common = {'fit_error': 0.0, 'uvw': np.array([radius ** -2, radius ** -2, 0.0])}
+    neck_faces = np.flatnonzero(on_neck)
+    neck = Region(
+        id=0, surface_type=SurfaceType.ELLIPTIC_CYLINDER, face_indices=neck_faces,
+        area=float(mesh.face_areas[neck_faces].sum()), centroid=centres[neck_faces].mean(axis=0),
+        coefficients=coefficients / np.linalg.norm(coefficients),
+        center=np.array([0.0, 0.0, 0.5 * (z_range[0] + z_range[1])]), rotation=np.eye(3),
+        semi_axes=np.array([radius, radius, np.inf]), length=z_range[1] - z_range[0],
+        convex=True, curvature_range=np.array([0.0, 1.0 / radius]), **common)
+    rest_faces = np.flatnonzero(~on_neck)
+    rest = Region(
+        id=1, surface_type=SurfaceType.OTHER, face_indices=rest_faces,
+        area=float(mesh.face_areas[rest_faces].sum()), centroid=centres[rest_faces].mean(axis=0),
+        coefficients=np.eye(10)[9], center=np.zeros(3), rotation=np.eye(3),
+        semi_axes=np.full(3, np.inf), length=0.0, convex=False,
+        curvature_range=np.zeros(2), **common)
+    return Decomposition(mesh=mesh, regions=[neck, rest], face_labels=labels, hierarchy=None,
+                         params=None, timings={})
+
+
+def test_bottle_neck_shorter_than_the_pad_is_rejected(gripper):
+    # Pad width 22 mm lies along the bottle's axis: a 14 mm neck cannot take it, the shoulder
+    # stops the pad first (far more than the indentation depth before the pad centre touches
+    # the neck); a 50 mm neck can. The neck region is given exactly (so the test
+    # does not depend on how the decomposition splits a short neck).
+    verdicts = {}
+    radius = 0.012
+    for neck_height in (0.014, 0.05):
+        # A steep 4 mm shoulder: the radius grows from 12 to 33 mm just below the neck.
+        vertices, faces = shapes.bottle(neck_radius=radius, neck_height=neck_height,
+                                        shoulder_height=0.004, body_height=0.13)
+        z0 = 0.13 + 0.004
+        decomposition = _neck_decomposition(vertices, faces, radius, (z0, z0 + neck_height))
+        assert len(decomposition.regions[0].face_indices) > 50
+        result = plan_grasps(vertices, faces, gripper, decomposition=decomposition,
+                             params=PlanParams(max_grasps=100))
+        _check_counts(result, 100)
+        assert result.counts['candidates_generated'] == 24
+        verdicts[neck_height] = list(result.verdicts.values())
+    short, long = verdicts[0.014], verdicts[0.05]
+    assert 'feasible' not in short
+    assert short.count('rejected_collision') >= 8
+    assert long.count('feasible') >= 8
+
+
+def _rigid(seed):
+    q, r = np.linalg.qr(np.random.default_rng(seed).normal(size=(3, 3)))
+    q = q * np.sign(np.diag(r))
+    if np.linalg.det(q) < 0:
+        q[:, 2] = -q[:, 2]
+    return q, np.array([0.3, -0.7, 1.1])
+
+
+def _moved_decomposition(decomposition, rotation, translation):
+    """Return the decomposition of the rigidly moved mesh: every region moved exactly."""
+    mesh = decomposition.mesh
+    moved_mesh = dataclasses.replace(
+        mesh, vertices=mesh.vertices @ rotation.T + translation,
+        face_normals=mesh.face_normals @ rotation.T)
+    regions = []
+    for region in decomposition.regions:
+        c = region.coefficients
+        a = np.array([[c[0], c[3] / 2, c[5] / 2], [c[3] / 2, c[1], c[4] / 2],
+                      [c[5] / 2, c[4] / 2, c[2]]])
+        b = np.asarray(c[6:9])
+        # q(x) = x'A x + b'x + c9 with x = R^T (y - t).
+        a2 = rotation @ a @ rotation.T
+        b2 = rotation @ b - 2.0 * a2 @ translation
+        c2 = c[9] - b @ rotation.T @ translation + translation @ a2 @ translation
+        coefficients = np.array([a2[0, 0], a2[1, 1], a2[2, 2], 2 * a2[0, 1], 2 * a2[1, 2],
+                                 2 * a2[0, 2], *b2, c2])
+        regions.append(dataclasses.replace(
+            region, centroid=rotation @ region.centroid + translation,
+            center=rotation @ region.center + translation, rotation=rotation @ region.rotation,
+            coefficients=coefficients / np.linalg.norm(coefficients)))
+    return dataclasses.replace(decomposition, mesh=moved_mesh, regions=regions)
+
+
+@pytest.mark.parametrize('model, rel', [('analytic', 1e-6), ('mesh', 2e-2)])
+def test_rigid_motion_moves_the_poses_and_keeps_the_qualities(gripper, model, rel):
+    # The mesh contact model samples the surface with float32 rays: on the elliptic bottle's
+    # sharply curved narrow end its areas vary by up to about 0.6 % with the pose.
+    vertices, faces = shapes.elliptic_bottle()
+    params = PlanParams(max_grasps=1000, contact_model=model)
+    # The decomposition of the moved mesh is the moved decomposition (computed exactly here,
+    # so the test checks the planner alone). Both poses are generic: rays of an axis-aligned
+    # mesh run exactly through its edges, where ray casting in float32 is not watertight.
+    first, shift = _rigid(5)
+    decomposition = _moved_decomposition(decompose(vertices, faces), first, shift)
+    base = plan_grasps(None, None, gripper, params=params, decomposition=decomposition)
+    rotation, translation = _rigid(11)
+    moved = plan_grasps(None, None, gripper, params=params,
+                        decomposition=_moved_decomposition(decomposition, rotation,
+                                                           translation))
+    assert len(base.grasps) >= 10
+    assert moved.counts == base.counts
+    assert moved.torque_scale == pytest.approx(base.torque_scale, rel=1e-9)
+    np.testing.assert_allclose(moved.torque_reference, rotation @ base.torque_reference
+                               + translation, atol=1e-9)
+    # Same candidates (the postures follow the regions' frames); the order of grasps whose
+    # qualities tie up to round-off may differ.
+    by_key = {(g.surface_id, g.candidate_index): g for g in moved.grasps}
+    assert set(by_key) == {(g.surface_id, g.candidate_index) for g in base.grasps}
+    for a in base.grasps:
+        b = by_key[(a.surface_id, a.candidate_index)]
+        np.testing.assert_allclose(b.position, rotation @ a.position + translation, atol=1e-6)
+        np.testing.assert_allclose(b.rotation, rotation @ a.rotation, atol=1e-9)
+        assert b.quality == pytest.approx(a.quality, rel=rel)
+        assert b.quality_linf == pytest.approx(a.quality_linf, rel=rel)
+        assert b.opening_width == pytest.approx(a.opening_width, abs=1e-7)
+        for pa, pb in zip(a.contacts, b.contacts):
+            assert pb.method == model
+            assert pb.area == pytest.approx(pa.area, rel=rel)
+            assert pb.e_n == pytest.approx(pa.e_n, rel=rel)
+            np.testing.assert_allclose(pb.centroid, rotation @ pa.centroid + translation,
+                                       atol=max(1e-7, 5e-3 * rel))
+
+
+def test_same_input_same_output(gripper):
+    vertices, faces = shapes.duck(subdivisions=3)
+    first = plan_grasps(vertices, faces, gripper)
+    second = plan_grasps(vertices.copy(), faces.copy(), gripper)
+    assert first.counts == second.counts
+    assert first.verdicts == second.verdicts
+    assert len(first.grasps) == len(second.grasps)
+    for a, b in zip(first.grasps, second.grasps):
+        assert (a.rank, a.surface_id, a.candidate_index) == (b.rank, b.surface_id,
+                                                             b.candidate_index)
+        assert a.quality == b.quality
+        np.testing.assert_array_equal(a.position, b.position)
+        np.testing.assert_array_equal(a.rotation, b.rotation)
+
+
+def test_ranking_is_by_quality_then_surface_then_index(gripper):
+    vertices, faces = shapes.box((0.05, 0.07, 0.1))
+    result = plan_grasps(vertices, faces, gripper, params=PlanParams(max_grasps=100))
+    keys = [(-g.quality, g.surface_id, g.candidate_index) for g in result.grasps]
+    assert keys == sorted(keys)
+    assert [g.rank for g in result.grasps] == list(range(len(result.grasps)))
+    for grasp in result.grasps:
+        quat = grasp.quaternion_xyzw
+        assert np.linalg.norm(quat) == pytest.approx(1.0)
+        assert quat[3] >= 0.0
+        assert grasp.quality_linf > 0.0
+        assert grasp.quality_l1 == grasp.quality
+
+
+def test_min_quality_max_grasps_and_surface_types_filter(gripper):
+    vertices, faces = shapes.box((0.05, 0.07, 0.1))
+    decomposition = decompose(vertices, faces)
+    full = plan_grasps(vertices, faces, gripper, decomposition=decomposition,
+                       params=PlanParams(max_grasps=100))
+    assert len(full.grasps) >= 3
+    assert full.timings['decomposition'] == 0.0
+    middle = full.grasps[len(full.grasps) // 2].quality
+    some = plan_grasps(vertices, faces, gripper, decomposition=decomposition,
+                       params=PlanParams(max_grasps=100, min_quality=middle))
+    assert all(g.quality >= middle for g in some.grasps)
+    assert some.counts['rejected_quality'] == sum(g.quality < middle for g in full.grasps)
+    two = plan_grasps(vertices, faces, gripper, decomposition=decomposition,
+                      params=PlanParams(max_grasps=2))
+    assert [g.quality for g in two.grasps] == [g.quality for g in full.grasps[:2]]
+    none = plan_grasps(vertices, faces, gripper, decomposition=decomposition,
+                       params=PlanParams(surface_types={SurfaceType.ELLIPSOID}))
+    assert none.grasps == [] and none.counts['surfaces_graspable'] == 0
+    assert graspable_regions(decomposition, PlanParams(surface_types=[1]), gripper)
+
+
+def test_analytic_contact_model_on_a_sphere(gripper):
+    radius = 0.035
+    vertices, faces = shapes.sphere(radius, subdivisions=4)
+    result = plan_grasps(vertices, faces, gripper, params=PlanParams(contact_model='analytic'))
+    assert result.grasps
+    d = gripper.indentation_depth
+    for grasp in result.grasps:
+        for contact in grasp.contacts:
+            assert contact.method == 'analytic'
+            # Hertz-like Winkler contact of a plane on a sphere: a circle of radius
+            # sqrt(2 R d) (R from the fitted quadric, within 1 %).
+            assert contact.area == pytest.approx(np.pi * 2 * radius * d, rel=0.03)
+
+
+def test_torque_scale_of_a_box_is_half_its_diagonal():
+    size = np.array([0.05, 0.07, 0.1])
+    vertices, faces = shapes.box(tuple(size))
+    reference, scale = torque_reference_and_scale(clean_mesh(vertices, faces))
+    np.testing.assert_allclose(reference, [0.0, 0.0, 0.05], atol=1e-12)
+    assert scale == pytest.approx(0.5 * np.linalg.norm(size))
+
+
+def test_timeout_and_bad_parameters(gripper):
+    vertices, faces = shapes.sphere(0.03, subdivisions=2)
+    with pytest.raises(PlanningTimeout, match='budget'):
+        plan_grasps(vertices, faces, gripper, timeout=1e-9)
+    for bad in ({'max_grasps': 0}, {'min_quality': -1.0}, {'min_quality': float('nan')},
+                {'max_curvature': 0.0}, {'metric': 'l2'}, {'contact_model': 'fem'},
+                {'e_n_model': 'hertz'}, {'friction_edges': 2}, {'surface_types': ['x']}):
+        with pytest.raises(ParameterError):
+            PlanParams(**bad)
+    with pytest.raises(ParameterError, match='timeout'):
+        plan_grasps(vertices, faces, gripper, timeout=-1.0)
+    with pytest.raises(ParameterError, match='gripper'):
+        plan_grasps(vertices, faces, dataclasses.asdict(gripper))
