@@ -9,8 +9,8 @@ ellipsoid and a torus, which is not a quadric so merges are never free):
 
 - the first call of the process separately (numba compile or cache load);
 - faces per second of each stage and end to end (best of 3 runs, one thread);
-- peak resident memory added by one decomposition, bytes per face (VmHWM after resetting it
-  through /proc/self/clear_refs; Linux only);
+- peak resident memory added by one decomposition, bytes per face, measured in a fresh
+  process after a warm-up (VmHWM after resetting it through /proc/self/clear_refs; Linux);
 - ratio (a): a plain implementation that solves one ``scipy.linalg.eigh`` per candidate merge
   (Python heap, same cost function), on the meshes small enough for it;
 - ratio (b): CGAL's Efficient RANSAC (``cgal`` wheel: planes, spheres, cylinders, cones, tori)
@@ -64,19 +64,43 @@ def _status_kb(key):
     return None
 
 
-def peak_bytes(fn):
-    """Return (result, peak RSS added while fn runs, bytes) or (result, None)."""
-    try:
-        with open('/proc/self/clear_refs', 'w') as fh:
-            fh.write('5')
-    except OSError:
-        return fn(), None
-    base = _status_kb('VmRSS:')
-    out = fn()
-    hwm = _status_kb('VmHWM:')
-    if base is None or hwm is None:
-        return out, None
-    return out, max(hwm - base, 0) * 1024
+_CHILD = """
+import sys
+import numpy as np
+sys.path.insert(0, sys.argv[2])
+from quadgrasp_core.decomposition import decompose
+import trimesh
+tiny = trimesh.creation.icosphere(subdivisions=1)
+decompose(tiny.vertices, tiny.faces)
+data = np.load(sys.argv[1])
+v, f = data['v'], data['f']
+def kb(key):
+    for line in open('/proc/self/status'):
+        if line.startswith(key):
+            return int(line.split()[1])
+open('/proc/self/clear_refs', 'w').write('5')
+base = kb('VmRSS:')
+decompose(v, f)
+print((kb('VmHWM:') - base) * 1024)
+"""
+
+
+def peak_bytes(vertices, faces):
+    """Return the peak RSS one decomposition adds, in a fresh process (bytes, or None)."""
+    import subprocess
+    import tempfile
+    if not os.path.exists('/proc/self/clear_refs'):
+        return None
+    with tempfile.TemporaryDirectory() as tmp:
+        path = os.path.join(tmp, 'mesh.npz')
+        np.savez(path, v=vertices, f=faces)
+        root = str(pathlib.Path(__file__).resolve().parents[1])
+        try:
+            out = subprocess.run([sys.executable, '-c', _CHILD, path, root], check=True,
+                                 capture_output=True, text=True, timeout=600)
+            return int(out.stdout.strip().splitlines()[-1])
+        except (subprocess.SubprocessError, ValueError, OSError):
+            return None
 
 
 # ------------------------------------------------------------------------------------------
@@ -221,7 +245,7 @@ def main():
             dec = decompose(v, f)
             if best is None or dec.timings['total'] < best.timings['total']:
                 best = dec
-        _, peak = peak_bytes(lambda: decompose(v, f))
+        peak = peak_bytes(v, f)
         m = len(best.mesh.faces)
         rate = {k: (m / t if t > 0 else float('inf')) for k, t in best.timings.items()}
         ra = rb = '-'

@@ -246,7 +246,7 @@ def _merge_cost(mom, nfaces, vec, a, b, out_vec, scratch_mom, normal, point, coe
 def _greedy(face_mom, adjacency, ceiling, plane_skip, plane_pair, lazy):
     m = face_mom.shape[0]
     n_e = adjacency.shape[0]
-    mom = face_mom.copy()
+    mom = face_mom  # summed in place: the caller passes a copy unless it may be overwritten
     eu = adjacency[:, 0].copy()
     ev = adjacency[:, 1].copy()
     alive = np.ones(n_e, dtype=np.bool_)
@@ -379,7 +379,8 @@ def _greedy(face_mom, adjacency, ceiling, plane_skip, plane_pair, lazy):
 
 
 def greedy_clustering(face_moments, adjacency, ceiling, plane_skip=0.0,
-                      plane_pair=tolerances.PLANE_PAIR_ADJUGATE, lazy=True):
+                      plane_pair=tolerances.PLANE_PAIR_ADJUGATE, lazy=True,
+                      overwrite=False):
     """
     Cluster faces greedily by quadric fit error and return the merge hierarchy.
 
@@ -398,6 +399,8 @@ def greedy_clustering(face_moments, adjacency, ceiling, plane_skip=0.0,
     lazy : bool, re-evaluate a cost only when its edge reaches the top of the heap (exact
         greedy order when merging never lowers a neighbour's cost); False re-evaluates every
         edge of a merged cluster at once (exact greedy order always, slower)
+    overwrite : bool, let the clustering sum cluster moments into ``face_moments`` in place
+        (saves 280 bytes per face); the array's contents are then undefined afterwards
 
     Returns
     -------
@@ -405,6 +408,8 @@ def greedy_clustering(face_moments, adjacency, ceiling, plane_skip=0.0,
 
     """
     mom = np.ascontiguousarray(face_moments, dtype=np.float64)
+    if mom is face_moments and not overwrite:
+        mom = mom.copy()
     adj = np.ascontiguousarray(adjacency, dtype=np.int64).reshape(-1, 2)
     if mom.ndim != 2 or mom.shape[1] != 35:
         raise ValueError(f'face_moments must have shape (m, 35), got {mom.shape}')

@@ -195,7 +195,7 @@ def decompose(vertices, faces, params=None):
     fm = face_moments(mesh.vertices, mesh.faces, origin, scale)
     t2 = time.perf_counter()
     tree = greedy_clustering(fm, mesh.face_adjacency, params.ceiling,
-                             plane_skip=params.plane_skip)
+                             plane_skip=params.plane_skip, overwrite=True)
     del fm
     labels = tree.cut(params.fit_tolerance)
     t3 = time.perf_counter()
