@@ -18,6 +18,7 @@ finger_depth) to the fingertip (z = pad_length/2); palm ``palm_depth`` (x) by ``
 import os
 import pathlib
 import secrets
+import textwrap
 
 from matplotlib import patches
 from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -212,7 +213,7 @@ def _place_labels(axes, labels):
 
 
 def render_figure(vertices, faces, face_labels=None, region_types=None, grasps=None, gripper=None,
-                  title='', subtitle='', max_grasps=DEFAULT_DRAWN_GRASPS):
+                  title='', subtitle='', max_grasps=DEFAULT_DRAWN_GRASPS, note=''):
     """
     Return a matplotlib Figure of the mesh coloured by region type with the top grasps.
 
@@ -238,6 +239,8 @@ def render_figure(vertices, faces, face_labels=None, region_types=None, grasps=N
         Figure title (e.g. the object's name) and a second line (e.g. counts).
     max_grasps : int
         Number of grasps drawn (the first ones of ``grasps``).
+    note : str
+        Text under the grasp table (e.g. why no grasp was found), wrapped to the panel.
 
     Returns
     -------
@@ -368,6 +371,9 @@ def render_figure(vertices, faces, face_labels=None, region_types=None, grasps=N
     for color, text in rows:
         figure.text(0.69, y, text, fontsize=10, color=color, family='monospace')
         y -= 0.038
+    if note:
+        figure.text(0.69, y, textwrap.fill(note, 48), fontsize=10, color='0.2', va='top')
+        y -= 0.04 * (1 + len(textwrap.wrap(note, 48)))
     if rows:
         figure.text(0.69, y - 0.01,
                     'Filled: pads. Lines: fingers, approach axis.\n'

@@ -192,6 +192,11 @@ class Progress:
             sys.stderr.flush()
 
 
+def _count(number, noun):
+    """Return '1 region', '3 regions' and the like."""
+    return f'{number} {noun}' + ('' if number == 1 else 's')
+
+
 def _finite(value):
     """Return a float for JSON: None for inf or NaN."""
     value = float(value)
@@ -302,7 +307,7 @@ def _input_face_labels(decomposition, input_faces):
 
 
 def _render_decomposition(mesh, decomposition, grasps=None, gripper=None, title='', subtitle='',
-                          max_grasps=None):
+                          max_grasps=None, note=''):
     """Return a figure of the cleaned mesh coloured by region type, with grasps."""
     from quadgrasp_core import rendering
     clean = decomposition.mesh
@@ -314,7 +319,7 @@ def _render_decomposition(mesh, decomposition, grasps=None, gripper=None, title=
     return rendering.render_figure(
         clean.vertices, clean.faces, face_labels=decomposition.face_labels,
         region_types=region_types, grasps=grasps, gripper=gripper, title=title,
-        subtitle=subtitle, **options)
+        subtitle=subtitle, note=note, **options)
 
 
 class _Outputs:
@@ -460,7 +465,7 @@ def cmd_segment(args):
                         f'regions; decomposition {decomposition.timings.get("total", 0.0):.2f} s'
                         if 'total' in decomposition.timings else
                         f'{len(decomposition.mesh.faces)} faces, '
-                        f'{len(decomposition.regions)} regions')
+                        f'{_count(len(decomposition.regions), "region")}')
             outputs.add_figure(args.png, _render_decomposition(
                 mesh, decomposition, title=f'{mesh.name}: surface decomposition',
                 subtitle=subtitle))
@@ -480,7 +485,7 @@ def cmd_segment(args):
     outputs.commit()
     if args.json != '-':
         print(f'{mesh.name} ({mesh.source}): {len(decomposition.mesh.faces)} faces, '
-              f'{len(decomposition.regions)} regions')
+              f'{_count(len(decomposition.regions), "region")}')
         sys.stdout.write(_format_region_table(decomposition))
         for path in (args.json, args.png):
             if path:
@@ -568,7 +573,8 @@ def cmd_plan(args):
                 raise CliError(f'mesh {mesh.source}: {error}') from error
             progress.advance()
             grasps = list(result.grasps)
-            message = (f'{len(grasps)} grasps' if grasps else _no_grasp_message(result.counts))
+            message = (_count(len(grasps), 'grasp') if grasps
+                       else _no_grasp_message(result.counts))
             # The planner got the decomposition ready-made: account for its time here.
             timings = dict(result.timings)
             timings['decomposition'] = decomposition_seconds
@@ -577,13 +583,14 @@ def cmd_plan(args):
             if png_paths[index]:
                 progress.stage(f'{tag}: rendering')
                 subtitle = (f'{len(decomposition.mesh.faces)} faces, '
-                            f'{len(decomposition.regions)} regions, {len(grasps)} grasps '
+                            f'{_count(len(decomposition.regions), "region")}, '
+                            f'{_count(len(grasps), "grasp")} '
                             f'for {gripper.name}; decomposed and planned in '
                             f'{timings["total"]:.2f} s')
                 outputs.add_figure(png_paths[index], _render_decomposition(
                     mesh, decomposition, grasps, gripper,
                     title=f'{mesh.name}: top grasps', subtitle=subtitle,
-                    max_grasps=min(args.top, 5)))
+                    max_grasps=min(args.top, 5), note='' if grasps else message))
                 progress.advance()
     finally:
         progress.close()
@@ -610,7 +617,7 @@ def cmd_plan(args):
     outputs.commit()
     if args.json != '-':
         for mesh, decomposition, result, message, timings in results:
-            print(f'{mesh.name} ({mesh.source}): {len(decomposition.regions)} regions, '
+            print(f'{mesh.name} ({mesh.source}): {_count(len(decomposition.regions), "region")}, '
                   f'{message} [{gripper.name}, {timings["total"]:.2f} s]')
             if result.grasps:
                 rows = [(g.rank, g.quality, g.opening_width, _surface_name(g.surface_type),
@@ -764,11 +771,13 @@ def cmd_demo(args):
         mesh = LoadedMesh(args.object, f'builtin:{args.object}', vertices, faces, 1.0)
         decomposition = _decompose(mesh)
         subtitle = (f'ROS 2 demo: grasp_planner node, {len(faces)} faces, '
-                    f'{response.surfaces_found} regions, {len(grasps)} grasps for '
+                    f'{_count(response.surfaces_found, "region")}, '
+                    f'{_count(len(grasps), "grasp")} for '
                     f'{gripper.name}; node time {response.time_total:.2f} s')
         figure = _render_decomposition(mesh, decomposition, grasps, gripper,
                                        title=f'{args.object}: top grasps', subtitle=subtitle,
-                                       max_grasps=min(args.top, 5))
+                                       max_grasps=min(args.top, 5),
+                                       note='' if grasps else response.message)
         outputs = _Outputs()
         outputs.add_figure(args.png, figure)
         outputs.commit()

@@ -195,6 +195,80 @@ def test_several_meshes_give_one_document_and_a_png_each(tmp_path, capsys):
     assert _files(tmp_path) == ['all.json', 'g_bottle.png', 'g_can.png']
 
 
+@pytest.mark.parametrize('suffix', ['stl', 'ply', 'glb', 'off'])
+def test_mesh_formats_load_the_same_triangles(tmp_path, suffix):
+    import trimesh
+    vertices, faces = shapes.builtin_object('duck')
+    path = tmp_path / f'duck.{suffix}'
+    trimesh.Trimesh(vertices, faces, process=False).export(str(path))
+    loaded = cli.load_mesh(str(path))
+    assert loaded.name == 'duck' and loaded.source == str(path)
+
+    def area(v, f):
+        a, b, c = (v[f[:, k]] for k in range(3))
+        return 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1).sum()
+
+    assert len(loaded.faces) == len(faces)
+    assert area(loaded.vertices, loaded.faces) == pytest.approx(area(vertices, faces), rel=1e-6)
+
+
+def test_stl_triangle_soup_plans_like_the_builtin(tmp_path, capsys):
+    import trimesh
+    vertices, faces = shapes.builtin_object(OBJECT)
+    trimesh.Trimesh(vertices, faces, process=False).export(str(tmp_path / 'o.stl'))
+    code, out, err = _run(['plan', str(tmp_path / 'o.stl'), '--top', '8', '--json', '-'], capsys)
+    assert code == cli.EXIT_OK, err
+    document = json.loads(out)  # --json -: the document alone on stdout
+    reference = cli.main(['plan', OBJECT, '--top', '8', '--json', str(tmp_path / 'r.json')])
+    assert reference == cli.EXIT_OK
+    with open(tmp_path / 'r.json', encoding='utf-8') as stream:
+        expected = json.load(stream)['results'][0]
+    got = document['results'][0]
+    # STL stores float32 and no shared vertices: the intake merges them back.
+    assert got['mesh']['input_vertices'] == 3 * len(faces)
+    assert got['mesh']['vertices'] == expected['mesh']['vertices']
+    # Float32 coordinates (relative error 6e-8) can move region borders, hence the covered
+    # part of a cylinder (grasp positions by ~2 mm) and qualities by about 0.5 %.
+    assert len(got['grasps']) == len(expected['grasps'])
+    assert [g['quality'] for g in got['grasps']] == pytest.approx(
+        [g['quality'] for g in expected['grasps']], rel=2e-2)
+    for mine, theirs in zip(got['grasps'], expected['grasps']):
+        assert mine['surface_type'] == theirs['surface_type']
+        assert np.allclose(mine['position'], theirs['position'], rtol=0, atol=5e-3)
+
+
+def test_no_grasp_exits_3_and_says_why(tmp_path, capsys):
+    import yaml
+    from quadgrasp_core.gripper import load_gripper
+    values = load_gripper('robotiq_2f85').to_dict()
+    values.update(name='tiny', max_opening=0.02)
+    (tmp_path / 'tiny.yaml').write_text(yaml.safe_dump(values))
+    code, out, err = _run(['plan', 'can', '--gripper', str(tmp_path / 'tiny.yaml'), '--json',
+                           str(tmp_path / 'o.json'), '--png', str(tmp_path / 'o.png')], capsys)
+    assert code == cli.EXIT_NO_GRASP, err
+    with open(tmp_path / 'o.json', encoding='utf-8') as stream:
+        entry = json.load(stream)['results'][0]
+    assert entry['success'] is False and entry['grasps'] == []
+    assert 'opening' in entry['message'] and entry['counts']['rejected_opening'] > 0
+    assert entry['message'] in out
+    _assert_png(tmp_path / 'o.png')
+
+
+def test_millimetre_mesh_without_scale_gets_a_hint(tmp_path, capsys):
+    vertices, faces = shapes.builtin_object('box')
+    _write_obj(tmp_path / 'box_mm.obj', vertices * 1000.0, faces)
+    code, _, err = _run(['segment', str(tmp_path / 'box_mm.obj')], capsys)
+    assert code == cli.EXIT_OK
+    assert 'warning' in err and '--scale 0.001' in err
+
+
+def test_objects_lists_builtins_and_presets(capsys):
+    code, out, _ = _run(['objects'], capsys)
+    assert code == cli.EXIT_OK
+    for name in shapes.BUILTIN_OBJECTS + ('robotiq_2f85', 'franka_hand'):
+        assert name in out
+
+
 # ---- error paths: one line on stderr, non-zero exit, no output file ----
 
 def _assert_clean_failure(code, err, directory, expected_files, *fragments):
