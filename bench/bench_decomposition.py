@@ -107,12 +107,14 @@ def peak_bytes(vertices, faces):
 # reference (a): plain greedy with one scipy.linalg.eigh per candidate merge
 
 
-def _ref_cost(mom_a, mom_b):
+def _ref_cost(mom_a, mom_b, n_faces):
     mom = mom_a + mom_b
     pf = fitting.plane_fit(mom)
     ra = fitting.nb_plane_residual(mom_a, pf.normal, pf.point)
     rb = fitting.nb_plane_residual(mom_b, pf.normal, pf.point)
     cost = max(ra, rb)
+    if n_faces < 3:
+        return cost      # same exact shortcut as quadgrasp_core.clustering
     q = fitting.taubin_fit(mom)      # scipy.linalg.eigh of the 9x9 pencil
     if np.isfinite(q.error):
         qa = fitting.nb_quadric_residual(mom_a, q.coefficients)
@@ -131,12 +133,13 @@ def reference_eigh(mesh, tolerance):
         nbrs[a].add(int(b))
         nbrs[b].add(int(a))
     alive = [True] * len(mom)
+    nf = [1] * len(mom)
     version = [0] * len(mom)
     heap = []
     solves = 0
     thr = tolerance * tolerance
     for a, b in mesh.face_adjacency:
-        heap.append((_ref_cost(mom[a], mom[b]), int(a), int(b), 0, 0))
+        heap.append((_ref_cost(mom[a], mom[b], 2), int(a), int(b), 0, 0))
         solves += 1
     heapq.heapify(heap)
     regions = len(mom)
@@ -147,6 +150,7 @@ def reference_eigh(mesh, tolerance):
         if c > thr:
             break
         mom[a] = mom[a] + mom[b]
+        nf[a] += nf[b]
         alive[b] = False
         version[a] += 1
         regions -= 1
@@ -158,7 +162,8 @@ def reference_eigh(mesh, tolerance):
         nbrs[a].discard(b)
         nbrs[b] = set()
         for o in sorted(nbrs[a]):
-            heapq.heappush(heap, (_ref_cost(mom[a], mom[o]), a, o, version[a], version[o]))
+            c = _ref_cost(mom[a], mom[o], nf[a] + nf[o])
+            heapq.heappush(heap, (c, a, o, version[a], version[o]))
             solves += 1
     return time.perf_counter() - t0, regions, solves
 

@@ -443,7 +443,15 @@ def taubin_fit(moments, plane_pair_threshold=tolerances.PLANE_PAIR_ADJUGATE):
     vr = big_v[:9, :9]
     shift = tolerances.CHOLESKY_SHIFT_RELATIVE * max(float(np.max(np.diag(mr))), 1e-300)
     # V~ a = mu (M~' + shift) a, mu = 1 / lambda: well posed even when V~ is singular
-    mu, vecs = scipy.linalg.eigh(vr, mr + shift * np.eye(9))
+    for _ in range(6):
+        try:
+            mu, vecs = scipy.linalg.eigh(vr, mr + shift * np.eye(9))
+            break
+        except np.linalg.LinAlgError:
+            shift *= 100.0   # rounding made the nearly singular M~' indefinite
+    else:
+        return QuadricFit(coefficients=np.full(10, np.nan), error=np.inf,
+                          rejected_plane_pairs=0)
     rejected = 0
     for k in range(8, -1, -1):
         if not mu[k] > 0.0:
