@@ -8,6 +8,7 @@ import pytest
 from quadgrasp_core import contact, quality, wrenches
 from quadgrasp_core.errors import ParameterError
 from scipy.optimize import minimize
+from scipy.spatial import ConvexHull
 
 MU = 0.5
 DEPTH = 0.002
@@ -144,6 +145,37 @@ def test_epsilon_linf_is_the_minimum_of_the_summed_support_functions():
     assert eps >= quality.epsilon_l1(rows, slices)
 
 
+def _minkowski_epsilon(sets):
+    """Return epsilon of the hull of the explicit Minkowski sum of hull(0, set_i)."""
+    total = np.zeros((1, 6))
+    for rows in sets:
+        with_origin = np.vstack([np.zeros((1, 6)), rows])
+        total = (total[:, None, :] + with_origin[None, :, :]).reshape(-1, 6)
+    hull = ConvexHull(total)
+    return float(-hull.equations[:, -1].max())
+
+
+@pytest.mark.parametrize('seed', [0, 1, 2, 3])
+def test_epsilon_linf_matches_the_explicit_minkowski_sum(seed):
+    # Random force-closure grasps, two and three contacts: the polar computation of the module
+    # against qhull over every sum of one wrench (or the origin) per contact.
+    rng = np.random.default_rng(seed)
+    k = 2 if seed < 3 else 3
+    angles = np.linspace(0, 2 * math.pi, k, endpoint=False) + rng.normal(0, 0.1, k)
+    points = np.column_stack([0.03 * np.cos(angles), 0.03 * np.sin(angles),
+                              rng.normal(0, 0.003, k)])
+    normals = -points / np.linalg.norm(points, axis=1)[:, None] + rng.normal(0, 0.05, (k, 3))
+    normals /= np.linalg.norm(normals, axis=1)[:, None]
+    e_n = rng.uniform(0.002, 0.008, k)
+    n_edges = 6 if k == 2 else 4
+    rows = wrenches.soft_finger_wrenches(points, normals, e_n, MU, 0.05, n_edges,
+                                         rng.normal(0, 0.002, 3))
+    slices = wrenches.contact_slices(k, wrenches.wrenches_per_contact(n_edges))
+    eps = quality.epsilon_linf(rows, slices)
+    assert eps > 0.0
+    assert eps == pytest.approx(_minkowski_epsilon([rows[s] for s in slices]), rel=1e-9)
+
+
 def test_epsilon_grows_with_torsional_eccentricity():
     # Torsion about the grasp axis is the weak direction of a two-finger grasp.
     values = [quality.epsilon_l1(*_antipodal_sphere(e_n=e)) for e in (0.002, 0.004, 0.008)]
@@ -237,7 +269,6 @@ def test_metrics_share_one_signature():
     lambda: quality.epsilon_linf(np.zeros((10, 6)), None),
     lambda: quality.epsilon_linf(np.zeros((10, 6)), [np.array([0, 11])]),
     lambda: quality.epsilon_linf(np.zeros((10, 6)), [slice(10, 12)]),
-    lambda: quality.epsilon_linf(np.zeros((400, 6)), wrenches.contact_slices(4, 100)),
     lambda: quality.metric_by_name('l2'),
 ])
 def test_metrics_reject_bad_input(call):
