@@ -29,6 +29,9 @@ import time
 
 import numpy as np
 
+# When this module was imported: the demo's wall time counts from here (imports included).
+_IMPORTED = time.monotonic()
+
 #: Exit status of a run that found grasps for every mesh.
 EXIT_OK = 0
 #: Exit status of an error (bad file, bad gripper, bad value); nothing is written.
@@ -756,7 +759,6 @@ def cmd_demo(args):
     if args.gripper:
         _load_gripper(args.gripper)  # fail before starting ROS
     _check_writable(args.png)
-    wall_start = time.monotonic()
     vertices, faces = shapes.builtin_object(args.object)
     progress = Progress(5, _progress_enabled(args))
     try:
@@ -798,7 +800,7 @@ def cmd_demo(args):
           f'{response.time_postures:.2f} s, quality {response.time_quality:.2f} s, total '
           f'{response.time_total:.2f} s; service call {service_seconds:.2f} s')
     print(f'wrote {args.png}')
-    print(f'demo wall time {time.monotonic() - wall_start:.1f} s')
+    print(f'demo wall time {time.monotonic() - _IMPORTED:.1f} s (from start-up to the picture)')
     if not response.success:
         if response.result_code in (PLAN_NO_SURFACE, PLAN_NO_GRASP):
             return EXIT_NO_GRASP

@@ -373,3 +373,9 @@ def test_demo_runs_start_to_finish(tmp_path, capsys):
     rows = [line for line in out.splitlines() if line.strip()[:1].isdigit()]
     assert len(rows) == 3
     _assert_png(png)
+
+
+def test_demo_with_a_bad_gripper_fails_before_ros(tmp_path, capsys):
+    code, _, err = _run(['demo', '--gripper', str(tmp_path / 'none.yaml'), '--png',
+                         str(tmp_path / 'd.png')], capsys)
+    _assert_clean_failure(code, err, tmp_path, [], 'none.yaml', 'does not exist')
