@@ -526,6 +526,12 @@ def analytic_patch(k1, k2, d1, d2, point, normal, pad_center, pad_x, pad_size, i
         raise ParameterError(f'k1, k2 must be numbers, got {k1!r}, {k2!r}') from None
     if not (math.isfinite(k1) and math.isfinite(k2)):
         raise ParameterError(f'curvatures must be finite, got k1={k1!r}, k2={k2!r}')
+    d1 = _unit3(d1, 'd1')
+    d2 = _unit3(d2, 'd2')
+    # d2_limits are measured along the caller's d2, whatever the order of the curvatures.
+    limit_dir = np.array([d2 @ e1, d2 @ e2])
+    if d2_limits is not None and np.linalg.norm(limit_dir) < 1e-6:
+        raise ParameterError('d2_limits given, but d2 is (nearly) parallel to the pad normal')
     if k1 < k2:
         k1, k2, d1, d2 = k2, k1, d2, d1
     half_diag = 0.5 * math.hypot(width, length)
@@ -537,15 +543,16 @@ def analytic_patch(k1, k2, d1, d2, point, normal, pad_center, pad_x, pad_size, i
     k1 = 0.0 if k1 <= flat else k1
     k2 = 0.0 if k2 <= flat else k2
 
-    # Principal directions in pad-plane coordinates (width, length), orthonormal.
-    u1 = np.array([_unit3(d1, 'd1') @ e1, _unit3(d1, 'd1') @ e2])
-    if np.linalg.norm(u1) < 1e-6:
-        u1 = np.array([_unit3(d2, 'd2') @ e2, -(_unit3(d2, 'd2') @ e1)])
-    u1 = u1 / np.linalg.norm(u1)
+    # Principal directions in pad-plane coordinates (width, length), orthonormal. On a plane
+    # they are arbitrary: take the pad's own axes.
+    if k1 == 0.0:
+        u1 = np.array([1.0, 0.0])
+    else:
+        u1 = np.array([d1 @ e1, d1 @ e2])
+        if np.linalg.norm(u1) < 1e-6:
+            u1 = np.array([d2 @ e2, -(d2 @ e1)])
+        u1 = u1 / np.linalg.norm(u1)
     u2 = np.array([-u1[1], u1[0]])
-    d2_in = _unit3(d2, 'd2')
-    if np.array([d2_in @ e1, d2_in @ e2]) @ u2 < 0.0:
-        u2 = -u2
     quad = (k1 / (2.0 * depth)) * np.outer(u1, u1) + (k2 / (2.0 * depth)) * np.outer(u2, u2)
 
     # Clipping half-planes n . w <= h, w the in-plane offset from the first-touch point.
@@ -558,10 +565,13 @@ def analytic_patch(k1, k2, d1, d2, point, normal, pad_center, pad_x, pad_size, i
         lims = np.asarray(d2_limits, dtype=np.float64)
         if lims.shape != (2,) or not np.all(~np.isnan(lims)) or not lims[0] < lims[1]:
             raise ParameterError(f'd2_limits must be (lo, hi) with lo < hi, got {d2_limits!r}')
+        # Limits along d2 as it lies in the pad plane (scaled if d2 is tilted against it).
+        along = limit_dir / np.linalg.norm(limit_dir)
+        stretch = np.linalg.norm(limit_dir)
         for sign, lim in ((1.0, lims[1]), (-1.0, -lims[0])):
             if np.isfinite(lim):
-                normals.append(sign * u2)
-                offsets.append(float(lim))
+                normals.append(sign * along)
+                offsets.append(float(lim) * stretch)
     normals = np.array(normals)
     offsets = np.array(offsets)
     if np.any(offsets <= 0.0):

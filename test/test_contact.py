@@ -518,3 +518,23 @@ def test_contact_patch_vectors_are_read_only():
     with pytest.raises(ValueError):
         patch.centroid[0] = 1.0
     assert patch.normal.shape == (3,) and patch.normal.dtype == np.float64
+
+
+@pytest.mark.parametrize('d2, covered_axis', [(Z, 2), (X, 0)])
+def test_analytic_d2_limits_follow_the_callers_d2(d2, covered_axis):
+    # A plane clipped by d2_limits (-4 mm, +10 mm) along d2: the patch spans 14 mm along d2.
+    d1 = np.cross(Y, d2)
+    patch = contact.analytic_patch(0.0, 0.0, d1, d2, [0, 0, 0], Y, [0, 0, 0], X,
+                                   (0.022, 0.035), DEPTH, STIFFNESS, d2_limits=(-0.004, 0.01))
+    other = 0.035 if covered_axis == 0 else 0.022
+    assert patch.shape == 'plane'
+    assert patch.area == pytest.approx(0.014 * other, rel=1e-12)
+    assert patch.centroid[covered_axis] == pytest.approx(0.003, abs=1e-15)
+    # A cylinder given in swapped order (k1 = 0 along the caller's d1, the axis; k2 = 1/R): the
+    # limits stay on the caller's d2, across the axis, and cut the strip at -3 mm.
+    strip = contact.analytic_patch(0.0, 1 / 0.005, d2, d1, [0, 0, 0], Y, [0, 0, 0], X,
+                                   (0.022, 0.035), DEPTH, STIFFNESS, d2_limits=(-0.003, 0.02))
+    a_c = math.sqrt(2 * 0.005 * DEPTH)
+    axis_length = 0.035 if covered_axis == 2 else 0.022
+    assert strip.shape == 'clipped'
+    assert strip.area == pytest.approx((0.003 + a_c) * axis_length, rel=1e-9)
