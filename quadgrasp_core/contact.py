@@ -729,9 +729,9 @@ def _curvature_correction(field, frac):
     return correction
 
 
-def _refined_minimum(gap, hx, hz):
+def _refined_minima(gap):
     """
-    Return the smallest gap of a pad, refined between samples.
+    Return the smallest gap of each pad, refined between samples.
 
     The first touch of a curved surface usually falls between sample centres, where the sampled
     minimum overestimates it by up to ``k h^2 / 4``. A quadratic through the 3 x 3 samples around
@@ -739,41 +739,54 @@ def _refined_minimum(gap, hx, hz):
     border the gap is extrapolated linearly to the pad's edge (a pad tilted against the surface
     first touches with its edge). Next to a miss, or where the quadratic is not convex, the
     sampled minimum is used.
+
+    Parameters
+    ----------
+    gap : (k, nx, nz) float64, metres
+        Sampled gaps of ``k`` pads (inf: no surface).
+
+    Returns
+    -------
+    (k,) float64, metres
+        Refined smallest gap per pad (0.0 for a pad without any hit).
+
     """
+    k, nx, nz = gap.shape
     flat = np.where(np.isfinite(gap), gap, np.inf)
-    i, j = np.unravel_index(np.argmin(flat), flat.shape)
-    g0 = flat[i, j]
-    nx, nz = gap.shape
-    if not (0 < i < nx - 1 and 0 < j < nz - 1):
-        # At the pad border: the surface may keep approaching beyond the last sample, up to
-        # the pad's edge half a cell further; extrapolate linearly along each border axis.
-        value = g0
-        for at_border, inner in ((i == 0, (1, j)), (i == nx - 1, (nx - 2, j)),
-                                 (j == 0, (i, 1)), (j == nz - 1, (i, nz - 2))):
-            if at_border and 0 <= inner[0] < nx and 0 <= inner[1] < nz:
-                rise = flat[inner] - g0
-                if np.isfinite(rise) and rise > 0.0:
-                    value -= 0.5 * rise
-        return value
-    patch = flat[i - 1:i + 2, j - 1:j + 2]
-    if not np.all(np.isfinite(patch)):
-        return g0
-    # Gradient and Hessian of the quadratic in cell units.
-    gx = 0.5 * (patch[2, 1] - patch[0, 1])
-    gz = 0.5 * (patch[1, 2] - patch[1, 0])
-    hxx = patch[2, 1] - 2.0 * g0 + patch[0, 1]
-    hzz = patch[1, 2] - 2.0 * g0 + patch[1, 0]
-    hxz = 0.25 * (patch[2, 2] - patch[2, 0] - patch[0, 2] + patch[0, 0])
-    det = hxx * hzz - hxz * hxz
-    if hxx <= 0.0 or det <= 0.0:
-        return g0
-    step_x = -(hzz * gx - hxz * gz) / det
-    step_z = -(hxx * gz - hxz * gx) / det
-    step_x = min(max(step_x, -0.5), 0.5)
-    step_z = min(max(step_z, -0.5), 0.5)
-    value = (g0 + gx * step_x + gz * step_z
-             + 0.5 * (hxx * step_x ** 2 + 2.0 * hxz * step_x * step_z + hzz * step_z ** 2))
-    return min(g0, value)
+    i, j = np.unravel_index(np.argmin(flat.reshape(k, -1), axis=1), (nx, nz))
+    rows = np.arange(k)
+    g0 = flat[rows, i, j]
+    padded = np.pad(flat, ((0, 0), (1, 1), (1, 1)), constant_values=np.inf)
+    offsets = np.arange(3)
+    nb = padded[rows[:, None, None], i[:, None, None] + offsets[None, :, None],
+                j[:, None, None] + offsets[None, None, :]]  # (k, 3, 3), centre nb[:, 1, 1]
+    value = g0.copy()
+    # Border samples: extrapolate half a cell outwards along each border axis.
+    with np.errstate(invalid='ignore'):
+        for at_border, inner in ((i == 0, nb[:, 2, 1]), (i == nx - 1, nb[:, 0, 1]),
+                                 (j == 0, nb[:, 1, 2]), (j == nz - 1, nb[:, 1, 0])):
+            rise = inner - g0
+            value -= np.where(at_border & np.isfinite(rise) & (rise > 0.0), 0.5 * rise, 0.0)
+    # Interior samples: the vertex of the quadratic through the 3 x 3 neighbourhood.
+    interior = (i > 0) & (i < nx - 1) & (j > 0) & (j < nz - 1)
+    interior &= np.all(np.isfinite(nb.reshape(k, -1)), axis=1)
+    if np.any(interior):
+        q = nb[interior]
+        c = g0[interior]
+        gx = 0.5 * (q[:, 2, 1] - q[:, 0, 1])
+        gz = 0.5 * (q[:, 1, 2] - q[:, 1, 0])
+        hxx = q[:, 2, 1] - 2.0 * c + q[:, 0, 1]
+        hzz = q[:, 1, 2] - 2.0 * c + q[:, 1, 0]
+        hxz = 0.25 * (q[:, 2, 2] - q[:, 2, 0] - q[:, 0, 2] + q[:, 0, 0])
+        det = hxx * hzz - hxz * hxz
+        convex = (hxx > 0.0) & (det > 0.0)
+        safe = np.where(convex, det, 1.0)
+        step_x = np.clip(-(hzz * gx - hxz * gz) / safe, -0.5, 0.5)
+        step_z = np.clip(-(hxx * gz - hxz * gx) / safe, -0.5, 0.5)
+        vertex = (c + gx * step_x + gz * step_z
+                  + 0.5 * (hxx * step_x ** 2 + 2.0 * hxz * step_x * step_z + hzz * step_z ** 2))
+        value[interior] = np.where(convex, np.minimum(c, vertex), c)
+    return np.where(np.isfinite(value), value, 0.0)
 
 
 def _no_contact(normal):
@@ -808,8 +821,7 @@ def _integrate_pads(gap, gx, gz, hx, hz, depth, stiffness, centers, normals, e1,
     """
     k = len(gap)
     hit = np.isfinite(gap)
-    touch = np.array([_refined_minimum(g, hx, hz) if np.any(h) else 0.0
-                      for g, h in zip(gap, hit)])
+    touch = _refined_minima(gap)
     field = np.where(hit, depth - (gap - touch[:, None, None]), np.nan)
     slope_x = _cell_slopes(field, 1)
     slope_z = _cell_slopes(field, 2)
@@ -854,7 +866,7 @@ def _integrate_pads(gap, gx, gz, hx, hz, depth, stiffness, centers, normals, e1,
         result.append(ContactPatch(
             area=float(area[i]), normal_force=float(total[i] * stiffness),
             e_n=float(torsion[i] / total[i]),
-            e_n_ciocarlie=float(e_n_ciocarlie_from_area(area[i])), centroid=centroid,
+            e_n_ciocarlie=float(8.0 / 15.0 * math.sqrt(area[i] / math.pi)), centroid=centroid,
             normal=normals[i].copy(), max_pressure=float(stiffness * depth), method='mesh',
             shape='mesh', in_contact=True))
     return result
@@ -1025,9 +1037,13 @@ class MeshContact:
         if np.any(norms < 1e-12):
             raise ParameterError('pad normals must be non-zero')
         normals = normals / norms[:, None]
-        axes = [_pad_axes(n, x / max(np.linalg.norm(x), 1e-300)) for n, x in zip(normals, xs)]
-        e1 = np.array([a[0] for a in axes])
-        e2 = np.array([a[1] for a in axes])
+        e1 = xs - np.einsum('ij,ij->i', xs, normals)[:, None] * normals
+        e1_norm = np.linalg.norm(e1, axis=1)
+        if np.any(e1_norm < 1e-6 * np.maximum(np.linalg.norm(xs, axis=1), 1e-300)) \
+                or np.any(e1_norm == 0.0):
+            raise ParameterError('pad_xs must not be parallel to the pad normals')
+        e1 = e1 / e1_norm[:, None]
+        e2 = np.cross(e1, normals)
 
         hx = width / nx
         hz = length / nz
