@@ -125,6 +125,8 @@ class ObjectGeometry:
             ``center_face (n, 2)`` int64 face the pad centre ray hits (-1: miss);
             ``center_gap (n, 2)`` metres, how much further the centre ray travels than the
             first touching ray (0 when the pad centre touches first, ``inf`` when it misses);
+            ``touch_face (n, 2)`` int64 face the first touching ray hits (-1: no hit);
+            ``touch_point (n, 2, 3)`` metres, where it hits (``nan``: no hit);
             ``width (n,)`` metres, touch width (``nan`` unless both pads touch);
             ``position (n, 3)`` metres, grasp centre midway between the touching pad faces.
 
@@ -146,22 +148,33 @@ class ObjectGeometry:
         offsets = np.full((n, 2), np.nan)
         center_face = np.full((n, 2), -1, dtype=np.int64)
         center_gap = np.full((n, 2), np.inf)
+        touch_face = np.full((n, 2), -1, dtype=np.int64)
+        touch_point = np.full((n, 2, 3), np.nan)
+        rows = np.arange(n)
         for side, sign in enumerate((-1.0, 1.0)):
             origins = grid + (sign * reach)[:, None, None] * y_axis[:, None, :]
             directions = np.broadcast_to(-sign * y_axis[:, None, :], origins.shape)
             faces, dist = self.first_hits(origins.reshape(-1, 3), directions.reshape(-1, 3))
             faces = faces.reshape(n, -1)
             dist = dist.reshape(n, -1)
-            nearest = dist.min(axis=1)
+            # First touching ray; ties go to the ray nearest the pad centre, then the lowest.
+            ring = (uu / gripper.pad_width) ** 2 + (vv / gripper.pad_length) ** 2
+            order = np.lexsort((np.arange(len(uu)), ring))
+            first = order[np.argmin(dist[:, order], axis=1)]
+            nearest = dist[rows, first]
             hit = np.isfinite(nearest)
             offsets[hit, side] = sign * (reach[hit] - nearest[hit])
             center_face[:, side] = faces[:, centre]
             center_gap[hit, side] = dist[hit, centre] - nearest[hit]
+            touch_face[hit, side] = faces[hit, first[hit]]
+            touch_point[hit, side] = (origins[hit, first[hit]]
+                                      + nearest[hit, None] * directions[hit, first[hit]])
         width = offsets[:, 1] - offsets[:, 0]
         middle = 0.5 * (offsets[:, 0] + offsets[:, 1])
         position = positions + np.where(np.isfinite(middle), middle, 0.0)[:, None] * y_axis
         return {'offset': offsets, 'center_face': center_face, 'center_gap': center_gap,
-                'width': width, 'position': position}
+                'touch_face': touch_face, 'touch_point': touch_point, 'width': width,
+                'position': position}
 
     def gripper_boxes(self, gripper, position, rotation, width, clearance,
                       approach_length=None):

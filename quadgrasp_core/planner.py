@@ -9,10 +9,11 @@ Grasp planning entry point: decomposition, postures, collision, contact, quality
    (an extension, see ``postures.py``), of the requested types, whose median largest principal
    curvature over the region's faces is at most ``max_curvature`` (Sec. V: "surfaces curved
    more than a threshold are skipped"). When planes are requested, regions of other types
-   that are flat within the indentation depth are planned on as planes (a scanned box face
-   that the decomposition fitted with a nearly flat quadric); their grasps report the
-   region's own type.
-3. Candidate postures per region (``postures.py``: 24 per ellipsoid and per cylinder).
+   whose normals are coherent (``postures.patch_frame``) are planned on with plane postures
+   (a scanned box face that the decomposition fitted with a nearly flat quadric); their
+   grasps report the region's own type.
+3. Candidate postures per region (``postures.py``: 24 per ellipsoid and per cylinder, plus up
+   to 8 patch postures when the region's normals are coherent; up to 8 per plane).
 4. Each candidate is checked in this order; the first failing check counts its rejection:
 
    - ``rejected_opening``: the quadric's opening (twice the semi-axis along the closing axis)
@@ -21,9 +22,9 @@ Grasp planning entry point: decomposition, postures, collision, contact, quality
      is below ``min_opening``.
    - ``rejected_off_surface``: a pad's closing line misses the object, or its centre lands on
      a face of another region than the target (for planes: the pad on the plane).
-   - ``rejected_collision``: a pad first touches the object somewhere else than at its centre,
-     deeper than the indentation (a bottle's shoulder beside a neck narrower than the pad), or
-     a finger (with the volume it sweeps while closing) or the palm (with its approach
+   - ``rejected_collision``: a pad first touches another region than the target, and its
+     centre only more than the indentation depth later (a bottle's shoulder beside a neck
+     shorter than the pad is wide), or a finger (with the volume it sweeps while closing) or the palm (with its approach
      corridor) meets the mesh (python-fcl; geometry within the indentation depth of a pad face
      is the pad's intended soft contact, not a collision).
    - ``rejected_curvature``: the target's largest principal curvature at a pad's contact
@@ -57,7 +58,7 @@ from quadgrasp_core.decomposition import decompose, DecompositionParams
 from quadgrasp_core.errors import ParameterError, PlanningTimeout
 from quadgrasp_core.gripper import Gripper
 from quadgrasp_core.postures import (
-    flat_postures, flat_region_frame, GRASPABLE_TYPES, postures_for_region)
+    flat_postures, GRASPABLE_TYPES, patch_frame, PATCH_FIRST_INDEX, postures_for_region)
 from quadgrasp_core.surfaces import principal_curvatures_at, SurfaceType
 from quadgrasp_core.wrenches import contact_slices, soft_finger_wrenches, wrenches_per_contact
 from scipy.spatial.transform import Rotation
@@ -336,7 +337,7 @@ def _region_curvature(mesh, region):
     return float(np.median(k1))
 
 
-def _graspable(decomposition, params, flat_tolerance):
+def _graspable(decomposition, params):
     """Return ``[(region, plane_frame_or_None)]`` of the regions postures are made for."""
     allowed = GRASPABLE_TYPES if params.surface_types is None else (
         GRASPABLE_TYPES & params.surface_types)
@@ -345,18 +346,20 @@ def _graspable(decomposition, params, flat_tolerance):
         surface_type = SurfaceType(int(region.surface_type))
         if surface_type not in GRASPABLE_TYPES:
             if SurfaceType.PLANE in allowed:
-                frame = flat_region_frame(decomposition.mesh, region, flat_tolerance)
+                frame = patch_frame(decomposition.mesh, region)
                 if frame is not None:
                     selected.append((region, frame))
             continue
         if surface_type not in allowed:
             continue
+        frame = None
         if surface_type != SurfaceType.PLANE:
             if not bool(region.convex):
                 continue
             if _region_curvature(decomposition.mesh, region) > params.max_curvature:
                 continue
-        selected.append((region, None))
+            frame = patch_frame(decomposition.mesh, region)
+        selected.append((region, frame))
     return selected
 
 
@@ -367,13 +370,11 @@ def graspable_regions(decomposition, params=None, gripper=None):
     Ellipsoids and elliptic cylinders that are convex, and planes, of ``params.surface_types``,
     whose median largest principal curvature over the region is at most
     ``params.max_curvature`` (planes are flat and always pass); and, when planes are allowed,
-    regions of the other types that are flat within the gripper's indentation depth
-    (``postures.flat_region_frame``; default gripper indentation 2 mm when ``gripper`` is
-    None), which get plane postures.
+    regions of the other types whose normals are coherent (``postures.patch_frame``), which
+    get plane postures. ``gripper`` is accepted for callers that pass it (unused).
     """
     params = PlanParams() if params is None else params
-    tolerance = 0.002 if gripper is None else gripper.indentation_depth
-    return [region for region, _ in _graspable(decomposition, params, tolerance)]
+    return [region for region, _ in _graspable(decomposition, params)]
 
 
 def _d2_limits(region, point, d2):
@@ -419,8 +420,9 @@ class _ContactModel:
         Return one ContactPatch per pad.
 
         ``centres``, ``normals`` (into the object), ``xs``: (k, 3) pad face centres at first
-        touch, metres; ``points`` (k, 3) metres where the pad centre ray hits the mesh;
-        ``faces`` (k,) the faces it hits.
+        touch, metres; ``points`` (k, 3) metres where the pad centre rays hit the mesh (on the
+        quadric's principal axis for the paper's postures: its tangent point); ``faces`` (k,)
+        the faces hit there.
         """
         if self.params.contact_model == 'mesh':
             return self._mesh_patches(centres, normals, xs)
@@ -512,12 +514,14 @@ def plan_grasps(vertices, faces, gripper, params=None, decomposition=None, timeo
 
     # ---- postures, pad closing and collision filtering
     stage = time.perf_counter()
-    regions = _graspable(decomposition, params, gripper.indentation_depth)
+    regions = _graspable(decomposition, params)
     counts['surfaces_graspable'] = len(regions)
     postures = []
     for region, frame in regions:
-        if frame is None:
+        if SurfaceType(int(region.surface_type)) in GRASPABLE_TYPES:
             postures.extend(postures_for_region(region, gripper))
+            if frame is not None:
+                postures.extend(flat_postures(frame, gripper, PATCH_FIRST_INDEX))
         else:
             postures.extend(flat_postures(frame, gripper))
     counts['candidates_generated'] = len(postures)
@@ -596,10 +600,15 @@ def _check_candidate(posture, closed, i, geometry, gripper, params, decompositio
     width = float(closed['width'][i])
     if width > gripper.max_opening or width - 2.0 * d < gripper.min_opening:
         return 'rejected_opening'
-    if np.any(closed['center_gap'][i] > d):
-        return 'rejected_collision'
     pads = (0, 1) if posture.both_pads_on_target else (0,)
-    if any(labels[centre_faces[pad]] != posture.surface_id for pad in pads):
+    target = posture.surface_id
+    for pad in pads:
+        # The pad first touches another surface, and its centre only after the indentation
+        # depth: it would press on that surface instead (a shoulder beside a short neck).
+        if (closed['center_gap'][i, pad] > d
+                and labels[closed['touch_face'][i, pad]] != target):
+            return 'rejected_collision'
+    if any(labels[centre_faces[pad]] != target for pad in pads):
         return 'rejected_off_surface'
     position = closed['position'][i]
     rotation = posture.rotation

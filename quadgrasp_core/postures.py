@@ -18,8 +18,11 @@ the opening width and the grasp centre along the closing axis for non-symmetric 
   wherever a ray through the object leaves it. Approach along +r1, -r1, +r2, -r2 (in the
   plane), at the region centroid and, when different, at the deepest point the fingers reach
   from the region's near edge with the palm clear of it: up to 8 postures.
-- Flat regions of other types (``flat_region_frame``: a scanned box face the decomposition
-  fitted with a nearly flat quadric) get the plane postures too, in their own plane frame.
+- Patch postures (an extension): regions whose normals are coherent (``patch_frame``) get the
+  plane postures in their own plane frame, at the area centroid along the mean normal: regions
+  of the other types (a scanned box face the decomposition fitted with a nearly flat quadric),
+  and ellipsoid and cylinder regions in addition to their 24 (indices from 24 on), which helps
+  where a region is a small part of its quadric, whose centre may lie outside the object.
 
 Candidate indices are stable: the position of the posture in the lists above, so a posture
 keeps its index when other postures of its region are rejected.
@@ -49,6 +52,14 @@ FLAT_NORMAL_COHERENCE = 0.98
 # largest in-plane extent (or the indentation depth, when larger): a scanned carton's face
 # bulging 7 mm over 200 mm passes, a quarter of a cylinder does not.
 FLAT_THICKNESS_RELATIVE = 0.05
+# A region takes patch postures (a pad laid on it along its mean normal, see patch_frame) when
+# its area-weighted mean normal is at least this fraction of its area long (normals within
+# about 25 degrees): a scanned box face fitted with a nearly flat quadric of another type, the
+# flat side of a bottle fitted with part of a large ellipsoid.
+PATCH_NORMAL_COHERENCE = 0.9
+# Candidate index of the first patch posture of an ellipsoid or cylinder region (after the
+# paper's 24).
+PATCH_FIRST_INDEX = 24
 
 
 @dataclasses.dataclass(frozen=True)
@@ -146,7 +157,7 @@ def _cylinder_postures(region):
     return postures
 
 
-def _plane_postures(region, gripper, surface_type=SurfaceType.PLANE):
+def _plane_postures(region, gripper, surface_type=SurfaceType.PLANE, first_index=0):
     axes = _axes(region)
     centroid = np.asarray(region.centroid, dtype=np.float64)
     center = np.asarray(region.center, dtype=np.float64)
@@ -157,7 +168,7 @@ def _plane_postures(region, gripper, surface_type=SurfaceType.PLANE):
     reach = gripper.finger_depth - 0.5 * gripper.pad_length - PLANE_PALM_CLEARANCE
     reach = max(reach, 0.5 * gripper.pad_length)
     postures = []
-    index = 0
+    index = first_index
     for axis in (0, 1):
         for sign in (1.0, -1.0):
             approach = sign * axes[:, axis]
@@ -213,14 +224,15 @@ class PlaneFrame:
     thickness: float
 
 
-def flat_region_frame(mesh, region, tolerance):
+def flat_region_frame(mesh, region, tolerance, coherence=FLAT_NORMAL_COHERENCE,
+                      thickness_relative=FLAT_THICKNESS_RELATIVE):
     """
     Return the ``PlaneFrame`` of a region whose faces are flat within ``tolerance``, or None.
 
     ``mesh`` is the decomposition's ``CleanMesh`` (``vertices``, ``faces``, ``face_normals``,
-    ``face_areas``). The region's area-weighted mean normal must be at least
-    ``FLAT_NORMAL_COHERENCE`` of its area long, and the spread of its vertices along it at most
-    ``tolerance`` (metres) or ``FLAT_THICKNESS_RELATIVE`` of its largest in-plane extent.
+    ``face_areas``). The region's area-weighted mean normal must be at least ``coherence`` of
+    its area long, and the spread of its vertices along it at most ``tolerance`` (metres) or
+    ``thickness_relative`` of its largest in-plane extent.
     This is how the planner grasps regions that the decomposition fitted with a nearly flat
     quadric of another type (a scanned box face, a bottle's flat side).
     """
@@ -232,7 +244,7 @@ def flat_region_frame(mesh, region, tolerance):
     if not total > 0.0:
         return None
     mean = (areas[:, None] * np.asarray(mesh.face_normals, dtype=np.float64)[faces]).sum(axis=0)
-    if np.linalg.norm(mean) < FLAT_NORMAL_COHERENCE * total:
+    if np.linalg.norm(mean) < coherence * total:
         return None
     normal = mean / np.linalg.norm(mean)
     corners = np.asarray(mesh.vertices, dtype=np.float64)[np.asarray(mesh.faces)[faces]]
@@ -254,7 +266,7 @@ def flat_region_frame(mesh, region, tolerance):
     rotation = np.column_stack([r1, r2, normal])
     local = flat @ rotation[:, :2]
     lo, hi = local.min(axis=0), local.max(axis=0)
-    if thickness > max(tolerance, FLAT_THICKNESS_RELATIVE * float(np.max(hi - lo))):
+    if thickness > max(tolerance, thickness_relative * float(np.max(hi - lo))):
         return None
     center = centroid + rotation[:, :2] @ (0.5 * (lo + hi))
     semi = np.array([0.5 * (hi[0] - lo[0]), 0.5 * (hi[1] - lo[1]), 0.0])
@@ -263,9 +275,23 @@ def flat_region_frame(mesh, region, tolerance):
                       thickness=thickness)
 
 
-def flat_postures(frame, gripper):
+def patch_frame(mesh, region):
+    """
+    Return the ``PlaneFrame`` of a region coherent enough for a pad laid on it, or None.
+
+    ``flat_region_frame`` with ``PATCH_NORMAL_COHERENCE`` and no thickness limit: the region's
+    normals spread by less than about 25 degrees, so a pad pressed along the mean normal at the
+    centroid lands on it (curved patches touch the pad off its centre; the mesh contact model
+    integrates whatever the pad presses).
+    """
+    return flat_region_frame(mesh, region, math.inf, coherence=PATCH_NORMAL_COHERENCE,
+                             thickness_relative=math.inf)
+
+
+def flat_postures(frame, gripper, first_index=0):
     """Return the plane postures (see the module docstring) of a ``PlaneFrame``."""
-    return _plane_postures(frame, gripper, surface_type=frame.surface_type)
+    return _plane_postures(frame, gripper, surface_type=frame.surface_type,
+                           first_index=first_index)
 
 
 def postures_for_region(region, gripper):
