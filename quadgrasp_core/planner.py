@@ -24,9 +24,9 @@ Grasp planning entry point: decomposition, postures, collision, contact, quality
      a face of another region than the target (for planes: the pad on the plane).
    - ``rejected_collision``: a pad first touches another region than the target, and its
      centre only more than the indentation depth later (a bottle's shoulder beside a neck
-     shorter than the pad is wide), or a finger (with the volume it sweeps while closing) or the palm (with its approach
-     corridor) meets the mesh (python-fcl; geometry within the indentation depth of a pad face
-     is the pad's intended soft contact, not a collision).
+     shorter than the pad is wide), or a finger (with the volume it sweeps while closing) or
+     the palm (with its approach corridor) meets the mesh (python-fcl; geometry within the
+     indentation depth of a pad face is the pad's intended soft contact, not a collision).
    - ``rejected_curvature``: the target's largest principal curvature at a pad's contact
      exceeds ``max_curvature`` (Sec. V: "target sharper than a threshold").
    - ``rejected_quality``: a pad has no contact patch, or the epsilon of the grasp is zero
