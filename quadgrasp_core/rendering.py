@@ -66,6 +66,9 @@ GRASP_COLORS = (
     (0.25, 0.25, 0.25),  # dark grey
 )
 
+# Half size of the view cube over the object's half size, at most (grippers beyond: clipped).
+_VIEW_MARGIN = 1.6
+
 #: Default number of grasps drawn.
 DEFAULT_DRAWN_GRASPS = 5
 
@@ -150,7 +153,8 @@ def _gripper_segments(gripper, opening_width, position, rotation):
     # The approach axis from the palm face to the origin, so the direction reads at a glance.
     segments.append(np.array([[0.0, 0.0, palm[0, 2]], [0.0, 0.0, 0.0]]))
     palm_segments = np.array([palm[[k, (k + 1) % 4]] for k in range(4)])
-    anchor = np.array([0.0, 0.0, palm[0, 2]])
+    # Label anchor on the approach axis, a little behind the pads (inside the clipped view).
+    anchor = np.array([0.0, 0.0, -0.5 * gripper.pad_length - 0.25 * gripper.finger_depth])
     return world(pads), world(np.array(segments)), world(palm_segments), world(anchor)
 
 
@@ -284,7 +288,7 @@ def render_figure(vertices, faces, face_labels=None, region_types=None, grasps=N
 
     figure = Figure(figsize=_FIGURE_SIZE, dpi=_DPI, facecolor='white')
     FigureCanvasAgg(figure)
-    axes = figure.add_axes((0.0, 0.0, 0.68, 0.9), projection='3d', computed_zorder=False)
+    axes = figure.add_axes((0.0, 0.0, 0.65, 0.9), projection='3d', computed_zorder=False)
     axes.view_init(elev=_ELEVATION, azim=_AZIMUTH)
     colors = _shaded_colors(vertices, faces, base)
     # Edges in the face colour hide the anti-aliasing seams between triangles.
@@ -299,26 +303,14 @@ def render_figure(vertices, faces, face_labels=None, region_types=None, grasps=N
                                                    linewidths=0.9, zorder=2))
 
     low, high = vertices.min(axis=0), vertices.max(axis=0)
-    rows, labels = [], []
-    for index, grasp in enumerate(grasps):
-        color = GRASP_COLORS[index % len(GRASP_COLORS)]
+    rows, outlines = [], []
+    size = float(np.linalg.norm(high - low))
+    for grasp in grasps:
         rank = int(_grasp_attr(grasp, 'rank'))
         quality = float(_grasp_attr(grasp, 'quality'))
         opening = float(_grasp_attr(grasp, 'opening_width'))
-        pads, segments, palm, anchor = _gripper_segments(
-            gripper, opening, _grasp_attr(grasp, 'position'), _grasp_attr(grasp, 'rotation'))
-        axes.add_collection3d(Poly3DCollection(pads, facecolors=[color + (0.55,)] * 2,
-                                               edgecolors=[color] * 2, linewidths=1.5,
-                                               zorder=3))
-        axes.add_collection3d(Line3DCollection(segments, colors=[color], linewidths=1.6,
-                                               zorder=4))
-        # The palm face is large next to the pads: thin and dashed, so the fingers stand out.
-        axes.add_collection3d(Line3DCollection(palm, colors=[color + (0.7,)], linewidths=0.9,
-                                               linestyles='dashed', zorder=4))
-        labels.append((anchor, f'#{rank} {quality:.3g}', color))
-        drawn = np.concatenate([segments.reshape(-1, 3), palm.reshape(-1, 3)])
-        low = np.minimum(low, drawn.min(axis=0))
-        high = np.maximum(high, drawn.max(axis=0))
+        position = np.asarray(_grasp_attr(grasp, 'position'), dtype=np.float64)
+        rotation = np.asarray(_grasp_attr(grasp, 'rotation'), dtype=np.float64)
         surface = ''
         try:
             surface_type = int(_grasp_attr(grasp, 'surface_type'))
@@ -326,11 +318,48 @@ def render_figure(vertices, faces, face_labels=None, region_types=None, grasps=N
                        else str(surface_type))
         except (AttributeError, KeyError):
             pass
-        rows.append((color, f'#{rank:<3d}{quality:8.4f}{opening * 1000:7.1f} mm  {surface}'))
+        text = f'#{rank:<3d}{quality:8.4f}{opening * 1000:7.1f} mm  {surface}'
+        # A grasp turned 180 degrees about its approach axis has the same outline as its twin:
+        # draw it once and label it with both ranks.
+        twin = next((o for o in outlines
+                     if np.linalg.norm(o['position'] - position) <= 1e-9 * size
+                     and abs(o['opening'] - opening) <= 1e-9 * size
+                     and o['rotation'][:, 2] @ rotation[:, 2] > 1.0 - 1e-9
+                     and abs(o['rotation'][:, 1] @ rotation[:, 1]) > 1.0 - 1e-9), None)
+        if twin is not None:
+            twin['ranks'].append(rank)
+            rows.append((twin['color'], text + f' (=#{twin["ranks"][0]})'))
+            continue
+        color = GRASP_COLORS[len(outlines) % len(GRASP_COLORS)]
+        pads, segments, palm, anchor = _gripper_segments(gripper, opening, position, rotation)
+        axes.add_collection3d(Poly3DCollection(pads, facecolors=[color + (0.55,)] * 2,
+                                               edgecolors=[color] * 2, linewidths=1.5,
+                                               zorder=3), axlim_clip=True)
+        axes.add_collection3d(Line3DCollection(segments, colors=[color], linewidths=1.6,
+                                               zorder=4), axlim_clip=True)
+        # The palm face is large next to the pads: thin and dashed, so the fingers stand out.
+        axes.add_collection3d(Line3DCollection(palm, colors=[color + (0.7,)], linewidths=0.9,
+                                               linestyles='dashed', zorder=4),
+                              axlim_clip=True)
+        outlines.append({'position': position, 'rotation': rotation, 'opening': opening,
+                         'ranks': [rank], 'quality': quality, 'anchor': anchor,
+                         'color': color})
+        drawn = np.concatenate([segments.reshape(-1, 3), palm.reshape(-1, 3)])
+        low = np.minimum(low, drawn.min(axis=0))
+        high = np.maximum(high, drawn.max(axis=0))
+        rows.append((color, text))
+    labels = [(o['anchor'], '#' + '/'.join(str(r) for r in o['ranks']) + f' {o["quality"]:.3g}',
+               o['color']) for o in outlines]
 
-    # Equal scale on all axes: a cube around everything drawn.
-    centre = 0.5 * (low + high)
-    half = 0.5 * float((high - low).max()) * 1.02
+    # Equal scale on all axes: a cube around the object, with room for the fingers; palms
+    # reaching farther are clipped at the box, so the object stays large in the picture.
+    object_low, object_high = vertices.min(axis=0), vertices.max(axis=0)
+    centre = 0.5 * (object_low + object_high)
+    half = 0.5 * float((object_high - object_low).max())
+    if grasps:
+        reach = max(float(np.abs(low - centre).max()), float(np.abs(high - centre).max()))
+        half = min(reach, _VIEW_MARGIN * half)
+    half *= 1.02
     axes.set_xlim(centre[0] - half, centre[0] + half)
     axes.set_ylim(centre[1] - half, centre[1] + half)
     axes.set_zlim(centre[2] - half, centre[2] + half)
@@ -347,35 +376,35 @@ def render_figure(vertices, faces, face_labels=None, region_types=None, grasps=N
 
     # Side panel: surface legend, then the grasp table.
     y = 0.84
-    figure.text(0.69, y, 'Surface type of each region', fontsize=12, fontweight='bold')
+    figure.text(0.655, y, 'Surface type of each region', fontsize=12, fontweight='bold')
     y -= 0.045
     if not types_present:
-        figure.text(0.69, y, '(no decomposition: plain mesh)', fontsize=10, color='0.3')
+        figure.text(0.655, y, '(no decomposition: plain mesh)', fontsize=10, color='0.3')
         y -= 0.04
     for surface_type, count in sorted(types_present.items()):
         figure.patches.append(patches.Rectangle(
-            (0.69, y - 0.008), 0.022, 0.028, transform=figure.transFigure,
+            (0.655, y - 0.008), 0.022, 0.028, transform=figure.transFigure,
             facecolor=SURFACE_COLORS[surface_type], edgecolor='0.2', linewidth=0.5))
         plural = 'region' if count == 1 else 'regions'
-        figure.text(0.72, y, f'{SURFACE_NAMES[surface_type]}  ({count} {plural})', fontsize=11)
+        figure.text(0.685, y, f'{SURFACE_NAMES[surface_type]}  ({count} {plural})', fontsize=11)
         y -= 0.04
     y -= 0.03
     if planned:
-        figure.text(0.69, y, 'Grasps drawn' if rows else 'No grasps found', fontsize=12,
+        figure.text(0.655, y, 'Grasps drawn' if rows else 'No grasps found', fontsize=12,
                     fontweight='bold')
         y -= 0.045
     if rows:
-        figure.text(0.69, y, f'{"rank":<4s}{"quality":>8s}{"opening":>10s}  surface',
-                    fontsize=10, color='0.3', family='monospace')
+        figure.text(0.655, y, f'{"rank":<4s}{"quality":>8s}{"opening":>10s}  surface',
+                    fontsize=9, color='0.3', family='monospace')
         y -= 0.038
     for color, text in rows:
-        figure.text(0.69, y, text, fontsize=10, color=color, family='monospace')
+        figure.text(0.655, y, text, fontsize=9, color=color, family='monospace')
         y -= 0.038
     if note:
-        figure.text(0.69, y, textwrap.fill(note, 48), fontsize=10, color='0.2', va='top')
+        figure.text(0.655, y, textwrap.fill(note, 48), fontsize=10, color='0.2', va='top')
         y -= 0.04 * (1 + len(textwrap.wrap(note, 48)))
     if rows:
-        figure.text(0.69, y - 0.01,
+        figure.text(0.655, y - 0.01,
                     'Filled: pads. Lines: fingers, approach axis.\n'
                     'Dashed: palm face. Dark lines: region borders.\n'
                     'Quality: Ferrari-Canny epsilon (dimensionless).',

@@ -165,3 +165,17 @@ def test_region_borders_lie_on_the_box_edges(box_regions):
     # All 9 visible edges of the box are there: total length of the segments.
     length = np.linalg.norm(segments[:, 1] - segments[:, 0], axis=1).sum()
     assert length == pytest.approx(3 * 0.06 + 3 * 0.08 + 3 * 0.12, rel=1e-9)
+
+
+def test_twin_grasps_share_one_outline_and_label(box_regions, gripper):
+    vertices, faces, labels, types = box_regions
+    first = _grasp(0, 0.06, 0.05)
+    turned = dict(first, rank=1)  # 180 degrees about the approach axis: x and y flip
+    turned['rotation'] = first['rotation'] @ np.diag([-1.0, -1.0, 1.0])
+    other = _grasp(2, 0.02, 0.04)
+    figure = rendering.render_figure(vertices, faces, face_labels=labels, region_types=types,
+                                     grasps=[first, turned, other], gripper=gripper)
+    texts = [t.get_text() for t in figure.axes[0].texts]
+    assert sorted(texts) == ['#0/1 0.05', '#2 0.04']
+    rows = [t.get_text() for t in figure.texts if t.get_text().startswith('#')]
+    assert len(rows) == 3 and rows[1].endswith('(=#0)')
