@@ -315,5 +315,6 @@ def gripper_rotation(closing, approach):
     if (abs(np.linalg.norm(y) - 1.0) > 1e-6 or abs(np.linalg.norm(z) - 1.0) > 1e-6
             or abs(float(y @ z)) > 1e-6):
         raise ValueError('closing and approach must be orthogonal unit vectors')
-    x = np.cross(y, z)
+    x = np.array([y[1] * z[2] - y[2] * z[1], y[2] * z[0] - y[0] * z[2],
+                  y[0] * z[1] - y[1] * z[0]])
     return np.column_stack([x, y, z])

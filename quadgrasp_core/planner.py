@@ -46,9 +46,12 @@ the object is rotated, so the qualities are invariant under rigid motions of the
 Everything is deterministic: same input, same output.
 """
 
+import collections
 import dataclasses
 import math
+import threading
 import time
+import weakref
 
 import numpy as np
 from quadgrasp_core import contact as contact_module
@@ -75,6 +78,9 @@ REGION_CURVATURE_SAMPLES = 64
 # A vertex set whose signed volume is below this fraction of scale^3 has no usable volume
 # centroid (open surface); the area centroid is used instead.
 VOLUME_RELATIVE_MIN = 1e-9
+
+# Cleaned meshes whose fcl BVH and ray intersectors are kept for reuse (see _mesh_tools).
+MESH_TOOLS_CACHE = 4
 
 _METRICS = {'l1': 'epsilon_l1', 'linf': 'epsilon_linf'}
 _METRICS_OTHER = {'l1': 'linf', 'linf': 'l1'}
@@ -393,6 +399,56 @@ def _d2_limits(region, point, d2):
     return (lo, hi)
 
 
+class _MeshTools:
+    """The ray and collision structures of one cleaned mesh, built on first use."""
+
+    def __init__(self, mesh):
+        self._mesh = weakref.ref(mesh)
+        self._vertices = mesh.vertices
+        self._faces = mesh.faces
+        self._geometry = None
+        self._contact = None
+        self._lock = threading.Lock()
+
+    def alive(self, mesh):
+        return self._mesh() is mesh
+
+    def geometry(self):
+        with self._lock:
+            if self._geometry is None:
+                self._geometry = ObjectGeometry(self._vertices, self._faces)
+            return self._geometry
+
+    def mesh_contact(self):
+        with self._lock:
+            if self._contact is None:
+                self._contact = contact_module.MeshContact(self._vertices, self._faces)
+            return self._contact
+
+
+_TOOLS = collections.OrderedDict()
+_TOOLS_LOCK = threading.Lock()
+
+
+def _mesh_tools(mesh):
+    """
+    Return the cached ``_MeshTools`` of a cleaned mesh (the same object, not equal content).
+
+    Keeps ``MESH_TOOLS_CACHE`` meshes, so planning again on a cached decomposition (the node's
+    cache) does not rebuild the fcl BVH and the ray intersectors. Results do not depend on it.
+    """
+    key = id(mesh)
+    with _TOOLS_LOCK:
+        tools = _TOOLS.get(key)
+        if tools is None or not tools.alive(mesh):
+            tools = _MeshTools(mesh)
+            _TOOLS[key] = tools
+        _TOOLS.move_to_end(key)
+        while len(_TOOLS) > MESH_TOOLS_CACHE:
+            _TOOLS.popitem(last=False)
+        return tools
+
+
 class _ContactModel:
     """Contact patches of both pads of feasible candidates, mesh-based or analytic."""
 
@@ -407,7 +463,7 @@ class _ContactModel:
 
     def _mesh(self):
         if self._mesh_contact is None:
-            self._mesh_contact = contact_module.MeshContact(self.mesh.vertices, self.mesh.faces)
+            self._mesh_contact = _mesh_tools(self.mesh).mesh_contact()
         return self._mesh_contact
 
     def _mesh_patches(self, centres, normals, xs):
@@ -540,7 +596,7 @@ def plan_grasps(vertices, faces, gripper, params=None, decomposition=None, timeo
             candidates.append(posture)
     feasible = []
     if candidates:
-        geometry = ObjectGeometry(mesh.vertices, mesh.faces)
+        geometry = _mesh_tools(mesh).geometry()
         closed = geometry.close_pads(gripper, np.array([p.position for p in candidates]),
                                      np.array([p.rotation for p in candidates]))
         deadline.check('closing the pads on the mesh')
