@@ -61,7 +61,7 @@ from quadgrasp_core.decomposition import decompose, DecompositionParams
 from quadgrasp_core.errors import ParameterError, PlanningTimeout
 from quadgrasp_core.gripper import Gripper
 from quadgrasp_core.postures import (
-    flat_postures, GRASPABLE_TYPES, patch_frame, PATCH_FIRST_INDEX, postures_for_region)
+    flat_postures, GRASPABLE_TYPES, PATCH_FIRST_INDEX, patch_frame, postures_for_region)
 from quadgrasp_core.surfaces import principal_curvatures_at, SurfaceType
 from quadgrasp_core.wrenches import contact_slices, soft_finger_wrenches, wrenches_per_contact
 from scipy.spatial.transform import Rotation
