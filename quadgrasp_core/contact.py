@@ -326,19 +326,19 @@ def _boundary_kinks(quad, normals, offsets):
 def _angular_rule(angles):
     """Return Gauss-Legendre nodes and weights over [0, 2 pi) split at ``angles``."""
     cuts = np.unique(np.concatenate([[0.0, 2.0 * math.pi], np.asarray(angles, dtype=float)]))
-    nodes = []
-    weights = []
-    for lo, hi in zip(cuts[:-1], cuts[1:]):
-        span = hi - lo
-        if span <= 1e-14:
-            continue
-        pieces = int(math.ceil(span / _MAX_PIECE))
-        edges = np.linspace(lo, hi, pieces + 1)
-        for p0, p1 in zip(edges[:-1], edges[1:]):
-            half = 0.5 * (p1 - p0)
-            nodes.append(p0 + half * (_GAUSS_NODES + 1.0))
-            weights.append(half * _GAUSS_WEIGHTS)
-    return np.concatenate(nodes), np.concatenate(weights)
+    lo = cuts[:-1]
+    span = np.diff(cuts)
+    keep = span > 1e-14
+    lo, span = lo[keep], span[keep]
+    pieces = np.ceil(span / _MAX_PIECE).astype(int)
+    owner = np.repeat(np.arange(len(lo)), pieces)
+    index = np.arange(len(owner)) - np.repeat(np.cumsum(pieces) - pieces, pieces)
+    width = (span / pieces)[owner]
+    start = lo[owner] + index * width
+    half = 0.5 * width
+    nodes = (start + half)[:, None] + half[:, None] * _GAUSS_NODES[None, :]
+    weights = half[:, None] * _GAUSS_WEIGHTS[None, :]
+    return nodes.ravel(), weights.ravel()
 
 
 def _radial_extent(quad, normals, offsets, origin, directions):
