@@ -9,6 +9,7 @@ from quadgrasp_core import contact, quality, wrenches
 from quadgrasp_core.errors import ParameterError
 from scipy.optimize import minimize
 from scipy.spatial import ConvexHull
+import trimesh
 
 MU = 0.5
 DEPTH = 0.002
@@ -314,3 +315,31 @@ def test_stress_based_e_n_changes_the_ranking_of_two_grasps():
     ciocarlie = (epsilon(strip.e_n_ciocarlie), epsilon(ball.e_n_ciocarlie))
     assert stress[0] > stress[1]  # stress model ranks the edge grasp first
     assert ciocarlie[0] < ciocarlie[1]  # Ciocarlie's ranks the round patch first
+
+
+def test_stress_based_ranking_flip_holds_for_mesh_patches():
+    """Repeat the edge-versus-round comparison with patches ray-sampled from meshes."""
+    pad = (0.025, 0.035)
+    edge = trimesh.creation.cylinder(radius=0.03, height=0.2, sections=720)
+    edge.apply_scale([1.0, 0.4, 1.0])  # elliptic cylinder, semi-axes 30 mm (x) and 12 mm (y)
+    ball = trimesh.creation.icosphere(subdivisions=6, radius=0.03)
+    centres = np.array([[-0.031, 0, 0], [0.031, 0, 0.0]])
+    normals = np.array([X, -X])
+    xs = np.array([Y, Y])
+    patches = {}
+    for name, mesh in (('edge', edge), ('ball', ball)):
+        patches[name] = contact.MeshContact(mesh.vertices, mesh.faces).patches(
+            centres, normals, xs, pad, DEPTH, STIFFNESS)
+    assert patches['ball'][0].area > patches['edge'][0].area
+    assert patches['edge'][0].e_n > patches['ball'][0].e_n
+    assert patches['edge'][0].e_n_ciocarlie < patches['ball'][0].e_n_ciocarlie
+    slices = wrenches.contact_slices(2, wrenches.wrenches_per_contact(8))
+
+    def epsilon(found, field):
+        rows = wrenches.soft_finger_wrenches(
+            np.array([p.centroid for p in found]), np.array([p.normal for p in found]),
+            [getattr(p, field) for p in found], MU, 0.05, 8, np.zeros(3), tangents=Y)
+        return quality.epsilon_l1(rows, slices)
+
+    assert epsilon(patches['edge'], 'e_n') > epsilon(patches['ball'], 'e_n')
+    assert epsilon(patches['edge'], 'e_n_ciocarlie') < epsilon(patches['ball'], 'e_n_ciocarlie')
