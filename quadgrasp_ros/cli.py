@@ -904,7 +904,9 @@ def main(argv=None):
     try:
         return args.func(args)
     except CliError as error:
-        print(f'quadgrasp {args.command}: error: {error}', file=sys.stderr)
+        # One line, whatever the underlying message (YAML errors span several).
+        print(f'quadgrasp {args.command}: error: {" ".join(str(error).split())}',
+              file=sys.stderr)
         return EXIT_ERROR
     except KeyboardInterrupt:
         print(f'quadgrasp {args.command}: interrupted', file=sys.stderr)

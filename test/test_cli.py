@@ -319,6 +319,13 @@ def test_bad_gripper_file(tmp_path, capsys):
     _assert_clean_failure(code, err, tmp_path, ['g.yaml'], '--gripper', 'missing')
 
 
+def test_gripper_file_that_is_not_yaml(tmp_path, capsys):
+    (tmp_path / 'g.yaml').write_text('a: b\n  c\nd: [\n')
+    code, _, err = _run(['plan', OBJECT, '--gripper', str(tmp_path / 'g.yaml'), '--png',
+                         str(tmp_path / 'o.png')], capsys)
+    _assert_clean_failure(code, err, tmp_path, ['g.yaml'], 'cannot read gripper file')
+
+
 def test_unknown_gripper_preset(tmp_path, capsys):
     code, _, err = _run(['plan', OBJECT, '--gripper', 'robotiq_9000', '--png',
                          str(tmp_path / 'o.png')], capsys)
@@ -379,3 +386,14 @@ def test_demo_with_a_bad_gripper_fails_before_ros(tmp_path, capsys):
     code, _, err = _run(['demo', '--gripper', str(tmp_path / 'none.yaml'), '--png',
                          str(tmp_path / 'd.png')], capsys)
     _assert_clean_failure(code, err, tmp_path, [], 'none.yaml', 'does not exist')
+
+
+@pytest.mark.parametrize('text, fragment', [
+    ('v 0 0 0\nv nan 0 0\nv 0 1 0\nv 0 0 1\nf 1 2 3\nf 1 3 4\nf 1 4 2\nf 2 4 3\n', 'non-finite'),
+    ('v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 7\n', 'oor.obj'),
+])
+def test_bad_coordinates_and_indices(tmp_path, capsys, text, fragment):
+    (tmp_path / 'oor.obj').write_text(text)
+    code, _, err = _run(['plan', str(tmp_path / 'oor.obj'), '--json', str(tmp_path / 'o.json')],
+                        capsys)
+    _assert_clean_failure(code, err, tmp_path, ['oor.obj'], fragment)
