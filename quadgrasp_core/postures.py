@@ -253,8 +253,13 @@ def flat_region_frame(mesh, region, tolerance, coherence=FLAT_NORMAL_COHERENCE,
     along = points @ normal
     thickness = float(along.max() - along.min())
     flat = points - np.outer(along, normal)
-    weights = np.repeat(areas, 3)
-    covariance = (weights[:, None] * flat).T @ flat
+    # Exact second moment of the region's area (projected on the plane) about its centroid:
+    # per triangle A/12 (sum v v^T + s s^T), s = sum of its corners; independent of how the
+    # region is triangulated.
+    tri = flat.reshape(-1, 3, 3)
+    corner_sum = tri.sum(axis=1)
+    covariance = (np.einsum('t,tki,tkj->ij', areas, tri, tri)
+                  + np.einsum('t,ti,tj->ij', areas, corner_sum, corner_sum)) / 12.0
     _, vectors = np.linalg.eigh(covariance)
     r1 = vectors[:, 2] - (vectors[:, 2] @ normal) * normal
     r1 /= np.linalg.norm(r1)

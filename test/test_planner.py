@@ -300,3 +300,22 @@ def test_timeout_and_bad_parameters(gripper):
         plan_grasps(vertices, faces, gripper, timeout=-1.0)
     with pytest.raises(ParameterError, match='gripper'):
         plan_grasps(vertices, faces, dataclasses.asdict(gripper))
+
+
+def test_flat_regions_of_other_types_are_planned_as_planes(gripper):
+    vertices, faces = shapes.box((0.05, 0.1, 0.12))
+    decomposition = decompose(vertices, faces)
+    assert all(r.surface_type == SurfaceType.PLANE for r in decomposition.regions)
+    # The same faces, as if the decomposition had fitted them with some other quadric type.
+    others = dataclasses.replace(decomposition, regions=[
+        dataclasses.replace(r, surface_type=SurfaceType.OTHER) for r in decomposition.regions])
+    planes = plan_grasps(vertices, faces, gripper, decomposition=decomposition)
+    patches = plan_grasps(vertices, faces, gripper, decomposition=others)
+    assert patches.grasps
+    assert all(g.surface_type == SurfaceType.OTHER for g in patches.grasps)
+    assert [g.quality for g in patches.grasps] == pytest.approx(
+        [g.quality for g in planes.grasps], rel=1e-6)
+    assert all(g.opening_width == pytest.approx(0.05, abs=1e-5) for g in patches.grasps)
+    no_planes = plan_grasps(vertices, faces, gripper, decomposition=others,
+                              params=PlanParams(surface_types={SurfaceType.ELLIPSOID}))
+    assert no_planes.grasps == []

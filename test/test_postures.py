@@ -141,3 +141,37 @@ def test_concave_and_other_regions_give_no_postures(gripper):
         _region(SurfaceType.HYPERBOLOID_ONE_SHEET, (0.05, 0.04, 0.03)), gripper) == []
     assert postures_for_region(
         _region(SurfaceType.ELLIPSOID, (0.05, np.nan, 0.03)), gripper) == []
+
+
+def _mesh_of(vertices, faces):
+    from quadgrasp_core.meshes import clean_mesh
+    return clean_mesh(vertices, faces)
+
+
+def test_flat_region_frame_of_a_box_face_and_of_cylinder_arcs():
+    from quadgrasp_core import shapes
+    from quadgrasp_core.postures import flat_region_frame, patch_frame
+    mesh = _mesh_of(*shapes.box((0.05, 0.07, 0.1)))
+    top = np.flatnonzero(mesh.face_normals[:, 2] > 0.99)
+    region = types.SimpleNamespace(id=3, surface_type=SurfaceType.OTHER, face_indices=top)
+    frame = flat_region_frame(mesh, region, 0.002)
+    np.testing.assert_allclose(frame.rotation[:, 2], [0, 0, 1], atol=1e-12)
+    # In-plane principal directions: the 70 mm side first.
+    assert abs(frame.rotation[1, 0]) == pytest.approx(1.0)
+    np.testing.assert_allclose(frame.semi_axes, [0.035, 0.025, 0.0], atol=1e-12)
+    np.testing.assert_allclose(frame.center, [0.0, 0.0, 0.1], atol=1e-12)
+    assert frame.thickness == pytest.approx(0.0, abs=1e-12)
+    assert frame.surface_type == SurfaceType.OTHER
+    # Arcs of a cylinder of radius 30 mm: 60 degrees is a patch (mean normal 0.955 of the
+    # area) but not flat; 120 degrees is neither (0.827).
+    mesh = _mesh_of(*shapes.elliptic_cylinder(0.03, 0.03, 0.1, segments=96))
+    angle = np.arctan2(mesh.face_normals[:, 1], mesh.face_normals[:, 0])
+    side = np.abs(mesh.face_normals[:, 2]) < 0.1
+    for half, is_patch in ((np.pi / 6, True), (np.pi / 3, False)):
+        faces = np.flatnonzero(side & (np.abs(angle) < half))
+        arc = types.SimpleNamespace(id=0, surface_type=SurfaceType.OTHER, face_indices=faces)
+        assert flat_region_frame(mesh, arc, 0.002) is None
+        frame = patch_frame(mesh, arc)
+        assert (frame is not None) == is_patch
+        if is_patch:
+            np.testing.assert_allclose(frame.rotation[:, 2], [1, 0, 0], atol=1e-6)
