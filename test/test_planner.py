@@ -317,5 +317,5 @@ def test_flat_regions_of_other_types_are_planned_as_planes(gripper):
         [g.quality for g in planes.grasps], rel=1e-6)
     assert all(g.opening_width == pytest.approx(0.05, abs=1e-5) for g in patches.grasps)
     no_planes = plan_grasps(vertices, faces, gripper, decomposition=others,
-                              params=PlanParams(surface_types={SurfaceType.ELLIPSOID}))
+                            params=PlanParams(surface_types={SurfaceType.ELLIPSOID}))
     assert no_planes.grasps == []
