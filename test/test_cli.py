@@ -397,3 +397,20 @@ def test_bad_coordinates_and_indices(tmp_path, capsys, text, fragment):
     code, _, err = _run(['plan', str(tmp_path / 'oor.obj'), '--json', str(tmp_path / 'o.json')],
                         capsys)
     _assert_clean_failure(code, err, tmp_path, ['oor.obj'], fragment)
+
+
+def test_segment_and_plan_work_without_ros(tmp_path, repo_root):
+    # Make every ROS import fail: the offline commands must not need them.
+    program = (
+        'import sys\n'
+        'for name in ("rclpy", "quadgrasp_interfaces", "shape_msgs", "geometry_msgs",\n'
+        '             "visualization_msgs", "msg_adapters"):\n'
+        '    sys.modules[name] = None\n'
+        'from quadgrasp_ros.cli import main\n'
+        f'code = main(["plan", "can", "--top", "1", "--json", {str(tmp_path / "p.json")!r}])\n'
+        f'code += main(["segment", "box", "--json", {str(tmp_path / "s.json")!r}])\n'
+        'sys.exit(code)\n')
+    completed = subprocess.run([sys.executable, '-c', program], cwd=repo_root,
+                               capture_output=True, text=True, timeout=300)
+    assert completed.returncode == 0, completed.stderr
+    assert _files(tmp_path) == ['p.json', 's.json']
