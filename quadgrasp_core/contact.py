@@ -881,11 +881,19 @@ class MeshContact:
     gives the gap between the pad plane and the surface at each sample (surfaces are two-sided,
     so open meshes work). The pad is advanced until the smallest gap closes (first touch), then
     pressed ``indentation`` further: penetration = max(0, indentation - (gap - smallest gap)).
-    Per cell, area and force are integrated exactly for the penetration field's linear
-    interpolation (limited slopes, so steps at surface edges stay sharp); centroid and
-    torsional moment by the midpoint rule with those cell forces.
+    The smallest gap is refined between samples (quadratic through the 3 x 3 samples around the
+    smallest one; linear extrapolation to the pad's edge at its border). Per cell, area and
+    force are integrated exactly for the penetration field's linear model (monotonised-central
+    slopes, so steps at surface edges stay sharp), with a second-difference correction inside
+    the patch; cells the patch boundary crosses are split into 4 x 4 sub-cells for the centroid
+    and the torsional moment.
 
-    Uses embree (``embreex``) when available, else trimesh's pure-python intersector.
+    Accuracy (tests): a sphere of radius 80 mm meshed with 81920 faces, 2 mm indentation, 24 x 24
+    cells on a 50 mm pad: area, force and e_n within 0.3 % of the exact spherical-cap integrals;
+    a linear penetration field (a plane, also inclined to the pad) is integrated exactly.
+
+    Uses embree (``embreex``) when available, else trimesh's pure-python intersector (a few
+    hundred times slower).
     """
 
     def __init__(self, vertices, faces, use_embree=True):
