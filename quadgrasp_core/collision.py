@@ -67,12 +67,19 @@ class ObjectGeometry:
         self.diagonal = float(np.linalg.norm(self.bounds[1] - self.bounds[0]))
         self._mesh = trimesh.Trimesh(vertices=vertices, faces=faces, process=False)
         self._intersector = self._mesh.ray
-        bvh = fcl.BVHModel()
-        bvh.beginModel(len(vertices), len(faces))
-        bvh.addSubModel(vertices, faces.astype(np.int32))
-        bvh.endModel()
-        self._bvh = bvh
-        self._object = fcl.CollisionObject(bvh, fcl.Transform())
+        self._fcl_object = None
+
+    @property
+    def _object(self):
+        """Return the fcl collision object of the mesh (its BVH is built on first use)."""
+        if self._fcl_object is None:
+            bvh = fcl.BVHModel()
+            bvh.beginModel(len(self.vertices), len(self.faces))
+            bvh.addSubModel(self.vertices, self.faces.astype(np.int32))
+            bvh.endModel()
+            self._bvh = bvh
+            self._fcl_object = fcl.CollisionObject(bvh, fcl.Transform())
+        return self._fcl_object
 
     def first_hits(self, origins, directions):
         """
