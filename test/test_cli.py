@@ -414,3 +414,9 @@ def test_segment_and_plan_work_without_ros(tmp_path, repo_root):
                                capture_output=True, text=True, timeout=300)
     assert completed.returncode == 0, completed.stderr
     assert _files(tmp_path) == ['p.json', 's.json']
+
+
+def test_planning_timeout_is_a_clean_error(tmp_path, capsys):
+    code, _, err = _run(['plan', OBJECT, '--timeout', '1e-6', '--json', str(tmp_path / 'o.json'),
+                         '--png', str(tmp_path / 'o.png')], capsys)
+    _assert_clean_failure(code, err, tmp_path, [], 'timed out', '--timeout')
