@@ -38,7 +38,7 @@ CLIENT_TIMEOUT = 300.0
 # Seconds within which SIGINT must stop the node.
 STOP_TIMEOUT = 2.0
 
-CLIENT = '''
+CLIENT = """
 import json
 import sys
 import time
@@ -65,7 +65,9 @@ while not client.wait_for_service(timeout_sec=0.5):
         sys.exit(1)
 discovered = time.monotonic() - start
 vertices, faces = builtin_object('can')
-future = client.call_async(plan_request(vertices, faces, frame_id='table'))
+# A generous time budget: the installed copy compiles its numba kernels on first use.
+request = plan_request(vertices, faces, frame_id='table', timeout=float(sys.argv[1]))
+future = client.call_async(request)
 executor.spin_until_future_complete(future, timeout_sec=float(sys.argv[1]))
 if not future.done():
     print(json.dumps({'error': 'no answer'}))
@@ -85,7 +87,7 @@ print(json.dumps({
 executor.shutdown(timeout_sec=2.0)
 node.destroy_node()
 rclpy.shutdown(context=context)
-'''
+"""
 
 
 def _run(command, log_path, timeout, **kwargs):
