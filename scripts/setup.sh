@@ -104,7 +104,7 @@ if stamp_ok interfaces "${interfaces_hash}" \
 else
   command -v cmake > /dev/null || die 'cmake not found (apt-get install cmake g++)'
   command -v c++ > /dev/null || die 'no C++ compiler found (apt-get install g++)'
-  build="${repo}/build/quadgrasp_interfaces-$(hash_of "${venv}" | cut -c1-12)"
+  build="${repo}/build/quadgrasp_interfaces-$(hash_of "${venv}" "${repo}" | cut -c1-12)"
   say "quadgrasp_interfaces: building in ${build#"${repo}"/}"
   mkdir -p "${build}"
   # rosidl finds its generators through the ament index and CMake packages of the venv.
