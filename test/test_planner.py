@@ -319,3 +319,23 @@ def test_flat_regions_of_other_types_are_planned_as_planes(gripper):
     no_planes = plan_grasps(vertices, faces, gripper, decomposition=others,
                             params=PlanParams(surface_types={SurfaceType.ELLIPSOID}))
     assert no_planes.grasps == []
+
+
+def test_contacts_sharper_than_the_threshold_are_rejected(gripper):
+    # Ellipsoid 80 x 20 x 20 mm: at the ends of its long axis the largest curvature is
+    # a / b^2 = 400 1/m, at the ends of the short axes b / c^2 = 100 1/m.
+    vertices, faces = shapes.ellipsoid(0.04, 0.01, 0.01, subdivisions=4)
+    decomposition = decompose(vertices, faces)
+    strict = plan_grasps(vertices, faces, gripper, decomposition=decomposition,
+                         params=PlanParams(max_grasps=100, max_curvature=200.0))
+    loose = plan_grasps(vertices, faces, gripper, decomposition=decomposition,
+                        params=PlanParams(max_grasps=100, max_curvature=500.0))
+    assert strict.counts['rejected_curvature'] >= 8
+    assert strict.grasps
+    assert all(g.opening_width == pytest.approx(0.02, abs=1e-3) for g in strict.grasps)
+    assert loose.counts['rejected_curvature'] == 0
+    assert any(g.opening_width == pytest.approx(0.08, abs=1e-3) for g in loose.grasps)
+    # A region curved more than the threshold everywhere is skipped as a whole.
+    none = plan_grasps(vertices, faces, gripper, decomposition=decomposition,
+                       params=PlanParams(max_curvature=50.0))
+    assert none.counts['surfaces_graspable'] == 0
