@@ -1,4 +1,5 @@
-"""Exception types raised by quadgrasp_core.
+"""
+Exception types raised by quadgrasp_core.
 
 Every error that bad input can cause is one of these, with a message that says what was wrong
 and what to change. They subclass ``ValueError`` where the cause is a bad value, so callers that
