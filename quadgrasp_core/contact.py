@@ -669,6 +669,28 @@ def _cell_slopes(field, axis):
     return _limited_slope(backward, forward)
 
 
+def _cell_curvatures(field, axis):
+    """
+    Return second differences (per cell) of ``field (k, nx, nz)`` along ``axis`` where smooth.
+
+    Used only where both one-sided differences exist, have the same sign and differ by less
+    than a factor of four (a smooth slope); zero elsewhere (pad border, misses, steps at
+    surface edges, extrema).
+    """
+    diff = np.diff(field, axis=axis)
+    pad = [(0, 0)] * field.ndim
+    pad[axis] = (1, 0)
+    backward = np.pad(diff, pad, constant_values=np.nan)
+    pad[axis] = (0, 1)
+    forward = np.pad(diff, pad, constant_values=np.nan)
+    with np.errstate(invalid='ignore'):
+        small = np.minimum(np.abs(backward), np.abs(forward))
+        large = np.maximum(np.abs(backward), np.abs(forward))
+        smooth = (np.sign(backward) == np.sign(forward)) & (4.0 * small >= large)
+        curvature = np.where(smooth, forward - backward, 0.0)
+    return np.where(np.isfinite(curvature), curvature, 0.0)
+
+
 def _box_positive_part(value, half_x, half_z):
     """
     Return the cell fraction where a linear field is positive, and the mean of its positive part.
@@ -831,9 +853,9 @@ def _integrate_pads(gap, gx, gz, hx, hz, depth, stiffness, centers, normals, e1,
     mean = np.where(hit, mean, 0.0)
     mean = mean + _curvature_correction(field, frac)
     cell = hx * hz
-    area = frac.reshape(k, -1).sum(axis=1) * cell
-    # Cells the patch boundary crosses: split into sub-cells of the same linear field so that
-    # their load sits where the penetration is, not at the cell centre.
+    # Cells the patch boundary crosses: split into sub-cells of the field's quadratic model
+    # (slope plus smooth second differences), so that their area and load follow the curved
+    # boundary and their load sits where the penetration is, not at the cell centre.
     edge = hit & (frac > 0.0) & (frac < 1.0)
     inner = ~edge & (mean > 0.0)
     sub = (np.arange(_EDGE_SUBCELLS) + 0.5) / _EDGE_SUBCELLS - 0.5
@@ -843,11 +865,16 @@ def _integrate_pads(gap, gx, gz, hx, hz, depth, stiffness, centers, normals, e1,
     gzk = np.broadcast_to(gz, gap.shape)
     sx_e = slope_x[edge][:, None]
     sz_e = slope_z[edge][:, None]
-    f_sub = value[edge][:, None] + sx_e * ox[None] + sz_e * oz[None]
-    _, m_sub = _box_positive_part(
-        f_sub, np.broadcast_to(0.5 * np.abs(sx_e) / _EDGE_SUBCELLS, f_sub.shape),
-        np.broadcast_to(0.5 * np.abs(sz_e) / _EDGE_SUBCELLS, f_sub.shape))
+    cxx = _cell_curvatures(field, 1)[edge][:, None]
+    czz = _cell_curvatures(field, 2)[edge][:, None]
+    f_sub = (value[edge][:, None] + sx_e * ox[None] + sz_e * oz[None]
+             + 0.5 * (cxx * ox[None] ** 2 + czz * oz[None] ** 2))
+    frac_sub, m_sub = _box_positive_part(
+        f_sub, 0.5 * np.abs(sx_e + cxx * ox[None]) / _EDGE_SUBCELLS,
+        0.5 * np.abs(sz_e + czz * oz[None]) / _EDGE_SUBCELLS)
     n_sub = len(ox)
+    frac[edge] = frac_sub.mean(axis=1)
+    area = frac.reshape(k, -1).sum(axis=1) * cell
     load = np.concatenate([mean[inner], (m_sub / n_sub).ravel()]) * cell
     px = np.concatenate([gxk[inner], (gxk[edge][:, None] + hx * ox[None]).ravel()])
     pz = np.concatenate([gzk[inner], (gzk[edge][:, None] + hz * oz[None]).ravel()])
@@ -885,12 +912,13 @@ class MeshContact:
     smallest one; linear extrapolation to the pad's edge at its border). Per cell, area and
     force are integrated exactly for the penetration field's linear model (monotonised-central
     slopes, so steps at surface edges stay sharp), with a second-difference correction inside
-    the patch; cells the patch boundary crosses are split into 4 x 4 sub-cells for the centroid
-    and the torsional moment.
+    the patch; cells the patch boundary crosses are split into 4 x 4 sub-cells of the field's
+    quadratic model for area, load, centroid and torsional moment.
 
-    Accuracy (tests): a sphere of radius 80 mm meshed with 81920 faces, 2 mm indentation, 24 x 24
-    cells on a 50 mm pad: area, force and e_n within 0.3 % of the exact spherical-cap integrals;
-    a linear penetration field (a plane, also inclined to the pad) is integrated exactly.
+    Accuracy (tests): spheres of radius 10-80 mm meshed with 81920 faces, 2 mm indentation,
+    24 x 24 cells: area, force and e_n within 1 % of the exact spherical-cap integrals (within
+    0.3 % from radius 20 mm up); a linear penetration field (a plane, also inclined to the pad)
+    is integrated exactly.
 
     Uses embree (``embreex``) when available, else trimesh's pure-python intersector (a few
     hundred times slower).

@@ -367,9 +367,24 @@ def test_mesh_sphere_patch_matches_analytic(sphere_contact):
     np.testing.assert_allclose(mesh.centroid, [0, -radius, 0], atol=2e-4)
     # Against the exact sphere (not its paraboloid), tighter.
     area, load, e_n = _sphere_cap_reference(radius, DEPTH)
-    assert mesh.area == pytest.approx(area, rel=0.01)
-    assert mesh.normal_force == pytest.approx(STIFFNESS * load, rel=0.01)
-    assert mesh.e_n == pytest.approx(e_n, rel=0.01)
+    assert mesh.area == pytest.approx(area, rel=0.005)
+    assert mesh.normal_force == pytest.approx(STIFFNESS * load, rel=0.005)
+    assert mesh.e_n == pytest.approx(e_n, rel=0.005)
+
+
+@pytest.mark.parametrize('radius', [0.01, 0.02])
+def test_mesh_small_sphere_patch_matches_the_exact_cap(radius):
+    # A patch only a few cells across (a = 6.3 mm on 0.9 x 1.5 mm cells for r = 10 mm), at
+    # several offsets of the first touch between samples.
+    ball = trimesh.creation.icosphere(subdivisions=6, radius=radius)
+    mc = contact.MeshContact(ball.vertices, ball.faces)
+    area, load, e_n = _sphere_cap_reference(radius, DEPTH)
+    offsets = np.linspace(0.0, 0.001, 4)
+    centres = np.column_stack([offsets, np.full(4, -radius - 0.001), 0.7 * offsets])
+    for patch in mc.patches(centres, [Y] * 4, [X] * 4, (0.022, 0.035), DEPTH, STIFFNESS):
+        assert patch.area == pytest.approx(area, rel=0.01)
+        assert patch.normal_force == pytest.approx(STIFFNESS * load, rel=0.01)
+        assert patch.e_n == pytest.approx(e_n, rel=0.01)
 
 
 def test_mesh_clipped_sphere_patch_matches_analytic_clipped(sphere_contact):
