@@ -10,7 +10,6 @@
   <maintainer email="quadgrasp@example.com">quadgrasp maintainers</maintainer>
   <license>Apache-2.0</license>
 
-  <exec_depend>ament_index_python</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>quadgrasp_interfaces</exec_depend>
