@@ -17,8 +17,10 @@ resulting quality conservative):
 
 So each contact contributes ``n_edges * torsion_levels + 2`` wrenches
 (``wrenches_per_contact``). The default, 8 edges and one level (10 wrenches per contact, 20 for
-a two-finger grasp), keeps the 6-D hull cheap (about 1 ms); the L-infinity metric's Minkowski
-sum then has 100 points.
+a two-finger grasp), keeps the 6-D hull cheap (about 1 ms for L1, 5-10 ms for L-infinity). It
+is inscribed in the ellipsoid: in the worst direction (mixed friction and torsion) it reaches
+0.68 of the boundary, along pure friction cos(pi/8) = 0.92, along pure torsion all of it; three
+levels (26 wrenches per contact) reach 0.88 everywhere at about 15 times the hull cost.
 
 Each wrench is ``(f, tau / torque_scale)`` with f the contact force (unit normal component) and
 tau = (point - reference_point) x f + tau_n n the torque about the object's reference point

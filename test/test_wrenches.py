@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from quadgrasp_core import wrenches
 from quadgrasp_core.errors import ParameterError
+from scipy.spatial import ConvexHull
 
 POINTS = np.array([[0.01, -0.03, 0.002], [0.0, 0.03, -0.001]])
 NORMALS = np.array([[0.0, 1.0, 0.0], [0.1, -1.0, 0.05]]) / np.linalg.norm(
@@ -129,3 +130,15 @@ def test_soft_finger_wrenches_reject_bad_input(change):
 def test_contact_slices_cover_the_rows():
     slices = wrenches.contact_slices(3, 10)
     assert slices == [slice(0, 10), slice(10, 20), slice(20, 30)]
+
+
+def test_default_linearisation_is_inscribed_as_documented():
+    # In the scaled space (f_t1, f_t2, tau_n / e_n) / mu the samples lie on the unit sphere; the
+    # hull's inradius is how much of the ellipsoid the linearisation keeps in its worst direction.
+    for levels, inradius in ((1, 0.6786), (3, 0.8833)):
+        rows = wrenches.soft_finger_wrenches(np.zeros((1, 3)), [[0, 0, 1.0]], [1.0], 1.0, 1.0, 8,
+                                             np.zeros(3), torsion_levels=levels)
+        scaled = np.column_stack([rows[:, 0], rows[:, 1], rows[:, 5]])
+        np.testing.assert_allclose(np.linalg.norm(scaled, axis=1), 1.0, atol=1e-12)
+        hull = ConvexHull(scaled)
+        assert -hull.equations[:, -1].max() == pytest.approx(inradius, abs=1e-4)
