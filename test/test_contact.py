@@ -553,3 +553,13 @@ def test_analytic_d2_limits_follow_the_callers_d2(d2, covered_axis):
     axis_length = 0.035 if covered_axis == 2 else 0.022
     assert strip.shape == 'clipped'
     assert strip.area == pytest.approx((0.003 + a_c) * axis_length, rel=1e-9)
+
+
+def test_mesh_patches_are_deterministic(sphere_contact):
+    rng = np.random.default_rng(4)
+    centres = np.array([0, -0.081, 0]) + rng.normal(0, 0.002, (6, 3))
+    first = sphere_contact.patches(centres, [Y] * 6, [X] * 6, (0.02, 0.03), DEPTH, STIFFNESS)
+    again = sphere_contact.patches(centres, [Y] * 6, [X] * 6, (0.02, 0.03), DEPTH, STIFFNESS)
+    for a, b in zip(first, again):
+        assert (a.area, a.normal_force, a.e_n) == (b.area, b.normal_force, b.e_n)
+        assert np.array_equal(a.centroid, b.centroid)
