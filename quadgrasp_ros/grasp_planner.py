@@ -533,7 +533,8 @@ class GraspPlannerNode(Node):
             frame = settings.marker_frame
             entry.future.add_done_callback(
                 lambda future: self._marker_worker.submit(
-                    self._publish_markers, entry, frame, None, None, None))
+                    self._publish_markers, entry, frame, None, None, None,
+                    settings.plan_params, settings.gripper))
 
     # ---- service ----
 
@@ -673,7 +674,7 @@ class GraspPlannerNode(Node):
             frame = request.header.frame_id or settings.marker_frame
             self._marker_worker.submit(
                 self._publish_markers, entry, frame, request.header.stamp,
-                (translation, rotation), (result, gripper, settings.marker_grasps))
+                (translation, rotation), (result, settings.marker_grasps), params, gripper)
         return source.label, len(source.faces), hit
 
     @staticmethod
@@ -713,12 +714,19 @@ class GraspPlannerNode(Node):
 
     # ---- markers ----
 
-    def _publish_markers(self, entry, frame_id, stamp, pose, plan):
-        """Publish regions, fitted surfaces and (optionally) grasps of a decomposition."""
+    def _publish_markers(self, *args):
+        """Publish markers (see ``_build_and_publish_markers``); log instead of raising."""
         try:
-            decomposition = entry.future.result(timeout=0.0)
+            self._build_and_publish_markers(*args)
         except Exception:
+            if not self._closing.is_set():
+                self.get_logger().error(f'markers not published:\n{traceback.format_exc()}')
+
+    def _build_and_publish_markers(self, entry, frame_id, stamp, pose, plan, params, gripper):
+        """Publish regions, fitted surfaces and (optionally) grasps of a decomposition."""
+        if entry.future.exception(timeout=0.0) is not None:
             return
+        decomposition = entry.future.result(timeout=0.0)
         if stamp is None:
             stamp = self.get_clock().now().to_msg()
         translation, rotation = pose if pose is not None else (np.zeros(3), np.eye(3))
@@ -732,10 +740,10 @@ class GraspPlannerNode(Node):
                 entry.region_points[region.id] = points
             markers.append(region_marker(
                 region.id, region.surface_type, points, frame_id, stamp, region_pose))
-        for region in self._graspable_regions(decomposition):
+        for region in core_planner.graspable_regions(decomposition, params, gripper):
             markers.append(surface_marker(region, frame_id, stamp, translation, rotation))
         if plan is not None:
-            result, gripper, count = plan
+            result, count = plan
             grasps = list(result.grasps)[:count]
             colors = grasp_colors(len(grasps))
             if grasps:
@@ -749,14 +757,6 @@ class GraspPlannerNode(Node):
         with self._marker_lock:
             if self.context.ok() and not self._closing.is_set():
                 self._marker_publisher.publish(marker_array(markers))
-
-    def _graspable_regions(self, decomposition):
-        """Return the regions of a decomposition that the planner would plan on."""
-        graspable = getattr(core_planner, 'graspable_regions', None)
-        if callable(graspable):
-            return list(graspable(decomposition, self._settings.plan_params))
-        return [r for r in decomposition.regions
-                if int(r.surface_type) in (SurfaceType.ELLIPSOID, SurfaceType.ELLIPTIC_CYLINDER)]
 
     # ---- shutdown ----
 

@@ -338,6 +338,22 @@ def test_latched_topic_mesh_is_received_and_used(mesh):
         harness.close()
 
 
+def _warm_up(harness, client):
+    """
+    Make one answered call, so that the service has discovered the client's response reader.
+
+    wait_for_service() only means the request path is matched; a response sent before the
+    service has matched the new client's response reader is dropped by rmw_fastrtps
+    ("client will not receive response"). Real clients see the same race on their first call.
+    """
+    for _ in range(20):
+        future = client.call_async(plan_request(object_id='warm-up'))
+        harness.executor.spin_until_future_complete(future, timeout_sec=1.0)
+        if future.done():
+            return
+    raise AssertionError('the service never answered the new client')
+
+
 def test_fifty_concurrent_calls_from_several_clients(harness):
     objects = {name: builtin_object(name) for name in ('can', 'ellipsoid')}
     expected = {}
@@ -351,6 +367,7 @@ def test_fifty_concurrent_calls_from_several_clients(harness):
         harness.executor.add_node(node)
         client = node.create_client(PlanGrasps, 'plan_grasps')
         assert client.wait_for_service(timeout_sec=10.0)
+        _warm_up(harness, client)
         clients.append((node, client))
     try:
         futures = []
@@ -362,7 +379,8 @@ def test_fifty_concurrent_calls_from_several_clients(harness):
         end = time.monotonic() + CALL_TIMEOUT
         while time.monotonic() < end and not all(f.done() for _, _, f in futures):
             harness.executor.spin_once(timeout_sec=0.05)
-        assert all(f.done() for _, _, f in futures), 'some calls were not answered'
+        done = sum(f.done() for _, _, f in futures)
+        assert done == len(futures), f'{len(futures) - done} of {len(futures)} calls unanswered'
         for name, shift, future in futures:
             got = response_arrays(future.result())
             reference = expected[name]

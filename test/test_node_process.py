@@ -57,6 +57,14 @@ class NodeProcess:
         while not self.client.wait_for_service(timeout_sec=0.5):
             assert self.process.poll() is None, f'node exited early:\n{self.log()}'
             assert time.monotonic() < end, f'service never appeared:\n{self.log()}'
+        # A response sent before the service matched our response reader is dropped by
+        # rmw_fastrtps: retry a cheap call until one is answered.
+        while True:
+            future = self.client.call_async(plan_request(object_id='warm-up'))
+            self.executor.spin_until_future_complete(future, timeout_sec=1.0)
+            if future.done():
+                break
+            assert time.monotonic() < end, f'no answer to the warm-up call:\n{self.log()}'
 
     def log(self):
         self._log.flush()
