@@ -499,10 +499,15 @@ class _ContactModel:
             if not (math.isfinite(k1) and math.isfinite(k2)) or k2 < 0.0:
                 fallback.append(i)
                 continue
-            result[i] = contact_module.analytic_patch(
-                k1, k2, d1, d2, points[i], normals[i], centres[i], xs[i], self.pad_size,
-                self.gripper.indentation_depth, self.gripper.pad_stiffness,
-                d2_limits=_d2_limits(region, points[i], d2))
+            try:
+                result[i] = contact_module.analytic_patch(
+                    k1, k2, d1, d2, points[i], normals[i], centres[i], xs[i], self.pad_size,
+                    self.gripper.indentation_depth, self.gripper.pad_stiffness,
+                    d2_limits=_d2_limits(region, points[i], d2))
+            except ParameterError:
+                # The quadric's local frame does not suit the closed forms here (a direction
+                # along the pad normal, say): integrate the mesh instead.
+                fallback.append(i)
         if fallback:
             meshed = self._mesh_patches(centres[fallback], normals[fallback], xs[fallback])
             for i, patch in zip(fallback, meshed):

@@ -7,7 +7,7 @@ import pytest
 from quadgrasp_core import shapes
 from quadgrasp_core.collision import ObjectGeometry, point_in_box
 from quadgrasp_core.decomposition import decompose, Decomposition
-from quadgrasp_core.errors import ParameterError, PlanningTimeout
+from quadgrasp_core.errors import MeshError, ParameterError, PlanningTimeout
 from quadgrasp_core.gripper import load_gripper
 from quadgrasp_core.meshes import clean_mesh
 from quadgrasp_core.planner import (
@@ -300,6 +300,12 @@ def test_timeout_and_bad_parameters(gripper):
         plan_grasps(vertices, faces, gripper, timeout=-1.0)
     with pytest.raises(ParameterError, match='gripper'):
         plan_grasps(vertices, faces, dataclasses.asdict(gripper))
+    for bad_vertices, bad_faces in ((np.zeros((0, 3)), np.zeros((0, 3), int)),
+                                    (np.array([[0, 0, 0], [1, 0, 0], [0, np.nan, 0]]),
+                                     np.array([[0, 1, 2]])),
+                                    (vertices, faces + len(vertices))):
+        with pytest.raises(MeshError):
+            plan_grasps(bad_vertices, bad_faces, gripper)
 
 
 def test_flat_regions_of_other_types_are_planned_as_planes(gripper):
