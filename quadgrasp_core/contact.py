@@ -1035,6 +1035,8 @@ class MeshContact:
         search_distance : float, metres
             Rays start this far behind the pad plane (which must be outside the object there)
             and surfaces more than this far beyond it are not in contact; > ``indentation``.
+            Keep it below the finger thickness: then anything the rays meet behind the pad
+            plane lies inside the finger, a collision the posture checks reject anyway.
 
         Returns
         -------
