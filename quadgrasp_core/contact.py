@@ -207,9 +207,15 @@ def e_n_rectangle(a, b):
     """
     a, b = _semi_axes(a, b, 'e_n_rectangle')
     r = np.hypot(a, b)
-    value = (a * b * (22.0 * a ** 2 - 3.0 * b ** 2) * r
-             + 8.0 * a ** 5 * np.log((b + r) / a)
-             + b ** 3 * (20.0 * a ** 2 + 3.0 * b ** 2) * np.log((a + r) / b)) / (80.0 * a ** 3 * b)
+    # ln((b + r) / a) = asinh(b / a). The terms -3 a b^3 r + 3 b^5 asinh(a / b) cancel to
+    # 3 b^5 f(a / b), f(t) = asinh(t) - t sqrt(1 + t^2) = -2 int_0^t s^2 / sqrt(1 + s^2) ds,
+    # taken from its series for thin strips (t < 0.05) where the difference loses digits.
+    t = a / b
+    series = t ** 3 * (-2.0 / 3.0 + t ** 2 * (1.0 / 5.0 + t ** 2 * (-3.0 / 28.0 + t ** 2 * (
+        5.0 / 72.0 - t ** 2 * 35.0 / 704.0))))
+    thin = np.where(t < 0.05, series, np.arcsinh(t) - t * np.sqrt(1.0 + t * t))
+    value = (22.0 * a ** 3 * b * r + 8.0 * a ** 5 * np.arcsinh(b / a)
+             + 20.0 * a ** 2 * b ** 3 * np.arcsinh(t) + 3.0 * b ** 5 * thin) / (80.0 * a ** 3 * b)
     return _scalar_or_array(value)
 
 
@@ -232,8 +238,8 @@ def e_n_rectangle_uniform(a, b):
     """
     a, b = _semi_axes(a, b, 'e_n_rectangle_uniform')
     r = np.hypot(a, b)
-    value = (2.0 * a * b * r + a ** 3 * np.log((b + r) / a)
-             + b ** 3 * np.log((a + r) / b)) / (6.0 * a * b)
+    value = (2.0 * a * b * r + a ** 3 * np.arcsinh(b / a)
+             + b ** 3 * np.arcsinh(a / b)) / (6.0 * a * b)
     return _scalar_or_array(value)
 
 
