@@ -92,6 +92,8 @@ SERVICE_QUEUE_DEPTH = 1000
 WAIT_SLICE = 0.05
 
 _REQUEST = PlanGrasps.Request
+# Log words for a request's decomposition: from the cache, computed, or not reached.
+_CACHE_WORDS = {True: 'cached', False: 'decomposed', None: 'no decomposition'}
 _RESPONSE = PlanGrasps.Response
 
 # Gripper fields that parameters gripper_overrides.<field> can set, with their upper bound
@@ -542,7 +544,7 @@ class GraspPlannerNode(Node):
         """Serve one PlanGrasps request; never raises."""
         start = time.perf_counter()
         settings = self._settings
-        label, n_faces, hit = request.object_id or '?', len(request.mesh.triangles), False
+        label, n_faces, hit = request.object_id or '?', len(request.mesh.triangles), None
         response.grasps.header = request.header
         try:
             label, n_faces, hit = self._plan(request, response, settings, start)
@@ -565,7 +567,7 @@ class GraspPlannerNode(Node):
         line = (f'plan_grasps: object {label}, {n_faces} faces, surfaces '
                 f'{response.surfaces_graspable}/{response.surfaces_found} graspable, '
                 f'{len(response.qualities)} grasps, '
-                f'{"cached" if hit else "decomposed"}, {response.time_total:.3f} s, '
+                f'{_CACHE_WORDS[hit]}, {response.time_total:.3f} s, '
                 f'{RESULT_NAMES.get(response.result_code, response.result_code)}')
         # rclpy requires one severity per call site: two calls, not one with a variable level.
         if response.success:
