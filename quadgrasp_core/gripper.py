@@ -81,7 +81,9 @@ class Gripper:
     pad_stiffness : float, Pa/m
         Winkler foundation modulus of the pad: pressure per metre of local penetration.
     max_grip_force : float, newtons
-        Largest force the gripper can squeeze with.
+        Largest force the gripper can squeeze with. Informational: the quality metric works at
+        unit normal force, and the Winkler force of a pad pressed ``indentation_depth`` into a
+        flat face (``pad_stiffness * indentation_depth * pad area``) can exceed it.
 
     """
 
