@@ -310,7 +310,7 @@ class _Workers:
         return future
 
     def shutdown(self):
-        """Stop the threads after their current job; queued jobs are cancelled."""
+        """Stop the threads after their current and queued jobs (daemon: exit does not wait)."""
         for _ in self._threads:
             self._queue.put(None)
 
@@ -345,7 +345,6 @@ class _Entry:
     faces: np.ndarray
     future: concurrent.futures.Future
     seconds: float = 0.0
-    region_points: dict = dataclasses.field(default_factory=dict)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -376,6 +375,7 @@ class GraspPlannerNode(Node):
         self._aliases = collections.OrderedDict()
         self._topic_mesh = None
         self._topic_error = None
+        self._region_points = (None, {})
         self._specs = {spec.name: spec for spec in parameter_specs()}
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.declare_parameters('', [
@@ -510,17 +510,18 @@ class GraspPlannerNode(Node):
     def _on_mesh(self, data):
         """Store a mesh received on the topic and start its decomposition in the background."""
         settings = self._settings
+        topic = self._mesh_subscription.topic_name
         try:
             vertices, faces = mesh_arrays_from_cdr(data)
         except MeshError as exc:
-            self._topic_error = f'the last mesh received on the topic was invalid: {exc}'
-            self.get_logger().error(f'mesh topic: {exc}')
+            self._reject_topic_mesh(_RESPONSE.RESULT_INVALID_MESH, (
+                f'the last mesh received on {topic} is invalid: {exc}; publish a valid one'))
             return
         if len(faces) > settings.max_mesh_faces:
-            self._topic_error = (
-                f'the last mesh received on the topic had {len(faces)} triangles, more than '
-                f'max_mesh_faces = {settings.max_mesh_faces}')
-            self.get_logger().error(f'mesh topic: {self._topic_error}; mesh ignored')
+            self._reject_topic_mesh(_RESPONSE.RESULT_MESH_TOO_LARGE, (
+                f'the last mesh received on {topic} has {len(faces)} triangles, more than '
+                f'max_mesh_faces = {settings.max_mesh_faces}: simplify it or raise the '
+                'parameter max_mesh_faces'))
             return
         digest = mesh_digest(vertices, faces)
         source = _MeshSource(vertices, faces, digest, f'topic mesh {digest[:8]}')
@@ -537,6 +538,13 @@ class GraspPlannerNode(Node):
                 lambda future: self._marker_worker.submit(
                     self._publish_markers, entry, frame, None, None, None,
                     settings.plan_params, settings.gripper))
+
+    def _reject_topic_mesh(self, code, message):
+        """Forget the topic mesh: requests without a mesh get this code and message."""
+        with self._lock:
+            self._topic_mesh = None
+            self._topic_error = (code, message)
+        self.get_logger().error(f'mesh topic: {message}')
 
     # ---- service ----
 
@@ -598,6 +606,7 @@ class GraspPlannerNode(Node):
             digest = mesh_digest(vertices, faces)
             source = _MeshSource(vertices, faces, digest, object_id or digest[:8])
         else:
+            topic_error = None
             with self._lock:
                 source = self._aliases.get(object_id) if object_id else None
                 if source is not None:
@@ -605,14 +614,15 @@ class GraspPlannerNode(Node):
                 else:
                     source = self._topic_mesh
                     topic_error = self._topic_error
+            if source is None and topic_error is not None:
+                raise _RequestFailure(*topic_error)
             if source is None:
-                detail = f' ({topic_error})' if topic_error else ''
                 named = f'no mesh is cached under object_id {object_id!r}, ' if object_id else ''
                 raise _RequestFailure(
                     _RESPONSE.RESULT_NO_MESH,
-                    f'the request has no mesh, {named}and no valid mesh was received on '
-                    f'{self._mesh_subscription.topic_name}{detail}: send the mesh in the '
-                    'request or publish it on the mesh topic')
+                    f'the request has no mesh, {named}and no mesh was received on '
+                    f'{self._mesh_subscription.topic_name}: send the mesh in the request or '
+                    'publish it on the mesh topic')
             if object_id:
                 source = dataclasses.replace(source, label=object_id)
         if object_id:
@@ -735,11 +745,15 @@ class GraspPlannerNode(Node):
         region_pose = pose_msg(translation, quaternions_from_matrices(rotation))
         mesh = decomposition.mesh
         markers = []
+        # Triangle corners of the regions, as Point objects, for the last decomposition drawn
+        # only (they cost about 100 bytes per corner).
+        if self._region_points[0] is not decomposition:
+            self._region_points = (decomposition, {
+                region.id: triangle_points(mesh.vertices, mesh.faces, region.face_indices)
+                for region in decomposition.regions})
+        region_points = self._region_points[1]
         for region in decomposition.regions:
-            points = entry.region_points.get(region.id)
-            if points is None:
-                points = triangle_points(mesh.vertices, mesh.faces, region.face_indices)
-                entry.region_points[region.id] = points
+            points = region_points[region.id]
             markers.append(region_marker(
                 region.id, region.surface_type, points, frame_id, stamp, region_pose))
         for region in core_planner.graspable_regions(decomposition, params, gripper):

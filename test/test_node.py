@@ -3,6 +3,7 @@
 import threading
 import time
 
+from geometry_msgs.msg import Point
 from msg_adapters.markers import NS_GRASPS
 from msg_adapters.markers import NS_REGIONS
 from msg_adapters.markers import NS_SURFACES
@@ -27,6 +28,7 @@ from rclpy.qos import QoSProfile
 from rclpy.qos import ReliabilityPolicy
 from scipy.spatial.transform import Rotation
 from shape_msgs.msg import Mesh
+from shape_msgs.msg import MeshTriangle
 from visualization_msgs.msg import Marker
 from visualization_msgs.msg import MarkerArray
 
@@ -36,6 +38,7 @@ OBJECT = 'can'
 # Limits of the node under test (small, so that "too large" is cheap to provoke).
 MAX_FACES = 20000
 CALL_TIMEOUT = 120.0
+CLIENT_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
@@ -354,6 +357,35 @@ def _warm_up(harness, client):
     raise AssertionError('the service never answered the new client')
 
 
+def test_bad_topic_meshes_are_reported_and_replaced(mesh):
+    vertices, faces = mesh
+    harness = Harness()
+    try:
+        bad = vertices.copy()
+        bad[0, 2] = np.inf
+        broken = Mesh()
+        broken.triangles = [MeshTriangle(vertex_indices=[int(i) for i in f]) for f in faces]
+        broken.vertices = [Point(x=float(x), y=float(y), z=float(z)) for x, y, z in bad]
+        harness.mesh_publisher.publish(broken)
+        assert harness.spin_until(lambda: harness.node._topic_error is not None)
+        response = harness.call(plan_request())
+        assert response.result_code == R.RESULT_INVALID_MESH, response.message
+        assert 'NaN or infinite' in response.message
+        big_v, big_f = builtin_object('sphere')
+        harness.mesh_publisher.publish(
+            mesh_cdr(big_v, np.tile(big_f, (MAX_FACES // len(big_f) + 1, 1))))
+        assert harness.spin_until(
+            lambda: 'max_mesh_faces' in str(harness.node._topic_error))
+        response = harness.call(plan_request())
+        assert response.result_code == R.RESULT_MESH_TOO_LARGE, response.message
+        harness.mesh_publisher.publish(mesh_cdr(vertices, faces))
+        assert harness.spin_until(lambda: harness.node._topic_mesh is not None)
+        response = harness.call(plan_request())
+        assert response.success, response.message
+    finally:
+        harness.close()
+
+
 def test_fifty_concurrent_calls_from_several_clients(harness):
     objects = {name: builtin_object(name) for name in ('can', 'ellipsoid')}
     expected = {}
@@ -365,7 +397,9 @@ def test_fifty_concurrent_calls_from_several_clients(harness):
     for i in range(5):
         node = rclpy.create_node(f'concurrent_client_{i}', context=harness.context)
         harness.executor.add_node(node)
-        client = node.create_client(PlanGrasps, 'plan_grasps')
+        # Each client has 10 calls in flight: the default service QoS (keep last 10) could
+        # overwrite queued requests or responses of such a burst, so ask for a deeper queue.
+        client = node.create_client(PlanGrasps, 'plan_grasps', qos_profile=CLIENT_QOS)
         assert client.wait_for_service(timeout_sec=10.0)
         _warm_up(harness, client)
         clients.append((node, client))
