@@ -386,6 +386,43 @@ def test_bad_topic_meshes_are_reported_and_replaced(mesh):
         harness.close()
 
 
+def test_a_long_decomposition_does_not_block_other_work(mesh, monkeypatch):
+    vertices, faces = mesh
+    slow_v, slow_f = builtin_object('sphere')
+    other_v, other_f = builtin_object('ellipsoid')
+    release = threading.Event()
+    real = core_decomposition.decompose
+
+    def slow(v, f, params=None):
+        # The sphere's decomposition "takes long": it waits until the test releases it.
+        if len(v) == len(slow_v) and np.array_equal(v, slow_v):
+            release.wait(CALL_TIMEOUT)
+        return real(v, f, params)
+
+    monkeypatch.setattr(core_decomposition, 'decompose', slow)
+    harness = Harness()
+    try:
+        slow_call = harness.client.call_async(plan_request(slow_v, slow_f, timeout=CALL_TIMEOUT))
+        assert harness.spin_until(lambda: len(harness.node._cache) == 1, timeout=10.0)
+        # Another call is answered while the sphere is still decomposing ...
+        response = harness.call(plan_request(vertices, faces))
+        assert response.success, response.message
+        # ... and a mesh published meanwhile is received, decomposed and used.
+        harness.mesh_publisher.publish(mesh_cdr(other_v, other_f))
+        assert harness.spin_until(lambda: harness.node._topic_mesh is not None)
+        from_topic = harness.call(plan_request())
+        assert from_topic.success, from_topic.message
+        assert from_topic.surfaces_found == harness.call(
+            plan_request(other_v, other_f)).surfaces_found
+        assert not slow_call.done()
+        release.set()
+        harness.executor.spin_until_future_complete(slow_call, timeout_sec=CALL_TIMEOUT)
+        assert slow_call.done() and slow_call.result().success, slow_call.result().message
+    finally:
+        release.set()
+        harness.close()
+
+
 def test_fifty_concurrent_calls_from_several_clients(harness):
     objects = {name: builtin_object(name) for name in ('can', 'ellipsoid')}
     expected = {}
