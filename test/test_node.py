@@ -201,6 +201,9 @@ def test_request_fields_change_the_result(harness, mesh):
     vertices, faces = mesh
     full = harness.call(plan_request(vertices, faces))
     assert full.success and len(full.qualities) >= 2
+    zero = harness.call(plan_request(vertices, faces, mesh_quaternion=(0.0, 0.0, 0.0, 0.0)))
+    assert [(p.position.x, p.orientation.z) for p in zero.grasps.poses] == [
+        (p.position.x, p.orientation.z) for p in full.grasps.poses]  # all zeros = identity
     two = harness.call(plan_request(vertices, faces, max_grasps=2))
     assert list(two.qualities) == list(full.qualities)[:2]
     best = full.qualities[0]
