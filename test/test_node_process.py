@@ -45,8 +45,10 @@ class NodeProcess:
         self.log_path = tmp_path / 'grasp_planner.log'
         self._log = open(self.log_path, 'w')
         # The working directory is elsewhere: the node must not depend on it.
+        params = repo_root / 'config' / 'grasp_planner.yaml'
         self.process = subprocess.Popen(
-            _command(), cwd=tmp_path, env=env, stdout=self._log, stderr=subprocess.STDOUT)
+            _command() + ['--ros-args', '--params-file', str(params)], cwd=tmp_path, env=env,
+            stdout=self._log, stderr=subprocess.STDOUT)
         self.context = Context()
         rclpy.init(context=self.context)
         self.node = rclpy.create_node('process_test_client', context=self.context)
