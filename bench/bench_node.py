@@ -5,10 +5,12 @@ Prints two tables:
 
 1. Mesh conversion for a 100k-face mesh: message objects and serialized CDR bytes, both ways,
    against the per-element Python loop they replace (the baseline, same process).
-2. The PlanGrasps round trip in one process (private Context, MultiThreadedExecutor, client
-   node) on a 16k-face real mesh (``ycb_tomato_soup_can`` from /work/shared/meshes, or a
-   built-in object when absent), cold (decomposition included) and cached, over the core
-   planner's own time for the same work (``plan_grasps`` with and without a decomposition).
+2. The PlanGrasps round trip in one process (private Context; the node on a
+   MultiThreadedExecutor spinning in a thread as in main(), the client node on a
+   SingleThreadedExecutor) on a 16k-face real mesh (``ycb_tomato_soup_can`` from
+   /work/shared/meshes, or a built-in object when absent), cold (decomposition included) and
+   cached, over the core planner's own time for the same work (``plan_grasps`` with and
+   without a decomposition), and over a no-op PlanGrasps service on the same executors.
 
 Usage: ``python bench/bench_node.py [--repeats N] [--mesh PATH]``.
 """
@@ -19,6 +21,7 @@ import pathlib
 import platform
 import statistics
 import sys
+import threading
 import time
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
@@ -34,10 +37,13 @@ from quadgrasp_core import planner as core_planner  # noqa: E402
 from quadgrasp_core.gripper import load_gripper  # noqa: E402
 from quadgrasp_core.shapes import builtin_object  # noqa: E402
 from quadgrasp_interfaces.srv import PlanGrasps  # noqa: E402
+from quadgrasp_ros.grasp_planner import EXECUTOR_THREADS  # noqa: E402
 from quadgrasp_ros.grasp_planner import GraspPlannerNode  # noqa: E402
 import rclpy  # noqa: E402
+from rclpy.callback_groups import ReentrantCallbackGroup  # noqa: E402
 from rclpy.context import Context  # noqa: E402
 from rclpy.executors import MultiThreadedExecutor  # noqa: E402
+from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.serialization import deserialize_message  # noqa: E402
 from rclpy.serialization import serialize_message  # noqa: E402
@@ -119,17 +125,25 @@ def round_trip_table(vertices, faces, name, repeats):
     # Warm up (numba caches, imports) on other content, so neither side pays it.
     core_planner.plan_grasps(vertices * 1.5, faces, gripper, params)
 
+    # As in deployment: the node spun by main()'s MultiThreadedExecutor (here in a thread),
+    # the client on its own SingleThreadedExecutor.
     context = Context()
     rclpy.init(context=context)
     node = GraspPlannerNode(context=context, parameter_overrides=[
         Parameter('publish_markers', value=False)])
+    # Baseline: a PlanGrasps service that answers at once, on the node's executor.
+    noop_node = rclpy.create_node('bench_noop', context=context)
+    noop_node.create_service(PlanGrasps, 'noop_plan_grasps', lambda request, response: response,
+                             callback_group=ReentrantCallbackGroup())
+    server_executor = MultiThreadedExecutor(num_threads=EXECUTOR_THREADS, context=context)
+    server_executor.add_node(node)
+    server_executor.add_node(noop_node)
+    server_thread = threading.Thread(target=server_executor.spin, daemon=True)
+    server_thread.start()
     client_node = rclpy.create_node('bench_client', context=context)
     client = client_node.create_client(PlanGrasps, 'plan_grasps')
-    # Baseline: a PlanGrasps service that answers at once, on the same executor.
-    client_node.create_service(PlanGrasps, 'noop_plan_grasps', lambda request, response: response)
     noop = client_node.create_client(PlanGrasps, 'noop_plan_grasps')
-    executor = MultiThreadedExecutor(num_threads=8, context=context)
-    executor.add_node(node)
+    executor = SingleThreadedExecutor(context=context)
     executor.add_node(client_node)
     assert client.wait_for_service(timeout_sec=10.0)
     assert noop.wait_for_service(timeout_sec=10.0)
@@ -190,7 +204,10 @@ def round_trip_table(vertices, faces, name, repeats):
                 assert response.cache_hit and response.success
     finally:
         executor.shutdown(timeout_sec=5.0)
+        server_executor.shutdown(timeout_sec=5.0)
+        server_thread.join(timeout=5.0)
         node.destroy_node()
+        noop_node.destroy_node()
         client_node.destroy_node()
         rclpy.shutdown(context=context)
 
