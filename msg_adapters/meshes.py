@@ -6,10 +6,11 @@ Two representations of the message are supported:
 - message objects (``shape_msgs.msg.Mesh``), as a service request carries them. Reading them
   needs one attribute access per vertex and per triangle (rclpy stores them as Python objects);
   it is done with C-level iteration (``operator.attrgetter`` and ``numpy.concatenate``), no
-  Python statement per element.
+  Python statement per element: about 35 ms for 100k faces and 50k vertices, a fifth of a
+  Python loop (bench/bench_node.py). Building them costs about 2 microseconds per element.
 - serialized CDR bytes, as a subscription created with ``raw=True`` receives them and as
   ``Publisher.publish`` accepts them. These convert with ``numpy.frombuffer`` and
-  ``ndarray.tobytes`` only: a 100k-face mesh takes about a millisecond.
+  ``ndarray.tobytes`` only: 2-3 ms for the same mesh, validation included.
 
 Every malformed input raises :class:`quadgrasp_core.errors.MeshError` with a message that says
 what was wrong and what to change.
