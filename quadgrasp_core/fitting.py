@@ -80,8 +80,69 @@ class QuadricFit:
     rejected_plane_pairs: int
 
 
+def _shift_tables():
+    """Return the terms of the binomial expansion of x'^a = ((x - g) / s)^a over moments."""
+    from math import comb
+    from quadgrasp_core.moments import MONOMIALS
+    dst, src, coef, gexp = [], [], [], []
+    for k, (a, b, c) in enumerate(MONOMIALS):
+        for i in range(a + 1):
+            for j in range(b + 1):
+                for m in range(c + 1):
+                    dst.append(k)
+                    src.append(MONOMIAL_INDEX[i, j, m])
+                    sign = (-1) ** ((a - i) + (b - j) + (c - m))
+                    coef.append(sign * comb(a, i) * comb(b, j) * comb(c, m))
+                    gexp.append((a - i, b - j, c - m))
+    degree = MONOMIALS.sum(axis=1)
+    return (np.array(dst, dtype=np.int64), np.array(src, dtype=np.int64),
+            np.array(coef, dtype=np.float64), np.array(gexp, dtype=np.int64),
+            degree.astype(np.int64))
+
+
+# Terms of the moment translation: out[DST] += COEF * g^GEXP * mom[SRC], then out[k] is
+# divided by s^(DEGREE[k] + 2) (the area element scales by s^2).
+SHIFT_DST, SHIFT_SRC, SHIFT_COEF, SHIFT_GEXP, MOMENT_DEGREE = _shift_tables()
+
+
 # ---------------------------------------------------------------------------------------------
 # numba kernels
+
+
+@numba.njit(cache=True)
+def nb_shift_moments(mom, g, s, out):
+    """Write the moments of a region in the frame (x - g) / s (exact binomial translation)."""
+    gp = np.empty((3, 5))
+    for d in range(3):
+        gp[d, 0] = 1.0
+        for k in range(1, 5):
+            gp[d, k] = gp[d, k - 1] * g[d]
+    for k in range(35):
+        out[k] = 0.0
+    for t in range(SHIFT_DST.shape[0]):
+        out[SHIFT_DST[t]] += (SHIFT_COEF[t] * gp[0, SHIFT_GEXP[t, 0]] * gp[1, SHIFT_GEXP[t, 1]]
+                              * gp[2, SHIFT_GEXP[t, 2]] * mom[SHIFT_SRC[t]])
+    inv = 1.0 / s
+    pw = np.empty(7)
+    pw[0] = 1.0
+    for k in range(1, 7):
+        pw[k] = pw[k - 1] * inv
+    for k in range(35):
+        out[k] *= pw[MOMENT_DEGREE[k] + 2]
+
+
+@numba.njit(cache=True)
+def nb_local_frame(mom, g):
+    """Write the centroid of a region to g and return its RMS radius (moments of any frame)."""
+    area = mom[0]
+    g[0] = mom[_I_X] / area
+    g[1] = mom[_I_Y] / area
+    g[2] = mom[_I_Z] / area
+    tr = (mom[_I_XX] + mom[_I_YY] + mom[_I_ZZ]) / area - (g[0] * g[0] + g[1] * g[1]
+                                                           + g[2] * g[2])
+    if tr <= 0.0:
+        tr = 0.0
+    return np.sqrt(tr)
 
 
 @numba.njit(cache=True, inline='always')

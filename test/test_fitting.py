@@ -106,3 +106,26 @@ def test_quadric_to_world_maps_surface():
     ratio = f(aw, pts) / f(a, (pts - origin) / scale)
     np.testing.assert_allclose(ratio, ratio[0], rtol=1e-9)
     assert np.linalg.norm(aw) == pytest.approx(1.0)
+
+
+def test_shift_moments_equals_moments_in_shifted_frame():
+    s = trimesh.creation.icosphere(subdivisions=2)
+    v = s.vertices * [0.3, 0.2, 0.1] + [0.4, -0.1, 0.2]
+    mom = _moments(v, s.faces)
+    g = np.array([0.35, -0.05, 0.15])
+    scale = 0.07
+    out = np.zeros(35)
+    fitting.nb_shift_moments(mom, g, scale, out)
+    ref = _moments(v, s.faces, g, scale)
+    np.testing.assert_allclose(out, ref, rtol=1e-9, atol=1e-9 * np.abs(ref).max())
+    centre = np.zeros(3)
+    rms = fitting.nb_local_frame(mom, centre)
+    area = moments.face_moments(v, s.faces)[:, 0]
+    cent = v[s.faces].mean(axis=1)
+    assert centre == pytest.approx((area[:, None] * cent).sum(0) / area.sum(), abs=1e-12)
+    # RMS radius from the shifted second moments: sqrt(int |x - g|^2 dA / area)
+    local = np.zeros(35)
+    fitting.nb_shift_moments(mom, centre, 1.0, local)
+    second = sum(local[moments.MONOMIAL_INDEX[tuple(2 * np.eye(3, dtype=int)[d])]]
+                 for d in range(3))
+    assert rms == pytest.approx(np.sqrt(second / local[0]), rel=1e-9)
