@@ -138,8 +138,8 @@ def nb_local_frame(mom, g):
     g[0] = mom[_I_X] / area
     g[1] = mom[_I_Y] / area
     g[2] = mom[_I_Z] / area
-    tr = (mom[_I_XX] + mom[_I_YY] + mom[_I_ZZ]) / area - (g[0] * g[0] + g[1] * g[1]
-                                                           + g[2] * g[2])
+    g2 = g[0] * g[0] + g[1] * g[1] + g[2] * g[2]
+    tr = (mom[_I_XX] + mom[_I_YY] + mom[_I_ZZ]) / area - g2
     if tr <= 0.0:
         tr = 0.0
     return np.sqrt(tr)
