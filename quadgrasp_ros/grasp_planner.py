@@ -91,7 +91,6 @@ SERVICE_QUEUE_DEPTH = 1000
 # Slice, in seconds, in which a waiting callback checks whether the node is shutting down.
 WAIT_SLICE = 0.05
 
-_REQUEST = PlanGrasps.Request
 # Log words for a request's decomposition: from the cache, computed, or not reached.
 _CACHE_WORDS = {True: 'cached', False: 'decomposed', None: 'no decomposition'}
 _RESPONSE = PlanGrasps.Response
