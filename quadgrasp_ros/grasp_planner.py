@@ -88,6 +88,9 @@ PLANNING_THREADS = 4
 EXECUTOR_THREADS = 16
 # Depth of the service's request queue: concurrent calls beyond it would be dropped by DDS.
 SERVICE_QUEUE_DEPTH = 1000
+# A mesh may have at most this many vertices per allowed triangle (max_mesh_faces): a triangle
+# soup has 3; more means unused vertices that would only cost conversion time.
+MAX_VERTICES_PER_FACE = 3
 # Slice, in seconds, in which a waiting callback checks whether the node is shutting down.
 WAIT_SLICE = 0.05
 
@@ -516,11 +519,13 @@ class GraspPlannerNode(Node):
             self._reject_topic_mesh(_RESPONSE.RESULT_INVALID_MESH, (
                 f'the last mesh received on {topic} is invalid: {exc}; publish a valid one'))
             return
-        if len(faces) > settings.max_mesh_faces:
+        if len(faces) > settings.max_mesh_faces or (
+                len(vertices) > MAX_VERTICES_PER_FACE * settings.max_mesh_faces):
             self._reject_topic_mesh(_RESPONSE.RESULT_MESH_TOO_LARGE, (
-                f'the last mesh received on {topic} has {len(faces)} triangles, more than '
-                f'max_mesh_faces = {settings.max_mesh_faces}: simplify it or raise the '
-                'parameter max_mesh_faces'))
+                f'the last mesh received on {topic} has {len(faces)} triangles and '
+                f'{len(vertices)} vertices, more than max_mesh_faces = '
+                f'{settings.max_mesh_faces} allows: simplify it or raise the parameter '
+                'max_mesh_faces'))
             return
         digest = mesh_digest(vertices, faces)
         source = _MeshSource(vertices, faces, digest, f'topic mesh {digest[:8]}')
@@ -601,6 +606,13 @@ class GraspPlannerNode(Node):
                     f'the mesh has {n_faces} triangles, more than max_mesh_faces = '
                     f'{settings.max_mesh_faces}: simplify it (e.g. quadric decimation) or '
                     'raise the parameter max_mesh_faces')
+            n_vertices = len(request.mesh.vertices)
+            if n_vertices > MAX_VERTICES_PER_FACE * settings.max_mesh_faces:
+                raise _RequestFailure(
+                    _RESPONSE.RESULT_MESH_TOO_LARGE,
+                    f'the mesh has {n_vertices} vertices, more than {MAX_VERTICES_PER_FACE} '
+                    f'per allowed triangle (max_mesh_faces = {settings.max_mesh_faces}): '
+                    'drop unused vertices or raise max_mesh_faces')
             vertices, faces = mesh_arrays(request.mesh)
             digest = mesh_digest(vertices, faces)
             source = _MeshSource(vertices, faces, digest, object_id or digest[:8])

@@ -273,6 +273,9 @@ def _bad_requests(vertices, faces):
     big_v, big_f = builtin_object('sphere')
     big_f = np.tile(big_f, (MAX_FACES // len(big_f) + 1, 1))
     yield 'too large', plan_request(big_v, big_f), R.RESULT_MESH_TOO_LARGE
+    request = plan_request(vertices, faces)
+    request.mesh.vertices = request.mesh.vertices * (3 * MAX_FACES // len(vertices) + 1)
+    yield 'too many vertices', request, R.RESULT_MESH_TOO_LARGE
     yield 'NaN override', plan_request(vertices, faces, pad_width=float('nan')), \
         R.RESULT_INVALID_REQUEST
     yield 'infinite override', plan_request(vertices, faces, max_opening=float('inf')), \
@@ -306,6 +309,21 @@ def test_every_bad_input_gets_its_result_code(mesh):
         assert good.success, good.message
     finally:
         harness.close()
+
+
+def test_the_cache_is_bounded(harness, mesh):
+    vertices, faces = mesh
+    node = harness.node
+    assert node.set_parameters([Parameter('cache_size', value=1)])[0].successful
+    try:
+        first, second = vertices * 1.02, vertices * 1.03
+        assert not harness.call(plan_request(first, faces)).cache_hit
+        assert harness.call(plan_request(first, faces)).cache_hit
+        assert not harness.call(plan_request(second, faces)).cache_hit
+        assert len(node._cache) == 1
+        assert not harness.call(plan_request(first, faces)).cache_hit  # evicted
+    finally:
+        node.set_parameters([Parameter('cache_size', value=8)])
 
 
 def test_timeout_and_internal_error_keep_the_node_answering(harness, mesh, monkeypatch):
