@@ -2,10 +2,24 @@
 Hierarchical face clustering after Garland, Willmott and Heckbert (2001), with quadrics.
 
 Every face starts as a cluster. The dual graph joins clusters that share an edge; each dual
-edge carries the cost of merging its two clusters. The edge of least cost is contracted, the
-costs of the edges of the merged cluster are re-evaluated, and so on, in exact greedy order,
-until the least cost exceeds a ceiling. Every merge is recorded in a :class:`MergeTree`, so
-the clustering can be cut at any tolerance up to the ceiling without running it again.
+edge carries the cost of merging its two clusters. The edge of least cost is contracted and
+so on until the least cost exceeds a ceiling. Every merge is recorded in a
+:class:`MergeTree`, so the clustering can be cut at any tolerance up to the ceiling without
+running it again.
+
+Order. With ``lazy=False`` every edge of a merged cluster is re-costed at once: Garland's
+exact greedy order. On smooth uniform meshes one cluster then grows with hundreds of
+neighbours and the re-costing is O(n^1.5) (430 solves per face on a 20k-face sphere). With
+``lazy=True`` (the default) an edge is re-costed only when it reaches the top of the heap,
+and merged only if its fresh cost is still the least (0.5-1.3 solves per face). The two
+orders give identical partitions on the sphere, box and capsule tests. Known limitation:
+with this cost the exact order over-segments some objects that the lazy order splits as
+expected (the revolved bottle: 16 regions instead of 5; trimesh's needle-faced cylinder: 31
+instead of 3). The cause is the conditioning of small clusters' 9x9 problems in the object's
+frame: rounding turns exact plane pairs into quadrics that pass the plane-pair test, and the
+exact order, which re-costs small clusters more often, meets them more. Fitting each union
+in its own frame (:func:`quadgrasp_core.fitting.nb_shift_moments`) fixes the exact order but
+makes the lazy order leave stray single faces; that change is not in this version.
 
 Cost of merging clusters A and B. Let F be the best fit of A u B: the Taubin quadric when
 it is not a pair of planes, else the least-squares plane (a pair of planes would join the

@@ -115,7 +115,8 @@ def principal_curvatures_at(region, points):
     -------
     (k1, k2, d1, d2): k1, k2 (p,) float64 in 1/m with k1 >= k2, positive where the surface
     bends away from the outward normal (convex); d1, d2 (p, 3) float64 unit principal
-    directions (tangent to the surface).
+    directions (tangent to the surface). At a singular point of the quadric (a cone's apex)
+    k1 = k2 = inf.
 
     """
     pts = np.asarray(points, dtype=np.float64)
