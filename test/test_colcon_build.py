@@ -10,7 +10,8 @@ as a base path of its own:
 The build runs against the environment of ``scripts/setup.sh`` (``AMENT_PREFIX_PATH`` and
 ``CMAKE_PREFIX_PATH`` pointing at the virtual environment that runs the tests). The test then
 starts the INSTALLED ``install/quadgrasp_ros/lib/quadgrasp_ros/grasp_planner`` (where
-``ros2 run`` looks) in its own process, in the environment of ``install/setup.bash``, calls its
+``ros2 run`` looks) in its own process, in the environment of ``install/setup.bash`` and with the
+installed ``share/quadgrasp_ros/config/grasp_planner.yaml`` as parameter file, calls its
 ``plan_grasps`` service from a second process over DDS, and stops it with SIGINT.
 
 Deselect with ``-m 'not colcon'``.
@@ -162,11 +163,14 @@ def test_installed_node_answers_another_process_and_stops_on_sigint(workspace, t
     node_log_path = tmp_path / 'grasp_planner.log'
     client_path = tmp_path / 'client.py'
     client_path.write_text(CLIENT)
+    params = install / 'quadgrasp_ros' / 'share' / 'quadgrasp_ros' / 'config'
+    params = params / 'grasp_planner.yaml'
     with open(node_log_path, 'w') as node_log:
-        # Its own process, started from elsewhere than the repository.
+        # Its own process, started from elsewhere than the repository, with the installed
+        # parameter file (as `ros2 run quadgrasp_ros grasp_planner --ros-args --params-file`).
         node = subprocess.Popen(
-            [str(executable)], cwd=tmp_path, env=env, stdout=node_log,
-            stderr=subprocess.STDOUT)
+            [str(executable), '--ros-args', '--params-file', str(params)], cwd=tmp_path,
+            env=env, stdout=node_log, stderr=subprocess.STDOUT)
         try:
             client = subprocess.run(
                 [sys.executable, str(client_path), str(CLIENT_TIMEOUT)], cwd=tmp_path, env=env,
