@@ -184,7 +184,9 @@ def _edge_structure(faces, n_vertices):
     if len(pairs):
         pairs = np.sort(pairs, axis=1)
         pairs = pairs[pairs[:, 0] != pairs[:, 1]]
-        pairs = np.unique(pairs, axis=0)
+        m = np.int64(len(faces))
+        keys = np.unique(pairs[:, 0] * m + pairs[:, 1])
+        pairs = np.stack([keys // m, keys % m], axis=1)
     else:
         pairs = np.zeros((0, 2), dtype=np.int64)
     return pairs.astype(np.int64), boundary, nonmanifold, inconsistent

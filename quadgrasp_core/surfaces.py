@@ -217,7 +217,9 @@ def fit_region(region_id, mesh, face_indices, moments, origin, scale, fit_tolera
     obj = mesh.scale
     fi = np.asarray(face_indices, dtype=np.int64)
     faces = mesh.faces[fi]
-    verts_idx = np.unique(faces.ravel())
+    used = np.zeros(len(mesh.vertices), dtype=bool)
+    used[faces.ravel()] = True
+    verts_idx = np.flatnonzero(used)
     vl = (mesh.vertices[verts_idx] - origin) / scale
     areas = mesh.face_areas[fi]
     area = float(areas.sum())

@@ -26,7 +26,7 @@ CHOLESKY_SHIFT_RELATIVE = 1e-13
 
 # Inverse iteration for the smallest Taubin eigenvalue stops when the Rayleigh quotient
 # changes by less than this fraction between two iterations.
-EIGEN_RELATIVE_CHANGE = 1e-6
+EIGEN_RELATIVE_CHANGE = 1e-4
 
 # Inverse iteration gives up after this many iterations and keeps its Rayleigh quotient,
 # which is an upper bound of the smallest eigenvalue.
