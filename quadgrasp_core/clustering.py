@@ -9,17 +9,16 @@ running it again.
 
 Order. With ``lazy=False`` every edge of a merged cluster is re-costed at once: Garland's
 exact greedy order. On smooth uniform meshes one cluster then grows with hundreds of
-neighbours and the re-costing is O(n^1.5) (430 solves per face on a 20k-face sphere). With
-``lazy=True`` (the default) an edge is re-costed only when it reaches the top of the heap,
-and merged only if its fresh cost is still the least (0.5-1.3 solves per face). The two
-orders give identical partitions on the sphere, box and capsule tests. Known limitation:
-with this cost the exact order over-segments some objects that the lazy order splits as
-expected (the revolved bottle: 16 regions instead of 5; trimesh's needle-faced cylinder: 31
-instead of 3). The cause is the conditioning of small clusters' 9x9 problems in the object's
-frame: rounding turns exact plane pairs into quadrics that pass the plane-pair test, and the
-exact order, which re-costs small clusters more often, meets them more. Fitting each union
-in its own frame (:func:`quadgrasp_core.fitting.nb_shift_moments`) fixes the exact order but
-makes the lazy order leave stray single faces; that change is not in this version.
+neighbours and the re-costing is O(n^1.5) (420 solves per face on a 37k-face duck of two
+ellipsoids, 28 s). With ``lazy=True`` (the default) an edge is re-costed only when it reaches
+the top of the heap and merged only if its fresh cost is still the least; since a stale cost
+can overestimate (a small cluster's plane cost drops once it is big enough for a quadric),
+every stale cost is refreshed whenever the least cost passes one of a ladder of levels (the
+tolerance times powers of SWEEP_FACTOR), so no merge cheaper than the tolerance is left
+behind when the clustering passes it. The lazy order makes 0.4-2.8 solves per face and gives
+the same partition as the exact order on the sphere, box, cylinder, bottle and duck test
+objects (4 border faces differ on the capsule, one stray face on a torus); on noisy scans
+it leaves more small regions than the exact order (ycb_master_chef_can 25 against 15).
 
 Cost of merging clusters A and B. Let F be the best fit of A u B: the Taubin quadric when
 it is not a pair of planes, else the least-squares plane (a pair of planes would join the
@@ -29,7 +28,9 @@ object, unit bounding-box diagonal; see :mod:`quadgrasp_core.fitting`). The mean
 union alone would let a large cluster swallow a small one that does not fit (the union's
 mean barely moves); the larger of the two parts' means does not, and the union's mean never
 exceeds it. The plane and quadric costs are compared and the smaller taken, so planar
-clusters stay planes.
+clusters stay planes. The plane-pair test is made in the union's own frame (centred, unit
+RMS radius): in the object's frame rounding makes the exact plane pair of a small cluster
+read as a proper quadric, which let clusters leak across creases.
 
 Two exact shortcuts skip the 9x9 solve: merges of fewer than three faces (two triangles
 always lie exactly on the pair of their planes, which is rejected), and, when
@@ -49,11 +50,18 @@ import numpy as np
 
 from quadgrasp_core import tolerances
 from quadgrasp_core.errors import ParameterError
-from quadgrasp_core.fitting import nb_plane_fit, nb_plane_pair_measure, nb_plane_residual
+from quadgrasp_core.fitting import nb_local_frame, nb_plane_fit, nb_plane_pair_measure_local
+from quadgrasp_core.fitting import nb_plane_residual
 from quadgrasp_core.fitting import nb_quadric_residual, nb_taubin_smallest
 
 # Smallest merged cluster (faces) for which the quadric is solved; see the module docstring.
 MIN_QUADRIC_FACES = 3
+
+# Lazy mode refreshes every stale merge cost when the least cost passes the tolerance, and
+# each factor SWEEP_FACTOR (in RMS distance) below and above it, from SWEEP_LEVELS_BELOW
+# factors below up to the ceiling.
+SWEEP_FACTOR = 2.0
+SWEEP_LEVELS_BELOW = 12
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -248,7 +256,10 @@ def _merge_cost(mom, nfaces, vec, a, b, out_vec, scratch_mom, normal, point, coe
         for k in range(9):
             out_vec[k] = vec[big, k]
         return cost
-    if nb_plane_pair_measure(coef) < plane_pair:
+    # plane-pair test in the union's own frame (centred, unit RMS radius), where it does not
+    # depend on where the union lies in the object
+    rms = nb_local_frame(scratch_mom, point)
+    if rms > 0.0 and nb_plane_pair_measure_local(coef, point, rms) < plane_pair:
         return cost
     qa = nb_quadric_residual(mom[a], coef)
     qb = nb_quadric_residual(mom[b], coef)
@@ -257,7 +268,7 @@ def _merge_cost(mom, nfaces, vec, a, b, out_vec, scratch_mom, normal, point, coe
 
 
 @numba.njit(cache=True)
-def _greedy(face_mom, adjacency, ceiling, plane_skip, plane_pair, lazy):
+def _greedy(face_mom, adjacency, ceiling, plane_skip, plane_pair, lazy, levels):
     m = face_mom.shape[0]
     n_e = adjacency.shape[0]
     mom = face_mom  # summed in place: the caller passes a copy unless it may be overwritten
@@ -311,9 +322,24 @@ def _greedy(face_mom, adjacency, ceiling, plane_skip, plane_pair, lazy):
     mcost = np.empty(max(m - 1, 0))
     mark = np.full(m, -1, dtype=np.int64)
     nm = 0
+    level = 0
     while n_heap > 0:
         e = heap[0]
         c = cost[e]
+        if lazy and level < levels.shape[0] and c > levels[level]:
+            # before the least key passes a level, refresh every stale key (a stale key can
+            # overestimate), so that no merge cheaper than the level is left behind
+            for e2 in range(n_e):
+                if alive[e2] and (ver_u[e2] != version[eu[e2]] or ver_v[e2] != version[ev[e2]]):
+                    counters[3] += 1
+                    cost[e2] = _merge_cost(mom, nfaces, vec, eu[e2], ev[e2], evec[e2],
+                                           scratch_mom, normal, point, coef, big_m, big_v, mr,
+                                           vr, chol, work, plane_skip, plane_pair, counters)
+                    ver_u[e2] = version[eu[e2]]
+                    ver_v[e2] = version[ev[e2]]
+                    _heap_update(heap, pos, cost, e2, n_heap)
+            level += 1
+            continue
         if c > ceiling:
             break
         if lazy and (ver_u[e] != version[eu[e]] or ver_v[e] != version[ev[e]]):
@@ -394,7 +420,7 @@ def _greedy(face_mom, adjacency, ceiling, plane_skip, plane_pair, lazy):
 
 def greedy_clustering(face_moments, adjacency, ceiling, plane_skip=0.0,
                       plane_pair=tolerances.PLANE_PAIR_ADJUGATE, lazy=True,
-                      overwrite=False):
+                      overwrite=False, sweep_at=None):
     """
     Cluster faces greedily by quadric fit error and return the merge hierarchy.
 
@@ -410,11 +436,14 @@ def greedy_clustering(face_moments, adjacency, ceiling, plane_skip=0.0,
         without solving for the quadric (0 disables the shortcut)
     plane_pair
         Float, plane-pair rejection threshold (:data:`tolerances.PLANE_PAIR_ADJUGATE`)
-    lazy : bool, re-evaluate a cost only when its edge reaches the top of the heap (exact
-        greedy order when merging never lowers a neighbour's cost); False re-evaluates every
-        edge of a merged cluster at once (exact greedy order always, slower)
+    lazy : bool, re-evaluate a cost only when its edge reaches the top of the heap, with a
+        refresh of all stale costs at each sweep level (see the module docstring); False:
+        Garland's exact greedy order (every edge of a merged cluster re-costed at once)
     overwrite : bool, let the clustering sum cluster moments into ``face_moments`` in place
         (saves 280 bytes per face); the array's contents are then undefined afterwards
+    sweep_at : float or None, the tolerance (RMS, relative) the sweep levels are built
+        around: it and factors of SWEEP_FACTOR below (SWEEP_LEVELS_BELOW of them) and above
+        it up to the ceiling; None: the ceiling
 
     Returns
     -------
@@ -432,7 +461,12 @@ def greedy_clustering(face_moments, adjacency, ceiling, plane_skip=0.0,
     ceil = float(ceiling)
     if not np.isfinite(ceil) or ceil < 0.0:
         raise ParameterError(f'ceiling must be finite and >= 0, got {ceiling}')
+    tol = ceil if sweep_at is None else min(float(sweep_at), ceil)
+    levels = [tol * SWEEP_FACTOR ** k for k in range(-SWEEP_LEVELS_BELOW, 1)]
+    while levels[-1] * SWEEP_FACTOR <= ceil:
+        levels.append(levels[-1] * SWEEP_FACTOR)
+    levels = np.array(sorted(set(levels + [ceil])), dtype=np.float64) ** 2
     left, right, cost, counters = _greedy(mom, adj, ceil * ceil, float(plane_skip) ** 2,
-                                          float(plane_pair), bool(lazy))
+                                          float(plane_pair), bool(lazy), levels)
     return MergeTree(n_leaves=len(mom), left=left, right=right, cost=np.sqrt(cost),
                      ceiling=ceil, solves=int(counters[1]), evaluations=int(counters[0]))

@@ -40,6 +40,11 @@ class DecompositionParams:
     plane_skip : float, in [0, plane_tolerance]. Speed shortcut: unions whose plane RMS
         distance is below it are costed as planes without solving for the quadric (the
         quadric could lower their cost by at most this). 0 disables it.
+    exact_greedy : bool. True: Garland's exact greedy order (every cost of a merged cluster
+        re-evaluated at once; O(n^1.5) on smooth uniform meshes, where one cluster grows
+        with hundreds of neighbours). False (default): lazy re-evaluation with a refresh of
+        all stale costs at a ladder of levels around the tolerance (see
+        :mod:`quadgrasp_core.clustering`).
 
     """
 
@@ -47,6 +52,7 @@ class DecompositionParams:
     plane_tolerance: float = 0.002
     hierarchy_factor: float = 4.0
     plane_skip: float = 0.0
+    exact_greedy: bool = False
 
     def __post_init__(self):
         """Validate the ranges; raise ParameterError naming the offending field."""
@@ -66,6 +72,8 @@ class DecompositionParams:
         check('plane_tolerance', 0.0, 0.1, True)
         check('hierarchy_factor', 1.0, 100.0, False)
         check('plane_skip', 0.0, self.plane_tolerance, False)
+        if not isinstance(self.exact_greedy, (bool, np.bool_)):
+            raise ParameterError(f'exact_greedy must be a bool, got {self.exact_greedy!r}')
 
     @property
     def ceiling(self):
@@ -195,7 +203,8 @@ def decompose(vertices, faces, params=None):
     fm = face_moments(mesh.vertices, mesh.faces, origin, scale)
     t2 = time.perf_counter()
     tree = greedy_clustering(fm, mesh.face_adjacency, params.ceiling,
-                             plane_skip=params.plane_skip, overwrite=True)
+                             plane_skip=params.plane_skip, overwrite=True,
+                             lazy=not params.exact_greedy, sweep_at=params.fit_tolerance)
     del fm
     labels = tree.cut(params.fit_tolerance)
     t3 = time.perf_counter()

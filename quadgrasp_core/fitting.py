@@ -420,6 +420,29 @@ def nb_taubin_smallest(mom, x, a_out, big_m, big_v, mr, vr, chol, work):
     return lam, it
 
 
+@numba.njit(cache=True)
+def nb_plane_pair_measure_local(a, g, s):
+    """Return :func:`nb_plane_pair_measure` of quadric a (10,) in the frame x = g + s x'."""
+    b = np.empty(10)
+    # A' = s^2 A, b' = s (2 A g + b), c' = f(g)
+    b[0] = s * s * a[0]
+    b[1] = s * s * a[1]
+    b[2] = s * s * a[2]
+    b[3] = s * s * a[3]
+    b[4] = s * s * a[4]
+    b[5] = s * s * a[5]
+    gx, gy, gz = g[0], g[1], g[2]
+    ax = 2.0 * a[0] * gx + a[3] * gy + a[5] * gz + a[6]
+    ay = a[3] * gx + 2.0 * a[1] * gy + a[4] * gz + a[7]
+    az = a[5] * gx + a[4] * gy + 2.0 * a[2] * gz + a[8]
+    b[6] = s * ax
+    b[7] = s * ay
+    b[8] = s * az
+    b[9] = (a[0] * gx * gx + a[1] * gy * gy + a[2] * gz * gz + a[3] * gx * gy
+            + a[4] * gy * gz + a[5] * gz * gx + a[6] * gx + a[7] * gy + a[8] * gz + a[9])
+    return nb_plane_pair_measure(b)
+
+
 # ---------------------------------------------------------------------------------------------
 # Python API
 

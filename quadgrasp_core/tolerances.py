@@ -33,10 +33,12 @@ EIGEN_RELATIVE_CHANGE = 1e-4
 EIGEN_MAX_ITERATIONS = 16
 
 # A fitted quadric is a pair of planes (or a double plane) when the Frobenius norm of the
-# adjugate of its 4x4 matrix, divided by the cube of the matrix norm, is below this value
-# (computed in the normalised frame, unit diagonal). A circular cylinder of radius r gives
-# r^2 / 2^1.5, so cylinders thinner than about 0.3 % of the diagonal read as plane pairs.
-PLANE_PAIR_ADJUGATE = 1e-6
+# adjugate of its 4x4 matrix, divided by the cube of the matrix norm, is below this value,
+# computed in the region's own frame (centred on its centroid, unit RMS radius). A cylinder
+# strip spanning an angle t reads about t / 5.7 there, so only strips narrower than about
+# 0.03 degrees (planar anyway) would be taken for plane pairs; a whole cylinder reads
+# about 0.1.
+PLANE_PAIR_ADJUGATE = 1e-4
 
 # Geometric zero test of a canonical coefficient: a quadratic term (or a linear one, for
 # paraboloids) is zero when it moves the surface by less than this multiple of the fit

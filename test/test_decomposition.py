@@ -2,10 +2,8 @@
 
 import numpy as np
 import pytest
-from quadgrasp_core.clustering import greedy_clustering
-from quadgrasp_core.decomposition import decompose, DecompositionParams, normalised_frame
+from quadgrasp_core.decomposition import decompose, DecompositionParams
 from quadgrasp_core.errors import MeshError, ParameterError
-from quadgrasp_core.moments import face_moments
 from quadgrasp_core.surfaces import principal_curvatures_at, SurfaceType
 from scipy.spatial.transform import Rotation
 import trimesh
@@ -229,10 +227,10 @@ def test_box():
     assert np.all(np.einsum('ij,ij->i', normals, cent) > 0)   # outward
 
 
-def duck_mesh():
+def duck_mesh(subdivisions=5):
     """Union of a body and a head ellipsoid: each keeps the faces outside the other."""
-    bv, bf = ellipsoid_mesh(0.05, 0.035, 0.03, subdivisions=5)
-    hv, hf = ellipsoid_mesh(0.022, 0.02, 0.02, subdivisions=5)
+    bv, bf = ellipsoid_mesh(0.05, 0.035, 0.03, subdivisions=subdivisions)
+    hv, hf = ellipsoid_mesh(0.022, 0.02, 0.02, subdivisions=subdivisions)
     hc = np.array([0.035, 0.0, 0.035])
     hv = hv + hc
 
@@ -303,16 +301,32 @@ def test_hierarchy_recut_matches_fresh_clustering():
         dec.hierarchy.cut(0.5)
 
 
-def test_lazy_and_eager_greedy_agree():
-    # lazy re-evaluation makes the same merges as exact (eager) greedy on these objects
+def test_lazy_and_exact_greedy_agree():
+    # the lazy order partitions the test objects like Garland's exact greedy order
     box = trimesh.creation.box((0.06, 0.08, 0.12)).subdivide().subdivide()
     sphere = ellipsoid_mesh(0.05, 0.05, 0.05, subdivisions=3)
-    for v, f in (capsule_mesh(), (np.asarray(box.vertices), box.faces), sphere):
-        dec = decompose(v, f)
-        origin, scale = normalised_frame(dec.mesh)
-        fm = face_moments(dec.mesh.vertices, dec.mesh.faces, origin, scale)
-        eager = greedy_clustering(fm, dec.mesh.face_adjacency, 0.004, lazy=False).cut(0.004)
-        assert np.array_equal(eager, dec.face_labels)
+    tube = elliptic_tube(0.05, 0.03, 0.12)
+    # (the exact order is slow on the smooth duck: 28 s at 37k faces, so a coarser one)
+    for v, f in ((np.asarray(box.vertices), box.faces), sphere, tube, bottle_mesh(),
+                 duck_mesh(subdivisions=4)):
+        lazy = decompose(v, f)
+        exact = decompose(v, f, DecompositionParams(exact_greedy=True))
+        assert np.array_equal(lazy.face_labels, exact.face_labels)
+    # the capsule: same regions, up to a few faces on the seams
+    lazy = decompose(*capsule_mesh())
+    exact = decompose(*capsule_mesh(), DecompositionParams(exact_greedy=True))
+    assert len(lazy.regions) == len(exact.regions) == 3
+    assert np.mean(lazy.face_labels == exact.face_labels) > 0.99
+
+
+@pytest.mark.parametrize('exact', [False, True])
+def test_greedy_orders_on_capsule_and_bottle(exact):
+    params = DecompositionParams(exact_greedy=exact)
+    dec = decompose(*capsule_mesh(), params)
+    assert _count_types(dec) == {SurfaceType.ELLIPSOID: 2, SurfaceType.ELLIPTIC_CYLINDER: 1}
+    dec = decompose(*bottle_mesh(), params)
+    assert _count_types(dec) == {SurfaceType.PLANE: 2, SurfaceType.ELLIPTIC_CYLINDER: 2,
+                                 SurfaceType.ELLIPTIC_CONE: 1}
 
 
 def test_deterministic():
@@ -327,7 +341,7 @@ def test_deterministic():
 @pytest.mark.parametrize('kwargs', [
     {'fit_tolerance': 0.0}, {'fit_tolerance': -1.0}, {'fit_tolerance': float('nan')},
     {'plane_tolerance': 1.0}, {'hierarchy_factor': 0.5}, {'plane_skip': 0.5},
-    {'fit_tolerance': 'x'},
+    {'fit_tolerance': 'x'}, {'exact_greedy': 'yes'},
 ])
 def test_bad_params(kwargs):
     with pytest.raises(ParameterError):
