@@ -108,19 +108,27 @@ def peak_bytes(vertices, faces):
 
 
 def _ref_cost(mom_a, mom_b, n_faces):
+    """Return the merge cost of quadgrasp_core.clustering, computed with scipy.linalg.eigh."""
     mom = mom_a + mom_b
-    pf = fitting.plane_fit(mom)
-    ra = fitting.nb_plane_residual(mom_a, pf.normal, pf.point)
-    rb = fitting.nb_plane_residual(mom_b, pf.normal, pf.point)
+    g = np.zeros(3)
+    s = fitting.nb_local_frame(mom, g)
+    loc = []
+    for x in (mom, mom_a, mom_b):
+        out = np.zeros(35)
+        fitting.nb_shift_moments(x, g, s, out)
+        loc.append(out)
+    pf = fitting.plane_fit(loc[0])
+    ra = fitting.nb_plane_residual(loc[1], pf.normal, pf.point)
+    rb = fitting.nb_plane_residual(loc[2], pf.normal, pf.point)
     cost = max(ra, rb)
     if n_faces < 3:
-        return cost      # same exact shortcut as quadgrasp_core.clustering
-    q = fitting.taubin_fit(mom)      # scipy.linalg.eigh of the 9x9 pencil
+        return cost * s * s   # same exact shortcut as quadgrasp_core.clustering
+    q = fitting.taubin_fit(loc[0])      # scipy.linalg.eigh of the 9x9 pencil
     if np.isfinite(q.error):
-        qa = fitting.nb_quadric_residual(mom_a, q.coefficients)
-        qb = fitting.nb_quadric_residual(mom_b, q.coefficients)
+        qa = fitting.nb_quadric_residual(loc[1], q.coefficients)
+        qb = fitting.nb_quadric_residual(loc[2], q.coefficients)
         cost = min(cost, max(qa, qb))
-    return cost
+    return cost * s * s
 
 
 def reference_eigh(mesh, tolerance):

@@ -100,6 +100,30 @@ def _shift_tables():
             degree.astype(np.int64))
 
 
+def _matrix_terms():
+    """Return the upper-triangle terms of M and the non-zero upper-triangle terms of V."""
+    mi, mj, mk = [], [], []
+    vi, vj, vc, vk = [], [], [], []
+    for i in range(10):
+        for j in range(i, 10):
+            mi.append(i)
+            mj.append(j)
+            mk.append(M_INDEX[i, j])
+            for d in range(3):
+                if V_COEF[i, j, d] != 0.0:
+                    vi.append(i)
+                    vj.append(j)
+                    vc.append(V_COEF[i, j, d])
+                    vk.append(V_INDEX[i, j, d])
+    as_int = (lambda x: np.array(x, dtype=np.int64))
+    return (as_int(mi), as_int(mj), as_int(mk), as_int(vi), as_int(vj),
+            np.array(vc, dtype=np.float64), as_int(vk))
+
+
+# Upper-triangle terms: M[MI, MJ] = mom[MK]; V[VI, VJ] += VC * mom[VK] (55 and 40 terms).
+M_TERM_I, M_TERM_J, M_TERM_K, V_TERM_I, V_TERM_J, V_TERM_C, V_TERM_K = _matrix_terms()
+
+
 # Terms of the moment translation: out[DST] += COEF * g^GEXP * mom[SRC], then out[k] is
 # divided by s^(DEGREE[k] + 2) (the area element scales by s^2).
 SHIFT_DST, SHIFT_SRC, SHIFT_COEF, SHIFT_GEXP, MOMENT_DEGREE = _shift_tables()
@@ -148,15 +172,19 @@ def nb_local_frame(mom, g):
 @numba.njit(cache=True, inline='always')
 def nb_taubin_matrices(mom, big_m, big_v):
     """Fill the 10x10 Taubin matrices from 35 moments (in place)."""
+    for t in range(M_TERM_I.shape[0]):
+        i, j = M_TERM_I[t], M_TERM_J[t]
+        x = mom[M_TERM_K[t]]
+        big_m[i, j] = x
+        big_m[j, i] = x
     for i in range(10):
         for j in range(10):
-            big_m[i, j] = mom[M_INDEX[i, j]]
-            s = 0.0
-            for d in range(3):
-                c = V_COEF[i, j, d]
-                if c != 0.0:
-                    s += c * mom[V_INDEX[i, j, d]]
-            big_v[i, j] = s
+            big_v[i, j] = 0.0
+    for t in range(V_TERM_I.shape[0]):
+        big_v[V_TERM_I[t], V_TERM_J[t]] += V_TERM_C[t] * mom[V_TERM_K[t]]
+    for i in range(10):
+        for j in range(i + 1, 10):
+            big_v[j, i] = big_v[i, j]
 
 
 @numba.njit(cache=True)
@@ -250,19 +278,14 @@ def nb_quadric_residual(mom, a):
     """Return the Taubin ratio a^T M a / a^T V a of a region (moments) for quadric a (10,)."""
     num = 0.0
     den = 0.0
-    for i in range(10):
-        ai = a[i]
-        if ai == 0.0:
-            continue
-        for j in range(10):
-            aj = a[j]
-            num += ai * aj * mom[M_INDEX[i, j]]
-            s = 0.0
-            for d in range(3):
-                c = V_COEF[i, j, d]
-                if c != 0.0:
-                    s += c * mom[V_INDEX[i, j, d]]
-            den += ai * aj * s
+    for t in range(M_TERM_I.shape[0]):
+        i, j = M_TERM_I[t], M_TERM_J[t]
+        w = 1.0 if i == j else 2.0
+        num += w * a[i] * a[j] * mom[M_TERM_K[t]]
+    for t in range(V_TERM_I.shape[0]):
+        i, j = V_TERM_I[t], V_TERM_J[t]
+        w = 1.0 if i == j else 2.0
+        den += w * a[i] * a[j] * V_TERM_C[t] * mom[V_TERM_K[t]]
     if num < 0.0:
         num = 0.0
     if den <= 0.0:
