@@ -390,17 +390,39 @@ def nb_taubin_smallest(mom, x, a_out, big_m, big_v, mr, vr, chol, work):
     if nrm <= 0.0:
         for i in range(9):
             x[i] = 1.0 if i < 3 else 0.0
+    nrm = 0.0
+    for i in range(9):
+        nrm += x[i] * x[i]
+    nrm = 1.0 / np.sqrt(nrm)
+    for i in range(9):
+        x[i] *= nrm
     lam_prev = np.inf
     lam = np.inf
     it = 0
     for it in range(1, tolerances.EIGEN_MAX_ITERATIONS + 1):
-        # work = Vr x
+        # Rayleigh quotient of the current x: den = x^T Vr x (work = Vr x is reused below),
+        # num = x^T Mr x = |L^T x|^2 - shift (x has unit norm, L L^T = Mr + shift I)
+        den = 0.0
         for i in range(9):
             s = 0.0
             for j in range(9):
                 s += vr[i, j] * x[j]
             work[i] = s
-        # solve L y = work, L^T x = y
+            den += x[i] * s
+        num = 0.0
+        for i in range(9):
+            t = 0.0
+            for k in range(i, 9):
+                t += chol[k, i] * x[k]
+            num += t * t
+        num -= shift
+        if not den > 0.0:
+            return np.inf, it
+        lam = max(num, 0.0) / den
+        if abs(lam_prev - lam) <= tolerances.EIGEN_RELATIVE_CHANGE * lam:
+            break
+        lam_prev = lam
+        # inverse iteration step: x = (L L^T)^-1 Vr x
         for i in range(9):
             s = work[i]
             for k in range(i):
@@ -419,22 +441,6 @@ def nb_taubin_smallest(mom, x, a_out, big_m, big_v, mr, vr, chol, work):
         nrm = 1.0 / np.sqrt(nrm)
         for i in range(9):
             x[i] *= nrm
-        num = 0.0
-        den = 0.0
-        for i in range(9):
-            si = 0.0
-            ti = 0.0
-            for j in range(9):
-                si += mr[i, j] * x[j]
-                ti += vr[i, j] * x[j]
-            num += x[i] * si
-            den += x[i] * ti
-        if den <= 0.0:
-            return np.inf, it
-        lam = max(num, 0.0) / den
-        if abs(lam_prev - lam) <= tolerances.EIGEN_RELATIVE_CHANGE * lam:
-            break
-        lam_prev = lam
     s = 0.0
     for i in range(9):
         a_out[i] = x[i]
