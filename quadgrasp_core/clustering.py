@@ -82,7 +82,10 @@ class MergeTree:
     cost : (k,) float64, merge costs as RMS distance relative to the object's bounding-box
         diagonal (dimensionless), in the order the merges were made (not monotone)
     ceiling : float, the clustering stopped when the least cost exceeded this value (same
-        units); :meth:`cut` is exact for any tolerance up to it
+        units); :meth:`cut` works for any tolerance up to it. A cut is where this run of the
+        clustering would have stopped; in the exact order that is what a fresh run with that
+        tolerance gives; in the lazy order the refresh ladder is built around the run's
+        tolerance, so a fresh run at another tolerance can differ on a few merges
     solves : int, number of 9x9 eigen-solves made
     evaluations : int, number of merge costs evaluated
 
