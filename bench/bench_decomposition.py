@@ -232,6 +232,25 @@ def real_meshes():
     return out
 
 
+def cold_compile():
+    """Return the seconds of a first decomposition in a fresh process with no numba cache."""
+    import subprocess
+    import tempfile
+    code = ('import sys, time; sys.path.insert(0, sys.argv[1]); t = time.perf_counter(); '
+            'from quadgrasp_core.decomposition import decompose; import trimesh; '
+            's = trimesh.creation.icosphere(subdivisions=1); decompose(s.vertices, s.faces); '
+            'print(time.perf_counter() - t)')
+    root = str(pathlib.Path(__file__).resolve().parents[1])
+    with tempfile.TemporaryDirectory() as tmp:
+        env = dict(os.environ, NUMBA_CACHE_DIR=tmp)
+        try:
+            out = subprocess.run([sys.executable, '-c', code, root], env=env, check=True,
+                                 capture_output=True, text=True, timeout=600)
+            return float(out.stdout.strip().splitlines()[-1])
+        except (subprocess.SubprocessError, ValueError, OSError):
+            return float('nan')
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[1])
     parser.add_argument('--quick', action='store_true', help='skip the 200k meshes and refs')
@@ -242,7 +261,8 @@ def main():
     tiny = trimesh.creation.icosphere(subdivisions=1)
     t0 = time.perf_counter()
     decompose(tiny.vertices, tiny.faces)
-    print(f'first call (numba compile or cache load, 80 faces): {time.perf_counter() - t0:.3f} s')
+    print(f'first call (numba cache load, 80 faces): {time.perf_counter() - t0:.3f} s')
+    print(f'first call with an empty numba cache (compile, fresh process): {cold_compile():.2f} s')
     cases = real_meshes() + synthetic()
     if args.quick:
         cases = [c for c in cases if len(c[2]) < 100000]
