@@ -12,6 +12,7 @@ from msg_adapters.poses import pose_msg
 from msg_adapters.poses import quaternions_from_matrices
 from msg_adapters.poses import transformed_poses
 import numpy as np
+from quadgrasp_core.palette import SURFACE_COLORS
 from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker
 from visualization_msgs.msg import MarkerArray
@@ -23,20 +24,6 @@ NS_SURFACES = 'surfaces'
 #: Marker namespace of the gripper outlines of the top grasps.
 NS_GRASPS = 'grasps'
 
-#: Colour (r, g, b) of each surface type, indexed by the SURFACE_* number of PlanGrasps.srv.
-SURFACE_COLORS = (
-    (0.55, 0.55, 0.55),  # 0 other: grey
-    (0.35, 0.60, 0.95),  # 1 plane: blue
-    (0.95, 0.45, 0.20),  # 2 ellipsoid: orange
-    (0.25, 0.80, 0.35),  # 3 elliptic cylinder: green
-    (0.80, 0.30, 0.80),  # 4 hyperboloid of one sheet: magenta
-    (0.60, 0.20, 0.60),  # 5 hyperboloid of two sheets: purple
-    (0.95, 0.85, 0.20),  # 6 elliptic cone: yellow
-    (0.20, 0.80, 0.80),  # 7 elliptic paraboloid: cyan
-    (0.85, 0.25, 0.35),  # 8 hyperbolic paraboloid: red
-    (0.55, 0.40, 0.20),  # 9 parabolic cylinder: brown
-    (0.40, 0.40, 0.85),  # 10 hyperbolic cylinder: indigo
-)
 # Opacity of region triangles and of fitted surfaces.
 REGION_ALPHA = 0.9
 SURFACE_ALPHA = 0.35

@@ -28,27 +28,13 @@ from mpl_toolkits.mplot3d.art3d import Line3DCollection
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 import numpy as np
 from quadgrasp_core.errors import ParameterError
+from quadgrasp_core.palette import SURFACE_COLORS
 
 #: Display names of the surface types, indexed by the SURFACE_* numbers of PlanGrasps.srv.
 SURFACE_NAMES = (
     'other', 'plane', 'ellipsoid', 'elliptic cylinder', 'hyperboloid (one sheet)',
     'hyperboloid (two sheets)', 'elliptic cone', 'elliptic paraboloid', 'hyperbolic paraboloid',
     'parabolic cylinder', 'hyperbolic cylinder',
-)
-
-#: Colour (r, g, b) of each surface type, the same as ``msg_adapters.markers.SURFACE_COLORS``.
-SURFACE_COLORS = (
-    (0.55, 0.55, 0.55),  # 0 other: grey
-    (0.35, 0.60, 0.95),  # 1 plane: blue
-    (0.95, 0.45, 0.20),  # 2 ellipsoid: orange
-    (0.25, 0.80, 0.35),  # 3 elliptic cylinder: green
-    (0.80, 0.30, 0.80),  # 4 hyperboloid of one sheet: magenta
-    (0.60, 0.20, 0.60),  # 5 hyperboloid of two sheets: purple
-    (0.95, 0.85, 0.20),  # 6 elliptic cone: yellow
-    (0.20, 0.80, 0.80),  # 7 elliptic paraboloid: cyan
-    (0.85, 0.25, 0.35),  # 8 hyperbolic paraboloid: red
-    (0.55, 0.40, 0.20),  # 9 parabolic cylinder: brown
-    (0.40, 0.40, 0.85),  # 10 hyperbolic cylinder: indigo
 )
 
 #: Colour of the mesh when no decomposition is given.

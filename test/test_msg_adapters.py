@@ -1,5 +1,8 @@
 """Tests of msg_adapters: meshes, poses, markers and service messages."""
 
+import os
+import subprocess
+import sys
 import types
 
 from geometry_msgs.msg import Point
@@ -345,3 +348,22 @@ def test_fill_response_applies_the_mesh_pose():
     ciocarlie = fill_response(PlanGrasps.Response(), result, translation, rotation, Header(),
                               e_n_model='ciocarlie')
     np.testing.assert_allclose(list(ciocarlie.eccentricities), [0.001, 0.0015] * 2)
+
+
+def test_markers_and_pictures_share_one_palette_without_matplotlib(repo_root):
+    from quadgrasp_core import palette
+    from quadgrasp_core.surfaces import SurfaceType
+    assert len(palette.SURFACE_COLORS) == len(SurfaceType)
+    assert len(set(palette.SURFACE_COLORS)) == len(SurfaceType)  # types are distinguishable
+    for surface_type in SurfaceType:
+        marker = region_marker(0, int(surface_type), [], 'object')
+        np.testing.assert_allclose(
+            [marker.color.r, marker.color.g, marker.color.b],
+            palette.SURFACE_COLORS[surface_type], atol=1e-7)  # ColorRGBA is float32
+    # The ROS side must not pull in matplotlib (the pictures' dependency) with the palette.
+    code = ('import sys, msg_adapters.markers, msg_adapters.services; '
+            'print(sorted(m for m in sys.modules if m.split(".")[0] == "matplotlib"))')
+    env = dict(os.environ, PYTHONPATH=str(repo_root))
+    out = subprocess.run([sys.executable, '-c', code], cwd=repo_root.parent, env=env,
+                         capture_output=True, text=True, timeout=120, check=True)
+    assert out.stdout.strip().splitlines()[-1] == '[]', out.stdout + out.stderr
