@@ -35,7 +35,11 @@ Grasp planning entry point: decomposition, postures, collision, contact, quality
 5. Contact patches of both pads pressed ``indentation_depth`` into the surface (``contact.py``:
    from the mesh by default, or analytically from the region's quadric), soft-finger wrench
    sets (``wrenches.py``) and the Ferrari-Canny epsilon (``quality.py``, L1 and L-infinity).
-6. Ranking by the chosen metric, descending; ties by (surface_id, candidate index).
+6. Ranking by the chosen metric, descending; ties by (surface_id, candidate index). Ranks
+   are 1-based (1 = best). Qualities are compared after quantising them in steps of
+   ``tolerances.QUALITY_TIE_RELATIVE`` (1e-9) of the best quality (``ranking_key``), so
+   grasps whose qualities agree up to round-off (symmetric twins) tie and keep the same order
+   under a change of units or a rigid motion of the object.
 
 Torque normalisation (``PlanResult.torque_scale``): torques are taken about the object's centre
 of mass (the volume centroid of a closed mesh, else the area centroid of its surface) and
@@ -56,6 +60,7 @@ import weakref
 import numpy as np
 from quadgrasp_core import contact as contact_module
 from quadgrasp_core import quality as quality_module
+from quadgrasp_core import tolerances
 from quadgrasp_core.collision import ObjectGeometry
 from quadgrasp_core.decomposition import decompose, DecompositionParams
 from quadgrasp_core.errors import ParameterError, PlanningTimeout
@@ -172,7 +177,7 @@ class Grasp:
     Attributes
     ----------
     rank : int
-        0 for the best grasp.
+        1 for the best grasp, then 2, 3, ... (the order of ``PlanResult.grasps``).
     position : (3,) float64, metres
         Gripper frame origin: midway between the pad centres at first touch.
     rotation : (3, 3) float64
@@ -638,17 +643,36 @@ def plan_grasps(vertices, faces, gripper, params=None, decomposition=None, timeo
                 verdicts[(posture.surface_id, posture.index)] = 'rejected_quality'
             else:
                 scored.append(grasp)
-    scored.sort(key=lambda g: (-g.quality, g.surface_id, g.candidate_index))
+    scored.sort(key=ranking_key([g.quality for g in scored]))
     counts['feasible'] = len(scored)
     for grasp in scored:
         verdicts[(grasp.surface_id, grasp.candidate_index)] = 'feasible'
     grasps = [dataclasses.replace(g, rank=rank)
-              for rank, g in enumerate(scored[:params.max_grasps])]
+              for rank, g in enumerate(scored[:params.max_grasps], start=1)]
     timings['quality'] = time.perf_counter() - stage
     timings['total'] = time.perf_counter() - start
     return PlanResult(grasps=grasps, decomposition=decomposition, counts=counts,
                       timings=timings, torque_scale=torque_scale, torque_reference=reference,
                       verdicts=verdicts)
+
+
+def ranking_key(qualities):
+    """
+    Return the sort key of grasps, best first, for a list of their qualities.
+
+    ``qualities`` : sequence of float, the ranking metric of every grasp to be sorted. The key
+    of a grasp (anything with ``quality``, ``surface_id``, ``candidate_index``) is its quality
+    quantised in steps of ``tolerances.QUALITY_TIE_RELATIVE`` times the best quality (negated,
+    so the best comes first), then the surface id and the candidate index: qualities equal up
+    to round-off tie, and the tie goes to the lower (surface id, candidate index).
+    """
+    best = max((float(q) for q in qualities), default=0.0)
+    step = tolerances.QUALITY_TIE_RELATIVE * best if best > 0.0 else 1.0
+
+    def key(grasp):
+        return (-round(float(grasp.quality) / step), int(grasp.surface_id),
+                int(grasp.candidate_index))
+    return key
 
 
 def _check_candidate(posture, closed, i, geometry, gripper, params, decomposition, labels):
@@ -707,7 +731,7 @@ def _pad_frames(closed, i, rotation):
 
 
 def _score(posture, closed, i, xs, patches, gripper, params, reference, torque_scale):
-    """Return the Grasp of a feasible candidate (rank 0 for now), or None when it fails."""
+    """Return the Grasp of a feasible candidate (rank set later), or None when it fails."""
     if any((not p.in_contact) or not p.area > 0.0 for p in patches):
         return None
     if params.e_n_model == 'stress':

@@ -62,3 +62,10 @@ CONTACT_FLAT_SAG_RELATIVE = 1e-6
 # Distance (in wrench units, dimensionless) by which the origin must lie inside every facet of
 # the grasp wrench space to count as force closure; nearer the boundary epsilon is 0.
 QUALITY_INSIDE_TOLERANCE = 1e-9
+
+# ---- planner (planner engineer: planner.py) ----
+
+# Grasp ranking: qualities are quantised in steps of this fraction of the best quality before
+# they are compared, so qualities equal up to round-off (symmetric twin grasps, whose epsilons
+# differ by ~1e-16 relative) tie and the stable rule (surface id, candidate index) orders them.
+QUALITY_TIE_RELATIVE = 1e-9

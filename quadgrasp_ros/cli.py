@@ -653,7 +653,7 @@ def _demo_grasps(arrays):
     grasps = []
     for index in range(len(arrays['qualities'])):
         grasps.append({
-            'rank': index,
+            'rank': index + 1,
             'position': arrays['positions'][index],
             'rotation': arrays['rotations'][index],
             'quaternion': arrays['quaternions'][index],
@@ -794,7 +794,7 @@ def cmd_demo(args):
         sys.stdout.write(_format_grasp_table(rows))
         areas, e_n = arrays['contact_areas'], arrays['eccentricities']
         print('contacts (pad -y, pad +y): ' + '; '.join(
-            f'#{i} area {areas[i, 0] * 1e6:.0f}/{areas[i, 1] * 1e6:.0f} mm2 e_n '
+            f'#{i + 1} area {areas[i, 0] * 1e6:.0f}/{areas[i, 1] * 1e6:.0f} mm2 e_n '
             f'{e_n[i, 0] * 1000:.2f}/{e_n[i, 1] * 1000:.2f} mm' for i in range(len(grasps))))
     print(f'node: decomposition {response.time_decomposition:.2f} s, postures '
           f'{response.time_postures:.2f} s, quality {response.time_quality:.2f} s, total '

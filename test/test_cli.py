@@ -112,8 +112,9 @@ def test_plan_png_is_a_picture(plan_json):
 def test_scale_of_a_millimetre_copy_gives_the_same_grasps(tmp_path, capsys):
     vertices, faces = shapes.builtin_object(OBJECT)
     _write_obj(tmp_path / 'object_mm.obj', vertices * 1000.0, faces)
-    # Top 8: the object's grasps come in groups of 4 symmetric twins of equal quality, so the
-    # cut falls between groups (inside a group, rounding noise may pick other twins).
+    # The object's grasps come in groups of 4 symmetric twins whose qualities agree up to
+    # round-off: the ranking ties them (1e-9 of the best quality) and orders them by candidate
+    # index, so the millimetre copy ranks the same twins first.
     documents = {}
     for name, argv in (('m', [OBJECT]),
                        ('mm', [str(tmp_path / 'object_mm.obj'), '--scale', '0.001'])):
@@ -126,23 +127,19 @@ def test_scale_of_a_millimetre_copy_gives_the_same_grasps(tmp_path, capsys):
     assert scaled['mesh']['scale'] == 0.001
     assert np.allclose(scaled['mesh']['bounds'], reference['mesh']['bounds'], atol=1e-12)
     assert len(scaled['grasps']) == len(reference['grasps'])
-    # Same grasps in metres; symmetric twins of equal quality may swap ranks, so match each
-    # grasp to one of the reference with the same pose.
-    unmatched = list(reference['grasps'])
-    for mine in scaled['grasps']:
-        for theirs in unmatched:
-            if (np.allclose(mine['position'], theirs['position'], rtol=0, atol=1e-7)
-                    and np.allclose(mine['quaternion_xyzw'], theirs['quaternion_xyzw'],
-                                    atol=1e-6)):
-                break
-        else:
-            pytest.fail(f'grasp {mine["rank"]} of the millimetre copy has no twin')
-        unmatched.remove(theirs)
+    # Same grasps in metres, rank by rank.
+    for mine, theirs in zip(scaled['grasps'], reference['grasps']):
+        assert mine['rank'] == theirs['rank']
+        assert mine['surface_id'] == theirs['surface_id']
+        assert mine['surface_type'] == theirs['surface_type']
+        assert np.allclose(mine['position'], theirs['position'], rtol=0, atol=1e-7)
+        assert np.allclose(mine['quaternion_xyzw'], theirs['quaternion_xyzw'], atol=1e-6)
         assert mine['quality'] == pytest.approx(theirs['quality'], rel=1e-6)
         assert mine['opening_width'] == pytest.approx(theirs['opening_width'], rel=1e-6)
         for a, b in zip(mine['contacts'], theirs['contacts']):
             assert a['area'] == pytest.approx(b['area'], rel=1e-5)
             assert a['e_n'] == pytest.approx(b['e_n'], rel=1e-5)
+    assert [g['rank'] for g in scaled['grasps']] == list(range(1, len(scaled['grasps']) + 1))
     assert [g['quality'] for g in scaled['grasps']] == pytest.approx(
         [g['quality'] for g in reference['grasps']], rel=1e-6)
 
@@ -153,6 +150,7 @@ def test_plan_table_lists_every_grasp(tmp_path, capsys, core_plan):
     result = core_plan[3]
     lines = [line for line in out.splitlines() if line.strip()[:1].isdigit()]
     assert len(lines) == len(result.grasps)
+    assert [line.split()[0] for line in lines] == [str(r) for r in range(1, len(lines) + 1)]
     assert f'{result.grasps[0].quality:.4f}' in lines[0]
 
 

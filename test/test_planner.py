@@ -1,5 +1,6 @@
 """Tests of plan_grasps: rejections, invariance, determinism, parameters."""
 
+import collections
 import dataclasses
 
 import numpy as np
@@ -11,7 +12,8 @@ from quadgrasp_core.errors import MeshError, ParameterError, PlanningTimeout
 from quadgrasp_core.gripper import load_gripper
 from quadgrasp_core.meshes import clean_mesh
 from quadgrasp_core.planner import (
-    COUNT_KEYS, graspable_regions, plan_grasps, PlanParams, torque_reference_and_scale)
+    COUNT_KEYS, graspable_regions, plan_grasps, PlanParams, ranking_key,
+    torque_reference_and_scale)
 from quadgrasp_core.surfaces import Region, SurfaceType
 
 
@@ -175,10 +177,33 @@ def _moved_decomposition(decomposition, rotation, translation):
     return dataclasses.replace(decomposition, mesh=moved_mesh, regions=regions)
 
 
+def _expected_methods(decomposition, gripper, grasps):
+    """Return the contact model each pad of each grasp must use with contact_model analytic."""
+    mesh = decomposition.mesh
+    closed = ObjectGeometry(mesh.vertices, mesh.faces).close_pads(
+        gripper, np.array([g.position for g in grasps]), np.array([g.rotation for g in grasps]))
+    expected = []
+    for faces in closed['center_face']:
+        methods = []
+        for face in faces:
+            region = decomposition.regions[int(decomposition.face_labels[face])]
+            # The closed forms need a plane or a convex ellipsoid or cylinder under the pad
+            # centre; elsewhere (a saddle, another quadric) the planner integrates the mesh.
+            analytic = region.surface_type == SurfaceType.PLANE or (
+                region.surface_type in (SurfaceType.ELLIPSOID, SurfaceType.ELLIPTIC_CYLINDER)
+                and region.convex)
+            methods.append('analytic' if analytic else 'mesh')
+        expected.append(tuple(methods))
+    return expected
+
+
 @pytest.mark.parametrize('model, rel', [('analytic', 1e-6), ('mesh', 2e-2)])
 def test_rigid_motion_moves_the_poses_and_keeps_the_qualities(gripper, model, rel):
     # The mesh contact model samples the surface with float32 rays: on the elliptic bottle's
-    # sharply curved narrow end its areas vary by up to about 0.6 % with the pose.
+    # sharply curved narrow end its areas vary by up to about 0.6 % with the pose. With the
+    # analytic model, pads on regions without a closed form fall back to the mesh model
+    # (recorded as the patch's method), and their grasps get the mesh model's tolerance.
+    mesh_rel = 2e-2
     vertices, faces = shapes.elliptic_bottle()
     params = PlanParams(max_grasps=1000, contact_model=model)
     # The decomposition of the moved mesh is the moved decomposition (computed exactly here,
@@ -188,31 +213,42 @@ def test_rigid_motion_moves_the_poses_and_keeps_the_qualities(gripper, model, re
     decomposition = _moved_decomposition(decompose(vertices, faces), first, shift)
     base = plan_grasps(None, None, gripper, params=params, decomposition=decomposition)
     rotation, translation = _rigid(11)
-    moved = plan_grasps(None, None, gripper, params=params,
-                        decomposition=_moved_decomposition(decomposition, rotation,
-                                                           translation))
+    moved_decomposition = _moved_decomposition(decomposition, rotation, translation)
+    moved = plan_grasps(None, None, gripper, params=params, decomposition=moved_decomposition)
     assert len(base.grasps) >= 10
     assert moved.counts == base.counts
     assert moved.torque_scale == pytest.approx(base.torque_scale, rel=1e-9)
     np.testing.assert_allclose(moved.torque_reference, rotation @ base.torque_reference
                                + translation, atol=1e-9)
-    # Same candidates (the postures follow the regions' frames); the order of grasps whose
-    # qualities tie up to round-off may differ.
+    # Same candidates (the postures follow the regions' frames). With the analytic model in the
+    # same order (qualities equal up to round-off tie, and ties go by surface id and candidate
+    # index); the mesh model's qualities vary with the pose, which may reorder close ones.
+    keys = [(g.surface_id, g.candidate_index) for g in base.grasps]
     by_key = {(g.surface_id, g.candidate_index): g for g in moved.grasps}
-    assert set(by_key) == {(g.surface_id, g.candidate_index) for g in base.grasps}
-    for a in base.grasps:
-        b = by_key[(a.surface_id, a.candidate_index)]
+    assert set(by_key) == set(keys)
+    if model == 'analytic':
+        assert [(g.surface_id, g.candidate_index) for g in moved.grasps] == keys
+        expected = _expected_methods(moved_decomposition, gripper, moved.grasps)
+        assert sum(m == ('analytic', 'analytic') for m in expected) >= 10
+    else:
+        expected = [('mesh', 'mesh')] * len(moved.grasps)
+    for b, methods in zip(moved.grasps, expected):
+        a = next(g for g in base.grasps
+                 if (g.surface_id, g.candidate_index) == (b.surface_id, b.candidate_index))
+        assert tuple(p.method for p in b.contacts) == methods
+        assert tuple(p.method for p in a.contacts) == methods
+        tol = rel if methods == ('analytic', 'analytic') else mesh_rel
         np.testing.assert_allclose(b.position, rotation @ a.position + translation, atol=1e-6)
         np.testing.assert_allclose(b.rotation, rotation @ a.rotation, atol=1e-9)
-        assert b.quality == pytest.approx(a.quality, rel=rel)
-        assert b.quality_linf == pytest.approx(a.quality_linf, rel=rel)
+        assert b.quality == pytest.approx(a.quality, rel=tol)
+        assert b.quality_linf == pytest.approx(a.quality_linf, rel=tol)
         assert b.opening_width == pytest.approx(a.opening_width, abs=1e-7)
         for pa, pb in zip(a.contacts, b.contacts):
-            assert pb.method == model
-            assert pb.area == pytest.approx(pa.area, rel=rel)
-            assert pb.e_n == pytest.approx(pa.e_n, rel=rel)
+            contact_tol = rel if pb.method == 'analytic' else mesh_rel
+            assert pb.area == pytest.approx(pa.area, rel=contact_tol)
+            assert pb.e_n == pytest.approx(pa.e_n, rel=contact_tol)
             np.testing.assert_allclose(pb.centroid, rotation @ pa.centroid + translation,
-                                       atol=max(1e-7, 5e-3 * rel))
+                                       atol=max(1e-7, 5e-3 * contact_tol))
 
 
 def test_same_input_same_output(gripper):
@@ -233,15 +269,33 @@ def test_same_input_same_output(gripper):
 def test_ranking_is_by_quality_then_surface_then_index(gripper):
     vertices, faces = shapes.box((0.05, 0.07, 0.1))
     result = plan_grasps(vertices, faces, gripper, params=PlanParams(max_grasps=100))
-    keys = [(-g.quality, g.surface_id, g.candidate_index) for g in result.grasps]
-    assert keys == sorted(keys)
-    assert [g.rank for g in result.grasps] == list(range(len(result.grasps)))
+    assert [g.rank for g in result.grasps] == list(range(1, len(result.grasps) + 1))
+    best = result.grasps[0].quality
+    for a, b in zip(result.grasps, result.grasps[1:]):
+        # Qualities within 1e-9 of the best tie; then the lower (surface, index) comes first.
+        if abs(a.quality - b.quality) > 1e-9 * best:
+            assert a.quality > b.quality
+        else:
+            assert (a.surface_id, a.candidate_index) < (b.surface_id, b.candidate_index)
     for grasp in result.grasps:
         quat = grasp.quaternion_xyzw
         assert np.linalg.norm(quat) == pytest.approx(1.0)
         assert quat[3] >= 0.0
         assert grasp.quality_linf > 0.0
         assert grasp.quality_l1 == grasp.quality
+
+
+def test_ranking_key_ties_qualities_equal_up_to_round_off():
+    Item = collections.namedtuple('Item', 'quality surface_id candidate_index')
+    items = [Item(0.04 * (1.0 + 3e-16), 2, 9), Item(0.04, 2, 3), Item(0.04 * (1.0 - 2e-16), 1, 7),
+             Item(0.05, 3, 0), Item(0.04 * (1.0 - 1e-6), 0, 0), Item(0.0, 0, 1)]
+    ordered = sorted(items, key=ranking_key([i.quality for i in items]))
+    assert [(i.surface_id, i.candidate_index) for i in ordered] == [
+        (3, 0), (1, 7), (2, 3), (2, 9), (0, 0), (0, 1)]
+    # A common factor (another unit, say) does not change the order.
+    scaled = [i._replace(quality=i.quality * 1e-3) for i in items]
+    assert sorted(scaled, key=ranking_key([i.quality for i in scaled])) == [
+        i._replace(quality=i.quality * 1e-3) for i in ordered]
 
 
 def test_min_quality_max_grasps_and_surface_types_filter(gripper):

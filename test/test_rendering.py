@@ -51,7 +51,7 @@ def test_png_shows_region_colours_and_grasps(tmp_path, box_regions, gripper):
     rendering.render_png(plain, vertices, faces, face_labels=labels, region_types=types,
                          title='box')
     rendering.render_png(drawn, vertices, faces, face_labels=labels, region_types=types,
-                         grasps=[_grasp(0, 0.09, 0.031), _grasp(1, 0.03, 0.022)],
+                         grasps=[_grasp(1, 0.09, 0.031), _grasp(2, 0.03, 0.022)],
                          gripper=gripper, title='box', subtitle='two grasps')
     rgb_plain, rgb = _pixels(plain), _pixels(drawn)
     assert rgb.shape == (800, 1200, 3)
@@ -130,7 +130,7 @@ def test_save_failure_leaves_no_file_and_keeps_an_old_one(tmp_path):
     {'faces': np.array([[0, 1, 9]])},
     {'face_labels': np.zeros(3, dtype=int), 'region_types': [1]},
     {'face_labels': np.zeros(4, dtype=int), 'region_types': [42]},
-    {'grasps': [_grasp(0, 0.0, 0.1)]},
+    {'grasps': [_grasp(1, 0.0, 0.1)]},
 ])
 def test_bad_input_raises_parameter_error(change):
     arguments = {'vertices': np.eye(4, 3), 'faces': np.array([[0, 1, 2], [0, 2, 3], [0, 3, 1],
@@ -169,13 +169,13 @@ def test_region_borders_lie_on_the_box_edges(box_regions):
 
 def test_twin_grasps_share_one_outline_and_label(box_regions, gripper):
     vertices, faces, labels, types = box_regions
-    first = _grasp(0, 0.06, 0.05)
-    turned = dict(first, rank=1)  # 180 degrees about the approach axis: x and y flip
+    first = _grasp(1, 0.06, 0.05)
+    turned = dict(first, rank=2)  # 180 degrees about the approach axis: x and y flip
     turned['rotation'] = first['rotation'] @ np.diag([-1.0, -1.0, 1.0])
-    other = _grasp(2, 0.02, 0.04)
+    other = _grasp(3, 0.02, 0.04)
     figure = rendering.render_figure(vertices, faces, face_labels=labels, region_types=types,
                                      grasps=[first, turned, other], gripper=gripper)
     texts = [t.get_text() for t in figure.axes[0].texts]
-    assert sorted(texts) == ['#0/1 0.05', '#2 0.04']
+    assert sorted(texts) == ['#1/2 0.05', '#3 0.04']
     rows = [t.get_text() for t in figure.texts if t.get_text().startswith('#')]
-    assert len(rows) == 3 and rows[1].endswith('(=#0)')
+    assert len(rows) == 3 and rows[1].endswith('(=#1)')
