@@ -15,11 +15,12 @@ the top of the heap and merged only if its fresh cost is still the least; since 
 can overestimate (a small cluster's plane cost drops once it is big enough for a quadric),
 every stale cost is refreshed whenever the least cost passes one of a ladder of levels (the
 tolerance times powers of SWEEP_FACTOR), so no merge cheaper than the tolerance is left
-behind when the clustering passes it. The lazy order makes 0.4-3 solves per face and gives
+behind when the clustering passes it. The lazy order makes 0.4-2.5 solves per face and gives
 the same partition as the exact order on the box, sphere, elliptic tube, capsule, bottle and
-duck test objects; on a torus the same 4 regions with different seams; on noisy scans about
-as many regions, not the same ones (ycb_master_chef_can 13 against 15, duck_pybullet 20
-against 20), at 2-6 times fewer solves.
+duck test objects; on noisy scans about as many regions, not the same ones
+(ycb_master_chef_can 15 against 14, duck_pybullet 19 against 20, ycb_apple 17 against 21),
+at 2.5-3 times fewer solves; on a torus (no quadric) 4 regions against 2, all within the
+tolerance.
 
 Cost of merging clusters A and B. Let F be the best fit of A u B: the Taubin quadric when
 it is not a pair of planes, else the least-squares plane (a pair of planes would join the
@@ -60,11 +61,11 @@ MIN_QUADRIC_FACES = 3
 
 # Lazy mode refreshes every stale merge cost when the least cost passes the tolerance, and
 # each factor SWEEP_FACTOR (in RMS distance) below and above it, from SWEEP_LEVELS_BELOW
-# factors below up to the ceiling. With 12 levels below scans cost about 3 solves per face;
-# 4 levels give the same test-object partitions at 1.3-1.8 solves per face (30 % faster
-# end to end) but other regions on some objects (the neck of shapes.elliptic_bottle).
+# factors below up to the ceiling. 6 levels below: scans cost 2-2.5 solves per face (12
+# levels: 3, the same partitions of the test objects and of shapes.elliptic_bottle); 4
+# levels: 1.3-1.8, but other regions on shapes.elliptic_bottle (its neck).
 SWEEP_FACTOR = 2.0
-SWEEP_LEVELS_BELOW = 12
+SWEEP_LEVELS_BELOW = 6
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
