@@ -25,9 +25,18 @@ fingers moving in from the fully open position:
   to get there from outside the object (``approach_length`` = the mesh's bounding-box
   diagonal by default), so postures that put the palm inside a concavity or behind a handle
   collide.
+
+Box queries (``box_collides``) run python-fcl against only the triangles that can meet the
+box: an exact cull in the box's frame first drops every triangle whose three corners lie
+beyond the same face plane of the box (such a triangle cannot meet it) and answers at once
+when a mesh vertex lies inside the box (its triangles meet it); fcl then decides on the
+remaining triangles, which straddle the box's slabs near its edges. Same answers as fcl against
+the whole mesh, without building the BVH of a 16k-face scan (about 50 ms) for a few dozen
+boxes. ``ray_intersector`` lets the caller share one embree scene with ``contact.MeshContact``.
 """
 
 import fcl
+import numba
 import numpy as np
 import trimesh
 
@@ -45,10 +54,13 @@ class ObjectGeometry:
     ----------
     vertices : (n, 3) float64, metres
     faces : (m, 3) int64, indices into ``vertices``
+    ray_intersector : trimesh ray intersector of this same mesh, optional
+        Shared with another user of the mesh (``contact.MeshContact.intersector``); None:
+        built here (embree when ``embreex`` is installed).
 
     """
 
-    def __init__(self, vertices, faces):
+    def __init__(self, vertices, faces, ray_intersector=None):
         vertices = np.ascontiguousarray(vertices, dtype=np.float64)
         faces = np.ascontiguousarray(faces, dtype=np.int64)
         if vertices.ndim != 2 or vertices.shape[1] != 3 or len(vertices) < 3:
@@ -65,8 +77,10 @@ class ObjectGeometry:
         self.bounds = np.array([vertices.min(axis=0), vertices.max(axis=0)])
         self.center = self.bounds.mean(axis=0)
         self.diagonal = float(np.linalg.norm(self.bounds[1] - self.bounds[0]))
-        self._mesh = trimesh.Trimesh(vertices=vertices, faces=faces, process=False)
-        self._intersector = self._mesh.ray
+        if ray_intersector is None:
+            ray_intersector = trimesh.Trimesh(vertices=vertices, faces=faces, process=False).ray
+        self._intersector = ray_intersector
+        self._faces32 = faces.astype(np.int32)
         self._fcl_object = None
 
     @property
@@ -75,7 +89,7 @@ class ObjectGeometry:
         if self._fcl_object is None:
             bvh = fcl.BVHModel()
             bvh.beginModel(len(self.vertices), len(self.faces))
-            bvh.addSubModel(self.vertices, self.faces.astype(np.int32))
+            bvh.addSubModel(self.vertices, self._faces32)
             bvh.endModel()
             self._bvh = bvh
             self._fcl_object = fcl.CollisionObject(bvh, fcl.Transform())
@@ -219,16 +233,69 @@ class ObjectGeometry:
         arguments and the module docstring for the model.
         """
         rotation = np.asarray(rotation, dtype=np.float64)
-        request = fcl.CollisionRequest()
         for part, half, centre in self.gripper_boxes(
                 gripper, np.asarray(position, dtype=np.float64), rotation, width, clearance,
                 approach_length):
-            box = fcl.CollisionObject(
-                fcl.Box(*(2.0 * half)), fcl.Transform(rotation, centre))
-            result = fcl.CollisionResult()
-            if fcl.collide(box, self._object, request, result) > 0:
+            if self.box_collides(half, centre, rotation):
                 return part
         return ''
+
+    def box_collides(self, half, centre, rotation):
+        """
+        Return True when the solid oriented box meets the mesh (python-fcl, see the module).
+
+        ``half`` (3,) metres half extents, ``centre`` (3,) metres, ``rotation`` (3, 3) the box
+        axes as columns (mesh frame).
+        """
+        half = np.ascontiguousarray(half, dtype=np.float64)
+        centre = np.ascontiguousarray(centre, dtype=np.float64)
+        rotation = np.ascontiguousarray(rotation, dtype=np.float64)
+        inside, near = _box_cull(self.vertices, self._faces32, centre, rotation, half)
+        if inside:
+            return True  # a vertex inside the closed box: its triangles meet it
+        if len(near) == 0:
+            return False  # every triangle lies beyond one face plane of the box
+        faces = self._faces32[near]
+        used, inverse = np.unique(faces, return_inverse=True)
+        bvh = fcl.BVHModel()
+        bvh.beginModel(len(used), len(faces))
+        bvh.addSubModel(self.vertices[used], inverse.reshape(-1, 3).astype(np.int32))
+        bvh.endModel()
+        box = fcl.CollisionObject(fcl.Box(*(2.0 * half)), fcl.Transform(rotation, centre))
+        return fcl.collide(box, fcl.CollisionObject(bvh, fcl.Transform()),
+                           fcl.CollisionRequest(), fcl.CollisionResult()) > 0
+
+
+@numba.njit(cache=True)
+def _box_cull(vertices, faces, centre, rotation, half):
+    """
+    Return ``(inside, near)`` of an oriented box against a triangle mesh (exact cull).
+
+    ``inside``: a vertex lies in the closed box. Otherwise ``near`` (k,) int64: the triangles
+    not entirely beyond one face plane of the box (the only ones that can meet it).
+    """
+    n = vertices.shape[0]
+    code = np.empty(n, dtype=np.uint8)
+    for i in range(n):
+        bits = 0
+        for k in range(3):
+            value = ((vertices[i, 0] - centre[0]) * rotation[0, k]
+                     + (vertices[i, 1] - centre[1]) * rotation[1, k]
+                     + (vertices[i, 2] - centre[2]) * rotation[2, k])
+            if value < -half[k]:
+                bits |= 1 << k
+            elif value > half[k]:
+                bits |= 8 << k
+        if bits == 0:
+            return True, np.empty(0, dtype=np.int64)
+        code[i] = bits
+    near = np.empty(faces.shape[0], dtype=np.int64)
+    count = 0
+    for f in range(faces.shape[0]):
+        if (code[faces[f, 0]] & code[faces[f, 1]] & code[faces[f, 2]]) == 0:
+            near[count] = f
+            count += 1
+    return False, near[:count]
 
 
 def point_in_box(points, half, centre, rotation):

@@ -987,6 +987,11 @@ class MeshContact:
         """Build from any object with ``vertices`` and ``faces`` (trimesh, ``CleanMesh``)."""
         return cls(mesh.vertices, mesh.faces)
 
+    @property
+    def intersector(self):
+        """Return the trimesh ray caster of the mesh (shared with ``collision.ObjectGeometry``)."""
+        return self._intersector
+
     def ray_distances(self, origins, directions):
         """
         Return the distance to the first surface hit along each ray (inf on a miss).

@@ -419,9 +419,12 @@ class _MeshTools:
         return self._mesh() is mesh
 
     def geometry(self):
+        # One ray intersector (embree scene) for the pad closing and the mesh contact model.
+        contact = self.mesh_contact()
         with self._lock:
             if self._geometry is None:
-                self._geometry = ObjectGeometry(self._vertices, self._faces)
+                self._geometry = ObjectGeometry(self._vertices, self._faces,
+                                                ray_intersector=contact.intersector)
             return self._geometry
 
     def mesh_contact(self):

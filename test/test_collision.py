@@ -172,3 +172,27 @@ def test_bad_meshes_raise_value_errors():
         ObjectGeometry(np.array([[0, 0, 0], [1, 0, 0], [0, np.nan, 0]]), np.array([[0, 1, 2]]))
     with pytest.raises(ValueError, match='indices'):
         ObjectGeometry(np.eye(3), np.array([[0, 1, 3]]))
+
+
+@pytest.mark.parametrize('shape', ['box', 'sphere', 'mug'])
+def test_culled_box_queries_agree_with_fcl_on_the_whole_mesh(shape):
+    # Reference: python-fcl against the BVH of the whole mesh. The large faces of a box are
+    # crossed by small boxes without a vertex inside (the straddling case the cull leaves
+    # to fcl); the sphere and the mug have vertices inside most hitting boxes.
+    vertices, faces = {'box': lambda: shapes.box((0.05, 0.07, 0.1)),
+                       'sphere': lambda: shapes.sphere(0.03, subdivisions=3),
+                       'mug': shapes.mug}[shape]()
+    geometry = ObjectGeometry(vertices, faces)
+    rng = np.random.default_rng(17)
+    low, high = geometry.bounds
+    outcomes = {True: 0, False: 0}
+    for _ in range(300):
+        q, r = np.linalg.qr(rng.normal(size=(3, 3)))
+        q = q * np.sign(np.diag(r))
+        q[:, 2] *= np.linalg.det(q)  # a rotation (fcl reads the matrix as a quaternion)
+        half = rng.uniform(0.001, 0.02, size=3)
+        centre = rng.uniform(low - 0.01, high + 0.01)
+        expected = _fcl_box_hits(geometry, half, centre, q)
+        assert geometry.box_collides(half, centre, q) == expected, (half, centre)
+        outcomes[expected] += 1
+    assert outcomes[True] > 30 and outcomes[False] > 30
