@@ -51,7 +51,8 @@
       # Speed shortcut: unions closer than this to a plane are costed as planes (0 disables it; at
       # most plane_tolerance). Range [0, 0.1].
       plane_skip: 0.0
-    # Topic of shape_msgs/Mesh objects (transient local QoS). Read-only (set at start).
+    # Topic of shape_msgs/Mesh objects: reliable, latched (transient local) or volatile publishers.
+    # Read-only (set at start).
     mesh_topic: mesh
     # Topic of the visualization_msgs/MarkerArray of regions, fitted surfaces and grasps.
     # Read-only (set at start).

@@ -3,8 +3,10 @@ The ``grasp_planner`` node: mesh subscription, ``plan_grasps`` service, cluster 
 
 Interfaces (names are parameters, shown with their defaults):
 
-- subscribes ``mesh`` (``shape_msgs/Mesh``, reliable, transient local: a latched publisher's
-  last mesh is received); each new mesh is decomposed once in the background and cached;
+- subscribes ``mesh`` (``shape_msgs/Mesh``) with two reliable readers, one transient local (a
+  latched publisher's last mesh is received) and one volatile (publishers with the default QoS,
+  e.g. ``ros2 topic pub``, are received too); a message that reaches both is handled once, and
+  each new mesh is decomposed once in the background and cached by content hash;
 - serves ``plan_grasps`` (``quadgrasp_interfaces/srv/PlanGrasps``) on the request's inline mesh,
   the mesh cached under the request's ``object_id``, or the last mesh received;
 - publishes ``clusters`` (``visualization_msgs/MarkerArray``, transient local): one triangle
@@ -20,6 +22,7 @@ when the node is spun by a ``MultiThreadedExecutor`` (as ``main`` does). Failed 
 import collections
 import concurrent.futures
 import dataclasses
+import hashlib
 import math
 import os
 import queue
@@ -67,11 +70,13 @@ import rclpy
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.executors import ExternalShutdownException
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy
 from rclpy.qos import HistoryPolicy
+from rclpy.qos import QoSPolicyKind
 from rclpy.qos import QoSProfile
 from rclpy.qos import ReliabilityPolicy
 from shape_msgs.msg import Mesh
@@ -91,6 +96,9 @@ SERVICE_QUEUE_DEPTH = 1000
 # A mesh may have at most this many vertices per allowed triangle (max_mesh_faces): a triangle
 # soup has 3; more means unused vertices that would only cost conversion time.
 MAX_VERTICES_PER_FACE = 3
+# Messages remembered by the mesh readers to drop the second copy of a latched publisher's mesh
+# (it reaches both the transient-local and the volatile reader).
+SEEN_MESH_MESSAGES = 16
 # Slice, in seconds, in which a waiting callback checks whether the node is shutting down.
 WAIT_SLICE = 0.05
 
@@ -184,8 +192,8 @@ def parameter_specs():
     specs += _planner_threshold_specs(plan)
     specs += _decomposition_specs(plan.decomposition)
     specs += [
-        ParameterSpec('mesh_topic', 'mesh', 'Topic of shape_msgs/Mesh objects (transient '
-                      'local QoS).', read_only=True),
+        ParameterSpec('mesh_topic', 'mesh', 'Topic of shape_msgs/Mesh objects (reliable; '
+                      'latched or volatile publishers).', read_only=True),
         ParameterSpec('markers_topic', 'clusters', 'Topic of the visualization_msgs/'
                       'MarkerArray of regions, fitted surfaces and grasps.', read_only=True),
         ParameterSpec('service_name', 'plan_grasps', 'Name of the PlanGrasps service.',
@@ -392,14 +400,29 @@ class GraspPlannerNode(Node):
         latched = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
                              reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        volatile = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
+                              reliability=ReliabilityPolicy.RELIABLE,
+                              durability=DurabilityPolicy.VOLATILE)
         service_qos = QoSProfile(depth=SERVICE_QUEUE_DEPTH, history=HistoryPolicy.KEEP_LAST,
                                  reliability=ReliabilityPolicy.RELIABLE,
                                  durability=DurabilityPolicy.VOLATILE)
         self._marker_publisher = self.create_publisher(
             MarkerArray, self.get_parameter('markers_topic').value, latched)
-        self._mesh_subscription = self.create_subscription(
-            Mesh, self.get_parameter('mesh_topic').value, self._on_mesh, latched,
-            callback_group=MutuallyExclusiveCallbackGroup(), raw=True)
+        # Two readers of the mesh topic: a transient-local one receives a latched publisher's
+        # last mesh (a volatile reader would miss it), a volatile one receives publishers with
+        # the default QoS (incompatible with a transient-local reader). A latched publisher's
+        # new meshes reach both; _on_mesh drops the second copy. One mutually exclusive group:
+        # the copies are handled one after the other, so the duplicate check cannot race.
+        mesh_group = MutuallyExclusiveCallbackGroup()
+        mesh_topic = self.get_parameter('mesh_topic').value
+        self._mesh_subscriptions = tuple(
+            self.create_subscription(
+                Mesh, mesh_topic, self._on_mesh, qos, callback_group=mesh_group, raw=True,
+                event_callbacks=SubscriptionEventCallbacks(
+                    incompatible_qos=self._on_incompatible_mesh_publisher))
+            for qos in (latched, volatile))
+        self._mesh_subscription = self._mesh_subscriptions[0]
+        self._seen_meshes = collections.deque(maxlen=SEEN_MESH_MESSAGES)
         self._service = self.create_service(
             PlanGrasps, self.get_parameter('service_name').value, self._on_plan_grasps,
             qos_profile=service_qos, callback_group=ReentrantCallbackGroup())
@@ -509,8 +532,33 @@ class GraspPlannerNode(Node):
 
     # ---- mesh topic ----
 
-    def _on_mesh(self, data):
+    def _on_incompatible_mesh_publisher(self, event):
+        """Log a mesh publisher that neither mesh reader can receive from."""
+        kind = int(getattr(event.last_policy_kind, 'value', event.last_policy_kind))
+        if kind == QoSPolicyKind.DURABILITY.value:
+            # A volatile publisher and the transient-local reader: the volatile reader gets it.
+            self.get_logger().debug('mesh topic: a volatile publisher is read by the volatile '
+                                    'reader only')
+            return
+        self.get_logger().warning(
+            f'mesh topic: a publisher on {self._mesh_subscription.topic_name} offers a QoS '
+            f'that no mesh reader accepts (policy {QoSPolicyKind(kind).name}); publish meshes '
+            'reliable (transient local to latch them)')
+
+    @staticmethod
+    def _mesh_message_key(data, info):
+        """Return what identifies one published message (both readers get a latched one)."""
+        # Message info has no publisher id: the source time stamp (ns) and the publisher's
+        # sequence number tell two publishers' messages apart, the digest their contents.
+        digest = hashlib.blake2b(data, digest_size=16).digest()
+        return (info.get('source_timestamp'), info.get('publication_sequence_number'), digest)
+
+    def _on_mesh(self, data, info):
         """Store a mesh received on the topic and start its decomposition in the background."""
+        key = self._mesh_message_key(data, info)
+        if key in self._seen_meshes:
+            return  # the same message, received by the other mesh reader
+        self._seen_meshes.append(key)
         settings = self._settings
         topic = self._mesh_subscription.topic_name
         try:

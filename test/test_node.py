@@ -8,6 +8,7 @@ from msg_adapters.markers import NS_GRASPS
 from msg_adapters.markers import NS_REGIONS
 from msg_adapters.markers import NS_SURFACES
 from msg_adapters.meshes import mesh_cdr
+from msg_adapters.meshes import mesh_digest
 from msg_adapters.services import plan_request
 from msg_adapters.services import response_arrays
 import numpy as np
@@ -358,6 +359,55 @@ def test_latched_topic_mesh_is_received_and_used(mesh):
         # Markers of the topic mesh (regions only) come in marker_frame.
         topic_markers = _markers_in(harness, 'object')
         assert {m.ns for m in topic_markers.markers[1:]} >= {NS_REGIONS}
+    finally:
+        harness.close()
+
+
+def _next_topic_mesh(harness, previous, timeout=30.0):
+    """Spin until the node stores a topic mesh other than the object previous; return it."""
+    node = harness.node
+    assert harness.spin_until(
+        lambda: node._topic_mesh is not None and node._topic_mesh is not previous, timeout)
+    return node._topic_mesh
+
+
+def _no_new_topic_mesh(harness, current):
+    """Return True when no other topic mesh is stored within a second (no second copy)."""
+    return not harness.spin_until(lambda: harness.node._topic_mesh is not current, timeout=1.0)
+
+
+def test_default_qos_publishers_are_received_and_latched_copies_handled_once(mesh):
+    vertices, faces = mesh
+    other_v, other_f = builtin_object('ellipsoid')
+    harness = Harness()
+    try:
+        # A publisher with the default QoS (volatile), as ros2 topic pub or most nodes use.
+        plain = harness.client_node.create_publisher(Mesh, 'mesh', 10)
+        assert harness.spin_until(lambda: plain.get_subscription_count() >= 1)
+        plain.publish(mesh_cdr(other_v, other_f))
+        first = _next_topic_mesh(harness, None)
+        assert first.digest == mesh_digest(other_v, other_f)
+        assert _no_new_topic_mesh(harness, first)
+        from_topic = harness.call(plan_request())
+        inline = harness.call(plan_request(other_v, other_f))
+        assert from_topic.success and inline.cache_hit, from_topic.message
+        assert list(from_topic.qualities) == list(inline.qualities)
+        # A latched publisher's new mesh reaches both readers: it is handled once.
+        assert harness.spin_until(lambda: harness.mesh_publisher.get_subscription_count() >= 2)
+        harness.mesh_publisher.publish(mesh_cdr(vertices, faces))
+        second = _next_topic_mesh(harness, first)
+        assert second.digest == mesh_digest(vertices, faces)
+        assert _no_new_topic_mesh(harness, second)
+        # The same content published again (a new message) is the last mesh again, from
+        # either publisher.
+        plain.publish(mesh_cdr(other_v, other_f))
+        third = _next_topic_mesh(harness, second)
+        assert third.digest == first.digest
+        harness.mesh_publisher.publish(mesh_cdr(other_v, other_f))
+        fourth = _next_topic_mesh(harness, third)
+        assert fourth.digest == first.digest
+        assert _no_new_topic_mesh(harness, fourth)
+        assert harness.call(plan_request()).cache_hit  # decomposed once, then cached
     finally:
         harness.close()
 
