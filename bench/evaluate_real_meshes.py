@@ -19,6 +19,7 @@ import json
 import os
 import pathlib
 import platform
+import subprocess
 import sys
 import time
 
@@ -52,6 +53,18 @@ def reference_seconds(repeat=5):
         a @ a
         best = min(best, time.perf_counter() - start)
     return best
+
+
+def source_revision():
+    """Return the git commit of the code evaluated (with ``+dirty`` for uncommitted changes)."""
+    try:
+        commit = subprocess.run(['git', 'rev-parse', '--short', 'HEAD'], cwd=REPO, check=True,
+                                capture_output=True, text=True).stdout.strip()
+        dirty = subprocess.run(['git', 'status', '--porcelain', '--', 'quadgrasp_core'],
+                               cwd=REPO, check=True, capture_output=True, text=True).stdout
+    except (OSError, subprocess.CalledProcessError):
+        return 'unknown'
+    return commit + ('+dirty' if dirty.strip() else '')
 
 
 def load_mesh(path):
@@ -93,7 +106,7 @@ def evaluate(path, gripper, repeat):
     return row
 
 
-def markdown(rows, gripper, ref, machine):
+def markdown(rows, gripper, ref, machine, revision='unknown'):
     """Return the Markdown report of the evaluated rows."""
     lines = [
         '# Planner on the real meshes of ../shared/meshes',
@@ -103,7 +116,8 @@ def markdown(rows, gripper, ref, machine):
         f'{gripper.pad_length * 1e3:g} mm, mu {gripper.friction_coefficient:g}, '
         f'indentation {gripper.indentation_depth * 1e3:g} mm), default `PlanParams` '
         '(mesh contact model, stress-based e_n, L1 epsilon). One core. '
-        f'Machine: {machine}; reference workload {ref * 1e3:.1f} ms (times / ref in brackets).',
+        f'Machine: {machine}; reference workload {ref * 1e3:.1f} ms (times / ref in brackets). '
+        f'Code: commit {revision} (quadgrasp_core).',
         '',
         'Surfaces: P plane, E ellipsoid, C elliptic cylinder, o other types. Rejections: '
         'open(ing), coll(ision), off (surface), curv(ature), qual(ity). Areas: the best '
@@ -169,7 +183,7 @@ def main(argv=None):
         except QuadgraspError as error:
             rows.append({'object': name, 'faces': entry.get('faces'), 'error': str(error)})
         print(f'{name}: done', file=sys.stderr)
-    text = markdown(rows, gripper, ref, machine)
+    text = markdown(rows, gripper, ref, machine, source_revision())
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(text)
     print(text)

@@ -81,6 +81,11 @@ class ObjectGeometry:
             ray_intersector = trimesh.Trimesh(vertices=vertices, faces=faces, process=False).ray
         self._intersector = ray_intersector
         self._faces32 = faces.astype(np.int32)
+        # The box cull looks at vertices: keep only those of some face (an unreferenced vertex
+        # inside a box is no collision).
+        used, inverse = np.unique(faces, return_inverse=True)
+        self._cull_vertices = np.ascontiguousarray(vertices[used])
+        self._cull_faces = inverse.reshape(-1, 3).astype(np.int32)
         self._fcl_object = None
 
     @property
@@ -250,16 +255,16 @@ class ObjectGeometry:
         half = np.ascontiguousarray(half, dtype=np.float64)
         centre = np.ascontiguousarray(centre, dtype=np.float64)
         rotation = np.ascontiguousarray(rotation, dtype=np.float64)
-        inside, near = _box_cull(self.vertices, self._faces32, centre, rotation, half)
+        inside, near = _box_cull(self._cull_vertices, self._cull_faces, centre, rotation, half)
         if inside:
             return True  # a vertex inside the closed box: its triangles meet it
         if len(near) == 0:
             return False  # every triangle lies beyond one face plane of the box
-        faces = self._faces32[near]
+        faces = self._cull_faces[near]
         used, inverse = np.unique(faces, return_inverse=True)
         bvh = fcl.BVHModel()
         bvh.beginModel(len(used), len(faces))
-        bvh.addSubModel(self.vertices[used], inverse.reshape(-1, 3).astype(np.int32))
+        bvh.addSubModel(self._cull_vertices[used], inverse.reshape(-1, 3).astype(np.int32))
         bvh.endModel()
         box = fcl.CollisionObject(fcl.Box(*(2.0 * half)), fcl.Transform(rotation, centre))
         return fcl.collide(box, fcl.CollisionObject(bvh, fcl.Transform()),

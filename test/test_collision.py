@@ -196,3 +196,11 @@ def test_culled_box_queries_agree_with_fcl_on_the_whole_mesh(shape):
         assert geometry.box_collides(half, centre, q) == expected, (half, centre)
         outcomes[expected] += 1
     assert outcomes[True] > 30 and outcomes[False] > 30
+
+
+def test_a_vertex_of_no_face_is_no_collision():
+    vertices, faces = shapes.box((0.05, 0.07, 0.1))
+    stray = np.vstack([vertices, [[0.3, 0.0, 0.0]]])
+    geometry = ObjectGeometry(stray, faces)
+    assert not geometry.box_collides(np.full(3, 0.01), np.array([0.3, 0.0, 0.0]), np.eye(3))
+    assert geometry.box_collides(np.full(3, 0.01), np.array([0.025, 0.0, 0.05]), np.eye(3))
