@@ -109,8 +109,11 @@ class PlanParams:
     metric : str
         ``'l1'`` or ``'linf'``: the epsilon used for ranking (both are reported).
     contact_model : str
-        ``'mesh'`` (sample the actual mesh under the pad) or ``'analytic'`` (from the region's
-        quadric; pads on regions without a convex quadric fall back to the mesh model).
+        ``'mesh'`` (sample the actual mesh under the pad) or ``'analytic'`` (from the quadric
+        of the region under the pad centre). With ``'analytic'``, a pad whose centre lands on
+        a region without a closed form (a type other than plane, ellipsoid and elliptic
+        cylinder, or a non-convex one: the opposite pad of a plane posture, patch postures on
+        other types) gets the mesh model instead; its patch says so (``method = 'mesh'``).
     e_n_model : str
         ``'stress'`` (e_n of the Winkler stress, the paper) or ``'ciocarlie'`` (8/15 sqrt(ab),
         the baseline).
