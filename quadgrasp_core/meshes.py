@@ -93,44 +93,95 @@ class CleanMesh:
         return float(self.face_areas.sum())
 
 
-def _validated_arrays(vertices, faces):
+def validated_mesh_arrays(vertices, faces, all_vertices_finite=False):
+    """
+    Return the vertex and face arrays of a triangle mesh, checked, as float64 and int64.
+
+    Only array checks are made (no cleaning): shapes, dtypes, emptiness, index range and finite
+    coordinates. :func:`clean_mesh` calls it first; message adapters can call it to reject a
+    malformed message with the same words.
+
+    Parameters
+    ----------
+    vertices : (n, 3) array_like of float, metres
+        Vertex coordinates.
+    faces : (m, 3) array_like of int
+        Vertex indices of each triangle, each in ``[0, n)``. Floats are accepted when they are
+        whole numbers.
+    all_vertices_finite : bool
+        False (default): only vertices that some face uses must be finite (unused ones are
+        dropped at intake anyway). True: every vertex must be finite.
+
+    Returns
+    -------
+    vertices : (n, 3) float64, metres
+    faces : (m, 3) int64
+
+    Raises
+    ------
+    MeshError
+        Non-numeric input, wrong shapes, no vertices or no triangles, non-integer or
+        out-of-range indices, NaN or infinite coordinates; the message says which vertex or
+        triangle is wrong and what to send instead.
+
+    """
     try:
         v = np.asarray(vertices, dtype=np.float64)
     except (TypeError, ValueError) as exc:
-        raise MeshError(f'vertices are not numeric: {exc}') from None
-    f_raw = np.asarray(faces)
+        raise MeshError(
+            f'mesh vertices are not numeric ({exc}); send an (n, 3) array of coordinates in '
+            f'metres') from None
+    try:
+        f_raw = np.asarray(faces)
+    except (TypeError, ValueError) as exc:
+        raise MeshError(
+            f'mesh faces are not an integer array ({exc}); send an (m, 3) array of vertex '
+            f'indices') from None
     if v.ndim != 2 or v.shape[1] != 3:
-        raise MeshError(f'vertices must have shape (n, 3), got {v.shape}')
+        raise MeshError(
+            f'mesh vertices must have shape (n, 3), got {v.shape}: one row x, y, z (metres) '
+            f'per vertex')
     if f_raw.ndim != 2 or f_raw.shape[1] != 3:
-        raise MeshError(f'faces must have shape (m, 3) (triangles), got {f_raw.shape}')
+        raise MeshError(
+            f'mesh faces must have shape (m, 3) (triangles), got {f_raw.shape}: one row of '
+            f'three vertex indices per triangle')
     if len(v) == 0 or len(f_raw) == 0:
         raise MeshError(
-            f'the mesh is empty ({len(v)} vertices, {len(f_raw)} faces); '
-            f'need at least {tolerances.MIN_FACES} triangles')
+            f'the mesh is empty ({len(v)} vertices, {len(f_raw)} faces: no triangles); send '
+            f'at least {tolerances.MIN_FACES} triangles')
     if f_raw.dtype.kind not in 'iu':
         if f_raw.dtype.kind == 'f' and np.all(np.isfinite(f_raw)) and np.all(
                 f_raw == np.round(f_raw)):
             f_raw = f_raw.astype(np.int64)
         else:
-            raise MeshError(f'face indices must be integers, got dtype {f_raw.dtype}')
+            raise MeshError(
+                f'face indices must be integers (vertex indices), got dtype {f_raw.dtype}')
     f = f_raw.astype(np.int64, copy=False)
-    bad = (f < 0) | (f >= len(v))
-    if bad.any():
-        i = int(np.flatnonzero(bad.any(axis=1))[0])
+    bad_faces = ((f < 0) | (f >= len(v))).any(axis=1)
+    if bad_faces.any():
+        bad = np.flatnonzero(bad_faces)
         raise MeshError(
-            f'face index out of range: face {i} is {f[i].tolist()} but there are '
-            f'{len(v)} vertices (valid indices 0..{len(v) - 1}); '
-            f'{int(bad.any(axis=1).sum())} faces affected')
-    used = np.zeros(len(v), dtype=bool)
-    used[f.ravel()] = True
+            f'face index out of range: {len(bad)} triangles index vertices outside '
+            f'[0, {len(v)}) (first: triangle {bad[0]} = {f[bad[0]].tolist()}); every index '
+            f'must name one of the {len(v)} vertices')
     finite = np.isfinite(v).all(axis=1)
-    bad_v = used & ~finite
+    if all_vertices_finite:
+        bad_v = ~finite
+    else:
+        bad_v = ~finite & _used_vertices(f, len(v))
     if bad_v.any():
-        i = int(np.flatnonzero(bad_v)[0])
+        bad = np.flatnonzero(bad_v)
         raise MeshError(
-            f'vertex {i} has a non-finite coordinate {v[i].tolist()}; '
-            f'{int(bad_v.sum())} used vertices are NaN or infinite')
-    return v, f, used
+            f'{len(bad)} mesh vertices have NaN or infinite coordinates (first non-finite: '
+            f'vertex {bad[0]} = {v[bad[0]].tolist()}); send finite coordinates in metres')
+    return v, f
+
+
+def _used_vertices(faces, n_vertices):
+    """Return the (n_vertices,) bool mask of the vertices that some face uses."""
+    used = np.zeros(n_vertices, dtype=bool)
+    used[faces.ravel()] = True
+    return used
 
 
 def _merge_vertices(v, f, used):
@@ -140,7 +191,9 @@ def _merge_vertices(v, f, used):
     lo = vu.min(axis=0)
     diag = float(np.linalg.norm(vu.max(axis=0) - lo))
     if not diag > 0.0:
-        raise MeshError('all vertices of the mesh coincide (zero size)')
+        raise MeshError(
+            'all used vertices of the mesh coincide (zero size); send a mesh with extent, '
+            'coordinates in metres')
     step = tolerances.MERGE_VERTICES_RELATIVE * diag
     q = np.floor((vu - lo) / step + 0.5).astype(np.int64)
     q = np.ascontiguousarray(q)
@@ -220,9 +273,9 @@ def clean_mesh(vertices, faces):
         coordinates of a used vertex, zero size, or fewer than ``MIN_FACES`` usable faces.
 
     """
-    v, f, used = _validated_arrays(vertices, faces)
+    v, f = validated_mesh_arrays(vertices, faces)
     n_in, m_in = len(v), len(f)
-    v, f, merged, unreferenced = _merge_vertices(v, f, used)
+    v, f, merged, unreferenced = _merge_vertices(v, f, _used_vertices(f, len(v)))
     source = np.arange(m_in, dtype=np.int64)
 
     collapsed = (f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 2] == f[:, 0])
@@ -248,11 +301,10 @@ def clean_mesh(vertices, faces):
         raise MeshError(
             f'only {len(f)} usable faces after cleaning (of {m_in}: {int(collapsed.sum())} '
             f'collapsed, {int(zero.sum())} zero-area, {duplicates} duplicate); need at least '
-            f'{tolerances.MIN_FACES}')
+            f'{tolerances.MIN_FACES} triangles of non-zero area (a closed solid has at least 4)')
 
     # vertices no longer referenced after dropping faces
-    used2 = np.zeros(len(v), dtype=bool)
-    used2[f.ravel()] = True
+    used2 = _used_vertices(f, len(v))
     if not used2.all():
         remap = np.cumsum(used2) - 1
         unreferenced += int((~used2).sum())
@@ -282,7 +334,8 @@ def clean_mesh(vertices, faces):
         cross[flip] = -cross[flip]
     normals = cross / (2.0 * area)[:, None]
     comp_sizes = np.bincount(comp, minlength=n_comp)
-    small = int((comp_sizes < max(tolerances.MIN_FACES, 0.01 * m)).sum())
+    small_size = max(tolerances.MIN_FACES, tolerances.SMALL_COMPONENT_FRACTION * m)
+    small = int((comp_sizes < small_size).sum())
 
     report = IntakeReport(
         input_vertices=n_in, input_faces=m_in, merged_vertices=int(merged),

@@ -17,6 +17,10 @@ DEGENERATE_AREA_RELATIVE = 1e-14
 # minus this fraction of area^1.5 (a sphere gives 0.094; an open flat sheet about 0).
 ORIENTATION_VOLUME_RELATIVE = 1e-3
 
+# A connected component is reported as small (a stray fragment) when it has fewer faces than
+# this fraction of the mesh's faces (or fewer than MIN_FACES).
+SMALL_COMPONENT_FRACTION = 0.01
+
 # A cleaned mesh needs at least this many faces to be decomposed (a tetrahedron).
 MIN_FACES = 4
 

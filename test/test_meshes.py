@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 from quadgrasp_core.errors import MeshError
-from quadgrasp_core.meshes import clean_mesh
+from quadgrasp_core.meshes import clean_mesh, validated_mesh_arrays
 import trimesh
 
 
@@ -108,3 +108,21 @@ def test_nan_in_unused_vertex_is_ignored():
     mesh = clean_mesh(v2, f)
     assert mesh.report.unreferenced_vertices == 1
     assert np.all(np.isfinite(mesh.vertices))
+
+
+def test_validated_mesh_arrays_converts_and_names_the_bad_element():
+    v, f = _box()
+    got_v, got_f = validated_mesh_arrays(v.tolist(), f.astype(np.float32))
+    assert got_v.dtype == np.float64 and got_f.dtype == np.int64
+    np.testing.assert_array_equal(got_v, v)
+    np.testing.assert_array_equal(got_f, f)
+    bad = f.copy()
+    bad[5, 1] = 8
+    with pytest.raises(MeshError, match=r'1 triangles .*triangle 5 = \[\d+, 8, \d+\]'):
+        validated_mesh_arrays(v, bad)
+    v_nan = np.vstack([v, [[np.nan, 0.0, 0.0]]])
+    validated_mesh_arrays(v_nan, f)  # unused: accepted (dropped at intake)
+    with pytest.raises(MeshError, match='1 mesh vertices have NaN or infinite.*vertex 8'):
+        validated_mesh_arrays(v_nan, f, all_vertices_finite=True)
+    with pytest.raises(MeshError, match='no triangles'):
+        validated_mesh_arrays(v, np.zeros((0, 3), dtype=int))
