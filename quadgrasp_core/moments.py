@@ -13,6 +13,7 @@ the integrals are then in units of ``scale^(2 + degree)`` and dimensionless.
 
 import numba
 import numpy as np
+from quadgrasp_core.errors import ParameterError
 
 
 def _monomial_exponents():
@@ -95,6 +96,21 @@ def _accumulate_triangle(out, row, p0, p1, p2, weight_area, bary, wts, expo):
             out[row, k] += px[expo[k, 0]] * py[expo[k, 1]] * pz[expo[k, 2]]
 
 
+@numba.njit(cache=True, inline='always')
+def _scaled_triangle(vertices, faces, f, origin, inv, p0, p1, p2):
+    """Write the corners of face f in the frame (x - origin) * inv; return its area there."""
+    for d in range(3):
+        p0[d] = (vertices[faces[f, 0], d] - origin[d]) * inv
+        p1[d] = (vertices[faces[f, 1], d] - origin[d]) * inv
+        p2[d] = (vertices[faces[f, 2], d] - origin[d]) * inv
+    ux, uy, uz = p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2]
+    vx, vy, vz = p2[0] - p0[0], p2[1] - p0[1], p2[2] - p0[2]
+    cx = uy * vz - uz * vy
+    cy = uz * vx - ux * vz
+    cz = ux * vy - uy * vx
+    return 0.5 * np.sqrt(cx * cx + cy * cy + cz * cz)
+
+
 @numba.njit(cache=True)
 def _face_moments(vertices, faces, origin, scale, bary, wts, expo):
     m = faces.shape[0]
@@ -104,16 +120,7 @@ def _face_moments(vertices, faces, origin, scale, bary, wts, expo):
     p1 = np.empty(3)
     p2 = np.empty(3)
     for f in range(m):
-        for d in range(3):
-            p0[d] = (vertices[faces[f, 0], d] - origin[d]) * inv
-            p1[d] = (vertices[faces[f, 1], d] - origin[d]) * inv
-            p2[d] = (vertices[faces[f, 2], d] - origin[d]) * inv
-        ux, uy, uz = p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2]
-        vx, vy, vz = p2[0] - p0[0], p2[1] - p0[1], p2[2] - p0[2]
-        cx = uy * vz - uz * vy
-        cy = uz * vx - ux * vz
-        cz = ux * vy - uy * vx
-        area = 0.5 * np.sqrt(cx * cx + cy * cy + cz * cz)
+        area = _scaled_triangle(vertices, faces, f, origin, inv, p0, p1, p2)
         _accumulate_triangle(out, f, p0, p1, p2, area, bary, wts, expo)
     return out
 
@@ -127,17 +134,7 @@ def _region_moments(vertices, faces, labels, origins, scales, bary, wts, expo):
     p2 = np.empty(3)
     for f in range(faces.shape[0]):
         r = labels[f]
-        inv = 1.0 / scales[r]
-        for d in range(3):
-            p0[d] = (vertices[faces[f, 0], d] - origins[r, d]) * inv
-            p1[d] = (vertices[faces[f, 1], d] - origins[r, d]) * inv
-            p2[d] = (vertices[faces[f, 2], d] - origins[r, d]) * inv
-        ux, uy, uz = p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2]
-        vx, vy, vz = p2[0] - p0[0], p2[1] - p0[1], p2[2] - p0[2]
-        cx = uy * vz - uz * vy
-        cy = uz * vx - ux * vz
-        cz = ux * vy - uy * vx
-        area = 0.5 * np.sqrt(cx * cx + cy * cy + cz * cz)
+        area = _scaled_triangle(vertices, faces, f, origins[r], 1.0 / scales[r], p0, p1, p2)
         _accumulate_triangle(out, r, p0, p1, p2, area, bary, wts, expo)
     return out
 
@@ -163,11 +160,29 @@ def face_moments(vertices, faces, origin=(0.0, 0.0, 0.0), scale=1.0):
     ``x' = (x - origin) / scale`` (column 0 is the triangle's area in the scaled frame).
 
     """
+    v, f = _checked_mesh(vertices, faces)
+    o = np.asarray(origin, dtype=np.float64)
+    if o.shape != (3,) or not np.all(np.isfinite(o)):
+        raise ParameterError(f'origin must be a finite (3,) point in metres, got {origin!r}')
+    scale = float(scale)
+    if not (np.isfinite(scale) and scale > 0.0):
+        raise ParameterError(f'scale must be finite and > 0 m, got {scale!r}')
+    return _face_moments(v, f, o, scale, DUNAVANT4_POINTS, DUNAVANT4_WEIGHTS, MONOMIALS)
+
+
+def _checked_mesh(vertices, faces):
+    """Return contiguous float64 vertices and int64 faces, checked so the kernels stay in range."""
     v = np.ascontiguousarray(vertices, dtype=np.float64)
     f = np.ascontiguousarray(faces, dtype=np.int64)
-    o = np.asarray(origin, dtype=np.float64).reshape(3)
-    return _face_moments(v, f, o, float(scale), DUNAVANT4_POINTS, DUNAVANT4_WEIGHTS,
-                         MONOMIALS)
+    if v.ndim != 2 or v.shape[1] != 3:
+        raise ParameterError(f'vertices must have shape (n, 3), got {v.shape}')
+    if f.ndim != 2 or f.shape[1] != 3:
+        raise ParameterError(f'faces must have shape (m, 3), got {f.shape}')
+    if f.size and (f.min() < 0 or f.max() >= len(v)):
+        raise ParameterError(
+            f'face indices must lie in [0, {len(v)}), got [{f.min()}, {f.max()}]; pass the '
+            f'faces of these vertices (e.g. of a CleanMesh)')
+    return v, f
 
 
 def region_moments(vertices, faces, labels, origins, scales):
@@ -192,13 +207,22 @@ def region_moments(vertices, faces, labels, origins, scales):
     (R, 35) float64, moments as in :func:`face_moments`, summed per group.
 
     """
-    return _region_moments(
-        np.ascontiguousarray(vertices, dtype=np.float64),
-        np.ascontiguousarray(faces, dtype=np.int64),
-        np.ascontiguousarray(labels, dtype=np.int64),
-        np.ascontiguousarray(origins, dtype=np.float64),
-        np.ascontiguousarray(scales, dtype=np.float64),
-        DUNAVANT4_POINTS, DUNAVANT4_WEIGHTS, MONOMIALS)
+    v, f = _checked_mesh(vertices, faces)
+    lab = np.ascontiguousarray(labels, dtype=np.int64)
+    org = np.ascontiguousarray(origins, dtype=np.float64)
+    sca = np.ascontiguousarray(scales, dtype=np.float64)
+    if org.ndim != 2 or org.shape[1] != 3 or sca.shape != (len(org),):
+        raise ParameterError(
+            f'origins must have shape (R, 3) and scales (R,), got {org.shape} and {sca.shape}')
+    if lab.shape != (len(f),):
+        raise ParameterError(f'labels must have shape ({len(f)},) (one per face), got {lab.shape}')
+    if lab.size and (lab.min() < 0 or lab.max() >= len(org)):
+        raise ParameterError(
+            f'labels must lie in [0, {len(org)}) (one origin and scale per group), got '
+            f'[{lab.min()}, {lab.max()}]')
+    if not (np.all(np.isfinite(org)) and np.all(np.isfinite(sca)) and np.all(sca > 0.0)):
+        raise ParameterError('origins must be finite and scales finite and > 0 m')
+    return _region_moments(v, f, lab, org, sca, DUNAVANT4_POINTS, DUNAVANT4_WEIGHTS, MONOMIALS)
 
 
 def taubin_matrices(moments):

@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 from quadgrasp_core import moments
+from quadgrasp_core.errors import ParameterError
 import trimesh
 
 
@@ -58,8 +59,29 @@ def test_region_moments_sum_faces_in_own_frames():
     scales = np.array([0.5, 1.0, 2.0])
     got = moments.region_moments(v, f, labels, origins, scales)
     for r in range(3):
-        ref = moments.face_moments(v, f[labels == r], origins[r], scales[r]).sum(axis=0)
-        np.testing.assert_allclose(got[r], ref, rtol=1e-12, atol=1e-14)
+        ref = sum(np.array([_exact_triangle_moment((v[face] - origins[r]) / scales[r], e)
+                            for e in moments.MONOMIALS]) for face in f[labels == r])
+        np.testing.assert_allclose(got[r], ref, rtol=1e-11, atol=1e-13)
+
+
+@pytest.mark.parametrize('call, words', [
+    (lambda v, f: moments.face_moments(v, f + 1), 'face indices'),
+    (lambda v, f: moments.face_moments(v[:, :2], f), r'shape \(n, 3\)'),
+    (lambda v, f: moments.face_moments(v, f, scale=0.0), 'scale'),
+    (lambda v, f: moments.face_moments(v, f, origin=(0.0, np.nan, 0.0)), 'origin'),
+    (lambda v, f: moments.region_moments(v, f, [0, 2], np.zeros((2, 3)), np.ones(2)),
+     'labels must lie'),
+    (lambda v, f: moments.region_moments(v, f, [0], np.zeros((1, 3)), np.ones(1)),
+     'one per face'),
+    (lambda v, f: moments.region_moments(v, f, [0, 0], np.zeros((1, 3)), -np.ones(1)),
+     'scales'),
+])
+def test_out_of_range_input_is_rejected_before_the_kernels(call, words):
+    # the numba kernels do not check bounds: bad indices must never reach them
+    v = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+    f = np.array([[0, 1, 2], [0, 2, 3]])
+    with pytest.raises(ParameterError, match=words):
+        call(v, f)
 
 
 def test_taubin_matrices_match_quadrature_of_p_and_gradient():
