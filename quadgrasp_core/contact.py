@@ -39,6 +39,7 @@ import math
 import numpy as np
 from quadgrasp_core import tolerances
 from quadgrasp_core.errors import MeshError, ParameterError
+from quadgrasp_core.meshes import validated_mesh_arrays
 import scipy.special
 import trimesh
 
@@ -664,15 +665,20 @@ def _limited_slope(backward, forward):
     return np.where(np.isfinite(slope), slope, 0.0)
 
 
-def _cell_slopes(field, axis):
-    """Return limited differences (per cell) of ``field (k, nx, nz)`` along ``axis``."""
+def _one_sided_differences(field, axis):
+    """Return the backward and forward differences (per cell, NaN past the border)."""
     diff = np.diff(field, axis=axis)
     pad = [(0, 0)] * field.ndim
     pad[axis] = (1, 0)
     backward = np.pad(diff, pad, constant_values=np.nan)
     pad[axis] = (0, 1)
     forward = np.pad(diff, pad, constant_values=np.nan)
-    return _limited_slope(backward, forward)
+    return backward, forward
+
+
+def _cell_slopes(field, axis):
+    """Return limited differences (per cell) of ``field (k, nx, nz)`` along ``axis``."""
+    return _limited_slope(*_one_sided_differences(field, axis))
 
 
 def _cell_curvatures(field, axis):
@@ -683,12 +689,7 @@ def _cell_curvatures(field, axis):
     than a factor of four (a smooth slope); zero elsewhere (pad border, misses, steps at
     surface edges, extrema).
     """
-    diff = np.diff(field, axis=axis)
-    pad = [(0, 0)] * field.ndim
-    pad[axis] = (1, 0)
-    backward = np.pad(diff, pad, constant_values=np.nan)
-    pad[axis] = (0, 1)
-    forward = np.pad(diff, pad, constant_values=np.nan)
+    backward, forward = _one_sided_differences(field, axis)
     with np.errstate(invalid='ignore'):
         small = np.minimum(np.abs(backward), np.abs(forward))
         large = np.maximum(np.abs(backward), np.abs(forward))
@@ -950,21 +951,12 @@ class MeshContact:
             Empty mesh, wrong shapes, non-finite coordinates or indices out of range.
 
         """
-        vertices = np.asarray(vertices, dtype=np.float64)
-        faces = np.asarray(faces)
-        if vertices.ndim != 2 or vertices.shape[1] != 3 or len(vertices) == 0:
-            raise MeshError(f'vertices must have shape (n, 3), n > 0, got {vertices.shape}')
-        if faces.ndim != 2 or faces.shape[1] != 3 or len(faces) == 0:
-            raise MeshError(f'faces must have shape (m, 3), m > 0, got {faces.shape}')
-        if not np.issubdtype(faces.dtype, np.integer):
-            raise MeshError(f'faces must be integer indices, got dtype {faces.dtype}')
-        if not np.all(np.isfinite(vertices)):
-            raise MeshError('vertices contain NaN or infinite coordinates')
-        if faces.min() < 0 or faces.max() >= len(vertices):
+        if np.asarray(faces).dtype.kind not in 'iu':
             raise MeshError(
-                f'face indices must lie in [0, {len(vertices) - 1}], got range '
-                f'[{faces.min()}, {faces.max()}]')
-        self.mesh = trimesh.Trimesh(vertices=vertices, faces=faces.astype(np.int64),
+                f'faces must be integer vertex indices, got dtype {np.asarray(faces).dtype}; '
+                f'pass the faces of a cleaned mesh (int64)')
+        vertices, faces = validated_mesh_arrays(vertices, faces, all_vertices_finite=True)
+        self.mesh = trimesh.Trimesh(vertices=vertices, faces=faces,
                                     process=False, validate=False)
         normals = self.mesh.face_normals
         self._plane_points = self.mesh.triangles[:, 0, :]
