@@ -462,15 +462,22 @@ def greedy_clustering(face_moments, adjacency, ceiling, plane_skip=0.0,
         mom = mom.copy()
     adj = np.ascontiguousarray(adjacency, dtype=np.int64).reshape(-1, 2)
     if mom.ndim != 2 or mom.shape[1] != 35:
-        raise ValueError(f'face_moments must have shape (m, 35), got {mom.shape}')
+        raise ParameterError(f'face_moments must have shape (m, 35), got {mom.shape}')
+    if not np.all(np.isfinite(mom)):
+        raise ParameterError('face_moments must be finite (moments of a cleaned mesh)')
     if len(adj) and (adj.min() < 0 or adj.max() >= len(mom)):
-        raise ValueError(f'adjacency indices must be in 0..{len(mom) - 1}')
+        raise ParameterError(
+            f'adjacency indices must be in 0..{len(mom) - 1} (one row of face_moments per '
+            f'face), got {adj.min()}..{adj.max()}')
     ceil = float(ceiling)
     if not np.isfinite(ceil) or ceil < 0.0:
         raise ParameterError(f'ceiling must be finite and >= 0, got {ceiling}')
+    if sweep_at is not None and not (np.isfinite(float(sweep_at)) and float(sweep_at) > 0.0):
+        raise ParameterError(f'sweep_at must be None or finite and > 0, got {sweep_at!r}')
     tol = ceil if sweep_at is None else min(float(sweep_at), ceil)
     levels = [tol * SWEEP_FACTOR ** k for k in range(-SWEEP_LEVELS_BELOW, 1)]
-    while levels[-1] * SWEEP_FACTOR <= ceil:
+    # (a ceiling of 0 gives the single level 0: no merge but of exactly fitting clusters)
+    while 0.0 < levels[-1] * SWEEP_FACTOR <= ceil:
         levels.append(levels[-1] * SWEEP_FACTOR)
     levels = np.array(sorted(set(levels + [ceil])), dtype=np.float64) ** 2
     left, right, cost, counters = _greedy(mom, adj, ceil * ceil, float(plane_skip) ** 2,

@@ -107,14 +107,24 @@ class Decomposition:
     timings: dict
 
     def recut(self, fit_tolerance):
-        """Return the decomposition at another fit tolerance, reusing the hierarchy."""
-        params = dataclasses.replace(self.params, fit_tolerance=fit_tolerance,
-                                     hierarchy_factor=max(
-                                         1.0, self.params.ceiling / float(fit_tolerance)))
+        """
+        Return the decomposition at another fit tolerance, reusing the hierarchy.
+
+        Raises ParameterError when ``fit_tolerance`` is out of the range of
+        :class:`DecompositionParams` or above ``params.ceiling`` (decompose again with a larger
+        ``hierarchy_factor`` then).
+        """
         t0 = time.perf_counter()
-        labels = self.hierarchy.cut(fit_tolerance)
+        # validates fit_tolerance (a number in (0, 0.1]) before it is divided by
+        params = dataclasses.replace(self.params, fit_tolerance=fit_tolerance,
+                                     hierarchy_factor=1.0)
+        labels = self.hierarchy.cut(params.fit_tolerance)
+        factor = min(100.0, max(1.0, self.params.ceiling / params.fit_tolerance))
+        params = dataclasses.replace(params, hierarchy_factor=factor)
+        t1 = time.perf_counter()
         regions = fit_regions(self.mesh, labels, params)
-        timings = {'fitting': time.perf_counter() - t0}
+        t2 = time.perf_counter()
+        timings = {'clustering': t1 - t0, 'fitting': t2 - t1, 'total': t2 - t0}
         return Decomposition(mesh=self.mesh, regions=regions, face_labels=labels,
                              hierarchy=self.hierarchy, params=params, timings=timings)
 

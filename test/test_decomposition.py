@@ -299,6 +299,31 @@ def test_hierarchy_recut_matches_fresh_clustering():
     assert len(again.regions) == coarse.max() + 1
     with pytest.raises(ParameterError, match='ceiling'):
         dec.hierarchy.cut(0.5)
+    for bad in (0.0, -0.01, float('nan'), 'x'):
+        with pytest.raises(ParameterError, match='fit_tolerance'):
+            dec.recut(bad)
+    with pytest.raises(ParameterError, match='ceiling'):
+        dec.recut(0.05)
+
+
+def test_clustering_ceiling_zero_and_bad_sweep_levels():
+    # a ceiling of 0 used to loop for ever building the refresh ladder; it merges only
+    # clusters that fit exactly (the coplanar faces of a box's sides)
+    from quadgrasp_core.clustering import greedy_clustering
+    from quadgrasp_core.meshes import clean_mesh
+    from quadgrasp_core.moments import face_moments
+    box = trimesh.creation.box((0.06, 0.08, 0.12)).subdivide()
+    mesh = clean_mesh(box.vertices, box.faces)
+    moms = face_moments(mesh.vertices, mesh.faces, mesh.bounds.mean(axis=0), mesh.scale)
+    tree = greedy_clustering(moms, mesh.face_adjacency, 0.0)
+    labels = tree.cut(0.0)
+    assert labels.max() + 1 >= 6
+    for k in range(labels.max() + 1):
+        normals = mesh.face_normals[labels == k]
+        assert np.allclose(normals, normals[0], atol=1e-12)  # never across an edge of the box
+    for bad in (float('nan'), -1.0, 0.0):
+        with pytest.raises(ParameterError, match='sweep_at'):
+            greedy_clustering(moms, mesh.face_adjacency, 0.01, sweep_at=bad)
 
 
 def test_lazy_and_exact_greedy_agree():
