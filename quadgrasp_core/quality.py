@@ -38,7 +38,10 @@ MAX_MINKOWSKI_POINTS = 20000
 
 def _wrench_array(wrenches):
     """Return ``wrenches`` as a checked (w, 6) float64 array."""
-    wrenches = np.asarray(wrenches, dtype=np.float64)
+    try:
+        wrenches = np.asarray(wrenches, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ParameterError(f'wrenches must be a numeric (w, 6) array: {exc}') from None
     if wrenches.ndim != 2 or wrenches.shape[1] != 6:
         raise ParameterError(f'wrenches must have shape (w, 6), got {wrenches.shape}')
     if not np.all(np.isfinite(wrenches)):
@@ -49,7 +52,9 @@ def _wrench_array(wrenches):
 def _contact_sets(wrenches, contact_slices):
     """Return the list of per-contact wrench arrays selected by ``contact_slices``."""
     if contact_slices is None:
-        raise ParameterError('contact_slices is required (one slice of rows per contact)')
+        raise ParameterError(
+            'contact_slices is required (one slice of rows per contact, '
+            'wrenches.contact_slices gives them)')
     sets = []
     for item in contact_slices:
         if isinstance(item, slice):
@@ -110,7 +115,7 @@ def epsilon_l1(wrenches, contact_slices=None):
     return _epsilon_of_hull(wrenches)
 
 
-def epsilon_linf(wrenches, contact_slices):
+def epsilon_linf(wrenches, contact_slices=None):
     """
     Return the L-infinity Ferrari-Canny epsilon: hull of the Minkowski sum of the contact sets.
 
@@ -130,7 +135,8 @@ def epsilon_linf(wrenches, contact_slices):
     wrenches : (w, 6) float64
         Stacked contact wrenches at unit normal force, torques divided by the torque scale.
     contact_slices : sequence of slice or (r,) int arrays
-        Rows of each contact.
+        Rows of each contact. Required: the default None (the metrics' shared signature)
+        raises ParameterError, since the Minkowski sum needs to know the contacts.
 
     Returns
     -------

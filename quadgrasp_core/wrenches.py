@@ -24,9 +24,10 @@ levels (26 wrenches per contact) reach 0.88 everywhere at about 15 times the hul
 
 Each wrench is ``(f, tau / torque_scale)`` with f the contact force (unit normal component) and
 tau = (point - reference_point) x f + tau_n n the torque about the object's reference point
-(its centroid), divided by ``torque_scale``, the object's characteristic length (the planner
-uses half the bounding-box diagonal), so that forces and torques are commensurate and the
-quality is dimensionless and independent of the object's size.
+(its centre of mass), divided by ``torque_scale``, the object's characteristic length (the
+planner uses the largest distance from the centre of mass to a vertex, GraspIt's convention,
+see ``docs/design.md``), so that forces and torques are commensurate and the quality is
+dimensionless and independent of the object's size.
 """
 
 import math

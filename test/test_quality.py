@@ -268,6 +268,8 @@ def test_metrics_share_one_signature():
     lambda: quality.epsilon_l1(np.zeros((10, 5))),
     lambda: quality.epsilon_l1(np.full((10, 6), math.nan)),
     lambda: quality.epsilon_linf(np.zeros((10, 6)), None),
+    lambda: quality.epsilon_linf(np.zeros((10, 6))),  # the shared signature's default
+    lambda: quality.epsilon_l1([['a'] * 6] * 10),
     lambda: quality.epsilon_linf(np.zeros((10, 6)), [np.array([0, 11])]),
     lambda: quality.epsilon_linf(np.zeros((10, 6)), [slice(10, 12)]),
     lambda: quality.metric_by_name('l2'),
