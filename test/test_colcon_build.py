@@ -197,7 +197,10 @@ def test_installed_node_answers_another_process_and_stops_on_sigint(workspace, t
     assert answer['result_code'] == 0 and answer['frame_id'] == 'table'
     assert len(answer['poses']) > 0 and len(answer['qualities']) == len(answer['poses'])
     assert all(quality > 0.0 for quality in answer['qualities'])
-    assert answer['qualities'] == sorted(answer['qualities'], reverse=True)
+    # Best first; qualities equal to 1e-9 of the best are ties, ordered by the planner's
+    # (surface id, candidate index) rule, so they may differ in the last bits either way.
+    tie = 1e-9 * answer['qualities'][0]
+    assert all(a >= b - tie for a, b in zip(answer['qualities'], answer['qualities'][1:]))
     for quaternion in answer['poses']:
         assert abs(sum(q * q for q in quaternion) - 1.0) < 1e-6
     assert stop_seconds < STOP_TIMEOUT, f'{stop_seconds:.2f} s to stop:\n{node_output}'
