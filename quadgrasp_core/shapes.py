@@ -146,6 +146,30 @@ def _disk_rings(profile, rx, ry, z, outward):
         profile.point(f * rx, f * ry, z)
 
 
+def _grid_faces(cells_u, cells_v, vertices_u, vertices_v, offset=0):
+    """
+    Return the triangles of a grid of vertices numbered ``offset + i * vertices_v + j``.
+
+    Cell (i, j) has corners (i, j), (i + 1, j), (i + 1, j + 1), (i, j + 1), the next row or
+    column taken modulo the vertex count (so ``cells_u = vertices_u`` closes the grid in u, as
+    a torus needs), split into the triangles (a, b, c) and (a, c, d): counter-clockwise seen
+    from the side u x v points to. All (a, b, c) triangles come first.
+
+    Returns
+    -------
+    (2 * cells_u * cells_v, 3) int64
+
+    """
+    i, j = np.meshgrid(np.arange(cells_u), np.arange(cells_v), indexing='ij')
+    i1, j1 = (i + 1) % vertices_u, (j + 1) % vertices_v
+    a = (i * vertices_v + j).ravel() + offset
+    b = (i1 * vertices_v + j).ravel() + offset
+    c = (i1 * vertices_v + j1).ravel() + offset
+    d = (i * vertices_v + j1).ravel() + offset
+    return np.concatenate([np.column_stack([a, b, c]), np.column_stack([a, c, d])]).astype(
+        np.int64)
+
+
 def _icosphere_unit(subdivisions):
     """Return a unit icosphere (vertices on the unit sphere) as float64 / int64 arrays."""
     _check_count('subdivisions', subdivisions, 0)
@@ -346,14 +370,7 @@ def torus(major_radius=0.04, minor_radius=0.012, segments=DEFAULT_SEGMENTS, tube
     vertices = np.column_stack([
         (rho * np.cos(uu)).ravel(), (rho * np.sin(uu)).ravel(),
         (minor_radius * np.sin(vv)).ravel()])
-    i, j = np.meshgrid(np.arange(segments), np.arange(tube_segments), indexing='ij')
-    i1, j1 = (i + 1) % segments, (j + 1) % tube_segments
-    a = (i * tube_segments + j).ravel()
-    b = (i1 * tube_segments + j).ravel()
-    c = (i1 * tube_segments + j1).ravel()
-    d = (i * tube_segments + j1).ravel()
-    faces = np.concatenate([np.column_stack([a, b, c]), np.column_stack([a, c, d])])
-    return vertices, faces.astype(np.int64)
+    return vertices, _grid_faces(segments, tube_segments, segments, tube_segments)
 
 
 def plane_patch(width=0.1, height=0.08, resolution=20):
@@ -383,13 +400,7 @@ def plane_patch(width=0.1, height=0.08, resolution=20):
     y = np.linspace(-height / 2, height / 2, ny + 1)
     xx, yy = np.meshgrid(x, y, indexing='ij')
     vertices = np.column_stack([xx.ravel(), yy.ravel(), np.zeros(xx.size)])
-    i, j = np.meshgrid(np.arange(nx), np.arange(ny), indexing='ij')
-    a = (i * (ny + 1) + j).ravel()
-    b = ((i + 1) * (ny + 1) + j).ravel()
-    c = ((i + 1) * (ny + 1) + j + 1).ravel()
-    d = (i * (ny + 1) + j + 1).ravel()
-    faces = np.concatenate([np.column_stack([a, b, c]), np.column_stack([a, c, d])])
-    return vertices, faces.astype(np.int64)
+    return vertices, _grid_faces(nx, ny, nx + 1, ny + 1)
 
 
 def box(size=(0.06, 0.08, 0.12), resolution=24):
@@ -435,14 +446,8 @@ def box(size=(0.06, 0.08, 0.12), resolution=24):
             points[:, axis] = side * half[axis]
             points[:, u_axis] = uu.ravel()
             points[:, v_axis] = vv.ravel()
-            i, j = np.meshgrid(np.arange(nu), np.arange(nv), indexing='ij')
-            a = (i * (nv + 1) + j).ravel() + offset
-            b = ((i + 1) * (nv + 1) + j).ravel() + offset
-            c = ((i + 1) * (nv + 1) + j + 1).ravel() + offset
-            d = (i * (nv + 1) + j + 1).ravel() + offset
             vertices.append(points)
-            faces.append(np.column_stack([a, b, c]))
-            faces.append(np.column_stack([a, c, d]))
+            faces.append(_grid_faces(nu, nv, nu + 1, nv + 1, offset))
             offset += len(points)
     vertices = np.concatenate(vertices)
     faces = np.concatenate(faces)
@@ -517,7 +522,10 @@ def elliptic_bottle(body_a=0.04, body_b=0.022, body_height=0.12, shoulder_height
             f'neck_radius ({neck_radius}) must be smaller than the body semi-axes '
             f'({body_a}, {body_b})')
     if fillet >= min(body_a - neck_radius, body_b, body_height / 2):
-        raise ParameterError(f'fillet ({fillet}) is too large for the body')
+        raise ParameterError(
+            f'fillet ({fillet}) is too large for the body: it must be below '
+            f'{min(body_a - neck_radius, body_b, body_height / 2)} m (body_a - neck_radius, '
+            f'body_b and body_height / 2)')
     spacing = 2.0 * math.pi * max(body_a, body_b) / segments
     profile = _Profile(spacing)
     profile.point(0.0, 0.0, 0.0)
