@@ -425,7 +425,7 @@ def _unit3(value, name):
     """Return ``value`` as a unit (3,) float64 array."""
     vec = _vector3(value, name)
     norm = np.linalg.norm(vec)
-    if norm < 1e-12:
+    if norm < tolerances.ZERO_VECTOR_NORM:
         raise ParameterError(f'{name} must be a non-zero vector, got {vec!r}')
     return vec / norm
 
@@ -445,7 +445,7 @@ def _pad_axes(normal, pad_x):
     """Return the pad's in-plane unit axes (width, length) for pad normal ``normal``."""
     e1 = pad_x - (pad_x @ normal) * normal
     norm = np.linalg.norm(e1)
-    if norm < 1e-6:
+    if norm < tolerances.PAD_AXIS_PARALLEL:
         raise ParameterError('pad_x must not be parallel to the pad normal')
     e1 = e1 / norm
     e2 = np.cross(e1, normal)
@@ -537,7 +537,7 @@ def analytic_patch(k1, k2, d1, d2, point, normal, pad_center, pad_x, pad_size, i
     d2 = _unit3(d2, 'd2')
     # d2_limits are measured along the caller's d2, whatever the order of the curvatures.
     limit_dir = np.array([d2 @ e1, d2 @ e2])
-    if d2_limits is not None and np.linalg.norm(limit_dir) < 1e-6:
+    if d2_limits is not None and np.linalg.norm(limit_dir) < tolerances.PAD_AXIS_PARALLEL:
         raise ParameterError('d2_limits given, but d2 is (nearly) parallel to the pad normal')
     if k1 < k2:
         k1, k2, d1, d2 = k2, k1, d2, d1
@@ -556,7 +556,7 @@ def analytic_patch(k1, k2, d1, d2, point, normal, pad_center, pad_x, pad_size, i
         u1 = np.array([1.0, 0.0])
     else:
         u1 = np.array([d1 @ e1, d1 @ e2])
-        if np.linalg.norm(u1) < 1e-6:
+        if np.linalg.norm(u1) < tolerances.PAD_AXIS_PARALLEL:
             u1 = np.array([d2 @ e2, -(d2 @ e1)])
         u1 = u1 / np.linalg.norm(u1)
     u2 = np.array([-u1[1], u1[0]])
@@ -618,7 +618,8 @@ def _closed_form(k1, k2, depth, u1, u2, normals, offsets):
     # Strip or plane: closed forms need every clipping line along u1 or u2.
     along1 = normals @ u1
     along2 = normals @ u2
-    aligned = (np.abs(np.abs(along1) - 1.0) < 1e-9) | (np.abs(np.abs(along2) - 1.0) < 1e-9)
+    tol = tolerances.CONTACT_ALIGNED_COSINE
+    aligned = (np.abs(np.abs(along1) - 1.0) < tol) | (np.abs(np.abs(along2) - 1.0) < tol)
     if not np.all(aligned):
         return None
     hi1 = offsets[along1 > 0.5].min()
@@ -1075,14 +1076,16 @@ class MeshContact:
         if k == 0:
             return []
         norms = np.linalg.norm(normals, axis=1)
-        if np.any(norms < 1e-12):
+        if np.any(norms < tolerances.ZERO_VECTOR_NORM):
             raise ParameterError('pad normals must be non-zero')
         normals = normals / norms[:, None]
         e1 = xs - np.einsum('ij,ij->i', xs, normals)[:, None] * normals
         e1_norm = np.linalg.norm(e1, axis=1)
-        if np.any(e1_norm < 1e-6 * np.maximum(np.linalg.norm(xs, axis=1), 1e-300)) \
-                or np.any(e1_norm == 0.0):
-            raise ParameterError('pad_xs must not be parallel to the pad normals')
+        x_len = np.maximum(np.linalg.norm(xs, axis=1), 1e-300)
+        if np.any(e1_norm < tolerances.PAD_AXIS_PARALLEL * x_len) or np.any(e1_norm == 0.0):
+            raise ParameterError(
+                'pad_xs must not be parallel to the pad normals: give each pad its width '
+                'direction (gripper x), orthogonal to its normal')
         e1 = e1 / e1_norm[:, None]
         e2 = np.cross(e1, normals)
 

@@ -289,7 +289,7 @@ def fit_region(region_id, mesh, face_indices, moments, origin, scale, fit_tolera
                          0: SurfaceType.OTHER}[pos]
         center_y[axis] = 0.5 * (lo[axis] + hi[axis])
     else:
-        numeric_zero = np.abs(lam) <= 1e-9 * lam_scale
+        numeric_zero = np.abs(lam) <= tolerances.EIGENVALUE_ZERO_RELATIVE * lam_scale
         if numeric_zero.any():
             nz = ~numeric_zero
             signs = np.sign(lam[nz])

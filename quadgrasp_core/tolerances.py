@@ -49,6 +49,11 @@ PLANE_PAIR_ADJUGATE = 1e-4
 # tolerance over the region's extent along that axis.
 CANONICAL_ZERO_FACTOR = 1.0
 
+# In the canonical form of a quadric that is not an extrusion, an eigenvalue of its quadratic
+# part smaller than this fraction of the largest one is exactly zero (a paraboloid or a
+# parabolic cylinder: the linear term along that axis takes its place).
+EIGENVALUE_ZERO_RELATIVE = 1e-9
+
 # Newton steps that move a query point onto the quadric before its curvatures are computed.
 CURVATURE_NEWTON_STEPS = 2
 
@@ -62,6 +67,23 @@ GRADIENT_EPSILON = 1e-12
 # over the pad's half-diagonal is below this fraction of the indentation (the closed forms of
 # strips and planes then apply; the error in area and e_n is of the same relative size).
 CONTACT_FLAT_SAG_RELATIVE = 1e-6
+
+# A direction vector shorter than this (its own units) is taken as zero and rejected (contact
+# and pad normals, pad axes).
+ZERO_VECTOR_NORM = 1e-12
+
+# A pad's width axis (pad_x) or the principal direction d1 / d2 counts as parallel to the pad
+# normal, and cannot span the pad plane, when its unit vector's component in that plane is
+# below this.
+PAD_AXIS_PARALLEL = 1e-6
+
+# A clipping edge of a contact patch is aligned with a principal direction (the closed forms
+# of strips and planes then apply) when |cos| of their angle is within this of 1.
+CONTACT_ALIGNED_COSINE = 1e-9
+
+# A preferred tangent is parallel to a contact normal, and cannot make a tangent frame, when
+# its component orthogonal to the unit normal is below this (its length units).
+TANGENT_PARALLEL = 1e-9
 
 # Distance (in wrench units, dimensionless) by which the origin must lie inside every facet of
 # the grasp wrench space to count as force closure; nearer the boundary epsilon is 0.

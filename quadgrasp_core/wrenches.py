@@ -33,6 +33,7 @@ dimensionless and independent of the object's size.
 import math
 
 import numpy as np
+from quadgrasp_core import tolerances
 from quadgrasp_core.errors import ParameterError
 
 __all__ = ['DEFAULT_FRICTION_EDGES', 'DEFAULT_TORSION_LEVELS', 'contact_slices',
@@ -81,7 +82,7 @@ def _contacts(points, normals, reference_point, torque_scale, mu):
     if not (np.all(np.isfinite(points)) and np.all(np.isfinite(normals))):
         raise ParameterError('contact points and normals must be finite')
     norms = np.linalg.norm(normals, axis=1)
-    if np.any(norms < 1e-12):
+    if np.any(norms < tolerances.ZERO_VECTOR_NORM):
         raise ParameterError('contact normals must be non-zero')
     reference = np.asarray(reference_point, dtype=np.float64)
     if reference.shape != (3,) or not np.all(np.isfinite(reference)):
@@ -127,7 +128,7 @@ def tangent_frames(normals, tangents=None):
             raise ParameterError('tangents must be finite')
     t1 = axis - np.einsum('ij,ij->i', axis, normals)[:, None] * normals
     norm = np.linalg.norm(t1, axis=1)
-    if np.any(norm < 1e-9):
+    if np.any(norm < tolerances.TANGENT_PARALLEL):
         raise ParameterError('tangents must not be parallel to the contact normals')
     t1 = t1 / norm[:, None]
     t2 = np.cross(normals, t1)
