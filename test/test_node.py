@@ -39,6 +39,11 @@ OBJECT = 'can'
 # Limits of the node under test (small, so that "too large" is cheap to provoke).
 MAX_FACES = 20000
 CALL_TIMEOUT = 120.0
+# QoS of the burst test's clients. rmw_fastrtps has one reply topic per service: every client's
+# response reader receives the responses to all clients of the service and drops the others'
+# only when it takes them, so its history must hold the whole burst (50), not only its own 10.
+# With the default services QoS (keep last 10) about 10 % of such a burst's responses are lost
+# across participants (measured; the server sends them all), without any warning.
 CLIENT_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -412,22 +417,6 @@ def test_default_qos_publishers_are_received_and_latched_copies_handled_once(mes
         harness.close()
 
 
-def _warm_up(harness, client):
-    """
-    Make one answered call, so that the service has discovered the client's response reader.
-
-    wait_for_service() only means the request path is matched; a response sent before the
-    service has matched the new client's response reader is dropped by rmw_fastrtps
-    ("client will not receive response"). Real clients see the same race on their first call.
-    """
-    for _ in range(20):
-        future = client.call_async(plan_request(object_id='warm-up'))
-        harness.executor.spin_until_future_complete(future, timeout_sec=1.0)
-        if future.done():
-            return
-    raise AssertionError('the service never answered the new client')
-
-
 def test_bad_topic_meshes_are_reported_and_replaced(mesh):
     vertices, faces = mesh
     harness = Harness()
@@ -494,35 +483,49 @@ def test_a_long_decomposition_does_not_block_other_work(mesh, monkeypatch):
         harness.close()
 
 
-def test_fifty_concurrent_calls_from_several_clients(harness):
+def test_fifty_concurrent_calls_from_several_clients(harness, recwarn):
     objects = {name: builtin_object(name) for name in ('can', 'ellipsoid')}
     expected = {}
     for name, (vertices, faces) in objects.items():
         response = harness.call(plan_request(vertices, faces))
         assert response.success, response.message
         expected[name] = response_arrays(response)
-    clients = []
-    for i in range(5):
-        node = rclpy.create_node(f'concurrent_client_{i}', context=harness.context)
-        harness.executor.add_node(node)
-        # Each client has 10 calls in flight: the default service QoS (keep last 10) could
-        # overwrite queued requests or responses of such a burst, so ask for a deeper queue.
-        client = node.create_client(PlanGrasps, 'plan_grasps', qos_profile=CLIENT_QOS)
-        assert client.wait_for_service(timeout_sec=10.0)
-        _warm_up(harness, client)
-        clients.append((node, client))
+    # The clients live in a second context (their own DDS participant, as client nodes of
+    # other processes do), are created now and call right after wait_for_service(), with no
+    # warm-up call; the planner is spun meanwhile by its own executor thread.
+    stop = threading.Event()
+
+    def spin_planner():
+        while not stop.is_set():
+            harness.executor.spin_once(timeout_sec=0.05)
+
+    spinner = threading.Thread(target=spin_planner, daemon=True)
+    spinner.start()
+    context = Context()
+    rclpy.init(context=context)
+    executor = MultiThreadedExecutor(num_threads=4, context=context)
+    clients, nodes = [], []
     try:
+        for i in range(5):
+            node = rclpy.create_node(f'concurrent_client_{i}', context=context)
+            nodes.append(node)
+            executor.add_node(node)
+            client = node.create_client(PlanGrasps, 'plan_grasps', qos_profile=CLIENT_QOS)
+            assert client.wait_for_service(timeout_sec=10.0)
+            clients.append(client)
         futures = []
         for k in range(50):
             name = ('can', 'ellipsoid')[k % 2]
             shift = np.array([0.01 * k, 0.0, 0.0])
             request = plan_request(*objects[name], mesh_position=shift, max_grasps=3)
-            futures.append((name, shift, clients[k % 5][1].call_async(request)))
+            futures.append((name, shift, clients[k % 5].call_async(request)))
         end = time.monotonic() + CALL_TIMEOUT
         while time.monotonic() < end and not all(f.done() for _, _, f in futures):
-            harness.executor.spin_once(timeout_sec=0.05)
+            executor.spin_once(timeout_sec=0.05)
         done = sum(f.done() for _, _, f in futures)
-        assert done == len(futures), f'{len(futures) - done} of {len(futures)} calls unanswered'
+        unsent = [str(w.message) for w in recwarn if 'failed to send response' in str(w.message)]
+        assert done == len(futures), (
+            f'{len(futures) - done} of {len(futures)} calls unanswered; rmw warnings: {unsent}')
         for name, shift, future in futures:
             got = response_arrays(future.result())
             reference = expected[name]
@@ -530,6 +533,9 @@ def test_fifty_concurrent_calls_from_several_clients(harness):
                                        atol=1e-12)
             np.testing.assert_array_equal(got['qualities'], reference['qualities'][:3])
     finally:
-        for node, _ in clients:
-            harness.executor.remove_node(node)
+        stop.set()
+        spinner.join(timeout=10.0)
+        executor.shutdown(timeout_sec=5.0)
+        for node in nodes:
             node.destroy_node()
+        rclpy.shutdown(context=context)
