@@ -149,21 +149,21 @@ def validated_mesh_arrays(vertices, faces, all_vertices_finite=False):
         raise MeshError(
             f'the mesh is empty ({len(v)} vertices, {len(f_raw)} faces: no triangles); send '
             f'at least {tolerances.MIN_FACES} triangles')
-    if f_raw.dtype.kind not in 'iu':
-        if f_raw.dtype.kind == 'f' and np.all(np.isfinite(f_raw)) and np.all(
-                f_raw == np.round(f_raw)):
-            f_raw = f_raw.astype(np.int64)
-        else:
-            raise MeshError(
-                f'face indices must be integers (vertex indices), got dtype {f_raw.dtype}')
-    f = f_raw.astype(np.int64, copy=False)
-    bad_faces = ((f < 0) | (f >= len(v))).any(axis=1)
+    if f_raw.dtype.kind not in 'iu' and not (
+            f_raw.dtype.kind == 'f' and np.all(np.isfinite(f_raw))
+            and np.all(f_raw == np.round(f_raw))):
+        raise MeshError(
+            f'face indices must be integers (vertex indices), got dtype {f_raw.dtype}')
+    # range check in the input's own dtype, so huge uint64 or float indices are reported as
+    # given rather than wrapped by the cast
+    bad_faces = ((f_raw < 0) | (f_raw >= len(v))).any(axis=1)
     if bad_faces.any():
         bad = np.flatnonzero(bad_faces)
         raise MeshError(
             f'face index out of range: {len(bad)} triangles index vertices outside '
-            f'[0, {len(v)}) (first: triangle {bad[0]} = {f[bad[0]].tolist()}); every index '
-            f'must name one of the {len(v)} vertices')
+            f'[0, {len(v)}) (first: triangle {bad[0]} = {f_raw[bad[0]].tolist()}); every '
+            f'index must name one of the {len(v)} vertices')
+    f = f_raw.astype(np.int64, copy=False)
     finite = np.isfinite(v).all(axis=1)
     if all_vertices_finite:
         bad_v = ~finite
@@ -189,7 +189,13 @@ def _merge_vertices(v, f, used):
     idx_used = np.flatnonzero(used)
     vu = v[idx_used]
     lo = vu.min(axis=0)
-    diag = float(np.linalg.norm(vu.max(axis=0) - lo))
+    with np.errstate(over='ignore', invalid='ignore'):
+        extent = vu.max(axis=0) - lo
+        diag = float(np.linalg.norm(extent))
+    if not np.all(np.isfinite(extent)) or not np.isfinite(diag):
+        raise MeshError(
+            f'the mesh is too large to measure (extent {extent.tolist()} overflows); send '
+            f'coordinates in metres')
     if not diag > 0.0:
         raise MeshError(
             'all used vertices of the mesh coincide (zero size); send a mesh with extent, '
