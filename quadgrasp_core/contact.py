@@ -47,10 +47,13 @@ __all__ = [
     'ContactPatch', 'MeshContact', 'analytic_patch', 'e_n_ciocarlie', 'e_n_ellipse_approx',
     'e_n_ellipse_exact', 'e_n_rectangle', 'e_n_rectangle_uniform', 'mesh_patch',
     'e_n_ciocarlie_from_area', 'DEFAULT_MESH_RESOLUTION', 'DEFAULT_SEARCH_DISTANCE',
+    'MAX_MESH_CELLS',
 ]
 
 #: Default number of pad cells (along the pad width, along the pad length) of ``mesh_patch``.
 DEFAULT_MESH_RESOLUTION = (24, 24)
+#: Most cells per pad of ``mesh_patch`` (one ray each): 1024 x 1024.
+MAX_MESH_CELLS = 1 << 20
 #: Default distance (m) behind and beyond the given pad plane searched for the surface.
 DEFAULT_SEARCH_DISTANCE = 0.01
 
@@ -119,8 +122,12 @@ class ContactPatch:
 
 def _semi_axes(a, b, name):
     """Return ``a`` and ``b`` as broadcast float arrays, checked finite and positive."""
-    a = np.asarray(a, dtype=np.float64)
-    b = np.asarray(b, dtype=np.float64)
+    try:
+        a = np.asarray(a, dtype=np.float64)
+        b = np.asarray(b, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ParameterError(f'{name}: semi-axes must be numbers (metres), got {a!r}, {b!r}') \
+            from None
     try:
         a, b = np.broadcast_arrays(a, b)
     except ValueError:
@@ -279,7 +286,11 @@ def e_n_ciocarlie_from_area(area):
     float or ndarray float64, metres
 
     """
-    area = np.asarray(area, dtype=np.float64)
+    try:
+        area = np.asarray(area, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ParameterError(f'e_n_ciocarlie_from_area: area must be a number, got {area!r}') \
+            from None
     if not np.all(np.isfinite(area)) or np.any(area <= 0.0):
         raise ParameterError(f'e_n_ciocarlie_from_area: area must be finite and > 0, got {area!r}')
     return _scalar_or_array(8.0 / 15.0 * np.sqrt(area / math.pi))
@@ -1072,6 +1083,10 @@ class MeshContact:
         if res.shape != (2,) or not np.issubdtype(res.dtype, np.integer) or np.any(res < 2):
             raise ParameterError(f'resolution must be two integers >= 2, got {resolution!r}')
         nx, nz = int(res[0]), int(res[1])
+        if nx * nz > MAX_MESH_CELLS:
+            raise ParameterError(
+                f'resolution {nx} x {nz} has more than MAX_MESH_CELLS = {MAX_MESH_CELLS} cells '
+                f'per pad; use fewer (the default is {DEFAULT_MESH_RESOLUTION})')
         k = len(centers)
         if k == 0:
             return []

@@ -120,10 +120,18 @@ def tangent_frames(normals, tangents=None):
 
     """
     normals = np.asarray(normals, dtype=np.float64)
+    if normals.ndim != 2 or normals.shape[1] != 3 or not np.all(np.isfinite(normals)):
+        raise ParameterError(
+            f'normals must be a finite (k, 3) array of unit vectors, got shape {normals.shape}')
     if tangents is None:
         axis = np.eye(3)[np.argmin(np.abs(normals), axis=1)]
     else:
-        axis = np.broadcast_to(np.asarray(tangents, dtype=np.float64), normals.shape)
+        try:
+            axis = np.broadcast_to(np.asarray(tangents, dtype=np.float64), normals.shape)
+        except ValueError:
+            raise ParameterError(
+                f'tangents must have shape (3,) or {normals.shape} (one per contact), got '
+                f'{np.shape(tangents)}') from None
         if not np.all(np.isfinite(axis)):
             raise ParameterError('tangents must be finite')
     t1 = axis - np.einsum('ij,ij->i', axis, normals)[:, None] * normals
@@ -137,10 +145,16 @@ def tangent_frames(normals, tangents=None):
 
 def _check_edges(n_edges, torsion_levels):
     """Return the edge and level counts as ints, checked."""
-    if isinstance(n_edges, bool) or int(n_edges) != n_edges or n_edges < 3:
+    def whole(value, minimum):
+        try:
+            return (not isinstance(value, bool) and math.isfinite(value)
+                    and int(value) == value and value >= minimum)
+        except (TypeError, ValueError):
+            return False
+
+    if not whole(n_edges, 3):
         raise ParameterError(f'n_edges must be an integer >= 3, got {n_edges!r}')
-    if isinstance(torsion_levels, bool) or int(torsion_levels) != torsion_levels \
-            or torsion_levels < 1:
+    if not whole(torsion_levels, 1):
         raise ParameterError(f'torsion_levels must be an integer >= 1, got {torsion_levels!r}')
     return int(n_edges), int(torsion_levels)
 
@@ -179,7 +193,12 @@ def soft_finger_wrenches(points, normals, e_n, mu, torque_scale, n_edges, refere
     """
     points, normals, reference, scale, mu = _contacts(points, normals, reference_point,
                                                       torque_scale, mu)
-    e_n = np.broadcast_to(np.asarray(e_n, dtype=np.float64), (len(points),))
+    try:
+        e_n = np.broadcast_to(np.asarray(e_n, dtype=np.float64), (len(points),))
+    except ValueError:
+        raise ParameterError(
+            f'e_n must be a number or have shape ({len(points)},) (one per contact), got '
+            f'{np.shape(e_n)}') from None
     if not np.all(np.isfinite(e_n)) or np.any(e_n < 0.0):
         raise ParameterError(f'e_n must be finite and >= 0 m for every contact, got {e_n!r}')
     n_edges, levels = _check_edges(n_edges, torsion_levels)

@@ -133,7 +133,8 @@ def test_closed_forms_are_vectorised():
         assert isinstance(fn(1.0, 2.0), float)
 
 
-@pytest.mark.parametrize('a, b', [(-1.0, 1.0), (0.0, 1.0), (1.0, math.nan), (math.inf, 1.0)])
+@pytest.mark.parametrize('a, b', [(-1.0, 1.0), (0.0, 1.0), (1.0, math.nan), (math.inf, 1.0),
+                                  ('x', 1.0)])
 def test_closed_forms_reject_bad_semi_axes(a, b):
     for fn in (contact.e_n_ellipse_exact, contact.e_n_ellipse_approx, contact.e_n_rectangle,
                contact.e_n_rectangle_uniform, contact.e_n_ciocarlie):
@@ -480,7 +481,7 @@ def test_mesh_patches_reject_bad_parameters(sphere_contact):
             'pad_size': (0.02, 0.03), 'indentation': DEPTH, 'stiffness': STIFFNESS}
     for bad in ({'pad_centers': [[0, 0]]}, {'pad_normals': [[0, 0, 0]]},
                 {'indentation': -1.0}, {'resolution': (1, 8)}, {'search_distance': 0.001},
-                {'pad_xs': [[math.inf, 0, 0]]}):
+                {'pad_xs': [[math.inf, 0, 0]]}, {'resolution': (10 ** 5, 10 ** 5)}):
         with pytest.raises(ParameterError):
             sphere_contact.patches(**{**good, **bad})
 

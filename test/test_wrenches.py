@@ -118,6 +118,10 @@ def test_tangent_frames_are_orthonormal_and_follow_the_preference():
     {'torsion_levels': 0},
     {'reference_point': [0, 0]},
     {'tangents': NORMALS},
+    {'tangents': [[1.0, 0.0]]},
+    {'e_n': [0.001, 0.002, 0.003]},
+    {'n_edges': math.nan},
+    {'n_edges': '8'},
 ])
 def test_soft_finger_wrenches_reject_bad_input(change):
     args = {'points': POINTS, 'normals': NORMALS, 'e_n': E_N, 'mu': MU, 'torque_scale': SCALE,
