@@ -34,6 +34,14 @@ clusters stay planes. The plane-pair test is made in the union's own frame (cent
 RMS radius): in the object's frame rounding makes the exact plane pair of a small cluster
 read as a proper quadric, which let clusters leak across creases.
 
+Thin plates. Both sides of a thin plate (a scissors blade, a sheet) with its rounded rim
+are fitted within the tolerance by one flat ellipsoid or hyperboloid, which is a plane pair in
+effect: the pads of a gripper would see one surface where there are two opposed faces. When
+the faces' area-weighted normals are given, two clusters are never merged when their union's
+normals lie mostly along one line and a part of its area faces each way (``_opposed_sides``).
+A sphere (normals spread evenly) and a cylinder (for any sector, the area facing backwards
+is none) grow as before; a flat ellipsoid (a lens or a pill) is split into its two faces.
+
 Two exact shortcuts skip the 9x9 solve: merges of fewer than three faces (two triangles
 always lie exactly on the pair of their planes, which is rejected), and, when
 ``plane_skip`` > 0, unions whose plane error is below it (there the quadric can lower the
@@ -46,6 +54,7 @@ on each merge.
 """
 
 import dataclasses
+import math
 
 import numba
 import numpy as np
@@ -241,9 +250,60 @@ def _heap_update(heap, pos, cost, e, n):
 
 
 @numba.njit(cache=True)
+def _opposed_sides(sides, a, b):
+    """
+    Return True when the union of clusters a and b covers both sides of a thin plate.
+
+    ``sides`` rows per cluster: area-weighted normal sum (3), area, area-weighted normal
+    second moments (xx, yy, zz, xy, yz, zx); the spare last row holds the two thresholds
+    (see ``greedy_clustering``). With unit normals the second moment N has trace = area A
+    and its largest eigenvalue L = sum A_i (n_i . e)^2 about the main normal direction e:
+    normals mostly along +-e when L >= line * A; the area facing -e is then about
+    (L - |S|) / 2 (S the normal sum), two-sided when that is at least ``side`` of A.
+    """
+    m = sides.shape[0] - 1
+    area = sides[a, 3] + sides[b, 3]
+    if area <= 0.0:
+        return False
+    s0 = sides[a, 0] + sides[b, 0]
+    s1 = sides[a, 1] + sides[b, 1]
+    s2 = sides[a, 2] + sides[b, 2]
+    xx = sides[a, 4] + sides[b, 4]
+    yy = sides[a, 5] + sides[b, 5]
+    zz = sides[a, 6] + sides[b, 6]
+    xy = sides[a, 7] + sides[b, 7]
+    yz = sides[a, 8] + sides[b, 8]
+    zx = sides[a, 9] + sides[b, 9]
+    # largest eigenvalue of the symmetric 3x3 [[xx, xy, zx], [xy, yy, yz], [zx, yz, zz]]
+    q = (xx + yy + zz) / 3.0
+    p1 = xy * xy + yz * yz + zx * zx
+    p2 = (xx - q) ** 2 + (yy - q) ** 2 + (zz - q) ** 2 + 2.0 * p1
+    if p2 <= 0.0:
+        return False  # isotropic normals (a sphere)
+    p = math.sqrt(p2 / 6.0)
+    b00 = (xx - q) / p
+    b11 = (yy - q) / p
+    b22 = (zz - q) / p
+    b01 = xy / p
+    b12 = yz / p
+    b02 = zx / p
+    det = (b00 * (b11 * b22 - b12 * b12) - b01 * (b01 * b22 - b12 * b02)
+           + b02 * (b01 * b12 - b11 * b02))
+    r = min(max(0.5 * det, -1.0), 1.0)
+    largest = q + 2.0 * p * math.cos(math.acos(r) / 3.0)
+    if largest < sides[m, 0] * area:
+        return False
+    return largest - math.sqrt(s0 * s0 + s1 * s1 + s2 * s2) >= 2.0 * sides[m, 1] * area
+
+
+@numba.njit(cache=True)
 def _merge_cost(mom, nfaces, vec, a, b, out_vec, scratch_mom, normal, point, coef,
-                big_m, big_v, mr, vr, chol, work, plane_skip, plane_pair, counters):
+                big_m, big_v, mr, vr, chol, work, plane_skip, plane_pair, counters, sides):
     """Return the cost of merging clusters a and b; write the eigenvector to out_vec."""
+    if _opposed_sides(sides, a, b):
+        for k in range(9):
+            out_vec[k] = vec[a if nfaces[a] >= nfaces[b] else b, k]
+        return np.inf
     for k in range(35):
         scratch_mom[k] = mom[a, k] + mom[b, k]
     counters[0] += 1
@@ -275,7 +335,7 @@ def _merge_cost(mom, nfaces, vec, a, b, out_vec, scratch_mom, normal, point, coe
 
 
 @numba.njit(cache=True)
-def _greedy(face_mom, adjacency, ceiling, plane_skip, plane_pair, lazy, levels):
+def _greedy(face_mom, adjacency, ceiling, plane_skip, plane_pair, lazy, levels, sides):
     m = face_mom.shape[0]
     n_e = adjacency.shape[0]
     mom = face_mom  # summed in place: the caller passes a copy unless it may be overwritten
@@ -318,7 +378,7 @@ def _greedy(face_mom, adjacency, ceiling, plane_skip, plane_pair, lazy, levels):
     for e in range(n_e):
         cost[e] = _merge_cost(mom, nfaces, vec, eu[e], ev[e], evec[e], scratch_mom, normal,
                               point, coef, big_m, big_v, mr, vr, chol, work, plane_skip,
-                              plane_pair, counters)
+                              plane_pair, counters, sides)
     heap = np.arange(n_e)
     pos = np.arange(n_e)
     n_heap = n_e
@@ -341,7 +401,8 @@ def _greedy(face_mom, adjacency, ceiling, plane_skip, plane_pair, lazy, levels):
                     counters[3] += 1
                     cost[e2] = _merge_cost(mom, nfaces, vec, eu[e2], ev[e2], evec[e2],
                                            scratch_mom, normal, point, coef, big_m, big_v, mr,
-                                           vr, chol, work, plane_skip, plane_pair, counters)
+                                           vr, chol, work, plane_skip, plane_pair, counters,
+                                           sides)
                     ver_u[e2] = version[eu[e2]]
                     ver_v[e2] = version[ev[e2]]
                     _heap_update(heap, pos, cost, e2, n_heap)
@@ -354,7 +415,7 @@ def _greedy(face_mom, adjacency, ceiling, plane_skip, plane_pair, lazy, levels):
             counters[3] += 1
             cost[e] = _merge_cost(mom, nfaces, vec, eu[e], ev[e], evec[e], scratch_mom,
                                   normal, point, coef, big_m, big_v, mr, vr, chol, work,
-                                  plane_skip, plane_pair, counters)
+                                  plane_skip, plane_pair, counters, sides)
             ver_u[e] = version[eu[e]]
             ver_v[e] = version[ev[e]]
             _heap_update(heap, pos, cost, e, n_heap)
@@ -373,6 +434,8 @@ def _greedy(face_mom, adjacency, ceiling, plane_skip, plane_pair, lazy, levels):
         for k in range(35):
             mom[a, k] += mom[b, k]
         nfaces[a] += nfaces[b]
+        for k in range(10):
+            sides[a, k] += sides[b, k]
         version[a] = nm  # unique per merge, so relabelled edges read stale
         for k in range(9):
             vec[a, k] = evec[e, k]
@@ -412,7 +475,8 @@ def _greedy(face_mom, adjacency, ceiling, plane_skip, plane_pair, lazy, levels):
                     if not lazy:
                         cost[e2] = _merge_cost(mom, nfaces, vec, a, o, evec[e2], scratch_mom,
                                                normal, point, coef, big_m, big_v, mr, vr,
-                                               chol, work, plane_skip, plane_pair, counters)
+                                               chol, work, plane_skip, plane_pair, counters,
+                                               sides)
                         _heap_update(heap, pos, cost, e2, n_heap)
             if remove:
                 if prev == -1:
@@ -427,7 +491,9 @@ def _greedy(face_mom, adjacency, ceiling, plane_skip, plane_pair, lazy, levels):
 
 def greedy_clustering(face_moments, adjacency, ceiling, plane_skip=0.0,
                       plane_pair=tolerances.PLANE_PAIR_ADJUGATE, lazy=True,
-                      overwrite=False, sweep_at=None):
+                      overwrite=False, sweep_at=None, face_normals=None,
+                      plate_line=tolerances.PLATE_NORMAL_LINE,
+                      plate_side=tolerances.PLATE_SIDE_FRACTION):
     """
     Cluster faces greedily by quadric fit error and return the merge hierarchy.
 
@@ -451,6 +517,15 @@ def greedy_clustering(face_moments, adjacency, ceiling, plane_skip=0.0,
     sweep_at : float or None, the tolerance (RMS, relative) the sweep levels are built
         around: it and factors of SWEEP_FACTOR below (SWEEP_LEVELS_BELOW of them) and above
         it up to the ceiling; None: the ceiling
+    face_normals : (m, 3) float64 or None, each face's outward normal times its area (any
+        length unit squared; only directions and ratios matter). Given, two clusters are never
+        merged when their union covers both sides of a thin plate: its normals lie mostly
+        along one line (the largest eigenvalue of their area-weighted second moment at least
+        ``plate_line`` of the area) and at least ``plate_side`` of the area faces each way.
+        A flat ellipsoid or hyperboloid fits both sides of a blade within the tolerance; it
+        is a plane pair in effect, which the paper rejects. None: no such test
+    plate_line, plate_side : float, thresholds of that test
+        (:data:`tolerances.PLATE_NORMAL_LINE`, :data:`tolerances.PLATE_SIDE_FRACTION`)
 
     Returns
     -------
@@ -480,7 +555,26 @@ def greedy_clustering(face_moments, adjacency, ceiling, plane_skip=0.0,
     while 0.0 < levels[-1] * SWEEP_FACTOR <= ceil:
         levels.append(levels[-1] * SWEEP_FACTOR)
     levels = np.array(sorted(set(levels + [ceil])), dtype=np.float64) ** 2
+    # rows: area-weighted normal sum (3), area and normal second moments (6) of every cluster;
+    # the last row holds the thresholds
+    sides = np.zeros((len(mom) + 1, 10), dtype=np.float64)
+    if face_normals is not None:
+        normals = np.asarray(face_normals, dtype=np.float64)
+        if normals.shape != (len(mom), 3) or not np.all(np.isfinite(normals)):
+            raise ParameterError(f'face_normals must be a finite ({len(mom)}, 3) array (one '
+                                 f'area-weighted normal per face), got shape {normals.shape}')
+        if not (0.0 < float(plate_line) <= 1.0 and 0.0 < float(plate_side) <= 0.5):
+            raise ParameterError(f'plate_line must be in (0, 1] and plate_side in (0, 0.5], '
+                                 f'got {plate_line!r}, {plate_side!r}')
+        area = np.linalg.norm(normals, axis=1)
+        unit = normals / np.where(area > 0.0, area, 1.0)[:, None]
+        sides[:-1, :3] = normals
+        sides[:-1, 3] = area
+        for k, (i, j) in enumerate(((0, 0), (1, 1), (2, 2), (0, 1), (1, 2), (2, 0))):
+            sides[:-1, 4 + k] = area * unit[:, i] * unit[:, j]
+        sides[-1, 0] = float(plate_line)
+        sides[-1, 1] = float(plate_side)
     left, right, cost, counters = _greedy(mom, adj, ceil * ceil, float(plane_skip) ** 2,
-                                          float(plane_pair), bool(lazy), levels)
+                                          float(plane_pair), bool(lazy), levels, sides)
     return MergeTree(n_leaves=len(mom), left=left, right=right, cost=np.sqrt(cost),
                      ceiling=ceil, solves=int(counters[1]), evaluations=int(counters[0]))

@@ -214,7 +214,8 @@ def decompose(vertices, faces, params=None):
     t2 = time.perf_counter()
     tree = greedy_clustering(fm, mesh.face_adjacency, params.ceiling,
                              plane_skip=params.plane_skip, overwrite=True,
-                             lazy=not params.exact_greedy, sweep_at=params.fit_tolerance)
+                             lazy=not params.exact_greedy, sweep_at=params.fit_tolerance,
+                             face_normals=mesh.face_normals * mesh.face_areas[:, None])
     del fm
     labels = tree.cut(params.fit_tolerance)
     t3 = time.perf_counter()

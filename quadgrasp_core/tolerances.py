@@ -95,3 +95,11 @@ QUALITY_INSIDE_TOLERANCE = 1e-9
 # they are compared, so qualities equal up to round-off (symmetric twin grasps, whose epsilons
 # differ by ~1e-16 relative) tie and the stable rule (surface id, candidate index) orders them.
 QUALITY_TIE_RELATIVE = 1e-9
+
+# Clustering (thin plates): a union of clusters has its normals along one line when the largest
+# eigenvalue of their area-weighted second moment is at least this fraction of its area (a
+# sphere reads 1/3, a whole cylinder 1/2; a sector of a cylinder above 0.7 faces one way)
+PLATE_NORMAL_LINE = 0.7
+# ... and covers both sides of a thin plate (and is not merged) when at least this fraction of
+# its area faces each way along that line.
+PLATE_SIDE_FRACTION = 0.05
