@@ -11,7 +11,11 @@ Grasp planning entry point: decomposition, postures, collision, contact, quality
    more than a threshold are skipped"). When planes are requested, regions of other types
    whose normals are coherent (``postures.patch_frame``) are planned on with plane postures
    (a scanned box face that the decomposition fitted with a nearly flat quadric); their
-   grasps report the region's own type.
+   grasps report the region's own type. When ellipsoids are requested, convex two-sheet
+   hyperboloid and elliptic paraboloid regions that are not coherent enough for that get the
+   plane postures in the frame tangent to their quadric at their centroid, where both
+   principal curvatures are positive and at most ``max_curvature``
+   (``postures.local_ellipsoid_frame``, an extension beyond the paper).
 3. Candidate postures per region (``postures.py``: 24 per ellipsoid and per cylinder, plus up
    to 8 patch postures when the region's normals are coherent; up to 8 per plane).
 4. Each candidate is checked in this order; the first failing check counts its rejection:
@@ -66,7 +70,8 @@ from quadgrasp_core.decomposition import decompose, DecompositionParams
 from quadgrasp_core.errors import ParameterError, PlanningTimeout
 from quadgrasp_core.gripper import Gripper
 from quadgrasp_core.postures import (
-    flat_postures, GRASPABLE_TYPES, PATCH_FIRST_INDEX, patch_frame, postures_for_region)
+    flat_postures, GRASPABLE_TYPES, local_ellipsoid_frame, PATCH_FIRST_INDEX, patch_frame,
+    postures_for_region)
 from quadgrasp_core.surfaces import principal_curvatures_at, SurfaceType
 from quadgrasp_core.wrenches import contact_slices, soft_finger_wrenches, wrenches_per_contact
 from scipy.spatial.transform import Rotation
@@ -359,10 +364,13 @@ def _graspable(decomposition, params):
     for region in decomposition.regions:
         surface_type = SurfaceType(int(region.surface_type))
         if surface_type not in GRASPABLE_TYPES:
+            frame = None
             if SurfaceType.PLANE in allowed:
                 frame = patch_frame(decomposition.mesh, region)
-                if frame is not None:
-                    selected.append((region, frame))
+            if frame is None and SurfaceType.ELLIPSOID in allowed:
+                frame = local_ellipsoid_frame(decomposition.mesh, region, params.max_curvature)
+            if frame is not None:
+                selected.append((region, frame))
             continue
         if surface_type not in allowed:
             continue

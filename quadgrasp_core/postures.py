@@ -24,6 +24,14 @@ the opening width and the grasp centre along the closing axis for non-symmetric 
   and ellipsoid and cylinder regions in addition to their 24 (indices from 24 on), which helps
   where a region is a small part of its quadric, whose centre may lie outside the object.
 
+- Local-ellipsoid postures (an extension): a convex region of a two-sheet hyperboloid or an
+  elliptic paraboloid (the side of a bottle, the bulge of a scanned blade) is, near its area
+  centroid, like an ellipsoid: both principal curvatures there are positive. It gets the plane
+  postures in the frame tangent to its quadric at the point nearest the centroid (principal
+  directions d1, d2 and the outward normal, ``local_ellipsoid_frame``), when its normals are
+  too spread for patch postures. The pad at -y presses the region there; the opposite pad
+  lands wherever the closing line leaves the object.
+
 Candidate indices are stable: the position of the posture in the lists above, so a posture
 keeps its index when other postures of its region are rejected.
 """
@@ -33,7 +41,7 @@ import math
 
 import numpy as np
 from quadgrasp_core.gripper import gripper_rotation
-from quadgrasp_core.surfaces import SurfaceType
+from quadgrasp_core.surfaces import principal_curvatures_at, SurfaceType
 
 #: Surface types postures are generated for.
 GRASPABLE_TYPES = frozenset(
@@ -57,6 +65,14 @@ FLAT_THICKNESS_RELATIVE = 0.05
 # about 25 degrees): a scanned box face fitted with a nearly flat quadric of another type, the
 # flat side of a bottle fitted with part of a large ellipsoid.
 PATCH_NORMAL_COHERENCE = 0.9
+#: Convex quadric types that are locally like an ellipsoid where both principal curvatures
+#: are positive (see ``local_ellipsoid_frame``).
+LOCAL_ELLIPSOID_TYPES = frozenset(
+    {SurfaceType.HYPERBOLOID_TWO_SHEETS, SurfaceType.ELLIPTIC_PARABOLOID})
+# A local-ellipsoid region's area-weighted normals must agree with the quadric's outward normal
+# at its centroid by at least this fraction of its area (normals on average within 60 degrees
+# of it): the region is one side of the object around that normal, not a wrap.
+LOCAL_NORMAL_AGREEMENT = 0.5
 # Candidate index of the first patch posture of an ellipsoid or cylinder region (after the
 # paper's 24).
 PATCH_FIRST_INDEX = 24
@@ -291,6 +307,63 @@ def patch_frame(mesh, region):
     """
     return flat_region_frame(mesh, region, math.inf, coherence=PATCH_NORMAL_COHERENCE,
                              thickness_relative=math.inf)
+
+
+def local_ellipsoid_frame(mesh, region, max_curvature):
+    """
+    Return the ``PlaneFrame`` tangent to a convex region's quadric at its centroid, or None.
+
+    ``mesh`` is the decomposition's ``CleanMesh``; ``region`` a ``surfaces.Region`` of a type in
+    ``LOCAL_ELLIPSOID_TYPES``; ``max_curvature`` (1/m) the planner's curvature threshold. The
+    frame is at the region's area centroid, with r1 = d1 (direction of the larger principal
+    curvature k1), r2 = r3 x r1 and r3 the outward normal of the quadric at the point the
+    centroid projects to. None when the region is not convex, k2 < 0 there (not locally
+    ellipsoid-like), k1 exceeds ``max_curvature``, or the region's area-weighted normals agree
+    with r3 by less than ``LOCAL_NORMAL_AGREEMENT`` of its area. ``semi_axes`` and ``center``
+    give the region's extent along r1, r2; ``thickness`` its spread along r3.
+    """
+    if SurfaceType(int(region.surface_type)) not in LOCAL_ELLIPSOID_TYPES:
+        return None
+    if not bool(region.convex):
+        return None
+    faces = np.asarray(region.face_indices, dtype=np.int64)
+    if len(faces) == 0:
+        return None
+    areas = np.asarray(mesh.face_areas, dtype=np.float64)[faces]
+    total = float(areas.sum())
+    if not total > 0.0:
+        return None
+    corners = np.asarray(mesh.vertices, dtype=np.float64)[np.asarray(mesh.faces)[faces]]
+    centroid = (areas[:, None] * corners.mean(axis=1)).sum(axis=0) / total
+    k1, k2, d1, d2 = principal_curvatures_at(region, centroid[None])
+    k1, k2 = float(np.ravel(k1)[0]), float(np.ravel(k2)[0])
+    if not (math.isfinite(k1) and math.isfinite(k2)) or k2 < 0.0 or k1 > max_curvature:
+        return None
+    r1 = np.asarray(d1, dtype=np.float64).reshape(3)
+    normal = np.cross(r1, np.asarray(d2, dtype=np.float64).reshape(3))
+    normal /= np.linalg.norm(normal)
+    mean = (areas[:, None] * np.asarray(mesh.face_normals, dtype=np.float64)[faces]).sum(axis=0)
+    if mean @ normal < 0.0:
+        normal = -normal
+    if mean @ normal < LOCAL_NORMAL_AGREEMENT * total:
+        return None
+    points = corners.reshape(-1, 3) - centroid
+    along = points @ normal
+    flat = points - np.outer(along, normal)
+    r1 = r1 - (r1 @ normal) * normal
+    r1 /= np.linalg.norm(r1)
+    # A deterministic sign for r1 (principal directions come with either): towards the
+    # farthest vertex along it.
+    if (flat[np.argmax(np.abs(flat @ r1))] @ r1) < 0.0:
+        r1 = -r1
+    rotation = np.column_stack([r1, np.cross(normal, r1), normal])
+    local = flat @ rotation[:, :2]
+    lo, hi = local.min(axis=0), local.max(axis=0)
+    return PlaneFrame(id=int(region.id), surface_type=SurfaceType(int(region.surface_type)),
+                      centroid=centroid, center=centroid + rotation[:, :2] @ (0.5 * (lo + hi)),
+                      rotation=rotation,
+                      semi_axes=np.array([0.5 * (hi[0] - lo[0]), 0.5 * (hi[1] - lo[1]), 0.0]),
+                      thickness=float(along.max() - along.min()))
 
 
 def flat_postures(frame, gripper, first_index=0):

@@ -98,8 +98,9 @@ QUALITY_TIE_RELATIVE = 1e-9
 
 # Clustering (thin plates): a union of clusters has its normals along one line when the largest
 # eigenvalue of their area-weighted second moment is at least this fraction of its area (a
-# sphere reads 1/3, a whole cylinder 1/2; a sector of a cylinder above 0.7 faces one way)
-PLATE_NORMAL_LINE = 0.7
+# sphere reads 1/3, a round tube 1/2, an elliptic tube of aspect 1.8 (shapes.elliptic_bottle)
+# 0.71, of aspect 4 0.89; a sector of a round tube above 0.75 faces one way)
+PLATE_NORMAL_LINE = 0.75
 # ... and covers both sides of a thin plate (and is not merged) when at least this fraction of
 # its area faces each way along that line.
 PLATE_SIDE_FRACTION = 0.05

@@ -1,0 +1,57 @@
+"""Tests of the local-ellipsoid postures on convex hyperboloid regions (postures, planner)."""
+
+import numpy as np
+from quadgrasp_core.decomposition import decompose
+from quadgrasp_core.gripper import DEFAULT_GRIPPER, load_gripper
+from quadgrasp_core.planner import plan_grasps
+from quadgrasp_core.postures import local_ellipsoid_frame
+from quadgrasp_core.surfaces import SurfaceType
+import trimesh
+
+A, B, C = 0.02, 0.03, 0.02  # sheet z = C sqrt(1 + x^2/A^2 + y^2/B^2), metres
+
+
+def _sheet(rings=40, segments=64, radius=0.03):
+    """Return a cap of one sheet of a two-sheet hyperboloid (an open mesh, apex at z = C)."""
+    r = np.linspace(0.0, radius, rings)[1:]
+    t = np.linspace(0.0, 2.0 * np.pi, segments, endpoint=False)
+    rr, tt = np.meshgrid(r, t, indexing='ij')
+    x, y = rr * np.cos(tt), rr * np.sin(tt)
+    z = C * np.sqrt(1.0 + x ** 2 / A ** 2 + y ** 2 / B ** 2)
+    vertices = np.vstack([[0.0, 0.0, C], np.stack([x.ravel(), y.ravel(), z.ravel()], axis=1)])
+    faces = [[0, 1 + j, 1 + (j + 1) % segments] for j in range(segments)]
+    for i in range(rings - 2):
+        for j in range(segments):
+            p, q = 1 + i * segments + j, 1 + i * segments + (j + 1) % segments
+            faces += [[p, p + segments, q + segments], [p, q + segments, q]]
+    return vertices, np.array(faces, dtype=np.int64)
+
+
+def test_frame_is_tangent_at_the_apex():
+    dec = decompose(*_sheet())
+    assert len(dec.regions) == 1
+    region = dec.regions[0]
+    assert region.surface_type == SurfaceType.HYPERBOLOID_TWO_SHEETS
+    # Closed form at the apex: k1 = C / A^2 = 50 1/m along x, k2 = C / B^2 = 22 1/m along y.
+    frame = local_ellipsoid_frame(dec.mesh, region, max_curvature=60.0)
+    assert frame is not None
+    r1, r3 = frame.rotation[:, 0], frame.rotation[:, 2]
+    assert abs(r3[2]) > 0.999  # the apex normal (the centroid lies on the z axis)
+    mean = (dec.mesh.face_areas[:, None] * dec.mesh.face_normals).sum(axis=0)
+    assert r3 @ mean > 0.0  # outward as the mesh's normals say
+    assert abs(r1[0]) > 0.999  # the direction of the larger curvature
+    np.testing.assert_allclose(frame.rotation.T @ frame.rotation, np.eye(3), atol=1e-12)
+    assert np.linalg.det(frame.rotation) > 0.0
+    # Curved more than the threshold: no frame.
+    assert local_ellipsoid_frame(dec.mesh, region, max_curvature=40.0) is None
+
+
+def test_glue_bottle_gets_grasps_on_its_hyperboloid_sides(shared_meshes_dir):
+    scan = trimesh.load(shared_meshes_dir / 'chen_glue_bottle.obj', force='mesh', process=False)
+    gripper = load_gripper(DEFAULT_GRIPPER)
+    result = plan_grasps(np.asarray(scan.vertices), np.asarray(scan.faces), gripper)
+    assert result.counts['feasible'] >= 1
+    assert any(g.surface_type == SurfaceType.HYPERBOLOID_TWO_SHEETS for g in result.grasps)
+    for grasp in result.grasps:
+        assert grasp.quality > 0.0
+        assert grasp.opening_width <= gripper.max_opening
