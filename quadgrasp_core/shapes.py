@@ -423,7 +423,10 @@ def box(size=(0.06, 0.08, 0.12), resolution=24):
         (vertices (n, 3) float64 metres, faces (m, 3) int64).
 
     """
-    size = tuple(float(s) for s in np.asarray(size, dtype=np.float64).reshape(-1))
+    try:
+        size = tuple(float(s) for s in np.asarray(size, dtype=np.float64).reshape(-1))
+    except (TypeError, ValueError):
+        raise ParameterError(f'size must be three numbers (metres), got {size!r}') from None
     if len(size) != 3:
         raise ParameterError(f'size must have 3 entries, got {len(size)}')
     _check_positive(size_x=size[0], size_y=size[1], size_z=size[2])

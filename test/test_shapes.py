@@ -236,6 +236,8 @@ def test_duck_volume_against_monte_carlo_union_of_ellipsoids():
     lambda: shapes.can(0.03, 0.1, segments=2),
     lambda: shapes.torus(0.01, 0.02),
     lambda: shapes.box((0.1, 0.1)),
+    lambda: shapes.box(('a', 0.1, 0.1)),
+    lambda: shapes.elliptic_bottle(fillet=0.03),
     lambda: shapes.elliptic_bottle(neck_radius=0.05),
     lambda: shapes.mug(wall=0.039),
 ])
