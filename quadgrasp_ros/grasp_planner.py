@@ -26,6 +26,7 @@ import hashlib
 import math
 import os
 import queue
+import sys
 import threading
 import time
 import traceback
@@ -79,6 +80,7 @@ from rclpy.qos import HistoryPolicy
 from rclpy.qos import QoSPolicyKind
 from rclpy.qos import QoSProfile
 from rclpy.qos import ReliabilityPolicy
+from rclpy.utilities import get_default_context
 from shape_msgs.msg import Mesh
 from visualization_msgs.msg import MarkerArray
 
@@ -99,6 +101,9 @@ MAX_VERTICES_PER_FACE = 3
 # Messages remembered by the mesh readers to drop the second copy of a latched publisher's mesh
 # (it reaches both the transient-local and the volatile reader).
 SEEN_MESH_MESSAGES = 16
+# Seconds main() waits, after shutdown, for executor threads to leave their callbacks (waiting
+# callbacks notice the shutdown within WAIT_SLICE).
+EXIT_WAIT = 1.0
 # Slice, in seconds, in which a waiting callback checks whether the node is shutting down.
 WAIT_SLICE = 0.05
 
@@ -845,18 +850,41 @@ class GraspPlannerNode(Node):
             return super().destroy_node()
 
 
+def _end_process(executor):
+    """
+    End the process at once after a clean ROS shutdown, skipping the interpreter's teardown.
+
+    By then the node is destroyed (its service and topics leave the graph, so clients see the
+    service go at once) and the context shut down; here the executor's threads are joined, the
+    context is destroyed, output is flushed, and the process exits with status 0. What is skipped
+    is the interpreter's teardown of the numerical modules (numba, scipy, fcl) and of a daemon
+    worker that may be inside a long decomposition: 0.5 s on an idle machine, more than 2 s on
+    a loaded one (measured), which would break "SIGINT stops the node within 2 s".
+    """
+    executor.shutdown(timeout_sec=EXIT_WAIT)
+    get_default_context().destroy()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(0)
+
+
 def main(args=None):
-    """Run the grasp_planner node until SIGINT or shutdown."""
+    """Run the grasp_planner node until SIGINT or shutdown, then end the process."""
     rclpy.init(args=args)
-    node = GraspPlannerNode()
+    node = None
     executor = MultiThreadedExecutor(num_threads=max(EXECUTOR_THREADS, os.cpu_count() or 1))
     try:
+        # Built inside the try: a SIGINT during start-up (the service may already be visible)
+        # ends the process as cleanly as one while spinning.
+        node = GraspPlannerNode()
         rclpy.spin(node, executor=executor)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        node.destroy_node()
+        if node is not None:
+            node.destroy_node()
         rclpy.try_shutdown()
+    _end_process(executor)
 
 
 if __name__ == '__main__':

@@ -10,7 +10,6 @@ import time
 
 from msg_adapters.services import plan_request
 import pytest
-from quadgrasp_core import shapes
 from quadgrasp_core.shapes import builtin_object
 from quadgrasp_interfaces.srv import PlanGrasps
 import rclpy
@@ -21,6 +20,9 @@ from rclpy.executors import SingleThreadedExecutor
 START_TIMEOUT = 90.0
 # Seconds within which SIGINT must stop the node.
 STOP_TIMEOUT = 2.0
+# Seconds within which a stopped node's service must leave a client's graph (a node that does
+# not say goodbye stays for Fast DDS's 20 s participant lease).
+GONE_TIMEOUT = 5.0
 
 
 def _command():
@@ -34,10 +36,36 @@ def _command():
     return [sys.executable, '-m', 'quadgrasp_ros.grasp_planner']
 
 
+# Started instead of the executable by the SIGINT test: the node's main() with a decomposition
+# that lasts long whatever the speed of the core (the real decomposition, repeated for up to
+# LONG_DECOMPOSITION seconds), so the request is surely still running when SIGINT comes.
+LONG_DECOMPOSITION = 120.0
+SLOW_NODE = f"""
+import time
+
+from quadgrasp_core import decomposition
+from quadgrasp_ros import grasp_planner
+
+real_decompose = decomposition.decompose
+
+
+def slow_decompose(vertices, faces, params=None):
+    end = time.monotonic() + {LONG_DECOMPOSITION}
+    result = real_decompose(vertices, faces, params)
+    while time.monotonic() < end:
+        result = real_decompose(vertices, faces, params)
+    return result
+
+
+decomposition.decompose = slow_decompose
+grasp_planner.main()
+"""
+
+
 class NodeProcess:
     """The planner node as a subprocess, plus a client in this process."""
 
-    def __init__(self, repo_root, tmp_path):
+    def __init__(self, repo_root, tmp_path, command=None):
         env = dict(os.environ)
         env['PYTHONPATH'] = os.pathsep.join(
             [str(repo_root)] + [p for p in env.get('PYTHONPATH', '').split(os.pathsep) if p])
@@ -47,7 +75,7 @@ class NodeProcess:
         # The working directory is elsewhere: the node must not depend on it.
         params = repo_root / 'config' / 'grasp_planner.yaml'
         self.process = subprocess.Popen(
-            _command() + ['--ros-args', '--params-file', str(params)], cwd=tmp_path, env=env,
+            (command or _command()) + ['--ros-args', '--params-file', str(params)], cwd=tmp_path, env=env,
             stdout=self._log, stderr=subprocess.STDOUT)
         self.context = Context()
         rclpy.init(context=self.context)
@@ -59,14 +87,6 @@ class NodeProcess:
         while not self.client.wait_for_service(timeout_sec=0.5):
             assert self.process.poll() is None, f'node exited early:\n{self.log()}'
             assert time.monotonic() < end, f'service never appeared:\n{self.log()}'
-        # A response sent before the service matched our response reader is dropped by
-        # rmw_fastrtps: retry a cheap call until one is answered.
-        while True:
-            future = self.client.call_async(plan_request(object_id='warm-up'))
-            self.executor.spin_until_future_complete(future, timeout_sec=1.0)
-            if future.done():
-                break
-            assert time.monotonic() < end, f'no answer to the warm-up call:\n{self.log()}'
 
     def log(self):
         self._log.flush()
@@ -80,6 +100,15 @@ class NodeProcess:
         self.executor.spin_until_future_complete(future, timeout_sec=timeout)
         assert future.done(), f'no answer in {timeout} s:\n{self.log()}'
         return future.result()
+
+    def service_gone_within(self, timeout):
+        """Return whether the service leaves this client's graph within timeout seconds."""
+        end = time.monotonic() + timeout
+        while self.client.service_is_ready():
+            if time.monotonic() > end:
+                return False
+            self.executor.spin_once(timeout_sec=0.05)
+        return True
 
     def interrupt(self):
         """Send SIGINT and return the seconds until the process exited (or None)."""
@@ -119,20 +148,34 @@ def test_process_answers_over_dds_and_stops_on_sigint(planner_process):
     assert seconds is not None and seconds < STOP_TIMEOUT, planner_process.log()
     assert planner_process.process.returncode == 0, planner_process.log()
     assert 'plan_grasps: object' in planner_process.log()
+    # The node left the graph on exit (a killed one stays for the DDS lease, 20 s).
+    assert planner_process.service_gone_within(GONE_TIMEOUT), planner_process.log()
 
 
-def test_sigint_during_a_long_request_stops_within_two_seconds(planner_process):
-    # An 82k-face sphere: its decomposition takes far longer than the 2 s allowed to stop.
-    vertices, faces = shapes.sphere(radius=0.05, subdivisions=6)
-    future = planner_process.call_async(plan_request(vertices, faces, timeout=600.0))
-    # Give the request time to arrive and the decomposition to start.
-    end = time.monotonic() + 30.0
-    while 'decompos' not in planner_process.log() and time.monotonic() < end:
-        planner_process.executor.spin_once(timeout_sec=0.1)
-        if future.done():
-            break
-    time.sleep(1.0)
-    assert 'decomposing' in planner_process.log() and not future.done(), planner_process.log()
+def test_sigint_right_after_the_service_appears_exits_cleanly(planner_process):
+    # The service appears while the node is still starting: SIGINT then must be clean too.
     seconds = planner_process.interrupt()
     assert seconds is not None and seconds < STOP_TIMEOUT, planner_process.log()
     assert planner_process.process.returncode == 0, planner_process.log()
+    assert 'Traceback' not in planner_process.log(), planner_process.log()
+
+
+def test_sigint_during_a_long_request_stops_within_two_seconds(repo_root, tmp_path):
+    script = tmp_path / 'slow_grasp_planner.py'
+    script.write_text(SLOW_NODE)
+    process = NodeProcess(repo_root, tmp_path, command=[sys.executable, str(script)])
+    try:
+        vertices, faces = builtin_object('can')
+        future = process.call_async(plan_request(vertices, faces, timeout=600.0))
+        # Start-up and the request's arrival may be slow on a loaded machine: wait generously.
+        end = time.monotonic() + START_TIMEOUT
+        while 'decomposing' not in process.log() and time.monotonic() < end:
+            process.executor.spin_once(timeout_sec=0.1)
+        process.executor.spin_once(timeout_sec=0.5)
+        assert 'decomposing' in process.log() and not future.done(), process.log()
+        # The 2 s are measured from SIGINT to the exit of the process.
+        seconds = process.interrupt()
+        assert seconds is not None and seconds < STOP_TIMEOUT, (seconds, process.log())
+        assert process.process.returncode == 0, process.log()
+    finally:
+        process.close()
