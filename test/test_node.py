@@ -18,6 +18,7 @@ from quadgrasp_core import planner as core_planner
 from quadgrasp_core.gripper import DEFAULT_GRIPPER
 from quadgrasp_core.gripper import load_gripper
 from quadgrasp_core.shapes import builtin_object
+from quadgrasp_core.tolerances import QUALITY_TIE_RELATIVE
 from quadgrasp_interfaces.srv import PlanGrasps
 from quadgrasp_ros.grasp_planner import GraspPlannerNode
 import rclpy
@@ -143,7 +144,9 @@ def test_round_trip_matches_the_core_planner_under_mesh_pose(harness, mesh):
         assert got['surface_ids'][i] == grasp.surface_id
         assert got['surface_types'][i] == int(grasp.surface_type)
         np.testing.assert_array_equal(got['contact_areas'][i], [c.area for c in grasp.contacts])
-    assert list(response.qualities) == sorted(response.qualities, reverse=True)
+    # Best first; qualities equal up to round-off are ties, ranked by (surface id, candidate).
+    tie = QUALITY_TIE_RELATIVE * max(response.qualities)
+    assert all(a >= b - tie for a, b in zip(response.qualities, response.qualities[1:]))
     assert response.surfaces_found == expected.counts['surfaces_found']
     assert response.candidates_generated == expected.counts['candidates_generated']
 
