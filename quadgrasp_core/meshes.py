@@ -196,6 +196,10 @@ def _merge_vertices(v, f, used):
         raise MeshError(
             f'the mesh is too large to measure (extent {extent.tolist()} overflows); send '
             f'coordinates in metres')
+    if not diag > 0.0 and np.any(extent > 0.0):
+        raise MeshError(
+            f'the mesh is too small to measure (extent {extent.tolist()} m underflows); send '
+            f'coordinates in metres')
     if not diag > 0.0:
         raise MeshError(
             'all used vertices of the mesh coincide (zero size); send a mesh with extent, '

@@ -97,6 +97,7 @@ def test_open_mesh_and_nonmanifold_edge_are_tolerated():
     (np.eye(3), np.array([[0, 1, 2]]), 'at least 4'),
     (np.zeros((3, 3)), np.array([[0, 1, 2]] * 5), 'zero size'),
     (np.eye(3) * 1e306, np.array([[0, 1, 2]] * 4), 'too large'),
+    (np.eye(3) * 1e-170, np.array([[0, 1, 2]] * 4), 'too small'),
     (np.eye(3), np.array([[0, 1, 2 ** 63 + 5]] * 4, dtype=np.uint64),
      r'out of range.*\[0, 1, 9223372036854775813\]'),
     (np.eye(3), np.array([[0.0, 1.0, 1e30]] * 4), r'out of range.*1e\+30'),
