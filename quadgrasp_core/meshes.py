@@ -160,7 +160,7 @@ def validated_mesh_arrays(vertices, faces, all_vertices_finite=False):
     if bad_faces.any():
         bad = np.flatnonzero(bad_faces)
         raise MeshError(
-            f'face index out of range: {len(bad)} triangles index vertices outside '
+            f'face index out of range: {len(bad)} triangles have vertex indices outside '
             f'[0, {len(v)}) (first: triangle {bad[0]} = {f_raw[bad[0]].tolist()}); every '
             f'index must name one of the {len(v)} vertices')
     f = f_raw.astype(np.int64, copy=False)
