@@ -123,9 +123,9 @@ def test_shift_moments_equals_moments_in_shifted_frame():
     area = moments.face_moments(v, s.faces)[:, 0]
     cent = v[s.faces].mean(axis=1)
     assert centre == pytest.approx((area[:, None] * cent).sum(0) / area.sum(), abs=1e-12)
-    # RMS radius from the shifted second moments: sqrt(int |x - g|^2 dA / area)
-    local = np.zeros(35)
-    fitting.nb_shift_moments(mom, centre, 1.0, local)
+    # RMS radius sqrt(int |x - g|^2 dA / area), integrated directly about the centroid (not
+    # through the moment translation under test above)
+    local = _moments(v, s.faces, centre, 1.0)
     second = sum(local[moments.MONOMIAL_INDEX[tuple(2 * np.eye(3, dtype=int)[d])]]
                  for d in range(3))
     assert rms == pytest.approx(np.sqrt(second / local[0]), rel=1e-9)
