@@ -1,7 +1,7 @@
 """
 Benchmark the ROS layer of quadgrasp: message conversion and the service round trip.
 
-Prints two tables:
+Prints three tables:
 
 1. Mesh conversion for a 100k-face mesh: message objects and serialized CDR bytes, both ways,
    against the per-element Python loop they replace (the baseline, same process).
@@ -11,8 +11,11 @@ Prints two tables:
    /work/shared/meshes, or a built-in object when absent), cold (decomposition included) and
    cached, over the core planner's own time for the same work (``plan_grasps`` with and
    without a decomposition), and over a no-op PlanGrasps service on the same executors.
+3. Responses lost in bursts of 50 calls from 5 new client nodes in another participant, by the
+   clients' QoS history depth (10, the services default, and 100).
 
-Usage: ``python bench/bench_node.py [--repeats N] [--mesh PATH]``.
+Usage: ``python bench/bench_node.py [--repeats N] [--mesh PATH] [--skip-conversion]
+[--skip-round-trip] [--burst-rounds N]``.
 """
 
 import argparse
@@ -23,6 +26,7 @@ import statistics
 import sys
 import threading
 import time
+import warnings
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 
@@ -45,6 +49,8 @@ from rclpy.context import Context  # noqa: E402
 from rclpy.executors import MultiThreadedExecutor  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.qos import QoSProfile  # noqa: E402
+from rclpy.qos import ReliabilityPolicy  # noqa: E402
 from rclpy.serialization import deserialize_message  # noqa: E402
 from rclpy.serialization import serialize_message  # noqa: E402
 from shape_msgs.msg import Mesh  # noqa: E402
@@ -243,18 +249,89 @@ def round_trip_table(vertices, faces, name, repeats):
           f'{med["rt mesh"] / med["core cached"]:.3f}')
 
 
+def burst_table(rounds, calls=50, n_clients=5):
+    """
+    Print how many responses of a burst of calls arrive, by the clients' QoS history depth.
+
+    The node has its own context (participant); each round creates ``n_clients`` client nodes
+    in a second context, each calls right after ``wait_for_service()`` (no warm-up), and the
+    ``calls`` calls (cheap ones: no mesh, answered at once with RESULT_NO_MESH) are spread over
+    them. A call unanswered 5 s after the others is lost.
+    """
+    server_context, client_context = Context(), Context()
+    rclpy.init(context=server_context)
+    rclpy.init(context=client_context)
+    node = GraspPlannerNode(context=server_context, parameter_overrides=[
+        Parameter('publish_markers', value=False)])
+    server_executor = MultiThreadedExecutor(num_threads=EXECUTOR_THREADS,
+                                            context=server_context)
+    server_executor.add_node(node)
+    server_thread = threading.Thread(target=server_executor.spin, daemon=True)
+    server_thread.start()
+    executor = MultiThreadedExecutor(num_threads=4, context=client_context)
+    rows = []
+    try:
+        for depth in (10, 100):
+            lost = sent = unsent = 0
+            for round_index in range(rounds):
+                nodes, clients = [], []
+                for i in range(n_clients):
+                    client_node = rclpy.create_node(f'burst_{depth}_{round_index}_{i}',
+                                                    context=client_context)
+                    executor.add_node(client_node)
+                    client = client_node.create_client(
+                        PlanGrasps, 'plan_grasps', qos_profile=QoSProfile(
+                            depth=depth, reliability=ReliabilityPolicy.RELIABLE))
+                    assert client.wait_for_service(timeout_sec=10.0)
+                    nodes.append(client_node)
+                    clients.append(client)
+                with warnings.catch_warnings(record=True) as caught:
+                    warnings.simplefilter('always')
+                    futures = [clients[k % n_clients].call_async(plan_request(object_id='x'))
+                               for k in range(calls)]
+                    end = time.monotonic() + 5.0
+                    while time.monotonic() < end and not all(f.done() for f in futures):
+                        executor.spin_once(timeout_sec=0.05)
+                unsent += sum('failed to send response' in str(w.message) for w in caught)
+                sent += calls
+                lost += sum(not f.done() for f in futures)
+                for client_node in nodes:
+                    executor.remove_node(client_node)
+                    client_node.destroy_node()
+            rows.append((depth, sent, lost, unsent))
+    finally:
+        executor.shutdown(timeout_sec=5.0)
+        server_executor.shutdown(timeout_sec=5.0)
+        server_thread.join(timeout=5.0)
+        node.destroy_node()
+        rclpy.shutdown(context=client_context)
+        rclpy.shutdown(context=server_context)
+    print(f'\nBurst of {calls} calls from {n_clients} new clients in another participant '
+          f'(the reader of every client receives the responses to all clients), {rounds} rounds')
+    print(f'{"client QoS depth":>16s} {"calls":>7s} {"lost":>6s} {"lost %":>7s} '
+          f'{"rmw send timeouts":>18s}')
+    for depth, sent, lost, unsent in rows:
+        print(f'{depth:16d} {sent:7d} {lost:6d} {100.0 * lost / sent:7.1f} {unsent:18d}')
+
+
 def main():
     """Run the benchmark and print its tables."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('--repeats', type=int, default=5)
     parser.add_argument('--mesh', default=str(SHARED_MESH))
     parser.add_argument('--skip-conversion', action='store_true')
+    parser.add_argument('--skip-round-trip', action='store_true')
+    parser.add_argument('--burst-rounds', type=int, default=5,
+                        help='rounds of the burst table per QoS depth (0 skips it)')
     args = parser.parse_args()
     print(machine())
     if not args.skip_conversion:
         conversion_table(args.repeats)
-    vertices, faces, name = load_mesh(args.mesh)
-    round_trip_table(vertices, faces, name, args.repeats)
+    if not args.skip_round_trip:
+        vertices, faces, name = load_mesh(args.mesh)
+        round_trip_table(vertices, faces, name, args.repeats)
+    if args.burst_rounds > 0:
+        burst_table(args.burst_rounds)
 
 
 if __name__ == '__main__':

@@ -16,7 +16,14 @@ Interfaces (names are parameters, shown with their defaults):
 Concurrency: decompositions and plans run on daemon worker threads; callbacks only wait on
 them, so a long plan does not stop the node from receiving meshes or answering other calls
 when the node is spun by a ``MultiThreadedExecutor`` (as ``main`` does). Failed requests return
-``success = false``, a RESULT_* code and a message; the node keeps running.
+``success = false``, a RESULT_* code and a message; the node keeps running. On SIGINT ``main``
+shuts ROS down and ends the process at once (no wait for a running decomposition).
+
+Clients: with rmw_fastrtps every client's response reader receives the responses to all
+clients of the service and drops the others' only when it takes them, so a client's QoS
+history must hold all responses in flight to all clients at once: with the services default
+(keep last 10), bursts of more than 10 concurrent calls lose responses without any error
+(``bench/bench_node.py`` measures it); give such clients a deeper history (e.g. depth 100).
 """
 
 import collections
@@ -70,8 +77,8 @@ from rcl_interfaces.msg import SetParametersResult
 import rclpy
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.callback_groups import ReentrantCallbackGroup
-from rclpy.executors import ExternalShutdownException
 from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.executors import ExternalShutdownException
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter

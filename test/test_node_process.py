@@ -75,7 +75,8 @@ class NodeProcess:
         # The working directory is elsewhere: the node must not depend on it.
         params = repo_root / 'config' / 'grasp_planner.yaml'
         self.process = subprocess.Popen(
-            (command or _command()) + ['--ros-args', '--params-file', str(params)], cwd=tmp_path, env=env,
+            (command or _command()) + ['--ros-args', '--params-file', str(params)],
+            cwd=tmp_path, env=env,
             stdout=self._log, stderr=subprocess.STDOUT)
         self.context = Context()
         rclpy.init(context=self.context)
