@@ -15,7 +15,10 @@ Grasp planning entry point: decomposition, postures, collision, contact, quality
    hyperboloid and elliptic paraboloid regions that are not coherent enough for that get the
    plane postures in the frame tangent to their quadric at their centroid, where both
    principal curvatures are positive and at most ``max_curvature``
-   (``postures.local_ellipsoid_frame``, an extension beyond the paper).
+   (``postures.local_ellipsoid_frame``, an extension beyond the paper). When elliptic
+   cylinders are requested, convex one-sheet hyperboloid regions that a pad sees as a
+   cylinder (axial sag over half the pad width at most the indentation depth) get the 24
+   cylinder postures about their axis (``postures.near_cylinder_frame``, an extension).
 3. Candidate postures per region (``postures.py``: 24 per ellipsoid and per cylinder, plus up
    to 8 patch postures when the region's normals are coherent; up to 8 per plane).
 4. Each candidate is checked in this order; the first failing check counts its rejection:
@@ -70,8 +73,8 @@ from quadgrasp_core.decomposition import decompose, DecompositionParams
 from quadgrasp_core.errors import ParameterError, PlanningTimeout
 from quadgrasp_core.gripper import Gripper
 from quadgrasp_core.postures import (
-    flat_postures, GRASPABLE_TYPES, local_ellipsoid_frame, PATCH_FIRST_INDEX, patch_frame,
-    postures_for_region)
+    CylinderFrame, flat_postures, GRASPABLE_TYPES, local_ellipsoid_frame, near_cylinder_frame,
+    near_cylinder_postures, PATCH_FIRST_INDEX, patch_frame, postures_for_region)
 from quadgrasp_core.surfaces import principal_curvatures_at, SurfaceType
 from quadgrasp_core.wrenches import contact_slices, soft_finger_wrenches, wrenches_per_contact
 from scipy.spatial.transform import Rotation
@@ -356,7 +359,7 @@ def _region_curvature(mesh, region):
     return float(np.median(k1))
 
 
-def _graspable(decomposition, params):
+def _graspable(decomposition, params, gripper):
     """Return ``[(region, plane_frame_or_None)]`` of the regions postures are made for."""
     allowed = GRASPABLE_TYPES if params.surface_types is None else (
         GRASPABLE_TYPES & params.surface_types)
@@ -369,6 +372,9 @@ def _graspable(decomposition, params):
                 frame = patch_frame(decomposition.mesh, region)
             if frame is None and SurfaceType.ELLIPSOID in allowed:
                 frame = local_ellipsoid_frame(decomposition.mesh, region, params.max_curvature)
+            if (frame is None and SurfaceType.ELLIPTIC_CYLINDER in allowed
+                    and _region_curvature(decomposition.mesh, region) <= params.max_curvature):
+                frame = near_cylinder_frame(decomposition.mesh, region, gripper)
             if frame is not None:
                 selected.append((region, frame))
             continue
@@ -396,7 +402,10 @@ def graspable_regions(decomposition, params=None, gripper=None):
     get plane postures. ``gripper`` is accepted for callers that pass it (unused).
     """
     params = PlanParams() if params is None else params
-    return [region for region, _ in _graspable(decomposition, params)]
+    if gripper is None:
+        from quadgrasp_core.gripper import DEFAULT_GRIPPER, load_gripper
+        gripper = load_gripper(DEFAULT_GRIPPER)
+    return [region for region, _ in _graspable(decomposition, params, gripper)]
 
 
 def _d2_limits(region, point, d2):
@@ -594,7 +603,7 @@ def plan_grasps(vertices, faces, gripper, params=None, decomposition=None, timeo
 
     # ---- postures, pad closing and collision filtering
     stage = time.perf_counter()
-    regions = _graspable(decomposition, params)
+    regions = _graspable(decomposition, params, gripper)
     counts['surfaces_graspable'] = len(regions)
     postures = []
     for region, frame in regions:
@@ -602,6 +611,8 @@ def plan_grasps(vertices, faces, gripper, params=None, decomposition=None, timeo
             postures.extend(postures_for_region(region, gripper))
             if frame is not None:
                 postures.extend(flat_postures(frame, gripper, PATCH_FIRST_INDEX))
+        elif isinstance(frame, CylinderFrame):
+            postures.extend(near_cylinder_postures(frame))
         else:
             postures.extend(flat_postures(frame, gripper))
     counts['candidates_generated'] = len(postures)

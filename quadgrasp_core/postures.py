@@ -32,6 +32,13 @@ the opening width and the grasp centre along the closing axis for non-symmetric 
   too spread for patch postures. The pad at -y presses the region there; the opposite pad
   lands wherever the closing line leaves the object.
 
+- Near-cylinder postures (an extension): a convex region of a one-sheet hyperboloid whose
+  waist flares so slowly that a pad laid along its axis sees a cylinder (the axial sag over
+  half the pad width, r0 |w| (pad_width / 2)^2 / 2 at the waist radius r0 along the closing
+  axis, at most the indentation depth: a bent handle, a scanned tube) gets the 24 cylinder
+  postures about its axis (the axis of the negative canonical coefficient), at the middle and
+  +-l/4 of the region's extent along it (``near_cylinder_frame``).
+
 Candidate indices are stable: the position of the posture in the lists above, so a posture
 keeps its index when other postures of its region are rejected.
 """
@@ -149,7 +156,7 @@ def _ellipsoid_postures(region):
     return postures
 
 
-def _cylinder_postures(region):
+def _cylinder_postures(region, surface_type=SurfaceType.ELLIPTIC_CYLINDER):
     axes = _axes(region)
     center = np.asarray(region.center, dtype=np.float64)
     semi = np.asarray(region.semi_axes, dtype=np.float64)
@@ -166,8 +173,8 @@ def _cylinder_postures(region):
                 rotation = gripper_rotation(closing, approach)
                 for offset in offsets:
                     postures.append(Posture(
-                        surface_id=int(region.id), surface_type=SurfaceType.ELLIPTIC_CYLINDER,
-                        index=index, position=center + offset * axes[:, 2], rotation=rotation,
+                        surface_id=int(region.id), surface_type=surface_type, index=index,
+                        position=center + offset * axes[:, 2], rotation=rotation,
                         nominal_opening=2.0 * float(semi[other]), both_pads_on_target=True))
                     index += 1
     return postures
@@ -364,6 +371,81 @@ def local_ellipsoid_frame(mesh, region, max_curvature):
                       rotation=rotation,
                       semi_axes=np.array([0.5 * (hi[0] - lo[0]), 0.5 * (hi[1] - lo[1]), 0.0]),
                       thickness=float(along.max() - along.min()))
+
+
+@dataclasses.dataclass(frozen=True)
+class CylinderFrame:
+    """
+    The cylinder a near-cylindrical region is grasped as (``near_cylinder_frame``).
+
+    Attributes
+    ----------
+    id : int
+        Region id.
+    surface_type : SurfaceType
+        The region's own type.
+    center : (3,) float64, metres
+        On the axis, at the middle of the region's extent along it.
+    rotation : (3, 3) float64
+        Columns r1, r2 (the waist ellipse's axes, longer first), r3 (the axis); right-handed.
+    semi_axes : (3,) float64, metres
+        Waist semi-axes along r1, r2; inf along r3.
+    length : float, metres
+        The region's extent along the axis.
+
+    """
+
+    id: int  # noqa: A003 (the field name of surfaces.Region)
+    surface_type: SurfaceType
+    center: np.ndarray
+    rotation: np.ndarray
+    semi_axes: np.ndarray
+    length: float
+
+
+def near_cylinder_frame(mesh, region, gripper):
+    """
+    Return the ``CylinderFrame`` of a near-cylindrical one-sheet hyperboloid region, or None.
+
+    ``mesh`` is the decomposition's ``CleanMesh``, ``region`` a ``surfaces.Region``,
+    ``gripper`` a ``gripper.Gripper``. The region must be a convex one-sheet hyperboloid
+    ``u x'^2 + v y'^2 + w z'^2 = 1`` (one of u, v, w negative: the axis) whose axial sag at
+    the waist over half the pad width, ``r0 |w| (pad_width / 2)^2 / 2`` with r0 the larger
+    waist semi-axis, is at most ``gripper.indentation_depth``: within the pad's indentation it
+    is a cylinder (the pad lies along the axis in the cylinder postures).
+    """
+    if SurfaceType(int(region.surface_type)) != SurfaceType.HYPERBOLOID_ONE_SHEET:
+        return None
+    if not bool(region.convex):
+        return None
+    uvw = np.asarray(region.uvw, dtype=np.float64)
+    if uvw.shape != (3,) or not np.all(np.isfinite(uvw)) or int(np.sum(uvw < 0.0)) != 1:
+        return None
+    axis = int(np.argmin(uvw))
+    others = sorted((i for i in range(3) if i != axis), key=lambda i: uvw[i])
+    semi = 1.0 / np.sqrt(uvw[others])
+    sag = float(semi[0]) * abs(float(uvw[axis])) * (0.5 * gripper.pad_width) ** 2 / 2.0
+    if sag > gripper.indentation_depth:
+        return None
+    rotation = _axes(region)[:, others + [axis]]
+    if np.linalg.det(rotation) < 0.0:
+        rotation[:, 2] = -rotation[:, 2]
+    faces = np.asarray(region.face_indices, dtype=np.int64)
+    if len(faces) == 0:
+        return None
+    points = np.asarray(mesh.vertices, dtype=np.float64)[np.unique(
+        np.asarray(mesh.faces)[faces])]
+    center = np.asarray(region.center, dtype=np.float64)
+    along = (points - center) @ rotation[:, 2]
+    lo, hi = float(along.min()), float(along.max())
+    return CylinderFrame(id=int(region.id), surface_type=SurfaceType.HYPERBOLOID_ONE_SHEET,
+                         center=center + 0.5 * (lo + hi) * rotation[:, 2], rotation=rotation,
+                         semi_axes=np.array([semi[0], semi[1], np.inf]), length=hi - lo)
+
+
+def near_cylinder_postures(frame):
+    """Return the 24 cylinder postures (see the module docstring) of a ``CylinderFrame``."""
+    return _cylinder_postures(frame, surface_type=frame.surface_type)
 
 
 def flat_postures(frame, gripper, first_index=0):

@@ -1,10 +1,12 @@
-"""Tests of the local-ellipsoid postures on convex hyperboloid regions (postures, planner)."""
+"""Tests of the local-ellipsoid and near-cylinder postures on hyperboloid regions."""
 
 import numpy as np
+import pytest
 from quadgrasp_core.decomposition import decompose
 from quadgrasp_core.gripper import DEFAULT_GRIPPER, load_gripper
 from quadgrasp_core.planner import plan_grasps
-from quadgrasp_core.postures import local_ellipsoid_frame
+from quadgrasp_core.postures import local_ellipsoid_frame, near_cylinder_frame
+from quadgrasp_core.postures import near_cylinder_postures
 from quadgrasp_core.surfaces import SurfaceType
 import trimesh
 
@@ -52,6 +54,61 @@ def test_glue_bottle_gets_grasps_on_its_hyperboloid_sides(shared_meshes_dir):
     result = plan_grasps(np.asarray(scan.vertices), np.asarray(scan.faces), gripper)
     assert result.counts['feasible'] >= 1
     assert any(g.surface_type == SurfaceType.HYPERBOLOID_TWO_SHEETS for g in result.grasps)
+    for grasp in result.grasps:
+        assert grasp.quality > 0.0
+        assert grasp.opening_width <= gripper.max_opening
+
+
+def _flared_tube(a, b, c, half_height=0.02, segments=96, rings=40):
+    """Return an open tube on x^2/a^2 + y^2/b^2 - z^2/c^2 = 1, |z| <= half_height."""
+    t = np.linspace(0.0, 2.0 * np.pi, segments, endpoint=False)
+    z = np.linspace(-half_height, half_height, rings)
+    tt, zz = np.meshgrid(t, z, indexing='ij')
+    s = np.sqrt(1.0 + zz ** 2 / c ** 2)
+    vertices = np.stack([(a * s * np.cos(tt)).ravel(), (b * s * np.sin(tt)).ravel(),
+                         zz.ravel()], axis=1)
+    faces = []
+    for i in range(segments):
+        i2 = (i + 1) % segments
+        for j in range(rings - 1):
+            p, q, r, w = i * rings + j, i2 * rings + j, i2 * rings + j + 1, i * rings + j + 1
+            faces += [[p, q, r], [p, r, w]]
+    return vertices, np.array(faces, dtype=np.int64)
+
+
+def test_near_cylinder_frame_of_a_slowly_flaring_tube():
+    gripper = load_gripper(DEFAULT_GRIPPER)
+    # Axial sag at the waist over half the 22 mm pad: a / c^2 * (11 mm)^2 / 2.
+    dec = decompose(*_flared_tube(0.01, 0.007, 0.03))  # sag 0.67 mm <= 2 mm
+    assert len(dec.regions) == 1
+    region = dec.regions[0]
+    assert region.surface_type == SurfaceType.HYPERBOLOID_ONE_SHEET
+    frame = near_cylinder_frame(dec.mesh, region, gripper)
+    assert frame is not None
+    assert abs(frame.rotation[2, 2]) > 0.999  # the axis is z
+    np.testing.assert_allclose(frame.semi_axes[:2], [0.01, 0.007], rtol=0.02)
+    assert frame.length == pytest.approx(0.04, rel=1e-6)
+    np.testing.assert_allclose(frame.center, 0.0, atol=1e-4)
+    assert np.linalg.det(frame.rotation) > 0.0
+    postures = near_cylinder_postures(frame)
+    assert len(postures) == 24
+    assert [p.index for p in postures] == list(range(24))
+    for posture in postures:
+        assert posture.surface_type == SurfaceType.HYPERBOLOID_ONE_SHEET
+        assert posture.both_pads_on_target
+        # closing and approach across the axis
+        assert abs(posture.rotation[:, 1] @ frame.rotation[:, 2]) < 1e-9
+        assert abs(posture.rotation[:, 2] @ frame.rotation[:, 2]) < 1e-9
+    dec = decompose(*_flared_tube(0.01, 0.007, 0.015))  # sag 2.7 mm > 2 mm
+    assert dec.regions[0].surface_type == SurfaceType.HYPERBOLOID_ONE_SHEET
+    assert near_cylinder_frame(dec.mesh, dec.regions[0], gripper) is None
+
+
+def test_scissors_get_grasps(shared_meshes_dir):
+    scan = trimesh.load(shared_meshes_dir / 'ycb_scissors.obj', force='mesh', process=False)
+    gripper = load_gripper(DEFAULT_GRIPPER)
+    result = plan_grasps(np.asarray(scan.vertices), np.asarray(scan.faces), gripper)
+    assert result.counts['feasible'] >= 1
     for grasp in result.grasps:
         assert grasp.quality > 0.0
         assert grasp.opening_width <= gripper.max_opening

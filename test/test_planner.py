@@ -227,9 +227,16 @@ def test_rigid_motion_moves_the_poses_and_keeps_the_qualities(gripper, model, re
     by_key = {(g.surface_id, g.candidate_index): g for g in moved.grasps}
     assert set(by_key) == set(keys)
     if model == 'analytic':
-        assert [(g.surface_id, g.candidate_index) for g in moved.grasps] == keys
         expected = _expected_methods(moved_decomposition, gripper, moved.grasps)
         assert sum(m == ('analytic', 'analytic') for m in expected) >= 10
+        # Grasps whose pads both use the closed forms keep their order; grasps with a pad on
+        # the mesh fallback (the near-cylinder postures of the neck's one-sheet hyperboloid)
+        # carry the mesh model's pose dependence and may swap with close neighbours.
+        closed_form = {(g.surface_id, g.candidate_index) for g, m in zip(moved.grasps, expected)
+                       if m == ('analytic', 'analytic')}
+        assert ([(g.surface_id, g.candidate_index) for g in moved.grasps
+                 if (g.surface_id, g.candidate_index) in closed_form]
+                == [k for k in keys if k in closed_form])
     else:
         expected = [('mesh', 'mesh')] * len(moved.grasps)
     for b, methods in zip(moved.grasps, expected):
