@@ -20,7 +20,8 @@ Grasp planning entry point: decomposition, postures, collision, contact, quality
    cylinder (axial sag over half the pad width at most the indentation depth) get the 24
    cylinder postures about their axis (``postures.near_cylinder_frame``, an extension).
 3. Candidate postures per region (``postures.py``: 24 per ellipsoid and per cylinder, plus up
-   to 8 patch postures when the region's normals are coherent; up to 8 per plane).
+   to 8 patch postures when the region's normals are coherent; up to 8 per plane and per
+   local-ellipsoid region; 24 per near-cylinder region).
 4. Each candidate is checked in this order; the first failing check counts its rejection:
 
    - ``rejected_opening``: the quadric's opening (twice the semi-axis along the closing axis)
@@ -71,7 +72,7 @@ from quadgrasp_core import tolerances
 from quadgrasp_core.collision import ObjectGeometry
 from quadgrasp_core.decomposition import decompose, DecompositionParams
 from quadgrasp_core.errors import ParameterError, PlanningTimeout
-from quadgrasp_core.gripper import Gripper
+from quadgrasp_core.gripper import DEFAULT_GRIPPER, Gripper, load_gripper
 from quadgrasp_core.postures import (
     CylinderFrame, flat_postures, GRASPABLE_TYPES, local_ellipsoid_frame, near_cylinder_frame,
     near_cylinder_postures, PATCH_FIRST_INDEX, patch_frame, postures_for_region)
@@ -397,13 +398,16 @@ def graspable_regions(decomposition, params=None, gripper=None):
 
     Ellipsoids and elliptic cylinders that are convex, and planes, of ``params.surface_types``,
     whose median largest principal curvature over the region is at most
-    ``params.max_curvature`` (planes are flat and always pass); and, when planes are allowed,
-    regions of the other types whose normals are coherent (``postures.patch_frame``), which
-    get plane postures. ``gripper`` is accepted for callers that pass it (unused).
+    ``params.max_curvature`` (planes are flat and always pass); and, of the other types: when
+    planes are allowed, regions whose normals are coherent (``postures.patch_frame``); when
+    ellipsoids are allowed, convex two-sheet hyperboloids and elliptic paraboloids that are
+    locally convex at their centroid (``postures.local_ellipsoid_frame``); when cylinders are
+    allowed, convex one-sheet hyperboloids that the gripper's pad sees as cylinders
+    (``postures.near_cylinder_frame``, which needs ``gripper``: None takes the default
+    gripper, ``gripper.DEFAULT_GRIPPER``).
     """
     params = PlanParams() if params is None else params
     if gripper is None:
-        from quadgrasp_core.gripper import DEFAULT_GRIPPER, load_gripper
         gripper = load_gripper(DEFAULT_GRIPPER)
     return [region for region, _ in _graspable(decomposition, params, gripper)]
 
