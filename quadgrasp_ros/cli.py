@@ -11,7 +11,7 @@ Subcommands::
 
 MESH is a file trimesh reads (STL, OBJ, PLY, GLB, OFF, ...) or the name of a built-in object
 (``quadgrasp objects`` lists them). ``segment`` and ``plan`` never import ROS; ``demo`` starts
-the real node in-process with rclpy. The JSON formats are documented in ``docs/cli.md``.
+the real node in-process with rclpy. The JSON formats are documented in the README (section "The quadgrasp command").
 
 Exit status: 0 success; 1 an error (one line on stderr, no output file written); 2 bad
 command-line usage; 3 ``plan``/``demo`` ran but found no grasp for at least one mesh (the
@@ -237,7 +237,7 @@ def _mesh_json(mesh, decomposition=None):
 
 
 def region_json(region):
-    """Return the JSON object of one decomposition region (see docs/cli.md)."""
+    """Return the JSON object of one decomposition region (see the README)."""
     return {
         'id': int(region.id),
         'type': _surface_name(region.surface_type),
@@ -258,7 +258,7 @@ def region_json(region):
 
 
 def grasp_json(grasp):
-    """Return the JSON object of one grasp (see docs/cli.md)."""
+    """Return the JSON object of one grasp (see the README)."""
     rotation = np.asarray(grasp.rotation, dtype=np.float64)
     contacts = []
     for pad, contact in zip(('-y', '+y'), grasp.contacts):
