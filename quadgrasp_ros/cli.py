@@ -11,7 +11,8 @@ Subcommands::
 
 MESH is a file trimesh reads (STL, OBJ, PLY, GLB, OFF, ...) or the name of a built-in object
 (``quadgrasp objects`` lists them). ``segment`` and ``plan`` never import ROS; ``demo`` starts
-the real node in-process with rclpy. The JSON formats are documented in the README (section "The quadgrasp command").
+the real node in-process with rclpy. The JSON formats are documented in the README
+(section "The quadgrasp command").
 
 Exit status: 0 success; 1 an error (one line on stderr, no output file written); 2 bad
 command-line usage; 3 ``plan``/``demo`` ran but found no grasp for at least one mesh (the
