@@ -51,12 +51,23 @@ LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
 
 
 class Harness:
-    """A private context with the planner node, a client node and a marker listener."""
+    """
+    A private context with the planner node, a client node and a marker listener.
+
+    Each harness has its own namespace: harnesses share the DDS domain, and a planner of one
+    would otherwise also receive (and later answer, to clients long gone) the requests of
+    another harness's clients, which rmw_fastrtps reports as "failed to send response".
+    """
+
+    count = 0
 
     def __init__(self, overrides=(), publish_first=None):
+        Harness.count += 1
+        self.namespace = f'/harness_{Harness.count}'
         self.context = Context()
         rclpy.init(context=self.context)
-        self.client_node = rclpy.create_node('planner_test_client', context=self.context)
+        self.client_node = rclpy.create_node('planner_test_client', context=self.context,
+                                             namespace=self.namespace)
         self.mesh_publisher = self.client_node.create_publisher(Mesh, 'mesh', LATCHED)
         if publish_first is not None:
             # Published before the planner exists: only a transient-local reader gets it.
@@ -66,7 +77,7 @@ class Harness:
         self.client_node.create_subscription(
             MarkerArray, 'clusters', self._on_markers, LATCHED)
         self.node = GraspPlannerNode(
-            context=self.context,
+            context=self.context, namespace=self.namespace,
             parameter_overrides=[Parameter('max_mesh_faces', value=MAX_FACES)] + list(overrides))
         self.client = self.client_node.create_client(PlanGrasps, 'plan_grasps')
         self.executor = MultiThreadedExecutor(num_threads=8, context=self.context)
@@ -510,7 +521,8 @@ def test_fifty_concurrent_calls_from_several_clients(harness, recwarn):
     clients, nodes = [], []
     try:
         for i in range(5):
-            node = rclpy.create_node(f'concurrent_client_{i}', context=context)
+            node = rclpy.create_node(f'concurrent_client_{i}', context=context,
+                                     namespace=harness.namespace)
             nodes.append(node)
             executor.add_node(node)
             client = node.create_client(PlanGrasps, 'plan_grasps', qos_profile=CLIENT_QOS)
