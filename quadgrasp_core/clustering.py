@@ -144,7 +144,7 @@ class MergeTree:
         return _cut(self.n_leaves, self.left[:k], self.right[:k])
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _cut(n_leaves, left, right):
     k = left.shape[0]
     parent = np.arange(n_leaves + k)
@@ -175,14 +175,14 @@ def _cut(n_leaves, left, right):
 # indexed binary min-heap over edge ids, keyed by (cost[e], e)
 
 
-@numba.njit(cache=True, inline='always')
+@numba.njit(cache=True, nogil=True, inline='always')
 def _less(cost, a, b):
     ca = cost[a]
     cb = cost[b]
     return ca < cb or (ca == cb and a < b)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _sift_up(heap, pos, cost, i):
     e = heap[i]
     while i > 0:
@@ -198,7 +198,7 @@ def _sift_up(heap, pos, cost, i):
     pos[e] = i
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _sift_down(heap, pos, cost, i, n):
     e = heap[i]
     while True:
@@ -218,7 +218,7 @@ def _sift_down(heap, pos, cost, i, n):
     pos[e] = i
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _heap_remove(heap, pos, cost, e, n):
     """Remove edge e; return the new heap size."""
     i = pos[e]
@@ -236,7 +236,7 @@ def _heap_remove(heap, pos, cost, e, n):
     return n
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _heap_update(heap, pos, cost, e, n):
     i = pos[e]
     if i > 0 and _less(cost, e, heap[(i - 1) >> 1]):
@@ -249,7 +249,7 @@ def _heap_update(heap, pos, cost, e, n):
 # merge cost
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _opposed_sides(sides, a, b):
     """
     Return True when the union of clusters a and b covers both sides of a thin plate.
@@ -296,7 +296,7 @@ def _opposed_sides(sides, a, b):
     return largest - math.sqrt(s0 * s0 + s1 * s1 + s2 * s2) >= 2.0 * sides[m, 1] * area
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _merge_cost(mom, nfaces, vec, a, b, out_vec, scratch_mom, normal, point, coef,
                 big_m, big_v, mr, vr, chol, work, plane_skip, plane_pair, counters, sides):
     """Return the cost of merging clusters a and b; write the eigenvector to out_vec."""
@@ -334,7 +334,7 @@ def _merge_cost(mom, nfaces, vec, a, b, out_vec, scratch_mom, normal, point, coe
     return q if q < cost else cost
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _greedy(face_mom, adjacency, ceiling, plane_skip, plane_pair, lazy, levels, sides):
     m = face_mom.shape[0]
     n_e = adjacency.shape[0]

@@ -40,6 +40,8 @@ import numba
 import numpy as np
 import trimesh
 
+from quadgrasp_core.meshes import validated_mesh_arrays
+
 # Rays per side of a pad (odd, so that the pad centre is one of them): 5 x 5 = 25 rays per pad.
 PAD_RAY_GRID = 5
 # A ray origin is put this many mesh bounding-box diagonals beyond the object.
@@ -61,17 +63,10 @@ class ObjectGeometry:
     """
 
     def __init__(self, vertices, faces, ray_intersector=None):
-        vertices = np.ascontiguousarray(vertices, dtype=np.float64)
-        faces = np.ascontiguousarray(faces, dtype=np.int64)
-        if vertices.ndim != 2 or vertices.shape[1] != 3 or len(vertices) < 3:
-            raise ValueError(f'vertices must have shape (n >= 3, 3), got {vertices.shape}')
-        if faces.ndim != 2 or faces.shape[1] != 3 or len(faces) < 1:
-            raise ValueError(f'faces must have shape (m >= 1, 3), got {faces.shape}')
-        if not np.all(np.isfinite(vertices)):
-            raise ValueError('vertices must be finite')
-        if faces.min() < 0 or faces.max() >= len(vertices):
-            raise ValueError(f'face indices must be in [0, {len(vertices)}), got '
-                             f'[{faces.min()}, {faces.max()}]')
+        # The core's one mesh-array check: MeshError naming the offending shape or index.
+        vertices, faces = validated_mesh_arrays(vertices, faces, all_vertices_finite=True)
+        vertices = np.ascontiguousarray(vertices)
+        faces = np.ascontiguousarray(faces)
         self.vertices = vertices
         self.faces = faces
         self.bounds = np.array([vertices.min(axis=0), vertices.max(axis=0)])
@@ -271,7 +266,7 @@ class ObjectGeometry:
                            fcl.CollisionRequest(), fcl.CollisionResult()) > 0
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _box_cull(vertices, faces, centre, rotation, half):
     """
     Return ``(inside, near)`` of an oriented box against a triangle mesh (exact cull).

@@ -133,7 +133,7 @@ SHIFT_DST, SHIFT_SRC, SHIFT_COEF, SHIFT_GEXP, MOMENT_DEGREE = _shift_tables()
 # numba kernels
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def nb_shift_moments(mom, g, s, out):
     """Write the moments of a region in the frame (x - g) / s (exact binomial translation)."""
     gp = np.empty((3, 5))
@@ -155,7 +155,7 @@ def nb_shift_moments(mom, g, s, out):
         out[k] *= pw[MOMENT_DEGREE[k] + 2]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def nb_local_frame(mom, g):
     """Write the centroid of a region to g and return its RMS radius (moments of any frame)."""
     area = mom[0]
@@ -169,7 +169,7 @@ def nb_local_frame(mom, g):
     return np.sqrt(tr)
 
 
-@numba.njit(cache=True, inline='always')
+@numba.njit(cache=True, nogil=True, inline='always')
 def nb_taubin_matrices(mom, big_m, big_v):
     """Fill the 10x10 Taubin matrices from 35 moments (in place)."""
     for t in range(M_TERM_I.shape[0]):
@@ -187,7 +187,7 @@ def nb_taubin_matrices(mom, big_m, big_v):
             big_v[j, i] = big_v[i, j]
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def nb_plane_fit(mom, normal, point):
     """Return the plane fit error of moments; write unit normal and centroid (in place)."""
     area = mom[0]
@@ -258,7 +258,7 @@ def nb_plane_fit(mom, normal, point):
     return err / area
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def nb_plane_residual(mom, normal, point):
     """Return the mean squared distance of a region (moments) to a given plane."""
     area = mom[0]
@@ -273,7 +273,7 @@ def nb_plane_residual(mom, normal, point):
     return s / area
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def nb_quadric_residual(mom, a):
     """Return the Taubin ratio a^T M a / a^T V a of a region (moments) for quadric a (10,)."""
     num = 0.0
@@ -293,7 +293,7 @@ def nb_quadric_residual(mom, a):
     return num / den
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def nb_plane_pair_measure(a):
     """Return ||adj(Q)||_F / ||Q||_F^3 of the 4x4 matrix of quadric a (10,): 0 for plane pairs."""
     q = np.empty((4, 4))
@@ -338,7 +338,7 @@ def nb_plane_pair_measure(a):
     return np.sqrt(adj2) / norm2 ** 1.5
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def nb_taubin_smallest(mom, x, a_out, big_m, big_v, mr, vr, chol, work):
     """
     Return (lambda, iterations) of the smallest Taubin eigenvalue by inverse iteration.
@@ -449,7 +449,7 @@ def nb_taubin_smallest(mom, x, a_out, big_m, big_v, mr, vr, chol, work):
     return lam, it
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def nb_plane_pair_measure_local(a, g, s):
     """Return :func:`nb_plane_pair_measure` of quadric a (10,) in the frame x = g + s x'."""
     b = np.empty(10)

@@ -74,7 +74,7 @@ DUNAVANT4_POINTS = np.array([
 DUNAVANT4_WEIGHTS = np.array([0.223381589678011] * 3 + [0.109951743655322] * 3)
 
 
-@numba.njit(cache=True, inline='always')
+@numba.njit(cache=True, nogil=True, inline='always')
 def _accumulate_triangle(out, row, p0, p1, p2, weight_area, bary, wts, expo):
     """Add the 35 moments of one triangle (points already in the scaled frame) to out[row]."""
     px = np.empty(5)
@@ -96,7 +96,7 @@ def _accumulate_triangle(out, row, p0, p1, p2, weight_area, bary, wts, expo):
             out[row, k] += px[expo[k, 0]] * py[expo[k, 1]] * pz[expo[k, 2]]
 
 
-@numba.njit(cache=True, inline='always')
+@numba.njit(cache=True, nogil=True, inline='always')
 def _scaled_triangle(vertices, faces, f, origin, inv, p0, p1, p2):
     """Write the corners of face f in the frame (x - origin) * inv; return its area there."""
     for d in range(3):
@@ -111,7 +111,7 @@ def _scaled_triangle(vertices, faces, f, origin, inv, p0, p1, p2):
     return 0.5 * np.sqrt(cx * cx + cy * cy + cz * cz)
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _face_moments(vertices, faces, origin, scale, bary, wts, expo):
     m = faces.shape[0]
     out = np.zeros((m, 35))
@@ -125,7 +125,7 @@ def _face_moments(vertices, faces, origin, scale, bary, wts, expo):
     return out
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _region_moments(vertices, faces, labels, origins, scales, bary, wts, expo):
     n_regions = origins.shape[0]
     out = np.zeros((n_regions, 35))

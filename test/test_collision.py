@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 from quadgrasp_core import shapes
 from quadgrasp_core.collision import ObjectGeometry, point_in_box
+from quadgrasp_core.errors import MeshError
 from quadgrasp_core.gripper import gripper_rotation, load_gripper
 
 
@@ -165,12 +166,12 @@ def test_gripper_boxes_follow_the_documented_geometry(gripper):
         assert point_in_box(point[None], *boxes['palm'], rotation)[0] == inside
 
 
-def test_bad_meshes_raise_value_errors():
-    with pytest.raises(ValueError, match='shape'):
-        ObjectGeometry(np.zeros((2, 3)), np.array([[0, 1, 1]]))
-    with pytest.raises(ValueError, match='finite'):
+def test_bad_meshes_raise_mesh_errors():
+    with pytest.raises(MeshError, match='shape'):
+        ObjectGeometry(np.zeros((3, 2)), np.array([[0, 1, 1]]))
+    with pytest.raises(MeshError, match='finite'):
         ObjectGeometry(np.array([[0, 0, 0], [1, 0, 0], [0, np.nan, 0]]), np.array([[0, 1, 2]]))
-    with pytest.raises(ValueError, match='indices'):
+    with pytest.raises(MeshError, match='indices'):
         ObjectGeometry(np.eye(3), np.array([[0, 1, 3]]))
 
 
