@@ -38,9 +38,8 @@ boxes. ``ray_intersector`` lets the caller share one embree scene with ``contact
 import fcl
 import numba
 import numpy as np
-import trimesh
-
 from quadgrasp_core.meshes import validated_mesh_arrays
+import trimesh
 
 # Rays per side of a pad (odd, so that the pad centre is one of them): 5 x 5 = 25 rays per pad.
 PAD_RAY_GRID = 5
