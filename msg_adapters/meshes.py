@@ -22,6 +22,7 @@ import struct
 
 from geometry_msgs.msg import Point
 import numpy as np
+from quadgrasp_core import meshes as core_meshes
 from quadgrasp_core.errors import MeshError
 from rclpy.serialization import deserialize_message
 from shape_msgs.msg import Mesh
@@ -42,6 +43,10 @@ def validated_mesh_arrays(vertices, faces):
     """
     Return vertices and faces as checked ``float64`` and ``int64`` arrays.
 
+    The check is the core's own (:func:`quadgrasp_core.meshes.validated_mesh_arrays`), with
+    every vertex required finite: a message with a NaN vertex is malformed even when no
+    triangle uses it.
+
     Parameters
     ----------
     vertices : (n, 3) array_like of float, metres
@@ -60,43 +65,7 @@ def validated_mesh_arrays(vertices, faces):
         When a shape is wrong, a coordinate is NaN or infinite, or an index is out of range.
 
     """
-    try:
-        vertices = np.asarray(vertices, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise MeshError(f'mesh vertices are not numeric: {exc}') from None
-    try:
-        faces_in = np.asarray(faces)
-    except (TypeError, ValueError) as exc:
-        raise MeshError(f'mesh faces are not an integer array: {exc}') from None
-    if vertices.ndim != 2 or vertices.shape[1] != 3:
-        raise MeshError(f'mesh vertices must have shape (n, 3), got {vertices.shape}')
-    if faces_in.ndim != 2 or faces_in.shape[1] != 3:
-        raise MeshError(f'mesh faces must have shape (m, 3), got {faces_in.shape}')
-    if len(faces_in) == 0:
-        raise MeshError('the mesh has no triangles: send at least one triangle')
-    if len(vertices) < 3:
-        raise MeshError(f'the mesh has {len(vertices)} vertices: a triangle needs at least 3')
-    if faces_in.dtype.kind not in 'iu':
-        if faces_in.dtype.kind == 'f' and np.all(np.isfinite(faces_in)) and np.all(
-                faces_in == np.round(faces_in)):
-            faces_in = faces_in.astype(np.int64)
-        else:
-            raise MeshError(f'mesh faces must be integer vertex indices, got {faces_in.dtype}')
-    finite = np.isfinite(vertices).all(axis=1)
-    if not finite.all():
-        bad = np.flatnonzero(~finite)
-        raise MeshError(
-            f'{len(bad)} mesh vertices have NaN or infinite coordinates (first: vertex '
-            f'{bad[0]} = {vertices[bad[0]].tolist()}); send finite coordinates in metres')
-    faces = faces_in.astype(np.int64)
-    bad_faces = ((faces < 0) | (faces >= len(vertices))).any(axis=1)
-    if bad_faces.any():
-        bad = np.flatnonzero(bad_faces)
-        raise MeshError(
-            f'{len(bad)} triangles index vertices outside [0, {len(vertices)}) (first: '
-            f'triangle {bad[0]} = {faces[bad[0]].tolist()}); every index must name one of '
-            f'the {len(vertices)} vertices')
-    return vertices, faces
+    return core_meshes.validated_mesh_arrays(vertices, faces, all_vertices_finite=True)
 
 
 def triangle_count(msg):
