@@ -2,6 +2,7 @@
 
 import glob
 
+from setuptools import find_packages
 from setuptools import setup
 
 PACKAGE_NAME = 'quadgrasp_ros'
@@ -10,7 +11,8 @@ SHARE = 'share/' + PACKAGE_NAME
 setup(
     name=PACKAGE_NAME,
     version='0.1.0',
-    packages=['quadgrasp_core', 'msg_adapters', 'quadgrasp_ros'],
+    packages=find_packages(include=['quadgrasp_core', 'quadgrasp_core.*', 'msg_adapters',
+                                    'quadgrasp_ros']),
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + PACKAGE_NAME]),
         (SHARE, ['package.xml']),

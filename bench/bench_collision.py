@@ -34,9 +34,11 @@ import numpy as np  # noqa: E402
 REPO = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from quadgrasp_core import collision  # noqa: E402
+from quadgrasp_core.grasping import collision  # noqa: E402
+from quadgrasp_core.grasping.planner import plan_grasps  # noqa: E402
+from quadgrasp_core.grasping.rays import RayScene  # noqa: E402
 from quadgrasp_core.gripper import DEFAULT_GRIPPER, load_gripper  # noqa: E402
-from quadgrasp_core.planner import plan_grasps  # noqa: E402
+from quadgrasp_core.objects import GraspableObject  # noqa: E402
 import trimesh  # noqa: E402
 
 
@@ -52,7 +54,7 @@ def recorded_boxes(vertices, faces, gripper):
 
     collision.ObjectGeometry.box_collides = recording
     try:
-        result = plan_grasps(vertices, faces, gripper)
+        result = plan_grasps(GraspableObject.from_mesh(vertices, faces), gripper)
     finally:
         collision.ObjectGeometry.box_collides = original
     return result.decomposition.mesh, boxes
@@ -106,7 +108,7 @@ def main(argv=None):
         mesh, boxes = recorded_boxes(np.asarray(loaded.vertices, dtype=np.float64),
                                      np.asarray(loaded.faces, dtype=np.int64), gripper)
         # Built in both designs (its rays close the pads): not timed.
-        geometry = collision.ObjectGeometry(mesh.vertices, mesh.faces)
+        geometry = collision.ObjectGeometry(RayScene(mesh.vertices, mesh.faces))
         culled(geometry, boxes[:1])  # numba kernel loaded (compiled on the very first run)
         base_times, cull_times = [], []
         for _ in range(args.repeat):

@@ -22,7 +22,8 @@ import numpy as np
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 
-from quadgrasp_core import contact, quality, wrenches  # noqa: E402
+from quadgrasp_core.grasping import contact, quality, wrenches  # noqa: E402
+from quadgrasp_core.grasping.rays import RayScene  # noqa: E402
 import trimesh  # noqa: E402,I100
 
 X = np.array([1.0, 0.0, 0.0])
@@ -75,9 +76,9 @@ def main(argv):
     rows = []
 
     start = time.perf_counter()
-    fast = contact.MeshContact(mesh.vertices, mesh.faces)
+    fast = contact.MeshContact(RayScene(mesh.vertices, mesh.faces))
     build = time.perf_counter() - start
-    slow = contact.MeshContact(mesh.vertices, mesh.faces, use_embree=False)
+    slow = contact.MeshContact(RayScene(mesh.vertices, mesh.faces, use_embree=False))
     rows.append(('MeshContact build (embree)', f'{build * 1e3:.1f} ms', ''))
     centres, normals, xs = _pads_on(mesh, 200, rng)
     res = contact.DEFAULT_MESH_RESOLUTION

@@ -30,10 +30,10 @@ import numpy as np
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 
-from quadgrasp_core import fitting  # noqa: E402
 from quadgrasp_core.decomposition import decompose, normalised_frame  # noqa: E402
-from quadgrasp_core.meshes import clean_mesh  # noqa: E402
-from quadgrasp_core.moments import face_moments  # noqa: E402
+from quadgrasp_core.decomposition import fitting  # noqa: E402
+from quadgrasp_core.decomposition.meshes import clean_mesh  # noqa: E402
+from quadgrasp_core.decomposition.moments import face_moments  # noqa: E402
 import trimesh  # noqa: E402
 
 SHARED = pathlib.Path(__file__).resolve().parents[2] / 'shared' / 'meshes'
@@ -108,7 +108,7 @@ def peak_bytes(vertices, faces):
 
 
 def _ref_cost(mom_a, mom_b, n_faces):
-    """Return the merge cost of quadgrasp_core.clustering, computed with scipy.linalg.eigh."""
+    """Return the merge cost of decomposition.clustering, computed with scipy.linalg.eigh."""
     mom = mom_a + mom_b
     g = np.zeros(3)
     s = fitting.nb_local_frame(mom, g)
@@ -122,7 +122,7 @@ def _ref_cost(mom_a, mom_b, n_faces):
     rb = fitting.nb_plane_residual(loc[2], pf.normal, pf.point)
     cost = max(ra, rb)
     if n_faces < 3:
-        return cost * s * s   # same exact shortcut as quadgrasp_core.clustering
+        return cost * s * s   # same exact shortcut as quadgrasp_core.decomposition.clustering
     q = fitting.taubin_fit(loc[0])      # scipy.linalg.eigh of the 9x9 pencil
     if np.isfinite(q.error):
         qa = fitting.nb_quadric_residual(loc[1], q.coefficients)

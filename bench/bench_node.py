@@ -37,9 +37,9 @@ from msg_adapters.meshes import mesh_cdr  # noqa: E402
 from msg_adapters.meshes import mesh_msg  # noqa: E402
 from msg_adapters.services import plan_request  # noqa: E402
 import numpy as np  # noqa: E402
-from quadgrasp_core import planner as core_planner  # noqa: E402
+from quadgrasp_core.grasping import planner as core_planner  # noqa: E402
 from quadgrasp_core.gripper import load_gripper  # noqa: E402
-from quadgrasp_core.shapes import builtin_object  # noqa: E402
+from quadgrasp_core.presentation.shapes import builtin_object  # noqa: E402
 from quadgrasp_interfaces.srv import PlanGrasps  # noqa: E402
 from quadgrasp_ros.grasp_planner import EXECUTOR_THREADS  # noqa: E402
 from quadgrasp_ros.grasp_planner import GraspPlannerNode  # noqa: E402

@@ -31,10 +31,11 @@ import numpy as np  # noqa: E402
 REPO = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from quadgrasp_core.decomposition.surfaces import SurfaceType  # noqa: E402
 from quadgrasp_core.errors import QuadgraspError  # noqa: E402
+from quadgrasp_core.grasping.planner import plan_grasps  # noqa: E402
 from quadgrasp_core.gripper import DEFAULT_GRIPPER, load_gripper  # noqa: E402
-from quadgrasp_core.planner import plan_grasps  # noqa: E402
-from quadgrasp_core.surfaces import SurfaceType  # noqa: E402
+from quadgrasp_core.objects import GraspableObject  # noqa: E402
 import trimesh  # noqa: E402
 
 _SHORT = {SurfaceType.PLANE: 'P', SurfaceType.ELLIPSOID: 'E',
@@ -85,14 +86,20 @@ def surfaces_by_type(decomposition):
 def evaluate(path, gripper, repeat):
     """Plan on one mesh ``repeat`` times; return a dict of table values (best-time run)."""
     vertices, faces = load_mesh(path)
-    best = None
+    best = best_timings = None
     for _ in range(repeat):
-        result = plan_grasps(vertices, faces, gripper)
-        if best is None or result.timings['total'] < best.timings['total']:
-            best = result
+        # End to end, as a client sees it: the object's intake and decomposition, then the plan.
+        start = time.perf_counter()
+        graspable = GraspableObject.from_mesh(vertices, faces, name=path.stem)
+        prepared = time.perf_counter() - start
+        result = plan_grasps(graspable, gripper)
+        timings = {'decomposition': prepared, **result.timings,
+                   'total': prepared + result.timings['total']}
+        if best is None or timings['total'] < best_timings['total']:
+            best, best_timings = result, timings
     row = {'object': path.stem, 'faces': len(faces),
            'surfaces': surfaces_by_type(best.decomposition), 'counts': best.counts,
-           'timings': best.timings, 'torque_scale': best.torque_scale}
+           'timings': best_timings, 'torque_scale': best.torque_scale}
     if best.grasps:
         grasp = best.grasps[0]
         row['best'] = {

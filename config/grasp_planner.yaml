@@ -1,5 +1,5 @@
 # Parameters of the grasp_planner node with their defaults (the node declares the same
-# defaults; test_node_parameters.py checks they agree).
+# defaults; test_node_parameters.py checks both against this file).
 # Use: grasp_planner --ros-args --params-file config/grasp_planner.yaml
 # Units SI: metres, seconds, 1/m for curvature; qualities are dimensionless epsilons.
 /grasp_planner:
@@ -18,8 +18,8 @@
       palm_width: 0.0  # m, [0, 2]
       palm_depth: 0.0  # m, [0, 2]
       palm_thickness: 0.0  # m, [0, 2]
-      indentation_depth: 0.0  # m, [0, 2]
       friction_coefficient: 0.0  # dimensionless, [0, 5]
+      indentation_depth: 0.0  # m, [0, 2]
       pad_stiffness: 0.0  # Pa/m, [0, 1e+13]
       max_grip_force: 0.0  # N, [0, 100000]
     # Most grasps returned when a request asks for 0. Range [1, 1000].
@@ -71,5 +71,8 @@
     max_mesh_faces: 200000
     # Time budget of a request that sends a zero timeout, seconds. Range [0.001, 3600].
     default_timeout: 10.0
-    # Number of decompositions kept in the cache. Range [1, 256].
+    # Number of prepared objects (decompositions) kept in the cache. Range [1, 256].
     cache_size: 8
+    # Number of plans kept in the cache (in the object's frame; a request that differs only in
+    # mesh_pose or header reuses one). Range [1, 4096].
+    plan_cache_size: 64

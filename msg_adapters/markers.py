@@ -12,7 +12,7 @@ from msg_adapters.poses import pose_msg
 from msg_adapters.poses import quaternions_from_matrices
 from msg_adapters.poses import transformed_poses
 import numpy as np
-from quadgrasp_core.palette import SURFACE_COLORS
+from quadgrasp_core.presentation.palette import SURFACE_COLORS
 from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker
 from visualization_msgs.msg import MarkerArray
@@ -129,7 +129,7 @@ def surface_marker(region, frame_id, stamp=None, translation=None, rotation=None
 
     Parameters
     ----------
-    region : quadgrasp_core.surfaces.Region
+    region : quadgrasp_core.decomposition.surfaces.Region
         The region (``id, surface_type, center, rotation, semi_axes, length``), mesh frame.
     frame_id : str
         Frame of the marker.

@@ -1,5 +1,5 @@
 """
-Convert ``shape_msgs/Mesh`` to and from vertex and face arrays, with validation.
+Convert ``shape_msgs/Mesh`` to and from vertex and face arrays (the core's intake validates).
 
 Two representations of the message are supported:
 
@@ -10,19 +10,19 @@ Two representations of the message are supported:
   Python loop (bench/bench_node.py). Building them costs about 2 microseconds per element.
 - serialized CDR bytes, as a subscription created with ``raw=True`` receives them and as
   ``Publisher.publish`` accepts them. These convert with ``numpy.frombuffer`` and
-  ``ndarray.tobytes`` only: 2-3 ms for the same mesh, validation included.
+  ``ndarray.tobytes`` only: 2-3 ms for the same mesh.
 
-Every malformed input raises :class:`quadgrasp_core.errors.MeshError` with a message that says
-what was wrong and what to change.
+A message that cannot be decoded raises :class:`quadgrasp_core.errors.MeshError`; what the
+arrays hold (shapes, index range, finite coordinates) is checked once, at the core's intake.
 """
 
-import hashlib
 import operator
 import struct
 
 from geometry_msgs.msg import Point
 import numpy as np
-from quadgrasp_core import meshes as core_meshes
+from quadgrasp_core.decomposition.meshes import mesh_digest  # noqa: F401 (re-exported)
+from quadgrasp_core.decomposition.meshes import validated_mesh_arrays
 from quadgrasp_core.errors import MeshError
 from rclpy.serialization import deserialize_message
 from shape_msgs.msg import Mesh
@@ -39,35 +39,6 @@ _POINT_XYZ = operator.attrgetter('x', 'y', 'z')
 _TRIANGLE_INDICES = operator.attrgetter('vertex_indices')
 
 
-def validated_mesh_arrays(vertices, faces):
-    """
-    Return vertices and faces as checked ``float64`` and ``int64`` arrays.
-
-    The check is the core's own (:func:`quadgrasp_core.meshes.validated_mesh_arrays`), with
-    every vertex required finite: a message with a NaN vertex is malformed even when no
-    triangle uses it.
-
-    Parameters
-    ----------
-    vertices : (n, 3) array_like of float, metres
-        Vertex coordinates; all finite, at least 3.
-    faces : (m, 3) array_like of int
-        Vertex indices of each triangle; at least one triangle, every index in ``[0, n)``.
-
-    Returns
-    -------
-    vertices : (n, 3) float64, metres
-    faces : (m, 3) int64
-
-    Raises
-    ------
-    MeshError
-        When a shape is wrong, a coordinate is NaN or infinite, or an index is out of range.
-
-    """
-    return core_meshes.validated_mesh_arrays(vertices, faces, all_vertices_finite=True)
-
-
 def triangle_count(msg):
     """Return the number of triangles of a ``shape_msgs/Mesh`` message object."""
     return len(msg.triangles)
@@ -75,7 +46,11 @@ def triangle_count(msg):
 
 def mesh_arrays(msg):
     """
-    Return the validated vertex and face arrays of a ``shape_msgs/Mesh`` message object.
+    Return the vertex and face arrays of a ``shape_msgs/Mesh`` message object.
+
+    The arrays are converted, not validated: the core's intake
+    (``quadgrasp_core.decomposition.meshes``) checks them once, with the words every
+    caller shares.
 
     Parameters
     ----------
@@ -90,18 +65,16 @@ def mesh_arrays(msg):
     Raises
     ------
     MeshError
-        When the mesh is empty, a coordinate is not finite or an index is out of range.
+        When ``msg`` is not a mesh message.
 
     """
     if not isinstance(msg, Mesh):
         raise MeshError(f'expected a shape_msgs/Mesh, got {type(msg).__name__}')
+    vertices = np.array(list(map(_POINT_XYZ, msg.vertices)), dtype=np.float64).reshape(-1, 3)
     if len(msg.triangles) == 0:
-        raise MeshError('the mesh has no triangles: send at least one triangle')
-    vertices = np.array(list(map(_POINT_XYZ, msg.vertices)), dtype=np.float64)
-    if vertices.size == 0:
-        vertices = vertices.reshape(0, 3)
+        return vertices, np.zeros((0, 3), dtype=np.int64)
     faces = np.concatenate(list(map(_TRIANGLE_INDICES, msg.triangles))).reshape(-1, 3)
-    return validated_mesh_arrays(vertices, faces)
+    return vertices, faces.astype(np.int64)
 
 
 def mesh_msg(vertices, faces):
@@ -125,10 +98,10 @@ def mesh_msg(vertices, faces):
     Raises
     ------
     MeshError
-        When the arrays are not a valid mesh (see :func:`validated_mesh_arrays`).
+        When the arrays are not a valid mesh (``decomposition.meshes.validated_mesh_arrays``).
 
     """
-    vertices, faces = validated_mesh_arrays(vertices, faces)
+    vertices, faces = validated_mesh_arrays(vertices, faces, all_vertices_finite=True)
     msg = Mesh()
     msg.triangles = [MeshTriangle(vertex_indices=row) for row in faces.astype(np.uint32)]
     msg.vertices = [Point(x=x, y=y, z=z) for x, y, z in vertices.tolist()]
@@ -156,10 +129,10 @@ def mesh_cdr(vertices, faces):
     Raises
     ------
     MeshError
-        When the arrays are not a valid mesh (see :func:`validated_mesh_arrays`).
+        When the arrays are not a valid mesh (``decomposition.meshes.validated_mesh_arrays``).
 
     """
-    vertices, faces = validated_mesh_arrays(vertices, faces)
+    vertices, faces = validated_mesh_arrays(vertices, faces, all_vertices_finite=True)
     if len(vertices) > np.iinfo(np.uint32).max:
         raise MeshError(f'{len(vertices)} vertices do not fit a uint32 vertex index')
     n_faces, n_vertices = len(faces), len(vertices)
@@ -175,7 +148,7 @@ def mesh_cdr(vertices, faces):
 
 def mesh_arrays_from_cdr(data):
     """
-    Return the validated vertex and face arrays of a serialized ``shape_msgs/Mesh``.
+    Return the vertex and face arrays of a serialized ``shape_msgs/Mesh`` (not validated).
 
     Parameters
     ----------
@@ -191,7 +164,7 @@ def mesh_arrays_from_cdr(data):
     Raises
     ------
     MeshError
-        When the bytes are truncated or the mesh they hold is not valid.
+        When the bytes are truncated or cannot be decoded.
 
     """
     data = bytes(data)
@@ -224,30 +197,5 @@ def mesh_arrays_from_cdr(data):
     faces = np.frombuffer(data, dtype=endian + 'u4', count=3 * n_faces, offset=faces_start)
     vertices = np.frombuffer(
         data, dtype=endian + 'f8', count=3 * n_vertices, offset=vertices_start)
-    return validated_mesh_arrays(vertices.reshape(-1, 3), faces.reshape(-1, 3))
-
-
-def mesh_digest(vertices, faces):
-    """
-    Return a hex content hash of a mesh (BLAKE2b of its coordinates and indices).
-
-    Parameters
-    ----------
-    vertices : (n, 3) float64, metres
-        Vertex coordinates.
-    faces : (m, 3) int64
-        Vertex indices of each triangle.
-
-    Returns
-    -------
-    str
-        32 hexadecimal characters; equal for equal arrays.
-
-    """
-    digest = hashlib.blake2b(digest_size=16)
-    vertices = np.ascontiguousarray(vertices, dtype='<f8')
-    faces = np.ascontiguousarray(faces, dtype='<i8')
-    digest.update(struct.pack('<QQ', len(vertices), len(faces)))
-    digest.update(vertices.tobytes())
-    digest.update(faces.tobytes())
-    return digest.hexdigest()
+    return (vertices.reshape(-1, 3).astype(np.float64),
+            faces.reshape(-1, 3).astype(np.int64))

@@ -2,18 +2,22 @@
 Build ``quadgrasp_interfaces/srv/PlanGrasps`` requests and read and fill its responses.
 
 ``plan_request`` turns numpy arrays into a request (for clients such as ``quadgrasp demo``);
-the ``request_*`` functions read and validate a request's fields for the node;
-``fill_response`` writes a core ``PlanResult`` into a response, applying the mesh pose;
-``response_arrays`` reads a response back into numpy arrays.
+``core_request`` turns a request into the core's ``serving.requests.PlanRequest`` (the
+``request_*`` functions read and check its fields); ``fill_response`` writes a core
+``PlanOutcome`` into a response, applying the mesh pose; ``response_arrays`` reads a response
+back into numpy arrays.
 """
 
 import array
+import dataclasses
 import math
 
 from builtin_interfaces.msg import Duration
+from msg_adapters.meshes import mesh_arrays
 from msg_adapters.meshes import mesh_msg
 from msg_adapters.poses import pose_array_arrays
 from msg_adapters.poses import pose_array_msg
+from msg_adapters.poses import pose_from_msg
 from msg_adapters.poses import pose_msg
 from msg_adapters.poses import quaternions_from_matrices
 from msg_adapters.poses import rotation_matrices
@@ -21,6 +25,8 @@ from msg_adapters.poses import transformed_poses
 import numpy as np
 from quadgrasp_core.errors import GripperError
 from quadgrasp_core.errors import ParameterError
+from quadgrasp_core.grasping.rejections import COUNT_KEYS
+from quadgrasp_core.serving.requests import PlanRequest
 from quadgrasp_interfaces.srv import PlanGrasps
 
 #: Gripper fields a request can override (a value <= 0 keeps the node's gripper value).
@@ -33,10 +39,8 @@ RESULT_NAMES = {
     getattr(PlanGrasps.Response, name): name[len('RESULT_'):]
     for name in dir(PlanGrasps.Response) if name.startswith('RESULT_')
 }
-# Count fields shared by the response and ``PlanResult.counts``.
-_COUNT_FIELDS = ('surfaces_found', 'surfaces_graspable', 'candidates_generated',
-                 'rejected_opening', 'rejected_collision', 'rejected_off_surface',
-                 'rejected_curvature', 'rejected_quality')
+# Count fields shared by the response and ``PlanResult.counts`` (all but ``feasible``).
+_COUNT_FIELDS = tuple(key for key in COUNT_KEYS if key != 'feasible')
 
 
 def duration_msg(seconds):
@@ -247,25 +251,53 @@ def request_min_quality(request):
     return value if value > 0.0 else None
 
 
-def fill_response(response, result, translation, rotation, header, e_n_model='stress'):
+def core_request(request):
     """
-    Write the grasps, counts and timings of a core ``PlanResult`` into a response.
+    Return the core's ``PlanRequest`` of a ``PlanGrasps`` request (fields read and checked).
+
+    The inline mesh is not converted here (``with_mesh`` does it, after the size check, so a
+    huge message is refused before its arrays are built); ``n_faces`` and ``n_vertices`` give
+    its announced size. Raises ``GripperError`` or ``ParameterError`` for a bad field (the
+    caller answers RESULT_INVALID_REQUEST).
+    """
+    translation, rotation = pose_from_msg(request.mesh_pose)
+    n_faces, n_vertices = len(request.mesh.triangles), len(request.mesh.vertices)
+    surface_types = request_surface_types(request)
+    return PlanRequest(
+        object_id=request.object_id, translation=translation, rotation=rotation,
+        max_grasps=int(request.max_grasps), min_quality=request_min_quality(request),
+        surface_types=surface_types, gripper_overrides=request_gripper_overrides(request),
+        timeout=request_timeout(request), n_faces=n_faces, n_vertices=n_vertices)
+
+
+def with_mesh(core, request, max_faces):
+    """
+    Return ``core`` with the request's inline mesh converted to arrays, when it has one.
+
+    A mesh over ``max_faces`` triangles (or 3 vertices per allowed triangle) is not converted:
+    the service refuses it by its announced size.
+    """
+    if core.n_faces == 0 or core.n_faces > max_faces or core.n_vertices > 3 * max_faces:
+        if core.n_faces == 0:
+            return core
+        return dataclasses.replace(core, vertices=np.zeros((0, 3)), faces=np.zeros((0, 3)))
+    vertices, faces = mesh_arrays(request.mesh)
+    return dataclasses.replace(core, vertices=vertices, faces=faces)
+
+
+def fill_response(response, outcome, header):
+    """
+    Write a core ``PlanOutcome`` into a ``PlanGrasps`` response.
 
     Parameters
     ----------
     response : PlanGrasps.Response
-        Filled in place (grasps, aligned arrays, counts, time_postures and time_quality).
-    result : quadgrasp_core.planner.PlanResult
-        The planner's result; grasps in the mesh frame.
-    translation : (3,) float64, metres
-        Origin of the mesh frame in ``header.frame_id`` (the request's ``mesh_pose``).
-    rotation : (3, 3) float64
-        Orientation of the mesh frame in ``header.frame_id``.
+        Filled in place: success, code, message, grasps (the outcome's mesh pose applied),
+        aligned arrays, counts, cache flag and timings.
+    outcome : quadgrasp_core.serving.requests.PlanOutcome
+        What the request came to; its ``result`` holds the grasps in the mesh frame.
     header : std_msgs.msg.Header
-        Header of the returned pose array.
-    e_n_model : str
-        ``'stress'`` or ``'ciocarlie'``: which e_n of each contact goes into ``eccentricities``
-        (the one the quality was computed with).
+        Header of the returned pose array (the request's).
 
     Returns
     -------
@@ -273,14 +305,19 @@ def fill_response(response, result, translation, rotation, header, e_n_model='st
         The same response.
 
     """
-    grasps = list(result.grasps)
+    result = outcome.result
+    grasps = list(result.grasps) if result is not None else []
     if grasps:
         positions = np.array([g.position for g in grasps], dtype=np.float64)
         rotations = np.array([g.rotation for g in grasps], dtype=np.float64)
-        positions, rotations = transformed_poses(positions, rotations, translation, rotation)
+        positions, rotations = transformed_poses(positions, rotations, outcome.translation,
+                                                 outcome.rotation)
         quaternions = quaternions_from_matrices(rotations)
     else:
         positions, quaternions = np.zeros((0, 3)), np.zeros((0, 4))
+    response.success = bool(outcome.success)
+    response.result_code = int(outcome.code)
+    response.message = outcome.message
     response.grasps = pose_array_msg(positions, quaternions, header)
     response.qualities = array.array('d', [float(g.quality) for g in grasps])
     response.opening_widths = array.array('d', [float(g.opening_width) for g in grasps])
@@ -288,13 +325,18 @@ def fill_response(response, result, translation, rotation, header, e_n_model='st
     response.surface_types = array.array('B', [int(g.surface_type) for g in grasps])
     response.contact_areas = array.array(
         'd', [float(c.area) for g in grasps for c in g.contacts])
-    e_n_field = 'e_n_ciocarlie' if e_n_model == 'ciocarlie' else 'e_n'
+    e_n_field = 'e_n_ciocarlie' if outcome.e_n_model == 'ciocarlie' else 'e_n'
     response.eccentricities = array.array(
         'd', [float(getattr(c, e_n_field)) for g in grasps for c in g.contacts])
+    counts = result.counts if result is not None else {}
     for name in _COUNT_FIELDS:
-        setattr(response, name, int(result.counts.get(name, 0)))
-    response.time_postures = float(result.timings.get('postures', 0.0))
-    response.time_quality = float(result.timings.get('quality', 0.0))
+        setattr(response, name, int(counts.get(name, 0)))
+    timings = result.timings if result is not None else {}
+    response.cache_hit = bool(outcome.cache_hit)
+    response.time_decomposition = float(outcome.time_decomposition)
+    response.time_postures = float(timings.get('postures', 0.0))
+    response.time_quality = float(timings.get('quality', 0.0))
+    response.time_total = float(outcome.time_total)
     return response
 
 

@@ -42,9 +42,44 @@ _MAX_FRICTION = 5.0  # dimensionless: rubber on rubber is about 1-2
 _MAX_STIFFNESS = 1.0e13  # Pa/m: a 1 mm layer of steel; anything stiffer is no soft pad
 _MAX_FORCE = 1.0e5  # N
 
-_LENGTH_FIELDS = ('max_opening', 'pad_width', 'pad_length', 'finger_depth', 'finger_thickness',
-                  'finger_width', 'palm_width', 'palm_depth', 'palm_thickness',
-                  'indentation_depth')
+
+@dataclasses.dataclass(frozen=True)
+class GripperField:
+    """One numeric field of ``Gripper``: its unit, upper bound and meaning (defined once)."""
+
+    name: str
+    unit: str
+    upper: float
+    description: str
+
+
+#: Every numeric field of ``Gripper``, in declaration order: the one list behind the node's
+#: ``gripper_overrides.*`` parameters, the request overrides of ``PlanGrasps.srv``, the preset
+#: YAML files and the validation below (a test checks that they agree).
+GRIPPER_FIELDS = (
+    GripperField('min_opening', 'm', _MAX_LENGTH, 'smallest distance between the pad faces'),
+    GripperField('max_opening', 'm', _MAX_LENGTH, 'largest distance between the pad faces'),
+    GripperField('pad_width', 'm', _MAX_LENGTH, 'pad extent across the finger (gripper x)'),
+    GripperField('pad_length', 'm', _MAX_LENGTH, 'pad extent along the approach (gripper z)'),
+    GripperField('finger_depth', 'm', _MAX_LENGTH,
+                 'finger length from the palm face to the fingertip along z'),
+    GripperField('finger_thickness', 'm', _MAX_LENGTH,
+                 'finger thickness along the closing axis, pad included'),
+    GripperField('finger_width', 'm', _MAX_LENGTH, 'finger extent along x'),
+    GripperField('palm_width', 'm', _MAX_LENGTH, 'palm extent along the closing axis'),
+    GripperField('palm_depth', 'm', _MAX_LENGTH, 'palm extent along x'),
+    GripperField('palm_thickness', 'm', _MAX_LENGTH, 'palm extent along z'),
+    GripperField('friction_coefficient', 'dimensionless', _MAX_FRICTION,
+                 'Coulomb friction between pad and object'),
+    GripperField('indentation_depth', 'm', _MAX_LENGTH,
+                 'depth the pads are pressed into the surface'),
+    GripperField('pad_stiffness', 'Pa/m', _MAX_STIFFNESS,
+                 'Winkler modulus of the pad: pressure per metre of penetration'),
+    GripperField('max_grip_force', 'N', _MAX_FORCE, 'largest force the gripper squeezes with'),
+)
+
+_LENGTH_FIELDS = tuple(field.name for field in GRIPPER_FIELDS
+                       if field.unit == 'm' and field.name != 'min_opening')
 
 
 @dataclasses.dataclass(frozen=True)

@@ -10,7 +10,9 @@
 # 3. builds the interface package quadgrasp_interfaces with CMake and installs it into the
 #    environment (Python module in site-packages, libraries in <venv>/lib),
 # 4. installs this repository's package in editable mode, so that `<venv>/bin/quadgrasp` and
-#    `<venv>/bin/grasp_planner` run the source tree.
+#    `<venv>/bin/grasp_planner` run the source tree,
+# 5. compiles the numba kernels once (python -m quadgrasp_core.warmup), so the first plan does
+#    not spend 8-12 s compiling.
 #
 # Each step leaves a stamp (a hash of its inputs) in <venv>/.quadgrasp/ and is skipped when the
 # stamp matches, so a second run with nothing to do takes about a second. Environment:
@@ -137,6 +139,19 @@ else
     [[ -x "${venv}/bin/${executable}" ]] || die "${venv}/bin/${executable} was not installed"
   done
   stamp_write project "${project_hash}"
+fi
+
+# ---- 5. numba kernels -------------------------------------------------------------------
+# Compiled once into the source tree's __pycache__ (numba's cache=True), keyed by the sources:
+# the first plan after set-up then reports its real time instead of 8-12 s of compiling.
+mapfile -t core_sources < <(cd "${repo}" && find quadgrasp_core -name '*.py' | LC_ALL=C sort)
+kernels_hash="$(hash_of "${core_sources[@]/#/${repo}/}" "${project_hash}")"
+if stamp_ok kernels "${kernels_hash}"; then
+  say 'numba kernels: up to date'
+else
+  say 'numba kernels: compiling (first time: about 10 s)'
+  (cd "${repo}" && run_logged "${stamps}/kernels.log" "${py}" -m quadgrasp_core.warmup)
+  stamp_write kernels "${kernels_hash}"
 fi
 
 say "done in $((SECONDS - start_seconds)) s; activate with: . ${venv}/bin/activate"

@@ -7,7 +7,7 @@ import sys
 import numpy as np
 from PIL import Image
 import pytest
-from quadgrasp_core import shapes
+from quadgrasp_core.presentation import shapes
 from quadgrasp_ros import cli
 
 # A quick object with grasps, without rotational symmetry (a circular cylinder's end-ellipse
@@ -50,12 +50,13 @@ def _assert_png(path):
 def core_plan():
     """Return (vertices, faces, gripper, PlanResult) of the core planner on the test object."""
     from quadgrasp_core.gripper import load_gripper
-    from quadgrasp_core.planner import plan_grasps
-    from quadgrasp_core.planner import PlanParams
+    from quadgrasp_core.grasping.planner import plan_grasps
+    from quadgrasp_core.grasping.planner import PlanParams
     vertices, faces = shapes.builtin_object(OBJECT)
     gripper = load_gripper('robotiq_2f85')
-    return vertices, faces, gripper, plan_grasps(vertices, faces, gripper,
-                                                 params=PlanParams(max_grasps=6))
+    from quadgrasp_core.objects import GraspableObject
+    return vertices, faces, gripper, plan_grasps(GraspableObject.from_mesh(vertices, faces),
+                                                 gripper, params=PlanParams(max_grasps=6))
 
 
 @pytest.fixture(scope='module')
@@ -94,7 +95,7 @@ def test_plan_json_matches_the_core_planner(plan_json, core_plan):
             assert contact['area'] == pytest.approx(patch.area, rel=1e-12)
             assert contact['e_n'] == pytest.approx(patch.e_n, rel=1e-12)
     assert entry['counts'] == {k: int(v) for k, v in result.counts.items()}
-    assert set(entry['timings']) == set(result.timings)
+    assert set(entry['timings']) == {'decomposition', *result.timings}
     assert entry['timings']['total'] >= entry['timings']['decomposition'] > 0.0
     # The quaternion is the rotation: rebuild the matrix from it independently.
     x, y, z, w = entry['grasps'][0]['quaternion_xyzw']

@@ -47,7 +47,7 @@ import time
 import msg_adapters
 from msg_adapters.services import plan_request
 import quadgrasp_core
-from quadgrasp_core.shapes import builtin_object
+from quadgrasp_core.presentation.shapes import builtin_object
 from quadgrasp_interfaces.srv import PlanGrasps
 import rclpy
 from rclpy.context import Context

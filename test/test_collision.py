@@ -3,10 +3,11 @@
 import fcl
 import numpy as np
 import pytest
-from quadgrasp_core import shapes
-from quadgrasp_core.collision import ObjectGeometry, point_in_box
-from quadgrasp_core.errors import MeshError
+from quadgrasp_core.errors import MeshError, ParameterError
+from quadgrasp_core.grasping.collision import ObjectGeometry, point_in_box
+from quadgrasp_core.grasping.rays import RayScene
 from quadgrasp_core.gripper import gripper_rotation, load_gripper
+from quadgrasp_core.presentation import shapes
 
 
 @pytest.fixture(scope='module')
@@ -20,7 +21,7 @@ def _pose(closing, approach):
 
 def test_close_pads_on_a_box_finds_its_width_and_centre(gripper):
     vertices, faces = shapes.box((0.05, 0.07, 0.1))
-    geometry = ObjectGeometry(vertices, faces)
+    geometry = ObjectGeometry(RayScene(vertices, faces))
     rotation = _pose([1, 0, 0], [0, -1, 0])
     # Nominal centres off the box centre along the closing axis: the pads re-centre the grasp.
     positions = np.array([[0.0, 0.0, 0.05], [0.012, 0.0, 0.04], [-0.02, 0.01, 0.06]])
@@ -38,7 +39,7 @@ def test_close_pads_on_a_box_finds_its_width_and_centre(gripper):
 def test_close_pads_on_a_sphere_touches_with_the_pad_centre(gripper):
     radius = 0.03
     vertices, faces = shapes.sphere(radius, subdivisions=4)
-    geometry = ObjectGeometry(vertices, faces)
+    geometry = ObjectGeometry(RayScene(vertices, faces))
     rng = np.random.default_rng(3)
     rotations = []
     for _ in range(6):
@@ -52,7 +53,7 @@ def test_close_pads_on_a_sphere_touches_with_the_pad_centre(gripper):
 
 def test_close_pads_misses_outside_the_object(gripper):
     vertices, faces = shapes.sphere(0.02, subdivisions=2)
-    geometry = ObjectGeometry(vertices, faces)
+    geometry = ObjectGeometry(RayScene(vertices, faces))
     out = geometry.close_pads(gripper, np.array([[0.0, 0.0, 0.2]]), _pose([1, 0, 0], [0, 1, 0]))
     assert np.all(np.isnan(out['offset']))
     assert np.isnan(out['width'][0])
@@ -65,7 +66,7 @@ def test_short_bottle_neck_makes_the_pad_touch_the_shoulder_first(gripper):
     for neck_height, short in ((0.010, True), (0.06, False)):
         vertices, faces = shapes.bottle(neck_radius=0.012, neck_height=neck_height,
                                         shoulder_height=0.03)
-        geometry = ObjectGeometry(vertices, faces)
+        geometry = ObjectGeometry(RayScene(vertices, faces))
         neck_middle = 0.13 + 0.03 + 0.5 * neck_height
         out = geometry.close_pads(gripper, np.array([[0.0, 0.0, neck_middle]]), rotation)
         if short:
@@ -79,7 +80,7 @@ def test_short_bottle_neck_makes_the_pad_touch_the_shoulder_first(gripper):
 
 def test_mug_handle_side_collides_other_side_is_free(gripper):
     vertices, faces = shapes.mug()
-    geometry = ObjectGeometry(vertices, faces)
+    geometry = ObjectGeometry(RayScene(vertices, faces))
     centre = np.array([[0.0, 0.0, 0.095 / 2]])
     # Approach along -x: the palm comes from the handle side (+x).
     from_handle = _pose([0, 1, 0], [-1, 0, 0])
@@ -95,7 +96,7 @@ def test_mug_handle_side_collides_other_side_is_free(gripper):
 
 def test_pads_pressing_a_box_are_not_a_collision_but_a_wider_box_is(gripper):
     vertices, faces = shapes.box((0.05, 0.07, 0.1))
-    geometry = ObjectGeometry(vertices, faces)
+    geometry = ObjectGeometry(RayScene(vertices, faces))
     rotation = _pose([1, 0, 0], [0, -1, 0])
     position = np.array([0.0, 0.0, 0.05])
     clearance = gripper.indentation_depth
@@ -121,7 +122,7 @@ def _box_meets_sphere_surface(half, centre, rotation, radius):
 def test_fcl_boxes_against_a_closed_form_sphere_reference(gripper):
     radius = 0.03
     vertices, faces = shapes.sphere(radius, subdivisions=4)
-    geometry = ObjectGeometry(vertices, faces)
+    geometry = ObjectGeometry(RayScene(vertices, faces))
     rng = np.random.default_rng(7)
     checked = {1: 0, -1: 0}
     for _ in range(200):
@@ -140,14 +141,30 @@ def test_fcl_boxes_against_a_closed_form_sphere_reference(gripper):
     assert checked[1] > 20 and checked[-1] > 20
 
 
+def _whole_mesh_object(geometry):
+    """Return the fcl collision object of the whole mesh of ``geometry`` (built once, here)."""
+    cached = getattr(geometry, '_test_fcl_object', None)
+    if cached is None:
+        bvh = fcl.BVHModel()
+        bvh.beginModel(len(geometry.vertices), len(geometry.faces))
+        bvh.addSubModel(np.asarray(geometry.vertices, dtype=np.float64),
+                        np.asarray(geometry.faces, dtype=np.int32))
+        bvh.endModel()
+        cached = (bvh, fcl.CollisionObject(bvh, fcl.Transform()))
+        geometry._test_fcl_object = cached
+    return cached[1]
+
+
 def _fcl_box_hits(geometry, half, centre, rotation):
+    """Return whether python-fcl finds the box meeting the BVH of the whole mesh."""
     box = fcl.CollisionObject(fcl.Box(*(2 * half)), fcl.Transform(rotation, centre))
-    return fcl.collide(box, geometry._object, fcl.CollisionRequest(), fcl.CollisionResult()) > 0
+    return fcl.collide(box, _whole_mesh_object(geometry), fcl.CollisionRequest(),
+                       fcl.CollisionResult()) > 0
 
 
 def test_gripper_boxes_follow_the_documented_geometry(gripper):
     vertices, faces = shapes.sphere(0.02, subdivisions=1)
-    geometry = ObjectGeometry(vertices, faces)
+    geometry = ObjectGeometry(RayScene(vertices, faces))
     rotation = _pose([0, 0, 1], [1, 0, 0])
     position = np.array([0.1, 0.2, 0.3])
     width = 0.04
@@ -168,11 +185,16 @@ def test_gripper_boxes_follow_the_documented_geometry(gripper):
 
 def test_bad_meshes_raise_mesh_errors():
     with pytest.raises(MeshError, match='shape'):
-        ObjectGeometry(np.zeros((3, 2)), np.array([[0, 1, 1]]))
+        RayScene(np.zeros((3, 2)), np.array([[0, 1, 1]]))
     with pytest.raises(MeshError, match='finite'):
-        ObjectGeometry(np.array([[0, 0, 0], [1, 0, 0], [0, np.nan, 0]]), np.array([[0, 1, 2]]))
+        RayScene(np.array([[0, 0, 0], [1, 0, 0], [0, np.nan, 0]]), np.array([[0, 1, 2]]))
     with pytest.raises(MeshError, match='indices'):
-        ObjectGeometry(np.eye(3), np.array([[0, 1, 3]]))
+        RayScene(np.eye(3), np.array([[0, 1, 3]]))
+    with pytest.raises(MeshError, match='integer'):
+        RayScene(np.eye(3), np.array([[0.0, 1.0, 2.0]]))
+    # The geometry takes a ray scene, not mesh arrays.
+    with pytest.raises(ParameterError, match='RayScene'):
+        ObjectGeometry((np.eye(3), np.array([[0, 1, 2]])))
 
 
 @pytest.mark.parametrize('shape', ['box', 'sphere', 'mug'])
@@ -183,7 +205,7 @@ def test_culled_box_queries_agree_with_fcl_on_the_whole_mesh(shape):
     vertices, faces = {'box': lambda: shapes.box((0.05, 0.07, 0.1)),
                        'sphere': lambda: shapes.sphere(0.03, subdivisions=3),
                        'mug': shapes.mug}[shape]()
-    geometry = ObjectGeometry(vertices, faces)
+    geometry = ObjectGeometry(RayScene(vertices, faces))
     rng = np.random.default_rng(17)
     low, high = geometry.bounds
     outcomes = {True: 0, False: 0}
@@ -202,6 +224,6 @@ def test_culled_box_queries_agree_with_fcl_on_the_whole_mesh(shape):
 def test_a_vertex_of_no_face_is_no_collision():
     vertices, faces = shapes.box((0.05, 0.07, 0.1))
     stray = np.vstack([vertices, [[0.3, 0.0, 0.0]]])
-    geometry = ObjectGeometry(stray, faces)
+    geometry = ObjectGeometry(RayScene(stray, faces))
     assert not geometry.box_collides(np.full(3, 0.01), np.array([0.3, 0.0, 0.0]), np.eye(3))
     assert geometry.box_collides(np.full(3, 0.01), np.array([0.025, 0.0, 0.05]), np.eye(3))

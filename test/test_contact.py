@@ -1,11 +1,12 @@
-"""Tests of quadgrasp_core.contact: e_n closed forms, analytic and mesh-based Winkler patches."""
+"""Tests of grasping.contact: e_n closed forms, analytic and mesh-based Winkler patches."""
 
 import math
 
 import numpy as np
 import pytest
-from quadgrasp_core import contact
 from quadgrasp_core.errors import MeshError, ParameterError
+from quadgrasp_core.grasping import contact
+from quadgrasp_core.grasping.rays import RayScene
 from scipy.integrate import dblquad, quad
 import trimesh
 
@@ -339,7 +340,7 @@ def sphere():
 
 @pytest.fixture(scope='module')
 def sphere_contact(sphere):
-    return contact.MeshContact(sphere.vertices, sphere.faces)
+    return contact.MeshContact(RayScene(sphere.vertices, sphere.faces))
 
 
 def _sphere_cap_reference(radius, depth):
@@ -380,7 +381,7 @@ def test_mesh_small_sphere_patch_matches_the_exact_cap(radius):
     # A patch only a few cells across (a = 6.3 mm on 0.9 x 1.5 mm cells for r = 10 mm), at
     # several offsets of the first touch between samples.
     ball = trimesh.creation.icosphere(subdivisions=6, radius=radius)
-    mc = contact.MeshContact(ball.vertices, ball.faces)
+    mc = contact.MeshContact(RayScene(ball.vertices, ball.faces))
     area, load, e_n = _sphere_cap_reference(radius, DEPTH)
     offsets = np.linspace(0.0, 0.001, 4)
     centres = np.column_stack([offsets, np.full(4, -radius - 0.001), 0.7 * offsets])
@@ -404,7 +405,7 @@ def test_mesh_clipped_sphere_patch_matches_analytic_clipped(sphere_contact):
 def test_mesh_cylinder_strip_matches_analytic():
     radius = 0.05
     cyl = trimesh.creation.cylinder(radius=radius, height=0.2, sections=720)
-    mc = contact.MeshContact(cyl.vertices, cyl.faces)
+    mc = contact.MeshContact(RayScene(cyl.vertices, cyl.faces))
     pad = (0.04, 0.03)  # wider than the strip (2 a_c = 28 mm); along the axis the pad bounds it
     mesh = mc.patch([-radius - 0.0005, 0.001, 0.002], X, Y, pad, DEPTH, STIFFNESS)
     # Pad normal +x, width along y (across the axis z), length along y cross x = -z.
@@ -418,7 +419,7 @@ def test_mesh_cylinder_strip_matches_analytic():
 
 def test_mesh_box_face_and_edge():
     box = trimesh.creation.box(extents=(0.1, 0.1, 0.1))
-    mc = contact.MeshContact(box.vertices, box.faces)
+    mc = contact.MeshContact(RayScene(box.vertices, box.faces))
     pad = (0.02, 0.03)
     inside, over_edge = mc.patches([[0, -0.06, 0], [0.045, -0.06, 0]], [Y, Y], [X, X], pad,
                                    DEPTH, STIFFNESS, resolution=(16, 24))
@@ -473,7 +474,7 @@ def test_mesh_patch_function_and_rigid_motion(sphere):
 ])
 def test_mesh_contact_rejects_bad_meshes(vertices, faces):
     with pytest.raises(MeshError):
-        contact.MeshContact(vertices, faces)
+        contact.MeshContact(RayScene(vertices, faces))
 
 
 def test_mesh_patches_reject_bad_parameters(sphere_contact):
@@ -497,7 +498,7 @@ def test_mesh_patch_on_an_inclined_plane_touches_with_the_pad_edge():
     width, length = 0.022, 0.035
     # Pad normal +y below the box's -y face; length along x cross y = z.
     surface_y = -0.1 / math.cos(tilt)
-    mc = contact.MeshContact(box.vertices, box.faces)
+    mc = contact.MeshContact(RayScene(box.vertices, box.faces))
     patch = mc.patch([0, surface_y - 0.004, 0], Y, X, (width, length), DEPTH, STIFFNESS)
     # Penetration d - tan(t) s at distance s from the touching edge, over the pad's width.
     reach = DEPTH / math.tan(tilt)
@@ -519,8 +520,8 @@ def test_mesh_patch_on_an_inclined_plane_touches_with_the_pad_edge():
 
 def test_trimesh_fallback_intersector_gives_the_same_patch():
     ball = trimesh.creation.icosphere(subdivisions=3, radius=0.05)
-    fast = contact.MeshContact(ball.vertices, ball.faces)
-    slow = contact.MeshContact(ball.vertices, ball.faces, use_embree=False)
+    fast = contact.MeshContact(RayScene(ball.vertices, ball.faces))
+    slow = contact.MeshContact(RayScene(ball.vertices, ball.faces, use_embree=False))
     assert slow.backend == 'trimesh'
     args = ([0.001, -0.051, 0.0], Y, X, (0.02, 0.03), DEPTH, STIFFNESS)
     a = fast.patch(*args, resolution=(8, 8))

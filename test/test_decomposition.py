@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 from quadgrasp_core.decomposition import decompose, DecompositionParams
+from quadgrasp_core.decomposition.surfaces import principal_curvatures_at, SurfaceType
 from quadgrasp_core.errors import MeshError, ParameterError
-from quadgrasp_core.surfaces import principal_curvatures_at, SurfaceType
 from scipy.spatial.transform import Rotation
 import trimesh
 
@@ -309,9 +309,9 @@ def test_hierarchy_recut_matches_fresh_clustering():
 def test_clustering_ceiling_zero_and_bad_sweep_levels():
     # a ceiling of 0 used to loop for ever building the refresh ladder; it merges only
     # clusters that fit exactly (the coplanar faces of a box's sides)
-    from quadgrasp_core.clustering import greedy_clustering
-    from quadgrasp_core.meshes import clean_mesh
-    from quadgrasp_core.moments import face_moments
+    from quadgrasp_core.decomposition.clustering import greedy_clustering
+    from quadgrasp_core.decomposition.meshes import clean_mesh
+    from quadgrasp_core.decomposition.moments import face_moments
     box = trimesh.creation.box((0.06, 0.08, 0.12)).subdivide()
     mesh = clean_mesh(box.vertices, box.faces)
     moms = face_moments(mesh.vertices, mesh.faces, mesh.bounds.mean(axis=0), mesh.scale)

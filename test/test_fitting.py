@@ -1,9 +1,9 @@
-"""Tests of Taubin and plane fitting (quadgrasp_core.fitting)."""
+"""Tests of Taubin and plane fitting (quadgrasp_core.decomposition.fitting)."""
 
 import numpy as np
 import pytest
-from quadgrasp_core import fitting
-from quadgrasp_core import moments
+from quadgrasp_core.decomposition import fitting
+from quadgrasp_core.decomposition import moments
 import trimesh
 
 

@@ -3,11 +3,12 @@
 import numpy as np
 import pytest
 from quadgrasp_core.decomposition import decompose
+from quadgrasp_core.decomposition.surfaces import SurfaceType
+from quadgrasp_core.grasping.planner import plan_grasps
+from quadgrasp_core.grasping.postures import local_ellipsoid_frame, near_cylinder_frame
+from quadgrasp_core.grasping.postures import near_cylinder_postures
 from quadgrasp_core.gripper import DEFAULT_GRIPPER, load_gripper
-from quadgrasp_core.planner import plan_grasps
-from quadgrasp_core.postures import local_ellipsoid_frame, near_cylinder_frame
-from quadgrasp_core.postures import near_cylinder_postures
-from quadgrasp_core.surfaces import SurfaceType
+from quadgrasp_core.objects import GraspableObject
 import trimesh
 
 A, B, C = 0.02, 0.03, 0.02  # sheet z = C sqrt(1 + x^2/A^2 + y^2/B^2), metres
@@ -51,7 +52,8 @@ def test_frame_is_tangent_at_the_apex():
 def test_glue_bottle_gets_grasps_on_its_hyperboloid_sides(shared_meshes_dir):
     scan = trimesh.load(shared_meshes_dir / 'chen_glue_bottle.obj', force='mesh', process=False)
     gripper = load_gripper(DEFAULT_GRIPPER)
-    result = plan_grasps(np.asarray(scan.vertices), np.asarray(scan.faces), gripper)
+    graspable = GraspableObject.from_mesh(np.asarray(scan.vertices), np.asarray(scan.faces))
+    result = plan_grasps(graspable, gripper)
     assert result.counts['feasible'] >= 1
     assert any(g.surface_type == SurfaceType.HYPERBOLOID_TWO_SHEETS for g in result.grasps)
     for grasp in result.grasps:
@@ -107,7 +109,8 @@ def test_near_cylinder_frame_of_a_slowly_flaring_tube():
 def test_scissors_get_grasps(shared_meshes_dir):
     scan = trimesh.load(shared_meshes_dir / 'ycb_scissors.obj', force='mesh', process=False)
     gripper = load_gripper(DEFAULT_GRIPPER)
-    result = plan_grasps(np.asarray(scan.vertices), np.asarray(scan.faces), gripper)
+    graspable = GraspableObject.from_mesh(np.asarray(scan.vertices), np.asarray(scan.faces))
+    result = plan_grasps(graspable, gripper)
     assert result.counts['feasible'] >= 1
     for grasp in result.grasps:
         assert grasp.quality > 0.0

@@ -1,9 +1,9 @@
-"""Tests of mesh intake (quadgrasp_core.meshes)."""
+"""Tests of mesh intake (quadgrasp_core.decomposition.meshes)."""
 
 import numpy as np
 import pytest
+from quadgrasp_core.decomposition.meshes import clean_mesh, validated_mesh_arrays
 from quadgrasp_core.errors import MeshError
-from quadgrasp_core.meshes import clean_mesh, validated_mesh_arrays
 import trimesh
 
 
@@ -86,7 +86,9 @@ def test_open_mesh_and_nonmanifold_edge_are_tolerated():
 
 
 @pytest.mark.parametrize('vertices, faces, words', [
-    (np.zeros((0, 3)), np.zeros((0, 3), dtype=int), 'empty'),
+    (np.zeros((0, 3)), np.zeros((0, 3), dtype=int), 'no triangles'),
+    (np.zeros((5, 3)), np.zeros((0, 3), dtype=int), r'no triangles \(5 vertices'),
+    (np.zeros((0, 3)), np.array([[0, 1, 2]] * 4), 'no vertices'),
     (np.zeros((4, 2)), np.zeros((2, 3), dtype=int), r'shape \(n, 3\)'),
     (np.zeros((4, 3)), np.zeros((2, 4), dtype=int), r'shape \(m, 3\)'),
     (np.eye(3), np.array([[0, 1, 3]]), 'out of range'),

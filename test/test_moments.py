@@ -1,10 +1,10 @@
-"""Tests of exact triangle moments (quadgrasp_core.moments) against independent integrals."""
+"""Tests of exact triangle moments (decomposition.moments) against independent integrals."""
 
 import math
 
 import numpy as np
 import pytest
-from quadgrasp_core import moments
+from quadgrasp_core.decomposition import moments
 from quadgrasp_core.errors import ParameterError
 import trimesh
 

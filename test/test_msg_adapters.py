@@ -39,10 +39,13 @@ from msg_adapters.services import request_timeout
 from msg_adapters.services import response_arrays
 import numpy as np
 import pytest
+from quadgrasp_core.decomposition.meshes import validated_mesh_arrays
 from quadgrasp_core.errors import GripperError
 from quadgrasp_core.errors import MeshError
 from quadgrasp_core.errors import ParameterError
 from quadgrasp_core.gripper import load_gripper
+from quadgrasp_core.serving.requests import Outcome
+from quadgrasp_core.serving.requests import PlanOutcome
 from quadgrasp_interfaces.srv import PlanGrasps
 from rclpy.serialization import deserialize_message
 from rclpy.serialization import serialize_message
@@ -104,23 +107,28 @@ def test_mesh_arrays_from_cdr_rejects_truncated_bytes():
             mesh_arrays_from_cdr(data[:cut])
 
 
+def _checked(arrays):
+    """Return message arrays through the core's intake check (the node's one validation)."""
+    return validated_mesh_arrays(*arrays, all_vertices_finite=True)
+
+
 def test_mesh_validation_messages():
     vertices, faces = _tetrahedron()
     with pytest.raises(MeshError, match='no triangles'):
-        mesh_arrays(Mesh())
+        _checked(mesh_arrays(Mesh()))
     with pytest.raises(MeshError, match='no triangles'):
         mesh_cdr(vertices, np.zeros((0, 3), dtype=int))
     bad = vertices.copy()
     bad[2, 1] = np.nan
     with pytest.raises(MeshError, match='1 mesh vertices have NaN or infinite.*vertex 2'):
-        mesh_arrays(mesh_msg_unchecked(bad, faces))
+        _checked(mesh_arrays(mesh_msg_unchecked(bad, faces)))
     bad[2, 1] = np.inf
     with pytest.raises(MeshError, match='NaN or infinite'):
-        mesh_arrays_from_cdr(serialize_message(mesh_msg_unchecked(bad, faces)))
+        _checked(mesh_arrays_from_cdr(serialize_message(mesh_msg_unchecked(bad, faces))))
     out_of_range = faces.copy()
     out_of_range[3, 2] = 4
     with pytest.raises(MeshError, match=r'triangle 3 = \[1, 2, 4\]'):
-        mesh_arrays(mesh_msg_unchecked(vertices, out_of_range))
+        _checked(mesh_arrays(mesh_msg_unchecked(vertices, out_of_range)))
     with pytest.raises(MeshError, match=r'shape \(n, 3\)'):
         mesh_cdr(vertices[:, :2], faces)
     with pytest.raises(MeshError, match='integer'):
@@ -331,8 +339,10 @@ def test_fill_response_applies_the_mesh_pose():
                                    timings={'postures': 0.1, 'quality': 0.2})
     translation = np.array([0.5, 0.25, -0.1])
     rotation = Rotation.from_euler('y', 30, degrees=True).as_matrix()
-    response = fill_response(PlanGrasps.Response(), result, translation, rotation,
-                             Header(frame_id='base'))
+    outcome = PlanOutcome(Outcome.SUCCESS, '2 grasps', result=result, translation=translation,
+                          rotation=rotation)
+    response = fill_response(PlanGrasps.Response(), outcome, Header(frame_id='base'))
+    assert response.success and response.result_code == PlanGrasps.Response.RESULT_SUCCESS
     arrays = response_arrays(response)
     assert response.grasps.header.frame_id == 'base'
     np.testing.assert_allclose(arrays['positions'], positions @ rotation.T + translation,
@@ -345,14 +355,14 @@ def test_fill_response_applies_the_mesh_pose():
     np.testing.assert_allclose(arrays['eccentricities'], [[0.002, 0.003]] * 2)
     assert response.rejected_curvature == 4 and response.candidates_generated == 48
     assert response.time_quality == 0.2
-    ciocarlie = fill_response(PlanGrasps.Response(), result, translation, rotation, Header(),
-                              e_n_model='ciocarlie')
+    outcome.e_n_model = 'ciocarlie'
+    ciocarlie = fill_response(PlanGrasps.Response(), outcome, Header())
     np.testing.assert_allclose(list(ciocarlie.eccentricities), [0.001, 0.0015] * 2)
 
 
 def test_markers_and_pictures_share_one_palette_without_matplotlib(repo_root):
-    from quadgrasp_core import palette
-    from quadgrasp_core.surfaces import SurfaceType
+    from quadgrasp_core.presentation import palette
+    from quadgrasp_core.decomposition.surfaces import SurfaceType
     assert len(palette.SURFACE_COLORS) == len(SurfaceType)
     assert len(set(palette.SURFACE_COLORS)) == len(SurfaceType)  # types are distinguishable
     for surface_type in SurfaceType:

@@ -14,10 +14,11 @@ from msg_adapters.services import response_arrays
 import numpy as np
 import pytest
 from quadgrasp_core import decomposition as core_decomposition
-from quadgrasp_core import planner as core_planner
+from quadgrasp_core.grasping import planner as core_planner
 from quadgrasp_core.gripper import DEFAULT_GRIPPER
 from quadgrasp_core.gripper import load_gripper
-from quadgrasp_core.shapes import builtin_object
+from quadgrasp_core.objects import GraspableObject
+from quadgrasp_core.presentation.shapes import builtin_object
 from quadgrasp_core.tolerances import QUALITY_TIE_RELATIVE
 from quadgrasp_interfaces.srv import PlanGrasps
 from quadgrasp_ros.grasp_planner import GraspPlannerNode
@@ -141,7 +142,8 @@ def test_round_trip_matches_the_core_planner_under_mesh_pose(harness, mesh):
     assert response.success, response.message
     assert response.result_code == R.RESULT_SUCCESS
     assert response.grasps.header.frame_id == 'table'
-    expected = core_planner.plan_grasps(vertices, faces, load_gripper(DEFAULT_GRIPPER))
+    expected = core_planner.plan_grasps(GraspableObject.from_mesh(vertices, faces),
+                                        load_gripper(DEFAULT_GRIPPER))
     assert len(expected.grasps) > 0
     got = response_arrays(response)
     assert len(got['qualities']) == len(expected.grasps)
@@ -340,7 +342,7 @@ def test_the_cache_is_bounded(harness, mesh):
         assert not harness.call(plan_request(first, faces)).cache_hit
         assert harness.call(plan_request(first, faces)).cache_hit
         assert not harness.call(plan_request(second, faces)).cache_hit
-        assert len(node._cache) == 1
+        assert len(node._service_core._objects) == 1
         assert not harness.call(plan_request(first, faces)).cache_hit  # evicted
     finally:
         node.set_parameters([Parameter('cache_size', value=8)])
@@ -357,7 +359,7 @@ def test_timeout_and_internal_error_keep_the_node_answering(harness, mesh, monke
         raise RuntimeError('simulated failure inside the planner')
 
     monkeypatch.setattr(core_planner, 'plan_grasps', broken)
-    failed = harness.call(plan_request(vertices, faces))
+    failed = harness.call(plan_request(vertices * 1.005, faces))  # not planned before
     assert failed.result_code == R.RESULT_INTERNAL_ERROR
     assert 'simulated failure inside the planner' in failed.message
     monkeypatch.undo()
@@ -369,7 +371,7 @@ def test_latched_topic_mesh_is_received_and_used(mesh):
     vertices, faces = mesh
     harness = Harness(publish_first=(vertices, faces))
     try:
-        assert harness.spin_until(lambda: harness.node._topic_mesh is not None)
+        assert harness.spin_until(lambda: harness.node._service_core._topic_mesh is not None)
         response = harness.call(plan_request(frame_id='object'))
         assert response.success, response.message
         inline = harness.call(plan_request(vertices, faces, frame_id='object'))
@@ -384,15 +386,16 @@ def test_latched_topic_mesh_is_received_and_used(mesh):
 
 def _next_topic_mesh(harness, previous, timeout=30.0):
     """Spin until the node stores a topic mesh other than the object previous; return it."""
-    node = harness.node
+    service = harness.node._service_core
     assert harness.spin_until(
-        lambda: node._topic_mesh is not None and node._topic_mesh is not previous, timeout)
-    return node._topic_mesh
+        lambda: service._topic_mesh is not None and service._topic_mesh is not previous, timeout)
+    return service._topic_mesh
 
 
 def _no_new_topic_mesh(harness, current):
     """Return True when no other topic mesh is stored within a second (no second copy)."""
-    return not harness.spin_until(lambda: harness.node._topic_mesh is not current, timeout=1.0)
+    service = harness.node._service_core
+    return not harness.spin_until(lambda: service._topic_mesh is not current, timeout=1.0)
 
 
 def test_default_qos_publishers_are_received_and_latched_copies_handled_once(mesh):
@@ -441,7 +444,8 @@ def test_bad_topic_meshes_are_reported_and_replaced(mesh):
         broken.triangles = [MeshTriangle(vertex_indices=[int(i) for i in f]) for f in faces]
         broken.vertices = [Point(x=float(x), y=float(y), z=float(z)) for x, y, z in bad]
         harness.mesh_publisher.publish(broken)
-        assert harness.spin_until(lambda: harness.node._topic_error is not None)
+        service = harness.node._service_core
+        assert harness.spin_until(lambda: service._topic_mesh is not None)
         response = harness.call(plan_request())
         assert response.result_code == R.RESULT_INVALID_MESH, response.message
         assert 'NaN or infinite' in response.message
@@ -449,11 +453,11 @@ def test_bad_topic_meshes_are_reported_and_replaced(mesh):
         harness.mesh_publisher.publish(
             mesh_cdr(big_v, np.tile(big_f, (MAX_FACES // len(big_f) + 1, 1))))
         assert harness.spin_until(
-            lambda: 'max_mesh_faces' in str(harness.node._topic_error))
+            lambda: 'max_mesh_faces' in str(service._topic_error))
         response = harness.call(plan_request())
         assert response.result_code == R.RESULT_MESH_TOO_LARGE, response.message
         harness.mesh_publisher.publish(mesh_cdr(vertices, faces))
-        assert harness.spin_until(lambda: harness.node._topic_mesh is not None)
+        assert harness.spin_until(lambda: harness.node._service_core._topic_mesh is not None)
         response = harness.call(plan_request())
         assert response.success, response.message
     finally:
@@ -467,23 +471,24 @@ def test_a_long_decomposition_does_not_block_other_work(mesh, monkeypatch):
     release = threading.Event()
     real = core_decomposition.decompose
 
-    def slow(v, f, params=None):
+    def slow(v, f, params=None, **kwargs):
         # The sphere's decomposition "takes long": it waits until the test releases it.
         if len(v) == len(slow_v) and np.array_equal(v, slow_v):
             release.wait(CALL_TIMEOUT)
-        return real(v, f, params)
+        return real(v, f, params, **kwargs)
 
     monkeypatch.setattr(core_decomposition, 'decompose', slow)
     harness = Harness()
     try:
         slow_call = harness.client.call_async(plan_request(slow_v, slow_f, timeout=CALL_TIMEOUT))
-        assert harness.spin_until(lambda: len(harness.node._cache) == 1, timeout=10.0)
+        objects = harness.node._service_core._objects
+        assert harness.spin_until(lambda: len(objects) == 1, timeout=10.0)
         # Another call is answered while the sphere is still decomposing ...
         response = harness.call(plan_request(vertices, faces))
         assert response.success, response.message
         # ... and a mesh published meanwhile is received, decomposed and used.
         harness.mesh_publisher.publish(mesh_cdr(other_v, other_f))
-        assert harness.spin_until(lambda: harness.node._topic_mesh is not None)
+        assert harness.spin_until(lambda: harness.node._service_core._topic_mesh is not None)
         from_topic = harness.call(plan_request())
         assert from_topic.success, from_topic.message
         assert from_topic.surfaces_found == harness.call(

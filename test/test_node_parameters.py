@@ -1,14 +1,20 @@
 """Tests of the grasp_planner node's parameters: declarations, the YAML file, validation."""
 
+import dataclasses
 import math
 
+from msg_adapters.services import REQUEST_GRIPPER_FIELDS
 import pytest
-from quadgrasp_core import planner as core_planner
 from quadgrasp_core.decomposition import DecompositionParams
+from quadgrasp_core.grasping.rejections import Rejection
+from quadgrasp_core.grasping.results import PlanParams
 from quadgrasp_core.gripper import DEFAULT_GRIPPER
+from quadgrasp_core.gripper import Gripper
+from quadgrasp_core.gripper import GRIPPER_FIELDS
 from quadgrasp_core.gripper import load_gripper
+from quadgrasp_core.serving.parameters import parameter_specs
+from quadgrasp_core.serving.requests import Outcome
 from quadgrasp_ros.grasp_planner import GraspPlannerNode
-from quadgrasp_ros.grasp_planner import parameter_specs
 from rcl_interfaces.msg import ParameterType
 import rclpy
 from rclpy.context import Context
@@ -46,16 +52,69 @@ def test_yaml_defaults_equal_the_declared_defaults(repo_root):
         assert type(value) is type(specs[name]), name  # floats written as floats
 
 
-def test_defaults_follow_the_core_defaults():
-    specs = {spec.name: spec.default for spec in parameter_specs()}
-    plan = core_planner.PlanParams()
+def test_core_defaults_equal_the_shipped_yaml(repo_root):
+    # The YAML file is written by hand: the core's dataclass defaults must agree with it.
+    with open(repo_root / 'config' / 'grasp_planner.yaml') as stream:
+        values = _flatten(yaml.safe_load(stream)['/grasp_planner']['ros__parameters'])
+    plan = PlanParams()
     decomposition = DecompositionParams()
-    assert specs['gripper'] == DEFAULT_GRIPPER
+    assert values['gripper'] == DEFAULT_GRIPPER
     for name in ('max_grasps', 'min_quality', 'max_curvature', 'metric', 'contact_model',
                  'e_n_model', 'friction_edges'):
-        assert specs[name] == getattr(plan, name), name
+        assert values[name] == getattr(plan, name), name
     for name in ('fit_tolerance', 'plane_tolerance', 'hierarchy_factor', 'plane_skip'):
-        assert specs[f'decomposition.{name}'] == getattr(decomposition, name), name
+        assert values[f'decomposition.{name}'] == getattr(decomposition, name), name
+
+
+def _srv_fields(repo_root):
+    """Return (request field names, response field names, constants) of PlanGrasps.srv."""
+    text = (repo_root / 'quadgrasp_interfaces' / 'srv' / 'PlanGrasps.srv').read_text()
+    request_text, response_text = text.split('\n---\n')
+
+    def fields(part):
+        names, constants = [], {}
+        for line in part.splitlines():
+            line = line.split('#', 1)[0].strip()
+            if not line:
+                continue
+            kind, rest = line.split(None, 1)
+            if '=' in rest:
+                name, value = (s.strip() for s in rest.split('=', 1))
+                constants[name] = int(value)
+            else:
+                names.append(rest.strip())
+        return names, constants
+    request, _ = fields(request_text)
+    response, constants = fields(response_text)
+    return request, response, constants
+
+
+def test_one_list_of_gripper_fields_behind_params_yaml_presets_and_srv(repo_root):
+    fields = [field.name for field in GRIPPER_FIELDS]
+    assert fields == [f.name for f in dataclasses.fields(Gripper)][1:]
+    specs = [spec.name for spec in parameter_specs() if spec.name.startswith('gripper_overrides.')]
+    assert specs == [f'gripper_overrides.{name}' for name in fields]
+    with open(repo_root / 'config' / 'grasp_planner.yaml') as stream:
+        document = yaml.safe_load(stream)['/grasp_planner']['ros__parameters']
+    assert list(document['gripper_overrides']) == fields
+    for preset in (repo_root / 'config' / 'grippers').glob('*.yaml'):
+        values = yaml.safe_load(preset.read_text())
+        assert set(values) == {'name', *fields}, preset.name
+    request, _, _ = _srv_fields(repo_root)
+    srv_overrides = [name for name in request if name in fields]
+    assert srv_overrides == list(REQUEST_GRIPPER_FIELDS)
+    for field in GRIPPER_FIELDS:  # the node parameter's bound is the gripper's own bound
+        spec = next(s for s in parameter_specs() if s.name == f'gripper_overrides.{field.name}')
+        assert spec.maximum == field.upper
+
+
+def test_srv_counters_and_result_codes_follow_the_core_lists(repo_root):
+    _, response, constants = _srv_fields(repo_root)
+    counters = [name for name in response if name.startswith('rejected_')]
+    assert counters == [reason.value for reason in Rejection]
+    codes = {name[len('RESULT_'):]: value for name, value in constants.items()
+             if name.startswith('RESULT_')}
+    assert codes == {outcome.name: int(outcome) for outcome in Outcome}
 
 
 def test_descriptors_have_descriptions_and_ranges(context):
@@ -96,7 +155,7 @@ def test_params_file_is_loaded(context, repo_root, tmp_path):
         assert settings.gripper.name == franka.name
         assert settings.gripper.max_opening == franka.max_opening
         assert settings.gripper.friction_coefficient == 0.9
-        assert settings.plan_params.decomposition.fit_tolerance == 0.006
+        assert settings.decomposition.fit_tolerance == 0.006
     finally:
         node.destroy_node()
 

@@ -10,7 +10,7 @@ import time
 
 from msg_adapters.services import plan_request
 import pytest
-from quadgrasp_core.shapes import builtin_object
+from quadgrasp_core.presentation.shapes import builtin_object
 from quadgrasp_interfaces.srv import PlanGrasps
 import rclpy
 from rclpy.context import Context
@@ -49,7 +49,7 @@ from quadgrasp_ros import grasp_planner
 real_decompose = decomposition.decompose
 
 
-def slow_decompose(vertices, faces, params=None):
+def slow_decompose(vertices, faces, params=None, **kwargs):
     end = time.monotonic() + {LONG_DECOMPOSITION}
     result = real_decompose(vertices, faces, params)
     while time.monotonic() < end:

@@ -1,20 +1,35 @@
-"""Tests of plan_grasps: rejections, invariance, determinism, parameters."""
+"""Tests of plan_grasps: rejections, invariance, determinism, parameters, prepared objects."""
 
 import collections
 import dataclasses
+import json
+import os
+import pathlib
+import subprocess
+import sys
 
 import numpy as np
 import pytest
-from quadgrasp_core import shapes
-from quadgrasp_core.collision import ObjectGeometry, point_in_box
 from quadgrasp_core.decomposition import decompose, Decomposition
+from quadgrasp_core.decomposition.meshes import clean_mesh
+from quadgrasp_core.decomposition.surfaces import Region, SurfaceType
 from quadgrasp_core.errors import MeshError, ParameterError, PlanningTimeout
+from quadgrasp_core.grasping.collision import ObjectGeometry
+from quadgrasp_core.grasping.planner import graspable_regions, plan_grasps, PlanParams
+from quadgrasp_core.grasping.planner import ranking_key
+from quadgrasp_core.grasping.rays import RayScene
+from quadgrasp_core.grasping.rejections import COUNT_KEYS
+from quadgrasp_core.grasping.results import TIMING_KEYS
 from quadgrasp_core.gripper import load_gripper
-from quadgrasp_core.meshes import clean_mesh
-from quadgrasp_core.planner import (
-    COUNT_KEYS, graspable_regions, plan_grasps, PlanParams, ranking_key,
-    torque_reference_and_scale)
-from quadgrasp_core.surfaces import Region, SurfaceType
+from quadgrasp_core.objects import GraspableObject, torque_reference_and_scale
+from quadgrasp_core.presentation import shapes
+
+REPO_ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+
+def _plan(vertices, faces, gripper, **kwargs):
+    """Return plan_grasps on the prepared object of a mesh."""
+    return plan_grasps(GraspableObject.from_mesh(vertices, faces), gripper, **kwargs)
 
 
 @pytest.fixture(scope='module')
@@ -38,7 +53,7 @@ def _check_counts(result, max_grasps=10):
 def test_box_grasps_close_across_the_only_side_that_fits(gripper):
     size = (0.05, 0.1, 0.12)
     vertices, faces = shapes.box(size)
-    result = plan_grasps(vertices, faces, gripper)
+    result = _plan(vertices, faces, gripper)
     _check_counts(result)
     assert result.grasps
     for grasp in result.grasps:
@@ -54,36 +69,98 @@ def test_box_grasps_close_across_the_only_side_that_fits(gripper):
 
 def test_box_wider_than_the_opening_gives_no_grasp(gripper):
     vertices, faces = shapes.box((0.09, 0.1, 0.12))
-    result = plan_grasps(vertices, faces, gripper)
+    graspable = GraspableObject.from_mesh(vertices, faces)
+    result = plan_grasps(graspable, gripper)
     _check_counts(result)
     assert result.grasps == []
     assert result.counts['candidates_generated'] > 0
     assert result.counts['rejected_opening'] == result.counts['candidates_generated']
     # The same box fits the 140 mm Robotiq 2F-140, across any of its sides.
-    wide = plan_grasps(vertices, faces, load_gripper('robotiq_2f140'),
-                       decomposition=result.decomposition)
+    wide = plan_grasps(graspable, load_gripper('robotiq_2f140'))
+    assert wide.decomposition is result.decomposition
     assert wide.grasps
     for grasp in wide.grasps:
         assert min(abs(grasp.opening_width - s) for s in (0.09, 0.1, 0.12)) < 1e-5
 
 
+def _documented_boxes(gripper, width, clearance, approach_length):
+    """
+    Return the gripper's collision boxes as ``{part: (low (3,), high (3,))}`` in its frame.
+
+    Written here from the documented geometry, not from ``collision.py``'s code: the gripper
+    frame and dimensions of ``gripper.py``'s docstring (fingertips at z = pad_length / 2, palm
+    face at z = pad_length / 2 - finger_depth, fingers ``finger_width`` along x behind the
+    pads), with the swept finger volume and the palm's approach corridor of the collision
+    model (``grasping/collision.py``'s docstring): a finger covers y from its fully open
+    position (max_opening / 2 + finger_thickness) in to the pad face at the touch width
+    plus ``clearance``; the palm runs ``palm_thickness`` plus ``approach_length`` back from
+    its face.
+    """
+    tip = 0.5 * gripper.pad_length
+    palm_face = tip - gripper.finger_depth
+    x_finger = 0.5 * gripper.finger_width
+    inner = 0.5 * width + clearance
+    outer = 0.5 * gripper.max_opening + gripper.finger_thickness
+    boxes = {
+        'finger_-y': (np.array([-x_finger, -outer, palm_face]),
+                      np.array([x_finger, -inner, tip])),
+        'finger_+y': (np.array([-x_finger, inner, palm_face]),
+                      np.array([x_finger, outer, tip])),
+        'palm': (np.array([-0.5 * gripper.palm_depth, -0.5 * gripper.palm_width,
+                           palm_face - gripper.palm_thickness - approach_length]),
+                 np.array([0.5 * gripper.palm_depth, 0.5 * gripper.palm_width, palm_face])),
+    }
+    return boxes
+
+
+def _surface_samples(vertices, faces, spacing, seed):
+    """Return the vertices and uniform random points, about one per spacing^2, on the faces."""
+    rng = np.random.default_rng(seed)
+    tri = vertices[faces]
+    areas = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    counts = rng.poisson(areas / spacing ** 2) + 1
+    which = np.repeat(np.arange(len(faces)), counts)
+    u, v = rng.random((2, len(which)))
+    flip = u + v > 1.0
+    u[flip], v[flip] = 1.0 - u[flip], 1.0 - v[flip]
+    t = tri[which]
+    points = t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + v[:, None] * (t[:, 2] - t[:, 0])
+    return np.vstack([vertices[np.unique(faces)], points])
+
+
+def _parts_meeting(samples, gripper, position, rotation, width, approach_length):
+    """Return the parts of the documented gripper at a grasp pose that contain a sample."""
+    local = (samples - position) @ rotation  # gripper-frame coordinates
+    margin = 1e-9  # points on a box face are no evidence either way
+    return [part for part, (low, high) in _documented_boxes(
+        gripper, width, gripper.indentation_depth, approach_length).items()
+        if np.any(np.all((local > low + margin) & (local < high - margin), axis=1))]
+
+
 def test_mug_handle_never_inside_a_returned_gripper(gripper):
     vertices, faces = shapes.mug()
-    result = plan_grasps(vertices, faces, gripper, params=PlanParams(max_grasps=100))
+    graspable = GraspableObject.from_mesh(vertices, faces)
+    result = plan_grasps(graspable, gripper, params=PlanParams(max_grasps=100))
     _check_counts(result, 100)
     assert result.grasps
     assert result.counts['rejected_collision'] > 0
-    mesh = result.decomposition.mesh
-    geometry = ObjectGeometry(mesh.vertices, mesh.faces)
-    # The handle: vertices beyond the cup's outer radius (0.04 m) on the +x side.
-    handle = mesh.vertices[(mesh.vertices[:, 0] > 0.042)]
-    assert len(handle) > 20
+    mesh = graspable.mesh
+    corridor = float(np.linalg.norm(mesh.vertices.max(axis=0) - mesh.vertices.min(axis=0)))
+    # About 30 points per cm^2: far denser than the smallest box (a finger, 27 mm across).
+    samples = _surface_samples(mesh.vertices, mesh.faces, 0.002, seed=4)
+    assert len(samples) > 5000
+    # The independent check sees the handle: palm from the handle side (+x, approaching -x)
+    # meets it, from the other side it does not; too narrow a width puts a finger in the wall.
+    centre = np.array([0.0, 0.0, 0.095 / 2])
+    from_handle = np.column_stack([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])
+    from_opposite = from_handle @ np.diag([-1.0, 1.0, -1.0])  # x = y cross z again
+    assert _parts_meeting(samples, gripper, centre, from_handle, 0.08, corridor) == ['palm']
+    assert _parts_meeting(samples, gripper, centre, from_opposite, 0.08, corridor) == []
+    assert _parts_meeting(samples, gripper, centre, from_opposite, 0.07, corridor) == [
+        'finger_-y', 'finger_+y']
     for grasp in result.grasps:
-        for part, half, centre in geometry.gripper_boxes(
-                gripper, grasp.position, grasp.rotation, grasp.opening_width,
-                gripper.indentation_depth):
-            inside = point_in_box(handle, half, centre, grasp.rotation)
-            assert not np.any(inside), (part, grasp.rank)
+        assert _parts_meeting(samples, gripper, grasp.position, grasp.rotation,
+                              grasp.opening_width, corridor) == [], grasp.rank
     # Grasps on the outer wall exist only with the palm away from the handle.
     wall = [g for g in result.grasps if g.surface_type == SurfaceType.ELLIPTIC_CYLINDER]
     assert wall
@@ -133,7 +210,7 @@ def test_bottle_neck_shorter_than_the_pad_is_rejected(gripper):
         z0 = 0.13 + 0.004
         decomposition = _neck_decomposition(vertices, faces, radius, (z0, z0 + neck_height))
         assert len(decomposition.regions[0].face_indices) > 50
-        result = plan_grasps(vertices, faces, gripper, decomposition=decomposition,
+        result = plan_grasps(GraspableObject.from_decomposition(decomposition), gripper,
                              params=PlanParams(max_grasps=100))
         _check_counts(result, 100)
         assert result.counts['candidates_generated'] == 24
@@ -180,7 +257,7 @@ def _moved_decomposition(decomposition, rotation, translation):
 def _expected_methods(decomposition, gripper, grasps):
     """Return the contact model each pad of each grasp must use with contact_model analytic."""
     mesh = decomposition.mesh
-    closed = ObjectGeometry(mesh.vertices, mesh.faces).close_pads(
+    closed = ObjectGeometry(RayScene(mesh.vertices, mesh.faces)).close_pads(
         gripper, np.array([g.position for g in grasps]), np.array([g.rotation for g in grasps]))
     expected = []
     for faces in closed['center_face']:
@@ -211,10 +288,12 @@ def test_rigid_motion_moves_the_poses_and_keeps_the_qualities(gripper, model, re
     # mesh run exactly through its edges, where ray casting in float32 is not watertight.
     first, shift = _rigid(5)
     decomposition = _moved_decomposition(decompose(vertices, faces), first, shift)
-    base = plan_grasps(None, None, gripper, params=params, decomposition=decomposition)
+    base = plan_grasps(GraspableObject.from_decomposition(decomposition), gripper,
+                       params=params)
     rotation, translation = _rigid(11)
     moved_decomposition = _moved_decomposition(decomposition, rotation, translation)
-    moved = plan_grasps(None, None, gripper, params=params, decomposition=moved_decomposition)
+    moved = plan_grasps(GraspableObject.from_decomposition(moved_decomposition), gripper,
+                        params=params)
     assert len(base.grasps) >= 10
     assert moved.counts == base.counts
     assert moved.torque_scale == pytest.approx(base.torque_scale, rel=1e-9)
@@ -258,24 +337,49 @@ def test_rigid_motion_moves_the_poses_and_keeps_the_qualities(gripper, model, re
                                        atol=max(1e-7, 5e-3 * contact_tol))
 
 
-def test_same_input_same_output(gripper):
-    vertices, faces = shapes.duck(subdivisions=3)
-    first = plan_grasps(vertices, faces, gripper)
-    second = plan_grasps(vertices.copy(), faces.copy(), gripper)
-    assert first.counts == second.counts
-    assert first.verdicts == second.verdicts
-    assert len(first.grasps) == len(second.grasps)
-    for a, b in zip(first.grasps, second.grasps):
-        assert (a.rank, a.surface_id, a.candidate_index) == (b.rank, b.surface_id,
-                                                             b.candidate_index)
-        assert a.quality == b.quality
-        np.testing.assert_array_equal(a.position, b.position)
-        np.testing.assert_array_equal(a.rotation, b.rotation)
+# Plans the duck with the default gripper and prints everything a client sees, floats in
+# repr precision (json writes the shortest repr that reads back to the same double).
+_PLAN_SCRIPT = """
+import json
+from quadgrasp_core.grasping.planner import plan_grasps
+from quadgrasp_core.gripper import DEFAULT_GRIPPER, load_gripper
+from quadgrasp_core.objects import GraspableObject
+from quadgrasp_core.presentation import shapes
+vertices, faces = shapes.builtin_object('duck')
+result = plan_grasps(GraspableObject.from_mesh(vertices, faces), load_gripper(DEFAULT_GRIPPER))
+print(json.dumps({
+    'counts': result.counts,
+    'verdicts': sorted([*key, value] for key, value in result.verdicts.items()),
+    'grasps': [{'rank': g.rank, 'surface_id': g.surface_id, 'index': g.candidate_index,
+                'position': [repr(float(x)) for x in g.position],
+                'quaternion': [repr(float(x)) for x in g.quaternion_xyzw],
+                'quality': repr(g.quality), 'quality_linf': repr(g.quality_linf),
+                'width': repr(g.opening_width),
+                'areas': [repr(float(c.area)) for c in g.contacts]}
+               for g in result.grasps]}))
+"""
+
+
+def _plan_in_subprocess(hash_seed):
+    env = dict(os.environ, PYTHONHASHSEED=str(hash_seed), PYTHONPATH=str(REPO_ROOT))
+    done = subprocess.run([sys.executable, '-c', _PLAN_SCRIPT], cwd=REPO_ROOT, env=env,
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    return done.stdout
+
+
+def test_same_input_same_output_across_processes_and_hash_seeds():
+    # Two fresh interpreters with different string hashing (set and dict orders of names
+    # differ): nothing may depend on the process, its hash seed or memory addresses.
+    first = _plan_in_subprocess(0)
+    second = _plan_in_subprocess(12345)
+    assert json.loads(first)['grasps'], 'the duck must give grasps for the test to mean much'
+    assert first == second
 
 
 def test_ranking_is_by_quality_then_surface_then_index(gripper):
     vertices, faces = shapes.box((0.05, 0.07, 0.1))
-    result = plan_grasps(vertices, faces, gripper, params=PlanParams(max_grasps=100))
+    result = _plan(vertices, faces, gripper, params=PlanParams(max_grasps=100))
     assert [g.rank for g in result.grasps] == list(range(1, len(result.grasps) + 1))
     best = result.grasps[0].quality
     for a, b in zip(result.grasps, result.grasps[1:]):
@@ -307,29 +411,28 @@ def test_ranking_key_ties_qualities_equal_up_to_round_off():
 
 def test_min_quality_max_grasps_and_surface_types_filter(gripper):
     vertices, faces = shapes.box((0.05, 0.07, 0.1))
-    decomposition = decompose(vertices, faces)
-    full = plan_grasps(vertices, faces, gripper, decomposition=decomposition,
-                       params=PlanParams(max_grasps=100))
+    graspable = GraspableObject.from_mesh(vertices, faces)
+    full = plan_grasps(graspable, gripper, params=PlanParams(max_grasps=100))
     assert len(full.grasps) >= 3
-    assert full.timings['decomposition'] == 0.0
+    # The plan times its own stages; the object was decomposed when it was prepared.
+    assert set(full.timings) == set(TIMING_KEYS)
+    assert full.graspable is graspable and full.decomposition is graspable.decomposition
     middle = full.grasps[len(full.grasps) // 2].quality
-    some = plan_grasps(vertices, faces, gripper, decomposition=decomposition,
-                       params=PlanParams(max_grasps=100, min_quality=middle))
+    some = plan_grasps(graspable, gripper, params=PlanParams(max_grasps=100, min_quality=middle))
     assert all(g.quality >= middle for g in some.grasps)
     assert some.counts['rejected_quality'] == sum(g.quality < middle for g in full.grasps)
-    two = plan_grasps(vertices, faces, gripper, decomposition=decomposition,
-                      params=PlanParams(max_grasps=2))
+    two = plan_grasps(graspable, gripper, params=PlanParams(max_grasps=2))
     assert [g.quality for g in two.grasps] == [g.quality for g in full.grasps[:2]]
-    none = plan_grasps(vertices, faces, gripper, decomposition=decomposition,
+    none = plan_grasps(graspable, gripper,
                        params=PlanParams(surface_types={SurfaceType.ELLIPSOID}))
     assert none.grasps == [] and none.counts['surfaces_graspable'] == 0
-    assert graspable_regions(decomposition, PlanParams(surface_types=[1]), gripper)
+    assert graspable_regions(graspable, PlanParams(surface_types=[1]), gripper)
 
 
 def test_analytic_contact_model_on_a_sphere(gripper):
     radius = 0.035
     vertices, faces = shapes.sphere(radius, subdivisions=4)
-    result = plan_grasps(vertices, faces, gripper, params=PlanParams(contact_model='analytic'))
+    result = _plan(vertices, faces, gripper, params=PlanParams(contact_model='analytic'))
     assert result.grasps
     d = gripper.indentation_depth
     for grasp in result.grasps:
@@ -350,23 +453,31 @@ def test_torque_scale_of_a_box_is_half_its_diagonal():
 
 def test_timeout_and_bad_parameters(gripper):
     vertices, faces = shapes.sphere(0.03, subdivisions=2)
+    graspable = GraspableObject.from_mesh(vertices, faces)
     with pytest.raises(PlanningTimeout, match='budget'):
-        plan_grasps(vertices, faces, gripper, timeout=1e-9)
+        plan_grasps(graspable, gripper, timeout=1e-9)
     for bad in ({'max_grasps': 0}, {'min_quality': -1.0}, {'min_quality': float('nan')},
                 {'max_curvature': 0.0}, {'metric': 'l2'}, {'contact_model': 'fem'},
                 {'e_n_model': 'hertz'}, {'friction_edges': 2}, {'surface_types': ['x']}):
         with pytest.raises(ParameterError):
             PlanParams(**bad)
     with pytest.raises(ParameterError, match='timeout'):
-        plan_grasps(vertices, faces, gripper, timeout=-1.0)
+        plan_grasps(graspable, gripper, timeout=-1.0)
     with pytest.raises(ParameterError, match='gripper'):
-        plan_grasps(vertices, faces, dataclasses.asdict(gripper))
+        plan_grasps(graspable, dataclasses.asdict(gripper))
+    with pytest.raises(ParameterError, match='params'):
+        plan_grasps(graspable, gripper, params={'max_grasps': 3})
+    # Meshes go through the object's intake, not the planner.
+    with pytest.raises(ParameterError, match='GraspableObject'):
+        plan_grasps(vertices, faces, gripper)
+    with pytest.raises(ParameterError, match='GraspableObject'):
+        plan_grasps(graspable.decomposition, gripper)
     for bad_vertices, bad_faces in ((np.zeros((0, 3)), np.zeros((0, 3), int)),
                                     (np.array([[0, 0, 0], [1, 0, 0], [0, np.nan, 0]]),
                                      np.array([[0, 1, 2]])),
                                     (vertices, faces + len(vertices))):
         with pytest.raises(MeshError):
-            plan_grasps(bad_vertices, bad_faces, gripper)
+            GraspableObject.from_mesh(bad_vertices, bad_faces)
 
 
 def test_flat_regions_of_other_types_are_planned_as_planes(gripper):
@@ -376,14 +487,15 @@ def test_flat_regions_of_other_types_are_planned_as_planes(gripper):
     # The same faces, as if the decomposition had fitted them with some other quadric type.
     others = dataclasses.replace(decomposition, regions=[
         dataclasses.replace(r, surface_type=SurfaceType.OTHER) for r in decomposition.regions])
-    planes = plan_grasps(vertices, faces, gripper, decomposition=decomposition)
-    patches = plan_grasps(vertices, faces, gripper, decomposition=others)
+    planes = plan_grasps(GraspableObject.from_decomposition(decomposition), gripper)
+    as_others = GraspableObject.from_decomposition(others)
+    patches = plan_grasps(as_others, gripper)
     assert patches.grasps
     assert all(g.surface_type == SurfaceType.OTHER for g in patches.grasps)
     assert [g.quality for g in patches.grasps] == pytest.approx(
         [g.quality for g in planes.grasps], rel=1e-6)
     assert all(g.opening_width == pytest.approx(0.05, abs=1e-5) for g in patches.grasps)
-    no_planes = plan_grasps(vertices, faces, gripper, decomposition=others,
+    no_planes = plan_grasps(as_others, gripper,
                             params=PlanParams(surface_types={SurfaceType.ELLIPSOID}))
     assert no_planes.grasps == []
 
@@ -392,17 +504,64 @@ def test_contacts_sharper_than_the_threshold_are_rejected(gripper):
     # Ellipsoid 80 x 20 x 20 mm: at the ends of its long axis the largest curvature is
     # a / b^2 = 400 1/m, at the ends of the short axes b / c^2 = 100 1/m.
     vertices, faces = shapes.ellipsoid(0.04, 0.01, 0.01, subdivisions=4)
-    decomposition = decompose(vertices, faces)
-    strict = plan_grasps(vertices, faces, gripper, decomposition=decomposition,
+    graspable = GraspableObject.from_mesh(vertices, faces)
+    strict = plan_grasps(graspable, gripper,
                          params=PlanParams(max_grasps=100, max_curvature=200.0))
-    loose = plan_grasps(vertices, faces, gripper, decomposition=decomposition,
-                        params=PlanParams(max_grasps=100, max_curvature=500.0))
+    loose = plan_grasps(graspable, gripper, params=PlanParams(max_grasps=100, max_curvature=500.0))
     assert strict.counts['rejected_curvature'] >= 8
     assert strict.grasps
     assert all(g.opening_width == pytest.approx(0.02, abs=1e-3) for g in strict.grasps)
     assert loose.counts['rejected_curvature'] == 0
     assert any(g.opening_width == pytest.approx(0.08, abs=1e-3) for g in loose.grasps)
     # A region curved more than the threshold everywhere is skipped as a whole.
-    none = plan_grasps(vertices, faces, gripper, decomposition=decomposition,
-                       params=PlanParams(max_curvature=50.0))
+    none = plan_grasps(graspable, gripper, params=PlanParams(max_curvature=50.0))
     assert none.counts['surfaces_graspable'] == 0
+
+
+def test_a_prepared_object_owns_one_ray_scene_and_reuses_it(gripper, monkeypatch):
+    builds = []
+    build = RayScene._build
+
+    def counted_build(scene, *args, **kwargs):
+        builds.append(scene)
+        build(scene, *args, **kwargs)
+
+    monkeypatch.setattr(RayScene, '_build', counted_build)
+    vertices, faces = shapes.box((0.05, 0.07, 0.1))
+    graspable = GraspableObject.from_mesh(vertices, faces)
+    assert builds == []  # built on first use only
+    # Pad closing and mesh contact cast their rays through the same scene.
+    assert graspable.geometry.scene is graspable.mesh_contact.scene
+    assert graspable.scene is graspable.geometry.scene
+    assert builds == [graspable.scene]
+    # Two objects of the same mesh share nothing (same digest, own scenes).
+    other = GraspableObject.from_mesh(vertices.copy(), faces.copy())
+    assert other.digest == graspable.digest
+    assert other.scene is not graspable.scene
+    assert other.geometry is not graspable.geometry
+    assert other.mesh_contact is not graspable.mesh_contact
+    assert len(builds) == 2
+    with pytest.raises(ParameterError, match='GraspableObject'):
+        plan_grasps(object(), gripper)
+    # Planning twice: identical grasps, and the second plan builds nothing new.
+    fresh = GraspableObject.from_mesh(vertices, faces)
+    first = plan_grasps(fresh, gripper, params=PlanParams(max_grasps=100))
+    assert len(builds) == 3
+    scene, geometry, mesh_contact = fresh.scene, fresh.geometry, fresh.mesh_contact
+    assert geometry.scene is scene and mesh_contact.scene is scene
+    second = plan_grasps(fresh, gripper, params=PlanParams(max_grasps=100))
+    assert len(builds) == 3
+    assert fresh.scene is scene and fresh.geometry is geometry
+    assert fresh.mesh_contact is mesh_contact
+    assert first.graspable is second.graspable is fresh
+    assert first.grasps
+    assert first.counts == second.counts and first.verdicts == second.verdicts
+    assert len(first.grasps) == len(second.grasps)
+    for a, b in zip(first.grasps, second.grasps):
+        assert (a.rank, a.surface_id, a.candidate_index) == (b.rank, b.surface_id,
+                                                             b.candidate_index)
+        assert a.quality == b.quality and a.opening_width == b.opening_width
+        np.testing.assert_array_equal(a.position, b.position)
+        np.testing.assert_array_equal(a.rotation, b.rotation)
+        for pa, pb in zip(a.contacts, b.contacts):
+            assert (pa.area, pa.e_n) == (pb.area, pb.e_n)

@@ -1,12 +1,13 @@
-"""Tests of quadgrasp_core.quality: Ferrari-Canny epsilon against brute-force references."""
+"""Tests of grasping.quality: the Ferrari-Canny epsilon against brute-force references."""
 
 import itertools
 import math
 
 import numpy as np
 import pytest
-from quadgrasp_core import contact, quality, wrenches
 from quadgrasp_core.errors import ParameterError
+from quadgrasp_core.grasping import contact, quality, wrenches
+from quadgrasp_core.grasping.rays import RayScene
 from scipy.optimize import minimize
 from scipy.spatial import ConvexHull
 import trimesh
@@ -330,7 +331,7 @@ def test_stress_based_ranking_flip_holds_for_mesh_patches():
     xs = np.array([Y, Y])
     patches = {}
     for name, mesh in (('edge', edge), ('ball', ball)):
-        patches[name] = contact.MeshContact(mesh.vertices, mesh.faces).patches(
+        patches[name] = contact.MeshContact(RayScene(mesh.vertices, mesh.faces)).patches(
             centres, normals, xs, pad, DEPTH, STIFFNESS)
     assert patches['ball'][0].area > patches['edge'][0].area
     assert patches['edge'][0].e_n > patches['ball'][0].e_n

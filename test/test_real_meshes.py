@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 from quadgrasp_core.decomposition import decompose
-from quadgrasp_core.surfaces import SurfaceType
+from quadgrasp_core.decomposition.surfaces import SurfaceType
 import trimesh
 
 

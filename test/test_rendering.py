@@ -3,10 +3,10 @@
 import numpy as np
 from PIL import Image
 import pytest
-from quadgrasp_core import rendering
-from quadgrasp_core import shapes
 from quadgrasp_core.errors import ParameterError
 from quadgrasp_core.gripper import load_gripper
+from quadgrasp_core.presentation import rendering
+from quadgrasp_core.presentation import shapes
 
 
 @pytest.fixture(scope='module')

@@ -1,11 +1,11 @@
-"""Tests of the procedural objects in quadgrasp_core.shapes against closed forms."""
+"""Tests of the procedural objects in quadgrasp_core.presentation.shapes against closed forms."""
 
 import math
 
 import numpy as np
 import pytest
-from quadgrasp_core import shapes
 from quadgrasp_core.errors import ParameterError
+from quadgrasp_core.presentation import shapes
 from scipy import integrate, special
 import trimesh
 

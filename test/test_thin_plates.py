@@ -1,12 +1,12 @@
 """Tests that a region never wraps both sides of a thin plate (clustering's plate test)."""
 
 import numpy as np
-from quadgrasp_core import shapes
-from quadgrasp_core.clustering import greedy_clustering
 from quadgrasp_core.decomposition import decompose, DecompositionParams, normalised_frame
-from quadgrasp_core.meshes import clean_mesh
-from quadgrasp_core.moments import face_moments
-from quadgrasp_core.surfaces import SurfaceType
+from quadgrasp_core.decomposition.clustering import greedy_clustering
+from quadgrasp_core.decomposition.meshes import clean_mesh
+from quadgrasp_core.decomposition.moments import face_moments
+from quadgrasp_core.decomposition.surfaces import SurfaceType
+from quadgrasp_core.presentation import shapes
 import trimesh
 
 

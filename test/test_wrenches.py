@@ -1,11 +1,11 @@
-"""Tests of quadgrasp_core.wrenches: linearised soft-finger and point-contact wrench sets."""
+"""Tests of grasping.wrenches: linearised soft-finger and point-contact wrench sets."""
 
 import math
 
 import numpy as np
 import pytest
-from quadgrasp_core import wrenches
 from quadgrasp_core.errors import ParameterError
+from quadgrasp_core.grasping import wrenches
 from scipy.spatial import ConvexHull
 
 POINTS = np.array([[0.01, -0.03, 0.002], [0.0, 0.03, -0.001]])

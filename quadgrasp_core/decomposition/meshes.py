@@ -9,6 +9,8 @@ reports every repair in an :class:`IntakeReport`; what cannot be used raises
 """
 
 import dataclasses
+import hashlib
+import struct
 
 import numpy as np
 from quadgrasp_core import tolerances
@@ -145,10 +147,14 @@ def validated_mesh_arrays(vertices, faces, all_vertices_finite=False):
         raise MeshError(
             f'mesh faces must have shape (m, 3) (triangles), got {f_raw.shape}: one row of '
             f'three vertex indices per triangle')
-    if len(v) == 0 or len(f_raw) == 0:
+    if len(f_raw) == 0:
         raise MeshError(
-            f'the mesh is empty ({len(v)} vertices, {len(f_raw)} faces: no triangles); send '
-            f'at least {tolerances.MIN_FACES} triangles')
+            f'the mesh has no triangles ({len(v)} vertices, 0 faces); send at least '
+            f'{tolerances.MIN_FACES} triangles')
+    if len(v) == 0:
+        raise MeshError(
+            f'the mesh has {len(f_raw)} triangles but no vertices; send the vertices the '
+            'triangles index')
     if f_raw.dtype.kind not in 'iu' and not (
             f_raw.dtype.kind == 'f' and np.all(np.isfinite(f_raw))
             and np.all(f_raw == np.round(f_raw))):
@@ -255,7 +261,7 @@ def _edge_structure(faces, n_vertices):
     return pairs.astype(np.int64), boundary, nonmanifold, inconsistent
 
 
-def clean_mesh(vertices, faces):
+def clean_mesh(vertices, faces, all_vertices_finite=False):
     """
     Return a validated, cleaned, outward-oriented copy of a triangle mesh.
 
@@ -271,6 +277,9 @@ def clean_mesh(vertices, faces):
         (n, 3) float64, metres
     faces
         (m, 3) integer, vertex indices of triangles
+    all_vertices_finite
+        Bool: True rejects a NaN or infinite vertex even when no face uses it (the node's
+        rule for messages); False checks only the vertices that faces use.
 
     Returns
     -------
@@ -283,7 +292,7 @@ def clean_mesh(vertices, faces):
         coordinates of a used vertex, zero size, or fewer than ``MIN_FACES`` usable faces.
 
     """
-    v, f = validated_mesh_arrays(vertices, faces)
+    v, f = validated_mesh_arrays(vertices, faces, all_vertices_finite)
     n_in, m_in = len(v), len(f)
     v, f, merged, unreferenced = _merge_vertices(v, f, _used_vertices(f, len(v)))
     source = np.arange(m_in, dtype=np.int64)
@@ -357,3 +366,29 @@ def clean_mesh(vertices, faces):
     return CleanMesh(
         vertices=v, faces=f, face_normals=normals, face_areas=area, source_faces=source,
         face_components=comp, face_adjacency=pairs, report=report, scale=scale)
+
+
+def mesh_digest(vertices, faces):
+    """
+    Return a hex content hash of a mesh (BLAKE2b of its coordinates and indices).
+
+    Parameters
+    ----------
+    vertices : (n, 3) float64, metres
+        Vertex coordinates.
+    faces : (m, 3) int64
+        Vertex indices of each triangle.
+
+    Returns
+    -------
+    str
+        32 hexadecimal characters; equal for equal arrays (compared as float64 and int64).
+
+    """
+    digest = hashlib.blake2b(digest_size=16)
+    vertices = np.ascontiguousarray(vertices, dtype='<f8')
+    faces = np.ascontiguousarray(faces, dtype='<i8')
+    digest.update(struct.pack('<QQ', len(vertices), len(faces)))
+    digest.update(vertices.tobytes())
+    digest.update(faces.tobytes())
+    return digest.hexdigest()

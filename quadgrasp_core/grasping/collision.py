@@ -1,8 +1,8 @@
 """
 Closing the pads on the mesh, and python-fcl collision checks of fingers and palm.
 
-``ObjectGeometry`` holds one mesh with its fcl BVH and its ray intersector (embree through
-trimesh when ``embreex`` is installed), built once per mesh and reused for every candidate.
+``ObjectGeometry`` answers the pad-closing and box queries of one mesh; its rays go through the
+object's ray scene (``grasping.rays.RayScene``), shared with the mesh contact model.
 
 Pad closing (``close_pads``): each pad is a rectangle ``pad_width`` (x) by ``pad_length`` (z);
 a grid of ``PAD_RAY_GRID`` x ``PAD_RAY_GRID`` rays over it, cast along the closing axis from
@@ -32,14 +32,14 @@ beyond the same face plane of the box (such a triangle cannot meet it) and answe
 when a mesh vertex lies inside the box (its triangles meet it); fcl then decides on the
 remaining triangles, which straddle the box's slabs near its edges. Same answers as fcl against
 the whole mesh, without building the BVH of a 16k-face scan (about 50 ms) for a few dozen
-boxes. ``ray_intersector`` lets the caller share one embree scene with ``contact.MeshContact``.
+boxes.
 """
 
 import fcl
 import numba
 import numpy as np
-from quadgrasp_core.meshes import validated_mesh_arrays
-import trimesh
+from quadgrasp_core.errors import ParameterError
+from quadgrasp_core.grasping.rays import RayScene
 
 # Rays per side of a pad (odd, so that the pad centre is one of them): 5 x 5 = 25 rays per pad.
 PAD_RAY_GRID = 5
@@ -49,79 +49,32 @@ RAY_START_FACTOR = 1.5
 
 class ObjectGeometry:
     """
-    A triangle mesh prepared for ray casts and fcl collision queries (built once, reused).
+    Pad closing and gripper collision queries on one mesh (built once, reused).
 
     Parameters
     ----------
-    vertices : (n, 3) float64, metres
-    faces : (m, 3) int64, indices into ``vertices``
-    ray_intersector : trimesh ray intersector of this same mesh, optional
-        Shared with another user of the mesh (``contact.MeshContact.intersector``); None:
-        built here (embree when ``embreex`` is installed).
+    scene : grasping.rays.RayScene
+        The object's ray scene (shared with ``grasping.contact.mesh.MeshContact``); its
+        arrays are the mesh the boxes are checked against.
 
     """
 
-    def __init__(self, vertices, faces, ray_intersector=None):
-        # The core's one mesh-array check: MeshError naming the offending shape or index.
-        vertices, faces = validated_mesh_arrays(vertices, faces, all_vertices_finite=True)
-        vertices = np.ascontiguousarray(vertices)
-        faces = np.ascontiguousarray(faces)
-        self.vertices = vertices
-        self.faces = faces
-        self.bounds = np.array([vertices.min(axis=0), vertices.max(axis=0)])
-        self.center = self.bounds.mean(axis=0)
-        self.diagonal = float(np.linalg.norm(self.bounds[1] - self.bounds[0]))
-        if ray_intersector is None:
-            ray_intersector = trimesh.Trimesh(vertices=vertices, faces=faces, process=False).ray
-        self._intersector = ray_intersector
-        self._faces32 = faces.astype(np.int32)
+    def __init__(self, scene):
+        if not isinstance(scene, RayScene):
+            raise ParameterError(
+                f'ObjectGeometry needs a grasping.rays.RayScene, got {type(scene).__name__}; '
+                'build one with RayScene(vertices, faces)')
+        self.scene = scene
+        self.vertices = scene.vertices
+        self.faces = scene.faces
+        self.bounds = scene.bounds
+        self.center = scene.center
+        self.diagonal = scene.diagonal
         # The box cull looks at vertices: keep only those of some face (an unreferenced vertex
         # inside a box is no collision).
-        used, inverse = np.unique(faces, return_inverse=True)
-        self._cull_vertices = np.ascontiguousarray(vertices[used])
+        used, inverse = np.unique(self.faces, return_inverse=True)
+        self._cull_vertices = np.ascontiguousarray(self.vertices[used])
         self._cull_faces = inverse.reshape(-1, 3).astype(np.int32)
-        self._fcl_object = None
-
-    @property
-    def _object(self):
-        """Return the fcl collision object of the mesh (its BVH is built on first use)."""
-        if self._fcl_object is None:
-            bvh = fcl.BVHModel()
-            bvh.beginModel(len(self.vertices), len(self.faces))
-            bvh.addSubModel(self.vertices, self._faces32)
-            bvh.endModel()
-            self._bvh = bvh
-            self._fcl_object = fcl.CollisionObject(bvh, fcl.Transform())
-        return self._fcl_object
-
-    def first_hits(self, origins, directions):
-        """
-        Return the first face each ray hits and the distance to it.
-
-        ``origins`` : (r, 3) float64, metres; ``directions`` : (r, 3) float64, unit.
-        Returns ``(faces, distances)``: (r,) int64 face index or -1 for a miss, and (r,)
-        float64 metres along the ray, ``inf`` for a miss.
-        """
-        origins = np.asarray(origins, dtype=np.float64).reshape(-1, 3)
-        directions = np.asarray(directions, dtype=np.float64).reshape(-1, 3)
-        faces = np.full(len(origins), -1, dtype=np.int64)
-        distances = np.full(len(origins), np.inf)
-        if len(origins) == 0:
-            return faces, distances
-        tri, ray, locations = self._intersector.intersects_id(
-            origins, directions, multiple_hits=False, return_locations=True)
-        if len(tri):
-            tri = np.asarray(tri, dtype=np.int64)
-            ray = np.asarray(ray, dtype=np.int64)
-            dist = np.einsum('ij,ij->i', np.asarray(locations) - origins[ray], directions[ray])
-            # Keep the nearest hit per ray (a backend may report more than one).
-            order = np.lexsort((dist, ray))
-            ray, tri, dist = ray[order], tri[order], dist[order]
-            first = np.ones(len(ray), dtype=bool)
-            first[1:] = ray[1:] != ray[:-1]
-            faces[ray[first]] = tri[first]
-            distances[ray[first]] = dist[first]
-        return faces, distances
 
     def close_pads(self, gripper, positions, rotations):
         """
@@ -174,7 +127,7 @@ class ObjectGeometry:
         for side, sign in enumerate((-1.0, 1.0)):
             origins = grid + (sign * reach)[:, None, None] * y_axis[:, None, :]
             directions = np.broadcast_to(-sign * y_axis[:, None, :], origins.shape)
-            faces, dist = self.first_hits(origins.reshape(-1, 3), directions.reshape(-1, 3))
+            faces, dist = self.scene.first_hits(origins.reshape(-1, 3), directions.reshape(-1, 3))
             faces = faces.reshape(n, -1)
             dist = dist.reshape(n, -1)
             # First touching ray; ties go to the ray nearest the pad centre, then the lowest.

@@ -1,13 +1,13 @@
 """
 Display colours of the surface types, shared by the RViz markers and the PNG pictures.
 
-``msg_adapters.markers`` and ``quadgrasp_core.rendering`` both read this table, so a region has
+``msg_adapters.markers`` and ``presentation.rendering`` both read this table, so a region has
 the same colour in RViz and in ``quadgrasp`` pictures. No imports beyond the standard library:
 the ROS side uses it without pulling in matplotlib.
 """
 
 #: Colour (r, g, b), each in [0, 1], of each surface type, indexed by the SURFACE_* numbers of
-#: PlanGrasps.srv (the values of ``quadgrasp_core.surfaces.SurfaceType``).
+#: PlanGrasps.srv (the values of ``quadgrasp_core.decomposition.surfaces.SurfaceType``).
 SURFACE_COLORS = (
     (0.55, 0.55, 0.55),  # 0 other: grey
     (0.35, 0.60, 0.95),  # 1 plane: blue

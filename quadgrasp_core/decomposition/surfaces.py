@@ -17,11 +17,10 @@ import dataclasses
 import enum
 
 import numpy as np
-
 from quadgrasp_core import tolerances
+from quadgrasp_core.decomposition.fitting import plane_fit, quadric_from_parts, quadric_parts
+from quadgrasp_core.decomposition.fitting import quadric_to_world, taubin_fit
 from quadgrasp_core.errors import ParameterError
-from quadgrasp_core.fitting import plane_fit, quadric_from_parts, quadric_parts
-from quadgrasp_core.fitting import quadric_to_world, taubin_fit
 
 
 class SurfaceType(enum.IntEnum):

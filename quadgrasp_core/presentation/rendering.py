@@ -28,7 +28,7 @@ from mpl_toolkits.mplot3d.art3d import Line3DCollection
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 import numpy as np
 from quadgrasp_core.errors import ParameterError
-from quadgrasp_core.palette import SURFACE_COLORS
+from quadgrasp_core.presentation.palette import SURFACE_COLORS
 
 #: Display names of the surface types, indexed by the SURFACE_* numbers of PlanGrasps.srv.
 SURFACE_NAMES = (
@@ -222,7 +222,7 @@ def render_figure(vertices, faces, face_labels=None, region_types=None, grasps=N
         None: a decomposition picture without a grasp panel; a sequence (possibly empty:
         "No grasps"): grasps, best first, with attributes (or keys) ``rank``, ``position`` (3,) m,
         ``rotation`` (3, 3) (columns gripper x, y, z), ``quality``, ``opening_width`` m, and
-        optionally ``surface_type``; ``quadgrasp_core.planner.Grasp`` objects qualify.
+        optionally ``surface_type``; ``quadgrasp_core.grasping.planner.Grasp`` objects qualify.
     gripper : quadgrasp_core.gripper.Gripper, optional
         Dimensions of the drawn gripper; required when ``grasps`` is not empty.
     title, subtitle : str

@@ -170,6 +170,33 @@ def face_moments(vertices, faces, origin=(0.0, 0.0, 0.0), scale=1.0):
     return _face_moments(v, f, o, scale, DUNAVANT4_POINTS, DUNAVANT4_WEIGHTS, MONOMIALS)
 
 
+def clean_face_moments(mesh, origin, scale):
+    """
+    Return :func:`face_moments` of a cleaned mesh, whose arrays the intake has checked.
+
+    ``mesh`` : ``meshes.CleanMesh`` (float64 vertices, int64 faces in range, by construction);
+    ``origin`` (3,) float64 metres and ``scale`` (float, metres > 0) as the decomposition's
+    normalised frame gives them.
+    """
+    return _face_moments(np.ascontiguousarray(mesh.vertices), np.ascontiguousarray(mesh.faces),
+                         np.asarray(origin, dtype=np.float64),
+                         float(scale), DUNAVANT4_POINTS, DUNAVANT4_WEIGHTS, MONOMIALS)
+
+
+def clean_region_moments(mesh, labels, origins, scales):
+    """
+    Return :func:`region_moments` of a cleaned mesh with labels the decomposition made.
+
+    ``labels`` (m,) int64 in ``[0, R)``, ``origins`` (R, 3) float64 metres, ``scales`` (R,)
+    float64 metres > 0: the region frames of ``decomposition.fit_regions``.
+    """
+    return _region_moments(np.ascontiguousarray(mesh.vertices), np.ascontiguousarray(mesh.faces),
+                           np.ascontiguousarray(labels, np.int64),
+                           np.ascontiguousarray(origins, np.float64),
+                           np.ascontiguousarray(scales, np.float64), DUNAVANT4_POINTS,
+                           DUNAVANT4_WEIGHTS, MONOMIALS)
+
+
 def _checked_mesh(vertices, faces):
     """Return contiguous float64 vertices and int64 faces, checked so the kernels stay in range."""
     v = np.ascontiguousarray(vertices, dtype=np.float64)

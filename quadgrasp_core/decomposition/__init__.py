@@ -1,10 +1,10 @@
 """
 Quadric surface decomposition of a triangle mesh (Sec. IV of the paper).
 
-``decompose(vertices, faces)`` cleans the mesh (:mod:`quadgrasp_core.meshes`), computes exact
-per-face moments in the object's normalised frame (:mod:`quadgrasp_core.moments`), clusters
-the faces greedily by quadric fit error (:mod:`quadgrasp_core.clustering`), and fits,
-classifies and brings to canonical form every region (:mod:`quadgrasp_core.surfaces`).
+``decompose(vertices, faces)`` cleans the mesh (:mod:`decomposition.meshes`), computes exact
+per-face moments in the object's normalised frame (:mod:`decomposition.moments`), clusters
+the faces greedily by quadric fit error (:mod:`quadgrasp_core.decomposition.clustering`), and fits,
+classifies and brings to canonical form every region (:mod:`decomposition.surfaces`).
 """
 
 import dataclasses
@@ -12,12 +12,11 @@ import math
 import time
 
 import numpy as np
-
-from quadgrasp_core.clustering import greedy_clustering, MergeTree
+from quadgrasp_core.decomposition.clustering import greedy_clustering, MergeTree
+from quadgrasp_core.decomposition.meshes import clean_mesh, CleanMesh
+from quadgrasp_core.decomposition.moments import clean_face_moments, clean_region_moments
+from quadgrasp_core.decomposition.surfaces import fit_region, Region  # noqa: F401 (re-exported)
 from quadgrasp_core.errors import ParameterError
-from quadgrasp_core.meshes import clean_mesh, CleanMesh
-from quadgrasp_core.moments import face_moments, region_moments
-from quadgrasp_core.surfaces import fit_region, Region  # noqa: F401 (re-exported)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -44,7 +43,7 @@ class DecompositionParams:
         re-evaluated at once; O(n^1.5) on smooth uniform meshes, where one cluster grows
         with hundreds of neighbours). False (default): lazy re-evaluation with a refresh of
         all stale costs at a ladder of levels around the tolerance (see
-        :mod:`quadgrasp_core.clustering`).
+        :mod:`quadgrasp_core.decomposition.clustering`).
 
     """
 
@@ -166,7 +165,7 @@ def fit_regions(mesh, labels, params):
     scales = np.sqrt(np.bincount(labels, weights=areas * d2, minlength=n_regions)
                      / region_area)
     scales = np.maximum(scales, 1e-12 * mesh.scale)
-    moms = region_moments(mesh.vertices, mesh.faces, labels, origins, scales)
+    moms = clean_region_moments(mesh, labels, origins, scales)
     order = np.argsort(labels, kind='stable')
     bounds = np.searchsorted(labels[order], np.arange(n_regions + 1))
     regions = []
@@ -177,7 +176,7 @@ def fit_regions(mesh, labels, params):
     return regions
 
 
-def decompose(vertices, faces, params=None):
+def decompose(vertices, faces, params=None, all_vertices_finite=False):
     """
     Decompose a triangle mesh into quadric surface regions.
 
@@ -189,6 +188,9 @@ def decompose(vertices, faces, params=None):
         (m, 3) integer, vertex indices of triangles
     params
         DecompositionParams or None (defaults)
+    all_vertices_finite
+        Bool: True rejects a NaN or infinite vertex even when no face uses it (see
+        :func:`quadgrasp_core.decomposition.meshes.validated_mesh_arrays`).
 
     Returns
     -------
@@ -197,7 +199,7 @@ def decompose(vertices, faces, params=None):
     Raises
     ------
     MeshError
-        The mesh is unusable (see :func:`quadgrasp_core.meshes.clean_mesh`).
+        The mesh is unusable (see :func:`quadgrasp_core.decomposition.meshes.clean_mesh`).
     ParameterError
         ``params`` is not a DecompositionParams.
 
@@ -207,10 +209,10 @@ def decompose(vertices, faces, params=None):
     if not isinstance(params, DecompositionParams):
         raise ParameterError(f'params must be a DecompositionParams, got {type(params).__name__}')
     t0 = time.perf_counter()
-    mesh = clean_mesh(vertices, faces)
+    mesh = clean_mesh(vertices, faces, all_vertices_finite)
     t1 = time.perf_counter()
     origin, scale = normalised_frame(mesh)
-    fm = face_moments(mesh.vertices, mesh.faces, origin, scale)
+    fm = clean_face_moments(mesh, origin, scale)
     t2 = time.perf_counter()
     tree = greedy_clustering(fm, mesh.face_adjacency, params.ceiling,
                              plane_skip=params.plane_skip, overwrite=True,

@@ -1,7 +1,7 @@
 """
 Taubin quadric fitting with Halir's reduction (Eq. 2-10) and plane fitting, from moments.
 
-A region is summarised by its 35 moments (see :mod:`quadgrasp_core.moments`). The Taubin fit
+A region is summarised by its 35 moments (see :mod:`decomposition.moments`). The Taubin fit
 minimises ``a^T M a`` subject to ``a^T V a = 1``; its smallest generalized eigenvalue is the
 fit error, which to first order is the area-weighted mean squared distance of the region to
 the quadric (a length squared in the frame of the moments). Eliminating the constant term
@@ -16,7 +16,7 @@ The plane fit error is the area-weighted mean squared distance to the best plane
 smaller than the Taubin error (a plane is a quadric), and both are in the same units, so
 clustering can compare them directly.
 
-The numba kernels here (prefix ``nb_``) are shared with :mod:`quadgrasp_core.clustering`.
+The numba kernels here (prefix ``nb_``) are shared with :mod:`decomposition.clustering`.
 """
 
 import dataclasses
@@ -24,8 +24,9 @@ import dataclasses
 import numba
 import numpy as np
 from quadgrasp_core import tolerances
-from quadgrasp_core.moments import M_INDEX, MONOMIAL_INDEX, N_MOMENTS, taubin_matrices
-from quadgrasp_core.moments import V_COEF, V_INDEX
+from quadgrasp_core.decomposition.moments import M_INDEX, MONOMIAL_INDEX, N_MOMENTS
+from quadgrasp_core.decomposition.moments import taubin_matrices
+from quadgrasp_core.decomposition.moments import V_COEF, V_INDEX
 import scipy.linalg
 
 _I_X = MONOMIAL_INDEX[1, 0, 0]
@@ -83,7 +84,7 @@ class QuadricFit:
 def _shift_tables():
     """Return the terms of the binomial expansion of x'^a = ((x - g) / s)^a over moments."""
     from math import comb
-    from quadgrasp_core.moments import MONOMIALS
+    from quadgrasp_core.decomposition.moments import MONOMIALS
     dst, src, coef, gexp = [], [], [], []
     for k, (a, b, c) in enumerate(MONOMIALS):
         for i in range(a + 1):
@@ -483,7 +484,7 @@ def plane_fit(moments):
     Parameters
     ----------
     moments
-        (35,) float64, region moments (:mod:`quadgrasp_core.moments`)
+        (35,) float64, region moments (:mod:`quadgrasp_core.decomposition.moments`)
 
     Returns
     -------

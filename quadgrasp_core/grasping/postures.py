@@ -47,8 +47,8 @@ import dataclasses
 import math
 
 import numpy as np
+from quadgrasp_core.decomposition.surfaces import principal_curvatures_at, SurfaceType
 from quadgrasp_core.gripper import gripper_rotation
-from quadgrasp_core.surfaces import principal_curvatures_at, SurfaceType
 
 #: Surface types postures are generated for.
 GRASPABLE_TYPES = frozenset(

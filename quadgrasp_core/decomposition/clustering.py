@@ -26,7 +26,7 @@ Cost of merging clusters A and B. Let F be the best fit of A u B: the Taubin qua
 it is not a pair of planes, else the least-squares plane (a pair of planes would join the
 two sides of a crease into one "surface", which the paper rejects). The cost is the larger
 of the mean squared distances of A and of B to F (both in the normalised frame of the whole
-object, unit bounding-box diagonal; see :mod:`quadgrasp_core.fitting`). The mean over the
+object, unit bounding-box diagonal; see :mod:`decomposition.fitting`). The mean over the
 union alone would let a large cluster swallow a small one that does not fit (the union's
 mean barely moves); the larger of the two parts' means does not, and the union's mean never
 exceeds it. The plane and quadric costs are compared and the smaller taken, so planar
@@ -48,7 +48,7 @@ always lie exactly on the pair of their planes, which is rejected), and, when
 cost by at most ``plane_skip``, far below any tolerance).
 
 The loop is compiled with numba (``cache=True``): a 9x9 solve by inverse iteration
-(:func:`quadgrasp_core.fitting.nb_taubin_smallest`) warm-started from the eigenvector of the
+(:func:`decomposition.fitting.nb_taubin_smallest`) warm-started from the eigenvector of the
 larger cluster, an indexed binary heap of dual edges, and incidence lists that are spliced
 on each merge.
 """
@@ -58,12 +58,12 @@ import math
 
 import numba
 import numpy as np
-
 from quadgrasp_core import tolerances
+from quadgrasp_core.decomposition.fitting import nb_local_frame, nb_plane_fit
+from quadgrasp_core.decomposition.fitting import nb_plane_pair_measure_local
+from quadgrasp_core.decomposition.fitting import nb_plane_residual
+from quadgrasp_core.decomposition.fitting import nb_quadric_residual, nb_taubin_smallest
 from quadgrasp_core.errors import ParameterError
-from quadgrasp_core.fitting import nb_local_frame, nb_plane_fit, nb_plane_pair_measure_local
-from quadgrasp_core.fitting import nb_plane_residual
-from quadgrasp_core.fitting import nb_quadric_residual, nb_taubin_smallest
 
 # Smallest merged cluster (faces) for which the quadric is solved; see the module docstring.
 MIN_QUADRIC_FACES = 3
@@ -500,7 +500,7 @@ def greedy_clustering(face_moments, adjacency, ceiling, plane_skip=0.0,
     Parameters
     ----------
     face_moments : (m, 35) float64, per-face moments in the object's normalised frame
-        (centred, unit bounding-box diagonal), see :func:`quadgrasp_core.moments.face_moments`
+        (centred, unit bounding-box diagonal), see :func:`decomposition.moments.face_moments`
     adjacency
         (e, 2) int64, pairs of adjacent faces (dual graph edges)
     ceiling : float, stop when the least merge cost (RMS distance relative to the diagonal)

@@ -1,0 +1,404 @@
+"""
+Grasp planning entry point: decomposition, postures, collision, contact, quality, ranking.
+
+``plan_grasps`` runs the grasping half of the paper (Sec. V-VI) on a prepared object
+(``objects.GraspableObject``: the cleaned mesh, its quadric decomposition, its ray scene):
+
+1. The object was decomposed into quadric regions when it was prepared.
+2. Graspable regions (``regions.graspable_frames``): ellipsoids and elliptic cylinders that
+   are convex (the paper), plus planes (an extension, see ``postures.py``), of the requested
+   types, whose median largest principal curvature over the region's faces is at most
+   ``max_curvature`` (Sec. V: "surfaces curved
+   more than a threshold are skipped"). When planes are requested, regions of other types
+   whose normals are coherent (``postures.patch_frame``) are planned on with plane postures
+   (a scanned box face that the decomposition fitted with a nearly flat quadric); their
+   grasps report the region's own type. When ellipsoids are requested, convex two-sheet
+   hyperboloid and elliptic paraboloid regions that are not coherent enough for that get the
+   plane postures in the frame tangent to their quadric at their centroid, where both
+   principal curvatures are positive and at most ``max_curvature``
+   (``postures.local_ellipsoid_frame``, an extension beyond the paper). When elliptic
+   cylinders are requested, convex one-sheet hyperboloid regions that a pad sees as a
+   cylinder (axial sag over half the pad width at most the indentation depth) get the 24
+   cylinder postures about their axis (``postures.near_cylinder_frame``, an extension).
+3. Candidate postures per region (``postures.py``: 24 per ellipsoid and per cylinder, plus up
+   to 8 patch postures when the region's normals are coherent; up to 8 per plane and per
+   local-ellipsoid region; 24 per near-cylinder region).
+4. Each candidate is checked in this order; the first failing check counts its rejection:
+
+   Each reason is a ``rejections.Rejection``; its value names the count.
+
+   - ``rejected_opening``: the quadric's opening (twice the semi-axis along the closing axis)
+     exceeds ``max_opening``; then, after closing the pads on the mesh (``collision.py``), the
+     touch width exceeds ``max_opening`` or the width pressed by the indentation on both sides
+     is below ``min_opening``.
+   - ``rejected_off_surface``: a pad's closing line misses the object, or its centre lands on
+     a face of another region than the target (for planes: the pad on the plane).
+   - ``rejected_collision``: a pad first touches another region than the target, and its
+     centre only more than the indentation depth later (a bottle's shoulder beside a neck
+     shorter than the pad is wide), or a finger (with the volume it sweeps while closing) or
+     the palm (with its approach corridor) meets the mesh (python-fcl; geometry within the
+     indentation depth of a pad face is the pad's intended soft contact, not a collision).
+   - ``rejected_curvature``: the target's largest principal curvature at a pad's contact
+     exceeds ``max_curvature`` (Sec. V: "target sharper than a threshold").
+   - ``rejected_quality``: a pad has no contact patch, or the epsilon of the grasp is zero
+     (not force closure) or below ``min_quality``.
+
+5. Contact patches of both pads pressed ``indentation_depth`` into the surface (``contact.py``:
+   from the mesh by default, or analytically from the region's quadric), soft-finger wrench
+   sets (``wrenches.py``) and the Ferrari-Canny epsilon (``quality.py``, L1 and L-infinity).
+6. Ranking by the chosen metric, descending (``results.ranking_key``: ties at 1e-9 of the
+   best quality, then by surface id and candidate index). Ranks are 1-based (1 = best).
+
+Torque normalisation (``PlanResult.torque_scale``): torques are taken about the object's
+``torque_reference`` (the volume centroid of a closed mesh, else the area centroid of its
+surface) and divided by its ``torque_scale``, the largest distance from that point to a
+vertex: GraspIt's convention, invariant under rigid motions of the object.
+
+Everything is deterministic: same input, same output.
+"""
+
+import dataclasses
+import math
+import time
+
+import numpy as np
+from quadgrasp_core.decomposition.surfaces import principal_curvatures_at, SurfaceType
+from quadgrasp_core.errors import ParameterError, PlanningTimeout
+from quadgrasp_core.grasping import contact as contact_module
+from quadgrasp_core.grasping import quality as quality_module
+from quadgrasp_core.grasping.postures import CylinderFrame, flat_postures, GRASPABLE_TYPES
+from quadgrasp_core.grasping.postures import near_cylinder_postures, PATCH_FIRST_INDEX
+from quadgrasp_core.grasping.postures import postures_for_region
+from quadgrasp_core.grasping.regions import graspable_frames
+from quadgrasp_core.grasping.rejections import empty_counts, Rejection
+from quadgrasp_core.grasping.results import Grasp, PlanParams, PlanResult, ranking_key
+from quadgrasp_core.grasping.results import TIMING_KEYS
+from quadgrasp_core.grasping.wrenches import contact_slices, soft_finger_wrenches
+from quadgrasp_core.grasping.wrenches import wrenches_per_contact
+from quadgrasp_core.gripper import Gripper
+from quadgrasp_core.objects import GraspableObject
+
+_METRICS = {'l1': 'epsilon_l1', 'linf': 'epsilon_linf'}
+
+
+class _Deadline:
+    """The end of a request's time budget, checked between and inside the stages."""
+
+    def __init__(self, start, timeout):
+        if timeout is None:
+            self.end = math.inf
+        else:
+            if (isinstance(timeout, bool) or not isinstance(timeout, (int, float, np.floating))
+                    or not math.isfinite(timeout) or timeout <= 0.0):
+                raise ParameterError(f'timeout must be a finite number of seconds > 0 or None, '
+                                     f'got {timeout!r}')
+            self.end = start + float(timeout)
+        self.timeout = timeout
+
+    def check(self, stage):
+        if time.perf_counter() > self.end:
+            raise PlanningTimeout(
+                f'planning ran out of its {self.timeout:g} s budget during {stage}; give a '
+                'longer timeout, a smaller mesh, or fewer surface types')
+
+
+def graspable_regions(graspable, params=None, gripper=None):
+    """
+    Return the regions of a prepared object that postures are generated for, in id order.
+
+    ``graspable``: ``objects.GraspableObject``; ``params``: ``PlanParams`` (its
+    ``surface_types`` and ``max_curvature``; None: defaults); ``gripper``: ``gripper.Gripper``
+    (None: the default preset). See ``regions.graspable_frames`` for the rule.
+    """
+    from quadgrasp_core.gripper import DEFAULT_GRIPPER, load_gripper
+    params = PlanParams() if params is None else params
+    gripper = load_gripper(DEFAULT_GRIPPER) if gripper is None else gripper
+    return [region for region, _ in graspable_frames(
+        graspable, params.surface_types, params.max_curvature, gripper)]
+
+
+def _d2_limits(region, point, d2):
+    """Return where a cylinder region ends along ``d2`` from ``point`` (lo < 0 < hi) or None."""
+    if SurfaceType(int(region.surface_type)) != SurfaceType.ELLIPTIC_CYLINDER:
+        return None
+    if not math.isfinite(float(region.length)) or float(region.length) <= 0.0:
+        return None
+    axis = np.asarray(region.rotation, dtype=np.float64)[:, 2]
+    ends = np.asarray(region.center, dtype=np.float64) + np.outer(
+        [-0.5 * region.length, 0.5 * region.length], axis)
+    along = (ends - point) @ d2
+    lo, hi = float(along.min()), float(along.max())
+    if not lo < 0.0 < hi:
+        return None
+    return (lo, hi)
+
+
+class _ContactModel:
+    """Contact patches of both pads of feasible candidates, mesh-based or analytic."""
+
+    def __init__(self, graspable, gripper, params):
+        self.graspable = graspable
+        self.regions = graspable.regions
+        self.labels = np.asarray(graspable.face_labels, dtype=np.int64)
+        self.gripper = gripper
+        self.params = params
+        self.pad_size = (gripper.pad_width, gripper.pad_length)
+
+    def _mesh_patches(self, centres, normals, xs):
+        return self.graspable.mesh_contact.patches(
+            centres, normals, xs, self.pad_size, self.gripper.indentation_depth,
+            self.gripper.pad_stiffness)
+
+    def patches(self, centres, normals, xs, points, faces):
+        """
+        Return one ContactPatch per pad.
+
+        ``centres``, ``normals`` (into the object), ``xs``: (k, 3) pad face centres at first
+        touch, metres; ``points`` (k, 3) metres where the pad centre rays hit the mesh (on the
+        quadric's principal axis for the paper's postures: its tangent point); ``faces`` (k,)
+        the faces hit there.
+        """
+        if self.params.contact_model == 'mesh':
+            return self._mesh_patches(centres, normals, xs)
+        result = [None] * len(centres)
+        fallback = []
+        for i in range(len(centres)):
+            region = self.regions[int(self.labels[faces[i]])]
+            surface_type = SurfaceType(int(region.surface_type))
+            if surface_type not in GRASPABLE_TYPES or (
+                    surface_type != SurfaceType.PLANE and not bool(region.convex)):
+                fallback.append(i)
+                continue
+            k1, k2, d1, d2 = principal_curvatures_at(region, points[i][None])
+            k1, k2 = float(np.ravel(k1)[0]), float(np.ravel(k2)[0])
+            d1, d2 = np.asarray(d1).reshape(3), np.asarray(d2).reshape(3)
+            if surface_type == SurfaceType.PLANE:
+                k1 = k2 = 0.0
+            if not (math.isfinite(k1) and math.isfinite(k2)) or k2 < 0.0:
+                fallback.append(i)
+                continue
+            try:
+                result[i] = contact_module.analytic_patch(
+                    k1, k2, d1, d2, points[i], normals[i], centres[i], xs[i], self.pad_size,
+                    self.gripper.indentation_depth, self.gripper.pad_stiffness,
+                    d2_limits=_d2_limits(region, points[i], d2))
+            except ParameterError:
+                # The quadric's local frame does not suit the closed forms here (a direction
+                # along the pad normal, say): integrate the mesh instead.
+                fallback.append(i)
+        if fallback:
+            meshed = self._mesh_patches(centres[fallback], normals[fallback], xs[fallback])
+            for i, patch in zip(fallback, meshed):
+                result[i] = patch
+        return result
+
+
+def plan_grasps(graspable, gripper, params=None, timeout=None):
+    """
+    Plan parallel-gripper grasps on a prepared object (see the module docstring).
+
+    Parameters
+    ----------
+    graspable : objects.GraspableObject
+        The object (``GraspableObject.from_mesh(vertices, faces)``); its structures are built
+        on first use and kept for the next plan.
+    gripper : gripper.Gripper
+        The gripper (apply request overrides with ``Gripper.with_overrides`` first).
+    params : PlanParams, optional
+        Planning parameters; default ``PlanParams()``.
+    timeout : float, seconds, optional
+        Time budget; ``PlanningTimeout`` is raised when it runs out. None: no limit.
+
+    Returns
+    -------
+    PlanResult
+        Grasps in the object's mesh frame.
+
+    Raises
+    ------
+    ParameterError
+        An argument has the wrong type or a parameter is out of range.
+    PlanningTimeout
+        The time budget ran out.
+
+    """
+    start = time.perf_counter()
+    deadline = _Deadline(start, timeout)
+    if not isinstance(graspable, GraspableObject):
+        raise ParameterError(
+            f'graspable must be an objects.GraspableObject, got {type(graspable).__name__}; '
+            'prepare it with GraspableObject.from_mesh(vertices, faces)')
+    if not isinstance(gripper, Gripper):
+        raise ParameterError(f'gripper must be a gripper.Gripper, got {type(gripper).__name__}')
+    params = PlanParams() if params is None else params
+    if not isinstance(params, PlanParams):
+        raise ParameterError(f'params must be a PlanParams or None, got {type(params).__name__}')
+    timings = dict.fromkeys(TIMING_KEYS, 0.0)
+    counts = empty_counts()
+    verdicts = {}
+    labels = np.asarray(graspable.face_labels, dtype=np.int64)
+    counts['surfaces_found'] = len(graspable.regions)
+
+    # ---- postures, pad closing and collision filtering
+    regions = graspable_frames(graspable, params.surface_types, params.max_curvature, gripper)
+    counts['surfaces_graspable'] = len(regions)
+    postures = []
+    for region, frame in regions:
+        if SurfaceType(int(region.surface_type)) in GRASPABLE_TYPES:
+            postures.extend(postures_for_region(region, gripper))
+            if frame is not None:
+                postures.extend(flat_postures(frame, gripper, PATCH_FIRST_INDEX))
+        elif isinstance(frame, CylinderFrame):
+            postures.extend(near_cylinder_postures(frame))
+        else:
+            postures.extend(flat_postures(frame, gripper))
+    counts['candidates_generated'] = len(postures)
+    reference, torque_scale = graspable.torque_reference, graspable.torque_scale
+    deadline.check('posture generation')
+
+    def reject(posture, reason):
+        counts[reason.value] += 1
+        verdicts[(posture.surface_id, posture.index)] = reason.value
+
+    d = gripper.indentation_depth
+    candidates = []
+    for posture in postures:
+        if posture.nominal_opening is not None and (
+                posture.nominal_opening > gripper.max_opening
+                or posture.nominal_opening - 2.0 * d < gripper.min_opening):
+            reject(posture, Rejection.OPENING)
+        else:
+            candidates.append(posture)
+    feasible = []
+    if candidates:
+        geometry = graspable.geometry
+        closed = geometry.close_pads(gripper, np.array([p.position for p in candidates]),
+                                     np.array([p.rotation for p in candidates]))
+        deadline.check('closing the pads on the mesh')
+        for i, posture in enumerate(candidates):
+            deadline.check('collision checking')
+            reason = _check_candidate(posture, closed, i, geometry, gripper, params,
+                                      graspable.regions, labels)
+            if reason is None:
+                feasible.append((posture, i))
+            else:
+                reject(posture, reason)
+    timings['postures'] = time.perf_counter() - start
+
+    # ---- contact patches, wrench sets, quality
+    stage = time.perf_counter()
+    scored = []
+    if feasible:
+        contact_model = _ContactModel(graspable, gripper, params)
+        pads = [_pad_frames(closed, i, posture.rotation) for posture, i in feasible]
+        patches = contact_model.patches(
+            np.concatenate([pad['centres'] for pad in pads]),
+            np.concatenate([pad['normals'] for pad in pads]),
+            np.concatenate([pad['xs'] for pad in pads]),
+            np.concatenate([pad['points'] for pad in pads]),
+            np.concatenate([closed['center_face'][i] for _, i in feasible]))
+        deadline.check('contact modelling')
+        for k, (posture, i) in enumerate(feasible):
+            deadline.check('quality evaluation')
+            grasp = _score(posture, closed, i, pads[k]['xs'], tuple(patches[2 * k:2 * k + 2]),
+                           gripper, params, reference, torque_scale)
+            if grasp is None:
+                reject(posture, Rejection.QUALITY)
+            else:
+                scored.append(grasp)
+    scored.sort(key=ranking_key([g.quality for g in scored]))
+    counts['feasible'] = len(scored)
+    for grasp in scored:
+        verdicts[(grasp.surface_id, grasp.candidate_index)] = 'feasible'
+    grasps = [dataclasses.replace(g, rank=rank)
+              for rank, g in enumerate(scored[:params.max_grasps], start=1)]
+    timings['quality'] = time.perf_counter() - stage
+    timings['total'] = time.perf_counter() - start
+    return PlanResult(grasps=grasps, graspable=graspable,
+                      graspable_regions=[region for region, _ in regions], counts=counts,
+                      timings=timings, torque_scale=torque_scale, torque_reference=reference,
+                      verdicts=verdicts)
+
+
+def _check_candidate(posture, closed, i, geometry, gripper, params, regions, labels):
+    """Return the ``Rejection`` of candidate ``i``, or None when it passes every check."""
+    d = gripper.indentation_depth
+    offsets = closed['offset'][i]
+    centre_faces = closed['center_face'][i]
+    if not np.all(np.isfinite(offsets)) or np.any(centre_faces < 0):
+        return Rejection.OFF_SURFACE
+    width = float(closed['width'][i])
+    if width > gripper.max_opening or width - 2.0 * d < gripper.min_opening:
+        return Rejection.OPENING
+    pads = (0, 1) if posture.both_pads_on_target else (0,)
+    target = posture.surface_id
+    for pad in pads:
+        # The pad first touches another surface, and its centre only after the indentation
+        # depth: it would press on that surface instead (a shoulder beside a short neck).
+        if (closed['center_gap'][i, pad] > d
+                and labels[closed['touch_face'][i, pad]] != target):
+            return Rejection.COLLISION
+    if any(labels[centre_faces[pad]] != target for pad in pads):
+        return Rejection.OFF_SURFACE
+    position = closed['position'][i]
+    rotation = posture.rotation
+    if posture.both_pads_on_target:
+        region = regions[posture.surface_id]
+        points = _centre_hits(closed, i, rotation)
+        k1 = np.asarray(principal_curvatures_at(region, points)[0], dtype=np.float64)
+        if not np.all(np.isfinite(k1)) or np.any(k1 > params.max_curvature):
+            return Rejection.CURVATURE
+    if geometry.collides(gripper, position, rotation, width, clearance=d):
+        return Rejection.COLLISION
+    return None
+
+
+def _centre_hits(closed, i, rotation):
+    """Return (2, 3) metres: where the pad centre rays of candidate ``i`` hit the mesh."""
+    width = float(closed['width'][i])
+    y_axis = rotation[:, 1]
+    gaps = closed['center_gap'][i]
+    position = closed['position'][i]
+    return np.array([position + (-0.5 * width + gaps[0]) * y_axis,
+                     position + (0.5 * width - gaps[1]) * y_axis])
+
+
+def _pad_frames(closed, i, rotation):
+    """Return the pad face centres, inward normals, x axes and centre hits (2, 3) of ``i``."""
+    width = float(closed['width'][i])
+    position = closed['position'][i]
+    x_axis, y_axis = rotation[:, 0], rotation[:, 1]
+    return {'centres': np.array([position - 0.5 * width * y_axis,
+                                 position + 0.5 * width * y_axis]),
+            'normals': np.array([y_axis, -y_axis]),
+            'xs': np.array([x_axis, x_axis]),
+            'points': _centre_hits(closed, i, rotation)}
+
+
+def _score(posture, closed, i, xs, patches, gripper, params, reference, torque_scale):
+    """Return the Grasp of a feasible candidate (rank set later), or None when it fails."""
+    if any((not p.in_contact) or not p.area > 0.0 for p in patches):
+        return None
+    if params.e_n_model == 'stress':
+        e_n = np.array([p.e_n for p in patches])
+    else:
+        e_n = np.array([p.e_n_ciocarlie for p in patches])
+    if not np.all(np.isfinite(e_n)) or np.any(e_n <= 0.0):
+        return None
+    contact_points = np.array([p.centroid for p in patches])
+    contact_normals = np.array([p.normal for p in patches])
+    # Tangent frames from the gripper's x axis, so the linearised friction cones turn with the
+    # object (rigid-motion invariance of the quality).
+    wrenches = soft_finger_wrenches(contact_points, contact_normals, e_n,
+                                    gripper.friction_coefficient, torque_scale,
+                                    params.friction_edges, reference, tangents=xs)
+    slices = contact_slices(2, wrenches_per_contact(params.friction_edges))
+    value = float(getattr(quality_module, _METRICS[params.metric])(wrenches, slices))
+    if not value > 0.0 or value < params.min_quality:
+        return None
+    return Grasp(rank=0, position=closed['position'][i].copy(),
+                 rotation=posture.rotation.copy(), quality=value, opening_width=float(
+                     closed['width'][i]), surface_id=posture.surface_id,
+                 surface_type=posture.surface_type, contacts=tuple(patches),
+                 candidate_index=posture.index, wrenches=wrenches, slices=tuple(slices),
+                 metric=params.metric)

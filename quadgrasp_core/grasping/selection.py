@@ -1,0 +1,291 @@
+"""
+Distinct grasps: half-turn twins and non-maximum suppression over ranked grasps (no ROS).
+
+Grasps come in rank order (best first) as positions (n, 3) metres and rotations (n, 3, 3)
+whose columns are the gripper x, y, z axes (``gripper.py``). Both selections are greedy in
+rank order: a grasp is kept unless it matches a grasp already kept, so the result is
+deterministic, independent of anything but the order, and always keeps grasp 0.
+
+Orientation distance: the rotation angle of R_a^T R_b, computed from the chord
+||R_a - R_b||_F = 2 sqrt(2) sin(angle / 2), which is accurate at small angles. A two-finger
+gripper whose fingers are alike is symmetric under the half turn about its approach axis,
+H = diag(-1, -1, 1) (x -> -x, y -> -y, z -> z): R and R H grasp the object the same way.
+
+See ``docs/executable_grasps.md`` for the defaults and why.
+"""
+
+import math
+
+import numpy as np
+from quadgrasp_core.errors import ParameterError
+
+__all__ = ['DEFAULT_NMS_ANGLE', 'DEFAULT_NMS_DISTANCE', 'DEFAULT_TWIN_ANGLE_TOLERANCE',
+           'DEFAULT_TWIN_POSITION_TOLERANCE', 'DEFAULT_TWIN_WIDTH_TOLERANCE',
+           'half_turn_twins', 'non_maximum_suppression', 'orientation_distances']
+
+#: Twins: greatest distance between the two grasp centres, metres.
+DEFAULT_TWIN_POSITION_TOLERANCE = 0.002
+#: Twins: greatest rotation angle between R_b and R_a H, radians.
+DEFAULT_TWIN_ANGLE_TOLERANCE = math.radians(5.0)
+#: Twins: greatest difference of the openings, metres.
+DEFAULT_TWIN_WIDTH_TOLERANCE = 0.002
+#: Non-maximum suppression: grasp centres closer than this are near each other, metres.
+DEFAULT_NMS_DISTANCE = 0.01
+#: Non-maximum suppression: orientations closer than this are alike, radians.
+DEFAULT_NMS_ANGLE = math.radians(15.0)
+
+# Half turn about the approach axis, applied to the columns of a rotation.
+_HALF_TURN_COLUMNS = np.array([-1.0, -1.0, 1.0])
+# A rotation is accepted when |R^T R - I| <= this elementwise and det R > 0.
+_ROTATION_TOLERANCE = 1e-6
+# Rows of the pairwise similarity computed at a time (bounds memory to _BLOCK * n booleans).
+_BLOCK = 256
+# Slack of the trace comparison, so that equal orientations match at an angle of 0 despite
+# rounding (about 1e-6 rad at 0, 1e-12 rad at 15 deg).
+_TRACE_SLACK = 1e-12
+
+
+def _float_array(name, value):
+    """Return ``value`` as a float64 array; raise ``ParameterError`` when it is not numeric."""
+    try:
+        return np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as error:
+        raise ParameterError(f'{name} must be numeric, got {value!r}') from error
+
+
+def _rotations(name, rotations):
+    """Return finite proper rotations (n, 3, 3); raise ``ParameterError`` otherwise."""
+    rotations = _float_array(name, rotations)
+    if rotations.ndim != 3 or rotations.shape[1:] != (3, 3):
+        raise ParameterError(f'{name} must have shape (n, 3, 3), got {rotations.shape}')
+    if not np.all(np.isfinite(rotations)):
+        raise ParameterError(f'{name} must be finite (no NaN or inf)')
+    if len(rotations):
+        gram = np.matmul(rotations.transpose(0, 2, 1), rotations)
+        error = np.abs(gram - np.eye(3)).max(axis=(1, 2))
+        bad = np.flatnonzero((error > _ROTATION_TOLERANCE) | (np.linalg.det(rotations) <= 0.0))
+        if len(bad):
+            raise ParameterError(
+                f'{name}[{bad[0]}] is not a rotation matrix (orthonormal columns x, y, z with '
+                f'det +1, within {_ROTATION_TOLERANCE}): {rotations[bad[0]].tolist()}')
+    return rotations
+
+
+def _poses(positions, rotations):
+    """Return checked ``positions (n, 3)`` and ``rotations (n, 3, 3)`` of the same n."""
+    positions = _float_array('positions', positions)
+    if positions.ndim != 2 or positions.shape[1] != 3:
+        raise ParameterError(f'positions must have shape (n, 3), got {positions.shape}')
+    if not np.all(np.isfinite(positions)):
+        raise ParameterError('positions must be finite (no NaN or inf)')
+    rotations = _rotations('rotations', rotations)
+    if len(rotations) != len(positions):
+        raise ParameterError(f'positions ({len(positions)}) and rotations ({len(rotations)}) '
+                             'must have the same number of grasps')
+    return positions, rotations
+
+
+def _tolerance(name, value, maximum, unit):
+    """Return ``value`` as a float in [0, maximum]; raise ``ParameterError`` otherwise."""
+    array = _float_array(name, value)
+    if array.shape != () or math.isnan(float(array)) or not 0.0 <= float(array) <= maximum:
+        raise ParameterError(f'{name} must be a number in [0, {maximum}] {unit}, got {value!r}')
+    return float(array)
+
+
+def _trace_threshold(angle):
+    """Return the least tr(R_a^T R_b) of two rotations at most ``angle`` radians apart."""
+    return 1.0 + 2.0 * math.cos(angle) - _TRACE_SLACK
+
+
+def orientation_distances(rotations_a, rotations_b, symmetric=False):
+    """
+    Return the rotation angle between corresponding rotations.
+
+    Parameters
+    ----------
+    rotations_a : (n, 3, 3) float64
+        Rotation matrices (gripper axes as columns).
+    rotations_b : (n, 3, 3) float64
+        Rotation matrices, compared with ``rotations_a`` row by row.
+    symmetric : bool
+        Also compare with ``rotations_b`` turned half a turn about their z axis, and return
+        the smaller angle (a symmetric two-finger gripper).
+
+    Returns
+    -------
+    (n,) float64, radians
+        In [0, pi] (also when ``symmetric``: a half turn about x is pi from both R and R H).
+
+    """
+    rotations_a = _rotations('rotations_a', rotations_a)
+    rotations_b = _rotations('rotations_b', rotations_b)
+    if rotations_a.shape != rotations_b.shape:
+        raise ParameterError(f'rotations_a {rotations_a.shape} and rotations_b '
+                             f'{rotations_b.shape} must have the same shape')
+    chord = np.linalg.norm((rotations_a - rotations_b).reshape(-1, 9), axis=1)
+    if symmetric:
+        turned = rotations_b * _HALF_TURN_COLUMNS
+        chord = np.minimum(chord, np.linalg.norm((rotations_a - turned).reshape(-1, 9), axis=1))
+    return 2.0 * np.arcsin(np.minimum(1.0, chord / math.sqrt(8.0)))
+
+
+def _greedy(n, similar_rows):
+    """
+    Return the indices kept by greedy suppression in rank order.
+
+    ``similar_rows(r0, r1)`` returns the (r1 - r0, n - r0) booleans "grasp j matches grasp i"
+    for i in [r0, r1), j in [r0, n).
+    """
+    removed = np.zeros(n, dtype=bool)
+    kept = []
+    start, block = 0, None
+    for i in range(n):
+        if removed[i]:
+            continue
+        kept.append(i)
+        if block is None or i >= start + len(block):
+            start = i
+            block = similar_rows(start, min(n, start + _BLOCK))
+        removed[start:] |= block[i - start]
+    return np.array(kept, dtype=np.int64)
+
+
+class _Centres:
+    """Grasp centres prepared for blocks of pairwise "at most this far apart" tests."""
+
+    def __init__(self, positions):
+        """Keep the centres relative to their mean (smaller rounding) and their norms."""
+        self.points = positions - positions.mean(axis=0) if len(positions) else positions
+        self.transposed = np.ascontiguousarray(self.points.T)
+        self.squared = np.einsum('ij,ij->i', self.points, self.points)
+        # |a|^2 + |b|^2 - 2 a . b rounds to within a few eps of the largest |a|^2: identical
+        # centres must match at a distance of 0 (about 1e-8 of the spread of the centres).
+        largest = float(self.squared.max()) if len(positions) else 0.0
+        self.slack = 8.0 * np.finfo(np.float64).eps * largest
+
+    def close(self, r0, r1, distance):
+        """Return (r1 - r0, n - r0) booleans: the centres at most ``distance`` apart."""
+        squared = self.points[r0:r1] @ self.transposed[:, r0:]
+        squared *= -2.0
+        squared += self.squared[r0:r1, None]
+        squared += self.squared[None, r0:]
+        return squared <= distance * distance + self.slack
+
+
+def half_turn_twins(positions, rotations, widths=None,
+                    position_tolerance=DEFAULT_TWIN_POSITION_TOLERANCE,
+                    angle_tolerance=DEFAULT_TWIN_ANGLE_TOLERANCE,
+                    width_tolerance=DEFAULT_TWIN_WIDTH_TOLERANCE):
+    """
+    Return the indices of ranked grasps kept when each half-turn twin of a kept grasp is dropped.
+
+    Grasp b is the twin of grasp a when it is a turned half a turn about its approach axis:
+    centres at most ``position_tolerance`` apart, R_b within ``angle_tolerance`` of R_a H
+    (H = diag(-1, -1, 1): x -> -x, y -> -y, z -> z) and openings within ``width_tolerance``.
+    For a symmetric two-finger gripper the two are the same grasp with the pads swapped.
+    Greedy in rank order: a grasp is dropped when it is the twin of a grasp kept before it,
+    so of each pair the better ranked one stays. A grasp that merely repeats a kept grasp
+    (without the half turn) is no twin and stays; ``non_maximum_suppression`` removes those.
+
+    Parameters
+    ----------
+    positions : (n, 3) float64, metres
+        Grasp centres, best ranked first.
+    rotations : (n, 3, 3) float64
+        Grasp rotations (gripper axes as columns), same order.
+    widths : (n,) float64, metres, optional
+        Openings (distance between the pad faces); None: not compared.
+    position_tolerance : float, metres, >= 0
+        Default ``DEFAULT_TWIN_POSITION_TOLERANCE`` (2 mm).
+    angle_tolerance : float, radians in [0, pi / 2]
+        Default ``DEFAULT_TWIN_ANGLE_TOLERANCE`` (5 deg). At most pi / 2: R_a and R_a H are
+        pi apart, so no orientation is then within the tolerance of both.
+    width_tolerance : float, metres, >= 0
+        Default ``DEFAULT_TWIN_WIDTH_TOLERANCE`` (2 mm).
+
+    Returns
+    -------
+    (k,) int64
+        Indices of the kept grasps, increasing (rank order).
+
+    """
+    positions, rotations = _poses(positions, rotations)
+    n = len(positions)
+    position_tolerance = _tolerance('position_tolerance', position_tolerance, math.inf, 'm')
+    angle_tolerance = _tolerance('angle_tolerance', angle_tolerance, 0.5 * math.pi, 'rad')
+    width_tolerance = _tolerance('width_tolerance', width_tolerance, math.inf, 'm')
+    if widths is not None:
+        widths = _float_array('widths', widths)
+        if widths.shape != (n,):
+            raise ParameterError(f'widths must have shape ({n},), got {widths.shape}')
+        if not np.all(np.isfinite(widths)):
+            raise ParameterError('widths must be finite (no NaN or inf)')
+    centres = _Centres(positions)
+    flat = rotations.reshape(n, 9)
+    turned = np.ascontiguousarray((rotations * _HALF_TURN_COLUMNS).reshape(n, 9).T)
+    threshold = _trace_threshold(angle_tolerance)
+
+    def similar_rows(r0, r1):
+        similar = centres.close(r0, r1, position_tolerance)
+        similar &= flat[r0:r1] @ turned[:, r0:] >= threshold
+        if widths is not None:  # on the few candidate pairs only
+            rows, columns = np.nonzero(similar)
+            far = np.abs(widths[r0 + rows] - widths[r0 + columns]) > width_tolerance
+            similar[rows[far], columns[far]] = False
+        return similar
+
+    return _greedy(n, similar_rows)
+
+
+def non_maximum_suppression(positions, rotations, min_distance=DEFAULT_NMS_DISTANCE,
+                            min_angle=DEFAULT_NMS_ANGLE, symmetric=True):
+    """
+    Return the indices of ranked grasps kept by greedy non-maximum suppression.
+
+    In rank order, a grasp is kept unless a grasp kept before it is within ``min_distance``
+    in position and within ``min_angle`` in orientation (both inclusive): the best grasp of
+    each neighbourhood stays and suppresses its neighbours, and a suppressed grasp suppresses
+    nothing. Orientation distance: the rotation angle of R_a^T R_b, with ``symmetric`` the
+    smaller of that and the angle of R_a^T R_b H (H the half turn about z), so half-turn
+    twins count as the same orientation.
+
+    Parameters
+    ----------
+    positions : (n, 3) float64, metres
+        Grasp centres, best ranked first.
+    rotations : (n, 3, 3) float64
+        Grasp rotations (gripper axes as columns), same order.
+    min_distance : float, metres, >= 0 (inf: position ignored)
+        Default ``DEFAULT_NMS_DISTANCE`` (1 cm).
+    min_angle : float, radians in [0, pi] (pi: orientation ignored)
+        Default ``DEFAULT_NMS_ANGLE`` (15 deg).
+    symmetric : bool
+        Treat R and R H as the same orientation (a two-finger gripper with alike fingers);
+        default True.
+
+    Returns
+    -------
+    (k,) int64
+        Indices of the kept grasps, increasing (rank order).
+
+    """
+    positions, rotations = _poses(positions, rotations)
+    n = len(positions)
+    min_distance = _tolerance('min_distance', min_distance, math.inf, 'm')
+    min_angle = _tolerance('min_angle', min_angle, math.pi, 'rad')
+    centres = _Centres(positions)
+    flat = rotations.reshape(n, 9)
+    flat_t = np.ascontiguousarray(flat.T)
+    turned = np.ascontiguousarray((rotations * _HALF_TURN_COLUMNS).reshape(n, 9).T)
+    threshold = _trace_threshold(min_angle)
+
+    def similar_rows(r0, r1):
+        similar = centres.close(r0, r1, min_distance)
+        trace = flat[r0:r1] @ flat_t[:, r0:]
+        if symmetric:
+            np.maximum(trace, flat[r0:r1] @ turned[:, r0:], out=trace)
+        similar &= trace >= threshold
+        return similar
+
+    return _greedy(n, similar_rows)

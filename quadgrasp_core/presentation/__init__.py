@@ -1,0 +1,1 @@
+"""Presentation: pictures of decompositions and grasps, colours, the built-in demo shapes."""

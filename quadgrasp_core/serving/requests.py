@@ -1,0 +1,134 @@
+"""
+The ROS-free request and outcome of one plan (``msg_adapters.services`` converts the messages).
+
+``Outcome`` numbers equal the RESULT_* constants of ``PlanGrasps.srv`` (a test checks it).
+"""
+
+import dataclasses
+import enum
+
+import numpy as np
+
+
+class Outcome(enum.IntEnum):
+    """Result code of a plan request (the RESULT_* constants of ``PlanGrasps.srv``)."""
+
+    SUCCESS = 0
+    INVALID_MESH = 1
+    NO_MESH = 2
+    MESH_TOO_LARGE = 3
+    INVALID_REQUEST = 4
+    NO_SUITABLE_SURFACE = 5
+    NO_FEASIBLE_GRASP = 6
+    TIMED_OUT = 7
+    INTERNAL_ERROR = 99
+
+
+@dataclasses.dataclass(frozen=True)
+class PlanRequest:
+    """
+    One plan request, in SI units; the zero/empty values mean "use the node's setting".
+
+    Attributes
+    ----------
+    object_id : str
+        Cache key of the object; '' to key it by its content hash.
+    vertices : (n, 3) float64, metres, or None
+        Inline mesh (None: the mesh cached under ``object_id``, else the last topic mesh).
+    faces : (m, 3) int64 or None
+        Triangles of the inline mesh.
+    translation : (3,) float64, metres
+        Origin of the mesh frame in the request's frame (``mesh_pose``).
+    rotation : (3, 3) float64
+        Orientation of the mesh frame in the request's frame.
+    max_grasps : int
+        Most grasps returned; 0: the settings' ``max_grasps``.
+    min_quality : float or None
+        Smallest quality; None: the settings'.
+    surface_types : frozenset of int or None
+        SurfaceType values to plan on; None: all graspable types.
+    gripper_overrides : dict of str to float
+        Gripper fields to replace (values <= 0 keep the settings' gripper value).
+    timeout : float or None, seconds
+        Time budget; None: the settings' ``default_timeout``.
+    n_faces, n_vertices : int
+        Size of the inline mesh as the message announced it (checked against the limits before
+        the arrays are converted).
+
+    """
+
+    object_id: str = ''
+    vertices: object = None
+    faces: object = None
+    translation: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(3))
+    rotation: np.ndarray = dataclasses.field(default_factory=lambda: np.eye(3))
+    max_grasps: int = 0
+    min_quality: object = None
+    surface_types: object = None
+    gripper_overrides: dict = dataclasses.field(default_factory=dict)
+    timeout: object = None
+    n_faces: int = 0
+    n_vertices: int = 0
+
+
+@dataclasses.dataclass
+class PlanOutcome:
+    """
+    What a plan request came to (filled into the response by ``msg_adapters.services``).
+
+    Attributes
+    ----------
+    code : Outcome
+        Result code.
+    message : str
+        The outcome in words; on failure, what was wrong and what to change.
+    result : grasping.results.PlanResult or None
+        The plan in the object's frame (None when no plan was made).
+    translation : (3,) float64, metres; rotation : (3, 3) float64
+        The request's mesh pose, applied to the grasps in the response.
+    gripper : gripper.Gripper or None
+        The gripper planned with (the settings' with the request's overrides).
+    e_n_model : str
+        Which e_n the quality used (``'stress'`` or ``'ciocarlie'``).
+    label : str
+        The object's name in log lines.
+    n_faces : int
+        Faces of the mesh planned on.
+    cache_hit : bool or None
+        True: the object was prepared before this request; False: prepared for it; None: no
+        object reached.
+    plan_cache_hit : bool
+        True: the plan itself came from the plan cache (only the pose was applied).
+    time_decomposition : float, seconds
+        Decomposition time spent for this request (0.0 on a cache hit).
+    time_total : float, seconds
+        Wall time of the request.
+
+    """
+
+    code: Outcome
+    message: str
+    result: object = None
+    translation: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(3))
+    rotation: np.ndarray = dataclasses.field(default_factory=lambda: np.eye(3))
+    gripper: object = None
+    e_n_model: str = 'stress'
+    label: str = '?'
+    n_faces: int = 0
+    cache_hit: object = None
+    plan_cache_hit: bool = False
+    time_decomposition: float = 0.0
+    time_total: float = 0.0
+
+    @property
+    def success(self):
+        """Return True when at least one grasp is returned."""
+        return self.code == Outcome.SUCCESS
+
+
+class RequestFailure(Exception):
+    """A request that cannot be served, with its ``Outcome`` code and message."""
+
+    def __init__(self, code, message):
+        super().__init__(message)
+        self.code = Outcome(code)

@@ -1,0 +1,333 @@
+"""
+``GraspService``: prepared objects and plans cached for many requests, on worker threads.
+
+The node (``quadgrasp_ros.grasp_planner``) hands every request to ``GraspService.plan`` and
+every topic mesh to ``GraspService.receive_mesh``; nothing here knows ROS.
+
+Caches (both least recently used, both keyed by content, never by object identity):
+
+- objects: ``(mesh digest, decomposition parameters)`` to a future of the
+  ``objects.GraspableObject`` (a decomposition runs once per mesh, in the background; a
+  request that arrives while it runs waits for the same future). ``object_id`` names are
+  aliases of a mesh; the last topic mesh is kept too.
+- plans: ``(object key, gripper, plan parameters)`` to a future of the ``PlanResult`` in the
+  object's own frame. A request that differs only in ``mesh_pose`` or header gets the cached
+  plan with the new pose applied by the response adapter: no planning at all.
+
+Failures never raise out of ``plan``: every outcome carries an ``Outcome`` code and a message
+saying what was wrong and what to change.
+"""
+
+import collections
+import concurrent.futures
+import dataclasses
+import threading
+import time
+import traceback
+
+from quadgrasp_core.decomposition.meshes import mesh_digest
+from quadgrasp_core.errors import GripperError, MeshError, ParameterError, PlanningTimeout
+from quadgrasp_core.grasping import planner
+from quadgrasp_core.grasping.rejections import no_grasp_explanation, no_surface_explanation
+from quadgrasp_core.objects import GraspableObject
+from quadgrasp_core.serving.requests import Outcome, PlanOutcome, RequestFailure
+from quadgrasp_core.serving.workers import Workers
+
+# Threads that run decompositions: a new mesh is decomposed while others are planned on.
+DECOMPOSITION_THREADS = 2
+# Threads that run plans (the GIL interleaves them; numpy, numba and fcl release it).
+PLANNING_THREADS = 4
+# A mesh may have at most this many vertices per allowed triangle (max_mesh_faces): a triangle
+# soup has 3; more means unused vertices that would only cost conversion time.
+MAX_VERTICES_PER_FACE = 3
+# Slice, in seconds, in which a waiting request checks whether the service is shutting down.
+WAIT_SLICE = 0.05
+# Seconds a plan may run past its request's deadline before the request gives up on it (the
+# planner checks the deadline itself between candidates; this only covers a stage in flight).
+PLAN_GRACE = 1.0
+
+
+@dataclasses.dataclass
+class _Entry:
+    """A cached prepared object (possibly still being prepared) of one mesh."""
+
+    key: tuple
+    label: str
+    n_faces: int
+    future: concurrent.futures.Future
+    seconds: float = 0.0
+
+
+@dataclasses.dataclass(frozen=True)
+class MeshSource:
+    """A mesh to plan on: arrays, content hash and a label for log lines."""
+
+    vertices: object
+    faces: object
+    digest: str
+    label: str
+
+
+class GraspService:
+    """
+    Object and plan caches with their worker threads (see the module docstring).
+
+    The constructor starts daemon threads and returns at once. ``shutdown`` stops them and
+    makes waiting requests answer INTERNAL_ERROR ("shutting down") within ``WAIT_SLICE``.
+    ``on_prepare(label, n_faces, digest)``, when given, is called each time a mesh starts
+    being prepared (the node logs it).
+    """
+
+    def __init__(self, on_prepare=None):
+        self._on_prepare = on_prepare
+        self._lock = threading.Lock()
+        self._closing = threading.Event()
+        self._objects = collections.OrderedDict()
+        self._aliases = collections.OrderedDict()
+        self._plans = collections.OrderedDict()
+        self._topic_mesh = None
+        self._topic_error = None
+        self._decomposers = Workers(DECOMPOSITION_THREADS, 'quadgrasp-decompose')
+        self._planners = Workers(PLANNING_THREADS, 'quadgrasp-plan')
+
+    # ---- meshes ----
+
+    @staticmethod
+    def size_error(n_faces, n_vertices, max_faces, what='the mesh'):
+        """Return the MESH_TOO_LARGE message for a mesh over the limits, or '' within them."""
+        if n_faces > max_faces:
+            return (f'{what} has {n_faces} triangles, more than max_mesh_faces = {max_faces}: '
+                    'simplify it (e.g. quadric decimation) or raise the parameter '
+                    'max_mesh_faces')
+        if n_vertices > MAX_VERTICES_PER_FACE * max_faces:
+            return (f'{what} has {n_vertices} vertices, more than {MAX_VERTICES_PER_FACE} per '
+                    f'allowed triangle (max_mesh_faces = {max_faces}): drop unused vertices '
+                    'or raise max_mesh_faces')
+        return ''
+
+    def receive_mesh(self, vertices, faces, settings):
+        """
+        Keep a mesh received on the topic and start preparing it in the background.
+
+        ``vertices`` (n, 3) float64 metres, ``faces`` (m, 3) int64. Returns ``(entry, hit)``:
+        the cache entry (its ``future`` gives the object) and whether it was cached already.
+        """
+        digest = mesh_digest(vertices, faces)
+        source = MeshSource(vertices, faces, digest, f'topic mesh {digest[:8]}')
+        with self._lock:
+            self._topic_mesh = source
+            self._topic_error = None
+        return self._entry(source, settings)
+
+    def reject_topic_mesh(self, code, message):
+        """Forget the topic mesh: requests without a mesh get this code and message."""
+        with self._lock:
+            self._topic_mesh = None
+            self._topic_error = (Outcome(code), message)
+
+    def _entry(self, source, settings):
+        """Return ``(entry, hit)`` of a mesh, starting its preparation when it has none."""
+        key = (source.digest, settings.decomposition_key)
+        with self._lock:
+            entry = self._objects.get(key)
+            if entry is not None:
+                future = entry.future
+                failed = future.done() and future.exception() is not None and (
+                    not isinstance(future.exception(), MeshError))
+                if not failed:
+                    self._objects.move_to_end(key)
+                    return entry, future.done()
+            entry = _Entry(key, source.label, len(source.faces), None)
+            entry.future = self._decomposers.submit(
+                self._prepare, entry, source, settings.decomposition)
+            self._objects[key] = entry
+            self._evict(settings)
+        if self._on_prepare is not None:
+            self._on_prepare(source.label, len(source.faces), source.digest)
+        return entry, False
+
+    @staticmethod
+    def _prepare(entry, source, params):
+        """Prepare the object of a cache entry (runs on a worker thread)."""
+        start = time.perf_counter()
+        try:
+            return GraspableObject.from_mesh(source.vertices, source.faces, params,
+                                             name=source.label, all_vertices_finite=True)
+        finally:
+            entry.seconds = time.perf_counter() - start
+
+    def _evict(self, settings):
+        """Drop the least recently used entries beyond the cache sizes (caller holds lock)."""
+        while len(self._objects) > settings.cache_size:
+            self._objects.popitem(last=False)
+        while len(self._aliases) > settings.cache_size:
+            self._aliases.popitem(last=False)
+        while len(self._plans) > settings.plan_cache_size:
+            self._plans.popitem(last=False)
+
+    def shrink(self, settings):
+        """Apply smaller cache sizes at once (after a parameter change)."""
+        with self._lock:
+            self._evict(settings)
+
+    def cached_object(self, vertices, faces, settings):
+        """Return the prepared object of a mesh when it is cached and ready, else None."""
+        key = (mesh_digest(vertices, faces), settings.decomposition_key)
+        with self._lock:
+            entry = self._objects.get(key)
+        if entry is None or not entry.future.done() or entry.future.exception() is not None:
+            return None
+        return entry.future.result()
+
+    def _source(self, request, settings):
+        """Return the mesh a request plans on (inline, by object_id, or the topic's)."""
+        object_id = request.object_id
+        if request.vertices is not None:
+            digest = mesh_digest(request.vertices, request.faces)
+            source = MeshSource(request.vertices, request.faces, digest,
+                                object_id or digest[:8])
+        else:
+            with self._lock:
+                source = self._aliases.get(object_id) if object_id else None
+                if source is not None:
+                    self._aliases.move_to_end(object_id)
+                else:
+                    source = self._topic_mesh
+                topic_error = self._topic_error
+            if source is None and topic_error is not None:
+                raise RequestFailure(*topic_error)
+            if source is None:
+                named = f'no mesh is cached under object_id {object_id!r}, ' if object_id else ''
+                raise RequestFailure(
+                    Outcome.NO_MESH,
+                    f'the request has no mesh, {named}and no mesh was received on the mesh '
+                    'topic: send the mesh in the request or publish it on the mesh topic')
+            if object_id:
+                source = dataclasses.replace(source, label=object_id)
+        if object_id:
+            with self._lock:
+                self._aliases[object_id] = source
+                self._aliases.move_to_end(object_id)
+                self._evict(settings)
+        return source
+
+    # ---- plans ----
+
+    def plan(self, request, settings):
+        """
+        Serve one ``PlanRequest`` with the given ``Settings``; never raises.
+
+        Returns a ``PlanOutcome`` (code, message, the plan in the object's frame, the pose).
+        """
+        start = time.perf_counter()
+        outcome = PlanOutcome(Outcome.INTERNAL_ERROR, '', translation=request.translation,
+                              rotation=request.rotation, label=request.object_id or '?',
+                              n_faces=request.n_faces)
+        try:
+            self._plan(request, settings, outcome, start)
+        except RequestFailure as exc:
+            outcome.code, outcome.message = exc.code, str(exc)
+        except MeshError as exc:
+            outcome.code, outcome.message = Outcome.INVALID_MESH, f'invalid mesh: {exc}'
+        except (GripperError, ParameterError) as exc:
+            outcome.code, outcome.message = Outcome.INVALID_REQUEST, f'invalid request: {exc}'
+        except PlanningTimeout as exc:
+            outcome.code = Outcome.TIMED_OUT
+            outcome.message = (f'timed out: {exc}; send a larger timeout (or raise '
+                               'default_timeout); a finished decomposition stays cached for '
+                               'the next call')
+        except Exception as exc:
+            outcome.code = Outcome.INTERNAL_ERROR
+            outcome.message = (f'internal error: {type(exc).__name__}: {exc}\n'
+                               f'{traceback.format_exc()}')
+        outcome.time_total = time.perf_counter() - start
+        return outcome
+
+    def _plan(self, request, settings, outcome, start):
+        """Fill ``outcome`` for a request (raises what ``plan`` maps to codes)."""
+        if request.vertices is not None:
+            error = self.size_error(request.n_faces, request.n_vertices,
+                                    settings.max_mesh_faces)
+            if error:
+                raise RequestFailure(Outcome.MESH_TOO_LARGE, error)
+        gripper = settings.gripper.with_overrides(**request.gripper_overrides)
+        timeout = request.timeout or settings.default_timeout
+        changes = {}
+        if request.max_grasps > 0:
+            changes['max_grasps'] = int(request.max_grasps)
+        if request.min_quality is not None:
+            changes['min_quality'] = request.min_quality
+        if request.surface_types is not None:
+            changes['surface_types'] = request.surface_types
+        params = dataclasses.replace(settings.plan_params, **changes)
+        outcome.gripper, outcome.e_n_model = gripper, params.e_n_model
+        deadline = time.monotonic() + timeout
+
+        source = self._source(request, settings)
+        outcome.label, outcome.n_faces = source.label, len(source.faces)
+        entry, hit = self._entry(source, settings)
+        outcome.cache_hit = hit
+        graspable = self._wait(
+            entry.future, deadline,
+            f'the decomposition of the {len(source.faces)}-face mesh took more than '
+            f'{timeout:g} s')
+        outcome.time_decomposition = 0.0 if hit else float(entry.seconds)
+        key = (entry.key, gripper, params)
+        with self._lock:
+            job = self._plans.get(key)
+            fresh = job is None or (job.done() and job.exception() is not None)
+            if fresh:
+                remaining = deadline - time.monotonic()
+                if remaining <= 0.0:
+                    raise PlanningTimeout(f'no time left for planning after the '
+                                          f'decomposition (budget {timeout:g} s)')
+                job = self._planners.submit(self._run_plan, graspable, gripper, params,
+                                            deadline)
+                self._plans[key] = job
+                self._evict(settings)
+            else:
+                self._plans.move_to_end(key)
+        outcome.plan_cache_hit = not fresh and job.done()
+        result = self._wait(job, deadline + PLAN_GRACE, f'planning took more than {timeout:g} s')
+        outcome.result = result
+        counts = result.counts
+        if result.grasps:
+            outcome.code = Outcome.SUCCESS
+            outcome.message = (f'{len(result.grasps)} grasps on {counts["surfaces_graspable"]} '
+                               f'graspable of {counts["surfaces_found"]} surfaces')
+        elif counts['surfaces_graspable'] == 0:
+            outcome.code = Outcome.NO_SUITABLE_SURFACE
+            outcome.message = no_surface_explanation(graspable.regions, params.surface_types,
+                                                     params.max_curvature)
+        else:
+            outcome.code = Outcome.NO_FEASIBLE_GRASP
+            outcome.message = no_grasp_explanation(counts, gripper.max_opening,
+                                                   params.max_curvature, params.min_quality)
+
+    @staticmethod
+    def _run_plan(graspable, gripper, params, deadline):
+        """Run the core planner with the time left before the deadline (worker thread)."""
+        remaining = deadline - time.monotonic()
+        if remaining <= 0.0:
+            raise PlanningTimeout('the request waited for a free planner past its deadline')
+        return planner.plan_grasps(graspable, gripper, params=params, timeout=remaining)
+
+    def _wait(self, future, deadline, what):
+        """Return a future's result, raising PlanningTimeout at the deadline or at shutdown."""
+        while True:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0.0:
+                raise PlanningTimeout(what)
+            if self._closing.is_set():
+                raise RequestFailure(Outcome.INTERNAL_ERROR,
+                                     'the node is shutting down; call again after restart')
+            try:
+                return future.result(timeout=min(remaining, WAIT_SLICE))
+            except concurrent.futures.TimeoutError:
+                continue
+
+    def shutdown(self):
+        """Stop the worker threads; waiting requests answer at once."""
+        self._closing.set()
+        self._decomposers.shutdown()
+        self._planners.shutdown()

@@ -1,0 +1,36 @@
+"""
+Compile the numba kernels once, so that a first plan reports its real time.
+
+The decomposition and collision kernels are compiled with ``cache=True``: the machine code is
+kept in ``__pycache__`` beside the sources and reused by every later process, but the first
+process on a machine spends 8-12 s compiling. ``scripts/setup.sh`` runs this module after the
+install (``python -m quadgrasp_core.warmup``), so the first ``quadgrasp demo`` on a fresh
+clone does not.
+"""
+
+import sys
+import time
+
+
+def compile_kernels():
+    """Plan on a small built-in shape, which runs every numba kernel; return the seconds."""
+    from quadgrasp_core.grasping.planner import plan_grasps
+    from quadgrasp_core.gripper import DEFAULT_GRIPPER, load_gripper
+    from quadgrasp_core.objects import GraspableObject
+    from quadgrasp_core.presentation import shapes
+    start = time.perf_counter()
+    for name in ('box', 'capsule'):
+        graspable = GraspableObject.from_mesh(*shapes.builtin_object(name))
+        plan_grasps(graspable, load_gripper(DEFAULT_GRIPPER))
+    return time.perf_counter() - start
+
+
+def main():
+    """Compile the kernels and print how long it took."""
+    seconds = compile_kernels()
+    print(f'numba kernels ready ({seconds:.1f} s)')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,311 @@
+"""
+Input and output of the ``quadgrasp`` command: meshes, grippers, progress, files, tables.
+
+Every input is read and every result computed before any file is written; ``Outputs`` writes
+all files at once (temporary files renamed into place), so a failure leaves none behind.
+"""
+
+import dataclasses
+import math
+import os
+import pathlib
+import sys
+import time
+
+import numpy as np
+
+#: Exit status of a run that found grasps for every mesh.
+EXIT_OK = 0
+#: Exit status of an error (bad file, bad gripper, bad value); nothing is written.
+EXIT_ERROR = 1
+#: Exit status of bad command-line usage (argparse's convention).
+EXIT_USAGE = 2
+#: Exit status when planning ran but some mesh got no grasp.
+EXIT_NO_GRASP = 3
+
+# Bounding-box diagonals outside this range (metres) get a hint about --scale.
+_PLAUSIBLE_DIAGONAL = (0.005, 3.0)
+
+
+class CliError(Exception):
+    """An error reported as one line on stderr with exit status 1."""
+
+
+@dataclasses.dataclass
+class LoadedMesh:
+    """A mesh ready for the core: arrays in metres and where they came from."""
+
+    name: str
+    source: str
+    vertices: np.ndarray
+    faces: np.ndarray
+    scale: float
+
+
+def surface_name(surface_type):
+    """Return the lower-case name of a SURFACE_* number ('elliptic_cylinder', ...)."""
+    from quadgrasp_core.decomposition.surfaces import SurfaceType
+    try:
+        return SurfaceType(int(surface_type)).name.lower()
+    except ValueError:
+        return f'type_{int(surface_type)}'
+
+
+def load_mesh(spec, scale=1.0):
+    """
+    Return a ``LoadedMesh`` of a file path or a built-in object name, scaled to metres.
+
+    Parameters
+    ----------
+    spec : str
+        A mesh file trimesh can read, or one of ``presentation.shapes.BUILTIN_OBJECTS``.
+    scale : float
+        Factor applied to the coordinates (0.001 for a file in millimetres).
+
+    Raises
+    ------
+    CliError
+        When the file is missing or unreadable, or holds no triangles.
+
+    """
+    from quadgrasp_core.presentation import shapes
+    if not (math.isfinite(scale) and scale > 0.0):
+        raise CliError(f'--scale must be a finite number > 0, got {scale!r}')
+    path = pathlib.Path(spec)
+    if path.is_file():
+        import trimesh
+        try:
+            loaded = trimesh.load(str(path), force='mesh', process=False)
+        except Exception as error:  # trimesh raises many types for bad files
+            detail = str(error).strip().splitlines()
+            raise CliError(f'cannot read mesh {spec}: '
+                           f'{detail[0] if detail else type(error).__name__}') from error
+        vertices = np.asarray(getattr(loaded, 'vertices', np.zeros((0, 3))), dtype=np.float64)
+        faces = np.asarray(getattr(loaded, 'faces', np.zeros((0, 3))), dtype=np.int64)
+        if faces.ndim != 2 or len(faces) == 0:
+            raise CliError(f'cannot read mesh {spec}: no triangles found (is it a mesh file?)')
+        name, source = path.stem, str(path)
+    elif spec in shapes.BUILTIN_OBJECTS:
+        vertices, faces = shapes.builtin_object(spec)
+        name, source = spec, f'builtin:{spec}'
+    elif path.exists():
+        raise CliError(f'mesh {spec} is not a regular file')
+    else:
+        raise CliError(f'mesh {spec}: no such file, and not a built-in object '
+                       f'(built-in: {", ".join(shapes.BUILTIN_OBJECTS)})')
+    return LoadedMesh(name, source, vertices * float(scale), faces, float(scale))
+
+
+def scale_hint(mesh):
+    """Return a warning when the mesh's size looks like the wrong unit, else ''."""
+    finite = mesh.vertices[np.isfinite(mesh.vertices).all(axis=1)]
+    if len(finite) == 0:
+        return ''
+    diagonal = float(np.linalg.norm(finite.max(axis=0) - finite.min(axis=0)))
+    low, high = _PLAUSIBLE_DIAGONAL
+    if diagonal > high:
+        return (f'warning: {mesh.name} is {diagonal:g} m across; if its unit is millimetres, '
+                f'pass --scale 0.001')
+    if 0.0 < diagonal < low:
+        return (f'warning: {mesh.name} is only {diagonal:g} m across; if its unit is not '
+                f'metres, pass --scale')
+    return ''
+
+
+def load_gripper_option(spec):
+    """Return the Gripper of a preset name or YAML path, as a CliError when invalid."""
+    from quadgrasp_core.errors import QuadgraspError
+    from quadgrasp_core.gripper import load_gripper
+    try:
+        return load_gripper(spec)
+    except (QuadgraspError, OSError) as error:
+        raise CliError(f'--gripper {spec}: {error}') from error
+
+
+def prepare_object(mesh):
+    """Return the prepared object of a loaded mesh, translating MeshError into CliError."""
+    from quadgrasp_core.errors import QuadgraspError
+    from quadgrasp_core.objects import GraspableObject
+    try:
+        return GraspableObject.from_mesh(mesh.vertices, mesh.faces, name=mesh.name)
+    except QuadgraspError as error:
+        raise CliError(f'mesh {mesh.source}: {error}') from error
+
+
+class Progress:
+    """A progress bar on stderr: tqdm when installed, else a one-line text bar."""
+
+    def __init__(self, total, enabled):
+        """Start a bar of ``total`` steps; draw nothing unless ``enabled``."""
+        self.total, self.done, self.enabled = total, 0, enabled
+        self.text, self.start = '', time.monotonic()
+        self._tqdm = None
+        if enabled:
+            try:
+                import tqdm
+                self._tqdm = tqdm.tqdm(total=total, file=sys.stderr, unit='step',
+                                       dynamic_ncols=True, leave=False)
+            except ImportError:
+                self._tqdm = None
+
+    def stage(self, text):
+        """Show what is being done now."""
+        self.text = text
+        if not self.enabled:
+            return
+        if self._tqdm is not None:
+            self._tqdm.set_description(text)
+        else:
+            self._draw()
+
+    def advance(self):
+        """Mark one step done."""
+        self.done += 1
+        if not self.enabled:
+            return
+        if self._tqdm is not None:
+            self._tqdm.update(1)
+        else:
+            self._draw()
+
+    def _draw(self):
+        width = 24
+        filled = int(round(width * self.done / max(1, self.total)))
+        elapsed = time.monotonic() - self.start
+        line = (f'[{"#" * filled}{"." * (width - filled)}] {self.done}/{self.total} '
+                f'{elapsed:5.1f}s {self.text}')
+        sys.stderr.write('\r' + line[:110].ljust(110))
+        sys.stderr.flush()
+
+    def close(self):
+        """Remove the bar."""
+        if not self.enabled:
+            return
+        if self._tqdm is not None:
+            self._tqdm.close()
+        else:
+            sys.stderr.write('\r' + ' ' * 110 + '\r')
+            sys.stderr.flush()
+
+
+def progress_enabled(args):
+    """Return whether to draw a progress bar (a terminal on stderr, or --progress)."""
+    if args.progress is not None:
+        return args.progress
+    return sys.stderr.isatty()
+
+
+def plural(number, noun):
+    """Return '1 region', '3 regions' and the like."""
+    return f'{number} {noun}' + ('' if number == 1 else 's')
+
+
+class Outputs:
+    """Output files written all at once at the end: temporary files renamed into place."""
+
+    def __init__(self):
+        self.pending = []
+
+    def add_text(self, path, text):
+        """Queue a text file (``-``: standard output, written at commit)."""
+        self.pending.append(('text', path, text))
+
+    def add_figure(self, path, figure):
+        """Queue a PNG of a matplotlib figure."""
+        self.pending.append(('figure', path, figure))
+
+    def commit(self):
+        """Write every queued file; on any failure remove them all and raise CliError."""
+        from quadgrasp_core.presentation.rendering import open_temporary
+        temporaries = []
+        try:
+            for kind, path, payload in self.pending:
+                if kind == 'text' and path == '-':
+                    continue
+                target = pathlib.Path(path)
+                if target.is_dir():
+                    raise CliError(f'cannot write {path}: it is a directory')
+                target.parent.mkdir(parents=True, exist_ok=True)
+                handle, temporary = open_temporary(target)
+                temporaries.append((temporary, target))
+                with os.fdopen(handle, 'wb') as stream:
+                    if kind == 'text':
+                        stream.write(payload.encode('utf-8'))
+                    else:
+                        payload.savefig(stream, format='png', facecolor='white')
+            for temporary, target in temporaries:
+                os.replace(temporary, target)
+        except OSError as error:
+            for temporary, _ in temporaries:
+                if os.path.exists(temporary):
+                    os.unlink(temporary)
+            raise CliError(f'cannot write output: {error}') from error
+        except BaseException:
+            for temporary, _ in temporaries:
+                if os.path.exists(temporary):
+                    os.unlink(temporary)
+            raise
+        for kind, path, payload in self.pending:
+            if kind == 'text' and path == '-':
+                sys.stdout.write(payload)
+                sys.stdout.flush()
+
+
+def png_paths(png, meshes):
+    """Return one PNG path per mesh: ``png`` itself for one mesh, ``<stem>_<name>`` else."""
+    if png is None:
+        return [None] * len(meshes)
+    if len(meshes) == 1:
+        return [png]
+    base = pathlib.Path(png)
+    names, paths = set(), []
+    for index, mesh in enumerate(meshes):
+        name = mesh.name if mesh.name not in names else f'{mesh.name}_{index}'
+        names.add(name)
+        paths.append(str(base.with_name(f'{base.stem}_{name}{base.suffix or ".png"}')))
+    return paths
+
+
+def check_writable(*paths):
+    """Raise CliError early when an output's directory cannot be created or written."""
+    for path in paths:
+        if path is None or path == '-':
+            continue
+        target = pathlib.Path(path)
+        if target.is_dir():
+            raise CliError(f'cannot write {path}: it is a directory')
+        parent = target.parent
+        while not parent.exists() and parent != parent.parent:
+            parent = parent.parent
+        if not os.access(parent, os.W_OK):
+            raise CliError(f'cannot write {path}: directory {parent} is not writable')
+
+
+def region_table(decomposition):
+    """Return the text table of regions printed by ``segment``."""
+    lines = [f'{"id":>4s}  {"type":<22s}{"faces":>6s}{"area cm2":>10s}{"fit err":>10s}'
+             f'  {"semi-axes / length (mm)":<30s}']
+    for region in decomposition.regions:
+        semi = np.asarray(region.semi_axes, dtype=np.float64) * 1000.0
+        if int(region.surface_type) == 3:  # elliptic cylinder: end ellipse and length
+            shape = f'{semi[0]:.1f} x {semi[1]:.1f}, l {region.length * 1000.0:.1f}'
+        elif int(region.surface_type) in (1, 2):
+            shape = ' x '.join(f'{s:.1f}' for s in semi)
+        else:
+            shape = ''
+        lines.append(f'{region.id:>4d}  {surface_name(region.surface_type):<22s}'
+                     f'{len(region.face_indices):>6d}{region.area * 1e4:>10.2f}'
+                     f'{region.fit_error:>10.2e}  {shape:<30s}')
+    return '\n'.join(lines) + '\n'
+
+
+def grasp_table(rows):
+    """Return a ranked grasp table from rows of (rank, quality, opening, type, id, p, q)."""
+    lines = [f'{"rank":>4s}  {"quality":>8s}  {"opening":>8s}  {"surface":<22s}'
+             f'{"position (m)":<28s}  {"quaternion (x, y, z, w)":<34s}']
+    for rank, quality, opening, surface, surface_id, position, quaternion in rows:
+        p = ', '.join(f'{v:+.4f}' for v in position)
+        q = ', '.join(f'{v:+.3f}' for v in quaternion)
+        lines.append(f'{rank:>4d}  {quality:>8.4f}  {opening * 1000:>5.1f} mm  '
+                     f'{f"{surface} #{surface_id}":<22s}{p:<28s}  {q:<34s}')
+    return '\n'.join(lines) + '\n'

@@ -1,0 +1,207 @@
+"""The offline subcommands ``quadgrasp segment`` and ``quadgrasp plan`` (no ROS imported)."""
+
+import json
+import math
+import sys
+import time
+
+import numpy as np
+from quadgrasp_ros.cli_io import check_writable, CliError, EXIT_NO_GRASP, EXIT_OK, grasp_table
+from quadgrasp_ros.cli_io import load_gripper_option, load_mesh, Outputs, plural, png_paths
+from quadgrasp_ros.cli_io import prepare_object, Progress, progress_enabled, region_table
+from quadgrasp_ros.cli_io import scale_hint, surface_name
+from quadgrasp_ros.cli_json import grasp_json, input_face_labels, json_mapping, json_number
+from quadgrasp_ros.cli_json import JSON_VERSION, mesh_json, region_json
+
+
+def render_decomposition(decomposition, grasps=None, gripper=None, title='', subtitle='',
+                         max_grasps=None, note=''):
+    """Return a figure of the cleaned mesh coloured by region type, with grasps."""
+    from quadgrasp_core.presentation import rendering
+    clean = decomposition.mesh
+    region_types = np.array([int(r.surface_type) for r in decomposition.regions],
+                            dtype=np.int64)
+    options = {}
+    if max_grasps is not None:
+        options['max_grasps'] = max_grasps
+    return rendering.render_figure(
+        clean.vertices, clean.faces, face_labels=decomposition.face_labels,
+        region_types=region_types, grasps=grasps, gripper=gripper, title=title,
+        subtitle=subtitle, note=note, **options)
+
+
+def cmd_segment(args):
+    """Run ``quadgrasp segment``; return the exit status."""
+    check_writable(args.json, args.png)
+    mesh = load_mesh(args.mesh, args.scale)
+    hint = scale_hint(mesh)
+    if hint:
+        print(hint, file=sys.stderr)
+    progress = Progress(2 if args.png else 1, progress_enabled(args))
+    try:
+        progress.stage(f'{mesh.name}: decomposing')
+        decomposition = prepare_object(mesh).decomposition
+        progress.advance()
+        outputs = Outputs()
+        if args.png:
+            progress.stage(f'{mesh.name}: rendering')
+            counts = {}
+            for region in decomposition.regions:
+                counts[region.surface_type] = counts.get(region.surface_type, 0) + 1
+            subtitle = (f'{len(decomposition.mesh.faces)} faces, {len(decomposition.regions)} '
+                        f'regions; decomposition {decomposition.timings.get("total", 0.0):.2f} s'
+                        if 'total' in decomposition.timings else
+                        f'{len(decomposition.mesh.faces)} faces, '
+                        f'{plural(len(decomposition.regions), "region")}')
+            outputs.add_figure(args.png, render_decomposition(
+                decomposition, title=f'{mesh.name}: surface decomposition',
+                subtitle=subtitle))
+            progress.advance()
+    finally:
+        progress.close()
+    if args.json:
+        document = {
+            'format': 'quadgrasp-segment',
+            'version': JSON_VERSION,
+            'mesh': mesh_json(mesh, decomposition),
+            'regions': [region_json(r) for r in decomposition.regions],
+            'face_labels': input_face_labels(decomposition, len(mesh.faces)).tolist(),
+            'timings': json_mapping(decomposition.timings),
+        }
+        outputs.add_text(args.json, json.dumps(document, indent=1, allow_nan=False) + '\n')
+    outputs.commit()
+    if args.json != '-':
+        print(f'{mesh.name} ({mesh.source}): {len(decomposition.mesh.faces)} faces, '
+              f'{plural(len(decomposition.regions), "region")}')
+        sys.stdout.write(region_table(decomposition))
+        for path in (args.json, args.png):
+            if path:
+                print(f'wrote {path}')
+    return EXIT_OK
+
+
+def no_grasp_message(result, gripper, params):
+    """Return why a plan found no grasp (the core's explanation, as the node gives it)."""
+    from quadgrasp_core.grasping.rejections import no_grasp_explanation
+    from quadgrasp_core.grasping.rejections import no_surface_explanation
+    if not result.counts.get('surfaces_graspable', 0):
+        return no_surface_explanation(result.graspable.regions, params.surface_types,
+                                      params.max_curvature)
+    return no_grasp_explanation(result.counts, gripper.max_opening, params.max_curvature,
+                                params.min_quality)
+
+
+def plan_params_option(args):
+    """Return the core PlanParams of the command line's options."""
+    from quadgrasp_core.errors import QuadgraspError
+    from quadgrasp_core.grasping.planner import PlanParams
+    values = {'max_grasps': args.top}
+    if args.min_quality is not None:
+        values['min_quality'] = args.min_quality
+    try:
+        return PlanParams(**values)
+    except (QuadgraspError, TypeError, ValueError) as error:
+        raise CliError(f'bad planning option: {error}') from error
+
+
+def cmd_plan(args):
+    """Run ``quadgrasp plan``; return the exit status."""
+    if args.top < 1:
+        raise CliError(f'--top must be >= 1, got {args.top}')
+    if args.timeout is not None and not (math.isfinite(args.timeout) and args.timeout > 0):
+        raise CliError(f'--timeout must be a finite number of seconds > 0, got {args.timeout}')
+    if args.min_quality is not None and not (math.isfinite(args.min_quality)
+                                             and args.min_quality >= 0):
+        raise CliError(f'--min-quality must be finite and >= 0, got {args.min_quality}')
+    gripper = load_gripper_option(args.gripper)
+    # Every input is read before any work, so a bad file fails fast.
+    meshes = [load_mesh(spec, args.scale) for spec in args.mesh]
+    pngs = png_paths(args.png, meshes)
+    check_writable(args.json, *pngs)
+    from quadgrasp_core.errors import PlanningTimeout
+    from quadgrasp_core.errors import QuadgraspError
+    from quadgrasp_core.grasping.planner import plan_grasps
+    params = plan_params_option(args)
+    for mesh in meshes:
+        hint = scale_hint(mesh)
+        if hint:
+            print(hint, file=sys.stderr)
+    steps_per_mesh = 3 if args.png else 2
+    progress = Progress(steps_per_mesh * len(meshes), progress_enabled(args))
+    outputs = Outputs()
+    results = []
+    try:
+        for index, mesh in enumerate(meshes):
+            tag = f'[{index + 1}/{len(meshes)}] {mesh.name}' if len(meshes) > 1 else mesh.name
+            progress.stage(f'{tag}: decomposing')
+            started = time.perf_counter()
+            graspable = prepare_object(mesh)
+            decomposition = graspable.decomposition
+            decomposition_seconds = time.perf_counter() - started
+            progress.advance()
+            progress.stage(f'{tag}: planning')
+            try:
+                result = plan_grasps(graspable, gripper, params=params, timeout=args.timeout)
+            except PlanningTimeout as error:
+                raise CliError(f'mesh {mesh.source}: planning timed out ({error}); raise '
+                               f'--timeout') from error
+            except QuadgraspError as error:
+                raise CliError(f'mesh {mesh.source}: {error}') from error
+            progress.advance()
+            grasps = list(result.grasps)
+            message = (plural(len(grasps), 'grasp') if grasps
+                       else no_grasp_message(result, gripper, params))
+            # The planner plans on the prepared object: account for its decomposition here.
+            timings = dict(result.timings)
+            timings['decomposition'] = decomposition_seconds
+            timings['total'] = decomposition_seconds + float(result.timings.get('total', 0.0))
+            results.append((mesh, decomposition, result, message, timings))
+            if pngs[index]:
+                progress.stage(f'{tag}: rendering')
+                subtitle = (f'{len(decomposition.mesh.faces)} faces, '
+                            f'{plural(len(decomposition.regions), "region")}, '
+                            f'{plural(len(grasps), "grasp")} '
+                            f'for {gripper.name}; decomposed and planned in '
+                            f'{timings["total"]:.2f} s')
+                outputs.add_figure(pngs[index], render_decomposition(
+                    decomposition, grasps, gripper,
+                    title=f'{mesh.name}: top grasps', subtitle=subtitle,
+                    max_grasps=min(args.top, 5), note='' if grasps else message))
+                progress.advance()
+    finally:
+        progress.close()
+    if args.json:
+        document = {
+            'format': 'quadgrasp-plan',
+            'version': JSON_VERSION,
+            'gripper': {key: (json_number(value) if isinstance(value, float) else value)
+                        for key, value in gripper.to_dict().items()},
+            'params': {'top': args.top, 'min_quality': args.min_quality,
+                       'timeout': args.timeout, 'scale': args.scale},
+            'results': [{
+                'mesh': mesh_json(mesh, decomposition),
+                'success': bool(result.grasps),
+                'message': message,
+                'grasps': [grasp_json(g) for g in result.grasps],
+                'counts': json_mapping(result.counts),
+                'timings': json_mapping(timings),
+                'decomposition_timings': json_mapping(decomposition.timings),
+                'torque_scale': json_number(result.torque_scale),
+            } for mesh, decomposition, result, message, timings in results],
+        }
+        outputs.add_text(args.json, json.dumps(document, indent=1, allow_nan=False) + '\n')
+    outputs.commit()
+    if args.json != '-':
+        for mesh, decomposition, result, message, timings in results:
+            print(f'{mesh.name} ({mesh.source}): {plural(len(decomposition.regions), "region")}, '
+                  f'{message} [{gripper.name}, {timings["total"]:.2f} s]')
+            if result.grasps:
+                rows = [(g.rank, g.quality, g.opening_width, surface_name(g.surface_type),
+                         g.surface_id, g.position, g.quaternion_xyzw) for g in result.grasps]
+                sys.stdout.write(grasp_table(rows))
+        for path in [args.json] + [p for p in pngs if p]:
+            if path:
+                print(f'wrote {path}')
+    if any(not entry[2].grasps for entry in results):
+        return EXIT_NO_GRASP
+    return EXIT_OK
