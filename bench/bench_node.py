@@ -11,7 +11,9 @@ Prints three tables:
    /work/shared/meshes, or a built-in object when absent), cold (decomposition included) and
    cached, over the core planner's own time for the same work (``plan_grasps`` with and
    without a decomposition), and over a no-op PlanGrasps service on the same executors.
-3. Responses lost in bursts of 50 calls from 5 new client nodes in another participant, by the
+3. 100 re-plans of the cached object at new mesh poses from 5 client processes at once: how
+   many are answered and when the last answer arrives.
+4. Responses lost in bursts of 50 calls from 5 new client nodes in another participant, by the
    clients' QoS history depth (10, the services default, and 100).
 
 Usage: ``python bench/bench_node.py [--repeats N] [--mesh PATH] [--skip-conversion]
@@ -39,6 +41,7 @@ from msg_adapters.services import plan_request  # noqa: E402
 import numpy as np  # noqa: E402
 from quadgrasp_core.grasping import planner as core_planner  # noqa: E402
 from quadgrasp_core.gripper import load_gripper  # noqa: E402
+from quadgrasp_core.objects import GraspableObject  # noqa: E402
 from quadgrasp_core.presentation.shapes import builtin_object  # noqa: E402
 from quadgrasp_interfaces.srv import PlanGrasps  # noqa: E402
 from quadgrasp_ros.grasp_planner import EXECUTOR_THREADS  # noqa: E402
@@ -51,7 +54,6 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.qos import QoSProfile  # noqa: E402
 from rclpy.qos import ReliabilityPolicy  # noqa: E402
-from rclpy.serialization import deserialize_message  # noqa: E402
 from rclpy.serialization import serialize_message  # noqa: E402
 from shape_msgs.msg import Mesh  # noqa: E402
 from shape_msgs.msg import MeshTriangle  # noqa: E402
@@ -124,28 +126,37 @@ def load_mesh(path):
     return vertices, faces, 'builtin bottle'
 
 
+def _start_node(context, **overrides):
+    """Return (node, executor, thread) of a grasp_planner spun as main() spins it."""
+    node = GraspPlannerNode(context=context, parameter_overrides=[
+        Parameter('publish_markers', value=False)] + [
+        Parameter(key, value=value) for key, value in overrides.items()])
+    executor = MultiThreadedExecutor(num_threads=EXECUTOR_THREADS, context=context)
+    executor.add_node(node)
+    thread = threading.Thread(target=executor.spin, daemon=True)
+    thread.start()
+    return node, executor, thread
+
+
+def _pose(k):
+    """Return (position, quaternion) of the k-th re-plan pose: a walk with turns about z."""
+    angle = 0.37 * k
+    return ((0.3 + 0.01 * k, -0.2 + 0.005 * k, 0.75),
+            (0.0, 0.0, float(np.sin(angle / 2.0)), float(np.cos(angle / 2.0))))
+
+
 def round_trip_table(vertices, faces, name, repeats):
     """Print the service round trip over the core planner's own time (medians, same process)."""
     gripper = load_gripper()
-    params = core_planner.PlanParams()
     # Warm up (numba caches, imports) on other content, so neither side pays it.
-    core_planner.plan_grasps(vertices * 1.5, faces, gripper, params)
-
-    # As in deployment: the node spun by main()'s MultiThreadedExecutor (here in a thread),
-    # the client on its own SingleThreadedExecutor.
+    core_planner.plan_grasps(GraspableObject.from_mesh(vertices * 1.5, faces), gripper)
     context = Context()
     rclpy.init(context=context)
-    node = GraspPlannerNode(context=context, parameter_overrides=[
-        Parameter('publish_markers', value=False)])
-    # Baseline: a PlanGrasps service that answers at once, on the node's executor.
+    node, server_executor, server_thread = _start_node(context)
     noop_node = rclpy.create_node('bench_noop', context=context)
     noop_node.create_service(PlanGrasps, 'noop_plan_grasps', lambda request, response: response,
                              callback_group=ReentrantCallbackGroup())
-    server_executor = MultiThreadedExecutor(num_threads=EXECUTOR_THREADS, context=context)
-    server_executor.add_node(node)
     server_executor.add_node(noop_node)
-    server_thread = threading.Thread(target=server_executor.spin, daemon=True)
-    server_thread.start()
     client_node = rclpy.create_node('bench_client', context=context)
     client = client_node.create_client(PlanGrasps, 'plan_grasps')
     noop = client_node.create_client(PlanGrasps, 'noop_plan_grasps')
@@ -172,42 +183,35 @@ def round_trip_table(vertices, faces, name, repeats):
             # Fresh content each time (a 1 nm shift): nothing cached on either side.
             shifted = vertices + (k + 1) * 1e-9
             start = time.perf_counter()
-            result = core_planner.plan_grasps(shifted, faces, gripper, params)
+            graspable = GraspableObject.from_mesh(shifted, faces)
+            core_planner.plan_grasps(graspable, gripper)
             record('core cold', time.perf_counter() - start)
-            shifted = vertices + (k + 1) * 2e-9
-            request = plan_request(shifted, faces, timeout=600.0)
+            request = plan_request(vertices + (k + 1) * 2e-9, faces, timeout=600.0)
             start = time.perf_counter()
             response = call(request)
             record('rt cold', time.perf_counter() - start)
             record('node cold', response.time_total)
             assert response.success and not response.cache_hit, response.message
-        decomposition = result.decomposition
         start = time.perf_counter()
         request = plan_request(vertices, faces, object_id='bench', timeout=600.0)
         record('build', time.perf_counter() - start)
         call(request)
-        by_id = plan_request(object_id='bench', timeout=600.0)
-        for _ in range(repeats):
+        for k in range(repeats):
             start = time.perf_counter()
-            core_planner.plan_grasps(vertices, faces, gripper, params,
-                                     decomposition=decomposition)
+            core_planner.plan_grasps(graspable, gripper)
             record('core cached', time.perf_counter() - start)
             start = time.perf_counter()
-            call(by_id, noop)
+            call(PlanGrasps.Request(), noop)
             record('rt noop', time.perf_counter() - start)
-            start = time.perf_counter()
-            data = serialize_message(request)
-            record('serialize', time.perf_counter() - start)
-            start = time.perf_counter()
-            deserialize_message(data, PlanGrasps.Request)
-            record('deserialize', time.perf_counter() - start)
-            for key, req in (('mesh', request), ('id', by_id)):
+            position, quaternion = _pose(k)
+            moved = plan_request(object_id='bench', timeout=600.0, mesh_position=position,
+                                 mesh_quaternion=quaternion)
+            for key, req in (('mesh', request), ('moved', moved)):
                 start = time.perf_counter()
                 response = call(req)
                 record(f'rt {key}', time.perf_counter() - start)
                 record(f'node {key}', response.time_total)
-                record(f'plan {key}', response.time_postures + response.time_quality)
-                assert response.cache_hit and response.success
+                assert response.cache_hit and response.success, response.message
     finally:
         executor.shutdown(timeout_sec=5.0)
         server_executor.shutdown(timeout_sec=5.0)
@@ -222,31 +226,103 @@ def round_trip_table(vertices, faces, name, repeats):
           f'{len(response.qualities)} grasps; medians of {n_cold} cold / {repeats} cached runs')
     print(f'{"quantity":62s} {"seconds":>9s}')
     table = [
-        ('core: plan_grasps() cold (decomposition inside)', med['core cold']),
-        ('core: plan_grasps() with the cached decomposition', med['core cached']),
+        ('core: prepare + plan_grasps() cold', med['core cold']),
+        ('core: plan_grasps() on the prepared object', med['core cached']),
         ('client: build the request (arrays -> Mesh object)', med['build']),
-        ('round trip cold (new mesh, decomposition included)', med['rt cold']),
-        ('round trip cached, mesh in the request', med['rt mesh']),
-        ('round trip cached, by object_id (no mesh sent)', med['rt id']),
-        ('  of which planner (time_postures + time_quality)', med['plan id']),
-        ('  of which node callback outside the planner', med['node id'] - med['plan id']),
-        ('  of which transport + executor (round trip - time_total)',
-         med['rt id'] - med['node id']),
+        ('round trip cold (new mesh, decomposition and plan)', med['rt cold']),
+        ('round trip, cached object, mesh in the request', med['rt mesh']),
+        ('round trip, re-plan at a new mesh_pose (by object_id)', med['rt moved']),
+        ('  of which node callback (time_total)', med['node moved']),
         ('baseline: round trip of a no-op PlanGrasps service', med['rt noop']),
-        ('ROS layer, by object_id (round trip - planner)', med['rt id'] - med['plan id']),
-        ('ROS layer over the no-op baseline (by object_id)',
-         med['rt id'] - med['plan id'] - med['rt noop']),
-        ('rclpy: serialize the request with mesh (client side)', med['serialize']),
-        ('rclpy: deserialize the request with mesh (node side)', med['deserialize']),
-        ('ROS layer + mesh conversion/transport (mesh in request)',
-         med['rt mesh'] - med['plan mesh']),
-        ('ROS layer cold (round trip cold - core cold)', med['rt cold'] - med['core cold']),
     ]
     for label, seconds in table:
         print(f'{label:62s} {seconds:9.4f}')
-    print(f'ratio round trip / core: cold {med["rt cold"] / med["core cold"]:.3f}, cached by '
-          f'object_id {med["rt id"] / med["core cached"]:.3f}, cached with mesh '
-          f'{med["rt mesh"] / med["core cached"]:.3f}')
+    print(f'ratio re-plan at a new pose / cold round trip: {med["rt moved"] / med["rt cold"]:.4f}'
+          f' (target <= 0.05); re-plan / no-op: {med["rt moved"] / med["rt noop"]:.2f}')
+
+
+_CLIENT_SCRIPT = """
+import json, os, sys, time
+sys.path.insert(0, {repo!r})
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from msg_adapters.services import plan_request
+from quadgrasp_interfaces.srv import PlanGrasps
+import numpy as np
+index, calls, go = int(sys.argv[1]), int(sys.argv[2]), sys.argv[3]
+context = Context()
+rclpy.init(context=context)
+node = rclpy.create_node(f'replan_client_{{index}}', context=context)
+client = node.create_client(PlanGrasps, 'plan_grasps', qos_profile=QoSProfile(
+    depth=100, reliability=ReliabilityPolicy.RELIABLE))
+executor = SingleThreadedExecutor(context=context)
+executor.add_node(node)
+assert client.wait_for_service(timeout_sec=30.0)
+print('ready', flush=True)
+while not os.path.exists(go):
+    time.sleep(0.001)
+futures, sent = [], []
+for k in range(calls):
+    angle = 0.37 * (index * calls + k)
+    request = plan_request(object_id='replan', timeout=60.0,
+                           mesh_position=(0.3 + 0.001 * k, 0.01 * index, 0.75),
+                           mesh_quaternion=(0.0, 0.0, np.sin(angle / 2), np.cos(angle / 2)))
+    sent.append(time.time())
+    futures.append(client.call_async(request))
+end = time.monotonic() + 30.0
+while time.monotonic() < end and not all(f.done() for f in futures):
+    executor.spin_once(timeout_sec=0.01)
+done = [f.done() and f.result().success for f in futures]
+print(json.dumps({{'answered': sum(done), 'calls': calls, 'last': time.time()}}), flush=True)
+node.destroy_node()
+rclpy.shutdown(context=context)
+"""
+
+
+def replan_burst_table(vertices, faces, name, n_clients=5, calls=20):
+    """Print 100 re-plans at new mesh poses from 5 client processes of a cached object."""
+    import json
+    import subprocess
+    import tempfile
+    repo = str(pathlib.Path(__file__).resolve().parents[1])
+    context = Context()
+    rclpy.init(context=context)
+    node, server_executor, server_thread = _start_node(context)
+    client_node = rclpy.create_node('replan_warm', context=context)
+    client = client_node.create_client(PlanGrasps, 'plan_grasps')
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(client_node)
+    assert client.wait_for_service(timeout_sec=10.0)
+    future = client.call_async(plan_request(vertices, faces, object_id='replan', timeout=600.0))
+    executor.spin_until_future_complete(future, timeout_sec=600.0)
+    cold = future.result()
+    assert cold.success, cold.message
+    with tempfile.TemporaryDirectory() as folder:
+        go = os.path.join(folder, 'go')
+        processes = [subprocess.Popen(
+            [sys.executable, '-c', _CLIENT_SCRIPT.format(repo=repo), str(i), str(calls), go],
+            stdout=subprocess.PIPE, text=True) for i in range(n_clients)]
+        for process in processes:
+            assert process.stdout.readline().strip() == 'ready'
+        start = time.time()
+        pathlib.Path(go).touch()
+        reports = [json.loads(process.stdout.readline()) for process in processes]
+        for process in processes:
+            process.wait(timeout=60.0)
+    executor.shutdown(timeout_sec=5.0)
+    server_executor.shutdown(timeout_sec=5.0)
+    server_thread.join(timeout=5.0)
+    client_node.destroy_node()
+    node.destroy_node()
+    rclpy.shutdown(context=context)
+    answered = sum(r['answered'] for r in reports)
+    total = max(r['last'] for r in reports) - start
+    print(f'\nRe-plans of a cached object at new mesh poses, {name} ({len(faces)} faces): '
+          f'{n_clients} client processes x {calls} concurrent calls (client QoS depth 100)')
+    print(f'cold plan (node time) {cold.time_total:.3f} s; {answered}/{n_clients * calls} '
+          f'answered with grasps; all answered {total:.3f} s after the start (target <= 2 s)')
 
 
 def burst_table(rounds, calls=50, n_clients=5):
@@ -330,6 +406,7 @@ def main():
     if not args.skip_round_trip:
         vertices, faces, name = load_mesh(args.mesh)
         round_trip_table(vertices, faces, name, args.repeats)
+        replan_burst_table(vertices, faces, name)
     if args.burst_rounds > 0:
         burst_table(args.burst_rounds)
 

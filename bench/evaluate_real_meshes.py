@@ -11,7 +11,12 @@ so runs on different machines compare.
 Usage::
 
     python bench/evaluate_real_meshes.py [--meshes DIR] [--gripper NAME] [--out FILE]
-        [--repeat N] [--only NAME ...]
+        [--repeat N] [--only NAME ...] [--support-plane lowest|A,B,C,D]
+
+Every mesh is planned twice: with the default ``PlanParams`` (no support plane), whose
+columns are the main table, and with the support plane (default ``lowest``: the horizontal
+plane through the mesh's lowest vertex, normal +z), whose rejections and grasps are the
+``table`` columns.
 """
 
 import argparse
@@ -33,7 +38,9 @@ sys.path.insert(0, str(REPO))
 
 from quadgrasp_core.decomposition.surfaces import SurfaceType  # noqa: E402
 from quadgrasp_core.errors import QuadgraspError  # noqa: E402
+from quadgrasp_core.grasping import reach  # noqa: E402
 from quadgrasp_core.grasping.planner import plan_grasps  # noqa: E402
+from quadgrasp_core.grasping.results import PlanParams  # noqa: E402
 from quadgrasp_core.gripper import DEFAULT_GRIPPER, load_gripper  # noqa: E402
 from quadgrasp_core.objects import GraspableObject  # noqa: E402
 import trimesh  # noqa: E402
@@ -83,7 +90,14 @@ def surfaces_by_type(decomposition):
     return ' '.join(f'{key}{counts[key]}' for key in ('P', 'E', 'C', 'o') if key in counts)
 
 
-def evaluate(path, gripper, repeat):
+def support_plane(option, vertices):
+    """Return the ``SupportPlane`` of the ``--support-plane`` option for a mesh."""
+    if option == 'lowest':
+        return reach.lowest_support_plane(vertices)
+    return reach.support_plane_from_coefficients([float(v) for v in option.split(',')])
+
+
+def evaluate(path, gripper, repeat, plane_option='lowest'):
     """Plan on one mesh ``repeat`` times; return a dict of table values (best-time run)."""
     vertices, faces = load_mesh(path)
     best = best_timings = None
@@ -99,7 +113,12 @@ def evaluate(path, gripper, repeat):
             best, best_timings = result, timings
     row = {'object': path.stem, 'faces': len(faces),
            'surfaces': surfaces_by_type(best.decomposition), 'counts': best.counts,
-           'timings': best_timings, 'torque_scale': best.torque_scale}
+           'timings': best_timings, 'torque_scale': best.torque_scale,
+           'returned': len(best.grasps)}
+    table = plan_grasps(best.graspable, gripper,
+                        PlanParams(support_plane=support_plane(plane_option, vertices)))
+    row['table_counts'] = table.counts
+    row['table_returned'] = len(table.grasps)
     if best.grasps:
         grasp = best.grasps[0]
         row['best'] = {
@@ -113,7 +132,8 @@ def evaluate(path, gripper, repeat):
     return row
 
 
-def markdown(rows, gripper, ref, machine, revision='unknown'):
+def markdown(rows, gripper, ref, machine, revision='unknown',
+             plane_label='through the lowest vertex, normal +z', notes=()):
     """Return the Markdown report of the evaluated rows."""
     lines = [
         '# Planner on the real meshes of ../shared/meshes',
@@ -121,25 +141,35 @@ def markdown(rows, gripper, ref, machine, revision='unknown'):
         f'Gripper `{gripper.name}` (opening {gripper.min_opening * 1e3:g}-'
         f'{gripper.max_opening * 1e3:g} mm, pad {gripper.pad_width * 1e3:g} x '
         f'{gripper.pad_length * 1e3:g} mm, mu {gripper.friction_coefficient:g}, '
-        f'indentation {gripper.indentation_depth * 1e3:g} mm), default `PlanParams` '
-        '(mesh contact model, stress-based e_n, L1 epsilon). One core. '
+        f'indentation {gripper.indentation_depth * 1e3:g} mm, pre-grasp clearance '
+        f'{gripper.pregrasp_clearance * 1e3:g} mm, support clearance '
+        f'{gripper.support_clearance * 1e3:g} mm, grip force {gripper.grip_force:g} N), '
+        'default `PlanParams` (mesh contact model, stress-based e_n, L1 epsilon, no support '
+        'plane, half-turn twins dropped, suppression within 10 mm and 15 deg). One core. '
         f'Machine: {machine}; reference workload {ref * 1e3:.1f} ms (times / ref in brackets). '
         f'Code: commit {revision} (quadgrasp_core).',
         '',
         'Surfaces: P plane, E ellipsoid, C elliptic cylinder, o other types. Rejections: '
-        'open(ing), coll(ision), off (surface), curv(ature), qual(ity). Areas: the best '
-        "grasp's two pads. Times in ms: decomposition, postures + collision, contact + "
-        'quality, total.',
+        'open(ing), coll(ision), off (surface), curv(ature), qual(ity), stroke (width + 2 x '
+        'pre-grasp clearance > max opening), path (the open gripper hits the object on its '
+        'approach), grip (grip force too small for the weight, density 500 kg/m^3); supp(ressed): '
+        'half-turn twins and near duplicates; feasible: passed every check; ret(urned): the '
+        'first 10 distinct. table: the same with the support plane '
+        f'{plane_label} (support: a gripper part within the support clearance of it). '
+        "Areas: the best grasp's two pads. Times in ms: decomposition, postures + collision, "
+        'contact + quality, selection (weight, robustness of the 10 leading, distinct grasps), '
+        'total.',
         '',
         '| object | faces | size mm | surfaces | cand | open | coll | off | curv | qual '
-        '| feasible | best eps (L1 / Linf) | areas mm^2 | width mm | target | t dec | t pos '
-        '| t qual | t total (x ref) |',
-        '|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|',
+        '| stroke | path | grip | supp | feasible | ret | table: support | table: grip '
+        '| table: ret | best eps (L1 / Linf) | areas mm^2 | width mm | target | t dec | t pos '
+        '| t qual | t sel | t total (x ref) |',
+        '|' + '---|' * 29,
     ]
     for row in rows:
         if 'error' in row:
             lines.append(f"| {row['object']} | {row.get('faces', '')} | | error: "
-                         f"{row['error']} |" + ' |' * 15)
+                         f"{row['error']} |" + ' |' * 25)
             continue
         c, t = row['counts'], row['timings']
         size = ' x '.join(f'{e:.0f}' for e in row['extents_mm'])
@@ -155,10 +185,15 @@ def markdown(rows, gripper, ref, machine, revision='unknown'):
             f"| {row['object']} | {row['faces']} | {size} | {row['surfaces']} | "
             f"{c['candidates_generated']} | {c['rejected_opening']} | "
             f"{c['rejected_collision']} | {c['rejected_off_surface']} | "
-            f"{c['rejected_curvature']} | {c['rejected_quality']} | {c['feasible']} | {best} | "
+            f"{c['rejected_curvature']} | {c['rejected_quality']} | {c['rejected_stroke']} | "
+            f"{c['rejected_path']} | {c['rejected_grip_force']} | {c['suppressed']} | "
+            f"{c['feasible']} | {row['returned']} | {row['table_counts']['rejected_support']} | "
+            f"{row['table_counts']['rejected_grip_force']} | {row['table_returned']} | {best} | "
             f"{areas} | {width} | {target} | {t['decomposition'] * 1e3:.0f} | "
             f"{t['postures'] * 1e3:.0f} | {t['quality'] * 1e3:.0f} | "
+            f"{t.get('selection', 0.0) * 1e3:.0f} | "
             f"{t['total'] * 1e3:.0f} ({t['total'] / ref:.0f}) |")
+    lines.extend(notes)
     return '\n'.join(lines) + '\n'
 
 
@@ -173,6 +208,11 @@ def main(argv=None):
                         default=REPO / 'bench' / 'results' / 'real_meshes.md')
     parser.add_argument('--repeat', type=int, default=2, help='runs per mesh (best time kept)')
     parser.add_argument('--only', nargs='*', help='object names to evaluate (default: all)')
+    parser.add_argument('--support-plane', default='lowest',
+                        help="plane of the table columns: 'lowest' (through the lowest vertex, "
+                             'normal +z) or A,B,C,D of a x + b y + c z + d = 0 (mesh frame)')
+    parser.add_argument('--notes', type=pathlib.Path,
+                        help='a Markdown file appended to the table (the comparison notes)')
     args = parser.parse_args(argv)
     catalogue = json.loads((args.meshes / 'meshes.json').read_text())
     gripper = load_gripper(args.gripper)
@@ -186,11 +226,14 @@ def main(argv=None):
             continue
         path = args.meshes / entry['file']
         try:
-            rows.append(evaluate(path, gripper, args.repeat))
+            rows.append(evaluate(path, gripper, args.repeat, args.support_plane))
         except QuadgraspError as error:
             rows.append({'object': name, 'faces': entry.get('faces'), 'error': str(error)})
         print(f'{name}: done', file=sys.stderr)
-    text = markdown(rows, gripper, ref, machine, source_revision())
+    label = ('through the lowest vertex, normal +z' if args.support_plane == 'lowest'
+             else f'({args.support_plane})')
+    notes = ['', *args.notes.read_text().splitlines()] if args.notes else []
+    text = markdown(rows, gripper, ref, machine, source_revision(), label, notes)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(text)
     print(text)

@@ -22,13 +22,18 @@
       indentation_depth: 0.0  # m, [0, 2]
       pad_stiffness: 0.0  # Pa/m, [0, 1e+13]
       max_grip_force: 0.0  # N, [0, 100000]
+      grip_force: 0.0  # N, [0, 100000]
+      pregrasp_clearance: 0.0  # m, [0, 2]
+      support_clearance: 0.0  # m, [0, 2]
     # Most grasps returned when a request asks for 0. Range [1, 1000].
     max_grasps: 10
     # Smallest quality (epsilon, dimensionless) returned when a request sends 0.0. Range [0, 10].
     min_quality: 0.0
     # Surfaces curved more than this (1/m) at a contact are skipped. Range [0.001, 1e+06].
     max_curvature: 200.0
-    # Quality metric used for ranking. One of: l1, linf.
+    # Ranking metric: l1 or linf (the paper's epsilon), margin (times its weight the grasp holds
+    # at grip_force), robust (fraction of perturbed samples that hold). One of: l1, linf,
+    # margin, robust.
     metric: l1
     # Contact patch model: mesh (numeric, clipped to the pad) or analytic (closed forms). One of:
     # mesh, analytic.
@@ -38,6 +43,45 @@
     e_n_model: stress
     # Edges of the linearised friction ellipsoid per contact. Range [3, 32].
     friction_edges: 8
+    # Plane the object stands on, a x + b y + c z + d = 0 in the request's frame, (a, b, c)
+    # into free space, metres; all zero: none. A request's own plane replaces it.
+    support_plane: [0.0, 0.0, 0.0, 0.0]
+    # Preferred approach direction in the request's frame; zero: any.
+    approach_direction: [0.0, 0.0, 0.0]
+    # Largest angle between approach axis and approach_direction, rad. Range [0, 3.14159].
+    max_approach_angle: 3.141592653589793
+    # Distance the open gripper travels along its approach axis to the grasp (the path
+    # checked), m; 0.0: the larger of 0.1 m and the finger depth. Range [0, 2].
+    standoff: 0.0
+    # Return both grasps of a half-turn pair (for an asymmetric hand); false: the better one
+    # only.
+    keep_twins: false
+    # Non-maximum suppression: no returned grasp within this distance (m) and
+    # min_separation_angle of a better one; 0.0 disables it. Range [0, 2].
+    min_separation: 0.01
+    # Angle (rad) of the non-maximum suppression. Range [0, 3.14159].
+    min_separation_angle: 0.2617993877991494
+    # Direction of gravity in the request's frame when the request sends none and has no
+    # support plane.
+    gravity: [0.0, 0.0, -1.0]
+    # Grasps must hold the weight for every gravity direction within this angle (rad) of the
+    # nominal. Range [0, 1.5].
+    gravity_cone: 0.17453292519943295
+    # Density (kg/m^3) that gives the mass of an object whose request sends none. Range [1,
+    # 100000].
+    density: 500.0
+    # Leading candidates whose robustness is estimated. Range [0, 1000].
+    robust_candidates: 5
+    # Perturbed samples per candidate of the robustness. Range [1, 10000].
+    robust_samples: 16
+    # Standard deviation of the object position in the robustness samples, m. Range [0, 0.1].
+    position_sigma: 0.002
+    # Standard deviation of the object orientation in the robustness samples, rad. Range [0,
+    # 1.5].
+    angle_sigma: 0.03490658503988659
+    # Relative standard deviation of the friction coefficient in the robustness samples. Range
+    # [0, 1].
+    friction_sigma: 0.1
     # Decomposition thresholds, relative to the bounding-box diagonal.
     decomposition:
       # Merging stops when the least merge cost (RMS distance to the fitted quadric, relative to
@@ -51,6 +95,25 @@
       # Speed shortcut: unions closer than this to a plane are costed as planes (0 disables it; at
       # most plane_tolerance). Range [0, 0.1].
       plane_skip: 0.0
+    # MoveIt end effector (moveit_msgs/Grasp): overrides of the preset's end_effector mapping
+    # (config/grippers/<name>.yaml; docs/moveit.md).
+    end_effector:
+      # Link whose pose grasp_pose gives (the SRDF end effector's parent_link); '': the preset's.
+      parent_link: ''
+      # Pose of the gripper frame (TCP) in the parent link, [x, y, z, qx, qy, qz, qw] (m); all
+      # zero: the preset's.
+      tcp_to_parent: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+      # Finger joint names, comma separated; '': the preset's.
+      finger_joints: ''
+      # Per finger joint: offset and scale of position = offset + scale * opening width,
+      # [offset_1, scale_1, ...]; all zero: the preset's.
+      joint_map: [0.0, 0.0]
+    # MoveIt interfaces, offered when moveit_msgs and grasping_msgs are installed (read-only).
+    moveit:
+      # Name of the grasping_msgs/action/GraspPlanning action.
+      action_name: grasp_planning
+      # Name of the moveit_msgs/srv/GraspPlanning service.
+      service_name: plan_moveit_grasps
     # Topic of shape_msgs/Mesh objects: reliable, latched (transient local) or volatile publishers.
     # Read-only (set at start).
     mesh_topic: mesh

@@ -25,13 +25,15 @@ from msg_adapters.poses import transformed_poses
 import numpy as np
 from quadgrasp_core.errors import GripperError
 from quadgrasp_core.errors import ParameterError
+from quadgrasp_core.grasping.reach import support_plane_from_coefficients
 from quadgrasp_core.grasping.rejections import COUNT_KEYS
+from quadgrasp_core.grasping.results import RANKING_METRICS
 from quadgrasp_core.serving.requests import PlanRequest
 from quadgrasp_interfaces.srv import PlanGrasps
 
 #: Gripper fields a request can override (a value <= 0 keeps the node's gripper value).
 REQUEST_GRIPPER_FIELDS = ('max_opening', 'pad_width', 'pad_length', 'finger_depth',
-                          'indentation_depth', 'friction_coefficient')
+                          'indentation_depth', 'friction_coefficient', 'grip_force')
 #: Largest SURFACE_* number of the service definition.
 MAX_SURFACE_TYPE = PlanGrasps.Response.SURFACE_HYPERBOLIC_CYLINDER
 #: Names of the RESULT_* codes, by value (for log lines).
@@ -68,6 +70,8 @@ def duration_msg(seconds):
 def plan_request(vertices=None, faces=None, *, frame_id='', stamp=None, object_id='',
                  mesh_position=(0.0, 0.0, 0.0), mesh_quaternion=(0.0, 0.0, 0.0, 1.0),
                  max_grasps=0, min_quality=0.0, surface_types=(), timeout=0.0,
+                 support_plane=None, approach_direction=None, max_approach_angle=0.0,
+                 mass=0.0, center_of_mass=None, gravity=None, metric='',
                  **gripper_overrides):
     """
     Return a ``PlanGrasps`` request for a mesh given as arrays.
@@ -97,6 +101,19 @@ def plan_request(vertices=None, faces=None, *, frame_id='', stamp=None, object_i
         SURFACE_* numbers to plan on; empty: all graspable types.
     timeout : float
         Time budget in seconds; 0.0: the node's parameter ``default_timeout``.
+    support_plane : (4,) float, optional
+        Plane coefficients a, b, c, d in ``frame_id`` (normal into free space); None: the
+        node's parameter.
+    approach_direction, gravity : (3,) float, optional
+        Directions in ``frame_id``; None: the node's parameters.
+    max_approach_angle : float, radians
+        0.0: the node's parameter.
+    mass : float, kg
+        0.0: volume x density.
+    center_of_mass : (3,) float, metres, optional
+        In the mesh's own frame; None: the volume centroid.
+    metric : str
+        Ranking metric; '': the node's parameter.
     **gripper_overrides : float
         Any of ``REQUEST_GRIPPER_FIELDS`` (metres, friction dimensionless).
 
@@ -124,6 +141,20 @@ def plan_request(vertices=None, faces=None, *, frame_id='', stamp=None, object_i
     request.min_quality = float(min_quality)
     request.surface_types = array.array('B', [int(t) for t in surface_types])
     request.timeout = duration_msg(timeout)
+    if support_plane is not None:
+        request.support_plane.coef = np.asarray(support_plane, dtype=np.float64).reshape(4)
+    for name, value in (('approach_direction', approach_direction), ('gravity', gravity)):
+        if value is not None:
+            x, y, z = (float(v) for v in value)
+            vector = getattr(request, name)
+            vector.x, vector.y, vector.z = x, y, z
+    request.max_approach_angle = float(max_approach_angle)
+    request.mass = float(mass)
+    if center_of_mass is not None:
+        x, y, z = (float(v) for v in center_of_mass)
+        request.center_of_mass.x, request.center_of_mass.y, request.center_of_mass.z = x, y, z
+        request.use_center_of_mass = True
+    request.metric = str(metric)
     unknown = sorted(set(gripper_overrides) - set(REQUEST_GRIPPER_FIELDS))
     if unknown:
         raise ParameterError(
@@ -267,7 +298,54 @@ def core_request(request):
         object_id=request.object_id, translation=translation, rotation=rotation,
         max_grasps=int(request.max_grasps), min_quality=request_min_quality(request),
         surface_types=surface_types, gripper_overrides=request_gripper_overrides(request),
-        timeout=request_timeout(request), n_faces=n_faces, n_vertices=n_vertices)
+        timeout=request_timeout(request), n_faces=n_faces, n_vertices=n_vertices,
+        **request_execution(request))
+
+
+def _finite_vector(values, name):
+    """Return a tuple of finite floats, or ParameterError naming the field."""
+    vector = tuple(float(v) for v in values)
+    if not all(math.isfinite(v) for v in vector):
+        raise ParameterError(f'{name} = {list(vector)} must be finite')
+    return vector
+
+
+def request_execution(request):
+    """
+    Return the execution and weight fields of a request as ``PlanRequest`` keyword values.
+
+    Zero or empty fields become None (the node's settings apply). Raises ``ParameterError``
+    for non-finite values, a support plane whose normal is zero while d is not, a negative or
+    too large approach angle, a negative mass or an unknown metric.
+    """
+    plane = _finite_vector(request.support_plane.coef, 'support_plane.coef')
+    if any(plane):
+        support_plane_from_coefficients(plane)  # checks the normal, with the core's words
+    approach = _finite_vector((request.approach_direction.x, request.approach_direction.y,
+                               request.approach_direction.z), 'approach_direction')
+    gravity = _finite_vector((request.gravity.x, request.gravity.y, request.gravity.z),
+                             'gravity')
+    angle = float(request.max_approach_angle)
+    if not math.isfinite(angle) or not 0.0 <= angle <= math.pi:
+        raise ParameterError(f'max_approach_angle = {angle!r} must be in [0, pi] radians '
+                             "(0.0: the node's parameter)")
+    mass = float(request.mass)
+    if not math.isfinite(mass):
+        raise ParameterError(f'mass = {mass!r} must be finite (kilograms; <= 0.0: volume x '
+                             'density)')
+    com = None
+    if request.use_center_of_mass:
+        com = _finite_vector((request.center_of_mass.x, request.center_of_mass.y,
+                              request.center_of_mass.z), 'center_of_mass')
+    metric = request.metric.strip()
+    if metric and metric not in RANKING_METRICS:
+        raise ParameterError(f'metric {metric!r} is not one of {RANKING_METRICS} (empty: the '
+                             "node's parameter)")
+    return {'support_plane': plane if any(plane) else None,
+            'approach_direction': approach if any(approach) else None,
+            'max_approach_angle': angle if angle > 0.0 else None,
+            'mass': mass if mass > 0.0 else None, 'center_of_mass': com,
+            'gravity': gravity if any(gravity) else None, 'metric': metric or None}
 
 
 def with_mesh(core, request, max_faces):
@@ -328,6 +406,23 @@ def fill_response(response, outcome, header):
     e_n_field = 'e_n_ciocarlie' if outcome.e_n_model == 'ciocarlie' else 'e_n'
     response.eccentricities = array.array(
         'd', [float(getattr(c, e_n_field)) for g in grasps for c in g.contacts])
+    if grasps:
+        distances = np.array([g.pregrasp_distance for g in grasps], dtype=np.float64)
+        approach = np.array([np.asarray(g.rotation)[:, 2] for g in grasps], dtype=np.float64)
+        world_approach = approach @ np.asarray(outcome.rotation, dtype=np.float64).T
+        pregrasp_positions = positions - distances[:, None] * world_approach
+    else:
+        distances, pregrasp_positions = np.zeros(0), np.zeros((0, 3))
+    response.pregrasps = pose_array_msg(pregrasp_positions, quaternions, header)
+    response.pregrasp_distances = array.array('d', distances.tolist())
+    response.ranking_metric = grasps[0].ranking_metric if grasps else ''
+    for field, attribute in (('epsilons', 'epsilon'), ('approach_angles', 'approach_angle'),
+                             ('support_clearances', 'support_clearance'),
+                             ('min_grip_forces', 'min_grip_force'),
+                             ('weight_margins', 'weight_margin'), ('robustness', 'robustness')):
+        setattr(response, field, array.array('d', [float(getattr(g, attribute))
+                                                   for g in grasps]))
+    response.mass = float(result.mass) if result is not None else 0.0
     counts = result.counts if result is not None else {}
     for name in _COUNT_FIELDS:
         setattr(response, name, int(counts.get(name, 0)))

@@ -4,7 +4,16 @@ Exception types raised by quadgrasp_core.
 Every error that bad input can cause is one of these, with a message that says what was wrong
 and what to change. They subclass ``ValueError`` where the cause is a bad value, so callers that
 only know the standard library can still catch them.
+
+Deadlines (``Deadline``, ``check_deadline``, ``deadline_scope``): a time budget that long loops
+(ray casting, clustering, contact) check cooperatively between batches and raise
+``PlanningTimeout`` from.
 """
+
+import contextlib
+import math
+import threading
+import time
 
 
 class QuadgraspError(Exception):
@@ -25,3 +34,103 @@ class ParameterError(QuadgraspError, ValueError):
 
 class PlanningTimeout(QuadgraspError):
     """The time budget of a planning request ran out."""
+
+
+class Deadline:
+    """
+    The end of a time budget, checked cooperatively inside long loops (see ``check_deadline``).
+
+    Parameters
+    ----------
+    end : float
+        Absolute ``time.perf_counter()`` seconds at which the budget runs out (``math.inf``:
+        none).
+    cancelled : threading.Event, optional
+        When set, the next check raises at once (a request that gave up on the work).
+    budget : float, optional
+        The budget in seconds, for the message.
+
+    """
+
+    def __init__(self, end, cancelled=None, budget=None):
+        self.end = float(end)
+        self.cancelled = cancelled
+        self.budget = budget
+
+    def check(self, stage):
+        """Raise PlanningTimeout when the budget has run out or the work was cancelled."""
+        if self.cancelled is not None and self.cancelled.is_set():
+            raise PlanningTimeout(f'the request gave up on the work during {stage}')
+        if time.perf_counter() > self.end:
+            budget = '' if self.budget is None else f'its {self.budget:g} s '
+            raise PlanningTimeout(
+                f'planning ran out of {budget}budget during {stage}; give a longer timeout, '
+                'a smaller mesh, or fewer surface types')
+
+
+_AMBIENT = threading.local()
+
+
+@contextlib.contextmanager
+def deadline_scope(deadline):
+    """
+    Make ``deadline`` the ambient deadline of this thread while the block runs.
+
+    Loops that are given no deadline of their own (``deadline=None``) check the ambient one: a
+    caller that cannot pass a deadline down through every call (the service around
+    ``planner.evaluate_candidates``) still stops the work in time. Scopes nest.
+    """
+    previous = getattr(_AMBIENT, 'deadline', None)
+    _AMBIENT.deadline = deadline
+    try:
+        yield deadline
+    finally:
+        _AMBIENT.deadline = previous
+
+
+def current_deadline(deadline=None):
+    """Return ``deadline`` when given, else this thread's ambient deadline (or None)."""
+    if deadline is not None:
+        return deadline
+    return getattr(_AMBIENT, 'deadline', None)
+
+
+def _check_one(deadline, stage):
+    """Check one deadline (an absolute time or an object with ``check``)."""
+    if hasattr(deadline, 'check'):
+        deadline.check(stage)
+    elif time.perf_counter() > float(deadline):
+        raise PlanningTimeout(
+            f'the time budget ran out during {stage}; give a longer timeout or a smaller mesh')
+
+
+def _end_of(deadline):
+    """Return the absolute end of one deadline (``inf`` when it has none)."""
+    if hasattr(deadline, 'check'):
+        end = getattr(deadline, 'end', None)
+        return math.inf if end is None else float(end)
+    return float(deadline)
+
+
+def check_deadline(deadline, stage):
+    """
+    Raise PlanningTimeout when a deadline has passed, or the thread's ambient one.
+
+    ``deadline`` is None, an absolute ``time.perf_counter()`` time in seconds, or an object
+    with ``check(stage)`` (``Deadline``, the planner's deadline). The ambient deadline of
+    ``deadline_scope`` (a request's budget and cancellation) is checked as well, so work
+    given a deadline of its own still stops when its request gives up. ``stage`` names the
+    work in the message.
+    """
+    ambient = getattr(_AMBIENT, 'deadline', None)
+    if ambient is not None and ambient is not deadline:
+        _check_one(ambient, stage)
+    if deadline is not None:
+        _check_one(deadline, stage)
+
+
+def deadline_end(deadline):
+    """Return the absolute ``time.perf_counter()`` end of a deadline and the ambient one."""
+    ends = [_end_of(d) for d in (deadline, getattr(_AMBIENT, 'deadline', None))
+            if d is not None]
+    return min(ends, default=math.inf)

@@ -76,10 +76,18 @@ GRIPPER_FIELDS = (
     GripperField('pad_stiffness', 'Pa/m', _MAX_STIFFNESS,
                  'Winkler modulus of the pad: pressure per metre of penetration'),
     GripperField('max_grip_force', 'N', _MAX_FORCE, 'largest force the gripper squeezes with'),
+    GripperField('grip_force', 'N', _MAX_FORCE,
+                 'force per finger the robot closes with (at most max_grip_force)'),
+    GripperField('pregrasp_clearance', 'm', _MAX_LENGTH,
+                 'extra opening per side on the approach: open to width + 2 x this'),
+    GripperField('support_clearance', 'm', _MAX_LENGTH,
+                 'least distance of any gripper part above the support plane'),
 )
 
 _LENGTH_FIELDS = tuple(field.name for field in GRIPPER_FIELDS
-                       if field.unit == 'm' and field.name != 'min_opening')
+                       if field.unit == 'm' and field.name not in ('min_opening',
+                                                                   'pregrasp_clearance',
+                                                                   'support_clearance'))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -116,9 +124,16 @@ class Gripper:
     pad_stiffness : float, Pa/m
         Winkler foundation modulus of the pad: pressure per metre of local penetration.
     max_grip_force : float, newtons
-        Largest force the gripper can squeeze with. Informational: the quality metric works at
-        unit normal force, and the Winkler force of a pad pressed ``indentation_depth`` into a
-        flat face (``pad_stiffness * indentation_depth * pad area``) can exceed it.
+        Largest force the gripper can squeeze with (the preset's published limit).
+    grip_force : float, newtons
+        Normal force per finger the robot closes with: grasps that need more to hold the
+        object's weight are rejected (``rejected_grip_force``). At most ``max_grip_force``.
+    pregrasp_clearance : float, metres
+        The gripper approaches open to the grasp width plus twice this (a grasp needs
+        ``width + 2 * pregrasp_clearance <= max_opening``: the stroke margin).
+    support_clearance : float, metres
+        Least distance every gripper part keeps above the support plane, along the whole
+        approach.
 
     """
 
@@ -137,6 +152,9 @@ class Gripper:
     indentation_depth: float = 0.002
     pad_stiffness: float = 2.5e8
     max_grip_force: float = 100.0
+    grip_force: float = 10.0
+    pregrasp_clearance: float = 0.005
+    support_clearance: float = 0.005
 
     def __post_init__(self):
         """Validate every field; raise ``GripperError`` naming the field and the bad value."""
@@ -199,6 +217,16 @@ class Gripper:
             raise GripperError(
                 f'gripper {self.name!r}: max_grip_force must be in (0, {_MAX_FORCE:g}] N, '
                 f'got {self.max_grip_force!r}')
+        if not 0.0 < self.grip_force <= self.max_grip_force:
+            raise GripperError(
+                f'gripper {self.name!r}: grip_force must be in (0, max_grip_force = '
+                f'{self.max_grip_force:g}] N, got {self.grip_force!r}')
+        for name in ('pregrasp_clearance', 'support_clearance'):
+            value = getattr(self, name)
+            if not 0.0 <= value <= _MAX_LENGTH:
+                raise GripperError(
+                    f'gripper {self.name!r}: {name} must be in [0, {_MAX_LENGTH}] m (metres, '
+                    f'not millimetres), got {value!r}')
 
     @property
     def fingertip_z(self):
@@ -297,20 +325,12 @@ def available_grippers(dirs=None):
     return sorted(names)
 
 
-def load_gripper(name_or_path=DEFAULT_GRIPPER, dirs=None):
+def load_preset_document(name_or_path, dirs=None):
     """
-    Return the gripper of a preset name or of a YAML file path.
+    Return ``(path, document)`` of a preset name or YAML file path (the file's mapping).
 
-    Parameters
-    ----------
-    name_or_path : str or os.PathLike
-        A preset name (``'robotiq_2f85'``) looked up as ``<name>.yaml`` in ``dirs``, or the
-        path of a YAML file with the fields of ``Gripper``.
-    dirs : sequence of path-like, optional
-        Directories to search for presets; default ``gripper_dirs()``.
-
-    Raises ``GripperError`` when no such preset or file exists or its content is invalid.
-
+    The lookup of ``load_gripper``; ``end_effector.load_end_effector`` reads the same file.
+    Raises ``GripperError`` when no such preset or file exists or it cannot be read.
     """
     text = os.fspath(name_or_path)
     if not text:
@@ -332,9 +352,30 @@ def load_gripper(name_or_path=DEFAULT_GRIPPER, dirs=None):
         raise GripperError(f'gripper file {str(path)!r} does not exist')
     try:
         with open(path, encoding='utf-8') as stream:
-            values = yaml.safe_load(stream)
+            return path, yaml.safe_load(stream)
     except (OSError, yaml.YAMLError) as error:
         raise GripperError(f'cannot read gripper file {str(path)!r}: {error}') from error
+
+
+def load_gripper(name_or_path=DEFAULT_GRIPPER, dirs=None):
+    """
+    Return the gripper of a preset name or of a YAML file path.
+
+    Parameters
+    ----------
+    name_or_path : str or os.PathLike
+        A preset name (``'robotiq_2f85'``) looked up as ``<name>.yaml`` in ``dirs``, or the
+        path of a YAML file with the fields of ``Gripper`` (and optionally an
+        ``end_effector`` mapping, read by ``end_effector.load_end_effector``).
+    dirs : sequence of path-like, optional
+        Directories to search for presets; default ``gripper_dirs()``.
+
+    Raises ``GripperError`` when no such preset or file exists or its content is invalid.
+
+    """
+    path, values = load_preset_document(name_or_path, dirs)
+    if isinstance(values, dict):
+        values = {key: value for key, value in values.items() if key != 'end_effector'}
     return gripper_from_dict(values, name=path.stem)
 
 

@@ -29,7 +29,7 @@ import numpy as np
 from quadgrasp_core.errors import MeshError, ParameterError
 from scipy.spatial import ConvexHull, QhullError
 
-__all__ = ['DEFAULT_DENSITY', 'MassProperties', 'mass_properties']
+__all__ = ['DEFAULT_DENSITY', 'MassProperties', 'box_inertia', 'mass_properties']
 
 #: Density assumed when neither ``density`` nor ``mass`` is given, kg/m^3. Household objects are
 #: mostly hollow or porous for their outer surface (bottles, boxes, packaging, tools with
@@ -224,3 +224,15 @@ def mass_properties(vertices, faces, density=None, mass=None):
     inertia.setflags(write=False)
     return MassProperties(volume=float(volume), mass=float(mass), center_of_mass=com,
                           inertia=inertia, closed=closed, warning='; '.join(warnings))
+
+
+def box_inertia(mass, extents):
+    """
+    Return the closed-form inertia (3, 3) kg m^2 of a solid box about its centre, box axes.
+
+    ``mass`` kg; ``extents`` (3,) metres, the edge lengths a, b, c along x, y, z:
+    ``diag(m (b^2 + c^2), m (a^2 + c^2), m (a^2 + b^2)) / 12``.
+    """
+    a, b, c = (float(e) for e in extents)
+    return np.diag([mass * (b * b + c * c), mass * (a * a + c * c),
+                    mass * (a * a + b * b)]) / 12.0

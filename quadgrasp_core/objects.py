@@ -68,7 +68,7 @@ class GraspableObject:
         self._scene = None
         self._geometry = None
         self._contact = None
-        self._mass = None
+        self._masses = {}
         self._torque_values = None
         self._curvatures = {}
 
@@ -141,10 +141,24 @@ class GraspableObject:
         ``mass.mass_properties`` (its ``warning`` says so).
         """
         from quadgrasp_core import mass as mass_module
+        return self.mass_at(mass_module.DEFAULT_DENSITY)
+
+    def mass_at(self, density):
+        """
+        Return the mass properties at ``density`` (kg/m^3), computed once per density.
+
+        Raises ``ParameterError`` when the mesh encloses no volume and has no usable hull.
+        """
+        from quadgrasp_core import mass as mass_module
+        key = float(density)
         with self._lock:
-            if self._mass is None:
-                self._mass = mass_module.mass_properties(self.mesh.vertices, self.mesh.faces)
-            return self._mass
+            value = self._masses.get(key)
+        if value is None:
+            value = mass_module.mass_properties(self.mesh.vertices, self.mesh.faces,
+                                                density=key)
+            with self._lock:
+                self._masses[key] = value
+        return value
 
     @property
     def torque_reference(self):

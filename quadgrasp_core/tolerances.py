@@ -24,6 +24,16 @@ SMALL_COMPONENT_FRACTION = 0.01
 # A cleaned mesh needs at least this many faces to be decomposed (a tetrahedron).
 MIN_FACES = 4
 
+# Largest coordinate magnitude (m) accepted at intake: the pipeline forms products of up to
+# five coordinates (face areas and normals: four, the mass properties' second moments: five),
+# which overflow float64 from about 1e61 m on (areas from about 1e77); 1e30 leaves room for
+# sums over millions of faces. No graspable object comes near it: larger means wrong units.
+MAX_COORDINATE = 1e30
+
+# Smallest bounding-box diagonal (m) accepted at intake: below it the fifth powers of the mass
+# properties underflow (1e-30 ** 5 = 1e-150 is still far from the 1e-308 of float64).
+MIN_MESH_SCALE = 1e-30
+
 # Relative diagonal shift added to a 9x9 moment matrix before its Cholesky factorisation
 # (times its largest diagonal entry): regularises exact fits, where the matrix is singular.
 CHOLESKY_SHIFT_RELATIVE = 1e-13
@@ -104,3 +114,26 @@ PLATE_NORMAL_LINE = 0.75
 # ... and covers both sides of a thin plate (and is not merged) when at least this fraction of
 # its area faces each way along that line.
 PLATE_SIDE_FRACTION = 0.05
+
+# Slack (rad) added to an angle limit (the approach cone), so a grasp exactly on the limit is
+# inside it whatever the rounding of arccos/arctan2.
+ANGLE_SLACK = 1e-9
+
+# ---- executable grasps (grasping/reach.py, grasping/selection.py) ----
+
+# A 3x3 matrix is accepted as a rotation when every entry of R^T R - I is within this of zero
+# (and det R > 0): round-off of poses sent as float32 or composed a few times stays far below.
+ROTATION_ORTHONORMAL = 1e-6
+
+# A support-plane normal (a, b, c) shorter than this fraction of the largest coefficient is no
+# normal: the plane would lie more than 1e9 times |d| away (a plane at infinity).
+PLANE_MIN_RELATIVE_NORMAL = 1e-9
+
+# Slack (m) of the stroke comparison width + 2 clearance <= max_opening, so that a width of
+# exactly max_opening - 2 clearance passes despite rounding.
+STROKE_SLACK = 1e-12
+
+# Slack of the trace comparison tr(R_a^T R_b) >= 1 + 2 cos(angle) of twins and suppression, so
+# that equal orientations match at an angle of 0 despite rounding (about 1e-6 rad at 0,
+# 1e-12 rad at 15 deg).
+ROTATION_TRACE_SLACK = 1e-12

@@ -67,8 +67,8 @@ def region_json(region):
     }
 
 
-def grasp_json(grasp):
-    """Return the JSON object of one grasp (see the README)."""
+def grasp_json(grasp, simulation=None):
+    """Return the JSON object of one grasp (see the README), with its simulation if any."""
     rotation = np.asarray(grasp.rotation, dtype=np.float64)
     contacts = []
     for pad, contact in zip(('-y', '+y'), grasp.contacts):
@@ -97,6 +97,17 @@ def grasp_json(grasp):
         'surface_type': surface_name(grasp.surface_type),
         'surface_type_id': int(grasp.surface_type),
         'contacts': contacts,
+        'ranking_metric': str(grasp.ranking_metric),
+        'epsilon': json_number(grasp.epsilon),
+        'pregrasp_distance': json_number(grasp.pregrasp_distance),
+        'pregrasp_position': json_vector(np.asarray(grasp.position)
+                                         - grasp.pregrasp_distance * rotation[:, 2]),
+        'approach_angle': json_number(grasp.approach_angle),
+        'support_clearance': json_number(grasp.support_clearance),
+        'min_grip_force': json_number(grasp.min_grip_force),
+        'weight_margin': json_number(grasp.weight_margin),
+        'robustness': json_number(grasp.robustness),
+        'simulation': None if simulation is None else simulation.to_dict(),
     }
 
 

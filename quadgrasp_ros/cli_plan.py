@@ -11,11 +11,11 @@ from quadgrasp_ros.cli_io import load_gripper_option, load_mesh, Outputs, plural
 from quadgrasp_ros.cli_io import prepare_object, Progress, progress_enabled, region_table
 from quadgrasp_ros.cli_io import scale_hint, surface_name
 from quadgrasp_ros.cli_json import grasp_json, input_face_labels, json_mapping, json_number
-from quadgrasp_ros.cli_json import JSON_VERSION, mesh_json, region_json
+from quadgrasp_ros.cli_json import json_vector, JSON_VERSION, mesh_json, region_json
 
 
 def render_decomposition(decomposition, grasps=None, gripper=None, title='', subtitle='',
-                         max_grasps=None, note=''):
+                         max_grasps=None, note='', support_plane=None):
     """Return a figure of the cleaned mesh coloured by region type, with grasps."""
     from quadgrasp_core.presentation import rendering
     clean = decomposition.mesh
@@ -27,7 +27,7 @@ def render_decomposition(decomposition, grasps=None, gripper=None, title='', sub
     return rendering.render_figure(
         clean.vertices, clean.faces, face_labels=decomposition.face_labels,
         region_types=region_types, grasps=grasps, gripper=gripper, title=title,
-        subtitle=subtitle, note=note, **options)
+        subtitle=subtitle, note=note, support_plane=support_plane, **options)
 
 
 def cmd_segment(args):
@@ -91,14 +91,65 @@ def no_grasp_message(result, gripper, params):
                                 params.min_quality)
 
 
-def plan_params_option(args):
-    """Return the core PlanParams of the command line's options."""
+def _numbers(text, count, option):
+    """Return ``count`` floats of a comma-separated option value, CliError otherwise."""
+    try:
+        values = [float(part) for part in str(text).split(',')]
+    except ValueError:
+        values = []
+    if len(values) != count or not all(math.isfinite(v) for v in values):
+        raise CliError(f'{option} must be {count} finite numbers separated by commas, got '
+                       f'{text!r}')
+    return values
+
+
+def mesh_params_of(args, mesh):
+    """Return the support plane the options give for ``mesh`` (None: no plane)."""
+    return plan_params_option(args, mesh).support_plane
+
+
+def simulate_plan(mesh, result, gripper, args, progress, tag):
+    """Return the simulation result of every grasp with ``--simulate`` (else None)."""
+    if not args.simulate or not result.grasps:
+        return None
     from quadgrasp_core.errors import QuadgraspError
-    from quadgrasp_core.grasping.planner import PlanParams
+    try:
+        from quadgrasp_core.simulation import Protocol, simulate_grasps
+    except ImportError as error:
+        raise CliError(f'--simulate needs mujoco and coacd (scripts/setup.sh installs them): '
+                       f'{error}') from error
+    progress.stage(f'{tag}: simulating {len(result.grasps)} grasps')
+    try:
+        return simulate_grasps(
+            mesh.vertices, mesh.faces, gripper, result.grasps, mass=result.mass,
+            center_of_mass=result.center_of_mass, trials=args.trials, seed=0,
+            friction=gripper.friction_coefficient, grip_force=gripper.grip_force,
+            protocol=Protocol(clearance=gripper.pregrasp_clearance))
+    except QuadgraspError as error:
+        raise CliError(f'mesh {mesh.source}: simulation failed: {error}') from error
+
+
+def plan_params_option(args, mesh=None):
+    """Return the core PlanParams of the command line's options (for ``mesh``'s plane)."""
+    from quadgrasp_core.errors import QuadgraspError
+    from quadgrasp_core.grasping import reach
+    from quadgrasp_core.grasping.results import PlanParams
     values = {'max_grasps': args.top}
     if args.min_quality is not None:
         values['min_quality'] = args.min_quality
     try:
+        plane = getattr(args, 'support_plane', None)
+        if plane == 'lowest' and mesh is not None:
+            values['support_plane'] = reach.lowest_support_plane(mesh.vertices)
+        elif plane not in (None, 'lowest'):
+            values['support_plane'] = reach.support_plane_from_coefficients(
+                _numbers(plane, 4, '--support-plane'))
+        if getattr(args, 'approach', None) is not None:
+            values['approach_direction'] = _numbers(args.approach, 3, '--approach')
+        for option, field in (('max_approach_angle', 'max_approach_angle'), ('mass', 'mass'),
+                              ('density', 'density'), ('metric', 'metric')):
+            if getattr(args, option, None) is not None:
+                values[field] = getattr(args, option)
         return PlanParams(**values)
     except (QuadgraspError, TypeError, ValueError) as error:
         raise CliError(f'bad planning option: {error}') from error
@@ -114,6 +165,17 @@ def cmd_plan(args):
                                              and args.min_quality >= 0):
         raise CliError(f'--min-quality must be finite and >= 0, got {args.min_quality}')
     gripper = load_gripper_option(args.gripper)
+    if args.grip_force is not None:
+        from quadgrasp_core.errors import QuadgraspError
+        if not (math.isfinite(args.grip_force) and args.grip_force > 0.0):
+            raise CliError(f'--grip-force must be a finite number of newtons > 0, got '
+                           f'{args.grip_force}')
+        try:
+            gripper = gripper.with_overrides(grip_force=args.grip_force)
+        except QuadgraspError as error:
+            raise CliError(f'--grip-force: {error}') from error
+    if args.simulate and args.trials < 1:
+        raise CliError(f'--trials must be >= 1, got {args.trials}')
     # Every input is read before any work, so a bad file fails fast.
     meshes = [load_mesh(spec, args.scale) for spec in args.mesh]
     pngs = png_paths(args.png, meshes)
@@ -121,7 +183,7 @@ def cmd_plan(args):
     from quadgrasp_core.errors import PlanningTimeout
     from quadgrasp_core.errors import QuadgraspError
     from quadgrasp_core.grasping.planner import plan_grasps
-    params = plan_params_option(args)
+    params = plan_params_option(args)  # checks the options once, before any work
     for mesh in meshes:
         hint = scale_hint(mesh)
         if hint:
@@ -141,7 +203,10 @@ def cmd_plan(args):
             progress.advance()
             progress.stage(f'{tag}: planning')
             try:
-                result = plan_grasps(graspable, gripper, params=params, timeout=args.timeout)
+                mesh_params = (plan_params_option(args, mesh) if args.support_plane == 'lowest'
+                               else params)
+                result = plan_grasps(graspable, gripper, params=mesh_params,
+                                     timeout=args.timeout)
             except PlanningTimeout as error:
                 raise CliError(f'mesh {mesh.source}: planning timed out ({error}); raise '
                                f'--timeout') from error
@@ -155,7 +220,8 @@ def cmd_plan(args):
             timings = dict(result.timings)
             timings['decomposition'] = decomposition_seconds
             timings['total'] = decomposition_seconds + float(result.timings.get('total', 0.0))
-            results.append((mesh, decomposition, result, message, timings))
+            simulations = simulate_plan(mesh, result, gripper, args, progress, tag)
+            results.append((mesh, decomposition, result, message, timings, simulations))
             if pngs[index]:
                 progress.stage(f'{tag}: rendering')
                 subtitle = (f'{len(decomposition.mesh.faces)} faces, '
@@ -166,7 +232,8 @@ def cmd_plan(args):
                 outputs.add_figure(pngs[index], render_decomposition(
                     decomposition, grasps, gripper,
                     title=f'{mesh.name}: top grasps', subtitle=subtitle,
-                    max_grasps=min(args.top, 5), note='' if grasps else message))
+                    max_grasps=min(args.top, 5), note='' if grasps else message,
+                    support_plane=mesh_params_of(args, mesh)))
                 progress.advance()
     finally:
         progress.close()
@@ -182,23 +249,43 @@ def cmd_plan(args):
                 'mesh': mesh_json(mesh, decomposition),
                 'success': bool(result.grasps),
                 'message': message,
-                'grasps': [grasp_json(g) for g in result.grasps],
+                'grasps': [grasp_json(g, sim) for g, sim in zip(
+                    result.grasps, simulations or [None] * len(result.grasps))],
+                'mass': json_number(result.mass),
+                'center_of_mass': json_vector(result.center_of_mass),
+                'gravity': json_vector(result.gravity),
+                'support_plane': (None if mesh_params_of(args, mesh) is None
+                                  else json_vector(mesh_params_of(args, mesh).coefficients)),
+                'warning': result.warning,
                 'counts': json_mapping(result.counts),
                 'timings': json_mapping(timings),
                 'decomposition_timings': json_mapping(decomposition.timings),
                 'torque_scale': json_number(result.torque_scale),
-            } for mesh, decomposition, result, message, timings in results],
+            } for mesh, decomposition, result, message, timings, simulations in results],
         }
         outputs.add_text(args.json, json.dumps(document, indent=1, allow_nan=False) + '\n')
     outputs.commit()
     if args.json != '-':
-        for mesh, decomposition, result, message, timings in results:
+        for mesh, decomposition, result, message, timings, simulations in results:
             print(f'{mesh.name} ({mesh.source}): {plural(len(decomposition.regions), "region")}, '
                   f'{message} [{gripper.name}, {timings["total"]:.2f} s]')
             if result.grasps:
                 rows = [(g.rank, g.quality, g.opening_width, surface_name(g.surface_type),
                          g.surface_id, g.position, g.quaternion_xyzw) for g in result.grasps]
                 sys.stdout.write(grasp_table(rows))
+                print('weight: ' + '; '.join(
+                    f'#{g.rank} needs {g.min_grip_force:.2f} N (margin {g.weight_margin:.1f})'
+                    for g in result.grasps) + f' [mass {result.mass * 1000:.0f} g, grip '
+                    f'{gripper.grip_force:g} N]')
+            if result.warning:
+                print(f'warning: {result.warning}', file=sys.stderr)
+            if simulations:
+                print(f'simulated ({args.trials} trials each): ' + '; '.join(
+                    f'#{g.rank} {sim.success_rate:.0%}' + (
+                        '' if not sim.reasons or sim.success_rate == 1.0 else
+                        ' (' + ', '.join(f'{k} {v}' for k, v in sorted(sim.reasons.items())
+                                         if k != 'success') + ')')
+                    for g, sim in zip(result.grasps, simulations)))
         for path in [args.json] + [p for p in pngs if p]:
             if path:
                 print(f'wrote {path}')

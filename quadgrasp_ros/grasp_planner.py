@@ -58,6 +58,7 @@ from quadgrasp_core.serving.requests import Outcome
 from quadgrasp_core.serving.requests import PlanOutcome
 from quadgrasp_core.serving.service import GraspService
 from quadgrasp_interfaces.srv import PlanGrasps
+from quadgrasp_ros import moveit_servers
 from rcl_interfaces.msg import SetParametersResult
 import rclpy
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
@@ -150,6 +151,7 @@ class GraspPlannerNode(Node):
         self._service = self.create_service(
             PlanGrasps, self.get_parameter('service_name').value, self._on_plan_grasps,
             qos_profile=service_qos, callback_group=ReentrantCallbackGroup())
+        self._moveit = moveit_servers.attach(self, self._service_core)  # MoveIt interfaces
         self.get_logger().info(
             f'ready: gripper {self._settings.gripper.name}, service '
             f'{self._service.srv_name}, mesh topic {self._mesh_subscription.topic_name}, '
@@ -355,6 +357,7 @@ class GraspPlannerNode(Node):
         """Stop the worker threads, then destroy the node."""
         self._closing.set()
         self._service_core.shutdown()
+        moveit_servers.detach(self._moveit)
         with self._marker_lock:
             return super().destroy_node()
 

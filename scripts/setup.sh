@@ -9,6 +9,9 @@
 #    python-fcl, linters, colcon, pytest, ...),
 # 3. builds the interface package quadgrasp_interfaces with CMake and installs it into the
 #    environment (Python module in site-packages, libraries in <venv>/lib),
+#    Then, when ../shared/ros-interfaces (or $QUADGRASP_ROS_INTERFACES) exists, builds the
+#    upstream octomap_msgs, object_recognition_msgs, moveit_msgs and grasping_msgs into it the
+#    same way (once, about 5 min on two cores; for the MoveIt servers),
 # 4. installs this repository's package in editable mode, so that `<venv>/bin/quadgrasp` and
 #    `<venv>/bin/grasp_planner` run the source tree,
 # 5. compiles the numba kernels once (python -m quadgrasp_core.warmup), so the first plan does
@@ -18,6 +21,7 @@
 # stamp matches, so a second run with nothing to do takes about a second. Environment:
 #   QUADGRASP_VENV    virtual environment directory (default <repo>/.venv)
 #   QUADGRASP_PYTHON  interpreter that creates it (default: python3.11, else python3)
+#   QUADGRASP_ROS_INTERFACES  upstream interface sources (default <repo>/../shared/ros-interfaces)
 #   QUADGRASP_FORCE=1 redo every step
 set -euo pipefail
 
@@ -119,6 +123,55 @@ else
   (cd / && run_logged "${build}/check.log" "${py}" -c \
     'from quadgrasp_interfaces.srv import PlanGrasps; PlanGrasps.Request(); PlanGrasps.Response()')
   stamp_write interfaces "${interfaces_hash}"
+fi
+
+# ---- 3b. upstream MoveIt / grasping interfaces (optional) --------------------------------
+# moveit_msgs and grasping_msgs (with octomap_msgs and object_recognition_msgs) are not on PyPI:
+# built from their unmodified upstream sources in ../shared/ros-interfaces (or
+# $QUADGRASP_ROS_INTERFACES) into the environment, in dependency order. About 5 min on two
+# cores the first time; the stamp (a hash of the sources) makes it run once. Without the folder
+# the MoveIt servers are not offered and their tests skip.
+ros_interfaces="${QUADGRASP_ROS_INTERFACES:-${repo}/../shared/ros-interfaces}"
+moveit_packages=(octomap_msgs object_recognition_msgs moveit_msgs grasping_msgs)
+if [[ ! -d "${ros_interfaces}" ]]; then
+  say "moveit interfaces: skipped (no ${ros_interfaces}; set QUADGRASP_ROS_INTERFACES to \
+the folder with ${moveit_packages[*]})"
+else
+  ros_interfaces="$(cd "${ros_interfaces}" && pwd)"
+  mapfile -t moveit_sources < <(cd "${ros_interfaces}" && find . -type f -not -path '*/.git/*' \
+    | LC_ALL=C sort)
+  moveit_hash="$(for item in "${moveit_sources[@]}"; do
+      printf '%s\n' "${item}"; sha256sum < "${ros_interfaces}/${item}"
+    done | sha256sum | cut -d' ' -f1)"
+  moveit_hash="$(hash_of "${moveit_hash}" "${requirements_hash}" "${venv}")"
+  if stamp_ok moveit_interfaces "${moveit_hash}" \
+      && [[ -f "${site}/moveit_msgs/__init__.py" && -f "${site}/grasping_msgs/__init__.py" ]]; then
+    say 'moveit interfaces: up to date'
+  else
+    command -v cmake > /dev/null || die 'cmake not found (apt-get install cmake g++)'
+    build_root="${repo}/build/ros-interfaces-$(printf '%s' "${moveit_hash}" | cut -c1-12)"
+    say "moveit interfaces: building ${moveit_packages[*]} in ${build_root#"${repo}"/} \
+(first time: about 5 min on two cores)"
+    export AMENT_PREFIX_PATH="${venv}" CMAKE_PREFIX_PATH="${venv}"
+    for package in "${moveit_packages[@]}"; do
+      [[ -f "${ros_interfaces}/${package}/package.xml" ]] \
+        || die "${ros_interfaces}/${package} is missing"
+      build="${build_root}/${package}"
+      mkdir -p "${build}"
+      say "moveit interfaces: ${package}"
+      # The project include drops the wheels' stale include directories (see its README).
+      run_logged "${build}/configure.log" cmake -S "${ros_interfaces}/${package}" -B "${build}" \
+        -DCMAKE_BUILD_TYPE=Release -DCMAKE_INSTALL_PREFIX="${venv}" \
+        -DPython3_EXECUTABLE="${py}" -DBUILD_TESTING=OFF \
+        -DCMAKE_PROJECT_INCLUDE="${ros_interfaces}/drop_missing_include_dirs.cmake"
+      run_logged "${build}/build.log" cmake --build "${build}" --parallel "$(nproc)"
+      run_logged "${build}/install.log" cmake --install "${build}"
+    done
+    (cd / && run_logged "${build_root}/check.log" "${py}" -c \
+      'from moveit_msgs.msg import Grasp; from moveit_msgs.srv import GraspPlanning
+from grasping_msgs.action import GraspPlanning as A; Grasp(); GraspPlanning.Request(); A.Goal()')
+    stamp_write moveit_interfaces "${moveit_hash}"
+  fi
 fi
 
 # ---- 4. this package, editable -----------------------------------------------------------

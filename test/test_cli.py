@@ -113,13 +113,14 @@ def test_plan_png_is_a_picture(plan_json):
 def test_scale_of_a_millimetre_copy_gives_the_same_grasps(tmp_path, capsys):
     vertices, faces = shapes.builtin_object(OBJECT)
     _write_obj(tmp_path / 'object_mm.obj', vertices * 1000.0, faces)
-    # The object's grasps come in groups of 4 symmetric twins whose qualities agree up to
+    # The body's grasps come in pairs from opposite sides whose qualities agree up to
     # round-off: the ranking ties them (1e-9 of the best quality) and orders them by candidate
-    # index, so the millimetre copy ranks the same twins first.
+    # index, so the millimetre copy ranks the same grasps first. The top 6 lie on the body
+    # (the neck's grasps after them move by the OBJ file's rounding, micrometres).
     documents = {}
     for name, argv in (('m', [OBJECT]),
                        ('mm', [str(tmp_path / 'object_mm.obj'), '--scale', '0.001'])):
-        code, out, err = _run(['plan'] + argv + ['--top', '8', '--json',
+        code, out, err = _run(['plan'] + argv + ['--top', '6', '--json',
                                                  str(tmp_path / f'{name}.json')], capsys)
         assert code == cli.EXIT_OK, err
         with open(tmp_path / f'{name}.json', encoding='utf-8') as stream:

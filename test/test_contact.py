@@ -62,7 +62,8 @@ def test_e_n_ellipse_exact_matches_numerical_integration(a, b):
 def test_e_n_ellipse_approx_is_eq17_within_its_error(a, b):
     numeric = _ellipse_e_n_numeric(a, b)
     approx = contact.e_n_ellipse_approx(a, b)
-    # Eq. 17 is an approximation: within 1.4 % of the exact value (NOTES.md), exact for circles.
+    # Eq. 17 is an approximation: within 1.4 % of the exact value, exact for circles
+    # (docs/contact_model.md).
     assert approx == pytest.approx(numeric, rel=0.014)
     if a == b:
         assert approx == pytest.approx(numeric, rel=1e-9)
@@ -109,7 +110,7 @@ def test_e_n_ciocarlie_and_the_papers_claim():
     circle = contact.e_n_ellipse_exact(0.01, 0.01)
     assert contact.e_n_ciocarlie(0.01, 0.01) == pytest.approx(circle)
     # Elongated ellipses with a b = 1 (the paper's Fig. 8): the stress-based e_n grows with a/b,
-    # Ciocarlie's stays 8/15; at a/b = 16 it is 0.39 of the exact value (NOTES.md).
+    # Ciocarlie's stays 8/15; at a/b = 16 it is 0.39 of the exact value (docs/contact_model.md).
     ratio = np.array([1.0, 4.0, 16.0, 64.0])
     a, b = np.sqrt(ratio), 1.0 / np.sqrt(ratio)
     exact = contact.e_n_ellipse_exact(a, b)

@@ -1,11 +1,11 @@
-"""Tests of quadgrasp_core.holding: minimum grip force of two soft contacts against a weight."""
+"""Tests of grasping.holding: the minimum grip force of two soft contacts against a weight."""
 
 import math
 
 import numpy as np
 import pytest
-from quadgrasp_core import holding
 from quadgrasp_core.errors import ParameterError
+from quadgrasp_core.grasping import holding
 from scipy.spatial import ConvexHull
 
 MASS = 0.5

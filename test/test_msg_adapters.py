@@ -331,11 +331,14 @@ def test_fill_response_applies_the_mesh_pose():
     grasps = [types.SimpleNamespace(
         position=positions[i], rotation=rotations[i], quality=0.05 - 0.01 * i,
         opening_width=0.03 + i * 0.01, surface_id=i + 2, surface_type=2 + i,
-        contacts=(contact(1e-4, 0.002), contact(2e-4, 0.003))) for i in range(2)]
+        contacts=(contact(1e-4, 0.002), contact(2e-4, 0.003)), ranking_metric='margin',
+        epsilon=0.04 - 0.01 * i, pregrasp_distance=0.1 + 0.01 * i, approach_angle=0.2 * i,
+        support_clearance=0.01 * (i + 1), min_grip_force=2.0 + i, weight_margin=5.0 - i,
+        robustness=0.75) for i in range(2)]
     counts = {'surfaces_found': 5, 'surfaces_graspable': 2, 'candidates_generated': 48,
               'rejected_opening': 1, 'rejected_collision': 2, 'rejected_off_surface': 3,
               'rejected_curvature': 4, 'rejected_quality': 5}
-    result = types.SimpleNamespace(grasps=grasps, counts=counts,
+    result = types.SimpleNamespace(grasps=grasps, counts=counts, mass=0.25,
                                    timings={'postures': 0.1, 'quality': 0.2})
     translation = np.array([0.5, 0.25, -0.1])
     rotation = Rotation.from_euler('y', 30, degrees=True).as_matrix()
@@ -343,6 +346,19 @@ def test_fill_response_applies_the_mesh_pose():
                           rotation=rotation)
     response = fill_response(PlanGrasps.Response(), outcome, Header(frame_id='base'))
     assert response.success and response.result_code == PlanGrasps.Response.RESULT_SUCCESS
+    # Pre-grasp poses: the grasp pose moved back along its approach axis (gripper z) by the
+    # distance, in the request frame; orientation unchanged.
+    pre_positions, pre_quaternions = pose_array_arrays(response.pregrasps)
+    for i in range(2):
+        grasp_world = rotation @ positions[i] + translation
+        approach_world = rotation @ rotations[i][:, 2]
+        np.testing.assert_allclose(pre_positions[i],
+                                   grasp_world - (0.1 + 0.01 * i) * approach_world, atol=1e-12)
+    np.testing.assert_allclose(np.array(response.pregrasp_distances), [0.1, 0.11])
+    np.testing.assert_allclose(np.array(response.epsilons), [0.04, 0.03])
+    np.testing.assert_allclose(np.array(response.min_grip_forces), [2.0, 3.0])
+    np.testing.assert_allclose(np.array(response.weight_margins), [5.0, 4.0])
+    assert response.ranking_metric == 'margin'
     arrays = response_arrays(response)
     assert response.grasps.header.frame_id == 'base'
     np.testing.assert_allclose(arrays['positions'], positions @ rotation.T + translation,

@@ -19,6 +19,7 @@ from quadgrasp_core.gripper import DEFAULT_GRIPPER
 from quadgrasp_core.gripper import load_gripper
 from quadgrasp_core.objects import GraspableObject
 from quadgrasp_core.presentation.shapes import builtin_object
+from quadgrasp_core.presentation.shapes import sphere
 from quadgrasp_core.tolerances import QUALITY_TIE_RELATIVE
 from quadgrasp_interfaces.srv import PlanGrasps
 from quadgrasp_ros.grasp_planner import GraspPlannerNode
@@ -358,7 +359,7 @@ def test_timeout_and_internal_error_keep_the_node_answering(harness, mesh, monke
     def broken(*args, **kwargs):
         raise RuntimeError('simulated failure inside the planner')
 
-    monkeypatch.setattr(core_planner, 'plan_grasps', broken)
+    monkeypatch.setattr(core_planner, 'evaluate_candidates', broken)
     failed = harness.call(plan_request(vertices * 1.005, faces))  # not planned before
     assert failed.result_code == R.RESULT_INTERNAL_ERROR
     assert 'simulated failure inside the planner' in failed.message
@@ -466,7 +467,7 @@ def test_bad_topic_meshes_are_reported_and_replaced(mesh):
 
 def test_a_long_decomposition_does_not_block_other_work(mesh, monkeypatch):
     vertices, faces = mesh
-    slow_v, slow_f = builtin_object('sphere')
+    slow_v, slow_f = sphere(radius=0.03)  # fits the 85 mm gripper with its stroke margin
     other_v, other_f = builtin_object('ellipsoid')
     release = threading.Event()
     real = core_decomposition.decompose

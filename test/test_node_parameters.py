@@ -99,7 +99,7 @@ def test_one_list_of_gripper_fields_behind_params_yaml_presets_and_srv(repo_root
     assert list(document['gripper_overrides']) == fields
     for preset in (repo_root / 'config' / 'grippers').glob('*.yaml'):
         values = yaml.safe_load(preset.read_text())
-        assert set(values) == {'name', *fields}, preset.name
+        assert set(values) - {'end_effector'} == {'name', *fields}, preset.name
     request, _, _ = _srv_fields(repo_root)
     srv_overrides = [name for name in request if name in fields]
     assert srv_overrides == list(REQUEST_GRIPPER_FIELDS)
@@ -195,5 +195,25 @@ def test_accepted_changes_reach_the_settings(context):
         settings = node.settings
         assert settings.gripper.name == 'robotiq_2f140' and settings.gripper.pad_length == 0.04
         assert settings.plan_params.metric == 'linf' and settings.cache_size == 2
+    finally:
+        node.destroy_node()
+
+
+def test_end_effector_parameters_override_the_preset(context):
+    from quadgrasp_core.end_effector import load_end_effector
+    node = GraspPlannerNode(context=context, parameter_overrides=[
+        Parameter('gripper', value='franka_hand'),
+        Parameter('end_effector.parent_link', value='panda_link8'),
+        Parameter('end_effector.tcp_to_parent',
+                  value=[0.0, 0.0, 0.1034, 0.0, 0.0, -0.3826834, 0.9238795])])
+    try:
+        preset = load_end_effector('franka_hand')
+        end_effector = node.settings.end_effector
+        assert end_effector.parent_link == 'panda_link8'
+        assert end_effector.finger_joints == preset.finger_joints
+        assert end_effector.tcp_quaternion[2] == pytest.approx(-0.3826834)
+        assert node.describe_parameter('moveit.action_name').read_only
+        result = node.set_parameters([Parameter('end_effector.joint_map', value=[0.0, 1.0])])[0]
+        assert not result.successful and 'joint_map' in result.reason
     finally:
         node.destroy_node()

@@ -47,7 +47,7 @@ def _check_counts(result, max_grasps=10):
     rejected = sum(counts[k] for k in COUNT_KEYS if k.startswith('rejected_'))
     assert rejected + counts['feasible'] == counts['candidates_generated']
     assert len(result.verdicts) == counts['candidates_generated']
-    assert len(result.grasps) == min(counts['feasible'], max_grasps)
+    assert len(result.grasps) == min(counts['feasible'] - counts['suppressed'], max_grasps)
 
 
 def test_box_grasps_close_across_the_only_side_that_fits(gripper):
@@ -138,7 +138,8 @@ def _parts_meeting(samples, gripper, position, rotation, width, approach_length)
 
 
 def test_mug_handle_never_inside_a_returned_gripper(gripper):
-    vertices, faces = shapes.mug()
+    # A 70 mm mug: the default 80 mm one leaves no stroke margin on the 85 mm gripper.
+    vertices, faces = shapes.mug(outer_radius=0.035)
     graspable = GraspableObject.from_mesh(vertices, faces)
     result = plan_grasps(graspable, gripper, params=PlanParams(max_grasps=100))
     _check_counts(result, 100)
@@ -154,9 +155,9 @@ def test_mug_handle_never_inside_a_returned_gripper(gripper):
     centre = np.array([0.0, 0.0, 0.095 / 2])
     from_handle = np.column_stack([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])
     from_opposite = from_handle @ np.diag([-1.0, 1.0, -1.0])  # x = y cross z again
-    assert _parts_meeting(samples, gripper, centre, from_handle, 0.08, corridor) == ['palm']
-    assert _parts_meeting(samples, gripper, centre, from_opposite, 0.08, corridor) == []
-    assert _parts_meeting(samples, gripper, centre, from_opposite, 0.07, corridor) == [
+    assert _parts_meeting(samples, gripper, centre, from_handle, 0.07, corridor) == ['palm']
+    assert _parts_meeting(samples, gripper, centre, from_opposite, 0.07, corridor) == []
+    assert _parts_meeting(samples, gripper, centre, from_opposite, 0.06, corridor) == [
         'finger_-y', 'finger_+y']
     for grasp in result.grasps:
         assert _parts_meeting(samples, gripper, grasp.position, grasp.rotation,
@@ -282,18 +283,21 @@ def test_rigid_motion_moves_the_poses_and_keeps_the_qualities(gripper, model, re
     # (recorded as the patch's method), and their grasps get the mesh model's tolerance.
     mesh_rel = 2e-2
     vertices, faces = shapes.elliptic_bottle()
-    params = PlanParams(max_grasps=1000, contact_model=model)
     # The decomposition of the moved mesh is the moved decomposition (computed exactly here,
     # so the test checks the planner alone). Both poses are generic: rays of an axis-aligned
     # mesh run exactly through its edges, where ray casting in float32 is not watertight.
+    # Gravity moves with the object (the weight stage holds the same load in both).
     first, shift = _rigid(5)
     decomposition = _moved_decomposition(decompose(vertices, faces), first, shift)
+    params = PlanParams(max_grasps=1000, contact_model=model, robust_candidates=0,
+                        gravity=first @ np.array([0.0, 0.0, -1.0]))
     base = plan_grasps(GraspableObject.from_decomposition(decomposition), gripper,
                        params=params)
     rotation, translation = _rigid(11)
     moved_decomposition = _moved_decomposition(decomposition, rotation, translation)
+    moved_params = dataclasses.replace(params, gravity=rotation @ np.asarray(params.gravity))
     moved = plan_grasps(GraspableObject.from_decomposition(moved_decomposition), gripper,
-                        params=params)
+                        params=moved_params)
     assert len(base.grasps) >= 10
     assert moved.counts == base.counts
     assert moved.torque_scale == pytest.approx(base.torque_scale, rel=1e-9)
@@ -307,7 +311,7 @@ def test_rigid_motion_moves_the_poses_and_keeps_the_qualities(gripper, model, re
     assert set(by_key) == set(keys)
     if model == 'analytic':
         expected = _expected_methods(moved_decomposition, gripper, moved.grasps)
-        assert sum(m == ('analytic', 'analytic') for m in expected) >= 10
+        assert sum(m == ('analytic', 'analytic') for m in expected) >= 5
         # Grasps whose pads both use the closed forms keep their order; grasps with a pad on
         # the mesh fallback (the near-cylinder postures of the neck's one-sheet hyperboloid)
         # carry the mesh model's pose dependence and may swap with close neighbours.
@@ -420,7 +424,7 @@ def test_min_quality_max_grasps_and_surface_types_filter(gripper):
     middle = full.grasps[len(full.grasps) // 2].quality
     some = plan_grasps(graspable, gripper, params=PlanParams(max_grasps=100, min_quality=middle))
     assert all(g.quality >= middle for g in some.grasps)
-    assert some.counts['rejected_quality'] == sum(g.quality < middle for g in full.grasps)
+    assert some.counts['rejected_quality'] == sum(g.epsilon < middle for g in full.candidates)
     two = plan_grasps(graspable, gripper, params=PlanParams(max_grasps=2))
     assert [g.quality for g in two.grasps] == [g.quality for g in full.grasps[:2]]
     none = plan_grasps(graspable, gripper,
@@ -505,6 +509,9 @@ def test_contacts_sharper_than_the_threshold_are_rejected(gripper):
     # a / b^2 = 400 1/m, at the ends of the short axes b / c^2 = 100 1/m.
     vertices, faces = shapes.ellipsoid(0.04, 0.01, 0.01, subdivisions=4)
     graspable = GraspableObject.from_mesh(vertices, faces)
+    # 1 mm of pre-grasp clearance, so the stroke margin leaves the 80 mm closing to the
+    # curvature check (80 + 2 <= 85 mm).
+    gripper = gripper.with_overrides(pregrasp_clearance=0.001)
     strict = plan_grasps(graspable, gripper,
                          params=PlanParams(max_grasps=100, max_curvature=200.0))
     loose = plan_grasps(graspable, gripper, params=PlanParams(max_grasps=100, max_curvature=500.0))

@@ -23,3 +23,29 @@ friction_coefficient: 0.5
 indentation_depth: 0.002
 pad_stiffness: 2.5e+8
 max_grip_force: 70.0
+# Grasp execution (see README, "Grasps a robot can execute"): grip_force is the force per finger
+# the robot closes with (Franka Hand: continuous force up to 70 N; 20 N (assumed: a gentle
+# household grasp)); pregrasp_clearance (assumed: no datasheet gives it) is the extra opening per
+# side on the approach; support_clearance (assumed) the least distance of the gripper above the
+# support plane.
+grip_force: 20.0
+pregrasp_clearance: 0.005
+support_clearance: 0.005
+# End effector for MoveIt (moveit_msgs/Grasp): from franka_description (github.com/frankaemika/
+# franka_description, end_effectors/common/franka_hand.xacro, commit b299b39): the hand_tcp
+# joint puts the TCP 0.1034 m along +z of the hand link, unrotated (the rubber fingertips'
+# centres are at 0.0584 + 0.04525 = 0.10365 m); finger_joint1 and finger_joint2 are prismatic
+# along +y and -y of the hand, 0 .. 0.04 m each, joint2 mimics joint1, and the pads touch at 0:
+# each is half the width. The hand's y is the closing axis, z the approach, as the gripper
+# frame's. Links and joints are prefixed with the arm id: panda_ here (fr3_ for an FR3); a
+# MoveIt config whose end effector's parent_link is panda_link8 needs tcp_to_parent
+# [0, 0, 0.1034, 0, 0, -0.3826834, 0.9238795] (the hand is turned -45 deg about z on link8).
+end_effector:
+  parent_link: panda_hand
+  tcp_to_parent:
+    translation: [0.0, 0.0, 0.1034]
+    quaternion: [0.0, 0.0, 0.0, 1.0]
+  finger_joints: [panda_finger_joint1, panda_finger_joint2]
+  joint_offsets: [0.0, 0.0]  # m at width 0
+  joint_scales: [0.5, 0.5]  # m per m of width
+  assumed: []

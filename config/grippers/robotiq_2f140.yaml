@@ -23,3 +23,34 @@ friction_coefficient: 0.5
 indentation_depth: 0.002
 pad_stiffness: 2.5e+8
 max_grip_force: 125.0
+# Grasp execution (see README, "Grasps a robot can execute"): grip_force is the force per finger
+# the robot closes with (Robotiq 2F-140: grip force 10-125 N (published); 10 N, its smallest
+# setting); pregrasp_clearance (assumed: no datasheet gives it) is the extra opening per side on
+# the approach; support_clearance (assumed) the least distance of the gripper above the support
+# plane.
+grip_force: 10.0
+pregrasp_clearance: 0.005
+support_clearance: 0.005
+# End effector for MoveIt (moveit_msgs/Grasp): from the 2F-140 URDF of ros2_robotiq_gripper
+# (github.com/PickNikRobotics/ros2_robotiq_gripper, robotiq_description/urdf/
+# robotiq_2f_140.xacro and robotiq_2f_140_macro.urdf.xacro, commit 3b6cf8f): fingers close along
+# y of robotiq_140_base_link, approach +z; the actuated joint finger_joint runs 0 (open) ..
+# 0.7 rad (closed; the driver's closed position is 0.695), the others mimic it. Forward
+# kinematics to the inner faces of the inner_finger_pad boxes: 0.1286 m apart at 0 rad, 0.0 m
+# at 0.7 rad; the pad centres lie 0.177 m (open) .. 0.201 m (closed) along z. The gripper frame
+# is the base link's own orientation (pads along y).
+end_effector:
+  parent_link: robotiq_140_base_link
+  tcp_to_parent:
+    translation: [0.0, 0.0, 0.189]
+    quaternion: [0.0, 0.0, 0.0, 1.0]
+  finger_joints: [finger_joint]
+  joint_offsets: [0.7]  # rad at width 0
+  joint_scales: [-5.0]  # rad per m of width: -0.7 / 0.140
+  assumed:
+    - 'width map through the published stroke 0.140 m at 0 rad: the URDF pads are 0.1286 m
+      apart there'
+    - 'tcp z 0.189 m: the middle of the pad centres'' travel 0.177-0.201 m over the stroke
+      (a fixed TCP is up to 12 mm off along the approach)'
+    - 'parent link robotiq_140_base_link: the macro''s robotiq_base_link is a quarter turn
+      about z plus the mount origin away'

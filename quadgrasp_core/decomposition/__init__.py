@@ -16,7 +16,12 @@ from quadgrasp_core.decomposition.clustering import greedy_clustering, MergeTree
 from quadgrasp_core.decomposition.meshes import clean_mesh, CleanMesh
 from quadgrasp_core.decomposition.moments import clean_face_moments, clean_region_moments
 from quadgrasp_core.decomposition.surfaces import fit_region, Region  # noqa: F401 (re-exported)
-from quadgrasp_core.errors import ParameterError
+from quadgrasp_core.errors import check_deadline, ParameterError
+
+# Regions fitted between two deadline checks of ``fit_regions`` (a fit takes about 0.1 ms).
+FIT_DEADLINE_REGIONS = 64
+# Faces whose moments are computed between two deadline checks (about 10 ms).
+MOMENT_DEADLINE_FACES = 8192
 
 
 @dataclasses.dataclass(frozen=True)
@@ -134,7 +139,7 @@ def normalised_frame(mesh):
     return 0.5 * (lo + hi), mesh.scale
 
 
-def fit_regions(mesh, labels, params):
+def fit_regions(mesh, labels, params, deadline=None):
     """
     Fit and classify every region of a labelling.
 
@@ -146,6 +151,10 @@ def fit_regions(mesh, labels, params):
         (m,) int64, region id per face, ids 0..R-1
     params
         DecompositionParams
+    deadline
+        None (the thread's ambient deadline, if any), absolute ``time.perf_counter()``
+        seconds or an object with ``check(stage)``: checked every ``FIT_DEADLINE_REGIONS``
+        regions (``PlanningTimeout``)
 
     Returns
     -------
@@ -170,13 +179,30 @@ def fit_regions(mesh, labels, params):
     bounds = np.searchsorted(labels[order], np.arange(n_regions + 1))
     regions = []
     for r in range(n_regions):
+        if r % FIT_DEADLINE_REGIONS == 0:
+            check_deadline(deadline, 'fitting the regions')
         fi = order[bounds[r]:bounds[r + 1]]
         regions.append(fit_region(r, mesh, fi, moms[r], origins[r], scales[r],
                                   params.fit_tolerance, params.plane_tolerance))
     return regions
 
 
-def decompose(vertices, faces, params=None, all_vertices_finite=False):
+def _face_moments_in_time(mesh, origin, scale, deadline):
+    """Return ``clean_face_moments`` computed in slices, checking the deadline between them."""
+    m = len(mesh.faces)
+    if m <= MOMENT_DEADLINE_FACES:
+        check_deadline(deadline, 'computing the face moments')
+        return clean_face_moments(mesh, origin, scale)
+    out = np.empty((m, 35))
+    for lo in range(0, m, MOMENT_DEADLINE_FACES):
+        check_deadline(deadline, 'computing the face moments')
+        hi = min(m, lo + MOMENT_DEADLINE_FACES)
+        part = dataclasses.replace(mesh, faces=mesh.faces[lo:hi])
+        out[lo:hi] = clean_face_moments(part, origin, scale)
+    return out
+
+
+def decompose(vertices, faces, params=None, all_vertices_finite=False, deadline=None):
     """
     Decompose a triangle mesh into quadric surface regions.
 
@@ -191,6 +217,12 @@ def decompose(vertices, faces, params=None, all_vertices_finite=False):
     all_vertices_finite
         Bool: True rejects a NaN or infinite vertex even when no face uses it (see
         :func:`quadgrasp_core.decomposition.meshes.validated_mesh_arrays`).
+    deadline
+        None (default: no limit, unless the thread has an ambient deadline, see
+        ``errors.deadline_scope``), absolute ``time.perf_counter()`` seconds, or an object
+        with ``check(stage)`` (and ``end``): checked between the stages, inside the
+        clustering loop and between region fits. A topic mesh is not tied to a request and
+        is decomposed without one.
 
     Returns
     -------
@@ -202,6 +234,8 @@ def decompose(vertices, faces, params=None, all_vertices_finite=False):
         The mesh is unusable (see :func:`quadgrasp_core.decomposition.meshes.clean_mesh`).
     ParameterError
         ``params`` is not a DecompositionParams.
+    PlanningTimeout
+        The deadline passed.
 
     """
     if params is None:
@@ -209,19 +243,20 @@ def decompose(vertices, faces, params=None, all_vertices_finite=False):
     if not isinstance(params, DecompositionParams):
         raise ParameterError(f'params must be a DecompositionParams, got {type(params).__name__}')
     t0 = time.perf_counter()
-    mesh = clean_mesh(vertices, faces, all_vertices_finite)
+    mesh = clean_mesh(vertices, faces, all_vertices_finite, deadline)
     t1 = time.perf_counter()
     origin, scale = normalised_frame(mesh)
-    fm = clean_face_moments(mesh, origin, scale)
+    fm = _face_moments_in_time(mesh, origin, scale, deadline)
     t2 = time.perf_counter()
     tree = greedy_clustering(fm, mesh.face_adjacency, params.ceiling,
                              plane_skip=params.plane_skip, overwrite=True,
                              lazy=not params.exact_greedy, sweep_at=params.fit_tolerance,
-                             face_normals=mesh.face_normals * mesh.face_areas[:, None])
+                             face_normals=mesh.face_normals * mesh.face_areas[:, None],
+                             deadline=deadline)
     del fm
     labels = tree.cut(params.fit_tolerance)
     t3 = time.perf_counter()
-    regions = fit_regions(mesh, labels, params)
+    regions = fit_regions(mesh, labels, params, deadline)
     t4 = time.perf_counter()
     timings = {'intake': t1 - t0, 'moments': t2 - t1, 'clustering': t3 - t2,
                'fitting': t4 - t3, 'total': t4 - t0}

@@ -51,10 +51,15 @@ The loop is compiled with numba (``cache=True``): a 9x9 solve by inverse iterati
 (:func:`decomposition.fitting.nb_taubin_smallest`) warm-started from the eigenvector of the
 larger cluster, an indexed binary heap of dual edges, and incidence lists that are spliced
 on each merge.
+
+Deadline: ``greedy_clustering(..., deadline=...)`` reads the clock (``time.perf_counter``, in
+numba's object mode) every ``DEADLINE_TICKS`` merge-cost evaluations and heap steps, and
+raises ``PlanningTimeout`` when the deadline has passed: about 1 ms of work between checks.
 """
 
 import dataclasses
 import math
+import time
 
 import numba
 import numpy as np
@@ -63,7 +68,8 @@ from quadgrasp_core.decomposition.fitting import nb_local_frame, nb_plane_fit
 from quadgrasp_core.decomposition.fitting import nb_plane_pair_measure_local
 from quadgrasp_core.decomposition.fitting import nb_plane_residual
 from quadgrasp_core.decomposition.fitting import nb_quadric_residual, nb_taubin_smallest
-from quadgrasp_core.errors import ParameterError
+from quadgrasp_core.errors import check_deadline, deadline_end, ParameterError
+from quadgrasp_core.errors import PlanningTimeout
 
 # Smallest merged cluster (faces) for which the quadric is solved; see the module docstring.
 MIN_QUADRIC_FACES = 3
@@ -75,6 +81,10 @@ MIN_QUADRIC_FACES = 3
 # levels: 1.3-1.8, but other regions on shapes.elliptic_bottle (its neck).
 SWEEP_FACTOR = 2.0
 SWEEP_LEVELS_BELOW = 6
+
+# Merge-cost evaluations and heap steps between two reads of the clock (about 1 ms of work;
+# one read costs about 2 us).
+DEADLINE_TICKS = 256
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -334,8 +344,23 @@ def _merge_cost(mom, nfaces, vec, a, b, out_vec, scratch_mom, normal, point, coe
     return q if q < cost else cost
 
 
+@numba.njit(cache=True)
+def _past(end):
+    """
+    Return True when ``time.perf_counter()`` is past ``end`` (read in object mode).
+
+    Not ``nogil``: the object-mode block takes the GIL for the 2 us of the read (numba warns
+    on a nogil function with one); the nogil loop that calls it keeps running without it.
+    """
+    if end == np.inf:
+        return False
+    with numba.objmode(now='float64'):
+        now = time.perf_counter()
+    return now > end
+
+
 @numba.njit(cache=True, nogil=True)
-def _greedy(face_mom, adjacency, ceiling, plane_skip, plane_pair, lazy, levels, sides):
+def _greedy(face_mom, adjacency, ceiling, plane_skip, plane_pair, lazy, levels, sides, end):
     m = face_mom.shape[0]
     n_e = adjacency.shape[0]
     mom = face_mom  # summed in place: the caller passes a copy unless it may be overwritten
@@ -375,7 +400,16 @@ def _greedy(face_mom, adjacency, ceiling, plane_skip, plane_pair, lazy, levels, 
     version = np.zeros(m, dtype=np.int64)
     ver_u = np.zeros(n_e, dtype=np.int64)
     ver_v = np.zeros(n_e, dtype=np.int64)
+    left = np.empty(max(m - 1, 0), dtype=np.int64)
+    right = np.empty(max(m - 1, 0), dtype=np.int64)
+    mcost = np.empty(max(m - 1, 0))
+    tick = 0
     for e in range(n_e):
+        tick += 1
+        if tick >= DEADLINE_TICKS:
+            tick = 0
+            if _past(end):
+                return left[:0].copy(), right[:0].copy(), mcost[:0].copy(), counters, True
         cost[e] = _merge_cost(mom, nfaces, vec, eu[e], ev[e], evec[e], scratch_mom, normal,
                               point, coef, big_m, big_v, mr, vr, chol, work, plane_skip,
                               plane_pair, counters, sides)
@@ -384,13 +418,17 @@ def _greedy(face_mom, adjacency, ceiling, plane_skip, plane_pair, lazy, levels, 
     n_heap = n_e
     for i in range((n_e >> 1) - 1, -1, -1):
         _sift_down(heap, pos, cost, i, n_heap)
-    left = np.empty(max(m - 1, 0), dtype=np.int64)
-    right = np.empty(max(m - 1, 0), dtype=np.int64)
-    mcost = np.empty(max(m - 1, 0))
     mark = np.full(m, -1, dtype=np.int64)
     nm = 0
     level = 0
-    while n_heap > 0:
+    timed_out = False
+    while n_heap > 0 and not timed_out:
+        tick += 1
+        if tick >= DEADLINE_TICKS:
+            tick = 0
+            if _past(end):
+                timed_out = True
+                break
         e = heap[0]
         c = cost[e]
         if lazy and level < levels.shape[0] and c > levels[level]:
@@ -398,6 +436,12 @@ def _greedy(face_mom, adjacency, ceiling, plane_skip, plane_pair, lazy, levels, 
             # overestimate), so that no merge cheaper than the level is left behind
             for e2 in range(n_e):
                 if alive[e2] and (ver_u[e2] != version[eu[e2]] or ver_v[e2] != version[ev[e2]]):
+                    tick += 1
+                    if tick >= DEADLINE_TICKS:
+                        tick = 0
+                        if _past(end):
+                            timed_out = True
+                            break
                     counters[3] += 1
                     cost[e2] = _merge_cost(mom, nfaces, vec, eu[e2], ev[e2], evec[e2],
                                            scratch_mom, normal, point, coef, big_m, big_v, mr,
@@ -486,14 +530,14 @@ def _greedy(face_mom, adjacency, ceiling, plane_skip, plane_pair, lazy, levels, 
             else:
                 prev = s
             s = s_next
-    return left[:nm].copy(), right[:nm].copy(), mcost[:nm].copy(), counters
+    return left[:nm].copy(), right[:nm].copy(), mcost[:nm].copy(), counters, timed_out
 
 
 def greedy_clustering(face_moments, adjacency, ceiling, plane_skip=0.0,
                       plane_pair=tolerances.PLANE_PAIR_ADJUGATE, lazy=True,
                       overwrite=False, sweep_at=None, face_normals=None,
                       plate_line=tolerances.PLATE_NORMAL_LINE,
-                      plate_side=tolerances.PLATE_SIDE_FRACTION):
+                      plate_side=tolerances.PLATE_SIDE_FRACTION, deadline=None):
     """
     Cluster faces greedily by quadric fit error and return the merge hierarchy.
 
@@ -526,10 +570,19 @@ def greedy_clustering(face_moments, adjacency, ceiling, plane_skip=0.0,
         is a plane pair in effect, which the paper rejects. None: no such test
     plate_line, plate_side : float, thresholds of that test
         (:data:`tolerances.PLATE_NORMAL_LINE`, :data:`tolerances.PLATE_SIDE_FRACTION`)
+    deadline : float or object with ``check(stage)`` and ``end``, optional
+        Absolute ``time.perf_counter()`` seconds (or a deadline object, see
+        ``errors.check_deadline``) read every ``DEADLINE_TICKS`` steps of the loop; None: the
+        thread's ambient deadline, if any, else no limit
 
     Returns
     -------
     MergeTree
+
+    Raises
+    ------
+    PlanningTimeout
+        The deadline passed during the clustering.
 
     """
     mom = np.ascontiguousarray(face_moments, dtype=np.float64)
@@ -574,7 +627,12 @@ def greedy_clustering(face_moments, adjacency, ceiling, plane_skip=0.0,
             sides[:-1, 4 + k] = area * unit[:, i] * unit[:, j]
         sides[-1, 0] = float(plate_line)
         sides[-1, 1] = float(plate_side)
-    left, right, cost, counters = _greedy(mom, adj, ceil * ceil, float(plane_skip) ** 2,
-                                          float(plane_pair), bool(lazy), levels, sides)
+    check_deadline(deadline, 'clustering the faces')
+    left, right, cost, counters, timed_out = _greedy(
+        mom, adj, ceil * ceil, float(plane_skip) ** 2, float(plane_pair), bool(lazy), levels,
+        sides, deadline_end(deadline))
+    if timed_out:
+        check_deadline(deadline, 'clustering the faces')
+        raise PlanningTimeout('the time budget ran out during clustering the faces')
     return MergeTree(n_leaves=len(mom), left=left, right=right, cost=np.sqrt(cost),
                      ceiling=ceil, solves=int(counters[1]), evaluations=int(counters[0]))

@@ -14,7 +14,7 @@ import struct
 
 import numpy as np
 from quadgrasp_core import tolerances
-from quadgrasp_core.errors import MeshError
+from quadgrasp_core.errors import check_deadline, MeshError
 from scipy import sparse
 from scipy.sparse import csgraph
 
@@ -128,11 +128,16 @@ def validated_mesh_arrays(vertices, faces, all_vertices_finite=False):
 
     """
     try:
-        v = np.asarray(vertices, dtype=np.float64)
+        v_raw = np.asarray(vertices)
     except (TypeError, ValueError) as exc:
         raise MeshError(
             f'mesh vertices are not numeric ({exc}); send an (n, 3) array of coordinates in '
             f'metres') from None
+    if v_raw.dtype.kind not in 'iuf':
+        raise MeshError(
+            f'mesh vertices must be real numbers, got {_dtype_words(v_raw.dtype)}; send an '
+            f'(n, 3) array of float coordinates in metres')
+    v = v_raw.astype(np.float64, copy=False)
     try:
         f_raw = np.asarray(faces)
     except (TypeError, ValueError) as exc:
@@ -155,11 +160,18 @@ def validated_mesh_arrays(vertices, faces, all_vertices_finite=False):
         raise MeshError(
             f'the mesh has {len(f_raw)} triangles but no vertices; send the vertices the '
             'triangles index')
-    if f_raw.dtype.kind not in 'iu' and not (
-            f_raw.dtype.kind == 'f' and np.all(np.isfinite(f_raw))
-            and np.all(f_raw == np.round(f_raw))):
+    if f_raw.dtype.kind not in 'iuf':
         raise MeshError(
-            f'face indices must be integers (vertex indices), got dtype {f_raw.dtype}')
+            f'face indices must be integers (vertex indices), got {_dtype_words(f_raw.dtype)}; '
+            f'send an (m, 3) integer array, three indices into the vertices per triangle')
+    if f_raw.dtype.kind == 'f':
+        whole = np.isfinite(f_raw) & (f_raw == np.round(f_raw))
+        if not whole.all():
+            bad = int(np.flatnonzero(~whole.all(axis=1))[0])
+            raise MeshError(
+                f'face indices must be integers (vertex indices), got dtype {f_raw.dtype} with '
+                f'non-integral values (first: triangle {bad} = {f_raw[bad].tolist()}); send an '
+                f'(m, 3) integer array, three indices into the vertices per triangle')
     # range check in the input's own dtype, so huge uint64 or float indices are reported as
     # given rather than wrapped by the cast
     bad_faces = ((f_raw < 0) | (f_raw >= len(v))).any(axis=1)
@@ -180,7 +192,29 @@ def validated_mesh_arrays(vertices, faces, all_vertices_finite=False):
         raise MeshError(
             f'{len(bad)} mesh vertices have NaN or infinite coordinates (first non-finite: '
             f'vertex {bad[0]} = {v[bad[0]].tolist()}); send finite coordinates in metres')
+    used = finite if all_vertices_finite else _used_vertices(f, len(v))
+    largest = float(np.max(np.abs(v[used]))) if used.any() else 0.0
+    if largest > tolerances.MAX_COORDINATE:
+        raise MeshError(
+            f'the mesh is too large: its coordinates reach {largest:.3g} (scale of the mesh: '
+            f'{_extent(v[used])} across), beyond {tolerances.MAX_COORDINATE:g}, where '
+            f'areas and normals overflow; send coordinates in metres (a 10 cm object spans '
+            f'0.1)')
     return v, f
+
+
+def _extent(points):
+    """Return the bounding-box diagonal of points as words (it may overflow)."""
+    with np.errstate(over='ignore', invalid='ignore'):
+        diag = float(np.linalg.norm(points.max(axis=0) - points.min(axis=0)))
+    return f'{diag:.3g}' if np.isfinite(diag) else 'more than 1.8e308'
+
+
+def _dtype_words(dtype):
+    """Return how a non-numeric array dtype is named in a MeshError."""
+    words = {'b': 'booleans', 'c': 'complex numbers', 'U': 'strings', 'S': 'bytes',
+             'O': 'Python objects', 'M': 'dates', 'm': 'time spans', 'V': 'raw records'}
+    return f'{words.get(dtype.kind, "values")} (dtype {dtype})'
 
 
 def _used_vertices(faces, n_vertices):
@@ -206,6 +240,11 @@ def _merge_vertices(v, f, used):
         raise MeshError(
             f'the mesh is too small to measure (extent {extent.tolist()} m underflows); send '
             f'coordinates in metres')
+    if 0.0 < diag < tolerances.MIN_MESH_SCALE:
+        raise MeshError(
+            f'the mesh is too small: it spans {diag:.3g} across, below '
+            f'{tolerances.MIN_MESH_SCALE:g}, where areas and volumes underflow; send '
+            f'coordinates in metres (a 10 cm object spans 0.1)')
     if not diag > 0.0:
         raise MeshError(
             'all used vertices of the mesh coincide (zero size); send a mesh with extent, '
@@ -261,7 +300,7 @@ def _edge_structure(faces, n_vertices):
     return pairs.astype(np.int64), boundary, nonmanifold, inconsistent
 
 
-def clean_mesh(vertices, faces, all_vertices_finite=False):
+def clean_mesh(vertices, faces, all_vertices_finite=False, deadline=None):
     """
     Return a validated, cleaned, outward-oriented copy of a triangle mesh.
 
@@ -280,6 +319,10 @@ def clean_mesh(vertices, faces, all_vertices_finite=False):
     all_vertices_finite
         Bool: True rejects a NaN or infinite vertex even when no face uses it (the node's
         rule for messages); False checks only the vertices that faces use.
+    deadline
+        None (the thread's ambient deadline, if any), absolute ``time.perf_counter()``
+        seconds or an object with ``check(stage)``: checked between the steps
+        (``PlanningTimeout``).
 
     Returns
     -------
@@ -292,9 +335,13 @@ def clean_mesh(vertices, faces, all_vertices_finite=False):
         coordinates of a used vertex, zero size, or fewer than ``MIN_FACES`` usable faces.
 
     """
+    stage = 'the mesh intake'
+    check_deadline(deadline, stage)
     v, f = validated_mesh_arrays(vertices, faces, all_vertices_finite)
     n_in, m_in = len(v), len(f)
+    check_deadline(deadline, stage)
     v, f, merged, unreferenced = _merge_vertices(v, f, _used_vertices(f, len(v)))
+    check_deadline(deadline, stage)
     source = np.arange(m_in, dtype=np.int64)
 
     collapsed = (f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 2] == f[:, 0])
@@ -331,7 +378,9 @@ def clean_mesh(vertices, faces, all_vertices_finite=False):
         f = remap[f]
     f = f.astype(np.int64)
 
+    check_deadline(deadline, stage)
     pairs, boundary, nonmanifold, inconsistent = _edge_structure(f, len(v))
+    check_deadline(deadline, stage)
     m = len(f)
     graph = sparse.coo_matrix(
         (np.ones(len(pairs), dtype=np.int8), (pairs[:, 0], pairs[:, 1])), shape=(m, m))

@@ -76,18 +76,32 @@ class ObjectGeometry:
         self._cull_vertices = np.ascontiguousarray(self.vertices[used])
         self._cull_faces = inverse.reshape(-1, 3).astype(np.int32)
 
-    def close_pads(self, gripper, positions, rotations):
+    def close_pads(self, gripper, positions, rotations, deadline=None, skip_unusable=False):
         """
         Close both pads of each posture on the mesh along its closing axis.
 
         Parameters
         ----------
         gripper : gripper.Gripper
-            Pad size.
+            Pad size (and ``max_opening`` when ``skip_unusable``).
         positions : (n, 3) float64, metres
             Nominal grasp centres.
         rotations : (n, 3, 3) float64
             Columns gripper x, y, z in the mesh frame.
+        deadline : float or object with ``check(stage)``, optional
+            Checked between batches of rays (``grasping.rays``); None: the thread's ambient
+            deadline, if any. Raises ``PlanningTimeout`` when it passes.
+        skip_unusable : bool
+            False (default): every ray of every pad is cast. True: the two pad centre rays of
+            every posture are cast first; a posture that they already rule out (a centre ray
+            misses, or the touch width of the centre rays exceeds ``gripper.max_opening``:
+            the full grid can only touch earlier, so its width is at least that) gets no
+            further rays, and its outputs are those of the centre rays alone (``offset``,
+            ``width`` and ``position`` of the centre rays, ``center_gap`` 0 on a hit,
+            ``touch_face`` and ``touch_point`` the centre ray's). The planner's verdicts are
+            the same either way (off the surface, or too wide); on a triangle soup, where
+            almost every posture is too wide and a ray costs 10-50 times more than on a
+            scan, it casts 25 times fewer rays.
 
         Returns
         -------
@@ -113,41 +127,70 @@ class ObjectGeometry:
         uu, vv = np.meshgrid(u, v, indexing='ij')
         uu, vv = uu.ravel(), vv.ravel()
         centre = (count * count) // 2
-        x_axis, y_axis, z_axis = rotations[:, :, 0], rotations[:, :, 1], rotations[:, :, 2]
+        y_axis = rotations[:, :, 1]
         reach = (np.linalg.norm(positions - self.center, axis=1)
                  + RAY_START_FACTOR * self.diagonal)
-        grid = (positions[:, None, :] + uu[None, :, None] * x_axis[:, None, :]
-                + vv[None, :, None] * z_axis[:, None, :])
-        offsets = np.full((n, 2), np.nan)
-        center_face = np.full((n, 2), -1, dtype=np.int64)
-        center_gap = np.full((n, 2), np.inf)
-        touch_face = np.full((n, 2), -1, dtype=np.int64)
-        touch_point = np.full((n, 2, 3), np.nan)
+        out = {'offset': np.full((n, 2), np.nan),
+               'center_face': np.full((n, 2), -1, dtype=np.int64),
+               'center_gap': np.full((n, 2), np.inf),
+               'touch_face': np.full((n, 2), -1, dtype=np.int64),
+               'touch_point': np.full((n, 2, 3), np.nan)}
         rows = np.arange(n)
-        for side, sign in enumerate((-1.0, 1.0)):
-            origins = grid + (sign * reach)[:, None, None] * y_axis[:, None, :]
-            directions = np.broadcast_to(-sign * y_axis[:, None, :], origins.shape)
-            faces, dist = self.scene.first_hits(origins.reshape(-1, 3), directions.reshape(-1, 3))
-            faces = faces.reshape(n, -1)
-            dist = dist.reshape(n, -1)
-            # First touching ray; ties go to the ray nearest the pad centre, then the lowest.
+        if skip_unusable and n:
+            self._cast_pads(out, rows, positions, rotations, reach, uu[[centre]],
+                            vv[[centre]], 0, deadline)
+            centre_width = out['offset'][:, 1] - out['offset'][:, 0]
+            with np.errstate(invalid='ignore'):
+                usable = ((out['center_face'] >= 0).all(axis=1)
+                          & ~(centre_width > gripper.max_opening))
+            rows = rows[usable]
+        if len(rows):
             ring = (uu / gripper.pad_width) ** 2 + (vv / gripper.pad_length) ** 2
             order = np.lexsort((np.arange(len(uu)), ring))
-            first = order[np.argmin(dist[:, order], axis=1)]
-            nearest = dist[rows, first]
-            hit = np.isfinite(nearest)
-            offsets[hit, side] = sign * (reach[hit] - nearest[hit])
-            center_face[:, side] = faces[:, centre]
-            center_gap[hit, side] = dist[hit, centre] - nearest[hit]
-            touch_face[hit, side] = faces[hit, first[hit]]
-            touch_point[hit, side] = (origins[hit, first[hit]]
-                                      + nearest[hit, None] * directions[hit, first[hit]])
+            self._cast_pads(out, rows, positions, rotations, reach, uu, vv, centre, deadline,
+                            order)
+        offsets = out['offset']
         width = offsets[:, 1] - offsets[:, 0]
         middle = 0.5 * (offsets[:, 0] + offsets[:, 1])
         position = positions + np.where(np.isfinite(middle), middle, 0.0)[:, None] * y_axis
-        return {'offset': offsets, 'center_face': center_face, 'center_gap': center_gap,
-                'touch_face': touch_face, 'touch_point': touch_point, 'width': width,
-                'position': position}
+        out['width'] = width
+        out['position'] = position
+        return out
+
+    def _cast_pads(self, out, rows, positions, rotations, reach, uu, vv, centre, deadline,
+                   order=None):
+        """
+        Cast the pad rays ``(uu, vv)`` of the postures ``rows`` and fill ``out`` for them.
+
+        ``centre`` is the index of the pad centre ray in ``uu``; ``order`` the tie order of the
+        rays (nearest the pad centre first), None for a single ray.
+        """
+        positions, rotations, reach = positions[rows], rotations[rows], reach[rows]
+        x_axis, y_axis, z_axis = rotations[:, :, 0], rotations[:, :, 1], rotations[:, :, 2]
+        grid = (positions[:, None, :] + uu[None, :, None] * x_axis[:, None, :]
+                + vv[None, :, None] * z_axis[:, None, :])
+        if order is None:
+            order = np.arange(len(uu))
+        local = np.arange(len(rows))
+        for side, sign in enumerate((-1.0, 1.0)):
+            origins = grid + (sign * reach)[:, None, None] * y_axis[:, None, :]
+            directions = np.broadcast_to(-sign * y_axis[:, None, :], origins.shape)
+            faces, dist = self.scene.first_hits(
+                origins.reshape(-1, 3), directions.reshape(-1, 3), deadline=deadline,
+                stage='closing the pads on the mesh')
+            faces = faces.reshape(len(rows), -1)
+            dist = dist.reshape(len(rows), -1)
+            # First touching ray; ties go to the ray nearest the pad centre, then the lowest.
+            first = order[np.argmin(dist[:, order], axis=1)]
+            nearest = dist[local, first]
+            hit = np.isfinite(nearest)
+            hit_rows = rows[hit]
+            out['offset'][hit_rows, side] = sign * (reach[hit] - nearest[hit])
+            out['center_face'][rows, side] = faces[:, centre]
+            out['center_gap'][hit_rows, side] = dist[hit, centre] - nearest[hit]
+            out['touch_face'][hit_rows, side] = faces[hit, first[hit]]
+            out['touch_point'][hit_rows, side] = (
+                origins[hit, first[hit]] + nearest[hit, None] * directions[hit, first[hit]])
 
     def gripper_boxes(self, gripper, position, rotation, width, clearance,
                       approach_length=None):

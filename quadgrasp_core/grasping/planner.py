@@ -31,6 +31,9 @@ Grasp planning entry point: decomposition, postures, collision, contact, quality
      exceeds ``max_opening``; then, after closing the pads on the mesh (``collision.py``), the
      touch width exceeds ``max_opening`` or the width pressed by the indentation on both sides
      is below ``min_opening``.
+   - ``rejected_stroke``: the touch width plus twice ``gripper.pregrasp_clearance`` exceeds
+     ``max_opening``: the gripper cannot approach open wider than the object
+     (``reach.stroke_ok``).
    - ``rejected_off_surface``: a pad's closing line misses the object, or its centre lands on
      a face of another region than the target (for planes: the pad on the plane).
    - ``rejected_collision``: a pad first touches another region than the target, and its
@@ -40,6 +43,10 @@ Grasp planning entry point: decomposition, postures, collision, contact, quality
      indentation depth of a pad face is the pad's intended soft contact, not a collision).
    - ``rejected_curvature``: the target's largest principal curvature at a pad's contact
      exceeds ``max_curvature`` (Sec. V: "target sharper than a threshold").
+   - ``rejected_path``: the open gripper (width + 2 x ``pregrasp_clearance``) meets the object
+     on its straight approach from the standoff (``ranking.standoff_of``) to the grasp pose
+     (``reach.path_collides``, fingers with their pads in full). Queried only where the
+     grasp-pose check does not already imply it (``path_implied``: never for the presets).
    - ``rejected_quality``: a pad has no contact patch, or the epsilon of the grasp is zero
      (not force closure) or below ``min_quality``.
 
@@ -66,9 +73,11 @@ from quadgrasp_core.decomposition.surfaces import principal_curvatures_at, Surfa
 from quadgrasp_core.errors import ParameterError, PlanningTimeout
 from quadgrasp_core.grasping import contact as contact_module
 from quadgrasp_core.grasping import quality as quality_module
+from quadgrasp_core.grasping import reach
 from quadgrasp_core.grasping.postures import CylinderFrame, flat_postures, GRASPABLE_TYPES
 from quadgrasp_core.grasping.postures import near_cylinder_postures, PATCH_FIRST_INDEX
-from quadgrasp_core.grasping.postures import postures_for_region
+from quadgrasp_core.grasping.postures import postures_for_region, support_postures
+from quadgrasp_core.grasping.ranking import select_grasps, standoff_of
 from quadgrasp_core.grasping.regions import graspable_frames
 from quadgrasp_core.grasping.rejections import empty_counts, Rejection
 from quadgrasp_core.grasping.results import Grasp, PlanParams, PlanResult, ranking_key
@@ -197,6 +206,11 @@ def plan_grasps(graspable, gripper, params=None, timeout=None):
     """
     Plan parallel-gripper grasps on a prepared object (see the module docstring).
 
+    The two stages in one call: ``evaluate_candidates`` (everything in the object's own
+    frame) and ``ranking.select_grasps`` (support plane, approach, weight, ranking, distinct
+    grasps). A cache that keeps the first stage's result answers a request that differs only
+    in its pose context with the second stage alone.
+
     Parameters
     ----------
     graspable : objects.GraspableObject
@@ -223,6 +237,23 @@ def plan_grasps(graspable, gripper, params=None, timeout=None):
 
     """
     start = time.perf_counter()
+    evaluated = evaluate_candidates(graspable, gripper, params, timeout)
+    remaining = None if timeout is None else max(timeout - (time.perf_counter() - start), 1e-9)
+    return select_grasps(evaluated, gripper, params, remaining)
+
+
+def evaluate_candidates(graspable, gripper, params=None, timeout=None):
+    """
+    Return every candidate that passes the object-frame checks, scored by epsilon.
+
+    The first stage of ``plan_grasps`` (same arguments): postures, pad closing, stroke margin,
+    collisions at the grasp pose and along the approach path, curvature, contact patches,
+    wrench sets and epsilon. Nothing here depends on where the object is in the world, so the
+    result (a ``PlanResult`` whose ``candidates`` are filled and ``grasps`` empty) can be
+    cached and selected from again for other support planes, approach directions and
+    gravity (``ranking.select_grasps``).
+    """
+    start = time.perf_counter()
     deadline = _Deadline(start, timeout)
     if not isinstance(graspable, GraspableObject):
         raise ParameterError(
@@ -243,13 +274,18 @@ def plan_grasps(graspable, gripper, params=None, timeout=None):
     regions = graspable_frames(graspable, params.surface_types, params.max_curvature, gripper)
     counts['surfaces_graspable'] = len(regions)
     postures = []
+    plane = params.support_plane
     for region, frame in regions:
         if SurfaceType(int(region.surface_type)) in GRASPABLE_TYPES:
-            postures.extend(postures_for_region(region, gripper))
+            postures.extend(postures_for_region(region, gripper, graspable.mesh))
             if frame is not None:
                 postures.extend(flat_postures(frame, gripper, PATCH_FIRST_INDEX))
+            if plane is not None:
+                postures.extend(support_postures(region, gripper, plane, graspable.mesh))
         elif isinstance(frame, CylinderFrame):
             postures.extend(near_cylinder_postures(frame))
+            if plane is not None:
+                postures.extend(support_postures(frame, gripper, plane))
         else:
             postures.extend(flat_postures(frame, gripper))
     counts['candidates_generated'] = len(postures)
@@ -275,10 +311,11 @@ def plan_grasps(graspable, gripper, params=None, timeout=None):
         closed = geometry.close_pads(gripper, np.array([p.position for p in candidates]),
                                      np.array([p.rotation for p in candidates]))
         deadline.check('closing the pads on the mesh')
+        standoff = standoff_of(gripper, params)
         for i, posture in enumerate(candidates):
             deadline.check('collision checking')
             reason = _check_candidate(posture, closed, i, geometry, gripper, params,
-                                      graspable.regions, labels)
+                                      graspable.regions, labels, standoff)
             if reason is None:
                 feasible.append((posture, i))
             else:
@@ -296,7 +333,8 @@ def plan_grasps(graspable, gripper, params=None, timeout=None):
             np.concatenate([pad['normals'] for pad in pads]),
             np.concatenate([pad['xs'] for pad in pads]),
             np.concatenate([pad['points'] for pad in pads]),
-            np.concatenate([closed['center_face'][i] for _, i in feasible]))
+            np.concatenate([np.where(closed['center_face'][i] >= 0, closed['center_face'][i],
+                                     closed['touch_face'][i]) for _, i in feasible]))
         deadline.check('contact modelling')
         for k, (posture, i) in enumerate(feasible):
             deadline.check('quality evaluation')
@@ -310,36 +348,45 @@ def plan_grasps(graspable, gripper, params=None, timeout=None):
     counts['feasible'] = len(scored)
     for grasp in scored:
         verdicts[(grasp.surface_id, grasp.candidate_index)] = 'feasible'
-    grasps = [dataclasses.replace(g, rank=rank)
-              for rank, g in enumerate(scored[:params.max_grasps], start=1)]
+    candidates = [dataclasses.replace(g, rank=rank) for rank, g in enumerate(scored, start=1)]
     timings['quality'] = time.perf_counter() - stage
     timings['total'] = time.perf_counter() - start
-    return PlanResult(grasps=grasps, graspable=graspable,
+    return PlanResult(grasps=[], candidates=candidates, graspable=graspable,
                       graspable_regions=[region for region, _ in regions], counts=counts,
                       timings=timings, torque_scale=torque_scale, torque_reference=reference,
                       verdicts=verdicts)
 
 
-def _check_candidate(posture, closed, i, geometry, gripper, params, regions, labels):
+def _check_candidate(posture, closed, i, geometry, gripper, params, regions, labels, standoff):
     """Return the ``Rejection`` of candidate ``i``, or None when it passes every check."""
     d = gripper.indentation_depth
     offsets = closed['offset'][i]
     centre_faces = closed['center_face'][i]
-    if not np.all(np.isfinite(offsets)) or np.any(centre_faces < 0):
+    if not np.all(np.isfinite(offsets)) or (not posture.edge_contact
+                                            and np.any(centre_faces < 0)):
         return Rejection.OFF_SURFACE
     width = float(closed['width'][i])
     if width > gripper.max_opening or width - 2.0 * d < gripper.min_opening:
         return Rejection.OPENING
+    if not reach.stroke_ok(width, gripper, gripper.pregrasp_clearance):
+        return Rejection.STROKE
     pads = (0, 1) if posture.both_pads_on_target else (0,)
     target = posture.surface_id
-    for pad in pads:
-        # The pad first touches another surface, and its centre only after the indentation
-        # depth: it would press on that surface instead (a shoulder beside a short neck).
-        if (closed['center_gap'][i, pad] > d
-                and labels[closed['touch_face'][i, pad]] != target):
-            return Rejection.COLLISION
-    if any(labels[centre_faces[pad]] != target for pad in pads):
-        return Rejection.OFF_SURFACE
+    if posture.edge_contact:
+        # A support posture may hold a low object with the lower part of its pads: the pad's
+        # first touch must be on the target, its centre may pass above the object.
+        if any(labels[closed['touch_face'][i, pad]] != target for pad in pads):
+            return Rejection.OFF_SURFACE
+    else:
+        for pad in pads:
+            # The pad first touches another surface, and its centre only after the
+            # indentation depth: it would press on that surface instead (a shoulder beside a
+            # short neck).
+            if (closed['center_gap'][i, pad] > d
+                    and labels[closed['touch_face'][i, pad]] != target):
+                return Rejection.COLLISION
+        if any(labels[centre_faces[pad]] != target for pad in pads):
+            return Rejection.OFF_SURFACE
     position = closed['position'][i]
     rotation = posture.rotation
     if posture.both_pads_on_target:
@@ -348,19 +395,68 @@ def _check_candidate(posture, closed, i, geometry, gripper, params, regions, lab
         k1 = np.asarray(principal_curvatures_at(region, points)[0], dtype=np.float64)
         if not np.all(np.isfinite(k1)) or np.any(k1 > params.max_curvature):
             return Rejection.CURVATURE
-    if geometry.collides(gripper, position, rotation, width, clearance=d):
+    if geometry.collides(gripper, position, rotation, width, clearance=d,
+                         approach_length=geometry.diagonal):
         return Rejection.COLLISION
+    if not path_implied(gripper, width) and reach.path_collides(
+            geometry.box_collides, gripper, position, rotation, width,
+            clearance=gripper.pregrasp_clearance, standoff=standoff, include_palm=False):
+        return Rejection.PATH
     return None
 
 
+def path_implied(gripper, width):
+    """
+    Return True when the grasp-pose collision check already proves the approach path free.
+
+    The grasp-pose check (``collision.ObjectGeometry.collides`` with the pad layer
+    ``indentation_depth`` left out and a palm corridor of the mesh diagonal) tests the fingers
+    swept from ``max_opening`` to ``width`` and the palm's cross-section from the palm face
+    back over ``palm_thickness + diagonal``. The open gripper on its path
+    (``reach.approach_path_boxes``, opening ``o = width + 2 pregrasp_clearance <= max_opening``
+    after the stroke check) lies inside those boxes, or where no part of the object can be,
+    when
+
+    - ``pregrasp_clearance >= indentation_depth``: at the grasp pose the open fingers
+      (y from o/2 outwards) lie inside the swept finger boxes (y from width/2 + depth out to
+      max_opening/2 + finger_thickness); the soft-layer allowance of the grasp pose is not
+      needed on the path, where the pads must not touch at all, because the open gripper is
+      wider by the clearance;
+    - the open fingers' cross-section (x within finger_width/2, |y| up to
+      o/2 + finger_thickness) lies inside the palm's (palm_depth/2, palm_width/2): behind the
+      palm face the fingers' sweep is inside the palm corridor.
+
+    Beyond the corridor no object point can lie: both pads touched the object within
+    z in [-pad_length/2, pad_length/2] of the grasp centre and no two points of the object are
+    more than the diagonal apart, so every object point has z >= -pad_length/2 - diagonal,
+    while the corridor ends at pad_length/2 - finger_depth - palm_thickness - diagonal, below
+    that because ``finger_depth >= pad_length`` (``Gripper``). That is also why the palm's
+    own path box (the palm's cross-section over ``palm_thickness + standoff``) never needs a
+    query: it lies inside the corridor or beyond the object.
+    """
+    if gripper.pregrasp_clearance < gripper.indentation_depth:
+        return False
+    opening = min(width + 2.0 * gripper.pregrasp_clearance, gripper.max_opening)
+    return (gripper.finger_width <= gripper.palm_depth
+            and 0.5 * opening + gripper.finger_thickness <= 0.5 * gripper.palm_width)
+
+
 def _centre_hits(closed, i, rotation):
-    """Return (2, 3) metres: where the pad centre rays of candidate ``i`` hit the mesh."""
+    """
+    Return (2, 3) metres: where the pad centre rays of candidate ``i`` hit the mesh.
+
+    A pad whose centre ray misses (a support posture touching with the lower part of its pad)
+    gives the point where it first touches instead.
+    """
     width = float(closed['width'][i])
     y_axis = rotation[:, 1]
     gaps = closed['center_gap'][i]
     position = closed['position'][i]
-    return np.array([position + (-0.5 * width + gaps[0]) * y_axis,
-                     position + (0.5 * width - gaps[1]) * y_axis])
+    points = np.array([position + (-0.5 * width + gaps[0]) * y_axis,
+                       position + (0.5 * width - gaps[1]) * y_axis])
+    missed = ~np.isfinite(gaps)
+    points[missed] = closed['touch_point'][i][missed]
+    return points
 
 
 def _pad_frames(closed, i, rotation):
@@ -393,7 +489,7 @@ def _score(posture, closed, i, xs, patches, gripper, params, reference, torque_s
                                     gripper.friction_coefficient, torque_scale,
                                     params.friction_edges, reference, tangents=xs)
     slices = contact_slices(2, wrenches_per_contact(params.friction_edges))
-    value = float(getattr(quality_module, _METRICS[params.metric])(wrenches, slices))
+    value = float(getattr(quality_module, _METRICS[params.epsilon_metric])(wrenches, slices))
     if not value > 0.0 or value < params.min_quality:
         return None
     return Grasp(rank=0, position=closed['position'][i].copy(),
@@ -401,4 +497,6 @@ def _score(posture, closed, i, xs, patches, gripper, params, reference, torque_s
                      closed['width'][i]), surface_id=posture.surface_id,
                  surface_type=posture.surface_type, contacts=tuple(patches),
                  candidate_index=posture.index, wrenches=wrenches, slices=tuple(slices),
-                 metric=params.metric)
+                 metric=params.epsilon_metric, epsilon=value,
+                 ranking_metric=params.epsilon_metric,
+                 pregrasp_distance=standoff_of(gripper, params))

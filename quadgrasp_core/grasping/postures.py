@@ -10,6 +10,18 @@ the opening width and the grasp centre along the closing axis for non-symmetric 
   closing axis is the first remaining principal axis rotated about the approach axis by 0, 90,
   180 and 270 degrees. Grasp centre: the ellipsoid centre; nominal opening: twice the
   semi-axis along the closing axis.
+- Covered-part placement (an extension beyond the paper, ``covered_part_offsets``): an
+  elongated ellipsoid fitted to part of a long body (a marker's slightly tapered barrel, fitted
+  as a 385 x 9.6 x 9.6 mm ellipsoid whose centre lies 10 cm beyond the end of the object) has
+  its centre outside the region, where the paper's postures close on nothing. When the centre
+  lies outside the region's extent along an axis and the region is a band around that axis
+  (its normals nearly perpendicular to it), the same 24 postures are placed at the middle of
+  the region's extent along that axis (on the quadric's axis line), and the nominal opening
+  is the quadric's chord through that point along the closing axis: twice the semi-axis times
+  sqrt(1 - sum (offset_i / a_i)^2) over the other axes, the local cross-section, as the
+  near-cylinder postures do along an axis. Hyperboloid and paraboloid regions fitted to part
+  of a body get the local-ellipsoid and near-cylinder postures below, which are placed on the
+  region already.
 - Elliptic cylinder (Sec. V-B), 24 postures: approach along +r1, -r1, +r2, -r2 (end-ellipse
   axes); closing along +- the other end-ellipse axis (two directions, 180 degrees apart); grasp
   centre at the middle of the covered axis and at +l/4, -l/4 along r3 (l = covered length).
@@ -38,6 +50,18 @@ the opening width and the grasp centre along the closing axis for non-symmetric 
   axis, at most the indentation depth: a bent handle, a scanned tube) gets the 24 cylinder
   postures about its axis (the axis of the negative canonical coefficient), at the middle and
   +-l/4 of the region's extent along it (``near_cylinder_frame``).
+
+- Support postures (an extension, only when a support plane is given): the paper's postures
+  approach along the quadric's principal axes, which on an object lying on a table (a lemon, a
+  screwdriver) may all be tilted, and their grasp centre is the quadric's centre, often so low
+  that the fingertips or the palm would go through the table. For every ellipsoid and
+  cylinder region (and near-cylinder frame), ``support_postures`` adds top-down postures: the
+  approach against the plane's normal, the closing axis along each principal axis of the
+  region projected onto the plane (not the axis of a cylinder, nor an axis within 20 degrees of
+  the normal; one per direction, the half turn being the same grasp), at the paper's grasp
+  centres (the quadric's centre, +-l/4 along a cylinder), each raised along the normal when
+  needed until the fingertips clear the plane by the gripper's support_clearance (plus
+  ``SUPPORT_HEIGHT_MARGIN``). Indices from ``SUPPORT_FIRST_INDEX`` on.
 
 Candidate indices are stable: the position of the posture in the lists above, so a posture
 keeps its index when other postures of its region are rejected.
@@ -83,6 +107,22 @@ LOCAL_NORMAL_AGREEMENT = 0.5
 # Candidate index of the first patch posture of an ellipsoid or cylinder region (after the
 # paper's 24).
 PATCH_FIRST_INDEX = 24
+# An ellipsoid region whose quadric centre lies outside its extent along an axis is a band
+# around that axis (the side of a rod, see covered_part_offsets) when the area-weighted mean
+# |n . axis| of its faces is at most this (normals on average within about 12 degrees of
+# perpendicular to the axis; a hemisphere reads 0.5, the cap at a long quadric's pole 0.6 and
+# more, a marker's slightly tapered barrel about 0.01).
+BAND_AXIAL_NORMAL = 0.2
+#: First candidate index of the support postures (after the patch postures' 24..31).
+SUPPORT_FIRST_INDEX = 40
+# A principal axis whose direction is within this cosine of the support normal (20 degrees)
+# gives no closing direction of the support postures: its projection onto the plane is short.
+SUPPORT_VERTICAL_COSINE = math.cos(math.radians(20.0))
+# Two closing directions of the support postures closer than this cosine (10 degrees) are one.
+SUPPORT_SAME_DIRECTION = math.cos(math.radians(10.0))
+# Metres added to the least fingertip height (support_clearance + pad_length / 2 above the
+# plane) when a support posture is raised, so that rounding does not reject it.
+SUPPORT_HEIGHT_MARGIN = 0.001
 
 
 @dataclasses.dataclass(frozen=True)
@@ -108,6 +148,10 @@ class Posture:
     both_pads_on_target : bool
         True when both pads must land on the target region (ellipsoid, cylinder); False when
         only the pad at -y must (plane).
+    edge_contact : bool
+        True for support postures: a pad may touch the target with part of its face, its
+        centre passing beside the object (a low object lying on the table); False: the pad
+        centre must land on the target.
 
     """
 
@@ -118,6 +162,7 @@ class Posture:
     rotation: np.ndarray
     nominal_opening: object
     both_pads_on_target: bool
+    edge_contact: bool = False
 
 
 def _axes(region):
@@ -132,10 +177,57 @@ def _axes(region):
     return q
 
 
-def _ellipsoid_postures(region):
+def covered_part_offsets(mesh, region):
+    """
+    Return where an elongated ellipsoid region's postures go, as offsets along its axes, or None.
+
+    ``mesh`` is the decomposition's ``CleanMesh``, ``region`` a convex ellipsoid
+    ``surfaces.Region``. The result, (3,) float64 metres in the quadric's frame (the columns
+    of its re-orthonormalised rotation), is non-zero only along the axes k where the quadric's
+    centre lies outside the region's vertex extent [lo_k, hi_k] (the fit covers one part of a
+    long body), there the middle (lo_k + hi_k) / 2 of that extent. None (the paper's postures
+    at the centre) when the centre lies within the extent along every axis, when the region is
+    not a band around each such axis (its area-weighted mean |n . r_k| exceeds
+    ``BAND_AXIAL_NORMAL``: the cap at the quadric's pole, not the side of a rod), or when the
+    point lies outside the quadric.
+    """
+    faces = np.asarray(region.face_indices, dtype=np.int64)
+    if len(faces) == 0:
+        return None
     axes = _axes(region)
     center = np.asarray(region.center, dtype=np.float64)
     semi = np.asarray(region.semi_axes, dtype=np.float64)
+    points = np.asarray(mesh.vertices, dtype=np.float64)[np.unique(
+        np.asarray(mesh.faces)[faces])]
+    local = (points - center) @ axes
+    lo, hi = local.min(axis=0), local.max(axis=0)
+    outside = (lo > 0.0) | (hi < 0.0)
+    if not np.any(outside):
+        return None
+    areas = np.asarray(mesh.face_areas, dtype=np.float64)[faces]
+    if not float(areas.sum()) > 0.0:
+        return None
+    normals = np.asarray(mesh.face_normals, dtype=np.float64)[faces]
+    axial = (areas[:, None] * np.abs(normals @ axes)).sum(axis=0) / float(areas.sum())
+    if np.any(axial[outside] > BAND_AXIAL_NORMAL):
+        return None
+    offsets = np.where(outside, 0.5 * (lo + hi), 0.0)
+    if not float(np.sum((offsets / semi) ** 2)) < 1.0:
+        return None
+    return offsets
+
+
+def _ellipsoid_postures(region, offsets=None):
+    axes = _axes(region)
+    center = np.asarray(region.center, dtype=np.float64)
+    semi = np.asarray(region.semi_axes, dtype=np.float64)
+    if offsets is None:
+        offsets = np.zeros(3)
+    # Half-chord of the ellipsoid along each axis through the posture centre (the semi-axes
+    # when it is the quadric's centre).
+    scaled = (np.asarray(offsets, dtype=np.float64) / semi) ** 2
+    chords = semi * np.sqrt(np.maximum(0.0, 1.0 - (float(scaled.sum()) - scaled)))
+    position = center + axes @ offsets
     postures = []
     index = 0
     for axis in range(3):
@@ -150,8 +242,9 @@ def _ellipsoid_postures(region):
                 closing_axis = first if quarter % 2 == 0 else 3 - axis - first
                 postures.append(Posture(
                     surface_id=int(region.id), surface_type=SurfaceType.ELLIPSOID, index=index,
-                    position=center.copy(), rotation=gripper_rotation(closing, approach),
-                    nominal_opening=2.0 * float(semi[closing_axis]), both_pads_on_target=True))
+                    position=position.copy(), rotation=gripper_rotation(closing, approach),
+                    nominal_opening=2.0 * float(chords[closing_axis]),
+                    both_pads_on_target=True))
                 index += 1
     return postures
 
@@ -454,13 +547,15 @@ def flat_postures(frame, gripper, first_index=0):
                            first_index=first_index)
 
 
-def postures_for_region(region, gripper):
+def postures_for_region(region, gripper, mesh=None):
     """
     Return the candidate postures of one region (list of ``Posture``, in index order).
 
     ``region`` is a ``surfaces.Region``; ``gripper`` a ``gripper.Gripper`` (used by the plane
-    postures' reach). Regions of other types than ``GRASPABLE_TYPES``, and ellipsoid or
-    cylinder regions that are not convex (the inside of a mug's wall), give no postures.
+    postures' reach); ``mesh`` the decomposition's ``CleanMesh`` (None: ellipsoid postures
+    at the quadric's centre always, without the covered-part placement of
+    ``covered_part_offsets``). Regions of other types than ``GRASPABLE_TYPES``, and ellipsoid
+    or cylinder regions that are not convex (the inside of a mug's wall), give no postures.
     """
     surface_type = SurfaceType(int(region.surface_type))
     if surface_type not in GRASPABLE_TYPES:
@@ -473,9 +568,82 @@ def postures_for_region(region, gripper):
     if surface_type == SurfaceType.ELLIPSOID:
         if not np.all(np.isfinite(semi)) or np.any(semi <= 0.0):
             return []
-        return _ellipsoid_postures(region)
+        offsets = None if mesh is None else covered_part_offsets(mesh, region)
+        return _ellipsoid_postures(region, offsets)
     if not np.all(np.isfinite(semi[:2])) or np.any(semi[:2] <= 0.0):
         return []
     if not math.isfinite(float(region.length)) or float(region.length) < 0.0:
         return []
     return _cylinder_postures(region)
+
+
+def support_postures(region, gripper, plane, mesh=None):
+    """
+    Return the top-down support postures of a region (see the module docstring).
+
+    Parameters
+    ----------
+    region : surfaces.Region or CylinderFrame
+        An ellipsoid or elliptic cylinder region, or a near-cylinder frame (other regions and
+        frames give none).
+    gripper : gripper.Gripper
+        Pad length and support clearance (the least fingertip height).
+    plane : grasping.reach.SupportPlane
+        The support plane in the mesh frame (``normal`` into free space, ``offset``).
+    mesh : decomposition.meshes.CleanMesh, optional
+        For the covered-part placement of ellipsoid centres (``covered_part_offsets``).
+
+    Returns
+    -------
+    list of Posture
+        Indices from ``SUPPORT_FIRST_INDEX``; ``nominal_opening`` None (the pads' closing on
+        the mesh gives the width).
+
+    """
+    surface_type = SurfaceType(int(region.surface_type))
+    is_frame = isinstance(region, CylinderFrame)
+    if not is_frame and (surface_type not in (SurfaceType.ELLIPSOID,
+                                              SurfaceType.ELLIPTIC_CYLINDER)
+                         or not bool(region.convex)):
+        return []
+    axes = np.asarray(region.rotation, dtype=np.float64)
+    if axes.shape != (3, 3) or not np.all(np.isfinite(axes)):
+        return []
+    up = np.asarray(plane.normal, dtype=np.float64)
+    center = np.asarray(region.center, dtype=np.float64)
+    cylinder = is_frame or surface_type == SurfaceType.ELLIPTIC_CYLINDER
+    if cylinder:
+        length = float(region.length)
+        if not math.isfinite(length):
+            return []
+        centres = [center + offset * axes[:, 2]
+                   for offset in (0.0, 0.25 * length, -0.25 * length)]
+        candidates = (0, 1)
+    else:
+        offsets = None if mesh is None else covered_part_offsets(mesh, region)
+        centres = [center + (axes @ offsets if offsets is not None else 0.0)]
+        candidates = (0, 1, 2)
+    closings = []
+    for axis in candidates:
+        direction = axes[:, axis]
+        if abs(float(direction @ up)) > SUPPORT_VERTICAL_COSINE:
+            continue
+        horizontal = direction - (direction @ up) * up
+        horizontal /= np.linalg.norm(horizontal)
+        if all(abs(float(horizontal @ other)) < SUPPORT_SAME_DIRECTION for other in closings):
+            closings.append(horizontal)
+    least = gripper.support_clearance + 0.5 * gripper.pad_length + SUPPORT_HEIGHT_MARGIN
+    postures = []
+    index = SUPPORT_FIRST_INDEX
+    for closing in closings:
+        rotation = gripper_rotation(closing, -up)
+        for position in centres:
+            height = float(up @ position) + float(plane.offset)
+            if height < least:
+                position = position + (least - height) * up
+            postures.append(Posture(
+                surface_id=int(region.id), surface_type=surface_type, index=index,
+                position=np.asarray(position, dtype=np.float64).copy(), rotation=rotation,
+                nominal_opening=None, both_pads_on_target=True, edge_contact=True))
+            index += 1
+    return postures

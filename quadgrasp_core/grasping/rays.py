@@ -14,12 +14,53 @@ slower) and answers the two queries the grasping stages ask:
 
 A prepared object (``quadgrasp_core.objects.GraspableObject``) builds its scene once, on first
 use, and hands the same scene to both stages.
+
+Deadlines: both queries take ``deadline`` (None: the thread's ambient deadline, see
+``errors.deadline_scope``) and cast in batches, checking it between them. A batch holds
+``RAY_BATCH_FIRST`` rays, later ones as many as took about ``RAY_BATCH_SECONDS`` at the rate
+measured so far, so a budget is honoured within about that much whatever a ray costs (on a
+triangle soup, where thousands of triangles overlap, one ray costs 5-50 us, on a scan 0.5 us).
+Batching does not change any result (every ray is cast independently).
 """
+
+import time
 
 import numpy as np
 from quadgrasp_core.decomposition.meshes import validated_mesh_arrays
-from quadgrasp_core.errors import MeshError
+from quadgrasp_core.errors import check_deadline, current_deadline, MeshError
 import trimesh
+
+# Rays in the first batch of a query with a deadline (a few ms on any mesh).
+RAY_BATCH_FIRST = 1024
+# Seconds one later batch should take, at the rate of the batches before it.
+RAY_BATCH_SECONDS = 0.01
+# Bounds on the rays of one batch (the largest keeps one batch's arrays small).
+RAY_BATCH_MIN = 256
+RAY_BATCH_MAX = 1 << 18
+
+
+def _batched(count, deadline, stage, cast):
+    """
+    Call ``cast(lo, hi)`` over ``[0, count)`` in batches, checking ``deadline`` between them.
+
+    Without a deadline (none given and no ambient one) the rays go in one call.
+    """
+    deadline = current_deadline(deadline)
+    if deadline is None:
+        cast(0, count)
+        return
+    lo = 0
+    size = RAY_BATCH_FIRST
+    while lo < count:
+        check_deadline(deadline, stage)
+        hi = min(count, lo + size)
+        start = time.perf_counter()
+        cast(lo, hi)
+        spent = time.perf_counter() - start
+        rate = (hi - lo) / max(spent, 1e-6)
+        size = int(min(RAY_BATCH_MAX, max(RAY_BATCH_MIN, rate * RAY_BATCH_SECONDS)))
+        lo = hi
+    check_deadline(deadline, stage)
 
 
 class RayScene:
@@ -89,7 +130,7 @@ class RayScene:
             self._intersector = ray_triangle.RayMeshIntersector(self.mesh)
             self.backend = 'trimesh'
 
-    def first_hits(self, origins, directions):
+    def first_hits(self, origins, directions, deadline=None, stage='casting rays'):
         """
         Return the first face each ray hits and the distance to the hit location.
 
@@ -99,6 +140,11 @@ class RayScene:
             Ray origins.
         directions : (r, 3) float64, unit
             Ray directions.
+        deadline : float or object with ``check(stage)``, optional
+            Absolute ``time.perf_counter()`` seconds (or a deadline object) checked between
+            batches of rays; None: the thread's ambient deadline, if any (see the module).
+        stage : str
+            Names the work in the ``PlanningTimeout`` message.
 
         Returns
         -------
@@ -107,6 +153,11 @@ class RayScene:
         distances : (r,) float64, metres
             Along the ray to the reported hit, ``inf`` for a miss.
 
+        Raises
+        ------
+        PlanningTimeout
+            The deadline passed (checked between batches).
+
         """
         origins = np.asarray(origins, dtype=np.float64).reshape(-1, 3)
         directions = np.asarray(directions, dtype=np.float64).reshape(-1, 3)
@@ -114,22 +165,27 @@ class RayScene:
         distances = np.full(len(origins), np.inf)
         if len(origins) == 0:
             return faces, distances
-        tri, ray, locations = self._intersector.intersects_id(
-            origins, directions, multiple_hits=False, return_locations=True)
-        if len(tri):
-            tri = np.asarray(tri, dtype=np.int64)
-            ray = np.asarray(ray, dtype=np.int64)
-            dist = np.einsum('ij,ij->i', np.asarray(locations) - origins[ray], directions[ray])
-            # Keep the nearest hit per ray (a backend may report more than one).
-            order = np.lexsort((dist, ray))
-            ray, tri, dist = ray[order], tri[order], dist[order]
-            first = np.ones(len(ray), dtype=bool)
-            first[1:] = ray[1:] != ray[:-1]
-            faces[ray[first]] = tri[first]
-            distances[ray[first]] = dist[first]
+
+        def cast(lo, hi):
+            o, d = origins[lo:hi], directions[lo:hi]
+            tri, ray, locations = self._intersector.intersects_id(
+                o, d, multiple_hits=False, return_locations=True)
+            if len(tri):
+                tri = np.asarray(tri, dtype=np.int64)
+                ray = np.asarray(ray, dtype=np.int64)
+                dist = np.einsum('ij,ij->i', np.asarray(locations) - o[ray], d[ray])
+                # Keep the nearest hit per ray (a backend may report more than one).
+                order = np.lexsort((dist, ray))
+                ray, tri, dist = ray[order], tri[order], dist[order]
+                first = np.ones(len(ray), dtype=bool)
+                first[1:] = ray[1:] != ray[:-1]
+                faces[lo + ray[first]] = tri[first]
+                distances[lo + ray[first]] = dist[first]
+
+        _batched(len(origins), deadline, stage, cast)
         return faces, distances
 
-    def surface_distances(self, origins, directions):
+    def surface_distances(self, origins, directions, deadline=None, stage='casting rays'):
         """
         Return the distance along each ray to the plane of the first face it hits.
 
@@ -139,6 +195,10 @@ class RayScene:
             Ray origins.
         directions : (r, 3) float64, unit
             Ray directions.
+        deadline : float or object with ``check(stage)``, optional
+            As for ``first_hits``.
+        stage : str
+            Names the work in the ``PlanningTimeout`` message.
 
         Returns
         -------
@@ -146,9 +206,15 @@ class RayScene:
             ``inf`` on a miss (or a hit whose face plane lies behind the origin).
 
         """
-        origins = np.ascontiguousarray(origins, dtype=np.float64)
-        directions = np.ascontiguousarray(directions, dtype=np.float64)
-        tri = np.asarray(self._intersector.intersects_first(origins, directions))
+        origins = np.ascontiguousarray(origins, dtype=np.float64).reshape(-1, 3)
+        directions = np.ascontiguousarray(directions, dtype=np.float64).reshape(-1, 3)
+        tri = np.full(len(origins), -1, dtype=np.int64)
+
+        def cast(lo, hi):
+            tri[lo:hi] = self._intersector.intersects_first(origins[lo:hi], directions[lo:hi])
+
+        if len(origins):
+            _batched(len(origins), deadline, stage, cast)
         dist = np.full(len(origins), np.inf)
         hit = tri >= 0
         if np.any(hit):

@@ -29,6 +29,7 @@ import math
 from typing import NamedTuple
 
 import numpy as np
+from quadgrasp_core import tolerances
 from quadgrasp_core.errors import ParameterError
 
 __all__ = ['DEFAULT_APPROACH_CONE', 'DEFAULT_PREGRASP_CLEARANCE', 'DEFAULT_STANDOFF',
@@ -59,14 +60,6 @@ PATH_PARTS = ('finger_-y', 'finger_+y', 'palm')
 # Corner k of a box has the bits (k >> 2, k >> 1, k) & 1 along (x, y, z): 0 = low, 1 = high.
 _CORNER_BITS = np.array([[(k >> 2) & 1, (k >> 1) & 1, k & 1] for k in range(8)],
                         dtype=np.float64)
-# A rotation is accepted when |R^T R - I| <= this elementwise and det R > 0.
-_ROTATION_TOLERANCE = 1e-6
-# A plane normal shorter than this, relative to the largest coefficient, is no normal: the
-# plane would lie more than 1e9 times |d| away (a plane at infinity).
-_MIN_RELATIVE_NORMAL = 1e-9
-# Slack of the stroke comparison, metres, so that a width of exactly max_opening - 2 clearance
-# passes despite rounding.
-_STROKE_SLACK = 1e-12
 
 
 # ---- input checks ------------------------------------------------------------------------
@@ -126,11 +119,12 @@ def _rotation_stack(name, rotations):
     if len(rotations):
         gram = np.matmul(rotations.transpose(0, 2, 1), rotations)
         error = np.abs(gram - np.eye(3)).max(axis=(1, 2))
-        bad = np.flatnonzero((error > _ROTATION_TOLERANCE) | (np.linalg.det(rotations) <= 0.0))
+        tolerance = tolerances.ROTATION_ORTHONORMAL
+        bad = np.flatnonzero((error > tolerance) | (np.linalg.det(rotations) <= 0.0))
         if len(bad):
             raise ParameterError(
                 f'{name}[{bad[0]}] is not a rotation matrix (orthonormal columns x, y, z with '
-                f'det +1, within {_ROTATION_TOLERANCE}): {rotations[bad[0]].tolist()}')
+                f'det +1, within {tolerance}): {rotations[bad[0]].tolist()}')
     return rotations
 
 
@@ -223,7 +217,7 @@ class SupportPlane:
                 'use support_plane_from_coefficients, which reads all zeros as "no plane"')
         scaled = coefficients / np.max(np.abs(coefficients))  # no overflow for huge values
         length = math.sqrt(float(scaled[:3] @ scaled[:3]))
-        if length < _MIN_RELATIVE_NORMAL:
+        if length < tolerances.PLANE_MIN_RELATIVE_NORMAL:
             raise ParameterError(
                 f'support plane coefficients {tuple(coefficients.tolist())}: the normal '
                 '(a, b, c) is zero (or negligible next to d), so a x + b y + c z + d = 0 has no '
@@ -863,4 +857,4 @@ def stroke_ok(widths, gripper, clearance=DEFAULT_PREGRASP_CLEARANCE):
     if widths.size and widths.min() < 0.0:
         raise ParameterError(f'widths must be >= 0 m, got {widths.min()!r}')
     clearance = _scalar('clearance', clearance)
-    return widths + 2.0 * clearance <= gripper.max_opening + _STROKE_SLACK
+    return widths + 2.0 * clearance <= gripper.max_opening + tolerances.STROKE_SLACK

@@ -22,6 +22,11 @@ class Rejection(str, enum.Enum):
     OFF_SURFACE = 'rejected_off_surface'
     CURVATURE = 'rejected_curvature'
     QUALITY = 'rejected_quality'
+    STROKE = 'rejected_stroke'
+    PATH = 'rejected_path'
+    SUPPORT = 'rejected_support'
+    APPROACH = 'rejected_approach'
+    GRIP_FORCE = 'rejected_grip_force'
 
     @property
     def words(self):
@@ -41,11 +46,18 @@ DESCRIPTIONS = {
     Rejection.COLLISION: 'finger, pad or palm collides with the object',
     Rejection.CURVATURE: 'target surface sharper than the curvature threshold at the contact',
     Rejection.QUALITY: 'not force closure or quality below min_quality',
+    Rejection.STROKE: 'no room to open: width + 2 x pregrasp_clearance exceeds max_opening',
+    Rejection.PATH: 'the open gripper hits the object on its approach from the standoff',
+    Rejection.SUPPORT: 'a gripper part comes within support_clearance of the support plane',
+    Rejection.APPROACH: 'the approach axis lies outside the requested approach cone',
+    Rejection.GRIP_FORCE: "holding the weight needs more than the gripper's grip_force",
 }
 
-#: Keys of ``PlanResult.counts``: surfaces and candidates, every rejection, then ``feasible``.
+#: Keys of ``PlanResult.counts``: surfaces and candidates, every rejection, the grasps dropped
+#: as duplicates (half-turn twins and non-maximum suppression), then ``feasible`` (the grasps
+#: that passed every check, before the ``max_grasps`` cut).
 COUNT_KEYS = (('surfaces_found', 'surfaces_graspable', 'candidates_generated')
-              + tuple(reason.value for reason in Rejection) + ('feasible',))
+              + tuple(reason.value for reason in Rejection) + ('suppressed', 'feasible'))
 
 # What a user can change for each kind of rejection (the hint of no_grasp_explanation).
 _HINTS = {
@@ -54,6 +66,11 @@ _HINTS = {
     Rejection.COLLISION: 'use a gripper with longer fingers or a smaller palm',
     Rejection.CURVATURE: 'raise max_curvature (now {max_curvature:g} 1/m)',
     Rejection.QUALITY: 'lower min_quality (now {min_quality:g})',
+    Rejection.STROKE: 'use a gripper with a larger max_opening (now {max_opening:g} m)',
+    Rejection.PATH: 'allow other approach directions or a shorter standoff',
+    Rejection.SUPPORT: 'check the support plane (normal into free space, in the header frame)',
+    Rejection.APPROACH: 'widen max_approach_angle or drop approach_direction',
+    Rejection.GRIP_FORCE: 'raise grip_force (up to max_grip_force) or check the mass',
 }
 
 

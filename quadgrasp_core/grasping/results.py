@@ -18,9 +18,18 @@ from quadgrasp_core.grasping import quality as quality_module
 from scipy.spatial.transform import Rotation
 
 #: Keys of ``PlanResult.timings`` (seconds).
-TIMING_KEYS = ('postures', 'quality', 'total')
+TIMING_KEYS = ('postures', 'quality', 'selection', 'total')
 
 _METRICS = {'l1': 'epsilon_l1', 'linf': 'epsilon_linf'}
+#: Ranking metrics: the two epsilons of the paper, the weight margin (how many times its own
+#: weight the grasp holds at the gripper's grip force) and the robust score (fraction of
+#: perturbed object poses and friction values under which the grasp still holds).
+RANKING_METRICS = ('l1', 'linf', 'margin', 'robust')
+#: PlanParams fields that change the candidates (the object-frame part of a plan); the others
+#: only select and rank them, so a plan cache keeps candidates under these fields alone. The
+#: support plane is one: it adds the top-down support postures (``postures.support_postures``).
+CANDIDATE_FIELDS = ('min_quality', 'surface_types', 'max_curvature', 'epsilon_metric',
+                    'contact_model', 'e_n_model', 'friction_edges', 'standoff', 'support_plane')
 
 
 @dataclasses.dataclass(frozen=True)
@@ -39,7 +48,9 @@ class PlanParams:
     max_curvature : float, 1/m
         Curvature threshold of regions and contacts (200 1/m: radius 5 mm).
     metric : str
-        ``'l1'`` or ``'linf'``: the epsilon used for ranking (both are reported).
+        Ranking metric, one of ``RANKING_METRICS``: ``'l1'`` (default: the best predictor of
+        physical success in bench/results/physics.md, Spearman 0.49, rank-1 held on all
+        objects with a grasp), ``'linf'``, ``'margin'`` or ``'robust'``; all are reported.
     contact_model : str
         ``'mesh'`` (sample the actual mesh under the pad) or ``'analytic'`` (from the quadric
         of the region under the pad centre). With ``'analytic'``, a pad whose centre lands on
@@ -51,6 +62,45 @@ class PlanParams:
         the baseline).
     friction_edges : int
         Edges of the linearised friction ellipsoid per contact (>= 3), see ``wrenches.py``.
+    standoff : float, metres, or None
+        Distance back along the approach axis from which the open gripper travels to the
+        grasp (the approach path checked for collisions); None: the larger of 0.1 m
+        (``reach.DEFAULT_STANDOFF``) and the gripper's ``finger_depth``.
+    support_plane : grasping.reach.SupportPlane or None
+        Plane the object stands on, in the mesh frame (normal into free space); no gripper
+        part may come within ``gripper.support_clearance`` of it along the approach.
+    approach_direction : (3,) float64 unit or None
+        Preferred approach direction in the mesh frame; None: any.
+    max_approach_angle : float, radians, in [0, pi]
+        Largest angle between a grasp's approach axis and ``approach_direction``.
+    keep_twins : bool
+        False: of two grasps that differ by a half turn about the approach axis (the same
+        pads of a symmetric gripper) only the better ranked is returned; True keeps both.
+    min_separation : float, metres; min_separation_angle : float, radians
+        Non-maximum suppression: no returned grasp lies within both of a better one
+        (0 disables it).
+    mass : float, kg, or None
+        Object mass; None: volume x ``density`` (of the closed mesh).
+    density : float, kg/m^3
+        Density used when ``mass`` is None.
+    center_of_mass : (3,) float64, metres, or None
+        Centre of mass in the mesh frame; None: the closed mesh's volume centroid.
+    gravity : (3,) float64 unit or None
+        Direction of gravity in the mesh frame; None: against the support plane's normal when
+        there is one, else -z.
+    gravity_cone : float, radians, in [0, pi / 2)
+        The grasp must hold the weight for every gravity direction within this angle of
+        ``gravity`` (the tilt of lifting and moving).
+    robust_candidates : int
+        Grasps whose robustness is estimated (>= 0): with ``metric='robust'`` the leading
+        candidates by weight margin (ranked by it), else the first returned grasps (reported).
+    robust_samples : int
+        Perturbations per candidate for the robustness (>= 1).
+    position_sigma : float, metres; angle_sigma : float, radians; friction_sigma : float
+        Standard deviations of the object pose and of the friction coefficient (relative)
+        in the robustness samples.
+    seed : int
+        Seed of the robustness samples (same seed, same result).
 
     """
 
@@ -62,6 +112,33 @@ class PlanParams:
     contact_model: str = 'mesh'
     e_n_model: str = 'stress'
     friction_edges: int = 8
+    standoff: object = None
+    support_plane: object = None
+    approach_direction: object = None
+    max_approach_angle: float = math.pi
+    keep_twins: bool = False
+    min_separation: float = 0.01
+    min_separation_angle: float = math.radians(15.0)
+    mass: object = None
+    density: float = 500.0
+    center_of_mass: object = None
+    gravity: object = None
+    gravity_cone: float = math.radians(10.0)
+    robust_candidates: int = 5
+    robust_samples: int = 16
+    position_sigma: float = 0.002
+    angle_sigma: float = math.radians(2.0)
+    friction_sigma: float = 0.1
+    seed: int = 0
+
+    @property
+    def epsilon_metric(self):
+        """Return the epsilon variant computed for every candidate (``'l1'`` or ``'linf'``)."""
+        return self.metric if self.metric in _METRICS else 'l1'
+
+    def candidate_key(self):
+        """Return the fields that change the candidates (``CANDIDATE_FIELDS``), as a tuple."""
+        return tuple(getattr(self, name) for name in CANDIDATE_FIELDS)
 
     def __post_init__(self):
         """Validate every field and normalise ``surface_types`` to a frozenset."""
@@ -75,8 +152,8 @@ class PlanParams:
         if not _finite_number(self.max_curvature) or self.max_curvature <= 0.0:
             raise ParameterError(f'max_curvature must be a finite number > 0 (1/m), got '
                                  f'{self.max_curvature!r}')
-        if self.metric not in _METRICS:
-            raise ParameterError(f'metric must be one of {sorted(_METRICS)}, got {self.metric!r}')
+        if self.metric not in RANKING_METRICS:
+            raise ParameterError(f'metric must be one of {RANKING_METRICS}, got {self.metric!r}')
         if self.contact_model not in ('mesh', 'analytic'):
             raise ParameterError(f"contact_model must be 'mesh' or 'analytic', got "
                                  f'{self.contact_model!r}')
@@ -91,6 +168,69 @@ class PlanParams:
         object.__setattr__(self, 'friction_edges', int(self.friction_edges))
         if self.surface_types is not None:
             object.__setattr__(self, 'surface_types', _surface_types(self.surface_types))
+        self._check_execution_fields()
+
+    def _check_execution_fields(self):
+        """Validate the fields of grasp execution and weight (issue-10/11 parameters)."""
+        def number(name, lo, hi, lo_open=False, hi_open=False, optional=False):
+            value = getattr(self, name)
+            if value is None and optional:
+                return
+            if not _finite_number(value) or value < lo or value > hi or (
+                    lo_open and value == lo) or (hi_open and value == hi):
+                raise ParameterError(
+                    f'{name} must be a finite number in {"(" if lo_open else "["}{lo:g}, {hi:g}'
+                    f'{")" if hi_open else "]"}, got {value!r}')
+            object.__setattr__(self, name, float(value))
+
+        def integer(name, lo, hi):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not (
+                    lo <= value <= hi):
+                raise ParameterError(f'{name} must be an integer in [{lo}, {hi}], got {value!r}')
+            object.__setattr__(self, name, int(value))
+
+        def vector(name, unit):
+            value = getattr(self, name)
+            if value is None:
+                return
+            try:
+                vec = np.asarray(value, dtype=np.float64).reshape(3)
+            except (TypeError, ValueError):
+                raise ParameterError(f'{name} must be a (3,) vector or None, got {value!r}') \
+                    from None
+            if not np.all(np.isfinite(vec)):
+                raise ParameterError(f'{name} must be finite, got {value!r}')
+            if unit:
+                norm = float(np.linalg.norm(vec))
+                if norm < tolerances.ZERO_VECTOR_NORM:
+                    raise ParameterError(f'{name} must be a non-zero vector (or None), got '
+                                         f'{value!r}')
+                vec = vec / norm
+            object.__setattr__(self, name, tuple(float(v) for v in vec))
+
+        number('standoff', 0.0, 2.0, optional=True)
+        if self.support_plane is not None and not all(
+                hasattr(self.support_plane, key) for key in ('normal', 'offset')):
+            raise ParameterError(f'support_plane must be a grasping.reach.SupportPlane or None, '
+                                 f'got {self.support_plane!r}')
+        vector('approach_direction', unit=True)
+        number('max_approach_angle', 0.0, math.pi)
+        if not isinstance(self.keep_twins, (bool, np.bool_)):
+            raise ParameterError(f'keep_twins must be a bool, got {self.keep_twins!r}')
+        number('min_separation', 0.0, 2.0)
+        number('min_separation_angle', 0.0, math.pi)
+        number('mass', 0.0, 1.0e4, lo_open=True, optional=True)
+        number('density', 0.0, 1.0e5, lo_open=True)
+        vector('center_of_mass', unit=False)
+        vector('gravity', unit=True)
+        number('gravity_cone', 0.0, 0.5 * math.pi, hi_open=True)
+        integer('robust_candidates', 0, 1000)
+        integer('robust_samples', 1, 10000)
+        number('position_sigma', 0.0, 0.1)
+        number('angle_sigma', 0.0, 0.5 * math.pi)
+        number('friction_sigma', 0.0, 1.0)
+        integer('seed', 0, 2 ** 63 - 1)
 
 
 def _surface_types(values):
@@ -127,9 +267,11 @@ class Grasp:
     rotation : (3, 3) float64
         Columns: gripper x, y (closing), z (approach) in the mesh frame.
     quality : float
-        The ranking metric's epsilon (dimensionless).
+        The value of the ranking metric (``ranking_metric``; dimensionless).
+    epsilon : float
+        The Ferrari-Canny epsilon of the ``metric`` variant (``'l1'`` or ``'linf'``).
     quality_l1, quality_linf : float (properties)
-        Both epsilon variants; the one not used for ranking is computed on first access.
+        Both epsilon variants; the one not computed for ranking is computed on first access.
     opening_width : float, metres
         Distance between the pad faces when both first touch (before pressing).
     surface_id : int
@@ -144,6 +286,24 @@ class Grasp:
         The grasp's linearised wrench set (unit normal forces, torques / torque_scale).
     slices : tuple of slice
         Rows of ``wrenches`` per contact (pad at -y first).
+    metric : str
+        The epsilon variant of ``epsilon``.
+    ranking_metric : str
+        The metric ``quality`` holds (``RANKING_METRICS``).
+    pregrasp_distance : float, metres
+        Standoff of the pre-grasp pose: the open gripper starts this far back along -z.
+    approach_angle : float, radians
+        Angle between the approach axis and the requested direction (NaN when none).
+    support_clearance : float, metres
+        Lowest distance of the gripper above the support plane along the approach (inf when
+        there is no plane).
+    min_grip_force : float, newtons
+        Smallest force per finger that holds the weight over the gravity cone (NaN: not
+        evaluated).
+    weight_margin : float
+        ``grip_force / min_grip_force`` (NaN: not evaluated).
+    robustness : float
+        Fraction of perturbed samples that still hold, in [0, 1] (NaN: not evaluated).
 
     """
 
@@ -159,6 +319,14 @@ class Grasp:
     wrenches: np.ndarray = dataclasses.field(default=None, repr=False, compare=False)
     slices: tuple = dataclasses.field(default=(), repr=False, compare=False)
     metric: str = 'l1'
+    epsilon: float = math.nan
+    ranking_metric: str = 'l1'
+    pregrasp_distance: float = math.nan
+    approach_angle: float = math.nan
+    support_clearance: float = math.inf
+    min_grip_force: float = math.nan
+    weight_margin: float = math.nan
+    robustness: float = math.nan
 
     @property
     def quality_l1(self):
@@ -172,7 +340,7 @@ class Grasp:
 
     def _epsilon(self, name):
         if name == self.metric:
-            return self.quality
+            return self.epsilon
         # The L-infinity hull of the Minkowski sum costs about 30 times the L1 hull: only
         # evaluated for the grasps whose value is asked for, then cached on the instance.
         cache = self.__dict__.setdefault('_epsilon_cache', {})
@@ -199,6 +367,9 @@ class PlanResult:
     ----------
     grasps : list of Grasp
         Best first, at most ``max_grasps``.
+    candidates : list of Grasp
+        Every candidate that passed the object-frame checks, best epsilon first (what the
+        selection stage filters and ranks; a plan cache keeps it).
     graspable : objects.GraspableObject
         The prepared object planned on (``decomposition`` is its decomposition).
     graspable_regions : list of decomposition.surfaces.Region
@@ -213,6 +384,10 @@ class PlanResult:
         Length the torques were divided by (see the module docstring).
     torque_reference : (3,) float64, metres
         Point the torques were taken about.
+    mass : float, kg; center_of_mass : (3,) float64, metres; gravity : (3,) float64, unit
+        The load the selection held the grasps against (NaN before the selection).
+    warning : str
+        What the selection assumed (the mass of an open mesh), '' when nothing.
     verdicts : dict of (int, int) to str
         For every candidate, keyed by (surface_id, candidate index): the count that rejected it
         (``'rejected_opening'``, ...) or ``'feasible'``.
@@ -220,6 +395,7 @@ class PlanResult:
     """
 
     grasps: list
+    candidates: list
     graspable: object
     graspable_regions: list
     counts: dict
@@ -227,6 +403,11 @@ class PlanResult:
     torque_scale: float
     torque_reference: np.ndarray
     verdicts: dict = dataclasses.field(default_factory=dict)
+    mass: float = math.nan
+    center_of_mass: np.ndarray = dataclasses.field(
+        default_factory=lambda: np.full(3, np.nan))
+    gravity: np.ndarray = dataclasses.field(default_factory=lambda: np.array([0.0, 0.0, -1.0]))
+    warning: str = ''
 
     @property
     def decomposition(self):

@@ -17,7 +17,10 @@ See ``docs/executable_grasps.md`` for the defaults and why.
 import math
 
 import numpy as np
+from quadgrasp_core import tolerances
 from quadgrasp_core.errors import ParameterError
+# The input checks of the executable-grasp rules, shared (same messages in both modules).
+from quadgrasp_core.grasping.reach import _float_array, _poses, _rotation_stack
 
 __all__ = ['DEFAULT_NMS_ANGLE', 'DEFAULT_NMS_DISTANCE', 'DEFAULT_TWIN_ANGLE_TOLERANCE',
            'DEFAULT_TWIN_POSITION_TOLERANCE', 'DEFAULT_TWIN_WIDTH_TOLERANCE',
@@ -36,53 +39,8 @@ DEFAULT_NMS_ANGLE = math.radians(15.0)
 
 # Half turn about the approach axis, applied to the columns of a rotation.
 _HALF_TURN_COLUMNS = np.array([-1.0, -1.0, 1.0])
-# A rotation is accepted when |R^T R - I| <= this elementwise and det R > 0.
-_ROTATION_TOLERANCE = 1e-6
 # Rows of the pairwise similarity computed at a time (bounds memory to _BLOCK * n booleans).
 _BLOCK = 256
-# Slack of the trace comparison, so that equal orientations match at an angle of 0 despite
-# rounding (about 1e-6 rad at 0, 1e-12 rad at 15 deg).
-_TRACE_SLACK = 1e-12
-
-
-def _float_array(name, value):
-    """Return ``value`` as a float64 array; raise ``ParameterError`` when it is not numeric."""
-    try:
-        return np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as error:
-        raise ParameterError(f'{name} must be numeric, got {value!r}') from error
-
-
-def _rotations(name, rotations):
-    """Return finite proper rotations (n, 3, 3); raise ``ParameterError`` otherwise."""
-    rotations = _float_array(name, rotations)
-    if rotations.ndim != 3 or rotations.shape[1:] != (3, 3):
-        raise ParameterError(f'{name} must have shape (n, 3, 3), got {rotations.shape}')
-    if not np.all(np.isfinite(rotations)):
-        raise ParameterError(f'{name} must be finite (no NaN or inf)')
-    if len(rotations):
-        gram = np.matmul(rotations.transpose(0, 2, 1), rotations)
-        error = np.abs(gram - np.eye(3)).max(axis=(1, 2))
-        bad = np.flatnonzero((error > _ROTATION_TOLERANCE) | (np.linalg.det(rotations) <= 0.0))
-        if len(bad):
-            raise ParameterError(
-                f'{name}[{bad[0]}] is not a rotation matrix (orthonormal columns x, y, z with '
-                f'det +1, within {_ROTATION_TOLERANCE}): {rotations[bad[0]].tolist()}')
-    return rotations
-
-
-def _poses(positions, rotations):
-    """Return checked ``positions (n, 3)`` and ``rotations (n, 3, 3)`` of the same n."""
-    positions = _float_array('positions', positions)
-    if positions.ndim != 2 or positions.shape[1] != 3:
-        raise ParameterError(f'positions must have shape (n, 3), got {positions.shape}')
-    if not np.all(np.isfinite(positions)):
-        raise ParameterError('positions must be finite (no NaN or inf)')
-    rotations = _rotations('rotations', rotations)
-    if len(rotations) != len(positions):
-        raise ParameterError(f'positions ({len(positions)}) and rotations ({len(rotations)}) '
-                             'must have the same number of grasps')
-    return positions, rotations
 
 
 def _tolerance(name, value, maximum, unit):
@@ -95,7 +53,7 @@ def _tolerance(name, value, maximum, unit):
 
 def _trace_threshold(angle):
     """Return the least tr(R_a^T R_b) of two rotations at most ``angle`` radians apart."""
-    return 1.0 + 2.0 * math.cos(angle) - _TRACE_SLACK
+    return 1.0 + 2.0 * math.cos(angle) - tolerances.ROTATION_TRACE_SLACK
 
 
 def orientation_distances(rotations_a, rotations_b, symmetric=False):
@@ -118,8 +76,8 @@ def orientation_distances(rotations_a, rotations_b, symmetric=False):
         In [0, pi] (also when ``symmetric``: a half turn about x is pi from both R and R H).
 
     """
-    rotations_a = _rotations('rotations_a', rotations_a)
-    rotations_b = _rotations('rotations_b', rotations_b)
+    rotations_a = _rotation_stack('rotations_a', rotations_a)
+    rotations_b = _rotation_stack('rotations_b', rotations_b)
     if rotations_a.shape != rotations_b.shape:
         raise ParameterError(f'rotations_a {rotations_a.shape} and rotations_b '
                              f'{rotations_b.shape} must have the same shape')
@@ -173,6 +131,13 @@ class _Centres:
         return squared <= distance * distance + self.slack
 
 
+def _prepared(positions, rotations):
+    """Return the centres, the rotations as rows (n, 9) and their half turns as columns."""
+    n = len(positions)
+    turned = np.ascontiguousarray((rotations * _HALF_TURN_COLUMNS).reshape(n, 9).T)
+    return _Centres(positions), rotations.reshape(n, 9), turned
+
+
 def half_turn_twins(positions, rotations, widths=None,
                     position_tolerance=DEFAULT_TWIN_POSITION_TOLERANCE,
                     angle_tolerance=DEFAULT_TWIN_ANGLE_TOLERANCE,
@@ -221,9 +186,7 @@ def half_turn_twins(positions, rotations, widths=None,
             raise ParameterError(f'widths must have shape ({n},), got {widths.shape}')
         if not np.all(np.isfinite(widths)):
             raise ParameterError('widths must be finite (no NaN or inf)')
-    centres = _Centres(positions)
-    flat = rotations.reshape(n, 9)
-    turned = np.ascontiguousarray((rotations * _HALF_TURN_COLUMNS).reshape(n, 9).T)
+    centres, flat, turned = _prepared(positions, rotations)
     threshold = _trace_threshold(angle_tolerance)
 
     def similar_rows(r0, r1):
@@ -274,10 +237,8 @@ def non_maximum_suppression(positions, rotations, min_distance=DEFAULT_NMS_DISTA
     n = len(positions)
     min_distance = _tolerance('min_distance', min_distance, math.inf, 'm')
     min_angle = _tolerance('min_angle', min_angle, math.pi, 'rad')
-    centres = _Centres(positions)
-    flat = rotations.reshape(n, 9)
+    centres, flat, turned = _prepared(positions, rotations)
     flat_t = np.ascontiguousarray(flat.T)
-    turned = np.ascontiguousarray((rotations * _HALF_TURN_COLUMNS).reshape(n, 9).T)
     threshold = _trace_threshold(min_angle)
 
     def similar_rows(r0, r1):

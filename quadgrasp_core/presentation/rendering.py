@@ -202,8 +202,27 @@ def _place_labels(axes, labels):
                                   if offset else None))
 
 
+def _draw_plane(axes, coefficients, centre, half):
+    """Draw the support plane as a translucent square around the view centre."""
+    normal, offset = coefficients[:3], coefficients[3]
+    norm = float(np.linalg.norm(normal))
+    if not norm > 0.0 or not np.all(np.isfinite(coefficients)):
+        return
+    normal, offset = normal / norm, offset / norm
+    point = centre - (normal @ centre + offset) * normal
+    helper = np.eye(3)[int(np.argmin(np.abs(normal)))]
+    u = np.cross(normal, helper)
+    u /= np.linalg.norm(u)
+    v = np.cross(normal, u)
+    corners = [point + half * (su * u + sv * v) for su, sv in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
+    axes.add_collection3d(Poly3DCollection([corners], facecolors=[(0.55, 0.45, 0.35, 0.25)],
+                                           edgecolors=[(0.4, 0.3, 0.2, 0.6)], linewidths=0.8,
+                                           zorder=0), axlim_clip=True)
+
+
 def render_figure(vertices, faces, face_labels=None, region_types=None, grasps=None, gripper=None,
-                  title='', subtitle='', max_grasps=DEFAULT_DRAWN_GRASPS, note=''):
+                  title='', subtitle='', max_grasps=DEFAULT_DRAWN_GRASPS, note='',
+                  support_plane=None):
     """
     Return a matplotlib Figure of the mesh coloured by region type with the top grasps.
 
@@ -231,6 +250,10 @@ def render_figure(vertices, faces, face_labels=None, region_types=None, grasps=N
         Number of grasps drawn (the first ones of ``grasps``).
     note : str
         Text under the grasp table (e.g. why no grasp was found), wrapped to the panel.
+    support_plane : (4,) float64 or None
+        Coefficients a, b, c, d of the plane the object stands on (mesh frame, metres), drawn
+        as a translucent square; grasps with a finite ``pregrasp_distance`` also get their
+        approach drawn (a dotted line from the pre-grasp position to the grasp).
 
     Returns
     -------
@@ -331,6 +354,15 @@ def render_figure(vertices, faces, face_labels=None, region_types=None, grasps=N
                          'ranks': [rank], 'quality': quality, 'anchor': anchor,
                          'color': color})
         drawn = np.concatenate([segments.reshape(-1, 3), palm.reshape(-1, 3)])
+        try:
+            distance = float(_grasp_attr(grasp, 'pregrasp_distance'))
+        except (AttributeError, KeyError):
+            distance = float('nan')
+        if np.isfinite(distance) and distance > 0.0:
+            start = position - distance * rotation[:, 2]
+            axes.add_collection3d(Line3DCollection([[start, position]], colors=[color],
+                                                   linewidths=1.0, linestyles='dotted',
+                                                   zorder=4), axlim_clip=True)
         low = np.minimum(low, drawn.min(axis=0))
         high = np.maximum(high, drawn.max(axis=0))
         rows.append((color, text))
@@ -350,6 +382,9 @@ def render_figure(vertices, faces, face_labels=None, region_types=None, grasps=N
     axes.set_ylim(centre[1] - half, centre[1] + half)
     axes.set_zlim(centre[2] - half, centre[2] + half)
     axes.set_box_aspect((1.0, 1.0, 1.0))
+    if support_plane is not None:
+        _draw_plane(axes, np.asarray(getattr(support_plane, 'coefficients', support_plane),
+                                     dtype=np.float64).reshape(4), centre, half)
     axes.set_xlabel('x (m)')
     axes.set_ylabel('y (m)')
     axes.set_zlabel('z (m)')
@@ -392,8 +427,8 @@ def render_figure(vertices, faces, face_labels=None, region_types=None, grasps=N
     if rows:
         figure.text(0.655, y - 0.01,
                     'Filled: pads. Lines: fingers, approach axis.\n'
-                    'Dashed: palm face. Dark lines: region borders.\n'
-                    'Quality: Ferrari-Canny epsilon (dimensionless).',
+                    'Dashed: palm face. Dotted: approach from the pre-grasp pose.\n'
+                    'Dark lines: region borders. Quality: the ranking metric.',
                     fontsize=9, color='0.3', va='top')
     return figure
 

@@ -8,10 +8,13 @@ makes the gripper inconsistent is rejected with the reason) into a ``Settings`` 
 """
 
 import dataclasses
+import math
 
 from quadgrasp_core.decomposition import DecompositionParams
+from quadgrasp_core.end_effector import load_end_effector
 from quadgrasp_core.errors import ParameterError
-from quadgrasp_core.grasping.results import PlanParams
+from quadgrasp_core.grasping.reach import support_plane_from_coefficients
+from quadgrasp_core.grasping.results import PlanParams, RANKING_METRICS
 from quadgrasp_core.gripper import DEFAULT_GRIPPER, Gripper, GRIPPER_FIELDS, load_gripper
 
 
@@ -54,7 +57,9 @@ def parameter_specs():
                       '0.0.', 0.0, 10.0),
     ]
     specs += _planner_threshold_specs(plan)
+    specs += _execution_specs(plan)
     specs += _decomposition_specs(DecompositionParams())
+    specs += _end_effector_specs()
     specs += [
         ParameterSpec('mesh_topic', 'mesh', 'Topic of shape_msgs/Mesh objects (reliable; '
                       'latched or volatile publishers).', read_only=True),
@@ -87,8 +92,10 @@ def _planner_threshold_specs(plan):
         ParameterSpec('max_curvature', float(plan.max_curvature),
                       'Surfaces curved more than this (1/m) at a contact are skipped.',
                       1.0e-3, 1.0e6),
-        ParameterSpec('metric', str(plan.metric), 'Quality metric used for ranking.',
-                      choices=('l1', 'linf')),
+        ParameterSpec('metric', str(plan.metric), "Ranking metric: l1 or linf (the paper's "
+                      'epsilon), margin (times its weight the grasp holds at grip_force), '
+                      'robust (fraction of perturbed samples that hold).',
+                      choices=RANKING_METRICS),
         ParameterSpec('contact_model', str(plan.contact_model),
                       'Contact patch model: mesh (numeric, clipped to the pad) or analytic '
                       '(closed forms).', choices=('mesh', 'analytic')),
@@ -97,6 +104,72 @@ def _planner_threshold_specs(plan):
                       'ciocarlie (8/15 sqrt(ab)).', choices=('stress', 'ciocarlie')),
         ParameterSpec('friction_edges', int(plan.friction_edges),
                       'Edges of the linearised friction ellipsoid per contact.', 3, 32),
+    ]
+
+
+def _execution_specs(plan):
+    """Return the parameter specs of grasp execution and of the object's weight."""
+    return [
+        ParameterSpec('support_plane', [0.0, 0.0, 0.0, 0.0],
+                      "Plane the object stands on, a x + b y + c z + d = 0 in the request's "
+                      "frame, (a, b, c) into free space, metres; all zero: none. A request's "
+                      'own plane replaces it.'),
+        ParameterSpec('approach_direction', [0.0, 0.0, 0.0],
+                      "Preferred approach direction in the request's frame; zero: any."),
+        ParameterSpec('max_approach_angle', float(plan.max_approach_angle),
+                      'Largest angle between approach axis and approach_direction, rad.',
+                      0.0, math.pi),
+        ParameterSpec('standoff', 0.0, 'Distance the open gripper travels along its approach '
+                      'axis to the grasp (the path checked), m; 0.0: the larger of 0.1 m and '
+                      'the finger depth.', 0.0, 2.0),
+        ParameterSpec('keep_twins', bool(plan.keep_twins), 'Return both grasps of a half-turn '
+                      'pair (for an asymmetric hand); false: the better one only.'),
+        ParameterSpec('min_separation', float(plan.min_separation), 'Non-maximum suppression: '
+                      'no returned grasp within this distance (m) and min_separation_angle of '
+                      'a better one; 0.0 disables it.', 0.0, 2.0),
+        ParameterSpec('min_separation_angle', float(plan.min_separation_angle),
+                      'Angle (rad) of the non-maximum suppression.', 0.0, math.pi),
+        ParameterSpec('gravity', [0.0, 0.0, -1.0], "Direction of gravity in the request's "
+                      'frame when the request sends none and has no support plane.'),
+        ParameterSpec('gravity_cone', float(plan.gravity_cone), 'Grasps must hold the weight '
+                      'for every gravity direction within this angle (rad) of the nominal.',
+                      0.0, 1.5),
+        ParameterSpec('density', float(plan.density), 'Density (kg/m^3) that gives the mass of '
+                      'an object whose request sends none.', 1.0, 1.0e5),
+        ParameterSpec('robust_candidates', int(plan.robust_candidates), 'Leading candidates '
+                      'whose robustness is estimated.', 0, 1000),
+        ParameterSpec('robust_samples', int(plan.robust_samples), 'Perturbed samples per '
+                      'candidate of the robustness.', 1, 10000),
+        ParameterSpec('position_sigma', float(plan.position_sigma), 'Standard deviation of the '
+                      'object position in the robustness samples, m.', 0.0, 0.1),
+        ParameterSpec('angle_sigma', float(plan.angle_sigma), 'Standard deviation of the '
+                      'object orientation in the robustness samples, rad.', 0.0, 1.5),
+        ParameterSpec('friction_sigma', float(plan.friction_sigma), 'Relative standard '
+                      'deviation of the friction coefficient in the robustness samples.',
+                      0.0, 1.0),
+    ]
+
+
+def _end_effector_specs():
+    """Return the specs of the MoveIt end effector (overrides of the preset) and interfaces."""
+    return [
+        ParameterSpec('end_effector.parent_link', '', 'Link whose pose moveit_msgs/Grasp '
+                      "grasp_pose gives (the SRDF end effector's parent_link); '': the "
+                      "preset's."),
+        ParameterSpec('end_effector.tcp_to_parent', [0.0] * 7, 'Pose of the gripper frame '
+                      '(TCP) in the parent link, [x, y, z, qx, qy, qz, qw] (m); all zero: '
+                      "the preset's."),
+        ParameterSpec('end_effector.finger_joints', '', 'Finger joint names, comma '
+                      "separated; '': the preset's."),
+        ParameterSpec('end_effector.joint_map', [0.0, 0.0], 'Per finger joint: offset and '
+                      'scale of position = offset + scale * opening width (m or rad, per m), '
+                      "[offset_1, scale_1, ...]; all zero: the preset's."),
+        ParameterSpec('moveit.action_name', 'grasp_planning', 'Name of the '
+                      'grasping_msgs/action/GraspPlanning action (when the interfaces are '
+                      'installed).', read_only=True),
+        ParameterSpec('moveit.service_name', 'plan_moveit_grasps', 'Name of the '
+                      'moveit_msgs/srv/GraspPlanning service (when the interfaces are '
+                      'installed).', read_only=True),
     ]
 
 
@@ -125,6 +198,9 @@ class Settings:
     gripper: Gripper
     plan_params: PlanParams
     decomposition: DecompositionParams
+    support_plane: object
+    approach_direction: object
+    gravity: tuple
     max_mesh_faces: int
     default_timeout: float
     cache_size: int
@@ -132,11 +208,24 @@ class Settings:
     marker_frame: str
     publish_markers: bool
     marker_grasps: int
+    end_effector: object = None  # end_effector.EndEffector of the gripper, with overrides
 
     @property
     def decomposition_key(self):
         """Return the part of a cache key that the decomposition parameters make."""
         return repr(self.decomposition)
+
+
+def _floats(values, count, name):
+    """Return a parameter's list of ``count`` finite floats, ParameterError otherwise."""
+    try:
+        items = [float(v) for v in values]
+    except (TypeError, ValueError):
+        raise ParameterError(f'parameter {name} must be {count} numbers, got {values!r}') \
+            from None
+    if len(items) != count or not all(math.isfinite(v) for v in items):
+        raise ParameterError(f'parameter {name} must be {count} finite numbers, got {values!r}')
+    return tuple(items)
 
 
 def settings_from_values(values):
@@ -161,10 +250,31 @@ def settings_from_values(values):
         max_grasps=values['max_grasps'], min_quality=values['min_quality'],
         max_curvature=values['max_curvature'], metric=values['metric'],
         contact_model=values['contact_model'], e_n_model=values['e_n_model'],
-        friction_edges=values['friction_edges'])
+        friction_edges=values['friction_edges'],
+        max_approach_angle=values['max_approach_angle'],
+        standoff=values['standoff'] or None, keep_twins=values['keep_twins'],
+        min_separation=values['min_separation'],
+        min_separation_angle=values['min_separation_angle'],
+        gravity_cone=values['gravity_cone'], density=values['density'],
+        robust_candidates=values['robust_candidates'],
+        robust_samples=values['robust_samples'], position_sigma=values['position_sigma'],
+        angle_sigma=values['angle_sigma'], friction_sigma=values['friction_sigma'])
+    support_plane = support_plane_from_coefficients(
+        _floats(values['support_plane'], 4, 'support_plane'))
+    approach = _floats(values['approach_direction'], 3, 'approach_direction')
+    gravity = _floats(values['gravity'], 3, 'gravity')
+    if not any(gravity):
+        raise ParameterError('parameter gravity must be a non-zero direction, got [0, 0, 0]')
+    end_effector = load_end_effector(values['gripper']).with_overrides(
+        parent_link=values['end_effector.parent_link'],
+        tcp_to_parent=values['end_effector.tcp_to_parent'],
+        finger_joints=values['end_effector.finger_joints'].split(','),
+        joint_map=values['end_effector.joint_map'])
     return Settings(
         gripper=gripper, plan_params=plan_params, decomposition=decomposition,
+        support_plane=support_plane, approach_direction=approach if any(approach) else None,
+        gravity=gravity,
         max_mesh_faces=values['max_mesh_faces'], default_timeout=values['default_timeout'],
         cache_size=values['cache_size'], plan_cache_size=values['plan_cache_size'],
         marker_frame=values['marker_frame'], publish_markers=values['publish_markers'],
-        marker_grasps=values['marker_grasps'])
+        marker_grasps=values['marker_grasps'], end_effector=end_effector)

@@ -21,6 +21,9 @@ class Outcome(enum.IntEnum):
     NO_SUITABLE_SURFACE = 5
     NO_FEASIBLE_GRASP = 6
     TIMED_OUT = 7
+    # The planner's queue is full (a burst of expensive requests): nothing was planned; the
+    # message says when to call again. Cheap requests (cached object and plan) never get it.
+    BUSY = 8
     INTERNAL_ERROR = 99
 
 
@@ -54,6 +57,20 @@ class PlanRequest:
     n_faces, n_vertices : int
         Size of the inline mesh as the message announced it (checked against the limits before
         the arrays are converted).
+    support_plane : (4,) float tuple or None
+        Plane coefficients a, b, c, d in the request's frame; None: the settings'.
+    approach_direction : (3,) float tuple or None
+        In the request's frame; None: the settings'.
+    max_approach_angle : float, radians, or None
+        None: the settings'.
+    mass : float, kg, or None
+        None: volume x density.
+    center_of_mass : (3,) float tuple or None
+        Mesh frame, metres; None: the volume centroid.
+    gravity : (3,) float tuple or None
+        In the request's frame; None: against the support plane's normal, else the settings'.
+    metric : str or None
+        Ranking metric; None: the settings'.
 
     """
 
@@ -69,6 +86,13 @@ class PlanRequest:
     timeout: object = None
     n_faces: int = 0
     n_vertices: int = 0
+    support_plane: object = None
+    approach_direction: object = None
+    max_approach_angle: object = None
+    mass: object = None
+    center_of_mass: object = None
+    gravity: object = None
+    metric: object = None
 
 
 @dataclasses.dataclass

@@ -10,12 +10,32 @@ Caches (both least recently used, both keyed by content, never by object identit
   ``objects.GraspableObject`` (a decomposition runs once per mesh, in the background; a
   request that arrives while it runs waits for the same future). ``object_id`` names are
   aliases of a mesh; the last topic mesh is kept too.
-- plans: ``(object key, gripper, plan parameters)`` to a future of the ``PlanResult`` in the
-  object's own frame. A request that differs only in ``mesh_pose`` or header gets the cached
-  plan with the new pose applied by the response adapter: no planning at all.
+- plans: ``(object key, gripper, candidate parameters)`` to a future of the evaluated
+  candidates in the object's own frame (``planner.evaluate_candidates``). A request that
+  differs only in ``mesh_pose``, header, support plane, approach, gravity, mass or ranking
+  metric reuses them and runs only the selection stage (``ranking.select_grasps``), with its
+  pose context brought into the mesh frame; the response adapter applies the mesh pose.
 
 Failures never raise out of ``plan``: every outcome carries an ``Outcome`` code and a message
 saying what was wrong and what to change.
+
+Load (a burst of expensive requests must not lock cheap ones out):
+
+- A plan runs under its request's deadline (``errors.deadline_scope``): the ray casts, contact
+  patches and clustering inside it check it between batches, so a timed-out plan frees its
+  thread within about 10 ms of the deadline. A request that gives up waiting (deadline,
+  shutdown) cancels its job: still queued, it never starts; running, it stops at its next
+  check (unless another request waits for the same plan).
+- The planning queue is bounded (``PLANNING_QUEUE`` jobs waiting for a thread); a request that
+  finds it full is answered ``Outcome.BUSY`` at once, with a retry hint, instead of waiting.
+- Cheap requests need no planning thread: a cached plan is only selected from, on the
+  request's own thread. A plan on an object with at most ``QUICK_REGIONS`` regions (any real
+  object; a triangle soup has one region per face) goes to the ``QUICK_THREADS`` quick planner
+  when every planning thread is taken, so it never waits behind a burst of expensive ones.
+- Decompositions are bounded by ``max_mesh_faces`` and run on their own threads (cheap
+  requests on cached objects never wait for them); a finished one stays cached even when its
+  request has timed out, so a retry finds it. Their queue is bounded too
+  (``DECOMPOSITION_QUEUE``; topic meshes are always queued).
 """
 
 import collections
@@ -25,23 +45,41 @@ import threading
 import time
 import traceback
 
+import numpy as np
 from quadgrasp_core.decomposition.meshes import mesh_digest
-from quadgrasp_core.errors import GripperError, MeshError, ParameterError, PlanningTimeout
+from quadgrasp_core.errors import Deadline, deadline_scope, GripperError, MeshError
+from quadgrasp_core.errors import ParameterError, PlanningTimeout
 from quadgrasp_core.grasping import planner
+from quadgrasp_core.grasping import ranking
+from quadgrasp_core.grasping.reach import support_plane_from_coefficients, SupportPlane
 from quadgrasp_core.grasping.rejections import no_grasp_explanation, no_surface_explanation
 from quadgrasp_core.objects import GraspableObject
 from quadgrasp_core.serving.requests import Outcome, PlanOutcome, RequestFailure
-from quadgrasp_core.serving.workers import Workers
+from quadgrasp_core.serving.workers import Workers, WorkersBusy
 
 # Threads that run decompositions: a new mesh is decomposed while others are planned on.
 DECOMPOSITION_THREADS = 2
 # Threads that run plans (the GIL interleaves them; numpy, numba and fcl release it).
 PLANNING_THREADS = 4
+# Plans that may wait for a planning thread; one more is answered BUSY.
+PLANNING_QUEUE = 8
+# The quick planner: threads for plans on objects of at most QUICK_REGIONS regions when every
+# planning thread is busy (a real object has 5-100 regions, a triangle soup one per face).
+QUICK_THREADS = 1
+QUICK_REGIONS = 500
+# Decompositions that may wait for a decomposition thread; one more is answered BUSY.
+DECOMPOSITION_QUEUE = 8
+# Seconds a BUSY answer tells the client to wait before calling again (timed-out plans free
+# their threads within about 10 ms of their deadline, so the queue drains quickly).
+BUSY_RETRY = 1.0
 # A mesh may have at most this many vertices per allowed triangle (max_mesh_faces): a triangle
 # soup has 3; more means unused vertices that would only cost conversion time.
 MAX_VERTICES_PER_FACE = 3
 # Slice, in seconds, in which a waiting request checks whether the service is shutting down.
 WAIT_SLICE = 0.05
+# Decimals of the mesh-frame directions of a request's context (unit vectors): 1e-12 is far
+# below any physical effect and above the round-off of turning them by the mesh pose.
+CONTEXT_DIGITS = 12
 # Seconds a plan may run past its request's deadline before the request gives up on it (the
 # planner checks the deadline itself between candidates; this only covers a stage in flight).
 PLAN_GRACE = 1.0
@@ -85,10 +123,13 @@ class GraspService:
         self._objects = collections.OrderedDict()
         self._aliases = collections.OrderedDict()
         self._plans = collections.OrderedDict()
+        self._selections = collections.OrderedDict()
         self._topic_mesh = None
         self._topic_error = None
-        self._decomposers = Workers(DECOMPOSITION_THREADS, 'quadgrasp-decompose')
-        self._planners = Workers(PLANNING_THREADS, 'quadgrasp-plan')
+        self._decomposers = Workers(DECOMPOSITION_THREADS, 'quadgrasp-decompose',
+                                    DECOMPOSITION_QUEUE)
+        self._planners = Workers(PLANNING_THREADS, 'quadgrasp-plan', PLANNING_QUEUE)
+        self._quick = Workers(QUICK_THREADS, 'quadgrasp-plan-quick', PLANNING_QUEUE)
 
     # ---- meshes ----
 
@@ -117,7 +158,7 @@ class GraspService:
         with self._lock:
             self._topic_mesh = source
             self._topic_error = None
-        return self._entry(source, settings)
+        return self._entry(source, settings, force=True)
 
     def reject_topic_mesh(self, code, message):
         """Forget the topic mesh: requests without a mesh get this code and message."""
@@ -125,8 +166,12 @@ class GraspService:
             self._topic_mesh = None
             self._topic_error = (Outcome(code), message)
 
-    def _entry(self, source, settings):
-        """Return ``(entry, hit)`` of a mesh, starting its preparation when it has none."""
+    def _entry(self, source, settings, force=False):
+        """
+        Return ``(entry, hit)`` of a mesh, starting its preparation when it has none.
+
+        Raises ``RequestFailure`` BUSY when the decomposition queue is full (unless ``force``).
+        """
         key = (source.digest, settings.decomposition_key)
         with self._lock:
             entry = self._objects.get(key)
@@ -138,8 +183,11 @@ class GraspService:
                     self._objects.move_to_end(key)
                     return entry, future.done()
             entry = _Entry(key, source.label, len(source.faces), None)
-            entry.future = self._decomposers.submit(
-                self._prepare, entry, source, settings.decomposition)
+            try:
+                entry.future = self._decomposers.submit(
+                    self._prepare, entry, source, settings.decomposition, force=force)
+            except WorkersBusy as exc:
+                raise self._busy('decompositions', exc) from None
             self._objects[key] = entry
             self._evict(settings)
         if self._on_prepare is not None:
@@ -164,6 +212,8 @@ class GraspService:
             self._aliases.popitem(last=False)
         while len(self._plans) > settings.plan_cache_size:
             self._plans.popitem(last=False)
+        while len(self._selections) > settings.plan_cache_size:
+            self._selections.popitem(last=False)
 
     def shrink(self, settings):
         """Apply smaller cache sizes at once (after a parameter change)."""
@@ -259,6 +309,7 @@ class GraspService:
             changes['min_quality'] = request.min_quality
         if request.surface_types is not None:
             changes['surface_types'] = request.surface_types
+        changes.update(self._context(request, settings))
         params = dataclasses.replace(settings.plan_params, **changes)
         outcome.gripper, outcome.e_n_model = gripper, params.e_n_model
         deadline = time.monotonic() + timeout
@@ -272,29 +323,37 @@ class GraspService:
             f'the decomposition of the {len(source.faces)}-face mesh took more than '
             f'{timeout:g} s')
         outcome.time_decomposition = 0.0 if hit else float(entry.seconds)
-        key = (entry.key, gripper, params)
+        key = (entry.key, gripper, params.candidate_key())
         with self._lock:
             job = self._plans.get(key)
-            fresh = job is None or (job.done() and job.exception() is not None)
+            fresh = job is None or job.cancelled() or (
+                job.done() and job.exception() is not None)
             if fresh:
                 remaining = deadline - time.monotonic()
                 if remaining <= 0.0:
                     raise PlanningTimeout(f'no time left for planning after the '
                                           f'decomposition (budget {timeout:g} s)')
-                job = self._planners.submit(self._run_plan, graspable, gripper, params,
-                                            deadline)
+                job = self._submit_plan(graspable, gripper, params, deadline, timeout)
                 self._plans[key] = job
                 self._evict(settings)
             else:
                 self._plans.move_to_end(key)
+            job.waiters += 1
         outcome.plan_cache_hit = not fresh and job.done()
-        result = self._wait(job, deadline + PLAN_GRACE, f'planning took more than {timeout:g} s')
+        try:
+            evaluated = self._wait(job, deadline + PLAN_GRACE,
+                                   f'planning took more than {timeout:g} s')
+        finally:
+            self._leave(job)
+        result = self._select(key, evaluated, gripper, params, deadline, timeout, settings)
         outcome.result = result
         counts = result.counts
         if result.grasps:
             outcome.code = Outcome.SUCCESS
             outcome.message = (f'{len(result.grasps)} grasps on {counts["surfaces_graspable"]} '
                                f'graspable of {counts["surfaces_found"]} surfaces')
+            if result.warning:
+                outcome.message += f'; warning: {result.warning}'
         elif counts['surfaces_graspable'] == 0:
             outcome.code = Outcome.NO_SUITABLE_SURFACE
             outcome.message = no_surface_explanation(graspable.regions, params.surface_types,
@@ -304,13 +363,119 @@ class GraspService:
             outcome.message = no_grasp_explanation(counts, gripper.max_opening,
                                                    params.max_curvature, params.min_quality)
 
-    @staticmethod
-    def _run_plan(graspable, gripper, params, deadline):
-        """Run the core planner with the time left before the deadline (worker thread)."""
+    def _select(self, key, evaluated, gripper, params, deadline, timeout, settings):
+        """Return the selection of a request's context, cached by its mesh-frame parameters."""
+        selection_key = (key, params)
+        with self._lock:
+            result = self._selections.get(selection_key)
+            if result is not None:
+                self._selections.move_to_end(selection_key)
+                return result
         remaining = deadline - time.monotonic()
         if remaining <= 0.0:
+            raise PlanningTimeout(f'no time left to select grasps (budget {timeout:g} s)')
+        result = ranking.select_grasps(evaluated, gripper, params, timeout=remaining)
+        with self._lock:
+            self._selections[selection_key] = result
+            while len(self._selections) > settings.plan_cache_size:
+                self._selections.popitem(last=False)
+        return result
+
+    def _submit_plan(self, graspable, gripper, params, deadline, timeout):
+        """
+        Return the future of a new plan job, with ``waiters`` and ``cancel`` (caller locks).
+
+        The job goes to a planning thread; on an object with at most ``QUICK_REGIONS`` regions
+        to the quick planner when no planning thread is idle. Raises ``RequestFailure`` BUSY
+        when the queue it would join is full.
+        """
+        cancel = threading.Event()
+        pool = self._planners
+        if self._planners.idle == 0 and len(graspable.regions) <= QUICK_REGIONS:
+            pool = self._quick
+        try:
+            job = pool.submit(self._evaluate, graspable, gripper, params, deadline, timeout,
+                              cancel)
+        except WorkersBusy as exc:
+            raise self._busy('plans', exc) from None
+        job.cancel_event = cancel
+        job.waiters = 0
+        return job
+
+    def _leave(self, job):
+        """Stop waiting for a plan job; cancel it when no request waits for it any more."""
+        with self._lock:
+            job.waiters -= 1
+            if job.waiters > 0 or job.done():
+                return
+            job.cancel_event.set()
+            job.cancel()
+            for key, other in list(self._plans.items()):
+                if other is job:
+                    del self._plans[key]
+
+    @staticmethod
+    def _busy(what, exc):
+        """Return the BUSY failure of a full queue."""
+        return RequestFailure(
+            Outcome.BUSY,
+            f'busy: {exc.queued} {what} already wait for the {exc.count} threads; nothing was '
+            f'planned: call again in {BUSY_RETRY:g} s (requests on a cached object and plan '
+            'are answered at once)')
+
+    @staticmethod
+    def _evaluate(graspable, gripper, params, deadline, timeout, cancel):
+        """Evaluate the candidates with the time left before the deadline (worker thread)."""
+        remaining = deadline - time.monotonic()
+        if remaining <= 0.0 or cancel.is_set():
             raise PlanningTimeout('the request waited for a free planner past its deadline')
-        return planner.plan_grasps(graspable, gripper, params=params, timeout=remaining)
+        # The same deadline on perf_counter's clock, for the checks inside the stages.
+        end = time.perf_counter() + remaining
+        with deadline_scope(Deadline(end, cancel, timeout)):
+            return planner.evaluate_candidates(graspable, gripper, params=params,
+                                               timeout=remaining)
+
+    @staticmethod
+    def _context(request, settings):
+        """
+        Return the PlanParams changes of a request's execution context, in the mesh frame.
+
+        The support plane, approach direction and gravity come in the request's frame
+        (``header.frame_id``); the mesh pose (``translation``, ``rotation``) maps them into the
+        mesh frame the planner works in.
+        """
+        rotation = np.asarray(request.rotation, dtype=np.float64)
+        translation = np.asarray(request.translation, dtype=np.float64)
+
+        def in_mesh_frame(vector):
+            # Rounded to CONTEXT_DIGITS, so that the same context under another pose (a turn
+            # about gravity, a translation) gives the same parameters: a selection cache hit.
+            return tuple(np.round(rotation.T @ np.asarray(vector, float), CONTEXT_DIGITS) + 0.0)
+
+        changes = {}
+        plane = settings.support_plane
+        if request.support_plane is not None:
+            plane = support_plane_from_coefficients(request.support_plane)
+        if plane is not None:
+            moved = plane.expressed_in(translation, rotation)
+            changes['support_plane'] = SupportPlane.from_coefficients(
+                np.round(moved.coefficients, CONTEXT_DIGITS) + 0.0)
+        approach = request.approach_direction or settings.approach_direction
+        if approach is not None:
+            changes['approach_direction'] = in_mesh_frame(approach)
+        if request.max_approach_angle is not None:
+            changes['max_approach_angle'] = request.max_approach_angle
+        if request.gravity is not None:
+            changes['gravity'] = in_mesh_frame(request.gravity)
+        elif plane is None:
+            changes['gravity'] = in_mesh_frame(settings.gravity)
+        if request.mass is not None:
+            changes['mass'] = request.mass
+        if request.center_of_mass is not None:
+            changes['center_of_mass'] = request.center_of_mass
+        if request.metric is not None:
+            changes['metric'] = request.metric
+        return changes
 
     def _wait(self, future, deadline, what):
         """Return a future's result, raising PlanningTimeout at the deadline or at shutdown."""
@@ -325,9 +490,12 @@ class GraspService:
                 return future.result(timeout=min(remaining, WAIT_SLICE))
             except concurrent.futures.TimeoutError:
                 continue
+            except concurrent.futures.CancelledError:
+                raise PlanningTimeout(f'{what} (its job was cancelled)') from None
 
     def shutdown(self):
         """Stop the worker threads; waiting requests answer at once."""
         self._closing.set()
         self._decomposers.shutdown()
         self._planners.shutdown()
+        self._quick.shutdown()

@@ -5,25 +5,59 @@ import queue
 import threading
 
 
+class WorkersBusy(Exception):
+    """The pool's queue is full: ``queued`` jobs wait for ``count`` busy threads."""
+
+    def __init__(self, queued, count):
+        super().__init__(f'{queued} jobs wait for {count} busy threads')
+        self.queued = queued
+        self.count = count
+
+
 class Workers:
     """
     A pool of daemon threads running submitted functions, returning futures.
 
     Daemon threads (unlike ``concurrent.futures.ThreadPoolExecutor``'s) do not delay the exit of
-    the process after SIGINT while a long decomposition is still running.
+    the process after SIGINT while a long decomposition is still running. ``max_queued``
+    (None: unbounded) bounds the jobs waiting for a thread: ``submit`` raises ``WorkersBusy``
+    beyond it, unless ``force``. A job whose future was cancelled while it waited is skipped.
     """
 
-    def __init__(self, count, name):
+    def __init__(self, count, name, max_queued=None):
+        self.count = count
+        self.max_queued = max_queued
         self._queue = queue.SimpleQueue()
+        self._lock = threading.Lock()
+        self._waiting = 0
+        self._running = 0
         self._threads = [
             threading.Thread(target=self._run, name=f'{name}-{i}', daemon=True)
             for i in range(count)]
         for thread in self._threads:
             thread.start()
 
-    def submit(self, function, *args):
-        """Return a future of ``function(*args)`` run on a worker thread."""
+    @property
+    def idle(self):
+        """Return how many threads would start a job submitted now at once."""
+        with self._lock:
+            return max(0, self.count - self._running - self._waiting)
+
+    @property
+    def queued(self):
+        """Return how many submitted jobs wait for a thread."""
+        with self._lock:
+            return self._waiting
+
+    def submit(self, function, *args, force=False):
+        """Return a future of ``function(*args)`` run on a worker thread (see the class)."""
         future = concurrent.futures.Future()
+        with self._lock:
+            waiting = self._waiting - max(0, self.count - self._running)
+            if (not force and self.max_queued is not None
+                    and waiting >= self.max_queued):
+                raise WorkersBusy(max(waiting, 0), self.count)
+            self._waiting += 1
         self._queue.put((future, function, args))
         return future
 
@@ -38,9 +72,16 @@ class Workers:
             if job is None:
                 return
             future, function, args = job
-            if not future.set_running_or_notify_cancel():
-                continue
+            with self._lock:
+                self._waiting -= 1
+                self._running += 1
             try:
-                future.set_result(function(*args))
-            except BaseException as exc:  # handed to the waiting caller
-                future.set_exception(exc)
+                if not future.set_running_or_notify_cancel():
+                    continue
+                try:
+                    future.set_result(function(*args))
+                except BaseException as exc:  # handed to the waiting caller
+                    future.set_exception(exc)
+            finally:
+                with self._lock:
+                    self._running -= 1

@@ -72,7 +72,8 @@ def e_n_ellipse_approx(a, b):
     """
     Return the paper's approximation of Eq. 16, Eq. 17 as printed.
 
-    ``e_n = 8 / (15 pi) sqrt(4 (a - b)^2 + pi^2 a b)``, within 1.4 % of Eq. 16 (``NOTES.md``).
+    ``e_n = 8 / (15 pi) sqrt(4 (a - b)^2 + pi^2 a b)``, within 1.4 % of Eq. 16
+    (``docs/contact_model.md``).
 
     Parameters
     ----------
@@ -91,7 +92,7 @@ def e_n_ellipse_approx(a, b):
 
 def e_n_rectangle(a, b):
     """
-    Return e_n of a strip contact on a cylinder, the corrected Eq. 19 of ``NOTES.md``.
+    Return e_n of a strip contact on a cylinder: Eq. 19 as corrected in docs/contact_model.md.
 
     The contact is the rectangle ``[-a, a] x [-b, b]`` with stress ``p_max (1 - x^2 / a^2)``:
     ``a`` is the half-width across the cylinder's axis (``a_c = sqrt(2 R d)``), ``b`` the

@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 from quadgrasp_core import tolerances
-from quadgrasp_core.errors import ParameterError
+from quadgrasp_core.errors import check_deadline, ParameterError
 from quadgrasp_core.grasping.contact.patches import ContactPatch, pad_dimensions, positive
 from quadgrasp_core.grasping.rays import RayScene
 
@@ -22,6 +22,8 @@ MAX_MESH_CELLS = 1 << 20
 DEFAULT_SEARCH_DISTANCE = 0.01
 # Sub-cells per side of the pad cells that the boundary of a mesh patch crosses.
 _EDGE_SUBCELLS = 4
+#: Pads integrated between two deadline checks of ``MeshContact.patches`` (about 20 ms).
+CONTACT_BATCH_PADS = 256
 
 
 def _limited_slope(backward, forward):
@@ -327,9 +329,10 @@ class MeshContact:
         return self.scene.backend
 
     def patches(self, pad_centers, pad_normals, pad_xs, pad_size, indentation, stiffness,
-                resolution=DEFAULT_MESH_RESOLUTION, search_distance=DEFAULT_SEARCH_DISTANCE):
+                resolution=DEFAULT_MESH_RESOLUTION, search_distance=DEFAULT_SEARCH_DISTANCE,
+                deadline=None):
         """
-        Return the contact patches of several pads, all rays cast in one batch.
+        Return the contact patches of several pads, their rays cast in batches.
 
         Parameters
         ----------
@@ -352,6 +355,10 @@ class MeshContact:
             and surfaces more than this far beyond it are not in contact; > ``indentation``.
             Keep it below the finger thickness: then anything the rays meet behind the pad
             plane lies inside the finger, a collision the posture checks reject anyway.
+        deadline : float or object with ``check(stage)``, optional
+            Checked between batches of rays and between batches of ``CONTACT_BATCH_PADS``
+            pads integrated (``PlanningTimeout``); None: the thread's ambient deadline, if any.
+            The patches do not depend on the batching.
 
         Returns
         -------
@@ -413,11 +420,20 @@ class MeshContact:
                      + gz[None, :, :, None] * e2[:, None, None, :])
         origins = plane_pts - search * normals[:, None, None, :]
         dirs = np.broadcast_to(normals[:, None, None, :], origins.shape)
-        dist = self.scene.surface_distances(origins.reshape(-1, 3), dirs.reshape(-1, 3))
+        stage = 'contact modelling'
+        dist = self.scene.surface_distances(origins.reshape(-1, 3), dirs.reshape(-1, 3),
+                                            deadline=deadline, stage=stage)
         gap = dist.reshape(k, nx, nz) - search
         gap[gap > search] = np.inf
 
-        return _integrate_pads(gap, gx, gz, hx, hz, depth, stiffness, centers, normals, e1, e2)
+        result = []
+        for lo in range(0, k, CONTACT_BATCH_PADS):
+            check_deadline(deadline, stage)
+            hi = min(k, lo + CONTACT_BATCH_PADS)
+            result.extend(_integrate_pads(gap[lo:hi], gx, gz, hx, hz, depth, stiffness,
+                                          centers[lo:hi], normals[lo:hi], e1[lo:hi],
+                                          e2[lo:hi]))
+        return result
 
     def patch(self, pad_center, pad_normal, pad_x, pad_size, indentation, stiffness,
               resolution=DEFAULT_MESH_RESOLUTION, search_distance=DEFAULT_SEARCH_DISTANCE):

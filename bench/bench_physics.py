@@ -1,0 +1,265 @@
+"""
+Does the planner's ranking predict physical success? The planner against the MuJoCo check.
+
+Usage from the repository root (writes ``bench/results/physics.md``)::
+
+    python bench/bench_physics.py [--trials 4] [--grasps 10] [--jobs 2] [--out FILE]
+    python bench/bench_physics.py --robust-cost      # cost of the robustness, 16k-face scan
+
+For every shared mesh (``../shared/meshes``, ``meshes.json``; ``ycb_master_chef_can`` is
+skipped: 102 mm across, it does not fit the 85 mm stroke) and every built-in object
+(``shapes.BUILTIN_OBJECTS``): prepare it, plan on a table (``reach.lowest_support_plane``,
+gravity against it) with robotiq_2f85 at friction 0.5 and grip_force 10 N, every candidate's
+robustness scored; simulate the first ``--grasps`` grasps of the default ranking plus the
+rank-1 grasp of every metric, ``--trials`` trials each (trial 0 without pose noise, then the
+protocol's seeded noise), at friction 0.5 and 10 N, with the planner's mass and centre of
+mass. Then per metric the Spearman rank correlation between its value and the success rate
+over all simulated grasps, and whether each metric's rank-1 grasp held (success rate >= 0.5).
+"""
+
+import argparse
+import dataclasses
+import json
+import math
+import multiprocessing
+import pathlib
+import platform
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
+
+from quadgrasp_core.grasping import reach  # noqa: E402
+from quadgrasp_core.grasping import robustness  # noqa: E402
+from quadgrasp_core.grasping import weight  # noqa: E402
+from quadgrasp_core.grasping.planner import plan_grasps  # noqa: E402
+from quadgrasp_core.grasping.results import PlanParams, RANKING_METRICS  # noqa: E402
+from quadgrasp_core.gripper import load_gripper  # noqa: E402
+from quadgrasp_core.objects import GraspableObject  # noqa: E402
+from quadgrasp_core.presentation import shapes  # noqa: E402
+
+REPO_ROOT = pathlib.Path(__file__).resolve().parents[1]
+SHARED_MESHES = REPO_ROOT.parent / 'shared' / 'meshes'
+SKIPPED = {'ycb_master_chef_can': '102 mm across: does not fit the 85 mm stroke'}
+FRICTION = 0.5
+GRIP_FORCE = 10.0
+METRIC_NAMES = {'l1': 'L1 epsilon', 'linf': 'Linf epsilon', 'margin': 'weight margin',
+                'robust': 'robustness'}
+
+
+def gripper():
+    """Return the benchmark's gripper: robotiq_2f85 at friction 0.5 and 10 N per finger."""
+    return load_gripper('robotiq_2f85').with_overrides(friction_coefficient=FRICTION,
+                                                       grip_force=GRIP_FORCE)
+
+
+def objects():
+    """Return the benchmark objects as (name, source): shared meshes, then built-ins."""
+    out = []
+    listing = SHARED_MESHES / 'meshes.json'
+    if listing.is_file():
+        for entry in json.loads(listing.read_text()):
+            out.append((entry['name'], str(SHARED_MESHES / entry['file'])))
+    out.extend((name, 'builtin') for name in shapes.BUILTIN_OBJECTS)
+    return out
+
+
+def load(name, source):
+    """Return the vertices and faces of a benchmark object."""
+    if source == 'builtin':
+        return shapes.builtin_object(name)
+    import trimesh
+    mesh = trimesh.load(source, force='mesh')
+    return np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int64)
+
+
+def metric_value(grasp, metric):
+    """Return a grasp's value of a ranking metric (larger is better)."""
+    return {'l1': grasp.quality_l1, 'linf': grasp.quality_linf, 'margin': grasp.weight_margin,
+            'robust': grasp.robustness}[metric]
+
+
+def run_object(job):
+    """Plan and simulate one object; return a JSON-able dict of its rows."""
+    name, source, trials, count = job
+    from quadgrasp_core.simulation import simulate_grasps
+    vertices, faces = load(name, source)
+    hand = gripper()
+    graspable = GraspableObject.from_mesh(vertices, faces, name=name)
+    base = PlanParams(max_grasps=count, robust_candidates=1000,
+                      support_plane=reach.lowest_support_plane(vertices))
+    start = time.perf_counter()
+    plans = {}
+    for metric in RANKING_METRICS:
+        plans[metric] = plan_grasps(graspable, hand, dataclasses.replace(base, metric=metric))
+    plan_seconds = (time.perf_counter() - start) / len(RANKING_METRICS)
+    default = plans[PlanParams().metric]
+    counts = default.counts
+    fits = counts['candidates_generated'] > counts.get('rejected_opening', 0) + counts.get(
+        'rejected_stroke', 0)
+    chosen = {}
+    for grasp in default.grasps[:count]:
+        chosen[(grasp.surface_id, grasp.candidate_index)] = grasp
+    best = {}
+    for metric, plan in plans.items():
+        if plan.grasps:
+            top = plan.grasps[0]
+            key = (top.surface_id, top.candidate_index)
+            chosen.setdefault(key, top)
+            best[metric] = list(key)
+    grasps = list(chosen.values())
+    rows = []
+    sim_seconds = 0.0
+    if grasps:
+        start = time.perf_counter()
+        results = simulate_grasps(vertices, faces, hand, grasps, mass=default.mass,
+                                  center_of_mass=default.center_of_mass, trials=trials,
+                                  seed=0, friction=FRICTION, grip_force=GRIP_FORCE)
+        sim_seconds = time.perf_counter() - start
+        for grasp, result in zip(grasps, results):
+            reasons = [t.reason for t in result.trials if not t.success]
+            rows.append({'key': [grasp.surface_id, grasp.candidate_index],
+                         'values': {m: float(metric_value(grasp, m)) for m in RANKING_METRICS},
+                         'min_grip_force': float(grasp.min_grip_force),
+                         'success_rate': float(result.success_rate), 'reasons': reasons})
+    return {'name': name, 'faces': int(len(faces)), 'mass': float(default.mass),
+            'warning': default.warning, 'fits': bool(fits), 'counts': dict(counts),
+            'plan_seconds': plan_seconds, 'sim_seconds': sim_seconds,
+            'trials': trials * len(rows), 'best': best, 'rows': rows}
+
+
+def robust_cost(name='ycb_phillips_screwdriver', candidates=10, samples=16, repeats=5):
+    """Return seconds (median of ``repeats``) of the robustness of the leading candidates."""
+    vertices, faces = load(name, str(SHARED_MESHES / f'{name}.obj'))
+    hand = gripper()
+    graspable = GraspableObject.from_mesh(vertices, faces)
+    params = PlanParams(max_grasps=100, robust_candidates=0, robust_samples=samples)
+    plan = plan_grasps(graspable, hand, params)
+    grasps = plan.candidates[:candidates]
+    context = weight.weight_context(graspable, params)
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        robustness.robustness(grasps, graspable, hand, params, context)
+        times.append(time.perf_counter() - start)
+    return len(faces), len(grasps), samples, float(np.median(times))
+
+
+def summarise(objects_out):
+    """Return per-metric correlations and best-grasp successes."""
+    from scipy.stats import spearmanr
+    rows = [r for o in objects_out for r in o['rows']]
+    success = np.array([r['success_rate'] for r in rows])
+    table = {}
+    for metric in RANKING_METRICS:
+        values = np.array([r['values'][metric] for r in rows], dtype=np.float64)
+        values = np.where(np.isfinite(values), values, np.nanmax(
+            np.where(np.isfinite(values), values, np.nan)) * 10.0 if np.any(
+                np.isfinite(values)) else 0.0)
+        rho, p = spearmanr(values, success) if len(rows) > 2 else (math.nan, math.nan)
+        held = []
+        for o in objects_out:
+            key = o['best'].get(metric)
+            if key is None:
+                continue
+            row = next(r for r in o['rows'] if r['key'] == key)
+            held.append(row['success_rate'] >= 0.5)
+        table[metric] = {'spearman': float(rho), 'p': float(p), 'held': int(sum(held)),
+                         'objects': len(held)}
+    return table, len(rows)
+
+
+def markdown(objects_out, table, n_rows, args, seconds_per_trial, cost):
+    """Return the results table as markdown."""
+    head = subprocess.run(['git', 'rev-parse', '--short', 'HEAD'], cwd=REPO_ROOT,
+                          capture_output=True, text=True).stdout.strip()
+    lines = ['# Physics check of the ranking (bench/bench_physics.py)', '',
+             f'Machine: {platform.machine()}, {multiprocessing.cpu_count()} cores, Python '
+             f'{platform.python_version()}; code: working tree on top of {head}.', '',
+             f'Settings: robotiq_2f85, friction {FRICTION}, grip_force {GRIP_FORCE:g} N per '
+             'finger (planner and simulation); objects on a table '
+             '(`reach.lowest_support_plane`, gravity -z, 10 deg cone); mass and centre of mass '
+             "the planner's (`PlanResult.mass`: volume x 500 kg/m^3); PlanParams defaults "
+             f'otherwise (robustness {PlanParams().robust_samples} samples, 2 mm, 2 deg, 10 % '
+             'friction; every candidate scored); simulated: the first '
+             f"{args.grasps} grasps of the default ranking plus each metric's rank-1 grasp, "
+             f"{args.trials} trials each (trial 0 without noise, then the protocol's seeded "
+             'pose noise), default `Protocol` (lift 10 cm, hold, shake). A grasp "holds" when '
+             'its success rate is >= 0.5.', '',
+             f'Skipped: {", ".join(f"{k} ({v})" for k, v in SKIPPED.items())}.', '',
+             '## Per metric', '',
+             f'Spearman rank correlation between the metric value and the trial success rate '
+             f'over all {n_rows} simulated grasps; rank-1 grasp held on objects with a grasp.',
+             '', '| metric | Spearman | p | rank-1 held |', '|---|---|---|---|']
+    for metric, row in table.items():
+        lines.append(f'| {METRIC_NAMES[metric]} (`{metric}`) | {row["spearman"]:.2f} | '
+                     f'{row["p"]:.3g} | {row["held"]} / {row["objects"]} |')
+    lines += ['', '## Per object', '',
+              '| object | faces | kg | fits | grasps sim. | mean success | rank-1 held '
+              '(l1 / linf / margin / robust) | failures | no-grasp reasons |',
+              '|---|---|---|---|---|---|---|---|---|']
+    for o in objects_out:
+        held = []
+        for metric in RANKING_METRICS:
+            key = o['best'].get(metric)
+            row = next((r for r in o['rows'] if r['key'] == key), None)
+            held.append('-' if row is None else f'{row["success_rate"]:.2f}')
+        reasons = {}
+        for r in o['rows']:
+            for reason in r['reasons']:
+                reasons[reason] = reasons.get(reason, 0) + 1
+        fails = ', '.join(f'{k} {v}' for k, v in sorted(reasons.items())) or '-'
+        rejected = ''
+        if not o['rows']:
+            top = sorted(((v, k[9:]) for k, v in o['counts'].items()
+                          if k.startswith('rejected_') and v), reverse=True)[:3]
+            rejected = ', '.join(f'{k} {v}' for v, k in top)
+        mean = (f'{np.mean([r["success_rate"] for r in o["rows"]]):.2f}' if o['rows']
+                else '-')
+        lines.append(f'| {o["name"]} | {o["faces"]} | {o["mass"]:.3f} | '
+                     f'{"yes" if o["fits"] else "no"} | {len(o["rows"])} | {mean} | '
+                     f'{" / ".join(held)} | {fails} | {rejected or "-"} |')
+    lines += ['', f'Time per trial: {seconds_per_trial:.3f} s wall (model build and CoACD '
+              'included, one core per object, 2 objects at a time).', '',
+              f'Robustness cost: {cost[1]} candidates x {cost[2]} samples on a {cost[0]}-face '
+              f'scan (ycb_phillips_screwdriver): {cost[3] * 1e3:.0f} ms (median of 5).', '']
+    return '\n'.join(lines)
+
+
+def main(argv=None):
+    """Run the benchmark and write the table."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
+    parser.add_argument('--trials', type=int, default=4)
+    parser.add_argument('--grasps', type=int, default=10)
+    parser.add_argument('--jobs', type=int, default=2)
+    parser.add_argument('--out', default=str(REPO_ROOT / 'bench' / 'results' / 'physics.md'))
+    parser.add_argument('--robust-cost', action='store_true')
+    args = parser.parse_args(argv)
+    cost = robust_cost()
+    if args.robust_cost:
+        print(f'{cost[1]} x {cost[2]} samples on {cost[0]} faces: {cost[3] * 1e3:.1f} ms')
+        return 0
+    jobs = [(name, source, args.trials, args.grasps) for name, source in objects()
+            if name not in SKIPPED]
+    with multiprocessing.get_context('spawn').Pool(args.jobs) as pool:
+        out = []
+        for result in pool.imap(run_object, jobs):
+            print(result['name'], len(result['rows']), 'grasps',
+                  [round(r['success_rate'], 2) for r in result['rows']], flush=True)
+            out.append(result)
+    table, n_rows = summarise(out)
+    trials = sum(o['trials'] for o in out)
+    per_trial = sum(o['sim_seconds'] for o in out) / max(trials, 1)
+    text = markdown(out, table, n_rows, args, per_trial, cost)
+    pathlib.Path(args.out).write_text(text)
+    pathlib.Path(args.out).with_suffix('.json').write_text(json.dumps(
+        {'objects': out, 'metrics': table}, indent=1, default=float))
+    print(text)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

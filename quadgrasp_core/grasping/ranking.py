@@ -1,0 +1,195 @@
+"""
+The selection stage: from evaluated candidates to the grasps a robot can execute, ranked.
+
+``select_grasps(evaluated, gripper, params)`` takes the object-frame candidates of
+``planner.evaluate_candidates`` and, for one request's context (all in the mesh frame):
+
+1. ``rejected_support``: some gripper part (pads, fingers, palm) comes closer than
+   ``gripper.support_clearance`` to ``params.support_plane`` anywhere on the approach: open at
+   the pre-grasp pose, open at the grasp pose, closed at the grasp pose
+   (``reach.path_support_clearances``, exact);
+2. ``rejected_approach``: the approach axis is more than ``params.max_approach_angle`` from
+   ``params.approach_direction``;
+3. ``rejected_grip_force``: holding the weight over the gravity cone needs more than
+   ``gripper.grip_force`` per finger (``weight.min_grip_forces``);
+4. ranks the rest by ``params.metric`` (``results.RANKING_METRICS``): an epsilon, the weight
+   margin ``grip_force / min_grip_force``, or the robustness (``robustness.robustness``) of
+   the ``robust_candidates`` leading candidates by margin; ties by epsilon, then surface id
+   and candidate index. With another metric, the robustness of the first
+   ``robust_candidates`` returned grasps is reported (NaN for the others);
+5. keeps distinct grasps: of half-turn twins (the same pads of a symmetric gripper rotated
+   180 degrees about the approach axis) only the better ranked unless ``params.keep_twins``,
+   then non-maximum suppression within ``min_separation`` and ``min_separation_angle``
+   (``selection``); the ones dropped are counted in ``suppressed``;
+6. returns the first ``max_grasps``, ranked 1, 2, ...
+
+Cheap (milliseconds for hundreds of candidates) except the robustness, whose cost is bounded
+by ``params.robust_candidates`` x ``params.robust_samples``.
+"""
+
+import dataclasses
+import math
+import time
+
+import numpy as np
+from quadgrasp_core import tolerances
+from quadgrasp_core.errors import ParameterError, PlanningTimeout
+from quadgrasp_core.grasping import reach
+from quadgrasp_core.grasping import selection
+from quadgrasp_core.grasping import weight
+from quadgrasp_core.grasping.rejections import Rejection
+from quadgrasp_core.grasping.results import PlanParams, PlanResult
+from quadgrasp_core.gripper import Gripper
+
+
+def standoff_of(gripper, params):
+    """Return the approach standoff (m): ``params.standoff`` or the default for the gripper."""
+    if params.standoff is not None:
+        return float(params.standoff)
+    return max(reach.DEFAULT_STANDOFF, gripper.finger_depth)
+
+
+def _poses(grasps):
+    positions = np.array([g.position for g in grasps], dtype=np.float64).reshape(-1, 3)
+    rotations = np.array([g.rotation for g in grasps], dtype=np.float64).reshape(-1, 3, 3)
+    widths = np.array([g.opening_width for g in grasps], dtype=np.float64)
+    return positions, rotations, widths
+
+
+def _ranking_values(grasps, metric):
+    """Return (k,) values of the ranking metric (larger is better)."""
+    if metric in ('l1', 'linf'):
+        return np.array([g.quality_l1 if metric == 'l1' else g.quality_linf for g in grasps])
+    if metric == 'margin':
+        return np.array([g.weight_margin for g in grasps])
+    return np.array([g.robustness for g in grasps])
+
+
+def _order(grasps, values):
+    """Return the rank order: value (quantised), then epsilon, surface id, candidate index."""
+    finite = np.where(np.isfinite(values), values, -1.0)
+    best = float(np.max(finite, initial=0.0))
+    step = tolerances.QUALITY_TIE_RELATIVE * best if best > 0.0 else 1.0
+    epsilons = np.array([g.epsilon for g in grasps])
+    best_eps = float(np.max(epsilons, initial=0.0))
+    eps_step = tolerances.QUALITY_TIE_RELATIVE * best_eps if best_eps > 0.0 else 1.0
+    keys = [(-round(float(finite[i]) / step), -round(float(epsilons[i]) / eps_step),
+             int(g.surface_id), int(g.candidate_index)) for i, g in enumerate(grasps)]
+    return sorted(range(len(grasps)), key=keys.__getitem__)
+
+
+def _with_robustness(grasps, indices, evaluated, gripper, params, context, end):
+    """Return ``grasps`` with the robustness of those at ``indices`` filled in."""
+    from quadgrasp_core.grasping import robustness
+    scores = robustness.robustness([grasps[i] for i in indices], evaluated.graspable, gripper,
+                                   params, context, deadline=end)
+    grasps = list(grasps)
+    for i, score in zip(indices, scores):
+        grasps[i] = dataclasses.replace(grasps[i], robustness=float(score))
+    return grasps
+
+
+def select_grasps(evaluated, gripper, params=None, timeout=None):
+    """
+    Select, rank and thin out evaluated candidates for one request (see the module docstring).
+
+    Parameters
+    ----------
+    evaluated : results.PlanResult
+        The result of ``planner.evaluate_candidates`` (its ``candidates``).
+    gripper : gripper.Gripper
+        The gripper the candidates were evaluated with.
+    params : results.PlanParams, optional
+        The request's parameters (mesh frame); default ``PlanParams()``.
+    timeout : float, seconds, optional
+        Time budget of this stage.
+
+    Returns
+    -------
+    results.PlanResult
+        ``grasps`` ranked; ``counts`` extended by this stage's rejections and ``suppressed``;
+        ``timings['selection']`` its seconds (added to ``total``).
+
+    """
+    start = time.perf_counter()
+    if not isinstance(evaluated, PlanResult):
+        raise ParameterError(f'evaluated must be a results.PlanResult, got '
+                             f'{type(evaluated).__name__}')
+    if not isinstance(gripper, Gripper):
+        raise ParameterError(f'gripper must be a gripper.Gripper, got {type(gripper).__name__}')
+    params = PlanParams() if params is None else params
+    if not isinstance(params, PlanParams):
+        raise ParameterError(f'params must be a PlanParams or None, got {type(params).__name__}')
+    end = math.inf if timeout is None else start + float(timeout)
+    counts = dict(evaluated.counts)
+    verdicts = dict(evaluated.verdicts)
+    kept = list(evaluated.candidates)
+
+    def drop(mask, reason):
+        nonlocal kept
+        for grasp, bad in zip(kept, mask):
+            if bad:
+                counts[reason.value] += 1
+                verdicts[(grasp.surface_id, grasp.candidate_index)] = reason.value
+        kept = [g for g, bad in zip(kept, mask) if not bad]
+
+    standoff = standoff_of(gripper, params)
+    if kept and params.support_plane is not None:
+        positions, rotations, widths = _poses(kept)
+        clearances = reach.path_support_clearances(
+            params.support_plane, gripper, positions, rotations, widths,
+            clearance=gripper.pregrasp_clearance, standoff=standoff)
+        kept = [dataclasses.replace(g, support_clearance=float(c))
+                for g, c in zip(kept, clearances)]
+        drop(clearances < gripper.support_clearance, Rejection.SUPPORT)
+    if kept and params.approach_direction is not None:
+        angles = reach.approach_angles(_poses(kept)[1], params.approach_direction)
+        kept = [dataclasses.replace(g, approach_angle=float(a)) for g, a in zip(kept, angles)]
+        drop(angles > params.max_approach_angle + tolerances.ANGLE_SLACK, Rejection.APPROACH)
+    context = weight.weight_context(evaluated.graspable, params)
+    if kept:
+        forces = weight.min_grip_forces(kept, context, gripper, params)
+        margins = np.where(np.isfinite(forces) & (forces > 0.0),
+                           gripper.grip_force / np.where(forces > 0.0, forces, 1.0),
+                           np.where(forces == 0.0, np.inf, 0.0))
+        kept = [dataclasses.replace(g, min_grip_force=float(f), weight_margin=float(m))
+                for g, f, m in zip(kept, forces, margins)]
+        drop(~(forces <= gripper.grip_force), Rejection.GRIP_FORCE)
+    if time.perf_counter() > end:
+        raise PlanningTimeout('planning ran out of its budget while selecting grasps; give a '
+                              'longer timeout')
+
+    if kept and params.metric == 'robust':
+        # Rank by robustness: score the leading candidates by weight margin, the others rank
+        # after them (NaN counts as -1).
+        lead = _order(kept, _ranking_values(kept, 'margin'))[:max(params.robust_candidates, 1)]
+        kept = _with_robustness(kept, lead, evaluated, gripper, params, context, end)
+    values = _ranking_values(kept, params.metric)
+    order = _order(kept, values) if kept else []
+    ranked = [dataclasses.replace(kept[i], quality=float(values[i]),
+                                  ranking_metric=params.metric) for i in order]
+    counts['feasible'] = len(ranked)
+
+    before = len(ranked)
+    if ranked and not params.keep_twins:
+        positions, rotations, widths = _poses(ranked)
+        ranked = [ranked[i] for i in selection.half_turn_twins(positions, rotations, widths)]
+    if ranked and params.min_separation > 0.0 and params.min_separation_angle > 0.0:
+        positions, rotations, _ = _poses(ranked)
+        ranked = [ranked[i] for i in selection.non_maximum_suppression(
+            positions, rotations, params.min_separation, params.min_separation_angle,
+            symmetric=not params.keep_twins)]
+    if ranked and params.metric != 'robust' and params.robust_candidates > 0:
+        # Reported, not ranked by: the robustness of the first returned grasps.
+        lead = list(range(min(params.robust_candidates, params.max_grasps, len(ranked))))
+        ranked = _with_robustness(ranked, lead, evaluated, gripper, params, context, end)
+    counts['suppressed'] = before - len(ranked)
+    grasps = [dataclasses.replace(g, rank=rank)
+              for rank, g in enumerate(ranked[:params.max_grasps], start=1)]
+    timings = dict(evaluated.timings)
+    timings['selection'] = time.perf_counter() - start
+    timings['total'] = float(evaluated.timings.get('total', 0.0)) + timings['selection']
+    return dataclasses.replace(evaluated, grasps=grasps, counts=counts, timings=timings,
+                               verdicts=verdicts, mass=context.mass,
+                               center_of_mass=context.center_of_mass,
+                               gravity=context.gravity, warning=context.warning)

@@ -1,0 +1,136 @@
+"""
+The weight stage: does each candidate hold the object's weight at the gripper's grip force.
+
+For every candidate, the smallest grip force per finger at which its two soft contacts (the
+patches' pressure centroids, the pads' normals, each pad's e_n and the gripper's friction)
+hold the object's weight, acting at its centre of mass, for every gravity direction within
+``params.gravity_cone`` of the nominal one (``holding.min_grip_force_batch``: a polyhedral
+inner approximation of the elliptic soft-finger limit surface, so the force is conservative).
+The fingers of a parallel gripper are mechanically coupled (``coupled=True``): the actuator
+sets the mean normal force and the mechanism takes up a difference, so a load along the
+closing axis is held by unequal normal forces (a rigid, position-held gripper).
+
+The object's mass is ``params.mass`` or its closed volume times ``params.density``; its centre
+of mass ``params.center_of_mass`` or the volume centroid. Gravity is ``params.gravity``, else
+against the support plane's normal, else -z of the mesh frame.
+"""
+
+import dataclasses
+
+import numpy as np
+from quadgrasp_core.errors import ParameterError
+from quadgrasp_core.grasping import holding
+
+#: Standard gravity, m/s^2.
+STANDARD_GRAVITY = holding.STANDARD_GRAVITY
+# Gravity directions sampled for the cone: the nominal one and a ring of 8 on the cone's edge.
+GRAVITY_SAMPLES = 9
+
+
+@dataclasses.dataclass(frozen=True)
+class WeightContext:
+    """
+    The load a request asks the grasps to hold (mesh frame, SI).
+
+    Attributes
+    ----------
+    mass : float, kg
+    center_of_mass : (3,) float64, metres
+    gravity : (3,) float64, unit
+        Nominal direction of gravity.
+    directions : (s, 3) float64, unit
+        The nominal direction and the sampled directions of the cone.
+    warning : str
+        Why the mass is an estimate ('' when exact or given): an open mesh's convex hull.
+
+    """
+
+    mass: float
+    center_of_mass: np.ndarray
+    gravity: np.ndarray
+    directions: np.ndarray
+    warning: str = ''
+
+    @property
+    def weight(self):
+        """Return the weight, newtons."""
+        return self.mass * STANDARD_GRAVITY
+
+
+def weight_context(graspable, params):
+    """Return the ``WeightContext`` of a request (``params``: ``results.PlanParams``)."""
+    warning = ''
+    if params.mass is None or params.center_of_mass is None:
+        try:
+            props = graspable.mass_at(params.density)
+        except ParameterError:
+            props = None
+        if props is None and (params.mass is None or params.center_of_mass is None):
+            raise ParameterError(
+                'the mesh encloses no volume to estimate its mass and centre of mass from: '
+                'send the mass (kg) and the centre of mass')
+        warning = props.warning if params.mass is None else ''
+    mass = float(params.mass) if params.mass is not None else float(props.mass)
+    com = (np.asarray(params.center_of_mass, dtype=np.float64)
+           if params.center_of_mass is not None else np.asarray(props.center_of_mass))
+    if params.gravity is not None:
+        gravity = np.asarray(params.gravity, dtype=np.float64)
+    elif params.support_plane is not None:
+        gravity = -np.asarray(params.support_plane.normal, dtype=np.float64)
+    else:
+        gravity = np.array([0.0, 0.0, -1.0])
+    directions = holding.gravity_directions(gravity, params.gravity_cone,
+                                            samples=GRAVITY_SAMPLES)
+    return WeightContext(mass=mass, center_of_mass=com, gravity=gravity,
+                         directions=directions, warning=warning)
+
+
+def contact_arrays(grasps, e_n_model):
+    """
+    Return the contact arrays of grasps for ``holding``.
+
+    Returns ``points (k, 2, 3)`` metres (pressure centroids), ``normals (k, 2, 3)`` (the pad
+    normals, into the object), ``e_n (k, 2)`` metres (the model's) and ``tangents (k, 3)``
+    (the gripper x axes).
+    """
+    field = 'e_n_ciocarlie' if e_n_model == 'ciocarlie' else 'e_n'
+    points = np.array([[c.centroid for c in g.contacts] for g in grasps], dtype=np.float64)
+    normals = np.array([[c.normal for c in g.contacts] for g in grasps], dtype=np.float64)
+    e_n = np.array([[getattr(c, field) for c in g.contacts] for g in grasps], dtype=np.float64)
+    tangents = np.array([np.asarray(g.rotation)[:, 0] for g in grasps], dtype=np.float64)
+    return (points.reshape(-1, 2, 3), normals.reshape(-1, 2, 3), e_n.reshape(-1, 2),
+            tangents.reshape(-1, 3))
+
+
+def min_grip_forces(grasps, context, gripper, params, friction=None):
+    """
+    Return (k,) newtons: the least grip force per finger that holds the load, per grasp.
+
+    ``inf`` where no force up to the gripper's ``max_grip_force`` holds every direction of the
+    cone. ``friction``: (k,) coefficients (default the gripper's).
+    """
+    if not grasps:
+        return np.zeros(0)
+    points, normals, e_n, tangents = contact_arrays(grasps, params.e_n_model)
+    return contact_grip_forces(points, normals, e_n, tangents, context, gripper, params,
+                               friction=friction)
+
+
+def contact_grip_forces(points, normals, e_n, tangents, context, gripper, params,
+                        friction=None, center_of_mass=None):
+    """
+    Return (k,) newtons: ``min_grip_forces`` for contact arrays (those of ``contact_arrays``).
+
+    ``friction``: float or (k,) coefficients (default the gripper's); ``center_of_mass``:
+    (3,) or (k, 3) metres (default the context's), for callers that move the contacts
+    (``robustness``).
+    """
+    if len(points) == 0:
+        return np.zeros(0)
+    mu = gripper.friction_coefficient if friction is None else friction
+    com = context.center_of_mass if center_of_mass is None else center_of_mass
+    result = holding.min_grip_force_batch(
+        points, normals, e_n, mu, context.weight, com, context.directions,
+        n_edges=params.friction_edges, max_force=gripper.max_grip_force, tangents=tangents,
+        coupled=True)
+    return np.asarray(result.force, dtype=np.float64)

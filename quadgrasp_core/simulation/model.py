@@ -1,0 +1,409 @@
+"""
+The MuJoCo model of the physics check: a free object and a driven parallel gripper.
+
+World frame = the mesh frame of the object. Bodies:
+
+- ``object``: a free body whose frame is the mesh frame (at the identity at the start), the
+  caller's mass, centre of mass and inertia, collision geoms = the convex pieces of
+  ``convex.py`` (group 3, hidden in pictures) and the full mesh as a visual-only geom (group 1).
+- ``carriage``: placed at the grasp position with the world's orientation; three slide joints
+  along world x, y, z followed by three hinge joints about world x, y, z (intrinsic XYZ
+  angles) through its origin, each driven by a position actuator (stiff PD, armature), so
+  the hand follows a prescribed trajectory while contact forces act on it physically.
+- ``hand`` (child of the carriage, at the grasp orientation = gripper frame): the palm box;
+  two ``finger_minus`` / ``finger_plus`` bodies on slide joints along the gripper's y.
+
+Gripper geometry (gripper frame): each finger is a box ``finger_width`` (x) by
+``finger_thickness`` (y, pad included) by ``finger_depth`` (z, from the palm face at
+z = pad_length/2 - finger_depth to the fingertip at z = pad_length/2); the pad is a flat
+ellipsoid with semi-axes ``pad_width/2``, ``pad_height``, ``pad_length/2`` centred on the
+finger's inner face, its apex (the pad face at first touch) at y = -+opening/2. A flat
+ellipsoid rather than a box: a box pad on a flat face gives MuJoCo contacts at the corners
+of the overlap, whose lever arms add a torsional resistance that depends on where the
+corners fall; the ellipsoid touches a face at its centre, so a pad is one soft-finger
+contact (normal, two sliding, one torsional and two rolling friction directions, condim 6)
+exactly as the planner's contact model assumes. The palm box ``palm_depth`` (x) by
+``palm_width`` (y) by ``palm_thickness`` (z) lies behind the palm face. Collision filtering
+(contype/conaffinity) lets gripper geoms touch only the object.
+
+Finger actuation: the two finger joints are coupled by an equality constraint (equal
+displacements, as the linkage of a real parallel gripper keeps the fingers symmetric, so the
+object cannot slide along the closing axis with both fingers), and a velocity actuator per
+finger (gain ``finger_kv``) commanded to close at ``closing_speed`` with its force clamped
+to +-grip force: a free finger closes at that speed, a finger stopped by the object presses
+with exactly the grip force (``kv * speed`` is at least twice the largest grip force).
+
+Soft pads (``pad_contact_parameters``): MuJoCo's contact is a spring-damper in constraint
+space. With a constant impedance d (solimp = [d, d, ...]) and solref = (tc, zeta) the
+reference acceleration is ``-k d r`` with ``k = 1 / (d tc zeta)^2`` and the regulariser is
+``R = (1 - d) / d * A``, A being MuJoCo's approximation of the contact's inverse effective
+mass (the sum of the two bodies' translational ``body_invweight0``: 1/m for the free object,
+the direction-averaged inverse mass of a finger, which moves with the heavy hand along x and
+z). In equilibrium the normal force is ``f = k d r / R``, i.e. a stiffness
+``K = 1 / ((1 - d) tc^2 zeta^2 A)``. The pad stiffness is the Winkler modulus times the pad
+area, ``K = pad_stiffness * pad_width * pad_length`` (the force per metre of penetration of a
+pad pressed flat onto a face), which gives tc. Limits: the mapping holds for the normal
+direction of a contact in line with the centre of mass (a lever arm lowers the true effective
+mass, not A, so the static stiffness stays K but the dynamics differ); a curved surface
+touching part of the pad is as stiff as a flat one (MuJoCo has no patch area); and tc is kept
+>= 2 timesteps for stability, which caps K for light objects (reported in the warnings).
+"""
+
+import dataclasses
+import math
+
+import numpy as np
+
+#: Constant impedance of the pad contacts (solimp dmin = dmax).
+PAD_IMPEDANCE = 0.95
+#: Damping ratio of the pad contacts.
+PAD_DAMPING_RATIO = 1.0
+#: Rolling friction length scale of the pads, metres (small: a pad hardly resists rolling).
+ROLLING_LENGTH = 1.0e-4
+#: Iterations of MuJoCo's no-slip solver (removes the creep of soft friction).
+NOSLIP = 5
+
+GRIPPER_JOINTS = ('slide_x', 'slide_y', 'slide_z', 'hinge_x', 'hinge_y', 'hinge_z')
+
+
+@dataclasses.dataclass(frozen=True)
+class HandDynamics:
+    """
+    Masses and servo gains of the simulated hand (not in the gripper preset).
+
+    Attributes
+    ----------
+    hand_mass : float, kg
+        Mass of the palm body.
+    finger_mass : float, kg
+        Mass of each finger body (pad included).
+    finger_armature : float, kg
+        Reflected inertia of each finger drive, added to the finger's mass along its joint.
+    closing_speed : float, m/s
+        Speed a free finger closes at (the Robotiq 2F-85 closes at 20-150 mm/s).
+    slide_kp, slide_kv : float, N/m and N s/m
+        Position servo of the hand translations.
+    hinge_kp, hinge_kv : float, N m/rad and N m s/rad
+        Position servo of the hand rotations.
+    slide_armature : float, kg
+        Armature of the hand slide joints.
+    hinge_armature : float, kg m^2
+        Armature of the hand hinge joints.
+
+    """
+
+    hand_mass: float = 1.0
+    finger_mass: float = 0.1
+    finger_armature: float = 0.1
+    closing_speed: float = 0.1
+    slide_kp: float = 2.0e4
+    slide_kv: float = 600.0
+    hinge_kp: float = 200.0
+    hinge_kv: float = 6.0
+    slide_armature: float = 1.0
+    hinge_armature: float = 0.02
+
+
+def pad_contact_parameters(gripper, inverse_mass, timestep):
+    """
+    Return the MuJoCo solref, solimp and stiffness of the pad contacts.
+
+    Parameters
+    ----------
+    gripper : Gripper
+        The gripper (pad_stiffness, pad_width, pad_length).
+    inverse_mass : float, 1/kg
+        MuJoCo's approximation of the contact's inverse effective mass: the sum of the
+        translational ``body_invweight0`` of the object and of a finger.
+    timestep : float, seconds
+        Simulation timestep.
+
+    Returns
+    -------
+    solref : (2,) float64
+        (time constant s, damping ratio).
+    solimp : (5,) float64
+        (d, d, width m, midpoint, power).
+    stiffness : float, N/m
+        The normal stiffness obtained, ``pad_stiffness * pad area`` unless capped.
+    capped : bool
+        Whether the stability limit (tc >= 2 timesteps) lowered the stiffness.
+
+    """
+    stiffness = gripper.pad_stiffness * gripper.pad_width * gripper.pad_length
+    d = PAD_IMPEDANCE
+    zeta = PAD_DAMPING_RATIO
+    timeconst = math.sqrt(1.0 / ((1.0 - d) * stiffness * inverse_mass)) / zeta
+    capped = False
+    if timeconst < 2.0 * timestep:
+        timeconst = 2.0 * timestep
+        stiffness = 1.0 / ((1.0 - d) * (timeconst * zeta) ** 2 * inverse_mass)
+        capped = True
+    solref = np.array([timeconst, zeta])
+    solimp = np.array([d, d, 0.001, 0.5, 2.0])
+    return solref, solimp, float(stiffness), capped
+
+
+def _numbers(values):
+    return ' '.join(f'{float(v):.10g}' for v in np.ravel(values))
+
+
+def build_mjcf(pieces, gripper, mass_properties, visual=None, timestep=0.001,
+               dynamics=None):
+    """
+    Return the MJCF text of the object and the gripper (see the module docstring).
+
+    Parameters
+    ----------
+    pieces : sequence of (k_i, 3) float64 arrays, metres
+        Convex collision pieces of the object in the mesh frame.
+    gripper : Gripper
+        The gripper preset.
+    mass_properties : MassProperties
+        Mass kg, centre of mass (3,) m and inertia (3, 3) kg m^2 in the mesh frame.
+    visual : tuple of ((n, 3) float64 metres, (m, 3) int64) or None
+        Mesh drawn in pictures (not collided); None draws the pieces only.
+    timestep : float, seconds
+        Simulation timestep.
+    dynamics : HandDynamics, optional
+        Hand masses and gains.
+
+    """
+    dynamics = HandDynamics() if dynamics is None else dynamics
+    g = gripper
+    assets = []
+    geoms = []
+    for index, points in enumerate(pieces):
+        assets.append(f'<mesh name="piece{index}" vertex="{_numbers(points)}" '
+                      f'inertia="convex"/>')
+        geoms.append(f'<geom name="piece{index}" class="object" mesh="piece{index}"/>')
+    if visual is not None:
+        vertices, faces = visual
+        assets.append(f'<mesh name="visual" vertex="{_numbers(vertices)}" '
+                      f'face="{" ".join(str(int(i)) for i in np.ravel(faces))}" '
+                      f'inertia="shell"/>')
+        geoms.append('<geom name="visual" type="mesh" mesh="visual" contype="0" '
+                     'conaffinity="0" group="1" mass="0" rgba="0.85 0.75 0.55 1"/>')
+    inertia = np.asarray(mass_properties.inertia, dtype=np.float64)
+    full = [inertia[0, 0], inertia[1, 1], inertia[2, 2], inertia[0, 1], inertia[0, 2],
+            inertia[1, 2]]
+    palm_z = 0.5 * g.pad_length - g.finger_depth
+    finger_z = palm_z + 0.5 * g.finger_depth
+    pad_height = min(g.indentation_depth, 0.5 * g.finger_thickness)
+    stroke = 0.5 * (g.max_opening - g.min_opening)
+    half_open = 0.5 * g.max_opening
+    fingers = []
+    for name, side in (('finger_minus', -1.0), ('finger_plus', 1.0)):
+        # Body frame at the pad face (apex), y pointing from the face into the finger = side.
+        box_y = side * 0.5 * (g.finger_thickness + pad_height)
+        fingers.append(f"""
+        <body name="{name}" pos="0 {side * half_open:.10g} 0" gravcomp="1">
+          <joint name="{name}" type="slide" axis="0 {-side:g} 0" range="0 {stroke:.10g}"
+                 armature="{dynamics.finger_armature:.10g}" damping="0.5"/>
+          <inertial pos="0 {box_y:.10g} {finger_z:.10g}" mass="{dynamics.finger_mass:.10g}"
+                    diaginertia="1e-5 1e-5 1e-5"/>
+          <geom name="{name}_body" class="gripper" type="box"
+                pos="0 {box_y:.10g} {finger_z:.10g}"
+                size="{0.5 * g.finger_width:.10g} {0.5 * (g.finger_thickness - pad_height):.10g}
+                      {0.5 * g.finger_depth:.10g}"/>
+          <geom name="{name}_pad" class="pad" type="ellipsoid" pos="0 {side * pad_height:.10g} 0"
+                size="{0.5 * g.pad_width:.10g} {pad_height:.10g} {0.5 * g.pad_length:.10g}"/>
+        </body>""")
+    joints = []
+    for axis_name, axis in zip('xyz', ('1 0 0', '0 1 0', '0 0 1')):
+        joints.append(f'<joint name="slide_{axis_name}" type="slide" axis="{axis}" '
+                      f'armature="{dynamics.slide_armature:.10g}"/>')
+    for axis_name, axis in zip('xyz', ('1 0 0', '0 1 0', '0 0 1')):
+        joints.append(f'<joint name="hinge_{axis_name}" type="hinge" axis="{axis}" '
+                      f'armature="{dynamics.hinge_armature:.10g}"/>')
+    actuators = []
+    for joint in GRIPPER_JOINTS:
+        kp, kv = ((dynamics.slide_kp, dynamics.slide_kv) if joint.startswith('slide')
+                  else (dynamics.hinge_kp, dynamics.hinge_kv))
+        actuators.append(f'<position name="{joint}" joint="{joint}" kp="{kp:.10g}" '
+                         f'kv="{kv:.10g}"/>')
+    finger_kv = 2.0 * g.max_grip_force / dynamics.closing_speed
+    for name in ('finger_minus', 'finger_plus'):
+        actuators.append(f'<velocity name="{name}" joint="{name}" kv="{finger_kv:.10g}" '
+                         f'forcelimited="true" forcerange="{-g.max_grip_force:.10g} '
+                         f'{g.max_grip_force:.10g}"/>')
+    extent = max(float(np.max(np.ptp(np.concatenate(pieces), axis=0))), g.max_opening)
+    mu = g.friction_coefficient
+    return f"""<mujoco model="quadgrasp_physics_check">
+  <compiler angle="radian" autolimits="true" inertiafromgeom="false"/>
+  <option timestep="{timestep:.10g}" gravity="0 0 0" cone="elliptic" impratio="10"
+          integrator="implicitfast" noslip_iterations="{NOSLIP:d}"/>
+  <statistic extent="{2.0 * extent:.10g}" center="0 0 0"/>
+  <visual>
+    <global offwidth="640" offheight="480"/>
+    <headlight ambient="0.45 0.45 0.45" diffuse="0.6 0.6 0.6"/>
+  </visual>
+  <default>
+    <default class="object">
+      <geom type="mesh" contype="1" conaffinity="2" condim="6" friction="0 0 0" group="3"
+            priority="0" rgba="0.85 0.75 0.55 0.5"/>
+    </default>
+    <default class="gripper">
+      <geom contype="2" conaffinity="1" condim="3" friction="{mu:.10g} 0 0" priority="1"
+            rgba="0.35 0.35 0.4 1"/>
+    </default>
+    <default class="pad">
+      <geom contype="2" conaffinity="1" condim="6" priority="2"
+            friction="{mu:.10g} {mu * 0.005:.10g} {mu * ROLLING_LENGTH:.10g}"
+            rgba="0.1 0.45 0.8 1"/>
+    </default>
+  </default>
+  <asset>
+    {"    ".join(line + chr(10) for line in assets)}
+  </asset>
+  <worldbody>
+    <light pos="0 0 {3 * extent:.10g}" dir="0 0 -1" directional="true"/>
+    <body name="object">
+      <freejoint name="object"/>
+      <inertial pos="{_numbers(mass_properties.center_of_mass)}"
+                mass="{mass_properties.mass:.10g}" fullinertia="{_numbers(full)}"/>
+      {"      ".join(line + chr(10) for line in geoms)}
+    </body>
+    <body name="carriage" gravcomp="1">
+      <inertial pos="0 0 0" mass="0.01" diaginertia="1e-6 1e-6 1e-6"/>
+      {"      ".join(line + chr(10) for line in joints)}
+      <body name="hand" gravcomp="1">
+        <inertial pos="0 0 {palm_z - 0.5 * g.palm_thickness:.10g}"
+                  mass="{dynamics.hand_mass:.10g}" diaginertia="2e-3 2e-3 2e-3"/>
+        <geom name="palm" class="gripper" type="box"
+              pos="0 0 {palm_z - 0.5 * g.palm_thickness:.10g}"
+              size="{0.5 * g.palm_depth:.10g} {0.5 * g.palm_width:.10g}
+                    {0.5 * g.palm_thickness:.10g}"/>
+        {"".join(fingers)}
+      </body>
+    </body>
+  </worldbody>
+  <equality>
+    <joint name="finger_coupling" joint1="finger_minus" joint2="finger_plus"
+           polycoef="0 1 0 0 0" solref="{2.0 * timestep:.10g} 1"/>
+  </equality>
+  <actuator>
+    {"    ".join(line + chr(10) for line in actuators)}
+  </actuator>
+</mujoco>
+"""
+
+
+def import_mujoco():
+    """
+    Return the ``mujoco`` module, imported on first use.
+
+    Picks MuJoCo's headless EGL backend for pictures (``MUJOCO_GL=egl``) when the variable is
+    unset and an EGL library is found; pictures fall back to matplotlib otherwise.
+    """
+    import os
+    import sys
+    if 'mujoco' not in sys.modules and 'MUJOCO_GL' not in os.environ:
+        import ctypes.util
+        if ctypes.util.find_library('EGL'):
+            os.environ['MUJOCO_GL'] = 'egl'
+    try:
+        import mujoco
+    except ImportError as error:
+        raise ImportError('the physics check needs MuJoCo: pip install mujoco==4.0.1 (see '
+                          'requirements.txt)') from error
+    return mujoco
+
+
+class SimModel:
+    """
+    A compiled MuJoCo model of one object and one gripper, with the ids the protocol needs.
+
+    Parameters
+    ----------
+    pieces : sequence of (k_i, 3) float64 arrays, metres
+        Convex collision pieces in the mesh frame.
+    gripper : Gripper
+        The gripper.
+    mass_properties : MassProperties
+        Object mass properties in the mesh frame.
+    visual : tuple of ((n, 3) float64 metres, (m, 3) int64) or None
+        Mesh drawn in pictures.
+    timestep : float, seconds
+        Simulation timestep.
+    dynamics : HandDynamics, optional
+        Hand masses and gains.
+
+    """
+
+    def __init__(self, pieces, gripper, mass_properties, visual=None, timestep=0.001,
+                 dynamics=None):
+        """Compile the model (see the class docstring)."""
+        mujoco = import_mujoco()
+        self.mujoco = mujoco
+        self.gripper = gripper
+        self.dynamics = HandDynamics() if dynamics is None else dynamics
+        self.mass_properties = mass_properties
+        self.xml = build_mjcf(pieces, gripper, mass_properties, visual, timestep,
+                              self.dynamics)
+        self.model = mujoco.MjModel.from_xml_string(self.xml)
+        self.data = mujoco.MjData(self.model)
+        model = self.model
+        body = mujoco.mjtObj.mjOBJ_BODY
+        geom = mujoco.mjtObj.mjOBJ_GEOM
+        self.object_body = mujoco.mj_name2id(model, body, 'object')
+        self.carriage_body = mujoco.mj_name2id(model, body, 'carriage')
+        self.hand_body = mujoco.mj_name2id(model, body, 'hand')
+        self.pad_geoms = tuple(mujoco.mj_name2id(model, geom, f'{name}_pad')
+                               for name in ('finger_minus', 'finger_plus'))
+        self.object_geoms = np.flatnonzero(model.geom_bodyid == self.object_body)
+        self.gripper_geoms = np.flatnonzero(np.isin(
+            model.geom_bodyid, [mujoco.mj_name2id(model, body, name)
+                                for name in ('hand', 'finger_minus', 'finger_plus')]))
+        joint = mujoco.mjtObj.mjOBJ_JOINT
+        self.hand_qpos = np.array([model.jnt_qposadr[mujoco.mj_name2id(model, joint, name)]
+                                   for name in GRIPPER_JOINTS])
+        self.hand_dof = np.array([model.jnt_dofadr[mujoco.mj_name2id(model, joint, name)]
+                                  for name in GRIPPER_JOINTS])
+        self.finger_qpos = np.array([model.jnt_qposadr[mujoco.mj_name2id(model, joint, name)]
+                                     for name in ('finger_minus', 'finger_plus')])
+        self.finger_dof = np.array([model.jnt_dofadr[mujoco.mj_name2id(model, joint, name)]
+                                    for name in ('finger_minus', 'finger_plus')])
+        actuator = mujoco.mjtObj.mjOBJ_ACTUATOR
+        self.hand_actuators = np.array([mujoco.mj_name2id(model, actuator, name)
+                                        for name in GRIPPER_JOINTS])
+        self.finger_actuators = np.array([mujoco.mj_name2id(model, actuator, name)
+                                          for name in ('finger_minus', 'finger_plus')])
+        self.object_qpos = model.jnt_qposadr[mujoco.mj_name2id(model, joint, 'object')]
+        self.stroke = 0.5 * (gripper.max_opening - gripper.min_opening)
+        #: Largest extent of the object's collision pieces, metres.
+        self.object_size = float(np.max(np.ptp(np.concatenate(pieces), axis=0)))
+
+    def set_contact(self, friction, torsional_length, grip_force):
+        """
+        Set the pad friction, torsional scale, grip force and pad softness of the next trial.
+
+        Parameters
+        ----------
+        friction : float
+            Sliding friction coefficient of the pads (and fingers, palm).
+        torsional_length : float, metres
+            e_n: the torsional friction coefficient is ``friction * torsional_length``.
+        grip_force : float, newtons
+            Largest force of each finger actuator.
+
+        Returns the pad stiffness used (N/m) and whether it was capped.
+
+        """
+        model = self.model
+        for geom in self.pad_geoms:
+            model.geom_friction[geom] = (friction, friction * torsional_length,
+                                         friction * ROLLING_LENGTH)
+        for geom in self.gripper_geoms:
+            if geom not in self.pad_geoms:
+                model.geom_friction[geom] = (friction, 0.0, 0.0)
+        finger = self.model.body_invweight0[self.model.geom_bodyid[self.pad_geoms[0]], 0]
+        inverse_mass = float(self.model.body_invweight0[self.object_body, 0] + finger)
+        solref, solimp, stiffness, capped = pad_contact_parameters(
+            self.gripper, inverse_mass, model.opt.timestep)
+        for geom in self.gripper_geoms:
+            model.geom_solref[geom] = solref
+            model.geom_solimp[geom] = solimp
+        for actuator in self.finger_actuators:
+            model.actuator_forcerange[actuator] = (-grip_force, grip_force)
+        return stiffness, capped

@@ -1,0 +1,191 @@
+"""
+The node's MoveIt interfaces: the ``GraspPlanning`` action and service (docs/moveit.md).
+
+Offered by ``attach`` when ``moveit_msgs`` and ``grasping_msgs`` are importable (a log line
+says which are missing otherwise):
+
+- action ``grasp_planning`` (``grasping_msgs/action/GraspPlanning``, parameter
+  ``moveit.action_name``): the goal's ``Object`` (meshes and/or solid primitives with their
+  poses, in ``object.header.frame_id``) is planned on; feedback carries the grasps found so far
+  (sent once the plan is done, before the result); a cancel request ends the goal as canceled
+  within ``CANCEL_POLL`` seconds (the object's decomposition keeps running on its worker and is
+  cached for the next goal); the result holds the ``moveit_msgs/Grasp`` list, best first.
+  grasping_msgs' result has no error field: a failed goal is aborted with an empty list and
+  the reason in the node's log.
+- service ``plan_moveit_grasps`` (``moveit_msgs/srv/GraspPlanning``, parameter
+  ``moveit.service_name``): ``target`` is a ``moveit_msgs/CollisionObject`` (meshes and
+  primitives posed by ``target.pose``); ``error_code`` (``moveit_msgs/MoveItErrorCodes``, with
+  ``message``) tells the outcome.
+
+Both build a ``serving.requests.PlanRequest`` (``msg_adapters.moveit.plan_request``) and call
+the same ``GraspService.plan`` as ``PlanGrasps``, with the node's current settings; the grasps
+become messages with the settings' end effector (``msg_adapters.moveit.grasp_msgs``).
+"""
+
+import threading
+
+# Seconds between checks for a cancel request while a goal is planned.
+CANCEL_POLL = 0.02
+
+_MISSING_HINT = ('install ros-jazzy-moveit-msgs and ros-jazzy-grasping-msgs, or build them '
+                 'from ../shared/ros-interfaces with scripts/setup.sh')
+
+
+def attach(node, service_core):
+    """
+    Create the action server and the service on ``node``; return them, or None.
+
+    ``service_core`` is the node's ``serving.service.GraspService``. Returns None (after an
+    info log line naming the missing package) when the interfaces are not importable.
+    """
+    try:
+        from grasping_msgs.action import GraspPlanning as GraspPlanningAction
+        from moveit_msgs.srv import GraspPlanning as GraspPlanningService
+    except ImportError as exc:
+        node.get_logger().info(
+            f'MoveIt interfaces not offered (no GraspPlanning action or service): {exc}; '
+            f'{_MISSING_HINT}')
+        return None
+    return MoveItServers(node, service_core, GraspPlanningAction, GraspPlanningService)
+
+
+def detach(servers):
+    """Destroy the servers of ``attach`` (None: nothing to do)."""
+    if servers is not None:
+        servers.destroy()
+
+
+class MoveItServers:
+    """The ``GraspPlanning`` action server and service of one node (see the module)."""
+
+    def __init__(self, node, service_core, action_type, service_type):
+        from msg_adapters import moveit
+        from rclpy.action import ActionServer
+        from rclpy.action import CancelResponse
+        from rclpy.action import GoalResponse
+        from rclpy.callback_groups import ReentrantCallbackGroup
+        self._moveit = moveit
+        self._node = node
+        self._core = service_core
+        self._action_type = action_type
+        self._closing = threading.Event()
+        group = ReentrantCallbackGroup()
+        self._action = ActionServer(
+            node, action_type, node.get_parameter('moveit.action_name').value,
+            execute_callback=self._execute, goal_callback=lambda goal: GoalResponse.ACCEPT,
+            cancel_callback=lambda goal_handle: CancelResponse.ACCEPT, callback_group=group)
+        self._service = node.create_service(
+            service_type, node.get_parameter('moveit.service_name').value, self._on_service,
+            callback_group=group)
+        end_effector = node.settings.end_effector
+        node.get_logger().info(
+            f'MoveIt: action {node.get_parameter("moveit.action_name").value} '
+            f'(grasping_msgs/action/GraspPlanning), service {self._service.srv_name} '
+            f'(moveit_msgs/srv/GraspPlanning); grasp poses of link '
+            f'{end_effector.parent_link or "(none: the TCP)"}, finger joints '
+            f'{", ".join(end_effector.finger_joints) or "(none)"}')
+
+    # ---- common ----
+
+    def _request(self, shapes, object_id, pose=None):
+        """Return (PlanRequest, None) of an object's shapes, or (None, (code, message))."""
+        moveit = self._moveit
+        settings = self._node.settings
+        try:
+            parts = moveit.object_parts(*shapes, settings.max_mesh_faces)
+            translation, rotation = (None, None) if pose is None else (
+                moveit.pose_from_msg(pose))
+            return moveit.plan_request(parts, translation, rotation,
+                                       object_id=object_id), None
+        except moveit.UnsupportedShape as exc:
+            return None, (moveit.MoveItErrorCodes.UNRECOGNIZED_GOAL_TYPE, f'invalid object: {exc}')
+        except (moveit.MeshError, moveit.ParameterError, ValueError) as exc:
+            return None, (moveit.MoveItErrorCodes.FAILURE, f'invalid object: {exc}')
+
+    def _messages(self, outcome, header, object_id, settings):
+        """Return the ``moveit_msgs/Grasp`` list of an outcome."""
+        moveit = self._moveit
+        return moveit.grasp_msgs(outcome, header, settings.end_effector,
+                                 object_id or outcome.label, moveit.retreat_direction(settings))
+
+    def _log(self, what, outcome, count):
+        """Log one line per served call (warning when it failed)."""
+        line = (f'{what}: object {outcome.label}, {outcome.n_faces} faces, {count} grasps, '
+                f'{outcome.time_total:.3f} s, {outcome.code.name}')
+        if count:
+            self._node.get_logger().info(line)
+        else:
+            self._node.get_logger().warning(f'{line}: {outcome.message.splitlines()[0]}')
+
+    # ---- action ----
+
+    def _execute(self, goal_handle):
+        """Plan one GraspPlanning goal; feedback, then the ranked result (never raises)."""
+        action = self._action_type
+        settings = self._node.settings
+        obj = goal_handle.request.object
+        shapes = (obj.meshes, obj.mesh_poses, obj.primitives, obj.primitive_poses)
+        request, error = self._request(shapes, obj.name)
+        if error is not None:
+            message = error[1]
+            if not obj.meshes and not obj.primitives and obj.point_cluster.width:
+                message = ('invalid object: a point cluster alone is not planned on; send the '
+                           'object as meshes (shape_msgs/Mesh) or primitives (box, sphere, '
+                           'cylinder, cone)')
+            self._node.get_logger().error(f'grasp_planning: goal aborted: {message}')
+            goal_handle.abort()
+            return action.Result()
+        done = threading.Event()
+        box = {}
+
+        def plan():
+            box['outcome'] = self._core.plan(request, settings)
+            done.set()
+
+        threading.Thread(target=plan, name='quadgrasp-moveit-goal', daemon=True).start()
+        while not done.wait(CANCEL_POLL):
+            if goal_handle.is_cancel_requested or self._closing.is_set():
+                goal_handle.canceled()
+                self._node.get_logger().info(
+                    f'grasp_planning: goal {bytes(goal_handle.goal_id.uuid).hex()[:8]} '
+                    'canceled (a running decomposition finishes in the background and stays '
+                    'cached)')
+                return action.Result()
+        outcome = box['outcome']
+        grasps = self._messages(outcome, obj.header, obj.name, settings)
+        self._log('grasp_planning', outcome, len(grasps))
+        if not grasps:
+            goal_handle.abort()
+            return action.Result()
+        goal_handle.publish_feedback(action.Feedback(grasps=grasps))
+        goal_handle.succeed()
+        return action.Result(grasps=grasps)
+
+    # ---- service ----
+
+    def _on_service(self, request, response):
+        """Serve one moveit_msgs/srv/GraspPlanning call (never raises)."""
+        moveit = self._moveit
+        settings = self._node.settings
+        target = request.target
+        shapes = (target.meshes, target.mesh_poses, target.primitives, target.primitive_poses)
+        core, error = self._request(shapes, target.id, target.pose)
+        if error is not None:
+            response.error_code = moveit.error_code_msg(*error)
+            self._node.get_logger().warning(f'plan_moveit_grasps: {error[1]}')
+            return response
+        outcome = self._core.plan(core, settings)
+        response.grasps = self._messages(outcome, target.header, target.id, settings)
+        message = outcome.message.splitlines()[0] if outcome.message else ''
+        if request.movable_obstacles:
+            message += ('; note: movable_obstacles are not checked (only the target and the '
+                        "node's support plane)")
+        response.error_code = moveit.error_code_msg(outcome.code, message)
+        self._log('plan_moveit_grasps', outcome, len(response.grasps))
+        return response
+
+    def destroy(self):
+        """Stop answering: running goals end as canceled; destroy the server and service."""
+        self._closing.set()
+        self._action.destroy()
+        self._node.destroy_service(self._service)
