@@ -139,3 +139,6 @@
     # Number of plans kept in the cache (in the object's frame; a request that differs only in
     # mesh_pose or header reuses one). Range [1, 4096].
     plan_cache_size: 64
+    # Grasp database (SQLite file of quadgrasp batch, docs/batch.md): a request whose mesh hash
+    # or object_id is stored with the same gripper and settings is answered from it; '': none.
+    grasp_database: ''

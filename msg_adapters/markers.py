@@ -288,3 +288,62 @@ def marker_array(markers):
     msg = MarkerArray()
     msg.markers = [delete_all_marker(frame_id, stamp)] + [m for m in markers if m is not None]
     return msg
+
+
+def region_point_lists(decomposition):
+    """
+    Return ``{region id: [Point, ...]}``: the triangle corners of every region of a decomposition.
+
+    ``decomposition``: ``quadgrasp_core.decomposition.Decomposition`` (its cleaned mesh, metres).
+    """
+    mesh = decomposition.mesh
+    return {region.id: triangle_points(mesh.vertices, mesh.faces, region.face_indices)
+            for region in decomposition.regions}
+
+
+def plan_markers(decomposition, region_points, regions, frame_id, stamp, pose, plan, gripper):
+    """
+    Return the markers of a decomposition and, optionally, of a plan's top grasps.
+
+    Parameters
+    ----------
+    decomposition : quadgrasp_core.decomposition.Decomposition
+        Its regions are drawn as triangle lists (namespace ``regions``).
+    region_points : dict of int to list of Point
+        ``region_point_lists(decomposition)`` (cached by the caller).
+    regions : sequence of quadgrasp_core.decomposition.surfaces.Region
+        The graspable regions, drawn as fitted surfaces (namespace ``surfaces``).
+    frame_id : str
+        Frame of the markers.
+    stamp : builtin_interfaces.msg.Time
+        Their stamp.
+    pose : tuple of (3,) float64 metres and (3, 3) float64, or None
+        The mesh pose in ``frame_id`` (None: identity).
+    plan : tuple of (PlanResult, int) or None
+        A plan and the number of its top grasps drawn (namespace ``grasps``).
+    gripper : quadgrasp_core.gripper.Gripper
+        Dimensions of the drawn gripper outlines.
+
+    Returns
+    -------
+    list of visualization_msgs.msg.Marker
+
+    """
+    translation, rotation = pose if pose is not None else (np.zeros(3), np.eye(3))
+    region_pose = pose_msg(translation, quaternions_from_matrices(rotation))
+    markers = [region_marker(region.id, region.surface_type, region_points[region.id],
+                             frame_id, stamp, region_pose) for region in decomposition.regions]
+    markers += [surface_marker(region, frame_id, stamp, translation, rotation)
+                for region in regions]
+    if plan is not None:
+        result, count = plan
+        grasps = list(result.grasps)[:count]
+        colors = grasp_colors(len(grasps))
+        if grasps:
+            positions, rotations = transformed_poses(
+                np.array([g.position for g in grasps]), np.array([g.rotation for g in grasps]),
+                translation, rotation)
+            markers += [grasp_marker(rank, positions[rank], rotations[rank], gripper,
+                                     grasp.opening_width, frame_id, stamp, colors[rank])
+                        for rank, grasp in enumerate(grasps)]
+    return markers

@@ -25,9 +25,9 @@ from msg_adapters.poses import transformed_poses
 import numpy as np
 from quadgrasp_core.errors import GripperError
 from quadgrasp_core.errors import ParameterError
-from quadgrasp_core.grasping.reach import support_plane_from_coefficients
 from quadgrasp_core.grasping.rejections import COUNT_KEYS
 from quadgrasp_core.grasping.results import RANKING_METRICS
+from quadgrasp_core.grasping.support import support_plane_from_coefficients
 from quadgrasp_core.serving.requests import PlanRequest
 from quadgrasp_interfaces.srv import PlanGrasps
 

@@ -119,7 +119,7 @@ PLATE_SIDE_FRACTION = 0.05
 # inside it whatever the rounding of arccos/arctan2.
 ANGLE_SLACK = 1e-9
 
-# ---- executable grasps (grasping/reach.py, grasping/selection.py) ----
+# ---- executable grasps (grasping/support.py, approach.py, arrays.py, selection.py) ----
 
 # A 3x3 matrix is accepted as a rotation when every entry of R^T R - I is within this of zero
 # (and det R > 0): round-off of poses sent as float32 or composed a few times stays far below.

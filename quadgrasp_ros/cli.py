@@ -6,6 +6,7 @@ Subcommands::
     quadgrasp segment MESH [--scale S] [--json FILE] [--png FILE]
     quadgrasp plan MESH... [--gripper PRESET|YAML] [--top N] [--scale S] [--min-quality Q]
                            [--timeout T] [--json FILE] [--png FILE]
+    quadgrasp batch INPUT... --out DB [--gripper G]... [--workers N] [--backend pool|ray]
     quadgrasp demo [--object NAME] [--gripper PRESET|YAML] [--top N] [--png FILE]
     quadgrasp objects
 
@@ -23,6 +24,7 @@ import argparse
 import sys
 
 from quadgrasp_core.grasping.results import PlanParams, RANKING_METRICS
+from quadgrasp_ros.cli_batch import add_batch_parser
 from quadgrasp_ros.cli_demo import cmd_demo, DEFAULT_DEMO_OBJECT, DEFAULT_DEMO_PNG
 from quadgrasp_ros.cli_io import CliError, EXIT_ERROR, EXIT_NO_GRASP, EXIT_OK  # noqa: F401
 from quadgrasp_ros.cli_io import EXIT_USAGE, load_mesh, LoadedMesh  # noqa: F401
@@ -124,6 +126,8 @@ def build_parser():
                           help='always draw the progress bar on stderr')
     simulate.add_argument('--no-progress', dest='progress', action='store_false',
                           help='never draw the progress bar')
+
+    add_batch_parser(sub)
 
     demo = sub.add_parser('demo', help='run the ROS node in-process on a built-in object',
                           description='Start the grasp_planner node in-process, publish a '

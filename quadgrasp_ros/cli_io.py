@@ -112,6 +112,20 @@ def scale_hint(mesh):
     return ''
 
 
+def warn_scale(mesh):
+    """Print the ``scale_hint`` of ``mesh`` to stderr, when it has one."""
+    hint = scale_hint(mesh)
+    if hint:
+        print(hint, file=sys.stderr)
+
+
+def print_written(paths):
+    """Print ``wrote <path>`` for each of ``paths`` that is set (None and '' are skipped)."""
+    for path in paths:
+        if path:
+            print(f'wrote {path}')
+
+
 def load_gripper_option(spec):
     """Return the Gripper of a preset name or YAML path, as a CliError when invalid."""
     from quadgrasp_core.errors import QuadgraspError

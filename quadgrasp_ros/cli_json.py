@@ -111,6 +111,53 @@ def grasp_json(grasp, simulation=None):
     }
 
 
+def gripper_json(gripper):
+    """Return the ``gripper`` object of the plan JSON: every field of the Gripper used."""
+    return {key: (json_number(value) if isinstance(value, float) else value)
+            for key, value in gripper.to_dict().items()}
+
+
+def plan_result_json(mesh, decomposition, result, message, timings, simulations=None,
+                     plane=None):
+    """
+    Return one entry of ``results`` of the plan JSON (see the README).
+
+    Parameters
+    ----------
+    mesh : cli_io.LoadedMesh
+        The mesh as loaded (scaled).
+    decomposition : decomposition.Decomposition
+        Its decomposition.
+    result : grasping.results.PlanResult
+        The plan.
+    message : str
+        ``"<k> grasps"`` or why there is none.
+    timings : dict of str to float
+        Seconds: ``decomposition``, ``postures``, ``quality``, ``total``, ...
+    simulations : list or None
+        One simulation result per grasp (``--simulate``), or None.
+    plane : grasping.support.SupportPlane or None
+        The support plane planned against.
+
+    """
+    return {
+        'mesh': mesh_json(mesh, decomposition),
+        'success': bool(result.grasps),
+        'message': message,
+        'grasps': [grasp_json(g, sim) for g, sim in zip(
+            result.grasps, simulations or [None] * len(result.grasps))],
+        'mass': json_number(result.mass),
+        'center_of_mass': json_vector(result.center_of_mass),
+        'gravity': json_vector(result.gravity),
+        'support_plane': None if plane is None else json_vector(plane.coefficients),
+        'warning': result.warning,
+        'counts': json_mapping(result.counts),
+        'timings': json_mapping(timings),
+        'decomposition_timings': json_mapping(decomposition.timings),
+        'torque_scale': json_number(result.torque_scale),
+    }
+
+
 def json_mapping(mapping):
     """Return a dict of str -> int/float (JSON-safe) from a counts or timings mapping."""
     out = {}

@@ -8,10 +8,10 @@ import time
 import numpy as np
 from quadgrasp_ros.cli_io import check_writable, CliError, EXIT_NO_GRASP, EXIT_OK, grasp_table
 from quadgrasp_ros.cli_io import load_gripper_option, load_mesh, Outputs, plural, png_paths
-from quadgrasp_ros.cli_io import prepare_object, Progress, progress_enabled, region_table
-from quadgrasp_ros.cli_io import scale_hint, surface_name
-from quadgrasp_ros.cli_json import grasp_json, input_face_labels, json_mapping, json_number
-from quadgrasp_ros.cli_json import json_vector, JSON_VERSION, mesh_json, region_json
+from quadgrasp_ros.cli_io import prepare_object, print_written, Progress, progress_enabled
+from quadgrasp_ros.cli_io import region_table, surface_name, warn_scale
+from quadgrasp_ros.cli_json import gripper_json, input_face_labels, json_mapping
+from quadgrasp_ros.cli_json import JSON_VERSION, mesh_json, plan_result_json, region_json
 
 
 def render_decomposition(decomposition, grasps=None, gripper=None, title='', subtitle='',
@@ -34,9 +34,7 @@ def cmd_segment(args):
     """Run ``quadgrasp segment``; return the exit status."""
     check_writable(args.json, args.png)
     mesh = load_mesh(args.mesh, args.scale)
-    hint = scale_hint(mesh)
-    if hint:
-        print(hint, file=sys.stderr)
+    warn_scale(mesh)
     progress = Progress(2 if args.png else 1, progress_enabled(args))
     try:
         progress.stage(f'{mesh.name}: decomposing')
@@ -74,9 +72,7 @@ def cmd_segment(args):
         print(f'{mesh.name} ({mesh.source}): {len(decomposition.mesh.faces)} faces, '
               f'{plural(len(decomposition.regions), "region")}')
         sys.stdout.write(region_table(decomposition))
-        for path in (args.json, args.png):
-            if path:
-                print(f'wrote {path}')
+        print_written((args.json, args.png))
     return EXIT_OK
 
 
@@ -103,11 +99,6 @@ def _numbers(text, count, option):
     return values
 
 
-def mesh_params_of(args, mesh):
-    """Return the support plane the options give for ``mesh`` (None: no plane)."""
-    return plan_params_option(args, mesh).support_plane
-
-
 def simulate_plan(mesh, result, gripper, args, progress, tag):
     """Return the simulation result of every grasp with ``--simulate`` (else None)."""
     if not args.simulate or not result.grasps:
@@ -132,7 +123,7 @@ def simulate_plan(mesh, result, gripper, args, progress, tag):
 def plan_params_option(args, mesh=None):
     """Return the core PlanParams of the command line's options (for ``mesh``'s plane)."""
     from quadgrasp_core.errors import QuadgraspError
-    from quadgrasp_core.grasping import reach
+    from quadgrasp_core.grasping import support
     from quadgrasp_core.grasping.results import PlanParams
     values = {'max_grasps': args.top}
     if args.min_quality is not None:
@@ -140,9 +131,9 @@ def plan_params_option(args, mesh=None):
     try:
         plane = getattr(args, 'support_plane', None)
         if plane == 'lowest' and mesh is not None:
-            values['support_plane'] = reach.lowest_support_plane(mesh.vertices)
+            values['support_plane'] = support.lowest_support_plane(mesh.vertices)
         elif plane not in (None, 'lowest'):
-            values['support_plane'] = reach.support_plane_from_coefficients(
+            values['support_plane'] = support.support_plane_from_coefficients(
                 _numbers(plane, 4, '--support-plane'))
         if getattr(args, 'approach', None) is not None:
             values['approach_direction'] = _numbers(args.approach, 3, '--approach')
@@ -185,9 +176,7 @@ def cmd_plan(args):
     from quadgrasp_core.grasping.planner import plan_grasps
     params = plan_params_option(args)  # checks the options once, before any work
     for mesh in meshes:
-        hint = scale_hint(mesh)
-        if hint:
-            print(hint, file=sys.stderr)
+        warn_scale(mesh)
     steps_per_mesh = 3 if args.png else 2
     progress = Progress(steps_per_mesh * len(meshes), progress_enabled(args))
     outputs = Outputs()
@@ -221,7 +210,8 @@ def cmd_plan(args):
             timings['decomposition'] = decomposition_seconds
             timings['total'] = decomposition_seconds + float(result.timings.get('total', 0.0))
             simulations = simulate_plan(mesh, result, gripper, args, progress, tag)
-            results.append((mesh, decomposition, result, message, timings, simulations))
+            plane = mesh_params.support_plane
+            results.append((mesh, decomposition, result, message, timings, simulations, plane))
             if pngs[index]:
                 progress.stage(f'{tag}: rendering')
                 subtitle = (f'{len(decomposition.mesh.faces)} faces, '
@@ -233,7 +223,7 @@ def cmd_plan(args):
                     decomposition, grasps, gripper,
                     title=f'{mesh.name}: top grasps', subtitle=subtitle,
                     max_grasps=min(args.top, 5), note='' if grasps else message,
-                    support_plane=mesh_params_of(args, mesh)))
+                    support_plane=plane))
                 progress.advance()
     finally:
         progress.close()
@@ -241,32 +231,15 @@ def cmd_plan(args):
         document = {
             'format': 'quadgrasp-plan',
             'version': JSON_VERSION,
-            'gripper': {key: (json_number(value) if isinstance(value, float) else value)
-                        for key, value in gripper.to_dict().items()},
+            'gripper': gripper_json(gripper),
             'params': {'top': args.top, 'min_quality': args.min_quality,
                        'timeout': args.timeout, 'scale': args.scale},
-            'results': [{
-                'mesh': mesh_json(mesh, decomposition),
-                'success': bool(result.grasps),
-                'message': message,
-                'grasps': [grasp_json(g, sim) for g, sim in zip(
-                    result.grasps, simulations or [None] * len(result.grasps))],
-                'mass': json_number(result.mass),
-                'center_of_mass': json_vector(result.center_of_mass),
-                'gravity': json_vector(result.gravity),
-                'support_plane': (None if mesh_params_of(args, mesh) is None
-                                  else json_vector(mesh_params_of(args, mesh).coefficients)),
-                'warning': result.warning,
-                'counts': json_mapping(result.counts),
-                'timings': json_mapping(timings),
-                'decomposition_timings': json_mapping(decomposition.timings),
-                'torque_scale': json_number(result.torque_scale),
-            } for mesh, decomposition, result, message, timings, simulations in results],
+            'results': [plan_result_json(*entry) for entry in results],
         }
         outputs.add_text(args.json, json.dumps(document, indent=1, allow_nan=False) + '\n')
     outputs.commit()
     if args.json != '-':
-        for mesh, decomposition, result, message, timings, simulations in results:
+        for mesh, decomposition, result, message, timings, simulations, _ in results:
             print(f'{mesh.name} ({mesh.source}): {plural(len(decomposition.regions), "region")}, '
                   f'{message} [{gripper.name}, {timings["total"]:.2f} s]')
             if result.grasps:
@@ -286,9 +259,7 @@ def cmd_plan(args):
                         ' (' + ', '.join(f'{k} {v}' for k, v in sorted(sim.reasons.items())
                                          if k != 'success') + ')')
                     for g, sim in zip(result.grasps, simulations)))
-        for path in [args.json] + [p for p in pngs if p]:
-            if path:
-                print(f'wrote {path}')
+        print_written([args.json] + pngs)
     if any(not entry[2].grasps for entry in results):
         return EXIT_NO_GRASP
     return EXIT_OK

@@ -21,7 +21,7 @@ import os
 import sys
 
 import numpy as np
-from quadgrasp_ros.cli_io import CliError, load_mesh
+from quadgrasp_ros.cli_io import CliError, load_mesh, print_written
 
 #: Version of the JSON document written.
 JSON_VERSION = 1
@@ -258,9 +258,7 @@ def cmd_simulate(args):
         print(f'{os.path.basename(args.mesh)}: {len(rows)} grasps, {args.trials} trials each, '
               f'{gripper.name}, grip force {rows[0][1].grip_force:g} N')
         sys.stdout.write(_format_table(rows))
-        for path in (args.json, args.png):
-            if path:
-                print(f'wrote {path}')
+        print_written((args.json, args.png))
     return 0
 
 

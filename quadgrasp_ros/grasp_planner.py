@@ -1,48 +1,34 @@
 """
 The ``grasp_planner`` node: mesh subscription, ``plan_grasps`` service, cluster markers.
 
-Interfaces (names are parameters, shown with their defaults):
+A thin rclpy shell around ``quadgrasp_core.serving.GraspService`` (object, candidate and
+selection caches, worker threads): ``msg_adapters`` turns a request into a core
+``PlanRequest`` and the ``PlanOutcome`` into the response. Interfaces (names are parameters):
 
-- subscribes ``mesh`` (``shape_msgs/Mesh``) with two reliable readers, one transient local (a
-  latched publisher's last mesh is received) and one volatile (publishers with the default QoS,
-  e.g. ``ros2 topic pub``, are received too); a message that reaches both is handled once, and
-  each new mesh is decomposed once in the background and cached by content hash;
-- serves ``plan_grasps`` (``quadgrasp_interfaces/srv/PlanGrasps``) on the request's inline mesh,
-  the mesh cached under the request's ``object_id``, or the last mesh received;
-- publishes ``clusters`` (``visualization_msgs/MarkerArray``, transient local): one triangle
-  list per region (namespace ``regions``), the fitted shape of each graspable region
-  (``surfaces``) and the gripper outline of the top grasps (``grasps``).
+- ``mesh`` (``shape_msgs/Mesh``): two reliable readers, transient local (a latched mesh) and
+  volatile (default-QoS publishers); a message reaching both is handled once; each new mesh is
+  prepared once in the background;
+- ``plan_grasps`` (``quadgrasp_interfaces/srv/PlanGrasps``) on the inline mesh, the mesh cached
+  under ``object_id``, or the last topic mesh; the MoveIt action and service of
+  ``moveit_servers`` when their interfaces are installed;
+- ``clusters`` (``visualization_msgs/MarkerArray``, transient local): regions, fitted surfaces
+  and the top grasps.
 
-Concurrency: decompositions and plans run on daemon worker threads; callbacks only wait on
-them, so a long plan does not stop the node from receiving meshes or answering other calls
-when the node is spun by a ``MultiThreadedExecutor`` (as ``main`` does). Failed requests return
-``success = false``, a RESULT_* code and a message; the node keeps running. On SIGINT ``main``
-shuts ROS down and ends the process at once (no wait for a running decomposition).
-
-Clients: with rmw_fastrtps every client's response reader receives the responses to all
-clients of the service and drops the others' only when it takes them, so a client's QoS
-history must hold all responses in flight to all clients at once: with the services default
-(keep last 10), bursts of more than 10 concurrent calls lose responses without any error
-(``bench/bench_node.py`` measures it); give such clients a deeper history (e.g. depth 100).
+Callbacks only wait on the workers, so a long plan does not block other calls under a
+``MultiThreadedExecutor`` (as ``main`` spins). Clients making many concurrent calls need a
+deeper response history than the services default (README, "ROS interface").
 """
-
 import collections
 import hashlib
 import os
 import sys
 import threading
 
-from msg_adapters.markers import grasp_colors
-from msg_adapters.markers import grasp_marker
 from msg_adapters.markers import marker_array
-from msg_adapters.markers import region_marker
-from msg_adapters.markers import surface_marker
-from msg_adapters.markers import triangle_points
+from msg_adapters.markers import plan_markers
+from msg_adapters.markers import region_point_lists
 from msg_adapters.meshes import mesh_arrays_from_cdr
 from msg_adapters.parameters import parameter_descriptor
-from msg_adapters.poses import pose_msg
-from msg_adapters.poses import quaternions_from_matrices
-from msg_adapters.poses import transformed_poses
 from msg_adapters.services import core_request
 from msg_adapters.services import fill_response
 from msg_adapters.services import RESULT_NAMES
@@ -89,6 +75,8 @@ SEEN_MESH_MESSAGES = 16
 # Seconds main() waits, after shutdown, for executor threads to leave their callbacks (waiting
 # callbacks notice the shutdown within serving.service.WAIT_SLICE).
 EXIT_WAIT = 1.0
+# Seconds between two looks of main()'s spin loop at SIGINT / SIGTERM.
+STOP_POLL = 0.05
 
 # Log words for a request's object: from the cache, prepared for it, or not reached.
 _CACHE_WORDS = {True: 'cached', False: 'decomposed', None: 'no decomposition'}
@@ -315,38 +303,14 @@ class GraspPlannerNode(Node):
     def _build_and_publish_markers(self, graspable, regions, frame_id, stamp, pose, plan,
                                    gripper):
         """Publish regions, fitted surfaces (of ``regions``) and the grasps of a plan."""
-        decomposition = graspable.decomposition
         if stamp is None:
             stamp = self.get_clock().now().to_msg()
-        translation, rotation = pose if pose is not None else (np.zeros(3), np.eye(3))
-        region_pose = pose_msg(translation, quaternions_from_matrices(rotation))
-        mesh = decomposition.mesh
-        markers = []
-        # Triangle corners of the regions, as Point objects, for the last decomposition drawn
-        # only (they cost about 100 bytes per corner).
-        if self._region_points[0] is not decomposition:
-            self._region_points = (decomposition, {
-                region.id: triangle_points(mesh.vertices, mesh.faces, region.face_indices)
-                for region in decomposition.regions})
-        region_points = self._region_points[1]
-        for region in decomposition.regions:
-            points = region_points[region.id]
-            markers.append(region_marker(
-                region.id, region.surface_type, points, frame_id, stamp, region_pose))
-        for region in regions:
-            markers.append(surface_marker(region, frame_id, stamp, translation, rotation))
-        if plan is not None:
-            result, count = plan
-            grasps = list(result.grasps)[:count]
-            colors = grasp_colors(len(grasps))
-            if grasps:
-                positions, rotations = transformed_poses(
-                    np.array([g.position for g in grasps]), np.array([g.rotation for g in grasps]),
-                    translation, rotation)
-                for rank, grasp in enumerate(grasps):
-                    markers.append(grasp_marker(
-                        rank, positions[rank], rotations[rank], gripper, grasp.opening_width,
-                        frame_id, stamp, colors[rank]))
+        # Triangle corners of the regions, as Point objects, for the last object drawn only
+        # (they cost about 100 bytes per corner).
+        if self._region_points[0] is not graspable:
+            self._region_points = (graspable, region_point_lists(graspable.decomposition))
+        markers = plan_markers(graspable.decomposition, self._region_points[1], regions,
+                               frame_id, stamp, pose, plan, gripper)
         with self._marker_lock:
             if self.context.ok() and not self._closing.is_set():
                 self._marker_publisher.publish(marker_array(markers))
@@ -366,12 +330,12 @@ def _end_process(executor):
     """
     End the process at once after a clean ROS shutdown, skipping the interpreter's teardown.
 
-    By then the node is destroyed (its service and topics leave the graph, so clients see the
-    service go at once) and the context shut down; here the executor's threads are joined, the
-    context is destroyed, output is flushed, and the process exits with status 0. What is skipped
-    is the interpreter's teardown of the numerical modules (numba, scipy, fcl) and of a daemon
-    worker that may be inside a long decomposition: 0.5 s on an idle machine, more than 2 s on
-    a loaded one (measured), which would break "SIGINT stops the node within 2 s".
+    By then the callbacks have left (``_stop``), the node is destroyed (its service and topics
+    leave the graph, so clients see the service go at once) and the context shut down; here
+    the context is destroyed, output is flushed, and the process exits with status 0. What is
+    skipped is the interpreter's teardown of the numerical modules (numba, scipy, fcl) and of a
+    daemon worker that may be inside a long decomposition: 0.5 s on an idle machine, more than
+    2 s on a loaded one (measured), which would break "SIGINT stops the node within 2 s".
     """
     executor.shutdown(timeout_sec=EXIT_WAIT)
     get_default_context().destroy()
@@ -380,22 +344,53 @@ def _end_process(executor):
     os._exit(0)
 
 
+def _stop(node, executor):
+    """
+    Stop in the order that keeps the context valid while callbacks still log.
+
+    The service's workers stop first (waiting callbacks answer "shutting down" within
+    ``WAIT_SLICE`` and log their line), then up to ``EXIT_WAIT`` for the callbacks to leave,
+    then the node is destroyed and the context shut down. (rclpy's own SIGTERM handler shut
+    the context down first, so a callback's last log line found the rosout publisher's
+    context invalid.)
+    """
+    if node is not None:
+        node._closing.set()
+        node._service_core.shutdown()
+    executor.shutdown(timeout_sec=EXIT_WAIT)
+    # rclpy 7.1's MultiThreadedExecutor.shutdown does not wait (it tests the flag it has just
+    # set): wait on its work tracker, which counts the callbacks in progress.
+    tracker = getattr(executor, '_work_tracker', None)
+    if tracker is not None:
+        tracker.wait(EXIT_WAIT)
+    if node is not None:
+        node.destroy_node()
+    rclpy.try_shutdown()
+
+
 def main(args=None):
-    """Run the grasp_planner node until SIGINT or shutdown, then end the process."""
-    rclpy.init(args=args)
+    """Run the grasp_planner node until SIGINT, SIGTERM or shutdown, then end the process."""
+    import signal
+    from rclpy.signals import SignalHandlerOptions
+    # The node's own signal handling: SIGINT and SIGTERM only ask the spin loop to stop, so the
+    # context stays valid until the callbacks have left (see _stop).
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+    for number in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(number, lambda *_: stop.set())
     node = None
     executor = MultiThreadedExecutor(num_threads=max(EXECUTOR_THREADS, os.cpu_count() or 1))
     try:
-        # Built inside the try: a SIGINT during start-up (the service may already be visible)
+        # Built inside the try: a signal during start-up (the service may already be visible)
         # ends the process as cleanly as one while spinning.
         node = GraspPlannerNode()
-        rclpy.spin(node, executor=executor)
+        executor.add_node(node)
+        while not stop.is_set() and rclpy.ok():
+            executor.spin_once(timeout_sec=STOP_POLL)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+        _stop(node, executor)
     _end_process(executor)
 
 

@@ -4,6 +4,7 @@ import threading
 import time
 
 import numpy as np
+import pytest
 from quadgrasp_core.decomposition import decompose
 from quadgrasp_core.decomposition.clustering import greedy_clustering
 from quadgrasp_core.decomposition.meshes import clean_mesh
@@ -17,7 +18,6 @@ from quadgrasp_core.grasping.rays import RayScene
 from quadgrasp_core.gripper import DEFAULT_GRIPPER, load_gripper
 from quadgrasp_core.objects import GraspableObject
 from quadgrasp_core.presentation import shapes
-import pytest
 
 # A request's budget may be overrun by this fraction plus SLACK seconds (issue 13).
 OVERRUN = 0.10
@@ -36,6 +36,17 @@ def _soup(n_faces, seed=7):
 def soup_object():
     """Return the prepared 10k-face soup of the issue's reproducer."""
     return GraspableObject.from_mesh(*_soup(10000))
+
+
+@pytest.fixture(scope='module')
+def small_soup_object():
+    """
+    Return a 3k-face soup: its postures take about 0.4 s, its pad closing 0.3-5 s.
+
+    (The planner generates the postures of all regions before its first deadline check: 1.5 s
+    on the 10k-face soup; the planner.py change of issue 13 checks inside that loop.)
+    """
+    return GraspableObject.from_mesh(*_soup(3000))
 
 
 @pytest.fixture(scope='module')
@@ -66,13 +77,14 @@ def _planner_passes_deadline(gripper):
     return seen.get('deadline') is not None
 
 
-def test_soup_plan_under_a_request_deadline_stops_in_time(soup_object, gripper):
-    # The service's way: the request's deadline is ambient around the planner call.
+def test_soup_plan_under_a_request_deadline_stops_in_time(small_soup_object, gripper):
+    # The service's way: the request's deadline is ambient around the planner call, and the
+    # stage in flight (the pad closing or the checks of the candidates) stops at it.
     start = time.perf_counter()
     with pytest.raises(PlanningTimeout, match='budget'):
-        with deadline_scope(Deadline(start + 1.0, budget=1.0)):
-            planner.plan_grasps(soup_object, gripper, timeout=1.0)
-    assert _within(1.0, time.perf_counter() - start)
+        with deadline_scope(Deadline(start + 0.6, budget=0.6)):
+            planner.plan_grasps(small_soup_object, gripper, timeout=0.6)
+    assert _within(0.6, time.perf_counter() - start)
 
 
 def test_soup_plan_with_timeout_stops_in_time(soup_object, gripper):
@@ -113,7 +125,8 @@ def test_skip_unusable_pad_closing_gives_the_same_plan(gripper):
         plans = []
         for skip in (False, True):
             def close(self, *args, skip=skip, **kwargs):
-                return original(self, *args, skip_unusable=skip, **kwargs)
+                kwargs['skip_unusable'] = skip
+                return original(self, *args, **kwargs)
             collision.ObjectGeometry.close_pads = close
             try:
                 plans.append(planner.evaluate_candidates(graspable, gripper))

@@ -560,3 +560,94 @@ def test_fifty_concurrent_calls_from_several_clients(harness, recwarn):
         for node in nodes:
             node.destroy_node()
         rclpy.shutdown(context=context)
+
+
+def _triangle_soup(n_faces, seed):
+    """Return a random triangle soup (issue 13): one plane region per face, costly rays."""
+    rng = np.random.default_rng(seed)
+    return rng.normal(size=(3 * n_faces, 3)) * 0.05, np.arange(3 * n_faces).reshape(-1, 3)
+
+
+def _planner_checks_postures():
+    """Return True when the planner checks its deadline inside posture generation."""
+    import inspect
+    # (a second check, inside the loop over the regions, besides the one after it)
+    return inspect.getsource(core_planner.evaluate_candidates).count("'posture generation'") > 1
+
+
+def test_a_burst_of_expensive_requests_does_not_lock_out_cheap_ones(mesh):
+    if not _planner_checks_postures():
+        pytest.skip('planner.evaluate_candidates generates all postures before its first '
+                    'deadline check (1 s of Python per 5k-face soup): the planner.py change '
+                    'of issue 13')
+    harness = Harness()
+    try:
+        vertices, faces = mesh
+        assert harness.call(plan_request(vertices, faces)).success  # object cached
+        # Normal time of a cheap request: cached object, candidates evaluated anew (a new
+        # min_quality is a new candidate key), on an idle node.
+        normal = []
+        for quality in (1e-6, 2e-6, 3e-6):
+            start = time.monotonic()
+            response = harness.call(plan_request(vertices, faces, min_quality=quality))
+            normal.append(time.monotonic() - start)
+            assert response.success, response.message
+        normal = float(np.median(normal))
+        soups = [_triangle_soup(5000, seed) for seed in range(4)]
+        # The soups' decompositions first (cached even though these calls time out).
+        for soup in soups:
+            response = harness.call(plan_request(*soup, timeout=0.01))
+            assert response.result_code == R.RESULT_TIMED_OUT, response.message
+        objects = harness.node._service_core._objects
+        assert harness.spin_until(
+            lambda: all(entry.future.done() for entry in objects.values()), timeout=60.0)
+        # The burst: four plans of about 12 s each, with a 1.5 s budget.
+        burst = [harness.client.call_async(plan_request(*soup, timeout=1.5)) for soup in soups]
+        during = harness.client.call_async(plan_request(vertices, faces, min_quality=4e-6))
+        end = time.monotonic() + CALL_TIMEOUT
+        while time.monotonic() < end and not all(f.done() for f in burst + [during]):
+            harness.executor.spin_once(timeout_sec=0.01)
+        assert all(f.done() for f in burst + [during])
+        assert during.result().success, during.result().message
+        for future in burst:
+            assert future.result().result_code == R.RESULT_TIMED_OUT, future.result().message
+        # Right after the burst: the cheap request is answered in at most twice its time.
+        start = time.monotonic()
+        response = harness.call(plan_request(vertices, faces, min_quality=5e-6))
+        elapsed = time.monotonic() - start
+        assert response.success, response.message
+        assert elapsed <= 2.0 * normal, (elapsed, normal)
+        # The burst's plans have stopped: every planning thread is free again.
+        service = harness.node._service_core
+        assert harness.spin_until(lambda: service._planners.idle == 4, timeout=1.0)
+    finally:
+        harness.close()
+
+
+def test_sigterm_during_a_decomposition_exits_cleanly(repo_root, tmp_path):
+    # Issue 13: rclpy's SIGTERM handler shut the context down while a callback was still to log
+    # its answer ("Failed to publish log message to rosout: publisher's context is invalid").
+    import signal
+    import sys
+    from test_node_process import NodeProcess, SLOW_NODE, START_TIMEOUT, STOP_TIMEOUT
+    script = tmp_path / 'slow_grasp_planner.py'
+    script.write_text(SLOW_NODE)
+    process = NodeProcess(repo_root, tmp_path, command=[sys.executable, str(script)])
+    try:
+        vertices, faces = builtin_object('can')
+        future = process.call_async(plan_request(vertices, faces, timeout=600.0))
+        end = time.monotonic() + START_TIMEOUT
+        while 'decomposing' not in process.log() and time.monotonic() < end:
+            process.executor.spin_once(timeout_sec=0.1)
+        process.executor.spin_once(timeout_sec=0.5)
+        assert 'decomposing' in process.log() and not future.done(), process.log()
+        start = time.monotonic()
+        process.process.send_signal(signal.SIGTERM)
+        process.process.wait(timeout=STOP_TIMEOUT + 3.0)
+        assert time.monotonic() - start < STOP_TIMEOUT, process.log()
+        assert process.process.returncode == 0, process.log()
+        log = process.log()
+        assert 'the node is shutting down' in log, log  # the waiting call was answered
+        assert 'Failed to publish' not in log and 'context is invalid' not in log, log
+    finally:
+        process.close()

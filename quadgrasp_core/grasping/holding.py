@@ -24,36 +24,15 @@ cannot help there. ``coupled=True`` models a gripper whose fingers are mechanica
 mechanism takes the difference, f_1 - f_2 = -w g . n_1 (each >= 0), so an axial load is held by
 unequal normal forces.
 
-Linearisation. At unit normal force the admissible ``(T . t1, T . t2, tau / e) / mu`` form the
-unit ball. It is replaced by an inscribed polytope Q (``friction_polytope``): ``n_edges``
-tangential directions on each of the latitudes ``j pi / (2 m)``, ``|j| < m``,
-``m = max(1, round(n_edges / 4))``, all rings aligned, plus the two poles (8 edges: the
-equator, +-45 degrees and the poles, 26 vertices). Q lies inside the ball, so the force is
-conservative (>= the elliptic answer). It contains the ball of radius ``rho = polytope_inradius
-(n_edges)`` (0.8629 for 8 edges), so the force is at most the elliptic answer at friction
-``rho mu``; when the contact points lie on the common normal line (no squeeze torque) the
-problem is homogeneous in mu and that is the elliptic answer divided by rho. Along pure
-friction the ratio is cos(pi / n_edges) (0.924 for 8), along a generator 1.
+Linearisation (``limit_surface``). The unit ball of the admissible ``(T . t1, T . t2, tau / e)
+/ (mu f)`` is replaced by an inscribed polytope Q (``friction_polytope``), so the force is
+conservative (>= the elliptic answer) and at most the elliptic answer at friction ``rho mu``,
+``rho = polytope_inradius(n_edges)`` (0.8629 for 8 edges).
 
-Reduction (the fast path, ``method='closed_form'``). With opposed normals n_2 = -n_1 = -n the
-statics split: the force along n fixes f_1 - f_2 (0 or -w g . n, see above), the force in the
-tangent plane and the torque perpendicular to n are four equations in the four tangential
-unknowns T_1, T_2 and give them in closed form, affine in f::
-
-    L = n . (p_2 - p_1) > 0                 (the grasp width)
-    delta = (p_1 - p_2) + L n               (offset of the points, perpendicular to n)
-    T_2 = -n x ((p_1 - c) x W_t - m_d) / L + f delta / L,    T_1 = -W_t - T_2
-
-with W_t the tangential part of the load and m_d = (f_1 - f) (p_1 + p_2 - 2 c) x n the torque of
-the unequal normal forces. The torque about n fixes only the sum of the two torsions,
-tau_1 - tau_2 = M_0 = n . ((p_1 - c) x W_t + delta x T_2(0)), independent of f (the
-squeeze's own torque has no component along n). One unknown is left, the split alpha of M_0
-between the contacts: the grasp holds at f iff some alpha puts both contacts inside f_i mu Q,
-a linear program in the two variables (f, alpha). It is solved exactly by Fourier-Motzkin
-elimination of alpha: every pair of facet inequalities with opposite alpha coefficients gives a
-bound on f. The holding set of f is an interval [f_min, f_max] (a ray meets a convex set in a
-segment); f_max is inf unless the points are so far offset (|delta| / L above the friction
-available) that the squeeze itself tips the object, and then too high a force loses the grasp.
+Reduction (``statics``). With opposed normals the statics reduce to a linear program in the
+grip force and the split of the torsion between the contacts, solved exactly by
+Fourier-Motzkin elimination (the fast path, ``method='closed_form'``); the holding set of f is
+an interval [f_min, f_max].
 
 Contacts whose normals are not opposed (|n_1 + n_2| > ``ANTIPARALLEL_TOLERANCE``) are solved by
 the reference LP (``method='lp'``, ``scipy.optimize.linprog`` with HiGHS, about a millisecond
@@ -64,13 +43,14 @@ avoiding by passing the pads' normals (the closing axis) for a parallel gripper.
 """
 
 import dataclasses
-import functools
 import math
 
 import numpy as np
 from quadgrasp_core.errors import ParameterError
-from scipy.optimize import linprog
-from scipy.spatial import ConvexHull
+from quadgrasp_core.grasping.limit_surface import DEFAULT_FRICTION_EDGES, friction_edges
+from quadgrasp_core.grasping.limit_surface import friction_polytope, polytope_inradius
+from quadgrasp_core.grasping.statics import AXIAL_LOAD_TOLERANCE, closed_form_intervals
+from quadgrasp_core.grasping.statics import INTERVAL_RELATIVE, lp_interval, tangent_frames
 
 __all__ = ['ANTIPARALLEL_TOLERANCE', 'AXIAL_LOAD_TOLERANCE', 'BatchHoldingResult',
            'DEFAULT_FRICTION_EDGES', 'HoldingResult', 'STANDARD_GRAVITY', 'friction_polytope',
@@ -79,20 +59,9 @@ __all__ = ['ANTIPARALLEL_TOLERANCE', 'AXIAL_LOAD_TOLERANCE', 'BatchHoldingResult
 
 #: Standard acceleration of gravity, m/s^2 (weight = mass * STANDARD_GRAVITY).
 STANDARD_GRAVITY = 9.80665
-#: Default number of tangential directions of the linearised limit surface.
-DEFAULT_FRICTION_EDGES = 8
 #: Normals with |n_1 + n_2| below this (about the angle in radians by which they miss being
 #: opposed) take the closed form, with the closing axis n = (n_1 - n_2) / |n_1 - n_2|.
 ANTIPARALLEL_TOLERANCE = 1e-6
-#: With equal normal forces and opposed normals, a load whose component along the closing axis
-#: exceeds this fraction of the weight cannot be held (inf).
-AXIAL_LOAD_TOLERANCE = 1e-9
-# Relative size (to its terms) under which a Fourier-Motzkin coefficient of f counts as zero.
-_ZERO_RELATIVE = 1e-11
-# A bound 0 f <= R with R below minus this fraction of the largest term is violated.
-_VIOLATION_RELATIVE = 1e-9
-# Relative slack when comparing the two ends of a holding interval.
-_INTERVAL_RELATIVE = 1e-9
 
 
 @dataclasses.dataclass(frozen=True)
@@ -152,86 +121,6 @@ class BatchHoldingResult:
     binding_index: np.ndarray
     forces: np.ndarray
     max_forces: np.ndarray
-
-
-@functools.lru_cache(maxsize=32)
-def friction_polytope(n_edges=DEFAULT_FRICTION_EDGES):
-    """
-    Return the inscribed polytope Q of the unit ball used for the limit surface.
-
-    Coordinates are ``(T . t1, T . t2, tau / e) / (mu f_n)``. The vertices are ``n_edges``
-    directions ``phi_k = 2 pi k / n_edges`` on each latitude ``theta_j = j pi / (2 m)``,
-    ``|j| < m``, ``m = max(1, round(n_edges / 4))``, and the poles ``(0, 0, +-1)``.
-
-    Parameters
-    ----------
-    n_edges : int
-        Tangential directions per latitude, >= 3.
-
-    Returns
-    -------
-    vertices : (v, 3) float64, unit
-        Vertices (the generators of the LP), on the unit sphere.
-    facet_normals : (k, 3) float64, unit
-        Outward facet normals h.
-    facet_offsets : (k,) float64
-        Offsets g > 0: Q = {y : h . y <= g for every facet}.
-
-    """
-    n_edges = _check_edges(n_edges)
-    m = max(1, int(round(n_edges / 4.0)))
-    phi = 2.0 * math.pi * np.arange(n_edges) / n_edges
-    rings = []
-    for j in range(-m + 1, m):
-        theta = j * math.pi / (2.0 * m)
-        rings.append(np.column_stack([math.cos(theta) * np.cos(phi),
-                                      math.cos(theta) * np.sin(phi),
-                                      np.full(n_edges, math.sin(theta))]))
-    rings.append(np.array([[0.0, 0.0, 1.0], [0.0, 0.0, -1.0]]))
-    vertices = np.concatenate(rings)
-    hull = ConvexHull(vertices)
-    # Qhull triangulates the planar quadrilaterals: keep one row per plane.
-    equations = np.unique(np.round(hull.equations, 12), axis=0)
-    normals = equations[:, :3] / np.linalg.norm(equations[:, :3], axis=1)[:, None]
-    offsets = -equations[:, 3] / np.linalg.norm(equations[:, :3], axis=1)
-    for array in (vertices, normals, offsets):
-        array.setflags(write=False)
-    return vertices, normals, offsets
-
-
-def polytope_inradius(n_edges=DEFAULT_FRICTION_EDGES):
-    """
-    Return rho, the radius of the largest ball about the origin inside ``friction_polytope``.
-
-    The facets are the trapezoids between consecutive latitudes a < b (triangles at the poles),
-    symmetric about their mid meridian. The plane of such a facet contains its horizontal edges,
-    perpendicular to the mid meridian plane, so its distance to the origin is the distance of
-    the line through the edge midpoints ``(c cos a, sin a)`` and ``(c cos b, sin b)``,
-    ``c = cos(pi / n_edges)``, in that plane::
-
-        rho = min over bands of  c sin(b - a) / sqrt(c^2 (cos b - cos a)^2 + (sin b - sin a)^2)
-
-    Parameters
-    ----------
-    n_edges : int
-        Tangential directions per latitude, >= 3.
-
-    Returns
-    -------
-    float
-        0.5774 for 4 edges (octahedron), 0.8629 for 8, 0.9351 for 12, 0.9626 for 16.
-
-    """
-    n_edges = _check_edges(n_edges)
-    m = max(1, int(round(n_edges / 4.0)))
-    c = math.cos(math.pi / n_edges)
-    best = math.inf
-    for j in range(m):
-        a, b = j * math.pi / (2.0 * m), (j + 1) * math.pi / (2.0 * m)
-        distance = c * math.sin(b - a) / math.hypot(c * (math.cos(b) - math.cos(a)),
-                                                    math.sin(b) - math.sin(a))
-        best = min(best, distance)
-    return best
 
 
 def gravity_directions(nominal=(0.0, 0.0, -1.0), cone_angle=0.0, samples=7, reference=None):
@@ -331,13 +220,6 @@ def weight_margin(force, min_force):
 # --------------------------------------------------------------------------- input checks
 
 
-def _check_edges(n_edges):
-    """Return n_edges as an int >= 3."""
-    if isinstance(n_edges, bool) or not isinstance(n_edges, (int, np.integer)) or n_edges < 3:
-        raise ParameterError(f'n_edges must be an integer >= 3, got {n_edges!r}')
-    return int(n_edges)
-
-
 def _unit_vector(value, name):
     """Return a finite non-zero (3,) vector, normalised."""
     try:
@@ -416,7 +298,7 @@ def _inputs(points, normals, e_n, mu, weight, center_of_mass, gravity_dirs, n_ed
     if not np.all(np.isfinite(dirs)):
         raise ParameterError('gravity_dirs must be finite')
     dirs = _unit_rows(dirs, 'gravity_dirs')
-    n_edges = _check_edges(n_edges)
+    n_edges = friction_edges(n_edges)
     try:
         max_force = float(max_force)
     except (TypeError, ValueError):
@@ -433,181 +315,6 @@ def _inputs(points, normals, e_n, mu, weight, center_of_mass, gravity_dirs, n_ed
     return points, normals, e_n, mu, weight, com, dirs, n_edges, max_force, tangents
 
 
-def _frames(normals, tangents):
-    """Return unit tangents t1 (projected tangents or least-aligned axis) and t2 = n x t1."""
-    if tangents is None:
-        axis = np.eye(3)[np.argmin(np.abs(normals), axis=-1)]
-    else:
-        axis = np.broadcast_to(tangents, normals.shape)
-    t1 = axis - np.sum(axis * normals, axis=-1)[..., None] * normals
-    norm = np.linalg.norm(t1, axis=-1)
-    if np.any(norm < 1e-9):
-        raise ParameterError('tangents must not be parallel to the contact normals')
-    t1 = t1 / norm[..., None]
-    return t1, np.cross(normals, t1)
-
-
-# ----------------------------------------------------------------------------- closed form
-
-
-def _closed_form(points, axis, t1, t2, e_n, mu, weight, com, dirs, n_edges, coupled):
-    """
-    Solve the opposed-normal problem exactly for b grasps and s directions.
-
-    Returns the (b, s) minimum and maximum holding forces (inf, inf when none holds).
-    """
-    _, h, g = friction_polytope(n_edges)
-    up, down = h[:, 2] > 0.0, h[:, 2] < 0.0
-    h_up, g_up, h_down, g_down = h[up], g[up], h[down], g[down]
-    n = axis
-    p1, p2 = points[:, 0], points[:, 1]
-    r1 = p1 - com
-    d = p1 - p2
-    width = -np.einsum('bj,bj->b', d, n)
-    delta = d + width[:, None] * n                                        # (b, 3)
-    load = weight[:, None, None] * dirs[None, :, :]                       # (b, s, 3)
-    axial = np.einsum('bsj,bj->bs', load, n)
-    load_t = load - axial[..., None] * n[:, None, :]
-    if coupled:
-        shift = -0.5 * axial                                              # f_1 - f, (b, s)
-        bad_axial = np.zeros(axial.shape, dtype=bool)
-    else:
-        shift = np.zeros_like(axial)
-        bad_axial = np.abs(axial) > AXIAL_LOAD_TOLERANCE * np.maximum(weight, 1e-300)[:, None]
-    m_shift = shift[..., None] * np.cross(p1 + p2 - 2.0 * com, n)[:, None, :]
-    q = np.cross(r1[:, None, :], load_t) - m_shift
-    a2 = -np.cross(n[:, None, :], q) / width[:, None, None]               # (b, s, 3)
-    b2 = delta / width[:, None]                                           # (b, 3)
-    a1 = -load_t - a2
-    b1 = -b2
-    m0 = (np.einsum('bj,bsj->bs', n, np.cross(r1[:, None, :], load_t))
-          + np.einsum('bj,bsj->bs', n, np.cross(delta[:, None, :], a2)))
-
-    def frame(vector):
-        """Return components along (t1, t2) of (b, 3) or (b, s, 3) vectors."""
-        if vector.ndim == 2:
-            return np.stack([np.sum(vector * t1, -1), np.sum(vector * t2, -1)], -1)
-        return np.stack([np.einsum('bsj,bj->bs', vector, t1),
-                         np.einsum('bsj,bj->bs', vector, t2)], -1)
-
-    a1c, a2c, b1c, b2c = frame(a1), frame(a2), frame(b1), frame(b2)
-    mu_ = mu[:, None]
-    e1, e2 = e_n[:, 0], e_n[:, 1]
-    soft1, soft2 = (e1 > 0.0)[:, None], (e2 > 0.0)[:, None]
-    e1s, e2s = np.where(e1 > 0.0, e1, 1.0)[:, None], np.where(e2 > 0.0, e2, 1.0)[:, None]
-
-    # Rows c f + d alpha <= r. alpha is the torsion of contact 1 about n; contact 2 carries
-    # M_0 - alpha. Contact 1 rows: c = h12.b1 - mu g, d = h3 / e1, r = mu g shift - h12.a1.
-    # Contact 2 rows: c = h12.b2 - mu g, d = -h3 / e2, r = -mu g shift - h12.a2 - h3 M_0 / e2.
-    # A contact with e = 0 carries no torsion: its rows become alpha <= . and -alpha <= .
-    def rows(hh, gg, bc, ac, e_safe, soft, sign, torsion):
-        c = bc @ hh[:, :2].T - mu_ * gg[None, :]                          # (b, k)
-        dd = sign * hh[None, :, 2] / e_safe                               # (b, k)
-        r = (sign * mu_[:, :, None] * gg[None, None, :] * shift[..., None]
-             - ac @ hh[:, :2].T)                                          # (b, s, k)
-        if torsion:
-            r = r - hh[None, None, :, 2] * m0[..., None] / e_safe[..., None]
-        one = np.sign(dd)
-        c = np.where(soft, c, 0.0)
-        dd = np.where(soft, dd, one)
-        bound = (m0[..., None] if torsion else np.zeros_like(m0)[..., None]) * one[:, None, :]
-        r = np.where(soft[..., None], r, bound)
-        return c, dd, r
-
-    c1u, d1u, r1u = rows(h_up, g_up, b1c, a1c, e1s, soft1, 1.0, False)
-    c1d, d1d, r1d = rows(h_down, g_down, b1c, a1c, e1s, soft1, 1.0, False)
-    c2u, d2u, r2u = rows(h_up, g_up, b2c, a2c, e2s, soft2, -1.0, True)
-    c2d, d2d, r2d = rows(h_down, g_down, b2c, a2c, e2s, soft2, -1.0, True)
-    # Rows free of alpha: f >= 0, f_1, f_2 >= 0, each tangential force inside the friction
-    # polygon (the projection of Q, redundant for a soft contact, the limit for e = 0).
-    phi = 2.0 * math.pi * (np.arange(n_edges) + 0.5) / n_edges
-    u = np.column_stack([np.cos(phi), np.sin(phi)])
-    gp = math.cos(math.pi / n_edges)
-    cz = np.concatenate([np.full((len(points), 3), -1.0), b1c @ u.T - mu_ * gp,
-                         b2c @ u.T - mu_ * gp], axis=-1)
-    rz = np.concatenate([np.zeros_like(shift)[..., None], shift[..., None], -shift[..., None],
-                         mu_[:, :, None] * gp * shift[..., None] - a1c @ u.T,
-                         -mu_[:, :, None] * gp * shift[..., None] - a2c @ u.T], axis=-1)
-    cz = np.broadcast_to(cz[:, None, :], rz.shape)
-    # Fourier-Motzkin: an upper bound of alpha (d > 0: contact 1 up facets, contact 2 down
-    # facets) and a lower one (d < 0) give (c_p (-d_q) + c_q d_p) f <= r_p (-d_q) + r_q d_p.
-    # Pairs within one contact only say that its tangential force lies in the projection of
-    # f_i mu Q, the friction polygon, already among the alpha-free rows: only the cross pairs
-    # (contact 1 up with contact 2 up, contact 1 down with contact 2 down) are formed.
-    b_, s_ = rz.shape[:2]
-    cs, rs, zs = [cz], [rz], [np.abs(cz) <= _ZERO_RELATIVE * (np.abs(cz) + mu_[:, :, None])]
-    r_ref = np.max(np.abs(rz), axis=-1)
-    for cp, dp, rp, cn, dn, rn in ((c1u, d1u, r1u, c2u, d2u, r2u),
-                                   (c2d, d2d, r2d, c1d, d1d, r1d)):
-        pair_c = cp[:, :, None] * (-dn[:, None, :]) + cn[:, None, :] * dp[:, :, None]
-        scale = np.abs(cp[:, :, None] * dn[:, None, :]) + np.abs(cn[:, None, :] * dp[:, :, None])
-        pair_r = (rp[:, :, :, None] * (-dn[:, None, None, :])
-                  + rn[:, :, None, :] * dp[:, None, :, None]).reshape(b_, s_, -1)
-        r_ref = np.maximum(r_ref, np.max(np.abs(rp), axis=-1) * np.max(np.abs(dn), axis=-1)
-                           [:, None] + np.max(np.abs(rn), axis=-1)
-                           * np.max(np.abs(dp), axis=-1)[:, None])
-        cs.append(np.broadcast_to(pair_c.reshape(b_, 1, -1), pair_r.shape))
-        rs.append(pair_r)
-        zs.append(np.broadcast_to((np.abs(pair_c) <= _ZERO_RELATIVE * scale).reshape(b_, 1, -1),
-                                  pair_r.shape))
-    all_c = np.concatenate(cs, axis=-1)
-    all_r = np.concatenate(rs, axis=-1)
-    zero = np.concatenate(zs, axis=-1)
-    with np.errstate(divide='ignore', invalid='ignore'):
-        ratio = all_r / np.where(zero, 1.0, all_c)
-    lower = np.max(np.where(~zero & (all_c < 0.0), ratio, -np.inf), axis=-1)
-    upper = np.min(np.where(~zero & (all_c > 0.0), ratio, np.inf), axis=-1)
-    # A row 0 f <= R needs R >= 0 (up to rounding, relative to the problem's largest term).
-    violated = np.any(zero & (all_r < -_VIOLATION_RELATIVE * r_ref[..., None]), axis=-1)
-    lower = np.maximum(lower, 0.0)
-    empty = (violated | bad_axial
-             | (lower > upper + _INTERVAL_RELATIVE * np.maximum(np.abs(upper), 1e-300)))
-    f_min = np.where(empty, np.inf, lower)
-    f_max = np.where(empty, np.inf, np.maximum(upper, lower))
-    return f_min, f_max
-
-
-# ------------------------------------------------------------------------------ reference LP
-
-
-def _lp_one(points, normals, t1, t2, e_n, mu, weight, com, direction, n_edges, coupled):
-    """Return (f_min, f_max) of one grasp and direction by linprog over the generators."""
-    vertices, _, _ = friction_polytope(n_edges)
-    nv = len(vertices)
-    length = max(np.linalg.norm(points - com, axis=1).max(),
-                 np.linalg.norm(points[1] - points[0]), 1e-12)
-    columns = []
-    for i in range(2):
-        force = (normals[i][None, :] + mu * (vertices[:, :1] * t1[i] + vertices[:, 1:2] * t2[i]))
-        torque = (np.cross(points[i] - com, force)
-                  + mu * e_n[i] * vertices[:, 2:3] * normals[i][None, :])
-        columns.append(np.concatenate([force, torque / length], axis=1).T)        # (6, nv)
-    scale = weight if weight > 0.0 else 1.0
-    extra = 2 if coupled else 1
-    a_eq = np.zeros((8, 2 * nv + extra))
-    a_eq[:6, :nv] = columns[0]
-    a_eq[:6, nv:2 * nv] = columns[1]
-    a_eq[6, :nv] = 1.0
-    a_eq[7, nv:2 * nv] = 1.0
-    a_eq[6:8, 2 * nv] = -1.0
-    if coupled:
-        a_eq[6, 2 * nv + 1] = -1.0     # f_1 = f + shift
-        a_eq[7, 2 * nv + 1] = 1.0      # f_2 = f - shift
-    b_eq = np.zeros(8)
-    b_eq[:3] = -weight * direction / scale
-    bounds = [(0.0, None)] * (2 * nv + 1) + ([(None, None)] if coupled else [])
-    cost = np.zeros(2 * nv + extra)
-    cost[2 * nv] = 1.0
-    low = linprog(cost, A_eq=a_eq, b_eq=b_eq, bounds=bounds, method='highs')
-    if low.status == 2:
-        return math.inf, math.inf
-    if low.status != 0:
-        raise RuntimeError(f'linprog failed: {low.message}')
-    high = linprog(-cost, A_eq=a_eq, b_eq=b_eq, bounds=bounds, method='highs')
-    f_max = math.inf if high.status == 3 else -high.fun * scale
-    return low.fun * scale, f_max
-
-
 def _combine(f_min, f_max, max_force):
     """Apply max_force and reduce over directions: (force, binding, forces, max_forces)."""
     f_min = np.where(f_min > max_force, np.inf, f_min)
@@ -616,7 +323,7 @@ def _combine(f_min, f_max, max_force):
     binding = np.argmax(f_min, axis=-1)
     # One force must hold every direction: the intervals must share a point.
     common = np.min(f_max, axis=-1)
-    force = np.where(force > common * (1.0 + _INTERVAL_RELATIVE), np.inf, force)
+    force = np.where(force > common * (1.0 + INTERVAL_RELATIVE), np.inf, force)
     return force, binding, f_min, f_max
 
 
@@ -664,16 +371,16 @@ def min_grip_force_batch(points, normals, e_n, mu, weight, center_of_mass, gravi
     if np.any(opposed):
         axis = normals[opposed, 0] - normals[opposed, 1]
         axis /= np.linalg.norm(axis, axis=1)[:, None]
-        t1, t2 = _frames(axis, None if tangents is None else tangents[opposed])
-        f_min[opposed], f_max[opposed] = _closed_form(
+        t1, t2 = tangent_frames(axis, None if tangents is None else tangents[opposed])
+        f_min[opposed], f_max[opposed] = closed_form_intervals(
             points[opposed], axis, t1, t2, e_n[opposed], mu[opposed], weight[opposed],
             com[opposed], dirs, n_edges, coupled)
     for i in np.flatnonzero(~opposed):
-        t1, t2 = _frames(normals[i], None if tangents is None else tangents[i])
+        t1, t2 = tangent_frames(normals[i], None if tangents is None else tangents[i])
         for k, direction in enumerate(dirs):
-            f_min[i, k], f_max[i, k] = _lp_one(points[i], normals[i], t1, t2, e_n[i],
-                                               float(mu[i]), float(weight[i]), com[i],
-                                               direction, n_edges, coupled)
+            f_min[i, k], f_max[i, k] = lp_interval(points[i], normals[i], t1, t2, e_n[i],
+                                                   float(mu[i]), float(weight[i]), com[i],
+                                                   direction, n_edges, coupled)
     force, binding, f_min, f_max = _combine(f_min, f_max, max_force)
     return BatchHoldingResult(force=force, binding_index=binding, forces=f_min,
                               max_forces=f_max)
@@ -753,19 +460,19 @@ def min_grip_force(points, normals, e_n, mu, weight, center_of_mass, gravity_dir
             f'{ANTIPARALLEL_TOLERANCE}), got |n_1 + n_2| = {np.linalg.norm(nrm[0].sum(0))}; '
             "use method='lp' or 'auto'")
     if method == 'lp' or not opposed:
-        t1, t2 = _frames(nrm[0], None if tan is None else tan[0])
+        t1, t2 = tangent_frames(nrm[0], None if tan is None else tan[0])
         f_min = np.empty((1, len(dirs)))
         f_max = np.empty((1, len(dirs)))
         for k, direction in enumerate(dirs):
-            f_min[0, k], f_max[0, k] = _lp_one(pts[0], nrm[0], t1, t2, e_b[0], float(mu_b[0]),
-                                               float(w_b[0]), com[0], direction, n_edges,
-                                               coupled)
+            f_min[0, k], f_max[0, k] = lp_interval(pts[0], nrm[0], t1, t2, e_b[0],
+                                                   float(mu_b[0]), float(w_b[0]), com[0],
+                                                   direction, n_edges, coupled)
         used = 'lp'
     else:
         axis = (nrm[:, 0] - nrm[:, 1]) / np.linalg.norm(nrm[:, 0] - nrm[:, 1], axis=1)[:, None]
-        t1, t2 = _frames(axis, tan)
-        f_min, f_max = _closed_form(pts, axis, t1, t2, e_b, mu_b, w_b, com, dirs, n_edges,
-                                    coupled)
+        t1, t2 = tangent_frames(axis, tan)
+        f_min, f_max = closed_form_intervals(pts, axis, t1, t2, e_b, mu_b, w_b, com, dirs,
+                                             n_edges, coupled)
         used = 'closed_form'
     force, binding, f_min, f_max = _combine(f_min, f_max, max_force)
     binding_direction = dirs[int(binding[0])].copy()

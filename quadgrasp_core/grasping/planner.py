@@ -33,7 +33,7 @@ Grasp planning entry point: decomposition, postures, collision, contact, quality
      is below ``min_opening``.
    - ``rejected_stroke``: the touch width plus twice ``gripper.pregrasp_clearance`` exceeds
      ``max_opening``: the gripper cannot approach open wider than the object
-     (``reach.stroke_ok``).
+     (``approach.stroke_ok``).
    - ``rejected_off_surface``: a pad's closing line misses the object, or its centre lands on
      a face of another region than the target (for planes: the pad on the plane).
    - ``rejected_collision``: a pad first touches another region than the target, and its
@@ -45,7 +45,7 @@ Grasp planning entry point: decomposition, postures, collision, contact, quality
      exceeds ``max_curvature`` (Sec. V: "target sharper than a threshold").
    - ``rejected_path``: the open gripper (width + 2 x ``pregrasp_clearance``) meets the object
      on its straight approach from the standoff (``ranking.standoff_of``) to the grasp pose
-     (``reach.path_collides``, fingers with their pads in full). Queried only where the
+     (``approach.path_collides``, fingers with their pads in full). Queried only where the
      grasp-pose check does not already imply it (``path_implied``: never for the presets).
    - ``rejected_quality``: a pad has no contact patch, or the epsilon of the grasp is zero
      (not force closure) or below ``min_quality``.
@@ -71,13 +71,14 @@ import time
 import numpy as np
 from quadgrasp_core.decomposition.surfaces import principal_curvatures_at, SurfaceType
 from quadgrasp_core.errors import ParameterError, PlanningTimeout
+from quadgrasp_core.grasping import approach
 from quadgrasp_core.grasping import contact as contact_module
 from quadgrasp_core.grasping import quality as quality_module
-from quadgrasp_core.grasping import reach
-from quadgrasp_core.grasping.postures import CylinderFrame, flat_postures, GRASPABLE_TYPES
+from quadgrasp_core.grasping.postures import flat_postures, GRASPABLE_TYPES
 from quadgrasp_core.grasping.postures import near_cylinder_postures, PATCH_FIRST_INDEX
 from quadgrasp_core.grasping.postures import postures_for_region, support_postures
 from quadgrasp_core.grasping.ranking import select_grasps, standoff_of
+from quadgrasp_core.grasping.region_frames import CylinderFrame
 from quadgrasp_core.grasping.regions import graspable_frames
 from quadgrasp_core.grasping.rejections import empty_counts, Rejection
 from quadgrasp_core.grasping.results import Grasp, PlanParams, PlanResult, ranking_key
@@ -368,7 +369,7 @@ def _check_candidate(posture, closed, i, geometry, gripper, params, regions, lab
     width = float(closed['width'][i])
     if width > gripper.max_opening or width - 2.0 * d < gripper.min_opening:
         return Rejection.OPENING
-    if not reach.stroke_ok(width, gripper, gripper.pregrasp_clearance):
+    if not approach.stroke_ok(width, gripper, gripper.pregrasp_clearance):
         return Rejection.STROKE
     pads = (0, 1) if posture.both_pads_on_target else (0,)
     target = posture.surface_id
@@ -398,7 +399,7 @@ def _check_candidate(posture, closed, i, geometry, gripper, params, regions, lab
     if geometry.collides(gripper, position, rotation, width, clearance=d,
                          approach_length=geometry.diagonal):
         return Rejection.COLLISION
-    if not path_implied(gripper, width) and reach.path_collides(
+    if not path_implied(gripper, width) and approach.path_collides(
             geometry.box_collides, gripper, position, rotation, width,
             clearance=gripper.pregrasp_clearance, standoff=standoff, include_palm=False):
         return Rejection.PATH
@@ -413,7 +414,7 @@ def path_implied(gripper, width):
     ``indentation_depth`` left out and a palm corridor of the mesh diagonal) tests the fingers
     swept from ``max_opening`` to ``width`` and the palm's cross-section from the palm face
     back over ``palm_thickness + diagonal``. The open gripper on its path
-    (``reach.approach_path_boxes``, opening ``o = width + 2 pregrasp_clearance <= max_opening``
+    (``approach.approach_path_boxes``, opening ``o = width + 2 pregrasp_clearance <= max_opening``
     after the stroke check) lies inside those boxes, or where no part of the object can be,
     when
 

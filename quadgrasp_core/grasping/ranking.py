@@ -7,7 +7,7 @@ The selection stage: from evaluated candidates to the grasps a robot can execute
 1. ``rejected_support``: some gripper part (pads, fingers, palm) comes closer than
    ``gripper.support_clearance`` to ``params.support_plane`` anywhere on the approach: open at
    the pre-grasp pose, open at the grasp pose, closed at the grasp pose
-   (``reach.path_support_clearances``, exact);
+   (``support.path_support_clearances``, exact);
 2. ``rejected_approach``: the approach axis is more than ``params.max_approach_angle`` from
    ``params.approach_direction``;
 3. ``rejected_grip_force``: holding the weight over the gravity cone needs more than
@@ -34,11 +34,12 @@ import time
 import numpy as np
 from quadgrasp_core import tolerances
 from quadgrasp_core.errors import ParameterError, PlanningTimeout
-from quadgrasp_core.grasping import reach
 from quadgrasp_core.grasping import selection
 from quadgrasp_core.grasping import weight
+from quadgrasp_core.grasping.approach import approach_angles, DEFAULT_STANDOFF
 from quadgrasp_core.grasping.rejections import Rejection
 from quadgrasp_core.grasping.results import PlanParams, PlanResult
+from quadgrasp_core.grasping.support import path_support_clearances
 from quadgrasp_core.gripper import Gripper
 
 
@@ -46,7 +47,7 @@ def standoff_of(gripper, params):
     """Return the approach standoff (m): ``params.standoff`` or the default for the gripper."""
     if params.standoff is not None:
         return float(params.standoff)
-    return max(reach.DEFAULT_STANDOFF, gripper.finger_depth)
+    return max(DEFAULT_STANDOFF, gripper.finger_depth)
 
 
 def _poses(grasps):
@@ -136,14 +137,14 @@ def select_grasps(evaluated, gripper, params=None, timeout=None):
     standoff = standoff_of(gripper, params)
     if kept and params.support_plane is not None:
         positions, rotations, widths = _poses(kept)
-        clearances = reach.path_support_clearances(
+        clearances = path_support_clearances(
             params.support_plane, gripper, positions, rotations, widths,
             clearance=gripper.pregrasp_clearance, standoff=standoff)
         kept = [dataclasses.replace(g, support_clearance=float(c))
                 for g, c in zip(kept, clearances)]
         drop(clearances < gripper.support_clearance, Rejection.SUPPORT)
     if kept and params.approach_direction is not None:
-        angles = reach.approach_angles(_poses(kept)[1], params.approach_direction)
+        angles = approach_angles(_poses(kept)[1], params.approach_direction)
         kept = [dataclasses.replace(g, approach_angle=float(a)) for g, a in zip(kept, angles)]
         drop(angles > params.max_approach_angle + tolerances.ANGLE_SLACK, Rejection.APPROACH)
     context = weight.weight_context(evaluated.graspable, params)

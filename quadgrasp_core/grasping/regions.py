@@ -5,16 +5,17 @@ Ellipsoids and elliptic cylinders that are convex (the paper), plus planes (an e
 ``postures.py``), of the requested types, whose median largest principal curvature over the
 region is at most ``max_curvature`` (Sec. V: "surfaces curved more than a threshold are
 skipped"). Of the other types: when planes are requested, regions whose normals are coherent
-(``postures.patch_frame``: a scanned box face fitted with a nearly flat quadric); when
+(``region_frames.patch_frame``: a scanned box face fitted with a nearly flat quadric); when
 ellipsoids are requested, convex two-sheet hyperboloids and elliptic paraboloids that are
-locally convex at their centroid (``postures.local_ellipsoid_frame``); when elliptic cylinders
+locally convex at their centroid (``region_frames.local_ellipsoid_frame``); when elliptic cylinders
 are requested, convex one-sheet hyperboloids that the gripper's pad sees as cylinders
-(``postures.near_cylinder_frame``). Grasps on them report the region's own type.
+(``region_frames.near_cylinder_frame``). Grasps on them report the region's own type.
 """
 
 from quadgrasp_core.decomposition.surfaces import SurfaceType
-from quadgrasp_core.grasping.postures import GRASPABLE_TYPES, local_ellipsoid_frame
-from quadgrasp_core.grasping.postures import near_cylinder_frame, patch_frame
+from quadgrasp_core.grasping.postures import GRASPABLE_TYPES
+from quadgrasp_core.grasping.region_frames import local_ellipsoid_frame, near_cylinder_frame
+from quadgrasp_core.grasping.region_frames import patch_frame
 
 
 def graspable_frames(graspable, surface_types, max_curvature, gripper):
@@ -24,8 +25,8 @@ def graspable_frames(graspable, surface_types, max_curvature, gripper):
     ``graspable``: an ``objects.GraspableObject``; ``surface_types``: frozenset of SurfaceType
     or None (all graspable types); ``max_curvature``: 1/m; ``gripper``: ``gripper.Gripper``
     (the near-cylinder test compares the region's sag over the pad with the indentation).
-    The frame is None for the paper's own postures, a ``postures.PlaneFrame`` (patch or
-    local-ellipsoid postures) or a ``postures.CylinderFrame`` (near-cylinder postures).
+    The frame is None for the paper's own postures, a ``region_frames.PlaneFrame`` (patch or
+    local-ellipsoid postures) or a ``region_frames.CylinderFrame`` (near-cylinder postures).
     """
     allowed = GRASPABLE_TYPES if surface_types is None else GRASPABLE_TYPES & surface_types
     mesh = graspable.mesh

@@ -19,8 +19,7 @@ import math
 import numpy as np
 from quadgrasp_core import tolerances
 from quadgrasp_core.errors import ParameterError
-# The input checks of the executable-grasp rules, shared (same messages in both modules).
-from quadgrasp_core.grasping.reach import _float_array, _poses, _rotation_stack
+from quadgrasp_core.grasping.arrays import float_array, poses, rotation_stack
 
 __all__ = ['DEFAULT_NMS_ANGLE', 'DEFAULT_NMS_DISTANCE', 'DEFAULT_TWIN_ANGLE_TOLERANCE',
            'DEFAULT_TWIN_POSITION_TOLERANCE', 'DEFAULT_TWIN_WIDTH_TOLERANCE',
@@ -45,7 +44,7 @@ _BLOCK = 256
 
 def _tolerance(name, value, maximum, unit):
     """Return ``value`` as a float in [0, maximum]; raise ``ParameterError`` otherwise."""
-    array = _float_array(name, value)
+    array = float_array(name, value)
     if array.shape != () or math.isnan(float(array)) or not 0.0 <= float(array) <= maximum:
         raise ParameterError(f'{name} must be a number in [0, {maximum}] {unit}, got {value!r}')
     return float(array)
@@ -76,8 +75,8 @@ def orientation_distances(rotations_a, rotations_b, symmetric=False):
         In [0, pi] (also when ``symmetric``: a half turn about x is pi from both R and R H).
 
     """
-    rotations_a = _rotation_stack('rotations_a', rotations_a)
-    rotations_b = _rotation_stack('rotations_b', rotations_b)
+    rotations_a = rotation_stack('rotations_a', rotations_a)
+    rotations_b = rotation_stack('rotations_b', rotations_b)
     if rotations_a.shape != rotations_b.shape:
         raise ParameterError(f'rotations_a {rotations_a.shape} and rotations_b '
                              f'{rotations_b.shape} must have the same shape')
@@ -175,13 +174,13 @@ def half_turn_twins(positions, rotations, widths=None,
         Indices of the kept grasps, increasing (rank order).
 
     """
-    positions, rotations = _poses(positions, rotations)
+    positions, rotations = poses(positions, rotations)
     n = len(positions)
     position_tolerance = _tolerance('position_tolerance', position_tolerance, math.inf, 'm')
     angle_tolerance = _tolerance('angle_tolerance', angle_tolerance, 0.5 * math.pi, 'rad')
     width_tolerance = _tolerance('width_tolerance', width_tolerance, math.inf, 'm')
     if widths is not None:
-        widths = _float_array('widths', widths)
+        widths = float_array('widths', widths)
         if widths.shape != (n,):
             raise ParameterError(f'widths must have shape ({n},), got {widths.shape}')
         if not np.all(np.isfinite(widths)):
@@ -233,7 +232,7 @@ def non_maximum_suppression(positions, rotations, min_distance=DEFAULT_NMS_DISTA
         Indices of the kept grasps, increasing (rank order).
 
     """
-    positions, rotations = _poses(positions, rotations)
+    positions, rotations = poses(positions, rotations)
     n = len(positions)
     min_distance = _tolerance('min_distance', min_distance, math.inf, 'm')
     min_angle = _tolerance('min_angle', min_angle, math.pi, 'rad')

@@ -82,6 +82,9 @@ def parameter_specs():
         ParameterSpec('plan_cache_size', 64, 'Number of plans kept in the cache (in the '
                       "object's frame; a request that differs only in mesh_pose or header "
                       'reuses one).', 1, 4096),
+        ParameterSpec('grasp_database', '', 'Grasp database (SQLite file of quadgrasp batch, '
+                      'docs/batch.md): a request whose mesh hash or object_id is stored with the '
+                      "same gripper and settings is answered from it; '': none."),
     ]
     return specs
 
@@ -209,6 +212,7 @@ class Settings:
     publish_markers: bool
     marker_grasps: int
     end_effector: object = None  # end_effector.EndEffector of the gripper, with overrides
+    grasp_database: str = ''  # path of a quadgrasp batch database ('': none)
 
     @property
     def decomposition_key(self):
@@ -265,6 +269,13 @@ def settings_from_values(values):
     gravity = _floats(values['gravity'], 3, 'gravity')
     if not any(gravity):
         raise ParameterError('parameter gravity must be a non-zero direction, got [0, 0, 0]')
+    grasp_database = str(values.get('grasp_database', ''))
+    if grasp_database:
+        from quadgrasp_core.serving.database import DatabaseError, GraspDatabase
+        try:
+            GraspDatabase(grasp_database, readonly=True).close()
+        except DatabaseError as error:
+            raise ParameterError(f'parameter grasp_database: {error}') from None
     end_effector = load_end_effector(values['gripper']).with_overrides(
         parent_link=values['end_effector.parent_link'],
         tcp_to_parent=values['end_effector.tcp_to_parent'],
@@ -277,4 +288,5 @@ def settings_from_values(values):
         max_mesh_faces=values['max_mesh_faces'], default_timeout=values['default_timeout'],
         cache_size=values['cache_size'], plan_cache_size=values['plan_cache_size'],
         marker_frame=values['marker_frame'], publish_markers=values['publish_markers'],
-        marker_grasps=values['marker_grasps'], end_effector=end_effector)
+        marker_grasps=values['marker_grasps'], end_effector=end_effector,
+        grasp_database=grasp_database)

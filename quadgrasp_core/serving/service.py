@@ -40,7 +40,10 @@ Load (a burst of expensive requests must not lock cheap ones out):
 
 import collections
 import concurrent.futures
+import ctypes
+import ctypes.util
 import dataclasses
+import gc
 import threading
 import time
 import traceback
@@ -69,6 +72,11 @@ QUICK_THREADS = 1
 QUICK_REGIONS = 500
 # Decompositions that may wait for a decomposition thread; one more is answered BUSY.
 DECOMPOSITION_QUEUE = 8
+# A request of more triangles than this (or three times as many vertices) is followed by
+# giving its memory back to the system (see GraspService._release_memory_soon).
+RELEASE_FACES = 100000
+# Seconds after such a request's answer that the memory is given back.
+RELEASE_DELAY = 0.5
 # Seconds a BUSY answer tells the client to wait before calling again (timed-out plans free
 # their threads within about 10 ms of their deadline, so the queue drains quickly).
 BUSY_RETRY = 1.0
@@ -83,6 +91,12 @@ CONTEXT_DIGITS = 12
 # Seconds a plan may run past its request's deadline before the request gives up on it (the
 # planner checks the deadline itself between candidates; this only covers a stage in flight).
 PLAN_GRACE = 1.0
+
+try:  # glibc's malloc_trim (absent on other C libraries: then nothing is trimmed)
+    _LIBC = ctypes.CDLL(ctypes.util.find_library('c') or 'libc.so.6')
+    _LIBC.malloc_trim.argtypes = [ctypes.c_size_t]
+except (OSError, AttributeError):  # pragma: no cover - not glibc
+    _LIBC = None
 
 
 @dataclasses.dataclass
@@ -126,6 +140,7 @@ class GraspService:
         self._selections = collections.OrderedDict()
         self._topic_mesh = None
         self._topic_error = None
+        self._release_timer = None
         self._decomposers = Workers(DECOMPOSITION_THREADS, 'quadgrasp-decompose',
                                     DECOMPOSITION_QUEUE)
         self._planners = Workers(PLANNING_THREADS, 'quadgrasp-plan', PLANNING_QUEUE)
@@ -291,7 +306,35 @@ class GraspService:
             outcome.message = (f'internal error: {type(exc).__name__}: {exc}\n'
                                f'{traceback.format_exc()}')
         outcome.time_total = time.perf_counter() - start
+        if request.n_faces > RELEASE_FACES or request.n_vertices > 3 * RELEASE_FACES:
+            self._release_memory_soon()
         return outcome
+
+    def _release_memory_soon(self):
+        """
+        Give the memory of a huge request back to the system once its message is freed.
+
+        rclpy deserialises a request into Python objects before the callback runs (about
+        330 bytes per triangle with its vertices); when they are freed, glibc keeps most of the
+        pages (RSS stayed 190 MB up per refused 2M-face request, growing with each one). A
+        timer ``RELEASE_DELAY`` after the answer (the callback has returned and dropped the
+        message by then) collects garbage and calls ``malloc_trim(0)``; requests in a row
+        share one timer.
+        """
+        with self._lock:
+            if self._release_timer is not None:
+                return
+            self._release_timer = threading.Timer(RELEASE_DELAY, self._release_memory)
+            self._release_timer.daemon = True
+            self._release_timer.start()
+
+    def _release_memory(self):
+        """Collect garbage and return free heap pages to the system (timer thread)."""
+        with self._lock:
+            self._release_timer = None
+        gc.collect()
+        if _LIBC is not None:
+            _LIBC.malloc_trim(0)
 
     def _plan(self, request, settings, outcome, start):
         """Fill ``outcome`` for a request (raises what ``plan`` maps to codes)."""

@@ -22,8 +22,9 @@ MAX_MESH_CELLS = 1 << 20
 DEFAULT_SEARCH_DISTANCE = 0.01
 # Sub-cells per side of the pad cells that the boundary of a mesh patch crosses.
 _EDGE_SUBCELLS = 4
-#: Pads integrated between two deadline checks of ``MeshContact.patches`` (about 20 ms).
-CONTACT_BATCH_PADS = 256
+#: Rays of the pads handled between two deadline checks of ``MeshContact.patches`` (pads
+#: are taken in groups of about this many rays: 256 pads of 24 x 24 cells, about 20 ms).
+CONTACT_BATCH_RAYS = 1 << 17
 
 
 def _limited_slope(backward, forward):
@@ -356,9 +357,9 @@ class MeshContact:
             Keep it below the finger thickness: then anything the rays meet behind the pad
             plane lies inside the finger, a collision the posture checks reject anyway.
         deadline : float or object with ``check(stage)``, optional
-            Checked between batches of rays and between batches of ``CONTACT_BATCH_PADS``
-            pads integrated (``PlanningTimeout``); None: the thread's ambient deadline, if any.
-            The patches do not depend on the batching.
+            Checked between groups of pads (about ``CONTACT_BATCH_RAYS`` rays each) and
+            between batches of rays (``PlanningTimeout``); None: the thread's ambient
+            deadline, if any. The patches do not depend on the grouping.
 
         Returns
         -------
@@ -416,23 +417,26 @@ class MeshContact:
         sx = (np.arange(nx) + 0.5) * hx - width / 2.0
         sz = (np.arange(nz) + 0.5) * hz - length / 2.0
         gx, gz = np.meshgrid(sx, sz, indexing='ij')
-        plane_pts = (centers[:, None, None, :] + gx[None, :, :, None] * e1[:, None, None, :]
-                     + gz[None, :, :, None] * e2[:, None, None, :])
-        origins = plane_pts - search * normals[:, None, None, :]
-        dirs = np.broadcast_to(normals[:, None, None, :], origins.shape)
         stage = 'contact modelling'
-        dist = self.scene.surface_distances(origins.reshape(-1, 3), dirs.reshape(-1, 3),
-                                            deadline=deadline, stage=stage)
-        gap = dist.reshape(k, nx, nz) - search
-        gap[gap > search] = np.inf
-
         result = []
-        for lo in range(0, k, CONTACT_BATCH_PADS):
+        # pads in groups (rays built, cast and integrated per group), so that the deadline is
+        # checked often and the ray arrays stay small; every pad is independent of the others
+        group = max(1, CONTACT_BATCH_RAYS // (nx * nz))
+        for lo in range(0, k, group):
             check_deadline(deadline, stage)
-            hi = min(k, lo + CONTACT_BATCH_PADS)
-            result.extend(_integrate_pads(gap[lo:hi], gx, gz, hx, hz, depth, stiffness,
-                                          centers[lo:hi], normals[lo:hi], e1[lo:hi],
-                                          e2[lo:hi]))
+            part = slice(lo, min(k, lo + group))
+            plane_pts = (centers[part, None, None, :]
+                         + gx[None, :, :, None] * e1[part, None, None, :]
+                         + gz[None, :, :, None] * e2[part, None, None, :])
+            origins = plane_pts - search * normals[part, None, None, :]
+            dirs = np.broadcast_to(normals[part, None, None, :], origins.shape)
+            dist = self.scene.surface_distances(origins.reshape(-1, 3), dirs.reshape(-1, 3),
+                                                deadline=deadline, stage=stage)
+            gap = dist.reshape(-1, nx, nz) - search
+            gap[gap > search] = np.inf
+            result.extend(_integrate_pads(gap, gx, gz, hx, hz, depth, stiffness,
+                                          centers[part], normals[part], e1[part], e2[part]))
+        check_deadline(deadline, stage)
         return result
 
     def patch(self, pad_center, pad_normal, pad_x, pad_size, indentation, stiffness,

@@ -1,0 +1,217 @@
+"""
+Throughput of ``quadgrasp batch``: objects per minute on 1 and 2 workers, and Ray's overhead.
+
+Runs the batch over the shared meshes (``../shared/meshes`` or ``$QUADGRASP_SHARED_MESHES``)
+and every built-in object, with two grippers, into fresh databases: in this process
+(``--workers 1``), on the process pool (``--workers 2``) and on a local Ray (2 CPUs, when ray
+is installed); then the node's answer from the database against a cold plan of the same
+request. Writes ``bench/results/batch.md``.
+
+    .venv/bin/python bench/bench_batch.py
+"""
+
+import dataclasses
+import math
+import os
+import pathlib
+import platform
+import sqlite3
+import sys
+import tempfile
+import time
+
+REPO = pathlib.Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from quadgrasp_core.presentation import shapes  # noqa: E402
+from quadgrasp_core.serving.database import GraspDatabase, serve_from_database  # noqa: E402
+from quadgrasp_core.serving.parameters import parameter_specs  # noqa: E402
+from quadgrasp_core.serving.parameters import settings_from_values  # noqa: E402
+from quadgrasp_core.serving.requests import Outcome, PlanOutcome, PlanRequest  # noqa: E402
+from quadgrasp_core.serving.service import GraspService  # noqa: E402
+from quadgrasp_ros import cli  # noqa: E402
+from quadgrasp_ros.cli_io import load_mesh  # noqa: E402
+
+GRIPPERS = ('robotiq_2f85', 'franka_hand', 'robotiq_2f140')
+
+
+def shared_meshes():
+    """Return the folder of the shared meshes (or None)."""
+    path = pathlib.Path(os.environ.get('QUADGRASP_SHARED_MESHES',
+                                       REPO.parent / 'shared' / 'meshes'))
+    return path if (path / 'meshes.json').is_file() else None
+
+
+def run(inputs, out, *options):
+    """Run one batch; return (seconds, records written, seconds to the first record)."""
+    argv = ['batch', *inputs, '--out', str(out), '--no-progress', *options]
+    for gripper in GRIPPERS:
+        argv += ['--gripper', gripper]
+    stamps = []
+    write_plan = GraspDatabase.write_plan
+
+    def timed(self, record):
+        stamps.append(time.perf_counter())
+        return write_plan(self, record)
+
+    GraspDatabase.write_plan = timed
+    started = time.perf_counter()
+    try:
+        status = cli.main(argv)
+    finally:
+        GraspDatabase.write_plan = write_plan
+    seconds = time.perf_counter() - started
+    assert status in (cli.EXIT_OK, cli.EXIT_NO_GRASP), status
+    with sqlite3.connect(out) as connection:
+        plans, = connection.execute('SELECT COUNT(*) FROM plans').fetchone()
+    return seconds, plans, (stamps[0] - started if stamps else math.nan)
+
+
+def _burn(n):
+    """Return the seconds a pure-Python loop of ``n`` steps takes."""
+    started = time.perf_counter()
+    total = 0
+    for i in range(n):
+        total += i * i
+    return time.perf_counter() - started
+
+
+def cpu_scaling(n=20_000_000):
+    """Return how many times one process's work two processes do in the same time."""
+    import concurrent.futures
+    alone = _burn(n)
+    with concurrent.futures.ProcessPoolExecutor(2) as pool:
+        started = time.perf_counter()
+        list(pool.map(_burn, [n, n]))
+        both = time.perf_counter() - started
+    return 2 * alone / both
+
+
+def served_against_cold(db_path, spec):
+    """Return (cold plan seconds, database answer seconds) of one request on ``spec``."""
+    values = {s.name: s.default for s in parameter_specs()}
+    values['grasp_database'] = str(db_path)
+    settings = settings_from_values(values)
+    mesh = load_mesh(spec)
+    request = PlanRequest(vertices=mesh.vertices, faces=mesh.faces, n_faces=len(mesh.faces),
+                          n_vertices=len(mesh.vertices))
+    service = GraspService()
+    try:
+        started = time.perf_counter()
+        live = service.plan(request, dataclasses.replace(settings, grasp_database=''))
+        cold = time.perf_counter() - started
+    finally:
+        service.shutdown()
+    params = dataclasses.replace(settings.plan_params,
+                                 **GraspService._context(request, settings))
+    with GraspDatabase(db_path, readonly=True) as database:
+        best = None
+        for _ in range(20):
+            outcome = PlanOutcome(Outcome.INTERNAL_ERROR, '')
+            started = time.perf_counter()
+            found = serve_from_database(database, request, settings, settings.gripper,
+                                        params, outcome)
+            seconds = time.perf_counter() - started
+            assert found and len(outcome.result.grasps) == len(live.result.grasps)
+            best = seconds if best is None else min(best, seconds)
+    return cold, best
+
+
+def main():
+    """Run the benchmark and write bench/results/batch.md."""
+    scaling = cpu_scaling()
+    folder = shared_meshes()
+    inputs = ([str(folder)] if folder else []) + list(shapes.BUILTIN_OBJECTS)
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = pathlib.Path(tmp)
+        one, records, one_first = run(inputs, tmp / 'one.sqlite', '--workers', '1')
+        two, _, two_first = run(inputs, tmp / 'two.sqlite', '--workers', '2')
+        ray_run = None
+        try:
+            import ray  # noqa: F401
+            ray_run = run(inputs, tmp / 'ray.sqlite', '--backend', 'ray', '--workers', '2')
+        except ImportError:
+            pass
+        resumed, _, _ = run(inputs, tmp / 'one.sqlite', '--workers', '2')
+        with sqlite3.connect(tmp / 'one.sqlite') as connection:
+            objects, = connection.execute('SELECT COUNT(*) FROM objects').fetchone()
+            failures, = connection.execute('SELECT COUNT(*) FROM failures').fetchone()
+            mean_faces, = connection.execute('SELECT AVG(faces) FROM objects').fetchone()
+        big = str(folder / 'ycb_master_chef_can.obj') if folder else 'duck'
+        cold, served = served_against_cold(tmp / 'one.sqlite', big)
+    rows = [('1 (this process)', one, one_first), ('2 (process pool)', two, two_first)]
+    ray_seconds = None
+    if ray_run is not None:
+        ray_seconds = ray_run[0]
+        rows.append(('2 (local Ray, one task per pair)', ray_seconds, ray_run[2]))
+    lines = [
+        '# quadgrasp batch throughput',
+        '',
+        f'Machine: {platform.machine()}, {os.cpu_count()} cores, Python '
+        f'{platform.python_version()}, {platform.system()}. `bench/bench_batch.py`, '
+        f'{time.strftime("%Y-%m-%d")}.',
+        '',
+        f'CPU scaling of this machine: two pure-Python processes together do {scaling:.2f} '
+        'times the work of one in the same time (a machine with two full cores gives 2.0): '
+        'the two logical CPUs share about one core of compute, so no backend can gain much '
+        'here; the speed-up column measures the overhead of the parallel backends, not '
+        'their scaling.',
+        '',
+        f'Inputs: {objects} objects ({"the shared meshes and " if folder else ""}'
+        f'the {len(shapes.BUILTIN_OBJECTS)} built-in objects; mean {mean_faces:.0f} faces) x '
+        f'{len(GRIPPERS)} grippers ({", ".join(GRIPPERS)}) = {records} records '
+        f'({failures} failures), default plan settings, a fresh database per run. Wall time '
+        'of the whole command (start-up of the pool or of Ray included; numba kernels '
+        'cached by set-up).',
+        '',
+        '| workers | wall time (s) | objects/min | records/min | speed-up | first record '
+        'after (s) | objects/min after the first record |',
+        '|---|---|---|---|---|---|---|',
+    ]
+    steady_one = None
+    for label, seconds, first in rows:
+        steady = objects * (records - 1) / records / (seconds - first) * 60
+        steady_one = steady_one or steady
+        lines.append(f'| {label} | {seconds:.1f} | {objects / seconds * 60:.1f} | '
+                     f'{records / seconds * 60:.1f} | {one / seconds:.2f} | {first:.1f} | '
+                     f'{steady:.1f} ({steady / steady_one:.2f}x) |')
+    lines += [
+        '',
+        f'Rerun over the complete database (every pair skipped): {resumed:.2f} s.',
+        '',
+        f'The node answering from the database (`serve_from_database`, best of 20) on '
+        f'{pathlib.Path(big).stem}: {served * 1000:.2f} ms, against {cold * 1000:.0f} ms for '
+        f'the cold plan of the same request ({cold / served:.0f} times faster).',
+        '',
+    ]
+    if ray_seconds is not None:
+        lines += [f'Ray against the pool on this machine: {ray_seconds - two:+.1f} s '
+                  f'({(ray_seconds / two - 1) * 100:+.0f} %); its first record after '
+                  f'{ray_run[2]:.1f} s against {two_first:.1f} s on the pool (the start of '
+                  'the local Ray instance and of its workers). Ray runs one task per '
+                  '(object, gripper), so it decomposes each object once per gripper; the '
+                  'pool decomposes once per object.', '']
+    # Core-seconds per record on the pool once its workers run (start-up excluded).
+    per_record = (two - two_first) / (records - 1) * 2
+    lines += [
+        '## Extrapolation to 10,000 objects x 3 grippers',
+        '',
+        f'Assumptions: objects like these (mean {mean_faces:.0f} faces; a 16k-face scan '
+        'costs about as much as the largest here), the per-record cost measured on the pool '
+        f'({per_record:.2f} core-seconds per record after the start-up), perfect scaling '
+        'over cores (records are independent; the driver writes about 1,000 records/s, far '
+        'above what the workers deliver), no failures.',
+        '',
+        '| cores | hours for 30,000 records |',
+        '|---|---|',
+    ]
+    for cores in (2, 16, 64, 256):
+        lines.append(f'| {cores} | {30000 * per_record / cores / 3600:.2f} |')
+    lines.append('')
+    out = REPO / 'bench' / 'results' / 'batch.md'
+    out.write_text('\n'.join(lines))
+    print('\n'.join(lines))
+
+
+if __name__ == '__main__':
+    main()

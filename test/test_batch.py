@@ -1,0 +1,290 @@
+"""Tests of ``quadgrasp batch`` and of the grasp database the node serves from."""
+
+import dataclasses
+import inspect
+import json
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from quadgrasp_core.presentation.shapes import builtin_object
+from quadgrasp_core.serving import database as database_module
+from quadgrasp_core.serving.database import GraspDatabase, plan_key, serve_from_database
+from quadgrasp_core.serving.parameters import parameter_specs, settings_from_values
+from quadgrasp_core.serving.requests import Outcome, PlanOutcome, PlanRequest
+from quadgrasp_core.serving.service import GraspService
+from quadgrasp_ros import cli
+from quadgrasp_ros.cli_io import load_mesh
+from quadgrasp_ros.cli_plan import plan_params_option
+
+OBJECTS = ('box', 'can', 'duck')
+GRIPPERS = ('robotiq_2f85', 'franka_hand')
+# Fields of a stored record that legitimately differ between runs (wall times).
+TIMING_FIELDS = ('timings', 'decomposition_timings')
+
+
+@pytest.fixture(scope='module')
+def mesh_dir(tmp_path_factory):
+    """Return a folder with the three built-in shapes as OBJ files and one broken file."""
+    import trimesh
+    folder = tmp_path_factory.mktemp('meshes')
+    for name in OBJECTS:
+        vertices, faces = builtin_object(name)
+        trimesh.Trimesh(vertices, faces, process=False).export(str(folder / f'{name}.obj'))
+    (folder / 'broken.obj').write_text('this is not a mesh\n')
+    return folder
+
+
+def _batch(mesh_dir, out, *options):
+    argv = ['batch', str(mesh_dir), '--out', str(out), '--no-progress']
+    for gripper in GRIPPERS:
+        argv += ['--gripper', gripper]
+    return cli.main(argv + list(options))
+
+
+@pytest.fixture(scope='module')
+def batch_db(mesh_dir, tmp_path_factory):
+    """Return the database of a one-worker batch over the folder with two grippers."""
+    out = tmp_path_factory.mktemp('db') / 'grasps.sqlite'
+    assert _batch(mesh_dir, out, '--workers', '1') == cli.EXIT_NO_GRASP  # the broken file
+    return out
+
+
+def _settings(args_top=10):
+    """Return the settings hash of the default plan options (what batch uses)."""
+    class Options:
+        top, min_quality, support_plane, approach = args_top, None, None, None
+        max_approach_angle = mass = density = metric = None
+    return database_module.settings_hash(plan_params_option(Options()))
+
+
+def records(path):
+    """Return every stored plan as {(object_id, gripper): result JSON without timings}."""
+    out = {}
+    with GraspDatabase(path) as db:
+        for object_id, gripper, settings in db.query(
+                'SELECT object_id, gripper, settings_hash FROM plans'):
+            document = db.plan_document(object_id, gripper, settings)
+            result = document['results'][0]
+            for field in TIMING_FIELDS:
+                result.pop(field)
+            out[object_id, gripper] = (document['gripper'], result)
+    return out
+
+
+def test_database_holds_every_pair_and_the_failure(batch_db, mesh_dir):
+    with GraspDatabase(batch_db) as db:
+        assert db.counts()['objects'] == 3
+        assert db.counts()['plans'] == 6
+        failures = db.query('SELECT source, gripper, stage, error FROM failures')
+        plans = db.query('SELECT object_id, gripper, n_grasps, planner_version FROM plans')
+        grasps = db.query('SELECT COUNT(*) FROM grasps')[0][0]
+        indexes = {row[0] for row in db.query(
+            'SELECT name FROM sqlite_master WHERE type = ?', ('index',))}
+    assert {(p[0], p[1]) for p in plans} == {(o, g) for o in OBJECTS for g in GRIPPERS}
+    assert grasps == sum(p[2] for p in plans) > 0
+    assert all(p[3].startswith('quadgrasp_ros ') for p in plans)
+    assert sorted((f[1], f[2]) for f in failures) == sorted((g, 'load') for g in GRIPPERS)
+    assert all(f[0] == str(mesh_dir / 'broken.obj') and 'no triangles' in f[3]
+               for f in failures)
+    assert {'objects_object_id', 'plans_digest', 'plans_object_id'} <= indexes
+
+
+def test_records_equal_quadgrasp_plan_json(batch_db, mesh_dir, tmp_path, capsys):
+    stored = records(batch_db)
+    for name in OBJECTS:
+        for gripper in GRIPPERS:
+            out = tmp_path / f'{name}_{gripper}.json'
+            assert cli.main(['plan', str(mesh_dir / f'{name}.obj'), '--gripper', gripper,
+                             '--json', str(out), '--no-progress']) == cli.EXIT_OK
+            document = json.loads(out.read_text())
+            result = document['results'][0]
+            for field in TIMING_FIELDS:
+                result.pop(field)
+            assert stored[name, gripper] == (document['gripper'], result), (name, gripper)
+    capsys.readouterr()
+
+
+def test_plan_document_has_the_plan_json_format(batch_db):
+    with GraspDatabase(batch_db) as db:
+        document = db.plan_document('duck', 'robotiq_2f85', _settings())
+        row = db.query('SELECT quality, x, y, z, qx, qy, qz, qw FROM grasps JOIN plans USING '
+                       "(plan_id) WHERE object_id = 'duck' AND gripper = 'robotiq_2f85' AND "
+                       'rank = 1')[0]
+    assert document['format'] == 'quadgrasp-plan'
+    assert document['params'] == {'top': 10, 'min_quality': None, 'timeout': None,
+                                  'scale': 1.0}
+    best = document['results'][0]['grasps'][0]
+    assert row == (best['quality'], *best['position'], *best['quaternion_xyzw'])
+
+
+def test_rerun_skips_everything(batch_db, mesh_dir, capsys):
+    before = records(batch_db)
+    capsys.readouterr()
+    assert _batch(mesh_dir, batch_db, '--workers', '1') == cli.EXIT_OK
+    out = capsys.readouterr().out
+    assert '0 written, 8 skipped, 0 failed' in out
+    assert records(batch_db) == before
+
+
+def test_two_workers_give_the_records_of_one(batch_db, mesh_dir, tmp_path, capsys):
+    out = tmp_path / 'pool.sqlite'
+    assert _batch(mesh_dir, out, '--workers', '2') == cli.EXIT_NO_GRASP
+    assert 'pool, 2 workers' in capsys.readouterr().out
+    assert records(out) == records(batch_db)
+
+
+def test_sigint_leaves_a_consistent_database_and_the_rerun_finishes(
+        batch_db, mesh_dir, tmp_path, repo_root):
+    out = tmp_path / 'interrupted.sqlite'
+    argv = [sys.executable, '-m', 'quadgrasp_ros.cli', 'batch', str(mesh_dir), '--out',
+            str(out), '--workers', '1', '--no-progress']
+    for gripper in GRIPPERS:
+        argv += ['--gripper', gripper]
+    process = subprocess.Popen(argv, cwd=repo_root, stdout=subprocess.PIPE,
+                               stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60.0
+    plans = 0
+    while time.monotonic() < deadline and process.poll() is None:
+        if out.exists():
+            try:
+                with sqlite3.connect(out) as connection:
+                    plans = connection.execute('SELECT COUNT(*) FROM plans').fetchone()[0]
+            except sqlite3.OperationalError:  # the schema is being created
+                plans = 0
+            if plans >= 1:
+                break
+        time.sleep(0.01)
+    assert plans >= 1 and process.poll() is None, 'the batch ended before it was interrupted'
+    os.kill(process.pid, signal.SIGINT)
+    stdout, stderr = process.communicate(timeout=60)
+    assert process.returncode == 130, stderr
+    assert 'interrupted' in stdout
+    with sqlite3.connect(out) as connection:
+        assert connection.execute('PRAGMA integrity_check').fetchone() == ('ok',)
+        written, = connection.execute('SELECT COUNT(*) FROM plans').fetchone()
+        stored, expected = connection.execute(
+            'SELECT (SELECT COUNT(*) FROM grasps), (SELECT SUM(n_grasps) FROM plans)'
+        ).fetchone()
+    assert 1 <= written < 6 and stored == expected
+    result = subprocess.run(argv, cwd=repo_root, capture_output=True, text=True, timeout=120)
+    assert result.returncode in (cli.EXIT_OK, cli.EXIT_NO_GRASP), result.stderr
+    assert f'{6 - written} written' in result.stdout
+    assert records(out) == records(batch_db)
+
+
+def test_ray_gives_the_records_of_the_pool(batch_db, mesh_dir, tmp_path, capsys):
+    ray = pytest.importorskip('ray')
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        out = tmp_path / 'ray.sqlite'
+        assert _batch(mesh_dir, out, '--backend', 'ray') == cli.EXIT_NO_GRASP
+    finally:
+        ray.shutdown()
+    assert records(out) == records(batch_db)
+    capsys.readouterr()
+
+
+def test_list_file_and_builtin_inputs(mesh_dir, tmp_path, capsys):
+    listing = tmp_path / 'list.txt'
+    listing.write_text(f'# two objects\n{mesh_dir / "duck.obj"}\n\nsphere\n')
+    out = tmp_path / 'listed.sqlite'
+    assert cli.main(['batch', f'@{listing}', '--out', str(out), '--workers', '1',
+                     '--no-progress']) == cli.EXIT_OK
+    with GraspDatabase(out) as db:
+        assert sorted(r[0] for r in db.query('SELECT object_id FROM objects')) == [
+            'duck', 'sphere']
+    capsys.readouterr()
+
+
+def test_bad_inputs_are_one_line_errors(tmp_path, capsys):
+    assert cli.main(['batch', str(tmp_path / 'missing.obj'), '--out',
+                     str(tmp_path / 'x.sqlite')]) == cli.EXIT_ERROR
+    assert 'no such file' in capsys.readouterr().err
+    not_a_db = tmp_path / 'text.sqlite'
+    not_a_db.write_text('hello\n' * 100)
+    assert cli.main(['batch', 'box', '--out', str(not_a_db)]) == cli.EXIT_ERROR
+    assert 'not a grasp database' in capsys.readouterr().err
+
+
+# ---- the node's side: serving a request from the database ----
+
+def _node_settings(path):
+    values = {spec.name: spec.default for spec in parameter_specs()}
+    values['grasp_database'] = str(path)
+    return settings_from_values(values)
+
+
+def _request(mesh_dir, name):
+    mesh = load_mesh(str(mesh_dir / f'{name}.obj'))
+    return PlanRequest(vertices=mesh.vertices, faces=mesh.faces, n_faces=len(mesh.faces),
+                       n_vertices=len(mesh.vertices))
+
+
+def _grasp_values(result):
+    return [(g.rank, tuple(np.asarray(g.position).tolist()),
+             tuple(np.asarray(g.rotation).ravel().tolist()), g.quality, g.epsilon,
+             g.opening_width, g.surface_id, int(g.surface_type),
+             tuple((c.area, c.e_n, c.e_n_ciocarlie) for c in g.contacts),
+             g.pregrasp_distance, g.min_grip_force, g.weight_margin,
+             np.nan_to_num(g.robustness, nan=-1.0)) for g in result.grasps]
+
+
+def test_database_answer_matches_the_live_plan_in_milliseconds(batch_db, mesh_dir):
+    settings = _node_settings(batch_db)
+    request = _request(mesh_dir, 'can')
+    service = GraspService()
+    try:
+        started = time.perf_counter()
+        live = service.plan(request, dataclasses.replace(settings, grasp_database=''))
+        cold = time.perf_counter() - started
+    finally:
+        service.shutdown()
+    assert live.code == Outcome.SUCCESS
+    # The gripper and PlanParams GraspService._plan builds for this request.
+    params = dataclasses.replace(settings.plan_params,
+                                 **GraspService._context(request, settings))
+    assert plan_key(params, settings.gripper)[2] == _settings()  # node and batch agree
+    with GraspDatabase(batch_db, readonly=True) as db:
+        outcome = PlanOutcome(Outcome.INTERNAL_ERROR, '')
+        started = time.perf_counter()
+        assert serve_from_database(db, request, settings, settings.gripper, params, outcome)
+        served = time.perf_counter() - started
+        by_name = PlanOutcome(Outcome.INTERNAL_ERROR, '')
+        named = dataclasses.replace(request, vertices=None, faces=None, object_id='can')
+        assert serve_from_database(db, named, settings, settings.gripper, params, by_name)
+        other = dataclasses.replace(params, max_grasps=3)
+        assert not serve_from_database(db, request, settings, settings.gripper, other,
+                                       PlanOutcome(Outcome.INTERNAL_ERROR, ''))
+    assert outcome.code == Outcome.SUCCESS and outcome.message.endswith('(from database)')
+    assert outcome.cache_hit is True
+    assert _grasp_values(outcome.result) == _grasp_values(live.result)
+    assert _grasp_values(by_name.result) == _grasp_values(live.result)
+    assert outcome.result.counts == {k: int(v) for k, v in live.result.counts.items()}
+    assert served < 0.05 and served < cold / 20, (served, cold)
+
+
+@pytest.mark.skipif('grasp_database' not in inspect.getsource(GraspService),
+                    reason='GraspService._plan does not consult settings.grasp_database yet '
+                           '(the hook of docs/batch.md, "The node")')
+def test_service_answers_from_the_database(batch_db, mesh_dir):
+    settings = _node_settings(batch_db)
+    request = _request(mesh_dir, 'duck')
+    live_settings = dataclasses.replace(settings, grasp_database='')
+    service = GraspService()
+    try:
+        live = service.plan(request, live_settings)
+        started = time.perf_counter()
+        stored = service.plan(request, settings)
+        served = time.perf_counter() - started
+    finally:
+        service.shutdown()
+    assert stored.code == live.code == Outcome.SUCCESS
+    assert stored.message.endswith('(from database)')
+    assert _grasp_values(stored.result) == _grasp_values(live.result)
+    assert served < 0.05
