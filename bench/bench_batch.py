@@ -151,11 +151,12 @@ def main():
         f'{platform.python_version()}, {platform.system()}. `bench/bench_batch.py`, '
         f'{time.strftime("%Y-%m-%d")}.',
         '',
-        f'CPU scaling of this machine: two pure-Python processes together do {scaling:.2f} '
-        'times the work of one in the same time (a machine with two full cores gives 2.0): '
-        'the two logical CPUs share about one core of compute, so no backend can gain much '
-        'here; the speed-up column measures the overhead of the parallel backends, not '
-        'their scaling.',
+        f'CPU scaling of this machine during the run: two pure-Python processes together '
+        f'do {scaling:.2f} times the work of one in the same time (2.0: two free cores). '
+        + ('Below 1.5 the cores are shared with other load, and no backend can gain much; '
+           'an earlier run under such load measured 0.9x for the pool.' if scaling < 1.5 else
+           'Other load on the machine changes this (an earlier run under load measured 1.13 '
+           'for this check and 0.90x for the pool).'),
         '',
         f'Inputs: {objects} objects ({"the shared meshes and " if folder else ""}'
         f'the {len(shapes.BUILTIN_OBJECTS)} built-in objects; mean {mean_faces:.0f} faces) x '
@@ -196,11 +197,11 @@ def main():
     lines += [
         '## Extrapolation to 10,000 objects x 3 grippers',
         '',
-        f'Assumptions: objects like these (mean {mean_faces:.0f} faces; a 16k-face scan '
-        'costs about as much as the largest here), the per-record cost measured on the pool '
+        f'Assumptions: objects like these (mean {mean_faces:.0f} faces), the per-record '
+        'cost measured on the pool '
         f'({per_record:.2f} core-seconds per record after the start-up), perfect scaling '
-        'over cores (records are independent; the driver writes about 1,000 records/s, far '
-        'above what the workers deliver), no failures.',
+        'over cores (records are independent; the driver only writes them), no failures, '
+        'start-up and Ray overhead neglected.',
         '',
         '| cores | hours for 30,000 records |',
         '|---|---|',

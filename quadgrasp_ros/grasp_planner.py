@@ -21,7 +21,6 @@ deeper response history than the services default (README, "ROS interface").
 import collections
 import hashlib
 import os
-import sys
 import threading
 
 from msg_adapters.markers import marker_array
@@ -45,6 +44,8 @@ from quadgrasp_core.serving.requests import PlanOutcome
 from quadgrasp_core.serving.service import GraspService
 from quadgrasp_interfaces.srv import PlanGrasps
 from quadgrasp_ros import moveit_servers
+from quadgrasp_ros.lifecycle import end_process
+from quadgrasp_ros.lifecycle import stop_node
 from rcl_interfaces.msg import SetParametersResult
 import rclpy
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
@@ -58,13 +59,13 @@ from rclpy.qos import HistoryPolicy
 from rclpy.qos import QoSPolicyKind
 from rclpy.qos import QoSProfile
 from rclpy.qos import ReliabilityPolicy
-from rclpy.utilities import get_default_context
 from shape_msgs.msg import Mesh
 from visualization_msgs.msg import MarkerArray
 
 #: Name of the node (and of its executable).
 NODE_NAME = 'grasp_planner'
-
+# Seconds between two looks of main()'s spin loop at SIGINT / SIGTERM.
+STOP_POLL = 0.05
 # Executor threads of main(): callbacks only wait on the service's workers, so these are cheap.
 EXECUTOR_THREADS = 16
 # Depth of the service's request queue: concurrent calls beyond it would be dropped by DDS.
@@ -72,11 +73,6 @@ SERVICE_QUEUE_DEPTH = 1000
 # Messages remembered by the mesh readers to drop the second copy of a latched publisher's mesh
 # (it reaches both the transient-local and the volatile reader).
 SEEN_MESH_MESSAGES = 16
-# Seconds main() waits, after shutdown, for executor threads to leave their callbacks (waiting
-# callbacks notice the shutdown within serving.service.WAIT_SLICE).
-EXIT_WAIT = 1.0
-# Seconds between two looks of main()'s spin loop at SIGINT / SIGTERM.
-STOP_POLL = 0.05
 
 # Log words for a request's object: from the cache, prepared for it, or not reached.
 _CACHE_WORDS = {True: 'cached', False: 'decomposed', None: 'no decomposition'}
@@ -271,7 +267,8 @@ class GraspPlannerNode(Node):
             self.get_logger().info(line)
         else:
             self.get_logger().warning(f'{line}: {response.message}')
-        if settings.publish_markers and outcome.result is not None:
+        if (settings.publish_markers and outcome.result is not None
+                and outcome.result.graspable is not None):  # a database answer has none
             self._submit_markers(
                 outcome.result.graspable, outcome.result.graspable_regions,
                 request.header.frame_id or settings.marker_frame, request.header.stamp,
@@ -317,55 +314,17 @@ class GraspPlannerNode(Node):
 
     # ---- shutdown ----
 
-    def destroy_node(self):
-        """Stop the worker threads, then destroy the node."""
+    def stop_workers(self):
+        """Stop the worker threads: waiting requests answer "shutting down" at once."""
         self._closing.set()
         self._service_core.shutdown()
+
+    def destroy_node(self):
+        """Stop the worker threads, then destroy the node."""
+        self.stop_workers()
         moveit_servers.detach(self._moveit)
         with self._marker_lock:
             return super().destroy_node()
-
-
-def _end_process(executor):
-    """
-    End the process at once after a clean ROS shutdown, skipping the interpreter's teardown.
-
-    By then the callbacks have left (``_stop``), the node is destroyed (its service and topics
-    leave the graph, so clients see the service go at once) and the context shut down; here
-    the context is destroyed, output is flushed, and the process exits with status 0. What is
-    skipped is the interpreter's teardown of the numerical modules (numba, scipy, fcl) and of a
-    daemon worker that may be inside a long decomposition: 0.5 s on an idle machine, more than
-    2 s on a loaded one (measured), which would break "SIGINT stops the node within 2 s".
-    """
-    executor.shutdown(timeout_sec=EXIT_WAIT)
-    get_default_context().destroy()
-    sys.stdout.flush()
-    sys.stderr.flush()
-    os._exit(0)
-
-
-def _stop(node, executor):
-    """
-    Stop in the order that keeps the context valid while callbacks still log.
-
-    The service's workers stop first (waiting callbacks answer "shutting down" within
-    ``WAIT_SLICE`` and log their line), then up to ``EXIT_WAIT`` for the callbacks to leave,
-    then the node is destroyed and the context shut down. (rclpy's own SIGTERM handler shut
-    the context down first, so a callback's last log line found the rosout publisher's
-    context invalid.)
-    """
-    if node is not None:
-        node._closing.set()
-        node._service_core.shutdown()
-    executor.shutdown(timeout_sec=EXIT_WAIT)
-    # rclpy 7.1's MultiThreadedExecutor.shutdown does not wait (it tests the flag it has just
-    # set): wait on its work tracker, which counts the callbacks in progress.
-    tracker = getattr(executor, '_work_tracker', None)
-    if tracker is not None:
-        tracker.wait(EXIT_WAIT)
-    if node is not None:
-        node.destroy_node()
-    rclpy.try_shutdown()
 
 
 def main(args=None):
@@ -373,7 +332,7 @@ def main(args=None):
     import signal
     from rclpy.signals import SignalHandlerOptions
     # The node's own signal handling: SIGINT and SIGTERM only ask the spin loop to stop, so the
-    # context stays valid until the callbacks have left (see _stop).
+    # context stays valid until the callbacks have left (see lifecycle.stop_node).
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     stop = threading.Event()
     for number in (signal.SIGINT, signal.SIGTERM):
@@ -390,8 +349,8 @@ def main(args=None):
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        _stop(node, executor)
-    _end_process(executor)
+        stop_node(node, executor)
+    end_process(executor)
 
 
 if __name__ == '__main__':

@@ -60,23 +60,6 @@ def _within(budget, elapsed):
     return elapsed <= budget * (1.0 + OVERRUN) + SLACK
 
 
-def _planner_passes_deadline(gripper):
-    """Return True when the planner hands its deadline to close_pads (planner.py change)."""
-    seen = {}
-    original = collision.ObjectGeometry.close_pads
-
-    def spy(self, *args, **kwargs):
-        seen.update(kwargs)
-        return original(self, *args, **kwargs)
-
-    collision.ObjectGeometry.close_pads = spy
-    try:
-        planner.evaluate_candidates(GraspableObject.from_mesh(*shapes.box()), gripper)
-    finally:
-        collision.ObjectGeometry.close_pads = original
-    return seen.get('deadline') is not None
-
-
 def test_soup_plan_under_a_request_deadline_stops_in_time(small_soup_object, gripper):
     # The service's way: the request's deadline is ambient around the planner call, and the
     # stage in flight (the pad closing or the checks of the candidates) stops at it.
@@ -88,8 +71,6 @@ def test_soup_plan_under_a_request_deadline_stops_in_time(small_soup_object, gri
 
 
 def test_soup_plan_with_timeout_stops_in_time(soup_object, gripper):
-    if not _planner_passes_deadline(gripper):
-        pytest.skip('planner.evaluate_candidates does not pass its deadline to close_pads yet')
     start = time.perf_counter()
     with pytest.raises(PlanningTimeout):
         planner.plan_grasps(soup_object, gripper, timeout=1.0)

@@ -112,6 +112,7 @@ def plan_params_kwargs(draw):
 
 # ---- regression tests of the intake (issue 13, defects 3 and 4) ---------------------------------
 
+
 def test_complex_string_object_and_boolean_vertices_are_mesh_errors():
     vertices, faces = shapes.sphere(radius=0.05, subdivisions=1)
     for dtype, words in ((complex, 'complex'), (str, 'strings'), (object, 'objects'),
@@ -170,6 +171,7 @@ def test_one_triangle_without_vertices_is_named_so():
 
 
 # ---- properties --------------------------------------------------------------------------------
+
 
 def _prepared(vertices, faces):
     """Return the object of a mesh, or None after a documented error."""

@@ -568,18 +568,7 @@ def _triangle_soup(n_faces, seed):
     return rng.normal(size=(3 * n_faces, 3)) * 0.05, np.arange(3 * n_faces).reshape(-1, 3)
 
 
-def _planner_checks_postures():
-    """Return True when the planner checks its deadline inside posture generation."""
-    import inspect
-    # (a second check, inside the loop over the regions, besides the one after it)
-    return inspect.getsource(core_planner.evaluate_candidates).count("'posture generation'") > 1
-
-
 def test_a_burst_of_expensive_requests_does_not_lock_out_cheap_ones(mesh):
-    if not _planner_checks_postures():
-        pytest.skip('planner.evaluate_candidates generates all postures before its first '
-                    'deadline check (1 s of Python per 5k-face soup): the planner.py change '
-                    'of issue 13')
     harness = Harness()
     try:
         vertices, faces = mesh

@@ -70,7 +70,7 @@ import time
 
 import numpy as np
 from quadgrasp_core.decomposition.surfaces import principal_curvatures_at, SurfaceType
-from quadgrasp_core.errors import ParameterError, PlanningTimeout
+from quadgrasp_core.errors import Deadline, ParameterError
 from quadgrasp_core.grasping import approach
 from quadgrasp_core.grasping import contact as contact_module
 from quadgrasp_core.grasping import quality as quality_module
@@ -91,25 +91,15 @@ from quadgrasp_core.objects import GraspableObject
 _METRICS = {'l1': 'epsilon_l1', 'linf': 'epsilon_linf'}
 
 
-class _Deadline:
-    """The end of a request's time budget, checked between and inside the stages."""
-
-    def __init__(self, start, timeout):
-        if timeout is None:
-            self.end = math.inf
-        else:
-            if (isinstance(timeout, bool) or not isinstance(timeout, (int, float, np.floating))
-                    or not math.isfinite(timeout) or timeout <= 0.0):
-                raise ParameterError(f'timeout must be a finite number of seconds > 0 or None, '
-                                     f'got {timeout!r}')
-            self.end = start + float(timeout)
-        self.timeout = timeout
-
-    def check(self, stage):
-        if time.perf_counter() > self.end:
-            raise PlanningTimeout(
-                f'planning ran out of its {self.timeout:g} s budget during {stage}; give a '
-                'longer timeout, a smaller mesh, or fewer surface types')
+def _deadline(start, timeout):
+    """Return the ``errors.Deadline`` of a plan's budget (checked between and inside stages)."""
+    if timeout is None:
+        return Deadline(math.inf)
+    if (isinstance(timeout, bool) or not isinstance(timeout, (int, float, np.floating))
+            or not math.isfinite(timeout) or timeout <= 0.0):
+        raise ParameterError(f'timeout must be a finite number of seconds > 0 or None, got '
+                             f'{timeout!r}')
+    return Deadline(start + float(timeout), budget=float(timeout))
 
 
 def graspable_regions(graspable, params=None, gripper=None):
@@ -146,8 +136,9 @@ def _d2_limits(region, point, d2):
 class _ContactModel:
     """Contact patches of both pads of feasible candidates, mesh-based or analytic."""
 
-    def __init__(self, graspable, gripper, params):
+    def __init__(self, graspable, gripper, params, deadline=None):
         self.graspable = graspable
+        self.deadline = deadline
         self.regions = graspable.regions
         self.labels = np.asarray(graspable.face_labels, dtype=np.int64)
         self.gripper = gripper
@@ -157,7 +148,7 @@ class _ContactModel:
     def _mesh_patches(self, centres, normals, xs):
         return self.graspable.mesh_contact.patches(
             centres, normals, xs, self.pad_size, self.gripper.indentation_depth,
-            self.gripper.pad_stiffness)
+            self.gripper.pad_stiffness, deadline=self.deadline)
 
     def patches(self, centres, normals, xs, points, faces):
         """
@@ -255,7 +246,7 @@ def evaluate_candidates(graspable, gripper, params=None, timeout=None):
     gravity (``ranking.select_grasps``).
     """
     start = time.perf_counter()
-    deadline = _Deadline(start, timeout)
+    deadline = _deadline(start, timeout)
     if not isinstance(graspable, GraspableObject):
         raise ParameterError(
             f'graspable must be an objects.GraspableObject, got {type(graspable).__name__}; '
@@ -277,6 +268,7 @@ def evaluate_candidates(graspable, gripper, params=None, timeout=None):
     postures = []
     plane = params.support_plane
     for region, frame in regions:
+        deadline.check('posture generation')
         if SurfaceType(int(region.surface_type)) in GRASPABLE_TYPES:
             postures.extend(postures_for_region(region, gripper, graspable.mesh))
             if frame is not None:
@@ -310,7 +302,8 @@ def evaluate_candidates(graspable, gripper, params=None, timeout=None):
     if candidates:
         geometry = graspable.geometry
         closed = geometry.close_pads(gripper, np.array([p.position for p in candidates]),
-                                     np.array([p.rotation for p in candidates]))
+                                     np.array([p.rotation for p in candidates]),
+                                     deadline=deadline, skip_unusable=True)
         deadline.check('closing the pads on the mesh')
         standoff = standoff_of(gripper, params)
         for i, posture in enumerate(candidates):
@@ -327,7 +320,7 @@ def evaluate_candidates(graspable, gripper, params=None, timeout=None):
     stage = time.perf_counter()
     scored = []
     if feasible:
-        contact_model = _ContactModel(graspable, gripper, params)
+        contact_model = _ContactModel(graspable, gripper, params, deadline)
         pads = [_pad_frames(closed, i, posture.rotation) for posture, i in feasible]
         patches = contact_model.patches(
             np.concatenate([pad['centres'] for pad in pads]),

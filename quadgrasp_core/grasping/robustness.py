@@ -55,6 +55,8 @@ from quadgrasp_core.errors import PlanningTimeout
 from quadgrasp_core.grasping import weight
 from scipy.spatial.transform import Rotation
 
+#: Samples between two deadline checks in the per-sample loops (collision boxes, patches).
+CHECK_EVERY = 16
 #: Grasps whose samples are evaluated in one batch (the deadline is checked between batches).
 BATCH_GRASPS = 4
 #: Cells per pad of the samples' mesh contact patches (the planner uses 24 x 24,
@@ -144,7 +146,7 @@ def _passing(batch, graspable, gripper, params, context, deadline):
     d = gripper.indentation_depth
 
     # 1. Re-close the pads on the mesh.
-    closed = graspable.geometry.close_pads(gripper, positions, rotations)
+    closed = graspable.geometry.close_pads(gripper, positions, rotations, deadline=deadline)
     width = closed['width']
     ok = (np.all(np.isfinite(closed['offset']), axis=1) & np.isfinite(width)
           & (width <= gripper.max_opening) & (width - 2.0 * d >= gripper.min_opening))
@@ -166,9 +168,11 @@ def _passing(batch, graspable, gripper, params, context, deadline):
         patches = graspable.mesh_contact.patches(
             pad_centres.reshape(-1, 3), pad_normals.reshape(-1, 3), pad_xs.reshape(-1, 3),
             (gripper.pad_width, gripper.pad_length), d, gripper.pad_stiffness,
-            resolution=SAMPLE_MESH_RESOLUTION)
+            resolution=SAMPLE_MESH_RESOLUTION, deadline=deadline)
         field = 'e_n_ciocarlie' if params.e_n_model == 'ciocarlie' else 'e_n'
         for j, row in enumerate(rows):
+            if j % CHECK_EVERY == 0:
+                _check(deadline)
             pair = patches[2 * j:2 * j + 2]
             values = np.array([getattr(p, field) for p in pair], dtype=np.float64)
             if (all(p.in_contact and p.area > 0.0 for p in pair)
@@ -182,7 +186,9 @@ def _passing(batch, graspable, gripper, params, context, deadline):
 
     # 3. Fingers and palm (per sample; the cheapest first: only samples still passing).
     geometry = graspable.geometry
-    for row in np.flatnonzero(ok):
+    for count, row in enumerate(np.flatnonzero(ok)):
+        if count % CHECK_EVERY == 0:
+            _check(deadline)
         if geometry.collides(gripper, closed['position'][row], rotations[row], width[row],
                              clearance=d):
             ok[row] = False

@@ -57,6 +57,7 @@ from quadgrasp_core.grasping import ranking
 from quadgrasp_core.grasping.reach import support_plane_from_coefficients, SupportPlane
 from quadgrasp_core.grasping.rejections import no_grasp_explanation, no_surface_explanation
 from quadgrasp_core.objects import GraspableObject
+from quadgrasp_core.serving.database import GraspDatabase, serve_from_database
 from quadgrasp_core.serving.requests import Outcome, PlanOutcome, RequestFailure
 from quadgrasp_core.serving.workers import Workers, WorkersBusy
 
@@ -140,6 +141,7 @@ class GraspService:
         self._selections = collections.OrderedDict()
         self._topic_mesh = None
         self._topic_error = None
+        self._grasp_database = None
         self._release_timer = None
         self._decomposers = Workers(DECOMPOSITION_THREADS, 'quadgrasp-decompose',
                                     DECOMPOSITION_QUEUE)
@@ -234,6 +236,13 @@ class GraspService:
         """Apply smaller cache sizes at once (after a parameter change)."""
         with self._lock:
             self._evict(settings)
+
+    def _database(self, path):
+        """Return the grasp database of ``path``, opened once (read-only)."""
+        with self._lock:
+            if self._grasp_database is None or self._grasp_database.path != path:
+                self._grasp_database = GraspDatabase(path, readonly=True)
+            return self._grasp_database
 
     def cached_object(self, vertices, faces, settings):
         """Return the prepared object of a mesh when it is cached and ready, else None."""
@@ -356,6 +365,12 @@ class GraspService:
         params = dataclasses.replace(settings.plan_params, **changes)
         outcome.gripper, outcome.e_n_model = gripper, params.e_n_model
         deadline = time.monotonic() + timeout
+        if settings.grasp_database:
+            with self._lock:
+                topic = self._topic_mesh.digest if self._topic_mesh is not None else None
+            if serve_from_database(self._database(settings.grasp_database), request,
+                                   settings, gripper, params, outcome, topic_digest=topic):
+                return
 
         source = self._source(request, settings)
         outcome.label, outcome.n_faces = source.label, len(source.faces)
