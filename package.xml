@@ -18,6 +18,12 @@
   <exec_depend>shape_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>
+  <!--
+    Optional: the MoveIt interfaces (GraspPlanning action and service, docs/moveit.md). The
+    node runs without them (it logs "MoveIt interfaces not offered" and serves PlanGrasps).
+  -->
+  <exec_depend>grasping_msgs</exec_depend>
+  <exec_depend>moveit_msgs</exec_depend>
 
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-numpy</exec_depend>

@@ -143,7 +143,7 @@ def main():
     ray_seconds = None
     if ray_run is not None:
         ray_seconds = ray_run[0]
-        rows.append(('2 (local Ray, one task per pair)', ray_seconds, ray_run[2]))
+        rows.append(('2 (local Ray, one task per object)', ray_seconds, ray_run[2]))
     lines = [
         '# quadgrasp batch throughput',
         '',
@@ -190,8 +190,8 @@ def main():
                   f'({(ray_seconds / two - 1) * 100:+.0f} %); its first record after '
                   f'{ray_run[2]:.1f} s against {two_first:.1f} s on the pool (the start of '
                   'the local Ray instance and of its workers). Ray runs one task per '
-                  '(object, gripper), so it decomposes each object once per gripper; the '
-                  'pool decomposes once per object.', '']
+                  'object, which decomposes it once for all its grippers, like a pool '
+                  'job.', '']
     # Core-seconds per record on the pool once its workers run (start-up excluded).
     per_record = (two - two_first) / (records - 1) * 2
     lines += [

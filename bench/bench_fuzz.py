@@ -205,6 +205,11 @@ def main():
         'GraspableObject.from_mesh', 'plan_grasps', 'PlanParams', 'Gripper.with_overrides',
         'mesh_arrays_from_cdr', 'core_request + GraspService.plan'))
     service, config = hostile._service()
+    # Warm up once per object: the first plan in a process loads the numba kernels from their
+    # cache and builds the object's ray scene (a one-off of up to a few hundred ms that is no
+    # deadline overrun of a request).
+    for name in ('sphere', 'box', 'can'):
+        plan_grasps(hostile._small_object(name), hostile.GRIPPER)
     classes = _classes(tallies, service, config)
     per_class = -(-args.cases // len(classes))
     profile = settings(max_examples=per_class, derandomize=False, deadline=None,

@@ -307,12 +307,15 @@ def plan_markers(decomposition, region_points, regions, frame_id, stamp, pose, p
 
     Parameters
     ----------
-    decomposition : quadgrasp_core.decomposition.Decomposition
-        Its regions are drawn as triangle lists (namespace ``regions``).
+    decomposition : quadgrasp_core.decomposition.Decomposition or None
+        Its regions are drawn as triangle lists (namespace ``regions``). None (a plan answered
+        from a grasp database, which holds no decomposition): no region markers.
     region_points : dict of int to list of Point
-        ``region_point_lists(decomposition)`` (cached by the caller).
+        ``region_point_lists(decomposition)`` (cached by the caller); unused when
+        ``decomposition`` is None.
     regions : sequence of quadgrasp_core.decomposition.surfaces.Region
-        The graspable regions, drawn as fitted surfaces (namespace ``surfaces``).
+        The graspable regions, drawn as fitted surfaces (namespace ``surfaces``); may be empty
+        (the grasps' gripper outlines alone).
     frame_id : str
         Frame of the markers.
     stamp : builtin_interfaces.msg.Time
@@ -331,8 +334,9 @@ def plan_markers(decomposition, region_points, regions, frame_id, stamp, pose, p
     """
     translation, rotation = pose if pose is not None else (np.zeros(3), np.eye(3))
     region_pose = pose_msg(translation, quaternions_from_matrices(rotation))
+    shown = decomposition.regions if decomposition is not None else ()
     markers = [region_marker(region.id, region.surface_type, region_points[region.id],
-                             frame_id, stamp, region_pose) for region in decomposition.regions]
+                             frame_id, stamp, region_pose) for region in shown]
     markers += [surface_marker(region, frame_id, stamp, translation, rotation)
                 for region in regions]
     if plan is not None:

@@ -227,6 +227,61 @@ def plan_request(parts, object_translation=None, object_rotation=None, **fields)
                        **fields)
 
 
+def obstacle_meshes(obstacles, frame_id, mesh_translation, mesh_rotation, max_faces):
+    """
+    Return ``moveit_msgs/CollisionObject`` obstacles as meshes in the target's mesh frame.
+
+    Parameters
+    ----------
+    obstacles : sequence of moveit_msgs/CollisionObject
+        Each posed by its ``pose`` (meshes and primitives relative to it) in
+        ``header.frame_id``, which must be the request frame ``frame_id`` or empty (no tf here).
+    frame_id : str
+        The request frame (the target's ``header.frame_id``).
+    mesh_translation : (3,) float64, metres
+        The target's mesh origin in the request frame (``PlanRequest.translation``).
+    mesh_rotation : (3, 3) float64
+        The target's mesh orientation in the request frame (``PlanRequest.rotation``).
+    max_faces : int
+        Largest number of triangles of all obstacles together.
+
+    Returns
+    -------
+    tuple of (vertices (n, 3) float64 m, faces (m, 3) int64)
+        One mesh per shape, in the mesh frame (``PlanRequest.obstacles``).
+
+    Raises
+    ------
+    ParameterError, MeshError, UnsupportedShape
+        As ``object_parts`` (with the obstacle's id), or a frame other than the target's.
+
+    """
+    t_mesh = np.asarray(mesh_translation, dtype=np.float64)
+    r_mesh = np.asarray(mesh_rotation, dtype=np.float64)
+    meshes, total = [], 0
+    for obstacle in obstacles:
+        name = obstacle.id or '(no id)'
+        if obstacle.header.frame_id and frame_id and obstacle.header.frame_id != frame_id:
+            raise ParameterError(
+                f'obstacle {name} is in frame {obstacle.header.frame_id!r}, the target in '
+                f"{frame_id!r}: send the obstacles in the target's frame")
+        try:
+            parts = object_parts(obstacle.meshes, obstacle.mesh_poses, obstacle.primitives,
+                                 obstacle.primitive_poses, max_faces - total)
+            t_obj, r_obj = pose_from_msg(obstacle.pose)
+        except (MeshError, ParameterError) as exc:
+            raise type(exc)(f'obstacle {name}: {exc}') from None
+        for vertices, faces, translation, rotation in parts:
+            # Shape -> obstacle -> request frame -> mesh frame: R_M^T (R_O (R v + t) + t_O - t_M).
+            rotation_ = r_mesh.T @ r_obj @ rotation
+            offset = r_mesh.T @ (r_obj @ translation + t_obj - t_mesh)
+            vertices = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
+            meshes.append((vertices @ rotation_.T + offset,
+                           np.asarray(faces, dtype=np.int64).reshape(-1, 3)))
+            total += len(faces)
+    return tuple(meshes)
+
+
 def retreat_direction(settings):
     """
     Return the unit retreat direction (3,) in the request frame: along the support normal.

@@ -207,8 +207,8 @@ def mass_properties(vertices, faces, density=None, mass=None):
         else:
             why = 'the mesh is closed but its faces are not consistently oriented'
         warnings.append(f'{why}: volume, centre of mass and inertia are those of the convex '
-                        'hull of its vertices, which over-estimates a concave object; pass '
-                        'mass= if the mass is known')
+                        'hull of its vertices, which over-estimates a concave object; give '
+                        'the mass (request field mass, --mass) if it is known')
         volume, com, second = _integrals(*_hull(vertices))
     scale = np.max(np.ptp(vertices, axis=0))
     if not volume > 1e-12 * scale ** 3:

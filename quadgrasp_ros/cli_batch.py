@@ -7,7 +7,7 @@ The ``quadgrasp batch`` subcommand: plan many objects with several grippers into
                     [--backend pool|ray] [--address ADDR] [--retry-failed] [--top N]
                     [--scale S] [--min-quality Q] [--timeout T] [--support-plane P|lowest]
                     [--approach X,Y,Z] [--max-approach-angle RAD] [--density KG_M3]
-                    [--grip-force N] [--metric M]
+                    [--grip-force N] [--metric M] [--export FILE.parquet]
 
 INPUT is a mesh file, a folder (searched recursively for ``MESH_SUFFIXES``), a built-in object
 name, or ``@FILE``: a list file of such inputs, one per line (``#`` comments, blank lines
@@ -21,8 +21,13 @@ skipped on a rerun while its file is unchanged, unless ``--retry-failed``.
 
 Backends: ``--workers 1`` plans in this process; ``--workers N`` (default: all cores) on a
 process pool (forkserver), one job per object (decomposed once for all its grippers);
-``--backend ray`` one Ray task per (object, gripper) on a local Ray (``--workers`` CPUs) or
-the cluster at ``--address``, whose nodes must have quadgrasp installed.
+``--backend ray`` one Ray task per object (decomposed once for all its grippers, as in the
+pool) on a local Ray (``--workers`` CPUs) or the cluster at ``--address``, whose nodes must
+have quadgrasp installed.
+
+``--export FILE.parquet`` writes, after the batch (or alone, without INPUT), every grasp the
+database holds as one Parquet row with its object, gripper and settings columns
+(``GraspDatabase.export_parquet``; needs pyarrow).
 
 Exit status: 0 every pair stored; 3 some pair failed (see the summary and the ``failures``
 table); 1 an error before any work (one line on stderr); 130 interrupted (the database holds
@@ -76,7 +81,7 @@ def add_batch_parser(subparsers):
                         help='parallel workers (default: all cores; 1: in this process)')
     parser.add_argument('--backend', choices=('pool', 'ray'), default='pool',
                         help='pool: local process pool (default); ray: one Ray task per '
-                             '(object, gripper)')
+                             'object')
     parser.add_argument('--address', default=None, metavar='ADDR',
                         help='Ray cluster address (default: start a local Ray)')
     parser.add_argument('--retry-failed', action='store_true',
@@ -102,6 +107,9 @@ def add_batch_parser(subparsers):
                         help="force per finger the robot closes with (default: the gripper's)")
     parser.add_argument('--metric', default=None, choices=RANKING_METRICS,
                         help=f'ranking metric (default: {PlanParams().metric})')
+    parser.add_argument('--export', default=None, metavar='FILE.parquet',
+                        help='after the batch, write every grasp of the database as one '
+                             'Parquet row (needs pyarrow); without INPUT: export only')
     parser.add_argument('--progress', dest='progress', action='store_true', default=None,
                         help='always draw the progress bar on stderr')
     parser.add_argument('--no-progress', dest='progress', action='store_false',
@@ -352,7 +360,7 @@ class _Pool:
 
 
 class _Ray:
-    """One Ray task per job (the caller makes one job per (object, gripper))."""
+    """One Ray task per job (one object and all its grippers to plan, as in the pool)."""
 
     def __init__(self, workers, address):
         try:
@@ -476,11 +484,37 @@ def summary_table(rows):
     return ''.join(f'  {name:<{width}s}  {value}\n' for name, value in rows)
 
 
+def _check_pyarrow():
+    """Raise CliError when pyarrow (the Parquet export's optional extra) is missing."""
+    try:
+        import pyarrow.parquet  # noqa: F401
+    except ImportError as error:
+        raise CliError('--export needs the pyarrow package: pip install pyarrow==26.0.1 '
+                       f'({error})') from error
+
+
+def export_database(path, export):
+    """Write every grasp of the database ``path`` to the Parquet file ``export``; return 0."""
+    from quadgrasp_core.serving.database import DatabaseError, GraspDatabase
+    _check_pyarrow()
+    if not pathlib.Path(path).is_file():
+        raise CliError(f'--out {path}: no such grasp database to export')
+    try:
+        with GraspDatabase(path, readonly=True) as database:
+            rows = database.export_parquet(export)
+    except (DatabaseError, OSError) as error:
+        raise CliError(f'--export {export}: {error}') from error
+    print(f'quadgrasp batch: exported {plural(rows, "grasp")} of {path} to {export}')
+    return EXIT_OK
+
+
 def cmd_batch(args):
     """Run ``quadgrasp batch``; return the exit status."""
     from quadgrasp_core.serving.database import DatabaseError, GraspDatabase, settings_hash
     from quadgrasp_ros.cli_plan import plan_params_option
     _check_options(args)
+    if args.export is not None and not args.inputs and not args.lists:
+        return export_database(args.out, args.export)
     started = time.perf_counter()
     grippers = _grippers(args)
     base = plan_params_option(args)  # validates the planning options once
@@ -488,6 +522,8 @@ def cmd_batch(args):
     items = collect_inputs(args.inputs, args.lists)
     if not items:
         raise CliError('no input meshes: give mesh files, folders or @LIST files')
+    if args.export is not None:
+        _check_pyarrow()
     try:
         database = GraspDatabase(args.out)
     except (DatabaseError, OSError) as error:
@@ -519,9 +555,7 @@ def cmd_batch(args):
         job = {'item': item, 'scale': args.scale, 'base': base, 'lowest': lowest,
                'timeout': args.timeout, 'options': options, 'version': version,
                'failure_key': failure_key}
-        if args.backend == 'ray':
-            jobs += [dict(job, grippers=[pair]) for pair in todo]
-        elif todo:
+        if todo:
             jobs.append(dict(job, grippers=todo))
     workers = args.workers or os.cpu_count() or 1
     pairs = sum(len(job['grippers']) for job in jobs)
@@ -589,4 +623,6 @@ def cmd_batch(args):
     sys.stdout.flush()
     if interrupted:
         return EXIT_INTERRUPTED
+    if args.export is not None:
+        export_database(args.out, args.export)
     return EXIT_NO_GRASP if failed else EXIT_OK

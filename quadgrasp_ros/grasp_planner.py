@@ -267,8 +267,8 @@ class GraspPlannerNode(Node):
             self.get_logger().info(line)
         else:
             self.get_logger().warning(f'{line}: {response.message}')
-        if (settings.publish_markers and outcome.result is not None
-                and outcome.result.graspable is not None):  # a database answer has none
+        if settings.publish_markers and outcome.result is not None:
+            # A database answer has no decomposition (graspable None): its grasps only.
             self._submit_markers(
                 outcome.result.graspable, outcome.result.graspable_regions,
                 request.header.frame_id or settings.marker_frame, request.header.stamp,
@@ -299,15 +299,20 @@ class GraspPlannerNode(Node):
 
     def _build_and_publish_markers(self, graspable, regions, frame_id, stamp, pose, plan,
                                    gripper):
-        """Publish regions, fitted surfaces (of ``regions``) and the grasps of a plan."""
+        """
+        Publish regions, fitted surfaces (of ``regions``) and the grasps of a plan.
+
+        ``graspable`` None (a database answer): the grasps' gripper outlines alone.
+        """
         if stamp is None:
             stamp = self.get_clock().now().to_msg()
         # Triangle corners of the regions, as Point objects, for the last object drawn only
         # (they cost about 100 bytes per corner).
-        if self._region_points[0] is not graspable:
+        if graspable is not None and self._region_points[0] is not graspable:
             self._region_points = (graspable, region_point_lists(graspable.decomposition))
-        markers = plan_markers(graspable.decomposition, self._region_points[1], regions,
-                               frame_id, stamp, pose, plan, gripper)
+        markers = plan_markers(None if graspable is None else graspable.decomposition,
+                               self._region_points[1], regions, frame_id, stamp, pose, plan,
+                               gripper)
         with self._marker_lock:
             if self.context.ok() and not self._closing.is_set():
                 self._marker_publisher.publish(marker_array(markers))

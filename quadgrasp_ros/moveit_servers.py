@@ -7,25 +7,33 @@ says which are missing otherwise):
 - action ``grasp_planning`` (``grasping_msgs/action/GraspPlanning``, parameter
   ``moveit.action_name``): the goal's ``Object`` (meshes and/or solid primitives with their
   poses, in ``object.header.frame_id``) is planned on; feedback carries the grasps found so far
-  (sent once the plan is done, before the result); a cancel request ends the goal as canceled
-  within ``CANCEL_POLL`` seconds (the object's decomposition keeps running on its worker and is
-  cached for the next goal); the result holds the ``moveit_msgs/Grasp`` list, best first.
+  (twice: the evaluated candidates before the selection, then the final grasps, before the
+  result); a cancel request stops the goal's planning (``PlanRequest.cancel``) and ends it as
+  canceled within about ``CANCEL_POLL`` seconds plus one planner check (the object's
+  decomposition keeps running on its worker and is cached for the next goal); the result holds
+  the ``moveit_msgs/Grasp`` list, best first.
   grasping_msgs' result has no error field: a failed goal is aborted with an empty list and
   the reason in the node's log.
 - service ``plan_moveit_grasps`` (``moveit_msgs/srv/GraspPlanning``, parameter
   ``moveit.service_name``): ``target`` is a ``moveit_msgs/CollisionObject`` (meshes and
-  primitives posed by ``target.pose``); ``error_code`` (``moveit_msgs/MoveItErrorCodes``, with
-  ``message``) tells the outcome.
+  primitives posed by ``target.pose``); ``movable_obstacles`` (CollisionObjects in the
+  target's frame) become meshes in the target's mesh frame (``PlanRequest.obstacles``), which
+  no gripper part may touch at the grasp or along its approach; ``error_code``
+  (``moveit_msgs/MoveItErrorCodes``, with ``message``) tells the outcome.
 
 Both build a ``serving.requests.PlanRequest`` (``msg_adapters.moveit.plan_request``) and call
 the same ``GraspService.plan`` as ``PlanGrasps``, with the node's current settings; the grasps
 become messages with the settings' end effector (``msg_adapters.moveit.grasp_msgs``).
 """
 
+import dataclasses
 import threading
+import types
 
 # Seconds between checks for a cancel request while a goal is planned.
 CANCEL_POLL = 0.02
+# Seconds a canceled goal waits for its plan to stop before it answers (it takes ~10 ms).
+CANCEL_JOIN = 1.0
 
 _MISSING_HINT = ('install ros-jazzy-moveit-msgs and ros-jazzy-grasping-msgs, or build them '
                  'from ../shared/ros-interfaces with scripts/setup.sh')
@@ -102,6 +110,19 @@ class MoveItServers:
         except (moveit.MeshError, moveit.ParameterError, ValueError) as exc:
             return None, (moveit.MoveItErrorCodes.FAILURE, f'invalid object: {exc}')
 
+    def _with_obstacles(self, core, obstacles, frame_id, settings):
+        """Return (the request with the obstacles in its mesh frame, None) or (None, error)."""
+        moveit = self._moveit
+        try:
+            meshes = moveit.obstacle_meshes(obstacles, frame_id, core.translation,
+                                            core.rotation, settings.max_mesh_faces)
+        except moveit.UnsupportedShape as exc:
+            return None, (moveit.MoveItErrorCodes.UNRECOGNIZED_GOAL_TYPE,
+                          f'invalid movable_obstacles: {exc}')
+        except (moveit.MeshError, moveit.ParameterError, ValueError) as exc:
+            return None, (moveit.MoveItErrorCodes.FAILURE, f'invalid movable_obstacles: {exc}')
+        return dataclasses.replace(core, obstacles=meshes), None
+
     def _messages(self, outcome, header, object_id, settings):
         """Return the ``moveit_msgs/Grasp`` list of an outcome."""
         moveit = self._moveit
@@ -136,7 +157,24 @@ class MoveItServers:
             goal_handle.abort()
             return action.Result()
         done = threading.Event()
+        cancel = threading.Event()
         box = {}
+
+        def candidates(evaluated, gripper):
+            # First feedback: the candidates that passed the object-frame checks, best epsilon
+            # first (not yet checked against the support plane, approach cone and weight).
+            if cancel.is_set():
+                return
+            limit = request.max_grasps or settings.plan_params.max_grasps
+            partial = types.SimpleNamespace(
+                result=types.SimpleNamespace(grasps=list(evaluated.candidates)[:limit]),
+                gripper=gripper, translation=request.translation, rotation=request.rotation,
+                label=request.object_id)
+            found = self._messages(partial, obj.header, obj.name, settings)
+            if found:
+                goal_handle.publish_feedback(action.Feedback(grasps=found))
+
+        request = dataclasses.replace(request, cancel=cancel, on_candidates=candidates)
 
         def plan():
             box['outcome'] = self._core.plan(request, settings)
@@ -145,11 +183,13 @@ class MoveItServers:
         threading.Thread(target=plan, name='quadgrasp-moveit-goal', daemon=True).start()
         while not done.wait(CANCEL_POLL):
             if goal_handle.is_cancel_requested or self._closing.is_set():
+                cancel.set()  # the plan stops at its next check and frees its thread
+                done.wait(CANCEL_JOIN)
                 goal_handle.canceled()
                 self._node.get_logger().info(
                     f'grasp_planning: goal {bytes(goal_handle.goal_id.uuid).hex()[:8]} '
-                    'canceled (a running decomposition finishes in the background and stays '
-                    'cached)')
+                    'canceled: its planning stopped (a running decomposition finishes in the '
+                    'background and stays cached)')
                 return action.Result()
         outcome = box['outcome']
         grasps = self._messages(outcome, obj.header, obj.name, settings)
@@ -157,7 +197,7 @@ class MoveItServers:
         if not grasps:
             goal_handle.abort()
             return action.Result()
-        goal_handle.publish_feedback(action.Feedback(grasps=grasps))
+        goal_handle.publish_feedback(action.Feedback(grasps=grasps))  # the final grasps
         goal_handle.succeed()
         return action.Result(grasps=grasps)
 
@@ -170,6 +210,9 @@ class MoveItServers:
         target = request.target
         shapes = (target.meshes, target.mesh_poses, target.primitives, target.primitive_poses)
         core, error = self._request(shapes, target.id, target.pose)
+        if error is None and request.movable_obstacles:
+            core, error = self._with_obstacles(core, request.movable_obstacles,
+                                               target.header.frame_id, settings)
         if error is not None:
             response.error_code = moveit.error_code_msg(*error)
             self._node.get_logger().warning(f'plan_moveit_grasps: {error[1]}')
@@ -177,9 +220,10 @@ class MoveItServers:
         outcome = self._core.plan(core, settings)
         response.grasps = self._messages(outcome, target.header, target.id, settings)
         message = outcome.message.splitlines()[0] if outcome.message else ''
-        if request.movable_obstacles:
-            message += ('; note: movable_obstacles are not checked (only the target and the '
-                        "node's support plane)")
+        if request.movable_obstacles and outcome.result is not None:
+            message += (f'; {len(request.movable_obstacles)} movable_obstacles checked: '
+                        f'{outcome.result.counts.get("rejected_obstacle", 0)} candidates '
+                        'rejected')
         response.error_code = moveit.error_code_msg(outcome.code, message)
         self._log('plan_moveit_grasps', outcome, len(response.grasps))
         return response

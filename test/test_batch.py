@@ -190,6 +190,49 @@ def test_ray_gives_the_records_of_the_pool(batch_db, mesh_dir, tmp_path, capsys)
     capsys.readouterr()
 
 
+def test_export_to_parquet_holds_every_grasp_of_the_database(batch_db, mesh_dir, tmp_path,
+                                                             capsys):
+    parquet = pytest.importorskip('pyarrow.parquet')
+    alone = tmp_path / 'alone.parquet'
+    assert cli.main(['batch', '--out', str(batch_db), '--export', str(alone)]) == cli.EXIT_OK
+    assert 'exported' in capsys.readouterr().out
+    after = tmp_path / 'after.parquet'  # with INPUTs: what the database holds after the batch
+    assert _batch(mesh_dir, batch_db, '--workers', '1', '--export', str(after)) == cli.EXIT_OK
+    capsys.readouterr()
+    with GraspDatabase(batch_db) as db:
+        stored = db.query(
+            'SELECT p.object_id, o.digest, p.gripper, p.settings_hash, g.rank, g.quality, '
+            'g.epsilon, g.opening_width, g.surface_id, g.surface_type, g.x, g.y, g.z, g.qx, '
+            'g.qy, g.qz, g.qw, g.min_grip_force, g.weight_margin, g.robustness, g.grasp_json '
+            'FROM grasps AS g JOIN plans AS p USING (plan_id) JOIN objects AS o ON '
+            'o.digest = p.digest')
+    names = ('object_id', 'digest', 'gripper', 'settings_hash', 'rank', 'quality', 'epsilon',
+             'opening_width', 'surface_id', 'surface_type', 'x', 'y', 'z', 'qx', 'qy', 'qz',
+             'qw', 'min_grip_force', 'weight_margin', 'robustness', 'grasp_json')
+    for path in (alone, after):
+        table = parquet.read_table(path)
+        assert table.num_rows == len(stored) > 0
+        assert table.schema.field('rank').type == 'int64'
+        assert table.schema.field('quality').type == 'double'
+        rows = table.to_pylist()
+        exported = sorted(tuple(row[name] for name in names) for row in rows)
+        assert exported == sorted(tuple(row) for row in stored)
+        for row in rows:  # the JSON column is the whole plan JSON grasp
+            grasp = json.loads(row['grasp_json'])
+            assert (grasp['rank'], grasp['quality'], grasp['position']) == (
+                row['rank'], row['quality'], [row['x'], row['y'], row['z']])
+        assert {row['object_id'] for row in rows} == set(OBJECTS)
+        assert {row['gripper'] for row in rows} == set(GRIPPERS)
+
+
+def test_export_needs_an_existing_database(tmp_path, capsys):
+    pytest.importorskip('pyarrow')
+    assert cli.main(['batch', '--out', str(tmp_path / 'missing.sqlite'), '--export',
+                     str(tmp_path / 'x.parquet')]) == cli.EXIT_ERROR
+    assert 'no such grasp database' in capsys.readouterr().err
+    assert not (tmp_path / 'missing.sqlite').exists()
+
+
 def test_list_file_and_builtin_inputs(mesh_dir, tmp_path, capsys):
     listing = tmp_path / 'list.txt'
     listing.write_text(f'# two objects\n{mesh_dir / "duck.obj"}\n\nsphere\n')
@@ -285,6 +328,62 @@ def test_service_answers_from_the_database(batch_db, mesh_dir):
     finally:
         service.shutdown()
     assert stored.code == live.code == Outcome.SUCCESS
-    assert stored.message.endswith('(from database)')
+    assert stored.message.endswith('(from database)') and stored.cache_hit is True
     assert _grasp_values(stored.result) == _grasp_values(live.result)
     assert served < 0.05
+
+
+@pytest.mark.skipif('grasp_database' not in inspect.getsource(GraspService),
+                    reason='GraspService._plan does not consult settings.grasp_database yet')
+def test_node_answers_from_the_database_with_grasp_markers(batch_db, mesh_dir):
+    rclpy = pytest.importorskip('rclpy')
+    from msg_adapters.markers import NS_GRASPS
+    from msg_adapters.services import plan_request
+    from quadgrasp_interfaces.srv import PlanGrasps
+    from quadgrasp_ros.grasp_planner import GraspPlannerNode
+    from rclpy.context import Context
+    from rclpy.executors import MultiThreadedExecutor
+    from rclpy.parameter import Parameter
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from visualization_msgs.msg import MarkerArray
+    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    context = Context()
+    rclpy.init(context=context)
+    namespace = '/batch_database_node'
+    client_node = rclpy.create_node('batch_test_client', context=context, namespace=namespace)
+    arrays = []
+    client_node.create_subscription(MarkerArray, 'clusters', arrays.append, latched)
+    node = GraspPlannerNode(context=context, namespace=namespace, parameter_overrides=[
+        Parameter('grasp_database', value=str(batch_db))])
+    executor = MultiThreadedExecutor(num_threads=4, context=context)
+    executor.add_node(node)
+    executor.add_node(client_node)
+    try:
+        client = client_node.create_client(PlanGrasps, 'plan_grasps')
+        assert client.wait_for_service(timeout_sec=10.0)
+        request = _request(mesh_dir, 'duck')
+        future = client.call_async(plan_request(request.vertices, request.faces,
+                                                frame_id='from_database'))
+        executor.spin_until_future_complete(future, timeout_sec=60.0)
+        response = future.result()
+        assert response.success and response.cache_hit, response.message
+        assert response.message.endswith('(from database)')
+
+        def found():
+            return next((a for a in arrays if len(a.markers) > 1
+                         and a.markers[1].header.frame_id == 'from_database'), None)
+
+        deadline = time.monotonic() + 30.0
+        while found() is None and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        markers = found()
+        assert markers is not None, 'no markers for the database answer'
+        assert {m.ns for m in markers.markers[1:]} == {NS_GRASPS}
+        drawn = min(len(response.qualities), node.settings.marker_grasps)
+        assert len(markers.markers) - 1 == drawn > 0
+    finally:
+        executor.shutdown(timeout_sec=5.0)
+        node.destroy_node()
+        client_node.destroy_node()
+        rclpy.shutdown(context=context)

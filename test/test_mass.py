@@ -95,7 +95,7 @@ def test_open_mesh_falls_back_to_the_convex_hull():
     props = mass.mass_properties(vertices, open_faces, mass=1.0)
     assert not props.closed
     assert 'not closed' in props.warning and 'convex hull' in props.warning
-    assert 'mass=' in props.warning
+    assert 'give the mass' in props.warning
     assert props.volume == pytest.approx(np.prod(SIZE), rel=1e-12)
     np.testing.assert_allclose(props.inertia, _box_inertia(1.0, SIZE), rtol=1e-12, atol=1e-18)
 

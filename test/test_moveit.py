@@ -320,6 +320,40 @@ def _bumpy_spheres(count):
     return np.concatenate(blocks), np.concatenate(faces)
 
 
+def _planners_idle(node):
+    core = node._service_core
+    return (core._planners.idle == core._planners.count
+            and core._quick.idle == core._quick.count)
+
+
+def test_a_cancelled_goal_stops_its_candidate_evaluation(ros):
+    from rclpy.parameter import Parameter
+    node, client = ros
+    core = node._service_core
+    vertices, faces = _bumpy_spheres(1)
+    obj = _object(vertices * 0.5, faces, name='bumpy')
+    _, handle = _send(client, obj, [])
+    assert _wait(handle.get_result_async(), 60.0).status == 4  # decomposition now cached
+    plans = len(core._plans)
+    # New candidate parameters: the next goal evaluates the candidates again (0.3-1 s).
+    assert node.set_parameters([Parameter('friction_edges', value=12)])[0].successful
+    _, handle = _send(client, obj, [])
+    deadline = time.monotonic() + 5.0
+    while _planners_idle(node):  # wait until its evaluation runs on a planning thread
+        assert time.monotonic() < deadline, 'the evaluation never started'
+        time.sleep(0.002)
+    time.sleep(0.03)
+    start = time.monotonic()
+    _wait(handle.cancel_goal_async(), 10.0)
+    response = _wait(handle.get_result_async(), 10.0)
+    assert response.status == 5 and not response.result.grasps  # GoalStatus.STATUS_CANCELED
+    while not _planners_idle(node):
+        assert time.monotonic() - start < 0.25, 'the cancelled evaluation kept its thread'
+        time.sleep(0.002)
+    # The evaluation stopped (a finished one would be cached as a plan).
+    assert len(core._plans) == plans
+
+
 def test_a_cancelled_goal_stops_early(ros):
     node, client = ros
     vertices, faces = _bumpy_spheres(4)
@@ -332,6 +366,127 @@ def test_a_cancelled_goal_stops_early(ros):
     assert time.monotonic() - start < 2.0
     assert response.status == 5  # GoalStatus.STATUS_CANCELED
     assert not response.result.grasps and not feedback
+
+
+def test_feedback_comes_before_and_after_the_selection(ros):
+    from shape_msgs.msg import SolidPrimitive
+    node, client = ros
+    box = SolidPrimitive(type=SolidPrimitive.BOX, dimensions=[0.05, 0.06, 0.1])
+    feedback = []
+    _, handle = _send(client, _object(primitives=[box], name='fb'), feedback)
+    response = _wait(handle.get_result_async(), 60.0)
+    assert response.status == 4 and len(feedback) == 2
+    final = [g.id for g in response.result.grasps]
+    assert [g.id for g in feedback[-1][1].feedback.grasps] == final
+    # The first: the evaluated candidates before the selection (as many as max_grasps).
+    assert 0 < len(feedback[0][1].feedback.grasps) <= node.settings.plan_params.max_grasps
+
+
+# ---- obstacles ----
+
+def test_obstacles_are_validated_hashable_and_reject_grasps():
+    from quadgrasp_core.grasping import planner
+    from quadgrasp_core.grasping import ranking
+    from quadgrasp_core.grasping.results import Obstacle
+    from quadgrasp_core.grasping.results import PlanParams
+    from quadgrasp_core.objects import GraspableObject
+    vertices, faces = shapes.box((0.05, 0.06, 0.1))
+    wall = shapes.box((0.04, 0.3, 0.3))
+    wall = (wall[0] + [0.05, 0.0, -0.05], wall[1])  # 5 mm beside the +x face
+    params = PlanParams(obstacles=[wall])
+    assert isinstance(params.obstacles[0], Obstacle)
+    assert hash(params) == hash(PlanParams(obstacles=(Obstacle(*wall),)))
+    assert params.candidate_key() == PlanParams().candidate_key()
+    for bad in ([(np.full((3, 3), np.nan), [[0, 1, 2]])], [(np.eye(3), [[0, 1, 5]])],
+                [(np.eye(3)[:, :2], [[0, 1, 2]])], [np.eye(3)]):
+        with pytest.raises(ParameterError, match='obstacle'):
+            PlanParams(obstacles=bad)
+    gripper = load_gripper('franka_hand')
+    evaluated = planner.evaluate_candidates(GraspableObject.from_mesh(vertices, faces), gripper)
+    free = ranking.select_grasps(evaluated, gripper, PlanParams())
+    blocked = ranking.select_grasps(evaluated, gripper, params)
+    assert blocked.counts['rejected_obstacle'] > 0 and free.counts['rejected_obstacle'] == 0
+    assert 0 < len(blocked.grasps) < len(free.grasps)
+    assert all(g.rotation[0, 2] > -0.5 for g in blocked.grasps)  # none comes from +x
+    far = ranking.select_grasps(evaluated, gripper, PlanParams(
+        obstacles=[(wall[0] + [1.0, 0.0, 0.0], wall[1])]))
+    assert [g.candidate_index for g in far.grasps] == [g.candidate_index for g in free.grasps]
+
+
+def _gripper_points(gripper, width, standoff):
+    """Return points (k, 3) filling the fingers and palm on the approach (gripper frame)."""
+    grid = np.linspace(0.0, 1.0, 5)
+    points = []
+    for lo, hi in (((-gripper.finger_width / 2, width / 2, gripper.palm_z),
+                    (gripper.finger_width / 2, width / 2 + gripper.finger_thickness,
+                     gripper.fingertip_z)),
+                   ((-gripper.palm_depth / 2, -gripper.palm_width / 2,
+                     gripper.palm_z - gripper.palm_thickness),
+                    (gripper.palm_depth / 2, gripper.palm_width / 2, gripper.palm_z))):
+        lo, hi = np.array(lo), np.array(hi)
+        cube = np.stack(np.meshgrid(grid, grid, grid), -1).reshape(-1, 3)
+        box = lo + cube * (hi - lo)
+        points += [box, box * [1.0, -1.0, 1.0]]
+    points = np.concatenate(points)
+    # Along the approach: the same points moved back up to the standoff.
+    return np.concatenate([points - [0.0, 0.0, s] for s in np.linspace(0.0, standoff, 11)])
+
+
+def test_service_movable_obstacles_keep_the_gripper_off_them(ros):
+    from moveit_msgs.msg import CollisionObject
+    from moveit_msgs.msg import MoveItErrorCodes
+    from moveit_msgs.srv import GraspPlanning
+    from msg_adapters.poses import pose_msg
+    from shape_msgs.msg import SolidPrimitive
+    import re
+    node, client = ros
+    service = client.create_client(GraspPlanning, 'plan_moveit_grasps')
+    assert service.wait_for_service(timeout_sec=10.0)
+    # The target turned 90 degrees about z: its 0.06 m side along world x, 0.3 <= x <= 0.33.
+    target = CollisionObject(id='box', primitives=[
+        SolidPrimitive(type=SolidPrimitive.BOX, dimensions=[0.05, 0.06, 0.1])])
+    target.header.frame_id = 'table'
+    target.pose = pose_msg((0.3, 0.1, 0.05), (0.0, 0.0, 0.7071068, 0.7071068))
+    wall_size = np.array([0.04, 0.3, 0.3])
+    wall_centre = np.array([0.3 + 0.03 + 0.005 + 0.02, 0.1, 0.1])  # 5 mm beside, on +x
+
+    def wall(centre):
+        obstacle = CollisionObject(id='wall', primitives=[
+            SolidPrimitive(type=SolidPrimitive.BOX, dimensions=wall_size.tolist())])
+        obstacle.header.frame_id = 'table'
+        obstacle.pose = pose_msg(centre, (0.0, 0.0, 0.0, 1.0))
+        return obstacle
+
+    def call(obstacles):
+        answer = _wait(service.call_async(GraspPlanning.Request(
+            target=target, movable_obstacles=obstacles)), 60.0)
+        assert answer.error_code.val == MoveItErrorCodes.SUCCESS, answer.error_code.message
+        return answer
+
+    free = call([])
+    near = call([wall(wall_centre)])
+    far = call([wall(wall_centre + [1.0, 0.0, 0.0])])
+    rejected = int(re.search(r'(\d+) candidates rejected', near.error_code.message).group(1))
+    assert rejected > 0
+    assert 0 < len(near.grasps) < len(free.grasps)
+    assert [g.id for g in far.grasps] == [g.id for g in free.grasps]
+    end_effector = node.settings.end_effector
+    gripper = node.settings.gripper
+    tcp = Rotation.from_quat(end_effector.tcp_quaternion)
+    lower, upper = wall_centre - wall_size / 2, wall_centre + wall_size / 2
+    for grasp in near.grasps:
+        pose = grasp.grasp_pose.pose
+        parent = Rotation.from_quat([pose.orientation.x, pose.orientation.y,
+                                     pose.orientation.z, pose.orientation.w])
+        origin = np.array([pose.position.x, pose.position.y, pose.position.z])
+        rotation = parent * tcp
+        position = origin + parent.apply(end_effector.tcp_translation)
+        assert rotation.apply([0.0, 0.0, 1.0])[0] > -0.5  # not approaching from the wall
+        width = float(end_effector.widths(grasp.grasp_posture.points[0].positions)[0])
+        points = position + rotation.apply(_gripper_points(
+            gripper, width, grasp.pre_grasp_approach.desired_distance))
+        inside = np.all((points > lower) & (points < upper), axis=1)
+        assert not inside.any(), f'{grasp.id}: {inside.sum()} gripper points in the wall'
 
 
 def test_service_error_codes_and_the_node_keeps_serving(ros):

@@ -70,7 +70,7 @@ import time
 
 import numpy as np
 from quadgrasp_core.decomposition.surfaces import principal_curvatures_at, SurfaceType
-from quadgrasp_core.errors import Deadline, ParameterError
+from quadgrasp_core.errors import check_deadline, Deadline, ParameterError
 from quadgrasp_core.grasping import approach
 from quadgrasp_core.grasping import contact as contact_module
 from quadgrasp_core.grasping import quality as quality_module
@@ -268,7 +268,7 @@ def evaluate_candidates(graspable, gripper, params=None, timeout=None):
     postures = []
     plane = params.support_plane
     for region, frame in regions:
-        deadline.check('posture generation')
+        check_deadline(deadline, 'posture generation')
         if SurfaceType(int(region.surface_type)) in GRASPABLE_TYPES:
             postures.extend(postures_for_region(region, gripper, graspable.mesh))
             if frame is not None:
@@ -283,7 +283,7 @@ def evaluate_candidates(graspable, gripper, params=None, timeout=None):
             postures.extend(flat_postures(frame, gripper))
     counts['candidates_generated'] = len(postures)
     reference, torque_scale = graspable.torque_reference, graspable.torque_scale
-    deadline.check('posture generation')
+    check_deadline(deadline, 'posture generation')
 
     def reject(posture, reason):
         counts[reason.value] += 1
@@ -304,10 +304,10 @@ def evaluate_candidates(graspable, gripper, params=None, timeout=None):
         closed = geometry.close_pads(gripper, np.array([p.position for p in candidates]),
                                      np.array([p.rotation for p in candidates]),
                                      deadline=deadline, skip_unusable=True)
-        deadline.check('closing the pads on the mesh')
+        check_deadline(deadline, 'closing the pads on the mesh')
         standoff = standoff_of(gripper, params)
         for i, posture in enumerate(candidates):
-            deadline.check('collision checking')
+            check_deadline(deadline, 'collision checking')
             reason = _check_candidate(posture, closed, i, geometry, gripper, params,
                                       graspable.regions, labels, standoff)
             if reason is None:
@@ -329,9 +329,9 @@ def evaluate_candidates(graspable, gripper, params=None, timeout=None):
             np.concatenate([pad['points'] for pad in pads]),
             np.concatenate([np.where(closed['center_face'][i] >= 0, closed['center_face'][i],
                                      closed['touch_face'][i]) for _, i in feasible]))
-        deadline.check('contact modelling')
+        check_deadline(deadline, 'contact modelling')
         for k, (posture, i) in enumerate(feasible):
-            deadline.check('quality evaluation')
+            check_deadline(deadline, 'quality evaluation')
             grasp = _score(posture, closed, i, pads[k]['xs'], tuple(patches[2 * k:2 * k + 2]),
                            gripper, params, reference, torque_scale)
             if grasp is None:

@@ -8,6 +8,10 @@ The selection stage: from evaluated candidates to the grasps a robot can execute
    ``gripper.support_clearance`` to ``params.support_plane`` anywhere on the approach: open at
    the pre-grasp pose, open at the grasp pose, closed at the grasp pose
    (``support.path_support_clearances``, exact);
+   ``rejected_obstacle``: some gripper part meets one of ``params.obstacles`` (meshes in the
+   mesh frame: the ``movable_obstacles`` of MoveIt's ``GraspPlanning``) at the grasp pose
+   (fingers at the touch width, palm with a corridor of the standoff behind it) or along the
+   open gripper's approach from the standoff (``approach.path_collides``);
 2. ``rejected_approach``: the approach axis is more than ``params.max_approach_angle`` from
    ``params.approach_direction``;
 3. ``rejected_grip_force``: holding the weight over the gravity cone needs more than
@@ -37,6 +41,7 @@ from quadgrasp_core.errors import ParameterError, PlanningTimeout
 from quadgrasp_core.grasping import selection
 from quadgrasp_core.grasping import weight
 from quadgrasp_core.grasping.approach import approach_angles, DEFAULT_STANDOFF
+from quadgrasp_core.grasping.approach import path_collides
 from quadgrasp_core.grasping.rejections import Rejection
 from quadgrasp_core.grasping.results import PlanParams, PlanResult
 from quadgrasp_core.grasping.support import path_support_clearances
@@ -88,6 +93,32 @@ def _with_robustness(grasps, indices, evaluated, gripper, params, context, end):
     for i, score in zip(indices, scores):
         grasps[i] = dataclasses.replace(grasps[i], robustness=float(score))
     return grasps
+
+
+def _meets_obstacle(grasp, obstacles, gripper, standoff, end):
+    """
+    Return True when a gripper part of ``grasp`` meets one of ``obstacles`` (mesh frame).
+
+    At the grasp pose: fingers at the touch width (no pad clearance) and the palm with its
+    corridor of ``standoff`` behind it (``ObjectGeometry.collides``); along the approach: the
+    open gripper's swept boxes from the standoff (``approach.path_collides``, palm included).
+    """
+    if time.perf_counter() > end:
+        raise PlanningTimeout('planning ran out of its budget while checking the obstacles; '
+                              'give a longer timeout or send fewer obstacles')
+    position = np.asarray(grasp.position, dtype=np.float64)
+    rotation = np.asarray(grasp.rotation, dtype=np.float64)
+    width = float(grasp.opening_width)
+    for obstacle in obstacles:
+        geometry = obstacle.geometry()
+        if geometry.collides(gripper, position, rotation, width, clearance=0.0,
+                             approach_length=standoff):
+            return True
+        if path_collides(geometry.box_collides, gripper, position, rotation, width,
+                         clearance=gripper.pregrasp_clearance, standoff=standoff,
+                         include_palm=True):
+            return True
+    return False
 
 
 def select_grasps(evaluated, gripper, params=None, timeout=None):
@@ -143,6 +174,9 @@ def select_grasps(evaluated, gripper, params=None, timeout=None):
         kept = [dataclasses.replace(g, support_clearance=float(c))
                 for g, c in zip(kept, clearances)]
         drop(clearances < gripper.support_clearance, Rejection.SUPPORT)
+    if kept and params.obstacles:
+        drop([_meets_obstacle(g, params.obstacles, gripper, standoff, end) for g in kept],
+             Rejection.OBSTACLE)
     if kept and params.approach_direction is not None:
         angles = approach_angles(_poses(kept)[1], params.approach_direction)
         kept = [dataclasses.replace(g, approach_angle=float(a)) for g, a in zip(kept, angles)]

@@ -27,6 +27,7 @@ class Rejection(str, enum.Enum):
     SUPPORT = 'rejected_support'
     APPROACH = 'rejected_approach'
     GRIP_FORCE = 'rejected_grip_force'
+    OBSTACLE = 'rejected_obstacle'
 
     @property
     def words(self):
@@ -51,6 +52,7 @@ DESCRIPTIONS = {
     Rejection.SUPPORT: 'a gripper part comes within support_clearance of the support plane',
     Rejection.APPROACH: 'the approach axis lies outside the requested approach cone',
     Rejection.GRIP_FORCE: "holding the weight needs more than the gripper's grip_force",
+    Rejection.OBSTACLE: 'a gripper part meets an obstacle at the grasp or along its approach',
 }
 
 #: Keys of ``PlanResult.counts``: surfaces and candidates, every rejection, the grasps dropped
@@ -71,6 +73,7 @@ _HINTS = {
     Rejection.SUPPORT: 'check the support plane (normal into free space, in the header frame)',
     Rejection.APPROACH: 'widen max_approach_angle or drop approach_direction',
     Rejection.GRIP_FORCE: 'raise grip_force (up to max_grip_force) or check the mass',
+    Rejection.OBSTACLE: 'move the obstacles away from the object or check their poses',
 }
 
 

@@ -12,6 +12,7 @@ import math
 
 import numpy as np
 from quadgrasp_core import tolerances
+from quadgrasp_core.decomposition.meshes import mesh_digest
 from quadgrasp_core.decomposition.surfaces import SurfaceType
 from quadgrasp_core.errors import ParameterError
 from quadgrasp_core.grasping import quality as quality_module
@@ -101,6 +102,10 @@ class PlanParams:
         in the robustness samples.
     seed : int
         Seed of the robustness samples (same seed, same result).
+    obstacles : tuple of Obstacle
+        Other geometry in the mesh frame (given as ``Obstacle`` or ``(vertices (n, 3) float64
+        m, faces (m, 3) int64)`` pairs; stored as ``Obstacle``): no gripper part may meet one
+        at the grasp or along its approach (``rejected_obstacle``). Default: none.
 
     """
 
@@ -130,6 +135,7 @@ class PlanParams:
     angle_sigma: float = math.radians(2.0)
     friction_sigma: float = 0.1
     seed: int = 0
+    obstacles: tuple = ()
 
     @property
     def epsilon_metric(self):
@@ -231,6 +237,96 @@ class PlanParams:
         number('angle_sigma', 0.0, 0.5 * math.pi)
         number('friction_sigma', 0.0, 1.0)
         integer('seed', 0, 2 ** 63 - 1)
+        object.__setattr__(self, 'obstacles', _obstacles(self.obstacles))
+
+
+class Obstacle:
+    """
+    A triangle mesh the gripper must not touch (mesh frame), hashable by its content.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float64, metres
+        Finite vertex coordinates.
+    faces : (m, 3) int64
+        Vertex indices of each triangle (m >= 1).
+
+    Notes
+    -----
+    Equal (and hashed alike) when the arrays are equal (``meshes.mesh_digest``); the arrays
+    are read-only copies. ``geometry()`` builds its collision model once.
+
+    """
+
+    __slots__ = ('vertices', 'faces', 'digest', '_geometry')
+
+    def __init__(self, vertices, faces):
+        try:
+            v = np.array(vertices, dtype=np.float64)
+            f = np.array(faces)
+        except (TypeError, ValueError):
+            raise ParameterError('an obstacle must be (vertices (n, 3), faces (m, 3)) '
+                                 'arrays') from None
+        if v.ndim != 2 or v.shape[1] != 3 or len(v) < 3 or not np.all(np.isfinite(v)):
+            raise ParameterError(f'obstacle vertices must be a finite (n, 3) array with n >= 3, '
+                                 f'got shape {v.shape}')
+        if (f.ndim != 2 or f.shape[1] != 3 or len(f) < 1
+                or not np.issubdtype(f.dtype, np.integer)):
+            raise ParameterError(f'obstacle faces must be an integer (m, 3) array with m >= 1, '
+                                 f'got shape {f.shape} of {f.dtype}')
+        f = f.astype(np.int64)
+        if f.min() < 0 or f.max() >= len(v):
+            raise ParameterError(f'obstacle faces index vertices 0..{len(v) - 1}, got '
+                                 f'{f.min()}..{f.max()}')
+        v.flags.writeable = False
+        f.flags.writeable = False
+        self.vertices, self.faces = v, f
+        self.digest = mesh_digest(v, f)
+        self._geometry = None
+
+    def geometry(self):
+        """Return the ``collision.ObjectGeometry`` of the obstacle (built on first use)."""
+        if self._geometry is None:
+            from quadgrasp_core.grasping.collision import ObjectGeometry
+            from quadgrasp_core.grasping.rays import RayScene
+            self._geometry = ObjectGeometry(RayScene(self.vertices, self.faces))
+        return self._geometry
+
+    def __eq__(self, other):
+        """Return True for an obstacle of the same vertices and faces."""
+        return isinstance(other, Obstacle) and other.digest == self.digest
+
+    def __hash__(self):
+        """Return the hash of the content digest."""
+        return hash(self.digest)
+
+    def __repr__(self):
+        """Return a short description (size and digest)."""
+        return (f'Obstacle({len(self.vertices)} vertices, {len(self.faces)} faces, '
+                f'{self.digest[:8]})')
+
+
+def _obstacles(values):
+    """Return a tuple of Obstacle from Obstacles or (vertices, faces) pairs."""
+    if values is None:
+        return ()
+    try:
+        items = list(values)
+    except TypeError:
+        raise ParameterError(f'obstacles must be a sequence of (vertices, faces), got '
+                             f'{values!r}') from None
+    out = []
+    for item in items:
+        if isinstance(item, Obstacle):
+            out.append(item)
+            continue
+        try:
+            vertices, faces = item
+        except (TypeError, ValueError):
+            raise ParameterError('each obstacle must be an Obstacle or a (vertices, faces) '
+                                 'pair') from None
+        out.append(Obstacle(vertices, faces))
+    return tuple(out)
 
 
 def _surface_types(values):

@@ -132,6 +132,24 @@ CREATE TABLE IF NOT EXISTS failures (
 """
 
 
+#: Columns of the Parquet export (``GraspDatabase.export_parquet``), one row per stored grasp:
+#: (name, table it comes from, type). Positions in metres and the quaternion (x, y, z, w) in
+#: the mesh frame (after ``--scale``), as in the ``grasps`` table.
+EXPORT_COLUMNS = (
+    ('object_id', 'plans', 'str'), ('digest', 'objects', 'str'),
+    ('source', 'objects', 'str'), ('gripper', 'plans', 'str'),
+    ('gripper_hash', 'plans', 'str'), ('settings_hash', 'plans', 'str'),
+    ('planner_version', 'plans', 'str'), ('rank', 'grasps', 'int'),
+    ('quality', 'grasps', 'float'), ('epsilon', 'grasps', 'float'),
+    ('opening_width', 'grasps', 'float'), ('surface_id', 'grasps', 'int'),
+    ('surface_type', 'grasps', 'str'),
+    ('x', 'grasps', 'float'), ('y', 'grasps', 'float'), ('z', 'grasps', 'float'),
+    ('qx', 'grasps', 'float'), ('qy', 'grasps', 'float'), ('qz', 'grasps', 'float'),
+    ('qw', 'grasps', 'float'), ('min_grip_force', 'grasps', 'float'),
+    ('weight_margin', 'grasps', 'float'), ('robustness', 'grasps', 'float'),
+    ('grasp_json', 'grasps', 'str'))
+
+
 class DatabaseError(Exception):
     """A file that is not a grasp database of this version, or a bad record."""
 
@@ -178,7 +196,10 @@ def settings_dict(params, decomposition=None):
 
     """
     from quadgrasp_core.decomposition import DecompositionParams
-    plan = {f.name: _canonical(getattr(params, f.name)) for f in dataclasses.fields(params)}
+    plan = {f.name: _canonical(getattr(params, f.name)) for f in dataclasses.fields(params)
+            if f.name != 'obstacles'}
+    if params.obstacles:  # by content; absent when none (the hashes of stored plans stay)
+        plan['obstacles'] = [obstacle.digest for obstacle in params.obstacles]
     if params.gravity is None:
         gravity = ((0.0, 0.0, -1.0) if params.support_plane is None
                    else tuple(-float(v) for v in params.support_plane.normal))
@@ -461,6 +482,43 @@ class GraspDatabase:
         settings = json.loads(settings_text)
         return {'format': 'quadgrasp-plan', 'version': 1, 'gripper': json.loads(gripper_text),
                 'params': settings.get('options', {}), 'results': [plan.result_document]}
+
+    def grasp_rows(self):
+        """
+        Return every stored grasp joined with its object, gripper and settings.
+
+        One dict per grasp (keys: the names of ``EXPORT_COLUMNS``), ordered by object,
+        gripper, settings and rank; ``grasp_json`` is the plan JSON grasp as stored (a
+        string).
+        """
+        columns = ', '.join(f'{table}.{name}' for name, table, _ in EXPORT_COLUMNS)
+        rows = self.query(
+            f'SELECT {columns} FROM grasps JOIN plans ON plans.plan_id = grasps.plan_id '
+            'JOIN objects ON objects.digest = plans.digest ORDER BY plans.object_id, '
+            'plans.digest, plans.gripper, plans.gripper_hash, plans.settings_hash, grasps.rank')
+        return [dict(zip((name for name, _, _ in EXPORT_COLUMNS), row)) for row in rows]
+
+    def export_parquet(self, path):
+        """
+        Write ``grasp_rows()`` to a Parquet file (needs pyarrow); return the number of rows.
+
+        The file is written next to ``path`` and renamed over it, so a reader never sees a
+        partial file. Column types: ``EXPORT_COLUMNS`` (NULL where the database has NULL).
+        """
+        import os
+        import pyarrow
+        import pyarrow.parquet
+        types = {'str': pyarrow.string(), 'int': pyarrow.int64(), 'float': pyarrow.float64()}
+        schema = pyarrow.schema([(name, types[kind]) for name, _, kind in EXPORT_COLUMNS])
+        rows = self.grasp_rows()
+        table = pyarrow.Table.from_pylist(rows, schema=schema)
+        table = table.replace_schema_metadata({
+            'format': DATABASE_FORMAT, 'schema_version': str(SCHEMA_VERSION),
+            'source': os.path.basename(self.path)})
+        temporary = f'{path}.partial'
+        pyarrow.parquet.write_table(table, temporary)
+        os.replace(temporary, path)
+        return len(rows)
 
     def counts(self):
         """Return the number of rows of each table (objects, plans, grasps, failures)."""

@@ -71,6 +71,19 @@ class PlanRequest:
         In the request's frame; None: against the support plane's normal, else the settings'.
     metric : str or None
         Ranking metric; None: the settings'.
+    obstacles : tuple of (vertices (n, 3) float64 m, faces (m, 3) int64)
+        Geometry the gripper must not touch at the grasp or along its approach, in the MESH
+        frame (the adapter moves them there: ``msg_adapters.moveit.obstacle_parts``); ().
+    cancel : threading.Event or None
+        Set by the caller to give up on the request: the plan stops at its next check (about
+        10 ms; a decomposition in flight finishes on its worker and stays cached) and the
+        outcome is ``TIMED_OUT`` with a message saying it was cancelled.
+    on_candidates : callable or None
+        ``on_candidates(evaluated, gripper)``, called once the candidates are evaluated and
+        before the selection (``evaluated``: the ``planner.evaluate_candidates`` result in the
+        mesh frame, ``candidates`` best epsilon first, not yet checked against the request's
+        support plane, approach cone, weight and obstacles); for progress feedback. What it
+        raises is ignored.
 
     """
 
@@ -93,6 +106,9 @@ class PlanRequest:
     center_of_mass: object = None
     gravity: object = None
     metric: object = None
+    obstacles: tuple = ()
+    cancel: object = dataclasses.field(default=None, compare=False)
+    on_candidates: object = dataclasses.field(default=None, compare=False)
 
 
 @dataclasses.dataclass

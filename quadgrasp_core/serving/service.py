@@ -86,9 +86,15 @@ BUSY_RETRY = 1.0
 MAX_VERTICES_PER_FACE = 3
 # Slice, in seconds, in which a waiting request checks whether the service is shutting down.
 WAIT_SLICE = 0.05
+# The same for a request that can be cancelled (``PlanRequest.cancel``): how soon it notices.
+CANCEL_SLICE = 0.01
 # Decimals of the mesh-frame directions of a request's context (unit vectors): 1e-12 is far
 # below any physical effect and above the round-off of turning them by the mesh pose.
 CONTEXT_DIGITS = 12
+# Seconds of a request's budget kept for answering after the work (building the response,
+# logging, the executor's hand-over): the work's own deadline is this much earlier (at most
+# half the budget).
+RESPONSE_RESERVE = 0.01
 # Seconds a plan may run past its request's deadline before the request gives up on it (the
 # planner checks the deadline itself between candidates; this only covers a stage in flight).
 PLAN_GRACE = 1.0
@@ -364,7 +370,8 @@ class GraspService:
         changes.update(self._context(request, settings))
         params = dataclasses.replace(settings.plan_params, **changes)
         outcome.gripper, outcome.e_n_model = gripper, params.e_n_model
-        deadline = time.monotonic() + timeout
+        # The work ends RESPONSE_RESERVE before the budget: answering takes time too.
+        deadline = time.monotonic() + timeout - min(RESPONSE_RESERVE, 0.5 * timeout)
         if settings.grasp_database:
             with self._lock:
                 topic = self._topic_mesh.digest if self._topic_mesh is not None else None
@@ -379,7 +386,7 @@ class GraspService:
         graspable = self._wait(
             entry.future, deadline,
             f'the decomposition of the {len(source.faces)}-face mesh took more than '
-            f'{timeout:g} s')
+            f'{timeout:g} s', request.cancel)
         outcome.time_decomposition = 0.0 if hit else float(entry.seconds)
         key = (entry.key, gripper, params.candidate_key())
         with self._lock:
@@ -400,9 +407,14 @@ class GraspService:
         outcome.plan_cache_hit = not fresh and job.done()
         try:
             evaluated = self._wait(job, deadline + PLAN_GRACE,
-                                   f'planning took more than {timeout:g} s')
+                                   f'planning took more than {timeout:g} s', request.cancel)
         finally:
             self._leave(job)
+        if request.on_candidates is not None:
+            try:
+                request.on_candidates(evaluated, gripper)
+            except Exception:  # progress feedback only: never fails the plan
+                pass
         result = self._select(key, evaluated, gripper, params, deadline, timeout, settings)
         outcome.result = result
         counts = result.counts
@@ -533,19 +545,31 @@ class GraspService:
             changes['center_of_mass'] = request.center_of_mass
         if request.metric is not None:
             changes['metric'] = request.metric
+        if request.obstacles:  # already in the mesh frame (PlanRequest.obstacles)
+            changes['obstacles'] = tuple(request.obstacles)
         return changes
 
-    def _wait(self, future, deadline, what):
-        """Return a future's result, raising PlanningTimeout at the deadline or at shutdown."""
+    def _wait(self, future, deadline, what, cancel=None):
+        """
+        Return a future's result, raising PlanningTimeout at the deadline or at shutdown.
+
+        ``cancel`` (the request's ``threading.Event`` or None): when set, give up within
+        ``CANCEL_SLICE`` (``RequestFailure`` TIMED_OUT); the caller's ``_leave`` then cancels a
+        plan job no other request waits for.
+        """
+        slice_ = WAIT_SLICE if cancel is None else CANCEL_SLICE
         while True:
             remaining = deadline - time.monotonic()
+            if cancel is not None and cancel.is_set():
+                raise RequestFailure(Outcome.TIMED_OUT, 'cancelled by the caller: the work '
+                                     'stopped (a decomposition in flight stays cached)')
             if remaining <= 0.0:
                 raise PlanningTimeout(what)
             if self._closing.is_set():
                 raise RequestFailure(Outcome.INTERNAL_ERROR,
                                      'the node is shutting down; call again after restart')
             try:
-                return future.result(timeout=min(remaining, WAIT_SLICE))
+                return future.result(timeout=min(remaining, slice_))
             except concurrent.futures.TimeoutError:
                 continue
             except concurrent.futures.CancelledError:
