@@ -292,6 +292,50 @@ def load(domain, clients=5, calls=100):
     return '\n'.join(lines)
 
 
+def soak(domain, seconds=600.0, clients=5, calls=20):
+    """Run rounds of the load mix for ``seconds``; return the markdown section (RSS per round)."""
+    node = Node(domain)
+    rows = []
+    try:
+        warm = Client(domain, name='soak_warmup')
+        from msg_adapters.services import plan_request
+        from quadgrasp_core.presentation import shapes
+        for name in ('can', 'ellipsoid'):
+            warm.call(plan_request(*shapes.builtin_object(name)))
+        warm.close()
+        time.sleep(1.0)
+        first = _rss_mb(node.pid)
+        context = multiprocessing.get_context('spawn')
+        start = time.monotonic()
+        while time.monotonic() - start < seconds:
+            queue = context.Queue()
+            workers = [context.Process(target=_load_client, args=(domain, i, calls, queue))
+                       for i in range(clients)]
+            for worker in workers:
+                worker.start()
+            records = [r for _ in workers for r in queue.get(timeout=3600)]
+            for worker in workers:
+                worker.join()
+            answered = sum(r[1] is not None for r in records)
+            rows.append((time.monotonic() - start, len(records), answered, _rss_mb(node.pid)))
+    finally:
+        node.stop()
+    rss = np.array([r[3] for r in rows])
+    half = len(rss) // 2
+    lines = ['<!-- soak:start -->', f'## Soak: {seconds / 60:.0f} minutes of the load mix', '',
+             f'bench/bench_reliability.py soak: rounds of {clients} client processes x {calls} '
+             f'calls of the load mix (cached, new, hostile), {len(rows)} rounds, '
+             f'{sum(r[1] for r in rows)} calls, {sum(r[2] for r in rows)} answered. Node RSS '
+             f'after warm-up {first:.0f} MB; after the first round {rss[0]:.0f} MB; mean over '
+             f'the first half of the rounds {rss[:max(half, 1)].mean():.0f} MB, over the second '
+             f'half {rss[half:].mean():.0f} MB; last {rss[-1]:.0f} MB, largest {rss.max():.0f} MB.',
+             '', '| minute | calls | answered | node RSS (MB) |', '|---:|---:|---:|---:|']
+    for elapsed, total, answered, mb in rows[::max(1, len(rows) // 12)]:
+        lines.append(f'| {elapsed / 60:.1f} | {total} | {answered} | {mb:.0f} |')
+    lines += ['', '<!-- soak:end -->']
+    return '\n'.join(lines)
+
+
 # ---- client QoS --------------------------------------------------------------------------------
 
 def _qos_client(domain, index, calls, pattern, depth, queue):
@@ -352,7 +396,8 @@ def qos(domain, clients=5, calls=20):
 def main():
     """Run the chosen benchmarks and write their sections."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
-    parser.add_argument('mode', choices=['memory', 'load', 'qos', 'all'])
+    parser.add_argument('mode', choices=['memory', 'load', 'qos', 'soak', 'all'])
+    parser.add_argument('--seconds', type=float, default=600.0, help='soak duration')
     parser.add_argument('--domain', type=int, default=77)
     parser.add_argument('--faces', type=int, default=2_000_000)
     args = parser.parse_args()
@@ -363,6 +408,10 @@ def main():
     if args.mode in ('load', 'all'):
         section = load(args.domain)
         write_section(section, '<!-- load:start -->', '<!-- load:end -->')
+        print(section)
+    if args.mode == 'soak':
+        section = soak(args.domain, args.seconds)
+        write_section(section, '<!-- soak:start -->', '<!-- soak:end -->')
         print(section)
     if args.mode in ('qos', 'all'):
         section = qos(args.domain)

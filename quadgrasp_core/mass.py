@@ -99,13 +99,16 @@ def _check_mesh(vertices, faces):
 
 def _topology(faces):
     """Return ``(closed, consistent, n_bad_edges)`` of a face array."""
-    directed = faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
-    undirected = np.sort(directed, axis=1)
-    _, counts = np.unique(undirected, axis=0, return_counts=True)
+    directed = faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2).astype(np.int64)
+    # Each edge as one int64 key (vertex pairs), so the counts need a 1-D sort only.
+    n = int(directed.max()) + 1 if len(directed) else 1
+    low, high = directed.min(axis=1), directed.max(axis=1)
+    _, counts = np.unique(low * n + high, return_counts=True)
     bad = int(np.sum(counts != 2))
     closed = bad == 0
     # Consistently oriented: no directed edge twice (each edge then runs once either way).
-    consistent = closed and len(np.unique(directed, axis=0)) == len(directed)
+    keys = directed[:, 0] * n + directed[:, 1]
+    consistent = closed and len(np.unique(keys)) == len(keys)
     return closed, consistent, bad
 
 
