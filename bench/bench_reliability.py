@@ -328,7 +328,8 @@ def soak(domain, seconds=600.0, clients=5, calls=20):
              f'{sum(r[1] for r in rows)} calls, {sum(r[2] for r in rows)} answered. Node RSS '
              f'after warm-up {first:.0f} MB; after the first round {rss[0]:.0f} MB; mean over '
              f'the first half of the rounds {rss[:max(half, 1)].mean():.0f} MB, over the second '
-             f'half {rss[half:].mean():.0f} MB; last {rss[-1]:.0f} MB, largest {rss.max():.0f} MB.',
+             f'half {rss[half:].mean():.0f} MB; last {rss[-1]:.0f} MB, largest '
+             f'{rss.max():.0f} MB.',
              '', '| minute | calls | answered | node RSS (MB) |', '|---:|---:|---:|---:|']
     for elapsed, total, answered, mb in rows[::max(1, len(rows) // 12)]:
         lines.append(f'| {elapsed / 60:.1f} | {total} | {answered} | {mb:.0f} |')

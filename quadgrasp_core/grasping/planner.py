@@ -263,7 +263,8 @@ def evaluate_candidates(graspable, gripper, params=None, timeout=None):
     counts['surfaces_found'] = len(graspable.regions)
 
     # ---- postures, pad closing and collision filtering
-    regions = graspable_frames(graspable, params.surface_types, params.max_curvature, gripper)
+    regions = graspable_frames(graspable, params.surface_types, params.max_curvature, gripper,
+                               deadline)
     counts['surfaces_graspable'] = len(regions)
     postures = []
     plane = params.support_plane

@@ -13,12 +13,16 @@ are requested, convex one-sheet hyperboloids that the gripper's pad sees as cyli
 """
 
 from quadgrasp_core.decomposition.surfaces import SurfaceType
+from quadgrasp_core.errors import check_deadline
 from quadgrasp_core.grasping.postures import GRASPABLE_TYPES
 from quadgrasp_core.grasping.region_frames import local_ellipsoid_frame, near_cylinder_frame
 from quadgrasp_core.grasping.region_frames import patch_frame
 
+# Regions between two deadline checks while selecting the graspable regions.
+CHECK_EVERY = 64
 
-def graspable_frames(graspable, surface_types, max_curvature, gripper):
+
+def graspable_frames(graspable, surface_types, max_curvature, gripper, deadline=None):
     """
     Return ``[(region, frame_or_None)]`` of the regions postures are made for, in id order.
 
@@ -27,11 +31,15 @@ def graspable_frames(graspable, surface_types, max_curvature, gripper):
     (the near-cylinder test compares the region's sag over the pad with the indentation).
     The frame is None for the paper's own postures, a ``region_frames.PlaneFrame`` (patch or
     local-ellipsoid postures) or a ``region_frames.CylinderFrame`` (near-cylinder postures).
+    ``deadline``: checked every ``CHECK_EVERY`` regions (``errors.check_deadline``; None: the
+    thread's ambient deadline, if any), since a triangle soup has thousands of regions.
     """
     allowed = GRASPABLE_TYPES if surface_types is None else GRASPABLE_TYPES & surface_types
     mesh = graspable.mesh
     selected = []
-    for region in graspable.regions:
+    for count, region in enumerate(graspable.regions):
+        if count % CHECK_EVERY == 0:
+            check_deadline(deadline, 'selecting the graspable regions')
         surface_type = SurfaceType(int(region.surface_type))
         if surface_type not in GRASPABLE_TYPES:
             frame = None
