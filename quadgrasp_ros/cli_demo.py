@@ -97,7 +97,9 @@ def _call_node(vertices, faces, args, progress):
                 raise CliError(f'no answer from plan_grasps within {args.timeout:g} s; raise '
                                f'--timeout')
             # No inline mesh: the node plans on the last mesh received on its topic.
-            request = plan_request(max_grasps=args.top, timeout=remaining)
+            # The built-in objects stand on a table at their lowest point: the support plane.
+            request = plan_request(max_grasps=args.top, timeout=remaining,
+                                   support_plane=_table(vertices))
             future = client.call_async(request)
             executor.spin_until_future_complete(future, timeout_sec=remaining)
             if not future.done():
@@ -118,6 +120,11 @@ def _call_node(vertices, faces, args, progress):
             if item is not None:
                 item.destroy_node()
         rclpy.try_shutdown(context=context)
+
+
+def _table(vertices):
+    """Return (a, b, c, d) of the horizontal plane through the lowest vertex, normal +z."""
+    return (0.0, 0.0, 1.0, -float(vertices[:, 2].min()))
 
 
 def cmd_demo(args):
@@ -156,7 +163,8 @@ def cmd_demo(args):
         figure = render_decomposition(decomposition, grasps, gripper,
                                       title=f'{args.object}: top grasps', subtitle=subtitle,
                                       max_grasps=min(args.top, 5),
-                                      note='' if grasps else response.message)
+                                      note='' if grasps else response.message,
+                                      support_plane=_table(vertices))
         outputs = Outputs()
         outputs.add_figure(args.png, figure)
         outputs.commit()
