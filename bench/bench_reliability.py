@@ -238,29 +238,40 @@ def _load_client(domain, index, calls, queue):
     queue.put(records)
 
 
+def _warm_up(domain, name):
+    """Plan two built-in objects through the node (kernels, caches), then let it settle."""
+    from msg_adapters.services import plan_request
+    from quadgrasp_core.presentation import shapes
+    warm = Client(domain, name=name)
+    for shape in ('can', 'ellipsoid'):
+        warm.call(plan_request(*shapes.builtin_object(shape)))
+    warm.close()
+    time.sleep(1.0)
+
+
+def _load_round(domain, clients, calls):
+    """Return the records of one round: ``clients`` processes of ``calls`` load calls each."""
+    context = multiprocessing.get_context('spawn')
+    queue = context.Queue()
+    workers = [context.Process(target=_load_client, args=(domain, i, calls, queue))
+               for i in range(clients)]
+    for worker in workers:
+        worker.start()
+    records = [r for _ in workers for r in queue.get(timeout=3600)]
+    for worker in workers:
+        worker.join()
+    return records
+
+
 def load(domain, clients=5, calls=100):
     """Run the load benchmark; return the markdown section."""
     node = Node(domain)
     try:
-        warm = Client(domain, name='load_warmup')
-        from msg_adapters.services import plan_request
-        from quadgrasp_core.presentation import shapes
-        for name in ('can', 'ellipsoid'):
-            warm.call(plan_request(*shapes.builtin_object(name)))
-        warm.close()
-        time.sleep(1.0)
+        _warm_up(domain, 'load_warmup')
         before = _rss_mb(node.pid)
         _reset_peak(node.pid)
-        context = multiprocessing.get_context('spawn')
-        queue = context.Queue()
         start = time.monotonic()
-        workers = [context.Process(target=_load_client, args=(domain, i, calls, queue))
-                   for i in range(clients)]
-        for worker in workers:
-            worker.start()
-        records = [r for _ in workers for r in queue.get(timeout=3600)]
-        for worker in workers:
-            worker.join()
+        records = _load_round(domain, clients, calls)
         wall = time.monotonic() - start
         peak = _peak_mb(node.pid)
         after = _rss_mb(node.pid)
@@ -297,25 +308,11 @@ def soak(domain, seconds=600.0, clients=5, calls=20):
     node = Node(domain)
     rows = []
     try:
-        warm = Client(domain, name='soak_warmup')
-        from msg_adapters.services import plan_request
-        from quadgrasp_core.presentation import shapes
-        for name in ('can', 'ellipsoid'):
-            warm.call(plan_request(*shapes.builtin_object(name)))
-        warm.close()
-        time.sleep(1.0)
+        _warm_up(domain, 'soak_warmup')
         first = _rss_mb(node.pid)
-        context = multiprocessing.get_context('spawn')
         start = time.monotonic()
         while time.monotonic() - start < seconds:
-            queue = context.Queue()
-            workers = [context.Process(target=_load_client, args=(domain, i, calls, queue))
-                       for i in range(clients)]
-            for worker in workers:
-                worker.start()
-            records = [r for _ in workers for r in queue.get(timeout=3600)]
-            for worker in workers:
-                worker.join()
+            records = _load_round(domain, clients, calls)
             answered = sum(r[1] is not None for r in records)
             rows.append((time.monotonic() - start, len(records), answered, _rss_mb(node.pid)))
     finally:

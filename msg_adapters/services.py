@@ -29,6 +29,7 @@ from quadgrasp_core.grasping.rejections import COUNT_KEYS
 from quadgrasp_core.grasping.results import RANKING_METRICS
 from quadgrasp_core.grasping.support import support_plane_from_coefficients
 from quadgrasp_core.serving.requests import PlanRequest
+from quadgrasp_core.serving.service import GraspService
 from quadgrasp_interfaces.srv import PlanGrasps
 
 #: Gripper fields a request can override (a value <= 0 keeps the node's gripper value).
@@ -352,12 +353,13 @@ def with_mesh(core, request, max_faces):
     """
     Return ``core`` with the request's inline mesh converted to arrays, when it has one.
 
-    A mesh over ``max_faces`` triangles (or 3 vertices per allowed triangle) is not converted:
-    the service refuses it by its announced size.
+    A mesh over the service's size limits (``GraspService.size_error``: ``max_faces``
+    triangles, ``MAX_VERTICES_PER_FACE`` vertices per allowed triangle) is not converted: the
+    service refuses it by its announced size.
     """
-    if core.n_faces == 0 or core.n_faces > max_faces or core.n_vertices > 3 * max_faces:
-        if core.n_faces == 0:
-            return core
+    if core.n_faces == 0:
+        return core
+    if GraspService.size_error(core.n_faces, core.n_vertices, max_faces):
         return dataclasses.replace(core, vertices=np.zeros((0, 3)), faces=np.zeros((0, 3)))
     vertices, faces = mesh_arrays(request.mesh)
     return dataclasses.replace(core, vertices=vertices, faces=faces)

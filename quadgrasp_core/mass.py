@@ -27,6 +27,7 @@ import dataclasses
 
 import numpy as np
 from quadgrasp_core.errors import MeshError, ParameterError
+from quadgrasp_core.grasping.contact.patches import positive
 from scipy.spatial import ConvexHull, QhullError
 
 __all__ = ['DEFAULT_DENSITY', 'MassProperties', 'box_inertia', 'mass_properties']
@@ -146,17 +147,6 @@ def _hull(vertices):
     return vertices, faces
 
 
-def _positive(value, name):
-    """Return a finite float > 0 or raise ParameterError."""
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        raise ParameterError(f'{name} must be a number, got {value!r}') from None
-    if not np.isfinite(value) or value <= 0.0:
-        raise ParameterError(f'{name} must be finite and > 0, got {value!r}')
-    return value
-
-
 def mass_properties(vertices, faces, density=None, mass=None):
     """
     Compute the volume, mass, centre of mass and inertia of a triangle mesh.
@@ -192,9 +182,9 @@ def mass_properties(vertices, faces, density=None, mass=None):
         raise ParameterError(f'give density or mass, not both (got density={density!r}, '
                              f'mass={mass!r})')
     if density is not None:
-        density = _positive(density, 'density (kg/m^3)')
+        density = positive(density, 'density (kg/m^3)')
     if mass is not None:
-        mass = _positive(mass, 'mass (kg)')
+        mass = positive(mass, 'mass (kg)')
     vertices, faces = _check_mesh(vertices, faces)
     closed, consistent, bad = _topology(faces)
     warnings = []

@@ -23,13 +23,12 @@ outputs are written and say why).
 import argparse
 import sys
 
-from quadgrasp_core.grasping.results import PlanParams, RANKING_METRICS
 from quadgrasp_ros.cli_batch import add_batch_parser
 from quadgrasp_ros.cli_demo import cmd_demo, DEFAULT_DEMO_OBJECT, DEFAULT_DEMO_PNG
 from quadgrasp_ros.cli_io import CliError, EXIT_ERROR, EXIT_NO_GRASP, EXIT_OK  # noqa: F401
 from quadgrasp_ros.cli_io import EXIT_USAGE, load_mesh, LoadedMesh  # noqa: F401
 from quadgrasp_ros.cli_json import grasp_json, region_json  # noqa: F401
-from quadgrasp_ros.cli_plan import cmd_plan, cmd_segment
+from quadgrasp_ros.cli_plan import add_plan_options, cmd_plan, cmd_segment
 from quadgrasp_ros.cli_simulate import add_simulate_parser
 
 
@@ -94,26 +93,7 @@ def build_parser():
                       help='gripper preset name or YAML file (default robotiq_2f85)')
     plan.add_argument('--top', type=int, default=10, metavar='N',
                       help='number of grasps per mesh (default 10; the picture shows up to 5)')
-    plan.add_argument('--min-quality', type=float, default=None, metavar='Q',
-                      help='smallest quality (epsilon) returned')
-    plan.add_argument('--timeout', type=float, default=None, metavar='T',
-                      help='time budget per mesh, seconds')
-    plan.add_argument('--support-plane', default=None, metavar='A,B,C,D|lowest',
-                      help='plane the object stands on, a x + b y + c z + d = 0 in the mesh '
-                      'frame (normal into free space), or "lowest": horizontal through the '
-                      'lowest vertex, normal +z')
-    plan.add_argument('--approach', default=None, metavar='X,Y,Z',
-                      help='preferred approach direction (palm towards object), mesh frame')
-    plan.add_argument('--max-approach-angle', type=float, default=None, metavar='RAD',
-                      help='largest angle between approach axis and --approach, radians')
-    plan.add_argument('--mass', type=float, default=None, metavar='KG',
-                      help='object mass (default: closed volume x density)')
-    plan.add_argument('--density', type=float, default=None, metavar='KG_M3',
-                      help='density that gives the mass when --mass is not given (default 500)')
-    plan.add_argument('--grip-force', type=float, default=None, metavar='N',
-                      help="force per finger the robot closes with (default: the gripper's)")
-    plan.add_argument('--metric', default=None, choices=RANKING_METRICS,
-                      help=f'ranking metric (default: {PlanParams().metric})')
+    add_plan_options(plan, what='mesh')
     plan.add_argument('--simulate', action='store_true',
                       help='check every returned grasp in MuJoCo and add the result to it')
     plan.add_argument('--trials', type=int, default=3, metavar='N',

@@ -44,6 +44,7 @@ import time
 
 from quadgrasp_ros.cli_io import CliError, EXIT_NO_GRASP, EXIT_OK, load_gripper_option
 from quadgrasp_ros.cli_io import load_mesh, plural, Progress, progress_enabled
+from quadgrasp_ros.cli_plan import add_plan_options, check_plan_options
 
 #: Suffixes of the files a folder INPUT contributes (mesh formats trimesh reads).
 MESH_SUFFIXES = ('.glb', '.gltf', '.obj', '.off', '.ply', '.stl')
@@ -61,7 +62,6 @@ def add_batch_parser(subparsers):
         What ``ArgumentParser.add_subparsers`` returned.
 
     """
-    from quadgrasp_core.grasping.results import PlanParams, RANKING_METRICS
     parser = subparsers.add_parser(
         'batch', help='plan many objects with several grippers into a grasp database',
         description='Plan every (object, gripper) pair and store the ranked grasps in an '
@@ -90,23 +90,7 @@ def add_batch_parser(subparsers):
                         help='grasps stored per pair (default 10)')
     parser.add_argument('--scale', type=float, default=1.0, metavar='S',
                         help='multiply coordinates by S to get metres (0.001 for millimetres)')
-    parser.add_argument('--min-quality', type=float, default=None, metavar='Q',
-                        help='smallest quality (epsilon) stored')
-    parser.add_argument('--timeout', type=float, default=None, metavar='T',
-                        help='time budget per (object, gripper), seconds')
-    parser.add_argument('--support-plane', default=None, metavar='A,B,C,D|lowest',
-                        help='plane the objects stand on (mesh frame), or "lowest": '
-                             'horizontal through each lowest vertex, normal +z')
-    parser.add_argument('--approach', default=None, metavar='X,Y,Z',
-                        help='preferred approach direction (palm towards object), mesh frame')
-    parser.add_argument('--max-approach-angle', type=float, default=None, metavar='RAD',
-                        help='largest angle between approach axis and --approach, radians')
-    parser.add_argument('--density', type=float, default=None, metavar='KG_M3',
-                        help='density that gives each mass (default 500)')
-    parser.add_argument('--grip-force', type=float, default=None, metavar='N',
-                        help="force per finger the robot closes with (default: the gripper's)")
-    parser.add_argument('--metric', default=None, choices=RANKING_METRICS,
-                        help=f'ranking metric (default: {PlanParams().metric})')
+    add_plan_options(parser, what='(object, gripper)', mass=False)
     parser.add_argument('--export', default=None, metavar='FILE.parquet',
                         help='after the batch, write every grasp of the database as one '
                              'Parquet row (needs pyarrow); without INPUT: export only')
@@ -437,17 +421,7 @@ def _grippers(args):
 
 def _check_options(args):
     """Raise CliError for option values out of range."""
-    if args.top < 1:
-        raise CliError(f'--top must be >= 1, got {args.top}')
-    if args.timeout is not None and not (math.isfinite(args.timeout) and args.timeout > 0):
-        raise CliError(f'--timeout must be a finite number of seconds > 0, got {args.timeout}')
-    if args.min_quality is not None and not (math.isfinite(args.min_quality)
-                                             and args.min_quality >= 0):
-        raise CliError(f'--min-quality must be finite and >= 0, got {args.min_quality}')
-    if args.grip_force is not None and not (math.isfinite(args.grip_force)
-                                            and args.grip_force > 0.0):
-        raise CliError(f'--grip-force must be a finite number of newtons > 0, got '
-                       f'{args.grip_force}')
+    check_plan_options(args)
     if not (math.isfinite(args.scale) and args.scale > 0.0):
         raise CliError(f'--scale must be a finite number > 0, got {args.scale!r}')
     if args.workers is not None and args.workers < 1:

@@ -146,8 +146,40 @@ def plan_params_option(args, mesh=None):
         raise CliError(f'bad planning option: {error}') from error
 
 
-def cmd_plan(args):
-    """Run ``quadgrasp plan``; return the exit status."""
+def add_plan_options(parser, what='plan', mass=True):
+    """
+    Add the planning options that ``plan`` and ``batch`` share to an argparse parser.
+
+    ``what`` names the unit of the time budget in the help; ``mass``: offer ``--mass`` (one
+    value fits one object, not a catalogue).
+    """
+    from quadgrasp_core.grasping.results import PlanParams, RANKING_METRICS
+    parser.add_argument('--min-quality', type=float, default=None, metavar='Q',
+                        help='smallest quality (epsilon) returned')
+    parser.add_argument('--timeout', type=float, default=None, metavar='T',
+                        help=f'time budget per {what}, seconds')
+    parser.add_argument('--support-plane', default=None, metavar='A,B,C,D|lowest',
+                        help='plane the object stands on, a x + b y + c z + d = 0 in the mesh '
+                        'frame (normal into free space), or "lowest": horizontal through the '
+                        'lowest vertex, normal +z')
+    parser.add_argument('--approach', default=None, metavar='X,Y,Z',
+                        help='preferred approach direction (palm towards object), mesh frame')
+    parser.add_argument('--max-approach-angle', type=float, default=None, metavar='RAD',
+                        help='largest angle between approach axis and --approach, radians')
+    if mass:
+        parser.add_argument('--mass', type=float, default=None, metavar='KG',
+                            help='object mass (default: closed volume x density)')
+    parser.add_argument('--density', type=float, default=None, metavar='KG_M3',
+                        help=('density that gives the mass when --mass is not given'
+                              if mass else 'density that gives each mass') + ' (default 500)')
+    parser.add_argument('--grip-force', type=float, default=None, metavar='N',
+                        help="force per finger the robot closes with (default: the gripper's)")
+    parser.add_argument('--metric', default=None, choices=RANKING_METRICS,
+                        help=f'ranking metric (default: {PlanParams().metric})')
+
+
+def check_plan_options(args):
+    """Raise CliError for shared planning options out of range (``add_plan_options``)."""
     if args.top < 1:
         raise CliError(f'--top must be >= 1, got {args.top}')
     if args.timeout is not None and not (math.isfinite(args.timeout) and args.timeout > 0):
@@ -155,12 +187,18 @@ def cmd_plan(args):
     if args.min_quality is not None and not (math.isfinite(args.min_quality)
                                              and args.min_quality >= 0):
         raise CliError(f'--min-quality must be finite and >= 0, got {args.min_quality}')
+    if args.grip_force is not None and not (math.isfinite(args.grip_force)
+                                            and args.grip_force > 0.0):
+        raise CliError(f'--grip-force must be a finite number of newtons > 0, got '
+                       f'{args.grip_force}')
+
+
+def cmd_plan(args):
+    """Run ``quadgrasp plan``; return the exit status."""
+    check_plan_options(args)
     gripper = load_gripper_option(args.gripper)
     if args.grip_force is not None:
         from quadgrasp_core.errors import QuadgraspError
-        if not (math.isfinite(args.grip_force) and args.grip_force > 0.0):
-            raise CliError(f'--grip-force must be a finite number of newtons > 0, got '
-                           f'{args.grip_force}')
         try:
             gripper = gripper.with_overrides(grip_force=args.grip_force)
         except QuadgraspError as error:

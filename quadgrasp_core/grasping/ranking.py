@@ -38,6 +38,7 @@ import time
 import numpy as np
 from quadgrasp_core import tolerances
 from quadgrasp_core.errors import ParameterError, PlanningTimeout
+from quadgrasp_core.grasping import holding
 from quadgrasp_core.grasping import selection
 from quadgrasp_core.grasping import weight
 from quadgrasp_core.grasping.approach import approach_angles, DEFAULT_STANDOFF
@@ -184,9 +185,8 @@ def select_grasps(evaluated, gripper, params=None, timeout=None):
     context = weight.weight_context(evaluated.graspable, params)
     if kept:
         forces = weight.min_grip_forces(kept, context, gripper, params)
-        margins = np.where(np.isfinite(forces) & (forces > 0.0),
-                           gripper.grip_force / np.where(forces > 0.0, forces, 1.0),
-                           np.where(forces == 0.0, np.inf, 0.0))
+        margins = np.broadcast_to(holding.weight_margin(gripper.grip_force, forces),
+                                  forces.shape)
         kept = [dataclasses.replace(g, min_grip_force=float(f), weight_margin=float(m))
                 for g, f, m in zip(kept, forces, margins)]
         drop(~(forces <= gripper.grip_force), Rejection.GRIP_FORCE)
