@@ -56,6 +56,9 @@
     # Return both grasps of a half-turn pair (for an asymmetric hand); false: the better one
     # only.
     keep_twins: false
+    # Also lay a pad on sampled points of every convex region (surface postures); false: the
+    # quadric postures only (the paper's, with their extensions).
+    surface_postures: true
     # Non-maximum suppression: no returned grasp within this distance (m) and
     # min_separation_angle of a better one; 0.0 disables it. Range [0, 2].
     min_separation: 0.01

@@ -136,7 +136,10 @@ def test_scale_of_a_millimetre_copy_gives_the_same_grasps(tmp_path, capsys):
         assert mine['surface_type'] == theirs['surface_type']
         assert np.allclose(mine['position'], theirs['position'], rtol=0, atol=1e-7)
         assert np.allclose(mine['quaternion_xyzw'], theirs['quaternion_xyzw'], atol=1e-6)
-        assert mine['quality'] == pytest.approx(theirs['quality'], rel=1e-6)
+        # The copy's vertices differ from the original's in the last bit; the mesh contact's
+        # ray grid (float32 intersection) can then hit a neighbouring face on a structured
+        # mesh, so epsilon agrees to about 1e-4 (measured 1.5e-4 on this object), not 1e-15.
+        assert mine['quality'] == pytest.approx(theirs['quality'], rel=1e-3)
         assert mine['opening_width'] == pytest.approx(theirs['opening_width'], rel=1e-6)
         for a, b in zip(mine['contacts'], theirs['contacts']):
             assert a['area'] == pytest.approx(b['area'], rel=1e-5)

@@ -17,6 +17,7 @@ from quadgrasp_core.errors import ParameterError
 from quadgrasp_core.grasping import planner
 from quadgrasp_core.grasping import reach
 from quadgrasp_core.grasping.planner import plan_grasps
+from quadgrasp_core.grasping.postures import SURFACE_FIRST_INDEX
 from quadgrasp_core.grasping.results import PlanParams
 from quadgrasp_core.gripper import DEFAULT_GRIPPER, load_gripper
 from quadgrasp_core.objects import GraspableObject
@@ -29,22 +30,16 @@ GRIPPER = load_gripper(DEFAULT_GRIPPER)
 # so at most 75 mm across at the grasp) where it could hold them: no grasp is expected.
 TOO_WIDE = {
     'ycb_master_chef_can': '103 mm across',
-    'mug_pybullet': 'cup 82 mm across; the handle is no graspable region',
-    'mug': 'cup 80 mm across; the handle is no graspable region',
     'sphere': '80 mm across',
 }
 
-# Objects that fit but get no grasp standing on their lowest point, and why (known gaps, see
-# the report of issue 10): xfail, strict, so a fix shows up.
-NO_GRASP_ON_TABLE = {
-    'lemon_robosuite': 'lying 40 mm high: all 24 feasible grasps reach within support_clearance '
-                       'of the table (postures only at the quadric centre)',
-    'ycb_phillips_screwdriver': 'lying 36 mm high: all 24 feasible grasps reach the table',
-    'ycb_scissors': 'lying 16 mm high: 6 stroke, the other 4 reach the table',
-    'duck_pybullet': '66 stroke (75-82 mm across the body), the other 6 reach the table',
-    'ycb_apple': '75 stroke (75-76 mm across), the other 3 reach the table',
-    'ycb_cracker_box': '2 stroke, 1 support, 1 grip force of its few feasible grasps',
-    'torus': 'no feasible grasp without a support plane either',
+# Objects that fit the stroke but that no grasp holds at the default grip force (20 N per
+# finger) at the planner's mass (volume x 500 kg/m^3): the planner says so
+# (rejected_grip_force) and plans them at 60 N.
+TOO_HEAVY = {
+    'ycb_cracker_box': '1.09 kg: the best grasp, top-down above the centre of mass, needs 27 N',
+    'mug_pybullet': 'the cup (82 mm) does not fit the stroke; the handle, 68 mm from the '
+                    'centre of mass, needs 22 N or more',
 }
 
 
@@ -143,18 +138,22 @@ def test_no_gripper_part_below_the_table(table_plans):
 
 def test_objects_that_fit_still_get_grasps_on_the_table(table_plans):
     for name, (_, result) in table_plans.items():
-        if name in TOO_WIDE or name in NO_GRASP_ON_TABLE:
+        if name in TOO_WIDE or name in TOO_HEAVY:
             continue
         assert result.grasps, (name, result.counts)
 
 
-@pytest.mark.parametrize('name', sorted(NO_GRASP_ON_TABLE))
-def test_known_objects_without_grasps_on_the_table(table_plans, name):
+@pytest.mark.parametrize('name', sorted(TOO_HEAVY))
+def test_heavy_objects_are_refused_for_their_weight_and_planned_with_more_force(
+        table_plans, name):
     if name not in table_plans:
         pytest.skip('real meshes absent')
-    if table_plans[name][1].grasps:
-        return
-    pytest.xfail(NO_GRASP_ON_TABLE[name])
+    vertices, result = table_plans[name]
+    assert not result.grasps and result.counts['rejected_grip_force'] > 0, result.counts
+    strong = plan_grasps(result.graspable, GRIPPER.with_overrides(grip_force=60.0), PlanParams(
+        support_plane=reach.lowest_support_plane(vertices), robust_candidates=0))
+    assert strong.grasps, strong.counts
+    assert all(g.min_grip_force <= 60.0 for g in strong.grasps)
 
 
 def _rotation_angle(a, b):
@@ -301,10 +300,14 @@ def test_pen_gets_grasps_around_its_barrel():
     assert SurfaceType(int(barrel.surface_type)) == SurfaceType.ELLIPSOID
     assert max(barrel.semi_axes) > 5.0 * min(barrel.semi_axes)
     assert barrel.center[2] < vertices[:, 2].min()
-    result = plan_grasps(graspable, GRIPPER, PlanParams(robust_candidates=0))
-    assert len(result.grasps) >= 2, result.counts
+    result = plan_grasps(graspable, GRIPPER, PlanParams(robust_candidates=0, max_grasps=100))
+    # The barrel's own ellipsoid postures (not the surface postures, which grasp the rod
+    # wherever a pad lies on it, from its end too).
+    around = [g for g in result.grasps
+              if g.surface_id == barrel.id and g.candidate_index < SURFACE_FIRST_INDEX]
+    assert len(around) >= 2, result.counts
     axis = np.array([0.0, 0.0, 1.0])
-    for grasp in result.grasps:
+    for grasp in around:
         # Across the barrel: closing and approach perpendicular to the rod, centre on it.
         assert abs(grasp.rotation[:, 1] @ axis) < 0.05
         assert abs(grasp.rotation[:, 2] @ axis) < 0.05

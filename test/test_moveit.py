@@ -1,5 +1,6 @@
 """Tests of the MoveIt interfaces: end effectors, moveit_msgs/Grasp, action and service."""
 
+import dataclasses
 import os
 import pathlib
 import threading
@@ -403,13 +404,14 @@ def test_obstacles_are_validated_hashable_and_reject_grasps():
             PlanParams(obstacles=bad)
     gripper = load_gripper('franka_hand')
     evaluated = planner.evaluate_candidates(GraspableObject.from_mesh(vertices, faces), gripper)
-    free = ranking.select_grasps(evaluated, gripper, PlanParams())
-    blocked = ranking.select_grasps(evaluated, gripper, params)
+    free = ranking.select_grasps(evaluated, gripper, PlanParams(max_grasps=1000))
+    blocked = ranking.select_grasps(evaluated, gripper, dataclasses.replace(params,
+                                                                            max_grasps=1000))
     assert blocked.counts['rejected_obstacle'] > 0 and free.counts['rejected_obstacle'] == 0
     assert 0 < len(blocked.grasps) < len(free.grasps)
     assert all(g.rotation[0, 2] > -0.5 for g in blocked.grasps)  # none comes from +x
     far = ranking.select_grasps(evaluated, gripper, PlanParams(
-        obstacles=[(wall[0] + [1.0, 0.0, 0.0], wall[1])]))
+        max_grasps=1000, obstacles=[(wall[0] + [1.0, 0.0, 0.0], wall[1])]))
     assert [g.candidate_index for g in far.grasps] == [g.candidate_index for g in free.grasps]
 
 
@@ -468,7 +470,9 @@ def test_service_movable_obstacles_keep_the_gripper_off_them(ros):
     far = call([wall(wall_centre + [1.0, 0.0, 0.0])])
     rejected = int(re.search(r'(\d+) candidates rejected', near.error_code.message).group(1))
     assert rejected > 0
-    assert 0 < len(near.grasps) < len(free.grasps)
+    # Both lists are full (max_grasps): the wall replaces the grasps it blocks by others.
+    assert 0 < len(near.grasps) <= len(free.grasps)
+    assert [g.id for g in near.grasps] != [g.id for g in free.grasps]
     assert [g.id for g in far.grasps] == [g.id for g in free.grasps]
     end_effector = node.settings.end_effector
     gripper = node.settings.gripper

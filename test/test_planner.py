@@ -212,7 +212,7 @@ def test_bottle_neck_shorter_than_the_pad_is_rejected(gripper):
         decomposition = _neck_decomposition(vertices, faces, radius, (z0, z0 + neck_height))
         assert len(decomposition.regions[0].face_indices) > 50
         result = plan_grasps(GraspableObject.from_decomposition(decomposition), gripper,
-                             params=PlanParams(max_grasps=100))
+                             params=PlanParams(max_grasps=100, surface_postures=False))
         _check_counts(result, 100)
         assert result.counts['candidates_generated'] == 24
         verdicts[neck_height] = list(result.verdicts.values())
@@ -275,13 +275,17 @@ def _expected_methods(decomposition, gripper, grasps):
     return expected
 
 
-@pytest.mark.parametrize('model, rel', [('analytic', 1e-6), ('mesh', 2e-2)])
-def test_rigid_motion_moves_the_poses_and_keeps_the_qualities(gripper, model, rel):
+@pytest.mark.parametrize('model, rel, mesh_rel, surface', [
+    ('analytic', 1e-6, 2e-2, True), ('mesh', 2e-2, 2e-2, False), ('mesh', 1e-1, 1e-1, True)])
+def test_rigid_motion_moves_the_poses_and_keeps_the_qualities(gripper, model, rel, mesh_rel,
+                                                              surface):
     # The mesh contact model samples the surface with float32 rays: on the elliptic bottle's
     # sharply curved narrow end its areas vary by up to about 0.6 % with the pose. With the
     # analytic model, pads on regions without a closed form fall back to the mesh model
     # (recorded as the patch's method), and their grasps get the mesh model's tolerance.
-    mesh_rel = 2e-2
+    # Surface postures lay pads anywhere on a region, also where only part of the pad
+    # touches a sharply curved end: there the mesh model's area varies up to 7 % with the
+    # pose (measured), so with them the mesh model gets a looser tolerance.
     vertices, faces = shapes.elliptic_bottle()
     # The decomposition of the moved mesh is the moved decomposition (computed exactly here,
     # so the test checks the planner alone). Both poses are generic: rays of an axis-aligned
@@ -289,8 +293,11 @@ def test_rigid_motion_moves_the_poses_and_keeps_the_qualities(gripper, model, re
     # Gravity moves with the object (the weight stage holds the same load in both).
     first, shift = _rigid(5)
     decomposition = _moved_decomposition(decompose(vertices, faces), first, shift)
+    # A light object (10 g): no candidate's least grip force, which follows the mesh model's
+    # pose-dependent e_n, lies near the gripper's grip force and flips with the pose.
     params = PlanParams(max_grasps=1000, contact_model=model, robust_candidates=0,
-                        gravity=first @ np.array([0.0, 0.0, -1.0]))
+                        gravity=first @ np.array([0.0, 0.0, -1.0]), mass=0.01,
+                        surface_postures=surface)
     base = plan_grasps(GraspableObject.from_decomposition(decomposition), gripper,
                        params=params)
     rotation, translation = _rigid(11)
@@ -330,8 +337,11 @@ def test_rigid_motion_moves_the_poses_and_keeps_the_qualities(gripper, model, re
         tol = rel if methods == ('analytic', 'analytic') else mesh_rel
         np.testing.assert_allclose(b.position, rotation @ a.position + translation, atol=1e-6)
         np.testing.assert_allclose(b.rotation, rotation @ a.rotation, atol=1e-9)
-        assert b.quality == pytest.approx(a.quality, rel=tol)
-        assert b.quality_linf == pytest.approx(a.quality_linf, rel=tol)
+        # Relative to the quality, or to 0.01 (a typical epsilon of this object is 0.02 to
+        # 0.05) for a grasp near the edge of force closure, whose small epsilon varies more
+        # in relative terms (measured: 0.0044 varying 2.4 % with the mesh model).
+        assert b.quality == pytest.approx(a.quality, rel=tol, abs=0.01 * tol)
+        assert b.quality_linf == pytest.approx(a.quality_linf, rel=tol, abs=0.01 * tol)
         assert b.opening_width == pytest.approx(a.opening_width, abs=1e-7)
         for pa, pb in zip(a.contacts, b.contacts):
             contact_tol = rel if pb.method == 'analytic' else mesh_rel

@@ -76,7 +76,8 @@ class ObjectGeometry:
         self._cull_vertices = np.ascontiguousarray(self.vertices[used])
         self._cull_faces = inverse.reshape(-1, 3).astype(np.int32)
 
-    def close_pads(self, gripper, positions, rotations, deadline=None, skip_unusable=False):
+    def close_pads(self, gripper, positions, rotations, deadline=None, skip_unusable=False,
+                   edge_contact=None, reaches=None):
         """
         Close both pads of each posture on the mesh along its closing axis.
 
@@ -102,6 +103,17 @@ class ObjectGeometry:
             the same either way (off the surface, or too wide); on a triangle soup, where
             almost every posture is too wide and a ray costs 10-50 times more than on a
             scan, it casts 25 times fewer rays.
+        edge_contact : (n,) bool, optional
+            Postures that may touch with part of a pad face, the pad centre passing beside
+            the object (``postures.Posture.edge_contact``): their centre ray may miss, so
+            ``skip_unusable`` never skips them. None: no such postures.
+        reaches : (n,) float64, metres, optional
+            Where a value is finite, the pads of that posture start at +-value along the
+            closing axis from its nominal centre (the open gripper's pads, so that a pad
+            closes on the nearest surface, the inside of a mug's wall or the far side of a
+            ring's tube) instead of outside the whole mesh; a pad that starts inside the
+            material then touches the inside of a face, and the swept-finger collision check
+            (``collides``) rejects the posture. NaN or None: outside the whole mesh.
 
         Returns
         -------
@@ -130,6 +142,9 @@ class ObjectGeometry:
         y_axis = rotations[:, :, 1]
         reach = (np.linalg.norm(positions - self.center, axis=1)
                  + RAY_START_FACTOR * self.diagonal)
+        if reaches is not None:
+            reaches = np.asarray(reaches, dtype=np.float64).reshape(n)
+            reach = np.where(np.isfinite(reaches), reaches, reach)
         out = {'offset': np.full((n, 2), np.nan),
                'center_face': np.full((n, 2), -1, dtype=np.int64),
                'center_gap': np.full((n, 2), np.inf),
@@ -143,6 +158,8 @@ class ObjectGeometry:
             with np.errstate(invalid='ignore'):
                 usable = ((out['center_face'] >= 0).all(axis=1)
                           & ~(centre_width > gripper.max_opening))
+            if edge_contact is not None:
+                usable |= np.asarray(edge_contact, dtype=bool).reshape(n)
             rows = rows[usable]
         if len(rows):
             ring = (uu / gripper.pad_width) ** 2 + (vv / gripper.pad_length) ** 2
@@ -180,6 +197,10 @@ class ObjectGeometry:
                 stage='closing the pads on the mesh')
             faces = faces.reshape(len(rows), -1)
             dist = dist.reshape(len(rows), -1)
+            # A hit beyond the opposite open pad is no touch (only with short ``reaches``:
+            # the default reach puts that point outside the mesh).
+            dist = np.where(dist <= 2.0 * reach[:, None], dist, np.inf)
+            faces = np.where(np.isfinite(dist), faces, -1)
             # First touching ray; ties go to the ray nearest the pad centre, then the lowest.
             first = order[np.argmin(dist[:, order], axis=1)]
             nearest = dist[local, first]

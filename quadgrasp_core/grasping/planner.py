@@ -77,9 +77,11 @@ from quadgrasp_core.grasping import quality as quality_module
 from quadgrasp_core.grasping.postures import flat_postures, GRASPABLE_TYPES
 from quadgrasp_core.grasping.postures import near_cylinder_postures, PATCH_FIRST_INDEX
 from quadgrasp_core.grasping.postures import postures_for_region, support_postures
+from quadgrasp_core.grasping.postures import surface_points, surface_postures
+from quadgrasp_core.grasping.postures import surface_thickness
 from quadgrasp_core.grasping.ranking import select_grasps, standoff_of
 from quadgrasp_core.grasping.region_frames import CylinderFrame
-from quadgrasp_core.grasping.regions import graspable_frames
+from quadgrasp_core.grasping.regions import CHECK_EVERY, graspable_frames
 from quadgrasp_core.grasping.rejections import empty_counts, Rejection
 from quadgrasp_core.grasping.results import Grasp, PlanParams, PlanResult, ranking_key
 from quadgrasp_core.grasping.results import TIMING_KEYS
@@ -282,6 +284,9 @@ def evaluate_candidates(graspable, gripper, params=None, timeout=None):
                 postures.extend(support_postures(frame, gripper, plane))
         else:
             postures.extend(flat_postures(frame, gripper))
+    if params.surface_postures:
+        postures.extend(_surface_postures(graspable, gripper, params.surface_types, plane,
+                                          deadline))
     counts['candidates_generated'] = len(postures)
     reference, torque_scale = graspable.torque_reference, graspable.torque_scale
     check_deadline(deadline, 'posture generation')
@@ -304,7 +309,10 @@ def evaluate_candidates(graspable, gripper, params=None, timeout=None):
         geometry = graspable.geometry
         closed = geometry.close_pads(gripper, np.array([p.position for p in candidates]),
                                      np.array([p.rotation for p in candidates]),
-                                     deadline=deadline, skip_unusable=True)
+                                     deadline=deadline, skip_unusable=True,
+                                     edge_contact=[p.edge_contact for p in candidates],
+                                     reaches=[np.nan if p.closing_reach is None
+                                              else p.closing_reach for p in candidates])
         check_deadline(deadline, 'closing the pads on the mesh')
         standoff = standoff_of(gripper, params)
         for i, posture in enumerate(candidates):
@@ -350,6 +358,39 @@ def evaluate_candidates(graspable, gripper, params=None, timeout=None):
                       graspable_regions=[region for region, _ in regions], counts=counts,
                       timings=timings, torque_scale=torque_scale, torque_reference=reference,
                       verdicts=verdicts)
+
+
+def _surface_postures(graspable, gripper, surface_types, plane, deadline):
+    """
+    Return the surface postures (``postures.surface_postures``) of the convex regions.
+
+    Every convex region's when ``surface_types`` is None, else those of these types.
+    """
+    sampled = []
+    for count, region in enumerate(graspable.regions):
+        if count % CHECK_EVERY == 0:
+            check_deadline(deadline, 'posture generation')
+        if bool(region.convex) and (surface_types is None
+                                    or SurfaceType(int(region.surface_type)) in surface_types):
+            sampled.append((region, *surface_points(region, gripper, graspable.mesh,
+                                                    graspable.torque_reference)))
+    check_deadline(deadline, 'posture generation')
+    if not sampled or not any(len(points) for _, points, _ in sampled):
+        return []
+    thickness = surface_thickness(graspable.scene,
+                                  np.concatenate([points for _, points, _ in sampled]),
+                                  np.concatenate([normals for _, _, normals in sampled]),
+                                  deadline=deadline)
+    postures = []
+    start = 0
+    for count, (region, points, normals) in enumerate(sampled):
+        if count % CHECK_EVERY == 0:
+            check_deadline(deadline, 'posture generation')
+        stop = start + len(points)
+        postures.extend(surface_postures(region, gripper, points, normals,
+                                         thickness[start:stop], plane, graspable.mesh))
+        start = stop
+    return postures
 
 
 def _check_candidate(posture, closed, i, geometry, gripper, params, regions, labels, standoff):
@@ -446,10 +487,11 @@ def _centre_hits(closed, i, rotation):
     width = float(closed['width'][i])
     y_axis = rotation[:, 1]
     gaps = closed['center_gap'][i]
+    missed = ~np.isfinite(gaps)
+    gaps = np.where(missed, 0.0, gaps)
     position = closed['position'][i]
     points = np.array([position + (-0.5 * width + gaps[0]) * y_axis,
                        position + (0.5 * width - gaps[1]) * y_axis])
-    missed = ~np.isfinite(gaps)
     points[missed] = closed['touch_point'][i][missed]
     return points
 

@@ -63,6 +63,28 @@ the opening width and the grasp centre along the closing axis for non-symmetric 
   needed until the fingertips clear the plane by the gripper's support_clearance (plus
   ``SUPPORT_HEIGHT_MARGIN``). Indices from ``SUPPORT_FIRST_INDEX`` on.
 
+- Surface postures (an extension beyond the paper, every graspable region and frame): the
+  paper's postures sit at the quadric's centre and on its principal axes, so a region whose
+  quadric does not describe the whole body (the tube of a ring, the wall of a mug, a scanned
+  carton's face, a duck's head) may get none that close on it, and on a table most of them
+  go through it. Up to ``SURFACE_POINTS`` points of the region (the face centroids nearest
+  the object's centre of mass and nearest the region's area centroid, then farthest-point
+  sampling over face centroids, at least a pad width apart)
+  each get a pad laid on them: the closing axis is the inward face normal, the grasp centre
+  lies midway between the point and where the closing line first leaves the material (one
+  ray, ``surface_thickness``), and the pads start from the open gripper (``closing_reach``
+  ``max_opening / 2``), so the far pad closes on the nearest surface beyond the material,
+  the inside of a mug's wall or the far side of a ring's tube, and the swept-finger check
+  decides whether the finger fits into the hole. Approach: without a support plane, along
+  +-t1 and +-t2 (the region's first principal axis projected onto the tangent plane, and
+  the normal cross it); with one, the most downward direction perpendicular to the closing
+  axis and that direction turned by +-``SURFACE_TILT`` and +-2 ``SURFACE_TILT`` (from the
+  side) about it (none when the closing
+  axis is within 20 degrees of the plane's normal), each raised along the normal until the
+  fingers clear the plane by the gripper's support_clearance (then a pad may touch the
+  region with part of its face). Points where the material is thicker than ``max_opening``
+  give none. Indices from ``SURFACE_FIRST_INDEX`` on, ``SURFACE_DIRECTIONS`` per point.
+
 The frames of the patch, local-ellipsoid and near-cylinder postures are built in
 ``region_frames``.
 
@@ -111,6 +133,21 @@ SUPPORT_SAME_DIRECTION = math.cos(math.radians(10.0))
 # Metres added to the least fingertip height (support_clearance + pad_length / 2 above the
 # plane) when a support posture is raised, so that rounding does not reject it.
 SUPPORT_HEIGHT_MARGIN = 0.001
+#: First candidate index of the surface postures (after the support postures' 40..).
+SURFACE_FIRST_INDEX = 64
+#: Most surface points of one region that get surface postures.
+SURFACE_POINTS = 6
+#: Candidate indices per surface point (four approach directions without a support plane,
+#: five with one; each at the point and shallow).
+SURFACE_DIRECTIONS = 10
+# Turn of the tilted surface approaches about the closing axis from the most downward one,
+# radians (45 degrees: between top-down and from the side).
+SURFACE_TILT = math.radians(45.0)
+# Metres inside the face that the thickness ray starts (clear of the face itself).
+SURFACE_INSIDE = 1e-5
+# Relative tolerance of the surface point sampling's ties (squared distances within 1e-9 of
+# the extreme are equal, so a scaled or rotated copy picks the same points).
+SURFACE_TIE = 1e-9
 
 
 @dataclasses.dataclass(frozen=True)
@@ -140,6 +177,9 @@ class Posture:
         True for support postures: a pad may touch the target with part of its face, its
         centre passing beside the object (a low object lying on the table); False: the pad
         centre must land on the target.
+    closing_reach : float or None, metres
+        Where the pads start along the closing axis from ``position`` (the open gripper's
+        half opening, surface postures); None: from outside the whole mesh.
 
     """
 
@@ -151,6 +191,7 @@ class Posture:
     nominal_opening: object
     both_pads_on_target: bool
     edge_contact: bool = False
+    closing_reach: object = None
 
 
 def covered_part_offsets(mesh, region):
@@ -394,3 +435,181 @@ def support_postures(region, gripper, plane, mesh=None):
                 nominal_opening=None, both_pads_on_target=True, edge_contact=True))
             index += 1
     return postures
+
+
+def surface_points(region, gripper, mesh, anchor=None):
+    """
+    Return the surface points of a region that get surface postures (see the module).
+
+    ``region`` is a ``surfaces.Region``, ``gripper`` gives the spacing (``pad_width``),
+    ``mesh`` is the decomposition's ``CleanMesh``, ``anchor`` (3,) float64 metres the
+    object's centre of mass at uniform density (``GraspableObject.torque_reference``; None:
+    none). Returns ``(points (k, 3) float64 metres, normals (k, 3) float64 unit outward)``,
+    k <= ``SURFACE_POINTS``, in a deterministic order: the face centroid nearest the anchor
+    (a pad there holds the weight with the least torque), the one nearest the region's area
+    centroid, then farthest-point sampling, all at least a pad width apart.
+    """
+    faces = np.asarray(region.face_indices, dtype=np.int64)
+    empty = (np.zeros((0, 3)), np.zeros((0, 3)))
+    if len(faces) == 0:
+        return empty
+    areas = np.asarray(mesh.face_areas, dtype=np.float64)[faces]
+    total = float(areas.sum())
+    if not total > 0.0:
+        return empty
+    centroids = np.asarray(mesh.vertices, dtype=np.float64)[
+        np.asarray(mesh.faces)[faces]].mean(axis=1)
+    normals = np.asarray(mesh.face_normals, dtype=np.float64)[faces]
+    lengths = np.linalg.norm(normals, axis=1)
+    mean = (areas[:, None] * centroids).sum(axis=0) / total
+    spacing = (gripper.pad_width) ** 2
+
+    def nearest(point):
+        # Ties (a symmetric region) go to the lowest face index, whatever the round-off: a
+        # value within SURFACE_TIE of the extreme counts as the extreme.
+        near = ((centroids - point) ** 2).sum(axis=1)
+        return int(np.flatnonzero(near <= near.min() + SURFACE_TIE * (near.max() + 1e-300))[0])
+
+    seeds = [mean] if anchor is None else [np.asarray(anchor, dtype=np.float64), mean]
+    chosen = [nearest(seeds[0])]
+    far = ((centroids - centroids[chosen[0]]) ** 2).sum(axis=1)
+    for seed in seeds[1:]:
+        j = nearest(seed)
+        if far[j] >= spacing:
+            chosen.append(j)
+            far = np.minimum(far, ((centroids - centroids[j]) ** 2).sum(axis=1))
+    while len(chosen) < min(SURFACE_POINTS, len(faces)):
+        j = int(np.flatnonzero(far >= far.max() * (1.0 - SURFACE_TIE))[0])
+        if not far[j] >= spacing:
+            break
+        chosen.append(j)
+        far = np.minimum(far, ((centroids - centroids[j]) ** 2).sum(axis=1))
+    chosen = np.array([j for j in chosen if lengths[j] > 0.0], dtype=np.int64)
+    if len(chosen) == 0:
+        return empty
+    return centroids[chosen], normals[chosen] / lengths[chosen, None]
+
+
+def surface_thickness(scene, points, normals, deadline=None):
+    """
+    Return how far each closing line runs in the material from its surface point.
+
+    ``scene`` is the object's ``rays.RayScene``; ``points`` (k, 3) float64 metres and
+    ``normals`` (k, 3) float64 unit outward from ``surface_points``. Returns (k,) float64
+    metres: the distance along the inward normal to the first face hit from just inside
+    (``SURFACE_INSIDE``), ``inf`` when none is (an open mesh).
+    """
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    if len(points) == 0:
+        return np.zeros(0)
+    inward = -np.asarray(normals, dtype=np.float64).reshape(-1, 3)
+    _, distances = scene.first_hits(points + SURFACE_INSIDE * inward, inward,
+                                    deadline=deadline, stage='measuring surface thickness')
+    return np.asarray(distances, dtype=np.float64) + SURFACE_INSIDE
+
+
+def _surface_approaches(closing, reference, plane):
+    """Return the approach directions of one surface point (list of (3,) unit vectors)."""
+    if plane is None:
+        t1 = reference - (reference @ closing) * closing
+        if np.linalg.norm(t1) < 0.1:
+            t1 = np.eye(3)[int(np.argmin(np.abs(closing)))]
+            t1 = t1 - (t1 @ closing) * closing
+        t1 = t1 / np.linalg.norm(t1)
+        t2 = np.cross(closing, t1)
+        return [t1, -t1, t2, -t2]
+    up = np.asarray(plane.normal, dtype=np.float64)
+    down = -up - float(-up @ closing) * closing
+    if np.linalg.norm(down) < math.sin(math.radians(20.0)):
+        return []
+    down = down / np.linalg.norm(down)
+    side = np.cross(closing, down)
+    return [down] + [math.cos(a) * down + math.sin(a) * side
+                     for a in (SURFACE_TILT, -SURFACE_TILT, 2.0 * SURFACE_TILT,
+                               -2.0 * SURFACE_TILT)]
+
+
+def surface_postures(region, gripper, points, normals, thickness, plane=None, mesh=None):
+    """
+    Return the surface postures of one region (see the module docstring).
+
+    Parameters
+    ----------
+    region : surfaces.Region or region frame
+        The region (``id``, ``surface_type``, ``rotation`` for the reference direction).
+    gripper : gripper.Gripper
+        ``max_opening``, pad and finger sizes, ``support_clearance``.
+    points, normals : (k, 3) float64, metres and unit outward
+        From ``surface_points``.
+    thickness : (k,) float64, metres
+        From ``surface_thickness``.
+    plane : grasping.support.SupportPlane, optional
+        The support plane in the mesh frame; None: the four tangent approaches.
+    mesh : decomposition.meshes.CleanMesh, optional
+        For the shallow variants: the region's vertices give its near edge along each
+        approach. None: no shallow variants.
+
+    Returns
+    -------
+    list of Posture
+        Indices ``SURFACE_FIRST_INDEX + SURFACE_DIRECTIONS * point + 2 * direction + slot``
+        (slot 0 at the point, 1 the shallow variant).
+
+    """
+    surface_type = SurfaceType(int(region.surface_type))
+    rotation = np.asarray(region.rotation, dtype=np.float64)
+    reference = rotation[:, 0] if rotation.shape == (3, 3) and np.all(
+        np.isfinite(rotation)) else np.array([1.0, 0.0, 0.0])
+    half_open = 0.5 * gripper.max_opening
+    vertices = None
+    if mesh is not None and hasattr(region, 'face_indices'):
+        vertices = np.asarray(mesh.vertices, dtype=np.float64)[np.unique(
+            np.asarray(mesh.faces)[np.asarray(region.face_indices, dtype=np.int64)])]
+    # Deepest pad centre below the region's near edge with the palm PLANE_PALM_CLEARANCE
+    # short of it (as the plane postures).
+    reach = max(gripper.finger_depth - 0.5 * gripper.pad_length - PLANE_PALM_CLEARANCE,
+                0.5 * gripper.pad_length)
+    postures = []
+    for k in range(len(points)):
+        depth = float(thickness[k])
+        if not depth < gripper.max_opening:
+            continue
+        closing = -np.asarray(normals[k], dtype=np.float64)
+        centre = np.asarray(points[k], dtype=np.float64) + 0.5 * depth * closing
+        for d, approach_dir in enumerate(_surface_approaches(closing, reference, plane)):
+            rotation = gripper_rotation(closing, approach_dir)
+            starts = [centre]
+            if vertices is not None:
+                near_edge = float(np.min((vertices - points[k]) @ approach_dir))
+                if near_edge + reach < -PLANE_POSITION_MERGE:
+                    starts.append(centre + (near_edge + reach) * approach_dir)
+            for slot, start in enumerate(starts):
+                posture = _surface_posture(region, surface_type, gripper, start, rotation,
+                                           plane, depth, half_open)
+                postures.append(dataclasses.replace(
+                    posture, index=SURFACE_FIRST_INDEX + SURFACE_DIRECTIONS * k + 2 * d + slot))
+    return postures
+
+
+def _surface_posture(region, surface_type, gripper, centre, rotation, plane, depth, half_open):
+    """Return one surface posture at ``centre``, raised above the support plane if needed."""
+    position = centre
+    raised = False
+    if plane is not None:
+        up = np.asarray(plane.normal, dtype=np.float64)
+        # Lowest point of the fingers' tips above the plane (the tips' edge across the finger
+        # width, the outer finger face of the gripper opened by the pre-grasp clearance).
+        lowest = (float(up @ centre) + float(plane.offset)
+                  + gripper.fingertip_z * float(rotation[:, 2] @ up)
+                  - 0.5 * gripper.finger_width * abs(float(rotation[:, 0] @ up))
+                  - (0.5 * depth + gripper.pregrasp_clearance + gripper.finger_thickness)
+                  * abs(float(rotation[:, 1] @ up)))
+        least = gripper.support_clearance + SUPPORT_HEIGHT_MARGIN
+        if lowest < least:
+            position = centre + (least - lowest) * up
+            raised = True
+    return Posture(
+        surface_id=int(region.id), surface_type=surface_type, index=0,
+        position=np.asarray(position, dtype=np.float64).copy(), rotation=rotation,
+        nominal_opening=None, both_pads_on_target=False, edge_contact=raised,
+        closing_reach=half_open)

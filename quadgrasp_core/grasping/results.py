@@ -30,7 +30,8 @@ RANKING_METRICS = ('l1', 'linf', 'margin', 'robust')
 #: only select and rank them, so a plan cache keeps candidates under these fields alone. The
 #: support plane is one: it adds the top-down support postures (``postures.support_postures``).
 CANDIDATE_FIELDS = ('min_quality', 'surface_types', 'max_curvature', 'epsilon_metric',
-                    'contact_model', 'e_n_model', 'friction_edges', 'standoff', 'support_plane')
+                    'contact_model', 'e_n_model', 'friction_edges', 'standoff', 'support_plane',
+                    'surface_postures')
 
 
 @dataclasses.dataclass(frozen=True)
@@ -74,6 +75,10 @@ class PlanParams:
         Preferred approach direction in the mesh frame; None: any.
     max_approach_angle : float, radians, in [0, pi]
         Largest angle between a grasp's approach axis and ``approach_direction``.
+    surface_postures : bool
+        Also sample the surface postures (``postures.surface_postures``: a pad laid on points
+        of every convex region, an extension beyond the paper); False: the quadric postures
+        and their documented extensions only.
     keep_twins : bool
         False: of two grasps that differ by a half turn about the approach axis (the same
         pads of a symmetric gripper) only the better ranked is returned; True keeps both.
@@ -122,6 +127,7 @@ class PlanParams:
     approach_direction: object = None
     max_approach_angle: float = math.pi
     keep_twins: bool = False
+    surface_postures: bool = True
     min_separation: float = 0.01
     min_separation_angle: float = math.radians(15.0)
     mass: object = None
@@ -224,6 +230,9 @@ class PlanParams:
         number('max_approach_angle', 0.0, math.pi)
         if not isinstance(self.keep_twins, (bool, np.bool_)):
             raise ParameterError(f'keep_twins must be a bool, got {self.keep_twins!r}')
+        if not isinstance(self.surface_postures, (bool, np.bool_)):
+            raise ParameterError(
+                f'surface_postures must be a bool, got {self.surface_postures!r}')
         number('min_separation', 0.0, 2.0)
         number('min_separation_angle', 0.0, math.pi)
         number('mass', 0.0, 1.0e4, lo_open=True, optional=True)

@@ -127,6 +127,9 @@ def _execution_specs(plan):
                       'the finger depth.', 0.0, 2.0),
         ParameterSpec('keep_twins', bool(plan.keep_twins), 'Return both grasps of a half-turn '
                       'pair (for an asymmetric hand); false: the better one only.'),
+        ParameterSpec('surface_postures', bool(plan.surface_postures), 'Also lay a pad on '
+                      'sampled points of every convex region (surface postures); false: the '
+                      "quadric postures only (the paper's, with their extensions)."),
         ParameterSpec('min_separation', float(plan.min_separation), 'Non-maximum suppression: '
                       'no returned grasp within this distance (m) and min_separation_angle of '
                       'a better one; 0.0 disables it.', 0.0, 2.0),
@@ -257,6 +260,7 @@ def settings_from_values(values):
         friction_edges=values['friction_edges'],
         max_approach_angle=values['max_approach_angle'],
         standoff=values['standoff'] or None, keep_twins=values['keep_twins'],
+        surface_postures=values['surface_postures'],
         min_separation=values['min_separation'],
         min_separation_angle=values['min_separation_angle'],
         gravity_cone=values['gravity_cone'], density=values['density'],
