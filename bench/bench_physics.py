@@ -6,8 +6,7 @@ Usage from the repository root (writes ``bench/results/physics.md``)::
     python bench/bench_physics.py [--trials 4] [--grasps 10] [--jobs 2] [--out FILE]
     python bench/bench_physics.py --robust-cost      # cost of the robustness, 16k-face scan
 
-For every shared mesh (``../shared/meshes``, ``meshes.json``; ``ycb_master_chef_can`` is
-skipped: 102 mm across, it does not fit the 85 mm stroke) and every built-in object
+For every shared mesh (``../shared/meshes``, ``meshes.json``) and every built-in object
 (``shapes.BUILTIN_OBJECTS``): prepare it, plan on a table (``reach.lowest_support_plane``,
 gravity against it) with robotiq_2f85 at friction 0.5 and grip_force 10 N, every candidate's
 robustness scored; simulate the first ``--grasps`` grasps of the default ranking plus the
@@ -43,7 +42,6 @@ from quadgrasp_core.presentation import shapes  # noqa: E402
 
 REPO_ROOT = pathlib.Path(__file__).resolve().parents[1]
 SHARED_MESHES = REPO_ROOT.parent / 'shared' / 'meshes'
-SKIPPED = {'ycb_master_chef_can': '102 mm across: does not fit the 85 mm stroke'}
 FRICTION = 0.5
 GRIP_FORCE = 10.0
 METRIC_NAMES = {'l1': 'L1 epsilon', 'linf': 'Linf epsilon', 'margin': 'weight margin',
@@ -76,6 +74,25 @@ def load(name, source):
     return np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int64)
 
 
+def minimal_width(vertices, directions=20000, seed=0):
+    """
+    Return the object's least width, metres.
+
+    The least extent of its convex hull over directions: the hull's face normals and seeded
+    random directions (the exact minimum lies within about 0.1 % of the best sampled one for
+    these shapes). ``vertices`` : (n, 3) float64, metres.
+    """
+    from scipy.spatial import ConvexHull
+    hull = ConvexHull(vertices)
+    points = vertices[hull.vertices]
+    rng = np.random.default_rng(seed)
+    sampled = rng.normal(size=(directions, 3))
+    sampled /= np.linalg.norm(sampled, axis=1)[:, None]
+    normals = np.vstack([hull.equations[:, :3], sampled])
+    projections = points @ normals.T
+    return float((projections.max(axis=0) - projections.min(axis=0)).min())
+
+
 def metric_value(grasp, metric):
     """Return a grasp's value of a ranking metric (larger is better)."""
     return {'l1': grasp.quality_l1, 'linf': grasp.quality_linf, 'margin': grasp.weight_margin,
@@ -89,8 +106,9 @@ def run_object(job):
     vertices, faces = load(name, source)
     hand = gripper()
     graspable = GraspableObject.from_mesh(vertices, faces, name=name)
-    base = PlanParams(max_grasps=count, robust_candidates=1000,
-                      support_plane=reach.lowest_support_plane(vertices))
+    # The ranking under test is the default one (PlanParams defaults, robust_candidates
+    # included); the robustness of every simulated grasp is then computed for the Spearman.
+    base = PlanParams(max_grasps=count, support_plane=reach.lowest_support_plane(vertices))
     start = time.perf_counter()
     plans = {}
     for metric in RANKING_METRICS:
@@ -98,8 +116,9 @@ def run_object(job):
     plan_seconds = (time.perf_counter() - start) / len(RANKING_METRICS)
     default = plans[PlanParams().metric]
     counts = default.counts
-    fits = counts['candidates_generated'] > counts.get('rejected_opening', 0) + counts.get(
-        'rejected_stroke', 0)
+    width = minimal_width(vertices)
+    fits = (width + 2.0 * hand.pregrasp_clearance <= hand.max_opening
+            and default.mass * weight.STANDARD_GRAVITY <= 2.0 * FRICTION * GRIP_FORCE)
     chosen = {}
     for grasp in default.grasps[:count]:
         chosen[(grasp.surface_id, grasp.candidate_index)] = grasp
@@ -111,6 +130,12 @@ def run_object(job):
             chosen.setdefault(key, top)
             best[metric] = list(key)
     grasps = list(chosen.values())
+    missing = [i for i, g in enumerate(grasps) if not np.isfinite(g.robustness)]
+    if missing:
+        values = robustness.robustness([grasps[i] for i in missing], graspable, hand, base,
+                                       weight.weight_context(graspable, base))
+        for i, value in zip(missing, values):
+            grasps[i] = dataclasses.replace(grasps[i], robustness=float(value))
     rows = []
     sim_seconds = 0.0
     if grasps:
@@ -126,6 +151,7 @@ def run_object(job):
                          'min_grip_force': float(grasp.min_grip_force),
                          'success_rate': float(result.success_rate), 'reasons': reasons})
     return {'name': name, 'faces': int(len(faces)), 'mass': float(default.mass),
+            'width': width,
             'warning': default.warning, 'fits': bool(fits), 'counts': dict(counts),
             'plan_seconds': plan_seconds, 'sim_seconds': sim_seconds,
             'trials': trials * len(rows), 'best': best, 'rows': rows}
@@ -167,8 +193,14 @@ def summarise(objects_out):
                 continue
             row = next(r for r in o['rows'] if r['key'] == key)
             held.append(row['success_rate'] >= 0.5)
+        fitting = [o for o in objects_out if o['fits']]
+        held_fit = 0
+        for o in fitting:
+            key = o['best'].get(metric)
+            row = next((r for r in o['rows'] if r['key'] == key), None)
+            held_fit += int(row is not None and row['success_rate'] >= 0.5)
         table[metric] = {'spearman': float(rho), 'p': float(p), 'held': int(sum(held)),
-                         'objects': len(held)}
+                         'objects': len(held), 'held_fit': held_fit, 'fit': len(fitting)}
     return table, len(rows)
 
 
@@ -184,23 +216,31 @@ def markdown(objects_out, table, n_rows, args, seconds_per_trial, cost):
              '(`reach.lowest_support_plane`, gravity -z, 10 deg cone); mass and centre of mass '
              "the planner's (`PlanResult.mass`: volume x 500 kg/m^3); PlanParams defaults "
              f'otherwise (robustness {PlanParams().robust_samples} samples, 2 mm, 2 deg, 10 % '
-             'friction; every candidate scored); simulated: the first '
+             f'friction, of the {PlanParams().robust_candidates} leading candidates by margin '
+             'when it ranks, and computed for every simulated grasp for the correlation); '
+             'simulated: the first '
              f"{args.grasps} grasps of the default ranking plus each metric's rank-1 grasp, "
              f"{args.trials} trials each (trial 0 without noise, then the protocol's seeded "
              'pose noise), default `Protocol` (lift 10 cm, hold, shake). A grasp "holds" when '
              'its success rate is >= 0.5.', '',
-             f'Skipped: {", ".join(f"{k} ({v})" for k, v in SKIPPED.items())}.', '',
              '## Per metric', '',
              f'Spearman rank correlation between the metric value and the trial success rate '
-             f'over all {n_rows} simulated grasps; rank-1 grasp held on objects with a grasp.',
-             '', '| metric | Spearman | p | rank-1 held |', '|---|---|---|---|']
+             f'over all {n_rows} simulated grasps; rank-1 grasp held on objects with a grasp, '
+             'and on the objects that fit (an object that fits but gets no grasp counts as '
+             'not held). Fits: the least width of the object (of its convex hull) plus twice '
+             'the pre-grasp clearance is within the stroke, and m g <= 2 mu grip_force (no two '
+             'friction contacts hold more at that force).',
+             '', '| metric | Spearman | p | rank-1 held (with a grasp) | rank-1 held (fit) |',
+             '|---|---|---|---|---|']
     for metric, row in table.items():
         lines.append(f'| {METRIC_NAMES[metric]} (`{metric}`) | {row["spearman"]:.2f} | '
-                     f'{row["p"]:.3g} | {row["held"]} / {row["objects"]} |')
+                     f'{row["p"]:.3g} | {row["held"]} / {row["objects"]} | '
+                     f'{row["held_fit"]} / {row["fit"]} |')
     lines += ['', '## Per object', '',
-              '| object | faces | kg | fits | grasps sim. | mean success | rank-1 held '
+              '| object | faces | kg | least width mm | fits | grasps sim. | mean success '
+              '| rank-1 held '
               '(l1 / linf / margin / robust) | failures | no-grasp reasons |',
-              '|---|---|---|---|---|---|---|---|---|']
+              '|---|---|---|---|---|---|---|---|---|---|']
     for o in objects_out:
         held = []
         for metric in RANKING_METRICS:
@@ -220,7 +260,8 @@ def markdown(objects_out, table, n_rows, args, seconds_per_trial, cost):
         mean = (f'{np.mean([r["success_rate"] for r in o["rows"]]):.2f}' if o['rows']
                 else '-')
         lines.append(f'| {o["name"]} | {o["faces"]} | {o["mass"]:.3f} | '
-                     f'{"yes" if o["fits"] else "no"} | {len(o["rows"])} | {mean} | '
+                     f'{o["width"] * 1e3:.1f} | {"yes" if o["fits"] else "no"} | '
+                     f'{len(o["rows"])} | {mean} | '
                      f'{" / ".join(held)} | {fails} | {rejected or "-"} |')
     lines += ['', f'Time per trial: {seconds_per_trial:.3f} s wall (model build and CoACD '
               'included, one core per object, 2 objects at a time).', '',
@@ -242,8 +283,7 @@ def main(argv=None):
     if args.robust_cost:
         print(f'{cost[1]} x {cost[2]} samples on {cost[0]} faces: {cost[3] * 1e3:.1f} ms')
         return 0
-    jobs = [(name, source, args.trials, args.grasps) for name, source in objects()
-            if name not in SKIPPED]
+    jobs = [(name, source, args.trials, args.grasps) for name, source in objects()]
     with multiprocessing.get_context('spawn').Pool(args.jobs) as pool:
         out = []
         for result in pool.imap(run_object, jobs):

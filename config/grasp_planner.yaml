@@ -34,7 +34,7 @@
     # Ranking metric: l1 or linf (the paper's epsilon), margin (times its weight the grasp holds
     # at grip_force), robust (fraction of perturbed samples that hold). One of: l1, linf,
     # margin, robust.
-    metric: l1
+    metric: robust
     # Contact patch model: mesh (numeric, clipped to the pad) or analytic (closed forms). One of:
     # mesh, analytic.
     contact_model: mesh
@@ -74,7 +74,7 @@
     # 100000].
     density: 500.0
     # Leading candidates whose robustness is estimated. Range [0, 1000].
-    robust_candidates: 5
+    robust_candidates: 10
     # Perturbed samples per candidate of the robustness. Range [1, 10000].
     robust_samples: 16
     # Standard deviation of the object position in the robustness samples, m. Range [0, 0.1].

@@ -138,15 +138,16 @@ def test_scale_of_a_millimetre_copy_gives_the_same_grasps(tmp_path, capsys):
         assert np.allclose(mine['quaternion_xyzw'], theirs['quaternion_xyzw'], atol=1e-6)
         # The copy's vertices differ from the original's in the last bit; the mesh contact's
         # ray grid (float32 intersection) can then hit a neighbouring face on a structured
-        # mesh, so epsilon agrees to about 1e-4 (measured 1.5e-4 on this object), not 1e-15.
-        assert mine['quality'] == pytest.approx(theirs['quality'], rel=1e-3)
+        # mesh, so epsilon, areas and e_n agree to about 1e-4 (measured up to 5e-4 on this
+        # object), not 1e-15. The ranking quality (the robustness, a fraction of 16 samples)
+        # is the same.
+        assert mine['quality'] == pytest.approx(theirs['quality'], rel=1e-6)
+        assert mine['epsilon'] == pytest.approx(theirs['epsilon'], rel=1e-3)
         assert mine['opening_width'] == pytest.approx(theirs['opening_width'], rel=1e-6)
         for a, b in zip(mine['contacts'], theirs['contacts']):
-            assert a['area'] == pytest.approx(b['area'], rel=1e-5)
-            assert a['e_n'] == pytest.approx(b['e_n'], rel=1e-5)
+            assert a['area'] == pytest.approx(b['area'], rel=2e-3)
+            assert a['e_n'] == pytest.approx(b['e_n'], rel=2e-3)
     assert [g['rank'] for g in scaled['grasps']] == list(range(1, len(scaled['grasps']) + 1))
-    assert [g['quality'] for g in scaled['grasps']] == pytest.approx(
-        [g['quality'] for g in reference['grasps']], rel=1e-6)
 
 
 def test_plan_table_lists_every_grasp(tmp_path, capsys, core_plan):
@@ -219,10 +220,14 @@ def test_stl_triangle_soup_plans_like_the_builtin(tmp_path, capsys):
     import trimesh
     vertices, faces = shapes.builtin_object(OBJECT)
     trimesh.Trimesh(vertices, faces, process=False).export(str(tmp_path / 'o.stl'))
-    code, out, err = _run(['plan', str(tmp_path / 'o.stl'), '--top', '8', '--json', '-'], capsys)
+    # Ranked by epsilon: the default robustness is a fraction of 16 perturbed samples, one of
+    # which may flip between the copies and reorder near ties.
+    code, out, err = _run(['plan', str(tmp_path / 'o.stl'), '--top', '8', '--metric', 'l1',
+                           '--json', '-'], capsys)
     assert code == cli.EXIT_OK, err
     document = json.loads(out)  # --json -: the document alone on stdout
-    reference = cli.main(['plan', OBJECT, '--top', '8', '--json', str(tmp_path / 'r.json')])
+    reference = cli.main(['plan', OBJECT, '--top', '8', '--metric', 'l1', '--json',
+                          str(tmp_path / 'r.json')])
     assert reference == cli.EXIT_OK
     with open(tmp_path / 'r.json', encoding='utf-8') as stream:
         expected = json.load(stream)['results'][0]

@@ -31,6 +31,8 @@ GRIPPER = load_gripper(DEFAULT_GRIPPER)
 TOO_WIDE = {
     'ycb_master_chef_can': '103 mm across',
     'sphere': '80 mm across',
+    'mug_pybullet': 'cup 82 mm across (graspable by its handle only, which may need more force '
+                    'than 20 N)',
 }
 
 # Objects that fit the stroke but that no grasp holds at the default grip force (20 N per
@@ -38,8 +40,6 @@ TOO_WIDE = {
 # (rejected_grip_force) and plans them at 60 N.
 TOO_HEAVY = {
     'ycb_cracker_box': '1.09 kg: the best grasp, top-down above the centre of mass, needs 27 N',
-    'mug_pybullet': 'the cup (82 mm) does not fit the stroke; the handle, 68 mm from the '
-                    'centre of mass, needs 22 N or more',
 }
 
 

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 from quadgrasp_core import decomposition as core_decomposition
 from quadgrasp_core.grasping import planner as core_planner
+from quadgrasp_core.grasping.results import PlanParams
 from quadgrasp_core.gripper import DEFAULT_GRIPPER
 from quadgrasp_core.gripper import load_gripper
 from quadgrasp_core.objects import GraspableObject
@@ -143,8 +144,12 @@ def test_round_trip_matches_the_core_planner_under_mesh_pose(harness, mesh):
     assert response.success, response.message
     assert response.result_code == R.RESULT_SUCCESS
     assert response.grasps.header.frame_id == 'table'
-    expected = core_planner.plan_grasps(GraspableObject.from_mesh(vertices, faces),
-                                        load_gripper(DEFAULT_GRIPPER))
+    # The node's gravity is -z of the header frame: in the mesh frame, R^T (0, 0, -1); the
+    # weight (and so the default ranking by robustness) depends on it.
+    rotation = Rotation.from_quat(quaternion).as_matrix()
+    expected = core_planner.plan_grasps(
+        GraspableObject.from_mesh(vertices, faces), load_gripper(DEFAULT_GRIPPER),
+        PlanParams(gravity=rotation.T @ np.array([0.0, 0.0, -1.0])))
     assert len(expected.grasps) > 0
     got = response_arrays(response)
     assert len(got['qualities']) == len(expected.grasps)
@@ -229,9 +234,10 @@ def test_request_fields_change_the_result(harness, mesh):
         (p.position.x, p.orientation.z) for p in full.grasps.poses]  # all zeros = identity
     two = harness.call(plan_request(vertices, faces, max_grasps=2))
     assert list(two.qualities) == list(full.qualities)[:2]
-    best = full.qualities[0]
+    # min_quality bounds the epsilon (qualities hold the ranking metric's values).
+    best = max(full.epsilons)
     strict = harness.call(plan_request(vertices, faces, min_quality=best * 0.999))
-    assert strict.success and all(q >= best * 0.999 for q in strict.qualities)
+    assert strict.success and all(q >= best * 0.999 for q in strict.epsilons)
     impossible = harness.call(plan_request(vertices, faces, min_quality=best * 2.0))
     assert not impossible.success
     assert impossible.result_code == R.RESULT_NO_FEASIBLE_GRASP, impossible.message

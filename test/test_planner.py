@@ -297,7 +297,7 @@ def test_rigid_motion_moves_the_poses_and_keeps_the_qualities(gripper, model, re
     # pose-dependent e_n, lies near the gripper's grip force and flips with the pose.
     params = PlanParams(max_grasps=1000, contact_model=model, robust_candidates=0,
                         gravity=first @ np.array([0.0, 0.0, -1.0]), mass=0.01,
-                        surface_postures=surface)
+                        surface_postures=surface, metric='l1')
     base = plan_grasps(GraspableObject.from_decomposition(decomposition), gripper,
                        params=params)
     rotation, translation = _rigid(11)
@@ -393,7 +393,7 @@ def test_same_input_same_output_across_processes_and_hash_seeds():
 
 def test_ranking_is_by_quality_then_surface_then_index(gripper):
     vertices, faces = shapes.box((0.05, 0.07, 0.1))
-    result = _plan(vertices, faces, gripper, params=PlanParams(max_grasps=100))
+    result = _plan(vertices, faces, gripper, params=PlanParams(max_grasps=100, metric='l1'))
     assert [g.rank for g in result.grasps] == list(range(1, len(result.grasps) + 1))
     best = result.grasps[0].quality
     for a, b in zip(result.grasps, result.grasps[1:]):

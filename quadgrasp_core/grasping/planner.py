@@ -408,7 +408,9 @@ def _check_candidate(posture, closed, i, geometry, gripper, params, regions, lab
         return Rejection.STROKE
     pads = (0, 1) if posture.both_pads_on_target else (0,)
     target = posture.surface_id
-    if posture.edge_contact:
+    if posture.any_region:
+        pass
+    elif posture.edge_contact:
         # A support posture may hold a low object with the lower part of its pads: the pad's
         # first touch must be on the target, its centre may pass above the object.
         if any(labels[closed['touch_face'][i, pad]] != target for pad in pads):

@@ -83,7 +83,9 @@ the opening width and the grasp centre along the closing axis for non-symmetric 
   axis is within 20 degrees of the plane's normal), each raised along the normal until the
   fingers clear the plane by the gripper's support_clearance (then a pad may touch the
   region with part of its face). Points where the material is thicker than ``max_opening``
-  give none. Indices from ``SURFACE_FIRST_INDEX`` on, ``SURFACE_DIRECTIONS`` per point.
+  give none. The pads may touch any region (``any_region``): the point picks the pose, the
+  mesh contact model integrates whatever the pads press on (a rounded edge between two
+  regions, say). Indices from ``SURFACE_FIRST_INDEX`` on, ``SURFACE_DIRECTIONS`` per point.
 
 The frames of the patch, local-ellipsoid and near-cylinder postures are built in
 ``region_frames``.
@@ -180,6 +182,10 @@ class Posture:
     closing_reach : float or None, metres
         Where the pads start along the closing axis from ``position`` (the open gripper's
         half opening, surface postures); None: from outside the whole mesh.
+    any_region : bool
+        True for surface postures: the pads may touch any region (the mesh contact model
+        integrates whatever they press on); False: the pads named by
+        ``both_pads_on_target`` must touch the target region.
 
     """
 
@@ -192,6 +198,7 @@ class Posture:
     both_pads_on_target: bool
     edge_contact: bool = False
     closing_reach: object = None
+    any_region: bool = False
 
 
 def covered_part_offsets(mesh, region):
@@ -612,4 +619,4 @@ def _surface_posture(region, surface_type, gripper, centre, rotation, plane, dep
         surface_id=int(region.id), surface_type=surface_type, index=0,
         position=np.asarray(position, dtype=np.float64).copy(), rotation=rotation,
         nominal_opening=None, both_pads_on_target=False, edge_contact=raised,
-        closing_reach=half_open)
+        closing_reach=half_open, any_region=True)

@@ -19,8 +19,9 @@ The selection stage: from evaluated candidates to the grasps a robot can execute
 4. ranks the rest by ``params.metric`` (``results.RANKING_METRICS``): an epsilon, the weight
    margin ``grip_force / min_grip_force``, or the robustness (``robustness.robustness``) of
    the ``robust_candidates`` leading candidates by margin; ties by epsilon, then surface id
-   and candidate index. With another metric, the robustness of the first
-   ``robust_candidates`` returned grasps is reported (NaN for the others);
+   and candidate index (returned grasps from outside the leading ones, after step 5, are
+   scored too and the returned list re-ranked). With another metric, the robustness of the
+   first ``robust_candidates`` returned grasps is reported (NaN for the others);
 5. keeps distinct grasps: of half-turn twins (the same pads of a symmetric gripper rotated
    180 degrees about the approach axis) only the better ranked unless ``params.keep_twins``,
    then non-maximum suppression within ``min_separation`` and ``min_separation_angle``
@@ -214,6 +215,18 @@ def select_grasps(evaluated, gripper, params=None, timeout=None):
         ranked = [ranked[i] for i in selection.non_maximum_suppression(
             positions, rotations, params.min_separation, params.min_separation_angle,
             symmetric=not params.keep_twins)]
+    if ranked and params.metric == 'robust':
+        # Every returned grasp is scored: the twins and near duplicates dropped above may
+        # bring candidates from outside the leading ones into the first max_grasps; they are
+        # scored now and the returned list re-ranked (its grasps stay mutually distinct).
+        head = ranked[:params.max_grasps]
+        missing = [i for i, g in enumerate(head) if not math.isfinite(g.robustness)]
+        if missing:
+            head = _with_robustness(head, missing, evaluated, gripper, params, context, end)
+            values = _ranking_values(head, 'robust')
+            head = [dataclasses.replace(head[i], quality=float(values[i]))
+                    for i in _order(head, values)]
+            ranked = head + ranked[params.max_grasps:]
     if ranked and params.metric != 'robust' and params.robust_candidates > 0:
         # Reported, not ranked by: the robustness of the first returned grasps.
         lead = list(range(min(params.robust_candidates, params.max_grasps, len(ranked))))

@@ -50,9 +50,10 @@ class PlanParams:
     max_curvature : float, 1/m
         Curvature threshold of regions and contacts (200 1/m: radius 5 mm).
     metric : str
-        Ranking metric, one of ``RANKING_METRICS``: ``'l1'`` (default: the best predictor of
-        physical success in bench/results/physics.md, Spearman 0.49, rank-1 held on all
-        objects with a grasp), ``'linf'``, ``'margin'`` or ``'robust'``; all are reported.
+        Ranking metric, one of ``RANKING_METRICS``: ``'robust'`` (default: the best predictor
+        of physical success in bench/results/physics.md, Spearman 0.59 against 0.52 for the
+        epsilons, rank-1 held on all 17 objects that fit), ``'l1'``, ``'linf'`` or
+        ``'margin'``; all are reported.
     contact_model : str
         ``'mesh'`` (sample the actual mesh under the pad) or ``'analytic'`` (from the quadric
         of the region under the pad centre). With ``'analytic'``, a pad whose centre lands on
@@ -118,7 +119,7 @@ class PlanParams:
     min_quality: float = 0.0
     surface_types: object = None
     max_curvature: float = 200.0
-    metric: str = 'l1'
+    metric: str = 'robust'
     contact_model: str = 'mesh'
     e_n_model: str = 'stress'
     friction_edges: int = 8
@@ -135,7 +136,7 @@ class PlanParams:
     center_of_mass: object = None
     gravity: object = None
     gravity_cone: float = math.radians(10.0)
-    robust_candidates: int = 5
+    robust_candidates: int = 10
     robust_samples: int = 16
     position_sigma: float = 0.002
     angle_sigma: float = math.radians(2.0)

@@ -22,7 +22,14 @@ ellipsoid rather than a box: a box pad on a flat face gives MuJoCo contacts at t
 of the overlap, whose lever arms add a torsional resistance that depends on where the
 corners fall; the ellipsoid touches a face at its centre, so a pad is one soft-finger
 contact (normal, two sliding, one torsional and two rolling friction directions, condim 6)
-exactly as the planner's contact model assumes. The palm box ``palm_depth`` (x) by
+exactly as the planner's contact model assumes. The ellipsoid's rim recedes from the finger's
+inner face, so an object touching only the lower part of the pad (a low object lying on the
+table, grasped with the pads' lower edges) or a concave surface (the inside of a ring, whose
+sag across the pad exceeds the pad's height) touches the finger box's inner face instead.
+The planner's finger model has the soft layer (``indentation_depth``) over that whole face
+along the pad's length, so the protocol counts such a contact (on the inner face, within
+``finger_width`` x ``pad_length`` of the pad centre) as the pad's touch. It gets the box's
+sliding friction and no torsional friction (conservative). The palm box ``palm_depth`` (x) by
 ``palm_width`` (y) by ``palm_thickness`` (z) lies behind the palm face. Collision filtering
 (contype/conaffinity) lets gripper geoms touch only the object.
 
@@ -351,6 +358,12 @@ class SimModel:
         self.hand_body = mujoco.mj_name2id(model, body, 'hand')
         self.pad_geoms = tuple(mujoco.mj_name2id(model, geom, f'{name}_pad')
                                for name in ('finger_minus', 'finger_plus'))
+        #: The finger box geoms, -y first (a contact on a box's inner face within the pad's
+        #: footprint is a pad contact: see ``pad_footprint_contacts``).
+        self.finger_geoms = tuple(mujoco.mj_name2id(model, geom, f'{name}_body')
+                                  for name in ('finger_minus', 'finger_plus'))
+        self.finger_bodies = tuple(mujoco.mj_name2id(model, body, name)
+                                   for name in ('finger_minus', 'finger_plus'))
         self.object_geoms = np.flatnonzero(model.geom_bodyid == self.object_body)
         self.gripper_geoms = np.flatnonzero(np.isin(
             model.geom_bodyid, [mujoco.mj_name2id(model, body, name)

@@ -47,6 +47,9 @@ GRAVITY_DIRECTIONS = {
 }
 #: Standard gravity, m/s^2.
 STANDARD_GRAVITY = 9.81
+# Metres of slack when a finger-box contact is tested against the finger's inner face (MuJoCo
+# places box contacts on the face or edge within round-off).
+FACE_TOLERANCE = 1e-4
 
 
 @dataclasses.dataclass(frozen=True)
@@ -235,9 +238,24 @@ class _Trial:
             pairs = data.contact.geom[:count]
             dist = data.contact.dist[:count]
             on_object = np.isin(pairs, self.sim.object_geoms).any(axis=1)
+            gripper = self.sim.gripper
             for side, geom in enumerate(self.sim.pad_geoms):
                 touching[side] = bool(np.any(on_object & (pairs == geom).any(axis=1)
                                              & (dist < 0.0)))
+                if touching[side]:
+                    continue
+                # The finger box's inner face over the pad's length (see model.py).
+                box = on_object & (pairs == self.sim.finger_geoms[side]).any(axis=1) & (
+                    dist < 0.0)
+                if not np.any(box):
+                    continue
+                body = self.sim.finger_bodies[side]
+                local = ((data.contact.pos[:count][box] - data.xpos[body])
+                         @ data.xmat[body].reshape(3, 3))
+                touching[side] = bool(np.any(
+                    (np.abs(local[:, 0]) <= 0.5 * gripper.finger_width + FACE_TOLERANCE)
+                    & (np.abs(local[:, 2]) <= 0.5 * gripper.pad_length + FACE_TOLERANCE)
+                    & (np.abs(local[:, 1]) <= gripper.indentation_depth + FACE_TOLERANCE)))
         return touching
 
     def gripper_penetration(self):
