@@ -11,7 +11,9 @@ baseline's, then this tree's, alternating, so both see the same machine load) wa
 small built-in sphere (imports, numba kernels from their cache) and then times one cold plan
 of the mesh from its arrays: decomposition and planning with the default gripper and
 parameters, no support plane (the baseline has none). One core (BLAS and numba threads 1).
-The table gives the median seconds of each and their ratio.
+This tree runs in three settings (``RUNS``): the defaults, ranked by the L1 epsilon without
+robustness, and that without the surface postures. The table gives the median seconds and
+the ratio to the baseline.
 """
 
 import argparse
@@ -39,8 +41,11 @@ try:
     from quadgrasp_core.objects import GraspableObject
     from quadgrasp_core.grasping.planner import plan_grasps
 
+    from quadgrasp_core.grasping.results import PlanParams
+
     def plan(vertices, faces, gripper):
-        return plan_grasps(GraspableObject.from_mesh(vertices, faces), gripper)
+        return plan_grasps(GraspableObject.from_mesh(vertices, faces), gripper,
+                           PlanParams(**json.loads(sys.argv[2])))
 
     from quadgrasp_core.presentation.shapes import sphere
 except ImportError:
@@ -61,6 +66,22 @@ print(json.dumps({'seconds': seconds, 'grasps': len(result.grasps)}))
 """
 
 
+# label: (baseline tree?, PlanParams fields of this tree's run)
+RUNS = {
+    'baseline': (True, None),
+    'default': (False, {}),
+    'epsilon ranking': (False, {'metric': 'l1', 'robust_candidates': 0}),
+    'paper postures': (False, {'metric': 'l1', 'robust_candidates': 0,
+                               'surface_postures': False}),
+}
+RUN_NOTES = {
+    'default': 'PlanParams defaults (ranked by robustness, 10 leading candidates x 16 samples)',
+    'epsilon ranking': 'ranked by the L1 epsilon, no robustness (the work of the baseline plus '
+                       'the surface postures, the weight stage and the executable-grasp checks)',
+    'paper postures': 'as epsilon ranking without the surface postures',
+}
+
+
 def scans():
     """Return the (name, path) of the shared meshes with FACES faces."""
     entries = json.loads((SHARED_MESHES / 'meshes.json').read_text())
@@ -77,15 +98,23 @@ def export(commit, directory):
     return full
 
 
-def run_one(tree, path):
-    """Return (seconds, grasps) of one cold plan of ``path`` with the code in ``tree``."""
+def run_one(tree, path, cwd, params=None):
+    """
+    Return (seconds, grasps) of one cold plan of ``path`` with the code in ``tree``.
+
+    ``params``: PlanParams fields (this tree only; the baseline plans with its defaults).
+    """
     env = dict(os.environ, PYTHONPATH=str(tree), PYTHONHASHSEED='0')
     for name in ('OMP_NUM_THREADS', 'OPENBLAS_NUM_THREADS', 'MKL_NUM_THREADS',
                  'NUMBA_NUM_THREADS'):
         env[name] = '1'
-    # Run from a neutral directory, so nothing there shadows the code under test.
-    out = subprocess.run([sys.executable, '-c', WORKER, str(path)], env=env, check=True,
-                         capture_output=True, text=True, cwd=tempfile.gettempdir())
+    # Run from an empty directory, so nothing there shadows the code under test or the
+    # standard library.
+    out = subprocess.run([sys.executable, '-c', WORKER, str(path), json.dumps(params or {})],
+                         env=env,
+                         capture_output=True, text=True, cwd=cwd)
+    if out.returncode != 0:
+        raise RuntimeError(f'the plan of {path} with {tree} failed:\n{out.stderr}')
     row = json.loads(out.stdout.strip().splitlines()[-1])
     return row['seconds'], row['grasps']
 
@@ -102,21 +131,20 @@ def main(argv=None):
     dirty = subprocess.run(['git', 'status', '--porcelain', '--untracked-files=no'], cwd=REPO,
                            capture_output=True, text=True).stdout.strip()
     rows = []
-    with tempfile.TemporaryDirectory() as directory:
+    with tempfile.TemporaryDirectory() as directory, tempfile.TemporaryDirectory() as empty:
         baseline = export(args.baseline, directory)
         for name, path in scans():
-            times = {'old': [], 'new': []}
+            times = {label: [] for label in RUNS}
             grasps = {}
             for _ in range(args.repeat):
-                for label, tree in (('old', directory), ('new', REPO)):
-                    seconds, count = run_one(tree, path)
+                for label, (baseline_tree, params) in RUNS.items():
+                    tree = directory if baseline_tree else REPO
+                    seconds, count = run_one(tree, path, empty, params)
                     times[label].append(seconds)
                     grasps[label] = count
-            old, new = statistics.median(times['old']), statistics.median(times['new'])
-            rows.append((name, old, new, new / old, grasps['old'], grasps['new']))
-            print(f'{name}: {old:.3f} s -> {new:.3f} s ({new / old:.2f}x)', flush=True)
-    total_old = sum(r[1] for r in rows)
-    total_new = sum(r[2] for r in rows)
+            medians = {label: statistics.median(values) for label, values in times.items()}
+            rows.append((name, medians, grasps))
+            print(name, {k: round(v, 3) for k, v in medians.items()}, flush=True)
     lines = ['# Plan time of the 16k-face scans against a baseline (bench/bench_plan_time.py)',
              '', f'Machine: {platform.machine()}, {multiprocessing.cpu_count()} cores, Python '
              f'{platform.python_version()}, one core per plan. Baseline {baseline[:7]}; code '
@@ -124,11 +152,20 @@ def main(argv=None):
              'and planning, default gripper and parameters, no support plane), one fresh '
              f'process per plan after a warm-up; median of {args.repeat}, the two codes '
              'alternating.', '',
-             '| object | baseline s | this tree s | ratio | grasps (baseline / this) |',
-             '|---|---:|---:|---:|---|']
-    for name, old, new, ratio, g_old, g_new in rows:
-        lines.append(f'| {name} | {old:.3f} | {new:.3f} | {ratio:.2f} | {g_old} / {g_new} |')
-    lines.append(f'| all | {total_old:.3f} | {total_new:.3f} | {total_new / total_old:.2f} | |')
+             'Runs of this tree: ' + '; '.join(
+                 f'{label}: {RUN_NOTES[label]}' for label in RUNS if label != 'baseline') + '.',
+             '', 'Seconds, and in brackets the ratio to the baseline.', '',
+             '| object | ' + ' | '.join(RUNS) + ' | grasps (' + ' / '.join(RUNS) + ') |',
+             '|---|' + '---:|' * len(RUNS) + '---|']
+    totals = {label: sum(r[1][label] for r in rows) for label in RUNS}
+    for name, medians, grasps in rows:
+        cells = [f'{medians[label]:.3f} ({medians[label] / medians["baseline"]:.2f})'
+                 for label in RUNS]
+        lines.append(f'| {name} | ' + ' | '.join(cells) + ' | '
+                     + ' / '.join(str(grasps[label]) for label in RUNS) + ' |')
+    lines.append('| all | ' + ' | '.join(
+        f'{totals[label]:.3f} ({totals[label] / totals["baseline"]:.2f})' for label in RUNS)
+        + ' | |')
     lines.append('')
     text = '\n'.join(lines)
     pathlib.Path(args.out).write_text(text)

@@ -91,6 +91,10 @@ from quadgrasp_core.gripper import Gripper
 from quadgrasp_core.objects import GraspableObject
 
 _METRICS = {'l1': 'epsilon_l1', 'linf': 'epsilon_linf'}
+# Resolution of the pad placement keys (``_pad_key``), metres and unit vector components: far
+# below any geometric difference of two distinct placements, above the round-off of one
+# placement computed along two paths.
+PAD_KEY_STEP = 1e-12
 
 
 def _deadline(start, timeout):
@@ -331,18 +335,31 @@ def evaluate_candidates(graspable, gripper, params=None, timeout=None):
     if feasible:
         contact_model = _ContactModel(graspable, gripper, params, deadline)
         pads = [_pad_frames(closed, i, posture.rotation) for posture, i in feasible]
-        patches = contact_model.patches(
-            np.concatenate([pad['centres'] for pad in pads]),
-            np.concatenate([pad['normals'] for pad in pads]),
-            np.concatenate([pad['xs'] for pad in pads]),
-            np.concatenate([pad['points'] for pad in pads]),
-            np.concatenate([np.where(closed['center_face'][i] >= 0, closed['center_face'][i],
-                                     closed['touch_face'][i]) for _, i in feasible]))
+        # Candidates that press the same pads on the same spots (a posture and the one
+        # approaching from the opposite side, the pad rectangles turned half a turn about
+        # their normals) share their contact patches: computed once.
+        keys = [_pad_key(pad) for pad in pads]
+        first = {}
+        for k, key in enumerate(keys):
+            first.setdefault(key, k)
+        unique = sorted(first.values())
+        computed = contact_model.patches(
+            np.concatenate([pads[k]['centres'] for k in unique]),
+            np.concatenate([pads[k]['normals'] for k in unique]),
+            np.concatenate([pads[k]['xs'] for k in unique]),
+            np.concatenate([pads[k]['points'] for k in unique]),
+            np.concatenate([np.where(closed['center_face'][feasible[k][1]] >= 0,
+                                     closed['center_face'][feasible[k][1]],
+                                     closed['touch_face'][feasible[k][1]]) for k in unique]))
+        slot = {k: j for j, k in enumerate(unique)}
         check_deadline(deadline, 'contact modelling')
+        epsilons = {}
         for k, (posture, i) in enumerate(feasible):
             check_deadline(deadline, 'quality evaluation')
-            grasp = _score(posture, closed, i, pads[k]['xs'], tuple(patches[2 * k:2 * k + 2]),
-                           gripper, params, reference, torque_scale)
+            j = slot[first[keys[k]]]
+            grasp = _score(posture, closed, i, pads[k]['xs'], tuple(computed[2 * j:2 * j + 2]),
+                           gripper, params, reference, torque_scale,
+                           epsilons if params.friction_edges % 2 == 0 else None, keys[k])
             if grasp is None:
                 reject(posture, Rejection.QUALITY)
             else:
@@ -510,8 +527,34 @@ def _pad_frames(closed, i, rotation):
             'points': _centre_hits(closed, i, rotation)}
 
 
-def _score(posture, closed, i, xs, patches, gripper, params, reference, torque_scale):
-    """Return the Grasp of a feasible candidate (rank set later), or None when it fails."""
+def _pad_key(pad):
+    """
+    Return a hashable key of a candidate's pad placement (``_pad_frames``).
+
+    Pad centres, normals and centre hits rounded to ``PAD_KEY_STEP``, the x axes up to their
+    sign: two candidates with one key press the same pad rectangles on the same spots.
+    """
+    xs = np.array(pad['xs'], dtype=np.float64)
+    for row in xs:
+        if row[np.argmax(np.abs(row))] < 0.0:
+            row *= -1.0
+    points = np.ravel(pad['points'])
+    values = np.concatenate([np.ravel(pad['centres']), np.ravel(pad['normals']), xs.ravel(),
+                             np.nan_to_num(points, nan=0.0, posinf=0.0, neginf=0.0)])
+    return (tuple(np.round(values / PAD_KEY_STEP).astype(np.int64).tolist()),
+            tuple(np.isfinite(points).tolist()))
+
+
+def _score(posture, closed, i, xs, patches, gripper, params, reference, torque_scale,
+           epsilons=None, key=None):
+    """
+    Return the Grasp of a feasible candidate (rank set later), or None when it fails.
+
+    ``epsilons``: a dict shared by the candidates of one plan, ``key`` this one's
+    ``_pad_key``: candidates with one key have the same wrench set up to the sign of the
+    tangents, which for an even number of friction edges is the same set (the caller passes
+    None otherwise), so the epsilon is computed once.
+    """
     if any((not p.in_contact) or not p.area > 0.0 for p in patches):
         return None
     if params.e_n_model == 'stress':
@@ -528,7 +571,12 @@ def _score(posture, closed, i, xs, patches, gripper, params, reference, torque_s
                                     gripper.friction_coefficient, torque_scale,
                                     params.friction_edges, reference, tangents=xs)
     slices = contact_slices(2, wrenches_per_contact(params.friction_edges))
-    value = float(getattr(quality_module, _METRICS[params.epsilon_metric])(wrenches, slices))
+    if epsilons is not None and key in epsilons:
+        value = epsilons[key]
+    else:
+        value = float(getattr(quality_module, _METRICS[params.epsilon_metric])(wrenches, slices))
+        if epsilons is not None:
+            epsilons[key] = value
     if not value > 0.0 or value < params.min_quality:
         return None
     return Grasp(rank=0, position=closed['position'][i].copy(),
