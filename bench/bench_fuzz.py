@@ -31,6 +31,7 @@ from quadgrasp_core.gripper import GRIPPER_FIELDS  # noqa: E402
 from quadgrasp_core.objects import GraspableObject  # noqa: E402
 from quadgrasp_core.presentation import shapes  # noqa: E402
 from quadgrasp_core.serving.requests import Outcome  # noqa: E402
+from quadgrasp_core.warmup import freeze_heap  # noqa: E402
 import test_hostile_input as hostile  # noqa: E402
 
 RESULTS = HERE / 'results' / 'reliability.md'
@@ -210,6 +211,9 @@ def main():
     # deadline overrun of a request).
     for name in ('sphere', 'box', 'can'):
         plan_grasps(hostile._small_object(name), hostile.GRIPPER)
+    # As the node does after its start-up: the objects of start-up are not walked by later
+    # garbage collections (a full one costs 25-90 ms with them, a pause no deadline shortens).
+    freeze_heap()
     classes = _classes(tallies, service, config)
     per_class = -(-args.cases // len(classes))
     profile = settings(max_examples=per_class, derandomize=False, deadline=None,

@@ -7,7 +7,8 @@ only know the standard library can still catch them.
 
 Deadlines (``Deadline``, ``check_deadline``, ``deadline_scope``): a time budget that long loops
 (ray casting, clustering, contact) check cooperatively between batches and raise
-``PlanningTimeout`` from.
+``PlanningTimeout`` from. ``in_batches`` runs vectorised work in batches sized by the rate
+measured so far, so that one batch takes about ``BATCH_SECONDS`` whatever an item costs.
 """
 
 import contextlib
@@ -69,6 +70,9 @@ class Deadline:
 
 
 _AMBIENT = threading.local()
+
+#: Seconds one batch of ``in_batches`` should take, at the rate of the batches before it.
+BATCH_SECONDS = 0.005
 
 
 @contextlib.contextmanager
@@ -134,3 +138,37 @@ def deadline_end(deadline):
     ends = [_end_of(d) for d in (deadline, getattr(_AMBIENT, 'deadline', None))
             if d is not None]
     return min(ends, default=math.inf)
+
+
+def in_batches(count, deadline, stage, work, first, largest=None, plain=None,
+               seconds=BATCH_SECONDS):
+    """
+    Call ``work(lo, hi)`` over ``[0, count)`` in batches, checking the deadline between them.
+
+    With a deadline (``deadline``, or else the thread's ambient one) the first batch holds
+    ``first`` items and every later one as many as took about ``seconds`` at the rate measured
+    so far (at least 1, at most ``largest`` when given), so that a budget is honoured within
+    about one batch whatever an item costs; the deadline is checked before every batch and
+    after the last. Without one the batches hold ``plain`` items (None: all in one call).
+    ``work`` must not depend on the batching (each item is independent).
+    """
+    count = int(count)
+    deadline = current_deadline(deadline)
+    if deadline is None:
+        step = count if plain is None else max(1, int(plain))
+        for lo in range(0, count, max(step, 1)):
+            work(lo, min(count, lo + step))
+        return
+    lo = 0
+    size = max(1, int(first))
+    while lo < count:
+        check_deadline(deadline, stage)
+        hi = min(count, lo + size)
+        start = time.perf_counter()
+        work(lo, hi)
+        rate = (hi - lo) / max(time.perf_counter() - start, 1e-6)
+        size = max(1, int(rate * seconds))
+        if largest is not None:
+            size = min(size, int(largest))
+        lo = hi
+    check_deadline(deadline, stage)

@@ -6,8 +6,16 @@ kept in ``__pycache__`` beside the sources and reused by every later process, bu
 process on a machine spends 8-12 s compiling. ``scripts/setup.sh`` runs this module after the
 install (``python -m quadgrasp_core.warmup``), so the first ``quadgrasp demo`` on a fresh
 clone does not.
+
+``freeze_heap`` is the other half of a process's start-up: a full garbage collection walks every
+object the collector tracks, and after the imports (numpy, scipy, trimesh, numba, rclpy) that
+is 120-170 thousand objects, 25-90 ms with the interpreter lock held, in whichever thread
+allocates at the time: a pause of every plan in flight that no deadline check can shorten.
+Frozen (``gc.freeze``), the objects of start-up are no longer walked, and a full collection
+costs only what was allocated since.
 """
 
+import gc
 import sys
 import time
 
@@ -23,6 +31,19 @@ def compile_kernels():
         graspable = GraspableObject.from_mesh(*shapes.builtin_object(name))
         plan_grasps(graspable, load_gripper(DEFAULT_GRIPPER))
     return time.perf_counter() - start
+
+
+def freeze_heap():
+    """
+    Collect garbage, then exclude every object alive now from later collections.
+
+    Call it once at the end of a process's start-up (imports, warm-up), before serving; the
+    objects of start-up live as long as the process anyway. Returns the number of objects
+    frozen.
+    """
+    gc.collect()
+    gc.freeze()
+    return gc.get_freeze_count()
 
 
 def main():

@@ -42,6 +42,7 @@ from quadgrasp_core.serving.parameters import settings_from_values
 from quadgrasp_core.serving.requests import Outcome
 from quadgrasp_core.serving.requests import PlanOutcome
 from quadgrasp_core.serving.service import GraspService
+from quadgrasp_core.warmup import freeze_heap
 from quadgrasp_interfaces.srv import PlanGrasps
 from quadgrasp_ros import moveit_servers
 from quadgrasp_ros.lifecycle import end_process
@@ -349,6 +350,9 @@ def main(args=None):
         # ends the process as cleanly as one while spinning.
         node = GraspPlannerNode()
         executor.add_node(node)
+        # The objects of start-up (modules, the node) are not walked by later collections: a
+        # full collection would otherwise pause every plan in flight for 25-90 ms.
+        freeze_heap()
         while not stop.is_set() and rclpy.ok():
             executor.spin_once(timeout_sec=STOP_POLL)
     except (KeyboardInterrupt, ExternalShutdownException):

@@ -1,5 +1,7 @@
 """Deadlines inside the stages: a budget is honoured within 10 % + 50 ms whatever the mesh."""
 
+import gc
+import math
 import threading
 import time
 
@@ -10,14 +12,18 @@ from quadgrasp_core.decomposition.clustering import greedy_clustering
 from quadgrasp_core.decomposition.meshes import clean_mesh
 from quadgrasp_core.decomposition.moments import clean_face_moments
 from quadgrasp_core.errors import check_deadline, Deadline, deadline_end, deadline_scope
-from quadgrasp_core.errors import PlanningTimeout
+from quadgrasp_core.errors import in_batches, PlanningTimeout
 from quadgrasp_core.grasping import collision
 from quadgrasp_core.grasping import planner
+from quadgrasp_core.grasping import robustness
+from quadgrasp_core.grasping import weight
 from quadgrasp_core.grasping.contact.mesh import MeshContact
 from quadgrasp_core.grasping.rays import RayScene
+from quadgrasp_core.grasping.results import PlanParams
 from quadgrasp_core.gripper import DEFAULT_GRIPPER, load_gripper
 from quadgrasp_core.objects import GraspableObject
 from quadgrasp_core.presentation import shapes
+from quadgrasp_core.warmup import freeze_heap
 
 # A request's budget may be overrun by this fraction plus SLACK seconds (issue 13).
 OVERRUN = 0.10
@@ -177,3 +183,100 @@ def test_cancelled_deadline_and_ambient_scope():
     check_deadline(None, 'nothing')
     with pytest.raises(PlanningTimeout):
         check_deadline(time.perf_counter() - 1.0, 'nothing')
+
+
+def _elapsed_at_best(function, repeats=3):
+    """Return the shortest of ``repeats`` runs of ``function`` (PlanningTimeout expected), s."""
+    best = math.inf
+    for _ in range(repeats):
+        start = time.perf_counter()
+        try:
+            function()
+        except PlanningTimeout:
+            pass
+        best = min(best, time.perf_counter() - start)
+    return best
+
+
+@pytest.fixture(scope='module')
+def fuzz_sphere(gripper):
+    """Return the fuzz bench's small sphere, planned once (ray scene and collision built)."""
+    graspable = GraspableObject.from_mesh(*shapes.sphere(radius=0.03, subdivisions=2))
+    planner.plan_grasps(graspable, gripper)
+    return graspable
+
+
+@pytest.mark.parametrize('kwargs, budget', [
+    # 4 grasps x 10000 samples in one robustness batch: the pad closing of 40000 poses built
+    # its arrays unchecked (+241 ms on a 0.1 s budget before the postures were batched)
+    ({'metric': 'robust', 'robust_samples': 10000}, 0.1),
+    # 4 x 200 samples: the minimum grip forces of 800 samples in one call (+238-369 ms on
+    # 0.3 s before the weight stage was batched)
+    ({'robust_candidates': 1000, 'robust_samples': 200}, 0.3),
+])
+def test_heavy_robustness_parameters_stop_in_time(fuzz_sphere, gripper, kwargs, budget):
+    params = PlanParams(**kwargs)
+    elapsed = _elapsed_at_best(
+        lambda: planner.plan_grasps(fuzz_sphere, gripper, params, timeout=budget))
+    assert _within(budget, elapsed), elapsed
+
+
+def test_weight_stage_checks_the_deadline_between_batches(fuzz_sphere, gripper):
+    plan = planner.plan_grasps(fuzz_sphere, gripper)
+    plan_params = PlanParams()
+    context = weight.weight_context(fuzz_sphere, plan_params)
+    points, normals, e_n, tangents = weight.contact_arrays(plan.candidates[:1], 'stress')
+    many = 200000  # seconds of closed-form solutions
+    arrays = [np.repeat(a, many, axis=0) for a in (points, normals, e_n, tangents)]
+    start = time.perf_counter()
+    with pytest.raises(PlanningTimeout, match='weight'):
+        weight.contact_grip_forces(*arrays, context, gripper, plan_params,
+                                   deadline=start + 0.05)
+    assert _within(0.05, time.perf_counter() - start)
+    few = [a[:70] for a in arrays]
+    plain = weight.contact_grip_forces(*few, context, gripper, plan_params)
+    batched = weight.contact_grip_forces(*few, context, gripper, plan_params,
+                                         deadline=time.perf_counter() + 60)
+    assert np.array_equal(plain, batched)
+
+
+def test_in_batches_sizes_batches_by_time_and_covers_everything():
+    seen = []
+
+    def slow(lo, hi):  # 1 ms per item
+        seen.append((lo, hi))
+        time.sleep(0.001 * (hi - lo))
+    start = time.perf_counter()
+    with pytest.raises(PlanningTimeout, match='sleeping'):
+        in_batches(10000, start + 0.05, 'sleeping', slow, first=4)
+    assert _within(0.05, time.perf_counter() - start)
+    assert max(hi - lo for lo, hi in seen) <= 20  # about BATCH_SECONDS each, not thousands
+    covered = []
+    in_batches(1000, time.perf_counter() + 60, 'nothing',
+               lambda lo, hi: covered.extend(range(lo, hi)), first=7)
+    assert covered == list(range(1000))
+    plain = []
+    in_batches(10, None, 'nothing', lambda lo, hi: plain.append((lo, hi)), first=1, plain=4)
+    assert plain == [(0, 4), (4, 8), (8, 10)]
+
+
+def test_freeze_heap_takes_the_objects_of_start_up_out_of_collections():
+    try:
+        frozen = freeze_heap()
+        assert frozen > 10000 and gc.get_freeze_count() == frozen
+    finally:
+        gc.unfreeze()
+
+
+def test_robustness_of_many_samples_stops_in_time(fuzz_sphere, gripper, monkeypatch):
+    # One batch of 8 grasps x 10000 samples: the pad closing built the arrays of all 80000
+    # poses before its first check (+110-250 ms on a 0.02 s budget); now in batches of time.
+    monkeypatch.setattr(robustness, 'BATCH_GRASPS', 8)
+    plan = planner.plan_grasps(fuzz_sphere, gripper)
+    grasps = (plan.grasps * 8)[:8]
+    params = PlanParams(robust_samples=10000)
+    context = weight.weight_context(fuzz_sphere, params)
+    budget = 0.02
+    elapsed = _elapsed_at_best(lambda: robustness.robustness(
+        grasps, fuzz_sphere, gripper, params, context, deadline=time.perf_counter() + budget))
+    assert _within(budget, elapsed), elapsed

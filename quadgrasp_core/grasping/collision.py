@@ -38,13 +38,16 @@ boxes.
 import fcl
 import numba
 import numpy as np
-from quadgrasp_core.errors import ParameterError
+from quadgrasp_core.errors import in_batches, ParameterError
 from quadgrasp_core.grasping.rays import RayScene
 
 # Rays per side of a pad (odd, so that the pad centre is one of them): 5 x 5 = 25 rays per pad.
 PAD_RAY_GRID = 5
 # A ray origin is put this many mesh bounding-box diagonals beyond the object.
 RAY_START_FACTOR = 1.5
+# Pad rays of the first batch of postures of ``close_pads`` when a deadline is checked (later
+# batches as many postures as took about ``errors.BATCH_SECONDS``).
+POSTURE_BATCH_FIRST_RAYS = 1 << 12
 
 
 class ObjectGeometry:
@@ -165,12 +168,25 @@ class ObjectGeometry:
         ``centre`` is the index of the pad centre ray in ``uu``; ``order`` the tie order of the
         rays (nearest the pad centre first), None for a single ray.
         """
+        if order is None:
+            order = np.arange(len(uu))
+
+        def cast(lo, hi):
+            self._cast_pad_rows(out, rows[lo:hi], positions, rotations, reach, uu, vv, centre,
+                                deadline, order)
+
+        # Postures in batches sized by time (the arrays of tens of thousands of postures, a
+        # robustness estimate's samples, take hundreds of milliseconds to build and reduce).
+        in_batches(len(rows), deadline, 'closing the pads on the mesh', cast,
+                   max(1, POSTURE_BATCH_FIRST_RAYS // len(uu)))
+
+    def _cast_pad_rows(self, out, rows, positions, rotations, reach, uu, vv, centre, deadline,
+                       order):
+        """Cast the pad rays of the postures ``rows`` and fill ``out`` (see ``_cast_pads``)."""
         positions, rotations, reach = positions[rows], rotations[rows], reach[rows]
         x_axis, y_axis, z_axis = rotations[:, :, 0], rotations[:, :, 1], rotations[:, :, 2]
         grid = (positions[:, None, :] + uu[None, :, None] * x_axis[:, None, :]
                 + vv[None, :, None] * z_axis[:, None, :])
-        if order is None:
-            order = np.arange(len(uu))
         local = np.arange(len(rows))
         for side, sign in enumerate((-1.0, 1.0)):
             origins = grid + (sign * reach)[:, None, None] * y_axis[:, None, :]

@@ -37,7 +37,7 @@ import time
 
 import numpy as np
 from quadgrasp_core import tolerances
-from quadgrasp_core.errors import ParameterError, PlanningTimeout
+from quadgrasp_core.errors import check_deadline, ParameterError, PlanningTimeout
 from quadgrasp_core.grasping import holding
 from quadgrasp_core.grasping import selection
 from quadgrasp_core.grasping import weight
@@ -47,6 +47,9 @@ from quadgrasp_core.grasping.rejections import Rejection
 from quadgrasp_core.grasping.results import PlanParams, PlanResult
 from quadgrasp_core.grasping.support import path_support_clearances
 from quadgrasp_core.gripper import Gripper
+
+# The stage named by the deadline checks between the steps of ``select_grasps``.
+STAGE = 'selecting grasps'
 
 
 def standoff_of(gripper, params):
@@ -175,6 +178,7 @@ def select_grasps(evaluated, gripper, params=None, timeout=None):
         kept = [dataclasses.replace(g, support_clearance=float(c))
                 for g, c in zip(kept, clearances)]
         drop(clearances < gripper.support_clearance, Rejection.SUPPORT)
+        check_deadline(end, STAGE)
     if kept and params.obstacles:
         drop([_meets_obstacle(g, params.obstacles, gripper, standoff, end) for g in kept],
              Rejection.OBSTACLE)
@@ -183,8 +187,9 @@ def select_grasps(evaluated, gripper, params=None, timeout=None):
         kept = [dataclasses.replace(g, approach_angle=float(a)) for g, a in zip(kept, angles)]
         drop(angles > params.max_approach_angle + tolerances.ANGLE_SLACK, Rejection.APPROACH)
     context = weight.weight_context(evaluated.graspable, params)
+    check_deadline(end, STAGE)
     if kept:
-        forces = weight.min_grip_forces(kept, context, gripper, params)
+        forces = weight.min_grip_forces(kept, context, gripper, params, deadline=end)
         margins = np.broadcast_to(holding.weight_margin(gripper.grip_force, forces),
                                   forces.shape)
         kept = [dataclasses.replace(g, min_grip_force=float(f), weight_margin=float(m))
@@ -209,11 +214,13 @@ def select_grasps(evaluated, gripper, params=None, timeout=None):
     if ranked and not params.keep_twins:
         positions, rotations, widths = _poses(ranked)
         ranked = [ranked[i] for i in selection.half_turn_twins(positions, rotations, widths)]
+        check_deadline(end, STAGE)
     if ranked and params.min_separation > 0.0 and params.min_separation_angle > 0.0:
         positions, rotations, _ = _poses(ranked)
         ranked = [ranked[i] for i in selection.non_maximum_suppression(
             positions, rotations, params.min_separation, params.min_separation_angle,
             symmetric=not params.keep_twins)]
+        check_deadline(end, STAGE)
     if ranked and params.metric != 'robust' and params.robust_candidates > 0:
         # Reported, not ranked by: the robustness of the first returned grasps.
         lead = list(range(min(params.robust_candidates, params.max_grasps, len(ranked))))

@@ -23,19 +23,17 @@ triangle soup, where thousands of triangles overlap, one ray costs 5-50 us, on a
 Batching does not change any result (every ray is cast independently).
 """
 
-import time
 
 import numpy as np
 from quadgrasp_core.decomposition.meshes import validated_mesh_arrays
-from quadgrasp_core.errors import check_deadline, current_deadline, MeshError
+from quadgrasp_core.errors import in_batches, MeshError
 import trimesh
 
 # Rays in the first batch of a query with a deadline (a few ms on any mesh).
 RAY_BATCH_FIRST = 1024
 # Seconds one later batch should take, at the rate of the batches before it.
 RAY_BATCH_SECONDS = 0.01
-# Bounds on the rays of one batch (the largest keeps one batch's arrays small).
-RAY_BATCH_MIN = 256
+# Most rays of one batch (keeps one batch's arrays small).
 RAY_BATCH_MAX = 1 << 18
 
 
@@ -45,22 +43,8 @@ def _batched(count, deadline, stage, cast):
 
     Without a deadline (none given and no ambient one) the rays go in one call.
     """
-    deadline = current_deadline(deadline)
-    if deadline is None:
-        cast(0, count)
-        return
-    lo = 0
-    size = RAY_BATCH_FIRST
-    while lo < count:
-        check_deadline(deadline, stage)
-        hi = min(count, lo + size)
-        start = time.perf_counter()
-        cast(lo, hi)
-        spent = time.perf_counter() - start
-        rate = (hi - lo) / max(spent, 1e-6)
-        size = int(min(RAY_BATCH_MAX, max(RAY_BATCH_MIN, rate * RAY_BATCH_SECONDS)))
-        lo = hi
-    check_deadline(deadline, stage)
+    in_batches(count, deadline, stage, cast, RAY_BATCH_FIRST, largest=RAY_BATCH_MAX,
+               seconds=RAY_BATCH_SECONDS)
 
 
 class RayScene:

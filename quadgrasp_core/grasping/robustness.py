@@ -222,6 +222,6 @@ def _passing(batch, graspable, gripper, params, context, deadline):
         friction = gripper.friction_coefficient * factors[rows]
         forces = weight.contact_grip_forces(moved_points, moved_normals, e_n[rows], tangents,
                                             context, gripper, params, friction=friction,
-                                            center_of_mass=com)
+                                            center_of_mass=com, deadline=deadline)
         ok[rows] = forces <= gripper.grip_force
     return ok.reshape(b, s)

@@ -18,13 +18,16 @@ against the support plane's normal, else -z of the mesh frame.
 import dataclasses
 
 import numpy as np
-from quadgrasp_core.errors import ParameterError
+from quadgrasp_core.errors import in_batches, ParameterError
 from quadgrasp_core.grasping import holding
 
 #: Standard gravity, m/s^2.
 STANDARD_GRAVITY = holding.STANDARD_GRAVITY
 # Gravity directions sampled for the cone: the nominal one and a ring of 8 on the cone's edge.
 GRAVITY_SAMPLES = 9
+# Grasps of the first batch of ``contact_grip_forces`` when a deadline is checked (about 3 ms
+# at 8 friction edges; later batches as many as took about ``errors.BATCH_SECONDS``).
+WEIGHT_BATCH_FIRST = 32
 
 
 @dataclasses.dataclass(frozen=True)
@@ -102,35 +105,50 @@ def contact_arrays(grasps, e_n_model):
             tangents.reshape(-1, 3))
 
 
-def min_grip_forces(grasps, context, gripper, params, friction=None):
+def min_grip_forces(grasps, context, gripper, params, friction=None, deadline=None):
     """
     Return (k,) newtons: the least grip force per finger that holds the load, per grasp.
 
     ``inf`` where no force up to the gripper's ``max_grip_force`` holds every direction of the
-    cone. ``friction``: (k,) coefficients (default the gripper's).
+    cone. ``friction``: (k,) coefficients (default the gripper's). ``deadline``: as for
+    ``contact_grip_forces``.
     """
     if not grasps:
         return np.zeros(0)
     points, normals, e_n, tangents = contact_arrays(grasps, params.e_n_model)
     return contact_grip_forces(points, normals, e_n, tangents, context, gripper, params,
-                               friction=friction)
+                               friction=friction, deadline=deadline)
 
 
 def contact_grip_forces(points, normals, e_n, tangents, context, gripper, params,
-                        friction=None, center_of_mass=None):
+                        friction=None, center_of_mass=None, deadline=None):
     """
     Return (k,) newtons: ``min_grip_forces`` for contact arrays (those of ``contact_arrays``).
 
     ``friction``: float or (k,) coefficients (default the gripper's); ``center_of_mass``:
     (3,) or (k, 3) metres (default the context's), for callers that move the contacts
-    (``robustness``).
+    (``robustness``). ``deadline`` (an absolute ``time.perf_counter()`` time, an
+    ``errors.Deadline`` or None: the thread's ambient one) is checked between batches of
+    grasps (``errors.in_batches``; thousands of robustness samples take seconds), raising
+    ``PlanningTimeout``; the forces do not depend on the batching.
     """
-    if len(points) == 0:
+    n = len(points)
+    if n == 0:
         return np.zeros(0)
     mu = gripper.friction_coefficient if friction is None else friction
     com = context.center_of_mass if center_of_mass is None else center_of_mass
-    result = holding.min_grip_force_batch(
-        points, normals, e_n, mu, context.weight, com, context.directions,
-        n_edges=params.friction_edges, max_force=gripper.max_grip_force, tangents=tangents,
-        coupled=True)
-    return np.asarray(result.force, dtype=np.float64)
+    per_grasp_mu = np.ndim(mu) == 1 and len(mu) == n
+    per_grasp_com = np.ndim(com) == 2 and len(com) == n
+    forces = np.empty(n)
+
+    def solve(lo, hi):
+        part = slice(lo, hi)
+        result = holding.min_grip_force_batch(
+            points[part], normals[part], e_n[part], mu[part] if per_grasp_mu else mu,
+            context.weight, com[part] if per_grasp_com else com, context.directions,
+            n_edges=params.friction_edges, max_force=gripper.max_grip_force,
+            tangents=tangents[part], coupled=True)
+        forces[part] = np.asarray(result.force, dtype=np.float64)
+
+    in_batches(n, deadline, 'the weight stage (minimum grip forces)', solve, WEIGHT_BATCH_FIRST)
+    return forces

@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 from quadgrasp_core import tolerances
-from quadgrasp_core.errors import check_deadline, ParameterError
+from quadgrasp_core.errors import in_batches, ParameterError
 from quadgrasp_core.grasping.contact.patches import ContactPatch, pad_dimensions, positive
 from quadgrasp_core.grasping.rays import RayScene
 
@@ -22,9 +22,12 @@ MAX_MESH_CELLS = 1 << 20
 DEFAULT_SEARCH_DISTANCE = 0.01
 # Sub-cells per side of the pad cells that the boundary of a mesh patch crosses.
 _EDGE_SUBCELLS = 4
-#: Rays of the pads handled between two deadline checks of ``MeshContact.patches`` (pads
-#: are taken in groups of about this many rays: 256 pads of 24 x 24 cells, about 20 ms).
+#: Most rays of the pads handled in one group of ``MeshContact.patches`` (227 pads of 24 x 24
+#: cells, 20-40 ms of casting and integration): the groups keep the arrays small.
 CONTACT_BATCH_RAYS = 1 << 17
+#: Rays of the first group of pads when a deadline is checked (16 pads of 24 x 24 cells, 1-2 ms);
+#: later groups hold as many pads as took about ``errors.BATCH_SECONDS`` at the rate so far.
+CONTACT_FIRST_RAYS = 1 << 13
 
 
 def _limited_slope(backward, forward):
@@ -357,9 +360,10 @@ class MeshContact:
             Keep it below the finger thickness: then anything the rays meet behind the pad
             plane lies inside the finger, a collision the posture checks reject anyway.
         deadline : float or object with ``check(stage)``, optional
-            Checked between groups of pads (about ``CONTACT_BATCH_RAYS`` rays each) and
-            between batches of rays (``PlanningTimeout``); None: the thread's ambient
-            deadline, if any. The patches do not depend on the grouping.
+            Checked between groups of pads (sized to take about ``errors.BATCH_SECONDS``
+            each, at most ``CONTACT_BATCH_RAYS`` rays) and between batches of rays
+            (``PlanningTimeout``); None: the thread's ambient deadline, if any. The patches
+            do not depend on the grouping.
 
         Returns
         -------
@@ -419,12 +423,10 @@ class MeshContact:
         gx, gz = np.meshgrid(sx, sz, indexing='ij')
         stage = 'contact modelling'
         result = []
-        # pads in groups (rays built, cast and integrated per group), so that the deadline is
-        # checked often and the ray arrays stay small; every pad is independent of the others
-        group = max(1, CONTACT_BATCH_RAYS // (nx * nz))
-        for lo in range(0, k, group):
-            check_deadline(deadline, stage)
-            part = slice(lo, min(k, lo + group))
+
+        def group(lo, hi):
+            # rays built, cast and integrated per group of pads (every pad is independent)
+            part = slice(lo, hi)
             plane_pts = (centers[part, None, None, :]
                          + gx[None, :, :, None] * e1[part, None, None, :]
                          + gz[None, :, :, None] * e2[part, None, None, :])
@@ -436,7 +438,13 @@ class MeshContact:
             gap[gap > search] = np.inf
             result.extend(_integrate_pads(gap, gx, gz, hx, hz, depth, stiffness,
                                           centers[part], normals[part], e1[part], e2[part]))
-        check_deadline(deadline, stage)
+
+        # Groups sized by time, so that the deadline is checked every few milliseconds however
+        # long a pad takes (a loaded machine, a mesh whose rays are slow), at most
+        # CONTACT_BATCH_RAYS rays each.
+        largest = max(1, CONTACT_BATCH_RAYS // (nx * nz))
+        in_batches(k, deadline, stage, group, max(1, CONTACT_FIRST_RAYS // (nx * nz)),
+                   largest=largest, plain=largest)
         return result
 
     def patch(self, pad_center, pad_normal, pad_x, pad_size, indentation, stiffness,
