@@ -139,6 +139,9 @@
     # Number of plans kept in the cache (in the object's frame; a request that differs only in
     # mesh_pose or header reuses one). Range [1, 4096].
     plan_cache_size: 64
+    # Estimated memory (MB) the object, plan and selection caches may hold together; the least
+    # recently used objects are dropped beyond it (the newest is always kept). Range [1, 1e+06].
+    cache_megabytes: 512.0
     # Grasp database (SQLite file of quadgrasp batch, docs/batch.md): a request whose mesh hash
     # or object_id is stored with the same gripper and settings is answered from it; '': none.
     grasp_database: ''

@@ -82,6 +82,9 @@ def parameter_specs():
         ParameterSpec('plan_cache_size', 64, 'Number of plans kept in the cache (in the '
                       "object's frame; a request that differs only in mesh_pose or header "
                       'reuses one).', 1, 4096),
+        ParameterSpec('cache_megabytes', 512.0, 'Estimated memory (MB) the object, plan and '
+                      'selection caches may hold together; the least recently used objects '
+                      'are dropped beyond it (the newest is always kept).', 1.0, 1000000.0),
         ParameterSpec('grasp_database', '', 'Grasp database (SQLite file of quadgrasp batch, '
                       'docs/batch.md): a request whose mesh hash or object_id is stored with the '
                       "same gripper and settings is answered from it; '': none."),
@@ -213,6 +216,7 @@ class Settings:
     marker_grasps: int
     end_effector: object = None  # end_effector.EndEffector of the gripper, with overrides
     grasp_database: str = ''  # path of a quadgrasp batch database ('': none)
+    cache_megabytes: float = 512.0  # estimated MB the caches may hold together
 
     @property
     def decomposition_key(self):
@@ -289,4 +293,4 @@ def settings_from_values(values):
         cache_size=values['cache_size'], plan_cache_size=values['plan_cache_size'],
         marker_frame=values['marker_frame'], publish_markers=values['publish_markers'],
         marker_grasps=values['marker_grasps'], end_effector=end_effector,
-        grasp_database=grasp_database)
+        grasp_database=grasp_database, cache_megabytes=float(values['cache_megabytes']))

@@ -16,6 +16,13 @@ Caches (both least recently used, both keyed by content, never by object identit
   metric reuses them and runs only the selection stage (``ranking.select_grasps``), with its
   pose context brought into the mesh frame; the response adapter applies the mesh pose.
 
+Bounds: at most ``cache_size`` objects, ``plan_cache_size`` plans and as many selections, and
+together at most ``cache_megabytes`` (estimated: ``OBJECT_BYTES_PER_FACE`` per triangle of an
+object, ``GRASP_BYTES`` plus the wrenches per cached grasp); an object dropped from the cache
+takes its plans and selections with it (they hold it), so no evicted object stays alive. A
+failed future stays cached without the frames of its error (``workers.detached``), and a
+request re-raises a copy of the error (``workers.fresh_copy``), never the cached one.
+
 Failures never raise out of ``plan``: every outcome carries an ``Outcome`` code and a message
 saying what was wrong and what to change.
 
@@ -59,7 +66,7 @@ from quadgrasp_core.grasping.rejections import no_grasp_explanation, no_surface_
 from quadgrasp_core.objects import GraspableObject
 from quadgrasp_core.serving.database import GraspDatabase, serve_from_database
 from quadgrasp_core.serving.requests import Outcome, PlanOutcome, RequestFailure
-from quadgrasp_core.serving.workers import Workers, WorkersBusy
+from quadgrasp_core.serving.workers import fresh_copy, Workers, WorkersBusy
 
 # Threads that run decompositions: a new mesh is decomposed while others are planned on.
 DECOMPOSITION_THREADS = 2
@@ -98,12 +105,27 @@ RESPONSE_RESERVE = 0.01
 # Seconds a plan may run past its request's deadline before the request gives up on it (the
 # planner checks the deadline itself between candidates; this only covers a stage in flight).
 PLAN_GRACE = 1.0
+# Bytes a prepared object holds per triangle of its mesh, an estimate for the byte bound of the
+# caches: the decomposition's arrays (about 120 B), the ray scene and the collision BVH built on
+# the first plan (about 190 B), Python objects of its regions and the allocator's share (RSS of
+# the node per object of 5k-82k faces: 600-700 B per face after a plan).
+OBJECT_BYTES_PER_FACE = 700
+# Bytes of one cached grasp besides its wrench array (its contacts, poses, Python objects:
+# tracemalloc of the can, ellipsoid and box plans: 4.3-4.5 kB with 960 B of wrenches).
+GRASP_BYTES = 3500
+# Bytes of one verdict of a cached plan (a dict entry of a tuple key and a string).
+VERDICT_BYTES = 200
 
 try:  # glibc's malloc_trim (absent on other C libraries: then nothing is trimmed)
     _LIBC = ctypes.CDLL(ctypes.util.find_library('c') or 'libc.so.6')
     _LIBC.malloc_trim.argtypes = [ctypes.c_size_t]
 except (OSError, AttributeError):  # pragma: no cover - not glibc
     _LIBC = None
+
+
+def _grasps_bytes(grasps):
+    """Return the estimated bytes of cached grasps (``GRASP_BYTES`` plus their wrenches)."""
+    return sum(GRASP_BYTES + getattr(getattr(g, 'wrenches', None), 'nbytes', 0) for g in grasps)
 
 
 @dataclasses.dataclass
@@ -228,15 +250,60 @@ class GraspService:
             entry.seconds = time.perf_counter() - start
 
     def _evict(self, settings):
-        """Drop the least recently used entries beyond the cache sizes (caller holds lock)."""
+        """Drop least recently used entries beyond the cache bounds (caller holds the lock)."""
         while len(self._objects) > settings.cache_size:
-            self._objects.popitem(last=False)
+            self._drop_object(next(iter(self._objects)))
         while len(self._aliases) > settings.cache_size:
             self._aliases.popitem(last=False)
         while len(self._plans) > settings.plan_cache_size:
             self._plans.popitem(last=False)
         while len(self._selections) > settings.plan_cache_size:
             self._selections.popitem(last=False)
+        budget = settings.cache_megabytes * 1e6
+        while self.cache_bytes() > budget:
+            if len(self._objects) > 1:
+                self._drop_object(next(iter(self._objects)))
+            elif len(self._selections) > 1:
+                self._selections.popitem(last=False)
+            elif len(self._plans) > 1:
+                self._plans.popitem(last=False)
+            else:
+                break  # the newest object alone is over the budget: it is kept
+
+    def _drop_object(self, key):
+        """Drop an object and the plans and selections made on it (caller holds the lock)."""
+        self._objects.pop(key, None)
+        for plan_key in [k for k in self._plans if k[0] == key]:
+            del self._plans[plan_key]
+        for selection_key in [k for k in self._selections if k[0][0] == key]:
+            del self._selections[selection_key]
+
+    def cache_bytes(self):
+        """
+        Return the estimated bytes held by the caches (objects, plans, selections).
+
+        Objects count ``OBJECT_BYTES_PER_FACE`` per triangle (0 once failed), plans and
+        selections ``GRASP_BYTES`` plus the wrench array per grasp and ``VERDICT_BYTES`` per
+        verdict (0 while running). Call with the lock held, or for a snapshot.
+        """
+        total = 0
+        for entry in self._objects.values():
+            future = entry.future
+            if not (future.done() and (future.cancelled() or future.exception() is not None)):
+                total += OBJECT_BYTES_PER_FACE * entry.n_faces
+        for job in self._plans.values():
+            if job.done() and not job.cancelled() and job.exception() is None:
+                result = job.result()
+                total += _grasps_bytes(result.candidates) + VERDICT_BYTES * len(result.verdicts)
+        for result in self._selections.values():
+            total += _grasps_bytes(result.grasps)
+        return total
+
+    def cache_counts(self):
+        """Return the entries of the caches: ``{'objects', 'aliases', 'plans', 'selections'}``."""
+        with self._lock:
+            return {'objects': len(self._objects), 'aliases': len(self._aliases),
+                    'plans': len(self._plans), 'selections': len(self._selections)}
 
     def shrink(self, settings):
         """Apply smaller cache sizes at once (after a parameter change)."""
@@ -399,8 +466,9 @@ class GraspService:
                     raise PlanningTimeout(f'no time left for planning after the '
                                           f'decomposition (budget {timeout:g} s)')
                 job = self._submit_plan(graspable, gripper, params, deadline, timeout)
-                self._plans[key] = job
-                self._evict(settings)
+                if entry.key in self._objects:  # not when its object was dropped meanwhile
+                    self._plans[key] = job
+                    self._evict(settings)
             else:
                 self._plans.move_to_end(key)
             job.waiters += 1
@@ -446,9 +514,9 @@ class GraspService:
             raise PlanningTimeout(f'no time left to select grasps (budget {timeout:g} s)')
         result = ranking.select_grasps(evaluated, gripper, params, timeout=remaining)
         with self._lock:
-            self._selections[selection_key] = result
-            while len(self._selections) > settings.plan_cache_size:
-                self._selections.popitem(last=False)
+            if key[0] in self._objects:  # not when its object was dropped meanwhile
+                self._selections[selection_key] = result
+                self._evict(settings)
         return result
 
     def _submit_plan(self, graspable, gripper, params, deadline, timeout):
@@ -568,12 +636,17 @@ class GraspService:
             if self._closing.is_set():
                 raise RequestFailure(Outcome.INTERNAL_ERROR,
                                      'the node is shutting down; call again after restart')
-            try:
-                return future.result(timeout=min(remaining, slice_))
-            except concurrent.futures.TimeoutError:
+            done, _ = concurrent.futures.wait([future], timeout=min(remaining, slice_))
+            if not done:
                 continue
-            except concurrent.futures.CancelledError:
-                raise PlanningTimeout(f'{what} (its job was cancelled)') from None
+            if future.cancelled():
+                raise PlanningTimeout(f'{what} (its job was cancelled)')
+            error = future.exception()
+            if error is not None:
+                # A copy: raising the future's own exception would add this request's frames
+                # to its traceback, kept as long as the (cached) future.
+                raise fresh_copy(error)
+            return future.result()
 
     def shutdown(self):
         """Stop the worker threads; waiting requests answer at once."""

@@ -1,8 +1,49 @@
-"""A pool of daemon worker threads returning futures (they never delay the process's exit)."""
+"""
+A pool of daemon worker threads returning futures (they never delay the process's exit).
+
+A job's exception is kept in its future without the frames it was raised through: a future
+that stays cached (a failed decomposition, a timed-out plan) would otherwise keep every local
+of those frames alive (the postures of a plan, the arrays of a mesh). The frames of an
+unexpected error (not a ``QuadgraspError``) are kept as text, a note of the exception.
+"""
 
 import concurrent.futures
 import queue
 import threading
+import traceback
+
+from quadgrasp_core.errors import QuadgraspError
+
+
+def detached(exc, worker=False):
+    """
+    Return ``exc`` without its traceback (the frames and their locals are freed).
+
+    ``worker``: ``exc`` was raised by a job; unless it is a ``QuadgraspError`` (a documented
+    outcome), its traceback is first added to it as a note, so that the caller's
+    ``traceback.format_exc()`` still shows where it came from.
+    """
+    if worker and not isinstance(exc, QuadgraspError) and exc.__traceback__ is not None:
+        exc.add_note('raised in the worker thread:\n'
+                     + ''.join(traceback.format_tb(exc.__traceback__)).rstrip())
+    return exc.with_traceback(None)
+
+
+def fresh_copy(exc):
+    """
+    Return a new exception like ``exc`` (type, arguments, attributes, notes), never raised.
+
+    Raising the exception object that a future holds adds the raising frames to its
+    traceback, each time: a cached failed future re-raised by every request would keep the
+    frames of all of them (and their requests) alive. Raise a fresh copy instead.
+    """
+    try:
+        copy = type(exc).__new__(type(exc), *exc.args)
+        copy.args = exc.args
+        copy.__dict__.update(vars(exc))  # attributes such as RequestFailure.code, and notes
+    except Exception:  # an exception type that cannot be copied so
+        copy = RuntimeError(f'{type(exc).__name__}: {exc}')
+    return copy
 
 
 class WorkersBusy(Exception):
@@ -81,7 +122,9 @@ class Workers:
                 try:
                     future.set_result(function(*args))
                 except BaseException as exc:  # handed to the waiting caller
-                    future.set_exception(exc)
+                    future.set_exception(detached(exc, worker=True))
             finally:
                 with self._lock:
                     self._running -= 1
+                # An idle thread keeps nothing of its last job (the object it planned on).
+                job = future = function = args = None
