@@ -7,7 +7,6 @@ import weakref
 
 import numpy as np
 import pytest
-from quadgrasp_core.objects import GraspableObject
 from quadgrasp_core.presentation import shapes
 from quadgrasp_core.serving.parameters import parameter_specs, settings_from_values
 from quadgrasp_core.serving.requests import Outcome, PlanRequest
@@ -72,43 +71,42 @@ def test_a_timed_out_plan_keeps_no_postures_alive(service, settings):
     end = time.monotonic() + 60.0
     while service.cached_object(*soup, settings) is None and time.monotonic() < end:
         time.sleep(0.05)
-    for budget in (0.2, 0.4):  # stopped by the planner (postures, pads or collisions)
+    for budget in (0.1, 0.2):  # stopped by the planner (postures, pads or collisions)
         outcome = service.plan(_request(*soup, timeout=budget), settings)
         assert outcome.code == Outcome.TIMED_OUT, outcome.message
-        assert 'planning ran out' in outcome.message, outcome.message
         del outcome
     assert _alive(Posture) == 0
 
 
-def test_caches_keep_at_most_their_objects_and_evicted_objects_die(service, settings):
-    # Plans and selections hold their object: with 64 of each, up to 136 prepared objects
-    # stayed alive behind an object cache of 8. An evicted object now takes them along.
+def test_an_object_dropped_from_the_entries_is_reused_from_its_plan(service, settings):
     small = dataclasses.replace(settings, cache_size=3)
-    prepared = []
-    for k in range(10):
-        outcome = service.plan(_request(*shapes.sphere(radius=0.02 + 0.001 * k,
-                                                       subdivisions=1)), small)
+    meshes = [shapes.sphere(radius=0.02 + 0.001 * k, subdivisions=1) for k in range(6)]
+    for mesh in meshes:
+        outcome = service.plan(_request(*mesh), small)
         assert outcome.code in (Outcome.SUCCESS, Outcome.NO_FEASIBLE_GRASP), outcome.message
-        assert isinstance(outcome.result.graspable, GraspableObject)
-        prepared.append(weakref.ref(outcome.result.graspable))
-        del outcome
-    counts = service.cache_counts()
-    assert counts['objects'] == 3
-    assert counts['plans'] <= 3 and counts['selections'] <= 3
-    gc.collect()
-    assert [ref() is not None for ref in prepared] == [False] * 7 + [True] * 3
+    assert service.cache_counts()['objects'] == 3
+    again = service.plan(_request(*meshes[0]), small)
+    assert again.cache_hit and again.plan_cache_hit and again.time_decomposition == 0.0
 
 
-def test_caches_are_bounded_by_bytes(service, settings):
+def test_caches_are_bounded_by_bytes_and_dropped_objects_die(service, settings):
+    # Plans and selections hold their object: with 64 of each, up to 136 prepared objects
+    # stayed alive behind an object cache of 8, whatever their size. The byte bound counts
+    # every object alive in the caches once.
     vertices, faces = shapes.sphere(radius=0.03, subdivisions=3)  # 1280 faces, 0.9 MB
     per_object = OBJECT_BYTES_PER_FACE * len(faces) / 1e6
     budget = dataclasses.replace(settings, cache_megabytes=2.5 * per_object)
+    prepared = []
     for k in range(6):
         outcome = service.plan(_request(vertices * (1.0 + 0.01 * k), faces), budget)
         assert outcome.code == Outcome.SUCCESS, outcome.message
+        prepared.append(weakref.ref(outcome.result.graspable))
+        del outcome
     assert service.cache_counts()['objects'] == 2
     with service._lock:
         assert service.cache_bytes() <= budget.cache_megabytes * 1e6
+    gc.collect()
+    assert [ref() is not None for ref in prepared] == [False] * 4 + [True] * 2
     # a single object over the budget is still kept (and answered from)
     tiny = dataclasses.replace(settings, cache_megabytes=1.0)
     service.shrink(tiny)

@@ -16,12 +16,14 @@ Caches (both least recently used, both keyed by content, never by object identit
   metric reuses them and runs only the selection stage (``ranking.select_grasps``), with its
   pose context brought into the mesh frame; the response adapter applies the mesh pose.
 
-Bounds: at most ``cache_size`` objects, ``plan_cache_size`` plans and as many selections, and
-together at most ``cache_megabytes`` (estimated: ``OBJECT_BYTES_PER_FACE`` per triangle of an
-object, ``GRASP_BYTES`` plus the wrenches per cached grasp); an object dropped from the cache
-takes its plans and selections with it (they hold it), so no evicted object stays alive. A
-failed future stays cached without the frames of its error (``workers.detached``), and a
-request re-raises a copy of the error (``workers.fresh_copy``), never the cached one.
+Bounds: at most ``cache_size`` object entries, ``plan_cache_size`` plans and as many
+selections, and together at most ``cache_megabytes`` (estimated: ``OBJECT_BYTES_PER_FACE`` per
+triangle of every object alive in them, ``GRASP_BYTES`` plus the wrenches per cached grasp).
+Plans and selections hold their object: one dropped from the object entries but held by a
+plan is reused from it (no decomposition); over the byte bound, plans and selections of such
+objects go first, then the least recently used objects with theirs. A failed future stays
+cached without the frames of its error (``workers.detached``), and a request re-raises a copy
+of the error (``workers.fresh_copy``), never the cached one.
 
 Failures never raise out of ``plan``: every outcome carries an ``Outcome`` code and a message
 saying what was wrong and what to change.
@@ -227,6 +229,14 @@ class GraspService:
                 if not failed:
                     self._objects.move_to_end(key)
                     return entry, future.done()
+            held = self._held_object(key)
+            if held is not None:  # dropped from the objects, alive in a cached plan: reused
+                entry = _Entry(key, source.label, len(source.faces),
+                               concurrent.futures.Future())
+                entry.future.set_result(held)
+                self._objects[key] = entry
+                self._evict(settings)
+                return entry, True
             entry = _Entry(key, source.label, len(source.faces), None)
             try:
                 entry.future = self._decomposers.submit(
@@ -249,10 +259,29 @@ class GraspService:
         finally:
             entry.seconds = time.perf_counter() - start
 
+    def _held_object(self, key):
+        """Return the object of ``key`` held by a cached plan or selection, or None (locked)."""
+        for plan_key, job in reversed(self._plans.items()):
+            if plan_key[0] == key and job.done() and not job.cancelled() and (
+                    job.exception() is None):
+                return job.result().graspable
+        for selection_key, result in reversed(self._selections.items()):
+            if selection_key[0][0] == key:
+                return result.graspable
+        return None
+
     def _evict(self, settings):
-        """Drop least recently used entries beyond the cache bounds (caller holds the lock)."""
+        """
+        Drop least recently used entries beyond the cache bounds (caller holds the lock).
+
+        Counts first (objects, aliases, plans, selections: a plan may outlive its object's
+        entry, and the object is then reused from it); then bytes: plans and selections whose
+        object has no entry go first, then the least recently used objects with their plans
+        and selections, until ``cache_bytes`` is within ``cache_megabytes`` (the newest
+        object is always kept).
+        """
         while len(self._objects) > settings.cache_size:
-            self._drop_object(next(iter(self._objects)))
+            self._objects.popitem(last=False)
         while len(self._aliases) > settings.cache_size:
             self._aliases.popitem(last=False)
         while len(self._plans) > settings.plan_cache_size:
@@ -261,7 +290,13 @@ class GraspService:
             self._selections.popitem(last=False)
         budget = settings.cache_megabytes * 1e6
         while self.cache_bytes() > budget:
-            if len(self._objects) > 1:
+            orphans = ([k for k in self._plans if k[0] not in self._objects]
+                       + [k for k in self._selections if k[0][0] not in self._objects])
+            if orphans:
+                for key in orphans:
+                    self._plans.pop(key, None)
+                    self._selections.pop(key, None)
+            elif len(self._objects) > 1:
                 self._drop_object(next(iter(self._objects)))
             elif len(self._selections) > 1:
                 self._selections.popitem(last=False)
@@ -282,22 +317,29 @@ class GraspService:
         """
         Return the estimated bytes held by the caches (objects, plans, selections).
 
-        Objects count ``OBJECT_BYTES_PER_FACE`` per triangle (0 once failed), plans and
-        selections ``GRASP_BYTES`` plus the wrench array per grasp and ``VERDICT_BYTES`` per
-        verdict (0 while running). Call with the lock held, or for a snapshot.
+        Every object alive in them counts once, ``OBJECT_BYTES_PER_FACE`` per triangle (one
+        being prepared by its mesh's triangles, a failed one nothing); plans and selections
+        ``GRASP_BYTES`` plus the wrench array per grasp and ``VERDICT_BYTES`` per verdict.
+        Call with the lock held, or for a snapshot.
         """
         total = 0
+        objects = {}
         for entry in self._objects.values():
             future = entry.future
-            if not (future.done() and (future.cancelled() or future.exception() is not None)):
+            if not future.done():
                 total += OBJECT_BYTES_PER_FACE * entry.n_faces
+            elif not future.cancelled() and future.exception() is None:
+                objects[id(future.result())] = future.result()
         for job in self._plans.values():
             if job.done() and not job.cancelled() and job.exception() is None:
                 result = job.result()
+                objects[id(result.graspable)] = result.graspable
                 total += _grasps_bytes(result.candidates) + VERDICT_BYTES * len(result.verdicts)
         for result in self._selections.values():
+            objects[id(result.graspable)] = result.graspable
             total += _grasps_bytes(result.grasps)
-        return total
+        return total + sum(OBJECT_BYTES_PER_FACE * len(graspable.mesh.faces)
+                           for graspable in objects.values() if graspable is not None)
 
     def cache_counts(self):
         """Return the entries of the caches: ``{'objects', 'aliases', 'plans', 'selections'}``."""
