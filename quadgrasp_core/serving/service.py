@@ -16,6 +16,15 @@ Caches (both least recently used, both keyed by content, never by object identit
   metric reuses them and runs only the selection stage (``ranking.select_grasps``), with its
   pose context brought into the mesh frame; the response adapter applies the mesh pose.
 
+Bounds: at most ``cache_size`` object entries, ``plan_cache_size`` plans and as many
+selections, and together at most ``cache_megabytes`` (estimated: ``OBJECT_BYTES_PER_FACE`` per
+triangle of every object alive in them, ``GRASP_BYTES`` plus the wrenches per cached grasp).
+Plans and selections hold their object: one dropped from the object entries but held by a
+plan is reused from it (no decomposition); over the byte bound, plans and selections of such
+objects go first, then the least recently used objects with theirs. A failed future stays
+cached without the frames of its error (``workers.detached``), and a request re-raises a copy
+of the error (``workers.fresh_copy``), never the cached one.
+
 Failures never raise out of ``plan``: every outcome carries an ``Outcome`` code and a message
 saying what was wrong and what to change.
 
@@ -59,7 +68,7 @@ from quadgrasp_core.grasping.rejections import no_grasp_explanation, no_surface_
 from quadgrasp_core.objects import GraspableObject
 from quadgrasp_core.serving.database import GraspDatabase, serve_from_database
 from quadgrasp_core.serving.requests import Outcome, PlanOutcome, RequestFailure
-from quadgrasp_core.serving.workers import Workers, WorkersBusy
+from quadgrasp_core.serving.workers import fresh_copy, Workers, WorkersBusy
 
 # Threads that run decompositions: a new mesh is decomposed while others are planned on.
 DECOMPOSITION_THREADS = 2
@@ -98,12 +107,27 @@ RESPONSE_RESERVE = 0.01
 # Seconds a plan may run past its request's deadline before the request gives up on it (the
 # planner checks the deadline itself between candidates; this only covers a stage in flight).
 PLAN_GRACE = 1.0
+# Bytes a prepared object holds per triangle of its mesh, an estimate for the byte bound of the
+# caches: the decomposition's arrays (about 120 B), the ray scene and the collision BVH built on
+# the first plan (about 190 B), Python objects of its regions and the allocator's share (RSS of
+# the node per object of 5k-82k faces: 600-700 B per face after a plan).
+OBJECT_BYTES_PER_FACE = 700
+# Bytes of one cached grasp besides its wrench array (its contacts, poses, Python objects:
+# tracemalloc of the can, ellipsoid and box plans: 4.3-4.5 kB with 960 B of wrenches).
+GRASP_BYTES = 3500
+# Bytes of one verdict of a cached plan (a dict entry of a tuple key and a string).
+VERDICT_BYTES = 200
 
 try:  # glibc's malloc_trim (absent on other C libraries: then nothing is trimmed)
     _LIBC = ctypes.CDLL(ctypes.util.find_library('c') or 'libc.so.6')
     _LIBC.malloc_trim.argtypes = [ctypes.c_size_t]
 except (OSError, AttributeError):  # pragma: no cover - not glibc
     _LIBC = None
+
+
+def _grasps_bytes(grasps):
+    """Return the estimated bytes of cached grasps (``GRASP_BYTES`` plus their wrenches)."""
+    return sum(GRASP_BYTES + getattr(getattr(g, 'wrenches', None), 'nbytes', 0) for g in grasps)
 
 
 @dataclasses.dataclass
@@ -205,6 +229,14 @@ class GraspService:
                 if not failed:
                     self._objects.move_to_end(key)
                     return entry, future.done()
+            held = self._held_object(key)
+            if held is not None:  # dropped from the objects, alive in a cached plan: reused
+                entry = _Entry(key, source.label, len(source.faces),
+                               concurrent.futures.Future())
+                entry.future.set_result(held)
+                self._objects[key] = entry
+                self._evict(settings)
+                return entry, True
             entry = _Entry(key, source.label, len(source.faces), None)
             try:
                 entry.future = self._decomposers.submit(
@@ -227,8 +259,27 @@ class GraspService:
         finally:
             entry.seconds = time.perf_counter() - start
 
+    def _held_object(self, key):
+        """Return the object of ``key`` held by a cached plan or selection, or None (locked)."""
+        for plan_key, job in reversed(self._plans.items()):
+            if plan_key[0] == key and job.done() and not job.cancelled() and (
+                    job.exception() is None):
+                return job.result().graspable
+        for selection_key, result in reversed(self._selections.items()):
+            if selection_key[0][0] == key:
+                return result.graspable
+        return None
+
     def _evict(self, settings):
-        """Drop the least recently used entries beyond the cache sizes (caller holds lock)."""
+        """
+        Drop least recently used entries beyond the cache bounds (caller holds the lock).
+
+        Counts first (objects, aliases, plans, selections: a plan may outlive its object's
+        entry, and the object is then reused from it); then bytes: plans and selections whose
+        object has no entry go first, then the least recently used objects with their plans
+        and selections, until ``cache_bytes`` is within ``cache_megabytes`` (the newest
+        object is always kept).
+        """
         while len(self._objects) > settings.cache_size:
             self._objects.popitem(last=False)
         while len(self._aliases) > settings.cache_size:
@@ -237,6 +288,64 @@ class GraspService:
             self._plans.popitem(last=False)
         while len(self._selections) > settings.plan_cache_size:
             self._selections.popitem(last=False)
+        budget = settings.cache_megabytes * 1e6
+        while self.cache_bytes() > budget:
+            orphans = ([k for k in self._plans if k[0] not in self._objects]
+                       + [k for k in self._selections if k[0][0] not in self._objects])
+            if orphans:
+                for key in orphans:
+                    self._plans.pop(key, None)
+                    self._selections.pop(key, None)
+            elif len(self._objects) > 1:
+                self._drop_object(next(iter(self._objects)))
+            elif len(self._selections) > 1:
+                self._selections.popitem(last=False)
+            elif len(self._plans) > 1:
+                self._plans.popitem(last=False)
+            else:
+                break  # the newest object alone is over the budget: it is kept
+
+    def _drop_object(self, key):
+        """Drop an object and the plans and selections made on it (caller holds the lock)."""
+        self._objects.pop(key, None)
+        for plan_key in [k for k in self._plans if k[0] == key]:
+            del self._plans[plan_key]
+        for selection_key in [k for k in self._selections if k[0][0] == key]:
+            del self._selections[selection_key]
+
+    def cache_bytes(self):
+        """
+        Return the estimated bytes held by the caches (objects, plans, selections).
+
+        Every object alive in them counts once, ``OBJECT_BYTES_PER_FACE`` per triangle (one
+        being prepared by its mesh's triangles, a failed one nothing); plans and selections
+        ``GRASP_BYTES`` plus the wrench array per grasp and ``VERDICT_BYTES`` per verdict.
+        Call with the lock held, or for a snapshot.
+        """
+        total = 0
+        objects = {}
+        for entry in self._objects.values():
+            future = entry.future
+            if not future.done():
+                total += OBJECT_BYTES_PER_FACE * entry.n_faces
+            elif not future.cancelled() and future.exception() is None:
+                objects[id(future.result())] = future.result()
+        for job in self._plans.values():
+            if job.done() and not job.cancelled() and job.exception() is None:
+                result = job.result()
+                objects[id(result.graspable)] = result.graspable
+                total += _grasps_bytes(result.candidates) + VERDICT_BYTES * len(result.verdicts)
+        for result in self._selections.values():
+            objects[id(result.graspable)] = result.graspable
+            total += _grasps_bytes(result.grasps)
+        return total + sum(OBJECT_BYTES_PER_FACE * len(graspable.mesh.faces)
+                           for graspable in objects.values() if graspable is not None)
+
+    def cache_counts(self):
+        """Return the entries of the caches: ``{'objects', 'aliases', 'plans', 'selections'}``."""
+        with self._lock:
+            return {'objects': len(self._objects), 'aliases': len(self._aliases),
+                    'plans': len(self._plans), 'selections': len(self._selections)}
 
     def shrink(self, settings):
         """Apply smaller cache sizes at once (after a parameter change)."""
@@ -399,8 +508,9 @@ class GraspService:
                     raise PlanningTimeout(f'no time left for planning after the '
                                           f'decomposition (budget {timeout:g} s)')
                 job = self._submit_plan(graspable, gripper, params, deadline, timeout)
-                self._plans[key] = job
-                self._evict(settings)
+                if entry.key in self._objects:  # not when its object was dropped meanwhile
+                    self._plans[key] = job
+                    self._evict(settings)
             else:
                 self._plans.move_to_end(key)
             job.waiters += 1
@@ -446,9 +556,9 @@ class GraspService:
             raise PlanningTimeout(f'no time left to select grasps (budget {timeout:g} s)')
         result = ranking.select_grasps(evaluated, gripper, params, timeout=remaining)
         with self._lock:
-            self._selections[selection_key] = result
-            while len(self._selections) > settings.plan_cache_size:
-                self._selections.popitem(last=False)
+            if key[0] in self._objects:  # not when its object was dropped meanwhile
+                self._selections[selection_key] = result
+                self._evict(settings)
         return result
 
     def _submit_plan(self, graspable, gripper, params, deadline, timeout):
@@ -568,12 +678,17 @@ class GraspService:
             if self._closing.is_set():
                 raise RequestFailure(Outcome.INTERNAL_ERROR,
                                      'the node is shutting down; call again after restart')
-            try:
-                return future.result(timeout=min(remaining, slice_))
-            except concurrent.futures.TimeoutError:
+            done, _ = concurrent.futures.wait([future], timeout=min(remaining, slice_))
+            if not done:
                 continue
-            except concurrent.futures.CancelledError:
-                raise PlanningTimeout(f'{what} (its job was cancelled)') from None
+            if future.cancelled():
+                raise PlanningTimeout(f'{what} (its job was cancelled)')
+            error = future.exception()
+            if error is not None:
+                # A copy: raising the future's own exception would add this request's frames
+                # to its traceback, kept as long as the (cached) future.
+                raise fresh_copy(error)
+            return future.result()
 
     def shutdown(self):
         """Stop the worker threads; waiting requests answer at once."""
