@@ -6,6 +6,7 @@ one, faces counter-clockwise seen from outside (``shapes`` has the conventions).
 ``primitives`` (the test primitives) and ``demo_objects`` (the built-in demo objects).
 """
 
+import functools
 import math
 
 import numpy as np
@@ -157,7 +158,23 @@ def icosphere_unit(subdivisions):
     check_count('subdivisions', subdivisions, 0)
     if subdivisions > 6:
         raise ParameterError(f'subdivisions must be <= 6 (81920 faces), got {subdivisions}')
+    vertices, faces = _unit_icosphere(int(subdivisions))
+    return vertices.copy(), faces.copy()
+
+
+@functools.lru_cache(maxsize=7)
+def _unit_icosphere(subdivisions):
+    """
+    Return the read-only arrays of the unit icosphere of a subdivision level, made once.
+
+    A ``trimesh.Trimesh`` is a reference cycle (its cache holds its bound methods), freed only
+    by a full garbage collection, whose pause then lands on whatever runs: made once per level
+    (7 levels, 4 MB in all), the spheres of tests, demos and the fuzz bench leave none behind.
+    """
     mesh = trimesh.creation.icosphere(subdivisions=subdivisions, radius=1.0)
-    vertices = np.asarray(mesh.vertices, dtype=np.float64)
+    vertices = np.array(mesh.vertices, dtype=np.float64)
     vertices /= np.linalg.norm(vertices, axis=1, keepdims=True)
-    return vertices, np.asarray(mesh.faces, dtype=np.int64)
+    faces = np.array(mesh.faces, dtype=np.int64)
+    vertices.setflags(write=False)
+    faces.setflags(write=False)
+    return vertices, faces
