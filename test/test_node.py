@@ -337,7 +337,10 @@ def test_every_bad_input_gets_its_result_code(mesh):
 def test_the_cache_is_bounded(harness, mesh):
     vertices, faces = mesh
     node = harness.node
-    assert node.set_parameters([Parameter('cache_size', value=1)])[0].successful
+    # A plan holds its object, and an object dropped from the object cache but held by a
+    # cached plan is reused from it: with one plan kept, the first object is gone.
+    assert node.set_parameters([Parameter('cache_size', value=1),
+                                Parameter('plan_cache_size', value=1)])[0].successful
     try:
         first, second = vertices * 1.02, vertices * 1.03
         assert not harness.call(plan_request(first, faces)).cache_hit
@@ -346,7 +349,8 @@ def test_the_cache_is_bounded(harness, mesh):
         assert len(node._service_core._objects) == 1
         assert not harness.call(plan_request(first, faces)).cache_hit  # evicted
     finally:
-        node.set_parameters([Parameter('cache_size', value=8)])
+        node.set_parameters([Parameter('cache_size', value=8),
+                             Parameter('plan_cache_size', value=64)])
 
 
 def test_timeout_and_internal_error_keep_the_node_answering(harness, mesh, monkeypatch):
