@@ -51,7 +51,7 @@ class PlanParams:
         Curvature threshold of regions and contacts (200 1/m: radius 5 mm).
     metric : str
         Ranking metric, one of ``RANKING_METRICS``: ``'robust'`` (default: the best predictor
-        of physical success in bench/results/physics.md, Spearman 0.59 against 0.52 for the
+        of physical success in bench/results/physics.md, Spearman 0.57 against 0.53 for the
         epsilons, rank-1 held on all 17 objects that fit), ``'l1'``, ``'linf'`` or
         ``'margin'``; all are reported.
     contact_model : str
