@@ -122,7 +122,8 @@ def evaluate(path, gripper, repeat, plane_option='lowest'):
     if best.grasps:
         grasp = best.grasps[0]
         row['best'] = {
-            'epsilon': grasp.quality, 'epsilon_linf': grasp.quality_linf,
+            'epsilon': grasp.quality_l1, 'epsilon_linf': grasp.quality_linf,
+            'robustness': grasp.robustness,
             'areas_mm2': [c.area * 1e6 for c in grasp.contacts],
             'e_n_mm': [c.e_n * 1e3 for c in grasp.contacts],
             'width_mm': grasp.opening_width * 1e3,
@@ -144,8 +145,9 @@ def markdown(rows, gripper, ref, machine, revision='unknown',
         f'indentation {gripper.indentation_depth * 1e3:g} mm, pre-grasp clearance '
         f'{gripper.pregrasp_clearance * 1e3:g} mm, support clearance '
         f'{gripper.support_clearance * 1e3:g} mm, grip force {gripper.grip_force:g} N), '
-        'default `PlanParams` (mesh contact model, stress-based e_n, L1 epsilon, no support '
-        'plane, half-turn twins dropped, suppression within 10 mm and 15 deg). One core. '
+        'default `PlanParams` (mesh contact model, stress-based e_n, L1 epsilon, ranked by '
+        'robustness, no support plane, half-turn twins dropped, suppression within 10 mm and '
+        '15 deg, surface postures). The best grasp: the first of that ranking. One core. '
         f'Machine: {machine}; reference workload {ref * 1e3:.1f} ms (times / ref in brackets). '
         f'Code: commit {revision} (quadgrasp_core).',
         '',
@@ -156,31 +158,33 @@ def markdown(rows, gripper, ref, machine, revision='unknown',
         'half-turn twins and near duplicates; feasible: passed every check; ret(urned): the '
         'first 10 distinct. table: the same with the support plane '
         f'{plane_label} (support: a gripper part within the support clearance of it). '
-        "Areas: the best grasp's two pads. Times in ms: decomposition, postures + collision, "
+        "best robust: the best grasp's robustness (fraction of 16 perturbed samples that "
+        "hold). Areas: the best grasp's two pads. Times in ms: decomposition, postures + collision, "
         'contact + quality, selection (weight, robustness of the 10 leading, distinct grasps), '
         'total.',
         '',
         '| object | faces | size mm | surfaces | cand | open | coll | off | curv | qual '
         '| stroke | path | grip | supp | feasible | ret | table: support | table: grip '
-        '| table: ret | best eps (L1 / Linf) | areas mm^2 | width mm | target | t dec | t pos '
-        '| t qual | t sel | t total (x ref) |',
-        '|' + '---|' * 29,
+        '| table: ret | best robust | best eps (L1 / Linf) | areas mm^2 | width mm | target '
+        '| t dec | t pos | t qual | t sel | t total (x ref) |',
+        '|' + '---|' * 30,
     ]
     for row in rows:
         if 'error' in row:
             lines.append(f"| {row['object']} | {row.get('faces', '')} | | error: "
-                         f"{row['error']} |" + ' |' * 25)
+                         f"{row['error']} |" + ' |' * 26)
             continue
         c, t = row['counts'], row['timings']
         size = ' x '.join(f'{e:.0f}' for e in row['extents_mm'])
         if 'best' in row:
             b = row['best']
-            best = f"{b['epsilon']:.4f} / {b['epsilon_linf']:.4f}"
+            best = (f"{b['robustness']:.2f} | {b['epsilon']:.4f} / "
+                    f"{b['epsilon_linf']:.4f}")
             areas = ' / '.join(f'{a:.0f}' for a in b['areas_mm2'])
             width = f"{b['width_mm']:.1f}"
             target = b['surface']
         else:
-            best, areas, width, target = 'none', '', '', ''
+            best, areas, width, target = 'none | none', '', '', ''
         lines.append(
             f"| {row['object']} | {row['faces']} | {size} | {row['surfaces']} | "
             f"{c['candidates_generated']} | {c['rejected_opening']} | "
