@@ -159,7 +159,8 @@ def markdown(rows, gripper, ref, machine, revision='unknown',
         'first 10 distinct. table: the same with the support plane '
         f'{plane_label} (support: a gripper part within the support clearance of it). '
         "best robust: the best grasp's robustness (fraction of 16 perturbed samples that "
-        "hold). Areas: the best grasp's two pads. Times in ms: decomposition, postures + collision, "
+        "hold). Areas: the best grasp's two pads. "
+        "Times in ms: decomposition, postures + collision, "
         'contact + quality, selection (weight, robustness of the 10 leading, distinct grasps), '
         'total.',
         '',
