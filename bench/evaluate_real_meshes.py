@@ -160,7 +160,7 @@ def markdown(rows, gripper, ref, machine, revision='unknown',
         f'{plane_label} (support: a gripper part within the support clearance of it). '
         "best robust: the best grasp's robustness (fraction of 16 perturbed samples that "
         "hold). Areas: the best grasp's two pads. "
-        "Times in ms: decomposition, postures + collision, "
+        'Times in ms: decomposition, postures + collision, '
         'contact + quality, selection (weight, robustness of the 10 leading, distinct grasps), '
         'total.',
         '',
