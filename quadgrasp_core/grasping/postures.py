@@ -105,6 +105,7 @@ from quadgrasp_core.grasping.region_frames import flat_region_frame  # noqa: F40
 from quadgrasp_core.grasping.region_frames import local_ellipsoid_frame  # noqa: F401
 from quadgrasp_core.grasping.region_frames import near_cylinder_frame  # noqa: F401
 from quadgrasp_core.grasping.region_frames import patch_frame, PlaneFrame  # noqa: F401
+from quadgrasp_core.grasping.region_frames import region_face_areas
 from quadgrasp_core.gripper import gripper_rotation
 
 #: Surface types postures are generated for.
@@ -456,12 +457,8 @@ def surface_points(region, gripper, mesh, anchor=None):
     (a pad there holds the weight with the least torque), the one nearest the region's area
     centroid, then farthest-point sampling, all at least a pad width apart.
     """
-    faces = np.asarray(region.face_indices, dtype=np.int64)
     empty = (np.zeros((0, 3)), np.zeros((0, 3)))
-    if len(faces) == 0:
-        return empty
-    areas = np.asarray(mesh.face_areas, dtype=np.float64)[faces]
-    total = float(areas.sum())
+    faces, areas, total = region_face_areas(mesh, region)
     if not total > 0.0:
         return empty
     centroids = np.asarray(mesh.vertices, dtype=np.float64)[

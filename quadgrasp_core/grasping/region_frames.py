@@ -17,7 +17,7 @@ from quadgrasp_core.decomposition.surfaces import principal_curvatures_at, Surfa
 __all__ = ['CylinderFrame', 'FLAT_NORMAL_COHERENCE', 'FLAT_THICKNESS_RELATIVE',
            'LOCAL_ELLIPSOID_TYPES', 'LOCAL_NORMAL_AGREEMENT', 'PATCH_NORMAL_COHERENCE',
            'PlaneFrame', 'flat_region_frame', 'local_ellipsoid_frame', 'near_cylinder_frame',
-           'patch_frame', 'region_axes']
+           'patch_frame', 'region_axes', 'region_face_areas']
 
 # A region is flat enough for plane postures when the length of its area-weighted mean face
 # normal is at least this fraction of its area (its normals spread by less than about 11
@@ -40,6 +40,21 @@ LOCAL_ELLIPSOID_TYPES = frozenset(
 # at its centroid by at least this fraction of its area (normals on average within 60 degrees
 # of it): the region is one side of the object around that normal, not a wrap.
 LOCAL_NORMAL_AGREEMENT = 0.5
+
+
+def region_face_areas(mesh, region):
+    """
+    Return a region's faces, their areas and the region's area.
+
+    ``mesh`` is the decomposition's ``CleanMesh``, ``region`` a ``surfaces.Region``. Returns
+    ``(faces (k,) int64, areas (k,) float64 m^2, total float m^2)``; ``total`` is 0.0 for a
+    region without faces.
+    """
+    faces = np.asarray(region.face_indices, dtype=np.int64)
+    if len(faces) == 0:
+        return faces, np.zeros(0), 0.0
+    areas = np.asarray(mesh.face_areas, dtype=np.float64)[faces]
+    return faces, areas, float(areas.sum())
 
 
 def region_axes(region):
@@ -100,11 +115,7 @@ def flat_region_frame(mesh, region, tolerance, coherence=FLAT_NORMAL_COHERENCE,
     This is how the planner grasps regions that the decomposition fitted with a nearly flat
     quadric of another type (a scanned box face, a bottle's flat side).
     """
-    faces = np.asarray(region.face_indices, dtype=np.int64)
-    if len(faces) == 0:
-        return None
-    areas = np.asarray(mesh.face_areas, dtype=np.float64)[faces]
-    total = float(areas.sum())
+    faces, areas, total = region_face_areas(mesh, region)
     if not total > 0.0:
         return None
     mean = (areas[:, None] * np.asarray(mesh.face_normals, dtype=np.float64)[faces]).sum(axis=0)
@@ -174,11 +185,7 @@ def local_ellipsoid_frame(mesh, region, max_curvature):
         return None
     if not bool(region.convex):
         return None
-    faces = np.asarray(region.face_indices, dtype=np.int64)
-    if len(faces) == 0:
-        return None
-    areas = np.asarray(mesh.face_areas, dtype=np.float64)[faces]
-    total = float(areas.sum())
+    faces, areas, total = region_face_areas(mesh, region)
     if not total > 0.0:
         return None
     corners = np.asarray(mesh.vertices, dtype=np.float64)[np.asarray(mesh.faces)[faces]]
