@@ -391,10 +391,71 @@ def qos(domain, clients=5, calls=20):
     return '\n'.join(lines)
 
 
+# ---- lock-out ----------------------------------------------------------------------------------
+
+def lockout(domain, soups=4, soup_faces=5000, budget=1.5):
+    """
+    Time a cheap request before, during and after a burst of expensive ones; return markdown.
+
+    Cheap: the cached built-in can with a new ``min_quality`` (its candidates evaluated anew).
+    Expensive: ``soups`` triangle soups of ``soup_faces`` faces (decomposed first, then
+    planned at once with a ``budget`` s timeout; a full plan would take about 12 s each).
+    """
+    from msg_adapters.services import plan_request
+    from quadgrasp_core.presentation import shapes
+    node = Node(domain)
+    try:
+        _warm_up(domain, 'lockout_warmup')
+        client = Client(domain, name='lockout')
+        can = shapes.builtin_object('can')
+        quality = iter(np.arange(1, 100) * 1e-6)
+        client.call(plan_request(*can))
+        normal = [client.call(plan_request(*can, min_quality=next(quality)))[1]
+                  for _ in range(3)]
+        rng = np.random.default_rng(0)
+        meshes = [(rng.normal(size=(3 * soup_faces, 3)) * 0.05,
+                   np.arange(3 * soup_faces).reshape(-1, 3)) for _ in range(soups)]
+        for vertices, faces in meshes:  # decompositions first (kept while these time out)
+            client.call(plan_request(vertices, faces, timeout=0.01))
+        time.sleep(5.0)
+        start = time.monotonic()
+        burst = [client.client.call_async(plan_request(v, f, timeout=budget)) for v, f in meshes]
+        during = client.client.call_async(plan_request(*can, min_quality=next(quality)))
+        during_seconds = None
+        end = time.monotonic() + CALL_TIMEOUT
+        while time.monotonic() < end and not all(f.done() for f in burst + [during]):
+            client.executor.spin_once(timeout_sec=0.005)
+            if during_seconds is None and during.done():
+                during_seconds = time.monotonic() - start
+        burst_seconds = time.monotonic() - start
+        codes = [f.result().result_code if f.done() else None for f in burst]
+        after = [client.call(plan_request(*can, min_quality=next(quality)))[1]
+                 for _ in range(3)]
+        client.close()
+    finally:
+        node.stop()
+    typical = float(np.median(normal))
+    lines = ['<!-- lockout:start -->', '## Lock-out: a cheap request after a burst', '',
+             f'bench/bench_reliability.py lockout: the node process with config/grasp_planner'
+             f'.yaml; one client. Cheap: the cached built-in can with a new min_quality (its '
+             f'candidates evaluated anew). Burst: {soups} triangle soups of {soup_faces} faces '
+             f'(decomposed first), planned at once with a {budget:g} s timeout (a full plan '
+             f'takes about 12 s each), and one cheap request sent with them.', '',
+             '| cheap request | seconds | / normal |', '|---|---:|---:|',
+             f'| normal (median of 3, idle node) | {typical:.3f} | 1.00 |',
+             f'| sent with the burst | {during_seconds or float("nan"):.3f} | '
+             f'{(during_seconds or float("nan")) / typical:.2f} |']
+    for k, seconds in enumerate(after, start=1):
+        lines.append(f'| after the burst, call {k} | {seconds:.3f} | {seconds / typical:.2f} |')
+    lines += ['', f'Burst answered in {burst_seconds:.2f} s, result codes {codes} '
+              f'(7: timed out).', '', '<!-- lockout:end -->']
+    return '\n'.join(lines)
+
+
 def main():
     """Run the chosen benchmarks and write their sections."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
-    parser.add_argument('mode', choices=['memory', 'load', 'qos', 'soak', 'all'])
+    parser.add_argument('mode', choices=['memory', 'load', 'qos', 'soak', 'lockout', 'all'])
     parser.add_argument('--seconds', type=float, default=600.0, help='soak duration')
     parser.add_argument('--domain', type=int, default=77)
     parser.add_argument('--faces', type=int, default=2_000_000)
@@ -410,6 +471,10 @@ def main():
     if args.mode == 'soak':
         section = soak(args.domain, args.seconds)
         write_section(section, '<!-- soak:start -->', '<!-- soak:end -->')
+        print(section)
+    if args.mode in ('lockout', 'all'):
+        section = lockout(args.domain)
+        write_section(section, '<!-- lockout:start -->', '<!-- lockout:end -->')
         print(section)
     if args.mode in ('qos', 'all'):
         section = qos(args.domain)
