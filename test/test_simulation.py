@@ -258,3 +258,27 @@ def test_real_scan_grasp(shared_meshes_dir, gripper, tmp_path):
                                 grip_force=10.0)
     assert result.trials[0].reason == 'success', result.trials[0]
     assert result.trials[0].wall_time < 5.0
+
+
+def test_a_ring_held_across_its_concave_inner_side_counts_as_touched():
+    # The inner side of a ring is concave across the pad: the flat pad touches it at its
+    # edges, where the model's ellipsoid pad has receded behind the finger's face, so the
+    # finger box touches it. Counted as the pad's touch, the top-down grasp across the tube
+    # lifts the ring; before, every such trial ended as no_contact with both fingers on it.
+    from quadgrasp_core.grasping import reach
+    from quadgrasp_core.grasping.planner import plan_grasps
+    from quadgrasp_core.grasping.results import PlanParams
+    from quadgrasp_core.objects import GraspableObject
+    from quadgrasp_core.presentation import shapes
+    vertices, faces = shapes.torus()
+    gripper = load_gripper('robotiq_2f85').with_overrides(grip_force=10.0)
+    plan = plan_grasps(GraspableObject.from_mesh(vertices, faces), gripper,
+                       PlanParams(support_plane=reach.lowest_support_plane(vertices),
+                                  max_grasps=1))
+    grasp = plan.grasps[0]
+    result = simulate_grasp(vertices, faces, gripper, grasp.position, grasp.rotation,
+                            grasp.opening_width, mass=plan.mass,
+                            center_of_mass=plan.center_of_mass, trials=1, seed=0,
+                            friction=0.5, grip_force=10.0)
+    assert result.trials[0].reason != 'no_contact'
+    assert result.trials[0].success, result.trials[0].reason
