@@ -66,19 +66,18 @@ print(json.dumps({'seconds': seconds, 'grasps': len(result.grasps)}))
 """
 
 
-# label: (baseline tree?, PlanParams fields of this tree's run)
+# label: (baseline tree?, PlanParams fields of this tree's run, what the run is)
 RUNS = {
-    'baseline': (True, None),
-    'default': (False, {}),
-    'epsilon ranking': (False, {'metric': 'l1', 'robust_candidates': 0}),
+    'baseline': (True, None, 'the baseline commit with its defaults'),
+    'default': (False, {}, 'PlanParams defaults (ranked by robustness, 10 leading candidates '
+                           'x 16 samples)'),
+    'epsilon ranking': (False, {'metric': 'l1', 'robust_candidates': 0},
+                        'ranked by the L1 epsilon, no robustness (the work of the baseline '
+                        'plus the surface postures, the weight stage and the executable-grasp '
+                        'checks)'),
     'paper postures': (False, {'metric': 'l1', 'robust_candidates': 0,
-                               'surface_postures': False}),
-}
-RUN_NOTES = {
-    'default': 'PlanParams defaults (ranked by robustness, 10 leading candidates x 16 samples)',
-    'epsilon ranking': 'ranked by the L1 epsilon, no robustness (the work of the baseline plus '
-                       'the surface postures, the weight stage and the executable-grasp checks)',
-    'paper postures': 'as epsilon ranking without the surface postures',
+                               'surface_postures': False},
+                       'as epsilon ranking without the surface postures'),
 }
 
 
@@ -137,7 +136,7 @@ def main(argv=None):
             times = {label: [] for label in RUNS}
             grasps = {}
             for _ in range(args.repeat):
-                for label, (baseline_tree, params) in RUNS.items():
+                for label, (baseline_tree, params, _) in RUNS.items():
                     tree = directory if baseline_tree else REPO
                     seconds, count = run_one(tree, path, empty, params)
                     times[label].append(seconds)
@@ -153,7 +152,8 @@ def main(argv=None):
              f'process per plan after a warm-up; median of {args.repeat}, the two codes '
              'alternating.', '',
              'Runs of this tree: ' + '; '.join(
-                 f'{label}: {RUN_NOTES[label]}' for label in RUNS if label != 'baseline') + '.',
+                 f'{label}: {note}' for label, (_, _, note) in RUNS.items()
+                 if label != 'baseline') + '.',
              '', 'Seconds, and in brackets the ratio to the baseline.', '',
              '| object | ' + ' | '.join(RUNS) + ' | grasps (' + ' / '.join(RUNS) + ') |',
              '|---|' + '---:|' * len(RUNS) + '---|']

@@ -460,26 +460,15 @@ def main():
     parser.add_argument('--domain', type=int, default=77)
     parser.add_argument('--faces', type=int, default=2_000_000)
     args = parser.parse_args()
-    if args.mode in ('memory', 'all'):
-        section = memory(args.domain, args.faces)
-        write_section(section, '<!-- memory:start -->', '<!-- memory:end -->')
-        print(section)
-    if args.mode in ('load', 'all'):
-        section = load(args.domain)
-        write_section(section, '<!-- load:start -->', '<!-- load:end -->')
-        print(section)
-    if args.mode == 'soak':
-        section = soak(args.domain, args.seconds)
-        write_section(section, '<!-- soak:start -->', '<!-- soak:end -->')
-        print(section)
-    if args.mode in ('lockout', 'all'):
-        section = lockout(args.domain)
-        write_section(section, '<!-- lockout:start -->', '<!-- lockout:end -->')
-        print(section)
-    if args.mode in ('qos', 'all'):
-        section = qos(args.domain)
-        write_section(section, '<!-- qos:start -->', '<!-- qos:end -->')
-        print(section)
+    # In the order 'all' runs them (the soak only when asked for by name).
+    runs = {'memory': lambda: memory(args.domain, args.faces), 'load': lambda: load(args.domain),
+            'soak': lambda: soak(args.domain, args.seconds),
+            'lockout': lambda: lockout(args.domain), 'qos': lambda: qos(args.domain)}
+    for mode, run in runs.items():
+        if args.mode == mode or (args.mode == 'all' and mode != 'soak'):
+            section = run()
+            write_section(section, f'<!-- {mode}:start -->', f'<!-- {mode}:end -->')
+            print(section)
 
 
 if __name__ == '__main__':

@@ -423,25 +423,10 @@ def _check_candidate(posture, closed, i, geometry, gripper, params, regions, lab
         return Rejection.OPENING
     if not approach.stroke_ok(width, gripper, gripper.pregrasp_clearance):
         return Rejection.STROKE
-    pads = (0, 1) if posture.both_pads_on_target else (0,)
-    target = posture.surface_id
-    if posture.any_region:
-        pass
-    elif posture.edge_contact:
-        # A support posture may hold a low object with the lower part of its pads: the pad's
-        # first touch must be on the target, its centre may pass above the object.
-        if any(labels[closed['touch_face'][i, pad]] != target for pad in pads):
-            return Rejection.OFF_SURFACE
-    else:
-        for pad in pads:
-            # The pad first touches another surface, and its centre only after the
-            # indentation depth: it would press on that surface instead (a shoulder beside a
-            # short neck).
-            if (closed['center_gap'][i, pad] > d
-                    and labels[closed['touch_face'][i, pad]] != target):
-                return Rejection.COLLISION
-        if any(labels[centre_faces[pad]] != target for pad in pads):
-            return Rejection.OFF_SURFACE
+    if not posture.any_region:
+        reason = _target_rejection(posture, closed, i, labels, d)
+        if reason is not None:
+            return reason
     position = closed['position'][i]
     rotation = posture.rotation
     if posture.both_pads_on_target:
@@ -457,6 +442,29 @@ def _check_candidate(posture, closed, i, geometry, gripper, params, regions, lab
             geometry.box_collides, gripper, position, rotation, width,
             clearance=gripper.pregrasp_clearance, standoff=standoff, include_palm=False):
         return Rejection.PATH
+    return None
+
+
+def _target_rejection(posture, closed, i, labels, d):
+    """
+    Return the ``Rejection`` of candidate ``i`` whose pads leave its target region, or None.
+
+    The pads that must land on the target (``both_pads_on_target``): a support posture's
+    first touch (its pad centres may pass above a low object); otherwise the pad centres,
+    and a pad that first touches another surface more than the indentation ``d`` before its
+    centre touches would press on that surface instead (a shoulder beside a short neck).
+    """
+    pads = (0, 1) if posture.both_pads_on_target else (0,)
+    target = posture.surface_id
+    if posture.edge_contact:
+        if any(labels[closed['touch_face'][i, pad]] != target for pad in pads):
+            return Rejection.OFF_SURFACE
+        return None
+    for pad in pads:
+        if closed['center_gap'][i, pad] > d and labels[closed['touch_face'][i, pad]] != target:
+            return Rejection.COLLISION
+    if any(labels[closed['center_face'][i, pad]] != target for pad in pads):
+        return Rejection.OFF_SURFACE
     return None
 
 

@@ -298,16 +298,43 @@ def _cylinder_postures(region, surface_type=SurfaceType.ELLIPTIC_CYLINDER):
     return postures
 
 
+def _shallow_reach(gripper):
+    """
+    Return the deepest pad centre below a region's near edge, metres (plane and surface postures).
+
+    The palm stops ``PLANE_PALM_CLEARANCE`` short of the edge, but the whole pad reaches past it.
+    """
+    return max(gripper.finger_depth - 0.5 * gripper.pad_length - PLANE_PALM_CLEARANCE,
+               0.5 * gripper.pad_length)
+
+
+def _raised_above(plane, gripper, position, rotation, half_span):
+    """
+    Return ``(position, raised)``: a pose lifted along the normal until its fingers clear it.
+
+    The lowest point of the fingers' tips (the tips' edge across the finger width, the outer
+    finger face ``half_span`` metres from the centre along the closing axis) must be at least
+    ``support_clearance + SUPPORT_HEIGHT_MARGIN`` above the plane; ``raised`` says whether the
+    pose had to be lifted.
+    """
+    up = np.asarray(plane.normal, dtype=np.float64)
+    lowest = (float(up @ position) + float(plane.offset)
+              + gripper.fingertip_z * float(rotation[:, 2] @ up)
+              - 0.5 * gripper.finger_width * abs(float(rotation[:, 0] @ up))
+              - half_span * abs(float(rotation[:, 1] @ up)))
+    least = gripper.support_clearance + SUPPORT_HEIGHT_MARGIN
+    if lowest < least:
+        return position + (least - lowest) * up, True
+    return position, False
+
+
 def _plane_postures(region, gripper, surface_type=SurfaceType.PLANE, first_index=0):
     axes = region_axes(region)
     centroid = np.asarray(region.centroid, dtype=np.float64)
     center = np.asarray(region.center, dtype=np.float64)
     semi = np.asarray(region.semi_axes, dtype=np.float64)
     closing = -axes[:, 2]
-    # Deepest pad centre (from the near edge) with the palm PLANE_PALM_CLEARANCE short of it,
-    # but with the whole pad on the plane.
-    reach = gripper.finger_depth - 0.5 * gripper.pad_length - PLANE_PALM_CLEARANCE
-    reach = max(reach, 0.5 * gripper.pad_length)
+    reach = _shallow_reach(gripper)
     postures = []
     index = first_index
     for axis in (0, 1):
@@ -428,15 +455,14 @@ def support_postures(region, gripper, plane, mesh=None):
         horizontal /= np.linalg.norm(horizontal)
         if all(abs(float(horizontal @ other)) < SUPPORT_SAME_DIRECTION for other in closings):
             closings.append(horizontal)
-    least = gripper.support_clearance + 0.5 * gripper.pad_length + SUPPORT_HEIGHT_MARGIN
     postures = []
     index = SUPPORT_FIRST_INDEX
     for closing in closings:
         rotation = gripper_rotation(closing, -up)
         for position in centres:
-            height = float(up @ position) + float(plane.offset)
-            if height < least:
-                position = position + (least - height) * up
+            # Top-down with a horizontal closing axis: the tips' height is the only term.
+            position, _ = _raised_above(plane, gripper, position, rotation,
+                                        0.5 * gripper.max_opening + gripper.finger_thickness)
             postures.append(Posture(
                 surface_id=int(region.id), surface_type=surface_type, index=index,
                 position=np.asarray(position, dtype=np.float64).copy(), rotation=rotation,
@@ -524,8 +550,8 @@ def _surface_approaches(closing, reference, plane):
         return [t1, -t1, t2, -t2]
     up = np.asarray(plane.normal, dtype=np.float64)
     down = -up - float(-up @ closing) * closing
-    if np.linalg.norm(down) < math.sin(math.radians(20.0)):
-        return []
+    if abs(float(up @ closing)) > SUPPORT_VERTICAL_COSINE:
+        return []  # the closing axis within 20 degrees of the normal: a finger below
     down = down / np.linalg.norm(down)
     side = np.cross(closing, down)
     return [down] + [math.cos(a) * down + math.sin(a) * side
@@ -569,10 +595,7 @@ def surface_postures(region, gripper, points, normals, thickness, plane=None, me
     if mesh is not None and hasattr(region, 'face_indices'):
         vertices = np.asarray(mesh.vertices, dtype=np.float64)[np.unique(
             np.asarray(mesh.faces)[np.asarray(region.face_indices, dtype=np.int64)])]
-    # Deepest pad centre below the region's near edge with the palm PLANE_PALM_CLEARANCE
-    # short of it (as the plane postures).
-    reach = max(gripper.finger_depth - 0.5 * gripper.pad_length - PLANE_PALM_CLEARANCE,
-                0.5 * gripper.pad_length)
+    reach = _shallow_reach(gripper)
     postures = []
     for k in range(len(points)):
         depth = float(thickness[k])
@@ -588,32 +611,16 @@ def surface_postures(region, gripper, points, normals, thickness, plane=None, me
                 if near_edge + reach < -PLANE_POSITION_MERGE:
                     starts.append(centre + (near_edge + reach) * approach_dir)
             for slot, start in enumerate(starts):
-                posture = _surface_posture(region, surface_type, gripper, start, rotation,
-                                           plane, depth, half_open)
-                postures.append(dataclasses.replace(
-                    posture, index=SURFACE_FIRST_INDEX + SURFACE_DIRECTIONS * k + 2 * d + slot))
+                raised = False
+                if plane is not None:
+                    # The outer finger face of the gripper opened by the pre-grasp clearance.
+                    start, raised = _raised_above(
+                        plane, gripper, start, rotation,
+                        0.5 * depth + gripper.pregrasp_clearance + gripper.finger_thickness)
+                postures.append(Posture(
+                    surface_id=int(region.id), surface_type=surface_type,
+                    index=SURFACE_FIRST_INDEX + SURFACE_DIRECTIONS * k + 2 * d + slot,
+                    position=np.asarray(start, dtype=np.float64).copy(), rotation=rotation,
+                    nominal_opening=None, both_pads_on_target=False, edge_contact=raised,
+                    closing_reach=half_open, any_region=True))
     return postures
-
-
-def _surface_posture(region, surface_type, gripper, centre, rotation, plane, depth, half_open):
-    """Return one surface posture at ``centre``, raised above the support plane if needed."""
-    position = centre
-    raised = False
-    if plane is not None:
-        up = np.asarray(plane.normal, dtype=np.float64)
-        # Lowest point of the fingers' tips above the plane (the tips' edge across the finger
-        # width, the outer finger face of the gripper opened by the pre-grasp clearance).
-        lowest = (float(up @ centre) + float(plane.offset)
-                  + gripper.fingertip_z * float(rotation[:, 2] @ up)
-                  - 0.5 * gripper.finger_width * abs(float(rotation[:, 0] @ up))
-                  - (0.5 * depth + gripper.pregrasp_clearance + gripper.finger_thickness)
-                  * abs(float(rotation[:, 1] @ up)))
-        least = gripper.support_clearance + SUPPORT_HEIGHT_MARGIN
-        if lowest < least:
-            position = centre + (least - lowest) * up
-            raised = True
-    return Posture(
-        surface_id=int(region.id), surface_type=surface_type, index=0,
-        position=np.asarray(position, dtype=np.float64).copy(), rotation=rotation,
-        nominal_opening=None, both_pads_on_target=False, edge_contact=raised,
-        closing_reach=half_open, any_region=True)
