@@ -99,6 +99,19 @@ TANGENT_PARALLEL = 1e-9
 # the grasp wrench space to count as force closure; nearer the boundary epsilon is 0.
 QUALITY_INSIDE_TOLERANCE = 1e-9
 
+# The L1 epsilon's fast path (``quality._epsilon_of_hull``): a joggled hull ('QJ', which moves
+# the points by about 1e-11) whose least facet distance is at most this (wrench units) may be
+# a grasp on the force-closure boundary or a degenerate wrench set, so the exact hull decides.
+QUALITY_JOGGLE_DECIDES_ABOVE = 1e-8
+# Joggled facets within this relative distance of the least one are re-fitted exactly through
+# their vertices, and the exact least distance must agree with the joggled one within it (the
+# joggle moves distances by about 1e-8 relative), else the exact hull decides.
+QUALITY_JOGGLE_BAND = 1e-6
+# A re-fitted facet plane is a facet when every wrench lies within this (wrench units) on its
+# inner side, and its 6 x 7 vertex system has rank 6 (smallest singular value above this
+# fraction of the largest).
+QUALITY_FACET_TOLERANCE = 1e-9
+
 # ---- planner (planner engineer: planner.py) ----
 
 # Grasp ranking: qualities are quantised in steps of this fraction of the best quality before

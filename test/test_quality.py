@@ -184,6 +184,55 @@ def test_epsilon_grows_with_torsional_eccentricity():
     assert values[0] < values[1] < values[2]
 
 
+def _random_grasp_wrenches(rng):
+    """Return the soft-finger wrench rows of a random, roughly opposed two-contact grasp."""
+    axis = rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    half = rng.uniform(0.005, 0.04)
+    points = np.array([-half * axis, half * axis]) + rng.normal(scale=0.01, size=(2, 3))
+    normals = np.array([axis, -axis]) + rng.normal(scale=0.15, size=(2, 3))
+    normals /= np.linalg.norm(normals, axis=1)[:, None]
+    tangent = np.cross(axis, rng.normal(size=3))
+    e_n = rng.uniform(0.0005, 0.01, size=2)
+    return wrenches.soft_finger_wrenches(points, normals, e_n, MU, 0.05, 8,
+                                         rng.normal(scale=0.01, size=3), tangents=tangent)
+
+
+def test_fast_epsilon_equals_the_exact_hull_and_facet_enumeration(monkeypatch):
+    # The joggled hull with exact re-fit (the fast path) against qhull's exact hull on 300
+    # random grasps (force closure or not), and against brute-force facet enumeration on some.
+    rng = np.random.default_rng(11)
+    sets = [_random_grasp_wrenches(rng) for _ in range(300)]
+    exact = np.array([quality._epsilon_of_exact_hull(rows) for rows in sets])
+    calls = []
+    original = quality._epsilon_of_exact_hull
+    monkeypatch.setattr(quality, '_epsilon_of_exact_hull',
+                        lambda rows: calls.append(1) or original(rows))
+    fast = np.array([quality._epsilon_of_hull(rows) for rows in sets])
+    closure = exact > 0.0
+    assert 100 < np.count_nonzero(closure) < 300  # both kinds are tested
+    np.testing.assert_allclose(fast, exact, rtol=1e-12, atol=0.0)
+    # The fast path decided every force-closure grasp that is not near the boundary.
+    assert len(calls) <= np.count_nonzero(~closure | (exact < 1e-6))
+    for rows, value in list(zip(sets, fast))[:6]:
+        assert value == pytest.approx(_brute_force_epsilon(rows), rel=1e-9, abs=1e-12)
+
+
+def test_fast_epsilon_of_degenerate_and_boundary_sets_is_zero():
+    rng = np.random.default_rng(12)
+    # Wrenches in a 5-D subspace (the joggle makes them full-dimensional, but flat).
+    flat = rng.normal(size=(20, 6))
+    flat[:, 5] = 0.0
+    assert quality._epsilon_of_hull(flat) == 0.0
+    # The origin on the hull's boundary: a symmetric set with a facet through the origin.
+    box = np.array(list(itertools.product([-1.0, 1.0], repeat=6)))
+    box[:, 0] = np.abs(box[:, 0])
+    assert quality._epsilon_of_hull(box) == 0.0
+    # A cube about the origin: every facet at distance 1.
+    assert quality._epsilon_of_hull(np.array(list(itertools.product([-1.0, 1.0], repeat=6)))
+                                    ) == pytest.approx(1.0, rel=1e-12)
+
+
 # ---------------------------------------------------------------------------------------------
 # not force closure
 

@@ -15,7 +15,8 @@ wrench space (GWS), i.e. the smallest distance from the origin to a facet of its
 - ``epsilon_linf``: GWS = hull of the Minkowski sum of the contact sets, each with the origin
   added (each normal force anywhere in [0, 1]); computed through its polar (see the function).
 
-Measured on these machines (2 shared cores), two contacts of ten wrenches each: L1 about 1 ms,
+Measured on these machines (2 shared cores), two contacts of ten wrenches each: L1 about
+0.6 ms (joggled hull with exact re-fit of the nearest facets; the exact hull: about 1.2 ms),
 L-infinity about 5-10 ms (the explicit Minkowski-sum hull it replaces: 30-65 ms).
 
 Both are 0.0 when the grasp is not force closure: the origin is not strictly inside the hull
@@ -77,9 +78,54 @@ def _contact_sets(wrenches, contact_slices):
 
 
 def _epsilon_of_hull(points):
-    """Return the Ferrari-Canny epsilon of the hull of ``points (w, 6)`` about the origin."""
+    """
+    Return the Ferrari-Canny epsilon of the hull of ``points (w, 6)`` about the origin.
+
+    The fast path (half the time of the exact hull on the planner's wrench sets, whose eight
+    friction-edge wrenches per contact lie in one plane and make qhull's exact merging slow):
+    qhull with joggled input ('QJ'); the facets nearest the origin are re-fitted exactly through
+    their (unjoggled) vertices and kept when they are facets of the exact hull (every point on
+    their inner side). Any such plane is at least epsilon from the origin (the ball of radius
+    epsilon lies in the hull, hence on the plane's inner side), and the exact nearest facet is
+    among them (its joggled triangles are the nearest facets up to the joggle, and one of them
+    spans it), so their least distance is the exact epsilon. Near the force-closure boundary,
+    on degenerate sets, and whenever the re-fit does not confirm the joggled value
+    (``tolerances.QUALITY_JOGGLE_*``), the exact hull decides (``_epsilon_of_exact_hull``).
+    """
     if len(points) < 7:
         return 0.0
+    try:
+        hull = scipy.spatial.ConvexHull(points, qhull_options='QJ')
+    except scipy.spatial.QhullError:
+        return _epsilon_of_exact_hull(points)
+    distance = -hull.equations[:, -1]
+    joggled = float(distance.min())
+    if not joggled > tolerances.QUALITY_JOGGLE_DECIDES_ABOVE:
+        return _epsilon_of_exact_hull(points)
+    near = np.flatnonzero(distance <= joggled * (1.0 + tolerances.QUALITY_JOGGLE_BAND))
+    vertices = points[hull.simplices[near]]
+    # Plane n . x = t through six vertices: the null vector of [vertices, -1] (6 x 7).
+    system = np.concatenate([vertices, -np.ones(vertices.shape[:2] + (1,))], axis=2)
+    _, singular, vt = np.linalg.svd(system)
+    normals, offsets = vt[:, -1, :6], vt[:, -1, 6]
+    lengths = np.linalg.norm(normals, axis=1)
+    spans = (singular[:, -1] > tolerances.QUALITY_FACET_TOLERANCE * singular[:, 0]) & (
+        lengths > 0.0)
+    lengths = np.where(spans, lengths, 1.0)
+    normals = normals * (np.sign(offsets) / lengths)[:, None]
+    offsets = np.abs(offsets) / lengths
+    facets = spans & np.all(points @ normals.T - offsets <= tolerances.QUALITY_FACET_TOLERANCE,
+                            axis=0)
+    if not np.any(facets):
+        return _epsilon_of_exact_hull(points)
+    smallest = float(offsets[facets].min())
+    if abs(smallest - joggled) > tolerances.QUALITY_JOGGLE_BAND * joggled:
+        return _epsilon_of_exact_hull(points)
+    return smallest
+
+
+def _epsilon_of_exact_hull(points):
+    """Return the epsilon of ``points (w, 6)`` from qhull's exact hull (default options)."""
     try:
         hull = scipy.spatial.ConvexHull(points)
     except scipy.spatial.QhullError:
