@@ -354,12 +354,14 @@ def evaluate_candidates(graspable, gripper, params=None, timeout=None):
         slot = {k: j for j, k in enumerate(unique)}
         check_deadline(deadline, 'contact modelling')
         epsilons = {}
+        pairs = [tuple(computed[2 * slot[first[key]]:2 * slot[first[key]] + 2]) for key in keys]
+        rows = _wrench_sets(pairs, [pad['xs'] for pad in pads], gripper, params, reference,
+                            torque_scale)
         for k, (posture, i) in enumerate(feasible):
             check_deadline(deadline, 'quality evaluation')
-            j = slot[first[keys[k]]]
-            grasp = _score(posture, closed, i, pads[k]['xs'], tuple(computed[2 * j:2 * j + 2]),
-                           gripper, params, reference, torque_scale,
-                           epsilons if params.friction_edges % 2 == 0 else None, keys[k])
+            grasp = None if rows[k] is None else _score(
+                posture, closed, i, pairs[k], rows[k], gripper, params,
+                epsilons if params.friction_edges % 2 == 0 else None, keys[k])
             if grasp is None:
                 reject(posture, Rejection.QUALITY)
             else:
@@ -553,16 +555,8 @@ def _pad_key(pad):
             tuple(np.isfinite(points).tolist()))
 
 
-def _score(posture, closed, i, xs, patches, gripper, params, reference, torque_scale,
-           epsilons=None, key=None):
-    """
-    Return the Grasp of a feasible candidate (rank set later), or None when it fails.
-
-    ``epsilons``: a dict shared by the candidates of one plan, ``key`` this one's
-    ``_pad_key``: candidates with one key have the same wrench set up to the sign of the
-    tangents, which for an even number of friction edges is the same set (the caller passes
-    None otherwise), so the epsilon is computed once.
-    """
+def _usable_e_n(patches, params):
+    """Return the (2,) e_n of a candidate's patches (``params.e_n_model``), or None."""
     if any((not p.in_contact) or not p.area > 0.0 for p in patches):
         return None
     if params.e_n_model == 'stress':
@@ -571,13 +565,44 @@ def _score(posture, closed, i, xs, patches, gripper, params, reference, torque_s
         e_n = np.array([p.e_n_ciocarlie for p in patches])
     if not np.all(np.isfinite(e_n)) or np.any(e_n <= 0.0):
         return None
-    contact_points = np.array([p.centroid for p in patches])
-    contact_normals = np.array([p.normal for p in patches])
-    # Tangent frames from the gripper's x axis, so the linearised friction cones turn with the
-    # object (rigid-motion invariance of the quality).
-    wrenches = soft_finger_wrenches(contact_points, contact_normals, e_n,
-                                    gripper.friction_coefficient, torque_scale,
-                                    params.friction_edges, reference, tangents=xs)
+    return e_n
+
+
+def _wrench_sets(pairs, xs, gripper, params, reference, torque_scale):
+    """
+    Return each candidate's soft-finger wrench rows (w, 6), or None when its contacts fail.
+
+    ``pairs``: per candidate the two pad patches; ``xs``: per candidate (2, 3) the pads' x
+    axes (tangent frames from the gripper's x axis, so the linearised friction cones turn with
+    the object: rigid-motion invariance of the quality). A candidate fails when a patch is not
+    in contact, has no area, or a non-finite or non-positive e_n. One
+    ``soft_finger_wrenches`` call for all candidates (its rows are computed per contact).
+    """
+    usable = [_usable_e_n(patches, params) for patches in pairs]
+    keep = [k for k, e_n in enumerate(usable) if e_n is not None]
+    rows = [None] * len(pairs)
+    if not keep:
+        return rows
+    every = soft_finger_wrenches(
+        np.array([p.centroid for k in keep for p in pairs[k]]),
+        np.array([p.normal for k in keep for p in pairs[k]]),
+        np.concatenate([usable[k] for k in keep]), gripper.friction_coefficient, torque_scale,
+        params.friction_edges, reference, tangents=np.concatenate([xs[k] for k in keep]))
+    per = 2 * wrenches_per_contact(params.friction_edges)
+    for j, k in enumerate(keep):
+        rows[k] = every[j * per:(j + 1) * per].copy()
+    return rows
+
+
+def _score(posture, closed, i, patches, wrenches, gripper, params, epsilons=None, key=None):
+    """
+    Return the Grasp of a feasible candidate (rank set later), or None when it fails.
+
+    ``wrenches``: its wrench rows (``_wrench_sets``). ``epsilons``: a dict shared by the
+    candidates of one plan, ``key`` this one's ``_pad_key``: candidates with one key have the
+    same wrench set up to the sign of the tangents, which for an even number of friction edges
+    is the same set (the caller passes None otherwise), so the epsilon is computed once.
+    """
     slices = contact_slices(2, wrenches_per_contact(params.friction_edges))
     if epsilons is not None and key in epsilons:
         value = epsilons[key]
