@@ -100,8 +100,9 @@ TANGENT_PARALLEL = 1e-9
 QUALITY_INSIDE_TOLERANCE = 1e-9
 
 # The L1 epsilon's fast path (``quality._epsilon_of_hull``): a joggled hull ('QJ', which moves
-# the points by about 1e-11) whose least facet distance is at most this (wrench units) may be
-# a grasp on the force-closure boundary or a degenerate wrench set, so the exact hull decides.
+# the points by about 1e-11) whose least facet distance is within this of 0 (wrench units)
+# may be a grasp on the force-closure boundary or a degenerate wrench set, so the exact hull
+# decides; below -this the origin is outside (not force closure).
 QUALITY_JOGGLE_DECIDES_ABOVE = 1e-8
 # Joggled facets within this relative distance of the least one are re-fitted exactly through
 # their vertices, and the exact least distance must agree with the joggled one within it (the

@@ -212,8 +212,9 @@ def test_fast_epsilon_equals_the_exact_hull_and_facet_enumeration(monkeypatch):
     closure = exact > 0.0
     assert 100 < np.count_nonzero(closure) < 300  # both kinds are tested
     np.testing.assert_allclose(fast, exact, rtol=1e-12, atol=0.0)
-    # The fast path decided every force-closure grasp that is not near the boundary.
-    assert len(calls) <= np.count_nonzero(~closure | (exact < 1e-6))
+    # The fast path decided (nearly) all of them, force closure or not: none of these grasps
+    # lies within 1e-8 of the force-closure boundary.
+    assert len(calls) <= 3
     for rows, value in list(zip(sets, fast))[:6]:
         assert value == pytest.approx(_brute_force_epsilon(rows), rel=1e-9, abs=1e-12)
 

@@ -88,9 +88,11 @@ def _epsilon_of_hull(points):
     their inner side). Any such plane is at least epsilon from the origin (the ball of radius
     epsilon lies in the hull, hence on the plane's inner side), and the exact nearest facet is
     among them (its joggled triangles are the nearest facets up to the joggle, and one of them
-    spans it), so their least distance is the exact epsilon. Near the force-closure boundary,
-    on degenerate sets, and whenever the re-fit does not confirm the joggled value
-    (``tolerances.QUALITY_JOGGLE_*``), the exact hull decides (``_epsilon_of_exact_hull``).
+    spans it), so their least distance is the exact epsilon. A joggled hull that leaves the
+    origin outside by more than ``tolerances.QUALITY_JOGGLE_DECIDES_ABOVE`` is not force
+    closure (0.0). Near the force-closure boundary, on degenerate sets, and whenever the re-fit
+    does not confirm the joggled value (``tolerances.QUALITY_JOGGLE_*``), the exact hull
+    decides (``_epsilon_of_exact_hull``).
     """
     if len(points) < 7:
         return 0.0
@@ -100,6 +102,8 @@ def _epsilon_of_hull(points):
         return _epsilon_of_exact_hull(points)
     distance = -hull.equations[:, -1]
     joggled = float(distance.min())
+    if joggled < -tolerances.QUALITY_JOGGLE_DECIDES_ABOVE:
+        return 0.0  # the origin is outside the hull by far more than the joggle moved it
     if not joggled > tolerances.QUALITY_JOGGLE_DECIDES_ABOVE:
         return _epsilon_of_exact_hull(points)
     near = np.flatnonzero(distance <= joggled * (1.0 + tolerances.QUALITY_JOGGLE_BAND))
