@@ -101,15 +101,20 @@ def _check_mesh(vertices, faces):
 def _topology(faces):
     """Return ``(closed, consistent, n_bad_edges)`` of a face array."""
     directed = faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2).astype(np.int64)
-    # Each edge as one int64 key (vertex pairs), so the counts need a 1-D sort only.
+    # Each edge as one int64 key (vertex pairs), sorted once: runs of equal keys are the uses
+    # of one edge.
     n = int(directed.max()) + 1 if len(directed) else 1
     low, high = directed.min(axis=1), directed.max(axis=1)
-    _, counts = np.unique(low * n + high, return_counts=True)
+    keys = low * n + high
+    order = np.argsort(keys)
+    ordered = keys[order]
+    starts = np.flatnonzero(np.concatenate([[True], ordered[1:] != ordered[:-1]]))
+    counts = np.diff(np.append(starts, len(keys)))
     bad = int(np.sum(counts != 2))
     closed = bad == 0
-    # Consistently oriented: no directed edge twice (each edge then runs once either way).
-    keys = directed[:, 0] * n + directed[:, 1]
-    consistent = closed and len(np.unique(keys)) == len(keys)
+    # Consistently oriented: each edge of a closed mesh runs once either way, i.e. its two
+    # uses (adjacent in the sorted order) start at different vertices.
+    consistent = closed and bool(np.all(directed[order[0::2], 0] != directed[order[1::2], 0]))
     return closed, consistent, bad
 
 

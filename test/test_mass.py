@@ -118,6 +118,38 @@ def test_inconsistent_orientation_falls_back():
     assert props.volume == pytest.approx(np.prod(SIZE), rel=1e-12)
 
 
+def _brute_force_topology(faces):
+    """Return (closed, consistent, bad edges) by counting every edge's uses in a dict."""
+    uses = {}
+    directed = set()
+    repeated = False
+    for face in faces.tolist():
+        for a, b in ((face[0], face[1]), (face[1], face[2]), (face[2], face[0])):
+            uses[frozenset((a, b))] = uses.get(frozenset((a, b)), 0) + 1
+            repeated |= (a, b) in directed
+            directed.add((a, b))
+    bad = sum(1 for count in uses.values() if count != 2)
+    return bad == 0, bad == 0 and not repeated, bad
+
+
+def test_topology_matches_an_edge_count():
+    rng = np.random.default_rng(5)
+    sphere = trimesh.creation.icosphere(subdivisions=3)
+    base = np.asarray(sphere.faces, dtype=np.int64)
+    cases = [base]
+    for _ in range(12):
+        faces = base.copy()
+        flip = rng.choice(len(faces), size=int(rng.integers(1, 4)), replace=False)
+        faces[flip] = faces[flip][:, ::-1]
+        cases.append(faces)
+        cases.append(np.delete(base, rng.choice(len(base), size=int(rng.integers(1, 5)),
+                                                replace=False), axis=0))
+    cases.append(np.vstack([base, base[:3]]))  # edges used three or four times
+    for faces in cases:
+        assert mass._topology(faces) == _brute_force_topology(faces)
+    assert mass._topology(base) == (True, True, 0)
+
+
 def test_result_is_read_only():
     props = mass.mass_properties(*_box())
     with pytest.raises(ValueError):
