@@ -3,14 +3,19 @@ Benchmark the planner's gripper collision queries: culled fcl versus fcl on the 
 
 For every real mesh of ../shared/meshes, plans once with the default gripper while recording
 every box ``ObjectGeometry.box_collides`` is asked about (the finger and palm boxes of the
-candidates that reach the collision check), then answers the same boxes, in the same process:
+candidates that reach the collision check, the robustness samples' included), then answers the
+same boxes, in the same process:
 
 - baseline: python-fcl against the BVH of the whole mesh (its build, once per mesh, included);
-- culled: ``box_collides`` (exact cull in the box frame, fcl on the straddling triangles; the
-  ``ObjectGeometry``, which both designs build for the pad-closing rays, is not timed).
+- flat cull: the previous design, the brute-force cull over every vertex and face
+  (``collision.box_cull_reference``), then fcl on the straddling triangles;
+- culled: ``box_collides``, the same cull walking the chunk hierarchy, then fcl on the same
+  triangles (the ``ObjectGeometry``, which every design builds for the pad-closing rays, is not
+  timed; the hierarchy's build is, in its own column).
 
-Prints the answers' agreement and the times (best of ``--repeat``), with their ratio. One core
-(the BLAS thread variables are set before numpy is imported).
+Prints the answers' agreement (of both culls with the baseline) and the times (best of
+``--repeat``), with the ratios. One core (the BLAS thread variables are set before numpy is
+imported).
 
 Usage::
 
@@ -86,6 +91,27 @@ def culled(geometry, boxes):
     return answers, time.perf_counter() - start
 
 
+def flat_culled(geometry, boxes):
+    """Return (answers, seconds) of the brute-force cull, then fcl, over the boxes."""
+    start = time.perf_counter()
+    answers = []
+    for half, centre, rotation in boxes:
+        cull = collision.box_cull_reference(geometry._cull_vertices, geometry._cull_faces,
+                                            centre, rotation, half)
+        answers.append(bool(geometry._culled_answer(cull, half, centre, rotation)))
+    return answers, time.perf_counter() - start
+
+
+def hierarchy_seconds(geometry, repeat):
+    """Return the least seconds of ``collision.cull_hierarchy`` on the geometry's mesh."""
+    times = []
+    for _ in range(repeat):
+        start = time.perf_counter()
+        collision.cull_hierarchy(geometry._cull_vertices, geometry._cull_faces)
+        times.append(time.perf_counter() - start)
+    return min(times)
+
+
 def main(argv=None):
     """Run the benchmark and print a Markdown table."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
@@ -99,8 +125,9 @@ def main(argv=None):
     catalogue = json.loads((args.meshes / 'meshes.json').read_text())
     print(f'Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, '
           f'Python {platform.python_version()}; one core; best of {args.repeat}.\n')
-    print('| object | faces | boxes | hits | agree | whole-mesh fcl ms | culled ms | ratio |')
-    print('|---|---|---|---|---|---|---|---|')
+    print('| object | faces | boxes | hits | agree flat, culled | whole-mesh fcl ms | '
+          'flat cull ms | culled ms | whole / culled | flat / culled | hierarchy build ms |')
+    print('|---|---|---|---|---|---|---|---|---|---|---|')
     for entry in catalogue:
         if args.only and entry['name'] not in args.only:
             continue
@@ -109,18 +136,25 @@ def main(argv=None):
                                      np.asarray(loaded.faces, dtype=np.int64), gripper)
         # Built in both designs (its rays close the pads): not timed.
         geometry = collision.ObjectGeometry(RayScene(mesh.vertices, mesh.faces))
-        culled(geometry, boxes[:1])  # numba kernel loaded (compiled on the very first run)
-        base_times, cull_times = [], []
+        # numba kernels loaded (compiled on the very first run)
+        culled(geometry, boxes[:1])
+        flat_culled(geometry, boxes[:1])
+        base_times, flat_times, cull_times = [], [], []
         for _ in range(args.repeat):
             reference, seconds = whole_mesh_fcl(mesh, boxes)
             base_times.append(seconds)
+            flat, seconds = flat_culled(geometry, boxes)
+            flat_times.append(seconds)
             mine, seconds = culled(geometry, boxes)
             cull_times.append(seconds)
+        agree_flat = sum(a == b for a, b in zip(reference, flat))
         agree = sum(a == b for a, b in zip(reference, mine))
-        base, fast = min(base_times), min(cull_times)
-        ratio = f'{base / fast:.1f}' if boxes else '-'
+        base, slow, fast = min(base_times), min(flat_times), min(cull_times)
+        ratios = f'{base / fast:.1f} | {slow / fast:.1f}' if boxes else '- | -'
         print(f"| {entry['name']} | {len(mesh.faces)} | {len(boxes)} | {sum(reference)} | "
-              f'{agree}/{len(boxes)} | {base * 1e3:.1f} | {fast * 1e3:.1f} | {ratio} |')
+              f'{agree_flat}, {agree}/{len(boxes)} | {base * 1e3:.1f} | {slow * 1e3:.1f} | '
+              f'{fast * 1e3:.1f} | {ratios} | '
+              f'{hierarchy_seconds(geometry, args.repeat) * 1e3:.2f} |', flush=True)
     return 0
 
 

@@ -137,3 +137,15 @@ STROKE_SLACK = 1e-12
 # that equal orientations match at an angle of 0 despite rounding (about 1e-6 rad at 0,
 # 1e-12 rad at 15 deg).
 ROTATION_TRACE_SLACK = 1e-12
+
+# Round-off margin of the box cull's chunk tests (``grasping.collision``), times the largest
+# coordinate magnitude of the mesh plus that of the box centre, times the 1-norm of the box
+# axis: a chunk is skipped, or taken as inside the box, only when its bounds clear the box's
+# face planes by more than this, so that the verdict holds for every vertex's outcode as the
+# brute-force cull rounds it (whose error is below 20 units of round-off of that product,
+# about 2e-15 of it).
+CULL_ROUNDOFF_RELATIVE = 1e-12
+
+# Absolute part (m) of that margin: the round-off of products that underflow (each below
+# 1e-307) is not relative to their size.
+CULL_ROUNDOFF_ABSOLUTE = 1e-300

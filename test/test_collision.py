@@ -4,6 +4,7 @@ import fcl
 import numpy as np
 import pytest
 from quadgrasp_core.errors import MeshError, ParameterError
+from quadgrasp_core.grasping import collision
 from quadgrasp_core.grasping.collision import ObjectGeometry, point_in_box
 from quadgrasp_core.grasping.rays import RayScene
 from quadgrasp_core.gripper import gripper_rotation, load_gripper
@@ -227,3 +228,171 @@ def test_a_vertex_of_no_face_is_no_collision():
     geometry = ObjectGeometry(RayScene(stray, faces))
     assert not geometry.box_collides(np.full(3, 0.01), np.array([0.3, 0.0, 0.0]), np.eye(3))
     assert geometry.box_collides(np.full(3, 0.01), np.array([0.025, 0.0, 0.05]), np.eye(3))
+
+
+def _random_rotation(rng):
+    """Return a uniformly random rotation matrix (det +1; fcl reads it as a quaternion)."""
+    q, r = np.linalg.qr(rng.normal(size=(3, 3)))
+    q = q * np.sign(np.diag(r))
+    q[:, 2] *= np.linalg.det(q)
+    return q
+
+
+def _tangent_rotation(rng, normal, axis):
+    """Return a random rotation whose column ``axis`` is the unit vector ``normal``."""
+    q = _random_rotation(rng)
+    q[:, axis] = normal
+    others = [k for k in range(3) if k != axis]
+    first = q[:, others[0]] - normal * (normal @ q[:, others[0]])
+    q[:, others[0]] = first / np.linalg.norm(first)
+    q[:, others[1]] = np.cross(normal, q[:, others[0]])
+    if np.linalg.det(q) < 0.0:
+        q[:, others[1]] *= -1.0
+    return q
+
+
+def _cull_test_boxes(geometry, rng):
+    """
+    Return seeded test boxes ``(kind, half, centre, rotation)`` around the mesh of ``geometry``.
+
+    Kinds: 'random' (log-uniform half extents from 1/1000 to 1/2 of the diagonal on each axis,
+    so that thin plates, needles and the planner's long palm corridors all occur), 'whole' (the
+    whole mesh inside), 'far', 'near' (a face plane of the box 1e-4 diagonals in front of or
+    behind a mesh vertex, along the normal of one of its faces) and 'tangent' (exactly
+    through the vertex, up to rounding); 'odd' boxes (zero, negative or infinite half extents,
+    sheared axes, NaN, overflowing products) are only for the cull.
+    """
+    vertices, faces = geometry.vertices, geometry.faces
+    low, high = geometry.bounds
+    diagonal = geometry.diagonal
+    boxes = []
+    for _ in range(1200):
+        half = diagonal * np.exp(rng.uniform(np.log(1e-3), np.log(0.5), size=3))
+        centre = rng.uniform(low - 0.2 * diagonal, high + 0.2 * diagonal)
+        boxes.append(('random', half, centre, _random_rotation(rng)))
+    for _ in range(100):
+        half = diagonal * rng.uniform(1.0, 2.0, size=3)
+        centre = geometry.center + rng.uniform(-0.1, 0.1, size=3) * diagonal
+        boxes.append(('whole', half, centre, _random_rotation(rng)))
+    for _ in range(100):
+        direction = rng.normal(size=3)
+        centre = geometry.center + direction / np.linalg.norm(direction) * rng.uniform(3, 10) * (
+            diagonal)
+        half = diagonal * rng.uniform(0.01, 0.5, size=3)
+        boxes.append(('far', half, centre, _random_rotation(rng)))
+    corners = vertices[faces]
+    normals = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+    normals /= np.linalg.norm(normals, axis=1)[:, None]
+    for kind, count in (('near', 300), ('tangent', 300)):
+        for _ in range(count):
+            face = rng.integers(len(faces))
+            point = corners[face, rng.integers(3)]
+            axis = rng.integers(3)
+            rotation = _tangent_rotation(rng, normals[face], axis)
+            half = diagonal * np.exp(rng.uniform(np.log(1e-3), np.log(0.3), size=3))
+            gap = 0.0 if kind == 'tangent' else rng.choice([-1e-4, 1e-4]) * diagonal
+            # The box's face plane at +half along the face normal passes through the vertex
+            # (gap 0), or just behind it (gap < 0: the vertex is inside) or in front of it.
+            centre = point + normals[face] * (half[axis] + gap)
+            boxes.append((kind, half, centre, rotation))
+    for _ in range(100):
+        half = diagonal * rng.uniform(-0.05, 0.2, size=3)
+        half[rng.integers(3)] = rng.choice([0.0, -0.01 * diagonal, 0.3 * diagonal])
+        rotation = _random_rotation(rng) * rng.uniform(0.5, 2.0, size=3)
+        centre = vertices[rng.integers(len(vertices))].copy()
+        if rng.uniform() < 0.1:
+            centre[rng.integers(3)] = np.nan
+        boxes.append(('odd', half, centre, rotation))
+        # A box of no extent on the vertex itself: that vertex alone is in the closed box.
+        boxes.append(('odd', np.zeros(3), vertices[rng.integers(len(vertices))].copy(),
+                      _random_rotation(rng)))
+    # Infinite half extents, and coordinates or axes where the products overflow.
+    for half, centre, scale in ((np.full(3, np.inf), geometry.center, 1.0),
+                                ([np.inf, 0.01, np.inf], geometry.center, 1.0),
+                                ([1e300, 1e300, 1e300], [1e300, 0.0, 0.0], 1.0),
+                                ([0.01, 0.02, 0.03], geometry.center, 1e300),
+                                ([1e300, 1e300, 1e300], geometry.center, 1e10)):
+        boxes.append(('odd', np.asarray(half, dtype=np.float64),
+                      np.asarray(centre, dtype=np.float64), _random_rotation(rng) * scale))
+    return boxes
+
+
+_CULL_MESHES = {
+    # 20480 faces: 640 chunks in 40 groups, a scan's size.
+    'sphere': lambda: shapes.sphere(0.04, subdivisions=5),
+    'torus': lambda: shapes.torus(0.05, 0.015),
+    # Large flat faces on axis-aligned planes: straddling boxes without a vertex inside.
+    'box': lambda: shapes.box((0.05, 0.07, 0.1), resolution=3),
+    # A thin plate: both of its faces in most chunks' bounds.
+    'plate': lambda: shapes.box((0.1, 0.08, 0.001), resolution=40),
+    # Far from the origin: the round-off margin grows with the coordinates.
+    'offset_torus': lambda: (shapes.torus(0.05, 0.015)[0] + [12.0, -7.0, 3.0],
+                             shapes.torus(0.05, 0.015)[1]),
+}
+
+
+@pytest.mark.parametrize('shape', sorted(_CULL_MESHES))
+def test_hierarchical_cull_is_the_brute_force_cull_and_agrees_with_fcl(shape):
+    # (a) The cull walking the chunk hierarchy gives exactly the brute-force cull's answer,
+    # the very vertex-in-box flag and set of near faces (so fcl builds the same BVH), on every
+    # box, tangent and odd ones included. (b) box_collides agrees with python-fcl against the
+    # BVH of the whole mesh on every well-posed box with a clear answer.
+    vertices, faces = _CULL_MESHES[shape]()
+    geometry = ObjectGeometry(RayScene(vertices, faces))
+    rng = np.random.default_rng(29)
+    outcomes = {'inside': 0, 'near hit': 0, 'near miss': 0, 'culled': 0}
+    for kind, half, centre, rotation in _cull_test_boxes(geometry, rng):
+        inside, near = collision._box_cull(geometry._cull_vertices, *geometry._cull_tree,
+                                           centre, rotation, half)
+        expected_inside, expected_near = collision.box_cull_reference(
+            geometry._cull_vertices, geometry._cull_faces, centre, rotation, half)
+        assert inside == expected_inside, (kind, half, centre, rotation)
+        if not inside:
+            np.testing.assert_array_equal(near, expected_near, err_msg=kind)
+        if kind == 'odd':
+            continue
+        hit = geometry.box_collides(half, centre, rotation)
+        # The design before the hierarchy: the brute-force cull, then fcl on its near faces.
+        assert hit == geometry._culled_answer((expected_inside, expected_near), half, centre,
+                                              rotation)
+        if kind != 'tangent':
+            # (Exactly tangent, a vertex on the box's surface is in the closed box, a contact
+            # that fcl may not report: the culled design answers True, as it did before.)
+            assert hit == _fcl_box_hits(geometry, half, centre, rotation), (kind, half, centre)
+        if kind == 'whole':
+            assert inside
+        elif kind == 'far':
+            assert not hit and len(near) == 0
+        outcomes['inside' if inside else 'culled' if len(near) == 0
+                 else 'near hit' if hit else 'near miss'] += 1
+    # Every branch of the cull and of box_collides was taken often.
+    assert outcomes['inside'] >= 200 and outcomes['culled'] >= 200, outcomes
+    assert outcomes['near hit'] >= 20 and outcomes['near miss'] >= 5, outcomes
+
+
+def test_cull_hierarchy_bounds_hold_their_faces():
+    vertices, faces = shapes.torus(0.05, 0.015)
+    geometry = ObjectGeometry(RayScene(vertices, faces))
+    sorted_faces, order, chunks, groups, margin, roundoff, floor = geometry._cull_tree
+    cull_vertices, cull_faces = geometry._cull_vertices, geometry._cull_faces
+    np.testing.assert_array_equal(np.sort(order), np.arange(len(cull_faces)))
+    np.testing.assert_array_equal(sorted_faces, cull_faces[order])
+    size = collision.CULL_CHUNK_FACES
+    assert len(chunks) == -(-len(faces) // size)
+    assert len(groups) == -(-len(chunks) // collision.CULL_GROUP_CHUNKS)
+    slack = 1e-15
+    for c, (middle, half) in enumerate(chunks):
+        points = cull_vertices[sorted_faces[c * size:(c + 1) * size].ravel()]
+        assert np.all(np.abs(points - middle) <= half + slack)
+        # Tight: the bounds are those of the chunk's vertices.
+        np.testing.assert_allclose(points.max(axis=0) - points.min(axis=0), 2 * half,
+                                   atol=slack)
+        group = groups[c // collision.CULL_GROUP_CHUNKS]
+        assert np.all(np.abs(points - group[0]) <= group[1] + slack)
+    # Morton order makes compact chunks: the median bounds' diagonal is within 3 times the
+    # side of a square of the chunk's share of the area (2.2 here; 9.5 for chunks of randomly
+    # ordered faces).
+    share = np.sqrt(4 * np.pi ** 2 * 0.05 * 0.015 * size / len(faces))
+    assert np.median(np.linalg.norm(2 * chunks[:, 1], axis=1)) < 3 * share
+    assert margin == pytest.approx(roundoff * np.abs(cull_vertices).max())
+    assert roundoff > 0.0 and floor > 0.0

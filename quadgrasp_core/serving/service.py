@@ -109,8 +109,9 @@ RESPONSE_RESERVE = 0.01
 PLAN_GRACE = 1.0
 # Bytes a prepared object holds per triangle of its mesh, an estimate for the byte bound of the
 # caches: the decomposition's arrays (about 120 B), the ray scene and the collision BVH built on
-# the first plan (about 190 B), Python objects of its regions and the allocator's share (RSS of
-# the node per object of 5k-82k faces: 600-700 B per face after a plan).
+# the first plan (about 190 B; the box cull's chunk hierarchy adds 22 B), Python objects of its
+# regions and the allocator's share (RSS of the node per object of 5k-82k faces: 600-700 B per
+# face after a plan, measured before the chunk hierarchy).
 OBJECT_BYTES_PER_FACE = 700
 # Bytes of one cached grasp besides its wrench array (its contacts, poses, Python objects:
 # tracemalloc of the can, ellipsoid and box plans: 4.3-4.5 kB with 960 B of wrenches).
