@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from quadgrasp_core.errors import ParameterError
 from quadgrasp_core.grasping import reach
+from quadgrasp_core.grasping.results import PlanParams
 from quadgrasp_core.gripper import load_gripper
 from scipy.spatial.transform import Rotation
 
@@ -361,6 +362,17 @@ def test_approach_direction_conventions_and_bad_input():
         reach.within_approach_cone(rotations, (0, 0, 1), 4.0)
     with pytest.raises(ParameterError, match='shape'):
         reach.approach_angles(np.eye(3), (0, 0, 1))
+
+
+def test_plan_params_normalise_huge_and_reject_zero_approach_directions():
+    # Huge components must not overflow the norm into a zero direction.
+    assert PlanParams(approach_direction=(1e280, 0.0, 0.0)).approach_direction == (1.0, 0.0, 0.0)
+    np.testing.assert_allclose(PlanParams(approach_direction=(0.0, -3e300, 4e300)
+                                          ).approach_direction, (0.0, -0.6, 0.8), rtol=1e-15)
+    np.testing.assert_allclose(PlanParams(approach_direction=(0.0, 3e-3, 4e-3)
+                                          ).approach_direction, (0.0, 0.6, 0.8), rtol=1e-15)
+    with pytest.raises(ParameterError, match='non-zero'):
+        PlanParams(approach_direction=(0.0, 0.0, 0.0))
 
 
 # ---- approach path -----------------------------------------------------------------------

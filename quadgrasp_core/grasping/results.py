@@ -215,11 +215,14 @@ class PlanParams:
             if not np.all(np.isfinite(vec)):
                 raise ParameterError(f'{name} must be finite, got {value!r}')
             if unit:
-                norm = float(np.linalg.norm(vec))
-                if norm < tolerances.ZERO_VECTOR_NORM:
+                # Scaled by the largest component first: no overflow for huge components.
+                largest = float(np.max(np.abs(vec)))
+                scaled = vec / largest if largest > 0.0 else vec
+                length = float(np.linalg.norm(scaled))
+                if largest * length < tolerances.ZERO_VECTOR_NORM:
                     raise ParameterError(f'{name} must be a non-zero vector (or None), got '
                                          f'{value!r}')
-                vec = vec / norm
+                vec = scaled / length
             object.__setattr__(self, name, tuple(float(v) for v in vec))
 
         number('standoff', 0.0, 2.0, optional=True)
