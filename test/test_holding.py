@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from quadgrasp_core.errors import ParameterError
 from quadgrasp_core.grasping import holding
+from quadgrasp_core.grasping import statics
 from scipy.spatial import ConvexHull
 
 MASS = 0.5
@@ -346,3 +347,175 @@ def test_batch_bad_shapes():
     with pytest.raises(ParameterError):
         holding.min_grip_force_batch(POINTS[None], NORMALS[None], E_N, [MU, MU], WEIGHT,
                                      [0, 0, 0], DOWN)
+
+
+# ---------------------------------------------------------------------------------------------
+# the Fourier-Motzkin kernel against the array formulation it replaced (kept here verbatim as
+# the reference)
+
+
+def _reference_closed_form_intervals(points, axis, t1, t2, e_n, mu, weight, com, dirs, n_edges,
+                                     coupled):
+    """
+    Solve the opposed-normal problem for b grasps and s directions (the array formulation).
+
+    Returns the (b, s) minimum and maximum holding forces (inf, inf when none holds).
+    """
+    _, h, g = holding.friction_polytope(n_edges)
+    up, down = h[:, 2] > 0.0, h[:, 2] < 0.0
+    h_up, g_up, h_down, g_down = h[up], g[up], h[down], g[down]
+    n = axis
+    p1, p2 = points[:, 0], points[:, 1]
+    r1 = p1 - com
+    d = p1 - p2
+    width = -np.einsum('bj,bj->b', d, n)
+    delta = d + width[:, None] * n                                        # (b, 3)
+    load = weight[:, None, None] * dirs[None, :, :]                       # (b, s, 3)
+    axial = np.einsum('bsj,bj->bs', load, n)
+    load_t = load - axial[..., None] * n[:, None, :]
+    if coupled:
+        shift = -0.5 * axial                                              # f_1 - f, (b, s)
+        bad_axial = np.zeros(axial.shape, dtype=bool)
+    else:
+        shift = np.zeros_like(axial)
+        bad_axial = (np.abs(axial)
+                     > statics.AXIAL_LOAD_TOLERANCE * np.maximum(weight, 1e-300)[:, None])
+    m_shift = shift[..., None] * np.cross(p1 + p2 - 2.0 * com, n)[:, None, :]
+    q = np.cross(r1[:, None, :], load_t) - m_shift
+    a2 = -np.cross(n[:, None, :], q) / width[:, None, None]               # (b, s, 3)
+    b2 = delta / width[:, None]                                           # (b, 3)
+    a1 = -load_t - a2
+    b1 = -b2
+    m0 = (np.einsum('bj,bsj->bs', n, np.cross(r1[:, None, :], load_t))
+          + np.einsum('bj,bsj->bs', n, np.cross(delta[:, None, :], a2)))
+
+    def frame(vector):
+        """Return components along (t1, t2) of (b, 3) or (b, s, 3) vectors."""
+        if vector.ndim == 2:
+            return np.stack([np.sum(vector * t1, -1), np.sum(vector * t2, -1)], -1)
+        return np.stack([np.einsum('bsj,bj->bs', vector, t1),
+                         np.einsum('bsj,bj->bs', vector, t2)], -1)
+
+    a1c, a2c, b1c, b2c = frame(a1), frame(a2), frame(b1), frame(b2)
+    mu_ = mu[:, None]
+    e1, e2 = e_n[:, 0], e_n[:, 1]
+    soft1, soft2 = (e1 > 0.0)[:, None], (e2 > 0.0)[:, None]
+    e1s, e2s = np.where(e1 > 0.0, e1, 1.0)[:, None], np.where(e2 > 0.0, e2, 1.0)[:, None]
+
+    # Rows c f + d alpha <= r. alpha is the torsion of contact 1 about n; contact 2 carries
+    # M_0 - alpha. Contact 1 rows: c = h12.b1 - mu g, d = h3 / e1, r = mu g shift - h12.a1.
+    # Contact 2 rows: c = h12.b2 - mu g, d = -h3 / e2, r = -mu g shift - h12.a2 - h3 M_0 / e2.
+    # A contact with e = 0 carries no torsion: its rows become alpha <= . and -alpha <= .
+    def rows(hh, gg, bc, ac, e_safe, soft, sign, torsion):
+        c = bc @ hh[:, :2].T - mu_ * gg[None, :]                          # (b, k)
+        dd = sign * hh[None, :, 2] / e_safe                               # (b, k)
+        r = (sign * mu_[:, :, None] * gg[None, None, :] * shift[..., None]
+             - ac @ hh[:, :2].T)                                          # (b, s, k)
+        if torsion:
+            r = r - hh[None, None, :, 2] * m0[..., None] / e_safe[..., None]
+        one = np.sign(dd)
+        c = np.where(soft, c, 0.0)
+        dd = np.where(soft, dd, one)
+        bound = (m0[..., None] if torsion else np.zeros_like(m0)[..., None]) * one[:, None, :]
+        r = np.where(soft[..., None], r, bound)
+        return c, dd, r
+
+    c1u, d1u, r1u = rows(h_up, g_up, b1c, a1c, e1s, soft1, 1.0, False)
+    c1d, d1d, r1d = rows(h_down, g_down, b1c, a1c, e1s, soft1, 1.0, False)
+    c2u, d2u, r2u = rows(h_up, g_up, b2c, a2c, e2s, soft2, -1.0, True)
+    c2d, d2d, r2d = rows(h_down, g_down, b2c, a2c, e2s, soft2, -1.0, True)
+    # Rows free of alpha: f >= 0, f_1, f_2 >= 0, each tangential force inside the friction
+    # polygon (the projection of Q, redundant for a soft contact, the limit for e = 0).
+    phi = 2.0 * math.pi * (np.arange(n_edges) + 0.5) / n_edges
+    u = np.column_stack([np.cos(phi), np.sin(phi)])
+    gp = math.cos(math.pi / n_edges)
+    cz = np.concatenate([np.full((len(points), 3), -1.0), b1c @ u.T - mu_ * gp,
+                         b2c @ u.T - mu_ * gp], axis=-1)
+    rz = np.concatenate([np.zeros_like(shift)[..., None], shift[..., None], -shift[..., None],
+                         mu_[:, :, None] * gp * shift[..., None] - a1c @ u.T,
+                         -mu_[:, :, None] * gp * shift[..., None] - a2c @ u.T], axis=-1)
+    cz = np.broadcast_to(cz[:, None, :], rz.shape)
+    # Fourier-Motzkin: an upper bound of alpha (d > 0: contact 1 up facets, contact 2 down
+    # facets) and a lower one (d < 0) give (c_p (-d_q) + c_q d_p) f <= r_p (-d_q) + r_q d_p.
+    # Pairs within one contact only say that its tangential force lies in the projection of
+    # f_i mu Q, the friction polygon, already among the alpha-free rows: only the cross pairs
+    # (contact 1 up with contact 2 up, contact 1 down with contact 2 down) are formed.
+    b_, s_ = rz.shape[:2]
+    cs, rs = [cz], [rz]
+    zs = [np.abs(cz) <= statics._ZERO_RELATIVE * (np.abs(cz) + mu_[:, :, None])]
+    r_ref = np.max(np.abs(rz), axis=-1)
+    for cp, dp, rp, cn, dn, rn in ((c1u, d1u, r1u, c2u, d2u, r2u),
+                                   (c2d, d2d, r2d, c1d, d1d, r1d)):
+        pair_c = cp[:, :, None] * (-dn[:, None, :]) + cn[:, None, :] * dp[:, :, None]
+        scale = np.abs(cp[:, :, None] * dn[:, None, :]) + np.abs(cn[:, None, :] * dp[:, :, None])
+        pair_r = (rp[:, :, :, None] * (-dn[:, None, None, :])
+                  + rn[:, :, None, :] * dp[:, None, :, None]).reshape(b_, s_, -1)
+        r_ref = np.maximum(r_ref, np.max(np.abs(rp), axis=-1) * np.max(np.abs(dn), axis=-1)
+                           [:, None] + np.max(np.abs(rn), axis=-1)
+                           * np.max(np.abs(dp), axis=-1)[:, None])
+        cs.append(np.broadcast_to(pair_c.reshape(b_, 1, -1), pair_r.shape))
+        rs.append(pair_r)
+        zero = np.abs(pair_c) <= statics._ZERO_RELATIVE * scale
+        zs.append(np.broadcast_to(zero.reshape(b_, 1, -1), pair_r.shape))
+    all_c = np.concatenate(cs, axis=-1)
+    all_r = np.concatenate(rs, axis=-1)
+    zero = np.concatenate(zs, axis=-1)
+    with np.errstate(divide='ignore', invalid='ignore'):
+        ratio = all_r / np.where(zero, 1.0, all_c)
+    lower = np.max(np.where(~zero & (all_c < 0.0), ratio, -np.inf), axis=-1)
+    upper = np.min(np.where(~zero & (all_c > 0.0), ratio, np.inf), axis=-1)
+    # A row 0 f <= R needs R >= 0 (up to rounding, relative to the problem's largest term).
+    violated = np.any(zero & (all_r < -statics._VIOLATION_RELATIVE * r_ref[..., None]), axis=-1)
+    lower = np.maximum(lower, 0.0)
+    empty = (violated | bad_axial
+             | (lower > upper + statics.INTERVAL_RELATIVE * np.maximum(np.abs(upper), 1e-300)))
+    f_min = np.where(empty, np.inf, lower)
+    f_max = np.where(empty, np.inf, np.maximum(upper, lower))
+    return f_min, f_max
+
+
+@pytest.mark.parametrize('n_edges', [3, 4, 8, 12])
+def test_closed_form_kernel_matches_the_array_formulation(n_edges):
+    rng = np.random.default_rng(5150 + n_edges)
+    finite = bounded = hard = 0
+    for trial in range(30):
+        coupled = bool(trial % 2)
+        grasps = [_random_grasp(rng, coupled, (0.0, 1.4)) for _ in range(int(rng.integers(1, 9)))]
+        points = np.array([g[0] for g in grasps])
+        axis = np.array([g[1][0] for g in grasps])
+        e_n = np.array([g[2] for g in grasps])
+        e_n[rng.uniform(size=e_n.shape) < 0.15] = 0.0
+        mu = np.array([g[3] for g in grasps])
+        weight = np.array([g[4] for g in grasps])
+        weight[rng.uniform(size=len(grasps)) < 0.1] = 0.0
+        com = np.array([g[5] for g in grasps])
+        if trial % 4 == 1:
+            # Points on their common normal line, the load through its middle: the normal-force
+            # rows f_1, f_2 >= 0 bind for loads along the axis.
+            width = np.einsum('bj,bj->b', points[:, 1] - points[:, 0], axis)
+            points[:, 1] = points[:, 0] + width[:, None] * axis
+            com = points.mean(axis=1)
+        dirs = holding.gravity_directions(rng.normal(size=3), rng.uniform(0.0, 0.5), 9)
+        if trial % 2:
+            dirs = np.concatenate([dirs, axis[:1], -axis[:1]])   # axial loads
+        t1, t2 = statics.tangent_frames(axis, rng.normal(size=(len(grasps), 3)))
+        args = (points, axis, t1, t2, e_n, mu, weight, com, dirs, n_edges, coupled)
+        f_min, f_max = statics.closed_form_intervals(*args)
+        ref_min, ref_max = _reference_closed_form_intervals(*args)
+        for got, expected in ((f_min, ref_min), (f_max, ref_max)):
+            np.testing.assert_array_equal(np.isinf(got), np.isinf(expected))
+            np.testing.assert_allclose(got[np.isfinite(got)], expected[np.isfinite(expected)],
+                                       rtol=1e-12, atol=0.0)
+        finite += np.sum(np.isfinite(f_min))
+        bounded += np.sum(np.isfinite(f_max))
+        hard += np.sum(e_n == 0.0)
+    # Holding, tipping (bounded) and hard contacts all occur.
+    assert finite > 100 and bounded > 10 and hard > 5
+
+
+def test_cross_products_equal_numpys():
+    rng = np.random.default_rng(77)
+    for shape_a, shape_b in [((6, 3), (6, 3)), ((6, 1, 3), (6, 9, 3)), ((3,), (4, 3))]:
+        a = rng.normal(size=shape_a) * 10.0 ** rng.uniform(-3.0, 3.0, shape_a)
+        b = rng.normal(size=shape_b)
+        np.testing.assert_array_equal(statics._cross(a, b), np.cross(a, b))

@@ -333,8 +333,8 @@ def min_grip_force_batch(points, normals, e_n, mu, weight, center_of_mass, gravi
     """
     Return the minimum grip forces of b two-finger grasps (vectorised ``min_grip_force``).
 
-    Grasps with opposed normals are solved together by the closed form (about 0.1 ms per grasp
-    for 7 directions at 8 edges, 200 grasps in 20 ms); the others one direction at a time by
+    Grasps with opposed normals are solved together by the closed form (about 12 us per grasp
+    for 7 directions at 8 edges, 200 grasps in 2.4 ms); the others one direction at a time by
     the LP (about 3 ms per direction).
 
     Parameters

@@ -25,6 +25,9 @@ elimination of alpha: every pair of facet inequalities with opposite alpha coeff
 bound on f. The holding set of f is an interval [f_min, f_max] (a ray meets a convex set in a
 segment); f_max is inf unless the points are so far offset (|delta| / L above the friction
 available) that the squeeze itself tips the object, and then too high a force loses the grasp.
+The tangential terms are formed with numpy; the rows, their pairs and the bounds by a numba
+kernel (``_nb_intervals``), grasp by grasp and direction by direction without the (b, s, rows)
+temporaries: about 12 us per grasp for 7 directions at 8 edges (531 rows each).
 
 Contacts whose normals are not opposed (``holding.ANTIPARALLEL_TOLERANCE``) are solved by the
 reference LP (``lp_interval``: ``scipy.optimize.linprog`` with HiGHS over the vertices of Q as
@@ -33,6 +36,7 @@ generators, one gravity direction at a time, about a millisecond each).
 
 import math
 
+import numba
 import numpy as np
 from quadgrasp_core.errors import ParameterError
 from quadgrasp_core.grasping.limit_surface import friction_polytope
@@ -63,7 +67,19 @@ def tangent_frames(normals, tangents):
     if np.any(norm < 1e-9):
         raise ParameterError('tangents must not be parallel to the contact normals')
     t1 = t1 / norm[..., None]
-    return t1, np.cross(normals, t1)
+    return t1, _cross(normals, t1)
+
+
+def _cross(a, b):
+    """
+    Return the cross products of ``a`` and ``b``, (..., 3) arrays, broadcast.
+
+    The products and differences of ``np.cross`` (the same values), without its axis
+    handling, which costs more than the arithmetic on the small arrays here.
+    """
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
 
 
 # ----------------------------------------------------------------------------- closed form
@@ -93,14 +109,15 @@ def closed_form_intervals(points, axis, t1, t2, e_n, mu, weight, com, dirs, n_ed
     else:
         shift = np.zeros_like(axial)
         bad_axial = np.abs(axial) > AXIAL_LOAD_TOLERANCE * np.maximum(weight, 1e-300)[:, None]
-    m_shift = shift[..., None] * np.cross(p1 + p2 - 2.0 * com, n)[:, None, :]
-    q = np.cross(r1[:, None, :], load_t) - m_shift
-    a2 = -np.cross(n[:, None, :], q) / width[:, None, None]               # (b, s, 3)
+    m_shift = shift[..., None] * _cross(p1 + p2 - 2.0 * com, n)[:, None, :]
+    load_torque = _cross(r1[:, None, :], load_t)
+    q = load_torque - m_shift
+    a2 = -_cross(n[:, None, :], q) / width[:, None, None]                 # (b, s, 3)
     b2 = delta / width[:, None]                                           # (b, 3)
     a1 = -load_t - a2
     b1 = -b2
-    m0 = (np.einsum('bj,bsj->bs', n, np.cross(r1[:, None, :], load_t))
-          + np.einsum('bj,bsj->bs', n, np.cross(delta[:, None, :], a2)))
+    m0 = (np.einsum('bj,bsj->bs', n, load_torque)
+          + np.einsum('bj,bsj->bs', n, _cross(delta[:, None, :], a2)))
 
     def frame(vector):
         """Return components along (t1, t2) of (b, 3) or (b, s, 3) vectors."""
@@ -110,79 +127,234 @@ def closed_form_intervals(points, axis, t1, t2, e_n, mu, weight, com, dirs, n_ed
                          np.einsum('bsj,bj->bs', vector, t2)], -1)
 
     a1c, a2c, b1c, b2c = frame(a1), frame(a2), frame(b1), frame(b2)
-    mu_ = mu[:, None]
     e1, e2 = e_n[:, 0], e_n[:, 1]
-    soft1, soft2 = (e1 > 0.0)[:, None], (e2 > 0.0)[:, None]
-    e1s, e2s = np.where(e1 > 0.0, e1, 1.0)[:, None], np.where(e2 > 0.0, e2, 1.0)[:, None]
-
-    # Rows c f + d alpha <= r. alpha is the torsion of contact 1 about n; contact 2 carries
-    # M_0 - alpha. Contact 1 rows: c = h12.b1 - mu g, d = h3 / e1, r = mu g shift - h12.a1.
-    # Contact 2 rows: c = h12.b2 - mu g, d = -h3 / e2, r = -mu g shift - h12.a2 - h3 M_0 / e2.
-    # A contact with e = 0 carries no torsion: its rows become alpha <= . and -alpha <= .
-    def rows(hh, gg, bc, ac, e_safe, soft, sign, torsion):
-        c = bc @ hh[:, :2].T - mu_ * gg[None, :]                          # (b, k)
-        dd = sign * hh[None, :, 2] / e_safe                               # (b, k)
-        r = (sign * mu_[:, :, None] * gg[None, None, :] * shift[..., None]
-             - ac @ hh[:, :2].T)                                          # (b, s, k)
-        if torsion:
-            r = r - hh[None, None, :, 2] * m0[..., None] / e_safe[..., None]
-        one = np.sign(dd)
-        c = np.where(soft, c, 0.0)
-        dd = np.where(soft, dd, one)
-        bound = (m0[..., None] if torsion else np.zeros_like(m0)[..., None]) * one[:, None, :]
-        r = np.where(soft[..., None], r, bound)
-        return c, dd, r
-
-    c1u, d1u, r1u = rows(h_up, g_up, b1c, a1c, e1s, soft1, 1.0, False)
-    c1d, d1d, r1d = rows(h_down, g_down, b1c, a1c, e1s, soft1, 1.0, False)
-    c2u, d2u, r2u = rows(h_up, g_up, b2c, a2c, e2s, soft2, -1.0, True)
-    c2d, d2d, r2d = rows(h_down, g_down, b2c, a2c, e2s, soft2, -1.0, True)
-    # Rows free of alpha: f >= 0, f_1, f_2 >= 0, each tangential force inside the friction
-    # polygon (the projection of Q, redundant for a soft contact, the limit for e = 0).
+    soft1, soft2 = e1 > 0.0, e2 > 0.0
+    e1s, e2s = np.where(soft1, e1, 1.0), np.where(soft2, e2, 1.0)
+    # The alpha-free rows' friction polygons (the projection of Q): n_edges directions at the
+    # midpoints between the vertices' azimuths, at distance cos(pi / n_edges).
     phi = 2.0 * math.pi * (np.arange(n_edges) + 0.5) / n_edges
     u = np.column_stack([np.cos(phi), np.sin(phi)])
     gp = math.cos(math.pi / n_edges)
-    cz = np.concatenate([np.full((len(points), 3), -1.0), b1c @ u.T - mu_ * gp,
-                         b2c @ u.T - mu_ * gp], axis=-1)
-    rz = np.concatenate([np.zeros_like(shift)[..., None], shift[..., None], -shift[..., None],
-                         mu_[:, :, None] * gp * shift[..., None] - a1c @ u.T,
-                         -mu_[:, :, None] * gp * shift[..., None] - a2c @ u.T], axis=-1)
-    cz = np.broadcast_to(cz[:, None, :], rz.shape)
-    # Fourier-Motzkin: an upper bound of alpha (d > 0: contact 1 up facets, contact 2 down
-    # facets) and a lower one (d < 0) give (c_p (-d_q) + c_q d_p) f <= r_p (-d_q) + r_q d_p.
-    # Pairs within one contact only say that its tangential force lies in the projection of
-    # f_i mu Q, the friction polygon, already among the alpha-free rows: only the cross pairs
-    # (contact 1 up with contact 2 up, contact 1 down with contact 2 down) are formed.
-    b_, s_ = rz.shape[:2]
-    cs, rs, zs = [cz], [rz], [np.abs(cz) <= _ZERO_RELATIVE * (np.abs(cz) + mu_[:, :, None])]
-    r_ref = np.max(np.abs(rz), axis=-1)
-    for cp, dp, rp, cn, dn, rn in ((c1u, d1u, r1u, c2u, d2u, r2u),
-                                   (c2d, d2d, r2d, c1d, d1d, r1d)):
-        pair_c = cp[:, :, None] * (-dn[:, None, :]) + cn[:, None, :] * dp[:, :, None]
-        scale = np.abs(cp[:, :, None] * dn[:, None, :]) + np.abs(cn[:, None, :] * dp[:, :, None])
-        pair_r = (rp[:, :, :, None] * (-dn[:, None, None, :])
-                  + rn[:, :, None, :] * dp[:, None, :, None]).reshape(b_, s_, -1)
-        r_ref = np.maximum(r_ref, np.max(np.abs(rp), axis=-1) * np.max(np.abs(dn), axis=-1)
-                           [:, None] + np.max(np.abs(rn), axis=-1)
-                           * np.max(np.abs(dp), axis=-1)[:, None])
-        cs.append(np.broadcast_to(pair_c.reshape(b_, 1, -1), pair_r.shape))
-        rs.append(pair_r)
-        zs.append(np.broadcast_to((np.abs(pair_c) <= _ZERO_RELATIVE * scale).reshape(b_, 1, -1),
-                                  pair_r.shape))
-    all_c = np.concatenate(cs, axis=-1)
-    all_r = np.concatenate(rs, axis=-1)
-    zero = np.concatenate(zs, axis=-1)
-    with np.errstate(divide='ignore', invalid='ignore'):
-        ratio = all_r / np.where(zero, 1.0, all_c)
-    lower = np.max(np.where(~zero & (all_c < 0.0), ratio, -np.inf), axis=-1)
-    upper = np.min(np.where(~zero & (all_c > 0.0), ratio, np.inf), axis=-1)
-    # A row 0 f <= R needs R >= 0 (up to rounding, relative to the problem's largest term).
-    violated = np.any(zero & (all_r < -_VIOLATION_RELATIVE * r_ref[..., None]), axis=-1)
-    lower = np.maximum(lower, 0.0)
-    empty = (violated | bad_axial
-             | (lower > upper + INTERVAL_RELATIVE * np.maximum(np.abs(upper), 1e-300)))
-    f_min = np.where(empty, np.inf, lower)
-    f_max = np.where(empty, np.inf, np.maximum(upper, lower))
+
+    def c64(array):
+        return np.ascontiguousarray(array, dtype=np.float64)
+
+    # The tangential components against the facet normals and polygon directions, (b, k) and
+    # (b, s, k): numpy's products, the rest of each row is formed by ``_nb_intervals``.
+    f_min, f_max = _nb_intervals(
+        c64(g_up), c64(h_up[:, 2]), c64(g_down), c64(h_down[:, 2]), gp,
+        c64(b1c @ h_up[:, :2].T), c64(b1c @ h_down[:, :2].T), c64(b2c @ h_up[:, :2].T),
+        c64(b2c @ h_down[:, :2].T), c64(a1c @ h_up[:, :2].T), c64(a1c @ h_down[:, :2].T),
+        c64(a2c @ h_up[:, :2].T), c64(a2c @ h_down[:, :2].T), c64(b1c @ u.T), c64(b2c @ u.T),
+        c64(a1c @ u.T), c64(a2c @ u.T), c64(mu), c64(e1s), c64(e2s),
+        np.ascontiguousarray(soft1), np.ascontiguousarray(soft2), c64(shift), c64(m0))
+    f_min[bad_axial] = np.inf
+    f_max[bad_axial] = np.inf
+    return f_min, f_max
+
+
+@numba.njit(cache=True, nogil=True, inline='always')
+def _nb_nan_max(a, b):
+    """Return max(a, b), NaN when either is NaN (``np.maximum``)."""
+    if a != a or b != b:
+        return math.nan
+    return a if a >= b else b
+
+
+@numba.njit(cache=True, nogil=True, inline='always')
+def _nb_nan_min(a, b):
+    """Return min(a, b), NaN when either is NaN (``np.minimum``)."""
+    if a != a or b != b:
+        return math.nan
+    return a if a <= b else b
+
+
+@numba.njit(cache=True, nogil=True)
+def _nb_abs_max(values):
+    """Return the largest absolute value of ``values`` (NaN when one is NaN, as ``np.max``)."""
+    best = -math.inf
+    for v in values:
+        best = _nb_nan_max(best, abs(v))
+    return best
+
+
+@numba.njit(cache=True, nogil=True)
+def _nb_row_coefficients(hz, gg, hb, mu, e_safe, soft, sign, c, dd):
+    """
+    Write the coefficients of f and alpha (``c``, ``dd``, (k,)) of one contact's facet rows.
+
+    Rows c f + d alpha <= r; alpha is the torsion of contact 1 about n, contact 2 carries
+    M_0 - alpha. Contact 1 rows: c = h12.b1 - mu g, d = h3 / e1; contact 2 rows:
+    c = h12.b2 - mu g, d = -h3 / e2 (``sign``). A contact with e = 0 carries no torsion: its
+    rows become alpha <= . and -alpha <= . (c = 0, d = sign(d)). ``hz`` (k,) are the facets'
+    h3, ``gg`` (k,) their offsets, ``hb`` (k,) the products h12.b.
+    """
+    for k in range(len(hz)):
+        dd[k] = sign * hz[k] / e_safe
+        if soft:
+            c[k] = hb[k] - mu * gg[k]
+        else:
+            c[k] = 0.0
+            dd[k] = np.sign(dd[k])
+
+
+@numba.njit(cache=True, nogil=True)
+def _nb_row_bounds(hz, gg, ha, mu, shift, m0, e_safe, soft, sign, torsion, r):
+    """
+    Write the right-hand sides ``r`` (k,) of one contact's facet rows for one direction.
+
+    Contact 1: r = mu g shift - h12.a1; contact 2 (``torsion``): r = -mu g shift - h12.a2
+    - h3 M_0 / e2. A hard contact's bounds are 0 (contact 1) and M_0 (contact 2) times the
+    row's sign of alpha. ``ha`` (k,) are the products h12.a, newtons.
+    """
+    for k in range(len(hz)):
+        if soft:
+            value = sign * mu * gg[k] * shift - ha[k]
+            if torsion:
+                value = value - hz[k] * m0 / e_safe
+            r[k] = value
+        else:
+            r[k] = (m0 if torsion else 0.0) * np.sign(sign * hz[k] / e_safe)
+
+
+@numba.njit(cache=True, nogil=True)
+def _nb_intervals(g_up, hz_up, g_down, hz_down, gp, hb1u, hb1d, hb2u, hb2d, ha1u, ha1d,
+                  ha2u, ha2d, ub1, ub2, ua1, ua2, mu, e1s, e2s, soft1, soft2, shift, m0):
+    """
+    Return the (b, s) holding intervals ``f_min``, ``f_max`` by Fourier-Motzkin elimination.
+
+    Parameters
+    ----------
+    g_up, hz_up, g_down, hz_down : (ku,) and (kd,) float64
+        Offsets and torsion components of the facets of Q with h3 > 0 and h3 < 0.
+    gp : float
+        Offset of the friction polygon's sides, cos(pi / n_edges).
+    hb1u, hb1d, hb2u, hb2d : (b, ku) or (b, kd) float64, newtons per newton of grip force
+        h12 . b_i of each contact (1, 2) and facet group (up, down); T_i = a_i + f b_i.
+    ha1u, ha1d, ha2u, ha2d : (b, s, ku) or (b, s, kd) float64, newtons
+        h12 . a_i per gravity direction.
+    ub1, ub2 : (b, e) float64, newtons per newton of grip force
+        u . b_i with the polygon's directions u.
+    ua1, ua2 : (b, s, e) float64, newtons
+        u . a_i per gravity direction.
+    mu, e1s, e2s : (b,) float64
+        Friction coefficients and torsional eccentricities (m; 1.0 where ``soft`` is False).
+    soft1, soft2 : (b,) bool
+        Whether each contact carries torsion (e_n > 0).
+    shift, m0 : (b, s) float64
+        f_1 - f (newtons) and the torsion sum M_0 (newton metres).
+
+    Every row is formed with the operations, in the order, of the array formulation (the
+    alpha-free rows f, f_1, f_2 >= 0 and each tangential force in its friction polygon, then
+    the cross pairs of contact 1's and contact 2's facets: up with up, down with down; pairs
+    within one contact only restate the friction polygon), so the bounds are the same. A row
+    0 f <= R needs R >= 0 up to ``_VIOLATION_RELATIVE`` of the problem's largest term.
+
+    """
+    b, s = shift.shape
+    ku, kd, ne = len(g_up), len(g_down), ub1.shape[1]
+    nz = 3 + 2 * ne
+    c1u, d1u, c2u, d2u = np.empty(ku), np.empty(ku), np.empty(ku), np.empty(ku)
+    c1d, d1d, c2d, d2d = np.empty(kd), np.empty(kd), np.empty(kd), np.empty(kd)
+    r1u, r2u, r1d, r2d = np.empty(ku), np.empty(ku), np.empty(kd), np.empty(kd)
+    cz = np.empty(nz)
+    rz = np.empty(nz)
+    zero_z = np.empty(nz, dtype=np.bool_)
+    pair_cu = np.empty((ku, ku))
+    zero_u = np.empty((ku, ku), dtype=np.bool_)
+    pair_cd = np.empty((kd, kd))
+    zero_d = np.empty((kd, kd), dtype=np.bool_)
+    f_min = np.empty((b, s))
+    f_max = np.empty((b, s))
+    for i in range(b):
+        mu_i = mu[i]
+        _nb_row_coefficients(hz_up, g_up, hb1u[i], mu_i, e1s[i], soft1[i], 1.0, c1u, d1u)
+        _nb_row_coefficients(hz_down, g_down, hb1d[i], mu_i, e1s[i], soft1[i], 1.0, c1d, d1d)
+        _nb_row_coefficients(hz_up, g_up, hb2u[i], mu_i, e2s[i], soft2[i], -1.0, c2u, d2u)
+        _nb_row_coefficients(hz_down, g_down, hb2d[i], mu_i, e2s[i], soft2[i], -1.0, c2d,
+                             d2d)
+        for j in range(3):
+            cz[j] = -1.0
+        for j in range(ne):
+            cz[3 + j] = ub1[i, j] - mu_i * gp
+            cz[3 + ne + j] = ub2[i, j] - mu_i * gp
+        for j in range(nz):
+            zero_z[j] = abs(cz[j]) <= _ZERO_RELATIVE * (abs(cz[j]) + mu_i)
+        # Pairs of an upper bound of alpha (d > 0: contact 1 up, contact 2 down facets) and a
+        # lower one: (c_p (-d_q) + c_q d_p) f <= r_p (-d_q) + r_q d_p.
+        for p in range(ku):
+            for q in range(ku):
+                pc = c1u[p] * (-d2u[q]) + c2u[q] * d1u[p]
+                pair_cu[p, q] = pc
+                zero_u[p, q] = abs(pc) <= _ZERO_RELATIVE * (abs(c1u[p] * d2u[q])
+                                                            + abs(c2u[q] * d1u[p]))
+        for p in range(kd):
+            for q in range(kd):
+                pc = c2d[p] * (-d1d[q]) + c1d[q] * d2d[p]
+                pair_cd[p, q] = pc
+                zero_d[p, q] = abs(pc) <= _ZERO_RELATIVE * (abs(c2d[p] * d1d[q])
+                                                            + abs(c1d[q] * d2d[p]))
+        max_d1u, max_d2u = _nb_abs_max(d1u), _nb_abs_max(d2u)
+        max_d1d, max_d2d = _nb_abs_max(d1d), _nb_abs_max(d2d)
+        for t in range(s):
+            sh = shift[i, t]
+            m = m0[i, t]
+            _nb_row_bounds(hz_up, g_up, ha1u[i, t], mu_i, sh, m, e1s[i], soft1[i], 1.0, False,
+                           r1u)
+            _nb_row_bounds(hz_down, g_down, ha1d[i, t], mu_i, sh, m, e1s[i], soft1[i], 1.0,
+                           False, r1d)
+            _nb_row_bounds(hz_up, g_up, ha2u[i, t], mu_i, sh, m, e2s[i], soft2[i], -1.0, True,
+                           r2u)
+            _nb_row_bounds(hz_down, g_down, ha2d[i, t], mu_i, sh, m, e2s[i], soft2[i], -1.0,
+                           True, r2d)
+            rz[0] = 0.0
+            rz[1] = sh
+            rz[2] = -sh
+            for j in range(ne):
+                rz[3 + j] = mu_i * gp * sh - ua1[i, t, j]
+                rz[3 + ne + j] = -mu_i * gp * sh - ua2[i, t, j]
+            r_ref = _nb_abs_max(rz)
+            r_ref = _nb_nan_max(r_ref, _nb_abs_max(r1u) * max_d2u + _nb_abs_max(r2u) * max_d1u)
+            r_ref = _nb_nan_max(r_ref, _nb_abs_max(r2d) * max_d1d + _nb_abs_max(r1d) * max_d2d)
+            tolerance = -_VIOLATION_RELATIVE * r_ref
+            lower = -math.inf
+            upper = math.inf
+            violated = False
+            for j in range(nz):
+                r = rz[j]
+                if zero_z[j]:
+                    violated = violated or r < tolerance
+                elif cz[j] < 0.0:
+                    lower = _nb_nan_max(lower, r / cz[j])
+                elif cz[j] > 0.0:
+                    upper = _nb_nan_min(upper, r / cz[j])
+            for p in range(ku):
+                for q in range(ku):
+                    r = r1u[p] * (-d2u[q]) + r2u[q] * d1u[p]
+                    pc = pair_cu[p, q]
+                    if zero_u[p, q]:
+                        violated = violated or r < tolerance
+                    elif pc < 0.0:
+                        lower = _nb_nan_max(lower, r / pc)
+                    elif pc > 0.0:
+                        upper = _nb_nan_min(upper, r / pc)
+            for p in range(kd):
+                for q in range(kd):
+                    r = r2d[p] * (-d1d[q]) + r1d[q] * d2d[p]
+                    pc = pair_cd[p, q]
+                    if zero_d[p, q]:
+                        violated = violated or r < tolerance
+                    elif pc < 0.0:
+                        lower = _nb_nan_max(lower, r / pc)
+                    elif pc > 0.0:
+                        upper = _nb_nan_min(upper, r / pc)
+            lower = _nb_nan_max(lower, 0.0)
+            if violated or lower > upper + INTERVAL_RELATIVE * max(abs(upper), 1e-300):
+                f_min[i, t] = math.inf
+                f_max[i, t] = math.inf
+            else:
+                f_min[i, t] = lower
+                f_max[i, t] = _nb_nan_max(upper, lower)
     return f_min, f_max
 
 
