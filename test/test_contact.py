@@ -6,6 +6,8 @@ import numpy as np
 import pytest
 from quadgrasp_core.errors import MeshError, ParameterError
 from quadgrasp_core.grasping import contact
+from quadgrasp_core.grasping import rays
+from quadgrasp_core.grasping.contact import mesh as contact_mesh
 from quadgrasp_core.grasping.rays import RayScene
 from scipy.integrate import dblquad, quad
 import trimesh
@@ -568,3 +570,401 @@ def test_mesh_patches_are_deterministic(sphere_contact):
     for a, b in zip(first, again):
         assert (a.area, a.normal_force, a.e_n) == (b.area, b.normal_force, b.e_n)
         assert np.array_equal(a.centroid, b.centroid)
+
+
+# ---------------------------------------------------------------------------------------------
+# the patch integration kernel against the array formulation it replaced (kept here verbatim
+# as the reference)
+
+_REFERENCE_SUBCELLS = 4
+
+
+def _reference_limited_slope(backward, forward):
+    """
+    Return the monotonised-central limited slope of two one-sided differences (NaN-aware).
+
+    In smooth parts this is the central difference (second order); at a step (a surface edge)
+    the smaller side wins, so the step is not smeared over the neighbouring cells. Where one side
+    is missing (pad border, a ray that missed) the other side is used.
+    """
+    back_ok = np.isfinite(backward)
+    fwd_ok = np.isfinite(forward)
+    both = back_ok & fwd_ok
+    with np.errstate(invalid='ignore'):
+        same_sign = (np.sign(backward) == np.sign(forward)) & both
+        central = 0.5 * (backward + forward)
+        limited = np.sign(central) * np.minimum(
+            np.abs(central), 2.0 * np.minimum(np.abs(backward), np.abs(forward)))
+        limited = np.where(same_sign, limited, 0.0)
+    slope = np.where(both, limited, np.where(back_ok, backward, np.where(fwd_ok, forward, 0.0)))
+    return np.where(np.isfinite(slope), slope, 0.0)
+
+
+def _reference_one_sided_differences(field, axis):
+    """Return the backward and forward differences (per cell, NaN past the border)."""
+    diff = np.diff(field, axis=axis)
+    pad = [(0, 0)] * field.ndim
+    pad[axis] = (1, 0)
+    backward = np.pad(diff, pad, constant_values=np.nan)
+    pad[axis] = (0, 1)
+    forward = np.pad(diff, pad, constant_values=np.nan)
+    return backward, forward
+
+
+def _reference_cell_slopes(field, axis):
+    """Return limited differences (per cell) of ``field (k, nx, nz)`` along ``axis``."""
+    return _reference_limited_slope(*_reference_one_sided_differences(field, axis))
+
+
+def _reference_cell_curvatures(field, axis):
+    """
+    Return second differences (per cell) of ``field (k, nx, nz)`` along ``axis`` where smooth.
+
+    Used only where both one-sided differences exist, have the same sign and differ by less
+    than a factor of four (a smooth slope); zero elsewhere (pad border, misses, steps at
+    surface edges, extrema).
+    """
+    backward, forward = _reference_one_sided_differences(field, axis)
+    with np.errstate(invalid='ignore'):
+        small = np.minimum(np.abs(backward), np.abs(forward))
+        large = np.maximum(np.abs(backward), np.abs(forward))
+        smooth = (np.sign(backward) == np.sign(forward)) & (4.0 * small >= large)
+        curvature = np.where(smooth, forward - backward, 0.0)
+    return np.where(np.isfinite(curvature), curvature, 0.0)
+
+
+def _reference_box_positive_part(value, half_x, half_z):
+    """
+    Return the cell fraction where a linear field is positive, and the mean of its positive part.
+
+    The field over a cell is ``value + X + Z`` with X, Z uniform on ``[-half_x, half_x]`` and
+    ``[-half_z, half_z]`` (half the change across the cell along each side). Cells entirely
+    above zero get (1, value), cells entirely below (0, 0); for the cells the zero line crosses
+    the result is exact for a linear field: the mixed second difference of ``max(0, t)^2 / 2``
+    and ``max(0, t)^3 / 6`` over the cell's corners.
+    """
+    value = np.asarray(value, dtype=np.float64)
+    half_x = np.broadcast_to(half_x, value.shape)
+    half_z = np.broadcast_to(half_z, value.shape)
+    spread = half_x + half_z
+    frac = (value - spread >= 0.0).astype(np.float64)
+    mean = np.where(frac > 0.0, value, 0.0)
+    cross = (value - spread < 0.0) & (value + spread > 0.0)
+    if not np.any(cross):
+        return frac, mean
+    v = value[cross]
+    scale = np.abs(v) + spread[cross]
+    hx = np.maximum(half_x[cross], 1e-4 * scale)
+    hz = np.maximum(half_z[cross], 1e-4 * scale)
+    f2 = np.zeros_like(v)
+    f3 = np.zeros_like(v)
+    for sign, shift in ((1.0, hx + hz), (-1.0, hx - hz), (-1.0, hz - hx), (1.0, -hx - hz)):
+        t = np.maximum(v + shift, 0.0)
+        t2 = t * t
+        f2 += sign * t2
+        f3 += sign * (t2 * t)
+    norm = 4.0 * hx * hz
+    frac[cross] = np.clip(f2 / (2.0 * norm), 0.0, 1.0)
+    mean[cross] = np.maximum(f3 / (6.0 * norm), 0.0)
+    return frac, mean
+
+
+def _reference_curvature_correction(field, frac):
+    """
+    Return the second-order correction of the cell means of a fully penetrated field.
+
+    The mean of a quadratic over a cell exceeds its centre value by (f_xx h_x^2 + f_zz h_z^2) / 24,
+    i.e. a twenty-fourth of the second differences. Applied along an axis only where the cell and
+    both neighbours along it are fully in contact, so steps at surface edges are left alone.
+    """
+    full = frac >= 1.0
+    correction = np.zeros_like(frac)
+    for axis in (frac.ndim - 2, frac.ndim - 1):
+        lo = [slice(None)] * frac.ndim
+        mid = [slice(None)] * frac.ndim
+        hi = [slice(None)] * frac.ndim
+        lo[axis] = slice(0, -2)
+        mid[axis] = slice(1, -1)
+        hi[axis] = slice(2, None)
+        lo, mid, hi = tuple(lo), tuple(mid), tuple(hi)
+        ok = full[lo] & full[mid] & full[hi]
+        second = field[lo] - 2.0 * field[mid] + field[hi]
+        correction[mid] += np.where(ok, second / 24.0, 0.0)
+    return correction
+
+
+def _reference_refined_minima(gap):
+    """
+    Return the smallest gap of each pad, refined between samples.
+
+    The first touch of a curved surface usually falls between sample centres, where the sampled
+    minimum overestimates it by up to ``k h^2 / 4``. A quadratic through the 3 x 3 samples around
+    the smallest one gives the minimum between them (kept within that sample's cell). At the pad
+    border the gap is extrapolated linearly to the pad's edge (a pad tilted against the surface
+    first touches with its edge). Next to a miss, or where the quadratic is not convex, the
+    sampled minimum is used.
+
+    Parameters
+    ----------
+    gap : (k, nx, nz) float64, metres
+        Sampled gaps of ``k`` pads (inf: no surface).
+
+    Returns
+    -------
+    (k,) float64, metres
+        Refined smallest gap per pad (0.0 for a pad without any hit).
+
+    """
+    k, nx, nz = gap.shape
+    flat = np.where(np.isfinite(gap), gap, np.inf)
+    i, j = np.unravel_index(np.argmin(flat.reshape(k, -1), axis=1), (nx, nz))
+    rows = np.arange(k)
+    g0 = flat[rows, i, j]
+    padded = np.pad(flat, ((0, 0), (1, 1), (1, 1)), constant_values=np.inf)
+    offsets = np.arange(3)
+    nb = padded[rows[:, None, None], i[:, None, None] + offsets[None, :, None],
+                j[:, None, None] + offsets[None, None, :]]  # (k, 3, 3), centre nb[:, 1, 1]
+    value = g0.copy()
+    # Border samples: extrapolate half a cell outwards along each border axis.
+    with np.errstate(invalid='ignore'):
+        for at_border, inner in ((i == 0, nb[:, 2, 1]), (i == nx - 1, nb[:, 0, 1]),
+                                 (j == 0, nb[:, 1, 2]), (j == nz - 1, nb[:, 1, 0])):
+            rise = inner - g0
+            value -= np.where(at_border & np.isfinite(rise) & (rise > 0.0), 0.5 * rise, 0.0)
+    # Interior samples: the vertex of the quadratic through the 3 x 3 neighbourhood.
+    interior = (i > 0) & (i < nx - 1) & (j > 0) & (j < nz - 1)
+    interior &= np.all(np.isfinite(nb.reshape(k, -1)), axis=1)
+    if np.any(interior):
+        q = nb[interior]
+        c = g0[interior]
+        gx = 0.5 * (q[:, 2, 1] - q[:, 0, 1])
+        gz = 0.5 * (q[:, 1, 2] - q[:, 1, 0])
+        hxx = q[:, 2, 1] - 2.0 * c + q[:, 0, 1]
+        hzz = q[:, 1, 2] - 2.0 * c + q[:, 1, 0]
+        hxz = 0.25 * (q[:, 2, 2] - q[:, 2, 0] - q[:, 0, 2] + q[:, 0, 0])
+        det = hxx * hzz - hxz * hxz
+        convex = (hxx > 0.0) & (det > 0.0)
+        safe = np.where(convex, det, 1.0)
+        step_x = np.clip(-(hzz * gx - hxz * gz) / safe, -0.5, 0.5)
+        step_z = np.clip(-(hxx * gz - hxz * gx) / safe, -0.5, 0.5)
+        vertex = (c + gx * step_x + gz * step_z
+                  + 0.5 * (hxx * step_x ** 2 + 2.0 * hxz * step_x * step_z + hzz * step_z ** 2))
+        value[interior] = np.where(convex, np.minimum(c, vertex), c)
+    return np.where(np.isfinite(value), value, 0.0)
+
+
+def _reference_no_contact(normal):
+    """Return the patch of a pad that touches nothing."""
+    nan3 = np.full(3, np.nan)
+    return contact.ContactPatch(area=0.0, normal_force=0.0, e_n=math.nan,
+                                e_n_ciocarlie=math.nan, centroid=nan3, normal=normal,
+                                max_pressure=0.0, method='mesh', shape='none',
+                                in_contact=False)
+
+
+def _reference_integrate_pads(gap, gx, gz, hx, hz, depth, stiffness, centers, normals, e1, e2):
+    """
+    Integrate sampled gaps of ``k`` pads into contact patches.
+
+    Parameters
+    ----------
+    gap : (k, nx, nz) float64, metres
+        Gap from the given pad plane to the surface at each cell centre (inf: no surface).
+    gx, gz : (nx, nz) float64, metres
+        Cell-centre coordinates along the pad's width and length axes.
+    hx, hz : float, metres
+        Cell sizes.
+    depth, stiffness : float
+        Indentation (m) and Winkler modulus (Pa/m).
+    centers, normals, e1, e2 : (k, 3) float64
+        Pad centres (m), normals (unit, into the object) and in-plane axes (unit).
+
+    Returns
+    -------
+    list of ContactPatch
+
+    """
+    k = len(gap)
+    hit = np.isfinite(gap)
+    touch = _reference_refined_minima(gap)
+    field = np.where(hit, depth - (gap - touch[:, None, None]), np.nan)
+    slope_x = _reference_cell_slopes(field, 1)
+    slope_z = _reference_cell_slopes(field, 2)
+    value = np.where(hit, field, -1.0)
+    frac, mean = _reference_box_positive_part(value, 0.5 * np.abs(slope_x), 0.5 * np.abs(slope_z))
+    frac = np.where(hit, frac, 0.0)
+    mean = np.where(hit, mean, 0.0)
+    mean = mean + _reference_curvature_correction(field, frac)
+    cell = hx * hz
+    # Cells the patch boundary crosses: split into sub-cells of the field's quadratic model
+    # (slope plus smooth second differences), so that their area and load follow the curved
+    # boundary and their load sits where the penetration is, not at the cell centre.
+    edge = hit & (frac > 0.0) & (frac < 1.0)
+    inner = ~edge & (mean > 0.0)
+    sub = (np.arange(_REFERENCE_SUBCELLS) + 0.5) / _REFERENCE_SUBCELLS - 0.5
+    ox, oz = (o.ravel() for o in np.meshgrid(sub, sub, indexing='ij'))
+    pad_of = np.broadcast_to(np.arange(k)[:, None, None], gap.shape)
+    gxk = np.broadcast_to(gx, gap.shape)
+    gzk = np.broadcast_to(gz, gap.shape)
+    sx_e = slope_x[edge][:, None]
+    sz_e = slope_z[edge][:, None]
+    cxx = _reference_cell_curvatures(field, 1)[edge][:, None]
+    czz = _reference_cell_curvatures(field, 2)[edge][:, None]
+    f_sub = (value[edge][:, None] + sx_e * ox[None] + sz_e * oz[None]
+             + 0.5 * (cxx * ox[None] ** 2 + czz * oz[None] ** 2))
+    frac_sub, m_sub = _reference_box_positive_part(
+        f_sub, 0.5 * np.abs(sx_e + cxx * ox[None]) / _REFERENCE_SUBCELLS,
+        0.5 * np.abs(sz_e + czz * oz[None]) / _REFERENCE_SUBCELLS)
+    n_sub = len(ox)
+    frac[edge] = frac_sub.mean(axis=1)
+    area = frac.reshape(k, -1).sum(axis=1) * cell
+    load = np.concatenate([mean[inner], (m_sub / n_sub).ravel()]) * cell
+    px = np.concatenate([gxk[inner], (gxk[edge][:, None] + hx * ox[None]).ravel()])
+    pz = np.concatenate([gzk[inner], (gzk[edge][:, None] + hz * oz[None]).ravel()])
+    owner = np.concatenate([pad_of[inner], np.repeat(pad_of[edge], n_sub)])
+    total = np.bincount(owner, load, minlength=k)
+    with np.errstate(invalid='ignore', divide='ignore'):
+        cx = np.bincount(owner, load * px, minlength=k) / total
+        cz = np.bincount(owner, load * pz, minlength=k) / total
+    torsion = np.bincount(owner, load * np.hypot(px - cx[owner], pz - cz[owner]), minlength=k)
+    result = []
+    for i in range(k):
+        if not (np.any(hit[i]) and total[i] > 0.0 and area[i] > 0.0):
+            result.append(_reference_no_contact(normals[i]))
+            continue
+        centroid = centers[i] + touch[i] * normals[i] + cx[i] * e1[i] + cz[i] * e2[i]
+        result.append(contact.ContactPatch(
+            area=float(area[i]), normal_force=float(total[i] * stiffness),
+            e_n=float(torsion[i] / total[i]),
+            e_n_ciocarlie=float(8.0 / 15.0 * math.sqrt(area[i] / math.pi)), centroid=centroid,
+            normal=normals[i].copy(), max_pressure=float(stiffness * depth), method='mesh',
+            shape='mesh', in_contact=True))
+    return result
+
+
+def _gap_fields(rng, k, nx, nz, hx, hz):
+    """Return (k, nx, nz) random gap fields: quadrics, tilts, steps and misses, metres."""
+    x = (np.arange(nx) + 0.5 - nx / 2.0) * hx
+    z = (np.arange(nz) + 0.5 - nz / 2.0) * hz
+    gx, gz = np.meshgrid(x, z, indexing='ij')
+    gaps = np.empty((k, nx, nz))
+    for i in range(k):
+        curvature = rng.choice([0.0, 1.0, 10.0, 60.0]) * rng.uniform(-0.3, 1.0, 3)
+        slope = rng.choice([0.0, 0.02, 0.2]) * rng.normal(size=2)
+        gap = (rng.uniform(-0.003, 0.004) + slope[0] * gx + slope[1] * gz
+               + 0.5 * (curvature[0] * gx ** 2 + 2.0 * curvature[1] * gx * gz
+                        + curvature[2] * gz ** 2))
+        if rng.uniform() < 0.4:
+            # A step (a surface edge across the pad).
+            side = rng.normal(size=2) @ np.array([gx.ravel(), gz.ravel()])
+            gap = gap + rng.uniform(-0.003, 0.003) * (side.reshape(nx, nz) > 0.0)
+        if rng.uniform() < 0.4:
+            # Misses: the surface ends inside the pad, or scattered rays that find nothing.
+            if rng.uniform() < 0.5:
+                gap = np.where(gx + rng.uniform(-0.5, 0.5) * hx * nx > 0.0, gap, np.inf)
+            else:
+                gap = np.where(rng.uniform(size=gap.shape) < 0.15, np.inf, gap)
+        if rng.uniform() < 0.05:
+            gap = np.full_like(gap, np.inf)
+        gaps[i] = gap
+    return gaps, gx, gz
+
+
+@pytest.mark.parametrize('nx, nz', [(12, 12), (24, 24), (2, 3), (5, 17)])
+def test_mesh_patch_kernel_matches_the_array_formulation(nx, nz):
+    rng = np.random.default_rng(1000 * nx + nz)
+    k = 120
+    width, length = 0.022, 0.035
+    hx, hz = width / nx, length / nz
+    gap, gx, gz = _gap_fields(rng, k, nx, nz, hx, hz)
+    centres = rng.normal(size=(k, 3)) * 0.05
+    normals = rng.normal(size=(k, 3))
+    normals /= np.linalg.norm(normals, axis=1)[:, None]
+    e1 = np.cross(normals, rng.normal(size=(k, 3)))
+    e1 /= np.linalg.norm(e1, axis=1)[:, None]
+    e2 = np.cross(e1, normals)
+    got = contact_mesh._integrate_pads(gap, gx, gz, hx, hz, DEPTH, STIFFNESS, centres, normals,
+                                       e1, e2)
+    expected = _reference_integrate_pads(gap, gx, gz, hx, hz, DEPTH, STIFFNESS, centres,
+                                         normals, e1, e2)
+    assert isinstance(got, contact.PatchArrays) and len(got) == k
+    assert got.in_contact.tolist() == [p.in_contact for p in expected]
+    # The fields are mixed: full contact, boundary cells, steps, misses and no contact.
+    assert 0 < np.sum(got.in_contact) < k
+    for name in ('area', 'normal_force', 'e_n', 'e_n_ciocarlie', 'max_pressure'):
+        np.testing.assert_allclose(getattr(got, name), [getattr(p, name) for p in expected],
+                                   rtol=1e-12, atol=0.0, err_msg=name)
+    for name in ('centroid', 'normal'):
+        np.testing.assert_allclose(getattr(got, name), [getattr(p, name) for p in expected],
+                                   rtol=1e-12, atol=1e-15, err_msg=name)
+    # The list form carries the same values.
+    for a, b in zip(got.patches(), expected):
+        assert (a.shape, a.method, a.in_contact) == (b.shape, b.method, b.in_contact)
+        assert a.area == pytest.approx(b.area, rel=1e-12, abs=0.0)
+
+
+def test_pairwise_sum_kernel_sums_in_numpys_order():
+    rng = np.random.default_rng(11)
+    for n in [0, 1, 7, 8, 9, 127, 128, 129, 144, 576, 1000, 4099, 1 << 16]:
+        values = rng.normal(size=n + 5) * rng.uniform(0.0, 1e3, n + 5)
+        # numpy's pairwise summation is a fixed order: the kernel reproduces it exactly.
+        assert contact_mesh._nb_pairwise_sum(values, 5, n) == values[5:].sum()
+        assert contact_mesh._nb_pairwise_sum(values, 0, n) == values[:n].sum()
+
+
+def test_patch_arrays_equal_the_patch_list(sphere_contact):
+    rng = np.random.default_rng(12)
+    centres = np.array([0.0, -0.081, 0.0]) + rng.normal(0.0, 0.004, (9, 3))
+    centres[4] = [0.0, -0.2, 0.0]   # touches nothing
+    arrays = sphere_contact.patch_arrays(centres, [Y] * 9, [X] * 9, (0.02, 0.03), DEPTH,
+                                         STIFFNESS)
+    listed = sphere_contact.patches(centres, [Y] * 9, [X] * 9, (0.02, 0.03), DEPTH, STIFFNESS)
+    assert arrays.in_contact.tolist() == [p.in_contact for p in listed] == [True] * 4 + [
+        False] + [True] * 4
+    for name in ('area', 'normal_force', 'e_n', 'e_n_ciocarlie', 'max_pressure'):
+        np.testing.assert_array_equal(getattr(arrays, name), [getattr(p, name) for p in listed])
+    np.testing.assert_array_equal(arrays.centroid, [p.centroid for p in listed])
+    np.testing.assert_array_equal(arrays.normal, [p.normal for p in listed])
+    empty = sphere_contact.patch_arrays(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)),
+                                        (0.02, 0.03), DEPTH, STIFFNESS)
+    assert len(empty) == 0 and empty.centroid.shape == (0, 3)
+
+
+def test_surface_distances_kernel_matches_the_array_formulation(sphere):
+    scene = RayScene(sphere.vertices, sphere.faces)
+    rng = np.random.default_rng(13)
+    origins = rng.normal(size=(5000, 3)) * 0.1
+    directions = rng.normal(size=(5000, 3))
+    directions /= np.linalg.norm(directions, axis=1)[:, None]
+    faces = rng.integers(-1, len(sphere.faces), 5000)
+    faces[:10] = -1
+    got = rays._nb_plane_distances(
+        faces, origins, directions, scene._plane_points, scene._plane_normals)
+    # The reference: the plane of each hit face, by einsum, behind-origin planes missed.
+    hit = faces >= 0
+    n = sphere.face_normals[faces[hit]]
+    t = (np.einsum('ij,ij->i', sphere.triangles[faces[hit], 0] - origins[hit], n)
+         / np.einsum('ij,ij->i', directions[hit], n))
+    expected = np.full(5000, np.inf)
+    expected[hit] = np.where(t >= 0.0, t, np.inf)
+    np.testing.assert_allclose(got, expected, rtol=1e-13, atol=0.0)
+    assert 1000 < np.sum(np.isfinite(got)) < 4000
+    # Through the scene: rays from outside at the centre hit the sphere 0.08 m in.
+    outside = np.array([[0.2, 0.0, 0.0], [0.0, -0.3, 0.0], [0.2, 0.5, 0.0]])
+    inward = np.array([[-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])
+    np.testing.assert_allclose(scene.surface_distances(outside, inward)[:2], [0.12, 0.22],
+                               atol=1e-4)
+    assert scene.surface_distances(outside, inward)[2] == np.inf
+
+
+def test_pad_rays_kernel_matches_the_broadcast_formulation():
+    rng = np.random.default_rng(14)
+    k, nx, nz = 7, 5, 9
+    centres, normals, e1, e2 = rng.normal(size=(4, k, 3))
+    gx, gz = rng.normal(size=(2, nx, nz))
+    origins, directions = contact_mesh._nb_pad_rays(centres, normals, e1, e2, gx, gz, 0.01)
+    plane = (centres[:, None, None, :] + gx[None, :, :, None] * e1[:, None, None, :]
+             + gz[None, :, :, None] * e2[:, None, None, :])
+    np.testing.assert_allclose(origins, (plane - 0.01 * normals[:, None, None, :]).reshape(-1, 3),
+                               rtol=1e-15, atol=1e-16)
+    np.testing.assert_array_equal(directions, np.repeat(normals, nx * nz, axis=0))

@@ -24,6 +24,7 @@ Batching does not change any result (every ray is cast independently).
 """
 
 
+import numba
 import numpy as np
 from quadgrasp_core.decomposition.meshes import validated_mesh_arrays
 from quadgrasp_core.errors import in_batches, MeshError
@@ -99,8 +100,8 @@ class RayScene:
         self.diagonal = float(np.linalg.norm(self.bounds[1] - self.bounds[0]))
         self.mesh = trimesh.Trimesh(vertices=self.vertices, faces=self.faces, process=False,
                                     validate=False)
-        self._plane_points = self.mesh.triangles[:, 0, :]
-        self._plane_normals = self.mesh.face_normals
+        self._plane_points = np.ascontiguousarray(self.mesh.triangles[:, 0, :], dtype=np.float64)
+        self._plane_normals = np.ascontiguousarray(self.mesh.face_normals, dtype=np.float64)
         self._intersector = None
         if use_embree:
             try:
@@ -199,13 +200,43 @@ class RayScene:
 
         if len(origins):
             _batched(len(origins), deadline, stage, cast)
-        dist = np.full(len(origins), np.inf)
-        hit = tri >= 0
-        if np.any(hit):
-            n = self._plane_normals[tri[hit]]
-            along = np.einsum('ij,ij->i', directions[hit], n)
-            to_plane = np.einsum('ij,ij->i', self._plane_points[tri[hit]] - origins[hit], n)
-            with np.errstate(divide='ignore', invalid='ignore'):
-                t = to_plane / along
-            dist[hit] = np.where(np.isfinite(t) & (t >= 0.0), t, np.inf)
-        return dist
+        return _nb_plane_distances(tri, origins, directions, self._plane_points,
+                                   self._plane_normals)
+
+
+@numba.njit(cache=True, nogil=True, error_model='numpy')
+def _nb_plane_distances(faces, origins, directions, plane_points, plane_normals):
+    """
+    Return the distance along each ray to the plane of the face it hit.
+
+    Parameters
+    ----------
+    faces : (r,) int64
+        Face hit by each ray, -1 for a miss.
+    origins, directions : (r, 3) float64
+        Ray origins (metres) and unit directions.
+    plane_points, plane_normals : (m, 3) float64
+        A vertex (metres) and the unit normal of every face.
+
+    Returns
+    -------
+    (r,) float64, metres
+        ``(p - o) . n / (d . n)``; ``inf`` for a miss or a plane behind the origin (or
+        parallel to the ray). The dot products add their terms in the order of
+        ``np.einsum('ij,ij->i', ...)`` (x + z, then y), which this replaces.
+
+    """
+    dist = np.full(len(faces), np.inf)
+    for r in range(len(faces)):
+        f = faces[r]
+        if f < 0:
+            continue
+        n0, n1, n2 = plane_normals[f, 0], plane_normals[f, 1], plane_normals[f, 2]
+        along = (directions[r, 0] * n0 + directions[r, 2] * n2) + directions[r, 1] * n1
+        to_plane = (((plane_points[f, 0] - origins[r, 0]) * n0
+                     + (plane_points[f, 2] - origins[r, 2]) * n2)
+                    + (plane_points[f, 1] - origins[r, 1]) * n1)
+        t = to_plane / along
+        if np.isfinite(t) and t >= 0.0:
+            dist[r] = t
+    return dist

@@ -41,10 +41,11 @@ Samples are seeded per grasp from ``(params.seed, surface_id, candidate_index)``
 scored or in what order.
 
 Cost (bench: ``bench/bench_physics.py --robust-cost``): a batch of ``BATCH_GRASPS`` grasps
-runs the ray casts of pad closing and contact patches for all its samples at once; the
-collision checks are per sample. On a 16k-face YCB scan, 10 candidates x 16 samples take
-about 0.1 s on one core (see docs/holding.md, "Robustness"): that is why only the leading
-``params.robust_candidates`` candidates by weight margin are scored.
+runs the ray casts of pad closing and contact patches for all its samples at once (the patches
+as arrays, ``MeshContact.patch_arrays``); the collision checks are per sample. On a 16k-face
+YCB scan, 10 candidates x 16 samples take about 0.06 s on one core (see docs/holding.md,
+"Robustness"): that is why only the leading ``params.robust_candidates`` candidates by weight
+margin are scored.
 """
 
 import math
@@ -55,7 +56,7 @@ from quadgrasp_core.errors import PlanningTimeout
 from quadgrasp_core.grasping import weight
 from scipy.spatial.transform import Rotation
 
-#: Samples between two deadline checks in the per-sample loops (collision boxes, patches).
+#: Samples between two deadline checks in the per-sample collision loop.
 CHECK_EVERY = 16
 #: Grasps whose samples are evaluated in one batch (the deadline is checked between batches).
 BATCH_GRASPS = 4
@@ -165,23 +166,20 @@ def _passing(batch, graspable, gripper, params, context, deadline):
                                 closed['position'][rows] + half * y], axis=1)
         pad_normals = np.stack([y, -y], axis=1)
         pad_xs = np.stack([x, x], axis=1)
-        patches = graspable.mesh_contact.patches(
+        patches = graspable.mesh_contact.patch_arrays(
             pad_centres.reshape(-1, 3), pad_normals.reshape(-1, 3), pad_xs.reshape(-1, 3),
             (gripper.pad_width, gripper.pad_length), d, gripper.pad_stiffness,
             resolution=SAMPLE_MESH_RESOLUTION, deadline=deadline)
-        field = 'e_n_ciocarlie' if params.e_n_model == 'ciocarlie' else 'e_n'
-        for j, row in enumerate(rows):
-            if j % CHECK_EVERY == 0:
-                _check(deadline)
-            pair = patches[2 * j:2 * j + 2]
-            values = np.array([getattr(p, field) for p in pair], dtype=np.float64)
-            if (all(p.in_contact and p.area > 0.0 for p in pair)
-                    and np.all(np.isfinite(values)) and np.all(values > 0.0)):
-                points[row] = [p.centroid for p in pair]
-                normals[row] = [p.normal for p in pair]
-                e_n[row] = values
-            else:
-                ok[row] = False
+        values = (patches.e_n_ciocarlie if params.e_n_model == 'ciocarlie'
+                  else patches.e_n).reshape(-1, 2)
+        # Both pads in contact with a positive area and a finite, positive e_n.
+        touching = (np.all((patches.in_contact & (patches.area > 0.0)).reshape(-1, 2), axis=1)
+                    & np.all(np.isfinite(values), axis=1) & np.all(values > 0.0, axis=1))
+        held = rows[touching]
+        points[held] = patches.centroid.reshape(-1, 2, 3)[touching]
+        normals[held] = patches.normal.reshape(-1, 2, 3)[touching]
+        e_n[held] = values[touching]
+        ok[rows[~touching]] = False
     _check(deadline)
 
     # 3. Fingers and palm (per sample; the cheapest first: only samples still passing).

@@ -41,11 +41,12 @@ from quadgrasp_core.grasping.contact.closed_forms import e_n_ellipse_approx, e_n
 from quadgrasp_core.grasping.contact.closed_forms import e_n_rectangle, e_n_rectangle_uniform
 from quadgrasp_core.grasping.contact.mesh import DEFAULT_MESH_RESOLUTION, DEFAULT_SEARCH_DISTANCE
 from quadgrasp_core.grasping.contact.mesh import MAX_MESH_CELLS, mesh_patch, MeshContact
+from quadgrasp_core.grasping.contact.mesh import PatchArrays
 from quadgrasp_core.grasping.contact.patches import ContactPatch
 
 __all__ = [
-    'ContactPatch', 'MeshContact', 'analytic_patch', 'e_n_ciocarlie', 'e_n_ellipse_approx',
-    'e_n_ellipse_exact', 'e_n_rectangle', 'e_n_rectangle_uniform', 'mesh_patch',
-    'e_n_ciocarlie_from_area', 'DEFAULT_MESH_RESOLUTION', 'DEFAULT_SEARCH_DISTANCE',
+    'ContactPatch', 'MeshContact', 'PatchArrays', 'analytic_patch', 'e_n_ciocarlie',
+    'e_n_ellipse_approx', 'e_n_ellipse_exact', 'e_n_rectangle', 'e_n_rectangle_uniform',
+    'mesh_patch', 'e_n_ciocarlie_from_area', 'DEFAULT_MESH_RESOLUTION', 'DEFAULT_SEARCH_DISTANCE',
     'MAX_MESH_CELLS',
 ]
