@@ -1,11 +1,12 @@
 """
 Compile the numba kernels once, so that a first plan reports its real time.
 
-The decomposition and collision kernels are compiled with ``cache=True``: the machine code is
-kept in ``__pycache__`` beside the sources and reused by every later process, but the first
-process on a machine spends 8-12 s compiling. ``scripts/setup.sh`` runs this module after the
-install (``python -m quadgrasp_core.warmup``), so the first ``quadgrasp demo`` on a fresh
-clone does not.
+The decomposition, collision, contact-patch and holding kernels are compiled with
+``cache=True``: the machine code is kept in ``__pycache__`` beside the sources and reused by
+every later process, but the first process on a machine spends 15-20 s compiling (19 s on the
+2-core x86_64 machines, 8 s of it the patch integration and the holding closed form).
+``scripts/setup.sh`` runs this module after the install (``python -m quadgrasp_core.warmup``),
+so the first ``quadgrasp demo`` on a fresh clone does not.
 
 ``freeze_heap`` is the other half of a process's start-up: a full garbage collection walks every
 object the collector tracks, and after the imports (numpy, scipy, trimesh, numba, rclpy) that

@@ -15,7 +15,7 @@
 # 4. installs this repository's package in editable mode, so that `<venv>/bin/quadgrasp` and
 #    `<venv>/bin/grasp_planner` run the source tree,
 # 5. compiles the numba kernels once (python -m quadgrasp_core.warmup), so the first plan does
-#    not spend 8-12 s compiling.
+#    not spend 15-20 s compiling.
 #
 # Each step leaves a stamp (a hash of its inputs) in <venv>/.quadgrasp/ and is skipped when the
 # stamp matches, so a second run with nothing to do takes about a second. Environment:
@@ -196,7 +196,7 @@ fi
 
 # ---- 5. numba kernels -------------------------------------------------------------------
 # Compiled once into the source tree's __pycache__ (numba's cache=True), keyed by the sources:
-# the first plan after set-up then reports its real time instead of 8-12 s of compiling.
+# the first plan after set-up then reports its real time instead of 15-20 s of compiling.
 mapfile -t core_sources < <(cd "${repo}" && find quadgrasp_core -name '*.py' | LC_ALL=C sort)
 kernels_hash="$(hash_of "${core_sources[@]/#/${repo}/}" "${project_hash}")"
 if stamp_ok kernels "${kernels_hash}"; then
