@@ -593,8 +593,10 @@ def surface_postures(region, gripper, points, normals, thickness, plane=None, me
     half_open = 0.5 * gripper.max_opening
     vertices = None
     if mesh is not None and hasattr(region, 'face_indices'):
-        vertices = np.asarray(mesh.vertices, dtype=np.float64)[np.unique(
-            np.asarray(mesh.faces)[np.asarray(region.face_indices, dtype=np.int64)])]
+        # The region's vertices, ascending (a mask: no sort).
+        used = np.zeros(len(mesh.vertices), dtype=bool)
+        used[np.asarray(mesh.faces)[np.asarray(region.face_indices, dtype=np.int64)]] = True
+        vertices = np.asarray(mesh.vertices, dtype=np.float64)[np.flatnonzero(used)]
     reach = _shallow_reach(gripper)
     postures = []
     for k in range(len(points)):
@@ -603,11 +605,12 @@ def surface_postures(region, gripper, points, normals, thickness, plane=None, me
             continue
         closing = -np.asarray(normals[k], dtype=np.float64)
         centre = np.asarray(points[k], dtype=np.float64) + 0.5 * depth * closing
+        offsets = None if vertices is None else vertices - points[k]
         for d, approach_dir in enumerate(_surface_approaches(closing, reference, plane)):
             rotation = gripper_rotation(closing, approach_dir)
             starts = [centre]
-            if vertices is not None:
-                near_edge = float(np.min((vertices - points[k]) @ approach_dir))
+            if offsets is not None:
+                near_edge = float(np.min(offsets @ approach_dir))
                 if near_edge + reach < -PLANE_POSITION_MERGE:
                     starts.append(centre + (near_edge + reach) * approach_dir)
             for slot, start in enumerate(starts):
