@@ -378,3 +378,56 @@ def test_bad_input():
         decompose(np.zeros((0, 3)), np.zeros((0, 3), dtype=int))
     with pytest.raises(ParameterError):
         decompose(*capsule_mesh(), params={'fit_tolerance': 0.1})
+
+
+def _reference_curvature_summary(coefficients, points):
+    """Return (count, krange, convex) as fit_region made them with _quadric_curvatures."""
+    from quadgrasp_core.decomposition.surfaces import _quadric_curvatures
+    k1, k2, _, _ = _quadric_curvatures(coefficients, points)
+    finite = np.isfinite(k1)
+    if not finite.any():
+        return 0, np.array([np.inf, np.inf]), True
+    return (int(finite.sum()), np.array([np.min(k2[finite]), np.max(k1[finite])]),
+            bool(np.mean(k1[finite] + k2[finite]) >= 0.0))
+
+
+@pytest.mark.parametrize('seed', range(6))
+def test_curvature_extremes_match_numpy_curvatures(seed):
+    from quadgrasp_core import tolerances
+    from quadgrasp_core.decomposition.surfaces import _curvature_extremes
+    rng = np.random.default_rng(seed)
+    coeffs = rng.normal(size=10)
+    if seed == 5:
+        coeffs[:] = [1.0, 1.0, -1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]  # a cone
+    coeffs /= np.linalg.norm(coeffs)
+    points = rng.normal(size=(500, 3)) * 0.05
+    points[:3] = 0.0  # the cone's apex: singular, left out
+    kmin, kmax, ksum, count = _curvature_extremes(
+        coeffs, points, tolerances.CURVATURE_NEWTON_STEPS, tolerances.GRADIENT_EPSILON)
+    ref_count, krange, convex = _reference_curvature_summary(coeffs, points)
+    assert count == ref_count > 0
+    np.testing.assert_allclose([kmin, kmax], krange, rtol=1e-9)
+    assert (ksum / count >= 0.0) == convex
+
+
+def test_curvature_extremes_without_regular_points():
+    from quadgrasp_core.decomposition.surfaces import _curvature_extremes
+    cone = np.array([1.0, 1.0, -1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+    kmin, kmax, ksum, count = _curvature_extremes(cone, np.zeros((4, 3)), 2, 1e-12)
+    assert count == 0 and kmin == np.inf and kmax == -np.inf and ksum == 0.0
+
+
+def test_fit_region_with_given_face_centroids_is_the_same():
+    from quadgrasp_core.decomposition.moments import region_moments
+    from quadgrasp_core.decomposition.surfaces import fit_region
+    d = decompose(*ellipsoid_mesh(0.04, 0.03, 0.02, subdivisions=3))
+    mesh, fi = d.mesh, d.regions[0].face_indices
+    origin, scale = d.regions[0].centroid, 0.05
+    mom = region_moments(mesh.vertices, mesh.faces[fi], np.zeros(len(fi), np.int64),
+                         origin[None], np.array([scale]))[0]
+    a = fit_region(0, mesh, fi, mom, origin, scale, 0.004, 0.002)
+    b = fit_region(0, mesh, fi, mom, origin, scale, 0.004, 0.002,
+                   face_centroids=mesh.vertices[mesh.faces[fi]].mean(axis=1))
+    for name in ('coefficients', 'center', 'rotation', 'centroid', 'curvature_range'):
+        assert np.array_equal(getattr(a, name), getattr(b, name))
+    assert a.surface_type == b.surface_type == SurfaceType.ELLIPSOID

@@ -64,6 +64,49 @@ def test_region_moments_sum_faces_in_own_frames():
         np.testing.assert_allclose(got[r], ref, rtol=1e-11, atol=1e-13)
 
 
+def _pointwise_moments(vertices, faces, labels, origins, scales):
+    """Sum the moments point by point, monomial by monomial (as the kernels did before)."""
+    out = np.zeros((len(origins), moments.N_MOMENTS))
+    for f, r in enumerate(labels):
+        inv = 1.0 / scales[r]
+        p = [(vertices[faces[f, i]] - origins[r]) * inv for i in range(3)]
+        u, w = p[1] - p[0], p[2] - p[0]
+        cross = np.array([u[1] * w[2] - u[2] * w[1], u[2] * w[0] - u[0] * w[2],
+                          u[0] * w[1] - u[1] * w[0]])
+        area = 0.5 * math.sqrt(cross[0] * cross[0] + cross[1] * cross[1] + cross[2] * cross[2])
+        for bary, wt in zip(moments.DUNAVANT4_POINTS, moments.DUNAVANT4_WEIGHTS):
+            x, y, z = (bary[0] * p[0][d] + bary[1] * p[1][d] + bary[2] * p[2][d]
+                       for d in range(3))
+            px, py, pz = [1.0], [1.0], [wt * area]
+            for _ in range(4):
+                px.append(px[-1] * x)
+                py.append(py[-1] * y)
+                pz.append(pz[-1] * z)
+            for k, (a, b, c) in enumerate(moments.MONOMIALS):
+                out[r, k] += px[a] * py[b] * pz[c]
+    return out
+
+
+@pytest.mark.parametrize('seed', [3, 4, 5])
+def test_kernels_equal_pointwise_sums_bit_for_bit(seed):
+    # the vectorised accumulation keeps each moment's order of additions: the clustering's
+    # merge order depends on the face moments to the last bit
+    rng = np.random.default_rng(seed)
+    v = rng.normal(size=(40, 3)) * 0.05 + rng.normal(size=3)
+    f = rng.integers(0, 40, size=(60, 3))
+    f = f[(f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])]
+    origin = rng.normal(size=3)
+    got = moments.face_moments(v, f, origin, 0.3)
+    ref = np.concatenate([_pointwise_moments(v, f[i:i + 1], [0], origin[None], [0.3])
+                          for i in range(len(f))])
+    assert np.array_equal(got, ref)
+    labels = rng.integers(0, 4, size=len(f))
+    origins = rng.normal(size=(4, 3))
+    scales = rng.uniform(0.1, 2.0, size=4)
+    got = moments.region_moments(v, f, labels, origins, scales)
+    assert np.array_equal(got, _pointwise_moments(v, f, labels, origins, scales))
+
+
 @pytest.mark.parametrize('call, words', [
     (lambda v, f: moments.face_moments(v, f + 1), 'face indices'),
     (lambda v, f: moments.face_moments(v[:, :2], f), r'shape \(n, 3\)'),

@@ -165,12 +165,15 @@ def fit_regions(mesh, labels, params, deadline=None):
     labels = np.asarray(labels, dtype=np.int64)
     n_regions = int(labels.max()) + 1
     areas = mesh.face_areas
-    cent = mesh.vertices[mesh.faces].mean(axis=1)
+    corners = mesh.vertices[mesh.faces]
+    # (m, 3) face centroids, metres: the same sums as corners.mean(axis=1), without its
+    # strided reduction
+    cent = (corners[:, 0] + corners[:, 1] + corners[:, 2]) / 3.0
     region_area = np.bincount(labels, weights=areas, minlength=n_regions)
     origins = np.stack([np.bincount(labels, weights=areas * cent[:, d], minlength=n_regions)
                         for d in range(3)], axis=1) / region_area[:, None]
     # RMS radius about the centroid, from face vertices (never zero for a real triangle)
-    d2 = ((mesh.vertices[mesh.faces] - origins[labels][:, None, :]) ** 2).sum(axis=2).mean(1)
+    d2 = ((corners - origins[labels][:, None, :]) ** 2).sum(axis=2).mean(1)
     scales = np.sqrt(np.bincount(labels, weights=areas * d2, minlength=n_regions)
                      / region_area)
     scales = np.maximum(scales, 1e-12 * mesh.scale)
@@ -183,7 +186,8 @@ def fit_regions(mesh, labels, params, deadline=None):
             check_deadline(deadline, 'fitting the regions')
         fi = order[bounds[r]:bounds[r + 1]]
         regions.append(fit_region(r, mesh, fi, moms[r], origins[r], scales[r],
-                                  params.fit_tolerance, params.plane_tolerance))
+                                  params.fit_tolerance, params.plane_tolerance,
+                                  face_centroids=cent[fi]))
     return regions
 
 

@@ -75,25 +75,33 @@ DUNAVANT4_WEIGHTS = np.array([0.223381589678011] * 3 + [0.109951743655322] * 3)
 
 
 @numba.njit(cache=True, nogil=True, inline='always')
-def _accumulate_triangle(out, row, p0, p1, p2, weight_area, bary, wts, expo):
-    """Add the 35 moments of one triangle (points already in the scaled frame) to out[row]."""
-    px = np.empty(5)
-    py = np.empty(5)
-    pz = np.empty(5)
+def _accumulate_triangle(out, row, p0, p1, p2, weight_area, bary, wts, expo, px, py, pz):
+    """
+    Add the 35 moments of one triangle (points already in the scaled frame) to out[row].
+
+    ``px``, ``py``, ``pz`` are (5, 6) float64 scratch: the powers 0..4 of x, y and z (z's
+    times the quadrature weight) at the 6 points. Each moment is summed over the points in
+    their order into out[row, k], one product ``px * py * pz`` per point, so the result is
+    the same, bit for bit, as adding point by point; the loop over points is innermost so
+    it vectorises.
+    """
     for q in range(6):
         x = bary[q, 0] * p0[0] + bary[q, 1] * p1[0] + bary[q, 2] * p2[0]
         y = bary[q, 0] * p0[1] + bary[q, 1] * p1[1] + bary[q, 2] * p2[1]
         z = bary[q, 0] * p0[2] + bary[q, 1] * p1[2] + bary[q, 2] * p2[2]
-        w = wts[q] * weight_area
-        px[0] = 1.0
-        py[0] = 1.0
-        pz[0] = w
+        px[0, q] = 1.0
+        py[0, q] = 1.0
+        pz[0, q] = wts[q] * weight_area
         for k in range(1, 5):
-            px[k] = px[k - 1] * x
-            py[k] = py[k - 1] * y
-            pz[k] = pz[k - 1] * z
-        for k in range(35):
-            out[row, k] += px[expo[k, 0]] * py[expo[k, 1]] * pz[expo[k, 2]]
+            px[k, q] = px[k - 1, q] * x
+            py[k, q] = py[k - 1, q] * y
+            pz[k, q] = pz[k - 1, q] * z
+    for k in range(35):
+        a, b, c = expo[k, 0], expo[k, 1], expo[k, 2]
+        s = out[row, k]
+        for q in range(6):
+            s += px[a, q] * py[b, q] * pz[c, q]
+        out[row, k] = s
 
 
 @numba.njit(cache=True, nogil=True, inline='always')
@@ -119,9 +127,12 @@ def _face_moments(vertices, faces, origin, scale, bary, wts, expo):
     p0 = np.empty(3)
     p1 = np.empty(3)
     p2 = np.empty(3)
+    px = np.empty((5, 6))
+    py = np.empty((5, 6))
+    pz = np.empty((5, 6))
     for f in range(m):
         area = _scaled_triangle(vertices, faces, f, origin, inv, p0, p1, p2)
-        _accumulate_triangle(out, f, p0, p1, p2, area, bary, wts, expo)
+        _accumulate_triangle(out, f, p0, p1, p2, area, bary, wts, expo, px, py, pz)
     return out
 
 
@@ -132,10 +143,13 @@ def _region_moments(vertices, faces, labels, origins, scales, bary, wts, expo):
     p0 = np.empty(3)
     p1 = np.empty(3)
     p2 = np.empty(3)
+    px = np.empty((5, 6))
+    py = np.empty((5, 6))
+    pz = np.empty((5, 6))
     for f in range(faces.shape[0]):
         r = labels[f]
         area = _scaled_triangle(vertices, faces, f, origins[r], 1.0 / scales[r], p0, p1, p2)
-        _accumulate_triangle(out, r, p0, p1, p2, area, bary, wts, expo)
+        _accumulate_triangle(out, r, p0, p1, p2, area, bary, wts, expo, px, py, pz)
     return out
 
 

@@ -15,7 +15,9 @@ quadratic nor the linear term matters is the axis of a cylinder.
 
 import dataclasses
 import enum
+import math
 
+import numba
 import numpy as np
 from quadgrasp_core import tolerances
 from quadgrasp_core.decomposition.fitting import plane_fit, quadric_from_parts, quadric_parts
@@ -174,6 +176,100 @@ def _quadric_curvatures(coefficients, pts):
     return k1, k2, d1, d2
 
 
+@numba.njit(cache=True, nogil=True)
+def _curvature_extremes(coefficients, points, newton_steps, gradient_epsilon):
+    """
+    Return the curvature summary of a quadric over points, as :func:`_quadric_curvatures`.
+
+    Parameters
+    ----------
+    coefficients : (10,) float64, quadric (any consistent length unit; world metres here)
+    points : (p, 3) float64, same unit, on or near the quadric
+    newton_steps : int, Newton steps onto the quadric (``CURVATURE_NEWTON_STEPS``)
+    gradient_epsilon : float, relative gradient norm below which a point is singular
+        (``GRADIENT_EPSILON``)
+
+    Returns
+    -------
+    (kmin, kmax, ksum, count): over the points where the curvatures are finite (not a
+    singular point), the least k2 and largest k1 (1/length), the sum of k1 + k2, and how many
+    such points there are (0: the other three are inf, -inf and 0).
+
+    The same formulas as :func:`_quadric_curvatures` point by point, without the principal
+    directions; equal to round-off (the numpy version sums in other orders).
+    """
+    a00, a11, a22 = coefficients[0], coefficients[1], coefficients[2]
+    a01, a12, a02 = 0.5 * coefficients[3], 0.5 * coefficients[4], 0.5 * coefficients[5]
+    b0, b1, b2, c = coefficients[6], coefficients[7], coefficients[8], coefficients[9]
+    norm_a = math.sqrt(a00 * a00 + a11 * a11 + a22 * a22
+                       + 2.0 * (a01 * a01 + a12 * a12 + a02 * a02))
+    norm_b = math.sqrt(b0 * b0 + b1 * b1 + b2 * b2)
+    scale_ref = max(norm_a, norm_b, 1e-300)
+    kmin = np.inf
+    kmax = -np.inf
+    ksum = 0.0
+    count = 0
+    for i in range(points.shape[0]):
+        x, y, z = points[i, 0], points[i, 1], points[i, 2]
+        for _ in range(newton_steps):
+            ax = a00 * x + a01 * y + a02 * z
+            ay = a01 * x + a11 * y + a12 * z
+            az = a02 * x + a12 * y + a22 * z
+            gx, gy, gz = 2.0 * ax + b0, 2.0 * ay + b1, 2.0 * az + b2
+            fval = x * ax + y * ay + z * az + (x * b0 + y * b1 + z * b2) + c
+            g2 = gx * gx + gy * gy + gz * gz
+            if g2 > 0.0:
+                t = fval / g2
+                x, y, z = x - t * gx, y - t * gy, z - t * gz
+        gx = 2.0 * (a00 * x + a01 * y + a02 * z) + b0
+        gy = 2.0 * (a01 * x + a11 * y + a12 * z) + b1
+        gz = 2.0 * (a02 * x + a12 * y + a22 * z) + b2
+        gn = math.sqrt(gx * gx + gy * gy + gz * gz)
+        if not gn > gradient_epsilon * scale_ref:
+            continue  # a singular point (k1 = k2 = inf there)
+        nx, ny, nz = gx / gn, gy / gn, gz / gn
+        # t1 orthogonal to the normal and to its least-aligned coordinate axis (first on ties)
+        k = 0
+        least = abs(nx)
+        if abs(ny) < least:
+            k = 1
+            least = abs(ny)
+        if abs(nz) < least:
+            k = 2
+        if k == 0:
+            t1x, t1y, t1z = 0.0, nz, -ny
+        elif k == 1:
+            t1x, t1y, t1z = -nz, 0.0, nx
+        else:
+            t1x, t1y, t1z = ny, -nx, 0.0
+        tn = math.sqrt(t1x * t1x + t1y * t1y + t1z * t1z)
+        t1x, t1y, t1z = t1x / tn, t1y / tn, t1z / tn
+        t2x = ny * t1z - nz * t1y
+        t2y = nz * t1x - nx * t1z
+        t2z = nx * t1y - ny * t1x
+        # second fundamental form with the Hessian 2 A
+        h1x = 2.0 * (a00 * t1x + a01 * t1y + a02 * t1z)
+        h1y = 2.0 * (a01 * t1x + a11 * t1y + a12 * t1z)
+        h1z = 2.0 * (a02 * t1x + a12 * t1y + a22 * t1z)
+        h2x = 2.0 * (a00 * t2x + a01 * t2y + a02 * t2z)
+        h2y = 2.0 * (a01 * t2x + a11 * t2y + a12 * t2z)
+        h2z = 2.0 * (a02 * t2x + a12 * t2y + a22 * t2z)
+        s11 = (t1x * h1x + t1y * h1y + t1z * h1z) / gn
+        s12 = (t1x * h2x + t1y * h2y + t1z * h2z) / gn
+        s22 = (t2x * h2x + t2y * h2y + t2z * h2z) / gn
+        mean = 0.5 * (s11 + s22)
+        rad = math.sqrt((0.5 * (s11 - s22)) ** 2 + s12 ** 2)
+        k1 = mean + rad
+        k2 = mean - rad
+        if not np.isfinite(k1):
+            continue
+        kmin = min(kmin, k2)
+        kmax = max(kmax, k1)
+        ksum += k1 + k2
+        count += 1
+    return kmin, kmax, ksum, count
+
+
 def _right_handed(rot, keep_third=False):
     if np.linalg.det(rot) < 0.0:
         rot = rot.copy()
@@ -185,7 +281,7 @@ def _right_handed(rot, keep_third=False):
 
 
 def fit_region(region_id, mesh, face_indices, moments, origin, scale, fit_tolerance,
-               plane_tolerance):
+               plane_tolerance, face_centroids=None):
     """
     Fit, classify and bring to canonical form one region of a cleaned mesh.
 
@@ -207,6 +303,9 @@ def fit_region(region_id, mesh, face_indices, moments, origin, scale, fit_tolera
         canonical terms are negligible
     plane_tolerance : float, RMS plane distance relative to the diagonal under which the
         region is a plane
+    face_centroids : (k, 3) float64, metres, optional: the centroids (mean of the three
+        corners) of the region's faces, in the order of ``face_indices``, when the caller has
+        them; None: computed here
 
     Returns
     -------
@@ -223,7 +322,8 @@ def fit_region(region_id, mesh, face_indices, moments, origin, scale, fit_tolera
     areas = mesh.face_areas[fi]
     area = float(areas.sum())
     normals = mesh.face_normals[fi]
-    cent_l = (mesh.vertices[faces].mean(axis=1) - origin) / scale
+    cent = mesh.vertices[faces].mean(axis=1) if face_centroids is None else face_centroids
+    cent_l = (cent - origin) / scale
     tol_local = fit_tolerance * obj / scale
     z_tol = tolerances.CANONICAL_ZERO_FACTOR * tol_local
 
@@ -235,7 +335,7 @@ def fit_region(region_id, mesh, face_indices, moments, origin, scale, fit_tolera
         if not np.isfinite(qf.error):
             qf = None
     if qf is None:
-        return _plane_region(region_id, mesh, fi, areas, normals, pf, origin, scale, vl,
+        return _plane_region(region_id, fi, areas, normals, cent, pf, origin, scale, vl,
                              plane_rms, area, plane_rms <= plane_tolerance)
 
     a = qf.coefficients.copy()
@@ -342,26 +442,27 @@ def fit_region(region_id, mesh, face_indices, moments, origin, scale, fit_tolera
     semi_world = semi * scale
     region = Region(
         id=int(region_id), surface_type=stype, face_indices=fi, area=area,
-        fit_error=fit_error, centroid=_centroid(mesh, fi, areas), coefficients=coeffs,
+        fit_error=fit_error, centroid=_centroid(cent, areas), coefficients=coeffs,
         center=center, rotation=rot_h, uvw=uvw_world, semi_axes=semi_world, length=length,
         convex=True, curvature_range=np.zeros(2))
-    k1, k2, _, _ = _quadric_curvatures(coeffs, mesh.vertices[verts_idx])
-    finite = np.isfinite(k1)
-    if finite.any():
-        krange = np.array([float(np.min(k2[finite])), float(np.max(k1[finite]))])
-        convex = bool(np.mean(k1[finite] + k2[finite]) >= 0.0)
+    kmin, kmax, ksum, count = _curvature_extremes(
+        coeffs, np.ascontiguousarray(mesh.vertices[verts_idx]),
+        tolerances.CURVATURE_NEWTON_STEPS, tolerances.GRADIENT_EPSILON)
+    if count:
+        krange = np.array([kmin, kmax])
+        convex = bool(ksum / count >= 0.0)
     else:
         krange = np.array([np.inf, np.inf])
         convex = True
     return dataclasses.replace(region, convex=convex, curvature_range=krange)
 
 
-def _centroid(mesh, fi, areas):
-    c = mesh.vertices[mesh.faces[fi]].mean(axis=1)
-    return (areas[:, None] * c).sum(axis=0) / areas.sum()
+def _centroid(face_centroids, areas):
+    """Return the area-weighted centroid (3,) m of faces: centroids (k, 3) m, areas (k,) m^2."""
+    return (areas[:, None] * face_centroids).sum(axis=0) / areas.sum()
 
 
-def _plane_region(region_id, mesh, fi, areas, normals, pf, origin, scale, vl, plane_rms,
+def _plane_region(region_id, fi, areas, normals, cent, pf, origin, scale, vl, plane_rms,
                   area, is_plane):
     n = pf.normal.copy()
     if float(np.sum(areas[:, None] * normals, axis=0) @ n) < 0.0:
@@ -385,6 +486,6 @@ def _plane_region(region_id, mesh, fi, areas, normals, pf, origin, scale, vl, pl
         id=int(region_id),
         surface_type=SurfaceType.PLANE if is_plane else SurfaceType.OTHER,
         face_indices=fi, area=area, fit_error=float(plane_rms),
-        centroid=_centroid(mesh, fi, areas), coefficients=coeffs, center=center,
+        centroid=_centroid(cent, areas), coefficients=coeffs, center=center,
         rotation=rot, uvw=np.zeros(3), semi_axes=semi, length=float((hi[2] - lo[2]) * scale),
         convex=True, curvature_range=np.zeros(2))
