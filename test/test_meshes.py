@@ -133,3 +133,65 @@ def test_validated_mesh_arrays_converts_and_names_the_bad_element():
         validated_mesh_arrays(v_nan, f, all_vertices_finite=True)
     with pytest.raises(MeshError, match='no triangles'):
         validated_mesh_arrays(v, np.zeros((0, 3), dtype=int))
+
+
+def _edge_structure_by_unique(faces, n_vertices):
+    """Return _edge_structure's answers by sorting edge keys and np.unique (the old code)."""
+    a = faces[:, [0, 1, 2]].ravel()
+    b = faces[:, [1, 2, 0]].ravel()
+    key = np.minimum(a, b) * np.int64(n_vertices) + np.maximum(a, b)
+    order = np.argsort(key, kind='stable')
+    ks = key[order]
+    face_of = order // 3
+    start = np.flatnonzero(np.r_[True, ks[1:] != ks[:-1]])
+    counts = np.diff(np.r_[start, len(ks)])
+    same = ks[1:] == ks[:-1]
+    pairs = np.sort(np.stack([face_of[:-1][same], face_of[1:][same]], axis=1), axis=1)
+    pairs = pairs[pairs[:, 0] != pairs[:, 1]]
+    m = np.int64(len(faces))
+    keys = np.unique(pairs[:, 0] * m + pairs[:, 1])
+    fw = (a < b)[order]
+    two = start[counts == 2]
+    return (np.stack([keys // m, keys % m], axis=1), int((counts == 1).sum()),
+            int((counts > 2).sum()), int((fw[two] == fw[two + 1]).sum()))
+
+
+def _messy_faces(rng, n_vertices, n_faces):
+    """Return random triangles with repeated, flipped and fan faces (a vertex of valence 60)."""
+    f = rng.integers(0, n_vertices, size=(n_faces, 3))
+    f = f[(f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])]
+    fan = np.stack([np.zeros(60, np.int64), np.arange(1, 61), np.r_[np.arange(2, 61), 1]], 1)
+    return np.concatenate([f, f[:15], f[15:30, ::-1], fan % n_vertices, fan[:5]])
+
+
+@pytest.mark.parametrize('seed', range(5))
+def test_stable_order_is_a_stable_argsort(seed):
+    from quadgrasp_core.decomposition.meshes import _stable_order
+    rng = np.random.default_rng(seed)
+    n_major = [1, 3, 50, 400, 7][seed]
+    major = rng.integers(0, n_major, size=2000)
+    minor = rng.integers(0, [1, 5, 40, 1000, 3][seed], size=2000)
+    ref = np.argsort(major * np.int64(10 ** 6) + minor, kind='stable')
+    assert np.array_equal(_stable_order(major, minor, n_major), ref)
+
+
+@pytest.mark.parametrize('seed', range(4))
+def test_edge_structure_matches_sorted_unique_keys(seed):
+    from quadgrasp_core.decomposition.meshes import _edge_structure
+    rng = np.random.default_rng(seed)
+    n = [12, 80, 300, 70][seed]
+    faces = _messy_faces(rng, n, [40, 300, 900, 2000][seed])
+    got = _edge_structure(faces, n)
+    ref = _edge_structure_by_unique(faces, n)
+    assert np.array_equal(got[0], ref[0]) and got[1:] == ref[1:]
+
+
+def test_duplicate_faces_are_the_later_copies():
+    rng = np.random.default_rng(7)
+    v = rng.normal(size=(70, 3))
+    f = _messy_faces(rng, 70, 400)
+    mesh = clean_mesh(v, f)
+    sorted_f = np.ascontiguousarray(np.sort(f, axis=1))
+    _, first = np.unique(sorted_f.view(np.dtype((np.void, 24))).ravel(), return_index=True)
+    assert mesh.report.duplicate_faces == len(f) - len(first)
+    assert np.array_equal(np.sort(mesh.source_faces), np.sort(first))

@@ -12,11 +12,16 @@ import dataclasses
 import hashlib
 import struct
 
+import numba
 import numpy as np
 from quadgrasp_core import tolerances
 from quadgrasp_core.errors import check_deadline, MeshError
 from scipy import sparse
 from scipy.sparse import csgraph
+
+# Buckets of :func:`_stable_order` up to this many entries are sorted by insertion; larger
+# ones (a vertex of high valence) by a merge sort, so no input is quadratic.
+INSERTION_SORT_ENTRIES = 16
 
 
 @dataclasses.dataclass(frozen=True)
@@ -267,6 +272,58 @@ def _merge_vertices(v, f, used):
     return new_v, remap[f], merged, unreferenced
 
 
+@numba.njit(cache=True, nogil=True)
+def _stable_order(major, minor, n_major):
+    """
+    Return the permutation that sorts entries by (major, minor), ties in index order.
+
+    The same permutation as ``np.argsort(major * K + minor, kind='stable')`` for any K above
+    ``minor``, in O(N + n_major) for small buckets: a counting sort by ``major``, then each
+    bucket by ``minor`` (insertion sort, or a stable merge sort beyond
+    ``INSERTION_SORT_ENTRIES``).
+
+    Parameters
+    ----------
+    major : (N,) int64, in [0, n_major)
+    minor : (N,) int64
+    n_major : int
+
+    Returns
+    -------
+    (N,) int64 indices into the entries.
+
+    """
+    start = np.zeros(n_major + 1, dtype=np.int64)
+    for i in range(major.shape[0]):
+        start[major[i] + 1] += 1
+    for k in range(n_major):
+        start[k + 1] += start[k]
+    fill = start[:-1].copy()
+    order = np.empty(major.shape[0], dtype=np.int64)
+    for i in range(major.shape[0]):
+        order[fill[major[i]]] = i
+        fill[major[i]] += 1
+    for k in range(n_major):
+        lo, hi = start[k], start[k + 1]
+        if hi - lo <= 1:
+            continue
+        if hi - lo <= INSERTION_SORT_ENTRIES:
+            for i in range(lo + 1, hi):
+                e = order[i]
+                key = minor[e]
+                j = i - 1
+                while j >= lo and minor[order[j]] > key:
+                    order[j + 1] = order[j]
+                    j -= 1
+                order[j + 1] = e
+        else:
+            part = order[lo:hi].copy()
+            sub = np.argsort(minor[part], kind='mergesort')
+            for i in range(hi - lo):
+                order[lo + i] = part[sub[i]]
+    return order
+
+
 def _edge_structure(faces, n_vertices):
     """Return face adjacency pairs and edge statistics."""
     a = faces[:, [0, 1, 2]].ravel()
@@ -274,27 +331,32 @@ def _edge_structure(faces, n_vertices):
     lo = np.minimum(a, b)
     hi = np.maximum(a, b)
     forward = a < b
-    key = lo * np.int64(n_vertices) + hi
-    order = np.argsort(key, kind='stable')
-    ks = key[order]
+    # the order of np.argsort(lo * n_vertices + hi, kind='stable')
+    order = _stable_order(lo, hi, n_vertices)
+    los = lo[order]
+    his = hi[order]
     face_of = order // 3
-    start = np.flatnonzero(np.r_[True, ks[1:] != ks[:-1]])
-    counts = np.diff(np.r_[start, len(ks)])
+    same = (los[1:] == los[:-1]) & (his[1:] == his[:-1])
+    start = np.flatnonzero(np.r_[True, ~same])
+    counts = np.diff(np.r_[start, len(los)])
     boundary = int((counts == 1).sum())
     nonmanifold = int((counts > 2).sum())
     # consecutive entries of a run of equal edges are adjacent faces
-    same = ks[1:] == ks[:-1]
     pairs = np.stack([face_of[:-1][same], face_of[1:][same]], axis=1)
     # an edge shared by two faces is consistently wound when they traverse it oppositely
     fw = forward[order]
     two = start[counts == 2]
     inconsistent = int((fw[two] == fw[two + 1]).sum())
     if len(pairs):
-        pairs = np.sort(pairs, axis=1)
-        pairs = pairs[pairs[:, 0] != pairs[:, 1]]
-        m = np.int64(len(faces))
-        keys = np.unique(pairs[:, 0] * m + pairs[:, 1])
-        pairs = np.stack([keys // m, keys % m], axis=1)
+        first = np.minimum(pairs[:, 0], pairs[:, 1])
+        second = np.maximum(pairs[:, 0], pairs[:, 1])
+        keep = first != second
+        first, second = first[keep], second[keep]
+        # unique pairs in ascending (first, second) order
+        po = _stable_order(first, second, len(faces))
+        first, second = first[po], second[po]
+        new = np.r_[True, (first[1:] != first[:-1]) | (second[1:] != second[:-1])]
+        pairs = np.stack([first[new], second[new]], axis=1)
     else:
         pairs = np.zeros((0, 2), dtype=np.int64)
     return pairs.astype(np.int64), boundary, nonmanifold, inconsistent
@@ -353,11 +415,14 @@ def clean_mesh(vertices, faces, all_vertices_finite=False, deadline=None):
     f, source, cross, area = f[~zero], source[~zero], cross[~zero], area[~zero]
 
     if len(f):
-        sorted_f = np.ascontiguousarray(np.sort(f, axis=1))
-        keys = sorted_f.view(np.dtype((np.void, sorted_f.dtype.itemsize * 3))).ravel()
-        _, first = np.unique(keys, return_index=True)
-        keep = np.zeros(len(f), dtype=bool)
-        keep[first] = True
+        # a face is a duplicate when an earlier face has the same three vertices
+        sorted_f = np.sort(f, axis=1)
+        n_v = np.int64(len(v))
+        order = _stable_order(sorted_f[:, 0], sorted_f[:, 1] * n_v + sorted_f[:, 2], len(v))
+        sf = sorted_f[order]
+        repeat = np.r_[False, (sf[1:] == sf[:-1]).all(axis=1)]
+        keep = np.ones(len(f), dtype=bool)
+        keep[order[repeat]] = False
     else:
         keep = np.zeros(0, dtype=bool)
     duplicates = int((~keep).sum())
