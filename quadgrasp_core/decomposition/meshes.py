@@ -284,9 +284,12 @@ def _stable_order(major, minor, n_major):
 
     Parameters
     ----------
-    major : (N,) int64, in [0, n_major)
+    major : (N,) int64
+        Primary key of every entry, in [0, n_major) (a vertex or face index).
     minor : (N,) int64
+        Secondary key of every entry.
     n_major : int
+        Number of primary keys.
 
     Returns
     -------

@@ -181,22 +181,28 @@ def _curvature_extremes(coefficients, points, newton_steps, gradient_epsilon):
     """
     Return the curvature summary of a quadric over points, as :func:`_quadric_curvatures`.
 
+    The same formulas as :func:`_quadric_curvatures` point by point, without the principal
+    directions; equal to round-off (the numpy version sums in other orders).
+
     Parameters
     ----------
-    coefficients : (10,) float64, quadric (any consistent length unit; world metres here)
-    points : (p, 3) float64, same unit, on or near the quadric
-    newton_steps : int, Newton steps onto the quadric (``CURVATURE_NEWTON_STEPS``)
-    gradient_epsilon : float, relative gradient norm below which a point is singular
-        (``GRADIENT_EPSILON``)
+    coefficients : (10,) float64
+        The quadric, in metres (any consistent length unit).
+    points : (p, 3) float64
+        Points on or near the quadric, metres.
+    newton_steps : int
+        Newton steps onto the quadric (``CURVATURE_NEWTON_STEPS``).
+    gradient_epsilon : float
+        Gradient norm, relative to the quadric's scale, below which a point is singular
+        (``GRADIENT_EPSILON``).
 
     Returns
     -------
-    (kmin, kmax, ksum, count): over the points where the curvatures are finite (not a
-    singular point), the least k2 and largest k1 (1/length), the sum of k1 + k2, and how many
-    such points there are (0: the other three are inf, -inf and 0).
+    (kmin, kmax, ksum, count)
+        Over the points where the curvatures are finite (not a singular point): the least
+        k2 and the largest k1 (1/m), the sum of k1 + k2 (1/m), and how many such points there
+        are (0: the other three are inf, -inf and 0).
 
-    The same formulas as :func:`_quadric_curvatures` point by point, without the principal
-    directions; equal to round-off (the numpy version sums in other orders).
     """
     a00, a11, a22 = coefficients[0], coefficients[1], coefficients[2]
     a01, a12, a02 = 0.5 * coefficients[3], 0.5 * coefficients[4], 0.5 * coefficients[5]
