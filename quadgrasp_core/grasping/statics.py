@@ -218,6 +218,43 @@ def _nb_row_bounds(hz, gg, ha, mu, shift, m0, e_safe, soft, sign, torsion, r):
 
 
 @numba.njit(cache=True, nogil=True)
+def _nb_pair_coefficients(ca, db, cb, da, pair, zero):
+    """
+    Fill the cross-pair coefficients ``pair[p, q] = ca[p] (-db[q]) + cb[q] da[p]`` (k, k).
+
+    ``zero[p, q]``: the coefficient vanishes next to its terms (``_ZERO_RELATIVE``).
+    """
+    k = len(ca)
+    for p in range(k):
+        for q in range(k):
+            pc = ca[p] * (-db[q]) + cb[q] * da[p]
+            pair[p, q] = pc
+            zero[p, q] = abs(pc) <= _ZERO_RELATIVE * (abs(ca[p] * db[q]) + abs(cb[q] * da[p]))
+
+
+@numba.njit(cache=True, nogil=True)
+def _nb_pair_bounds(ra, db, rb, da, pair, zero, tolerance, lower, upper, violated):
+    """
+    Return ``(lower, upper, violated)`` updated by the cross-pair rows of one facet group.
+
+    Row (p, q): ``pair[p, q] f <= ra[p] (-db[q]) + rb[q] da[p]`` (``_nb_pair_coefficients``);
+    a vanishing coefficient makes the row a condition on its right-hand side.
+    """
+    k = len(ra)
+    for p in range(k):
+        for q in range(k):
+            r = ra[p] * (-db[q]) + rb[q] * da[p]
+            pc = pair[p, q]
+            if zero[p, q]:
+                violated = violated or r < tolerance
+            elif pc < 0.0:
+                lower = _nb_nan_max(lower, r / pc)
+            elif pc > 0.0:
+                upper = _nb_nan_min(upper, r / pc)
+    return lower, upper, violated
+
+
+@numba.njit(cache=True, nogil=True)
 def _nb_intervals(g_up, hz_up, g_down, hz_down, gp, hb1u, hb1d, hb2u, hb2d, ha1u, ha1d,
                   ha2u, ha2d, ub1, ub2, ua1, ua2, mu, e1s, e2s, soft1, soft2, shift, m0):
     """
@@ -282,18 +319,8 @@ def _nb_intervals(g_up, hz_up, g_down, hz_down, gp, hb1u, hb1d, hb2u, hb2d, ha1u
             zero_z[j] = abs(cz[j]) <= _ZERO_RELATIVE * (abs(cz[j]) + mu_i)
         # Pairs of an upper bound of alpha (d > 0: contact 1 up, contact 2 down facets) and a
         # lower one: (c_p (-d_q) + c_q d_p) f <= r_p (-d_q) + r_q d_p.
-        for p in range(ku):
-            for q in range(ku):
-                pc = c1u[p] * (-d2u[q]) + c2u[q] * d1u[p]
-                pair_cu[p, q] = pc
-                zero_u[p, q] = abs(pc) <= _ZERO_RELATIVE * (abs(c1u[p] * d2u[q])
-                                                            + abs(c2u[q] * d1u[p]))
-        for p in range(kd):
-            for q in range(kd):
-                pc = c2d[p] * (-d1d[q]) + c1d[q] * d2d[p]
-                pair_cd[p, q] = pc
-                zero_d[p, q] = abs(pc) <= _ZERO_RELATIVE * (abs(c2d[p] * d1d[q])
-                                                            + abs(c1d[q] * d2d[p]))
+        _nb_pair_coefficients(c1u, d2u, c2u, d1u, pair_cu, zero_u)
+        _nb_pair_coefficients(c2d, d1d, c1d, d2d, pair_cd, zero_d)
         max_d1u, max_d2u = _nb_abs_max(d1u), _nb_abs_max(d2u)
         max_d1d, max_d2d = _nb_abs_max(d1d), _nb_abs_max(d2d)
         for t in range(s):
@@ -328,26 +355,10 @@ def _nb_intervals(g_up, hz_up, g_down, hz_down, gp, hb1u, hb1d, hb2u, hb2d, ha1u
                     lower = _nb_nan_max(lower, r / cz[j])
                 elif cz[j] > 0.0:
                     upper = _nb_nan_min(upper, r / cz[j])
-            for p in range(ku):
-                for q in range(ku):
-                    r = r1u[p] * (-d2u[q]) + r2u[q] * d1u[p]
-                    pc = pair_cu[p, q]
-                    if zero_u[p, q]:
-                        violated = violated or r < tolerance
-                    elif pc < 0.0:
-                        lower = _nb_nan_max(lower, r / pc)
-                    elif pc > 0.0:
-                        upper = _nb_nan_min(upper, r / pc)
-            for p in range(kd):
-                for q in range(kd):
-                    r = r2d[p] * (-d1d[q]) + r1d[q] * d2d[p]
-                    pc = pair_cd[p, q]
-                    if zero_d[p, q]:
-                        violated = violated or r < tolerance
-                    elif pc < 0.0:
-                        lower = _nb_nan_max(lower, r / pc)
-                    elif pc > 0.0:
-                        upper = _nb_nan_min(upper, r / pc)
+            lower, upper, violated = _nb_pair_bounds(r1u, d2u, r2u, d1u, pair_cu, zero_u,
+                                                     tolerance, lower, upper, violated)
+            lower, upper, violated = _nb_pair_bounds(r2d, d1d, r1d, d2d, pair_cd, zero_d,
+                                                     tolerance, lower, upper, violated)
             lower = _nb_nan_max(lower, 0.0)
             if violated or lower > upper + INTERVAL_RELATIVE * max(abs(upper), 1e-300):
                 f_min[i, t] = math.inf
