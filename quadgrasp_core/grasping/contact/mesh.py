@@ -294,16 +294,7 @@ def _nb_integrate_pads(gap, gx, gz, hx, hz, depth):
     """
     Return the touch offsets and the patch integrals of ``k`` pads (``_integrate_pads``).
 
-    Parameters
-    ----------
-    gap : (k, nx, nz) float64, metres
-        Gap from the given pad plane to the surface at each cell centre (inf: no surface).
-    gx, gz : (nx, nz) float64, metres
-        Cell-centre coordinates along the pad's width and length axes.
-    hx, hz : float, metres
-        Cell sizes.
-    depth : float, metres
-        Indentation beyond first touch.
+    ``gap``, ``gx``, ``gz``, ``hx``, ``hz`` and ``depth`` are those of ``_integrate_pads``.
 
     Returns
     -------
