@@ -968,3 +968,18 @@ def test_pad_rays_kernel_matches_the_broadcast_formulation():
     np.testing.assert_allclose(origins, (plane - 0.01 * normals[:, None, None, :]).reshape(-1, 3),
                                rtol=1e-15, atol=1e-16)
     np.testing.assert_array_equal(directions, np.repeat(normals, nx * nz, axis=0))
+
+
+def test_usable_pairs_needs_both_pads_in_contact_with_area_and_a_positive_e_n():
+    from quadgrasp_core.grasping.contact.patches import e_n_field, usable_pairs
+    good = ([True, True], [1e-4, 2e-4], [0.003, 0.004])
+    cases = [good,
+             ([True, False], [1e-4, 2e-4], [0.003, 0.004]),
+             ([True, True], [1e-4, 0.0], [0.003, 0.004]),
+             ([True, True], [math.nan, 2e-4], [0.003, 0.004]),
+             ([True, True], [1e-4, 2e-4], [0.003, math.nan]),
+             ([True, True], [1e-4, 2e-4], [0.0, 0.004]),
+             ([True, True], [1e-4, 2e-4], [math.inf, 0.004])]
+    in_contact, area, e_n = (np.array([case[i] for case in cases]) for i in range(3))
+    assert usable_pairs(in_contact, area, e_n).tolist() == [True] + [False] * 6
+    assert (e_n_field('stress'), e_n_field('ciocarlie')) == ('e_n', 'e_n_ciocarlie')

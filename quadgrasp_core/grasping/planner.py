@@ -74,6 +74,7 @@ from quadgrasp_core.errors import check_deadline, Deadline, ParameterError
 from quadgrasp_core.grasping import approach
 from quadgrasp_core.grasping import contact as contact_module
 from quadgrasp_core.grasping import quality as quality_module
+from quadgrasp_core.grasping.contact.patches import e_n_field, usable_pairs
 from quadgrasp_core.grasping.postures import flat_postures, GRASPABLE_TYPES
 from quadgrasp_core.grasping.postures import near_cylinder_postures, PATCH_FIRST_INDEX
 from quadgrasp_core.grasping.postures import postures_for_region, support_postures
@@ -555,19 +556,6 @@ def _pad_key(pad):
             tuple(np.isfinite(points).tolist()))
 
 
-def _usable_e_n(patches, params):
-    """Return the (2,) e_n of a candidate's patches (``params.e_n_model``), or None."""
-    if any((not p.in_contact) or not p.area > 0.0 for p in patches):
-        return None
-    if params.e_n_model == 'stress':
-        e_n = np.array([p.e_n for p in patches])
-    else:
-        e_n = np.array([p.e_n_ciocarlie for p in patches])
-    if not np.all(np.isfinite(e_n)) or np.any(e_n <= 0.0):
-        return None
-    return e_n
-
-
 def _wrench_sets(pairs, xs, gripper, params, reference, torque_scale):
     """
     Return each candidate's soft-finger wrench rows (w, 6), or None when its contacts fail.
@@ -578,16 +566,19 @@ def _wrench_sets(pairs, xs, gripper, params, reference, torque_scale):
     in contact, has no area, or a non-finite or non-positive e_n. One
     ``soft_finger_wrenches`` call for all candidates (its rows are computed per contact).
     """
-    usable = [_usable_e_n(patches, params) for patches in pairs]
-    keep = [k for k, e_n in enumerate(usable) if e_n is not None]
+    field = e_n_field(params.e_n_model)
+    e_n = np.array([getattr(p, field) for pair in pairs for p in pair],
+                   dtype=np.float64).reshape(-1, 2)
+    keep = np.flatnonzero(usable_pairs([p.in_contact for pair in pairs for p in pair],
+                                       [p.area for pair in pairs for p in pair], e_n)).tolist()
     rows = [None] * len(pairs)
     if not keep:
         return rows
     every = soft_finger_wrenches(
         np.array([p.centroid for k in keep for p in pairs[k]]),
-        np.array([p.normal for k in keep for p in pairs[k]]),
-        np.concatenate([usable[k] for k in keep]), gripper.friction_coefficient, torque_scale,
-        params.friction_edges, reference, tangents=np.concatenate([xs[k] for k in keep]))
+        np.array([p.normal for k in keep for p in pairs[k]]), e_n[keep].ravel(),
+        gripper.friction_coefficient, torque_scale, params.friction_edges, reference,
+        tangents=np.concatenate([xs[k] for k in keep]))
     per = 2 * wrenches_per_contact(params.friction_edges)
     for j, k in enumerate(keep):
         rows[k] = every[j * per:(j + 1) * per].copy()

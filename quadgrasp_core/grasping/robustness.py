@@ -54,6 +54,7 @@ import time
 import numpy as np
 from quadgrasp_core.errors import PlanningTimeout
 from quadgrasp_core.grasping import weight
+from quadgrasp_core.grasping.contact.patches import e_n_field, usable_pairs
 from scipy.spatial.transform import Rotation
 
 #: Samples between two deadline checks in the per-sample collision loop.
@@ -170,11 +171,8 @@ def _passing(batch, graspable, gripper, params, context, deadline):
             pad_centres.reshape(-1, 3), pad_normals.reshape(-1, 3), pad_xs.reshape(-1, 3),
             (gripper.pad_width, gripper.pad_length), d, gripper.pad_stiffness,
             resolution=SAMPLE_MESH_RESOLUTION, deadline=deadline)
-        values = (patches.e_n_ciocarlie if params.e_n_model == 'ciocarlie'
-                  else patches.e_n).reshape(-1, 2)
-        # Both pads in contact with a positive area and a finite, positive e_n.
-        touching = (np.all((patches.in_contact & (patches.area > 0.0)).reshape(-1, 2), axis=1)
-                    & np.all(np.isfinite(values), axis=1) & np.all(values > 0.0, axis=1))
+        values = getattr(patches, e_n_field(params.e_n_model)).reshape(-1, 2)
+        touching = usable_pairs(patches.in_contact, patches.area, values)
         held = rows[touching]
         points[held] = patches.centroid.reshape(-1, 2, 3)[touching]
         normals[held] = patches.normal.reshape(-1, 2, 3)[touching]

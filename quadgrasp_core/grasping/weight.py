@@ -20,6 +20,7 @@ import dataclasses
 import numpy as np
 from quadgrasp_core.errors import in_batches, ParameterError
 from quadgrasp_core.grasping import holding
+from quadgrasp_core.grasping.contact.patches import e_n_field
 
 #: Standard gravity, m/s^2.
 STANDARD_GRAVITY = holding.STANDARD_GRAVITY
@@ -96,7 +97,7 @@ def contact_arrays(grasps, e_n_model):
     normals, into the object), ``e_n (k, 2)`` metres (the model's) and ``tangents (k, 3)``
     (the gripper x axes).
     """
-    field = 'e_n_ciocarlie' if e_n_model == 'ciocarlie' else 'e_n'
+    field = e_n_field(e_n_model)
     points = np.array([[c.centroid for c in g.contacts] for g in grasps], dtype=np.float64)
     normals = np.array([[c.normal for c in g.contacts] for g in grasps], dtype=np.float64)
     e_n = np.array([[getattr(c, field) for c in g.contacts] for g in grasps], dtype=np.float64)

@@ -114,3 +114,28 @@ def pad_dimensions(pad_size):
         raise ParameterError(
             f'pad_size must be (width, length) > 0 m, got {pad_size!r}')
     return float(size[0]), float(size[1])
+
+
+def e_n_field(model):
+    """
+    Return the patch field holding the torsional eccentricity of an e_n model.
+
+    ``model``: ``'stress'`` (``e_n``, the stress-based value) or ``'ciocarlie'``
+    (``e_n_ciocarlie``), the values of ``PlanParams.e_n_model``. The name is that of a
+    ``ContactPatch`` attribute and of a ``mesh.PatchArrays`` array.
+    """
+    return 'e_n_ciocarlie' if model == 'ciocarlie' else 'e_n'
+
+
+def usable_pairs(in_contact, area, e_n):
+    """
+    Return which pad pairs can carry a grasp (both pads usable).
+
+    A pad is usable when it is in contact, with a positive area and a finite, positive e_n.
+    ``in_contact`` (p, 2) bool, ``area`` (p, 2) float64 m^2, ``e_n`` (p, 2) float64 metres
+    (of the model in use, ``e_n_field``). Returns (p,) bool.
+    """
+    in_contact = np.asarray(in_contact, dtype=bool).reshape(-1, 2)
+    area = np.asarray(area, dtype=np.float64).reshape(-1, 2)
+    e_n = np.asarray(e_n, dtype=np.float64).reshape(-1, 2)
+    return np.all(in_contact & (area > 0.0) & np.isfinite(e_n) & (e_n > 0.0), axis=1)
