@@ -105,7 +105,7 @@ from quadgrasp_core.grasping.region_frames import flat_region_frame  # noqa: F40
 from quadgrasp_core.grasping.region_frames import local_ellipsoid_frame  # noqa: F401
 from quadgrasp_core.grasping.region_frames import near_cylinder_frame  # noqa: F401
 from quadgrasp_core.grasping.region_frames import patch_frame, PlaneFrame  # noqa: F401
-from quadgrasp_core.grasping.region_frames import region_face_areas
+from quadgrasp_core.grasping.region_frames import region_face_areas, region_vertices
 from quadgrasp_core.gripper import gripper_rotation
 
 #: Surface types postures are generated for.
@@ -222,8 +222,7 @@ def covered_part_offsets(mesh, region):
     axes = region_axes(region)
     center = np.asarray(region.center, dtype=np.float64)
     semi = np.asarray(region.semi_axes, dtype=np.float64)
-    points = np.asarray(mesh.vertices, dtype=np.float64)[np.unique(
-        np.asarray(mesh.faces)[faces])]
+    points = region_vertices(mesh, region)
     local = (points - center) @ axes
     lo, hi = local.min(axis=0), local.max(axis=0)
     outside = (lo > 0.0) | (hi < 0.0)
@@ -494,26 +493,29 @@ def surface_points(region, gripper, mesh, anchor=None):
     mean = (areas[:, None] * centroids).sum(axis=0) / total
     spacing = (gripper.pad_width) ** 2
 
+    def squared(point):
+        return ((centroids - point) ** 2).sum(axis=1)
+
     def nearest(point):
         # Ties (a symmetric region) go to the lowest face index, whatever the round-off: a
         # value within SURFACE_TIE of the extreme counts as the extreme.
-        near = ((centroids - point) ** 2).sum(axis=1)
+        near = squared(point)
         return int(np.flatnonzero(near <= near.min() + SURFACE_TIE * (near.max() + 1e-300))[0])
 
     seeds = [mean] if anchor is None else [np.asarray(anchor, dtype=np.float64), mean]
     chosen = [nearest(seeds[0])]
-    far = ((centroids - centroids[chosen[0]]) ** 2).sum(axis=1)
+    far = squared(centroids[chosen[0]])
     for seed in seeds[1:]:
         j = nearest(seed)
         if far[j] >= spacing:
             chosen.append(j)
-            far = np.minimum(far, ((centroids - centroids[j]) ** 2).sum(axis=1))
+            far = np.minimum(far, squared(centroids[j]))
     while len(chosen) < min(SURFACE_POINTS, len(faces)):
         j = int(np.flatnonzero(far >= far.max() * (1.0 - SURFACE_TIE))[0])
         if not far[j] >= spacing:
             break
         chosen.append(j)
-        far = np.minimum(far, ((centroids - centroids[j]) ** 2).sum(axis=1))
+        far = np.minimum(far, squared(centroids[j]))
     chosen = np.array([j for j in chosen if lengths[j] > 0.0], dtype=np.int64)
     if len(chosen) == 0:
         return empty
@@ -593,10 +595,7 @@ def surface_postures(region, gripper, points, normals, thickness, plane=None, me
     half_open = 0.5 * gripper.max_opening
     vertices = None
     if mesh is not None and hasattr(region, 'face_indices'):
-        # The region's vertices, ascending (a mask: no sort).
-        used = np.zeros(len(mesh.vertices), dtype=bool)
-        used[np.asarray(mesh.faces)[np.asarray(region.face_indices, dtype=np.int64)]] = True
-        vertices = np.asarray(mesh.vertices, dtype=np.float64)[np.flatnonzero(used)]
+        vertices = region_vertices(mesh, region)
     reach = _shallow_reach(gripper)
     postures = []
     for k in range(len(points)):

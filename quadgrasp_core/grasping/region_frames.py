@@ -57,6 +57,18 @@ def region_face_areas(mesh, region):
     return faces, areas, float(areas.sum())
 
 
+def region_vertices(mesh, region):
+    """
+    Return the vertices of a region's faces, (v, 3) float64 metres, in ascending index order.
+
+    ``mesh`` is the decomposition's ``CleanMesh``, ``region`` a ``surfaces.Region`` (each
+    vertex once; found with a mask over the mesh's vertices, not a sort).
+    """
+    used = np.zeros(len(mesh.vertices), dtype=bool)
+    used[np.asarray(mesh.faces)[np.asarray(region.face_indices, dtype=np.int64)]] = True
+    return np.asarray(mesh.vertices, dtype=np.float64)[np.flatnonzero(used)]
+
+
 def region_axes(region):
     """Return the region's rotation re-orthonormalised (r1 and the handedness kept)."""
     rotation = np.asarray(region.rotation, dtype=np.float64)
@@ -281,8 +293,7 @@ def near_cylinder_frame(mesh, region, gripper):
     faces = np.asarray(region.face_indices, dtype=np.int64)
     if len(faces) == 0:
         return None
-    points = np.asarray(mesh.vertices, dtype=np.float64)[np.unique(
-        np.asarray(mesh.faces)[faces])]
+    points = region_vertices(mesh, region)
     center = np.asarray(region.center, dtype=np.float64)
     along = (points - center) @ rotation[:, 2]
     lo, hi = float(along.min()), float(along.max())
