@@ -26,6 +26,7 @@ should pass ``mass=``.
 import dataclasses
 
 import numpy as np
+from quadgrasp_core.decomposition.meshes import edge_statistics
 from quadgrasp_core.errors import MeshError, ParameterError
 from quadgrasp_core.grasping.contact.patches import positive
 from scipy.spatial import ConvexHull, QhullError
@@ -100,22 +101,12 @@ def _check_mesh(vertices, faces):
 
 def _topology(faces):
     """Return ``(closed, consistent, n_bad_edges)`` of a face array."""
-    directed = faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2).astype(np.int64)
-    # Each edge as one int64 key (vertex pairs), sorted once: runs of equal keys are the uses
-    # of one edge.
-    n = int(directed.max()) + 1 if len(directed) else 1
-    low, high = directed.min(axis=1), directed.max(axis=1)
-    keys = low * n + high
-    order = np.argsort(keys)
-    ordered = keys[order]
-    starts = np.flatnonzero(np.concatenate([[True], ordered[1:] != ordered[:-1]]))
-    counts = np.diff(np.append(starts, len(keys)))
-    bad = int(np.sum(counts != 2))
+    n = int(faces.max()) + 1 if len(faces) else 1
+    boundary, nonmanifold, inconsistent = edge_statistics(faces, n)
+    bad = boundary + nonmanifold
     closed = bad == 0
-    # Consistently oriented: each edge of a closed mesh runs once either way, i.e. its two
-    # uses (adjacent in the sorted order) start at different vertices.
-    consistent = closed and bool(np.all(directed[order[0::2], 0] != directed[order[1::2], 0]))
-    return closed, consistent, bad
+    # Consistently oriented: each edge of a closed mesh runs once either way.
+    return closed, closed and inconsistent == 0, bad
 
 
 def _integrals(vertices, faces):

@@ -327,29 +327,59 @@ def _stable_order(major, minor, n_major):
     return order
 
 
-def _edge_structure(faces, n_vertices):
-    """Return face adjacency pairs and edge statistics."""
+def _edge_runs(faces, n_vertices):
+    """
+    Return the uses of the undirected edges of ``faces`` (m, 3) int64, sorted by edge.
+
+    Returns ``order`` (3 m,) int64, the directed edges (face ``order // 3``) sorted by their
+    undirected edge, ties in index order; ``same`` (3 m - 1,) bool, whether two consecutive
+    sorted uses are of one edge; ``start`` and ``counts`` (e,) int64, the first sorted use and
+    the number of uses of each edge; ``forward`` (3 m,) bool, per sorted use whether it runs
+    from the lower vertex index to the higher.
+    """
     a = faces[:, [0, 1, 2]].ravel()
     b = faces[:, [1, 2, 0]].ravel()
     lo = np.minimum(a, b)
     hi = np.maximum(a, b)
-    forward = a < b
     # the order of np.argsort(lo * n_vertices + hi, kind='stable')
     order = _stable_order(lo, hi, n_vertices)
     los = lo[order]
     his = hi[order]
-    face_of = order // 3
     same = (los[1:] == los[:-1]) & (his[1:] == his[:-1])
     start = np.flatnonzero(np.r_[True, ~same])
     counts = np.diff(np.r_[start, len(los)])
+    return order, same, start, counts, (a < b)[order]
+
+
+def edge_statistics(faces, n_vertices):
+    """
+    Return ``(boundary, nonmanifold, inconsistent)`` edge counts of a triangle mesh.
+
+    ``faces`` (m, 3) int64 indices below ``n_vertices``. ``boundary``: edges of one face;
+    ``nonmanifold``: edges of more than two; ``inconsistent``: edges of two faces that
+    traverse it the same way (the faces' windings disagree).
+    """
+    _, _, start, counts, forward = _edge_runs(np.asarray(faces, dtype=np.int64), n_vertices)
+    return _edge_counts(start, counts, forward)
+
+
+def _edge_counts(start, counts, forward):
+    """Return the ``edge_statistics`` of edge runs (``_edge_runs``)."""
     boundary = int((counts == 1).sum())
     nonmanifold = int((counts > 2).sum())
-    # consecutive entries of a run of equal edges are adjacent faces
-    pairs = np.stack([face_of[:-1][same], face_of[1:][same]], axis=1)
     # an edge shared by two faces is consistently wound when they traverse it oppositely
-    fw = forward[order]
     two = start[counts == 2]
-    inconsistent = int((fw[two] == fw[two + 1]).sum())
+    inconsistent = int((forward[two] == forward[two + 1]).sum())
+    return boundary, nonmanifold, inconsistent
+
+
+def _edge_structure(faces, n_vertices):
+    """Return face adjacency pairs and edge statistics."""
+    order, same, start, counts, forward = _edge_runs(faces, n_vertices)
+    boundary, nonmanifold, inconsistent = _edge_counts(start, counts, forward)
+    # consecutive entries of a run of equal edges are adjacent faces
+    face_of = order // 3
+    pairs = np.stack([face_of[:-1][same], face_of[1:][same]], axis=1)
     if len(pairs):
         first = np.minimum(pairs[:, 0], pairs[:, 1])
         second = np.maximum(pairs[:, 0], pairs[:, 1])
