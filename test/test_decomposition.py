@@ -2,7 +2,9 @@
 
 import numpy as np
 import pytest
+from quadgrasp_core import tolerances
 from quadgrasp_core.decomposition import decompose, DecompositionParams
+from quadgrasp_core.decomposition.fitting import quadric_parts
 from quadgrasp_core.decomposition.surfaces import principal_curvatures_at, SurfaceType
 from quadgrasp_core.errors import MeshError, ParameterError
 from scipy.spatial.transform import Rotation
@@ -380,10 +382,52 @@ def test_bad_input():
         decompose(*capsule_mesh(), params={'fit_tolerance': 0.1})
 
 
+def _numpy_quadric_curvatures(coefficients, pts):
+    """Return (k1, k2, d1, d2) by the array formulation the numba kernel replaced."""
+    big_a, b, c = quadric_parts(coefficients)
+    p = pts.copy()
+    for _ in range(tolerances.CURVATURE_NEWTON_STEPS):
+        g = 2.0 * p @ big_a + b
+        fval = np.einsum('ij,jk,ik->i', p, big_a, p) + p @ b + c
+        g2 = np.einsum('ij,ij->i', g, g)
+        ok = g2 > 0.0
+        step = np.zeros_like(p)
+        step[ok] = (fval[ok] / g2[ok])[:, None] * g[ok]
+        p = p - step
+    g = 2.0 * p @ big_a + b
+    gn = np.linalg.norm(g, axis=1)
+    scale_ref = max(float(np.linalg.norm(big_a)), float(np.linalg.norm(b)), 1e-300)
+    singular = gn <= tolerances.GRADIENT_EPSILON * scale_ref
+    gn_safe = np.where(singular, 1.0, gn)
+    nrm = g / gn_safe[:, None]
+    nrm[singular] = np.array([0.0, 0.0, 1.0])
+    # tangent basis: t1 orthogonal to the normal and to its least-aligned coordinate axis
+    k = np.argmin(np.abs(nrm), axis=1)
+    e = np.zeros_like(nrm)
+    e[np.arange(len(nrm)), k] = 1.0
+    t1 = np.cross(nrm, e)
+    t1 /= np.linalg.norm(t1, axis=1)[:, None]
+    t2 = np.cross(nrm, t1)
+    h = 2.0 * big_a
+    s11 = np.einsum('ij,jk,ik->i', t1, h, t1) / gn_safe
+    s12 = np.einsum('ij,jk,ik->i', t1, h, t2) / gn_safe
+    s22 = np.einsum('ij,jk,ik->i', t2, h, t2) / gn_safe
+    mean = 0.5 * (s11 + s22)
+    rad = np.sqrt((0.5 * (s11 - s22)) ** 2 + s12 ** 2)
+    k1 = mean + rad
+    k2 = mean - rad
+    theta = 0.5 * np.arctan2(2.0 * s12, s11 - s22)
+    ct, st = np.cos(theta)[:, None], np.sin(theta)[:, None]
+    d1 = ct * t1 + st * t2
+    d2 = -st * t1 + ct * t2
+    k1[singular] = np.inf
+    k2[singular] = np.inf
+    return k1, k2, d1, d2
+
+
 def _reference_curvature_summary(coefficients, points):
-    """Return (count, krange, convex) as fit_region made them with _quadric_curvatures."""
-    from quadgrasp_core.decomposition.surfaces import _quadric_curvatures
-    k1, k2, _, _ = _quadric_curvatures(coefficients, points)
+    """Return (count, krange, convex) as fit_region made them with the array formulation."""
+    k1, k2, _, _ = _numpy_quadric_curvatures(coefficients, points)
     finite = np.isfinite(k1)
     if not finite.any():
         return 0, np.array([np.inf, np.inf]), True
@@ -393,7 +437,6 @@ def _reference_curvature_summary(coefficients, points):
 
 @pytest.mark.parametrize('seed', range(6))
 def test_curvature_extremes_match_numpy_curvatures(seed):
-    from quadgrasp_core import tolerances
     from quadgrasp_core.decomposition.surfaces import _curvature_extremes
     rng = np.random.default_rng(seed)
     coeffs = rng.normal(size=10)
@@ -408,6 +451,31 @@ def test_curvature_extremes_match_numpy_curvatures(seed):
     assert count == ref_count > 0
     np.testing.assert_allclose([kmin, kmax], krange, rtol=1e-9)
     assert (ksum / count >= 0.0) == convex
+
+
+@pytest.mark.parametrize('seed', range(6))
+def test_principal_curvatures_match_the_array_formulation(seed):
+    from quadgrasp_core.decomposition.surfaces import _quadric_curvatures
+    rng = np.random.default_rng(seed)
+    coeffs = rng.normal(size=10)
+    if seed == 5:
+        coeffs[:] = [1.0, 1.0, -1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]  # a cone
+    coeffs /= np.linalg.norm(coeffs)
+    points = rng.normal(size=(500, 3)) * 0.05
+    points[:3] = 0.0  # the cone's apex: singular
+    got = _quadric_curvatures(coeffs, points)
+    ref = _numpy_quadric_curvatures(coeffs, points)
+    np.testing.assert_array_equal(np.isfinite(got[0]), np.isfinite(ref[0]))
+    finite = np.isfinite(ref[0])
+    for g, r in zip(got[:2], ref[:2]):
+        np.testing.assert_allclose(g[finite], r[finite], rtol=1e-9, atol=1e-9)
+    # Directions up to sign where the curvatures are distinct (else any tangent pair).
+    k1, k2 = np.where(finite, ref[0], 0.0), np.where(finite, ref[1], 0.0)
+    distinct = np.abs(k1 - k2) > 1e-6 * np.maximum(np.abs(k1), 1.0)
+    for g, r in zip(got[2:], ref[2:]):
+        dots = np.abs(np.einsum('ij,ij->i', g, r))
+        np.testing.assert_allclose(dots[distinct], 1.0, atol=1e-9)
+    assert np.count_nonzero(distinct) > 100
 
 
 def test_curvature_extremes_without_regular_points():

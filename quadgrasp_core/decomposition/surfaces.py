@@ -135,73 +135,42 @@ def principal_curvatures_at(region, points):
 
 
 def _quadric_curvatures(coefficients, pts):
-    big_a, b, c = quadric_parts(coefficients)
-    p = pts.copy()
-    for _ in range(tolerances.CURVATURE_NEWTON_STEPS):
-        g = 2.0 * p @ big_a + b
-        fval = np.einsum('ij,jk,ik->i', p, big_a, p) + p @ b + c
-        g2 = np.einsum('ij,ij->i', g, g)
-        ok = g2 > 0.0
-        step = np.zeros_like(p)
-        step[ok] = (fval[ok] / g2[ok])[:, None] * g[ok]
-        p = p - step
-    g = 2.0 * p @ big_a + b
-    gn = np.linalg.norm(g, axis=1)
-    scale_ref = max(float(np.linalg.norm(big_a)), float(np.linalg.norm(b)), 1e-300)
-    singular = gn <= tolerances.GRADIENT_EPSILON * scale_ref
-    gn_safe = np.where(singular, 1.0, gn)
-    nrm = g / gn_safe[:, None]
-    nrm[singular] = np.array([0.0, 0.0, 1.0])
-    # tangent basis: t1 orthogonal to the normal and to its least-aligned coordinate axis
-    k = np.argmin(np.abs(nrm), axis=1)
-    e = np.zeros_like(nrm)
-    e[np.arange(len(nrm)), k] = 1.0
-    t1 = np.cross(nrm, e)
-    t1 /= np.linalg.norm(t1, axis=1)[:, None]
-    t2 = np.cross(nrm, t1)
-    h = 2.0 * big_a
-    s11 = np.einsum('ij,jk,ik->i', t1, h, t1) / gn_safe
-    s12 = np.einsum('ij,jk,ik->i', t1, h, t2) / gn_safe
-    s22 = np.einsum('ij,jk,ik->i', t2, h, t2) / gn_safe
-    mean = 0.5 * (s11 + s22)
-    rad = np.sqrt((0.5 * (s11 - s22)) ** 2 + s12 ** 2)
-    k1 = mean + rad
-    k2 = mean - rad
-    theta = 0.5 * np.arctan2(2.0 * s12, s11 - s22)
-    ct, st = np.cos(theta)[:, None], np.sin(theta)[:, None]
-    d1 = ct * t1 + st * t2
-    d2 = -st * t1 + ct * t2
-    k1[singular] = np.inf
-    k2[singular] = np.inf
-    return k1, k2, d1, d2
+    """Return ``principal_curvatures_at``'s (k1, k2, d1, d2) of a quadric at points (p, 3)."""
+    return _nb_quadric_curvatures(np.ascontiguousarray(coefficients, dtype=np.float64),
+                                  np.ascontiguousarray(pts, dtype=np.float64),
+                                  tolerances.CURVATURE_NEWTON_STEPS, tolerances.GRADIENT_EPSILON,
+                                  True)
 
 
 @numba.njit(cache=True, nogil=True)
-def _curvature_extremes(coefficients, points, newton_steps, gradient_epsilon):
+def _nb_quadric_curvatures(coefficients, points, newton_steps, gradient_epsilon, directions):
     """
-    Return the curvature summary of a quadric over points, as :func:`_quadric_curvatures`.
-
-    The same formulas as :func:`_quadric_curvatures` point by point, without the principal
-    directions; equal to round-off (the numpy version sums in other orders).
+    Return the principal curvatures and directions of a quadric at points, point by point.
 
     Parameters
     ----------
     coefficients : (10,) float64
         The quadric, in metres (any consistent length unit).
     points : (p, 3) float64
-        Points on or near the quadric, metres.
+        Points on or near the quadric, metres; each is moved onto it by ``newton_steps``
+        Newton steps along the gradient.
     newton_steps : int
-        Newton steps onto the quadric (``CURVATURE_NEWTON_STEPS``).
+        ``tolerances.CURVATURE_NEWTON_STEPS``.
     gradient_epsilon : float
-        Gradient norm, relative to the quadric's scale, below which a point is singular
-        (``GRADIENT_EPSILON``).
+        Gradient norm, relative to the quadric's scale, at or below which a point is singular
+        (``tolerances.GRADIENT_EPSILON``).
+    directions : bool
+        Whether to compute ``d1`` and ``d2`` (False: they are left unset).
 
     Returns
     -------
-    (kmin, kmax, ksum, count)
-        Over the points where the curvatures are finite (not a singular point): the least
-        k2 and the largest k1 (1/m), the sum of k1 + k2 (1/m), and how many such points there
-        are (0: the other three are inf, -inf and 0).
+    k1, k2 : (p,) float64, 1/m
+        ``k1 >= k2``, positive where the surface bends away from the outward normal; inf at
+        a singular point (a cone's apex).
+    d1, d2 : (p, 3) float64, unit
+        The principal directions: t1 (orthogonal to the normal and to its least-aligned
+        coordinate axis, the first on ties) and t2 = n x t1 turned by half the angle of the
+        second fundamental form's off-diagonal term (the normal (0, 0, 1) at a singular point).
 
     """
     a00, a11, a22 = coefficients[0], coefficients[1], coefficients[2]
@@ -211,11 +180,12 @@ def _curvature_extremes(coefficients, points, newton_steps, gradient_epsilon):
                        + 2.0 * (a01 * a01 + a12 * a12 + a02 * a02))
     norm_b = math.sqrt(b0 * b0 + b1 * b1 + b2 * b2)
     scale_ref = max(norm_a, norm_b, 1e-300)
-    kmin = np.inf
-    kmax = -np.inf
-    ksum = 0.0
-    count = 0
-    for i in range(points.shape[0]):
+    n_points = points.shape[0]
+    k1s = np.empty(n_points)
+    k2s = np.empty(n_points)
+    d1 = np.empty((n_points, 3))
+    d2 = np.empty((n_points, 3))
+    for i in range(n_points):
         x, y, z = points[i, 0], points[i, 1], points[i, 2]
         for _ in range(newton_steps):
             ax = a00 * x + a01 * y + a02 * z
@@ -231,9 +201,11 @@ def _curvature_extremes(coefficients, points, newton_steps, gradient_epsilon):
         gy = 2.0 * (a01 * x + a11 * y + a12 * z) + b1
         gz = 2.0 * (a02 * x + a12 * y + a22 * z) + b2
         gn = math.sqrt(gx * gx + gy * gy + gz * gz)
-        if not gn > gradient_epsilon * scale_ref:
-            continue  # a singular point (k1 = k2 = inf there)
-        nx, ny, nz = gx / gn, gy / gn, gz / gn
+        singular = gn <= gradient_epsilon * scale_ref
+        if singular:
+            gn, nx, ny, nz = 1.0, 0.0, 0.0, 1.0
+        else:
+            nx, ny, nz = gx / gn, gy / gn, gz / gn
         # t1 orthogonal to the normal and to its least-aligned coordinate axis (first on ties)
         k = 0
         least = abs(nx)
@@ -265,8 +237,44 @@ def _curvature_extremes(coefficients, points, newton_steps, gradient_epsilon):
         s22 = (t2x * h2x + t2y * h2y + t2z * h2z) / gn
         mean = 0.5 * (s11 + s22)
         rad = math.sqrt((0.5 * (s11 - s22)) ** 2 + s12 ** 2)
-        k1 = mean + rad
-        k2 = mean - rad
+        k1s[i] = np.inf if singular else mean + rad
+        k2s[i] = np.inf if singular else mean - rad
+        if not directions:
+            continue
+        theta = 0.5 * math.atan2(2.0 * s12, s11 - s22)
+        ct, st = math.cos(theta), math.sin(theta)
+        d1[i, 0] = ct * t1x + st * t2x
+        d1[i, 1] = ct * t1y + st * t2y
+        d1[i, 2] = ct * t1z + st * t2z
+        d2[i, 0] = -st * t1x + ct * t2x
+        d2[i, 1] = -st * t1y + ct * t2y
+        d2[i, 2] = -st * t1z + ct * t2z
+    return k1s, k2s, d1, d2
+
+
+@numba.njit(cache=True, nogil=True)
+def _curvature_extremes(coefficients, points, newton_steps, gradient_epsilon):
+    """
+    Return the curvature summary of a quadric over points (``_nb_quadric_curvatures``).
+
+    Parameters are those of ``_nb_quadric_curvatures`` (without the directions).
+
+    Returns
+    -------
+    (kmin, kmax, ksum, count)
+        Over the points where the curvatures are finite (not a singular point): the least
+        k2 and the largest k1 (1/m), the sum of k1 + k2 (1/m), and how many such points there
+        are (0: the other three are inf, -inf and 0).
+
+    """
+    k1s, k2s, _, _ = _nb_quadric_curvatures(coefficients, points, newton_steps,
+                                            gradient_epsilon, False)
+    kmin = np.inf
+    kmax = -np.inf
+    ksum = 0.0
+    count = 0
+    for i in range(points.shape[0]):
+        k1, k2 = k1s[i], k2s[i]
         if not np.isfinite(k1):
             continue
         kmin = min(kmin, k2)
