@@ -17,7 +17,7 @@ from quadgrasp_core.decomposition.surfaces import principal_curvatures_at, Surfa
 __all__ = ['CylinderFrame', 'FLAT_NORMAL_COHERENCE', 'FLAT_THICKNESS_RELATIVE',
            'LOCAL_ELLIPSOID_TYPES', 'LOCAL_NORMAL_AGREEMENT', 'PATCH_NORMAL_COHERENCE',
            'PlaneFrame', 'flat_region_frame', 'local_ellipsoid_frame', 'near_cylinder_frame',
-           'patch_frame', 'region_axes', 'region_face_areas']
+           'patch_frame', 'region_axes', 'region_face_areas', 'region_vertices']
 
 # A region is flat enough for plane postures when the length of its area-weighted mean face
 # normal is at least this fraction of its area (its normals spread by less than about 11
