@@ -126,6 +126,11 @@ except (OSError, AttributeError):  # pragma: no cover - not glibc
     _LIBC = None
 
 
+def _succeeded(future):
+    """Return True when ``future`` finished with a result (not cancelled, no exception)."""
+    return future.done() and not future.cancelled() and future.exception() is None
+
+
 def _grasps_bytes(grasps):
     """Return the estimated bytes of cached grasps (``GRASP_BYTES`` plus their wrenches)."""
     return sum(GRASP_BYTES + getattr(getattr(g, 'wrenches', None), 'nbytes', 0) for g in grasps)
@@ -263,8 +268,7 @@ class GraspService:
     def _held_object(self, key):
         """Return the object of ``key`` held by a cached plan or selection, or None (locked)."""
         for plan_key, job in reversed(self._plans.items()):
-            if plan_key[0] == key and job.done() and not job.cancelled() and (
-                    job.exception() is None):
+            if plan_key[0] == key and _succeeded(job):
                 return job.result().graspable
         for selection_key, result in reversed(self._selections.items()):
             if selection_key[0][0] == key:
@@ -329,10 +333,10 @@ class GraspService:
             future = entry.future
             if not future.done():
                 total += OBJECT_BYTES_PER_FACE * entry.n_faces
-            elif not future.cancelled() and future.exception() is None:
+            elif _succeeded(future):
                 objects[id(future.result())] = future.result()
         for job in self._plans.values():
-            if job.done() and not job.cancelled() and job.exception() is None:
+            if _succeeded(job):
                 result = job.result()
                 objects[id(result.graspable)] = result.graspable
                 total += _grasps_bytes(result.candidates) + VERDICT_BYTES * len(result.verdicts)
@@ -501,8 +505,7 @@ class GraspService:
         key = (entry.key, gripper, params.candidate_key())
         with self._lock:
             job = self._plans.get(key)
-            fresh = job is None or job.cancelled() or (
-                job.done() and job.exception() is not None)
+            fresh = job is None or (job.done() and not _succeeded(job))
             if fresh:
                 remaining = deadline - time.monotonic()
                 if remaining <= 0.0:
