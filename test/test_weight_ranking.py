@@ -164,20 +164,32 @@ def test_well_centred_sphere_grasp_is_fully_robust(sphere, gripper):
     assert best.quality == 1.0
 
 
-def test_grasp_hanging_over_a_box_edge_is_less_robust(box, gripper):
-    params = PlanParams(mass=0.05, **ALL)
+def _box_edge_grasps(box, gripper, params, overlaps):
+    """
+    Return a box grasp and its copies moved along the pad width until ``overlaps`` overlap.
+
+    The grasp closes across the 40 mm side with its pads on the large faces, pad width along
+    x; each copy keeps that many metres of the pad (22 mm wide) on the box.
+    """
     grasps = plan_grasps(box, gripper, params).grasps
-    # A grasp across the 40 mm side whose pads lie on the large faces, pad width along x.
     grasp = next(g for g in grasps if abs(_closing(g)[0]) > 0.999
                  and abs(np.asarray(g.rotation)[2, 0]) > 0.999)
     x_axis = np.asarray(grasp.rotation)[:, 0]
     vertices = box.mesh.vertices
     centre = 0.5 * (vertices.min(axis=0) + vertices.max(axis=0))
     half_extent = 0.5 * np.ptp(vertices, axis=0) @ np.abs(x_axis)
-    # Move it along the pad width so that only 3 mm of the 22 mm pad overlaps the box.
-    target = half_extent + 0.5 * gripper.pad_width - 0.003
-    shifted = dataclasses.replace(
-        grasp, position=grasp.position + (target - (grasp.position - centre) @ x_axis) * x_axis)
+    shifted = []
+    for overlap in overlaps:
+        target = half_extent + 0.5 * gripper.pad_width - overlap
+        shifted.append(dataclasses.replace(grasp, position=grasp.position + (
+            target - (grasp.position - centre) @ x_axis) * x_axis))
+    return grasp, shifted
+
+
+def test_grasp_hanging_over_a_box_edge_is_less_robust(box, gripper):
+    params = PlanParams(mass=0.05, **ALL)
+    # Only 3 mm of the 22 mm pad overlaps the box.
+    grasp, (shifted,) = _box_edge_grasps(box, gripper, params, (0.003,))
     loose = dataclasses.replace(params, robust_samples=64, position_sigma=0.005,
                                 angle_sigma=math.radians(2.0), friction_sigma=0.2)
     context = _context(box, loose)
@@ -259,20 +271,9 @@ def _reference_passing(batch, graspable, gripper, params, context):
 @pytest.mark.parametrize('e_n_model', ['stress', 'ciocarlie'])
 def test_robustness_samples_match_the_per_sample_patch_loop(box, gripper, e_n_model):
     params = PlanParams(mass=0.05, e_n_model=e_n_model, **ALL)
-    grasps = plan_grasps(box, gripper, params).grasps
-    # Grasps across the 40 mm side, pad width along x, moved along the pad width until 1-6 mm
-    # of the pad overlap the box: some samples lose a pad (no patch), others keep both.
-    grasp = next(g for g in grasps if abs(_closing(g)[0]) > 0.999
-                 and abs(np.asarray(g.rotation)[2, 0]) > 0.999)
-    x_axis = np.asarray(grasp.rotation)[:, 0]
-    vertices = box.mesh.vertices
-    centre = 0.5 * (vertices.min(axis=0) + vertices.max(axis=0))
-    half_extent = 0.5 * np.ptp(vertices, axis=0) @ np.abs(x_axis)
-    batch = [grasp]
-    for overlap in (0.001, 0.003, 0.006):
-        target = half_extent + 0.5 * gripper.pad_width - overlap
-        batch.append(dataclasses.replace(grasp, position=grasp.position + (
-            target - (grasp.position - centre) @ x_axis) * x_axis))
+    # 1-6 mm of the pad overlap the box: some samples lose a pad (no patch), others keep both.
+    grasp, shifted = _box_edge_grasps(box, gripper, params, (0.001, 0.003, 0.006))
+    batch = [grasp] + shifted
     loose = dataclasses.replace(params, robust_samples=64, position_sigma=0.005,
                                 angle_sigma=math.radians(2.0), friction_sigma=0.2)
     context = _context(box, loose)
