@@ -435,16 +435,26 @@ def _reference_curvature_summary(coefficients, points):
             bool(np.mean(k1[finite] + k2[finite]) >= 0.0))
 
 
-@pytest.mark.parametrize('seed', range(6))
-def test_curvature_extremes_match_numpy_curvatures(seed):
-    from quadgrasp_core.decomposition.surfaces import _curvature_extremes
+def _random_quadric(seed):
+    """
+    Return seeded unit quadric coefficients (10,) and 500 points (500, 3) around the origin.
+
+    Seed 5 is a cone; the first three points are at the origin (the cone's singular apex).
+    """
     rng = np.random.default_rng(seed)
     coeffs = rng.normal(size=10)
     if seed == 5:
-        coeffs[:] = [1.0, 1.0, -1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]  # a cone
+        coeffs[:] = [1.0, 1.0, -1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
     coeffs /= np.linalg.norm(coeffs)
     points = rng.normal(size=(500, 3)) * 0.05
-    points[:3] = 0.0  # the cone's apex: singular, left out
+    points[:3] = 0.0
+    return coeffs, points
+
+
+@pytest.mark.parametrize('seed', range(6))
+def test_curvature_extremes_match_numpy_curvatures(seed):
+    from quadgrasp_core.decomposition.surfaces import _curvature_extremes
+    coeffs, points = _random_quadric(seed)
     kmin, kmax, ksum, count = _curvature_extremes(
         coeffs, points, tolerances.CURVATURE_NEWTON_STEPS, tolerances.GRADIENT_EPSILON)
     ref_count, krange, convex = _reference_curvature_summary(coeffs, points)
@@ -456,13 +466,7 @@ def test_curvature_extremes_match_numpy_curvatures(seed):
 @pytest.mark.parametrize('seed', range(6))
 def test_principal_curvatures_match_the_array_formulation(seed):
     from quadgrasp_core.decomposition.surfaces import _quadric_curvatures
-    rng = np.random.default_rng(seed)
-    coeffs = rng.normal(size=10)
-    if seed == 5:
-        coeffs[:] = [1.0, 1.0, -1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]  # a cone
-    coeffs /= np.linalg.norm(coeffs)
-    points = rng.normal(size=(500, 3)) * 0.05
-    points[:3] = 0.0  # the cone's apex: singular
+    coeffs, points = _random_quadric(seed)
     got = _quadric_curvatures(coeffs, points)
     ref = _numpy_quadric_curvatures(coeffs, points)
     np.testing.assert_array_equal(np.isfinite(got[0]), np.isfinite(ref[0]))
