@@ -25,8 +25,8 @@ from hypothesis import strategies as st  # noqa: E402
 from msg_adapters.meshes import mesh_arrays_from_cdr, mesh_cdr  # noqa: E402
 from msg_adapters.services import core_request, with_mesh  # noqa: E402
 from quadgrasp_core.errors import PlanningTimeout  # noqa: E402
+from quadgrasp_core.grasping.params import PlanParams  # noqa: E402
 from quadgrasp_core.grasping.planner import plan_grasps  # noqa: E402
-from quadgrasp_core.grasping.results import PlanParams  # noqa: E402
 from quadgrasp_core.gripper import GRIPPER_FIELDS  # noqa: E402
 from quadgrasp_core.objects import GraspableObject  # noqa: E402
 from quadgrasp_core.presentation import shapes  # noqa: E402

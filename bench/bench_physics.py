@@ -34,11 +34,13 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 from quadgrasp_core.grasping import reach  # noqa: E402
 from quadgrasp_core.grasping import robustness  # noqa: E402
 from quadgrasp_core.grasping import weight  # noqa: E402
+from quadgrasp_core.grasping.params import PlanParams  # noqa: E402
 from quadgrasp_core.grasping.planner import plan_grasps  # noqa: E402
-from quadgrasp_core.grasping.results import PlanParams, RANKING_METRICS  # noqa: E402
+from quadgrasp_core.grasping.results import RANKING_METRICS  # noqa: E402
 from quadgrasp_core.gripper import load_gripper  # noqa: E402
 from quadgrasp_core.objects import GraspableObject  # noqa: E402
 from quadgrasp_core.presentation import shapes  # noqa: E402
+from quadgrasp_core.scene import Scene  # noqa: E402
 
 REPO_ROOT = pathlib.Path(__file__).resolve().parents[1]
 SHARED_MESHES = REPO_ROOT.parent / 'shared' / 'meshes'
@@ -108,11 +110,12 @@ def run_object(job):
     graspable = GraspableObject.from_mesh(vertices, faces, name=name)
     # The ranking under test is the default one (PlanParams defaults, robust_candidates
     # included); the robustness of every simulated grasp is then computed for the Spearman.
-    base = PlanParams(max_grasps=count, support_plane=reach.lowest_support_plane(vertices))
+    base = PlanParams(max_grasps=count)
+    scene = Scene.of(graspable, reach.lowest_support_plane(vertices))
     start = time.perf_counter()
     plans = {}
     for metric in RANKING_METRICS:
-        plans[metric] = plan_grasps(graspable, hand, dataclasses.replace(base, metric=metric))
+        plans[metric] = plan_grasps(scene, hand, dataclasses.replace(base, metric=metric))
     plan_seconds = (time.perf_counter() - start) / len(RANKING_METRICS)
     default = plans[PlanParams().metric]
     counts = default.counts
@@ -132,8 +135,8 @@ def run_object(job):
     grasps = list(chosen.values())
     missing = [i for i, g in enumerate(grasps) if not np.isfinite(g.robustness)]
     if missing:
-        values = robustness.robustness([grasps[i] for i in missing], graspable, hand, base,
-                                       weight.weight_context(graspable, base))
+        values = robustness.robustness([grasps[i] for i in missing], scene, hand, base,
+                                       weight.weight_context(graspable, base, scene.support))
         for i, value in zip(missing, values):
             grasps[i] = dataclasses.replace(grasps[i], robustness=float(value))
     rows = []
@@ -169,7 +172,7 @@ def robust_cost(name='ycb_phillips_screwdriver', candidates=10, samples=16, repe
     times = []
     for _ in range(repeats):
         start = time.perf_counter()
-        robustness.robustness(grasps, graspable, hand, params, context)
+        robustness.robustness(grasps, Scene.of(graspable), hand, params, context)
         times.append(time.perf_counter() - start)
     return len(faces), len(grasps), samples, float(np.median(times))
 

@@ -40,8 +40,10 @@ from quadgrasp_core.gripper import load_gripper
 try:
     from quadgrasp_core.objects import GraspableObject
     from quadgrasp_core.grasping.planner import plan_grasps
-
-    from quadgrasp_core.grasping.results import PlanParams
+    try:
+        from quadgrasp_core.grasping.params import PlanParams
+    except ImportError:  # before the Scene of issue 20: PlanParams lived in results
+        from quadgrasp_core.grasping.results import PlanParams
 
     def plan(vertices, faces, gripper):
         return plan_grasps(GraspableObject.from_mesh(vertices, faces), gripper,

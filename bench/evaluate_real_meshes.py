@@ -40,9 +40,9 @@ from quadgrasp_core.decomposition.surfaces import SurfaceType  # noqa: E402
 from quadgrasp_core.errors import QuadgraspError  # noqa: E402
 from quadgrasp_core.grasping import reach  # noqa: E402
 from quadgrasp_core.grasping.planner import plan_grasps  # noqa: E402
-from quadgrasp_core.grasping.results import PlanParams  # noqa: E402
 from quadgrasp_core.gripper import DEFAULT_GRIPPER, load_gripper  # noqa: E402
 from quadgrasp_core.objects import GraspableObject  # noqa: E402
+from quadgrasp_core.scene import Scene  # noqa: E402
 import trimesh  # noqa: E402
 
 _SHORT = {SurfaceType.PLANE: 'P', SurfaceType.ELLIPSOID: 'E',
@@ -115,8 +115,8 @@ def evaluate(path, gripper, repeat, plane_option='lowest'):
            'surfaces': surfaces_by_type(best.decomposition), 'counts': best.counts,
            'timings': best_timings, 'torque_scale': best.torque_scale,
            'returned': len(best.grasps)}
-    table = plan_grasps(best.graspable, gripper,
-                        PlanParams(support_plane=support_plane(plane_option, vertices)))
+    table = plan_grasps(Scene.of(best.graspable, support_plane(plane_option, vertices)),
+                        gripper)
     row['table_counts'] = table.counts
     row['table_returned'] = len(table.grasps)
     if best.grasps:

@@ -32,6 +32,7 @@ import numpy as np
 from quadgrasp_core.errors import MeshError
 from quadgrasp_core.errors import ParameterError
 from quadgrasp_core.presentation import shapes
+from quadgrasp_core.scene import Obstacle
 from quadgrasp_core.serving.requests import Outcome
 from quadgrasp_core.serving.requests import PlanRequest
 from shape_msgs.msg import SolidPrimitive
@@ -247,7 +248,7 @@ def obstacle_meshes(obstacles, frame_id, mesh_translation, mesh_rotation, max_fa
 
     Returns
     -------
-    tuple of (vertices (n, 3) float64 m, faces (m, 3) int64)
+    tuple of scene.Obstacle
         One mesh per shape, in the mesh frame (``PlanRequest.obstacles``).
 
     Raises
@@ -276,8 +277,11 @@ def obstacle_meshes(obstacles, frame_id, mesh_translation, mesh_rotation, max_fa
             rotation_ = r_mesh.T @ r_obj @ rotation
             offset = r_mesh.T @ (r_obj @ translation + t_obj - t_mesh)
             vertices = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
-            meshes.append((vertices @ rotation_.T + offset,
-                           np.asarray(faces, dtype=np.int64).reshape(-1, 3)))
+            try:
+                meshes.append(Obstacle(vertices @ rotation_.T + offset,
+                                       np.asarray(faces, dtype=np.int64).reshape(-1, 3)))
+            except ParameterError as exc:
+                raise ParameterError(f'obstacle {name}: {exc}') from None
             total += len(faces)
     return tuple(meshes)
 

@@ -27,7 +27,7 @@ from quadgrasp_core.errors import GripperError
 from quadgrasp_core.errors import ParameterError
 from quadgrasp_core.grasping.rejections import COUNT_KEYS
 from quadgrasp_core.grasping.results import RANKING_METRICS
-from quadgrasp_core.grasping.support import support_plane_from_coefficients
+from quadgrasp_core.scene import support_plane_from_coefficients
 from quadgrasp_core.serving.requests import PlanRequest
 from quadgrasp_core.serving.service import GraspService
 from quadgrasp_interfaces.srv import PlanGrasps
@@ -319,9 +319,8 @@ def request_execution(request):
     for non-finite values, a support plane whose normal is zero while d is not, a negative or
     too large approach angle, a negative mass or an unknown metric.
     """
-    plane = _finite_vector(request.support_plane.coef, 'support_plane.coef')
-    if any(plane):
-        support_plane_from_coefficients(plane)  # checks the normal, with the core's words
+    plane = support_plane_from_coefficients(  # None for all zeros; the core's words
+        _finite_vector(request.support_plane.coef, 'support_plane.coef'))
     approach = _finite_vector((request.approach_direction.x, request.approach_direction.y,
                                request.approach_direction.z), 'approach_direction')
     gravity = _finite_vector((request.gravity.x, request.gravity.y, request.gravity.z),
@@ -342,7 +341,7 @@ def request_execution(request):
     if metric and metric not in RANKING_METRICS:
         raise ParameterError(f'metric {metric!r} is not one of {RANKING_METRICS} (empty: the '
                              "node's parameter)")
-    return {'support_plane': plane if any(plane) else None,
+    return {'support_plane': plane,
             'approach_direction': approach if any(approach) else None,
             'max_approach_angle': angle if angle > 0.0 else None,
             'mass': mass if mass > 0.0 else None, 'center_of_mass': com,

@@ -26,12 +26,13 @@ should pass ``mass=``.
 import dataclasses
 
 import numpy as np
-from quadgrasp_core.decomposition.meshes import edge_statistics
+from quadgrasp_core.decomposition.meshes import edge_statistics, validated_mesh_arrays
 from quadgrasp_core.errors import MeshError, ParameterError
 from quadgrasp_core.grasping.contact.patches import positive
 from scipy.spatial import ConvexHull, QhullError
 
-__all__ = ['DEFAULT_DENSITY', 'MassProperties', 'box_inertia', 'mass_properties']
+__all__ = ['DEFAULT_DENSITY', 'MassProperties', 'box_inertia', 'mass_properties',
+           'volume_centroid']
 
 #: Density assumed when neither ``density`` nor ``mass`` is given, kg/m^3. Household objects are
 #: mostly hollow or porous for their outer surface (bottles, boxes, packaging, tools with
@@ -74,31 +75,6 @@ class MassProperties:
     warning: str = ''
 
 
-def _check_mesh(vertices, faces):
-    """Return vertices ``(n, 3) float64`` and faces ``(m, 3) int64``, checked."""
-    try:
-        vertices = np.asarray(vertices, dtype=np.float64)
-        faces_in = np.asarray(faces)
-    except (TypeError, ValueError):
-        raise MeshError('vertices must be an (n, 3) array of numbers and faces an (m, 3) '
-                        'array of vertex indices') from None
-    if vertices.ndim != 2 or vertices.shape[1] != 3 or len(vertices) < 3:
-        raise MeshError(f'vertices must have shape (n, 3), n >= 3, got {vertices.shape}')
-    if not np.all(np.isfinite(vertices)):
-        raise MeshError('vertices must be finite (got NaN or inf)')
-    if faces_in.ndim != 2 or faces_in.shape[1] != 3 or len(faces_in) == 0:
-        raise MeshError(f'faces must have shape (m, 3), m > 0, got {faces_in.shape}')
-    if faces_in.dtype.kind not in 'iu':
-        if faces_in.dtype.kind != 'f' or not np.all(np.isfinite(faces_in)) or \
-                np.any(faces_in != np.round(faces_in)):
-            raise MeshError(f'faces must hold integer vertex indices, got dtype {faces_in.dtype}')
-    faces_out = faces_in.astype(np.int64)
-    if faces_out.min() < 0 or faces_out.max() >= len(vertices):
-        raise MeshError(f'face indices must lie in [0, {len(vertices) - 1}], got '
-                        f'[{faces_out.min()}, {faces_out.max()}]')
-    return vertices, faces_out
-
-
 def _topology(faces):
     """Return ``(closed, consistent, n_bad_edges)`` of a face array."""
     n = int(faces.max()) + 1 if len(faces) else 1
@@ -109,23 +85,46 @@ def _topology(faces):
     return closed, closed and inconsistent == 0, bad
 
 
-def _integrals(vertices, faces):
-    """Return volume, centroid and second moment about the centroid of an outward mesh."""
+def _moments(vertices, faces):
+    """Return the centring origin, the corners a, b, c (m, 3) about it and ``det`` (m,)."""
     origin = vertices.mean(axis=0)
     v = vertices - origin
     a, b, c = v[faces[:, 0]], v[faces[:, 1]], v[faces[:, 2]]
-    det = np.einsum('ij,ij->i', a, np.cross(b, c))
+    return origin, a, b, c, np.einsum('ij,ij->i', a, np.cross(b, c))
+
+
+def _volume_offset(det, s):
+    """Return the volume and the centroid's offset from the centring origin (None: no volume)."""
     volume = det.sum() / 6.0
+    if abs(volume) == 0.0:
+        return 0.0, None
+    return volume, (det[:, None] * s).sum(axis=0) / 24.0 / volume
+
+
+def volume_centroid(vertices, faces):
+    """
+    Return the signed volume (m^3) and the volume centroid (3,) m of an outward closed mesh.
+
+    The sums ``V_f`` and ``S_f`` of the module docstring over the faces, coordinates centred
+    on the mean vertex; the centroid is the mean vertex when the volume is zero. No checks
+    (``vertices`` (n, 3) float64, ``faces`` (m, 3) int64, as ``mass_properties`` checks them).
+    """
+    origin, a, b, c, det = _moments(vertices, faces)
+    volume, g = _volume_offset(det, a + b + c)
+    return volume, origin if g is None else origin + g
+
+
+def _integrals(vertices, faces):
+    """Return volume, centroid and second moment about the centroid of an outward mesh."""
+    origin, a, b, c, det = _moments(vertices, faces)
     s = a + b + c
-    first = (det[:, None] * s).sum(axis=0) / 24.0
+    volume, g = _volume_offset(det, s)
+    if g is None:
+        return 0.0, origin, np.zeros((3, 3))
     second = (np.einsum('i,ij,ik->jk', det, a, a) + np.einsum('i,ij,ik->jk', det, b, b)
               + np.einsum('i,ij,ik->jk', det, c, c)
               + np.einsum('i,ij,ik->jk', det, s, s)) / 120.0
-    if abs(volume) == 0.0:
-        return 0.0, origin, np.zeros((3, 3))
-    g = first / volume
-    second_com = second - volume * np.outer(g, g)
-    return volume, origin + g, second_com
+    return volume, origin + g, second - volume * np.outer(g, g)
 
 
 def _hull(vertices):
@@ -181,7 +180,7 @@ def mass_properties(vertices, faces, density=None, mass=None):
         density = positive(density, 'density (kg/m^3)')
     if mass is not None:
         mass = positive(mass, 'mass (kg)')
-    vertices, faces = _check_mesh(vertices, faces)
+    vertices, faces = validated_mesh_arrays(vertices, faces, all_vertices_finite=True)
     closed, consistent, bad = _topology(faces)
     warnings = []
     if consistent:

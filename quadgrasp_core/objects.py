@@ -1,28 +1,23 @@
 """
-The prepared object: the one currency of the pipeline, from mesh intake to ranked grasps.
+The prepared object: what the stages ask about one object to grasp, whatever its source.
 
-``GraspableObject.from_mesh(vertices, faces)`` validates and cleans the mesh once (the intake of
-``decomposition.meshes``), decomposes it into quadric regions and keeps everything later stages
-ask about the object:
+``GraspableObject`` exposes the queries of the stages: the surface (``mesh``, ``regions``,
+``face_labels``, ``region_curvature``), the one ray scene (``scene``) shared by the pad closing
+and collision queries (``geometry``) and the mesh contact model (``mesh_contact``), the mass
+properties (``mass``, ``mass_at``) and the torque normalisation (``torque_reference``,
+``torque_scale``). ``digest`` is the content hash of the source it was built from: the key
+under which caches keep the object. A source is one constructor: ``from_mesh`` (a triangle
+mesh, decomposed once; ``from_decomposition`` wraps an existing decomposition); another
+source (points) is another classmethod, not a change to the stages.
 
-- ``decomposition`` (cleaned mesh, regions, face labels, merge hierarchy) and ``digest``, the
-  content hash of the mesh as given (the key under which caches keep the object);
-- ``mass``: volume, centre of mass and inertia of the closed mesh (``quadgrasp_core.mass``), and
-  ``torque_reference`` / ``torque_scale``, the point and length the grasp wrenches use;
-- acceleration structures built on first use and owned by the object: the one ray scene
-  (``grasping.rays.RayScene``) that the pad closing (``grasping.collision.ObjectGeometry``)
-  and the mesh contact model (``grasping.contact.mesh.MeshContact``) share, and the median
-  principal curvature of every region (the curvature queries of the graspable-region test).
-
-Nothing here is global: two objects never share state, and an object that is no longer
-referenced takes its structures with it. The object is immutable once built (its lazy parts
-are computed under a lock, so threads can plan on one object at the same time).
+Nothing here is global: the structures are built on first use, under a lock, and kept on the
+instance (``caching``); an object no longer referenced takes them along.
 """
 
-import threading
-
 import numpy as np
+from quadgrasp_core import caching
 from quadgrasp_core import decomposition as decomposition_module
+from quadgrasp_core import mass as mass_module
 from quadgrasp_core.decomposition import Decomposition
 from quadgrasp_core.decomposition.meshes import mesh_digest
 from quadgrasp_core.decomposition.surfaces import principal_curvatures_at
@@ -48,7 +43,8 @@ class GraspableObject:
         The quadric decomposition; its ``mesh`` (a ``CleanMesh``) is the object's surface and
         every face index of the pipeline refers to it.
     digest : str
-        Content hash of the mesh arrays as given (``decomposition.meshes.mesh_digest``).
+        Content hash of the source as given (a mesh: ``decomposition.meshes.mesh_digest`` of
+        its arrays).
     name : str
         A label for messages and pictures (file stem, object id, or the digest's start).
 
@@ -64,13 +60,6 @@ class GraspableObject:
         self.decomposition = decomposition
         self.digest = digest
         self.name = str(name) if name else digest[:8]
-        self._lock = threading.Lock()
-        self._scene = None
-        self._geometry = None
-        self._contact = None
-        self._masses = {}
-        self._torque_values = None
-        self._curvatures = {}
 
     @classmethod
     def from_mesh(cls, vertices, faces, params=None, name='', all_vertices_finite=False):
@@ -140,25 +129,19 @@ class GraspableObject:
         Exact for a closed mesh; for an open one the documented fallback of
         ``mass.mass_properties`` (its ``warning`` says so).
         """
-        from quadgrasp_core import mass as mass_module
         return self.mass_at(mass_module.DEFAULT_DENSITY)
 
     def mass_at(self, density):
         """
         Return the mass properties at ``density`` (kg/m^3), computed once per density.
 
-        Raises ``ParameterError`` when the mesh encloses no volume and has no usable hull.
+        Raises ``MeshError`` when the mesh encloses no volume and has no usable hull.
         """
-        from quadgrasp_core import mass as mass_module
-        key = float(density)
-        with self._lock:
-            value = self._masses.get(key)
-        if value is None:
-            value = mass_module.mass_properties(self.mesh.vertices, self.mesh.faces,
-                                                density=key)
-            with self._lock:
-                self._masses[key] = value
-        return value
+        return self._mass_at(float(density))
+
+    @caching.keyed
+    def _mass_at(self, density):
+        return mass_module.mass_properties(self.mesh.vertices, self.mesh.faces, density=density)
 
     @property
     def torque_reference(self):
@@ -168,7 +151,7 @@ class GraspableObject:
         The volume centroid (the centre of mass at uniform density) of a closed mesh that
         encloses a volume; else the area centroid of the surface.
         """
-        return self._torque()[0]
+        return self._torque[0]
 
     @property
     def torque_scale(self):
@@ -178,42 +161,30 @@ class GraspableObject:
         GraspIt's convention; unlike a bounding box it does not change when the object is
         rotated, so qualities are invariant under rigid motions.
         """
-        return self._torque()[1]
+        return self._torque[1]
 
+    @caching.lazy
     def _torque(self):
-        with self._lock:
-            if self._torque_values is None:
-                self._torque_values = torque_reference_and_scale(self.mesh)
-            return self._torque_values
+        return torque_reference_and_scale(self.mesh)
 
     # ---- acceleration structures (built on first use) ----
 
-    @property
+    @caching.lazy
     def scene(self):
         """Return the object's one ray scene, a ``grasping.rays.RayScene``."""
-        with self._lock:
-            if self._scene is None:
-                self._scene = RayScene.of_clean_mesh(self.mesh)
-            return self._scene
+        return RayScene.of_clean_mesh(self.mesh)
 
-    @property
+    @caching.lazy
     def geometry(self):
         """Return the pad-closing and collision queries (``grasping.collision``)."""
-        scene = self.scene
-        with self._lock:
-            if self._geometry is None:
-                self._geometry = ObjectGeometry(scene)
-            return self._geometry
+        return ObjectGeometry(self.scene)
 
-    @property
+    @caching.lazy
     def mesh_contact(self):
         """Return the mesh contact model (``grasping.contact.mesh.MeshContact``)."""
-        scene = self.scene
-        with self._lock:
-            if self._contact is None:
-                self._contact = MeshContact(scene)
-            return self._contact
+        return MeshContact(self.scene)
 
+    @caching.keyed
     def region_curvature(self, region_id):
         """
         Return the median largest principal curvature (1/m) of a region's fitted surface.
@@ -221,10 +192,6 @@ class GraspableObject:
         Sampled at ``REGION_CURVATURE_SAMPLES`` faces spread evenly over the region's face
         list; ``inf`` when no sample has a finite curvature. Cached per region.
         """
-        with self._lock:
-            value = self._curvatures.get(region_id)
-        if value is not None:
-            return value
         region = self.regions[int(region_id)]
         faces = np.asarray(region.face_indices, dtype=np.int64)
         value = np.inf
@@ -236,8 +203,6 @@ class GraspableObject:
             k1 = k1[np.isfinite(k1)]
             if len(k1):
                 value = float(np.median(k1))
-        with self._lock:
-            self._curvatures[region_id] = value
         return value
 
 
@@ -246,26 +211,24 @@ def torque_reference_and_scale(mesh):
     Return the torque reference point (3,) metres and the torque scale, metres, of a mesh.
 
     ``mesh`` has ``vertices (n, 3)``, ``faces (m, 3)``, ``face_areas (m,)`` and optionally an
-    intake ``report`` (with ``boundary_edges``). The reference is the volume centroid when the
-    mesh is closed and encloses a volume (more than ``VOLUME_RELATIVE_MIN`` of its diagonal
-    cubed), else the area centroid; the scale is the largest distance from it to a vertex.
+    intake ``report`` (with ``boundary_edges``). The reference is the volume centroid
+    (``mass.volume_centroid``) when the mesh is closed and encloses a volume (more than
+    ``VOLUME_RELATIVE_MIN`` of its diagonal cubed), else the area centroid; the scale is the
+    largest distance from it to a vertex.
     """
     vertices = np.asarray(mesh.vertices, dtype=np.float64)
     faces = np.asarray(mesh.faces, dtype=np.int64)
-    tri = vertices[faces]
-    # Centre first, so the signed volumes do not cancel badly for objects far from the origin.
-    shift = vertices.mean(axis=0)
-    tri = tri - shift
-    volumes = np.einsum('ij,ij->i', tri[:, 0], np.cross(tri[:, 1], tri[:, 2])) / 6.0
-    volume = volumes.sum()
+    volume, centroid = mass_module.volume_centroid(vertices, faces)
     scale = float(np.linalg.norm(vertices.max(axis=0) - vertices.min(axis=0)))
     report = getattr(mesh, 'report', None)
     closed = report is None or getattr(report, 'boundary_edges', 0) == 0
     if closed and volume > VOLUME_RELATIVE_MIN * scale ** 3:
-        reference = (volumes[:, None] * tri.sum(axis=1)).sum(axis=0) / (4.0 * volume)
+        reference = centroid
     else:
+        # Centred first, as the volume integral: no cancellation far from the origin.
+        shift = vertices.mean(axis=0)
         areas = np.asarray(mesh.face_areas, dtype=np.float64)
-        reference = (areas[:, None] * tri.mean(axis=1)).sum(axis=0) / areas.sum()
-    reference = reference + shift
+        reference = (areas[:, None] * (vertices[faces] - shift).mean(axis=1)).sum(
+            axis=0) / areas.sum() + shift
     radius = float(np.max(np.linalg.norm(vertices - reference, axis=1)))
     return reference, radius

@@ -27,10 +27,11 @@ def compile_kernels():
     from quadgrasp_core.gripper import DEFAULT_GRIPPER, load_gripper
     from quadgrasp_core.objects import GraspableObject
     from quadgrasp_core.presentation import shapes
+    from quadgrasp_core.scene import Scene
     start = time.perf_counter()
     for name in ('box', 'capsule'):
         graspable = GraspableObject.from_mesh(*shapes.builtin_object(name))
-        plan_grasps(graspable, load_gripper(DEFAULT_GRIPPER))
+        plan_grasps(Scene.of(graspable), load_gripper(DEFAULT_GRIPPER))
     return time.perf_counter() - start
 
 

@@ -199,19 +199,18 @@ def planner_version():
 def _options_hash(base, lowest):
     """Return the hash of the options before a per-object plane (the key of failures)."""
     from quadgrasp_core.serving import database
-    settings = database.settings_dict(base)
+    settings = database.settings_dict(base)  # without a support plane
     if lowest:
         settings['plan']['support_plane'] = 'lowest'
     return database._digest(settings)
 
 
-def _object_params(base, lowest, min_z):
-    """Return the PlanParams of one object: ``base`` with its lowest plane when asked."""
-    import dataclasses
+def _object_support(lowest, min_z):
+    """Return the support plane of one object's scene: its lowest plane when asked, or None."""
     if not lowest:
-        return base
-    from quadgrasp_core.grasping.support import SupportPlane
-    return dataclasses.replace(base, support_plane=SupportPlane((0.0, 0.0, 1.0), -min_z))
+        return None
+    from quadgrasp_core.scene import SupportPlane
+    return SupportPlane((0.0, 0.0, 1.0), -min_z)
 
 
 def _builtin_identity(name, scale):
@@ -236,6 +235,7 @@ def run_job(job):
     from quadgrasp_core.errors import PlanningTimeout, QuadgraspError
     from quadgrasp_core.grasping.planner import plan_grasps
     from quadgrasp_core.objects import GraspableObject
+    from quadgrasp_core.scene import Scene
     from quadgrasp_core.serving import database
     from quadgrasp_ros.cli_json import gripper_json, mesh_json, plan_result_json
     from quadgrasp_ros.cli_plan import no_grasp_message
@@ -265,17 +265,19 @@ def run_job(job):
         return failure('decompose', f'internal error: {type(error).__name__}: {error}')
     decomposition = graspable.decomposition
     seconds = time.perf_counter() - started
-    params = _object_params(job['base'], job['lowest'], float(np.min(mesh.vertices[:, 2])))
-    settings = database.settings_dict(params)
+    params = job['base']
+    support = _object_support(job['lowest'], float(np.min(mesh.vertices[:, 2])))
+    settings = database.settings_dict(params, support=support)
     settings['options'] = job['options']
-    key = database.settings_hash(params)
+    key = database.settings_hash(params, support=support)
     obj = {'digest': graspable.digest, 'object_id': item['name'], 'source': mesh.source,
            'scale': mesh.scale, 'file_size': item['size'], 'file_mtime_ns': item['mtime_ns'],
            'regions': len(decomposition.regions), 'mesh': mesh_json(mesh, decomposition)}
     out = []
     for gripper, gripper_digest in job['grippers']:
         try:
-            result = plan_grasps(graspable, gripper, params=params, timeout=job['timeout'])
+            result = plan_grasps(Scene.of(graspable, support), gripper, params=params,
+                                 timeout=job['timeout'])
         except PlanningTimeout as error:
             out += failure('plan', f'timed out: {error}', (gripper, gripper_digest),
                            graspable.digest)
@@ -296,7 +298,7 @@ def run_job(job):
             'gripper': {'name': gripper.name, 'hash': gripper_digest,
                         'json': gripper_json(gripper)},
             'result': plan_result_json(mesh, decomposition, result, message, timings, None,
-                                       params.support_plane),
+                                       support),
             'rotations': [np.asarray(g.rotation, dtype=np.float64).tolist() for g in grasps],
             'planner_version': job['version']})
     return out
@@ -516,7 +518,7 @@ def cmd_batch(args):
         todo = []
         for gripper, digest in grippers:
             if known is not None:
-                key = settings_hash(_object_params(base, lowest, known[1]))
+                key = settings_hash(base, support=_object_support(lowest, known[1]))
                 if database.has_plan(known[0], gripper.name, digest, key):
                     skipped += 1
                     continue

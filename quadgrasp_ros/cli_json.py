@@ -136,7 +136,7 @@ def plan_result_json(mesh, decomposition, result, message, timings, simulations=
         Seconds: ``decomposition``, ``postures``, ``quality``, ``total``, ...
     simulations : list or None
         One simulation result per grasp (``--simulate``), or None.
-    plane : grasping.support.SupportPlane or None
+    plane : scene.SupportPlane or None
         The support plane planned against.
 
     """

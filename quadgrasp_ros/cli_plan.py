@@ -120,21 +120,34 @@ def simulate_plan(mesh, result, gripper, args, progress, tag):
         raise CliError(f'mesh {mesh.source}: simulation failed: {error}') from error
 
 
-def plan_params_option(args, mesh=None):
-    """Return the core PlanParams of the command line's options (for ``mesh``'s plane)."""
+def support_plane_option(args, mesh=None):
+    """
+    Return the scene's ``SupportPlane`` of ``--support-plane`` (for ``mesh``), or None.
+
+    ``lowest``: the plane through ``mesh``'s lowest vertex, normal +z (None without a mesh);
+    a, b, c, d: that plane; absent: None.
+    """
     from quadgrasp_core.errors import QuadgraspError
-    from quadgrasp_core.grasping import support
-    from quadgrasp_core.grasping.results import PlanParams
+    from quadgrasp_core import scene
+    plane = getattr(args, 'support_plane', None)
+    try:
+        if plane == 'lowest':
+            return None if mesh is None else scene.lowest_support_plane(mesh.vertices)
+        if plane is not None:
+            return scene.support_plane_from_coefficients(_numbers(plane, 4, '--support-plane'))
+    except QuadgraspError as error:
+        raise CliError(f'bad planning option: {error}') from error
+    return None
+
+
+def plan_params_option(args):
+    """Return the core PlanParams of the command line's options (settings only)."""
+    from quadgrasp_core.errors import QuadgraspError
+    from quadgrasp_core.grasping.params import PlanParams
     values = {'max_grasps': args.top}
     if args.min_quality is not None:
         values['min_quality'] = args.min_quality
     try:
-        plane = getattr(args, 'support_plane', None)
-        if plane == 'lowest' and mesh is not None:
-            values['support_plane'] = support.lowest_support_plane(mesh.vertices)
-        elif plane not in (None, 'lowest'):
-            values['support_plane'] = support.support_plane_from_coefficients(
-                _numbers(plane, 4, '--support-plane'))
         if getattr(args, 'approach', None) is not None:
             values['approach_direction'] = _numbers(args.approach, 3, '--approach')
         for option, field in (('max_approach_angle', 'max_approach_angle'), ('mass', 'mass'),
@@ -153,7 +166,8 @@ def add_plan_options(parser, what='plan', mass=True):
     ``what`` names the unit of the time budget in the help; ``mass``: offer ``--mass`` (one
     value fits one object, not a catalogue).
     """
-    from quadgrasp_core.grasping.results import PlanParams, RANKING_METRICS
+    from quadgrasp_core.grasping.params import PlanParams
+    from quadgrasp_core.grasping.results import RANKING_METRICS
     parser.add_argument('--min-quality', type=float, default=None, metavar='Q',
                         help='smallest quality (epsilon) returned')
     parser.add_argument('--timeout', type=float, default=None, metavar='T',
@@ -212,7 +226,9 @@ def cmd_plan(args):
     from quadgrasp_core.errors import PlanningTimeout
     from quadgrasp_core.errors import QuadgraspError
     from quadgrasp_core.grasping.planner import plan_grasps
+    from quadgrasp_core.scene import Scene
     params = plan_params_option(args)  # checks the options once, before any work
+    support_plane_option(args)
     for mesh in meshes:
         warn_scale(mesh)
     steps_per_mesh = 3 if args.png else 2
@@ -230,9 +246,8 @@ def cmd_plan(args):
             progress.advance()
             progress.stage(f'{tag}: planning')
             try:
-                mesh_params = (plan_params_option(args, mesh) if args.support_plane == 'lowest'
-                               else params)
-                result = plan_grasps(graspable, gripper, params=mesh_params,
+                plane = support_plane_option(args, mesh)
+                result = plan_grasps(Scene.of(graspable, plane), gripper, params=params,
                                      timeout=args.timeout)
             except PlanningTimeout as error:
                 raise CliError(f'mesh {mesh.source}: planning timed out ({error}); raise '
@@ -248,7 +263,6 @@ def cmd_plan(args):
             timings['decomposition'] = decomposition_seconds
             timings['total'] = decomposition_seconds + float(result.timings.get('total', 0.0))
             simulations = simulate_plan(mesh, result, gripper, args, progress, tag)
-            plane = mesh_params.support_plane
             results.append((mesh, decomposition, result, message, timings, simulations, plane))
             if pngs[index]:
                 progress.stage(f'{tag}: rendering')

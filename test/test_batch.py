@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 from quadgrasp_core.presentation.shapes import builtin_object
 from quadgrasp_core.serving import database as database_module
+from quadgrasp_core.serving.context import mesh_frame_context
 from quadgrasp_core.serving.database import GraspDatabase, plan_key, serve_from_database
 from quadgrasp_core.serving.parameters import parameter_specs, settings_from_values
 from quadgrasp_core.serving.requests import Outcome, PlanOutcome, PlanRequest
@@ -289,10 +290,10 @@ def test_database_answer_matches_the_live_plan_in_milliseconds(batch_db, mesh_di
     finally:
         service.shutdown()
     assert live.code == Outcome.SUCCESS
-    # The gripper and PlanParams GraspService._plan builds for this request.
-    params = dataclasses.replace(settings.plan_params,
-                                 **GraspService._context(request, settings))
-    assert plan_key(params, settings.gripper)[2] == _settings()  # node and batch agree
+    # The gripper, PlanParams and support plane GraspService._plan builds for this request.
+    context = mesh_frame_context(request, settings)
+    params = dataclasses.replace(settings.plan_params, **context.changes)
+    assert plan_key(params, settings.gripper, support=context.support)[2] == _settings()
     with GraspDatabase(batch_db, readonly=True) as db:
         outcome = PlanOutcome(Outcome.INTERNAL_ERROR, '')
         started = time.perf_counter()

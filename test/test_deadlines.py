@@ -18,11 +18,12 @@ from quadgrasp_core.grasping import planner
 from quadgrasp_core.grasping import robustness
 from quadgrasp_core.grasping import weight
 from quadgrasp_core.grasping.contact.mesh import MeshContact
+from quadgrasp_core.grasping.params import PlanParams
 from quadgrasp_core.grasping.rays import RayScene
-from quadgrasp_core.grasping.results import PlanParams
 from quadgrasp_core.gripper import DEFAULT_GRIPPER, load_gripper
 from quadgrasp_core.objects import GraspableObject
 from quadgrasp_core.presentation import shapes
+from quadgrasp_core.scene import Scene
 from quadgrasp_core.warmup import freeze_heap
 
 # A request's budget may be overrun by this fraction plus SLACK seconds (issue 13).
@@ -116,7 +117,7 @@ def test_skip_unusable_pad_closing_gives_the_same_plan(gripper):
                 return original(self, *args, **kwargs)
             collision.ObjectGeometry.close_pads = close
             try:
-                plans.append(planner.evaluate_candidates(graspable, gripper))
+                plans.append(planner.evaluate_candidates(Scene.of(graspable), gripper))
             finally:
                 collision.ObjectGeometry.close_pads = original
         full, skipped = plans
@@ -278,5 +279,6 @@ def test_robustness_of_many_samples_stops_in_time(fuzz_sphere, gripper, monkeypa
     context = weight.weight_context(fuzz_sphere, params)
     budget = 0.02
     elapsed = _elapsed_at_best(lambda: robustness.robustness(
-        grasps, fuzz_sphere, gripper, params, context, deadline=time.perf_counter() + budget))
+        grasps, Scene.of(fuzz_sphere), gripper, params, context,
+        deadline=time.perf_counter() + budget))
     assert _within(budget, elapsed), elapsed

@@ -16,12 +16,13 @@ from quadgrasp_core.decomposition.surfaces import SurfaceType
 from quadgrasp_core.errors import ParameterError
 from quadgrasp_core.grasping import planner
 from quadgrasp_core.grasping import reach
+from quadgrasp_core.grasping.params import PlanParams
 from quadgrasp_core.grasping.planner import plan_grasps
 from quadgrasp_core.grasping.postures import SURFACE_FIRST_INDEX
-from quadgrasp_core.grasping.results import PlanParams
 from quadgrasp_core.gripper import DEFAULT_GRIPPER, load_gripper
 from quadgrasp_core.objects import GraspableObject
 from quadgrasp_core.presentation import shapes
+from quadgrasp_core.scene import Scene
 import trimesh
 
 GRIPPER = load_gripper(DEFAULT_GRIPPER)
@@ -119,9 +120,8 @@ def table_plans(request):
     plans = {}
     for name, vertices, faces in _objects(directory):
         graspable = GraspableObject.from_mesh(vertices, faces, name=name)
-        params = PlanParams(support_plane=reach.lowest_support_plane(vertices),
-                            robust_candidates=0)
-        plans[name] = (vertices, plan_grasps(graspable, GRIPPER, params))
+        scene = Scene.of(graspable, reach.lowest_support_plane(vertices))
+        plans[name] = (vertices, plan_grasps(scene, GRIPPER, PlanParams(robust_candidates=0)))
     return plans
 
 
@@ -150,8 +150,9 @@ def test_heavy_objects_are_refused_for_their_weight_and_planned_with_more_force(
         pytest.skip('real meshes absent')
     vertices, result = table_plans[name]
     assert not result.grasps and result.counts['rejected_grip_force'] > 0, result.counts
-    strong = plan_grasps(result.graspable, GRIPPER.with_overrides(grip_force=60.0), PlanParams(
-        support_plane=reach.lowest_support_plane(vertices), robust_candidates=0))
+    strong = plan_grasps(Scene.of(result.graspable, reach.lowest_support_plane(vertices)),
+                         GRIPPER.with_overrides(grip_force=60.0),
+                         PlanParams(robust_candidates=0))
     assert strong.grasps, strong.counts
     assert all(g.min_grip_force <= 60.0 for g in strong.grasps)
 
@@ -329,7 +330,6 @@ def test_pen_gets_grasps_around_its_barrel():
     lambda: PlanParams(min_separation=-0.001),
     lambda: PlanParams(approach_direction=(0.0, 0.0, 0.0)),
     lambda: PlanParams(approach_direction=(math.nan, 0.0, -1.0)),
-    lambda: PlanParams(support_plane=(0.0, 0.0, 1.0, 0.0)),
     lambda: PlanParams(standoff=-0.1),
     lambda: reach.within_approach_cone(np.eye(3)[None], (0.0, 0.0, -1.0), max_angle=-0.1),
 ])

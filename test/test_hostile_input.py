@@ -19,8 +19,8 @@ from msg_adapters.services import core_request, plan_request, with_mesh
 import numpy as np
 import pytest
 from quadgrasp_core.errors import GripperError, MeshError, ParameterError, PlanningTimeout
+from quadgrasp_core.grasping.params import PlanParams
 from quadgrasp_core.grasping.planner import plan_grasps
-from quadgrasp_core.grasping.results import PlanParams
 from quadgrasp_core.gripper import DEFAULT_GRIPPER, GRIPPER_FIELDS, load_gripper
 from quadgrasp_core.objects import GraspableObject
 from quadgrasp_core.presentation import shapes

@@ -1,6 +1,5 @@
 """Tests of the MoveIt interfaces: end effectors, moveit_msgs/Grasp, action and service."""
 
-import dataclasses
 import os
 import pathlib
 import threading
@@ -335,7 +334,7 @@ def test_a_cancelled_goal_stops_its_candidate_evaluation(ros):
     obj = _object(vertices * 0.5, faces, name='bumpy')
     _, handle = _send(client, obj, [])
     assert _wait(handle.get_result_async(), 60.0).status == 4  # decomposition now cached
-    plans = len(core._plans)
+    plans = len(core._caches.plans)
     # New candidate parameters: the next goal evaluates the candidates again (0.3-1 s).
     assert node.set_parameters([Parameter('friction_edges', value=12)])[0].successful
     _, handle = _send(client, obj, [])
@@ -352,7 +351,7 @@ def test_a_cancelled_goal_stops_its_candidate_evaluation(ros):
         assert time.monotonic() - start < 0.25, 'the cancelled evaluation kept its thread'
         time.sleep(0.002)
     # The evaluation stopped (a finished one would be cached as a plan).
-    assert len(core._plans) == plans
+    assert len(core._caches.plans) == plans
 
 
 def test_a_cancelled_goal_stops_early(ros):
@@ -388,30 +387,30 @@ def test_feedback_comes_before_and_after_the_selection(ros):
 def test_obstacles_are_validated_hashable_and_reject_grasps():
     from quadgrasp_core.grasping import planner
     from quadgrasp_core.grasping import ranking
-    from quadgrasp_core.grasping.results import Obstacle
-    from quadgrasp_core.grasping.results import PlanParams
+    from quadgrasp_core.grasping.params import PlanParams
     from quadgrasp_core.objects import GraspableObject
+    from quadgrasp_core.scene import Obstacle, Scene
     vertices, faces = shapes.box((0.05, 0.06, 0.1))
     wall = shapes.box((0.04, 0.3, 0.3))
     wall = (wall[0] + [0.05, 0.0, -0.05], wall[1])  # 5 mm beside the +x face
-    params = PlanParams(obstacles=[wall])
-    assert isinstance(params.obstacles[0], Obstacle)
-    assert hash(params) == hash(PlanParams(obstacles=(Obstacle(*wall),)))
-    assert params.candidate_key() == PlanParams().candidate_key()
+    graspable = GraspableObject.from_mesh(vertices, faces)
+    scene = Scene.of(graspable, obstacles=[wall])
+    assert isinstance(scene.obstacles[0], Obstacle)
+    assert hash(scene) == hash(Scene.of(graspable, obstacles=(Obstacle(*wall),)))
     for bad in ([(np.full((3, 3), np.nan), [[0, 1, 2]])], [(np.eye(3), [[0, 1, 5]])],
                 [(np.eye(3)[:, :2], [[0, 1, 2]])], [np.eye(3)]):
         with pytest.raises(ParameterError, match='obstacle'):
-            PlanParams(obstacles=bad)
+            Scene.of(graspable, obstacles=bad)
     gripper = load_gripper('franka_hand')
-    evaluated = planner.evaluate_candidates(GraspableObject.from_mesh(vertices, faces), gripper)
-    free = ranking.select_grasps(evaluated, gripper, PlanParams(max_grasps=1000))
-    blocked = ranking.select_grasps(evaluated, gripper, dataclasses.replace(params,
-                                                                            max_grasps=1000))
+    evaluated = planner.evaluate_candidates(Scene.of(graspable), gripper)
+    many = PlanParams(max_grasps=1000)
+    free = ranking.select_grasps(evaluated, gripper, many)
+    blocked = ranking.select_grasps(evaluated, gripper, many, scene=scene)
     assert blocked.counts['rejected_obstacle'] > 0 and free.counts['rejected_obstacle'] == 0
     assert 0 < len(blocked.grasps) < len(free.grasps)
     assert all(g.rotation[0, 2] > -0.5 for g in blocked.grasps)  # none comes from +x
-    far = ranking.select_grasps(evaluated, gripper, PlanParams(
-        max_grasps=1000, obstacles=[(wall[0] + [1.0, 0.0, 0.0], wall[1])]))
+    far = ranking.select_grasps(evaluated, gripper, many, scene=Scene.of(
+        graspable, obstacles=[(wall[0] + [1.0, 0.0, 0.0], wall[1])]))
     assert [g.candidate_index for g in far.grasps] == [g.candidate_index for g in free.grasps]
 
 

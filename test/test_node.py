@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from quadgrasp_core import decomposition as core_decomposition
 from quadgrasp_core.grasping import planner as core_planner
-from quadgrasp_core.grasping.results import PlanParams
+from quadgrasp_core.grasping.params import PlanParams
 from quadgrasp_core.gripper import DEFAULT_GRIPPER
 from quadgrasp_core.gripper import load_gripper
 from quadgrasp_core.objects import GraspableObject
@@ -352,7 +352,7 @@ def test_the_cache_is_bounded(harness, mesh):
         assert not harness.call(plan_request(first, faces)).cache_hit
         assert harness.call(plan_request(first, faces)).cache_hit
         assert not harness.call(plan_request(second, faces)).cache_hit
-        assert len(node._service_core._objects) == 1
+        assert len(node._service_core._caches.objects) == 1
         assert not harness.call(plan_request(first, faces)).cache_hit  # evicted
     finally:
         node.set_parameters([Parameter('cache_size', value=8),
@@ -492,7 +492,7 @@ def test_a_long_decomposition_does_not_block_other_work(mesh, monkeypatch):
     harness = Harness()
     try:
         slow_call = harness.client.call_async(plan_request(slow_v, slow_f, timeout=CALL_TIMEOUT))
-        objects = harness.node._service_core._objects
+        objects = harness.node._service_core._caches.objects
         assert harness.spin_until(lambda: len(objects) == 1, timeout=10.0)
         # Another call is answered while the sphere is still decomposing ...
         response = harness.call(plan_request(vertices, faces))
@@ -597,7 +597,7 @@ def test_a_burst_of_expensive_requests_does_not_lock_out_cheap_ones(mesh):
         for soup in soups:
             response = harness.call(plan_request(*soup, timeout=0.01))
             assert response.result_code == R.RESULT_TIMED_OUT, response.message
-        objects = harness.node._service_core._objects
+        objects = harness.node._service_core._caches.objects
         assert harness.spin_until(
             lambda: all(entry.future.done() for entry in objects.values()), timeout=60.0)
         # The burst: four plans of about 12 s each, with a 1.5 s budget.

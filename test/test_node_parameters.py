@@ -6,8 +6,8 @@ import math
 from msg_adapters.services import REQUEST_GRIPPER_FIELDS
 import pytest
 from quadgrasp_core.decomposition import DecompositionParams
+from quadgrasp_core.grasping.params import PlanParams
 from quadgrasp_core.grasping.rejections import Rejection
-from quadgrasp_core.grasping.results import PlanParams
 from quadgrasp_core.gripper import DEFAULT_GRIPPER
 from quadgrasp_core.gripper import Gripper
 from quadgrasp_core.gripper import GRIPPER_FIELDS

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from quadgrasp_core.errors import ParameterError
 from quadgrasp_core.grasping import reach
-from quadgrasp_core.grasping.results import PlanParams
+from quadgrasp_core.grasping.params import PlanParams
 from quadgrasp_core.gripper import load_gripper
 from scipy.spatial.transform import Rotation
 

@@ -8,9 +8,10 @@ import weakref
 import numpy as np
 import pytest
 from quadgrasp_core.presentation import shapes
+from quadgrasp_core.serving.caches import OBJECT_BYTES_PER_FACE
 from quadgrasp_core.serving.parameters import parameter_specs, settings_from_values
 from quadgrasp_core.serving.requests import Outcome, PlanRequest
-from quadgrasp_core.serving.service import GraspService, OBJECT_BYTES_PER_FACE
+from quadgrasp_core.serving.service import GraspService
 
 
 @pytest.fixture
@@ -57,7 +58,7 @@ def test_a_cached_failed_mesh_keeps_no_request_alive(service, settings):
         del request, outcome
     gc.collect()
     assert [ref() for ref in refs] == [None] * 5
-    (entry,) = service._objects.values()
+    (entry,) = service._caches.objects.values()
     assert entry.future.exception().__traceback__ is None
 
 

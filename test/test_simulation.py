@@ -267,14 +267,15 @@ def test_a_ring_held_across_its_concave_inner_side_counts_as_touched():
     # lifts the ring; before, every such trial ended as no_contact with both fingers on it.
     from quadgrasp_core.grasping import reach
     from quadgrasp_core.grasping.planner import plan_grasps
-    from quadgrasp_core.grasping.results import PlanParams
+    from quadgrasp_core.grasping.params import PlanParams
     from quadgrasp_core.objects import GraspableObject
     from quadgrasp_core.presentation import shapes
+    from quadgrasp_core.scene import Scene
     vertices, faces = shapes.torus()
     gripper = load_gripper('robotiq_2f85').with_overrides(grip_force=10.0)
-    plan = plan_grasps(GraspableObject.from_mesh(vertices, faces), gripper,
-                       PlanParams(support_plane=reach.lowest_support_plane(vertices),
-                                  max_grasps=1))
+    plan = plan_grasps(Scene.of(GraspableObject.from_mesh(vertices, faces),
+                                reach.lowest_support_plane(vertices)), gripper,
+                       PlanParams(max_grasps=1))
     grasp = plan.grasps[0]
     result = simulate_grasp(vertices, faces, gripper, grasp.position, grasp.rotation,
                             grasp.opening_width, mass=plan.mass,

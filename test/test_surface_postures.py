@@ -4,12 +4,13 @@ import numpy as np
 import pytest
 from quadgrasp_core.grasping import postures
 from quadgrasp_core.grasping import reach
+from quadgrasp_core.grasping.params import PlanParams
 from quadgrasp_core.grasping.planner import plan_grasps
-from quadgrasp_core.grasping.results import PlanParams
 from quadgrasp_core.gripper import gripper_rotation
 from quadgrasp_core.gripper import load_gripper
 from quadgrasp_core.objects import GraspableObject
 from quadgrasp_core.presentation import shapes
+from quadgrasp_core.scene import Scene
 
 GRIPPER = load_gripper('robotiq_2f85')
 MAJOR, MINOR = 0.04, 0.012  # the built-in torus: tube centre circle and tube radius, metres
@@ -73,7 +74,7 @@ def test_the_ring_on_a_table_is_grasped_across_its_tube_from_above():
     vertices, faces = shapes.torus()
     graspable = GraspableObject.from_mesh(vertices, faces)
     plane = reach.lowest_support_plane(vertices)
-    result = plan_grasps(graspable, GRIPPER, PlanParams(support_plane=plane))
+    result = plan_grasps(Scene.of(graspable, plane), GRIPPER)
     assert result.grasps, result.counts
     for grasp in result.grasps:
         # Across the tube (its diameter, up to the 2.2 mm by which the concave inner side

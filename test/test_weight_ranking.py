@@ -6,12 +6,13 @@ import math
 import numpy as np
 import pytest
 from quadgrasp_core.grasping import holding, robustness, weight
+from quadgrasp_core.grasping.params import PlanParams
 from quadgrasp_core.grasping.planner import plan_grasps
 from quadgrasp_core.grasping.rejections import no_grasp_explanation
-from quadgrasp_core.grasping.results import PlanParams
 from quadgrasp_core.gripper import load_gripper
 from quadgrasp_core.objects import GraspableObject
 from quadgrasp_core.presentation import shapes
+from quadgrasp_core.scene import Scene
 
 G = holding.STANDARD_GRAVITY
 MU = 0.5
@@ -141,18 +142,18 @@ def test_robustness_is_seeded_bounded_and_order_free(sphere, gripper):
     params = PlanParams(mass=0.3, robust_samples=8, position_sigma=0.004, **ALL)
     grasps = plan_grasps(sphere, gripper, params).grasps[:6]
     context = _context(sphere, params)
-    first = robustness.robustness(grasps, sphere, gripper, params, context)
-    again = robustness.robustness(grasps, sphere, gripper, params, context)
-    reverse = robustness.robustness(grasps[::-1], sphere, gripper, params, context)
+    first = robustness.robustness(grasps, Scene.of(sphere), gripper, params, context)
+    again = robustness.robustness(grasps, Scene.of(sphere), gripper, params, context)
+    reverse = robustness.robustness(grasps[::-1], Scene.of(sphere), gripper, params, context)
     np.testing.assert_array_equal(first, again)
     np.testing.assert_array_equal(first, reverse[::-1])
     assert first.shape == (6,) and np.all((first >= 0.0) & (first <= 1.0))
     assert np.all(np.isin(first * params.robust_samples, np.arange(9)))
-    other = robustness.robustness(grasps, sphere, gripper,
+    other = robustness.robustness(grasps, Scene.of(sphere), gripper,
                                   dataclasses.replace(params, seed=1), context)
     assert np.all((other >= 0.0) & (other <= 1.0))
     with pytest.raises(Exception, match='robustness'):
-        robustness.robustness(grasps, sphere, gripper, params, context, deadline=0.0)
+        robustness.robustness(grasps, Scene.of(sphere), gripper, params, context, deadline=0.0)
 
 
 def test_well_centred_sphere_grasp_is_fully_robust(sphere, gripper):
@@ -193,7 +194,8 @@ def test_grasp_hanging_over_a_box_edge_is_less_robust(box, gripper):
     loose = dataclasses.replace(params, robust_samples=64, position_sigma=0.005,
                                 angle_sigma=math.radians(2.0), friction_sigma=0.2)
     context = _context(box, loose)
-    centred, edgy = robustness.robustness([grasp, shifted], box, gripper, loose, context)
+    centred, edgy = robustness.robustness([grasp, shifted], Scene.of(box), gripper, loose,
+                                          context)
     assert centred > 0.9
     # The pad leaves the box once the object is 3 mm further out (P = 0.27 per axis sample).
     assert 0.0 < edgy < 0.9 and edgy < centred
@@ -277,7 +279,7 @@ def test_robustness_samples_match_the_per_sample_patch_loop(box, gripper, e_n_mo
     loose = dataclasses.replace(params, robust_samples=64, position_sigma=0.005,
                                 angle_sigma=math.radians(2.0), friction_sigma=0.2)
     context = _context(box, loose)
-    got = robustness._passing(batch, box, gripper, loose, context, math.inf)
+    got = robustness._passing(batch, Scene.of(box), gripper, loose, context, math.inf)
     expected, untouched = _reference_passing(batch, box, gripper, loose, context)
     np.testing.assert_array_equal(got, expected)
     assert untouched >= 8 and 0 < expected.sum() < expected.size

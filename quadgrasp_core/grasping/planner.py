@@ -75,6 +75,7 @@ from quadgrasp_core.grasping import approach
 from quadgrasp_core.grasping import contact as contact_module
 from quadgrasp_core.grasping import quality as quality_module
 from quadgrasp_core.grasping.contact.patches import e_n_field, usable_pairs
+from quadgrasp_core.grasping.params import PlanParams
 from quadgrasp_core.grasping.postures import flat_postures, GRASPABLE_TYPES
 from quadgrasp_core.grasping.postures import near_cylinder_postures, PATCH_FIRST_INDEX
 from quadgrasp_core.grasping.postures import postures_for_region, support_postures
@@ -84,12 +85,13 @@ from quadgrasp_core.grasping.ranking import select_grasps, standoff_of
 from quadgrasp_core.grasping.region_frames import CylinderFrame
 from quadgrasp_core.grasping.regions import CHECK_EVERY, graspable_frames
 from quadgrasp_core.grasping.rejections import empty_counts, Rejection
-from quadgrasp_core.grasping.results import Grasp, PlanParams, PlanResult, ranking_key
+from quadgrasp_core.grasping.results import Grasp, PlanResult, ranking_key
 from quadgrasp_core.grasping.results import TIMING_KEYS
 from quadgrasp_core.grasping.wrenches import contact_slices, soft_finger_wrenches
 from quadgrasp_core.grasping.wrenches import wrenches_per_contact
 from quadgrasp_core.gripper import Gripper
 from quadgrasp_core.objects import GraspableObject
+from quadgrasp_core.scene import Scene
 
 _METRICS = {'l1': 'epsilon_l1', 'linf': 'epsilon_linf'}
 # Resolution of the pad placement keys (``_pad_key``), metres and unit vector components: far
@@ -201,24 +203,25 @@ class _ContactModel:
         return result
 
 
-def plan_grasps(graspable, gripper, params=None, timeout=None):
+def plan_grasps(scene, gripper, params=None, timeout=None):
     """
-    Plan parallel-gripper grasps on a prepared object (see the module docstring).
+    Plan parallel-gripper grasps on a scene's target object (see the module docstring).
 
     The two stages in one call: ``evaluate_candidates`` (everything in the object's own
-    frame) and ``ranking.select_grasps`` (support plane, approach, weight, ranking, distinct
-    grasps). A cache that keeps the first stage's result answers a request that differs only
-    in its pose context with the second stage alone.
+    frame, with the scene's support plane) and ``ranking.select_grasps`` (support plane,
+    obstacles, approach, weight, ranking, distinct grasps). A cache that keeps the first
+    stage's result answers a request that differs only in its pose context with the second
+    stage alone.
 
     Parameters
     ----------
-    graspable : objects.GraspableObject
-        The object (``GraspableObject.from_mesh(vertices, faces)``); its structures are built
-        on first use and kept for the next plan.
+    scene : scene.Scene or objects.GraspableObject
+        What to plan on (``Scene.of(graspable, support, obstacles)``); a bare object is the
+        scene of that object alone. Its structures are built on first use and kept.
     gripper : gripper.Gripper
         The gripper (apply request overrides with ``Gripper.with_overrides`` first).
     params : PlanParams, optional
-        Planning parameters; default ``PlanParams()``.
+        Planner settings; default ``PlanParams()``.
     timeout : float, seconds, optional
         Time budget; ``PlanningTimeout`` is raised when it runs out. None: no limit.
 
@@ -236,28 +239,32 @@ def plan_grasps(graspable, gripper, params=None, timeout=None):
 
     """
     start = time.perf_counter()
-    evaluated = evaluate_candidates(graspable, gripper, params, timeout)
+    if isinstance(scene, GraspableObject):
+        scene = Scene.of(scene)
+    evaluated = evaluate_candidates(scene, gripper, params, timeout)
     remaining = None if timeout is None else max(timeout - (time.perf_counter() - start), 1e-9)
     return select_grasps(evaluated, gripper, params, remaining)
 
 
-def evaluate_candidates(graspable, gripper, params=None, timeout=None):
+def evaluate_candidates(scene, gripper, params=None, timeout=None):
     """
     Return every candidate that passes the object-frame checks, scored by epsilon.
 
-    The first stage of ``plan_grasps`` (same arguments): postures, pad closing, stroke margin,
-    collisions at the grasp pose and along the approach path, curvature, contact patches,
-    wrench sets and epsilon. Nothing here depends on where the object is in the world, so the
-    result (a ``PlanResult`` whose ``candidates`` are filled and ``grasps`` empty) can be
-    cached and selected from again for other support planes, approach directions and
-    gravity (``ranking.select_grasps``).
+    The first stage of ``plan_grasps`` (``scene``: a ``scene.Scene``, other arguments the
+    same): postures (with the support postures of ``scene.support``), pad closing, stroke
+    margin, collisions with the target at the grasp pose and along the approach path,
+    curvature, contact patches, wrench sets and epsilon. Only the scene's target and support
+    plane enter, so the result (a ``PlanResult`` whose ``candidates`` are filled, ``grasps``
+    empty, ``scene`` this scene) can be cached and selected from again for other obstacles,
+    approach directions and gravity (``ranking.select_grasps``).
     """
     start = time.perf_counter()
     deadline = _deadline(start, timeout)
-    if not isinstance(graspable, GraspableObject):
+    if not isinstance(scene, Scene):
         raise ParameterError(
-            f'graspable must be an objects.GraspableObject, got {type(graspable).__name__}; '
-            'prepare it with GraspableObject.from_mesh(vertices, faces)')
+            f'scene must be a scene.Scene, got {type(scene).__name__}; build it with '
+            'Scene.of(GraspableObject.from_mesh(vertices, faces), support, obstacles)')
+    graspable = scene.graspable
     if not isinstance(gripper, Gripper):
         raise ParameterError(f'gripper must be a gripper.Gripper, got {type(gripper).__name__}')
     params = PlanParams() if params is None else params
@@ -274,7 +281,7 @@ def evaluate_candidates(graspable, gripper, params=None, timeout=None):
                                deadline)
     counts['surfaces_graspable'] = len(regions)
     postures = []
-    plane = params.support_plane
+    plane = scene.support
     for region, frame in regions:
         check_deadline(deadline, 'posture generation')
         if SurfaceType(int(region.surface_type)) in GRASPABLE_TYPES:
@@ -377,7 +384,7 @@ def evaluate_candidates(graspable, gripper, params=None, timeout=None):
     return PlanResult(grasps=[], candidates=candidates, graspable=graspable,
                       graspable_regions=[region for region, _ in regions], counts=counts,
                       timings=timings, torque_scale=torque_scale, torque_reference=reference,
-                      verdicts=verdicts)
+                      verdicts=verdicts, scene=scene)
 
 
 def _surface_postures(graspable, gripper, surface_types, plane, deadline):

@@ -1,15 +1,17 @@
 """
 The selection stage: from evaluated candidates to the grasps a robot can execute, ranked.
 
-``select_grasps(evaluated, gripper, params)`` takes the object-frame candidates of
-``planner.evaluate_candidates`` and, for one request's context (all in the mesh frame):
+``select_grasps(evaluated, gripper, params, scene=None)`` takes the object-frame candidates
+of ``planner.evaluate_candidates`` and, for one request's scene (``evaluated.scene`` unless
+another with the same target and support is given) and settings, all in the mesh frame:
 
 1. ``rejected_support``: some gripper part (pads, fingers, palm) comes closer than
-   ``gripper.support_clearance`` to ``params.support_plane`` anywhere on the approach: open at
+   ``gripper.support_clearance`` to ``scene.support`` anywhere on the approach: open at
    the pre-grasp pose, open at the grasp pose, closed at the grasp pose
    (``support.path_support_clearances``, exact);
-   ``rejected_obstacle``: some gripper part meets one of ``params.obstacles`` (meshes in the
-   mesh frame: the ``movable_obstacles`` of MoveIt's ``GraspPlanning``) at the grasp pose
+   ``rejected_obstacle``: some gripper part meets one of the scene's obstacles (meshes in the
+   mesh frame: the ``movable_obstacles`` of MoveIt's ``GraspPlanning``; and the scene's other
+   objects, ``Scene.collision_geometries``) at the grasp pose
    (fingers at the touch width, palm with a corridor of the standoff behind it) or along the
    open gripper's approach from the standoff (``approach.path_collides``);
 2. ``rejected_approach``: the approach axis is more than ``params.max_approach_angle`` from
@@ -17,7 +19,8 @@ The selection stage: from evaluated candidates to the grasps a robot can execute
 3. ``rejected_grip_force``: holding the weight over the gravity cone needs more than
    ``gripper.grip_force`` per finger (``weight.min_grip_forces``);
 4. ranks the rest by ``params.metric`` (``results.RANKING_METRICS``): an epsilon, the weight
-   margin ``grip_force / min_grip_force``, or the robustness (``robustness.robustness``) of
+   margin ``grip_force / min_grip_force``, or the robustness (``robustness.robustness``, its
+   samples checked against the same obstacles) of
    the ``robust_candidates`` leading candidates by margin; ties by epsilon, then surface id
    and candidate index (returned grasps from outside the leading ones, after step 5, are
    scored too and the returned list re-ranked). With another metric, the robustness of the
@@ -44,10 +47,12 @@ from quadgrasp_core.grasping import selection
 from quadgrasp_core.grasping import weight
 from quadgrasp_core.grasping.approach import approach_angles, DEFAULT_STANDOFF
 from quadgrasp_core.grasping.approach import path_collides
+from quadgrasp_core.grasping.params import PlanParams
 from quadgrasp_core.grasping.rejections import Rejection
-from quadgrasp_core.grasping.results import PlanParams, PlanResult
+from quadgrasp_core.grasping.results import PlanResult
 from quadgrasp_core.grasping.support import path_support_clearances
 from quadgrasp_core.gripper import Gripper
+from quadgrasp_core.scene import Scene
 
 # The stage named by the deadline checks between the steps of ``select_grasps``.
 STAGE = 'selecting grasps'
@@ -89,11 +94,11 @@ def _order(grasps, values):
     return sorted(range(len(grasps)), key=keys.__getitem__)
 
 
-def _with_robustness(grasps, indices, evaluated, gripper, params, context, end):
+def _with_robustness(grasps, indices, scene, gripper, params, context, end):
     """Return ``grasps`` with the robustness of those at ``indices`` filled in."""
     from quadgrasp_core.grasping import robustness
-    scores = robustness.robustness([grasps[i] for i in indices], evaluated.graspable, gripper,
-                                   params, context, deadline=end)
+    scores = robustness.robustness([grasps[i] for i in indices], scene, gripper, params,
+                                   context, deadline=end)
     grasps = list(grasps)
     for i, score in zip(indices, scores):
         grasps[i] = dataclasses.replace(grasps[i], robustness=float(score))
@@ -103,6 +108,8 @@ def _with_robustness(grasps, indices, evaluated, gripper, params, context, end):
 def _meets_obstacle(grasp, obstacles, gripper, standoff, end):
     """
     Return True when a gripper part of ``grasp`` meets one of ``obstacles`` (mesh frame).
+
+    ``obstacles``: their ``collision.ObjectGeometry`` (``Scene.collision_geometries``).
 
     At the grasp pose: fingers at the touch width (no pad clearance) and the palm with its
     corridor of ``standoff`` behind it (``ObjectGeometry.collides``); along the approach: the
@@ -114,8 +121,7 @@ def _meets_obstacle(grasp, obstacles, gripper, standoff, end):
     position = np.asarray(grasp.position, dtype=np.float64)
     rotation = np.asarray(grasp.rotation, dtype=np.float64)
     width = float(grasp.opening_width)
-    for obstacle in obstacles:
-        geometry = obstacle.geometry()
+    for geometry in obstacles:
         if geometry.collides(gripper, position, rotation, width, clearance=0.0,
                              approach_length=standoff):
             return True
@@ -126,7 +132,24 @@ def _meets_obstacle(grasp, obstacles, gripper, standoff, end):
     return False
 
 
-def select_grasps(evaluated, gripper, params=None, timeout=None):
+def _scene_of(evaluated, scene):
+    """Return the scene to select for: ``scene``, checked against the candidates', or theirs."""
+    if scene is None:
+        scene = evaluated.scene
+        if not isinstance(scene, Scene):
+            raise ParameterError('evaluated has no scene: pass the scene it was evaluated for')
+        return scene
+    if not isinstance(scene, Scene):
+        raise ParameterError(f'scene must be a scene.Scene or None, got {type(scene).__name__}')
+    if scene.graspable.digest != evaluated.graspable.digest or (
+            evaluated.scene is not None and evaluated.scene.support != scene.support):
+        raise ParameterError('the scene must have the target object and the support plane the '
+                             'candidates were evaluated for (the support plane adds '
+                             'candidates): evaluate them for this scene')
+    return scene
+
+
+def select_grasps(evaluated, gripper, params=None, timeout=None, scene=None):
     """
     Select, rank and thin out evaluated candidates for one request (see the module docstring).
 
@@ -136,10 +159,14 @@ def select_grasps(evaluated, gripper, params=None, timeout=None):
         The result of ``planner.evaluate_candidates`` (its ``candidates``).
     gripper : gripper.Gripper
         The gripper the candidates were evaluated with.
-    params : results.PlanParams, optional
-        The request's parameters (mesh frame); default ``PlanParams()``.
+    params : params.PlanParams, optional
+        The request's settings (mesh frame); default ``PlanParams()``.
     timeout : float, seconds, optional
         Time budget of this stage.
+    scene : scene.Scene, optional
+        The request's scene (mesh frame): its support plane and obstacles; it must have the
+        target and support plane the candidates were evaluated for. Default
+        ``evaluated.scene``.
 
     Returns
     -------
@@ -157,6 +184,7 @@ def select_grasps(evaluated, gripper, params=None, timeout=None):
     params = PlanParams() if params is None else params
     if not isinstance(params, PlanParams):
         raise ParameterError(f'params must be a PlanParams or None, got {type(params).__name__}')
+    scene = _scene_of(evaluated, scene)
     end = math.inf if timeout is None else start + float(timeout)
     counts = dict(evaluated.counts)
     verdicts = dict(evaluated.verdicts)
@@ -171,23 +199,24 @@ def select_grasps(evaluated, gripper, params=None, timeout=None):
         kept = [g for g, bad in zip(kept, mask) if not bad]
 
     standoff = standoff_of(gripper, params)
-    if kept and params.support_plane is not None:
+    if kept and scene.support is not None:
         positions, rotations, widths = _poses(kept)
         clearances = path_support_clearances(
-            params.support_plane, gripper, positions, rotations, widths,
+            scene.support, gripper, positions, rotations, widths,
             clearance=gripper.pregrasp_clearance, standoff=standoff)
         kept = [dataclasses.replace(g, support_clearance=float(c))
                 for g, c in zip(kept, clearances)]
         drop(clearances < gripper.support_clearance, Rejection.SUPPORT)
         check_deadline(end, STAGE)
-    if kept and params.obstacles:
-        drop([_meets_obstacle(g, params.obstacles, gripper, standoff, end) for g in kept],
+    obstacles = scene.collision_geometries()
+    if kept and obstacles:
+        drop([_meets_obstacle(g, obstacles, gripper, standoff, end) for g in kept],
              Rejection.OBSTACLE)
     if kept and params.approach_direction is not None:
         angles = approach_angles(_poses(kept)[1], params.approach_direction)
         kept = [dataclasses.replace(g, approach_angle=float(a)) for g, a in zip(kept, angles)]
         drop(angles > params.max_approach_angle + tolerances.ANGLE_SLACK, Rejection.APPROACH)
-    context = weight.weight_context(evaluated.graspable, params)
+    context = weight.weight_context(scene.graspable, params, scene.support)
     check_deadline(end, STAGE)
     if kept:
         forces = weight.min_grip_forces(kept, context, gripper, params, deadline=end)
@@ -204,7 +233,7 @@ def select_grasps(evaluated, gripper, params=None, timeout=None):
         # Rank by robustness: score the leading candidates by weight margin, the others rank
         # after them (NaN counts as -1).
         lead = _order(kept, _ranking_values(kept, 'margin'))[:max(params.robust_candidates, 1)]
-        kept = _with_robustness(kept, lead, evaluated, gripper, params, context, end)
+        kept = _with_robustness(kept, lead, scene, gripper, params, context, end)
     values = _ranking_values(kept, params.metric)
     order = _order(kept, values) if kept else []
     ranked = [dataclasses.replace(kept[i], quality=float(values[i]),
@@ -229,7 +258,7 @@ def select_grasps(evaluated, gripper, params=None, timeout=None):
         head = ranked[:params.max_grasps]
         missing = [i for i, g in enumerate(head) if not math.isfinite(g.robustness)]
         if missing:
-            head = _with_robustness(head, missing, evaluated, gripper, params, context, end)
+            head = _with_robustness(head, missing, scene, gripper, params, context, end)
             values = _ranking_values(head, 'robust')
             head = [dataclasses.replace(head[i], quality=float(values[i]))
                     for i in _order(head, values)]
@@ -237,7 +266,7 @@ def select_grasps(evaluated, gripper, params=None, timeout=None):
     if ranked and params.metric != 'robust' and params.robust_candidates > 0:
         # Reported, not ranked by: the robustness of the first returned grasps.
         lead = list(range(min(params.robust_candidates, params.max_grasps, len(ranked))))
-        ranked = _with_robustness(ranked, lead, evaluated, gripper, params, context, end)
+        ranked = _with_robustness(ranked, lead, scene, gripper, params, context, end)
     counts['suppressed'] = before - len(ranked)
     grasps = [dataclasses.replace(g, rank=rank)
               for rank, g in enumerate(ranked[:params.max_grasps], start=1)]
@@ -247,4 +276,4 @@ def select_grasps(evaluated, gripper, params=None, timeout=None):
     return dataclasses.replace(evaluated, grasps=grasps, counts=counts, timings=timings,
                                verdicts=verdicts, mass=context.mass,
                                center_of_mass=context.center_of_mass,
-                               gravity=context.gravity, warning=context.warning)
+                               gravity=context.gravity, warning=context.warning, scene=scene)

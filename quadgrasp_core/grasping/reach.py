@@ -11,8 +11,9 @@ frame; +z is the approach direction (palm towards object), +y the closing direct
 pad at -y towards the pad at +y), x = y cross z. The boxes of the pads, fingers and palm in the
 gripper frame are listed in ``support``.
 
-The rules live in ``support`` (the support plane and the gripper's clearance above it) and
-``approach`` (approach cone, approach path, stroke margin); this module gathers their names.
+The rules live in ``support`` (the gripper's clearance above the support plane,
+``scene.SupportPlane``) and ``approach`` (approach cone, approach path, stroke margin); this
+module gathers their names.
 
 The approach path is the straight translation along +z from the pre-grasp pose, ``standoff``
 metres back along -z, to the grasp pose, with the gripper open at ``width + 2 * clearance``
@@ -25,9 +26,10 @@ from quadgrasp_core.grasping.approach import (
     DEFAULT_STANDOFF, path_collides, path_collisions, PATH_PARTS, stroke_ok,
     within_approach_cone)
 from quadgrasp_core.grasping.support import (
-    DEFAULT_SUPPORT_MARGIN, gripper_box_corners, GRIPPER_PARTS, lowest_support_plane,
-    path_support_clearances, support_clearances, support_ok, support_plane_from_coefficients,
-    SupportPlane)
+    DEFAULT_SUPPORT_MARGIN, gripper_box_corners, GRIPPER_PARTS, path_support_clearances,
+    support_clearances, support_ok)
+from quadgrasp_core.scene import lowest_support_plane, support_plane_from_coefficients
+from quadgrasp_core.scene import SupportPlane
 
 __all__ = ['DEFAULT_APPROACH_CONE', 'DEFAULT_PREGRASP_CLEARANCE', 'DEFAULT_STANDOFF',
            'DEFAULT_SUPPORT_MARGIN', 'GRIPPER_PARTS', 'PATH_PARTS', 'Box', 'SupportPlane',

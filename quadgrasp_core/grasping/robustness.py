@@ -23,7 +23,10 @@ fingers of a coupled gripper do):
    ``SAMPLE_MESH_RESOLUTION``, always the mesh model) are in contact with a positive area and
    a finite, positive e_n (of ``params.e_n_model``);
 3. neither finger (with its closing sweep) nor the palm (with its approach corridor) meets
-   the mesh (``ObjectGeometry.collides``, the planner's collision model);
+   the mesh (``ObjectGeometry.collides``, the planner's collision model), and no gripper part
+   meets the scene's obstacles (``Scene.collision_geometries``: fingers at the sample's touch
+   width, the palm with the standoff corridor behind it, as ``ranking`` checks the nominal
+   pose). A sample pushed into an obstacle fails, so grasps near one lose robustness;
 4. the contacts hold the weight over the gravity cone at ``gripper.grip_force`` with the
    sample's friction (``weight.contact_grip_forces``, coupled fingers), the patches' e_n and
    centroids, after re-seating: the two centroids are moved onto their common normal line
@@ -52,9 +55,11 @@ import math
 import time
 
 import numpy as np
-from quadgrasp_core.errors import PlanningTimeout
+from quadgrasp_core.errors import ParameterError, PlanningTimeout
 from quadgrasp_core.grasping import weight
 from quadgrasp_core.grasping.contact.patches import e_n_field, usable_pairs
+from quadgrasp_core.grasping.ranking import standoff_of
+from quadgrasp_core.scene import Scene
 from scipy.spatial.transform import Rotation
 
 #: Samples between two deadline checks in the per-sample collision loop.
@@ -88,7 +93,7 @@ def sample_perturbations(grasp, params):
     return offsets, Rotation.from_rotvec(turns).as_matrix(), factors
 
 
-def robustness(grasps, graspable, gripper, params, context, deadline=math.inf):
+def robustness(grasps, scene, gripper, params, context, deadline=math.inf):
     """
     Return (k,) float64 in [0, 1]: the fraction of perturbed samples under which each grasp holds.
 
@@ -96,11 +101,12 @@ def robustness(grasps, graspable, gripper, params, context, deadline=math.inf):
     ----------
     grasps : sequence of results.Grasp
         The grasps to score (mesh frame; their ``position`` is the grasp centre at touch).
-    graspable : objects.GraspableObject
-        The object they were planned on (its ``geometry`` and ``mesh_contact``).
+    scene : scene.Scene
+        The scene they were planned in: its target (``geometry``, ``mesh_contact``) and the
+        geometry no gripper part may meet (``collision_geometries``).
     gripper : gripper.Gripper
         The gripper (stroke, pads, collision boxes, ``grip_force``, friction).
-    params : results.PlanParams
+    params : params.PlanParams
         ``robust_samples``, ``position_sigma``, ``angle_sigma``, ``friction_sigma``, ``seed``,
         ``e_n_model`` and ``friction_edges``.
     context : weight.WeightContext
@@ -115,12 +121,14 @@ def robustness(grasps, graspable, gripper, params, context, deadline=math.inf):
         Passing samples / ``params.robust_samples`` (see the module docstring).
 
     """
+    if not isinstance(scene, Scene):
+        raise ParameterError(f'scene must be a scene.Scene, got {type(scene).__name__}')
     grasps = list(grasps)
     scores = np.zeros(len(grasps))
     for start in range(0, len(grasps), BATCH_GRASPS):
         _check(deadline)
         batch = grasps[start:start + BATCH_GRASPS]
-        passed = _passing(batch, graspable, gripper, params, context, deadline)
+        passed = _passing(batch, scene, gripper, params, context, deadline)
         scores[start:start + len(batch)] = passed.mean(axis=1)
     return scores
 
@@ -132,8 +140,9 @@ def _check(deadline):
                               'robust_candidates / robust_samples')
 
 
-def _passing(batch, graspable, gripper, params, context, deadline):
+def _passing(batch, scene, gripper, params, context, deadline):
     """Return (b, s) bool: which samples of each grasp of a batch pass (module docstring)."""
+    graspable = scene.graspable
     s = params.robust_samples
     b = len(batch)
     offsets, turns, factors = zip(*(sample_perturbations(g, params) for g in batch))
@@ -180,13 +189,18 @@ def _passing(batch, graspable, gripper, params, context, deadline):
         ok[rows[~touching]] = False
     _check(deadline)
 
-    # 3. Fingers and palm (per sample; the cheapest first: only samples still passing).
+    # 3. Fingers and palm against the object, then the obstacles (per sample; the cheapest
+    # first: only samples still passing).
     geometry = graspable.geometry
+    obstacles = scene.collision_geometries()
+    standoff = standoff_of(gripper, params)
     for count, row in enumerate(np.flatnonzero(ok)):
         if count % CHECK_EVERY == 0:
             _check(deadline)
-        if geometry.collides(gripper, closed['position'][row], rotations[row], width[row],
-                             clearance=d):
+        pose = (gripper, closed['position'][row], rotations[row], width[row])
+        if geometry.collides(*pose, clearance=d) or any(
+                obstacle.collides(*pose, clearance=0.0, approach_length=standoff)
+                for obstacle in obstacles):
             ok[row] = False
     _check(deadline)
 

@@ -2,10 +2,11 @@
 The support plane: the table under the object and the gripper's clearance above it (no ROS).
 
 Part of the executable-grasp rules (``reach`` gathers them; see
-``docs/executable_grasps.md`` for the rules and their defaults). ``SupportPlane`` is the plane;
-``gripper_box_corners`` the corners of the pads, fingers and palm of a grasp pose;
-``support_clearances`` and ``path_support_clearances`` the height of the lowest corner above the
-plane (at a pose, and exactly over the whole approach and closing); ``support_ok`` the margin.
+``docs/executable_grasps.md`` for the rules and their defaults). The plane itself is a scene
+input (``scene.SupportPlane``); ``gripper_box_corners`` gives the corners of the pads, fingers
+and palm of a grasp pose; ``support_clearances`` and ``path_support_clearances`` the height of
+the lowest corner above the plane (at a pose, and exactly over the whole approach and
+closing); ``support_ok`` the margin.
 
 Conventions (those of ``gripper.py``): SI units; a grasp pose is ``position`` (3,) metres and
 ``rotation`` (3, 3) float64 whose columns are the gripper x, y, z axes in the object (mesh)
@@ -22,19 +23,15 @@ the pad faces), in the gripper frame:
   [palm_z - palm_thickness, palm_z].
 """
 
-import dataclasses
-import math
-
 import numpy as np
-from quadgrasp_core import tolerances
 from quadgrasp_core.errors import ParameterError
 from quadgrasp_core.grasping.approach import DEFAULT_PREGRASP_CLEARANCE, DEFAULT_STANDOFF
-from quadgrasp_core.grasping.arrays import check_finite, float_array, one_rotation, per_grasp
-from quadgrasp_core.grasping.arrays import poses, scalar, unit_vector3, vector3
+from quadgrasp_core.grasping.arrays import check_finite, float_array, per_grasp
+from quadgrasp_core.grasping.arrays import poses, scalar
+from quadgrasp_core.scene import SupportPlane
 
-__all__ = ['DEFAULT_SUPPORT_MARGIN', 'GRIPPER_PARTS', 'SupportPlane', 'gripper_box_corners',
-           'lowest_support_plane', 'path_support_clearances', 'support_clearances',
-           'support_ok', 'support_plane_from_coefficients']
+__all__ = ['DEFAULT_SUPPORT_MARGIN', 'GRIPPER_PARTS', 'gripper_box_corners',
+           'path_support_clearances', 'support_clearances', 'support_ok']
 
 #: Least clearance, metres, of every gripper corner above the support plane along the whole
 #: motion (table-plane fit error of a depth camera plus arm positioning error: a few mm).
@@ -46,218 +43,6 @@ GRIPPER_PARTS = ('pad_-y', 'pad_+y', 'finger_-y', 'finger_+y', 'palm')
 # Corner k of a box has the bits (k >> 2, k >> 1, k) & 1 along (x, y, z): 0 = low, 1 = high.
 _CORNER_BITS = np.array([[(k >> 2) & 1, (k >> 1) & 1, k & 1] for k in range(8)],
                         dtype=np.float64)
-
-
-# ---- support plane -----------------------------------------------------------------------
-
-def _plane_coefficients(coefficients):
-    """Return checked (4,) coefficients and whether they are all zero."""
-    array = float_array('support plane coefficients', coefficients)
-    if array.shape != (4,):
-        raise ParameterError('support plane coefficients must be (a, b, c, d) of '
-                             f'a x + b y + c z + d = 0, shape (4,), got shape {array.shape}')
-    if not np.all(np.isfinite(array)):
-        raise ParameterError(f'support plane coefficients {tuple(array.tolist())} must be '
-                             'finite (no NaN or inf)')
-    return array, not np.any(array)
-
-
-@dataclasses.dataclass(frozen=True)
-class SupportPlane:
-    """
-    The plane the object rests on (a table): points p with ``normal . p + offset = 0``.
-
-    Build it with ``SupportPlane(normal, offset)`` or ``SupportPlane.from_coefficients``; the
-    normal is made unit length (and the offset divided by the same length) on creation.
-
-    Attributes
-    ----------
-    normal : tuple of 3 float, unit
-        Plane normal, pointing into free space (away from the table, e.g. (0, 0, 1)).
-    offset : float, metres
-        ``d`` of the unit-normal equation: the plane is at distance ``-offset`` from the
-        origin along ``normal``.
-
-    """
-
-    normal: tuple
-    offset: float
-
-    def __post_init__(self):
-        """Check and normalise the coefficients; raise ``ParameterError`` for bad ones."""
-        normal = float_array('support plane normal', self.normal)
-        if normal.shape != (3,):
-            raise ParameterError(
-                f'support plane normal must have shape (3,), got {normal.shape}')
-        offset = float_array('support plane offset', self.offset)
-        if offset.shape != ():
-            raise ParameterError(
-                f'support plane offset must be a single number, got shape {offset.shape}')
-        coefficients, all_zero = _plane_coefficients(np.append(normal, offset))
-        if all_zero:
-            raise ParameterError(
-                'support plane coefficients are all zero: that is no plane; send the normal '
-                '(a, b, c) pointing into free space and d, e.g. (0, 0, 1, -table_height), or '
-                'use support_plane_from_coefficients, which reads all zeros as "no plane"')
-        scaled = coefficients / np.max(np.abs(coefficients))  # no overflow for huge values
-        length = math.sqrt(float(scaled[:3] @ scaled[:3]))
-        if length < tolerances.PLANE_MIN_RELATIVE_NORMAL:
-            raise ParameterError(
-                f'support plane coefficients {tuple(coefficients.tolist())}: the normal '
-                '(a, b, c) is zero (or negligible next to d), so a x + b y + c z + d = 0 has no '
-                'point; send the normal pointing into free space, e.g. (0, 0, 1, '
-                '-table_height), or all zeros for no support plane')
-        scaled = scaled / length
-        object.__setattr__(self, 'normal', tuple(float(v) for v in scaled[:3]))
-        object.__setattr__(self, 'offset', float(scaled[3]))
-
-    @classmethod
-    def from_coefficients(cls, coefficients):
-        """
-        Return the plane a x + b y + c z + d = 0 of ``coefficients`` (a, b, c, d).
-
-        (a, b, c) is the normal pointing into free space (any non-zero length). Raises
-        ``ParameterError`` for NaN or inf, for all zeros (see
-        ``support_plane_from_coefficients``) and for a zero normal with non-zero d.
-        """
-        array, _ = _plane_coefficients(coefficients)
-        return cls(tuple(array[:3].tolist()), float(array[3]))
-
-    @property
-    def normal_vector(self):
-        """Return the unit normal as a (3,) float64 array (a copy)."""
-        return np.array(self.normal, dtype=np.float64)
-
-    @property
-    def coefficients(self):
-        """Return (a, b, c, d) with unit (a, b, c) as a (4,) float64 array."""
-        return np.array(self.normal + (self.offset,), dtype=np.float64)
-
-    @property
-    def point(self):
-        """Return the point of the plane nearest the origin, (3,) float64, metres."""
-        return -self.offset * self.normal_vector
-
-    def signed_distances(self, points):
-        """
-        Return the signed distances of points above the plane (positive in free space).
-
-        Parameters
-        ----------
-        points : (..., 3) float64, metres
-            Points in the frame of the plane.
-
-        Returns
-        -------
-        (...) float64, metres
-
-        """
-        points = float_array('points', points)
-        if points.ndim == 0 or points.shape[-1] != 3:
-            raise ParameterError(f'points must have shape (..., 3), got {points.shape}')
-        return points @ self.normal_vector + self.offset
-
-    def transformed(self, translation, rotation):
-        """
-        Return this plane moved by the rigid motion p' = rotation @ p + translation.
-
-        Use it to change frames: when the plane is given in frame A and ``rotation``,
-        ``translation`` map A coordinates to B coordinates, the result is the plane in B.
-        With the mesh pose (t, R) in the header frame (p_header = R p_mesh + t) the plane of
-        the header frame goes to the mesh frame with ``expressed_in(t, R)``, which is
-        ``transformed(-R.T @ t, R.T)``.
-
-        Parameters
-        ----------
-        translation : (3,) float64, metres
-            Where the motion takes the origin.
-        rotation : (3, 3) float64
-            Proper rotation matrix of the motion.
-
-        Returns
-        -------
-        SupportPlane
-            Normal ``rotation @ n``, offset ``d - (rotation @ n) . translation``.
-
-        """
-        translation = vector3('translation', translation)
-        rotation = one_rotation('rotation', rotation)
-        normal = rotation @ self.normal_vector
-        return SupportPlane(tuple(normal.tolist()), self.offset - float(normal @ translation))
-
-    def expressed_in(self, frame_position, frame_rotation):
-        """
-        Return this plane in the coordinates of a frame whose pose in the current frame is given.
-
-        Parameters
-        ----------
-        frame_position : (3,) float64, metres
-            Origin of the new frame in the current frame (e.g. the mesh position in the
-            header frame).
-        frame_rotation : (3, 3) float64
-            Axes of the new frame as columns, in the current frame.
-
-        Returns
-        -------
-        SupportPlane
-
-        """
-        frame_position = vector3('frame_position', frame_position)
-        frame_rotation = one_rotation('frame_rotation', frame_rotation)
-        return self.transformed(-frame_rotation.T @ frame_position, frame_rotation.T)
-
-
-def support_plane_from_coefficients(coefficients):
-    """
-    Return the ``SupportPlane`` of (a, b, c, d), or None when the coefficients mean "no plane".
-
-    All four zero, or an empty sequence (an unset message field or ROS parameter), mean no
-    support plane. Otherwise as ``SupportPlane.from_coefficients``: NaN, inf and a zero normal
-    with non-zero d raise ``ParameterError``.
-
-    Parameters
-    ----------
-    coefficients : (4,) or (0,) float64
-        a x + b y + c z + d = 0, (a, b, c) pointing into free space, metres for d / |(a, b, c)|.
-
-    Returns
-    -------
-    SupportPlane or None
-
-    """
-    array = float_array('support plane coefficients', coefficients)
-    if array.shape == (0,):
-        return None
-    array, all_zero = _plane_coefficients(array)
-    if all_zero:
-        return None
-    return SupportPlane.from_coefficients(array)
-
-
-def lowest_support_plane(vertices, up=(0.0, 0.0, 1.0)):
-    """
-    Return the plane normal to ``up`` through the lowest vertex: the object resting on a table.
-
-    Parameters
-    ----------
-    vertices : (n, 3) float64, metres, n >= 1
-        Object vertices (mesh frame).
-    up : (3,) float64
-        Direction of free space, any non-zero length; default +z (a horizontal table under a
-        z-up mesh).
-
-    Returns
-    -------
-    SupportPlane
-        Normal ``up`` (unit), touching the vertex with the least ``vertex . up``.
-
-    """
-    vertices = float_array('vertices', vertices)
-    if vertices.ndim != 2 or vertices.shape[1] != 3 or len(vertices) == 0:
-        raise ParameterError(f'vertices must have shape (n, 3), n >= 1, got {vertices.shape}')
-    check_finite('vertices', vertices)
-    up = unit_vector3('up', up)
-    return SupportPlane(tuple(up.tolist()), -float((vertices @ up).min()))
 
 
 # ---- gripper corners and support clearance -----------------------------------------------

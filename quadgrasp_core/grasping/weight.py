@@ -61,8 +61,13 @@ class WeightContext:
         return self.mass * STANDARD_GRAVITY
 
 
-def weight_context(graspable, params):
-    """Return the ``WeightContext`` of a request (``params``: ``results.PlanParams``)."""
+def weight_context(graspable, params, support=None):
+    """
+    Return the ``WeightContext`` of a request.
+
+    ``params``: ``params.PlanParams``; ``support``: the scene's ``SupportPlane`` or None
+    (gravity against its normal when ``params.gravity`` is None).
+    """
     warning = ''
     if params.mass is None or params.center_of_mass is None:
         try:
@@ -79,8 +84,8 @@ def weight_context(graspable, params):
            if params.center_of_mass is not None else np.asarray(props.center_of_mass))
     if params.gravity is not None:
         gravity = np.asarray(params.gravity, dtype=np.float64)
-    elif params.support_plane is not None:
-        gravity = -np.asarray(params.support_plane.normal, dtype=np.float64)
+    elif support is not None:
+        gravity = -np.asarray(support.normal, dtype=np.float64)
     else:
         gravity = np.array([0.0, 0.0, -1.0])
     directions = holding.gravity_directions(gravity, params.gravity_cone,

@@ -182,27 +182,32 @@ def _canonical(value):
     raise DatabaseError(f'setting of type {type(value).__name__} has no canonical form')
 
 
-def settings_dict(params, decomposition=None):
+def settings_dict(params, decomposition=None, support=None, obstacles=()):
     """
     Return the canonical settings of a plan: every PlanParams and DecompositionParams field.
 
     Parameters
     ----------
-    params : grasping.results.PlanParams
+    params : grasping.params.PlanParams
         In the mesh frame. ``gravity`` None is replaced by what the planner uses (against the
         support plane's normal, else -z), so both spellings give the same settings.
     decomposition : decomposition.DecompositionParams, optional
         None: the defaults (what ``GraspableObject.from_mesh`` uses without parameters).
+    support : scene.SupportPlane or None
+        The scene's support plane (mesh frame), stored under ``support_plane``.
+    obstacles : tuple of scene.Obstacle
+        The scene's obstacles, stored by content under ``obstacles`` (absent when none, so
+        the hashes of stored plans stay).
 
     """
     from quadgrasp_core.decomposition import DecompositionParams
-    plan = {f.name: _canonical(getattr(params, f.name)) for f in dataclasses.fields(params)
-            if f.name != 'obstacles'}
-    if params.obstacles:  # by content; absent when none (the hashes of stored plans stay)
-        plan['obstacles'] = [obstacle.digest for obstacle in params.obstacles]
+    plan = {f.name: _canonical(getattr(params, f.name)) for f in dataclasses.fields(params)}
+    plan['support_plane'] = _canonical(support)
+    if obstacles:
+        plan['obstacles'] = [obstacle.digest for obstacle in obstacles]
     if params.gravity is None:
-        gravity = ((0.0, 0.0, -1.0) if params.support_plane is None
-                   else tuple(-float(v) for v in params.support_plane.normal))
+        gravity = ((0.0, 0.0, -1.0) if support is None
+                   else tuple(-float(v) for v in support.normal))
         plan['gravity'] = _canonical(gravity)
     return {'plan': plan,
             'decomposition': _canonical(decomposition or DecompositionParams())}
@@ -214,9 +219,9 @@ def _digest(document):
     return hashlib.blake2b(text.encode('utf-8'), digest_size=16).hexdigest()
 
 
-def settings_hash(params, decomposition=None):
-    """Return the hash of ``settings_dict(params, decomposition)`` (32 hex digits)."""
-    return _digest(settings_dict(params, decomposition))
+def settings_hash(params, decomposition=None, support=None, obstacles=()):
+    """Return the hash of ``settings_dict(...)`` of the same arguments (32 hex digits)."""
+    return _digest(settings_dict(params, decomposition, support, obstacles))
 
 
 def gripper_hash(gripper):
@@ -224,9 +229,10 @@ def gripper_hash(gripper):
     return _digest(_canonical(gripper.to_dict()))
 
 
-def plan_key(params, gripper, decomposition=None):
+def plan_key(params, gripper, decomposition=None, support=None, obstacles=()):
     """Return ``(gripper name, gripper hash, settings hash)``: the key of a plan of an object."""
-    return gripper.name, gripper_hash(gripper), settings_hash(params, decomposition)
+    return gripper.name, gripper_hash(gripper), settings_hash(params, decomposition, support,
+                                                              obstacles)
 
 
 # ---- what a lookup returns ----
@@ -609,14 +615,15 @@ class GraspDatabase:
 # ---- the node's hook ----
 
 def serve_from_database(database, request, settings, gripper, params, outcome,
-                        topic_digest=None):
+                        topic_digest=None, support=None):
     """
     Fill ``outcome`` from the database when it holds this request's plan; return True if so.
 
     The request's mesh (its content hash), else its ``object_id``, else the topic mesh's hash
     (``topic_digest``) is looked up with the request's gripper (``gripper``: the settings'
     with the request's overrides) and settings (``params``: the request's PlanParams in the
-    mesh frame, as ``GraspService._plan`` builds them; ``settings.decomposition``). The
+    mesh frame, as ``GraspService._plan`` builds them, ``support`` its support plane in the
+    mesh frame, the request's obstacles; ``settings.decomposition``). The
     outcome's result is the ``StoredPlan`` (grasps in the mesh frame: the response adapter
     applies ``mesh_pose``), its message ends with ``(from database)`` and ``cache_hit`` is
     True.
@@ -630,7 +637,7 @@ def serve_from_database(database, request, settings, gripper, params, outcome,
         names.append(request.object_id)
     if request.vertices is None and not request.object_id and topic_digest:
         names.append(topic_digest)
-    key = settings_hash(params, settings.decomposition)
+    key = settings_hash(params, settings.decomposition, support, request.obstacles)
     for name in names:
         plan = database.lookup(name, gripper, key)
         if plan is None:

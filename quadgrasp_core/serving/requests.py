@@ -1,6 +1,9 @@
 """
 The ROS-free request and outcome of one plan (``msg_adapters.services`` converts the messages).
 
+A request carries the scene inputs besides the object (support plane, obstacles) as
+``scene`` values; the service builds the ``scene.Scene`` once the object is prepared.
+
 ``Outcome`` numbers equal the RESULT_* constants of ``PlanGrasps.srv`` (a test checks it).
 """
 
@@ -57,8 +60,9 @@ class PlanRequest:
     n_faces, n_vertices : int
         Size of the inline mesh as the message announced it (checked against the limits before
         the arrays are converted).
-    support_plane : (4,) float tuple or None
-        Plane coefficients a, b, c, d in the request's frame; None: the settings'.
+    support_plane : scene.SupportPlane or None
+        The support plane of the request's scene, in the request's frame (the service brings
+        it into the mesh frame: ``serving.context``); None: the settings'.
     approach_direction : (3,) float tuple or None
         In the request's frame; None: the settings'.
     max_approach_angle : float, radians, or None
@@ -71,9 +75,10 @@ class PlanRequest:
         In the request's frame; None: against the support plane's normal, else the settings'.
     metric : str or None
         Ranking metric; None: the settings'.
-    obstacles : tuple of (vertices (n, 3) float64 m, faces (m, 3) int64)
-        Geometry the gripper must not touch at the grasp or along its approach, in the MESH
-        frame (the adapter moves them there: ``msg_adapters.moveit.obstacle_parts``); ().
+    obstacles : tuple of scene.Obstacle
+        The obstacles of the request's scene: geometry the gripper must not touch at the grasp,
+        along its approach or in the robustness samples, in the MESH frame (the adapter moves
+        them there: ``msg_adapters.moveit.obstacle_meshes``); ().
     cancel : threading.Event or None
         Set by the caller to give up on the request: the plan stops at its next check (about
         10 ms; a decomposition in flight finishes on its worker and stays cached) and the

@@ -1,0 +1,253 @@
+"""
+Planner settings: ``PlanParams`` (validated on creation; ``ParameterError`` when bad).
+
+Settings only: what the planner works on (objects, support plane, obstacles) is the
+``scene.Scene``. ``CANDIDATE_FIELDS`` are the fields that change the object-frame candidates
+(a plan cache keeps candidates under them and the scene's support plane); the others only
+select and rank them.
+"""
+
+import dataclasses
+import math
+
+import numpy as np
+from quadgrasp_core import tolerances
+from quadgrasp_core.decomposition.surfaces import SurfaceType
+from quadgrasp_core.errors import ParameterError
+from quadgrasp_core.grasping.results import EPSILON_METRICS, RANKING_METRICS
+
+#: PlanParams fields that change the candidates (the object-frame part of a plan); the others
+#: only select and rank them. The scene's support plane changes them too (it adds the top-down
+#: support postures, ``postures.support_postures``): a plan cache keys candidates by both.
+CANDIDATE_FIELDS = ('min_quality', 'surface_types', 'max_curvature', 'epsilon_metric',
+                    'contact_model', 'e_n_model', 'friction_edges', 'standoff', 'surface_postures')
+
+
+@dataclasses.dataclass(frozen=True)
+class PlanParams:
+    """
+    Parameters of ``plan_grasps`` (validated on creation; ``ParameterError`` when bad).
+
+    Attributes
+    ----------
+    max_grasps : int
+        Largest number of grasps returned (>= 1).
+    min_quality : float
+        Smallest quality (epsilon, >= 0) of a returned grasp; 0.0: only force closure needed.
+    surface_types : frozenset of SurfaceType or None
+        Region types to plan on; None: all of ``postures.GRASPABLE_TYPES``.
+    max_curvature : float, 1/m
+        Curvature threshold of regions and contacts (200 1/m: radius 5 mm).
+    metric : str
+        Ranking metric, one of ``RANKING_METRICS``: ``'robust'`` (default: the best predictor
+        of physical success in bench/results/physics.md, Spearman 0.57 against 0.53 for the
+        epsilons, rank-1 held on all 17 objects that fit), ``'l1'``, ``'linf'`` or
+        ``'margin'``; all are reported.
+    contact_model : str
+        ``'mesh'`` (sample the actual mesh under the pad) or ``'analytic'`` (from the quadric
+        of the region under the pad centre). With ``'analytic'``, a pad whose centre lands on
+        a region without a closed form (a type other than plane, ellipsoid and elliptic
+        cylinder, or a non-convex one: the opposite pad of a plane posture, patch postures on
+        other types) gets the mesh model instead; its patch says so (``method = 'mesh'``).
+    e_n_model : str
+        ``'stress'`` (e_n of the Winkler stress, the paper) or ``'ciocarlie'`` (8/15 sqrt(ab),
+        the baseline).
+    friction_edges : int
+        Edges of the linearised friction ellipsoid per contact (>= 3), see ``wrenches.py``.
+    standoff : float, metres, or None
+        Distance back along the approach axis from which the open gripper travels to the
+        grasp (the approach path checked for collisions); None: the larger of 0.1 m
+        (``reach.DEFAULT_STANDOFF``) and the gripper's ``finger_depth``.
+    approach_direction : (3,) float64 unit or None
+        Preferred approach direction in the mesh frame; None: any.
+    max_approach_angle : float, radians, in [0, pi]
+        Largest angle between a grasp's approach axis and ``approach_direction``.
+    surface_postures : bool
+        Also sample the surface postures (``postures.surface_postures``: a pad laid on points
+        of every convex region, an extension beyond the paper); False: the quadric postures
+        and their documented extensions only.
+    keep_twins : bool
+        False: of two grasps that differ by a half turn about the approach axis (the same
+        pads of a symmetric gripper) only the better ranked is returned; True keeps both.
+    min_separation : float, metres; min_separation_angle : float, radians
+        Non-maximum suppression: no returned grasp lies within both of a better one
+        (0 disables it).
+    mass : float, kg, or None
+        Object mass; None: volume x ``density`` (of the closed mesh).
+    density : float, kg/m^3
+        Density used when ``mass`` is None.
+    center_of_mass : (3,) float64, metres, or None
+        Centre of mass in the mesh frame; None: the closed mesh's volume centroid.
+    gravity : (3,) float64 unit or None
+        Direction of gravity in the mesh frame; None: against the scene's support plane
+        normal when there is one, else -z.
+    gravity_cone : float, radians, in [0, pi / 2)
+        The grasp must hold the weight for every gravity direction within this angle of
+        ``gravity`` (the tilt of lifting and moving).
+    robust_candidates : int
+        Grasps whose robustness is estimated (>= 0): with ``metric='robust'`` the leading
+        candidates by weight margin (ranked by it), else the first returned grasps (reported).
+    robust_samples : int
+        Perturbations per candidate for the robustness (>= 1).
+    position_sigma : float, metres; angle_sigma : float, radians; friction_sigma : float
+        Standard deviations of the object pose and of the friction coefficient (relative)
+        in the robustness samples.
+    seed : int
+        Seed of the robustness samples (same seed, same result).
+
+    """
+
+    max_grasps: int = 10
+    min_quality: float = 0.0
+    surface_types: object = None
+    max_curvature: float = 200.0
+    metric: str = 'robust'
+    contact_model: str = 'mesh'
+    e_n_model: str = 'stress'
+    friction_edges: int = 8
+    standoff: object = None
+    approach_direction: object = None
+    max_approach_angle: float = math.pi
+    keep_twins: bool = False
+    surface_postures: bool = True
+    min_separation: float = 0.01
+    min_separation_angle: float = math.radians(15.0)
+    mass: object = None
+    density: float = 500.0
+    center_of_mass: object = None
+    gravity: object = None
+    gravity_cone: float = math.radians(10.0)
+    robust_candidates: int = 10
+    robust_samples: int = 16
+    position_sigma: float = 0.002
+    angle_sigma: float = math.radians(2.0)
+    friction_sigma: float = 0.1
+    seed: int = 0
+
+    @property
+    def epsilon_metric(self):
+        """Return the epsilon variant computed for every candidate (``'l1'`` or ``'linf'``)."""
+        return self.metric if self.metric in EPSILON_METRICS else 'l1'
+
+    def candidate_key(self):
+        """Return the fields that change the candidates (``CANDIDATE_FIELDS``), as a tuple."""
+        return tuple(getattr(self, name) for name in CANDIDATE_FIELDS)
+
+    def __post_init__(self):
+        """Validate every field and normalise ``surface_types`` to a frozenset."""
+        if (isinstance(self.max_grasps, bool) or not isinstance(self.max_grasps, (int, np.integer))
+                or self.max_grasps < 1):
+            raise ParameterError(f'max_grasps must be an integer >= 1, got {self.max_grasps!r}')
+        object.__setattr__(self, 'max_grasps', int(self.max_grasps))
+        if not _finite_number(self.min_quality) or self.min_quality < 0.0:
+            raise ParameterError(f'min_quality must be a finite number >= 0, got '
+                                 f'{self.min_quality!r}')
+        if not _finite_number(self.max_curvature) or self.max_curvature <= 0.0:
+            raise ParameterError(f'max_curvature must be a finite number > 0 (1/m), got '
+                                 f'{self.max_curvature!r}')
+        if self.metric not in RANKING_METRICS:
+            raise ParameterError(f'metric must be one of {RANKING_METRICS}, got {self.metric!r}')
+        if self.contact_model not in ('mesh', 'analytic'):
+            raise ParameterError(f"contact_model must be 'mesh' or 'analytic', got "
+                                 f'{self.contact_model!r}')
+        if self.e_n_model not in ('stress', 'ciocarlie'):
+            raise ParameterError(f"e_n_model must be 'stress' or 'ciocarlie', got "
+                                 f'{self.e_n_model!r}')
+        if (isinstance(self.friction_edges, bool)
+                or not isinstance(self.friction_edges, (int, np.integer))
+                or not 3 <= self.friction_edges <= 32):
+            raise ParameterError(f'friction_edges must be an integer in [3, 32], got '
+                                 f'{self.friction_edges!r}')
+        object.__setattr__(self, 'friction_edges', int(self.friction_edges))
+        if self.surface_types is not None:
+            object.__setattr__(self, 'surface_types', _surface_types(self.surface_types))
+        self._check_execution_fields()
+
+    def _check_execution_fields(self):
+        """Validate the fields of grasp execution and weight (issue-10/11 parameters)."""
+        def number(name, lo, hi, lo_open=False, hi_open=False, optional=False):
+            value = getattr(self, name)
+            if value is None and optional:
+                return
+            if not _finite_number(value) or value < lo or value > hi or (
+                    lo_open and value == lo) or (hi_open and value == hi):
+                raise ParameterError(
+                    f'{name} must be a finite number in {"(" if lo_open else "["}{lo:g}, {hi:g}'
+                    f'{")" if hi_open else "]"}, got {value!r}')
+            object.__setattr__(self, name, float(value))
+
+        def integer(name, lo, hi):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not (
+                    lo <= value <= hi):
+                raise ParameterError(f'{name} must be an integer in [{lo}, {hi}], got {value!r}')
+            object.__setattr__(self, name, int(value))
+
+        def vector(name, unit):
+            value = getattr(self, name)
+            if value is None:
+                return
+            try:
+                vec = np.asarray(value, dtype=np.float64).reshape(3)
+            except (TypeError, ValueError):
+                raise ParameterError(f'{name} must be a (3,) vector or None, got {value!r}') \
+                    from None
+            if not np.all(np.isfinite(vec)):
+                raise ParameterError(f'{name} must be finite, got {value!r}')
+            if unit:
+                # Scaled by the largest component first: no overflow for huge components.
+                largest = float(np.max(np.abs(vec)))
+                scaled = vec / largest if largest > 0.0 else vec
+                length = float(np.linalg.norm(scaled))
+                if largest * length < tolerances.ZERO_VECTOR_NORM:
+                    raise ParameterError(f'{name} must be a non-zero vector (or None), got '
+                                         f'{value!r}')
+                vec = scaled / length
+            object.__setattr__(self, name, tuple(float(v) for v in vec))
+
+        number('standoff', 0.0, 2.0, optional=True)
+        vector('approach_direction', unit=True)
+        number('max_approach_angle', 0.0, math.pi)
+        if not isinstance(self.keep_twins, (bool, np.bool_)):
+            raise ParameterError(f'keep_twins must be a bool, got {self.keep_twins!r}')
+        if not isinstance(self.surface_postures, (bool, np.bool_)):
+            raise ParameterError(
+                f'surface_postures must be a bool, got {self.surface_postures!r}')
+        number('min_separation', 0.0, 2.0)
+        number('min_separation_angle', 0.0, math.pi)
+        number('mass', 0.0, 1.0e4, lo_open=True, optional=True)
+        number('density', 0.0, 1.0e5, lo_open=True)
+        vector('center_of_mass', unit=False)
+        vector('gravity', unit=True)
+        number('gravity_cone', 0.0, 0.5 * math.pi, hi_open=True)
+        integer('robust_candidates', 0, 1000)
+        integer('robust_samples', 1, 10000)
+        number('position_sigma', 0.0, 0.1)
+        number('angle_sigma', 0.0, 0.5 * math.pi)
+        number('friction_sigma', 0.0, 1.0)
+        integer('seed', 0, 2 ** 63 - 1)
+
+
+def _surface_types(values):
+    """Return a frozenset of SurfaceType from integral values; ParameterError otherwise."""
+    try:
+        items = list(values)
+    except TypeError:
+        raise ParameterError(f'surface_types must be a collection of SurfaceType values, got '
+                             f'{values!r}') from None
+    types = set()
+    for value in items:
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+            raise ParameterError(
+                f'surface_types must hold integral SurfaceType values (0-10), got {value!r} '
+                f'in {values!r}')
+        try:
+            types.add(SurfaceType(int(value)))
+        except ValueError:
+            raise ParameterError(f'surface_types: {value!r} is no SurfaceType (0-10)') from None
+    return frozenset(types)
+
+
+def _finite_number(value):
+    return (not isinstance(value, bool) and isinstance(value, (int, float, np.floating))
+            and math.isfinite(value))
