@@ -13,7 +13,7 @@ import rclpy
 from rclpy.utilities import get_default_context
 
 # Seconds to wait, after shutdown, for executor threads to leave their callbacks (waiting
-# callbacks notice the shutdown within serving.service.WAIT_SLICE).
+# callbacks notice the shutdown within serving.workers.WAIT_SLICE).
 EXIT_WAIT = 1.0
 
 

@@ -250,8 +250,8 @@ def render_figure(vertices, faces, face_labels=None, region_types=None, grasps=N
         Number of grasps drawn (the first ones of ``grasps``).
     note : str
         Text under the grasp table (e.g. why no grasp was found), wrapped to the panel.
-    support_plane : (4,) float64 or None
-        Coefficients a, b, c, d of the plane the object stands on (mesh frame, metres), drawn
+    support_plane : scene.SupportPlane, (4,) float64 or None
+        The scene's support plane, or its coefficients a, b, c, d (mesh frame, metres), drawn
         as a translucent square; grasps with a finite ``pregrasp_distance`` also get their
         approach drawn (a dotted line from the pre-grasp position to the grasp).
 

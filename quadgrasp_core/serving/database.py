@@ -629,7 +629,7 @@ def serve_from_database(database, request, settings, gripper, params, outcome,
     True.
     """
     from quadgrasp_core.decomposition.meshes import mesh_digest
-    from quadgrasp_core.serving.requests import Outcome
+    from quadgrasp_core.serving.requests import Outcome, success_message
     names = []
     if request.vertices is not None:
         names.append(mesh_digest(request.vertices, request.faces))
@@ -648,11 +648,7 @@ def serve_from_database(database, request, settings, gripper, params, outcome,
         outcome.time_decomposition = 0.0
         if plan.grasps:
             outcome.code = Outcome.SUCCESS
-            outcome.message = (f'{len(plan.grasps)} grasps on '
-                               f'{plan.counts.get("surfaces_graspable", 0)} graspable of '
-                               f'{plan.counts.get("surfaces_found", 0)} surfaces')
-            if plan.warning:
-                outcome.message += f'; warning: {plan.warning}'
+            outcome.message = success_message(len(plan.grasps), plan.counts, plan.warning)
         else:
             outcome.code = (Outcome.NO_SUITABLE_SURFACE
                             if not plan.counts.get('surfaces_graspable', 0)

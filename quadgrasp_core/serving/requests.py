@@ -171,6 +171,13 @@ class PlanOutcome:
         return self.code == Outcome.SUCCESS
 
 
+def success_message(n_grasps, counts, warning=''):
+    """Return the message of a plan with grasps (``counts``: ``PlanResult.counts``)."""
+    message = (f'{n_grasps} grasps on {counts.get("surfaces_graspable", 0)} graspable of '
+               f'{counts.get("surfaces_found", 0)} surfaces')
+    return message + (f'; warning: {warning}' if warning else '')
+
+
 class RequestFailure(Exception):
     """A request that cannot be served, with its ``Outcome`` code and message."""
 

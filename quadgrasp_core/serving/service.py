@@ -56,7 +56,8 @@ from quadgrasp_core.serving.context import mesh_frame_context
 from quadgrasp_core.serving.database import GraspDatabase, serve_from_database
 from quadgrasp_core.serving.memory import is_huge, MemoryRelease
 from quadgrasp_core.serving.requests import Outcome, PlanOutcome, RequestFailure
-from quadgrasp_core.serving.workers import fresh_copy, Workers, WorkersBusy
+from quadgrasp_core.serving.requests import success_message
+from quadgrasp_core.serving.workers import wait_result, Workers, WorkersBusy
 
 # Threads that run decompositions: a new mesh is decomposed while others are planned on.
 DECOMPOSITION_THREADS = 2
@@ -76,10 +77,6 @@ BUSY_RETRY = 1.0
 # A mesh may have at most this many vertices per allowed triangle (max_mesh_faces): a triangle
 # soup has 3; more means unused vertices that would only cost conversion time.
 MAX_VERTICES_PER_FACE = 3
-# Slice, in seconds, in which a waiting request checks whether the service is shutting down.
-WAIT_SLICE = 0.05
-# The same for a request that can be cancelled (``PlanRequest.cancel``): how soon it notices.
-CANCEL_SLICE = 0.01
 # Seconds of a request's budget kept for answering after the work (building the response,
 # logging, the executor's hand-over): the work's own deadline is this much earlier (at most
 # half the budget).
@@ -94,7 +91,7 @@ class GraspService:
     Object and plan caches with their worker threads (see the module docstring).
 
     The constructor starts daemon threads and returns at once. ``shutdown`` stops them and
-    makes waiting requests answer INTERNAL_ERROR ("shutting down") within ``WAIT_SLICE``.
+    makes waiting requests answer INTERNAL_ERROR ("shutting down") within ``workers.WAIT_SLICE``.
     ``on_prepare(label, n_faces, digest)``, when given, is called each time a mesh starts
     being prepared (the node logs it).
     """
@@ -324,7 +321,7 @@ class GraspService:
         outcome.label, outcome.n_faces = source.label, len(source.faces)
         entry, hit = self._entry(source, settings)
         outcome.cache_hit = hit
-        graspable = self._wait(
+        graspable = self._wait_for(
             entry.future, deadline,
             f'the decomposition of the {len(source.faces)}-face mesh took more than '
             f'{timeout:g} s', request.cancel)
@@ -349,8 +346,8 @@ class GraspService:
             job.waiters += 1
         outcome.plan_cache_hit = not fresh and job.done()
         try:
-            evaluated = self._wait(job, deadline + PLAN_GRACE,
-                                   f'planning took more than {timeout:g} s', request.cancel)
+            evaluated = self._wait_for(job, deadline + PLAN_GRACE,
+                                       f'planning took more than {timeout:g} s', request.cancel)
         finally:
             self._leave(job)
         if request.on_candidates is not None:
@@ -364,10 +361,7 @@ class GraspService:
         counts = result.counts
         if result.grasps:
             outcome.code = Outcome.SUCCESS
-            outcome.message = (f'{len(result.grasps)} grasps on {counts["surfaces_graspable"]} '
-                               f'graspable of {counts["surfaces_found"]} surfaces')
-            if result.warning:
-                outcome.message += f'; warning: {result.warning}'
+            outcome.message = success_message(len(result.grasps), counts, result.warning)
         elif counts['surfaces_graspable'] == 0:
             outcome.code = Outcome.NO_SUITABLE_SURFACE
             outcome.message = no_surface_explanation(graspable.regions, params.surface_types,
@@ -448,36 +442,9 @@ class GraspService:
             return planner.evaluate_candidates(scene, gripper, params=params,
                                                timeout=remaining)
 
-    def _wait(self, future, deadline, what, cancel=None):
-        """
-        Return a future's result, raising PlanningTimeout at the deadline or at shutdown.
-
-        ``cancel`` (the request's ``threading.Event`` or None): when set, give up within
-        ``CANCEL_SLICE`` (``RequestFailure`` TIMED_OUT); the caller's ``_leave`` then cancels a
-        plan job no other request waits for.
-        """
-        slice_ = WAIT_SLICE if cancel is None else CANCEL_SLICE
-        while True:
-            remaining = deadline - time.monotonic()
-            if cancel is not None and cancel.is_set():
-                raise RequestFailure(Outcome.TIMED_OUT, 'cancelled by the caller: the work '
-                                     'stopped (a decomposition in flight stays cached)')
-            if remaining <= 0.0:
-                raise PlanningTimeout(what)
-            if self._closing.is_set():
-                raise RequestFailure(Outcome.INTERNAL_ERROR,
-                                     'the node is shutting down; call again after restart')
-            done, _ = concurrent.futures.wait([future], timeout=min(remaining, slice_))
-            if not done:
-                continue
-            if future.cancelled():
-                raise PlanningTimeout(f'{what} (its job was cancelled)')
-            error = future.exception()
-            if error is not None:
-                # A copy: raising the future's own exception would add this request's frames
-                # to its traceback, kept as long as the (cached) future.
-                raise fresh_copy(error)
-            return future.result()
+    def _wait_for(self, future, deadline, what, cancel=None):
+        """Return a future's result (``workers.wait_result``, this service's shutdown flag)."""
+        return wait_result(future, deadline, what, self._closing, cancel)
 
     def shutdown(self):
         """Stop the worker threads; waiting requests answer at once."""

@@ -5,14 +5,23 @@ A job's exception is kept in its future without the frames it was raised through
 that stays cached (a failed decomposition, a timed-out plan) would otherwise keep every local
 of those frames alive (the postures of a plan, the arrays of a mesh). The frames of an
 unexpected error (not a ``QuadgraspError``) are kept as text, a note of the exception.
+``wait_result`` waits for a job's future under a request's deadline, cancel event and the
+service's shutdown.
 """
 
 import concurrent.futures
 import queue
 import threading
+import time
 import traceback
 
-from quadgrasp_core.errors import QuadgraspError
+from quadgrasp_core.errors import PlanningTimeout, QuadgraspError
+from quadgrasp_core.serving.requests import Outcome, RequestFailure
+
+# Slice, in seconds, in which a waiting request checks whether the service is shutting down.
+WAIT_SLICE = 0.05
+# The same for a request that can be cancelled (``PlanRequest.cancel``): how soon it notices.
+CANCEL_SLICE = 0.01
 
 
 def detached(exc, worker=False):
@@ -128,3 +137,37 @@ class Workers:
                     self._running -= 1
                 # An idle thread keeps nothing of its last job (the object it planned on).
                 job = future = function = args = None
+
+
+def wait_result(future, deadline, what, closing, cancel=None):
+    """
+    Return a future's result, raising PlanningTimeout at the deadline or at shutdown.
+
+    ``deadline``: ``time.monotonic()`` seconds; ``what``: the timeout message; ``closing``:
+    the service's shutdown ``threading.Event`` (``RequestFailure`` INTERNAL_ERROR within
+    ``WAIT_SLICE`` once set). ``cancel`` (the request's ``threading.Event`` or None): when set,
+    give up within ``CANCEL_SLICE`` (``RequestFailure`` TIMED_OUT); the caller then cancels a
+    plan job no other request waits for. The future's error is raised as a ``fresh_copy``.
+    """
+    slice_ = WAIT_SLICE if cancel is None else CANCEL_SLICE
+    while True:
+        remaining = deadline - time.monotonic()
+        if cancel is not None and cancel.is_set():
+            raise RequestFailure(Outcome.TIMED_OUT, 'cancelled by the caller: the work '
+                                 'stopped (a decomposition in flight stays cached)')
+        if remaining <= 0.0:
+            raise PlanningTimeout(what)
+        if closing.is_set():
+            raise RequestFailure(Outcome.INTERNAL_ERROR,
+                                 'the node is shutting down; call again after restart')
+        done, _ = concurrent.futures.wait([future], timeout=min(remaining, slice_))
+        if not done:
+            continue
+        if future.cancelled():
+            raise PlanningTimeout(f'{what} (its job was cancelled)')
+        error = future.exception()
+        if error is not None:
+            # A copy: raising the future's own exception would add this request's frames
+            # to its traceback, kept as long as the (cached) future.
+            raise fresh_copy(error)
+        return future.result()
