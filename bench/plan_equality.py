@@ -4,7 +4,7 @@ Plans of a source tree against those of a baseline commit: counts, order, values
 Usage from the repository root::
 
     python bench/plan_equality.py [--baseline 08441fb] [--tree PATH] [--quick] [--out FILE]
-                                  [--meshes DIR]
+                                  [--meshes DIR] [--dump FILE]
 
 Every mesh of ``../shared/meshes`` (or ``--meshes``; skipped with a note when absent) and
 every built-in object is decomposed once and planned with the robotiq_2f85 preset and the
@@ -13,11 +13,13 @@ object (the plane through its lowest vertex, normal +z, as ``quadgrasp demo`` an
 ``--support-plane lowest`` build it), ranked by robustness (the default) or by the L1 epsilon
 without robustness; three built-in objects also with a box obstacle beside them. ``--quick``:
 the built-in objects and three shared meshes. One process per code, one core. The baseline
-(exported with ``git archive``) is planned once and cached in ``CACHE``; the tree under test
-(default: this repository) is planned on every run. Recorded: the counts, the grasps in order
-(every numeric field and their contact patches), the candidates, verdicts, load and torque
-values, the warning (``RECORDER``). Equal: same structure, ints and strings, floats within
-1e-12 relative (NaN equals NaN). Exit status 0 when every case is equal, 1 otherwise.
+(exported with ``git archive``) is planned once and cached in ``CACHE`` (keyed by its commit,
+the cases and ``RECORDER``); the tree under test (default: this repository) is planned on
+every run (``--dump``: its records as JSON). Recorded (``RECORDER``): the counts, the grasps
+in order (every numeric field, L-infinity epsilon of the first two, contact patches), the
+candidates, verdicts, load and torque values, the warning. Equal: same keys, lengths, ints
+and strings; floats with |a - b| <= 1e-12 max(1, |a|, |b|), NaN equal to NaN. Exit status 0
+when every case is equal, 1 otherwise; ``--out``: the table as markdown.
 
 The planner's API is called in one place, ``API`` (``prepare`` and ``plan_case``): when the
 API changes, add a branch there for the new one and keep the older one below it.
@@ -49,7 +51,8 @@ SETTINGS = {
     'table obstacle': (True, {}, True),
 }
 
-# The planner's API, the only code of the worker that knows it. Defines
+# The planner's API, the only code of the worker that imports quadgrasp. Defines
+# load_gripper(name), builtin_object(name) -> (vertices, faces),
 # prepare(vertices, faces) -> the prepared (decomposed) object, and
 # plan_case(graspable, vertices, gripper, support, fields, obstacles) -> PlanResult, where
 # support: plan with the table under the object (plane through the lowest vertex, +z);
@@ -65,7 +68,9 @@ except ImportError:
     from quadgrasp_core.grasping.planner import plan_grasps
     from quadgrasp_core.grasping.results import PlanParams
     from quadgrasp_core.grasping.support import lowest_support_plane
+    from quadgrasp_core.gripper import load_gripper
     from quadgrasp_core.objects import GraspableObject
+    from quadgrasp_core.presentation.shapes import builtin_object
 
     def prepare(vertices, faces):
         return GraspableObject.from_mesh(vertices, faces)
@@ -83,8 +88,6 @@ RECORDER = r"""
 import json, math, sys
 import numpy as np
 import trimesh
-from quadgrasp_core.gripper import load_gripper
-from quadgrasp_core.presentation.shapes import builtin_object
 
 
 def num(x):
@@ -201,7 +204,9 @@ def baseline_records(commit, cases, empty):
     """Return (full hash, records, seconds or None when cached) of the baseline commit."""
     full = subprocess.run(['git', 'rev-parse', commit], cwd=REPO, check=True,
                           capture_output=True, text=True).stdout.strip()
-    key = hashlib.sha256(json.dumps([cases, RECORDER], sort_keys=True).encode()).hexdigest()
+    # Keyed by what is planned and recorded (the meshes by content, not by path).
+    content = [{k: v for k, v in case.items() if k != 'path'} for case in cases]
+    key = hashlib.sha256(json.dumps([content, RECORDER], sort_keys=True).encode()).hexdigest()
     path = CACHE / f'{full}-{key[:16]}.json'
     if path.exists():
         return full, json.loads(path.read_text()), None
@@ -215,17 +220,12 @@ def baseline_records(commit, cases, empty):
     return full, records, seconds
 
 
-def as_float(value):
-    """Return a recorded float ('nan', 'inf', '-inf' or a number) as a float."""
-    return float(value)
-
-
 def compare(a, b, where, diffs, worst):
-    """Append to ``diffs`` where ``a`` and ``b`` differ; raise ``worst`` [abs, rel] in place."""
+    """Append to ``diffs`` where ``a`` and ``b`` differ; raise ``worst`` [abs, scaled]."""
     if isinstance(a, dict) and isinstance(b, dict):
         if sorted(a) != sorted(b):
             diffs.append(f'{where}: keys {sorted(set(a) ^ set(b))} in one only')
-        for key in sorted(set(a) & set(b)):
+        for key in [key for key in a if key in b]:  # in the record's order
             compare(a[key], b[key], f'{where}.{key}', diffs, worst)
     elif isinstance(a, list) and isinstance(b, list):
         if len(a) != len(b):
@@ -234,13 +234,16 @@ def compare(a, b, where, diffs, worst):
             compare(x, y, f'{where}[{i}]', diffs, worst)
     elif (isinstance(a, float) or a in ('nan', 'inf', '-inf')) and (
             isinstance(b, float) or b in ('nan', 'inf', '-inf')):
-        x, y = as_float(a), as_float(b)
+        x, y = float(a), float(b)  # 'nan', 'inf', '-inf' too
         if math.isnan(x) and math.isnan(y) or x == y:
             return
-        gap = abs(x - y)
+        # Different non-finite values, or a non-finite and a finite one, differ by inf.
+        finite = math.isfinite(x) and math.isfinite(y)
+        gap = abs(x - y) if finite else math.inf
         worst[0] = max(worst[0], gap)
-        worst[1] = max(worst[1], gap / max(abs(x), abs(y)))
-        if not gap <= RELATIVE * max(1.0, abs(x), abs(y)):
+        scaled = gap / max(1.0, abs(x), abs(y)) if finite else math.inf
+        worst[1] = max(worst[1], scaled)
+        if not scaled <= RELATIVE:
             diffs.append(f'{where}: {a!r} != {b!r}')
     elif type(a) is not type(b) or a != b:
         diffs.append(f'{where}: {a!r} != {b!r}')
@@ -253,24 +256,28 @@ def main(argv=None):
     parser.add_argument('--tree', default=str(REPO))
     parser.add_argument('--quick', action='store_true')
     parser.add_argument('--meshes', default=str(SHARED_MESHES))
-    parser.add_argument('--out', default=None)
+    parser.add_argument('--out', default=None, help='write the table (markdown) there')
+    parser.add_argument('--dump', default=None, help="write the tree's records (JSON) there")
     args = parser.parse_args(argv)
     sys.path.insert(0, str(REPO))
-    cases, notes = case_set(args.quick, pathlib.Path(args.meshes))
+    cases, notes = case_set(args.quick, pathlib.Path(args.meshes).resolve())
     with tempfile.TemporaryDirectory() as empty:
         full, base, base_seconds = baseline_records(args.baseline, cases, empty)
         tree, tree_seconds = run_worker(pathlib.Path(args.tree).resolve(), cases, empty)
+    if args.dump:
+        pathlib.Path(args.dump).write_text(json.dumps(tree, indent=1))
     for name in OBSTACLE_OBJECTS:
         counts = base.get(f'{name} / table obstacle', {}).get('counts', {})
         if counts.get('rejected_obstacle', 0) == 0:
             notes.append(f'the obstacle beside {name} rejects no grasp in the baseline')
     lines = [f'# Plans of {args.tree} against {full[:7]} (bench/plan_equality.py)', '',
              f'Baseline: {"cached" if base_seconds is None else f"{base_seconds:.0f} s"}; '
-             f'tree: {tree_seconds:.0f} s. Floats equal within {RELATIVE:g} relative.', '']
+             f'tree: {tree_seconds:.0f} s. Floats equal when |a - b| <= {RELATIVE:g} max(1, |a|, '
+             '|b|) (the scaled difference); NaN equals NaN.', '']
     lines += [f'Note: {note}' for note in notes] + ([''] if notes else [])
-    lines += ['| case | grasps | candidates | max abs diff | max rel diff | result |',
+    lines += ['| case | grasps | candidates | max abs diff | max scaled diff | result |',
               '|---|---:|---:|---:|---:|---|']
-    failures = []
+    failures = {}
     for name in list(base) + [name for name in tree if name not in base]:
         diffs, worst = [], [0.0, 0.0]
         if name not in base or name not in tree:
@@ -280,9 +287,14 @@ def main(argv=None):
         b = tree.get(name, base.get(name))
         lines.append(f'| {name} | {len(b["grasps"])} | {len(b["candidates"])} | '
                      f'{worst[0]:.1e} | {worst[1]:.1e} | {"DIFF" if diffs else "OK"} |')
-        failures += diffs[:5]
-    lines += ['', f'{len(failures) and "DIFF" or "All equal"}: {len(base)} cases.']
-    lines += [f'- {d}' for d in failures]
+        if diffs:
+            failures[name] = diffs
+    lines += ['', f'{len(failures)} of {len(base)} cases differ.' if failures
+              else f'All {len(base)} cases equal.']
+    # The first differing fields of every differing case (at most 3 each, 60 in all).
+    shown = [d for diffs in failures.values() for d in diffs[:3]][:60]
+    omitted = sum(len(diffs) for diffs in failures.values()) - len(shown)
+    lines += [f'- {d}' for d in shown] + ([f'- ... and {omitted} more'] if omitted else [])
     text = '\n'.join(lines) + '\n'
     print(text)
     if args.out:
