@@ -59,10 +59,19 @@ SETTINGS = {
 # fields: PlanParams fields; obstacles: list of (vertices, faces) arrays.
 API = r"""
 try:
-    # A NEWER API GOES HERE: replace the next line by its imports and its prepare() and
-    # plan_case() (e.g. a Scene holding the support plane and the obstacles). A tree without
-    # its modules raises ImportError and falls back to the older API below.
-    raise ImportError('no newer planner API known')
+    # The Scene API (issue 20): support plane and obstacles are scene inputs, PlanParams holds
+    # settings only. A tree without these modules raises ImportError: the older API below.
+    from quadgrasp_core.grasping.params import PlanParams
+    from quadgrasp_core.grasping.planner import plan_grasps
+    from quadgrasp_core.objects import GraspableObject
+    from quadgrasp_core.scene import lowest_support_plane, Scene
+
+    def prepare(vertices, faces):
+        return GraspableObject.from_mesh(vertices, faces)
+
+    def plan_case(graspable, vertices, gripper, support, fields, obstacles):
+        plane = lowest_support_plane(vertices) if support else None
+        return plan_grasps(Scene.of(graspable, plane, obstacles), gripper, PlanParams(**fields))
 except ImportError:
     # The API of 08441fb: support plane and obstacles are PlanParams fields.
     from quadgrasp_core.grasping.planner import plan_grasps
