@@ -63,7 +63,9 @@ try:
     # settings only. A tree without these modules raises ImportError: the older API below.
     from quadgrasp_core.grasping.params import PlanParams
     from quadgrasp_core.grasping.planner import plan_grasps
+    from quadgrasp_core.gripper import load_gripper
     from quadgrasp_core.objects import GraspableObject
+    from quadgrasp_core.presentation.shapes import builtin_object
     from quadgrasp_core.scene import lowest_support_plane, Scene
 
     def prepare(vertices, faces):
