@@ -35,7 +35,8 @@ from quadgrasp_core.grasping import reach  # noqa: E402
 from quadgrasp_core.grasping import robustness  # noqa: E402
 from quadgrasp_core.grasping import weight  # noqa: E402
 from quadgrasp_core.grasping.planner import plan_grasps  # noqa: E402
-from quadgrasp_core.grasping.results import PlanParams, RANKING_METRICS  # noqa: E402
+from quadgrasp_core.grasping.metrics import METRICS  # noqa: E402
+from quadgrasp_core.grasping.results import PlanParams  # noqa: E402
 from quadgrasp_core.gripper import load_gripper  # noqa: E402
 from quadgrasp_core.objects import GraspableObject  # noqa: E402
 from quadgrasp_core.presentation import shapes  # noqa: E402
@@ -44,6 +45,7 @@ REPO_ROOT = pathlib.Path(__file__).resolve().parents[1]
 SHARED_MESHES = REPO_ROOT.parent / 'shared' / 'meshes'
 FRICTION = 0.5
 GRIP_FORCE = 10.0
+# Display names of the built-in metrics (a registered one shows its name).
 METRIC_NAMES = {'l1': 'L1 epsilon', 'linf': 'Linf epsilon', 'margin': 'weight margin',
                 'robust': 'robustness'}
 
@@ -95,8 +97,7 @@ def minimal_width(vertices, directions=20000, seed=0):
 
 def metric_value(grasp, metric):
     """Return a grasp's value of a ranking metric (larger is better)."""
-    return {'l1': grasp.quality_l1, 'linf': grasp.quality_linf, 'margin': grasp.weight_margin,
-            'robust': grasp.robustness}[metric]
+    return grasp.metrics[metric]
 
 
 def run_object(job):
@@ -111,9 +112,9 @@ def run_object(job):
     base = PlanParams(max_grasps=count, support_plane=reach.lowest_support_plane(vertices))
     start = time.perf_counter()
     plans = {}
-    for metric in RANKING_METRICS:
+    for metric in METRICS.names():
         plans[metric] = plan_grasps(graspable, hand, dataclasses.replace(base, metric=metric))
-    plan_seconds = (time.perf_counter() - start) / len(RANKING_METRICS)
+    plan_seconds = (time.perf_counter() - start) / len(METRICS.names())
     default = plans[PlanParams().metric]
     counts = default.counts
     width = minimal_width(vertices)
@@ -147,7 +148,7 @@ def run_object(job):
         for grasp, result in zip(grasps, results):
             reasons = [t.reason for t in result.trials if not t.success]
             rows.append({'key': [grasp.surface_id, grasp.candidate_index],
-                         'values': {m: float(metric_value(grasp, m)) for m in RANKING_METRICS},
+                         'values': {m: float(metric_value(grasp, m)) for m in METRICS.names()},
                          'min_grip_force': float(grasp.min_grip_force),
                          'success_rate': float(result.success_rate), 'reasons': reasons})
     return {'name': name, 'faces': int(len(faces)), 'mass': float(default.mass),
@@ -180,7 +181,7 @@ def summarise(objects_out):
     rows = [r for o in objects_out for r in o['rows']]
     success = np.array([r['success_rate'] for r in rows])
     table = {}
-    for metric in RANKING_METRICS:
+    for metric in METRICS.names():
         values = np.array([r['values'][metric] for r in rows], dtype=np.float64)
         values = np.where(np.isfinite(values), values, np.nanmax(
             np.where(np.isfinite(values), values, np.nan)) * 10.0 if np.any(
@@ -233,17 +234,17 @@ def markdown(objects_out, table, n_rows, args, seconds_per_trial, cost):
              '', '| metric | Spearman | p | rank-1 held (with a grasp) | rank-1 held (fit) |',
              '|---|---|---|---|---|']
     for metric, row in table.items():
-        lines.append(f'| {METRIC_NAMES[metric]} (`{metric}`) | {row["spearman"]:.2f} | '
-                     f'{row["p"]:.3g} | {row["held"]} / {row["objects"]} | '
+        lines.append(f'| {METRIC_NAMES.get(metric, metric)} (`{metric}`) | '
+                     f'{row["spearman"]:.2f} | {row["p"]:.3g} | {row["held"]} / {row["objects"]} | '
                      f'{row["held_fit"]} / {row["fit"]} |')
     lines += ['', '## Per object', '',
               '| object | faces | kg | least width mm | fits | grasps sim. | mean success '
               '| rank-1 held '
-              '(l1 / linf / margin / robust) | failures | no-grasp reasons |',
+              f'({" / ".join(METRICS.names())}) | failures | no-grasp reasons |',
               '|---|---|---|---|---|---|---|---|---|---|']
     for o in objects_out:
         held = []
-        for metric in RANKING_METRICS:
+        for metric in METRICS.names():
             key = o['best'].get(metric)
             row = next((r for r in o['rows'] if r['key'] == key), None)
             held.append('-' if row is None else f'{row["success_rate"]:.2f}')

@@ -25,8 +25,8 @@ from msg_adapters.poses import transformed_poses
 import numpy as np
 from quadgrasp_core.errors import GripperError
 from quadgrasp_core.errors import ParameterError
+from quadgrasp_core.grasping.metrics import METRICS
 from quadgrasp_core.grasping.rejections import COUNT_KEYS
-from quadgrasp_core.grasping.results import RANKING_METRICS
 from quadgrasp_core.grasping.support import support_plane_from_coefficients
 from quadgrasp_core.serving.requests import PlanRequest
 from quadgrasp_core.serving.service import GraspService
@@ -339,8 +339,8 @@ def request_execution(request):
         com = _finite_vector((request.center_of_mass.x, request.center_of_mass.y,
                               request.center_of_mass.z), 'center_of_mass')
     metric = request.metric.strip()
-    if metric and metric not in RANKING_METRICS:
-        raise ParameterError(f'metric {metric!r} is not one of {RANKING_METRICS} (empty: the '
+    if metric and metric not in METRICS:
+        raise ParameterError(f'metric {metric!r} is not one of {METRICS.names()} (empty: the '
                              "node's parameter)")
     return {'support_plane': plane if any(plane) else None,
             'approach_direction': approach if any(approach) else None,
@@ -424,6 +424,9 @@ def fill_response(response, outcome, header):
                              ('weight_margins', 'weight_margin'), ('robustness', 'robustness')):
         setattr(response, field, array.array('d', [float(getattr(g, attribute))
                                                    for g in grasps]))
+    if _has_field(response, 'metric_names'):  # interfaces built before them lack the fields
+        response.metric_names, values = metric_arrays(grasps)
+        response.metric_values = array.array('d', values.reshape(-1).tolist())
     response.mass = float(result.mass) if result is not None else 0.0
     counts = result.counts if result is not None else {}
     for name in _COUNT_FIELDS:
@@ -435,6 +438,30 @@ def fill_response(response, outcome, header):
     response.time_quality = float(timings.get('quality', 0.0))
     response.time_total = float(outcome.time_total)
     return response
+
+
+def metric_arrays(grasps):
+    """
+    Return the registered metric names and the values of every grasp.
+
+    ``grasps``: ``Grasp`` or ``records.StoredGrasp`` (anything with ``metrics``, a dict of
+    name to value). Returns ``(names, values)``: the names of ``metrics.METRICS`` in
+    registration order and a (len(grasps), len(names)) float64 array (NaN where a grasp has
+    no value), row-major as the response's ``metric_values``.
+    """
+    names = list(METRICS.names())
+    values = np.full((len(grasps), len(names)), np.nan)
+    for i, grasp in enumerate(grasps):
+        metrics = grasp.metrics
+        for j, name in enumerate(names):
+            values[i, j] = float(metrics.get(name, math.nan))
+    return names, values
+
+
+def _has_field(message, name):
+    """Return whether a message (or a stand-in without a field list) has the field ``name``."""
+    fields = getattr(type(message), 'get_fields_and_field_types', None)
+    return name in fields() if fields is not None else True
 
 
 def response_arrays(response):

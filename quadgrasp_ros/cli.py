@@ -23,11 +23,11 @@ outputs are written and say why).
 import argparse
 import sys
 
+from quadgrasp_core.serving.records import grasp_json, region_json  # noqa: F401
 from quadgrasp_ros.cli_batch import add_batch_parser
 from quadgrasp_ros.cli_demo import cmd_demo, DEFAULT_DEMO_OBJECT, DEFAULT_DEMO_PNG
 from quadgrasp_ros.cli_io import CliError, EXIT_ERROR, EXIT_NO_GRASP, EXIT_OK  # noqa: F401
 from quadgrasp_ros.cli_io import EXIT_USAGE, load_mesh, LoadedMesh  # noqa: F401
-from quadgrasp_ros.cli_json import grasp_json, region_json  # noqa: F401
 from quadgrasp_ros.cli_plan import add_plan_options, cmd_plan, cmd_segment
 from quadgrasp_ros.cli_simulate import add_simulate_parser
 

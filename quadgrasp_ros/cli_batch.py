@@ -198,11 +198,11 @@ def planner_version():
 
 def _options_hash(base, lowest):
     """Return the hash of the options before a per-object plane (the key of failures)."""
-    from quadgrasp_core.serving import database
-    settings = database.settings_dict(base)
+    from quadgrasp_core.serving import plan_keys
+    settings = plan_keys.settings_dict(base)
     if lowest:
         settings['plan']['support_plane'] = 'lowest'
-    return database._digest(settings)
+    return plan_keys.digest(settings)
 
 
 def _object_params(base, lowest, min_z):
@@ -236,8 +236,8 @@ def run_job(job):
     from quadgrasp_core.errors import PlanningTimeout, QuadgraspError
     from quadgrasp_core.grasping.planner import plan_grasps
     from quadgrasp_core.objects import GraspableObject
-    from quadgrasp_core.serving import database
-    from quadgrasp_ros.cli_json import gripper_json, mesh_json, plan_result_json
+    from quadgrasp_core.serving import plan_keys
+    from quadgrasp_core.serving.records import object_record, plan_record, plan_result_json
     from quadgrasp_ros.cli_plan import no_grasp_message
     item = job['item']
 
@@ -266,12 +266,11 @@ def run_job(job):
     decomposition = graspable.decomposition
     seconds = time.perf_counter() - started
     params = _object_params(job['base'], job['lowest'], float(np.min(mesh.vertices[:, 2])))
-    settings = database.settings_dict(params)
+    settings = plan_keys.settings_dict(params)
     settings['options'] = job['options']
-    key = database.settings_hash(params)
-    obj = {'digest': graspable.digest, 'object_id': item['name'], 'source': mesh.source,
-           'scale': mesh.scale, 'file_size': item['size'], 'file_mtime_ns': item['mtime_ns'],
-           'regions': len(decomposition.regions), 'mesh': mesh_json(mesh, decomposition)}
+    key = plan_keys.settings_hash(params)
+    obj = object_record(graspable.digest, item['name'], mesh, decomposition, item['size'],
+                        item['mtime_ns'])
     out = []
     for gripper, gripper_digest in job['grippers']:
         try:
@@ -291,14 +290,9 @@ def run_job(job):
         timings = dict(result.timings)
         timings['decomposition'] = seconds
         timings['total'] = seconds + float(result.timings.get('total', 0.0))
-        out.append({
-            'kind': 'plan', 'object': obj, 'settings_hash': key, 'settings': settings,
-            'gripper': {'name': gripper.name, 'hash': gripper_digest,
-                        'json': gripper_json(gripper)},
-            'result': plan_result_json(mesh, decomposition, result, message, timings, None,
-                                       params.support_plane),
-            'rotations': [np.asarray(g.rotation, dtype=np.float64).tolist() for g in grasps],
-            'planner_version': job['version']})
+        out.append(plan_record(obj, settings, key, gripper, gripper_digest, plan_result_json(
+            mesh, decomposition, result, message, timings, None, params.support_plane),
+            grasps, job['version']))
     return out
 
 
@@ -404,7 +398,7 @@ def _job_failure(job, error):
 def _grippers(args):
     """Return the distinct grippers of the options as (Gripper, hash) pairs."""
     from quadgrasp_core.errors import QuadgraspError
-    from quadgrasp_core.serving.database import gripper_hash
+    from quadgrasp_core.serving.plan_keys import gripper_hash
     pairs = []
     for spec in args.grippers or ['robotiq_2f85']:
         gripper = load_gripper_option(spec)
@@ -484,7 +478,8 @@ def export_database(path, export):
 
 def cmd_batch(args):
     """Run ``quadgrasp batch``; return the exit status."""
-    from quadgrasp_core.serving.database import DatabaseError, GraspDatabase, settings_hash
+    from quadgrasp_core.serving.database import DatabaseError, GraspDatabase
+    from quadgrasp_core.serving.plan_keys import settings_hash
     from quadgrasp_ros.cli_plan import plan_params_option
     _check_options(args)
     if args.export is not None and not args.inputs and not args.lists:

@@ -13,6 +13,7 @@ import sys
 import time
 
 import numpy as np
+from quadgrasp_core.serving.records import surface_name
 
 #: Exit status of a run that found grasps for every mesh.
 EXIT_OK = 0
@@ -40,15 +41,6 @@ class LoadedMesh:
     vertices: np.ndarray
     faces: np.ndarray
     scale: float
-
-
-def surface_name(surface_type):
-    """Return the lower-case name of a SURFACE_* number ('elliptic_cylinder', ...)."""
-    from quadgrasp_core.decomposition.surfaces import SurfaceType
-    try:
-        return SurfaceType(int(surface_type)).name.lower()
-    except ValueError:
-        return f'type_{int(surface_type)}'
 
 
 def load_mesh(spec, scale=1.0):

@@ -6,12 +6,13 @@ import sys
 import time
 
 import numpy as np
+from quadgrasp_core.serving.records import gripper_json, json_mapping, mesh_json
+from quadgrasp_core.serving.records import plan_document, plan_result_json, region_json
 from quadgrasp_ros.cli_io import check_writable, CliError, EXIT_NO_GRASP, EXIT_OK, grasp_table
 from quadgrasp_ros.cli_io import load_gripper_option, load_mesh, Outputs, plural, png_paths
 from quadgrasp_ros.cli_io import prepare_object, print_written, Progress, progress_enabled
 from quadgrasp_ros.cli_io import region_table, surface_name, warn_scale
-from quadgrasp_ros.cli_json import gripper_json, input_face_labels, json_mapping
-from quadgrasp_ros.cli_json import JSON_VERSION, mesh_json, plan_result_json, region_json
+from quadgrasp_ros.cli_json import input_face_labels, JSON_VERSION
 
 
 def render_decomposition(decomposition, grasps=None, gripper=None, title='', subtitle='',
@@ -153,7 +154,8 @@ def add_plan_options(parser, what='plan', mass=True):
     ``what`` names the unit of the time budget in the help; ``mass``: offer ``--mass`` (one
     value fits one object, not a catalogue).
     """
-    from quadgrasp_core.grasping.results import PlanParams, RANKING_METRICS
+    from quadgrasp_core.grasping.metrics import METRICS
+    from quadgrasp_core.grasping.results import PlanParams
     parser.add_argument('--min-quality', type=float, default=None, metavar='Q',
                         help='smallest quality (epsilon) returned')
     parser.add_argument('--timeout', type=float, default=None, metavar='T',
@@ -174,7 +176,7 @@ def add_plan_options(parser, what='plan', mass=True):
                               if mass else 'density that gives each mass') + ' (default 500)')
     parser.add_argument('--grip-force', type=float, default=None, metavar='N',
                         help="force per finger the robot closes with (default: the gripper's)")
-    parser.add_argument('--metric', default=None, choices=RANKING_METRICS,
+    parser.add_argument('--metric', default=None, choices=METRICS.names(),
                         help=f'ranking metric (default: {PlanParams().metric})')
 
 
@@ -266,14 +268,10 @@ def cmd_plan(args):
     finally:
         progress.close()
     if args.json:
-        document = {
-            'format': 'quadgrasp-plan',
-            'version': JSON_VERSION,
-            'gripper': gripper_json(gripper),
-            'params': {'top': args.top, 'min_quality': args.min_quality,
-                       'timeout': args.timeout, 'scale': args.scale},
-            'results': [plan_result_json(*entry) for entry in results],
-        }
+        document = plan_document(
+            gripper_json(gripper), {'top': args.top, 'min_quality': args.min_quality,
+                                    'timeout': args.timeout, 'scale': args.scale},
+            [plan_result_json(*entry) for entry in results])
         outputs.add_text(args.json, json.dumps(document, indent=1, allow_nan=False) + '\n')
     outputs.commit()
     if args.json != '-':

@@ -13,9 +13,10 @@ import time
 import numpy as np
 import pytest
 from quadgrasp_core.presentation.shapes import builtin_object
-from quadgrasp_core.serving import database as database_module
-from quadgrasp_core.serving.database import GraspDatabase, plan_key, serve_from_database
+from quadgrasp_core.serving import plan_keys
+from quadgrasp_core.serving.database import GraspDatabase, serve_from_database
 from quadgrasp_core.serving.parameters import parameter_specs, settings_from_values
+from quadgrasp_core.serving.plan_keys import plan_key
 from quadgrasp_core.serving.requests import Outcome, PlanOutcome, PlanRequest
 from quadgrasp_core.serving.service import GraspService
 from quadgrasp_ros import cli
@@ -60,7 +61,7 @@ def _settings(args_top=10):
     class Options:
         top, min_quality, support_plane, approach = args_top, None, None, None
         max_approach_angle = mass = density = metric = None
-    return database_module.settings_hash(plan_params_option(Options()))
+    return plan_keys.settings_hash(plan_params_option(Options()))
 
 
 def records(path):

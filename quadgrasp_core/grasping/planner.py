@@ -10,7 +10,7 @@ Grasp planning entry point: decomposition, postures, collision, contact, quality
    types, whose median largest principal curvature over the region's faces is at most
    ``max_curvature`` (Sec. V: "surfaces curved
    more than a threshold are skipped"). When planes are requested, regions of other types
-   whose normals are coherent (``postures.patch_frame``) are planned on with plane postures
+   whose normals are coherent (``region_frames.patch_frame``) are planned on with plane postures
    (a scanned box face that the decomposition fitted with a nearly flat quadric); their
    grasps report the region's own type. When ellipsoids are requested, convex two-sheet
    hyperboloid and elliptic paraboloid regions that are not coherent enough for that get the
@@ -75,13 +75,10 @@ from quadgrasp_core.grasping import approach
 from quadgrasp_core.grasping import contact as contact_module
 from quadgrasp_core.grasping import quality as quality_module
 from quadgrasp_core.grasping.contact.patches import e_n_field, usable_pairs
-from quadgrasp_core.grasping.postures import flat_postures, GRASPABLE_TYPES
-from quadgrasp_core.grasping.postures import near_cylinder_postures, PATCH_FIRST_INDEX
-from quadgrasp_core.grasping.postures import postures_for_region, support_postures
+from quadgrasp_core.grasping.posture_generators import GRASPABLE_TYPES, region_postures
 from quadgrasp_core.grasping.postures import surface_points, surface_postures
 from quadgrasp_core.grasping.postures import surface_thickness
 from quadgrasp_core.grasping.ranking import select_grasps, standoff_of
-from quadgrasp_core.grasping.region_frames import CylinderFrame
 from quadgrasp_core.grasping.regions import CHECK_EVERY, graspable_frames
 from quadgrasp_core.grasping.rejections import empty_counts, Rejection
 from quadgrasp_core.grasping.results import Grasp, PlanParams, PlanResult, ranking_key
@@ -277,18 +274,7 @@ def evaluate_candidates(graspable, gripper, params=None, timeout=None):
     plane = params.support_plane
     for region, frame in regions:
         check_deadline(deadline, 'posture generation')
-        if SurfaceType(int(region.surface_type)) in GRASPABLE_TYPES:
-            postures.extend(postures_for_region(region, gripper, graspable.mesh))
-            if frame is not None:
-                postures.extend(flat_postures(frame, gripper, PATCH_FIRST_INDEX))
-            if plane is not None:
-                postures.extend(support_postures(region, gripper, plane, graspable.mesh))
-        elif isinstance(frame, CylinderFrame):
-            postures.extend(near_cylinder_postures(frame))
-            if plane is not None:
-                postures.extend(support_postures(frame, gripper, plane))
-        else:
-            postures.extend(flat_postures(frame, gripper))
+        postures.extend(region_postures(region, frame, gripper, graspable.mesh, plane))
     if params.surface_postures:
         postures.extend(_surface_postures(graspable, gripper, params.surface_types, plane,
                                           deadline))

@@ -1,97 +1,12 @@
 """
-Candidate gripper postures per surface region (Sec. V of the paper, plus planes).
+Candidate gripper postures per surface region (Sec. V of the paper, plus extensions).
 
-A posture is a nominal gripper pose (gripper frame convention of ``gripper.py``: origin midway
-between the pad centres, +z approach, +y closing, x = y cross z) before the pads are closed on
-the mesh. The planner then closes the pads on the actual mesh (``collision.py``), which fixes
-the opening width and the grasp centre along the closing axis for non-symmetric contacts.
-
-- Ellipsoid (Sec. V-A), 24 postures: approach along +r1, -r1, +r2, -r2, +r3, -r3; for each, the
-  closing axis is the first remaining principal axis rotated about the approach axis by 0, 90,
-  180 and 270 degrees. Grasp centre: the ellipsoid centre; nominal opening: twice the
-  semi-axis along the closing axis.
-- Covered-part placement (an extension beyond the paper, ``covered_part_offsets``): an
-  elongated ellipsoid fitted to part of a long body (a marker's slightly tapered barrel, fitted
-  as a 385 x 9.6 x 9.6 mm ellipsoid whose centre lies 10 cm beyond the end of the object) has
-  its centre outside the region, where the paper's postures close on nothing. When the centre
-  lies outside the region's extent along an axis and the region is a band around that axis
-  (its normals nearly perpendicular to it), the same 24 postures are placed at the middle of
-  the region's extent along that axis (on the quadric's axis line), and the nominal opening
-  is the quadric's chord through that point along the closing axis: twice the semi-axis times
-  sqrt(1 - sum (offset_i / a_i)^2) over the other axes, the local cross-section, as the
-  near-cylinder postures do along an axis. Hyperboloid and paraboloid regions fitted to part
-  of a body get the local-ellipsoid and near-cylinder postures below, which are placed on the
-  region already.
-- Elliptic cylinder (Sec. V-B), 24 postures: approach along +r1, -r1, +r2, -r2 (end-ellipse
-  axes); closing along +- the other end-ellipse axis (two directions, 180 degrees apart); grasp
-  centre at the middle of the covered axis and at +l/4, -l/4 along r3 (l = covered length).
-- Plane (an extension beyond the paper, which has no plane postures): the pad at -y is laid on
-  the plane, so the closing direction is the inward normal (-r3) and the opposite pad lands
-  wherever a ray through the object leaves it. Approach along +r1, -r1, +r2, -r2 (in the
-  plane), at the region centroid and, when different, at the deepest point the fingers reach
-  from the region's near edge with the palm clear of it: up to 8 postures.
-- Patch postures (an extension): regions whose normals are coherent (``patch_frame``) get the
-  plane postures in their own plane frame, at the area centroid along the mean normal: regions
-  of the other types (a scanned box face the decomposition fitted with a nearly flat quadric),
-  and ellipsoid and cylinder regions in addition to their 24 (indices from 24 on), which helps
-  where a region is a small part of its quadric, whose centre may lie outside the object.
-
-- Local-ellipsoid postures (an extension): a convex region of a two-sheet hyperboloid or an
-  elliptic paraboloid (the side of a bottle, the bulge of a scanned blade) is, near its area
-  centroid, like an ellipsoid: both principal curvatures there are positive. It gets the plane
-  postures in the frame tangent to its quadric at the point nearest the centroid (principal
-  directions d1, d2 and the outward normal, ``local_ellipsoid_frame``), when its normals are
-  too spread for patch postures. The pad at -y presses the region there; the opposite pad
-  lands wherever the closing line leaves the object.
-
-- Near-cylinder postures (an extension): a convex region of a one-sheet hyperboloid whose
-  waist flares so slowly that a pad laid along its axis sees a cylinder (the axial sag over
-  half the pad width, r0 |w| (pad_width / 2)^2 / 2 at the waist radius r0 along the closing
-  axis, at most the indentation depth: a bent handle, a scanned tube) gets the 24 cylinder
-  postures about its axis (the axis of the negative canonical coefficient), at the middle and
-  +-l/4 of the region's extent along it (``near_cylinder_frame``).
-
-- Support postures (an extension, only when a support plane is given): the paper's postures
-  approach along the quadric's principal axes, which on an object lying on a table (a lemon, a
-  screwdriver) may all be tilted, and their grasp centre is the quadric's centre, often so low
-  that the fingertips or the palm would go through the table. For every ellipsoid and
-  cylinder region (and near-cylinder frame), ``support_postures`` adds top-down postures: the
-  approach against the plane's normal, the closing axis along each principal axis of the
-  region projected onto the plane (not the axis of a cylinder, nor an axis within 20 degrees of
-  the normal; one per direction, the half turn being the same grasp), at the paper's grasp
-  centres (the quadric's centre, +-l/4 along a cylinder), each raised along the normal when
-  needed until the fingertips clear the plane by the gripper's support_clearance (plus
-  ``SUPPORT_HEIGHT_MARGIN``). Indices from ``SUPPORT_FIRST_INDEX`` on.
-
-- Surface postures (an extension beyond the paper, every graspable region and frame): the
-  paper's postures sit at the quadric's centre and on its principal axes, so a region whose
-  quadric does not describe the whole body (the tube of a ring, the wall of a mug, a scanned
-  carton's face, a duck's head) may get none that close on it, and on a table most of them
-  go through it. Up to ``SURFACE_POINTS`` points of the region (the face centroids nearest
-  the object's centre of mass and nearest the region's area centroid, then farthest-point
-  sampling over face centroids, at least a pad width apart)
-  each get a pad laid on them: the closing axis is the inward face normal, the grasp centre
-  lies midway between the point and where the closing line first leaves the material (one
-  ray, ``surface_thickness``), and the pads start from the open gripper (``closing_reach``
-  ``max_opening / 2``), so the far pad closes on the nearest surface beyond the material,
-  the inside of a mug's wall or the far side of a ring's tube, and the swept-finger check
-  decides whether the finger fits into the hole. Approach: without a support plane, along
-  +-t1 and +-t2 (the region's first principal axis projected onto the tangent plane, and
-  the normal cross it); with one, the most downward direction perpendicular to the closing
-  axis and that direction turned by +-``SURFACE_TILT`` and +-2 ``SURFACE_TILT`` (from the
-  side) about it (none when the closing
-  axis is within 20 degrees of the plane's normal), each raised along the normal until the
-  fingers clear the plane by the gripper's support_clearance (then a pad may touch the
-  region with part of its face). Points where the material is thicker than ``max_opening``
-  give none. The pads may touch any region (``any_region``): the point picks the pose, the
-  mesh contact model integrates whatever the pads press on (a rounded edge between two
-  regions, say). Indices from ``SURFACE_FIRST_INDEX`` on, ``SURFACE_DIRECTIONS`` per point.
-
-The frames of the patch, local-ellipsoid and near-cylinder postures are built in
-``region_frames``.
-
-Candidate indices are stable: the position of the posture in the lists above, so a posture
-keeps its index when other postures of its region are rejected.
+A ``Posture`` is a nominal gripper pose (gripper frame of ``gripper.py``: origin midway between
+the pad centres, +z approach, +y closing) before the pads are closed on the mesh
+(``collision.py``). The families (ellipsoid, cylinder, plane, patch, local-ellipsoid,
+near-cylinder, support and surface postures) and their candidate indices are described in
+docs/postures.md; ``posture_generators`` lists them per region in index order. Indices are
+stable: a posture keeps its index when others of its region are rejected.
 """
 
 import dataclasses
@@ -108,8 +23,8 @@ from quadgrasp_core.grasping.region_frames import patch_frame, PlaneFrame  # noq
 from quadgrasp_core.grasping.region_frames import region_face_areas, region_vertices
 from quadgrasp_core.gripper import gripper_rotation
 
-#: Surface types postures are generated for.
-GRASPABLE_TYPES = frozenset(
+#: Surface types with postures of their own quadric (``postures_for_region``).
+QUADRIC_TYPES = frozenset(
     {SurfaceType.ELLIPSOID, SurfaceType.ELLIPTIC_CYLINDER, SurfaceType.PLANE})
 
 # Clearance between the palm face and a plane region's near edge in the shallow plane
@@ -376,11 +291,11 @@ def postures_for_region(region, gripper, mesh=None):
     ``region`` is a ``surfaces.Region``; ``gripper`` a ``gripper.Gripper`` (used by the plane
     postures' reach); ``mesh`` the decomposition's ``CleanMesh`` (None: ellipsoid postures
     at the quadric's centre always, without the covered-part placement of
-    ``covered_part_offsets``). Regions of other types than ``GRASPABLE_TYPES``, and ellipsoid
+    ``covered_part_offsets``). Regions of other types than ``QUADRIC_TYPES``, and ellipsoid
     or cylinder regions that are not convex (the inside of a mug's wall), give no postures.
     """
     surface_type = SurfaceType(int(region.surface_type))
-    if surface_type not in GRASPABLE_TYPES:
+    if surface_type not in QUADRIC_TYPES:
         return []
     if surface_type == SurfaceType.PLANE:
         return _plane_postures(region, gripper)

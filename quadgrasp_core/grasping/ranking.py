@@ -4,29 +4,24 @@ The selection stage: from evaluated candidates to the grasps a robot can execute
 ``select_grasps(evaluated, gripper, params)`` takes the object-frame candidates of
 ``planner.evaluate_candidates`` and, for one request's context (all in the mesh frame):
 
-1. ``rejected_support``: some gripper part (pads, fingers, palm) comes closer than
-   ``gripper.support_clearance`` to ``params.support_plane`` anywhere on the approach: open at
-   the pre-grasp pose, open at the grasp pose, closed at the grasp pose
-   (``support.path_support_clearances``, exact);
-   ``rejected_obstacle``: some gripper part meets one of ``params.obstacles`` (meshes in the
-   mesh frame: the ``movable_obstacles`` of MoveIt's ``GraspPlanning``) at the grasp pose
-   (fingers at the touch width, palm with a corridor of the standoff behind it) or along the
-   open gripper's approach from the standoff (``approach.path_collides``);
-2. ``rejected_approach``: the approach axis is more than ``params.max_approach_angle`` from
-   ``params.approach_direction``;
-3. ``rejected_grip_force``: holding the weight over the gravity cone needs more than
-   ``gripper.grip_force`` per finger (``weight.min_grip_forces``);
-4. ranks the rest by ``params.metric`` (``results.RANKING_METRICS``): an epsilon, the weight
-   margin ``grip_force / min_grip_force``, or the robustness (``robustness.robustness``) of
-   the ``robust_candidates`` leading candidates by margin; ties by epsilon, then surface id
-   and candidate index (returned grasps from outside the leading ones, after step 5, are
-   scored too and the returned list re-ranked). With another metric, the robustness of the
-   first ``robust_candidates`` returned grasps is reported (NaN for the others);
-5. keeps distinct grasps: of half-turn twins (the same pads of a symmetric gripper rotated
-   180 degrees about the approach axis) only the better ranked unless ``params.keep_twins``,
-   then non-maximum suppression within ``min_separation`` and ``min_separation_angle``
-   (``selection``); the ones dropped are counted in ``suppressed``;
-6. returns the first ``max_grasps``, ranked 1, 2, ...
+1. runs the checks of ``rejections.CHECKS`` in order, each counting the grasps it rejects
+   under its key; the built-ins, registered at the end of this module: ``rejected_support``
+   (a gripper part within ``gripper.support_clearance`` of ``params.support_plane`` along the
+   approach, ``support.path_support_clearances``), ``rejected_obstacle`` (a gripper part
+   meets one of ``params.obstacles`` at the grasp or along the approach),
+   ``rejected_approach`` (approach axis more than ``params.max_approach_angle`` from
+   ``params.approach_direction``), ``rejected_grip_force`` (holding the weight over the
+   gravity cone needs more than ``gripper.grip_force``, ``weight.min_grip_forces``);
+2. ranks the rest by ``params.metric`` (a name of ``metrics.METRICS``; a metric that
+   ``needs_robustness`` first scores the ``robust_candidates`` leading candidates by weight
+   margin); ties by epsilon, then surface id and candidate index (returned grasps from
+   outside the leading ones, after step 3, are scored too and the returned list re-ranked).
+   With another metric, the robustness of the first ``robust_candidates`` returned grasps is
+   reported (NaN for the others);
+3. keeps distinct grasps: of half-turn twins only the better ranked unless
+   ``params.keep_twins``, then non-maximum suppression within ``min_separation`` and
+   ``min_separation_angle`` (``selection``); the ones dropped are counted in ``suppressed``;
+4. returns the first ``max_grasps``, ranked 1, 2, ...
 
 Cheap (milliseconds for hundreds of candidates) except the robustness, whose cost is bounded
 by ``params.robust_candidates`` x ``params.robust_samples``.
@@ -44,7 +39,8 @@ from quadgrasp_core.grasping import selection
 from quadgrasp_core.grasping import weight
 from quadgrasp_core.grasping.approach import approach_angles, DEFAULT_STANDOFF
 from quadgrasp_core.grasping.approach import path_collides
-from quadgrasp_core.grasping.rejections import Rejection
+from quadgrasp_core.grasping.metrics import metric_values, METRICS
+from quadgrasp_core.grasping.rejections import Check, CHECKS, Rejection
 from quadgrasp_core.grasping.results import PlanParams, PlanResult
 from quadgrasp_core.grasping.support import path_support_clearances
 from quadgrasp_core.gripper import Gripper
@@ -67,13 +63,44 @@ def _poses(grasps):
     return positions, rotations, widths
 
 
+@dataclasses.dataclass(frozen=True)
+class SelectionContext:
+    """
+    What the checks and metrics of one selection see (all in the mesh frame).
+
+    ``evaluated``: the ``PlanResult`` of the candidate stage; ``gripper``; ``params``: the
+    request's ``PlanParams``; ``standoff``: metres (``standoff_of``); ``weight``: the
+    ``weight.weight_context`` of the load; ``end``: the ``time.perf_counter()`` deadline.
+    """
+
+    evaluated: object
+    gripper: object
+    params: object
+    standoff: float
+    weight: object
+    end: float
+
+
 def _ranking_values(grasps, metric):
     """Return (k,) values of the ranking metric (larger is better)."""
-    if metric in ('l1', 'linf'):
-        return np.array([g.quality_l1 if metric == 'l1' else g.quality_linf for g in grasps])
-    if metric == 'margin':
-        return np.array([g.weight_margin for g in grasps])
-    return np.array([g.robustness for g in grasps])
+    return metric_values(grasps, metric)
+
+
+def _with_metric_values(grasps, context):
+    """Return ``grasps`` with the values of the computed metrics (``Metric.compute``) kept."""
+    computed = [(name, METRICS[name].compute) for name in METRICS
+                if METRICS[name].compute is not None]
+    if not grasps or not computed:
+        return grasps
+    columns = [(name, np.asarray(compute(grasps, context), dtype=np.float64).reshape(-1))
+               for name, compute in computed]
+    for name, column in columns:
+        if len(column) != len(grasps):
+            raise ParameterError(f'the ranking metric {name!r} returned {len(column)} values '
+                                 f'for {len(grasps)} grasps')
+    return [dataclasses.replace(g, metric_values={
+        **g.metric_values, **{name: float(column[i]) for name, column in columns}})
+        for i, g in enumerate(grasps)]
 
 
 def _order(grasps, values):
@@ -89,15 +116,15 @@ def _order(grasps, values):
     return sorted(range(len(grasps)), key=keys.__getitem__)
 
 
-def _with_robustness(grasps, indices, evaluated, gripper, params, context, end):
+def _with_robustness(grasps, indices, stage):
     """Return ``grasps`` with the robustness of those at ``indices`` filled in."""
     from quadgrasp_core.grasping import robustness
-    scores = robustness.robustness([grasps[i] for i in indices], evaluated.graspable, gripper,
-                                   params, context, deadline=end)
+    scores = robustness.robustness([grasps[i] for i in indices], stage.evaluated.graspable,
+                                   stage.gripper, stage.params, stage.weight, deadline=stage.end)
     grasps = list(grasps)
     for i, score in zip(indices, scores):
         grasps[i] = dataclasses.replace(grasps[i], robustness=float(score))
-    return grasps
+    return _with_metric_values(grasps, stage)
 
 
 def _meets_obstacle(grasp, obstacles, gripper, standoff, end):
@@ -162,49 +189,37 @@ def select_grasps(evaluated, gripper, params=None, timeout=None):
     verdicts = dict(evaluated.verdicts)
     kept = list(evaluated.candidates)
 
-    def drop(mask, reason):
+    def drop(mask, key):
         nonlocal kept
         for grasp, bad in zip(kept, mask):
             if bad:
-                counts[reason.value] += 1
-                verdicts[(grasp.surface_id, grasp.candidate_index)] = reason.value
+                counts[key] += 1
+                verdicts[(grasp.surface_id, grasp.candidate_index)] = key
         kept = [g for g, bad in zip(kept, mask) if not bad]
 
-    standoff = standoff_of(gripper, params)
-    if kept and params.support_plane is not None:
-        positions, rotations, widths = _poses(kept)
-        clearances = path_support_clearances(
-            params.support_plane, gripper, positions, rotations, widths,
-            clearance=gripper.pregrasp_clearance, standoff=standoff)
-        kept = [dataclasses.replace(g, support_clearance=float(c))
-                for g, c in zip(kept, clearances)]
-        drop(clearances < gripper.support_clearance, Rejection.SUPPORT)
-        check_deadline(end, STAGE)
-    if kept and params.obstacles:
-        drop([_meets_obstacle(g, params.obstacles, gripper, standoff, end) for g in kept],
-             Rejection.OBSTACLE)
-    if kept and params.approach_direction is not None:
-        angles = approach_angles(_poses(kept)[1], params.approach_direction)
-        kept = [dataclasses.replace(g, approach_angle=float(a)) for g, a in zip(kept, angles)]
-        drop(angles > params.max_approach_angle + tolerances.ANGLE_SLACK, Rejection.APPROACH)
-    context = weight.weight_context(evaluated.graspable, params)
+    stage = SelectionContext(evaluated, gripper, params, standoff_of(gripper, params),
+                             weight.weight_context(evaluated.graspable, params), end)
     check_deadline(end, STAGE)
-    if kept:
-        forces = weight.min_grip_forces(kept, context, gripper, params, deadline=end)
-        margins = np.broadcast_to(holding.weight_margin(gripper.grip_force, forces),
-                                  forces.shape)
-        kept = [dataclasses.replace(g, min_grip_force=float(f), weight_margin=float(m))
-                for g, f, m in zip(kept, forces, margins)]
-        drop(~(forces <= gripper.grip_force), Rejection.GRIP_FORCE)
+    for name in CHECKS:  # a check registered after the candidates were evaluated counts too
+        counts.setdefault(CHECKS[name].key, 0)
+    for name in CHECKS:
+        if kept:
+            check = CHECKS[name]
+            kept, bad = check.run(kept, stage)
+            drop(np.asarray(bad, dtype=bool).reshape(len(kept)), check.key)
+            check_deadline(end, STAGE)
+    context = stage.weight
     if time.perf_counter() > end:
         raise PlanningTimeout('planning ran out of its budget while selecting grasps; give a '
                               'longer timeout')
 
-    if kept and params.metric == 'robust':
+    metric = METRICS[params.metric]
+    kept = _with_metric_values(kept, stage)
+    if kept and metric.needs_robustness:
         # Rank by robustness: score the leading candidates by weight margin, the others rank
         # after them (NaN counts as -1).
         lead = _order(kept, _ranking_values(kept, 'margin'))[:max(params.robust_candidates, 1)]
-        kept = _with_robustness(kept, lead, evaluated, gripper, params, context, end)
+        kept = _with_robustness(kept, lead, stage)
     values = _ranking_values(kept, params.metric)
     order = _order(kept, values) if kept else []
     ranked = [dataclasses.replace(kept[i], quality=float(values[i]),
@@ -222,22 +237,22 @@ def select_grasps(evaluated, gripper, params=None, timeout=None):
             positions, rotations, params.min_separation, params.min_separation_angle,
             symmetric=not params.keep_twins)]
         check_deadline(end, STAGE)
-    if ranked and params.metric == 'robust':
+    if ranked and metric.needs_robustness:
         # Every returned grasp is scored: the twins and near duplicates dropped above may
         # bring candidates from outside the leading ones into the first max_grasps; they are
         # scored now and the returned list re-ranked (its grasps stay mutually distinct).
         head = ranked[:params.max_grasps]
         missing = [i for i, g in enumerate(head) if not math.isfinite(g.robustness)]
         if missing:
-            head = _with_robustness(head, missing, evaluated, gripper, params, context, end)
-            values = _ranking_values(head, 'robust')
+            head = _with_robustness(head, missing, stage)
+            values = _ranking_values(head, params.metric)
             head = [dataclasses.replace(head[i], quality=float(values[i]))
                     for i in _order(head, values)]
             ranked = head + ranked[params.max_grasps:]
-    if ranked and params.metric != 'robust' and params.robust_candidates > 0:
+    if ranked and not metric.needs_robustness and params.robust_candidates > 0:
         # Reported, not ranked by: the robustness of the first returned grasps.
         lead = list(range(min(params.robust_candidates, params.max_grasps, len(ranked))))
-        ranked = _with_robustness(ranked, lead, evaluated, gripper, params, context, end)
+        ranked = _with_robustness(ranked, lead, stage)
     counts['suppressed'] = before - len(ranked)
     grasps = [dataclasses.replace(g, rank=rank)
               for rank, g in enumerate(ranked[:params.max_grasps], start=1)]
@@ -248,3 +263,56 @@ def select_grasps(evaluated, gripper, params=None, timeout=None):
                                verdicts=verdicts, mass=context.mass,
                                center_of_mass=context.center_of_mass,
                                gravity=context.gravity, warning=context.warning)
+
+
+# ---- the built-in checks, in the order they run (each: (grasps, context) -> grasps, bad)
+
+def _support_check(grasps, stage):
+    """Reject grasps coming within ``support_clearance`` of the support plane (keep each)."""
+    gripper, params = stage.gripper, stage.params
+    if params.support_plane is None:
+        return grasps, np.zeros(len(grasps), dtype=bool)
+    positions, rotations, widths = _poses(grasps)
+    clearances = path_support_clearances(
+        params.support_plane, gripper, positions, rotations, widths,
+        clearance=gripper.pregrasp_clearance, standoff=stage.standoff)
+    grasps = [dataclasses.replace(g, support_clearance=float(c))
+              for g, c in zip(grasps, clearances)]
+    return grasps, clearances < gripper.support_clearance
+
+
+def _obstacle_check(grasps, stage):
+    """Reject grasps of which a gripper part meets an obstacle (``_meets_obstacle``)."""
+    obstacles = stage.params.obstacles
+    if not obstacles:
+        return grasps, np.zeros(len(grasps), dtype=bool)
+    return grasps, np.array([_meets_obstacle(g, obstacles, stage.gripper, stage.standoff,
+                                             stage.end) for g in grasps], dtype=bool)
+
+
+def _approach_check(grasps, stage):
+    """Reject grasps whose approach axis lies outside the requested cone (keep the angle)."""
+    params = stage.params
+    if params.approach_direction is None:
+        return grasps, np.zeros(len(grasps), dtype=bool)
+    angles = approach_angles(_poses(grasps)[1], params.approach_direction)
+    grasps = [dataclasses.replace(g, approach_angle=float(a)) for g, a in zip(grasps, angles)]
+    return grasps, angles > params.max_approach_angle + tolerances.ANGLE_SLACK
+
+
+def _grip_force_check(grasps, stage):
+    """Reject grasps that need more than the grip force (keep the force and the margin)."""
+    gripper = stage.gripper
+    forces = weight.min_grip_forces(grasps, stage.weight, gripper, stage.params,
+                                    deadline=stage.end)
+    margins = np.broadcast_to(holding.weight_margin(gripper.grip_force, forces), forces.shape)
+    grasps = [dataclasses.replace(g, min_grip_force=float(f), weight_margin=float(m))
+              for g, f, m in zip(grasps, forces, margins)]
+    return grasps, ~(forces <= gripper.grip_force)
+
+
+for _name, _reason, _run in (('support', Rejection.SUPPORT, _support_check),
+                             ('obstacle', Rejection.OBSTACLE, _obstacle_check),
+                             ('approach', Rejection.APPROACH, _approach_check),
+                             ('grip_force', Rejection.GRIP_FORCE, _grip_force_check)):
+    CHECKS.register(_name, Check(_reason.value, _run, _reason.description))

@@ -14,7 +14,7 @@ are requested, convex one-sheet hyperboloids that the gripper's pad sees as cyli
 
 from quadgrasp_core.decomposition.surfaces import SurfaceType
 from quadgrasp_core.errors import check_deadline
-from quadgrasp_core.grasping.postures import GRASPABLE_TYPES
+from quadgrasp_core.grasping.posture_generators import graspable_types
 from quadgrasp_core.grasping.region_frames import local_ellipsoid_frame, near_cylinder_frame
 from quadgrasp_core.grasping.region_frames import patch_frame
 
@@ -34,14 +34,15 @@ def graspable_frames(graspable, surface_types, max_curvature, gripper, deadline=
     ``deadline``: checked every ``CHECK_EVERY`` regions (``errors.check_deadline``; None: the
     thread's ambient deadline, if any), since a triangle soup has thousands of regions.
     """
-    allowed = GRASPABLE_TYPES if surface_types is None else GRASPABLE_TYPES & surface_types
+    own = graspable_types()
+    allowed = own if surface_types is None else own & surface_types
     mesh = graspable.mesh
     selected = []
     for count, region in enumerate(graspable.regions):
         if count % CHECK_EVERY == 0:
             check_deadline(deadline, 'selecting the graspable regions')
         surface_type = SurfaceType(int(region.surface_type))
-        if surface_type not in GRASPABLE_TYPES:
+        if surface_type not in own:
             frame = None
             if SurfaceType.PLANE in allowed:
                 frame = patch_frame(mesh, region)

@@ -1,17 +1,21 @@
 """
 Why a candidate grasp was rejected: the one list behind counts, service fields and messages.
 
-``Rejection`` names every reason the planner drops a candidate (in the order of the .srv).
-Its values are the keys of ``PlanResult.counts`` and the names of the ``rejected_*`` counters of
-``PlanGrasps.srv`` and of the CLI's JSON (a test checks the .srv against it). The two
-explanations of an empty plan (``no_surface_explanation``, ``no_grasp_explanation``) are shared
-by the node's response message and the CLI.
+``Rejection`` names every built-in reason (in the order of the .srv); its values are the keys
+of ``PlanResult.counts`` and the ``rejected_*`` counters of ``PlanGrasps.srv`` and the CLI's
+JSON (a test checks the .srv against it). ``CHECKS`` is the ordered registry of the selection
+stage's checks (``Check``); a registered check may name a new count key, which then appears in
+``count_keys()``, the counts and the verdicts. The explanations of an empty plan are shared by
+the node's response message and the CLI.
 """
 
 import collections
+import dataclasses
 import enum
 
 from quadgrasp_core.decomposition.surfaces import SurfaceType
+from quadgrasp_core.errors import ParameterError
+from quadgrasp_core.registry import Registry
 
 
 class Rejection(str, enum.Enum):
@@ -32,7 +36,7 @@ class Rejection(str, enum.Enum):
     @property
     def words(self):
         """Return the reason in words, for messages (``'off surface'``)."""
-        return self.value[len('rejected_'):].replace('_', ' ')
+        return _words(self.value)
 
     @property
     def description(self):
@@ -77,9 +81,73 @@ _HINTS = {
 }
 
 
+@dataclasses.dataclass(frozen=True)
+class Check:
+    """
+    One check of the selection stage (request frame), registered in ``CHECKS``.
+
+    Attributes
+    ----------
+    key : str
+        The count key of the grasps it rejects: a ``Rejection`` value or a new
+        ``'rejected_*'`` key.
+    run : callable
+        ``run(grasps, context) -> (grasps, bad)``: the grasps (copies annotated with what the
+        check measured, or the same) and a (k,) bool mask of those it rejects (``context``:
+        ``ranking.SelectionContext``).
+    description : str
+        What a rejection means (built-ins: ``DESCRIPTIONS``).
+    hint : str
+        What a user can change when it rejects the most (built-ins: ``_HINTS``).
+
+    """
+
+    key: str
+    run: object
+    description: str = ''
+    hint: str = ''
+
+    def __post_init__(self):
+        """Check the key and the function."""
+        if not isinstance(self.key, str) or not self.key.startswith('rejected_'):
+            raise ParameterError(f"a check's count key must start with 'rejected_', got "
+                                 f'{self.key!r}')
+        if not callable(self.run):
+            raise ParameterError(f"a check's run must be callable, got {self.run!r}")
+
+
+#: The selection stage's checks, in the order they run (``ranking`` registers the built-ins).
+CHECKS = Registry('selection check')
+
+
+def reason_keys():
+    """Return the count keys of every rejection: the ``Rejection`` values, then new ones."""
+    built_in = tuple(reason.value for reason in Rejection)
+    return built_in + tuple(dict.fromkeys(
+        CHECKS[name].key for name in CHECKS if CHECKS[name].key not in built_in))
+
+
+def count_keys():
+    """Return ``COUNT_KEYS`` with the new count keys of registered checks before ``suppressed``."""
+    extra = reason_keys()[len(Rejection):]
+    return COUNT_KEYS[:-2] + extra + COUNT_KEYS[-2:]
+
+
 def empty_counts():
-    """Return a dict of every ``COUNT_KEYS`` entry at 0."""
-    return dict.fromkeys(COUNT_KEYS, 0)
+    """Return a dict of every ``count_keys()`` entry at 0."""
+    return dict.fromkeys(count_keys(), 0)
+
+
+def _words(key):
+    return key[len('rejected_'):].replace('_', ' ')
+
+
+def _hint(key):
+    """Return the hint template of a count key (built-in or of a registered check)."""
+    try:
+        return _HINTS[Rejection(key)]
+    except ValueError:
+        return next((CHECKS[name].hint for name in CHECKS if CHECKS[name].key == key), '')
 
 
 def no_surface_explanation(regions, surface_types, max_curvature):
@@ -107,11 +175,12 @@ def no_grasp_explanation(counts, max_opening, max_curvature, min_quality):
     ``counts``: ``PlanResult.counts``; the gripper's ``max_opening`` (m), ``max_curvature``
     (1/m) and ``min_quality`` name the values now in use.
     """
-    rejected = ', '.join(f'{counts.get(reason.value, 0)} {reason.words}' for reason in Rejection)
-    ranked = sorted(Rejection, key=lambda reason: -counts.get(reason.value, 0))
-    hints = [_HINTS[reason].format(max_opening=max_opening, max_curvature=max_curvature,
-                                   min_quality=min_quality)
-             for reason in ranked[:2] if counts.get(reason.value, 0) > 0]
+    keys = reason_keys()
+    rejected = ', '.join(f'{counts.get(key, 0)} {_words(key)}' for key in keys)
+    ranked = sorted(keys, key=lambda key: -counts.get(key, 0))
+    hints = [_hint(key).format(max_opening=max_opening, max_curvature=max_curvature,
+                               min_quality=min_quality)
+             for key in ranked[:2] if counts.get(key, 0) > 0 and _hint(key)]
     advice = '; to get grasps, ' + ' or '.join(hints) if hints else ''
     return (f'none of {counts.get("candidates_generated", 0)} candidate grasps is feasible '
             f'(rejected: {rejected}){advice}')

@@ -16,16 +16,18 @@ from quadgrasp_core.decomposition.meshes import mesh_digest
 from quadgrasp_core.decomposition.surfaces import SurfaceType
 from quadgrasp_core.errors import ParameterError
 from quadgrasp_core.grasping import quality as quality_module
+from quadgrasp_core.grasping.metrics import METRICS, stored_value
 from scipy.spatial.transform import Rotation
 
 #: Keys of ``PlanResult.timings`` (seconds).
 TIMING_KEYS = ('postures', 'quality', 'selection', 'total')
 
 _METRICS = {'l1': 'epsilon_l1', 'linf': 'epsilon_linf'}
-#: Ranking metrics: the two epsilons of the paper, the weight margin (how many times its own
-#: weight the grasp holds at the gripper's grip force) and the robust score (fraction of
-#: perturbed object poses and friction values under which the grasp still holds).
-RANKING_METRICS = ('l1', 'linf', 'margin', 'robust')
+#: The built-in ranking metrics (``metrics.METRICS`` holds them and any registered later): the
+#: two epsilons of the paper, the weight margin (how many times its own weight the grasp holds
+#: at the gripper's grip force) and the robust score (fraction of perturbed object poses and
+#: friction values under which the grasp still holds).
+RANKING_METRICS = METRICS.names()
 #: PlanParams fields that change the candidates (the object-frame part of a plan); the others
 #: only select and rank them, so a plan cache keeps candidates under these fields alone. The
 #: support plane is one: it adds the top-down support postures (``postures.support_postures``).
@@ -50,7 +52,7 @@ class PlanParams:
     max_curvature : float, 1/m
         Curvature threshold of regions and contacts (200 1/m: radius 5 mm).
     metric : str
-        Ranking metric, one of ``RANKING_METRICS``: ``'robust'`` (default: the best predictor
+        Ranking metric, a name of ``metrics.METRICS``: ``'robust'`` (default: the best predictor
         of physical success in bench/results/physics.md, Spearman 0.57 against 0.53 for the
         epsilons, rank-1 held on all 17 objects that fit), ``'l1'``, ``'linf'`` or
         ``'margin'``; all are reported.
@@ -165,8 +167,9 @@ class PlanParams:
         if not _finite_number(self.max_curvature) or self.max_curvature <= 0.0:
             raise ParameterError(f'max_curvature must be a finite number > 0 (1/m), got '
                                  f'{self.max_curvature!r}')
-        if self.metric not in RANKING_METRICS:
-            raise ParameterError(f'metric must be one of {RANKING_METRICS}, got {self.metric!r}')
+        if self.metric not in METRICS:
+            raise ParameterError(f'metric must be one of {METRICS.names()}, got '
+                                 f'{self.metric!r}')
         if self.contact_model not in ('mesh', 'analytic'):
             raise ParameterError(f"contact_model must be 'mesh' or 'analytic', got "
                                  f'{self.contact_model!r}')
@@ -398,7 +401,7 @@ class Grasp:
     metric : str
         The epsilon variant of ``epsilon``.
     ranking_metric : str
-        The metric ``quality`` holds (``RANKING_METRICS``).
+        The metric ``quality`` holds (a name of ``metrics.METRICS``).
     pregrasp_distance : float, metres
         Standoff of the pre-grasp pose: the open gripper starts this far back along -z.
     approach_angle : float, radians
@@ -413,6 +416,11 @@ class Grasp:
         ``grip_force / min_grip_force`` (NaN: not evaluated).
     robustness : float
         Fraction of perturbed samples that still hold, in [0, 1] (NaN: not evaluated).
+    metric_values : dict of str to float
+        Values of the registered metrics that no attribute above holds (``metrics.Metric``
+        with ``compute``), filled by the selection stage.
+    metrics : dict of str to float (property)
+        The value of every registered metric (``metrics.METRICS`` order; NaN: not evaluated).
 
     """
 
@@ -436,6 +444,12 @@ class Grasp:
     min_grip_force: float = math.nan
     weight_margin: float = math.nan
     robustness: float = math.nan
+    metric_values: dict = dataclasses.field(default_factory=dict, repr=False, compare=False)
+
+    @property
+    def metrics(self):
+        """Return ``{name: value}`` of every registered metric (NaN: not evaluated)."""
+        return {name: stored_value(self, name) for name in METRICS}
 
     @property
     def quality_l1(self):

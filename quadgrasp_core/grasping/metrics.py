@@ -1,0 +1,83 @@
+"""
+The ranking metrics by name (``METRICS``): what the selection stage ranks by and reports.
+
+A ``Metric`` gives its unit and description (the comments of the .srv, JSON and database
+fields of every metric come from here), where a grasp keeps its value (a ``Grasp`` attribute
+for the built-ins, else ``Grasp.metric_values``, filled by the selection stage with
+``compute``) and whether it needs the robustness of the leading candidates. Values are >= 0,
+larger is better, NaN: not evaluated (ranks last). Adding a metric is one registration:
+``METRICS.register('name', Metric(...))``.
+"""
+
+import dataclasses
+import math
+
+import numpy as np
+from quadgrasp_core.errors import ParameterError
+from quadgrasp_core.registry import Registry
+
+__all__ = ['Metric', 'METRICS', 'metric_values', 'stored_value']
+
+
+@dataclasses.dataclass(frozen=True)
+class Metric:
+    """
+    One ranking metric (see the module docstring).
+
+    Attributes
+    ----------
+    description : str
+        What it measures, in a line.
+    unit : str
+        Its unit (``'1'``: dimensionless).
+    attribute : str or None
+        The ``Grasp`` attribute that holds its value (the built-ins); None: ``compute``.
+    compute : callable or None
+        ``compute(grasps, context) -> (k,) float64`` for the grasps that passed the selection
+        checks (``context``: ``ranking.SelectionContext``); the value is kept in
+        ``Grasp.metric_values``. Exactly one of ``attribute`` and ``compute`` is given.
+    needs_robustness : bool
+        Ranking by it first estimates the robustness of the ``robust_candidates`` leading
+        candidates by weight margin (``robustness.robustness``).
+
+    """
+
+    description: str
+    unit: str
+    attribute: object = None
+    compute: object = None
+    needs_robustness: bool = False
+
+    def __post_init__(self):
+        """Check that exactly one of ``attribute`` and ``compute`` is given."""
+        if (self.attribute is None) == (self.compute is None):
+            raise ParameterError('a ranking metric needs exactly one of attribute (a Grasp '
+                                 'attribute) and compute (a function of the grasps)')
+        if self.compute is not None and not callable(self.compute):
+            raise ParameterError(f'compute must be callable, got {self.compute!r}')
+
+
+#: The ranking metrics, in the order of the .srv's ``metric_names`` and the JSON's ``metrics``.
+METRICS = Registry('ranking metric')
+METRICS.register('l1', Metric('Ferrari-Canny epsilon, L1 (sum) bound on the normal forces',
+                              '1', attribute='quality_l1'))
+METRICS.register('linf', Metric('Ferrari-Canny epsilon, L-infinity (max) bound on the normal '
+                                'forces', '1', attribute='quality_linf'))
+METRICS.register('margin', Metric('grip_force / min_grip_force: how many times its weight the '
+                                  'grasp holds', '1', attribute='weight_margin'))
+METRICS.register('robust', Metric('fraction of perturbed object poses and friction values '
+                                  'under which the grasp still holds, in [0, 1]', '1',
+                                  attribute='robustness', needs_robustness=True))
+
+
+def stored_value(grasp, name):
+    """Return a grasp's value of the metric ``name`` (float; NaN when not evaluated)."""
+    metric = METRICS[name]
+    if metric.attribute is not None:
+        return float(getattr(grasp, metric.attribute))
+    return float(grasp.metric_values.get(name, math.nan))
+
+
+def metric_values(grasps, name):
+    """Return the (k,) float64 values of the metric ``name`` kept on ``grasps``."""
+    return np.array([stored_value(g, name) for g in grasps], dtype=np.float64)
