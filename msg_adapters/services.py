@@ -444,15 +444,16 @@ def metric_arrays(grasps):
     """
     Return the registered metric names and the values of every grasp.
 
-    ``grasps``: ``Grasp`` or ``records.StoredGrasp`` (anything with ``metrics``, a dict of
-    name to value). Returns ``(names, values)``: the names of ``metrics.METRICS`` in
+    ``grasps``: ``Grasp`` or ``records.StoredGrasp`` (anything with ``known_metrics``, a dict
+    of name to value: nothing is computed here, so the epsilon variant the grasps were not
+    ranked by is NaN). Returns ``(names, values)``: the names of ``metrics.METRICS`` in
     registration order and a (len(grasps), len(names)) float64 array (NaN where a grasp has
     no value), row-major as the response's ``metric_values``.
     """
     names = list(METRICS.names())
     values = np.full((len(grasps), len(names)), np.nan)
     for i, grasp in enumerate(grasps):
-        metrics = grasp.metrics
+        metrics = grasp.known_metrics
         for j, name in enumerate(names):
             values[i, j] = float(metrics.get(name, math.nan))
     return names, values

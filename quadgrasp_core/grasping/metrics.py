@@ -39,6 +39,9 @@ class Metric:
     needs_robustness : bool
         Ranking by it first estimates the robustness of the ``robust_candidates`` leading
         candidates by weight margin (``robustness.robustness``).
+    cached : callable or None
+        For an ``attribute`` computed on first access at a cost (the epsilon variant not
+        ranked by): ``cached(grasp) -> value`` without computing it (NaN when not yet).
 
     """
 
@@ -47,6 +50,7 @@ class Metric:
     attribute: object = None
     compute: object = None
     needs_robustness: bool = False
+    cached: object = None
 
     def __post_init__(self):
         """Check that exactly one of ``attribute`` and ``compute`` is given."""
@@ -60,9 +64,11 @@ class Metric:
 #: The ranking metrics, in the order of the .srv's ``metric_names`` and the JSON's ``metrics``.
 METRICS = Registry('ranking metric')
 METRICS.register('l1', Metric('Ferrari-Canny epsilon, L1 (sum) bound on the normal forces',
-                              '1', attribute='quality_l1'))
+                              '1', attribute='quality_l1',
+                              cached=lambda grasp: grasp.computed_epsilon('l1')))
 METRICS.register('linf', Metric('Ferrari-Canny epsilon, L-infinity (max) bound on the normal '
-                                'forces', '1', attribute='quality_linf'))
+                                'forces', '1', attribute='quality_linf',
+                                cached=lambda grasp: grasp.computed_epsilon('linf')))
 METRICS.register('margin', Metric('grip_force / min_grip_force: how many times its weight the '
                                   'grasp holds', '1', attribute='weight_margin'))
 METRICS.register('robust', Metric('fraction of perturbed object poses and friction values '
@@ -70,9 +76,15 @@ METRICS.register('robust', Metric('fraction of perturbed object poses and fricti
                                   attribute='robustness', needs_robustness=True))
 
 
-def stored_value(grasp, name):
-    """Return a grasp's value of the metric ``name`` (float; NaN when not evaluated)."""
+def stored_value(grasp, name, compute=True):
+    """
+    Return a grasp's value of the metric ``name`` (float; NaN when not evaluated).
+
+    ``compute`` False: NaN for a value not computed yet (``Metric.cached``), no work done.
+    """
     metric = METRICS[name]
+    if not compute and metric.cached is not None:
+        return float(metric.cached(grasp))
     if metric.attribute is not None:
         return float(getattr(grasp, metric.attribute))
     return float(grasp.metric_values.get(name, math.nan))

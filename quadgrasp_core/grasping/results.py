@@ -48,7 +48,7 @@ class PlanParams:
     min_quality : float
         Smallest quality (epsilon, >= 0) of a returned grasp; 0.0: only force closure needed.
     surface_types : frozenset of SurfaceType or None
-        Region types to plan on; None: all of ``postures.GRASPABLE_TYPES``.
+        Region types to plan on; None: all of ``posture_generators.graspable_types()``.
     max_curvature : float, 1/m
         Curvature threshold of regions and contacts (200 1/m: radius 5 mm).
     metric : str
@@ -420,7 +420,8 @@ class Grasp:
         Values of the registered metrics that no attribute above holds (``metrics.Metric``
         with ``compute``), filled by the selection stage.
     metrics : dict of str to float (property)
-        The value of every registered metric (``metrics.METRICS`` order; NaN: not evaluated).
+        The value of every registered metric (``metrics.METRICS`` order; NaN: not evaluated);
+        ``known_metrics``: the same without computing the epsilon variant not ranked by (NaN).
 
     """
 
@@ -450,6 +451,17 @@ class Grasp:
     def metrics(self):
         """Return ``{name: value}`` of every registered metric (NaN: not evaluated)."""
         return {name: stored_value(self, name) for name in METRICS}
+
+    @property
+    def known_metrics(self):
+        """Return ``metrics`` without computing anything (NaN for values not computed yet)."""
+        return {name: stored_value(self, name, compute=False) for name in METRICS}
+
+    def computed_epsilon(self, name):
+        """Return the epsilon variant ``name`` if computed (ranked by or asked for), else NaN."""
+        if name == self.metric:
+            return self.epsilon
+        return self.__dict__.get('_epsilon_cache', {}).get(name, math.nan)
 
     @property
     def quality_l1(self):

@@ -13,8 +13,9 @@ import math
 from quadgrasp_core.decomposition import DecompositionParams
 from quadgrasp_core.end_effector import load_end_effector
 from quadgrasp_core.errors import ParameterError
+from quadgrasp_core.grasping.metrics import METRICS
 from quadgrasp_core.grasping.reach import support_plane_from_coefficients
-from quadgrasp_core.grasping.results import PlanParams, RANKING_METRICS
+from quadgrasp_core.grasping.results import PlanParams
 from quadgrasp_core.gripper import DEFAULT_GRIPPER, Gripper, GRIPPER_FIELDS, load_gripper
 
 
@@ -101,7 +102,7 @@ def _planner_threshold_specs(plan):
         ParameterSpec('metric', str(plan.metric), "Ranking metric: l1 or linf (the paper's "
                       'epsilon), margin (times its weight the grasp holds at grip_force), '
                       'robust (fraction of perturbed samples that hold).',
-                      choices=RANKING_METRICS),
+                      choices=METRICS.names()),
         ParameterSpec('contact_model', str(plan.contact_model),
                       'Contact patch model: mesh (numeric, clipped to the pad) or analytic '
                       '(closed forms).', choices=('mesh', 'analytic')),

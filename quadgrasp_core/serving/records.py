@@ -290,6 +290,11 @@ class StoredGrasp:
     document: dict
     metrics: dict = dataclasses.field(default_factory=dict)
 
+    @property
+    def known_metrics(self):
+        """Return ``metrics`` (a stored grasp has every value it will have)."""
+        return self.metrics
+
     @classmethod
     def from_json(cls, document, rotation):
         """Return the grasp of its plan JSON object and its (3, 3) rotation."""
