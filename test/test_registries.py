@@ -2,6 +2,7 @@
 
 import json
 import math
+import sqlite3
 import types
 
 from msg_adapters.services import fill_response
@@ -18,7 +19,7 @@ from quadgrasp_core.gripper import load_gripper
 from quadgrasp_core.objects import GraspableObject
 from quadgrasp_core.serving import plan_keys
 from quadgrasp_core.serving import records
-from quadgrasp_core.serving.database import GraspDatabase
+from quadgrasp_core.serving.database import DatabaseError, GraspDatabase
 from quadgrasp_core.serving.requests import Outcome, PlanOutcome
 from quadgrasp_interfaces.srv import PlanGrasps
 from quadgrasp_ros import cli
@@ -149,6 +150,40 @@ def test_the_database_stores_every_registered_metric(plan, tmp_path):
         assert value == pytest.approx(_expected(grasp), rel=1e-12)
         assert back.metrics['lowest'] == pytest.approx(_expected(grasp), rel=1e-12)
         assert back.metrics['margin'] == pytest.approx(grasp.weight_margin, rel=1e-12)
+
+
+def test_a_schema_1_database_is_migrated_on_a_writable_open(plan, tmp_path):
+    mesh, graspable, gripper, params, result = plan
+    decomposition = graspable.decomposition
+    key = plan_keys.settings_hash(params)
+    record = records.plan_record(
+        records.object_record(graspable.digest, OBJECT, mesh, decomposition),
+        plan_keys.settings_dict(params), key, gripper, plan_keys.gripper_hash(gripper),
+        records.plan_result_json(mesh, decomposition, result, 'grasps', result.timings),
+        result.grasps, 'test')
+    path = tmp_path / 'old.sqlite'
+    with GraspDatabase(path) as database:
+        database.write_plan(record)
+    # Make it a version 1 file: no grasp_metrics table, grasp documents without 'metrics'.
+    with sqlite3.connect(path) as old:
+        old.execute('DROP TABLE grasp_metrics')
+        for rank, text in old.execute('SELECT rank, grasp_json FROM grasps').fetchall():
+            document = json.loads(text)
+            del document['metrics']
+            old.execute('UPDATE grasps SET grasp_json = ? WHERE rank = ?',
+                        (json.dumps(document), rank))
+        old.execute("UPDATE meta SET value = '1' WHERE key = 'schema_version'")
+    old.close()
+    with pytest.raises(DatabaseError, match='migrate'):
+        GraspDatabase(path, readonly=True)
+    with GraspDatabase(path) as database:
+        stored = database.lookup(graspable.digest, gripper, key)
+        version = database.query("SELECT value FROM meta WHERE key = 'schema_version'")
+    assert version == [('2',)]
+    for grasp, back in zip(result.grasps, stored.grasps):
+        assert back.metrics['margin'] == pytest.approx(grasp.weight_margin, rel=1e-12)
+        assert back.metrics['l1'] == pytest.approx(grasp.quality_l1, rel=1e-12)
+        assert 'lowest' not in back.metrics  # an old record never had it
 
 
 def test_fill_response_carries_every_registered_metric(plan):
