@@ -34,8 +34,8 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 from quadgrasp_core.grasping import reach  # noqa: E402
 from quadgrasp_core.grasping import robustness  # noqa: E402
 from quadgrasp_core.grasping import weight  # noqa: E402
-from quadgrasp_core.grasping.planner import plan_grasps  # noqa: E402
 from quadgrasp_core.grasping.metrics import METRICS  # noqa: E402
+from quadgrasp_core.grasping.planner import plan_grasps  # noqa: E402
 from quadgrasp_core.grasping.results import PlanParams  # noqa: E402
 from quadgrasp_core.gripper import load_gripper  # noqa: E402
 from quadgrasp_core.objects import GraspableObject  # noqa: E402
@@ -235,8 +235,8 @@ def markdown(objects_out, table, n_rows, args, seconds_per_trial, cost):
              '|---|---|---|---|---|']
     for metric, row in table.items():
         lines.append(f'| {METRIC_NAMES.get(metric, metric)} (`{metric}`) | '
-                     f'{row["spearman"]:.2f} | {row["p"]:.3g} | {row["held"]} / {row["objects"]} | '
-                     f'{row["held_fit"]} / {row["fit"]} |')
+                     f'{row["spearman"]:.2f} | {row["p"]:.3g} | '
+                     f'{row["held"]} / {row["objects"]} | {row["held_fit"]} / {row["fit"]} |')
     lines += ['', '## Per object', '',
               '| object | faces | kg | least width mm | fits | grasps sim. | mean success '
               '| rank-1 held '
