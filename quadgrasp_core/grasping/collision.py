@@ -434,7 +434,7 @@ def _outcode(vertices, i, centre, rotation, half):
 
     Bit ``1 << k``: the vertex lies below ``-half_k`` on box axis k; else bit ``8 << k``:
     above ``half_k``. ``vertices`` (n, 3) float64 metres; box as in ``_box_cull``. The
-    arithmetic of the brute-force cull (``box_cull_reference``), operation for operation.
+    arithmetic both culls share (``_box_cull`` and the brute-force ``box_cull_reference``).
     """
     bits = 0
     for k in range(3):
@@ -564,15 +564,7 @@ def box_cull_reference(vertices, faces, centre, rotation, half):
     n = vertices.shape[0]
     code = np.empty(n, dtype=np.uint8)
     for i in range(n):
-        bits = 0
-        for k in range(3):
-            value = ((vertices[i, 0] - centre[0]) * rotation[0, k]
-                     + (vertices[i, 1] - centre[1]) * rotation[1, k]
-                     + (vertices[i, 2] - centre[2]) * rotation[2, k])
-            if value < -half[k]:
-                bits |= 1 << k
-            elif value > half[k]:
-                bits |= 8 << k
+        bits = _outcode(vertices, i, centre, rotation, half)
         if bits == 0:
             return True, np.empty(0, dtype=np.int64)
         code[i] = bits
