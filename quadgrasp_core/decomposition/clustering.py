@@ -192,20 +192,23 @@ def _less(cost, a, b):
     return ca < cb or (ca == cb and a < b)
 
 
+@numba.njit(cache=True, nogil=True, inline='always')
+def _place(heap, pos, i, e):
+    heap[i] = e
+    pos[e] = i
+
+
 @numba.njit(cache=True, nogil=True)
 def _sift_up(heap, pos, cost, i):
     e = heap[i]
     while i > 0:
         p = (i - 1) >> 1
         q = heap[p]
-        if _less(cost, e, q):
-            heap[i] = q
-            pos[q] = i
-            i = p
-        else:
+        if not _less(cost, e, q):
             break
-    heap[i] = e
-    pos[e] = i
+        _place(heap, pos, i, q)
+        i = p
+    _place(heap, pos, i, e)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -218,14 +221,20 @@ def _sift_down(heap, pos, cost, i, n):
         if c + 1 < n and _less(cost, heap[c + 1], heap[c]):
             c += 1
         q = heap[c]
-        if _less(cost, q, e):
-            heap[i] = q
-            pos[q] = i
-            i = c
-        else:
+        if not _less(cost, q, e):
             break
-    heap[i] = e
-    pos[e] = i
+        _place(heap, pos, i, q)
+        i = c
+    _place(heap, pos, i, e)
+
+
+@numba.njit(cache=True, nogil=True)
+def _heap_update(heap, pos, cost, e, n):
+    i = pos[e]
+    if i > 0 and _less(cost, e, heap[(i - 1) >> 1]):
+        _sift_up(heap, pos, cost, i)
+    else:
+        _sift_down(heap, pos, cost, i, n)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -237,22 +246,9 @@ def _heap_remove(heap, pos, cost, e, n):
     if i == n:
         return n
     last = heap[n]
-    heap[i] = last
-    pos[last] = i
-    if i > 0 and _less(cost, last, heap[(i - 1) >> 1]):
-        _sift_up(heap, pos, cost, i)
-    else:
-        _sift_down(heap, pos, cost, i, n)
+    _place(heap, pos, i, last)
+    _heap_update(heap, pos, cost, last, n)
     return n
-
-
-@numba.njit(cache=True, nogil=True)
-def _heap_update(heap, pos, cost, e, n):
-    i = pos[e]
-    if i > 0 and _less(cost, e, heap[(i - 1) >> 1]):
-        _sift_up(heap, pos, cost, i)
-    else:
-        _sift_down(heap, pos, cost, i, n)
 
 
 # ---------------------------------------------------------------------------------------------
