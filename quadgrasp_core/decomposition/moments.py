@@ -120,16 +120,18 @@ def _scaled_triangle(vertices, faces, f, origin, inv, p0, p1, p2):
 
 
 @numba.njit(cache=True, nogil=True)
+def _triangle_scratch():
+    """Return the scratch of ``_scaled_triangle`` (3 corners) and ``_accumulate_triangle``."""
+    return (np.empty(3), np.empty(3), np.empty(3), np.empty((5, 6)), np.empty((5, 6)),
+            np.empty((5, 6)))
+
+
+@numba.njit(cache=True, nogil=True)
 def _face_moments(vertices, faces, origin, scale, bary, wts, expo):
     m = faces.shape[0]
     out = np.zeros((m, 35))
     inv = 1.0 / scale
-    p0 = np.empty(3)
-    p1 = np.empty(3)
-    p2 = np.empty(3)
-    px = np.empty((5, 6))
-    py = np.empty((5, 6))
-    pz = np.empty((5, 6))
+    p0, p1, p2, px, py, pz = _triangle_scratch()
     for f in range(m):
         area = _scaled_triangle(vertices, faces, f, origin, inv, p0, p1, p2)
         _accumulate_triangle(out, f, p0, p1, p2, area, bary, wts, expo, px, py, pz)
@@ -140,12 +142,7 @@ def _face_moments(vertices, faces, origin, scale, bary, wts, expo):
 def _region_moments(vertices, faces, labels, origins, scales, bary, wts, expo):
     n_regions = origins.shape[0]
     out = np.zeros((n_regions, 35))
-    p0 = np.empty(3)
-    p1 = np.empty(3)
-    p2 = np.empty(3)
-    px = np.empty((5, 6))
-    py = np.empty((5, 6))
-    pz = np.empty((5, 6))
+    p0, p1, p2, px, py, pz = _triangle_scratch()
     for f in range(faces.shape[0]):
         r = labels[f]
         area = _scaled_triangle(vertices, faces, f, origins[r], 1.0 / scales[r], p0, p1, p2)
