@@ -212,15 +212,11 @@ def decompose(vertices, faces, params=None, all_vertices_finite=False, deadline=
 
     Parameters
     ----------
-    vertices
-        (n, 3) float64, metres
-    faces
-        (m, 3) integer, vertex indices of triangles
+    vertices, faces, all_vertices_finite
+        The mesh ((n, 3) float64 metres, (m, 3) integer vertex indices) and the rule for
+        unused vertices, as for :func:`quadgrasp_core.decomposition.meshes.clean_mesh`.
     params
         DecompositionParams or None (defaults)
-    all_vertices_finite
-        Bool: True rejects a NaN or infinite vertex even when no face uses it (see
-        :func:`quadgrasp_core.decomposition.meshes.validated_mesh_arrays`).
     deadline
         None (default: no limit, unless the thread has an ambient deadline, see
         ``errors.deadline_scope``), absolute ``time.perf_counter()`` seconds, or an object
