@@ -573,8 +573,8 @@ def test_mesh_patches_are_deterministic(sphere_contact):
 
 
 # ---------------------------------------------------------------------------------------------
-# the patch integration kernel against the array formulation it replaced (kept here verbatim
-# as the reference)
+# the patch integration kernel against the array formulation it replaced: reference
+# implementation, kept here on purpose to check the numba kernel against
 
 _REFERENCE_SUBCELLS = 4
 
@@ -764,25 +764,11 @@ def _reference_no_contact(normal):
 
 def _reference_integrate_pads(gap, gx, gz, hx, hz, depth, stiffness, centers, normals, e1, e2):
     """
-    Integrate sampled gaps of ``k`` pads into contact patches.
+    Integrate sampled gaps of ``k`` pads into a list of ContactPatch (reference implementation).
 
-    Parameters
-    ----------
-    gap : (k, nx, nz) float64, metres
-        Gap from the given pad plane to the surface at each cell centre (inf: no surface).
-    gx, gz : (nx, nz) float64, metres
-        Cell-centre coordinates along the pad's width and length axes.
-    hx, hz : float, metres
-        Cell sizes.
-    depth, stiffness : float
-        Indentation (m) and Winkler modulus (Pa/m).
-    centers, normals, e1, e2 : (k, 3) float64
-        Pad centres (m), normals (unit, into the object) and in-plane axes (unit).
-
-    Returns
-    -------
-    list of ContactPatch
-
+    Reference implementation: the numpy array formulation that the numba kernel of
+    ``contact.mesh._integrate_pads`` replaced, kept on purpose to check the kernel against
+    (same arguments as ``_integrate_pads``; whole-array operations instead of a loop per cell).
     """
     k = len(gap)
     hit = np.isfinite(gap)

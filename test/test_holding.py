@@ -350,16 +350,20 @@ def test_batch_bad_shapes():
 
 
 # ---------------------------------------------------------------------------------------------
-# the Fourier-Motzkin kernel against the array formulation it replaced (kept here verbatim as
-# the reference)
+# the Fourier-Motzkin kernel against the array formulation it replaced: reference
+# implementation, kept here on purpose to check the numba kernel against
 
 
 def _reference_closed_form_intervals(points, axis, t1, t2, e_n, mu, weight, com, dirs, n_edges,
                                      coupled):
     """
-    Solve the opposed-normal problem for b grasps and s directions (the array formulation).
+    Solve the opposed-normal problem for b grasps and s directions (reference implementation).
 
-    Returns the (b, s) minimum and maximum holding forces (inf, inf when none holds).
+    Reference implementation: the numpy array formulation (rows formed and eliminated by
+    whole-array Fourier-Motzkin) that ``statics.closed_form_intervals`` and its numba kernel
+    ``statics._nb_intervals`` replaced, kept on purpose to check them against; its load terms
+    use ``np.cross`` where the production code uses ``statics._cross``. Returns the (b, s)
+    minimum and maximum holding forces (inf, inf when none holds).
     """
     _, h, g = holding.friction_polytope(n_edges)
     up, down = h[:, 2] > 0.0, h[:, 2] < 0.0
