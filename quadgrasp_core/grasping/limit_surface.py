@@ -35,6 +35,12 @@ def friction_edges(n_edges):
     return int(n_edges)
 
 
+def _bands(n_edges):
+    """Return the checked ``n_edges`` and the m of the latitudes ``j pi / (2 m)`` of Q."""
+    n_edges = friction_edges(n_edges)
+    return n_edges, max(1, int(round(n_edges / 4.0)))
+
+
 @functools.lru_cache(maxsize=32)
 def friction_polytope(n_edges=DEFAULT_FRICTION_EDGES):
     """
@@ -59,8 +65,7 @@ def friction_polytope(n_edges=DEFAULT_FRICTION_EDGES):
         Offsets g > 0: Q = {y : h . y <= g for every facet}.
 
     """
-    n_edges = friction_edges(n_edges)
-    m = max(1, int(round(n_edges / 4.0)))
+    n_edges, m = _bands(n_edges)
     phi = 2.0 * math.pi * np.arange(n_edges) / n_edges
     rings = []
     for j in range(-m + 1, m):
@@ -95,7 +100,7 @@ def polytope_inradius(n_edges=DEFAULT_FRICTION_EDGES):
     Parameters
     ----------
     n_edges : int
-        Tangential directions per latitude, >= 3.
+        As for ``friction_polytope``.
 
     Returns
     -------
@@ -103,8 +108,7 @@ def polytope_inradius(n_edges=DEFAULT_FRICTION_EDGES):
         0.5774 for 4 edges (octahedron), 0.8629 for 8, 0.9351 for 12, 0.9626 for 16.
 
     """
-    n_edges = friction_edges(n_edges)
-    m = max(1, int(round(n_edges / 4.0)))
+    n_edges, m = _bands(n_edges)
     c = math.cos(math.pi / n_edges)
     best = math.inf
     for j in range(m):
