@@ -176,14 +176,8 @@ class RayScene:
 
         Parameters
         ----------
-        origins : (r, 3) float64, metres
-            Ray origins.
-        directions : (r, 3) float64, unit
-            Ray directions.
-        deadline : float or object with ``check(stage)``, optional
+        origins, directions, deadline, stage
             As for ``first_hits``.
-        stage : str
-            Names the work in the ``PlanningTimeout`` message.
 
         Returns
         -------
