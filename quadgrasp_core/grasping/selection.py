@@ -214,10 +214,8 @@ def non_maximum_suppression(positions, rotations, min_distance=DEFAULT_NMS_DISTA
 
     Parameters
     ----------
-    positions : (n, 3) float64, metres
-        Grasp centres, best ranked first.
-    rotations : (n, 3, 3) float64
-        Grasp rotations (gripper axes as columns), same order.
+    positions, rotations
+        As for ``half_turn_twins``.
     min_distance : float, metres, >= 0 (inf: position ignored)
         Default ``DEFAULT_NMS_DISTANCE`` (1 cm).
     min_angle : float, radians in [0, pi] (pi: orientation ignored)
@@ -229,7 +227,7 @@ def non_maximum_suppression(positions, rotations, min_distance=DEFAULT_NMS_DISTA
     Returns
     -------
     (k,) int64
-        Indices of the kept grasps, increasing (rank order).
+        As for ``half_turn_twins``.
 
     """
     positions, rotations = poses(positions, rotations)
