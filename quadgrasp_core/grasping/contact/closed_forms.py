@@ -73,17 +73,7 @@ def e_n_ellipse_approx(a, b):
     Return the paper's approximation of Eq. 16, Eq. 17 as printed.
 
     ``e_n = 8 / (15 pi) sqrt(4 (a - b)^2 + pi^2 a b)``, within 1.4 % of Eq. 16
-    (``docs/contact_model.md``).
-
-    Parameters
-    ----------
-    a, b : float or array_like float64, metres
-        Semi-axes of the contact ellipse (any order), broadcast together, > 0.
-
-    Returns
-    -------
-    float or ndarray float64, metres
-
+    (``docs/contact_model.md``). Parameters and result as for ``e_n_ellipse_exact``.
     """
     a, b = _semi_axes(a, b, 'e_n_ellipse_approx')
     value = 8.0 / (15.0 * math.pi) * np.sqrt(4.0 * (a - b) ** 2 + math.pi ** 2 * a * b)
