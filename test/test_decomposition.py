@@ -78,16 +78,27 @@ def _check_partition(dec):
 SCALES = [0.001, 1.0]
 
 
+def _decompose_moved(v, f, seed, noise, size):
+    """Decompose ``v`` turned and shifted by ``_transform``; check the partition of the result."""
+    vt, rot, shift = _transform(v, seed=seed, noise=noise, size=size)
+    dec = decompose(vt, f)
+    _check_partition(dec)
+    return dec, vt, rot, shift
+
+
+def _single_region(dec):
+    """Return the only region of ``dec``, after checking that there is one."""
+    assert len(dec.regions) == 1
+    return dec.regions[0]
+
+
 @pytest.mark.parametrize('scale', SCALES)
 @pytest.mark.parametrize('noise', [0.0, 0.001])
 def test_sphere(scale, noise):
     r = 0.8 * scale
     v, f = ellipsoid_mesh(r, r, r)
-    vt, rot, shift = _transform(v, seed=11, noise=noise * r, size=scale)
-    dec = decompose(vt, f)
-    _check_partition(dec)
-    assert len(dec.regions) == 1
-    reg = dec.regions[0]
+    dec, vt, rot, shift = _decompose_moved(v, f, seed=11, noise=noise * r, size=scale)
+    reg = _single_region(dec)
     assert reg.surface_type == SurfaceType.ELLIPSOID
     np.testing.assert_allclose(reg.semi_axes, r, rtol=0.005)
     np.testing.assert_allclose(reg.center, shift, atol=0.005 * r)
@@ -102,9 +113,7 @@ def test_sphere(scale, noise):
 def test_triaxial_ellipsoid(scale, noise):
     axes = np.array([1.0, 0.7, 0.45]) * scale
     v, f = ellipsoid_mesh(*axes, subdivisions=5)
-    vt, rot, shift = _transform(v, seed=12, noise=noise * axes[2], size=scale)
-    dec = decompose(vt, f)
-    _check_partition(dec)
+    dec, vt, rot, shift = _decompose_moved(v, f, seed=12, noise=noise * axes[2], size=scale)
     reg = _largest(dec)
     assert reg.face_count == len(dec.mesh.faces)
     assert reg.surface_type == SurfaceType.ELLIPSOID
@@ -125,11 +134,8 @@ def test_triaxial_ellipsoid(scale, noise):
 def test_elliptic_cylinder(scale, noise):
     a, b, length = 0.5 * scale, 0.3 * scale, 1.2 * scale
     v, f = elliptic_tube(a, b, length, nu=160, nv=60)
-    vt, rot, shift = _transform(v, seed=13, noise=noise * b, size=scale)
-    dec = decompose(vt, f)
-    _check_partition(dec)
-    assert len(dec.regions) == 1
-    reg = dec.regions[0]
+    dec, vt, rot, shift = _decompose_moved(v, f, seed=13, noise=noise * b, size=scale)
+    reg = _single_region(dec)
     assert reg.surface_type == SurfaceType.ELLIPTIC_CYLINDER
     assert reg.semi_axes[0] == pytest.approx(a, rel=0.005)
     assert reg.semi_axes[1] == pytest.approx(b, rel=0.005)
@@ -154,11 +160,8 @@ def test_elliptic_cylinder(scale, noise):
 def test_plane_patch(scale, noise):
     w, h = 1.0 * scale, 0.6 * scale
     v, f = plane_patch(w, h)
-    vt, rot, shift = _transform(v, seed=14, noise=noise * h, size=scale)
-    dec = decompose(vt, f)
-    _check_partition(dec)
-    assert len(dec.regions) == 1
-    reg = dec.regions[0]
+    dec, vt, rot, shift = _decompose_moved(v, f, seed=14, noise=noise * h, size=scale)
+    reg = _single_region(dec)
     assert reg.surface_type == SurfaceType.PLANE
     # the patch's normal is +z of the grid (counter-clockwise faces)
     assert np.dot(reg.rotation[:, 2], rot[:, 2]) > 0
