@@ -132,23 +132,15 @@ def validated_mesh_arrays(vertices, faces, all_vertices_finite=False):
         triangle is wrong and what to send instead.
 
     """
-    try:
-        v_raw = np.asarray(vertices)
-    except (TypeError, ValueError) as exc:
-        raise MeshError(
-            f'mesh vertices are not numeric ({exc}); send an (n, 3) array of coordinates in '
-            f'metres') from None
+    v_raw = _array(vertices, 'mesh vertices are not numeric ({}); send an (n, 3) array of '
+                   'coordinates in metres')
     if v_raw.dtype.kind not in 'iuf':
         raise MeshError(
             f'mesh vertices must be real numbers, got {_dtype_words(v_raw.dtype)}; send an '
             f'(n, 3) array of float coordinates in metres')
     v = v_raw.astype(np.float64, copy=False)
-    try:
-        f_raw = np.asarray(faces)
-    except (TypeError, ValueError) as exc:
-        raise MeshError(
-            f'mesh faces are not an integer array ({exc}); send an (m, 3) array of vertex '
-            f'indices') from None
+    f_raw = _array(faces, 'mesh faces are not an integer array ({}); send an (m, 3) array of '
+                   'vertex indices')
     if v.ndim != 2 or v.shape[1] != 3:
         raise MeshError(
             f'mesh vertices must have shape (n, 3), got {v.shape}: one row x, y, z (metres) '
@@ -206,6 +198,14 @@ def validated_mesh_arrays(vertices, faces, all_vertices_finite=False):
             f'areas and normals overflow; send coordinates in metres (a 10 cm object spans '
             f'0.1)')
     return v, f
+
+
+def _array(value, problem):
+    """Return ``np.asarray(value)``; raise MeshError ``problem`` (with the reason) if it fails."""
+    try:
+        return np.asarray(value)
+    except (TypeError, ValueError) as exc:
+        raise MeshError(problem.format(exc)) from None
 
 
 def _extent(points):
