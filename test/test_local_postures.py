@@ -49,16 +49,22 @@ def test_frame_is_tangent_at_the_apex():
     assert local_ellipsoid_frame(dec.mesh, region, max_curvature=40.0) is None
 
 
-def test_glue_bottle_gets_grasps_on_its_hyperboloid_sides(shared_meshes_dir):
-    scan = trimesh.load(shared_meshes_dir / 'chen_glue_bottle.obj', force='mesh', process=False)
+def _checked_scan_plan(path):
+    """Plan on the scan at ``path``; check it has feasible grasps of positive quality that fit."""
+    scan = trimesh.load(path, force='mesh', process=False)
     gripper = load_gripper(DEFAULT_GRIPPER)
     graspable = GraspableObject.from_mesh(np.asarray(scan.vertices), np.asarray(scan.faces))
     result = plan_grasps(graspable, gripper)
     assert result.counts['feasible'] >= 1
-    assert any(g.surface_type == SurfaceType.HYPERBOLOID_TWO_SHEETS for g in result.grasps)
     for grasp in result.grasps:
         assert grasp.quality > 0.0
         assert grasp.opening_width <= gripper.max_opening
+    return result
+
+
+def test_glue_bottle_gets_grasps_on_its_hyperboloid_sides(shared_meshes_dir):
+    result = _checked_scan_plan(shared_meshes_dir / 'chen_glue_bottle.obj')
+    assert any(g.surface_type == SurfaceType.HYPERBOLOID_TWO_SHEETS for g in result.grasps)
 
 
 def _flared_tube(a, b, c, half_height=0.02, segments=96, rings=40):
@@ -107,11 +113,4 @@ def test_near_cylinder_frame_of_a_slowly_flaring_tube():
 
 
 def test_scissors_get_grasps(shared_meshes_dir):
-    scan = trimesh.load(shared_meshes_dir / 'ycb_scissors.obj', force='mesh', process=False)
-    gripper = load_gripper(DEFAULT_GRIPPER)
-    graspable = GraspableObject.from_mesh(np.asarray(scan.vertices), np.asarray(scan.faces))
-    result = plan_grasps(graspable, gripper)
-    assert result.counts['feasible'] >= 1
-    for grasp in result.grasps:
-        assert grasp.quality > 0.0
-        assert grasp.opening_width <= gripper.max_opening
+    _checked_scan_plan(shared_meshes_dir / 'ycb_scissors.obj')
