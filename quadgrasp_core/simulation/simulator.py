@@ -251,40 +251,10 @@ def simulate_grasp(vertices, faces, gripper, position, rotation, opening_width, 
 
     Parameters
     ----------
-    vertices : (n, 3) float64, metres
-        Object mesh vertices in the mesh frame.
-    faces : (m, 3) int64
-        Object mesh triangles.
-    gripper : Gripper
-        The gripper.
-    position : (3,) float64, metres
-        Grasp position (gripper origin, midway between the pads) in the mesh frame.
-    rotation : (3, 3) float64
-        Columns gripper x, y (closing), z (approach) in the mesh frame.
-    opening_width : float, metres
-        Pad distance at first touch.
-    mass : float or None, kg
-        Object mass; None: ``density`` times the volume.
-    density : float, kg/m^3
-        Density for what is not given.
-    center_of_mass : (3,) float64 or None, metres
-        Centre of mass in the mesh frame.
-    inertia : (3, 3) float64 or None, kg m^2
-        Inertia about the centre of mass.
-    trials : int
-        Number of trials (trial 0 without pose noise).
-    seed : int
-        Seed of the pose noise.
-    friction : float or None
-        Pad friction coefficient (None: the gripper's).
-    grip_force : float, newtons
-        Force per finger (clipped to ``max_grip_force``).
-    torsional_length : float or None, metres
-        Torsional length e_n of the pads.
-    protocol : Protocol or None
-        Trial parameters.
-    cache_dir : path-like, False or None
-        Convex decomposition cache.
+    vertices, faces, gripper, mass, density, center_of_mass, inertia, protocol, cache_dir :
+        As for ``GraspSimulator`` (built without the visual mesh).
+    position, rotation, opening_width, trials, seed, friction, grip_force, torsional_length :
+        As for ``GraspSimulator.simulate``: the grasp in the mesh frame and its trials.
 
     """
     simulator = GraspSimulator(vertices, faces, gripper, mass, density, center_of_mass,
@@ -302,12 +272,8 @@ def simulate_grasps(vertices, faces, gripper, grasps, mass=None,
 
     Parameters
     ----------
-    vertices : (n, 3) float64, metres
-        Object mesh vertices in the mesh frame.
-    faces : (m, 3) int64
-        Object mesh triangles.
-    gripper : Gripper
-        The gripper.
+    vertices, faces, gripper :
+        As in ``simulate_grasp``.
     grasps : sequence
         Each ``(position (3,) m, rotation (3, 3), opening_width m)``, or an object with those
         attributes (e.g. the planner's grasps); a fourth tuple item or an attribute
@@ -368,10 +334,8 @@ def resolve_mass(vertices, faces, mass=None, density=mass_module.DEFAULT_DENSITY
 
     Parameters
     ----------
-    vertices : (n, 3) float64, metres
-        Vertex positions in the mesh frame.
-    faces : (m, 3) int64
-        Triangles.
+    vertices, faces
+        The object mesh, as for ``convex.convex_pieces``.
     mass : float or None, kg
         Total mass; None computes it from ``density`` and the mesh volume.
     density : float, kg/m^3
