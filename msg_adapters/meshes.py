@@ -59,8 +59,8 @@ def mesh_arrays(msg):
 
     Returns
     -------
-    vertices : (n, 3) float64, metres
-    faces : (m, 3) int64
+    vertices, faces
+        (n, 3) float64 metres and (m, 3) int64, as the core's intake takes them.
 
     Raises
     ------
@@ -117,10 +117,8 @@ def mesh_cdr(vertices, faces):
 
     Parameters
     ----------
-    vertices : (n, 3) array_like of float, metres
-        Vertex coordinates.
-    faces : (m, 3) array_like of int
-        Vertex indices of each triangle.
+    vertices, faces
+        As for :func:`mesh_msg`.
 
     Returns
     -------
@@ -129,7 +127,7 @@ def mesh_cdr(vertices, faces):
     Raises
     ------
     MeshError
-        When the arrays are not a valid mesh (``decomposition.meshes.validated_mesh_arrays``).
+        As for :func:`mesh_msg`; also when the vertices are too many for a uint32 index.
 
     """
     vertices, faces = validated_mesh_arrays(vertices, faces, all_vertices_finite=True)
@@ -158,8 +156,8 @@ def mesh_arrays_from_cdr(data):
 
     Returns
     -------
-    vertices : (n, 3) float64, metres
-    faces : (m, 3) int64
+    vertices, faces
+        As for :func:`mesh_arrays`.
 
     Raises
     ------
