@@ -627,19 +627,9 @@ def test_sigterm_during_a_decomposition_exits_cleanly(repo_root, tmp_path):
     # Issue 13: rclpy's SIGTERM handler shut the context down while a callback was still to log
     # its answer ("Failed to publish log message to rosout: publisher's context is invalid").
     import signal
-    import sys
-    from test_node_process import NodeProcess, SLOW_NODE, START_TIMEOUT, STOP_TIMEOUT
-    script = tmp_path / 'slow_grasp_planner.py'
-    script.write_text(SLOW_NODE)
-    process = NodeProcess(repo_root, tmp_path, command=[sys.executable, str(script)])
+    from test_node_process import slow_node_decomposing, STOP_TIMEOUT
+    process = slow_node_decomposing(repo_root, tmp_path)
     try:
-        vertices, faces = builtin_object('can')
-        future = process.call_async(plan_request(vertices, faces, timeout=600.0))
-        end = time.monotonic() + START_TIMEOUT
-        while 'decomposing' not in process.log() and time.monotonic() < end:
-            process.executor.spin_once(timeout_sec=0.1)
-        process.executor.spin_once(timeout_sec=0.5)
-        assert 'decomposing' in process.log() and not future.done(), process.log()
         start = time.monotonic()
         process.process.send_signal(signal.SIGTERM)
         process.process.wait(timeout=STOP_TIMEOUT + 3.0)

@@ -161,7 +161,12 @@ def test_sigint_right_after_the_service_appears_exits_cleanly(planner_process):
     assert 'Traceback' not in planner_process.log(), planner_process.log()
 
 
-def test_sigint_during_a_long_request_stops_within_two_seconds(repo_root, tmp_path):
+def slow_node_decomposing(repo_root, tmp_path):
+    """
+    Start ``SLOW_NODE``, send it a request and return the NodeProcess once it decomposes.
+
+    The caller closes the process; it is closed here when the request does not get that far.
+    """
     script = tmp_path / 'slow_grasp_planner.py'
     script.write_text(SLOW_NODE)
     process = NodeProcess(repo_root, tmp_path, command=[sys.executable, str(script)])
@@ -174,6 +179,15 @@ def test_sigint_during_a_long_request_stops_within_two_seconds(repo_root, tmp_pa
             process.executor.spin_once(timeout_sec=0.1)
         process.executor.spin_once(timeout_sec=0.5)
         assert 'decomposing' in process.log() and not future.done(), process.log()
+    except BaseException:
+        process.close()
+        raise
+    return process
+
+
+def test_sigint_during_a_long_request_stops_within_two_seconds(repo_root, tmp_path):
+    process = slow_node_decomposing(repo_root, tmp_path)
+    try:
         # The 2 s are measured from SIGINT to the exit of the process.
         seconds = process.interrupt()
         assert seconds is not None and seconds < STOP_TIMEOUT, (seconds, process.log())
