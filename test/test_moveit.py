@@ -295,13 +295,18 @@ def test_action_grasps_are_ranked_and_equal_plan_grasps(ros):
     assert reference.cache_hit
 
 
-def test_a_box_primitive_goal_gets_grasps(ros):
+def _box_goal(client, name):
+    """Send a goal of a 0.05 x 0.06 x 0.1 m box primitive; return (result, feedback list)."""
     from shape_msgs.msg import SolidPrimitive
-    _, client = ros
     box = SolidPrimitive(type=SolidPrimitive.BOX, dimensions=[0.05, 0.06, 0.1])
     feedback = []
-    _, handle = _send(client, _object(primitives=[box], name='box'), feedback)
-    response = _wait(handle.get_result_async(), 60.0)
+    _, handle = _send(client, _object(primitives=[box], name=name), feedback)
+    return _wait(handle.get_result_async(), 60.0), feedback
+
+
+def test_a_box_primitive_goal_gets_grasps(ros):
+    _, client = ros
+    response, feedback = _box_goal(client, 'box')
     assert response.status == 4
     assert response.result.grasps and feedback
     assert response.result.grasps[0].id.startswith('box-')
@@ -370,12 +375,8 @@ def test_a_cancelled_goal_stops_early(ros):
 
 
 def test_feedback_comes_before_and_after_the_selection(ros):
-    from shape_msgs.msg import SolidPrimitive
     node, client = ros
-    box = SolidPrimitive(type=SolidPrimitive.BOX, dimensions=[0.05, 0.06, 0.1])
-    feedback = []
-    _, handle = _send(client, _object(primitives=[box], name='fb'), feedback)
-    response = _wait(handle.get_result_async(), 60.0)
+    response, feedback = _box_goal(client, 'fb')
     assert response.status == 4 and len(feedback) == 2
     final = [g.id for g in response.result.grasps]
     assert [g.id for g in feedback[-1][1].feedback.grasps] == final
