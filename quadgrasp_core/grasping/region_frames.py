@@ -240,10 +240,8 @@ class CylinderFrame:
 
     Attributes
     ----------
-    id : int
-        Region id.
-    surface_type : SurfaceType
-        The region's own type.
+    id, surface_type
+        As for ``PlaneFrame``: the region's id and its own type.
     center : (3,) float64, metres
         On the axis, at the middle of the region's extent along it.
     rotation : (3, 3) float64
