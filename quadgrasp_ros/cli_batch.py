@@ -38,16 +38,17 @@ import math
 import os
 import pathlib
 import signal
-import subprocess
 import sys
 import time
 
+from quadgrasp_ros.cli_batch_backends import PoolBackend, RayBackend, run_inline
+from quadgrasp_ros.cli_batch_inputs import collect_inputs
+from quadgrasp_ros.cli_batch_job import builtin_identity, object_params, options_hash
+from quadgrasp_ros.cli_batch_job import planner_version
 from quadgrasp_ros.cli_io import CliError, EXIT_NO_GRASP, EXIT_OK, load_gripper_option
-from quadgrasp_ros.cli_io import load_mesh, plural, Progress, progress_enabled
+from quadgrasp_ros.cli_io import plural, Progress, progress_enabled
 from quadgrasp_ros.cli_plan import add_plan_options, check_plan_options
 
-#: Suffixes of the files a folder INPUT contributes (mesh formats trimesh reads).
-MESH_SUFFIXES = ('.glb', '.gltf', '.obj', '.off', '.ply', '.stl')
 #: Exit status of an interrupted batch (128 + SIGINT).
 EXIT_INTERRUPTED = 130
 
@@ -101,305 +102,6 @@ def add_batch_parser(subparsers):
     parser.set_defaults(func=cmd_batch, mass=None)
     return parser
 
-
-# ---- inputs ----
-
-def _list_file(path):
-    """Return the inputs of a list file (relative paths made relative to its folder)."""
-    path = pathlib.Path(path)
-    try:
-        lines = path.read_text(encoding='utf-8').splitlines()
-    except (OSError, UnicodeDecodeError) as error:
-        raise CliError(f'cannot read list file {path}: {error}') from error
-    entries = []
-    for line in lines:
-        line = line.strip()
-        if not line or line.startswith('#'):
-            continue
-        candidate = pathlib.Path(line)
-        if not candidate.is_absolute() and (path.parent / candidate).exists():
-            candidate = path.parent / candidate
-        entries.append(str(candidate) if candidate.exists() else line)
-    return entries
-
-
-def collect_inputs(inputs, lists=()):
-    """
-    Return the objects of the INPUT arguments: a list of dicts, one per distinct source.
-
-    Each has ``spec`` (what ``cli_io.load_mesh`` reads), ``source`` (the path as found, or
-    ``builtin:<name>``), ``name`` (the file stem; for stems found twice, the path relative to
-    its folder INPUT without suffix), ``size`` and ``mtime_ns`` (None for built-ins).
-    """
-    from quadgrasp_core.presentation import shapes
-    specs = list(inputs)
-    for path in lists:
-        specs += _list_file(path)
-    found, seen = [], set()
-    while specs:
-        spec = specs.pop(0)
-        if spec.startswith('@'):
-            specs = _list_file(spec[1:]) + specs
-            continue
-        path = pathlib.Path(spec)
-        if path.is_dir():
-            files = sorted(p for p in path.rglob('*')
-                           if p.is_file() and p.suffix.lower() in MESH_SUFFIXES)
-            entries = [(str(p), p.relative_to(path).with_suffix('').as_posix()) for p in files]
-        elif path.is_file():
-            entries = [(spec, path.with_suffix('').as_posix())]
-        elif spec in shapes.BUILTIN_OBJECTS:
-            entries = [(spec, spec)]
-        else:
-            raise CliError(f'input {spec}: no such file or folder, and not a built-in object '
-                           f'(built-in: {", ".join(shapes.BUILTIN_OBJECTS)})')
-        for file_spec, relative in entries:
-            builtin = not pathlib.Path(file_spec).is_file()
-            source = f'builtin:{file_spec}' if builtin else file_spec
-            if source in seen:
-                continue
-            seen.add(source)
-            stat = None if builtin else os.stat(file_spec)
-            found.append({'spec': file_spec, 'source': source,
-                          'stem': file_spec if builtin else pathlib.Path(file_spec).stem,
-                          'relative': relative,
-                          'size': None if stat is None else int(stat.st_size),
-                          'mtime_ns': None if stat is None else int(stat.st_mtime_ns)})
-    stems = {}
-    for item in found:
-        stems[item['stem']] = stems.get(item['stem'], 0) + 1
-    for item in found:
-        item['name'] = item['stem'] if stems[item['stem']] == 1 else item.pop('relative')
-        item.pop('relative', None)
-        item.pop('stem')
-    return found
-
-
-# ---- settings ----
-
-def planner_version():
-    """Return the planner's version: the package version and the git description if any."""
-    try:
-        from importlib.metadata import version
-        text = f'quadgrasp_ros {version("quadgrasp_ros")}'
-    except Exception:  # not installed: the source tree only
-        text = 'quadgrasp_ros'
-    root = pathlib.Path(__file__).resolve().parents[1]
-    if (root / '.git').exists():
-        try:
-            described = subprocess.run(
-                ['git', '-C', str(root), 'describe', '--always', '--dirty'],
-                capture_output=True, text=True, timeout=10, check=True).stdout.strip()
-            text += f' ({described})'
-        except (OSError, subprocess.SubprocessError):
-            pass
-    return text
-
-
-def _options_hash(base, lowest):
-    """Return the hash of the options before a per-object plane (the key of failures)."""
-    from quadgrasp_core.serving import database
-    settings = database.settings_dict(base)
-    if lowest:
-        settings['plan']['support_plane'] = 'lowest'
-    return database._digest(settings)
-
-
-def _object_params(base, lowest, min_z):
-    """Return the PlanParams of one object: ``base`` with its lowest plane when asked."""
-    import dataclasses
-    if not lowest:
-        return base
-    from quadgrasp_core.grasping.support import SupportPlane
-    return dataclasses.replace(base, support_plane=SupportPlane((0.0, 0.0, 1.0), -min_z))
-
-
-def _builtin_identity(name, scale):
-    """Return ``(digest, lowest z)`` of a built-in object at ``scale``."""
-    from quadgrasp_core.decomposition.meshes import mesh_digest
-    mesh = load_mesh(name, scale)
-    return mesh_digest(mesh.vertices, mesh.faces), float(mesh.vertices[:, 2].min())
-
-
-# ---- one job (runs in a worker) ----
-
-def run_job(job):
-    """
-    Plan one object with one or more grippers; return a list of records and failures.
-
-    ``job``: ``item`` (of ``collect_inputs``), ``scale``, ``grippers`` (list of (Gripper,
-    hash)), ``base`` (PlanParams without the per-object plane), ``lowest``, ``timeout``,
-    ``options`` (the plan JSON's ``params``), ``version``, ``failure_key``. Nothing here
-    writes: the driver stores what this returns.
-    """
-    import numpy as np
-    from quadgrasp_core.errors import PlanningTimeout, QuadgraspError
-    from quadgrasp_core.grasping.planner import plan_grasps
-    from quadgrasp_core.objects import GraspableObject
-    from quadgrasp_core.serving import database
-    from quadgrasp_ros.cli_json import gripper_json, mesh_json, plan_result_json
-    from quadgrasp_ros.cli_plan import no_grasp_message
-    item = job['item']
-
-    def failure(stage, error, gripper_pair=None, digest=None):
-        pairs = [gripper_pair] if gripper_pair else job['grippers']
-        return [{'kind': 'failure', 'source': item['source'], 'object_id': item['name'],
-                 'digest': digest, 'gripper': g.name, 'gripper_hash': h,
-                 'settings_hash': job['failure_key'], 'stage': stage,
-                 'error': ' '.join(str(error).split()) or type(error).__name__,
-                 'planner_version': job['version'], 'file_size': item['size'],
-                 'file_mtime_ns': item['mtime_ns']} for g, h in pairs]
-
-    try:
-        mesh = load_mesh(item['spec'], job['scale'])
-    except CliError as error:
-        return failure('load', error)
-    mesh.name = item['name']
-    mesh.source = item['source']
-    started = time.perf_counter()
-    try:
-        graspable = GraspableObject.from_mesh(mesh.vertices, mesh.faces, name=mesh.name)
-    except QuadgraspError as error:
-        return failure('decompose', error)
-    except Exception as error:  # a bug: recorded, the batch goes on
-        return failure('decompose', f'internal error: {type(error).__name__}: {error}')
-    decomposition = graspable.decomposition
-    seconds = time.perf_counter() - started
-    params = _object_params(job['base'], job['lowest'], float(np.min(mesh.vertices[:, 2])))
-    settings = database.settings_dict(params)
-    settings['options'] = job['options']
-    key = database.settings_hash(params)
-    obj = {'digest': graspable.digest, 'object_id': item['name'], 'source': mesh.source,
-           'scale': mesh.scale, 'file_size': item['size'], 'file_mtime_ns': item['mtime_ns'],
-           'regions': len(decomposition.regions), 'mesh': mesh_json(mesh, decomposition)}
-    out = []
-    for gripper, gripper_digest in job['grippers']:
-        try:
-            result = plan_grasps(graspable, gripper, params=params, timeout=job['timeout'])
-        except PlanningTimeout as error:
-            out += failure('plan', f'timed out: {error}', (gripper, gripper_digest),
-                           graspable.digest)
-            continue
-        except Exception as error:  # QuadgraspError or a bug: recorded, the batch goes on
-            prefix = '' if isinstance(error, QuadgraspError) else 'internal error: '
-            out += failure('plan', f'{prefix}{type(error).__name__}: {error}',
-                           (gripper, gripper_digest), graspable.digest)
-            continue
-        grasps = list(result.grasps)
-        message = (plural(len(grasps), 'grasp') if grasps
-                   else no_grasp_message(result, gripper, params))
-        timings = dict(result.timings)
-        timings['decomposition'] = seconds
-        timings['total'] = seconds + float(result.timings.get('total', 0.0))
-        out.append({
-            'kind': 'plan', 'object': obj, 'settings_hash': key, 'settings': settings,
-            'gripper': {'name': gripper.name, 'hash': gripper_digest,
-                        'json': gripper_json(gripper)},
-            'result': plan_result_json(mesh, decomposition, result, message, timings, None,
-                                       params.support_plane),
-            'rotations': [np.asarray(g.rotation, dtype=np.float64).tolist() for g in grasps],
-            'planner_version': job['version']})
-    return out
-
-
-def _ignore_sigint():
-    """Make a pool worker ignore SIGINT: the driver alone decides what an interrupt stops."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-
-
-# ---- backends: each yields (job, records) as jobs finish ----
-
-def _inline(jobs):
-    for job in jobs:
-        yield job, run_job(job)
-
-
-class _Pool:
-    """A forkserver process pool; ``close(now)`` terminates the workers on an interrupt."""
-
-    def __init__(self, workers):
-        import concurrent.futures
-        import multiprocessing
-        self.executor = concurrent.futures.ProcessPoolExecutor(
-            max_workers=workers, mp_context=multiprocessing.get_context('forkserver'),
-            initializer=_ignore_sigint)
-
-    def run(self, jobs):
-        import concurrent.futures
-        futures = {self.executor.submit(run_job, job): job for job in jobs}
-        for future in concurrent.futures.as_completed(futures):
-            job = futures.pop(future)
-            try:
-                records = future.result()
-            except Exception as error:  # a worker died (out of memory, a crash)
-                records = _job_failure(job, f'worker failed: {type(error).__name__}: {error}')
-            yield job, records
-
-    def close(self, now=False):
-        if now:
-            # Running jobs are abandoned: their records are not written, the rerun redoes them.
-            for process in list(getattr(self.executor, '_processes', {}).values()):
-                process.terminate()
-        self.executor.shutdown(wait=not now, cancel_futures=True)
-
-
-class _Ray:
-    """One Ray task per job (one object and all its grippers to plan, as in the pool)."""
-
-    def __init__(self, workers, address):
-        try:
-            import ray
-        except ImportError as error:
-            raise CliError('--backend ray needs the ray package: pip install ray==2.61.0 '
-                           f'({error})') from error
-        self.ray = ray
-        self.owned = not ray.is_initialized()
-        if self.owned:
-            options = {'include_dashboard': False, 'log_to_driver': False}
-            if address:
-                options['address'] = address
-            else:
-                options['num_cpus'] = workers
-            try:
-                ray.init(**options)
-            except Exception as error:
-                raise CliError(f'cannot start or reach Ray ({address or "local"}): '
-                               f'{error}') from error
-        self.task = ray.remote(run_job)
-        self.pending = []
-
-    def run(self, jobs):
-        ray = self.ray
-        refs = {self.task.remote(job): job for job in jobs}
-        self.pending = list(refs)
-        while self.pending:
-            done, self.pending = ray.wait(self.pending, num_returns=1)
-            job = refs.pop(done[0])
-            try:
-                records = ray.get(done[0])
-            except Exception as error:  # the task or its worker failed
-                records = _job_failure(job, f'ray task failed: {type(error).__name__}: '
-                                            f'{" ".join(str(error).split())[:500]}')
-            yield job, records
-
-    def close(self, now=False):
-        for ref in self.pending:
-            self.ray.cancel(ref, force=True)
-        if self.owned:
-            self.ray.shutdown()
-
-
-def _job_failure(job, error):
-    """Return the failure records of a whole job."""
-    item = job['item']
-    return [{'kind': 'failure', 'source': item['source'], 'object_id': item['name'],
-             'digest': None, 'gripper': g.name, 'gripper_hash': h,
-             'settings_hash': job['failure_key'], 'stage': 'worker', 'error': error,
-             'planner_version': job['version'], 'file_size': item['size'],
-             'file_mtime_ns': item['mtime_ns']} for g, h in job['grippers']]
-
-
-# ---- the command ----
 
 def _grippers(args):
     """Return the distinct grippers of the options as (Gripper, hash) pairs."""
@@ -503,7 +205,7 @@ def cmd_batch(args):
     except (DatabaseError, OSError) as error:
         raise CliError(f'--out {args.out}: {error}') from error
     version = planner_version()
-    failure_key = _options_hash(base, lowest)
+    failure_key = options_hash(base, lowest)
     options = {'top': args.top, 'min_quality': args.min_quality, 'timeout': args.timeout,
                'scale': args.scale}
     jobs, skipped = [], 0
@@ -512,11 +214,11 @@ def cmd_batch(args):
             known = database.known_file(item['source'], args.scale, item['size'],
                                         item['mtime_ns'])
         else:  # a built-in object: generated in milliseconds, hashed here
-            known = _builtin_identity(item['spec'], args.scale)
+            known = builtin_identity(item['spec'], args.scale)
         todo = []
         for gripper, digest in grippers:
             if known is not None:
-                key = settings_hash(_object_params(base, lowest, known[1]))
+                key = settings_hash(object_params(base, lowest, known[1]))
                 if database.has_plan(known[0], gripper.name, digest, key):
                     skipped += 1
                     continue
@@ -542,12 +244,12 @@ def cmd_batch(args):
         if not jobs:
             stream = iter(())
         elif args.backend == 'ray':
-            backend = _Ray(workers, args.address)
+            backend = RayBackend(workers, args.address)
             stream = backend.run(jobs)
         elif workers == 1 or len(jobs) == 1:
-            stream = _inline(jobs)
+            stream = run_inline(jobs)
         else:
-            backend = _Pool(min(workers, len(jobs)))
+            backend = PoolBackend(min(workers, len(jobs)))
             stream = backend.run(jobs)
         done_pairs = 0
         for job, records in stream:
