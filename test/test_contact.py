@@ -8,6 +8,7 @@ from quadgrasp_core.errors import MeshError, ParameterError
 from quadgrasp_core.grasping import contact
 from quadgrasp_core.grasping import rays
 from quadgrasp_core.grasping.contact import mesh as contact_mesh
+from quadgrasp_core.grasping.contact import mesh_kernels
 from quadgrasp_core.grasping.rays import RayScene
 from scipy.integrate import dblquad, quad
 import trimesh
@@ -908,8 +909,8 @@ def test_pairwise_sum_kernel_sums_in_numpys_order():
     for n in [0, 1, 7, 8, 9, 127, 128, 129, 144, 576, 1000, 4099, 1 << 16]:
         values = rng.normal(size=n + 5) * rng.uniform(0.0, 1e3, n + 5)
         # numpy's pairwise summation is a fixed order: the kernel reproduces it exactly.
-        assert contact_mesh._nb_pairwise_sum(values, 5, n) == values[5:].sum()
-        assert contact_mesh._nb_pairwise_sum(values, 0, n) == values[:n].sum()
+        assert mesh_kernels._nb_pairwise_sum(values, 5, n) == values[5:].sum()
+        assert mesh_kernels._nb_pairwise_sum(values, 0, n) == values[:n].sum()
 
 
 def test_patch_arrays_equal_the_patch_list(sphere_contact):
@@ -962,7 +963,7 @@ def test_pad_rays_kernel_matches_the_broadcast_formulation():
     k, nx, nz = 7, 5, 9
     centres, normals, e1, e2 = rng.normal(size=(4, k, 3))
     gx, gz = rng.normal(size=(2, nx, nz))
-    origins, directions = contact_mesh._nb_pad_rays(centres, normals, e1, e2, gx, gz, 0.01)
+    origins, directions = mesh_kernels.nb_pad_rays(centres, normals, e1, e2, gx, gz, 0.01)
     plane = (centres[:, None, None, :] + gx[None, :, :, None] * e1[:, None, None, :]
              + gz[None, :, :, None] * e2[:, None, None, :])
     np.testing.assert_allclose(origins, (plane - 0.01 * normals[:, None, None, :]).reshape(-1, 3),
