@@ -31,7 +31,9 @@ from msg_adapters.poses import transformed_poses
 import numpy as np
 from quadgrasp_core.errors import MeshError
 from quadgrasp_core.errors import ParameterError
-from quadgrasp_core.presentation import shapes
+from quadgrasp_core.primitives import box
+from quadgrasp_core.primitives import elliptic_cylinder
+from quadgrasp_core.primitives import sphere
 from quadgrasp_core.serving.requests import Outcome
 from quadgrasp_core.serving.requests import PlanRequest
 from shape_msgs.msg import SolidPrimitive
@@ -102,7 +104,7 @@ def primitive_mesh(primitive):
     Box (``BOX_X, BOX_Y, BOX_Z``), sphere (``SPHERE_RADIUS``), cylinder (``CYLINDER_HEIGHT``,
     ``CYLINDER_RADIUS``, axis z) and cone (``CONE_HEIGHT``, ``CONE_RADIUS``, tip up): their
     bounding boxes centred on the origin. Box, sphere and cylinder come from
-    ``quadgrasp_core.presentation.shapes``, the cone from ``trimesh.creation.cone``.
+    ``quadgrasp_core.primitives``, the cone from ``trimesh.creation.cone``.
 
     Returns
     -------
@@ -120,14 +122,14 @@ def primitive_mesh(primitive):
     kind = int(primitive.type)
     if kind == SolidPrimitive.BOX:
         size = _dimensions(primitive, 3, ('x', 'y', 'z'))
-        vertices, faces = shapes.box(size, resolution=PRIMITIVE_RESOLUTION)
+        vertices, faces = box(size, resolution=PRIMITIVE_RESOLUTION)
         return vertices - np.array([0.0, 0.0, size[2] / 2]), faces
     if kind == SolidPrimitive.SPHERE:
         (radius,) = _dimensions(primitive, 1, ('radius',))
-        return shapes.sphere(radius, subdivisions=PRIMITIVE_SUBDIVISIONS)
+        return sphere(radius, subdivisions=PRIMITIVE_SUBDIVISIONS)
     if kind == SolidPrimitive.CYLINDER:
         height, radius = _dimensions(primitive, 2, ('height', 'radius'))
-        return shapes.elliptic_cylinder(radius, radius, height, segments=PRIMITIVE_SEGMENTS)
+        return elliptic_cylinder(radius, radius, height, segments=PRIMITIVE_SEGMENTS)
     if kind == SolidPrimitive.CONE:
         height, radius = _dimensions(primitive, 2, ('height', 'radius'))
         cone = trimesh.creation.cone(radius, height, sections=PRIMITIVE_SEGMENTS)

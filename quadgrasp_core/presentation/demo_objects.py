@@ -12,9 +12,9 @@ import math
 
 import numpy as np
 from quadgrasp_core.errors import ParameterError
-from quadgrasp_core.presentation.meshing import check_count, check_positive, DEFAULT_SEGMENTS
-from quadgrasp_core.presentation.meshing import disk_rings, loft, Profile, smoothstep
-from quadgrasp_core.presentation.primitives import ellipsoid, elliptic_cylinder
+from quadgrasp_core.primitives import check_count, check_positive, DEFAULT_SEGMENTS
+from quadgrasp_core.primitives import disk_rings, ellipsoid, elliptic_cylinder, loft, Profile
+from quadgrasp_core.primitives import smoothstep
 import scipy.spatial
 import trimesh
 

@@ -22,9 +22,8 @@ boolean engine (``pip install manifold3d``); the others need only numpy and trim
 
 from quadgrasp_core.errors import ParameterError
 from quadgrasp_core.presentation.demo_objects import bottle, can, duck, elliptic_bottle, mug
-from quadgrasp_core.presentation.meshing import DEFAULT_SEGMENTS
-from quadgrasp_core.presentation.primitives import box, capsule, ellipsoid, elliptic_cylinder
-from quadgrasp_core.presentation.primitives import plane_patch, sphere, torus
+from quadgrasp_core.primitives import box, capsule, DEFAULT_SEGMENTS, ellipsoid
+from quadgrasp_core.primitives import elliptic_cylinder, plane_patch, sphere, torus
 
 __all__ = ['BUILTIN_OBJECTS', 'DEFAULT_SEGMENTS', 'bottle', 'box', 'builtin_object', 'can',
            'capsule', 'duck', 'ellipsoid', 'elliptic_bottle', 'elliptic_cylinder', 'mug',
