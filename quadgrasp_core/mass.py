@@ -26,9 +26,9 @@ should pass ``mass=``.
 import dataclasses
 
 import numpy as np
-from quadgrasp_core.decomposition.meshes import edge_statistics
+from quadgrasp_core.decomposition.meshes import edge_statistics, validated_mesh_arrays
 from quadgrasp_core.errors import MeshError, ParameterError
-from quadgrasp_core.grasping.contact.patches import positive
+from quadgrasp_core.vectors import positive
 from scipy.spatial import ConvexHull, QhullError
 
 __all__ = ['DEFAULT_DENSITY', 'MassProperties', 'box_inertia', 'mass_properties']
@@ -72,31 +72,6 @@ class MassProperties:
     inertia: np.ndarray
     closed: bool
     warning: str = ''
-
-
-def _check_mesh(vertices, faces):
-    """Return vertices ``(n, 3) float64`` and faces ``(m, 3) int64``, checked."""
-    try:
-        vertices = np.asarray(vertices, dtype=np.float64)
-        faces_in = np.asarray(faces)
-    except (TypeError, ValueError):
-        raise MeshError('vertices must be an (n, 3) array of numbers and faces an (m, 3) '
-                        'array of vertex indices') from None
-    if vertices.ndim != 2 or vertices.shape[1] != 3 or len(vertices) < 3:
-        raise MeshError(f'vertices must have shape (n, 3), n >= 3, got {vertices.shape}')
-    if not np.all(np.isfinite(vertices)):
-        raise MeshError('vertices must be finite (got NaN or inf)')
-    if faces_in.ndim != 2 or faces_in.shape[1] != 3 or len(faces_in) == 0:
-        raise MeshError(f'faces must have shape (m, 3), m > 0, got {faces_in.shape}')
-    if faces_in.dtype.kind not in 'iu':
-        if faces_in.dtype.kind != 'f' or not np.all(np.isfinite(faces_in)) or \
-                np.any(faces_in != np.round(faces_in)):
-            raise MeshError(f'faces must hold integer vertex indices, got dtype {faces_in.dtype}')
-    faces_out = faces_in.astype(np.int64)
-    if faces_out.min() < 0 or faces_out.max() >= len(vertices):
-        raise MeshError(f'face indices must lie in [0, {len(vertices) - 1}], got '
-                        f'[{faces_out.min()}, {faces_out.max()}]')
-    return vertices, faces_out
 
 
 def _topology(faces):
@@ -178,10 +153,10 @@ def mass_properties(vertices, faces, density=None, mass=None):
         raise ParameterError(f'give density or mass, not both (got density={density!r}, '
                              f'mass={mass!r})')
     if density is not None:
-        density = positive(density, 'density (kg/m^3)')
+        density = positive('density (kg/m^3)', density)
     if mass is not None:
-        mass = positive(mass, 'mass (kg)')
-    vertices, faces = _check_mesh(vertices, faces)
+        mass = positive('mass (kg)', mass)
+    vertices, faces = validated_mesh_arrays(vertices, faces, all_vertices_finite=True)
     closed, consistent, bad = _topology(faces)
     warnings = []
     if consistent:

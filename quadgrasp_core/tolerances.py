@@ -78,8 +78,10 @@ GRADIENT_EPSILON = 1e-12
 # strips and planes then apply; the error in area and e_n is of the same relative size).
 CONTACT_FLAT_SAG_RELATIVE = 1e-6
 
-# A direction vector shorter than this (its own units) is taken as zero and rejected (contact
-# and pad normals, pad axes).
+# A direction vector shorter than this (its own units) is taken as zero and rejected: the one
+# rule of ``vectors.unit_vector3`` (approach, up, gravity, contact and pad normals, pad axes)
+# and of the row checks of pad and contact normals. The strictest of the checks it replaced
+# (the others refused only the exact zero vector); 1e-12 m is far below any deliberate one.
 ZERO_VECTOR_NORM = 1e-12
 
 # A pad's width axis (pad_x) or the principal direction d1 / d2 counts as parallel to the pad

@@ -19,8 +19,8 @@ from typing import NamedTuple
 import numpy as np
 from quadgrasp_core import tolerances
 from quadgrasp_core.errors import ParameterError
-from quadgrasp_core.grasping.arrays import check_finite, float_array, one_rotation, per_grasp
-from quadgrasp_core.grasping.arrays import poses, rotation_stack, scalar, unit_vector3, vector3
+from quadgrasp_core.grasping.arrays import one_rotation, per_grasp, poses, rotation_stack, scalar
+from quadgrasp_core.vectors import check_finite, float_array, unit_vector3, vector3
 
 __all__ = ['DEFAULT_APPROACH_CONE', 'DEFAULT_PREGRASP_CLEARANCE', 'DEFAULT_STANDOFF',
            'PATH_PARTS', 'Box', 'approach_angles', 'approach_direction_from_vector',

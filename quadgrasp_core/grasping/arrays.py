@@ -2,7 +2,8 @@
 Checks of the array arguments of the grasping functions (no ROS).
 
 One place for the checks of grasp poses and their per-grasp values, shared by ``support``,
-``approach`` and ``selection`` so that the same bad input gets the same message everywhere.
+``approach`` and ``selection`` so that the same bad input gets the same message everywhere
+(numbers and vectors: ``quadgrasp_core.vectors``).
 Every check raises ``quadgrasp_core.errors.ParameterError`` naming the argument.
 
 Conventions (those of ``gripper.py``): a grasp pose is ``position`` (3,) metres and
@@ -14,23 +15,9 @@ import math
 import numpy as np
 from quadgrasp_core import tolerances
 from quadgrasp_core.errors import ParameterError
+from quadgrasp_core.vectors import check_finite, float_array
 
-__all__ = ['check_finite', 'float_array', 'one_rotation', 'per_grasp', 'poses', 'rotation_stack',
-           'scalar', 'unit_vector3', 'vector3']
-
-
-def float_array(name, value):
-    """Return ``value`` as a float64 array; raise ``ParameterError`` when it is not numeric."""
-    try:
-        return np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as error:
-        raise ParameterError(f'{name} must be numeric, got {value!r}') from error
-
-
-def check_finite(name, array):
-    """Raise ``ParameterError`` when ``array`` has a NaN or infinite entry."""
-    if not np.all(np.isfinite(array)):
-        raise ParameterError(f'{name} must be finite (no NaN or inf), got {array!r}')
+__all__ = ['one_rotation', 'per_grasp', 'poses', 'rotation_stack', 'scalar']
 
 
 def scalar(name, value, minimum=0.0, maximum=math.inf):
@@ -43,26 +30,6 @@ def scalar(name, value, minimum=0.0, maximum=math.inf):
         raise ParameterError(f'{name} must be a finite number in [{minimum}, {maximum}], '
                              f'got {value!r}')
     return number
-
-
-def vector3(name, value):
-    """Return ``value`` as a finite (3,) float64 array."""
-    array = float_array(name, value)
-    if array.shape != (3,):
-        raise ParameterError(f'{name} must have shape (3,), got {array.shape}')
-    check_finite(name, array)
-    return array
-
-
-def unit_vector3(name, value):
-    """Return ``value`` (3,) divided by its length; raise for a zero vector."""
-    vector = vector3(name, value)
-    scale = float(np.max(np.abs(vector)))
-    if scale == 0.0:
-        raise ParameterError(f'{name} must not be the zero vector: send a direction such as '
-                             '(0, 0, -1)')
-    vector = vector / scale
-    return vector / math.sqrt(float(vector @ vector))
 
 
 def rotation_stack(name, rotations):

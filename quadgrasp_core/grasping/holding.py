@@ -51,6 +51,7 @@ from quadgrasp_core.grasping.limit_surface import DEFAULT_FRICTION_EDGES, fricti
 from quadgrasp_core.grasping.limit_surface import friction_polytope, polytope_inradius
 from quadgrasp_core.grasping.statics import AXIAL_LOAD_TOLERANCE, closed_form_intervals
 from quadgrasp_core.grasping.statics import INTERVAL_RELATIVE, lp_interval, tangent_frames
+from quadgrasp_core.vectors import unit_vector3
 
 __all__ = ['ANTIPARALLEL_TOLERANCE', 'AXIAL_LOAD_TOLERANCE', 'BatchHoldingResult',
            'DEFAULT_FRICTION_EDGES', 'HoldingResult', 'STANDARD_GRAVITY', 'friction_polytope',
@@ -154,7 +155,7 @@ def gravity_directions(nominal=(0.0, 0.0, -1.0), cone_angle=0.0, samples=7, refe
         s = 1 when cone_angle == 0 or samples == 1, else samples.
 
     """
-    nominal = _unit_vector(nominal, 'nominal')
+    nominal = unit_vector3('nominal', nominal)
     try:
         cone_angle = float(cone_angle)
     except (TypeError, ValueError):
@@ -169,7 +170,7 @@ def gravity_directions(nominal=(0.0, 0.0, -1.0), cone_angle=0.0, samples=7, refe
     if reference is None:
         axis = np.eye(3)[int(np.argmin(np.abs(nominal)))]
     else:
-        axis = _unit_vector(reference, 'reference')
+        axis = unit_vector3('reference', reference)
     u = axis - (axis @ nominal) * nominal
     if np.linalg.norm(u) < 1e-9:
         raise ParameterError(f'reference must not be parallel to nominal, got {reference!r}')
@@ -218,20 +219,6 @@ def weight_margin(force, min_force):
 
 
 # --------------------------------------------------------------------------- input checks
-
-
-def _unit_vector(value, name):
-    """Return a finite non-zero (3,) vector, normalised."""
-    try:
-        array = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ParameterError(f'{name} must be a (3,) vector, got {value!r}') from None
-    if array.shape != (3,) or not np.all(np.isfinite(array)):
-        raise ParameterError(f'{name} must be a finite (3,) vector, got {value!r}')
-    norm = np.linalg.norm(array)
-    if norm < 1e-12:
-        raise ParameterError(f'{name} must be non-zero, got {value!r}')
-    return array / norm
 
 
 def _array(value, name, shape, what):

@@ -29,8 +29,8 @@ import numpy as np
 from quadgrasp_core import tolerances
 from quadgrasp_core.errors import ParameterError
 from quadgrasp_core.grasping.approach import DEFAULT_PREGRASP_CLEARANCE, DEFAULT_STANDOFF
-from quadgrasp_core.grasping.arrays import check_finite, float_array, one_rotation, per_grasp
-from quadgrasp_core.grasping.arrays import poses, scalar, unit_vector3, vector3
+from quadgrasp_core.grasping.arrays import one_rotation, per_grasp, poses, scalar
+from quadgrasp_core.vectors import check_finite, float_array, unit_vector3, vector3
 
 __all__ = ['DEFAULT_SUPPORT_MARGIN', 'GRIPPER_PARTS', 'SupportPlane', 'gripper_box_corners',
            'lowest_support_plane', 'path_support_clearances', 'support_clearances',

@@ -20,7 +20,7 @@ from quadgrasp_core.grasping.contact.closed_forms import e_n_ciocarlie_from_area
 from quadgrasp_core.grasping.contact.closed_forms import e_n_ellipse_exact, e_n_rectangle
 from quadgrasp_core.grasping.contact.closed_forms import e_n_rectangle_uniform
 from quadgrasp_core.grasping.contact.patches import ContactPatch, pad_axes, pad_dimensions
-from quadgrasp_core.grasping.contact.patches import positive, unit3, vector3
+from quadgrasp_core.vectors import positive, unit_vector3, vector3
 
 # Gauss-Legendre rule of the angular integration of clipped patches, per angular piece.
 _GAUSS_NODES, _GAUSS_WEIGHTS = np.polynomial.legendre.leggauss(24)
@@ -206,13 +206,13 @@ def analytic_patch(k1, k2, d1, d2, point, normal, pad_center, pad_x, pad_size, i
         or a first-touch point outside the pad or outside ``d2_limits``.
 
     """
-    depth = positive(indentation, 'indentation')
-    stiffness = positive(stiffness, 'stiffness')
+    depth = positive('indentation', indentation)
+    stiffness = positive('stiffness', stiffness)
     width, length = pad_dimensions(pad_size)
-    point = vector3(point, 'point')
-    pad_center = vector3(pad_center, 'pad_center')
-    normal = unit3(normal, 'normal')
-    e1, e2 = pad_axes(normal, unit3(pad_x, 'pad_x'))
+    point = vector3('point', point)
+    pad_center = vector3('pad_center', pad_center)
+    normal = unit_vector3('normal', normal)
+    e1, e2 = pad_axes(normal, unit_vector3('pad_x', pad_x))
     try:
         k1 = float(k1)
         k2 = float(k2)
@@ -220,8 +220,8 @@ def analytic_patch(k1, k2, d1, d2, point, normal, pad_center, pad_x, pad_size, i
         raise ParameterError(f'k1, k2 must be numbers, got {k1!r}, {k2!r}') from None
     if not (math.isfinite(k1) and math.isfinite(k2)):
         raise ParameterError(f'curvatures must be finite, got k1={k1!r}, k2={k2!r}')
-    d1 = unit3(d1, 'd1')
-    d2 = unit3(d2, 'd2')
+    d1 = unit_vector3('d1', d1)
+    d2 = unit_vector3('d2', d2)
     # d2_limits are measured along the caller's d2, whatever the order of the curvatures.
     limit_dir = np.array([d2 @ e1, d2 @ e2])
     if d2_limits is not None and np.linalg.norm(limit_dir) < tolerances.PAD_AXIS_PARALLEL:

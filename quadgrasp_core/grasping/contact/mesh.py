@@ -13,8 +13,9 @@ import numpy as np
 from quadgrasp_core import tolerances
 from quadgrasp_core.errors import in_batches, ParameterError
 from quadgrasp_core.grasping.contact.mesh_kernels import nb_integrate_pads, nb_pad_rays
-from quadgrasp_core.grasping.contact.patches import ContactPatch, pad_dimensions, positive
+from quadgrasp_core.grasping.contact.patches import ContactPatch, pad_dimensions
 from quadgrasp_core.grasping.rays import RayScene
+from quadgrasp_core.vectors import positive
 
 #: Default number of pad cells (along the pad width, along the pad length) of ``mesh_patch``.
 DEFAULT_MESH_RESOLUTION = (24, 24)
@@ -245,9 +246,9 @@ class MeshContact:
                 and np.all(np.isfinite(xs))):
             raise ParameterError('pad centres, normals and x axes must be finite')
         width, length = pad_dimensions(pad_size)
-        depth = positive(indentation, 'indentation')
-        stiffness = positive(stiffness, 'stiffness')
-        search = positive(search_distance, 'search_distance')
+        depth = positive('indentation', indentation)
+        stiffness = positive('stiffness', stiffness)
+        search = positive('search_distance', search_distance)
         if search <= depth:
             raise ParameterError(
                 f'search_distance ({search} m) must exceed the indentation ({depth} m)')

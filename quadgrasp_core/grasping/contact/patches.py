@@ -7,7 +7,6 @@ Ciocarlie's), normal and peak pressure.
 """
 
 import dataclasses
-import math
 
 import numpy as np
 from quadgrasp_core import tolerances
@@ -64,36 +63,6 @@ class ContactPatch:
             vec = np.array(getattr(self, name), dtype=np.float64).reshape(3)
             vec.flags.writeable = False
             object.__setattr__(self, name, vec)
-
-
-def vector3(value, name):
-    """Return ``value`` as a finite (3,) float64 array."""
-    vec = np.asarray(value, dtype=np.float64)
-    if vec.shape != (3,):
-        raise ParameterError(f'{name} must have shape (3,), got {vec.shape}')
-    if not np.all(np.isfinite(vec)):
-        raise ParameterError(f'{name} must be finite, got {vec!r}')
-    return vec
-
-
-def unit3(value, name):
-    """Return ``value`` as a unit (3,) float64 array."""
-    vec = vector3(value, name)
-    norm = np.linalg.norm(vec)
-    if norm < tolerances.ZERO_VECTOR_NORM:
-        raise ParameterError(f'{name} must be a non-zero vector, got {vec!r}')
-    return vec / norm
-
-
-def positive(value, name):
-    """Return ``value`` as a finite float > 0."""
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        raise ParameterError(f'{name} must be a number, got {value!r}') from None
-    if not math.isfinite(value) or value <= 0.0:
-        raise ParameterError(f'{name} must be finite and > 0, got {value!r}')
-    return value
 
 
 def pad_axes(normal, pad_x):
