@@ -7,7 +7,7 @@ Usage from the repository root (writes ``bench/results/physics.md``)::
     python bench/bench_physics.py --robust-cost      # cost of the robustness, 16k-face scan
 
 For every shared mesh (``../shared/meshes``, ``meshes.json``) and every built-in object
-(``shapes.BUILTIN_OBJECTS``): prepare it, plan on a table (``reach.lowest_support_plane``,
+(``shapes.BUILTIN_OBJECTS``): prepare it, plan on a table (``support.lowest_support_plane``,
 gravity against it) with robotiq_2f85 at friction 0.5 and grip_force 10 N, every candidate's
 robustness scored; simulate the first ``--grasps`` grasps of the default ranking plus the
 rank-1 grasp of every metric, ``--trials`` trials each (trial 0 without pose noise, then the
@@ -31,8 +31,8 @@ import numpy as np
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 
-from quadgrasp_core.grasping import reach  # noqa: E402
 from quadgrasp_core.grasping import robustness  # noqa: E402
+from quadgrasp_core.grasping import support  # noqa: E402
 from quadgrasp_core.grasping import weight  # noqa: E402
 from quadgrasp_core.grasping.planner import plan_grasps  # noqa: E402
 from quadgrasp_core.grasping.results import PlanParams, RANKING_METRICS  # noqa: E402
@@ -108,7 +108,7 @@ def run_object(job):
     graspable = GraspableObject.from_mesh(vertices, faces, name=name)
     # The ranking under test is the default one (PlanParams defaults, robust_candidates
     # included); the robustness of every simulated grasp is then computed for the Spearman.
-    base = PlanParams(max_grasps=count, support_plane=reach.lowest_support_plane(vertices))
+    base = PlanParams(max_grasps=count, support_plane=support.lowest_support_plane(vertices))
     start = time.perf_counter()
     plans = {}
     for metric in RANKING_METRICS:
@@ -213,7 +213,7 @@ def markdown(objects_out, table, n_rows, args, seconds_per_trial, cost):
              f'{platform.python_version()}; code: working tree on top of {head}.', '',
              f'Settings: robotiq_2f85, friction {FRICTION}, grip_force {GRIP_FORCE:g} N per '
              'finger (planner and simulation); objects on a table '
-             '(`reach.lowest_support_plane`, gravity -z, 10 deg cone); mass and centre of mass '
+             '(`support.lowest_support_plane`, gravity -z, 10 deg cone); mass and centre of mass '
              "the planner's (`PlanResult.mass`: volume x 500 kg/m^3); PlanParams defaults "
              f'otherwise (robustness {PlanParams().robust_samples} samples, 2 mm, 2 deg, 10 % '
              f'friction, of the {PlanParams().robust_candidates} leading candidates by margin '

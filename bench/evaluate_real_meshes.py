@@ -38,7 +38,7 @@ sys.path.insert(0, str(REPO))
 
 from quadgrasp_core.decomposition.surfaces import SurfaceType  # noqa: E402
 from quadgrasp_core.errors import QuadgraspError  # noqa: E402
-from quadgrasp_core.grasping import reach  # noqa: E402
+from quadgrasp_core.grasping import support  # noqa: E402
 from quadgrasp_core.grasping.planner import plan_grasps  # noqa: E402
 from quadgrasp_core.grasping.results import PlanParams  # noqa: E402
 from quadgrasp_core.gripper import DEFAULT_GRIPPER, load_gripper  # noqa: E402
@@ -93,8 +93,8 @@ def surfaces_by_type(decomposition):
 def support_plane(option, vertices):
     """Return the ``SupportPlane`` of the ``--support-plane`` option for a mesh."""
     if option == 'lowest':
-        return reach.lowest_support_plane(vertices)
-    return reach.support_plane_from_coefficients([float(v) for v in option.split(',')])
+        return support.lowest_support_plane(vertices)
+    return support.support_plane_from_coefficients([float(v) for v in option.split(',')])
 
 
 def evaluate(path, gripper, repeat, plane_option='lowest'):

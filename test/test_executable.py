@@ -3,7 +3,7 @@ Executable grasps, checked from outside the planner's own model.
 
 The support plane, the approach cone, the stroke margin, the half-turn twins and the approach
 path of the returned grasps are checked here with a box model of the gripper and geometry
-written in this file from the gripper's dimensions (not with ``grasping.reach``), on the real
+written in this file from the gripper's dimensions (not with ``grasping.support``), on the real
 meshes of ../shared/meshes (skipped when absent) and on the built-in objects.
 """
 
@@ -14,8 +14,9 @@ import numpy as np
 import pytest
 from quadgrasp_core.decomposition.surfaces import SurfaceType
 from quadgrasp_core.errors import ParameterError
+from quadgrasp_core.grasping import approach
 from quadgrasp_core.grasping import planner
-from quadgrasp_core.grasping import reach
+from quadgrasp_core.grasping import support
 from quadgrasp_core.grasping.planner import plan_grasps
 from quadgrasp_core.grasping.postures import SURFACE_FIRST_INDEX
 from quadgrasp_core.grasping.results import PlanParams
@@ -119,7 +120,7 @@ def table_plans(request):
     plans = {}
     for name, vertices, faces in _objects(directory):
         graspable = GraspableObject.from_mesh(vertices, faces, name=name)
-        params = PlanParams(support_plane=reach.lowest_support_plane(vertices),
+        params = PlanParams(support_plane=support.lowest_support_plane(vertices),
                             robust_candidates=0)
         plans[name] = (vertices, plan_grasps(graspable, GRIPPER, params))
     return plans
@@ -151,7 +152,7 @@ def test_heavy_objects_are_refused_for_their_weight_and_planned_with_more_force(
     vertices, result = table_plans[name]
     assert not result.grasps and result.counts['rejected_grip_force'] > 0, result.counts
     strong = plan_grasps(result.graspable, GRIPPER.with_overrides(grip_force=60.0), PlanParams(
-        support_plane=reach.lowest_support_plane(vertices), robust_candidates=0))
+        support_plane=support.lowest_support_plane(vertices), robust_candidates=0))
     assert strong.grasps, strong.counts
     assert all(g.min_grip_force <= 60.0 for g in strong.grasps)
 
@@ -317,12 +318,12 @@ def test_pen_gets_grasps_around_its_barrel():
 
 
 @pytest.mark.parametrize('make', [
-    lambda: reach.SupportPlane((math.nan, 0.0, 1.0), 0.0),
-    lambda: reach.SupportPlane((0.0, 0.0, 1.0), math.inf),
-    lambda: reach.SupportPlane((0.0, 0.0, 0.0), 0.5),
-    lambda: reach.SupportPlane.from_coefficients((0.0, 0.0, 0.0, 0.5)),
-    lambda: reach.support_plane_from_coefficients((math.nan, 0.0, 1.0, 0.0)),
-    lambda: reach.support_plane_from_coefficients((0.0, 0.0, 0.0, -1.0)),
+    lambda: support.SupportPlane((math.nan, 0.0, 1.0), 0.0),
+    lambda: support.SupportPlane((0.0, 0.0, 1.0), math.inf),
+    lambda: support.SupportPlane((0.0, 0.0, 0.0), 0.5),
+    lambda: support.SupportPlane.from_coefficients((0.0, 0.0, 0.0, 0.5)),
+    lambda: support.support_plane_from_coefficients((math.nan, 0.0, 1.0, 0.0)),
+    lambda: support.support_plane_from_coefficients((0.0, 0.0, 0.0, -1.0)),
     lambda: PlanParams(max_approach_angle=-0.1),
     lambda: PlanParams(max_approach_angle=math.nan),
     lambda: PlanParams(min_separation_angle=-0.01),
@@ -331,7 +332,7 @@ def test_pen_gets_grasps_around_its_barrel():
     lambda: PlanParams(approach_direction=(math.nan, 0.0, -1.0)),
     lambda: PlanParams(support_plane=(0.0, 0.0, 1.0, 0.0)),
     lambda: PlanParams(standoff=-0.1),
-    lambda: reach.within_approach_cone(np.eye(3)[None], (0.0, 0.0, -1.0), max_angle=-0.1),
+    lambda: approach.within_approach_cone(np.eye(3)[None], (0.0, 0.0, -1.0), max_angle=-0.1),
 ])
 def test_bad_values_are_rejected(make):
     with pytest.raises(ParameterError) as error:
@@ -340,6 +341,6 @@ def test_bad_values_are_rejected(make):
 
 
 def test_all_zero_plane_is_no_plane():
-    assert reach.support_plane_from_coefficients((0.0, 0.0, 0.0, 0.0)) is None
-    plane = reach.support_plane_from_coefficients((0.0, 0.0, 2.0, -0.2))
+    assert support.support_plane_from_coefficients((0.0, 0.0, 0.0, 0.0)) is None
+    plane = support.support_plane_from_coefficients((0.0, 0.0, 2.0, -0.2))
     assert plane.normal == (0.0, 0.0, 1.0) and plane.offset == pytest.approx(-0.1)

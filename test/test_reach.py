@@ -7,7 +7,8 @@ import fcl
 import numpy as np
 import pytest
 from quadgrasp_core.errors import ParameterError
-from quadgrasp_core.grasping import reach
+from quadgrasp_core.grasping import approach
+from quadgrasp_core.grasping import support
 from quadgrasp_core.grasping.results import PlanParams
 from quadgrasp_core.gripper import load_gripper
 from scipy.spatial.transform import Rotation
@@ -35,18 +36,18 @@ def _random_rotations(n, seed):
 # ---- support plane -----------------------------------------------------------------------
 
 def test_plane_is_normalised_from_coefficients():
-    plane = reach.SupportPlane.from_coefficients((0.0, 0.0, 2.0, -1.0))
+    plane = support.SupportPlane.from_coefficients((0.0, 0.0, 2.0, -1.0))
     assert plane.normal == (0.0, 0.0, 1.0)
     assert plane.offset == pytest.approx(-0.5)
     np.testing.assert_allclose(plane.point, [0.0, 0.0, 0.5])
     np.testing.assert_allclose(plane.signed_distances([[1.0, 2.0, 0.75], [0.0, 0.0, 0.0]]),
                                [0.25, -0.5])
-    tilted = reach.SupportPlane((3.0, 0.0, 4.0), 10.0)
+    tilted = support.SupportPlane((3.0, 0.0, 4.0), 10.0)
     np.testing.assert_allclose(tilted.normal, (0.6, 0.0, 0.8))
     assert tilted.offset == pytest.approx(2.0)
     np.testing.assert_allclose(tilted.coefficients, [0.6, 0.0, 0.8, 2.0])
     # Huge coefficients do not overflow.
-    big = reach.SupportPlane.from_coefficients((0.0, 1e300, 1e300, 1e300))
+    big = support.SupportPlane.from_coefficients((0.0, 1e300, 1e300, 1e300))
     np.testing.assert_allclose(big.normal, (0.0, math.sqrt(0.5), math.sqrt(0.5)))
     assert big.offset == pytest.approx(math.sqrt(0.5))
 
@@ -55,41 +56,41 @@ def test_plane_is_normalised_from_coefficients():
     (math.nan, 0.0, 1.0, 0.0), (0.0, 0.0, 1.0, math.inf), (0.0, 0.0, -math.inf, 0.0)])
 def test_plane_rejects_non_finite(coefficients):
     with pytest.raises(ParameterError, match='finite'):
-        reach.SupportPlane.from_coefficients(coefficients)
+        support.SupportPlane.from_coefficients(coefficients)
     with pytest.raises(ParameterError, match='finite'):
-        reach.support_plane_from_coefficients(coefficients)
+        support.support_plane_from_coefficients(coefficients)
 
 
 def test_zero_normal_with_offset_is_rejected_clearly():
     with pytest.raises(ParameterError, match=r'normal \(a, b, c\) is zero'):
-        reach.SupportPlane.from_coefficients((0.0, 0.0, 0.0, 0.3))
+        support.SupportPlane.from_coefficients((0.0, 0.0, 0.0, 0.3))
     with pytest.raises(ParameterError, match='normal'):
-        reach.support_plane_from_coefficients((0.0, 0.0, 0.0, -1.0))
+        support.support_plane_from_coefficients((0.0, 0.0, 0.0, -1.0))
     # Negligible next to d: a plane 1e12 m away is no table either.
     with pytest.raises(ParameterError, match='normal'):
-        reach.SupportPlane.from_coefficients((0.0, 0.0, 1e-12, 1.0))
+        support.SupportPlane.from_coefficients((0.0, 0.0, 1e-12, 1.0))
 
 
 def test_all_zero_coefficients_mean_no_plane():
-    assert reach.support_plane_from_coefficients((0.0, 0.0, 0.0, 0.0)) is None
-    assert reach.support_plane_from_coefficients((-0.0, 0.0, 0.0, -0.0)) is None
-    assert reach.support_plane_from_coefficients([]) is None
+    assert support.support_plane_from_coefficients((0.0, 0.0, 0.0, 0.0)) is None
+    assert support.support_plane_from_coefficients((-0.0, 0.0, 0.0, -0.0)) is None
+    assert support.support_plane_from_coefficients([]) is None
     with pytest.raises(ParameterError, match='all zero'):
-        reach.SupportPlane.from_coefficients((0.0, 0.0, 0.0, 0.0))
-    plane = reach.support_plane_from_coefficients((0, 0, 1, 0.1))
-    assert plane == reach.SupportPlane((0.0, 0.0, 1.0), 0.1)
+        support.SupportPlane.from_coefficients((0.0, 0.0, 0.0, 0.0))
+    plane = support.support_plane_from_coefficients((0, 0, 1, 0.1))
+    assert plane == support.SupportPlane((0.0, 0.0, 1.0), 0.1)
 
 
 @pytest.mark.parametrize('coefficients', [(0.0, 0.0, 1.0), (0, 0, 1, 0, 0), [[0, 0, 1, 0]],
                                           ('a', 0, 1, 0)])
 def test_plane_rejects_bad_shapes(coefficients):
     with pytest.raises(ParameterError):
-        reach.support_plane_from_coefficients(coefficients)
+        support.support_plane_from_coefficients(coefficients)
 
 
 def test_plane_transformed_by_a_known_rigid_motion():
     # Plane z = 0.1 (normal +z), rotated 90 deg about x (y -> z, z -> -y), then moved by t.
-    plane = reach.SupportPlane((0.0, 0.0, 1.0), -0.1)
+    plane = support.SupportPlane((0.0, 0.0, 1.0), -0.1)
     rotation = _rotation([1, 0, 0], [0, 0, 1], [0, -1, 0])
     translation = np.array([1.0, 2.0, 3.0])
     moved = plane.transformed(translation, rotation)
@@ -104,7 +105,7 @@ def test_plane_transformed_by_a_known_rigid_motion():
 
 def test_plane_expressed_in_the_mesh_frame():
     # Table z = 0 in the header frame; the mesh frame sits at (0.2, 0, 0.05), turned about y.
-    table = reach.SupportPlane((0.0, 0.0, 1.0), 0.0)
+    table = support.SupportPlane((0.0, 0.0, 1.0), 0.0)
     mesh_rotation = Rotation.from_euler('y', 30, degrees=True).as_matrix()
     mesh_position = np.array([0.2, 0.0, 0.05])
     in_mesh = table.expressed_in(mesh_position, mesh_rotation)
@@ -119,7 +120,7 @@ def test_plane_expressed_in_the_mesh_frame():
 
 
 def test_plane_transform_rejects_non_rotations():
-    plane = reach.SupportPlane((0.0, 0.0, 1.0), 0.0)
+    plane = support.SupportPlane((0.0, 0.0, 1.0), 0.0)
     with pytest.raises(ParameterError, match='rotation'):
         plane.transformed([0, 0, 0], np.diag([1.0, 1.0, -1.0]))  # a reflection
     with pytest.raises(ParameterError, match='rotation'):
@@ -130,28 +131,28 @@ def test_plane_transform_rejects_non_rotations():
 
 def test_lowest_support_plane():
     vertices = np.array([[0.0, 0.0, 0.3], [0.1, -0.2, -0.04], [0.5, 0.5, 0.2]])
-    plane = reach.lowest_support_plane(vertices)
+    plane = support.lowest_support_plane(vertices)
     assert plane.normal == (0.0, 0.0, 1.0)
     assert plane.offset == pytest.approx(0.04)
     np.testing.assert_allclose(plane.signed_distances(vertices), [0.34, 0.0, 0.24])
     # Another up direction: free space along +x, the lowest vertex along x is x = 0.
-    sideways = reach.lowest_support_plane(vertices, up=(2.0, 0.0, 0.0))
+    sideways = support.lowest_support_plane(vertices, up=(2.0, 0.0, 0.0))
     np.testing.assert_allclose(sideways.signed_distances(vertices), [0.0, 0.1, 0.5])
     with pytest.raises(ParameterError):
-        reach.lowest_support_plane(np.zeros((0, 3)))
+        support.lowest_support_plane(np.zeros((0, 3)))
     with pytest.raises(ParameterError, match='zero vector'):
-        reach.lowest_support_plane(vertices, up=(0.0, 0.0, 0.0))
+        support.lowest_support_plane(vertices, up=(0.0, 0.0, 0.0))
     with pytest.raises(ParameterError, match='finite'):
-        reach.lowest_support_plane([[0.0, 0.0, math.nan]])
+        support.lowest_support_plane([[0.0, 0.0, math.nan]])
 
 
 # ---- gripper corners ---------------------------------------------------------------------
 
 def test_corners_at_the_identity_pose_match_the_dimensions(gripper):
     width = 0.04
-    corners = reach.gripper_box_corners(gripper, np.zeros((1, 3)), np.eye(3)[None], [width])
+    corners = support.gripper_box_corners(gripper, np.zeros((1, 3)), np.eye(3)[None], [width])
     assert corners.shape == (1, 5, 8, 3)
-    assert reach.GRIPPER_PARTS == ('pad_-y', 'pad_+y', 'finger_-y', 'finger_+y', 'palm')
+    assert support.GRIPPER_PARTS == ('pad_-y', 'pad_+y', 'finger_-y', 'finger_+y', 'palm')
     # Bounds by hand from the 2F-85 preset (pad 22 x 35 mm, finger 27 x 15 mm x 60 mm deep,
     # palm 75 x 150 x 60 mm): fingertip z = 0.0175, palm face z = 0.0175 - 0.060 = -0.0425.
     expected = {
@@ -161,7 +162,7 @@ def test_corners_at_the_identity_pose_match_the_dimensions(gripper):
         'finger_+y': ([-0.0135, 0.02, -0.0425], [0.0135, 0.035, 0.0175]),
         'palm': ([-0.0375, -0.075, -0.1025], [0.0375, 0.075, -0.0425]),
     }
-    for k, part in enumerate(reach.GRIPPER_PARTS):
+    for k, part in enumerate(support.GRIPPER_PARTS):
         low, high = expected[part]
         np.testing.assert_allclose(corners[0, k].min(axis=0), low, atol=1e-15, err_msg=part)
         np.testing.assert_allclose(corners[0, k].max(axis=0), high, atol=1e-15, err_msg=part)
@@ -176,9 +177,9 @@ def test_corners_follow_the_pose_and_the_approach_offset(gripper):
     positions = np.random.default_rng(2).normal(size=(7, 3)) * 0.1
     widths = np.linspace(0.0, 0.085, 7)
     offsets = np.linspace(0.0, 0.2, 7)
-    local = reach.gripper_box_corners(gripper, np.zeros((7, 3)), np.stack([np.eye(3)] * 7),
-                                      widths)
-    corners = reach.gripper_box_corners(gripper, positions, rotations, widths, offsets)
+    local = support.gripper_box_corners(gripper, np.zeros((7, 3)), np.stack([np.eye(3)] * 7),
+                                        widths)
+    corners = support.gripper_box_corners(gripper, positions, rotations, widths, offsets)
     for i in range(7):
         # Moved back along the gripper's -z by the offset, then the grasp pose.
         shifted = local[i] - np.array([0.0, 0.0, offsets[i]])
@@ -189,20 +190,20 @@ def test_corners_follow_the_pose_and_the_approach_offset(gripper):
 def test_corners_reject_bad_input(gripper):
     positions, rotations = np.zeros((2, 3)), np.stack([np.eye(3)] * 2)
     with pytest.raises(ParameterError, match='widths'):
-        reach.gripper_box_corners(gripper, positions, rotations, [0.02, -0.01])
+        support.gripper_box_corners(gripper, positions, rotations, [0.02, -0.01])
     with pytest.raises(ParameterError, match='widths'):
-        reach.gripper_box_corners(gripper, positions, rotations, [0.02, math.nan])
+        support.gripper_box_corners(gripper, positions, rotations, [0.02, math.nan])
     with pytest.raises(ParameterError, match='widths'):
-        reach.gripper_box_corners(gripper, positions, rotations, [0.02, 0.02, 0.02])
+        support.gripper_box_corners(gripper, positions, rotations, [0.02, 0.02, 0.02])
     with pytest.raises(ParameterError, match='approach_offsets'):
-        reach.gripper_box_corners(gripper, positions, rotations, 0.02, [0.0, -0.1])
+        support.gripper_box_corners(gripper, positions, rotations, 0.02, [0.0, -0.1])
     with pytest.raises(ParameterError, match='same number'):
-        reach.gripper_box_corners(gripper, positions[:1], rotations, 0.02)
+        support.gripper_box_corners(gripper, positions[:1], rotations, 0.02)
     with pytest.raises(ParameterError, match=r'rotations\[1\]'):
-        reach.gripper_box_corners(gripper, positions, np.stack([np.eye(3), 1.1 * np.eye(3)]),
-                                  0.02)
+        support.gripper_box_corners(gripper, positions, np.stack([np.eye(3), 1.1 * np.eye(3)]),
+                                    0.02)
     with pytest.raises(ParameterError, match='shape'):
-        reach.gripper_box_corners(gripper, np.zeros(3), np.eye(3), 0.02)
+        support.gripper_box_corners(gripper, np.zeros(3), np.eye(3), 0.02)
 
 
 # ---- support clearance -------------------------------------------------------------------
@@ -210,15 +211,15 @@ def test_corners_reject_bad_input(gripper):
 def test_top_down_grasp_lowest_corner_is_the_fingertip(gripper):
     # Centre 3 cm above the table z = 0, approaching straight down: the fingertips (0.0175 in
     # front of the centre) are lowest, at the grasp pose (the pre-grasp pose is higher).
-    table = reach.SupportPlane((0.0, 0.0, 1.0), 0.0)
+    table = support.SupportPlane((0.0, 0.0, 1.0), 0.0)
     positions = np.array([[0.1, -0.2, 0.03]])
-    clearance = reach.path_support_clearances(table, gripper, positions, TOP_DOWN[None], [0.05])
+    clearance = support.path_support_clearances(table, gripper, positions, TOP_DOWN[None], [0.05])
     np.testing.assert_allclose(clearance, [0.03 - 0.0175], atol=1e-15)
-    corners = reach.gripper_box_corners(gripper, positions, TOP_DOWN[None], [0.05])
-    np.testing.assert_allclose(reach.support_clearances(table, corners), [0.0125], atol=1e-15)
+    corners = support.gripper_box_corners(gripper, positions, TOP_DOWN[None], [0.05])
+    np.testing.assert_allclose(support.support_clearances(table, corners), [0.0125], atol=1e-15)
     # 12.5 mm clear: accepted with the 5 mm margin, rejected with a 2 cm one.
-    assert reach.support_ok(clearance).tolist() == [True]
-    assert reach.support_ok(clearance, margin=0.02).tolist() == [False]
+    assert support.support_ok(clearance).tolist() == [True]
+    assert support.support_ok(clearance, margin=0.02).tolist() == [False]
 
 
 def test_side_grasp_lowest_corner_is_the_open_finger(gripper):
@@ -226,23 +227,23 @@ def test_side_grasp_lowest_corner_is_the_open_finger(gripper):
     # the lowest corner is the outer face of the lower finger when open for the approach:
     # centre height - (width / 2 + clearance + finger_thickness).
     narrow = dataclasses.replace(gripper, palm_width=gripper.max_opening)
-    table = reach.SupportPlane((0.0, 0.0, 1.0), 0.0)
+    table = support.SupportPlane((0.0, 0.0, 1.0), 0.0)
     positions = np.array([[0.0, 0.0, 0.1]])
     width, clearance = 0.05, 0.005
-    got = reach.path_support_clearances(table, narrow, positions,
-                                        SIDE_VERTICAL_CLOSING[None], [width], clearance)
+    got = support.path_support_clearances(table, narrow, positions,
+                                          SIDE_VERTICAL_CLOSING[None], [width], clearance)
     np.testing.assert_allclose(got, [0.1 - (0.025 + 0.005 + 0.015)], atol=1e-15)
     # Closed at the grasp pose alone the palm (half width 0.0425) would be lowest.
-    closed = reach.support_clearances(table, reach.gripper_box_corners(
+    closed = support.support_clearances(table, support.gripper_box_corners(
         narrow, positions, SIDE_VERTICAL_CLOSING[None], [width]))
     np.testing.assert_allclose(closed, [0.1 - 0.0425], atol=1e-15)
     # The pre-grasp opening is capped at max_opening: 0.08 + 0.01 -> 0.085.
-    got = reach.path_support_clearances(table, narrow, positions,
-                                        SIDE_VERTICAL_CLOSING[None], [0.08], clearance)
+    got = support.path_support_clearances(table, narrow, positions,
+                                          SIDE_VERTICAL_CLOSING[None], [0.08], clearance)
     np.testing.assert_allclose(got, [0.1 - (0.0425 + 0.015)], atol=1e-15)
     # With the preset's 150 mm palm, the palm is lowest: 0.1 - 0.075.
-    got = reach.path_support_clearances(table, gripper, positions,
-                                        SIDE_VERTICAL_CLOSING[None], [width], clearance)
+    got = support.path_support_clearances(table, gripper, positions,
+                                          SIDE_VERTICAL_CLOSING[None], [width], clearance)
     np.testing.assert_allclose(got, [0.025], atol=1e-15)
 
 
@@ -250,9 +251,9 @@ def test_upward_approach_is_lowest_at_the_pre_grasp_pose(gripper):
     # Approaching upwards (+z of the world): backing off moves down, so the palm's back face
     # at the pre-grasp pose is lowest: centre + palm_z - palm_thickness - standoff.
     upward = _rotation([0, -1, 0], [1, 0, 0], [0, 0, 1])
-    table = reach.SupportPlane((0.0, 0.0, 1.0), 0.0)
-    got = reach.path_support_clearances(table, gripper, [[0.0, 0.0, 0.5]], upward[None],
-                                        [0.03], standoff=0.12)
+    table = support.SupportPlane((0.0, 0.0, 1.0), 0.0)
+    got = support.path_support_clearances(table, gripper, [[0.0, 0.0, 0.5]], upward[None],
+                                          [0.03], standoff=0.12)
     np.testing.assert_allclose(got, [0.5 - 0.0425 - 0.06 - 0.12], atol=1e-14)
 
 
@@ -292,9 +293,9 @@ def test_path_clearance_matches_a_sampled_reference(gripper):
     rotations = _random_rotations(n, seed=5)
     positions = rng.normal(size=(n, 3)) * 0.1
     widths = rng.uniform(0.0, 0.085, n)
-    plane = reach.SupportPlane.from_coefficients([*rng.normal(size=3), 0.05])
-    got = reach.path_support_clearances(plane, gripper, positions, rotations, widths,
-                                        clearance=0.007, standoff=0.15)
+    plane = support.SupportPlane.from_coefficients([*rng.normal(size=3), 0.05])
+    got = support.path_support_clearances(plane, gripper, positions, rotations, widths,
+                                          clearance=0.007, standoff=0.15)
     for i in range(n):
         expected = _reference_path_clearance(plane, gripper, positions[i], rotations[i],
                                              widths[i], 0.007, 0.15)
@@ -303,20 +304,20 @@ def test_path_clearance_matches_a_sampled_reference(gripper):
 
 
 def test_support_clearance_rejects_bad_input(gripper):
-    table = reach.SupportPlane((0.0, 0.0, 1.0), 0.0)
+    table = support.SupportPlane((0.0, 0.0, 1.0), 0.0)
     pose = (np.zeros((1, 3)), np.eye(3)[None])
     with pytest.raises(ParameterError, match='SupportPlane'):
-        reach.path_support_clearances((0, 0, 1, 0), gripper, *pose, [0.02])
+        support.path_support_clearances((0, 0, 1, 0), gripper, *pose, [0.02])
     with pytest.raises(ParameterError, match='standoff'):
-        reach.path_support_clearances(table, gripper, *pose, [0.02], standoff=-0.1)
+        support.path_support_clearances(table, gripper, *pose, [0.02], standoff=-0.1)
     with pytest.raises(ParameterError, match='clearance'):
-        reach.path_support_clearances(table, gripper, *pose, [0.02], clearance=math.nan)
+        support.path_support_clearances(table, gripper, *pose, [0.02], clearance=math.nan)
     with pytest.raises(ParameterError, match='corners'):
-        reach.support_clearances(table, np.zeros((3, 2)))
+        support.support_clearances(table, np.zeros((3, 2)))
     with pytest.raises(ParameterError, match='margin'):
-        reach.support_ok([0.01], margin=-0.001)
-    assert reach.path_support_clearances(table, gripper, np.zeros((0, 3)),
-                                         np.zeros((0, 3, 3)), []).shape == (0,)
+        support.support_ok([0.01], margin=-0.001)
+    assert support.path_support_clearances(table, gripper, np.zeros((0, 3)),
+                                           np.zeros((0, 3, 3)), []).shape == (0,)
 
 
 # ---- approach cone -----------------------------------------------------------------------
@@ -325,43 +326,43 @@ def test_approach_angle_of_known_rotations():
     angles = np.radians([0.0, 10.0, 45.0, 90.0, 135.0, 180.0])
     rotations = np.stack([Rotation.from_euler('x', a).as_matrix() for a in angles])
     # Turning about x by a takes z to (0, -sin a, cos a): its angle to +z is a.
-    np.testing.assert_allclose(reach.approach_angles(rotations, (0, 0, 5.0)), angles,
+    np.testing.assert_allclose(approach.approach_angles(rotations, (0, 0, 5.0)), angles,
                                atol=1e-12)
     # Top-down requested: the angle to -z is pi - a.
-    np.testing.assert_allclose(reach.approach_angles(rotations, (0, 0, -1)), math.pi - angles,
+    np.testing.assert_allclose(approach.approach_angles(rotations, (0, 0, -1)), math.pi - angles,
                                atol=1e-12)
     # Small angles are exact (arctan2, not arccos).
     tiny = Rotation.from_euler('y', 1e-9).as_matrix()[None]
-    assert reach.approach_angles(tiny, (0, 0, 1))[0] == pytest.approx(1e-9, rel=1e-6)
+    assert approach.approach_angles(tiny, (0, 0, 1))[0] == pytest.approx(1e-9, rel=1e-6)
 
 
 def test_within_approach_cone():
     rotations = np.stack([Rotation.from_euler('x', a, degrees=True).as_matrix()
                           for a in (0.0, 30.0, 44.0, 46.0, 120.0)])
-    assert reach.within_approach_cone(rotations, (0, 0, 1)).tolist() == [
+    assert approach.within_approach_cone(rotations, (0, 0, 1)).tolist() == [
         True, True, True, False, False]
-    assert reach.within_approach_cone(rotations, (0, 0, 1), math.radians(30.5)).tolist() == [
+    assert approach.within_approach_cone(rotations, (0, 0, 1), math.radians(30.5)).tolist() == [
         True, True, False, False, False]
-    assert reach.within_approach_cone(rotations, None).tolist() == [True] * 5
-    assert reach.within_approach_cone(rotations, (0, 0, 1), math.pi).tolist() == [True] * 5
+    assert approach.within_approach_cone(rotations, None).tolist() == [True] * 5
+    assert approach.within_approach_cone(rotations, (0, 0, 1), math.pi).tolist() == [True] * 5
 
 
 def test_approach_direction_conventions_and_bad_input():
-    assert reach.approach_direction_from_vector((0, 0, 0)) is None
-    np.testing.assert_allclose(reach.approach_direction_from_vector((0, 3, 4)), (0, 0.6, 0.8))
+    assert approach.approach_direction_from_vector((0, 0, 0)) is None
+    np.testing.assert_allclose(approach.approach_direction_from_vector((0, 3, 4)), (0, 0.6, 0.8))
     rotations = np.eye(3)[None]
     with pytest.raises(ParameterError, match='zero vector'):
-        reach.approach_angles(rotations, (0, 0, 0))
+        approach.approach_angles(rotations, (0, 0, 0))
     with pytest.raises(ParameterError, match='finite'):
-        reach.approach_angles(rotations, (0, math.nan, 1))
+        approach.approach_angles(rotations, (0, math.nan, 1))
     with pytest.raises(ParameterError, match='finite'):
-        reach.approach_direction_from_vector((0, math.inf, 1))
+        approach.approach_direction_from_vector((0, math.inf, 1))
     with pytest.raises(ParameterError, match='max_angle'):
-        reach.within_approach_cone(rotations, (0, 0, 1), -0.1)
+        approach.within_approach_cone(rotations, (0, 0, 1), -0.1)
     with pytest.raises(ParameterError, match='max_angle'):
-        reach.within_approach_cone(rotations, (0, 0, 1), 4.0)
+        approach.within_approach_cone(rotations, (0, 0, 1), 4.0)
     with pytest.raises(ParameterError, match='shape'):
-        reach.approach_angles(np.eye(3), (0, 0, 1))
+        approach.approach_angles(np.eye(3), (0, 0, 1))
 
 
 def test_plan_params_normalise_huge_and_reject_zero_approach_directions():
@@ -378,9 +379,9 @@ def test_plan_params_normalise_huge_and_reject_zero_approach_directions():
 # ---- approach path -----------------------------------------------------------------------
 
 def test_path_boxes_at_the_identity_pose(gripper):
-    boxes = reach.approach_path_boxes(gripper, [0.0, 0.0, 0.0], np.eye(3), 0.04,
-                                      clearance=0.005, standoff=0.1)
-    assert [box.part for box in boxes] == list(reach.PATH_PARTS)
+    boxes = approach.approach_path_boxes(gripper, [0.0, 0.0, 0.0], np.eye(3), 0.04,
+                                         clearance=0.005, standoff=0.1)
+    assert [box.part for box in boxes] == list(approach.PATH_PARTS)
     finger_m, finger_p, palm = boxes
     # Open at 0.05: finger at -y over y in [-0.04, -0.025]; z from -0.0425 - 0.1 to 0.0175.
     np.testing.assert_allclose(finger_m.half_extents, [0.0135, 0.0075, 0.08])
@@ -391,7 +392,7 @@ def test_path_boxes_at_the_identity_pose(gripper):
     np.testing.assert_allclose(palm.centre, [0.0, 0.0, -0.1225])
     np.testing.assert_allclose(palm.rotation, np.eye(3))
     # Capped at max_opening: 0.08 + 0.01 -> 0.085, finger centre at 0.0425 + 0.0075.
-    capped = reach.approach_path_boxes(gripper, [0, 0, 0], np.eye(3), 0.08, 0.005, 0.1)
+    capped = approach.approach_path_boxes(gripper, [0, 0, 0], np.eye(3), 0.08, 0.005, 0.1)
     np.testing.assert_allclose(capped[1].centre, [0.0, 0.05, -0.0625])
 
 
@@ -399,12 +400,12 @@ def test_path_boxes_follow_the_pose_and_agree_with_the_batch(gripper):
     rotations = _random_rotations(5, seed=7)
     positions = np.random.default_rng(7).normal(size=(5, 3))
     widths = np.array([0.0, 0.02, 0.04, 0.07, 0.085])
-    half, centres = reach.approach_path_box_arrays(gripper, positions, rotations, widths,
-                                                   0.004, 0.08)
+    half, centres = approach.approach_path_box_arrays(gripper, positions, rotations, widths,
+                                                      0.004, 0.08)
     for i in range(5):
-        local = reach.approach_path_boxes(gripper, [0, 0, 0], np.eye(3), widths[i], 0.004, 0.08)
-        posed = reach.approach_path_boxes(gripper, positions[i], rotations[i], widths[i],
-                                          0.004, 0.08)
+        local = approach.approach_path_boxes(gripper, [0, 0, 0], np.eye(3), widths[i], 0.004, 0.08)
+        posed = approach.approach_path_boxes(gripper, positions[i], rotations[i], widths[i],
+                                             0.004, 0.08)
         for k, (a, b) in enumerate(zip(local, posed)):
             np.testing.assert_allclose(b.centre, positions[i] + rotations[i] @ a.centre,
                                        atol=1e-14)
@@ -418,16 +419,16 @@ def test_path_boxes_contain_the_swept_open_gripper(gripper):
     position = np.array([0.01, 0.02, 0.03])
     rotation = _random_rotations(1, seed=9)[0]
     width, clearance, standoff = 0.03, 0.006, 0.09
-    boxes = reach.approach_path_boxes(gripper, position, rotation, width, clearance, standoff)
+    boxes = approach.approach_path_boxes(gripper, position, rotation, width, clearance, standoff)
     for back in (0.0, 0.03, 0.09):
-        corners = reach.gripper_box_corners(gripper, position[None], rotation[None],
-                                            [width + 2 * clearance], [back])[0]
+        corners = support.gripper_box_corners(gripper, position[None], rotation[None],
+                                              [width + 2 * clearance], [back])[0]
         for k, part in ((2, 0), (3, 1), (4, 2)):
             box = boxes[part]
             local = (corners[k] - box.centre) @ box.rotation
             assert np.all(np.abs(local) <= box.half_extents + 1e-12)
     # ... and the boxes are no larger: their corners are corners of the two ends.
-    ends = np.concatenate([reach.gripper_box_corners(
+    ends = np.concatenate([support.gripper_box_corners(
         gripper, position[None], rotation[None], [width + 2 * clearance], [back])[0]
         for back in (0.0, standoff)], axis=1)
     for k, box in zip((2, 3, 4), boxes):
@@ -459,20 +460,20 @@ def test_path_collides_with_an_overhang_above_the_grasp(gripper):
     # Fingertips at x = 0.0175, palm face at -0.0425, the preset's palm back at -0.1025: its
     # sweep meets the wall (the open fingers' reach back only to -0.0625); with a 1 cm palm
     # the fingers decide.
-    assert reach.path_collides(collides, gripper, position, rotation, 0.04, 0.005,
-                               0.02) == 'palm'
+    assert approach.path_collides(collides, gripper, position, rotation, 0.04, 0.005,
+                                  0.02) == 'palm'
     short = dataclasses.replace(gripper, palm_thickness=0.01)
     # Standoff 2 cm: the fingers reach back to x = -0.0625, the palm to -0.0725: free.
-    assert reach.path_collides(collides, short, position, rotation, 0.04, 0.005, 0.02) == ''
+    assert approach.path_collides(collides, short, position, rotation, 0.04, 0.005, 0.02) == ''
     # Standoff 5 cm: the fingers' sweep reaches x = -0.0925 and meets the wall.
-    assert reach.path_collides(collides, short, position, rotation, 0.04, 0.005,
-                               0.05) == 'finger_-y'
+    assert approach.path_collides(collides, short, position, rotation, 0.04, 0.005,
+                                  0.05) == 'finger_-y'
     # Open by less than the stem is wide, the fingers sweep through it.
-    assert reach.path_collides(collides, short, position, rotation, 0.03, 0.004,
-                               0.02) == 'finger_-y'
+    assert approach.path_collides(collides, short, position, rotation, 0.03, 0.004,
+                                  0.02) == 'finger_-y'
     # Batch: same answers.
-    got = reach.path_collisions(collides, short, np.stack([position] * 2),
-                                np.stack([rotation] * 2), [0.04, 0.04], 0.005, 0.05)
+    got = approach.path_collisions(collides, short, np.stack([position] * 2),
+                                   np.stack([rotation] * 2), [0.04, 0.04], 0.005, 0.05)
     assert got == ['finger_-y', 'finger_-y']
 
 
@@ -483,25 +484,25 @@ def test_path_collides_order_and_palm_switch(gripper):
         calls.append(tuple(np.round(half, 6)))
         return half[1] > 0.05  # only the palm is that wide along y
 
-    part = reach.path_collides(only_palm, gripper, [0, 0, 0], np.eye(3), 0.03)
+    part = approach.path_collides(only_palm, gripper, [0, 0, 0], np.eye(3), 0.03)
     assert part == 'palm' and len(calls) == 3
     calls.clear()
-    assert reach.path_collides(only_palm, gripper, [0, 0, 0], np.eye(3), 0.03,
-                               include_palm=False) == ''
+    assert approach.path_collides(only_palm, gripper, [0, 0, 0], np.eye(3), 0.03,
+                                  include_palm=False) == ''
     assert len(calls) == 2
 
 
 def test_path_boxes_reject_bad_input(gripper):
     with pytest.raises(ParameterError, match='width'):
-        reach.approach_path_boxes(gripper, [0, 0, 0], np.eye(3), -0.01)
+        approach.approach_path_boxes(gripper, [0, 0, 0], np.eye(3), -0.01)
     with pytest.raises(ParameterError, match='standoff'):
-        reach.approach_path_boxes(gripper, [0, 0, 0], np.eye(3), 0.02, 0.005, -1.0)
+        approach.approach_path_boxes(gripper, [0, 0, 0], np.eye(3), 0.02, 0.005, -1.0)
     with pytest.raises(ParameterError, match='clearance'):
-        reach.approach_path_boxes(gripper, [0, 0, 0], np.eye(3), 0.02, math.inf)
+        approach.approach_path_boxes(gripper, [0, 0, 0], np.eye(3), 0.02, math.inf)
     with pytest.raises(ParameterError, match='rotation'):
-        reach.approach_path_boxes(gripper, [0, 0, 0], np.ones((3, 3)), 0.02)
+        approach.approach_path_boxes(gripper, [0, 0, 0], np.ones((3, 3)), 0.02)
     with pytest.raises(ParameterError, match='position'):
-        reach.approach_path_boxes(gripper, [0, 0, math.nan], np.eye(3), 0.02)
+        approach.approach_path_boxes(gripper, [0, 0, math.nan], np.eye(3), 0.02)
 
 
 # ---- stroke margin -----------------------------------------------------------------------
@@ -509,12 +510,12 @@ def test_path_boxes_reject_bad_input(gripper):
 def test_stroke_ok(gripper):
     # max_opening 0.085: room for 2 x 5 mm up to a width of 0.075.
     widths = np.array([0.0, 0.07, 0.075, 0.0751, 0.085])
-    assert reach.stroke_ok(widths, gripper).tolist() == [True, True, True, False, False]
-    assert reach.stroke_ok(widths, gripper, clearance=0.0).tolist() == [True] * 5
-    assert reach.stroke_ok(0.085 - 2 * 0.0123, gripper, 0.0123)
+    assert approach.stroke_ok(widths, gripper).tolist() == [True, True, True, False, False]
+    assert approach.stroke_ok(widths, gripper, clearance=0.0).tolist() == [True] * 5
+    assert approach.stroke_ok(0.085 - 2 * 0.0123, gripper, 0.0123)
     with pytest.raises(ParameterError, match='widths'):
-        reach.stroke_ok([0.02, math.nan], gripper)
+        approach.stroke_ok([0.02, math.nan], gripper)
     with pytest.raises(ParameterError, match='widths'):
-        reach.stroke_ok([-0.02], gripper)
+        approach.stroke_ok([-0.02], gripper)
     with pytest.raises(ParameterError, match='clearance'):
-        reach.stroke_ok([0.02], gripper, clearance=-0.001)
+        approach.stroke_ok([0.02], gripper, clearance=-0.001)

@@ -265,7 +265,7 @@ def test_a_ring_held_across_its_concave_inner_side_counts_as_touched():
     # edges, where the model's ellipsoid pad has receded behind the finger's face, so the
     # finger box touches it. Counted as the pad's touch, the top-down grasp across the tube
     # lifts the ring; before, every such trial ended as no_contact with both fingers on it.
-    from quadgrasp_core.grasping import reach
+    from quadgrasp_core.grasping import support
     from quadgrasp_core.grasping.planner import plan_grasps
     from quadgrasp_core.grasping.results import PlanParams
     from quadgrasp_core.objects import GraspableObject
@@ -273,7 +273,7 @@ def test_a_ring_held_across_its_concave_inner_side_counts_as_touched():
     vertices, faces = shapes.torus()
     gripper = load_gripper('robotiq_2f85').with_overrides(grip_force=10.0)
     plan = plan_grasps(GraspableObject.from_mesh(vertices, faces), gripper,
-                       PlanParams(support_plane=reach.lowest_support_plane(vertices),
+                       PlanParams(support_plane=support.lowest_support_plane(vertices),
                                   max_grasps=1))
     grasp = plan.grasps[0]
     result = simulate_grasp(vertices, faces, gripper, grasp.position, grasp.rotation,

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 from quadgrasp_core.grasping import postures
-from quadgrasp_core.grasping import reach
+from quadgrasp_core.grasping import support
 from quadgrasp_core.grasping.planner import plan_grasps
 from quadgrasp_core.grasping.results import PlanParams
 from quadgrasp_core.gripper import gripper_rotation
@@ -72,7 +72,7 @@ def test_pads_from_the_open_gripper_close_on_the_tube_of_a_ring():
 def test_the_ring_on_a_table_is_grasped_across_its_tube_from_above():
     vertices, faces = shapes.torus()
     graspable = GraspableObject.from_mesh(vertices, faces)
-    plane = reach.lowest_support_plane(vertices)
+    plane = support.lowest_support_plane(vertices)
     result = plan_grasps(graspable, GRIPPER, PlanParams(support_plane=plane))
     assert result.grasps, result.counts
     for grasp in result.grasps:

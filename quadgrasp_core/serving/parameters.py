@@ -13,8 +13,8 @@ import math
 from quadgrasp_core.decomposition import DecompositionParams
 from quadgrasp_core.end_effector import load_end_effector
 from quadgrasp_core.errors import ParameterError
-from quadgrasp_core.grasping.reach import support_plane_from_coefficients
 from quadgrasp_core.grasping.results import PlanParams, RANKING_METRICS
+from quadgrasp_core.grasping.support import support_plane_from_coefficients
 from quadgrasp_core.gripper import DEFAULT_GRIPPER, Gripper, GRIPPER_FIELDS, load_gripper
 
 

@@ -63,8 +63,8 @@ from quadgrasp_core.errors import Deadline, deadline_scope, GripperError, MeshEr
 from quadgrasp_core.errors import ParameterError, PlanningTimeout
 from quadgrasp_core.grasping import planner
 from quadgrasp_core.grasping import ranking
-from quadgrasp_core.grasping.reach import support_plane_from_coefficients, SupportPlane
 from quadgrasp_core.grasping.rejections import no_grasp_explanation, no_surface_explanation
+from quadgrasp_core.grasping.support import support_plane_from_coefficients, SupportPlane
 from quadgrasp_core.objects import GraspableObject
 from quadgrasp_core.serving.database import GraspDatabase, serve_from_database
 from quadgrasp_core.serving.requests import Outcome, PlanOutcome, RequestFailure
