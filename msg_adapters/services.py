@@ -25,6 +25,7 @@ from msg_adapters.poses import transformed_poses
 import numpy as np
 from quadgrasp_core.errors import GripperError
 from quadgrasp_core.errors import ParameterError
+from quadgrasp_core.grasping.approach import pregrasp_positions
 from quadgrasp_core.grasping.rejections import COUNT_KEYS
 from quadgrasp_core.grasping.results import RANKING_METRICS
 from quadgrasp_core.grasping.support import support_plane_from_coefficients
@@ -410,12 +411,10 @@ def fill_response(response, outcome, header):
         'd', [float(getattr(c, e_n_field)) for g in grasps for c in g.contacts])
     if grasps:
         distances = np.array([g.pregrasp_distance for g in grasps], dtype=np.float64)
-        approach = np.array([np.asarray(g.rotation)[:, 2] for g in grasps], dtype=np.float64)
-        world_approach = approach @ np.asarray(outcome.rotation, dtype=np.float64).T
-        pregrasp_positions = positions - distances[:, None] * world_approach
+        pregrasps = pregrasp_positions(positions, rotations, distances)
     else:
-        distances, pregrasp_positions = np.zeros(0), np.zeros((0, 3))
-    response.pregrasps = pose_array_msg(pregrasp_positions, quaternions, header)
+        distances, pregrasps = np.zeros(0), np.zeros((0, 3))
+    response.pregrasps = pose_array_msg(pregrasps, quaternions, header)
     response.pregrasp_distances = array.array('d', distances.tolist())
     response.ranking_metric = grasps[0].ranking_metric if grasps else ''
     for field, attribute in (('epsilons', 'epsilon'), ('approach_angles', 'approach_angle'),

@@ -4,6 +4,7 @@ import dataclasses
 import math
 
 import numpy as np
+from quadgrasp_core.grasping.approach import pregrasp_positions
 from quadgrasp_ros.cli_io import surface_name
 
 #: Version of the JSON documents written by ``segment`` and ``plan``.
@@ -100,8 +101,8 @@ def grasp_json(grasp, simulation=None):
         'ranking_metric': str(grasp.ranking_metric),
         'epsilon': json_number(grasp.epsilon),
         'pregrasp_distance': json_number(grasp.pregrasp_distance),
-        'pregrasp_position': json_vector(np.asarray(grasp.position)
-                                         - grasp.pregrasp_distance * rotation[:, 2]),
+        'pregrasp_position': json_vector(pregrasp_positions(
+            np.asarray(grasp.position)[None], rotation[None], grasp.pregrasp_distance)[0]),
         'approach_angle': json_number(grasp.approach_angle),
         'support_clearance': json_number(grasp.support_clearance),
         'min_grip_force': json_number(grasp.min_grip_force),

@@ -336,6 +336,20 @@ def test_approach_angle_of_known_rotations():
     assert approach.approach_angles(tiny, (0, 0, 1))[0] == pytest.approx(1e-9, rel=1e-6)
 
 
+def test_pregrasp_positions_step_back_along_the_approach_axis():
+    # Approach axis (gripper z) of a rotation by 90 deg about x is -y: the pre-grasp pose lies
+    # the distance back along it, at +y; the identity approaches along +z.
+    quarter = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+    positions = np.array([[0.1, 0.2, 0.3], [0.0, 0.0, 0.0]])
+    got = approach.pregrasp_positions(positions, np.stack([quarter, np.eye(3)]), [0.05, 0.1])
+    np.testing.assert_allclose(got, [[0.1, 0.25, 0.3], [0.0, 0.0, -0.1]], atol=1e-15)
+    np.testing.assert_allclose(approach.pregrasp_positions(positions[:1], np.eye(3)[None], 0.1),
+                               [[0.1, 0.2, 0.2]], atol=1e-15)
+    assert np.all(np.isnan(approach.pregrasp_positions(positions[:1], np.eye(3)[None], math.nan)))
+    with pytest.raises(ParameterError, match='distances'):
+        approach.pregrasp_positions(positions, np.stack([np.eye(3)] * 2), [0.1, 0.1, 0.1])
+
+
 def test_within_approach_cone():
     rotations = np.stack([Rotation.from_euler('x', a, degrees=True).as_matrix()
                           for a in (0.0, 30.0, 44.0, 46.0, 120.0)])

@@ -25,7 +25,7 @@ from quadgrasp_core.vectors import check_finite, float_array, unit_vector3, vect
 __all__ = ['DEFAULT_APPROACH_CONE', 'DEFAULT_PREGRASP_CLEARANCE', 'DEFAULT_STANDOFF',
            'PATH_PARTS', 'Box', 'approach_angles', 'approach_direction_from_vector',
            'approach_path_box_arrays', 'approach_path_boxes', 'path_collides', 'path_collisions',
-           'stroke_ok', 'within_approach_cone']
+           'pregrasp_positions', 'stroke_ok', 'within_approach_cone']
 
 #: Extra opening per side, metres, of the open gripper on the approach path (object pose error
 #: of the perception plus arm path error); the pre-grasp opening is width + 2 * this.
@@ -116,6 +116,35 @@ def within_approach_cone(rotations, direction, max_angle=DEFAULT_APPROACH_CONE):
 
 
 # ---- approach path -----------------------------------------------------------------------
+
+def pregrasp_positions(positions, rotations, distances):
+    """
+    Return the pre-grasp positions: each grasp position moved back along its approach axis.
+
+    Parameters
+    ----------
+    positions : (n, 3) float64, metres
+        Grasp centres.
+    rotations : (n, 3, 3) float64
+        Grasp rotations (gripper axes as columns, the approach axis +z), frame of ``positions``.
+    distances : (n,) float64 or float, metres
+        How far back each pre-grasp pose lies (``Grasp.pregrasp_distance``); NaN gives NaN.
+
+    Returns
+    -------
+    (n, 3) float64, metres
+        ``position - distance * rotation[:, 2]`` for each grasp.
+
+    """
+    positions, rotations = poses(positions, rotations)
+    distances = float_array('distances', distances)
+    if distances.ndim == 0:
+        distances = np.full(len(positions), float(distances))
+    if distances.shape != (len(positions),):
+        raise ParameterError(f'distances must be one number or have shape ({len(positions)},), '
+                             f'got {distances.shape}')
+    return positions - distances[:, None] * rotations[:, :, 2]
+
 
 class Box(NamedTuple):
     """An oriented box of the approach path (``approach_path_boxes``)."""

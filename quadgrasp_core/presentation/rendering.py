@@ -28,6 +28,7 @@ from mpl_toolkits.mplot3d.art3d import Line3DCollection
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 import numpy as np
 from quadgrasp_core.errors import ParameterError
+from quadgrasp_core.grasping.approach import pregrasp_positions
 from quadgrasp_core.presentation.palette import SURFACE_COLORS
 
 #: Display names of the surface types, indexed by the SURFACE_* numbers of PlanGrasps.srv.
@@ -359,7 +360,7 @@ def render_figure(vertices, faces, face_labels=None, region_types=None, grasps=N
         except (AttributeError, KeyError):
             distance = float('nan')
         if np.isfinite(distance) and distance > 0.0:
-            start = position - distance * rotation[:, 2]
+            start = pregrasp_positions(position[None], rotation[None], distance)[0]
             axes.add_collection3d(Line3DCollection([[start, position]], colors=[color],
                                                    linewidths=1.0, linestyles='dotted',
                                                    zorder=4), axlim_clip=True)
