@@ -18,7 +18,7 @@ from quadgrasp_core.grasping.collision import ObjectGeometry
 from quadgrasp_core.grasping.planner import graspable_regions, plan_grasps, PlanParams
 from quadgrasp_core.grasping.planner import ranking_key
 from quadgrasp_core.grasping.rays import RayScene
-from quadgrasp_core.grasping.rejections import COUNT_KEYS
+from quadgrasp_core.grasping.rejections import COUNT_KEYS, success_message
 from quadgrasp_core.grasping.results import TIMING_KEYS
 from quadgrasp_core.gripper import load_gripper
 from quadgrasp_core.objects import GraspableObject, torque_reference_and_scale
@@ -582,3 +582,11 @@ def test_a_prepared_object_owns_one_ray_scene_and_reuses_it(gripper, monkeypatch
         np.testing.assert_array_equal(a.rotation, b.rotation)
         for pa, pb in zip(a.contacts, b.contacts):
             assert (pa.area, pa.e_n) == (pb.area, pb.e_n)
+
+
+def test_success_message_counts_grasps_and_surfaces():
+    counts = {'surfaces_found': 7, 'surfaces_graspable': 4}
+    assert success_message(3, counts) == '3 grasps on 4 graspable of 7 surfaces'
+    assert (success_message(1, counts, warning='open mesh')
+            == '1 grasps on 4 graspable of 7 surfaces; warning: open mesh')
+    assert success_message(2, {}) == '2 grasps on 0 graspable of 0 surfaces'

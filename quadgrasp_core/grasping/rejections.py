@@ -5,7 +5,8 @@ Why a candidate grasp was rejected: the one list behind counts, service fields a
 Its values are the keys of ``PlanResult.counts`` and the names of the ``rejected_*`` counters of
 ``PlanGrasps.srv`` and of the CLI's JSON (a test checks the .srv against it). The two
 explanations of an empty plan (``no_surface_explanation``, ``no_grasp_explanation``) are shared
-by the node's response message and the CLI.
+by the node's response message and the CLI; ``success_message`` is the message of a plan with
+grasps (planned now or read from the grasp database).
 """
 
 import collections
@@ -80,6 +81,20 @@ _HINTS = {
 def empty_counts():
     """Return a dict of every ``COUNT_KEYS`` entry at 0."""
     return dict.fromkeys(COUNT_KEYS, 0)
+
+
+def success_message(n_grasps, counts, warning=''):
+    """
+    Return the message of a plan with grasps: 'N grasps on G graspable of S surfaces'.
+
+    ``counts`` is ``PlanResult.counts`` (a missing surface count reads 0); a non-empty
+    ``warning`` (``PlanResult.warning``) is appended after '; warning: '.
+    """
+    message = (f'{n_grasps} grasps on {counts.get("surfaces_graspable", 0)} graspable of '
+               f'{counts.get("surfaces_found", 0)} surfaces')
+    if warning:
+        message += f'; warning: {warning}'
+    return message
 
 
 def no_surface_explanation(regions, surface_types, max_curvature):

@@ -34,6 +34,7 @@ import sqlite3
 import threading
 
 import numpy as np
+from quadgrasp_core.grasping.rejections import success_message
 
 #: Version of the database layout (``meta`` table, key ``schema_version``).
 SCHEMA_VERSION = 1
@@ -641,11 +642,7 @@ def serve_from_database(database, request, settings, gripper, params, outcome,
         outcome.time_decomposition = 0.0
         if plan.grasps:
             outcome.code = Outcome.SUCCESS
-            outcome.message = (f'{len(plan.grasps)} grasps on '
-                               f'{plan.counts.get("surfaces_graspable", 0)} graspable of '
-                               f'{plan.counts.get("surfaces_found", 0)} surfaces')
-            if plan.warning:
-                outcome.message += f'; warning: {plan.warning}'
+            outcome.message = success_message(len(plan.grasps), plan.counts, plan.warning)
         else:
             outcome.code = (Outcome.NO_SUITABLE_SURFACE
                             if not plan.counts.get('surfaces_graspable', 0)

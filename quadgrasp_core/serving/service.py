@@ -64,6 +64,7 @@ from quadgrasp_core.errors import ParameterError, PlanningTimeout
 from quadgrasp_core.grasping import planner
 from quadgrasp_core.grasping import ranking
 from quadgrasp_core.grasping.rejections import no_grasp_explanation, no_surface_explanation
+from quadgrasp_core.grasping.rejections import success_message
 from quadgrasp_core.grasping.support import support_plane_from_coefficients, SupportPlane
 from quadgrasp_core.objects import GraspableObject
 from quadgrasp_core.serving.database import GraspDatabase, serve_from_database
@@ -534,10 +535,7 @@ class GraspService:
         counts = result.counts
         if result.grasps:
             outcome.code = Outcome.SUCCESS
-            outcome.message = (f'{len(result.grasps)} grasps on {counts["surfaces_graspable"]} '
-                               f'graspable of {counts["surfaces_found"]} surfaces')
-            if result.warning:
-                outcome.message += f'; warning: {result.warning}'
+            outcome.message = success_message(len(result.grasps), counts, result.warning)
         elif counts['surfaces_graspable'] == 0:
             outcome.code = Outcome.NO_SUITABLE_SURFACE
             outcome.message = no_surface_explanation(graspable.regions, params.surface_types,
