@@ -33,6 +33,7 @@ import math
 
 import numpy as np
 from quadgrasp_core.errors import ParameterError
+from quadgrasp_core.gripper import load_preset_document
 
 #: Key of the end-effector mapping in a preset YAML file.
 END_EFFECTOR_KEY = 'end_effector'
@@ -301,7 +302,6 @@ def load_end_effector(name_or_path, dirs=None):
     grasp pose is the TCP's; no finger joints). Raises ``GripperError`` when the preset does
     not exist (as ``gripper.load_gripper``) and ``ParameterError`` for a bad mapping.
     """
-    from quadgrasp_core.gripper import load_preset_document  # avoid an import cycle
     path, document = load_preset_document(name_or_path, dirs)
     values = document.get(END_EFFECTOR_KEY) if isinstance(document, dict) else None
     if values is None:

@@ -23,6 +23,7 @@ import threading
 
 import numpy as np
 from quadgrasp_core import decomposition as decomposition_module
+from quadgrasp_core import mass as mass_module
 from quadgrasp_core.decomposition import Decomposition
 from quadgrasp_core.decomposition.meshes import mesh_digest
 from quadgrasp_core.decomposition.surfaces import principal_curvatures_at
@@ -140,7 +141,6 @@ class GraspableObject:
         Exact for a closed mesh; for an open one the documented fallback of
         ``mass.mass_properties`` (its ``warning`` says so).
         """
-        from quadgrasp_core import mass as mass_module
         return self.mass_at(mass_module.DEFAULT_DENSITY)
 
     def mass_at(self, density):
@@ -149,7 +149,6 @@ class GraspableObject:
 
         Raises ``ParameterError`` when the mesh encloses no volume and has no usable hull.
         """
-        from quadgrasp_core import mass as mass_module
         key = float(density)
         with self._lock:
             value = self._masses.get(key)

@@ -20,13 +20,14 @@ import gc
 import sys
 import time
 
+from quadgrasp_core.grasping.planner import plan_grasps
+from quadgrasp_core.gripper import DEFAULT_GRIPPER, load_gripper
+from quadgrasp_core.objects import GraspableObject
+from quadgrasp_core.presentation import shapes
+
 
 def compile_kernels():
     """Plan on a small built-in shape, which runs every numba kernel; return the seconds."""
-    from quadgrasp_core.grasping.planner import plan_grasps
-    from quadgrasp_core.gripper import DEFAULT_GRIPPER, load_gripper
-    from quadgrasp_core.objects import GraspableObject
-    from quadgrasp_core.presentation import shapes
     start = time.perf_counter()
     for name in ('box', 'capsule'):
         graspable = GraspableObject.from_mesh(*shapes.builtin_object(name))

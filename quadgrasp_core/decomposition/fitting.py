@@ -20,11 +20,12 @@ The numba kernels here (prefix ``nb_``) are shared with :mod:`decomposition.clus
 """
 
 import dataclasses
+from math import comb
 
 import numba
 import numpy as np
 from quadgrasp_core import tolerances
-from quadgrasp_core.decomposition.moments import M_INDEX, MONOMIAL_INDEX, N_MOMENTS
+from quadgrasp_core.decomposition.moments import M_INDEX, MONOMIAL_INDEX, MONOMIALS, N_MOMENTS
 from quadgrasp_core.decomposition.moments import taubin_matrices
 from quadgrasp_core.decomposition.moments import V_COEF, V_INDEX
 import scipy.linalg
@@ -83,8 +84,6 @@ class QuadricFit:
 
 def _shift_tables():
     """Return the terms of the binomial expansion of x'^a = ((x - g) / s)^a over moments."""
-    from math import comb
-    from quadgrasp_core.decomposition.moments import MONOMIALS
     dst, src, coef, gexp = [], [], [], []
     for k, (a, b, c) in enumerate(MONOMIALS):
         for i in range(a + 1):

@@ -88,7 +88,7 @@ from quadgrasp_core.grasping.results import Grasp, PlanParams, PlanResult, ranki
 from quadgrasp_core.grasping.results import TIMING_KEYS
 from quadgrasp_core.grasping.wrenches import contact_slices, soft_finger_wrenches
 from quadgrasp_core.grasping.wrenches import wrenches_per_contact
-from quadgrasp_core.gripper import Gripper
+from quadgrasp_core.gripper import DEFAULT_GRIPPER, Gripper, load_gripper
 from quadgrasp_core.objects import GraspableObject
 
 _METRICS = {'l1': 'epsilon_l1', 'linf': 'epsilon_linf'}
@@ -117,7 +117,6 @@ def graspable_regions(graspable, params=None, gripper=None):
     ``surface_types`` and ``max_curvature``; None: defaults); ``gripper``: ``gripper.Gripper``
     (None: the default preset). See ``regions.graspable_frames`` for the rule.
     """
-    from quadgrasp_core.gripper import DEFAULT_GRIPPER, load_gripper
     params = PlanParams() if params is None else params
     gripper = load_gripper(DEFAULT_GRIPPER) if gripper is None else gripper
     return [region for region, _ in graspable_frames(

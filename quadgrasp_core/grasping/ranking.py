@@ -40,6 +40,7 @@ import numpy as np
 from quadgrasp_core import tolerances
 from quadgrasp_core.errors import check_deadline, ParameterError, PlanningTimeout
 from quadgrasp_core.grasping import holding
+from quadgrasp_core.grasping import robustness
 from quadgrasp_core.grasping import selection
 from quadgrasp_core.grasping import weight
 from quadgrasp_core.grasping.approach import approach_angles, DEFAULT_STANDOFF
@@ -91,7 +92,6 @@ def _order(grasps, values):
 
 def _with_robustness(grasps, indices, evaluated, gripper, params, context, end):
     """Return ``grasps`` with the robustness of those at ``indices`` filled in."""
-    from quadgrasp_core.grasping import robustness
     scores = robustness.robustness([grasps[i] for i in indices], evaluated.graspable, gripper,
                                    params, context, deadline=end)
     grasps = list(grasps)

@@ -144,7 +144,7 @@ def elliptic_bottle(body_a=0.04, body_b=0.022, body_height=0.12, shoulder_height
 def _union(parts):
     """Return the boolean union of closed meshes [(vertices, faces), ...] via manifold3d."""
     try:
-        import manifold3d  # noqa: F401
+        import manifold3d  # noqa: F401  (lazy: optional, only the duck and the mug need it)
     except ImportError as error:
         raise ImportError(
             'this built-in object is a boolean union and needs the manifold3d package: '

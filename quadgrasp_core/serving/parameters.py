@@ -16,6 +16,7 @@ from quadgrasp_core.errors import ParameterError
 from quadgrasp_core.grasping.results import PlanParams, RANKING_METRICS
 from quadgrasp_core.grasping.support import support_plane_from_coefficients
 from quadgrasp_core.gripper import DEFAULT_GRIPPER, Gripper, GRIPPER_FIELDS, load_gripper
+from quadgrasp_core.serving.database import DatabaseError, GraspDatabase
 
 
 @dataclasses.dataclass(frozen=True)
@@ -279,7 +280,6 @@ def settings_from_values(values):
         raise ParameterError('parameter gravity must be a non-zero direction, got [0, 0, 0]')
     grasp_database = str(values.get('grasp_database', ''))
     if grasp_database:
-        from quadgrasp_core.serving.database import DatabaseError, GraspDatabase
         try:
             GraspDatabase(grasp_database, readonly=True).close()
         except DatabaseError as error:

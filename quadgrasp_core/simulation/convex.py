@@ -238,7 +238,7 @@ def convex_pieces(vertices, faces, params=None, cache_dir=None):
 
 def _run_coacd(vertices, faces, params):
     try:
-        import coacd
+        import coacd  # lazy: an optional heavy dependency, needed for non-convex meshes only
     except ImportError as error:
         raise ImportError('the physics check needs coacd for non-convex meshes: pip install '
                           'coacd==1.0.14 (see requirements.txt)') from error

@@ -56,8 +56,11 @@ touching part of the pad is as stiff as a flat one (MuJoCo has no patch area); a
 >= 2 timesteps for stability, which caps K for light objects (reported in the warnings).
 """
 
+import ctypes.util
 import dataclasses
 import math
+import os
+import sys
 
 import numpy as np
 
@@ -303,14 +306,11 @@ def import_mujoco():
     Picks MuJoCo's headless EGL backend for pictures (``MUJOCO_GL=egl``) when the variable is
     unset and an EGL library is found; pictures fall back to matplotlib otherwise.
     """
-    import os
-    import sys
     if 'mujoco' not in sys.modules and 'MUJOCO_GL' not in os.environ:
-        import ctypes.util
         if ctypes.util.find_library('EGL'):
             os.environ['MUJOCO_GL'] = 'egl'
     try:
-        import mujoco
+        import mujoco  # lazy: an optional heavy dependency, imported by the physics check only
     except ImportError as error:
         raise ImportError('the physics check needs MuJoCo: pip install mujoco==4.0.1 (see '
                           'requirements.txt)') from error

@@ -6,6 +6,7 @@ MuJoCo model) and runs any number of grasps on it; ``simulate_grasp`` and ``simu
 are one-call wrappers. Inputs are plain arrays in the mesh frame (metres, kg, N).
 """
 
+import dataclasses
 import math
 import numbers
 
@@ -238,7 +239,6 @@ class GraspSimulator:
 
 
 def _with_noise(outcome, offset, turn):
-    import dataclasses
     return dataclasses.replace(outcome, position_noise=offset, angle_noise=turn)
 
 
