@@ -21,7 +21,6 @@ import struct
 
 from geometry_msgs.msg import Point
 import numpy as np
-from quadgrasp_core.decomposition.meshes import mesh_digest  # noqa: F401 (re-exported)
 from quadgrasp_core.decomposition.meshes import validated_mesh_arrays
 from quadgrasp_core.errors import MeshError
 from rclpy.serialization import deserialize_message

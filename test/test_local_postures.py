@@ -5,8 +5,8 @@ import pytest
 from quadgrasp_core.decomposition import decompose
 from quadgrasp_core.decomposition.surfaces import SurfaceType
 from quadgrasp_core.grasping.planner import plan_grasps
-from quadgrasp_core.grasping.postures import local_ellipsoid_frame, near_cylinder_frame
 from quadgrasp_core.grasping.postures import near_cylinder_postures
+from quadgrasp_core.grasping.region_frames import local_ellipsoid_frame, near_cylinder_frame
 from quadgrasp_core.gripper import DEFAULT_GRIPPER, load_gripper
 from quadgrasp_core.objects import GraspableObject
 import trimesh

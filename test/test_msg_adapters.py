@@ -20,7 +20,6 @@ from msg_adapters.markers import triangle_points
 from msg_adapters.meshes import mesh_arrays
 from msg_adapters.meshes import mesh_arrays_from_cdr
 from msg_adapters.meshes import mesh_cdr
-from msg_adapters.meshes import mesh_digest
 from msg_adapters.meshes import mesh_msg
 from msg_adapters.poses import pose_array_arrays
 from msg_adapters.poses import pose_array_msg
@@ -39,6 +38,7 @@ from msg_adapters.services import request_timeout
 from msg_adapters.services import response_arrays
 import numpy as np
 import pytest
+from quadgrasp_core.decomposition.meshes import mesh_digest
 from quadgrasp_core.decomposition.meshes import validated_mesh_arrays
 from quadgrasp_core.errors import GripperError
 from quadgrasp_core.errors import MeshError

@@ -8,12 +8,12 @@ from msg_adapters.markers import NS_GRASPS
 from msg_adapters.markers import NS_REGIONS
 from msg_adapters.markers import NS_SURFACES
 from msg_adapters.meshes import mesh_cdr
-from msg_adapters.meshes import mesh_digest
 from msg_adapters.services import plan_request
 from msg_adapters.services import response_arrays
 import numpy as np
 import pytest
 from quadgrasp_core import decomposition as core_decomposition
+from quadgrasp_core.decomposition.meshes import mesh_digest
 from quadgrasp_core.grasping import planner as core_planner
 from quadgrasp_core.grasping.results import PlanParams
 from quadgrasp_core.gripper import DEFAULT_GRIPPER

@@ -30,26 +30,27 @@ the opening width and the grasp centre along the closing axis for non-symmetric 
   wherever a ray through the object leaves it. Approach along +r1, -r1, +r2, -r2 (in the
   plane), at the region centroid and, when different, at the deepest point the fingers reach
   from the region's near edge with the palm clear of it: up to 8 postures.
-- Patch postures (an extension): regions whose normals are coherent (``patch_frame``) get the
-  plane postures in their own plane frame, at the area centroid along the mean normal: regions
-  of the other types (a scanned box face the decomposition fitted with a nearly flat quadric),
-  and ellipsoid and cylinder regions in addition to their 24 (indices from 24 on), which helps
-  where a region is a small part of its quadric, whose centre may lie outside the object.
+- Patch postures (an extension): regions whose normals are coherent
+  (``region_frames.patch_frame``) get the plane postures in their own plane frame, at the area
+  centroid along the mean normal: regions of the other types (a scanned box face the
+  decomposition fitted with a nearly flat quadric), and ellipsoid and cylinder regions in
+  addition to their 24 (indices from 24 on), which helps where a region is a small part of its
+  quadric, whose centre may lie outside the object.
 
 - Local-ellipsoid postures (an extension): a convex region of a two-sheet hyperboloid or an
   elliptic paraboloid (the side of a bottle, the bulge of a scanned blade) is, near its area
   centroid, like an ellipsoid: both principal curvatures there are positive. It gets the plane
   postures in the frame tangent to its quadric at the point nearest the centroid (principal
-  directions d1, d2 and the outward normal, ``local_ellipsoid_frame``), when its normals are
-  too spread for patch postures. The pad at -y presses the region there; the opposite pad
-  lands wherever the closing line leaves the object.
+  directions d1, d2 and the outward normal, ``region_frames.local_ellipsoid_frame``), when its
+  normals are too spread for patch postures. The pad at -y presses the region there; the
+  opposite pad lands wherever the closing line leaves the object.
 
 - Near-cylinder postures (an extension): a convex region of a one-sheet hyperboloid whose
   waist flares so slowly that a pad laid along its axis sees a cylinder (the axial sag over
   half the pad width, r0 |w| (pad_width / 2)^2 / 2 at the waist radius r0 along the closing
   axis, at most the indentation depth: a bent handle, a scanned tube) gets the 24 cylinder
   postures about its axis (the axis of the negative canonical coefficient), at the middle and
-  +-l/4 of the region's extent along it (``near_cylinder_frame``).
+  +-l/4 of the region's extent along it (``region_frames.near_cylinder_frame``).
 
 - Support postures (an extension, only when a support plane is given): the paper's postures
   approach along the quadric's principal axes, which on an object lying on a table (a lemon, a
@@ -100,11 +101,6 @@ import math
 import numpy as np
 from quadgrasp_core.decomposition.surfaces import SurfaceType
 from quadgrasp_core.grasping.region_frames import CylinderFrame, region_axes
-# The region frames lived here; their names stay importable from this module.
-from quadgrasp_core.grasping.region_frames import flat_region_frame  # noqa: F401
-from quadgrasp_core.grasping.region_frames import local_ellipsoid_frame  # noqa: F401
-from quadgrasp_core.grasping.region_frames import near_cylinder_frame  # noqa: F401
-from quadgrasp_core.grasping.region_frames import patch_frame, PlaneFrame  # noqa: F401
 from quadgrasp_core.grasping.region_frames import region_face_areas, region_vertices
 from quadgrasp_core.gripper import gripper_rotation
 
@@ -364,7 +360,7 @@ def near_cylinder_postures(frame):
 
 
 def flat_postures(frame, gripper, first_index=0):
-    """Return the plane postures (see the module docstring) of a ``PlaneFrame``."""
+    """Return the plane postures (see the module docstring) of a ``region_frames.PlaneFrame``."""
     return _plane_postures(frame, gripper, surface_type=frame.surface_type,
                            first_index=first_index)
 
