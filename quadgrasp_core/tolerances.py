@@ -71,7 +71,7 @@ CURVATURE_NEWTON_STEPS = 2
 # surface normal; below it a point sits on a singular point of the quadric (cone apex).
 GRADIENT_EPSILON = 1e-12
 
-# ---- contact, wrenches, quality (contact-quality engineer: contact.py, quality.py) ----
+# ---- contact, wrenches, quality (grasping/contact/, vectors.py, wrenches.py, quality.py) ----
 
 # A principal curvature counts as zero in the analytic contact model when the sag it causes
 # over the pad's half-diagonal is below this fraction of the indentation (the closed forms of
@@ -115,7 +115,7 @@ QUALITY_JOGGLE_BAND = 1e-6
 # fraction of the largest).
 QUALITY_FACET_TOLERANCE = 1e-9
 
-# ---- planner (planner engineer: planner.py) ----
+# ---- planner (grasping/planner.py) ----
 
 # Grasp ranking: qualities are quantised in steps of this fraction of the best quality before
 # they are compared, so qualities equal up to round-off (symmetric twin grasps, whose epsilons

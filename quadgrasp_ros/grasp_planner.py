@@ -1,7 +1,7 @@
 """
 The ``grasp_planner`` node: mesh subscription, ``plan_grasps`` service, cluster markers.
 
-A thin rclpy shell around ``quadgrasp_core.serving.GraspService`` (object, candidate and
+A thin rclpy shell around ``quadgrasp_core.serving.service.GraspService`` (object, candidate and
 selection caches, worker threads): ``msg_adapters`` turns a request into a core
 ``PlanRequest`` and the ``PlanOutcome`` into the response. Interfaces (names are parameters):
 

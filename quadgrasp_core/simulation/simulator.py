@@ -185,7 +185,7 @@ class GraspSimulator:
         protocol : Protocol or None
             Trial parameters; None: the simulator's (the timestep must match it).
         keep_snapshots : bool
-            Keep the state at the end of the hold in each trial (``render.render_trial``).
+            Keep the state at the end of the hold in each trial (drawn by ``render.render_state``).
 
         """
         position, rotation, opening_width = check_pose(position, rotation, opening_width)
