@@ -25,6 +25,7 @@ import sys
 
 from quadgrasp_ros.cli_batch import add_batch_parser
 from quadgrasp_ros.cli_demo import cmd_demo, DEFAULT_DEMO_OBJECT, DEFAULT_DEMO_PNG
+from quadgrasp_ros.cli_io import add_progress_options
 from quadgrasp_ros.cli_io import CliError, EXIT_ERROR, EXIT_NO_GRASP, EXIT_OK  # noqa: F401
 from quadgrasp_ros.cli_io import EXIT_USAGE, load_mesh, LoadedMesh  # noqa: F401
 from quadgrasp_ros.cli_json import grasp_json, region_json  # noqa: F401
@@ -73,10 +74,7 @@ def build_parser():
                        help='multiply coordinates by S to get metres (0.001 for millimetres)')
         p.add_argument('--json', metavar='FILE', help='write the result as JSON (- for stdout)')
         p.add_argument('--png', metavar='FILE', help='write a picture (PNG)')
-        p.add_argument('--progress', dest='progress', action='store_true', default=None,
-                       help='always draw the progress bar on stderr')
-        p.add_argument('--no-progress', dest='progress', action='store_false',
-                       help='never draw the progress bar')
+        add_progress_options(p)
 
     segment = sub.add_parser('segment', help='decompose a mesh into quadric surface regions',
                              description='Decompose a mesh into quadric regions (no planning).')
@@ -102,10 +100,7 @@ def build_parser():
     plan.set_defaults(func=cmd_plan)
 
     simulate = add_simulate_parser(sub)
-    simulate.add_argument('--progress', dest='progress', action='store_true', default=None,
-                          help='always draw the progress bar on stderr')
-    simulate.add_argument('--no-progress', dest='progress', action='store_false',
-                          help='never draw the progress bar')
+    add_progress_options(simulate)
 
     add_batch_parser(sub)
 
@@ -123,10 +118,7 @@ def build_parser():
                       help=f'picture to write (default {DEFAULT_DEMO_PNG})')
     demo.add_argument('--timeout', type=float, default=120.0, metavar='T',
                       help='seconds to wait for the answer (default 120)')
-    demo.add_argument('--progress', dest='progress', action='store_true', default=None,
-                      help='always draw the progress bar on stderr')
-    demo.add_argument('--no-progress', dest='progress', action='store_false',
-                      help='never draw the progress bar')
+    add_progress_options(demo)
     demo.set_defaults(func=cmd_demo)
 
     objects = sub.add_parser('objects', help='list the built-in objects and gripper presets')

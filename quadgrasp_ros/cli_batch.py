@@ -45,6 +45,7 @@ from quadgrasp_ros.cli_batch_backends import PoolBackend, RayBackend, run_inline
 from quadgrasp_ros.cli_batch_inputs import collect_inputs
 from quadgrasp_ros.cli_batch_job import builtin_identity, object_params, options_hash
 from quadgrasp_ros.cli_batch_job import planner_version
+from quadgrasp_ros.cli_io import add_progress_options
 from quadgrasp_ros.cli_io import CliError, EXIT_NO_GRASP, EXIT_OK, load_gripper_option
 from quadgrasp_ros.cli_io import plural, Progress, progress_enabled
 from quadgrasp_ros.cli_plan import add_plan_options, check_plan_options
@@ -95,10 +96,7 @@ def add_batch_parser(subparsers):
     parser.add_argument('--export', default=None, metavar='FILE.parquet',
                         help='after the batch, write every grasp of the database as one '
                              'Parquet row (needs pyarrow); without INPUT: export only')
-    parser.add_argument('--progress', dest='progress', action='store_true', default=None,
-                        help='always draw the progress bar on stderr')
-    parser.add_argument('--no-progress', dest='progress', action='store_false',
-                        help='never draw the progress bar')
+    add_progress_options(parser)
     parser.set_defaults(func=cmd_batch, mass=None)
     return parser
 

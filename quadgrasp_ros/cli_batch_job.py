@@ -11,7 +11,7 @@ import pathlib
 import subprocess
 import time
 
-from quadgrasp_ros.cli_io import CliError, load_mesh, plural
+from quadgrasp_ros.cli_io import CliError, load_mesh
 
 
 def planner_version():
@@ -73,7 +73,7 @@ def run_job(job):
     from quadgrasp_core.objects import GraspableObject
     from quadgrasp_core.serving import database
     from quadgrasp_ros.cli_json import gripper_json, mesh_json, plan_result_json
-    from quadgrasp_ros.cli_plan import no_grasp_message
+    from quadgrasp_ros.cli_plan import plan_summary
     item = job['item']
 
     def failure(stage, error, gripper_pair=None, digest=None):
@@ -121,11 +121,7 @@ def run_job(job):
                            (gripper, gripper_digest), graspable.digest)
             continue
         grasps = list(result.grasps)
-        message = (plural(len(grasps), 'grasp') if grasps
-                   else no_grasp_message(result, gripper, params))
-        timings = dict(result.timings)
-        timings['decomposition'] = seconds
-        timings['total'] = seconds + float(result.timings.get('total', 0.0))
+        message, timings = plan_summary(result, gripper, params, seconds)
         out.append({
             'kind': 'plan', 'object': obj, 'settings_hash': key, 'settings': settings,
             'gripper': {'name': gripper.name, 'hash': gripper_digest,

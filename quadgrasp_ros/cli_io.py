@@ -202,6 +202,14 @@ class Progress:
             sys.stderr.flush()
 
 
+def add_progress_options(parser):
+    """Add ``--progress`` / ``--no-progress`` (``args.progress``: True, False or None)."""
+    parser.add_argument('--progress', dest='progress', action='store_true', default=None,
+                        help='always draw the progress bar on stderr')
+    parser.add_argument('--no-progress', dest='progress', action='store_false',
+                        help='never draw the progress bar')
+
+
 def progress_enabled(args):
     """Return whether to draw a progress bar (a terminal on stderr, or --progress)."""
     if args.progress is not None:

@@ -87,6 +87,21 @@ def no_grasp_message(result, gripper, params):
                                 params.min_quality)
 
 
+def plan_summary(result, gripper, params, decomposition_seconds):
+    """
+    Return ``(message, timings)`` of a plan: the grasp count or why there is none.
+
+    The timings are the plan's with the decomposition (which ran before ``plan_grasps``)
+    counted in.
+    """
+    message = (plural(len(result.grasps), 'grasp') if result.grasps
+               else no_grasp_message(result, gripper, params))
+    timings = dict(result.timings)
+    timings['decomposition'] = decomposition_seconds
+    timings['total'] = decomposition_seconds + float(result.timings.get('total', 0.0))
+    return message, timings
+
+
 def _numbers(text, count, option):
     """Return ``count`` floats of a comma-separated option value, CliError otherwise."""
     try:
@@ -241,12 +256,8 @@ def cmd_plan(args):
                 raise CliError(f'mesh {mesh.source}: {error}') from error
             progress.advance()
             grasps = list(result.grasps)
-            message = (plural(len(grasps), 'grasp') if grasps
-                       else no_grasp_message(result, gripper, params))
             # The planner plans on the prepared object: account for its decomposition here.
-            timings = dict(result.timings)
-            timings['decomposition'] = decomposition_seconds
-            timings['total'] = decomposition_seconds + float(result.timings.get('total', 0.0))
+            message, timings = plan_summary(result, gripper, params, decomposition_seconds)
             simulations = simulate_plan(mesh, result, gripper, args, progress, tag)
             plane = mesh_params.support_plane
             results.append((mesh, decomposition, result, message, timings, simulations, plane))
