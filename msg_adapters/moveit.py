@@ -36,6 +36,7 @@ from quadgrasp_core.primitives import elliptic_cylinder
 from quadgrasp_core.primitives import sphere
 from quadgrasp_core.serving.requests import Outcome
 from quadgrasp_core.serving.requests import PlanRequest
+from quadgrasp_core.vectors import unit_vector3
 from shape_msgs.msg import SolidPrimitive
 from trajectory_msgs.msg import JointTrajectory
 from trajectory_msgs.msg import JointTrajectoryPoint
@@ -294,7 +295,7 @@ def retreat_direction(settings):
         direction = np.asarray(settings.support_plane.normal, dtype=np.float64)
     else:
         direction = -np.asarray(settings.gravity, dtype=np.float64)
-    return direction / np.linalg.norm(direction)
+    return unit_vector3('retreat direction', direction)
 
 
 def _duration(seconds):

@@ -17,6 +17,7 @@ from quadgrasp_core.grasping.results import PlanParams, RANKING_METRICS
 from quadgrasp_core.grasping.support import support_plane_from_coefficients
 from quadgrasp_core.gripper import DEFAULT_GRIPPER, Gripper, GRIPPER_FIELDS, load_gripper
 from quadgrasp_core.serving.database import DatabaseError, GraspDatabase
+from quadgrasp_core.vectors import unit_vector3
 
 
 @dataclasses.dataclass(frozen=True)
@@ -276,8 +277,7 @@ def settings_from_values(values):
         _floats(values['support_plane'], 4, 'support_plane'))
     approach = _floats(values['approach_direction'], 3, 'approach_direction')
     gravity = _floats(values['gravity'], 3, 'gravity')
-    if not any(gravity):
-        raise ParameterError('parameter gravity must be a non-zero direction, got [0, 0, 0]')
+    unit_vector3('parameter gravity', gravity)  # a direction (PlanParams normalises it)
     grasp_database = str(values.get('grasp_database', ''))
     if grasp_database:
         try:
