@@ -15,11 +15,6 @@ import math
 import numpy as np
 from quadgrasp_core.decomposition.surfaces import SurfaceType
 from quadgrasp_core.grasping.region_frames import CylinderFrame, region_axes
-# The region frames lived here; their names stay importable from this module.
-from quadgrasp_core.grasping.region_frames import flat_region_frame  # noqa: F401
-from quadgrasp_core.grasping.region_frames import local_ellipsoid_frame  # noqa: F401
-from quadgrasp_core.grasping.region_frames import near_cylinder_frame  # noqa: F401
-from quadgrasp_core.grasping.region_frames import patch_frame, PlaneFrame  # noqa: F401
 from quadgrasp_core.grasping.region_frames import region_face_areas, region_vertices
 from quadgrasp_core.gripper import gripper_rotation
 
@@ -279,7 +274,7 @@ def near_cylinder_postures(frame):
 
 
 def flat_postures(frame, gripper, first_index=0):
-    """Return the plane postures (see the module docstring) of a ``PlaneFrame``."""
+    """Return the plane postures (see the module docstring) of a ``region_frames.PlaneFrame``."""
     return _plane_postures(frame, gripper, surface_type=frame.surface_type,
                            first_index=first_index)
 

@@ -35,6 +35,7 @@ import numpy as np
 from quadgrasp_core import tolerances
 from quadgrasp_core.errors import check_deadline, ParameterError, PlanningTimeout
 from quadgrasp_core.grasping import holding
+from quadgrasp_core.grasping import robustness
 from quadgrasp_core.grasping import selection
 from quadgrasp_core.grasping import weight
 from quadgrasp_core.grasping.approach import approach_angles, DEFAULT_STANDOFF
@@ -118,7 +119,6 @@ def _order(grasps, values):
 
 def _with_robustness(grasps, indices, stage):
     """Return ``grasps`` with the robustness of those at ``indices`` filled in."""
-    from quadgrasp_core.grasping import robustness
     scores = robustness.robustness([grasps[i] for i in indices], stage.evaluated.graspable,
                                    stage.gripper, stage.params, stage.weight, deadline=stage.end)
     grasps = list(grasps)

@@ -6,7 +6,8 @@ of ``PlanResult.counts`` and the ``rejected_*`` counters of ``PlanGrasps.srv`` a
 JSON (a test checks the .srv against it). ``CHECKS`` is the ordered registry of the selection
 stage's checks (``Check``); a registered check may name a new count key, which then appears in
 ``count_keys()``, the counts and the verdicts. The explanations of an empty plan are shared by
-the node's response message and the CLI.
+the node's response message and the CLI; ``success_message`` is the message of a plan with
+grasps (planned now or read from the grasp database).
 """
 
 import collections
@@ -148,6 +149,20 @@ def _hint(key):
         return _HINTS[Rejection(key)]
     except ValueError:
         return next((CHECKS[name].hint for name in CHECKS if CHECKS[name].key == key), '')
+
+
+def success_message(n_grasps, counts, warning=''):
+    """
+    Return the message of a plan with grasps: 'N grasps on G graspable of S surfaces'.
+
+    ``counts`` is ``PlanResult.counts`` (a missing surface count reads 0); a non-empty
+    ``warning`` (``PlanResult.warning``) is appended after '; warning: '.
+    """
+    message = (f'{n_grasps} grasps on {counts.get("surfaces_graspable", 0)} graspable of '
+               f'{counts.get("surfaces_found", 0)} surfaces')
+    if warning:
+        message += f'; warning: {warning}'
+    return message
 
 
 def no_surface_explanation(regions, surface_types, max_curvature):

@@ -15,6 +15,7 @@ import sqlite3
 import threading
 
 from quadgrasp_core.decomposition.meshes import mesh_digest
+from quadgrasp_core.grasping.rejections import success_message
 from quadgrasp_core.serving import records
 from quadgrasp_core.serving.database_schema import DATABASE_FORMAT, EXPORT_COLUMNS, SCHEMA
 from quadgrasp_core.serving.database_schema import SCHEMA_VERSION
@@ -353,11 +354,7 @@ def serve_from_database(database, request, settings, gripper, params, outcome,
         outcome.time_decomposition = 0.0
         if plan.grasps:
             outcome.code = Outcome.SUCCESS
-            outcome.message = (f'{len(plan.grasps)} grasps on '
-                               f'{plan.counts.get("surfaces_graspable", 0)} graspable of '
-                               f'{plan.counts.get("surfaces_found", 0)} surfaces')
-            if plan.warning:
-                outcome.message += f'; warning: {plan.warning}'
+            outcome.message = success_message(len(plan.grasps), plan.counts, plan.warning)
         else:
             outcome.code = (Outcome.NO_SUITABLE_SURFACE
                             if not plan.counts.get('surfaces_graspable', 0)
