@@ -7,7 +7,7 @@ Usage from the repository root (writes ``bench/results/physics.md``)::
     python bench/bench_physics.py --robust-cost      # cost of the robustness, 16k-face scan
 
 For every shared mesh (``../shared/meshes``, ``meshes.json``) and every built-in object
-(``shapes.BUILTIN_OBJECTS``): prepare it, plan on a table (``reach.lowest_support_plane``,
+(``shapes.BUILTIN_OBJECTS``): prepare it, plan on a table (``scene.lowest_support_plane``,
 gravity against it) with robotiq_2f85 at friction 0.5 and grip_force 10 N, every candidate's
 robustness scored; simulate the first ``--grasps`` grasps of the default ranking plus the
 rank-1 grasp of every metric, ``--trials`` trials each (trial 0 without pose noise, then the
@@ -31,21 +31,22 @@ import numpy as np
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 
-from quadgrasp_core.grasping import reach  # noqa: E402
 from quadgrasp_core.grasping import robustness  # noqa: E402
 from quadgrasp_core.grasping import weight  # noqa: E402
+from quadgrasp_core.grasping.metrics import METRICS  # noqa: E402
 from quadgrasp_core.grasping.params import PlanParams  # noqa: E402
 from quadgrasp_core.grasping.planner import plan_grasps  # noqa: E402
-from quadgrasp_core.grasping.results import RANKING_METRICS  # noqa: E402
 from quadgrasp_core.gripper import load_gripper  # noqa: E402
 from quadgrasp_core.objects import GraspableObject  # noqa: E402
 from quadgrasp_core.presentation import shapes  # noqa: E402
+from quadgrasp_core.scene import lowest_support_plane  # noqa: E402
 from quadgrasp_core.scene import Scene  # noqa: E402
 
 REPO_ROOT = pathlib.Path(__file__).resolve().parents[1]
 SHARED_MESHES = REPO_ROOT.parent / 'shared' / 'meshes'
 FRICTION = 0.5
 GRIP_FORCE = 10.0
+# Display names of the built-in metrics (a registered one shows its name).
 METRIC_NAMES = {'l1': 'L1 epsilon', 'linf': 'Linf epsilon', 'margin': 'weight margin',
                 'robust': 'robustness'}
 
@@ -97,8 +98,7 @@ def minimal_width(vertices, directions=20000, seed=0):
 
 def metric_value(grasp, metric):
     """Return a grasp's value of a ranking metric (larger is better)."""
-    return {'l1': grasp.quality_l1, 'linf': grasp.quality_linf, 'margin': grasp.weight_margin,
-            'robust': grasp.robustness}[metric]
+    return grasp.metrics[metric]
 
 
 def run_object(job):
@@ -111,12 +111,12 @@ def run_object(job):
     # The ranking under test is the default one (PlanParams defaults, robust_candidates
     # included); the robustness of every simulated grasp is then computed for the Spearman.
     base = PlanParams(max_grasps=count)
-    scene = Scene.of(graspable, reach.lowest_support_plane(vertices))
+    scene = Scene.of(graspable, lowest_support_plane(vertices))
     start = time.perf_counter()
     plans = {}
-    for metric in RANKING_METRICS:
+    for metric in METRICS.names():
         plans[metric] = plan_grasps(scene, hand, dataclasses.replace(base, metric=metric))
-    plan_seconds = (time.perf_counter() - start) / len(RANKING_METRICS)
+    plan_seconds = (time.perf_counter() - start) / len(METRICS.names())
     default = plans[PlanParams().metric]
     counts = default.counts
     width = minimal_width(vertices)
@@ -150,7 +150,7 @@ def run_object(job):
         for grasp, result in zip(grasps, results):
             reasons = [t.reason for t in result.trials if not t.success]
             rows.append({'key': [grasp.surface_id, grasp.candidate_index],
-                         'values': {m: float(metric_value(grasp, m)) for m in RANKING_METRICS},
+                         'values': {m: float(metric_value(grasp, m)) for m in METRICS.names()},
                          'min_grip_force': float(grasp.min_grip_force),
                          'success_rate': float(result.success_rate), 'reasons': reasons})
     return {'name': name, 'faces': int(len(faces)), 'mass': float(default.mass),
@@ -183,7 +183,7 @@ def summarise(objects_out):
     rows = [r for o in objects_out for r in o['rows']]
     success = np.array([r['success_rate'] for r in rows])
     table = {}
-    for metric in RANKING_METRICS:
+    for metric in METRICS.names():
         values = np.array([r['values'][metric] for r in rows], dtype=np.float64)
         values = np.where(np.isfinite(values), values, np.nanmax(
             np.where(np.isfinite(values), values, np.nan)) * 10.0 if np.any(
@@ -216,7 +216,7 @@ def markdown(objects_out, table, n_rows, args, seconds_per_trial, cost):
              f'{platform.python_version()}; code: working tree on top of {head}.', '',
              f'Settings: robotiq_2f85, friction {FRICTION}, grip_force {GRIP_FORCE:g} N per '
              'finger (planner and simulation); objects on a table '
-             '(`reach.lowest_support_plane`, gravity -z, 10 deg cone); mass and centre of mass '
+             '(`scene.lowest_support_plane`, gravity -z, 10 deg cone); mass and centre of mass '
              "the planner's (`PlanResult.mass`: volume x 500 kg/m^3); PlanParams defaults "
              f'otherwise (robustness {PlanParams().robust_samples} samples, 2 mm, 2 deg, 10 % '
              f'friction, of the {PlanParams().robust_candidates} leading candidates by margin '
@@ -236,17 +236,17 @@ def markdown(objects_out, table, n_rows, args, seconds_per_trial, cost):
              '', '| metric | Spearman | p | rank-1 held (with a grasp) | rank-1 held (fit) |',
              '|---|---|---|---|---|']
     for metric, row in table.items():
-        lines.append(f'| {METRIC_NAMES[metric]} (`{metric}`) | {row["spearman"]:.2f} | '
-                     f'{row["p"]:.3g} | {row["held"]} / {row["objects"]} | '
-                     f'{row["held_fit"]} / {row["fit"]} |')
+        lines.append(f'| {METRIC_NAMES.get(metric, metric)} (`{metric}`) | '
+                     f'{row["spearman"]:.2f} | {row["p"]:.3g} | '
+                     f'{row["held"]} / {row["objects"]} | {row["held_fit"]} / {row["fit"]} |')
     lines += ['', '## Per object', '',
               '| object | faces | kg | least width mm | fits | grasps sim. | mean success '
               '| rank-1 held '
-              '(l1 / linf / margin / robust) | failures | no-grasp reasons |',
+              f'({" / ".join(METRICS.names())}) | failures | no-grasp reasons |',
               '|---|---|---|---|---|---|---|---|---|---|']
     for o in objects_out:
         held = []
-        for metric in RANKING_METRICS:
+        for metric in METRICS.names():
             key = o['best'].get(metric)
             row = next((r for r in o['rows'] if r['key'] == key), None)
             held.append('-' if row is None else f'{row["success_rate"]:.2f}')

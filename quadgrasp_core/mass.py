@@ -28,7 +28,7 @@ import dataclasses
 import numpy as np
 from quadgrasp_core.decomposition.meshes import edge_statistics, validated_mesh_arrays
 from quadgrasp_core.errors import MeshError, ParameterError
-from quadgrasp_core.grasping.contact.patches import positive
+from quadgrasp_core.vectors import positive
 from scipy.spatial import ConvexHull, QhullError
 
 __all__ = ['DEFAULT_DENSITY', 'MassProperties', 'box_inertia', 'mass_properties',
@@ -177,9 +177,9 @@ def mass_properties(vertices, faces, density=None, mass=None):
         raise ParameterError(f'give density or mass, not both (got density={density!r}, '
                              f'mass={mass!r})')
     if density is not None:
-        density = positive(density, 'density (kg/m^3)')
+        density = positive('density (kg/m^3)', density)
     if mass is not None:
-        mass = positive(mass, 'mass (kg)')
+        mass = positive('mass (kg)', mass)
     vertices, faces = validated_mesh_arrays(vertices, faces, all_vertices_finite=True)
     closed, consistent, bad = _topology(faces)
     warnings = []

@@ -55,8 +55,11 @@ class Registry:
                                  f'{", ".join(self._entries) or "none"}') from None
 
     def __contains__(self, name):
-        """Return True when an entry is registered under ``name``."""
-        return name in self._entries
+        """Return True when an entry is registered under ``name`` (False for unhashable ones)."""
+        try:
+            return name in self._entries
+        except TypeError:
+            return False
 
     def __iter__(self):
         """Iterate over the names in registration order."""

@@ -19,11 +19,11 @@ from quadgrasp_core import caching
 from quadgrasp_core import tolerances
 from quadgrasp_core.decomposition.meshes import mesh_digest, validated_mesh_arrays
 from quadgrasp_core.errors import MeshError, ParameterError
-from quadgrasp_core.grasping.arrays import check_finite, float_array, one_rotation
-from quadgrasp_core.grasping.arrays import unit_vector3, vector3
+from quadgrasp_core.grasping.arrays import one_rotation
 from quadgrasp_core.grasping.collision import ObjectGeometry
 from quadgrasp_core.grasping.rays import RayScene
 from quadgrasp_core.objects import GraspableObject
+from quadgrasp_core.vectors import check_finite, float_array, unit_vector3, vector3
 
 __all__ = ['Obstacle', 'Scene', 'SupportPlane', 'lowest_support_plane',
            'support_plane_from_coefficients']

@@ -13,6 +13,7 @@ import sys
 import time
 
 import numpy as np
+from quadgrasp_core.serving.records import surface_name
 
 #: Exit status of a run that found grasps for every mesh.
 EXIT_OK = 0
@@ -40,15 +41,6 @@ class LoadedMesh:
     vertices: np.ndarray
     faces: np.ndarray
     scale: float
-
-
-def surface_name(surface_type):
-    """Return the lower-case name of a SURFACE_* number ('elliptic_cylinder', ...)."""
-    from quadgrasp_core.decomposition.surfaces import SurfaceType
-    try:
-        return SurfaceType(int(surface_type)).name.lower()
-    except ValueError:
-        return f'type_{int(surface_type)}'
 
 
 def load_mesh(spec, scale=1.0):
@@ -200,6 +192,14 @@ class Progress:
         else:
             sys.stderr.write('\r' + ' ' * 110 + '\r')
             sys.stderr.flush()
+
+
+def add_progress_options(parser):
+    """Add ``--progress`` / ``--no-progress`` (``args.progress``: True, False or None)."""
+    parser.add_argument('--progress', dest='progress', action='store_true', default=None,
+                        help='always draw the progress bar on stderr')
+    parser.add_argument('--no-progress', dest='progress', action='store_false',
+                        help='never draw the progress bar')
 
 
 def progress_enabled(args):

@@ -8,6 +8,7 @@ from quadgrasp_core.errors import MeshError, ParameterError
 from quadgrasp_core.grasping import contact
 from quadgrasp_core.grasping import rays
 from quadgrasp_core.grasping.contact import mesh as contact_mesh
+from quadgrasp_core.grasping.contact import mesh_kernels
 from quadgrasp_core.grasping.rays import RayScene
 from scipy.integrate import dblquad, quad
 import trimesh
@@ -573,8 +574,8 @@ def test_mesh_patches_are_deterministic(sphere_contact):
 
 
 # ---------------------------------------------------------------------------------------------
-# the patch integration kernel against the array formulation it replaced (kept here verbatim
-# as the reference)
+# the patch integration kernel against the array formulation it replaced: reference
+# implementation, kept here on purpose to check the numba kernel against
 
 _REFERENCE_SUBCELLS = 4
 
@@ -764,25 +765,11 @@ def _reference_no_contact(normal):
 
 def _reference_integrate_pads(gap, gx, gz, hx, hz, depth, stiffness, centers, normals, e1, e2):
     """
-    Integrate sampled gaps of ``k`` pads into contact patches.
+    Integrate sampled gaps of ``k`` pads into a list of ContactPatch (reference implementation).
 
-    Parameters
-    ----------
-    gap : (k, nx, nz) float64, metres
-        Gap from the given pad plane to the surface at each cell centre (inf: no surface).
-    gx, gz : (nx, nz) float64, metres
-        Cell-centre coordinates along the pad's width and length axes.
-    hx, hz : float, metres
-        Cell sizes.
-    depth, stiffness : float
-        Indentation (m) and Winkler modulus (Pa/m).
-    centers, normals, e1, e2 : (k, 3) float64
-        Pad centres (m), normals (unit, into the object) and in-plane axes (unit).
-
-    Returns
-    -------
-    list of ContactPatch
-
+    Reference implementation: the numpy array formulation that the numba kernel of
+    ``contact.mesh._integrate_pads`` replaced, kept on purpose to check the kernel against
+    (same arguments as ``_integrate_pads``; whole-array operations instead of a loop per cell).
     """
     k = len(gap)
     hit = np.isfinite(gap)
@@ -908,8 +895,8 @@ def test_pairwise_sum_kernel_sums_in_numpys_order():
     for n in [0, 1, 7, 8, 9, 127, 128, 129, 144, 576, 1000, 4099, 1 << 16]:
         values = rng.normal(size=n + 5) * rng.uniform(0.0, 1e3, n + 5)
         # numpy's pairwise summation is a fixed order: the kernel reproduces it exactly.
-        assert contact_mesh._nb_pairwise_sum(values, 5, n) == values[5:].sum()
-        assert contact_mesh._nb_pairwise_sum(values, 0, n) == values[:n].sum()
+        assert mesh_kernels._nb_pairwise_sum(values, 5, n) == values[5:].sum()
+        assert mesh_kernels._nb_pairwise_sum(values, 0, n) == values[:n].sum()
 
 
 def test_patch_arrays_equal_the_patch_list(sphere_contact):
@@ -962,7 +949,7 @@ def test_pad_rays_kernel_matches_the_broadcast_formulation():
     k, nx, nz = 7, 5, 9
     centres, normals, e1, e2 = rng.normal(size=(4, k, 3))
     gx, gz = rng.normal(size=(2, nx, nz))
-    origins, directions = contact_mesh._nb_pad_rays(centres, normals, e1, e2, gx, gz, 0.01)
+    origins, directions = mesh_kernels.nb_pad_rays(centres, normals, e1, e2, gx, gz, 0.01)
     plane = (centres[:, None, None, :] + gx[None, :, :, None] * e1[:, None, None, :]
              + gz[None, :, :, None] * e2[:, None, None, :])
     np.testing.assert_allclose(origins, (plane - 0.01 * normals[:, None, None, :]).reshape(-1, 3),

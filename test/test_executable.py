@@ -3,7 +3,7 @@ Executable grasps, checked from outside the planner's own model.
 
 The support plane, the approach cone, the stroke margin, the half-turn twins and the approach
 path of the returned grasps are checked here with a box model of the gripper and geometry
-written in this file from the gripper's dimensions (not with ``grasping.reach``), on the real
+written in this file from the gripper's dimensions (not with ``grasping.support``), on the real
 meshes of ../shared/meshes (skipped when absent) and on the built-in objects.
 """
 
@@ -14,15 +14,16 @@ import numpy as np
 import pytest
 from quadgrasp_core.decomposition.surfaces import SurfaceType
 from quadgrasp_core.errors import ParameterError
+from quadgrasp_core.grasping import approach
 from quadgrasp_core.grasping import planner
-from quadgrasp_core.grasping import reach
 from quadgrasp_core.grasping.params import PlanParams
 from quadgrasp_core.grasping.planner import plan_grasps
 from quadgrasp_core.grasping.postures import SURFACE_FIRST_INDEX
 from quadgrasp_core.gripper import DEFAULT_GRIPPER, load_gripper
 from quadgrasp_core.objects import GraspableObject
 from quadgrasp_core.presentation import shapes
-from quadgrasp_core.scene import Scene
+from quadgrasp_core.scene import lowest_support_plane, Scene, support_plane_from_coefficients
+from quadgrasp_core.scene import SupportPlane
 import trimesh
 
 GRIPPER = load_gripper(DEFAULT_GRIPPER)
@@ -120,7 +121,7 @@ def table_plans(request):
     plans = {}
     for name, vertices, faces in _objects(directory):
         graspable = GraspableObject.from_mesh(vertices, faces, name=name)
-        scene = Scene.of(graspable, reach.lowest_support_plane(vertices))
+        scene = Scene.of(graspable, lowest_support_plane(vertices))
         plans[name] = (vertices, plan_grasps(scene, GRIPPER, PlanParams(robust_candidates=0)))
     return plans
 
@@ -150,7 +151,7 @@ def test_heavy_objects_are_refused_for_their_weight_and_planned_with_more_force(
         pytest.skip('real meshes absent')
     vertices, result = table_plans[name]
     assert not result.grasps and result.counts['rejected_grip_force'] > 0, result.counts
-    strong = plan_grasps(Scene.of(result.graspable, reach.lowest_support_plane(vertices)),
+    strong = plan_grasps(Scene.of(result.graspable, lowest_support_plane(vertices)),
                          GRIPPER.with_overrides(grip_force=60.0),
                          PlanParams(robust_candidates=0))
     assert strong.grasps, strong.counts
@@ -318,12 +319,12 @@ def test_pen_gets_grasps_around_its_barrel():
 
 
 @pytest.mark.parametrize('make', [
-    lambda: reach.SupportPlane((math.nan, 0.0, 1.0), 0.0),
-    lambda: reach.SupportPlane((0.0, 0.0, 1.0), math.inf),
-    lambda: reach.SupportPlane((0.0, 0.0, 0.0), 0.5),
-    lambda: reach.SupportPlane.from_coefficients((0.0, 0.0, 0.0, 0.5)),
-    lambda: reach.support_plane_from_coefficients((math.nan, 0.0, 1.0, 0.0)),
-    lambda: reach.support_plane_from_coefficients((0.0, 0.0, 0.0, -1.0)),
+    lambda: SupportPlane((math.nan, 0.0, 1.0), 0.0),
+    lambda: SupportPlane((0.0, 0.0, 1.0), math.inf),
+    lambda: SupportPlane((0.0, 0.0, 0.0), 0.5),
+    lambda: SupportPlane.from_coefficients((0.0, 0.0, 0.0, 0.5)),
+    lambda: support_plane_from_coefficients((math.nan, 0.0, 1.0, 0.0)),
+    lambda: support_plane_from_coefficients((0.0, 0.0, 0.0, -1.0)),
     lambda: PlanParams(max_approach_angle=-0.1),
     lambda: PlanParams(max_approach_angle=math.nan),
     lambda: PlanParams(min_separation_angle=-0.01),
@@ -331,7 +332,7 @@ def test_pen_gets_grasps_around_its_barrel():
     lambda: PlanParams(approach_direction=(0.0, 0.0, 0.0)),
     lambda: PlanParams(approach_direction=(math.nan, 0.0, -1.0)),
     lambda: PlanParams(standoff=-0.1),
-    lambda: reach.within_approach_cone(np.eye(3)[None], (0.0, 0.0, -1.0), max_angle=-0.1),
+    lambda: approach.within_approach_cone(np.eye(3)[None], (0.0, 0.0, -1.0), max_angle=-0.1),
 ])
 def test_bad_values_are_rejected(make):
     with pytest.raises(ParameterError) as error:
@@ -340,6 +341,6 @@ def test_bad_values_are_rejected(make):
 
 
 def test_all_zero_plane_is_no_plane():
-    assert reach.support_plane_from_coefficients((0.0, 0.0, 0.0, 0.0)) is None
-    plane = reach.support_plane_from_coefficients((0.0, 0.0, 2.0, -0.2))
+    assert support_plane_from_coefficients((0.0, 0.0, 0.0, 0.0)) is None
+    plane = support_plane_from_coefficients((0.0, 0.0, 2.0, -0.2))
     assert plane.normal == (0.0, 0.0, 1.0) and plane.offset == pytest.approx(-0.1)

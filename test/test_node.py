@@ -8,12 +8,12 @@ from msg_adapters.markers import NS_GRASPS
 from msg_adapters.markers import NS_REGIONS
 from msg_adapters.markers import NS_SURFACES
 from msg_adapters.meshes import mesh_cdr
-from msg_adapters.meshes import mesh_digest
 from msg_adapters.services import plan_request
 from msg_adapters.services import response_arrays
 import numpy as np
 import pytest
 from quadgrasp_core import decomposition as core_decomposition
+from quadgrasp_core.decomposition.meshes import mesh_digest
 from quadgrasp_core.grasping import planner as core_planner
 from quadgrasp_core.grasping.params import PlanParams
 from quadgrasp_core.gripper import DEFAULT_GRIPPER
@@ -627,19 +627,9 @@ def test_sigterm_during_a_decomposition_exits_cleanly(repo_root, tmp_path):
     # Issue 13: rclpy's SIGTERM handler shut the context down while a callback was still to log
     # its answer ("Failed to publish log message to rosout: publisher's context is invalid").
     import signal
-    import sys
-    from test_node_process import NodeProcess, SLOW_NODE, START_TIMEOUT, STOP_TIMEOUT
-    script = tmp_path / 'slow_grasp_planner.py'
-    script.write_text(SLOW_NODE)
-    process = NodeProcess(repo_root, tmp_path, command=[sys.executable, str(script)])
+    from test_node_process import slow_node_decomposing, STOP_TIMEOUT
+    process = slow_node_decomposing(repo_root, tmp_path)
     try:
-        vertices, faces = builtin_object('can')
-        future = process.call_async(plan_request(vertices, faces, timeout=600.0))
-        end = time.monotonic() + START_TIMEOUT
-        while 'decomposing' not in process.log() and time.monotonic() < end:
-            process.executor.spin_once(timeout_sec=0.1)
-        process.executor.spin_once(timeout_sec=0.5)
-        assert 'decomposing' in process.log() and not future.done(), process.log()
         start = time.monotonic()
         process.process.send_signal(signal.SIGTERM)
         process.process.wait(timeout=STOP_TIMEOUT + 3.0)

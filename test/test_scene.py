@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 from quadgrasp_core.errors import ParameterError
+from quadgrasp_core.grasping import approach
 from quadgrasp_core.grasping import ranking
 from quadgrasp_core.grasping import robustness
 from quadgrasp_core.grasping import weight
@@ -107,7 +108,7 @@ def test_obstacles_reach_the_robustness_samples(box):
     gap = 0.001
     scene = Scene.of(box, obstacles=[_finger_side_obstacle(grasp, gap)])
     context = weight.weight_context(box, params)
-    standoff = ranking.standoff_of(GRIPPER, params)
+    standoff = approach.standoff_of(GRIPPER, params)
     # The nominal grasp is clear of the obstacle: the selection keeps it.
     assert not ranking._meets_obstacle(grasp, scene.collision_geometries(), GRIPPER, standoff,
                                        math.inf)

@@ -14,7 +14,8 @@ import numpy as np
 from quadgrasp_core import tolerances
 from quadgrasp_core.decomposition.surfaces import SurfaceType
 from quadgrasp_core.errors import ParameterError
-from quadgrasp_core.grasping.results import EPSILON_METRICS, RANKING_METRICS
+from quadgrasp_core.grasping.metrics import METRICS
+from quadgrasp_core.grasping.results import EPSILON_METRICS
 
 #: PlanParams fields that change the candidates (the object-frame part of a plan); the others
 #: only select and rank them. The scene's support plane changes them too (it adds the top-down
@@ -35,11 +36,11 @@ class PlanParams:
     min_quality : float
         Smallest quality (epsilon, >= 0) of a returned grasp; 0.0: only force closure needed.
     surface_types : frozenset of SurfaceType or None
-        Region types to plan on; None: all of ``postures.GRASPABLE_TYPES``.
+        Region types to plan on; None: all of ``posture_generators.graspable_types()``.
     max_curvature : float, 1/m
         Curvature threshold of regions and contacts (200 1/m: radius 5 mm).
     metric : str
-        Ranking metric, one of ``RANKING_METRICS``: ``'robust'`` (default: the best predictor
+        Ranking metric, a name of ``metrics.METRICS``: ``'robust'`` (default: the best predictor
         of physical success in bench/results/physics.md, Spearman 0.57 against 0.53 for the
         epsilons, rank-1 held on all 17 objects that fit), ``'l1'``, ``'linf'`` or
         ``'margin'``; all are reported.
@@ -57,7 +58,7 @@ class PlanParams:
     standoff : float, metres, or None
         Distance back along the approach axis from which the open gripper travels to the
         grasp (the approach path checked for collisions); None: the larger of 0.1 m
-        (``reach.DEFAULT_STANDOFF``) and the gripper's ``finger_depth``.
+        (``approach.DEFAULT_STANDOFF``) and the gripper's ``finger_depth``.
     approach_direction : (3,) float64 unit or None
         Preferred approach direction in the mesh frame; None: any.
     max_approach_angle : float, radians, in [0, pi]
@@ -145,8 +146,9 @@ class PlanParams:
         if not _finite_number(self.max_curvature) or self.max_curvature <= 0.0:
             raise ParameterError(f'max_curvature must be a finite number > 0 (1/m), got '
                                  f'{self.max_curvature!r}')
-        if self.metric not in RANKING_METRICS:
-            raise ParameterError(f'metric must be one of {RANKING_METRICS}, got {self.metric!r}')
+        if self.metric not in METRICS:
+            raise ParameterError(f'metric must be one of {METRICS.names()}, got '
+                                 f'{self.metric!r}')
         if self.contact_model not in ('mesh', 'analytic'):
             raise ParameterError(f"contact_model must be 'mesh' or 'analytic', got "
                                  f'{self.contact_model!r}')

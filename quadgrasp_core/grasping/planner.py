@@ -10,7 +10,7 @@ Grasp planning entry point: decomposition, postures, collision, contact, quality
    types, whose median largest principal curvature over the region's faces is at most
    ``max_curvature`` (Sec. V: "surfaces curved
    more than a threshold are skipped"). When planes are requested, regions of other types
-   whose normals are coherent (``postures.patch_frame``) are planned on with plane postures
+   whose normals are coherent (``region_frames.patch_frame``) are planned on with plane postures
    (a scanned box face that the decomposition fitted with a nearly flat quadric); their
    grasps report the region's own type. When ellipsoids are requested, convex two-sheet
    hyperboloid and elliptic paraboloid regions that are not coherent enough for that get the
@@ -44,7 +44,7 @@ Grasp planning entry point: decomposition, postures, collision, contact, quality
    - ``rejected_curvature``: the target's largest principal curvature at a pad's contact
      exceeds ``max_curvature`` (Sec. V: "target sharper than a threshold").
    - ``rejected_path``: the open gripper (width + 2 x ``pregrasp_clearance``) meets the object
-     on its straight approach from the standoff (``ranking.standoff_of``) to the grasp pose
+     on its straight approach from the standoff (``approach.standoff_of``) to the grasp pose
      (``approach.path_collides``, fingers with their pads in full). Queried only where the
      grasp-pose check does not already imply it (``path_implied``: never for the presets).
    - ``rejected_quality``: a pad has no contact patch, or the epsilon of the grasp is zero
@@ -76,20 +76,17 @@ from quadgrasp_core.grasping import contact as contact_module
 from quadgrasp_core.grasping import quality as quality_module
 from quadgrasp_core.grasping.contact.patches import e_n_field, usable_pairs
 from quadgrasp_core.grasping.params import PlanParams
-from quadgrasp_core.grasping.postures import flat_postures, GRASPABLE_TYPES
-from quadgrasp_core.grasping.postures import near_cylinder_postures, PATCH_FIRST_INDEX
-from quadgrasp_core.grasping.postures import postures_for_region, support_postures
+from quadgrasp_core.grasping.posture_generators import GRASPABLE_TYPES, region_postures
 from quadgrasp_core.grasping.postures import surface_points, surface_postures
 from quadgrasp_core.grasping.postures import surface_thickness
-from quadgrasp_core.grasping.ranking import select_grasps, standoff_of
-from quadgrasp_core.grasping.region_frames import CylinderFrame
+from quadgrasp_core.grasping.ranking import select_grasps
 from quadgrasp_core.grasping.regions import CHECK_EVERY, graspable_frames
 from quadgrasp_core.grasping.rejections import empty_counts, Rejection
 from quadgrasp_core.grasping.results import Grasp, PlanResult, ranking_key
 from quadgrasp_core.grasping.results import TIMING_KEYS
 from quadgrasp_core.grasping.wrenches import contact_slices, soft_finger_wrenches
 from quadgrasp_core.grasping.wrenches import wrenches_per_contact
-from quadgrasp_core.gripper import Gripper
+from quadgrasp_core.gripper import DEFAULT_GRIPPER, Gripper, load_gripper
 from quadgrasp_core.objects import GraspableObject
 from quadgrasp_core.scene import Scene
 
@@ -119,7 +116,6 @@ def graspable_regions(graspable, params=None, gripper=None):
     ``surface_types`` and ``max_curvature``; None: defaults); ``gripper``: ``gripper.Gripper``
     (None: the default preset). See ``regions.graspable_frames`` for the rule.
     """
-    from quadgrasp_core.gripper import DEFAULT_GRIPPER, load_gripper
     params = PlanParams() if params is None else params
     gripper = load_gripper(DEFAULT_GRIPPER) if gripper is None else gripper
     return [region for region, _ in graspable_frames(
@@ -284,18 +280,7 @@ def evaluate_candidates(scene, gripper, params=None, timeout=None):
     plane = scene.support
     for region, frame in regions:
         check_deadline(deadline, 'posture generation')
-        if SurfaceType(int(region.surface_type)) in GRASPABLE_TYPES:
-            postures.extend(postures_for_region(region, gripper, graspable.mesh))
-            if frame is not None:
-                postures.extend(flat_postures(frame, gripper, PATCH_FIRST_INDEX))
-            if plane is not None:
-                postures.extend(support_postures(region, gripper, plane, graspable.mesh))
-        elif isinstance(frame, CylinderFrame):
-            postures.extend(near_cylinder_postures(frame))
-            if plane is not None:
-                postures.extend(support_postures(frame, gripper, plane))
-        else:
-            postures.extend(flat_postures(frame, gripper))
+        postures.extend(region_postures(region, frame, gripper, graspable.mesh, plane))
     if params.surface_postures:
         postures.extend(_surface_postures(graspable, gripper, params.surface_types, plane,
                                           deadline))
@@ -326,7 +311,7 @@ def evaluate_candidates(scene, gripper, params=None, timeout=None):
                                      reaches=[np.nan if p.closing_reach is None
                                               else p.closing_reach for p in candidates])
         check_deadline(deadline, 'closing the pads on the mesh')
-        standoff = standoff_of(gripper, params)
+        standoff = approach.standoff_of(gripper, params)
         for i, posture in enumerate(candidates):
             check_deadline(deadline, 'collision checking')
             reason = _check_candidate(posture, closed, i, geometry, gripper, params,
@@ -617,4 +602,4 @@ def _score(posture, closed, i, patches, wrenches, gripper, params, epsilons=None
                  candidate_index=posture.index, wrenches=wrenches, slices=tuple(slices),
                  metric=params.epsilon_metric, epsilon=value,
                  ranking_metric=params.epsilon_metric,
-                 pregrasp_distance=standoff_of(gripper, params))
+                 pregrasp_distance=approach.standoff_of(gripper, params))

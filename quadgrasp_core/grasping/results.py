@@ -16,6 +16,7 @@ import numpy as np
 from quadgrasp_core import tolerances
 from quadgrasp_core.decomposition.surfaces import SurfaceType
 from quadgrasp_core.grasping import quality as quality_module
+from quadgrasp_core.grasping.metrics import METRICS, stored_value
 from scipy.spatial.transform import Rotation
 
 #: Keys of ``PlanResult.timings`` (seconds).
@@ -24,10 +25,11 @@ TIMING_KEYS = ('postures', 'quality', 'selection', 'total')
 _METRICS = {'l1': 'epsilon_l1', 'linf': 'epsilon_linf'}
 #: The epsilon variants (``quality.epsilon_l1``, ``quality.epsilon_linf``).
 EPSILON_METRICS = tuple(_METRICS)
-#: Ranking metrics: the two epsilons of the paper, the weight margin (how many times its own
-#: weight the grasp holds at the gripper's grip force) and the robust score (fraction of
-#: perturbed object poses and friction values under which the grasp still holds).
-RANKING_METRICS = ('l1', 'linf', 'margin', 'robust')
+#: The built-in ranking metrics (``metrics.METRICS`` holds them and any registered later): the
+#: two epsilons of the paper, the weight margin (how many times its own weight the grasp holds
+#: at the gripper's grip force) and the robust score (fraction of perturbed object poses and
+#: friction values under which the grasp still holds).
+RANKING_METRICS = METRICS.names()
 
 
 @dataclasses.dataclass(frozen=True)
@@ -66,7 +68,7 @@ class Grasp:
     metric : str
         The epsilon variant of ``epsilon``.
     ranking_metric : str
-        The metric ``quality`` holds (``RANKING_METRICS``).
+        The metric ``quality`` holds (a name of ``metrics.METRICS``).
     pregrasp_distance : float, metres
         Standoff of the pre-grasp pose: the open gripper starts this far back along -z.
     approach_angle : float, radians
@@ -81,6 +83,12 @@ class Grasp:
         ``grip_force / min_grip_force`` (NaN: not evaluated).
     robustness : float
         Fraction of perturbed samples that still hold, in [0, 1] (NaN: not evaluated).
+    metric_values : dict of str to float
+        Values of the registered metrics that no attribute above holds (``metrics.Metric``
+        with ``compute``), filled by the selection stage.
+    metrics : dict of str to float (property)
+        The value of every registered metric (``metrics.METRICS`` order; NaN: not evaluated);
+        ``known_metrics``: the same without computing the epsilon variant not ranked by (NaN).
 
     """
 
@@ -104,6 +112,23 @@ class Grasp:
     min_grip_force: float = math.nan
     weight_margin: float = math.nan
     robustness: float = math.nan
+    metric_values: dict = dataclasses.field(default_factory=dict, repr=False, compare=False)
+
+    @property
+    def metrics(self):
+        """Return ``{name: value}`` of every registered metric (NaN: not evaluated)."""
+        return {name: stored_value(self, name) for name in METRICS}
+
+    @property
+    def known_metrics(self):
+        """Return ``metrics`` without computing anything (NaN for values not computed yet)."""
+        return {name: stored_value(self, name, compute=False) for name in METRICS}
+
+    def computed_epsilon(self, name):
+        """Return the epsilon variant ``name`` if computed (ranked by or asked for), else NaN."""
+        if name == self.metric:
+            return self.epsilon
+        return self.__dict__.get('_epsilon_cache', {}).get(name, math.nan)
 
     @property
     def quality_l1(self):

@@ -57,8 +57,8 @@ import time
 import numpy as np
 from quadgrasp_core.errors import ParameterError, PlanningTimeout
 from quadgrasp_core.grasping import weight
+from quadgrasp_core.grasping.approach import standoff_of
 from quadgrasp_core.grasping.contact.patches import e_n_field, usable_pairs
-from quadgrasp_core.grasping.ranking import standoff_of
 from quadgrasp_core.scene import Scene
 from scipy.spatial.transform import Rotation
 

@@ -19,7 +19,8 @@ import math
 import numpy as np
 from quadgrasp_core import tolerances
 from quadgrasp_core.errors import ParameterError
-from quadgrasp_core.grasping.arrays import float_array, poses, rotation_stack
+from quadgrasp_core.grasping.arrays import poses, rotation_stack
+from quadgrasp_core.vectors import float_array
 
 __all__ = ['DEFAULT_NMS_ANGLE', 'DEFAULT_NMS_DISTANCE', 'DEFAULT_TWIN_ANGLE_TOLERANCE',
            'DEFAULT_TWIN_POSITION_TOLERANCE', 'DEFAULT_TWIN_WIDTH_TOLERANCE',
@@ -214,10 +215,8 @@ def non_maximum_suppression(positions, rotations, min_distance=DEFAULT_NMS_DISTA
 
     Parameters
     ----------
-    positions : (n, 3) float64, metres
-        Grasp centres, best ranked first.
-    rotations : (n, 3, 3) float64
-        Grasp rotations (gripper axes as columns), same order.
+    positions, rotations
+        As for ``half_turn_twins``.
     min_distance : float, metres, >= 0 (inf: position ignored)
         Default ``DEFAULT_NMS_DISTANCE`` (1 cm).
     min_angle : float, radians in [0, pi] (pi: orientation ignored)
@@ -229,7 +228,7 @@ def non_maximum_suppression(positions, rotations, min_distance=DEFAULT_NMS_DISTA
     Returns
     -------
     (k,) int64
-        Indices of the kept grasps, increasing (rank order).
+        As for ``half_turn_twins``.
 
     """
     positions, rotations = poses(positions, rotations)

@@ -12,9 +12,9 @@ import math
 
 import numpy as np
 from quadgrasp_core.errors import ParameterError
-from quadgrasp_core.presentation.meshing import check_count, check_positive, DEFAULT_SEGMENTS
-from quadgrasp_core.presentation.meshing import disk_rings, loft, Profile, smoothstep
-from quadgrasp_core.presentation.primitives import ellipsoid, elliptic_cylinder
+from quadgrasp_core.primitives import check_count, check_positive, DEFAULT_SEGMENTS
+from quadgrasp_core.primitives import disk_rings, ellipsoid, elliptic_cylinder, loft, Profile
+from quadgrasp_core.primitives import smoothstep
 import scipy.spatial
 import trimesh
 
@@ -144,7 +144,7 @@ def elliptic_bottle(body_a=0.04, body_b=0.022, body_height=0.12, shoulder_height
 def _union(parts):
     """Return the boolean union of closed meshes [(vertices, faces), ...] via manifold3d."""
     try:
-        import manifold3d  # noqa: F401
+        import manifold3d  # noqa: F401  (lazy: optional, only the duck and the mug need it)
     except ImportError as error:
         raise ImportError(
             'this built-in object is a boolean union and needs the manifold3d package: '

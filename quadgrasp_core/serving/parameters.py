@@ -13,10 +13,12 @@ import math
 from quadgrasp_core.decomposition import DecompositionParams
 from quadgrasp_core.end_effector import load_end_effector
 from quadgrasp_core.errors import ParameterError
+from quadgrasp_core.grasping.metrics import METRICS
 from quadgrasp_core.grasping.params import PlanParams
-from quadgrasp_core.grasping.reach import support_plane_from_coefficients
-from quadgrasp_core.grasping.results import RANKING_METRICS
 from quadgrasp_core.gripper import DEFAULT_GRIPPER, Gripper, GRIPPER_FIELDS, load_gripper
+from quadgrasp_core.scene import support_plane_from_coefficients
+from quadgrasp_core.serving.database import DatabaseError, GraspDatabase
+from quadgrasp_core.vectors import unit_vector3
 
 
 @dataclasses.dataclass(frozen=True)
@@ -36,7 +38,7 @@ def parameter_specs():
     """
     Return the specification of every node parameter, in declaration order.
 
-    Defaults of the planning thresholds are those of ``grasping.results.PlanParams`` and
+    Defaults of the planning thresholds are those of ``grasping.params.PlanParams`` and
     ``decomposition.DecompositionParams``; ``config/grasp_planner.yaml`` holds the same values
     (tests check both against the YAML).
     """
@@ -102,7 +104,7 @@ def _planner_threshold_specs(plan):
         ParameterSpec('metric', str(plan.metric), "Ranking metric: l1 or linf (the paper's "
                       'epsilon), margin (times its weight the grasp holds at grip_force), '
                       'robust (fraction of perturbed samples that hold).',
-                      choices=RANKING_METRICS),
+                      choices=METRICS.names()),
         ParameterSpec('contact_model', str(plan.contact_model),
                       'Contact patch model: mesh (numeric, clipped to the pad) or analytic '
                       '(closed forms).', choices=('mesh', 'analytic')),
@@ -276,11 +278,9 @@ def settings_from_values(values):
         _floats(values['support_plane'], 4, 'support_plane'))
     approach = _floats(values['approach_direction'], 3, 'approach_direction')
     gravity = _floats(values['gravity'], 3, 'gravity')
-    if not any(gravity):
-        raise ParameterError('parameter gravity must be a non-zero direction, got [0, 0, 0]')
+    unit_vector3('parameter gravity', gravity)  # a direction (PlanParams normalises it)
     grasp_database = str(values.get('grasp_database', ''))
     if grasp_database:
-        from quadgrasp_core.serving.database import DatabaseError, GraspDatabase
         try:
             GraspDatabase(grasp_database, readonly=True).close()
         except DatabaseError as error:

@@ -49,6 +49,7 @@ from quadgrasp_core.errors import ParameterError, PlanningTimeout
 from quadgrasp_core.grasping import planner
 from quadgrasp_core.grasping import ranking
 from quadgrasp_core.grasping.rejections import no_grasp_explanation, no_surface_explanation
+from quadgrasp_core.grasping.rejections import success_message
 from quadgrasp_core.objects import GraspableObject
 from quadgrasp_core.scene import Scene
 from quadgrasp_core.serving.caches import Caches, Entry, MeshSource, succeeded
@@ -56,7 +57,6 @@ from quadgrasp_core.serving.context import mesh_frame_context
 from quadgrasp_core.serving.database import GraspDatabase, serve_from_database
 from quadgrasp_core.serving.memory import is_huge, MemoryRelease
 from quadgrasp_core.serving.requests import Outcome, PlanOutcome, RequestFailure
-from quadgrasp_core.serving.requests import success_message
 from quadgrasp_core.serving.workers import wait_result, Workers, WorkersBusy
 
 # Threads that run decompositions: a new mesh is decomposed while others are planned on.
