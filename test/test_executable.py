@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from quadgrasp_core.decomposition.surfaces import SurfaceType
 from quadgrasp_core.errors import ParameterError
-from quadgrasp_core.grasping import planner
+from quadgrasp_core.grasping import poses
 from quadgrasp_core.grasping import reach
 from quadgrasp_core.grasping.planner import plan_grasps
 from quadgrasp_core.grasping.postures import SURFACE_FIRST_INDEX
@@ -253,8 +253,8 @@ def test_path_implied_by_the_grasp_pose_check(monkeypatch, name):
     vertices, faces = shapes.builtin_object(name)
     params = PlanParams(max_grasps=100, robust_candidates=0)
     skipped = plan_grasps(GraspableObject.from_mesh(vertices, faces), GRIPPER, params)
-    assert planner.path_implied(GRIPPER, 0.05)
-    monkeypatch.setattr(planner, 'path_implied', lambda gripper, width: False)
+    assert poses.path_implied(GRIPPER, 0.05)
+    monkeypatch.setattr(poses, 'path_implied', lambda gripper, width: False)
     queried = plan_grasps(GraspableObject.from_mesh(vertices, faces), GRIPPER, params)
     assert queried.counts == skipped.counts
     assert [(g.surface_id, g.candidate_index) for g in queried.grasps] == [

@@ -1,51 +1,13 @@
 """
 Robust quality: the fraction of perturbed executions under which a grasp still holds.
 
-Dex-Net's robust quality (the expectation of a quality over object pose and friction
-uncertainty) with this planner's contact model. For each grasp, ``params.robust_samples``
-samples of:
-
-- the object's pose relative to the gripper: an offset of the grasp centre, each axis normal
-  with standard deviation ``params.position_sigma`` (metres), and a rotation about the grasp
-  centre by a rotation vector, each axis normal with ``params.angle_sigma`` (radians). The
-  rotation also turns gravity relative to the object (the robot commands the gripper in the
-  world, so gravity is fixed relative to the gripper and the object is what is off);
-- the friction coefficient: ``mu (1 + params.friction_sigma z)``, z standard normal, clipped
-  below at ``MIN_FRICTION_FACTOR mu``.
-
-A sample passes when, after re-closing the pads on the mesh from the perturbed pose
-(``ObjectGeometry.close_pads``, which re-centres the gripper along its closing axis as the
-fingers of a coupled gripper do):
-
-1. both pads touch the mesh and the touch width lies within the stroke (at most
-   ``max_opening``, and at least ``min_opening`` once both pads are pressed ``indentation``);
-2. both pads' mesh contact patches (``MeshContact.patches``, the planner's pad geometry at
-   ``SAMPLE_MESH_RESOLUTION``, always the mesh model) are in contact with a positive area and
-   a finite, positive e_n (of ``params.e_n_model``);
-3. neither finger (with its closing sweep) nor the palm (with its approach corridor) meets
-   the mesh (``ObjectGeometry.collides``, the planner's collision model);
-4. the contacts hold the weight over the gravity cone at ``gripper.grip_force`` with the
-   sample's friction (``weight.contact_grip_forces``, coupled fingers), the patches' e_n and
-   centroids, after re-seating: the two centroids are moved onto their common normal line
-   through their midpoint. A free object squeezed between pads that are tilted a few degrees
-   against a flat face (touching near opposite pad ends) turns into the pads rather than
-   being tipped out, which the rigid model at the perturbed pose would call a failure
-   (squeeze torque beyond friction) on every flat face.
-
-Not re-checked: which region the pads land on and the curvature threshold (the planner's
-modelling choices, not physical failures), the support plane and approach limits (a perturbation
-of a few millimetres does not change them materially).
-
-Samples are seeded per grasp from ``(params.seed, surface_id, candidate_index)``
-(``numpy.random.SeedSequence``), so a grasp's score does not depend on which other grasps are
-scored or in what order.
-
-Cost (bench: ``bench/bench_physics.py --robust-cost``): a batch of ``BATCH_GRASPS`` grasps
-runs the ray casts of pad closing and contact patches for all its samples at once (the patches
-as arrays, ``MeshContact.patch_arrays``); the collision checks are per sample. On a 16k-face
-YCB scan, 10 candidates x 16 samples take about 0.03 s on one core (see docs/holding.md,
-"Robustness"): that is why only the leading ``params.robust_candidates`` candidates by weight
-margin are scored.
+``robustness`` draws ``params.robust_samples`` perturbations per grasp
+(``sample_perturbations``: a grasp-centre offset, a rotation about it and a friction factor,
+seeded per grasp). A sample passes when its pose evaluation passes (``poses.evaluate_poses``:
+pads re-closed from the perturbed pose, opening, collision, mesh patches at
+``SAMPLE_MESH_RESOLUTION``; no target-region, curvature or approach checks) and its re-seated
+contacts hold the weight at ``gripper.grip_force`` (``weight.contact_grip_forces``). The model,
+the re-seating and the cost: docs/holding.md ("Robustness").
 """
 
 import math
@@ -54,11 +16,9 @@ import time
 import numpy as np
 from quadgrasp_core.errors import PlanningTimeout
 from quadgrasp_core.grasping import weight
-from quadgrasp_core.grasping.contact.patches import e_n_field, usable_pairs
+from quadgrasp_core.grasping.poses import evaluate_poses, PoseOptions
 from scipy.spatial.transform import Rotation
 
-#: Samples between two deadline checks in the per-sample collision loop.
-CHECK_EVERY = 16
 #: Grasps whose samples are evaluated in one batch (the deadline is checked between batches).
 BATCH_GRASPS = 4
 #: Cells per pad of the samples' mesh contact patches (the planner uses 24 x 24,
@@ -144,56 +104,21 @@ def _passing(batch, graspable, gripper, params, context, deadline):
     nominal = np.repeat(np.array([g.rotation for g in batch], dtype=np.float64), s, axis=0)
     rotations = turns @ nominal
     positions = centres + offsets
-    n = b * s
-    d = gripper.indentation_depth
-
-    # 1. Re-close the pads on the mesh.
-    closed = graspable.geometry.close_pads(gripper, positions, rotations, deadline=deadline)
-    width = closed['width']
-    ok = (np.all(np.isfinite(closed['offset']), axis=1) & np.isfinite(width)
-          & (width <= gripper.max_opening) & (width - 2.0 * d >= gripper.min_opening))
+    # Re-close the pads from the perturbed poses, the pose checks the samples share with the
+    # planner (no target or approach checks) and the mesh patches of both pads.
+    evaluated = evaluate_poses(graspable, gripper, positions, rotations, options=PoseOptions(
+        resolution=SAMPLE_MESH_RESOLUTION, patch_objects=False, e_n_model=params.e_n_model,
+        stroke=False), deadline=deadline)
     _check(deadline)
+    contacts = evaluated.contacts
+    ok = evaluated.passed
+    held = contacts.usable
+    points, normals, e_n = contacts.centroid[held], contacts.normal[held], contacts.e_n[held]
 
-    # 2. Contact patches of both pads at the new touch pose (planner._pad_frames).
-    rows = np.flatnonzero(ok)
-    points = np.full((n, 2, 3), np.nan)
-    normals = np.zeros((n, 2, 3))
-    e_n = np.full((n, 2), np.nan)
-    if len(rows):
-        y = rotations[rows, :, 1]
-        x = rotations[rows, :, 0]
-        half = 0.5 * width[rows, None]
-        pad_centres = np.stack([closed['position'][rows] - half * y,
-                                closed['position'][rows] + half * y], axis=1)
-        pad_normals = np.stack([y, -y], axis=1)
-        pad_xs = np.stack([x, x], axis=1)
-        patches = graspable.mesh_contact.patch_arrays(
-            pad_centres.reshape(-1, 3), pad_normals.reshape(-1, 3), pad_xs.reshape(-1, 3),
-            (gripper.pad_width, gripper.pad_length), d, gripper.pad_stiffness,
-            resolution=SAMPLE_MESH_RESOLUTION, deadline=deadline)
-        values = getattr(patches, e_n_field(params.e_n_model)).reshape(-1, 2)
-        touching = usable_pairs(patches.in_contact, patches.area, values)
-        held = rows[touching]
-        points[held] = patches.centroid.reshape(-1, 2, 3)[touching]
-        normals[held] = patches.normal.reshape(-1, 2, 3)[touching]
-        e_n[held] = values[touching]
-        ok[rows[~touching]] = False
-    _check(deadline)
-
-    # 3. Fingers and palm (per sample; the cheapest first: only samples still passing).
-    geometry = graspable.geometry
-    for count, row in enumerate(np.flatnonzero(ok)):
-        if count % CHECK_EVERY == 0:
-            _check(deadline)
-        if geometry.collides(gripper, closed['position'][row], rotations[row], width[row],
-                             clearance=d):
-            ok[row] = False
-    _check(deadline)
-
-    # 4. The weight at the gripper's force, with the sample's friction. The problem is turned
+    # The weight at the gripper's force, with the sample's friction. The problem is turned
     # by the inverse of the sample's rotation about its grasp centre, so that gravity (fixed
     # relative to the gripper) keeps its nominal directions.
-    rows = np.flatnonzero(ok)
+    rows = contacts.rows[held]
     if len(rows):
         back = np.transpose(turns[rows], (0, 2, 1))
         pivot = positions[rows]
@@ -201,22 +126,19 @@ def _passing(batch, graspable, gripper, params, context, deadline):
         def turn(vectors):
             return np.einsum('bij,bkj->bki', back, vectors)
 
-        # Re-seating: squeezed between the pads, a free object turns until the line of the
-        # squeeze runs through both patch centroids (soft pads tilted a few degrees on a flat
-        # face touch near opposite pad ends; the object then rotates into the pads instead of
-        # being tipped out), so the centroids are moved onto their common normal line through
-        # their midpoint, keeping the weight's lever arm to that midpoint.
-        middle = points[rows].mean(axis=1)
-        axis = normals[rows, 0]
-        along = np.einsum('bkj,bj->bk', points[rows] - middle[:, None, :], axis)
+        # Re-seating (docs/holding.md, "Robustness"): the centroids moved onto their common
+        # normal line through their midpoint.
+        middle = points.mean(axis=1)
+        axis = normals[:, 0]
+        along = np.einsum('bkj,bj->bk', points - middle[:, None, :], axis)
         seated = middle[:, None, :] + along[:, :, None] * axis[:, None, :]
         moved_points = turn(seated - pivot[:, None, :]) + pivot[:, None, :]
-        moved_normals = turn(normals[rows])
+        moved_normals = turn(normals)
         tangents = np.einsum('bij,bj->bi', back, rotations[rows, :, 0])
         com = np.einsum('bij,bj->bi', back,
                         np.asarray(context.center_of_mass)[None, :] - pivot) + pivot
         friction = gripper.friction_coefficient * factors[rows]
-        forces = weight.contact_grip_forces(moved_points, moved_normals, e_n[rows], tangents,
+        forces = weight.contact_grip_forces(moved_points, moved_normals, e_n, tangents,
                                             context, gripper, params, friction=friction,
                                             center_of_mass=com, deadline=deadline)
         ok[rows] = forces <= gripper.grip_force

@@ -1,0 +1,641 @@
+"""
+One pose evaluation: close a gripper's pads on an object, check the pose, press the pads.
+
+``evaluate_poses`` is the sequence shared by the candidate stage (``planner``) and the
+robustness samples (``robustness``): the nominal-opening check, closing both pads on the mesh
+(the grasp re-centred between them, ``ObjectGeometry.close_pads``), the per-pose checks of
+``POSE_CHECKS`` in order (the first failing one is the pose's ``Rejection``), the pad frames
+at first touch and the contact patches of both pads of the poses that pass. What the callers
+differ in is given per pose (``PoseFlags``, from the postures) and per call (``PoseOptions``).
+The checks and the path argument are described in docs/executable_grasps.md ("One pose
+evaluation").
+"""
+
+import dataclasses
+import math
+import time
+
+import numpy as np
+from quadgrasp_core.decomposition.surfaces import principal_curvatures_at, SurfaceType
+from quadgrasp_core.errors import check_deadline, ParameterError
+from quadgrasp_core.grasping import approach
+from quadgrasp_core.grasping.contact import analytic_patch, DEFAULT_MESH_RESOLUTION
+from quadgrasp_core.grasping.contact.patches import e_n_field, usable_pairs
+from quadgrasp_core.grasping.postures import GRASPABLE_TYPES
+from quadgrasp_core.grasping.rejections import Rejection
+
+# Resolution of the pad placement keys (``pad_key``), metres and unit vector components: far
+# below any geometric difference of two distinct placements, above the round-off of one
+# placement computed along two paths.
+PAD_KEY_STEP = 1e-12
+CONTACT_MODELS = ('mesh', 'analytic')
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class PoseFlags:
+    """
+    What the candidate stage asks of each pose (``postures.Posture``'s flags), n poses.
+
+    Attributes
+    ----------
+    surface_id : (n,) int64
+        Target region (-1: none).
+    nominal_opening : (n,) float64, metres
+        Opening the quadric predicts (NaN: none); checked before the pads are closed.
+    both_pads_on_target, edge_contact, any_region : (n,) bool
+        As ``postures.Posture``: both pads (else the pad at -y) must land on the target; a pad
+        may touch with part of its face (its centre ray may miss); the pads may land anywhere.
+    closing_reach : (n,) float64, metres
+        Where the pads start along the closing axis (NaN: outside the whole mesh).
+
+    """
+
+    surface_id: np.ndarray
+    nominal_opening: np.ndarray
+    both_pads_on_target: np.ndarray
+    edge_contact: np.ndarray
+    any_region: np.ndarray
+    closing_reach: np.ndarray
+
+    @classmethod
+    def of_postures(cls, postures):
+        """Return the flags of a sequence of ``postures.Posture``."""
+        def nan_none(value):
+            return math.nan if value is None else value
+        return cls(
+            surface_id=np.array([p.surface_id for p in postures], dtype=np.int64),
+            nominal_opening=np.array([nan_none(p.nominal_opening) for p in postures],
+                                     dtype=np.float64),
+            both_pads_on_target=np.array([p.both_pads_on_target for p in postures], dtype=bool),
+            edge_contact=np.array([p.edge_contact for p in postures], dtype=bool),
+            any_region=np.array([p.any_region for p in postures], dtype=bool),
+            closing_reach=np.array([nan_none(p.closing_reach) for p in postures],
+                                   dtype=np.float64))
+
+    @classmethod
+    def free(cls, n):
+        """Return the flags of ``n`` poses on no target: pads anywhere, any part of a pad."""
+        return cls(surface_id=np.full(n, -1, dtype=np.int64),
+                   nominal_opening=np.full(n, np.nan), both_pads_on_target=np.zeros(n, bool),
+                   edge_contact=np.ones(n, bool), any_region=np.ones(n, bool),
+                   closing_reach=np.full(n, np.nan))
+
+
+@dataclasses.dataclass(frozen=True)
+class PoseOptions:
+    """
+    How the poses of one call are checked and their pads pressed.
+
+    Attributes
+    ----------
+    contact_model : str
+        ``'mesh'`` or ``'analytic'`` (the region's quadric; the mesh where it does not apply).
+    resolution : (2,) int
+        Cells per pad of the mesh patches.
+    patch_objects : bool
+        True: ``ContactPatch`` pairs, computed once per pad placement (``pad_key``); False:
+        the mesh patches as arrays only (mesh model).
+    e_n_model : str
+        ``'stress'`` or ``'ciocarlie'``: the e_n of the contact arrays and the usable check.
+    stroke : bool
+        Check the stroke margin (``approach.stroke_ok``).
+    path_standoff : float or None, metres
+        Check the approach path from this standoff (None: no path check).
+    max_curvature : float, 1/m
+        Curvature threshold of the target check (``both_pads_on_target``).
+    clearance : float or None, metres
+        Pad layer left out of the fingers' collision boxes (None: the indentation depth).
+    approach_length : float or None, metres
+        The palm's approach corridor (None: the mesh diagonal).
+    skip_unusable : bool
+        Cast the pad centre rays first (``ObjectGeometry.close_pads``).
+
+    """
+
+    contact_model: str = 'mesh'
+    resolution: tuple = DEFAULT_MESH_RESOLUTION
+    patch_objects: bool = True
+    e_n_model: str = 'stress'
+    stroke: bool = True
+    path_standoff: object = None
+    max_curvature: float = math.inf
+    clearance: object = None
+    approach_length: object = None
+    skip_unusable: bool = False
+
+    def __post_init__(self):
+        """Check the contact model choice."""
+        if self.contact_model not in CONTACT_MODELS:
+            raise ParameterError(f'contact_model must be one of {CONTACT_MODELS}, got '
+                                 f'{self.contact_model!r}')
+        if self.contact_model == 'analytic' and not self.patch_objects:
+            raise ParameterError('the analytic contact model gives ContactPatch objects: '
+                                 'set patch_objects=True')
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class ClosedPads:
+    """
+    The pads of n poses closed on the mesh (``ObjectGeometry.close_pads``; pad at -y first).
+
+    Attributes
+    ----------
+    width : (n,) float64, metres
+        Touch width (NaN unless both pads touch).
+    position : (n, 3) float64, metres
+        Grasp centre re-centred midway between the touching pad faces.
+    offset : (n, 2) float64, metres
+        Each pad face's y coordinate at first touch (NaN: no ray hits).
+    center_gap : (n, 2) float64, metres
+        How much further the pad centre ray travels than the first touching ray (inf: miss).
+    touch_face, center_face : (n, 2) int64
+        Faces hit by the first touching ray and by the pad centre ray (-1: none).
+    touch_point : (n, 2, 3) float64, metres
+        Where the first touching ray hits (NaN: none).
+
+    """
+
+    width: np.ndarray
+    position: np.ndarray
+    offset: np.ndarray
+    center_gap: np.ndarray
+    touch_face: np.ndarray
+    center_face: np.ndarray
+    touch_point: np.ndarray
+
+    @classmethod
+    def scattered(cls, arrays, rows, n, positions):
+        """Return the ``close_pads`` arrays of poses ``rows`` spread over ``n`` poses."""
+        if len(rows) == n:
+            return cls(**{f.name: arrays[f.name] for f in dataclasses.fields(cls)})
+        fill = {'width': np.nan, 'offset': np.nan, 'center_gap': np.inf, 'touch_face': -1,
+                'center_face': -1, 'touch_point': np.nan}
+        values = {'position': np.array(positions, dtype=np.float64)}
+        for name, value in fill.items():
+            part = arrays[name]
+            values[name] = np.full((n,) + part.shape[1:], value, dtype=part.dtype)
+        for name, out in values.items():
+            out[rows] = arrays[name]
+        return cls(**values)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class PadFrames:
+    """
+    Both pads' faces at first touch, n poses (pad at -y first).
+
+    Attributes
+    ----------
+    centres : (n, 2, 3) float64, metres
+        Pad face centres.
+    normals : (n, 2, 3) float64, unit
+        Pad normals, into the object.
+    xs : (n, 2, 3) float64, unit
+        Pad width axes (gripper x).
+    points : (n, 2, 3) float64, metres
+        Where the pad centre rays hit the mesh (a pad whose centre ray misses: where it first
+        touches).
+
+    """
+
+    centres: np.ndarray
+    normals: np.ndarray
+    xs: np.ndarray
+    points: np.ndarray
+
+    @classmethod
+    def of(cls, closed, rotations):
+        """Return the pad frames of closed pads and their poses' rotations (n, 3, 3)."""
+        width = closed.width
+        position = closed.position
+        x_axis, y_axis = rotations[:, :, 0], rotations[:, :, 1]
+        half = (0.5 * width)[:, None]
+        gaps = closed.center_gap
+        missed = ~np.isfinite(gaps)
+        gaps = np.where(missed, 0.0, gaps)
+        points = np.stack([position + (-0.5 * width + gaps[:, 0])[:, None] * y_axis,
+                           position + (0.5 * width - gaps[:, 1])[:, None] * y_axis], axis=1)
+        points[missed] = closed.touch_point[missed]
+        return cls(centres=np.stack([position - half * y_axis, position + half * y_axis], axis=1),
+                   normals=np.stack([y_axis, -y_axis], axis=1),
+                   xs=np.stack([x_axis, x_axis], axis=1), points=points)
+
+    def key(self, i):
+        """
+        Return a hashable key of pose ``i``'s pad placement.
+
+        Pad centres, normals and centre hits rounded to ``PAD_KEY_STEP``, the x axes up to
+        their sign: two poses with one key press the same pad rectangles on the same spots (a
+        posture and its half-turn twin approaching from the opposite side).
+        """
+        xs = np.array(self.xs[i], dtype=np.float64)
+        for row in xs:
+            if row[np.argmax(np.abs(row))] < 0.0:
+                row *= -1.0
+        points = np.ravel(self.points[i])
+        values = np.concatenate([np.ravel(self.centres[i]), np.ravel(self.normals[i]),
+                                 xs.ravel(),
+                                 np.nan_to_num(points, nan=0.0, posinf=0.0, neginf=0.0)])
+        return (tuple(np.round(values / PAD_KEY_STEP).astype(np.int64).tolist()),
+                tuple(np.isfinite(points).tolist()))
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class PoseContacts:
+    """
+    The contact patches of both pads of the m poses that passed every check.
+
+    Attributes
+    ----------
+    rows : (m,) int64
+        The poses (indices into the evaluation).
+    usable : (m,) bool
+        Both pads in contact with a positive area and a finite, positive e_n
+        (``patches.usable_pairs``); a pose that is not is rejected ``QUALITY``.
+    e_n : (m, 2) float64, metres
+        The pads' e_n of ``PoseOptions.e_n_model``.
+    centroid : (m, 2, 3) float64, metres
+        Pressure centroids (NaN: not in contact).
+    normal : (m, 2, 3) float64, unit
+        Patch normals, into the object.
+    pairs : tuple of (ContactPatch, ContactPatch) or None
+        Per pose, with ``PoseOptions.patch_objects``; poses with one ``keys`` entry share theirs.
+    keys : tuple or None
+        Per pose its ``PadFrames.key``, with ``patch_objects``.
+
+    """
+
+    rows: np.ndarray
+    usable: np.ndarray
+    e_n: np.ndarray
+    centroid: np.ndarray
+    normal: np.ndarray
+    pairs: object = None
+    keys: object = None
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class PoseEvaluation:
+    """
+    The outcome of ``evaluate_poses`` for n poses.
+
+    Attributes
+    ----------
+    closed : ClosedPads
+        The pads closed on the mesh (NaN / -1 where ``pads_closed`` is False).
+    pads_closed : (n,) bool
+        False where the nominal opening already rejected the pose.
+    frames : PadFrames
+        Pad faces at first touch.
+    rejections : tuple of (Rejection or None)
+        Per pose the first failing check (None: passed every check; its contacts follow).
+    collision : tuple of str
+        Per pose the gripper part that meets the mesh at the grasp pose ('' : none or not
+        checked).
+    contacts : PoseContacts
+        The patches of the poses that passed every check.
+    contact_seconds : float
+        Time spent on the contact patches, seconds (the rest is closing and checks).
+
+    """
+
+    closed: ClosedPads
+    pads_closed: np.ndarray
+    frames: PadFrames
+    rejections: tuple
+    collision: tuple
+    contacts: PoseContacts
+    contact_seconds: float = 0.0
+
+    @property
+    def passed(self):
+        """Return (n,) bool: the poses that pass every check and whose pads both hold."""
+        passed = np.zeros(len(self.rejections), dtype=bool)
+        passed[self.contacts.rows[self.contacts.usable]] = True
+        return passed
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class _Poses:
+    """What the per-pose checks read (one call of ``evaluate_poses``)."""
+
+    graspable: object
+    gripper: object
+    options: PoseOptions
+    flags: PoseFlags
+    closed: ClosedPads
+    frames: PadFrames
+    rotations: np.ndarray
+    labels: np.ndarray
+    collision: list
+
+
+def _off_surface(poses, i):
+    """Reject a pose whose pad misses the object, or whose centre ray must hit but misses."""
+    if not np.all(np.isfinite(poses.closed.offset[i])) or (
+            not poses.flags.edge_contact[i] and np.any(poses.closed.center_face[i] < 0)):
+        return Rejection.OFF_SURFACE
+    return None
+
+
+def _opening(poses, i):
+    """Reject a touch width beyond the stroke, or below it once pressed on both sides."""
+    width = float(poses.closed.width[i])
+    gripper = poses.gripper
+    if width > gripper.max_opening or width - 2.0 * gripper.indentation_depth < (
+            gripper.min_opening):
+        return Rejection.OPENING
+    return None
+
+
+def _stroke(poses, i):
+    """Reject a pose the gripper cannot approach open wider (``approach.stroke_ok``)."""
+    gripper = poses.gripper
+    if poses.options.stroke and not approach.stroke_ok(float(poses.closed.width[i]), gripper,
+                                                       gripper.pregrasp_clearance):
+        return Rejection.STROKE
+    return None
+
+
+def _off_target(poses, i):
+    """
+    Reject a pose whose pad that must land on the target region does not.
+
+    The pads that must (``both_pads_on_target``, else the pad at -y): a pose with
+    ``edge_contact`` by its first touch, otherwise by its centre ray; a pad that first touches
+    another surface more than the indentation before its centre touches would press there
+    (a shoulder beside a short neck): a collision.
+    """
+    flags, closed, labels = poses.flags, poses.closed, poses.labels
+    if flags.any_region[i]:
+        return None
+    pads = (0, 1) if flags.both_pads_on_target[i] else (0,)
+    target = flags.surface_id[i]
+    if flags.edge_contact[i]:
+        if any(labels[closed.touch_face[i, pad]] != target for pad in pads):
+            return Rejection.OFF_SURFACE
+        return None
+    d = poses.gripper.indentation_depth
+    for pad in pads:
+        if closed.center_gap[i, pad] > d and labels[closed.touch_face[i, pad]] != target:
+            return Rejection.COLLISION
+    if any(labels[closed.center_face[i, pad]] != target for pad in pads):
+        return Rejection.OFF_SURFACE
+    return None
+
+
+def _curvature(poses, i):
+    """Reject a target sharper than ``max_curvature`` where a pad centre touches it."""
+    if not poses.flags.both_pads_on_target[i]:
+        return None
+    region = poses.graspable.regions[poses.flags.surface_id[i]]
+    k1 = np.asarray(principal_curvatures_at(region, poses.frames.points[i])[0],
+                    dtype=np.float64)
+    if not np.all(np.isfinite(k1)) or np.any(k1 > poses.options.max_curvature):
+        return Rejection.CURVATURE
+    return None
+
+
+def _collision(poses, i):
+    """Reject a finger (with its sweep) or the palm (with its corridor) meeting the mesh."""
+    geometry = poses.graspable.geometry
+    options = poses.options
+    clearance = (poses.gripper.indentation_depth if options.clearance is None
+                 else options.clearance)
+    length = geometry.diagonal if options.approach_length is None else options.approach_length
+    part = geometry.collides(poses.gripper, poses.closed.position[i], poses.rotations[i],
+                             float(poses.closed.width[i]), clearance=clearance,
+                             approach_length=length)
+    if part:
+        poses.collision[i] = part
+        return Rejection.COLLISION
+    return None
+
+
+def _path(poses, i):
+    """Reject an open gripper meeting the object on its approach (unless ``path_implied``)."""
+    standoff = poses.options.path_standoff
+    gripper = poses.gripper
+    width = float(poses.closed.width[i])
+    if standoff is None or path_implied(gripper, width):
+        return None
+    if approach.path_collides(poses.graspable.geometry.box_collides, gripper,
+                              poses.closed.position[i], poses.rotations[i], width,
+                              clearance=gripper.pregrasp_clearance, standoff=standoff,
+                              include_palm=False):
+        return Rejection.PATH
+    return None
+
+
+#: The per-pose checks in order; the first that returns a ``Rejection`` rejects the pose.
+POSE_CHECKS = [_off_surface, _opening, _stroke, _off_target, _curvature, _collision, _path]
+
+
+def path_implied(gripper, width):
+    """
+    Return True when the grasp-pose collision check already proves the approach path free.
+
+    True when ``pregrasp_clearance >= indentation_depth`` and the open fingers' cross-section
+    (opening ``width + 2 pregrasp_clearance``) lies inside the palm's; the argument is in
+    docs/executable_grasps.md ("Approach path").
+    """
+    if gripper.pregrasp_clearance < gripper.indentation_depth:
+        return False
+    opening = min(width + 2.0 * gripper.pregrasp_clearance, gripper.max_opening)
+    return (gripper.finger_width <= gripper.palm_depth
+            and 0.5 * opening + gripper.finger_thickness <= 0.5 * gripper.palm_width)
+
+
+def evaluate_poses(graspable, gripper, positions, rotations, *, flags=None, options=None,
+                   deadline=None):
+    """
+    Close the pads of gripper poses on an object, check each pose and press its pads.
+
+    Parameters
+    ----------
+    graspable : objects.GraspableObject
+        The object (its ``geometry``, ``mesh_contact``, ``regions`` and ``face_labels``).
+    gripper : gripper.Gripper
+        The gripper.
+    positions : (n, 3) float64, metres
+        Nominal grasp centres in the mesh frame.
+    rotations : (n, 3, 3) float64
+        Columns gripper x, y (closing), z (approach) in the mesh frame.
+    flags : PoseFlags, optional
+        Per-pose targets (None: ``PoseFlags.free``, no target checks).
+    options : PoseOptions, optional
+        The call's options (None: ``PoseOptions()``).
+    deadline : float or object with ``check(stage)``, optional
+        Checked between stages and poses (``errors.check_deadline``).
+
+    Returns
+    -------
+    PoseEvaluation
+
+    """
+    positions = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
+    rotations = np.asarray(rotations, dtype=np.float64).reshape(-1, 3, 3)
+    n = len(positions)
+    if len(rotations) != n:
+        raise ParameterError(f'{n} positions but {len(rotations)} rotations')
+    flags = PoseFlags.free(n) if flags is None else flags
+    options = PoseOptions() if options is None else options
+    d = gripper.indentation_depth
+    nominal = flags.nominal_opening
+    with np.errstate(invalid='ignore'):
+        too_wide = (nominal > gripper.max_opening) | (nominal - 2.0 * d < gripper.min_opening)
+    rows = np.flatnonzero(~too_wide)
+    arrays = graspable.geometry.close_pads(
+        gripper, positions[rows], rotations[rows], deadline=deadline,
+        skip_unusable=options.skip_unusable, edge_contact=flags.edge_contact[rows],
+        reaches=flags.closing_reach[rows]) if len(rows) else None
+    check_deadline(deadline, 'closing the pads on the mesh')
+    closed = (ClosedPads.scattered(arrays, rows, n, positions) if arrays is not None
+              else ClosedPads.scattered(_no_pads(n), np.zeros(0, np.int64), n, positions))
+    frames = PadFrames.of(closed, rotations)
+    poses = _Poses(graspable, gripper, options, flags, closed, frames, rotations,
+                   np.asarray(graspable.face_labels, dtype=np.int64), [''] * n)
+    rejections = [Rejection.OPENING] * n
+    for i in rows.tolist():
+        check_deadline(deadline, 'collision checking')
+        rejections[i] = _first_rejection(poses, i)
+    passing = np.array([i for i in rows.tolist() if rejections[i] is None], dtype=np.int64)
+    start = time.perf_counter()
+    contacts = _contacts(poses, passing, deadline)
+    return PoseEvaluation(closed=closed, pads_closed=~too_wide, frames=frames,
+                          rejections=tuple(rejections), collision=tuple(poses.collision),
+                          contacts=contacts, contact_seconds=time.perf_counter() - start)
+
+
+def _no_pads(n):
+    """Return ``close_pads`` arrays of no pose (every pose ruled out before closing)."""
+    return {'width': np.zeros(0), 'position': np.zeros((0, 3)), 'offset': np.zeros((0, 2)),
+            'center_gap': np.zeros((0, 2)), 'touch_face': np.zeros((0, 2), np.int64),
+            'center_face': np.zeros((0, 2), np.int64), 'touch_point': np.zeros((0, 2, 3))}
+
+
+def _first_rejection(poses, i):
+    """Return the ``Rejection`` of pose ``i``'s first failing check, or None."""
+    for check in POSE_CHECKS:
+        reason = check(poses, i)
+        if reason is not None:
+            return reason
+    return None
+
+
+def _contacts(poses, rows, deadline):
+    """Return the ``PoseContacts`` of the poses ``rows`` (both pads pressed in)."""
+    gripper, options, frames = poses.gripper, poses.options, poses.frames
+    field = e_n_field(options.e_n_model)
+    m = len(rows)
+    if not m:
+        return PoseContacts(rows=rows, usable=np.zeros(0, bool), e_n=np.zeros((0, 2)),
+                            centroid=np.zeros((0, 2, 3)), normal=np.zeros((0, 2, 3)),
+                            pairs=() if options.patch_objects else None,
+                            keys=() if options.patch_objects else None)
+    if not options.patch_objects:
+        arrays = poses.graspable.mesh_contact.patch_arrays(
+            frames.centres[rows].reshape(-1, 3), frames.normals[rows].reshape(-1, 3),
+            frames.xs[rows].reshape(-1, 3), (gripper.pad_width, gripper.pad_length),
+            gripper.indentation_depth, gripper.pad_stiffness, resolution=options.resolution,
+            deadline=deadline)
+        e_n = getattr(arrays, field).reshape(-1, 2)
+        check_deadline(deadline, 'contact modelling')
+        return PoseContacts(rows=rows, usable=usable_pairs(arrays.in_contact, arrays.area, e_n),
+                            e_n=e_n, centroid=arrays.centroid.reshape(-1, 2, 3),
+                            normal=arrays.normal.reshape(-1, 2, 3))
+    # Poses that press the same pads on the same spots (a posture and the one approaching from
+    # the opposite side, the pad rectangles turned half a turn about their normals) share
+    # their contact patches: computed once.
+    keys = [frames.key(i) for i in rows.tolist()]
+    first = {}
+    for k, key in enumerate(keys):
+        first.setdefault(key, k)
+    unique = rows[sorted(first.values())]
+    closed = poses.closed
+    computed = _pad_patches(poses, frames.centres[unique].reshape(-1, 3),
+                            frames.normals[unique].reshape(-1, 3),
+                            frames.xs[unique].reshape(-1, 3),
+                            frames.points[unique].reshape(-1, 3),
+                            np.where(closed.center_face[unique] >= 0, closed.center_face[unique],
+                                     closed.touch_face[unique]).reshape(-1), deadline)
+    slot = {k: j for j, k in enumerate(sorted(first.values()))}
+    check_deadline(deadline, 'contact modelling')
+    pairs = tuple(tuple(computed[2 * slot[first[key]]:2 * slot[first[key]] + 2])
+                  for key in keys)
+    e_n = np.array([getattr(p, field) for pair in pairs for p in pair],
+                   dtype=np.float64).reshape(-1, 2)
+    usable = usable_pairs([p.in_contact for pair in pairs for p in pair],
+                          [p.area for pair in pairs for p in pair], e_n)
+    return PoseContacts(
+        rows=rows, usable=usable, e_n=e_n,
+        centroid=np.array([p.centroid for pair in pairs for p in pair]).reshape(-1, 2, 3),
+        normal=np.array([p.normal for pair in pairs for p in pair]).reshape(-1, 2, 3),
+        pairs=pairs, keys=tuple(keys))
+
+
+def _d2_limits(region, point, d2):
+    """Return where a cylinder region ends along ``d2`` from ``point`` (lo < 0 < hi) or None."""
+    if SurfaceType(int(region.surface_type)) != SurfaceType.ELLIPTIC_CYLINDER:
+        return None
+    if not math.isfinite(float(region.length)) or float(region.length) <= 0.0:
+        return None
+    axis = np.asarray(region.rotation, dtype=np.float64)[:, 2]
+    ends = np.asarray(region.center, dtype=np.float64) + np.outer(
+        [-0.5 * region.length, 0.5 * region.length], axis)
+    along = (ends - point) @ d2
+    lo, hi = float(along.min()), float(along.max())
+    if not lo < 0.0 < hi:
+        return None
+    return (lo, hi)
+
+
+def _pad_patches(poses, centres, normals, xs, points, faces, deadline):
+    """
+    Return one ``ContactPatch`` per pad, of ``PoseOptions.contact_model``.
+
+    ``centres``, ``normals`` (into the object), ``xs``: (k, 3) pad faces at first touch,
+    metres; ``points`` (k, 3) metres where the pad centre rays hit the mesh; ``faces`` (k,)
+    the faces hit there. The analytic model falls back to the mesh for a pad on a region
+    whose quadric does not suit the closed forms.
+    """
+    gripper, options, graspable = poses.gripper, poses.options, poses.graspable
+    pad_size = (gripper.pad_width, gripper.pad_length)
+
+    def mesh_patches(rows):
+        return graspable.mesh_contact.patches(
+            centres[rows], normals[rows], xs[rows], pad_size, gripper.indentation_depth,
+            gripper.pad_stiffness, resolution=options.resolution, deadline=deadline)
+
+    if options.contact_model == 'mesh':
+        return mesh_patches(slice(None))
+    result = [None] * len(centres)
+    fallback = []
+    for i in range(len(centres)):
+        region = graspable.regions[int(poses.labels[faces[i]])]
+        surface_type = SurfaceType(int(region.surface_type))
+        if surface_type not in GRASPABLE_TYPES or (
+                surface_type != SurfaceType.PLANE and not bool(region.convex)):
+            fallback.append(i)
+            continue
+        k1, k2, d1, d2 = principal_curvatures_at(region, points[i][None])
+        k1, k2 = float(np.ravel(k1)[0]), float(np.ravel(k2)[0])
+        d1, d2 = np.asarray(d1).reshape(3), np.asarray(d2).reshape(3)
+        if surface_type == SurfaceType.PLANE:
+            k1 = k2 = 0.0
+        if not (math.isfinite(k1) and math.isfinite(k2)) or k2 < 0.0:
+            fallback.append(i)
+            continue
+        try:
+            result[i] = analytic_patch(
+                k1, k2, d1, d2, points[i], normals[i], centres[i], xs[i], pad_size,
+                gripper.indentation_depth, gripper.pad_stiffness,
+                d2_limits=_d2_limits(region, points[i], d2))
+        except ParameterError:
+            # The quadric's local frame does not suit the closed forms here (a direction
+            # along the pad normal, say): integrate the mesh instead.
+            fallback.append(i)
+    if fallback:
+        for i, patch in zip(fallback, mesh_patches(fallback)):
+            result[i] = patch
+    return result
