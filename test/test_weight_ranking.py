@@ -199,85 +199,30 @@ def test_grasp_hanging_over_a_box_edge_is_less_robust(box, gripper):
     assert 0.0 < edgy < 0.9 and edgy < centred
 
 
-def _reference_passing(batch, graspable, gripper, params, context):
-    """Return (b, s) bool: ``robustness._passing`` with its former per-row patch loop."""
-    s = params.robust_samples
-    b = len(batch)
-    offsets, turns, factors = zip(*(robustness.sample_perturbations(g, params) for g in batch))
-    offsets = np.concatenate(offsets)
-    turns = np.concatenate(turns)
-    factors = np.concatenate(factors)
-    centres = np.repeat(np.array([g.position for g in batch], dtype=np.float64), s, axis=0)
-    nominal = np.repeat(np.array([g.rotation for g in batch], dtype=np.float64), s, axis=0)
-    rotations = turns @ nominal
-    positions = centres + offsets
-    n = b * s
-    d = gripper.indentation_depth
-    closed = graspable.geometry.close_pads(gripper, positions, rotations)
-    width = closed['width']
-    ok = (np.all(np.isfinite(closed['offset']), axis=1) & np.isfinite(width)
-          & (width <= gripper.max_opening) & (width - 2.0 * d >= gripper.min_opening))
-    rows = np.flatnonzero(ok)
-    points = np.full((n, 2, 3), np.nan)
-    normals = np.zeros((n, 2, 3))
-    e_n = np.full((n, 2), np.nan)
-    y = rotations[rows, :, 1]
-    x = rotations[rows, :, 0]
-    half = 0.5 * width[rows, None]
-    pad_centres = np.stack([closed['position'][rows] - half * y,
-                            closed['position'][rows] + half * y], axis=1)
-    patches = graspable.mesh_contact.patches(
-        pad_centres.reshape(-1, 3), np.stack([y, -y], axis=1).reshape(-1, 3),
-        np.stack([x, x], axis=1).reshape(-1, 3), (gripper.pad_width, gripper.pad_length), d,
-        gripper.pad_stiffness, resolution=robustness.SAMPLE_MESH_RESOLUTION)
-    field = 'e_n_ciocarlie' if params.e_n_model == 'ciocarlie' else 'e_n'
-    touching = 0
-    for j, row in enumerate(rows):
-        pair = patches[2 * j:2 * j + 2]
-        values = np.array([getattr(p, field) for p in pair], dtype=np.float64)
-        if (all(p.in_contact and p.area > 0.0 for p in pair)
-                and np.all(np.isfinite(values)) and np.all(values > 0.0)):
-            points[row] = [p.centroid for p in pair]
-            normals[row] = [p.normal for p in pair]
-            e_n[row] = values
-            touching += 1
-        else:
-            ok[row] = False
-    for row in np.flatnonzero(ok):
-        if graspable.geometry.collides(gripper, closed['position'][row], rotations[row],
-                                       width[row], clearance=d):
-            ok[row] = False
-    rows = np.flatnonzero(ok)
-    back = np.transpose(turns[rows], (0, 2, 1))
-    pivot = positions[rows]
-
-    def turn(vectors):
-        return np.einsum('bij,bkj->bki', back, vectors)
-
-    middle = points[rows].mean(axis=1)
-    axis = normals[rows, 0]
-    along = np.einsum('bkj,bj->bk', points[rows] - middle[:, None, :], axis)
-    seated = middle[:, None, :] + along[:, :, None] * axis[:, None, :]
-    forces = weight.contact_grip_forces(
-        turn(seated - pivot[:, None, :]) + pivot[:, None, :], turn(normals[rows]), e_n[rows],
-        np.einsum('bij,bj->bi', back, rotations[rows, :, 0]), context, gripper, params,
-        friction=gripper.friction_coefficient * factors[rows],
-        center_of_mass=np.einsum('bij,bj->bi', back,
-                                 np.asarray(context.center_of_mass)[None, :] - pivot) + pivot)
-    ok[rows] = forces <= gripper.grip_force
-    return ok.reshape(b, s), len(patches) // 2 - touching
-
-
 @pytest.mark.parametrize('e_n_model', ['stress', 'ciocarlie'])
-def test_robustness_samples_match_the_per_sample_patch_loop(box, gripper, e_n_model):
-    params = PlanParams(mass=0.05, e_n_model=e_n_model, **ALL)
-    # 1-6 mm of the pad overlap the box: some samples lose a pad (no patch), others keep both.
-    grasp, shifted = _box_edge_grasps(box, gripper, params, (0.001, 0.003, 0.006))
-    batch = [grasp] + shifted
-    loose = dataclasses.replace(params, robust_samples=64, position_sigma=0.005,
-                                angle_sigma=math.radians(2.0), friction_sigma=0.2)
-    context = _context(box, loose)
-    got = robustness._passing(batch, box, gripper, loose, context, math.inf)
-    expected, untouched = _reference_passing(batch, box, gripper, loose, context)
-    np.testing.assert_array_equal(got, expected)
-    assert untouched >= 8 and 0 < expected.sum() < expected.size
+def test_robustness_sample_passes_while_both_pads_overlap_the_box(box, gripper, monkeypatch,
+                                                                 e_n_model):
+    # Samples moved along the pad width only (no turn, nominal friction) from a grasp keeping
+    # 3 mm of the pad on the box: a sample moved t outwards keeps 3 mm - t. A light load holds
+    # on any overlap of a few millimetres, so a sample passes exactly when both pads still
+    # overlap the box (the contact patches of 12 cells across the pad resolve 2 mm).
+    params = PlanParams(mass=0.01, e_n_model=e_n_model, **ALL)
+    grasp, (shifted,) = _box_edge_grasps(box, gripper, params, (0.003,))
+    moves = np.array([-0.004, -0.001, 0.0, 0.001, 0.005, 0.009])
+    overlap = 0.003 - moves
+    outwards = np.asarray(shifted.rotation)[:, 0]
+    centre = 0.5 * (box.mesh.vertices.min(axis=0) + box.mesh.vertices.max(axis=0))
+    if (shifted.position - centre) @ outwards < 0.0:
+        outwards = -outwards
+
+    def moved(grasp, params):
+        return (moves[:, None] * outwards, np.broadcast_to(np.eye(3), (len(moves), 3, 3)),
+                np.ones(len(moves)))
+
+    monkeypatch.setattr(robustness, 'sample_perturbations', moved)
+    samples = dataclasses.replace(params, robust_samples=len(moves))
+    got = robustness._passing([shifted, grasp], box, gripper, samples,
+                              _context(box, samples), math.inf)
+    np.testing.assert_array_equal(got[0], overlap > 0.0)
+    # The centred grasp keeps its whole pad on the box for every move.
+    assert got[1].all()

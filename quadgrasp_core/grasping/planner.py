@@ -6,8 +6,8 @@ the graspable regions (``regions.graspable_frames``), their postures (``postures
 pose evaluation of them all (``poses.evaluate_poses``: pads closed, checks, contact patches),
 soft-finger wrench sets (``wrenches.py``) and the epsilon (``quality.py``); its result is
 independent of the object's place in the world and can be cached. Each rejected candidate
-counts one ``rejections.Rejection``. Deterministic: same input, same output. The pipeline,
-the rejection order and the torque normalisation are described in docs/design.md.
+counts one ``rejections.Rejection``. Deterministic: same input, same output. The checks in
+their order and the torque normalisation: docs/executable_grasps.md ("One pose evaluation").
 """
 
 import dataclasses
