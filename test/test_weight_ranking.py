@@ -200,8 +200,8 @@ def test_grasp_hanging_over_a_box_edge_is_less_robust(box, gripper):
 
 
 @pytest.mark.parametrize('e_n_model', ['stress', 'ciocarlie'])
-def test_robustness_sample_passes_while_both_pads_overlap_the_box(box, gripper, monkeypatch,
-                                                                 e_n_model):
+def test_robustness_sample_passes_while_both_pads_overlap_the_box(
+        box, gripper, e_n_model, monkeypatch):
     # Samples moved along the pad width only (no turn, nominal friction) from a grasp keeping
     # 3 mm of the pad on the box: a sample moved t outwards keeps 3 mm - t. A light load holds
     # on any overlap of a few millimetres, so a sample passes exactly when both pads still

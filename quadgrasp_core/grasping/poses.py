@@ -5,10 +5,10 @@ One pose evaluation: close a gripper's pads on an object, check the pose, press 
 robustness samples (``robustness``): the nominal-opening check, closing both pads on the mesh
 (the grasp re-centred between them, ``ObjectGeometry.close_pads``), the per-pose checks of
 ``POSE_CHECKS`` in order (the first failing one is the pose's ``Rejection``), the pad frames
-at first touch and the contact patches of both pads of the poses that pass. What the callers
-differ in is given per pose (``PoseFlags``, from the postures) and per call (``PoseOptions``).
-The checks and the path argument are described in docs/executable_grasps.md ("One pose
-evaluation").
+at first touch and the contact patches of both pads of the poses that pass
+(``pad_contacts.pose_contacts``). The callers differ per pose (``PoseFlags``, from the
+postures) and per call (``PoseOptions``). The checks and the path argument:
+docs/executable_grasps.md ("One pose evaluation", "Approach path").
 """
 
 import dataclasses
@@ -16,12 +16,11 @@ import math
 import time
 
 import numpy as np
-from quadgrasp_core.decomposition.surfaces import principal_curvatures_at, SurfaceType
+from quadgrasp_core.decomposition.surfaces import principal_curvatures_at
 from quadgrasp_core.errors import check_deadline, ParameterError
 from quadgrasp_core.grasping import approach
-from quadgrasp_core.grasping.contact import analytic_patch, DEFAULT_MESH_RESOLUTION
-from quadgrasp_core.grasping.contact.patches import e_n_field, usable_pairs
-from quadgrasp_core.grasping.postures import GRASPABLE_TYPES
+from quadgrasp_core.grasping.contact import DEFAULT_MESH_RESOLUTION
+from quadgrasp_core.grasping.pad_contacts import pose_contacts, PoseContacts
 from quadgrasp_core.grasping.rejections import Rejection
 
 # Resolution of the pad placement keys (``pad_key``), metres and unit vector components: far
@@ -86,30 +85,15 @@ class PoseOptions:
     """
     How the poses of one call are checked and their pads pressed.
 
-    Attributes
-    ----------
-    contact_model : str
-        ``'mesh'`` or ``'analytic'`` (the region's quadric; the mesh where it does not apply).
-    resolution : (2,) int
-        Cells per pad of the mesh patches.
-    patch_objects : bool
-        True: ``ContactPatch`` pairs, computed once per pad placement (``pad_key``); False:
-        the mesh patches as arrays only (mesh model).
-    e_n_model : str
-        ``'stress'`` or ``'ciocarlie'``: the e_n of the contact arrays and the usable check.
-    stroke : bool
-        Check the stroke margin (``approach.stroke_ok``).
-    path_standoff : float or None, metres
-        Check the approach path from this standoff (None: no path check).
-    max_curvature : float, 1/m
-        Curvature threshold of the target check (``both_pads_on_target``).
-    clearance : float or None, metres
-        Pad layer left out of the fingers' collision boxes (None: the indentation depth).
-    approach_length : float or None, metres
-        The palm's approach corridor (None: the mesh diagonal).
-    skip_unusable : bool
-        Cast the pad centre rays first (``ObjectGeometry.close_pads``).
-
+    ``contact_model``: ``'mesh'`` or ``'analytic'`` (the region's quadric, the mesh where it
+    does not apply), at ``resolution`` cells per pad (mesh); ``patch_objects``: True for
+    ``ContactPatch`` pairs computed once per pad placement (``PadFrames.key``), False for the
+    mesh patches as arrays only; ``e_n_model``: ``'stress'`` or ``'ciocarlie'``; ``stroke``:
+    check the stroke margin; ``path_standoff`` (metres): check the approach path from there
+    (None: no path check); ``max_curvature`` (1/m): the target check's threshold;
+    ``clearance`` (metres, None: the indentation depth): the pad layer left out of the
+    fingers' collision boxes; ``approach_length`` (metres, None: the mesh diagonal): the palm's
+    corridor; ``skip_unusable``: cast the pad centre rays first (``close_pads``).
     """
 
     contact_model: str = 'mesh'
@@ -165,18 +149,22 @@ class ClosedPads:
 
     @classmethod
     def scattered(cls, arrays, rows, n, positions):
-        """Return the ``close_pads`` arrays of poses ``rows`` spread over ``n`` poses."""
-        if len(rows) == n:
+        """Return the ``close_pads`` arrays of poses ``rows`` (None: no pose) over ``n`` poses."""
+        if arrays is not None and len(rows) == n:
             return cls(**{f.name: arrays[f.name] for f in dataclasses.fields(cls)})
-        fill = {'width': np.nan, 'offset': np.nan, 'center_gap': np.inf, 'touch_face': -1,
-                'center_face': -1, 'touch_point': np.nan}
         values = {'position': np.array(positions, dtype=np.float64)}
-        for name, value in fill.items():
-            part = arrays[name]
-            values[name] = np.full((n,) + part.shape[1:], value, dtype=part.dtype)
-        for name, out in values.items():
-            out[rows] = arrays[name]
+        for name, shape, value in _UNCLOSED:
+            values[name] = np.full((n,) + shape, value)
+        if arrays is not None:
+            for name, out in values.items():
+                out[rows] = arrays[name]
         return cls(**values)
+
+
+# The ``ClosedPads`` arrays of a pose whose pads were not closed: (name, shape, value).
+_UNCLOSED = (('width', (), np.nan), ('offset', (2,), np.nan), ('center_gap', (2,), np.inf),
+             ('touch_face', (2,), -1), ('center_face', (2,), -1),
+             ('touch_point', (2, 3), np.nan))
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -238,40 +226,6 @@ class PadFrames:
                                  np.nan_to_num(points, nan=0.0, posinf=0.0, neginf=0.0)])
         return (tuple(np.round(values / PAD_KEY_STEP).astype(np.int64).tolist()),
                 tuple(np.isfinite(points).tolist()))
-
-
-@dataclasses.dataclass(frozen=True, eq=False)
-class PoseContacts:
-    """
-    The contact patches of both pads of the m poses that passed every check.
-
-    Attributes
-    ----------
-    rows : (m,) int64
-        The poses (indices into the evaluation).
-    usable : (m,) bool
-        Both pads in contact with a positive area and a finite, positive e_n
-        (``patches.usable_pairs``); a pose that is not is rejected ``QUALITY``.
-    e_n : (m, 2) float64, metres
-        The pads' e_n of ``PoseOptions.e_n_model``.
-    centroid : (m, 2, 3) float64, metres
-        Pressure centroids (NaN: not in contact).
-    normal : (m, 2, 3) float64, unit
-        Patch normals, into the object.
-    pairs : tuple of (ContactPatch, ContactPatch) or None
-        Per pose, with ``PoseOptions.patch_objects``; poses with one ``keys`` entry share theirs.
-    keys : tuple or None
-        Per pose its ``PadFrames.key``, with ``patch_objects``.
-
-    """
-
-    rows: np.ndarray
-    usable: np.ndarray
-    e_n: np.ndarray
-    centroid: np.ndarray
-    normal: np.ndarray
-    pairs: object = None
-    keys: object = None
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -490,8 +444,7 @@ def evaluate_poses(graspable, gripper, positions, rotations, *, flags=None, opti
         skip_unusable=options.skip_unusable, edge_contact=flags.edge_contact[rows],
         reaches=flags.closing_reach[rows]) if len(rows) else None
     check_deadline(deadline, 'closing the pads on the mesh')
-    closed = (ClosedPads.scattered(arrays, rows, n, positions) if arrays is not None
-              else ClosedPads.scattered(_no_pads(n), np.zeros(0, np.int64), n, positions))
+    closed = ClosedPads.scattered(arrays, rows, n, positions)
     frames = PadFrames.of(closed, rotations)
     poses = _Poses(graspable, gripper, options, flags, closed, frames, rotations,
                    np.asarray(graspable.face_labels, dtype=np.int64), [''] * n)
@@ -501,17 +454,10 @@ def evaluate_poses(graspable, gripper, positions, rotations, *, flags=None, opti
         rejections[i] = _first_rejection(poses, i)
     passing = np.array([i for i in rows.tolist() if rejections[i] is None], dtype=np.int64)
     start = time.perf_counter()
-    contacts = _contacts(poses, passing, deadline)
+    contacts = pose_contacts(poses, passing, deadline)
     return PoseEvaluation(closed=closed, pads_closed=~too_wide, frames=frames,
                           rejections=tuple(rejections), collision=tuple(poses.collision),
                           contacts=contacts, contact_seconds=time.perf_counter() - start)
-
-
-def _no_pads(n):
-    """Return ``close_pads`` arrays of no pose (every pose ruled out before closing)."""
-    return {'width': np.zeros(0), 'position': np.zeros((0, 3)), 'offset': np.zeros((0, 2)),
-            'center_gap': np.zeros((0, 2)), 'touch_face': np.zeros((0, 2), np.int64),
-            'center_face': np.zeros((0, 2), np.int64), 'touch_point': np.zeros((0, 2, 3))}
 
 
 def _first_rejection(poses, i):
@@ -521,121 +467,3 @@ def _first_rejection(poses, i):
         if reason is not None:
             return reason
     return None
-
-
-def _contacts(poses, rows, deadline):
-    """Return the ``PoseContacts`` of the poses ``rows`` (both pads pressed in)."""
-    gripper, options, frames = poses.gripper, poses.options, poses.frames
-    field = e_n_field(options.e_n_model)
-    m = len(rows)
-    if not m:
-        return PoseContacts(rows=rows, usable=np.zeros(0, bool), e_n=np.zeros((0, 2)),
-                            centroid=np.zeros((0, 2, 3)), normal=np.zeros((0, 2, 3)),
-                            pairs=() if options.patch_objects else None,
-                            keys=() if options.patch_objects else None)
-    if not options.patch_objects:
-        arrays = poses.graspable.mesh_contact.patch_arrays(
-            frames.centres[rows].reshape(-1, 3), frames.normals[rows].reshape(-1, 3),
-            frames.xs[rows].reshape(-1, 3), (gripper.pad_width, gripper.pad_length),
-            gripper.indentation_depth, gripper.pad_stiffness, resolution=options.resolution,
-            deadline=deadline)
-        e_n = getattr(arrays, field).reshape(-1, 2)
-        check_deadline(deadline, 'contact modelling')
-        return PoseContacts(rows=rows, usable=usable_pairs(arrays.in_contact, arrays.area, e_n),
-                            e_n=e_n, centroid=arrays.centroid.reshape(-1, 2, 3),
-                            normal=arrays.normal.reshape(-1, 2, 3))
-    # Poses that press the same pads on the same spots (a posture and the one approaching from
-    # the opposite side, the pad rectangles turned half a turn about their normals) share
-    # their contact patches: computed once.
-    keys = [frames.key(i) for i in rows.tolist()]
-    first = {}
-    for k, key in enumerate(keys):
-        first.setdefault(key, k)
-    unique = rows[sorted(first.values())]
-    closed = poses.closed
-    computed = _pad_patches(poses, frames.centres[unique].reshape(-1, 3),
-                            frames.normals[unique].reshape(-1, 3),
-                            frames.xs[unique].reshape(-1, 3),
-                            frames.points[unique].reshape(-1, 3),
-                            np.where(closed.center_face[unique] >= 0, closed.center_face[unique],
-                                     closed.touch_face[unique]).reshape(-1), deadline)
-    slot = {k: j for j, k in enumerate(sorted(first.values()))}
-    check_deadline(deadline, 'contact modelling')
-    pairs = tuple(tuple(computed[2 * slot[first[key]]:2 * slot[first[key]] + 2])
-                  for key in keys)
-    e_n = np.array([getattr(p, field) for pair in pairs for p in pair],
-                   dtype=np.float64).reshape(-1, 2)
-    usable = usable_pairs([p.in_contact for pair in pairs for p in pair],
-                          [p.area for pair in pairs for p in pair], e_n)
-    return PoseContacts(
-        rows=rows, usable=usable, e_n=e_n,
-        centroid=np.array([p.centroid for pair in pairs for p in pair]).reshape(-1, 2, 3),
-        normal=np.array([p.normal for pair in pairs for p in pair]).reshape(-1, 2, 3),
-        pairs=pairs, keys=tuple(keys))
-
-
-def _d2_limits(region, point, d2):
-    """Return where a cylinder region ends along ``d2`` from ``point`` (lo < 0 < hi) or None."""
-    if SurfaceType(int(region.surface_type)) != SurfaceType.ELLIPTIC_CYLINDER:
-        return None
-    if not math.isfinite(float(region.length)) or float(region.length) <= 0.0:
-        return None
-    axis = np.asarray(region.rotation, dtype=np.float64)[:, 2]
-    ends = np.asarray(region.center, dtype=np.float64) + np.outer(
-        [-0.5 * region.length, 0.5 * region.length], axis)
-    along = (ends - point) @ d2
-    lo, hi = float(along.min()), float(along.max())
-    if not lo < 0.0 < hi:
-        return None
-    return (lo, hi)
-
-
-def _pad_patches(poses, centres, normals, xs, points, faces, deadline):
-    """
-    Return one ``ContactPatch`` per pad, of ``PoseOptions.contact_model``.
-
-    ``centres``, ``normals`` (into the object), ``xs``: (k, 3) pad faces at first touch,
-    metres; ``points`` (k, 3) metres where the pad centre rays hit the mesh; ``faces`` (k,)
-    the faces hit there. The analytic model falls back to the mesh for a pad on a region
-    whose quadric does not suit the closed forms.
-    """
-    gripper, options, graspable = poses.gripper, poses.options, poses.graspable
-    pad_size = (gripper.pad_width, gripper.pad_length)
-
-    def mesh_patches(rows):
-        return graspable.mesh_contact.patches(
-            centres[rows], normals[rows], xs[rows], pad_size, gripper.indentation_depth,
-            gripper.pad_stiffness, resolution=options.resolution, deadline=deadline)
-
-    if options.contact_model == 'mesh':
-        return mesh_patches(slice(None))
-    result = [None] * len(centres)
-    fallback = []
-    for i in range(len(centres)):
-        region = graspable.regions[int(poses.labels[faces[i]])]
-        surface_type = SurfaceType(int(region.surface_type))
-        if surface_type not in GRASPABLE_TYPES or (
-                surface_type != SurfaceType.PLANE and not bool(region.convex)):
-            fallback.append(i)
-            continue
-        k1, k2, d1, d2 = principal_curvatures_at(region, points[i][None])
-        k1, k2 = float(np.ravel(k1)[0]), float(np.ravel(k2)[0])
-        d1, d2 = np.asarray(d1).reshape(3), np.asarray(d2).reshape(3)
-        if surface_type == SurfaceType.PLANE:
-            k1 = k2 = 0.0
-        if not (math.isfinite(k1) and math.isfinite(k2)) or k2 < 0.0:
-            fallback.append(i)
-            continue
-        try:
-            result[i] = analytic_patch(
-                k1, k2, d1, d2, points[i], normals[i], centres[i], xs[i], pad_size,
-                gripper.indentation_depth, gripper.pad_stiffness,
-                d2_limits=_d2_limits(region, points[i], d2))
-        except ParameterError:
-            # The quadric's local frame does not suit the closed forms here (a direction
-            # along the pad normal, say): integrate the mesh instead.
-            fallback.append(i)
-    if fallback:
-        for i, patch in zip(fallback, mesh_patches(fallback)):
-            result[i] = patch
-    return result
