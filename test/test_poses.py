@@ -5,6 +5,7 @@ import math
 
 import numpy as np
 import pytest
+from quadgrasp_core.errors import ParameterError
 from quadgrasp_core.grasping import contact
 from quadgrasp_core.grasping.poses import evaluate_poses, PoseFlags, PoseOptions
 from quadgrasp_core.grasping.rejections import Rejection
@@ -188,7 +189,9 @@ def test_pads_must_land_on_the_target_region(box):
         assert _evaluate(box, (0.0, 0.0, CENTRE_Z), flags=flags).rejections == (expected,)
 
 
-def test_options_are_checked():
+def test_options_are_checked(box):
+    with pytest.raises(ParameterError, match='one value per pose'):
+        _evaluate(box, [(0.0, 0.0, CENTRE_Z)] * 2, flags=PoseFlags.free(3))
     with pytest.raises(Exception, match='contact_model'):
         PoseOptions(contact_model='fem')
     with pytest.raises(Exception, match='patch_objects'):

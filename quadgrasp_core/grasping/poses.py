@@ -433,6 +433,8 @@ def evaluate_poses(graspable, gripper, positions, rotations, *, flags=None, opti
     if len(rotations) != n:
         raise ParameterError(f'{n} positions but {len(rotations)} rotations')
     flags = PoseFlags.free(n) if flags is None else flags
+    if any(len(getattr(flags, f.name)) != n for f in dataclasses.fields(flags)):
+        raise ParameterError(f'the pose flags must hold one value per pose ({n})')
     options = PoseOptions() if options is None else options
     d = gripper.indentation_depth
     nominal = flags.nominal_opening
