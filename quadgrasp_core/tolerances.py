@@ -71,15 +71,17 @@ CURVATURE_NEWTON_STEPS = 2
 # surface normal; below it a point sits on a singular point of the quadric (cone apex).
 GRADIENT_EPSILON = 1e-12
 
-# ---- contact, wrenches, quality (contact-quality engineer: contact.py, quality.py) ----
+# ---- contact, wrenches, quality (grasping/contact/, vectors.py, wrenches.py, quality.py) ----
 
 # A principal curvature counts as zero in the analytic contact model when the sag it causes
 # over the pad's half-diagonal is below this fraction of the indentation (the closed forms of
 # strips and planes then apply; the error in area and e_n is of the same relative size).
 CONTACT_FLAT_SAG_RELATIVE = 1e-6
 
-# A direction vector shorter than this (its own units) is taken as zero and rejected (contact
-# and pad normals, pad axes).
+# A direction vector shorter than this (its own units) is taken as zero and rejected: the one
+# rule of ``vectors.unit_vector3`` (approach, up, gravity, contact and pad normals, pad axes)
+# and of the row checks of pad and contact normals. The strictest of the checks it replaced
+# (the others refused only the exact zero vector); 1e-12 m is far below any deliberate one.
 ZERO_VECTOR_NORM = 1e-12
 
 # A pad's width axis (pad_x) or the principal direction d1 / d2 counts as parallel to the pad
@@ -113,7 +115,7 @@ QUALITY_JOGGLE_BAND = 1e-6
 # fraction of the largest).
 QUALITY_FACET_TOLERANCE = 1e-9
 
-# ---- planner (planner engineer: planner.py) ----
+# ---- planner (grasping/planner.py) ----
 
 # Grasp ranking: qualities are quantised in steps of this fraction of the best quality before
 # they are compared, so qualities equal up to round-off (symmetric twin grasps, whose epsilons

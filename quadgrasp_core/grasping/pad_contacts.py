@@ -17,7 +17,7 @@ from quadgrasp_core.decomposition.surfaces import principal_curvatures_at, Surfa
 from quadgrasp_core.errors import check_deadline, ParameterError
 from quadgrasp_core.grasping.contact import analytic_patch
 from quadgrasp_core.grasping.contact.patches import e_n_field, usable_pairs
-from quadgrasp_core.grasping.postures import GRASPABLE_TYPES
+from quadgrasp_core.grasping.posture_generators import GRASPABLE_TYPES
 
 
 @dataclasses.dataclass(frozen=True, eq=False)

@@ -19,20 +19,17 @@ from quadgrasp_core.decomposition.surfaces import SurfaceType
 from quadgrasp_core.errors import check_deadline, Deadline, ParameterError
 from quadgrasp_core.grasping import quality as quality_module
 from quadgrasp_core.grasping.poses import evaluate_poses, PoseFlags, PoseOptions
-from quadgrasp_core.grasping.postures import flat_postures, GRASPABLE_TYPES
-from quadgrasp_core.grasping.postures import near_cylinder_postures, PATCH_FIRST_INDEX
-from quadgrasp_core.grasping.postures import postures_for_region, support_postures
+from quadgrasp_core.grasping.posture_generators import region_postures
 from quadgrasp_core.grasping.postures import surface_points, surface_postures
 from quadgrasp_core.grasping.postures import surface_thickness
 from quadgrasp_core.grasping.ranking import select_grasps, standoff_of
-from quadgrasp_core.grasping.region_frames import CylinderFrame
 from quadgrasp_core.grasping.regions import CHECK_EVERY, graspable_frames
 from quadgrasp_core.grasping.rejections import empty_counts, Rejection
 from quadgrasp_core.grasping.results import Grasp, PlanParams, PlanResult, ranking_key
 from quadgrasp_core.grasping.results import TIMING_KEYS
 from quadgrasp_core.grasping.wrenches import contact_slices, soft_finger_wrenches
 from quadgrasp_core.grasping.wrenches import wrenches_per_contact
-from quadgrasp_core.gripper import Gripper
+from quadgrasp_core.gripper import DEFAULT_GRIPPER, Gripper, load_gripper
 from quadgrasp_core.objects import GraspableObject
 
 _METRICS = {'l1': 'epsilon_l1', 'linf': 'epsilon_linf'}
@@ -57,7 +54,6 @@ def graspable_regions(graspable, params=None, gripper=None):
     ``surface_types`` and ``max_curvature``; None: defaults); ``gripper``: ``gripper.Gripper``
     (None: the default preset). See ``regions.graspable_frames`` for the rule.
     """
-    from quadgrasp_core.gripper import DEFAULT_GRIPPER, load_gripper
     params = PlanParams() if params is None else params
     gripper = load_gripper(DEFAULT_GRIPPER) if gripper is None else gripper
     return [region for region, _ in graspable_frames(
@@ -139,18 +135,7 @@ def evaluate_candidates(graspable, gripper, params=None, timeout=None):
     plane = params.support_plane
     for region, frame in regions:
         check_deadline(deadline, 'posture generation')
-        if SurfaceType(int(region.surface_type)) in GRASPABLE_TYPES:
-            postures.extend(postures_for_region(region, gripper, graspable.mesh))
-            if frame is not None:
-                postures.extend(flat_postures(frame, gripper, PATCH_FIRST_INDEX))
-            if plane is not None:
-                postures.extend(support_postures(region, gripper, plane, graspable.mesh))
-        elif isinstance(frame, CylinderFrame):
-            postures.extend(near_cylinder_postures(frame))
-            if plane is not None:
-                postures.extend(support_postures(frame, gripper, plane))
-        else:
-            postures.extend(flat_postures(frame, gripper))
+        postures.extend(region_postures(region, frame, gripper, graspable.mesh, plane))
     if params.surface_postures:
         postures.extend(_surface_postures(graspable, gripper, params.surface_types, plane,
                                           deadline))

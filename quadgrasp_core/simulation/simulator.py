@@ -6,6 +6,7 @@ MuJoCo model) and runs any number of grasps on it; ``simulate_grasp`` and ``simu
 are one-call wrappers. Inputs are plain arrays in the mesh frame (metres, kg, N).
 """
 
+import dataclasses
 import math
 import numbers
 
@@ -184,7 +185,7 @@ class GraspSimulator:
         protocol : Protocol or None
             Trial parameters; None: the simulator's (the timestep must match it).
         keep_snapshots : bool
-            Keep the state at the end of the hold in each trial (``render.render_trial``).
+            Keep the state at the end of the hold in each trial (drawn by ``render.render_state``).
 
         """
         position, rotation, opening_width = check_pose(position, rotation, opening_width)
@@ -238,7 +239,6 @@ class GraspSimulator:
 
 
 def _with_noise(outcome, offset, turn):
-    import dataclasses
     return dataclasses.replace(outcome, position_noise=offset, angle_noise=turn)
 
 
