@@ -39,9 +39,9 @@ import numpy as np  # noqa: E402
 REPO = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from quadgrasp_core.grasping import collision  # noqa: E402
+from quadgrasp_core.geometry import collision  # noqa: E402
+from quadgrasp_core.geometry.rays import RayScene  # noqa: E402
 from quadgrasp_core.grasping.planner import plan_grasps  # noqa: E402
-from quadgrasp_core.grasping.rays import RayScene  # noqa: E402
 from quadgrasp_core.gripper import DEFAULT_GRIPPER, load_gripper  # noqa: E402
 from quadgrasp_core.objects import GraspableObject  # noqa: E402
 import trimesh  # noqa: E402

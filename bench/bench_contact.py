@@ -22,8 +22,8 @@ import numpy as np
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 
-from quadgrasp_core.grasping import contact, quality, wrenches  # noqa: E402
-from quadgrasp_core.grasping.rays import RayScene  # noqa: E402
+from quadgrasp_core.geometry.rays import RayScene  # noqa: E402
+from quadgrasp_core.mechanics import contact, quality, wrenches  # noqa: E402
 import trimesh  # noqa: E402,I100
 
 X = np.array([1.0, 0.0, 0.0])

@@ -31,11 +31,11 @@ import numpy as np
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 
-from quadgrasp_core.grasping import robustness  # noqa: E402
-from quadgrasp_core.grasping import weight  # noqa: E402
 from quadgrasp_core.grasping.metrics import METRICS  # noqa: E402
 from quadgrasp_core.grasping.params import PlanParams  # noqa: E402
 from quadgrasp_core.grasping.planner import plan_grasps  # noqa: E402
+from quadgrasp_core.grasping.selection import robustness  # noqa: E402
+from quadgrasp_core.grasping.selection import weight  # noqa: E402
 from quadgrasp_core.gripper import load_gripper  # noqa: E402
 from quadgrasp_core.objects import GraspableObject  # noqa: E402
 from quadgrasp_core.presentation import shapes  # noqa: E402

@@ -82,7 +82,7 @@ def deadline_scope(deadline):
 
     Loops that are given no deadline of their own (``deadline=None``) check the ambient one: a
     caller that cannot pass a deadline down through every call (the service around
-    ``planner.evaluate_candidates``) still stops the work in time. Scopes nest.
+    ``evaluate.evaluate_candidates``) still stops the work in time. Scopes nest.
     """
     previous = getattr(_AMBIENT, 'deadline', None)
     _AMBIENT.deadline = deadline

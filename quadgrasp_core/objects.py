@@ -15,16 +15,14 @@ instance (``caching``); an object no longer referenced takes them along.
 """
 
 import numpy as np
-from quadgrasp_core import caching
-from quadgrasp_core import decomposition as decomposition_module
-from quadgrasp_core import mass as mass_module
+from quadgrasp_core import caching, decomposition as decomposition_module, mass as mass_module
 from quadgrasp_core.decomposition import Decomposition
 from quadgrasp_core.decomposition.meshes import mesh_digest
 from quadgrasp_core.decomposition.surfaces import principal_curvatures_at
 from quadgrasp_core.errors import ParameterError
-from quadgrasp_core.grasping.collision import ObjectGeometry
-from quadgrasp_core.grasping.contact.mesh import MeshContact
-from quadgrasp_core.grasping.rays import RayScene
+from quadgrasp_core.geometry.collision import ObjectGeometry
+from quadgrasp_core.geometry.rays import RayScene
+from quadgrasp_core.mechanics.contact.mesh import MeshContact
 
 # A closed mesh whose signed volume is below this fraction of its diagonal cubed has no usable
 # volume centroid (a flat or inside-out shell); the area centroid is used instead.

@@ -15,13 +15,12 @@ import dataclasses
 import math
 
 import numpy as np
-from quadgrasp_core import caching
-from quadgrasp_core import tolerances
+from quadgrasp_core import caching, tolerances
+from quadgrasp_core.arrays import one_rotation
 from quadgrasp_core.decomposition.meshes import mesh_digest, validated_mesh_arrays
 from quadgrasp_core.errors import MeshError, ParameterError
-from quadgrasp_core.grasping.arrays import one_rotation
-from quadgrasp_core.grasping.collision import ObjectGeometry
-from quadgrasp_core.grasping.rays import RayScene
+from quadgrasp_core.geometry.collision import ObjectGeometry
+from quadgrasp_core.geometry.rays import RayScene
 from quadgrasp_core.objects import GraspableObject
 from quadgrasp_core.vectors import check_finite, float_array, unit_vector3, vector3
 

@@ -36,7 +36,7 @@ import numpy as np
 from quadgrasp_core.errors import GripperError
 from quadgrasp_core.errors import MeshError
 from quadgrasp_core.errors import ParameterError
-from quadgrasp_core.grasping.planner import graspable_regions
+from quadgrasp_core.grasping.candidates.evaluate import graspable_regions
 from quadgrasp_core.serving.parameters import parameter_specs
 from quadgrasp_core.serving.parameters import settings_from_values
 from quadgrasp_core.serving.requests import Outcome

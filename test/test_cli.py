@@ -51,7 +51,7 @@ def core_plan():
     """Return (vertices, faces, gripper, PlanResult) of the core planner on the test object."""
     from quadgrasp_core.gripper import load_gripper
     from quadgrasp_core.grasping.planner import plan_grasps
-    from quadgrasp_core.grasping.planner import PlanParams
+    from quadgrasp_core.grasping.params import PlanParams
     vertices, faces = shapes.builtin_object(OBJECT)
     gripper = load_gripper('robotiq_2f85')
     from quadgrasp_core.objects import GraspableObject

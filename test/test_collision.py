@@ -4,9 +4,9 @@ import fcl
 import numpy as np
 import pytest
 from quadgrasp_core.errors import MeshError, ParameterError
-from quadgrasp_core.grasping import collision
-from quadgrasp_core.grasping.collision import ObjectGeometry, point_in_box
-from quadgrasp_core.grasping.rays import RayScene
+from quadgrasp_core.geometry import collision
+from quadgrasp_core.geometry.collision import ObjectGeometry, point_in_box
+from quadgrasp_core.geometry.rays import RayScene
 from quadgrasp_core.gripper import gripper_rotation, load_gripper
 from quadgrasp_core.presentation import shapes
 

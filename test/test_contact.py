@@ -5,11 +5,10 @@ import math
 import numpy as np
 import pytest
 from quadgrasp_core.errors import MeshError, ParameterError
-from quadgrasp_core.grasping import contact
-from quadgrasp_core.grasping import rays
-from quadgrasp_core.grasping.contact import mesh as contact_mesh
-from quadgrasp_core.grasping.contact import mesh_kernels
-from quadgrasp_core.grasping.rays import RayScene
+from quadgrasp_core.geometry import rays
+from quadgrasp_core.geometry.rays import RayScene
+from quadgrasp_core.mechanics import contact
+from quadgrasp_core.mechanics.contact import mesh as contact_mesh, mesh_kernels
 from scipy.integrate import dblquad, quad
 import trimesh
 
@@ -958,7 +957,7 @@ def test_pad_rays_kernel_matches_the_broadcast_formulation():
 
 
 def test_usable_pairs_needs_both_pads_in_contact_with_area_and_a_positive_e_n():
-    from quadgrasp_core.grasping.contact.patches import e_n_field, usable_pairs
+    from quadgrasp_core.mechanics.contact.patches import e_n_field, usable_pairs
     good = ([True, True], [1e-4, 2e-4], [0.003, 0.004])
     cases = [good,
              ([True, False], [1e-4, 2e-4], [0.003, 0.004]),

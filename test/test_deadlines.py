@@ -13,14 +13,14 @@ from quadgrasp_core.decomposition.meshes import clean_mesh
 from quadgrasp_core.decomposition.moments import clean_face_moments
 from quadgrasp_core.errors import check_deadline, Deadline, deadline_end, deadline_scope
 from quadgrasp_core.errors import in_batches, PlanningTimeout
-from quadgrasp_core.grasping import collision
+from quadgrasp_core.geometry import collision
+from quadgrasp_core.geometry.rays import RayScene
 from quadgrasp_core.grasping import planner
-from quadgrasp_core.grasping import robustness
-from quadgrasp_core.grasping import weight
-from quadgrasp_core.grasping.contact.mesh import MeshContact
+from quadgrasp_core.grasping.candidates import evaluate
 from quadgrasp_core.grasping.params import PlanParams
-from quadgrasp_core.grasping.rays import RayScene
+from quadgrasp_core.grasping.selection import robustness, weight
 from quadgrasp_core.gripper import DEFAULT_GRIPPER, load_gripper
+from quadgrasp_core.mechanics.contact.mesh import MeshContact
 from quadgrasp_core.objects import GraspableObject
 from quadgrasp_core.presentation import shapes
 from quadgrasp_core.scene import Scene
@@ -117,7 +117,7 @@ def test_skip_unusable_pad_closing_gives_the_same_plan(gripper):
                 return original(self, *args, **kwargs)
             collision.ObjectGeometry.close_pads = close
             try:
-                plans.append(planner.evaluate_candidates(Scene.of(graspable), gripper))
+                plans.append(evaluate.evaluate_candidates(Scene.of(graspable), gripper))
             finally:
                 collision.ObjectGeometry.close_pads = original
         full, skipped = plans

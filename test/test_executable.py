@@ -15,10 +15,10 @@ import pytest
 from quadgrasp_core.decomposition.surfaces import SurfaceType
 from quadgrasp_core.errors import ParameterError
 from quadgrasp_core.grasping import approach
-from quadgrasp_core.grasping import poses
+from quadgrasp_core.grasping.candidates import poses
+from quadgrasp_core.grasping.candidates.postures import SURFACE_FIRST_INDEX
 from quadgrasp_core.grasping.params import PlanParams
 from quadgrasp_core.grasping.planner import plan_grasps
-from quadgrasp_core.grasping.postures import SURFACE_FIRST_INDEX
 from quadgrasp_core.gripper import DEFAULT_GRIPPER, load_gripper
 from quadgrasp_core.objects import GraspableObject
 from quadgrasp_core.presentation import shapes

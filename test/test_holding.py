@@ -5,8 +5,7 @@ import math
 import numpy as np
 import pytest
 from quadgrasp_core.errors import ParameterError
-from quadgrasp_core.grasping import holding
-from quadgrasp_core.grasping import statics
+from quadgrasp_core.mechanics import holding, statics
 from scipy.spatial import ConvexHull
 
 MASS = 0.5

@@ -4,9 +4,10 @@ import numpy as np
 import pytest
 from quadgrasp_core.decomposition import decompose
 from quadgrasp_core.decomposition.surfaces import SurfaceType
+from quadgrasp_core.grasping.candidates.postures import near_cylinder_postures
+from quadgrasp_core.grasping.candidates.region_frames import local_ellipsoid_frame
+from quadgrasp_core.grasping.candidates.region_frames import near_cylinder_frame
 from quadgrasp_core.grasping.planner import plan_grasps
-from quadgrasp_core.grasping.postures import near_cylinder_postures
-from quadgrasp_core.grasping.region_frames import local_ellipsoid_frame, near_cylinder_frame
 from quadgrasp_core.gripper import DEFAULT_GRIPPER, load_gripper
 from quadgrasp_core.objects import GraspableObject
 import trimesh

@@ -8,11 +8,9 @@ import types
 
 import numpy as np
 import pytest
-from quadgrasp_core.end_effector import EndEffector
-from quadgrasp_core.end_effector import load_end_effector
+from quadgrasp_core.end_effector import EndEffector, load_end_effector
 from quadgrasp_core.errors import ParameterError
-from quadgrasp_core.gripper import GRIPPER_PRESETS
-from quadgrasp_core.gripper import load_gripper
+from quadgrasp_core.gripper import GRIPPER_PRESETS, load_gripper
 from quadgrasp_core.presentation import shapes
 from scipy.spatial.transform import Rotation
 
@@ -386,8 +384,8 @@ def test_feedback_comes_before_and_after_the_selection(ros):
 # ---- obstacles ----
 
 def test_obstacles_are_validated_hashable_and_reject_grasps():
-    from quadgrasp_core.grasping import planner
-    from quadgrasp_core.grasping import ranking
+    from quadgrasp_core.grasping.candidates import evaluate
+    from quadgrasp_core.grasping.selection import ranking
     from quadgrasp_core.grasping.params import PlanParams
     from quadgrasp_core.objects import GraspableObject
     from quadgrasp_core.scene import Obstacle, Scene
@@ -403,7 +401,7 @@ def test_obstacles_are_validated_hashable_and_reject_grasps():
         with pytest.raises(ParameterError, match='obstacle'):
             Scene.of(graspable, obstacles=bad)
     gripper = load_gripper('franka_hand')
-    evaluated = planner.evaluate_candidates(Scene.of(graspable), gripper)
+    evaluated = evaluate.evaluate_candidates(Scene.of(graspable), gripper)
     many = PlanParams(max_grasps=1000)
     free = ranking.select_grasps(evaluated, gripper, many)
     blocked = ranking.select_grasps(evaluated, gripper, many, scene=scene)

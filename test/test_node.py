@@ -15,6 +15,7 @@ import pytest
 from quadgrasp_core import decomposition as core_decomposition
 from quadgrasp_core.decomposition.meshes import mesh_digest
 from quadgrasp_core.grasping import planner as core_planner
+from quadgrasp_core.grasping.candidates import evaluate as candidate_stage
 from quadgrasp_core.grasping.params import PlanParams
 from quadgrasp_core.gripper import DEFAULT_GRIPPER
 from quadgrasp_core.gripper import load_gripper
@@ -369,7 +370,7 @@ def test_timeout_and_internal_error_keep_the_node_answering(harness, mesh, monke
     def broken(*args, **kwargs):
         raise RuntimeError('simulated failure inside the planner')
 
-    monkeypatch.setattr(core_planner, 'evaluate_candidates', broken)
+    monkeypatch.setattr(candidate_stage, 'evaluate_candidates', broken)
     failed = harness.call(plan_request(vertices * 1.005, faces))  # not planned before
     assert failed.result_code == R.RESULT_INTERNAL_ERROR
     assert 'simulated failure inside the planner' in failed.message

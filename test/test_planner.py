@@ -14,11 +14,13 @@ from quadgrasp_core.decomposition import decompose, Decomposition
 from quadgrasp_core.decomposition.meshes import clean_mesh
 from quadgrasp_core.decomposition.surfaces import Region, SurfaceType
 from quadgrasp_core.errors import MeshError, ParameterError, PlanningTimeout
-from quadgrasp_core.grasping.collision import ObjectGeometry
-from quadgrasp_core.grasping.planner import graspable_regions, plan_grasps, PlanParams
-from quadgrasp_core.grasping.planner import ranking_key
-from quadgrasp_core.grasping.rays import RayScene
+from quadgrasp_core.geometry.collision import ObjectGeometry
+from quadgrasp_core.geometry.rays import RayScene
+from quadgrasp_core.grasping.candidates.evaluate import graspable_regions
+from quadgrasp_core.grasping.params import PlanParams
+from quadgrasp_core.grasping.planner import plan_grasps
 from quadgrasp_core.grasping.rejections import COUNT_KEYS, success_message
+from quadgrasp_core.grasping.results import ranking_key
 from quadgrasp_core.grasping.results import TIMING_KEYS
 from quadgrasp_core.gripper import load_gripper
 from quadgrasp_core.objects import GraspableObject, torque_reference_and_scale

@@ -6,10 +6,10 @@ import math
 import numpy as np
 import pytest
 from quadgrasp_core.errors import ParameterError
-from quadgrasp_core.grasping import contact
-from quadgrasp_core.grasping.poses import evaluate_poses, PoseFlags, PoseOptions
+from quadgrasp_core.grasping.candidates.poses import evaluate_poses, PoseFlags, PoseOptions
 from quadgrasp_core.grasping.rejections import Rejection
 from quadgrasp_core.gripper import load_gripper
+from quadgrasp_core.mechanics import contact
 from quadgrasp_core.objects import GraspableObject
 from quadgrasp_core.presentation import shapes
 

@@ -6,7 +6,7 @@ import types
 import numpy as np
 import pytest
 from quadgrasp_core.decomposition.surfaces import SurfaceType
-from quadgrasp_core.grasping.postures import postures_for_region
+from quadgrasp_core.grasping.candidates.postures import postures_for_region
 from quadgrasp_core.gripper import load_gripper
 
 
@@ -150,7 +150,7 @@ def _mesh_of(vertices, faces):
 
 def test_flat_region_frame_of_a_box_face_and_of_cylinder_arcs():
     from quadgrasp_core.presentation import shapes
-    from quadgrasp_core.grasping.region_frames import flat_region_frame, patch_frame
+    from quadgrasp_core.grasping.candidates.region_frames import flat_region_frame, patch_frame
     mesh = _mesh_of(*shapes.box((0.05, 0.07, 0.1)))
     top = np.flatnonzero(mesh.face_normals[:, 2] > 0.99)
     region = types.SimpleNamespace(id=3, surface_type=SurfaceType.OTHER, face_indices=top)

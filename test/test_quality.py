@@ -6,8 +6,8 @@ import math
 import numpy as np
 import pytest
 from quadgrasp_core.errors import ParameterError
-from quadgrasp_core.grasping import contact, quality, wrenches
-from quadgrasp_core.grasping.rays import RayScene
+from quadgrasp_core.geometry.rays import RayScene
+from quadgrasp_core.mechanics import contact, quality, wrenches
 from scipy.optimize import minimize
 from scipy.spatial import ConvexHull
 import trimesh

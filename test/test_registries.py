@@ -9,16 +9,14 @@ from msg_adapters.services import fill_response
 import numpy as np
 import pytest
 from quadgrasp_core.decomposition.surfaces import SurfaceType
-from quadgrasp_core.grasping import posture_generators
+from quadgrasp_core.grasping.candidates import posture_generators
 from quadgrasp_core.grasping.metrics import Metric, METRICS
 from quadgrasp_core.grasping.params import PlanParams
 from quadgrasp_core.grasping.planner import plan_grasps
-from quadgrasp_core.grasping.rejections import Check, CHECKS, count_keys
-from quadgrasp_core.grasping.rejections import no_grasp_explanation
+from quadgrasp_core.grasping.rejections import Check, CHECKS, count_keys, no_grasp_explanation
 from quadgrasp_core.gripper import load_gripper
 from quadgrasp_core.objects import GraspableObject
-from quadgrasp_core.serving import plan_keys
-from quadgrasp_core.serving import records
+from quadgrasp_core.serving import plan_keys, records
 from quadgrasp_core.serving.database import DatabaseError, GraspDatabase
 from quadgrasp_core.serving.requests import Outcome, PlanOutcome
 from quadgrasp_interfaces.srv import PlanGrasps

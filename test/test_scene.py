@@ -6,11 +6,9 @@ import numpy as np
 import pytest
 from quadgrasp_core.errors import ParameterError
 from quadgrasp_core.grasping import approach
-from quadgrasp_core.grasping import ranking
-from quadgrasp_core.grasping import robustness
-from quadgrasp_core.grasping import weight
 from quadgrasp_core.grasping.params import PlanParams
 from quadgrasp_core.grasping.planner import plan_grasps
+from quadgrasp_core.grasping.selection import ranking, robustness, weight
 from quadgrasp_core.gripper import load_gripper
 from quadgrasp_core.objects import GraspableObject
 from quadgrasp_core.presentation import shapes

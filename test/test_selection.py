@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 from quadgrasp_core.errors import ParameterError
-from quadgrasp_core.grasping import selection
+from quadgrasp_core.grasping.selection import distinct
 from scipy.spatial.transform import Rotation
 
 HALF_TURN = np.diag([-1.0, -1.0, 1.0])
@@ -79,25 +79,25 @@ def test_orientation_distances_match_scipy():
                         a @ small.as_matrix()])
     a = np.concatenate([a, a])
     expected = [_angle(x, y) for x, y in zip(a, b)]
-    np.testing.assert_allclose(selection.orientation_distances(a, b), expected, atol=1e-9)
+    np.testing.assert_allclose(distinct.orientation_distances(a, b), expected, atol=1e-9)
     # Small angles keep their relative accuracy (chord formula, not arccos of the trace).
-    np.testing.assert_allclose(selection.orientation_distances(a[50:], b[50:]),
+    np.testing.assert_allclose(distinct.orientation_distances(a[50:], b[50:]),
                                small.magnitude(), rtol=1e-6)
-    symmetric = selection.orientation_distances(a, b, symmetric=True)
+    symmetric = distinct.orientation_distances(a, b, symmetric=True)
     expected = [min(_angle(x, y), _angle(x, y @ HALF_TURN)) for x, y in zip(a, b)]
     np.testing.assert_allclose(symmetric, expected, atol=1e-9)
     assert symmetric.max() <= math.pi
     # Turned half a turn about x: pi from both R and R H.
-    np.testing.assert_allclose(selection.orientation_distances(
+    np.testing.assert_allclose(distinct.orientation_distances(
         np.eye(3)[None], _rot('x', 180)[None], symmetric=True), [math.pi], atol=1e-7)
 
 
 def test_orientation_distance_of_known_rotations():
     a = np.stack([np.eye(3)] * 4)
     b = np.stack([_rot('z', 30), _rot('x', 90), HALF_TURN, _rot('z', 170)])
-    np.testing.assert_allclose(selection.orientation_distances(a, b),
+    np.testing.assert_allclose(distinct.orientation_distances(a, b),
                                np.radians([30, 90, 180, 170]), atol=1e-12)
-    np.testing.assert_allclose(selection.orientation_distances(a, b, symmetric=True),
+    np.testing.assert_allclose(distinct.orientation_distances(a, b, symmetric=True),
                                np.radians([30, 90, 0, 10]), atol=1e-7)
 
 
@@ -121,26 +121,26 @@ def _twin_set():
 
 def test_half_turn_twins_of_an_explicit_set():
     positions, rotations, widths = _twin_set()
-    kept = selection.half_turn_twins(positions, rotations, widths)
+    kept = distinct.half_turn_twins(positions, rotations, widths)
     assert kept.dtype == np.int64
     assert kept.tolist() == [0, 1, 3, 4, 5, 6]
     # Without widths the twin of another width is a twin too.
-    assert selection.half_turn_twins(positions, rotations).tolist() == [0, 1, 3, 4, 6]
+    assert distinct.half_turn_twins(positions, rotations).tolist() == [0, 1, 3, 4, 6]
     # Wider tolerances take the near twins in as well.
-    assert selection.half_turn_twins(positions, rotations, widths, position_tolerance=0.006,
-                                     angle_tolerance=math.radians(11),
-                                     width_tolerance=0.006).tolist() == [0, 1, 6]
+    assert distinct.half_turn_twins(positions, rotations, widths, position_tolerance=0.006,
+                                    angle_tolerance=math.radians(11),
+                                    width_tolerance=0.006).tolist() == [0, 1, 6]
 
 
 def test_half_turn_twins_keep_the_better_ranked_one():
     positions, rotations, widths = _twin_set()
     order = [2, 0]  # the twin ranked first stays
-    assert selection.half_turn_twins(positions[order], rotations[order],
-                                     widths[order]).tolist() == [0]
+    assert distinct.half_turn_twins(positions[order], rotations[order],
+                                    widths[order]).tolist() == [0]
     # A twin of a dropped twin is compared with the kept grasps only: 6 repeats A (kept).
     order = [0, 2, 6]
-    assert selection.half_turn_twins(positions[order], rotations[order],
-                                     widths[order]).tolist() == [0, 2]
+    assert distinct.half_turn_twins(positions[order], rotations[order],
+                                    widths[order]).tolist() == [0, 2]
 
 
 def test_half_turn_twins_match_a_loop_reference():
@@ -148,15 +148,15 @@ def test_half_turn_twins_match_a_loop_reference():
                                                      angle_jitter=2.0)
     for kwargs in ({}, {'position_tolerance': 0.004, 'angle_tolerance': math.radians(8)},
                    {'width_tolerance': 0.001}):
-        args = {'position_tolerance': selection.DEFAULT_TWIN_POSITION_TOLERANCE,
-                'angle_tolerance': selection.DEFAULT_TWIN_ANGLE_TOLERANCE,
-                'width_tolerance': selection.DEFAULT_TWIN_WIDTH_TOLERANCE, **kwargs}
+        args = {'position_tolerance': distinct.DEFAULT_TWIN_POSITION_TOLERANCE,
+                'angle_tolerance': distinct.DEFAULT_TWIN_ANGLE_TOLERANCE,
+                'width_tolerance': distinct.DEFAULT_TWIN_WIDTH_TOLERANCE, **kwargs}
         expected = _reference_twins(positions, rotations, widths, **args)
-        got = selection.half_turn_twins(positions, rotations, widths, **kwargs)
+        got = distinct.half_turn_twins(positions, rotations, widths, **kwargs)
         assert got.tolist() == expected
         assert 0 < len(expected) < len(positions)  # the set exercises both outcomes
         # Deterministic.
-        assert selection.half_turn_twins(positions, rotations, widths, **kwargs).tolist() == \
+        assert distinct.half_turn_twins(positions, rotations, widths, **kwargs).tolist() == \
             expected
 
 
@@ -168,39 +168,39 @@ def test_nms_of_a_hand_made_set():
     rotations = np.stack([np.eye(3), np.eye(3), np.eye(3), np.eye(3), _rot('z', 30),
                           HALF_TURN])
     # 1 is near 0, 3 near 2; 4 is near 0 but turned 30 deg; 5 is 0 turned half a turn.
-    kept = selection.non_maximum_suppression(positions, rotations)
+    kept = distinct.non_maximum_suppression(positions, rotations)
     assert kept.dtype == np.int64
     assert kept.tolist() == [0, 2, 4]
-    assert selection.non_maximum_suppression(positions, rotations,
-                                             symmetric=False).tolist() == [0, 2, 4, 5]
+    assert distinct.non_maximum_suppression(positions, rotations,
+                                            symmetric=False).tolist() == [0, 2, 4, 5]
     # A 31 deg angle threshold takes 4 in as well; a 2 mm distance keeps 1 and 3.
-    assert selection.non_maximum_suppression(positions, rotations,
-                                             min_angle=math.radians(31)).tolist() == [0, 2]
-    assert selection.non_maximum_suppression(positions, rotations,
-                                             min_distance=0.002).tolist() == [0, 1, 2, 3, 4]
+    assert distinct.non_maximum_suppression(positions, rotations,
+                                            min_angle=math.radians(31)).tolist() == [0, 2]
+    assert distinct.non_maximum_suppression(positions, rotations,
+                                            min_distance=0.002).tolist() == [0, 1, 2, 3, 4]
 
 
 def test_nms_is_greedy_a_suppressed_grasp_suppresses_nothing():
     positions = np.array([[0.0, 0, 0], [0.008, 0, 0], [0.016, 0, 0]])
     rotations = np.stack([np.eye(3)] * 3)
-    assert selection.non_maximum_suppression(positions, rotations).tolist() == [0, 2]
+    assert distinct.non_maximum_suppression(positions, rotations).tolist() == [0, 2]
     # The order decides: with the middle one ranked first, it suppresses both others.
     order = [1, 0, 2]
-    assert selection.non_maximum_suppression(positions[order],
-                                             rotations[order]).tolist() == [0]
+    assert distinct.non_maximum_suppression(positions[order],
+                                            rotations[order]).tolist() == [0]
 
 
 def test_nms_thresholds_are_inclusive():
     positions = np.array([[0.0, 0.0, 0.0], [0.01, 0.0, 0.0], [0.0, 0.0, 0.0]])
     rotations = np.stack([np.eye(3), np.eye(3), _rot('x', 15)])
-    assert selection.non_maximum_suppression(positions, rotations).tolist() == [0]
+    assert distinct.non_maximum_suppression(positions, rotations).tolist() == [0]
     # Zero thresholds suppress exact repeats only.
     positions = np.array([[0.3, -0.2, 0.1], [0.3, -0.2, 0.1], [0.3, -0.2, 0.1 + 1e-6]])
     rotations = np.stack([_rot('y', 20)] * 3)
-    assert selection.non_maximum_suppression(positions, rotations, 0.0, 0.0).tolist() == [0, 2]
+    assert distinct.non_maximum_suppression(positions, rotations, 0.0, 0.0).tolist() == [0, 2]
     # Infinite distance and a half-turn angle: one grasp per orientation class / everything.
-    assert selection.non_maximum_suppression(positions, rotations, math.inf,
-                                             math.pi).tolist() == [0]
+    assert distinct.non_maximum_suppression(positions, rotations, math.inf,
+                                            math.pi).tolist() == [0]
 
 
 @pytest.mark.parametrize('symmetric', [True, False])
@@ -209,8 +209,8 @@ def test_nms_matches_a_loop_reference(symmetric):
     for min_distance, min_angle in ((0.01, math.radians(15)), (0.006, math.radians(10)),
                                     (0.03, math.radians(40))):
         expected = _reference_nms(positions, rotations, min_distance, min_angle, symmetric)
-        got = selection.non_maximum_suppression(positions, rotations, min_distance, min_angle,
-                                                symmetric)
+        got = distinct.non_maximum_suppression(positions, rotations, min_distance, min_angle,
+                                               symmetric)
         assert got.tolist() == expected
         assert 0 < len(expected) < len(positions)
 
@@ -219,18 +219,18 @@ def test_block_boundaries_do_not_change_the_result(monkeypatch):
     positions, rotations, _ = _clustered_grasps(seed=4, bases=20, copies=5)
     twin_set = _clustered_grasps(seed=6, bases=20, copies=5, position_jitter=0.0007,
                                  angle_jitter=2.0)
-    nms = selection.non_maximum_suppression(positions, rotations).tolist()
-    twins = selection.half_turn_twins(*twin_set).tolist()
-    assert nms == _reference_nms(positions, rotations, selection.DEFAULT_NMS_DISTANCE,
-                                 selection.DEFAULT_NMS_ANGLE, True)
-    assert twins == _reference_twins(*twin_set, selection.DEFAULT_TWIN_POSITION_TOLERANCE,
-                                     selection.DEFAULT_TWIN_ANGLE_TOLERANCE,
-                                     selection.DEFAULT_TWIN_WIDTH_TOLERANCE)
+    nms = distinct.non_maximum_suppression(positions, rotations).tolist()
+    twins = distinct.half_turn_twins(*twin_set).tolist()
+    assert nms == _reference_nms(positions, rotations, distinct.DEFAULT_NMS_DISTANCE,
+                                 distinct.DEFAULT_NMS_ANGLE, True)
+    assert twins == _reference_twins(*twin_set, distinct.DEFAULT_TWIN_POSITION_TOLERANCE,
+                                     distinct.DEFAULT_TWIN_ANGLE_TOLERANCE,
+                                     distinct.DEFAULT_TWIN_WIDTH_TOLERANCE)
     assert len(nms) < 100 and len(twins) < 100
     for block in (1, 3, 7, 64):
-        monkeypatch.setattr(selection, '_BLOCK', block)
-        assert selection.non_maximum_suppression(positions, rotations).tolist() == nms
-        assert selection.half_turn_twins(*twin_set).tolist() == twins
+        monkeypatch.setattr(distinct, '_BLOCK', block)
+        assert distinct.non_maximum_suppression(positions, rotations).tolist() == nms
+        assert distinct.half_turn_twins(*twin_set).tolist() == twins
 
 
 def test_many_grasps_beyond_one_block():
@@ -238,7 +238,7 @@ def test_many_grasps_beyond_one_block():
     rng = np.random.default_rng(8)
     positions = rng.uniform(-0.02, 0.02, size=(600, 3))
     rotations = Rotation.random(600, random_state=8).as_matrix()
-    got = selection.non_maximum_suppression(positions, rotations, 0.01, math.radians(60))
+    got = distinct.non_maximum_suppression(positions, rotations, 0.01, math.radians(60))
     # Reference: loop over grasps, vectorised over the kept ones with scipy.
     kept = []
     for i in range(600):
@@ -258,8 +258,8 @@ def test_many_grasps_beyond_one_block():
 
 def test_empty_input():
     empty = (np.zeros((0, 3)), np.zeros((0, 3, 3)))
-    assert selection.non_maximum_suppression(*empty).tolist() == []
-    assert selection.half_turn_twins(*empty, np.zeros(0)).tolist() == []
+    assert distinct.non_maximum_suppression(*empty).tolist() == []
+    assert distinct.half_turn_twins(*empty, np.zeros(0)).tolist() == []
 
 
 @pytest.mark.parametrize('kwargs, match', [
@@ -271,8 +271,8 @@ def test_empty_input():
 ])
 def test_nms_rejects_bad_thresholds(kwargs, match):
     with pytest.raises(ParameterError, match=match):
-        selection.non_maximum_suppression(np.zeros((2, 3)), np.stack([np.eye(3)] * 2),
-                                          **kwargs)
+        distinct.non_maximum_suppression(np.zeros((2, 3)), np.stack([np.eye(3)] * 2),
+                                         **kwargs)
 
 
 @pytest.mark.parametrize('kwargs, match', [
@@ -285,21 +285,21 @@ def test_nms_rejects_bad_thresholds(kwargs, match):
 ])
 def test_twins_reject_bad_arguments(kwargs, match):
     with pytest.raises(ParameterError, match=match):
-        selection.half_turn_twins(np.zeros((2, 3)), np.stack([np.eye(3)] * 2), **kwargs)
+        distinct.half_turn_twins(np.zeros((2, 3)), np.stack([np.eye(3)] * 2), **kwargs)
 
 
 def test_bad_poses_are_rejected():
     rotations = np.stack([np.eye(3)] * 2)
     with pytest.raises(ParameterError, match='same number'):
-        selection.non_maximum_suppression(np.zeros((3, 3)), rotations)
+        distinct.non_maximum_suppression(np.zeros((3, 3)), rotations)
     with pytest.raises(ParameterError, match='positions'):
-        selection.non_maximum_suppression(np.zeros((2, 2)), rotations)
+        distinct.non_maximum_suppression(np.zeros((2, 2)), rotations)
     with pytest.raises(ParameterError, match='positions'):
-        selection.half_turn_twins(np.array([[0, 0, 0], [0, 0, math.nan]]), rotations)
+        distinct.half_turn_twins(np.array([[0, 0, 0], [0, 0, math.nan]]), rotations)
     with pytest.raises(ParameterError, match=r'rotations\[1\]'):
-        selection.non_maximum_suppression(np.zeros((2, 3)),
-                                          np.stack([np.eye(3), np.diag([1.0, 1.0, -1.0])]))
+        distinct.non_maximum_suppression(np.zeros((2, 3)),
+                                         np.stack([np.eye(3), np.diag([1.0, 1.0, -1.0])]))
     with pytest.raises(ParameterError, match='shape'):
-        selection.half_turn_twins(np.zeros((1, 3)), np.eye(3))
+        distinct.half_turn_twins(np.zeros((1, 3)), np.eye(3))
     with pytest.raises(ParameterError, match='shape'):
-        selection.orientation_distances(np.stack([np.eye(3)] * 2), np.eye(3)[None])
+        distinct.orientation_distances(np.stack([np.eye(3)] * 2), np.eye(3)[None])

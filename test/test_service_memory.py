@@ -65,7 +65,7 @@ def test_a_cached_failed_mesh_keeps_no_request_alive(service, settings):
 def test_a_timed_out_plan_keeps_no_postures_alive(service, settings):
     # A timed-out plan's future stayed in the plan cache with its PlanningTimeout, whose
     # traceback held the planner's frames: 10k postures of a 5k-face soup each time.
-    from quadgrasp_core.grasping.postures import Posture
+    from quadgrasp_core.grasping.candidates.postures import Posture
     rng = np.random.default_rng(5)
     soup = rng.normal(size=(6000, 3)) * 0.05, np.arange(6000).reshape(-1, 3)
     service.plan(_request(*soup, timeout=0.05), settings)  # its decomposition starts

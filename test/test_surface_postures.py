@@ -2,11 +2,10 @@
 
 import numpy as np
 import pytest
-from quadgrasp_core.grasping import postures
+from quadgrasp_core.grasping.candidates import postures
 from quadgrasp_core.grasping.params import PlanParams
 from quadgrasp_core.grasping.planner import plan_grasps
-from quadgrasp_core.gripper import gripper_rotation
-from quadgrasp_core.gripper import load_gripper
+from quadgrasp_core.gripper import gripper_rotation, load_gripper
 from quadgrasp_core.objects import GraspableObject
 from quadgrasp_core.presentation import shapes
 from quadgrasp_core.scene import lowest_support_plane, Scene

@@ -5,11 +5,12 @@ import math
 
 import numpy as np
 import pytest
-from quadgrasp_core.grasping import holding, robustness, weight
 from quadgrasp_core.grasping.params import PlanParams
 from quadgrasp_core.grasping.planner import plan_grasps
 from quadgrasp_core.grasping.rejections import no_grasp_explanation
+from quadgrasp_core.grasping.selection import robustness, weight
 from quadgrasp_core.gripper import load_gripper
+from quadgrasp_core.mechanics import holding
 from quadgrasp_core.objects import GraspableObject
 from quadgrasp_core.presentation import shapes
 from quadgrasp_core.scene import Scene

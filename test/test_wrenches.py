@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 from quadgrasp_core.errors import ParameterError
-from quadgrasp_core.grasping import wrenches
+from quadgrasp_core.mechanics import wrenches
 from scipy.spatial import ConvexHull
 
 POINTS = np.array([[0.01, -0.03, 0.002], [0.0, 0.03, -0.001]])

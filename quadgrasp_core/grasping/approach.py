@@ -18,8 +18,8 @@ from typing import NamedTuple
 
 import numpy as np
 from quadgrasp_core import tolerances
+from quadgrasp_core.arrays import one_rotation, per_grasp, poses, rotation_stack, scalar
 from quadgrasp_core.errors import ParameterError
-from quadgrasp_core.grasping.arrays import one_rotation, per_grasp, poses, rotation_stack, scalar
 from quadgrasp_core.vectors import check_finite, float_array, unit_vector3, vector3
 
 __all__ = ['DEFAULT_APPROACH_CONE', 'DEFAULT_PREGRASP_CLEARANCE', 'DEFAULT_STANDOFF',

@@ -15,8 +15,8 @@ import math
 import numpy as np
 from quadgrasp_core import tolerances
 from quadgrasp_core.decomposition.surfaces import SurfaceType
-from quadgrasp_core.grasping import quality as quality_module
 from quadgrasp_core.grasping.metrics import METRICS, stored_value
+from quadgrasp_core.mechanics import quality as quality_module
 from scipy.spatial.transform import Rotation
 
 #: Keys of ``PlanResult.timings`` (seconds).
@@ -176,7 +176,7 @@ class PlanResult:
         The prepared object planned on (``decomposition`` is its decomposition).
     scene : scene.Scene
         The scene planned in (``scene.graspable`` is ``graspable``): the candidates'
-        (``planner.evaluate_candidates``), then the one the grasps were selected for.
+        (``evaluate.evaluate_candidates``), then the one the grasps were selected for.
     graspable_regions : list of decomposition.surfaces.Region
         The regions postures were generated for, in id order (markers and pictures draw them).
     counts : dict of str to int

@@ -24,9 +24,9 @@ the pad faces), in the gripper frame:
 """
 
 import numpy as np
+from quadgrasp_core.arrays import per_grasp, poses, scalar
 from quadgrasp_core.errors import ParameterError
 from quadgrasp_core.grasping.approach import DEFAULT_PREGRASP_CLEARANCE, DEFAULT_STANDOFF
-from quadgrasp_core.grasping.arrays import per_grasp, poses, scalar
 from quadgrasp_core.scene import SupportPlane
 from quadgrasp_core.vectors import check_finite, float_array
 

@@ -85,7 +85,7 @@ class PlanRequest:
         outcome is ``TIMED_OUT`` with a message saying it was cancelled.
     on_candidates : callable or None
         ``on_candidates(evaluated, gripper)``, called once the candidates are evaluated and
-        before the selection (``evaluated``: the ``planner.evaluate_candidates`` result in the
+        before the selection (``evaluated``: the ``evaluate.evaluate_candidates`` result in the
         mesh frame, ``candidates`` best epsilon first, not yet checked against the request's
         support plane, approach cone, weight and obstacles); for progress feedback. What it
         raises is ignored.

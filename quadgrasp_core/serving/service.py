@@ -44,12 +44,12 @@ import time
 import traceback
 
 from quadgrasp_core.decomposition.meshes import mesh_digest
-from quadgrasp_core.errors import Deadline, deadline_scope, GripperError, MeshError
-from quadgrasp_core.errors import ParameterError, PlanningTimeout
-from quadgrasp_core.grasping import planner
-from quadgrasp_core.grasping import ranking
+from quadgrasp_core.errors import Deadline, deadline_scope, GripperError, MeshError, ParameterError
+from quadgrasp_core.errors import PlanningTimeout
+from quadgrasp_core.grasping.candidates import evaluate
 from quadgrasp_core.grasping.rejections import no_grasp_explanation, no_surface_explanation
 from quadgrasp_core.grasping.rejections import success_message
+from quadgrasp_core.grasping.selection import ranking
 from quadgrasp_core.objects import GraspableObject
 from quadgrasp_core.scene import Scene
 from quadgrasp_core.serving.caches import Caches, Entry, MeshSource, succeeded
@@ -439,8 +439,8 @@ class GraspService:
         # The same deadline on perf_counter's clock, for the checks inside the stages.
         end = time.perf_counter() + remaining
         with deadline_scope(Deadline(end, cancel, timeout)):
-            return planner.evaluate_candidates(scene, gripper, params=params,
-                                               timeout=remaining)
+            return evaluate.evaluate_candidates(scene, gripper, params=params,
+                                                timeout=remaining)
 
     def _wait_for(self, future, deadline, what, cancel=None):
         """Return a future's result (``workers.wait_result``, this service's shutdown flag)."""

@@ -16,10 +16,10 @@ import math
 import numpy as np
 from quadgrasp_core import tolerances
 from quadgrasp_core.errors import ParameterError
-from quadgrasp_core.grasping.contact.closed_forms import e_n_ciocarlie_from_area
-from quadgrasp_core.grasping.contact.closed_forms import e_n_ellipse_exact, e_n_rectangle
-from quadgrasp_core.grasping.contact.closed_forms import e_n_rectangle_uniform
-from quadgrasp_core.grasping.contact.patches import ContactPatch, pad_axes, pad_dimensions
+from quadgrasp_core.mechanics.contact.closed_forms import e_n_ciocarlie_from_area
+from quadgrasp_core.mechanics.contact.closed_forms import e_n_ellipse_exact, e_n_rectangle
+from quadgrasp_core.mechanics.contact.closed_forms import e_n_rectangle_uniform
+from quadgrasp_core.mechanics.contact.patches import ContactPatch, pad_axes, pad_dimensions
 from quadgrasp_core.vectors import positive, unit_vector3, vector3
 
 # Gauss-Legendre rule of the angular integration of clipped patches, per angular piece.

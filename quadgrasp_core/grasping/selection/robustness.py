@@ -17,9 +17,9 @@ import time
 
 import numpy as np
 from quadgrasp_core.errors import ParameterError, PlanningTimeout
-from quadgrasp_core.grasping import weight
 from quadgrasp_core.grasping.approach import standoff_of
-from quadgrasp_core.grasping.poses import evaluate_poses, PoseOptions
+from quadgrasp_core.grasping.candidates.poses import evaluate_poses, PoseOptions
+from quadgrasp_core.grasping.selection import weight
 from quadgrasp_core.scene import Scene
 from scipy.spatial.transform import Rotation
 

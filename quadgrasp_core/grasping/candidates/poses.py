@@ -19,9 +19,9 @@ import numpy as np
 from quadgrasp_core.decomposition.surfaces import principal_curvatures_at
 from quadgrasp_core.errors import check_deadline, ParameterError
 from quadgrasp_core.grasping import approach
-from quadgrasp_core.grasping.contact import DEFAULT_MESH_RESOLUTION
-from quadgrasp_core.grasping.pad_contacts import pose_contacts, PoseContacts
+from quadgrasp_core.grasping.candidates.pad_contacts import pose_contacts, PoseContacts
 from quadgrasp_core.grasping.rejections import Rejection
+from quadgrasp_core.mechanics.contact import DEFAULT_MESH_RESOLUTION
 
 # Resolution of the pad placement keys (``pad_key``), metres and unit vector components: far
 # below any geometric difference of two distinct placements, above the round-off of one

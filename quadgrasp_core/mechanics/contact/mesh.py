@@ -12,9 +12,9 @@ import math
 import numpy as np
 from quadgrasp_core import tolerances
 from quadgrasp_core.errors import in_batches, ParameterError
-from quadgrasp_core.grasping.contact.mesh_kernels import nb_integrate_pads, nb_pad_rays
-from quadgrasp_core.grasping.contact.patches import ContactPatch, pad_dimensions
-from quadgrasp_core.grasping.rays import RayScene
+from quadgrasp_core.geometry.rays import RayScene
+from quadgrasp_core.mechanics.contact.mesh_kernels import nb_integrate_pads, nb_pad_rays
+from quadgrasp_core.mechanics.contact.patches import ContactPatch, pad_dimensions
 from quadgrasp_core.vectors import positive
 
 #: Default number of pad cells (along the pad width, along the pad length) of ``mesh_patch``.

@@ -12,8 +12,8 @@ generators' ``surface_types``.
 import dataclasses
 
 from quadgrasp_core.decomposition.surfaces import SurfaceType
-from quadgrasp_core.grasping import postures
-from quadgrasp_core.grasping.region_frames import CylinderFrame
+from quadgrasp_core.grasping.candidates import postures
+from quadgrasp_core.grasping.candidates.region_frames import CylinderFrame
 from quadgrasp_core.registry import Registry
 
 __all__ = ['GENERATORS', 'GRASPABLE_TYPES', 'graspable_types', 'PostureGenerator',

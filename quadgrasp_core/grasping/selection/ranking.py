@@ -2,7 +2,7 @@
 The selection stage: from evaluated candidates to the grasps a robot can execute, ranked.
 
 ``select_grasps(evaluated, gripper, params, scene=None)`` takes the object-frame candidates
-of ``planner.evaluate_candidates`` and, for one request's scene (``evaluated.scene`` unless
+of ``evaluate.evaluate_candidates`` and, for one request's scene (``evaluated.scene`` unless
 another with the same target and support is given) and settings, all in the mesh frame:
 
 1. runs the checks of ``rejections.CHECKS`` in order, each counting the grasps it rejects
@@ -39,17 +39,15 @@ import time
 import numpy as np
 from quadgrasp_core import tolerances
 from quadgrasp_core.errors import check_deadline, ParameterError, PlanningTimeout
-from quadgrasp_core.grasping import holding
-from quadgrasp_core.grasping import robustness
-from quadgrasp_core.grasping import selection
-from quadgrasp_core.grasping import weight
 from quadgrasp_core.grasping.approach import approach_angles, path_collides, standoff_of
 from quadgrasp_core.grasping.metrics import metric_values, METRICS
 from quadgrasp_core.grasping.params import PlanParams
 from quadgrasp_core.grasping.rejections import Check, CHECKS, Rejection
 from quadgrasp_core.grasping.results import PlanResult
+from quadgrasp_core.grasping.selection import distinct, robustness, weight
 from quadgrasp_core.grasping.support import path_support_clearances
 from quadgrasp_core.gripper import Gripper
+from quadgrasp_core.mechanics import holding
 from quadgrasp_core.scene import Scene
 
 # The stage named by the deadline checks between the steps of ``select_grasps``.
@@ -180,7 +178,7 @@ def select_grasps(evaluated, gripper, params=None, timeout=None, scene=None):
     Parameters
     ----------
     evaluated : results.PlanResult
-        The result of ``planner.evaluate_candidates`` (its ``candidates``).
+        The result of ``evaluate.evaluate_candidates`` (its ``candidates``).
     gripper : gripper.Gripper
         The gripper the candidates were evaluated with.
     params : params.PlanParams, optional
@@ -254,11 +252,11 @@ def select_grasps(evaluated, gripper, params=None, timeout=None, scene=None):
     before = len(ranked)
     if ranked and not params.keep_twins:
         positions, rotations, widths = _poses(ranked)
-        ranked = [ranked[i] for i in selection.half_turn_twins(positions, rotations, widths)]
+        ranked = [ranked[i] for i in distinct.half_turn_twins(positions, rotations, widths)]
         check_deadline(end, STAGE)
     if ranked and params.min_separation > 0.0 and params.min_separation_angle > 0.0:
         positions, rotations, _ = _poses(ranked)
-        ranked = [ranked[i] for i in selection.non_maximum_suppression(
+        ranked = [ranked[i] for i in distinct.non_maximum_suppression(
             positions, rotations, params.min_separation, params.min_separation_angle,
             symmetric=not params.keep_twins)]
         check_deadline(end, STAGE)

@@ -47,10 +47,10 @@ import math
 
 import numpy as np
 from quadgrasp_core.errors import ParameterError
-from quadgrasp_core.grasping.limit_surface import DEFAULT_FRICTION_EDGES, friction_edges
-from quadgrasp_core.grasping.limit_surface import friction_polytope, polytope_inradius
-from quadgrasp_core.grasping.statics import AXIAL_LOAD_TOLERANCE, closed_form_intervals
-from quadgrasp_core.grasping.statics import INTERVAL_RELATIVE, lp_interval, tangent_frames
+from quadgrasp_core.mechanics.limit_surface import DEFAULT_FRICTION_EDGES, friction_edges
+from quadgrasp_core.mechanics.limit_surface import friction_polytope, polytope_inradius
+from quadgrasp_core.mechanics.statics import AXIAL_LOAD_TOLERANCE, closed_form_intervals
+from quadgrasp_core.mechanics.statics import INTERVAL_RELATIVE, lp_interval, tangent_frames
 from quadgrasp_core.vectors import unit_vector3
 
 __all__ = ['ANTIPARALLEL_TOLERANCE', 'AXIAL_LOAD_TOLERANCE', 'BatchHoldingResult',

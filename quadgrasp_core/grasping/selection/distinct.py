@@ -18,8 +18,8 @@ import math
 
 import numpy as np
 from quadgrasp_core import tolerances
+from quadgrasp_core.arrays import poses, rotation_stack
 from quadgrasp_core.errors import ParameterError
-from quadgrasp_core.grasping.arrays import poses, rotation_stack
 from quadgrasp_core.vectors import float_array
 
 __all__ = ['DEFAULT_NMS_ANGLE', 'DEFAULT_NMS_DISTANCE', 'DEFAULT_TWIN_ANGLE_TOLERANCE',

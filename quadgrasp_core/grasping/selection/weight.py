@@ -19,8 +19,8 @@ import dataclasses
 
 import numpy as np
 from quadgrasp_core.errors import in_batches, ParameterError
-from quadgrasp_core.grasping import holding
-from quadgrasp_core.grasping.contact.patches import e_n_field
+from quadgrasp_core.mechanics import holding
+from quadgrasp_core.mechanics.contact.patches import e_n_field
 
 #: Standard gravity, m/s^2.
 STANDARD_GRAVITY = holding.STANDARD_GRAVITY

@@ -53,7 +53,7 @@ import numba
 import numpy as np
 from quadgrasp_core import tolerances
 from quadgrasp_core.errors import in_batches, ParameterError
-from quadgrasp_core.grasping.rays import RayScene
+from quadgrasp_core.geometry.rays import RayScene
 
 # Rays per side of a pad (odd, so that the pad centre is one of them): 5 x 5 = 25 rays per pad.
 PAD_RAY_GRID = 5

@@ -35,14 +35,14 @@ Two ways to get a patch, both kept:
 """
 
 
-from quadgrasp_core.grasping.contact.analytic import analytic_patch
-from quadgrasp_core.grasping.contact.closed_forms import e_n_ciocarlie, e_n_ciocarlie_from_area
-from quadgrasp_core.grasping.contact.closed_forms import e_n_ellipse_approx, e_n_ellipse_exact
-from quadgrasp_core.grasping.contact.closed_forms import e_n_rectangle, e_n_rectangle_uniform
-from quadgrasp_core.grasping.contact.mesh import DEFAULT_MESH_RESOLUTION, DEFAULT_SEARCH_DISTANCE
-from quadgrasp_core.grasping.contact.mesh import MAX_MESH_CELLS, mesh_patch, MeshContact
-from quadgrasp_core.grasping.contact.mesh import PatchArrays
-from quadgrasp_core.grasping.contact.patches import ContactPatch
+from quadgrasp_core.mechanics.contact.analytic import analytic_patch
+from quadgrasp_core.mechanics.contact.closed_forms import e_n_ciocarlie, e_n_ciocarlie_from_area
+from quadgrasp_core.mechanics.contact.closed_forms import e_n_ellipse_approx, e_n_ellipse_exact
+from quadgrasp_core.mechanics.contact.closed_forms import e_n_rectangle, e_n_rectangle_uniform
+from quadgrasp_core.mechanics.contact.mesh import DEFAULT_MESH_RESOLUTION, DEFAULT_SEARCH_DISTANCE
+from quadgrasp_core.mechanics.contact.mesh import MAX_MESH_CELLS, mesh_patch, MeshContact
+from quadgrasp_core.mechanics.contact.mesh import PatchArrays
+from quadgrasp_core.mechanics.contact.patches import ContactPatch
 
 __all__ = [
     'ContactPatch', 'MeshContact', 'PatchArrays', 'analytic_patch', 'e_n_ciocarlie',

@@ -14,8 +14,8 @@ import math
 
 import numpy as np
 from quadgrasp_core.decomposition.surfaces import SurfaceType
-from quadgrasp_core.grasping.region_frames import CylinderFrame, region_axes
-from quadgrasp_core.grasping.region_frames import region_face_areas, region_vertices
+from quadgrasp_core.grasping.candidates.region_frames import CylinderFrame, region_axes
+from quadgrasp_core.grasping.candidates.region_frames import region_face_areas, region_vertices
 from quadgrasp_core.gripper import gripper_rotation
 
 #: Surface types with postures of their own quadric (``postures_for_region``).

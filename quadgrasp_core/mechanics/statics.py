@@ -39,7 +39,7 @@ import math
 import numba
 import numpy as np
 from quadgrasp_core.errors import ParameterError
-from quadgrasp_core.grasping.limit_surface import friction_polytope
+from quadgrasp_core.mechanics.limit_surface import friction_polytope
 from scipy.optimize import linprog
 
 __all__ = ['AXIAL_LOAD_TOLERANCE', 'INTERVAL_RELATIVE', 'closed_form_intervals', 'lp_interval',

@@ -14,9 +14,9 @@ are requested, convex one-sheet hyperboloids that the gripper's pad sees as cyli
 
 from quadgrasp_core.decomposition.surfaces import SurfaceType
 from quadgrasp_core.errors import check_deadline
-from quadgrasp_core.grasping.posture_generators import graspable_types
-from quadgrasp_core.grasping.region_frames import local_ellipsoid_frame, near_cylinder_frame
-from quadgrasp_core.grasping.region_frames import patch_frame
+from quadgrasp_core.grasping.candidates.posture_generators import graspable_types
+from quadgrasp_core.grasping.candidates.region_frames import local_ellipsoid_frame
+from quadgrasp_core.grasping.candidates.region_frames import near_cylinder_frame, patch_frame
 
 # Regions between two deadline checks while selecting the graspable regions.
 CHECK_EVERY = 64

@@ -15,9 +15,9 @@ import math
 import numpy as np
 from quadgrasp_core.decomposition.surfaces import principal_curvatures_at, SurfaceType
 from quadgrasp_core.errors import check_deadline, ParameterError
-from quadgrasp_core.grasping.contact import analytic_patch
-from quadgrasp_core.grasping.contact.patches import e_n_field, usable_pairs
-from quadgrasp_core.grasping.posture_generators import GRASPABLE_TYPES
+from quadgrasp_core.grasping.candidates.posture_generators import GRASPABLE_TYPES
+from quadgrasp_core.mechanics.contact import analytic_patch
+from quadgrasp_core.mechanics.contact.patches import e_n_field, usable_pairs
 
 
 @dataclasses.dataclass(frozen=True, eq=False)

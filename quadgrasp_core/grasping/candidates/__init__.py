@@ -1,0 +1,1 @@
+"""The object-frame candidate stage: graspable regions, postures, one pose evaluation, scores."""

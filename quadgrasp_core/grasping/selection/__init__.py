@@ -1,0 +1,1 @@
+"""The request-frame selection stage: checks of the scene, weight, ranking, distinct grasps."""

@@ -1,0 +1,1 @@
+"""Contact and grasp mechanics: pad contact patches, wrench spaces, epsilon, holding forces."""
