@@ -1,4 +1,4 @@
-"""A ranking metric, a selection check and a posture generator registered here show in a plan."""
+"""A metric, a selection check, a pose check and a posture generator registered here, in plans."""
 
 import json
 import math
@@ -10,12 +10,15 @@ import numpy as np
 import pytest
 from quadgrasp_core.decomposition.surfaces import SurfaceType
 from quadgrasp_core.grasping.candidates import posture_generators
+from quadgrasp_core.grasping.candidates.evaluate import evaluate_candidates
 from quadgrasp_core.grasping.metrics import Metric, METRICS
 from quadgrasp_core.grasping.params import PlanParams
 from quadgrasp_core.grasping.planner import plan_grasps
 from quadgrasp_core.grasping.rejections import Check, CHECKS, count_keys, no_grasp_explanation
+from quadgrasp_core.grasping.rejections import POSE_CHECKS, PoseCheck
 from quadgrasp_core.gripper import load_gripper
 from quadgrasp_core.objects import GraspableObject
+from quadgrasp_core.scene import Scene
 from quadgrasp_core.serving import plan_keys, records
 from quadgrasp_core.serving.database import DatabaseError, GraspDatabase
 from quadgrasp_core.serving.requests import Outcome, PlanOutcome
@@ -227,3 +230,45 @@ def test_a_registered_posture_generator_adds_its_postures_after_the_built_ins(pl
 def _posture_key(posture):
     return (posture.surface_id, posture.index, tuple(np.asarray(posture.position).tolist()),
             tuple(np.asarray(posture.rotation).ravel().tolist()))
+
+
+# ---- a candidate-stage (pose) check registered here
+
+NARROW_KEY = 'rejected_narrow'
+# The test pose check rejects closed poses whose touch width is below this, metres.
+NARROW = 0.03
+
+
+def _narrow(poses, i):
+    """Reject a pose whose pads touch less than NARROW apart (the test pose check)."""
+    return NARROW_KEY if float(poses.closed.width[i]) < NARROW else None
+
+
+def test_a_registered_pose_check_counts_and_removes_its_candidates():
+    mesh = load_mesh(OBJECT)
+    graspable = GraspableObject.from_mesh(mesh.vertices, mesh.faces, name=OBJECT)
+    gripper = load_gripper('robotiq_2f85')
+    scene = Scene.of(graspable)
+    before = evaluate_candidates(scene, gripper)
+    narrow = [c for c in before.candidates if c.opening_width < NARROW]
+    assert narrow, 'the bottle needs candidates narrower than the test threshold'
+    POSE_CHECKS.register('narrow', PoseCheck(NARROW_KEY, _narrow, 'the pads touch too close'))
+    try:
+        assert NARROW_KEY in count_keys()
+        after = evaluate_candidates(scene, gripper)
+    finally:
+        POSE_CHECKS.unregister('narrow')
+    assert NARROW_KEY not in count_keys()
+    assert all(c.opening_width >= NARROW for c in after.candidates)
+
+    def keys(grasps):
+        return [(g.surface_id, g.candidate_index) for g in grasps]
+    # The wide candidates are untouched (same keys, same order); the narrow ones it rejected
+    # (it runs after the built-in pose checks, before the quality).
+    assert keys(after.candidates) == keys(c for c in before.candidates
+                                          if c.opening_width >= NARROW)
+    assert after.counts[NARROW_KEY] >= len(narrow)
+    for c in narrow:
+        assert after.verdicts[(c.surface_id, c.candidate_index)] == NARROW_KEY
+    rejected = sum(v for k, v in after.counts.items() if k.startswith('rejected_'))
+    assert rejected + after.counts['feasible'] == after.counts['candidates_generated']

@@ -3,8 +3,9 @@ Why a candidate grasp was rejected: the one list behind counts, service fields a
 
 ``Rejection`` names every built-in reason (in the order of the .srv); its values are the keys
 of ``PlanResult.counts`` and the ``rejected_*`` counters of ``PlanGrasps.srv`` and the CLI's
-JSON (a test checks the .srv against it). ``CHECKS`` is the ordered registry of the selection
-stage's checks (``Check``); a registered check may name a new count key, which then appears in
+JSON (a test checks the .srv against it). ``POSE_CHECKS`` (``PoseCheck``) and ``CHECKS``
+(``Check``) are the ordered registries of the candidate and the selection stage's checks; a
+registered check may name a new count key, which then appears in
 ``count_keys()``, the counts and the verdicts. The explanations of an empty plan are shared by
 the node's response message and the CLI; ``success_message`` is the message of a plan with
 grasps (planned now or read from the grasp database).
@@ -108,9 +109,13 @@ class Check:
     description: str = ''
     hint: str = ''
 
+    # Whether the count key may be '' (a check that returns built-in ``Rejection`` values).
+    EMPTY_KEY = False
+
     def __post_init__(self):
         """Check the key and the function."""
-        if not isinstance(self.key, str) or not self.key.startswith('rejected_'):
+        if not isinstance(self.key, str) or not (self.key.startswith('rejected_') or (
+                self.EMPTY_KEY and self.key == '')):
             raise ParameterError(f"a check's count key must start with 'rejected_', got "
                                  f'{self.key!r}')
         if not callable(self.run):
@@ -121,11 +126,34 @@ class Check:
 CHECKS = Registry('selection check')
 
 
+@dataclasses.dataclass(frozen=True)
+class PoseCheck(Check):
+    """
+    One check of the candidate stage (object frame), registered in ``POSE_CHECKS``.
+
+    The fields of ``Check``, with ``run(poses, i) -> Rejection, count key or None`` on the
+    closed pads of pose ``i`` (``poses``: ``candidates.poses.PoseView``; None passes it on) and
+    ``key`` '' for a check that returns only built-in ``Rejection`` values.
+    """
+
+    EMPTY_KEY = True
+
+
+#: The candidate stage's checks of one closed pose, in order: the first that rejects a pose
+#: gives its count (``candidates.poses`` registers the built-ins).
+POSE_CHECKS = Registry('pose check')
+
+
+def reason_key(reason):
+    """Return the count key of a rejection: a ``Rejection``'s value, or a check's own key."""
+    return reason.value if isinstance(reason, Rejection) else str(reason)
+
+
 def reason_keys():
     """Return the count keys of every rejection: the ``Rejection`` values, then new ones."""
     built_in = tuple(reason.value for reason in Rejection)
-    return built_in + tuple(dict.fromkeys(
-        CHECKS[name].key for name in CHECKS if CHECKS[name].key not in built_in))
+    keys = [POSE_CHECKS[name].key for name in POSE_CHECKS] + [CHECKS[name].key for name in CHECKS]
+    return built_in + tuple(dict.fromkeys(key for key in keys if key and key not in built_in))
 
 
 def count_keys():
@@ -148,7 +176,8 @@ def _hint(key):
     try:
         return _HINTS[Rejection(key)]
     except ValueError:
-        return next((CHECKS[name].hint for name in CHECKS if CHECKS[name].key == key), '')
+        checks = [CHECKS[name] for name in CHECKS] + [POSE_CHECKS[name] for name in POSE_CHECKS]
+        return next((check.hint for check in checks if check.key == key), '')
 
 
 def success_message(n_grasps, counts, warning=''):

@@ -24,7 +24,7 @@ from quadgrasp_core.grasping.candidates.postures import surface_points, surface_
 from quadgrasp_core.grasping.candidates.postures import surface_thickness
 from quadgrasp_core.grasping.candidates.regions import CHECK_EVERY, graspable_frames
 from quadgrasp_core.grasping.params import PlanParams
-from quadgrasp_core.grasping.rejections import empty_counts, Rejection
+from quadgrasp_core.grasping.rejections import empty_counts, reason_key, Rejection
 from quadgrasp_core.grasping.results import Grasp, PlanResult, ranking_key, TIMING_KEYS
 from quadgrasp_core.gripper import DEFAULT_GRIPPER, Gripper, load_gripper
 from quadgrasp_core.mechanics import quality as quality_module
@@ -106,8 +106,9 @@ def evaluate_candidates(scene, gripper, params=None, timeout=None):
     check_deadline(deadline, 'posture generation')
 
     def reject(posture, reason):
-        counts[reason.value] += 1
-        verdicts[(posture.surface_id, posture.index)] = reason.value
+        key = reason_key(reason)
+        counts[key] += 1
+        verdicts[(posture.surface_id, posture.index)] = key
 
     scored = []
     evaluated = evaluate_poses(

@@ -20,7 +20,7 @@ from quadgrasp_core.decomposition.surfaces import principal_curvatures_at
 from quadgrasp_core.errors import check_deadline, ParameterError
 from quadgrasp_core.grasping import approach
 from quadgrasp_core.grasping.candidates.pad_contacts import pose_contacts, PoseContacts
-from quadgrasp_core.grasping.rejections import Rejection
+from quadgrasp_core.grasping.rejections import POSE_CHECKS, PoseCheck, Rejection
 from quadgrasp_core.mechanics.contact import DEFAULT_MESH_RESOLUTION
 
 # Resolution of the pad placement keys (``pad_key``), metres and unit vector components: far
@@ -270,7 +270,7 @@ class PoseEvaluation:
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
-class _Poses:
+class PoseView:
     """What the per-pose checks read (one call of ``evaluate_poses``)."""
 
     graspable: object
@@ -381,8 +381,11 @@ def _path(poses, i):
     return None
 
 
-#: The per-pose checks in order; the first that returns a ``Rejection`` rejects the pose.
-POSE_CHECKS = [_off_surface, _opening, _stroke, _off_target, _curvature, _collision, _path]
+# The built-in pose checks, in the order they run (``rejections.POSE_CHECKS``).
+for _name, _run in (('off_surface', _off_surface), ('opening', _opening), ('stroke', _stroke),
+                    ('off_target', _off_target), ('curvature', _curvature),
+                    ('collision', _collision), ('path', _path)):
+    POSE_CHECKS.register(_name, PoseCheck('', _run, _run.__doc__.strip().split('\n')[0]))
 
 
 def path_implied(gripper, width):
@@ -448,8 +451,8 @@ def evaluate_poses(graspable, gripper, positions, rotations, *, flags=None, opti
     check_deadline(deadline, 'closing the pads on the mesh')
     closed = ClosedPads.scattered(arrays, rows, n, positions)
     frames = PadFrames.of(closed, rotations)
-    poses = _Poses(graspable, gripper, options, flags, closed, frames, rotations,
-                   np.asarray(graspable.face_labels, dtype=np.int64), [''] * n)
+    poses = PoseView(graspable, gripper, options, flags, closed, frames, rotations,
+                     np.asarray(graspable.face_labels, dtype=np.int64), [''] * n)
     rejections = [Rejection.OPENING] * n
     for i in rows.tolist():
         check_deadline(deadline, 'collision checking')
@@ -464,8 +467,8 @@ def evaluate_poses(graspable, gripper, positions, rotations, *, flags=None, opti
 
 def _first_rejection(poses, i):
     """Return the ``Rejection`` of pose ``i``'s first failing check, or None."""
-    for check in POSE_CHECKS:
-        reason = check(poses, i)
+    for name in POSE_CHECKS:
+        reason = POSE_CHECKS[name].run(poses, i)
         if reason is not None:
             return reason
     return None
