@@ -1,60 +1,14 @@
 """
-Hierarchical face clustering after Garland, Willmott and Heckbert (2001), with quadrics.
+Hierarchical face clustering (Garland, Willmott and Heckbert 2001) with plane and quadric fits.
 
-Every face starts as a cluster. The dual graph joins clusters that share an edge; each dual
-edge carries the cost of merging its two clusters. The edge of least cost is contracted and
-so on until the least cost exceeds a ceiling. Every merge is recorded in a
-:class:`MergeTree`, so the clustering can be cut at any tolerance up to the ceiling without
-running it again.
-
-Order. With ``lazy=False`` every edge of a merged cluster is re-costed at once: Garland's
-exact greedy order. On smooth uniform meshes one cluster then grows with hundreds of
-neighbours and the re-costing is O(n^1.5) (420 solves per face on a 37k-face duck of two
-ellipsoids, 28 s). With ``lazy=True`` (the default) an edge is re-costed only when it reaches
-the top of the heap and merged only if its fresh cost is still the least; since a stale cost
-can overestimate (a small cluster's plane cost drops once it is big enough for a quadric),
-every stale cost is refreshed whenever the least cost passes one of a ladder of levels (the
-tolerance times powers of SWEEP_FACTOR), so no merge cheaper than the tolerance is left
-behind when the clustering passes it. The lazy order makes 0.4-2.5 solves per face and gives
-the same partition as the exact order on the box, sphere, elliptic tube, capsule, bottle and
-duck test objects; on noisy scans about as many regions, not the same ones
-(ycb_master_chef_can 15 against 14, duck_pybullet 19 against 20, ycb_apple 17 against 21),
-at 2.5-3 times fewer solves; on a torus (no quadric) 4 regions against 2, all within the
-tolerance.
-
-Cost of merging clusters A and B. Let F be the best fit of A u B: the Taubin quadric when
-it is not a pair of planes, else the least-squares plane (a pair of planes would join the
-two sides of a crease into one "surface", which the paper rejects). The cost is the larger
-of the mean squared distances of A and of B to F (both in the normalised frame of the whole
-object, unit bounding-box diagonal; see :mod:`decomposition.fitting`). The mean over the
-union alone would let a large cluster swallow a small one that does not fit (the union's
-mean barely moves); the larger of the two parts' means does not, and the union's mean never
-exceeds it. The plane and quadric costs are compared and the smaller taken, so planar
-clusters stay planes. The plane-pair test is made in the union's own frame (centred, unit
-RMS radius): in the object's frame rounding makes the exact plane pair of a small cluster
-read as a proper quadric, which let clusters leak across creases.
-
-Thin plates. Both sides of a thin plate (a scissors blade, a sheet) with its rounded rim
-are fitted within the tolerance by one flat ellipsoid or hyperboloid, which is a plane pair in
-effect: the pads of a gripper would see one surface where there are two opposed faces. When
-the faces' area-weighted normals are given, two clusters are never merged when their union's
-normals lie mostly along one line and a part of its area faces each way (``_opposed_sides``).
-A sphere (normals spread evenly) and a cylinder (for any sector, the area facing backwards
-is none) grow as before; a flat ellipsoid (a lens or a pill) is split into its two faces.
-
-Two exact shortcuts skip the 9x9 solve: merges of fewer than three faces (two triangles
-always lie exactly on the pair of their planes, which is rejected), and, when
-``plane_skip`` > 0, unions whose plane error is below it (there the quadric can lower the
-cost by at most ``plane_skip``, far below any tolerance).
-
-The loop is compiled with numba (``cache=True``): a 9x9 solve by inverse iteration
-(:func:`decomposition.fitting.nb_taubin_smallest`) warm-started from the eigenvector of the
-larger cluster, an indexed binary heap of dual edges, and incidence lists that are spliced
-on each merge.
-
-Deadline: ``greedy_clustering(..., deadline=...)`` reads the clock (``time.perf_counter``, in
-numba's object mode) every ``DEADLINE_TICKS`` merge-cost evaluations and heap steps, and
-raises ``PlanningTimeout`` when the deadline has passed: about 1 ms of work between checks.
+``greedy_clustering`` contracts the dual edge of least merge cost until the cost exceeds a
+ceiling and records every merge in a :class:`MergeTree`, which can be cut at any tolerance up
+to the ceiling. A merge costs the larger of the two parts' mean squared distances to the
+union's best fit (quadric unless a plane pair, else plane; normalised object frame). Unions
+whose normals face two opposite ways (thin plates) are never merged. The loop is a numba
+kernel; it checks ``deadline`` every ``DEADLINE_TICKS`` steps and raises ``PlanningTimeout``.
+Merge order, costs, shortcuts and measurements: ``docs/decomposition.md``, "Hierarchical face
+clustering".
 """
 
 import dataclasses

@@ -1,22 +1,11 @@
 """
 Taubin quadric fitting with Halir's reduction (Eq. 2-10) and plane fitting, from moments.
 
-A region is summarised by its 35 moments (see :mod:`decomposition.moments`). The Taubin fit
-minimises ``a^T M a`` subject to ``a^T V a = 1``; its smallest generalized eigenvalue is the
-fit error, which to first order is the area-weighted mean squared distance of the region to
-the quadric (a length squared in the frame of the moments). Eliminating the constant term
-(Eq. 9) leaves the 9x9 pencil of Eq. 10, ``(M~ - m2 m2^T / m3) a~ = lambda V~ a~``.
-
-``V~`` is singular on planar regions, so the pencil is solved from the other side: ``M~'``
-(regularised, always positive definite) is factorised and the largest eigenvalue ``1/lambda``
-of ``V~`` relative to it is found. Solutions that are a pair of planes (the 4x4 quadric matrix
-has rank <= 2, e.g. the two planes of an L-shaped region) are rejected, as the paper asks.
-
-The plane fit error is the area-weighted mean squared distance to the best plane. It is never
-smaller than the Taubin error (a plane is a quadric), and both are in the same units, so
-clustering can compare them directly.
-
-The numba kernels here (prefix ``nb_``) are shared with :mod:`decomposition.clustering`.
+Both fit errors are area-weighted mean squared distances in the frame of the 35 moments, so
+clustering compares them directly; fits that are a pair of planes are rejected. The numba
+kernels (prefix ``nb_``) are shared with :mod:`decomposition.clustering`; the Python API
+(``plane_fit``, ``taubin_fit``, ...) is the reference. Derivation: ``docs/decomposition.md``,
+"Quadric and plane fits".
 """
 
 import dataclasses
@@ -478,17 +467,10 @@ def nb_plane_pair_measure_local(a, g, s):
 
 def plane_fit(moments):
     """
-    Return the least-squares plane of a region from its 35 moments.
+    Return the least-squares ``PlaneFit`` of a region from its 35 moments.
 
-    Parameters
-    ----------
-    moments
-        (35,) float64, region moments (:mod:`quadgrasp_core.decomposition.moments`)
-
-    Returns
-    -------
-    PlaneFit, in the frame of the moments.
-
+    ``moments`` is (35,) float64 (:mod:`quadgrasp_core.decomposition.moments`); the fit is in
+    their frame.
     """
     mom = np.asarray(moments, dtype=np.float64)
     if mom.shape != (N_MOMENTS,):
@@ -510,18 +492,9 @@ def plane_fit(moments):
 
 def plane_pair_measure(coefficients):
     """
-    Return how far a quadric is from a pair of planes (0 for a pair or a double plane).
+    Return ``||adj(Q)||_F / ||Q||_F^3`` of a quadric's 4x4 matrix Q: 0 for plane pairs.
 
-    Parameters
-    ----------
-    coefficients
-        (10,) float64, quadric ``[x2, y2, z2, xy, yz, zx, x, y, z, 1]``
-
-    Returns
-    -------
-    float, ``||adj(Q)||_F / ||Q||_F^3`` of the 4x4 symmetric matrix Q of the quadric; scale
-    invariant in the coefficients (but not in the coordinate frame).
-
+    ``coefficients`` is (10,) float64, ``[x2, y2, z2, xy, yz, zx, x, y, z, 1]``.
     """
     a = np.asarray(coefficients, dtype=np.float64).reshape(10)
     return float(nb_plane_pair_measure(a))
@@ -530,9 +503,6 @@ def plane_pair_measure(coefficients):
 def taubin_fit(moments, plane_pair_threshold=tolerances.PLANE_PAIR_ADJUGATE):
     """
     Return the Taubin quadric fit of a region from its 35 moments (Eq. 2-10).
-
-    Solves the reduced 9x9 pencil of Eq. 10 completely (LAPACK) and returns the solution of
-    smallest eigenvalue that is not a pair of planes.
 
     Parameters
     ----------
@@ -543,8 +513,7 @@ def taubin_fit(moments, plane_pair_threshold=tolerances.PLANE_PAIR_ADJUGATE):
 
     Returns
     -------
-    QuadricFit, in the frame of the moments. ``error`` is inf when every solution is a pair
-    of planes (a region of at most two planes).
+    QuadricFit, in the frame of the moments; ``error`` inf when every solution is a plane pair.
 
     """
     big_m, big_v = taubin_matrices(moments)
@@ -591,9 +560,9 @@ def quadric_to_world(coefficients, origin, scale):
     coefficients
         (10,) float64, quadric in the frame ``x' = (x - origin) / scale``
     origin
-        (3,) float64, metres
+        (3,) float64, m
     scale
-        Float, metres
+        float, m
 
     Returns
     -------

@@ -1,51 +1,13 @@
 """
 Closing the pads on the mesh, and python-fcl collision checks of fingers and palm.
 
-``ObjectGeometry`` answers the pad-closing and box queries of one mesh; its rays go through the
-object's ray scene (``grasping.rays.RayScene``), shared with the mesh contact model.
-
-Pad closing (``close_pads``): each pad is a rectangle ``pad_width`` (x) by ``pad_length`` (z);
-a grid of ``PAD_RAY_GRID`` x ``PAD_RAY_GRID`` rays over it, cast along the closing axis from
-outside the object towards the grasp centre, finds where the pad first touches the mesh (the
-ray with the least distance). That fixes the touch width (distance between the pad faces when
-both just touch) and the grasp centre along the closing axis, so non-symmetric contacts are
-handled. The centre ray tells which face, hence which region, the pad centre lands on.
-
-Collision model (``collides``), in the gripper frame at the touch width ``w``, with the
-fingers moving in from the fully open position:
-
-- finger at -y: box x in [-finger_width/2, finger_width/2], z in [palm_z, fingertip_z],
-  y in [-(max_opening/2 + finger_thickness), -(w/2 + clearance)]: the finger body and the
-  volume it sweeps while closing from ``max_opening`` to ``w``. ``clearance`` (the planner
-  uses the indentation depth) leaves out the soft layer of the pad, so the intended pad
-  contact, pressed ``indentation_depth`` into the surface, does not count as collision;
-  anything protruding further towards the finger does. The finger at +y is the mirror image.
-- palm: box ``palm_depth`` (x) by ``palm_width`` (y), from the palm face z = palm_z back to
-  palm_z - palm_thickness - approach_length: the palm and the corridor it travels along +z
-  to get there from outside the object (``approach_length`` = the mesh's bounding-box
-  diagonal by default), so postures that put the palm inside a concavity or behind a handle
-  collide.
-
-Box queries (``box_collides``) run python-fcl against only the triangles that can meet the
-box: an exact cull in the box's frame first drops every triangle whose three corners lie
-beyond the same face plane of the box (such a triangle cannot meet it) and answers at once
-when a mesh vertex lies inside the box (its triangles meet it); fcl then decides on the
-remaining triangles, which straddle the box's slabs near its edges. Same answers as fcl against
-the whole mesh, without building the BVH of a 16k-face scan (about 50 ms) for a few dozen
-boxes.
-
-The cull does not look at every vertex and face either. ``ObjectGeometry`` sorts the faces once
-along a Morton (Z-order) curve of their bounding boxes' centres and cuts the sorted list into
-chunks of ``CULL_CHUNK_FACES`` faces, and the chunks into groups of ``CULL_GROUP_CHUNKS``; each
-chunk and group keeps the axis-aligned bounding box of its faces' vertices (vectorised, about
-2 ms for 16k faces). A box query projects a group's bounds on each box axis: when they lie beyond
-one face plane of the box (with a round-off margin), every vertex of the group has that outcode
-bit and every one of its faces would be culled, so the group is skipped; when they lie inside
-all of the box's slabs, its vertices are inside the box and the query answers True; otherwise
-its chunks are tested the same way, and only the faces of straddling chunks get their vertex
-outcodes (computed once per vertex and query, with the brute-force cull's arithmetic). The
-triangles left for fcl are the very set of the brute-force cull, in ascending order, so fcl
-builds the same BVH and gives the same answer (``_box_cull`` has the argument).
+``ObjectGeometry`` answers the queries of one mesh, its rays cast through the object's
+``geometry.rays.RayScene``: ``close_pads`` finds where each pad (a grid of rays) first touches
+the mesh, fixing the touch width, the grasp centre along the closing axis and the region under
+each pad centre; ``collides`` checks the fingers (with the volume swept while closing, the
+pads' soft layer left out) and the palm (with its approach corridor) at the grasp pose;
+``box_collides`` answers one box exactly as fcl against the whole mesh would, after a
+hierarchical cull. Model and cull: ``docs/collision.md``.
 """
 
 import fcl

@@ -1,45 +1,13 @@
 """
 Does a two-finger soft-contact grasp hold the object's weight: the minimum grip force.
 
-Model (``docs/holding.md`` has the derivations). Contact i of a parallel gripper has a point
-p_i, an inward unit normal n_i, a torsional eccentricity e_i and the friction coefficient mu.
-It applies a normal force f_i n_i, a tangential force T_i (perpendicular to n_i) and a torsional
-moment tau_i about n_i, inside the elliptic soft-finger limit surface::
-
-    |T_i|^2 + tau_i^2 / e_i^2 <= mu^2 f_i^2
-
-The load is the weight w (N) acting at the centre of mass c along a unit gravity direction g:
-the wrench (w g, 0) about c. The grasp holds it at grip force f when some contact forces within
-the limit surfaces balance it (rigid-body statics)::
-
-    sum_i (f_i n_i + T_i) + w g = 0
-    sum_i ((p_i - c) x (f_i n_i + T_i) + tau_i n_i) = 0
-
-Normal forces: ``coupled=False`` (the default) is the brief's model, both pads squeeze with the
-same force, f_1 = f_2 = f. With opposed normals (n_2 = -n_1) the normal forces then cancel
-along the closing axis and the tangential forces have no component along it, so a load with a
-component along the closing axis cannot be held at any force (the result is inf): friction
-cannot help there. ``coupled=True`` models a gripper whose fingers are mechanically coupled
-(rack and pinion, linkage, belt): the actuator sets the mean f = (f_1 + f_2) / 2 and the
-mechanism takes the difference, f_1 - f_2 = -w g . n_1 (each >= 0), so an axial load is held by
-unequal normal forces.
-
-Linearisation (``limit_surface``). The unit ball of the admissible ``(T . t1, T . t2, tau / e)
-/ (mu f)`` is replaced by an inscribed polytope Q (``friction_polytope``), so the force is
-conservative (>= the elliptic answer) and at most the elliptic answer at friction ``rho mu``,
-``rho = polytope_inradius(n_edges)`` (0.8629 for 8 edges).
-
-Reduction (``statics``). With opposed normals the statics reduce to a linear program in the
-grip force and the split of the torsion between the contacts, solved exactly by
-Fourier-Motzkin elimination (the fast path, ``method='closed_form'``); the holding set of f is
-an interval [f_min, f_max].
-
-Contacts whose normals are not opposed (|n_1 + n_2| > ``ANTIPARALLEL_TOLERANCE``) are solved by
-the reference LP (``method='lp'``, ``scipy.optimize.linprog`` with HiGHS, about a millisecond
-per gravity direction). Note that two soft contacts with non-parallel normals have only five
-independent friction wrenches: with equal normal forces the grip force is then generally fixed
-by the load (a single holding value, f_min = f_max), a property of rigid-body statics worth
-avoiding by passing the pads' normals (the closing axis) for a parallel gripper.
+``min_grip_force`` / ``min_grip_force_batch`` check the contacts (points, inward normals,
+torsional eccentricities, friction) and the load (weight at the centre of mass over gravity
+directions) and return the least grip force that holds every direction within the
+linearised soft-finger limit surface (``limit_surface``; conservative), inf when none does.
+Equal normal forces by default, ``coupled=True`` for mechanically coupled fingers. Opposed
+normals use the exact closed form of ``statics`` (``method='closed_form'``), others the
+reference LP (``method='lp'``). Model, bounds and reduction: ``docs/holding.md``.
 """
 
 import dataclasses

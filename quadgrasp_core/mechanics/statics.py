@@ -3,35 +3,11 @@ The statics of a two-finger soft-contact grasp: the interval of grip forces that
 
 The model and its notation are those of ``holding`` (which checks the inputs and reduces over
 gravity directions); the limit surface is the polytope Q of ``limit_surface``. Both solvers
-return, per grasp and gravity direction, the least and the largest holding grip force
-(inf, inf: none holds).
-
-Reduction (the fast path, ``method='closed_form'``). With opposed normals n_2 = -n_1 = -n the
-statics split: the force along n fixes f_1 - f_2 (0 or -w g . n, see ``holding``), the force in the
-tangent plane and the torque perpendicular to n are four equations in the four tangential
-unknowns T_1, T_2 and give them in closed form, affine in f::
-
-    L = n . (p_2 - p_1) > 0                 (the grasp width)
-    delta = (p_1 - p_2) + L n               (offset of the points, perpendicular to n)
-    T_2 = -n x ((p_1 - c) x W_t - m_d) / L + f delta / L,    T_1 = -W_t - T_2
-
-with W_t the tangential part of the load and m_d = (f_1 - f) (p_1 + p_2 - 2 c) x n the torque of
-the unequal normal forces. The torque about n fixes only the sum of the two torsions,
-tau_1 - tau_2 = M_0 = n . ((p_1 - c) x W_t + delta x T_2(0)), independent of f (the
-squeeze's own torque has no component along n). One unknown is left, the split alpha of M_0
-between the contacts: the grasp holds at f iff some alpha puts both contacts inside f_i mu Q,
-a linear program in the two variables (f, alpha). It is solved exactly by Fourier-Motzkin
-elimination of alpha: every pair of facet inequalities with opposite alpha coefficients gives a
-bound on f. The holding set of f is an interval [f_min, f_max] (a ray meets a convex set in a
-segment); f_max is inf unless the points are so far offset (|delta| / L above the friction
-available) that the squeeze itself tips the object, and then too high a force loses the grasp.
-The tangential terms are formed with numpy; the rows, their pairs and the bounds by a numba
-kernel (``_nb_intervals``), grasp by grasp and direction by direction without the (b, s, rows)
-temporaries: about 12 us per grasp for 7 directions at 8 edges (531 rows each).
-
-Contacts whose normals are not opposed (``holding.ANTIPARALLEL_TOLERANCE``) are solved by the
-reference LP (``lp_interval``: ``scipy.optimize.linprog`` with HiGHS over the vertices of Q as
-generators, one gravity direction at a time, about a millisecond each).
+return, per grasp and gravity direction, the least and the largest holding grip force (inf,
+inf: none holds): ``closed_form_intervals`` for opposed normals (exact Fourier-Motzkin
+elimination, numba kernel ``_nb_intervals``), ``lp_interval`` the reference LP (HiGHS) for
+any normals. Derivation and cost: ``docs/holding.md``, "Reduction of the opposed-normal case
+to a two-variable LP".
 """
 
 import math

@@ -1,40 +1,13 @@
 """
 ``GraspService``: prepared objects and plans cached for many requests, on worker threads.
 
-The node (``quadgrasp_ros.grasp_planner``) hands every request to ``GraspService.plan`` and
-every topic mesh to ``GraspService.receive_mesh``; nothing here knows ROS.
-
-Caches (``serving.caches``, keyed by content): prepared objects by ``(source digest,
-decomposition parameters)`` (a decomposition runs once per mesh, in the background; a request
-that arrives while it runs waits for the same future; ``object_id`` names are aliases of a
-mesh; the last topic mesh is kept too), and the evaluated candidates by ``(object key, gripper,
-candidate parameters, support plane)``: a request that differs only in ``mesh_pose``, header,
-approach, gravity, mass, obstacles or ranking metric reuses them and runs only the selection
-stage (``ranking.select_grasps``) on its ``scene.Scene``, its context brought into the mesh
-frame (``serving.context``); the response adapter applies the mesh pose. A failed future stays
-cached without the frames of its error (``workers.detached``), and a request re-raises a copy
-of the error (``workers.fresh_copy``), never the cached one.
-
-Failures never raise out of ``plan``: every outcome carries an ``Outcome`` code and a message
-saying what was wrong and what to change.
-
-Load (a burst of expensive requests must not lock cheap ones out):
-
-- A plan runs under its request's deadline (``errors.deadline_scope``): the ray casts, contact
-  patches and clustering inside it check it between batches, so a timed-out plan frees its
-  thread within about 10 ms of the deadline. A request that gives up waiting (deadline,
-  shutdown) cancels its job: still queued, it never starts; running, it stops at its next
-  check (unless another request waits for the same plan).
-- The planning queue is bounded (``PLANNING_QUEUE`` jobs waiting for a thread); a request that
-  finds it full is answered ``Outcome.BUSY`` at once, with a retry hint, instead of waiting.
-- Cheap requests need no planning thread: a cached plan is only selected from, on the
-  request's own thread. A plan on an object with at most ``QUICK_REGIONS`` regions (any real
-  object; a triangle soup has one region per face) goes to the ``QUICK_THREADS`` quick planner
-  when every planning thread is taken, so it never waits behind a burst of expensive ones.
-- Decompositions are bounded by ``max_mesh_faces`` and run on their own threads (cheap
-  requests on cached objects never wait for them); a finished one stays cached even when its
-  request has timed out, so a retry finds it. Their queue is bounded too
-  (``DECOMPOSITION_QUEUE``; topic meshes are always queued).
+The node hands every request to ``GraspService.plan`` and every topic mesh to
+``GraspService.receive_mesh``; nothing here knows ROS. Objects and evaluated candidates are
+cached by content (``serving.caches``), so a request that changes only the pose, context,
+obstacles or metric runs only the selection stage. ``plan`` never raises: every outcome carries
+an ``Outcome`` code and a message. Plans run under their request's deadline on bounded queues
+(``Outcome.BUSY`` when full); cheap requests never wait behind expensive ones. Caches and load
+rules: ``docs/serving.md``.
 """
 
 import concurrent.futures

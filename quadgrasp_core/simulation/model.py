@@ -1,59 +1,14 @@
 """
 The MuJoCo model of the physics check: a free object and a driven parallel gripper.
 
-World frame = the mesh frame of the object. Bodies:
-
-- ``object``: a free body whose frame is the mesh frame (at the identity at the start), the
-  caller's mass, centre of mass and inertia, collision geoms = the convex pieces of
-  ``convex.py`` (group 3, hidden in pictures) and the full mesh as a visual-only geom (group 1).
-- ``carriage``: placed at the grasp position with the world's orientation; three slide joints
-  along world x, y, z followed by three hinge joints about world x, y, z (intrinsic XYZ
-  angles) through its origin, each driven by a position actuator (stiff PD, armature), so
-  the hand follows a prescribed trajectory while contact forces act on it physically.
-- ``hand`` (child of the carriage, at the grasp orientation = gripper frame): the palm box;
-  two ``finger_minus`` / ``finger_plus`` bodies on slide joints along the gripper's y.
-
-Gripper geometry (gripper frame): each finger is a box ``finger_width`` (x) by
-``finger_thickness`` (y, pad included) by ``finger_depth`` (z, from the palm face at
-z = pad_length/2 - finger_depth to the fingertip at z = pad_length/2); the pad is a flat
-ellipsoid with semi-axes ``pad_width/2``, ``pad_height``, ``pad_length/2`` centred on the
-finger's inner face, its apex (the pad face at first touch) at y = -+opening/2. A flat
-ellipsoid rather than a box: a box pad on a flat face gives MuJoCo contacts at the corners
-of the overlap, whose lever arms add a torsional resistance that depends on where the
-corners fall; the ellipsoid touches a face at its centre, so a pad is one soft-finger
-contact (normal, two sliding, one torsional and two rolling friction directions, condim 6)
-exactly as the planner's contact model assumes. The ellipsoid's rim recedes from the finger's
-inner face, so an object touching only the lower part of the pad (a low object lying on the
-table, grasped with the pads' lower edges) or a concave surface (the inside of a ring, whose
-sag across the pad exceeds the pad's height) touches the finger box's inner face instead.
-The planner's finger model has the soft layer (``indentation_depth``) over that whole face
-along the pad's length, so the protocol counts such a contact (on the inner face, within
-``finger_width`` x ``pad_length`` of the pad centre) as the pad's touch. It gets the box's
-sliding friction and no torsional friction (conservative). The palm box ``palm_depth`` (x) by
-``palm_width`` (y) by ``palm_thickness`` (z) lies behind the palm face. Collision filtering
-(contype/conaffinity) lets gripper geoms touch only the object.
-
-Finger actuation: the two finger joints are coupled by an equality constraint (equal
-displacements, as the linkage of a real parallel gripper keeps the fingers symmetric, so the
-object cannot slide along the closing axis with both fingers), and a velocity actuator per
-finger (gain ``finger_kv``) commanded to close at ``closing_speed`` with its force clamped
-to +-grip force: a free finger closes at that speed, a finger stopped by the object presses
-with exactly the grip force (``kv * speed`` is at least twice the largest grip force).
-
-Soft pads (``pad_contact_parameters``): MuJoCo's contact is a spring-damper in constraint
-space. With a constant impedance d (solimp = [d, d, ...]) and solref = (tc, zeta) the
-reference acceleration is ``-k d r`` with ``k = 1 / (d tc zeta)^2`` and the regulariser is
-``R = (1 - d) / d * A``, A being MuJoCo's approximation of the contact's inverse effective
-mass (the sum of the two bodies' translational ``body_invweight0``: 1/m for the free object,
-the direction-averaged inverse mass of a finger, which moves with the heavy hand along x and
-z). In equilibrium the normal force is ``f = k d r / R``, i.e. a stiffness
-``K = 1 / ((1 - d) tc^2 zeta^2 A)``. The pad stiffness is the Winkler modulus times the pad
-area, ``K = pad_stiffness * pad_width * pad_length`` (the force per metre of penetration of a
-pad pressed flat onto a face), which gives tc. Limits: the mapping holds for the normal
-direction of a contact in line with the centre of mass (a lever arm lowers the true effective
-mass, not A, so the static stiffness stays K but the dynamics differ); a curved surface
-touching part of the pad is as stiff as a flat one (MuJoCo has no patch area); and tc is kept
->= 2 timesteps for stability, which caps K for light objects (reported in the warnings).
+World frame = the mesh frame of the object. The object is a free body (the caller's mass
+properties, collision geoms = the convex pieces of ``convex.py``); the hand rides a carriage
+of six position-driven joints, so it follows a prescribed trajectory while contact forces act
+on it; the two fingers slide along the gripper's y, coupled by an equality constraint, each
+closed by a velocity actuator whose force is clamped to the grip force. Pads are flat
+ellipsoids (one soft-finger contact, condim 6) whose MuJoCo stiffness is set from the Winkler
+pad stiffness (``pad_contact_parameters``). Bodies, geometry, soft-pad mapping and its limits:
+``docs/simulation.md``, "The model".
 """
 
 import ctypes.util

@@ -1,31 +1,12 @@
 """
 The trial protocol of the physics check: approach, close, lift, hold, shake, measure.
 
-One trial (``run_trial``), all times in simulated seconds, the parameters in ``Protocol``:
-
-1. Pre-grasp: the hand at the grasp pose backed off by ``standoff`` along the gripper's -z,
-   the fingers open at ``opening_width + 2 * clearance`` (``'over_stroke'`` when that exceeds
-   ``max_opening``; or at ``max_opening`` with ``pre_grasp_opening='max'``), gravity off,
-   the object at rest in its mesh frame. A gripper that already intersects the object here
-   fails with ``'collision_at_start'``.
-2. Approach along +z to the grasp pose in ``standoff / approach_speed`` (minimum-jerk profile).
-3. Close: both fingers driven at the closing speed with their force clamped to the grip force,
-   until both have been still (< 1 mm/s) for ``settle_time`` (at most ``close_timeout``).
-4. Gravity on along ``gravity`` (a unit vector or one of ``'-x' '+x' '-y' '+y' '-z' '+z'``, the
-   six directions of the dataset protocols; default ``'-z'`` = world -z of the mesh frame),
-   settle, then lift by ``lift_height`` against gravity in ``lift_time``.
-5. Hold still for ``hold_time``.
-6. Shake for ``shake_cycles`` at ``shake_frequency``: a translation of ``shake_amplitude``
-   along the gravity axis and, at the same time, a rotation of ``shake_angle`` about the
-   horizontal axis closest to the gripper's closing axis (the axis the pads' torsional
-   friction resists), both sinusoidal (defaults 25 mm and 5 deg at 2 Hz: peak accelerations of
-   about 0.4 g and 14 rad/s^2). Then settle and measure.
-
-Success is judged relative to the hand (``results.py``). Pose noise: trial 0 runs the grasp as
-given; every further trial adds a position offset with per-axis standard deviation
-``position_noise`` and a rotation vector with per-axis standard deviation ``angle_noise`` (mesh
-frame), drawn from ``numpy.random.default_rng(seed)`` in trial order, so a fixed seed gives
-identical results (MuJoCo is deterministic on one thread).
+``run_trial`` runs one trial with the parameters of ``Protocol`` (simulated seconds, SI
+units): pre-grasp at ``standoff``, approach, close at the grip force, gravity on and lift,
+hold, shake, measure; success is judged relative to the hand (``results.py``). Trial 0 runs
+the grasp as given, later trials add seeded pose noise (``numpy.random.default_rng(seed)`` in
+trial order), so a fixed seed gives identical results. Steps, defaults and failure codes:
+``docs/simulation.md``, "The protocol" and "Success and failure".
 """
 
 import dataclasses
