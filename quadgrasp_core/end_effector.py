@@ -1,31 +1,15 @@
 """
 The end effector as MoveIt sees it: parent link, TCP transform and finger joints of a preset.
 
-The planner's gripper frame (``gripper.py``: origin midway between the pad centres, +z
-approach, +y closing) is the tool centre point (TCP). A robot plans for the end effector's
-*parent link* (the wrist or hand base link named in the SRDF), and moves the fingers by joint
-positions. ``EndEffector`` holds what links the two, per gripper preset:
-
-- ``parent_link``: name of the link whose pose ``moveit_msgs/Grasp.grasp_pose`` gives;
-- ``tcp_translation`` (3,) m and ``tcp_quaternion`` (4,) ``(x, y, z, w)``: the pose of the
-  gripper frame in the parent link (``p_parent = R_tcp @ p_gripper + t_tcp``), i.e. the origin
-  of a URDF joint from the parent link to a TCP link. Called ``tcp_to_parent`` in the preset
-  files and node parameters because it maps TCP coordinates into parent-link coordinates;
-- ``finger_joints``: joint names, with a linear map per joint from the opening width ``w`` (m,
-  between the pad faces) to the joint position: ``position = offset + scale * w`` (m or rad);
-- ``assumed``: the values no published source gives (shown in the docs and the log).
-
-Presets store it under ``end_effector:`` in ``config/grippers/<name>.yaml``::
-
-    end_effector:
-      parent_link: panda_hand
-      tcp_to_parent: {translation: [0.0, 0.0, 0.1034], quaternion: [0.0, 0.0, 0.0, 1.0]}
-      finger_joints: [panda_finger_joint1, panda_finger_joint2]
-      joint_offsets: [0.0, 0.0]
-      joint_scales: [0.5, 0.5]
-      assumed: []
-
-No ROS here (``msg_adapters.moveit`` builds the messages).
+``EndEffector`` links the planner's gripper frame (the tool centre point, ``gripper.py``) to
+what a robot plans for: ``parent_link`` (whose pose ``moveit_msgs/Grasp.grasp_pose`` gives),
+``tcp_translation`` (3,) m and ``tcp_quaternion`` (4,) ``(x, y, z, w)``, the pose of the TCP in
+the parent link (``p_parent = R_tcp @ p_gripper + t_tcp``; ``tcp_to_parent`` in preset files and
+node parameters), ``finger_joints`` with ``position = offset + scale * w`` per joint (w the
+opening between the pad faces, m; position m or rad), and ``assumed`` (values no published
+source gives). Presets store it under ``end_effector:`` in ``config/grippers/<name>.yaml``. No
+ROS here (``msg_adapters.moveit`` builds the messages). Frames and presets: ``docs/moveit.md``,
+"Frames" and "End effectors of the presets".
 """
 
 import dataclasses

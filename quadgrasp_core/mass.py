@@ -1,26 +1,10 @@
 """
 Mass properties of a triangle mesh: volume, mass, centre of mass and inertia tensor.
 
-For a closed, consistently outward-oriented triangle mesh the integrals are exact (up to
-rounding): every face ``(a, b, c)`` spans a signed tetrahedron with the origin, of signed volume
-``det / 6`` with ``det = a . (b x c)``, and the volume integrals of 1, x and x x^T over the solid
-are the sums over those tetrahedra of::
-
-    V_f = det / 6
-    S_f = det / 24 (a + b + c)
-    C_f = det / 120 (a a^T + b b^T + c c^T + s s^T),    s = a + b + c
-
-(the second-moment formula of a tetrahedron with one vertex at the origin). The coordinates are
-first centred on the mean vertex, so that these sums do not cancel catastrophically for an
-object far from the origin. The inertia about the centre of mass is
-``rho (trace(C) I - C)`` with C the second moment about the centre of mass (parallel axis
-theorem: ``C_com = C - V g g^T``, g the centroid).
-
-An open mesh (an edge not shared by exactly two faces) or an inconsistently oriented one has no
-inside: its properties are then those of the convex hull of its vertices
-(``scipy.spatial.ConvexHull``), and ``MassProperties.warning`` says so. The hull over-estimates
-the volume of a concave object and moves its centre of mass: a caller that knows the mass
-should pass ``mass=``.
+``mass_properties`` integrates a closed, consistently outward-oriented mesh exactly (signed
+tetrahedra from the mean vertex); an open or inconsistently oriented mesh has no inside, so its
+convex hull is integrated instead and ``MassProperties.warning`` says so (pass ``mass=`` when
+the mass is known). Formulas: ``docs/holding.md``, "Mass properties".
 """
 
 import dataclasses

@@ -1,37 +1,13 @@
 """
 The ``quadgrasp batch`` subcommand: plan many objects with several grippers into a database.
 
-::
-
-    quadgrasp batch INPUT... --out DB [--gripper G]... [--list FILE] [--workers N]
-                    [--backend pool|ray] [--address ADDR] [--retry-failed] [--top N]
-                    [--scale S] [--min-quality Q] [--timeout T] [--support-plane P|lowest]
-                    [--approach X,Y,Z] [--max-approach-angle RAD] [--density KG_M3]
-                    [--grip-force N] [--metric M] [--export FILE.parquet]
-
-INPUT is a mesh file, a folder (searched recursively for ``MESH_SUFFIXES``), a built-in object
-name, or ``@FILE``: a list file of such inputs, one per line (``#`` comments, blank lines
-skipped, relative paths relative to the list file); ``--list FILE`` is the same. Every
-(object, gripper) pair is planned with the core (``GraspableObject.from_mesh``, then
-``plan_grasps``) and stored in the SQLite file DB (``quadgrasp_core.serving.database``; schema
-in ``docs/batch.md``), one transaction per record, by this process only: workers return
-records. A pair already stored for the same content hash, gripper and settings is skipped;
-a pair that failed (unreadable mesh, intake error, timeout) is recorded in ``failures`` and
-skipped on a rerun while its file is unchanged, unless ``--retry-failed``.
-
-Backends: ``--workers 1`` plans in this process; ``--workers N`` (default: all cores) on a
-process pool (forkserver), one job per object (decomposed once for all its grippers);
-``--backend ray`` one Ray task per object (decomposed once for all its grippers, as in the
-pool) on a local Ray (``--workers`` CPUs) or the cluster at ``--address``, whose nodes must
-have quadgrasp installed.
-
-``--export FILE.parquet`` writes, after the batch (or alone, without INPUT), every grasp the
-database holds as one Parquet row with its object, gripper and settings columns
-(``GraspDatabase.export_parquet``; needs pyarrow).
-
-Exit status: 0 every pair stored; 3 some pair failed (see the summary and the ``failures``
-table); 1 an error before any work (one line on stderr); 130 interrupted (the database holds
-the records written so far; the same command finishes the rest).
+``quadgrasp batch INPUT... --out DB [--gripper G]... [--workers N] [--backend pool|ray] ...``
+plans every (object, gripper) pair with the core and stores it in the SQLite grasp database
+(``quadgrasp_core.serving.database``), one transaction per record, written by this process
+only (workers return records); stored pairs and unchanged failures are skipped on a rerun.
+``--export FILE.parquet`` writes every stored grasp as a Parquet row. Exit status: 0 all
+stored, 3 some pair failed, 1 an error before any work, 130 interrupted. Inputs, backends,
+resuming and schema: ``docs/batch.md``.
 """
 
 import math

@@ -1,29 +1,14 @@
 """
-The node's MoveIt interfaces: the ``GraspPlanning`` action and service (docs/moveit.md).
+The node's MoveIt interfaces: the ``GraspPlanning`` action and service.
 
-Offered by ``attach`` when ``moveit_msgs`` and ``grasping_msgs`` are importable (a log line
-says which are missing otherwise):
-
-- action ``grasp_planning`` (``grasping_msgs/action/GraspPlanning``, parameter
-  ``moveit.action_name``): the goal's ``Object`` (meshes and/or solid primitives with their
-  poses, in ``object.header.frame_id``) is planned on; feedback carries the grasps found so far
-  (twice: the evaluated candidates before the selection, then the final grasps, before the
-  result); a cancel request stops the goal's planning (``PlanRequest.cancel``) and ends it as
-  canceled within about ``CANCEL_POLL`` seconds plus one planner check (the object's
-  decomposition keeps running on its worker and is cached for the next goal); the result holds
-  the ``moveit_msgs/Grasp`` list, best first.
-  grasping_msgs' result has no error field: a failed goal is aborted with an empty list and
-  the reason in the node's log.
-- service ``plan_moveit_grasps`` (``moveit_msgs/srv/GraspPlanning``, parameter
-  ``moveit.service_name``): ``target`` is a ``moveit_msgs/CollisionObject`` (meshes and
-  primitives posed by ``target.pose``); ``movable_obstacles`` (CollisionObjects in the
-  target's frame) become meshes in the target's mesh frame (``PlanRequest.obstacles``), which
-  no gripper part may touch at the grasp or along its approach; ``error_code``
-  (``moveit_msgs/MoveItErrorCodes``, with ``message``) tells the outcome.
-
-Both build a ``serving.requests.PlanRequest`` (``msg_adapters.moveit.plan_request``) and call
-the same ``GraspService.plan`` as ``PlanGrasps``, with the node's current settings; the grasps
-become messages with the settings' end effector (``msg_adapters.moveit.grasp_msgs``).
+``attach`` offers, when ``moveit_msgs`` and ``grasping_msgs`` are importable (a log line says
+which are missing otherwise), the action ``grasp_planning`` (``grasping_msgs``; feedback twice,
+cancel stops the goal's planning, a failed goal is aborted with an empty list) and the service
+``plan_moveit_grasps`` (``moveit_msgs``; ``movable_obstacles`` become scene obstacles,
+``error_code`` tells the outcome). Both build a ``PlanRequest``
+(``msg_adapters.moveit.plan_request``), call the same ``GraspService.plan`` as ``PlanGrasps``
+with the node's settings, and return ``moveit_msgs/Grasp`` for the settings' end effector.
+Frames, fields, failures and cancel timing: ``docs/moveit.md``.
 """
 
 import dataclasses

@@ -46,8 +46,8 @@ class ObjectGeometry:
 
     Parameters
     ----------
-    scene : grasping.rays.RayScene
-        The object's ray scene (shared with ``grasping.contact.mesh.MeshContact``); its
+    scene : geometry.rays.RayScene
+        The object's ray scene (shared with ``mechanics.contact.mesh.MeshContact``); its
         arrays are the mesh the boxes are checked against.
 
     """
@@ -55,7 +55,7 @@ class ObjectGeometry:
     def __init__(self, scene):
         if not isinstance(scene, RayScene):
             raise ParameterError(
-                f'ObjectGeometry needs a grasping.rays.RayScene, got {type(scene).__name__}; '
+                f'ObjectGeometry needs a geometry.rays.RayScene, got {type(scene).__name__}; '
                 'build one with RayScene(vertices, faces)')
         self.scene = scene
         self.vertices = scene.vertices
@@ -84,7 +84,7 @@ class ObjectGeometry:
         rotations : (n, 3, 3) float64
             Columns gripper x, y, z in the mesh frame.
         deadline : float or object with ``check(stage)``, optional
-            Checked between batches of rays (``grasping.rays``); None: the thread's ambient
+            Checked between batches of rays (``geometry.rays``); None: the thread's ambient
             deadline, if any. Raises ``PlanningTimeout`` when it passes.
         skip_unusable : bool
             False (default): every ray of every pad is cast. True: the two pad centre rays of

@@ -1,28 +1,14 @@
 """
 Grasp quality metrics over linearised contact wrench sets (Ferrari and Canny, 1992).
 
-Every metric has the same signature ``metric(wrenches, contact_slices) -> float``:
-
-- ``wrenches : (w, 6) float64``: the stacked wrench sets of all contacts at unit normal force
-  (``wrenches.soft_finger_wrenches``), torques already divided by the torque scale;
-- ``contact_slices``: one ``slice`` (or integer index array) of rows per contact
-  (``wrenches.contact_slices``).
-
-The Ferrari-Canny epsilon is the radius of the largest origin-centred ball inside the grasp
-wrench space (GWS), i.e. the smallest distance from the origin to a facet of its convex hull:
-
-- ``epsilon_l1``: GWS = hull of the union of the contact wrench sets (total normal force 1),
-- ``epsilon_linf``: GWS = hull of the Minkowski sum of the contact sets, each with the origin
-  added (each normal force anywhere in [0, 1]); computed through its polar (see the function).
-
-Measured on these machines (2 shared cores), two contacts of ten wrenches each: L1 about
-0.6 ms (joggled hull with exact re-fit of the nearest facets; the exact hull: about 1.2 ms),
-L-infinity about 5-10 ms (the explicit Minkowski-sum hull it replaces: 30-65 ms).
-
-Both are 0.0 when the grasp is not force closure: the origin is not strictly inside the hull
-(by more than ``tolerances.QUALITY_INSIDE_TOLERANCE``), or the wrenches do not span all six
-dimensions (qhull finds the hull degenerate). Hulls are computed by qhull
-(``scipy.spatial.ConvexHull``).
+Every metric is ``metric(wrenches, contact_slices) -> float``: ``wrenches`` (w, 6) float64 the
+stacked wrench sets of all contacts at unit normal force (``wrenches.soft_finger_wrenches``,
+torques divided by the torque scale), ``contact_slices`` one ``slice`` (or index array) of rows
+per contact (``wrenches.contact_slices``). ``epsilon_l1`` (hull of the union) and
+``epsilon_linf`` (hull of the Minkowski sum) are the distance from the origin to the nearest
+facet of the grasp wrench space, 0.0 when not force closure or not 6-D (qhull).
+``metric_by_name`` looks one up. Definitions and cost: ``docs/grasp_quality.md``, "Quality
+metrics".
 """
 
 import numpy as np

@@ -1,33 +1,13 @@
 """
 Linearised contact wrench sets: soft-finger contacts (Eq. 12) and plain point contacts.
 
-A soft-finger contact transmits a normal force p, a tangential force f_t and a torsional moment
-tau_n about the contact normal, limited by the friction ellipsoid of Eq. 12::
-
-    f_t^2 + tau_n^2 / e_n^2 <= mu^2 p^2
-
-At unit normal force (p = 1) the admissible (f_t1, f_t2, tau_n / e_n) lie in a ball of radius
-mu. That ball is linearised by points on its boundary (so the linearisation is inscribed and the
-resulting quality conservative):
-
-- ``n_edges`` tangential directions at each of ``torsion_levels`` latitudes
-  ``theta_j = pi (j + 1) / (torsion_levels + 1) - pi / 2`` (one level: the equator, pure
-  friction, no torsion), successive levels turned by half a step, and
-- the two poles (no tangential force, tau_n = +- mu e_n).
-
-So each contact contributes ``n_edges * torsion_levels + 2`` wrenches
-(``wrenches_per_contact``). The default, 8 edges and one level (10 wrenches per contact, 20 for
-a two-finger grasp), keeps the 6-D hull cheap (about 1 ms for L1, 5-10 ms for L-infinity). It
-is inscribed in the ellipsoid: in the worst direction (mixed friction and torsion) it reaches
-0.68 of the boundary, along pure friction cos(pi/8) = 0.92, along pure torsion all of it; three
-levels (26 wrenches per contact) reach 0.88 everywhere at about 15 times the hull cost.
-
-Each wrench is ``(f, tau / torque_scale)`` with f the contact force (unit normal component) and
-tau = (point - reference_point) x f + tau_n n the torque about the object's reference point
-(its centre of mass), divided by ``torque_scale``, the object's characteristic length (the
-planner uses the largest distance from the centre of mass to a vertex, GraspIt's convention,
-see ``docs/design.md``), so that forces and torques are commensurate and the quality is
-dimensionless and independent of the object's size.
+``soft_finger_wrenches`` replaces each contact's friction ellipsoid
+``f_t^2 + tau_n^2 / e_n^2 <= mu^2 p^2`` at unit normal force by ``wrenches_per_contact``
+points on its boundary (``n_edges`` directions on ``torsion_levels`` latitudes plus the two
+poles; inscribed, so the quality is conservative); ``point_contact_wrenches`` gives friction
+cones without torsion. Each wrench is ``(f, tau / torque_scale)``, torques about the reference
+point, so the quality is dimensionless. Linearisation and its accuracy:
+``docs/grasp_quality.md``, "Linearised soft-finger wrench sets".
 """
 
 import math

@@ -1,35 +1,15 @@
 """
 The selection stage: from evaluated candidates to the grasps a robot can execute, ranked.
 
-``select_grasps(evaluated, gripper, params, scene=None)`` takes the object-frame candidates
-of ``evaluate.evaluate_candidates`` and, for one request's scene (``evaluated.scene`` unless
-another with the same target and support is given) and settings, all in the mesh frame:
-
-1. runs the checks of ``rejections.CHECKS`` in order, each counting the grasps it rejects
-   under its key; the built-ins, registered at the end of this module: ``rejected_support``
-   (a gripper part within ``gripper.support_clearance`` of ``scene.support`` anywhere on the
-   approach: open at the pre-grasp pose, open and closed at the grasp pose,
-   ``support.path_support_clearances``), ``rejected_obstacle`` (a gripper part meets one of
-   the scene's obstacles, ``Scene.collision_geometries``: the ``movable_obstacles`` of
-   MoveIt's ``GraspPlanning`` and the scene's other objects, at the grasp pose or along the
-   open gripper's approach from the standoff, ``approach.path_collides``),
-   ``rejected_approach`` (approach axis more than ``params.max_approach_angle`` from
-   ``params.approach_direction``), ``rejected_grip_force`` (holding the weight over the
-   gravity cone needs more than ``gripper.grip_force``, ``weight.min_grip_forces``);
-2. ranks the rest by ``params.metric`` (a name of ``metrics.METRICS``; a metric that
-   ``needs_robustness`` first scores the ``robust_candidates`` leading candidates by weight
-   margin, ``robustness.robustness``, its samples checked against the same obstacles); ties
-   by epsilon, then surface id and candidate index (returned grasps from outside the leading
-   ones, after step 3, are scored too and the returned list re-ranked). With another metric,
-   the robustness of the first ``robust_candidates`` returned grasps is reported (NaN for the
-   others);
-3. keeps distinct grasps: of half-turn twins only the better ranked unless
-   ``params.keep_twins``, then non-maximum suppression within ``min_separation`` and
-   ``min_separation_angle`` (``selection``); the ones dropped are counted in ``suppressed``;
-4. returns the first ``max_grasps``, ranked 1, 2, ...
-
-Cheap (milliseconds for hundreds of candidates) except the robustness, whose cost is bounded
-by ``params.robust_candidates`` x ``params.robust_samples``.
+``select_grasps(evaluated, gripper, params, scene=None)`` takes the object-frame candidates of
+``grasping.candidates.evaluate.evaluate_candidates`` and, for one request's scene and settings
+(mesh frame): runs the checks of ``rejections.CHECKS`` in order, counting rejections per key
+(the built-ins ``rejected_support``, ``rejected_obstacle``, ``rejected_approach`` and
+``rejected_grip_force`` are registered at the end of this module); ranks the rest by
+``params.metric`` (``metrics.METRICS``; robustness only for the leading ``robust_candidates``);
+keeps distinct grasps (twins, non-maximum suppression, counted in ``suppressed``); returns the
+first ``max_grasps``, ranked 1, 2, ... The steps in full: ``docs/executable_grasps.md``, "The
+selection stage".
 """
 
 import dataclasses
