@@ -169,17 +169,17 @@ class GraspableObject:
 
     @caching.lazy
     def scene(self):
-        """Return the object's one ray scene, a ``grasping.rays.RayScene``."""
+        """Return the object's one ray scene, a ``geometry.rays.RayScene``."""
         return RayScene.of_clean_mesh(self.mesh)
 
     @caching.lazy
     def geometry(self):
-        """Return the pad-closing and collision queries (``grasping.collision``)."""
+        """Return the pad-closing and collision queries (``geometry.collision``)."""
         return ObjectGeometry(self.scene)
 
     @caching.lazy
     def mesh_contact(self):
-        """Return the mesh contact model (``grasping.contact.mesh.MeshContact``)."""
+        """Return the mesh contact model (``mechanics.contact.mesh.MeshContact``)."""
         return MeshContact(self.scene)
 
     @caching.keyed

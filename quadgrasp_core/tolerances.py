@@ -71,7 +71,7 @@ CURVATURE_NEWTON_STEPS = 2
 # surface normal; below it a point sits on a singular point of the quadric (cone apex).
 GRADIENT_EPSILON = 1e-12
 
-# ---- contact, wrenches, quality (grasping/contact/, vectors.py, wrenches.py, quality.py) ----
+# ---- contact, wrenches, quality (mechanics/contact/, vectors.py, wrenches.py, quality.py) ----
 
 # A principal curvature counts as zero in the analytic contact model when the sag it causes
 # over the pad's half-diagonal is below this fraction of the indentation (the closed forms of
@@ -154,7 +154,7 @@ STROKE_SLACK = 1e-12
 # 1e-12 rad at 15 deg).
 ROTATION_TRACE_SLACK = 1e-12
 
-# Round-off margin of the box cull's chunk tests (``grasping.collision``), times the largest
+# Round-off margin of the box cull's chunk tests (``geometry.collision``), times the largest
 # coordinate magnitude of the mesh plus that of the box centre, times the 1-norm of the box
 # axis: a chunk is skipped, or taken as inside the box, only when its bounds clear the box's
 # face planes by more than this, so that the verdict holds for every vertex's outcode as the

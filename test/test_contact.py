@@ -1,4 +1,4 @@
-"""Tests of grasping.contact: e_n closed forms, analytic and mesh-based Winkler patches."""
+"""Tests of mechanics.contact: e_n closed forms, analytic and mesh-based Winkler patches."""
 
 import math
 

@@ -1,4 +1,4 @@
-"""Tests of grasping.holding: the minimum grip force of two soft contacts against a weight."""
+"""Tests of mechanics.holding: the minimum grip force of two soft contacts against a weight."""
 
 import math
 

@@ -93,7 +93,7 @@ def _documented_boxes(gripper, width, clearance, approach_length):
     frame and dimensions of ``gripper.py``'s docstring (fingertips at z = pad_length / 2, palm
     face at z = pad_length / 2 - finger_depth, fingers ``finger_width`` along x behind the
     pads), with the swept finger volume and the palm's approach corridor of the collision
-    model (``grasping/collision.py``'s docstring): a finger covers y from its fully open
+    model (``geometry/collision.py``'s docstring): a finger covers y from its fully open
     position (max_opening / 2 + finger_thickness) in to the pad face at the touch width
     plus ``clearance``; the palm runs ``palm_thickness`` plus ``approach_length`` back from
     its face.

@@ -1,4 +1,4 @@
-"""The pose evaluation (``grasping.poses``) against closed forms: boxes and a sphere."""
+"""The pose evaluation (``grasping.candidates.poses``) against closed forms: boxes and a sphere."""
 
 import dataclasses
 import math

@@ -1,4 +1,4 @@
-"""Tests of grasping.quality: the Ferrari-Canny epsilon against brute-force references."""
+"""Tests of mechanics.quality: the Ferrari-Canny epsilon against brute-force references."""
 
 import itertools
 import math

@@ -1,4 +1,4 @@
-"""Tests of grasping.wrenches: linearised soft-finger and point-contact wrench sets."""
+"""Tests of mechanics.wrenches: linearised soft-finger and point-contact wrench sets."""
 
 import math
 

@@ -6,9 +6,9 @@ The ray scene of one mesh: the one place where rays are cast on an object.
 slower) and answers the two queries the grasping stages ask:
 
 - ``first_hits``: the first face each ray hits and the distance along the ray to the reported
-  hit location (pad closing and collision, ``grasping.collision``);
+  hit location (pad closing and collision, ``geometry.collision``);
 - ``surface_distances``: the distance along each ray to the plane of the first face hit
-  (mesh contact patches, ``grasping.contact.mesh``: the plane of the hit face gives the
+  (mesh contact patches, ``mechanics.contact.mesh``: the plane of the hit face gives the
   distance without the intersector's location round-off, which matters for the sub-cell
   integration of the penetration field).
 

@@ -3,7 +3,7 @@ Contact patches from the mesh itself: rays cast from a grid on the pad, Winkler 
 
 This covers any shape, clipping by the pad and imperfect quadric fits (sub-cell accurate area
 and force at the patch boundary). The rays go through the object's one ray scene
-(``grasping.rays.RayScene``), shared with the pad closing of ``grasping.collision``.
+(``geometry.rays.RayScene``), shared with the pad closing of ``geometry.collision``.
 """
 
 import dataclasses
@@ -164,15 +164,15 @@ class MeshContact:
 
     Parameters
     ----------
-    scene : grasping.rays.RayScene
-        The object's ray scene (shared with the pad closing of ``grasping.collision``).
+    scene : geometry.rays.RayScene
+        The object's ray scene (shared with the pad closing of ``geometry.collision``).
 
     """
 
     def __init__(self, scene):
         if not isinstance(scene, RayScene):
             raise ParameterError(
-                f'MeshContact needs a grasping.rays.RayScene, got {type(scene).__name__}; build '
+                f'MeshContact needs a geometry.rays.RayScene, got {type(scene).__name__}; build '
                 'one with RayScene(vertices, faces)')
         self.scene = scene
 
