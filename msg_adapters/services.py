@@ -422,9 +422,8 @@ def fill_response(response, outcome, header):
                              ('weight_margins', 'weight_margin'), ('robustness', 'robustness')):
         setattr(response, field, array.array('d', [float(getattr(g, attribute))
                                                    for g in grasps]))
-    if _has_field(response, 'metric_names'):  # interfaces built before them lack the fields
-        response.metric_names, values = metric_arrays(grasps)
-        response.metric_values = array.array('d', values.reshape(-1).tolist())
+    response.metric_names, values = metric_arrays(grasps)
+    response.metric_values = array.array('d', values.reshape(-1).tolist())
     response.mass = float(result.mass) if result is not None else 0.0
     counts = result.counts if result is not None else {}
     for name in _COUNT_FIELDS:
@@ -455,12 +454,6 @@ def metric_arrays(grasps):
         for j, name in enumerate(names):
             values[i, j] = float(metrics.get(name, math.nan))
     return names, values
-
-
-def _has_field(message, name):
-    """Return whether a message (or a stand-in without a field list) has the field ``name``."""
-    fields = getattr(type(message), 'get_fields_and_field_types', None)
-    return name in fields() if fields is not None else True
 
 
 def response_arrays(response):

@@ -1,5 +1,6 @@
 """Tests of msg_adapters: meshes, poses, markers and service messages."""
 
+import math
 import os
 import subprocess
 import sys
@@ -43,6 +44,7 @@ from quadgrasp_core.decomposition.meshes import validated_mesh_arrays
 from quadgrasp_core.errors import GripperError
 from quadgrasp_core.errors import MeshError
 from quadgrasp_core.errors import ParameterError
+from quadgrasp_core.grasping.metrics import METRICS
 from quadgrasp_core.gripper import load_gripper
 from quadgrasp_core.serving.requests import Outcome
 from quadgrasp_core.serving.requests import PlanOutcome
@@ -334,7 +336,8 @@ def test_fill_response_applies_the_mesh_pose():
         contacts=(contact(1e-4, 0.002), contact(2e-4, 0.003)), ranking_metric='margin',
         epsilon=0.04 - 0.01 * i, pregrasp_distance=0.1 + 0.01 * i, approach_angle=0.2 * i,
         support_clearance=0.01 * (i + 1), min_grip_force=2.0 + i, weight_margin=5.0 - i,
-        robustness=0.75) for i in range(2)]
+        robustness=0.75, known_metrics={'l1': 0.04 - 0.01 * i, 'margin': 5.0 - i,
+                                        'robust': 0.75}) for i in range(2)]
     counts = {'surfaces_found': 5, 'surfaces_graspable': 2, 'candidates_generated': 48,
               'rejected_opening': 1, 'rejected_collision': 2, 'rejected_off_surface': 3,
               'rejected_curvature': 4, 'rejected_quality': 5}
@@ -359,6 +362,14 @@ def test_fill_response_applies_the_mesh_pose():
     np.testing.assert_allclose(np.array(response.min_grip_forces), [2.0, 3.0])
     np.testing.assert_allclose(np.array(response.weight_margins), [5.0, 4.0])
     assert response.ranking_metric == 'margin'
+    # Every registered metric per grasp, row-major; NaN where a grasp has no value (linf).
+    names = list(response.metric_names)
+    assert names == list(METRICS.names())
+    values = np.array(response.metric_values).reshape(2, len(names))
+    for i in range(2):
+        assert values[i, names.index('l1')] == pytest.approx(0.04 - 0.01 * i)
+        assert values[i, names.index('margin')] == 5.0 - i
+        assert math.isnan(values[i, names.index('linf')])
     arrays = response_arrays(response)
     assert response.grasps.header.frame_id == 'base'
     np.testing.assert_allclose(arrays['positions'], positions @ rotation.T + translation,

@@ -3,7 +3,6 @@
 import json
 import math
 import sqlite3
-import types
 
 from msg_adapters.services import fill_response
 import numpy as np
@@ -189,9 +188,7 @@ def test_a_schema_1_database_is_migrated_on_a_writable_open(plan, tmp_path):
 
 def test_fill_response_carries_every_registered_metric(plan):
     _, _, _, _, result = plan
-    # The installed interfaces may predate metric_names: a stand-in response then takes them.
-    fields = PlanGrasps.Response.get_fields_and_field_types()
-    response = PlanGrasps.Response() if 'metric_names' in fields else types.SimpleNamespace()
+    response = PlanGrasps.Response()
     outcome = PlanOutcome(Outcome.SUCCESS, 'grasps', result=result)
     fill_response(response, outcome, Header(frame_id='base'))
     names = list(response.metric_names)
