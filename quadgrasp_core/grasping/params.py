@@ -11,11 +11,11 @@ import dataclasses
 import math
 
 import numpy as np
-from quadgrasp_core import tolerances
 from quadgrasp_core.decomposition.surfaces import SurfaceType
 from quadgrasp_core.errors import ParameterError
 from quadgrasp_core.grasping.metrics import METRICS
 from quadgrasp_core.grasping.results import EPSILON_METRICS
+from quadgrasp_core.vectors import unit_vector3, vector3
 
 #: PlanParams fields that change the candidates (the object-frame part of a plan); the others
 #: only select and rank them. The scene's support plane changes them too (it adds the top-down
@@ -187,25 +187,9 @@ class PlanParams:
 
         def vector(name, unit):
             value = getattr(self, name)
-            if value is None:
-                return
-            try:
-                vec = np.asarray(value, dtype=np.float64).reshape(3)
-            except (TypeError, ValueError):
-                raise ParameterError(f'{name} must be a (3,) vector or None, got {value!r}') \
-                    from None
-            if not np.all(np.isfinite(vec)):
-                raise ParameterError(f'{name} must be finite, got {value!r}')
-            if unit:
-                # Scaled by the largest component first: no overflow for huge components.
-                largest = float(np.max(np.abs(vec)))
-                scaled = vec / largest if largest > 0.0 else vec
-                length = float(np.linalg.norm(scaled))
-                if largest * length < tolerances.ZERO_VECTOR_NORM:
-                    raise ParameterError(f'{name} must be a non-zero vector (or None), got '
-                                         f'{value!r}')
-                vec = scaled / length
-            object.__setattr__(self, name, tuple(float(v) for v in vec))
+            if value is not None:
+                vec = unit_vector3(name, value) if unit else vector3(name, value)
+                object.__setattr__(self, name, tuple(float(v) for v in vec))
 
         number('standoff', 0.0, 2.0, optional=True)
         vector('approach_direction', unit=True)
