@@ -305,6 +305,19 @@ def path_collides(box_collides, gripper, position, rotation, width,
                             include_palm)
 
 
+def pose_meets(geometries, gripper, position, rotation, width, standoff):
+    """
+    Return True when the gripper at a grasp pose meets one of ``geometries``.
+
+    ``geometries``: ``collision.ObjectGeometry`` of what no gripper part may touch (an
+    obstacle is no soft contact: no pad clearance); the fingers at ``width`` with their
+    closing sweep, the palm with a corridor of ``standoff`` (m) behind it
+    (``ObjectGeometry.collides``).
+    """
+    return any(geometry.collides(gripper, position, rotation, width, clearance=0.0,
+                                 approach_length=standoff) for geometry in geometries)
+
+
 def path_collisions(box_collides, gripper, positions, rotations, widths,
                     clearance=DEFAULT_PREGRASP_CLEARANCE, standoff=DEFAULT_STANDOFF,
                     include_palm=True):

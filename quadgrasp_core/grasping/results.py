@@ -22,14 +22,8 @@ from scipy.spatial.transform import Rotation
 #: Keys of ``PlanResult.timings`` (seconds).
 TIMING_KEYS = ('postures', 'quality', 'selection', 'total')
 
-_METRICS = {'l1': 'epsilon_l1', 'linf': 'epsilon_linf'}
 #: The epsilon variants (``quality.epsilon_l1``, ``quality.epsilon_linf``).
-EPSILON_METRICS = tuple(_METRICS)
-#: The built-in ranking metrics (``metrics.METRICS`` holds them and any registered later): the
-#: two epsilons of the paper, the weight margin (how many times its own weight the grasp holds
-#: at the gripper's grip force) and the robust score (fraction of perturbed object poses and
-#: friction values under which the grasp still holds).
-RANKING_METRICS = METRICS.names()
+EPSILON_METRICS = tuple(quality_module.METRICS)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -147,7 +141,7 @@ class Grasp:
         # evaluated for the grasps whose value is asked for, then cached on the instance.
         cache = self.__dict__.setdefault('_epsilon_cache', {})
         if name not in cache:
-            metric = getattr(quality_module, _METRICS[name])
+            metric = quality_module.metric_by_name(name)
             cache[name] = float(metric(self.wrenches, self.slices))
         return cache[name]
 

@@ -32,8 +32,6 @@ from quadgrasp_core.mechanics.wrenches import contact_slices, soft_finger_wrench
 from quadgrasp_core.mechanics.wrenches import wrenches_per_contact
 from quadgrasp_core.scene import Scene
 
-_METRICS = {'l1': 'epsilon_l1', 'linf': 'epsilon_linf'}
-
 
 def _deadline(start, timeout):
     """Return the ``errors.Deadline`` of a plan's budget (checked between and inside stages)."""
@@ -223,7 +221,7 @@ def _score(posture, closed, i, patches, wrenches, gripper, params, epsilons=None
     if epsilons is not None and key in epsilons:
         value = epsilons[key]
     else:
-        value = float(getattr(quality_module, _METRICS[params.epsilon_metric])(wrenches, slices))
+        value = float(quality_module.metric_by_name(params.epsilon_metric)(wrenches, slices))
         if epsilons is not None:
             epsilons[key] = value
     if not value > 0.0 or value < params.min_quality:

@@ -19,7 +19,8 @@ import time
 import numpy as np
 from quadgrasp_core import tolerances
 from quadgrasp_core.errors import check_deadline, ParameterError, PlanningTimeout
-from quadgrasp_core.grasping.approach import approach_angles, path_collides, standoff_of
+from quadgrasp_core.grasping.approach import approach_angles, path_collides, pose_meets
+from quadgrasp_core.grasping.approach import standoff_of
 from quadgrasp_core.grasping.metrics import metric_values, METRICS
 from quadgrasp_core.grasping.params import PlanParams
 from quadgrasp_core.grasping.rejections import Check, CHECKS, Rejection
@@ -60,11 +61,6 @@ class SelectionContext:
     standoff: float
     weight: object
     end: float
-
-
-def _ranking_values(grasps, metric):
-    """Return (k,) values of the ranking metric (larger is better)."""
-    return metric_values(grasps, metric)
 
 
 def _with_metric_values(grasps, context):
@@ -113,9 +109,8 @@ def _meets_obstacle(grasp, obstacles, gripper, standoff, end):
 
     ``obstacles``: their ``collision.ObjectGeometry`` (``Scene.collision_geometries``).
 
-    At the grasp pose: fingers at the touch width (no pad clearance) and the palm with its
-    corridor of ``standoff`` behind it (``ObjectGeometry.collides``); along the approach: the
-    open gripper's swept boxes from the standoff (``approach.path_collides``, palm included).
+    At the grasp pose (``approach.pose_meets``) or along the approach: the open gripper's
+    swept boxes from the standoff (``approach.path_collides``, palm included).
     """
     if time.perf_counter() > end:
         raise PlanningTimeout('planning ran out of its budget while checking the obstacles; '
@@ -123,15 +118,10 @@ def _meets_obstacle(grasp, obstacles, gripper, standoff, end):
     position = np.asarray(grasp.position, dtype=np.float64)
     rotation = np.asarray(grasp.rotation, dtype=np.float64)
     width = float(grasp.opening_width)
-    for geometry in obstacles:
-        if geometry.collides(gripper, position, rotation, width, clearance=0.0,
-                             approach_length=standoff):
-            return True
-        if path_collides(geometry.box_collides, gripper, position, rotation, width,
-                         clearance=gripper.pregrasp_clearance, standoff=standoff,
-                         include_palm=True):
-            return True
-    return False
+    return pose_meets(obstacles, gripper, position, rotation, width, standoff) or any(
+        path_collides(geometry.box_collides, gripper, position, rotation, width,
+                      clearance=gripper.pregrasp_clearance, standoff=standoff,
+                      include_palm=True) for geometry in obstacles)
 
 
 def _scene_of(evaluated, scene):
@@ -221,9 +211,9 @@ def select_grasps(evaluated, gripper, params=None, timeout=None, scene=None):
     if kept and metric.needs_robustness:
         # Rank by robustness: score the leading candidates by weight margin, the others rank
         # after them (NaN counts as -1).
-        lead = _order(kept, _ranking_values(kept, 'margin'))[:max(params.robust_candidates, 1)]
+        lead = _order(kept, metric_values(kept, 'margin'))[:max(params.robust_candidates, 1)]
         kept = _with_robustness(kept, lead, stage)
-    values = _ranking_values(kept, params.metric)
+    values = metric_values(kept, params.metric)
     order = _order(kept, values) if kept else []
     ranked = [dataclasses.replace(kept[i], quality=float(values[i]),
                                   ranking_metric=params.metric) for i in order]
@@ -248,7 +238,7 @@ def select_grasps(evaluated, gripper, params=None, timeout=None, scene=None):
         missing = [i for i, g in enumerate(head) if not math.isfinite(g.robustness)]
         if missing:
             head = _with_robustness(head, missing, stage)
-            values = _ranking_values(head, params.metric)
+            values = metric_values(head, params.metric)
             head = [dataclasses.replace(head[i], quality=float(values[i]))
                     for i in _order(head, values)]
             ranked = head + ranked[params.max_grasps:]

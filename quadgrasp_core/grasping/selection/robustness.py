@@ -17,7 +17,7 @@ import time
 
 import numpy as np
 from quadgrasp_core.errors import ParameterError, PlanningTimeout
-from quadgrasp_core.grasping.approach import standoff_of
+from quadgrasp_core.grasping.approach import pose_meets, standoff_of
 from quadgrasp_core.grasping.candidates.poses import evaluate_poses, PoseOptions
 from quadgrasp_core.grasping.selection import weight
 from quadgrasp_core.scene import Scene
@@ -122,8 +122,8 @@ def _passing(batch, scene, gripper, params, context, deadline):
     _check(deadline)
     contacts = evaluated.contacts
     ok = evaluated.passed
-    # The scene's obstacles, for the samples still passing: fingers at the sample's touch
-    # width, the palm with the standoff corridor behind it (as ``ranking`` checks the grasp).
+    # The scene's obstacles at the sample's pose, for the samples still passing (the grasp-pose
+    # half of the selection's obstacle check).
     obstacles = scene.collision_geometries()
     if obstacles:
         standoff = standoff_of(gripper, params)
@@ -131,9 +131,8 @@ def _passing(batch, scene, gripper, params, context, deadline):
         for count, row in enumerate(np.flatnonzero(ok).tolist()):
             if count % CHECK_EVERY == 0:
                 _check(deadline)
-            if any(obstacle.collides(gripper, closed.position[row], rotations[row],
-                                     closed.width[row], clearance=0.0, approach_length=standoff)
-                   for obstacle in obstacles):
+            if pose_meets(obstacles, gripper, closed.position[row], rotations[row],
+                          closed.width[row], standoff):
                 ok[row] = False
         _check(deadline)
     held = contacts.usable & ok[contacts.rows]
