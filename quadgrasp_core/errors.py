@@ -25,6 +25,10 @@ class MeshError(QuadgraspError, ValueError):
     """The mesh is unusable: empty, non-finite, indices out of range, or too degenerate."""
 
 
+class CloudError(QuadgraspError, ValueError):
+    """The point cloud is unusable: empty, malformed, no support plane or no object on it."""
+
+
 class GripperError(QuadgraspError, ValueError):
     """A gripper description is invalid: unknown preset, missing or out-of-range value."""
 

@@ -1,0 +1,328 @@
+"""
+A closed surface for one object seen from one side: the visible side and what lies behind it.
+
+``complete`` turns an object's points into a closed triangle mesh that the mesh pipeline plans
+on. The visible side is the points triangulated as the sensor sees them (Delaunay in the image
+plane of the viewpoint, long edges across depth jumps dropped, lightly smoothed). Behind each
+visible vertex, along its viewing ray, the surface ends where the object's solid is predicted
+to end: at the exit of a confident fitted quadric (``confident_regions``: an ellipsoid or
+elliptic cylinder that fits the visible side well and covers enough of it), else at the
+support plane (the unseen space is taken as occupied). Walls along the visible side's border
+close the two layers. ``CompletedObject.observed`` tells which faces were seen. The rule and
+its thresholds are in docs/clouds.md.
+"""
+
+import dataclasses
+import math
+
+import numpy as np
+from quadgrasp_core import decomposition as decomposition_module
+from quadgrasp_core.decomposition import DecompositionParams
+from quadgrasp_core.decomposition.surfaces import SurfaceType
+from quadgrasp_core.errors import CloudError, MeshError
+from scipy.spatial import Delaunay, QhullError
+import trimesh
+
+# Visible-side triangles whose normal is within this cosine of perpendicular to the line of
+# sight (about 85 degrees) are dropped: seen edge-on, their winding is noise.
+MIN_FACING = 0.087
+# Surface types whose solid predicts the hidden side (closed in the directions it curves).
+PREDICTING_TYPES = (SurfaceType.ELLIPSOID, SurfaceType.ELLIPTIC_CYLINDER)
+
+
+@dataclasses.dataclass(frozen=True)
+class CompletionParams:
+    """
+    Settings of ``complete`` (SI units).
+
+    Attributes
+    ----------
+    max_edge : float, m
+        Longest edge of a visible-side triangle: longer ones span a depth jump or a gap.
+    smoothing_iterations : int
+        Taubin smoothing passes over the visible side (0: none); they remove sensor noise
+        without shrinking the surface.
+    fit_tolerance : float
+        ``DecompositionParams.fit_tolerance`` of the visible side (noisier than a mesh).
+    max_fit_error : float
+        A confident quadric fits its region within this RMS distance, relative to the
+        object's bounding-box diagonal.
+    min_coverage : float
+        A confident quadric's region covers at least this fraction of the visible area.
+    min_arc : float, radians
+        ... and its normals span at least this angle (around the axis, for a cylinder): a
+        narrow strip does not fix the far side.
+    max_size_ratio : float
+        ... and its finite semi-axes are at most this times the visible side's extent.
+    min_thickness : float, m
+        Least distance between the visible side and the predicted back along a ray.
+    max_depth : float, m
+        Farthest the unseen space reaches behind a visible point when no plane stops it.
+
+    """
+
+    max_edge: float = 0.015
+    smoothing_iterations: int = 5
+    fit_tolerance: float = 0.012
+    max_fit_error: float = 0.012
+    min_coverage: float = 0.2
+    min_arc: float = math.radians(90.0)
+    max_size_ratio: float = 1.5
+    min_thickness: float = 0.002
+    max_depth: float = 0.3
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class CompletedObject:
+    """
+    The closed surface of one segmented object (cloud frame, SI units).
+
+    Attributes
+    ----------
+    vertices : (n, 3) float64, m; faces : (m, 3) int64
+        The closed mesh: visible side, back, walls.
+    observed : (m,) bool
+        True for the faces of the visible side.
+    confident : list of decomposition.surfaces.Region
+        The quadrics of the visible side that predicted the back.
+    predicted_fraction : float
+        Fraction of the back's vertices placed by a quadric (the rest by the support plane
+        or ``max_depth``).
+
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    observed: np.ndarray
+    confident: list
+    predicted_fraction: float
+
+
+def complete(points, viewpoint, support, params=None):
+    """
+    Return the closed surface of one object's points (``CompletedObject``).
+
+    Parameters
+    ----------
+    points : (n, 3) float64, m
+        The object's points (cloud frame).
+    viewpoint : (3,) float64, m
+        The sensor origin.
+    support : scene.SupportPlane
+        The plane the object stands on, its normal towards the viewpoint.
+    params : CompletionParams, optional
+
+    Raises
+    ------
+    CloudError
+        The points span no surface (too few, or all on one line).
+
+    """
+    params = CompletionParams() if params is None else params
+    vertices, faces = visible_side(points, viewpoint, params)
+    regions = _visible_regions(vertices, faces, params)
+    confident = confident_regions(regions, vertices, faces, params)
+    rays = vertices - viewpoint
+    front = np.linalg.norm(rays, axis=1)
+    rays /= front[:, None]
+    back, by_quadric = _back_distances(rays, front, viewpoint, support, confident, params)
+    closed_vertices = np.concatenate([vertices, viewpoint + rays * back[:, None]])
+    closed_faces, observed = _closed(faces, len(vertices))
+    return CompletedObject(closed_vertices, closed_faces, observed,
+                           [region for region, _ in confident], float(by_quadric.mean()))
+
+
+def visible_side(points, viewpoint, params):
+    """
+    Return the visible side of ``points`` as (vertices (n, 3) float64 m, faces (m, 3) int64).
+
+    Faces are wound so that their normals point towards the viewpoint.
+    """
+    points = np.asarray(points, dtype=np.float64)
+    if len(points) < 4:
+        raise CloudError(f'an object needs at least 4 points to span a surface, got '
+                         f'{len(points)}')
+    rays = points - viewpoint
+    axis = rays.mean(axis=0)
+    axis /= np.linalg.norm(axis)
+    first = np.cross(axis, [0.0, 1.0, 0.0] if abs(axis[1]) < 0.9 else [1.0, 0.0, 0.0])
+    first /= np.linalg.norm(first)
+    second = np.cross(axis, first)
+    depth = rays @ axis
+    if np.any(depth <= 0.0):
+        raise CloudError('an object surrounds the viewpoint (points on both sides of it): '
+                         'give the sensor origin (--viewpoint / viewpoint)')
+    plane = np.stack([rays @ first, rays @ second], axis=1) / depth[:, None]
+    try:
+        faces = Delaunay(plane).simplices.astype(np.int64)
+    except QhullError:
+        raise CloudError(f'the {len(points)} points of an object lie on one line as seen '
+                         'from the viewpoint: they span no surface') from None
+    edges = points[faces] - points[np.roll(faces, 1, axis=1)]
+    faces = faces[np.einsum('fij,fij->fi', edges, edges).max(axis=1) <= params.max_edge ** 2]
+    if len(faces) == 0:
+        raise CloudError(f'no two points of an object are closer than max_edge = '
+                         f'{params.max_edge} m: the object is too sparse to triangulate')
+    # One winding for all: counter-clockwise in the image plane (the projection is one to one,
+    # so this is consistent across the sheet), then all flipped if that faces away.
+    corners = plane[faces]
+    signed = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+    faces[signed < 0.0] = faces[signed < 0.0][:, ::-1]
+    normals = np.cross(points[faces[:, 1]] - points[faces[:, 0]],
+                       points[faces[:, 2]] - points[faces[:, 0]])
+    # Faces seen edge-on (their image is a sliver whose winding noise decides) are dropped.
+    sight = (viewpoint - points[faces].mean(axis=1))
+    facing = np.abs(np.einsum('ij,ij->i', normals, sight)) / np.maximum(
+        np.linalg.norm(normals, axis=1) * np.linalg.norm(sight, axis=1), 1e-300)
+    faces, normals = faces[facing > MIN_FACING], normals[facing > MIN_FACING]
+    if len(faces) == 0:
+        raise CloudError('every triangle of an object is seen edge-on: it spans no surface '
+                         'facing the sensor')
+    if np.einsum('ij,ij->i', normals, viewpoint - points[faces[:, 0]]).sum() < 0.0:
+        faces = faces[:, ::-1]
+    used = np.unique(faces)
+    remap = np.full(len(points), -1, dtype=np.int64)
+    remap[used] = np.arange(len(used))
+    vertices, faces = points[used], remap[faces]
+    if params.smoothing_iterations:
+        mesh = trimesh.Trimesh(vertices, faces, process=False)
+        trimesh.smoothing.filter_taubin(mesh, iterations=params.smoothing_iterations)
+        vertices = np.asarray(mesh.vertices, dtype=np.float64)
+    return vertices, faces
+
+
+def _visible_regions(vertices, faces, params):
+    try:
+        decomposition = decomposition_module.decompose(
+            vertices, faces, DecompositionParams(fit_tolerance=params.fit_tolerance,
+                                                 plane_tolerance=params.fit_tolerance / 2))
+    except MeshError:
+        return []
+    return [(region, decomposition.mesh) for region in decomposition.regions]
+
+
+def confident_regions(regions, vertices, faces, params):
+    """
+    Return the (region, mesh) pairs whose quadric predicts the hidden side.
+
+    ``regions`` are (region, decomposition mesh) pairs of the visible side (see the module
+    docstring for the rule).
+    """
+    if not regions:
+        return []
+    extent = float(np.linalg.norm(vertices.max(axis=0) - vertices.min(axis=0)))
+    total = sum(region.area for region, _ in regions)
+    chosen = []
+    for region, mesh in regions:
+        if region.surface_type not in PREDICTING_TYPES:
+            continue
+        if region.fit_error > params.max_fit_error or region.area < params.min_coverage * total:
+            continue
+        finite = region.semi_axes[np.isfinite(region.semi_axes)]
+        if finite.size == 0 or finite.max() > params.max_size_ratio * extent:
+            continue
+        if _arc(region, mesh) < params.min_arc:
+            continue
+        chosen.append((region, mesh))
+    return chosen
+
+
+def _arc(region, mesh):
+    """Return the angle spanned by the region's face normals (about the axis of a cylinder)."""
+    normals = mesh.face_normals[region.face_indices]
+    if region.surface_type == SurfaceType.ELLIPTIC_CYLINDER:
+        axis = region.rotation[:, 2]
+        normals = normals - np.outer(normals @ axis, axis)
+        lengths = np.linalg.norm(normals, axis=1)
+        normals = normals[lengths > 1e-9] / lengths[lengths > 1e-9, None]
+        if len(normals) == 0:
+            return 0.0
+        angles = np.arctan2(normals @ region.rotation[:, 1], normals @ region.rotation[:, 0])
+        angles = np.sort(angles)
+        gaps = np.diff(np.concatenate([angles, angles[:1] + 2.0 * math.pi]))
+        return float(2.0 * math.pi - gaps.max())
+    mean = normals.mean(axis=0)
+    mean /= max(np.linalg.norm(mean), 1e-12)
+    return float(2.0 * np.arccos(np.clip(normals @ mean, -1.0, 1.0)).max())
+
+
+def _back_distances(rays, front, viewpoint, support, confident, params):
+    """Return the distance along each ray to the back, and whether a quadric placed it."""
+    normal, offset = support.normal_vector, support.offset
+    toward = rays @ normal
+    with np.errstate(divide='ignore', invalid='ignore'):
+        table = np.where(toward < -1e-9, -(viewpoint @ normal + offset) / toward, np.inf)
+    back = np.minimum(table, front + params.max_depth)
+    by_quadric = np.zeros(len(rays), dtype=bool)
+    for region, mesh in confident:
+        entry, exit_ = _solid_interval(region, mesh, viewpoint, rays)
+        inside = (entry <= front + params.min_thickness) & (exit_ > front)
+        take = inside & ~by_quadric
+        back[take] = np.minimum(exit_[take], table[take])
+        by_quadric |= take
+    back = np.maximum(back, front + params.min_thickness)
+    return back, by_quadric
+
+
+def _solid_interval(region, mesh, origin, rays):
+    """Return (entry, exit) distances of each ray through the region's bounded solid."""
+    c = region.coefficients
+    if _quadric_value(c, region.center) > 0.0:
+        c = -c  # inside (around the centre) is where q < 0
+    a = np.array([[c[0], c[3] / 2, c[5] / 2], [c[3] / 2, c[1], c[4] / 2],
+                  [c[5] / 2, c[4] / 2, c[2]]])
+    b = c[6:9]
+    quad = np.einsum('ij,jk,ik->i', rays, a, rays)
+    lin = 2.0 * rays @ (a @ origin) + rays @ b
+    const = origin @ a @ origin + b @ origin + c[9]
+    disc = lin ** 2 - 4.0 * quad * const
+    entry = np.full(len(rays), np.inf)
+    exit_ = np.full(len(rays), -np.inf)
+    hit = (disc >= 0.0) & (np.abs(quad) > 1e-300)
+    root = np.sqrt(np.where(hit, disc, 0.0))
+    with np.errstate(divide='ignore', invalid='ignore'):
+        t1 = (-lin - root) / (2.0 * quad)
+        t2 = (-lin + root) / (2.0 * quad)
+    # Inside is where q < 0: between the roots when q opens upwards along the ray.
+    bounded = hit & (quad > 0.0)
+    entry[bounded] = np.minimum(t1, t2)[bounded]
+    exit_[bounded] = np.maximum(t1, t2)[bounded]
+    if region.surface_type == SurfaceType.ELLIPTIC_CYLINDER:
+        axis = region.rotation[:, 2]
+        corners = mesh.vertices[mesh.faces[region.face_indices].ravel()]
+        along = (corners - region.center) @ axis
+        low, high = along.min(), along.max()
+        speed = rays @ axis
+        start = (origin - region.center) @ axis
+        with np.errstate(divide='ignore', invalid='ignore'):
+            s1 = (low - start) / speed
+            s2 = (high - start) / speed
+        slab_in = np.where(np.abs(speed) > 1e-12, np.minimum(s1, s2),
+                           np.where((start >= low) & (start <= high), -np.inf, np.inf))
+        slab_out = np.where(np.abs(speed) > 1e-12, np.maximum(s1, s2),
+                            np.where((start >= low) & (start <= high), np.inf, -np.inf))
+        entry = np.maximum(entry, slab_in)
+        exit_ = np.minimum(exit_, slab_out)
+    return entry, exit_
+
+
+def _quadric_value(c, point):
+    x, y, z = point
+    return (c[0] * x * x + c[1] * y * y + c[2] * z * z + c[3] * x * y + c[4] * y * z
+            + c[5] * z * x + c[6] * x + c[7] * y + c[8] * z + c[9])
+
+
+def _closed(faces, count):
+    """Return the faces of front, back and walls (the back reversed) and the observed mask."""
+    back = faces[:, ::-1] + count
+    directed = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    keys = np.sort(directed, axis=1)
+    _, inverse, uses = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+    border = directed[uses[inverse.ravel()] == 1]
+    a, b = border[:, 0], border[:, 1]
+    walls = np.concatenate([np.stack([b, a, a + count], axis=1),
+                            np.stack([b, a + count, b + count], axis=1)])
+    closed = np.concatenate([faces, back, walls]).astype(np.int64)
+    observed = np.zeros(len(closed), dtype=bool)
+    observed[:len(faces)] = True
+    return closed, observed

@@ -1,0 +1,227 @@
+"""
+Grasps from a point cloud: segment it, complete every object, plan per object in clutter.
+
+``plan_cloud`` is the cloud's counterpart of ``grasping.planner.plan_grasps``. Every segmented
+object is completed (``completion``) and prepared as a ``GraspableObject`` in the cloud frame;
+the planned object's scene holds the support plane and every other object, so no gripper part
+meets the table or a neighbour (its points or its completed surface). Each grasp's
+``observed`` fraction tells how much of its contact lies on seen surface; within an object the
+grasps are re-ranked by quality times ``OBSERVED_FLOOR + (1 - OBSERVED_FLOOR) * observed``.
+"""
+
+import dataclasses
+import time
+
+import numpy as np
+from quadgrasp_core.clouds.completion import complete, CompletionParams
+from quadgrasp_core.clouds.points import PointCloud
+from quadgrasp_core.clouds.segmentation import segment_cloud, SegmentationParams
+from quadgrasp_core.errors import CloudError, Deadline, deadline_scope, MeshError, ParameterError
+from quadgrasp_core.grasping.params import PlanParams
+from quadgrasp_core.grasping.planner import plan_grasps
+from quadgrasp_core.objects import GraspableObject
+from quadgrasp_core.scene import Scene
+from scipy.spatial import cKDTree
+
+# A grasp whose contacts are all predicted keeps this fraction of its quality in the ranking
+# (one observed pad of two: the middle); all observed: the whole.
+OBSERVED_FLOOR = 0.5
+# A contact is observed when a seen point lies within this distance (m) of its pressure
+# centroid, beyond twice the indentation (the centroid lies on the pad plane at first touch).
+OBSERVED_DISTANCE = 0.006
+#: Keys of ``CloudPlan.timings`` (seconds), besides the segmentation's (``segment_*``).
+TIMING_KEYS = ('segment', 'complete', 'prepare', 'plan', 'total')
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class ObjectPlan:
+    """
+    The grasps of one segmented object.
+
+    Attributes
+    ----------
+    object : segmentation.CloudObject
+        The object (its ``id``, points, centroid, bounds).
+    completed : completion.CompletedObject
+        Its closed surface.
+    result : grasping.results.PlanResult or None
+        The plan (grasps in the cloud frame, re-ranked as the module docstring says); None
+        when it failed (``error`` says why).
+    observed : (k,) float64
+        Per grasp of ``result.grasps``, the fraction of its two contacts on seen surface.
+    error : str
+        Why the object got no plan ('' when it did).
+
+    """
+
+    object: object  # noqa: A003 (the segmented object)
+    completed: object
+    result: object
+    observed: np.ndarray
+    error: str = ''
+
+    @property
+    def grasps(self):
+        """Return the ranked grasps (empty when the plan failed)."""
+        return [] if self.result is None else self.result.grasps
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class CloudPlan:
+    """
+    The result of ``plan_cloud``.
+
+    Attributes
+    ----------
+    segmented : segmentation.SegmentedScene
+        The support plane and the objects found.
+    plans : list of ObjectPlan
+        One per planned object, in object id order.
+    timings : dict of str to float
+        ``TIMING_KEYS`` and the segmentation's stages as ``segment_<stage>``, seconds.
+
+    """
+
+    segmented: object
+    plans: list
+    timings: dict
+
+    @property
+    def support(self):
+        """Return the support plane (``scene.SupportPlane``)."""
+        return self.segmented.support
+
+
+def select_objects(objects, selection):
+    """
+    Return the ids of the objects to plan for.
+
+    ``selection`` is ``'all'`` (or None), an object id (int), or a point ((3,) float, m, in
+    the cloud frame: the object whose points come nearest to it).
+    """
+    if selection is None or (isinstance(selection, str) and selection == 'all'):
+        return [item.id for item in objects]
+    if isinstance(selection, (int, np.integer)) and not isinstance(selection, bool):
+        if not 0 <= selection < len(objects):
+            raise CloudError(f'object {selection} asked for, but {len(objects)} objects were '
+                             f'found (ids 0-{len(objects) - 1}, nearest to the sensor first)')
+        return [int(selection)]
+    try:
+        point = np.asarray(selection, dtype=np.float64)
+    except (TypeError, ValueError):
+        point = None
+    if point is None or point.shape != (3,) or not np.isfinite(point).all():
+        raise ParameterError(f"object selection must be 'all', an object id or a point "
+                             f'(x, y, z in metres), got {selection!r}')
+    distances = [float(np.min(np.linalg.norm(item.points - point, axis=1))) for item in objects]
+    return [objects[int(np.argmin(distances))].id]
+
+
+def plan_cloud(cloud, gripper, params=None, segmentation=None, completion=None,
+               selection='all', support=None, timeout=None):
+    """
+    Plan grasps for the objects of a point cloud.
+
+    Parameters
+    ----------
+    cloud : PointCloud
+        The cloud (cloud frame, metres) and its viewpoint.
+    gripper : gripper.Gripper
+    params : grasping.params.PlanParams, optional
+        Planner settings (in the cloud frame); default ``PlanParams()``.
+    segmentation : segmentation.SegmentationParams, optional
+    completion : completion.CompletionParams, optional
+    selection : 'all', int or (3,) float
+        Which objects to plan for (``select_objects``).
+    support : scene.SupportPlane, optional
+        The support plane when known (else found in the cloud).
+    timeout : float, seconds, optional
+        Budget of the whole call, segmentation included; ``PlanningTimeout`` when it runs out.
+
+    Raises
+    ------
+    CloudError
+        The cloud is unusable (see ``segment_cloud``) or the selection names no object.
+    PlanningTimeout
+        The budget ran out.
+
+    """
+    start = time.perf_counter()
+    if not isinstance(cloud, PointCloud):
+        raise ParameterError(f'cloud must be a clouds.PointCloud, got {type(cloud).__name__}')
+    params = PlanParams() if params is None else params
+    segmentation = SegmentationParams() if segmentation is None else segmentation
+    completion = CompletionParams() if completion is None else completion
+    deadline = Deadline(start + timeout if timeout is not None else float('inf'),
+                        budget=timeout)
+    timings = {}
+    with deadline_scope(deadline):
+        segmented = segment_cloud(cloud, segmentation, support)
+        deadline.check('segmentation')
+        clock = _lap(timings, 'segment', start)
+        wanted = select_objects(segmented.objects, selection)
+        completed = [complete(item.points, cloud.viewpoint, segmented.support, completion)
+                     for item in segmented.objects]
+        deadline.check('completion')
+        clock = _lap(timings, 'complete', clock)
+        graspables = [_prepared(item, done) for item, done in zip(segmented.objects, completed)]
+        clock = _lap(timings, 'prepare', clock)
+        plans = []
+        for index in wanted:
+            plans.append(_object_plan(segmented, completed, graspables, index, gripper, params,
+                                      deadline))
+        _lap(timings, 'plan', clock)
+    timings.update({f'segment_{key}': value for key, value in segmented.timings.items()})
+    timings['total'] = time.perf_counter() - start
+    return CloudPlan(segmented, plans, timings)
+
+
+def _lap(timings, key, clock):
+    now = time.perf_counter()
+    timings[key] = now - clock
+    return now
+
+
+def _prepared(item, completed):
+    try:
+        return GraspableObject.from_mesh(completed.vertices, completed.faces,
+                                         name=f'object {item.id}')
+    except MeshError as error:
+        return error
+
+
+def _object_plan(segmented, completed, graspables, index, gripper, params, deadline):
+    item = segmented.objects[index]
+    graspable = graspables[index]
+    if isinstance(graspable, MeshError):
+        return ObjectPlan(item, completed[index], None, np.zeros(0),
+                          f'its completed surface is unusable: {graspable}')
+    others = [g for i, g in enumerate(graspables) if i != index and not isinstance(g, Exception)]
+    scene = Scene((graspable, *others), segmented.support, target=0)
+    remaining = None if deadline.end == float('inf') else max(
+        deadline.end - time.perf_counter(), 1e-9)
+    result = plan_grasps(scene, gripper, params, remaining)
+    result, observed = _reranked(result, _observed(result.grasps, item.points, gripper))
+    return ObjectPlan(item, completed[index], result, observed)
+
+
+def _observed(grasps, points, gripper):
+    """Return per grasp the fraction of its contacts within reach of a seen point."""
+    if not grasps:
+        return np.zeros(0)
+    centroids = np.array([[contact.centroid for contact in grasp.contacts] for grasp in grasps])
+    reach = 2.0 * gripper.indentation_depth + OBSERVED_DISTANCE
+    distances, _ = cKDTree(points).query(centroids.reshape(-1, 3))
+    return (distances.reshape(len(grasps), -1) <= reach).mean(axis=1)
+
+
+def _reranked(result, observed):
+    """Return the result with its grasps in the order of the module docstring, and theirs."""
+    if not result.grasps:
+        return result, observed
+    scores = np.array([g.quality for g in result.grasps]) * (
+        OBSERVED_FLOOR + (1.0 - OBSERVED_FLOOR) * observed)
+    order = sorted(range(len(scores)), key=lambda i: (-scores[i], i))
+    grasps = [dataclasses.replace(result.grasps[i], rank=rank + 1)
+              for rank, i in enumerate(order)]
+    return dataclasses.replace(result, grasps=grasps), observed[order]
