@@ -25,6 +25,7 @@ import sys
 
 from quadgrasp_core.serving.records import grasp_json, region_json  # noqa: F401
 from quadgrasp_ros.cli_batch import add_batch_parser
+from quadgrasp_ros.cli_cloud import add_cloud_options
 from quadgrasp_ros.cli_demo import cmd_demo, DEFAULT_DEMO_OBJECT, DEFAULT_DEMO_PNG
 from quadgrasp_ros.cli_io import add_progress_options
 from quadgrasp_ros.cli_io import CliError, EXIT_ERROR, EXIT_NO_GRASP, EXIT_OK  # noqa: F401
@@ -62,8 +63,10 @@ def build_parser():
         prog='quadgrasp',
         description='Grasp planning for parallel grippers by quadric surface decomposition.',
         epilog='MESH: a mesh file (STL, OBJ, PLY, GLB, ...) in metres (else use --scale) or a '
-               'built-in object name (quadgrasp objects). Exit status: 0 ok, 1 error, '
-               '2 usage, 3 no grasp found for some mesh.')
+               'built-in object name (quadgrasp objects). CLOUD: a point cloud (.npy (n, 3) or '
+               '(h, w, 3), .pcd, or .ply without faces) in metres in the sensor frame (see '
+               '--viewpoint); its support plane and objects are found. Exit status: 0 ok, '
+               '1 error, 2 usage, 3 no grasp found for some mesh or object.')
     parser.add_argument('--debug', action='store_true',
                         help='show the traceback of an unexpected internal error')
     sub = parser.add_subparsers(dest='command', metavar='COMMAND', parser_class=_Parser)
@@ -78,15 +81,16 @@ def build_parser():
 
     segment = sub.add_parser('segment', help='decompose a mesh into quadric surface regions',
                              description='Decompose a mesh into quadric regions (no planning).')
-    segment.add_argument('mesh', metavar='MESH')
+    segment.add_argument('mesh', metavar='MESH|CLOUD')
     add_common(segment)
+    add_cloud_options(segment, plan=False)
     segment.set_defaults(func=cmd_segment)
 
     plan = sub.add_parser('plan', help='plan ranked grasps for one or more meshes',
                           description='Plan ranked parallel-gripper grasps. With several '
                           'meshes, --png FILE writes FILE_<mesh name>.png per mesh and --json '
                           'one document with a result per mesh.')
-    plan.add_argument('mesh', metavar='MESH', nargs='+')
+    plan.add_argument('mesh', metavar='MESH|CLOUD', nargs='+')
     plan.add_argument('--gripper', default='robotiq_2f85', metavar='PRESET|YAML',
                       help='gripper preset name or YAML file (default robotiq_2f85)')
     plan.add_argument('--top', type=int, default=10, metavar='N',
@@ -97,6 +101,7 @@ def build_parser():
     plan.add_argument('--trials', type=int, default=3, metavar='N',
                       help='simulated trials per grasp with --simulate (default 3)')
     add_common(plan)
+    add_cloud_options(plan)
     plan.set_defaults(func=cmd_plan)
 
     simulate = add_simulate_parser(sub)

@@ -8,6 +8,7 @@ import time
 import numpy as np
 from quadgrasp_core.serving.records import gripper_json, json_mapping, mesh_json
 from quadgrasp_core.serving.records import plan_document, plan_result_json, region_json
+from quadgrasp_ros.cli_cloud import cmd_plan_cloud, cmd_segment_cloud, is_cloud_input
 from quadgrasp_ros.cli_io import check_writable, CliError, EXIT_NO_GRASP, EXIT_OK, grasp_table
 from quadgrasp_ros.cli_io import load_gripper_option, load_mesh, Outputs, plural, png_paths
 from quadgrasp_ros.cli_io import prepare_object, print_written, Progress, progress_enabled
@@ -33,6 +34,8 @@ def render_decomposition(decomposition, grasps=None, gripper=None, title='', sub
 
 def cmd_segment(args):
     """Run ``quadgrasp segment``; return the exit status."""
+    if is_cloud_input([args.mesh]):
+        return cmd_segment_cloud(args)
     check_writable(args.json, args.png)
     mesh = load_mesh(args.mesh, args.scale)
     warn_scale(mesh)
@@ -235,6 +238,9 @@ def cmd_plan(args):
             raise CliError(f'--grip-force: {error}') from error
     if args.simulate and args.trials < 1:
         raise CliError(f'--trials must be >= 1, got {args.trials}')
+    if is_cloud_input(args.mesh):
+        return cmd_plan_cloud(args, gripper, plan_params_option(args),
+                              support_plane_option(args))
     # Every input is read before any work, so a bad file fails fast.
     meshes = [load_mesh(spec, args.scale) for spec in args.mesh]
     pngs = png_paths(args.png, meshes)

@@ -88,6 +88,9 @@ class CompletedObject:
     predicted_fraction : float
         Fraction of the back's vertices placed by a quadric (the rest by the support plane
         or ``max_depth``).
+    predicted_points : (k, 3) float64, m
+        The back's vertices a quadric placed: the hidden surface a pad may land on (the rest
+        of the back, the shadow, only bounds the space for collision).
 
     """
 
@@ -96,6 +99,7 @@ class CompletedObject:
     observed: np.ndarray
     confident: list
     predicted_fraction: float
+    predicted_points: np.ndarray
 
 
 def complete(points, viewpoint, support, params=None):
@@ -111,6 +115,7 @@ def complete(points, viewpoint, support, params=None):
     support : scene.SupportPlane
         The plane the object stands on, its normal towards the viewpoint.
     params : CompletionParams, optional
+        Thresholds; default ``CompletionParams()``.
 
     Raises
     ------
@@ -126,10 +131,11 @@ def complete(points, viewpoint, support, params=None):
     front = np.linalg.norm(rays, axis=1)
     rays /= front[:, None]
     back, by_quadric = _back_distances(rays, front, viewpoint, support, confident, params)
-    closed_vertices = np.concatenate([vertices, viewpoint + rays * back[:, None]])
+    behind = viewpoint + rays * back[:, None]
     closed_faces, observed = _closed(faces, len(vertices))
-    return CompletedObject(closed_vertices, closed_faces, observed,
-                           [region for region, _ in confident], float(by_quadric.mean()))
+    return CompletedObject(np.concatenate([vertices, behind]), closed_faces, observed,
+                           [region for region, _ in confident], float(by_quadric.mean()),
+                           behind[by_quadric])
 
 
 def visible_side(points, viewpoint, params):
@@ -166,7 +172,8 @@ def visible_side(points, viewpoint, params):
     # One winding for all: counter-clockwise in the image plane (the projection is one to one,
     # so this is consistent across the sheet), then all flipped if that faces away.
     corners = plane[faces]
-    signed = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+    first_edge, second_edge = corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]
+    signed = first_edge[:, 0] * second_edge[:, 1] - first_edge[:, 1] * second_edge[:, 0]
     faces[signed < 0.0] = faces[signed < 0.0][:, ::-1]
     normals = np.cross(points[faces[:, 1]] - points[faces[:, 0]],
                        points[faces[:, 2]] - points[faces[:, 0]])

@@ -4,9 +4,13 @@ Grasps from a point cloud: segment it, complete every object, plan per object in
 ``plan_cloud`` is the cloud's counterpart of ``grasping.planner.plan_grasps``. Every segmented
 object is completed (``completion``) and prepared as a ``GraspableObject`` in the cloud frame;
 the planned object's scene holds the support plane and every other object, so no gripper part
-meets the table or a neighbour (its points or its completed surface). Each grasp's
-``observed`` fraction tells how much of its contact lies on seen surface; within an object the
-grasps are re-ranked by quality times ``OBSERVED_FLOOR + (1 - OBSERVED_FLOOR) * observed``.
+meets the table or a neighbour (its points or its completed surface). Each contact of a grasp
+lies on seen surface (observed), on a quadric's prediction of the hidden side (predicted) or on
+the shadow (the unseen space taken as occupied: the real surface lies at or before it along
+the closing direction). A grasp with both contacts on the shadow is dropped: nothing says the
+object is there. The selection returns ``CANDIDATE_FACTOR`` times ``max_grasps``; the rest are
+re-ranked by quality times the mean ``PROVENANCE_WEIGHTS`` of their two contacts and cut
+to ``max_grasps``, so observed contact comes first.
 """
 
 import dataclasses
@@ -23,9 +27,10 @@ from quadgrasp_core.objects import GraspableObject
 from quadgrasp_core.scene import Scene
 from scipy.spatial import cKDTree
 
-# A grasp whose contacts are all predicted keeps this fraction of its quality in the ranking
-# (one observed pad of two: the middle); all observed: the whole.
-OBSERVED_FLOOR = 0.5
+# Weight of a contact in the ranking by where it lies: seen, predicted by a quadric, shadow.
+PROVENANCE_WEIGHTS = (1.0, 0.75, 0.5)
+# The selection returns this many times max_grasps before the grasps on the shadow are dropped.
+CANDIDATE_FACTOR = 4
 # A contact is observed when a seen point lies within this distance (m) of its pressure
 # centroid, beyond twice the indentation (the centroid lies on the pad plane at first touch).
 OBSERVED_DISTANCE = 0.006
@@ -49,6 +54,8 @@ class ObjectPlan:
         when it failed (``error`` says why).
     observed : (k,) float64
         Per grasp of ``result.grasps``, the fraction of its two contacts on seen surface.
+    shadow : (k,) float64
+        ... and on the shadow (neither seen nor predicted by a quadric).
     error : str
         Why the object got no plan ('' when it did).
 
@@ -58,11 +65,12 @@ class ObjectPlan:
     completed: object
     result: object
     observed: np.ndarray
+    shadow: np.ndarray
     error: str = ''
 
     @property
     def grasps(self):
-        """Return the ranked grasps (empty when the plan failed)."""
+        """Return the ranked grasps, an empty list when the plan failed."""
         return [] if self.result is None else self.result.grasps
 
 
@@ -194,34 +202,49 @@ def _object_plan(segmented, completed, graspables, index, gripper, params, deadl
     item = segmented.objects[index]
     graspable = graspables[index]
     if isinstance(graspable, MeshError):
-        return ObjectPlan(item, completed[index], None, np.zeros(0),
+        return ObjectPlan(item, completed[index], None, np.zeros(0), np.zeros(0),
                           f'its completed surface is unusable: {graspable}')
     others = [g for i, g in enumerate(graspables) if i != index and not isinstance(g, Exception)]
     scene = Scene((graspable, *others), segmented.support, target=0)
     remaining = None if deadline.end == float('inf') else max(
         deadline.end - time.perf_counter(), 1e-9)
-    result = plan_grasps(scene, gripper, params, remaining)
-    result, observed = _reranked(result, _observed(result.grasps, item.points, gripper))
-    return ObjectPlan(item, completed[index], result, observed)
+    wider = dataclasses.replace(params, max_grasps=params.max_grasps * CANDIDATE_FACTOR)
+    result = plan_grasps(scene, gripper, wider, remaining)
+    observed, shadow = _provenance(result.grasps, item.points,
+                                   completed[index].predicted_points, gripper)
+    result, order = _reranked(result, observed, shadow, params.max_grasps)
+    return ObjectPlan(item, completed[index], result, observed[order], shadow[order])
 
 
-def _observed(grasps, points, gripper):
-    """Return per grasp the fraction of its contacts within reach of a seen point."""
+def _provenance(grasps, points, predicted, gripper):
+    """
+    Return per grasp the fractions of its contacts observed and on the shadow.
+
+    A contact is observed within reach of a seen point, predicted within reach of a back
+    vertex a quadric placed, else on the shadow.
+    """
     if not grasps:
-        return np.zeros(0)
-    centroids = np.array([[contact.centroid for contact in grasp.contacts] for grasp in grasps])
+        return np.zeros(0), np.zeros(0)
+    centroids = np.array([[c.centroid for c in grasp.contacts] for grasp in grasps])
+    centroids = centroids.reshape(-1, 3)
     reach = 2.0 * gripper.indentation_depth + OBSERVED_DISTANCE
-    distances, _ = cKDTree(points).query(centroids.reshape(-1, 3))
-    return (distances.reshape(len(grasps), -1) <= reach).mean(axis=1)
+    seen = (cKDTree(points).query(centroids)[0] <= reach).reshape(len(grasps), -1)
+    if len(predicted):
+        hidden = (cKDTree(predicted).query(centroids)[0] <= reach).reshape(len(grasps), -1)
+    else:
+        hidden = np.zeros_like(seen)
+    return seen.mean(axis=1), (~(seen | hidden)).mean(axis=1)
 
 
-def _reranked(result, observed):
-    """Return the result with its grasps in the order of the module docstring, and theirs."""
+def _reranked(result, observed, shadow, count):
+    """Return the result with its best ``count`` grasps (module docstring) and their order."""
     if not result.grasps:
-        return result, observed
-    scores = np.array([g.quality for g in result.grasps]) * (
-        OBSERVED_FLOOR + (1.0 - OBSERVED_FLOOR) * observed)
-    order = sorted(range(len(scores)), key=lambda i: (-scores[i], i))
+        return result, np.zeros(0, dtype=int)
+    seen, hidden, unseen = PROVENANCE_WEIGHTS
+    weights = seen * observed + unseen * shadow + hidden * (1.0 - observed - shadow)
+    scores = np.array([g.quality for g in result.grasps]) * weights
+    kept = np.flatnonzero(shadow < 1.0)
+    order = sorted(kept, key=lambda i: (-scores[i], i))[:count]
     grasps = [dataclasses.replace(result.grasps[i], rank=rank + 1)
               for rank, i in enumerate(order)]
-    return dataclasses.replace(result, grasps=grasps), observed[order]
+    return dataclasses.replace(result, grasps=grasps), np.array(order, dtype=int)

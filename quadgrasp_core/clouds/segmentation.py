@@ -5,8 +5,9 @@ Scene understanding of one cloud: the support plane and the objects standing on 
 docs/clouds.md for the choice): workspace crop, voxel grid, the support plane (RANSAC on at
 most ``PLANE_SAMPLES`` points, the dominant plane with points above it, its normal towards the
 sensor, refined by least squares on all its inliers), the points above it and inside its
-extent, statistical outlier removal among those, Euclidean density clusters (DBSCAN) of at least ``min_object_points``, normals oriented to the
-viewpoint. Objects are numbered by distance from the viewpoint, nearest first.
+extent, statistical outlier removal among those, Euclidean density clusters (DBSCAN) of at
+least ``min_object_points``, normals oriented to the viewpoint. Objects are numbered by
+distance from the viewpoint, nearest first.
 """
 
 import dataclasses

@@ -122,7 +122,7 @@ _BOX_EDGES = ((0, 1), (2, 3), (4, 5), (6, 7), (0, 2), (1, 3), (4, 6), (5, 7),
               (0, 4), (1, 5), (2, 6), (3, 7))
 
 
-def _gripper_segments(gripper, opening_width, position, rotation):
+def gripper_segments(gripper, opening_width, position, rotation):
     """
     Return a grasp's drawing in the world frame.
 
@@ -341,7 +341,7 @@ def render_figure(vertices, faces, face_labels=None, region_types=None, grasps=N
             rows.append((twin['color'], text + f' (=#{twin["ranks"][0]})'))
             continue
         color = GRASP_COLORS[len(outlines) % len(GRASP_COLORS)]
-        pads, segments, palm, anchor = _gripper_segments(gripper, opening, position, rotation)
+        pads, segments, palm, anchor = gripper_segments(gripper, opening, position, rotation)
         axes.add_collection3d(Poly3DCollection(pads, facecolors=[color + (0.55,)] * 2,
                                                edgecolors=[color] * 2, linewidths=1.5,
                                                zorder=3), axlim_clip=True)

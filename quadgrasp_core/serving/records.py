@@ -17,6 +17,9 @@ from quadgrasp_core.grasping.approach import pregrasp_positions
 #: Version of the plan document (``format: quadgrasp-plan``); fields are only added within a
 #: version (``metrics`` per grasp was).
 PLAN_VERSION = 1
+#: Version of a cloud's plan document: version 1's fields per grasp, plus ``object_id`` and
+#: ``observed``; ``scene`` and ``results[].object`` in place of ``results[].mesh``.
+CLOUD_PLAN_VERSION = 2
 #: The grasp keys of the built-in metrics in documents written before ``metrics``.
 LEGACY_METRIC_KEYS = {'l1': 'quality_l1', 'linf': 'quality_linf', 'margin': 'weight_margin',
                       'robust': 'robustness'}
@@ -200,6 +203,63 @@ def plan_document(gripper_document, options, results):
     """Return the ``quadgrasp-plan`` document of ``plan_result_json`` entries (see the README)."""
     return {'format': 'quadgrasp-plan', 'version': PLAN_VERSION, 'gripper': gripper_document,
             'params': options, 'results': list(results)}
+
+
+def cloud_result_json(plan, message):
+    """
+    Return one entry of ``results`` of a cloud plan document: one segmented object.
+
+    ``plan`` is a ``clouds.planning.ObjectPlan``; every grasp carries ``observed``, the
+    fraction of its contacts on seen surface, ``shadow`` the fraction on the unseen space
+    (neither seen nor predicted by a quadric), and the object's ``object_id``.
+    """
+    item = plan.object
+    result = plan.result
+    grasps = []
+    for grasp, observed, shadow in zip(plan.grasps, plan.observed, plan.shadow):
+        entry = grasp_json(grasp)
+        entry['object_id'] = int(item.id)
+        entry['observed'] = json_number(observed)
+        entry['shadow'] = json_number(shadow)
+        grasps.append(entry)
+    return {
+        'object': {'id': int(item.id), 'centroid': json_vector(item.centroid),
+                   'bounds': [json_vector(row) for row in item.bounds],
+                   'points': int(len(item.points)),
+                   'predicted_fraction': json_number(plan.completed.predicted_fraction),
+                   'quadrics': [surface_name(r.surface_type) for r in plan.completed.confident]},
+        'success': bool(grasps),
+        'message': message,
+        'grasps': grasps,
+        'mass': json_number(math.nan if result is None else result.mass),
+        'center_of_mass': json_vector(np.full(3, np.nan) if result is None
+                                      else result.center_of_mass),
+        'warning': '' if result is None else result.warning,
+        'counts': {} if result is None else json_mapping(result.counts),
+        'timings': {} if result is None else json_mapping(result.timings),
+    }
+
+
+def cloud_plan_document(gripper_document, options, cloud_plan, messages):
+    """
+    Return the ``quadgrasp-plan`` document of a cloud (version ``CLOUD_PLAN_VERSION``).
+
+    ``scene`` holds the support plane [a, b, c, d] in the cloud frame (normal towards the
+    sensor), the viewpoint, the objects found, the points per stage and the timings;
+    ``results`` one entry per planned object (``cloud_result_json``), ``messages`` theirs.
+    """
+    segmented = cloud_plan.segmented
+    return {
+        'format': 'quadgrasp-plan', 'version': CLOUD_PLAN_VERSION, 'input': 'cloud',
+        'gripper': gripper_document, 'params': options,
+        'scene': {'support_plane': json_vector(segmented.support.coefficients),
+                  'viewpoint': json_vector(segmented.cloud.viewpoint),
+                  'objects': len(segmented.objects),
+                  'points': json_mapping(segmented.counts),
+                  'timings': json_mapping(cloud_plan.timings)},
+        'results': [cloud_result_json(plan, message)
+                    for plan, message in zip(cloud_plan.plans, messages)],
+    }
 
 
 def object_record(digest, object_id, mesh, decomposition, file_size=None, file_mtime_ns=None):
