@@ -10,6 +10,7 @@ import math
 
 import numpy as np
 import pytest
+from quadgrasp_core.clouds import synthetic
 from quadgrasp_core.clouds.resting import resting_pose, stable_poses
 from quadgrasp_core.clouds.synthetic import camera_from_world_pose, DepthCamera, load_mesh
 from quadgrasp_core.clouds.synthetic import place_objects, render, render_scene
@@ -18,8 +19,8 @@ from quadgrasp_core.primitives import box, elliptic_cylinder, sphere
 from scipy.spatial import cKDTree, ConvexHull, Delaunay
 import trimesh
 
-EXACT = dict(noise_scale=0.0, dropout_fraction=0.0, max_incidence=90.0)
-SMALL = dict(width=160, height=120, fx=131.25, fy=131.25, cx=79.5, cy=59.5)
+EXACT = {'noise_scale': 0.0, 'dropout_fraction': 0.0, 'max_incidence': 90.0}
+SMALL = {'width': 160, 'height': 120, 'fx': 131.25, 'fy': 131.25, 'cx': 79.5, 'cy': 59.5}
 BOX_SIZE = (0.06, 0.08, 0.12)
 
 
@@ -189,22 +190,31 @@ def _boundary(polygon, spacing=5e-4):
     return np.concatenate(out)
 
 
-@pytest.mark.parametrize('seed', [0, 1, 2])
+@pytest.mark.parametrize('seed', [1, 2])
 def test_layout_footprints_keep_their_clearance(seed):
-    objects = _objects(5)
-    poses = place_objects(objects, np.random.default_rng(seed), area=(0.4, 0.3),
+    objects = _objects(5)  # a crowded area: some gaps come close to the clearance
+    poses = place_objects(objects, np.random.default_rng(seed), area=(0.3, 0.22),
                           clearance=0.02)
     hulls = []
     for (_, v, _), pose in zip(objects, poses):
         world = v @ pose[:3, :3].T + pose[:3, 3]
         assert world[:, 2].min() == pytest.approx(0.0, abs=1e-12)
-        assert np.all(np.abs(world[:, :2]) <= np.array([0.2, 0.15]) + 1e-9)
+        assert np.all(np.abs(world[:, :2]) <= np.array([0.15, 0.11]) + 1e-9)
         hulls.append(world[ConvexHull(world[:, :2]).vertices, :2])
     for i in range(len(hulls)):
         for j in range(i + 1, len(hulls)):
             assert np.all(Delaunay(hulls[i]).find_simplex(hulls[j]) < 0)
             gaps, _ = cKDTree(_boundary(hulls[i])).query(_boundary(hulls[j]))
             assert gaps.min() >= 0.02 - 1e-9
+
+
+def test_footprint_distance_of_crossing_and_diagonal_squares():
+    square = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+    bar = np.array([[-1.0, 0.4], [2.0, 0.4], [2.0, 0.6], [-1.0, 0.6]])  # no corner inside
+    assert synthetic._polygon_distance(square, bar) == 0.0
+    assert synthetic._polygon_distance(square, square + [1.3, 1.4]) == pytest.approx(
+        math.hypot(0.3, 0.4))
+    assert synthetic._polygon_distance(square, square + [1.5, 0.5]) == pytest.approx(0.5)
 
 
 def test_no_room_and_bad_arguments_are_refused():

@@ -320,6 +320,7 @@ def place_objects(objects, rng, ranks=None, area=DEFAULT_AREA, clearance=DEFAULT
     Parameters
     ----------
     objects : sequence of (name, vertices (n, 3) float64 m, faces (m, 3) int)
+        The meshes, each in its own frame.
     rng : numpy.random.Generator
         Draws, per object and attempt: the yaw, then x, then y.
     ranks : sequence of int, optional
@@ -446,6 +447,7 @@ def render(objects, world_poses, camera_from_world, rng, camera=DepthCamera(),
     Parameters
     ----------
     objects : sequence of (name, vertices (n, 3) float64 m, faces (m, 3) int)
+        The meshes, each in its own frame.
     world_poses : (k, 4, 4) float64
         World from object, one per object (the table top is ``z = 0``, centred on the origin).
     camera_from_world : (4, 4) float64
@@ -454,6 +456,7 @@ def render(objects, world_poses, camera_from_world, rng, camera=DepthCamera(),
         Draws the dropouts (``random`` (H, W)), then the noise (``standard_normal`` (H, W)),
         whatever the settings.
     camera : DepthCamera
+        Intrinsics, noise and dropout settings.
     table_size : (2,) float, m
         The table rectangle along world x and y.
     ranks : sequence of int, optional
