@@ -3,10 +3,13 @@ Synthetic table scenes (quadgrasp_core.clouds.synthetic, clouds.resting) against
 
 Resting poses of a box against the solid angles of its faces; rendered points against the
 analytic sphere, box and table plane; pixel counts against the projected disc; the noise
-against the Kinect model written out here; layouts against brute-force footprint distances.
+against the Kinect model written out here; layouts against brute-force footprint distances;
+the segmentation scores of bench/cloud_truth.py on hand-made label arrays.
 """
 
+import importlib.util
 import math
+import pathlib
 
 import numpy as np
 import pytest
@@ -295,3 +298,75 @@ def test_shared_meshes_render_on_their_surfaces(shared_meshes_dir):
         if len(mine):
             mesh = trimesh.Trimesh(placed.vertices, placed.faces, process=False)
             assert trimesh.proximity.closest_point(mesh, mine[:100])[1].max() < 1e-6
+
+
+def _cloud_truth():
+    """Return the bench module scoring segmentations (bench/ is not a package)."""
+    path = pathlib.Path(__file__).resolve().parents[1] / 'bench' / 'cloud_truth.py'
+    spec = importlib.util.spec_from_file_location('cloud_truth', path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+# Hand-made ground truth: 20 table points, objects 1, 2, 3 of 100, 100 and 50 points, 5 lost.
+TRUTH = np.array([0] * 20 + [1] * 100 + [2] * 100 + [3] * 50 + [-1] * 5)
+OBJECT = {i: np.flatnonzero(TRUTH == i) for i in range(4)}
+
+
+def _scores(segments):
+    truth = _cloud_truth()
+    return truth.score_segmentation(
+        TRUTH, truth.segment_of_points(len(TRUTH), segments), ['a', 'b', 'c'])
+
+
+def test_perfect_segmentation_finds_every_object():
+    scores = _scores([OBJECT[1], OBJECT[2], OBJECT[3]])
+    assert [(s.name, s.visible, s.segments, s.found, s.split, s.merged) for s in scores] == [
+        ('a', 100, (0,), True, False, False), ('b', 100, (1,), True, False, False),
+        ('c', 50, (2,), True, False, False)]
+
+
+def test_split_merged_and_impure_segments():
+    one = OBJECT[1]
+    # a: 60 / 40 over two segments; b and c in one segment; the table alone in a fourth.
+    a, b, c = _scores([one[:60], one[60:], np.concatenate([OBJECT[2], OBJECT[3]]), OBJECT[0]])
+    assert a.found and a.split and not a.merged and a.segments == (0, 1)
+    assert a.best_fraction == pytest.approx(0.6)
+    assert b.found and b.merged and not b.split and b.purity == pytest.approx(100 / 150)
+    assert not c.found and c.merged and c.purity == pytest.approx(50 / 150)
+    # An object buried in table points is not found; 10 % of an object holds no part of it.
+    a, b, c = _scores([np.concatenate([one, OBJECT[0], OBJECT[2][:90]]), OBJECT[3][:5]])
+    assert not a.found and a.purity == pytest.approx(100 / 210) and a.merged
+    assert not c.found and c.segments == () and c.best == 1 and c.best_fraction == 0.1
+    summary = _cloud_truth().summary([a, b, c], min_points=60)
+    assert summary == {'objects': 2, 'found': 0, 'found_fraction': 0.0, 'split': 0, 'merged': 2}
+
+
+def test_overlapping_segments_are_refused():
+    with pytest.raises(ValueError, match='shares points'):
+        _scores([OBJECT[1], OBJECT[1][:3]])
+    with pytest.raises(ValueError, match='outside the cloud'):
+        _scores([[len(TRUTH)]])
+
+
+def test_downsampled_segments_claim_the_points_they_stand_for():
+    truth = _cloud_truth()
+    grid = np.stack(np.meshgrid(np.arange(10), np.arange(10), [0]), -1).reshape(-1, 3) * 0.002
+    left, right = grid[grid[:, 0] < 0.009], grid[grid[:, 0] > 0.009]
+    coarse = [left[::4] + 0.0005, right[::4] + 0.0005]  # a 4x sparser set, shifted
+    indices = truth.segments_near_points(grid, coarse, radius=0.01)
+    assert np.array_equal(np.sort(np.concatenate(indices)), np.arange(100))
+    assert np.all(grid[indices[0], 0] < 0.0105) and np.all(grid[indices[1], 0] > 0.0075)
+    far = truth.segments_near_points(grid, [grid[:1] + [0.0, 0.0, 0.05]], radius=0.01)
+    assert len(far[0]) == 0
+
+
+def test_rendered_labels_score_as_a_perfect_segmentation():
+    scene = render_scene(_objects(3), seed=4, camera=DepthCamera(**SMALL))
+    _, labels = scene.cloud()
+    truth = _cloud_truth()
+    scores = truth.score_scene(scene, [np.flatnonzero(labels == i) for i in (1, 2, 3)])
+    assert [s.name for s in scores] == ['object0', 'object1', 'object2']
+    assert all(s.found and not s.split and not s.merged for s in scores if s.visible)
+    assert sum(s.visible for s in scores) == np.count_nonzero(scene.labels > 0)
