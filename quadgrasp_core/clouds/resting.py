@@ -169,7 +169,7 @@ def _resting_facets(vertices, faces):
     largest = _first_per_group(facet, -area, count)  # a facet's plane: its largest triangle's
     normals, offsets = hull.equations[largest, :3], hull.equations[largest, 3]
     target = _topple_targets(hull, facet, normals, offsets, centre)
-    for _ in range(count):
+    for _ in range(count.bit_length()):  # pointer jumping: 2^k steps after k rounds
         target = target[target]
     if np.any(target[target] != target):
         raise MeshError('the resting poses of the mesh do not converge (toppling cycle)')

@@ -37,8 +37,9 @@ DEFAULT_TABLE_SIZE = (1.0, 0.8)
 DEFAULT_AREA = (0.5, 0.4)
 # Least distance between two objects' footprints, metres.
 DEFAULT_CLEARANCE = 0.02
-# Random layouts tried per object before giving up.
-PLACEMENT_ATTEMPTS = 200
+# Random placements tried per object in one layout, and layouts tried before giving up.
+PLACEMENT_ATTEMPTS = 100
+LAYOUT_ATTEMPTS = 10
 # Ranges of the random camera: distance to the scene centre (m), elevation above the table and
 # azimuth about the world z axis (degrees).
 DISTANCE_RANGE = (0.5, 1.0)
@@ -315,14 +316,17 @@ def place_objects(objects, rng, ranks=None, area=DEFAULT_AREA, clearance=DEFAULT
     Each object rests in its ``ranks[i]``-th resting pose, turned by a random yaw about the
     world z axis and moved to a random (x, y) so that its footprint (the convex hull of its
     vertices projected on the table) lies inside the ``area`` rectangle centred on the origin
-    and at least ``clearance`` from the footprints placed before it.
+    and at least ``clearance`` from the footprints placed before it, the largest footprint
+    first; when an object finds no room in ``PLACEMENT_ATTEMPTS`` draws, the layout starts
+    again (at most ``LAYOUT_ATTEMPTS`` times).
 
     Parameters
     ----------
     objects : sequence of (name, vertices (n, 3) float64 m, faces (m, 3) int)
         The meshes, each in its own frame.
     rng : numpy.random.Generator
-        Draws, per object and attempt: the yaw, then x, then y.
+        Draws, per object and attempt: the yaw, then (when the turned footprint fits in the
+        area) x and y.
     ranks : sequence of int, optional
         Resting-pose rank per object (default all 0, the most probable).
     area : (2,) float, m
@@ -338,41 +342,77 @@ def place_objects(objects, rng, ranks=None, area=DEFAULT_AREA, clearance=DEFAULT
     Raises
     ------
     ParameterError
-        An object does not fit in the area, or no layout was found in ``PLACEMENT_ATTEMPTS``
-        tries (use a larger area, fewer objects or a smaller clearance).
+        An object does not fit in the area at any yaw, or no layout was found (use a larger
+        area, fewer objects or a smaller clearance).
 
     """
     objects = _object_arrays(objects)
     ranks = _ranks(ranks, len(objects))
     half = _size2('area', area) / 2.0
     clearance = scalar('clearance', clearance)
-    poses, placed = [], []
-    for (name, vertices, faces), rank in zip(objects, ranks):
-        rest = resting_pose(vertices, faces, rank)
-        flat = vertices @ rest[:2, :3].T + rest[:2, 3]
-        footprint = _footprint(flat)
+    rests = [resting_pose(v, f, rank) for (_, v, f), rank in zip(objects, ranks)]
+    footprints = [_footprint(v @ rest[:2, :3].T + rest[:2, 3])
+                  for (_, v, _), rest in zip(objects, rests)]
+    sizes = [ConvexHull(footprint).volume for footprint in footprints]
+    order = np.argsort(-np.array(sizes), kind='stable')  # the largest footprint first
+    for _ in range(LAYOUT_ATTEMPTS):
+        turns = _try_layout([footprints[i] for i in order], rng, half, clearance)
+        if isinstance(turns, list):
+            break
+        if turns >= 0 and not _fits_somehow(footprints[order[turns]], half):
+            raise ParameterError(
+                f'object {objects[order[turns]][0]!r} (footprint '
+                f'{np.ptp(footprints[order[turns]], axis=0)} m in its resting pose) does not '
+                f'fit in the placement area {2.0 * half} m')
+    else:
+        raise ParameterError(
+            f'no room for the {len(objects)} objects after {LAYOUT_ATTEMPTS} random layouts '
+            f'({PLACEMENT_ATTEMPTS} placements per object each) in the area {2.0 * half} m '
+            f'with clearance {clearance} m: use a larger area, fewer objects or a smaller '
+            f'clearance')
+    poses = [None] * len(objects)
+    for i, turn in zip(order, turns):
+        poses[i] = turn @ rests[i]
+    return np.array(poses)
+
+
+def _fits_somehow(footprint, half):
+    """Return True when the footprint fits in the area at some yaw (1-degree steps)."""
+    for angle in np.radians(np.arange(0.0, 180.0, 1.0)):
+        turned = footprint @ _yaw(angle)[:2, :2].T
+        if np.all(np.ptp(turned, axis=0) <= 2.0 * half):
+            return True
+    return False
+
+
+def _try_layout(footprints, rng, half, clearance):
+    """
+    Place the footprints one after another at random; return their (4, 4) turns or a failure.
+
+    Each gets up to ``PLACEMENT_ATTEMPTS`` draws (yaw, x, y); a draw whose footprint leaves the
+    area or comes closer than ``clearance`` to an earlier one is rejected. Returns the list of
+    transforms (yaw about z and (x, y) shift), or the index of the footprint that found no room.
+    """
+    placed, turns = [], []
+    for index, footprint in enumerate(footprints):
         for _ in range(PLACEMENT_ATTEMPTS):
             yaw = _yaw(rng.uniform(0.0, 2.0 * math.pi))
             turned = footprint @ yaw[:2, :2].T
             low, high = -half - turned.min(axis=0), half - turned.max(axis=0)
             if np.any(low > high):
-                raise ParameterError(f'object {name!r} (footprint {np.ptp(turned, axis=0)} m) '
-                                     f'does not fit in the placement area {2.0 * half} m')
+                continue
             shift = np.array([rng.uniform(low[0], high[0]), rng.uniform(low[1], high[1])])
             moved = turned + shift
             if all(_polygon_distance(moved, other) >= clearance for other in placed):
                 break
         else:
-            raise ParameterError(
-                f'no room for object {name!r} after {PLACEMENT_ATTEMPTS} random placements in '
-                f'the area {2.0 * half} m with clearance {clearance} m: use a larger area, '
-                f'fewer objects or a smaller clearance')
+            return index
         placed.append(moved)
         turn = np.eye(4)
         turn[:3, :3] = yaw
         turn[:2, 3] = shift
-        poses.append(turn @ rest)
-    return np.array(poses)
+        turns.append(turn)
+    return turns
 
 
 def camera_from_world_pose(distance, elevation, azimuth, target=(0.0, 0.0, 0.0)):
