@@ -1,5 +1,5 @@
 """
-Synthetic table scenes (quadgrasp_core.clouds.synthetic, clouds.resting) against closed forms.
+Synthetic table scenes (quadgrasp_core.clouds: synthetic, layout, resting) against closed forms.
 
 Resting poses of a box against the solid angles of its faces; rendered points against the
 analytic sphere, box and table plane; pixel counts against the projected disc; the noise
@@ -13,10 +13,11 @@ import pathlib
 
 import numpy as np
 import pytest
-from quadgrasp_core.clouds import synthetic
+from quadgrasp_core.clouds import layout
+from quadgrasp_core.clouds.layout import place_objects
 from quadgrasp_core.clouds.resting import resting_pose, stable_poses
 from quadgrasp_core.clouds.synthetic import camera_from_world_pose, DepthCamera, load_mesh
-from quadgrasp_core.clouds.synthetic import place_objects, render, render_scene
+from quadgrasp_core.clouds.synthetic import render, render_scene
 from quadgrasp_core.errors import ParameterError
 from quadgrasp_core.primitives import box, elliptic_cylinder, sphere
 from scipy.spatial import cKDTree, ConvexHull, Delaunay
@@ -214,10 +215,10 @@ def test_layout_footprints_keep_their_clearance(seed):
 def test_footprint_distance_of_crossing_and_diagonal_squares():
     square = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
     bar = np.array([[-1.0, 0.4], [2.0, 0.4], [2.0, 0.6], [-1.0, 0.6]])  # no corner inside
-    assert synthetic._polygon_distance(square, bar) == 0.0
-    assert synthetic._polygon_distance(square, square + [1.3, 1.4]) == pytest.approx(
+    assert layout._polygon_distance(square, bar) == 0.0
+    assert layout._polygon_distance(square, square + [1.3, 1.4]) == pytest.approx(
         math.hypot(0.3, 0.4))
-    assert synthetic._polygon_distance(square, square + [1.5, 0.5]) == pytest.approx(0.5)
+    assert layout._polygon_distance(square, square + [1.5, 0.5]) == pytest.approx(0.5)
 
 
 def test_no_room_and_bad_arguments_are_refused():
