@@ -249,6 +249,12 @@ def test_depth_noise_follows_the_kinect_model():
     truth = _table_depth(scene)[table]
     measured = scene.points[..., 2][table].astype(np.float64)
     sigma = 0.0012 + 0.0019 * (truth - 0.4) ** 2
+    # The noise moves a point along its ray: off the plane by (dz / d_z) |n . d|, within 6 sigma.
+    rays = _rays(scene)[table]
+    off_plane = scene.points[table].astype(np.float64) @ scene.support_plane[:3]
+    off_plane += scene.support_plane[3]
+    assert np.all(np.abs(off_plane) <= 6.0 * sigma * np.abs(rays @ scene.support_plane[:3])
+                  / rays[:, 2] + 1e-6)
     for band in (truth < np.quantile(truth, 0.2), truth > np.quantile(truth, 0.8)):
         assert band.sum() > 20000
         residual = measured[band] - truth[band]

@@ -128,9 +128,9 @@ def place_objects(objects, rng, ranks=None, area=DEFAULT_AREA, clearance=DEFAULT
     ----------
     objects : sequence of (name, vertices (n, 3) float64 m, faces (m, 3) int)
         The meshes, each in its own frame.
-    rng : numpy.random.Generator
-        Draws, per object and attempt: the yaw, then (when the turned footprint fits in the
-        area) x and y.
+    rng : numpy.random.Generator or int
+        The generator (or a seed for one) that draws, per object and attempt: the yaw, then
+        (when the turned footprint fits in the area) x and y.
     ranks : sequence of int, optional
         Resting-pose rank per object (default all 0, the most probable).
     area : (2,) float, m
@@ -154,6 +154,7 @@ def place_objects(objects, rng, ranks=None, area=DEFAULT_AREA, clearance=DEFAULT
     ranks = checked_ranks(ranks, len(objects))
     half = extent2('area', area) / 2.0
     clearance = scalar('clearance', clearance)
+    rng = np.random.default_rng(rng)
     rests = [resting_pose(v, f, rank) for (_, v, f), rank in zip(objects, ranks)]
     footprints = [_footprint(v @ rest[:2, :3].T + rest[:2, 3])
                   for (_, v, _), rest in zip(objects, rests)]

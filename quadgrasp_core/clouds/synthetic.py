@@ -296,8 +296,8 @@ def render(objects, world_poses, camera_from_world, rng, camera=DepthCamera(),
         World from object, one per object (the table top is ``z = 0``, centred on the origin).
     camera_from_world : (4, 4) float64
         The camera's pose (``camera_from_world_pose``); the camera must be above the table.
-    rng : numpy.random.Generator
-        Draws the dropouts (``random`` (H, W)), then the noise (``standard_normal`` (H, W)),
+    rng : numpy.random.Generator or int
+        The generator (or a seed for one) that draws the dropouts (``random`` (H, W)), then the noise (``standard_normal`` (H, W)),
         whatever the settings.
     camera : DepthCamera
         Intrinsics, noise and dropout settings.
@@ -326,6 +326,7 @@ def render(objects, world_poses, camera_from_world, rng, camera=DepthCamera(),
     if position[2] <= 0.0:
         raise ParameterError(f'the camera must be above the table (world z > 0), got z = '
                              f'{position[2]:g} m')
+    rng = np.random.default_rng(rng)
     shape = (camera.height, camera.width)
     dropped = rng.random(shape) < camera.dropout_fraction
     noise = rng.standard_normal(shape)
