@@ -297,8 +297,8 @@ def render(objects, world_poses, camera_from_world, rng, camera=DepthCamera(),
     camera_from_world : (4, 4) float64
         The camera's pose (``camera_from_world_pose``); the camera must be above the table.
     rng : numpy.random.Generator or int
-        The generator (or a seed for one) that draws the dropouts (``random`` (H, W)), then the noise (``standard_normal`` (H, W)),
-        whatever the settings.
+        The generator (or a seed for one) that draws the dropouts (``random`` (H, W)), then
+        the noise (``standard_normal`` (H, W)), whatever the settings.
     camera : DepthCamera
         Intrinsics, noise and dropout settings.
     table_size : (2,) float, m
