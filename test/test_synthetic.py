@@ -19,7 +19,7 @@ from quadgrasp_core.clouds.resting import resting_pose, stable_poses
 from quadgrasp_core.clouds.synthetic import camera_from_world_pose, DepthCamera, load_mesh
 from quadgrasp_core.clouds.synthetic import render, render_scene
 from quadgrasp_core.errors import ParameterError
-from quadgrasp_core.primitives import box, elliptic_cylinder, sphere
+from quadgrasp_core.primitives import box, ellipsoid, elliptic_cylinder, sphere
 from scipy.spatial import cKDTree, ConvexHull, Delaunay
 import trimesh
 
@@ -88,6 +88,21 @@ def test_box_poses_are_its_faces_with_solid_angle_probabilities():
     assert np.array_equal(resting_pose(v, f, 2), transforms[2])
     with pytest.raises(ParameterError, match='only 6 stable'):
         resting_pose(v, f, 6)
+
+
+@pytest.mark.parametrize('shape', ['box', 'cylinder', 'ellipsoid'])
+def test_resting_poses_agree_with_trimesh(shape):
+    pytest.importorskip('networkx', reason='trimesh.poses needs networkx (not installed)')
+    v, f = {'box': box(BOX_SIZE), 'cylinder': elliptic_cylinder(0.03, 0.02, 0.1),
+            'ellipsoid': ellipsoid(0.05, 0.035, 0.025, 2)}[shape]
+    transforms, probabilities = stable_poses(v, f)
+    mesh = trimesh.Trimesh(v, f, process=False)
+    theirs, their_probabilities = trimesh.poses.compute_stable_poses(
+        mesh, center_mass=mesh.center_mass)
+    assert np.allclose(np.sort(probabilities), np.sort(their_probabilities), atol=1e-12)
+    # The same resting facets: the object-frame direction that points down, pose by pose.
+    down, their_down = transforms[:, 2, :3], theirs[:, 2, :3]
+    assert np.all(np.abs(down @ their_down.T).max(axis=1) > 1.0 - 1e-9)
 
 
 def test_sphere_pixels_lie_on_the_sphere_and_fill_the_projected_disc():
