@@ -134,6 +134,28 @@ def test_sphere_pixels_lie_on_the_sphere_and_fill_the_projected_disc():
     assert not np.any(scene.labels[miss > radius + 1e-4] == 1)
 
 
+def test_the_nearer_object_hides_the_one_behind_it():
+    camera = DepthCamera(**EXACT, **SMALL)
+    radius = 0.04
+    v, f = sphere(radius, 4)
+    view = camera_from_world_pose(0.6, 20.0, 0.0, target=(0.0, 0.0, radius))
+    poses = [_translation(0.0, 0.0, radius), _translation(-0.12, 0.03, radius)]
+    scene = render([('front', v, f), ('back', v, f)], poses, view, 0, camera)
+    rays = _rays(scene)
+
+    def through(centre, r):  # rays passing within r of the centre (camera frame)
+        centre = view[:3, :3] @ centre + view[:3, 3]
+        along = rays @ centre
+        return centre @ centre - along ** 2 < r * r
+
+    inner = radius * 0.995  # inside every face of the subdivided icosphere
+    front, back = [0.0, 0.0, radius], [-0.12, 0.03, radius]
+    both = through(front, inner) & through(back, inner)
+    assert both.sum() > 50 and np.all(scene.labels[both] == 1)
+    only_back = through(back, inner) & ~through(front, radius * 1.001)
+    assert only_back.sum() > 50 and np.all(scene.labels[only_back] == 2)
+
+
 def test_table_points_satisfy_the_plane_and_lie_on_the_table():
     scene, _ = _sphere_scene(DepthCamera(**EXACT, **SMALL))
     table = scene.points[scene.labels == 0].astype(np.float64)
