@@ -26,6 +26,9 @@ import trimesh
 # Visible-side triangles whose normal is within this cosine of perpendicular to the line of
 # sight (about 85 degrees) are dropped: seen edge-on, their winding is noise.
 MIN_FACING = 0.087
+# A fitted semi-axis counts as seen when the visible region spans at least this fraction of
+# its diameter along it (see ``predicted_semi_axes``).
+SEEN_FRACTION = 0.75
 # Surface types whose solid predicts the hidden side (closed in the directions it curves).
 PREDICTING_TYPES = (SurfaceType.ELLIPSOID, SurfaceType.ELLIPTIC_CYLINDER)
 
@@ -54,6 +57,8 @@ class CompletionParams:
         narrow strip does not fix the far side.
     max_size_ratio : float
         ... and its finite semi-axes are at most this times the visible side's extent.
+    snap_distance : float, m
+        A visible vertex this close to a confident quadric along its ray moves onto it.
     min_thickness : float, m
         Least distance between the visible side and the predicted back along a ray.
     max_depth : float, m
@@ -68,6 +73,7 @@ class CompletionParams:
     min_coverage: float = 0.2
     min_arc: float = math.radians(90.0)
     max_size_ratio: float = 1.5
+    snap_distance: float = 0.004
     min_thickness: float = 0.002
     max_depth: float = 0.3
 
@@ -130,7 +136,9 @@ def complete(points, viewpoint, support, params=None):
     rays = vertices - viewpoint
     front = np.linalg.norm(rays, axis=1)
     rays /= front[:, None]
-    back, by_quadric = _back_distances(rays, front, viewpoint, support, confident, params)
+    front, back, by_quadric = _back_distances(rays, front.copy(), viewpoint, support,
+                                              confident, params)
+    vertices = viewpoint + rays * front[:, None]
     behind = viewpoint + rays * back[:, None]
     closed_faces, observed = _closed(faces, len(vertices))
     return CompletedObject(np.concatenate([vertices, behind]), closed_faces, observed,
@@ -254,7 +262,13 @@ def _arc(region, mesh):
 
 
 def _back_distances(rays, front, viewpoint, support, confident, params):
-    """Return the distance along each ray to the back, and whether a quadric placed it."""
+    """
+    Return the distances along each ray to the front and the back, and whether a quadric
+    placed the back.
+
+    A visible vertex within ``snap_distance`` of a confident quadric's surface along its ray
+    moves onto it: the fit is a better estimate of the surface than one noisy sample.
+    """
     normal, offset = support.normal_vector, support.offset
     toward = rays @ normal
     with np.errstate(divide='ignore', invalid='ignore'):
@@ -266,57 +280,70 @@ def _back_distances(rays, front, viewpoint, support, confident, params):
         inside = (entry <= front + params.min_thickness) & (exit_ > front)
         take = inside & ~by_quadric
         back[take] = np.minimum(exit_[take], table[take])
+        snap = take & (np.abs(entry - front) <= params.snap_distance) & (entry < exit_)
+        front[snap] = entry[snap]
         by_quadric |= take
     back = np.maximum(back, front + params.min_thickness)
-    return back, by_quadric
+    return front, back, by_quadric
+
+
+def predicted_semi_axes(region, mesh):
+    """
+    Return the semi-axes (3,) float64 m of the solid a confident region predicts.
+
+    One view fixes a quadric badly along the axes it sees less than ``SEEN_FRACTION`` of the
+    diameter of: there the semi-axis is at most the largest of the well seen ones (the unseen
+    depth of a round object is like its seen width). A cylinder's axis stays infinite.
+    """
+    corners = mesh.vertices[mesh.faces[region.face_indices].ravel()]
+    local = (corners - region.center) @ region.rotation
+    seen = local.max(axis=0) - local.min(axis=0)
+    axes = np.array(region.semi_axes, dtype=np.float64)
+    finite = np.isfinite(axes)
+    well = finite & (seen >= SEEN_FRACTION * 2.0 * axes)
+    if well.any():
+        cap = axes[well].max()
+        clamp = finite & ~well
+        axes[clamp] = np.minimum(axes[clamp], cap)
+    return axes
 
 
 def _solid_interval(region, mesh, origin, rays):
     """Return (entry, exit) distances of each ray through the region's bounded solid."""
-    c = region.coefficients
-    if _quadric_value(c, region.center) > 0.0:
-        c = -c  # inside (around the centre) is where q < 0
-    a = np.array([[c[0], c[3] / 2, c[5] / 2], [c[3] / 2, c[1], c[4] / 2],
-                  [c[5] / 2, c[4] / 2, c[2]]])
-    b = c[6:9]
-    quad = np.einsum('ij,jk,ik->i', rays, a, rays)
-    lin = 2.0 * rays @ (a @ origin) + rays @ b
-    const = origin @ a @ origin + b @ origin + c[9]
+    axes = predicted_semi_axes(region, mesh)
+    rotation = region.rotation
+    start = (origin - region.center) @ rotation
+    direction = rays @ rotation
+    curved = np.isfinite(axes)
+    o = start[curved] / axes[curved]
+    d = direction[:, curved] / axes[curved]
+    quad = np.einsum('ij,ij->i', d, d)
+    lin = 2.0 * d @ o
+    const = o @ o - 1.0
     disc = lin ** 2 - 4.0 * quad * const
     entry = np.full(len(rays), np.inf)
     exit_ = np.full(len(rays), -np.inf)
-    hit = (disc >= 0.0) & (np.abs(quad) > 1e-300)
+    hit = (disc >= 0.0) & (quad > 1e-300)
     root = np.sqrt(np.where(hit, disc, 0.0))
     with np.errstate(divide='ignore', invalid='ignore'):
-        t1 = (-lin - root) / (2.0 * quad)
-        t2 = (-lin + root) / (2.0 * quad)
-    # Inside is where q < 0: between the roots when q opens upwards along the ray.
-    bounded = hit & (quad > 0.0)
-    entry[bounded] = np.minimum(t1, t2)[bounded]
-    exit_[bounded] = np.maximum(t1, t2)[bounded]
+        entry[hit] = ((-lin - root) / (2.0 * quad))[hit]
+        exit_[hit] = ((-lin + root) / (2.0 * quad))[hit]
     if region.surface_type == SurfaceType.ELLIPTIC_CYLINDER:
-        axis = region.rotation[:, 2]
         corners = mesh.vertices[mesh.faces[region.face_indices].ravel()]
-        along = (corners - region.center) @ axis
+        along = (corners - region.center) @ rotation[:, 2]
         low, high = along.min(), along.max()
-        speed = rays @ axis
-        start = (origin - region.center) @ axis
+        speed = direction[:, 2]
         with np.errstate(divide='ignore', invalid='ignore'):
-            s1 = (low - start) / speed
-            s2 = (high - start) / speed
+            s1 = (low - start[2]) / speed
+            s2 = (high - start[2]) / speed
+        within = low <= start[2] <= high
         slab_in = np.where(np.abs(speed) > 1e-12, np.minimum(s1, s2),
-                           np.where((start >= low) & (start <= high), -np.inf, np.inf))
+                           -np.inf if within else np.inf)
         slab_out = np.where(np.abs(speed) > 1e-12, np.maximum(s1, s2),
-                            np.where((start >= low) & (start <= high), np.inf, -np.inf))
+                            np.inf if within else -np.inf)
         entry = np.maximum(entry, slab_in)
         exit_ = np.minimum(exit_, slab_out)
     return entry, exit_
-
-
-def _quadric_value(c, point):
-    x, y, z = point
-    return (c[0] * x * x + c[1] * y * y + c[2] * z * z + c[3] * x * y + c[4] * y * z
-            + c[5] * z * x + c[6] * x + c[7] * y + c[8] * z + c[9])
 
 
 def _closed(faces, count):

@@ -338,8 +338,9 @@ def _over_hull(support_points, points, plane):
         first = np.cross(normal, [0.0, 1.0, 0.0])
     first /= np.linalg.norm(first)
     basis = np.stack([first, np.cross(normal, first)], axis=1)
+    thinned = support_points[::max(1, len(support_points) // PLANE_SAMPLES)]
     try:
-        hull = ConvexHull(support_points @ basis)
+        hull = ConvexHull(thinned @ basis)
     except QhullError:
         return np.ones(len(points), dtype=bool)
     return Delaunay(hull.points[hull.vertices]).find_simplex(points @ basis) >= 0

@@ -1,0 +1,251 @@
+"""
+Grasps from one depth view of a table: segmentation, grasps that hold, clutter, speed.
+
+Usage from the repository root (writes ``bench/results/clouds.md`` and ``clouds.json``)::
+
+    python bench/bench_clouds.py [--scenes 24] [--trials 3] [--meshes DIR] [--out FILE]
+
+Each scene (seed = its number) lays 1 to 5 objects, drawn from the shared meshes
+(``../shared/meshes``, ``meshes.json``; the built-in objects when that folder is absent or
+with ``--builtin``), out on a table in their most probable resting poses and renders a 640 x
+480 depth image (``clouds.synthetic.render_scene``: 0.5-1.0 m, 30-70 degrees elevation,
+Kinect noise, dropouts). ``clouds.planning.plan_cloud`` plans every object from the organised
+cloud with robotiq_2f85 at friction 0.5 and 10 N per finger. Then, against the ground truth:
+- segmentation (``cloud_truth``): objects with >= 500 visible points found, split, merged;
+- every returned grasp: does its gripper (at the grasp, with the closing sweep, and along the
+  approach path) meet the true table or a neighbour's full mesh;
+- the best grasp of every found object: MuJoCo lift-and-shake on the object's full mesh in its
+  true pose (``simulation.simulate_grasps``, ``--trials`` trials, gravity down the table's
+  normal), held when the success rate is >= 0.5;
+- speed: the stages of ``plan_cloud`` per scene, on one core (the benchmark pins itself to one
+  CPU and sets one thread for OpenMP and numba before importing them).
+"""
+
+import argparse
+import json
+import os
+import pathlib
+import platform
+import sys
+import time
+
+os.environ.setdefault('OMP_NUM_THREADS', '1')
+os.environ.setdefault('NUMBA_NUM_THREADS', '1')
+if hasattr(os, 'sched_setaffinity'):
+    os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
+
+import numpy as np  # noqa: E402
+
+REPO_ROOT = pathlib.Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO_ROOT))
+sys.path.insert(0, str(REPO_ROOT / 'bench'))
+
+import cloud_truth  # noqa: E402
+from quadgrasp_core.clouds import synthetic  # noqa: E402
+from quadgrasp_core.clouds.planning import plan_cloud  # noqa: E402
+from quadgrasp_core.clouds.points import PointCloud  # noqa: E402
+from quadgrasp_core.errors import QuadgraspError  # noqa: E402
+from quadgrasp_core.grasping.approach import path_collides, pose_meets, standoff_of  # noqa
+from quadgrasp_core.grasping.params import PlanParams  # noqa: E402
+from quadgrasp_core.gripper import load_gripper  # noqa: E402
+from quadgrasp_core.presentation import shapes  # noqa: E402
+from quadgrasp_core.presentation.rendering import gripper_boxes  # noqa: E402
+from quadgrasp_core.scene import Obstacle  # noqa: E402
+
+SHARED_MESHES = REPO_ROOT.parent / 'shared' / 'meshes'
+FRICTION = 0.5
+GRIP_FORCE = 10.0
+# Built-in objects of the pool without shared meshes (the test primitives left out).
+BUILTINS = ('duck', 'bottle', 'elliptic_bottle', 'can', 'box', 'mug')
+
+
+def gripper():
+    """Return the benchmark's gripper: robotiq_2f85 at friction 0.5 and 10 N per finger."""
+    return load_gripper('robotiq_2f85').with_overrides(friction_coefficient=FRICTION,
+                                                       grip_force=GRIP_FORCE)
+
+
+def pool(meshes, builtin):
+    """Return the objects to draw from: (name, vertices (n, 3) m, faces)."""
+    out = []
+    listing = pathlib.Path(meshes) / 'meshes.json'
+    if not builtin and listing.is_file():
+        for entry in json.loads(listing.read_text()):
+            vertices, faces = synthetic.load_mesh(pathlib.Path(meshes) / entry['file'])[1:]
+            out.append((entry['name'], vertices, faces))
+    if not out:
+        out = [(name, *shapes.builtin_object(name)) for name in BUILTINS]
+    return out
+
+
+def table_clearance(hand, grasp, plane):
+    """Return the least signed distance (m) of the gripper's boxes at the grasp to a plane."""
+    rotation = np.asarray(grasp.rotation)
+    lowest = np.inf
+    for box in np.concatenate([np.asarray(part).reshape(-1, 3)
+                               for part in gripper_boxes(hand, grasp.opening_width)]):
+        point = rotation @ box + grasp.position
+        lowest = min(lowest, float(plane[:3] @ point + plane[3]))
+    return lowest
+
+
+def touches(hand, grasp, neighbours, plane):
+    """Return what a returned grasp's gripper meets: 'table', 'neighbour' or ''."""
+    if table_clearance(hand, grasp, plane) < 0.0:
+        return 'table'
+    standoff = standoff_of(hand, PlanParams())
+    rotation = np.asarray(grasp.rotation)
+    if pose_meets(neighbours, hand, grasp.position, rotation, grasp.opening_width, standoff):
+        return 'neighbour'
+    for geometry in neighbours:
+        if path_collides(geometry.box_collides, hand, grasp.position, rotation,
+                         grasp.opening_width):
+            return 'neighbour'
+    return ''
+
+
+def world_frame(scene):
+    """Return (rotation, translation) from the camera frame to the world (table z = 0)."""
+    world_from_camera = np.linalg.inv(scene.camera_from_world)
+    return world_from_camera[:3, :3], world_from_camera[:3, 3]
+
+
+def run_scene(index, objects, hand, trials, rng):
+    """Render, plan and judge one scene; return its JSON-able record."""
+    from quadgrasp_core.simulation import simulate_grasps
+    count = int(rng.integers(1, 6))
+    chosen = [objects[i] for i in rng.choice(len(objects), size=count, replace=False)]
+    scene = synthetic.render_scene(chosen, seed=index)
+    cloud = PointCloud.from_array(scene.points)
+    record = {'scene': index, 'objects': [o.name for o in scene.objects], 'plans': []}
+    start = time.perf_counter()
+    try:
+        planned = plan_cloud(cloud, hand)
+    except QuadgraspError as error:
+        record['error'] = str(error)
+        return record
+    record['seconds'] = time.perf_counter() - start
+    record['timings'] = {k: float(v) for k, v in planned.timings.items()}
+    points, _ = scene.cloud()
+    segments = cloud_truth.segments_near_points(
+        points, [item.points for item in planned.segmented.objects], radius=0.006)
+    scores = cloud_truth.score_scene(scene, segments)
+    record['segmentation'] = [{'name': s.name, 'visible': s.visible, 'found': s.found,
+                               'split': s.split, 'merged': s.merged, 'segment': s.best}
+                              for s in scores]
+    truth_geometry = [Obstacle(o.vertices, o.faces).geometry for o in scene.objects]
+    rotation, translation = world_frame(scene)
+    plans = {plan.object.id: plan for plan in planned.plans}
+    for label, score in enumerate(scores):
+        if not score.found or score.best not in plans:
+            continue
+        plan = plans[score.best]
+        truth = scene.objects[label]
+        neighbours = [g for i, g in enumerate(truth_geometry) if i != label]
+        contacts = [touches(hand, g, neighbours, scene.support_plane) for g in plan.grasps]
+        entry = {'name': truth.name, 'object': score.best, 'grasps': len(plan.grasps),
+                 'touching': [c for c in contacts if c], 'observed': plan.observed.tolist(),
+                 'error': plan.error}
+        if plan.grasps:
+            best = plan.grasps[0]
+            world_vertices = truth.vertices @ rotation.T + translation
+            position = rotation @ best.position + translation
+            result = simulate_grasps(
+                world_vertices, truth.faces, hand,
+                [(position, rotation @ np.asarray(best.rotation), best.opening_width)],
+                trials=trials, seed=index, friction=FRICTION, grip_force=GRIP_FORCE)[0]
+            entry['success_rate'] = float(result.success_rate)
+            entry['held'] = bool(result.success_rate >= 0.5)
+            entry['reasons'] = [t.reason for t in result.trials if not t.success]
+        record['plans'].append(entry)
+    return record
+
+
+def report(records, args):
+    """Return the markdown of the results."""
+    scores = [s for r in records for s in r.get('segmentation', [])]
+    counted = [s for s in scores if s['visible'] >= 500]
+    found = sum(s['found'] for s in counted)
+    scenes_clean = sum(all(not (s['split'] or s['merged']) for s in r.get('segmentation', []))
+                       for r in records)
+    plans = [p for r in records for p in r['plans']]
+    with_grasp = [p for p in plans if p['grasps']]
+    held = sum(p.get('held', False) for p in with_grasp)
+    returned = sum(p['grasps'] for p in plans)
+    touching = sum(len(p['touching']) for p in plans)
+    timed = [r for r in records if 'seconds' in r]
+    lines = [
+        '# Grasps from one depth view (bench/bench_clouds.py)', '',
+        f'Machine: {platform.machine()}, {os.cpu_count()} cores (the benchmark runs on one), '
+        f'Python {platform.python_version()}; {len(records)} scenes (seeds 0-{len(records) - 1}),'
+        f' {args.trials} trials per best grasp, friction {FRICTION}, {GRIP_FORCE:g} N per '
+        f'finger, robotiq_2f85. Objects: {args.pool}.', '',
+        '| measure | value | target |', '|---|---|---|',
+        f'| objects with >= 500 visible points found | {found} / {len(counted)} '
+        f'({found / max(len(counted), 1):.0%}) | >= 95 % |',
+        f'| scenes with no object split or merged | {scenes_clean} / {len(records)} '
+        f'({scenes_clean / max(len(records), 1):.0%}) | >= 95 % |',
+        f'| found objects with a grasp | {len(with_grasp)} / {len(plans)} | |',
+        f'| best grasp holds (MuJoCo, found objects) | {held} / {len(plans)} '
+        f'({held / max(len(plans), 1):.0%}) | >= 90 % |',
+        f'| returned grasps touching the table or a neighbour | {touching} / {returned} | 0 |',
+    ]
+    if timed:
+        seconds = np.array([r['seconds'] for r in timed])
+        lines += ['', '## Time per scene, one core (seconds)', '',
+                  '| stage | median | max |', '|---|---|---|']
+        for key in ('segment', 'complete', 'prepare', 'plan', 'total'):
+            values = np.array([r['timings'][key] for r in timed])
+            lines.append(f'| {key} | {np.median(values):.3f} | {values.max():.3f} |')
+        lines.append(f'| whole call | {np.median(seconds):.3f} | {seconds.max():.3f} |')
+    lines += ['', '## Per object', '',
+              '| scene | object | grasps | best holds | success | observed (best) | touching |',
+              '|---|---|---|---|---|---|---|']
+    for record in records:
+        if 'error' in record:
+            lines.append(f'| {record["scene"]} | {", ".join(record["objects"])} | error: '
+                         f'{record["error"]} | | | | |')
+        for plan in record['plans']:
+            observed = f'{plan["observed"][0]:.1f}' if plan['observed'] else ''
+            lines.append(f'| {record["scene"]} | {plan["name"]} | {plan["grasps"]} | '
+                         f'{"yes" if plan.get("held") else "no"} | '
+                         f'{plan.get("success_rate", float("nan")):.2f} | {observed} | '
+                         f'{len(plan["touching"])} |')
+    missed = [(r['scene'], s['name'], s['visible']) for r in records
+              for s in r.get('segmentation', []) if not s['found'] and s['visible'] >= 500]
+    if missed:
+        lines += ['', 'Not found: ' + '; '.join(f'scene {a} {b} ({c} points)'
+                                                for a, b, c in missed)]
+    return '\n'.join(lines) + '\n'
+
+
+def main(argv=None):
+    """Run the benchmark; return the exit status."""
+    parser = argparse.ArgumentParser(description=__doc__.split('\n')[1])
+    parser.add_argument('--scenes', type=int, default=24)
+    parser.add_argument('--trials', type=int, default=3)
+    parser.add_argument('--meshes', default=str(SHARED_MESHES))
+    parser.add_argument('--builtin', action='store_true', help='built-in objects only')
+    parser.add_argument('--out', default=str(REPO_ROOT / 'bench' / 'results' / 'clouds.md'))
+    args = parser.parse_args(argv)
+    objects = pool(args.meshes, args.builtin)
+    args.pool = ', '.join(name for name, _, _ in objects)
+    hand = gripper()
+    rng = np.random.default_rng(0)
+    records = []
+    for index in range(args.scenes):
+        record = run_scene(index, objects, hand, args.trials, rng)
+        records.append(record)
+        held = [p.get('held') for p in record['plans']]
+        print(f'scene {index}: {", ".join(record["objects"])}: '
+              f'{record.get("seconds", float("nan")):.2f} s, held {held}'
+              + (f' error {record["error"]}' if 'error' in record else ''), flush=True)
+    text = report(records, args)
+    pathlib.Path(args.out).write_text(text)
+    pathlib.Path(args.out).with_suffix('.json').write_text(json.dumps(records, indent=1) + '\n')
+    print(text)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
