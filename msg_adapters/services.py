@@ -3,16 +3,21 @@ Build ``quadgrasp_interfaces/srv/PlanGrasps`` requests and read and fill its res
 
 ``plan_request`` turns numpy arrays into a request (for clients such as ``quadgrasp demo``);
 ``core_request`` turns a request into the core's ``serving.requests.PlanRequest`` (the
-``request_*`` functions read and check its fields); ``fill_response`` writes a core
-``PlanOutcome`` into a response, applying the mesh pose; ``response_arrays`` reads a response
-back into numpy arrays.
+``request_*`` functions read and check its fields; ``request_cloud`` its point cloud part);
+``fill_response`` writes a core ``PlanOutcome`` into a response, applying the mesh pose, and
+``fill_object_ids`` the object of every grasp of a cloud plan; ``response_arrays`` reads a
+response back into numpy arrays.
 """
 
 import array
 import dataclasses
 import math
+import typing
 
 from builtin_interfaces.msg import Duration
+from msg_adapters.clouds import cloud2_from_points
+from msg_adapters.clouds import DEFAULT_MAX_POINTS
+from msg_adapters.clouds import points_from_cloud2
 from msg_adapters.meshes import mesh_arrays
 from msg_adapters.meshes import mesh_msg
 from msg_adapters.poses import pose_array_arrays
@@ -24,6 +29,7 @@ from msg_adapters.poses import rotation_matrices
 from msg_adapters.poses import transformed_poses
 import numpy as np
 from quadgrasp_core.errors import GripperError
+from quadgrasp_core.errors import MeshError
 from quadgrasp_core.errors import ParameterError
 from quadgrasp_core.grasping.approach import pregrasp_positions
 from quadgrasp_core.grasping.metrics import METRICS
@@ -45,6 +51,22 @@ RESULT_NAMES = {
 }
 # Count fields shared by the response and ``PlanResult.counts`` (all but ``feasible``).
 _COUNT_FIELDS = tuple(key for key in COUNT_KEYS if key != 'feasible')
+#: ``CloudPart.selection`` of a request for every segmented object (object_index -1).
+ALL_OBJECTS = 'all'
+
+
+class CloudPart(typing.NamedTuple):
+    """
+    The point cloud part of a ``PlanGrasps`` request as plain values (``request_cloud``).
+
+    ``points``: (n, 3) or (h, w, 3) float64, m (NaN: no return), None when the request has no
+    cloud; ``viewpoint``: (3,) float64, m; ``selection``: ``ALL_OBJECTS``, an object index
+    >= 0, or a (3,) float64 target point in metres (plan for the object nearest it).
+    """
+
+    points: typing.Optional[np.ndarray]
+    viewpoint: np.ndarray
+    selection: typing.Union[str, int, np.ndarray]
 
 
 def duration_msg(seconds):
@@ -74,9 +96,10 @@ def plan_request(vertices=None, faces=None, *, frame_id='', stamp=None, object_i
                  max_grasps=0, min_quality=0.0, surface_types=(), timeout=0.0,
                  support_plane=None, approach_direction=None, max_approach_angle=0.0,
                  mass=0.0, center_of_mass=None, gravity=None, metric='',
+                 cloud_points=None, viewpoint=None, object_index=-1, target_point=None,
                  **gripper_overrides):
     """
-    Return a ``PlanGrasps`` request for a mesh given as arrays.
+    Return a ``PlanGrasps`` request for a mesh or a point cloud given as arrays.
 
     Parameters
     ----------
@@ -116,6 +139,15 @@ def plan_request(vertices=None, faces=None, *, frame_id='', stamp=None, object_i
         In the mesh's own frame; None: the volume centroid.
     metric : str
         Ranking metric; '': the node's parameter.
+    cloud_points : (n, 3) or (h, w, 3) array_like of float, metres, optional
+        A point cloud in ``frame_id`` (NaN: no return), sent as ``cloud`` (float32); for a
+        cloud plan, leave ``vertices`` and ``faces`` out.
+    viewpoint : (3,) float, metres, optional
+        Sensor origin in ``frame_id``; None: 0, 0, 0.
+    object_index : int
+        -1: all segmented objects; >= 0: that one (nearest the viewpoint first).
+    target_point : (3,) float, metres, optional
+        Plan for the object nearest this point (overrides ``object_index``).
     **gripper_overrides : float
         Any of ``REQUEST_GRIPPER_FIELDS`` (metres, friction dimensionless).
 
@@ -126,7 +158,8 @@ def plan_request(vertices=None, faces=None, *, frame_id='', stamp=None, object_i
     Raises
     ------
     MeshError
-        When vertices and faces are not a valid mesh.
+        When vertices and faces are not a valid mesh, or cloud_points not an (n, 3) or
+        (h, w, 3) array.
     ParameterError
         For an unknown override name or a negative timeout.
 
@@ -138,6 +171,14 @@ def plan_request(vertices=None, faces=None, *, frame_id='', stamp=None, object_i
     request.object_id = object_id
     if vertices is not None or faces is not None:
         request.mesh = mesh_msg(vertices, faces)
+    if cloud_points is not None:
+        request.cloud = cloud2_from_points(cloud_points, frame_id, stamp)
+    request.object_index = int(object_index)
+    for name, value in (('viewpoint', viewpoint), ('target_point', target_point)):
+        if value is not None:
+            point = getattr(request, name)
+            point.x, point.y, point.z = (float(v) for v in value)
+    request.use_target_point = target_point is not None
     request.mesh_pose = pose_msg(mesh_position, mesh_quaternion)
     request.max_grasps = int(max_grasps)
     request.min_quality = float(min_quality)
@@ -365,6 +406,93 @@ def with_mesh(core, request, max_faces):
     return dataclasses.replace(core, vertices=vertices, faces=faces)
 
 
+def request_cloud(request, max_points=DEFAULT_MAX_POINTS, max_points_name='max_points'):
+    """
+    Return the point cloud part of a ``PlanGrasps`` request (cloud read, fields checked).
+
+    Parameters
+    ----------
+    request : PlanGrasps.Request
+        The request; its cloud counts as absent when it has no points and no data.
+    max_points : int
+        Most points accepted (``clouds.points_from_cloud2``).
+    max_points_name : str
+        Name of the parameter behind ``max_points``, for the message.
+
+    Returns
+    -------
+    CloudPart
+
+    Raises
+    ------
+    MeshError
+        When the cloud cannot be read (``clouds.points_from_cloud2``) or its frame is neither
+        empty nor the request's ``header.frame_id``.
+    ParameterError
+        For a non-finite viewpoint or target point, or an object_index below -1.
+
+    """
+    cloud = request.cloud
+    points = None
+    if cloud.width * cloud.height > 0 or len(cloud.data) > 0:
+        frame = cloud.header.frame_id
+        if frame and frame != request.header.frame_id:
+            raise MeshError(
+                f"the cloud's frame {frame!r} is not the request's header.frame_id "
+                f'{request.header.frame_id!r}; transform the cloud into header.frame_id, or '
+                'leave cloud.header.frame_id empty')
+        points = points_from_cloud2(cloud, max_points, max_points_name)
+    viewpoint = np.array(_finite_vector(
+        (request.viewpoint.x, request.viewpoint.y, request.viewpoint.z), 'viewpoint'))
+    index = int(request.object_index)
+    if index < -1:
+        raise ParameterError(f'object_index = {index} must be -1 (all objects) or the index '
+                             '(>= 0) of an object, nearest the viewpoint first')
+    if request.use_target_point:
+        target = request.target_point
+        selection = np.array(_finite_vector((target.x, target.y, target.z), 'target_point'))
+    else:
+        selection = ALL_OBJECTS if index == -1 else index
+    return CloudPart(points=points, viewpoint=viewpoint, selection=selection)
+
+
+def fill_object_ids(response, object_ids, objects_found):
+    """
+    Write the object of every grasp and the number of objects found into a response.
+
+    Parameters
+    ----------
+    response : PlanGrasps.Response
+        Filled in place (``object_ids``, ``objects_found``); its grasps already written.
+    object_ids : (k,) array_like of int
+        Segmented object of each grasp of ``response.grasps`` (-1: a mesh request).
+    objects_found : int
+        Number of objects the segmentation found (0 for a mesh request).
+
+    Returns
+    -------
+    PlanGrasps.Response
+        The same response.
+
+    Raises
+    ------
+    ParameterError
+        When the ids do not align with the grasps or are not in [-1, objects_found).
+
+    """
+    ids = np.asarray(object_ids, dtype=np.int64).reshape(-1)
+    found = int(objects_found)
+    if ids.size != len(response.grasps.poses):
+        raise ParameterError(f'{ids.size} object ids for {len(response.grasps.poses)} grasps; '
+                             'give one per grasp')
+    if found < 0 or ((ids < -1) | (ids >= found)).any():
+        raise ParameterError(f'object ids {np.unique(ids).tolist()} must be -1 (a mesh) or in '
+                             f'[0, objects_found) for objects_found = {found}')
+    response.object_ids = array.array('i', ids.astype(np.int32).tobytes())
+    response.objects_found = found
+    return response
+
+
 def fill_response(response, outcome, header):
     """
     Write a core ``PlanOutcome`` into a ``PlanGrasps`` response.
@@ -434,7 +562,7 @@ def fill_response(response, outcome, header):
     response.time_postures = float(timings.get('postures', 0.0))
     response.time_quality = float(timings.get('quality', 0.0))
     response.time_total = float(outcome.time_total)
-    return response
+    return fill_object_ids(response, np.full(len(grasps), -1), 0)
 
 
 def metric_arrays(grasps):
@@ -471,7 +599,8 @@ def response_arrays(response):
         ``positions (k, 3) float64 m``, ``quaternions (k, 4) float64 (x, y, z, w)``,
         ``rotations (k, 3, 3) float64``, ``qualities (k,)``, ``opening_widths (k,) m``,
         ``surface_ids (k,) int64``, ``surface_types (k,) int64``,
-        ``contact_areas (k, 2) m^2``, ``eccentricities (k, 2) m``.
+        ``contact_areas (k, 2) m^2``, ``eccentricities (k, 2) m``, ``object_ids (k,) int64``
+        (-1: a mesh request).
 
     """
     positions, quaternions = pose_array_arrays(response.grasps)
@@ -486,4 +615,5 @@ def response_arrays(response):
             np.int64),
         'contact_areas': np.array(response.contact_areas, dtype=np.float64).reshape(-1, 2),
         'eccentricities': np.array(response.eccentricities, dtype=np.float64).reshape(-1, 2),
+        'object_ids': np.array(response.object_ids, dtype=np.int64),
     }

@@ -380,6 +380,8 @@ def test_fill_response_applies_the_mesh_pose():
     np.testing.assert_array_equal(arrays['surface_ids'], [2, 3])
     np.testing.assert_allclose(arrays['contact_areas'], [[1e-4, 2e-4]] * 2)
     np.testing.assert_allclose(arrays['eccentricities'], [[0.002, 0.003]] * 2)
+    np.testing.assert_array_equal(arrays['object_ids'], [-1, -1])  # a mesh request
+    assert response.objects_found == 0
     assert response.rejected_curvature == 4 and response.candidates_generated == 48
     assert response.time_quality == 0.2
     outcome.e_n_model = 'ciocarlie'
