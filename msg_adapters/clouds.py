@@ -10,19 +10,17 @@ builds the message (float32 x, y, z, little endian) from such an array.
 
 A message that cannot be read (no x, y or z, a datatype or count it cannot hold, a layout that
 does not fit its bytes, no points, more points than ``max_points``) raises
-:class:`quadgrasp_core.errors.MeshError` saying what is wrong and what to change.
+:class:`quadgrasp_core.errors.CloudError` saying what is wrong and what to change.
 """
 
 import numpy as np
-from quadgrasp_core.errors import MeshError
+from quadgrasp_core.clouds.points import MAX_POINTS
+from quadgrasp_core.errors import CloudError
 from quadgrasp_core.errors import ParameterError
 from sensor_msgs.msg import PointCloud2
 from sensor_msgs.msg import PointField
 from std_msgs.msg import Header
 
-#: Largest number of points (width x height) ``points_from_cloud2`` reads unless told otherwise:
-#: four 1280 x 720 depth images.
-DEFAULT_MAX_POINTS = 4 * 1280 * 720
 #: Bytes of one element of each PointField datatype.
 FIELD_SIZES = {
     PointField.INT8: 1, PointField.UINT8: 1, PointField.INT16: 2, PointField.UINT16: 2,
@@ -37,7 +35,7 @@ _DATATYPE_NAMES = {
 }
 
 
-def points_from_cloud2(msg, max_points=DEFAULT_MAX_POINTS, max_points_name='max_points'):
+def points_from_cloud2(msg, max_points=MAX_POINTS, max_points_name='max_points'):
     """
     Return the x, y, z coordinates of a ``sensor_msgs/PointCloud2`` as float64 metres.
 
@@ -47,8 +45,8 @@ def points_from_cloud2(msg, max_points=DEFAULT_MAX_POINTS, max_points_name='max_
         The cloud: fields ``x``, ``y``, ``z`` of datatype FLOAT32 or FLOAT64 and count 1, in
         metres; any other fields are ignored; ``is_bigendian`` is honoured.
     max_points : int
-        Most points (``width * height``) accepted; a larger cloud is refused before its bytes
-        are read.
+        Most points (``width * height``) accepted (default: the core's
+        ``clouds.points.MAX_POINTS``); a larger cloud is refused before its bytes are read.
     max_points_name : str
         Name of the parameter behind ``max_points``, for the message (a node passes its own).
 
@@ -61,7 +59,7 @@ def points_from_cloud2(msg, max_points=DEFAULT_MAX_POINTS, max_points_name='max_
 
     Raises
     ------
-    MeshError
+    CloudError
         When ``msg`` is not a PointCloud2, has no points or more than ``max_points``, lacks a
         float x, y or z field of count 1, or its ``point_step``, ``row_step`` or ``data`` do
         not hold its fields and points.
@@ -70,15 +68,15 @@ def points_from_cloud2(msg, max_points=DEFAULT_MAX_POINTS, max_points_name='max_
 
     """
     if not isinstance(msg, PointCloud2):
-        raise MeshError(f'expected a sensor_msgs/PointCloud2, got {type(msg).__name__}')
+        raise CloudError(f'expected a sensor_msgs/PointCloud2, got {type(msg).__name__}')
     max_points = _positive_count(max_points, max_points_name)
     height, width = int(msg.height), int(msg.width)
     if height == 0 or width == 0:
-        raise MeshError(
+        raise CloudError(
             f'the point cloud is empty (width {width} x height {height}); send a cloud with '
             'points (height 1 and width the number of points for an unorganised cloud)')
     if height * width > max_points:
-        raise MeshError(
+        raise CloudError(
             f'the point cloud has {height * width} points (width {width} x height {height}), '
             f'more than {max_points_name} = {max_points}; downsample it (a voxel grid of a few '
             f'mm) or crop it to the workspace before sending, or raise {max_points_name}')
@@ -117,7 +115,7 @@ def cloud2_from_points(points, frame_id, stamp=None):
 
     Raises
     ------
-    MeshError
+    CloudError
         When ``points`` is not a numeric array of shape (n, 3) or (h, w, 3), or is too large
         for the message's uint32 sizes.
 
@@ -125,16 +123,16 @@ def cloud2_from_points(points, frame_id, stamp=None):
     try:
         array = np.asarray(points, dtype=np.float64)
     except (TypeError, ValueError) as exc:
-        raise MeshError(f'points must be a numeric (n, 3) or (h, w, 3) array: {exc}') from None
+        raise CloudError(f'points must be a numeric (n, 3) or (h, w, 3) array: {exc}') from None
     if not ((array.ndim == 2 and array.shape[1] == 3)
             or (array.ndim == 3 and array.shape[2] == 3)):
-        raise MeshError(f'points must have shape (n, 3) or (h, w, 3), got {array.shape}')
+        raise CloudError(f'points must have shape (n, 3) or (h, w, 3), got {array.shape}')
     grid = array.reshape(1, -1, 3) if array.ndim == 2 else array
     height, width = grid.shape[:2]
     point_step = 3 * FIELD_SIZES[PointField.FLOAT32]
     if width * point_step > np.iinfo(np.uint32).max or height > np.iinfo(np.uint32).max:
-        raise MeshError(f'{height} x {width} points do not fit the uint32 sizes of a '
-                        'PointCloud2; send fewer points per row')
+        raise CloudError(f'{height} x {width} points do not fit the uint32 sizes of a '
+                         'PointCloud2; send fewer points per row')
     msg = PointCloud2()
     msg.header = Header(frame_id=str(frame_id))
     if stamp is not None:
@@ -171,30 +169,30 @@ def _coordinate_dtype(fields, point_step, big_endian):
     by_name = {}
     for field in fields:
         if field.name in by_name and field.name in _COORDINATES:
-            raise MeshError(f"the point cloud has two fields named '{field.name}'; send x, y "
-                            'and z once each')
+            raise CloudError(f"the point cloud has two fields named '{field.name}'; send x, y "
+                             'and z once each')
         by_name.setdefault(field.name, field)
     missing = [name for name in _COORDINATES if name not in by_name]
     if missing:
-        raise MeshError(
+        raise CloudError(
             f'the point cloud has no field {", ".join(missing)} (its fields: '
             f'{sorted(by_name) or "none"}); send x, y and z as FLOAT32 or FLOAT64 fields')
     for name in _COORDINATES:
         field = by_name[name]
         if field.datatype not in _COORDINATE_TYPES:
-            raise MeshError(
+            raise CloudError(
                 f"field '{name}' is {_datatype_name(field.datatype)}; x, y and z must be "
                 'FLOAT32 or FLOAT64 metres (convert integer depth to metres before sending)')
         if field.count != 1:
-            raise MeshError(f"field '{name}' has count {field.count}; x, y and z must have "
-                            'count 1 (one value per point)')
+            raise CloudError(f"field '{name}' has count {field.count}; x, y and z must have "
+                             'count 1 (one value per point)')
     for field in fields:
         size = FIELD_SIZES.get(field.datatype)
         if size is None:
             continue  # a field of unknown datatype is not read
         end = int(field.offset) + size * int(field.count)
         if end > point_step:
-            raise MeshError(
+            raise CloudError(
                 f"field '{field.name}' ({_datatype_name(field.datatype)} x {field.count} at "
                 f'offset {field.offset}) ends at byte {end}, beyond point_step {point_step}; '
                 'point_step must be the bytes of one point, every field inside it')
@@ -202,9 +200,9 @@ def _coordinate_dtype(fields, point_step, big_endian):
                     + FIELD_SIZES[by_name[n].datatype], n) for n in _COORDINATES)
     for (_, end, first), (start, _, second) in zip(spans, spans[1:]):
         if start < end:
-            raise MeshError(f"fields '{first}' and '{second}' overlap (offsets "
-                            f'{by_name[first].offset} and {by_name[second].offset}); give each '
-                            'its own bytes')
+            raise CloudError(f"fields '{first}' and '{second}' overlap (offsets "
+                             f'{by_name[first].offset} and {by_name[second].offset}); give each '
+                             'its own bytes')
     order = '>' if big_endian else '<'
     return np.dtype({
         'names': list(_COORDINATES),
@@ -215,15 +213,15 @@ def _coordinate_dtype(fields, point_step, big_endian):
 
 
 def _check_layout(width, height, point_step, row_step, n_bytes):
-    """Raise MeshError unless ``row_step`` and ``n_bytes`` hold ``height`` rows of points."""
+    """Raise CloudError unless ``row_step`` and ``n_bytes`` hold ``height`` rows of points."""
     if row_step < width * point_step:
-        raise MeshError(
+        raise CloudError(
             f'row_step {row_step} is smaller than width {width} x point_step {point_step} = '
             f'{width * point_step}; row_step must be the bytes of one row of points')
     expected = row_step * height
     if n_bytes != expected:
         what = 'too short' if n_bytes < expected else 'too long'
-        raise MeshError(
+        raise CloudError(
             f'the point cloud data is {what}: {n_bytes} bytes, row_step {row_step} x height '
             f'{height} = {expected} expected; send data of exactly row_step x height bytes')
 

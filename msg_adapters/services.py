@@ -16,7 +16,6 @@ import typing
 
 from builtin_interfaces.msg import Duration
 from msg_adapters.clouds import cloud2_from_points
-from msg_adapters.clouds import DEFAULT_MAX_POINTS
 from msg_adapters.clouds import points_from_cloud2
 from msg_adapters.meshes import mesh_arrays
 from msg_adapters.meshes import mesh_msg
@@ -28,8 +27,9 @@ from msg_adapters.poses import quaternions_from_matrices
 from msg_adapters.poses import rotation_matrices
 from msg_adapters.poses import transformed_poses
 import numpy as np
+from quadgrasp_core.clouds.points import MAX_POINTS
+from quadgrasp_core.errors import CloudError
 from quadgrasp_core.errors import GripperError
-from quadgrasp_core.errors import MeshError
 from quadgrasp_core.errors import ParameterError
 from quadgrasp_core.grasping.approach import pregrasp_positions
 from quadgrasp_core.grasping.metrics import METRICS
@@ -158,8 +158,9 @@ def plan_request(vertices=None, faces=None, *, frame_id='', stamp=None, object_i
     Raises
     ------
     MeshError
-        When vertices and faces are not a valid mesh, or cloud_points not an (n, 3) or
-        (h, w, 3) array.
+        When vertices and faces are not a valid mesh.
+    CloudError
+        When cloud_points is not an (n, 3) or (h, w, 3) array.
     ParameterError
         For an unknown override name or a negative timeout.
 
@@ -406,7 +407,7 @@ def with_mesh(core, request, max_faces):
     return dataclasses.replace(core, vertices=vertices, faces=faces)
 
 
-def request_cloud(request, max_points=DEFAULT_MAX_POINTS, max_points_name='max_points'):
+def request_cloud(request, max_points=MAX_POINTS, max_points_name='max_points'):
     """
     Return the point cloud part of a ``PlanGrasps`` request (cloud read, fields checked).
 
@@ -425,7 +426,7 @@ def request_cloud(request, max_points=DEFAULT_MAX_POINTS, max_points_name='max_p
 
     Raises
     ------
-    MeshError
+    CloudError
         When the cloud cannot be read (``clouds.points_from_cloud2``) or its frame is neither
         empty nor the request's ``header.frame_id``.
     ParameterError
@@ -437,7 +438,7 @@ def request_cloud(request, max_points=DEFAULT_MAX_POINTS, max_points_name='max_p
     if cloud.width * cloud.height > 0 or len(cloud.data) > 0:
         frame = cloud.header.frame_id
         if frame and frame != request.header.frame_id:
-            raise MeshError(
+            raise CloudError(
                 f"the cloud's frame {frame!r} is not the request's header.frame_id "
                 f'{request.header.frame_id!r}; transform the cloud into header.frame_id, or '
                 'leave cloud.header.frame_id empty')

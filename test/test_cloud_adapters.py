@@ -13,7 +13,8 @@ from msg_adapters.services import request_cloud
 from msg_adapters.services import response_arrays
 import numpy as np
 import pytest
-from quadgrasp_core.errors import MeshError
+from quadgrasp_core.clouds.points import PointCloud
+from quadgrasp_core.errors import CloudError
 from quadgrasp_core.errors import ParameterError
 from quadgrasp_core.serving.requests import Outcome
 from quadgrasp_core.serving.requests import PlanOutcome
@@ -139,13 +140,22 @@ def test_non_finite_points_come_through_as_nan():
     np.testing.assert_array_equal(got[[0, 4]], [[0.0, 0.0, 1.0], [2.0, 3.0, 4.0]])
 
 
+def test_organised_cloud_reaches_the_core_with_its_pixels():
+    points = np.full((3, 4, 3), 0.5)
+    points[0, 1] = np.nan
+    points[2, 3, 0] = np.inf
+    cloud = PointCloud.from_array(points_from_cloud2(cloud2_from_points(points, 'camera')))
+    assert cloud.shape == (3, 4) and cloud.dropped == 2
+    np.testing.assert_array_equal(cloud.pixels, [0, 2, 3, 4, 5, 6, 7, 8, 9, 10])
+
+
 def test_cloud2_from_points_rejects_bad_arrays():
     for bad in (np.zeros((4, 2)), np.zeros(3), np.zeros((2, 2, 4)), [['a', 'b', 'c']]):
-        with pytest.raises(MeshError, match='points must'):
+        with pytest.raises(CloudError, match='points must'):
             cloud2_from_points(bad, 'camera')
 
 
-# ---- bad messages: MeshError with the documented words, nothing else ----
+# ---- bad messages: CloudError with the documented words, nothing else ----
 
 def _set(**values):
     def change(msg):
@@ -205,22 +215,22 @@ def test_bad_message_gives_its_error(case):
     _, msg = _xyz_cloud(4)
     points_from_cloud2(msg)  # valid before the change
     change(msg)
-    with pytest.raises(MeshError, match=words) as error:
+    with pytest.raises(CloudError, match=words) as error:
         points_from_cloud2(msg)
-    assert type(error.value) is MeshError
+    assert type(error.value) is CloudError
 
 
 def test_point_cap_names_its_parameter():
     _, msg = _xyz_cloud(11)
     assert points_from_cloud2(msg, max_points=11).shape == (11, 3)
-    with pytest.raises(MeshError, match=r'11 points .*more than max_points = 10.*raise '
-                                        r'max_points'):
+    with pytest.raises(CloudError,
+                       match=r'11 points .*more than max_points = 10.*raise max_points'):
         points_from_cloud2(msg, max_points=10)
-    with pytest.raises(MeshError, match='more than max_cloud_points = 5'):
+    with pytest.raises(CloudError, match='more than max_cloud_points = 5'):
         points_from_cloud2(msg, max_points=5, max_points_name='max_cloud_points')
     # Refused by its announced size, before its bytes are looked at.
     msg.width, msg.height = 100_000, 100_000
-    with pytest.raises(MeshError, match='10000000000 points'):
+    with pytest.raises(CloudError, match='10000000000 points'):
         points_from_cloud2(msg)
     for bad in (0, -3, 2.5, 'many', None):
         with pytest.raises(ParameterError, match='max_points'):
@@ -228,7 +238,7 @@ def test_point_cap_names_its_parameter():
 
 
 def test_not_a_cloud():
-    with pytest.raises(MeshError, match='expected a sensor_msgs/PointCloud2, got Mesh'):
+    with pytest.raises(CloudError, match='expected a sensor_msgs/PointCloud2, got Mesh'):
         points_from_cloud2(Mesh())
 
 
@@ -262,8 +272,8 @@ def test_request_cloud_without_cloud_and_frames():
     request.cloud.header.frame_id = ''  # an empty cloud frame means header.frame_id
     assert request_cloud(request).points.shape == (3, 3)
     request.cloud.header.frame_id = 'base_link'
-    with pytest.raises(MeshError, match="cloud's frame 'base_link' is not the request's "
-                                        "header.frame_id 'camera'"):
+    with pytest.raises(CloudError, match="cloud's frame 'base_link' is not the request's "
+                       "header.frame_id 'camera'"):
         request_cloud(request)
 
 
@@ -275,16 +285,16 @@ def test_request_cloud_rejects_bad_fields():
         request_cloud(plan_request(cloud_points=points, viewpoint=(0.0, float('nan'), 0.0)))
     with pytest.raises(ParameterError, match='target_point'):
         request_cloud(plan_request(cloud_points=points, target_point=(float('inf'), 0, 0)))
-    with pytest.raises(MeshError, match='more than max_cloud_points = 2'):
+    with pytest.raises(CloudError, match='more than max_cloud_points = 2'):
         request_cloud(plan_request(cloud_points=points), max_points=2,
                       max_points_name='max_cloud_points')
     request = plan_request(cloud_points=points)
     request.cloud.row_step = 1
-    with pytest.raises(MeshError, match='row_step 1 is smaller'):
+    with pytest.raises(CloudError, match='row_step 1 is smaller'):
         request_cloud(request)
     request = PlanGrasps.Request()
     request.cloud.data = b'\x00' * 12  # bytes but no points
-    with pytest.raises(MeshError, match='empty'):
+    with pytest.raises(CloudError, match='empty'):
         request_cloud(request)
 
 
