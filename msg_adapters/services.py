@@ -563,6 +563,8 @@ def fill_response(response, outcome, header):
     response.time_postures = float(timings.get('postures', 0.0))
     response.time_quality = float(timings.get('quality', 0.0))
     response.time_total = float(outcome.time_total)
+    if outcome.object_ids is not None and len(outcome.object_ids) == len(grasps):
+        return fill_object_ids(response, outcome.object_ids, outcome.objects_found)
     return fill_object_ids(response, np.full(len(grasps), -1), 0)
 
 

@@ -27,6 +27,8 @@ class Outcome(enum.IntEnum):
     # The planner's queue is full (a burst of expensive requests): nothing was planned; the
     # message says when to call again. Cheap requests (cached object and plan) never get it.
     BUSY = 8
+    # The point cloud is unusable (malformed, no support plane, nothing on it).
+    INVALID_CLOUD = 9
     INTERNAL_ERROR = 99
 
 
@@ -148,6 +150,12 @@ class PlanOutcome:
         Decomposition time spent for this request (0.0 on a cache hit).
     time_total : float, seconds
         Wall time of the request.
+    object_ids : (k,) int64 or None
+        A cloud plan: the segmented object of every grasp (None: a mesh plan).
+    objects_found : int
+        A cloud plan: the objects segmented (0 for a mesh plan).
+    cloud_plan : clouds.planning.CloudPlan or None
+        A cloud plan: the segmentation and the plans per object (markers draw them).
 
     """
 
@@ -164,6 +172,9 @@ class PlanOutcome:
     plan_cache_hit: bool = False
     time_decomposition: float = 0.0
     time_total: float = 0.0
+    object_ids: object = None
+    objects_found: int = 0
+    cloud_plan: object = None
 
     @property
     def success(self):
