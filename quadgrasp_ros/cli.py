@@ -15,36 +15,29 @@ MESH is a file trimesh reads (STL, OBJ, PLY, GLB, OFF, ...) or the name of a bui
 the real node in-process with rclpy. The JSON formats are documented in the README
 (section "The quadgrasp command").
 
-Exit status: 0 success; 1 an error (one line on stderr, no output file written); 2 bad
-command-line usage; 3 ``plan``/``demo`` ran but found no grasp for at least one mesh (the
+Exit status: 0 success; 1 an error (one line on stderr, no output file written), a
+``--timeout`` that ran out included (the line says "timed out" and to raise ``--timeout``); 2
+bad command-line usage; 3 ``plan``/``demo`` ran but found no grasp for at least one mesh (the
 outputs are written and say why).
+
+``--timeout T`` of ``plan`` bounds the work on each mesh, the reading of the files and the
+decomposition included: the first mesh's budget counts from the start of ``main``, each
+other's from the end of the one before; ``batch`` gives every object T seconds from the start
+of its job. The outputs (JSON, pictures) and ``--simulate`` come after the budget.
 """
 
 import argparse
 import sys
+import time
 
-from quadgrasp_core.serving.records import grasp_json, region_json  # noqa: F401
 from quadgrasp_ros.cli_batch import add_batch_parser
 from quadgrasp_ros.cli_demo import cmd_demo, DEFAULT_DEMO_OBJECT, DEFAULT_DEMO_PNG
 from quadgrasp_ros.cli_io import add_progress_options
 from quadgrasp_ros.cli_io import CliError, EXIT_ERROR, EXIT_NO_GRASP, EXIT_OK  # noqa: F401
 from quadgrasp_ros.cli_io import EXIT_USAGE, load_mesh, LoadedMesh  # noqa: F401
+from quadgrasp_ros.cli_objects import cmd_objects
 from quadgrasp_ros.cli_plan import add_plan_options, cmd_plan, cmd_segment
 from quadgrasp_ros.cli_simulate import add_simulate_parser
-
-
-def cmd_objects(args):
-    """Run ``quadgrasp objects``: list the built-in objects and gripper presets."""
-    from quadgrasp_core.presentation import shapes
-    from quadgrasp_core.gripper import available_grippers
-    print('built-in objects:')
-    for name in shapes.BUILTIN_OBJECTS:
-        vertices, faces = shapes.builtin_object(name)
-        size = vertices.max(axis=0) - vertices.min(axis=0)
-        print(f'  {name:<18s} {len(faces):>6d} faces  '
-              f'{size[0] * 1000:.0f} x {size[1] * 1000:.0f} x {size[2] * 1000:.0f} mm')
-    print('gripper presets: ' + ', '.join(available_grippers()))
-    return EXIT_OK
 
 
 class _Parser(argparse.ArgumentParser):
@@ -127,12 +120,19 @@ def build_parser():
 
 
 def main(argv=None):
-    """Run the ``quadgrasp`` command with ``argv`` (default ``sys.argv[1:]``); return status."""
+    """
+    Run the ``quadgrasp`` command with ``argv`` (default ``sys.argv[1:]``); return status.
+
+    The command's clock starts here (``args.started``, ``time.perf_counter()`` seconds): the
+    ``--timeout`` budgets count from it.
+    """
+    started = time.perf_counter()
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
     except SystemExit as exit_:
         return int(exit_.code) if isinstance(exit_.code, int) else EXIT_USAGE
+    args.started = started
     try:
         return args.func(args)
     except CliError as error:

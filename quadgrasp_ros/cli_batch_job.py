@@ -11,7 +11,8 @@ import pathlib
 import subprocess
 import time
 
-from quadgrasp_ros.cli_io import CliError, load_mesh
+from quadgrasp_core.errors import deadline_scope, PlanningTimeout
+from quadgrasp_ros.cli_io import CliError, load_mesh, time_left, Watchdog
 
 
 def planner_version():
@@ -64,10 +65,24 @@ def run_job(job):
     ``job``: ``item`` (of ``collect_inputs``), ``scale``, ``grippers`` (list of (Gripper,
     hash)), ``base`` (PlanParams without the per-object plane), ``lowest``, ``timeout``,
     ``options`` (the plan JSON's ``params``), ``version``, ``failure_key``. Nothing here
-    writes: the driver stores what this returns.
+    writes: the driver stores what this returns. The ``timeout`` is the budget of every (object,
+    gripper): the first gripper's counts from the start of the job (reading and decomposition
+    included), each other's from the end of the plan before; the job runs under a
+    ``cli_io.Watchdog``.
     """
+    watchdog = Watchdog()
+    started = time.perf_counter()
+    watchdog.deadline(job['timeout'], started, 'reading')
+    try:
+        return watchdog.run(lambda: _run_job(job, watchdog, started))
+    except PlanningTimeout as error:  # the watchdog's: a step did not stop by itself
+        return job_failure(job, f'timed out: {error}')
+
+
+def _run_job(job, watchdog, clock):
+    """Run a job in the watchdog's worker thread, its budgets counted from ``clock``."""
     import numpy as np
-    from quadgrasp_core.errors import PlanningTimeout, QuadgraspError
+    from quadgrasp_core.errors import QuadgraspError
     from quadgrasp_core.grasping.planner import plan_grasps
     from quadgrasp_core.objects import GraspableObject
     from quadgrasp_core.scene import Scene
@@ -75,6 +90,7 @@ def run_job(job):
     from quadgrasp_core.serving.records import object_record, plan_record, plan_result_json
     from quadgrasp_ros.cli_plan import plan_summary
     item = job['item']
+    deadline = watchdog.deadline(job['timeout'], clock, f'object {item["source"]}')
 
     def failure(stage, error, gripper_pair=None, digest=None):
         pairs = [gripper_pair] if gripper_pair else job['grippers']
@@ -93,7 +109,10 @@ def run_job(job):
     mesh.source = item['source']
     started = time.perf_counter()
     try:
-        graspable = GraspableObject.from_mesh(mesh.vertices, mesh.faces, name=mesh.name)
+        with deadline_scope(deadline):
+            graspable = GraspableObject.from_mesh(mesh.vertices, mesh.faces, name=mesh.name)
+    except PlanningTimeout as error:
+        return failure('decompose', f'timed out: {error}')
     except QuadgraspError as error:
         return failure('decompose', error)
     except Exception as error:  # a bug: recorded, the batch goes on
@@ -108,10 +127,14 @@ def run_job(job):
     obj = object_record(graspable.digest, item['name'], mesh, decomposition, item['size'],
                         item['mtime_ns'])
     out = []
-    for gripper, gripper_digest in job['grippers']:
+    for index, (gripper, gripper_digest) in enumerate(job['grippers']):
+        if index:  # a later gripper's budget starts after the plan before
+            deadline = watchdog.deadline(job['timeout'], time.perf_counter(),
+                                         f'object {item["source"]}')
         try:
-            result = plan_grasps(Scene.of(graspable, support), gripper, params=params,
-                                 timeout=job['timeout'])
+            with deadline_scope(deadline):
+                result = plan_grasps(Scene.of(graspable, support), gripper, params=params,
+                                     timeout=time_left(deadline, 'planning'))
         except PlanningTimeout as error:
             out += failure('plan', f'timed out: {error}', (gripper, gripper_digest),
                            graspable.digest)
@@ -121,6 +144,7 @@ def run_job(job):
             out += failure('plan', f'{prefix}{type(error).__name__}: {error}',
                            (gripper, gripper_digest), graspable.digest)
             continue
+        watchdog.clear()
         grasps = list(result.grasps)
         message, timings = plan_summary(result, gripper, params, seconds)
         out.append(plan_record(obj, settings, key, gripper, gripper_digest, plan_result_json(

@@ -7,7 +7,7 @@ import time
 
 from quadgrasp_ros.cli_io import check_writable, CliError, EXIT_ERROR, EXIT_NO_GRASP, EXIT_OK
 from quadgrasp_ros.cli_io import grasp_table, load_gripper_option, Outputs, plural
-from quadgrasp_ros.cli_io import Progress, progress_enabled, surface_name
+from quadgrasp_ros.cli_io import Progress, progress_enabled
 from quadgrasp_ros.cli_plan import render_decomposition
 
 # When this module was imported: the demo's wall time counts from here (imports included).
@@ -130,6 +130,7 @@ def _table(vertices):
 def cmd_demo(args):
     """Run ``quadgrasp demo``; return the exit status."""
     from quadgrasp_core.presentation import shapes
+    from quadgrasp_core.serving.records import surface_name
     if args.object not in shapes.BUILTIN_OBJECTS:
         raise CliError(f'--object {args.object}: not a built-in object '
                        f'(built-in: {", ".join(shapes.BUILTIN_OBJECTS)})')

@@ -3,6 +3,14 @@ Input and output of the ``quadgrasp`` command: meshes, grippers, progress, files
 
 Every input is read and every result computed before any file is written; ``Outputs`` writes
 all files at once (temporary files renamed into place), so a failure leaves none behind.
+
+Budgets (``--timeout``): ``Watchdog.deadline`` turns a budget into the core's ``Deadline``
+counted from a given start (the command's, a batch job's), made ambient
+(``errors.deadline_scope``) around the decomposition and the planning, which check it between
+their steps; ``time_left`` is what remains of it for ``plan_grasps``. ``Watchdog.run`` runs
+the work in a worker thread and gives up on it shortly after the deadline, so that a step
+that cannot check it (an import, loading the compiled kernels on first use) does not hold the
+command past its budget.
 """
 
 import dataclasses
@@ -10,10 +18,12 @@ import math
 import os
 import pathlib
 import sys
+import threading
 import time
 
 import numpy as np
-from quadgrasp_core.serving.records import surface_name
+from quadgrasp_core.errors import Deadline, PlanningTimeout, QuadgraspError
+from quadgrasp_core.presentation.files import open_temporary
 
 #: Exit status of a run that found grasps for every mesh.
 EXIT_OK = 0
@@ -60,7 +70,6 @@ def load_mesh(spec, scale=1.0):
         When the file is missing or unreadable, or holds no triangles.
 
     """
-    from quadgrasp_core.presentation import shapes
     if not (math.isfinite(scale) and scale > 0.0):
         raise CliError(f'--scale must be a finite number > 0, got {scale!r}')
     path = pathlib.Path(spec)
@@ -77,14 +86,16 @@ def load_mesh(spec, scale=1.0):
         if faces.ndim != 2 or len(faces) == 0:
             raise CliError(f'cannot read mesh {spec}: no triangles found (is it a mesh file?)')
         name, source = path.stem, str(path)
-    elif spec in shapes.BUILTIN_OBJECTS:
-        vertices, faces = shapes.builtin_object(spec)
-        name, source = spec, f'builtin:{spec}'
-    elif path.exists():
-        raise CliError(f'mesh {spec} is not a regular file')
     else:
-        raise CliError(f'mesh {spec}: no such file, and not a built-in object '
-                       f'(built-in: {", ".join(shapes.BUILTIN_OBJECTS)})')
+        from quadgrasp_core.presentation import shapes  # builds the built-in objects
+        if spec in shapes.BUILTIN_OBJECTS:
+            vertices, faces = shapes.builtin_object(spec)
+            name, source = spec, f'builtin:{spec}'
+        elif path.exists():
+            raise CliError(f'mesh {spec} is not a regular file')
+        else:
+            raise CliError(f'mesh {spec}: no such file, and not a built-in object '
+                           f'(built-in: {", ".join(shapes.BUILTIN_OBJECTS)})')
     return LoadedMesh(name, source, vertices * float(scale), faces, float(scale))
 
 
@@ -120,7 +131,6 @@ def print_written(paths):
 
 def load_gripper_option(spec):
     """Return the Gripper of a preset name or YAML path, as a CliError when invalid."""
-    from quadgrasp_core.errors import QuadgraspError
     from quadgrasp_core.gripper import load_gripper
     try:
         return load_gripper(spec)
@@ -129,13 +139,112 @@ def load_gripper_option(spec):
 
 
 def prepare_object(mesh):
-    """Return the prepared object of a loaded mesh, translating MeshError into CliError."""
-    from quadgrasp_core.errors import QuadgraspError
+    """
+    Return the prepared object of a loaded mesh, translating MeshError into CliError.
+
+    The decomposition checks the thread's ambient deadline (``command_deadline`` in a
+    ``deadline_scope``): ``PlanningTimeout`` is raised as it is, for the caller to report.
+    """
     from quadgrasp_core.objects import GraspableObject
     try:
         return GraspableObject.from_mesh(mesh.vertices, mesh.faces, name=mesh.name)
+    except PlanningTimeout:
+        raise
     except QuadgraspError as error:
         raise CliError(f'mesh {mesh.source}: {error}') from error
+
+
+# A budget may be overrun by this fraction plus OVERRUN_SLACK seconds; the watchdog gives up
+# at half of that past the deadline (the work's own checks normally stop it before).
+OVERRUN_FRACTION = 0.10
+OVERRUN_SLACK = 0.05
+# Seconds between two looks of the watchdog at the work.
+WATCH_SLICE = 0.01
+
+
+class Watchdog:
+    """
+    Run the work of a command in a worker thread under its current ``--timeout`` deadline.
+
+    The work sets each deadline (``deadline``) as it goes (one per mesh, per gripper) and
+    checks it itself; ``run`` waits for the work and, when the current deadline has passed by
+    ``grace`` without the work stopping, cancels it (its next check raises) and raises
+    ``PlanningTimeout`` at once. Without deadlines ``run`` simply waits.
+    """
+
+    def __init__(self):
+        self.current = None
+        self.label = ''
+        self.cancelled = threading.Event()
+
+    def deadline(self, timeout, start, label=''):
+        """
+        Return the ``Deadline`` of ``timeout`` seconds from ``start`` (None: no budget).
+
+        ``start`` is ``time.perf_counter()`` seconds: when the command (or the batch job, or
+        the previous mesh) started, so that reading the file and the decomposition spend the
+        same budget as the planning. It becomes the deadline ``run`` watches; ``label`` names
+        the work in the watchdog's message.
+        """
+        self.current = None if timeout is None else Deadline(
+            start + float(timeout), self.cancelled, float(timeout))
+        self.label = label
+        return self.current
+
+    def clear(self):
+        """Watch no deadline (the work after the budget: outputs, pictures)."""
+        self.current = None
+
+    @staticmethod
+    def grace(budget):
+        """Return the seconds past a deadline of ``budget`` seconds the watchdog waits."""
+        return 0.5 * (OVERRUN_FRACTION * budget + OVERRUN_SLACK)
+
+    def run(self, work):
+        """Return ``work()`` run in a worker thread; raise what it raises, or the timeout."""
+        outcome = {}
+
+        def target():
+            try:
+                outcome['value'] = work()
+            except BaseException as error:  # handed to the waiting thread
+                outcome['error'] = error
+
+        worker = threading.Thread(target=target, name='quadgrasp-command', daemon=True)
+        worker.start()
+        try:
+            while worker.is_alive():
+                worker.join(WATCH_SLICE)
+                deadline = self.current
+                if (worker.is_alive() and deadline is not None
+                        and time.perf_counter() > deadline.end + self.grace(deadline.budget)):
+                    raise PlanningTimeout('the budget ran out in a step that cannot stop '
+                                          'early (imports, loading compiled kernels)')
+        finally:
+            if worker.is_alive():
+                self.cancelled.set()  # the abandoned work stops at its next check
+        if 'error' in outcome:
+            raise outcome['error']
+        return outcome.get('value')
+
+
+def time_left(deadline, stage):
+    """
+    Return the seconds left before ``deadline`` (None: no deadline), for ``plan_grasps``.
+
+    Raises ``PlanningTimeout`` (naming ``stage``) when none are left.
+    """
+    if deadline is None:
+        return None
+    deadline.check(stage)
+    return max(deadline.end - time.perf_counter(), 1e-9)
+
+
+def timeout_message(source, deadline, error):
+    """Return the one-line CliError text of a ``--timeout`` (``deadline``) that ran out."""
+    elapsed = time.perf_counter() - (deadline.end - deadline.budget)
+    return (f'{source}: timed out after {elapsed:.2f} s ({error}); the --timeout of '
+            f'{deadline.budget:g} s covers reading, decomposition and planning: raise --timeout')
 
 
 class Progress:
@@ -230,7 +339,6 @@ class Outputs:
 
     def commit(self):
         """Write every queued file; on any failure remove them all and raise CliError."""
-        from quadgrasp_core.presentation.rendering import open_temporary
         temporaries = []
         try:
             for kind, path, payload in self.pending:
@@ -297,6 +405,7 @@ def check_writable(*paths):
 
 def region_table(decomposition):
     """Return the text table of regions printed by ``segment``."""
+    from quadgrasp_core.serving.records import surface_name
     lines = [f'{"id":>4s}  {"type":<22s}{"faces":>6s}{"area cm2":>10s}{"fit err":>10s}'
              f'  {"semi-axes / length (mm)":<30s}']
     for region in decomposition.regions:

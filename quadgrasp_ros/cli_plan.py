@@ -6,12 +6,11 @@ import sys
 import time
 
 import numpy as np
-from quadgrasp_core.serving.records import gripper_json, json_mapping, mesh_json
-from quadgrasp_core.serving.records import plan_document, plan_result_json, region_json
+from quadgrasp_core.errors import deadline_scope, PlanningTimeout
 from quadgrasp_ros.cli_io import check_writable, CliError, EXIT_NO_GRASP, EXIT_OK, grasp_table
 from quadgrasp_ros.cli_io import load_gripper_option, load_mesh, Outputs, plural, png_paths
 from quadgrasp_ros.cli_io import prepare_object, print_written, Progress, progress_enabled
-from quadgrasp_ros.cli_io import region_table, surface_name, warn_scale
+from quadgrasp_ros.cli_io import region_table, time_left, timeout_message, warn_scale, Watchdog
 from quadgrasp_ros.cli_json import input_face_labels, JSON_VERSION
 
 
@@ -33,6 +32,7 @@ def render_decomposition(decomposition, grasps=None, gripper=None, title='', sub
 
 def cmd_segment(args):
     """Run ``quadgrasp segment``; return the exit status."""
+    from quadgrasp_core.serving.records import json_mapping, mesh_json, region_json
     check_writable(args.json, args.png)
     mesh = load_mesh(args.mesh, args.scale)
     warn_scale(mesh)
@@ -182,12 +182,12 @@ def add_plan_options(parser, what='plan', mass=True):
     ``what`` names the unit of the time budget in the help; ``mass``: offer ``--mass`` (one
     value fits one object, not a catalogue).
     """
-    from quadgrasp_core.grasping.metrics import METRICS
-    from quadgrasp_core.grasping.params import PlanParams
+    from quadgrasp_core.grasping.metrics import DEFAULT_METRIC, METRICS
     parser.add_argument('--min-quality', type=float, default=None, metavar='Q',
                         help='smallest quality (epsilon) returned')
     parser.add_argument('--timeout', type=float, default=None, metavar='T',
-                        help=f'time budget per {what}, seconds')
+                        help=f'time budget per {what}, seconds, reading and decomposition '
+                        'included')
     parser.add_argument('--support-plane', default=None, metavar='A,B,C,D|lowest',
                         help='plane the object stands on, a x + b y + c z + d = 0 in the mesh '
                         'frame (normal into free space), or "lowest": horizontal through the '
@@ -205,7 +205,7 @@ def add_plan_options(parser, what='plan', mass=True):
     parser.add_argument('--grip-force', type=float, default=None, metavar='N',
                         help="force per finger the robot closes with (default: the gripper's)")
     parser.add_argument('--metric', default=None, choices=METRICS.names(),
-                        help=f'ranking metric (default: {PlanParams().metric})')
+                        help=f'ranking metric (default: {DEFAULT_METRIC})')
 
 
 def check_plan_options(args):
@@ -224,8 +224,28 @@ def check_plan_options(args):
 
 
 def cmd_plan(args):
-    """Run ``quadgrasp plan``; return the exit status."""
+    """
+    Run ``quadgrasp plan``; return the exit status.
+
+    A reader step (every input read before any work, so a bad file fails fast), a plan step
+    per input and an output step. ``--timeout T`` gives every mesh T seconds: the first from
+    ``args.started`` (when ``cli.main`` began: the imports and the reading of all the files
+    included), each other from the end of the one before, so k meshes end within about k T.
+    The steps run under a ``Watchdog``; a budget that runs out is an error (exit status 1,
+    one line saying so).
+    """
     check_plan_options(args)
+    started = getattr(args, 'started', None) or time.perf_counter()
+    watchdog = Watchdog()
+    watchdog.deadline(args.timeout, started, 'reading the input')
+    try:
+        return watchdog.run(lambda: _plan_command(args, watchdog, started))
+    except PlanningTimeout as error:  # the watchdog's: a step did not stop by itself
+        raise CliError(timeout_message(watchdog.label, watchdog.current, error)) from error
+
+
+def _plan_command(args, watchdog, started):
+    """Run the steps of ``plan`` in the watchdog's worker thread; return the exit status."""
     gripper = load_gripper_option(args.gripper)
     if args.grip_force is not None:
         from quadgrasp_core.errors import QuadgraspError
@@ -239,10 +259,6 @@ def cmd_plan(args):
     meshes = [load_mesh(spec, args.scale) for spec in args.mesh]
     pngs = png_paths(args.png, meshes)
     check_writable(args.json, *pngs)
-    from quadgrasp_core.errors import PlanningTimeout
-    from quadgrasp_core.errors import QuadgraspError
-    from quadgrasp_core.grasping.planner import plan_grasps
-    from quadgrasp_core.scene import Scene
     params = plan_params_option(args)  # checks the options once, before any work
     support_plane_option(args)
     for mesh in meshes:
@@ -251,26 +267,15 @@ def cmd_plan(args):
     progress = Progress(steps_per_mesh * len(meshes), progress_enabled(args))
     outputs = Outputs()
     results = []
+    clock = started  # the first mesh's budget counts from the start of the command
     try:
         for index, mesh in enumerate(meshes):
             tag = f'[{index + 1}/{len(meshes)}] {mesh.name}' if len(meshes) > 1 else mesh.name
-            progress.stage(f'{tag}: decomposing')
-            started = time.perf_counter()
-            graspable = prepare_object(mesh)
-            decomposition = graspable.decomposition
-            decomposition_seconds = time.perf_counter() - started
-            progress.advance()
-            progress.stage(f'{tag}: planning')
-            try:
-                plane = support_plane_option(args, mesh)
-                result = plan_grasps(Scene.of(graspable, plane), gripper, params=params,
-                                     timeout=args.timeout)
-            except PlanningTimeout as error:
-                raise CliError(f'mesh {mesh.source}: planning timed out ({error}); raise '
-                               f'--timeout') from error
-            except QuadgraspError as error:
-                raise CliError(f'mesh {mesh.source}: {error}') from error
-            progress.advance()
+            deadline = watchdog.deadline(args.timeout, clock or time.perf_counter(),
+                                         f'mesh {mesh.source}')
+            decomposition, result, plane, decomposition_seconds = plan_mesh(
+                mesh, gripper, params, args, deadline, progress, tag)
+            watchdog.clear()  # the outputs come after the budget
             grasps = list(result.grasps)
             # The planner plans on the prepared object: account for its decomposition here.
             message, timings = plan_summary(result, gripper, params, decomposition_seconds)
@@ -289,8 +294,45 @@ def cmd_plan(args):
                     max_grasps=min(args.top, 5), note='' if grasps else message,
                     support_plane=plane))
                 progress.advance()
+            clock = None  # the next mesh's budget starts when its work does
     finally:
         progress.close()
+    return write_plan_outputs(args, gripper, results, outputs, pngs)
+
+
+def plan_mesh(mesh, gripper, params, args, deadline, progress, tag):
+    """
+    Return ``(decomposition, PlanResult, support plane, decomposition seconds)`` of one mesh.
+
+    The decomposition and the planning run under ``deadline`` (None: no budget), ambient for
+    the stages' own checks; a budget that runs out is a CliError saying so.
+    """
+    from quadgrasp_core.errors import QuadgraspError
+    from quadgrasp_core.grasping.planner import plan_grasps
+    from quadgrasp_core.scene import Scene
+    try:
+        with deadline_scope(deadline):
+            progress.stage(f'{tag}: decomposing')
+            started = time.perf_counter()
+            graspable = prepare_object(mesh)
+            decomposition_seconds = time.perf_counter() - started
+            progress.advance()
+            progress.stage(f'{tag}: planning')
+            plane = support_plane_option(args, mesh)
+            result = plan_grasps(Scene.of(graspable, plane), gripper, params=params,
+                                 timeout=time_left(deadline, 'planning'))
+    except PlanningTimeout as error:
+        raise CliError(timeout_message(f'mesh {mesh.source}', deadline, error)) from error
+    except QuadgraspError as error:
+        raise CliError(f'mesh {mesh.source}: {error}') from error
+    progress.advance()
+    return graspable.decomposition, result, plane, decomposition_seconds
+
+
+def write_plan_outputs(args, gripper, results, outputs, pngs):
+    """Write the JSON and pictures of ``plan``, print its summary; return the exit status."""
+    from quadgrasp_core.serving.records import gripper_json, plan_document, plan_result_json
+    from quadgrasp_core.serving.records import surface_name
     if args.json:
         document = plan_document(
             gripper_json(gripper), {'top': args.top, 'min_quality': args.min_quality,

@@ -19,9 +19,11 @@ Callbacks only wait on the workers, so a long plan does not block other calls un
 deeper response history than the services default (README, "ROS interface").
 """
 import collections
+import dataclasses
 import hashlib
 import os
 import threading
+import time
 
 from msg_adapters.markers import marker_array
 from msg_adapters.markers import plan_markers
@@ -244,9 +246,12 @@ class GraspPlannerNode(Node):
 
     def _on_plan_grasps(self, request, response):
         """Serve one PlanGrasps request; never raises."""
+        received = time.monotonic()  # the request's budget counts from here
         settings = self._settings
         try:
-            core = with_mesh(core_request(request), request, settings.max_mesh_faces)
+            core = dataclasses.replace(
+                with_mesh(core_request(request), request, settings.max_mesh_faces),
+                received=received)
         except (GripperError, ParameterError) as exc:
             outcome = PlanOutcome(Outcome.INVALID_REQUEST, f'invalid request: {exc}')
         except MeshError as exc:

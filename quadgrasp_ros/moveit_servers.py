@@ -13,6 +13,7 @@ Frames, fields, failures and cancel timing: ``docs/moveit.md``.
 
 import dataclasses
 import threading
+import time
 import types
 
 # Seconds between checks for a cancel request while a goal is planned.
@@ -127,6 +128,7 @@ class MoveItServers:
 
     def _execute(self, goal_handle):
         """Plan one GraspPlanning goal; feedback, then the ranked result (never raises)."""
+        received = time.monotonic()  # the goal's budget counts from here
         action = self._action_type
         settings = self._node.settings
         obj = goal_handle.request.object
@@ -159,7 +161,8 @@ class MoveItServers:
             if found:
                 goal_handle.publish_feedback(action.Feedback(grasps=found))
 
-        request = dataclasses.replace(request, cancel=cancel, on_candidates=candidates)
+        request = dataclasses.replace(request, cancel=cancel, on_candidates=candidates,
+                                      received=received)
 
         def plan():
             box['outcome'] = self._core.plan(request, settings)
@@ -190,6 +193,7 @@ class MoveItServers:
 
     def _on_service(self, request, response):
         """Serve one moveit_msgs/srv/GraspPlanning call (never raises)."""
+        received = time.monotonic()  # the call's budget counts from here
         moveit = self._moveit
         settings = self._node.settings
         target = request.target
@@ -202,7 +206,7 @@ class MoveItServers:
             response.error_code = moveit.error_code_msg(*error)
             self._node.get_logger().warning(f'plan_moveit_grasps: {error[1]}')
             return response
-        outcome = self._core.plan(core, settings)
+        outcome = self._core.plan(dataclasses.replace(core, received=received), settings)
         response.grasps = self._messages(outcome, target.header, target.id, settings)
         message = outcome.message.splitlines()[0] if outcome.message else ''
         if request.movable_obstacles and outcome.result is not None:

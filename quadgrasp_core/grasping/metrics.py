@@ -16,7 +16,7 @@ import numpy as np
 from quadgrasp_core.errors import ParameterError
 from quadgrasp_core.registry import Registry
 
-__all__ = ['Metric', 'METRICS', 'metric_values', 'stored_value']
+__all__ = ['DEFAULT_METRIC', 'Metric', 'METRICS', 'metric_values', 'stored_value']
 
 
 @dataclasses.dataclass(frozen=True)
@@ -63,6 +63,8 @@ class Metric:
 
 #: The ranking metrics, in the order of the .srv's ``metric_names`` and the JSON's ``metrics``.
 METRICS = Registry('ranking metric')
+#: Name of the metric ``PlanParams`` ranks by unless told otherwise.
+DEFAULT_METRIC = 'robust'
 METRICS.register('l1', Metric('Ferrari-Canny epsilon, L1 (sum) bound on the normal forces',
                               '1', attribute='quality_l1',
                               cached=lambda grasp: grasp.computed_epsilon('l1')))

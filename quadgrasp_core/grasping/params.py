@@ -13,7 +13,7 @@ import math
 import numpy as np
 from quadgrasp_core.decomposition.surfaces import SurfaceType
 from quadgrasp_core.errors import ParameterError
-from quadgrasp_core.grasping.metrics import METRICS
+from quadgrasp_core.grasping.metrics import DEFAULT_METRIC, METRICS
 from quadgrasp_core.grasping.results import EPSILON_METRICS
 from quadgrasp_core.vectors import unit_vector3, vector3
 
@@ -102,7 +102,7 @@ class PlanParams:
     min_quality: float = 0.0
     surface_types: object = None
     max_curvature: float = 200.0
-    metric: str = 'robust'
+    metric: str = DEFAULT_METRIC
     contact_model: str = 'mesh'
     e_n_model: str = 'stress'
     friction_edges: int = 8

@@ -17,7 +17,6 @@ finger_depth) to the fingertip (z = pad_length/2); palm ``palm_depth`` (x) by ``
 
 import os
 import pathlib
-import secrets
 import textwrap
 
 from matplotlib import patches
@@ -29,6 +28,7 @@ from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 import numpy as np
 from quadgrasp_core.errors import ParameterError
 from quadgrasp_core.grasping.approach import pregrasp_positions
+from quadgrasp_core.presentation.files import open_temporary
 from quadgrasp_core.presentation.palette import SURFACE_COLORS
 
 #: Display names of the surface types, indexed by the SURFACE_* numbers of PlanGrasps.srv.
@@ -432,23 +432,6 @@ def render_figure(vertices, faces, face_labels=None, region_types=None, grasps=N
                     'Dark lines: region borders. Quality: the ranking metric.',
                     fontsize=9, color='0.3', va='top')
     return figure
-
-
-def open_temporary(path):
-    """
-    Create a new hidden temporary file beside ``path``; return ``(descriptor, its path)``.
-
-    The file gets the permissions a plain ``open(path, 'w')`` would give (0o666 less the
-    umask), unlike ``tempfile.mkstemp`` (0o600), so that renaming it onto ``path`` yields an
-    ordinary file.
-    """
-    path = pathlib.Path(path)
-    while True:
-        temporary = path.parent / f'.{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp'
-        try:
-            return os.open(temporary, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666), str(temporary)
-        except FileExistsError:
-            continue
 
 
 def save_png(figure, path):

@@ -56,7 +56,10 @@ class PlanRequest:
     gripper_overrides : dict of str to float
         Gripper fields to replace (values <= 0 keep the settings' gripper value).
     timeout : float or None, seconds
-        Time budget; None: the settings' ``default_timeout``.
+        Time budget; None: the settings' ``default_timeout``. It counts from ``received``.
+    received : float or None, ``time.monotonic()`` seconds
+        When the request arrived (the node's callback sets it before converting the message);
+        None: when ``GraspService.plan`` is called.
     n_faces, n_vertices : int
         Size of the inline mesh as the message announced it (checked against the limits before
         the arrays are converted).
@@ -102,6 +105,7 @@ class PlanRequest:
     surface_types: object = None
     gripper_overrides: dict = dataclasses.field(default_factory=dict)
     timeout: object = None
+    received: object = dataclasses.field(default=None, compare=False)
     n_faces: int = 0
     n_vertices: int = 0
     support_plane: object = None

@@ -280,8 +280,10 @@ class GraspService:
         changes.update(context.changes)
         params = dataclasses.replace(settings.plan_params, **changes)
         outcome.gripper, outcome.e_n_model = gripper, params.e_n_model
-        # The work ends RESPONSE_RESERVE before the budget: answering takes time too.
-        deadline = time.monotonic() + timeout - min(RESPONSE_RESERVE, 0.5 * timeout)
+        # The budget counts from the request's arrival (the message's conversion included);
+        # the work ends RESPONSE_RESERVE before it: answering takes time too.
+        received = time.monotonic() if request.received is None else float(request.received)
+        deadline = received + timeout - min(RESPONSE_RESERVE, 0.5 * timeout)
         if settings.grasp_database:
             with self._lock:
                 topic = self._topic_mesh.digest if self._topic_mesh is not None else None
