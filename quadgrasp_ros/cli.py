@@ -27,6 +27,7 @@ of its job. The outputs (JSON, pictures) and ``--simulate`` come after the budge
 """
 
 import argparse
+import gc
 import sys
 import time
 
@@ -124,8 +125,21 @@ def main(argv=None):
     Run the ``quadgrasp`` command with ``argv`` (default ``sys.argv[1:]``); return status.
 
     The command's clock starts here (``args.started``, ``time.perf_counter()`` seconds): the
-    ``--timeout`` budgets count from it.
+    ``--timeout`` budgets count from it. Called without ``argv`` (the installed command, whose
+    process ends with it), the heap is frozen on return (``gc.freeze``): the interpreter's
+    final collections then skip it, which saved 0.3-1 s at the exit of a ``plan`` process
+    (docs/cli_startup.md).
     """
+    if argv is None:
+        try:
+            return _main(argv)
+        finally:
+            gc.freeze()
+    return _main(argv)
+
+
+def _main(argv):
+    """Run the command (``main`` without the exit of the process); return the status."""
     started = time.perf_counter()
     parser = build_parser()
     try:

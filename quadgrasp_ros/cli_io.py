@@ -155,7 +155,8 @@ def prepare_object(mesh):
 
 
 # A budget may be overrun by this fraction plus OVERRUN_SLACK seconds; the watchdog gives up
-# at half of that past the deadline (the work's own checks normally stop it before).
+# a quarter of that past the deadline (the work's own checks normally stop it before), which
+# leaves the rest for the answer.
 OVERRUN_FRACTION = 0.10
 OVERRUN_SLACK = 0.05
 # Seconds between two looks of the watchdog at the work.
@@ -198,7 +199,7 @@ class Watchdog:
     @staticmethod
     def grace(budget):
         """Return the seconds past a deadline of ``budget`` seconds the watchdog waits."""
-        return 0.5 * (OVERRUN_FRACTION * budget + OVERRUN_SLACK)
+        return 0.25 * (OVERRUN_FRACTION * budget + OVERRUN_SLACK)
 
     def run(self, work):
         """Return ``work()`` run in a worker thread; raise what it raises, or the timeout."""

@@ -277,6 +277,44 @@ def test_objects_lists_builtins_and_presets(capsys):
         assert name in out
 
 
+def test_objects_catalogue_matches_the_built_objects(capsys):
+    # `objects` prints a catalogue instead of building the objects (seconds): every line must
+    # be what the built object gives.
+    code, out, _ = _run(['objects'], capsys)
+    assert code == cli.EXIT_OK
+    lines = out.splitlines()[1:1 + len(shapes.BUILTIN_OBJECTS)]
+    for name, line in zip(shapes.BUILTIN_OBJECTS, lines):
+        vertices, faces = shapes.builtin_object(name)
+        size = (vertices.max(axis=0) - vertices.min(axis=0)) * 1000.0
+        assert line.split() == [name, str(len(faces)), 'faces', f'{size[0]:.0f}', 'x',
+                                f'{size[1]:.0f}', 'x', f'{size[2]:.0f}', 'mm']
+
+
+def _modules_after(argv, repo_root):
+    """Return the top-level modules a fresh process has imported after ``main(argv)``."""
+    program = ('import contextlib, io, sys\n'
+               'from quadgrasp_ros.cli import main\n'
+               'with contextlib.redirect_stdout(io.StringIO()):\n'
+               f'    code = main({argv!r})\n'
+               'print(code, " ".join(sorted({m.split(".")[0] for m in sys.modules})))\n')
+    completed = subprocess.run([sys.executable, '-c', program], cwd=repo_root,
+                               capture_output=True, text=True, timeout=300)
+    code, modules = completed.stdout.split(' ', 1)
+    assert int(code) == cli.EXIT_OK, completed.stderr
+    return set(modules.split())
+
+
+def test_commands_import_only_what_they_use(tmp_path, repo_root):
+    heavy = {'numba', 'scipy', 'trimesh', 'matplotlib', 'rclpy', 'msg_adapters'}
+    assert not _modules_after(['--help'], repo_root) & heavy
+    assert not _modules_after(['objects'], repo_root) & heavy
+    vertices, faces = shapes.builtin_object('box')
+    _write_obj(tmp_path / 'box.obj', vertices, faces)
+    planned = _modules_after(['plan', str(tmp_path / 'box.obj')], repo_root)
+    assert {'numba', 'trimesh'} <= planned  # the planner's own
+    assert not planned & {'matplotlib', 'rclpy', 'msg_adapters'}  # pictures and ROS: unused
+
+
 # ---- error paths: one line on stderr, non-zero exit, no output file ----
 
 def _assert_clean_failure(code, err, directory, expected_files, *fragments):

@@ -1,5 +1,6 @@
 """Deadlines inside the stages: a budget is honoured within 10 % + 50 ms whatever the mesh."""
 
+import dataclasses
 import gc
 import math
 import threading
@@ -24,7 +25,14 @@ from quadgrasp_core.mechanics.contact.mesh import MeshContact
 from quadgrasp_core.objects import GraspableObject
 from quadgrasp_core.presentation import shapes
 from quadgrasp_core.scene import Scene
+from quadgrasp_core.serving.parameters import parameter_specs, settings_from_values
+from quadgrasp_core.serving.requests import Outcome, PlanRequest
+from quadgrasp_core.serving.service import GraspService
 from quadgrasp_core.warmup import freeze_heap
+from quadgrasp_ros import cli
+from quadgrasp_ros.cli_batch_inputs import collect_inputs
+from quadgrasp_ros.cli_batch_job import run_job
+from quadgrasp_ros.cli_io import Watchdog
 
 # A request's budget may be overrun by this fraction plus SLACK seconds (issue 13).
 OVERRUN = 0.10
@@ -282,3 +290,121 @@ def test_robustness_of_many_samples_stops_in_time(fuzz_sphere, gripper, monkeypa
         grasps, Scene.of(fuzz_sphere), gripper, params, context,
         deadline=time.perf_counter() + budget))
     assert _within(budget, elapsed), elapsed
+
+
+# ---- budgets of whole commands and requests (issue 22): reading and decomposition included ----
+#
+# The contract is on the command's own elapsed time (cli.main, run_job, GraspService.plan)
+# against its budget, never on how fast the machine is. Margins under load (2 shared cores):
+# the work checks its deadline every few ms and stops by itself; when a step cannot check it,
+# the watchdog gives up a quarter of the allowance (0.1 T + 0.05) after the deadline and looks
+# every 10 ms, so with T = 2 s the answer is due by 2.08 s and has 0.17 s to spare before
+# 2.25 s, dozens of scheduler time slices even with four runnable processes per core.
+
+COMMAND_BUDGET = 2.0
+
+
+def _write_ply(path, vertices, faces):
+    """Write a binary little-endian PLY of float64 vertices (independent of trimesh)."""
+    header = (f'ply\nformat binary_little_endian 1.0\nelement vertex {len(vertices)}\n'
+              'property double x\nproperty double y\nproperty double z\n'
+              f'element face {len(faces)}\nproperty list uchar int vertex_indices\n'
+              'end_header\n')
+    records = np.zeros(len(faces), dtype=[('n', 'u1'), ('i', '<i4', (3,))])
+    records['n'] = 3
+    records['i'] = faces
+    with open(path, 'wb') as stream:
+        stream.write(header.encode('ascii'))
+        stream.write(np.ascontiguousarray(vertices, dtype='<f8').tobytes())
+        stream.write(records.tobytes())
+    return str(path)
+
+
+def _shuffled_soup(vertices, faces, seed=5):
+    """Return a mesh as a triangle soup: every face its own three vertices, faces shuffled."""
+    order = np.random.default_rng(seed).permutation(len(faces))
+    corners = np.asarray(vertices)[np.asarray(faces)[order]].reshape(-1, 3)
+    return corners, np.arange(len(corners), dtype=np.int64).reshape(-1, 3)
+
+
+@pytest.fixture(scope='module')
+def soup_files(tmp_path_factory):
+    """Return the PLY files of the random 10k-face soup and of a shuffled 82k-face sphere."""
+    directory = tmp_path_factory.mktemp('soups')
+    return {'random': _write_ply(directory / 'soup.ply', *_soup(10000)),
+            'sphere': _write_ply(directory / 'sphere_soup.ply',
+                                 *_shuffled_soup(*shapes.sphere(subdivisions=6)))}
+
+
+@pytest.mark.parametrize('soup', ['random', 'sphere'])
+def test_plan_command_budget_covers_reading_and_decomposition(soup_files, soup, tmp_path,
+                                                              capsys):
+    # Before issue 22 the budget started after the decomposition: `plan soup.ply --timeout 3`
+    # answered after 7.7 s. The random soup is about 4 budgets of work on the 2-core machine
+    # (decomposition 4.7 s alone), so it must time out; the sphere soup (welded back into a
+    # sphere at intake) may finish in time on a fast machine: either way within the budget.
+    out = tmp_path / 'plan.json'
+    start = time.perf_counter()
+    code = cli.main(['plan', soup_files[soup], '--timeout', str(COMMAND_BUDGET),
+                     '--json', str(out), '--no-progress'])
+    elapsed = time.perf_counter() - start
+    err = capsys.readouterr().err
+    assert _within(COMMAND_BUDGET, elapsed), (elapsed, err)
+    if soup == 'random' or code != cli.EXIT_OK:
+        assert code == cli.EXIT_ERROR, err
+        lines = [line for line in err.splitlines() if line.strip()]
+        assert len(lines) == 1 and 'timed out after' in lines[0], err
+        assert 'raise --timeout' in lines[0] and 'reading, decomposition' in lines[0], err
+        assert not out.exists()
+
+
+def test_batch_job_budget_covers_reading_and_decomposition(soup_files, gripper):
+    item = collect_inputs([soup_files['random']], [])[0]
+    job = {'item': item, 'scale': 1.0, 'base': PlanParams(), 'lowest': False,
+           'timeout': COMMAND_BUDGET, 'options': {}, 'version': 'test', 'failure_key': 'k',
+           'grippers': [(gripper, 'g')]}
+    start = time.perf_counter()
+    records = run_job(job)
+    assert _within(COMMAND_BUDGET, time.perf_counter() - start)
+    assert [r['kind'] for r in records] == ['failure']
+    assert records[0]['error'].startswith('timed out')
+
+
+def test_watchdog_gives_up_on_a_step_that_never_checks():
+    watchdog = Watchdog()
+    budget = 0.3
+    start = time.perf_counter()
+    watchdog.deadline(budget, start, 'sleeping')
+    with pytest.raises(PlanningTimeout, match='cannot stop'):
+        watchdog.run(lambda: time.sleep(3.0))  # a step without a deadline check
+    assert _within(budget, time.perf_counter() - start)
+    assert watchdog.cancelled.is_set()  # the abandoned work stops at its next check
+    with pytest.raises(PlanningTimeout, match='gave up'):
+        watchdog.current.check('the next step')
+    # no deadline: wait for the work, hand back its value and its errors
+    calm = Watchdog()
+    assert calm.run(lambda: 42) == 42
+    with pytest.raises(KeyError):
+        calm.run(lambda: {}['missing'])
+    assert not calm.cancelled.is_set()
+
+
+def test_service_budget_counts_from_the_receipt_of_the_request():
+    settings = settings_from_values({spec.name: spec.default for spec in parameter_specs()})
+    service = GraspService()
+    try:
+        vertices, faces = shapes.box()
+        request = PlanRequest(vertices=vertices, faces=faces, n_faces=len(faces),
+                              n_vertices=len(vertices), timeout=1.0)
+        # received 5 s ago with a 1 s budget: nothing is left, whatever the work would take
+        late = dataclasses.replace(request, received=time.monotonic() - 5.0)
+        start = time.perf_counter()
+        outcome = service.plan(late, settings)
+        assert outcome.code == Outcome.TIMED_OUT, outcome.message
+        assert time.perf_counter() - start < 1.0
+        # received now (and None, meaning now): the box plans within its budget
+        for received in (time.monotonic(), None):
+            fresh = dataclasses.replace(request, timeout=60.0, received=received)
+            assert service.plan(fresh, settings).code == Outcome.SUCCESS
+    finally:
+        service.shutdown()
