@@ -9,7 +9,9 @@ the machine's load. The numba kernels must be compiled once per tree beforehand
 (``python -m quadgrasp_core.warmup`` in it), as set-up does.
 
 Commands: ``--help``, ``objects``, ``plan`` of a 16k-face OBJ scan and of the same mesh as a
-binary PLY (written to a temporary directory with trimesh).
+binary PLY (written to a temporary directory with trimesh). Two reference rows tell the state
+of the machine during the run: the interpreter's start (``python -c pass``) and
+``python -c "import numpy"`` (the same in every tree).
 
 Usage: ``python bench/bench_cli_startup.py [--tree LABEL=PATH]... [--runs N] [--mesh OBJ]``.
 """
@@ -47,8 +49,9 @@ def ply_copy(mesh, directory):
 
 
 def run_once(tree, arguments):
-    """Return the wall seconds of one fresh ``quadgrasp`` process in ``tree``."""
-    command = [sys.executable, '-m', 'quadgrasp_ros.cli'] + arguments
+    """Return the wall seconds of one fresh process (``quadgrasp``, ``python -c``) in ``tree``."""
+    command = [sys.executable] + (arguments if arguments[0] == '-c' else
+                                  ['-m', 'quadgrasp_ros.cli'] + arguments)
     start = time.perf_counter()
     done = subprocess.run(command, cwd=tree, stdout=subprocess.DEVNULL,
                           stderr=subprocess.PIPE, text=True)
@@ -75,7 +78,9 @@ def main():
         ply, faces = ply_copy(args.mesh, directory)
         commands = [('--help', ['--help']), ('objects', ['objects']),
                     (f'plan {args.mesh.name} ({faces} faces)', ['plan', str(args.mesh)]),
-                    (f'plan {ply.name} (binary PLY)', ['plan', str(ply)])]
+                    (f'plan {ply.name} (binary PLY)', ['plan', str(ply)]),
+                    ('reference: python -c pass', ['-c', 'pass']),
+                    ('reference: python -c "import numpy"', ['-c', 'import numpy'])]
         times = {(label, name): [] for label, _ in trees for name, _ in commands}
         for label, tree in trees:  # one untimed run each: file caches, not kernels
             for name, arguments in commands:

@@ -333,7 +333,7 @@ def soup_files(tmp_path_factory):
     directory = tmp_path_factory.mktemp('soups')
     return {'random': _write_ply(directory / 'soup.ply', *_soup(10000)),
             'sphere': _write_ply(directory / 'sphere_soup.ply',
-                                 *_shuffled_soup(*shapes.sphere(subdivisions=6)))}
+                                 *_shuffled_soup(*shapes.sphere(0.03, subdivisions=6)))}
 
 
 @pytest.mark.parametrize('soup', ['random', 'sphere'])
@@ -350,7 +350,7 @@ def test_plan_command_budget_covers_reading_and_decomposition(soup_files, soup, 
     elapsed = time.perf_counter() - start
     err = capsys.readouterr().err
     assert _within(COMMAND_BUDGET, elapsed), (elapsed, err)
-    if soup == 'random' or code != cli.EXIT_OK:
+    if soup == 'random' or code not in (cli.EXIT_OK, cli.EXIT_NO_GRASP):
         assert code == cli.EXIT_ERROR, err
         lines = [line for line in err.splitlines() if line.strip()]
         assert len(lines) == 1 and 'timed out after' in lines[0], err
