@@ -219,8 +219,8 @@ class Watchdog:
                 deadline = self.current
                 if (worker.is_alive() and deadline is not None
                         and time.perf_counter() > deadline.end + self.grace(deadline.budget)):
-                    raise PlanningTimeout('the budget ran out in a step that cannot stop '
-                                          'early (imports, loading compiled kernels)')
+                    raise PlanningTimeout('the budget ran out during a step that did not stop '
+                                          'in time (an import, loading compiled kernels, ...)')
         finally:
             if worker.is_alive():
                 self.cancelled.set()  # the abandoned work stops at its next check

@@ -375,7 +375,7 @@ def test_watchdog_gives_up_on_a_step_that_never_checks():
     budget = 0.3
     start = time.perf_counter()
     watchdog.deadline(budget, start, 'sleeping')
-    with pytest.raises(PlanningTimeout, match='cannot stop'):
+    with pytest.raises(PlanningTimeout, match='did not stop in time'):
         watchdog.run(lambda: time.sleep(3.0))  # a step without a deadline check
     assert _within(budget, time.perf_counter() - start)
     assert watchdog.cancelled.is_set()  # the abandoned work stops at its next check
