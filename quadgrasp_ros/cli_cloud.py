@@ -4,18 +4,18 @@ The point-cloud inputs of ``quadgrasp plan`` and ``quadgrasp segment`` (.npy, .p
 ``is_cloud_input`` tells a cloud from a mesh argument; ``cmd_plan_cloud`` and
 ``cmd_segment_cloud`` read the cloud, segment it (support plane, objects), complete and plan
 every object or the one asked for, print a table per object and write the JSON (README, "Point
-clouds") and the picture (points coloured by object, the plane, the best grasps).
+clouds") and the picture (points coloured by object, the plane, the best grasps). The core
+is imported inside the commands: ``quadgrasp --help`` imports none of it.
 """
 
 import json
 import os
 import sys
+import time
 
 from quadgrasp_core.errors import PlanningTimeout, QuadgraspError
-from quadgrasp_core.serving.records import cloud_plan_document, gripper_json, json_mapping
-from quadgrasp_core.serving.records import json_vector
 from quadgrasp_ros.cli_io import check_writable, CliError, EXIT_NO_GRASP, EXIT_OK, grasp_table
-from quadgrasp_ros.cli_io import Outputs, plural, print_written, surface_name
+from quadgrasp_ros.cli_io import Outputs, plural, print_written
 
 
 def is_cloud_input(specs):
@@ -93,14 +93,24 @@ def _selection(text):
 
 
 def cmd_plan_cloud(args, gripper, params, support):
-    """Run ``quadgrasp plan CLOUD``; return the exit status."""
+    """
+    Run ``quadgrasp plan CLOUD``; return the exit status.
+
+    ``--timeout`` counts from the start of the command (``args.started``): reading the cloud,
+    segmentation, completion and planning all fall within it.
+    """
     from quadgrasp_core.clouds.planning import plan_cloud
+    from quadgrasp_core.serving.records import cloud_plan_document, gripper_json
+    from quadgrasp_core.serving.records import surface_name
+    started = getattr(args, 'started', None) or time.perf_counter()
     cloud, segmentation = _read(args)
     check_writable(args.json, args.png)
     selection = _selection(args.object)
+    timeout = None if args.timeout is None else max(
+        args.timeout - (time.perf_counter() - started), 1e-3)
     try:
         planned = plan_cloud(cloud, gripper, params, segmentation, selection=selection,
-                             support=support, timeout=args.timeout)
+                             support=support, timeout=timeout)
     except PlanningTimeout as error:
         raise CliError(f'cloud {args.mesh[0]}: planning timed out ({error}); raise --timeout')\
             from error
@@ -139,6 +149,7 @@ def cmd_plan_cloud(args, gripper, params, support):
 def cmd_segment_cloud(args):
     """Run ``quadgrasp segment CLOUD``; return the exit status."""
     from quadgrasp_core.clouds.segmentation import segment_cloud
+    from quadgrasp_core.serving.records import json_mapping, json_vector
     cloud, segmentation = _read(args)
     check_writable(args.json, args.png)
     try:
