@@ -120,6 +120,10 @@
     # Topic of shape_msgs/Mesh objects: reliable, latched (transient local) or volatile publishers.
     # Read-only (set at start).
     mesh_topic: mesh
+    # Topic of sensor_msgs/PointCloud2 clouds of a table scene (reliable, volatile); a request
+    # with neither a mesh nor a cloud plans on the newest of the last topic mesh and cloud.
+    # Read-only (set at start).
+    points_topic: points
     # Topic of the visualization_msgs/MarkerArray of regions, fitted surfaces and grasps.
     # Read-only (set at start).
     markers_topic: clusters
@@ -135,6 +139,9 @@
     # Largest mesh accepted, in triangles; larger ones get RESULT_MESH_TOO_LARGE. Range [1,
     # 1e+07].
     max_mesh_faces: 200000
+    # Largest point cloud accepted, in points (width x height); larger ones get
+    # RESULT_INVALID_CLOUD. Range [1, 1e+08].
+    max_cloud_points: 5000000
     # Time budget of a request that sends a zero timeout, seconds. Range [0.001, 3600].
     default_timeout: 10.0
     # Number of prepared objects (decompositions) kept in the cache. Range [1, 256].

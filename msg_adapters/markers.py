@@ -36,13 +36,13 @@ PLANE_MARKER_THICKNESS = 0.0005
 _PLANE, _ELLIPSOID, _ELLIPTIC_CYLINDER = 1, 2, 3
 
 
-def _color(rgb, alpha):
+def color_rgba(rgb, alpha):
     """Return a ColorRGBA from an (r, g, b) triple and an opacity."""
     r, g, b = (float(v) for v in rgb)
     return ColorRGBA(r=r, g=g, b=b, a=float(alpha))
 
 
-def _header_marker(frame_id, stamp, ns, marker_id, marker_type):
+def header_marker(frame_id, stamp, ns, marker_id, marker_type):
     """Return a Marker with header, namespace, id, type and action ADD filled in."""
     marker = Marker()
     marker.header.frame_id = frame_id
@@ -112,10 +112,10 @@ def region_marker(region_id, surface_type, points, frame_id, stamp=None, pose=No
     visualization_msgs.msg.Marker
 
     """
-    marker = _header_marker(frame_id, stamp, NS_REGIONS, region_id, Marker.TRIANGLE_LIST)
+    marker = header_marker(frame_id, stamp, NS_REGIONS, region_id, Marker.TRIANGLE_LIST)
     marker.pose = pose if pose is not None else Pose()
     marker.scale.x = marker.scale.y = marker.scale.z = 1.0
-    marker.color = _color(SURFACE_COLORS[int(surface_type) % len(SURFACE_COLORS)], REGION_ALPHA)
+    marker.color = color_rgba(SURFACE_COLORS[int(surface_type) % len(SURFACE_COLORS)], REGION_ALPHA)
     marker.points = points
     return marker
 
@@ -164,10 +164,10 @@ def surface_marker(region, frame_id, stamp=None, translation=None, rotation=None
     centers, frames = transformed_poses(
         np.asarray(region.center)[None], np.asarray(region.rotation)[None],
         translation, rotation)
-    marker = _header_marker(frame_id, stamp, NS_SURFACES, region.id, marker_type)
+    marker = header_marker(frame_id, stamp, NS_SURFACES, region.id, marker_type)
     marker.pose = pose_msg(centers[0], quaternions_from_matrices(frames[0]))
     marker.scale.x, marker.scale.y, marker.scale.z = (float(v) for v in scale)
-    marker.color = _color(SURFACE_COLORS[surface_type], SURFACE_ALPHA)
+    marker.color = color_rgba(SURFACE_COLORS[surface_type], SURFACE_ALPHA)
     return marker
 
 
@@ -241,10 +241,10 @@ def grasp_marker(rank, position, rotation, gripper, opening_width, frame_id, sta
     visualization_msgs.msg.Marker
 
     """
-    marker = _header_marker(frame_id, stamp, NS_GRASPS, rank, Marker.LINE_LIST)
+    marker = header_marker(frame_id, stamp, NS_GRASPS, rank, Marker.LINE_LIST)
     marker.pose = pose_msg(position, quaternions_from_matrices(rotation))
     marker.scale.x = GRASP_LINE_WIDTH
-    marker.color = _color(rgb, 1.0)
+    marker.color = color_rgba(rgb, 1.0)
     points = gripper_outline(gripper, opening_width).reshape(-1, 3)
     marker.points = [Point(x=x, y=y, z=z) for x, y, z in points.tolist()]
     return marker

@@ -32,7 +32,7 @@ import sys
 import time
 
 from quadgrasp_ros.cli_batch import add_batch_parser
-from quadgrasp_ros.cli_cloud import add_cloud_options
+from quadgrasp_ros.cli_cloud import add_cloud_options, add_scene_parser
 from quadgrasp_ros.cli_demo import cmd_demo, DEFAULT_DEMO_OBJECT, DEFAULT_DEMO_PNG
 from quadgrasp_ros.cli_io import add_progress_options
 from quadgrasp_ros.cli_io import CliError, EXIT_ERROR, EXIT_NO_GRASP, EXIT_OK  # noqa: F401
@@ -119,6 +119,8 @@ def build_parser():
                       help='seconds to wait for the answer (default 120)')
     add_progress_options(demo)
     demo.set_defaults(func=cmd_demo)
+
+    add_scene_parser(sub)
 
     objects = sub.add_parser('objects', help='list the built-in objects and gripper presets')
     objects.set_defaults(func=cmd_objects)

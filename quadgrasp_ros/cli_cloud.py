@@ -184,6 +184,49 @@ def cmd_segment_cloud(args):
     return EXIT_OK
 
 
+def add_scene_parser(sub):
+    """Add ``quadgrasp scene``: render a table scene of built-in objects as a cloud file."""
+    scene = sub.add_parser(
+        'scene', help='render a depth-camera cloud of built-in objects on a table',
+        description='Lay built-in objects out on a table in resting poses, render a 640 x 480 '
+        'depth image (Kinect-like noise and dropouts) and write the organised cloud in the '
+        'camera optical frame (viewpoint 0,0,0): a cloud to try "quadgrasp plan CLOUD" on.')
+    scene.add_argument('out', metavar='CLOUD', help='output file, .npy or .pcd')
+    scene.add_argument('--objects', default='can,bottle,duck', metavar='A,B,...',
+                       help='built-in objects (quadgrasp objects), 1 to 5 (default '
+                       'can,bottle,duck)')
+    scene.add_argument('--seed', type=int, default=0, metavar='N',
+                       help='seed of the layout, camera and noise (default 0)')
+    scene.set_defaults(func=cmd_scene)
+    return scene
+
+
+def cmd_scene(args):
+    """Run ``quadgrasp scene``; return the exit status."""
+    from quadgrasp_core.clouds.files import write_npy, write_pcd
+    from quadgrasp_core.clouds.synthetic import render_scene
+    from quadgrasp_core.presentation.shapes import builtin_object
+    names = [name.strip() for name in args.objects.split(',') if name.strip()]
+    if not 1 <= len(names) <= 5:
+        raise CliError(f'--objects takes 1 to 5 built-in objects, got {len(names)}')
+    suffix = os.path.splitext(args.out)[1].lower()
+    if suffix not in ('.npy', '.pcd'):
+        raise CliError(f'{args.out}: write a .npy or .pcd cloud')
+    try:
+        objects = [(name, *builtin_object(name)) for name in names]
+        scene = render_scene(objects, seed=args.seed)
+    except QuadgraspError as error:
+        raise CliError(str(error)) from error
+    check_writable(args.out)
+    (write_npy if suffix == '.npy' else write_pcd)(args.out, scene.points)
+    returns = int((scene.labels >= 0).sum())
+    a, b, c, d = scene.support_plane
+    print(f'{args.out}: {scene.points.shape[1]} x {scene.points.shape[0]} cloud, {returns} '
+          f'returns, objects {", ".join(names)}; table {a:.3f} x + {b:.3f} y + {c:.3f} z + '
+          f'{d:.3f} = 0 in the camera frame')
+    return EXIT_OK
+
+
 def _print_scene(path, segmented, seconds):
     a, b, c, d = segmented.support.coefficients
     print(f'{path}: {segmented.counts["input"]} points ({segmented.counts["dropped"]} without '

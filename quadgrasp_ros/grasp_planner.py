@@ -8,11 +8,13 @@ selection caches, worker threads): ``msg_adapters`` turns a request into a core
 - ``mesh`` (``shape_msgs/Mesh``): two reliable readers, transient local (a latched mesh) and
   volatile (default-QoS publishers); a message reaching both is handled once; each new mesh is
   prepared once in the background;
+- ``points`` (``sensor_msgs/PointCloud2``, best effort): the last cloud of a table scene;
 - ``plan_grasps`` (``quadgrasp_interfaces/srv/PlanGrasps``) on the inline mesh, the mesh cached
-  under ``object_id``, or the last topic mesh; the MoveIt action and service of
-  ``moveit_servers`` when their interfaces are installed;
+  under ``object_id``, the inline cloud (``serving.cloud_plans``: grasps per segmented object,
+  ``object_ids``), or the newest of the last topic mesh and cloud; the MoveIt action and
+  service of ``moveit_servers`` when their interfaces are installed;
 - ``clusters`` (``visualization_msgs/MarkerArray``, transient local): regions, fitted surfaces
-  and the top grasps.
+  and the top grasps; for a cloud, its objects, support plane and predicting quadrics.
 
 Callbacks only wait on the workers, so a long plan does not block other calls under a
 ``MultiThreadedExecutor`` (as ``main`` spins). Clients making many concurrent calls need a
@@ -25,6 +27,8 @@ import os
 import threading
 import time
 
+from msg_adapters.cloud_markers import cloud_markers
+from msg_adapters.clouds import points_from_cloud2
 from msg_adapters.markers import marker_array
 from msg_adapters.markers import plan_markers
 from msg_adapters.markers import region_point_lists
@@ -32,13 +36,17 @@ from msg_adapters.meshes import mesh_arrays_from_cdr
 from msg_adapters.parameters import parameter_descriptor
 from msg_adapters.services import core_request
 from msg_adapters.services import fill_response
+from msg_adapters.services import request_cloud
 from msg_adapters.services import RESULT_NAMES
 from msg_adapters.services import with_mesh
 import numpy as np
+from quadgrasp_core.errors import CloudError
 from quadgrasp_core.errors import GripperError
 from quadgrasp_core.errors import MeshError
 from quadgrasp_core.errors import ParameterError
 from quadgrasp_core.grasping.candidates.evaluate import graspable_regions
+from quadgrasp_core.serving.cloud_plans import CloudInput
+from quadgrasp_core.serving.cloud_plans import serve_cloud
 from quadgrasp_core.serving.parameters import parameter_specs
 from quadgrasp_core.serving.parameters import settings_from_values
 from quadgrasp_core.serving.requests import Outcome
@@ -62,6 +70,7 @@ from rclpy.qos import HistoryPolicy
 from rclpy.qos import QoSPolicyKind
 from rclpy.qos import QoSProfile
 from rclpy.qos import ReliabilityPolicy
+from sensor_msgs.msg import PointCloud2
 from shape_msgs.msg import Mesh
 from visualization_msgs.msg import MarkerArray
 
@@ -135,6 +144,17 @@ class GraspPlannerNode(Node):
             for qos in (latched, volatile))
         self._mesh_subscription = self._mesh_subscriptions[0]
         self._seen_meshes = collections.deque(maxlen=SEEN_MESH_MESSAGES)
+        # The points topic: best effort, so that camera drivers (sensor-data QoS) and reliable
+        # publishers both match; the last cloud is kept as received and read per request.
+        self._topic_lock = threading.Lock()
+        self._topic_cloud = None
+        self._newest_topic = 'mesh'
+        self._points_subscription = self.create_subscription(
+            PointCloud2, self.get_parameter('points_topic').value, self._on_points,
+            QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
+                       reliability=ReliabilityPolicy.BEST_EFFORT,
+                       durability=DurabilityPolicy.VOLATILE),
+            callback_group=MutuallyExclusiveCallbackGroup())
         self._service = self.create_service(
             PlanGrasps, self.get_parameter('service_name').value, self._on_plan_grasps,
             qos_profile=service_qos, callback_group=ReentrantCallbackGroup())
@@ -142,6 +162,7 @@ class GraspPlannerNode(Node):
         self.get_logger().info(
             f'ready: gripper {self._settings.gripper.name}, service '
             f'{self._service.srv_name}, mesh topic {self._mesh_subscription.topic_name}, '
+            f'points topic {self._points_subscription.topic_name}, '
             f'markers on {self._marker_publisher.topic_name}')
 
     # ---- parameters ----
@@ -209,6 +230,8 @@ class GraspPlannerNode(Node):
         if key in self._seen_meshes:
             return  # the same message, received by the other mesh reader
         self._seen_meshes.append(key)
+        with self._topic_lock:
+            self._newest_topic = 'mesh'
         settings = self._settings
         topic = self._mesh_subscription.topic_name
         try:
@@ -228,6 +251,36 @@ class GraspPlannerNode(Node):
             entry.future.add_done_callback(
                 lambda future: self._queue_markers(future, settings))
 
+    def _on_points(self, msg):
+        """Keep the last cloud of the points topic (read when a request plans on it)."""
+        with self._topic_lock:
+            self._topic_cloud = msg
+            self._newest_topic = 'cloud'
+
+    def _request_cloud(self, request, settings):
+        """
+        Return the ``CloudInput`` a request plans on, or None for a mesh plan.
+
+        The request's own cloud; else, when the newest topic message is a cloud, the points
+        topic's last cloud (its frame must be the request's, or the request's frame empty).
+        Raises ``CloudError`` for an unreadable cloud.
+        """
+        part = request_cloud(request, settings.max_cloud_points, 'max_cloud_points')
+        if part.points is None:
+            with self._topic_lock:
+                message = self._topic_cloud if self._newest_topic == 'cloud' else None
+            if message is None:
+                return None
+            frame = request.header.frame_id
+            if frame and message.header.frame_id and message.header.frame_id != frame:
+                raise CloudError(
+                    f'the last cloud of {self._points_subscription.topic_name} is in frame '
+                    f'{message.header.frame_id!r}, the request in {frame!r}; send the '
+                    "request in the cloud's frame or leave header.frame_id empty")
+            part = part._replace(points=points_from_cloud2(
+                message, settings.max_cloud_points, 'max_cloud_points'))
+        return CloudInput(part.points, part.viewpoint, part.selection)
+
     def _reject_topic_mesh(self, code, message):
         """Forget the topic mesh: requests without a mesh get this code and message."""
         self._service_core.reject_topic_mesh(code, message)
@@ -239,8 +292,8 @@ class GraspPlannerNode(Node):
             return
         graspable = future.result()
         regions = graspable_regions(graspable, settings.plan_params, settings.gripper)
-        self._submit_markers(graspable, regions, settings.marker_frame, None, None, None,
-                             settings.gripper)
+        self._submit_markers(self._build_and_publish_markers, graspable, regions,
+                             settings.marker_frame, None, None, None, settings.gripper)
 
     # ---- service ----
 
@@ -248,16 +301,25 @@ class GraspPlannerNode(Node):
         """Serve one PlanGrasps request; never raises."""
         received = time.monotonic()  # the request's budget counts from here
         settings = self._settings
+        cloud = None
         try:
-            core = dataclasses.replace(
-                with_mesh(core_request(request), request, settings.max_mesh_faces),
-                received=received)
+            if len(request.mesh.triangles) == 0:
+                cloud = self._request_cloud(request, settings)
+            if cloud is None:
+                core = dataclasses.replace(
+                    with_mesh(core_request(request), request, settings.max_mesh_faces),
+                    received=received)
+            else:
+                core = dataclasses.replace(core_request(request), received=received)
         except (GripperError, ParameterError) as exc:
             outcome = PlanOutcome(Outcome.INVALID_REQUEST, f'invalid request: {exc}')
+        except CloudError as exc:
+            outcome = PlanOutcome(Outcome.INVALID_CLOUD, f'invalid cloud: {exc}')
         except MeshError as exc:
             outcome = PlanOutcome(Outcome.INVALID_MESH, f'invalid mesh: {exc}')
         else:
-            outcome = self._service_core.plan(core, settings)
+            outcome = (self._service_core.plan(core, settings) if cloud is None
+                       else serve_cloud(core, cloud, settings, settings.max_cloud_points))
         if outcome.code == Outcome.INTERNAL_ERROR and '\n' in outcome.message:
             self.get_logger().error(f'plan_grasps: {outcome.message}')
             outcome.message = outcome.message.split('\n', 1)[0]
@@ -273,9 +335,14 @@ class GraspPlannerNode(Node):
             self.get_logger().info(line)
         else:
             self.get_logger().warning(f'{line}: {response.message}')
-        if settings.publish_markers and outcome.result is not None:
+        if settings.publish_markers and outcome.cloud_plan is not None:
+            self._submit_markers(self._publish_cloud_markers, outcome.cloud_plan,
+                                 outcome.gripper, request.header.frame_id or
+                                 settings.marker_frame, request.header.stamp)
+        elif settings.publish_markers and outcome.result is not None:
             # A database answer has no decomposition (graspable None): its grasps only.
             self._submit_markers(
+                self._build_and_publish_markers,
                 outcome.result.graspable, outcome.result.graspable_regions,
                 request.header.frame_id or settings.marker_frame, request.header.stamp,
                 (outcome.translation, outcome.rotation),
@@ -284,9 +351,9 @@ class GraspPlannerNode(Node):
 
     # ---- markers ----
 
-    def _submit_markers(self, *args):
-        """Queue one marker publication for the marker thread (the newest replaces older)."""
-        self._marker_worker.append(args)
+    def _submit_markers(self, build, *args):
+        """Queue one marker publication, ``build(*args)``, for the marker thread."""
+        self._marker_worker.append((build, args))
         self._marker_event.set()
 
     def _marker_loop(self):
@@ -296,12 +363,21 @@ class GraspPlannerNode(Node):
                 continue
             self._marker_event.clear()
             while self._marker_worker:
-                args = self._marker_worker.popleft()
+                build, args = self._marker_worker.popleft()
                 try:
-                    self._build_and_publish_markers(*args)
+                    build(*args)
                 except Exception:
                     if not self._closing.is_set():
                         self.get_logger().error('markers not published', throttle_duration_sec=1)
+
+    def _publish_cloud_markers(self, cloud_plan, gripper, frame_id, stamp):
+        """Publish a cloud plan's markers: objects, support plane, quadrics, best grasps."""
+        if stamp is None:
+            stamp = self.get_clock().now().to_msg()
+        markers = cloud_markers(cloud_plan, gripper, frame_id, stamp)
+        with self._marker_lock:
+            if self.context.ok() and not self._closing.is_set():
+                self._marker_publisher.publish(marker_array(markers))
 
     def _build_and_publish_markers(self, graspable, regions, frame_id, stamp, pose, plan,
                                    gripper):

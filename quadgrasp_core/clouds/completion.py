@@ -27,8 +27,11 @@ import trimesh
 # sight (about 85 degrees) are dropped: seen edge-on, their winding is noise.
 MIN_FACING = 0.087
 # A fitted semi-axis counts as seen when the visible region spans at least this fraction of
-# its diameter along it (see ``predicted_semi_axes``).
+# its diameter along it (see ``predicted_solid``).
 SEEN_FRACTION = 0.75
+# An ellipsoid this many times longer than its largest other semi-axis is taken as the
+# elliptic cylinder it approximates (see ``predicted_solid``).
+ELONGATION = 3.0
 # Surface types whose solid predicts the hidden side (closed in the directions it curves).
 PREDICTING_TYPES = (SurfaceType.ELLIPSOID, SurfaceType.ELLIPTIC_CYLINDER)
 
@@ -172,27 +175,29 @@ def visible_side(points, viewpoint, params):
     except QhullError:
         raise CloudError(f'the {len(points)} points of an object lie on one line as seen '
                          'from the viewpoint: they span no surface') from None
-    edges = points[faces] - points[np.roll(faces, 1, axis=1)]
-    faces = faces[np.einsum('fij,fij->fi', edges, edges).max(axis=1) <= params.max_edge ** 2]
-    if len(faces) == 0:
-        raise CloudError(f'no two points of an object are closer than max_edge = '
-                         f'{params.max_edge} m: the object is too sparse to triangulate')
     # One winding for all: counter-clockwise in the image plane (the projection is one to one,
     # so this is consistent across the sheet), then all flipped if that faces away.
     corners = plane[faces]
     first_edge, second_edge = corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]
     signed = first_edge[:, 0] * second_edge[:, 1] - first_edge[:, 1] * second_edge[:, 0]
     faces[signed < 0.0] = faces[signed < 0.0][:, ::-1]
+    # Bad triangles: an edge longer than max_edge (a gap or a depth jump) or seen edge-on (a
+    # sliver whose winding noise decides). Only those reachable from the outside are peeled
+    # off: a hole inside the silhouette (dropouts) stays covered, so the closed surface has no
+    # tunnel through the object.
+    edges = points[faces] - points[np.roll(faces, 1, axis=1)]
+    long_edge = np.einsum('fij,fij->fi', edges, edges).max(axis=1) > params.max_edge ** 2
     normals = np.cross(points[faces[:, 1]] - points[faces[:, 0]],
                        points[faces[:, 2]] - points[faces[:, 0]])
-    # Faces seen edge-on (their image is a sliver whose winding noise decides) are dropped.
     sight = (viewpoint - points[faces].mean(axis=1))
     facing = np.abs(np.einsum('ij,ij->i', normals, sight)) / np.maximum(
         np.linalg.norm(normals, axis=1) * np.linalg.norm(sight, axis=1), 1e-300)
-    faces, normals = faces[facing > MIN_FACING], normals[facing > MIN_FACING]
+    keep = _peeled(faces, long_edge | (facing <= MIN_FACING))
+    faces, normals = faces[keep], normals[keep]
     if len(faces) == 0:
-        raise CloudError('every triangle of an object is seen edge-on: it spans no surface '
-                         'facing the sensor')
+        raise CloudError(f'no triangle of an object has all edges within max_edge = '
+                         f'{params.max_edge} m and faces the sensor: it is too sparse or seen '
+                         'edge-on')
     if np.einsum('ij,ij->i', normals, viewpoint - points[faces[:, 0]]).sum() < 0.0:
         faces = faces[:, ::-1]
     used = np.unique(faces)
@@ -204,6 +209,21 @@ def visible_side(points, viewpoint, params):
         trimesh.smoothing.filter_taubin(mesh, iterations=params.smoothing_iterations)
         vertices = np.asarray(mesh.vertices, dtype=np.float64)
     return vertices, faces
+
+
+def _peeled(faces, bad):
+    """Return the mask of faces kept when bad faces are peeled off from the border inwards."""
+    keys = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]),
+                   axis=1)
+    _, edge_ids = np.unique(keys, axis=0, return_inverse=True)
+    face_edges = edge_ids.reshape(3, -1).T
+    keep = np.ones(len(faces), dtype=bool)
+    while True:
+        uses = np.bincount(face_edges[keep].ravel(), minlength=int(edge_ids.max()) + 1)
+        drop = keep & bad & (uses[face_edges] == 1).any(axis=1)
+        if not drop.any():
+            return keep
+        keep &= ~drop
 
 
 def _visible_regions(vertices, faces, params):
@@ -277,7 +297,8 @@ def _back_distances(rays, front, viewpoint, support, confident, params):
     by_quadric = np.zeros(len(rays), dtype=bool)
     for region, mesh in confident:
         entry, exit_ = _solid_interval(region, mesh, viewpoint, rays)
-        inside = (entry <= front + params.min_thickness) & (exit_ > front)
+        # The ray meets the solid at (or within snap_distance behind) the visible point.
+        inside = (entry <= front + params.snap_distance) & (exit_ > front)
         take = inside & ~by_quadric
         back[take] = np.minimum(exit_[take], table[take])
         snap = take & (np.abs(entry - front) <= params.snap_distance) & (entry < exit_)
@@ -287,30 +308,40 @@ def _back_distances(rays, front, viewpoint, support, confident, params):
     return front, back, by_quadric
 
 
-def predicted_semi_axes(region, mesh):
+def predicted_solid(region, mesh, view):
     """
-    Return the semi-axes (3,) float64 m of the solid a confident region predicts.
+    Return the solid a confident region predicts: (semi-axes (3,) float64 m, slab axis).
 
-    One view fixes a quadric badly along the axes it sees less than ``SEEN_FRACTION`` of the
-    diameter of: there the semi-axis is at most the largest of the well seen ones (the unseen
-    depth of a round object is like its seen width). A cylinder's axis stays infinite.
+    ``view`` : (3,) float64, unit, the mean line of sight. In the region's principal frame
+    (``region.rotation``): an infinite semi-axis is a cylinder's axis, and the slab axis (2, or
+    None for an ellipsoid) bounds the solid to the region's extent along it. An ellipsoid more
+    than ``ELONGATION`` times longer than wide is the cylinder it approximates (a bottle's
+    body). One view fixes a quadric badly along the line of sight: a semi-axis within 45
+    degrees of it that the region spans less than ``SEEN_FRACTION`` of the diameter of is at
+    most the largest of the others (the unseen depth of a round object is like its seen width).
     """
     corners = mesh.vertices[mesh.faces[region.face_indices].ravel()]
     local = (corners - region.center) @ region.rotation
     seen = local.max(axis=0) - local.min(axis=0)
     axes = np.array(region.semi_axes, dtype=np.float64)
+    slab = 2 if region.surface_type == SurfaceType.ELLIPTIC_CYLINDER else None
+    if slab is None:
+        longest = int(np.argmax(axes))
+        others = np.delete(axes, longest)
+        if axes[longest] > ELONGATION * others.max():
+            axes[longest], slab = np.inf, longest
     finite = np.isfinite(axes)
-    well = finite & (seen >= SEEN_FRACTION * 2.0 * axes)
-    if well.any():
-        cap = axes[well].max()
-        clamp = finite & ~well
-        axes[clamp] = np.minimum(axes[clamp], cap)
-    return axes
+    along_sight = np.abs(region.rotation.T @ view) > np.cos(np.pi / 4)
+    unseen = finite & along_sight & (seen < SEEN_FRACTION * 2.0 * axes)
+    if unseen.any() and (finite & ~unseen).any():
+        axes[unseen] = np.minimum(axes[unseen], axes[finite & ~unseen].max())
+    return axes, slab
 
 
 def _solid_interval(region, mesh, origin, rays):
     """Return (entry, exit) distances of each ray through the region's bounded solid."""
-    axes = predicted_semi_axes(region, mesh)
+    view = rays.mean(axis=0)
+    axes, slab = predicted_solid(region, mesh, view / np.linalg.norm(view))
     rotation = region.rotation
     start = (origin - region.center) @ rotation
     direction = rays @ rotation
@@ -328,15 +359,15 @@ def _solid_interval(region, mesh, origin, rays):
     with np.errstate(divide='ignore', invalid='ignore'):
         entry[hit] = ((-lin - root) / (2.0 * quad))[hit]
         exit_[hit] = ((-lin + root) / (2.0 * quad))[hit]
-    if region.surface_type == SurfaceType.ELLIPTIC_CYLINDER:
+    if slab is not None:
         corners = mesh.vertices[mesh.faces[region.face_indices].ravel()]
-        along = (corners - region.center) @ rotation[:, 2]
+        along = (corners - region.center) @ rotation[:, slab]
         low, high = along.min(), along.max()
-        speed = direction[:, 2]
+        speed = direction[:, slab]
         with np.errstate(divide='ignore', invalid='ignore'):
-            s1 = (low - start[2]) / speed
-            s2 = (high - start[2]) / speed
-        within = low <= start[2] <= high
+            s1 = (low - start[slab]) / speed
+            s2 = (high - start[slab]) / speed
+        within = low <= start[slab] <= high
         slab_in = np.where(np.abs(speed) > 1e-12, np.minimum(s1, s2),
                            -np.inf if within else np.inf)
         slab_out = np.where(np.abs(speed) > 1e-12, np.maximum(s1, s2),

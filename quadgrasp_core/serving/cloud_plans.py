@@ -5,8 +5,9 @@ settings, overrides and budget) and a ``CloudInput`` into a ``PlanOutcome``.
 The cloud is in the request's frame, so are the grasps (no mesh pose). Every planned object's
 grasps are ranked within the object (rank 1 is each object's best) and listed object by
 object, nearest to the sensor first; ``PlanOutcome.object_ids`` gives the object of each. A
-support plane of the request is used as given; the node's ``support_plane`` parameter is for
-meshes and is not (the cloud's plane is found in it).
+support plane of the request is used as given; the node's ``support_plane`` and ``gravity``
+parameters are for meshes and are not (the cloud's plane is found in it, gravity is against
+its normal unless the request sends one).
 """
 
 import dataclasses
@@ -20,6 +21,7 @@ from quadgrasp_core.errors import (CloudError, GripperError, ParameterError,
                                    PlanningTimeout)
 from quadgrasp_core.serving.context import mesh_frame_context
 from quadgrasp_core.serving.requests import Outcome, PlanOutcome
+from quadgrasp_core.serving.service import RESPONSE_RESERVE
 
 #: Value of ``CloudInput.selection`` that asks for every object.
 ALL_OBJECTS = 'all'
@@ -82,13 +84,22 @@ def _serve(request, cloud, settings, max_points, outcome):
         changes['surface_types'] = request.surface_types
     context = mesh_frame_context(request, settings)
     changes.update(context.changes)
+    if request.gravity is None:
+        changes.pop('gravity', None)  # against the cloud's support plane, found or given
     params = dataclasses.replace(settings.plan_params, **changes)
     outcome.gripper, outcome.e_n_model = gripper, params.e_n_model
     points = PointCloud.from_array(cloud.points, cloud.viewpoint, max_points)
     outcome.label = f'cloud of {len(points)} points'
     support = context.support if request.support_plane is not None else None
+    budget = request.timeout or settings.default_timeout
+    received = time.monotonic() if request.received is None else float(request.received)
+    # The work ends RESPONSE_RESERVE before the budget (counted from receipt): answering takes
+    # time too.
+    remaining = budget - (time.monotonic() - received) - min(RESPONSE_RESERVE, 0.5 * budget)
+    if remaining <= 0.0:
+        raise PlanningTimeout(f'the {budget:g} s budget ran out before the cloud was read')
     planned = plan_cloud(points, gripper, params, selection=cloud.selection, support=support,
-                         timeout=request.timeout or settings.default_timeout)
+                         timeout=remaining)
     grasps, ids, counts = [], [], {}
     for plan in planned.plans:
         grasps.extend(plan.grasps)

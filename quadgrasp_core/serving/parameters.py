@@ -66,6 +66,10 @@ def parameter_specs():
     specs += [
         ParameterSpec('mesh_topic', 'mesh', 'Topic of shape_msgs/Mesh objects (reliable; '
                       'latched or volatile publishers).', read_only=True),
+        ParameterSpec('points_topic', 'points', 'Topic of sensor_msgs/PointCloud2 clouds of a '
+                      'table scene (reliable, volatile); a request with neither a mesh nor a '
+                      'cloud plans on the newest of the last topic mesh and cloud.',
+                      read_only=True),
         ParameterSpec('markers_topic', 'clusters', 'Topic of the visualization_msgs/'
                       'MarkerArray of regions, fitted surfaces and grasps.', read_only=True),
         ParameterSpec('service_name', 'plan_grasps', 'Name of the PlanGrasps service.',
@@ -78,6 +82,8 @@ def parameter_specs():
                       0, 100),
         ParameterSpec('max_mesh_faces', 200000, 'Largest mesh accepted, in triangles; larger '
                       'ones get RESULT_MESH_TOO_LARGE.', 1, 10000000),
+        ParameterSpec('max_cloud_points', 5000000, 'Largest point cloud accepted, in points '
+                      '(width x height); larger ones get RESULT_INVALID_CLOUD.', 1, 100000000),
         ParameterSpec('default_timeout', 10.0, 'Time budget of a request that sends a zero '
                       'timeout, seconds.', 0.001, 3600.0),
         ParameterSpec('cache_size', 8, 'Number of prepared objects (decompositions) kept in the '
@@ -215,6 +221,7 @@ class Settings:
     gravity: tuple
     max_mesh_faces: int
     default_timeout: float
+    max_cloud_points: int
     cache_size: int
     plan_cache_size: int
     marker_frame: str
@@ -295,6 +302,7 @@ def settings_from_values(values):
         support_plane=support_plane, approach_direction=approach if any(approach) else None,
         gravity=gravity,
         max_mesh_faces=values['max_mesh_faces'], default_timeout=values['default_timeout'],
+        max_cloud_points=values['max_cloud_points'],
         cache_size=values['cache_size'], plan_cache_size=values['plan_cache_size'],
         marker_frame=values['marker_frame'], publish_markers=values['publish_markers'],
         marker_grasps=values['marker_grasps'], end_effector=end_effector,
