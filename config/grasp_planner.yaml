@@ -117,10 +117,13 @@
       action_name: grasp_planning
       # Name of the moveit_msgs/srv/GraspPlanning service.
       service_name: plan_moveit_grasps
+      # Sensor origin of the point_cluster of a grasping_msgs goal object, metres, in the
+      # object's header frame (0, 0, 0: a camera-frame cluster).
+      cluster_viewpoint: [0.0, 0.0, 0.0]
     # Topic of shape_msgs/Mesh objects: reliable, latched (transient local) or volatile publishers.
     # Read-only (set at start).
     mesh_topic: mesh
-    # Topic of sensor_msgs/PointCloud2 clouds of a table scene (reliable, volatile); a request
+    # Topic of sensor_msgs/PointCloud2 clouds of a table scene (read best effort); a request
     # with neither a mesh nor a cloud plans on the newest of the last topic mesh and cloud.
     # Read-only (set at start).
     points_topic: points

@@ -7,7 +7,9 @@ cancel stops the goal's planning, a failed goal is aborted with an empty list) a
 ``plan_moveit_grasps`` (``moveit_msgs``; ``movable_obstacles`` become scene obstacles,
 ``error_code`` tells the outcome). Both build a ``PlanRequest``
 (``msg_adapters.moveit.plan_request``), call the same ``GraspService.plan`` as ``PlanGrasps``
-with the node's settings, and return ``moveit_msgs/Grasp`` for the settings' end effector.
+with the node's settings, and return ``moveit_msgs/Grasp`` for the settings' end effector. A
+goal object with neither meshes nor primitives is planned from its ``point_cluster``
+(``serving.cloud_plans``, one object on its ``surface``).
 Frames, fields, failures and cancel timing: ``docs/moveit.md``.
 """
 
@@ -15,6 +17,13 @@ import dataclasses
 import threading
 import time
 import types
+
+from msg_adapters.clouds import points_from_cloud2
+import numpy as np
+from quadgrasp_core.errors import CloudError
+from quadgrasp_core.scene import lowest_support_plane, support_plane_from_coefficients
+from quadgrasp_core.serving.cloud_plans import CloudInput, serve_cloud
+from quadgrasp_core.serving.requests import PlanRequest
 
 # Seconds between checks for a cancel request while a goal is planned.
 CANCEL_POLL = 0.02
@@ -124,6 +133,37 @@ class MoveItServers:
         else:
             self._node.get_logger().warning(f'{line}: {outcome.message.splitlines()[0]}')
 
+    def _cluster_request(self, obj, settings):
+        """
+        Return (PlanRequest, CloudInput, None) of an object given as its point cluster, or
+        (None, None, (code, message)).
+
+        The object's ``surface`` is the support plane when set, else the plane under the
+        cluster's lowest point against the node's ``gravity``; the sensor origin is the
+        parameter ``moveit.cluster_viewpoint`` (in the object's frame).
+        """
+        moveit = self._moveit
+        try:
+            cluster = obj.point_cluster
+            frame = obj.header.frame_id
+            if cluster.header.frame_id and frame and cluster.header.frame_id != frame:
+                raise CloudError(f'point_cluster is in frame {cluster.header.frame_id!r}, the '
+                                 f'object in {frame!r}; send both in one frame')
+            points = points_from_cloud2(cluster, settings.max_cloud_points, 'max_cloud_points')
+            coefficients = [obj.surface.coef[i] for i in range(4)]
+            if any(coefficients):
+                support = support_plane_from_coefficients(coefficients)
+            else:
+                finite = points.reshape(-1, 3)[np.isfinite(points.reshape(-1, 3)).all(axis=1)]
+                if len(finite) == 0:
+                    raise CloudError('point_cluster has no finite point')
+                support = lowest_support_plane(finite, up=-np.asarray(settings.gravity))
+            viewpoint = np.asarray(settings.cluster_viewpoint, dtype=np.float64)
+            request = PlanRequest(object_id=obj.name, support_plane=support)
+            return request, CloudInput(points, viewpoint, one_object=True), None
+        except (CloudError, moveit.ParameterError, ValueError) as exc:
+            return None, None, (moveit.MoveItErrorCodes.FAILURE, f'invalid point_cluster: {exc}')
+
     # ---- action ----
 
     def _execute(self, goal_handle):
@@ -133,14 +173,15 @@ class MoveItServers:
         settings = self._node.settings
         obj = goal_handle.request.object
         shapes = (obj.meshes, obj.mesh_poses, obj.primitives, obj.primitive_poses)
-        request, error = self._request(shapes, obj.name)
+        cloud = None
+        if not obj.meshes and not obj.primitives and (
+                obj.point_cluster.width * obj.point_cluster.height or obj.point_cluster.data):
+            # simple_grasping's convention: an object without shapes is its point cluster.
+            request, cloud, error = self._cluster_request(obj, settings)
+        else:
+            request, error = self._request(shapes, obj.name)
         if error is not None:
-            message = error[1]
-            if not obj.meshes and not obj.primitives and obj.point_cluster.width:
-                message = ('invalid object: a point cluster alone is not planned on; send the '
-                           'object as meshes (shape_msgs/Mesh) or primitives (box, sphere, '
-                           'cylinder, cone)')
-            self._node.get_logger().error(f'grasp_planning: goal aborted: {message}')
+            self._node.get_logger().error(f'grasp_planning: goal aborted: {error[1]}')
             goal_handle.abort()
             return action.Result()
         done = threading.Event()
@@ -165,7 +206,8 @@ class MoveItServers:
                                       received=received)
 
         def plan():
-            box['outcome'] = self._core.plan(request, settings)
+            box['outcome'] = (self._core.plan(request, settings) if cloud is None else
+                              serve_cloud(request, cloud, settings, settings.max_cloud_points))
             done.set()
 
         threading.Thread(target=plan, name='quadgrasp-moveit-goal', daemon=True).start()

@@ -79,3 +79,17 @@ def test_cloud_without_a_table_fails_clearly(tmp_path, capsys):
     write_pcd(path, np.random.default_rng(0).uniform(-0.15, 0.15, (2000, 3)))
     assert cli.main(['plan', str(path)]) == cli.EXIT_ERROR
     assert 'no support plane' in capsys.readouterr().err
+
+
+def test_scene_writes_a_rendered_cloud_that_segments_into_its_objects(tmp_path, capsys):
+    path = tmp_path / 'table.pcd'
+    assert cli.main(['scene', str(path), '--objects', 'can,box', '--seed', '3']) == cli.EXIT_OK
+    seg = tmp_path / 'seg.json'
+    assert cli.main(['segment', str(path), '--json', str(seg)]) == cli.EXIT_OK
+    document = json.loads(seg.read_text())
+    assert document['scene']['points']['input'] == 640 * 480
+    assert document['scene']['objects'] == 2
+    # The table plane's normal points to the camera at the origin: d > 0.
+    assert document['scene']['support_plane'][3] > 0.0
+    assert cli.main(['scene', str(tmp_path / 'x.txt')]) == cli.EXIT_ERROR
+    assert '.npy or .pcd' in capsys.readouterr().err

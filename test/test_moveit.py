@@ -547,3 +547,39 @@ def test_end_effector_parameters_reach_the_grasps(ros):
     assert list(grasp.grasp_posture.joint_names) == ['a', 'b']
     a, b = grasp.grasp_posture.points[0].positions
     assert a == pytest.approx(-b) and a > 0.0
+
+
+def test_an_object_given_by_its_point_cluster_gets_grasps_on_its_surface(ros):
+    # simple_grasping's convention: no shapes, the object's points and its support surface.
+    from cloud_scenes import sphere_points, VIEWPOINT
+    from msg_adapters.clouds import cloud2_from_points
+    from rclpy.parameter import Parameter
+    node, client = ros
+    rng = np.random.default_rng(7)
+    centre, radius = np.array([0.0, 0.0, 0.035]), 0.035
+    obj = _object(name='ball')
+    points = sphere_points(rng, centre, radius)
+    obj.point_cluster = cloud2_from_points(points[points[:, 2] > 0.004], 'world')
+    obj.surface.coef = [0.0, 0.0, 1.0, 0.0]
+    assert node.set_parameters([Parameter('moveit.cluster_viewpoint',
+                                          value=VIEWPOINT.tolist())])[0].successful
+    feedback = []
+    _, handle = _send(client, obj, feedback)
+    response = _wait(handle.get_result_async(), 60.0)
+    assert response.status == 4, 'the point cluster goal did not succeed'
+    grasps = response.result.grasps
+    assert grasps
+    end_effector = node.settings.end_effector
+    for grasp in grasps:
+        pose = grasp.grasp_pose.pose
+        parent = Rotation.from_quat([pose.orientation.x, pose.orientation.y,
+                                     pose.orientation.z, pose.orientation.w])
+        tcp = np.array([pose.position.x, pose.position.y, pose.position.z]) + parent.apply(
+            end_effector.tcp_translation)
+        # The gripper centre lies inside the ball (closing across it), not beside it.
+        assert np.linalg.norm(tcp - centre) < radius
+    # An empty cluster is refused, and the goal aborted.
+    empty = _object(name='nothing')
+    empty.point_cluster = cloud2_from_points(np.full((4, 3), np.nan), 'world')
+    _, handle = _send(client, empty, [])
+    assert _wait(handle.get_result_async(), 30.0).status == 6  # GoalStatus.STATUS_ABORTED

@@ -126,7 +126,7 @@ def select_objects(objects, selection):
 
 
 def plan_cloud(cloud, gripper, params=None, segmentation=None, completion=None,
-               selection='all', support=None, timeout=None):
+               selection='all', support=None, timeout=None, one_object=False):
     """
     Plan grasps for the objects of a point cloud.
 
@@ -145,6 +145,8 @@ def plan_cloud(cloud, gripper, params=None, segmentation=None, completion=None,
         The support plane when known (else found in the cloud).
     timeout : float, seconds, optional
         Budget of the whole call, segmentation included; ``PlanningTimeout`` when it runs out.
+    one_object : bool
+        The cloud is one object's cluster (``segment_cloud``'s ``one_object``).
 
     Raises
     ------
@@ -164,7 +166,7 @@ def plan_cloud(cloud, gripper, params=None, segmentation=None, completion=None,
                         budget=timeout)
     timings = {}
     with deadline_scope(deadline):
-        segmented = segment_cloud(cloud, segmentation, support)
+        segmented = segment_cloud(cloud, segmentation, support, one_object)
         deadline.check('segmentation')
         clock = _lap(timings, 'segment', start)
         wanted = select_objects(segmented.objects, selection)

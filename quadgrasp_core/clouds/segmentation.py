@@ -169,7 +169,7 @@ class SegmentedScene:
     timings: dict
 
 
-def segment_cloud(cloud, params=None, support=None):
+def segment_cloud(cloud, params=None, support=None, one_object=False):
     """
     Return the support plane and the objects on it of ``cloud``.
 
@@ -182,6 +182,9 @@ def segment_cloud(cloud, params=None, support=None):
     support : scene.SupportPlane, optional
         The support plane, when known (it is then not searched for; its normal is turned
         towards the viewpoint).
+    one_object : bool
+        The cloud is one object's cluster, segmented already (``grasping_msgs/Object``'s
+        ``point_cluster``): its points above the plane are that object, not clustered again.
 
     Raises
     ------
@@ -225,7 +228,10 @@ def segment_cloud(cloud, params=None, support=None):
         candidates = candidates[np.sort(np.asarray(kept, dtype=np.int64))]
     counts['inliers'] = len(candidates)
     clock = _lap(timings, 'outliers', clock)
-    objects = _clusters(candidates, cloud.viewpoint, params)
+    if one_object:
+        objects = [candidates] if len(candidates) >= 4 else []
+    else:
+        objects = _clusters(candidates, cloud.viewpoint, params)
     counts['objects'] = int(sum(len(o) for o in objects))
     clock = _lap(timings, 'clusters', clock)
     if not objects:

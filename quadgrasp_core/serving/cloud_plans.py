@@ -41,12 +41,15 @@ class CloudInput:
     selection : 'all', int or (3,) float64
         Every object, an object index (nearest to the sensor first) or the object nearest a
         point (m).
+    one_object : bool
+        The points are one object's cluster (``clouds.segmentation.segment_cloud``).
 
     """
 
     points: np.ndarray
     viewpoint: np.ndarray
     selection: object = ALL_OBJECTS
+    one_object: bool = False
 
 
 def serve_cloud(request, cloud, settings, max_points=MAX_POINTS):
@@ -99,7 +102,7 @@ def _serve(request, cloud, settings, max_points, outcome):
     if remaining <= 0.0:
         raise PlanningTimeout(f'the {budget:g} s budget ran out before the cloud was read')
     planned = plan_cloud(points, gripper, params, selection=cloud.selection, support=support,
-                         timeout=remaining)
+                         timeout=remaining, one_object=cloud.one_object)
     grasps, ids, counts = [], [], {}
     for plan in planned.plans:
         grasps.extend(plan.grasps)

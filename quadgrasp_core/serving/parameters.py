@@ -67,7 +67,7 @@ def parameter_specs():
         ParameterSpec('mesh_topic', 'mesh', 'Topic of shape_msgs/Mesh objects (reliable; '
                       'latched or volatile publishers).', read_only=True),
         ParameterSpec('points_topic', 'points', 'Topic of sensor_msgs/PointCloud2 clouds of a '
-                      'table scene (reliable, volatile); a request with neither a mesh nor a '
+                      'table scene (read best effort); a request with neither a mesh nor a '
                       'cloud plans on the newest of the last topic mesh and cloud.',
                       read_only=True),
         ParameterSpec('markers_topic', 'clusters', 'Topic of the visualization_msgs/'
@@ -188,6 +188,9 @@ def _end_effector_specs():
         ParameterSpec('moveit.service_name', 'plan_moveit_grasps', 'Name of the '
                       'moveit_msgs/srv/GraspPlanning service (when the interfaces are '
                       'installed).', read_only=True),
+        ParameterSpec('moveit.cluster_viewpoint', [0.0, 0.0, 0.0], 'Sensor origin of the '
+                      "point_cluster of a grasping_msgs goal object, metres, in the object's "
+                      'header frame (0, 0, 0: a camera-frame cluster).'),
     ]
 
 
@@ -230,6 +233,7 @@ class Settings:
     end_effector: object = None  # end_effector.EndEffector of the gripper, with overrides
     grasp_database: str = ''  # path of a quadgrasp batch database ('': none)
     cache_megabytes: float = 512.0  # estimated MB the caches may hold together
+    cluster_viewpoint: tuple = (0.0, 0.0, 0.0)  # sensor origin of goal point clusters, m
 
     @property
     def decomposition_key(self):
@@ -306,4 +310,6 @@ def settings_from_values(values):
         cache_size=values['cache_size'], plan_cache_size=values['plan_cache_size'],
         marker_frame=values['marker_frame'], publish_markers=values['publish_markers'],
         marker_grasps=values['marker_grasps'], end_effector=end_effector,
-        grasp_database=grasp_database, cache_megabytes=float(values['cache_megabytes']))
+        grasp_database=grasp_database, cache_megabytes=float(values['cache_megabytes']),
+        cluster_viewpoint=tuple(_floats(values['moveit.cluster_viewpoint'], 3,
+                                        'moveit.cluster_viewpoint')))
