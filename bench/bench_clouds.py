@@ -34,13 +34,12 @@ os.environ.setdefault('NUMBA_NUM_THREADS', '1')
 if hasattr(os, 'sched_setaffinity'):
     os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
 
-import numpy as np  # noqa: E402
-
 REPO_ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO_ROOT))
 sys.path.insert(0, str(REPO_ROOT / 'bench'))
 
-import cloud_truth  # noqa: E402
+import cloud_truth  # noqa: E402, I100 (found through the path above)
+import numpy as np  # noqa: E402
 from quadgrasp_core.clouds import synthetic  # noqa: E402
 from quadgrasp_core.clouds.planning import plan_cloud  # noqa: E402
 from quadgrasp_core.clouds.points import PointCloud  # noqa: E402

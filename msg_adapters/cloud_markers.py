@@ -1,6 +1,8 @@
 """
-Markers of a segmented cloud: the points of each object, the support plane, the fitted
-quadrics that predicted hidden sides, and the best grasps of each object.
+Markers of a segmented cloud.
+
+The points of each object, the support plane, the fitted quadrics that predicted hidden
+sides, and the best grasps of each object.
 
 ``cloud_markers`` returns the list (namespaces ``NS_OBJECTS``, ``NS_PLANE``, ``surfaces`` and
 ``grasps`` of ``markers``), all in the cloud's frame. Points are thinned evenly to at most
@@ -64,4 +66,3 @@ def cloud_markers(cloud_plan, gripper, frame_id, stamp=None, grasps_per_object=3
         markers.append(grasp_marker(rank, grasp.position, grasp.rotation, gripper,
                                     grasp.opening_width, frame_id, stamp, tuple(rgb)))
     return markers
-

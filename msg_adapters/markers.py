@@ -115,7 +115,8 @@ def region_marker(region_id, surface_type, points, frame_id, stamp=None, pose=No
     marker = header_marker(frame_id, stamp, NS_REGIONS, region_id, Marker.TRIANGLE_LIST)
     marker.pose = pose if pose is not None else Pose()
     marker.scale.x = marker.scale.y = marker.scale.z = 1.0
-    marker.color = color_rgba(SURFACE_COLORS[int(surface_type) % len(SURFACE_COLORS)], REGION_ALPHA)
+    marker.color = color_rgba(SURFACE_COLORS[int(surface_type) % len(SURFACE_COLORS)],
+                              REGION_ALPHA)
     marker.points = points
     return marker
 

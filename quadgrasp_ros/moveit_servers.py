@@ -135,8 +135,10 @@ class MoveItServers:
 
     def _cluster_request(self, obj, settings):
         """
-        Return (PlanRequest, CloudInput, None) of an object given as its point cluster, or
-        (None, None, (code, message)).
+        Return the request of an object given as its point cluster.
+
+        ``(PlanRequest, CloudInput, None)``, or ``(None, None, (code, message))`` when the
+        cluster is unusable.
 
         The object's ``surface`` is the support plane when set, else the plane under the
         cluster's lowest point against the node's ``gravity``; the sensor origin is the

@@ -20,8 +20,8 @@ def cloud_file(tmp_path_factory):
     return path
 
 
-def test_plan_cloud_writes_one_result_per_object_in_the_cloud_frame(cloud_file, tmp_path,
-                                                                   capsys):
+def test_plan_cloud_writes_one_result_per_object_in_the_cloud_frame(
+        cloud_file, tmp_path, capsys):
     out = tmp_path / 'plan.json'
     png = tmp_path / 'plan.png'
     code = cli.main(['plan', str(cloud_file), '--viewpoint', VIEW, '--top', '3',

@@ -283,11 +283,11 @@ def _arc(region, mesh):
 
 def _back_distances(rays, front, viewpoint, support, confident, params):
     """
-    Return the distances along each ray to the front and the back, and whether a quadric
-    placed the back.
+    Return the distances along each ray to the front and the back, and the quadric mask.
 
-    A visible vertex within ``snap_distance`` of a confident quadric's surface along its ray
-    moves onto it: the fit is a better estimate of the surface than one noisy sample.
+    The mask tells which backs a quadric placed. A visible vertex within ``snap_distance`` of
+    a confident quadric's surface along its ray moves onto it: the fit is a better estimate of
+    the surface than one noisy sample.
     """
     normal, offset = support.normal_vector, support.offset
     toward = rays @ normal

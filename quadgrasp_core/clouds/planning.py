@@ -135,10 +135,13 @@ def plan_cloud(cloud, gripper, params=None, segmentation=None, completion=None,
     cloud : PointCloud
         The cloud (cloud frame, metres) and its viewpoint.
     gripper : gripper.Gripper
+        The gripper (with the request's overrides applied).
     params : grasping.params.PlanParams, optional
         Planner settings (in the cloud frame); default ``PlanParams()``.
     segmentation : segmentation.SegmentationParams, optional
+        Scene understanding settings; default ``SegmentationParams()``.
     completion : completion.CompletionParams, optional
+        Completion settings; default ``CompletionParams()``.
     selection : 'all', int or (3,) float
         Which objects to plan for (``select_objects``).
     support : scene.SupportPlane, optional

@@ -1,6 +1,8 @@
 """
-A plan request on a point cloud, served: ``serve_cloud`` turns a ``PlanRequest`` (its
-settings, overrides and budget) and a ``CloudInput`` into a ``PlanOutcome``.
+A plan request on a point cloud, served.
+
+``serve_cloud`` turns a ``PlanRequest`` (its settings, overrides and budget) and a
+``CloudInput`` into a ``PlanOutcome``.
 
 The cloud is in the request's frame, so are the grasps (no mesh pose). Every planned object's
 grasps are ranked within the object (rank 1 is each object's best) and listed object by
@@ -54,8 +56,10 @@ class CloudInput:
 
 def serve_cloud(request, cloud, settings, max_points=MAX_POINTS):
     """
-    Serve one cloud request; never raises. Return a ``PlanOutcome`` (grasps in the request's
-    frame, ``object_ids`` and ``objects_found`` filled).
+    Serve one cloud request; never raises.
+
+    Returns a ``PlanOutcome``: grasps in the request's frame, ``object_ids`` and
+    ``objects_found`` filled.
     """
     start = time.perf_counter()
     outcome = PlanOutcome(Outcome.INTERNAL_ERROR, '', label='cloud')
