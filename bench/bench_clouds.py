@@ -17,6 +17,9 @@ cloud with robotiq_2f85 at friction 0.5 and 10 N per finger. Then, against the g
 - the best grasp of every found object: MuJoCo lift-and-shake on the object's full mesh in its
   true pose (``simulation.simulate_grasps``, ``--trials`` trials, gravity down the table's
   normal), held when the success rate is >= 0.5;
+- the reference: the same object planned from its full mesh in the same pose, with the true
+  table and the neighbours' full meshes (``plan_grasps``), its best grasp simulated the same
+  way: what a perfect view would give;
 - speed: the stages of ``plan_cloud`` per scene, on one core (the benchmark pins itself to one
   CPU and sets one thread for OpenMP and numba before importing them).
 """
@@ -46,10 +49,12 @@ from quadgrasp_core.clouds.points import PointCloud  # noqa: E402
 from quadgrasp_core.errors import QuadgraspError  # noqa: E402
 from quadgrasp_core.grasping.approach import path_collides, pose_meets, standoff_of  # noqa
 from quadgrasp_core.grasping.params import PlanParams  # noqa: E402
+from quadgrasp_core.grasping.planner import plan_grasps  # noqa: E402
 from quadgrasp_core.gripper import load_gripper  # noqa: E402
 from quadgrasp_core.presentation import shapes  # noqa: E402
 from quadgrasp_core.presentation.rendering import gripper_boxes  # noqa: E402
-from quadgrasp_core.scene import Obstacle  # noqa: E402
+from quadgrasp_core.objects import GraspableObject  # noqa: E402
+from quadgrasp_core.scene import Obstacle, Scene, SupportPlane  # noqa: E402
 
 SHARED_MESHES = REPO_ROOT.parent / 'shared' / 'meshes'
 FRICTION = 0.5
@@ -109,6 +114,31 @@ def world_frame(scene):
     return world_from_camera[:3, :3], world_from_camera[:3, 3]
 
 
+def held(simulate_grasps, vertices, faces, hand, grasp, rotation, translation, trials, seed):
+    """Return the success rate of one grasp (camera frame) on a mesh in the world frame."""
+    world_vertices = vertices @ rotation.T + translation
+    position = rotation @ grasp.position + translation
+    return float(simulate_grasps(
+        world_vertices, faces, hand,
+        [(position, rotation @ np.asarray(grasp.rotation), grasp.opening_width)],
+        trials=trials, seed=seed, friction=FRICTION, grip_force=GRIP_FORCE)[0].success_rate)
+
+
+def reference(scene, label, hand, trials, seed):
+    """Plan one object from its full mesh in the scene; return (grasps, best success rate)."""
+    from quadgrasp_core.simulation import simulate_grasps
+    full = [GraspableObject.from_mesh(o.vertices, o.faces) for o in scene.objects]
+    ordered = (full[label],) + tuple(g for i, g in enumerate(full) if i != label)
+    result = plan_grasps(Scene(ordered, SupportPlane.from_coefficients(scene.support_plane)),
+                         hand)
+    if not result.grasps:
+        return 0, None
+    rotation, translation = world_frame(scene)
+    truth = scene.objects[label]
+    return len(result.grasps), held(simulate_grasps, truth.vertices, truth.faces, hand,
+                                    result.grasps[0], rotation, translation, trials, seed)
+
+
 def run_scene(index, objects, hand, trials, rng):
     """Render, plan and judge one scene; return its JSON-able record."""
     from quadgrasp_core.simulation import simulate_grasps
@@ -146,16 +176,12 @@ def run_scene(index, objects, hand, trials, rng):
                  'touching': [c for c in contacts if c], 'observed': plan.observed.tolist(),
                  'error': plan.error}
         if plan.grasps:
-            best = plan.grasps[0]
-            world_vertices = truth.vertices @ rotation.T + translation
-            position = rotation @ best.position + translation
-            result = simulate_grasps(
-                world_vertices, truth.faces, hand,
-                [(position, rotation @ np.asarray(best.rotation), best.opening_width)],
-                trials=trials, seed=index, friction=FRICTION, grip_force=GRIP_FORCE)[0]
-            entry['success_rate'] = float(result.success_rate)
-            entry['held'] = bool(result.success_rate >= 0.5)
-            entry['reasons'] = [t.reason for t in result.trials if not t.success]
+            rate = held(simulate_grasps, truth.vertices, truth.faces, hand, plan.grasps[0],
+                        rotation, translation, trials, index)
+            entry['success_rate'] = rate
+            entry['held'] = bool(rate >= 0.5)
+        entry['reference_grasps'], rate = reference(scene, label, hand, trials, index)
+        entry['reference_held'] = None if rate is None else bool(rate >= 0.5)
         record['plans'].append(entry)
     return record
 
@@ -170,6 +196,10 @@ def report(records, args):
     plans = [p for r in records for p in r['plans']]
     with_grasp = [p for p in plans if p['grasps']]
     held = sum(p.get('held', False) for p in with_grasp)
+    reference_held = sum(bool(p.get('reference_held')) for p in plans)
+    reference_with = sum(p.get('reference_grasps', 0) > 0 for p in plans)
+    graspable = [p for p in plans if p.get('reference_held')]
+    held_graspable = sum(p.get('held', False) for p in graspable)
     returned = sum(p['grasps'] for p in plans)
     touching = sum(len(p['touching']) for p in plans)
     timed = [r for r in records if 'seconds' in r]
@@ -188,6 +218,11 @@ def report(records, args):
         f'| best grasp holds (MuJoCo, found objects) | {held} / {len(plans)} '
         f'({held / max(len(plans), 1):.0%}) | >= 90 % |',
         f'| returned grasps touching the table or a neighbour | {touching} / {returned} | 0 |',
+        f'| reference (full mesh, same pose): objects with a grasp | {reference_with} / '
+        f'{len(plans)} | |',
+        f'| reference: best grasp holds | {reference_held} / {len(plans)} | |',
+        f'| from the cloud, where the full mesh\'s best holds | {held_graspable} / '
+        f'{len(graspable)} ({held_graspable / max(len(graspable), 1):.0%}) | |',
     ]
     if timed:
         seconds = np.array([r['seconds'] for r in timed])
@@ -198,8 +233,9 @@ def report(records, args):
             lines.append(f'| {key} | {np.median(values):.3f} | {values.max():.3f} |')
         lines.append(f'| whole call | {np.median(seconds):.3f} | {seconds.max():.3f} |')
     lines += ['', '## Per object', '',
-              '| scene | object | grasps | best holds | success | observed (best) | touching |',
-              '|---|---|---|---|---|---|---|']
+              '| scene | object | grasps | best holds | success | observed (best) | touching '
+              '| full mesh: grasps | full mesh: best holds |',
+              '|---|---|---|---|---|---|---|---|---|']
     for record in records:
         if 'error' in record:
             lines.append(f'| {record["scene"]} | {", ".join(record["objects"])} | error: '
@@ -209,13 +245,18 @@ def report(records, args):
             lines.append(f'| {record["scene"]} | {plan["name"]} | {plan["grasps"]} | '
                          f'{"yes" if plan.get("held") else "no"} | '
                          f'{plan.get("success_rate", float("nan")):.2f} | {observed} | '
-                         f'{len(plan["touching"])} |')
+                         f'{len(plan["touching"])} | {plan.get("reference_grasps", "")} | '
+                         f'{_yes(plan.get("reference_held"))} |')
     missed = [(r['scene'], s['name'], s['visible']) for r in records
               for s in r.get('segmentation', []) if not s['found'] and s['visible'] >= 500]
     if missed:
         lines += ['', 'Not found: ' + '; '.join(f'scene {a} {b} ({c} points)'
                                                 for a, b, c in missed)]
     return '\n'.join(lines) + '\n'
+
+
+def _yes(value):
+    return '' if value is None else ('yes' if value else 'no')
 
 
 def main(argv=None):

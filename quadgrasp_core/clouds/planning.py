@@ -9,8 +9,8 @@ lies on seen surface (observed), on a quadric's prediction of the hidden side (p
 the shadow (the unseen space taken as occupied: the real surface lies at or before it along
 the closing direction). A grasp with both contacts on the shadow is dropped: nothing says the
 object is there. The selection returns ``CANDIDATE_FACTOR`` times ``max_grasps``; the rest are
-re-ranked by quality times the mean ``PROVENANCE_WEIGHTS`` of their two contacts and cut
-to ``max_grasps``, so observed contact comes first.
+re-ranked by quality times the mean ``PROVENANCE_WEIGHTS`` of their two contacts, ties by
+the larger weight margin, and cut to ``max_grasps``, so observed contact comes first.
 """
 
 import dataclasses
@@ -29,6 +29,8 @@ from scipy.spatial import cKDTree
 
 # Weight of a contact in the ranking by where it lies: seen, predicted by a quadric, shadow.
 PROVENANCE_WEIGHTS = (1.0, 0.75, 0.5)
+# Scores equal to this many decimals are ties, broken by the weight margin (larger first).
+SCORE_DIGITS = 9
 # The selection returns this many times max_grasps before the grasps on the shadow are dropped.
 CANDIDATE_FACTOR = 4
 # A contact is observed when a seen point lies within this distance (m) of its pressure
@@ -217,7 +219,7 @@ def _object_plan(segmented, completed, graspables, index, gripper, params, deadl
     result = plan_grasps(scene, gripper, wider, remaining)
     observed, shadow = _provenance(result.grasps, item.points,
                                    completed[index].predicted_points, gripper)
-    result, order = _reranked(result, observed, shadow, params.max_grasps)
+    result, order = rerank(result, observed, shadow, params.max_grasps)
     return ObjectPlan(item, completed[index], result, observed[order], shadow[order])
 
 
@@ -241,15 +243,25 @@ def _provenance(grasps, points, predicted, gripper):
     return seen.mean(axis=1), (~(seen | hidden)).mean(axis=1)
 
 
-def _reranked(result, observed, shadow, count):
-    """Return the result with its best ``count`` grasps (module docstring) and their order."""
+def rerank(result, observed, shadow, count):
+    """
+    Return the plan with its best ``count`` grasps in the module docstring's order.
+
+    ``observed`` and ``shadow`` are (k,) float64 fractions of each grasp's contacts on seen
+    surface and on the shadow. Returns ``(result, order)``: the plan with its grasps re-ranked
+    (ranks 1, 2, ...) and the (count,) int indices into the grasps given.
+    """
     if not result.grasps:
         return result, np.zeros(0, dtype=int)
     seen, hidden, unseen = PROVENANCE_WEIGHTS
     weights = seen * observed + unseen * shadow + hidden * (1.0 - observed - shadow)
     scores = np.array([g.quality for g in result.grasps]) * weights
+    margins = np.array([g.weight_margin for g in result.grasps], dtype=np.float64)
+    margins = np.where(np.isfinite(margins), margins, -np.inf)
     kept = np.flatnonzero(shadow < 1.0)
-    order = sorted(kept, key=lambda i: (-scores[i], i))[:count]
+    # Equal scores (the robust metric saturates at 1): the larger weight margin first.
+    order = sorted(kept, key=lambda i: (-round(float(scores[i]), SCORE_DIGITS), -margins[i],
+                                        i))[:count]
     grasps = [dataclasses.replace(result.grasps[i], rank=rank + 1)
               for rank, i in enumerate(order)]
     return dataclasses.replace(result, grasps=grasps), np.array(order, dtype=int)
