@@ -51,9 +51,9 @@ from quadgrasp_core.grasping.approach import path_collides, pose_meets, standoff
 from quadgrasp_core.grasping.params import PlanParams  # noqa: E402
 from quadgrasp_core.grasping.planner import plan_grasps  # noqa: E402
 from quadgrasp_core.gripper import load_gripper  # noqa: E402
+from quadgrasp_core.objects import GraspableObject  # noqa: E402
 from quadgrasp_core.presentation import shapes  # noqa: E402
 from quadgrasp_core.presentation.rendering import gripper_boxes  # noqa: E402
-from quadgrasp_core.objects import GraspableObject  # noqa: E402
 from quadgrasp_core.scene import Obstacle, Scene, SupportPlane  # noqa: E402
 
 SHARED_MESHES = REPO_ROOT.parent / 'shared' / 'meshes'
@@ -221,7 +221,7 @@ def report(records, args):
         f'| reference (full mesh, same pose): objects with a grasp | {reference_with} / '
         f'{len(plans)} | |',
         f'| reference: best grasp holds | {reference_held} / {len(plans)} | |',
-        f'| from the cloud, where the full mesh\'s best holds | {held_graspable} / '
+        f'| from the cloud, of the objects whose full-mesh best grasp holds | {held_graspable} / '
         f'{len(graspable)} ({held_graspable / max(len(graspable), 1):.0%}) | |',
     ]
     if timed:
