@@ -186,6 +186,32 @@ def run_scene(index, objects, hand, trials, rng):
     return record
 
 
+def time_clusters(objects, hand, repeats=3):
+    """
+    Time ``plan_cloud`` on single objects' clusters (one object rendered alone at 0.5 m).
+
+    Returns rows (name, points in the cluster, median seconds over ``repeats`` after one warm
+    call): the object's own pixels only, its table plane given (``one_object``), as a
+    ``grasping_msgs`` point cluster is planned.
+    """
+    from quadgrasp_core.scene import SupportPlane
+    rows = []
+    for name, vertices, faces in objects:
+        scene = synthetic.render_scene([(name, vertices, faces)], seed=0, distance=0.5,
+                                       elevation=50.0)
+        points, labels = scene.cloud()
+        cluster = PointCloud.from_array(points[labels == 1])
+        support = SupportPlane.from_coefficients(scene.support_plane)
+        plan_cloud(cluster, hand, support=support, one_object=True)
+        times = []
+        for _ in range(repeats):
+            start = time.perf_counter()
+            plan_cloud(cluster, hand, support=support, one_object=True)
+            times.append(time.perf_counter() - start)
+        rows.append((name, len(cluster), float(np.median(times))))
+    return rows
+
+
 def report(records, args):
     """Return the markdown of the results."""
     scores = [s for r in records for s in r.get('segmentation', [])]
@@ -247,6 +273,12 @@ def report(records, args):
                          f'{plan.get("success_rate", float("nan")):.2f} | {observed} | '
                          f'{len(plan["touching"])} | {plan.get("reference_grasps", "")} | '
                          f'{_yes(plan.get("reference_held"))} |')
+    if args.clusters:
+        lines += ['', '## One object cluster, one core (`plan_cloud(..., one_object=True)`, '
+                  'rendered alone at 0.5 m, median of 3)', '',
+                  '| object | cluster points | seconds |', '|---|---|---|']
+        lines += [f'| {name} | {count} | {seconds:.3f} |' for name, count, seconds in
+                  args.clusters]
     missed = [(r['scene'], s['name'], s['visible']) for r in records
               for s in r.get('segmentation', []) if not s['found'] and s['visible'] >= 500]
     if missed:
@@ -280,6 +312,7 @@ def main(argv=None):
         print(f'scene {index}: {", ".join(record["objects"])}: '
               f'{record.get("seconds", float("nan")):.2f} s, held {held}'
               + (f' error {record["error"]}' if 'error' in record else ''), flush=True)
+    args.clusters = time_clusters(objects, hand)
     text = report(records, args)
     pathlib.Path(args.out).write_text(text)
     pathlib.Path(args.out).with_suffix('.json').write_text(json.dumps(records, indent=1) + '\n')
