@@ -2,6 +2,7 @@
 
 import os
 import pathlib
+import sys
 import threading
 import time
 import types
@@ -28,10 +29,15 @@ def _interfaces_importable():
     return True
 
 
-needs_moveit = pytest.mark.skipif(
-    not _interfaces_importable(),
-    reason='moveit_msgs / grasping_msgs not installed (scripts/setup.sh builds them from '
-           '../shared/ros-interfaces)')
+def _why_not_installed():
+    """Return why moveit_msgs / grasping_msgs are missing, as the set-up recorded it."""
+    status = pathlib.Path(sys.prefix, '.quadgrasp', 'moveit_interfaces.status')
+    recorded = status.read_text().strip() if status.is_file() else 'scripts/setup.sh not run'
+    return (f'moveit_msgs / grasping_msgs not importable; set-up: {recorded} '
+            '(docs/setup.md: where scripts/setup.sh gets them)')
+
+
+needs_moveit = pytest.mark.skipif(not _interfaces_importable(), reason=_why_not_installed())
 
 
 # ---- end effectors (no ROS messages) ----
@@ -182,7 +188,7 @@ def test_primitive_meshes_are_centred_as_the_message_defines():
 def ros():
     """Yield (node, client node, executor) on a private context, spun in a thread."""
     if not _interfaces_importable():
-        pytest.skip('moveit_msgs / grasping_msgs not installed')
+        pytest.skip(_why_not_installed())
     import rclpy
     from rclpy.context import Context
     from rclpy.executors import MultiThreadedExecutor

@@ -1,0 +1,59 @@
+# Project include for building ROS 2 interface packages against the PyPI wheels, unmodified:
+#   cmake -S <package> -B <build> -DCMAKE_PROJECT_INCLUDE=<this file> [-DQUADGRASP_PYTHON_ONLY=ON]
+# 1. At the end of the top directory, drops the INTERFACE_INCLUDE_DIRECTORIES of imported targets
+#    that do not exist on this machine (the wheels name directories of the machine that built
+#    them). No-op on a regular ROS install.
+# 2. With QUADGRASP_PYTHON_ONLY, rosidl runs only what rclpy uses: the C generator, the C type
+#    supports (Fast DDS and introspection), the type descriptions and the Python generator; the
+#    C++ generator and the three C++ type supports are left out of rosidl_generate_interfaces.
+#    The type hashes come from the type descriptions and are the same either way. The Fast DDS
+#    C type support, C++ code that spends most of its compile time in the same headers, is
+#    compiled with those headers precompiled.
+function(_quadgrasp_drop_missing_include_dirs)
+  get_directory_property(_targets IMPORTED_TARGETS)
+  foreach(_target IN LISTS _targets)
+    get_target_property(_dirs ${_target} INTERFACE_INCLUDE_DIRECTORIES)
+    if(NOT _dirs)
+      continue()
+    endif()
+    set(_kept "")
+    foreach(_dir IN LISTS _dirs)
+      if(_dir MATCHES "^\\$<" OR EXISTS "${_dir}")
+        list(APPEND _kept "${_dir}")
+      endif()
+    endforeach()
+    set_target_properties(${_target} PROPERTIES INTERFACE_INCLUDE_DIRECTORIES "${_kept}")
+  endforeach()
+endfunction()
+cmake_language(DEFER DIRECTORY ${CMAKE_SOURCE_DIR} CALL _quadgrasp_drop_missing_include_dirs)
+
+function(_quadgrasp_precompile_fastrtps_headers)
+  set(_target ${PROJECT_NAME}__rosidl_typesupport_fastrtps_c)
+  if(TARGET ${_target})
+    target_precompile_headers(${_target} PRIVATE
+      <cassert> <cstddef> <limits> <string> <fastcdr/Cdr.h>
+      <rosidl_typesupport_fastrtps_c/identifier.h>
+      <rosidl_typesupport_fastrtps_cpp/message_type_support.h>)
+  endif()
+endfunction()
+
+if(QUADGRASP_PYTHON_ONLY)
+  # The generators register themselves in this list when found (ament_register_extension);
+  # a watch takes the C++ ones out again whenever it changes.
+  function(_quadgrasp_drop_cpp_generators variable access value)
+    if(NOT access STREQUAL "MODIFIED_ACCESS")
+      return()
+    endif()
+    set(_kept "")
+    foreach(_extension IN LISTS value)
+      if(NOT _extension MATCHES "^rosidl_(generator|typesupport|typesupport_fastrtps|typesupport_introspection)_cpp:")
+        list(APPEND _kept "${_extension}")
+      endif()
+    endforeach()
+    if(NOT _kept STREQUAL value)
+      set(${variable} "${_kept}" PARENT_SCOPE)
+    endif()
+  endfunction()
+  variable_watch(AMENT_EXTENSIONS_rosidl_generate_idl_interfaces _quadgrasp_drop_cpp_generators)
+  cmake_language(DEFER DIRECTORY ${CMAKE_SOURCE_DIR} CALL _quadgrasp_precompile_fastrtps_headers)
+endif()

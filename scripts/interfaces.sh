@@ -1,0 +1,224 @@
+# Step 5 of scripts/setup.sh (sourced by it, not run on its own): the interface packages.
+#
+# quadgrasp_interfaces (this repository) and the MoveIt set of scripts/moveit_interfaces.lock
+# are built with CMake for Python only (scripts/cmake/ros_interfaces.cmake: no C++ generators,
+# the same type hashes), each package as soon as the packages it depends on are built, into a
+# staging prefix in $cache/interfaces/<key>/ that is then copied into the environment. <key> is
+# a hash of everything the build reads (sources, ROS wheel pins, Python, compiler, these
+# scripts), so an unchanged tree is built once per machine. Uses: repo venv py version stamps
+# site cache force say die since hash_of stamp_ok stamp_write run_logged (from setup.sh).
+
+interfaces_include="${repo}/scripts/cmake/ros_interfaces.cmake"
+moveit_lock="${repo}/scripts/moveit_interfaces.lock"
+
+build_inputs_hash() {
+  # What every interface build reads besides its sources.
+  local compiler
+  compiler="$(c++ -dumpfullversion 2> /dev/null || c++ --version 2> /dev/null | head -n 1)"
+  hash_of "${interfaces_include}" "${repo}/scripts/interfaces.sh" \
+    "${repo}/scripts/idl_cache/sitecustomize.py" "${version}" "$(uname -m)" \
+    "$(cmake --version | head -n 1)" "${compiler}" "$(grep -E '^ros-' "${repo}/requirements.txt")"
+}
+
+build_one() {
+  # build_one SOURCE BUILD PREFIX: configure, build and install one package into PREFIX.
+  local source="$1" build="$2" prefix="$3" generator=()
+  command -v ninja > /dev/null && generator=(-G Ninja)
+  mkdir -p "${build}"
+  # Only the environment's and the staging prefix's packages; a sourced ROS install (another
+  # Python) is kept out of the build. The generators share their IDL parse trees (idl_cache/).
+  PYTHONPATH="${repo}/scripts/idl_cache" QUADGRASP_IDL_CACHE="${prefix%/prefix}/idl-cache" \
+    AMENT_PREFIX_PATH="${prefix}:${venv}" CMAKE_PREFIX_PATH="${prefix}:${venv}" \
+    bash -c '
+      set -e
+      cmake "${@:4}" -S "$1" -B "$2" -DCMAKE_BUILD_TYPE=Release -DCMAKE_INSTALL_PREFIX="$3" \
+        -DPython3_EXECUTABLE="'"${py}"'" -DBUILD_TESTING=OFF \
+        -DCMAKE_PROJECT_INCLUDE="'"${interfaces_include}"'" -DQUADGRASP_PYTHON_ONLY=ON
+      cmake --build "$2" --parallel "'"$(nproc)"'"
+      cmake --install "$2"' build_one "${source}" "${build}" "${prefix}" "${generator[@]}" \
+    > "${build}/build.log" 2>&1
+}
+
+build_tree() {
+  # build_tree KEY NAME=SOURCE...: build the packages (in dependency order, independent ones at
+  # the same time) into $cache/interfaces/KEY/prefix unless it is there already.
+  local key="$1" entry name failed=0 tree="${cache}/interfaces/$1"
+  shift
+  [[ "${force}" != 1 && -f "${tree}/complete" ]] && return 0
+  local work="${tree}.tmp-$$"
+  rm -rf "${work}"
+  mkdir -p "${work}/prefix"
+  local -A source_of=() pid_of=() done_of=()
+  local -a order=()
+  for entry in "$@"; do
+    source_of["${entry%%=*}"]="${entry#*=}"
+    order+=("${entry%%=*}")
+  done
+  while (( ${#done_of[@]} < ${#order[@]} )); do
+    for name in "${order[@]}"; do
+      [[ -n "${pid_of[${name}]:-}" || -n "${done_of[${name}]:-}" ]] && continue
+      local ready=1 other
+      for other in "${order[@]}"; do
+        if [[ "${other}" != "${name}" && -z "${done_of[${other}]:-}" ]] \
+            && grep -qE "<(build_)?depend>${other}</" "${source_of[${name}]}/package.xml"; then
+          ready=0
+        fi
+      done
+      (( ready )) || continue
+      say "interfaces: building ${name}"
+      build_one "${source_of[${name}]}" "${work}/build/${name}" "${work}/prefix" &
+      pid_of["${name}"]=$!
+      eval "started_${name}=\${EPOCHREALTIME}"
+    done
+    local finished=''
+    wait -n -p finished "${pid_of[@]}" || failed=1
+    for name in "${order[@]}"; do
+      if [[ "${pid_of[${name}]:-}" == "${finished}" ]]; then
+        unset 'pid_of[${name}]'
+        done_of["${name}"]=1
+        if (( failed )); then
+          tail -n 40 "${work}/build/${name}/build.log" >&2 || true
+          wait || true
+          die "building ${name} failed (full log: ${work}/build/${name}/build.log)"
+        fi
+        local started_var="started_${name}"
+        say "interfaces: ${name} built ($(since "${!started_var}") s)"
+      fi
+    done
+  done
+  # The installed CMake and shell files name the staging prefix; recorded to be rewritten.
+  printf '%s\n' "${work}/prefix" > "${work}/built-at"
+  (cd "${work}/prefix" && grep -rlF "${work}/prefix" . || true) > "${work}/paths"
+  [[ -n "${QUADGRASP_KEEP_BUILD:-}" ]] || rm -rf "${work}/build" "${work}/idl-cache"
+  touch "${work}/complete"
+  if [[ -d "${tree}" ]]; then
+    rm -rf "${tree}.old-$$" && mv "${tree}" "${tree}.old-$$" && rm -rf "${tree}.old-$$"
+  fi
+  mv -T "${work}" "${tree}" 2> /dev/null || rm -rf "${work}"  # another set-up was first
+}
+
+install_tree() {
+  # install_tree KEY: copy a built tree into the environment, its paths made the environment's.
+  local tree="${cache}/interfaces/$1" file built_at
+  built_at="$(cat "${tree}/built-at")"
+  cp -a "${tree}/prefix/." "${venv}/"
+  while IFS= read -r file; do
+    [[ -n "${file}" ]] && sed -i "s|${built_at}|${venv}|g" "${venv}/${file}"
+  done < "${tree}/paths"
+}
+
+ros_install_with_moveit() {
+  # Print the prefix of AMENT_PREFIX_PATH (not this environment) whose moveit_msgs and
+  # grasping_msgs this environment's Python imports; status 1 when there is none.
+  local prefix
+  local -a prefixes
+  IFS=: read -ra prefixes <<< "${AMENT_PREFIX_PATH:-}"
+  for prefix in "${prefixes[@]}"; do
+    [[ -n "${prefix}" && "${prefix}" != "${venv}" && -f "${prefix}/share/moveit_msgs/package.xml" \
+      && -f "${prefix}/share/grasping_msgs/package.xml" ]] || continue
+    if (cd / && "${py}" -c 'import sys, grasping_msgs.action, moveit_msgs.msg
+sys.exit(not moveit_msgs.__file__.startswith(sys.argv[1]))' "${prefix}") > /dev/null 2>&1; then
+      printf '%s\n' "${prefix}"
+      return 0
+    fi
+    say "interfaces: ${prefix} has moveit_msgs and grasping_msgs, but not for Python \
+${version}: building them for the environment" >&2
+  done
+  return 1
+}
+
+moveit_sources() {
+  # Print the folder with the four upstream packages: the given or shared one, else the pinned
+  # archives downloaded into the cache; status 1 with the reason on stderr when neither works.
+  local folder="${QUADGRASP_ROS_INTERFACES:-${repo}/../shared/ros-interfaces}" name
+  if [[ -d "${folder}" ]]; then
+    for name in "${moveit_packages[@]}"; do
+      [[ -f "${folder}/${name}/package.xml" ]] || die "${folder}/${name} is missing"
+    done
+    (cd "${folder}" && pwd)
+    return 0
+  fi
+  [[ -z "${QUADGRASP_ROS_INTERFACES:-}" ]] || die "QUADGRASP_ROS_INTERFACES: no ${folder}"
+  "${py}" "${repo}/scripts/fetch_interfaces.py" "${cache}/sources" > "${stamps}/fetch.log" 2>&1 \
+    || { grep 'error:' "${stamps}/fetch.log" | tail -n 1 >&2; return 1; }
+  printf '%s\n' "${cache}/sources"
+}
+
+interfaces_step() {
+  local step_time="${EPOCHREALTIME}" inputs entries=() moveit_key='' status_line source name
+  site="${venv}/lib/python${version}/site-packages"
+  mapfile -t moveit_packages < <(awk '!/^#/ && NF { print $1 }' "${moveit_lock}")
+  command -v cmake > /dev/null || die 'cmake not found (apt-get install cmake g++)'
+  command -v c++ > /dev/null || die 'no C++ compiler found (apt-get install g++)'
+  inputs="$(build_inputs_hash)"
+
+  # quadgrasp_interfaces
+  local own_files=("${repo}/quadgrasp_interfaces/CMakeLists.txt"
+                   "${repo}/quadgrasp_interfaces/package.xml"
+                   "${repo}"/quadgrasp_interfaces/srv/*.srv)
+  local own_key
+  own_key="quadgrasp_interfaces-$(hash_of "${own_files[@]}" "${inputs}" | cut -c1-16)"
+  local own_needed=0
+  if ! stamp_ok interfaces "${own_key}" || [[ ! -f "${site}/quadgrasp_interfaces/__init__.py" ]]
+  then
+    own_needed=1
+  fi
+
+  # the MoveIt set: a ROS install's, else built from sources
+  local moveit_needed=0 prefix
+  if [[ "${QUADGRASP_MOVEIT:-1}" == 0 ]]; then
+    status_line='not installed: QUADGRASP_MOVEIT=0'
+  elif prefix="$(ros_install_with_moveit)"; then
+    status_line="from the ROS 2 install at ${prefix}"
+  elif source="$(moveit_sources 2> "${stamps}/fetch.err")"; then
+    local hashes
+    mapfile -t hashes < <("${py}" "${repo}/scripts/fetch_interfaces.py" --hash \
+      "${moveit_packages[@]/#/${source}/}")
+    moveit_key="moveit-$(hash_of "${moveit_packages[*]}" "${hashes[*]}" "${inputs}" \
+      | cut -c1-16)"
+    status_line="built from ${source}"
+    if ! stamp_ok moveit_interfaces "${moveit_key}" \
+        || [[ ! -f "${site}/moveit_msgs/__init__.py" || ! -f "${site}/grasping_msgs/__init__.py" ]]
+    then
+      moveit_needed=1
+      for name in "${moveit_packages[@]}"; do
+        entries+=("${name}=${source}/${name}")
+      done
+    fi
+  else
+    status_line="not installed: $(tail -n 1 "${stamps}/fetch.err"). To get them: put \
+${moveit_packages[*]} in \$QUADGRASP_ROS_INTERFACES, point \$QUADGRASP_INTERFACES_URL at a \
+mirror, or source a ROS 2 Jazzy that has them (docs/setup.md); the node serves plan_grasps only"
+  fi
+
+  if (( ! own_needed && ! moveit_needed )); then
+    say "interfaces: up to date (MoveIt interfaces ${status_line})"
+    printf '%s\n' "${status_line}" > "${stamps}/moveit_interfaces.status"
+    return 0
+  fi
+  # Both trees at once: quadgrasp_interfaces builds beside the first MoveIt packages.
+  local own_pid=''
+  if (( own_needed )); then
+    build_tree "${own_key}" "quadgrasp_interfaces=${repo}/quadgrasp_interfaces" &
+    own_pid=$!
+  fi
+  if (( moveit_needed )); then
+    build_tree "${moveit_key}" "${entries[@]}"
+  fi
+  if [[ -n "${own_pid}" ]]; then
+    wait "${own_pid}" || die 'building quadgrasp_interfaces failed'
+    install_tree "${own_key}"
+    (cd / && run_logged "${stamps}/check.log" "${py}" -c \
+      'from quadgrasp_interfaces.srv import PlanGrasps; PlanGrasps.Request(); PlanGrasps.Response()')
+    stamp_write interfaces "${own_key}"
+  fi
+  if (( moveit_needed )); then
+    install_tree "${moveit_key}"
+    (cd / && run_logged "${stamps}/check.log" "${py}" -c \
+      'from moveit_msgs.msg import Grasp; from moveit_msgs.srv import GraspPlanning
+from grasping_msgs.action import GraspPlanning as A; Grasp(); GraspPlanning.Request(); A.Goal()')
+    stamp_write moveit_interfaces "${moveit_key}"
+  fi
+  printf '%s\n' "${status_line}" > "${stamps}/moveit_interfaces.status"
+  say "interfaces: installed ($(since "${step_time}") s; MoveIt interfaces ${status_line})"
+}
