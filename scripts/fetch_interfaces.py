@@ -192,6 +192,8 @@ def write_archives(sources, out, lock=LOCK):
         Folder with one sub-folder per package of the lock.
     out : pathlib.Path
         Mirror root: receives ``<repository>/archive/<commit>.tar.gz``.
+    lock : pathlib.Path
+        Lock file (``read_lock``).
 
     Returns
     -------

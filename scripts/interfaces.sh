@@ -86,9 +86,12 @@ build_tree() {
       fi
     done
   done
-  # The installed CMake and shell files name the staging prefix; recorded to be rewritten.
-  printf '%s\n' "${work}/prefix" > "${work}/built-at"
-  (cd "${work}/prefix" && grep -rlF "${work}/prefix" . || true) > "${work}/paths"
+  # Bytecode is compiled where the tree is installed; the text files that name the staging
+  # prefix or this environment (CMake exports, shell hooks, the ament index) are recorded to be
+  # rewritten there.
+  find "${work}/prefix" -name __pycache__ -prune -exec rm -rf {} +
+  printf '%s\n%s\n' "${work}/prefix" "${venv}" > "${work}/built-at"
+  (cd "${work}/prefix" && grep -rlIF -e "${work}/prefix" -e "${venv}" . || true) > "${work}/paths"
   [[ -n "${QUADGRASP_KEEP_BUILD:-}" ]] || rm -rf "${work}/build" "${work}/idl-cache"
   touch "${work}/complete"
   if [[ -d "${tree}" ]]; then
@@ -98,13 +101,20 @@ build_tree() {
 }
 
 install_tree() {
-  # install_tree KEY: copy a built tree into the environment, its paths made the environment's.
-  local tree="${cache}/interfaces/$1" file built_at
-  built_at="$(cat "${tree}/built-at")"
+  # install_tree KEY: copy a built tree into the environment, its paths made the environment's,
+  # and compile its Python modules.
+  local tree="${cache}/interfaces/$1" file staged built_venv
+  { IFS= read -r staged && IFS= read -r built_venv; } < "${tree}/built-at"
   cp -a "${tree}/prefix/." "${venv}/"
   while IFS= read -r file; do
-    [[ -n "${file}" ]] && sed -i "s|${built_at}|${venv}|g" "${venv}/${file}"
+    [[ -n "${file}" ]] && sed -i -e "s|${staged}|${venv}|g" -e "s|${built_venv}|${venv}|g" \
+      "${venv}/${file}"
   done < "${tree}/paths"
+  local packages=()
+  mapfile -t packages < <(cd "${tree}/prefix" && find "lib/python${version}/site-packages" \
+    -mindepth 1 -maxdepth 1 -type d)
+  (( ${#packages[@]} )) && "${py}" -m compileall -q -j 0 "${packages[@]/#/${venv}/}" > /dev/null
+  return 0
 }
 
 ros_install_with_moveit() {

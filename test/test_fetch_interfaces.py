@@ -185,7 +185,8 @@ def test_pins_are_the_content_of_the_sources_built_today():
             continue
         name, version, _, commit, pinned = line.split()
         assert len(commit) == 40
-        assert f'<version>{version}</version>' in (SHARED_SOURCES / name / 'package.xml').read_text()
+        package_xml = (SHARED_SOURCES / name / 'package.xml').read_text()
+        assert f'<version>{version}</version>' in package_xml
         assert coreutils_hash(SHARED_SOURCES / name) == pinned, name
 
 
