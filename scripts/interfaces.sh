@@ -16,6 +16,7 @@ build_inputs_hash() {
   local compiler
   compiler="$(c++ -dumpfullversion 2> /dev/null || c++ --version 2> /dev/null | head -n 1)"
   hash_of "${interfaces_include}" "${repo}/scripts/interfaces.sh" \
+    "${repo}/quadgrasp_interfaces/cmake/drop_missing_include_dirs.cmake" \
     "${repo}/scripts/idl_cache/sitecustomize.py" "${version}" "$(uname -m)" \
     "$(cmake --version | head -n 1)" "${compiler}" "$(grep -E '^ros-' "${repo}/requirements.txt")"
 }
@@ -149,7 +150,7 @@ moveit_sources() {
     return 0
   fi
   [[ -z "${QUADGRASP_ROS_INTERFACES:-}" ]] || die "QUADGRASP_ROS_INTERFACES: no ${folder}"
-  "${py}" "${repo}/scripts/fetch_interfaces.py" "${cache}/sources" > "${stamps}/fetch.log" 2>&1 \
+  "${py}" -I -S "${repo}/scripts/fetch_interfaces.py" "${cache}/sources" > "${stamps}/fetch.log" 2>&1 \
     || { grep 'error:' "${stamps}/fetch.log" | tail -n 1 >&2; return 1; }
   printf '%s\n' "${cache}/sources"
 }
@@ -182,7 +183,7 @@ interfaces_step() {
     status_line="from the ROS 2 install at ${prefix}"
   elif source="$(moveit_sources 2> "${stamps}/fetch.err")"; then
     local hashes
-    mapfile -t hashes < <("${py}" "${repo}/scripts/fetch_interfaces.py" --hash \
+    mapfile -t hashes < <("${py}" -I -S "${repo}/scripts/fetch_interfaces.py" --hash \
       "${moveit_packages[@]/#/${source}/}")
     moveit_key="moveit-$(hash_of "${moveit_packages[*]}" "${hashes[*]}" "${inputs}" \
       | cut -c1-16)"

@@ -109,7 +109,9 @@ install_with_uv() {
 (${stamps}/pip.log): using pip"; return 1; }
   fi
   settings="$("${py}" "${repo}/scripts/uv_settings.py" 2>> "${stamps}/pip.log")" || return 1
-  (eval "${settings}" && "${venv}/bin/uv" pip install --python "${py}" --compile-bytecode \
+  # No --compile-bytecode: compiling all 10,000 modules took 32 s of a 45 s install; each
+  # module is compiled on its first import instead (the numba warm-up imports the core's).
+  (eval "${settings}" && "${venv}/bin/uv" pip install --python "${py}" \
      -r "${repo}/requirements.txt") >> "${stamps}/pip.log" 2>&1 \
     || { say "requirements: uv failed (${stamps}/pip.log): using pip"; return 1; }
 }

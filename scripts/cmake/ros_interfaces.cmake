@@ -9,23 +9,8 @@
 #    The type hashes come from the type descriptions and are the same either way. The Fast DDS
 #    C type support, C++ code that spends most of its compile time in the same headers, is
 #    compiled with those headers precompiled.
-function(_quadgrasp_drop_missing_include_dirs)
-  get_directory_property(_targets IMPORTED_TARGETS)
-  foreach(_target IN LISTS _targets)
-    get_target_property(_dirs ${_target} INTERFACE_INCLUDE_DIRECTORIES)
-    if(NOT _dirs)
-      continue()
-    endif()
-    set(_kept "")
-    foreach(_dir IN LISTS _dirs)
-      if(_dir MATCHES "^\\$<" OR EXISTS "${_dir}")
-        list(APPEND _kept "${_dir}")
-      endif()
-    endforeach()
-    set_target_properties(${_target} PROPERTIES INTERFACE_INCLUDE_DIRECTORIES "${_kept}")
-  endforeach()
-endfunction()
-cmake_language(DEFER DIRECTORY ${CMAKE_SOURCE_DIR} CALL _quadgrasp_drop_missing_include_dirs)
+include(${CMAKE_CURRENT_LIST_DIR}/../../quadgrasp_interfaces/cmake/drop_missing_include_dirs.cmake)
+cmake_language(DEFER DIRECTORY ${CMAKE_SOURCE_DIR} CALL quadgrasp_drop_missing_include_dirs)
 
 function(_quadgrasp_precompile_fastrtps_headers)
   set(_target ${PROJECT_NAME}__rosidl_typesupport_fastrtps_c)
