@@ -4,8 +4,8 @@
 # are built with CMake for Python only (scripts/cmake/ros_interfaces.cmake: no C++ generators,
 # the same type hashes), each package as soon as the packages it depends on are built, into a
 # staging prefix in $cache/interfaces/<key>/ that is then copied into the environment. <key> is
-# a hash of everything the build reads (sources, ROS wheel pins, Python, compiler, these
-# scripts), so an unchanged tree is built once per machine. Uses: repo venv py version stamps
+# a hash of everything the build reads (sources, ROS wheel pins, Python, compiler, the build
+# functions here and the CMake files), so an unchanged tree is built once per machine. Uses: repo venv py version stamps
 # site cache force say die since hash_of stamp_ok stamp_write run_logged (from setup.sh).
 
 interfaces_include="${repo}/scripts/cmake/ros_interfaces.cmake"
@@ -15,7 +15,7 @@ build_inputs_hash() {
   # What every interface build reads besides its sources.
   local compiler
   compiler="$(c++ -dumpfullversion 2> /dev/null || c++ --version 2> /dev/null | head -n 1)"
-  hash_of "${interfaces_include}" "${repo}/scripts/interfaces.sh" \
+  hash_of "${interfaces_include}" "$(declare -f build_one build_tree)" \
     "${repo}/quadgrasp_interfaces/cmake/drop_missing_include_dirs.cmake" \
     "${repo}/scripts/idl_cache/sitecustomize.py" "${version}" "$(uname -m)" \
     "$(cmake --version | head -n 1)" "${compiler}" "$(grep -E '^ros-' "${repo}/requirements.txt")"
@@ -132,8 +132,8 @@ sys.exit(not moveit_msgs.__file__.startswith(sys.argv[1]))' "${prefix}") > /dev/
       printf '%s\n' "${prefix}"
       return 0
     fi
-    say "interfaces: ${prefix} has moveit_msgs and grasping_msgs, but not for Python \
-${version}: building them for the environment" >&2
+    say "interfaces: ${prefix} has moveit_msgs and grasping_msgs, but Python ${version} of the \
+environment does not import them (a ROS install of another Python?): building them" >&2
   done
   return 1
 }
@@ -151,7 +151,7 @@ moveit_sources() {
   fi
   [[ -z "${QUADGRASP_ROS_INTERFACES:-}" ]] || die "QUADGRASP_ROS_INTERFACES: no ${folder}"
   "${py}" -I -S "${repo}/scripts/fetch_interfaces.py" "${cache}/sources" > "${stamps}/fetch.log" 2>&1 \
-    || { grep 'error:' "${stamps}/fetch.log" | tail -n 1 >&2; return 1; }
+    || { sed -n 's/^fetch_interfaces: error: //p' "${stamps}/fetch.log" | tail -n 1 >&2; return 1; }
   printf '%s\n' "${cache}/sources"
 }
 
@@ -188,6 +188,10 @@ interfaces_step() {
     moveit_key="moveit-$(hash_of "${moveit_packages[*]}" "${hashes[*]}" "${inputs}" \
       | cut -c1-16)"
     status_line="built from ${source}"
+    if [[ "${source}" == "${cache}/sources" ]]; then
+      status_line="built from the pinned upstream releases (verified; fetched from \
+${QUADGRASP_INTERFACES_URL:-https://github.com} into ${source})"
+    fi
     if ! stamp_ok moveit_interfaces "${moveit_key}" \
         || [[ ! -f "${site}/moveit_msgs/__init__.py" || ! -f "${site}/grasping_msgs/__init__.py" ]]
     then
@@ -196,6 +200,13 @@ interfaces_step() {
         entries+=("${name}=${source}/${name}")
       done
     fi
+  elif [[ -f "${site}/moveit_msgs/__init__.py" && -f "${stamps}/moveit_interfaces.status" ]]
+  then
+    # Installed by an earlier run: kept, with the reason the sources are not at hand now.
+    local previous
+    previous="$(cat "${stamps}/moveit_interfaces.status")"
+    status_line="${previous%% (kept; no sources now:*} (kept; no sources now: \
+$(tail -n 1 "${stamps}/fetch.err"))"
   else
     status_line="not installed: $(tail -n 1 "${stamps}/fetch.err"). To get them: put \
 ${moveit_packages[*]} in \$QUADGRASP_ROS_INTERFACES, point \$QUADGRASP_INTERFACES_URL at a \
