@@ -260,7 +260,7 @@ def test_object_selection_by_id_and_by_point(planned):
         select_objects(objects, 'some')
 
 
-def test_rerank_prefers_seen_contact_then_the_weight_margin():
+def test_rerank_prefers_seen_contact_and_drops_grasps_on_the_shadow():
     from quadgrasp_core.clouds.planning import rerank
     from quadgrasp_core.grasping.results import Grasp, PlanResult
     from quadgrasp_core.decomposition.surfaces import SurfaceType as Type
@@ -270,14 +270,14 @@ def test_rerank_prefers_seen_contact_then_the_weight_margin():
                      opening_width=0.05, surface_id=0, surface_type=Type.PLANE, contacts=(),
                      weight_margin=margin)
 
-    grasps = [grasp(1.0, 1.3), grasp(1.0, 3.0), grasp(0.9, 5.0), grasp(1.0, 9.0)]
+    grasps = [grasp(1.0, 3.0), grasp(1.0, 1.3), grasp(0.9, 5.0), grasp(1.0, 9.0)]
     result = PlanResult(grasps, [], None, [], {}, {}, 1.0, np.zeros(3))
     observed = np.array([1.0, 1.0, 1.0, 0.0])
     shadow = np.array([0.0, 0.0, 0.0, 1.0])
     ranked, order = rerank(result, observed, shadow, 3)
-    # Both pads on the shadow: dropped; equal scores: the larger margin first; then 0.9.
-    assert order.tolist() == [1, 0, 2]
+    # Both pads on the shadow: dropped; equal scores: the selection's order; then 0.9.
+    assert order.tolist() == [0, 1, 2]
     assert [g.rank for g in ranked.grasps] == [1, 2, 3]
     # One pad predicted (weight 0.75): 1.0 x 0.875 < 0.9 x 1.
     ranked, order = rerank(result, np.array([0.5, 1.0, 1.0, 1.0]), np.zeros(4), 4)
-    assert order.tolist() == [3, 1, 2, 0]
+    assert order.tolist() == [1, 3, 2, 0]

@@ -9,8 +9,8 @@ lies on seen surface (observed), on a quadric's prediction of the hidden side (p
 the shadow (the unseen space taken as occupied: the real surface lies at or before it along
 the closing direction). A grasp with both contacts on the shadow is dropped: nothing says the
 object is there. The selection returns ``CANDIDATE_FACTOR`` times ``max_grasps``; the rest are
-re-ranked by quality times the mean ``PROVENANCE_WEIGHTS`` of their two contacts, ties by
-the larger weight margin, and cut to ``max_grasps``, so observed contact comes first.
+re-ranked by quality times the mean ``PROVENANCE_WEIGHTS`` of their two contacts (ties in
+the selection's order) and cut to ``max_grasps``, so observed contact comes first.
 """
 
 import dataclasses
@@ -29,7 +29,7 @@ from scipy.spatial import cKDTree
 
 # Weight of a contact in the ranking by where it lies: seen, predicted by a quadric, shadow.
 PROVENANCE_WEIGHTS = (1.0, 0.75, 0.5)
-# Scores equal to this many decimals are ties, broken by the weight margin (larger first).
+# Scores equal to this many decimals are ties (kept in the selection's order).
 SCORE_DIGITS = 9
 # The selection returns this many times max_grasps before the grasps on the shadow are dropped.
 CANDIDATE_FACTOR = 4
@@ -256,12 +256,9 @@ def rerank(result, observed, shadow, count):
     seen, hidden, unseen = PROVENANCE_WEIGHTS
     weights = seen * observed + unseen * shadow + hidden * (1.0 - observed - shadow)
     scores = np.array([g.quality for g in result.grasps]) * weights
-    margins = np.array([g.weight_margin for g in result.grasps], dtype=np.float64)
-    margins = np.where(np.isfinite(margins), margins, -np.inf)
     kept = np.flatnonzero(shadow < 1.0)
-    # Equal scores (the robust metric saturates at 1): the larger weight margin first.
-    order = sorted(kept, key=lambda i: (-round(float(scores[i]), SCORE_DIGITS), -margins[i],
-                                        i))[:count]
+    # Equal scores keep the selection's order (its ties are broken there).
+    order = sorted(kept, key=lambda i: (-round(float(scores[i]), SCORE_DIGITS), i))[:count]
     grasps = [dataclasses.replace(result.grasps[i], rank=rank + 1)
               for rank, i in enumerate(order)]
     return dataclasses.replace(result, grasps=grasps), np.array(order, dtype=int)
