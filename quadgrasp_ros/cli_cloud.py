@@ -14,8 +14,8 @@ import sys
 import time
 
 from quadgrasp_core.errors import PlanningTimeout, QuadgraspError
-from quadgrasp_ros.cli_io import check_writable, CliError, EXIT_NO_GRASP, EXIT_OK, grasp_table
-from quadgrasp_ros.cli_io import Outputs, plural, print_written
+from quadgrasp_ros.cli_io import check_writable, CliError, EXIT_NO_GRASP, EXIT_OK, Outputs
+from quadgrasp_ros.cli_io import planned_grasp_table, plural, print_written
 
 
 def is_cloud_input(specs):
@@ -101,7 +101,6 @@ def cmd_plan_cloud(args, gripper, params, support):
     """
     from quadgrasp_core.clouds.planning import plan_cloud
     from quadgrasp_core.serving.records import cloud_plan_document, gripper_json
-    from quadgrasp_core.serving.records import surface_name
     started = getattr(args, 'started', None) or time.perf_counter()
     cloud, segmentation = _read(args)
     check_writable(args.json, args.png)
@@ -137,9 +136,7 @@ def cmd_plan_cloud(args, gripper, params, support):
             print(f'object {item.id}: {item.points.shape[0]} points at '
                   f'{_xyz(item.centroid)}, {message}')
             if plan.grasps:
-                rows = [(g.rank, g.quality, g.opening_width, surface_name(g.surface_type),
-                         g.surface_id, g.position, g.quaternion_xyzw) for g in plan.grasps]
-                sys.stdout.write(grasp_table(rows))
+                sys.stdout.write(planned_grasp_table(plan.grasps))
                 print('observed contact: ' + ', '.join(
                     f'#{g.rank} {o:.0%}' for g, o in zip(plan.grasps, plan.observed)))
         print_written((args.json, args.png))

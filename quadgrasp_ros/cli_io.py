@@ -423,6 +423,13 @@ def region_table(decomposition):
     return '\n'.join(lines) + '\n'
 
 
+def planned_grasp_table(grasps):
+    """Return the ``grasp_table`` of planned grasps (``grasping.results.Grasp``)."""
+    from quadgrasp_core.serving.records import surface_name
+    return grasp_table([(g.rank, g.quality, g.opening_width, surface_name(g.surface_type),
+                         g.surface_id, g.position, g.quaternion_xyzw) for g in grasps])
+
+
 def grasp_table(rows):
     """Return a ranked grasp table from rows of (rank, quality, opening, type, id, p, q)."""
     lines = [f'{"rank":>4s}  {"quality":>8s}  {"opening":>8s}  {"surface":<22s}'

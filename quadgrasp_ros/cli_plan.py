@@ -8,8 +8,9 @@ import time
 import numpy as np
 from quadgrasp_core.errors import deadline_scope, PlanningTimeout
 from quadgrasp_ros.cli_cloud import cmd_plan_cloud, cmd_segment_cloud, is_cloud_input
-from quadgrasp_ros.cli_io import check_writable, CliError, EXIT_NO_GRASP, EXIT_OK, grasp_table
-from quadgrasp_ros.cli_io import load_gripper_option, load_mesh, Outputs, plural, png_paths
+from quadgrasp_ros.cli_io import check_writable, CliError, EXIT_NO_GRASP, EXIT_OK
+from quadgrasp_ros.cli_io import load_gripper_option, load_mesh, Outputs, planned_grasp_table
+from quadgrasp_ros.cli_io import plural, png_paths
 from quadgrasp_ros.cli_io import prepare_object, print_written, Progress, progress_enabled
 from quadgrasp_ros.cli_io import region_table, time_left, timeout_message, warn_scale, Watchdog
 from quadgrasp_ros.cli_json import input_face_labels, JSON_VERSION
@@ -338,7 +339,6 @@ def plan_mesh(mesh, gripper, params, args, deadline, progress, tag):
 def write_plan_outputs(args, gripper, results, outputs, pngs):
     """Write the JSON and pictures of ``plan``, print its summary; return the exit status."""
     from quadgrasp_core.serving.records import gripper_json, plan_document, plan_result_json
-    from quadgrasp_core.serving.records import surface_name
     if args.json:
         document = plan_document(
             gripper_json(gripper), {'top': args.top, 'min_quality': args.min_quality,
@@ -351,9 +351,7 @@ def write_plan_outputs(args, gripper, results, outputs, pngs):
             print(f'{mesh.name} ({mesh.source}): {plural(len(decomposition.regions), "region")}, '
                   f'{message} [{gripper.name}, {timings["total"]:.2f} s]')
             if result.grasps:
-                rows = [(g.rank, g.quality, g.opening_width, surface_name(g.surface_type),
-                         g.surface_id, g.position, g.quaternion_xyzw) for g in result.grasps]
-                sys.stdout.write(grasp_table(rows))
+                sys.stdout.write(planned_grasp_table(result.grasps))
                 print('weight: ' + '; '.join(
                     f'#{g.rank} needs {g.min_grip_force:.2f} N (margin {g.weight_margin:.1f})'
                     for g in result.grasps) + f' [mass {result.mass * 1000:.0f} g, grip '

@@ -21,7 +21,7 @@ from quadgrasp_core.clouds.planning import plan_cloud
 from quadgrasp_core.clouds.points import MAX_POINTS, PointCloud
 from quadgrasp_core.errors import (CloudError, GripperError, ParameterError,
                                    PlanningTimeout)
-from quadgrasp_core.serving.context import mesh_frame_context
+from quadgrasp_core.serving.context import request_plan
 from quadgrasp_core.serving.requests import Outcome, PlanOutcome
 from quadgrasp_core.serving.service import RESPONSE_RESERVE
 
@@ -81,19 +81,8 @@ def serve_cloud(request, cloud, settings, max_points=MAX_POINTS):
 
 
 def _serve(request, cloud, settings, max_points, outcome):
-    gripper = settings.gripper.with_overrides(**request.gripper_overrides)
-    changes = {}
-    if request.max_grasps > 0:
-        changes['max_grasps'] = int(request.max_grasps)
-    if request.min_quality is not None:
-        changes['min_quality'] = request.min_quality
-    if request.surface_types is not None:
-        changes['surface_types'] = request.surface_types
-    context = mesh_frame_context(request, settings)
-    changes.update(context.changes)
-    if request.gravity is None:
-        changes.pop('gravity', None)  # against the cloud's support plane, found or given
-    params = dataclasses.replace(settings.plan_params, **changes)
+    # Gravity against the cloud's support plane (found or given) unless the request sends one.
+    gripper, params, context = request_plan(request, settings, gravity_from_settings=False)
     outcome.gripper, outcome.e_n_model = gripper, params.e_n_model
     points = PointCloud.from_array(cloud.points, cloud.viewpoint, max_points)
     outcome.label = f'cloud of {len(points)} points'

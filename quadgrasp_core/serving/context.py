@@ -5,7 +5,8 @@ A request's execution context brought into the mesh frame the planner works in (
 gravity of a ``PlanRequest`` (in its header frame; the node's settings where the request has
 none) into the mesh frame with the request's mesh pose, rounded to ``CONTEXT_DIGITS`` so that
 one context under another pose (a turn about gravity, a translation) gives equal values: a
-selection cache hit. It returns the ``PlanParams`` changes and the scene's support plane.
+selection cache hit. It returns the ``PlanParams`` changes and the scene's support plane;
+``request_plan`` the gripper and ``PlanParams`` a request plans with.
 """
 
 import dataclasses
@@ -73,3 +74,28 @@ def mesh_frame_context(request, settings):
     if request.metric is not None:
         changes['metric'] = request.metric
     return MeshFrameContext(changes, support)
+
+
+def request_plan(request, settings, gravity_from_settings=True):
+    """
+    Return ``(gripper, params, context)`` of a request: what it plans with.
+
+    The settings' gripper with the request's overrides, the settings' ``PlanParams`` with the
+    request's ``max_grasps``, ``min_quality``, ``surface_types`` and mesh-frame context
+    (``mesh_frame_context``), and that context. ``gravity_from_settings`` False (a cloud, whose
+    plane is found in it): a request without gravity gets none from the settings, so gravity
+    is against the support plane.
+    """
+    gripper = settings.gripper.with_overrides(**request.gripper_overrides)
+    changes = {}
+    if request.max_grasps > 0:
+        changes['max_grasps'] = int(request.max_grasps)
+    if request.min_quality is not None:
+        changes['min_quality'] = request.min_quality
+    if request.surface_types is not None:
+        changes['surface_types'] = request.surface_types
+    context = mesh_frame_context(request, settings)
+    changes.update(context.changes)
+    if not gravity_from_settings and request.gravity is None:
+        changes.pop('gravity', None)
+    return gripper, dataclasses.replace(settings.plan_params, **changes), context

@@ -26,7 +26,7 @@ from quadgrasp_core.grasping.selection import ranking
 from quadgrasp_core.objects import GraspableObject
 from quadgrasp_core.scene import Scene
 from quadgrasp_core.serving.caches import Caches, Entry, MeshSource, succeeded
-from quadgrasp_core.serving.context import mesh_frame_context
+from quadgrasp_core.serving.context import request_plan
 from quadgrasp_core.serving.database import GraspDatabase, serve_from_database
 from quadgrasp_core.serving.memory import is_huge, MemoryRelease
 from quadgrasp_core.serving.requests import Outcome, PlanOutcome, RequestFailure
@@ -267,18 +267,8 @@ class GraspService:
                                     settings.max_mesh_faces)
             if error:
                 raise RequestFailure(Outcome.MESH_TOO_LARGE, error)
-        gripper = settings.gripper.with_overrides(**request.gripper_overrides)
+        gripper, params, context = request_plan(request, settings)
         timeout = request.timeout or settings.default_timeout
-        changes = {}
-        if request.max_grasps > 0:
-            changes['max_grasps'] = int(request.max_grasps)
-        if request.min_quality is not None:
-            changes['min_quality'] = request.min_quality
-        if request.surface_types is not None:
-            changes['surface_types'] = request.surface_types
-        context = mesh_frame_context(request, settings)
-        changes.update(context.changes)
-        params = dataclasses.replace(settings.plan_params, **changes)
         outcome.gripper, outcome.e_n_model = gripper, params.e_n_model
         # The budget counts from the request's arrival (the message's conversion included);
         # the work ends RESPONSE_RESERVE before it: answering takes time too.
