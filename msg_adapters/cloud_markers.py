@@ -13,6 +13,7 @@ from geometry_msgs.msg import Point
 from msg_adapters.markers import color_rgba, grasp_colors, grasp_marker, header_marker
 from msg_adapters.markers import surface_marker
 import numpy as np
+from quadgrasp_core.presentation.palette import OBJECT_COLORS
 from visualization_msgs.msg import Marker
 
 #: Namespace of the object point markers (marker id = object id).
@@ -23,9 +24,6 @@ NS_PLANE = 'support_plane'
 MAX_MARKER_POINTS = 2000
 # Side of a drawn point, metres.
 POINT_SIZE = 0.004
-# Colours of objects 0, 1, ... (cycled), as in the CLI's picture.
-OBJECT_COLORS = ((0.85, 0.33, 0.10), (0.00, 0.45, 0.74), (0.47, 0.67, 0.19),
-                 (0.49, 0.18, 0.56), (0.93, 0.69, 0.13), (0.30, 0.75, 0.93))
 
 
 def _points_marker(points, ns, marker_id, rgb, alpha, frame_id, stamp):

@@ -12,7 +12,6 @@ response back into numpy arrays.
 import array
 import dataclasses
 import math
-import typing
 
 from builtin_interfaces.msg import Duration
 from msg_adapters.clouds import cloud2_from_points
@@ -27,6 +26,7 @@ from msg_adapters.poses import quaternions_from_matrices
 from msg_adapters.poses import rotation_matrices
 from msg_adapters.poses import transformed_poses
 import numpy as np
+from quadgrasp_core.clouds.planning import ALL_OBJECTS
 from quadgrasp_core.clouds.points import MAX_POINTS
 from quadgrasp_core.errors import CloudError
 from quadgrasp_core.errors import GripperError
@@ -35,6 +35,7 @@ from quadgrasp_core.grasping.approach import pregrasp_positions
 from quadgrasp_core.grasping.metrics import METRICS
 from quadgrasp_core.grasping.rejections import COUNT_KEYS
 from quadgrasp_core.scene import support_plane_from_coefficients
+from quadgrasp_core.serving.cloud_plans import CloudInput
 from quadgrasp_core.serving.requests import PlanRequest
 from quadgrasp_core.serving.service import GraspService
 from quadgrasp_interfaces.srv import PlanGrasps
@@ -51,22 +52,6 @@ RESULT_NAMES = {
 }
 # Count fields shared by the response and ``PlanResult.counts`` (all but ``feasible``).
 _COUNT_FIELDS = tuple(key for key in COUNT_KEYS if key != 'feasible')
-#: ``CloudPart.selection`` of a request for every segmented object (object_index -1).
-ALL_OBJECTS = 'all'
-
-
-class CloudPart(typing.NamedTuple):
-    """
-    The point cloud part of a ``PlanGrasps`` request as plain values (``request_cloud``).
-
-    ``points``: (n, 3) or (h, w, 3) float64, m (NaN: no return), None when the request has no
-    cloud; ``viewpoint``: (3,) float64, m; ``selection``: ``ALL_OBJECTS``, an object index
-    >= 0, or a (3,) float64 target point in metres (plan for the object nearest it).
-    """
-
-    points: typing.Optional[np.ndarray]
-    viewpoint: np.ndarray
-    selection: typing.Union[str, int, np.ndarray]
 
 
 def duration_msg(seconds):
@@ -422,7 +407,9 @@ def request_cloud(request, max_points=MAX_POINTS, max_points_name='max_points'):
 
     Returns
     -------
-    CloudPart
+    quadgrasp_core.serving.cloud_plans.CloudInput
+        Its ``points`` None when the request has no cloud; ``selection`` ``ALL_OBJECTS``
+        (object_index -1), an object index >= 0, or the (3,) float64 target point (m).
 
     Raises
     ------
@@ -454,7 +441,7 @@ def request_cloud(request, max_points=MAX_POINTS, max_points_name='max_points'):
         selection = np.array(_finite_vector((target.x, target.y, target.z), 'target_point'))
     else:
         selection = ALL_OBJECTS if index == -1 else index
-    return CloudPart(points=points, viewpoint=viewpoint, selection=selection)
+    return CloudInput(points=points, viewpoint=viewpoint, selection=selection)
 
 
 def fill_object_ids(response, object_ids, objects_found):

@@ -45,7 +45,6 @@ from quadgrasp_core.errors import GripperError
 from quadgrasp_core.errors import MeshError
 from quadgrasp_core.errors import ParameterError
 from quadgrasp_core.grasping.candidates.evaluate import graspable_regions
-from quadgrasp_core.serving.cloud_plans import CloudInput
 from quadgrasp_core.serving.cloud_plans import serve_cloud
 from quadgrasp_core.serving.parameters import parameter_specs
 from quadgrasp_core.serving.parameters import settings_from_values
@@ -265,8 +264,8 @@ class GraspPlannerNode(Node):
         topic's last cloud (its frame must be the request's, or the request's frame empty).
         Raises ``CloudError`` for an unreadable cloud.
         """
-        part = request_cloud(request, settings.max_cloud_points, 'max_cloud_points')
-        if part.points is None:
+        cloud = request_cloud(request, settings.max_cloud_points, 'max_cloud_points')
+        if cloud.points is None:
             with self._topic_lock:
                 message = self._topic_cloud if self._newest_topic == 'cloud' else None
             if message is None:
@@ -277,9 +276,9 @@ class GraspPlannerNode(Node):
                     f'the last cloud of {self._points_subscription.topic_name} is in frame '
                     f'{message.header.frame_id!r}, the request in {frame!r}; send the '
                     "request in the cloud's frame or leave header.frame_id empty")
-            part = part._replace(points=points_from_cloud2(
+            cloud = dataclasses.replace(cloud, points=points_from_cloud2(
                 message, settings.max_cloud_points, 'max_cloud_points'))
-        return CloudInput(part.points, part.viewpoint, part.selection)
+        return cloud
 
     def _reject_topic_mesh(self, code, message):
         """Forget the topic mesh: requests without a mesh get this code and message."""

@@ -135,7 +135,7 @@ def complete(points, viewpoint, support, params=None):
     params = CompletionParams() if params is None else params
     vertices, faces = visible_side(points, viewpoint, params)
     regions = _visible_regions(vertices, faces, params)
-    confident = confident_regions(regions, vertices, faces, params)
+    confident = confident_regions(regions, vertices, params)
     rays = vertices - viewpoint
     front = np.linalg.norm(rays, axis=1)
     rays /= front[:, None]
@@ -236,7 +236,7 @@ def _visible_regions(vertices, faces, params):
     return [(region, decomposition.mesh) for region in decomposition.regions]
 
 
-def confident_regions(regions, vertices, faces, params):
+def confident_regions(regions, vertices, params):
     """
     Return the (region, mesh) pairs whose quadric predicts the hidden side.
 
@@ -310,11 +310,13 @@ def _back_distances(rays, front, viewpoint, support, confident, params):
 
 def predicted_solid(region, mesh, view):
     """
-    Return the solid a confident region predicts: (semi-axes (3,) float64 m, slab axis).
+    Return the solid a confident region predicts: (semi-axes, slab axis, extents).
 
     ``view`` : (3,) float64, unit, the mean line of sight. In the region's principal frame
-    (``region.rotation``): an infinite semi-axis is a cylinder's axis, and the slab axis (2, or
-    None for an ellipsoid) bounds the solid to the region's extent along it. An ellipsoid more
+    (``region.rotation``): the semi-axes are (3,) float64 m, an infinite one is a cylinder's
+    axis, and the slab axis (2, or None for an ellipsoid) bounds the solid to the region's
+    extent along it; extents (2, 3) float64 m are the region's least and largest coordinates
+    in that frame. An ellipsoid more
     than ``ELONGATION`` times longer than wide is the cylinder it approximates (a bottle's
     body). One view fixes a quadric badly along the line of sight: a semi-axis within 45
     degrees of it that the region spans less than ``SEEN_FRACTION`` of the diameter of is at
@@ -335,13 +337,13 @@ def predicted_solid(region, mesh, view):
     unseen = finite & along_sight & (seen < SEEN_FRACTION * 2.0 * axes)
     if unseen.any() and (finite & ~unseen).any():
         axes[unseen] = np.minimum(axes[unseen], axes[finite & ~unseen].max())
-    return axes, slab
+    return axes, slab, np.stack([local.min(axis=0), local.max(axis=0)])
 
 
 def _solid_interval(region, mesh, origin, rays):
     """Return (entry, exit) distances of each ray through the region's bounded solid."""
     view = rays.mean(axis=0)
-    axes, slab = predicted_solid(region, mesh, view / np.linalg.norm(view))
+    axes, slab, extents = predicted_solid(region, mesh, view / np.linalg.norm(view))
     rotation = region.rotation
     start = (origin - region.center) @ rotation
     direction = rays @ rotation
@@ -360,9 +362,7 @@ def _solid_interval(region, mesh, origin, rays):
         entry[hit] = ((-lin - root) / (2.0 * quad))[hit]
         exit_[hit] = ((-lin + root) / (2.0 * quad))[hit]
     if slab is not None:
-        corners = mesh.vertices[mesh.faces[region.face_indices].ravel()]
-        along = (corners - region.center) @ rotation[:, slab]
-        low, high = along.min(), along.max()
+        low, high = extents[:, slab]
         speed = direction[:, slab]
         with np.errstate(divide='ignore', invalid='ignore'):
             s1 = (low - start[slab]) / speed

@@ -19,7 +19,7 @@ import time
 import numpy as np
 from quadgrasp_core.clouds.completion import complete, CompletionParams
 from quadgrasp_core.clouds.points import PointCloud
-from quadgrasp_core.clouds.segmentation import segment_cloud, SegmentationParams
+from quadgrasp_core.clouds.segmentation import lap, segment_cloud, SegmentationParams
 from quadgrasp_core.errors import CloudError, Deadline, deadline_scope, MeshError, ParameterError
 from quadgrasp_core.grasping.params import PlanParams
 from quadgrasp_core.grasping.planner import plan_grasps
@@ -27,6 +27,8 @@ from quadgrasp_core.objects import GraspableObject
 from quadgrasp_core.scene import Scene
 from scipy.spatial import cKDTree
 
+#: The object selection of ``plan_cloud`` that asks for every segmented object.
+ALL_OBJECTS = 'all'
 # Weight of a contact in the ranking by where it lies: seen, predicted by a quadric, shadow.
 PROVENANCE_WEIGHTS = (1.0, 0.75, 0.5)
 # Scores equal to this many decimals are ties (kept in the selection's order).
@@ -106,10 +108,10 @@ def select_objects(objects, selection):
     """
     Return the ids of the objects to plan for.
 
-    ``selection`` is ``'all'`` (or None), an object id (int), or a point ((3,) float, m, in
+    ``selection`` is ``ALL_OBJECTS`` (or None), an object id (int), or a point ((3,) float, m, in
     the cloud frame: the object whose points come nearest to it).
     """
-    if selection is None or (isinstance(selection, str) and selection == 'all'):
+    if selection is None or (isinstance(selection, str) and selection == ALL_OBJECTS):
         return [item.id for item in objects]
     if isinstance(selection, (int, np.integer)) and not isinstance(selection, bool):
         if not 0 <= selection < len(objects):
@@ -128,7 +130,7 @@ def select_objects(objects, selection):
 
 
 def plan_cloud(cloud, gripper, params=None, segmentation=None, completion=None,
-               selection='all', support=None, timeout=None, one_object=False):
+               selection=ALL_OBJECTS, support=None, timeout=None, one_object=False):
     """
     Plan grasps for the objects of a point cloud.
 
@@ -173,28 +175,22 @@ def plan_cloud(cloud, gripper, params=None, segmentation=None, completion=None,
     with deadline_scope(deadline):
         segmented = segment_cloud(cloud, segmentation, support, one_object)
         deadline.check('segmentation')
-        clock = _lap(timings, 'segment', start)
+        clock = lap(timings, 'segment', start)
         wanted = select_objects(segmented.objects, selection)
         completed = [complete(item.points, cloud.viewpoint, segmented.support, completion)
                      for item in segmented.objects]
         deadline.check('completion')
-        clock = _lap(timings, 'complete', clock)
+        clock = lap(timings, 'complete', clock)
         graspables = [_prepared(item, done) for item, done in zip(segmented.objects, completed)]
-        clock = _lap(timings, 'prepare', clock)
+        clock = lap(timings, 'prepare', clock)
         plans = []
         for index in wanted:
             plans.append(_object_plan(segmented, completed, graspables, index, gripper, params,
                                       deadline))
-        _lap(timings, 'plan', clock)
+        lap(timings, 'plan', clock)
     timings.update({f'segment_{key}': value for key, value in segmented.timings.items()})
     timings['total'] = time.perf_counter() - start
     return CloudPlan(segmented, plans, timings)
-
-
-def _lap(timings, key, clock):
-    now = time.perf_counter()
-    timings[key] = now - clock
-    return now
 
 
 def _prepared(item, completed):

@@ -209,31 +209,31 @@ def segment_cloud(cloud, params=None, support=None, one_object=False):
     counts = {'input': int(np.prod(cloud.shape)), 'dropped': cloud.dropped}
     points = _cropped(cloud.points, cloud.viewpoint, params)
     counts['cropped'] = len(points)
-    clock = _lap(timings, 'crop', clock)
+    clock = lap(timings, 'crop', clock)
     if len(points) == 0:
         raise CloudError(f'no point within the workspace (max_range {params.max_range} m from '
                          'the viewpoint and the crop box): widen the workspace')
     o3d_cloud = backend.point_cloud(points).voxel_down_sample(params.voxel_size)
     points = _sorted_rows(np.asarray(o3d_cloud.points))
     counts['voxels'] = len(points)
-    clock = _lap(timings, 'voxel', clock)
+    clock = lap(timings, 'voxel', clock)
     plane, on_plane, above = _support(points, cloud.viewpoint, params, support)
     counts['support'] = int(on_plane.sum())
     counts['above'] = int(above.sum())
-    clock = _lap(timings, 'plane', clock)
+    clock = lap(timings, 'plane', clock)
     candidates = points[above]
     if params.outlier_neighbors and len(candidates) > params.outlier_neighbors:
         _, kept = backend.point_cloud(candidates).remove_statistical_outlier(
             params.outlier_neighbors, params.outlier_std_ratio)
         candidates = candidates[np.sort(np.asarray(kept, dtype=np.int64))]
     counts['inliers'] = len(candidates)
-    clock = _lap(timings, 'outliers', clock)
+    clock = lap(timings, 'outliers', clock)
     if one_object:
         objects = [candidates] if len(candidates) >= 4 else []
     else:
         objects = _clusters(candidates, cloud.viewpoint, params)
     counts['objects'] = int(sum(len(o) for o in objects))
-    clock = _lap(timings, 'clusters', clock)
+    clock = lap(timings, 'clusters', clock)
     if not objects:
         raise CloudError(
             f'nothing stands on the support plane: {counts["above"]} points lie '
@@ -243,12 +243,13 @@ def segment_cloud(cloud, params=None, support=None, one_object=False):
     found = [_described(index, members, cloud.viewpoint, params)
              for index, members in enumerate(objects)]
     _check_viewpoint(cloud.viewpoint, found)
-    _lap(timings, 'normals', clock)
+    lap(timings, 'normals', clock)
     timings['total'] = time.perf_counter() - start
     return SegmentedScene(cloud, plane, points[on_plane], found, counts, timings)
 
 
-def _lap(timings, key, clock):
+def lap(timings, key, clock):
+    """Record the seconds since ``clock`` under ``key``; return now (``perf_counter``)."""
     now = time.perf_counter()
     timings[key] = now - clock
     return now

@@ -11,15 +11,13 @@ import matplotlib
 matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # noqa: E402 (after the backend is chosen)
 import numpy as np  # noqa: E402
+from quadgrasp_core.presentation.palette import OBJECT_COLORS  # noqa: E402
 from quadgrasp_core.presentation.rendering import gripper_segments  # noqa: E402
 
 # Most points drawn per object and of the plane (evenly subsampled): enough to read shapes.
 MAX_DRAWN = 4000
 # Grasps drawn per object (its best first).
 GRASPS_DRAWN = 2
-# Colours of objects 0, 1, ... (cycled).
-OBJECT_COLORS = ((0.85, 0.33, 0.10), (0.00, 0.45, 0.74), (0.47, 0.67, 0.19),
-                 (0.49, 0.18, 0.56), (0.93, 0.69, 0.13), (0.30, 0.75, 0.93))
 
 
 def _display_frame(support):

@@ -17,16 +17,12 @@ import time
 import traceback
 
 import numpy as np
-from quadgrasp_core.clouds.planning import plan_cloud
+from quadgrasp_core.clouds.planning import ALL_OBJECTS, plan_cloud
 from quadgrasp_core.clouds.points import MAX_POINTS, PointCloud
 from quadgrasp_core.errors import (CloudError, GripperError, ParameterError,
                                    PlanningTimeout)
-from quadgrasp_core.serving.context import request_plan
+from quadgrasp_core.serving.context import request_deadline, request_plan
 from quadgrasp_core.serving.requests import Outcome, PlanOutcome
-from quadgrasp_core.serving.service import RESPONSE_RESERVE
-
-#: Value of ``CloudInput.selection`` that asks for every object.
-ALL_OBJECTS = 'all'
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -36,8 +32,9 @@ class CloudInput:
 
     Attributes
     ----------
-    points : (n, 3) or (h, w, 3) float64, m
-        In the request's frame; NaN where the sensor had no return.
+    points : (n, 3) or (h, w, 3) float64, m, or None
+        In the request's frame; NaN where the sensor had no return. None (as the adapter
+        reads a request without a cloud): no cloud, to be filled in before serving.
     viewpoint : (3,) float64, m
         The sensor origin in that frame.
     selection : 'all', int or (3,) float64
@@ -87,11 +84,8 @@ def _serve(request, cloud, settings, max_points, outcome):
     points = PointCloud.from_array(cloud.points, cloud.viewpoint, max_points)
     outcome.label = f'cloud of {len(points)} points'
     support = context.support if request.support_plane is not None else None
-    budget = request.timeout or settings.default_timeout
-    received = time.monotonic() if request.received is None else float(request.received)
-    # The work ends RESPONSE_RESERVE before the budget (counted from receipt): answering takes
-    # time too.
-    remaining = budget - (time.monotonic() - received) - min(RESPONSE_RESERVE, 0.5 * budget)
+    budget, deadline = request_deadline(request, settings)
+    remaining = deadline - time.monotonic()
     if remaining <= 0.0:
         raise PlanningTimeout(f'the {budget:g} s budget ran out before the cloud was read')
     planned = plan_cloud(points, gripper, params, selection=cloud.selection, support=support,

@@ -6,10 +6,12 @@ gravity of a ``PlanRequest`` (in its header frame; the node's settings where the
 none) into the mesh frame with the request's mesh pose, rounded to ``CONTEXT_DIGITS`` so that
 one context under another pose (a turn about gravity, a translation) gives equal values: a
 selection cache hit. It returns the ``PlanParams`` changes and the scene's support plane;
-``request_plan`` the gripper and ``PlanParams`` a request plans with.
+``request_plan`` the gripper and ``PlanParams`` a request plans with, ``request_deadline``
+its budget.
 """
 
 import dataclasses
+import time
 
 import numpy as np
 from quadgrasp_core.scene import SupportPlane
@@ -17,6 +19,10 @@ from quadgrasp_core.scene import SupportPlane
 # Decimals of the mesh-frame directions of a request's context (unit vectors): 1e-12 is far
 # below any physical effect and above the round-off of turning them by the mesh pose.
 CONTEXT_DIGITS = 12
+# Seconds of a request's budget kept for answering after the work (building the response,
+# logging, the executor's hand-over): the work's own deadline is this much earlier (at most
+# half the budget).
+RESPONSE_RESERVE = 0.01
 
 
 @dataclasses.dataclass(frozen=True)
@@ -99,3 +105,16 @@ def request_plan(request, settings, gravity_from_settings=True):
     if not gravity_from_settings and request.gravity is None:
         changes.pop('gravity', None)
     return gripper, dataclasses.replace(settings.plan_params, **changes), context
+
+
+def request_deadline(request, settings):
+    """
+    Return ``(budget, deadline)`` of a request: seconds, and ``time.monotonic()`` seconds.
+
+    The budget is the request's ``timeout``, else the settings' ``default_timeout``; it counts
+    from the request's arrival (``received``: the message's conversion included), and the work
+    ends ``RESPONSE_RESERVE`` before it: answering takes time too.
+    """
+    budget = request.timeout or settings.default_timeout
+    received = time.monotonic() if request.received is None else float(request.received)
+    return budget, received + budget - min(RESPONSE_RESERVE, 0.5 * budget)

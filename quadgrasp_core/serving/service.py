@@ -26,7 +26,7 @@ from quadgrasp_core.grasping.selection import ranking
 from quadgrasp_core.objects import GraspableObject
 from quadgrasp_core.scene import Scene
 from quadgrasp_core.serving.caches import Caches, Entry, MeshSource, succeeded
-from quadgrasp_core.serving.context import request_plan
+from quadgrasp_core.serving.context import request_deadline, request_plan
 from quadgrasp_core.serving.database import GraspDatabase, serve_from_database
 from quadgrasp_core.serving.memory import is_huge, MemoryRelease
 from quadgrasp_core.serving.requests import Outcome, PlanOutcome, RequestFailure
@@ -50,10 +50,6 @@ BUSY_RETRY = 1.0
 # A mesh may have at most this many vertices per allowed triangle (max_mesh_faces): a triangle
 # soup has 3; more means unused vertices that would only cost conversion time.
 MAX_VERTICES_PER_FACE = 3
-# Seconds of a request's budget kept for answering after the work (building the response,
-# logging, the executor's hand-over): the work's own deadline is this much earlier (at most
-# half the budget).
-RESPONSE_RESERVE = 0.01
 # Seconds a plan may run past its request's deadline before the request gives up on it (the
 # planner checks the deadline itself between candidates; this only covers a stage in flight).
 PLAN_GRACE = 1.0
@@ -268,12 +264,8 @@ class GraspService:
             if error:
                 raise RequestFailure(Outcome.MESH_TOO_LARGE, error)
         gripper, params, context = request_plan(request, settings)
-        timeout = request.timeout or settings.default_timeout
+        timeout, deadline = request_deadline(request, settings)
         outcome.gripper, outcome.e_n_model = gripper, params.e_n_model
-        # The budget counts from the request's arrival (the message's conversion included);
-        # the work ends RESPONSE_RESERVE before it: answering takes time too.
-        received = time.monotonic() if request.received is None else float(request.received)
-        deadline = received + timeout - min(RESPONSE_RESERVE, 0.5 * timeout)
         if settings.grasp_database:
             with self._lock:
                 topic = self._topic_mesh.digest if self._topic_mesh is not None else None
