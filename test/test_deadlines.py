@@ -270,11 +270,17 @@ def test_in_batches_sizes_batches_by_time_and_covers_everything():
 
 
 def test_freeze_heap_takes_the_objects_of_start_up_out_of_collections():
+    # The collector no longer sees an object alive at the freeze (gc.get_objects walks the
+    # generations a collection walks, not the frozen one). The freeze count itself is not
+    # compared: threads of earlier tests may free frozen objects at any time.
+    marker = ['alive at start-up']
     try:
         frozen = freeze_heap()
-        assert frozen > 10000 and gc.get_freeze_count() == frozen
+        assert frozen > 10000
+        assert all(obj is not marker for obj in gc.get_objects())
     finally:
         gc.unfreeze()
+    assert any(obj is marker for obj in gc.get_objects())
 
 
 def test_robustness_of_many_samples_stops_in_time(fuzz_sphere, gripper, monkeypatch):

@@ -14,15 +14,13 @@ its normal unless the request sends one).
 
 import dataclasses
 import time
-import traceback
 
 import numpy as np
 from quadgrasp_core.clouds.planning import ALL_OBJECTS, plan_cloud
 from quadgrasp_core.clouds.points import MAX_POINTS, PointCloud
-from quadgrasp_core.errors import (CloudError, GripperError, ParameterError,
-                                   PlanningTimeout)
+from quadgrasp_core.errors import PlanningTimeout
 from quadgrasp_core.serving.context import request_deadline, request_plan
-from quadgrasp_core.serving.requests import Outcome, PlanOutcome
+from quadgrasp_core.serving.requests import Outcome, PlanOutcome, record_failure
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -62,17 +60,8 @@ def serve_cloud(request, cloud, settings, max_points=MAX_POINTS):
     outcome = PlanOutcome(Outcome.INTERNAL_ERROR, '', label='cloud')
     try:
         _serve(request, cloud, settings, max_points, outcome)
-    except CloudError as exc:
-        outcome.code, outcome.message = Outcome.INVALID_CLOUD, f'invalid cloud: {exc}'
-    except (GripperError, ParameterError) as exc:
-        outcome.code, outcome.message = Outcome.INVALID_REQUEST, f'invalid request: {exc}'
-    except PlanningTimeout as exc:
-        outcome.code = Outcome.TIMED_OUT
-        outcome.message = f'timed out: {exc}; send a larger timeout (or raise default_timeout)'
-    except Exception as exc:
-        outcome.code = Outcome.INTERNAL_ERROR
-        outcome.message = (f'internal error: {type(exc).__name__}: {exc}\n'
-                           f'{traceback.format_exc()}')
+    except Exception as exc:  # every failure becomes a code (requests.record_failure)
+        record_failure(outcome, exc, 'send a larger timeout (or raise default_timeout)')
     outcome.time_total = time.perf_counter() - start
     return outcome
 

@@ -9,8 +9,11 @@ A request carries the scene inputs besides the object (support plane, obstacles)
 
 import dataclasses
 import enum
+import traceback
 
 import numpy as np
+from quadgrasp_core.errors import CloudError, GripperError, MeshError, ParameterError
+from quadgrasp_core.errors import PlanningTimeout
 
 
 class Outcome(enum.IntEnum):
@@ -192,3 +195,32 @@ class RequestFailure(Exception):
     def __init__(self, code, message):
         super().__init__(message)
         self.code = Outcome(code)
+
+
+#: What each kind of bad input becomes: its ``Outcome`` code and the message's first words.
+_INPUT_FAILURES = ((MeshError, Outcome.INVALID_MESH, 'invalid mesh'),
+                   (CloudError, Outcome.INVALID_CLOUD, 'invalid cloud'),
+                   ((GripperError, ParameterError), Outcome.INVALID_REQUEST, 'invalid request'))
+
+
+def record_failure(outcome, error, timeout_hint):
+    """
+    Set ``outcome``'s code and message for the exception ``error`` a request raised.
+
+    ``RequestFailure`` keeps its code; bad input (``_INPUT_FAILURES``) says what was wrong;
+    ``PlanningTimeout`` adds ``timeout_hint`` (what to change); anything else is an internal
+    error with its traceback (call from the ``except`` clause).
+    """
+    if isinstance(error, RequestFailure):
+        outcome.code, outcome.message = error.code, str(error)
+        return
+    for kinds, code, words in _INPUT_FAILURES:
+        if isinstance(error, kinds):
+            outcome.code, outcome.message = code, f'{words}: {error}'
+            return
+    if isinstance(error, PlanningTimeout):
+        outcome.code, outcome.message = Outcome.TIMED_OUT, f'timed out: {error}; {timeout_hint}'
+        return
+    outcome.code = Outcome.INTERNAL_ERROR
+    outcome.message = (f'internal error: {type(error).__name__}: {error}\n'
+                       f'{traceback.format_exc()}')

@@ -14,11 +14,9 @@ import concurrent.futures
 import dataclasses
 import threading
 import time
-import traceback
 
 from quadgrasp_core.decomposition.meshes import mesh_digest
-from quadgrasp_core.errors import Deadline, deadline_scope, GripperError, MeshError, ParameterError
-from quadgrasp_core.errors import PlanningTimeout
+from quadgrasp_core.errors import Deadline, deadline_scope, MeshError, PlanningTimeout
 from quadgrasp_core.grasping.candidates import evaluate
 from quadgrasp_core.grasping.rejections import no_grasp_explanation, no_surface_explanation
 from quadgrasp_core.grasping.rejections import success_message
@@ -29,7 +27,8 @@ from quadgrasp_core.serving.caches import Caches, Entry, MeshSource, succeeded
 from quadgrasp_core.serving.context import request_deadline, request_plan
 from quadgrasp_core.serving.database import GraspDatabase, serve_from_database
 from quadgrasp_core.serving.memory import is_huge, MemoryRelease
-from quadgrasp_core.serving.requests import Outcome, PlanOutcome, RequestFailure
+from quadgrasp_core.serving.requests import Outcome, PlanOutcome, record_failure
+from quadgrasp_core.serving.requests import RequestFailure
 from quadgrasp_core.serving.workers import wait_result, Workers, WorkersBusy
 
 # Threads that run decompositions: a new mesh is decomposed while others are planned on.
@@ -236,21 +235,9 @@ class GraspService:
                               n_faces=request.n_faces)
         try:
             self._plan(request, settings, outcome, start)
-        except RequestFailure as exc:
-            outcome.code, outcome.message = exc.code, str(exc)
-        except MeshError as exc:
-            outcome.code, outcome.message = Outcome.INVALID_MESH, f'invalid mesh: {exc}'
-        except (GripperError, ParameterError) as exc:
-            outcome.code, outcome.message = Outcome.INVALID_REQUEST, f'invalid request: {exc}'
-        except PlanningTimeout as exc:
-            outcome.code = Outcome.TIMED_OUT
-            outcome.message = (f'timed out: {exc}; send a larger timeout (or raise '
-                               'default_timeout); a finished decomposition stays cached for '
-                               'the next call')
-        except Exception as exc:
-            outcome.code = Outcome.INTERNAL_ERROR
-            outcome.message = (f'internal error: {type(exc).__name__}: {exc}\n'
-                               f'{traceback.format_exc()}')
+        except Exception as exc:  # every failure becomes a code (requests.record_failure)
+            record_failure(outcome, exc, 'send a larger timeout (or raise default_timeout); a '
+                           'finished decomposition stays cached for the next call')
         outcome.time_total = time.perf_counter() - start
         if is_huge(request.n_faces, request.n_vertices):
             self._memory.soon()  # the message's memory back to the system (serving.memory)
