@@ -26,14 +26,13 @@ import pathlib
 
 import numpy as np
 from quadgrasp_core.errors import GripperError
+from quadgrasp_core.presets import available_grippers, gripper_dirs
 import yaml
 
 #: Names of the presets shipped in ``config/grippers``.
 GRIPPER_PRESETS = ('franka_hand', 'robotiq_2f85', 'robotiq_2f140')
 #: Preset used when nothing else is asked for (the node's default ``gripper`` parameter).
 DEFAULT_GRIPPER = 'robotiq_2f85'
-#: Environment variable with extra preset directories (``os.pathsep`` separated), searched first.
-GRIPPER_PATH_ENV = 'QUADGRASP_GRIPPER_PATH'
 
 # Upper bounds that catch unit mistakes (millimetres given as metres and the like). A value
 # beyond these is rejected with a message naming the field.
@@ -269,26 +268,6 @@ class Gripper:
         return dataclasses.asdict(self)
 
 
-def gripper_dirs():
-    """
-    Return the directories searched for preset YAML files, in search order.
-
-    1. The directories of the environment variable ``QUADGRASP_GRIPPER_PATH``.
-    2. ``config/grippers`` of the source tree (beside this package).
-    3. ``share/quadgrasp_ros/config/grippers`` of the install prefix this package runs from
-       (``<prefix>/lib/pythonX.Y/site-packages/quadgrasp_core``), which is where setup.py
-       installs the presets; found without importing ROS.
-    """
-    dirs = []
-    env = os.environ.get(GRIPPER_PATH_ENV, '')
-    dirs.extend(pathlib.Path(part) for part in env.split(os.pathsep) if part)
-    here = pathlib.Path(__file__).resolve().parent
-    dirs.append(here.parent / 'config' / 'grippers')
-    if len(here.parents) > 3:
-        dirs.append(here.parents[3] / 'share' / 'quadgrasp_ros' / 'config' / 'grippers')
-    return dirs
-
-
 def gripper_from_dict(values, name=None):
     """
     Return a ``Gripper`` from a mapping of field names to values (SI).
@@ -313,16 +292,6 @@ def gripper_from_dict(values, name=None):
     if missing:
         raise GripperError(f'gripper {values["name"]!r}: missing fields {missing}')
     return Gripper(**values)
-
-
-def available_grippers(dirs=None):
-    """Return the sorted names of the preset files in ``dirs`` (default ``gripper_dirs()``)."""
-    names = set()
-    for directory in (gripper_dirs() if dirs is None else dirs):
-        directory = pathlib.Path(directory)
-        if directory.is_dir():
-            names.update(path.stem for path in directory.glob('*.yaml'))
-    return sorted(names)
 
 
 def load_preset_document(name_or_path, dirs=None):

@@ -26,105 +26,13 @@ other's from the end of the one before; ``batch`` gives every object T seconds f
 of its job. The outputs (JSON, pictures) and ``--simulate`` come after the budget.
 """
 
-import argparse
 import gc
+import importlib
 import sys
 import time
 
-from quadgrasp_ros.cli_batch import add_batch_parser
-from quadgrasp_ros.cli_cloud import add_cloud_options, add_scene_parser
-from quadgrasp_ros.cli_demo import cmd_demo, DEFAULT_DEMO_OBJECT, DEFAULT_DEMO_PNG
-from quadgrasp_ros.cli_io import add_progress_options
-from quadgrasp_ros.cli_io import CliError, EXIT_ERROR, EXIT_NO_GRASP, EXIT_OK  # noqa: F401
-from quadgrasp_ros.cli_io import EXIT_USAGE, load_mesh, LoadedMesh  # noqa: F401
-from quadgrasp_ros.cli_objects import cmd_objects
-from quadgrasp_ros.cli_plan import add_plan_options, cmd_plan, cmd_segment
-from quadgrasp_ros.cli_simulate import add_simulate_parser
-
-
-class _Parser(argparse.ArgumentParser):
-    """An ArgumentParser whose errors are one line on stderr and exit status 2."""
-
-    def error(self, message):
-        """Print one line and exit with status 2."""
-        sys.stderr.write(f'{self.prog}: error: {message} (see {self.prog} --help)\n')
-        raise SystemExit(EXIT_USAGE)
-
-
-def build_parser():
-    """Return the argument parser of ``quadgrasp``."""
-    parser = _Parser(
-        prog='quadgrasp',
-        description='Grasp planning for parallel grippers by quadric surface decomposition.',
-        epilog='MESH: a mesh file (STL, OBJ, PLY, GLB, ...) in metres (else use --scale) or a '
-               'built-in object name (quadgrasp objects). CLOUD: a point cloud (.npy (n, 3) or '
-               '(h, w, 3), .pcd, or .ply without faces) in metres in the sensor frame (see '
-               '--viewpoint); its support plane and objects are found. Exit status: 0 ok, '
-               '1 error, 2 usage, 3 no grasp found for some mesh or object.')
-    parser.add_argument('--debug', action='store_true',
-                        help='show the traceback of an unexpected internal error')
-    sub = parser.add_subparsers(dest='command', metavar='COMMAND', parser_class=_Parser)
-    sub.required = True
-
-    def add_common(p):
-        p.add_argument('--scale', type=float, default=1.0, metavar='S',
-                       help='multiply coordinates by S to get metres (0.001 for millimetres)')
-        p.add_argument('--json', metavar='FILE', help='write the result as JSON (- for stdout)')
-        p.add_argument('--png', metavar='FILE', help='write a picture (PNG)')
-        add_progress_options(p)
-
-    segment = sub.add_parser('segment', help='decompose a mesh into quadric surface regions',
-                             description='Decompose a mesh into quadric regions (no planning).')
-    segment.add_argument('mesh', metavar='MESH|CLOUD')
-    add_common(segment)
-    add_cloud_options(segment, plan=False)
-    segment.set_defaults(func=cmd_segment)
-
-    plan = sub.add_parser('plan', help='plan ranked grasps for one or more meshes',
-                          description='Plan ranked parallel-gripper grasps. With several '
-                          'meshes, --png FILE writes FILE_<mesh name>.png per mesh and --json '
-                          'one document with a result per mesh.')
-    plan.add_argument('mesh', metavar='MESH|CLOUD', nargs='+')
-    plan.add_argument('--gripper', default='robotiq_2f85', metavar='PRESET|YAML',
-                      help='gripper preset name or YAML file (default robotiq_2f85)')
-    plan.add_argument('--top', type=int, default=10, metavar='N',
-                      help='number of grasps per mesh (default 10; the picture shows up to 5)')
-    add_plan_options(plan, what='mesh')
-    plan.add_argument('--simulate', action='store_true',
-                      help='check every returned grasp in MuJoCo and add the result to it')
-    plan.add_argument('--trials', type=int, default=3, metavar='N',
-                      help='simulated trials per grasp with --simulate (default 3)')
-    add_common(plan)
-    add_cloud_options(plan)
-    plan.set_defaults(func=cmd_plan)
-
-    simulate = add_simulate_parser(sub)
-    add_progress_options(simulate)
-
-    add_batch_parser(sub)
-
-    demo = sub.add_parser('demo', help='run the ROS node in-process on a built-in object',
-                          description='Start the grasp_planner node in-process, publish a '
-                          'built-in object on its mesh topic, call plan_grasps through a '
-                          'client, print the ranked grasps and write a picture.')
-    demo.add_argument('--object', default=DEFAULT_DEMO_OBJECT, metavar='NAME',
-                      help=f'built-in object (default {DEFAULT_DEMO_OBJECT})')
-    demo.add_argument('--gripper', default=None, metavar='PRESET|YAML',
-                      help="gripper preset or YAML file (default: the node's parameter)")
-    demo.add_argument('--top', type=int, default=5, metavar='N',
-                      help='number of grasps asked for (default 5)')
-    demo.add_argument('--png', default=DEFAULT_DEMO_PNG, metavar='FILE',
-                      help=f'picture to write (default {DEFAULT_DEMO_PNG})')
-    demo.add_argument('--timeout', type=float, default=120.0, metavar='T',
-                      help='seconds to wait for the answer (default 120)')
-    add_progress_options(demo)
-    demo.set_defaults(func=cmd_demo)
-
-    add_scene_parser(sub)
-
-    objects = sub.add_parser('objects', help='list the built-in objects and gripper presets')
-    objects.set_defaults(func=cmd_objects)
-    return parser
+from quadgrasp_ros.cli_parser import build_parser, CliError, EXIT_ERROR, EXIT_USAGE
+from quadgrasp_ros.cli_parser import EXIT_NO_GRASP, EXIT_OK  # noqa: F401 (the statuses, here)
 
 
 def main(argv=None):
@@ -155,7 +63,9 @@ def _main(argv):
         return int(exit_.code) if isinstance(exit_.code, int) else EXIT_USAGE
     args.started = started
     try:
-        return args.func(args)
+        module, name = args.func.split(':')
+        command = getattr(importlib.import_module(module), name)
+        return command(args)
     except CliError as error:
         # One line, whatever the underlying message (YAML errors span several).
         print(f'quadgrasp {args.command}: error: {" ".join(str(error).split())}',

@@ -21,60 +21,13 @@ from quadgrasp_ros.cli_batch_backends import PoolBackend, RayBackend, run_inline
 from quadgrasp_ros.cli_batch_inputs import collect_inputs
 from quadgrasp_ros.cli_batch_job import builtin_identity, object_support, options_hash
 from quadgrasp_ros.cli_batch_job import planner_version
-from quadgrasp_ros.cli_io import add_progress_options
-from quadgrasp_ros.cli_io import CliError, EXIT_NO_GRASP, EXIT_OK, load_gripper_option
+from quadgrasp_ros.cli_io import CliError, load_gripper_option
 from quadgrasp_ros.cli_io import plural, Progress, progress_enabled
-from quadgrasp_ros.cli_plan import add_plan_options, check_plan_options
+from quadgrasp_ros.cli_parser import EXIT_NO_GRASP, EXIT_OK
+from quadgrasp_ros.cli_plan import check_plan_options
 
 #: Exit status of an interrupted batch (128 + SIGINT).
 EXIT_INTERRUPTED = 130
-
-
-def add_batch_parser(subparsers):
-    """
-    Add the ``batch`` subcommand to an argparse subparsers object and return its parser.
-
-    Parameters
-    ----------
-    subparsers : argparse._SubParsersAction
-        What ``ArgumentParser.add_subparsers`` returned.
-
-    """
-    parser = subparsers.add_parser(
-        'batch', help='plan many objects with several grippers into a grasp database',
-        description='Plan every (object, gripper) pair and store the ranked grasps in an '
-                    'SQLite grasp database (docs/batch.md); resumable: stored pairs are '
-                    'skipped. INPUT: mesh files, folders (searched recursively), built-in '
-                    'object names, or @FILE (a list of inputs, one per line).')
-    parser.add_argument('inputs', metavar='INPUT', nargs='*')
-    parser.add_argument('--list', dest='lists', action='append', default=[], metavar='FILE',
-                        help='a file listing inputs, one per line (same as @FILE)')
-    parser.add_argument('--out', required=True, metavar='DB',
-                        help='the grasp database (SQLite file; created when missing)')
-    parser.add_argument('--gripper', dest='grippers', action='append', default=None,
-                        metavar='PRESET|YAML',
-                        help='gripper preset or YAML file; repeat for several (default '
-                             'robotiq_2f85)')
-    parser.add_argument('--workers', type=int, default=None, metavar='N',
-                        help='parallel workers (default: all cores; 1: in this process)')
-    parser.add_argument('--backend', choices=('pool', 'ray'), default='pool',
-                        help='pool: local process pool (default); ray: one Ray task per '
-                             'object')
-    parser.add_argument('--address', default=None, metavar='ADDR',
-                        help='Ray cluster address (default: start a local Ray)')
-    parser.add_argument('--retry-failed', action='store_true',
-                        help='plan again the pairs recorded as failed')
-    parser.add_argument('--top', type=int, default=10, metavar='N',
-                        help='grasps stored per pair (default 10)')
-    parser.add_argument('--scale', type=float, default=1.0, metavar='S',
-                        help='multiply coordinates by S to get metres (0.001 for millimetres)')
-    add_plan_options(parser, what='(object, gripper)', mass=False)
-    parser.add_argument('--export', default=None, metavar='FILE.parquet',
-                        help='after the batch, write every grasp of the database as one '
-                             'Parquet row (needs pyarrow); without INPUT: export only')
-    add_progress_options(parser)
-    parser.set_defaults(func=cmd_batch, mass=None)
-    return parser
 
 
 def _grippers(args):

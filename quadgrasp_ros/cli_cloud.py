@@ -14,8 +14,9 @@ import sys
 import time
 
 from quadgrasp_core.errors import PlanningTimeout, QuadgraspError
-from quadgrasp_ros.cli_io import check_writable, CliError, EXIT_NO_GRASP, EXIT_OK, Outputs
+from quadgrasp_ros.cli_io import check_writable, CliError, Outputs
 from quadgrasp_ros.cli_io import planned_grasp_table, plural, print_written
+from quadgrasp_ros.cli_parser import EXIT_NO_GRASP, EXIT_OK
 
 
 def is_cloud_input(specs):
@@ -39,22 +40,6 @@ def is_cloud_input(specs):
         raise CliError('give one point cloud per run (a .npy, .pcd or a .ply without faces), '
                        'not several clouds or clouds and meshes together')
     return True
-
-
-def add_cloud_options(parser, plan=True):
-    """Add the options of cloud inputs to a ``plan`` or ``segment`` parser."""
-    parser.add_argument('--viewpoint', default='0,0,0', metavar='X,Y,Z',
-                        help='CLOUD input: the sensor origin in the cloud frame, metres '
-                        '(default 0,0,0: a camera-frame cloud)')
-    parser.add_argument('--voxel-size', type=float, default=None, metavar='M',
-                        help='CLOUD input: voxel grid edge, metres (default 0.004)')
-    parser.add_argument('--min-object-points', type=int, default=None, metavar='N',
-                        help='CLOUD input: fewest points of an object after the voxel grid '
-                        '(default 40)')
-    if plan:
-        parser.add_argument('--object', default='all', metavar='ID|X,Y,Z',
-                            help='CLOUD input: plan for object ID (0 = nearest the sensor), '
-                            'the object nearest the point X,Y,Z, or all (default)')
 
 
 def _numbers(text, count, option):
@@ -179,23 +164,6 @@ def cmd_segment_cloud(args):
                   f'size {_xyz(item.bounds[1] - item.bounds[0])}')
         print_written((args.json, args.png))
     return EXIT_OK
-
-
-def add_scene_parser(sub):
-    """Add ``quadgrasp scene``: render a table scene of built-in objects as a cloud file."""
-    scene = sub.add_parser(
-        'scene', help='render a depth-camera cloud of built-in objects on a table',
-        description='Lay built-in objects out on a table in resting poses, render a 640 x 480 '
-        'depth image (Kinect-like noise and dropouts) and write the organised cloud in the '
-        'camera optical frame (viewpoint 0,0,0): a cloud to try "quadgrasp plan CLOUD" on.')
-    scene.add_argument('out', metavar='CLOUD', help='output file, .npy or .pcd')
-    scene.add_argument('--objects', default='can,bottle,duck', metavar='A,B,...',
-                       help='built-in objects (quadgrasp objects), 1 to 5 (default '
-                       'can,bottle,duck)')
-    scene.add_argument('--seed', type=int, default=0, metavar='N',
-                       help='seed of the layout, camera and noise (default 0)')
-    scene.set_defaults(func=cmd_scene)
-    return scene
 
 
 def cmd_scene(args):

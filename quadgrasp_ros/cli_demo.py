@@ -1,22 +1,18 @@
 """``quadgrasp demo``: the real ``grasp_planner`` node in-process, a real client, a picture."""
 
 import math
-import os
 import sys
 import time
 
-from quadgrasp_ros.cli_io import check_writable, CliError, EXIT_ERROR, EXIT_NO_GRASP, EXIT_OK
+from quadgrasp_ros.cli_io import check_writable, CliError
 from quadgrasp_ros.cli_io import grasp_table, load_gripper_option, Outputs, plural
 from quadgrasp_ros.cli_io import Progress, progress_enabled
+from quadgrasp_ros.cli_parser import EXIT_ERROR, EXIT_NO_GRASP, EXIT_OK
 from quadgrasp_ros.cli_plan import render_decomposition
 
 # When this module was imported: the demo's wall time counts from here (imports included).
 _IMPORTED = time.monotonic()
 
-#: Default picture of ``quadgrasp demo`` (relative to the working directory).
-DEFAULT_DEMO_PNG = os.path.join('out', 'demo.png')
-#: Default built-in object of ``quadgrasp demo``.
-DEFAULT_DEMO_OBJECT = 'duck'
 # RESULT_* codes of PlanGrasps.srv that mean "planned, but no grasp" (exit status 3).
 PLAN_NO_SURFACE, PLAN_NO_GRASP = 5, 6
 

@@ -24,22 +24,10 @@ import time
 import numpy as np
 from quadgrasp_core.errors import Deadline, PlanningTimeout, QuadgraspError
 from quadgrasp_core.presentation.files import open_temporary
-
-#: Exit status of a run that found grasps for every mesh.
-EXIT_OK = 0
-#: Exit status of an error (bad file, bad gripper, bad value); nothing is written.
-EXIT_ERROR = 1
-#: Exit status of bad command-line usage (argparse's convention).
-EXIT_USAGE = 2
-#: Exit status when planning ran but some mesh got no grasp.
-EXIT_NO_GRASP = 3
+from quadgrasp_ros.cli_parser import CliError
 
 # Bounding-box diagonals outside this range (metres) get a hint about --scale.
 _PLAUSIBLE_DIAGONAL = (0.005, 3.0)
-
-
-class CliError(Exception):
-    """An error reported as one line on stderr with exit status 1."""
 
 
 @dataclasses.dataclass
@@ -302,14 +290,6 @@ class Progress:
         else:
             sys.stderr.write('\r' + ' ' * 110 + '\r')
             sys.stderr.flush()
-
-
-def add_progress_options(parser):
-    """Add ``--progress`` / ``--no-progress`` (``args.progress``: True, False or None)."""
-    parser.add_argument('--progress', dest='progress', action='store_true', default=None,
-                        help='always draw the progress bar on stderr')
-    parser.add_argument('--no-progress', dest='progress', action='store_false',
-                        help='never draw the progress bar')
 
 
 def progress_enabled(args):

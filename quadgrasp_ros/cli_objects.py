@@ -6,7 +6,7 @@ trimesh and scipy), so the listing comes from ``BUILTIN_CATALOGUE``, which
 test/test_cli.py checks against ``presentation.shapes.builtin_object``.
 """
 
-from quadgrasp_core.gripper import available_grippers
+from quadgrasp_core.presets import available_grippers
 
 #: Built-in objects in the order of ``presentation.shapes.BUILTIN_OBJECTS``: name, face count,
 #: bounding-box size x, y, z in whole millimetres (as ``quadgrasp objects`` prints it).

@@ -7,13 +7,15 @@ import time
 
 import numpy as np
 from quadgrasp_core.errors import deadline_scope, PlanningTimeout
+from quadgrasp_core.grasping.metrics import METRICS
 from quadgrasp_ros.cli_cloud import cmd_plan_cloud, cmd_segment_cloud, is_cloud_input
-from quadgrasp_ros.cli_io import check_writable, CliError, EXIT_NO_GRASP, EXIT_OK
+from quadgrasp_ros.cli_io import check_writable, CliError
 from quadgrasp_ros.cli_io import load_gripper_option, load_mesh, Outputs, planned_grasp_table
 from quadgrasp_ros.cli_io import plural, png_paths
 from quadgrasp_ros.cli_io import prepare_object, print_written, Progress, progress_enabled
 from quadgrasp_ros.cli_io import region_table, time_left, timeout_message, warn_scale, Watchdog
 from quadgrasp_ros.cli_json import input_face_labels, JSON_VERSION
+from quadgrasp_ros.cli_parser import EXIT_NO_GRASP, EXIT_OK
 
 
 def render_decomposition(decomposition, grasps=None, gripper=None, title='', subtitle='',
@@ -179,39 +181,6 @@ def plan_params_option(args):
         raise CliError(f'bad planning option: {error}') from error
 
 
-def add_plan_options(parser, what='plan', mass=True):
-    """
-    Add the planning options that ``plan`` and ``batch`` share to an argparse parser.
-
-    ``what`` names the unit of the time budget in the help; ``mass``: offer ``--mass`` (one
-    value fits one object, not a catalogue).
-    """
-    from quadgrasp_core.grasping.metrics import DEFAULT_METRIC, METRICS
-    parser.add_argument('--min-quality', type=float, default=None, metavar='Q',
-                        help='smallest quality (epsilon) returned')
-    parser.add_argument('--timeout', type=float, default=None, metavar='T',
-                        help=f'time budget per {what}, seconds, reading and decomposition '
-                        'included')
-    parser.add_argument('--support-plane', default=None, metavar='A,B,C,D|lowest',
-                        help='plane the object stands on, a x + b y + c z + d = 0 in the mesh '
-                        'frame (normal into free space), or "lowest": horizontal through the '
-                        'lowest vertex, normal +z')
-    parser.add_argument('--approach', default=None, metavar='X,Y,Z',
-                        help='preferred approach direction (palm towards object), mesh frame')
-    parser.add_argument('--max-approach-angle', type=float, default=None, metavar='RAD',
-                        help='largest angle between approach axis and --approach, radians')
-    if mass:
-        parser.add_argument('--mass', type=float, default=None, metavar='KG',
-                            help='object mass (default: closed volume x density)')
-    parser.add_argument('--density', type=float, default=None, metavar='KG_M3',
-                        help=('density that gives the mass when --mass is not given'
-                              if mass else 'density that gives each mass') + ' (default 500)')
-    parser.add_argument('--grip-force', type=float, default=None, metavar='N',
-                        help="force per finger the robot closes with (default: the gripper's)")
-    parser.add_argument('--metric', default=None, choices=METRICS.names(),
-                        help=f'ranking metric (default: {DEFAULT_METRIC})')
-
-
 def check_plan_options(args):
     """Raise CliError for shared planning options out of range (``add_plan_options``)."""
     if args.top < 1:
@@ -221,6 +190,9 @@ def check_plan_options(args):
     if args.min_quality is not None and not (math.isfinite(args.min_quality)
                                              and args.min_quality >= 0):
         raise CliError(f'--min-quality must be finite and >= 0, got {args.min_quality}')
+    if args.metric is not None and args.metric not in METRICS:
+        raise CliError(f'--metric: no ranking metric {args.metric!r}; the metrics are '
+                       f'{", ".join(METRICS.names())}')
     if args.grip_force is not None and not (math.isfinite(args.grip_force)
                                             and args.grip_force > 0.0):
         raise CliError(f'--grip-force must be a finite number of newtons > 0, got '

@@ -31,48 +31,6 @@ class SimulateError(CliError):
     """A bad input of ``quadgrasp simulate``, reported as one line (exit status 1)."""
 
 
-def add_simulate_parser(subparsers):
-    """
-    Add the ``simulate`` subcommand to an argparse subparsers object and return its parser.
-
-    Parameters
-    ----------
-    subparsers : argparse._SubParsersAction
-        What ``ArgumentParser.add_subparsers`` returned.
-
-    """
-    parser = subparsers.add_parser(
-        'simulate', help='check planned grasps in a MuJoCo simulation',
-        description='Execute the grasps of a plan (quadgrasp plan --json) on the mesh in '
-                    'MuJoCo: approach, close with the grip force, lift, hold, shake; report '
-                    'the success rate and failure reasons per grasp.')
-    parser.add_argument('mesh', metavar='MESH', help='mesh file (metres, else --scale)')
-    parser.add_argument('--grasps', required=True, metavar='PLAN.json',
-                        help='output of quadgrasp plan --json')
-    parser.add_argument('--trials', type=int, default=1, metavar='N',
-                        help='trials per grasp (default 1; trial 0 without pose noise)')
-    parser.add_argument('--friction', type=float, default=None, metavar='MU',
-                        help="pad friction coefficient (default: the plan's gripper)")
-    parser.add_argument('--force', type=float, default=10.0, metavar='N',
-                        help='grip force per finger, newtons (default 10)')
-    parser.add_argument('--mass', type=float, default=None, metavar='KG',
-                        help='object mass (default: density times volume)')
-    parser.add_argument('--density', type=float, default=1000.0, metavar='KG_M3',
-                        help='object density (default 1000)')
-    parser.add_argument('--seed', type=int, default=0, metavar='S',
-                        help='seed of the pose noise (default 0)')
-    parser.add_argument('--clearance', type=float, default=None, metavar='M',
-                        help='extra opening per side before closing, metres (default 0.005; '
-                             'opening + 2 clearance must fit the stroke)')
-    parser.add_argument('--json', metavar='FILE', help='write the results as JSON (- stdout)')
-    parser.add_argument('--png', metavar='FILE',
-                        help='write a picture: one tile per grasp at the end of the hold')
-    parser.add_argument('--scale', type=float, default=1.0, metavar='S',
-                        help='multiply mesh coordinates by S to get metres')
-    parser.set_defaults(func=cmd_simulate)
-    return parser
-
-
 def _load_mesh(path, scale):
     """Return (vertices, faces) of MESH: the CLI's loader (files and built-in objects)."""
     mesh = load_mesh(path, scale)

@@ -9,6 +9,7 @@ from PIL import Image
 import pytest
 from quadgrasp_core.presentation import shapes
 from quadgrasp_ros import cli
+from quadgrasp_ros.cli_io import load_mesh
 
 # A quick object with grasps, without rotational symmetry (a circular cylinder's end-ellipse
 # axes are arbitrary, so any perturbation of the input may turn them).
@@ -205,7 +206,7 @@ def test_mesh_formats_load_the_same_triangles(tmp_path, suffix):
     vertices, faces = shapes.builtin_object('duck')
     path = tmp_path / f'duck.{suffix}'
     trimesh.Trimesh(vertices, faces, process=False).export(str(path))
-    loaded = cli.load_mesh(str(path))
+    loaded = load_mesh(str(path))
     assert loaded.name == 'duck' and loaded.source == str(path)
 
     def area(v, f):
@@ -305,7 +306,8 @@ def _modules_after(argv, repo_root):
 
 
 def test_commands_import_only_what_they_use(tmp_path, repo_root):
-    heavy = {'numba', 'scipy', 'trimesh', 'matplotlib', 'rclpy', 'msg_adapters'}
+    heavy = {'numpy', 'yaml', 'numba', 'scipy', 'trimesh', 'matplotlib', 'rclpy',
+             'msg_adapters'}
     assert not _modules_after(['--help'], repo_root) & heavy
     assert not _modules_after(['objects'], repo_root) & heavy
     vertices, faces = shapes.builtin_object('box')

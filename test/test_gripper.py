@@ -4,8 +4,8 @@ import dataclasses
 
 import pytest
 from quadgrasp_core.errors import GripperError
-from quadgrasp_core.gripper import (
-    available_grippers, DEFAULT_GRIPPER, Gripper, GRIPPER_PRESETS, load_gripper)
+from quadgrasp_core.gripper import DEFAULT_GRIPPER, Gripper, GRIPPER_PRESETS, load_gripper
+from quadgrasp_core.presets import available_grippers
 import yaml
 
 
