@@ -18,7 +18,7 @@ PLAN_NO_SURFACE, PLAN_NO_GRASP = 5, 6
 
 
 def _demo_grasps(arrays):
-    """Return drawable grasp records from ``msg_adapters.services.response_arrays``."""
+    """Return drawable grasp records from ``msg_adapters.responses.response_arrays``."""
     grasps = []
     for index in range(len(arrays['qualities'])):
         grasps.append({
@@ -142,8 +142,8 @@ def cmd_demo(args):
     try:
         response, gripper, graspable, service_seconds = _call_node(vertices, faces, args,
                                                                    progress)
-        from msg_adapters.services import response_arrays
-        from msg_adapters.services import RESULT_NAMES
+        from msg_adapters.responses import response_arrays
+        from msg_adapters.responses import RESULT_NAMES
         arrays = response_arrays(response)
         grasps = _demo_grasps(arrays)
         # The picture's colours: the decomposition the node made (the same process), so the

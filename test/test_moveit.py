@@ -249,7 +249,7 @@ def _send(client, obj, feedback):
 
 def test_action_grasps_are_ranked_and_equal_plan_grasps(ros):
     from msg_adapters.services import plan_request
-    from msg_adapters.services import response_arrays
+    from msg_adapters.responses import response_arrays
     from quadgrasp_interfaces.srv import PlanGrasps
     node, client = ros
     vertices, faces = shapes.can()

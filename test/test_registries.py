@@ -4,7 +4,7 @@ import json
 import math
 import sqlite3
 
-from msg_adapters.services import fill_response
+from msg_adapters.responses import fill_response
 import numpy as np
 import pytest
 from quadgrasp_core.decomposition.surfaces import SurfaceType
