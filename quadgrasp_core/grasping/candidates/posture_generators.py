@@ -12,7 +12,7 @@ generators' ``surface_types``.
 import dataclasses
 
 from quadgrasp_core.decomposition.surfaces import SurfaceType
-from quadgrasp_core.grasping.candidates import postures
+from quadgrasp_core.grasping.candidates import postures, rims
 from quadgrasp_core.grasping.candidates.region_frames import CylinderFrame
 from quadgrasp_core.registry import Registry
 
@@ -115,6 +115,9 @@ GENERATORS.register('patch', PostureGenerator(_patch_applies, _patch))
 GENERATORS.register('near_cylinder', PostureGenerator(_near_cylinder_applies, _near_cylinder))
 GENERATORS.register('flat_frame', PostureGenerator(_frame_applies, _frame))
 GENERATORS.register('support', PostureGenerator(_support_applies, _support))
+GENERATORS.register('rim', PostureGenerator(
+    rims.rim_applies, lambda region, frame, gripper, mesh, plane: rims.rim_postures(
+        region, gripper, mesh, plane, frame)))
 
 #: The region types of the built-in generators (``graspable_types()`` follows registrations).
 GRASPABLE_TYPES = graspable_types()
