@@ -19,6 +19,7 @@ import dataclasses
 
 import numpy as np
 from quadgrasp_core.errors import in_batches, ParameterError
+from quadgrasp_core.grasping import pad_tilt
 from quadgrasp_core.mechanics import holding
 from quadgrasp_core.mechanics.contact.patches import e_n_field
 
@@ -122,8 +123,14 @@ def min_grip_forces(grasps, context, gripper, params, friction=None, deadline=No
     if not grasps:
         return np.zeros(0)
     points, normals, e_n, tangents = contact_arrays(grasps, params.e_n_model)
-    return contact_grip_forces(points, normals, e_n, tangents, context, gripper, params,
-                               friction=friction, deadline=deadline)
+    forces = contact_grip_forces(points, normals, e_n, tangents, context, gripper, params,
+                                 friction=friction, deadline=deadline)
+    # Rim grasps: their pads also resist tilting (grasping.pad_tilt, at the gripper's friction).
+    rims = pad_tilt.tilted(grasps) if friction is None else np.zeros(0, dtype=np.int64)
+    if len(rims):
+        forces[rims] = np.minimum(forces[rims], pad_tilt.tilt_grip_forces(
+            [grasps[i] for i in rims], context, gripper, params))
+    return forces
 
 
 def contact_grip_forces(points, normals, e_n, tangents, context, gripper, params,
