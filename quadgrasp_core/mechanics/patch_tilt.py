@@ -104,7 +104,9 @@ def min_grip_force_tilt(kerns, normals, tangents, e_n, mu, weight, center_of_mas
     mu : float
         Friction coefficient.
     weight : float, newtons
+        The object's weight.
     center_of_mass : (3,) float64, metres
+        Where it acts.
     gravity_dirs : (s, 3) float64
         Gravity directions; one force must hold them all.
     n_edges : int

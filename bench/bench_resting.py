@@ -1,0 +1,139 @@
+"""
+Objects in their resting poses and vessels by their rims: which stage rejects the candidates.
+
+Usage from the repository root (writes ``bench/results/resting.md``)::
+
+    python bench/bench_resting.py [--trials 3] [--out FILE]
+
+Placements: the built-in objects upright (as built) and lying (turned a quarter about x, the
+bottles and the can on their sides), and every shared mesh (``../shared/meshes``) in its most
+probable resting pose (``clouds.resting.resting_pose``) and as scanned, each on a table
+(``scene.lowest_support_plane``, gravity against it), robotiq_2f85 at friction 0.5 and 10 N.
+Per placement: the rejection counts, the feasible candidates by posture family (candidate
+index ranges of docs/postures.md), and the MuJoCo lift-and-shake of the best grasp and of the
+best three rim grasps (``--trials`` trials each, friction 0.5, 10 N).
+"""
+
+import argparse
+import collections
+import json
+import pathlib
+import sys
+
+import numpy as np
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
+
+from quadgrasp_core.clouds.resting import resting_pose  # noqa: E402
+from quadgrasp_core.grasping.candidates.rims import is_rim_index  # noqa: E402
+from quadgrasp_core.grasping.params import PlanParams  # noqa: E402
+from quadgrasp_core.grasping.planner import plan_grasps  # noqa: E402
+from quadgrasp_core.gripper import load_gripper  # noqa: E402
+from quadgrasp_core.objects import GraspableObject  # noqa: E402
+from quadgrasp_core.presentation import shapes  # noqa: E402
+from quadgrasp_core.scene import lowest_support_plane, Scene  # noqa: E402
+
+REPO_ROOT = pathlib.Path(__file__).resolve().parents[1]
+SHARED_MESHES = REPO_ROOT.parent / 'shared' / 'meshes'
+FRICTION, GRIP_FORCE = 0.5, 10.0
+BUILTIN = ('bottle', 'elliptic_bottle', 'can', 'box', 'mug', 'duck')
+# Posture families by candidate index (docs/postures.md).
+FAMILIES = ((0, 'quadric/frame'), (24, 'patch'), (40, 'support'), (64, 'surface'),
+            (200, 'rim'))
+QUARTER_X = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+
+
+def family(index):
+    """Return the posture family of a candidate index."""
+    return [name for start, name in FAMILIES if index >= start][-1]
+
+
+def placements():
+    """Return (name, pose, vertices, faces) of every placement."""
+    out = []
+    for name in BUILTIN:
+        vertices, faces = shapes.builtin_object(name)
+        out.append((name, 'upright', vertices, faces))
+        if name != 'mug':
+            out.append((name, 'lying', vertices @ QUARTER_X.T, faces))
+    listing = SHARED_MESHES / 'meshes.json'
+    if listing.is_file():
+        import trimesh
+        for entry in json.loads(listing.read_text()):
+            mesh = trimesh.load(str(SHARED_MESHES / entry['file']), force='mesh')
+            vertices = np.asarray(mesh.vertices, dtype=np.float64)
+            faces = np.asarray(mesh.faces, dtype=np.int64)
+            out.append((entry['name'], 'as scanned', vertices, faces))
+            transform = resting_pose(vertices, faces)
+            out.append((entry['name'], 'resting', vertices @ transform[:3, :3].T
+                        + transform[:3, 3], faces))
+    return out
+
+
+def run(name, pose, vertices, faces, trials):
+    """Plan one placement and simulate its best and rim grasps; return a dict."""
+    from quadgrasp_core.simulation import simulate_grasps
+    hand = load_gripper('robotiq_2f85').with_overrides(friction_coefficient=FRICTION,
+                                                       grip_force=GRIP_FORCE)
+    graspable = GraspableObject.from_mesh(vertices, faces, name=name)
+    plan = plan_grasps(Scene.of(graspable, lowest_support_plane(vertices)), hand,
+                       PlanParams(max_grasps=20))
+    feasible = collections.Counter(family(i) for (_, i), v in plan.verdicts.items()
+                                   if v == 'feasible')
+    rejected = collections.Counter(v for (_, i), v in plan.verdicts.items()
+                                   if is_rim_index(i) and v != 'feasible')
+    chosen = plan.grasps[:1] + [g for g in plan.grasps[1:] if is_rim_index(g.candidate_index)]
+    chosen = chosen[:4]
+    sims = []
+    if chosen:
+        results = simulate_grasps(vertices, faces, hand, chosen, mass=plan.mass,
+                                  center_of_mass=plan.center_of_mass, trials=trials, seed=0,
+                                  friction=FRICTION, grip_force=GRIP_FORCE)
+        for grasp, result in zip(chosen, results):
+            sims.append({'family': family(grasp.candidate_index),
+                         'min_grip_force': float(grasp.min_grip_force),
+                         'success_rate': float(result.success_rate),
+                         'reasons': [t.reason for t in result.trials]})
+    return {'name': name, 'pose': pose, 'extent': (vertices.max(0) - vertices.min(0)).tolist(),
+            'mass': float(plan.mass), 'grasps': len(plan.grasps),
+            'counts': {k: v for k, v in plan.counts.items() if v},
+            'feasible': dict(feasible), 'rim_rejected': dict(rejected), 'sims': sims}
+
+
+def table(rows):
+    """Return the markdown lines of the results."""
+    lines = ['| object | pose | extent mm | g | grasps | feasible by family | rim rejected | '
+             'simulated (family: held trials, N needed) |', '|' + '---|' * 8]
+    for r in rows:
+        ext = ' x '.join(f'{1000 * e:.0f}' for e in r['extent'])
+        fam = ', '.join(f'{k} {v}' for k, v in sorted(r['feasible'].items())) or '-'
+        rim = ', '.join(f'{k[9:]} {v}' for k, v in sorted(r['rim_rejected'].items())) or '-'
+        sims = '; '.join(f"{s['family']}: {s['reasons'].count('success')}/{len(s['reasons'])}"
+                         f" ({s['min_grip_force']:.1f})" for s in r['sims']) or '-'
+        lines.append(f"| {r['name']} | {r['pose']} | {ext} | {1000 * r['mass']:.0f} | "
+                     f"{r['grasps']} | {fam} | {rim} | {sims} |")
+    return lines
+
+
+def main():
+    """Run every placement and write the markdown report."""
+    parser = argparse.ArgumentParser(description=__doc__.split('\n')[1])
+    parser.add_argument('--trials', type=int, default=3)
+    parser.add_argument('--out', default=str(REPO_ROOT / 'bench' / 'results' / 'resting.md'))
+    args = parser.parse_args()
+    rows = []
+    for name, pose, vertices, faces in placements():
+        rows.append(run(name, pose, vertices, faces, args.trials))
+        print(table(rows[-1:])[-1], flush=True)
+    held = [s for r in rows for s in r['sims'] if s['family'] == 'rim']
+    count = sum(s['success_rate'] >= 0.5 for s in held)
+    text = ['# Resting poses and rim grasps (bench/bench_resting.py)', '',
+            f'robotiq_2f85, friction {FRICTION}, {GRIP_FORCE:g} N; MuJoCo lift-and-shake, '
+            f'{args.trials} trials per simulated grasp (seed 0).', '',
+            f'Rim grasps simulated: {len(held)}, held (success rate >= 0.5): {count}.',
+            ''] + table(rows)
+    pathlib.Path(args.out).write_text('\n'.join(text) + '\n')
+
+
+if __name__ == '__main__':
+    main()
