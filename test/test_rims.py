@@ -12,6 +12,7 @@ from quadgrasp_core.gripper import load_gripper
 from quadgrasp_core.mechanics import holding, patch_tilt
 from quadgrasp_core.objects import GraspableObject
 from quadgrasp_core.presentation import shapes
+from quadgrasp_core.primitives import disk_rings, loft, Profile
 from quadgrasp_core.scene import lowest_support_plane, Scene
 
 # The procedural mug's defaults (shapes.mug): outer radius, wall, height.
@@ -70,6 +71,25 @@ def test_no_rim_postures_without_a_cavity_or_a_table():
     assert not any(rims.is_rim_index(i) for _, i in plan.verdicts)
     vertices, faces = shapes.mug()
     plan = _plan(vertices, faces, plane=False)
+    assert not any(rims.is_rim_index(i) for _, i in plan.verdicts)
+
+
+def _recessed_can(radius=0.03, height=0.1, lip=0.0015, recess=0.004, segments=64):
+    """Return a closed can whose lid lies ``recess`` below a lip ``lip`` thick (a real can)."""
+    profile = Profile(2.0 * math.pi * radius / segments)
+    profile.point(0.0, 0.0, 0.0)
+    disk_rings(profile, radius, radius, 0.0, outward=True)
+    profile.line(radius, radius, height)
+    profile.line(radius - lip, radius - lip, height)
+    profile.line(radius - lip, radius - lip, height - recess)
+    disk_rings(profile, radius - lip, radius - lip, height - recess, outward=False)
+    return loft(profile.array(), segments)
+
+
+def test_no_rim_postures_on_a_can_lip_over_a_solid_body():
+    # The lip is a thin wall with a cavity open upwards, but below it the can is solid.
+    vertices, faces = _recessed_can()
+    plan = _plan(vertices, faces)
     assert not any(rims.is_rim_index(i) for _, i in plan.verdicts)
 
 

@@ -176,9 +176,11 @@ def rim_postures(region, gripper, mesh, plane, frame=None):
     postures = []
     for j, i in enumerate(rows.tolist()):
         t_c, t_b = float(at_centre[1][j]), float(at_bottom[1][j])
-        if not (t_c <= limit and t_b <= limit and at_centre[2][j] >= room
-                and at_bottom[2][j] >= room
-                and abs(t_b - t_c) <= _WALL_CHANGE * max(t_c, t_b)):
+        gaps = np.array([at_centre[2][j], at_bottom[2][j]])
+        # One wall from the top to the pads' lower edge, with the cavity behind it.
+        walls = np.array([thickness[i], t_c, t_b])
+        if not (np.all(np.isfinite(gaps)) and np.all(gaps >= room) and np.all(walls <= limit)
+                and walls.max() - walls.min() <= _WALL_CHANGE * walls.max()):
             continue
         position = at_centre[0][j] + 0.5 * t_c * inward[i]
         # Approach against the support normal; the closing axis its horizontal inward part.
