@@ -19,8 +19,7 @@ import math
 import numpy as np
 from quadgrasp_core.errors import ParameterError
 from quadgrasp_core.mechanics.limit_surface import friction_polytope
-from quadgrasp_core.mechanics.statics import tangent_frames
-from scipy.optimize import linprog
+from quadgrasp_core.mechanics.statics import force_interval, tangent_frames
 
 __all__ = ['KERN_FRACTION_CIRCLE', 'KERN_FRACTION_RECTANGLE', 'kern_vertices',
            'min_grip_force_tilt']
@@ -74,16 +73,7 @@ def _interval(kerns, normals, t1, t2, e_n, mu, weight, com, direction, vertices)
     b_eq = np.zeros(8)
     b_eq[:3] = -weight * direction / scale
     bounds = [(0.0, None)] * (width + 1) + [(None, None)]
-    cost = np.zeros(width + 2)
-    cost[width] = 1.0
-    low = linprog(cost, A_eq=a_eq, b_eq=b_eq, bounds=bounds, method='highs')
-    if low.status == 2:
-        return math.inf, math.inf
-    if low.status != 0:
-        raise RuntimeError(f'linprog failed: {low.message}')
-    high = linprog(-cost, A_eq=a_eq, b_eq=b_eq, bounds=bounds, method='highs')
-    f_max = math.inf if high.status == 3 else -high.fun * scale
-    return low.fun * scale, f_max
+    return force_interval(a_eq, b_eq, bounds, width, scale)
 
 
 def min_grip_force_tilt(kerns, normals, tangents, e_n, mu, weight, center_of_mass,

@@ -18,8 +18,8 @@ from quadgrasp_core.errors import ParameterError
 from quadgrasp_core.mechanics.limit_surface import friction_polytope
 from scipy.optimize import linprog
 
-__all__ = ['AXIAL_LOAD_TOLERANCE', 'INTERVAL_RELATIVE', 'closed_form_intervals', 'lp_interval',
-           'tangent_frames']
+__all__ = ['AXIAL_LOAD_TOLERANCE', 'INTERVAL_RELATIVE', 'closed_form_intervals', 'force_interval',
+           'lp_interval', 'tangent_frames']
 
 #: With equal normal forces and opposed normals, a load whose component along the closing axis
 #: exceeds this fraction of the weight cannot be held (inf).
@@ -374,8 +374,20 @@ def lp_interval(points, normals, t1, t2, e_n, mu, weight, com, direction, n_edge
     b_eq = np.zeros(8)
     b_eq[:3] = -weight * direction / scale
     bounds = [(0.0, None)] * (2 * nv + 1) + ([(None, None)] if coupled else [])
-    cost = np.zeros(2 * nv + extra)
-    cost[2 * nv] = 1.0
+    return force_interval(a_eq, b_eq, bounds, 2 * nv, scale)
+
+
+def force_interval(a_eq, b_eq, bounds, column, scale):
+    """
+    Return (f_min, f_max) of a holding LP: the least and largest value of one variable.
+
+    ``a_eq`` (r, c), ``b_eq`` (r,), ``bounds`` (c pairs): the equality-constrained LP in
+    linprog's form; ``column``: the index of the force variable; ``scale``: newtons per unit
+    of it. ``(inf, inf)`` when the LP is infeasible (no force holds); ``f_max`` inf when the
+    force is unbounded above.
+    """
+    cost = np.zeros(a_eq.shape[1])
+    cost[column] = 1.0
     low = linprog(cost, A_eq=a_eq, b_eq=b_eq, bounds=bounds, method='highs')
     if low.status == 2:
         return math.inf, math.inf
