@@ -11,7 +11,9 @@ probable resting pose (``clouds.resting.resting_pose``) and as scanned, each on 
 (``scene.lowest_support_plane``, gravity against it), robotiq_2f85 at friction 0.5 and 10 N.
 Per placement: the rejection counts, the feasible candidates by posture family (candidate
 index ranges of docs/postures.md), and the MuJoCo lift-and-shake of the best grasp and of the
-best three rim grasps (``--trials`` trials each, friction 0.5, 10 N).
+best three rim grasps (``--trials`` trials each, friction 0.5, 10 N); the rim grasps also with
+the object split into finer convex pieces (``FINE_PIECES``: MuJoCo collides convex pieces, and
+the default decomposition fills part of a mug's cavity next to the wall).
 """
 
 import argparse
@@ -40,6 +42,8 @@ BUILTIN = ('bottle', 'elliptic_bottle', 'can', 'box', 'mug', 'duck')
 # Posture families by candidate index (docs/postures.md).
 FAMILIES = ((0, 'quadric/frame'), (24, 'patch'), (40, 'support'), (64, 'surface'),
             (200, 'rim'))
+# CoACD settings of the second simulation of rim grasps (the default: 0.08, 16 pieces).
+FINE_PIECES = {'threshold': 0.03, 'max_convex_hull': 32}
 QUARTER_X = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
 
 
@@ -72,7 +76,8 @@ def placements():
 
 def run(name, pose, vertices, faces, trials):
     """Plan one placement and simulate its best and rim grasps; return a dict."""
-    from quadgrasp_core.simulation import simulate_grasps
+    from quadgrasp_core.simulation import CoacdParams, simulate_grasps
+    from quadgrasp_core.simulation.simulator import GraspSimulator, unpack_grasp
     hand = load_gripper('robotiq_2f85').with_overrides(friction_coefficient=FRICTION,
                                                        grip_force=GRIP_FORCE)
     graspable = GraspableObject.from_mesh(vertices, faces, name=name)
@@ -91,6 +96,20 @@ def run(name, pose, vertices, faces, trials):
                                   friction=FRICTION, grip_force=GRIP_FORCE)
         for grasp, result in zip(chosen, results):
             sims.append({'family': family(grasp.candidate_index),
+                         'min_grip_force': float(grasp.min_grip_force),
+                         'success_rate': float(result.success_rate),
+                         'reasons': [t.reason for t in result.trials]})
+    rim = [g for g in chosen if is_rim_index(g.candidate_index)]
+    if rim:
+        simulator = GraspSimulator(vertices, faces, hand, plan.mass,
+                                   center_of_mass=plan.center_of_mass,
+                                   coacd_params=CoacdParams(**FINE_PIECES), visual=False)
+        for index, grasp in enumerate(rim):
+            position, rotation, width, _ = unpack_grasp(grasp)
+            seed = int(np.random.SeedSequence([0, index]).generate_state(1)[0])
+            result = simulator.simulate(position, rotation, width, trials, seed, FRICTION,
+                                        GRIP_FORCE)
+            sims.append({'family': 'rim, fine pieces',
                          'min_grip_force': float(grasp.min_grip_force),
                          'success_rate': float(result.success_rate),
                          'reasons': [t.reason for t in result.trials]})
@@ -125,13 +144,18 @@ def main():
     for name, pose, vertices, faces in placements():
         rows.append(run(name, pose, vertices, faces, args.trials))
         print(table(rows[-1:])[-1], flush=True)
-    held = [s for r in rows for s in r['sims'] if s['family'] == 'rim']
-    count = sum(s['success_rate'] >= 0.5 for s in held)
+    lines = []
+    for name in ('rim', 'rim, fine pieces'):
+        held = [s for r in rows for s in r['sims'] if s['family'] == name]
+        trials = [t for s in held for t in s['reasons']]
+        lines.append(f'- {name}: {len(held)} grasps simulated, '
+                     f"{sum(s['success_rate'] >= 0.5 for s in held)} held (success rate >= 0.5); "
+                     f"{trials.count('success')} of {len(trials)} trials; failures: "
+                     f"{dict(collections.Counter(t for t in trials if t != 'success'))}.")
     text = ['# Resting poses and rim grasps (bench/bench_resting.py)', '',
             f'robotiq_2f85, friction {FRICTION}, {GRIP_FORCE:g} N; MuJoCo lift-and-shake, '
             f'{args.trials} trials per simulated grasp (seed 0).', '',
-            f'Rim grasps simulated: {len(held)}, held (success rate >= 0.5): {count}.',
-            ''] + table(rows)
+            'Rim grasps:'] + lines + [''] + table(rows)
     pathlib.Path(args.out).write_text('\n'.join(text) + '\n')
 
 

@@ -5,7 +5,8 @@ Rim postures: a cup, mug or bowl standing on a table grasped across its wall nea
 near-cylinder frame) whose axis is within ``RIM_AXIS_COSINE`` of the support normal: the
 outside of a vessel's wall. Around the axis, at ``RIM_AZIMUTHS`` turns from the direction of
 the mesh vertex farthest from the axis (a handle; the rule follows the object, not the mesh
-axes), rays find a rim: a wall at most ``rim_wall_limit`` thick, a cavity behind it wide enough
+axes), rays find a rim (when no vertex lies near the axis within a pad length of the wall's
+top: a lid or a neck): a wall at most ``rim_wall_limit`` thick, a cavity behind it wide enough
 for a finger and open upwards, and the wall's top. The posture approaches against the support
 normal, closes across the wall (one pad outside, one inside) with the pads' top edges
 ``RIM_TOP_MARGIN`` plus half the wall below the top (the rounded lip), so the whole pad lies
@@ -37,6 +38,8 @@ RIM_TOP_MARGIN = 0.001
 # Metres the rays start beyond the region's radius, and inside a face they leave from.
 _OUTSIDE = 0.02
 _INSIDE = 1e-5
+# Vertices within this fraction of the wall's radius from the axis, near the top: no mouth.
+_MOUTH = 0.5
 # Metres below the region's top where the wall is first probed.
 _PROBE_BELOW = 0.002
 # A wall whose thickness at the pads' lower edge differs from that at the top by more than
@@ -145,6 +148,14 @@ def rim_postures(region, gripper, mesh, plane, frame=None):
         return []
     top = float(heights.max())
     reach = float(radii.max()) + _OUTSIDE
+    # A vessel's mouth is empty: mesh vertices near the axis within a pad length of the top
+    # (a lid, a neck) rule the region out before any ray is cast.
+    offsets = np.asarray(mesh.vertices, dtype=np.float64) - centre
+    along = offsets @ axis
+    near = (along >= top - gripper.pad_length) & (np.linalg.norm(
+        offsets - np.outer(along, axis), axis=1) <= _MOUTH * float(radii.max()))
+    if np.any(near):
+        return []
     scene = RayScene.of_clean_mesh(mesh)
     directions = _azimuths(mesh, centre, axis)
     inward = -directions
