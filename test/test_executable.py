@@ -33,9 +33,8 @@ GRIPPER = load_gripper(DEFAULT_GRIPPER)
 TOO_WIDE = {
     'ycb_master_chef_can': '103 mm across',
     'sphere': '80 mm across',
-    'mug_pybullet': 'cup 82 mm across (graspable by its handle only, which may need more force '
-                    'than 20 N)',
 }
+# (mug_pybullet, 82 mm across, is grasped by its rim: candidates/rims.py.)
 
 # Objects that fit the stroke but that no grasp holds at the default grip force (20 N per
 # finger) at the planner's mass (volume x 500 kg/m^3): the planner says so
