@@ -4,6 +4,7 @@ Objects in their resting poses and vessels by their rims: which stage rejects th
 Usage from the repository root (writes ``bench/results/resting.md``)::
 
     python bench/bench_resting.py [--trials 3] [--out FILE]
+    python bench/bench_resting.py --forces 1,1.8,3,5,8   # writes bench/results/rim_forces.md
 
 Placements: the built-in objects upright (as built) and lying (turned a quarter about x, the
 bottles and the can on their sides), and every shared mesh (``../shared/meshes``) in its most
@@ -13,7 +14,9 @@ Per placement: the rejection counts, the feasible candidates by posture family (
 index ranges of docs/postures.md), and the MuJoCo lift-and-shake of the best grasp and of the
 best three rim grasps (``--trials`` trials each, friction 0.5, 10 N); the rim grasps also with
 the object split into finer convex pieces (``FINE_PIECES``: MuJoCo collides convex pieces, and
-the default decomposition fills part of a mug's cavity next to the wall).
+the default decomposition fills part of a mug's cavity next to the wall). ``--forces``: the
+rim grasps of the two mugs simulated at those grip forces (finer pieces, 2 trials), beside the
+forces the pad-tilt and the point-contact models ask.
 """
 
 import argparse
@@ -30,6 +33,7 @@ from quadgrasp_core.clouds.resting import resting_pose  # noqa: E402
 from quadgrasp_core.grasping.candidates.rims import is_rim_index  # noqa: E402
 from quadgrasp_core.grasping.params import PlanParams  # noqa: E402
 from quadgrasp_core.grasping.planner import plan_grasps  # noqa: E402
+from quadgrasp_core.grasping.selection import weight  # noqa: E402
 from quadgrasp_core.gripper import load_gripper  # noqa: E402
 from quadgrasp_core.objects import GraspableObject  # noqa: E402
 from quadgrasp_core.presentation import shapes  # noqa: E402
@@ -119,6 +123,36 @@ def run(name, pose, vertices, faces, trials):
             'feasible': dict(feasible), 'rim_rejected': dict(rejected), 'sims': sims}
 
 
+def rim_forces(name, vertices, faces, forces, trials=2):
+    """Return markdown rows: each rim grasp's model forces and its trials at ``forces``."""
+    from quadgrasp_core.simulation import CoacdParams
+    from quadgrasp_core.simulation.simulator import GraspSimulator, unpack_grasp
+    hand = load_gripper('robotiq_2f85').with_overrides(friction_coefficient=FRICTION,
+                                                       grip_force=GRIP_FORCE)
+    graspable = GraspableObject.from_mesh(vertices, faces, name=name)
+    scene = Scene.of(graspable, lowest_support_plane(vertices))
+    params = PlanParams(max_grasps=20)
+    plan = plan_grasps(scene, hand, params)
+    rims = [g for g in plan.grasps if is_rim_index(g.candidate_index)][:4]
+    context = weight.weight_context(graspable, params, scene.support)
+    points = weight.contact_grip_forces(*weight.contact_arrays(rims, params.e_n_model),
+                                        context, hand, params)
+    simulator = GraspSimulator(vertices, faces, hand, plan.mass,
+                               center_of_mass=plan.center_of_mass,
+                               coacd_params=CoacdParams(**FINE_PIECES), visual=False)
+    rows = []
+    for index, (grasp, point) in enumerate(zip(rims, points)):
+        position, rotation, width, _ = unpack_grasp(grasp)
+        seed = int(np.random.SeedSequence([0, index]).generate_state(1)[0])
+        cells = []
+        for force in forces:
+            result = simulator.simulate(position, rotation, width, trials, seed, FRICTION, force)
+            cells.append(', '.join(t.reason for t in result.trials))
+        rows.append(f'| {name} | {grasp.candidate_index} | {grasp.min_grip_force:.2f} | '
+                    f'{point:.2f} | ' + ' | '.join(cells) + ' |')
+    return rows
+
+
 def table(rows):
     """Return the markdown lines of the results."""
     lines = ['| object | pose | extent mm | g | grasps | feasible by family | rim rejected | '
@@ -139,7 +173,25 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[1])
     parser.add_argument('--trials', type=int, default=3)
     parser.add_argument('--out', default=str(REPO_ROOT / 'bench' / 'results' / 'resting.md'))
+    parser.add_argument('--forces', default='',
+                        help='comma-separated grip forces, N: only the rim-force sweep')
     args = parser.parse_args()
+    if args.forces:
+        forces = [float(f) for f in args.forces.split(',')]
+        lines = ['# Rim grasps at lower grip forces (bench/bench_resting.py --forces)', '',
+                 f'robotiq_2f85, friction {FRICTION}; MuJoCo lift-and-shake, 2 trials per '
+                 f'grasp and force (seed 0), convex pieces {FINE_PIECES}. Model forces: the '
+                 'pad-tilt model (the planner) and the point-contact model, N.', '',
+                 '| object | candidate | pad tilt N | point contacts N | '
+                 + ' | '.join(f'{f:g} N' for f in forces) + ' |',
+                 '|' + '---|' * (4 + len(forces))]
+        for name, pose, vertices, faces in placements():
+            if name in ('mug', 'mug_pybullet') and pose != 'resting':
+                lines.extend(rim_forces(name, vertices, faces, forces))
+                print(lines[-1], flush=True)
+        out = REPO_ROOT / 'bench' / 'results' / 'rim_forces.md'
+        out.write_text('\n'.join(lines) + '\n')
+        return
     rows = []
     for name, pose, vertices, faces in placements():
         rows.append(run(name, pose, vertices, faces, args.trials))

@@ -118,7 +118,8 @@ def min_grip_forces(grasps, context, gripper, params, friction=None, deadline=No
 
     ``inf`` where no force up to the gripper's ``max_grip_force`` holds every direction of the
     cone. ``friction``: (k,) coefficients (default the gripper's). ``deadline``: as for
-    ``contact_grip_forces``.
+    ``contact_grip_forces``. Rim grasps (``pad_tilt.tilted``) at the gripper's friction take the
+    smaller of that force and their pads' tilt force (``pad_tilt.tilt_grip_forces``).
     """
     if not grasps:
         return np.zeros(0)
