@@ -19,6 +19,7 @@ import dataclasses
 
 import numpy as np
 from quadgrasp_core.errors import in_batches, ParameterError
+from quadgrasp_core.grasping import pad_tilt
 from quadgrasp_core.mechanics import holding
 from quadgrasp_core.mechanics.contact.patches import e_n_field
 
@@ -117,13 +118,20 @@ def min_grip_forces(grasps, context, gripper, params, friction=None, deadline=No
 
     ``inf`` where no force up to the gripper's ``max_grip_force`` holds every direction of the
     cone. ``friction``: (k,) coefficients (default the gripper's). ``deadline``: as for
-    ``contact_grip_forces``.
+    ``contact_grip_forces``. Rim grasps (``pad_tilt.tilted``) at the gripper's friction take the
+    smaller of that force and their pads' tilt force (``pad_tilt.tilt_grip_forces``).
     """
     if not grasps:
         return np.zeros(0)
     points, normals, e_n, tangents = contact_arrays(grasps, params.e_n_model)
-    return contact_grip_forces(points, normals, e_n, tangents, context, gripper, params,
-                               friction=friction, deadline=deadline)
+    forces = contact_grip_forces(points, normals, e_n, tangents, context, gripper, params,
+                                 friction=friction, deadline=deadline)
+    # Rim grasps: their pads also resist tilting (grasping.pad_tilt, at the gripper's friction).
+    rims = pad_tilt.tilted(grasps) if friction is None else np.zeros(0, dtype=np.int64)
+    if len(rims):
+        forces[rims] = np.minimum(forces[rims], pad_tilt.tilt_grip_forces(
+            [grasps[i] for i in rims], context, gripper, params))
+    return forces
 
 
 def contact_grip_forces(points, normals, e_n, tangents, context, gripper, params,
