@@ -2,7 +2,9 @@
 #
 # quadgrasp_interfaces (this repository) and the MoveIt set of scripts/moveit_interfaces.lock
 # are built with CMake for Python only (scripts/cmake/ros_interfaces.cmake: no C++ generators,
-# the same type hashes), each package as soon as the packages it depends on are built, into a
+# the same type hashes). Of the MoveIt set only the types of scripts/moveit_interfaces.types and
+# the types they refer to are built (scripts/interface_subset.py; QUADGRASP_MOVEIT_FULL=1 builds
+# the whole packages). Each package is built as soon as the packages it depends on are, into a
 # staging prefix in $cache/interfaces/<key>/ that is then copied into the environment. <key> is
 # a hash of everything the build reads (sources, ROS wheel pins, Python, compiler, the build
 # functions here and the CMake files), so an unchanged tree is built once per machine. Uses: repo venv py version stamps
@@ -10,6 +12,8 @@
 
 interfaces_include="${repo}/scripts/cmake/ros_interfaces.cmake"
 moveit_lock="${repo}/scripts/moveit_interfaces.lock"
+moveit_types="${repo}/scripts/moveit_interfaces.types"
+subset_script="${repo}/scripts/interface_subset.py"
 
 build_inputs_hash() {
   # What every interface build reads besides its sources.
@@ -157,6 +161,7 @@ moveit_sources() {
 
 interfaces_step() {
   local step_time="${EPOCHREALTIME}" inputs entries=() moveit_key='' status_line source name
+  local full="${QUADGRASP_MOVEIT_FULL:-0}" subset_dir='' built
   site="${venv}/lib/python${version}/site-packages"
   mapfile -t moveit_packages < <(awk '!/^#/ && NF { print $1 }' "${moveit_lock}")
   command -v cmake > /dev/null || die 'cmake not found (apt-get install cmake g++)'
@@ -185,18 +190,39 @@ interfaces_step() {
     local hashes
     mapfile -t hashes < <("${py}" -I -S "${repo}/scripts/fetch_interfaces.py" --hash \
       "${moveit_packages[@]/#/${source}/}")
+    # The subset's inputs: the types file and the script that writes it (not when full).
+    local subset_inputs=(full)
+    [[ "${full}" == 1 ]] || subset_inputs=("${moveit_types}" "${subset_script}")
     moveit_key="moveit-$(hash_of "${moveit_packages[*]}" "${hashes[*]}" "${inputs}" \
-      | cut -c1-16)"
+      "${subset_inputs[@]}" | cut -c1-16)"
     status_line="built from ${source}"
     if [[ "${source}" == "${cache}/sources" ]]; then
       status_line="built from the pinned upstream releases (verified; fetched from \
 ${QUADGRASP_INTERFACES_URL:-https://github.com} into ${source})"
     fi
+    if [[ "${full}" == 1 ]]; then
+      status_line="${status_line}, whole packages"
+    else
+      status_line="${status_line}, the types quadgrasp uses (scripts/moveit_interfaces.types; \
+QUADGRASP_MOVEIT_FULL=1 for the whole packages)"
+    fi
     if ! stamp_ok moveit_interfaces "${moveit_key}" \
         || [[ ! -f "${site}/moveit_msgs/__init__.py" || ! -f "${site}/grasping_msgs/__init__.py" ]]
     then
       moveit_needed=1
-      for name in "${moveit_packages[@]}"; do
+      built=("${moveit_packages[@]}")
+      if [[ "${full}" != 1 ]]; then
+        # Packages of the used types only, written beside the tree they are built into.
+        subset_dir="${cache}/interfaces/${moveit_key}.subset-$$"
+        rm -rf "${subset_dir}"
+        local listing
+        listing="$("${py}" -I -S "${subset_script}" "${source}" "${subset_dir}" \
+          "${moveit_packages[@]}" 2> "${stamps}/subset.log")" \
+          || die "selecting the MoveIt types failed: $(tail -n 1 "${stamps}/subset.log")"
+        mapfile -t built <<< "${listing}"
+        source="${subset_dir}"
+      fi
+      for name in "${built[@]}"; do
         entries+=("${name}=${source}/${name}")
       done
     fi
@@ -226,6 +252,7 @@ mirror, or source a ROS 2 Jazzy that has them (docs/setup.md); the node serves p
   fi
   if (( moveit_needed )); then
     build_tree "${moveit_key}" "${entries[@]}"
+    [[ -z "${subset_dir}" ]] || rm -rf "${subset_dir}"
   fi
   if [[ -n "${own_pid}" ]]; then
     wait "${own_pid}" || die 'building quadgrasp_interfaces failed'
@@ -235,6 +262,12 @@ mirror, or source a ROS 2 Jazzy that has them (docs/setup.md); the node serves p
     stamp_write interfaces "${own_key}"
   fi
   if (( moveit_needed )); then
+    # An earlier installation of these packages (whole or a subset) goes first.
+    for name in "${moveit_packages[@]}"; do
+      rm -rf "${site}/${name}" "${site}/${name}"-*.egg-info "${venv}/share/${name}" \
+        "${venv}/include/${name}" "${venv}/lib/lib${name}__"*.so \
+        "${venv}/share/ament_index/resource_index/"*/"${name}"
+    done
     install_tree "${moveit_key}"
     (cd / && run_logged "${stamps}/check.log" "${py}" -c \
       'from moveit_msgs.msg import Grasp; from moveit_msgs.srv import GraspPlanning

@@ -14,7 +14,7 @@ cmake_language(DEFER DIRECTORY ${CMAKE_SOURCE_DIR} CALL quadgrasp_drop_missing_i
 
 function(_quadgrasp_precompile_fastrtps_headers)
   set(_target ${PROJECT_NAME}__rosidl_typesupport_fastrtps_c)
-  if(TARGET ${_target})
+  if(TARGET ${_target} AND NOT QUADGRASP_NO_PCH)
     target_precompile_headers(${_target} PRIVATE
       <cassert> <cstddef> <limits> <string> <fastcdr/Cdr.h>
       <rosidl_typesupport_fastrtps_c/identifier.h>
@@ -31,6 +31,9 @@ if(QUADGRASP_PYTHON_ONLY)
     endif()
     set(_kept "")
     foreach(_extension IN LISTS value)
+      if(QUADGRASP_NO_INTROSPECTION_C AND _extension MATCHES "^rosidl_typesupport_introspection_c:")
+        continue()
+      endif()
       if(NOT _extension MATCHES "^rosidl_(generator|typesupport|typesupport_fastrtps|typesupport_introspection)_cpp:")
         list(APPEND _kept "${_extension}")
       endif()
