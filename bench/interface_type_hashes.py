@@ -5,17 +5,23 @@ For each message type of the given packages (the parts of their services and act
 requests, responses, events, goals, results, feedback) a publisher is created and
 ``get_publishers_info_by_topic`` reports the RIHS01 hash that the compiled type support hands to
 the middleware. Two environments built differently (for example the set-up's Python-only build
-and a full rosidl build) carry the same message types when the two outputs are equal:
+and a full rosidl build) carry the same message types when the two outputs are equal; with
+``--compare`` every type of this environment is looked up in another's output (the subset of the
+set-up against the whole packages: each type it has must have the same hash there):
 
-    python bench/interface_type_hashes.py moveit_msgs grasping_msgs > a.json
+    python bench/interface_type_hashes.py moveit_msgs grasping_msgs > full.json
+    python bench/interface_type_hashes.py --compare full.json moveit_msgs grasping_msgs
 """
 
+import argparse
 import importlib
 import json
 import sys
 
 import rclpy
 from rclpy.context import Context
+
+PACKAGES = ['octomap_msgs', 'object_recognition_msgs', 'moveit_msgs', 'grasping_msgs']
 
 
 def message_classes(package):
@@ -32,8 +38,8 @@ def message_classes(package):
                 yield f'{package}/{kind}/{name}', value
 
 
-def main(packages):
-    """Print {type name: hash} of the packages' message types."""
+def type_hashes(packages):
+    """Return {type name: RIHS01 hash} of the packages' message types."""
     context = Context()
     rclpy.init(context=context)
     node = rclpy.create_node('type_hashes', context=context)
@@ -48,9 +54,39 @@ def main(packages):
     finally:
         node.destroy_node()
         rclpy.shutdown(context=context)
-    json.dump(hashes, sys.stdout, indent=1, sort_keys=True)
-    print()
-    print(f'{len(hashes)} types', file=sys.stderr)
+    return hashes
+
+
+def compare(hashes, reference):
+    """Return lines on the types of ``hashes`` missing from or different in ``reference``."""
+    lines = []
+    for name, value in sorted(hashes.items()):
+        if name not in reference:
+            lines.append(f'{name}: not in the reference')
+        elif reference[name] != value:
+            lines.append(f'{name}: {value} here, {reference[name]} in the reference')
+    return lines
+
+
+def main(argv=None):
+    """Print the hashes as JSON, or compare them with a reference output."""
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0].strip())
+    parser.add_argument('--compare', type=argparse.FileType('r'), metavar='REFERENCE.json',
+                        help='output of this script in another environment')
+    parser.add_argument('packages', nargs='*', default=PACKAGES)
+    args = parser.parse_args(argv)
+    hashes = type_hashes(args.packages)
+    if args.compare is None:
+        json.dump(hashes, sys.stdout, indent=1, sort_keys=True)
+        print()
+        print(f'{len(hashes)} types', file=sys.stderr)
+        return 0
+    reference = json.load(args.compare)
+    differences = compare(hashes, reference)
+    print('\n'.join(differences) if differences else
+          f'all {len(hashes)} types here have the reference\'s hash '
+          f'({len(reference)} types in the reference)')
+    return 1 if differences else 0
 
 
 def message_classes_of(packages):
@@ -60,5 +96,4 @@ def message_classes_of(packages):
 
 
 if __name__ == '__main__':
-    main(sys.argv[1:] or ['octomap_msgs', 'object_recognition_msgs', 'moveit_msgs',
-                          'grasping_msgs'])
+    sys.exit(main())

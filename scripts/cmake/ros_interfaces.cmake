@@ -14,7 +14,15 @@ cmake_language(DEFER DIRECTORY ${CMAKE_SOURCE_DIR} CALL quadgrasp_drop_missing_i
 
 function(_quadgrasp_precompile_fastrtps_headers)
   set(_target ${PROJECT_NAME}__rosidl_typesupport_fastrtps_c)
-  if(TARGET ${_target} AND NOT QUADGRASP_NO_PCH)
+  if(NOT TARGET ${_target} OR QUADGRASP_NO_PCH)
+    return()
+  endif()
+  # Precompiling the headers costs about two files' compile time: worth it from three files on
+  # (measured: one file 5.1 CPU s without, 7.7 s with; five files 17.2 s without, 13.7 s with).
+  get_target_property(_sources ${_target} SOURCES)
+  list(FILTER _sources INCLUDE REGEX "\\.cpp$")
+  list(LENGTH _sources _count)
+  if(_count GREATER_EQUAL 3)
     target_precompile_headers(${_target} PRIVATE
       <cassert> <cstddef> <limits> <string> <fastcdr/Cdr.h>
       <rosidl_typesupport_fastrtps_c/identifier.h>
