@@ -142,6 +142,28 @@ environment does not import them (a ROS install of another Python?): building th
   return 1
 }
 
+sources_signature() {
+  # A hash of the paths, sizes and modification times of the files under the given folders,
+  # and of the lock (a new pin is fetched and verified again).
+  { find "$@" -type f -printf '%p %s %T@\n' | LC_ALL=C sort; cat "${moveit_lock}"; } \
+    | sha256sum | cut -d' ' -f1
+}
+
+content_hashes() {
+  # Print the content hash of each package folder (fetch_interfaces.py --hash: it reads every
+  # file, 0.7 s for the four), the last answer again while no file changed path, size or time.
+  local signature answer
+  signature="$(sources_signature "$@")"
+  if [[ "${force}" != 1 && -f "${stamps}/sources.hashes" \
+        && "$(head -n 1 "${stamps}/sources.hashes")" == "${signature}" ]]; then
+    tail -n +2 "${stamps}/sources.hashes"
+    return 0
+  fi
+  answer="$("${py}" -I -S "${repo}/scripts/fetch_interfaces.py" --hash "$@")" || return 1
+  printf '%s\n%s\n' "${signature}" "${answer}" > "${stamps}/sources.hashes"
+  printf '%s\n' "${answer}"
+}
+
 moveit_sources() {
   # Print the folder with the four upstream packages: the given or shared one, else the pinned
   # archives downloaded into the cache; status 1 with the reason on stderr when neither works.
@@ -154,6 +176,14 @@ moveit_sources() {
     return 0
   fi
   [[ -z "${QUADGRASP_ROS_INTERFACES:-}" ]] || die "QUADGRASP_ROS_INTERFACES: no ${folder}"
+  # Downloaded and verified by an earlier run, and unchanged since (content_hashes' record).
+  if [[ "${force}" != 1 && -f "${stamps}/sources.hashes" && -d "${cache}/sources" ]] \
+      && [[ "$(head -n 1 "${stamps}/sources.hashes")" \
+            == "$(sources_signature "${moveit_packages[@]/#/${cache}/sources/}" 2> /dev/null)" ]]
+  then
+    printf '%s\n' "${cache}/sources"
+    return 0
+  fi
   "${py}" -I -S "${repo}/scripts/fetch_interfaces.py" "${cache}/sources" > "${stamps}/fetch.log" 2>&1 \
     || { sed -n 's/^fetch_interfaces: error: //p' "${stamps}/fetch.log" | tail -n 1 >&2; return 1; }
   printf '%s\n' "${cache}/sources"
@@ -187,9 +217,10 @@ interfaces_step() {
   elif prefix="$(ros_install_with_moveit)"; then
     status_line="from the ROS 2 install at ${prefix}"
   elif source="$(moveit_sources 2> "${stamps}/fetch.err")"; then
-    local hashes
-    mapfile -t hashes < <("${py}" -I -S "${repo}/scripts/fetch_interfaces.py" --hash \
-      "${moveit_packages[@]/#/${source}/}")
+    local hashes listing
+    listing="$(content_hashes "${moveit_packages[@]/#/${source}/}")" \
+      || die "hashing the MoveIt interface sources in ${source} failed"
+    mapfile -t hashes <<< "${listing}"
     # The subset's inputs: the types file and the script that writes it (not when full).
     local subset_inputs=(full)
     [[ "${full}" == 1 ]] || subset_inputs=("${moveit_types}" "${subset_script}")
