@@ -32,6 +32,10 @@ build_one() {
   mkdir -p "${build}"
   # Only the environment's and the staging prefix's packages; a sourced ROS install (another
   # Python) is kept out of the build. The generators share their IDL parse trees (idl_cache/).
+  # The wheels' ros_wheels_bootstrapper.pth starts every Python of the environment twice (it sets
+  # LD_LIBRARY_PATH and execs itself again) unless its guard is set: set here once for the
+  # 50-odd Python starts of a package build (0.047 instead of 0.088 CPU s each).
+  _ROS_WHEELS_BOOTSTRAP_COMPLETE=1 LD_LIBRARY_PATH="${build_library_path}" \
   PYTHONPATH="${repo}/scripts/idl_cache" QUADGRASP_IDL_CACHE="${prefix%/prefix}/idl-cache" \
     AMENT_PREFIX_PATH="${prefix}:${venv}" CMAKE_PREFIX_PATH="${prefix}:${venv}" \
     bash -c '
@@ -275,6 +279,9 @@ mirror, or source a ROS 2 Jazzy that has them (docs/setup.md); the node serves p
     printf '%s\n' "${status_line}" > "${stamps}/moveit_interfaces.status"
     return 0
   fi
+  # The library path the environment's Python sets for itself (see build_one).
+  build_library_path="$(cd / && "${py}" -c \
+    'import os; print(os.environ.get("LD_LIBRARY_PATH", ""))')"
   # Both trees at once: quadgrasp_interfaces builds beside the first MoveIt packages.
   local own_pid=''
   if (( own_needed )); then

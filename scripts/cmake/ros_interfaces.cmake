@@ -8,7 +8,9 @@
 #    C++ generator and the three C++ type supports are left out of rosidl_generate_interfaces.
 #    The type hashes come from the type descriptions and are the same either way. The Fast DDS
 #    C type support, C++ code that spends most of its compile time in the same headers, is
-#    compiled with those headers precompiled.
+#    compiled with those headers precompiled when it has three files or more.
+# Switches for measurements only (docs/setup.md): -DQUADGRASP_NO_PCH=ON (no precompiled
+# headers), -DQUADGRASP_NO_INTROSPECTION_C=ON (no introspection C type support either).
 include(${CMAKE_CURRENT_LIST_DIR}/../../quadgrasp_interfaces/cmake/drop_missing_include_dirs.cmake)
 cmake_language(DEFER DIRECTORY ${CMAKE_SOURCE_DIR} CALL quadgrasp_drop_missing_include_dirs)
 
@@ -39,7 +41,8 @@ if(QUADGRASP_PYTHON_ONLY)
     endif()
     set(_kept "")
     foreach(_extension IN LISTS value)
-      if(QUADGRASP_NO_INTROSPECTION_C AND _extension MATCHES "^rosidl_typesupport_introspection_c:")
+      if(QUADGRASP_NO_INTROSPECTION_C
+         AND _extension MATCHES "^rosidl_typesupport_introspection_c:")
         continue()
       endif()
       if(NOT _extension MATCHES "^rosidl_(generator|typesupport|typesupport_fastrtps|typesupport_introspection)_cpp:")
