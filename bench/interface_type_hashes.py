@@ -84,7 +84,7 @@ def main(argv=None):
     reference = json.load(args.compare)
     differences = compare(hashes, reference)
     print('\n'.join(differences) if differences else
-          f'all {len(hashes)} types here have the reference\'s hash '
+          f'all {len(hashes)} types here have the hash of the reference '
           f'({len(reference)} types in the reference)')
     return 1 if differences else 0
 
