@@ -18,7 +18,9 @@
 #    moveit_msgs and grasping_msgs of the MoveIt servers. Those come from a ROS 2 install that
 #    has them (nothing built), else from ../shared/ros-interfaces (or $QUADGRASP_ROS_INTERFACES),
 #    else from the pinned upstream archives (scripts/moveit_interfaces.lock), downloaded and
-#    verified by scripts/fetch_interfaces.py. Built trees are cached per content in
+#    verified by scripts/fetch_interfaces.py; of those only the types quadgrasp uses
+#    (scripts/moveit_interfaces.types) and the types they refer to are built (octomap_msgs not
+#    at all). Built trees are cached per content in
 #    $QUADGRASP_CACHE, so a new environment of the same sources copies them in a second.
 #
 # Each step leaves a stamp (a hash of its inputs) in <venv>/.quadgrasp/ and is skipped when the
@@ -29,6 +31,7 @@
 #   QUADGRASP_ROS_INTERFACES  upstream interface sources (default <repo>/../shared/ros-interfaces)
 #   QUADGRASP_INTERFACES_URL  base URL of the pinned archives (default https://github.com)
 #   QUADGRASP_MOVEIT=0        leave the MoveIt interfaces out
+#   QUADGRASP_MOVEIT_FULL=1   build the whole upstream packages, not only the types used
 #   QUADGRASP_CACHE   cache of built interface trees and downloads (default ~/.cache/quadgrasp)
 #   QUADGRASP_FORCE=1 redo every step (and rebuild the cached trees)
 set -euo pipefail
