@@ -2,7 +2,9 @@
 #
 # quadgrasp_interfaces (this repository) and the MoveIt set of scripts/moveit_interfaces.lock
 # are built with CMake for Python only (scripts/cmake/ros_interfaces.cmake: no C++ generators,
-# the same type hashes), each package as soon as the packages it depends on are built, into a
+# the same type hashes). Of the MoveIt set only the types of scripts/moveit_interfaces.types and
+# the types they refer to are built (scripts/interface_subset.py; QUADGRASP_MOVEIT_FULL=1 builds
+# the whole packages). Each package is built as soon as the packages it depends on are, into a
 # staging prefix in $cache/interfaces/<key>/ that is then copied into the environment. <key> is
 # a hash of everything the build reads (sources, ROS wheel pins, Python, compiler, the build
 # functions here and the CMake files), so an unchanged tree is built once per machine. Uses: repo venv py version stamps
@@ -10,6 +12,8 @@
 
 interfaces_include="${repo}/scripts/cmake/ros_interfaces.cmake"
 moveit_lock="${repo}/scripts/moveit_interfaces.lock"
+moveit_types="${repo}/scripts/moveit_interfaces.types"
+subset_script="${repo}/scripts/interface_subset.py"
 
 build_inputs_hash() {
   # What every interface build reads besides its sources.
@@ -28,6 +32,10 @@ build_one() {
   mkdir -p "${build}"
   # Only the environment's and the staging prefix's packages; a sourced ROS install (another
   # Python) is kept out of the build. The generators share their IDL parse trees (idl_cache/).
+  # The wheels' ros_wheels_bootstrapper.pth starts every Python of the environment twice (it sets
+  # LD_LIBRARY_PATH and execs itself again) unless its guard is set: set here once for the
+  # 50-odd Python starts of a package build (0.047 instead of 0.088 CPU s each).
+  _ROS_WHEELS_BOOTSTRAP_COMPLETE=1 LD_LIBRARY_PATH="${build_library_path}" \
   PYTHONPATH="${repo}/scripts/idl_cache" QUADGRASP_IDL_CACHE="${prefix%/prefix}/idl-cache" \
     AMENT_PREFIX_PATH="${prefix}:${venv}" CMAKE_PREFIX_PATH="${prefix}:${venv}" \
     bash -c '
@@ -138,6 +146,28 @@ environment does not import them (a ROS install of another Python?): building th
   return 1
 }
 
+sources_signature() {
+  # A hash of the paths, sizes and modification times of the files under the given folders,
+  # and of the lock (a new pin is fetched and verified again).
+  { find "$@" -type f -printf '%p %s %T@\n' | LC_ALL=C sort; cat "${moveit_lock}"; } \
+    | sha256sum | cut -d' ' -f1
+}
+
+content_hashes() {
+  # Print the content hash of each package folder (fetch_interfaces.py --hash: it reads every
+  # file, 0.7 s for the four), the last answer again while no file changed path, size or time.
+  local signature answer
+  signature="$(sources_signature "$@")"
+  if [[ "${force}" != 1 && -f "${stamps}/sources.hashes" \
+        && "$(head -n 1 "${stamps}/sources.hashes")" == "${signature}" ]]; then
+    tail -n +2 "${stamps}/sources.hashes"
+    return 0
+  fi
+  answer="$("${py}" -I -S "${repo}/scripts/fetch_interfaces.py" --hash "$@")" || return 1
+  printf '%s\n%s\n' "${signature}" "${answer}" > "${stamps}/sources.hashes"
+  printf '%s\n' "${answer}"
+}
+
 moveit_sources() {
   # Print the folder with the four upstream packages: the given or shared one, else the pinned
   # archives downloaded into the cache; status 1 with the reason on stderr when neither works.
@@ -150,6 +180,14 @@ moveit_sources() {
     return 0
   fi
   [[ -z "${QUADGRASP_ROS_INTERFACES:-}" ]] || die "QUADGRASP_ROS_INTERFACES: no ${folder}"
+  # Downloaded and verified by an earlier run, and unchanged since (content_hashes' record).
+  if [[ "${force}" != 1 && -f "${stamps}/sources.hashes" && -d "${cache}/sources" ]] \
+      && [[ "$(head -n 1 "${stamps}/sources.hashes")" \
+            == "$(sources_signature "${moveit_packages[@]/#/${cache}/sources/}" 2> /dev/null)" ]]
+  then
+    printf '%s\n' "${cache}/sources"
+    return 0
+  fi
   "${py}" -I -S "${repo}/scripts/fetch_interfaces.py" "${cache}/sources" > "${stamps}/fetch.log" 2>&1 \
     || { sed -n 's/^fetch_interfaces: error: //p' "${stamps}/fetch.log" | tail -n 1 >&2; return 1; }
   printf '%s\n' "${cache}/sources"
@@ -157,6 +195,7 @@ moveit_sources() {
 
 interfaces_step() {
   local step_time="${EPOCHREALTIME}" inputs entries=() moveit_key='' status_line source name
+  local full="${QUADGRASP_MOVEIT_FULL:-0}" subset_dir='' built
   site="${venv}/lib/python${version}/site-packages"
   mapfile -t moveit_packages < <(awk '!/^#/ && NF { print $1 }' "${moveit_lock}")
   command -v cmake > /dev/null || die 'cmake not found (apt-get install cmake g++)'
@@ -182,21 +221,43 @@ interfaces_step() {
   elif prefix="$(ros_install_with_moveit)"; then
     status_line="from the ROS 2 install at ${prefix}"
   elif source="$(moveit_sources 2> "${stamps}/fetch.err")"; then
-    local hashes
-    mapfile -t hashes < <("${py}" -I -S "${repo}/scripts/fetch_interfaces.py" --hash \
-      "${moveit_packages[@]/#/${source}/}")
+    local hashes listing
+    listing="$(content_hashes "${moveit_packages[@]/#/${source}/}")" \
+      || die "hashing the MoveIt interface sources in ${source} failed"
+    mapfile -t hashes <<< "${listing}"
+    # The subset's inputs: the types file and the script that writes it (not when full).
+    local subset_inputs=(full)
+    [[ "${full}" == 1 ]] || subset_inputs=("${moveit_types}" "${subset_script}")
     moveit_key="moveit-$(hash_of "${moveit_packages[*]}" "${hashes[*]}" "${inputs}" \
-      | cut -c1-16)"
+      "${subset_inputs[@]}" | cut -c1-16)"
     status_line="built from ${source}"
     if [[ "${source}" == "${cache}/sources" ]]; then
       status_line="built from the pinned upstream releases (verified; fetched from \
 ${QUADGRASP_INTERFACES_URL:-https://github.com} into ${source})"
     fi
+    if [[ "${full}" == 1 ]]; then
+      status_line="${status_line}, whole packages"
+    else
+      status_line="${status_line}, the types quadgrasp uses (scripts/moveit_interfaces.types; \
+QUADGRASP_MOVEIT_FULL=1 for the whole packages)"
+    fi
     if ! stamp_ok moveit_interfaces "${moveit_key}" \
         || [[ ! -f "${site}/moveit_msgs/__init__.py" || ! -f "${site}/grasping_msgs/__init__.py" ]]
     then
       moveit_needed=1
-      for name in "${moveit_packages[@]}"; do
+      built=("${moveit_packages[@]}")
+      if [[ "${full}" != 1 ]]; then
+        # Packages of the used types only, written beside the tree they are built into.
+        subset_dir="${cache}/interfaces/${moveit_key}.subset-$$"
+        rm -rf "${subset_dir}"
+        local listing
+        listing="$("${py}" -I -S "${subset_script}" "${source}" "${subset_dir}" \
+          "${moveit_packages[@]}" 2> "${stamps}/subset.log")" \
+          || die "selecting the MoveIt types failed: $(tail -n 1 "${stamps}/subset.log")"
+        mapfile -t built <<< "${listing}"
+        source="${subset_dir}"
+      fi
+      for name in "${built[@]}"; do
         entries+=("${name}=${source}/${name}")
       done
     fi
@@ -218,6 +279,9 @@ mirror, or source a ROS 2 Jazzy that has them (docs/setup.md); the node serves p
     printf '%s\n' "${status_line}" > "${stamps}/moveit_interfaces.status"
     return 0
   fi
+  # The library path the environment's Python sets for itself (see build_one).
+  build_library_path="$(cd / && "${py}" -c \
+    'import os; print(os.environ.get("LD_LIBRARY_PATH", ""))')"
   # Both trees at once: quadgrasp_interfaces builds beside the first MoveIt packages.
   local own_pid=''
   if (( own_needed )); then
@@ -226,6 +290,7 @@ mirror, or source a ROS 2 Jazzy that has them (docs/setup.md); the node serves p
   fi
   if (( moveit_needed )); then
     build_tree "${moveit_key}" "${entries[@]}"
+    [[ -z "${subset_dir}" ]] || rm -rf "${subset_dir}"
   fi
   if [[ -n "${own_pid}" ]]; then
     wait "${own_pid}" || die 'building quadgrasp_interfaces failed'
@@ -235,6 +300,12 @@ mirror, or source a ROS 2 Jazzy that has them (docs/setup.md); the node serves p
     stamp_write interfaces "${own_key}"
   fi
   if (( moveit_needed )); then
+    # An earlier installation of these packages (whole or a subset) goes first.
+    for name in "${moveit_packages[@]}"; do
+      rm -rf "${site}/${name}" "${site}/${name}"-*.egg-info "${venv}/share/${name}" \
+        "${venv}/include/${name}" "${venv}/lib/lib${name}__"*.so \
+        "${venv}/share/ament_index/resource_index/"*/"${name}"
+    done
     install_tree "${moveit_key}"
     (cd / && run_logged "${stamps}/check.log" "${py}" -c \
       'from moveit_msgs.msg import Grasp; from moveit_msgs.srv import GraspPlanning
