@@ -4,6 +4,7 @@ Does the planner's ranking predict physical success? The planner against the MuJ
 Usage from the repository root (writes ``bench/results/physics.md``)::
 
     python bench/bench_physics.py [--trials 4] [--grasps 10] [--jobs 2] [--out FILE]
+                                  [--objects NAME ...]
     python bench/bench_physics.py --robust-cost      # cost of the robustness, 16k-face scan
 
 For every shared mesh (``../shared/meshes``, ``meshes.json``) and every built-in object
@@ -13,7 +14,8 @@ robustness scored; simulate the first ``--grasps`` grasps of the default ranking
 rank-1 grasp of every metric, ``--trials`` trials each (trial 0 without pose noise, then the
 protocol's seeded noise), at friction 0.5 and 10 N, with the planner's mass and centre of
 mass. Then per metric the Spearman rank correlation between its value and the success rate
-over all simulated grasps, and whether each metric's rank-1 grasp held (success rate >= 0.5).
+over all simulated grasps, the ROC AUC of held against failed grasps, and whether each
+metric's rank-1 grasp held (success rate >= 0.5).
 """
 
 import argparse
@@ -31,7 +33,7 @@ import numpy as np
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 
-from quadgrasp_core.grasping.metrics import METRICS  # noqa: E402
+from quadgrasp_core.grasping.metrics import METRICS, robust_margin_values  # noqa: E402
 from quadgrasp_core.grasping.params import PlanParams  # noqa: E402
 from quadgrasp_core.grasping.planner import plan_grasps  # noqa: E402
 from quadgrasp_core.grasping.selection import robustness  # noqa: E402
@@ -48,7 +50,7 @@ FRICTION = 0.5
 GRIP_FORCE = 10.0
 # Display names of the built-in metrics (a registered one shows its name).
 METRIC_NAMES = {'l1': 'L1 epsilon', 'linf': 'Linf epsilon', 'margin': 'weight margin',
-                'robust': 'robustness'}
+                'robust': 'robustness', 'robust_margin': 'robust margin'}
 
 
 def gripper():
@@ -133,12 +135,18 @@ def run_object(job):
             chosen.setdefault(key, top)
             best[metric] = list(key)
     grasps = list(chosen.values())
-    missing = [i for i, g in enumerate(grasps) if not np.isfinite(g.robustness)]
+    missing = [i for i, g in enumerate(grasps) if g.sample_grip_forces is None]
     if missing:
-        values = robustness.robustness([grasps[i] for i in missing], scene, hand, base,
-                                       weight.weight_context(graspable, base, scene.support))
-        for i, value in zip(missing, values):
-            grasps[i] = dataclasses.replace(grasps[i], robustness=float(value))
+        forces = robustness.sample_grip_forces(
+            [grasps[i] for i in missing], scene, hand, base,
+            weight.weight_context(graspable, base, scene.support))
+        scores = robustness.surviving_fraction(forces, GRIP_FORCE)
+        margins = robust_margin_values(forces, [grasps[i].epsilon for i in missing],
+                                       GRIP_FORCE)
+        for row, i in enumerate(missing):
+            grasps[i] = dataclasses.replace(
+                grasps[i], robustness=float(scores[row]), sample_grip_forces=forces[row],
+                metric_values={**grasps[i].metric_values, 'robust_margin': float(margins[row])})
     rows = []
     sim_seconds = 0.0
     if grasps:
@@ -152,6 +160,7 @@ def run_object(job):
             rows.append({'key': [grasp.surface_id, grasp.candidate_index],
                          'values': {m: float(metric_value(grasp, m)) for m in METRICS.names()},
                          'min_grip_force': float(grasp.min_grip_force),
+                         'sample_forces': [float(f) for f in grasp.sample_grip_forces],
                          'success_rate': float(result.success_rate), 'reasons': reasons})
     return {'name': name, 'faces': int(len(faces)), 'mass': float(default.mass),
             'width': width,
@@ -177,6 +186,22 @@ def robust_cost(name='ycb_phillips_screwdriver', candidates=10, samples=16, repe
     return len(faces), len(grasps), samples, float(np.median(times))
 
 
+def held_auc(values, success):
+    """
+    Return the ROC AUC of a metric's values for held (success rate >= 0.5) against failed.
+
+    The Mann-Whitney U of held against failed over n_held n_failed (ties count a half): the
+    probability that a held grasp scores above a failed one. NaN without both kinds.
+    """
+    from scipy.stats import mannwhitneyu
+    values = np.asarray(values, dtype=np.float64)
+    held = np.asarray(success) >= 0.5
+    if held.all() or not held.any():
+        return math.nan
+    u = mannwhitneyu(values[held], values[~held], alternative='two-sided').statistic
+    return float(u) / (held.sum() * (~held).sum())
+
+
 def summarise(objects_out):
     """Return per-metric correlations and best-grasp successes."""
     from scipy.stats import spearmanr
@@ -189,6 +214,7 @@ def summarise(objects_out):
             np.where(np.isfinite(values), values, np.nan)) * 10.0 if np.any(
                 np.isfinite(values)) else 0.0)
         rho, p = spearmanr(values, success) if len(rows) > 2 else (math.nan, math.nan)
+        auc = held_auc(values, success)
         held = []
         for o in objects_out:
             key = o['best'].get(metric)
@@ -202,7 +228,8 @@ def summarise(objects_out):
             key = o['best'].get(metric)
             row = next((r for r in o['rows'] if r['key'] == key), None)
             held_fit += int(row is not None and row['success_rate'] >= 0.5)
-        table[metric] = {'spearman': float(rho), 'p': float(p), 'held': int(sum(held)),
+        table[metric] = {'spearman': float(rho), 'p': float(p), 'auc': auc,
+                         'held': int(sum(held)),
                          'objects': len(held), 'held_fit': held_fit, 'fit': len(fitting)}
     return table, len(rows)
 
@@ -233,11 +260,13 @@ def markdown(objects_out, table, n_rows, args, seconds_per_trial, cost):
              'not held). Fits: the least width of the object (of its convex hull) plus twice '
              'the pre-grasp clearance is within the stroke, and m g <= 2 mu grip_force (no two '
              'friction contacts hold more at that force).',
-             '', '| metric | Spearman | p | rank-1 held (with a grasp) | rank-1 held (fit) |',
-             '|---|---|---|---|---|']
+             'ROC AUC: the probability that a held grasp (success rate >= 0.5) scores above a '
+             'failed one (Mann-Whitney U / (n_held n_failed)).',
+             '', '| metric | Spearman | p | ROC AUC | rank-1 held (with a grasp) | '
+             'rank-1 held (fit) |', '|---|---|---|---|---|---|']
     for metric, row in table.items():
         lines.append(f'| {METRIC_NAMES.get(metric, metric)} (`{metric}`) | '
-                     f'{row["spearman"]:.2f} | {row["p"]:.3g} | '
+                     f'{row["spearman"]:.2f} | {row["p"]:.3g} | {row["auc"]:.2f} | '
                      f'{row["held"]} / {row["objects"]} | {row["held_fit"]} / {row["fit"]} |')
     lines += ['', '## Per object', '',
               '| object | faces | kg | least width mm | fits | grasps sim. | mean success '
@@ -281,12 +310,15 @@ def main(argv=None):
     parser.add_argument('--jobs', type=int, default=2)
     parser.add_argument('--out', default=str(REPO_ROOT / 'bench' / 'results' / 'physics.md'))
     parser.add_argument('--robust-cost', action='store_true')
+    parser.add_argument('--objects', nargs='*', default=None,
+                        help='names of the objects to run (default: all)')
     args = parser.parse_args(argv)
     cost = robust_cost()
     if args.robust_cost:
         print(f'{cost[1]} x {cost[2]} samples on {cost[0]} faces: {cost[3] * 1e3:.1f} ms')
         return 0
-    jobs = [(name, source, args.trials, args.grasps) for name, source in objects()]
+    jobs = [(name, source, args.trials, args.grasps) for name, source in objects()
+            if args.objects is None or name in args.objects]
     with multiprocessing.get_context('spawn').Pool(args.jobs) as pool:
         out = []
         for result in pool.imap(run_object, jobs):

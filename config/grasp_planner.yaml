@@ -32,8 +32,9 @@
     # Surfaces curved more than this (1/m) at a contact are skipped. Range [0.001, 1e+06].
     max_curvature: 200.0
     # Ranking metric: l1 or linf (the paper's epsilon), margin (times its weight the grasp holds
-    # at grip_force), robust (fraction of perturbed samples that hold). One of: l1, linf,
-    # margin, robust.
+    # at grip_force), robust (fraction of perturbed samples that hold), robust_margin (lower
+    # quartile of the margin over those samples). One of: l1, linf, margin, robust,
+    # robust_margin.
     metric: robust
     # Contact patch model: mesh (numeric, clipped to the pad) or analytic (closed forms). One of:
     # mesh, analytic.
@@ -73,6 +74,10 @@
     # Density (kg/m^3) that gives the mass of an object whose request sends none. Range [1,
     # 100000].
     density: 500.0
+    # Choose the grip force per grasp (the response's recommended_grip_forces, at most the
+    # gripper's max_grip_force) instead of rejecting grasps that need more than grip_force; true
+    # rejects only grasps needing more than max_grip_force / 1.5.
+    auto_grip_force: false
     # Leading candidates whose robustness is estimated. Range [0, 1000].
     robust_candidates: 10
     # Perturbed samples per candidate of the robustness. Range [1, 10000].

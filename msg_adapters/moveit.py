@@ -17,6 +17,8 @@ expressed in P (``header.frame_id`` = the parent link), as MoveIt's pick pipelin
 the retreat goes against gravity (or along the support plane normal) in F.
 """
 
+import math
+
 from builtin_interfaces.msg import Duration
 from geometry_msgs.msg import PoseStamped
 from geometry_msgs.msg import Vector3
@@ -382,8 +384,8 @@ def grasp_msgs(outcome, header, end_effector, object_id, retreat=(0.0, 0.0, 1.0)
         (``pregrasp_distance``), ``min_distance`` = ``MIN_APPROACH_FRACTION`` of it;
         ``post_grasp_retreat``: ``retreat`` in the request frame, ``RETREAT_DISTANCE`` /
         ``MIN_RETREAT_DISTANCE``; postures open to width + 2 x pregrasp_clearance and closed
-        to the width with effort = ``grip_force`` (N) per joint; ``max_contact_force`` =
-        ``grip_force``.
+        to the width with effort = the grasp's ``recommended_grip_force`` (N; the gripper's
+        ``grip_force`` where it is NaN) per joint; ``max_contact_force`` = the same force.
 
     """
     result = outcome.result
@@ -397,9 +399,11 @@ def grasp_msgs(outcome, header, end_effector, object_id, retreat=(0.0, 0.0, 1.0)
         approach_vector = end_effector.tcp_rotation[:, 2]
     retreat_vector = Vector3(x=float(retreat[0]), y=float(retreat[1]), z=float(retreat[2]))
     names = end_effector.finger_joints
-    force = float(gripper.grip_force)
     messages = []
     for i, grasp in enumerate(grasps):
+        force = float(grasp.recommended_grip_force)
+        if not math.isfinite(force):
+            force = float(gripper.grip_force)
         msg = Grasp()
         msg.id = f'{object_id}-{int(grasp.surface_id)}-{int(grasp.candidate_index)}'
         msg.pre_grasp_posture = _posture(names, arrays['open'][i])

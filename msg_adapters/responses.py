@@ -122,7 +122,8 @@ def fill_response(response, outcome, header):
     for field, attribute in (('epsilons', 'epsilon'), ('approach_angles', 'approach_angle'),
                              ('support_clearances', 'support_clearance'),
                              ('min_grip_forces', 'min_grip_force'),
-                             ('weight_margins', 'weight_margin'), ('robustness', 'robustness')):
+                             ('weight_margins', 'weight_margin'), ('robustness', 'robustness'),
+                             ('recommended_grip_forces', 'recommended_grip_force')):
         setattr(response, field, array.array('d', [float(getattr(g, attribute))
                                                    for g in grasps]))
     response.metric_names, values = metric_arrays(grasps)

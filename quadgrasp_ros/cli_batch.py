@@ -24,7 +24,7 @@ from quadgrasp_ros.cli_batch_job import planner_version
 from quadgrasp_ros.cli_io import CliError, load_gripper_option
 from quadgrasp_ros.cli_io import plural, Progress, progress_enabled
 from quadgrasp_ros.cli_parser import EXIT_NO_GRASP, EXIT_OK
-from quadgrasp_ros.cli_plan import check_plan_options
+from quadgrasp_ros.cli_plan import check_plan_options, fixed_grip_force
 
 #: Exit status of an interrupted batch (128 + SIGINT).
 EXIT_INTERRUPTED = 130
@@ -37,9 +37,9 @@ def _grippers(args):
     pairs = []
     for spec in args.grippers or ['robotiq_2f85']:
         gripper = load_gripper_option(spec)
-        if args.grip_force is not None:
+        if fixed_grip_force(args) is not None:
             try:
-                gripper = gripper.with_overrides(grip_force=args.grip_force)
+                gripper = gripper.with_overrides(grip_force=fixed_grip_force(args))
             except QuadgraspError as error:
                 raise CliError(f'--grip-force: {error}') from error
         digest = gripper_hash(gripper)

@@ -404,19 +404,27 @@ def region_table(decomposition):
 
 
 def planned_grasp_table(grasps):
-    """Return the ``grasp_table`` of planned grasps (``grasping.results.Grasp``)."""
+    """Return the ``grasp_table`` of planned grasps (``grasping.results.Grasp``), forces too."""
     from quadgrasp_core.serving.records import surface_name
     return grasp_table([(g.rank, g.quality, g.opening_width, surface_name(g.surface_type),
-                         g.surface_id, g.position, g.quaternion_xyzw) for g in grasps])
+                         g.surface_id, g.position, g.quaternion_xyzw) for g in grasps],
+                       forces=[g.recommended_grip_force for g in grasps])
 
 
-def grasp_table(rows):
-    """Return a ranked grasp table from rows of (rank, quality, opening, type, id, p, q)."""
+def grasp_table(rows, forces=None):
+    """
+    Return a ranked grasp table from rows of (rank, quality, opening, type, id, p, q).
+
+    ``forces``: the recommended grip force of each row, newtons (a last column), or None.
+    """
     lines = [f'{"rank":>4s}  {"quality":>8s}  {"opening":>8s}  {"surface":<22s}'
-             f'{"position (m)":<28s}  {"quaternion (x, y, z, w)":<34s}']
-    for rank, quality, opening, surface, surface_id, position, quaternion in rows:
+             f'{"position (m)":<28s}  {"quaternion (x, y, z, w)":<34s}'
+             + ('  grip (N)' if forces is not None else '')]
+    for i, (rank, quality, opening, surface, surface_id, position, quaternion) in enumerate(
+            rows):
         p = ', '.join(f'{v:+.4f}' for v in position)
         q = ', '.join(f'{v:+.3f}' for v in quaternion)
         lines.append(f'{rank:>4d}  {quality:>8.4f}  {opening * 1000:>5.1f} mm  '
-                     f'{f"{surface} #{surface_id}":<22s}{p:<28s}  {q:<34s}')
+                     f'{f"{surface} #{surface_id}":<22s}{p:<28s}  {q:<34s}'
+                     + (f'  {forces[i]:>8.2f}' if forces is not None else ''))
     return '\n'.join(lines) + '\n'

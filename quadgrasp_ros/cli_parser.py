@@ -151,8 +151,10 @@ def add_plan_options(parser, what='plan', mass=True):
     parser.add_argument('--density', type=float, default=None, metavar='KG_M3',
                         help=('density that gives the mass when --mass is not given'
                               if mass else 'density that gives each mass') + ' (default 500)')
-    parser.add_argument('--grip-force', type=float, default=None, metavar='N',
-                        help="force per finger the robot closes with (default: the gripper's)")
+    parser.add_argument('--grip-force', default=None, metavar='N|auto',
+                        help="force per finger the robot closes with (default: the gripper's); "
+                        "'auto': the planner chooses it per grasp, up to the gripper's "
+                        'max_grip_force')
     parser.add_argument('--metric', default=None, metavar='NAME',
                         help="ranking metric by name (default: the planner's; a name it does "
                         'not know is an error that lists them)')

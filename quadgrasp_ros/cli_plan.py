@@ -162,11 +162,35 @@ def support_plane_option(args, mesh=None):
     return None
 
 
+#: ``--grip-force auto``: the planner chooses the force per grasp (``PlanParams.auto_grip_force``).
+AUTO_GRIP_FORCE = 'auto'
+
+
+def fixed_grip_force(args):
+    """
+    Return ``--grip-force`` in newtons, or None when it is not given or ``auto``.
+
+    Raises CliError for anything but a finite number of newtons > 0 or ``auto``.
+    """
+    value = getattr(args, 'grip_force', None)
+    if value is None or value == AUTO_GRIP_FORCE:
+        return None
+    try:
+        force = float(value)
+    except (TypeError, ValueError):
+        force = math.nan
+    if not (math.isfinite(force) and force > 0.0):
+        raise CliError(f"--grip-force must be a finite number of newtons > 0 or "
+                       f"'{AUTO_GRIP_FORCE}', got {value}")
+    return force
+
+
 def plan_params_option(args):
     """Return the core PlanParams of the command line's options (settings only)."""
     from quadgrasp_core.errors import QuadgraspError
     from quadgrasp_core.grasping.params import PlanParams
-    values = {'max_grasps': args.top}
+    values = {'max_grasps': args.top,
+              'auto_grip_force': getattr(args, 'grip_force', None) == AUTO_GRIP_FORCE}
     if args.min_quality is not None:
         values['min_quality'] = args.min_quality
     try:
@@ -193,10 +217,7 @@ def check_plan_options(args):
     if args.metric is not None and args.metric not in METRICS:
         raise CliError(f'--metric: no ranking metric {args.metric!r}; the metrics are '
                        f'{", ".join(METRICS.names())}')
-    if args.grip_force is not None and not (math.isfinite(args.grip_force)
-                                            and args.grip_force > 0.0):
-        raise CliError(f'--grip-force must be a finite number of newtons > 0, got '
-                       f'{args.grip_force}')
+    fixed_grip_force(args)  # raises CliError for a value other than newtons > 0 or auto
 
 
 def cmd_plan(args):
@@ -223,10 +244,10 @@ def cmd_plan(args):
 def _plan_command(args, watchdog, started):
     """Run the steps of ``plan`` in the watchdog's worker thread; return the exit status."""
     gripper = load_gripper_option(args.gripper)
-    if args.grip_force is not None:
+    if fixed_grip_force(args) is not None:
         from quadgrasp_core.errors import QuadgraspError
         try:
-            gripper = gripper.with_overrides(grip_force=args.grip_force)
+            gripper = gripper.with_overrides(grip_force=fixed_grip_force(args))
         except QuadgraspError as error:
             raise CliError(f'--grip-force: {error}') from error
     if args.simulate and args.trials < 1:
@@ -324,10 +345,13 @@ def write_plan_outputs(args, gripper, results, outputs, pngs):
                   f'{message} [{gripper.name}, {timings["total"]:.2f} s]')
             if result.grasps:
                 sys.stdout.write(planned_grasp_table(result.grasps))
+                grip = ('auto' if args.grip_force == AUTO_GRIP_FORCE
+                        else f'{gripper.grip_force:g} N')
                 print('weight: ' + '; '.join(
-                    f'#{g.rank} needs {g.min_grip_force:.2f} N (margin {g.weight_margin:.1f})'
+                    f'#{g.rank} needs {g.min_grip_force:.2f} N, close with '
+                    f'{g.recommended_grip_force:.2f} N (margin {g.weight_margin:.1f})'
                     for g in result.grasps) + f' [mass {result.mass * 1000:.0f} g, grip '
-                    f'{gripper.grip_force:g} N]')
+                    f'{grip}]')
             if result.warning:
                 print(f'warning: {result.warning}', file=sys.stderr)
             if simulations:

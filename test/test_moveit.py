@@ -107,7 +107,7 @@ def _fake_grasp(rng, rank):
         rank=rank, position=rng.normal(size=3) * 0.05,
         rotation=Rotation.random(random_state=rng).as_matrix(), opening_width=0.03 + 0.01 * rank,
         pregrasp_distance=0.1, quality=1.0 / rank, min_grip_force=3.0, surface_id=rank + 3,
-        candidate_index=10 * rank)
+        candidate_index=10 * rank, recommended_grip_force=4.5 + rank)
 
 
 @needs_moveit
@@ -142,7 +142,8 @@ def test_grasp_pose_is_the_parent_link_by_an_independent_composition(name):
         assert msg.grasp_pose.header.frame_id == 'world'
         assert msg.id == f'obj-{grasp.surface_id}-{grasp.candidate_index}'
         assert msg.grasp_quality == grasp.quality
-        assert msg.max_contact_force == pytest.approx(gripper.grip_force)
+        # The force to close with is each grasp's own recommended force.
+        assert msg.max_contact_force == pytest.approx(grasp.recommended_grip_force)
         assert list(msg.allowed_touch_objects) == ['obj']
         approach = msg.pre_grasp_approach
         assert approach.direction.header.frame_id == end_effector.parent_link
@@ -160,7 +161,8 @@ def test_grasp_pose_is_the_parent_link_by_an_independent_composition(name):
         np.testing.assert_allclose(end_effector.widths(closed), [grasp.opening_width])
         np.testing.assert_allclose(end_effector.widths(opened),
                                    [grasp.opening_width + 2 * gripper.pregrasp_clearance])
-        assert list(msg.grasp_posture.points[0].effort) == [gripper.grip_force] * len(closed)
+        assert list(msg.grasp_posture.points[0].effort) == pytest.approx(
+            [grasp.recommended_grip_force] * len(closed))
 
 
 @needs_moveit

@@ -20,6 +20,7 @@ from quadgrasp_core.objects import GraspableObject
 from quadgrasp_core.scene import Scene
 from quadgrasp_core.serving import plan_keys, records
 from quadgrasp_core.serving.database import DatabaseError, GraspDatabase
+from quadgrasp_core.serving.database_schema import SCHEMA_VERSION
 from quadgrasp_core.serving.requests import Outcome, PlanOutcome
 from quadgrasp_interfaces.srv import PlanGrasps
 from quadgrasp_ros import cli
@@ -179,7 +180,7 @@ def test_a_schema_1_database_is_migrated_on_a_writable_open(plan, tmp_path):
     with GraspDatabase(path) as database:
         stored = database.lookup(graspable.digest, gripper, key)
         version = database.query("SELECT value FROM meta WHERE key = 'schema_version'")
-    assert version == [('2',)]
+    assert version == [(str(SCHEMA_VERSION),)]
     for grasp, back in zip(result.grasps, stored.grasps):
         assert back.metrics['margin'] == pytest.approx(grasp.weight_margin, rel=1e-12)
         assert back.metrics['l1'] == pytest.approx(grasp.quality_l1, rel=1e-12)

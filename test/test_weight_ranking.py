@@ -224,8 +224,8 @@ def test_robustness_sample_passes_while_both_pads_overlap_the_box(
 
     monkeypatch.setattr(robustness, 'sample_perturbations', moved)
     samples = dataclasses.replace(params, robust_samples=len(moves))
-    got = robustness._passing([shifted, grasp], Scene.of(box), gripper, samples,
-                              _context(box, samples), math.inf)
+    got = robustness.sample_grip_forces([shifted, grasp], Scene.of(box), gripper, samples,
+                                        _context(box, samples)) <= gripper.grip_force
     np.testing.assert_array_equal(got[0], overlap > 0.0)
     # The centred grasp keeps its whole pad on the box for every move.
     assert got[1].all()

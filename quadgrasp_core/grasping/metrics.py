@@ -16,7 +16,24 @@ import numpy as np
 from quadgrasp_core.errors import ParameterError
 from quadgrasp_core.registry import Registry
 
-__all__ = ['DEFAULT_METRIC', 'Metric', 'METRICS', 'metric_values', 'stored_value']
+__all__ = ['DEFAULT_METRIC', 'Metric', 'METRICS', 'metric_values', 'robust_margin_values',
+           'robust_margins', 'ROBUST_MARGIN_EPSILON_WEIGHT', 'ROBUST_MARGIN_QUANTILE',
+           'ROBUST_MARGIN_SATURATION', 'stored_value']
+
+#: The quantile of the robustness samples' weight margins that ``robust_margin`` takes, and
+#: the margin it saturates at (the recommended grip force's safety factor,
+#: ``selection.weight.GRIP_FORCE_SAFETY_FACTOR``; a test checks they agree): a grasp whose
+#: samples hold 1.5 times its weight is not made likelier to hold by holding ten times it, its
+#: epsilon orders it further (docs/holding.md, "A continuous robust quality": the choice,
+#: measured).
+ROBUST_MARGIN_QUANTILE = 0.25
+ROBUST_MARGIN_SATURATION = 1.5
+#: Weight of the epsilon in ``robust_margin``: epsilons are below about 0.1, so the term (at
+#: most about 1e-4) only orders grasps whose saturated margins are equal or nearly so.
+ROBUST_MARGIN_EPSILON_WEIGHT = 1.0e-3
+# Least force a sample's margin is divided by, newtons: a sample holding at no force (no
+# weight) gets a large finite margin, not a division by zero.
+_LEAST_FORCE = 1.0e-9
 
 
 @dataclasses.dataclass(frozen=True)
@@ -76,6 +93,49 @@ METRICS.register('margin', Metric('grip_force / min_grip_force: how many times i
 METRICS.register('robust', Metric('fraction of perturbed object poses and friction values '
                                   'under which the grasp still holds, in [0, 1]', '1',
                                   attribute='robustness', needs_robustness=True))
+
+
+def robust_margins(forces, grip_force, quantile=ROBUST_MARGIN_QUANTILE):
+    """
+    Return (k,) float64: the lower ``quantile`` of each grasp's samples' weight margins.
+
+    ``forces`` : (k, s) float64 newtons, the samples' minimum grip forces (inf: the sample
+    fails); a sample's margin is ``grip_force / force`` (0 for a failing one); the quantile
+    interpolates linearly between order statistics (``numpy.quantile``'s default).
+    """
+    forces = np.asarray(forces, dtype=np.float64)
+    if forces.ndim != 2 or forces.shape[1] == 0:
+        raise ParameterError(f'forces must be (k, s) with s >= 1, got shape {forces.shape}')
+    margins = float(grip_force) / np.maximum(forces, _LEAST_FORCE)
+    return np.quantile(margins, quantile, axis=1)
+
+
+def robust_margin_values(forces, epsilons, grip_force):
+    """
+    Return (k,) float64: the ``robust_margin`` metric of grasps.
+
+    ``min(robust_margins(forces, grip_force), ROBUST_MARGIN_SATURATION)`` plus
+    ``ROBUST_MARGIN_EPSILON_WEIGHT`` times the grasp's epsilon; ``forces`` (k, s) newtons,
+    ``epsilons`` (k,) (docs/holding.md, "A continuous robust quality").
+    """
+    margins = np.minimum(robust_margins(forces, grip_force), ROBUST_MARGIN_SATURATION)
+    return margins + ROBUST_MARGIN_EPSILON_WEIGHT * np.asarray(epsilons, dtype=np.float64)
+
+
+def _robust_margin_of(grasps, context):
+    """Return (k,) float64: ``robust_margin_values`` at the selection's force, NaN: none."""
+    return np.array([robust_margin_values(np.reshape(g.sample_grip_forces, (1, -1)),
+                                          [g.epsilon], context.grip_force)[0]
+                     if g.sample_grip_forces is not None else math.nan for g in grasps],
+                    dtype=np.float64)
+
+
+METRICS.register('robust_margin', Metric(
+    f'lower {ROBUST_MARGIN_QUANTILE:g} quantile over the perturbed samples of grip_force / '
+    'min_grip_force (0 for a '
+    f'sample that fails), at most {ROBUST_MARGIN_SATURATION:g}, plus '
+    f'{ROBUST_MARGIN_EPSILON_WEIGHT:g} x epsilon', '1', compute=_robust_margin_of,
+    needs_robustness=True))
 
 
 def stored_value(grasp, name, compute=True):

@@ -95,6 +95,12 @@ class PlanParams:
         in the robustness samples.
     seed : int
         Seed of the robustness samples (same seed, same result).
+    auto_grip_force : bool
+        False: grasps are checked at the gripper's ``grip_force`` and those needing more are
+        rejected. True: the planner chooses the force per grasp
+        (``Grasp.recommended_grip_force``), up to ``max_grip_force``: only grasps needing more
+        than ``max_grip_force`` / ``weight.GRIP_FORCE_SAFETY_FACTOR`` are rejected
+        (``weight.check_force``).
 
     """
 
@@ -124,6 +130,7 @@ class PlanParams:
     angle_sigma: float = math.radians(2.0)
     friction_sigma: float = 0.1
     seed: int = 0
+    auto_grip_force: bool = False
 
     @property
     def epsilon_metric(self):
@@ -212,6 +219,10 @@ class PlanParams:
         number('angle_sigma', 0.0, 0.5 * math.pi)
         number('friction_sigma', 0.0, 1.0)
         integer('seed', 0, 2 ** 63 - 1)
+        if not isinstance(self.auto_grip_force, (bool, np.bool_)):
+            raise ParameterError(
+                f'auto_grip_force must be a bool, got {self.auto_grip_force!r}')
+        object.__setattr__(self, 'auto_grip_force', bool(self.auto_grip_force))
 
 
 def _surface_types(values):

@@ -77,6 +77,15 @@ class Grasp:
         ``grip_force / min_grip_force`` (NaN: not evaluated).
     robustness : float
         Fraction of perturbed samples that still hold, in [0, 1] (NaN: not evaluated).
+    sample_grip_forces : (s,) float64, newtons, or None
+        The minimum grip force of each robustness sample (inf: the sample fails a pose or
+        obstacle check or no force holds; ``robustness.sample_grip_forces``); None: not
+        evaluated.
+    recommended_grip_force : float, newtons
+        The force per finger to close with: ``weight.GRIP_FORCE_SAFETY_FACTOR`` times the
+        largest minimum grip force of the nominal pose and the surviving robustness samples
+        (the nominal one alone when the robustness was not evaluated), at most the gripper's
+        ``max_grip_force`` (NaN: not evaluated). docs/holding.md, "Grip force per grasp".
     metric_values : dict of str to float
         Values of the registered metrics that no attribute above holds (``metrics.Metric``
         with ``compute``), filled by the selection stage.
@@ -106,6 +115,8 @@ class Grasp:
     min_grip_force: float = math.nan
     weight_margin: float = math.nan
     robustness: float = math.nan
+    sample_grip_forces: np.ndarray = dataclasses.field(default=None, repr=False, compare=False)
+    recommended_grip_force: float = math.nan
     metric_values: dict = dataclasses.field(default_factory=dict, repr=False, compare=False)
 
     @property

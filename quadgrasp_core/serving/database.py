@@ -26,6 +26,9 @@ from quadgrasp_core.serving.requests import Outcome
 
 __all__ = ['DatabaseError', 'GraspDatabase', 'serve_from_database']
 
+# Schema versions an opening for writing migrates to ``SCHEMA_VERSION`` (``_migrate``).
+_MIGRATED_VERSIONS = ('1', '2')
+
 
 # ---- the database ----
 
@@ -56,28 +59,42 @@ class GraspDatabase:
                                      ('schema_version', str(SCHEMA_VERSION)))
             meta = dict(self._db.execute('SELECT key, value FROM meta'))
             if not readonly and meta.get('format') == DATABASE_FORMAT and \
-                    meta.get('schema_version') == '1':
-                self._migrate_from_1()
+                    meta.get('schema_version') in _MIGRATED_VERSIONS:
+                self._migrate(meta['schema_version'])
                 meta['schema_version'] = str(SCHEMA_VERSION)
         except sqlite3.DatabaseError as error:
             raise DatabaseError(f'{self.path} is not a grasp database: {error}') from error
         if meta.get('format') != DATABASE_FORMAT or \
                 meta.get('schema_version') != str(SCHEMA_VERSION):
-            hint = (' (version 1: open it once for writing, e.g. with quadgrasp batch --out, '
-                    'to migrate it)' if meta.get('schema_version') == '1' else '')
+            hint = (f' (version {meta["schema_version"]}: open it once for writing, e.g. with '
+                    'quadgrasp batch --out, to migrate it)'
+                    if meta.get('schema_version') in _MIGRATED_VERSIONS else '')
             raise DatabaseError(f'{self.path} is not a grasp database of schema version '
                                 f'{SCHEMA_VERSION} (meta: {meta}){hint}')
         self._db.execute('PRAGMA foreign_keys = ON')
 
-    def _migrate_from_1(self):
-        """Fill ``grasp_metrics`` (new in version 2) from the stored grasps; set version 2."""
+    def _migrate(self, version):
+        """
+        Bring a version 1 or 2 file to ``SCHEMA_VERSION`` from its stored grasps' JSON.
+
+        Version 2 added ``grasp_metrics``, version 3 the ``recommended_grip_force`` column
+        (NULL for grasps planned before it).
+        """
         with self._db:
             rows = self._db.execute('SELECT plan_id, rank, grasp_json FROM grasps').fetchall()
+            if version == '1':
+                self._db.executemany(
+                    'INSERT OR IGNORE INTO grasp_metrics (plan_id, rank, metric, value) '
+                    'VALUES (?, ?, ?, ?)',
+                    [(plan_id, rank, name, value) for plan_id, rank, text in rows
+                     for name, value in _metric_rows(json.loads(text))])
+            columns = {row[1] for row in self._db.execute('PRAGMA table_info(grasps)')}
+            if 'recommended_grip_force' not in columns:
+                self._db.execute('ALTER TABLE grasps ADD COLUMN recommended_grip_force REAL')
             self._db.executemany(
-                'INSERT OR IGNORE INTO grasp_metrics (plan_id, rank, metric, value) '
-                'VALUES (?, ?, ?, ?)',
-                [(plan_id, rank, name, value) for plan_id, rank, text in rows
-                 for name, value in _metric_rows(json.loads(text))])
+                'UPDATE grasps SET recommended_grip_force = ? WHERE plan_id = ? AND rank = ?',
+                [(json.loads(text).get('recommended_grip_force'), plan_id, rank)
+                 for plan_id, rank, text in rows])
             self._db.execute("UPDATE meta SET value = ? WHERE key = 'schema_version'",
                              (str(SCHEMA_VERSION),))
 
@@ -286,11 +303,13 @@ class GraspDatabase:
             self._db.executemany(
                 'INSERT INTO grasps (plan_id, rank, quality, epsilon, opening_width, '
                 'surface_id, surface_type, x, y, z, qx, qy, qz, qw, min_grip_force, '
-                'weight_margin, robustness, rotation_json, grasp_json) VALUES '
-                '(?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)',
+                'weight_margin, robustness, recommended_grip_force, rotation_json, '
+                'grasp_json) VALUES '
+                '(?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)',
                 [(plan_id, g['rank'], g['quality'], g['epsilon'], g['opening_width'],
                   g['surface_id'], g['surface_type'], *g['position'], *g['quaternion_xyzw'],
                   g['min_grip_force'], g['weight_margin'], g['robustness'],
+                  g['recommended_grip_force'],
                   json.dumps(rotation), json.dumps(g, allow_nan=False))
                  for g, rotation in zip(grasps, rotations)])
             self._db.executemany(

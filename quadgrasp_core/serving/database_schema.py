@@ -3,12 +3,13 @@ The layout of the grasp database (one SQLite file; documented in docs/batch.md).
 
 ``SCHEMA`` creates the tables (``meta``, ``objects``, ``sources``, ``plans``, ``grasps``,
 ``grasp_metrics``: one row per (grasp, registered metric, value), ``failures``);
-``EXPORT_COLUMNS`` are the columns of the Parquet export. Version 2 added ``grasp_metrics``;
-``serving.database`` migrates a version 1 file when it opens it for writing.
+``EXPORT_COLUMNS`` are the columns of the Parquet export. Version 2 added ``grasp_metrics``,
+version 3 the grasps' ``recommended_grip_force``; ``serving.database`` migrates a version 1
+or 2 file when it opens it for writing.
 """
 
 #: Version of the database layout (``meta`` table, key ``schema_version``).
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 #: ``meta.format`` of a quadgrasp grasp database.
 DATABASE_FORMAT = 'quadgrasp-grasp-database'
 
@@ -79,6 +80,7 @@ CREATE TABLE IF NOT EXISTS grasps (
     min_grip_force REAL,
     weight_margin REAL,
     robustness REAL,
+    recommended_grip_force REAL,
     rotation_json TEXT NOT NULL,
     grasp_json TEXT NOT NULL,
     PRIMARY KEY (plan_id, rank)
@@ -124,4 +126,4 @@ EXPORT_COLUMNS = (
     ('qx', 'grasps', 'float'), ('qy', 'grasps', 'float'), ('qz', 'grasps', 'float'),
     ('qw', 'grasps', 'float'), ('min_grip_force', 'grasps', 'float'),
     ('weight_margin', 'grasps', 'float'), ('robustness', 'grasps', 'float'),
-    ('grasp_json', 'grasps', 'str'))
+    ('recommended_grip_force', 'grasps', 'float'), ('grasp_json', 'grasps', 'str'))

@@ -15,6 +15,7 @@ from quadgrasp_core.end_effector import load_end_effector
 from quadgrasp_core.errors import ParameterError
 from quadgrasp_core.grasping.metrics import METRICS
 from quadgrasp_core.grasping.params import PlanParams
+from quadgrasp_core.grasping.selection.weight import GRIP_FORCE_SAFETY_FACTOR
 from quadgrasp_core.gripper import DEFAULT_GRIPPER, Gripper, GRIPPER_FIELDS, load_gripper
 from quadgrasp_core.scene import support_plane_from_coefficients
 from quadgrasp_core.serving.database import DatabaseError, GraspDatabase
@@ -109,7 +110,8 @@ def _planner_threshold_specs(plan):
                       1.0e-3, 1.0e6),
         ParameterSpec('metric', str(plan.metric), "Ranking metric: l1 or linf (the paper's "
                       'epsilon), margin (times its weight the grasp holds at grip_force), '
-                      'robust (fraction of perturbed samples that hold).',
+                      'robust (fraction of perturbed samples that hold), robust_margin (lower '
+                      'quartile of the margin over those samples).',
                       choices=METRICS.names()),
         ParameterSpec('contact_model', str(plan.contact_model),
                       'Contact patch model: mesh (numeric, clipped to the pad) or analytic '
@@ -154,6 +156,11 @@ def _execution_specs(plan):
                       0.0, 1.5),
         ParameterSpec('density', float(plan.density), 'Density (kg/m^3) that gives the mass of '
                       'an object whose request sends none.', 1.0, 1.0e5),
+        ParameterSpec('auto_grip_force', bool(plan.auto_grip_force), 'Choose the grip force '
+                      "per grasp (the response's recommended_grip_forces, at most the "
+                      "gripper's max_grip_force) instead of rejecting grasps that need more "
+                      'than grip_force; true rejects only grasps needing more than '
+                      f'max_grip_force / {GRIP_FORCE_SAFETY_FACTOR:g}.'),
         ParameterSpec('robust_candidates', int(plan.robust_candidates), 'Leading candidates '
                       'whose robustness is estimated.', 0, 1000),
         ParameterSpec('robust_samples', int(plan.robust_samples), 'Perturbed samples per '
@@ -282,6 +289,7 @@ def settings_from_values(values):
         min_separation=values['min_separation'],
         min_separation_angle=values['min_separation_angle'],
         gravity_cone=values['gravity_cone'], density=values['density'],
+        auto_grip_force=values['auto_grip_force'],
         robust_candidates=values['robust_candidates'],
         robust_samples=values['robust_samples'], position_sigma=values['position_sigma'],
         angle_sigma=values['angle_sigma'], friction_sigma=values['friction_sigma'])

@@ -49,6 +49,12 @@ def canonical(value):
     raise DatabaseError(f'setting of type {type(value).__name__} has no canonical form')
 
 
+# PlanParams fields added after plans were stored, with the value that plans them as before:
+# left out of the settings at that value, so the hashes of stored plans stay.
+_LATER_FIELDS = {'auto_grip_force': False}
+_NONE = object()
+
+
 def settings_dict(params, decomposition=None, support=None, obstacles=()):
     """
     Return the canonical settings of a plan: every PlanParams and DecompositionParams field.
@@ -67,7 +73,8 @@ def settings_dict(params, decomposition=None, support=None, obstacles=()):
         the hashes of stored plans stay).
 
     """
-    plan = {f.name: canonical(getattr(params, f.name)) for f in dataclasses.fields(params)}
+    plan = {f.name: canonical(getattr(params, f.name)) for f in dataclasses.fields(params)
+            if _LATER_FIELDS.get(f.name, _NONE) != getattr(params, f.name)}
     plan['support_plane'] = canonical(support)
     if obstacles:
         plan['obstacles'] = [obstacle.digest for obstacle in obstacles]

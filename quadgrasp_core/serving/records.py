@@ -136,6 +136,7 @@ def grasp_json(grasp, simulation=None):
         'min_grip_force': json_number(grasp.min_grip_force),
         'weight_margin': json_number(grasp.weight_margin),
         'robustness': json_number(grasp.robustness),
+        'recommended_grip_force': json_number(grasp.recommended_grip_force),
         'metrics': {name: json_number(value) for name, value in grasp.metrics.items()},
         'simulation': None if simulation is None else simulation.to_dict(),
     }
@@ -348,6 +349,7 @@ class StoredGrasp:
     min_grip_force: float
     weight_margin: float
     robustness: float
+    recommended_grip_force: float
     document: dict
     metrics: dict = dataclasses.field(default_factory=dict)
 
@@ -382,7 +384,9 @@ class StoredGrasp:
             support_clearance=_number(document['support_clearance'], math.inf),
             min_grip_force=_number(document['min_grip_force']),
             weight_margin=_number(document['weight_margin']),
-            robustness=_number(document['robustness']), document=document,
+            robustness=_number(document['robustness']),
+            recommended_grip_force=_number(document.get('recommended_grip_force')),
+            document=document,
             metrics=metrics_of(document))
 
 

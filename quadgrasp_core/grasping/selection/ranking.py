@@ -51,7 +51,8 @@ class SelectionContext:
     ``scene.Scene`` (its ``support`` and obstacles, ``collision_geometries``); ``gripper``;
     ``params``: the request's ``PlanParams``; ``standoff``: metres (``standoff_of``);
     ``weight``: the ``weight.weight_context`` of the load; ``end``: the
-    ``time.perf_counter()`` deadline.
+    ``time.perf_counter()`` deadline; ``grip_force``: newtons, the force the grasps are
+    checked and scored at (``weight.check_force``).
     """
 
     evaluated: object
@@ -61,6 +62,7 @@ class SelectionContext:
     standoff: float
     weight: object
     end: float
+    grip_force: float
 
 
 def _with_metric_values(grasps, context):
@@ -94,12 +96,24 @@ def _order(grasps, values):
 
 
 def _with_robustness(grasps, indices, stage):
-    """Return ``grasps`` with the robustness of those at ``indices`` filled in."""
-    scores = robustness.robustness([grasps[i] for i in indices], stage.scene, stage.gripper,
-                                   stage.params, stage.weight, deadline=stage.end)
+    """
+    Return ``grasps`` with the robustness of those at ``indices`` filled in.
+
+    Their samples' forces, robustness, computed metrics and recommended grip force (from the
+    nominal force and the surviving samples': ``weight.recommended_grip_forces``).
+    """
+    forces = robustness.sample_grip_forces([grasps[i] for i in indices], stage.scene,
+                                           stage.gripper, stage.params, stage.weight,
+                                           deadline=stage.end)
+    scores = robustness.surviving_fraction(forces, stage.grip_force)
+    survivors = np.where(forces <= stage.grip_force, forces, 0.0).max(axis=1, initial=0.0)
     grasps = list(grasps)
-    for i, score in zip(indices, scores):
-        grasps[i] = dataclasses.replace(grasps[i], robustness=float(score))
+    nominal = np.array([grasps[i].min_grip_force for i in indices], dtype=np.float64)
+    recommended = weight.recommended_grip_forces(np.maximum(nominal, survivors), stage.gripper)
+    for row, i in enumerate(indices):
+        grasps[i] = dataclasses.replace(grasps[i], robustness=float(scores[row]),
+                                        sample_grip_forces=forces[row],
+                                        recommended_grip_force=float(recommended[row]))
     return _with_metric_values(grasps, stage)
 
 
@@ -191,7 +205,8 @@ def select_grasps(evaluated, gripper, params=None, timeout=None, scene=None):
         kept = [g for g, bad in zip(kept, mask) if not bad]
 
     stage = SelectionContext(evaluated, scene, gripper, params, standoff_of(gripper, params),
-                             weight.weight_context(scene.graspable, params, scene.support), end)
+                             weight.weight_context(scene.graspable, params, scene.support), end,
+                             weight.check_force(gripper, params))
     check_deadline(end, STAGE)
     for name in CHECKS:  # a check registered after the candidates were evaluated counts too
         counts.setdefault(CHECKS[name].key, 0)
@@ -294,14 +309,20 @@ def _approach_check(grasps, stage):
 
 
 def _grip_force_check(grasps, stage):
-    """Reject grasps that need more than the grip force (keep the force and the margin)."""
-    gripper = stage.gripper
-    forces = weight.min_grip_forces(grasps, stage.weight, gripper, stage.params,
+    """
+    Reject grasps that need more than the checked force (keep force, margin, recommendation).
+
+    The checked force is ``stage.grip_force`` (``weight.check_force``); the recommended grip
+    force here is the nominal one's (``_with_robustness`` raises it to the samples').
+    """
+    forces = weight.min_grip_forces(grasps, stage.weight, stage.gripper, stage.params,
                                     deadline=stage.end)
-    margins = np.broadcast_to(holding.weight_margin(gripper.grip_force, forces), forces.shape)
-    grasps = [dataclasses.replace(g, min_grip_force=float(f), weight_margin=float(m))
-              for g, f, m in zip(grasps, forces, margins)]
-    return grasps, ~(forces <= gripper.grip_force)
+    margins = np.broadcast_to(holding.weight_margin(stage.grip_force, forces), forces.shape)
+    recommended = weight.recommended_grip_forces(forces, stage.gripper)
+    grasps = [dataclasses.replace(g, min_grip_force=float(f), weight_margin=float(m),
+                                  recommended_grip_force=float(r))
+              for g, f, m, r in zip(grasps, forces, margins, recommended)]
+    return grasps, ~(forces <= stage.grip_force)
 
 
 for _name, _reason, _run in (('support', Rejection.SUPPORT, _support_check),

@@ -8,7 +8,10 @@ pads re-closed from the perturbed pose, opening, collision, mesh patches at
 ``SAMPLE_MESH_RESOLUTION``; no target-region, curvature or approach checks), no gripper part
 meets the scene's obstacles (``Scene.collision_geometries``, checked as ``ranking`` checks the
 nominal pose: a sample pushed into an obstacle fails) and its re-seated contacts hold the
-weight at ``gripper.grip_force`` (``weight.contact_grip_forces``). The model,
+weight at the checked force (``weight.check_force``: ``gripper.grip_force`` unless the planner
+chooses the force) by ``weight.contact_grip_forces``. ``sample_grip_forces`` gives each sample's
+minimum grip force (inf for a sample that fails a pose or obstacle check), from which the
+robustness, the ``robust_margin`` metric and the recommended grip force are taken. The model,
 the re-seating and the cost: docs/holding.md ("Robustness").
 """
 
@@ -58,6 +61,23 @@ def robustness(grasps, scene, gripper, params, context, deadline=math.inf):
     """
     Return (k,) float64 in [0, 1]: the fraction of perturbed samples under which each grasp holds.
 
+    The fraction of ``sample_grip_forces`` at most ``weight.check_force(gripper, params)``;
+    the parameters are those of ``sample_grip_forces``.
+    """
+    forces = sample_grip_forces(grasps, scene, gripper, params, context, deadline)
+    return surviving_fraction(forces, weight.check_force(gripper, params))
+
+
+def surviving_fraction(forces, grip_force):
+    """Return (k,) float64: the fraction of each row of ``forces`` (k, s) N <= ``grip_force``."""
+    forces = np.asarray(forces, dtype=np.float64)
+    return (forces <= grip_force).mean(axis=1)
+
+
+def sample_grip_forces(grasps, scene, gripper, params, context, deadline=math.inf):
+    """
+    Return (k, s) float64 newtons: each perturbed sample's minimum grip force per grasp.
+
     Parameters
     ----------
     grasps : sequence of results.Grasp
@@ -66,10 +86,10 @@ def robustness(grasps, scene, gripper, params, context, deadline=math.inf):
         The scene they were planned in: its target (``geometry``, ``mesh_contact``) and the
         geometry no gripper part may meet (``collision_geometries``).
     gripper : gripper.Gripper
-        The gripper (stroke, pads, collision boxes, ``grip_force``, friction).
+        The gripper (stroke, pads, collision boxes, ``max_grip_force``, friction).
     params : params.PlanParams
-        ``robust_samples``, ``position_sigma``, ``angle_sigma``, ``friction_sigma``, ``seed``,
-        ``e_n_model`` and ``friction_edges``.
+        ``robust_samples`` (``s``), ``position_sigma``, ``angle_sigma``, ``friction_sigma``,
+        ``seed``, ``e_n_model`` and ``friction_edges``.
     context : weight.WeightContext
         The load (mass, centre of mass, gravity cone).
     deadline : float
@@ -78,20 +98,22 @@ def robustness(grasps, scene, gripper, params, context, deadline=math.inf):
 
     Returns
     -------
-    (k,) float64
-        Passing samples / ``params.robust_samples`` (see the module docstring).
+    (k, s) float64, newtons
+        The coupled-finger minimum grip force over the gravity cone of every sample
+        (``sample_perturbations`` order); inf for a sample that fails its pose or obstacle
+        check or that no force up to ``max_grip_force`` holds (see the module docstring).
 
     """
     if not isinstance(scene, Scene):
         raise ParameterError(f'scene must be a scene.Scene, got {type(scene).__name__}')
     grasps = list(grasps)
-    scores = np.zeros(len(grasps))
+    forces = np.full((len(grasps), params.robust_samples), np.inf)
     for start in range(0, len(grasps), BATCH_GRASPS):
         _check(deadline)
         batch = grasps[start:start + BATCH_GRASPS]
-        passed = _passing(batch, scene, gripper, params, context, deadline)
-        scores[start:start + len(batch)] = passed.mean(axis=1)
-    return scores
+        forces[start:start + len(batch)] = _sample_forces(batch, scene, gripper, params,
+                                                          context, deadline)
+    return forces
 
 
 def _check(deadline):
@@ -101,8 +123,8 @@ def _check(deadline):
                               'robust_candidates / robust_samples')
 
 
-def _passing(batch, scene, gripper, params, context, deadline):
-    """Return (b, s) bool: which samples of each grasp of a batch pass (module docstring)."""
+def _sample_forces(batch, scene, gripper, params, context, deadline):
+    """Return (b, s) float64 N: the samples' minimum grip forces of a batch (inf: fails)."""
     graspable = scene.graspable
     s = params.robust_samples
     b = len(batch)
@@ -136,9 +158,10 @@ def _passing(batch, scene, gripper, params, context, deadline):
                 ok[row] = False
         _check(deadline)
     held = contacts.usable & ok[contacts.rows]
+    out = np.full(len(ok), np.inf)
     points, normals, e_n = contacts.centroid[held], contacts.normal[held], contacts.e_n[held]
 
-    # The weight at the gripper's force, with the sample's friction. The problem is turned
+    # The least force that holds the weight, with the sample's friction. The problem is turned
     # by the inverse of the sample's rotation about its grasp centre, so that gravity (fixed
     # relative to the gripper) keeps its nominal directions.
     rows = contacts.rows[held]
@@ -164,5 +187,5 @@ def _passing(batch, scene, gripper, params, context, deadline):
         forces = weight.contact_grip_forces(moved_points, moved_normals, e_n, tangents,
                                             context, gripper, params, friction=friction,
                                             center_of_mass=com, deadline=deadline)
-        ok[rows] = forces <= gripper.grip_force
-    return ok.reshape(b, s)
+        out[rows] = forces
+    return out.reshape(b, s)

@@ -13,6 +13,11 @@ closing axis is held by unequal normal forces (a rigid, position-held gripper).
 The object's mass is ``params.mass`` or its closed volume times ``params.density``; its centre
 of mass ``params.center_of_mass`` or the volume centroid. Gravity is ``params.gravity``, else
 against the support plane's normal, else -z of the mesh frame.
+
+The force the grasps are checked at is ``check_force``: the gripper's ``grip_force``, or with
+``params.auto_grip_force`` the most the planner may recommend, ``max_grip_force`` /
+``GRIP_FORCE_SAFETY_FACTOR``. ``recommended_grip_forces``: the force to close with per grasp
+(docs/holding.md, "Grip force per grasp").
 """
 
 import dataclasses
@@ -30,6 +35,12 @@ GRAVITY_SAMPLES = 9
 # Grasps of the first batch of ``contact_grip_forces`` when a deadline is checked (about 3 ms
 # at 8 friction edges; later batches as many as took about ``errors.BATCH_SECONDS``).
 WEIGHT_BATCH_FIRST = 32
+#: The force recommended to close with is this times the force a grasp needs (its largest
+#: minimum over the gravity cone and its surviving robustness samples), at most
+#: ``max_grip_force``. The minimum force is linear in the load, so 1.5 still holds under a
+#: vertical acceleration of 0.5 g on top of gravity (lifting and stopping) or with a friction
+#: coefficient 2/3 of the nominal one (docs/holding.md, "Grip force per grasp").
+GRIP_FORCE_SAFETY_FACTOR = 1.5
 
 
 @dataclasses.dataclass(frozen=True)
@@ -166,3 +177,29 @@ def contact_grip_forces(points, normals, e_n, tangents, context, gripper, params
 
     in_batches(n, deadline, 'the weight stage (minimum grip forces)', solve, WEIGHT_BATCH_FIRST)
     return forces
+
+
+def check_force(gripper, params):
+    """
+    Return newtons: the grip force per finger the grasps are checked and scored at.
+
+    The gripper's ``grip_force``; with ``params.auto_grip_force`` its ``max_grip_force`` /
+    ``GRIP_FORCE_SAFETY_FACTOR`` (a grasp needing at most this gets a recommended force
+    within ``max_grip_force``).
+    """
+    if params.auto_grip_force:
+        return float(gripper.max_grip_force) / GRIP_FORCE_SAFETY_FACTOR
+    return float(gripper.grip_force)
+
+
+def recommended_grip_forces(needed, gripper):
+    """
+    Return (k,) float64 newtons: the force to close with for the forces grasps need.
+
+    ``needed`` : (k,) float64 newtons, each grasp's largest minimum grip force (nominal and
+    surviving robustness samples). The result is ``GRIP_FORCE_SAFETY_FACTOR`` times it, at
+    most the gripper's ``max_grip_force``; NaN where ``needed`` is not finite (no force holds).
+    """
+    needed = np.asarray(needed, dtype=np.float64)
+    forces = np.minimum(GRIP_FORCE_SAFETY_FACTOR * needed, float(gripper.max_grip_force))
+    return np.where(np.isfinite(needed), forces, np.nan)
