@@ -35,7 +35,7 @@
     # at grip_force), robust (fraction of perturbed samples that hold), robust_margin (lower
     # quartile of the margin over those samples). One of: l1, linf, margin, robust,
     # robust_margin.
-    metric: robust
+    metric: robust_margin
     # Contact patch model: mesh (numeric, clipped to the pad) or analytic (closed forms). One of:
     # mesh, analytic.
     contact_model: mesh

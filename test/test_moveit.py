@@ -166,6 +166,23 @@ def test_grasp_pose_is_the_parent_link_by_an_independent_composition(name):
 
 
 @needs_moveit
+def test_a_grasp_without_a_recommended_force_closes_with_the_grip_force():
+    from msg_adapters.moveit import grasp_msgs
+    from std_msgs.msg import Header
+    rng = np.random.default_rng(5)
+    gripper, end_effector = load_gripper('robotiq_2f85'), load_end_effector('robotiq_2f85')
+    grasps = [_fake_grasp(rng, 1), _fake_grasp(rng, 2)]
+    grasps[1].recommended_grip_force = float('nan')
+    first, second = grasp_msgs(_fake_outcome(gripper, np.zeros(3), np.eye(3), grasps),
+                               Header(frame_id='world'), end_effector, 'obj',
+                               retreat=(0.0, 0.0, 1.0))
+    assert first.max_contact_force == pytest.approx(5.5)
+    assert second.max_contact_force == pytest.approx(gripper.grip_force)
+    effort = list(second.grasp_posture.points[0].effort)
+    assert effort and effort == pytest.approx([gripper.grip_force] * len(effort))
+
+
+@needs_moveit
 def test_primitive_meshes_are_centred_as_the_message_defines():
     from msg_adapters.moveit import primitive_mesh
     from msg_adapters.moveit import UnsupportedShape

@@ -23,7 +23,7 @@ __all__ = ['DEFAULT_METRIC', 'Metric', 'METRICS', 'metric_values', 'robust_margi
 #: The quantile of the robustness samples' weight margins that ``robust_margin`` takes, and
 #: the margin it saturates at (the recommended grip force's safety factor,
 #: ``selection.weight.GRIP_FORCE_SAFETY_FACTOR``; a test checks they agree): a grasp whose
-#: samples hold 1.5 times its weight is not made likelier to hold by holding ten times it, its
+#: samples hold 1.5 times its weight is not made likelier to hold by holding ten times it; its
 #: epsilon orders it further (docs/holding.md, "A continuous robust quality": the choice,
 #: measured).
 ROBUST_MARGIN_QUANTILE = 0.25
@@ -81,7 +81,7 @@ class Metric:
 #: The ranking metrics, in the order of the .srv's ``metric_names`` and the JSON's ``metrics``.
 METRICS = Registry('ranking metric')
 #: Name of the metric ``PlanParams`` ranks by unless told otherwise.
-DEFAULT_METRIC = 'robust'
+DEFAULT_METRIC = 'robust_margin'
 METRICS.register('l1', Metric('Ferrari-Canny epsilon, L1 (sum) bound on the normal forces',
                               '1', attribute='quality_l1',
                               cached=lambda grasp: grasp.computed_epsilon('l1')))
@@ -114,12 +114,16 @@ def robust_margin_values(forces, epsilons, grip_force):
     """
     Return (k,) float64: the ``robust_margin`` metric of grasps.
 
-    ``min(robust_margins(forces, grip_force), ROBUST_MARGIN_SATURATION)`` plus
-    ``ROBUST_MARGIN_EPSILON_WEIGHT`` times the grasp's epsilon; ``forces`` (k, s) newtons,
-    ``epsilons`` (k,) (docs/holding.md, "A continuous robust quality").
+    The fraction of samples that hold (``forces <= grip_force``) times
+    ``min(robust_margins(forces, grip_force), S) / S`` (``S``: ``ROBUST_MARGIN_SATURATION``),
+    plus ``ROBUST_MARGIN_EPSILON_WEIGHT`` times the grasp's epsilon; ``forces`` (k, s)
+    newtons, ``epsilons`` (k,) (docs/holding.md, "A continuous robust quality").
     """
+    forces = np.asarray(forces, dtype=np.float64)
     margins = np.minimum(robust_margins(forces, grip_force), ROBUST_MARGIN_SATURATION)
-    return margins + ROBUST_MARGIN_EPSILON_WEIGHT * np.asarray(epsilons, dtype=np.float64)
+    holding = (forces <= grip_force).mean(axis=1)
+    return (holding * margins / ROBUST_MARGIN_SATURATION
+            + ROBUST_MARGIN_EPSILON_WEIGHT * np.asarray(epsilons, dtype=np.float64))
 
 
 def _robust_margin_of(grasps, context):
@@ -131,11 +135,11 @@ def _robust_margin_of(grasps, context):
 
 
 METRICS.register('robust_margin', Metric(
-    f'lower {ROBUST_MARGIN_QUANTILE:g} quantile over the perturbed samples of grip_force / '
-    'min_grip_force (0 for a '
-    f'sample that fails), at most {ROBUST_MARGIN_SATURATION:g}, plus '
-    f'{ROBUST_MARGIN_EPSILON_WEIGHT:g} x epsilon', '1', compute=_robust_margin_of,
-    needs_robustness=True))
+    'fraction of perturbed samples that hold times their lower '
+    f'{ROBUST_MARGIN_QUANTILE:g} quantile of grip_force / min_grip_force (0 for a failing '
+    f'sample) up to {ROBUST_MARGIN_SATURATION:g}, over {ROBUST_MARGIN_SATURATION:g}, plus '
+    f'{ROBUST_MARGIN_EPSILON_WEIGHT:g} x epsilon; in [0, about 1]', '1',
+    compute=_robust_margin_of, needs_robustness=True))
 
 
 def stored_value(grasp, name, compute=True):
