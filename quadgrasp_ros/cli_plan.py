@@ -180,7 +180,7 @@ def fixed_grip_force(args):
     except (TypeError, ValueError):
         force = math.nan
     if not (math.isfinite(force) and force > 0.0):
-        raise CliError(f"--grip-force must be a finite number of newtons > 0 or "
+        raise CliError('--grip-force must be a finite number of newtons > 0 or '
                        f"'{AUTO_GRIP_FORCE}', got {value}")
     return force
 

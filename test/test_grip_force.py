@@ -18,6 +18,8 @@ from quadgrasp_core.presentation import shapes
 from quadgrasp_core.serving import plan_keys, records
 from quadgrasp_core.serving.database import GraspDatabase
 from quadgrasp_ros.cli_io import load_mesh
+from quadgrasp_ros.cli_parser import build_parser, CliError
+from quadgrasp_ros.cli_plan import fixed_grip_force, plan_params_option
 
 G = holding.STANDARD_GRAVITY
 MU = 0.5
@@ -222,3 +224,16 @@ def test_auto_mode_leaves_the_settings_hash_of_fixed_plans_alone():
     auto = plan_keys.settings_dict(PlanParams(auto_grip_force=True))
     assert auto['plan']['auto_grip_force'] is True
     assert plan_keys.digest(fixed) != plan_keys.digest(auto)
+
+
+def test_the_cli_reads_grip_force_auto_and_newtons():
+    parser = build_parser()
+    auto = parser.parse_args(['plan', 'sphere', '--grip-force', 'auto'])
+    assert fixed_grip_force(auto) is None and plan_params_option(auto).auto_grip_force
+    fixed = parser.parse_args(['plan', 'sphere', '--grip-force', '12.5'])
+    assert fixed_grip_force(fixed) == 12.5 and not plan_params_option(fixed).auto_grip_force
+    plain = parser.parse_args(['plan', 'sphere'])
+    assert fixed_grip_force(plain) is None and not plan_params_option(plain).auto_grip_force
+    for bad in ('automatic', '-3', 'nan'):
+        with pytest.raises(CliError, match='--grip-force'):
+            fixed_grip_force(parser.parse_args(['plan', 'sphere', '--grip-force', bad]))

@@ -336,8 +336,9 @@ def test_fill_response_applies_the_mesh_pose():
         contacts=(contact(1e-4, 0.002), contact(2e-4, 0.003)), ranking_metric='margin',
         epsilon=0.04 - 0.01 * i, pregrasp_distance=0.1 + 0.01 * i, approach_angle=0.2 * i,
         support_clearance=0.01 * (i + 1), min_grip_force=2.0 + i, weight_margin=5.0 - i,
-        robustness=0.75, known_metrics={'l1': 0.04 - 0.01 * i, 'margin': 5.0 - i,
-                                        'robust': 0.75}) for i in range(2)]
+        robustness=0.75, recommended_grip_force=4.5 + 1.5 * i,
+        known_metrics={'l1': 0.04 - 0.01 * i, 'margin': 5.0 - i, 'robust': 0.75})
+        for i in range(2)]
     counts = {'surfaces_found': 5, 'surfaces_graspable': 2, 'candidates_generated': 48,
               'rejected_opening': 1, 'rejected_collision': 2, 'rejected_off_surface': 3,
               'rejected_curvature': 4, 'rejected_quality': 5}
@@ -361,6 +362,7 @@ def test_fill_response_applies_the_mesh_pose():
     np.testing.assert_allclose(np.array(response.epsilons), [0.04, 0.03])
     np.testing.assert_allclose(np.array(response.min_grip_forces), [2.0, 3.0])
     np.testing.assert_allclose(np.array(response.weight_margins), [5.0, 4.0])
+    np.testing.assert_allclose(np.array(response.recommended_grip_forces), [4.5, 6.0])
     assert response.ranking_metric == 'margin'
     # Every registered metric per grasp, row-major; NaN where a grasp has no value (linf).
     names = list(response.metric_names)
