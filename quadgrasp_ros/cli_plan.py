@@ -132,12 +132,19 @@ def simulate_plan(mesh, result, gripper, args, progress, tag):
         raise CliError(f'--simulate needs mujoco and coacd (scripts/setup.sh installs them): '
                        f'{error}') from error
     progress.stage(f'{tag}: simulating {len(result.grasps)} grasps')
-    try:
+    protocol = Protocol(clearance=gripper.pregrasp_clearance)
+
+    def simulate(grasps, force):
         return simulate_grasps(
-            mesh.vertices, mesh.faces, gripper, result.grasps, mass=result.mass,
+            mesh.vertices, mesh.faces, gripper, grasps, mass=result.mass,
             center_of_mass=result.center_of_mass, trials=args.trials, seed=0,
-            friction=gripper.friction_coefficient, grip_force=gripper.grip_force,
-            protocol=Protocol(clearance=gripper.pregrasp_clearance))
+            friction=gripper.friction_coefficient, grip_force=force, protocol=protocol)
+    try:
+        if args.grip_force != AUTO_GRIP_FORCE:
+            return simulate(result.grasps, gripper.grip_force)
+        # --grip-force auto: each grasp closes with its own recommended force.
+        return [simulation for grasp in result.grasps
+                for simulation in simulate([grasp], grasp.recommended_grip_force)]
     except QuadgraspError as error:
         raise CliError(f'mesh {mesh.source}: simulation failed: {error}') from error
 

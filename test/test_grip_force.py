@@ -101,12 +101,16 @@ def test_check_force_is_the_grip_force_or_max_over_the_factor(gripper):
 
 def test_the_robust_margin_saturates_at_the_safety_factor():
     assert ROBUST_MARGIN_SATURATION == FACTOR
-    forces = np.array([[2.0] * 16, [1.0] * 16, [8.0] * 16, [8.0] * 15 + [np.inf]])
-    values = robust_margin_values(forces, [0.02, 0.01, 0.03, 0.03], 10.0)
+    forces = np.array([[2.0] * 16, [1.0] * 16, [8.0] * 16, [8.0] * 15 + [np.inf],
+                       [8.0] * 2 + [np.inf] * 14])
+    values = robust_margin_values(forces, [0.02, 0.01, 0.03, 0.03, 0.04], 10.0)
     # 5 and 10 times the weight saturate at 1.5: the epsilon orders them; 1.25 times stays
-    # below, and one failing sample of 16 scales it by 15/16.
-    np.testing.assert_allclose(values, [1.0 + 2e-5, 1.0 + 1e-5, 1.25 / 1.5 + 3e-5,
-                                        15.0 / 16.0 * 1.25 / 1.5 + 3e-5], rtol=1e-12)
+    # below, one failing sample of 16 scales it by 15/16; with most samples failing the
+    # quartile is 0 and the surviving fraction still counts (half of it).
+    middle = (1.0 + 1.25 / 1.5) / 2.0
+    np.testing.assert_allclose(values, [1.0 + 2e-5, 1.0 + 1e-5, middle + 3e-5,
+                                        15.0 / 16.0 * middle + 3e-5, 1.0 / 16.0 + 4e-5],
+                               rtol=1e-12)
 
 
 def test_robust_margins_against_order_statistics():
@@ -179,11 +183,12 @@ def test_fixed_mode_recommends_from_the_nominal_and_the_surviving_samples(sphere
         surviving = forces[forces <= gripper.grip_force]
         needed = max(grasp.min_grip_force, surviving.max(initial=0.0))
         assert grasp.recommended_grip_force == pytest.approx(FACTOR * needed, rel=1e-12)
-        # The surviving fraction times the saturated lower-quartile margin, then the epsilon.
+        # The surviving fraction, scaled by the saturated lower-quartile margin, the epsilon.
         margins = np.sort(np.where(np.isfinite(forces), gripper.grip_force / forces, 0.0))
         quartile = margins[1] + 0.75 * (margins[2] - margins[1])  # 8 samples: at 1.75
         assert grasp.metrics['robust_margin'] == pytest.approx(
-            grasp.robustness * min(quartile, 1.5) / 1.5 + 1e-3 * grasp.epsilon, rel=1e-12)
+            grasp.robustness * (1.0 + min(quartile, 1.5) / 1.5) / 2.0 + 1e-3 * grasp.epsilon,
+            rel=1e-12)
     # Without robustness (another metric, none scored): the nominal force times the factor.
     plain = plan_grasps(sphere, gripper, PlanParams(mass=0.3, metric='l1', max_grasps=3,
                                                     robust_candidates=0))

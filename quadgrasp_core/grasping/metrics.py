@@ -114,15 +114,15 @@ def robust_margin_values(forces, epsilons, grip_force):
     """
     Return (k,) float64: the ``robust_margin`` metric of grasps.
 
-    The fraction of samples that hold (``forces <= grip_force``) times
-    ``min(robust_margins(forces, grip_force), S) / S`` (``S``: ``ROBUST_MARGIN_SATURATION``),
-    plus ``ROBUST_MARGIN_EPSILON_WEIGHT`` times the grasp's epsilon; ``forces`` (k, s)
+    ``p (1 + min(Q, S) / S) / 2 + w epsilon``: ``p`` the fraction of samples that hold
+    (``forces <= grip_force``), ``Q`` their ``robust_margins``, ``S``
+    ``ROBUST_MARGIN_SATURATION``, ``w`` ``ROBUST_MARGIN_EPSILON_WEIGHT``; ``forces`` (k, s)
     newtons, ``epsilons`` (k,) (docs/holding.md, "A continuous robust quality").
     """
     forces = np.asarray(forces, dtype=np.float64)
     margins = np.minimum(robust_margins(forces, grip_force), ROBUST_MARGIN_SATURATION)
     holding = (forces <= grip_force).mean(axis=1)
-    return (holding * margins / ROBUST_MARGIN_SATURATION
+    return (holding * (1.0 + margins / ROBUST_MARGIN_SATURATION) / 2.0
             + ROBUST_MARGIN_EPSILON_WEIGHT * np.asarray(epsilons, dtype=np.float64))
 
 
@@ -135,10 +135,10 @@ def _robust_margin_of(grasps, context):
 
 
 METRICS.register('robust_margin', Metric(
-    'fraction of perturbed samples that hold times their lower '
-    f'{ROBUST_MARGIN_QUANTILE:g} quantile of grip_force / min_grip_force (0 for a failing '
-    f'sample) up to {ROBUST_MARGIN_SATURATION:g}, over {ROBUST_MARGIN_SATURATION:g}, plus '
-    f'{ROBUST_MARGIN_EPSILON_WEIGHT:g} x epsilon; in [0, about 1]', '1',
+    'p (1 + min(Q, S) / S) / 2 + w epsilon: p the fraction of perturbed samples that hold, Q '
+    f'their lower {ROBUST_MARGIN_QUANTILE:g} quantile of grip_force / min_grip_force (0 for a '
+    f'failing sample), S = {ROBUST_MARGIN_SATURATION:g}, w = '
+    f'{ROBUST_MARGIN_EPSILON_WEIGHT:g}; in [0, about 1]', '1',
     compute=_robust_margin_of, needs_robustness=True))
 
 
