@@ -40,10 +40,10 @@ class PlanParams:
     max_curvature : float, 1/m
         Curvature threshold of regions and contacts (200 1/m: radius 5 mm).
     metric : str
-        Ranking metric, a name of ``metrics.METRICS``: ``'robust'`` (default: the best predictor
-        of physical success in bench/results/physics.md, Spearman 0.57 against 0.53 for the
-        epsilons, rank-1 held on all 17 objects that fit), ``'l1'``, ``'linf'`` or
-        ``'margin'``; all are reported.
+        Ranking metric, a name of ``metrics.METRICS``: ``'robust_margin'`` (default: the best
+        predictor of physical success in bench/results/physics.md, docs/holding.md "A
+        continuous robust quality"), ``'robust'``, ``'l1'``, ``'linf'`` or ``'margin'``; all
+        are reported.
     contact_model : str
         ``'mesh'`` (sample the actual mesh under the pad) or ``'analytic'`` (from the quadric
         of the region under the pad centre). With ``'analytic'``, a pad whose centre lands on
