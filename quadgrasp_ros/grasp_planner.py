@@ -34,10 +34,10 @@ from msg_adapters.markers import plan_markers
 from msg_adapters.markers import region_point_lists
 from msg_adapters.meshes import mesh_arrays_from_cdr
 from msg_adapters.parameters import parameter_descriptor
-from msg_adapters.services import core_request
 from msg_adapters.responses import fill_response
-from msg_adapters.services import request_cloud
 from msg_adapters.responses import RESULT_NAMES
+from msg_adapters.services import core_request
+from msg_adapters.services import request_cloud
 from msg_adapters.services import with_mesh
 import numpy as np
 from quadgrasp_core.errors import CloudError

@@ -7,9 +7,9 @@ from msg_adapters.clouds import cloud2_from_points
 from msg_adapters.clouds import points_from_cloud2
 from msg_adapters.responses import fill_object_ids
 from msg_adapters.responses import fill_response
+from msg_adapters.responses import response_arrays
 from msg_adapters.services import plan_request
 from msg_adapters.services import request_cloud
-from msg_adapters.responses import response_arrays
 import numpy as np
 import pytest
 from quadgrasp_core.clouds.planning import ALL_OBJECTS

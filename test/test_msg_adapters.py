@@ -29,14 +29,14 @@ from msg_adapters.poses import quaternion_from_msg
 from msg_adapters.poses import quaternions_from_matrices
 from msg_adapters.poses import rotation_matrices
 from msg_adapters.poses import transformed_poses
-from msg_adapters.services import duration_msg
 from msg_adapters.responses import fill_response
+from msg_adapters.responses import response_arrays
+from msg_adapters.services import duration_msg
 from msg_adapters.services import plan_request
 from msg_adapters.services import request_gripper_overrides
 from msg_adapters.services import request_min_quality
 from msg_adapters.services import request_surface_types
 from msg_adapters.services import request_timeout
-from msg_adapters.responses import response_arrays
 import numpy as np
 import pytest
 from quadgrasp_core.decomposition.meshes import mesh_digest

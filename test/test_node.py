@@ -8,8 +8,8 @@ from msg_adapters.markers import NS_GRASPS
 from msg_adapters.markers import NS_REGIONS
 from msg_adapters.markers import NS_SURFACES
 from msg_adapters.meshes import mesh_cdr
-from msg_adapters.services import plan_request
 from msg_adapters.responses import response_arrays
+from msg_adapters.services import plan_request
 import numpy as np
 import pytest
 from quadgrasp_core import decomposition as core_decomposition

@@ -3,8 +3,8 @@
 from cloud_scenes import two_object_scene, VIEWPOINT
 from msg_adapters.cloud_markers import NS_OBJECTS
 from msg_adapters.clouds import cloud2_from_points
-from msg_adapters.services import plan_request
 from msg_adapters.responses import response_arrays
+from msg_adapters.services import plan_request
 import numpy as np
 import pytest
 from quadgrasp_core.clouds.planning import plan_cloud
