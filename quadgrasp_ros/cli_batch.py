@@ -17,10 +17,11 @@ import signal
 import sys
 import time
 
-from quadgrasp_ros.cli_batch_backends import PoolBackend, RayBackend, run_inline
+from quadgrasp_ros.cli_batch_backends import PoolBackend, run_inline
 from quadgrasp_ros.cli_batch_inputs import collect_inputs
 from quadgrasp_ros.cli_batch_job import builtin_identity, object_support, options_hash
 from quadgrasp_ros.cli_batch_job import planner_version
+from quadgrasp_ros.cli_batch_ray import RayBackend, runtime_env_option
 from quadgrasp_ros.cli_io import CliError, load_gripper_option
 from quadgrasp_ros.cli_io import plural, Progress, progress_enabled
 from quadgrasp_ros.cli_parser import EXIT_NO_GRASP, EXIT_OK
@@ -55,8 +56,10 @@ def _check_options(args):
         raise CliError(f'--scale must be a finite number > 0, got {args.scale!r}')
     if args.workers is not None and args.workers < 1:
         raise CliError(f'--workers must be >= 1, got {args.workers}')
-    if args.address and args.backend != 'ray':
-        raise CliError('--address needs --backend ray')
+    for given, option in ((args.address, '--address'), (args.runtime_env, '--runtime-env'),
+                          (args.ship_code, '--ship-code')):
+        if given and args.backend != 'ray':
+            raise CliError(f'{option} needs --backend ray')
 
 
 def _eta(seconds):
@@ -79,6 +82,16 @@ def _write_atomically(write):
     finally:
         if blockable:
             signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+
+
+def _backend_text(args, backend, workers, jobs):
+    """Return the summary's backend: 'this process', the pool's workers or Ray's CPUs."""
+    if isinstance(backend, RayBackend):
+        return f'ray at {args.address}, {backend.cpus} CPUs' if args.address else \
+            f'ray, {workers} workers'
+    if args.backend == 'ray':
+        return 'ray (nothing to do)'
+    return f'{args.backend}, {workers} workers' if workers > 1 and jobs > 1 else 'this process'
 
 
 def summary_table(rows):
@@ -172,7 +185,8 @@ def cmd_batch(args):
         if not jobs:
             stream = iter(())
         elif args.backend == 'ray':
-            backend = RayBackend(workers, args.address)
+            backend = RayBackend(workers, args.address,
+                                 runtime_env_option(args.runtime_env, args.ship_code))
             stream = backend.run(jobs)
         elif workers == 1 or len(jobs) == 1:
             stream = run_inline(jobs)
@@ -180,7 +194,7 @@ def cmd_batch(args):
             backend = PoolBackend(min(workers, len(jobs)))
             stream = backend.run(jobs)
         done_pairs = 0
-        for job, records in stream:
+        for job, records, node in stream:
             for record in records:
                 if record['kind'] == 'plan':
                     plan_id = _write_atomically(lambda: database.write_plan(record))
@@ -200,7 +214,8 @@ def cmd_batch(args):
             elapsed = time.perf_counter() - started
             rate = done_pairs / elapsed if elapsed > 0 else 0.0
             eta = (pairs - done_pairs) / rate if rate > 0 else 0.0
-            progress.stage(f'{rate:.2f} pairs/s, ETA {_eta(eta)}: {job["item"]["name"]}')
+            progress.stage(f'{rate:.2f} pairs/s, ETA {_eta(eta)}: {job["item"]["name"]}'
+                           + (f' on {node}' if node else ''))
     except KeyboardInterrupt:
         interrupted = True
     finally:
@@ -211,12 +226,12 @@ def cmd_batch(args):
     elapsed = time.perf_counter() - started
     rows = [('objects', f'{len(items)} ({len(objects)} planned now)'),
             ('grippers', ', '.join(g.name for g, _ in grippers)),
-            ('backend', f'{args.backend}, {workers} workers' if args.backend == 'ray' or (
-                workers > 1 and len(jobs) > 1) else 'this process'),
+            ('backend', _backend_text(args, backend, workers, len(jobs))),
             ('records', f'{written} written, {skipped + duplicate} skipped, {failed} failed'
              + (f', {pairs - written - duplicate - failed} left (interrupted)'
                 if interrupted else '')),
             ('grasps', f'{grasps} written'),
+            *([('nodes', backend.summary())] if isinstance(backend, RayBackend) else []),
             ('time', f'{elapsed:.1f} s' + (
                 f', {written / elapsed * 60:.1f} records/min' if written and elapsed > 0
                 else '')),

@@ -2,17 +2,20 @@
 One job of ``quadgrasp batch``: plan one object with its grippers and return the records.
 
 A job runs in a worker (this process, a pool process or a Ray task) and writes nothing: the
-driver (``cli_batch``) stores the plan and failure records ``run_job`` returns. Also the keys a
-job is stored under: the planner version, the options hash of failures and the per-object
-support plane of its scene (its lowest plane when asked).
+driver (``cli_batch``) stores the plan and failure records ``run_job`` returns. A job reads its
+mesh itself, or is given its arrays (``read_object`` in the driver: a Ray worker needs no
+filesystem); the records are the same. Also the keys a job is stored under: the planner
+version, the options hash of failures and the per-object support plane of its scene (its
+lowest plane when asked).
 """
 
 import pathlib
 import subprocess
 import time
 
+import numpy as np
 from quadgrasp_core.errors import deadline_scope, PlanningTimeout
-from quadgrasp_ros.cli_io import CliError, load_mesh, time_left, Watchdog
+from quadgrasp_ros.cli_io import CliError, load_mesh, LoadedMesh, time_left, Watchdog
 
 
 def planner_version():
@@ -58,7 +61,19 @@ def builtin_identity(name, scale):
     return mesh_digest(mesh.vertices, mesh.faces), float(mesh.vertices[:, 2].min())
 
 
-def run_job(job):
+def read_object(job):
+    """
+    Return the arrays of a job's object, read (or built) here: ``(vertices, faces)``.
+
+    ``vertices : (n, 3) float64, m`` (after the job's scale) and ``faces : (m, 3) int``
+    (vertex indices), as ``cli_io.load_mesh`` gives them. Raises ``CliError`` when the file cannot be
+    read (the job's ``load`` failures, ``pair_failures(job, 'load', error)``).
+    """
+    mesh = load_mesh(job['item']['spec'], job['scale'])
+    return mesh.vertices, mesh.faces
+
+
+def run_job(job, arrays=None):
     """
     Plan one object with one or more grippers; return a list of records and failures.
 
@@ -68,20 +83,20 @@ def run_job(job):
     writes: the driver stores what this returns. The ``timeout`` is the budget of every (object,
     gripper): the first gripper's counts from the start of the job (reading and decomposition
     included), each other's from the end of the plan before; the job runs under a
-    ``cli_io.Watchdog``.
+    ``cli_io.Watchdog``. ``arrays``: the object's ``(vertices, faces)`` of ``read_object``
+    (None: read here).
     """
     watchdog = Watchdog()
     started = time.perf_counter()
     watchdog.deadline(job['timeout'], started, 'reading')
     try:
-        return watchdog.run(lambda: _run_job(job, watchdog, started))
+        return watchdog.run(lambda: _run_job(job, arrays, watchdog, started))
     except PlanningTimeout as error:  # the watchdog's: a step did not stop by itself
         return job_failure(job, f'timed out: {error}')
 
 
-def _run_job(job, watchdog, clock):
+def _run_job(job, arrays, watchdog, clock):
     """Run a job in the watchdog's worker thread, its budgets counted from ``clock``."""
-    import numpy as np
     from quadgrasp_core.errors import QuadgraspError
     from quadgrasp_core.grasping.planner import plan_grasps
     from quadgrasp_core.objects import GraspableObject
@@ -93,20 +108,16 @@ def _run_job(job, watchdog, clock):
     deadline = watchdog.deadline(job['timeout'], clock, f'object {item["source"]}')
 
     def failure(stage, error, gripper_pair=None, digest=None):
-        pairs = [gripper_pair] if gripper_pair else job['grippers']
-        return [{'kind': 'failure', 'source': item['source'], 'object_id': item['name'],
-                 'digest': digest, 'gripper': g.name, 'gripper_hash': h,
-                 'settings_hash': job['failure_key'], 'stage': stage,
-                 'error': ' '.join(str(error).split()) or type(error).__name__,
-                 'planner_version': job['version'], 'file_size': item['size'],
-                 'file_mtime_ns': item['mtime_ns']} for g, h in pairs]
+        return pair_failures(job, stage, error, [gripper_pair] if gripper_pair else None,
+                             digest)
 
     try:
-        mesh = load_mesh(item['spec'], job['scale'])
+        vertices, faces = read_object(job) if arrays is None else arrays
     except CliError as error:
         return failure('load', error)
-    mesh.name = item['name']
-    mesh.source = item['source']
+    # Copies: arrays from Ray's object store are read-only views of shared memory.
+    mesh = LoadedMesh(item['name'], item['source'], np.array(vertices), np.array(faces),
+                      float(job['scale']))
     started = time.perf_counter()
     try:
         with deadline_scope(deadline):
@@ -153,11 +164,23 @@ def _run_job(job, watchdog, clock):
     return out
 
 
-def job_failure(job, error):
-    """Return the failure records of a whole job."""
+def pair_failures(job, stage, error, pairs=None, digest=None):
+    """
+    Return the failure records of a job's pairs at ``stage``.
+
+    ``pairs``: the (Gripper, hash) pairs that failed (None: all of the job's); ``error``: an
+    exception or a message (whitespace collapsed); ``digest``: the object's content hash, None
+    when it was never read.
+    """
     item = job['item']
     return [{'kind': 'failure', 'source': item['source'], 'object_id': item['name'],
-             'digest': None, 'gripper': g.name, 'gripper_hash': h,
-             'settings_hash': job['failure_key'], 'stage': 'worker', 'error': error,
+             'digest': digest, 'gripper': g.name, 'gripper_hash': h,
+             'settings_hash': job['failure_key'], 'stage': stage,
+             'error': ' '.join(str(error).split()) or type(error).__name__,
              'planner_version': job['version'], 'file_size': item['size'],
-             'file_mtime_ns': item['mtime_ns']} for g, h in job['grippers']]
+             'file_mtime_ns': item['mtime_ns']} for g, h in pairs or job['grippers']]
+
+
+def job_failure(job, error):
+    """Return the failure records of a whole job lost in its worker (stage ``worker``)."""
+    return pair_failures(job, 'worker', error)

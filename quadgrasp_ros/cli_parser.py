@@ -267,6 +267,12 @@ def add_batch_parser(subparsers):
                              'object')
     parser.add_argument('--address', default=None, metavar='ADDR',
                         help='Ray cluster address (default: start a local Ray)')
+    parser.add_argument('--runtime-env', default=None, metavar='JSON|FILE',
+                        help="Ray runtime environment of the job's workers: a JSON object or "
+                             'a .json/.yaml file (docs/batch.md)')
+    parser.add_argument('--ship-code', action='store_true',
+                        help="send this process's quadgrasp packages to the Ray workers "
+                             '(runtime environment py_modules)')
     parser.add_argument('--retry-failed', action='store_true',
                         help='plan again the pairs recorded as failed')
     parser.add_argument('--top', type=int, default=10, metavar='N',
