@@ -66,8 +66,8 @@ def read_object(job):
     Return the arrays of a job's object, read (or built) here: ``(vertices, faces)``.
 
     ``vertices : (n, 3) float64, m`` (after the job's scale) and ``faces : (m, 3) int``
-    (vertex indices), as ``cli_io.load_mesh`` gives them. Raises ``CliError`` when the file cannot be
-    read (the job's ``load`` failures, ``pair_failures(job, 'load', error)``).
+    (vertex indices), as ``cli_io.load_mesh`` gives them. Raises ``CliError`` when the file
+    cannot be read (the job's ``load`` failures, ``pair_failures(job, 'load', error)``).
     """
     mesh = load_mesh(job['item']['spec'], job['scale'])
     return mesh.vertices, mesh.faces

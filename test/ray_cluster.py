@@ -4,10 +4,11 @@ A Ray cluster of separate processes on this machine, for the tests of ``quadgras
 ``LocalCluster(root, hidden, repo_root)`` starts a head (``ray start --head --num-cpus 0``)
 and worker nodes (``ray start --address ... --num-cpus 1``), each in its own user, PID and
 mount namespaces (``unshare -rpfm``), the worker nodes with each of the ``hidden`` folders
-covered by an empty tmpfs: their workers cannot see them. Every node has its own temp dir under ``root`` and
-its own free ports, so it cannot meet another Ray of the machine. ``kill(i)`` kills worker
-node ``i`` (the namespace's init: every process of the node goes with it); ``stop()`` kills
-them all and removes their files. ``Unavailable`` says why a cluster cannot start here.
+covered by an empty tmpfs: their workers cannot see them. Every node has its own temp dir
+under ``root`` and its own free ports, so it cannot meet another Ray of the machine.
+``kill(i)`` kills worker node ``i`` (the namespace's init: every process of the node goes with
+it); ``stop()`` kills them all and removes their files. ``Unavailable`` says why a cluster
+cannot start here.
 """
 
 import json
@@ -34,7 +35,7 @@ FAST_HEALTH_CHECKS = {'RAY_health_check_period_ms': '500',
                       'RAY_USAGE_STATS_ENABLED': '0'}
 
 # Reports the alive nodes and what a task on each worker node sees of the hidden folders.
-_PROBE = '''
+_PROBE = """
 import json, os, sys, time, ray
 from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 ray.init(address=sys.argv[1], include_dashboard=False, log_to_driver=False)
@@ -52,7 +53,7 @@ seen = ray.get([look.options(scheduling_strategy=NodeAffinitySchedulingStrategy(
     n['NodeID'], soft=False)).remote(json.loads(sys.argv[2])) for n in workers])
 print(json.dumps({'nodes': [n['NodeID'] for n in nodes],
                   'workers': [n['NodeID'] for n in workers], 'seen': seen}))
-'''
+"""
 
 
 class Unavailable(Exception):
@@ -142,7 +143,7 @@ class LocalCluster:
         return report
 
     def log(self, name):
-        """Return the end of a node's log (for messages)."""
+        """Return the end of the log of node ``name`` (for messages)."""
         try:
             return (self.root / f'{name}.log').read_text()[-800:]
         except OSError:
@@ -198,4 +199,3 @@ def _listening(port):
     with socket.socket() as probe:
         probe.settimeout(0.5)
         return probe.connect_ex(('127.0.0.1', port)) == 0
-

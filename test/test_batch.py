@@ -30,16 +30,20 @@ GRIPPERS = ('robotiq_2f85', 'franka_hand')
 TIMING_FIELDS = ('timings', 'decomposition_timings')
 
 
-@pytest.fixture(scope='module')
-def mesh_dir(tmp_path_factory):
-    """Return a folder with the three built-in shapes as OBJ files and one broken file."""
+def write_meshes(folder, names):
+    """Write the built-in shapes ``names`` as OBJ files and one broken file; return ``folder``."""
     import trimesh
-    folder = tmp_path_factory.mktemp('meshes')
-    for name in OBJECTS:
+    for name in names:
         vertices, faces = builtin_object(name)
         trimesh.Trimesh(vertices, faces, process=False).export(str(folder / f'{name}.obj'))
     (folder / 'broken.obj').write_text('this is not a mesh\n')
     return folder
+
+
+@pytest.fixture(scope='module')
+def mesh_dir(tmp_path_factory):
+    """Return a folder with the three built-in shapes as OBJ files and one broken file."""
+    return write_meshes(tmp_path_factory.mktemp('meshes'), OBJECTS)
 
 
 def _batch(mesh_dir, out, *options):

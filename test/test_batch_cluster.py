@@ -20,10 +20,9 @@ import tempfile
 import time
 
 import pytest
-from quadgrasp_core.presentation.shapes import builtin_object
 from quadgrasp_ros import cli
 from ray_cluster import LocalCluster, Unavailable
-from test_batch import records
+from test_batch import records, write_meshes
 
 OBJECTS = ('box', 'can', 'duck', 'sphere', 'torus', 'capsule')
 GRIPPERS = ('robotiq_2f85', 'franka_hand')
@@ -37,13 +36,7 @@ pytestmark = pytest.mark.cluster
 @pytest.fixture(scope='module')
 def meshes(tmp_path_factory):
     """Return a folder of built-in shapes as OBJ files and one broken file."""
-    import trimesh
-    folder = tmp_path_factory.mktemp('cluster_meshes')
-    for name in OBJECTS:
-        vertices, faces = builtin_object(name)
-        trimesh.Trimesh(vertices, faces, process=False).export(str(folder / f'{name}.obj'))
-    (folder / 'broken.obj').write_text('this is not a mesh\n')
-    return folder
+    return write_meshes(tmp_path_factory.mktemp('cluster_meshes'), OBJECTS)
 
 
 def _argv(inputs, out, *options):
@@ -162,8 +155,8 @@ def test_other_code_on_the_workers_is_refused_unless_shipped(cluster, meshes, dr
     assert sum(_nodes(stdout).values()) == 2
 
 
-def test_a_worker_node_killed_mid_run_loses_nothing(cluster, meshes, pool_db, tmp_path,
-                                                     repo_root):
+def test_a_worker_node_killed_mid_run_loses_nothing(
+        cluster, meshes, pool_db, tmp_path, repo_root):
     out = tmp_path / 'killed.sqlite'
     process = _run(repo_root, _argv([meshes], out, '--backend', 'ray', '--address',
                                     cluster.address))
