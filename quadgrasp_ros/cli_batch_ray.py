@@ -25,7 +25,7 @@ import quadgrasp_core
 import quadgrasp_ros
 from quadgrasp_ros.cli_batch_job import job_failure, options_hash, pair_failures
 from quadgrasp_ros.cli_batch_job import planner_version, read_object, run_job
-from quadgrasp_ros.cli_io import CliError
+from quadgrasp_ros.cli_parser import CliError
 
 #: Distributions whose versions can change a plan: a worker must have the driver's.
 PLANNER_PACKAGES = ('numpy', 'scipy', 'trimesh', 'python-fcl', 'numba', 'embreex', 'rtree',

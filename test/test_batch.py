@@ -21,7 +21,10 @@ from quadgrasp_core.serving.plan_keys import plan_key
 from quadgrasp_core.serving.requests import Outcome, PlanOutcome, PlanRequest
 from quadgrasp_core.serving.service import GraspService
 from quadgrasp_ros import cli
+from quadgrasp_ros.cli_batch_ray import environment, environment_difference
+from quadgrasp_ros.cli_batch_ray import runtime_env_option
 from quadgrasp_ros.cli_io import load_mesh
+from quadgrasp_ros.cli_parser import CliError
 from quadgrasp_ros.cli_plan import plan_params_option
 
 OBJECTS = ('box', 'can', 'duck')
@@ -259,6 +262,34 @@ def test_bad_inputs_are_one_line_errors(tmp_path, capsys):
     not_a_db.write_text('hello\n' * 100)
     assert cli.main(['batch', 'box', '--out', str(not_a_db)]) == cli.EXIT_ERROR
     assert 'not a grasp database' in capsys.readouterr().err
+    for option in (['--ship-code'], ['--runtime-env', '{}']):
+        assert cli.main(['batch', 'box', '--out', str(tmp_path / 'y.sqlite'),
+                         *option]) == cli.EXIT_ERROR
+        assert f'{option[0]} needs --backend ray' in capsys.readouterr().err
+
+
+def test_runtime_env_from_json_yaml_and_shipped_code(tmp_path, repo_root):
+    assert runtime_env_option(None, False) is None
+    assert runtime_env_option('{"env_vars": {"A": "1"}}', False) == {'env_vars': {'A': '1'}}
+    (tmp_path / 'env.yaml').write_text('pip: [numpy]\npy_modules: [/opt/extra]\n')
+    shipped = runtime_env_option(str(tmp_path / 'env.yaml'), True)
+    assert shipped == {'pip': ['numpy'], 'py_modules': [
+        '/opt/extra', str(repo_root / 'quadgrasp_core'), str(repo_root / 'quadgrasp_ros')]}
+    for bad in ('[1, 2]', '{not json', str(tmp_path)):
+        with pytest.raises(CliError, match='--runtime-env'):
+            runtime_env_option(bad, False)
+
+
+def test_a_worker_environment_that_differs_is_named():
+    ours = environment()
+    assert ours['python'] == '.'.join(map(str, sys.version_info[:3]))
+    assert len(ours['code']) == 32 and ours['packages']['numpy'] == np.__version__
+    assert environment_difference(ours, dict(ours)) == ''
+    other = dict(ours, code='0' * 32, packages=dict(ours['packages'], numpy='1.0.0'))
+    difference = environment_difference(ours, other)
+    assert f'quadgrasp code {"0" * 32} (driver {ours["code"]})' in difference
+    assert f'numpy 1.0.0 (driver {np.__version__})' in difference
+    assert 'python' not in difference
 
 
 # ---- the node's side: serving a request from the database ----
