@@ -2,10 +2,12 @@
 Throughput of ``quadgrasp batch``: objects per minute on 1 and 2 workers, and Ray's overhead.
 
 Runs the batch over the shared meshes (``../shared/meshes`` or ``$QUADGRASP_SHARED_MESHES``)
-and every built-in object, with two grippers, into fresh databases: in this process
-(``--workers 1``), on the process pool (``--workers 2``) and on a local Ray (2 CPUs, when ray
-is installed); then the node's answer from the database against a cold plan of the same
-request. Writes ``bench/results/batch.md``.
+and every built-in object, with three grippers, into fresh databases: in this process
+(``--workers 1``), on the process pool (``--workers 2``), on a local Ray (2 CPUs) and on a
+Ray cluster of separate processes on this machine (a head without CPUs and two worker nodes
+of one CPU that cannot see the mesh folder, ``test/ray_cluster.py``; when ray and user
+namespaces are available); then the node's answer from the database against a cold plan of
+the same request. Writes ``bench/results/batch.md``.
 
     .venv/bin/python bench/bench_batch.py
 """
@@ -67,6 +69,34 @@ def run(inputs, out, *options):
     return seconds, plans, (stamps[0] - started if stamps else math.nan)
 
 
+def _keys(path):
+    """Return the sorted (digest, gripper, gripper hash, settings hash) of every stored plan."""
+    with sqlite3.connect(path) as connection:
+        return sorted(connection.execute(
+            'SELECT digest, gripper, gripper_hash, settings_hash FROM plans').fetchall())
+
+
+def run_on_cluster(inputs, folder, out):
+    """
+    Run the batch on a local Ray cluster whose worker nodes cannot see ``folder``.
+
+    Returns ``run``'s (seconds, records, first record) and whether the stored keys equal
+    those of the pool's database next to ``out``; or the reason the cluster could not start.
+    """
+    sys.path.insert(0, str(REPO / 'test'))
+    from ray_cluster import LocalCluster, Unavailable
+    cluster = LocalCluster(tempfile.mkdtemp(prefix='qgray', dir='/tmp'),
+                           [folder] if folder else [], REPO)
+    try:
+        cluster.start()
+        timed = run(inputs, out, '--backend', 'ray', '--address', cluster.address)
+    except Unavailable as error:
+        return str(error)
+    finally:
+        cluster.stop()
+    return (*timed, _keys(out) == _keys(out.with_name('two.sqlite')))
+
+
 def _burn(n):
     """Return the seconds a pure-Python loop of ``n`` steps takes."""
     started = time.perf_counter()
@@ -126,10 +156,11 @@ def main():
         tmp = pathlib.Path(tmp)
         one, records, one_first = run(inputs, tmp / 'one.sqlite', '--workers', '1')
         two, _, two_first = run(inputs, tmp / 'two.sqlite', '--workers', '2')
-        ray_run = None
+        ray_run = cluster_run = None
         try:
             import ray  # noqa: F401
             ray_run = run(inputs, tmp / 'ray.sqlite', '--backend', 'ray', '--workers', '2')
+            cluster_run = run_on_cluster(inputs, folder, tmp / 'cluster.sqlite')
         except ImportError:
             pass
         resumed, _, _ = run(inputs, tmp / 'one.sqlite', '--workers', '2')
@@ -144,6 +175,9 @@ def main():
     if ray_run is not None:
         ray_seconds = ray_run[0]
         rows.append(('2 (local Ray, one task per object)', ray_seconds, ray_run[2]))
+    if isinstance(cluster_run, tuple):
+        rows.append(('2 (Ray cluster: 2 worker nodes of 1 CPU, by --address)', cluster_run[0],
+                     cluster_run[2]))
     lines = [
         '# quadgrasp batch throughput',
         '',
@@ -192,6 +226,18 @@ def main():
                   'the local Ray instance and of its workers). Ray runs one task per '
                   'object, which decomposes it once for all its grippers, like a pool '
                   'job.', '']
+    if isinstance(cluster_run, tuple):
+        lines += [f'The Ray cluster against the pool on this machine: '
+                  f'{cluster_run[0] - two:+.1f} s ({(cluster_run[0] / two - 1) * 100:+.0f} %); '
+                  f'its first record after {cluster_run[2]:.1f} s. The cluster (a head without '
+                  'CPUs and two worker nodes of one CPU, each a `ray start` in its own '
+                  'namespaces, the mesh folder hidden from the worker nodes) was started '
+                  'before the timing; the batch connects by `--address`, reads every mesh '
+                  'and sends its arrays through the object store; the records equal the '
+                  f"pool's ({'same' if cluster_run[3] else 'NOT the same'} content, gripper "
+                  'and settings hashes).', '']
+    elif cluster_run:
+        lines += [f'The Ray cluster run was skipped: {cluster_run}', '']
     # Core-seconds per record on the pool once its workers run (start-up excluded).
     per_record = (two - two_first) / (records - 1) * 2
     lines += [
