@@ -26,6 +26,7 @@ REPO = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from quadgrasp_core.presentation import shapes  # noqa: E402
+from quadgrasp_core.serving.context import mesh_frame_context  # noqa: E402
 from quadgrasp_core.serving.database import GraspDatabase, serve_from_database  # noqa: E402
 from quadgrasp_core.serving.parameters import parameter_specs  # noqa: E402
 from quadgrasp_core.serving.parameters import settings_from_values  # noqa: E402
@@ -133,7 +134,7 @@ def served_against_cold(db_path, spec):
     finally:
         service.shutdown()
     params = dataclasses.replace(settings.plan_params,
-                                 **GraspService._context(request, settings))
+                                 **mesh_frame_context(request, settings).changes)
     with GraspDatabase(db_path, readonly=True) as database:
         best = None
         for _ in range(20):

@@ -13,6 +13,7 @@ retried. ``--ship-code`` sends the driver's quadgrasp packages with the job (a r
 environment's ``py_modules``). Running on a cluster: docs/batch.md.
 """
 
+import collections
 import functools
 import hashlib
 import json
@@ -186,12 +187,17 @@ class RayBackend:
         return self.cpus
 
     def run(self, jobs):
-        """Read and submit the jobs (``WINDOW`` per CPU in flight); yield (job, records, node)."""
+        """
+        Read and submit the jobs (``WINDOW`` per CPU in flight); yield (job, records, node).
+
+        ``node``: where the records were made and how many that node made so far
+        (``'4bb08898@10.0.0.5 (12 records)'``), None for the driver's load failures.
+        """
         ray = self.ray
-        waiting, refs = list(jobs), {}
+        waiting, refs = collections.deque(jobs), {}
         while waiting or refs:
             while waiting and len(refs) < WINDOW * self._cluster_cpus():
-                job = waiting.pop(0)
+                job = waiting.popleft()
                 try:
                     arrays = read_object(job)
                 except CliError as error:  # read in the driver: a load failure, as in a worker
@@ -213,7 +219,7 @@ class RayBackend:
             yield (job, *self._checked(job, reply))
 
     def _checked(self, job, reply):
-        """Return (records, node label) of a task's reply; refuse another environment's."""
+        """Return (records, node) of a task's reply (see ``run``); refuse another environment's."""
         label = node_label(reply['node'], reply['address'])
         node = self.nodes.setdefault(label, {'records': 0, 'difference': ''})
         difference = environment_difference(self.driver, reply['environment'])
@@ -225,7 +231,7 @@ class RayBackend:
             records = pair_failures(job, 'worker', f'node {label} runs another environment, '
                                     f'its records are not stored: {difference}')
         node['records'] += len(records)
-        return records, label
+        return records, f'{label} ({node["records"]} records)'
 
     def summary(self):
         """Return the summary's description of the nodes and the records each produced."""
