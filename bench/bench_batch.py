@@ -7,9 +7,11 @@ and every built-in object, with three grippers, into fresh databases: in this pr
 Ray cluster of separate processes on this machine (a head without CPUs and two worker nodes
 of one CPU that cannot see the mesh folder, ``test/ray_cluster.py``; when ray and user
 namespaces are available); then the node's answer from the database against a cold plan of
-the same request. Writes ``bench/results/batch.md``.
+the same request. Writes ``bench/results/batch.md``. ``--cluster``: only the pool, the
+cluster and the pool again, back to back; replaces the section ``CLUSTER_HEADING`` of that
+file.
 
-    .venv/bin/python bench/bench_batch.py
+    .venv/bin/python bench/bench_batch.py [--cluster]
 """
 
 import dataclasses
@@ -36,6 +38,8 @@ from quadgrasp_ros import cli  # noqa: E402
 from quadgrasp_ros.cli_io import load_mesh  # noqa: E402
 
 GRIPPERS = ('robotiq_2f85', 'franka_hand', 'robotiq_2f140')
+RESULTS = REPO / 'bench' / 'results' / 'batch.md'
+CLUSTER_HEADING = '## A Ray cluster of two worker nodes against the pool'
 
 
 def shared_meshes():
@@ -77,12 +81,13 @@ def _keys(path):
             'SELECT digest, gripper, gripper_hash, settings_hash FROM plans').fetchall())
 
 
-def run_on_cluster(inputs, folder, out):
+def run_on_cluster(inputs, folder, out, pool='two.sqlite'):
     """
     Run the batch on a local Ray cluster whose worker nodes cannot see ``folder``.
 
     Returns ``run``'s (seconds, records, first record) and whether the stored keys equal
-    those of the pool's database next to ``out``; or the reason the cluster could not start.
+    those of the pool's database ``pool`` next to ``out``; or the reason the cluster could not
+    start.
     """
     sys.path.insert(0, str(REPO / 'test'))
     from ray_cluster import LocalCluster, Unavailable
@@ -95,7 +100,7 @@ def run_on_cluster(inputs, folder, out):
         return str(error)
     finally:
         cluster.stop()
-    return (*timed, _keys(out) == _keys(out.with_name('two.sqlite')))
+    return (*timed, _keys(out) == _keys(out.with_name(pool)))
 
 
 def _burn(n):
@@ -256,10 +261,56 @@ def main():
     for cores in (2, 16, 64, 256):
         lines.append(f'| {cores} | {30000 * per_record / cores / 3600:.2f} |')
     lines.append('')
-    out = REPO / 'bench' / 'results' / 'batch.md'
-    out.write_text('\n'.join(lines))
+    RESULTS.write_text('\n'.join(lines))
+    print('\n'.join(lines))
+
+
+def cluster_comparison():
+    """Time the pool, the 2-node cluster and the pool again; write the section."""
+    scaling = cpu_scaling()
+    folder = shared_meshes()
+    inputs = ([str(folder)] if folder else []) + list(shapes.BUILTIN_OBJECTS)
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = pathlib.Path(tmp)
+        before = run(inputs, tmp / 'before.sqlite', '--workers', '2')
+        cluster_run = run_on_cluster(inputs, folder, tmp / 'cluster.sqlite', 'before.sqlite')
+        after = run(inputs, tmp / 'after.sqlite', '--workers', '2')
+    lines = [CLUSTER_HEADING, '']
+    if not isinstance(cluster_run, tuple):
+        lines += [f'Not measured: {cluster_run}', '']
+    else:
+        pool = (before[0] + after[0]) / 2
+        lines += [
+            f'`bench/bench_batch.py --cluster`, {time.strftime("%Y-%m-%d")}: the inputs above '
+            f'({before[1]} records), the process pool (2 workers), then a Ray cluster on this '
+            'machine, then the pool again, back to back. The cluster (`test/ray_cluster.py`): '
+            'a head without CPUs and two worker nodes of one CPU, each a `ray start` in its '
+            'own user, PID and mount namespaces, the shared mesh folder hidden from the worker '
+            'nodes; it is started before the timing, and the batch connects by `--address`, '
+            'reads every mesh in the driver and sends its arrays through the object store. '
+            f'CPU scaling check during the run: {scaling:.2f} (2.0: two free cores).',
+            '',
+            '| run | wall time (s) | records/min | first record after (s) |',
+            '|---|---|---|---|',
+            f'| pool, 2 workers (before) | {before[0]:.1f} | {before[1] / before[0] * 60:.1f} '
+            f'| {before[2]:.1f} |',
+            f'| Ray cluster, 2 worker nodes | {cluster_run[0]:.1f} | '
+            f'{cluster_run[1] / cluster_run[0] * 60:.1f} | {cluster_run[2]:.1f} |',
+            f'| pool, 2 workers (after) | {after[0]:.1f} | {after[1] / after[0] * 60:.1f} | '
+            f'{after[2]:.1f} |',
+            '',
+            f'The cluster against the mean of the two pool runs: {cluster_run[0] - pool:+.1f} s '
+            f'({(cluster_run[0] / pool - 1) * 100:+.0f} %). Its records have the content, '
+            "gripper and settings hashes of the pool's: "
+            f'{"yes" if cluster_run[3] else "NO"}.', '']
+    text = RESULTS.read_text() if RESULTS.is_file() else ''
+    text = text.split(CLUSTER_HEADING)[0].rstrip('\n') + '\n\n'
+    RESULTS.write_text(text + '\n'.join(lines))
     print('\n'.join(lines))
 
 
 if __name__ == '__main__':
-    main()
+    if sys.argv[1:] == ['--cluster']:
+        cluster_comparison()
+    else:
+        main()

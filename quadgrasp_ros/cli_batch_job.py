@@ -73,7 +73,7 @@ def read_object(job):
     return mesh.vertices, mesh.faces
 
 
-def run_job(job, arrays=None):
+def run_job(job, arrays=None, raising=()):
     """
     Plan one object with one or more grippers; return a list of records and failures.
 
@@ -84,18 +84,19 @@ def run_job(job, arrays=None):
     gripper): the first gripper's counts from the start of the job (reading and decomposition
     included), each other's from the end of the plan before; the job runs under a
     ``cli_io.Watchdog``. ``arrays``: the object's ``(vertices, faces)`` of ``read_object``
-    (None: read here).
+    (None: read here). ``raising``: exception types raised out of the job instead of recorded
+    as failures (those a retry elsewhere may cure: ``cli_batch_ray.RETRIED_EXCEPTIONS``).
     """
     watchdog = Watchdog()
     started = time.perf_counter()
     watchdog.deadline(job['timeout'], started, 'reading')
     try:
-        return watchdog.run(lambda: _run_job(job, arrays, watchdog, started))
+        return watchdog.run(lambda: _run_job(job, arrays, raising, watchdog, started))
     except PlanningTimeout as error:  # the watchdog's: a step did not stop by itself
         return job_failure(job, f'timed out: {error}')
 
 
-def _run_job(job, arrays, watchdog, clock):
+def _run_job(job, arrays, raising, watchdog, clock):
     """Run a job in the watchdog's worker thread, its budgets counted from ``clock``."""
     from quadgrasp_core.errors import QuadgraspError
     from quadgrasp_core.grasping.planner import plan_grasps
@@ -126,6 +127,8 @@ def _run_job(job, arrays, watchdog, clock):
         return failure('decompose', f'timed out: {error}')
     except QuadgraspError as error:
         return failure('decompose', error)
+    except raising:
+        raise
     except Exception as error:  # a bug: recorded, the batch goes on
         return failure('decompose', f'internal error: {type(error).__name__}: {error}')
     decomposition = graspable.decomposition
@@ -150,6 +153,8 @@ def _run_job(job, arrays, watchdog, clock):
             out += failure('plan', f'timed out: {error}', (gripper, gripper_digest),
                            graspable.digest)
             continue
+        except raising:
+            raise
         except Exception as error:  # QuadgraspError or a bug: recorded, the batch goes on
             prefix = '' if isinstance(error, QuadgraspError) else 'internal error: '
             out += failure('plan', f'{prefix}{type(error).__name__}: {error}',

@@ -6,11 +6,12 @@ object store, so worker nodes need no shared filesystem; at most ``WINDOW`` task
 CPU are in flight, which bounds what the object store holds. A task returns its records with
 the node it ran on and its worker's ``environment`` (quadgrasp's code digest, Python, the
 planner's packages); the records of a worker whose environment or settings hash differs from
-the driver's are not stored: they become ``worker`` failures, reported once per node. A task
-lost with its worker process or its node is retried (``MAX_RETRIES``); the planner's own
-errors are records already (deterministic: a retry would fail alike), so no exception is
-retried. ``--ship-code`` sends the driver's quadgrasp packages with the job (a runtime
-environment's ``py_modules``). Running on a cluster: docs/batch.md.
+the driver's are not stored: they become ``worker`` failures naming the node and the
+difference (the summary marks the node). A task lost with its worker process or its node is
+retried (``MAX_RETRIES``), and so is one that ran out of memory (``RETRIED_EXCEPTIONS``: the
+node may have been full of other work); the planner's other errors are records
+(deterministic: a retry would fail alike). ``--ship-code`` sends the driver's quadgrasp
+packages with the job (a runtime environment's ``py_modules``). On a cluster: docs/batch.md.
 """
 
 import collections
@@ -33,6 +34,8 @@ PLANNER_PACKAGES = ('numpy', 'scipy', 'trimesh', 'python-fcl', 'numba', 'embreex
                     'manifold3d', 'PyYAML', 'ray')
 #: Ray retries of a task whose worker process or node was lost (system failures only).
 MAX_RETRIES = 3
+#: Exceptions of a task retried like a lost worker (then recorded as ``worker`` failures).
+RETRIED_EXCEPTIONS = (MemoryError,)
 #: Tasks in flight per CPU of the cluster (each holds its mesh in the object store).
 WINDOW = 2
 # Seconds between two readings of the cluster's CPU count (it changes when nodes come and go).
@@ -102,7 +105,7 @@ def ray_job(job, arrays):
     """
     import ray
     context = ray.get_runtime_context()
-    return {'records': run_job(job, arrays), 'node': context.get_node_id(),
+    return {'records': run_job(job, arrays, RETRIED_EXCEPTIONS), 'node': context.get_node_id(),
             'address': ray.util.get_node_ip_address(), 'environment': environment(),
             'settings': options_hash(job['base'], job['lowest'])}
 
@@ -173,7 +176,8 @@ class RayBackend:
             except Exception as error:
                 raise CliError(f'cannot start or reach Ray ({address or "local"}): '
                                f'{error}') from error
-        self.task = ray.remote(max_retries=MAX_RETRIES, retry_exceptions=False)(ray_job)
+        self.task = ray.remote(max_retries=MAX_RETRIES,
+                               retry_exceptions=list(RETRIED_EXCEPTIONS))(ray_job)
         self.driver = environment()
         self.nodes = {}
         self.pending = []

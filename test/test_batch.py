@@ -292,6 +292,29 @@ def test_a_worker_environment_that_differs_is_named():
     assert 'python' not in difference
 
 
+def test_a_memory_error_is_raised_for_ray_to_retry_and_recorded_by_the_pool(monkeypatch):
+    from quadgrasp_core.gripper import load_gripper
+    from quadgrasp_core.objects import GraspableObject
+    from quadgrasp_ros.cli_batch_job import run_job
+    from quadgrasp_ros.cli_batch_ray import RETRIED_EXCEPTIONS
+
+    def exhausted(*args, **kwargs):
+        raise MemoryError('no room')
+
+    monkeypatch.setattr(GraspableObject, 'from_mesh', exhausted)
+    gripper = load_gripper('robotiq_2f85')
+    job = {'item': {'spec': 'box', 'source': 'builtin:box', 'name': 'box', 'size': None,
+                    'mtime_ns': None},
+           'scale': 1.0, 'grippers': [(gripper, plan_keys.gripper_hash(gripper))],
+           'base': None, 'lowest': False, 'timeout': None, 'options': {}, 'version': 'v',
+           'failure_key': 'k'}
+    records = run_job(job)
+    assert [(r['kind'], r['stage']) for r in records] == [('failure', 'decompose')]
+    assert 'MemoryError: no room' in records[0]['error']
+    with pytest.raises(MemoryError, match='no room'):
+        run_job(job, raising=RETRIED_EXCEPTIONS)
+
+
 # ---- the node's side: serving a request from the database ----
 
 def _node_settings(path):
