@@ -48,7 +48,8 @@ while True:
     time.sleep(0.2)
 @ray.remote(num_cpus=1)
 def look(paths):
-    return ray.get_runtime_context().get_node_id(), [sorted(os.listdir(p)) for p in paths]
+    return (ray.get_runtime_context().get_node_id(), os.readlink('/proc/self/ns/pid'),
+            [sorted(os.listdir(p)) for p in paths])
 seen = ray.get([look.options(scheduling_strategy=NodeAffinitySchedulingStrategy(
     n['NodeID'], soft=False)).remote(json.loads(sys.argv[2])) for n in workers])
 print(json.dumps({'nodes': [n['NodeID'] for n in nodes],
@@ -115,7 +116,12 @@ class LocalCluster:
                 cwd=self.root, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
 
     def start(self):
-        """Start the head and the worker nodes; return the probe's report (see ``_PROBE``)."""
+        """
+        Start the head and the worker nodes; return the probe's report (see ``_PROBE``).
+
+        ``seen``: for each worker node, (its Ray id, its PID namespace, the listing of each
+        hidden folder by a task there); ``node_ids`` is set.
+        """
         reason = namespaces_work()
         if reason:
             raise Unavailable(reason)
@@ -140,6 +146,10 @@ class LocalCluster:
         if len(report['workers']) < self.count:
             raise Unavailable(f'{len(report["workers"])} of {self.count} worker nodes joined: '
                               + ' | '.join(self.log(f'worker{i}') for i in range(self.count)))
+        # Which Ray node each worker process is: the PID namespace its tasks ran in.
+        by_namespace = {namespace: node for node, namespace, _ in report['seen']}
+        self.node_ids = [by_namespace.get(_pid_namespace(process))
+                         for process in self.processes[1:]]
         return report
 
     def log(self, name):

@@ -111,7 +111,8 @@ def test_worker_nodes_cannot_see_the_meshes(cluster, meshes, driver_only):
     assert len(list(meshes.iterdir())) == len(OBJECTS) + 1
     assert len(cluster.report['workers']) == 2
     assert len(cluster.report['nodes']) == 3  # with the head, which has no CPU
-    assert [seen for _, seen in cluster.report['seen']] == [[[], []], [[], []]]
+    assert [seen for _, _, seen in cluster.report['seen']] == [[[], []], [[], []]]
+    assert sorted(cluster.node_ids) == sorted(cluster.report['workers'])
 
 
 def test_cluster_records_equal_the_pool_and_the_worker_nodes_made_them(
@@ -122,7 +123,7 @@ def test_cluster_records_equal_the_pool_and_the_worker_nodes_made_them(
     assert status == cli.EXIT_NO_GRASP, stderr  # the broken file, read by the driver
     assert f'{PAIRS} written, 0 skipped, 2 failed' in stdout
     nodes = _nodes(stdout)
-    workers = {node[:8] for node in cluster.report['workers']}
+    workers = {node[:8] for node in cluster.node_ids}
     assert set(nodes) == workers and all(count > 0 for count in nodes.values())
     assert sum(nodes.values()) == PAIRS
     assert records(out) == records(pool_db)
@@ -181,5 +182,5 @@ def test_a_worker_node_killed_mid_run_loses_nothing(
     assert f'{PAIRS} written, 0 skipped, 2 failed' in stdout
     nodes = _nodes(stdout)
     assert sum(nodes.values()) == PAIRS
-    assert nodes[cluster.report['workers'][1 - victim][:8]] > PAIRS / 2
+    assert nodes[cluster.node_ids[1 - victim][:8]] > PAIRS / 2
     assert records(out) == records(pool_db)
