@@ -302,7 +302,11 @@ def cluster_comparison():
             f'The cluster against the mean of the two pool runs: {cluster_run[0] - pool:+.1f} s '
             f'({(cluster_run[0] / pool - 1) * 100:+.0f} %). Its records have the content, '
             "gripper and settings hashes of the pool's: "
-            f'{"yes" if cluster_run[3] else "NO"}.', '']
+            f'{"yes" if cluster_run[3] else "NO"}. The two pool runs differ by '
+            f'{abs(before[0] - after[0]):.1f} s'
+            + (': with other load on the machine (the CPU scaling check below 1.5), '
+               'differences of that size are noise here; rerun on an idle machine before '
+               'relying on the comparison.' if scaling < 1.5 else '.'), '']
     text = RESULTS.read_text() if RESULTS.is_file() else ''
     text = text.split(CLUSTER_HEADING)[0].rstrip('\n') + '\n\n'
     RESULTS.write_text(text + '\n'.join(lines))
