@@ -153,11 +153,16 @@ def served_against_cold(db_path, spec):
     return cold, best
 
 
+def batch_inputs():
+    """Return the shared mesh folder (or None) and the batch's inputs: it and the built-ins."""
+    folder = shared_meshes()
+    return folder, ([str(folder)] if folder else []) + list(shapes.BUILTIN_OBJECTS)
+
+
 def main():
     """Run the benchmark and write bench/results/batch.md."""
     scaling = cpu_scaling()
-    folder = shared_meshes()
-    inputs = ([str(folder)] if folder else []) + list(shapes.BUILTIN_OBJECTS)
+    folder, inputs = batch_inputs()
     with tempfile.TemporaryDirectory() as tmp:
         tmp = pathlib.Path(tmp)
         one, records, one_first = run(inputs, tmp / 'one.sqlite', '--workers', '1')
@@ -268,8 +273,7 @@ def main():
 def cluster_comparison():
     """Time the pool, the 2-node cluster and the pool again; write the section."""
     scaling = cpu_scaling()
-    folder = shared_meshes()
-    inputs = ([str(folder)] if folder else []) + list(shapes.BUILTIN_OBJECTS)
+    folder, inputs = batch_inputs()
     with tempfile.TemporaryDirectory() as tmp:
         tmp = pathlib.Path(tmp)
         before = run(inputs, tmp / 'before.sqlite', '--workers', '2')
