@@ -200,8 +200,15 @@ def _kill(process):
 
 def _pid_namespace(process):
     """Return the PID namespace of a node: that of the ``unshare`` process's child."""
-    children = pathlib.Path(f'/proc/{process.pid}/task/{process.pid}/children').read_text()
-    return os.readlink(f'/proc/{children.split()[0]}/ns/pid')
+    for entry in pathlib.Path('/proc').iterdir():
+        try:
+            # /proc/PID/stat: 'pid (command) state ppid ...'; the command may hold spaces.
+            parent = int((entry / 'stat').read_text().rsplit(')', 1)[1].split()[1])
+            if entry.name.isdigit() and parent == process.pid:
+                return os.readlink(entry / 'ns' / 'pid')
+        except (OSError, ValueError, IndexError):
+            continue
+    raise Unavailable(f'node process {process.pid} has no child (it ended)')
 
 
 def _listening(port):

@@ -4,15 +4,16 @@
 A head without CPUs and two worker nodes of one CPU each (``ray_cluster.LocalCluster``, each
 node in its own namespaces, the mesh folder covered on the worker nodes), the batch connecting
 by ``--address``: the records equal the process pool's and the worker nodes made them; a
-worker node killed mid-run is survived with the same records; a driver whose quadgrasp code
-differs from the workers' has its records refused, unless it ships its code. Skipped, with the
-reason, where Ray or user namespaces cannot start. Marked ``cluster`` (``-m 'not cluster'``
-deselects it); about 2 minutes on 2 loaded cores.
+worker node killed mid-run is survived with the same records; an interrupted driver resumes;
+a driver whose quadgrasp code differs from the workers' has its records refused, unless it
+ships its code. Skipped, with the reason, where Ray or user namespaces cannot start. Marked
+``cluster`` (``-m 'not cluster'`` deselects it); 2-3 minutes on 2 loaded cores.
 """
 
 import os
 import re
 import shutil
+import signal
 import sqlite3
 import subprocess
 import sys
@@ -156,25 +157,53 @@ def test_other_code_on_the_workers_is_refused_unless_shipped(cluster, meshes, dr
     assert sum(_nodes(stdout).values()) == 2
 
 
+def _first_record(out, process, ready=lambda: True):
+    """Wait until ``out`` holds a plan and ``ready()``; return False if the batch ended first."""
+    deadline = time.monotonic() + BATCH_TIMEOUT
+    while time.monotonic() < deadline and process.poll() is None:
+        try:
+            first = out.exists() and _plans(out) >= 1
+        except sqlite3.OperationalError:  # the schema is being created
+            first = False
+        if first and ready():
+            return True
+        time.sleep(0.05)
+    return False
+
+
+def test_an_interrupted_driver_resumes_with_the_same_records(cluster, meshes, pool_db,
+                                                             tmp_path, repo_root):
+    out = tmp_path / 'interrupted.sqlite'
+    argv = _argv([meshes], out, '--backend', 'ray', '--address', cluster.address)
+    process = _run(repo_root, argv)
+    try:
+        reached = _first_record(out, process)
+        if reached:
+            process.send_signal(signal.SIGINT)
+    finally:
+        status, stdout, stderr = _finish(process)
+    assert reached, f'the batch ended before it was interrupted: {stderr}'
+    assert status == 130, stderr
+    written = _plans(out)
+    assert 1 <= written < PAIRS
+    status, stdout, stderr = _finish(_run(repo_root, argv))
+    # The broken file's failures were stored before the interrupt (the driver reads it at
+    # once): the rerun skips them.
+    assert status == cli.EXIT_OK, stderr
+    assert f'{PAIRS - written} written, {written + 2} skipped, 0 failed' in stdout
+    assert records(out) == records(pool_db)
+
+
 def test_a_worker_node_killed_mid_run_loses_nothing(
         cluster, meshes, pool_db, tmp_path, repo_root):
     out = tmp_path / 'killed.sqlite'
     process = _run(repo_root, _argv([meshes], out, '--backend', 'ray', '--address',
                                     cluster.address))
     victim = 1
-    deadline = time.monotonic() + BATCH_TIMEOUT
-    killed = False
     try:
-        while time.monotonic() < deadline and process.poll() is None:
-            try:
-                first = out.exists() and _plans(out) >= 1
-            except sqlite3.OperationalError:  # the schema is being created
-                first = False
-            if first and cluster.busy(victim):
-                cluster.kill(victim)
-                killed = True
-                break
-            time.sleep(0.05)
+        killed = _first_record(out, process, lambda: cluster.busy(victim))
+        if killed:
+            cluster.kill(victim)
     finally:
         status, stdout, stderr = _finish(process)
     assert killed, f'worker node {victim} was never seen busy after the first record: {stderr}'
