@@ -67,7 +67,7 @@ def environment():
 
     ``code``: ``code_digest()``; ``packages``: the installed version of each of
     ``PLANNER_PACKAGES`` (None: missing); ``version``: ``planner_version()`` (with the git
-    description where the code is a checkout: shown, not compared).
+    description where the code is a checkout: named in a refusal, not compared).
     """
     from importlib.metadata import PackageNotFoundError, version
     packages = {}
@@ -232,8 +232,9 @@ class RayBackend:
         records = reply['records']
         if difference:
             node['difference'] = difference
-            records = pair_failures(job, 'worker', f'node {label} runs another environment, '
-                                    f'its records are not stored: {difference}')
+            version = reply['environment'].get('version')
+            records = pair_failures(job, 'worker', f'node {label} ({version}) runs another '
+                                    f'environment, its records are not stored: {difference}')
         node['records'] += len(records)
         return records, f'{label} ({node["records"]} records)'
 
