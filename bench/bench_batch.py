@@ -2,12 +2,16 @@
 Throughput of ``quadgrasp batch``: objects per minute on 1 and 2 workers, and Ray's overhead.
 
 Runs the batch over the shared meshes (``../shared/meshes`` or ``$QUADGRASP_SHARED_MESHES``)
-and every built-in object, with two grippers, into fresh databases: in this process
-(``--workers 1``), on the process pool (``--workers 2``) and on a local Ray (2 CPUs, when ray
-is installed); then the node's answer from the database against a cold plan of the same
-request. Writes ``bench/results/batch.md``.
+and every built-in object, with three grippers, into fresh databases: in this process
+(``--workers 1``), on the process pool (``--workers 2``), on a local Ray (2 CPUs) and on a
+Ray cluster of separate processes on this machine (a head without CPUs and two worker nodes
+of one CPU that cannot see the mesh folder, ``test/ray_cluster.py``; when ray and user
+namespaces are available); then the node's answer from the database against a cold plan of
+the same request. Writes ``bench/results/batch.md``. ``--cluster``: only the pool, the
+cluster and the pool again, back to back; replaces the section ``CLUSTER_HEADING`` of that
+file.
 
-    .venv/bin/python bench/bench_batch.py
+    .venv/bin/python bench/bench_batch.py [--cluster]
 """
 
 import dataclasses
@@ -24,6 +28,7 @@ REPO = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from quadgrasp_core.presentation import shapes  # noqa: E402
+from quadgrasp_core.serving.context import mesh_frame_context  # noqa: E402
 from quadgrasp_core.serving.database import GraspDatabase, serve_from_database  # noqa: E402
 from quadgrasp_core.serving.parameters import parameter_specs  # noqa: E402
 from quadgrasp_core.serving.parameters import settings_from_values  # noqa: E402
@@ -33,6 +38,8 @@ from quadgrasp_ros import cli  # noqa: E402
 from quadgrasp_ros.cli_io import load_mesh  # noqa: E402
 
 GRIPPERS = ('robotiq_2f85', 'franka_hand', 'robotiq_2f140')
+RESULTS = REPO / 'bench' / 'results' / 'batch.md'
+CLUSTER_HEADING = '## A Ray cluster of two worker nodes against the pool'
 
 
 def shared_meshes():
@@ -65,6 +72,35 @@ def run(inputs, out, *options):
     with sqlite3.connect(out) as connection:
         plans, = connection.execute('SELECT COUNT(*) FROM plans').fetchone()
     return seconds, plans, (stamps[0] - started if stamps else math.nan)
+
+
+def _keys(path):
+    """Return the sorted (digest, gripper, gripper hash, settings hash) of every stored plan."""
+    with sqlite3.connect(path) as connection:
+        return sorted(connection.execute(
+            'SELECT digest, gripper, gripper_hash, settings_hash FROM plans').fetchall())
+
+
+def run_on_cluster(inputs, folder, out, pool='two.sqlite'):
+    """
+    Run the batch on a local Ray cluster whose worker nodes cannot see ``folder``.
+
+    Returns ``run``'s (seconds, records, first record) and whether the stored keys equal
+    those of the pool's database ``pool`` next to ``out``; or the reason the cluster could not
+    start.
+    """
+    sys.path.insert(0, str(REPO / 'test'))
+    from ray_cluster import LocalCluster, Unavailable
+    cluster = LocalCluster(tempfile.mkdtemp(prefix='qgray', dir='/tmp'),
+                           [folder] if folder else [], REPO)
+    try:
+        cluster.start()
+        timed = run(inputs, out, '--backend', 'ray', '--address', cluster.address)
+    except Unavailable as error:
+        return str(error)
+    finally:
+        cluster.stop()
+    return (*timed, _keys(out) == _keys(out.with_name(pool)))
 
 
 def _burn(n):
@@ -103,7 +139,7 @@ def served_against_cold(db_path, spec):
     finally:
         service.shutdown()
     params = dataclasses.replace(settings.plan_params,
-                                 **GraspService._context(request, settings))
+                                 **mesh_frame_context(request, settings).changes)
     with GraspDatabase(db_path, readonly=True) as database:
         best = None
         for _ in range(20):
@@ -117,19 +153,25 @@ def served_against_cold(db_path, spec):
     return cold, best
 
 
+def batch_inputs():
+    """Return the shared mesh folder (or None) and the batch's inputs: it and the built-ins."""
+    folder = shared_meshes()
+    return folder, ([str(folder)] if folder else []) + list(shapes.BUILTIN_OBJECTS)
+
+
 def main():
     """Run the benchmark and write bench/results/batch.md."""
     scaling = cpu_scaling()
-    folder = shared_meshes()
-    inputs = ([str(folder)] if folder else []) + list(shapes.BUILTIN_OBJECTS)
+    folder, inputs = batch_inputs()
     with tempfile.TemporaryDirectory() as tmp:
         tmp = pathlib.Path(tmp)
         one, records, one_first = run(inputs, tmp / 'one.sqlite', '--workers', '1')
         two, _, two_first = run(inputs, tmp / 'two.sqlite', '--workers', '2')
-        ray_run = None
+        ray_run = cluster_run = None
         try:
             import ray  # noqa: F401
             ray_run = run(inputs, tmp / 'ray.sqlite', '--backend', 'ray', '--workers', '2')
+            cluster_run = run_on_cluster(inputs, folder, tmp / 'cluster.sqlite')
         except ImportError:
             pass
         resumed, _, _ = run(inputs, tmp / 'one.sqlite', '--workers', '2')
@@ -144,6 +186,9 @@ def main():
     if ray_run is not None:
         ray_seconds = ray_run[0]
         rows.append(('2 (local Ray, one task per object)', ray_seconds, ray_run[2]))
+    if isinstance(cluster_run, tuple):
+        rows.append(('2 (Ray cluster: 2 worker nodes of 1 CPU, by --address)', cluster_run[0],
+                     cluster_run[2]))
     lines = [
         '# quadgrasp batch throughput',
         '',
@@ -192,6 +237,18 @@ def main():
                   'the local Ray instance and of its workers). Ray runs one task per '
                   'object, which decomposes it once for all its grippers, like a pool '
                   'job.', '']
+    if isinstance(cluster_run, tuple):
+        lines += [f'The Ray cluster against the pool on this machine: '
+                  f'{cluster_run[0] - two:+.1f} s ({(cluster_run[0] / two - 1) * 100:+.0f} %); '
+                  f'its first record after {cluster_run[2]:.1f} s. The cluster (a head without '
+                  'CPUs and two worker nodes of one CPU, each a `ray start` in its own '
+                  'namespaces, the mesh folder hidden from the worker nodes) was started '
+                  'before the timing; the batch connects by `--address`, reads every mesh '
+                  'and sends its arrays through the object store; the records equal the '
+                  f"pool's ({'same' if cluster_run[3] else 'NOT the same'} content, gripper "
+                  'and settings hashes).', '']
+    elif cluster_run:
+        lines += [f'The Ray cluster run was skipped: {cluster_run}', '']
     # Core-seconds per record on the pool once its workers run (start-up excluded).
     per_record = (two - two_first) / (records - 1) * 2
     lines += [
@@ -209,10 +266,59 @@ def main():
     for cores in (2, 16, 64, 256):
         lines.append(f'| {cores} | {30000 * per_record / cores / 3600:.2f} |')
     lines.append('')
-    out = REPO / 'bench' / 'results' / 'batch.md'
-    out.write_text('\n'.join(lines))
+    RESULTS.write_text('\n'.join(lines))
+    print('\n'.join(lines))
+
+
+def cluster_comparison():
+    """Time the pool, the 2-node cluster and the pool again; write the section."""
+    scaling = cpu_scaling()
+    folder, inputs = batch_inputs()
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = pathlib.Path(tmp)
+        before = run(inputs, tmp / 'before.sqlite', '--workers', '2')
+        cluster_run = run_on_cluster(inputs, folder, tmp / 'cluster.sqlite', 'before.sqlite')
+        after = run(inputs, tmp / 'after.sqlite', '--workers', '2')
+    lines = [CLUSTER_HEADING, '']
+    if not isinstance(cluster_run, tuple):
+        lines += [f'Not measured: {cluster_run}', '']
+    else:
+        pool = (before[0] + after[0]) / 2
+        lines += [
+            f'`bench/bench_batch.py --cluster`, {time.strftime("%Y-%m-%d")}: the inputs above '
+            f'({before[1]} records), the process pool (2 workers), then a Ray cluster on this '
+            'machine, then the pool again, back to back. The cluster (`test/ray_cluster.py`): '
+            'a head without CPUs and two worker nodes of one CPU, each a `ray start` in its '
+            'own user, PID and mount namespaces, the shared mesh folder hidden from the worker '
+            'nodes; it is started before the timing, and the batch connects by `--address`, '
+            'reads every mesh in the driver and sends its arrays through the object store. '
+            f'CPU scaling check during the run: {scaling:.2f} (2.0: two free cores).',
+            '',
+            '| run | wall time (s) | records/min | first record after (s) |',
+            '|---|---|---|---|',
+            f'| pool, 2 workers (before) | {before[0]:.1f} | {before[1] / before[0] * 60:.1f} '
+            f'| {before[2]:.1f} |',
+            f'| Ray cluster, 2 worker nodes | {cluster_run[0]:.1f} | '
+            f'{cluster_run[1] / cluster_run[0] * 60:.1f} | {cluster_run[2]:.1f} |',
+            f'| pool, 2 workers (after) | {after[0]:.1f} | {after[1] / after[0] * 60:.1f} | '
+            f'{after[2]:.1f} |',
+            '',
+            f'The cluster against the mean of the two pool runs: {cluster_run[0] - pool:+.1f} s '
+            f'({(cluster_run[0] / pool - 1) * 100:+.0f} %). Its records have the content, '
+            "gripper and settings hashes of the pool's: "
+            f'{"yes" if cluster_run[3] else "NO"}. The two pool runs differ by '
+            f'{abs(before[0] - after[0]):.1f} s'
+            + (': with other load on the machine (the CPU scaling check below 1.5), '
+               'differences of that size are noise here; rerun on an idle machine before '
+               'relying on the comparison.' if scaling < 1.5 else '.'), '']
+    text = RESULTS.read_text() if RESULTS.is_file() else ''
+    text = text.split(CLUSTER_HEADING)[0].rstrip('\n') + '\n\n'
+    RESULTS.write_text(text + '\n'.join(lines))
     print('\n'.join(lines))
 
 
 if __name__ == '__main__':
-    main()
+    if sys.argv[1:] == ['--cluster']:
+        cluster_comparison()
+    else:
+        main()
