@@ -110,13 +110,13 @@ def markdown(out, args):
     """Return the table as markdown."""
     head = subprocess.run(['git', 'rev-parse', '--short', 'HEAD'], cwd=REPO_ROOT,
                           capture_output=True, text=True).stdout.strip()
-    lines = ['# Failed returned grasps and the planner\'s contact numbers '
+    lines = ["# Failed returned grasps and the planner's contact numbers "
              '(bench/bench_failures.py)', '',
              f'Code: working tree on top of {head}. robotiq_2f85, friction '
              f'{bench_physics.FRICTION}, {bench_physics.GRIP_FORCE:g} N per finger, on a table; '
              f'top {args.grasps} grasps, {args.trials} trials each (trial 0 without noise). '
-             'F: the planner\'s minimum grip force; F(sim e_n): the same statics with e_n = '
-             f'{DEFAULT_TORSIONAL_LENGTH * 1e3:g} mm on both pads (the simulated pads\' '
+             "F: the planner's minimum grip force; F(sim e_n): the same statics with e_n = "
+             f"{DEFAULT_TORSIONAL_LENGTH * 1e3:g} mm on both pads (the simulated pads' "
              'torsional length); F(point): e_n = 0. Lever about: distance of the centre of '
              'mass from the line through the pressure centroids; along: its offset along it.',
              '']

@@ -150,6 +150,27 @@ def test_off_centre_rod_turns_past_torsional_limit(gripper):
     assert above.slip_angle < math.radians(1.0)
 
 
+def test_a_contact_on_the_finger_face_beside_the_pad_resists_torsion(gripper):
+    # A 200 x 20 x 4 mm rod of 20 g along world x, its end 0.5 mm beyond the pad's width edge:
+    # the ellipsoid pad misses it, the finger box's inner face (the pad layer beside the
+    # ellipsoid) holds it, d = 99 mm from the centre of mass. With the pad's friction on that
+    # face the off-centre rod's closed form holds, F* = m g / (2 mu) sqrt(1 + (d / e_n)^2):
+    # it turns below F* and holds above it. With sliding friction only (no torsion) a point
+    # contact holds no torque about the closing axis, and it turned or dropped at 2 F*.
+    rod = trimesh.creation.box((0.2, 0.02, 0.004))
+    mass, mu, e_n, d = 0.02, 0.5, 0.005, 0.099
+    simulator = GraspSimulator(rod.vertices, rod.faces, gripper, mass=mass, protocol=QUIET,
+                               cache_dir=False)
+    limit = mass * G / (2.0 * mu) * math.sqrt(1.0 + (d / e_n) ** 2)
+    options = {'position': (-0.1 - 0.5 * gripper.pad_width - 0.0005, 0.0, 0.0),
+               'width': 0.02, 'friction': mu, 'torsional_length': e_n}
+    below = _holds(simulator, 0.5 * limit, **dict(options))
+    assert not below.success
+    above = _holds(simulator, 1.5 * limit, **dict(options))
+    assert above.success, above
+    assert above.slip_angle < math.radians(1.0)
+
+
 def test_grasp_beside_the_object_has_no_contact(cube_simulator):
     trial = _holds(cube_simulator, 10.0, position=(0.0, 0.0, 0.2))
     assert trial.reason == 'no_contact'

@@ -167,7 +167,7 @@ def build_mjcf(pieces, gripper, mass_properties, visual=None, timestep=0.001,
                  armature="{dynamics.finger_armature:.10g}" damping="0.5"/>
           <inertial pos="0 {box_y:.10g} {finger_z:.10g}" mass="{dynamics.finger_mass:.10g}"
                     diaginertia="1e-5 1e-5 1e-5"/>
-          <geom name="{name}_body" class="gripper" type="box"
+          <geom name="{name}_body" class="finger" type="box"
                 pos="0 {box_y:.10g} {finger_z:.10g}"
                 size="{0.5 * g.finger_width:.10g} {0.5 * (g.finger_thickness - pad_height):.10g}
                       {0.5 * g.finger_depth:.10g}"/>
@@ -210,6 +210,11 @@ def build_mjcf(pieces, gripper, mass_properties, visual=None, timestep=0.001,
     </default>
     <default class="gripper">
       <geom contype="2" conaffinity="1" condim="3" friction="{mu:.10g} 0 0" priority="1"
+            rgba="0.35 0.35 0.4 1"/>
+    </default>
+    <default class="finger">
+      <geom contype="2" conaffinity="1" condim="6" priority="1"
+            friction="{mu:.10g} {mu * 0.005:.10g} {mu * ROLLING_LENGTH:.10g}"
             rgba="0.35 0.35 0.4 1"/>
     </default>
     <default class="pad">
@@ -359,11 +364,14 @@ class SimModel:
 
         """
         model = self.model
-        for geom in self.pad_geoms:
+        # The finger boxes carry the pad layer over their inner faces (the protocol counts a
+        # contact there within the pad's footprint as the pad's touch): the pads' friction.
+        layer = self.pad_geoms + self.finger_geoms
+        for geom in layer:
             model.geom_friction[geom] = (friction, friction * torsional_length,
                                          friction * ROLLING_LENGTH)
         for geom in self.gripper_geoms:
-            if geom not in self.pad_geoms:
+            if geom not in layer:
                 model.geom_friction[geom] = (friction, 0.0, 0.0)
         finger = self.model.body_invweight0[self.model.geom_bodyid[self.pad_geoms[0]], 0]
         inverse_mass = float(self.model.body_invweight0[self.object_body, 0] + finger)
