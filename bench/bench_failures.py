@@ -21,17 +21,16 @@ import pathlib
 import subprocess
 import sys
 
+import bench_physics
 import numpy as np
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 
-import bench_physics  # noqa: E402
 from quadgrasp_core.grasping.params import PlanParams  # noqa: E402
 from quadgrasp_core.grasping.planner import plan_grasps  # noqa: E402
 from quadgrasp_core.grasping.selection import weight  # noqa: E402
 from quadgrasp_core.objects import GraspableObject  # noqa: E402
-from quadgrasp_core.scene import lowest_support_plane  # noqa: E402
-from quadgrasp_core.scene import Scene  # noqa: E402
+from quadgrasp_core.scene import lowest_support_plane, Scene  # noqa: E402
 from quadgrasp_core.simulation import simulate_grasps  # noqa: E402
 from quadgrasp_core.simulation.simulator import DEFAULT_TORSIONAL_LENGTH  # noqa: E402
 
