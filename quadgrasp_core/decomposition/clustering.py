@@ -36,6 +36,16 @@ MIN_QUADRIC_FACES = 3
 SWEEP_FACTOR = 2.0
 SWEEP_LEVELS_BELOW = 6
 
+# Merge costs are rounded to this many steps per binary octave (relative 6e-8) before the heap
+# compares them, so that merges of equal cost up to round-off (the mirror images of a
+# symmetric mesh) tie exactly and go by edge id: the order then does not depend on the
+# mesh's frame (docs/decomposition.md, "Frame-free scale").
+COST_STEPS = 2 ** 24
+# ... and to multiples of this below (a mean squared distance in the frame of unit diagonal:
+# an RMS distance of 3e-7 of the diagonal), where the moments' round-off is larger than the
+# relative step.
+COST_FLOOR = 1e-13
+
 # Merge-cost evaluations and heap steps between two reads of the clock (about 1 ms of work;
 # one read costs about 2 us).
 DEADLINE_TICKS = 256
@@ -256,8 +266,27 @@ def _opposed_sides(sides, a, b):
     return largest - math.sqrt(s0 * s0 + s1 * s1 + s2 * s2) >= 2.0 * sides[m, 1] * area
 
 
+@numba.njit(cache=True, nogil=True, inline='always')
+def _rounded(cost):
+    """Return a finite positive cost rounded to ``COST_STEPS`` steps per octave."""
+    if not (cost > 0.0 and cost < np.inf):
+        return cost
+    _, exponent = math.frexp(cost)
+    step = max(math.ldexp(1.0, exponent) / COST_STEPS, COST_FLOOR)
+    return math.floor(cost / step + 0.5) * step
+
+
 @numba.njit(cache=True, nogil=True)
 def _merge_cost(mom, nfaces, vec, a, b, out_vec, scratch_mom, normal, point, coef,
+                big_m, big_v, mr, vr, chol, work, plane_skip, plane_pair, counters, sides):
+    """Return the rounded cost of merging clusters a and b (``_rounded(_exact_cost)``)."""
+    return _rounded(_exact_cost(mom, nfaces, vec, a, b, out_vec, scratch_mom, normal, point,
+                                coef, big_m, big_v, mr, vr, chol, work, plane_skip,
+                                plane_pair, counters, sides))
+
+
+@numba.njit(cache=True, nogil=True)
+def _exact_cost(mom, nfaces, vec, a, b, out_vec, scratch_mom, normal, point, coef,
                 big_m, big_v, mr, vr, chol, work, plane_skip, plane_pair, counters, sides):
     """Return the cost of merging clusters a and b; write the eigenvector to out_vec."""
     if _opposed_sides(sides, a, b):

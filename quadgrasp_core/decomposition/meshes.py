@@ -75,7 +75,9 @@ class CleanMesh:
     face_components : (m,) int64, connected component (shared edges) of each face
     face_adjacency : (e, 2) int64, pairs of faces sharing an edge, first index smaller
     report : IntakeReport
-    scale : float, metres, bounding-box diagonal of ``vertices``
+    scale : float, metres, diagonal of the bounding box of ``vertices`` in the principal
+        axes of the surface (``principal_diagonal``: it turns with the mesh, so the
+        decomposition's relative tolerances do not depend on the mesh's frame)
 
     """
 
@@ -509,10 +511,37 @@ def clean_mesh(vertices, faces, all_vertices_finite=False, deadline=None):
         zero_area_faces=int(zero.sum()), duplicate_faces=duplicates, components=int(n_comp),
         flipped_components=flipped, small_components=small, boundary_edges=boundary,
         nonmanifold_edges=nonmanifold, inconsistent_edges=inconsistent)
-    scale = float(np.linalg.norm(v.max(axis=0) - v.min(axis=0)))
+    scale = principal_diagonal(v, f, area)
     return CleanMesh(
         vertices=v, faces=f, face_normals=normals, face_areas=area, source_faces=source,
         face_components=comp, face_adjacency=pairs, report=report, scale=scale)
+
+
+def principal_diagonal(vertices, faces, areas):
+    """
+    Return the diagonal of the mesh's bounding box in its surface's principal axes, metres.
+
+    ``vertices`` (n, 3) float64 metres (all used by ``faces``), ``faces`` (m, 3) int64,
+    ``areas`` (m,) float64 m^2. The axes are the eigenvectors of the exact second moment of
+    the surface's area about its area centroid; the box of the vertices along them does not
+    depend on the mesh's frame (the axis-aligned box of a lying bottle grows by a quarter
+    when it is turned 45 degrees about the table normal) and equals the axis-aligned one for
+    a mesh whose principal axes are its coordinate axes. Where two principal moments are
+    equal the axes within their plane are arbitrary: the box is the same for any choice when
+    the section is round (a cylinder, a sphere), not for a square one (docs/decomposition.md,
+    "Frame-free scale").
+    """
+    corners = vertices[faces]
+    total = float(areas.sum())
+    centroid = (areas[:, None] * corners.mean(axis=1)).sum(axis=0) / total
+    local = corners - centroid
+    corner_sum = local.sum(axis=1)
+    # Per triangle A/12 (sum v v^T + s s^T), s the sum of its corners: exact for the area.
+    moment = (np.einsum('t,tki,tkj->ij', areas, local, local)
+              + np.einsum('t,ti,tj->ij', areas, corner_sum, corner_sum)) / 12.0
+    _, axes = np.linalg.eigh(moment)
+    along = vertices @ axes
+    return float(np.linalg.norm(along.max(axis=0) - along.min(axis=0)))
 
 
 def mesh_digest(vertices, faces):

@@ -18,6 +18,7 @@ import numpy as np
 from quadgrasp_core.decomposition.surfaces import SurfaceType
 from quadgrasp_core.errors import check_deadline, Deadline, ParameterError
 from quadgrasp_core.grasping.approach import standoff_of
+from quadgrasp_core.grasping.candidates.anchoring import anchored, Anchors
 from quadgrasp_core.grasping.candidates.poses import evaluate_poses, PoseFlags, PoseOptions
 from quadgrasp_core.grasping.candidates.posture_generators import region_postures
 from quadgrasp_core.grasping.candidates.postures import surface_points, surface_postures
@@ -93,12 +94,15 @@ def evaluate_candidates(scene, gripper, params=None, timeout=None):
     counts['surfaces_graspable'] = len(regions)
     postures = []
     plane = scene.support
+    # The postures are made on axes anchored on the support and the object (frame-free).
+    anchors = Anchors.of(graspable.mesh, plane)
     for region, frame in regions:
         check_deadline(deadline, 'posture generation')
-        postures.extend(region_postures(region, frame, gripper, graspable.mesh, plane))
+        postures.extend(region_postures(*anchored(region, frame, graspable.mesh, anchors),
+                                        gripper, graspable.mesh, plane))
     if params.surface_postures:
         postures.extend(_surface_postures(graspable, gripper, params.surface_types, plane,
-                                          deadline))
+                                          deadline, anchors))
     counts['candidates_generated'] = len(postures)
     reference, torque_scale = graspable.torque_reference, graspable.torque_scale
     check_deadline(deadline, 'posture generation')
@@ -152,11 +156,12 @@ def evaluate_candidates(scene, gripper, params=None, timeout=None):
                       verdicts=verdicts, scene=scene)
 
 
-def _surface_postures(graspable, gripper, surface_types, plane, deadline):
+def _surface_postures(graspable, gripper, surface_types, plane, deadline, anchors):
     """
     Return the surface postures (``postures.surface_postures``) of the convex regions.
 
-    Every convex region's when ``surface_types`` is None, else those of these types.
+    Every convex region's when ``surface_types`` is None, else those of these types; their
+    reference axes anchored with ``anchors`` (``anchoring.Anchors``).
     """
     sampled = []
     for count, region in enumerate(graspable.regions):
@@ -179,6 +184,7 @@ def _surface_postures(graspable, gripper, surface_types, plane, deadline):
         if count % CHECK_EVERY == 0:
             check_deadline(deadline, 'posture generation')
         stop = start + len(points)
+        region, _ = anchored(region, None, graspable.mesh, anchors)
         postures.extend(surface_postures(region, gripper, points, normals,
                                          thickness[start:stop], plane, graspable.mesh))
         start = stop
