@@ -30,7 +30,8 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 
 from quadgrasp_core.clouds.resting import stable_poses  # noqa: E402
 from quadgrasp_core.grasping.params import PlanParams  # noqa: E402
-from quadgrasp_core.grasping.planner import plan_grasps  # noqa: E402
+from quadgrasp_core.grasping.candidates.evaluate import evaluate_candidates  # noqa: E402
+from quadgrasp_core.grasping.selection.ranking import select_grasps  # noqa: E402
 from quadgrasp_core.gripper import load_gripper  # noqa: E402
 from quadgrasp_core.objects import GraspableObject  # noqa: E402
 from quadgrasp_core.presentation import shapes  # noqa: E402
@@ -106,15 +107,24 @@ def objects(names, builtin_only):
     return out
 
 
-def plan_pose(vertices, faces, rotation, translation, grip_force):
-    """Return the plan of the object moved by (rotation, translation), plane moved alike."""
+def plan_pose(vertices, faces, rotation, translation, grip_forces):
+    """
+    Return ``{grip force: plan}`` of the object moved by (rotation, translation).
+
+    The support plane ``z = 0`` is moved alike and gravity is against it. The candidate
+    stage does not depend on the grip force: it runs once, the selection once per force.
+    """
     moved = vertices @ rotation.T + translation
     normal = rotation @ np.array([0.0, 0.0, 1.0])
     plane = SupportPlane(tuple(normal), -float(normal @ translation))
-    graspable = GraspableObject.from_mesh(moved, faces)
-    hand = load_gripper('robotiq_2f85').with_overrides(friction_coefficient=FRICTION,
-                                                       grip_force=grip_force)
-    return plan_grasps(Scene.of(graspable, plane), hand, PlanParams())
+    scene = Scene.of(GraspableObject.from_mesh(moved, faces), plane)
+    hands = [load_gripper('robotiq_2f85').with_overrides(friction_coefficient=FRICTION,
+                                                         grip_force=force)
+             for force in grip_forces]
+    params = PlanParams()
+    evaluated = evaluate_candidates(scene, hands[0], params)
+    return {force: select_grasps(evaluated, hand, params)
+            for force, hand in zip(grip_forces, hands)}
 
 
 def row(plan):
@@ -192,14 +202,15 @@ def main(argv=None):
     start = time.perf_counter()
     results = {}
     for name, vertices, faces in objects(names, args.builtin_only):
-        results[name] = {}
+        results[name] = {force: {} for force in forces}
+        for label, rotation, translation in poses(args.steps, args.seed):
+            plans = plan_pose(vertices, faces, rotation, translation, forces)
+            for force in forces:
+                results[name][force][label] = row(plans[force])
         for force in forces:
-            rows = {}
-            for label, rotation, translation in poses(args.steps, args.seed):
-                rows[label] = row(plan_pose(vertices, faces, rotation, translation, force))
-            results[name][force] = rows
+            rows = results[name][force]
             summary = {k: spread([r[k] for r in rows.values()])
-                       for k in ('candidates', 'grasps', 'best')}
+                       for k in ('candidates', 'grasps', 'best', 'epsilon')}
             print(name, force, summary, flush=True)
     seconds = time.perf_counter() - start
     out = pathlib.Path(args.out)

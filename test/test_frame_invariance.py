@@ -1,0 +1,140 @@
+"""
+Frame invariance of the planner: a resting object turned with its table plans alike.
+
+The objects are built-in procedural ones (no ../shared) laid on their side in their most
+probable lying resting pose, then turned about the table normal through the centre of mass
+in 12 steps of 30 degrees, plus one seeded random rigid motion of object, plane and gravity
+together. Every pose is planned from scratch (decomposition included).
+
+Tolerances (docs/postures.md, "Frame-free postures"): the decomposition and the postures
+follow the geometry, so the only differences left are checks decided within round-off of
+their threshold (a pad grazing the mesh, a finger at the support clearance). Each such flip
+is one candidate: measured 0-2 of 80 on the lying bottle, 0 on the others. The candidate
+counts may therefore spread by ``max(2, 5 %)``, the grasp counts by one (a flipped candidate
+may enter or leave the list), the best epsilon (friction pyramids and pad ray grids turn
+with the pads) by 1e-3 relative, the best grasp's robust quality by one of its 16 perturbed
+samples. The graspable regions are exact. Before the frames were anchored the lying bottle's
+candidates spread 66-83 and its grasps 3-6 over the same poses; the lying elliptic bottle's
+candidates 40-60.
+"""
+
+import math
+
+import numpy as np
+import pytest
+from quadgrasp_core.clouds.resting import stable_poses
+from quadgrasp_core.decomposition.meshes import clean_mesh
+from quadgrasp_core.grasping.candidates.anchoring import anchored_rotation, Anchors
+from quadgrasp_core.grasping.params import PlanParams
+from quadgrasp_core.grasping.planner import plan_grasps
+from quadgrasp_core.gripper import load_gripper
+from quadgrasp_core.objects import GraspableObject
+from quadgrasp_core.presentation import shapes
+from quadgrasp_core.scene import Scene, SupportPlane
+
+YAWS = 12
+SEED = 23
+# Candidates may spread by this many, or this fraction of their median when larger.
+CANDIDATE_SPREAD = 2
+CANDIDATE_SPREAD_RELATIVE = 0.05
+GRASP_SPREAD = 1
+EPSILON_RELATIVE = 1e-3
+
+
+def _rotation(rng):
+    q = rng.normal(size=4)
+    w, x, y, z = q / np.linalg.norm(q)
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+def _yaw(angle):
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _lying(name):
+    """Return the object's vertices in its most probable pose lower than 0.6 of its length."""
+    vertices, faces = shapes.builtin_object(name)
+    transforms, _ = stable_poses(vertices, faces)
+    for t in transforms:
+        moved = vertices @ t[:3, :3].T + t[:3, 3]
+        extent = np.ptp(moved, axis=0)
+        if extent[2] <= 0.6 * extent.max():
+            return moved, faces
+    raise AssertionError(f'{name} has no lying resting pose')
+
+
+def _poses():
+    out = [(_yaw(2.0 * math.pi * k / YAWS), np.zeros(3)) for k in range(YAWS)]
+    rng = np.random.default_rng(SEED)
+    out.append((_rotation(rng), rng.uniform(-0.3, 0.3, size=3)))
+    return out
+
+
+def _plan(vertices, faces, rotation, translation):
+    normal = rotation @ np.array([0.0, 0.0, 1.0])
+    plane = SupportPlane(tuple(normal), -float(normal @ translation))
+    graspable = GraspableObject.from_mesh(vertices @ rotation.T + translation, faces)
+    hand = load_gripper('robotiq_2f85').with_overrides(friction_coefficient=0.5,
+                                                       grip_force=20.0)
+    return plan_grasps(Scene.of(graspable, plane), hand, PlanParams())
+
+
+@pytest.mark.parametrize('name', ['bottle', 'elliptic_bottle'])
+def test_plans_do_not_depend_on_yaw_or_rigid_motion(name):
+    vertices, faces = _lying(name)
+    plans = [_plan(vertices, faces, r, t) for r, t in _poses()]
+    regions = [len(p.graspable_regions) for p in plans]
+    assert len(set(regions)) == 1, regions
+    candidates = [len(p.candidates) for p in plans]
+    allowed = max(CANDIDATE_SPREAD, CANDIDATE_SPREAD_RELATIVE * float(np.median(candidates)))
+    assert max(candidates) - min(candidates) <= allowed, candidates
+    grasps = [len(p.grasps) for p in plans]
+    assert max(grasps) - min(grasps) <= GRASP_SPREAD, grasps
+    if not all(grasps):
+        assert not any(grasps), grasps
+        return
+    epsilon = [max(g.epsilon for g in p.grasps) for p in plans]
+    assert max(epsilon) - min(epsilon) <= EPSILON_RELATIVE * max(epsilon), epsilon
+    best = [p.grasps[0].quality for p in plans]
+    assert max(best) - min(best) <= 1.0 / PlanParams().robust_samples + 1e-12, best
+
+
+def test_scale_is_the_box_diagonal_in_any_frame():
+    # A box's surface has its principal axes along its edges: the scale is its diagonal
+    # sqrt(a^2 + b^2 + c^2) however it is turned (the axis-aligned box of a turned box is
+    # larger).
+    vertices, faces = shapes.box()
+    extent = np.ptp(vertices, axis=0)
+    rotation = _rotation(np.random.default_rng(SEED))
+    mesh = clean_mesh(vertices @ rotation.T + 0.1, faces)
+    assert mesh.scale == pytest.approx(float(np.linalg.norm(extent)), rel=1e-9)
+    assert np.linalg.norm(np.ptp(mesh.vertices, axis=0)) > 1.05 * mesh.scale
+
+
+@pytest.mark.parametrize('start', [0.0, 0.3, 1.1, 2.5])
+def test_round_section_axes_turn_onto_the_support_normal(start):
+    # A lying round cylinder along x: whatever angle the fit's section axes start at, r1
+    # becomes the table normal and r2 = r3 x r1 the horizontal across the axis.
+    axis = np.array([1.0, 0.0, 0.0])
+    c, s = math.cos(start), math.sin(start)
+    r1 = np.array([0.0, c, s])
+    rotation = np.column_stack([r1, np.cross(axis, r1), axis])
+    up = np.array([0.0, 0.0, 1.0])
+    anchors = Anchors(up=up, axes=(), signed=())
+    out = anchored_rotation(rotation, np.array([0.02, 0.0201, np.inf]), anchors.directions())
+    assert np.allclose(out[:, 0], up, atol=1e-12)
+    assert np.allclose(np.abs(out[:, 2]), axis, atol=1e-12)
+    assert np.allclose(np.abs(out[:, 1]), [0.0, 1.0, 0.0], atol=1e-12)
+    assert np.linalg.det(out) == pytest.approx(1.0)
+
+
+def test_distinct_axes_only_take_a_sign():
+    # Semi-axes 20 % apart are the fit's own axes: anchoring keeps them, up to sign.
+    rotation = _rotation(np.random.default_rng(SEED + 1))
+    anchors = Anchors(up=np.array([0.0, 0.0, 1.0]), axes=(), signed=())
+    out = anchored_rotation(rotation, np.array([0.03, 0.025, 0.02]), anchors.directions())
+    assert np.allclose(np.abs(np.sum(out * rotation, axis=0)), 1.0, atol=1e-12)
+    assert out[2, 0] >= 0.0 and out[2, 1] >= 0.0
