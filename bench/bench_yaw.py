@@ -29,8 +29,8 @@ import numpy as np
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 
 from quadgrasp_core.clouds.resting import stable_poses  # noqa: E402
-from quadgrasp_core.grasping.params import PlanParams  # noqa: E402
 from quadgrasp_core.grasping.candidates.evaluate import evaluate_candidates  # noqa: E402
+from quadgrasp_core.grasping.params import PlanParams  # noqa: E402
 from quadgrasp_core.grasping.selection.ranking import select_grasps  # noqa: E402
 from quadgrasp_core.gripper import load_gripper  # noqa: E402
 from quadgrasp_core.objects import GraspableObject  # noqa: E402
@@ -134,7 +134,7 @@ def row(plan):
     epsilon = max((g.epsilon for g in plan.grasps), default=float('nan'))
     return {'regions': len(plan.graspable_regions), 'candidates': len(plan.candidates),
             'grasps': len(plan.grasps), 'best': float(best), 'epsilon': float(epsilon),
-            'counts': {k: int(v) for k, v in counts.items()}}
+            'counts': {k: int(v) for k, v in counts.items() if v}}
 
 
 def poses(steps, seed):
@@ -155,17 +155,38 @@ def spread(values):
     return f'{lo:.4g}' if lo == hi else f'{lo:.4g}-{hi:.4g}'
 
 
-def markdown(results, args, seconds):
+def comparison(results, baseline, label):
+    """Return the markdown lines of spreads here against ``baseline`` (a JSON of this probe)."""
+    lines = [f'## Spread over the poses: {label} -> this tree', '',
+             '| object | force | regions | candidates | grasps | best | epsilon |',
+             '|---|---|---|---|---|---|---|']
+    for name, by_force in results.items():
+        for force, rows in by_force.items():
+            before = baseline.get(name, {}).get(str(force))
+            cells = []
+            for key in ('regions', 'candidates', 'grasps', 'best', 'epsilon'):
+                now = spread([r[key] for r in rows.values()])
+                old = '?' if before is None else spread([r[key] for r in before.values()])
+                cells.append(f'{old} -> {now}')
+            lines.append(f'| {name} | {force:.0f} N | ' + ' | '.join(cells) + ' |')
+    return lines + ['']
+
+
+def markdown(results, args, seconds, baseline=None):
     """Return the report (a markdown string)."""
     lines = ['# Frame invariance: one resting object at several yaws', '',
              f'`python bench/bench_yaw.py` ({args.steps} yaws of {360 // args.steps} deg about '
              'the table normal through the centre of mass, then one seeded random rigid motion '
              f'"rigid" (seed {args.seed}); robotiq_2f85, friction {FRICTION}; '
-             f'{seconds:.0f} s).', '',
+             + (f'{seconds:.0f} s).' if args.rewrite is None
+                else f'report rewritten from `{pathlib.Path(args.rewrite).name}`).'), '',
              'Per object and grip force: candidates, grasps and best quality per pose; '
              '"best" is the quality of the first grasp (default metric), "epsilon" the largest '
-             'epsilon among the grasps; "spread" is min-max over the poses. Stage counts per pose are in the JSON '
+             'epsilon among the grasps; "spread" is min-max over the poses. Stage counts per '
+             'pose are in the JSON '
              f'(`{pathlib.Path(args.out).with_suffix(".json").name}`).', '']
+    if baseline is not None:
+        lines.extend(comparison(results, baseline, args.baseline_label))
     for name, by_force in results.items():
         for force, rows in by_force.items():
             lines.append(f'## {name}, {force:.0f} N')
@@ -196,12 +217,23 @@ def main(argv=None):
     parser.add_argument('--builtin-only', action='store_true')
     parser.add_argument('--forces', default=','.join(str(f) for f in GRIP_FORCES))
     parser.add_argument('--out', default=str(REPO_ROOT / 'bench' / 'results' / 'yaw.md'))
+    parser.add_argument('--baseline', default=None,
+                        help='JSON of this probe on another tree: adds a table of spreads')
+    parser.add_argument('--baseline-label', default='baseline')
+    parser.add_argument('--rewrite', default=None,
+                        help='JSON of this probe: write its report again without planning')
     args = parser.parse_args(argv)
     names = None if args.objects is None else set(args.objects.split(','))
     forces = [float(f) for f in args.forces.split(',')]
+    baseline = None if args.baseline is None else json.loads(
+        pathlib.Path(args.baseline).read_text())
     start = time.perf_counter()
     results = {}
-    for name, vertices, faces in objects(names, args.builtin_only):
+    if args.rewrite is not None:
+        stored = json.loads(pathlib.Path(args.rewrite).read_text())
+        results = {name: {float(f): rows for f, rows in by.items()}
+                   for name, by in stored.items()}
+    for name, vertices, faces in ([] if args.rewrite else objects(names, args.builtin_only)):
         results[name] = {force: {} for force in forces}
         for label, rotation, translation in poses(args.steps, args.seed):
             plans = plan_pose(vertices, faces, rotation, translation, forces)
@@ -215,10 +247,10 @@ def main(argv=None):
     seconds = time.perf_counter() - start
     out = pathlib.Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(markdown(results, args, seconds))
+    out.write_text(markdown(results, args, seconds, baseline))
     out.with_suffix('.json').write_text(json.dumps(
         {name: {str(f): rows for f, rows in by.items()} for name, by in results.items()},
-        indent=1))
+        separators=(',', ':')) + '\n')
     print(f'wrote {out}')
 
 

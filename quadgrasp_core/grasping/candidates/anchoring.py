@@ -238,7 +238,7 @@ def _anchored_frame(frame, region, mesh, anchors):
 
 def anchored(region, frame, mesh, anchors):
     """
-    Return ``(region, frame)`` with their axes anchored (copies; the fit is unchanged).
+    Return copies of a region and its frame with their axes anchored (the fit unchanged).
 
     ``region`` a ``surfaces.Region``, ``frame`` None or a ``region_frames`` frame of it,
     ``mesh`` the decomposition's ``CleanMesh``, ``anchors`` an ``Anchors``. Only the axes
