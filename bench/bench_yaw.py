@@ -36,6 +36,7 @@ from quadgrasp_core.gripper import load_gripper  # noqa: E402
 from quadgrasp_core.objects import GraspableObject  # noqa: E402
 from quadgrasp_core.presentation import shapes  # noqa: E402
 from quadgrasp_core.scene import Scene, SupportPlane  # noqa: E402
+from scipy.spatial.transform import Rotation  # noqa: E402
 
 REPO_ROOT = pathlib.Path(__file__).resolve().parents[1]
 SHARED_MESHES = REPO_ROOT.parent / 'shared' / 'meshes'
@@ -59,12 +60,8 @@ def yaw_matrix(angle):
 
 
 def random_rotation(rng):
-    """Return a uniformly random (3, 3) rotation (unit quaternion from ``rng``)."""
-    q = rng.normal(size=4)
-    w, x, y, z = q / np.linalg.norm(q)
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+    """Return a uniformly random (3, 3) rotation drawn with ``rng``."""
+    return Rotation.random(random_state=rng).as_matrix()
 
 
 def rested(vertices, faces):

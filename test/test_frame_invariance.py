@@ -31,6 +31,7 @@ from quadgrasp_core.gripper import load_gripper
 from quadgrasp_core.objects import GraspableObject
 from quadgrasp_core.presentation import shapes
 from quadgrasp_core.scene import Scene, SupportPlane
+from scipy.spatial.transform import Rotation
 
 YAWS = 12
 SEED = 23
@@ -42,11 +43,7 @@ EPSILON_RELATIVE = 1e-3
 
 
 def _rotation(rng):
-    q = rng.normal(size=4)
-    w, x, y, z = q / np.linalg.norm(q)
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+    return Rotation.random(random_state=rng).as_matrix()
 
 
 def _yaw(angle):

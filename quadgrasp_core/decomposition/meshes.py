@@ -517,6 +517,24 @@ def clean_mesh(vertices, faces, all_vertices_finite=False, deadline=None):
         face_components=comp, face_adjacency=pairs, report=report, scale=scale)
 
 
+def surface_moment(vertices, faces, areas):
+    """
+    Return the second moment of a surface's area about its area centroid, and its corners.
+
+    ``vertices`` (n, 3) float64 metres, ``faces`` (m, 3) int64, ``areas`` (m,) float64 m^2.
+    Returns ``(moment (3, 3) float64 m^4, local (m, 3, 3) float64 m)``, ``local`` the faces'
+    corners from the centroid; per triangle A/12 (sum v v^T + s s^T), s the sum of its
+    corners: exact for the area, whatever the triangulation.
+    """
+    corners = vertices[faces]
+    centroid = (areas[:, None] * corners.mean(axis=1)).sum(axis=0) / float(areas.sum())
+    local = corners - centroid
+    corner_sum = local.sum(axis=1)
+    moment = (np.einsum('t,tki,tkj->ij', areas, local, local)
+              + np.einsum('t,ti,tj->ij', areas, corner_sum, corner_sum)) / 12.0
+    return moment, local
+
+
 def principal_diagonal(vertices, faces, areas):
     """
     Return the diagonal of the mesh's bounding box in its surface's principal axes, metres.
@@ -531,14 +549,7 @@ def principal_diagonal(vertices, faces, areas):
     the section is round (a cylinder, a sphere), not for a square one (docs/decomposition.md,
     "Frame-free scale").
     """
-    corners = vertices[faces]
-    total = float(areas.sum())
-    centroid = (areas[:, None] * corners.mean(axis=1)).sum(axis=0) / total
-    local = corners - centroid
-    corner_sum = local.sum(axis=1)
-    # Per triangle A/12 (sum v v^T + s s^T), s the sum of its corners: exact for the area.
-    moment = (np.einsum('t,tki,tkj->ij', areas, local, local)
-              + np.einsum('t,ti,tj->ij', areas, corner_sum, corner_sum)) / 12.0
+    moment, _ = surface_moment(vertices, faces, areas)
     _, axes = np.linalg.eigh(moment)
     along = vertices @ axes
     return float(np.linalg.norm(along.max(axis=0) - along.min(axis=0)))

@@ -16,6 +16,7 @@ Rules and measurements: docs/postures.md, "Frame-free postures".
 import dataclasses
 
 import numpy as np
+from quadgrasp_core.decomposition.meshes import surface_moment
 from quadgrasp_core.decomposition.surfaces import SurfaceType
 from quadgrasp_core.grasping.candidates.region_frames import CylinderFrame, PlaneFrame
 from quadgrasp_core.grasping.candidates.region_frames import region_axes, region_vertices
@@ -38,23 +39,6 @@ OFFSET_RELATIVE = 0.05
 SKEW_RELATIVE = 1e-6
 # The quadric region types whose own axes make postures.
 _QUADRIC = frozenset({SurfaceType.ELLIPSOID, SurfaceType.ELLIPTIC_CYLINDER, SurfaceType.PLANE})
-
-
-def _surface_moments(mesh):
-    """
-    Return the second moment of a mesh's area about its area centroid, and its pieces.
-
-    ``(moment (3, 3) float64 m^4, local (m, 3, 3) float64 m: the face corners from the
-    centroid, areas (m,) float64 m^2)``; the moment is exact for the triangles' area.
-    """
-    corners = np.asarray(mesh.vertices, dtype=np.float64)[np.asarray(mesh.faces)]
-    areas = np.asarray(mesh.face_areas, dtype=np.float64)
-    centroid = (areas[:, None] * corners.mean(axis=1)).sum(axis=0) / float(areas.sum())
-    local = corners - centroid
-    corner_sum = local.sum(axis=1)
-    moment = (np.einsum('t,tki,tkj->ij', areas, local, local)
-              + np.einsum('t,ti,tj->ij', areas, corner_sum, corner_sum)) / 12.0
-    return moment, local, areas
 
 
 @dataclasses.dataclass(frozen=True)
@@ -83,7 +67,9 @@ class Anchors:
     @classmethod
     def of(cls, mesh, plane=None):
         """Return the anchors of a ``CleanMesh`` on a ``scene.SupportPlane`` (or None)."""
-        moment, local, areas = _surface_moments(mesh)
+        areas = np.asarray(mesh.face_areas, dtype=np.float64)
+        moment, local = surface_moment(np.asarray(mesh.vertices, dtype=np.float64),
+                                       np.asarray(mesh.faces), areas)
         values, vectors = np.linalg.eigh(moment)
         top = float(values.max())
         axes, signed = [], []
@@ -238,7 +224,7 @@ def _anchored_frame(frame, region, mesh, anchors):
 
 def anchored(region, frame, mesh, anchors):
     """
-    Return copies of a region and its frame with their axes anchored (the fit unchanged).
+    Return copies of a region and its frame whose axes are anchored; the fit is unchanged.
 
     ``region`` a ``surfaces.Region``, ``frame`` None or a ``region_frames`` frame of it,
     ``mesh`` the decomposition's ``CleanMesh``, ``anchors`` an ``Anchors``. Only the axes
