@@ -18,6 +18,9 @@ from quadgrasp_core import tolerances
 from quadgrasp_core.errors import check_deadline, MeshError
 from scipy import sparse
 from scipy.sparse import csgraph
+from scipy.spatial import ConvexHull
+from scipy.spatial import QhullError
+from scipy.spatial.transform import Rotation
 
 # Buckets of :func:`_stable_order` up to this many entries are sorted by insertion; larger
 # ones (a vertex of high valence) by a merge sort, so no input is quadratic.
@@ -75,9 +78,9 @@ class CleanMesh:
     face_components : (m,) int64, connected component (shared edges) of each face
     face_adjacency : (e, 2) int64, pairs of faces sharing an edge, first index smaller
     report : IntakeReport
-    scale : float, metres, diagonal of the bounding box of ``vertices`` in the principal
-        axes of the surface (``principal_diagonal``: it turns with the mesh, so the
-        decomposition's relative tolerances do not depend on the mesh's frame)
+    scale : float, metres, diagonal of the least bounding box of ``vertices`` over a grid
+        of frames about their principal axes (``least_box_diagonal``: it turns with the
+        mesh, so the decomposition's relative tolerances do not depend on the mesh's frame)
 
     """
 
@@ -511,7 +514,7 @@ def clean_mesh(vertices, faces, all_vertices_finite=False, deadline=None):
         zero_area_faces=int(zero.sum()), duplicate_faces=duplicates, components=int(n_comp),
         flipped_components=flipped, small_components=small, boundary_edges=boundary,
         nonmanifold_edges=nonmanifold, inconsistent_edges=inconsistent)
-    scale = principal_diagonal(v, f, area)
+    scale = least_box_diagonal(v, f, area)
     return CleanMesh(
         vertices=v, faces=f, face_normals=normals, face_areas=area, source_faces=source,
         face_components=comp, face_adjacency=pairs, report=report, scale=scale)
@@ -535,24 +538,38 @@ def surface_moment(vertices, faces, areas):
     return moment, local
 
 
-def principal_diagonal(vertices, faces, areas):
+# The least box is searched over the frames of a grid of rotation vectors about the principal
+# axes, each component in BOX_GRID_ANGLES (radians): 9^3 frames, 11.25 degrees apart.
+BOX_GRID_ANGLES = np.pi / 16 * np.arange(-4, 5)
+BOX_GRID = np.array(np.meshgrid(BOX_GRID_ANGLES, BOX_GRID_ANGLES, BOX_GRID_ANGLES,
+                                indexing='ij')).reshape(3, -1).T
+BOX_FRAMES = Rotation.from_rotvec(BOX_GRID).as_matrix()  # (729, 3, 3)
+
+
+def least_box_diagonal(vertices, faces, areas):
     """
-    Return the diagonal of the mesh's bounding box in its surface's principal axes, metres.
+    Return the diagonal of the least bounding box of the mesh over a set of frames, metres.
 
     ``vertices`` (n, 3) float64 metres (all used by ``faces``), ``faces`` (m, 3) int64,
-    ``areas`` (m,) float64 m^2. The axes are the eigenvectors of the exact second moment of
-    the surface's area about its area centroid; the box of the vertices along them does not
-    depend on the mesh's frame (the axis-aligned box of a lying bottle grows by a quarter
-    when it is turned 45 degrees about the table normal) and equals the axis-aligned one for
-    a mesh whose principal axes are its coordinate axes. Where two principal moments are
-    equal the axes within their plane are arbitrary: the box is the same for any choice when
-    the section is round (a cylinder, a sphere), not for a square one (docs/decomposition.md,
-    "Frame-free scale").
+    ``areas`` (m,) float64 m^2. The box is searched about the surface's principal axes (the
+    eigenvectors of ``surface_moment``) turned by each rotation vector of ``BOX_GRID``, on
+    the hull's vertices. The result turns with the mesh,
+    unlike the axis-aligned box (which grows by a quarter when a lying bottle is turned 45
+    degrees about the table normal), and is close to the axis-aligned one for a mesh modelled
+    along its natural axes (docs/decomposition.md, "Frame-free scale and merge order").
     """
     moment, _ = surface_moment(vertices, faces, areas)
     _, axes = np.linalg.eigh(moment)
-    along = vertices @ axes
-    return float(np.linalg.norm(along.max(axis=0) - along.min(axis=0)))
+    points = vertices @ axes
+    try:
+        points = points[ConvexHull(points).vertices]
+    except QhullError:
+        pass  # flat or degenerate: all vertices (the box is the same)
+    # The least over a grid of turns of the principal axes, symmetric about each (so the
+    # axes' signs do not matter): a finite set of frames that turns with the mesh.
+    turned = np.einsum('pi,kij->kpj', points, BOX_FRAMES)  # (frames, hull vertices, 3)
+    best = float(np.min(np.sum(np.ptp(turned, axis=1) ** 2, axis=1)))
+    return float(np.sqrt(best))
 
 
 def mesh_digest(vertices, faces):
