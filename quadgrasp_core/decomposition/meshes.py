@@ -514,7 +514,7 @@ def clean_mesh(vertices, faces, all_vertices_finite=False, deadline=None):
         zero_area_faces=int(zero.sum()), duplicate_faces=duplicates, components=int(n_comp),
         flipped_components=flipped, small_components=small, boundary_edges=boundary,
         nonmanifold_edges=nonmanifold, inconsistent_edges=inconsistent)
-    scale = least_box_diagonal(v, f, area)
+    scale = least_box_diagonal(v, f, area, deadline)
     return CleanMesh(
         vertices=v, faces=f, face_normals=normals, face_areas=area, source_faces=source,
         face_components=comp, face_adjacency=pairs, report=report, scale=scale)
@@ -544,9 +544,11 @@ BOX_GRID_ANGLES = np.pi / 16 * np.arange(-4, 5)
 BOX_GRID = np.array(np.meshgrid(BOX_GRID_ANGLES, BOX_GRID_ANGLES, BOX_GRID_ANGLES,
                                 indexing='ij')).reshape(3, -1).T
 BOX_FRAMES = Rotation.from_rotvec(BOX_GRID).as_matrix()  # (729, 3, 3)
+# Frames turned at once (memory: BOX_CHUNK x hull vertices x 3 floats), deadline checked between.
+BOX_CHUNK = 81
 
 
-def least_box_diagonal(vertices, faces, areas):
+def least_box_diagonal(vertices, faces, areas, deadline=None):
     """
     Return the diagonal of the least bounding box of the mesh over a set of frames, metres.
 
@@ -557,6 +559,7 @@ def least_box_diagonal(vertices, faces, areas):
     unlike the axis-aligned box (which grows by a quarter when a lying bottle is turned 45
     degrees about the table normal), and is close to the axis-aligned one for a mesh modelled
     along its natural axes (docs/decomposition.md, "Frame-free scale and merge order").
+    ``deadline`` is checked between chunks of ``BOX_CHUNK`` frames (``errors.check_deadline``).
     """
     moment, _ = surface_moment(vertices, faces, areas)
     _, axes = np.linalg.eigh(moment)
@@ -567,8 +570,11 @@ def least_box_diagonal(vertices, faces, areas):
         pass  # flat or degenerate: all vertices (the box is the same)
     # The least over a grid of turns of the principal axes, symmetric about each (so the
     # axes' signs do not matter): a finite set of frames that turns with the mesh.
-    turned = np.einsum('pi,kij->kpj', points, BOX_FRAMES)  # (frames, hull vertices, 3)
-    best = float(np.min(np.sum(np.ptp(turned, axis=1) ** 2, axis=1)))
+    best = np.inf
+    for lo in range(0, len(BOX_FRAMES), BOX_CHUNK):
+        check_deadline(deadline, 'the mesh intake')
+        turned = np.einsum('pi,kij->kpj', points, BOX_FRAMES[lo:lo + BOX_CHUNK])
+        best = min(best, float(np.min(np.sum(np.ptp(turned, axis=1) ** 2, axis=1))))
     return float(np.sqrt(best))
 
 
