@@ -18,8 +18,6 @@ from quadgrasp_core import tolerances
 from quadgrasp_core.errors import check_deadline, MeshError
 from scipy import sparse
 from scipy.sparse import csgraph
-from scipy.spatial import ConvexHull
-from scipy.spatial import QhullError
 from scipy.spatial.transform import Rotation
 
 # Buckets of :func:`_stable_order` up to this many entries are sorted by insertion; larger
@@ -533,8 +531,9 @@ def surface_moment(vertices, faces, areas):
     centroid = (areas[:, None] * corners.mean(axis=1)).sum(axis=0) / float(areas.sum())
     local = corners - centroid
     corner_sum = local.sum(axis=1)
-    moment = (np.einsum('t,tki,tkj->ij', areas, local, local)
-              + np.einsum('t,ti,tj->ij', areas, corner_sum, corner_sum)) / 12.0
+    flat = local.reshape(-1, 3)
+    moment = ((np.repeat(areas, 3)[:, None] * flat).T @ flat
+              + (areas[:, None] * corner_sum).T @ corner_sum) / 12.0
     return moment, local
 
 
@@ -543,9 +542,13 @@ def surface_moment(vertices, faces, areas):
 BOX_GRID_ANGLES = np.pi / 16 * np.arange(-4, 5)
 BOX_GRID = np.array(np.meshgrid(BOX_GRID_ANGLES, BOX_GRID_ANGLES, BOX_GRID_ANGLES,
                                 indexing='ij')).reshape(3, -1).T
-BOX_FRAMES = Rotation.from_rotvec(BOX_GRID).as_matrix()  # (729, 3, 3)
-# Frames turned at once (memory: BOX_CHUNK x hull vertices x 3 floats), deadline checked between.
-BOX_CHUNK = 81
+# Columns: the three axes of each frame of the grid, frame after frame, (3, 2187).
+BOX_DIRECTIONS = np.concatenate(list(Rotation.from_rotvec(BOX_GRID).as_matrix()), axis=1)
+# The frames are ranked on at most BOX_SAMPLE vertices; the BOX_KEPT best are measured on all
+# vertices, BOX_CHUNK at a time (the deadline checked between).
+BOX_SAMPLE = 4096
+BOX_KEPT = 8
+BOX_CHUNK = 65536
 
 
 def least_box_diagonal(vertices, faces, areas, deadline=None):
@@ -554,27 +557,34 @@ def least_box_diagonal(vertices, faces, areas, deadline=None):
 
     ``vertices`` (n, 3) float64 metres (all used by ``faces``), ``faces`` (m, 3) int64,
     ``areas`` (m,) float64 m^2. The box is searched about the surface's principal axes (the
-    eigenvectors of ``surface_moment``) turned by each rotation vector of ``BOX_GRID``, on
-    the hull's vertices. The result turns with the mesh,
+    eigenvectors of ``surface_moment``) turned by each rotation vector of ``BOX_GRID``. The
+    result turns with the mesh,
     unlike the axis-aligned box (which grows by a quarter when a lying bottle is turned 45
     degrees about the table normal), and is close to the axis-aligned one for a mesh modelled
     along its natural axes (docs/decomposition.md, "Frame-free scale and merge order").
-    ``deadline`` is checked between chunks of ``BOX_CHUNK`` frames (``errors.check_deadline``).
+    The frames are ranked on at most ``BOX_SAMPLE`` of the vertices (every k-th) and the best
+    ``BOX_KEPT`` measured on all; ``deadline`` is checked between chunks of ``BOX_CHUNK``
+    vertices (``errors.check_deadline``).
     """
     moment, _ = surface_moment(vertices, faces, areas)
     _, axes = np.linalg.eigh(moment)
-    points = vertices @ axes
-    try:
-        points = points[ConvexHull(points).vertices]
-    except QhullError:
-        pass  # flat or degenerate: all vertices (the box is the same)
-    # The least over a grid of turns of the principal axes, symmetric about each (so the
-    # axes' signs do not matter): a finite set of frames that turns with the mesh.
-    best = np.inf
-    for lo in range(0, len(BOX_FRAMES), BOX_CHUNK):
+    directions = axes @ BOX_DIRECTIONS  # (3, 3 * frames): each frame's three axes
+    # The frames are ranked on at most BOX_SAMPLE vertices (every k-th, the same ones in any
+    # frame), then the best BOX_KEPT are measured on all of them.
+    stride = max(1, -(-len(vertices) // BOX_SAMPLE))
+    check_deadline(deadline, 'the mesh intake')
+    along = vertices[::stride] @ directions
+    ranked = np.sum((along.max(axis=0) - along.min(axis=0)).reshape(-1, 3) ** 2, axis=1)
+    kept = np.argsort(ranked, kind='stable')[:BOX_KEPT]
+    columns = (3 * kept[:, None] + np.arange(3)).ravel()
+    high = np.full(len(columns), -np.inf)
+    low = np.full(len(columns), np.inf)
+    for lo in range(0, len(vertices), BOX_CHUNK):
         check_deadline(deadline, 'the mesh intake')
-        turned = np.einsum('pi,kij->kpj', points, BOX_FRAMES[lo:lo + BOX_CHUNK])
-        best = min(best, float(np.min(np.sum(np.ptp(turned, axis=1) ** 2, axis=1))))
+        along = vertices[lo:lo + BOX_CHUNK] @ directions[:, columns]
+        high = np.maximum(high, along.max(axis=0))
+        low = np.minimum(low, along.min(axis=0))
+    best = float(np.min(np.sum((high - low).reshape(-1, 3) ** 2, axis=1)))
     return float(np.sqrt(best))
 
 
