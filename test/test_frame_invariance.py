@@ -19,6 +19,7 @@ candidates 40-60.
 """
 
 import math
+import types
 
 import numpy as np
 import pytest
@@ -27,6 +28,7 @@ from quadgrasp_core.decomposition.meshes import clean_mesh
 from quadgrasp_core.grasping.candidates.anchoring import anchored_rotation, Anchors
 from quadgrasp_core.grasping.params import PlanParams
 from quadgrasp_core.grasping.planner import plan_grasps
+from quadgrasp_core.grasping.selection.robustness import sample_perturbations
 from quadgrasp_core.gripper import load_gripper
 from quadgrasp_core.objects import GraspableObject
 from quadgrasp_core.presentation import shapes
@@ -135,3 +137,22 @@ def test_distinct_axes_only_take_a_sign():
     out = anchored_rotation(rotation, np.array([0.03, 0.025, 0.02]), anchors.directions())
     assert np.allclose(np.abs(np.sum(out * rotation, axis=0)), 1.0, atol=1e-12)
     assert out[2, 0] >= 0.0 and out[2, 1] >= 0.0
+
+
+def test_robustness_samples_turn_with_the_grasp():
+    # The same grasp in a turned frame (its axes Q R) gets the same samples expressed in its
+    # own axes: offsets o' = Q o and rotations Q T Q^T.
+    axes = Rotation.from_euler('xyz', [0.3, -1.1, 2.0]).as_matrix()
+    grasp = types.SimpleNamespace(surface_id=3, candidate_index=17, rotation=axes)
+    turn = Rotation.from_euler('zyx', [0.7, 0.2, -0.4]).as_matrix()
+    turned = types.SimpleNamespace(surface_id=3, candidate_index=17,
+                                   rotation=turn @ grasp.rotation)
+    params = PlanParams(robust_samples=32)
+    offsets, rotations, factors = sample_perturbations(grasp, params)
+    offsets2, rotations2, factors2 = sample_perturbations(turned, params)
+    np.testing.assert_allclose(offsets2, offsets @ turn.T, atol=1e-15)
+    np.testing.assert_allclose(rotations2, turn @ rotations @ turn.T, atol=1e-12)
+    np.testing.assert_array_equal(factors2, factors)
+    # Still the requested spread: sigma per axis of the grasp frame (32 samples, loose bound).
+    local = offsets @ grasp.rotation
+    assert np.all(np.abs(local.std(axis=0) / params.position_sigma - 1.0) < 0.5)

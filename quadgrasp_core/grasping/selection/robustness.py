@@ -44,14 +44,17 @@ def sample_perturbations(grasp, params):
     Return the perturbations of one grasp: offsets (s, 3) m, rotations (s, 3, 3), factors (s,).
 
     Seeded by ``(params.seed, grasp.surface_id, grasp.candidate_index)``; ``s`` is
-    ``params.robust_samples``. The rotations are about the grasp centre in the mesh frame, the
-    factors multiply the friction coefficient.
+    ``params.robust_samples``. Offsets and rotation vectors are drawn in the grasp's own frame
+    (its x, y, z axes) and returned in the mesh frame, so a grasp's samples turn with the
+    object (the same values whatever the mesh's frame); the rotations are about the grasp
+    centre, the factors multiply the friction coefficient.
     """
     s = params.robust_samples
     rng = np.random.default_rng(np.random.SeedSequence(
         [int(params.seed), int(grasp.surface_id), int(grasp.candidate_index)]))
-    offsets = rng.normal(0.0, 1.0, (s, 3)) * params.position_sigma
-    turns = rng.normal(0.0, 1.0, (s, 3)) * params.angle_sigma
+    axes = np.asarray(grasp.rotation, dtype=np.float64)
+    offsets = (rng.normal(0.0, 1.0, (s, 3)) * params.position_sigma) @ axes.T
+    turns = (rng.normal(0.0, 1.0, (s, 3)) * params.angle_sigma) @ axes.T
     factors = np.maximum(1.0 + params.friction_sigma * rng.normal(0.0, 1.0, s),
                          MIN_FRICTION_FACTOR)
     return offsets, Rotation.from_rotvec(turns).as_matrix(), factors
