@@ -166,7 +166,8 @@ def run_object(job):
             'width': width,
             'warning': default.warning, 'fits': bool(fits), 'counts': dict(counts),
             'plan_seconds': plan_seconds, 'sim_seconds': sim_seconds,
-            'trials': trials * len(rows), 'best': best, 'rows': rows}
+            'trials': trials * len(rows), 'best': best, 'rows': rows,
+            'default_count': min(count, len(default.grasps))}
 
 
 def robust_cost(name='ycb_phillips_screwdriver', candidates=10, samples=16, repeats=5):
@@ -234,6 +235,31 @@ def summarise(objects_out):
     return table, len(rows)
 
 
+def failed_grasps(objects_out, top=5):
+    """Return the lines of the returned top-``top`` tally and of every failed grasp."""
+    returned = [(o, rank, r) for o in objects_out
+                for rank, r in enumerate(o['rows'][:min(top, o['default_count'])], start=1)]
+    held = sum(r['success_rate'] >= 0.5 for _, _, r in returned)
+    lines = ['', '## Returned grasps that failed', '',
+             f'Of the first {top} grasps of the default ranking ({PlanParams().metric}) on '
+             f'every object, {held} of {len(returned)} held. Every simulated grasp that '
+             'failed (success rate < 0.5; rank: in the default ranking, "-" when only '
+             "another metric's rank-1):", '',
+             '| object | rank | success | reasons | min grip force N | '
+             + ' | '.join(METRICS.names()) + ' |',
+             '|---|---|---|---|---|' + '---|' * len(METRICS.names())]
+    for o in objects_out:
+        for index, r in enumerate(o['rows']):
+            if r['success_rate'] >= 0.5:
+                continue
+            rank = str(index + 1) if index < o['default_count'] else '-'
+            reasons = ', '.join(sorted(set(r['reasons'])))
+            values = ' | '.join(f'{r["values"][m]:.3g}' for m in METRICS.names())
+            lines.append(f'| {o["name"]} | {rank} | {r["success_rate"]:.2f} | {reasons} | '
+                         f'{r["min_grip_force"]:.2f} | {values} |')
+    return lines
+
+
 def markdown(objects_out, table, n_rows, args, seconds_per_trial, cost):
     """Return the results table as markdown."""
     head = subprocess.run(['git', 'rev-parse', '--short', 'HEAD'], cwd=REPO_ROOT,
@@ -295,6 +321,7 @@ def markdown(objects_out, table, n_rows, args, seconds_per_trial, cost):
                      f'{o["width"] * 1e3:.1f} | {"yes" if o["fits"] else "no"} | '
                      f'{len(o["rows"])} | {mean} | '
                      f'{" / ".join(held)} | {fails} | {rejected or "-"} |')
+    lines += failed_grasps(objects_out)
     lines += ['', f'Time per trial: {seconds_per_trial:.3f} s wall (model build and CoACD '
               'included, one core per object, 2 objects at a time).', '',
               f'Robustness cost: {cost[1]} candidates x {cost[2]} samples on a {cost[0]}-face '
