@@ -323,7 +323,7 @@ def markdown(objects_out, table, n_rows, args, seconds_per_trial, cost):
                      f'{" / ".join(held)} | {fails} | {rejected or "-"} |')
     lines += failed_grasps(objects_out)
     lines += ['', f'Time per trial: {seconds_per_trial:.3f} s wall (model build and CoACD '
-              'included, one core per object, 2 objects at a time).', '',
+              f'included, one core per object, {args.jobs} object(s) at a time).', '',
               f'Robustness cost: {cost[1]} candidates x {cost[2]} samples on a {cost[0]}-face '
               f'scan (ycb_phillips_screwdriver): {cost[3] * 1e3:.0f} ms (median of 5).', '']
     return '\n'.join(lines)
