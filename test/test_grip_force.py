@@ -113,6 +113,17 @@ def test_the_robust_margin_saturates_at_the_safety_factor():
                                rtol=1e-12)
 
 
+def test_with_the_force_chosen_per_grasp_the_margins_are_against_the_nominal_force():
+    # Checked at 157 N, grasps needing 15 N and 20 N hold every sample; against 157 N both
+    # margins saturate (10.5 and 7.9 times), against the nominal 20 N they do not (1.33, 1).
+    forces = np.array([[15.0] * 16, [20.0] * 16])
+    saturated = robust_margin_values(forces, [0.0, 0.0], 157.0)
+    np.testing.assert_allclose(saturated, [1.0, 1.0])
+    nominal = robust_margin_values(forces, [0.0, 0.0], 157.0, margin_force=20.0)
+    np.testing.assert_allclose(nominal, [(1.0 + (20.0 / 15.0) / 1.5) / 2.0,
+                                         (1.0 + 1.0 / 1.5) / 2.0], rtol=1e-12)
+
+
 def test_robust_margins_against_order_statistics():
     rng = np.random.default_rng(7)
     forces = rng.uniform(1.0, 20.0, (5, 16))

@@ -110,26 +110,35 @@ def robust_margins(forces, grip_force, quantile=ROBUST_MARGIN_QUANTILE):
     return np.quantile(margins, quantile, axis=1)
 
 
-def robust_margin_values(forces, epsilons, grip_force):
+def robust_margin_values(forces, epsilons, grip_force, margin_force=None):
     """
     Return (k,) float64: the ``robust_margin`` metric of grasps.
 
     ``p (1 + min(Q, S) / S) / 2 + w epsilon``: ``p`` the fraction of samples that hold
-    (``forces <= grip_force``), ``Q`` their ``robust_margins``, ``S``
-    ``ROBUST_MARGIN_SATURATION``, ``w`` ``ROBUST_MARGIN_EPSILON_WEIGHT``; ``forces`` (k, s)
-    newtons, ``epsilons`` (k,) (docs/holding.md, "A continuous robust quality").
+    (``forces <= grip_force``), ``Q`` their ``robust_margins`` against ``margin_force``
+    (default ``grip_force``; with the grip force chosen per grasp, the gripper's nominal
+    ``grip_force``, so that the margins do not all saturate against the large checked force),
+    ``S`` ``ROBUST_MARGIN_SATURATION``, ``w`` ``ROBUST_MARGIN_EPSILON_WEIGHT``; ``forces``
+    (k, s) newtons, ``epsilons`` (k,) (docs/holding.md, "A continuous robust quality").
     """
     forces = np.asarray(forces, dtype=np.float64)
-    margins = np.minimum(robust_margins(forces, grip_force), ROBUST_MARGIN_SATURATION)
+    margin_force = grip_force if margin_force is None else margin_force
+    margins = np.minimum(robust_margins(forces, margin_force), ROBUST_MARGIN_SATURATION)
     holding = (forces <= grip_force).mean(axis=1)
     return (holding * (1.0 + margins / ROBUST_MARGIN_SATURATION) / 2.0
             + ROBUST_MARGIN_EPSILON_WEIGHT * np.asarray(epsilons, dtype=np.float64))
 
 
 def _robust_margin_of(grasps, context):
-    """Return (k,) float64: ``robust_margin_values`` at the selection's force, NaN: none."""
+    """
+    Return (k,) float64: ``robust_margin_values`` at the selection's force, NaN: none.
+
+    The samples hold at the checked force (``context.grip_force``); their margins are taken
+    against the gripper's ``grip_force`` (the same force unless it is chosen per grasp).
+    """
     return np.array([robust_margin_values(np.reshape(g.sample_grip_forces, (1, -1)),
-                                          [g.epsilon], context.grip_force)[0]
+                                          [g.epsilon], context.grip_force,
+                                          context.gripper.grip_force)[0]
                      if g.sample_grip_forces is not None else math.nan for g in grasps],
                     dtype=np.float64)
 
