@@ -229,3 +229,20 @@ def test_robustness_sample_passes_while_both_pads_overlap_the_box(
     np.testing.assert_array_equal(got[0], overlap > 0.0)
     # The centred grasp keeps its whole pad on the box for every move.
     assert got[1].all()
+
+
+@pytest.mark.parametrize('metric', ['robust_margin', 'robust'])
+def test_fewer_grasps_are_the_first_grasps_of_more(gripper, metric):
+    # Asking for fewer grasps returns the first ones of a longer list: the re-ranking of the
+    # places whose robustness is scored late does not depend on max_grasps. The built-in can
+    # brought a candidate from outside the leading ten into the first places when this was
+    # broken (max_grasps 2 ranked another grasp first).
+    vertices, faces = shapes.builtin_object('can')
+    can = GraspableObject.from_mesh(vertices, faces)
+    many = plan_grasps(can, gripper, PlanParams(metric=metric, max_grasps=10)).grasps
+    assert len(many) >= 5
+    for count in (1, 2, 5):
+        few = plan_grasps(can, gripper, PlanParams(metric=metric, max_grasps=count)).grasps
+        assert [(g.surface_id, g.candidate_index) for g in few] == [
+            (g.surface_id, g.candidate_index) for g in many[:count]]
+        assert [g.quality for g in few] == [g.quality for g in many[:count]]

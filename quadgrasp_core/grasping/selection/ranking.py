@@ -247,16 +247,19 @@ def select_grasps(evaluated, gripper, params=None, timeout=None, scene=None):
         check_deadline(end, STAGE)
     if ranked and metric.needs_robustness:
         # Every returned grasp is scored: the twins and near duplicates dropped above may
-        # bring candidates from outside the leading ones into the first max_grasps; they are
-        # scored now and the returned list re-ranked (its grasps stay mutually distinct).
-        head = ranked[:params.max_grasps]
+        # bring candidates from outside the leading ones into the first places; they are
+        # scored now and those places re-ranked (their grasps stay mutually distinct). The
+        # places re-ranked are at least robust_candidates many whatever max_grasps is, so a
+        # smaller max_grasps returns the first grasps of a larger one.
+        size = max(params.max_grasps, params.robust_candidates)
+        head = ranked[:size]
         missing = [i for i, g in enumerate(head) if not math.isfinite(g.robustness)]
         if missing:
             head = _with_robustness(head, missing, stage)
             values = metric_values(head, params.metric)
             head = [dataclasses.replace(head[i], quality=float(values[i]))
                     for i in _order(head, values)]
-            ranked = head + ranked[params.max_grasps:]
+            ranked = head + ranked[size:]
     if ranked and not metric.needs_robustness and params.robust_candidates > 0:
         # Reported, not ranked by: the robustness of the first returned grasps.
         lead = list(range(min(params.robust_candidates, params.max_grasps, len(ranked))))
