@@ -149,13 +149,20 @@ def test_clustering_loop_checks_the_deadline():
     mesh = clean_mesh(*shapes.sphere(subdivisions=6))
     origin = 0.5 * (mesh.bounds[0] + mesh.bounds[1])
     moments = clean_face_moments(mesh, origin, mesh.scale)
+    # no deadline: the same tree as ever
+    tree = greedy_clustering(moments[:2000], mesh.face_adjacency[:0], 0.016)
+    assert tree.n_merges == 0
+    # Timed after a small sphere's clustering (the compiled kernels load on their first use
+    # in a process, 0.05-0.1 s) and a collection (a full one over the suite's objects can
+    # take longer than the budget): the loop's own checks are what is measured.
+    small = clean_mesh(*shapes.sphere(subdivisions=2))
+    greedy_clustering(clean_face_moments(small, origin, small.scale), small.face_adjacency,
+                      0.016)
+    gc.collect()
     start = time.perf_counter()
     with pytest.raises(PlanningTimeout, match='clustering'):
         greedy_clustering(moments, mesh.face_adjacency, 0.016, deadline=start + 0.05)
     assert _within(0.05, time.perf_counter() - start)
-    # no deadline: the same tree as ever
-    tree = greedy_clustering(moments[:2000], mesh.face_adjacency[:0], 0.016)
-    assert tree.n_merges == 0
 
 
 def test_mesh_contact_stops_at_the_deadline():
