@@ -16,7 +16,7 @@ Rules and measurements: docs/postures.md, "Frame-free postures".
 import dataclasses
 
 import numpy as np
-from quadgrasp_core.decomposition.meshes import surface_moment
+from quadgrasp_core.decomposition.extent import surface_moment
 from quadgrasp_core.decomposition.surfaces import SurfaceType
 from quadgrasp_core.grasping.candidates.region_frames import CylinderFrame, PlaneFrame
 from quadgrasp_core.grasping.candidates.region_frames import region_axes, region_vertices
