@@ -65,6 +65,9 @@
     min_separation: 0.01
     # Angle (rad) of the non-maximum suppression. Range [0, 3.14159].
     min_separation_angle: 0.2617993877991494
+    # Rank the best grasp of every contact pair before the grasps that close on the same places
+    # by another approach; false: by quality only.
+    contact_pairs_first: true
     # Direction of gravity in the request's frame when the request sends none and has no
     # support plane.
     gravity: [0.0, 0.0, -1.0]

@@ -417,14 +417,16 @@ def grasp_table(rows, forces=None):
 
     ``forces``: the recommended grip force of each row, newtons (a last column), or None.
     """
-    lines = [f'{"rank":>4s}  {"quality":>8s}  {"opening":>8s}  {"surface":<22s}'
+    rows = list(rows)
+    labels = [f'{surface} #{surface_id}' for _, _, _, surface, surface_id, _, _ in rows]
+    width = max([20] + [len(label) for label in labels]) + 2  # two spaces after the longest
+    lines = [f'{"rank":>4s}  {"quality":>8s}  {"opening":>8s}  {"surface":<{width}s}'
              f'{"position (m)":<28s}  {"quaternion (x, y, z, w)":<34s}'
              + ('  grip (N)' if forces is not None else '')]
-    for i, (rank, quality, opening, surface, surface_id, position, quaternion) in enumerate(
-            rows):
+    for i, (rank, quality, opening, _, _, position, quaternion) in enumerate(rows):
         p = ', '.join(f'{v:+.4f}' for v in position)
         q = ', '.join(f'{v:+.3f}' for v in quaternion)
         lines.append(f'{rank:>4d}  {quality:>8.4f}  {opening * 1000:>5.1f} mm  '
-                     f'{f"{surface} #{surface_id}":<22s}{p:<28s}  {q:<34s}'
+                     f'{labels[i]:<{width}s}{p:<28s}  {q:<34s}'
                      + (f'  {forces[i]:>8.2f}' if forces is not None else ''))
     return '\n'.join(lines) + '\n'

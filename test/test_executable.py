@@ -7,6 +7,7 @@ written in this file from the gripper's dimensions (not with ``grasping.support`
 meshes of ../shared/meshes (skipped when absent) and on the built-in objects.
 """
 
+import dataclasses
 import json
 import math
 
@@ -189,6 +190,50 @@ def test_no_half_turn_twins_without_support_plane(name):
                        PlanParams(max_grasps=50, robust_candidates=0, keep_twins=True,
                                   min_separation=0.0))
     assert len(kept.grasps) > len(result.grasps)  # the twins are there to be dropped
+
+
+def _same_contacts(a, b):
+    """Whether two grasps close on the same two places: centres and closing axes alike."""
+    cosine = abs(float(a.rotation[:, 1] @ b.rotation[:, 1]))
+    return (np.linalg.norm(a.position - b.position) <= 0.01
+            and math.acos(min(1.0, cosine)) <= math.radians(15.0))
+
+
+def _repeats(grasps):
+    """Return, per grasp in rank order, whether it repeats the contacts of a better one."""
+    firsts, flags = [], []
+    for grasp in grasps:
+        repeat = any(_same_contacts(first, grasp) for first in firsts)
+        flags.append(repeat)
+        if not repeat:
+            firsts.append(grasp)
+    return flags
+
+
+def test_returned_grasps_give_every_contact_pair_before_its_repeats(table_plans):
+    for name, (_, result) in table_plans.items():
+        flags = _repeats(result.grasps)
+        # Once a repeat appears, only repeats follow: the distinct holds come first.
+        assert flags == sorted(flags), (name, flags)
+
+
+@pytest.mark.parametrize('name', ['duck', 'can', 'bottle'])
+def test_contact_pairs_first_only_reorders(name):
+    vertices, faces = shapes.builtin_object(name)
+    graspable = GraspableObject.from_mesh(vertices, faces)
+    scene = Scene.of(graspable, lowest_support_plane(vertices))
+    params = PlanParams(max_grasps=200, robust_candidates=0, metric='l1')
+    first = plan_grasps(scene, GRIPPER, params).grasps
+    plain = plan_grasps(scene, GRIPPER,
+                        dataclasses.replace(params, contact_pairs_first=False)).grasps
+    assert _repeats(plain) != sorted(_repeats(plain))  # the plain ranking mixes them
+    key = [(tuple(g.position), g.surface_id, g.candidate_index) for g in first]
+    assert sorted(key) == sorted((tuple(g.position), g.surface_id, g.candidate_index)
+                                 for g in plain)
+    qualities = np.array([g.quality for g in plain])
+    assert np.all(np.diff(qualities) <= 1e-12)  # by quality only (ties within rounding)
+    flags = _repeats(first)
+    assert flags == sorted(flags) and any(flags)
 
 
 def test_stroke_margin(table_plans):

@@ -3,6 +3,7 @@
 import collections
 import dataclasses
 import json
+import math
 import os
 import pathlib
 import subprocess
@@ -393,17 +394,39 @@ def test_same_input_same_output_across_processes_and_hash_seeds():
     assert first == second
 
 
-def test_ranking_is_by_quality_then_surface_then_index(gripper):
-    vertices, faces = shapes.box((0.05, 0.07, 0.1))
-    result = _plan(vertices, faces, gripper, params=PlanParams(max_grasps=100, metric='l1'))
-    assert [g.rank for g in result.grasps] == list(range(1, len(result.grasps) + 1))
-    best = result.grasps[0].quality
-    for a, b in zip(result.grasps, result.grasps[1:]):
+def _assert_by_quality_then_surface_then_index(grasps):
+    best = grasps[0].quality
+    for a, b in zip(grasps, grasps[1:]):
         # Qualities within 1e-9 of the best tie; then the lower (surface, index) comes first.
         if abs(a.quality - b.quality) > 1e-9 * best:
             assert a.quality > b.quality
         else:
             assert (a.surface_id, a.candidate_index) < (b.surface_id, b.candidate_index)
+
+
+@pytest.mark.parametrize('pairs_first', [False, True])
+def test_ranking_is_by_quality_then_surface_then_index(gripper, pairs_first):
+    vertices, faces = shapes.box((0.05, 0.07, 0.1))
+    result = _plan(vertices, faces, gripper, params=PlanParams(
+        max_grasps=100, metric='l1', contact_pairs_first=pairs_first))
+    assert [g.rank for g in result.grasps] == list(range(1, len(result.grasps) + 1))
+    if not pairs_first:
+        _assert_by_quality_then_surface_then_index(result.grasps)
+    else:
+        # The first grasp of every contact pair, then the repeats: each part in that order.
+        cosine = np.array([[abs(float(a.rotation[:, 1] @ b.rotation[:, 1]))
+                            for b in result.grasps] for a in result.grasps])
+        firsts, repeats = [], []
+        for i, grasp in enumerate(result.grasps):
+            if any(np.linalg.norm(grasp.position - result.grasps[k].position) <= 0.01
+                   and cosine[k, i] >= math.cos(math.radians(15.0)) for k in firsts):
+                repeats.append(i)
+            else:
+                assert not repeats, 'a first grasp of its contacts after a repeat'
+                firsts.append(i)
+        assert firsts and repeats
+        for part in (firsts, repeats):
+            _assert_by_quality_then_surface_then_index([result.grasps[i] for i in part])
     for grasp in result.grasps:
         quat = grasp.quaternion_xyzw
         assert np.linalg.norm(quat) == pytest.approx(1.0)

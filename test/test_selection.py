@@ -303,3 +303,62 @@ def test_bad_poses_are_rejected():
         distinct.half_turn_twins(np.zeros((1, 3)), np.eye(3))
     with pytest.raises(ParameterError, match='shape'):
         distinct.orientation_distances(np.stack([np.eye(3)] * 2), np.eye(3)[None])
+
+
+# ---- contact pairs first ------------------------------------------------------------------
+
+def _closing_angle(a, b):
+    """Angle between the closing axes (y columns) of two rotations, either sign, radians."""
+    cosine = abs(float(a[:, 1] @ b[:, 1]))
+    return math.acos(min(1.0, cosine))
+
+
+def _reference_contact_pairs_first(positions, rotations, min_distance, min_angle):
+    firsts = []
+    for i in range(len(positions)):
+        if not any(np.linalg.norm(positions[i] - positions[k]) <= min_distance
+                   and _closing_angle(rotations[k], rotations[i]) <= min_angle
+                   for k in firsts):
+            firsts.append(i)
+    return firsts + [i for i in range(len(positions)) if i not in firsts]
+
+
+def test_contact_pairs_first_of_a_hand_made_set():
+    # Closing along world y at the origin, approached from +z, then turned 90 deg and 180 deg
+    # about the closing axis (same two contacts, other approaches); one grasp 3 cm away; one
+    # at the origin closing along x (another pair of contacts).
+    rotations = np.array([np.eye(3), _rot('y', 90), _rot('y', 180), np.eye(3), _rot('z', 90)])
+    positions = np.array([[0, 0, 0], [0.002, 0, 0], [0, 0.003, 0], [0.03, 0, 0], [0, 0, 0]],
+                         dtype=float)
+    order = distinct.contact_pairs_first(positions, rotations)
+    assert order.tolist() == [0, 3, 4, 1, 2]
+    # The pads swapped (closing axis reversed) close on the same two places.
+    swapped = rotations.copy()
+    swapped[1] = swapped[1] @ HALF_TURN
+    assert distinct.contact_pairs_first(positions, swapped).tolist() == [0, 3, 4, 1, 2]
+    # A closing axis 20 deg off is another pair at 15 deg, the same pair at 25 deg.
+    tilted = rotations.copy()
+    tilted[1] = _rot('x', 20)
+    assert distinct.contact_pairs_first(positions, tilted).tolist() == [0, 1, 3, 4, 2]
+    assert distinct.contact_pairs_first(positions, tilted,
+                                        min_angle=math.radians(25)).tolist() == [0, 3, 4, 1, 2]
+
+
+def test_contact_pairs_first_matches_a_loop_reference():
+    positions, rotations, _ = _clustered_grasps(seed=13)
+    for min_distance, min_angle in ((0.01, math.radians(15)), (0.004, math.radians(8))):
+        expected = _reference_contact_pairs_first(positions, rotations, min_distance,
+                                                  min_angle)
+        got = distinct.contact_pairs_first(positions, rotations, min_distance, min_angle)
+        assert got.tolist() == expected
+        assert sorted(got.tolist()) == list(range(len(positions)))
+        assert expected != list(range(len(positions)))  # something moved
+
+
+def test_contact_pairs_first_rejects_bad_thresholds():
+    positions, rotations = np.zeros((2, 3)), np.array([np.eye(3)] * 2)
+    with pytest.raises(ParameterError, match='min_angle'):
+        distinct.contact_pairs_first(positions, rotations, min_angle=2.0)
+    with pytest.raises(ParameterError, match='min_distance'):
+        distinct.contact_pairs_first(positions, rotations, min_distance=-1.0)
+    assert distinct.contact_pairs_first(np.zeros((0, 3)), np.zeros((0, 3, 3))).tolist() == []

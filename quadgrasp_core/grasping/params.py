@@ -73,6 +73,10 @@ class PlanParams:
     min_separation : float, metres; min_separation_angle : float, radians
         Non-maximum suppression: no returned grasp lies within both of a better one
         (0 disables it).
+    contact_pairs_first : bool
+        True: the best grasp of every contact pair (centres within ``min_separation``,
+        closing axes within ``min_separation_angle``) is ranked before the grasps that repeat
+        a pair by another approach (``distinct.contact_pairs_first``); False: by quality only.
     mass : float, kg, or None
         Object mass; None: volume x ``density`` (of the closed mesh).
     density : float, kg/m^3
@@ -119,6 +123,7 @@ class PlanParams:
     surface_postures: bool = True
     min_separation: float = 0.01
     min_separation_angle: float = math.radians(15.0)
+    contact_pairs_first: bool = True
     mass: object = None
     density: float = 500.0
     center_of_mass: object = None
@@ -208,6 +213,9 @@ class PlanParams:
                 f'surface_postures must be a bool, got {self.surface_postures!r}')
         number('min_separation', 0.0, 2.0)
         number('min_separation_angle', 0.0, math.pi)
+        if not isinstance(self.contact_pairs_first, (bool, np.bool_)):
+            raise ParameterError(
+                f'contact_pairs_first must be a bool, got {self.contact_pairs_first!r}')
         number('mass', 0.0, 1.0e4, lo_open=True, optional=True)
         number('density', 0.0, 1.0e5, lo_open=True)
         vector('center_of_mass', unit=False)

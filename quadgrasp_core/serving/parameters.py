@@ -149,6 +149,9 @@ def _execution_specs(plan):
                       'a better one; 0.0 disables it.', 0.0, 2.0),
         ParameterSpec('min_separation_angle', float(plan.min_separation_angle),
                       'Angle (rad) of the non-maximum suppression.', 0.0, math.pi),
+        ParameterSpec('contact_pairs_first', bool(plan.contact_pairs_first), 'Rank the best '
+                      'grasp of every contact pair before the grasps that close on the same '
+                      'places by another approach; false: by quality only.'),
         ParameterSpec('gravity', [0.0, 0.0, -1.0], "Direction of gravity in the request's "
                       'frame when the request sends none and has no support plane.'),
         ParameterSpec('gravity_cone', float(plan.gravity_cone), 'Grasps must hold the weight '
@@ -288,6 +291,7 @@ def settings_from_values(values):
         surface_postures=values['surface_postures'],
         min_separation=values['min_separation'],
         min_separation_angle=values['min_separation_angle'],
+        contact_pairs_first=values['contact_pairs_first'],
         gravity_cone=values['gravity_cone'], density=values['density'],
         auto_grip_force=values['auto_grip_force'],
         robust_candidates=values['robust_candidates'],

@@ -1,5 +1,5 @@
 """
-Distinct grasps: half-turn twins and non-maximum suppression over ranked grasps (no ROS).
+Distinct grasps: half-turn twins, non-maximum suppression and contact pairs first (no ROS).
 
 Grasps come in rank order (best first) as positions (n, 3) metres and rotations (n, 3, 3)
 whose columns are the gripper x, y, z axes (``gripper.py``). Both selections are greedy in
@@ -10,6 +10,9 @@ Orientation distance: the rotation angle of R_a^T R_b, computed from the chord
 ||R_a - R_b||_F = 2 sqrt(2) sin(angle / 2), which is accurate at small angles. A two-finger
 gripper whose fingers are alike is symmetric under the half turn about its approach axis,
 H = diag(-1, -1, 1) (x -> -x, y -> -y, z -> z): R and R H grasp the object the same way.
+Grasps that share their centre and closing axis (y) press the pads on the same two places and
+differ only in the approach about that axis: ``contact_pairs_first`` orders each such group's
+best grasp before the repeats.
 
 See ``docs/executable_grasps.md`` for the defaults and why.
 """
@@ -24,7 +27,8 @@ from quadgrasp_core.vectors import float_array
 
 __all__ = ['DEFAULT_NMS_ANGLE', 'DEFAULT_NMS_DISTANCE', 'DEFAULT_TWIN_ANGLE_TOLERANCE',
            'DEFAULT_TWIN_POSITION_TOLERANCE', 'DEFAULT_TWIN_WIDTH_TOLERANCE',
-           'half_turn_twins', 'non_maximum_suppression', 'orientation_distances']
+           'contact_pairs_first', 'half_turn_twins', 'non_maximum_suppression',
+           'orientation_distances']
 
 #: Twins: greatest distance between the two grasp centres, metres.
 DEFAULT_TWIN_POSITION_TOLERANCE = 0.002
@@ -248,3 +252,53 @@ def non_maximum_suppression(positions, rotations, min_distance=DEFAULT_NMS_DISTA
         return similar
 
     return _greedy(n, similar_rows)
+
+
+def contact_pairs_first(positions, rotations, min_distance=DEFAULT_NMS_DISTANCE,
+                        min_angle=DEFAULT_NMS_ANGLE):
+    """
+    Return an order of ranked grasps with the best grasp of every contact pair first.
+
+    Grasp b repeats the contact pair of grasp a when their centres are at most
+    ``min_distance`` apart and their closing axes (the y columns, either sign: the pads may
+    be swapped) at most ``min_angle``: the pads close on the same two places of the surface
+    and the grasps differ only in the approach, a turn about the closing axis. Greedy in rank
+    order, as ``non_maximum_suppression`` with the closing axis in place of the orientation:
+    the grasps that repeat no earlier kept grasp come first, in rank order, then the repeats,
+    in rank order. Nothing is dropped: a repeat is the same hold by another approach, kept
+    for an arm that cannot reach the first.
+
+    Parameters
+    ----------
+    positions, rotations
+        As for ``half_turn_twins``.
+    min_distance : float, metres, >= 0
+        Default ``DEFAULT_NMS_DISTANCE`` (1 cm).
+    min_angle : float, radians in [0, pi / 2]
+        Default ``DEFAULT_NMS_ANGLE`` (15 deg).
+
+    Returns
+    -------
+    (n,) int64
+        A permutation of range(n): the first grasps of their contact pairs, then the repeats.
+
+    """
+    positions, rotations = poses(positions, rotations)
+    n = len(positions)
+    min_distance = _tolerance('min_distance', min_distance, math.inf, 'm')
+    min_angle = _tolerance('min_angle', min_angle, 0.5 * math.pi, 'rad')
+    centres = _Centres(positions)
+    closing = np.ascontiguousarray(rotations[:, :, 1])
+    closing_t = np.ascontiguousarray(closing.T)
+    # |cos| of the angle between the axes; the slack keeps identical axes alike after rounding.
+    threshold = math.cos(min_angle) - tolerances.ROTATION_TRACE_SLACK
+
+    def similar_rows(r0, r1):
+        similar = centres.close(r0, r1, min_distance)
+        similar &= np.abs(closing[r0:r1] @ closing_t[:, r0:]) >= threshold
+        return similar
+
+    firsts = _greedy(n, similar_rows)
+    repeats = np.ones(n, dtype=bool)
+    repeats[firsts] = False
+    return np.concatenate([firsts, np.flatnonzero(repeats)]).astype(np.int64)

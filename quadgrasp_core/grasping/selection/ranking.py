@@ -7,8 +7,9 @@ The selection stage: from evaluated candidates to the grasps a robot can execute
 (the built-ins ``rejected_support``, ``rejected_obstacle``, ``rejected_approach`` and
 ``rejected_grip_force`` are registered at the end of this module); ranks the rest by
 ``params.metric`` (``metrics.METRICS``; robustness only for the leading ``robust_candidates``);
-keeps distinct grasps (twins, non-maximum suppression, counted in ``suppressed``); returns the
-first ``max_grasps``, ranked 1, 2, ... The steps in full: ``docs/executable_grasps.md``, "The
+keeps distinct grasps (twins, non-maximum suppression, counted in ``suppressed``); orders the
+best grasp of every contact pair before its repeats; returns the first ``max_grasps``, ranked
+1, 2, ... The steps in full: ``docs/executable_grasps.md``, "The
 selection stage".
 """
 
@@ -93,6 +94,14 @@ def _order(grasps, values):
     keys = [(-round(float(finite[i]) / step), -round(float(epsilons[i]) / eps_step),
              int(g.surface_id), int(g.candidate_index)) for i, g in enumerate(grasps)]
     return sorted(range(len(grasps)), key=keys.__getitem__)
+
+
+def _contact_pairs_first(ranked, params):
+    """Return ``ranked`` with the first grasp of every contact pair before the repeats."""
+    positions, rotations, _ = _poses(ranked)
+    order = distinct.contact_pairs_first(positions, rotations, params.min_separation,
+                                         min(params.min_separation_angle, 0.5 * math.pi))
+    return [ranked[i] for i in order]
 
 
 def _with_robustness(grasps, indices, stage):
@@ -245,6 +254,9 @@ def select_grasps(evaluated, gripper, params=None, timeout=None, scene=None):
             positions, rotations, params.min_separation, params.min_separation_angle,
             symmetric=not params.keep_twins)]
         check_deadline(end, STAGE)
+    if ranked and params.contact_pairs_first:
+        ranked = _contact_pairs_first(ranked, params)
+        check_deadline(end, STAGE)
     if ranked and metric.needs_robustness:
         # Every returned grasp is scored: the twins and near duplicates dropped above may
         # bring candidates from outside the leading ones into the first places; they are
@@ -259,6 +271,8 @@ def select_grasps(evaluated, gripper, params=None, timeout=None, scene=None):
             values = metric_values(head, params.metric)
             head = [dataclasses.replace(head[i], quality=float(values[i]))
                     for i in _order(head, values)]
+            if params.contact_pairs_first:
+                head = _contact_pairs_first(head, params)
             ranked = head + ranked[size:]
     if ranked and not metric.needs_robustness and params.robust_candidates > 0:
         # Reported, not ranked by: the robustness of the first returned grasps.
