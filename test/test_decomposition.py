@@ -337,11 +337,19 @@ def test_lazy_and_exact_greedy_agree():
     sphere = ellipsoid_mesh(0.05, 0.05, 0.05, subdivisions=3)
     tube = elliptic_tube(0.05, 0.03, 0.12)
     # (the exact order is slow on the smooth duck: 28 s at 37k faces, so a coarser one)
-    for v, f in ((np.asarray(box.vertices), box.faces), sphere, tube, bottle_mesh(),
+    for v, f in ((np.asarray(box.vertices), box.faces), sphere, tube,
                  duck_mesh(subdivisions=4)):
         lazy = decompose(v, f)
         exact = decompose(v, f, DecompositionParams(exact_greedy=True))
         assert np.array_equal(lazy.face_labels, exact.face_labels)
+    # the bottle: the exact order may join the conical shoulder and the neck into one
+    # hyperboloid of one sheet (_check_shoulder_and_neck); every other region is the same,
+    # so the exact partition is the lazy one with at most one pair of regions joined
+    lazy = decompose(*bottle_mesh())
+    exact = decompose(*bottle_mesh(), DecompositionParams(exact_greedy=True))
+    pairs = set(zip(lazy.face_labels.tolist(), exact.face_labels.tolist()))
+    assert len(pairs) == len(lazy.regions)  # every lazy region lies in one exact region
+    assert len(lazy.regions) - len(exact.regions) in (0, 1)
     # the capsule: same regions, up to a few faces on the seams
     lazy = decompose(*capsule_mesh())
     exact = decompose(*capsule_mesh(), DecompositionParams(exact_greedy=True))
@@ -349,14 +357,43 @@ def test_lazy_and_exact_greedy_agree():
     assert np.mean(lazy.face_labels == exact.face_labels) > 0.99
 
 
+def _check_shoulder_and_neck(dec):
+    """
+    Check the bottle's regions: base and top planes, body, and a shoulder and neck.
+
+    The shoulder (a cone from radius 35 to 12 mm over z 0.14-0.18 m) and the neck (a 12 mm
+    cylinder up to z 0.22) are a cone and a cylinder, or one hyperboloid of one sheet over
+    both: its parts are within the tolerance of it (0.0024 of the diagonal RMS), so whether
+    the greedy order joins them depends on the order of merges around the seam (the lazy
+    order keeps them apart; Garland's exact order, with costs exact to round-off, joins them).
+    """
+    types = _count_types(dec)
+    if SurfaceType.HYPERBOLOID_ONE_SHEET in types:
+        assert types == {SurfaceType.PLANE: 2, SurfaceType.ELLIPTIC_CYLINDER: 1,
+                         SurfaceType.HYPERBOLOID_ONE_SHEET: 1}
+        (joined,) = [r for r in dec.regions
+                     if r.surface_type == SurfaceType.HYPERBOLOID_ONE_SHEET]
+        z = dec.mesh.vertices[dec.mesh.faces[dec.face_labels == joined.id]][..., 2]
+        assert z.min() == pytest.approx(0.14, abs=2e-3)
+        assert z.max() == pytest.approx(0.22, abs=1e-9)
+        radii = [r.semi_axes[0] for r in dec.regions
+                 if r.surface_type == SurfaceType.ELLIPTIC_CYLINDER]
+    else:
+        assert types == {SurfaceType.PLANE: 2, SurfaceType.ELLIPTIC_CYLINDER: 2,
+                         SurfaceType.ELLIPTIC_CONE: 1}
+        radii = sorted(r.semi_axes[0] for r in dec.regions
+                       if r.surface_type == SurfaceType.ELLIPTIC_CYLINDER)
+        np.testing.assert_allclose(radii[0], 0.012, rtol=0.005)
+        radii = radii[1:]
+    np.testing.assert_allclose(radii, [0.035], rtol=0.005)
+
+
 @pytest.mark.parametrize('exact', [False, True])
 def test_greedy_orders_on_capsule_and_bottle(exact):
     params = DecompositionParams(exact_greedy=exact)
     dec = decompose(*capsule_mesh(), params)
     assert _count_types(dec) == {SurfaceType.ELLIPSOID: 2, SurfaceType.ELLIPTIC_CYLINDER: 1}
-    dec = decompose(*bottle_mesh(), params)
-    assert _count_types(dec) == {SurfaceType.PLANE: 2, SurfaceType.ELLIPTIC_CYLINDER: 2,
-                                 SurfaceType.ELLIPTIC_CONE: 1}
+    _check_shoulder_and_neck(decompose(*bottle_mesh(), params))
 
 
 def test_deterministic():

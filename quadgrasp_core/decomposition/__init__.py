@@ -14,7 +14,8 @@ import time
 import numpy as np
 from quadgrasp_core.decomposition.clustering import greedy_clustering, MergeTree
 from quadgrasp_core.decomposition.meshes import clean_mesh, CleanMesh
-from quadgrasp_core.decomposition.moments import clean_face_moments, clean_region_moments
+from quadgrasp_core.decomposition.moments import clean_local_face_moments
+from quadgrasp_core.decomposition.moments import clean_region_moments
 from quadgrasp_core.decomposition.surfaces import fit_region, Region  # noqa: F401 (re-exported)
 from quadgrasp_core.errors import check_deadline, ParameterError
 
@@ -192,18 +193,20 @@ def fit_regions(mesh, labels, params, deadline=None):
 
 
 def _face_moments_in_time(mesh, origin, scale, deadline):
-    """Return ``clean_face_moments`` computed in slices, checking the deadline between them."""
+    """
+    Return ``clean_local_face_moments`` computed in slices, checking the deadline between them.
+
+    Returns (moments (m, 35) float64, centroids (m, 3) float64), each face's about its centroid.
+    """
     m = len(mesh.faces)
-    if m <= MOMENT_DEADLINE_FACES:
-        check_deadline(deadline, 'computing the face moments')
-        return clean_face_moments(mesh, origin, scale)
-    out = np.empty((m, 35))
+    moments = np.empty((m, 35))
+    centroids = np.empty((m, 3))
     for lo in range(0, m, MOMENT_DEADLINE_FACES):
         check_deadline(deadline, 'computing the face moments')
         hi = min(m, lo + MOMENT_DEADLINE_FACES)
         part = dataclasses.replace(mesh, faces=mesh.faces[lo:hi])
-        out[lo:hi] = clean_face_moments(part, origin, scale)
-    return out
+        moments[lo:hi], centroids[lo:hi] = clean_local_face_moments(part, origin, scale)
+    return moments, centroids
 
 
 def decompose(vertices, faces, params=None, all_vertices_finite=False, deadline=None):
@@ -246,9 +249,9 @@ def decompose(vertices, faces, params=None, all_vertices_finite=False, deadline=
     mesh = clean_mesh(vertices, faces, all_vertices_finite, deadline)
     t1 = time.perf_counter()
     origin, scale = normalised_frame(mesh)
-    fm = _face_moments_in_time(mesh, origin, scale, deadline)
+    fm, centroids = _face_moments_in_time(mesh, origin, scale, deadline)
     t2 = time.perf_counter()
-    tree = greedy_clustering(fm, mesh.face_adjacency, params.ceiling,
+    tree = greedy_clustering(fm, mesh.face_adjacency, params.ceiling, centroids=centroids,
                              plane_skip=params.plane_skip, overwrite=True,
                              lazy=not params.exact_greedy, sweep_at=params.fit_tolerance,
                              face_normals=mesh.face_normals * mesh.face_areas[:, None],

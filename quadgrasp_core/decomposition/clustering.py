@@ -4,7 +4,8 @@ Hierarchical face clustering (Garland, Willmott and Heckbert 2001) with plane an
 ``greedy_clustering`` contracts the dual edge of least merge cost until the cost exceeds a
 ceiling and records every merge in a :class:`MergeTree`, which can be cut at any tolerance up
 to the ceiling. A merge costs the larger of the two parts' mean squared distances to the
-union's best fit (quadric unless a plane pair, else plane; normalised object frame). Unions
+union's best fit (quadric unless a plane pair, else plane), computed in the union's own frame
+(``merge_costs``), so the order follows the surface, not the mesh's axes. Unions
 whose normals face two opposite ways (thin plates) are never merged. The loop is a numba
 kernel; it checks ``deadline`` every ``DEADLINE_TICKS`` steps and raises ``PlanningTimeout``.
 Merge order, costs, shortcuts and measurements: ``docs/decomposition.md``, "Hierarchical face
@@ -18,15 +19,13 @@ import time
 import numba
 import numpy as np
 from quadgrasp_core import tolerances
-from quadgrasp_core.decomposition.fitting import nb_local_frame, nb_plane_fit
-from quadgrasp_core.decomposition.fitting import nb_plane_pair_measure_local
-from quadgrasp_core.decomposition.fitting import nb_plane_residual
-from quadgrasp_core.decomposition.fitting import nb_quadric_residual, nb_taubin_smallest
+from quadgrasp_core.decomposition.fitting import nb_shift_moments
+from quadgrasp_core.decomposition.merge_costs import COST_FLOOR, COST_STEPS  # noqa: F401
+from quadgrasp_core.decomposition.merge_costs import cost_scratch, merge_cost, merge_into
+from quadgrasp_core.decomposition.merge_costs import MIN_QUADRIC_FACES  # noqa: F401
+from quadgrasp_core.decomposition.merge_costs import spread
 from quadgrasp_core.errors import check_deadline, deadline_end, ParameterError
 from quadgrasp_core.errors import PlanningTimeout
-
-# Smallest merged cluster (faces) for which the quadric is solved; see the module docstring.
-MIN_QUADRIC_FACES = 3
 
 # Lazy mode refreshes every stale merge cost when the least cost passes the tolerance, and
 # each factor SWEEP_FACTOR (in RMS distance) below and above it, from SWEEP_LEVELS_BELOW
@@ -36,15 +35,8 @@ MIN_QUADRIC_FACES = 3
 SWEEP_FACTOR = 2.0
 SWEEP_LEVELS_BELOW = 6
 
-# Merge costs are rounded to this many steps per binary octave (relative 6e-8) before the heap
-# compares them, so that merges of equal cost up to round-off (the mirror images of a
-# symmetric mesh) tie exactly and go by edge id: the order then does not depend on the
-# mesh's frame (docs/decomposition.md, "Frame-free scale").
-COST_STEPS = 2 ** 24
-# ... and to multiples of this below (a mean squared distance in the frame of unit diagonal:
-# an RMS distance of 3e-7 of the diagonal), where the moments' round-off is larger than the
-# relative step.
-COST_FLOOR = 1e-13
+# Faces whose moments are moved to their centroids between two deadline checks (about 20 ms)
+CENTRE_DEADLINE_FACES = 8192
 
 # Merge-cost evaluations and heap steps between two reads of the clock (about 1 ms of work;
 # one read costs about 2 us).
@@ -215,114 +207,6 @@ def _heap_remove(heap, pos, cost, e, n):
     return n
 
 
-# ---------------------------------------------------------------------------------------------
-# merge cost
-
-
-@numba.njit(cache=True, nogil=True)
-def _opposed_sides(sides, a, b):
-    """
-    Return True when the union of clusters a and b covers both sides of a thin plate.
-
-    ``sides`` rows per cluster: area-weighted normal sum (3), area, area-weighted normal
-    second moments (xx, yy, zz, xy, yz, zx); the spare last row holds the two thresholds
-    (see ``greedy_clustering``). With unit normals the second moment N has trace = area A
-    and its largest eigenvalue L = sum A_i (n_i . e)^2 about the main normal direction e:
-    normals mostly along +-e when L >= line * A; the area facing -e is then about
-    (L - |S|) / 2 (S the normal sum), two-sided when that is at least ``side`` of A.
-    """
-    m = sides.shape[0] - 1
-    area = sides[a, 3] + sides[b, 3]
-    if area <= 0.0:
-        return False
-    s0 = sides[a, 0] + sides[b, 0]
-    s1 = sides[a, 1] + sides[b, 1]
-    s2 = sides[a, 2] + sides[b, 2]
-    xx = sides[a, 4] + sides[b, 4]
-    yy = sides[a, 5] + sides[b, 5]
-    zz = sides[a, 6] + sides[b, 6]
-    xy = sides[a, 7] + sides[b, 7]
-    yz = sides[a, 8] + sides[b, 8]
-    zx = sides[a, 9] + sides[b, 9]
-    # largest eigenvalue of the symmetric 3x3 [[xx, xy, zx], [xy, yy, yz], [zx, yz, zz]]
-    q = (xx + yy + zz) / 3.0
-    p1 = xy * xy + yz * yz + zx * zx
-    p2 = (xx - q) ** 2 + (yy - q) ** 2 + (zz - q) ** 2 + 2.0 * p1
-    if p2 <= 0.0:
-        return False  # isotropic normals (a sphere)
-    p = math.sqrt(p2 / 6.0)
-    b00 = (xx - q) / p
-    b11 = (yy - q) / p
-    b22 = (zz - q) / p
-    b01 = xy / p
-    b12 = yz / p
-    b02 = zx / p
-    det = (b00 * (b11 * b22 - b12 * b12) - b01 * (b01 * b22 - b12 * b02)
-           + b02 * (b01 * b12 - b11 * b02))
-    r = min(max(0.5 * det, -1.0), 1.0)
-    largest = q + 2.0 * p * math.cos(math.acos(r) / 3.0)
-    if largest < sides[m, 0] * area:
-        return False
-    return largest - math.sqrt(s0 * s0 + s1 * s1 + s2 * s2) >= 2.0 * sides[m, 1] * area
-
-
-@numba.njit(cache=True, nogil=True, inline='always')
-def _rounded(cost):
-    """Return a finite positive cost rounded to ``COST_STEPS`` steps per octave."""
-    if not (cost > 0.0 and cost < np.inf):
-        return cost
-    _, exponent = math.frexp(cost)
-    step = max(math.ldexp(1.0, exponent) / COST_STEPS, COST_FLOOR)
-    return math.floor(cost / step + 0.5) * step
-
-
-@numba.njit(cache=True, nogil=True)
-def _merge_cost(mom, nfaces, vec, a, b, out_vec, scratch_mom, normal, point, coef,
-                big_m, big_v, mr, vr, chol, work, plane_skip, plane_pair, counters, sides):
-    """Return the rounded cost of merging clusters a and b (``_rounded(_exact_cost)``)."""
-    return _rounded(_exact_cost(mom, nfaces, vec, a, b, out_vec, scratch_mom, normal, point,
-                                coef, big_m, big_v, mr, vr, chol, work, plane_skip,
-                                plane_pair, counters, sides))
-
-
-@numba.njit(cache=True, nogil=True)
-def _exact_cost(mom, nfaces, vec, a, b, out_vec, scratch_mom, normal, point, coef,
-                big_m, big_v, mr, vr, chol, work, plane_skip, plane_pair, counters, sides):
-    """Return the cost of merging clusters a and b; write the eigenvector to out_vec."""
-    if _opposed_sides(sides, a, b):
-        for k in range(9):
-            out_vec[k] = vec[a if nfaces[a] >= nfaces[b] else b, k]
-        return np.inf
-    for k in range(35):
-        scratch_mom[k] = mom[a, k] + mom[b, k]
-    counters[0] += 1
-    ep = nb_plane_fit(scratch_mom, normal, point)
-    ra = nb_plane_residual(mom[a], normal, point)
-    rb = nb_plane_residual(mom[b], normal, point)
-    cost = ra if ra > rb else rb
-    big = a if nfaces[a] >= nfaces[b] else b
-    for k in range(9):
-        out_vec[k] = vec[big, k]
-    if nfaces[a] + nfaces[b] < MIN_QUADRIC_FACES or ep <= plane_skip:
-        return cost
-    counters[1] += 1
-    lam, it = nb_taubin_smallest(scratch_mom, out_vec, coef, big_m, big_v, mr, vr, chol, work)
-    counters[2] += it
-    if not np.isfinite(lam):
-        for k in range(9):
-            out_vec[k] = vec[big, k]
-        return cost
-    # plane-pair test in the union's own frame (centred, unit RMS radius), where it does not
-    # depend on where the union lies in the object
-    rms = nb_local_frame(scratch_mom, point)
-    if rms > 0.0 and nb_plane_pair_measure_local(coef, point, rms) < plane_pair:
-        return cost
-    qa = nb_quadric_residual(mom[a], coef)
-    qb = nb_quadric_residual(mom[b], coef)
-    q = qa if qa > qb else qb
-    return q if q < cost else cost
-
-
 @numba.njit(cache=True)
 def _past(end):
     """
@@ -339,10 +223,14 @@ def _past(end):
 
 
 @numba.njit(cache=True, nogil=True)
-def _greedy(face_mom, adjacency, ceiling, plane_skip, plane_pair, lazy, levels, sides, end):
+def _greedy(face_mom, face_cen, adjacency, ceiling, plane_skip, plane_pair, lazy, levels,
+            sides, end):
     m = face_mom.shape[0]
     n_e = adjacency.shape[0]
-    mom = face_mom  # summed in place: the caller passes a copy unless it may be overwritten
+    # moments about each cluster's centroid, and the centroids: merged in place (the caller
+    # passes copies unless they may be overwritten)
+    mom = face_mom
+    cen = face_cen
     eu = adjacency[:, 0].copy()
     ev = adjacency[:, 1].copy()
     alive = np.ones(n_e, dtype=np.bool_)
@@ -357,24 +245,14 @@ def _greedy(face_mom, adjacency, ceiling, plane_skip, plane_pair, lazy, levels, 
         head[ev[e]] = s
     node = np.arange(m)
     nfaces = np.ones(m, dtype=np.int64)
-    vec = np.zeros((m, 9))
-    for i in range(m):
-        vec[i, 0] = 1.0
-        vec[i, 1] = 1.0
-        vec[i, 2] = 1.0
+    vec = _starts(mom, cen)
     evec = np.empty((n_e, 9))
     cost = np.empty(n_e)
-    # scratch
-    scratch_mom = np.empty(35)
-    normal = np.empty(3)
-    point = np.empty(3)
-    coef = np.empty(10)
-    big_m = np.empty((10, 10))
-    big_v = np.empty((10, 10))
-    mr = np.empty((9, 9))
-    vr = np.empty((9, 9))
-    chol = np.zeros((9, 9))
-    work = np.empty(9)
+    scratch = cost_scratch()
+    g = np.empty(3)
+    offset = np.empty(3)
+    work_a = np.empty(35)
+    work_b = np.empty(35)
     counters = np.zeros(4, dtype=np.int64)
     version = np.zeros(m, dtype=np.int64)
     ver_u = np.zeros(n_e, dtype=np.int64)
@@ -389,9 +267,8 @@ def _greedy(face_mom, adjacency, ceiling, plane_skip, plane_pair, lazy, levels, 
             tick = 0
             if _past(end):
                 return left[:0].copy(), right[:0].copy(), mcost[:0].copy(), counters, True
-        cost[e] = _merge_cost(mom, nfaces, vec, eu[e], ev[e], evec[e], scratch_mom, normal,
-                              point, coef, big_m, big_v, mr, vr, chol, work, plane_skip,
-                              plane_pair, counters, sides)
+        cost[e] = merge_cost(mom, cen, nfaces, vec, eu[e], ev[e], evec[e], scratch,
+                             plane_skip, plane_pair, counters, sides)
     heap = np.arange(n_e)
     pos = np.arange(n_e)
     n_heap = n_e
@@ -422,10 +299,8 @@ def _greedy(face_mom, adjacency, ceiling, plane_skip, plane_pair, lazy, levels, 
                             timed_out = True
                             break
                     counters[3] += 1
-                    cost[e2] = _merge_cost(mom, nfaces, vec, eu[e2], ev[e2], evec[e2],
-                                           scratch_mom, normal, point, coef, big_m, big_v, mr,
-                                           vr, chol, work, plane_skip, plane_pair, counters,
-                                           sides)
+                    cost[e2] = merge_cost(mom, cen, nfaces, vec, eu[e2], ev[e2], evec[e2],
+                                          scratch, plane_skip, plane_pair, counters, sides)
                     ver_u[e2] = version[eu[e2]]
                     ver_v[e2] = version[ev[e2]]
                     _heap_update(heap, pos, cost, e2, n_heap)
@@ -436,9 +311,8 @@ def _greedy(face_mom, adjacency, ceiling, plane_skip, plane_pair, lazy, levels, 
         if lazy and (ver_u[e] != version[eu[e]] or ver_v[e] != version[ev[e]]):
             # stale cost: re-evaluate and let the heap decide again
             counters[3] += 1
-            cost[e] = _merge_cost(mom, nfaces, vec, eu[e], ev[e], evec[e], scratch_mom,
-                                  normal, point, coef, big_m, big_v, mr, vr, chol, work,
-                                  plane_skip, plane_pair, counters, sides)
+            cost[e] = merge_cost(mom, cen, nfaces, vec, eu[e], ev[e], evec[e], scratch,
+                                 plane_skip, plane_pair, counters, sides)
             ver_u[e] = version[eu[e]]
             ver_v[e] = version[ev[e]]
             _heap_update(heap, pos, cost, e, n_heap)
@@ -454,8 +328,7 @@ def _greedy(face_mom, adjacency, ceiling, plane_skip, plane_pair, lazy, levels, 
         mcost[nm] = c
         node[a] = m + nm
         nm += 1
-        for k in range(35):
-            mom[a, k] += mom[b, k]
+        merge_into(mom, cen, a, b, g, offset, work_a, work_b)
         nfaces[a] += nfaces[b]
         for k in range(10):
             sides[a, k] += sides[b, k]
@@ -496,10 +369,8 @@ def _greedy(face_mom, adjacency, ceiling, plane_skip, plane_pair, lazy, levels, 
                 else:
                     mark[o] = stamp
                     if not lazy:
-                        cost[e2] = _merge_cost(mom, nfaces, vec, a, o, evec[e2], scratch_mom,
-                                               normal, point, coef, big_m, big_v, mr, vr,
-                                               chol, work, plane_skip, plane_pair, counters,
-                                               sides)
+                        cost[e2] = merge_cost(mom, cen, nfaces, vec, a, o, evec[e2], scratch,
+                                              plane_skip, plane_pair, counters, sides)
                         _heap_update(heap, pos, cost, e2, n_heap)
             if remove:
                 if prev == -1:
@@ -516,14 +387,17 @@ def greedy_clustering(face_moments, adjacency, ceiling, plane_skip=0.0,
                       plane_pair=tolerances.PLANE_PAIR_ADJUGATE, lazy=True,
                       overwrite=False, sweep_at=None, face_normals=None,
                       plate_line=tolerances.PLATE_NORMAL_LINE,
-                      plate_side=tolerances.PLATE_SIDE_FRACTION, deadline=None):
+                      plate_side=tolerances.PLATE_SIDE_FRACTION, deadline=None,
+                      centroids=None):
     """
     Cluster faces greedily by quadric fit error and return the merge hierarchy.
 
     Parameters
     ----------
     face_moments : (m, 35) float64, per-face moments in the object's normalised frame
-        (centred, unit bounding-box diagonal), see :func:`decomposition.moments.face_moments`
+        (unit diagonal), each about the point ``centroids`` gives (default: the frame's
+        origin), see :func:`decomposition.moments.face_moments` and
+        :func:`decomposition.moments.clean_local_face_moments`
     adjacency
         (e, 2) int64, pairs of adjacent faces (dual graph edges)
     ceiling : float, stop when the least merge cost (RMS distance relative to the diagonal)
@@ -549,6 +423,10 @@ def greedy_clustering(face_moments, adjacency, ceiling, plane_skip=0.0,
         is a plane pair in effect, which the paper rejects. None: no such test
     plate_line, plate_side : float, thresholds of that test
         (:data:`tolerances.PLATE_NORMAL_LINE`, :data:`tolerances.PLATE_SIDE_FRACTION`)
+    centroids : (m, 3) float64 or None, the faces' area centroids in the normalised frame,
+        about which ``face_moments`` are taken (the accurate input: moments about a far
+        origin lose the digits a small cluster's fit needs); None: the moments are about the
+        origin and are moved to the centroids here
     deadline : float or object with ``check(stage)`` and ``end``, optional
         Absolute ``time.perf_counter()`` seconds (or a deadline object, see
         ``errors.check_deadline``) read every ``DEADLINE_TICKS`` steps of the loop; None: the
@@ -606,12 +484,69 @@ def greedy_clustering(face_moments, adjacency, ceiling, plane_skip=0.0,
             sides[:-1, 4 + k] = area * unit[:, i] * unit[:, j]
         sides[-1, 0] = float(plate_line)
         sides[-1, 1] = float(plate_side)
+    if not np.all(mom[:, 0] > 0.0):
+        raise ParameterError('every face must have an area > 0 (moment 0)')
+    if centroids is None:
+        cen = np.empty((len(mom), 3))
+        for lo in range(0, len(mom), CENTRE_DEADLINE_FACES):
+            check_deadline(deadline, 'clustering the faces')
+            cen[lo:lo + CENTRE_DEADLINE_FACES] = _centre(mom[lo:lo + CENTRE_DEADLINE_FACES])
+    else:
+        cen = np.array(centroids, dtype=np.float64, order='C')
+        if cen.shape != (len(mom), 3) or not np.all(np.isfinite(cen)):
+            raise ParameterError(f'centroids must be a finite ({len(mom)}, 3) array (one per '
+                                 f'face), got shape {cen.shape}')
     check_deadline(deadline, 'clustering the faces')
     left, right, cost, counters, timed_out = _greedy(
-        mom, adj, ceil * ceil, float(plane_skip) ** 2, float(plane_pair), bool(lazy), levels,
+        mom, cen, adj, ceil * ceil, float(plane_skip) ** 2, float(plane_pair), bool(lazy), levels,
         sides, deadline_end(deadline))
     if timed_out:
         check_deadline(deadline, 'clustering the faces')
         raise PlanningTimeout('the time budget ran out during clustering the faces')
     return MergeTree(n_leaves=len(mom), left=left, right=right, cost=np.sqrt(cost),
                      ceiling=ceil, solves=int(counters[1]), evaluations=int(counters[0]))
+
+
+@numba.njit(cache=True, nogil=True)
+def _centre(mom):
+    """Move moments about the origin (m, 35) to their centroids in place; return them (m, 3)."""
+    cen = np.empty((mom.shape[0], 3))
+    out = np.empty(35)
+    for f in range(mom.shape[0]):
+        for d in range(3):
+            cen[f, d] = mom[f, 1 + d] / mom[f, 0]  # rows 1-3: x, y, z
+        nb_shift_moments(mom[f], cen[f], 1.0, out)
+        for k in range(35):
+            mom[f, k] = out[k]
+    return cen
+
+
+@numba.njit(cache=True, nogil=True)
+def _starts(mom, cen):
+    """
+    Return every face's first quadric (m, 9), each in its own frame (centred, RMS radius 1).
+
+    The sphere about the area centroid G of all faces, ``|x - G|^2``: in the frame of face f
+    (centroid c, radius r) it is ``r^2 |y|^2 + 2 r (c - G) . y + const``. It turns with the
+    mesh, and near a small face it is nearly the face's plane, which is where the solve of the
+    face's first merges starts (a sphere about the face itself would be far from it).
+    """
+    m = mom.shape[0]
+    centre = np.zeros(3)
+    area = 0.0
+    for f in range(m):
+        area += mom[f, 0]
+        for d in range(3):
+            centre[d] += mom[f, 0] * cen[f, d]
+    for d in range(3):
+        centre[d] /= area
+    vec = np.zeros((m, 9))
+    for f in range(m):
+        r = math.sqrt(spread(mom[f]) / mom[f, 0])
+        vec[f, 0] = 1.0
+        vec[f, 1] = 1.0
+        vec[f, 2] = 1.0
+        if r > 0.0:
+            for d in range(3):
+                vec[f, 6 + d] = 2.0 * (cen[f, d] - centre[d]) / r
+    return vec

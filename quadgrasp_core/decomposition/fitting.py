@@ -118,6 +118,12 @@ M_TERM_I, M_TERM_J, M_TERM_K, V_TERM_I, V_TERM_J, V_TERM_C, V_TERM_K = _matrix_t
 SHIFT_DST, SHIFT_SRC, SHIFT_COEF, SHIFT_GEXP, MOMENT_DEGREE = _shift_tables()
 
 
+# The Cholesky shift of the reduced pencil is SHIFT_WEIGHT times a scalar: the coefficient
+# norm |A|_F^2 + |b|^2 of x^T A x + b^T x in the weights of [x2, y2, z2, xy, yz, zx, x, y, z]
+# (the xy coefficient is 2 A_xy), which a rotation about the frame's origin keeps; the scalar
+# is CHOLESKY_SHIFT_RELATIVE of trace(W^-1 M~), which a rotation keeps too (W = SHIFT_WEIGHT).
+SHIFT_WEIGHT = np.array([1.0, 1.0, 1.0, 0.5, 0.5, 0.5, 1.0, 1.0, 1.0])
+
 # ---------------------------------------------------------------------------------------------
 # numba kernels
 
@@ -341,21 +347,20 @@ def nb_taubin_smallest(mom, x, a_out, big_m, big_v, mr, vr, chol, work):
     m3 = big_m[9, 9]
     if m3 <= 0.0:
         return np.inf, 0
-    dmax = 0.0
+    trace = 0.0
     for i in range(9):
         for j in range(9):
             mr[i, j] = big_m[i, j] - big_m[i, 9] * big_m[j, 9] / m3
             vr[i, j] = big_v[i, j]
-        if mr[i, i] > dmax:
-            dmax = mr[i, i]
-    if dmax <= 0.0:
+        trace += mr[i, i] / SHIFT_WEIGHT[i]
+    if not trace > 0.0:
         return np.inf, 0
-    shift = tolerances.CHOLESKY_SHIFT_RELATIVE * dmax
+    shift = tolerances.CHOLESKY_SHIFT_RELATIVE * trace
     ok = False
     for attempt in range(6):
         ok = True
         for j in range(9):
-            s = mr[j, j] + shift
+            s = mr[j, j] + shift * SHIFT_WEIGHT[j]
             for k in range(j):
                 s -= chol[j, k] * chol[j, k]
             if s <= 0.0:
@@ -390,21 +395,23 @@ def nb_taubin_smallest(mom, x, a_out, big_m, big_v, mr, vr, chol, work):
     it = 0
     for it in range(1, tolerances.EIGEN_MAX_ITERATIONS + 1):
         # Rayleigh quotient of the current x: den = x^T Vr x (work = Vr x is reused below),
-        # num = x^T Mr x = |L^T x|^2 - shift (x has unit norm, L L^T = Mr + shift I)
+        # num = x^T Mr x = |L^T x|^2 - shift x^T W x (L L^T = Mr + shift W)
         den = 0.0
+        penalty = 0.0
         for i in range(9):
             s = 0.0
             for j in range(9):
                 s += vr[i, j] * x[j]
             work[i] = s
             den += x[i] * s
+            penalty += SHIFT_WEIGHT[i] * x[i] * x[i]
         num = 0.0
         for i in range(9):
             t = 0.0
             for k in range(i, 9):
                 t += chol[k, i] * x[k]
             num += t * t
-        num -= shift
+        num -= shift * penalty
         if not den > 0.0:
             return np.inf, it
         lam = max(num, 0.0) / den
@@ -436,29 +443,6 @@ def nb_taubin_smallest(mom, x, a_out, big_m, big_v, mr, vr, chol, work):
         s += big_m[9, i] * x[i]
     a_out[9] = -s / m3
     return lam, it
-
-
-@numba.njit(cache=True, nogil=True)
-def nb_plane_pair_measure_local(a, g, s):
-    """Return :func:`nb_plane_pair_measure` of quadric a (10,) in the frame x = g + s x'."""
-    b = np.empty(10)
-    # A' = s^2 A, b' = s (2 A g + b), c' = f(g)
-    b[0] = s * s * a[0]
-    b[1] = s * s * a[1]
-    b[2] = s * s * a[2]
-    b[3] = s * s * a[3]
-    b[4] = s * s * a[4]
-    b[5] = s * s * a[5]
-    gx, gy, gz = g[0], g[1], g[2]
-    ax = 2.0 * a[0] * gx + a[3] * gy + a[5] * gz + a[6]
-    ay = a[3] * gx + 2.0 * a[1] * gy + a[4] * gz + a[7]
-    az = a[5] * gx + a[4] * gy + 2.0 * a[2] * gz + a[8]
-    b[6] = s * ax
-    b[7] = s * ay
-    b[8] = s * az
-    b[9] = (a[0] * gx * gx + a[1] * gy * gy + a[2] * gz * gz + a[3] * gx * gy
-            + a[4] * gy * gz + a[5] * gz * gx + a[6] * gx + a[7] * gy + a[8] * gz + a[9])
-    return nb_plane_pair_measure(b)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -523,11 +507,12 @@ def taubin_fit(moments, plane_pair_threshold=tolerances.PLANE_PAIR_ADJUGATE):
     m2 = big_m[:9, 9]
     mr = big_m[:9, :9] - np.outer(m2, m2) / m3
     vr = big_v[:9, :9]
-    shift = tolerances.CHOLESKY_SHIFT_RELATIVE * max(float(np.max(np.diag(mr))), 1e-300)
-    # V~ a = mu (M~' + shift) a, mu = 1 / lambda: well posed even when V~ is singular
+    shift = tolerances.CHOLESKY_SHIFT_RELATIVE * max(float(np.diag(mr) @ (1.0 / SHIFT_WEIGHT)),
+                                                     1e-300)
+    # V~ a = mu (M~' + shift W) a, mu = 1 / lambda: well posed even when V~ is singular
     for _ in range(6):
         try:
-            mu, vecs = scipy.linalg.eigh(vr, mr + shift * np.eye(9))
+            mu, vecs = scipy.linalg.eigh(vr, mr + shift * np.diag(SHIFT_WEIGHT))
             break
         except np.linalg.LinAlgError:
             shift *= 100.0   # rounding made the nearly singular M~' indefinite

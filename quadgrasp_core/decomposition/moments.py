@@ -139,6 +139,24 @@ def _face_moments(vertices, faces, origin, scale, bary, wts, expo):
 
 
 @numba.njit(cache=True, nogil=True)
+def _local_face_moments(vertices, faces, origin, scale, bary, wts, expo):
+    m = faces.shape[0]
+    out = np.zeros((m, 35))
+    cen = np.empty((m, 3))
+    inv = 1.0 / scale
+    centre = np.empty(3)
+    p0, p1, p2, px, py, pz = _triangle_scratch()
+    for f in range(m):
+        for d in range(3):
+            centre[d] = (vertices[faces[f, 0], d] + vertices[faces[f, 1], d]
+                         + vertices[faces[f, 2], d]) / 3.0
+            cen[f, d] = (centre[d] - origin[d]) * inv
+        area = _scaled_triangle(vertices, faces, f, centre, inv, p0, p1, p2)
+        _accumulate_triangle(out, f, p0, p1, p2, area, bary, wts, expo, px, py, pz)
+    return out, cen
+
+
+@numba.njit(cache=True, nogil=True)
 def _region_moments(vertices, faces, labels, origins, scales, bary, wts, expo):
     n_regions = origins.shape[0]
     out = np.zeros((n_regions, 35))
@@ -192,6 +210,23 @@ def clean_face_moments(mesh, origin, scale):
     return _face_moments(np.ascontiguousarray(mesh.vertices), np.ascontiguousarray(mesh.faces),
                          np.asarray(origin, dtype=np.float64),
                          float(scale), DUNAVANT4_POINTS, DUNAVANT4_WEIGHTS, MONOMIALS)
+
+
+def clean_local_face_moments(mesh, origin, scale):
+    """
+    Return every face's 35 moments about its own centroid, and the centroids.
+
+    ``mesh`` : ``meshes.CleanMesh``; ``origin`` (3,) float64 metres and ``scale`` (float,
+    metres > 0): the normalised frame ``x' = (x - origin) / scale``. Returns ``(moments (m,
+    35) float64, centroids (m, 3) float64)``: row f holds ``int_T (x' - c'_f)^a ... dA'``
+    (dimensionless, as :func:`face_moments`), ``c'_f`` the face's centroid in that frame.
+    Taken about the face itself, the moments keep their digits however far the face lies
+    from the origin (``clustering.greedy_clustering``'s ``centroids``).
+    """
+    return _local_face_moments(np.ascontiguousarray(mesh.vertices),
+                               np.ascontiguousarray(mesh.faces),
+                               np.asarray(origin, dtype=np.float64), float(scale),
+                               DUNAVANT4_POINTS, DUNAVANT4_WEIGHTS, MONOMIALS)
 
 
 def clean_region_moments(mesh, labels, origins, scales):
