@@ -18,12 +18,14 @@ candidates spread 66-83 and its grasps 3-6 over the same poses; the lying ellipt
 candidates 40-60.
 """
 
+import json
 import math
 import types
 
 import numpy as np
 import pytest
 from quadgrasp_core.clouds.resting import stable_poses
+from quadgrasp_core.decomposition import decompose
 from quadgrasp_core.decomposition.meshes import clean_mesh
 from quadgrasp_core.grasping.candidates.anchoring import anchored_rotation, Anchors
 from quadgrasp_core.grasping.params import PlanParams
@@ -34,6 +36,7 @@ from quadgrasp_core.objects import GraspableObject
 from quadgrasp_core.presentation import shapes
 from quadgrasp_core.scene import Scene, SupportPlane
 from scipy.spatial.transform import Rotation
+import trimesh
 
 YAWS = 12
 SEED = 23
@@ -42,6 +45,16 @@ CANDIDATE_SPREAD = 2
 CANDIDATE_SPREAD_RELATIVE = 0.05
 GRASP_SPREAD = 1
 EPSILON_RELATIVE = 1e-3
+# Shared meshes up to this many faces are tested (bunny_genesis, 85k, is left to the bench).
+SCAN_FACES = 20000
+# The yaws of the scan decomposition test, in steps of 360 / YAWS degrees (0, 30, 150, 240):
+# a subset of the bench's 12 to keep the test under a minute; bench/bench_yaw.py runs all.
+SCAN_YAW_STEPS = (0, 1, 5, 8)
+# Scan regions: counts may differ by this many and labels on at most this fraction of faces.
+SCAN_REGION_SPREAD = 1
+SCAN_RELABELLED = 0.01
+# An object rests lying when its height is at most this fraction of its largest extent.
+LYING_HEIGHT = 0.6
 
 
 def _rotation(rng):
@@ -56,13 +69,35 @@ def _yaw(angle):
 def _lying(name):
     """Return the object's vertices in its most probable pose lower than 0.6 of its length."""
     vertices, faces = shapes.builtin_object(name)
+    moved = _rested(vertices, faces)
+    extent = np.ptp(moved, axis=0)
+    if extent[2] > LYING_HEIGHT * extent.max():
+        raise AssertionError(f'{name} has no lying resting pose')
+    return moved, faces
+
+
+def _rested(vertices, faces):
+    """Return the vertices in the most probable lying resting pose, else the most probable."""
     transforms, _ = stable_poses(vertices, faces)
-    for t in transforms:
-        moved = vertices @ t[:3, :3].T + t[:3, 3]
+    placed = [vertices @ t[:3, :3].T + t[:3, 3] for t in transforms]
+    for moved in placed:
         extent = np.ptp(moved, axis=0)
-        if extent[2] <= 0.6 * extent.max():
-            return moved, faces
-    raise AssertionError(f'{name} has no lying resting pose')
+        if extent[2] <= LYING_HEIGHT * extent.max():
+            return moved
+    return placed[0]
+
+
+def _scans(directory):
+    """Return ``[(name, vertices, faces)]`` of the shared meshes, each in its resting pose."""
+    out = []
+    for entry in json.loads((directory / 'meshes.json').read_text()):
+        if int(entry['faces']) > SCAN_FACES:
+            continue
+        mesh = trimesh.load(str(directory / entry['file']), force='mesh')
+        faces = np.asarray(mesh.faces, dtype=np.int64)
+        out.append((entry['name'], _rested(np.asarray(mesh.vertices, dtype=np.float64), faces),
+                    faces))
+    return out
 
 
 def _poses():
@@ -99,6 +134,49 @@ def test_plans_do_not_depend_on_yaw_or_rigid_motion(name):
     assert max(epsilon) - min(epsilon) <= EPSILON_RELATIVE * max(epsilon), epsilon
     best = [p.grasps[0].quality for p in plans]
     assert max(best) - min(best) <= 1.0 / PlanParams().robust_samples + 1e-12, best
+
+
+def test_noisy_surface_merges_alike_in_any_frame():
+    # A noisy ellipsoid (5120 faces, 0.2 mm noise: as rough as a scan) clusters the same,
+    # merge for merge, after three random rigid motions: the merge costs are computed in each
+    # union's own frame (docs/decomposition.md, "Frame-free merge costs"). With the moments
+    # summed about the object's centre the trees parted at merge 259-323 of 5119.
+    sphere = trimesh.creation.icosphere(subdivisions=4)
+    rng = np.random.default_rng(SEED)
+    vertices = sphere.vertices * [0.05, 0.03, 0.02]
+    vertices = vertices + rng.normal(scale=2e-4, size=vertices.shape)
+    faces = np.asarray(sphere.faces, dtype=np.int64)
+    first = decompose(vertices, faces).hierarchy
+    for _ in range(3):
+        moved = vertices @ _rotation(rng).T + rng.uniform(-1.0, 1.0, size=3)
+        tree = decompose(moved, faces).hierarchy
+        np.testing.assert_array_equal(tree.left, first.left)
+        np.testing.assert_array_equal(tree.right, first.right)
+        np.testing.assert_allclose(tree.cost, first.cost, rtol=1e-6)
+
+
+def test_scan_regions_do_not_depend_on_yaw(shared_meshes_dir):
+    """
+    Decompose every shared mesh in its resting pose at 4 yaws and after a rigid motion.
+
+    The merge costs are computed in each union's own frame (docs/decomposition.md, "Frame-free
+    merge costs"), so they differ between frames only by round-off relative to the clusters'
+    own moments (about 1e-15), against the rounding of the costs to steps of 6e-8: a cost
+    crosses a step with probability about 3e-8 per evaluation, 2e-3 per 16k-face clustering.
+    Measured: the same merge tree at all 12 yaws and the rigid motion for all 11 meshes. A
+    crossing would reorder two merges of equal cost up to 6e-8, which changes which of two
+    clusters takes the faces along one seam: the region counts may differ by one and the
+    labels on 1 % of the faces. With the moments summed about the object's centre,
+    ycb_master_chef_can had 13-16 regions over these 5 poses (the trees parting at merge
+    120-260 of 16378).
+    """
+    poses = [p for k, p in enumerate(_poses()) if k in SCAN_YAW_STEPS or k == YAWS]
+    for name, vertices, faces in _scans(shared_meshes_dir):
+        labels = [decompose(vertices @ r.T + t, faces).face_labels for r, t in poses]
+        counts = [int(lab.max()) + 1 for lab in labels]
+        assert max(counts) - min(counts) <= SCAN_REGION_SPREAD, (name, counts)
+        for other in labels[1:]:
+            assert np.mean(other != labels[0]) <= SCAN_RELABELLED, name
 
 
 def test_scale_is_the_box_diagonal_in_any_frame():

@@ -1,6 +1,7 @@
 """Tests of exact triangle moments (decomposition.moments) against independent integrals."""
 
 import math
+import types
 
 import numpy as np
 import pytest
@@ -47,6 +48,24 @@ def test_triangle_moments_exact_degree_4():
         tri = (v[f[i]] - origin) / scale
         ref = np.array([_exact_triangle_moment(tri, e) for e in moments.MONOMIALS])
         np.testing.assert_allclose(got[i], ref, rtol=1e-12, atol=1e-14)
+
+
+def test_local_face_moments_are_about_each_face():
+    # Far from the frame's origin (10 m, faces of 1-3 cm): each face's moments about its own
+    # centroid, integrated independently by the barycentric expansion
+    rng = np.random.default_rng(11)
+    corners = 10.0 + 0.02 * rng.normal(size=(5, 3, 3))
+    vertices = corners.reshape(-1, 3)
+    faces = np.arange(15, dtype=np.int64).reshape(5, 3)
+    origin, scale = np.array([0.3, -0.2, 0.1]), 0.25
+    mesh = types.SimpleNamespace(vertices=vertices, faces=faces)
+    got, centroids = moments.clean_local_face_moments(mesh, origin, scale)
+    for f, tri in enumerate(corners):
+        centre = tri.mean(axis=0)
+        np.testing.assert_allclose(centroids[f], (centre - origin) / scale, rtol=1e-14)
+        local = (tri - centre) / scale
+        want = [_exact_triangle_moment(local, e) for e in moments.MONOMIALS]
+        np.testing.assert_allclose(got[f], want, rtol=1e-10, atol=1e-14 * abs(want[0]))
 
 
 def test_region_moments_sum_faces_in_own_frames():
