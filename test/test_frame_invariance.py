@@ -4,7 +4,8 @@ Frame invariance of the planner: a resting object turned with its table plans al
 The objects are built-in procedural ones (no ../shared) laid on their side in their most
 probable lying resting pose, then turned about the table normal through the centre of mass
 in 12 steps of 30 degrees, plus one seeded random rigid motion of object, plane and gravity
-together. Every pose is planned from scratch (decomposition included).
+together. Every pose is planned from scratch (decomposition included). The shared meshes
+(../shared/meshes, skipped when absent) are planned alike in their own resting poses.
 
 Tolerances (docs/postures.md, "Frame-free postures"): the decomposition and the postures
 follow the geometry, so the only differences left are checks decided within round-off of
@@ -20,6 +21,7 @@ candidates 40-60.
 
 import json
 import math
+import os
 import types
 
 import numpy as np
@@ -47,9 +49,11 @@ GRASP_SPREAD = 1
 EPSILON_RELATIVE = 1e-3
 # Shared meshes up to this many faces are tested (bunny_genesis, 85k, is left to the bench).
 SCAN_FACES = 20000
-# The yaws of the scan decomposition test, in steps of 360 / YAWS degrees (0, 30, 150, 240):
-# a subset of the bench's 12 to keep the test under a minute; bench/bench_yaw.py runs all.
+# The yaws of the scan test, in steps of 360 / YAWS degrees (0, 30, 150, 240): a subset of
+# the 12 to keep the test near a minute; all 12 when this environment variable is set (as
+# bench/bench_yaw.py plans them).
 SCAN_YAW_STEPS = (0, 1, 5, 8)
+ALL_YAWS_VARIABLE = 'QUADGRASP_ALL_YAWS'
 # Scan regions: counts may differ by this many and labels on at most this fraction of faces.
 SCAN_REGION_SPREAD = 1
 SCAN_RELABELLED = 0.01
@@ -108,32 +112,41 @@ def _poses():
 
 
 def _plan(vertices, faces, rotation, translation):
+    return _plan_object(GraspableObject.from_mesh(vertices @ rotation.T + translation, faces),
+                        rotation, translation)
+
+
+def _plan_object(graspable, rotation, translation):
+    """Plan an object moved by (rotation, translation) on the table z = 0 moved alike."""
     normal = rotation @ np.array([0.0, 0.0, 1.0])
     plane = SupportPlane(tuple(normal), -float(normal @ translation))
-    graspable = GraspableObject.from_mesh(vertices @ rotation.T + translation, faces)
     hand = load_gripper('robotiq_2f85').with_overrides(friction_coefficient=0.5,
                                                        grip_force=20.0)
     return plan_grasps(Scene.of(graspable, plane), hand, PlanParams())
 
 
+def _assert_alike(plans, name, region_spread=0):
+    """Assert the plans of one object's poses agree within the module's tolerances."""
+    regions = [len(p.graspable_regions) for p in plans]
+    assert max(regions) - min(regions) <= region_spread, (name, regions)
+    candidates = [len(p.candidates) for p in plans]
+    allowed = max(CANDIDATE_SPREAD, CANDIDATE_SPREAD_RELATIVE * float(np.median(candidates)))
+    assert max(candidates) - min(candidates) <= allowed, (name, candidates)
+    grasps = [len(p.grasps) for p in plans]
+    assert max(grasps) - min(grasps) <= GRASP_SPREAD, (name, grasps)
+    if not all(grasps):
+        assert not any(grasps), (name, grasps)
+        return
+    epsilon = [max(g.epsilon for g in p.grasps) for p in plans]
+    assert max(epsilon) - min(epsilon) <= EPSILON_RELATIVE * max(epsilon), (name, epsilon)
+    best = [p.grasps[0].quality for p in plans]
+    assert max(best) - min(best) <= 1.0 / PlanParams().robust_samples + 1e-12, (name, best)
+
+
 @pytest.mark.parametrize('name', ['bottle', 'elliptic_bottle'])
 def test_plans_do_not_depend_on_yaw_or_rigid_motion(name):
     vertices, faces = _lying(name)
-    plans = [_plan(vertices, faces, r, t) for r, t in _poses()]
-    regions = [len(p.graspable_regions) for p in plans]
-    assert len(set(regions)) == 1, regions
-    candidates = [len(p.candidates) for p in plans]
-    allowed = max(CANDIDATE_SPREAD, CANDIDATE_SPREAD_RELATIVE * float(np.median(candidates)))
-    assert max(candidates) - min(candidates) <= allowed, candidates
-    grasps = [len(p.grasps) for p in plans]
-    assert max(grasps) - min(grasps) <= GRASP_SPREAD, grasps
-    if not all(grasps):
-        assert not any(grasps), grasps
-        return
-    epsilon = [max(g.epsilon for g in p.grasps) for p in plans]
-    assert max(epsilon) - min(epsilon) <= EPSILON_RELATIVE * max(epsilon), epsilon
-    best = [p.grasps[0].quality for p in plans]
-    assert max(best) - min(best) <= 1.0 / PlanParams().robust_samples + 1e-12, best
+    _assert_alike([_plan(vertices, faces, r, t) for r, t in _poses()], name)
 
 
 def test_noisy_surface_merges_alike_in_any_frame():
@@ -155,28 +168,39 @@ def test_noisy_surface_merges_alike_in_any_frame():
         np.testing.assert_allclose(tree.cost, first.cost, rtol=1e-6)
 
 
-def test_scan_regions_do_not_depend_on_yaw(shared_meshes_dir):
+def test_scan_plans_do_not_depend_on_yaw(shared_meshes_dir):
     """
-    Decompose every shared mesh in its resting pose at 4 yaws and after a rigid motion.
+    Plan every shared mesh in its resting pose at 4 of the 12 yaws and after a rigid motion.
 
-    The merge costs are computed in each union's own frame (docs/decomposition.md, "Frame-free
-    merge costs"), so they differ between frames only by round-off relative to the clusters'
-    own moments (about 1e-15), against the rounding of the costs to steps of 6e-8: a cost
-    crosses a step with probability about 3e-8 per evaluation, 2e-3 per 16k-face clustering.
-    Measured: the same merge tree at all 12 yaws and the rigid motion for all 11 meshes. A
-    crossing would reorder two merges of equal cost up to 6e-8, which changes which of two
-    clusters takes the faces along one seam: the region counts may differ by one and the
-    labels on 1 % of the faces. With the moments summed about the object's centre,
-    ycb_master_chef_can had 13-16 regions over these 5 poses (the trees parting at merge
-    120-260 of 16378).
+    All 12 yaws with ``QUADGRASP_ALL_YAWS=1``. The decomposition first: its merge costs are
+    computed in each union's own frame (docs/decomposition.md, "Frame-free merge costs"), so
+    they differ between frames only by round-off relative to the clusters' own moments (about
+    1e-15), against the rounding of the costs to steps of 6e-8: a cost crosses a step with
+    probability about 3e-8 per evaluation, 2e-3 per 16k-face clustering. Measured: the same
+    merge tree at all 12 yaws and the rigid motion for all 11 meshes. A crossing would reorder
+    two merges of equal cost up to 6e-8, which changes which of two clusters takes the faces
+    along one seam: the region counts may differ by one and the labels on 1 % of the faces.
+    With the moments summed about the object's centre, ycb_master_chef_can had 13-16 regions
+    over these 5 poses (the trees parting at merge 120-260 of 16378). On the same regions the
+    candidates, grasps and qualities are held to the tolerances of the built-in objects (the
+    module docstring: flips of checks at their thresholds, one robust sample of 16). Measured
+    over all 12 yaws and the rigid motion (bench/results/yaw.md, 10 and 20 N): the candidates
+    and the best quality of every mesh did not move; the grasps moved only on ycb_scissors at
+    10 N (1-2: the grip-force check drops one at 4 poses).
     """
-    poses = [p for k, p in enumerate(_poses()) if k in SCAN_YAW_STEPS or k == YAWS]
+    steps = range(YAWS) if os.environ.get(ALL_YAWS_VARIABLE) else SCAN_YAW_STEPS
+    poses = [p for k, p in enumerate(_poses()) if k in steps or k == YAWS]
     for name, vertices, faces in _scans(shared_meshes_dir):
-        labels = [decompose(vertices @ r.T + t, faces).face_labels for r, t in poses]
+        labels, plans = [], []
+        for rotation, translation in poses:
+            graspable = GraspableObject.from_mesh(vertices @ rotation.T + translation, faces)
+            labels.append(graspable.decomposition.face_labels)
+            plans.append(_plan_object(graspable, rotation, translation))
         counts = [int(lab.max()) + 1 for lab in labels]
         assert max(counts) - min(counts) <= SCAN_REGION_SPREAD, (name, counts)
         for other in labels[1:]:
             assert np.mean(other != labels[0]) <= SCAN_RELABELLED, name
+        _assert_alike(plans, name, SCAN_REGION_SPREAD)
 
 
 def test_scale_is_the_box_diagonal_in_any_frame():

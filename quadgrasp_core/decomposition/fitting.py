@@ -116,6 +116,9 @@ M_TERM_I, M_TERM_J, M_TERM_K, V_TERM_I, V_TERM_J, V_TERM_C, V_TERM_K = _matrix_t
 # Terms of the moment translation: out[DST] += COEF * g^GEXP * mom[SRC], then out[k] is
 # divided by s^(DEGREE[k] + 2) (the area element scales by s^2).
 SHIFT_DST, SHIFT_SRC, SHIFT_COEF, SHIFT_GEXP, MOMENT_DEGREE = _shift_tables()
+# All the terms, and the first ones, which give the 10 moments of degree <= 2 (a plane fit's).
+SHIFT_TERMS = int(len(SHIFT_DST))
+SHIFT_TERMS_LOW = int(np.searchsorted(SHIFT_DST, np.count_nonzero(MOMENT_DEGREE <= 2)))
 
 
 # The Cholesky shift of the reduced pencil is SHIFT_WEIGHT times a scalar: the coefficient
@@ -129,16 +132,23 @@ SHIFT_WEIGHT = np.array([1.0, 1.0, 1.0, 0.5, 0.5, 0.5, 1.0, 1.0, 1.0])
 
 
 @numba.njit(cache=True, nogil=True)
-def nb_shift_moments(mom, g, s, out):
-    """Write the moments of a region in the frame (x - g) / s (exact binomial translation)."""
+def nb_shift_moments(mom, g, s, out, n_terms=SHIFT_TERMS):
+    """
+    Write the moments of a region in the frame (x - g) / s (exact binomial translation).
+
+    Only the first ``n_terms`` translation terms are summed (they run by destination moment,
+    the moments by degree): ``SHIFT_TERMS`` gives all 35, ``SHIFT_TERMS_LOW`` the 10 of degree
+    <= 2 (the rest of ``out`` is then left as it was).
+    """
     gp = np.empty((3, 5))
     for d in range(3):
         gp[d, 0] = 1.0
         for k in range(1, 5):
             gp[d, k] = gp[d, k - 1] * g[d]
-    for k in range(35):
+    n_out = SHIFT_DST[n_terms - 1] + 1
+    for k in range(n_out):
         out[k] = 0.0
-    for t in range(SHIFT_DST.shape[0]):
+    for t in range(n_terms):
         out[SHIFT_DST[t]] += (SHIFT_COEF[t] * gp[0, SHIFT_GEXP[t, 0]] * gp[1, SHIFT_GEXP[t, 1]]
                               * gp[2, SHIFT_GEXP[t, 2]] * mom[SHIFT_SRC[t]])
     inv = 1.0 / s
@@ -146,7 +156,7 @@ def nb_shift_moments(mom, g, s, out):
     pw[0] = 1.0
     for k in range(1, 7):
         pw[k] = pw[k - 1] * inv
-    for k in range(35):
+    for k in range(n_out):
         out[k] *= pw[MOMENT_DEGREE[k] + 2]
 
 

@@ -16,8 +16,8 @@ import numba
 import numpy as np
 from quadgrasp_core.decomposition.fitting import nb_plane_fit, nb_plane_pair_measure
 from quadgrasp_core.decomposition.fitting import nb_plane_residual, nb_quadric_residual
-from quadgrasp_core.decomposition.fitting import nb_taubin_smallest
-from quadgrasp_core.decomposition.fitting import SHIFT_COEF, SHIFT_DST, SHIFT_GEXP, SHIFT_SRC
+from quadgrasp_core.decomposition.fitting import nb_shift_moments, nb_taubin_smallest
+from quadgrasp_core.decomposition.fitting import SHIFT_TERMS, SHIFT_TERMS_LOW
 from quadgrasp_core.decomposition.moments import MONOMIAL_INDEX, MONOMIALS
 
 # Smallest merged cluster (faces) for which the quadric is solved: two triangles always lie
@@ -36,12 +36,8 @@ COST_FLOOR = 1e-13
 _I_XX = MONOMIAL_INDEX[2, 0, 0]
 _I_YY = MONOMIAL_INDEX[0, 2, 0]
 _I_ZZ = MONOMIAL_INDEX[0, 0, 2]
-# The translation terms (``fitting.SHIFT_*``) run by destination moment, and the moments by
-# degree: the first SHIFT_TERMS_LOW terms give the 10 moments of degree <= 2 (the plane fit's).
+# The moments of degree <= 2 (a plane fit's) come first.
 LOW_MOMENTS = int(np.count_nonzero(MONOMIALS.sum(axis=1) <= 2))
-SHIFT_TERMS_LOW = int(np.searchsorted(SHIFT_DST, LOW_MOMENTS))
-SHIFT_TERMS = int(len(SHIFT_DST))
-_DEGREE = MONOMIALS.sum(axis=1).astype(np.int64)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -99,34 +95,6 @@ def rounded(cost):
     _, exponent = math.frexp(cost)
     step = max(math.ldexp(1.0, exponent) / COST_STEPS, COST_FLOOR)
     return math.floor(cost / step + 0.5) * step
-
-
-@numba.njit(cache=True, nogil=True)
-def shifted(mom, g, s, out, n_terms):
-    """
-    Write moments ``mom`` (35,) taken in a frame x as moments in the frame (x - g) / s.
-
-    Only the first ``n_terms`` translation terms are summed: ``SHIFT_TERMS`` gives all 35
-    moments, ``SHIFT_TERMS_LOW`` the 10 of degree <= 2 (the rest of ``out`` is then stale).
-    """
-    gp = np.empty((3, 5))
-    for d in range(3):
-        gp[d, 0] = 1.0
-        for k in range(1, 5):
-            gp[d, k] = gp[d, k - 1] * g[d]
-    n_out = 35 if n_terms == SHIFT_TERMS else LOW_MOMENTS
-    for k in range(n_out):
-        out[k] = 0.0
-    for t in range(n_terms):
-        out[SHIFT_DST[t]] += (SHIFT_COEF[t] * gp[0, SHIFT_GEXP[t, 0]] * gp[1, SHIFT_GEXP[t, 1]]
-                              * gp[2, SHIFT_GEXP[t, 2]] * mom[SHIFT_SRC[t]])
-    inv = 1.0 / s
-    pw = np.empty(7)
-    pw[0] = 1.0
-    for k in range(1, 7):
-        pw[k] = pw[k - 1] * inv
-    for k in range(n_out):
-        out[k] *= pw[_DEGREE[k] + 2]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -212,10 +180,10 @@ def _exact_cost(mom, cen, nfaces, vec, a, b, out_vec, scratch, plane_skip, plane
     n_terms = SHIFT_TERMS if quadric else SHIFT_TERMS_LOW
     for k in range(3):
         point[k] = g[k] - cen[a, k]
-    shifted(mom[a], point, s, work_a, n_terms)
+    nb_shift_moments(mom[a], point, s, work_a, n_terms)
     for k in range(3):
         point[k] = g[k] - cen[b, k]
-    shifted(mom[b], point, s, work_b, n_terms)
+    nb_shift_moments(mom[b], point, s, work_b, n_terms)
     for k in range(35 if quadric else LOW_MOMENTS):
         work_u[k] = work_a[k] + work_b[k]
     counters[0] += 1
@@ -255,10 +223,10 @@ def merge_into(mom, cen, a, b, g, offset, work_a, work_b):
     union_frame(mom, cen, a, b, g)
     for k in range(3):
         offset[k] = g[k] - cen[a, k]
-    shifted(mom[a], offset, 1.0, work_a, SHIFT_TERMS)
+    nb_shift_moments(mom[a], offset, 1.0, work_a)
     for k in range(3):
         offset[k] = g[k] - cen[b, k]
-    shifted(mom[b], offset, 1.0, work_b, SHIFT_TERMS)
+    nb_shift_moments(mom[b], offset, 1.0, work_b)
     for k in range(35):
         mom[a, k] = work_a[k] + work_b[k]
     for k in range(3):
