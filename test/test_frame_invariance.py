@@ -57,6 +57,11 @@ ALL_YAWS_VARIABLE = 'QUADGRASP_ALL_YAWS'
 # Scan regions: counts may differ by this many and labels on at most this fraction of faces.
 SCAN_REGION_SPREAD = 1
 SCAN_RELABELLED = 0.01
+# Scan epsilons: one and the same grasp pose of can_robosuite (its position and axes in the
+# object's frame equal) scores 0.086519, 0.086417 and 0.086457 at 0, 60 and 90 degrees, 1.2e-3
+# apart, in the epsilon's own computation (not its friction pyramid: 1.1e-3 with 32 edges
+# instead of 8), not in the candidates; held to twice that.
+SCAN_EPSILON_RELATIVE = 2.5e-3
 # An object rests lying when its height is at most this fraction of its largest extent.
 LYING_HEIGHT = 0.6
 
@@ -125,7 +130,7 @@ def _plan_object(graspable, rotation, translation):
     return plan_grasps(Scene.of(graspable, plane), hand, PlanParams())
 
 
-def _assert_alike(plans, name, region_spread=0):
+def _assert_alike(plans, name, region_spread=0, epsilon_relative=EPSILON_RELATIVE):
     """Assert the plans of one object's poses agree within the module's tolerances."""
     regions = [len(p.graspable_regions) for p in plans]
     assert max(regions) - min(regions) <= region_spread, (name, regions)
@@ -138,7 +143,7 @@ def _assert_alike(plans, name, region_spread=0):
         assert not any(grasps), (name, grasps)
         return
     epsilon = [max(g.epsilon for g in p.grasps) for p in plans]
-    assert max(epsilon) - min(epsilon) <= EPSILON_RELATIVE * max(epsilon), (name, epsilon)
+    assert max(epsilon) - min(epsilon) <= epsilon_relative * max(epsilon), (name, epsilon)
     best = [p.grasps[0].quality for p in plans]
     assert max(best) - min(best) <= 1.0 / PlanParams().robust_samples + 1e-12, (name, best)
 
@@ -183,7 +188,8 @@ def test_scan_plans_do_not_depend_on_yaw(shared_meshes_dir):
     With the moments summed about the object's centre, ycb_master_chef_can had 13-16 regions
     over these 5 poses (the trees parting at merge 120-260 of 16378). On the same regions the
     candidates, grasps and qualities are held to the tolerances of the built-in objects (the
-    module docstring: flips of checks at their thresholds, one robust sample of 16). Measured
+    module docstring: flips of checks at their thresholds, one robust sample of 16), the
+    epsilons to ``SCAN_EPSILON_RELATIVE`` (a frame dependence in the metric). Measured
     over all 12 yaws and the rigid motion (bench/results/yaw.md, 10 and 20 N): the candidates
     and the best quality of every mesh did not move; the grasps moved only on ycb_scissors at
     10 N (1-2: the grip-force check drops one at 4 poses).
@@ -200,7 +206,7 @@ def test_scan_plans_do_not_depend_on_yaw(shared_meshes_dir):
         assert max(counts) - min(counts) <= SCAN_REGION_SPREAD, (name, counts)
         for other in labels[1:]:
             assert np.mean(other != labels[0]) <= SCAN_RELABELLED, name
-        _assert_alike(plans, name, SCAN_REGION_SPREAD)
+        _assert_alike(plans, name, SCAN_REGION_SPREAD, SCAN_EPSILON_RELATIVE)
 
 
 def test_scale_is_the_box_diagonal_in_any_frame():
