@@ -538,8 +538,9 @@ def _starts(mom, cen):
         area += mom[f, 0]
         for d in range(3):
             centre[d] += mom[f, 0] * cen[f, d]
-    for d in range(3):
-        centre[d] /= area
+    if area > 0.0:
+        for d in range(3):
+            centre[d] /= area
     vec = np.zeros((m, 9))
     for f in range(m):
         r = math.sqrt(spread(mom[f]) / mom[f, 0])
