@@ -263,7 +263,9 @@ def test_approach_cone_top_down():
         vertices, faces = shapes.builtin_object(name)
         result = plan_grasps(GraspableObject.from_mesh(vertices, faces), GRIPPER, params)
         for grasp in result.grasps:
-            angle = math.degrees(math.acos(float(np.clip(grasp.rotation[:, 2] @ down, -1, 1))))
+            # atan2 of |a x d| and a . d: accurate at 0 deg, where acos of the dot is not.
+            z = grasp.rotation[:, 2]
+            angle = math.degrees(math.atan2(np.linalg.norm(np.cross(z, down)), float(z @ down)))
             assert angle <= 30.0 + 1e-6, (name, grasp.rank, angle)
             assert math.degrees(grasp.approach_angle) == pytest.approx(angle, abs=1e-6)
         returned += len(result.grasps)

@@ -57,6 +57,58 @@ def test_a_horizontal_grasp_needs_m_g_over_2_mu_and_is_recommended_times_the_fac
     assert recommended == pytest.approx(1.5 * mass * G / (2.0 * MU), rel=1e-9)
 
 
+def _yawed(arrays, com, degrees):
+    """Return contact arrays and a centre of mass turned about the vertical (gravity) axis."""
+    c, s = math.cos(math.radians(degrees)), math.sin(math.radians(degrees))
+    turn = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    points, normals, e_n, tangents = arrays
+    return (points @ turn.T, normals @ turn.T, e_n, tangents @ turn.T), com @ turn.T
+
+
+def test_the_force_of_a_grasp_does_not_depend_on_its_yaw(gripper):
+    # A grasp whose closing axis is 30 deg off world x and whose centre of mass lies off the
+    # contact line: the cone's worst direction depends on the grasp, so a ring that starts at
+    # world x (holding.gravity_directions) gives another force at each yaw; the ring turned to
+    # the grasp (WeightContext.rings) gives one force. Gravity is the yaw axis: the yawed
+    # problem is the same physical problem, so the forces must agree to round-off.
+    cone = math.radians(10.0)
+    (points, normals, e_n, tangents), context = _horizontal_grasp(0.4, cone)
+    turn = _yawed((points, normals, e_n, tangents), np.zeros(3), 30.0)[0]
+    com = np.array([0.012, 0.004, -0.02])
+    params = PlanParams(gravity_cone=cone)
+    forces, fixed = [], []
+    for degrees in (0.0, 7.0, 22.5, 45.0, 100.0):
+        arrays, moved = _yawed(turn, com, degrees)
+        load = dataclasses.replace(context, center_of_mass=moved)
+        forces.append(weight.contact_grip_forces(*arrays, load, gripper, params)[0])
+        shared = holding.min_grip_force_batch(
+            arrays[0], arrays[1], arrays[2], MU, load.weight, moved, context.directions,
+            max_force=gripper.max_grip_force, tangents=arrays[3], coupled=True)
+        fixed.append(float(shared.force[0]))
+    assert np.ptp(forces) <= 1e-9 * forces[0], forces
+    assert np.ptp(fixed) > 1e-4 * fixed[0], fixed  # the world-fixed ring does depend on it
+    # Both sample the same cone: they agree within the ring's sampling error.
+    assert max(fixed) == pytest.approx(forces[0], rel=0.05)
+
+
+def test_rings_are_the_cone_turned_to_each_closing_axis():
+    nominal, cone = np.array([0.0, 0.0, -1.0]), math.radians(10.0)
+    axes = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.3], [0.0, 0.0, 1.0]])
+    fallbacks = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [1.0, 1.0, 0.0]])
+    rings = holding.gravity_rings(nominal, cone, 9, axes, fallbacks)
+    assert rings.shape == (3, 9, 3)
+    assert np.allclose(np.linalg.norm(rings, axis=2), 1.0)
+    assert np.allclose(rings[:, 0], nominal)
+    assert np.allclose(rings[:, 1:] @ nominal, math.cos(cone))  # on the cone
+    # The first ring direction tilts towards the closing axis (projected), or the fallback
+    # where the axis is along gravity; the others follow every 45 deg.
+    first = rings[:, 1] - math.cos(cone) * nominal
+    towards = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [1.0, 1.0, 0.0] / np.sqrt(2.0)])
+    assert np.allclose(first / math.sin(cone), towards)
+    assert np.allclose(holding.gravity_rings(nominal, cone, 9, axes[:1], fallbacks[:1])[0],
+                       holding.gravity_directions(nominal, cone, 9, reference=axes[0]))
+
+
 def test_the_gravity_cone_factor_of_coupled_fingers(gripper):
     # Gravity tilted by a towards the closing axis: the coupled fingers' normal forces differ
     # by m g sin a, the lighter one, f - m g sin(a) / 2, carries half of m g cos a by friction:

@@ -48,6 +48,8 @@ def tilt_grip_forces(grasps, context, gripper, params):
             grasp_kerns(grasp, gripper), [c.normal for c in grasp.contacts],
             np.asarray(grasp.rotation)[:, 0], [getattr(c, field) for c in grasp.contacts],
             gripper.friction_coefficient, context.weight, context.center_of_mass,
-            context.directions, n_edges=params.friction_edges,
+            context.rings(np.asarray(grasp.rotation)[None, :, 1],
+                          np.asarray(grasp.rotation)[None, :, 0])[0],
+            n_edges=params.friction_edges,
             max_force=gripper.max_grip_force)
     return forces

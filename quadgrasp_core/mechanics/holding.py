@@ -23,8 +23,8 @@ from quadgrasp_core.vectors import unit_vector3
 
 __all__ = ['ANTIPARALLEL_TOLERANCE', 'AXIAL_LOAD_TOLERANCE', 'BatchHoldingResult',
            'DEFAULT_FRICTION_EDGES', 'HoldingResult', 'STANDARD_GRAVITY', 'friction_polytope',
-           'gravity_directions', 'min_grip_force', 'min_grip_force_batch', 'polytope_inradius',
-           'weight_margin']
+           'gravity_directions', 'gravity_rings', 'min_grip_force', 'min_grip_force_batch',
+           'polytope_inradius', 'weight_margin']
 
 #: Standard acceleration of gravity, m/s^2 (weight = mass * STANDARD_GRAVITY).
 STANDARD_GRAVITY = 9.80665
@@ -151,6 +151,60 @@ def gravity_directions(nominal=(0.0, 0.0, -1.0), cone_angle=0.0, samples=7, refe
     return np.concatenate([nominal[None, :], ring])
 
 
+def gravity_rings(nominal, cone_angle, samples, references, fallbacks):
+    """
+    Return per grasp the nominal gravity direction and a ring on the cone, turned with the grasp.
+
+    As ``gravity_directions`` with ``reference`` per grasp: the first ring direction of grasp
+    i lies towards ``references[i]`` (its closing axis), or towards ``fallbacks[i]`` where the
+    reference is within 1e-6 of parallel to the nominal. The ring follows the grasp, not the
+    world axes, so the force a grasp needs does not change when object, plane and gravity
+    turn together.
+
+    Parameters
+    ----------
+    nominal : (3,) float64
+        Nominal gravity direction (normalised here).
+    cone_angle : float, radians
+        Half-angle of the cone, in [0, pi/2); 0 returns the nominal direction alone.
+    samples : int
+        Directions per grasp when cone_angle > 0, >= 1.
+    references, fallbacks : (b, 3) float64
+        Azimuth of each grasp's first ring direction, and the one used where it is parallel to
+        the nominal (fallbacks must not be).
+
+    Returns
+    -------
+    (b, s, 3) float64, unit
+        s as for ``gravity_directions``.
+
+    """
+    base = gravity_directions(nominal, cone_angle, samples)
+    references = np.asarray(references, dtype=np.float64).reshape(-1, 3)
+    fallbacks = np.asarray(fallbacks, dtype=np.float64).reshape(-1, 3)
+    b = len(references)
+    if len(base) == 1:
+        return np.broadcast_to(base, (b, 1, 3)).copy()
+    g = base[0]
+    u = references - (references @ g)[:, None] * g
+    norm = np.linalg.norm(u, axis=1)
+    parallel = norm < 1e-6 * np.maximum(np.linalg.norm(references, axis=1), 1e-300)
+    if np.any(parallel):
+        other = fallbacks[parallel] - (fallbacks[parallel] @ g)[:, None] * g
+        u[parallel] = other
+        norm[parallel] = np.linalg.norm(other, axis=1)
+    if np.any(norm <= 0.0) or not np.all(np.isfinite(u)):
+        raise ParameterError('a ring reference and its fallback are both parallel to gravity')
+    u /= norm[:, None]
+    v = np.cross(g, u)
+    psi = 2.0 * math.pi * np.arange(samples - 1) / (samples - 1)
+    ring = (math.cos(cone_angle) * g
+            + math.sin(cone_angle) * (np.cos(psi)[None, :, None] * u[:, None, :]
+                                      + np.sin(psi)[None, :, None] * v[:, None, :]))
+    ring /= np.linalg.norm(ring, axis=2)[..., None]
+    return np.concatenate([np.broadcast_to(g, (b, 1, 3)), ring], axis=1)
+
+
 def weight_margin(force, min_force):
     """
     Return how many times its weight the grasp holds at grip force ``force``.
@@ -248,11 +302,13 @@ def _inputs(points, normals, e_n, mu, weight, center_of_mass, gravity_dirs, n_ed
             from None
     if dirs.shape == (3,):
         dirs = dirs[None, :]
-    if dirs.ndim != 2 or dirs.shape[1] != 3 or len(dirs) == 0:
-        raise ParameterError(f'gravity_dirs must have shape (s, 3), s > 0, got {dirs.shape}')
+    per_grasp = dirs.ndim == 3 and dirs.shape[0] == b and dirs.shape[2] == 3
+    if not per_grasp and (dirs.ndim != 2 or dirs.shape[1] != 3) or dirs.shape[-2] == 0:
+        raise ParameterError(f'gravity_dirs must have shape (s, 3) or ({b}, s, 3), s > 0, got '
+                             f'{dirs.shape}')
     if not np.all(np.isfinite(dirs)):
         raise ParameterError('gravity_dirs must be finite')
-    dirs = _unit_rows(dirs, 'gravity_dirs')
+    dirs = _unit_rows(dirs.reshape(-1, 3), 'gravity_dirs').reshape(dirs.shape)
     n_edges = friction_edges(n_edges)
     try:
         max_force = float(max_force)
@@ -306,8 +362,9 @@ def min_grip_force_batch(points, normals, e_n, mu, weight, center_of_mass, gravi
         Weights (mass * g), >= 0.
     center_of_mass : (3,) or (b, 3) float64, metres
         Centres of mass.
-    gravity_dirs : (s, 3) float64
-        Gravity directions (normalised here), shared by all grasps.
+    gravity_dirs : (s, 3) or (b, s, 3) float64
+        Gravity directions (normalised here), shared by all grasps or per grasp
+        (``gravity_rings``).
     n_edges, max_force, tangents, coupled
         As in ``min_grip_force``; tangents (3,) or (b, 3).
 
@@ -320,8 +377,9 @@ def min_grip_force_batch(points, normals, e_n, mu, weight, center_of_mass, gravi
      tangents) = _inputs(points, normals, e_n, mu, weight, center_of_mass, gravity_dirs,
                          n_edges, max_force, tangents)
     b = len(points)
-    f_min = np.empty((b, len(dirs)))
-    f_max = np.empty((b, len(dirs)))
+    per_grasp = dirs.ndim == 3
+    f_min = np.empty((b, dirs.shape[-2]))
+    f_max = np.empty((b, dirs.shape[-2]))
     opposed = np.linalg.norm(normals[:, 0] + normals[:, 1], axis=1) <= ANTIPARALLEL_TOLERANCE
     if np.any(opposed):
         axis = normals[opposed, 0] - normals[opposed, 1]
@@ -329,10 +387,10 @@ def min_grip_force_batch(points, normals, e_n, mu, weight, center_of_mass, gravi
         t1, t2 = tangent_frames(axis, None if tangents is None else tangents[opposed])
         f_min[opposed], f_max[opposed] = closed_form_intervals(
             points[opposed], axis, t1, t2, e_n[opposed], mu[opposed], weight[opposed],
-            com[opposed], dirs, n_edges, coupled)
+            com[opposed], dirs[opposed] if per_grasp else dirs, n_edges, coupled)
     for i in np.flatnonzero(~opposed):
         t1, t2 = tangent_frames(normals[i], None if tangents is None else tangents[i])
-        for k, direction in enumerate(dirs):
+        for k, direction in enumerate(dirs[i] if per_grasp else dirs):
             f_min[i, k], f_max[i, k] = lp_interval(points[i], normals[i], t1, t2, e_n[i],
                                                    float(mu[i]), float(weight[i]), com[i],
                                                    direction, n_edges, coupled)

@@ -76,7 +76,8 @@ def closed_form_intervals(points, axis, t1, t2, e_n, mu, weight, com, dirs, n_ed
     d = p1 - p2
     width = -np.einsum('bj,bj->b', d, n)
     delta = d + width[:, None] * n                                        # (b, 3)
-    load = weight[:, None, None] * dirs[None, :, :]                       # (b, s, 3)
+    # (b, s, 3); dirs (s, 3) shared or (b, s, 3) per grasp.
+    load = weight[:, None, None] * (dirs if dirs.ndim == 3 else dirs[None, :, :])
     axial = np.einsum('bsj,bj->bs', load, n)
     load_t = load - axial[..., None] * n[:, None, :]
     if coupled:

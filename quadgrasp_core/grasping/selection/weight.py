@@ -21,6 +21,7 @@ The force the grasps are checked at is ``check_force``: the gripper's ``grip_for
 """
 
 import dataclasses
+import math
 
 import numpy as np
 from quadgrasp_core.errors import in_batches, ParameterError
@@ -55,7 +56,8 @@ class WeightContext:
     gravity : (3,) float64, unit
         Nominal direction of gravity.
     directions : (s, 3) float64, unit
-        The nominal direction and the sampled directions of the cone.
+        The nominal direction and the sampled directions of the cone (the ring starts at an
+        arbitrary azimuth; the forces use ``rings``, the ring turned to each grasp).
     warning : str
         Why the mass is an estimate ('' when exact or given): an open mesh's convex hull.
 
@@ -71,6 +73,21 @@ class WeightContext:
     def weight(self):
         """Return the weight, newtons."""
         return self.mass * STANDARD_GRAVITY
+
+    def rings(self, references, fallbacks):
+        """
+        Return (b, s, 3) unit: ``directions`` per grasp, the ring turned to each grasp.
+
+        ``references`` (b, 3): the closing axes (the first ring direction tilts along it);
+        ``fallbacks`` (b, 3): the gripper x axes, where a closing axis is along gravity
+        (``holding.gravity_rings``). The cone's half-angle and the ring's size are those of
+        ``directions`` (row 0 the nominal, the others on the cone).
+        """
+        nominal = self.directions[0]
+        cone = (math.acos(min(1.0, float(self.directions[1] @ nominal)))
+                if len(self.directions) > 1 else 0.0)
+        return holding.gravity_rings(nominal, cone, len(self.directions), references,
+                                     fallbacks)
 
 
 def weight_context(graspable, params, support=None):
@@ -165,12 +182,15 @@ def contact_grip_forces(points, normals, e_n, tangents, context, gripper, params
     per_grasp_mu = np.ndim(mu) == 1 and len(mu) == n
     per_grasp_com = np.ndim(com) == 2 and len(com) == n
     forces = np.empty(n)
+    # The cone's ring turned to each grasp's closing axis: the forces do not depend on how
+    # object, plane and gravity are turned in the mesh frame.
+    directions = context.rings(points[:, 1] - points[:, 0], tangents)
 
     def solve(lo, hi):
         part = slice(lo, hi)
         result = holding.min_grip_force_batch(
             points[part], normals[part], e_n[part], mu[part] if per_grasp_mu else mu,
-            context.weight, com[part] if per_grasp_com else com, context.directions,
+            context.weight, com[part] if per_grasp_com else com, directions[part],
             n_edges=params.friction_edges, max_force=gripper.max_grip_force,
             tangents=tangents[part], coupled=True)
         forces[part] = np.asarray(result.force, dtype=np.float64)
