@@ -25,6 +25,7 @@ import json
 import pathlib
 import sys
 
+from bench_physics import minimal_width
 import numpy as np
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
@@ -45,7 +46,7 @@ FRICTION, GRIP_FORCE = 0.5, 10.0
 BUILTIN = ('bottle', 'elliptic_bottle', 'can', 'box', 'mug', 'duck')
 # Posture families by candidate index (docs/postures.md).
 FAMILIES = ((0, 'quadric/frame'), (24, 'patch'), (40, 'support'), (64, 'surface'),
-            (200, 'rim'))
+            (200, 'rim'), (300, 'table'))
 # CoACD settings of the second simulation of rim grasps (the default: 0.08, 16 pieces).
 FINE_PIECES = {'threshold': 0.03, 'max_convex_hull': 32}
 QUARTER_X = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
@@ -78,6 +79,44 @@ def placements():
     return out
 
 
+def level_width(vertices, normal, steps=720):
+    """
+    Return the least width of the object's convex hull across directions level with the plane.
+
+    ``vertices`` : (n, 3) float64, metres; ``normal`` : (3,) unit support normal. Directions
+    every 0.25 degrees (the width of a 0.2 m footprint is then within 0.01 mm of its minimum).
+    """
+    from scipy.spatial import ConvexHull
+    points = vertices[ConvexHull(vertices).vertices]
+    normal = np.asarray(normal, dtype=np.float64)
+    u = np.cross(normal, np.eye(3)[int(np.argmin(np.abs(normal)))])
+    u /= np.linalg.norm(u)
+    v = np.cross(normal, u)
+    angles = np.arange(steps) * (np.pi / steps)
+    directions = np.cos(angles)[:, None] * u + np.sin(angles)[:, None] * v
+    projections = points @ directions.T
+    return float((projections.max(axis=0) - projections.min(axis=0)).min())
+
+
+def auto_best(graspable, plane, hand, vertices, faces, trials):
+    """Plan with the grip force chosen per grasp; simulate the best at its force (a dict)."""
+    from quadgrasp_core.simulation import simulate_grasps
+    plan = plan_grasps(Scene.of(graspable, plane), hand,
+                       PlanParams(max_grasps=20, auto_grip_force=True))
+    out = {'grasps': len(plan.grasps)}
+    if plan.grasps:
+        best = plan.grasps[0]
+        force = float(best.recommended_grip_force)
+        if not np.isfinite(force):
+            force = max(GRIP_FORCE, float(best.min_grip_force))
+        result = simulate_grasps(vertices, faces, hand, [best], mass=plan.mass,
+                                 center_of_mass=plan.center_of_mass, trials=trials, seed=0,
+                                 friction=FRICTION, grip_force=force)[0]
+        out.update(family=family(best.candidate_index), force=force,
+                   reasons=[t.reason for t in result.trials])
+    return out
+
+
 def run(name, pose, vertices, faces, trials):
     """Plan one placement and simulate its best and rim grasps; return a dict."""
     from quadgrasp_core.simulation import CoacdParams, simulate_grasps
@@ -85,8 +124,8 @@ def run(name, pose, vertices, faces, trials):
     hand = load_gripper('robotiq_2f85').with_overrides(friction_coefficient=FRICTION,
                                                        grip_force=GRIP_FORCE)
     graspable = GraspableObject.from_mesh(vertices, faces, name=name)
-    plan = plan_grasps(Scene.of(graspable, lowest_support_plane(vertices)), hand,
-                       PlanParams(max_grasps=20))
+    plane = lowest_support_plane(vertices)
+    plan = plan_grasps(Scene.of(graspable, plane), hand, PlanParams(max_grasps=20))
     feasible = collections.Counter(family(i) for (_, i), v in plan.verdicts.items()
                                    if v == 'feasible')
     rejected = collections.Counter(v for (_, i), v in plan.verdicts.items()
@@ -118,6 +157,9 @@ def run(name, pose, vertices, faces, trials):
                          'success_rate': float(result.success_rate),
                          'reasons': [t.reason for t in result.trials]})
     return {'name': name, 'pose': pose, 'extent': (vertices.max(0) - vertices.min(0)).tolist(),
+            'least': minimal_width(vertices), 'level': level_width(vertices, plane.normal),
+            'auto': auto_best(graspable, plane, hand, vertices, faces, trials)
+            if not plan.grasps else None,
             'mass': float(plan.mass), 'grasps': len(plan.grasps),
             'counts': {k: v for k, v in plan.counts.items() if v},
             'feasible': dict(feasible), 'rim_rejected': dict(rejected), 'sims': sims}
@@ -153,18 +195,62 @@ def rim_forces(name, vertices, faces, forces, trials=2):
     return rows
 
 
+def fits(row, hand):
+    """Return whether a width (m) plus the pre-grasp room is within the stroke."""
+    return row + 2.0 * hand.pregrasp_clearance <= hand.max_opening
+
+
+def best_held(row):
+    """Return whether the placement's best grasp (at 10 N, else auto) held (>= 2 of 3)."""
+    if row['grasps']:
+        reasons = row['sims'][0]['reasons']
+    elif row['auto'] and row['auto']['grasps']:
+        reasons = row['auto']['reasons']
+    else:
+        return False
+    return 2 * reasons.count('success') >= len(reasons)
+
+
+def summary(rows):
+    """Return the markdown lines of the target: lying and resting placements that fit."""
+    hand = load_gripper('robotiq_2f85')
+    lines = []
+    for label, key in (('least width', 'least'), ('least level width', 'level')):
+        chosen = [r for r in rows if r['pose'] in ('lying', 'resting') and fits(r[key], hand)]
+        fixed = [r for r in chosen if r['grasps']]
+        auto = [r for r in chosen if r['grasps'] or (r['auto'] and r['auto']['grasps'])]
+        held = [r for r in auto if best_held(r)]
+        lines.append(
+            f'- {label} + 2 x {1000 * hand.pregrasp_clearance:g} mm within the '
+            f'{1000 * hand.max_opening:g} mm stroke: {len(chosen)} lying/resting placements; '
+            f'{len(fixed)} get grasps at {GRIP_FORCE:g} N, {len(auto)} with the grip force per '
+            f'grasp where {GRIP_FORCE:g} N gives none ({100 * len(auto) / max(1, len(chosen)):.0f}'
+            f' %); best held: {len(held)} ({100 * len(held) / max(1, len(chosen)):.0f} %). '
+            'Missing: ' + (', '.join(f"{r['name']} {r['pose']}" for r in chosen
+                                     if r not in held) or 'none') + '.')
+    return lines
+
+
 def table(rows):
     """Return the markdown lines of the results."""
-    lines = ['| object | pose | extent mm | g | grasps | feasible by family | rim rejected | '
-             'simulated (family: held trials, N needed) |', '|' + '---|' * 8]
+    lines = ['| object | pose | extent mm | least / level width mm | g | grasps | '
+             'feasible by family | rim rejected | simulated (family: held trials, N needed) | '
+             'auto grip force: grasps, best (family, N: held trials) |', '|' + '---|' * 10]
     for r in rows:
         ext = ' x '.join(f'{1000 * e:.0f}' for e in r['extent'])
         fam = ', '.join(f'{k} {v}' for k, v in sorted(r['feasible'].items())) or '-'
         rim = ', '.join(f'{k[9:]} {v}' for k, v in sorted(r['rim_rejected'].items())) or '-'
         sims = '; '.join(f"{s['family']}: {s['reasons'].count('success')}/{len(s['reasons'])}"
                          f" ({s['min_grip_force']:.1f})" for s in r['sims']) or '-'
-        lines.append(f"| {r['name']} | {r['pose']} | {ext} | {1000 * r['mass']:.0f} | "
-                     f"{r['grasps']} | {fam} | {rim} | {sims} |")
+        auto = '-'
+        if r['auto'] is not None:
+            a = r['auto']
+            auto = f"{a['grasps']}" + (
+                f", {a['family']}, {a['force']:.1f}: {a['reasons'].count('success')}/"
+                f"{len(a['reasons'])}" if a['grasps'] else '')
+        lines.append(f"| {r['name']} | {r['pose']} | {ext} | {1000 * r['least']:.0f} / "
+                     f"{1000 * r['level']:.0f} | {1000 * r['mass']:.0f} | "
+                     f"{r['grasps']} | {fam} | {rim} | {sims} | {auto} |")
     return lines
 
 
@@ -207,7 +293,8 @@ def main():
     text = ['# Resting poses and rim grasps (bench/bench_resting.py)', '',
             f'robotiq_2f85, friction {FRICTION}, {GRIP_FORCE:g} N; MuJoCo lift-and-shake, '
             f'{args.trials} trials per simulated grasp (seed 0).', '',
-            'Rim grasps:'] + lines + [''] + table(rows)
+            'Resting placements:'] + summary(rows) + ['', 'Rim grasps:'] + lines + [''] + table(
+                rows)
     pathlib.Path(args.out).write_text('\n'.join(text) + '\n')
 
 

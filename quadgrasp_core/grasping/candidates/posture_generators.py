@@ -12,7 +12,7 @@ generators' ``surface_types``.
 import dataclasses
 
 from quadgrasp_core.decomposition.surfaces import SurfaceType
-from quadgrasp_core.grasping.candidates import postures, rims
+from quadgrasp_core.grasping.candidates import postures, rims, tabletop
 from quadgrasp_core.grasping.candidates.region_frames import CylinderFrame
 from quadgrasp_core.registry import Registry
 
@@ -118,6 +118,9 @@ GENERATORS.register('support', PostureGenerator(_support_applies, _support))
 GENERATORS.register('rim', PostureGenerator(
     rims.rim_applies, lambda region, frame, gripper, mesh, plane: rims.rim_postures(
         region, gripper, mesh, plane, frame)))
+GENERATORS.register('table', PostureGenerator(
+    tabletop.table_applies, lambda region, frame, gripper, mesh, plane: tabletop.table_postures(
+        region, gripper, mesh, plane)))
 
 #: The region types of the built-in generators (``graspable_types()`` follows registrations).
 GRASPABLE_TYPES = graspable_types()

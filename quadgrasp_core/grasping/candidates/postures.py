@@ -217,7 +217,7 @@ def _shallow_reach(gripper):
                0.5 * gripper.pad_length)
 
 
-def _raised_above(plane, gripper, position, rotation, half_span):
+def raised_above(plane, gripper, position, rotation, half_span):
     """
     Return ``(position, raised)``: a pose lifted along the normal until its fingers clear it.
 
@@ -370,8 +370,8 @@ def support_postures(region, gripper, plane, mesh=None):
         rotation = gripper_rotation(closing, -up)
         for position in centres:
             # Top-down with a horizontal closing axis: the tips' height is the only term.
-            position, _ = _raised_above(plane, gripper, position, rotation,
-                                        0.5 * gripper.max_opening + gripper.finger_thickness)
+            position, _ = raised_above(plane, gripper, position, rotation,
+                                       0.5 * gripper.max_opening + gripper.finger_thickness)
             postures.append(Posture(
                 surface_id=int(region.id), surface_type=surface_type, index=index,
                 position=np.asarray(position, dtype=np.float64).copy(), rotation=rotation,
@@ -450,7 +450,7 @@ def surface_thickness(scene, points, normals, deadline=None):
     return np.asarray(distances, dtype=np.float64) + SURFACE_INSIDE
 
 
-def _surface_approaches(closing, reference, plane):
+def surface_approaches(closing, reference, plane):
     """Return the approach directions of one surface point (list of (3,) unit vectors)."""
     if plane is None:
         t1 = reference - (reference @ closing) * closing
@@ -515,7 +515,7 @@ def surface_postures(region, gripper, points, normals, thickness, plane=None, me
         closing = -np.asarray(normals[k], dtype=np.float64)
         centre = np.asarray(points[k], dtype=np.float64) + 0.5 * depth * closing
         offsets = None if vertices is None else vertices - points[k]
-        for d, approach_dir in enumerate(_surface_approaches(closing, reference, plane)):
+        for d, approach_dir in enumerate(surface_approaches(closing, reference, plane)):
             rotation = gripper_rotation(closing, approach_dir)
             starts = [centre]
             if offsets is not None:
@@ -526,7 +526,7 @@ def surface_postures(region, gripper, points, normals, thickness, plane=None, me
                 raised = False
                 if plane is not None:
                     # The outer finger face of the gripper opened by the pre-grasp clearance.
-                    start, raised = _raised_above(
+                    start, raised = raised_above(
                         plane, gripper, start, rotation,
                         0.5 * depth + gripper.pregrasp_clearance + gripper.finger_thickness)
                 postures.append(Posture(

@@ -1,0 +1,263 @@
+"""
+Table postures: an object on a support plane grasped with a level closing axis.
+
+``table_postures(region, gripper, mesh, plane)`` serves every graspable region when a support
+plane is given. The region's faces whose outward normal is within ``TABLE_NORMAL_TILT`` of
+level (a side a pad pressing horizontally can hold: a lying bottle's neck or cap, a duck's
+head, a box's narrow side, a tool's handle) give at most ``TABLE_POINTS`` points, by
+farthest-point sampling over their centroids a pad width apart (the first nearest their area
+centroid; extremes such as heads and necks come early). A point whose closing line lies within
+half a pad width of an earlier one's (the far side of the same neck) is dropped. Each point
+gets the level closing axis (the horizontal part of the inward normal) and the five approaches
+of the surface postures (``postures.surface_approaches``: from above, turned 45 and 90 degrees
+about the closing axis, from the side), each raised until the fingers clear the plane by the
+gripper's support clearance. The pads close from outside the whole mesh, so the stroke spans
+the object's whole chord under the pads: the part fits or the stroke check rejects it.
+Candidate indices ``TABLE_FIRST_INDEX + TABLE_DIRECTIONS * point + direction``. Rule and
+measurements: docs/postures.md ("Table postures").
+"""
+
+import math
+
+import numpy as np
+from quadgrasp_core.decomposition.surfaces import SurfaceType
+from quadgrasp_core.geometry.rays import RayScene
+from quadgrasp_core.grasping.candidates.postures import Posture, raised_above
+from quadgrasp_core.grasping.candidates.postures import surface_approaches
+from quadgrasp_core.grasping.candidates.region_frames import region_face_areas
+from quadgrasp_core.gripper import gripper_rotation
+
+__all__ = ['TABLE_DIRECTIONS', 'TABLE_FIRST_INDEX', 'TABLE_NORMAL_TILT', 'TABLE_POINTS',
+           'is_table_index', 'table_applies', 'table_points', 'table_postures']
+
+#: First candidate index of the table postures (after the rim postures' 200..207).
+TABLE_FIRST_INDEX = 300
+#: Most points of one region that get table postures.
+TABLE_POINTS = 12
+#: Candidate indices per point (the five approaches of ``postures.surface_approaches``).
+TABLE_DIRECTIONS = 5
+#: Faces whose outward normal is within this angle of level (radians, 15 degrees) give points.
+TABLE_NORMAL_TILT = math.radians(15.0)
+# Two closing directions closer than this cosine (10 degrees) are parallel for the dedup.
+_PARALLEL = math.cos(math.radians(10.0))
+#: Turn of the pads about the approach axis in the squeeze test, radians.
+SQUEEZE_TURN = math.radians(20.0)
+#: A turned pair of pads may span this much less than the posture's and still count as no
+#: narrower (metres: the faceting of a round body and ray round-off).
+SQUEEZE_TOLERANCE = 0.001
+# Rays per pad side in the squeeze test (a 7 x 3 grid over 90 % of the pad face).
+_GRID = np.array([(u, v) for u in np.linspace(-0.45, 0.45, 7) for v in (-0.45, 0.0, 0.45)])
+# Relative tolerance of the sampling's ties (squared distances within 1e-9 of the extreme are
+# equal, so a turned or scaled copy picks the same points).
+_TIE = 1e-9
+
+
+def is_table_index(index):
+    """Return whether candidate ``index`` (int or (k,) int array) is a table posture's."""
+    index = np.asarray(index)
+    return (index >= TABLE_FIRST_INDEX) & (
+        index < TABLE_FIRST_INDEX + TABLE_DIRECTIONS * TABLE_POINTS)
+
+
+def table_applies(region, frame, plane):
+    """Return whether the table generator serves ``(region, frame)``: with a support plane."""
+    return plane is not None
+
+
+def _farthest(centroids, first, spacing, count):
+    """Return up to ``count`` row indices by farthest-point sampling from row ``first``."""
+    def squared(point):
+        return ((centroids - point) ** 2).sum(axis=1)
+    chosen = [first]
+    far = squared(centroids[first])
+    while len(chosen) < min(count, len(centroids)):
+        j = int(np.flatnonzero(far >= far.max() * (1.0 - _TIE))[0])
+        if not far[j] >= spacing ** 2:
+            break
+        chosen.append(j)
+        far = np.minimum(far, squared(centroids[j]))
+    return chosen
+
+
+def table_points(region, gripper, mesh, plane):
+    """
+    Return the points of a region that get table postures, with their level closing axes.
+
+    Parameters
+    ----------
+    region : surfaces.Region
+        Its ``face_indices`` on ``mesh``.
+    gripper : gripper.Gripper
+        ``pad_width``: the least spacing of the points and half of it the least distance
+        between two closing lines.
+    mesh : decomposition.meshes.CleanMesh
+        The object's cleaned mesh.
+    plane : scene.SupportPlane
+        The support plane in the mesh frame (``normal`` into free space).
+
+    Returns
+    -------
+    points : (k, 3) float64, metres
+        Face centroids, k <= ``TABLE_POINTS``, in sampling order.
+    closings : (k, 3) float64, unit
+        The horizontal part of each face's inward normal, normalised.
+
+    """
+    empty = (np.zeros((0, 3)), np.zeros((0, 3)))
+    faces, areas, _ = region_face_areas(mesh, region)
+    if len(faces) == 0:
+        return empty
+    up = np.asarray(plane.normal, dtype=np.float64)
+    normals = np.asarray(mesh.face_normals, dtype=np.float64)[faces]
+    level = (np.abs(normals @ up) <= math.sin(TABLE_NORMAL_TILT)) & (areas > 0.0)
+    if not np.any(level):
+        return empty
+    faces, areas, normals = faces[level], areas[level], normals[level]
+    centroids = np.asarray(mesh.vertices, dtype=np.float64)[
+        np.asarray(mesh.faces)[faces]].mean(axis=1)
+    mean = (areas[:, None] * centroids).sum(axis=0) / float(areas.sum())
+    near = ((centroids - mean) ** 2).sum(axis=1)
+    first = int(np.flatnonzero(near <= near.min() + _TIE * (near.max() + 1e-300))[0])
+    points, closings = [], []
+    for j in _farthest(centroids, first, gripper.pad_width, 4 * TABLE_POINTS):
+        closing = -(normals[j] - float(normals[j] @ up) * up)
+        closing /= np.linalg.norm(closing)
+        duplicate = False
+        for point, other in zip(points, closings):
+            offset = centroids[j] - point
+            across = offset - float(offset @ other) * other
+            if (abs(float(closing @ other)) >= _PARALLEL
+                    and float(np.linalg.norm(across)) < 0.5 * gripper.pad_width):
+                duplicate = True
+                break
+        if not duplicate:
+            points.append(centroids[j])
+            closings.append(closing)
+        if len(points) == TABLE_POINTS:
+            break
+    if not points:
+        return empty
+    return np.array(points), np.array(closings)
+
+
+def _turned(rotation, axis, angle):
+    """Return ``rotation`` (3, 3) turned by ``angle`` about its column ``axis``."""
+    k = rotation[:, axis]
+    c, s = math.cos(angle), math.sin(angle)
+    cross = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return (c * np.eye(3) + s * cross + (1.0 - c) * np.outer(k, k)) @ rotation
+
+
+def squeeze_widths(scene, gripper, positions, rotations, reach):
+    """
+    Return the span of the object between two pads closed along each pose's y axis.
+
+    Parameters
+    ----------
+    scene : geometry.rays.RayScene
+        The object's ray scene.
+    gripper : gripper.Gripper
+        ``pad_width`` (along x) and ``pad_length`` (along z) of the pad faces.
+    positions : (n, 3) float64, metres
+        Pad-face centres' midpoint.
+    rotations : (n, 3, 3) float64
+        Gripper frames (columns x, y closing, z approach).
+    reach : float, metres
+        Where the pads start along y from ``positions``, beyond the whole object.
+
+    Returns
+    -------
+    (n,) float64, metres
+        ``2 reach`` less the first touch of each pad (the nearest of a 3 x 3 grid of rays
+        over the pad face); NaN where a pad's rays all miss.
+
+    """
+    positions = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
+    rotations = np.asarray(rotations, dtype=np.float64).reshape(-1, 3, 3)
+    offsets = (_GRID[:, 0, None, None] * gripper.pad_width * rotations[None, :, :, 0]
+               + _GRID[:, 1, None, None] * gripper.pad_length * rotations[None, :, :, 2])
+    touches = []
+    for side in (-1.0, 1.0):
+        closing = -side * rotations[:, :, 1]
+        origins = positions[None] + offsets + side * reach * rotations[None, :, :, 1]
+        _, hits = scene.first_hits(origins.reshape(-1, 3),
+                                   np.broadcast_to(closing, origins.shape).reshape(-1, 3),
+                                   stage='testing table postures')
+        touches.append(np.asarray(hits, dtype=np.float64).reshape(len(_GRID), -1).min(axis=0))
+    width = 2.0 * reach - touches[0] - touches[1]
+    return np.where(np.isfinite(width), width, np.nan)
+
+
+def squeeze_stable(scene, gripper, positions, rotations, reach):
+    """
+    Return which poses the squeeze leaves where they are (bool (n,)).
+
+    Force-closed flat pads turn the object until the span between them is least (the diameter
+    function of a parallel-jaw squeeze: stable where its second derivative ``rho_1 + rho_2 -
+    w`` is positive, rho the radii of curvature at the contacts, w the span). A pose passes
+    when the pads turned by +-``SQUEEZE_TURN`` about its approach axis and about its x axis
+    span no less than it does, within ``SQUEEZE_TOLERANCE`` (a beak's tip against the back of
+    a head, an ellipse across its long axis fail; flat sides, a round body pass). Arguments as
+    ``squeeze_widths``; turned pads whose rays all miss on one side do not count.
+    """
+    rotations = np.asarray(rotations, dtype=np.float64).reshape(-1, 3, 3)
+    positions = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
+    if len(rotations) == 0:
+        return np.zeros(0, dtype=bool)
+    turned = [np.array([_turned(r, 2, sign * SQUEEZE_TURN) for r in rotations])
+              for sign in (1.0, -1.0)]
+    widths = squeeze_widths(scene, gripper, np.tile(positions, (3, 1)),
+                            np.concatenate([rotations] + turned), reach).reshape(3, -1)
+    narrower = np.nan_to_num(widths[1:] - widths[0] + SQUEEZE_TOLERANCE, nan=1.0) < 0.0
+    return ~np.any(narrower, axis=0)
+
+
+def table_postures(region, gripper, mesh, plane):
+    """
+    Return the table postures of one region (see the module docstring).
+
+    Parameters
+    ----------
+    region : surfaces.Region
+        Any graspable region; its id and type name the postures.
+    gripper : gripper.Gripper
+        Pad width, finger sizes and ``support_clearance``.
+    mesh : decomposition.meshes.CleanMesh
+        The object's cleaned mesh.
+    plane : scene.SupportPlane
+        The support plane in the mesh frame.
+
+    Returns
+    -------
+    list of Posture
+        Indices ``TABLE_FIRST_INDEX + TABLE_DIRECTIONS * point + direction``; the pads close
+        from outside the whole mesh (``closing_reach`` None) and may touch any region.
+
+    """
+    points, closings = table_points(region, gripper, mesh, plane)
+    surface_type = SurfaceType(int(region.surface_type))
+    # The outer finger face of the open gripper, for the raise (level closing: no term).
+    half_span = 0.5 * gripper.max_opening + gripper.finger_thickness
+    poses = []
+    for k in range(len(points)):
+        for d, approach in enumerate(surface_approaches(closings[k], closings[k], plane)):
+            rotation = gripper_rotation(closings[k], approach)
+            position, raised = raised_above(plane, gripper, points[k], rotation, half_span)
+            poses.append((TABLE_FIRST_INDEX + TABLE_DIRECTIONS * k + d, position, rotation,
+                          raised))
+    if not poses:
+        return []
+    vertices = np.asarray(mesh.vertices, dtype=np.float64)
+    reach = float(np.linalg.norm(vertices.max(axis=0) - vertices.min(axis=0))) + 0.01
+    stable = squeeze_stable(RayScene.of_clean_mesh(mesh), gripper,
+                            np.array([p[1] for p in poses]), np.array([p[2] for p in poses]),
+                            reach)
+    postures = []
+    for (index, position, rotation, raised), keep in zip(poses, stable.tolist()):
+        if keep:
+            postures.append(Posture(
+                surface_id=int(region.id), surface_type=surface_type,
+                index=index, position=np.asarray(position, dtype=np.float64).copy(),
+                rotation=rotation, nominal_opening=None, both_pads_on_target=False,
+                edge_contact=raised, any_region=True))
+    return postures
