@@ -84,7 +84,7 @@ def test_squeeze_widths_match_the_ellipse_width_function():
     angles = np.radians([0.0, 10.0, 20.0, 35.0, 90.0])
     rotations = np.array([gripper_rotation(np.array([math.sin(t), math.cos(t), 0.0]),
                                            np.array([0.0, 0.0, -1.0])) for t in angles])
-    widths = squeeze_widths(scene, wide, np.zeros((len(angles), 3)), rotations, 0.2)
+    widths, _, _ = squeeze_widths(scene, wide, np.zeros((len(angles), 3)), rotations, 0.2)
     expected = 2.0 * np.sqrt(a ** 2 * np.sin(angles) ** 2 + b ** 2 * np.cos(angles) ** 2)
     # The grid's rays are 15 mm apart: the tangent point lies at most 7.5 mm from one, where
     # the ellipse falls back by at most x^2 / (2 rho_min), rho_min = b^2 / a = 10 mm.

@@ -47,6 +47,9 @@ SQUEEZE_TURN = math.radians(20.0)
 SQUEEZE_TOLERANCE = 0.001
 # Rays per pad side in the squeeze test (a 7 x 3 grid over 90 % of the pad face).
 _GRID = np.array([(u, v) for u in np.linspace(-0.45, 0.45, 7) for v in (-0.45, 0.0, 0.45)])
+# Slack of the level test: a tessellation's facet at exactly TABLE_NORMAL_TILT (a 48-gon's
+# every second facet is 15 degrees from the next level one) is level at every pose.
+_LEVEL_SLACK = 1e-9
 # Relative tolerance of the sampling's ties (squared distances within 1e-9 of the extreme are
 # equal, so a turned or scaled copy picks the same points).
 _TIE = 1e-9
@@ -109,7 +112,7 @@ def table_points(region, gripper, mesh, plane):
         return empty
     up = np.asarray(plane.normal, dtype=np.float64)
     normals = np.asarray(mesh.face_normals, dtype=np.float64)[faces]
-    level = (np.abs(normals @ up) <= math.sin(TABLE_NORMAL_TILT)) & (areas > 0.0)
+    level = (np.abs(normals @ up) <= math.sin(TABLE_NORMAL_TILT) + _LEVEL_SLACK) & (areas > 0.0)
     if not np.any(level):
         return empty
     faces, areas, normals = faces[level], areas[level], normals[level]
@@ -140,9 +143,9 @@ def table_points(region, gripper, mesh, plane):
     return np.array(points), np.array(closings)
 
 
-def _turned(rotation, axis, angle):
-    """Return ``rotation`` (3, 3) turned by ``angle`` about its column ``axis``."""
-    k = rotation[:, axis]
+def _turned(rotation, axis, angle, about=None):
+    """Return ``rotation`` (3, 3) turned by ``angle`` about its column ``axis`` (or ``about``)."""
+    k = rotation[:, axis] if about is None else np.asarray(about, dtype=np.float64)
     c, s = math.cos(angle), math.sin(angle)
     cross = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
     return (c * np.eye(3) + s * cross + (1.0 - c) * np.outer(k, k)) @ rotation
@@ -167,49 +170,73 @@ def squeeze_widths(scene, gripper, positions, rotations, reach):
 
     Returns
     -------
-    (n,) float64, metres
-        ``2 reach`` less the first touch of each pad (the nearest of a 3 x 3 grid of rays
+    widths : (n,) float64, metres
+        ``2 reach`` less the first touch of each pad (the nearest of a 7 x 3 grid of rays
         over the pad face); NaN where a pad's rays all miss.
+    middles : (n, 3) float64, metres
+        Midpoint of the two pads' first touches (NaN where a pad's rays all miss).
+    cosines : (n,) float64
+        The lesser of the two touched faces' cosines between the outward normal and the
+        pad's normal (1: the face lies flat on the pad; NaN where a pad's rays all miss).
 
     """
     positions = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
     rotations = np.asarray(rotations, dtype=np.float64).reshape(-1, 3, 3)
     offsets = (_GRID[:, 0, None, None] * gripper.pad_width * rotations[None, :, :, 0]
                + _GRID[:, 1, None, None] * gripper.pad_length * rotations[None, :, :, 2])
-    touches = []
+    touches, points, cosines = [], [], []
+    columns = np.arange(len(positions))
+    face_normals = np.asarray(scene.mesh.face_normals, dtype=np.float64)
     for side in (-1.0, 1.0):
         closing = -side * rotations[:, :, 1]
         origins = positions[None] + offsets + side * reach * rotations[None, :, :, 1]
-        _, hits = scene.first_hits(origins.reshape(-1, 3),
-                                   np.broadcast_to(closing, origins.shape).reshape(-1, 3),
-                                   stage='testing table postures')
-        touches.append(np.asarray(hits, dtype=np.float64).reshape(len(_GRID), -1).min(axis=0))
+        faces, hits = scene.first_hits(origins.reshape(-1, 3),
+                                       np.broadcast_to(closing, origins.shape).reshape(-1, 3),
+                                       stage='testing table postures')
+        hits = np.asarray(hits, dtype=np.float64).reshape(len(_GRID), -1)
+        first = np.argmin(hits, axis=0)
+        touch = hits[first, columns]
+        face = np.asarray(faces, dtype=np.int64).reshape(len(_GRID), -1)[first, columns]
+        cosine = -np.einsum('ij,ij->i', face_normals[np.maximum(face, 0)], closing)
+        cosines.append(np.where(face >= 0, cosine, np.nan))
+        touches.append(touch)
+        points.append(origins[first, columns] + np.where(
+            np.isfinite(touch), touch, np.nan)[:, None] * closing)
     width = 2.0 * reach - touches[0] - touches[1]
-    return np.where(np.isfinite(width), width, np.nan)
+    return (np.where(np.isfinite(width), width, np.nan), 0.5 * (points[0] + points[1]),
+            np.minimum(cosines[0], cosines[1]))
 
 
 def squeeze_stable(scene, gripper, positions, rotations, reach):
     """
     Return which poses the squeeze leaves where they are (bool (n,)).
 
-    Force-closed flat pads turn the object until the span between them is least (the diameter
+    Each pad's first touch must be on a face whose normal lies within the friction cone
+    (``friction_coefficient``) of the pad's normal: a pad touching a slanted face with its
+    edge (a chord of a round body off its middle) pushes the object along the pad. Force-closed flat pads turn the object until the span between them is least (the diameter
     function of a parallel-jaw squeeze: stable where its second derivative ``rho_1 + rho_2 -
     w`` is positive, rho the radii of curvature at the contacts, w the span). A pose passes
-    when the pads turned by +-``SQUEEZE_TURN`` about its approach axis and about its x axis
-    span no less than it does, within ``SQUEEZE_TOLERANCE`` (a beak's tip against the back of
-    a head, an ellipse across its long axis fail; flat sides, a round body pass). Arguments as
-    ``squeeze_widths``; turned pads whose rays all miss on one side do not count.
+    when the pads turned by +-``SQUEEZE_TURN`` about the approach axis through the midpoint
+    of their first touches span no less than they do, within ``SQUEEZE_TOLERANCE`` (a beak's
+    tip against the back of a head, an ellipse across its long axis fail; flat sides, a round
+    body pass). Arguments as ``squeeze_widths``; a pose whose pads miss, and turned pads that
+    miss on one side, do not count against it.
     """
     rotations = np.asarray(rotations, dtype=np.float64).reshape(-1, 3, 3)
     positions = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
     if len(rotations) == 0:
         return np.zeros(0, dtype=bool)
-    turned = [np.array([_turned(r, 2, sign * SQUEEZE_TURN) for r in rotations])
-              for sign in (1.0, -1.0)]
-    widths = squeeze_widths(scene, gripper, np.tile(positions, (3, 1)),
-                            np.concatenate([rotations] + turned), reach).reshape(3, -1)
-    narrower = np.nan_to_num(widths[1:] - widths[0] + SQUEEZE_TOLERANCE, nan=1.0) < 0.0
-    return ~np.any(narrower, axis=0)
+    widths, middles, cosines = squeeze_widths(scene, gripper, positions, rotations, reach)
+    middles = np.where(np.isfinite(middles), middles, positions)
+    cone = 1.0 / math.sqrt(1.0 + gripper.friction_coefficient ** 2)
+    narrower = np.nan_to_num(cosines, nan=1.0) < cone
+    for sign in (1.0, -1.0):
+        turns = np.array([_turned(np.eye(3), 2, sign * SQUEEZE_TURN, r[:, 2]) for r in rotations])
+        turned = np.einsum('nij,njk->nik', turns, rotations)
+        moved = middles + np.einsum('nij,nj->ni', turns, positions - middles)
+        spans, _, _ = squeeze_widths(scene, gripper, moved, turned, reach)
+        narrower |= np.nan_to_num(spans - widths + SQUEEZE_TOLERANCE, nan=1.0) < 0.0
+    return ~narrower
 
 
 def table_postures(region, gripper, mesh, plane):
