@@ -213,14 +213,15 @@ def squeeze_stable(scene, gripper, positions, rotations, reach):
 
     Each pad's first touch must be on a face whose normal lies within the friction cone
     (``friction_coefficient``) of the pad's normal: a pad touching a slanted face with its
-    edge (a chord of a round body off its middle) pushes the object along the pad. Force-closed flat pads turn the object until the span between them is least (the diameter
-    function of a parallel-jaw squeeze: stable where its second derivative ``rho_1 + rho_2 -
-    w`` is positive, rho the radii of curvature at the contacts, w the span). A pose passes
-    when the pads turned by +-``SQUEEZE_TURN`` about the approach axis through the midpoint
-    of their first touches span no less than they do, within ``SQUEEZE_TOLERANCE`` (a beak's
-    tip against the back of a head, an ellipse across its long axis fail; flat sides, a round
-    body pass). Arguments as ``squeeze_widths``; a pose whose pads miss, and turned pads that
-    miss on one side, do not count against it.
+    edge (a chord of a round body off its middle) pushes the object along the pad. And
+    force-closed flat pads turn the object until the span between them is least (the
+    diameter function of a parallel-jaw squeeze: stable where its second derivative
+    ``rho_1 + rho_2 - w`` is positive, rho the radii of curvature at the contacts, w the
+    span). A pose passes when the pads turned by +-``SQUEEZE_TURN`` about the approach axis
+    through the midpoint of their first touches span no less than they do, within
+    ``SQUEEZE_TOLERANCE`` (a beak's tip against the back of a head, an ellipse across its long
+    axis fail; flat sides, a round body pass). Arguments as ``squeeze_widths``; a pose whose
+    pads miss, and turned pads that miss on one side, do not count against it.
     """
     rotations = np.asarray(rotations, dtype=np.float64).reshape(-1, 3, 3)
     positions = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
