@@ -42,8 +42,9 @@ def _lying(name):
 
 @pytest.mark.parametrize('name, auto', [('duck', False), ('elliptic_bottle', True)])
 def test_lying_object_gets_table_grasps_clear_of_the_table(name, auto):
-    # Main's plans of these two gave no grasp (bench/results/resting.md); the elliptic bottle's
-    # neck needs ~33 N of torsion, so it is planned with the grip force chosen per grasp.
+    # Without the table postures the lying duck got no grasp at 10 N (bench/results/resting.md);
+    # the lying elliptic bottle's neck needs ~33 N against the weight's torque about the closing
+    # axis, so it is planned with the grip force chosen per grasp.
     vertices, faces = _lying(name)
     plane = lowest_support_plane(vertices)
     graspable = GraspableObject.from_mesh(vertices, faces, name=name)
