@@ -99,7 +99,7 @@ def evaluate_candidates(scene, gripper, params=None, timeout=None):
     for region, frame in regions:
         check_deadline(deadline, 'posture generation')
         postures.extend(region_postures(*anchored(region, frame, graspable.mesh, anchors),
-                                        gripper, graspable.mesh, plane))
+                                        gripper, graspable.mesh, plane, graspable.scene))
     if params.surface_postures:
         postures.extend(_surface_postures(graspable, gripper, params.surface_types, plane,
                                           deadline, anchors))

@@ -34,12 +34,16 @@ class PostureGenerator:
         ``generate(region, frame, gripper, mesh, plane) -> list of postures.Posture``.
     surface_types : frozenset of SurfaceType
         The region types it plans on with their own quadric (empty for frame-based ones).
+    rays : bool
+        True: ``generate`` takes the object's ray scene as a sixth argument
+        (``geometry.rays.RayScene`` or None: the generator builds one).
 
     """
 
     applies: object
     generate: object
     surface_types: frozenset = frozenset()
+    rays: bool = False
 
 
 #: The posture generators, in the order their postures are listed for a region.
@@ -55,13 +59,19 @@ def _own_type(region):
     return SurfaceType(int(region.surface_type)) in graspable_types()
 
 
-def region_postures(region, frame, gripper, mesh, plane):
-    """Return the postures of every generator that applies to ``(region, frame)``, in order."""
+def region_postures(region, frame, gripper, mesh, plane, scene=None):
+    """
+    Return the postures of every generator that applies to ``(region, frame)``, in order.
+
+    ``scene``: the object's ``geometry.rays.RayScene`` for the generators that cast rays
+    (None: they build their own).
+    """
     out = []
     for name in GENERATORS:
         generator = GENERATORS[name]
         if generator.applies(region, frame, plane):
-            out.extend(generator.generate(region, frame, gripper, mesh, plane))
+            extra = (scene,) if generator.rays else ()
+            out.extend(generator.generate(region, frame, gripper, mesh, plane, *extra))
     return out
 
 
@@ -119,8 +129,8 @@ GENERATORS.register('rim', PostureGenerator(
     rims.rim_applies, lambda region, frame, gripper, mesh, plane: rims.rim_postures(
         region, gripper, mesh, plane, frame)))
 GENERATORS.register('table', PostureGenerator(
-    tabletop.table_applies, lambda region, frame, gripper, mesh, plane: tabletop.table_postures(
-        region, gripper, mesh, plane)))
+    tabletop.table_applies, lambda region, frame, gripper, mesh, plane, scene: (
+        tabletop.table_postures(region, gripper, mesh, plane, scene)), rays=True))
 
 #: The region types of the built-in generators (``graspable_types()`` follows registrations).
 GRASPABLE_TYPES = graspable_types()

@@ -12,7 +12,9 @@ gets the level closing axis (the horizontal part of the inward normal) and the f
 of the surface postures (``postures.surface_approaches``: from above, turned 45 and 90 degrees
 about the closing axis, from the side), each raised until the fingers clear the plane by the
 gripper's support clearance. The pads close from outside the whole mesh, so the stroke spans
-the object's whole chord under the pads: the part fits or the stroke check rejects it.
+the object's whole chord under the pads; a pose whose chord (a ray grid over the pads) clearly
+exceeds the stroke is not proposed, and the others must pass two squeeze tests
+(``squeeze_stable``).
 Candidate indices ``TABLE_FIRST_INDEX + TABLE_DIRECTIONS * point + direction``. Rule and
 measurements: docs/postures.md ("Table postures").
 """
@@ -50,6 +52,9 @@ _GRID = np.array([(u, v) for u in np.linspace(-0.45, 0.45, 7) for v in (-0.45, 0
 # Slack of the level test: a tessellation's facet at exactly TABLE_NORMAL_TILT (a 48-gon's
 # every second facet is 15 degrees from the next level one) is level at every pose.
 _LEVEL_SLACK = 1e-9
+# Metres of slack on the proposal's stroke test: the pads' closing on the mesh decides (the
+# ray grid may miss the widest point by a little), so it only drops clear misses.
+_STROKE_SLACK = 0.002
 # Relative tolerance of the sampling's ties (squared distances within 1e-9 of the extreme are
 # equal, so a turned or scaled copy picks the same points).
 _TIE = 1e-9
@@ -151,7 +156,7 @@ def _turned(rotation, axis, angle, about=None):
     return (c * np.eye(3) + s * cross + (1.0 - c) * np.outer(k, k)) @ rotation
 
 
-def squeeze_widths(scene, gripper, positions, rotations, reach):
+def squeeze_widths(scene, gripper, positions, rotations, reach, touches=True):
     """
     Return the span of the object between two pads closed along each pose's y axis.
 
@@ -167,6 +172,8 @@ def squeeze_widths(scene, gripper, positions, rotations, reach):
         Gripper frames (columns x, y closing, z approach).
     reach : float, metres
         Where the pads start along y from ``positions``, beyond the whole object.
+    touches : bool
+        False: the widths alone (``middles`` and ``cosines`` None; a cheaper ray query).
 
     Returns
     -------
@@ -184,30 +191,38 @@ def squeeze_widths(scene, gripper, positions, rotations, reach):
     rotations = np.asarray(rotations, dtype=np.float64).reshape(-1, 3, 3)
     offsets = (_GRID[:, 0, None, None] * gripper.pad_width * rotations[None, :, :, 0]
                + _GRID[:, 1, None, None] * gripper.pad_length * rotations[None, :, :, 2])
-    touches, points, cosines = [], [], []
+    first_touch, points, cosines = [], [], []
     columns = np.arange(len(positions))
     face_normals = np.asarray(scene.mesh.face_normals, dtype=np.float64)
     for side in (-1.0, 1.0):
         closing = -side * rotations[:, :, 1]
-        origins = positions[None] + offsets + side * reach * rotations[None, :, :, 1]
-        faces, hits = scene.first_hits(origins.reshape(-1, 3),
-                                       np.broadcast_to(closing, origins.shape).reshape(-1, 3),
-                                       stage='testing table postures')
-        hits = np.asarray(hits, dtype=np.float64).reshape(len(_GRID), -1)
+        origins = (positions[None] + offsets + side * reach * rotations[None, :, :, 1]
+                   ).reshape(-1, 3)
+        directions = np.broadcast_to(closing, (len(_GRID),) + closing.shape).reshape(-1, 3)
+        hits = np.asarray(scene.surface_distances(origins, directions,
+                                                  stage='testing table postures'),
+                          dtype=np.float64).reshape(len(_GRID), -1)
         first = np.argmin(hits, axis=0)
         touch = hits[first, columns]
-        face = np.asarray(faces, dtype=np.int64).reshape(len(_GRID), -1)[first, columns]
+        first_touch.append(touch)
+        if not touches:
+            continue
+        # The touched faces: one more ray per pad, the one that touched first.
+        face, _ = scene.first_hits(origins.reshape(len(_GRID), -1, 3)[first, columns], closing,
+                                   stage='testing table postures')
+        face = np.where(np.isfinite(touch), np.asarray(face, dtype=np.int64), -1)
         cosine = -np.einsum('ij,ij->i', face_normals[np.maximum(face, 0)], closing)
         cosines.append(np.where(face >= 0, cosine, np.nan))
-        touches.append(touch)
-        points.append(origins[first, columns] + np.where(
+        points.append(origins.reshape(len(_GRID), -1, 3)[first, columns] + np.where(
             np.isfinite(touch), touch, np.nan)[:, None] * closing)
-    width = 2.0 * reach - touches[0] - touches[1]
-    return (np.where(np.isfinite(width), width, np.nan), 0.5 * (points[0] + points[1]),
-            np.minimum(cosines[0], cosines[1]))
+    width = 2.0 * reach - first_touch[0] - first_touch[1]
+    width = np.where(np.isfinite(width), width, np.nan)
+    if not touches:
+        return width, None, None
+    return width, 0.5 * (points[0] + points[1]), np.minimum(cosines[0], cosines[1])
 
 
-def squeeze_stable(scene, gripper, positions, rotations, reach):
+def squeeze_stable(scene, gripper, positions, rotations, reach, base=None):
     """
     Return which poses the squeeze leaves where they are (bool (n,)).
 
@@ -220,27 +235,32 @@ def squeeze_stable(scene, gripper, positions, rotations, reach):
     span). A pose passes when the pads turned by +-``SQUEEZE_TURN`` about the approach axis
     through the midpoint of their first touches span no less than they do, within
     ``SQUEEZE_TOLERANCE`` (a beak's tip against the back of a head, an ellipse across its long
-    axis fail; flat sides, a round body pass). Arguments as ``squeeze_widths``; a pose whose
-    pads miss, and turned pads that miss on one side, do not count against it.
+    axis fail; flat sides, a round body pass). Arguments as ``squeeze_widths``; ``base``: its
+    result for these poses, when already computed. A pose whose pads miss, and turned pads
+    that miss on one side, do not count against it.
     """
     rotations = np.asarray(rotations, dtype=np.float64).reshape(-1, 3, 3)
     positions = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
     if len(rotations) == 0:
         return np.zeros(0, dtype=bool)
-    widths, middles, cosines = squeeze_widths(scene, gripper, positions, rotations, reach)
+    if base is None:
+        base = squeeze_widths(scene, gripper, positions, rotations, reach)
+    widths, middles, cosines = base
     middles = np.where(np.isfinite(middles), middles, positions)
     cone = 1.0 / math.sqrt(1.0 + gripper.friction_coefficient ** 2)
     narrower = np.nan_to_num(cosines, nan=1.0) < cone
+    rows = np.flatnonzero(~narrower)
     for sign in (1.0, -1.0):
-        turns = np.array([_turned(np.eye(3), 2, sign * SQUEEZE_TURN, r[:, 2]) for r in rotations])
-        turned = np.einsum('nij,njk->nik', turns, rotations)
-        moved = middles + np.einsum('nij,nj->ni', turns, positions - middles)
-        spans, _, _ = squeeze_widths(scene, gripper, moved, turned, reach)
-        narrower |= np.nan_to_num(spans - widths + SQUEEZE_TOLERANCE, nan=1.0) < 0.0
+        turns = np.array([_turned(np.eye(3), 2, sign * SQUEEZE_TURN, rotations[i][:, 2])
+                          for i in rows]).reshape(-1, 3, 3)
+        turned = np.einsum('nij,njk->nik', turns, rotations[rows])
+        moved = middles[rows] + np.einsum('nij,nj->ni', turns, positions[rows] - middles[rows])
+        spans, _, _ = squeeze_widths(scene, gripper, moved, turned, reach, touches=False)
+        narrower[rows] |= np.nan_to_num(spans - widths[rows] + SQUEEZE_TOLERANCE, nan=1.0) < 0.0
     return ~narrower
 
 
-def table_postures(region, gripper, mesh, plane):
+def table_postures(region, gripper, mesh, plane, scene=None):
     """
     Return the table postures of one region (see the module docstring).
 
@@ -254,6 +274,8 @@ def table_postures(region, gripper, mesh, plane):
         The object's cleaned mesh.
     plane : scene.SupportPlane
         The support plane in the mesh frame.
+    scene : geometry.rays.RayScene, optional
+        The object's ray scene (of ``mesh``); None: one is built.
 
     Returns
     -------
@@ -277,9 +299,18 @@ def table_postures(region, gripper, mesh, plane):
         return []
     vertices = np.asarray(mesh.vertices, dtype=np.float64)
     reach = float(np.linalg.norm(vertices.max(axis=0) - vertices.min(axis=0))) + 0.01
-    stable = squeeze_stable(RayScene.of_clean_mesh(mesh), gripper,
-                            np.array([p[1] for p in poses]), np.array([p[2] for p in poses]),
-                            reach)
+    if scene is None:
+        scene = RayScene.of_clean_mesh(mesh)
+    positions = np.array([p[1] for p in poses])
+    rotations = np.array([p[2] for p in poses])
+    # A chord under the pads that the open gripper cannot span is not proposed (the stroke
+    # check would reject it after the costlier pad closing); the rest get the squeeze tests.
+    widths, middles, cosines = squeeze_widths(scene, gripper, positions, rotations, reach)
+    stable = np.zeros(len(poses), dtype=bool)
+    fit = np.flatnonzero(np.isfinite(widths) & (
+        widths + 2.0 * gripper.pregrasp_clearance <= gripper.max_opening + _STROKE_SLACK))
+    stable[fit] = squeeze_stable(scene, gripper, positions[fit], rotations[fit], reach,
+                                 base=(widths[fit], middles[fit], cosines[fit]))
     postures = []
     for (index, position, rotation, raised), keep in zip(poses, stable.tolist()):
         if keep:
