@@ -38,7 +38,8 @@ if hasattr(os, 'sched_setaffinity'):
     os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
 
 REPO_ROOT = pathlib.Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO_ROOT))
+# The source tree benchmarked (bench_cloud_speed.py times another one through this variable).
+sys.path.insert(0, os.environ.get('QUADGRASP_BENCH_TREE', str(REPO_ROOT)))
 sys.path.insert(0, str(REPO_ROOT / 'bench'))
 
 import cloud_truth  # noqa: E402, I100 (found through the path above)

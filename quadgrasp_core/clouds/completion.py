@@ -2,7 +2,9 @@
 A closed surface for one object seen from one side: the visible side and what lies behind it.
 
 ``complete`` turns an object's points into a closed triangle mesh that the mesh pipeline plans
-on. The visible side is the points triangulated as the sensor sees them (Delaunay in the image
+on. An object of more than ``max_points`` points is first thinned by a coarser voxel grid (the
+costs of the stages after grow with the faces). The visible side is the points triangulated
+as the sensor sees them (Delaunay in the image
 plane of the viewpoint, long edges across depth jumps dropped, lightly smoothed). Behind each
 visible vertex, along its viewing ray, the surface ends where the object's solid is predicted
 to end: at the exit of a confident fitted quadric (``confident_regions``: an ellipsoid or
@@ -17,10 +19,12 @@ import math
 
 import numpy as np
 from quadgrasp_core import decomposition as decomposition_module
+from quadgrasp_core.clouds import backend
+from quadgrasp_core.clouds.segmentation import sorted_rows
 from quadgrasp_core.decomposition import DecompositionParams
 from quadgrasp_core.decomposition.surfaces import SurfaceType
 from quadgrasp_core.errors import CloudError, MeshError
-from scipy.spatial import Delaunay, QhullError
+from scipy.spatial import cKDTree, Delaunay, QhullError
 import trimesh
 
 # Visible-side triangles whose normal is within this cosine of perpendicular to the line of
@@ -34,6 +38,8 @@ SEEN_FRACTION = 0.75
 ELONGATION = 3.0
 # Surface types whose solid predicts the hidden side (closed in the directions it curves).
 PREDICTING_TYPES = (SurfaceType.ELLIPSOID, SurfaceType.ELLIPTIC_CYLINDER)
+# The thinning voxel's edge grows by this factor until at most max_points are left.
+THINNING_STEP = 1.1
 
 
 @dataclasses.dataclass(frozen=True)
@@ -43,6 +49,10 @@ class CompletionParams:
 
     Attributes
     ----------
+    max_points : int
+        Most points an object's surface is made of: more are thinned by a voxel grid (the
+        mean of each voxel's points), its edge the least of ``THINNING_STEP`` powers times
+        the points' median spacing that leaves at most this many.
     max_edge : float, m
         Longest edge of a visible-side triangle: longer ones span a depth jump or a gap.
     smoothing_iterations : int
@@ -69,6 +79,7 @@ class CompletionParams:
 
     """
 
+    max_points: int = 2000
     max_edge: float = 0.015
     smoothing_iterations: int = 5
     fit_tolerance: float = 0.012
@@ -133,7 +144,7 @@ def complete(points, viewpoint, support, params=None):
 
     """
     params = CompletionParams() if params is None else params
-    vertices, faces = visible_side(points, viewpoint, params)
+    vertices, faces = visible_side(thinned(points, params.max_points), viewpoint, params)
     regions = _visible_regions(vertices, faces, params)
     confident = confident_regions(regions, vertices, params)
     rays = vertices - viewpoint
@@ -147,6 +158,27 @@ def complete(points, viewpoint, support, params=None):
     return CompletedObject(np.concatenate([vertices, behind]), closed_faces, observed,
                            [region for region, _ in confident], float(by_quadric.mean()),
                            behind[by_quadric])
+
+
+def thinned(points, max_points):
+    """
+    Return at most ``max_points`` of ``points`` ((n, 3) float64 m), thinned by a voxel grid.
+
+    ``points`` itself when it has no more; else the voxel means of the least edge
+    ``THINNING_STEP ** k`` times the median nearest-neighbour spacing (from an estimate
+    ``sqrt(n / max_points)`` times the spacing up), in lexicographic order.
+    """
+    points = np.asarray(points, dtype=np.float64)
+    if len(points) <= max_points:
+        return points
+    spacing = float(np.median(cKDTree(points).query(points, k=2)[0][:, 1]))
+    edge = max(spacing, 1e-6) * math.sqrt(len(points) / max_points)
+    while True:
+        kept = sorted_rows(np.asarray(backend.point_cloud(points).voxel_down_sample(
+            edge).points))
+        if len(kept) <= max_points:
+            return kept
+        edge *= THINNING_STEP
 
 
 def visible_side(points, viewpoint, params):
@@ -213,9 +245,7 @@ def visible_side(points, viewpoint, params):
 
 def _peeled(faces, bad):
     """Return the mask of faces kept when bad faces are peeled off from the border inwards."""
-    keys = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]),
-                   axis=1)
-    _, edge_ids = np.unique(keys, axis=0, return_inverse=True)
+    _, edge_ids = np.unique(_edge_keys(faces), return_inverse=True)
     face_edges = edge_ids.reshape(3, -1).T
     keep = np.ones(len(faces), dtype=bool)
     while True:
@@ -377,13 +407,25 @@ def _solid_interval(region, mesh, origin, rays):
     return entry, exit_
 
 
+def _edge_keys(faces):
+    """
+    Return (3m,) int64: one key per edge of ``faces`` (m, 3), the same for both directions.
+
+    Edges 01 of every face, then 12, then 20; the keys sort as the (lower, higher) vertex
+    pairs do, so ``np.unique`` numbers the edges as it would number those pairs.
+    """
+    first = faces.T.ravel()
+    second = np.roll(faces, -1, axis=1).T.ravel()
+    span = int(faces.max()) + 1
+    return np.minimum(first, second) * span + np.maximum(first, second)
+
+
 def _closed(faces, count):
     """Return the faces of front, back and walls (the back reversed) and the observed mask."""
     back = faces[:, ::-1] + count
     directed = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
-    keys = np.sort(directed, axis=1)
-    _, inverse, uses = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
-    border = directed[uses[inverse.ravel()] == 1]
+    _, inverse, uses = np.unique(_edge_keys(faces), return_inverse=True, return_counts=True)
+    border = directed[uses[inverse] == 1]
     a, b = border[:, 0], border[:, 1]
     walls = np.concatenate([np.stack([b, a, a + count], axis=1),
                             np.stack([b, a + count, b + count], axis=1)])

@@ -2,9 +2,11 @@
 Grasps from a point cloud: segment it, complete every object, plan per object in clutter.
 
 ``plan_cloud`` is the cloud's counterpart of ``grasping.planner.plan_grasps``. Every segmented
-object is completed (``completion``) and prepared as a ``GraspableObject`` in the cloud frame;
-the planned object's scene holds the support plane and every other object, so no gripper part
-meets the table or a neighbour (its points or its completed surface). Each contact of a grasp
+object is completed (``completion``); each planned object is prepared as a ``GraspableObject``
+(decomposed) in the cloud frame, every other one is an ``Obstacle`` of its completed surface
+(not decomposed). The planned object's scene holds the support plane, the other planned
+objects and the obstacles, so no gripper part meets the table or a neighbour (its points or
+its completed surface). Each contact of a grasp
 lies on seen surface (observed), on a quadric's prediction of the hidden side (predicted) or on
 the shadow (the unseen space taken as occupied: the real surface lies at or before it along
 the closing direction). A grasp with both contacts on the shadow is dropped: nothing says the
@@ -24,7 +26,7 @@ from quadgrasp_core.errors import CloudError, Deadline, deadline_scope, MeshErro
 from quadgrasp_core.grasping.params import PlanParams
 from quadgrasp_core.grasping.planner import plan_grasps
 from quadgrasp_core.objects import GraspableObject
-from quadgrasp_core.scene import Scene
+from quadgrasp_core.scene import Obstacle, Scene
 from scipy.spatial import cKDTree
 
 #: The object selection of ``plan_cloud`` that asks for every segmented object.
@@ -181,12 +183,15 @@ def plan_cloud(cloud, gripper, params=None, segmentation=None, completion=None,
                      for item in segmented.objects]
         deadline.check('completion')
         clock = lap(timings, 'complete', clock)
-        graspables = [_prepared(item, done) for item, done in zip(segmented.objects, completed)]
+        graspables = {index: _prepared(segmented.objects[index], completed[index])
+                      for index in wanted}
+        obstacles = [_obstacle(done) for index, done in enumerate(completed)
+                     if index not in graspables]
         clock = lap(timings, 'prepare', clock)
         plans = []
         for index in wanted:
-            plans.append(_object_plan(segmented, completed, graspables, index, gripper, params,
-                                      deadline))
+            plans.append(_object_plan(segmented, completed, graspables, obstacles, index,
+                                      gripper, params, deadline))
         lap(timings, 'plan', clock)
     timings.update({f'segment_{key}': value for key, value in segmented.timings.items()})
     timings['total'] = time.perf_counter() - start
@@ -201,14 +206,24 @@ def _prepared(item, completed):
         return error
 
 
-def _object_plan(segmented, completed, graspables, index, gripper, params, deadline):
+def _obstacle(completed):
+    """Return the ``Obstacle`` of a neighbour's completed surface, None when it is unusable."""
+    try:
+        return Obstacle(completed.vertices, completed.faces)
+    except ParameterError:
+        return None
+
+
+def _object_plan(segmented, completed, graspables, obstacles, index, gripper, params,
+                 deadline):
     item = segmented.objects[index]
     graspable = graspables[index]
     if isinstance(graspable, MeshError):
         return ObjectPlan(item, completed[index], None, np.zeros(0), np.zeros(0),
                           f'its completed surface is unusable: {graspable}')
-    others = [g for i, g in enumerate(graspables) if i != index and not isinstance(g, Exception)]
-    scene = Scene((graspable, *others), segmented.support, target=0)
+    others = [g for i, g in graspables.items() if i != index and not isinstance(g, MeshError)]
+    scene = Scene((graspable, *others), segmented.support,
+                  [o for o in obstacles if o is not None], target=0)
     remaining = None if deadline.end == float('inf') else max(
         deadline.end - time.perf_counter(), 1e-9)
     wider = dataclasses.replace(params, max_grasps=params.max_grasps * CANDIDATE_FACTOR)

@@ -6,8 +6,8 @@ docs/clouds.md for the choice): workspace crop, voxel grid, the support plane (R
 most ``PLANE_SAMPLES`` points, the dominant plane with points above it, its normal towards the
 sensor, refined by least squares on all its inliers), the points above it and inside its
 extent, statistical outlier removal among those, Euclidean density clusters (DBSCAN) of at
-least ``min_object_points``, normals oriented to the viewpoint. Objects are numbered by
-distance from the viewpoint, nearest first.
+least ``min_object_points``; each object's normals (oriented to the viewpoint) are estimated
+on first use. Objects are numbered by distance from the viewpoint, nearest first.
 """
 
 import dataclasses
@@ -15,6 +15,7 @@ import math
 import time
 
 import numpy as np
+from quadgrasp_core import caching
 from quadgrasp_core.clouds import backend
 from quadgrasp_core.clouds.points import PointCloud
 from quadgrasp_core.errors import CloudError, ParameterError
@@ -28,7 +29,7 @@ PLANE_ATTEMPTS = 3
 # points); the inliers are then taken among all points and the plane refined on them.
 PLANE_SAMPLES = 8000
 # Keys of ``SegmentedScene.timings`` (seconds).
-TIMING_KEYS = ('crop', 'voxel', 'plane', 'outliers', 'clusters', 'normals', 'total')
+TIMING_KEYS = ('crop', 'voxel', 'plane', 'outliers', 'clusters', 'objects', 'total')
 
 
 @dataclasses.dataclass(frozen=True)
@@ -121,20 +122,40 @@ class CloudObject:
         Index in ``SegmentedScene.objects`` (nearest to the viewpoint first).
     points : (n, 3) float64, m
         Its points after the voxel grid.
-    normals : (n, 3) float64, unit
-        Their normals, oriented towards the viewpoint.
     centroid : (3,) float64, m
         Mean of the points.
     bounds : (2, 3) float64, m
         Least and largest coordinates.
+    viewpoint : (3,) float64, m
+        The sensor origin the normals face.
+    normal_radius : float, m
+        Radius of the neighbourhood of the normal estimate.
 
     """
 
     id: int  # noqa: A003 (the object id of the JSON and the service)
     points: np.ndarray
-    normals: np.ndarray
     centroid: np.ndarray
     bounds: np.ndarray
+    viewpoint: np.ndarray
+    normal_radius: float
+
+    @caching.lazy
+    def normals(self):
+        """
+        Return (n, 3) float64 unit normals of ``points``, oriented towards the viewpoint.
+
+        Open3D's PCA estimate (``normal_radius``, at most 30 neighbours), computed on first
+        use: the planner does not need them.
+        """
+        o3d_cloud = backend.point_cloud(self.points)
+        o3d = backend.open3d()
+        o3d_cloud.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(self.normal_radius,
+                                                                        30))
+        normals = np.asarray(o3d_cloud.normals, dtype=np.float64)
+        flip = np.einsum('ij,ij->i', normals, self.viewpoint - self.points) < 0.0
+        normals[flip] *= -1.0
+        return normals
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -214,7 +235,7 @@ def segment_cloud(cloud, params=None, support=None, one_object=False):
         raise CloudError(f'no point within the workspace (max_range {params.max_range} m from '
                          'the viewpoint and the crop box): widen the workspace')
     o3d_cloud = backend.point_cloud(points).voxel_down_sample(params.voxel_size)
-    points = _sorted_rows(np.asarray(o3d_cloud.points))
+    points = sorted_rows(np.asarray(o3d_cloud.points))
     counts['voxels'] = len(points)
     clock = lap(timings, 'voxel', clock)
     plane, on_plane, above = _support(points, cloud.viewpoint, params, support)
@@ -243,7 +264,7 @@ def segment_cloud(cloud, params=None, support=None, one_object=False):
     found = [_described(index, members, cloud.viewpoint, params)
              for index, members in enumerate(objects)]
     _check_viewpoint(cloud.viewpoint, found)
-    lap(timings, 'normals', clock)
+    lap(timings, 'objects', clock)
     timings['total'] = time.perf_counter() - start
     return SegmentedScene(cloud, plane, points[on_plane], found, counts, timings)
 
@@ -255,14 +276,23 @@ def lap(timings, key, clock):
     return now
 
 
-def _sorted_rows(points):
-    """Return the rows in lexicographic order (a stable order whatever the library's)."""
-    return np.ascontiguousarray(points[np.lexsort(points.T[::-1])])
+def sorted_rows(points):
+    """
+    Return the rows in lexicographic order (a stable order whatever the library's).
+
+    By the first column alone when its values are distinct (the same order, a third of the
+    work), else by all three.
+    """
+    order = np.argsort(points[:, 0], kind='stable')
+    first = points[order, 0]
+    if np.any(first[1:] == first[:-1]):
+        order = np.lexsort(points.T[::-1])
+    return np.ascontiguousarray(points[order])
 
 
 def _cropped(points, viewpoint, params):
-    keep = np.einsum('ij,ij->i', points - viewpoint, points - viewpoint) \
-        <= params.max_range ** 2
+    rays = points - viewpoint
+    keep = np.einsum('ij,ij->i', rays, rays) <= params.max_range ** 2
     if params.workspace_min is not None:
         keep &= (points >= np.asarray(params.workspace_min)).all(axis=1)
     if params.workspace_max is not None:
@@ -369,14 +399,9 @@ def _clusters(points, viewpoint, params):
 
 
 def _described(index, points, viewpoint, params):
-    o3d_cloud = backend.point_cloud(points)
-    o3d = backend.open3d()
-    o3d_cloud.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(params.normal_radius, 30))
-    normals = np.asarray(o3d_cloud.normals, dtype=np.float64)
-    flip = np.einsum('ij,ij->i', normals, viewpoint - points) < 0.0
-    normals[flip] *= -1.0
-    return CloudObject(index, points, normals, points.mean(axis=0),
-                       np.stack([points.min(axis=0), points.max(axis=0)]))
+    return CloudObject(index, points, points.mean(axis=0),
+                       np.stack([points.min(axis=0), points.max(axis=0)]), viewpoint,
+                       params.normal_radius)
 
 
 def _check_viewpoint(viewpoint, objects):
