@@ -148,13 +148,14 @@ def run_scene(index, objects, hand, trials, rng):
     scene = synthetic.render_scene(chosen, seed=index)
     cloud = PointCloud.from_array(scene.points)
     record = {'scene': index, 'objects': [o.name for o in scene.objects], 'plans': []}
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.process_time()
     try:
         planned = plan_cloud(cloud, hand)
     except QuadgraspError as error:
         record['error'] = str(error)
         return record
     record['seconds'] = time.perf_counter() - start
+    record['cpu'] = time.process_time() - cpu
     record['timings'] = {k: float(v) for k, v in planned.timings.items()}
     points, _ = scene.cloud()
     segments = cloud_truth.segments_near_points(
@@ -259,6 +260,11 @@ def report(records, args):
             values = np.array([r['timings'][key] for r in timed])
             lines.append(f'| {key} | {np.median(values):.3f} | {values.max():.3f} |')
         lines.append(f'| whole call | {np.median(seconds):.3f} | {seconds.max():.3f} |')
+        cpu = np.array([r.get('cpu', np.nan) for r in timed])
+        lines.append(f'| whole call, CPU seconds | {np.median(cpu):.3f} | {cpu.max():.3f} |')
+        lines += ['', f'Load average (1 min) at the start and the end of the run: '
+                  f'{args.load[0]:.2f}, {args.load[1]:.2f} (the stages above are wall seconds; '
+                  'bench_cloud_speed.py times the 4-object scenes and 20k clusters per stage).']
     lines += ['', '## Per object', '',
               '| scene | object | grasps | best holds | success | observed (best) | touching '
               '| full mesh: grasps | full mesh: best holds |',
@@ -306,6 +312,7 @@ def main(argv=None):
     hand = gripper()
     rng = np.random.default_rng(0)
     records = []
+    args.load = [os.getloadavg()[0]]
     for index in range(args.scenes):
         record = run_scene(index, objects, hand, args.trials, rng)
         records.append(record)
@@ -314,6 +321,7 @@ def main(argv=None):
               f'{record.get("seconds", float("nan")):.2f} s, held {held}'
               + (f' error {record["error"]}' if 'error' in record else ''), flush=True)
     args.clusters = time_clusters(objects, hand)
+    args.load.append(os.getloadavg()[0])
     text = report(records, args)
     pathlib.Path(args.out).write_text(text)
     pathlib.Path(args.out).with_suffix('.json').write_text(json.dumps(records, indent=1) + '\n')
