@@ -1,0 +1,76 @@
+"""Point clouds, what keeps them fast: thinning, edge keys, row order, obstacles of one request."""
+
+from cloud_scenes import two_object_scene, VIEWPOINT
+import numpy as np
+from quadgrasp_core.clouds import completion
+from quadgrasp_core.clouds.planning import plan_cloud
+from quadgrasp_core.clouds.points import PointCloud
+from quadgrasp_core.clouds.segmentation import sorted_rows
+from quadgrasp_core.gripper import load_gripper
+from quadgrasp_core.objects import GraspableObject
+from quadgrasp_core.scene import Obstacle
+from scipy.spatial import cKDTree
+
+
+def _plane_grid(count, spacing, seed):
+    rng = np.random.default_rng(seed)
+    axis = np.arange(count) * spacing
+    x, y = np.meshgrid(axis, axis)
+    points = np.stack([x.ravel(), y.ravel(), np.full(x.size, 0.6)], axis=1)
+    points[:, :2] += rng.uniform(-0.3, 0.3, (len(points), 2)) * spacing
+    return points
+
+
+def test_thinning_leaves_small_objects_and_caps_large_ones_near_their_points():
+    small = _plane_grid(40, 0.004, seed=1)  # 1,600 points: under the cap
+    assert completion.thinned(small, 2000) is small or np.array_equal(
+        completion.thinned(small, 2000), small)
+    dense = _plane_grid(150, 0.001, seed=2)  # 22,500 points 1 mm apart on 15 cm x 15 cm
+    kept = completion.thinned(dense, 2000)
+    assert 1000 < len(kept) <= 2000
+    # Voxel means: every kept point lies within a few millimetres of the points it stands
+    # for and inside their extent; together they still cover the whole patch.
+    assert cKDTree(dense).query(kept)[0].max() < 0.004
+    assert np.all(kept.min(axis=0) >= dense.min(axis=0) - 1e-12)
+    assert np.all(kept.max(axis=0) <= dense.max(axis=0) + 1e-12)
+    assert cKDTree(kept).query(dense)[0].max() < 0.01
+    assert np.array_equal(completion.thinned(dense, 2000), kept)
+
+
+def test_edge_keys_number_edges_as_the_sorted_vertex_pairs_do():
+    rng = np.random.default_rng(3)
+    faces = rng.integers(0, 50, (300, 3))
+    pairs = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    by_pairs = {pair: rank for rank, pair in enumerate(sorted(set(map(tuple, np.sort(
+        pairs, axis=1).tolist()))))}
+    expected = [by_pairs[tuple(sorted(pair))] for pair in pairs.tolist()]
+    _, inverse = np.unique(completion._edge_keys(faces), return_inverse=True)
+    assert inverse.tolist() == expected
+
+
+def test_sorted_rows_are_in_lexicographic_order_with_and_without_ties():
+    rng = np.random.default_rng(4)
+    distinct = rng.normal(size=(500, 3))
+    tied = np.round(rng.normal(size=(500, 3)), 1)  # many equal x, some equal (x, y)
+    for points in (distinct, tied):
+        expected = sorted(map(tuple, points.tolist()))
+        assert list(map(tuple, sorted_rows(points).tolist())) == expected
+
+
+def test_one_object_request_plans_its_neighbours_as_obstacles_with_the_same_grasps():
+    points, _ = two_object_scene()
+    cloud = PointCloud.from_array(points, VIEWPOINT)
+    gripper = load_gripper()
+    every = plan_cloud(cloud, gripper)
+    for index in range(2):
+        one = plan_cloud(cloud, gripper, selection=index)
+        plan = one.plans[0]
+        assert plan.object.id == index
+        scene = plan.result.scene
+        # The neighbour is an obstacle of its completed surface, not a prepared object.
+        assert len(scene.objects) == 1 and isinstance(scene.objects[0], GraspableObject)
+        other = every.plans[1 - index].completed
+        assert scene.obstacles == (Obstacle(other.vertices, other.faces),)
+        assert [g.position.tolist() for g in plan.grasps] == \
+            [g.position.tolist() for g in every.plans[index].grasps]
+        assert plan.grasps
