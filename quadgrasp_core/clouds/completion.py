@@ -3,13 +3,18 @@ A closed surface for one object seen from one side: the visible side and what li
 
 ``complete`` turns an object's points into a closed triangle mesh that the mesh pipeline plans
 on. The visible side is the points triangulated as the sensor sees them (Delaunay in the image
-plane of the viewpoint, long edges across depth jumps dropped, lightly smoothed). Behind each
+plane of the viewpoint, triangles across depth jumps and long edges at the border dropped,
+lightly smoothed). Behind each
 visible vertex, along its viewing ray, the surface ends where the object's solid is predicted
 to end: at the exit of a confident fitted quadric (``confident_regions``: an ellipsoid or
-elliptic cylinder that fits the visible side well and covers enough of it), else at the
-support plane (the unseen space is taken as occupied). Walls along the visible side's border
-close the two layers. ``CompletedObject.observed`` tells which faces were seen. The rule and
-its thresholds are in docs/clouds.md.
+elliptic cylinder that fits the visible side well and covers enough of it), else where it
+leaves the object's footprint prism (the convex hull of its points and their shadows on the
+support plane: what stands on a table fills the space under what is seen of it) or meets the
+support plane. Walls along the visible side's border close the two layers.
+``CompletedObject.observed`` tells which faces were seen. For the neighbours of a planned
+object, ``occupied`` is the cautious solid (the unseen space along every unpredicted ray
+occupied down to the plane) and ``footprint`` the prism. The rule and its thresholds are in
+docs/clouds.md.
 """
 
 import dataclasses
@@ -20,7 +25,7 @@ from quadgrasp_core import decomposition as decomposition_module
 from quadgrasp_core.decomposition import DecompositionParams
 from quadgrasp_core.decomposition.surfaces import SurfaceType
 from quadgrasp_core.errors import CloudError, MeshError
-from scipy.spatial import Delaunay, QhullError
+from scipy.spatial import ConvexHull, Delaunay, QhullError
 import trimesh
 
 # Visible-side triangles whose normal is within this cosine of perpendicular to the line of
@@ -32,6 +37,10 @@ SEEN_FRACTION = 0.75
 # An ellipsoid this many times longer than its largest other semi-axis is taken as the
 # elliptic cylinder it approximates (see ``predicted_solid``).
 ELONGATION = 3.0
+# A cylinder is hollow (see ``_cavity``) when this fraction of the visible vertices lies more
+# than HOLLOW_DEPTH (m) inside its solid along their lines of sight.
+HOLLOW_FRACTION = 0.05
+HOLLOW_DEPTH = 0.01
 # Surface types whose solid predicts the hidden side (closed in the directions it curves).
 PREDICTING_TYPES = (SurfaceType.ELLIPSOID, SurfaceType.ELLIPTIC_CYLINDER)
 
@@ -100,6 +109,12 @@ class CompletedObject:
     predicted_points : (k, 3) float64, m
         The back's vertices a quadric placed: the hidden surface a pad may land on (the rest
         of the back, the shadow, only bounds the space for collision).
+    occupied : (n, 3) float64, m
+        The vertices of the cautious solid (same ``faces``): the back of every ray no quadric
+        predicts at the support plane (or ``max_depth``), not at the footprint prism. What
+        the object is as a neighbour: nothing unseen behind it is taken as free.
+    footprint : ((p, 3) float64 m, (q, 3) int64) or None
+        The footprint prism as a closed convex mesh (None when the points span no volume).
 
     """
 
@@ -109,6 +124,8 @@ class CompletedObject:
     confident: list
     predicted_fraction: float
     predicted_points: np.ndarray
+    occupied: np.ndarray
+    footprint: tuple
 
 
 def complete(points, viewpoint, support, params=None):
@@ -139,14 +156,58 @@ def complete(points, viewpoint, support, params=None):
     rays = vertices - viewpoint
     front = np.linalg.norm(rays, axis=1)
     rays /= front[:, None]
-    front, back, by_quadric = _back_distances(rays, front.copy(), viewpoint, support,
-                                              confident, params)
+    prism = footprint_prism(points, support)
+    front, back, cautious, by_quadric = _back_distances(rays, front.copy(), viewpoint, support,
+                                                        confident, prism, params)
     vertices = viewpoint + rays * front[:, None]
     behind = viewpoint + rays * back[:, None]
     closed_faces, observed = _closed(faces, len(vertices))
     return CompletedObject(np.concatenate([vertices, behind]), closed_faces, observed,
                            [region for region, _ in confident], float(by_quadric.mean()),
-                           behind[by_quadric])
+                           behind[by_quadric],
+                           np.concatenate([vertices, viewpoint + rays * cautious[:, None]]),
+                           None if prism is None else (prism.points[prism.vertices],
+                                                       _hull_faces(prism)))
+
+
+def footprint_prism(points, support):
+    """
+    Return the convex hull of ``points`` and their projections on ``support`` (or None).
+
+    ``points`` : (n, 3) float64, m. The hull (``scipy.spatial.ConvexHull``; its ``equations``
+    are outward unit normals and offsets, ``n . x + offset <= 0`` inside) is None when the
+    points and their shadows span no volume.
+    """
+    normal = support.normal_vector
+    heights = support.signed_distances(points)
+    shadows = points - np.outer(heights, normal)
+    try:
+        return ConvexHull(np.concatenate([points, shadows]))
+    except QhullError:
+        return None
+
+
+def _hull_faces(hull):
+    """Return the faces of a convex hull, indices into its vertices, wound outwards."""
+    remap = np.full(len(hull.points), -1, dtype=np.int64)
+    remap[hull.vertices] = np.arange(len(hull.vertices))
+    faces = hull.simplices.astype(np.int64)
+    corners = hull.points[faces]
+    normals = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+    flip = np.einsum('ij,ij->i', normals, hull.equations[:, :3]) < 0.0
+    faces[flip] = faces[flip][:, ::-1]
+    return remap[faces]
+
+
+def _prism_exit(prism, viewpoint, rays):
+    """Return the distance along each unit ray (n, 3) from ``viewpoint`` out of the prism."""
+    if prism is None:
+        return np.full(len(rays), np.inf)
+    normals, offsets = prism.equations[:, :3], prism.equations[:, 3]
+    speed = rays @ normals.T
+    with np.errstate(divide='ignore', invalid='ignore'):
+        leave = np.where(speed > 1e-12, -(viewpoint @ normals.T + offsets) / speed, np.inf)
+    return leave.min(axis=1)
 
 
 def visible_side(points, viewpoint, params):
@@ -192,7 +253,12 @@ def visible_side(points, viewpoint, params):
     sight = (viewpoint - points[faces].mean(axis=1))
     facing = np.abs(np.einsum('ij,ij->i', normals, sight)) / np.maximum(
         np.linalg.norm(normals, axis=1) * np.linalg.norm(sight, axis=1), 1e-300)
-    keep = _peeled(faces, long_edge | (facing <= MIN_FACING))
+    # A triangle whose corners lie more than max_edge apart along the line of sight spans a
+    # depth jump (an occluding edge, a cup's rim over its far wall): it is dropped wherever it
+    # lies, the space between the two sides is seen through, not surface.
+    distances = np.linalg.norm(rays, axis=1)[faces]
+    jump = distances.max(axis=1) - distances.min(axis=1) > params.max_edge
+    keep = _peeled(faces, long_edge | (facing <= MIN_FACING)) & ~jump
     faces, normals = faces[keep], normals[keep]
     if len(faces) == 0:
         raise CloudError(f'no triangle of an object has all edges within max_edge = '
@@ -256,10 +322,27 @@ def confident_regions(regions, vertices, params):
         finite = region.semi_axes[np.isfinite(region.semi_axes)]
         if finite.size == 0 or finite.max() > params.max_size_ratio * extent:
             continue
-        if _arc(region, mesh) < params.min_arc:
+        if _arc(region, mesh) < params.min_arc or not _seen_from_outside(region, mesh):
             continue
         chosen.append((region, mesh))
     return chosen
+
+
+def _seen_from_outside(region, mesh):
+    """
+    Return True when most of the region's faces face away from its quadric's centre or axis.
+
+    The visible side's normals point to the sensor: on the outside of a solid they point away
+    from its centre; on the inside of a hollow one (a cup's far wall seen over its rim),
+    towards it, and the quadric bounds the cavity, not the solid.
+    """
+    faces = region.face_indices
+    radial = mesh.vertices[mesh.faces[faces]].mean(axis=1) - region.center
+    if region.surface_type == SurfaceType.ELLIPTIC_CYLINDER:
+        axis = region.rotation[:, 2]
+        radial = radial - np.outer(radial @ axis, axis)
+    outward = np.einsum('ij,ij->i', mesh.face_normals[faces], radial) > 0.0
+    return bool(np.average(outward, weights=mesh.face_areas[faces]) > 0.5)
 
 
 def _arc(region, mesh):
@@ -281,34 +364,54 @@ def _arc(region, mesh):
     return float(2.0 * np.arccos(np.clip(normals @ mean, -1.0, 1.0)).max())
 
 
-def _back_distances(rays, front, viewpoint, support, confident, params):
+def _back_distances(rays, front, viewpoint, support, confident, prism, params):
     """
-    Return the distances along each ray to the front and the back, and the quadric mask.
+    Return the distances along each ray to the front, the back, the cautious back, the mask.
 
     The mask tells which backs a quadric placed. A visible vertex within ``snap_distance`` of
     a confident quadric's surface along its ray moves onto it: the fit is a better estimate of
-    the surface than one noisy sample.
+    the surface than one noisy sample. The back of a ray no quadric predicts is where it
+    leaves the footprint prism; the cautious back, at the support plane. Where the quadric's
+    depth along the line of sight was poorly seen and fitted shallower than its width, the
+    back lies on the round cross-section as far as the prism.
     """
     normal, offset = support.normal_vector, support.offset
     toward = rays @ normal
     with np.errstate(divide='ignore', invalid='ignore'):
         table = np.where(toward < -1e-9, -(viewpoint @ normal + offset) / toward, np.inf)
-    back = np.minimum(table, front + params.max_depth)
+    cautious = np.minimum(table, front + params.max_depth)
+    leave = _prism_exit(prism, viewpoint, rays)
+    back = np.minimum(cautious, leave)
     by_quadric = np.zeros(len(rays), dtype=bool)
+    view = rays.mean(axis=0)
+    view /= np.linalg.norm(view)
     for region, mesh in confident:
-        entry, exit_ = _solid_interval(region, mesh, viewpoint, rays)
+        solid = predicted_solid(region, mesh, view)
+        entry, exit_ = _interval(region, *solid, viewpoint, rays)
+        rounded = predicted_solid(region, mesh, view, rounded=True)
+        if not np.array_equal(rounded[0], solid[0]):
+            # A shallow fit of a poorly seen depth: a round cross-section, within the prism.
+            deeper = _interval(region, *rounded, viewpoint, rays)[1]
+            exit_ = np.maximum(exit_, np.minimum(deeper, leave))
         # The ray meets the solid at (or within snap_distance behind) the visible point.
         inside = (entry <= front + params.snap_distance) & (exit_ > front)
         take = inside & ~by_quadric
         back[take] = np.minimum(exit_[take], table[take])
+        cavity = _cavity(region, solid, viewpoint, rays, front, entry, exit_)
+        if cavity is not None:
+            # A hollow cylinder (a cup): behind its wall the ray enters the seen cavity.
+            inner = _interval(region, *cavity, viewpoint, rays)[0]
+            hollow = take & (inner > front) & (inner < back)
+            back[hollow] = inner[hollow]
         snap = take & (np.abs(entry - front) <= params.snap_distance) & (entry < exit_)
         front[snap] = entry[snap]
         by_quadric |= take
     back = np.maximum(back, front + params.min_thickness)
-    return front, back, by_quadric
+    cautious = np.where(by_quadric, back, np.maximum(cautious, back))
+    return front, back, cautious, by_quadric
 
 
-def predicted_solid(region, mesh, view):
+def predicted_solid(region, mesh, view, rounded=False):
     """
     Return the solid a confident region predicts: (semi-axes, slab axis, extents).
 
@@ -320,7 +423,10 @@ def predicted_solid(region, mesh, view):
     than ``ELONGATION`` times longer than wide is the cylinder it approximates (a bottle's
     body). One view fixes a quadric badly along the line of sight: a semi-axis within 45
     degrees of it that the region spans less than ``SEEN_FRACTION`` of the diameter of is at
-    most the largest of the others (the unseen depth of a round object is like its seen width).
+    most the largest of the others (the unseen depth of a round object is like its seen width);
+    ``rounded``: it, and one fitted shallower than the region spans along it, is that
+    largest when smaller (the cross-section taken as round; the back uses it only as far as
+    the footprint prism, see ``_back_distances``).
     """
     corners = mesh.vertices[mesh.faces[region.face_indices].ravel()]
     local = (corners - region.center) @ region.rotation
@@ -335,15 +441,48 @@ def predicted_solid(region, mesh, view):
     finite = np.isfinite(axes)
     along_sight = np.abs(region.rotation.T @ view) > np.cos(np.pi / 4)
     unseen = finite & along_sight & (seen < SEEN_FRACTION * 2.0 * axes)
-    if unseen.any() and (finite & ~unseen).any():
-        axes[unseen] = np.minimum(axes[unseen], axes[finite & ~unseen].max())
+    shallow = finite & along_sight & (2.0 * axes < seen)
+    known = finite & ~unseen & ~shallow
+    if rounded and (unseen | shallow).any() and known.any():
+        axes[unseen | shallow] = np.maximum(axes[unseen | shallow], axes[known].max())
+    elif not rounded and unseen.any() and known.any():
+        axes[unseen] = np.minimum(axes[unseen], axes[known].max())
     return axes, slab, np.stack([local.min(axis=0), local.max(axis=0)])
 
 
-def _solid_interval(region, mesh, origin, rays):
-    """Return (entry, exit) distances of each ray through the region's bounded solid."""
-    view = rays.mean(axis=0)
-    axes, slab, extents = predicted_solid(region, mesh, view / np.linalg.norm(view))
+def _cavity(region, solid, viewpoint, rays, front, entry, exit_):
+    """
+    Return the cavity of a hollow cylinder as (semi-axes, slab axis, extents), or None.
+
+    A cylinder is hollow when at least ``HOLLOW_FRACTION`` of the visible vertices lie more
+    than ``HOLLOW_DEPTH`` inside its solid along their rays (the sensor saw through its open
+    end onto the inside of its far wall: that line of sight is free). The cavity is the
+    coaxial cylinder through those vertices (the median of their elliptic radii, relative),
+    from the deepest of them along the axis to the open end.
+    """
+    axes, slab, extents = solid
+    if region.surface_type != SurfaceType.ELLIPTIC_CYLINDER or slab is None:
+        return None
+    deep = (entry < front - HOLLOW_DEPTH) & (exit_ > front)
+    if deep.sum() < HOLLOW_FRACTION * len(front):
+        return None
+    local = (viewpoint + rays[deep] * front[deep, None] - region.center) @ region.rotation
+    curved = np.isfinite(axes)
+    scale = float(np.median(np.linalg.norm(local[:, curved] / axes[curved], axis=1)))
+    if scale >= 1.0:
+        return None
+    low, high = extents[:, slab]
+    along = local[:, slab]
+    cavity = extents.copy()
+    if along.mean() > 0.5 * (low + high):
+        cavity[0, slab] = along.min()
+    else:
+        cavity[1, slab] = along.max()
+    return np.where(curved, axes * scale, axes), slab, cavity
+
+
+def _interval(region, axes, slab, extents, origin, rays):
+    """Return (entry, exit) distances of each ray through a solid in the region's frame."""
     rotation = region.rotation
     start = (origin - region.center) @ rotation
     direction = rays @ rotation

@@ -24,7 +24,7 @@ from quadgrasp_core.errors import CloudError, Deadline, deadline_scope, MeshErro
 from quadgrasp_core.grasping.params import PlanParams
 from quadgrasp_core.grasping.planner import plan_grasps
 from quadgrasp_core.objects import GraspableObject
-from quadgrasp_core.scene import Scene
+from quadgrasp_core.scene import Obstacle, Scene
 from scipy.spatial import cKDTree
 
 #: The object selection of ``plan_cloud`` that asks for every segmented object.
@@ -181,12 +181,14 @@ def plan_cloud(cloud, gripper, params=None, segmentation=None, completion=None,
                      for item in segmented.objects]
         deadline.check('completion')
         clock = lap(timings, 'complete', clock)
-        graspables = [_prepared(item, done) for item, done in zip(segmented.objects, completed)]
+        graspables = [_prepared(item, done) if index in wanted else None
+                      for index, (item, done) in enumerate(zip(segmented.objects, completed))]
+        obstacles = [neighbour_obstacles(done) for done in completed]
         clock = lap(timings, 'prepare', clock)
         plans = []
         for index in wanted:
-            plans.append(_object_plan(segmented, completed, graspables, index, gripper, params,
-                                      deadline))
+            plans.append(_object_plan(segmented, completed, graspables, obstacles, index,
+                                      gripper, params, deadline))
         lap(timings, 'plan', clock)
     timings.update({f'segment_{key}': value for key, value in segmented.timings.items()})
     timings['total'] = time.perf_counter() - start
@@ -201,14 +203,35 @@ def _prepared(item, completed):
         return error
 
 
-def _object_plan(segmented, completed, graspables, index, gripper, params, deadline):
+def neighbour_obstacles(completed):
+    """
+    Return the obstacles an object is to the grasps of its neighbours (list of Obstacle).
+
+    Its cautious solid (``CompletedObject.occupied``: the unseen space behind it occupied down
+    to the plane) and its footprint prism (what lies under its seen part, also where another
+    object hides it).
+    """
+    meshes = [(completed.occupied, completed.faces)]
+    if completed.footprint is not None:
+        meshes.append(completed.footprint)
+    out = []
+    for vertices, faces in meshes:
+        try:
+            out.append(Obstacle(vertices, faces))
+        except ParameterError:
+            continue
+    return out
+
+
+def _object_plan(segmented, completed, graspables, obstacles, index, gripper, params,
+                 deadline):
     item = segmented.objects[index]
     graspable = graspables[index]
     if isinstance(graspable, MeshError):
         return ObjectPlan(item, completed[index], None, np.zeros(0), np.zeros(0),
                           f'its completed surface is unusable: {graspable}')
-    others = [g for i, g in enumerate(graspables) if i != index and not isinstance(g, Exception)]
-    scene = Scene((graspable, *others), segmented.support, target=0)
+    others = [o for i, items in enumerate(obstacles) if i != index for o in items]
+    scene = Scene((graspable,), segmented.support, obstacles=others)
     remaining = None if deadline.end == float('inf') else max(
         deadline.end - time.perf_counter(), 1e-9)
     wider = dataclasses.replace(params, max_grasps=params.max_grasps * CANDIDATE_FACTOR)

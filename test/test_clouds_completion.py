@@ -1,0 +1,131 @@
+"""Completion of one view against known solids: footprint prism, cups, shallow fits, grasps."""
+
+from cloud_scenes import box_points, table_points, VIEWPOINT, visible
+import numpy as np
+import pytest
+from quadgrasp_core.clouds import synthetic
+from quadgrasp_core.clouds.completion import complete
+from quadgrasp_core.clouds.planning import neighbour_obstacles, plan_cloud
+from quadgrasp_core.clouds.points import PointCloud
+from quadgrasp_core.gripper import load_gripper
+from quadgrasp_core.scene import SupportPlane
+import trimesh
+
+TABLE = SupportPlane.from_coefficients((0.0, 0.0, 1.0, 0.0))
+# The segmentation keeps points this far above the table (SegmentationParams.min_height).
+MIN_HEIGHT = 0.008
+
+
+def _inside(vertices, faces, points):
+    return trimesh.Trimesh(vertices, faces, process=False).contains(points)
+
+
+def test_a_flat_box_is_completed_to_its_footprint_not_to_its_shadow():
+    # A box 80 x 30 x 15 mm lying on the table, seen from 45 degrees above its -y side: the
+    # rays past its far top edge reach the table some 15 mm beyond its far side.
+    rng = np.random.default_rng(11)
+    size = np.array([0.08, 0.03, 0.015])
+    points = box_points(rng, (0.0, 0.0), size, count=12000)
+    completed = complete(points[points[:, 2] > 0.004], VIEWPOINT, TABLE)
+    volume = abs(trimesh.Trimesh(completed.vertices, completed.faces, process=False).volume)
+    # The solid is the box (its near foot below the lowest seen points aside), not the box
+    # and the wedge of its shadow (a quarter more).
+    assert volume == pytest.approx(np.prod(size), rel=0.1)
+    behind = np.array([[x, size[1] / 2 + 0.006, 0.004] for x in (-0.03, 0.0, 0.03)])
+    within = np.array([[x, size[1] / 2 - 0.003, 0.003] for x in (-0.03, 0.0, 0.03)])
+    assert not _inside(completed.vertices, completed.faces, behind).any()
+    assert _inside(completed.vertices, completed.faces, within).all()
+    # As a neighbour it keeps the shadow: nothing unseen is free.
+    assert _inside(completed.occupied, completed.faces, behind).all()
+    obstacles = neighbour_obstacles(completed)
+    assert len(obstacles) == 2
+    prism = obstacles[1]
+    # The prism is the box's footprint up to its top (closed form: the hull's volume).
+    assert abs(trimesh.Trimesh(prism.vertices, prism.faces).volume) == pytest.approx(
+        np.prod(size), rel=0.1)
+
+
+def _cup(radius=0.04, inner=0.036, height=0.09, floor=0.006):
+    wall = trimesh.creation.annulus(r_min=inner, r_max=radius, height=height - floor,
+                                    sections=64)
+    wall.apply_translation([0.0, 0.0, floor + (height - floor) / 2])
+    bottom = trimesh.creation.cylinder(radius=radius, height=floor, sections=64)
+    bottom.apply_translation([0.0, 0.0, floor / 2])
+    cup = trimesh.util.concatenate([wall, bottom])
+    return np.asarray(cup.vertices, dtype=np.float64), np.asarray(cup.faces, dtype=np.int64)
+
+
+def test_a_cup_seen_over_its_rim_keeps_its_cavity_free():
+    vertices, faces = _cup()
+    scene = synthetic.render_scene([('cup', vertices, faces)], seed=3, distance=0.6,
+                                   elevation=50.0, azimuth=0.0)
+    points, labels = scene.cloud()
+    support = SupportPlane.from_coefficients(scene.support_plane)
+    cup = points[labels == 1].astype(np.float64)
+    completed = complete(cup[support.signed_distances(cup) > MIN_HEIGHT], np.zeros(3), support)
+    # The cup's axis in the camera frame: its footprint centre and the table's normal.
+    placed = scene.objects[0].vertices
+    up = support.normal_vector
+    base = placed[np.argmin(support.signed_distances(placed))]
+    centre = placed.mean(axis=0)
+    centre = centre - up * float((centre - base) @ up)
+    rng = np.random.default_rng(5)
+    # Points of the upper half of the cavity, 6 mm clear of the inner wall.
+    angle = rng.uniform(0.0, 2.0 * np.pi, 300)
+    radial = 0.030 * np.sqrt(rng.uniform(0.0, 1.0, 300))
+    heights = rng.uniform(0.05, 0.085, 300)
+    first = np.cross(up, [1.0, 0.0, 0.0] if abs(up[0]) < 0.9 else [0.0, 1.0, 0.0])
+    first /= np.linalg.norm(first)
+    second = np.cross(up, first)
+    cavity = (centre + np.outer(radial * np.cos(angle), first)
+              + np.outer(radial * np.sin(angle), second) + np.outer(heights, up))
+    assert _inside(completed.vertices, completed.faces, cavity).mean() < 0.1
+    # ... while the solid still holds the outer millimetre of the wall facing the sensor.
+    toward = -centre - up * float(-centre @ up)
+    toward /= np.linalg.norm(toward)
+    wall = centre + 0.039 * toward + np.outer(np.linspace(0.03, 0.08, 6), up)
+    assert _inside(completed.vertices, completed.faces, wall).mean() > 0.6
+
+
+def _lying_cylinder_points(rng, radius, length, count=16000):
+    """Return the visible points of a cylinder lying along x on z = 0 (side and ends)."""
+    side = int(count * 0.85)
+    angle = rng.uniform(0.0, 2.0 * np.pi, side)
+    x = rng.uniform(-length / 2, length / 2, side)
+    normals = np.stack([np.zeros(side), np.cos(angle), np.sin(angle)], axis=1)
+    points = np.stack([x, radius * normals[:, 1], radius + radius * normals[:, 2]], axis=1)
+    ends = count - side
+    r = radius * np.sqrt(rng.uniform(0.0, 1.0, ends))
+    t = rng.uniform(0.0, 2.0 * np.pi, ends)
+    sign = np.where(rng.uniform(size=ends) < 0.5, -1.0, 1.0)
+    caps = np.stack([sign * length / 2, r * np.cos(t), radius + r * np.sin(t)], axis=1)
+    cap_normals = np.stack([sign, np.zeros(ends), np.zeros(ends)], axis=1)
+    return visible(np.concatenate([points, caps]), np.concatenate([normals, cap_normals]))
+
+
+def test_a_lying_cylinder_gets_grasps_whose_far_pad_lies_on_its_hidden_side():
+    rng = np.random.default_rng(8)
+    radius, length = 0.018, 0.12
+    body = _lying_cylinder_points(rng, radius, length)
+    body = body[body[:, 2] > MIN_HEIGHT]
+    table = table_points(rng)
+    table = table[~((np.abs(table[:, 0]) < length / 2 + 0.004)
+                    & (np.abs(table[:, 1]) < radius + 0.004))]
+    cloud = PointCloud.from_array(np.concatenate([table, body]), VIEWPOINT)
+    planned = plan_cloud(cloud, load_gripper())
+    assert len(planned.plans) == 1
+    plan = planned.plans[0]
+    assert plan.grasps, plan.error or plan.result.counts
+    axis_point = np.array([0.0, 0.0, radius])
+    hidden = 0
+    for grasp in plan.grasps:
+        for contact in grasp.contacts:
+            offset = np.asarray(contact.centroid) - axis_point
+            # On the cylinder's side within the sampling error (points 2-3 mm apart after
+            # the voxel grid), not on a shadow wall or inside the solid.
+            assert abs(np.hypot(offset[1], offset[2]) - radius) < 0.003
+            assert abs(offset[0]) < length / 2
+            normal = np.array([0.0, offset[1], offset[2]]) / np.hypot(offset[1], offset[2])
+            hidden += int(normal @ (VIEWPOINT - contact.centroid) < 0.0)
+    # The far pads land on the side the sensor did not see, predicted by the fitted quadric.
+    assert hidden >= len(plan.grasps) // 2
