@@ -41,7 +41,8 @@ REPO_ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO_ROOT))
 sys.path.insert(0, str(REPO_ROOT / 'bench'))
 
-import cloud_truth  # noqa: E402, I100 (found through the path above)
+from bench_physics import minimal_width  # noqa: E402, I100 (found through the path above)
+import cloud_truth  # noqa: E402
 import numpy as np  # noqa: E402
 from quadgrasp_core.clouds import synthetic  # noqa: E402
 from quadgrasp_core.clouds.planning import plan_cloud  # noqa: E402
@@ -50,7 +51,9 @@ from quadgrasp_core.errors import QuadgraspError  # noqa: E402
 from quadgrasp_core.grasping.approach import path_collides, pose_meets, standoff_of  # noqa
 from quadgrasp_core.grasping.params import PlanParams  # noqa: E402
 from quadgrasp_core.grasping.planner import plan_grasps  # noqa: E402
+from quadgrasp_core.grasping.selection.weight import STANDARD_GRAVITY  # noqa: E402
 from quadgrasp_core.gripper import load_gripper  # noqa: E402
+from quadgrasp_core.mass import mass_properties  # noqa: E402
 from quadgrasp_core.objects import GraspableObject  # noqa: E402
 from quadgrasp_core.presentation import shapes  # noqa: E402
 from quadgrasp_core.presentation.rendering import gripper_boxes  # noqa: E402
@@ -80,6 +83,19 @@ def pool(meshes, builtin):
     if not out:
         out = [(name, *shapes.builtin_object(name)) for name in BUILTINS]
     return out
+
+
+def fits(hand, vertices, faces):
+    """
+    Return whether the gripper can hold the object at all (``bench_physics``'s rule).
+
+    Its least width and the pre-grasp clearance on both sides are within the stroke, and its
+    weight at the default density is at most 2 mu times the grip force (two pads, no help from
+    the geometry).
+    """
+    mass = mass_properties(vertices, faces).mass
+    return bool(minimal_width(vertices) + 2.0 * hand.pregrasp_clearance <= hand.max_opening
+                and mass * STANDARD_GRAVITY <= 2.0 * FRICTION * GRIP_FORCE)
 
 
 def table_clearance(hand, grasp, plane):
@@ -173,6 +189,7 @@ def run_scene(index, objects, hand, trials, rng):
         neighbours = [g for i, g in enumerate(truth_geometry) if i != label]
         contacts = [touches(hand, g, neighbours, scene.support_plane) for g in plan.grasps]
         entry = {'name': truth.name, 'object': score.best, 'grasps': len(plan.grasps),
+                 'fits': fits(hand, truth.vertices, truth.faces),
                  'touching': [c for c in contacts if c], 'observed': plan.observed.tolist(),
                  'error': plan.error}
         if plan.grasps:
@@ -224,6 +241,8 @@ def report(records, args):
     held = sum(p.get('held', False) for p in with_grasp)
     reference_held = sum(bool(p.get('reference_held')) for p in plans)
     reference_with = sum(p.get('reference_grasps', 0) > 0 for p in plans)
+    fitting = [p for p in plans if p['fits']]
+    held_fitting = sum(p.get('held', False) for p in fitting)
     graspable = [p for p in plans if p.get('reference_held')]
     held_graspable = sum(p.get('held', False) for p in graspable)
     returned = sum(p['grasps'] for p in plans)
@@ -241,8 +260,11 @@ def report(records, args):
         f'| scenes with no object split or merged | {scenes_clean} / {len(records)} '
         f'({scenes_clean / max(len(records), 1):.0%}) | >= 95 % |',
         f'| found objects with a grasp | {len(with_grasp)} / {len(plans)} | |',
-        f'| best grasp holds (MuJoCo, found objects) | {held} / {len(plans)} '
+        f'| best grasp holds (MuJoCo), all found objects | {held} / {len(plans)} '
         f'({held / max(len(plans), 1):.0%}) | >= 90 % |',
+        f'| best grasp holds, found objects the gripper can hold at all (least width + '
+        f'clearances within the stroke, m g <= 2 mu F) | {held_fitting} / {len(fitting)} '
+        f'({held_fitting / max(len(fitting), 1):.0%}) | |',
         f'| returned grasps touching the table or a neighbour | {touching} / {returned} | 0 |',
         f'| reference (full mesh, same pose): objects with a grasp | {reference_with} / '
         f'{len(plans)} | |',
@@ -259,16 +281,17 @@ def report(records, args):
             lines.append(f'| {key} | {np.median(values):.3f} | {values.max():.3f} |')
         lines.append(f'| whole call | {np.median(seconds):.3f} | {seconds.max():.3f} |')
     lines += ['', '## Per object', '',
-              '| scene | object | grasps | best holds | success | observed (best) | touching '
-              '| full mesh: grasps | full mesh: best holds |',
-              '|---|---|---|---|---|---|---|---|---|']
+              '| scene | object | fits | grasps | best holds | success | observed (best) | '
+              'touching | full mesh: grasps | full mesh: best holds |',
+              '|---|---|---|---|---|---|---|---|---|---|']
     for record in records:
         if 'error' in record:
             lines.append(f'| {record["scene"]} | {", ".join(record["objects"])} | error: '
                          f'{record["error"]} | | | | |')
         for plan in record['plans']:
             observed = f'{plan["observed"][0]:.1f}' if plan['observed'] else ''
-            lines.append(f'| {record["scene"]} | {plan["name"]} | {plan["grasps"]} | '
+            lines.append(f'| {record["scene"]} | {plan["name"]} | {_yes(plan["fits"])} | '
+                         f'{plan["grasps"]} | '
                          f'{"yes" if plan.get("held") else "no"} | '
                          f'{plan.get("success_rate", float("nan")):.2f} | {observed} | '
                          f'{len(plan["touching"])} | {plan.get("reference_grasps", "")} | '
