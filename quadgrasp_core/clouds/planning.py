@@ -2,15 +2,17 @@
 Grasps from a point cloud: segment it, complete every object, plan per object in clutter.
 
 ``plan_cloud`` is the cloud's counterpart of ``grasping.planner.plan_grasps``. Every segmented
-object is completed (``completion``) and prepared as a ``GraspableObject`` in the cloud frame;
-the planned object's scene holds the support plane and every other object, so no gripper part
-meets the table or a neighbour (its points or its completed surface). Each contact of a grasp
+object is completed (``completion``); each wanted one is prepared as a ``GraspableObject`` in
+the cloud frame, and its scene holds the support plane and, as obstacles, every other object's
+cautious solid and footprint prism (``neighbour_obstacles``), so no gripper part meets the
+table or a neighbour (seen, or unseen behind or under what was seen). Each contact of a grasp
 lies on seen surface (observed), on a quadric's prediction of the hidden side (predicted) or on
-the shadow (the unseen space taken as occupied: the real surface lies at or before it along
-the closing direction). A grasp with both contacts on the shadow is dropped: nothing says the
-object is there. The selection returns ``CANDIDATE_FACTOR`` times ``max_grasps``; the rest are
-re-ranked by quality times the mean ``PROVENANCE_WEIGHTS`` of their two contacts (ties in
-the selection's order) and cut to ``max_grasps``, so observed contact comes first.
+the shadow (the unseen space bounded by the footprint prism: the real surface lies at or
+before it along the closing direction). A grasp with both contacts on the shadow is dropped:
+nothing says the object is there. The selection returns ``CANDIDATE_FACTOR`` times
+``max_grasps``; the rest are re-ranked by quality times the mean ``PROVENANCE_WEIGHTS`` of
+their two contacts (ties in the selection's order) and cut to ``max_grasps``, so observed
+contact comes first.
 """
 
 import dataclasses
