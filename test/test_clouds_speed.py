@@ -67,10 +67,12 @@ def test_one_object_request_plans_its_neighbours_as_obstacles_with_the_same_gras
         plan = one.plans[0]
         assert plan.object.id == index
         scene = plan.result.scene
-        # The neighbour is an obstacle of its completed surface, not a prepared object.
+        # The neighbour is obstacles (its cautious solid and its footprint prism), not a
+        # prepared object.
         assert len(scene.objects) == 1 and isinstance(scene.objects[0], GraspableObject)
         other = every.plans[1 - index].completed
-        assert scene.obstacles == (Obstacle(other.vertices, other.faces),)
+        assert scene.obstacles == (Obstacle(other.occupied, other.faces),
+                                   Obstacle(*other.footprint))
         assert [g.position.tolist() for g in plan.grasps] == \
             [g.position.tolist() for g in every.plans[index].grasps]
         assert plan.grasps

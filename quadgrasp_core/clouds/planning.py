@@ -2,17 +2,18 @@
 Grasps from a point cloud: segment it, complete every object, plan per object in clutter.
 
 ``plan_cloud`` is the cloud's counterpart of ``grasping.planner.plan_grasps``. Every segmented
-object is completed (``completion``); each planned object is prepared as a ``GraspableObject``
-(decomposed) in the cloud frame, every other one is an ``Obstacle`` of its completed surface
-(not decomposed). The planned object's scene holds the support plane, the other planned
-objects and the obstacles, so no gripper part meets the table or a neighbour (its points or
-its completed surface). Each contact of a grasp
+object is completed (``completion``); each wanted one is prepared as a ``GraspableObject`` in
+the cloud frame (decomposed; the others are not), and its scene holds the support plane and,
+as obstacles, every other object's cautious solid and footprint prism
+(``neighbour_obstacles``), so no gripper part meets the table or a neighbour (seen, or unseen
+behind or under what was seen). Each contact of a grasp
 lies on seen surface (observed), on a quadric's prediction of the hidden side (predicted) or on
-the shadow (the unseen space taken as occupied: the real surface lies at or before it along
-the closing direction). A grasp with both contacts on the shadow is dropped: nothing says the
-object is there. The selection returns ``CANDIDATE_FACTOR`` times ``max_grasps``; the rest are
-re-ranked by quality times the mean ``PROVENANCE_WEIGHTS`` of their two contacts (ties in
-the selection's order) and cut to ``max_grasps``, so observed contact comes first.
+the shadow (the unseen space bounded by the footprint prism: the real surface lies at or
+before it along the closing direction). A grasp with both contacts on the shadow is dropped:
+nothing says the object is there. The selection returns ``CANDIDATE_FACTOR`` times
+``max_grasps``; the rest are re-ranked by quality times the mean ``PROVENANCE_WEIGHTS`` of
+their two contacts (ties in the selection's order) and cut to ``max_grasps``, so observed
+contact comes first.
 """
 
 import dataclasses
@@ -183,10 +184,9 @@ def plan_cloud(cloud, gripper, params=None, segmentation=None, completion=None,
                      for item in segmented.objects]
         deadline.check('completion')
         clock = lap(timings, 'complete', clock)
-        graspables = {index: _prepared(segmented.objects[index], completed[index])
-                      for index in wanted}
-        obstacles = [_obstacle(done) for index, done in enumerate(completed)
-                     if index not in graspables]
+        graspables = [_prepared(item, done) if index in wanted else None
+                      for index, (item, done) in enumerate(zip(segmented.objects, completed))]
+        obstacles = [neighbour_obstacles(done) for done in completed]
         clock = lap(timings, 'prepare', clock)
         plans = []
         for index in wanted:
@@ -206,12 +206,24 @@ def _prepared(item, completed):
         return error
 
 
-def _obstacle(completed):
-    """Return the ``Obstacle`` of a neighbour's completed surface, None when it is unusable."""
-    try:
-        return Obstacle(completed.vertices, completed.faces)
-    except ParameterError:
-        return None
+def neighbour_obstacles(completed):
+    """
+    Return the obstacles an object is to the grasps of its neighbours (list of Obstacle).
+
+    Its cautious solid (``CompletedObject.occupied``: the unseen space behind it occupied down
+    to the plane) and its footprint prism (what lies under its seen part, also where another
+    object hides it).
+    """
+    meshes = [(completed.occupied, completed.faces)]
+    if completed.footprint is not None:
+        meshes.append(completed.footprint)
+    out = []
+    for vertices, faces in meshes:
+        try:
+            out.append(Obstacle(vertices, faces))
+        except ParameterError:
+            continue
+    return out
 
 
 def _object_plan(segmented, completed, graspables, obstacles, index, gripper, params,
@@ -221,9 +233,8 @@ def _object_plan(segmented, completed, graspables, obstacles, index, gripper, pa
     if isinstance(graspable, MeshError):
         return ObjectPlan(item, completed[index], None, np.zeros(0), np.zeros(0),
                           f'its completed surface is unusable: {graspable}')
-    others = [g for i, g in graspables.items() if i != index and not isinstance(g, MeshError)]
-    scene = Scene((graspable, *others), segmented.support,
-                  [o for o in obstacles if o is not None], target=0)
+    others = [o for i, items in enumerate(obstacles) if i != index for o in items]
+    scene = Scene((graspable,), segmented.support, obstacles=others)
     remaining = None if deadline.end == float('inf') else max(
         deadline.end - time.perf_counter(), 1e-9)
     wider = dataclasses.replace(params, max_grasps=params.max_grasps * CANDIDATE_FACTOR)
