@@ -4,7 +4,8 @@ Does the planner's ranking predict physical success? The planner against the MuJ
 Usage from the repository root (writes ``bench/results/physics.md``)::
 
     python bench/bench_physics.py [--trials 4] [--grasps 10] [--jobs 2] [--out FILE]
-                                  [--objects NAME ...]
+                                  [--objects NAME ...] [--poses upright|resting]
+                                  [--yaws N] [--grip-force 10|auto]
     python bench/bench_physics.py --robust-cost      # cost of the robustness, 16k-face scan
 
 For every shared mesh (``../shared/meshes``, ``meshes.json``) and every built-in object
@@ -16,6 +17,14 @@ protocol's seeded noise), at friction 0.5 and 10 N, with the planner's mass and 
 mass. Then per metric the Spearman rank correlation between its value and the success rate
 over all simulated grasps, the ROC AUC of held against failed grasps, and whether each
 metric's rank-1 grasp held (success rate >= 0.5).
+
+``--poses resting --yaws N``: every object in its most probable resting pose
+(``clouds.resting.resting_pose``, lowest point on ``z = 0``), turned about the table normal
+through its centre of mass to N equal yaws (each a separate object row, ``name@yaw``).
+``--grip-force auto``: the planner chooses the force per grasp (``PlanParams.auto_grip_force``)
+and each grasp is simulated closing with its ``recommended_grip_force``. Held-out objects
+(``HELD_OUT``: every third name in sorted order, fixed before the metrics were compared) are
+summarised apart from the others.
 """
 
 import argparse
@@ -33,11 +42,14 @@ import numpy as np
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
 
-from quadgrasp_core.grasping.metrics import METRICS, robust_margin_values  # noqa: E402
+from quadgrasp_core.clouds.resting import resting_pose  # noqa: E402
+from quadgrasp_core.grasping.approach import standoff_of  # noqa: E402
+from quadgrasp_core.grasping.metrics import METRICS  # noqa: E402
 from quadgrasp_core.grasping.params import PlanParams  # noqa: E402
 from quadgrasp_core.grasping.planner import plan_grasps  # noqa: E402
 from quadgrasp_core.grasping.selection import robustness  # noqa: E402
 from quadgrasp_core.grasping.selection import weight  # noqa: E402
+from quadgrasp_core.grasping.selection.ranking import SelectionContext  # noqa: E402
 from quadgrasp_core.gripper import load_gripper  # noqa: E402
 from quadgrasp_core.objects import GraspableObject  # noqa: E402
 from quadgrasp_core.presentation import shapes  # noqa: E402
@@ -50,7 +62,12 @@ FRICTION = 0.5
 GRIP_FORCE = 10.0
 # Display names of the built-in metrics (a registered one shows its name).
 METRIC_NAMES = {'l1': 'L1 epsilon', 'linf': 'Linf epsilon', 'margin': 'weight margin',
-                'robust': 'robustness', 'robust_margin': 'robust margin'}
+                'robust': 'robustness', 'robust_margin': 'robust margin',
+                'robust_log_margin': 'robust log margin'}
+# The objects held out of the choice of the default metric: every third name in sorted order
+# of the upright set (shared meshes and built-ins), fixed before any metric was compared.
+HELD_OUT = ('bottle', 'can', 'chen_glue_bottle', 'ellipsoid', 'lemon_robosuite', 'sphere',
+            'ycb_cracker_box', 'ycb_scissors')
 
 
 def gripper():
@@ -103,16 +120,71 @@ def metric_value(grasp, metric):
     return grasp.metrics[metric]
 
 
+def yaw_matrix(degrees):
+    """Return the (3, 3) rotation by ``degrees`` about +z."""
+    c, s = math.cos(math.radians(degrees)), math.sin(math.radians(degrees))
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def posed(vertices, faces, yaw):
+    """
+    Return ``(rotation (3, 3), translation (3,) m)``: the most probable resting pose, turned.
+
+    ``clouds.resting.resting_pose`` puts the resting facet on ``z = 0`` with the centre of mass
+    over the origin; the yaw (degrees) turns about +z through it (the plane z = 0 and gravity
+    -z unchanged). The posed vertices are ``vertices @ rotation.T + translation``.
+    """
+    transform = resting_pose(vertices, faces)
+    return yaw_matrix(yaw) @ transform[:3, :3], yaw_matrix(yaw) @ transform[:3, 3]
+
+
+def with_metrics(grasps, scene, hand, params, plan):
+    """
+    Return ``grasps`` with robustness and every computed metric filled in where missing.
+
+    The samples' forces as the selection computes them; the computed metrics
+    (``Metric.compute``) from a ``SelectionContext`` of this plan.
+    """
+    context = weight.weight_context(scene.graspable, params, scene.support)
+    force = weight.check_force(hand, params)
+    missing = [i for i, g in enumerate(grasps) if g.sample_grip_forces is None]
+    grasps = list(grasps)
+    if missing:
+        forces = robustness.sample_grip_forces([grasps[i] for i in missing], scene, hand,
+                                               params, context)
+        scores = robustness.surviving_fraction(forces, force)
+        for row, i in enumerate(missing):
+            grasps[i] = dataclasses.replace(grasps[i], robustness=float(scores[row]),
+                                            sample_grip_forces=forces[row])
+    stage = SelectionContext(plan, scene, hand, params, standoff_of(hand, params), context,
+                             math.inf, force)
+    for name in METRICS.names():
+        compute = METRICS[name].compute
+        if compute is None:
+            continue
+        values = np.asarray(compute(grasps, stage), dtype=np.float64)
+        grasps = [dataclasses.replace(g, metric_values={**g.metric_values, name: float(v)})
+                  for g, v in zip(grasps, values)]
+    return grasps
+
+
 def run_object(job):
     """Plan and simulate one object; return a JSON-able dict of its rows."""
-    name, source, trials, count = job
-    from quadgrasp_core.simulation import simulate_grasps
+    name, source, trials, count, yaw, auto = job
+    from quadgrasp_core.simulation import GraspSimulator, Protocol
     vertices, faces = load(name, source)
+    # The simulation runs in the mesh's own frame (its convex pieces decomposed and cached
+    # once per mesh, not per pose), the planned grasps and gravity expressed in it.
+    mesh_vertices, turn, shift = vertices, np.eye(3), np.zeros(3)
+    if yaw is not None:
+        turn, shift = posed(vertices, faces, yaw)
+        vertices = vertices @ turn.T + shift
+        name = f'{name}@{yaw:g}'
     hand = gripper()
     graspable = GraspableObject.from_mesh(vertices, faces, name=name)
     # The ranking under test is the default one (PlanParams defaults, robust_candidates
     # included); the robustness of every simulated grasp is then computed for the Spearman.
-    base = PlanParams(max_grasps=count)
+    base = PlanParams(max_grasps=count, auto_grip_force=auto)
     scene = Scene.of(graspable, lowest_support_plane(vertices))
     start = time.perf_counter()
     plans = {}
@@ -123,7 +195,8 @@ def run_object(job):
     counts = default.counts
     width = minimal_width(vertices)
     fits = (width + 2.0 * hand.pregrasp_clearance <= hand.max_opening
-            and default.mass * weight.STANDARD_GRAVITY <= 2.0 * FRICTION * GRIP_FORCE)
+            and default.mass * weight.STANDARD_GRAVITY
+            <= 2.0 * FRICTION * weight.check_force(hand, base))
     chosen = {}
     for grasp in default.grasps[:count]:
         chosen[(grasp.surface_id, grasp.candidate_index)] = grasp
@@ -134,32 +207,31 @@ def run_object(job):
             key = (top.surface_id, top.candidate_index)
             chosen.setdefault(key, top)
             best[metric] = list(key)
-    grasps = list(chosen.values())
-    missing = [i for i, g in enumerate(grasps) if g.sample_grip_forces is None]
-    if missing:
-        forces = robustness.sample_grip_forces(
-            [grasps[i] for i in missing], scene, hand, base,
-            weight.weight_context(graspable, base, scene.support))
-        scores = robustness.surviving_fraction(forces, GRIP_FORCE)
-        margins = robust_margin_values(forces, [grasps[i].epsilon for i in missing],
-                                       GRIP_FORCE)
-        for row, i in enumerate(missing):
-            grasps[i] = dataclasses.replace(
-                grasps[i], robustness=float(scores[row]), sample_grip_forces=forces[row],
-                metric_values={**grasps[i].metric_values, 'robust_margin': float(margins[row])})
+    grasps = with_metrics(list(chosen.values()), scene, hand, base, default)
     rows = []
     sim_seconds = 0.0
     if grasps:
         start = time.perf_counter()
-        results = simulate_grasps(vertices, faces, hand, grasps, mass=default.mass,
-                                  center_of_mass=default.center_of_mass, trials=trials,
-                                  seed=0, friction=FRICTION, grip_force=GRIP_FORCE)
+        protocol = Protocol(gravity=tuple(turn.T @ np.array([0.0, 0.0, -1.0])))
+        simulator = GraspSimulator(mesh_vertices, faces, hand, default.mass,
+                                   center_of_mass=turn.T @ (default.center_of_mass - shift),
+                                   protocol=protocol, visual=False)
+        results = []
+        for index, grasp in enumerate(grasps):
+            # As simulate_grasps: grasp i uses the seed sequence [0, i].
+            seed = int(np.random.SeedSequence([0, index]).generate_state(1)[0])
+            force = grasp.recommended_grip_force if auto else GRIP_FORCE
+            results.append(simulator.simulate(turn.T @ (grasp.position - shift),
+                                              turn.T @ grasp.rotation, grasp.opening_width,
+                                              trials, seed, FRICTION, force))
         sim_seconds = time.perf_counter() - start
         for grasp, result in zip(grasps, results):
             reasons = [t.reason for t in result.trials if not t.success]
             rows.append({'key': [grasp.surface_id, grasp.candidate_index],
                          'values': {m: float(metric_value(grasp, m)) for m in METRICS.names()},
                          'min_grip_force': float(grasp.min_grip_force),
+                         'grip_force': float(grasp.recommended_grip_force if auto
+                                             else GRIP_FORCE),
                          'sample_forces': [float(f) for f in grasp.sample_grip_forces],
                          'success_rate': float(result.success_rate), 'reasons': reasons})
     return {'name': name, 'faces': int(len(faces)), 'mass': float(default.mass),
@@ -203,19 +275,38 @@ def held_auc(values, success):
     return float(u) / (held.sum() * (~held).sum())
 
 
-def summarise(objects_out):
-    """Return per-metric correlations and best-grasp successes."""
+def held_out(name):
+    """Return whether an object row (``name`` or ``name@yaw``) is of a held-out object."""
+    return name.split('@')[0] in HELD_OUT
+
+
+def correlations(objects_out, metric):
+    """Return (Spearman, p, ROC AUC) of a metric over the simulated grasps of objects."""
     from scipy.stats import spearmanr
     rows = [r for o in objects_out for r in o['rows']]
+    if len(rows) < 3:
+        return math.nan, math.nan, math.nan
     success = np.array([r['success_rate'] for r in rows])
+    if metric is None:
+        # The ceiling of a tie-free score: the success rate, its ties broken by seeded noise.
+        values = success + 1e-6 * np.random.default_rng(0).random(len(rows))
+    else:
+        values = np.array([r['values'][metric] for r in rows], dtype=np.float64)
+        finite = np.isfinite(values)
+        values = np.where(finite, values, np.max(values[finite]) * 10.0 if finite.any()
+                          else 0.0)
+    rho, p = spearmanr(values, success)
+    return float(rho), float(p), held_auc(values, success)
+
+
+def summarise(objects_out):
+    """Return per-metric correlations and best-grasp successes."""
+    rows = [r for o in objects_out for r in o['rows']]
     table = {}
     for metric in METRICS.names():
-        values = np.array([r['values'][metric] for r in rows], dtype=np.float64)
-        values = np.where(np.isfinite(values), values, np.nanmax(
-            np.where(np.isfinite(values), values, np.nan)) * 10.0 if np.any(
-                np.isfinite(values)) else 0.0)
-        rho, p = spearmanr(values, success) if len(rows) > 2 else (math.nan, math.nan)
-        auc = held_auc(values, success)
+        rho, p, auc = correlations(objects_out, metric)
+        tuned = correlations([o for o in objects_out if not held_out(o['name'])], metric)
+        kept = correlations([o for o in objects_out if held_out(o['name'])], metric)
         held = []
         for o in objects_out:
             key = o['best'].get(metric)
@@ -230,6 +321,8 @@ def summarise(objects_out):
             row = next((r for r in o['rows'] if r['key'] == key), None)
             held_fit += int(row is not None and row['success_rate'] >= 0.5)
         table[metric] = {'spearman': float(rho), 'p': float(p), 'auc': auc,
+                         'spearman_tuned': tuned[0], 'auc_tuned': tuned[2],
+                         'spearman_held_out': kept[0], 'auc_held_out': kept[2],
                          'held': int(sum(held)),
                          'objects': len(held), 'held_fit': held_fit, 'fit': len(fitting)}
     return table, len(rows)
@@ -237,17 +330,22 @@ def summarise(objects_out):
 
 def failed_grasps(objects_out, top=5):
     """Return the lines of the returned top-``top`` tally and of every failed grasp."""
-    returned = [(o, rank, r) for o in objects_out
-                for rank, r in enumerate(o['rows'][:min(top, o['default_count'])], start=1)]
-    held = sum(r['success_rate'] >= 0.5 for _, _, r in returned)
+    def tally(chosen):
+        returned = [r for o in chosen for r in o['rows'][:min(top, o['default_count'])]]
+        return sum(r['success_rate'] >= 0.5 for r in returned), len(returned)
+
+    held, returned = tally(objects_out)
+    kept = tally([o for o in objects_out if held_out(o['name'])])
+    tuned = tally([o for o in objects_out if not held_out(o['name'])])
     lines = ['', '## Returned grasps that failed', '',
              f'Of the first {top} grasps of the default ranking ({PlanParams().metric}) on '
-             f'every object, {held} of {len(returned)} held. Every simulated grasp that '
-             'failed (success rate < 0.5; rank: in the default ranking, "-" when only '
-             "another metric's rank-1):", '',
-             '| object | rank | success | reasons | min grip force N | '
+             f'every object, {held} of {returned} held ({tuned[0]} of {tuned[1]} on the '
+             f'objects tuned on, {kept[0]} of {kept[1]} on the held-out ones). Every '
+             'simulated grasp that failed (success rate < 0.5; rank: in the default ranking, '
+             '"-" when only another metric\'s rank-1; force: the simulated grip force):', '',
+             '| object | rank | success | reasons | min grip force N | force N | '
              + ' | '.join(METRICS.names()) + ' |',
-             '|---|---|---|---|---|' + '---|' * len(METRICS.names())]
+             '|---|---|---|---|---|---|' + '---|' * len(METRICS.names())]
     for o in objects_out:
         for index, r in enumerate(o['rows']):
             if r['success_rate'] >= 0.5:
@@ -256,7 +354,7 @@ def failed_grasps(objects_out, top=5):
             reasons = ', '.join(sorted(set(r['reasons'])))
             values = ' | '.join(f'{r["values"][m]:.3g}' for m in METRICS.names())
             lines.append(f'| {o["name"]} | {rank} | {r["success_rate"]:.2f} | {reasons} | '
-                         f'{r["min_grip_force"]:.2f} | {values} |')
+                         f'{r["min_grip_force"]:.2f} | {r["grip_force"]:.1f} | {values} |')
     return lines
 
 
@@ -267,9 +365,15 @@ def markdown(objects_out, table, n_rows, args, seconds_per_trial, cost):
     lines = ['# Physics check of the ranking (bench/bench_physics.py)', '',
              f'Machine: {platform.machine()}, {multiprocessing.cpu_count()} cores, Python '
              f'{platform.python_version()}; code: working tree on top of {head}.', '',
-             f'Settings: robotiq_2f85, friction {FRICTION}, grip_force {GRIP_FORCE:g} N per '
-             'finger (planner and simulation); objects on a table '
-             '(`scene.lowest_support_plane`, gravity -z, 10 deg cone); mass and centre of mass '
+             f'Settings: robotiq_2f85, friction {FRICTION}, grip_force '
+             + ('auto (`PlanParams.auto_grip_force`; each grasp simulated at its '
+                '`recommended_grip_force`)' if args.grip_force == 'auto' else
+                f'{GRIP_FORCE:g} N per finger (planner and simulation)')
+             + '; objects on a table ('
+             + ('standing as the mesh is, `scene.lowest_support_plane`' if args.poses == 'upright'
+                else f'in the most probable resting pose, `clouds.resting.resting_pose`, at '
+                f'{args.yaws} yaws about the table normal')
+             + ', gravity -z, 10 deg cone); mass and centre of mass '
              "the planner's (`PlanResult.mass`: volume x 500 kg/m^3); PlanParams defaults "
              f'otherwise (robustness {PlanParams().robust_samples} samples, 2 mm, 2 deg, 10 % '
              f'friction, of the {PlanParams().robust_candidates} leading candidates by margin '
@@ -288,12 +392,25 @@ def markdown(objects_out, table, n_rows, args, seconds_per_trial, cost):
              'friction contacts hold more at that force).',
              'ROC AUC: the probability that a held grasp (success rate >= 0.5) scores above a '
              'failed one (Mann-Whitney U / (n_held n_failed)).',
-             '', '| metric | Spearman | p | ROC AUC | rank-1 held (with a grasp) | '
-             'rank-1 held (fit) |', '|---|---|---|---|---|---|']
+             f'Tuned on / held out: the same over the objects the choice of the default metric '
+             f'looked at, and over the held-out objects ({", ".join(HELD_OUT)}). Ceiling: a '
+             'tie-free score that orders the grasps exactly by their success rate (ties broken '
+             'at random): with few failures the Spearman of any continuous score is bounded '
+             'by it (about sqrt(3 f (1 - f)) for a fraction f of failures).',
+             '', '| metric | Spearman | p | ROC AUC | Spearman / AUC tuned on | Spearman / AUC '
+             'held out | rank-1 held (with a grasp) | rank-1 held (fit) |',
+             '|---|---|---|---|---|---|---|---|']
     for metric, row in table.items():
         lines.append(f'| {METRIC_NAMES.get(metric, metric)} (`{metric}`) | '
                      f'{row["spearman"]:.2f} | {row["p"]:.3g} | {row["auc"]:.2f} | '
+                     f'{row["spearman_tuned"]:.2f} / {row["auc_tuned"]:.2f} | '
+                     f'{row["spearman_held_out"]:.2f} / {row["auc_held_out"]:.2f} | '
                      f'{row["held"]} / {row["objects"]} | {row["held_fit"]} / {row["fit"]} |')
+    ceiling = [correlations(chosen, None)[0] for chosen in (
+        objects_out, [o for o in objects_out if not held_out(o['name'])],
+        [o for o in objects_out if held_out(o['name'])])]
+    lines.append(f'| ceiling (tie-free) | {ceiling[0]:.2f} | | 1 | {ceiling[1]:.2f} / 1 | '
+                 f'{ceiling[2]:.2f} / 1 | | |')
     lines += ['', '## Per object', '',
               '| object | faces | kg | least width mm | fits | grasps sim. | mean success '
               '| rank-1 held '
@@ -339,13 +456,26 @@ def main(argv=None):
     parser.add_argument('--robust-cost', action='store_true')
     parser.add_argument('--objects', nargs='*', default=None,
                         help='names of the objects to run (default: all)')
+    parser.add_argument('--poses', choices=('upright', 'resting'), default='upright',
+                        help='upright as the mesh stands (default) or the most probable '
+                        'resting pose')
+    parser.add_argument('--yaws', type=int, default=1,
+                        help='resting poses: this many equal yaws about the table normal')
+    parser.add_argument('--grip-force', choices=(f'{GRIP_FORCE:g}', 'auto'),
+                        default=f'{GRIP_FORCE:g}',
+                        help='the fixed force (default) or auto: chosen per grasp')
     args = parser.parse_args(argv)
+    if args.yaws < 1:
+        parser.error('--yaws must be >= 1')
     cost = robust_cost()
     if args.robust_cost:
         print(f'{cost[1]} x {cost[2]} samples on {cost[0]} faces: {cost[3] * 1e3:.1f} ms')
         return 0
-    jobs = [(name, source, args.trials, args.grasps) for name, source in objects()
-            if args.objects is None or name in args.objects]
+    yaws = ([None] if args.poses == 'upright'
+            else [360.0 * k / args.yaws for k in range(args.yaws)])
+    jobs = [(name, source, args.trials, args.grasps, yaw, args.grip_force == 'auto')
+            for name, source in objects() if args.objects is None or name in args.objects
+            for yaw in yaws]
     with multiprocessing.get_context('spawn').Pool(args.jobs) as pool:
         out = []
         for result in pool.imap(run_object, jobs):

@@ -16,9 +16,10 @@ import numpy as np
 from quadgrasp_core.errors import ParameterError
 from quadgrasp_core.registry import Registry
 
-__all__ = ['DEFAULT_METRIC', 'Metric', 'METRICS', 'metric_values', 'robust_margin_values',
-           'robust_margins', 'ROBUST_MARGIN_EPSILON_WEIGHT', 'ROBUST_MARGIN_QUANTILE',
-           'ROBUST_MARGIN_SATURATION', 'stored_value']
+__all__ = ['DEFAULT_METRIC', 'Metric', 'METRICS', 'metric_values', 'robust_log_margin_values',
+           'ROBUST_LOG_MARGIN_SATURATION', 'robust_margin_values', 'robust_margins',
+           'ROBUST_MARGIN_EPSILON_WEIGHT', 'ROBUST_MARGIN_QUANTILE', 'ROBUST_MARGIN_SATURATION',
+           'sample_margins', 'stored_value']
 
 #: The quantile of the robustness samples' weight margins that ``robust_margin`` takes, and
 #: the margin it saturates at (the recommended grip force's safety factor,
@@ -31,6 +32,10 @@ ROBUST_MARGIN_SATURATION = 1.5
 #: Weight of the epsilon in ``robust_margin``: epsilons are below about 0.1, so the term (at
 #: most about 1e-4) only orders grasps whose saturated margins are equal or nearly so.
 ROBUST_MARGIN_EPSILON_WEIGHT = 1.0e-3
+#: The weight margin at which a sample's term of ``robust_log_margin`` saturates (at 1): a
+#: sample holding this many times its weight counts as fully safe (docs/holding.md, "A
+#: log-margin robust quality").
+ROBUST_LOG_MARGIN_SATURATION = 100.0
 # Least force a sample's margin is divided by, newtons: a sample holding at no force (no
 # weight) gets a large finite margin, not a division by zero.
 _LEAST_FORCE = 1.0e-9
@@ -95,19 +100,47 @@ METRICS.register('robust', Metric('fraction of perturbed object poses and fricti
                                   attribute='robustness', needs_robustness=True))
 
 
-def robust_margins(forces, grip_force, quantile=ROBUST_MARGIN_QUANTILE):
+def sample_margins(forces, grip_force):
     """
-    Return (k,) float64: the lower ``quantile`` of each grasp's samples' weight margins.
+    Return (k, s) float64: each robustness sample's weight margin ``grip_force / force``.
 
     ``forces`` : (k, s) float64 newtons, the samples' minimum grip forces (inf: the sample
-    fails); a sample's margin is ``grip_force / force`` (0 for a failing one); the quantile
-    interpolates linearly between order statistics (``numpy.quantile``'s default).
+    fails, margin 0).
     """
     forces = np.asarray(forces, dtype=np.float64)
     if forces.ndim != 2 or forces.shape[1] == 0:
         raise ParameterError(f'forces must be (k, s) with s >= 1, got shape {forces.shape}')
-    margins = float(grip_force) / np.maximum(forces, _LEAST_FORCE)
-    return np.quantile(margins, quantile, axis=1)
+    return float(grip_force) / np.maximum(forces, _LEAST_FORCE)
+
+
+def robust_margins(forces, grip_force, quantile=ROBUST_MARGIN_QUANTILE):
+    """
+    Return (k,) float64: the lower ``quantile`` of each grasp's samples' weight margins.
+
+    ``forces`` as for ``sample_margins``; the quantile interpolates linearly between order
+    statistics (``numpy.quantile``'s default).
+    """
+    return np.quantile(sample_margins(forces, grip_force), quantile, axis=1)
+
+
+def robust_log_margin_values(forces, grip_force, margin_force=None,
+                             saturation=ROBUST_LOG_MARGIN_SATURATION):
+    """
+    Return (k,) float64 in [0, 1]: the ``robust_log_margin`` metric of grasps.
+
+    The mean over the samples of ``clip(log(m_i) / log(S), 0, 1)``: ``m_i`` the sample's weight
+    margin against ``margin_force`` (default ``grip_force``), 0 for a sample that does not hold
+    at ``grip_force`` (``forces`` (k, s) newtons, inf: fails), ``S`` ``saturation`` (> 1).
+    A sample that holds just its weight adds 0, one that holds ``S`` times it adds 1 / s
+    (docs/holding.md, "A log-margin robust quality").
+    """
+    if not saturation > 1.0:
+        raise ParameterError(f'saturation must be a margin > 1, got {saturation!r}')
+    forces = np.asarray(forces, dtype=np.float64)
+    margin_force = grip_force if margin_force is None else margin_force
+    margins = np.where(forces <= grip_force, sample_margins(forces, margin_force), 0.0)
+    terms = np.log(np.maximum(margins, 1.0)) / math.log(saturation)
+    return np.minimum(terms, 1.0).mean(axis=1)
 
 
 def robust_margin_values(forces, epsilons, grip_force, margin_force=None):
@@ -143,12 +176,30 @@ def _robust_margin_of(grasps, context):
                     dtype=np.float64)
 
 
+def _robust_log_margin_of(grasps, context):
+    """
+    Return (k,) float64: ``robust_log_margin_values`` at the selection's force, NaN: none.
+
+    Forces as for ``_robust_margin_of``: samples hold at ``context.grip_force``, margins
+    against the gripper's ``grip_force``.
+    """
+    return np.array([robust_log_margin_values(np.reshape(g.sample_grip_forces, (1, -1)),
+                                              context.grip_force,
+                                              context.gripper.grip_force)[0]
+                     if g.sample_grip_forces is not None else math.nan for g in grasps],
+                    dtype=np.float64)
+
+
 METRICS.register('robust_margin', Metric(
     'p (1 + min(Q, S) / S) / 2 + w epsilon: p the fraction of perturbed samples that hold, Q '
     f'their lower {ROBUST_MARGIN_QUANTILE:g} quantile of grip_force / min_grip_force (0 for a '
     f'failing sample), S = {ROBUST_MARGIN_SATURATION:g}, w = '
     f'{ROBUST_MARGIN_EPSILON_WEIGHT:g}; in [0, about 1]', '1',
     compute=_robust_margin_of, needs_robustness=True))
+METRICS.register('robust_log_margin', Metric(
+    "mean over the perturbed samples of clip(log(m) / log(S), 0, 1): m a sample's grip_force "
+    f'/ min_grip_force (0 for a failing sample), S = {ROBUST_LOG_MARGIN_SATURATION:g}; in '
+    '[0, 1]', '1', compute=_robust_log_margin_of, needs_robustness=True))
 
 
 def stored_value(grasp, name, compute=True):

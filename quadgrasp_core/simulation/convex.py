@@ -4,7 +4,9 @@ Convex pieces of an object mesh for MuJoCo's collision detection, cached on disk
 MuJoCo collides a mesh geom as its convex hull, so a non-convex object is represented by a set
 of convex pieces from CoACD (approximate convex decomposition, ``coacd.run_coacd``). The
 default settings (``CoacdParams``) trade detail for time: concavity threshold 0.08 (the largest
-allowed concavity as a fraction of the mesh's bounding-box diagonal), at most 16 pieces, 300
+allowed concavity as a fraction of the mesh's bounding-box diagonal), lowered so that it is at
+most 5 mm (``max_concavity``: the protocol's pre-grasp clearance, so that the pieces do not
+fill a cavity the fingers enter; docs/physics_failures.md), at most 32 pieces, 300
 samples for the concavity metric, a shallow search (8 nodes, 20 iterations, depth 2), pieces
 decimated to at most 64 vertices, and the manifold pre-processing (resolution 30) only for a
 mesh that is not watertight. With them the 16k-face YCB scans decompose in about 1-5 s on one
@@ -51,6 +53,10 @@ class CoacdParams:
     ----------
     threshold : float
         Concavity threshold, fraction of the bounding-box diagonal (coacd default 0.05).
+    max_concavity : float, metres
+        The threshold passed to CoACD is ``min(threshold, max_concavity / diagonal)``: the
+        allowed concavity in absolute terms does not grow with the object (0.08 of a mug's
+        178 mm diagonal let the pieces fill 14 mm of its cavity).
     max_convex_hull : int
         Largest number of pieces (-1: unbounded).
     preprocess_mode : str
@@ -72,7 +78,8 @@ class CoacdParams:
     """
 
     threshold: float = 0.08
-    max_convex_hull: int = 16
+    max_concavity: float = 0.005
+    max_convex_hull: int = 32
     preprocess_mode: str = 'auto'
     preprocess_resolution: int = 30
     resolution: int = 300
@@ -87,6 +94,10 @@ class CoacdParams:
         """Check the ranges; raise ``ParameterError`` naming the field."""
         if not 0.0 < self.threshold <= 1.0:
             raise ParameterError(f'CoACD threshold must be in (0, 1], got {self.threshold!r}')
+        if not (isinstance(self.max_concavity, (int, float)) and self.max_concavity > 0.0
+                and np.isfinite(self.max_concavity)):
+            raise ParameterError(f'CoACD max_concavity must be a finite length > 0 (metres), '
+                                 f'got {self.max_concavity!r}')
         if self.preprocess_mode not in ('auto', 'on', 'off'):
             raise ParameterError(f"CoACD preprocess_mode must be 'auto', 'on' or 'off', got "
                                  f'{self.preprocess_mode!r}')
@@ -181,6 +192,16 @@ def _shortcut(vertices, faces):
     return None
 
 
+def effective_threshold(vertices, params):
+    """
+    Return the concavity threshold passed to CoACD: ``min(threshold, max_concavity / d)``.
+
+    ``d`` is the bounding-box diagonal of ``vertices`` ((n, 3) float64, metres).
+    """
+    diagonal = float(np.linalg.norm(np.ptp(np.asarray(vertices, dtype=np.float64), axis=0)))
+    return min(params.threshold, params.max_concavity / max(diagonal, 1e-12))
+
+
 def _valid_piece(points):
     """Return whether a point set spans a volume (MuJoCo rejects flat meshes)."""
     if len(points) < 4:
@@ -244,6 +265,8 @@ def _run_coacd(vertices, faces, params):
                           'coacd==1.0.14 (see requirements.txt)') from error
     coacd.set_log_level('error')
     settings = dataclasses.asdict(params)
+    settings['threshold'] = effective_threshold(vertices, params)
+    del settings['max_concavity']
     if params.preprocess_mode == 'auto':
         # CoACD's own 'auto' check remeshes some closed scans (10 s instead of 2 s for the
         # duck): decide from trimesh's watertightness instead.
