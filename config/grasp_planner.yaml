@@ -35,7 +35,7 @@
     # at grip_force), robust (fraction of perturbed samples that hold), robust_margin (lower
     # quartile of the margin over those samples), robust_log_margin (mean clipped log margin
     # over those samples). One of: l1, linf, margin, robust, robust_margin, robust_log_margin.
-    metric: robust_margin
+    metric: robust_log_margin
     # Contact patch model: mesh (numeric, clipped to the pad) or analytic (closed forms). One of:
     # mesh, analytic.
     contact_model: mesh

@@ -86,7 +86,7 @@ class Metric:
 #: The ranking metrics, in the order of the .srv's ``metric_names`` and the JSON's ``metrics``.
 METRICS = Registry('ranking metric')
 #: Name of the metric ``PlanParams`` ranks by unless told otherwise.
-DEFAULT_METRIC = 'robust_margin'
+DEFAULT_METRIC = 'robust_log_margin'
 METRICS.register('l1', Metric('Ferrari-Canny epsilon, L1 (sum) bound on the normal forces',
                               '1', attribute='quality_l1',
                               cached=lambda grasp: grasp.computed_epsilon('l1')))
