@@ -21,7 +21,7 @@ from quadgrasp_core.grasping.candidates.evaluate import graspable_regions
 from quadgrasp_core.grasping.params import PlanParams
 from quadgrasp_core.grasping.planner import plan_grasps
 from quadgrasp_core.grasping.rejections import COUNT_KEYS, success_message
-from quadgrasp_core.grasping.results import ranking_key
+from quadgrasp_core.grasping.results import Grasp, ranking_key
 from quadgrasp_core.grasping.results import TIMING_KEYS
 from quadgrasp_core.gripper import load_gripper
 from quadgrasp_core.objects import GraspableObject, torque_reference_and_scale
@@ -615,3 +615,19 @@ def test_success_message_counts_grasps_and_surfaces():
     assert (success_message(1, counts, warning='open mesh')
             == '1 grasps on 4 graspable of 7 surfaces; warning: open mesh')
     assert success_message(2, {}) == '2 grasps on 0 graspable of 0 surfaces'
+
+
+def test_a_half_turn_has_one_quaternion_whatever_the_round_off():
+    # A half turn about (1, 0, 1) / sqrt(2): w is 0, and round-off gives it either sign; the
+    # quaternion must still come out with the same four numbers (q and -q are one rotation).
+    axis = np.array([1.0, 0.0, 1.0]) / np.sqrt(2.0)
+    exact = 2.0 * np.outer(axis, axis) - np.eye(3)
+    quaternions = []
+    for wobble in (0.0, 1e-15, -1e-15):
+        turn = exact + wobble * np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
+        grasp = Grasp(rank=1, position=np.zeros(3), rotation=turn, quality=1.0,
+                      opening_width=0.05, surface_id=0, surface_type=SurfaceType.PLANE,
+                      contacts=())
+        quaternions.append(grasp.quaternion_xyzw)
+    for quat in quaternions:
+        assert np.allclose(quat, [axis[0], 0.0, axis[2], 0.0], atol=1e-12)

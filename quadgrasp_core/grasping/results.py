@@ -158,9 +158,16 @@ class Grasp:
 
     @property
     def quaternion_xyzw(self):
-        """Return the orientation as a unit quaternion (x, y, z, w), w >= 0."""
+        """
+        Return the orientation as a unit quaternion (x, y, z, w), w >= 0.
+
+        q and -q are the same rotation: the sign is the one whose w is positive, or, where
+        |w| <= 1e-9 (half turns, whose w is round-off), whose first of x, y, z beyond 1e-9
+        is, so the same rotation gives the same four numbers.
+        """
         quat = Rotation.from_matrix(self.rotation).as_quat()
-        if quat[3] < 0.0:
+        lead = next((i for i in (3, 0, 1, 2) if abs(quat[i]) > 1e-9), 3)
+        if quat[lead] < 0.0:
             quat = -quat
         return quat
 
