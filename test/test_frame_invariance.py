@@ -46,7 +46,12 @@ SEED = 23
 CANDIDATE_SPREAD = 2
 CANDIDATE_SPREAD_RELATIVE = 0.05
 GRASP_SPREAD = 1
-EPSILON_RELATIVE = 1e-3
+# The largest epsilon of the returned grasps. The lying bottle's first place is taken by one
+# of two postures of the same hold across its body (a table posture and a quadric posture about
+# a millimetre apart, epsilons 0.03096 and 0.03129): their continuous qualities tie to
+# round-off, so which is returned flips with the frame (5 of 13 poses the one, 8 the other);
+# measured 1.0e-2 apart, held to 1.5 %.
+EPSILON_RELATIVE = 1.5e-2
 # Shared meshes up to this many faces are tested (bunny_genesis, 85k, is left to the bench).
 SCAN_FACES = 20000
 # The yaws of the scan test, in steps of 360 / YAWS degrees (0, 30, 150, 240): a subset of

@@ -159,7 +159,9 @@ def test_round_trip_matches_the_core_planner_under_mesh_pose(harness, mesh):
         world = mesh_pose @ _homogeneous(grasp.position, grasp.rotation)
         np.testing.assert_allclose(got['positions'][i], world[:3, 3], atol=1e-12)
         np.testing.assert_allclose(got['rotations'][i], world[:3, :3], atol=1e-9)
-        assert got['qualities'][i] == grasp.quality
+        # The node turns gravity into the mesh frame itself: round-off of 1e-16 in it moves
+        # the continuous quality by about as much (relative).
+        assert got['qualities'][i] == pytest.approx(grasp.quality, rel=1e-9)
         assert got['opening_widths'][i] == grasp.opening_width
         assert got['surface_ids'][i] == grasp.surface_id
         assert got['surface_types'][i] == int(grasp.surface_type)

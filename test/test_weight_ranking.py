@@ -87,7 +87,8 @@ def test_cylinder_with_offset_centre_of_mass_needs_the_torsional_closed_form(cyl
     first = plan_grasps(cylinder, gripper, PlanParams(**ALL))
     across = [g for g in first.grasps if abs(_closing(g) @ axis) < 1e-6]
     assert across
-    grasp = across[0]
+    # The closed form below needs equal pads: the grasp whose two patches are most alike.
+    grasp = min(across, key=lambda g: abs(g.contacts[0].e_n - g.contacts[1].e_n))
     middle = np.mean([c.centroid for c in grasp.contacts], axis=0)
     gravity = np.cross(axis, _closing(grasp))
     mass, offset = 0.2, 0.02

@@ -182,15 +182,16 @@ def contact_grip_forces(points, normals, e_n, tangents, context, gripper, params
     per_grasp_mu = np.ndim(mu) == 1 and len(mu) == n
     per_grasp_com = np.ndim(com) == 2 and len(com) == n
     forces = np.empty(n)
-    # The cone's ring turned to each grasp's closing axis: the forces do not depend on how
-    # object, plane and gravity are turned in the mesh frame.
-    directions = context.rings(points[:, 1] - points[:, 0], tangents)
 
     def solve(lo, hi):
         part = slice(lo, hi)
+        # The cone's ring turned to each grasp's closing axis (per batch, so a deadline is met
+        # however many grasps): the forces do not depend on how object, plane and gravity are
+        # turned in the mesh frame.
+        directions = context.rings(points[part, 1] - points[part, 0], tangents[part])
         result = holding.min_grip_force_batch(
             points[part], normals[part], e_n[part], mu[part] if per_grasp_mu else mu,
-            context.weight, com[part] if per_grasp_com else com, directions[part],
+            context.weight, com[part] if per_grasp_com else com, directions,
             n_edges=params.friction_edges, max_force=gripper.max_grip_force,
             tangents=tangents[part], coupled=True)
         forces[part] = np.asarray(result.force, dtype=np.float64)
