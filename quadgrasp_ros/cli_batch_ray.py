@@ -247,7 +247,11 @@ class RayBackend:
 
     def close(self, now=False):
         """Cancel the pending tasks and stop the Ray this backend started."""
+        # Not force=True: killing the workers of tasks whose replies are in flight crashed the
+        # driver inside Ray (task_manager.cc "Check failed: it != submissible_tasks_.end()")
+        # on an interrupt, exit status 1 instead of 130; a plain cancel interrupts a running
+        # task in its worker and drops the queued ones.
         for ref in self.pending:
-            self.ray.cancel(ref, force=True)
+            self.ray.cancel(ref)
         if self.owned:
             self.ray.shutdown()

@@ -551,7 +551,10 @@ def test_fifty_concurrent_calls_from_several_clients(harness, recwarn):
         for k in range(50):
             name = ('can', 'ellipsoid')[k % 2]
             shift = np.array([0.01 * k, 0.0, 0.0])
-            request = plan_request(*objects[name], mesh_position=shift, max_grasps=3)
+            # A long budget: 50 calls queue on two cores; what is checked is that every one
+            # is answered with the grasps of one call, not how fast (test_deadlines does).
+            request = plan_request(*objects[name], mesh_position=shift, max_grasps=3,
+                                   timeout=60.0)
             futures.append((name, shift, clients[k % 5].call_async(request)))
         end = time.monotonic() + CALL_TIMEOUT
         while time.monotonic() < end and not all(f.done() for _, _, f in futures):
