@@ -43,13 +43,13 @@ def tilt_grip_forces(grasps, context, gripper, params):
     """
     field = e_n_field(params.e_n_model)
     forces = np.empty(len(grasps))
+    rotations = np.array([g.rotation for g in grasps], dtype=np.float64).reshape(-1, 3, 3)
+    rings = context.rings(rotations[:, :, 1], rotations[:, :, 0])  # closing, then x axes
     for k, grasp in enumerate(grasps):
         forces[k] = min_grip_force_tilt(
             grasp_kerns(grasp, gripper), [c.normal for c in grasp.contacts],
-            np.asarray(grasp.rotation)[:, 0], [getattr(c, field) for c in grasp.contacts],
-            gripper.friction_coefficient, context.weight, context.center_of_mass,
-            context.rings(np.asarray(grasp.rotation)[None, :, 1],
-                          np.asarray(grasp.rotation)[None, :, 0])[0],
+            rotations[k, :, 0], [getattr(c, field) for c in grasp.contacts],
+            gripper.friction_coefficient, context.weight, context.center_of_mass, rings[k],
             n_edges=params.friction_edges,
             max_force=gripper.max_grip_force)
     return forces

@@ -143,12 +143,23 @@ def gravity_directions(nominal=(0.0, 0.0, -1.0), cone_angle=0.0, samples=7, refe
     if np.linalg.norm(u) < 1e-9:
         raise ParameterError(f'reference must not be parallel to nominal, got {reference!r}')
     u /= np.linalg.norm(u)
-    v = np.cross(nominal, u)
+    return _rings(nominal, cone_angle, samples, u[None, :])[0]
+
+
+def _rings(nominal, cone_angle, samples, starts):
+    """
+    Return (b, samples, 3): the nominal and a ring on the cone starting at each unit start.
+
+    ``starts`` (b, 3): unit vectors perpendicular to the unit ``nominal``, the azimuth of
+    each ring's first direction.
+    """
+    v = np.cross(nominal, starts)
     psi = 2.0 * math.pi * np.arange(samples - 1) / (samples - 1)
-    ring = (math.cos(cone_angle) * nominal[None, :]
-            + math.sin(cone_angle) * (np.cos(psi)[:, None] * u + np.sin(psi)[:, None] * v))
-    ring /= np.linalg.norm(ring, axis=1)[:, None]
-    return np.concatenate([nominal[None, :], ring])
+    ring = (math.cos(cone_angle) * nominal
+            + math.sin(cone_angle) * (np.cos(psi)[None, :, None] * starts[:, None, :]
+                                      + np.sin(psi)[None, :, None] * v[:, None, :]))
+    ring /= np.linalg.norm(ring, axis=2)[..., None]
+    return np.concatenate([np.broadcast_to(nominal, (len(starts), 1, 3)), ring], axis=1)
 
 
 def gravity_rings(nominal, cone_angle, samples, references, fallbacks):
@@ -196,13 +207,7 @@ def gravity_rings(nominal, cone_angle, samples, references, fallbacks):
     if np.any(norm <= 0.0) or not np.all(np.isfinite(u)):
         raise ParameterError('a ring reference and its fallback are both parallel to gravity')
     u /= norm[:, None]
-    v = np.cross(g, u)
-    psi = 2.0 * math.pi * np.arange(samples - 1) / (samples - 1)
-    ring = (math.cos(cone_angle) * g
-            + math.sin(cone_angle) * (np.cos(psi)[None, :, None] * u[:, None, :]
-                                      + np.sin(psi)[None, :, None] * v[:, None, :]))
-    ring /= np.linalg.norm(ring, axis=2)[..., None]
-    return np.concatenate([np.broadcast_to(g, (b, 1, 3)), ring], axis=1)
+    return _rings(g, cone_angle, samples, u)
 
 
 def weight_margin(force, min_force):
