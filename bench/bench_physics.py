@@ -5,7 +5,7 @@ Usage from the repository root (writes ``bench/results/physics.md``)::
 
     python bench/bench_physics.py [--trials 4] [--grasps 10] [--jobs 2] [--out FILE]
                                   [--objects NAME ...] [--poses upright|resting]
-                                  [--yaws N] [--grip-force 10|auto]
+                                  [--yaws N] [--grip-force 10|auto] [--safety-factor F]
     python bench/bench_physics.py --robust-cost      # cost of the robustness, 16k-face scan
 
 For every shared mesh (``../shared/meshes``, ``meshes.json``) and every built-in object
@@ -22,9 +22,12 @@ metric's rank-1 grasp held (success rate >= 0.5).
 (``clouds.resting.resting_pose``, lowest point on ``z = 0``), turned about the table normal
 through its centre of mass to N equal yaws (each a separate object row, ``name@yaw``).
 ``--grip-force auto``: the planner chooses the force per grasp (``PlanParams.auto_grip_force``)
-and each grasp is simulated closing with its ``recommended_grip_force``. Held-out objects
-(``HELD_OUT``: every third name in sorted order, fixed before the metrics were compared) are
-summarised apart from the others.
+and each grasp is simulated closing with its ``recommended_grip_force``. ``--safety-factor F``:
+``PlanParams.safety_factor`` (default 1.5; 1.0 also returns the grasps that hold their static
+weight with less margin, a wider set of grasps to judge the metrics' calibration on). Held-out
+objects
+(``HELD_OUT``: every third name in sorted order, fixed before the metrics were compared)
+are summarised apart from the others.
 """
 
 import argparse
@@ -170,7 +173,7 @@ def with_metrics(grasps, scene, hand, params, plan):
 
 def run_object(job):
     """Plan and simulate one object; return a JSON-able dict of its rows."""
-    name, source, trials, count, yaw, auto = job
+    name, source, trials, count, yaw, auto, factor = job
     from quadgrasp_core.simulation import GraspSimulator, Protocol
     vertices, faces = load(name, source)
     # The simulation runs in the mesh's own frame (its convex pieces decomposed and cached
@@ -184,7 +187,7 @@ def run_object(job):
     graspable = GraspableObject.from_mesh(vertices, faces, name=name)
     # The ranking under test is the default one (PlanParams defaults, robust_candidates
     # included); the robustness of every simulated grasp is then computed for the Spearman.
-    base = PlanParams(max_grasps=count, auto_grip_force=auto)
+    base = PlanParams(max_grasps=count, auto_grip_force=auto, safety_factor=factor)
     scene = Scene.of(graspable, lowest_support_plane(vertices))
     start = time.perf_counter()
     plans = {}
@@ -369,6 +372,7 @@ def markdown(objects_out, table, n_rows, args, seconds_per_trial, cost):
              + ('auto (`PlanParams.auto_grip_force`; each grasp simulated at its '
                 '`recommended_grip_force`)' if args.grip_force == 'auto' else
                 f'{GRIP_FORCE:g} N per finger (planner and simulation)')
+             + f'; safety factor {args.safety_factor:g} (`PlanParams.safety_factor`)'
              + '; objects on a table ('
              + ('standing as the mesh is, `scene.lowest_support_plane`' if args.poses == 'upright'
                 else f'in the most probable resting pose, `clouds.resting.resting_pose`, at '
@@ -464,6 +468,8 @@ def main(argv=None):
     parser.add_argument('--grip-force', choices=(f'{GRIP_FORCE:g}', 'auto'),
                         default=f'{GRIP_FORCE:g}',
                         help='the fixed force (default) or auto: chosen per grasp')
+    parser.add_argument('--safety-factor', type=float, default=PlanParams().safety_factor,
+                        help='PlanParams.safety_factor (default %(default)s)')
     args = parser.parse_args(argv)
     if args.yaws < 1:
         parser.error('--yaws must be >= 1')
@@ -473,7 +479,8 @@ def main(argv=None):
         return 0
     yaws = ([None] if args.poses == 'upright'
             else [360.0 * k / args.yaws for k in range(args.yaws)])
-    jobs = [(name, source, args.trials, args.grasps, yaw, args.grip_force == 'auto')
+    jobs = [(name, source, args.trials, args.grasps, yaw, args.grip_force == 'auto',
+             args.safety_factor)
             for name, source in objects() if args.objects is None or name in args.objects
             for yaw in yaws]
     with multiprocessing.get_context('spawn').Pool(args.jobs) as pool:

@@ -78,9 +78,13 @@
     # 100000].
     density: 500.0
     # Choose the grip force per grasp (the response's recommended_grip_forces, at most the
-    # gripper's max_grip_force) instead of rejecting grasps that need more than grip_force; true
-    # rejects only grasps needing more than max_grip_force / 1.5.
+    # gripper's max_grip_force) instead of checking every grasp at grip_force; true rejects only
+    # grasps needing more than max_grip_force / safety_factor.
     auto_grip_force: false
+    # Factor of safety on the load: a returned grasp needs at most grip_force (max_grip_force in
+    # auto mode) / safety_factor, and is recommended safety_factor times what it needs; 1.0:
+    # grasps that hold the static weight at exactly grip_force. Range [1, 10].
+    safety_factor: 1.5
     # Leading candidates whose robustness is estimated. Range [0, 1000].
     robust_candidates: 10
     # Perturbed samples per candidate of the robustness. Range [1, 10000].

@@ -155,6 +155,9 @@ def add_plan_options(parser, what='plan', mass=True):
                         help="force per finger the robot closes with (default: the gripper's); "
                         "'auto': the planner chooses it per grasp, up to the gripper's "
                         'max_grip_force')
+    parser.add_argument('--safety-factor', type=float, default=None, metavar='F',
+                        help='factor of safety on the load (default 1.5): grasps need at most '
+                        'the grip force / F and are recommended F times what they need')
     parser.add_argument('--metric', default=None, metavar='NAME',
                         help="ranking metric by name (default: the planner's; a name it does "
                         'not know is an error that lists them)')

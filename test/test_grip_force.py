@@ -225,17 +225,46 @@ def test_auto_mode_grasps_a_heavy_object_that_10_newtons_reject(sphere, gripper)
         assert grasp.recommended_grip_force == pytest.approx(
             min(FACTOR * needed, gripper.max_grip_force), rel=1e-12)
         assert grasp.weight_margin == pytest.approx(limit / grasp.min_grip_force)
-    # Auto mode rejects the grasps needing more than max_grip_force / 1.5, a fixed grip_force
-    # of max_grip_force only those needing more than max_grip_force: at 20 kg some candidates
-    # lie between (the same candidates, the same forces).
+    # Auto mode rejects the grasps needing more than max_grip_force / 1.5, and so does a fixed
+    # grip_force of max_grip_force (the same safety factor); with a factor of 1.0 the fixed
+    # force keeps those needing up to max_grip_force: at 20 kg some candidates lie between.
     heavy = dataclasses.replace(params, mass=20.0, auto_grip_force=True)
     chosen = plan_grasps(sphere, gripper, heavy)
-    strong = plan_grasps(sphere, gripper.with_overrides(grip_force=gripper.max_grip_force),
-                         dataclasses.replace(heavy, auto_grip_force=False))
-    assert all(g.min_grip_force <= limit for g in chosen.grasps)
-    assert any(g.min_grip_force > limit for g in strong.grasps)
-    assert chosen.counts['rejected_grip_force'] > strong.counts['rejected_grip_force']
-    assert chosen.counts['feasible'] < strong.counts['feasible']
+    strong = gripper.with_overrides(grip_force=gripper.max_grip_force)
+    fixed = plan_grasps(sphere, strong, dataclasses.replace(heavy, auto_grip_force=False))
+    bare = plan_grasps(sphere, strong, dataclasses.replace(heavy, auto_grip_force=False,
+                                                           safety_factor=1.0))
+    assert all(g.min_grip_force <= limit for g in chosen.grasps + fixed.grasps)
+    assert fixed.counts['rejected_grip_force'] == chosen.counts['rejected_grip_force']
+    assert fixed.counts['feasible'] == chosen.counts['feasible']
+    assert any(limit < g.min_grip_force <= gripper.max_grip_force for g in bare.grasps)
+    assert chosen.counts['rejected_grip_force'] > bare.counts['rejected_grip_force']
+
+
+def test_a_fixed_force_returns_only_grasps_it_holds_with_the_safety_factor(sphere, gripper):
+    # At a fixed 30 N, the grasps of a 2.5 kg sphere returned with the factor 1.5 are exactly
+    # those returned with the factor 1.0 (every grasp needing at most 30 N) that need at most
+    # 30 / 1.5 = 20 N; each needs at least m g / (2 sqrt(1 + mu^2)) = 11.0 N. No ranking by
+    # robustness and no suppression, so both runs return every feasible grasp.
+    force = 30.0
+    hand = gripper.with_overrides(grip_force=force)
+    params = PlanParams(mass=2.5, metric='margin', robust_candidates=0, max_grasps=1000,
+                        keep_twins=True, min_separation=0.0)
+    safe = plan_grasps(sphere, hand, params)
+    bare = plan_grasps(sphere, hand, dataclasses.replace(params, safety_factor=1.0))
+
+    def key(grasp):
+        return grasp.surface_id, grasp.candidate_index
+
+    expected = {key(g) for g in bare.grasps if FACTOR * g.min_grip_force <= force}
+    assert 0 < len(expected) < len(bare.grasps)
+    assert {key(g) for g in safe.grasps} == expected
+    bound = 2.5 * G / (2.0 * math.hypot(1.0, MU))
+    assert all(bound <= g.min_grip_force <= force for g in bare.grasps)
+    assert all(g.weight_margin >= FACTOR and g.weight_margin == pytest.approx(
+        force / g.min_grip_force) for g in safe.grasps)
+    assert safe.counts['rejected_grip_force'] == (
+        bare.counts['rejected_grip_force'] + len(bare.grasps) - len(expected))
 
 
 def test_fixed_mode_recommends_from_the_nominal_and_the_surviving_samples(sphere, gripper):
@@ -305,3 +334,9 @@ def test_the_cli_reads_grip_force_auto_and_newtons():
     for bad in ('automatic', '-3', 'nan'):
         with pytest.raises(CliError, match='--grip-force'):
             fixed_grip_force(parser.parse_args(['plan', 'sphere', '--grip-force', bad]))
+    assert plan_params_option(plain).safety_factor == 1.5
+    bare = parser.parse_args(['plan', 'sphere', '--safety-factor', '1'])
+    assert plan_params_option(bare).safety_factor == 1.0
+    for bad in ('0.5', 'inf'):
+        with pytest.raises(CliError, match='safety_factor'):
+            plan_params_option(parser.parse_args(['plan', 'sphere', '--safety-factor', bad]))

@@ -17,6 +17,13 @@ from quadgrasp_core.grasping.metrics import DEFAULT_METRIC, METRICS
 from quadgrasp_core.grasping.results import EPSILON_METRICS
 from quadgrasp_core.vectors import unit_vector3, vector3
 
+#: Default of ``PlanParams.safety_factor``: a grasp is returned when the force it closes with is
+#: at least 1.5 times the force it needs. The minimum force is linear in the load, so 1.5
+#: holds under a vertical acceleration of 0.5 g on top of gravity (lifting and stopping) or
+#: with a friction coefficient 2/3 of the nominal one (docs/holding.md, "Grip force per
+#: grasp").
+GRIP_FORCE_SAFETY_FACTOR = 1.5
+
 #: PlanParams fields that change the candidates (the object-frame part of a plan); the others
 #: only select and rank them. The scene's support plane changes them too (it adds the top-down
 #: support postures, ``postures.support_postures``): a plan cache keys candidates by both.
@@ -100,11 +107,16 @@ class PlanParams:
     seed : int
         Seed of the robustness samples (same seed, same result).
     auto_grip_force : bool
-        False: grasps are checked at the gripper's ``grip_force`` and those needing more are
-        rejected. True: the planner chooses the force per grasp
-        (``Grasp.recommended_grip_force``), up to ``max_grip_force``: only grasps needing more
-        than ``max_grip_force`` / ``weight.GRIP_FORCE_SAFETY_FACTOR`` are rejected
+        False: grasps are checked at the gripper's ``grip_force`` and those needing more than
+        ``grip_force`` / ``safety_factor`` are rejected. True: the planner chooses the force
+        per grasp (``Grasp.recommended_grip_force``), up to ``max_grip_force``: only grasps
+        needing more than ``max_grip_force`` / ``safety_factor`` are rejected
         (``weight.check_force``).
+    safety_factor : float, >= 1
+        Factor of safety on the load: a returned grasp needs at most the force it closes with
+        (``grip_force``, or ``max_grip_force`` in auto mode) divided by this; its recommended
+        grip force is this times what it needs (``weight.needed_force_limit``). 1.0 returns
+        grasps that hold the static weight at exactly the grip force.
 
     """
 
@@ -136,6 +148,7 @@ class PlanParams:
     friction_sigma: float = 0.1
     seed: int = 0
     auto_grip_force: bool = False
+    safety_factor: float = GRIP_FORCE_SAFETY_FACTOR
 
     @property
     def epsilon_metric(self):
@@ -231,6 +244,7 @@ class PlanParams:
             raise ParameterError(
                 f'auto_grip_force must be a bool, got {self.auto_grip_force!r}')
         object.__setattr__(self, 'auto_grip_force', bool(self.auto_grip_force))
+        number('safety_factor', 1.0, 10.0)
 
 
 def _surface_types(values):

@@ -57,7 +57,8 @@ DESCRIPTIONS = {
     Rejection.PATH: 'the open gripper hits the object on its approach from the standoff',
     Rejection.SUPPORT: 'a gripper part comes within support_clearance of the support plane',
     Rejection.APPROACH: 'the approach axis lies outside the requested approach cone',
-    Rejection.GRIP_FORCE: "holding the weight needs more than the gripper's grip_force",
+    Rejection.GRIP_FORCE: ("holding the weight needs more than the gripper's grip_force over "
+                           'the safety factor'),
     Rejection.OBSTACLE: 'a gripper part meets an obstacle at the grasp or along its approach',
 }
 
@@ -78,7 +79,8 @@ _HINTS = {
     Rejection.PATH: 'allow other approach directions or a shorter standoff',
     Rejection.SUPPORT: 'check the support plane (normal into free space, in the header frame)',
     Rejection.APPROACH: 'widen max_approach_angle or drop approach_direction',
-    Rejection.GRIP_FORCE: 'raise grip_force (up to max_grip_force) or check the mass',
+    Rejection.GRIP_FORCE: ('raise grip_force (up to max_grip_force), use auto_grip_force, '
+                           'or check the mass'),
     Rejection.OBSTACLE: 'move the obstacles away from the object or check their poses',
 }
 

@@ -82,7 +82,7 @@ class Grasp:
         obstacle check or no force holds; ``robustness.sample_grip_forces``); None: not
         evaluated.
     recommended_grip_force : float, newtons
-        The force per finger to close with: ``weight.GRIP_FORCE_SAFETY_FACTOR`` times the
+        The force per finger to close with: ``PlanParams.safety_factor`` (1.5) times the
         largest minimum grip force of the nominal pose and the surviving robustness samples
         (the nominal one alone when the robustness was not evaluated), at most the gripper's
         ``max_grip_force`` (NaN: not evaluated). docs/holding.md, "Grip force per grasp".

@@ -15,7 +15,6 @@ from quadgrasp_core.end_effector import load_end_effector
 from quadgrasp_core.errors import ParameterError
 from quadgrasp_core.grasping.metrics import METRICS
 from quadgrasp_core.grasping.params import PlanParams
-from quadgrasp_core.grasping.selection.weight import GRIP_FORCE_SAFETY_FACTOR
 from quadgrasp_core.gripper import DEFAULT_GRIPPER, Gripper, GRIPPER_FIELDS, load_gripper
 from quadgrasp_core.scene import support_plane_from_coefficients
 from quadgrasp_core.serving.database import DatabaseError, GraspDatabase
@@ -162,9 +161,14 @@ def _execution_specs(plan):
                       'an object whose request sends none.', 1.0, 1.0e5),
         ParameterSpec('auto_grip_force', bool(plan.auto_grip_force), 'Choose the grip force '
                       "per grasp (the response's recommended_grip_forces, at most the "
-                      "gripper's max_grip_force) instead of rejecting grasps that need more "
-                      'than grip_force; true rejects only grasps needing more than '
-                      f'max_grip_force / {GRIP_FORCE_SAFETY_FACTOR:g}.'),
+                      "gripper's max_grip_force) instead of checking every grasp at "
+                      'grip_force; true rejects only grasps needing more than '
+                      'max_grip_force / safety_factor.'),
+        ParameterSpec('safety_factor', float(plan.safety_factor), 'Factor of safety on the '
+                      'load: a returned grasp needs at most grip_force (max_grip_force in auto '
+                      'mode) / safety_factor, and is recommended safety_factor times what it '
+                      'needs; 1.0: grasps that hold the static weight at exactly grip_force.',
+                      1.0, 10.0),
         ParameterSpec('robust_candidates', int(plan.robust_candidates), 'Leading candidates '
                       'whose robustness is estimated.', 0, 1000),
         ParameterSpec('robust_samples', int(plan.robust_samples), 'Perturbed samples per '
@@ -294,7 +298,7 @@ def settings_from_values(values):
         min_separation_angle=values['min_separation_angle'],
         contact_pairs_first=values['contact_pairs_first'],
         gravity_cone=values['gravity_cone'], density=values['density'],
-        auto_grip_force=values['auto_grip_force'],
+        auto_grip_force=values['auto_grip_force'], safety_factor=values['safety_factor'],
         robust_candidates=values['robust_candidates'],
         robust_samples=values['robust_samples'], position_sigma=values['position_sigma'],
         angle_sigma=values['angle_sigma'], friction_sigma=values['friction_sigma'])

@@ -118,7 +118,8 @@ def _with_robustness(grasps, indices, stage):
     survivors = np.where(forces <= stage.grip_force, forces, 0.0).max(axis=1, initial=0.0)
     grasps = list(grasps)
     nominal = np.array([grasps[i].min_grip_force for i in indices], dtype=np.float64)
-    recommended = weight.recommended_grip_forces(np.maximum(nominal, survivors), stage.gripper)
+    recommended = weight.recommended_grip_forces(np.maximum(nominal, survivors), stage.gripper,
+                                                 stage.params.safety_factor)
     for row, i in enumerate(indices):
         grasps[i] = dataclasses.replace(grasps[i], robustness=float(scores[row]),
                                         sample_grip_forces=forces[row],
@@ -327,19 +328,22 @@ def _approach_check(grasps, stage):
 
 def _grip_force_check(grasps, stage):
     """
-    Reject grasps that need more than the checked force (keep force, margin, recommendation).
+    Reject grasps needing more than ``weight.needed_force_limit`` (keep force, margin, ...).
 
-    The checked force is ``stage.grip_force`` (``weight.check_force``); the recommended grip
-    force here is the nominal one's (``_with_robustness`` raises it to the samples').
+    The limit is the force the gripper closes with over ``params.safety_factor``; the margin
+    is against the checked force (``stage.grip_force``, ``weight.check_force``); the
+    recommended grip force here is the nominal one's (``_with_robustness`` raises it to the
+    samples').
     """
     forces = weight.min_grip_forces(grasps, stage.weight, stage.gripper, stage.params,
                                     deadline=stage.end)
     margins = np.broadcast_to(holding.weight_margin(stage.grip_force, forces), forces.shape)
-    recommended = weight.recommended_grip_forces(forces, stage.gripper)
+    recommended = weight.recommended_grip_forces(forces, stage.gripper,
+                                                 stage.params.safety_factor)
     grasps = [dataclasses.replace(g, min_grip_force=float(f), weight_margin=float(m),
                                   recommended_grip_force=float(r))
               for g, f, m, r in zip(grasps, forces, margins, recommended)]
-    return grasps, ~(forces <= stage.grip_force)
+    return grasps, ~(forces <= weight.needed_force_limit(stage.gripper, stage.params))
 
 
 for _name, _reason, _run in (('support', Rejection.SUPPORT, _support_check),

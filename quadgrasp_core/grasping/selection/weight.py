@@ -16,8 +16,9 @@ against the support plane's normal, else -z of the mesh frame.
 
 The force the grasps are checked at is ``check_force``: the gripper's ``grip_force``, or with
 ``params.auto_grip_force`` the most the planner may recommend, ``max_grip_force`` /
-``GRIP_FORCE_SAFETY_FACTOR``. ``recommended_grip_forces``: the force to close with per grasp
-(docs/holding.md, "Grip force per grasp").
+``params.safety_factor``. A returned grasp needs at most ``needed_force_limit``: the force it
+closes with over the safety factor. ``recommended_grip_forces``: the force to close with per
+grasp (docs/holding.md, "Grip force per grasp").
 """
 
 import dataclasses
@@ -26,6 +27,7 @@ import math
 import numpy as np
 from quadgrasp_core.errors import in_batches, ParameterError
 from quadgrasp_core.grasping import pad_tilt
+from quadgrasp_core.grasping.params import GRIP_FORCE_SAFETY_FACTOR
 from quadgrasp_core.mechanics import holding
 from quadgrasp_core.mechanics.contact.patches import e_n_field
 
@@ -36,12 +38,6 @@ GRAVITY_SAMPLES = 9
 # Grasps of the first batch of ``contact_grip_forces`` when a deadline is checked (about 3 ms
 # at 8 friction edges; later batches as many as took about ``errors.BATCH_SECONDS``).
 WEIGHT_BATCH_FIRST = 32
-#: The force recommended to close with is this times the force a grasp needs (its largest
-#: minimum over the gravity cone and its surviving robustness samples), at most
-#: ``max_grip_force``. The minimum force is linear in the load, so 1.5 still holds under a
-#: vertical acceleration of 0.5 g on top of gravity (lifting and stopping) or with a friction
-#: coefficient 2/3 of the nominal one (docs/holding.md, "Grip force per grasp").
-GRIP_FORCE_SAFETY_FACTOR = 1.5
 
 
 @dataclasses.dataclass(frozen=True)
@@ -205,22 +201,36 @@ def check_force(gripper, params):
     Return newtons: the grip force per finger the grasps are checked and scored at.
 
     The gripper's ``grip_force``; with ``params.auto_grip_force`` its ``max_grip_force`` /
-    ``GRIP_FORCE_SAFETY_FACTOR`` (a grasp needing at most this gets a recommended force
-    within ``max_grip_force``).
+    ``params.safety_factor`` (a grasp needing at most this gets a recommended force within
+    ``max_grip_force``).
     """
     if params.auto_grip_force:
-        return float(gripper.max_grip_force) / GRIP_FORCE_SAFETY_FACTOR
+        return float(gripper.max_grip_force) / params.safety_factor
     return float(gripper.grip_force)
 
 
-def recommended_grip_forces(needed, gripper):
+def needed_force_limit(gripper, params):
+    """
+    Return newtons: the most grip force per finger a returned grasp may need.
+
+    The force the gripper closes with over ``params.safety_factor``: ``grip_force`` / factor,
+    or in auto mode ``max_grip_force`` / factor (``check_force``). Either way a returned
+    grasp's nominal recommended force is within the force the gripper closes with.
+    """
+    if params.auto_grip_force:
+        return check_force(gripper, params)
+    return float(gripper.grip_force) / params.safety_factor
+
+
+def recommended_grip_forces(needed, gripper, factor=GRIP_FORCE_SAFETY_FACTOR):
     """
     Return (k,) float64 newtons: the force to close with for the forces grasps need.
 
     ``needed`` : (k,) float64 newtons, each grasp's largest minimum grip force (nominal and
-    surviving robustness samples). The result is ``GRIP_FORCE_SAFETY_FACTOR`` times it, at
-    most the gripper's ``max_grip_force``; NaN where ``needed`` is not finite (no force holds).
+    surviving robustness samples). The result is ``factor`` (``PlanParams.safety_factor``)
+    times it, at most the gripper's ``max_grip_force``; NaN where ``needed`` is not finite (no
+    force holds).
     """
     needed = np.asarray(needed, dtype=np.float64)
-    forces = np.minimum(GRIP_FORCE_SAFETY_FACTOR * needed, float(gripper.max_grip_force))
+    forces = np.minimum(float(factor) * needed, float(gripper.max_grip_force))
     return np.where(np.isfinite(needed), forces, np.nan)
