@@ -20,6 +20,7 @@ from quadgrasp_core.decomposition.surfaces import principal_curvatures_at
 from quadgrasp_core.errors import check_deadline, ParameterError
 from quadgrasp_core.grasping import approach
 from quadgrasp_core.grasping.candidates.pad_contacts import pose_contacts, PoseContacts
+from quadgrasp_core.grasping.candidates.squeeze import squeeze_rejection
 from quadgrasp_core.grasping.rejections import POSE_CHECKS, PoseCheck, Rejection
 from quadgrasp_core.mechanics.contact import DEFAULT_MESH_RESOLUTION
 
@@ -93,7 +94,9 @@ class PoseOptions:
     (None: no path check); ``max_curvature`` (1/m): the target check's threshold;
     ``clearance`` (metres, None: the indentation depth): the pad layer left out of the
     fingers' collision boxes; ``approach_length`` (metres, None: the mesh diagonal): the palm's
-    corridor; ``skip_unusable``: cast the pad centre rays first (``close_pads``).
+    corridor; ``skip_unusable``: cast the pad centre rays first (``close_pads``); ``squeeze``:
+    reject a pose whose pads cannot squeeze the object in place (``squeeze.squeeze_rejection``;
+    off by default, see docs/holding.md).
     """
 
     contact_model: str = 'mesh'
@@ -106,6 +109,7 @@ class PoseOptions:
     clearance: object = None
     approach_length: object = None
     skip_unusable: bool = False
+    squeeze: bool = False
 
     def __post_init__(self):
         """Check the contact model choice."""
@@ -381,10 +385,19 @@ def _path(poses, i):
     return None
 
 
+def _squeeze(poses, i):
+    """Reject pads whose squeeze pushes the object along them (``PoseOptions.squeeze``)."""
+    if not poses.options.squeeze:
+        return None
+    return squeeze_rejection(poses.graspable.geometry.scene, poses.gripper,
+                             poses.closed.position[i], poses.rotations[i],
+                             float(poses.closed.width[i]), poses.closed.touch_face[i])
+
+
 # The built-in pose checks, in the order they run (``rejections.POSE_CHECKS``).
 for _name, _run in (('off_surface', _off_surface), ('opening', _opening), ('stroke', _stroke),
                     ('off_target', _off_target), ('curvature', _curvature),
-                    ('collision', _collision), ('path', _path)):
+                    ('collision', _collision), ('path', _path), ('squeeze', _squeeze)):
     POSE_CHECKS.register(_name, PoseCheck('', _run, _run.__doc__.strip().split('\n')[0]))
 
 
