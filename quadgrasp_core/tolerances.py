@@ -165,3 +165,17 @@ CULL_ROUNDOFF_RELATIVE = 1e-12
 # Absolute part (m) of that margin: the round-off of products that underflow (each below
 # 1e-307) is not relative to their size.
 CULL_ROUNDOFF_ABSOLUTE = 1e-300
+
+# ---- point clouds (clouds/planning.py) ----
+
+# A grasp's contact lies on seen surface, and the seen surface is checked to face its pad
+# (``planning.facing``), when a cloud point lies within this distance (m) of its pressure
+# centroid: the voxel grid (4 mm) leaves a point within its half diagonal (3.5 mm) of any seen
+# spot, and depth noise adds about 2 mm at 1 m. Beyond it the nearest seen points belong to
+# another face (the top beside a pad on a lying handle: their normals say nothing of the pad's).
+FACING_DISTANCE = 0.006
+# Slack (degrees) of that check on the friction cone's half-angle: the normals Open3D estimates
+# on 12 mm neighbourhoods of seen contacts lay up to 10 degrees from the true mesh's normal on
+# the contacts of bench/bench_clouds.py's failing scenes (docs/clouds.md, "Seen surface faces
+# the pad").
+FACING_SLACK_DEGREES = 10.0

@@ -10,7 +10,8 @@ behind or under what was seen). Each contact of a grasp
 lies on seen surface (observed), on a quadric's prediction of the hidden side (predicted) or on
 the shadow (the unseen space bounded by the footprint prism: the real surface lies at or
 before it along the closing direction). A grasp with both contacts on the shadow is dropped:
-nothing says the object is there. The selection returns ``CANDIDATE_FACTOR`` times
+nothing says the object is there; so is a grasp with a contact on seen surface that does not
+face its pad (``facing``: the measured normals lie outside the friction cone). The selection returns ``CANDIDATE_FACTOR`` times
 ``max_grasps``; the rest are re-ranked by quality times the mean ``PROVENANCE_WEIGHTS`` of
 their two contacts (ties in the selection's order) and cut to ``max_grasps``, so observed
 contact comes first.
@@ -28,6 +29,7 @@ from quadgrasp_core.grasping.params import PlanParams
 from quadgrasp_core.grasping.planner import plan_grasps
 from quadgrasp_core.objects import GraspableObject
 from quadgrasp_core.scene import Obstacle, Scene
+from quadgrasp_core.tolerances import FACING_DISTANCE, FACING_SLACK_DEGREES
 from scipy.spatial import cKDTree
 
 #: The object selection of ``plan_cloud`` that asks for every segmented object.
@@ -241,7 +243,8 @@ def _object_plan(segmented, completed, graspables, obstacles, index, gripper, pa
     result = plan_grasps(scene, gripper, wider, remaining)
     observed, shadow = _provenance(result.grasps, item.points,
                                    completed[index].predicted_points, gripper)
-    result, order = rerank(result, observed, shadow, params.max_grasps)
+    faces_pads = facing(result.grasps, item.points, item.normals, gripper.friction_coefficient)
+    result, order = rerank(result, observed, shadow, params.max_grasps, faces_pads)
     return ObjectPlan(item, completed[index], result, observed[order], shadow[order])
 
 
@@ -265,20 +268,56 @@ def _provenance(grasps, points, predicted, gripper):
     return seen.mean(axis=1), (~(seen | hidden)).mean(axis=1)
 
 
-def rerank(result, observed, shadow, count):
+def facing(grasps, points, normals, friction):
+    """
+    Return per grasp whether the seen surface at its contacts faces the pads, (k,) bool.
+
+    A contact is checked when seen points lie within ``FACING_DISTANCE`` of its pressure
+    centroid: the mean of their normals ((n, 3) unit, towards the viewpoint, so out of the
+    object) must lie within the friction cone of the pad's push (half-angle arctan of
+    ``friction``) plus ``FACING_SLACK_DEGREES``. Else the pad meets a face or an edge that is
+    not where the completed surface put it (a can's rim taken round by the smoothing and the
+    fitted quadric): the object slides or turns as the fingers close. Contacts with no seen
+    point that near (predicted, shadow, or beside the seen part) pass.
+    """
+    if not grasps:
+        return np.zeros(0, dtype=bool)
+    centroids = np.array([[c.centroid for c in grasp.contacts] for grasp in grasps])
+    pushes = np.array([[c.normal for c in grasp.contacts] for grasp in grasps])
+    centroids, pushes = centroids.reshape(-1, 3), pushes.reshape(-1, 3)
+    limit = np.cos(np.arctan(friction) + np.radians(FACING_SLACK_DEGREES))
+    tree = cKDTree(points)
+    ok = np.ones(len(centroids), dtype=bool)
+    for row in np.flatnonzero(np.isfinite(centroids).all(axis=1)):
+        near = tree.query_ball_point(centroids[row], FACING_DISTANCE)
+        if not near:
+            continue
+        outward = normals[near].sum(axis=0)
+        length = np.linalg.norm(outward)
+        # Normals that cancel out (a thin edge seen from both sides) face no pad.
+        ok[row] = length > 0.0 and float(-pushes[row] @ outward) >= limit * length
+    return ok.reshape(len(grasps), -1).all(axis=1)
+
+
+def rerank(result, observed, shadow, count, facing_pads=None):
     """
     Return the plan with its best ``count`` grasps in the module docstring's order.
 
     ``observed`` and ``shadow`` are (k,) float64 fractions of each grasp's contacts on seen
-    surface and on the shadow. Returns ``(result, order)``: the plan with its grasps re-ranked
-    (ranks 1, 2, ...) and the (count,) int indices into the grasps given.
+    surface and on the shadow; ``facing_pads`` (k,) bool (``facing``; default all True) drops
+    the grasps whose seen contacts do not face their pads. Returns ``(result, order)``: the
+    plan with its grasps re-ranked (ranks 1, 2, ...) and the (count,) int indices into the
+    grasps given.
     """
     if not result.grasps:
         return result, np.zeros(0, dtype=int)
     seen, hidden, unseen = PROVENANCE_WEIGHTS
     weights = seen * observed + unseen * shadow + hidden * (1.0 - observed - shadow)
     scores = np.array([g.quality for g in result.grasps]) * weights
-    kept = np.flatnonzero(shadow < 1.0)
+    kept = shadow < 1.0
+    if facing_pads is not None:
+        kept &= np.asarray(facing_pads, dtype=bool)
+    kept = np.flatnonzero(kept)
     # Equal scores keep the selection's order (its ties are broken there).
     order = sorted(kept, key=lambda i: (-round(float(scores[i]), SCORE_DIGITS), i))[:count]
     grasps = [dataclasses.replace(result.grasps[i], rank=rank + 1)
