@@ -11,10 +11,10 @@ lies on seen surface (observed), on a quadric's prediction of the hidden side (p
 the shadow (the unseen space bounded by the footprint prism: the real surface lies at or
 before it along the closing direction). A grasp with both contacts on the shadow is dropped:
 nothing says the object is there; so is a grasp with a contact on seen surface that does not
-face its pad (``facing``: the measured normals lie outside the friction cone). The selection returns ``CANDIDATE_FACTOR`` times
-``max_grasps``; the rest are re-ranked by quality times the mean ``PROVENANCE_WEIGHTS`` of
-their two contacts (ties in the selection's order) and cut to ``max_grasps``, so observed
-contact comes first.
+face its pad (``facing``: the measured normals lie outside the friction cone). The selection
+returns ``CANDIDATE_FACTOR`` times ``max_grasps``; the rest are re-ranked by quality times the
+mean ``PROVENANCE_WEIGHTS`` of their two contacts (ties in the selection's order) and cut to
+``max_grasps``, so observed contact comes first.
 """
 
 import dataclasses
