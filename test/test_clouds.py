@@ -281,3 +281,55 @@ def test_rerank_prefers_seen_contact_and_drops_grasps_on_the_shadow():
     # One pad predicted (weight 0.75): 1.0 x 0.875 < 0.9 x 1.
     ranked, order = rerank(result, np.array([0.5, 1.0, 1.0, 1.0]), np.zeros(4), 4)
     assert order.tolist() == [1, 3, 2, 0]
+    # A grasp whose seen contact does not face its pad is dropped like one on the shadow.
+    ranked, order = rerank(result, observed, shadow, 3, np.array([True, False, True, True]))
+    assert order.tolist() == [0, 2]
+
+
+def _tilted_grasp(centroid, push, far):
+    from quadgrasp_core.mechanics.contact.patches import ContactPatch
+    from quadgrasp_core.grasping.results import Grasp
+    from quadgrasp_core.decomposition.surfaces import SurfaceType as Type
+
+    def pad(point, normal):
+        return ContactPatch(area=1e-4, normal_force=10.0, e_n=0.001, e_n_ciocarlie=0.001,
+                            centroid=point, normal=normal, max_pressure=1e5, method='mesh')
+
+    return Grasp(rank=0, position=(centroid + far) / 2, rotation=np.eye(3), quality=1.0,
+                 opening_width=float(np.linalg.norm(far - centroid)), surface_id=0,
+                 surface_type=Type.ELLIPSOID, contacts=(pad(centroid, push), pad(far, -push)))
+
+
+@pytest.mark.parametrize('friction', [0.5, 1.0])
+def test_a_seen_contact_must_face_its_pad_within_the_friction_cone(friction):
+    from quadgrasp_core.clouds.planning import facing
+    from quadgrasp_core.clouds.segmentation import CloudObject
+    from quadgrasp_core.tolerances import FACING_SLACK_DEGREES
+    rng = np.random.default_rng(21)
+    radius, height = 0.025, 0.08
+    points = cylinder_points(rng, (0.0, 0.0), radius, height)
+    # Depth noise along the lines of sight, 0.5 mm.
+    rays = points - VIEWPOINT
+    points = points + rays / np.linalg.norm(rays, axis=1)[:, None] * rng.normal(
+        0.0, 0.0005, (len(points), 1))
+    item = CloudObject(0, points, points.mean(axis=0),
+                       np.stack([points.min(axis=0), points.max(axis=0)]), VIEWPOINT, 0.012)
+    # The near pad on the seen side (outward normal -y) at mid-height pushes along +y tilted
+    # up by `tilt`: the angle between its push and the inward normal is the tilt itself. The
+    # far pad lies on the unseen side, farther than 6 mm from every seen point.
+    near = np.array([0.0, -radius, height / 2])
+    tilts = (0.0, 15.0, 25.0, 45.0, 60.0)
+    grasps = []
+    for tilt in tilts:
+        push = np.array([0.0, math.cos(math.radians(tilt)), math.sin(math.radians(tilt))])
+        far = near + push * 2.0 * radius / push[1]
+        assert np.min(np.linalg.norm(points - far, axis=1)) > 0.006
+        grasps.append(_tilted_grasp(near, push, far))
+    # A pad just beside the seen top (9 mm above it) pushing sideways: its seen neighbours
+    # belong to another face and are not asked.
+    beside = np.array([0.0, 0.0, height + 0.009])
+    grasps.append(_tilted_grasp(beside, np.array([0.0, 1.0, 0.0]), beside + [0.0, 0.05, 0.0]))
+    limit = math.degrees(math.atan(friction)) + FACING_SLACK_DEGREES
+    expected = [tilt <= limit for tilt in tilts] + [True]
+    assert facing(grasps, item.points, item.normals, friction).tolist() == expected
+    assert expected[:3] == [True] * 3 and expected[4] is False
