@@ -175,7 +175,7 @@ CULL_ROUNDOFF_ABSOLUTE = 1e-300
 # another face (the top beside a pad on a lying handle: their normals say nothing of the pad's).
 FACING_DISTANCE = 0.006
 # Slack (degrees) of that check on the friction cone's half-angle: the normals Open3D estimates
-# on 12 mm neighbourhoods of seen contacts lay up to 10 degrees from the true mesh's normal on
-# the contacts of bench/bench_clouds.py's failing scenes (docs/clouds.md, "Seen surface faces
-# the pad").
+# on 12 mm neighbourhoods read up to 14 degrees more than the true mesh's on seen contacts of
+# bench/bench_clouds.py's failing scenes, at most 25 degrees where the truth lay in the cone
+# (docs/clouds.md, "Seen surface faces the pad").
 FACING_SLACK_DEGREES = 10.0
