@@ -174,8 +174,14 @@ CULL_ROUNDOFF_ABSOLUTE = 1e-300
 # spot, and depth noise adds about 2 mm at 1 m. Beyond it the nearest seen points belong to
 # another face (the top beside a pad on a lying handle: their normals say nothing of the pad's).
 FACING_DISTANCE = 0.006
-# Slack (degrees) of that check on the friction cone's half-angle: the normals Open3D estimates
-# on 12 mm neighbourhoods read up to 14 degrees more than the true mesh's on seen contacts of
-# bench/bench_clouds.py's failing scenes, at most 25 degrees where the truth lay in the cone
-# (docs/clouds.md, "Seen surface faces the pad").
+# Radius (m) of the neighbourhoods the normals of that check are estimated on (Open3D's PCA, at
+# most 30 points): two voxels, the scale of a pad's contact patch. The segmentation's 12 mm
+# reach over the edge of a narrow seen band (the 29 mm flank of a lying glue bottle) and read
+# it 30-35 degrees steeper than it is; at 8 mm, 6 of its 10 grasps' seen contacts whose true
+# normal lay in the cone read within 32 degrees (docs/clouds.md, "Seen surface faces the pad").
+FACING_NORMAL_RADIUS = 0.008
+# Slack (degrees) of that check on the friction cone's half-angle: on the seen contacts of
+# bench/bench_clouds.py's failing scenes, the normals so estimated read up to 14 degrees more
+# than the true mesh's, at most 26 degrees where the truth lay in the cone, away from edges
+# and narrow bands.
 FACING_SLACK_DEGREES = 10.0

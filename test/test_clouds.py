@@ -304,7 +304,7 @@ def _tilted_grasp(centroid, push, far):
 def test_a_seen_contact_must_face_its_pad_within_the_friction_cone(friction):
     from quadgrasp_core.clouds.planning import facing
     from quadgrasp_core.clouds.segmentation import CloudObject
-    from quadgrasp_core.tolerances import FACING_SLACK_DEGREES
+    from quadgrasp_core.tolerances import FACING_NORMAL_RADIUS, FACING_SLACK_DEGREES
     rng = np.random.default_rng(21)
     radius, height = 0.025, 0.08
     points = cylinder_points(rng, (0.0, 0.0), radius, height)
@@ -313,7 +313,8 @@ def test_a_seen_contact_must_face_its_pad_within_the_friction_cone(friction):
     points = points + rays / np.linalg.norm(rays, axis=1)[:, None] * rng.normal(
         0.0, 0.0005, (len(points), 1))
     item = CloudObject(0, points, points.mean(axis=0),
-                       np.stack([points.min(axis=0), points.max(axis=0)]), VIEWPOINT, 0.012)
+                       np.stack([points.min(axis=0), points.max(axis=0)]), VIEWPOINT,
+                       FACING_NORMAL_RADIUS)
     # The near pad on the seen side (outward normal -y) at mid-height pushes along +y tilted
     # up by `tilt`: the angle between its push and the inward normal is the tilt itself. The
     # far pad lies on the unseen side, farther than 6 mm from every seen point.

@@ -29,7 +29,7 @@ from quadgrasp_core.grasping.params import PlanParams
 from quadgrasp_core.grasping.planner import plan_grasps
 from quadgrasp_core.objects import GraspableObject
 from quadgrasp_core.scene import Obstacle, Scene
-from quadgrasp_core.tolerances import FACING_DISTANCE, FACING_SLACK_DEGREES
+from quadgrasp_core.tolerances import FACING_DISTANCE, FACING_NORMAL_RADIUS, FACING_SLACK_DEGREES
 from scipy.spatial import cKDTree
 
 #: The object selection of ``plan_cloud`` that asks for every segmented object.
@@ -243,7 +243,10 @@ def _object_plan(segmented, completed, graspables, obstacles, index, gripper, pa
     result = plan_grasps(scene, gripper, wider, remaining)
     observed, shadow = _provenance(result.grasps, item.points,
                                    completed[index].predicted_points, gripper)
-    faces_pads = facing(result.grasps, item.points, item.normals, gripper.friction_coefficient)
+    # Normals on neighbourhoods of the contact's scale, not the segmentation's.
+    normals = (dataclasses.replace(item, normal_radius=FACING_NORMAL_RADIUS).normals
+               if result.grasps else np.zeros((0, 3)))
+    faces_pads = facing(result.grasps, item.points, normals, gripper.friction_coefficient)
     result, order = rerank(result, observed, shadow, params.max_grasps, faces_pads)
     return ObjectPlan(item, completed[index], result, observed[order], shadow[order])
 
@@ -274,8 +277,9 @@ def facing(grasps, points, normals, friction):
 
     A contact is checked when seen points lie within ``FACING_DISTANCE`` of its pressure
     centroid: the mean of their normals ((n, 3) unit, towards the viewpoint, so out of the
-    object) must lie within the friction cone of the pad's push (half-angle arctan of
-    ``friction``) plus ``FACING_SLACK_DEGREES``. Else the pad meets a face or an edge that is
+    object; the planner estimates them on ``FACING_NORMAL_RADIUS`` neighbourhoods) must lie
+    within the friction cone of the pad's push (half-angle arctan of ``friction``) plus
+    ``FACING_SLACK_DEGREES``. Else the pad meets a face or an edge that is
     not where the completed surface put it (a can's rim taken round by the smoothing and the
     fitted quadric): the object slides or turns as the fingers close. Contacts with no seen
     point that near (predicted, shadow, or beside the seen part) pass.
