@@ -365,7 +365,11 @@ def markdown(objects_out, table, n_rows, args, seconds_per_trial, cost):
     """Return the results table as markdown."""
     head = subprocess.run(['git', 'rev-parse', '--short', 'HEAD'], cwd=REPO_ROOT,
                           capture_output=True, text=True).stdout.strip()
-    lines = ['# Physics check of the ranking (bench/bench_physics.py)', '',
+    title = '# Physics check of the ranking (bench/bench_physics.py)'
+    if args.safety_factor != PlanParams().safety_factor:
+        title += (f', safety factor {args.safety_factor:g}: a wider set of grasps to judge the '
+                  'calibration on')
+    lines = [title, '',
              f'Machine: {platform.machine()}, {multiprocessing.cpu_count()} cores, Python '
              f'{platform.python_version()}; code: working tree on top of {head}.', '',
              f'Settings: robotiq_2f85, friction {FRICTION}, grip_force '
