@@ -256,11 +256,29 @@ class ObjectGeometry:
         arguments and the module docstring for the model.
         """
         rotation = np.asarray(rotation, dtype=np.float64)
-        for part, half, centre in self.gripper_boxes(
-                gripper, np.asarray(position, dtype=np.float64), rotation, width, clearance,
-                approach_length):
-            if self.box_collides(half, centre, rotation):
+        return self.first_collision(*box_arrays(self.gripper_boxes(
+            gripper, np.asarray(position, dtype=np.float64), rotation, width, clearance,
+            approach_length)), rotation)
+
+    def first_collision(self, parts, halves, centres, rotation):
+        """
+        Return the first of ``parts`` whose box meets the mesh, or '' (as ``box_collides``).
+
+        ``halves`` and ``centres`` (k, 3) float64 metres, the boxes' half extents and centres
+        (``box_arrays``), ``rotation`` (3, 3) their axes as columns: one kernel call culls
+        them all, fcl decides the boxes the cull leaves open, in order.
+        """
+        rotation = np.ascontiguousarray(rotation, dtype=np.float64)
+        verdicts, near, ends = _boxes_cull(self._cull_vertices, *self._cull_tree, centres,
+                                           rotation, halves)
+        start = 0
+        for k, part in enumerate(parts):
+            if verdicts[k] == 1:
                 return part
+            if verdicts[k] == 2 and self._culled_answer(
+                    (False, near[start:ends[k]]), halves[k], centres[k], rotation):
+                return part
+            start = ends[k]
         return ''
 
     def box_collides(self, half, centre, rotation):
@@ -298,6 +316,18 @@ class ObjectGeometry:
         box = fcl.CollisionObject(fcl.Box(*(2.0 * half)), fcl.Transform(rotation, centre))
         return fcl.collide(box, fcl.CollisionObject(bvh, fcl.Transform()),
                            fcl.CollisionRequest(), fcl.CollisionResult()) > 0
+
+
+def box_arrays(boxes):
+    """
+    Return ``(parts, halves, centres)`` of ``(part, half, centre)`` boxes (``gripper_boxes``).
+
+    ``parts`` list of str; ``halves`` and ``centres`` (k, 3) float64 contiguous, metres: the
+    arguments of ``ObjectGeometry.first_collision``.
+    """
+    return ([part for part, _, _ in boxes],
+            np.ascontiguousarray([half for _, half, _ in boxes], dtype=np.float64),
+            np.ascontiguousarray([centre for _, _, centre in boxes], dtype=np.float64))
 
 
 def cull_hierarchy(vertices, faces):
@@ -513,6 +543,35 @@ def _box_cull(vertices, faces, order, chunk_bounds, group_bounds, margin, roundo
                     near[count] = order[f]
                     count += 1
     return False, np.sort(near[:count])
+
+
+@numba.njit(cache=True, nogil=True)
+def _boxes_cull(vertices, faces, order, chunk_bounds, group_bounds, margin, roundoff, floor,
+                centres, rotation, halves):
+    """
+    Return ``_box_cull`` of k boxes of one rotation, up to the first one with a vertex inside.
+
+    ``centres`` and ``halves`` (k, 3) float64 metres; the other arguments as ``_box_cull``.
+    Returns ``verdicts`` (k,) int64 (0: no face near, 1: a vertex inside, 2: faces near; 0
+    after the first 1), ``near`` (total,) int64, the near faces of every box in turn, and
+    ``ends`` (k,) int64, where each box's run of ``near`` ends.
+    """
+    k = centres.shape[0]
+    verdicts = np.zeros(k, dtype=np.int64)
+    ends = np.zeros(k, dtype=np.int64)
+    near = np.empty(0, dtype=np.int64)
+    for b in range(k):
+        inside, faces_near = _box_cull(vertices, faces, order, chunk_bounds, group_bounds,
+                                       margin, roundoff, floor, centres[b], rotation, halves[b])
+        if inside:
+            verdicts[b] = 1
+            ends[b:] = near.shape[0]
+            break
+        if faces_near.shape[0]:
+            verdicts[b] = 2
+            near = np.concatenate((near, faces_near))
+        ends[b] = near.shape[0]
+    return verdicts, near, ends
 
 
 @numba.njit(cache=True, nogil=True)

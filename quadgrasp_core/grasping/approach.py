@@ -20,11 +20,13 @@ import numpy as np
 from quadgrasp_core import tolerances
 from quadgrasp_core.arrays import one_rotation, per_grasp, poses, rotation_stack, scalar
 from quadgrasp_core.errors import ParameterError
+from quadgrasp_core.geometry.collision import box_arrays
 from quadgrasp_core.vectors import check_finite, float_array, unit_vector3, vector3
 
 __all__ = ['DEFAULT_APPROACH_CONE', 'DEFAULT_PREGRASP_CLEARANCE', 'DEFAULT_STANDOFF',
            'PATH_PARTS', 'Box', 'approach_angles', 'approach_direction_from_vector',
            'approach_path_box_arrays', 'approach_path_boxes', 'path_collides', 'path_collisions',
+           'path_meets',
            'pregrasp_positions', 'standoff_of', 'stroke_ok', 'within_approach_cone']
 
 #: Extra opening per side, metres, of the open gripper on the approach path (object pose error
@@ -314,8 +316,39 @@ def pose_meets(geometries, gripper, position, rotation, width, standoff):
     closing sweep, the palm with a corridor of ``standoff`` (m) behind it
     (``ObjectGeometry.collides``).
     """
-    return any(geometry.collides(gripper, position, rotation, width, clearance=0.0,
-                                 approach_length=standoff) for geometry in geometries)
+    geometries = list(geometries)
+    if not geometries:
+        return False
+    if standoff is None:  # each geometry's own corridor (its diagonal): boxes of its own
+        return any(geometry.collides(gripper, position, rotation, width, clearance=0.0)
+                   for geometry in geometries)
+    # The boxes do not depend on the geometry: built once, culled against each in one call.
+    rotation = np.asarray(rotation, dtype=np.float64)
+    parts, halves, centres = box_arrays(geometries[0].gripper_boxes(
+        gripper, np.asarray(position, dtype=np.float64), rotation, width, 0.0, standoff))
+    return any(geometry.first_collision(parts, halves, centres, rotation)
+               for geometry in geometries)
+
+
+def path_meets(geometries, gripper, position, rotation, width,
+               clearance=DEFAULT_PREGRASP_CLEARANCE, standoff=DEFAULT_STANDOFF,
+               include_palm=True):
+    """
+    Return True when the approach path meets one of ``geometries`` (``path_collides`` of each).
+
+    ``geometries``: ``collision.ObjectGeometry`` (``first_collision``); the other arguments as
+    ``path_collides``. The boxes are built once for all of them.
+    """
+    geometries = list(geometries)
+    if not geometries:
+        return False
+    boxes = approach_path_boxes(gripper, position, rotation, width, clearance, standoff)
+    kept = [box for box in boxes if include_palm or box.part != 'palm']
+    parts = [box.part for box in kept]
+    halves = np.ascontiguousarray([box.half_extents for box in kept], dtype=np.float64)
+    centres = np.ascontiguousarray([box.centre for box in kept], dtype=np.float64)
+    return any(geometry.first_collision(parts, halves, centres, boxes[0].rotation)
+               for geometry in geometries)
 
 
 def path_collisions(box_collides, gripper, positions, rotations, widths,

@@ -373,10 +373,9 @@ def _path(poses, i):
     width = float(poses.closed.width[i])
     if standoff is None or path_implied(gripper, width):
         return None
-    if approach.path_collides(poses.graspable.geometry.box_collides, gripper,
-                              poses.closed.position[i], poses.rotations[i], width,
-                              clearance=gripper.pregrasp_clearance, standoff=standoff,
-                              include_palm=False):
+    if approach.path_meets((poses.graspable.geometry,), gripper, poses.closed.position[i],
+                           poses.rotations[i], width, clearance=gripper.pregrasp_clearance,
+                           standoff=standoff, include_palm=False):
         return Rejection.PATH
     return None
 

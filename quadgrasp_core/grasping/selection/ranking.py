@@ -20,7 +20,7 @@ import time
 import numpy as np
 from quadgrasp_core import tolerances
 from quadgrasp_core.errors import check_deadline, ParameterError, PlanningTimeout
-from quadgrasp_core.grasping.approach import approach_angles, path_collides, pose_meets
+from quadgrasp_core.grasping.approach import approach_angles, path_meets, pose_meets
 from quadgrasp_core.grasping.approach import standoff_of
 from quadgrasp_core.grasping.metrics import metric_values, METRICS
 from quadgrasp_core.grasping.params import PlanParams
@@ -133,7 +133,7 @@ def _meets_obstacle(grasp, obstacles, gripper, standoff, end):
     ``obstacles``: their ``collision.ObjectGeometry`` (``Scene.collision_geometries``).
 
     At the grasp pose (``approach.pose_meets``) or along the approach: the open gripper's
-    swept boxes from the standoff (``approach.path_collides``, palm included).
+    swept boxes from the standoff (``approach.path_meets``, palm included).
     """
     if time.perf_counter() > end:
         raise PlanningTimeout('planning ran out of its budget while checking the obstacles; '
@@ -141,10 +141,9 @@ def _meets_obstacle(grasp, obstacles, gripper, standoff, end):
     position = np.asarray(grasp.position, dtype=np.float64)
     rotation = np.asarray(grasp.rotation, dtype=np.float64)
     width = float(grasp.opening_width)
-    return pose_meets(obstacles, gripper, position, rotation, width, standoff) or any(
-        path_collides(geometry.box_collides, gripper, position, rotation, width,
-                      clearance=gripper.pregrasp_clearance, standoff=standoff,
-                      include_palm=True) for geometry in obstacles)
+    return pose_meets(obstacles, gripper, position, rotation, width, standoff) or path_meets(
+        obstacles, gripper, position, rotation, width, clearance=gripper.pregrasp_clearance,
+        standoff=standoff, include_palm=True)
 
 
 def _scene_of(evaluated, scene):
