@@ -269,17 +269,29 @@ class ObjectGeometry:
         them all, fcl decides the boxes the cull leaves open, in order.
         """
         rotation = np.ascontiguousarray(rotation, dtype=np.float64)
+        return self.first_collisions(parts, halves[None], centres[None], rotation[None])[0]
+
+    def first_collisions(self, parts, halves, centres, rotations):
+        """
+        Return ``first_collision`` of n poses (list of str), their boxes culled in one call.
+
+        ``halves`` and ``centres`` (n, k, 3) float64 metres, ``rotations`` (n, 3, 3) float64,
+        all contiguous; ``parts`` the k part names, the same for every pose.
+        """
         verdicts, near, ends = _boxes_cull(self._cull_vertices, *self._cull_tree, centres,
-                                           rotation, halves)
+                                           rotations, halves)
+        out = [''] * len(verdicts)
         start = 0
-        for k, part in enumerate(parts):
-            if verdicts[k] == 1:
-                return part
-            if verdicts[k] == 2 and self._culled_answer(
-                    (False, near[start:ends[k]]), halves[k], centres[k], rotation):
-                return part
-            start = ends[k]
-        return ''
+        for p in range(len(verdicts)):
+            for k, part in enumerate(parts):
+                if verdicts[p, k] == 1 or (verdicts[p, k] == 2 and self._culled_answer(
+                        (False, near[start:ends[p, k]]), halves[p, k], centres[p, k],
+                        rotations[p])):
+                    out[p] = part
+                    break
+                start = ends[p, k]
+            start = ends[p, -1] if len(parts) else start
+        return out
 
     def box_collides(self, half, centre, rotation):
         """
@@ -547,30 +559,33 @@ def _box_cull(vertices, faces, order, chunk_bounds, group_bounds, margin, roundo
 
 @numba.njit(cache=True, nogil=True)
 def _boxes_cull(vertices, faces, order, chunk_bounds, group_bounds, margin, roundoff, floor,
-                centres, rotation, halves):
+                centres, rotations, halves):
     """
-    Return ``_box_cull`` of k boxes of one rotation, up to the first one with a vertex inside.
+    Return ``_box_cull`` of the k boxes of n poses, per pose up to its first box with a vertex in.
 
-    ``centres`` and ``halves`` (k, 3) float64 metres; the other arguments as ``_box_cull``.
-    Returns ``verdicts`` (k,) int64 (0: no face near, 1: a vertex inside, 2: faces near; 0
-    after the first 1), ``near`` (total,) int64, the near faces of every box in turn, and
-    ``ends`` (k,) int64, where each box's run of ``near`` ends.
+    ``centres`` and ``halves`` (n, k, 3) float64 metres, ``rotations`` (n, 3, 3) float64 (the
+    axes of a pose's boxes as columns); the other arguments as ``_box_cull``. Returns
+    ``verdicts`` (n, k) int64 (0: no face near, 1: a vertex inside, 2: faces near; 0 after a
+    pose's first 1), ``near`` (total,) int64, the near faces of every box in turn, and
+    ``ends`` (n, k) int64, where each box's run of ``near`` ends.
     """
-    k = centres.shape[0]
-    verdicts = np.zeros(k, dtype=np.int64)
-    ends = np.zeros(k, dtype=np.int64)
+    n, k = centres.shape[0], centres.shape[1]
+    verdicts = np.zeros((n, k), dtype=np.int64)
+    ends = np.zeros((n, k), dtype=np.int64)
     near = np.empty(0, dtype=np.int64)
-    for b in range(k):
-        inside, faces_near = _box_cull(vertices, faces, order, chunk_bounds, group_bounds,
-                                       margin, roundoff, floor, centres[b], rotation, halves[b])
-        if inside:
-            verdicts[b] = 1
-            ends[b:] = near.shape[0]
-            break
-        if faces_near.shape[0]:
-            verdicts[b] = 2
-            near = np.concatenate((near, faces_near))
-        ends[b] = near.shape[0]
+    for p in range(n):
+        for b in range(k):
+            inside, faces_near = _box_cull(vertices, faces, order, chunk_bounds, group_bounds,
+                                           margin, roundoff, floor, centres[p, b],
+                                           rotations[p], halves[p, b])
+            if inside:
+                verdicts[p, b] = 1
+                ends[p, b:] = near.shape[0]
+                break
+            if faces_near.shape[0]:
+                verdicts[p, b] = 2
+                near = np.concatenate((near, faces_near))
+            ends[p, b] = near.shape[0]
     return verdicts, near, ends
 
 

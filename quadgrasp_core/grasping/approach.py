@@ -26,7 +26,7 @@ from quadgrasp_core.vectors import check_finite, float_array, unit_vector3, vect
 __all__ = ['DEFAULT_APPROACH_CONE', 'DEFAULT_PREGRASP_CLEARANCE', 'DEFAULT_STANDOFF',
            'PATH_PARTS', 'Box', 'approach_angles', 'approach_direction_from_vector',
            'approach_path_box_arrays', 'approach_path_boxes', 'path_collides', 'path_collisions',
-           'path_meets',
+           'path_meets', 'poses_meet',
            'pregrasp_positions', 'standoff_of', 'stroke_ok', 'within_approach_cone']
 
 #: Extra opening per side, metres, of the open gripper on the approach path (object pose error
@@ -316,18 +316,43 @@ def pose_meets(geometries, gripper, position, rotation, width, standoff):
     closing sweep, the palm with a corridor of ``standoff`` (m) behind it
     (``ObjectGeometry.collides``).
     """
-    geometries = list(geometries)
-    if not geometries:
-        return False
-    if standoff is None:  # each geometry's own corridor (its diagonal): boxes of its own
-        return any(geometry.collides(gripper, position, rotation, width, clearance=0.0)
-                   for geometry in geometries)
-    # The boxes do not depend on the geometry: built once, culled against each in one call.
-    rotation = np.asarray(rotation, dtype=np.float64)
-    parts, halves, centres = box_arrays(geometries[0].gripper_boxes(
-        gripper, np.asarray(position, dtype=np.float64), rotation, width, 0.0, standoff))
-    return any(geometry.first_collision(parts, halves, centres, rotation)
-               for geometry in geometries)
+    return bool(poses_meet(geometries, gripper, [position], [rotation], [width], standoff)[0])
+
+
+def poses_meet(geometries, gripper, positions, rotations, widths, standoff):
+    """
+    Return ``pose_meets`` of n poses, (n,) bool.
+
+    ``positions`` (n, 3) metres, ``rotations`` (n, 3, 3), ``widths`` (n,) metres. The boxes
+    are built once (with ``standoff`` None, each geometry's corridor is its own diagonal: once
+    per geometry), and each geometry culls those of the poses not yet met in one call.
+    """
+    met = np.zeros(len(positions), dtype=bool)
+    boxes = None
+    for geometry in geometries:
+        rows = np.flatnonzero(~met)
+        if not len(rows):
+            break
+        if boxes is None or standoff is None:
+            boxes = _pose_boxes(geometry, gripper, positions, rotations, widths, standoff)
+        parts, halves, centres, turns = boxes
+        met[rows] = [bool(part) for part in geometry.first_collisions(
+            parts, halves[rows], centres[rows], turns[rows])]
+    return met
+
+
+def _pose_boxes(geometry, gripper, positions, rotations, widths, standoff):
+    """Return the ``ObjectGeometry.first_collisions`` arguments of poses (and the parts)."""
+    parts, halves, centres = [], [], []
+    for position, rotation, width in zip(positions, rotations, widths):
+        parts, half, centre = box_arrays(geometry.gripper_boxes(
+            gripper, np.asarray(position, dtype=np.float64),
+            np.asarray(rotation, dtype=np.float64), width, 0.0, standoff))
+        halves.append(half)
+        centres.append(centre)
+    return (parts, np.ascontiguousarray(halves, dtype=np.float64).reshape(-1, len(parts), 3),
+            np.ascontiguousarray(centres, dtype=np.float64).reshape(-1, len(parts), 3),
+            np.ascontiguousarray(rotations, dtype=np.float64).reshape(-1, 3, 3))
 
 
 def path_meets(geometries, gripper, position, rotation, width,

@@ -20,7 +20,7 @@ import time
 
 import numpy as np
 from quadgrasp_core.errors import ParameterError, PlanningTimeout
-from quadgrasp_core.grasping.approach import pose_meets, standoff_of
+from quadgrasp_core.grasping.approach import poses_meet, standoff_of
 from quadgrasp_core.grasping.candidates.poses import evaluate_poses, PoseOptions
 from quadgrasp_core.grasping.selection import weight
 from quadgrasp_core.scene import Scene
@@ -153,12 +153,12 @@ def _sample_forces(batch, scene, gripper, params, context, deadline):
     if obstacles:
         standoff = standoff_of(gripper, params)
         closed = evaluated.closed
-        for count, row in enumerate(np.flatnonzero(ok).tolist()):
-            if count % CHECK_EVERY == 0:
-                _check(deadline)
-            if pose_meets(obstacles, gripper, closed.position[row], rotations[row],
-                          closed.width[row], standoff):
-                ok[row] = False
+        passing = np.flatnonzero(ok)
+        for lo in range(0, len(passing), CHECK_EVERY):
+            _check(deadline)
+            rows = passing[lo:lo + CHECK_EVERY]
+            ok[rows[poses_meet(obstacles, gripper, closed.position[rows], rotations[rows],
+                               closed.width[rows], standoff)]] = False
         _check(deadline)
     held = contacts.usable & ok[contacts.rows]
     out = np.full(len(ok), np.inf)
