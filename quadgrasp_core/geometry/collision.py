@@ -7,7 +7,8 @@ the mesh, fixing the touch width, the grasp centre along the closing axis and th
 each pad centre; ``collides`` checks the fingers (with the volume swept while closing, the
 pads' soft layer left out) and the palm (with its approach corridor) at the grasp pose;
 ``box_collides`` answers one box exactly as fcl against the whole mesh would, after a
-hierarchical cull. Model and cull: ``docs/collision.md``.
+hierarchical cull; ``first_collisions`` the same for the boxes of many poses, culled in one
+kernel call. Model and cull: ``docs/collision.md``.
 """
 
 import fcl
