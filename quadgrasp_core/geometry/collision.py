@@ -249,6 +249,18 @@ class ObjectGeometry:
         boxes.append(('palm', half, position + rotation @ local))
         return boxes
 
+    @staticmethod
+    def box_arrays(boxes):
+        """
+        Return ``(parts, halves, centres)`` of ``(part, half, centre)`` boxes (``gripper_boxes``).
+
+        ``parts`` list of str; ``halves`` and ``centres`` (k, 3) float64 contiguous, metres:
+        the arguments of ``first_collision``.
+        """
+        return ([part for part, _, _ in boxes],
+                np.ascontiguousarray([half for _, half, _ in boxes], dtype=np.float64),
+                np.ascontiguousarray([centre for _, _, centre in boxes], dtype=np.float64))
+
     def collides(self, gripper, position, rotation, width, clearance, approach_length=None):
         """
         Return the name of the first gripper part that collides with the mesh, or ''.
@@ -257,7 +269,7 @@ class ObjectGeometry:
         arguments and the module docstring for the model.
         """
         rotation = np.asarray(rotation, dtype=np.float64)
-        return self.first_collision(*box_arrays(self.gripper_boxes(
+        return self.first_collision(*self.box_arrays(self.gripper_boxes(
             gripper, np.asarray(position, dtype=np.float64), rotation, width, clearance,
             approach_length)), rotation)
 
@@ -329,18 +341,6 @@ class ObjectGeometry:
         box = fcl.CollisionObject(fcl.Box(*(2.0 * half)), fcl.Transform(rotation, centre))
         return fcl.collide(box, fcl.CollisionObject(bvh, fcl.Transform()),
                            fcl.CollisionRequest(), fcl.CollisionResult()) > 0
-
-
-def box_arrays(boxes):
-    """
-    Return ``(parts, halves, centres)`` of ``(part, half, centre)`` boxes (``gripper_boxes``).
-
-    ``parts`` list of str; ``halves`` and ``centres`` (k, 3) float64 contiguous, metres: the
-    arguments of ``ObjectGeometry.first_collision``.
-    """
-    return ([part for part, _, _ in boxes],
-            np.ascontiguousarray([half for _, half, _ in boxes], dtype=np.float64),
-            np.ascontiguousarray([centre for _, _, centre in boxes], dtype=np.float64))
 
 
 def cull_hierarchy(vertices, faces):

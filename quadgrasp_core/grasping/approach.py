@@ -20,7 +20,6 @@ import numpy as np
 from quadgrasp_core import tolerances
 from quadgrasp_core.arrays import one_rotation, per_grasp, poses, rotation_stack, scalar
 from quadgrasp_core.errors import ParameterError
-from quadgrasp_core.geometry.collision import box_arrays
 from quadgrasp_core.vectors import check_finite, float_array, unit_vector3, vector3
 
 __all__ = ['DEFAULT_APPROACH_CONE', 'DEFAULT_PREGRASP_CLEARANCE', 'DEFAULT_STANDOFF',
@@ -345,7 +344,7 @@ def _pose_boxes(geometry, gripper, positions, rotations, widths, standoff):
     """Return the ``ObjectGeometry.first_collisions`` arguments of poses (and the parts)."""
     parts, halves, centres = [], [], []
     for position, rotation, width in zip(positions, rotations, widths):
-        parts, half, centre = box_arrays(geometry.gripper_boxes(
+        parts, half, centre = geometry.box_arrays(geometry.gripper_boxes(
             gripper, np.asarray(position, dtype=np.float64),
             np.asarray(rotation, dtype=np.float64), width, 0.0, standoff))
         halves.append(half)
