@@ -7,7 +7,8 @@ the mesh, fixing the touch width, the grasp centre along the closing axis and th
 each pad centre; ``collides`` checks the fingers (with the volume swept while closing, the
 pads' soft layer left out) and the palm (with its approach corridor) at the grasp pose;
 ``box_collides`` answers one box exactly as fcl against the whole mesh would, after a
-hierarchical cull. Model and cull: ``docs/collision.md``.
+hierarchical cull; ``first_collisions`` the same for the boxes of many poses, culled in one
+kernel call. Model and cull: ``docs/collision.md``.
 """
 
 import fcl
@@ -248,6 +249,18 @@ class ObjectGeometry:
         boxes.append(('palm', half, position + rotation @ local))
         return boxes
 
+    @staticmethod
+    def box_arrays(boxes):
+        """
+        Return ``(parts, halves, centres)`` of ``(part, half, centre)`` boxes (``gripper_boxes``).
+
+        ``parts`` list of str; ``halves`` and ``centres`` (k, 3) float64 contiguous, metres:
+        the arguments of ``first_collision``.
+        """
+        return ([part for part, _, _ in boxes],
+                np.ascontiguousarray([half for _, half, _ in boxes], dtype=np.float64),
+                np.ascontiguousarray([centre for _, _, centre in boxes], dtype=np.float64))
+
     def collides(self, gripper, position, rotation, width, clearance, approach_length=None):
         """
         Return the name of the first gripper part that collides with the mesh, or ''.
@@ -256,12 +269,42 @@ class ObjectGeometry:
         arguments and the module docstring for the model.
         """
         rotation = np.asarray(rotation, dtype=np.float64)
-        for part, half, centre in self.gripper_boxes(
-                gripper, np.asarray(position, dtype=np.float64), rotation, width, clearance,
-                approach_length):
-            if self.box_collides(half, centre, rotation):
-                return part
-        return ''
+        return self.first_collision(*self.box_arrays(self.gripper_boxes(
+            gripper, np.asarray(position, dtype=np.float64), rotation, width, clearance,
+            approach_length)), rotation)
+
+    def first_collision(self, parts, halves, centres, rotation):
+        """
+        Return the first of ``parts`` whose box meets the mesh, or '' (as ``box_collides``).
+
+        ``halves`` and ``centres`` (k, 3) float64 metres, the boxes' half extents and centres
+        (``box_arrays``), ``rotation`` (3, 3) their axes as columns: one kernel call culls
+        them all, fcl decides the boxes the cull leaves open, in order.
+        """
+        rotation = np.ascontiguousarray(rotation, dtype=np.float64)
+        return self.first_collisions(parts, halves[None], centres[None], rotation[None])[0]
+
+    def first_collisions(self, parts, halves, centres, rotations):
+        """
+        Return ``first_collision`` of n poses (list of str), their boxes culled in one call.
+
+        ``halves`` and ``centres`` (n, k, 3) float64 metres, ``rotations`` (n, 3, 3) float64,
+        all contiguous; ``parts`` the k part names, the same for every pose.
+        """
+        verdicts, near, ends = _boxes_cull(self._cull_vertices, *self._cull_tree, centres,
+                                           rotations, halves)
+        out = [''] * len(verdicts)
+        start = 0
+        for p in range(len(verdicts)):
+            for k, part in enumerate(parts):
+                if verdicts[p, k] == 1 or (verdicts[p, k] == 2 and self._culled_answer(
+                        (False, near[start:ends[p, k]]), halves[p, k], centres[p, k],
+                        rotations[p])):
+                    out[p] = part
+                    break
+                start = ends[p, k]
+            start = ends[p, -1] if len(parts) else start
+        return out
 
     def box_collides(self, half, centre, rotation):
         """
@@ -513,6 +556,38 @@ def _box_cull(vertices, faces, order, chunk_bounds, group_bounds, margin, roundo
                     near[count] = order[f]
                     count += 1
     return False, np.sort(near[:count])
+
+
+@numba.njit(cache=True, nogil=True)
+def _boxes_cull(vertices, faces, order, chunk_bounds, group_bounds, margin, roundoff, floor,
+                centres, rotations, halves):
+    """
+    Return ``_box_cull`` of the k boxes of n poses, per pose up to its first box with a vertex in.
+
+    ``centres`` and ``halves`` (n, k, 3) float64 metres, ``rotations`` (n, 3, 3) float64 (the
+    axes of a pose's boxes as columns); the other arguments as ``_box_cull``. Returns
+    ``verdicts`` (n, k) int64 (0: no face near, 1: a vertex inside, 2: faces near; 0 after a
+    pose's first 1), ``near`` (total,) int64, the near faces of every box in turn, and
+    ``ends`` (n, k) int64, where each box's run of ``near`` ends.
+    """
+    n, k = centres.shape[0], centres.shape[1]
+    verdicts = np.zeros((n, k), dtype=np.int64)
+    ends = np.zeros((n, k), dtype=np.int64)
+    near = np.empty(0, dtype=np.int64)
+    for p in range(n):
+        for b in range(k):
+            inside, faces_near = _box_cull(vertices, faces, order, chunk_bounds, group_bounds,
+                                           margin, roundoff, floor, centres[p, b],
+                                           rotations[p], halves[p, b])
+            if inside:
+                verdicts[p, b] = 1
+                ends[p, b:] = near.shape[0]
+                break
+            if faces_near.shape[0]:
+                verdicts[p, b] = 2
+                near = np.concatenate((near, faces_near))
+            ends[p, b] = near.shape[0]
+    return verdicts, near, ends
 
 
 @numba.njit(cache=True, nogil=True)
