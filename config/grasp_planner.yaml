@@ -21,6 +21,7 @@
       friction_coefficient: 0.0  # dimensionless, [0, 5]
       indentation_depth: 0.0  # m, [0, 2]
       pad_stiffness: 0.0  # Pa/m, [0, 1e+13]
+      min_grip_force: 0.0  # N, [0, 100000]
       max_grip_force: 0.0  # N, [0, 100000]
       grip_force: 0.0  # N, [0, 100000]
       pregrasp_clearance: 0.0  # m, [0, 2]

@@ -74,6 +74,8 @@ GRIPPER_FIELDS = (
                  'depth the pads are pressed into the surface'),
     GripperField('pad_stiffness', 'Pa/m', _MAX_STIFFNESS,
                  'Winkler modulus of the pad: pressure per metre of penetration'),
+    GripperField('min_grip_force', 'N', _MAX_FORCE,
+                 'least force the gripper can be set to squeeze with (0: any)'),
     GripperField('max_grip_force', 'N', _MAX_FORCE, 'largest force the gripper squeezes with'),
     GripperField('grip_force', 'N', _MAX_FORCE,
                  'force per finger the robot closes with (at most max_grip_force)'),
@@ -122,6 +124,9 @@ class Gripper:
         Depth the pads are pressed into the surface (the paper uses 0.002).
     pad_stiffness : float, Pa/m
         Winkler foundation modulus of the pad: pressure per metre of local penetration.
+    min_grip_force : float, newtons
+        Least force the gripper can be set to squeeze with (the preset's published range; 0:
+        any): the recommended grip force of a grasp is at least this.
     max_grip_force : float, newtons
         Largest force the gripper can squeeze with (the preset's published limit).
     grip_force : float, newtons
@@ -150,6 +155,7 @@ class Gripper:
     friction_coefficient: float
     indentation_depth: float = 0.002
     pad_stiffness: float = 2.5e8
+    min_grip_force: float = 0.0
     max_grip_force: float = 100.0
     grip_force: float = 10.0
     pregrasp_clearance: float = 0.005
@@ -216,6 +222,10 @@ class Gripper:
             raise GripperError(
                 f'gripper {self.name!r}: max_grip_force must be in (0, {_MAX_FORCE:g}] N, '
                 f'got {self.max_grip_force!r}')
+        if not 0.0 <= self.min_grip_force <= self.max_grip_force:
+            raise GripperError(
+                f'gripper {self.name!r}: min_grip_force must be in [0, max_grip_force = '
+                f'{self.max_grip_force:g}] N, got {self.min_grip_force!r}')
         if not 0.0 < self.grip_force <= self.max_grip_force:
             raise GripperError(
                 f'gripper {self.name!r}: grip_force must be in (0, max_grip_force = '

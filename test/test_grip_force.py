@@ -29,7 +29,10 @@ RHO = holding.polytope_inradius(holding.DEFAULT_FRICTION_EDGES)
 
 @pytest.fixture(scope='module')
 def gripper():
-    return load_gripper('robotiq_2f85').with_overrides(friction_coefficient=MU, grip_force=10.0)
+    # No least force: the recommendation is the factor times the need (the floor is tested
+    # on its own below).
+    return dataclasses.replace(load_gripper('robotiq_2f85').with_overrides(
+        friction_coefficient=MU, grip_force=10.0), min_grip_force=0.0)
 
 
 def _horizontal_grasp(mass, cone, half_width=0.03):
@@ -55,6 +58,17 @@ def test_a_horizontal_grasp_needs_m_g_over_2_mu_and_is_recommended_times_the_fac
     assert force == pytest.approx(mass * G / (2.0 * MU), rel=1e-9)
     recommended, = weight.recommended_grip_forces([force], gripper)
     assert recommended == pytest.approx(1.5 * mass * G / (2.0 * MU), rel=1e-9)
+
+
+def test_the_recommendation_is_at_least_the_grippers_least_setting():
+    # The 2F-85's published range starts at 20 N: 0.8 kg needs m g / (2 mu) = 7.85 N, 1.5
+    # times that (11.8 N) is no setting, so 20 N; 2 kg needs 19.6 N, recommended 29.4 N.
+    preset = load_gripper('robotiq_2f85').with_overrides(friction_coefficient=MU)
+    assert preset.min_grip_force == 20.0
+    needed = np.array([0.8, 2.0]) * G / (2.0 * MU)
+    np.testing.assert_allclose(weight.recommended_grip_forces(needed, preset),
+                               [20.0, 1.5 * 2.0 * G / (2.0 * MU)], rtol=1e-12)
+    assert np.isnan(weight.recommended_grip_forces([np.inf], preset)[0])
 
 
 def _yawed(arrays, com, degrees):

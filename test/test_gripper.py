@@ -47,7 +47,8 @@ def test_unknown_preset_names_the_available_ones():
     ('pad_width', -0.01), ('pad_width', 0.0), ('max_opening', float('nan')),
     ('finger_depth', float('inf')), ('friction_coefficient', -0.2), ('pad_stiffness', 0.0),
     ('max_grip_force', -1.0), ('palm_width', 85.0), ('min_opening', -0.001),
-    ('indentation_depth', 0.05), ('pad_length', 'long'),
+    ('indentation_depth', 0.05), ('pad_length', 'long'), ('min_grip_force', -1.0),
+    ('min_grip_force', float('nan')),
 ])
 def test_bad_values_name_the_field(field, value):
     with pytest.raises(GripperError, match=field):
@@ -61,6 +62,8 @@ def test_inconsistent_values_are_rejected():
         Gripper(**_values(pad_width=0.03))
     with pytest.raises(GripperError, match='finger_depth'):
         Gripper(**_values(pad_length=0.06))
+    with pytest.raises(GripperError, match='min_grip_force'):
+        Gripper(**_values(min_grip_force=2.0 * _values()['max_grip_force']))
 
 
 def test_missing_and_unknown_fields_in_yaml(tmp_path):

@@ -22,6 +22,7 @@ palm_thickness: 0.058
 friction_coefficient: 0.5
 indentation_depth: 0.002
 pad_stiffness: 2.5e+8
+min_grip_force: 0.0  # no least force published (the hand takes any force up to 70 N)
 max_grip_force: 70.0
 # Grasp execution (see README, "Grasps a robot can execute"): grip_force is the force per finger
 # the robot closes with (Franka Hand: continuous force up to 70 N; 20 N (assumed: a gentle

@@ -22,6 +22,7 @@ palm_thickness: 0.060
 friction_coefficient: 0.5
 indentation_depth: 0.002
 pad_stiffness: 2.5e+8
+min_grip_force: 20.0  # the published range 20-235 N: its least setting
 max_grip_force: 235.0
 # Grasp execution (see README, "Grasps a robot can execute"): grip_force is the force per finger
 # the robot closes with (Robotiq 2F-85: grip force 20-235 N (published); 20 N, its smallest

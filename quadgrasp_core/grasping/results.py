@@ -84,8 +84,9 @@ class Grasp:
     recommended_grip_force : float, newtons
         The force per finger to close with: ``PlanParams.safety_factor`` (1.5) times the
         largest minimum grip force of the nominal pose and the surviving robustness samples
-        (the nominal one alone when the robustness was not evaluated), at most the gripper's
-        ``max_grip_force`` (NaN: not evaluated). docs/holding.md, "Grip force per grasp".
+        (the nominal one alone when the robustness was not evaluated), within the gripper's
+        ``min_grip_force`` and ``max_grip_force`` (NaN: not evaluated). docs/holding.md,
+        "Grip force per grasp".
     metric_values : dict of str to float
         Values of the registered metrics that no attribute above holds (``metrics.Metric``
         with ``compute``), filled by the selection stage.

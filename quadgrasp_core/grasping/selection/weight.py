@@ -228,9 +228,10 @@ def recommended_grip_forces(needed, gripper, factor=GRIP_FORCE_SAFETY_FACTOR):
 
     ``needed`` : (k,) float64 newtons, each grasp's largest minimum grip force (nominal and
     surviving robustness samples). The result is ``factor`` (``PlanParams.safety_factor``)
-    times it, at most the gripper's ``max_grip_force``; NaN where ``needed`` is not finite (no
-    force holds).
+    times it, at least the gripper's ``min_grip_force`` (the least it can be set to) and at
+    most its ``max_grip_force``; NaN where ``needed`` is not finite (no force holds).
     """
     needed = np.asarray(needed, dtype=np.float64)
-    forces = np.minimum(float(factor) * needed, float(gripper.max_grip_force))
+    forces = np.clip(float(factor) * needed, float(gripper.min_grip_force),
+                     float(gripper.max_grip_force))
     return np.where(np.isfinite(needed), forces, np.nan)
