@@ -20,8 +20,10 @@ split the CPU time of the call exclusively (a stage's time excludes the stages i
   decomposition it calls;
 - decomposition: ``decomposition.decompose`` (of the visible sides and the completed meshes);
 - candidates: ``evaluate_candidates``, less collision and decomposition;
-- collision: ``collision.ObjectGeometry.collides`` and ``box_collides`` (gripper boxes
-  against the target and the obstacles, wherever they are asked);
+- collision: ``collision.ObjectGeometry.collides``, ``box_collides`` and, where the tree has
+  them, ``first_collision`` / ``first_collisions`` (gripper boxes against the target and the
+  obstacles, wherever they are asked; the clouds_speed.md of 249acd3 ran before they were
+  counted, its obstacle checks fall in candidates and selection);
 - selection: ``select_grasps`` (robustness samples included), less collision;
 - other: the rest of ``plan_cloud`` (objects prepared, provenance, re-ranking).
 The load average (1 min) is noted before and after every child.
@@ -127,6 +129,9 @@ def child(args):
     clock.wrap(planner, 'select_grasps', 'selection')
     clock.wrap(ObjectGeometry, 'collides', 'collision')
     clock.wrap(ObjectGeometry, 'box_collides', 'collision')
+    for name in ('first_collision', 'first_collisions'):  # the boxes culled in one call
+        if hasattr(ObjectGeometry, name):
+            clock.wrap(ObjectGeometry, name, 'collision')
     clock.wrap(planning, 'plan_cloud', 'other')
     hand = bench_clouds.gripper()
     rows = []
