@@ -8,7 +8,7 @@ same boxes, in the same process:
 
 - baseline: python-fcl against the BVH of the whole mesh (its build, once per mesh, included);
 - flat cull: the previous design, the brute-force cull over every vertex and face
-  (``collision.box_cull_reference``), then fcl on the straddling triangles;
+  (``box_cull.box_cull_reference``), then fcl on the straddling triangles;
 - culled: ``box_collides``, the same cull walking the chunk hierarchy, then fcl on the same
   triangles (the ``ObjectGeometry``, which every design builds for the pad-closing rays, is not
   timed; the hierarchy's build is, in its own column).
@@ -39,7 +39,7 @@ import numpy as np  # noqa: E402
 REPO = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from quadgrasp_core.geometry import collision  # noqa: E402
+from quadgrasp_core.geometry import box_cull, collision  # noqa: E402
 from quadgrasp_core.geometry.rays import RayScene  # noqa: E402
 from quadgrasp_core.grasping.planner import plan_grasps  # noqa: E402
 from quadgrasp_core.gripper import DEFAULT_GRIPPER, load_gripper  # noqa: E402
@@ -96,18 +96,18 @@ def flat_culled(geometry, boxes):
     start = time.perf_counter()
     answers = []
     for half, centre, rotation in boxes:
-        cull = collision.box_cull_reference(geometry._cull_vertices, geometry._cull_faces,
-                                            centre, rotation, half)
+        cull = box_cull.box_cull_reference(geometry._cull_vertices, geometry._cull_faces,
+                                           centre, rotation, half)
         answers.append(bool(geometry._culled_answer(cull, half, centre, rotation)))
     return answers, time.perf_counter() - start
 
 
 def hierarchy_seconds(geometry, repeat):
-    """Return the least seconds of ``collision.cull_hierarchy`` on the geometry's mesh."""
+    """Return the least seconds of ``box_cull.cull_hierarchy`` on the geometry's mesh."""
     times = []
     for _ in range(repeat):
         start = time.perf_counter()
-        collision.cull_hierarchy(geometry._cull_vertices, geometry._cull_faces)
+        box_cull.cull_hierarchy(geometry._cull_vertices, geometry._cull_faces)
         times.append(time.perf_counter() - start)
     return min(times)
 

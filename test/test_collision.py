@@ -4,7 +4,7 @@ import fcl
 import numpy as np
 import pytest
 from quadgrasp_core.errors import MeshError, ParameterError
-from quadgrasp_core.geometry import collision
+from quadgrasp_core.geometry import box_cull
 from quadgrasp_core.geometry.collision import ObjectGeometry, point_in_box
 from quadgrasp_core.geometry.rays import RayScene
 from quadgrasp_core.gripper import gripper_rotation, load_gripper
@@ -342,9 +342,9 @@ def test_hierarchical_cull_is_the_brute_force_cull_and_agrees_with_fcl(shape):
     rng = np.random.default_rng(29)
     outcomes = {'inside': 0, 'near hit': 0, 'near miss': 0, 'culled': 0}
     for kind, half, centre, rotation in _cull_test_boxes(geometry, rng):
-        inside, near = collision._box_cull(geometry._cull_vertices, *geometry._cull_tree,
-                                           centre, rotation, half)
-        expected_inside, expected_near = collision.box_cull_reference(
+        inside, near = box_cull.box_cull(geometry._cull_vertices, *geometry._cull_tree,
+                                         centre, rotation, half)
+        expected_inside, expected_near = box_cull.box_cull_reference(
             geometry._cull_vertices, geometry._cull_faces, centre, rotation, half)
         assert inside == expected_inside, (kind, half, centre, rotation)
         if not inside:
@@ -377,9 +377,9 @@ def test_cull_hierarchy_bounds_hold_their_faces():
     cull_vertices, cull_faces = geometry._cull_vertices, geometry._cull_faces
     np.testing.assert_array_equal(np.sort(order), np.arange(len(cull_faces)))
     np.testing.assert_array_equal(sorted_faces, cull_faces[order])
-    size = collision.CULL_CHUNK_FACES
+    size = box_cull.CULL_CHUNK_FACES
     assert len(chunks) == -(-len(faces) // size)
-    assert len(groups) == -(-len(chunks) // collision.CULL_GROUP_CHUNKS)
+    assert len(groups) == -(-len(chunks) // box_cull.CULL_GROUP_CHUNKS)
     slack = 1e-15
     for c, (middle, half) in enumerate(chunks):
         points = cull_vertices[sorted_faces[c * size:(c + 1) * size].ravel()]
@@ -387,7 +387,7 @@ def test_cull_hierarchy_bounds_hold_their_faces():
         # Tight: the bounds are those of the chunk's vertices.
         np.testing.assert_allclose(points.max(axis=0) - points.min(axis=0), 2 * half,
                                    atol=slack)
-        group = groups[c // collision.CULL_GROUP_CHUNKS]
+        group = groups[c // box_cull.CULL_GROUP_CHUNKS]
         assert np.all(np.abs(points - group[0]) <= group[1] + slack)
     # Morton order makes compact chunks: the median bounds' diagonal is within 3 times the
     # side of a square of the chunk's share of the area (2.2 here; 9.5 for chunks of randomly
