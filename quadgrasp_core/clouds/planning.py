@@ -260,8 +260,7 @@ def _provenance(grasps, points, predicted, gripper):
     """
     if not grasps:
         return np.zeros(0), np.zeros(0)
-    centroids = np.array([[c.centroid for c in grasp.contacts] for grasp in grasps])
-    centroids = centroids.reshape(-1, 3)
+    centroids = _contact_arrays(grasps, 'centroid')
     reach = 2.0 * gripper.indentation_depth + OBSERVED_DISTANCE
     seen = (cKDTree(points).query(centroids)[0] <= reach).reshape(len(grasps), -1)
     if len(predicted):
@@ -269,6 +268,12 @@ def _provenance(grasps, points, predicted, gripper):
     else:
         hidden = np.zeros_like(seen)
     return seen.mean(axis=1), (~(seen | hidden)).mean(axis=1)
+
+
+def _contact_arrays(grasps, field):
+    """Return (2 k, 3) float64: ``field`` of the two contacts of every grasp, grasp by grasp."""
+    return np.array([[getattr(c, field) for c in grasp.contacts] for grasp in grasps],
+                    dtype=np.float64).reshape(-1, 3)
 
 
 def facing(grasps, points, normals, friction):
@@ -286,9 +291,8 @@ def facing(grasps, points, normals, friction):
     """
     if not grasps:
         return np.zeros(0, dtype=bool)
-    centroids = np.array([[c.centroid for c in grasp.contacts] for grasp in grasps])
-    pushes = np.array([[c.normal for c in grasp.contacts] for grasp in grasps])
-    centroids, pushes = centroids.reshape(-1, 3), pushes.reshape(-1, 3)
+    centroids = _contact_arrays(grasps, 'centroid')
+    pushes = _contact_arrays(grasps, 'normal')
     limit = np.cos(np.arctan(friction) + np.radians(FACING_SLACK_DEGREES))
     tree = cKDTree(points)
     ok = np.ones(len(centroids), dtype=bool)

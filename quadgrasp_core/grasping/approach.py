@@ -366,13 +366,13 @@ def path_meets(geometries, gripper, position, rotation, width,
     geometries = list(geometries)
     if not geometries:
         return False
-    boxes = approach_path_boxes(gripper, position, rotation, width, clearance, standoff)
-    kept = [box for box in boxes if include_palm or box.part != 'palm']
-    parts = [box.part for box in kept]
-    halves = np.ascontiguousarray([box.half_extents for box in kept], dtype=np.float64)
-    centres = np.ascontiguousarray([box.centre for box in kept], dtype=np.float64)
-    return any(geometry.first_collision(parts, halves, centres, boxes[0].rotation)
-               for geometry in geometries)
+    halves, centres = approach_path_box_arrays(gripper, [position], [rotation], [width],
+                                               clearance, standoff)
+    count = len(PATH_PARTS) if include_palm else PATH_PARTS.index('palm')  # the palm is last
+    return any(geometry.first_collision(
+        list(PATH_PARTS[:count]), np.ascontiguousarray(halves[0, :count]),
+        np.ascontiguousarray(centres[0, :count]), one_rotation('rotation', rotation))
+        for geometry in geometries)
 
 
 def path_collisions(box_collides, gripper, positions, rotations, widths,

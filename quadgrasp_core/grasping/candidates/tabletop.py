@@ -27,6 +27,7 @@ from quadgrasp_core.geometry.rays import RayScene
 from quadgrasp_core.grasping.candidates.postures import Posture, raised_above
 from quadgrasp_core.grasping.candidates.postures import surface_approaches
 from quadgrasp_core.grasping.candidates.region_frames import region_face_areas
+from quadgrasp_core.grasping.candidates.squeeze import friction_cosine
 from quadgrasp_core.gripper import gripper_rotation
 
 __all__ = ['TABLE_DIRECTIONS', 'TABLE_FIRST_INDEX', 'TABLE_NORMAL_TILT', 'TABLE_POINTS',
@@ -247,7 +248,7 @@ def squeeze_stable(scene, gripper, positions, rotations, reach, base=None):
         base = squeeze_widths(scene, gripper, positions, rotations, reach)
     widths, middles, cosines = base
     middles = np.where(np.isfinite(middles), middles, positions)
-    cone = 1.0 / math.sqrt(1.0 + gripper.friction_coefficient ** 2)
+    cone = friction_cosine(gripper)
     narrower = np.nan_to_num(cosines, nan=1.0) < cone
     rows = np.flatnonzero(~narrower)
     for sign in (1.0, -1.0):

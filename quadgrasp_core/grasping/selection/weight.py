@@ -217,9 +217,8 @@ def needed_force_limit(gripper, params):
     or in auto mode ``max_grip_force`` / factor (``check_force``). Either way a returned
     grasp's nominal recommended force is within the force the gripper closes with.
     """
-    if params.auto_grip_force:
-        return check_force(gripper, params)
-    return float(gripper.grip_force) / params.safety_factor
+    closing = gripper.max_grip_force if params.auto_grip_force else gripper.grip_force
+    return float(closing) / params.safety_factor
 
 
 def recommended_grip_forces(needed, gripper, factor=GRIP_FORCE_SAFETY_FACTOR):
