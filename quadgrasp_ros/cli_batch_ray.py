@@ -246,12 +246,13 @@ class RayBackend:
             for label, info in sorted(self.nodes.items())) or 'none'
 
     def close(self, now=False):
-        """Cancel the pending tasks and stop the Ray this backend started."""
-        # Not force=True: killing the workers of tasks whose replies are in flight crashed the
-        # driver inside Ray (task_manager.cc "Check failed: it != submissible_tasks_.end()")
-        # on an interrupt, exit status 1 instead of 130; a plain cancel interrupts a running
-        # task in its worker and drops the queued ones.
-        for ref in self.pending:
-            self.ray.cancel(ref)
+        """Cancel the pending tasks (not on an interrupt) and stop the Ray this backend started."""
+        # On an interrupt (``now``) nothing is cancelled: cancelling tasks whose replies are in
+        # flight crashed the driver inside Ray (task_manager.cc "Check failed: it !=
+        # submissible_tasks_.end()"), exit status 1 instead of 130, with force=True and, more
+        # rarely, without; the driver's exit ends its job, and Ray stops the job's tasks.
+        if not now:
+            for ref in self.pending:
+                self.ray.cancel(ref)
         if self.owned:
             self.ray.shutdown()
