@@ -185,3 +185,7 @@ FACING_NORMAL_RADIUS = 0.008
 # than the true mesh's, at most 26 degrees where the truth lay in the cone, away from edges
 # and narrow bands.
 FACING_SLACK_DEGREES = 10.0
+# Seen points whose measured normal lies within this angle (degrees) of perpendicular to a
+# pad's push are on a face the pad slides along, not the one it presses (the top of a flat
+# object beside a pad on its unseen side: 90 degrees); that check leaves them out.
+FACING_EDGE_ON_DEGREES = 20.0

@@ -29,7 +29,8 @@ from quadgrasp_core.grasping.params import PlanParams
 from quadgrasp_core.grasping.planner import plan_grasps
 from quadgrasp_core.objects import GraspableObject
 from quadgrasp_core.scene import Obstacle, Scene
-from quadgrasp_core.tolerances import FACING_DISTANCE, FACING_NORMAL_RADIUS, FACING_SLACK_DEGREES
+from quadgrasp_core.tolerances import FACING_DISTANCE, FACING_EDGE_ON_DEGREES
+from quadgrasp_core.tolerances import FACING_NORMAL_RADIUS, FACING_SLACK_DEGREES
 from scipy.spatial import cKDTree
 
 #: The object selection of ``plan_cloud`` that asks for every segmented object.
@@ -286,19 +287,24 @@ def facing(grasps, points, normals, friction):
     within the friction cone of the pad's push (half-angle arctan of ``friction``) plus
     ``FACING_SLACK_DEGREES``. Else the pad meets a face or an edge that is
     not where the completed surface put it (a can's rim taken round by the smoothing and the
-    fitted quadric): the object slides or turns as the fingers close. Contacts with no seen
-    point that near (predicted, shadow, or beside the seen part) pass.
+    fitted quadric): the object slides or turns as the fingers close. Seen points whose normal
+    lies within ``FACING_EDGE_ON_DEGREES`` of perpendicular to the push are left out (a face
+    the pad slides along: the top beside a pad on a flat object's unseen side). Contacts with
+    no other seen point that near (predicted, shadow, or beside the seen part) pass.
     """
     if not grasps:
         return np.zeros(0, dtype=bool)
     centroids = _contact_arrays(grasps, 'centroid')
     pushes = _contact_arrays(grasps, 'normal')
     limit = np.cos(np.arctan(friction) + np.radians(FACING_SLACK_DEGREES))
+    edge_on = np.sin(np.radians(FACING_EDGE_ON_DEGREES))
     tree = cKDTree(points)
     ok = np.ones(len(centroids), dtype=bool)
     for row in np.flatnonzero(np.isfinite(centroids).all(axis=1)):
-        near = tree.query_ball_point(centroids[row], FACING_DISTANCE)
-        if not near:
+        near = np.asarray(tree.query_ball_point(centroids[row], FACING_DISTANCE), dtype=int)
+        # Faces the pad slides along (seen edge-on from it) say nothing of the one it presses.
+        near = near[np.abs(normals[near] @ pushes[row]) >= edge_on]
+        if not len(near):
             continue
         outward = normals[near].sum(axis=0)
         length = np.linalg.norm(outward)
