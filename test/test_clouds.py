@@ -334,3 +334,29 @@ def test_a_seen_contact_must_face_its_pad_within_the_friction_cone(friction):
     expected = [tilt <= limit for tilt in tilts] + [True]
     assert facing(grasps, item.points, item.normals, friction).tolist() == expected
     assert expected[:3] == [True] * 3 and expected[4] is False
+
+
+def test_a_pad_on_the_unseen_side_of_a_flat_box_is_not_judged_by_its_seen_top():
+    from quadgrasp_core.clouds.planning import facing
+    from quadgrasp_core.clouds.segmentation import CloudObject
+    from quadgrasp_core.tolerances import FACING_NORMAL_RADIUS
+    rng = np.random.default_rng(23)
+    size = np.array([0.08, 0.02, 0.015])
+    points = box_points(rng, (0.0, 0.0), size, count=12000)
+    points = points[points[:, 2] > 0.008]
+    item = CloudObject(0, points, points.mean(axis=0),
+                       np.stack([points.min(axis=0), points.max(axis=0)]), VIEWPOINT,
+                       FACING_NORMAL_RADIUS)
+    # The far side (y = +10 mm, facing away from the sensor) is unseen; a pad on it 4 mm
+    # below the top edge lies within 6 mm of the seen top, whose normals point up: at 90
+    # degrees to the pad's push the top is a face the pad slides along, not the one it
+    # presses. Pushing level (-y) onto that side holds; pushing 45 degrees down onto the top's
+    # edge does not face the top (45 degrees off its normal, beyond the cone at mu 0.5).
+    far = np.array([0.0, size[1] / 2, size[2] - 0.004])
+    near = np.array([0.0, -size[1] / 2, size[2] - 0.004])
+    assert np.min(np.linalg.norm(points - far, axis=1)) < 0.006
+    level = _tilted_grasp(far, np.array([0.0, -1.0, 0.0]), near)
+    down = np.array([0.0, -1.0, -1.0]) / math.sqrt(2.0)
+    edge = np.array([0.0, size[1] / 2 - 0.002, size[2]])
+    pressing = _tilted_grasp(edge, down, edge - 0.02 * down)
+    assert facing([level, pressing], item.points, item.normals, 0.5).tolist() == [True, False]

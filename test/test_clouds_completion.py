@@ -129,3 +129,60 @@ def test_a_lying_cylinder_gets_grasps_whose_far_pad_lies_on_its_hidden_side():
             hidden += int(normal @ (VIEWPOINT - contact.centroid) < 0.0)
     # The far pads land on the side the sensor did not see, predicted by the fitted quadric.
     assert hidden >= len(plan.grasps) // 2
+
+
+def test_a_thin_flat_box_stands_straight_down_from_what_is_seen_of_it():
+    # A box 80 x 20 x 15 mm lying on the table, seen from 45 degrees above its -y side, as the
+    # segmentation leaves it: nothing below 8 mm. Along the lines of sight the unseen foot of
+    # the near side would be cut away (the wall from the lowest seen points, 8 mm up, slants
+    # 8 mm in under the box); the box stands straight down to the table instead.
+    rng = np.random.default_rng(12)
+    size = np.array([0.08, 0.02, 0.015])
+    points = box_points(rng, (0.0, 0.0), size, count=12000)
+    completed = complete(points[points[:, 2] > MIN_HEIGHT], VIEWPOINT, TABLE)
+    mesh = trimesh.Trimesh(completed.vertices, completed.faces, process=False)
+    assert abs(mesh.volume) == pytest.approx(np.prod(size), rel=0.1)
+    xs = (-0.03, -0.01, 0.01, 0.03)
+    for y in (-1.0, 1.0):
+        foot = np.array([[x, y * (size[1] / 2 - 0.002), 0.002] for x in xs])
+        beside = np.array([[x, y * (size[1] / 2 + 0.003), 0.002] for x in xs])
+        assert _inside(completed.vertices, completed.faces, foot).all()
+        assert not _inside(completed.vertices, completed.faces, beside).any()
+    # Its long sides are walls a level pad can press: faces within 15 degrees of vertical
+    # cover the seen sides' area, 2 x 80 x 15 mm, within a quarter.
+    level = np.abs(mesh.face_normals[:, 2]) < np.sin(np.radians(15.0))
+    sides = np.abs(mesh.face_normals[:, 1]) > 0.9
+    assert mesh.area_faces[level & sides].sum() == pytest.approx(
+        2.0 * size[0] * size[2], rel=0.25)
+
+
+def test_a_thin_flat_box_seen_from_above_gets_grasps_across_it_clear_of_the_table():
+    from quadgrasp_core.presentation.rendering import gripper_boxes
+    # The sensor 0.6 m straight above sees the box's top alone (its sides edge-on): the pads
+    # land on unseen sides, next to the seen top, whose normals point up, at 90 degrees to
+    # the pads' push.
+    rng = np.random.default_rng(13)
+    size = np.array([0.08, 0.02, 0.015])
+    viewpoint = np.array([0.0, 0.0, 0.6])
+    body = box_points(rng, (0.0, 0.0), size, count=12000)
+    body = body[body[:, 2] > size[2] - 1e-9]
+    table = table_points(rng)
+    table = table[~((np.abs(table[:, 0]) < size[0] / 2 + 0.004)
+                    & (np.abs(table[:, 1]) < size[1] / 2 + 0.004))]
+    gripper = load_gripper('robotiq_2f85')
+    planned = plan_cloud(PointCloud.from_array(np.concatenate([table, body]), viewpoint),
+                         gripper)
+    plan = planned.plans[0]
+    assert plan.grasps, plan.error or plan.result.counts
+    for grasp in plan.grasps:
+        rotation = np.asarray(grasp.rotation)
+        # Every part of the gripper at the grasp lies above the table z = 0.
+        corners = np.concatenate([np.asarray(part).reshape(-1, 3) for part in
+                                  gripper_boxes(gripper, grasp.opening_width)])
+        assert (corners @ rotation.T + grasp.position)[:, 2].min() >= 0.0
+        # The pads close across the box's 20 mm (not along its 80 mm), on its long sides.
+        assert abs(rotation[1, 1]) > 0.9
+        assert grasp.opening_width == pytest.approx(size[1], abs=0.003)
+        for contact in grasp.contacts:
+            assert abs(abs(contact.centroid[1]) - size[1] / 2) < 0.003
+            assert 0.0 < contact.centroid[2] < size[2]
