@@ -44,9 +44,6 @@ ELONGATION = 3.0
 # than HOLLOW_DEPTH (m) inside its solid along their lines of sight.
 HOLLOW_FRACTION = 0.05
 HOLLOW_DEPTH = 0.01
-# Taubin factors of the border's smoothing along itself (shrink, then inflate).
-BORDER_LAMBDA = 0.5
-BORDER_MU = -0.53
 # Surface types whose solid predicts the hidden side (closed in the directions it curves).
 PREDICTING_TYPES = (SurfaceType.ELLIPSOID, SurfaceType.ELLIPTIC_CYLINDER)
 # The thinning voxel's edge grows by this factor until at most max_points are left.
@@ -166,7 +163,6 @@ def complete(points, viewpoint, support, params=None):
     vertices, faces = visible_side(thinned(points, params.max_points), viewpoint, params)
     regions = _visible_regions(vertices, faces, params)
     confident = confident_regions(regions, vertices, params)
-    vertices = _smoothed_border(vertices, faces, params.smoothing_iterations)
     rays = vertices - viewpoint
     front = np.linalg.norm(rays, axis=1)
     rays /= front[:, None]
@@ -314,29 +310,6 @@ def visible_side(points, viewpoint, params):
         trimesh.smoothing.filter_taubin(mesh, iterations=params.smoothing_iterations)
         vertices = np.asarray(mesh.vertices, dtype=np.float64)
     return vertices, faces
-
-
-def _smoothed_border(vertices, faces, iterations):
-    """Return ``vertices`` with the visible side's border Taubin-smoothed along itself."""
-    directed = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
-    _, inverse, uses = np.unique(_edge_keys(faces), return_inverse=True, return_counts=True)
-    border = directed[uses[inverse] == 1]
-    if len(border) == 0:
-        return vertices
-    # Neighbours along the border: the previous and the next vertex of each border edge.
-    previous = np.full(len(vertices), -1, dtype=np.int64)
-    following = np.full(len(vertices), -1, dtype=np.int64)
-    previous[border[:, 1]] = border[:, 0]
-    following[border[:, 0]] = border[:, 1]
-    # A vertex where the border touches itself has more than two border neighbours: kept.
-    counts = np.bincount(border.ravel(), minlength=len(vertices))
-    moving = np.flatnonzero((counts == 2) & (previous >= 0) & (following >= 0))
-    out = vertices.copy()
-    for _ in range(iterations):
-        for factor in (BORDER_LAMBDA, BORDER_MU):
-            target = 0.5 * (out[previous[moving]] + out[following[moving]])
-            out[moving] += factor * (target - out[moving])
-    return out
 
 
 def _peeled(faces, bad):
