@@ -8,10 +8,10 @@ the sensor sees them (Delaunay in the image plane of the viewpoint, triangles ac
 jumps and long edges at the border dropped, lightly smoothed). Behind each
 visible vertex, along its viewing ray, the surface ends where the object's solid is predicted
 to end: at the exit of a confident fitted quadric (``confident_regions``: an ellipsoid or
-elliptic cylinder that fits the visible side well and covers enough of it), else where it
-leaves the object's footprint prism (the convex hull of its points and their shadows on the
-support plane: what stands on a table fills the space under what is seen of it) or meets the
-support plane. Walls along the visible side's border close the two layers.
+elliptic cylinder that fits the visible side well and covers enough of it). What no quadric
+predicts stands on the table: its back is straight below the visible vertex on the support
+plane, so the walls along the visible side's border, which close the two layers, are upright
+(a flat object's sides, not slanted along the lines of sight).
 ``CompletedObject.observed`` tells which faces were seen. For the neighbours of a planned
 object, ``occupied`` is the cautious solid (the unseen space along every unpredicted ray
 occupied down to the plane) and ``footprint`` the prism. The rule and its thresholds are in
@@ -121,8 +121,8 @@ class CompletedObject:
         of the back, the shadow, only bounds the space for collision).
     occupied : (n, 3) float64, m
         The vertices of the cautious solid (same ``faces``): the back of every ray no quadric
-        predicts at the support plane (or ``max_depth``), not at the footprint prism. What
-        the object is as a neighbour: nothing unseen behind it is taken as free.
+        predicts at the support plane along its line of sight (or ``max_depth``), not
+        straight below the visible vertex. What the object is as a neighbour: nothing unseen behind it is taken as free.
     footprint : ((p, 3) float64 m, (q, 3) int64) or None
         The footprint prism as a closed convex mesh (None when the points span no volume).
 
@@ -171,7 +171,9 @@ def complete(points, viewpoint, support, params=None):
                                                         confident, prism, params)
     vertices = viewpoint + rays * front[:, None]
     behind = viewpoint + rays * back[:, None]
-    # What no quadric predicts stands on the table straight below what is seen of it.
+    # What no quadric predicts stands on the table straight below what is seen of it: the
+    # walls are upright where a flat object's unseen foot is (the segmentation keeps nothing
+    # below min_height), not slanted along the lines of sight.
     standing = ~by_quadric
     heights = np.maximum(support.signed_distances(vertices[standing]), params.min_thickness)
     behind[standing] = vertices[standing] - np.outer(heights, support.normal_vector)
@@ -404,7 +406,8 @@ def _back_distances(rays, front, viewpoint, support, confident, prism, params):
     The mask tells which backs a quadric placed. A visible vertex within ``snap_distance`` of
     a confident quadric's surface along its ray moves onto it: the fit is a better estimate of
     the surface than one noisy sample. The back of a ray no quadric predicts is where it
-    leaves the footprint prism; the cautious back, at the support plane. Where the quadric's
+    leaves the footprint prism (``complete`` then puts it straight below the visible vertex);
+    the cautious back, at the support plane. Where the quadric's
     depth along the line of sight was poorly seen and fitted shallower than its width, the
     back lies on the round cross-section as far as the prism.
     """
