@@ -180,9 +180,10 @@ def test_a_thin_flat_box_seen_from_above_gets_grasps_across_it_clear_of_the_tabl
         corners = np.concatenate([np.asarray(part).reshape(-1, 3) for part in
                                   gripper_boxes(gripper, grasp.opening_width)])
         assert (corners @ rotation.T + grasp.position)[:, 2].min() >= 0.0
-        # The pads close across the box's 20 mm (not along its 80 mm), on its long sides.
+        # The pads close across the box's 20 mm (not along its 80 mm), on its long sides; the
+        # visible side's smoothing pulls its open border in by 1-2 mm (docs/clouds.md).
         assert abs(rotation[1, 1]) > 0.9
-        assert grasp.opening_width == pytest.approx(size[1], abs=0.003)
+        assert size[1] - 0.0045 < grasp.opening_width < size[1] + 0.002
         for contact in grasp.contacts:
             assert abs(abs(contact.centroid[1]) - size[1] / 2) < 0.003
             assert 0.0 < contact.centroid[2] < size[2]

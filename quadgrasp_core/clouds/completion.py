@@ -122,7 +122,8 @@ class CompletedObject:
     occupied : (n, 3) float64, m
         The vertices of the cautious solid (same ``faces``): the back of every ray no quadric
         predicts at the support plane along its line of sight (or ``max_depth``), not
-        straight below the visible vertex. What the object is as a neighbour: nothing unseen behind it is taken as free.
+        straight below the visible vertex. What the object is as a neighbour: nothing unseen
+        behind it is taken as free.
     footprint : ((p, 3) float64 m, (q, 3) int64) or None
         The footprint prism as a closed convex mesh (None when the points span no volume).
 
