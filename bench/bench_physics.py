@@ -66,7 +66,8 @@ GRIP_FORCE = 10.0
 # Display names of the built-in metrics (a registered one shows its name).
 METRIC_NAMES = {'l1': 'L1 epsilon', 'linf': 'Linf epsilon', 'margin': 'weight margin',
                 'robust': 'robustness', 'robust_margin': 'robust margin',
-                'robust_log_margin': 'robust log margin'}
+                'robust_log_margin': 'robust log margin',
+                'robust_squeeze_margin': 'robust squeeze margin'}
 # The objects held out of the choice of the default metric: every third name in sorted order
 # of the upright set (shared meshes and built-ins), fixed before any metric was compared.
 HELD_OUT = ('bottle', 'can', 'chen_glue_bottle', 'ellipsoid', 'lemon_robosuite', 'sphere',
@@ -150,15 +151,17 @@ def with_metrics(grasps, scene, hand, params, plan):
     """
     context = weight.weight_context(scene.graspable, params, scene.support)
     force = weight.check_force(hand, params)
-    missing = [i for i, g in enumerate(grasps) if g.sample_grip_forces is None]
+    missing = [i for i, g in enumerate(grasps)
+               if g.sample_grip_forces is None or g.sample_squeeze_margins is None]
     grasps = list(grasps)
     if missing:
-        forces = robustness.sample_grip_forces([grasps[i] for i in missing], scene, hand,
-                                               params, context)
-        scores = robustness.surviving_fraction(forces, force)
+        outcomes = robustness.sample_outcomes([grasps[i] for i in missing], scene, hand,
+                                              params, context)
+        scores = robustness.surviving_fraction(outcomes.forces, force)
         for row, i in enumerate(missing):
             grasps[i] = dataclasses.replace(grasps[i], robustness=float(scores[row]),
-                                            sample_grip_forces=forces[row])
+                                            sample_grip_forces=outcomes.forces[row],
+                                            sample_squeeze_margins=outcomes.squeeze[row])
     stage = SelectionContext(plan, scene, hand, params, standoff_of(hand, params), context,
                              math.inf, force)
     for name in METRICS.names():
@@ -236,6 +239,7 @@ def run_object(job):
                          'grip_force': float(grasp.recommended_grip_force if auto
                                              else GRIP_FORCE),
                          'sample_forces': [float(f) for f in grasp.sample_grip_forces],
+                         'sample_squeeze': [float(q) for q in grasp.sample_squeeze_margins],
                          'success_rate': float(result.success_rate), 'reasons': reasons})
     return {'name': name, 'faces': int(len(faces)), 'mass': float(default.mass),
             'width': width,

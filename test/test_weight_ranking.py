@@ -190,6 +190,9 @@ def _box_edge_grasps(box, gripper, params, overlaps):
 
 
 def test_grasp_hanging_over_a_box_edge_is_less_robust(box, gripper):
+    # A pre-grasp clearance of 20 mm per side: no sample offset (5 mm per axis) puts an open
+    # finger into the box, so only the pad's overlap decides.
+    gripper = gripper.with_overrides(pregrasp_clearance=0.02)
     params = PlanParams(mass=0.05, **ALL)
     # Only 3 mm of the 22 mm pad overlaps the box.
     grasp, (shifted,) = _box_edge_grasps(box, gripper, params, (0.003,))
@@ -230,6 +233,30 @@ def test_robustness_sample_passes_while_both_pads_overlap_the_box(
     np.testing.assert_array_equal(got[0], overlap > 0.0)
     # The centred grasp keeps its whole pad on the box for every move.
     assert got[1].all()
+
+
+def test_robustness_sample_fails_where_the_open_finger_starts_in_the_box(
+        box, gripper, monkeypatch):
+    # Samples moved along the closing axis only from a centred grasp across the box: the pads
+    # start closing from the pre-grasp opening around the moved pose, so the pad on the side
+    # moved towards starts pregrasp_clearance - |t| outside its face. Beyond the clearance it
+    # starts inside the box and the sample fails; within it the pads close onto the same faces
+    # and the sample holds (closed form: passes exactly when |t| < pregrasp_clearance).
+    params = PlanParams(mass=0.01, **ALL)
+    grasp, _ = _box_edge_grasps(box, gripper, params, ())
+    clearance = gripper.pregrasp_clearance
+    moves = np.array([-1.4, -0.8, 0.0, 0.5, 0.9, 1.2]) * clearance
+    closing = np.asarray(grasp.rotation)[:, 1]
+
+    def moved(grasp, params):
+        return (moves[:, None] * closing, np.broadcast_to(np.eye(3), (len(moves), 3, 3)),
+                np.ones(len(moves)))
+
+    monkeypatch.setattr(robustness, 'sample_perturbations', moved)
+    samples = dataclasses.replace(params, robust_samples=len(moves))
+    got = robustness.sample_grip_forces([grasp], Scene.of(box), gripper, samples,
+                                        _context(box, samples))[0] <= gripper.grip_force
+    np.testing.assert_array_equal(got, np.abs(moves) < clearance)
 
 
 @pytest.mark.parametrize('metric', ['robust_margin', 'robust'])

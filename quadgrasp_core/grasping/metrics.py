@@ -18,6 +18,7 @@ from quadgrasp_core.registry import Registry
 
 __all__ = ['DEFAULT_METRIC', 'Metric', 'METRICS', 'metric_values', 'robust_log_margin_values',
            'ROBUST_LOG_MARGIN_SATURATION', 'robust_margin_values', 'robust_margins',
+           'robust_squeeze_margin_values',
            'ROBUST_MARGIN_EPSILON_WEIGHT', 'ROBUST_MARGIN_QUANTILE', 'ROBUST_MARGIN_SATURATION',
            'sample_margins', 'stored_value']
 
@@ -86,7 +87,7 @@ class Metric:
 #: The ranking metrics, in the order of the .srv's ``metric_names`` and the JSON's ``metrics``.
 METRICS = Registry('ranking metric')
 #: Name of the metric ``PlanParams`` ranks by unless told otherwise.
-DEFAULT_METRIC = 'robust_log_margin'
+DEFAULT_METRIC = 'robust_squeeze_margin'
 METRICS.register('l1', Metric('Ferrari-Canny epsilon, L1 (sum) bound on the normal forces',
                               '1', attribute='quality_l1',
                               cached=lambda grasp: grasp.computed_epsilon('l1')))
@@ -143,6 +144,32 @@ def robust_log_margin_values(forces, grip_force, margin_force=None,
     return np.minimum(terms, 1.0).mean(axis=1)
 
 
+def robust_squeeze_margin_values(forces, squeeze, grip_force, margin_force=None,
+                                 saturation=ROBUST_LOG_MARGIN_SATURATION):
+    """
+    Return (k,) float64 in [0, 1]: the ``robust_squeeze_margin`` metric of grasps.
+
+    ``robust_log_margin_values`` with each sample's weight margin ``m_i`` replaced by
+    ``min(m_i, q_i)``: ``q_i`` its squeeze margin (``squeeze`` (k, s), the factor by which
+    friction could shrink before closing the pads slides the object along them, inf: none to
+    spend; ``candidates.squeeze.squeeze_margins``). Both are factors on the friction the
+    sample holds with, so the smaller one is its margin; a sample the squeeze pushes out of
+    the friction cone (``q_i < 1``) adds 0 (docs/grasp_quality.md, "The squeeze in the robust
+    quality"). Other arguments as ``robust_log_margin_values``.
+    """
+    if not saturation > 1.0:
+        raise ParameterError(f'saturation must be a margin > 1, got {saturation!r}')
+    forces = np.asarray(forces, dtype=np.float64)
+    squeeze = np.asarray(squeeze, dtype=np.float64)
+    if squeeze.shape != forces.shape:
+        raise ParameterError(f'squeeze margins {squeeze.shape} must match the forces '
+                             f'{forces.shape}')
+    margin_force = grip_force if margin_force is None else margin_force
+    margins = np.where(forces <= grip_force, sample_margins(forces, margin_force), 0.0)
+    terms = np.log(np.maximum(np.minimum(margins, squeeze), 1.0)) / math.log(saturation)
+    return np.minimum(terms, 1.0).mean(axis=1)
+
+
 def robust_margin_values(forces, epsilons, grip_force, margin_force=None):
     """
     Return (k,) float64: the ``robust_margin`` metric of grasps.
@@ -190,6 +217,20 @@ def _robust_log_margin_of(grasps, context):
                     dtype=np.float64)
 
 
+def _robust_squeeze_margin_of(grasps, context):
+    """
+    Return (k,) float64: ``robust_squeeze_margin_values`` at the selection's force, NaN: none.
+
+    Forces as for ``_robust_margin_of``; the samples' squeeze margins
+    (``Grasp.sample_squeeze_margins``).
+    """
+    return np.array([robust_squeeze_margin_values(
+        np.reshape(g.sample_grip_forces, (1, -1)), np.reshape(g.sample_squeeze_margins, (1, -1)),
+        context.grip_force, context.gripper.grip_force)[0]
+        if g.sample_grip_forces is not None and g.sample_squeeze_margins is not None
+        else math.nan for g in grasps], dtype=np.float64)
+
+
 METRICS.register('robust_margin', Metric(
     'p (1 + min(Q, S) / S) / 2 + w epsilon: p the fraction of perturbed samples that hold, Q '
     f'their lower {ROBUST_MARGIN_QUANTILE:g} quantile of grip_force / min_grip_force (0 for a '
@@ -200,6 +241,11 @@ METRICS.register('robust_log_margin', Metric(
     "mean over the perturbed samples of clip(log(m) / log(S), 0, 1): m a sample's grip_force "
     f'/ min_grip_force (0 for a failing sample), S = {ROBUST_LOG_MARGIN_SATURATION:g}; in '
     '[0, 1]', '1', compute=_robust_log_margin_of, needs_robustness=True))
+METRICS.register('robust_squeeze_margin', Metric(
+    "robust_log_margin with each sample's margin the smaller of its weight margin and its "
+    'squeeze margin (mu / tan of the angle by which closing the pads pushes the object out '
+    'of their friction cones, where a first touch lies outside them); in [0, 1]', '1',
+    compute=_robust_squeeze_margin_of, needs_robustness=True))
 
 
 def stored_value(grasp, name, compute=True):

@@ -81,6 +81,10 @@ class Grasp:
         The minimum grip force of each robustness sample (inf: the sample fails a pose or
         obstacle check or no force holds; ``robustness.sample_grip_forces``); None: not
         evaluated.
+    sample_squeeze_margins : (s,) float64, or None
+        The squeeze margin of each robustness sample (``squeeze.squeeze_margins``: the factor
+        by which friction could shrink before closing the pads slides the object along them;
+        inf: nothing to spend; ``robustness.sample_outcomes``); None: not evaluated.
     recommended_grip_force : float, newtons
         The force per finger to close with: ``PlanParams.safety_factor`` (1.5) times the
         largest minimum grip force of the nominal pose and the surviving robustness samples
@@ -117,6 +121,8 @@ class Grasp:
     weight_margin: float = math.nan
     robustness: float = math.nan
     sample_grip_forces: np.ndarray = dataclasses.field(default=None, repr=False, compare=False)
+    sample_squeeze_margins: np.ndarray = dataclasses.field(default=None, repr=False,
+                                                           compare=False)
     recommended_grip_force: float = math.nan
     metric_values: dict = dataclasses.field(default_factory=dict, repr=False, compare=False)
 

@@ -17,7 +17,8 @@ import numpy as np
 from quadgrasp_core.grasping.rejections import Rejection
 
 __all__ = ['SQUEEZE_GRID', 'friction_cosine', 'pad_patch_points', 'squeeze_line_cosines',
-           'squeeze_rejection', 'squeeze_resultants', 'touch_cosines']
+           'squeeze_line_cosines_many', 'squeeze_margins', 'squeeze_rejection',
+           'squeeze_resultants', 'touch_cosines']
 
 #: Rays per pad side of the pressed patches (15 x 15: 1.6 x 2.5 mm apart on a 22 x 35 mm pad).
 SQUEEZE_GRID = 15
@@ -33,16 +34,19 @@ def friction_cosine(gripper):
 
 def touch_cosines(mesh_normals, rotation, touch_face):
     """
-    Return the cosines between each pad's normal and the face it first touches ((2,) float64).
+    Return the cosines between each pad's normal and the face it first touches.
 
-    ``mesh_normals`` : (f, 3) float64, unit, outward face normals; ``rotation`` (3, 3) the
-    pose; ``touch_face`` (2,) int64, pad at -y first (-1: no touch, cosine 1). 1: the face lies
-    flat on the pad; below ``friction_cosine``: outside the pad's friction cone.
+    ``mesh_normals`` : (f, 3) float64, unit, outward face normals; ``rotation`` (3, 3) or
+    (n, 3, 3) the poses; ``touch_face`` (2,) or (n, 2) int64, pad at -y first (-1: no touch,
+    cosine 1). Returns (2,) or (n, 2) float64: 1 where the face lies flat on the pad, below
+    ``friction_cosine`` outside the pad's friction cone.
     """
-    y_axis = np.asarray(rotation, dtype=np.float64)[:, 1]
+    rotation = np.asarray(rotation, dtype=np.float64)
     faces = np.asarray(touch_face, dtype=np.int64)
+    y_axis = rotation[..., :, 1]
     normals = np.asarray(mesh_normals, dtype=np.float64)[np.maximum(faces, 0)]
-    cosines = np.array([-normals[0] @ y_axis, normals[1] @ y_axis])
+    along = np.einsum('...kj,...j->...k', normals, y_axis)
+    cosines = np.stack([-along[..., 0], along[..., 1]], axis=-1)
     return np.where(faces >= 0, cosines, 1.0)
 
 
@@ -74,31 +78,51 @@ def pad_patch_points(scene, gripper, position, rotation, width, grid=SQUEEZE_GRI
         (> 0). k = 0 when no ray meets the outside of a face.
 
     """
-    rotation = np.asarray(rotation, dtype=np.float64)
+    points, normals, depths = _pressed_grids(scene, gripper, np.reshape(position, (1, 3)),
+                                             np.reshape(rotation, (1, 3, 3)), [width], grid)
+    return [(points[0, side][depths[0, side] > 0.0], normals[0, side][depths[0, side] > 0.0],
+             depths[0, side][depths[0, side] > 0.0]) for side in (0, 1)]
+
+
+def _pressed_grids(scene, gripper, positions, rotations, widths, grid):
+    """
+    Return the pads' rays of n poses pressed into the mesh, zero depth where not pressed.
+
+    ``points`` (n, 2, g, 3) and ``normals`` (n, 2, g, 3) (inward) float64, ``depths``
+    (n, 2, g) float64 metres, g = ``grid`` squared, pad at -y first; arguments as
+    ``pad_patch_points`` for (n, 3) positions, (n, 3, 3) rotations and (n,) widths.
+    """
+    positions = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
+    rotations = np.asarray(rotations, dtype=np.float64).reshape(-1, 3, 3)
+    widths = np.asarray(widths, dtype=np.float64).reshape(-1)
+    n = len(positions)
     u = np.linspace(-0.5, 0.5, grid) * gripper.pad_width
     v = np.linspace(-0.5, 0.5, grid) * gripper.pad_length
     uu, vv = (a.ravel() for a in np.meshgrid(u, v, indexing='ij'))
-    face_points = (np.asarray(position, dtype=np.float64) + uu[:, None] * rotation[:, 0]
-                   + vv[:, None] * rotation[:, 2])
-    normals = np.asarray(scene.mesh.face_normals, dtype=np.float64)
+    face_points = (positions[:, None, :] + uu[None, :, None] * rotations[:, None, :, 0]
+                   + vv[None, :, None] * rotations[:, None, :, 2])
+    mesh_normals = np.asarray(scene.mesh.face_normals, dtype=np.float64)
     depth = gripper.indentation_depth
-    patches = []
-    for sign in (-1.0, 1.0):
-        closing = -sign * rotation[:, 1]
-        origins = face_points - (0.5 * width + _BACK) * closing
-        faces, dist = scene.first_hits(origins, np.broadcast_to(closing, origins.shape).copy(),
+    points = np.zeros((n, 2) + face_points.shape[1:])
+    normals = np.zeros_like(points)
+    depths = np.zeros((n, 2, len(uu)))
+    for side, sign in enumerate((-1.0, 1.0)):
+        closing = np.broadcast_to(-sign * rotations[:, None, :, 1], face_points.shape)
+        origins = face_points - (0.5 * widths + _BACK)[:, None, None] * closing
+        faces, dist = scene.first_hits(origins.reshape(-1, 3), closing.reshape(-1, 3).copy(),
                                        stage='testing the squeeze')
-        faces, dist = np.asarray(faces, dtype=np.int64), np.asarray(dist, dtype=np.float64)
+        faces = np.asarray(faces, dtype=np.int64).reshape(n, -1)
+        dist = np.asarray(dist, dtype=np.float64).reshape(n, -1)
         # Only the outsides of faces (a ray starting inside the material meets a back face).
-        front = np.isfinite(dist) & (faces >= 0)
-        front[front] = normals[faces[front]] @ closing < 0.0
-        if not np.any(front):
-            patches.append((np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0)))
-            continue
-        pressed = front & (dist < dist[front].min() + depth)
-        patches.append((origins[pressed] + dist[pressed, None] * closing,
-                        -normals[faces[pressed]], dist[front].min() + depth - dist[pressed]))
-    return patches
+        hit = mesh_normals[np.maximum(faces, 0)]
+        front = (np.isfinite(dist) & (faces >= 0)
+                 & (np.einsum('nkj,nkj->nk', hit, closing) < 0.0))
+        nearest = np.where(front, dist, np.inf).min(axis=1, initial=np.inf)
+        pressed = front & (dist < nearest[:, None] + depth)
+        depths[:, side] = np.where(pressed, nearest[:, None] + depth - dist, 0.0)
+        points[:, side] = origins + np.where(pressed, dist, 0.0)[:, :, None] * closing
+        normals[:, side] = -hit
+    return points, normals, depths
 
 
 def squeeze_resultants(scene, gripper, position, rotation, width):
@@ -110,14 +134,30 @@ def squeeze_resultants(scene, gripper, position, rotation, width):
     penetration-weighted sum of the inward surface normals (a frictionless pressure acts along
     the surface's normal). Arguments as ``pad_patch_points``.
     """
-    out = []
-    for points, normals, depths in pad_patch_points(scene, gripper, position, rotation, width):
-        total = (depths[:, None] * normals).sum(axis=0)
-        norm = float(np.linalg.norm(total))
-        if not len(points) or not norm > 0.0:
-            return None
-        out.append(((depths[:, None] * points).sum(axis=0) / depths.sum(), total / norm))
-    return out
+    centroids, normals, found = _resultants(*_pressed_grids(
+        scene, gripper, np.reshape(position, (1, 3)), np.reshape(rotation, (1, 3, 3)), [width],
+        SQUEEZE_GRID))
+    if not found[0]:
+        return None
+    return [(centroids[0, side], normals[0, side]) for side in (0, 1)]
+
+
+def _resultants(points, normals, depths):
+    """
+    Return the resultants of ``_pressed_grids``: centroids, unit normals (n, 2, 3), found (n,).
+
+    ``found`` False where a pad's patch is empty or its normals cancel (its rows are NaN).
+    """
+    weights = depths.sum(axis=2)
+    total = np.einsum('nsk,nskj->nsj', depths, normals)
+    norm = np.linalg.norm(total, axis=2)
+    found = np.all((weights > 0.0) & (norm > 0.0), axis=1)
+    with np.errstate(invalid='ignore', divide='ignore'):
+        centroids = np.einsum('nsk,nskj->nsj', depths, points) / weights[:, :, None]
+        units = total / norm[:, :, None]
+    centroids[~found] = np.nan
+    units[~found] = np.nan
+    return centroids, units, found
 
 
 def squeeze_line_cosines(scene, gripper, position, rotation, width):
@@ -129,16 +169,60 @@ def squeeze_line_cosines(scene, gripper, position, rotation, width):
     application, each within its friction cone: ``cos >= friction_cosine`` on both pads.
     Ones when a patch is empty (nothing to decide). Arguments as ``pad_patch_points``.
     """
-    both = squeeze_resultants(scene, gripper, position, rotation, width)
-    if both is None:
-        return np.ones(2)
-    (a_centroid, a_normal), (b_centroid, b_normal) = both
-    line = b_centroid - a_centroid
-    length = float(np.linalg.norm(line))
-    if not length > 0.0:
-        return np.ones(2)
-    line = line / length
-    return np.array([float(line @ a_normal), float(-line @ b_normal)])
+    return squeeze_line_cosines_many(scene, gripper, np.reshape(position, (1, 3)),
+                                     np.reshape(rotation, (1, 3, 3)), [width])[0]
+
+
+def squeeze_line_cosines_many(scene, gripper, positions, rotations, widths):
+    """
+    Return ``squeeze_line_cosines`` of n poses, (n, 2) float64.
+
+    ``positions`` (n, 3) metres (grasp centres at first touch), ``rotations`` (n, 3, 3),
+    ``widths`` (n,) metres (touch widths); the pads' rays are cast in one call per side.
+    """
+    centroids, normals, found = _resultants(*_pressed_grids(scene, gripper, positions,
+                                                            rotations, widths, SQUEEZE_GRID))
+    line = centroids[:, 1] - centroids[:, 0]
+    length = np.linalg.norm(line, axis=1)
+    found &= length > 0.0
+    with np.errstate(invalid='ignore', divide='ignore'):
+        line = line / length[:, None]
+    cosines = np.stack([np.einsum('nj,nj->n', line, normals[:, 0]),
+                        -np.einsum('nj,nj->n', line, normals[:, 1])], axis=1)
+    return np.where(found[:, None], cosines, 1.0)
+
+
+def squeeze_margins(scene, gripper, positions, rotations, widths, touch_faces, friction):
+    """
+    Return (n,) float64: the friction margin of each pose's squeeze (inf: nothing to spend).
+
+    ``mu / tan(theta)``: ``mu`` the pose's ``friction`` coefficient ((n,) or a number),
+    ``theta`` the larger angle between the resultants' line and a resultant normal
+    (``squeeze_line_cosines_many``), taken where a first touch (``touch_faces`` (n, 2) int64,
+    ``touch_cosines``) lies outside that friction cone; inf where both lie inside it (the
+    squeeze check would pass the pose at once), 0 where the line points out of a pad. The
+    factor by which friction could shrink before the squeeze alone slides the object along
+    the pads: below 1 the squeeze check rejects the pose (docs/grasp_quality.md, "The squeeze
+    in the robust quality"). Other arguments as ``squeeze_line_cosines_many``.
+    """
+    positions = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
+    rotations = np.asarray(rotations, dtype=np.float64).reshape(-1, 3, 3)
+    n = len(positions)
+    mu = np.broadcast_to(np.asarray(friction, dtype=np.float64), (n,))
+    cone = 1.0 / np.sqrt(1.0 + mu ** 2)
+    out = np.full(n, np.inf)
+    touch = touch_cosines(scene.mesh.face_normals, rotations, touch_faces)
+    rows = np.flatnonzero(np.any(touch < cone[:, None], axis=1))
+    if not len(rows):
+        return out
+    cosines = np.clip(squeeze_line_cosines_many(scene, gripper, positions[rows],
+                                                rotations[rows],
+                                                np.asarray(widths, dtype=np.float64)[rows])
+                      .min(axis=1), -1.0, 1.0)
+    with np.errstate(divide='ignore'):
+        tangent = np.sqrt(1.0 - cosines ** 2) / cosines
+        out[rows] = np.where(cosines > 0.0, mu[rows] / tangent, 0.0)
+    return out
 
 
 def squeeze_rejection(scene, gripper, position, rotation, width, touch_face):

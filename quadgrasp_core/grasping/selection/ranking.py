@@ -108,12 +108,14 @@ def _with_robustness(grasps, indices, stage):
     """
     Return ``grasps`` with the robustness of those at ``indices`` filled in.
 
-    Their samples' forces, robustness, computed metrics and recommended grip force (from the
-    nominal force and the surviving samples': ``weight.recommended_grip_forces``).
+    Their samples' forces and squeeze margins, robustness, computed metrics and recommended
+    grip force (from the nominal force and the surviving samples':
+    ``weight.recommended_grip_forces``).
     """
-    forces = robustness.sample_grip_forces([grasps[i] for i in indices], stage.scene,
-                                           stage.gripper, stage.params, stage.weight,
-                                           deadline=stage.end)
+    outcomes = robustness.sample_outcomes([grasps[i] for i in indices], stage.scene,
+                                          stage.gripper, stage.params, stage.weight,
+                                          deadline=stage.end)
+    forces = outcomes.forces
     scores = robustness.surviving_fraction(forces, stage.grip_force)
     survivors = np.where(forces <= stage.grip_force, forces, 0.0).max(axis=1, initial=0.0)
     grasps = list(grasps)
@@ -123,6 +125,7 @@ def _with_robustness(grasps, indices, stage):
     for row, i in enumerate(indices):
         grasps[i] = dataclasses.replace(grasps[i], robustness=float(scores[row]),
                                         sample_grip_forces=forces[row],
+                                        sample_squeeze_margins=outcomes.squeeze[row],
                                         recommended_grip_force=float(recommended[row]))
     return _with_metric_values(grasps, stage)
 

@@ -15,13 +15,15 @@ robustness, the ``robust_margin`` metric and the recommended grip force are take
 the re-seating and the cost: docs/holding.md ("Robustness").
 """
 
+import dataclasses
 import math
 import time
 
 import numpy as np
 from quadgrasp_core.errors import ParameterError, PlanningTimeout
 from quadgrasp_core.grasping.approach import poses_meet, standoff_of
-from quadgrasp_core.grasping.candidates.poses import evaluate_poses, PoseOptions
+from quadgrasp_core.grasping.candidates.poses import evaluate_poses, PoseFlags, PoseOptions
+from quadgrasp_core.grasping.candidates.squeeze import squeeze_margins
 from quadgrasp_core.grasping.selection import weight
 from quadgrasp_core.scene import Scene
 from scipy.spatial.transform import Rotation
@@ -60,6 +62,20 @@ def sample_perturbations(grasp, params):
     return offsets, Rotation.from_rotvec(turns).as_matrix(), factors
 
 
+def pregrasp_reaches(grasps, gripper):
+    """
+    Return (k,) float64 metres: where each grasp's pads start closing, from its centre.
+
+    Half the pre-grasp opening, ``opening_width + 2 pregrasp_clearance`` at most
+    ``max_opening``: the robot opens the gripper that wide for the nominal grasp and closes it
+    wherever the perturbed pose puts it. Closing from outside the whole mesh instead met the far
+    side of a ring's tube or a mug's wall first (a torus's grasps lost 13 to 16 of their 16
+    samples as too wide; all of them held in the physics check).
+    """
+    widths = np.array([g.opening_width for g in grasps], dtype=np.float64)
+    return 0.5 * np.minimum(widths + 2.0 * gripper.pregrasp_clearance, gripper.max_opening)
+
+
 def robustness(grasps, scene, gripper, params, context, deadline=math.inf):
     """
     Return (k,) float64 in [0, 1]: the fraction of perturbed samples under which each grasp holds.
@@ -81,6 +97,38 @@ def sample_grip_forces(grasps, scene, gripper, params, context, deadline=math.in
     """
     Return (k, s) float64 newtons: each perturbed sample's minimum grip force per grasp.
 
+    ``sample_outcomes``' forces alone (the squeeze is not evaluated); arguments as there.
+    """
+    return sample_outcomes(grasps, scene, gripper, params, context, deadline,
+                           squeeze=False).forces
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class SampleOutcomes:
+    """
+    What the robustness samples of k grasps give (s samples each, ``sample_perturbations``).
+
+    Attributes
+    ----------
+    forces : (k, s) float64, newtons
+        The coupled-finger minimum grip force over the gravity cone of every sample; inf for
+        a sample that fails its pose or obstacle check or that no force up to
+        ``max_grip_force`` holds.
+    squeeze : (k, s) float64 or None
+        Each sample's squeeze margin (``squeeze.squeeze_margins`` at the sample's closed pads
+        and friction; inf where both first touches lie in their friction cones or the sample
+        fails its pose check); None: not evaluated.
+
+    """
+
+    forces: np.ndarray
+    squeeze: object = None
+
+
+def sample_outcomes(grasps, scene, gripper, params, context, deadline=math.inf, squeeze=True):
+    """
+    Return the ``SampleOutcomes`` of the perturbed samples of grasps.
+
     Parameters
     ----------
     grasps : sequence of results.Grasp
@@ -98,25 +146,29 @@ def sample_grip_forces(grasps, scene, gripper, params, context, deadline=math.in
     deadline : float
         ``time.perf_counter()`` value after which ``PlanningTimeout`` is raised (checked
         between batches and stages).
+    squeeze : bool
+        Also evaluate each sample's squeeze margin (``SampleOutcomes.squeeze``).
 
     Returns
     -------
-    (k, s) float64, newtons
-        The coupled-finger minimum grip force over the gravity cone of every sample
-        (``sample_perturbations`` order); inf for a sample that fails its pose or obstacle
-        check or that no force up to ``max_grip_force`` holds (see the module docstring).
+    SampleOutcomes
+        Per grasp and sample (``sample_perturbations`` order; see the module docstring).
 
     """
     if not isinstance(scene, Scene):
         raise ParameterError(f'scene must be a scene.Scene, got {type(scene).__name__}')
     grasps = list(grasps)
     forces = np.full((len(grasps), params.robust_samples), np.inf)
+    margins = np.full(forces.shape, np.inf) if squeeze else None
     for start in range(0, len(grasps), BATCH_GRASPS):
         _check(deadline)
         batch = grasps[start:start + BATCH_GRASPS]
-        forces[start:start + len(batch)] = _sample_forces(batch, scene, gripper, params,
-                                                          context, deadline)
-    return forces
+        part = slice(start, start + len(batch))
+        forces[part], squeezed = _sample_forces(batch, scene, gripper, params, context,
+                                                deadline, squeeze)
+        if squeeze:
+            margins[part] = squeezed
+    return SampleOutcomes(forces=forces, squeeze=margins)
 
 
 def _check(deadline):
@@ -126,8 +178,12 @@ def _check(deadline):
                               'robust_candidates / robust_samples')
 
 
-def _sample_forces(batch, scene, gripper, params, context, deadline):
-    """Return (b, s) float64 N: the samples' minimum grip forces of a batch (inf: fails)."""
+def _sample_forces(batch, scene, gripper, params, context, deadline, squeeze):
+    """
+    Return the samples' minimum grip forces of a batch ((b, s) float64 N, inf: fails).
+
+    And their squeeze margins ((b, s) float64, inf: none to spend), None unless ``squeeze``.
+    """
     graspable = scene.graspable
     s = params.robust_samples
     b = len(batch)
@@ -140,10 +196,15 @@ def _sample_forces(batch, scene, gripper, params, context, deadline):
     rotations = turns @ nominal
     positions = centres + offsets
     # Re-close the pads from the perturbed poses, the pose checks the samples share with the
-    # planner (no target or approach checks) and the mesh patches of both pads.
-    evaluated = evaluate_poses(graspable, gripper, positions, rotations, options=PoseOptions(
-        resolution=SAMPLE_MESH_RESOLUTION, patch_objects=False, e_n_model=params.e_n_model,
-        stroke=False), deadline=deadline)
+    # planner (no target or approach checks) and the mesh patches of both pads. The pads close
+    # from the open gripper of the pre-grasp (``pregrasp_reaches``), as the robot closes them.
+    flags = dataclasses.replace(PoseFlags.free(len(positions)),
+                                closing_reach=np.repeat(pregrasp_reaches(batch, gripper), s))
+    evaluated = evaluate_poses(graspable, gripper, positions, rotations, flags=flags,
+                               options=PoseOptions(resolution=SAMPLE_MESH_RESOLUTION,
+                                                   patch_objects=False,
+                                                   e_n_model=params.e_n_model, stroke=False),
+                               deadline=deadline)
     _check(deadline)
     contacts = evaluated.contacts
     ok = evaluated.passed
@@ -159,6 +220,18 @@ def _sample_forces(batch, scene, gripper, params, context, deadline):
             rows = passing[lo:lo + CHECK_EVERY]
             ok[rows[poses_meet(obstacles, gripper, closed.position[rows], rotations[rows],
                                closed.width[rows], standoff)]] = False
+        _check(deadline)
+    squeezed = None
+    if squeeze:
+        # The squeeze at the sample's closed pads, with the sample's friction.
+        squeezed = np.full(len(ok), np.inf)
+        passing = np.flatnonzero(ok)
+        closed = evaluated.closed
+        squeezed[passing] = squeeze_margins(
+            graspable.geometry.scene, gripper, closed.position[passing], rotations[passing],
+            closed.width[passing], closed.touch_face[passing],
+            gripper.friction_coefficient * factors[passing])
+        squeezed = squeezed.reshape(b, s)
         _check(deadline)
     held = contacts.usable & ok[contacts.rows]
     out = np.full(len(ok), np.inf)
@@ -191,4 +264,4 @@ def _sample_forces(batch, scene, gripper, params, context, deadline):
                                             context, gripper, params, friction=friction,
                                             center_of_mass=com, deadline=deadline)
         out[rows] = forces
-    return out.reshape(b, s)
+    return out.reshape(b, s), squeezed
