@@ -250,7 +250,12 @@ def run_object(job):
 
 
 def robust_cost(name='ycb_phillips_screwdriver', candidates=10, samples=16, repeats=5):
-    """Return seconds (median of ``repeats``) of the robustness of the leading candidates."""
+    """
+    Return seconds (median of ``repeats``) of the robustness of the leading candidates.
+
+    As the selection computes it: the samples' forces and their squeeze margins
+    (``robustness.sample_outcomes``).
+    """
     vertices, faces = load(name, str(SHARED_MESHES / f'{name}.obj'))
     hand = gripper()
     graspable = GraspableObject.from_mesh(vertices, faces)
@@ -261,7 +266,7 @@ def robust_cost(name='ycb_phillips_screwdriver', candidates=10, samples=16, repe
     times = []
     for _ in range(repeats):
         start = time.perf_counter()
-        robustness.robustness(grasps, Scene.of(graspable), hand, params, context)
+        robustness.sample_outcomes(grasps, Scene.of(graspable), hand, params, context)
         times.append(time.perf_counter() - start)
     return len(faces), len(grasps), samples, float(np.median(times))
 

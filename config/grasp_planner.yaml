@@ -35,8 +35,10 @@
     # Ranking metric: l1 or linf (the paper's epsilon), margin (times its weight the grasp holds
     # at grip_force), robust (fraction of perturbed samples that hold), robust_margin (lower
     # quartile of the margin over those samples), robust_log_margin (mean clipped log margin
-    # over those samples). One of: l1, linf, margin, robust, robust_margin, robust_log_margin.
-    metric: robust_log_margin
+    # over those samples), robust_squeeze_margin (the same with each sample's margin at most its
+    # squeeze margin). One of: l1, linf, margin, robust, robust_margin, robust_log_margin,
+    # robust_squeeze_margin.
+    metric: robust_squeeze_margin
     # Contact patch model: mesh (numeric, clipped to the pad) or analytic (closed forms). One of:
     # mesh, analytic.
     contact_model: mesh

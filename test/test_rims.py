@@ -8,6 +8,7 @@ from quadgrasp_core.errors import ParameterError
 from quadgrasp_core.grasping.candidates import rims
 from quadgrasp_core.grasping.params import PlanParams
 from quadgrasp_core.grasping.planner import plan_grasps
+from quadgrasp_core.grasping.selection import robustness, weight
 from quadgrasp_core.gripper import load_gripper
 from quadgrasp_core.mechanics import holding, patch_tilt
 from quadgrasp_core.objects import GraspableObject
@@ -187,3 +188,24 @@ def test_tilt_rejects_bad_input():
         patch_tilt.min_grip_force_tilt(np.zeros((3, 1, 3)), np.eye(3)[:2], [0.0, 0.0, 1.0],
                                        [0.0, 0.0], 0.5, 1.0, [0.0, 0.0, 0.0],
                                        [[0.0, 0.0, -1.0]])
+
+
+def test_unperturbed_robustness_samples_of_a_rim_grasp_need_its_own_force(mug_plan, monkeypatch):
+    # A sample with no offset, turn or friction change closes the pads where the grasp has
+    # them (from the pre-grasp opening, onto the wall: not across the whole mug), so it needs
+    # the grasp's own pad-tilt force (within the samples' coarser 12 x 12 patches), not the
+    # point-contact force, which is several times larger for a rim grasp.
+    grasp = next(g for g in mug_plan.grasps if rims.is_rim_index(g.candidate_index))
+    params = PlanParams(robust_samples=2)
+
+    def still(grasp, params):
+        return np.zeros((2, 3)), np.broadcast_to(np.eye(3), (2, 3, 3)), np.ones(2)
+
+    monkeypatch.setattr(robustness, 'sample_perturbations', still)
+    scene = mug_plan.scene
+    context = weight.weight_context(scene.graspable, params, scene.support)
+    forces = robustness.sample_grip_forces([grasp], scene, HAND, params, context)[0]
+    point = weight.contact_grip_forces(*weight.contact_arrays([grasp], params.e_n_model),
+                                       context, HAND, params)[0]
+    assert point > 2.0 * grasp.min_grip_force
+    np.testing.assert_allclose(forces, grasp.min_grip_force, rtol=0.1)

@@ -111,7 +111,8 @@ def _planner_threshold_specs(plan):
                       'epsilon), margin (times its weight the grasp holds at grip_force), '
                       'robust (fraction of perturbed samples that hold), robust_margin (lower '
                       'quartile of the margin over those samples), robust_log_margin (mean '
-                      'clipped log margin over those samples).',
+                      'clipped log margin over those samples), robust_squeeze_margin (the same '
+                      "with each sample's margin at most its squeeze margin).",
                       choices=METRICS.names()),
         ParameterSpec('contact_model', str(plan.contact_model),
                       'Contact patch model: mesh (numeric, clipped to the pad) or analytic '

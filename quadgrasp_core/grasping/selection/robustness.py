@@ -264,4 +264,7 @@ def _sample_forces(batch, scene, gripper, params, context, deadline, squeeze):
                                             context, gripper, params, friction=friction,
                                             center_of_mass=com, deadline=deadline)
         out[rows] = forces
-    return out.reshape(b, s), squeezed
+    # Rim grasps' pads also resist tilting: their samples' point-contact forces scaled by the
+    # nominal grasp's ratio of the two models (``weight.tilt_factors``).
+    out = out.reshape(b, s) * weight.tilt_factors(batch, context, gripper, params)[:, None]
+    return out, squeezed

@@ -158,6 +158,30 @@ def min_grip_forces(grasps, context, gripper, params, friction=None, deadline=No
     return forces
 
 
+def tilt_factors(grasps, context, gripper, params):
+    """
+    Return (k,) float64 in (0, 1]: each grasp's pad-tilt force over its point-contact force.
+
+    For rim grasps (``pad_tilt.tilted``) the ratio of their ``min_grip_force`` (the smaller of
+    the two models) to the point-contact force of their contacts, both over the gravity cone;
+    1 for other grasps and where the point force is not finite. In the rim closed form
+    (docs/holding.md, "Pad tilt") the ratio is ``mu w / (mu w + 2 k)``, independent of the load
+    and its lever, so the robustness samples of a rim grasp scale their point-contact forces by
+    it instead of solving the tilt LP per sample.
+    """
+    out = np.ones(len(grasps))
+    rims = pad_tilt.tilted(grasps)
+    if len(rims):
+        chosen = [grasps[i] for i in rims]
+        point = contact_grip_forces(*contact_arrays(chosen, params.e_n_model), context, gripper,
+                                    params)
+        tilt = np.array([g.min_grip_force for g in chosen], dtype=np.float64)
+        with np.errstate(invalid='ignore', divide='ignore'):
+            ratio = tilt / point
+        out[rims] = np.where(np.isfinite(ratio) & (ratio > 0.0), np.minimum(ratio, 1.0), 1.0)
+    return out
+
+
 def contact_grip_forces(points, normals, e_n, tangents, context, gripper, params,
                         friction=None, center_of_mass=None, deadline=None):
     """

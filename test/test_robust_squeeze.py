@@ -1,0 +1,138 @@
+"""The squeeze in the robust quality: squeeze margins and robust_squeeze_margin, closed forms."""
+
+import math
+
+import numpy as np
+import pytest
+from quadgrasp_core.decomposition.surfaces import SurfaceType
+from quadgrasp_core.errors import ParameterError
+from quadgrasp_core.geometry.collision import ObjectGeometry
+from quadgrasp_core.geometry.rays import RayScene
+from quadgrasp_core.grasping.candidates.squeeze import squeeze_margins
+from quadgrasp_core.grasping.metrics import DEFAULT_METRIC, METRICS
+from quadgrasp_core.grasping.metrics import robust_log_margin_values
+from quadgrasp_core.grasping.metrics import robust_squeeze_margin_values
+from quadgrasp_core.grasping.params import PlanParams
+from quadgrasp_core.grasping.results import Grasp
+from quadgrasp_core.grasping.selection import robustness, weight
+from quadgrasp_core.gripper import load_gripper
+from quadgrasp_core.objects import GraspableObject
+from quadgrasp_core.scene import Scene
+import trimesh
+
+HAND = load_gripper('robotiq_2f85').with_overrides(friction_coefficient=0.5, grip_force=10.0)
+# Gripper frame = mesh frame: x along the pad width, y closing, z approach.
+POSE = np.eye(3)
+
+
+def _tapered_block(taper):
+    """
+    Return (vertices, faces) of a block whose two sides y = +-h(x) taper by ``taper`` radians.
+
+    ``h(x) = 25 mm - (x + 12 mm) tan(taper)`` for x in [-12, 12] mm, 20 mm along z: widest at
+    x = -12 mm, 1 mm beyond the pad's edge at x = -11 mm (and within the finger's, 13.5 mm,
+    by less than the pad layer the collision check leaves), so each pad first touches at its
+    edge on a side whose normal lies ``taper`` from the closing axis; the pressed strips are
+    mirror images, so the line between their resultants runs along y, ``taper`` from each
+    resultant.
+    """
+    points = []
+    for x in (-0.012, 0.012):
+        half = 0.025 - (x + 0.012) * math.tan(taper)
+        for y in (-half, half):
+            for z in (-0.01, 0.01):
+                points.append((x, y, z))
+    hull = trimesh.convex.convex_hull(np.array(points))
+    return np.asarray(hull.vertices, dtype=np.float64), np.asarray(hull.faces, dtype=np.int64)
+
+
+def _nominal_margin(taper, mu):
+    vertices, faces = _tapered_block(taper)
+    scene = RayScene(vertices, faces)
+    hand = HAND.with_overrides(friction_coefficient=mu)
+    closed = ObjectGeometry(scene).close_pads(hand, np.zeros((1, 3)), POSE[None])
+    return squeeze_margins(scene, hand, closed['position'], POSE[None], closed['width'],
+                           closed['touch_face'], mu)[0]
+
+
+@pytest.mark.parametrize('degrees', [0.0, 10.0, 20.0, 28.0, 35.0])
+@pytest.mark.parametrize('mu', [0.5, 0.6])
+def test_the_squeeze_margin_of_a_tapered_block_is_mu_over_tan_taper(degrees, mu):
+    # Closed form: the first touch lies on a side whose normal is `taper` from the closing
+    # axis; within the friction cone (taper <= atan(mu)) nothing is spent: inf. Beyond it the
+    # resultants lie along the side normals and their line along y, so the friction the
+    # squeeze needs is tan(taper) and its margin mu / tan(taper).
+    taper = math.radians(degrees)
+    expected = math.inf if taper <= math.atan(mu) else mu / math.tan(taper)
+    assert _nominal_margin(taper, mu) == pytest.approx(expected, rel=1e-9)
+
+
+def _grasp(vertices):
+    """Return a grasp of a block at the origin, closing along y, approaching along z."""
+    width = float(np.ptp(vertices[:, 1]))
+    return Grasp(rank=1, position=np.zeros(3), rotation=POSE, quality=0.0,
+                 opening_width=width, surface_id=0, surface_type=SurfaceType.PLANE,
+                 contacts=(), candidate_index=0)
+
+
+def _outcomes(taper, params):
+    vertices, faces = _tapered_block(taper)
+    graspable = GraspableObject.from_mesh(vertices, faces)
+    grasp = _grasp(vertices)
+    context = weight.weight_context(graspable, params)
+    outcomes = robustness.sample_outcomes([grasp], Scene.of(graspable), HAND, params, context)
+    return outcomes, robustness.sample_perturbations(grasp, params)[2]
+
+
+def test_a_grasp_whose_closing_pushes_the_object_loses_its_robust_quality():
+    # Offsets of 0.5 mm per axis: a pad moved further along x leaves the strip at its edge and
+    # its finger meets the wider part of the block (a collision, not the squeeze).
+    params = PlanParams(mass=0.02, robust_samples=16, position_sigma=0.0005)
+    # Squarely: the sides lie flat on the pads, every sample's first touch is within its cone.
+    square, _ = _outcomes(0.0, params)
+    assert np.all(np.isinf(square.squeeze))
+    # Tapered by 40 degrees: each sample turns the pads by a few degrees (2 per axis), its
+    # friction by 10 % per sigma; its squeeze margin mu_i / tan(theta_i) has theta_i within
+    # 4 angle sigmas of the taper, so it is below (1.5 mu) / tan(40 - 8 degrees) = 1.2 ...
+    taper = math.radians(40.0)
+    tapered, factors = _outcomes(taper, params)
+    mu = HAND.friction_coefficient * factors
+    q = tapered.squeeze[0]
+    held = np.isfinite(tapered.forces[0])
+    assert held.sum() >= 12
+    theta = np.arctan(mu[held] / q[held])
+    assert np.all(np.abs(theta - taper) < 4.0 * params.angle_sigma)
+    # ... and the planner's statics (pad normals) hold the weight in those samples anyway.
+    force = weight.check_force(HAND, params)
+    log_margin = robust_log_margin_values(tapered.forces, force)[0]
+    squeezed = robust_squeeze_margin_values(tapered.forces, tapered.squeeze, force)[0]
+    square_value = robust_squeeze_margin_values(square.forces, square.squeeze, force)[0]
+    assert log_margin > 0.3 and square_value > 0.3
+    # The quality of the squeezed grasp counts each sample at min(m_i, q_i) < 1.2: at most
+    # log(1.2) / log(100) = 0.04, below a tenth of the square grasp's.
+    assert squeezed <= math.log(1.2) / math.log(100.0) + 1e-12
+    assert squeezed < 0.1 * square_value
+    assert square_value == pytest.approx(robust_log_margin_values(square.forces, force)[0])
+
+
+def test_the_metric_in_closed_form():
+    # Margins against 10 N: 10, 5, 0 (fails), 2; squeeze margins inf, 4, inf, 0.5. The
+    # samples count at 10, 4, 0 and 0.5: log(10) / log(100) = 1/2, log(4) / log(100), 0, 0.
+    forces = [[1.0, 2.0, math.inf, 5.0]]
+    squeeze = [[math.inf, 4.0, math.inf, 0.5]]
+    expected = (0.5 + math.log(4.0) / math.log(100.0)) / 4.0
+    assert robust_squeeze_margin_values(forces, squeeze, 10.0)[0] == pytest.approx(expected)
+    # Without a squeeze to spend it is robust_log_margin.
+    assert robust_squeeze_margin_values(forces, [[math.inf] * 4], 10.0)[0] == pytest.approx(
+        robust_log_margin_values(forces, 10.0)[0])
+    with pytest.raises(ParameterError, match='squeeze'):
+        robust_squeeze_margin_values(forces, [[1.0]], 10.0)
+    with pytest.raises(ParameterError, match='saturation'):
+        robust_squeeze_margin_values(forces, squeeze, 10.0, saturation=1.0)
+
+
+def test_it_is_the_default_and_the_old_metrics_stay_selectable():
+    assert DEFAULT_METRIC == 'robust_squeeze_margin' == PlanParams().metric
+    for name in ('l1', 'linf', 'margin', 'robust', 'robust_margin', 'robust_log_margin'):
+        assert name in METRICS.names()
+        assert PlanParams(metric=name).metric == name
