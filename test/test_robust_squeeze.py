@@ -18,7 +18,7 @@ from quadgrasp_core.grasping.selection import robustness, weight
 from quadgrasp_core.gripper import load_gripper
 from quadgrasp_core.objects import GraspableObject
 from quadgrasp_core.scene import Scene
-import trimesh
+from test_squeeze import _tapered_block as tapered_block
 
 HAND = load_gripper('robotiq_2f85').with_overrides(friction_coefficient=0.5, grip_force=10.0)
 # Gripper frame = mesh frame: x along the pad width, y closing, z approach.
@@ -27,23 +27,12 @@ POSE = np.eye(3)
 
 def _tapered_block(taper):
     """
-    Return (vertices, faces) of a block whose two sides y = +-h(x) taper by ``taper`` radians.
+    Return test_squeeze's tapered block, 24 mm long: widest 1 mm beyond the pad's edge.
 
-    ``h(x) = 25 mm - (x + 12 mm) tan(taper)`` for x in [-12, 12] mm, 20 mm along z: widest at
-    x = -12 mm, 1 mm beyond the pad's edge at x = -11 mm (and within the finger's, 13.5 mm,
-    by less than the pad layer the collision check leaves), so each pad first touches at its
-    edge on a side whose normal lies ``taper`` from the closing axis; the pressed strips are
-    mirror images, so the line between their resultants runs along y, ``taper`` from each
-    resultant.
+    Its widest part lies within the finger's width (27 mm) by less than the pad layer the
+    collision check leaves, so perturbed samples keep their fingers clear of it.
     """
-    points = []
-    for x in (-0.012, 0.012):
-        half = 0.025 - (x + 0.012) * math.tan(taper)
-        for y in (-half, half):
-            for z in (-0.01, 0.01):
-                points.append((x, y, z))
-    hull = trimesh.convex.convex_hull(np.array(points))
-    return np.asarray(hull.vertices, dtype=np.float64), np.asarray(hull.faces, dtype=np.int64)
+    return tapered_block(taper, half_length=0.012)
 
 
 def _nominal_margin(taper, mu):

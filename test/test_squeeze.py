@@ -19,18 +19,19 @@ HAND = load_gripper('robotiq_2f85').with_overrides(friction_coefficient=0.5, gri
 POSE = np.eye(3)
 
 
-def _tapered_block(taper):
+def _tapered_block(taper, half_length=0.015):
     """
     Return (vertices, faces) of a block whose two sides y = +-h(x) taper by ``taper`` radians.
 
-    ``h(x) = 25 mm - (x + 15 mm) tan(taper)`` for x in [-15, 15] mm, 20 mm along z: widest at
-    x = -15 mm, beyond the pad's edge at x = -11 mm, so each pad first touches at its edge on a
-    side whose normal lies ``taper`` from the closing axis, and the pressed strips are mirror
-    images (their line runs along y): the squeeze holds exactly when taper <= atan(mu).
+    ``h(x) = 25 mm - (x + L) tan(taper)`` for x in [-L, L] (``half_length``, default 15 mm),
+    20 mm along z: widest at x = -L, beyond the pad's edge at x = -11 mm, so each pad first
+    touches at its edge on a side whose normal lies ``taper`` from the closing axis, and the
+    pressed strips are mirror images (their line runs along y): the squeeze holds exactly when
+    taper <= atan(mu).
     """
     points = []
-    for x in (-0.015, 0.015):
-        half = 0.025 - (x + 0.015) * math.tan(taper)
+    for x in (-half_length, half_length):
+        half = 0.025 - (x + half_length) * math.tan(taper)
         for y in (-half, half):
             for z in (-0.01, 0.01):
                 points.append((x, y, z))

@@ -9,6 +9,9 @@ true mesh (``pad_patch_points``, rays over the whole pad face), its Winkler resu
 pose passes when the line through the two centroids lies within both friction cones
 (``squeeze_line_cosines``: the two-contact equilibrium of a squeezed free body). Rule,
 closed-form check and measurements: docs/holding.md ("The squeeze on the true mesh").
+``squeeze_margins`` grades the same rule for many poses (the robustness samples): the factor
+``mu / tan(theta)`` by which friction could shrink before the squeeze slides the object
+(docs/grasp_quality.md, "The squeeze in the robust quality").
 """
 
 import math

@@ -4,15 +4,18 @@ Robust quality: the fraction of perturbed executions under which a grasp still h
 ``robustness`` draws ``params.robust_samples`` perturbations per grasp
 (``sample_perturbations``: a grasp-centre offset, a rotation about it and a friction factor,
 seeded per grasp). A sample passes when its pose evaluation passes (``poses.evaluate_poses``:
-pads re-closed from the perturbed pose, opening, collision, mesh patches at
-``SAMPLE_MESH_RESOLUTION``; no target-region, curvature or approach checks), no gripper part
-meets the scene's obstacles (``Scene.collision_geometries``, checked as ``ranking`` checks the
-nominal pose: a sample pushed into an obstacle fails) and its re-seated contacts hold the
-weight at the checked force (``weight.check_force``: ``gripper.grip_force`` unless the planner
-chooses the force) by ``weight.contact_grip_forces``. ``sample_grip_forces`` gives each sample's
-minimum grip force (inf for a sample that fails a pose or obstacle check), from which the
-robustness, the ``robust_margin`` metric and the recommended grip force are taken. The model,
-the re-seating and the cost: docs/holding.md ("Robustness").
+pads closed from the nominal pre-grasp opening around the perturbed pose, ``pregrasp_reaches``;
+opening, collision, mesh patches at ``SAMPLE_MESH_RESOLUTION``; no target-region, curvature or
+approach checks), no gripper part meets the scene's obstacles (``Scene.collision_geometries``,
+checked as ``ranking`` checks the nominal pose: a sample pushed into an obstacle fails) and its
+re-seated contacts hold the weight at the checked force (``weight.check_force``:
+``gripper.grip_force`` unless the planner chooses the force) by ``weight.contact_grip_forces``
+(rim grasps scaled by ``weight.tilt_factors``). ``sample_outcomes`` gives each sample's minimum
+grip force (inf for a sample that fails a pose or obstacle check), from which the robustness,
+the robust metrics and the recommended grip force are taken, and its squeeze margin
+(``squeeze.squeeze_margins``, for ``robust_squeeze_margin``). The model, the re-seating and the
+cost: docs/holding.md ("Robustness"), docs/grasp_quality.md ("The squeeze in the robust
+quality").
 """
 
 import dataclasses
