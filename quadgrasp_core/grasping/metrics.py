@@ -135,13 +135,9 @@ def robust_log_margin_values(forces, grip_force, margin_force=None,
     A sample that holds just its weight adds 0, one that holds ``S`` times it adds 1 / s
     (docs/holding.md, "A log-margin robust quality").
     """
-    if not saturation > 1.0:
-        raise ParameterError(f'saturation must be a margin > 1, got {saturation!r}')
     forces = np.asarray(forces, dtype=np.float64)
-    margin_force = grip_force if margin_force is None else margin_force
-    margins = np.where(forces <= grip_force, sample_margins(forces, margin_force), 0.0)
-    terms = np.log(np.maximum(margins, 1.0)) / math.log(saturation)
-    return np.minimum(terms, 1.0).mean(axis=1)
+    return robust_squeeze_margin_values(forces, np.full(forces.shape, np.inf), grip_force,
+                                        margin_force, saturation)
 
 
 def robust_squeeze_margin_values(forces, squeeze, grip_force, margin_force=None,
