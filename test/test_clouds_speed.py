@@ -2,14 +2,18 @@
 
 from cloud_scenes import two_object_scene, VIEWPOINT
 import numpy as np
+import pytest
 from quadgrasp_core.clouds import completion
 from quadgrasp_core.clouds.planning import plan_cloud
 from quadgrasp_core.clouds.points import PointCloud
 from quadgrasp_core.clouds.segmentation import sorted_rows
+from quadgrasp_core.decomposition import extent
 from quadgrasp_core.gripper import load_gripper
 from quadgrasp_core.objects import GraspableObject
 from quadgrasp_core.scene import Obstacle
 from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
+import trimesh
 
 
 def _plane_grid(count, spacing, seed):
@@ -76,3 +80,35 @@ def test_one_object_request_plans_its_neighbours_as_obstacles_with_the_same_gras
         assert [g.position.tolist() for g in plan.grasps] == \
             [g.position.tolist() for g in every.plans[index].grasps]
         assert plan.grasps
+
+
+def _frame_diagonals(vertices, faces, areas):
+    """Return the box diagonal of ``vertices`` in every frame of the least-box grid, brute force."""
+    moment, _ = extent.surface_moment(vertices, faces, areas)
+    _, axes = np.linalg.eigh(moment)
+    out = []
+    for turn in Rotation.from_rotvec(extent.BOX_GRID).as_matrix():
+        along = vertices @ (axes @ turn)
+        out.append(float(np.linalg.norm(along.max(axis=0) - along.min(axis=0))))
+    return np.array(out)
+
+
+def test_least_box_diagonal_is_the_least_frame_of_the_grid():
+    # A noisy ellipsoid turned off its axes: under BOX_SAMPLE vertices every frame is ranked
+    # on all of them (the least of all frames); over it, on a sample (one frame's diagonal,
+    # at least the least).
+    rng = np.random.default_rng(5)
+    turn = Rotation.from_rotvec([0.3, -0.5, 0.8]).as_matrix()
+    for sections in (24, 96):
+        mesh = trimesh.creation.uv_sphere(count=(sections, sections))
+        vertices = (mesh.vertices * [0.05, 0.03, 0.02]
+                    + rng.normal(scale=5e-4, size=mesh.vertices.shape)) @ turn.T
+        faces = np.asarray(mesh.faces, dtype=np.int64)
+        areas = trimesh.Trimesh(vertices, faces, process=False).area_faces
+        found = extent.least_box_diagonal(vertices, faces, areas)
+        every = _frame_diagonals(vertices, faces, areas)
+        if len(vertices) <= extent.BOX_SAMPLE:
+            assert found == pytest.approx(every.min(), rel=1e-12)
+        else:
+            assert found >= every.min() * (1.0 - 1e-12)
+            assert np.min(np.abs(every - found)) <= 1e-12 * found

@@ -45,6 +45,9 @@ BOX_DIRECTIONS = np.concatenate(list(Rotation.from_rotvec(BOX_GRID).as_matrix())
 BOX_SAMPLE = 4096
 BOX_KEPT = 8
 BOX_CHUNK = 65536
+# The ranking projects BOX_RANK_ROWS sample vertices at a time on all frames' axes (a 6.7 MB
+# block, instead of 215 MB for 4096 at once: half the time, the same extents).
+BOX_RANK_ROWS = 128
 
 
 def least_box_diagonal(vertices, faces, areas, deadline=None):
@@ -69,8 +72,7 @@ def least_box_diagonal(vertices, faces, areas, deadline=None):
     # frame), then the best BOX_KEPT are measured on all of them.
     stride = max(1, -(-len(vertices) // BOX_SAMPLE))
     check_deadline(deadline, 'the mesh intake')
-    along = vertices[::stride] @ directions
-    ranked = np.sum((along.max(axis=0) - along.min(axis=0)).reshape(-1, 3) ** 2, axis=1)
+    ranked = np.sum(_spans(vertices[::stride], directions).reshape(-1, 3) ** 2, axis=1)
     kept = np.argsort(ranked, kind='stable')[:BOX_KEPT]
     columns = (3 * kept[:, None] + np.arange(3)).ravel()
     high = np.full(len(columns), -np.inf)
@@ -82,3 +84,19 @@ def least_box_diagonal(vertices, faces, areas, deadline=None):
         low = np.minimum(low, along.min(axis=0))
     best = float(np.min(np.sum((high - low).reshape(-1, 3) ** 2, axis=1)))
     return float(np.sqrt(best))
+
+
+def _spans(points, directions):
+    """
+    Return (d,) float64: the extent of ``points`` (n, 3) along each column of ``directions``.
+
+    The points are projected ``BOX_RANK_ROWS`` at a time and the largest and least values
+    kept: the same numbers as one projection of all of them, without its large block.
+    """
+    high = np.full(directions.shape[1], -np.inf)
+    low = np.full(directions.shape[1], np.inf)
+    for lo in range(0, len(points), BOX_RANK_ROWS):
+        along = points[lo:lo + BOX_RANK_ROWS] @ directions
+        np.maximum(high, along.max(axis=0), out=high)
+        np.minimum(low, along.min(axis=0), out=low)
+    return high - low
