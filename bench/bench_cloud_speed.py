@@ -121,12 +121,18 @@ def cases(objects):
 
 def child(args):
     """Time every case on this tree; print one JSON line."""
+    source = pathlib.Path(planning.__file__).resolve()
+    if not source.is_relative_to(TREE.resolve()):
+        raise SystemExit(f'would time {source}, not the tree {TREE}')
     clock = StageClock()
     clock.wrap(planning, 'segment_cloud', 'segmentation')
     clock.wrap(planning, 'complete', 'completion')
     clock.wrap(decomposition, 'decompose', 'decomposition')
-    clock.wrap(planner, 'evaluate_candidates', 'candidates')
-    clock.wrap(planner, 'select_grasps', 'selection')
+    for owner in (planner, planning):  # the cloud planner may call the two stages itself
+        for name, stage in (('evaluate_candidates', 'candidates'),
+                            ('select_grasps', 'selection')):
+            if hasattr(owner, name):
+                clock.wrap(owner, name, stage)
     clock.wrap(ObjectGeometry, 'collides', 'collision')
     clock.wrap(ObjectGeometry, 'box_collides', 'collision')
     for name in ('first_collision', 'first_collisions'):  # the boxes culled in one call

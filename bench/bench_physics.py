@@ -35,6 +35,7 @@ import dataclasses
 import json
 import math
 import multiprocessing
+import os
 import pathlib
 import platform
 import subprocess
@@ -43,7 +44,10 @@ import time
 
 import numpy as np
 
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
+# The source tree planned: this repository, or the one bench_cloud_speed.py times (its child
+# sets the variable; imported through bench_clouds, this must not put this tree first).
+sys.path.insert(0, os.environ.get('QUADGRASP_BENCH_TREE',
+                                  str(pathlib.Path(__file__).resolve().parents[1])))
 
 from quadgrasp_core.clouds.resting import resting_pose  # noqa: E402
 from quadgrasp_core.grasping.approach import standoff_of  # noqa: E402

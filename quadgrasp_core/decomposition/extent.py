@@ -93,6 +93,8 @@ def _spans(points, directions):
     The points are projected ``BOX_RANK_ROWS`` at a time and the largest and least values
     kept: the same numbers as one projection of all of them, without its large block.
     """
+    points = np.ascontiguousarray(points)  # a strided sample would take a slow product
+    directions = np.ascontiguousarray(directions)
     high = np.full(directions.shape[1], -np.inf)
     low = np.full(directions.shape[1], np.inf)
     for lo in range(0, len(points), BOX_RANK_ROWS):

@@ -28,8 +28,9 @@ from scipy.spatial.transform import Rotation
 
 #: Samples between two deadline checks in the per-sample obstacle loop.
 CHECK_EVERY = 16
-#: Grasps whose samples are evaluated in one batch (the deadline is checked between batches).
-BATCH_GRASPS = 4
+#: Grasps whose samples are evaluated in one batch (the deadline is checked between batches;
+#: 16 rather than 4: a tenth less time on the cloud scenes' leading grasps, the same forces).
+BATCH_GRASPS = 16
 #: Cells per pad of the samples' mesh contact patches (the planner uses 24 x 24,
 #: ``contact.mesh.DEFAULT_MESH_RESOLUTION``): a quarter of the rays, the patch integrals
 #: (exact for the field's linear model per cell) within a few per cent, which moves a sample's
