@@ -9,11 +9,12 @@ as obstacles, every other object's cautious solid and footprint prism
 behind or under what was seen). Each contact of a grasp
 lies on seen surface (observed), on a quadric's prediction of the hidden side (predicted) or on
 the shadow (the unseen space bounded by the footprint prism: the real surface lies at or
-before it along the closing direction). A grasp with both contacts on the shadow is dropped:
-nothing says the object is there; so is a grasp with a contact on seen surface that does not
-face its pad (``facing``: the measured normals lie outside the friction cone). The selection
-returns ``CANDIDATE_FACTOR`` times ``max_grasps``; the rest are re-ranked by quality times the
-mean ``PROVENANCE_WEIGHTS`` of their two contacts (ties in the selection's order) and cut to
+before it along the closing direction). A candidate with both contacts on the shadow is
+dropped before the selection: nothing says the object is there; so is one with a contact on
+seen surface that does not face its pad (``facing``: the measured normals lie outside the
+friction cone). The selection (robustness, distinct grasps) returns ``CANDIDATE_FACTOR``
+times ``max_grasps`` of the rest; they are re-ranked by quality times the mean
+``PROVENANCE_WEIGHTS`` of their two contacts (ties in the selection's order) and cut to
 ``max_grasps``, so observed contact comes first.
 """
 
@@ -25,8 +26,9 @@ from quadgrasp_core.clouds.completion import complete, CompletionParams
 from quadgrasp_core.clouds.points import PointCloud
 from quadgrasp_core.clouds.segmentation import lap, segment_cloud, SegmentationParams
 from quadgrasp_core.errors import CloudError, Deadline, deadline_scope, MeshError, ParameterError
+from quadgrasp_core.grasping.candidates.evaluate import evaluate_candidates
 from quadgrasp_core.grasping.params import PlanParams
-from quadgrasp_core.grasping.planner import plan_grasps
+from quadgrasp_core.grasping.selection.ranking import select_grasps
 from quadgrasp_core.objects import GraspableObject
 from quadgrasp_core.scene import Obstacle, Scene
 from quadgrasp_core.tolerances import FACING_DISTANCE, FACING_NORMAL_RADIUS, FACING_SLACK_DEGREES
@@ -38,8 +40,9 @@ ALL_OBJECTS = 'all'
 PROVENANCE_WEIGHTS = (1.0, 0.75, 0.5)
 # Scores equal to this many decimals are ties (kept in the selection's order).
 SCORE_DIGITS = 9
-# The selection returns this many times max_grasps before the grasps on the shadow are dropped.
-CANDIDATE_FACTOR = 4
+# The selection returns this many times max_grasps for the re-ranking by provenance (the
+# candidates on the shadow or not facing their pads are dropped before it).
+CANDIDATE_FACTOR = 2
 # A contact is observed when a seen point lies within this distance (m) of its pressure
 # centroid, beyond twice the indentation (the centroid lies on the pad plane at first touch).
 OBSERVED_DISTANCE = 0.006
@@ -237,18 +240,31 @@ def _object_plan(segmented, completed, graspables, obstacles, index, gripper, pa
                           f'its completed surface is unusable: {graspable}')
     others = [o for i, items in enumerate(obstacles) if i != index for o in items]
     scene = Scene((graspable,), segmented.support, obstacles=others)
-    remaining = None if deadline.end == float('inf') else max(
-        deadline.end - time.perf_counter(), 1e-9)
     wider = dataclasses.replace(params, max_grasps=params.max_grasps * CANDIDATE_FACTOR)
-    result = plan_grasps(scene, gripper, wider, remaining)
-    observed, shadow = _provenance(result.grasps, item.points,
-                                   completed[index].predicted_points, gripper)
+    evaluated = evaluate_candidates(scene, gripper, wider, _remaining(deadline))
+    candidates = evaluated.candidates
+    _, shadow = _provenance(candidates, item.points, completed[index].predicted_points,
+                            gripper)
     # Normals on neighbourhoods of the contact's scale, not the segmentation's.
     normals = (dataclasses.replace(item, normal_radius=FACING_NORMAL_RADIUS).normals
-               if result.grasps else np.zeros((0, 3)))
-    faces_pads = facing(result.grasps, item.points, normals, gripper.friction_coefficient)
-    result, order = rerank(result, observed, shadow, params.max_grasps, faces_pads)
+               if candidates else np.zeros((0, 3)))
+    kept = (shadow < 1.0) & facing(candidates, item.points, normals,
+                                   gripper.friction_coefficient)
+    result = select_grasps(dataclasses.replace(evaluated, candidates=[
+        c for c, keep in zip(candidates, kept) if keep]), gripper, wider, _remaining(deadline))
+    # The plan keeps every candidate of the object, those dropped here included.
+    result = dataclasses.replace(result, candidates=candidates)
+    observed, shadow = _provenance(result.grasps, item.points,
+                                   completed[index].predicted_points, gripper)
+    result, order = rerank(result, observed, shadow, params.max_grasps)
     return ObjectPlan(item, completed[index], result, observed[order], shadow[order])
+
+
+def _remaining(deadline):
+    """Return the seconds left before ``deadline`` (None: no limit)."""
+    if deadline.end == float('inf'):
+        return None
+    return max(deadline.end - time.perf_counter(), 1e-9)
 
 
 def _provenance(grasps, points, predicted, gripper):
