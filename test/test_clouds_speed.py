@@ -1,16 +1,19 @@
 """Point clouds, what keeps them fast: thinning, edge keys, row order, obstacles of one request."""
 
+import dataclasses
+
 from cloud_scenes import two_object_scene, VIEWPOINT
 import numpy as np
 import pytest
 from quadgrasp_core.clouds import completion
-from quadgrasp_core.clouds.planning import plan_cloud
+from quadgrasp_core.clouds.planning import facing, plan_cloud
 from quadgrasp_core.clouds.points import PointCloud
 from quadgrasp_core.clouds.segmentation import sorted_rows
 from quadgrasp_core.decomposition import extent
 from quadgrasp_core.gripper import load_gripper
 from quadgrasp_core.objects import GraspableObject
 from quadgrasp_core.scene import Obstacle
+from quadgrasp_core.tolerances import FACING_NORMAL_RADIUS
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 import trimesh
@@ -83,7 +86,7 @@ def test_one_object_request_plans_its_neighbours_as_obstacles_with_the_same_gras
 
 
 def _frame_diagonals(vertices, faces, areas):
-    """Return the box diagonal of ``vertices`` in every frame of the least-box grid, brute force."""
+    """Return the box diagonal of ``vertices`` in each frame of the box grid (brute force)."""
     moment, _ = extent.surface_moment(vertices, faces, areas)
     _, axes = np.linalg.eigh(moment)
     out = []
@@ -112,3 +115,22 @@ def test_least_box_diagonal_is_the_least_frame_of_the_grid():
         else:
             assert found >= every.min() * (1.0 - 1e-12)
             assert np.min(np.abs(every - found)) <= 1e-12 * found
+
+
+def test_selection_is_given_only_candidates_the_reranking_can_keep():
+    # The shadow and facing rules run before the selection (so it scores robustness only on
+    # grasps that can be returned): every grasp returned still has a contact off the shadow and
+    # faces its pads at the seen points (measured normals at the facing radius), and the plan
+    # keeps every candidate of the object.
+    points, _ = two_object_scene()
+    gripper = load_gripper()
+    cloud = PointCloud.from_array(points, VIEWPOINT)
+    for plan in plan_cloud(cloud, gripper).plans:
+        assert plan.grasps
+        assert np.all(plan.shadow < 1.0)
+        normals = dataclasses.replace(plan.object, normal_radius=FACING_NORMAL_RADIUS).normals
+        assert facing(plan.grasps, plan.object.points, normals,
+                      gripper.friction_coefficient).all()
+        candidates = {(c.surface_id, c.candidate_index) for c in plan.result.candidates}
+        assert {(g.surface_id, g.candidate_index) for g in plan.grasps} <= candidates
+        assert len(plan.result.candidates) >= len(plan.grasps)

@@ -243,20 +243,23 @@ def _object_plan(segmented, completed, graspables, obstacles, index, gripper, pa
     wider = dataclasses.replace(params, max_grasps=params.max_grasps * CANDIDATE_FACTOR)
     evaluated = evaluate_candidates(scene, gripper, wider, _remaining(deadline))
     candidates = evaluated.candidates
-    _, shadow = _provenance(candidates, item.points, completed[index].predicted_points,
-                            gripper)
+    observed, shadow = _provenance(candidates, item.tree, completed[index].predicted_points,
+                                   gripper)
     # Normals on neighbourhoods of the contact's scale, not the segmentation's.
     normals = (dataclasses.replace(item, normal_radius=FACING_NORMAL_RADIUS).normals
                if candidates else np.zeros((0, 3)))
     kept = (shadow < 1.0) & facing(candidates, item.points, normals,
-                                   gripper.friction_coefficient)
+                                   gripper.friction_coefficient, item.tree)
     result = select_grasps(dataclasses.replace(evaluated, candidates=[
         c for c, keep in zip(candidates, kept) if keep]), gripper, wider, _remaining(deadline))
     # The plan keeps every candidate of the object, those dropped here included.
     result = dataclasses.replace(result, candidates=candidates)
-    observed, shadow = _provenance(result.grasps, item.points,
-                                   completed[index].predicted_points, gripper)
-    result, order = rerank(result, observed, shadow, params.max_grasps)
+    # A grasp has its candidate's contacts: its provenance is the candidate's.
+    where = {(c.surface_id, c.candidate_index): k for k, c in enumerate(candidates)}
+    rows = np.array([where[(g.surface_id, g.candidate_index)] for g in result.grasps],
+                    dtype=np.int64)
+    result, order = rerank(result, observed[rows], shadow[rows], params.max_grasps)
+    observed, shadow = observed[rows], shadow[rows]
     return ObjectPlan(item, completed[index], result, observed[order], shadow[order])
 
 
@@ -267,18 +270,18 @@ def _remaining(deadline):
     return max(deadline.end - time.perf_counter(), 1e-9)
 
 
-def _provenance(grasps, points, predicted, gripper):
+def _provenance(grasps, tree, predicted, gripper):
     """
     Return per grasp the fractions of its contacts observed and on the shadow.
 
-    A contact is observed within reach of a seen point, predicted within reach of a back
-    vertex a quadric placed, else on the shadow.
+    A contact is observed within reach of a seen point (``tree``: their ``cKDTree``),
+    predicted within reach of a back vertex a quadric placed, else on the shadow.
     """
     if not grasps:
         return np.zeros(0), np.zeros(0)
     centroids = _contact_arrays(grasps, 'centroid')
     reach = 2.0 * gripper.indentation_depth + OBSERVED_DISTANCE
-    seen = (cKDTree(points).query(centroids)[0] <= reach).reshape(len(grasps), -1)
+    seen = (tree.query(centroids)[0] <= reach).reshape(len(grasps), -1)
     if len(predicted):
         hidden = (cKDTree(predicted).query(centroids)[0] <= reach).reshape(len(grasps), -1)
     else:
@@ -292,7 +295,7 @@ def _contact_arrays(grasps, field):
                     dtype=np.float64).reshape(-1, 3)
 
 
-def facing(grasps, points, normals, friction):
+def facing(grasps, points, normals, friction, tree=None):
     """
     Return per grasp whether the seen surface at its contacts faces the pads, (k,) bool.
 
@@ -303,17 +306,20 @@ def facing(grasps, points, normals, friction):
     ``FACING_SLACK_DEGREES``. Else the pad meets a face or an edge that is
     not where the completed surface put it (a can's rim taken round by the smoothing and the
     fitted quadric): the object slides or turns as the fingers close. Contacts with no seen
-    point that near (predicted, shadow, or beside the seen part) pass.
+    point that near (predicted, shadow, or beside the seen part) pass. ``tree``: the
+    ``cKDTree`` of ``points`` when at hand.
     """
     if not grasps:
         return np.zeros(0, dtype=bool)
     centroids = _contact_arrays(grasps, 'centroid')
     pushes = _contact_arrays(grasps, 'normal')
     limit = np.cos(np.arctan(friction) + np.radians(FACING_SLACK_DEGREES))
-    tree = cKDTree(points)
+    tree = cKDTree(points) if tree is None else tree
     ok = np.ones(len(centroids), dtype=bool)
-    for row in np.flatnonzero(np.isfinite(centroids).all(axis=1)):
-        near = tree.query_ball_point(centroids[row], FACING_DISTANCE)
+    rows = np.flatnonzero(np.isfinite(centroids).all(axis=1))
+    # Unsorted, as a single point's query returns them (the sums keep their order).
+    balls = tree.query_ball_point(centroids[rows], FACING_DISTANCE, return_sorted=False)
+    for row, near in zip(rows.tolist(), balls):
         if not near:
             continue
         outward = normals[near].sum(axis=0)

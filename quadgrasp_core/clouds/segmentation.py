@@ -20,7 +20,7 @@ from quadgrasp_core.clouds import backend
 from quadgrasp_core.clouds.points import PointCloud
 from quadgrasp_core.errors import CloudError, ParameterError
 from quadgrasp_core.scene import SupportPlane
-from scipy.spatial import ConvexHull, Delaunay, QhullError
+from scipy.spatial import cKDTree, ConvexHull, Delaunay, QhullError
 
 # Planes tried (each found among the points the previous ones left) before giving up on a
 # support with objects above it.
@@ -156,6 +156,11 @@ class CloudObject:
         flip = np.einsum('ij,ij->i', normals, self.viewpoint - self.points) < 0.0
         normals[flip] *= -1.0
         return normals
+
+    @caching.lazy
+    def tree(self):
+        """Return the ``scipy.spatial.cKDTree`` of ``points`` (built on first use, kept)."""
+        return cKDTree(self.points)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
