@@ -134,3 +134,17 @@ def test_selection_is_given_only_candidates_the_reranking_can_keep():
         candidates = {(c.surface_id, c.candidate_index) for c in plan.result.candidates}
         assert {(g.surface_id, g.candidate_index) for g in plan.grasps} <= candidates
         assert len(plan.result.candidates) >= len(plan.grasps)
+
+
+def test_object_tree_is_built_once_and_answers_as_a_fresh_tree():
+    points, _ = two_object_scene()
+    cloud = PointCloud.from_array(points, VIEWPOINT)
+    item = plan_cloud(cloud, load_gripper(), selection=0).segmented.objects[0]
+    assert item.tree is item.tree
+    queries = np.random.default_rng(6).uniform(item.bounds[0], item.bounds[1], (200, 3))
+    distances, indices = item.tree.query(queries)
+    fresh = cKDTree(item.points).query(queries)
+    assert np.array_equal(distances, fresh[0]) and np.array_equal(indices, fresh[1])
+    # ... and against brute force.
+    brute = np.linalg.norm(queries[:, None, :] - item.points[None, :, :], axis=2)
+    assert np.allclose(distances, brute.min(axis=1), rtol=0.0, atol=1e-12)
