@@ -9,11 +9,12 @@ as obstacles, every other object's cautious solid and footprint prism
 behind or under what was seen). Each contact of a grasp
 lies on seen surface (observed), on a quadric's prediction of the hidden side (predicted) or on
 the shadow (the unseen space bounded by the footprint prism: the real surface lies at or
-before it along the closing direction). A grasp with both contacts on the shadow is dropped:
-nothing says the object is there; so is a grasp with a contact on seen surface that does not
-face its pad (``facing``: the measured normals lie outside the friction cone). The selection
-returns ``CANDIDATE_FACTOR`` times ``max_grasps``; the rest are re-ranked by quality times the
-mean ``PROVENANCE_WEIGHTS`` of their two contacts (ties in the selection's order) and cut to
+before it along the closing direction). A candidate with both contacts on the shadow is
+dropped before the selection: nothing says the object is there; so is one with a contact on
+seen surface that does not face its pad (``facing``: the measured normals lie outside the
+friction cone). The selection (robustness, distinct grasps) returns ``CANDIDATE_FACTOR``
+times ``max_grasps`` of the rest; they are re-ranked by quality times the mean
+``PROVENANCE_WEIGHTS`` of their two contacts (ties in the selection's order) and cut to
 ``max_grasps``, so observed contact comes first.
 """
 
@@ -25,8 +26,9 @@ from quadgrasp_core.clouds.completion import complete, CompletionParams
 from quadgrasp_core.clouds.points import PointCloud
 from quadgrasp_core.clouds.segmentation import lap, segment_cloud, SegmentationParams
 from quadgrasp_core.errors import CloudError, Deadline, deadline_scope, MeshError, ParameterError
+from quadgrasp_core.grasping.candidates.evaluate import evaluate_candidates
 from quadgrasp_core.grasping.params import PlanParams
-from quadgrasp_core.grasping.planner import plan_grasps
+from quadgrasp_core.grasping.selection.ranking import select_grasps
 from quadgrasp_core.objects import GraspableObject
 from quadgrasp_core.scene import Obstacle, Scene
 from quadgrasp_core.tolerances import FACING_DISTANCE, FACING_EDGE_ON_DEGREES
@@ -39,8 +41,9 @@ ALL_OBJECTS = 'all'
 PROVENANCE_WEIGHTS = (1.0, 0.75, 0.5)
 # Scores equal to this many decimals are ties (kept in the selection's order).
 SCORE_DIGITS = 9
-# The selection returns this many times max_grasps before the grasps on the shadow are dropped.
-CANDIDATE_FACTOR = 4
+# The selection returns this many times max_grasps for the re-ranking by provenance (the
+# candidates on the shadow or not facing their pads are dropped before it).
+CANDIDATE_FACTOR = 2
 # A contact is observed when a seen point lies within this distance (m) of its pressure
 # centroid, beyond twice the indentation (the centroid lies on the pad plane at first touch).
 OBSERVED_DISTANCE = 0.006
@@ -238,32 +241,48 @@ def _object_plan(segmented, completed, graspables, obstacles, index, gripper, pa
                           f'its completed surface is unusable: {graspable}')
     others = [o for i, items in enumerate(obstacles) if i != index for o in items]
     scene = Scene((graspable,), segmented.support, obstacles=others)
-    remaining = None if deadline.end == float('inf') else max(
-        deadline.end - time.perf_counter(), 1e-9)
     wider = dataclasses.replace(params, max_grasps=params.max_grasps * CANDIDATE_FACTOR)
-    result = plan_grasps(scene, gripper, wider, remaining)
-    observed, shadow = _provenance(result.grasps, item.points,
-                                   completed[index].predicted_points, gripper)
+    evaluated = evaluate_candidates(scene, gripper, wider, _remaining(deadline))
+    candidates = evaluated.candidates
+    observed, shadow = _provenance(candidates, item.tree, completed[index].predicted_points,
+                                   gripper)
     # Normals on neighbourhoods of the contact's scale, not the segmentation's.
     normals = (dataclasses.replace(item, normal_radius=FACING_NORMAL_RADIUS).normals
-               if result.grasps else np.zeros((0, 3)))
-    faces_pads = facing(result.grasps, item.points, normals, gripper.friction_coefficient)
-    result, order = rerank(result, observed, shadow, params.max_grasps, faces_pads)
+               if candidates else np.zeros((0, 3)))
+    kept = (shadow < 1.0) & facing(candidates, item.points, normals,
+                                   gripper.friction_coefficient, item.tree)
+    result = select_grasps(dataclasses.replace(evaluated, candidates=[
+        c for c, keep in zip(candidates, kept) if keep]), gripper, wider, _remaining(deadline))
+    # The plan keeps every candidate of the object, those dropped here included.
+    result = dataclasses.replace(result, candidates=candidates)
+    # A grasp has its candidate's contacts: its provenance is the candidate's.
+    where = {(c.surface_id, c.candidate_index): k for k, c in enumerate(candidates)}
+    rows = np.array([where[(g.surface_id, g.candidate_index)] for g in result.grasps],
+                    dtype=np.int64)
+    result, order = rerank(result, observed[rows], shadow[rows], params.max_grasps)
+    observed, shadow = observed[rows], shadow[rows]
     return ObjectPlan(item, completed[index], result, observed[order], shadow[order])
 
 
-def _provenance(grasps, points, predicted, gripper):
+def _remaining(deadline):
+    """Return the seconds left before ``deadline`` (None: no limit)."""
+    if deadline.end == float('inf'):
+        return None
+    return max(deadline.end - time.perf_counter(), 1e-9)
+
+
+def _provenance(grasps, tree, predicted, gripper):
     """
     Return per grasp the fractions of its contacts observed and on the shadow.
 
-    A contact is observed within reach of a seen point, predicted within reach of a back
-    vertex a quadric placed, else on the shadow.
+    A contact is observed within reach of a seen point (``tree``: their ``cKDTree``),
+    predicted within reach of a back vertex a quadric placed, else on the shadow.
     """
     if not grasps:
         return np.zeros(0), np.zeros(0)
     centroids = _contact_arrays(grasps, 'centroid')
     reach = 2.0 * gripper.indentation_depth + OBSERVED_DISTANCE
-    seen = (cKDTree(points).query(centroids)[0] <= reach).reshape(len(grasps), -1)
+    seen = (tree.query(centroids)[0] <= reach).reshape(len(grasps), -1)
     if len(predicted):
         hidden = (cKDTree(predicted).query(centroids)[0] <= reach).reshape(len(grasps), -1)
     else:
@@ -277,7 +296,7 @@ def _contact_arrays(grasps, field):
                     dtype=np.float64).reshape(-1, 3)
 
 
-def facing(grasps, points, normals, friction):
+def facing(grasps, points, normals, friction, tree=None):
     """
     Return per grasp whether the seen surface at its contacts faces the pads, (k,) bool.
 
@@ -290,7 +309,8 @@ def facing(grasps, points, normals, friction):
     fitted quadric): the object slides or turns as the fingers close. Seen points whose normal
     lies within ``FACING_EDGE_ON_DEGREES`` of perpendicular to the push are left out (a face
     the pad slides along: the top beside a pad on a flat object's unseen side). Contacts with
-    no other seen point that near (predicted, shadow, or beside the seen part) pass.
+    no other seen point that near (predicted, shadow, or beside the seen part) pass. ``tree``:
+    the ``cKDTree`` of ``points`` when at hand.
     """
     if not grasps:
         return np.zeros(0, dtype=bool)
@@ -298,10 +318,13 @@ def facing(grasps, points, normals, friction):
     pushes = _contact_arrays(grasps, 'normal')
     limit = np.cos(np.arctan(friction) + np.radians(FACING_SLACK_DEGREES))
     edge_on = np.sin(np.radians(FACING_EDGE_ON_DEGREES))
-    tree = cKDTree(points)
+    tree = cKDTree(points) if tree is None else tree
     ok = np.ones(len(centroids), dtype=bool)
-    for row in np.flatnonzero(np.isfinite(centroids).all(axis=1)):
-        near = np.asarray(tree.query_ball_point(centroids[row], FACING_DISTANCE), dtype=int)
+    rows = np.flatnonzero(np.isfinite(centroids).all(axis=1))
+    # Unsorted, as a single point's query returns them (the sums keep their order).
+    balls = tree.query_ball_point(centroids[rows], FACING_DISTANCE, return_sorted=False)
+    for row, near in zip(rows.tolist(), balls):
+        near = np.asarray(near, dtype=int)
         # Faces the pad slides along (seen edge-on from it) say nothing of the one it presses.
         near = near[np.abs(normals[near] @ pushes[row]) >= edge_on]
         if not len(near):
