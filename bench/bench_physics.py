@@ -374,17 +374,21 @@ def failed_grasps(objects_out, top=5):
     return lines
 
 
-def markdown(objects_out, table, n_rows, args, seconds_per_trial, cost):
-    """Return the results table as markdown."""
+def provenance():
+    """Return the line that names the machine and the code a results file was made on."""
     head = subprocess.run(['git', 'rev-parse', '--short', 'HEAD'], cwd=REPO_ROOT,
                           capture_output=True, text=True).stdout.strip()
+    return (f'Machine: {platform.machine()}, {multiprocessing.cpu_count()} cores, Python '
+            f'{platform.python_version()}; code: working tree on top of {head}.')
+
+
+def markdown(objects_out, table, n_rows, args, seconds_per_trial, cost):
+    """Return the results table as markdown."""
     title = '# Physics check of the ranking (bench/bench_physics.py)'
     if args.safety_factor != PlanParams().safety_factor:
         title += (f', safety factor {args.safety_factor:g}: a wider set of grasps to judge the '
                   'calibration on')
-    lines = [title, '',
-             f'Machine: {platform.machine()}, {multiprocessing.cpu_count()} cores, Python '
-             f'{platform.python_version()}; code: working tree on top of {head}.', '',
+    lines = [title, '', provenance(), '',
              f'Settings: robotiq_2f85, friction {FRICTION}, grip_force '
              + ('auto (`PlanParams.auto_grip_force`; each grasp simulated at its '
                 '`recommended_grip_force`)' if args.grip_force == 'auto' else
