@@ -9,9 +9,11 @@ the machine's load. The numba kernels must be compiled once per tree beforehand
 (``python -m quadgrasp_core.warmup`` in it), as set-up does.
 
 Commands: ``--help``, ``objects``, ``plan`` of a 16k-face OBJ scan and of the same mesh as a
-binary PLY (written to a temporary directory with trimesh). Two reference rows tell the state
-of the machine during the run: the interpreter's start (``python -c pass``) and
-``python -c "import numpy"`` (the same in every tree).
+binary PLY (written to a temporary directory with trimesh). Reference rows tell the state of
+the machine during the run and the floor of a plan: the interpreter's start (``python -c
+pass``), ``python -c "import numpy"``, and the imports every plan needs (numpy, scipy.spatial
+and trimesh, which the core is built on, then numba for the kernels), the same in every
+tree.
 
 Usage: ``python bench/bench_cli_startup.py [--tree LABEL=PATH]... [--runs N] [--mesh OBJ]``.
 """
@@ -80,7 +82,11 @@ def main():
                     (f'plan {args.mesh.name} ({faces} faces)', ['plan', str(args.mesh)]),
                     (f'plan {ply.name} (binary PLY)', ['plan', str(ply)]),
                     ('reference: python -c pass', ['-c', 'pass']),
-                    ('reference: python -c "import numpy"', ['-c', 'import numpy'])]
+                    ('reference: python -c "import numpy"', ['-c', 'import numpy']),
+                    ('reference: import numpy, scipy.spatial, trimesh',
+                     ['-c', 'import numpy, scipy.spatial, trimesh']),
+                    ('reference: the same and numba',
+                     ['-c', 'import numpy, scipy.spatial, trimesh, numba'])]
         times = {(label, name): [] for label, _ in trees for name, _ in commands}
         for label, tree in trees:  # one untimed run each: file caches, not kernels
             for name, arguments in commands:
