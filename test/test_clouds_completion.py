@@ -1,12 +1,15 @@
 """Completion of one view against known solids: footprint prism, cups, shallow fits, grasps."""
 
+from types import SimpleNamespace
+
 from cloud_scenes import box_points, table_points, VIEWPOINT, visible
 import numpy as np
 import pytest
 from quadgrasp_core.clouds import synthetic
-from quadgrasp_core.clouds.completion import complete
+from quadgrasp_core.clouds.completion import _interval, complete, predicted_solid
 from quadgrasp_core.clouds.planning import neighbour_obstacles, plan_cloud
 from quadgrasp_core.clouds.points import PointCloud
+from quadgrasp_core.decomposition.surfaces import SurfaceType
 from quadgrasp_core.gripper import load_gripper
 from quadgrasp_core.scene import SupportPlane
 import trimesh
@@ -187,3 +190,31 @@ def test_a_thin_flat_box_seen_from_above_gets_grasps_across_it_clear_of_the_tabl
         for contact in grasp.contacts:
             assert abs(abs(contact.centroid[1]) - size[1] / 2) < 0.003
             assert 0.0 < contact.centroid[2] < size[2]
+
+
+def test_a_clipped_depth_keeps_the_seen_side_of_the_fit():
+    # A sphere of radius r seen from one side: the fit of its visible cap is an ellipsoid as
+    # wide but 1.5 r deep along the line of sight, whose near side lies on the cap (the depth
+    # is what one view fixes badly). The prediction clips the unseen depth to r; the solid must
+    # then be the sphere: its near side still on the seen cap, its far side at the sphere's.
+    radius, depth = 0.036, 0.054
+    sphere = trimesh.creation.icosphere(subdivisions=3, radius=radius)
+    center = np.array([0.0, 0.0, radius])
+    view = center - VIEWPOINT
+    distance = float(np.linalg.norm(view))
+    view /= distance
+    normals = np.asarray(sphere.face_normals)
+    cap = np.flatnonzero(normals @ -view > np.cos(np.radians(50.0)))
+    mesh = SimpleNamespace(vertices=np.asarray(sphere.vertices) + center,
+                           faces=np.asarray(sphere.faces))
+    side = np.cross(view, [1.0, 0.0, 0.0])
+    side /= np.linalg.norm(side)
+    rotation = np.column_stack([view, side, np.cross(view, side)])
+    region = SimpleNamespace(surface_type=SurfaceType.ELLIPSOID, face_indices=cap,
+                             semi_axes=np.array([depth, radius, radius]), rotation=rotation,
+                             center=center + view * (depth - radius))
+    solid = predicted_solid(region, mesh, view)
+    assert solid[0] == pytest.approx([radius, radius, radius])
+    entry, exit_ = _interval(region, *solid, VIEWPOINT, view[None, :])
+    assert entry[0] == pytest.approx(distance - radius, abs=1e-9)
+    assert exit_[0] == pytest.approx(distance + radius, abs=1e-9)

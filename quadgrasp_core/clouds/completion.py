@@ -450,13 +450,14 @@ def _back_distances(rays, front, viewpoint, support, confident, prism, params):
 
 def predicted_solid(region, mesh, view, rounded=False):
     """
-    Return the solid a confident region predicts: (semi-axes, slab axis, extents).
+    Return the solid a confident region predicts: (semi-axes, slab axis, extents, shift).
 
     ``view`` : (3,) float64, unit, the mean line of sight. In the region's principal frame
     (``region.rotation``): the semi-axes are (3,) float64 m, an infinite one is a cylinder's
     axis, and the slab axis (2, or None for an ellipsoid) bounds the solid to the region's
     extent along it; extents (2, 3) float64 m are the region's least and largest coordinates
-    in that frame. An ellipsoid more
+    in that frame, relative to the solid's centre, which is ``region.center`` moved by shift
+    ((3,) float64 m, in that frame). An ellipsoid more
     than ``ELONGATION`` times longer than wide is the cylinder it approximates (a bottle's
     body). One view fixes a quadric badly along the line of sight: a semi-axis within 45
     degrees of it that the region spans less than ``SEEN_FRACTION`` of the diameter of is at
@@ -480,16 +481,23 @@ def predicted_solid(region, mesh, view, rounded=False):
     unseen = finite & along_sight & (seen < SEEN_FRACTION * 2.0 * axes)
     shallow = finite & along_sight & (2.0 * axes < seen)
     known = finite & ~unseen & ~shallow
+    fitted = axes.copy()
     if rounded and (unseen | shallow).any() and known.any():
         axes[unseen | shallow] = np.maximum(axes[unseen | shallow], axes[known].max())
     elif not rounded and unseen.any() and known.any():
         axes[unseen] = np.minimum(axes[unseen], axes[known].max())
-    return axes, slab, np.stack([local.min(axis=0), local.max(axis=0)])
+    # A semi-axis along the line of sight that changed keeps the seen (near) side in place: the
+    # centre moves along it by the change, away from the sensor when it grew, towards it when
+    # it shrank (about the fitted centre, the near side would recede from the seen points).
+    towards = -np.sign(region.rotation.T @ view)
+    change = np.where(finite, fitted, 0.0) - np.where(finite, axes, 0.0)
+    shift = np.where(along_sight, towards * change, 0.0)
+    return axes, slab, np.stack([local.min(axis=0), local.max(axis=0)]) - shift, shift
 
 
 def _cavity(region, solid, viewpoint, rays, front, entry, exit_):
     """
-    Return the cavity of a hollow cylinder as (semi-axes, slab axis, extents), or None.
+    Return the cavity of a hollow cylinder as (semi-axes, slab axis, extents, shift), or None.
 
     A cylinder is hollow when at least ``HOLLOW_FRACTION`` of the visible vertices lie more
     than ``HOLLOW_DEPTH`` inside its solid along their rays (the sensor saw through its open
@@ -497,13 +505,13 @@ def _cavity(region, solid, viewpoint, rays, front, entry, exit_):
     coaxial cylinder through those vertices (the median of their elliptic radii, relative),
     from the deepest of them along the axis to the open end.
     """
-    axes, slab, extents = solid
+    axes, slab, extents, shift = solid
     if region.surface_type != SurfaceType.ELLIPTIC_CYLINDER or slab is None:
         return None
     deep = (entry < front - HOLLOW_DEPTH) & (exit_ > front)
     if deep.sum() < HOLLOW_FRACTION * len(front):
         return None
-    local = (viewpoint + rays[deep] * front[deep, None] - region.center) @ region.rotation
+    local = (viewpoint + rays[deep] * front[deep, None] - region.center) @ region.rotation - shift
     curved = np.isfinite(axes)
     scale = float(np.median(np.linalg.norm(local[:, curved] / axes[curved], axis=1)))
     if scale >= 1.0:
@@ -515,13 +523,13 @@ def _cavity(region, solid, viewpoint, rays, front, entry, exit_):
         cavity[0, slab] = along.min()
     else:
         cavity[1, slab] = along.max()
-    return np.where(curved, axes * scale, axes), slab, cavity
+    return np.where(curved, axes * scale, axes), slab, cavity, shift
 
 
-def _interval(region, axes, slab, extents, origin, rays):
+def _interval(region, axes, slab, extents, shift, origin, rays):
     """Return (entry, exit) distances of each ray through a solid in the region's frame."""
     rotation = region.rotation
-    start = (origin - region.center) @ rotation
+    start = (origin - region.center) @ rotation - shift
     direction = rays @ rotation
     curved = np.isfinite(axes)
     o = start[curved] / axes[curved]
