@@ -71,34 +71,30 @@ def least_box_diagonal(vertices, faces, areas, deadline=None):
     # The frames are ranked on at most BOX_SAMPLE vertices (every k-th, the same ones in any
     # frame), then the best BOX_KEPT are measured on all of them.
     stride = max(1, -(-len(vertices) // BOX_SAMPLE))
-    check_deadline(deadline, 'the mesh intake')
-    ranked = np.sum(_spans(vertices[::stride], directions).reshape(-1, 3) ** 2, axis=1)
+    spans = _spans(vertices[::stride], directions, BOX_RANK_ROWS, deadline)
+    ranked = np.sum(spans.reshape(-1, 3) ** 2, axis=1)
     kept = np.argsort(ranked, kind='stable')[:BOX_KEPT]
     columns = (3 * kept[:, None] + np.arange(3)).ravel()
-    high = np.full(len(columns), -np.inf)
-    low = np.full(len(columns), np.inf)
-    for lo in range(0, len(vertices), BOX_CHUNK):
-        check_deadline(deadline, 'the mesh intake')
-        along = vertices[lo:lo + BOX_CHUNK] @ directions[:, columns]
-        high = np.maximum(high, along.max(axis=0))
-        low = np.minimum(low, along.min(axis=0))
-    best = float(np.min(np.sum((high - low).reshape(-1, 3) ** 2, axis=1)))
+    spans = _spans(vertices, directions[:, columns], BOX_CHUNK, deadline)
+    best = float(np.min(np.sum(spans.reshape(-1, 3) ** 2, axis=1)))
     return float(np.sqrt(best))
 
 
-def _spans(points, directions):
+def _spans(points, directions, rows, deadline):
     """
     Return (d,) float64: the extent of ``points`` (n, 3) along each column of ``directions``.
 
-    The points are projected ``BOX_RANK_ROWS`` at a time and the largest and least values
-    kept: the same numbers as one projection of all of them, without its large block.
+    The points are projected ``rows`` at a time and the largest and least values kept: the
+    same numbers as one projection of all of them, without its large block; ``deadline`` is
+    checked before every block (``errors.check_deadline``).
     """
     points = np.ascontiguousarray(points)  # a strided sample would take a slow product
     directions = np.ascontiguousarray(directions)
     high = np.full(directions.shape[1], -np.inf)
     low = np.full(directions.shape[1], np.inf)
-    for lo in range(0, len(points), BOX_RANK_ROWS):
-        along = points[lo:lo + BOX_RANK_ROWS] @ directions
+    for lo in range(0, len(points), rows):
+        check_deadline(deadline, 'the mesh intake')
+        along = points[lo:lo + rows] @ directions
         np.maximum(high, along.max(axis=0), out=high)
         np.minimum(low, along.min(axis=0), out=low)
     return high - low
