@@ -374,12 +374,16 @@ def failed_grasps(objects_out, top=5):
     return lines
 
 
+def head_commit():
+    """Return the short hash of this repository's HEAD (the working tree is on top of it)."""
+    return subprocess.run(['git', 'rev-parse', '--short', 'HEAD'], cwd=REPO_ROOT,
+                          capture_output=True, text=True).stdout.strip()
+
+
 def provenance():
     """Return the line that names the machine and the code a results file was made on."""
-    head = subprocess.run(['git', 'rev-parse', '--short', 'HEAD'], cwd=REPO_ROOT,
-                          capture_output=True, text=True).stdout.strip()
     return (f'Machine: {platform.machine()}, {multiprocessing.cpu_count()} cores, Python '
-            f'{platform.python_version()}; code: working tree on top of {head}.')
+            f'{platform.python_version()}; code: working tree on top of {head_commit()}.')
 
 
 def markdown(objects_out, table, n_rows, args, seconds_per_trial, cost):
