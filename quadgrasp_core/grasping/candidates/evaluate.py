@@ -33,6 +33,10 @@ from quadgrasp_core.mechanics.wrenches import contact_slices, soft_finger_wrench
 from quadgrasp_core.mechanics.wrenches import wrenches_per_contact
 from quadgrasp_core.scene import Scene
 
+# Postures converted to arrays between two deadline checks: the 40k postures of a 3k-face
+# triangle soup take 80 ms to convert at once, a chunk of 4096 about 8 ms.
+POSE_CHUNK = 4096
+
 
 def _deadline(start, timeout):
     """Return the ``errors.Deadline`` of a plan's budget (checked between and inside stages)."""
@@ -113,10 +117,9 @@ def evaluate_candidates(scene, gripper, params=None, timeout=None):
         verdicts[(posture.surface_id, posture.index)] = key
 
     scored = []
+    positions, rotations, flags = _pose_arrays(postures, deadline)
     evaluated = evaluate_poses(
-        graspable, gripper, np.array([p.position for p in postures]).reshape(-1, 3),
-        np.array([p.rotation for p in postures]).reshape(-1, 3, 3),
-        flags=PoseFlags.of_postures(postures), options=PoseOptions(
+        graspable, gripper, positions, rotations, flags=flags, options=PoseOptions(
             contact_model=params.contact_model, e_n_model=params.e_n_model,
             path_standoff=standoff_of(gripper, params), max_curvature=params.max_curvature,
             skip_unusable=True), deadline=deadline)
@@ -154,6 +157,23 @@ def evaluate_candidates(scene, gripper, params=None, timeout=None):
                       graspable_regions=[region for region, _ in regions], counts=counts,
                       timings=timings, torque_scale=torque_scale, torque_reference=reference,
                       verdicts=verdicts, scene=scene)
+
+
+def _pose_arrays(postures, deadline):
+    """
+    Return the arrays of ``postures`` for ``poses.evaluate_poses``, checking ``deadline``.
+
+    Returns ``(positions (n, 3) float64 m, rotations (n, 3, 3) float64, PoseFlags)``,
+    converted ``POSE_CHUNK`` postures between two deadline checks.
+    """
+    positions, rotations, flags = [np.empty((0, 3))], [np.empty((0, 3, 3))], []
+    for lo in range(0, len(postures), POSE_CHUNK):
+        check_deadline(deadline, 'posture generation')
+        chunk = postures[lo:lo + POSE_CHUNK]
+        positions.append(np.array([p.position for p in chunk], dtype=np.float64))
+        rotations.append(np.array([p.rotation for p in chunk], dtype=np.float64))
+        flags.append(PoseFlags.of_postures(chunk))
+    return np.concatenate(positions), np.concatenate(rotations), PoseFlags.joined(flags)
 
 
 def _surface_postures(graspable, gripper, surface_types, plane, deadline, anchors):

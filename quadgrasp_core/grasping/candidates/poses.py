@@ -73,6 +73,14 @@ class PoseFlags:
                                    dtype=np.float64))
 
     @classmethod
+    def joined(cls, parts):
+        """Return the flags of the poses of ``parts`` (a sequence of PoseFlags), in order."""
+        if not parts:
+            return cls.free(0)
+        return cls(**{field.name: np.concatenate([getattr(part, field.name) for part in parts])
+                      for field in dataclasses.fields(cls)})
+
+    @classmethod
     def free(cls, n):
         """Return the flags of ``n`` poses on no target: pads anywhere, any part of a pad."""
         return cls(surface_id=np.full(n, -1, dtype=np.int64),

@@ -18,8 +18,11 @@ from quadgrasp_core.grasping.candidates.posture_generators import graspable_type
 from quadgrasp_core.grasping.candidates.region_frames import local_ellipsoid_frame
 from quadgrasp_core.grasping.candidates.region_frames import near_cylinder_frame, patch_frame
 
-# Regions between two deadline checks while selecting the graspable regions.
-CHECK_EVERY = 64
+# Regions between two deadline checks while selecting the graspable regions and making their
+# surface postures: a soup region costs about 1 ms, a check about 1 us, so a check every 4
+# regions keeps the gap far below a budget's 50 ms slack even on a loaded machine (at 64 the
+# gaps reached 64-94 ms and a 0.6 s budget was overrun by 126 ms under CI load).
+CHECK_EVERY = 4
 
 
 def graspable_frames(graspable, surface_types, max_curvature, gripper, deadline=None):
