@@ -156,11 +156,15 @@ def reference(scene, label, hand, trials, seed):
                                     result.grasps[0], rotation, translation, trials, seed)
 
 
-def run_scene(index, objects, hand, trials, rng):
-    """Render, plan and judge one scene; return its JSON-able record."""
-    from quadgrasp_core.simulation import simulate_grasps
+def draw_objects(objects, rng):
+    """Return the objects of the next scene: 1 to 5 of the pool, drawn with ``rng``."""
     count = int(rng.integers(1, 6))
-    chosen = [objects[i] for i in rng.choice(len(objects), size=count, replace=False)]
+    return [objects[i] for i in rng.choice(len(objects), size=count, replace=False)]
+
+
+def run_scene(index, chosen, hand, trials):
+    """Render, plan and judge scene ``index`` of the objects ``chosen``; return its record."""
+    from quadgrasp_core.simulation import simulate_grasps
     scene = synthetic.render_scene(chosen, seed=index)
     cloud = PointCloud.from_array(scene.points)
     record = {'scene': index, 'objects': [o.name for o in scene.objects], 'plans': []}
@@ -330,6 +334,9 @@ def main(argv=None):
     parser.add_argument('--meshes', default=str(SHARED_MESHES))
     parser.add_argument('--builtin', action='store_true', help='built-in objects only')
     parser.add_argument('--out', default=str(REPO_ROOT / 'bench' / 'results' / 'clouds.md'))
+    parser.add_argument('--only', type=int, nargs='+', metavar='INDEX',
+                        help='run only these scenes (same objects as in the whole run); '
+                             'prints them and writes no table')
     args = parser.parse_args(argv)
     objects = pool(args.meshes, args.builtin)
     args.pool = ', '.join(name for name, _, _ in objects)
@@ -338,12 +345,18 @@ def main(argv=None):
     records = []
     args.load = [os.getloadavg()[0]]
     for index in range(args.scenes):
-        record = run_scene(index, objects, hand, args.trials, rng)
+        chosen = draw_objects(objects, rng)
+        if args.only and index not in args.only:
+            continue
+        record = run_scene(index, chosen, hand, args.trials)
         records.append(record)
         held = [p.get('held') for p in record['plans']]
         print(f'scene {index}: {", ".join(record["objects"])}: '
               f'{record.get("seconds", float("nan")):.2f} s, held {held}'
               + (f' error {record["error"]}' if 'error' in record else ''), flush=True)
+    if args.only:
+        print(json.dumps(records, indent=1))
+        return 0
     args.clusters = time_clusters(objects, hand)
     args.load.append(os.getloadavg()[0])
     text = report(records, args)
