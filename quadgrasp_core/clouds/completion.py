@@ -406,19 +406,19 @@ def _back_distances(rays, front, viewpoint, support, confident, prism, params):
 
     The mask tells which backs a quadric placed. A visible vertex within ``snap_distance`` of
     a confident quadric's surface along its ray moves onto it: the fit is a better estimate of
-    the surface than one noisy sample. The back of a ray no quadric predicts is where it
-    leaves the footprint prism (``complete`` then puts it straight below the visible vertex);
-    the cautious back, at the support plane. Where the quadric's
-    depth along the line of sight was poorly seen and fitted shallower than its width, the
-    back lies on the round cross-section as far as the prism.
+    the surface than one noisy sample. The back of a ray no quadric predicts is only a
+    placeholder here (``complete`` puts it straight below the visible vertex); its cautious
+    back lies at the support plane. Where the quadric's depth along the line of sight was
+    poorly seen and fitted shallower than its width, the back lies on the round cross-section
+    as far as the footprint prism.
     """
     normal, offset = support.normal_vector, support.offset
     toward = rays @ normal
     with np.errstate(divide='ignore', invalid='ignore'):
         table = np.where(toward < -1e-9, -(viewpoint @ normal + offset) / toward, np.inf)
     cautious = np.minimum(table, front + params.max_depth)
-    leave = _prism_exit(prism, viewpoint, rays)
-    back = np.minimum(cautious, leave)
+    back = cautious.copy()
+    leave = None
     by_quadric = np.zeros(len(rays), dtype=bool)
     view = rays.mean(axis=0)
     view /= np.linalg.norm(view)
@@ -428,6 +428,7 @@ def _back_distances(rays, front, viewpoint, support, confident, prism, params):
         rounded = predicted_solid(region, mesh, view, rounded=True)
         if not np.array_equal(rounded[0], solid[0]):
             # A shallow fit of a poorly seen depth: a round cross-section, within the prism.
+            leave = _prism_exit(prism, viewpoint, rays) if leave is None else leave
             deeper = _interval(region, *rounded, viewpoint, rays)[1]
             exit_ = np.maximum(exit_, np.minimum(deeper, leave))
         # The ray meets the solid at (or within snap_distance behind) the visible point.

@@ -14,14 +14,12 @@ closed-form check and measurements: docs/holding.md ("The squeeze on the true me
 (docs/grasp_quality.md, "The squeeze in the robust quality").
 """
 
-import math
-
 import numpy as np
 from quadgrasp_core.grasping.rejections import Rejection
 
-__all__ = ['SQUEEZE_GRID', 'friction_cosine', 'pad_patch_points', 'squeeze_line_cosines',
-           'squeeze_line_cosines_many', 'squeeze_margins', 'squeeze_rejection',
-           'squeeze_resultants', 'touch_cosines']
+__all__ = ['SQUEEZE_GRID', 'cone_cosine', 'friction_cosine', 'pad_patch_points',
+           'squeeze_line_cosines', 'squeeze_line_cosines_many', 'squeeze_margins',
+           'squeeze_rejection', 'squeeze_resultants', 'touch_cosines']
 
 #: Rays per pad side of the pressed patches (15 x 15: 1.6 x 2.5 mm apart on a 22 x 35 mm pad).
 SQUEEZE_GRID = 15
@@ -30,9 +28,14 @@ SQUEEZE_GRID = 15
 _BACK = 0.005
 
 
+def cone_cosine(mu):
+    """Return the cosine of a friction cone's half-angle, ``1 / sqrt(1 + mu^2)`` (array-wise)."""
+    return 1.0 / np.sqrt(1.0 + np.square(mu))
+
+
 def friction_cosine(gripper):
-    """Return the cosine of the pads' friction cone half-angle, ``1 / sqrt(1 + mu^2)``."""
-    return 1.0 / math.sqrt(1.0 + gripper.friction_coefficient ** 2)
+    """Return the cosine of the pads' friction cone half-angle (``cone_cosine``), a float."""
+    return float(cone_cosine(gripper.friction_coefficient))
 
 
 def touch_cosines(mesh_normals, rotation, touch_face):
@@ -212,7 +215,7 @@ def squeeze_margins(scene, gripper, positions, rotations, widths, touch_faces, f
     rotations = np.asarray(rotations, dtype=np.float64).reshape(-1, 3, 3)
     n = len(positions)
     mu = np.broadcast_to(np.asarray(friction, dtype=np.float64), (n,))
-    cone = 1.0 / np.sqrt(1.0 + mu ** 2)
+    cone = cone_cosine(mu)
     out = np.full(n, np.inf)
     touch = touch_cosines(scene.mesh.face_normals, rotations, touch_faces)
     rows = np.flatnonzero(np.any(touch < cone[:, None], axis=1))
