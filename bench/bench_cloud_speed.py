@@ -100,9 +100,8 @@ def cases(objects):
     out = []
     rng = np.random.default_rng(0)
     for index in range(24):  # the draws of bench_clouds.main
-        count = int(rng.integers(1, 6))
-        chosen = [objects[i] for i in rng.choice(len(objects), size=count, replace=False)]
-        if count == SCENE_OBJECTS:
+        chosen = bench_clouds.draw_objects(objects, rng)
+        if len(chosen) == SCENE_OBJECTS:
             scene = synthetic.render_scene(chosen, seed=index)
             out.append((f'scene {index}', PointCloud.from_array(scene.points), {},
                         ', '.join(o.name for o in scene.objects)))
