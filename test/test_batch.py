@@ -26,6 +26,7 @@ from quadgrasp_ros.cli_batch_ray import runtime_env_option
 from quadgrasp_ros.cli_io import load_mesh
 from quadgrasp_ros.cli_parser import CliError
 from quadgrasp_ros.cli_plan import plan_params_option
+from timing import served_heap
 
 OBJECTS = ('box', 'can', 'duck')
 GRIPPERS = ('robotiq_2f85', 'franka_hand')
@@ -355,9 +356,11 @@ def test_database_answer_matches_the_live_plan_in_milliseconds(batch_db, mesh_di
     assert plan_key(params, settings.gripper, support=context.support)[2] == _settings()
     with GraspDatabase(batch_db, readonly=True) as db:
         outcome = PlanOutcome(Outcome.INTERNAL_ERROR, '')
-        started = time.perf_counter()
-        assert serve_from_database(db, request, settings, settings.gripper, params, outcome)
-        served = time.perf_counter() - started
+        with served_heap():
+            started = time.perf_counter()
+            assert serve_from_database(db, request, settings, settings.gripper, params,
+                                       outcome)
+            served = time.perf_counter() - started
         by_name = PlanOutcome(Outcome.INTERNAL_ERROR, '')
         named = dataclasses.replace(request, vertices=None, faces=None, object_id='can')
         assert serve_from_database(db, named, settings, settings.gripper, params, by_name)
@@ -382,9 +385,10 @@ def test_service_answers_from_the_database(batch_db, mesh_dir):
     service = GraspService()
     try:
         live = service.plan(request, live_settings)
-        started = time.perf_counter()
-        stored = service.plan(request, settings)
-        served = time.perf_counter() - started
+        with served_heap():
+            started = time.perf_counter()
+            stored = service.plan(request, settings)
+            served = time.perf_counter() - started
     finally:
         service.shutdown()
     assert stored.code == live.code == Outcome.SUCCESS

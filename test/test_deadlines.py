@@ -1,6 +1,5 @@
 """Deadlines inside the stages: a budget is honoured within 10 % + 50 ms whatever the mesh."""
 
-import contextlib
 import dataclasses
 import gc
 import math
@@ -34,6 +33,7 @@ from quadgrasp_ros import cli
 from quadgrasp_ros.cli_batch_inputs import collect_inputs
 from quadgrasp_ros.cli_batch_job import run_job
 from quadgrasp_ros.cli_io import Watchdog
+from timing import served_heap
 
 # A request's budget may be overrun by this fraction plus SLACK seconds (issue 13).
 OVERRUN = 0.10
@@ -76,42 +76,28 @@ def _within(budget, elapsed):
     return elapsed <= budget * (1.0 + OVERRUN) + SLACK
 
 
-@contextlib.contextmanager
+@pytest.fixture(autouse=True)
 def _served_heap():
-    """
-    Freeze the heap around a timed plan as the node does at start-up (``freeze_heap``).
-
-    A full collection walks every object the suite holds alive (an 86 ms pause was measured
-    during the 3k soup's postures in a bare process, longer in the suite's heap) with the
-    interpreter lock held: a pause no deadline check can shorten, which the node avoids by
-    freezing its start-up objects. What the plan allocates is still collected.
-    """
-    freeze_heap()
-    try:
+    """Time every test of this module in a frozen heap, as the node serves (``timing``)."""
+    with served_heap():
         yield
-    finally:
-        gc.unfreeze()
 
 
 def test_soup_plan_under_a_request_deadline_stops_in_time(small_soup_object, gripper):
     # The service's way: the request's deadline is ambient around the planner call, and the
     # stage in flight (the pad closing or the checks of the candidates) stops at it.
-    with _served_heap():
-        start = time.perf_counter()
-        with pytest.raises(PlanningTimeout, match='budget'):
-            with deadline_scope(Deadline(start + 0.6, budget=0.6)):
-                planner.plan_grasps(small_soup_object, gripper, timeout=0.6)
-        elapsed = time.perf_counter() - start
-    assert _within(0.6, elapsed)
+    start = time.perf_counter()
+    with pytest.raises(PlanningTimeout, match='budget'):
+        with deadline_scope(Deadline(start + 0.6, budget=0.6)):
+            planner.plan_grasps(small_soup_object, gripper, timeout=0.6)
+    assert _within(0.6, time.perf_counter() - start)
 
 
 def test_soup_plan_with_timeout_stops_in_time(soup_object, gripper):
-    with _served_heap():
-        start = time.perf_counter()
-        with pytest.raises(PlanningTimeout):
-            planner.plan_grasps(soup_object, gripper, timeout=1.0)
-        elapsed = time.perf_counter() - start
-    assert _within(1.0, elapsed)
+    start = time.perf_counter()
+    with pytest.raises(PlanningTimeout):
+        planner.plan_grasps(soup_object, gripper, timeout=1.0)
+    assert _within(1.0, time.perf_counter() - start)
 
 
 def test_ray_casts_stop_at_the_deadline_and_batching_changes_nothing():

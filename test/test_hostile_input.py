@@ -27,6 +27,7 @@ from quadgrasp_core.presentation import shapes
 from quadgrasp_core.serving.parameters import parameter_specs, settings_from_values
 from quadgrasp_core.serving.requests import Outcome
 from quadgrasp_core.serving.service import GraspService
+from timing import served_heap
 
 settings.register_profile(
     'ci', max_examples=120, derandomize=True, deadline=None, print_blob=True,
@@ -209,12 +210,13 @@ def test_plan_grasps_gives_a_result_or_a_documented_error_in_time(name, kwargs, 
         params = PlanParams(**kwargs)
     except ParameterError:
         params = None
-    start = time.perf_counter()
-    try:
-        result = plan_grasps(graspable, GRIPPER, params, timeout=timeout)
-    except PlanningTimeout:
-        result = None
-    elapsed = time.perf_counter() - start
+    with served_heap():
+        start = time.perf_counter()
+        try:
+            result = plan_grasps(graspable, GRIPPER, params, timeout=timeout)
+        except PlanningTimeout:
+            result = None
+        elapsed = time.perf_counter() - start
     assert elapsed <= timeout * (1.0 + OVERRUN) + SLACK
     if result is not None:
         assert all(g.quality > 0.0 for g in result.grasps)
@@ -314,9 +316,10 @@ def test_requests_become_core_requests_or_documented_errors_and_plans_never_fail
     except (MeshError, ParameterError, GripperError):
         return
     service, config = _service()
-    start = time.monotonic()
-    outcome = service.plan(core, config)
-    elapsed = time.monotonic() - start
+    with served_heap():
+        start = time.monotonic()
+        outcome = service.plan(core, config)
+        elapsed = time.monotonic() - start
     assert outcome.code != Outcome.INTERNAL_ERROR, outcome.message
     assert outcome.code in set(Outcome)
     budget = core.timeout or config.default_timeout
