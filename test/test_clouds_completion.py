@@ -218,3 +218,61 @@ def test_a_clipped_depth_keeps_the_seen_side_of_the_fit():
     entry, exit_ = _interval(region, *solid, VIEWPOINT, view[None, :])
     assert entry[0] == pytest.approx(distance - radius, abs=1e-9)
     assert exit_[0] == pytest.approx(distance + radius, abs=1e-9)
+
+
+def _rounded_plate(length, width, height, radius):
+    """Return (vertices, faces) of a plate whose edges are rounded by ``radius`` (m)."""
+    ball = trimesh.creation.icosphere(subdivisions=2, radius=radius).vertices
+    centres = [(sx * (length / 2 - radius), sy * (width / 2 - radius), z)
+               for sx in (-1.0, 1.0) for sy in (-1.0, 1.0) for z in (radius, height - radius)]
+    hull = trimesh.convex.convex_hull(np.concatenate([ball + c for c in centres]))
+    return np.asarray(hull.vertices, dtype=np.float64), np.asarray(hull.faces, dtype=np.int64)
+
+
+@pytest.mark.parametrize('seed', [1, 4])
+def test_a_thin_plate_with_rounded_edges_keeps_its_foot_and_gets_level_grasps(seed):
+    from quadgrasp_core.clouds.segmentation import SegmentationParams
+    from quadgrasp_core.errors import ParameterError
+    from quadgrasp_core.presentation.rendering import gripper_boxes
+    # A plate 100 x 20 x 12 mm whose long edges are rounded by 5 mm (a blade's or a handle's
+    # section) lying on the table: its vertical sides span 5-7 mm above it, below the
+    # segmentation's min_height (8 mm). Cut there, it was seen 14-19 mm wide and its normals
+    # within 8 mm of every contact blended the top with the sides: no grasp held it.
+    vertices, faces = _rounded_plate(0.1, 0.02, 0.012, 0.005)
+    scene = synthetic.render_scene([('plate', vertices, faces)], seed=seed)
+    support = SupportPlane.from_coefficients(scene.support_plane)
+    gripper = load_gripper('robotiq_2f85').with_overrides(friction_coefficient=0.5,
+                                                          grip_force=10.0)
+    planned = plan_cloud(PointCloud.from_array(scene.points), gripper)
+    assert len(planned.plans) == 1
+    plan = planned.plans[0]
+    truth = trimesh.Trimesh(scene.objects[0].vertices, scene.objects[0].faces, process=False)
+    points = plan.object.points
+    heights = support.signed_distances(points)
+    # The foot band (4-8 mm) joined the plate: its seen points there lie on the plate (within
+    # the voxel's half diagonal and the depth noise), none on the table beside it.
+    foot = heights < MIN_HEIGHT
+    assert foot.sum() >= 10
+    assert np.abs(trimesh.proximity.signed_distance(truth, points[foot])).max() < 0.004
+    assert heights.min() >= SegmentationParams().foot_height
+    assert plan.grasps, plan.error or plan.result.counts
+    # The plate's long axis and the table's normal in the camera frame.
+    placed = scene.objects[0].vertices
+    spread = placed - placed.mean(axis=0)
+    long_axis = np.linalg.svd(spread, full_matrices=False)[2][0]
+    up = support.normal_vector
+    best = plan.grasps[0]
+    rotation = np.asarray(best.rotation)
+    closing = rotation[:, 1]
+    # The pads close level, across the 20 mm (not along the 100 mm), on its sides: the first
+    # touch spans the plate's width at the pads' height (15-20 mm on the rounded section).
+    assert abs(closing @ up) < np.sin(np.radians(20.0))
+    assert abs(closing @ long_axis) < 0.5
+    assert 0.014 < best.opening_width < 0.022
+    for grasp in plan.grasps:
+        corners = np.concatenate([np.asarray(part).reshape(-1, 3) for part in
+                                  gripper_boxes(gripper, grasp.opening_width)])
+        assert support.signed_distances(corners @ np.asarray(grasp.rotation).T
+                                        + grasp.position).min() >= 0.0
+    with pytest.raises(ParameterError, match='foot_height'):
+        SegmentationParams(foot_height=0.009)

@@ -47,6 +47,10 @@ CANDIDATE_FACTOR = 2
 # A contact is observed when a seen point lies within this distance (m) of its pressure
 # centroid, beyond twice the indentation (the centroid lies on the pad plane at first touch).
 OBSERVED_DISTANCE = 0.006
+# A level push (within FACING_EDGE_ON_DEGREES of the support plane) on seen points that reach
+# less than this (m) above the plane, twice the normals' neighbourhood radius, is not judged by
+# their normals (``facing``): on so thin an object each neighbourhood spans its top and sides.
+THIN_HEIGHT = 2.0 * FACING_NORMAL_RADIUS
 #: Keys of ``CloudPlan.timings`` (seconds), besides the segmentation's (``segment_*``).
 TIMING_KEYS = ('segment', 'complete', 'prepare', 'plan', 'total')
 
@@ -250,7 +254,7 @@ def _object_plan(segmented, completed, graspables, obstacles, index, gripper, pa
     normals = (dataclasses.replace(item, normal_radius=FACING_NORMAL_RADIUS).normals
                if candidates else np.zeros((0, 3)))
     kept = (shadow < 1.0) & facing(candidates, item.points, normals,
-                                   gripper.friction_coefficient, item.tree)
+                                   gripper.friction_coefficient, item.tree, segmented.support)
     result = select_grasps(dataclasses.replace(evaluated, candidates=[
         c for c, keep in zip(candidates, kept) if keep]), gripper, wider, _remaining(deadline))
     # The plan keeps every candidate of the object, those dropped here included.
@@ -296,7 +300,7 @@ def _contact_arrays(grasps, field):
                     dtype=np.float64).reshape(-1, 3)
 
 
-def facing(grasps, points, normals, friction, tree=None):
+def facing(grasps, points, normals, friction, tree=None, support=None):
     """
     Return per grasp whether the seen surface at its contacts faces the pads, (k,) bool.
 
@@ -310,7 +314,12 @@ def facing(grasps, points, normals, friction, tree=None):
     lies within ``FACING_EDGE_ON_DEGREES`` of perpendicular to the push are left out (a face
     the pad slides along: the top beside a pad on a flat object's unseen side). Contacts with
     no other seen point that near (predicted, shadow, or beside the seen part) pass. ``tree``:
-    the ``cKDTree`` of ``points`` when at hand.
+    the ``cKDTree`` of ``points`` when at hand. ``support`` (``scene.SupportPlane``, optional):
+    a push within ``FACING_EDGE_ON_DEGREES`` of level whose seen points all lie less than
+    ``THIN_HEIGHT`` above the plane passes too. A flat object's neighbourhoods of
+    ``FACING_NORMAL_RADIUS`` then span its whole thickness, and their normals blend its top
+    with the upright side the pad presses (a 10 mm blade's sides, within 30 degrees of
+    level, read 50-60 degrees off it): the completion's upright walls are the better estimate.
     """
     if not grasps:
         return np.zeros(0, dtype=bool)
@@ -328,6 +337,9 @@ def facing(grasps, points, normals, friction, tree=None):
         # Faces the pad slides along (seen edge-on from it) say nothing of the one it presses.
         near = near[np.abs(normals[near] @ pushes[row]) >= edge_on]
         if not len(near):
+            continue
+        if support is not None and abs(float(pushes[row] @ support.normal_vector)) <= edge_on \
+                and float(support.signed_distances(points[near]).max()) < THIN_HEIGHT:
             continue
         outward = normals[near].sum(axis=0)
         length = np.linalg.norm(outward)

@@ -30,6 +30,12 @@ PLANE_ATTEMPTS = 3
 PLANE_SAMPLES = 8000
 # Keys of ``SegmentedScene.timings`` (seconds).
 TIMING_KEYS = ('crop', 'voxel', 'plane', 'outliers', 'clusters', 'objects', 'total')
+# A point of the foot band joins an object when it lies within this many voxel edges of the
+# object's points (a voxel's in-plane diagonal neighbour is 1.41 edges away), ...
+FOOT_REACH = 1.5
+# ... in at most this many steps from the points above min_height (a band point may reach
+# through other band points: the foot of a slanted side).
+FOOT_STEPS = 4
 
 
 @dataclasses.dataclass(frozen=True)
@@ -58,6 +64,11 @@ class SegmentationParams:
         Fewest inliers (after the voxel grid) of a support plane.
     min_height, max_height : float, m
         Object points lie this far above the support plane (the band below is the table).
+    foot_height : float, m
+        Points between this height and ``min_height`` join the object they touch (within
+        ``FOOT_REACH`` voxels of its points, step by step): the low part of a flat object
+        (its near side, a blade's bevel) that the band would cut off, while the table's
+        noise, lower, stays out. ``min_height``: none join.
     cluster_distance : float, m
         DBSCAN neighbourhood radius: points closer than this belong to one object.
     min_object_points : int
@@ -78,6 +89,7 @@ class SegmentationParams:
     min_plane_points: int = 200
     min_height: float = 0.008
     max_height: float = 0.6
+    foot_height: float = 0.004
     cluster_distance: float = 0.012
     min_object_points: int = 40
     normal_radius: float = 0.012
@@ -85,7 +97,7 @@ class SegmentationParams:
     def __post_init__(self):
         """Check every value (``ParameterError`` naming the field and its range)."""
         for name in ('voxel_size', 'max_range', 'plane_distance', 'min_height', 'max_height',
-                     'cluster_distance', 'normal_radius', 'outlier_std_ratio'):
+                     'foot_height', 'cluster_distance', 'normal_radius', 'outlier_std_ratio'):
             value = getattr(self, name)
             if (isinstance(value, bool) or not isinstance(value, (int, float))
                     or not math.isfinite(value) or value <= 0.0):
@@ -93,6 +105,9 @@ class SegmentationParams:
         if self.max_height <= self.min_height:
             raise ParameterError(f'max_height ({self.max_height}) must exceed min_height '
                                  f'({self.min_height})')
+        if self.foot_height > self.min_height:
+            raise ParameterError(f'foot_height ({self.foot_height}) must be at most '
+                                 f'min_height ({self.min_height})')
         for name, low in (('outlier_neighbors', 0), ('plane_iterations', 1),
                           ('min_plane_points', 3), ('min_object_points', 1)):
             value = getattr(self, name)
@@ -243,7 +258,7 @@ def segment_cloud(cloud, params=None, support=None, one_object=False):
     points = sorted_rows(np.asarray(o3d_cloud.points))
     counts['voxels'] = len(points)
     clock = lap(timings, 'voxel', clock)
-    plane, on_plane, above = _support(points, cloud.viewpoint, params, support)
+    plane, on_plane, above, foot = _support(points, cloud.viewpoint, params, support)
     counts['support'] = int(on_plane.sum())
     counts['above'] = int(above.sum())
     clock = lap(timings, 'plane', clock)
@@ -258,6 +273,7 @@ def segment_cloud(cloud, params=None, support=None, one_object=False):
         objects = [candidates] if len(candidates) >= 4 else []
     else:
         objects = _clusters(candidates, cloud.viewpoint, params)
+    objects = _with_feet(objects, points[foot], params)
     counts['objects'] = int(sum(len(o) for o in objects))
     clock = lap(timings, 'clusters', clock)
     if not objects:
@@ -363,13 +379,48 @@ def _facing(normal, offset, viewpoint):
 
 
 def _with_masks(plane, points, params):
-    """Return (plane, inliers, above): above = in the height band and over the plane's hull."""
+    """
+    Return (plane, inliers, above, foot): the masks of the points over the plane's hull.
+
+    ``above``: in the height band of objects; ``foot``: from ``foot_height`` up to
+    ``min_height`` (what may join an object, ``_with_feet``).
+    """
     heights = plane.signed_distances(points)
     on_plane = np.abs(heights) <= params.plane_distance
     above = (heights >= params.min_height) & (heights <= params.max_height)
-    if on_plane.sum() >= 3 and above.any():
-        above[above] = _over_hull(points[on_plane], points[above], plane)
-    return plane, on_plane, above
+    foot = (heights >= params.foot_height) & (heights < params.min_height)
+    over = above | foot
+    if on_plane.sum() >= 3 and over.any():
+        over[over] = _over_hull(points[on_plane], points[over], plane)
+    return plane, on_plane, above & over, foot & over
+
+
+def _with_feet(objects, foot, params):
+    """
+    Return the objects ((n, 3) float64 m point arrays) with the points of the foot band added.
+
+    A point of ``foot`` ((k, 3) float64, m) joins the object of the nearest point within
+    ``FOOT_REACH`` voxel edges, among the objects' points and the band points joined in the
+    steps before (at most ``FOOT_STEPS``); each object's points stay in lexicographic order.
+    """
+    if not objects or not len(foot):
+        return objects
+    reach = FOOT_REACH * params.voxel_size
+    owner = np.full(len(foot), -1, dtype=np.int64)
+    front = np.concatenate(objects)
+    front_owner = np.repeat(np.arange(len(objects)), [len(o) for o in objects])
+    for _ in range(FOOT_STEPS):
+        free = np.flatnonzero(owner < 0)
+        if not len(free) or not len(front):
+            break
+        distances, nearest = cKDTree(front).query(foot[free], distance_upper_bound=reach)
+        joined = np.isfinite(distances)
+        if not joined.any():
+            break
+        owner[free[joined]] = front_owner[nearest[joined]]
+        front, front_owner = foot[free[joined]], owner[free[joined]]
+    return [sorted_rows(np.concatenate([members, foot[owner == index]]))
+            for index, members in enumerate(objects)]
 
 
 def _over_hull(support_points, points, plane):
