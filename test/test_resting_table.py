@@ -5,8 +5,10 @@ import math
 import numpy as np
 import pytest
 from quadgrasp_core.geometry.rays import RayScene
-from quadgrasp_core.grasping.candidates.tabletop import is_table_index, squeeze_stable
-from quadgrasp_core.grasping.candidates.tabletop import squeeze_widths
+from quadgrasp_core.grasping.candidates.regions import graspable_frames
+from quadgrasp_core.grasping.candidates.tabletop import is_table_index, SETTLE_LIMIT, SETTLE_STEP
+from quadgrasp_core.grasping.candidates.tabletop import settled, squeeze_stable, squeeze_widths
+from quadgrasp_core.grasping.candidates.tabletop import table_points, table_postures
 from quadgrasp_core.grasping.params import PlanParams
 from quadgrasp_core.grasping.planner import plan_grasps
 from quadgrasp_core.gripper import gripper_rotation, load_gripper
@@ -108,3 +110,70 @@ def test_squeeze_is_stable_across_the_short_axis_only():
     round_scene = _ellipse_scene(0.03, 0.03)
     assert squeeze_stable(round_scene, HAND, np.zeros((2, 3)), rotations, 0.2).tolist() == [
         True, True]
+
+
+def _level_closing(t):
+    """Return the top-down gripper frame (3, 3) closing at angle ``t`` (radians) from +y."""
+    return gripper_rotation(np.array([math.sin(t), math.cos(t), 0.0]),
+                            np.array([0.0, 0.0, -1.0]))
+
+
+def test_settled_turns_to_the_least_span_of_the_ellipse():
+    # Pads wider than the ellipse see its support width 2 sqrt(a^2 sin^2 t + b^2 cos^2 t),
+    # least across the minor axis (t = 0) and growing monotonically to the major axis: a pose
+    # off by a multiple of the step walks down to t = 0; from the major axis (a maximum) it
+    # walks the limit; on the axis, and on a round section, it stays.
+    a, b = 0.04, 0.03
+    wide = HAND.with_overrides(pad_width=0.1, finger_width=0.1, pad_length=0.01)
+    up = np.array([0.0, 0.0, 1.0])
+    starts = np.radians([30.0, -20.0, 40.0, 0.0, 90.0])
+    rotations = np.array([_level_closing(t) for t in starts])
+    positions, turned_rotations, turned = settled(_ellipse_scene(a, b), wide,
+                                                  np.zeros((len(starts), 3)), rotations, 0.2, up)
+    assert turned.tolist() == [True, True, True, False, True]
+    closings = turned_rotations[:, :, 1]
+    angles = np.arctan2(closings[:, 0], closings[:, 1])
+    expected = np.array([0.0, 0.0, 0.0, 0.0, 0.5 * math.pi - SETTLE_LIMIT])
+    # Closing axes are lines: compare modulo a half turn.
+    gap = np.abs((angles - expected + 0.5 * math.pi) % math.pi - 0.5 * math.pi)
+    assert np.all(gap < 1e-9)
+    # The turn keeps the closing axis level and the approach, and turns about the middle of
+    # the touches (the centre, by symmetry).
+    assert np.allclose(closings[:, 2], 0.0, atol=1e-12)
+    assert np.allclose(turned_rotations[:, :, 2], rotations[:, :, 2], atol=1e-12)
+    assert np.allclose(positions, 0.0, atol=1e-6)
+    round_scene = _ellipse_scene(0.03, 0.03)
+    _, _, round_turned = settled(round_scene, wide, np.zeros((len(starts), 3)), rotations, 0.2,
+                                 up)
+    assert not round_turned.any()
+
+
+def test_table_postures_close_across_the_least_span_from_most_points():
+    # An oval box standing on the table (100 x 72 mm, only its minor width fits the stroke)
+    # turned 17 degrees about the normal. Its level side gives TABLE_POINTS points all around;
+    # a point's inward normal is off the minor axis except near its ends, and flat pads closed
+    # there turn the oval until they lie across it. The postures are turned likewise, and most
+    # points get some (without the turn only those near the ends of the minor axis, 4 of 12,
+    # passed the squeeze test). Each closes near the minor axis (closed form: the oval's least
+    # support width): a posture is left where a further step narrows the span under its pads
+    # by less than SQUEEZE_TOLERANCE (1 mm), which the support width 2 sqrt(b^2 + (a^2 - b^2)
+    # sin^2 t) does up to t = 10 degrees; plus one step.
+    a, b, yaw = 0.05, 0.036, math.radians(17.0)
+    vertices, faces = elliptic_cylinder(a, b, 0.06, segments=128)
+    turn = np.array([[math.cos(yaw), -math.sin(yaw), 0.0], [math.sin(yaw), math.cos(yaw), 0.0],
+                     [0.0, 0.0, 1.0]])
+    vertices = vertices @ turn.T
+    minor = turn @ np.array([0.0, 1.0, 0.0])
+    graspable = GraspableObject.from_mesh(vertices, faces, name='oval')
+    plane = lowest_support_plane(vertices)
+    params = PlanParams()
+    points, with_postures = 0, set()
+    for region, _ in graspable_frames(graspable, params.surface_types, params.max_curvature,
+                                      HAND):
+        points += len(table_points(region, HAND, graspable.mesh, plane)[0])
+        for posture in table_postures(region, HAND, graspable.mesh, plane, graspable.scene):
+            cosine = abs(float(posture.rotation[:, 1] @ minor))
+            assert cosine >= math.cos(math.radians(10.0) + SETTLE_STEP)
+            with_postures.add((region.id, (posture.index - 300) // 5))
+    assert points >= 8
+    assert len(with_postures) >= 0.75 * points

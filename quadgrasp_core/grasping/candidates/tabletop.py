@@ -5,16 +5,17 @@ Table postures: an object on a support plane grasped with a level closing axis.
 plane is given. The region's faces whose outward normal is within ``TABLE_NORMAL_TILT`` of
 level (a side a pad pressing horizontally can hold: a lying bottle's neck or cap, a duck's
 head, a box's narrow side, a tool's handle) give at most ``TABLE_POINTS`` points, by
-farthest-point sampling over their centroids a pad width apart (the first nearest their area
-centroid; extremes such as heads and necks come early). A point whose closing line lies within
-half a pad width of an earlier one's (the far side of the same neck) is dropped. Each point
-gets the level closing axis (the horizontal part of the inward normal) and the five approaches
-of the surface postures (``postures.surface_approaches``: from above, turned 45 and 90 degrees
-about the closing axis, from the side), each raised until the fingers clear the plane by the
-gripper's support clearance. The pads close from outside the whole mesh, so the stroke spans
-the object's whole chord under the pads; a pose whose chord (a ray grid over the pads) clearly
-exceeds the stroke is not proposed, and the others must pass two squeeze tests
-(``squeeze_stable``).
+farthest-point sampling over their centroids half a pad width apart (the first nearest their
+area centroid; extremes such as heads and necks come early). A point whose closing line lies
+within half a pad width of an earlier one's (the far side of the same neck) is dropped. Each
+point gets the level closing axis (the horizontal part of the inward normal) and the five
+approaches of the surface postures (``postures.surface_approaches``: from above, turned 45 and
+90 degrees about the closing axis, from the side), each raised until the fingers clear the
+plane by the gripper's support clearance, then turned about the plane's normal to where the
+squeeze would turn the object, the nearest least span under the pads (``settled``). The pads
+close from outside the whole mesh, so the stroke spans the object's whole chord under the
+pads; a pose whose chord (a ray grid over the pads) clearly exceeds the stroke is not
+proposed, and the others must pass two squeeze tests (``squeeze_stable``).
 Candidate indices ``TABLE_FIRST_INDEX + TABLE_DIRECTIONS * point + direction``. Rule and
 measurements: docs/postures.md ("Table postures").
 """
@@ -30,8 +31,9 @@ from quadgrasp_core.grasping.candidates.region_frames import region_face_areas
 from quadgrasp_core.grasping.candidates.squeeze import friction_cosine
 from quadgrasp_core.gripper import gripper_rotation
 
-__all__ = ['TABLE_DIRECTIONS', 'TABLE_FIRST_INDEX', 'TABLE_NORMAL_TILT', 'TABLE_POINTS',
-           'is_table_index', 'table_applies', 'table_points', 'table_postures']
+__all__ = ['SETTLE_LIMIT', 'SETTLE_STEP', 'TABLE_DIRECTIONS', 'TABLE_FIRST_INDEX',
+           'TABLE_NORMAL_TILT', 'TABLE_POINTS', 'is_table_index', 'settled', 'table_applies',
+           'table_points', 'table_postures']
 
 #: First candidate index of the table postures (after the rim postures' 200..207).
 TABLE_FIRST_INDEX = 300
@@ -48,6 +50,9 @@ SQUEEZE_TURN = math.radians(20.0)
 #: A turned pair of pads may span this much less than the posture's and still count as no
 #: narrower (metres: the faceting of a round body and ray round-off).
 SQUEEZE_TOLERANCE = 0.001
+#: Step and largest turn of a table posture about the plane's normal towards a least span.
+SETTLE_STEP = math.radians(5.0)
+SETTLE_LIMIT = math.radians(45.0)
 # Rays per pad side in the squeeze test (a 7 x 3 grid over 90 % of the pad face).
 _GRID = np.array([(u, v) for u in np.linspace(-0.45, 0.45, 7) for v in (-0.45, 0.0, 0.45)])
 # Slack of the level test: a tessellation's facet at exactly TABLE_NORMAL_TILT (a 48-gon's
@@ -128,7 +133,7 @@ def table_points(region, gripper, mesh, plane):
     near = ((centroids - mean) ** 2).sum(axis=1)
     first = int(np.flatnonzero(near <= near.min() + _TIE * (near.max() + 1e-300))[0])
     points, closings = [], []
-    for j in _farthest(centroids, first, gripper.pad_width, 4 * TABLE_POINTS):
+    for j in _farthest(centroids, first, 0.5 * gripper.pad_width, 4 * TABLE_POINTS):
         closing = -(normals[j] - float(normals[j] @ up) * up)
         closing /= np.linalg.norm(closing)
         duplicate = False
@@ -261,6 +266,74 @@ def squeeze_stable(scene, gripper, positions, rotations, reach, base=None):
     return ~narrower
 
 
+def _descent(spans, start):
+    """Return the index where a walk down ``spans`` (NaN: a wall) from ``start`` stops."""
+    best = start
+    for step in (-1, 1):
+        k = start
+        while 0 <= k + step < len(spans) and spans[k + step] < spans[k]:
+            k += step
+        if spans[k] < spans[best]:
+            best = k
+    return best
+
+
+def settled(scene, gripper, positions, rotations, reach, up, base=None):
+    """
+    Return table poses turned about the plane's normal to the nearest least span.
+
+    Flat pads closing on a body that is not at a least span under them turn it (on the
+    table: about the normal) until the span is least (``squeeze_stable``). Each pose is
+    turned about the normal through the midpoint of its pads' first touches in steps of
+    ``SETTLE_STEP``, downhill from its own span as long as the span decreases, at most
+    ``SETTLE_LIMIT`` either way, and kept where that walk ends when the span there is more
+    than ``SQUEEZE_TOLERANCE`` less (else unturned: a round or flat section). A turn about the
+    normal keeps a level closing axis level and the fingers' height above the plane.
+
+    Parameters
+    ----------
+    scene, gripper, positions, rotations, reach :
+        As ``squeeze_widths``.
+    up : (3,) float64, unit
+        The support plane's normal.
+    base : tuple, optional
+        ``squeeze_widths`` of these poses, when already computed.
+
+    Returns
+    -------
+    positions : (n, 3) float64, metres
+    rotations : (n, 3, 3) float64
+    turned : (n,) bool
+        Which poses were turned.
+
+    """
+    positions = np.array(positions, dtype=np.float64).reshape(-1, 3)
+    rotations = np.array(rotations, dtype=np.float64).reshape(-1, 3, 3)
+    if base is None:
+        base = squeeze_widths(scene, gripper, positions, rotations, reach)
+    widths, middles, _ = base
+    rows = np.flatnonzero(np.isfinite(widths))
+    count = int(round(SETTLE_LIMIT / SETTLE_STEP))
+    angles = SETTLE_STEP * np.arange(-count, count + 1)
+    turns = np.array([_turned(np.eye(3), 2, a, up) for a in angles])
+    turned = np.zeros(len(positions), dtype=bool)
+    if len(rows) == 0:
+        return positions, rotations, turned
+    # (rows, angles) poses: rotation and position turned about the normal through the middle.
+    moved = (middles[rows, None, :] + np.einsum(
+        'aij,nj->nai', turns, positions[rows] - middles[rows]))
+    frames = np.einsum('aij,njk->naik', turns, rotations[rows])
+    spans, _, _ = squeeze_widths(scene, gripper, moved.reshape(-1, 3),
+                                 frames.reshape(-1, 3, 3), reach, touches=False)
+    spans = np.where(np.isfinite(spans), spans, np.inf).reshape(len(rows), len(angles))
+    for j, i in enumerate(rows.tolist()):
+        spans[j, count] = widths[i]
+        k = _descent(spans[j], count)
+        if spans[j, k] < widths[i] - SQUEEZE_TOLERANCE:
+            positions[i], rotations[i], turned[i] = moved[j, k], frames[j, k], True
+    return positions, rotations, turned
+
+
 def table_postures(region, gripper, mesh, plane, scene=None):
     """
     Return the table postures of one region (see the module docstring).
@@ -304,8 +377,11 @@ def table_postures(region, gripper, mesh, plane, scene=None):
         scene = RayScene.of_clean_mesh(mesh)
     positions = np.array([p[1] for p in poses])
     rotations = np.array([p[2] for p in poses])
-    # A chord under the pads that the open gripper cannot span is not proposed (the stroke
+    # Each pose turned to where the squeeze would turn the object (a least span), then: a
+    # chord under the pads that the open gripper cannot span is not proposed (the stroke
     # check would reject it after the costlier pad closing); the rest get the squeeze tests.
+    positions, rotations, _ = settled(scene, gripper, positions, rotations, reach,
+                                      np.asarray(plane.normal, dtype=np.float64))
     widths, middles, cosines = squeeze_widths(scene, gripper, positions, rotations, reach)
     stable = np.zeros(len(poses), dtype=bool)
     fit = np.flatnonzero(np.isfinite(widths) & (
@@ -313,11 +389,12 @@ def table_postures(region, gripper, mesh, plane, scene=None):
     stable[fit] = squeeze_stable(scene, gripper, positions[fit], rotations[fit], reach,
                                  base=(widths[fit], middles[fit], cosines[fit]))
     postures = []
-    for (index, position, rotation, raised), keep in zip(poses, stable.tolist()):
+    kept = zip(poses, positions, rotations, stable.tolist())
+    for (index, _, _, raised), position, rotation, keep in kept:
         if keep:
             postures.append(Posture(
                 surface_id=int(region.id), surface_type=surface_type,
                 index=index, position=np.asarray(position, dtype=np.float64).copy(),
-                rotation=rotation, nominal_opening=None, both_pads_on_target=False,
+                rotation=rotation.copy(), nominal_opening=None, both_pads_on_target=False,
                 edge_contact=raised, any_region=True))
     return postures
