@@ -102,7 +102,7 @@ def table_points(region, gripper, mesh, plane):
     region : surfaces.Region
         Its ``face_indices`` on ``mesh``.
     gripper : gripper.Gripper
-        ``pad_width``: the least spacing of the points and half of it the least distance
+        ``pad_width``: half of it the least spacing of the points and the least distance
         between two closing lines.
     mesh : decomposition.meshes.CleanMesh
         The object's cleaned mesh.
@@ -266,18 +266,6 @@ def squeeze_stable(scene, gripper, positions, rotations, reach, base=None):
     return ~narrower
 
 
-def _descent(spans, start):
-    """Return the index where a walk down ``spans`` (NaN: a wall) from ``start`` stops."""
-    best = start
-    for step in (-1, 1):
-        k = start
-        while 0 <= k + step < len(spans) and spans[k + step] < spans[k]:
-            k += step
-        if spans[k] < spans[best]:
-            best = k
-    return best
-
-
 def settled(scene, gripper, positions, rotations, reach, up, base=None):
     """
     Return table poses turned about the plane's normal to the nearest least span.
@@ -285,10 +273,11 @@ def settled(scene, gripper, positions, rotations, reach, up, base=None):
     Flat pads closing on a body that is not at a least span under them turn it (on the
     table: about the normal) until the span is least (``squeeze_stable``). Each pose is
     turned about the normal through the midpoint of its pads' first touches in steps of
-    ``SETTLE_STEP``, downhill from its own span as long as the span decreases, at most
-    ``SETTLE_LIMIT`` either way, and kept where that walk ends when the span there is more
-    than ``SQUEEZE_TOLERANCE`` less (else unturned: a round or flat section). A turn about the
-    normal keeps a level closing axis level and the fingers' height above the plane.
+    ``SETTLE_STEP``, first towards the narrower of its two neighbours, then on as long as the
+    span decreases, at most ``SETTLE_LIMIT``; it is kept where that walk ends when the span
+    there is more than ``SQUEEZE_TOLERANCE`` less (else unturned: a round or flat section). A
+    turn about the normal keeps a level closing axis level and the fingers' height above the
+    plane.
 
     Parameters
     ----------
@@ -313,24 +302,46 @@ def settled(scene, gripper, positions, rotations, reach, up, base=None):
         base = squeeze_widths(scene, gripper, positions, rotations, reach)
     widths, middles, _ = base
     rows = np.flatnonzero(np.isfinite(widths))
-    count = int(round(SETTLE_LIMIT / SETTLE_STEP))
-    angles = SETTLE_STEP * np.arange(-count, count + 1)
-    turns = np.array([_turned(np.eye(3), 2, a, up) for a in angles])
     turned = np.zeros(len(positions), dtype=bool)
     if len(rows) == 0:
         return positions, rotations, turned
-    # (rows, angles) poses: rotation and position turned about the normal through the middle.
-    moved = (middles[rows, None, :] + np.einsum(
-        'aij,nj->nai', turns, positions[rows] - middles[rows]))
-    frames = np.einsum('aij,njk->naik', turns, rotations[rows])
-    spans, _, _ = squeeze_widths(scene, gripper, moved.reshape(-1, 3),
-                                 frames.reshape(-1, 3, 3), reach, touches=False)
-    spans = np.where(np.isfinite(spans), spans, np.inf).reshape(len(rows), len(angles))
-    for j, i in enumerate(rows.tolist()):
-        spans[j, count] = widths[i]
-        k = _descent(spans[j], count)
-        if spans[j, k] < widths[i] - SQUEEZE_TOLERANCE:
-            positions[i], rotations[i], turned[i] = moved[j, k], frames[j, k], True
+    pivots = middles[rows]
+
+    spans = widths[rows].copy()
+    pos, rot = positions[rows].copy(), rotations[rows].copy()
+    # The first step: both neighbours of every pose.
+    both = np.concatenate([np.full(len(rows), SETTLE_STEP), np.full(len(rows), -SETTLE_STEP)])
+    steps = np.array([_turned(np.eye(3), 2, a, up) for a in both])
+    tiled = np.concatenate([pivots, pivots])
+    moved = tiled + np.einsum('nij,nj->ni', steps, np.concatenate([pos, pos]) - tiled)
+    frames = np.einsum('nij,njk->nik', steps, np.concatenate([rot, rot]))
+    first, _, _ = squeeze_widths(scene, gripper, moved, frames, reach, touches=False)
+    first = np.where(np.isfinite(first), first, np.inf).reshape(2, len(rows))
+    side = np.argmin(first, axis=0)
+    columns = np.arange(len(rows))
+    active = first[side, columns] < spans
+    signs = np.where(side == 0, 1.0, -1.0)
+    pick = side * len(rows) + columns
+    pos[active], rot[active] = moved[pick[active]], frames[pick[active]]
+    spans[active] = first[side, columns][active]
+    # Then one step at a time in that direction while the span decreases.
+    forward = {sign: _turned(np.eye(3), 2, sign * SETTLE_STEP, up) for sign in (1.0, -1.0)}
+    for _ in range(int(round(SETTLE_LIMIT / SETTLE_STEP)) - 1):
+        walking = np.flatnonzero(active)
+        if len(walking) == 0:
+            break
+        steps = np.array([forward[float(signs[j])] for j in walking])
+        moved = pivots[walking] + np.einsum('nij,nj->ni', steps,
+                                            pos[walking] - pivots[walking])
+        frames = np.einsum('nij,njk->nik', steps, rot[walking])
+        ahead, _, _ = squeeze_widths(scene, gripper, moved, frames, reach, touches=False)
+        better = np.isfinite(ahead) & (ahead < spans[walking])
+        keep = walking[better]
+        pos[keep], rot[keep], spans[keep] = moved[better], frames[better], ahead[better]
+        active[walking[~better]] = False
+    narrower = spans < widths[rows] - SQUEEZE_TOLERANCE
+    positions[rows[narrower]], rotations[rows[narrower]] = pos[narrower], rot[narrower]
+    turned[rows[narrower]] = True
     return positions, rotations, turned
 
 
