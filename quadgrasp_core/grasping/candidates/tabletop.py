@@ -5,16 +5,17 @@ Table postures: an object on a support plane grasped with a level closing axis.
 plane is given. The region's faces whose outward normal is within ``TABLE_NORMAL_TILT`` of
 level (a side a pad pressing horizontally can hold: a lying bottle's neck or cap, a duck's
 head, a box's narrow side, a tool's handle) give at most ``TABLE_POINTS`` points, by
-farthest-point sampling over their centroids a pad width apart (the first nearest their area
-centroid; extremes such as heads and necks come early). A point whose closing line lies within
-half a pad width of an earlier one's (the far side of the same neck) is dropped. Each point
-gets the level closing axis (the horizontal part of the inward normal) and the five approaches
-of the surface postures (``postures.surface_approaches``: from above, turned 45 and 90 degrees
-about the closing axis, from the side), each raised until the fingers clear the plane by the
-gripper's support clearance. The pads close from outside the whole mesh, so the stroke spans
-the object's whole chord under the pads; a pose whose chord (a ray grid over the pads) clearly
-exceeds the stroke is not proposed, and the others must pass two squeeze tests
-(``squeeze_stable``).
+farthest-point sampling over their centroids half a pad width apart (the first nearest their
+area centroid; extremes such as heads and necks come early). A point whose closing line lies
+within half a pad width of an earlier one's (the far side of the same neck) is dropped. Each
+point gets the level closing axis (the horizontal part of the inward normal) and the five
+approaches of the surface postures (``postures.surface_approaches``: from above, turned 45 and
+90 degrees about the closing axis, from the side), each raised until the fingers clear the
+plane by the gripper's support clearance, then turned about the plane's normal to where the
+squeeze would turn the object, the nearest least span under the pads (``settled``). The pads
+close from outside the whole mesh, so the stroke spans the object's whole chord under the
+pads; a pose whose chord (a ray grid over the pads) clearly exceeds the stroke is not
+proposed, and the others must pass two squeeze tests (``squeeze_stable``).
 Candidate indices ``TABLE_FIRST_INDEX + TABLE_DIRECTIONS * point + direction``. Rule and
 measurements: docs/postures.md ("Table postures").
 """
@@ -30,8 +31,9 @@ from quadgrasp_core.grasping.candidates.region_frames import region_face_areas
 from quadgrasp_core.grasping.candidates.squeeze import friction_cosine
 from quadgrasp_core.gripper import gripper_rotation
 
-__all__ = ['TABLE_DIRECTIONS', 'TABLE_FIRST_INDEX', 'TABLE_NORMAL_TILT', 'TABLE_POINTS',
-           'is_table_index', 'table_applies', 'table_points', 'table_postures']
+__all__ = ['SETTLE_LIMIT', 'SETTLE_STEP', 'TABLE_DIRECTIONS', 'TABLE_FIRST_INDEX',
+           'TABLE_NORMAL_TILT', 'TABLE_POINTS', 'is_table_index', 'settled', 'table_applies',
+           'table_points', 'table_postures']
 
 #: First candidate index of the table postures (after the rim postures' 200..207).
 TABLE_FIRST_INDEX = 300
@@ -48,6 +50,9 @@ SQUEEZE_TURN = math.radians(20.0)
 #: A turned pair of pads may span this much less than the posture's and still count as no
 #: narrower (metres: the faceting of a round body and ray round-off).
 SQUEEZE_TOLERANCE = 0.001
+#: Step and largest turn of a table posture about the plane's normal towards a least span.
+SETTLE_STEP = math.radians(5.0)
+SETTLE_LIMIT = math.radians(45.0)
 # Rays per pad side in the squeeze test (a 7 x 3 grid over 90 % of the pad face).
 _GRID = np.array([(u, v) for u in np.linspace(-0.45, 0.45, 7) for v in (-0.45, 0.0, 0.45)])
 # Slack of the level test: a tessellation's facet at exactly TABLE_NORMAL_TILT (a 48-gon's
@@ -97,7 +102,7 @@ def table_points(region, gripper, mesh, plane):
     region : surfaces.Region
         Its ``face_indices`` on ``mesh``.
     gripper : gripper.Gripper
-        ``pad_width``: the least spacing of the points and half of it the least distance
+        ``pad_width``: half of it the least spacing of the points and the least distance
         between two closing lines.
     mesh : decomposition.meshes.CleanMesh
         The object's cleaned mesh.
@@ -128,7 +133,7 @@ def table_points(region, gripper, mesh, plane):
     near = ((centroids - mean) ** 2).sum(axis=1)
     first = int(np.flatnonzero(near <= near.min() + _TIE * (near.max() + 1e-300))[0])
     points, closings = [], []
-    for j in _farthest(centroids, first, gripper.pad_width, 4 * TABLE_POINTS):
+    for j in _farthest(centroids, first, 0.5 * gripper.pad_width, 4 * TABLE_POINTS):
         closing = -(normals[j] - float(normals[j] @ up) * up)
         closing /= np.linalg.norm(closing)
         duplicate = False
@@ -261,6 +266,85 @@ def squeeze_stable(scene, gripper, positions, rotations, reach, base=None):
     return ~narrower
 
 
+def settled(scene, gripper, positions, rotations, reach, up, base=None):
+    """
+    Return table poses turned about the plane's normal to the nearest least span.
+
+    Flat pads closing on a body that is not at a least span under them turn it (on the
+    table: about the normal) until the span is least (``squeeze_stable``). Each pose is
+    turned about the normal through the midpoint of its pads' first touches in steps of
+    ``SETTLE_STEP``, first towards the narrower of its two neighbours, then on as long as the
+    span decreases, at most ``SETTLE_LIMIT``; it is kept where that walk ends when the span
+    there is more than ``SQUEEZE_TOLERANCE`` less (else unturned: a round or flat section). A
+    turn about the normal keeps a level closing axis level and the fingers' height above the
+    plane.
+
+    Parameters
+    ----------
+    scene, gripper, positions, rotations, reach :
+        As ``squeeze_widths``.
+    up : (3,) float64, unit
+        The support plane's normal.
+    base : tuple, optional
+        ``squeeze_widths`` of these poses, when already computed.
+
+    Returns
+    -------
+    positions : (n, 3) float64, metres
+    rotations : (n, 3, 3) float64
+    turned : (n,) bool
+        Which poses were turned.
+
+    """
+    positions = np.array(positions, dtype=np.float64).reshape(-1, 3)
+    rotations = np.array(rotations, dtype=np.float64).reshape(-1, 3, 3)
+    if base is None:
+        base = squeeze_widths(scene, gripper, positions, rotations, reach)
+    widths, middles, _ = base
+    rows = np.flatnonzero(np.isfinite(widths))
+    turned = np.zeros(len(positions), dtype=bool)
+    if len(rows) == 0:
+        return positions, rotations, turned
+    pivots = middles[rows]
+
+    spans = widths[rows].copy()
+    pos, rot = positions[rows].copy(), rotations[rows].copy()
+    # The first step: both neighbours of every pose.
+    both = np.concatenate([np.full(len(rows), SETTLE_STEP), np.full(len(rows), -SETTLE_STEP)])
+    steps = np.array([_turned(np.eye(3), 2, a, up) for a in both])
+    tiled = np.concatenate([pivots, pivots])
+    moved = tiled + np.einsum('nij,nj->ni', steps, np.concatenate([pos, pos]) - tiled)
+    frames = np.einsum('nij,njk->nik', steps, np.concatenate([rot, rot]))
+    first, _, _ = squeeze_widths(scene, gripper, moved, frames, reach, touches=False)
+    first = np.where(np.isfinite(first), first, np.inf).reshape(2, len(rows))
+    side = np.argmin(first, axis=0)
+    columns = np.arange(len(rows))
+    active = first[side, columns] < spans
+    signs = np.where(side == 0, 1.0, -1.0)
+    pick = side * len(rows) + columns
+    pos[active], rot[active] = moved[pick[active]], frames[pick[active]]
+    spans[active] = first[side, columns][active]
+    # Then one step at a time in that direction while the span decreases.
+    forward = {sign: _turned(np.eye(3), 2, sign * SETTLE_STEP, up) for sign in (1.0, -1.0)}
+    for _ in range(int(round(SETTLE_LIMIT / SETTLE_STEP)) - 1):
+        walking = np.flatnonzero(active)
+        if len(walking) == 0:
+            break
+        steps = np.array([forward[float(signs[j])] for j in walking])
+        moved = pivots[walking] + np.einsum('nij,nj->ni', steps,
+                                            pos[walking] - pivots[walking])
+        frames = np.einsum('nij,njk->nik', steps, rot[walking])
+        ahead, _, _ = squeeze_widths(scene, gripper, moved, frames, reach, touches=False)
+        better = np.isfinite(ahead) & (ahead < spans[walking])
+        keep = walking[better]
+        pos[keep], rot[keep], spans[keep] = moved[better], frames[better], ahead[better]
+        active[walking[~better]] = False
+    narrower = spans < widths[rows] - SQUEEZE_TOLERANCE
+    positions[rows[narrower]], rotations[rows[narrower]] = pos[narrower], rot[narrower]
+    turned[rows[narrower]] = True
+    return positions, rotations, turned
+
+
 def table_postures(region, gripper, mesh, plane, scene=None):
     """
     Return the table postures of one region (see the module docstring).
@@ -304,8 +388,11 @@ def table_postures(region, gripper, mesh, plane, scene=None):
         scene = RayScene.of_clean_mesh(mesh)
     positions = np.array([p[1] for p in poses])
     rotations = np.array([p[2] for p in poses])
-    # A chord under the pads that the open gripper cannot span is not proposed (the stroke
+    # Each pose turned to where the squeeze would turn the object (a least span), then: a
+    # chord under the pads that the open gripper cannot span is not proposed (the stroke
     # check would reject it after the costlier pad closing); the rest get the squeeze tests.
+    positions, rotations, _ = settled(scene, gripper, positions, rotations, reach,
+                                      np.asarray(plane.normal, dtype=np.float64))
     widths, middles, cosines = squeeze_widths(scene, gripper, positions, rotations, reach)
     stable = np.zeros(len(poses), dtype=bool)
     fit = np.flatnonzero(np.isfinite(widths) & (
@@ -313,11 +400,12 @@ def table_postures(region, gripper, mesh, plane, scene=None):
     stable[fit] = squeeze_stable(scene, gripper, positions[fit], rotations[fit], reach,
                                  base=(widths[fit], middles[fit], cosines[fit]))
     postures = []
-    for (index, position, rotation, raised), keep in zip(poses, stable.tolist()):
+    kept = zip(poses, positions, rotations, stable.tolist())
+    for (index, _, _, raised), position, rotation, keep in kept:
         if keep:
             postures.append(Posture(
                 surface_id=int(region.id), surface_type=surface_type,
                 index=index, position=np.asarray(position, dtype=np.float64).copy(),
-                rotation=rotation, nominal_opening=None, both_pads_on_target=False,
+                rotation=rotation.copy(), nominal_opening=None, both_pads_on_target=False,
                 edge_contact=raised, any_region=True))
     return postures
