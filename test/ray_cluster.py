@@ -35,6 +35,8 @@ FAST_HEALTH_CHECKS = {'RAY_health_check_period_ms': '500',
                       'RAY_USAGE_STATS_ENABLED': '0'}
 
 # Reports the alive nodes and what a task on each worker node sees of the hidden folders.
+# The probe's report line starts with this (its fifth argument).
+REPORT_MARK = 'ray-cluster-probe: '
 _PROBE = """
 import json, os, sys, time, ray
 from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
@@ -52,8 +54,8 @@ def look(paths):
             [sorted(os.listdir(p)) for p in paths])
 seen = ray.get([look.options(scheduling_strategy=NodeAffinitySchedulingStrategy(
     n['NodeID'], soft=False)).remote(json.loads(sys.argv[2])) for n in workers])
-print(json.dumps({'nodes': [n['NodeID'] for n in nodes],
-                  'workers': [n['NodeID'] for n in workers], 'seen': seen}))
+print(sys.argv[5] + json.dumps({'nodes': [n['NodeID'] for n in nodes],
+                  'workers': [n['NodeID'] for n in workers], 'seen': seen}), flush=True)
 """
 
 
@@ -138,11 +140,15 @@ class LocalCluster:
                 '--address', self.address, '--num-cpus', '1'], cover=True))
         result = subprocess.run(
             [sys.executable, '-c', _PROBE, self.address, json.dumps(self.hidden), str(self.count),
-             str(START_TIMEOUT)], env=self.env, cwd=self.root, capture_output=True,
+             str(START_TIMEOUT), REPORT_MARK], env=self.env, cwd=self.root, capture_output=True,
             text=True, timeout=2 * START_TIMEOUT)
         if result.returncode != 0:
             raise Unavailable(f'the Ray nodes did not start: {result.stderr[-1500:]}')
-        report = json.loads(result.stdout.strip().splitlines()[-1])
+        # Ray may print its own lines after the report (a log deduplication notice did).
+        lines = [line for line in result.stdout.splitlines() if line.startswith(REPORT_MARK)]
+        if not lines:
+            raise RuntimeError(f'the Ray probe printed no report: {result.stdout[-1500:]}')
+        report = json.loads(lines[-1][len(REPORT_MARK):])
         if len(report['workers']) < self.count:
             raise Unavailable(f'{len(report["workers"])} of {self.count} worker nodes joined: '
                               + ' | '.join(self.log(f'worker{i}') for i in range(self.count)))
