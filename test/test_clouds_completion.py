@@ -2,7 +2,7 @@
 
 from types import SimpleNamespace
 
-from cloud_scenes import box_points, table_points, VIEWPOINT, visible
+from cloud_scenes import box_points, cylinder_points, table_points, VIEWPOINT, visible
 import numpy as np
 import pytest
 from quadgrasp_core.clouds import synthetic
@@ -218,3 +218,25 @@ def test_a_clipped_depth_keeps_the_seen_side_of_the_fit():
     entry, exit_ = _interval(region, *solid, VIEWPOINT, view[None, :])
     assert entry[0] == pytest.approx(distance - radius, abs=1e-9)
     assert exit_[0] == pytest.approx(distance + radius, abs=1e-9)
+
+
+def test_a_cylinder_seen_grazing_at_its_silhouette_casts_no_shadow_as_a_neighbour():
+    # An upright cylinder of 40 mm radius with 1 mm of sensor noise: the points at its
+    # silhouette (its sides as the sensor sees them, its far rim over the cap) lie a little
+    # outside the fitted cylinder, their rays missing it. The solid ends at them: as a
+    # neighbour the cylinder occupies its own volume, not wedges of shadow down to the table
+    # behind each of those points (which took 11-17 cm behind it, where the grasps of an
+    # object it half hides reach).
+    rng = np.random.default_rng(1)
+    radius, height = 0.04, 0.12
+    points = cylinder_points(rng, (0.0, 0.0), radius, height, count=16000)
+    points = points + rng.normal(0.0, 0.001, points.shape)
+    completed = complete(points[points[:, 2] > MIN_HEIGHT], VIEWPOINT, TABLE)
+    assert [r.surface_type for r in completed.confident] == [SurfaceType.ELLIPTIC_CYLINDER]
+    occupied = completed.occupied
+    # Distance outside the true solid (closed form for an upright cylinder on z = 0).
+    outside = (np.maximum(np.hypot(occupied[:, 0], occupied[:, 1]) - radius, 0.0)
+               + np.maximum(occupied[:, 2] - height, 0.0))
+    assert outside.max() < 0.005
+    # Beside a box (nothing predicts its far side) the shadow stays occupied: see
+    # test_a_flat_box_is_completed_to_its_footprint_not_to_its_shadow.

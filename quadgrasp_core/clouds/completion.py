@@ -14,7 +14,8 @@ plane, so the walls along the visible side's border, which close the two layers,
 (a flat object's sides, not slanted along the lines of sight).
 ``CompletedObject.observed`` tells which faces were seen. For the neighbours of a planned
 object, ``occupied`` is the cautious solid (the unseen space along every unpredicted ray
-occupied down to the plane) and ``footprint`` the prism. The rule and its thresholds are in
+occupied down to the plane, but for the rays that graze a confident quadric's solid: its
+silhouette, where it ends) and ``footprint`` the prism. The rule and its thresholds are in
 docs/clouds.md.
 """
 
@@ -122,8 +123,10 @@ class CompletedObject:
     occupied : (n, 3) float64, m
         The vertices of the cautious solid (same ``faces``): the back of every ray no quadric
         predicts at the support plane along its line of sight (or ``max_depth``), not
-        straight below the visible vertex. What the object is as a neighbour: nothing unseen
-        behind it is taken as free.
+        straight below the visible vertex; but a ray whose visible vertex lies within
+        ``snap_distance`` of a confident solid it misses (the solid's silhouette: a can's
+        far rim, its sides) keeps its back, the solid ends there. What the object is as a
+        neighbour: nothing unseen behind it is taken as free.
     footprint : ((p, 3) float64 m, (q, 3) int64) or None
         The footprint prism as a closed convex mesh (None when the points span no volume).
 
@@ -408,7 +411,9 @@ def _back_distances(rays, front, viewpoint, support, confident, prism, params):
     a confident quadric's surface along its ray moves onto it: the fit is a better estimate of
     the surface than one noisy sample. The back of a ray no quadric predicts is where it
     leaves the footprint prism (``complete`` then puts it straight below the visible vertex);
-    the cautious back, at the support plane. Where the quadric's
+    the cautious back, at the support plane, unless the visible point lies within
+    ``snap_distance`` of a confident solid its ray misses (``_near_solid``: the solid's
+    silhouette seen grazing, whose noisy points lie just outside the fit). Where the quadric's
     depth along the line of sight was poorly seen and fitted shallower than its width, the
     back lies on the round cross-section as far as the prism.
     """
@@ -420,6 +425,7 @@ def _back_distances(rays, front, viewpoint, support, confident, prism, params):
     leave = _prism_exit(prism, viewpoint, rays)
     back = np.minimum(cautious, leave)
     by_quadric = np.zeros(len(rays), dtype=bool)
+    grazing = np.zeros(len(rays), dtype=bool)
     view = rays.mean(axis=0)
     view /= np.linalg.norm(view)
     for region, mesh in confident:
@@ -443,8 +449,12 @@ def _back_distances(rays, front, viewpoint, support, confident, prism, params):
         snap = take & (np.abs(entry - front) <= params.snap_distance) & (entry < exit_)
         front[snap] = entry[snap]
         by_quadric |= take
+        # A visible point just outside the solid, its ray missing it (a can's far rim, seen
+        # over its cap): the solid's edge, nothing of it lies behind along the ray.
+        grazing |= ~inside & _near_solid(region, solid, viewpoint + rays * front[:, None],
+                                         params.snap_distance)
     back = np.maximum(back, front + params.min_thickness)
-    cautious = np.where(by_quadric, back, np.maximum(cautious, back))
+    cautious = np.where(by_quadric | grazing, back, np.maximum(cautious, back))
     return front, back, cautious, by_quadric
 
 
@@ -493,6 +503,24 @@ def predicted_solid(region, mesh, view, rounded=False):
     change = np.where(finite, fitted, 0.0) - np.where(finite, axes, 0.0)
     shift = np.where(along_sight, towards * change, 0.0)
     return axes, slab, np.stack([local.min(axis=0), local.max(axis=0)]) - shift, shift
+
+
+def _near_solid(region, solid, points, distance):
+    """
+    Return (n,) bool: ``points`` ((n, 3) float64, m) within about ``distance`` (m) of a solid.
+
+    ``solid`` as ``predicted_solid`` returns it; the test is against the solid grown by
+    ``distance`` along every finite semi-axis and both ends of its slab.
+    """
+    axes, slab, extents, shift = solid
+    local = (points - region.center) @ region.rotation - shift
+    curved = np.isfinite(axes)
+    scaled = local[:, curved] / (axes[curved] + distance)
+    near = np.einsum('ij,ij->i', scaled, scaled) <= 1.0
+    if slab is not None:
+        near &= (local[:, slab] >= extents[0, slab] - distance) & (
+            local[:, slab] <= extents[1, slab] + distance)
+    return near
 
 
 def _cavity(region, solid, viewpoint, rays, front, entry, exit_):
