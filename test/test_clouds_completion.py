@@ -240,3 +240,93 @@ def test_a_cylinder_seen_grazing_at_its_silhouette_casts_no_shadow_as_a_neighbou
     assert outside.max() < 0.005
     # Beside a box (nothing predicts its far side) the shadow stays occupied: see
     # test_a_flat_box_is_completed_to_its_footprint_not_to_its_shadow.
+
+
+def _lying_frustum_points(rng, small, large, length, count=16000, noise=0.0005):
+    """Return the visible points of a frustum lying along x, axis at z = large (side, ends)."""
+    side = int(count * 0.85)
+    angle = rng.uniform(0.0, 2.0 * np.pi, side)
+    x = rng.uniform(-length / 2, length / 2, side)
+    radius = small + (large - small) * (x / length + 0.5)
+    normals = np.stack([np.full(side, (small - large) / length), np.cos(angle),
+                        np.sin(angle)], axis=1)
+    normals /= np.linalg.norm(normals, axis=1)[:, None]
+    points = np.stack([x, radius * np.cos(angle), large + radius * np.sin(angle)], axis=1)
+    ends = count - side
+    sign = np.where(rng.uniform(size=ends) < 0.5, -1.0, 1.0)
+    r = np.where(sign < 0.0, small, large) * np.sqrt(rng.uniform(0.0, 1.0, ends))
+    t = rng.uniform(0.0, 2.0 * np.pi, ends)
+    caps = np.stack([sign * length / 2, r * np.cos(t), large + r * np.sin(t)], axis=1)
+    cap_normals = np.stack([sign, np.zeros(ends), np.zeros(ends)], axis=1)
+    points = np.concatenate([points, caps])
+    points += rng.normal(0.0, noise, points.shape)
+    return visible(points, np.concatenate([normals, cap_normals]))
+
+
+def test_a_lying_slightly_tapered_cylinder_predicts_its_far_side_as_a_cylinder():
+    # A frustum of radii 30 and 33 mm, 100 mm long, lying across the line of sight (seen
+    # from 45 degrees): its visible side fits an ellipsoid some 1.7 m long (or a
+    # hyperboloid), which no rule lets predict; its cross-sections change by 0.02 mm along
+    # the seen part, so it is the cylinder it approximates, of the circle through the seen
+    # side. The far side, which stood straight down from the far silhouette (9 mm inside the
+    # true surface at the axis' height, 0.29 r), is then predicted.
+    rng = np.random.default_rng(0)
+    small, large, length = 0.030, 0.033, 0.1
+    points = _lying_frustum_points(rng, small, large, length)
+    completed = complete(points[points[:, 2] > MIN_HEIGHT], VIEWPOINT, TABLE)
+    assert [r.surface_type for r in completed.confident] == [SurfaceType.ELLIPTIC_CYLINDER]
+    radius = completed.confident[0].semi_axes[0]
+    assert small - 0.002 < radius < large + 0.002
+    x = np.linspace(-0.03, 0.03, 7)
+    far = small + (large - small) * (x / length + 0.5)
+    # At the axis' height on the hidden far side: 4 mm inside the surface is solid, 6 mm
+    # outside it is not (closed form of the frustum).
+    inner = np.stack([x, far - 0.004, np.full(7, large)], axis=1)
+    outer = np.stack([x, far + 0.006, np.full(7, large)], axis=1)
+    assert _inside(completed.vertices, completed.faces, inner).all()
+    assert not _inside(completed.vertices, completed.faces, outer).any()
+    volume = np.pi / 3.0 * length * (small ** 2 + small * large + large ** 2)
+    assert abs(trimesh.Trimesh(completed.vertices, completed.faces, process=False).volume) \
+        == pytest.approx(volume, rel=0.06)
+
+
+def _recessed_can_points(rng, radius, length, depth, centre_x, count=20000, noise=0.0005):
+    """Return the visible points of a can lying along x whose +x lid is sunk by ``depth``."""
+    side = int(count * 0.75)
+    angle = rng.uniform(0.0, 2.0 * np.pi, side)
+    x = centre_x + rng.uniform(-length / 2, length / 2, side)
+    normals = [np.stack([np.zeros(side), np.cos(angle), np.sin(angle)], axis=1)]
+    points = [np.stack([x, radius * np.cos(angle), radius + radius * np.sin(angle)], axis=1)]
+    inner, end = radius - 0.003, centre_x + length / 2
+    lid = (count - side) // 2
+    r = inner * np.sqrt(rng.uniform(0.0, 1.0, lid))
+    t = rng.uniform(0.0, 2.0 * np.pi, lid)
+    points.append(np.stack([np.full(lid, end - depth), r * np.cos(t), radius + r * np.sin(t)],
+                           axis=1))
+    normals.append(np.tile([1.0, 0.0, 0.0], (lid, 1)))
+    wall = count - side - lid
+    t = rng.uniform(0.0, 2.0 * np.pi, wall)
+    points.append(np.stack([rng.uniform(end - depth, end, wall), inner * np.cos(t),
+                            radius + inner * np.sin(t)], axis=1))
+    normals.append(-np.stack([np.zeros(wall), np.cos(t), np.sin(t)], axis=1))
+    points = np.concatenate(points)
+    points += rng.normal(0.0, noise, points.shape)
+    return visible(points, np.concatenate(normals))
+
+
+def test_a_lying_can_with_a_sunk_lid_keeps_its_solid_behind_the_side():
+    # A can of 33 mm radius lying across the line of sight, its lid sunk 4 mm inside the rim
+    # and turned towards the sensor: the lid's points lie deep inside the fitted cylinder, so
+    # it is hollow, its cavity the 4 mm behind the rim. A ray through the side nearly
+    # perpendicular to the axis meets the cavity's cylinder but not its slab: it does not
+    # enter it. Taking that ray's entry into the cylinder for one into the cavity cut most
+    # of the backs short (16-28 % of the volume was left).
+    rng = np.random.default_rng(0)
+    radius, length = 0.033, 0.1
+    points = _recessed_can_points(rng, radius, length, 0.004, -0.09)
+    completed = complete(points[points[:, 2] > MIN_HEIGHT], VIEWPOINT, TABLE)
+    assert [r.surface_type for r in completed.confident] == [SurfaceType.ELLIPTIC_CYLINDER]
+    volume = abs(trimesh.Trimesh(completed.vertices, completed.faces, process=False).volume)
+    assert volume == pytest.approx(np.pi * radius ** 2 * length, rel=0.15)
+    # Its middle, on the axis, is solid.
+    assert _inside(completed.vertices, completed.faces, [[-0.09, 0.0, radius]]).all()
