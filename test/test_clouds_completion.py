@@ -2,15 +2,18 @@
 
 from types import SimpleNamespace
 
-from cloud_scenes import box_points, table_points, VIEWPOINT, visible
+from cloud_scenes import box_points, cylinder_points, table_points, VIEWPOINT, visible
 import numpy as np
 import pytest
 from quadgrasp_core.clouds import synthetic
 from quadgrasp_core.clouds.completion import _interval, complete, predicted_solid
 from quadgrasp_core.clouds.planning import neighbour_obstacles, plan_cloud
 from quadgrasp_core.clouds.points import PointCloud
+from quadgrasp_core.clouds.segmentation import SegmentationParams
 from quadgrasp_core.decomposition.surfaces import SurfaceType
+from quadgrasp_core.errors import ParameterError
 from quadgrasp_core.gripper import load_gripper
+from quadgrasp_core.presentation.rendering import gripper_boxes
 from quadgrasp_core.scene import SupportPlane
 import trimesh
 
@@ -160,7 +163,6 @@ def test_a_thin_flat_box_stands_straight_down_from_what_is_seen_of_it():
 
 
 def test_a_thin_flat_box_seen_from_above_gets_grasps_across_it_clear_of_the_table():
-    from quadgrasp_core.presentation.rendering import gripper_boxes
     # The sensor 0.6 m straight above sees the box's top alone (its sides edge-on): the pads
     # land on unseen sides, next to the seen top, whose normals point up, at 90 degrees to
     # the pads' push.
@@ -231,8 +233,6 @@ def _rounded_plate(length, width, height, radius):
 
 @pytest.mark.parametrize('seed', [1, 4])
 def test_a_thin_plate_with_rounded_edges_keeps_its_foot_and_gets_level_grasps(seed):
-    from quadgrasp_core.clouds.segmentation import SegmentationParams
-    from quadgrasp_core.errors import ParameterError
     from quadgrasp_core.presentation.rendering import gripper_boxes
     # A plate 100 x 20 x 12 mm whose long edges are rounded by 5 mm (a blade's or a handle's
     # section) lying on the table: its vertical sides span 5-7 mm above it, below the
@@ -276,3 +276,115 @@ def test_a_thin_plate_with_rounded_edges_keeps_its_foot_and_gets_level_grasps(se
                                         + grasp.position).min() >= 0.0
     with pytest.raises(ParameterError, match='foot_height'):
         SegmentationParams(foot_height=0.009)
+
+
+def test_a_cylinder_seen_grazing_at_its_silhouette_casts_no_shadow_as_a_neighbour():
+    # An upright cylinder of 40 mm radius with 1 mm of sensor noise: the points at its
+    # silhouette (its sides as the sensor sees them, its far rim over the cap) lie a little
+    # outside the fitted cylinder, their rays missing it. The solid ends at them: as a
+    # neighbour the cylinder occupies its own volume, not wedges of shadow down to the table
+    # behind each of those points (which took 11-17 cm behind it, where the grasps of an
+    # object it half hides reach).
+    rng = np.random.default_rng(1)
+    radius, height = 0.04, 0.12
+    points = cylinder_points(rng, (0.0, 0.0), radius, height, count=16000)
+    points = points + rng.normal(0.0, 0.001, points.shape)
+    completed = complete(points[points[:, 2] > MIN_HEIGHT], VIEWPOINT, TABLE)
+    assert [r.surface_type for r in completed.confident] == [SurfaceType.ELLIPTIC_CYLINDER]
+    occupied = completed.occupied
+    # Distance outside the true solid (closed form for an upright cylinder on z = 0).
+    outside = (np.maximum(np.hypot(occupied[:, 0], occupied[:, 1]) - radius, 0.0)
+               + np.maximum(occupied[:, 2] - height, 0.0))
+    assert outside.max() < 0.005
+    # Beside a box (nothing predicts its far side) the shadow stays occupied: see
+    # test_a_flat_box_is_completed_to_its_footprint_not_to_its_shadow.
+
+
+def _lying_frustum_points(rng, small, large, length, count=16000, noise=0.0005):
+    """Return the visible points of a frustum lying along x, axis at z = large (side, ends)."""
+    side = int(count * 0.85)
+    angle = rng.uniform(0.0, 2.0 * np.pi, side)
+    x = rng.uniform(-length / 2, length / 2, side)
+    radius = small + (large - small) * (x / length + 0.5)
+    normals = np.stack([np.full(side, (small - large) / length), np.cos(angle),
+                        np.sin(angle)], axis=1)
+    normals /= np.linalg.norm(normals, axis=1)[:, None]
+    points = np.stack([x, radius * np.cos(angle), large + radius * np.sin(angle)], axis=1)
+    ends = count - side
+    sign = np.where(rng.uniform(size=ends) < 0.5, -1.0, 1.0)
+    r = np.where(sign < 0.0, small, large) * np.sqrt(rng.uniform(0.0, 1.0, ends))
+    t = rng.uniform(0.0, 2.0 * np.pi, ends)
+    caps = np.stack([sign * length / 2, r * np.cos(t), large + r * np.sin(t)], axis=1)
+    cap_normals = np.stack([sign, np.zeros(ends), np.zeros(ends)], axis=1)
+    points = np.concatenate([points, caps])
+    points += rng.normal(0.0, noise, points.shape)
+    return visible(points, np.concatenate([normals, cap_normals]))
+
+
+def test_a_lying_slightly_tapered_cylinder_predicts_its_far_side_as_a_cylinder():
+    # A frustum of radii 30 and 33 mm, 100 mm long, lying across the line of sight (seen
+    # from 45 degrees): its visible side fits an ellipsoid some 1.7 m long (or a
+    # hyperboloid), which no rule lets predict; its cross-sections change by 0.02 mm along
+    # the seen part, so it is the cylinder it approximates, of the circle through the seen
+    # side. The far side, which stood straight down from the far silhouette (9 mm inside the
+    # true surface at the axis' height, 0.29 r), is then predicted.
+    rng = np.random.default_rng(0)
+    small, large, length = 0.030, 0.033, 0.1
+    points = _lying_frustum_points(rng, small, large, length)
+    completed = complete(points[points[:, 2] > MIN_HEIGHT], VIEWPOINT, TABLE)
+    assert [r.surface_type for r in completed.confident] == [SurfaceType.ELLIPTIC_CYLINDER]
+    radius = completed.confident[0].semi_axes[0]
+    assert small - 0.002 < radius < large + 0.002
+    x = np.linspace(-0.03, 0.03, 7)
+    far = small + (large - small) * (x / length + 0.5)
+    # At the axis' height on the hidden far side: 4 mm inside the surface is solid, 6 mm
+    # outside it is not (closed form of the frustum).
+    inner = np.stack([x, far - 0.004, np.full(7, large)], axis=1)
+    outer = np.stack([x, far + 0.006, np.full(7, large)], axis=1)
+    assert _inside(completed.vertices, completed.faces, inner).all()
+    assert not _inside(completed.vertices, completed.faces, outer).any()
+    volume = np.pi / 3.0 * length * (small ** 2 + small * large + large ** 2)
+    assert abs(trimesh.Trimesh(completed.vertices, completed.faces, process=False).volume) \
+        == pytest.approx(volume, rel=0.06)
+
+
+def _recessed_can_points(rng, radius, length, depth, centre_x, count=20000, noise=0.0005):
+    """Return the visible points of a can lying along x whose +x lid is sunk by ``depth``."""
+    side = int(count * 0.75)
+    angle = rng.uniform(0.0, 2.0 * np.pi, side)
+    x = centre_x + rng.uniform(-length / 2, length / 2, side)
+    normals = [np.stack([np.zeros(side), np.cos(angle), np.sin(angle)], axis=1)]
+    points = [np.stack([x, radius * np.cos(angle), radius + radius * np.sin(angle)], axis=1)]
+    inner, end = radius - 0.003, centre_x + length / 2
+    lid = (count - side) // 2
+    r = inner * np.sqrt(rng.uniform(0.0, 1.0, lid))
+    t = rng.uniform(0.0, 2.0 * np.pi, lid)
+    points.append(np.stack([np.full(lid, end - depth), r * np.cos(t), radius + r * np.sin(t)],
+                           axis=1))
+    normals.append(np.tile([1.0, 0.0, 0.0], (lid, 1)))
+    wall = count - side - lid
+    t = rng.uniform(0.0, 2.0 * np.pi, wall)
+    points.append(np.stack([rng.uniform(end - depth, end, wall), inner * np.cos(t),
+                            radius + inner * np.sin(t)], axis=1))
+    normals.append(-np.stack([np.zeros(wall), np.cos(t), np.sin(t)], axis=1))
+    points = np.concatenate(points)
+    points += rng.normal(0.0, noise, points.shape)
+    return visible(points, np.concatenate(normals))
+
+
+def test_a_lying_can_with_a_sunk_lid_keeps_its_solid_behind_the_side():
+    # A can of 33 mm radius lying across the line of sight, its lid sunk 4 mm inside the rim
+    # and turned towards the sensor: the lid's points lie deep inside the fitted cylinder, so
+    # it is hollow, its cavity the 4 mm behind the rim. A ray through the side nearly
+    # perpendicular to the axis meets the cavity's cylinder but not its slab: it does not
+    # enter it. Taking that ray's entry into the cylinder for one into the cavity cut most
+    # of the backs short (16-28 % of the volume was left).
+    rng = np.random.default_rng(0)
+    radius, length = 0.033, 0.1
+    points = _recessed_can_points(rng, radius, length, 0.004, -0.09)
+    completed = complete(points[points[:, 2] > MIN_HEIGHT], VIEWPOINT, TABLE)
+    assert [r.surface_type for r in completed.confident] == [SurfaceType.ELLIPTIC_CYLINDER]
+    volume = abs(trimesh.Trimesh(completed.vertices, completed.faces, process=False).volume)
+    assert volume == pytest.approx(np.pi * radius ** 2 * length, rel=0.15)
+    # Its middle, on the axis, is solid.
+    assert _inside(completed.vertices, completed.faces, [[-0.09, 0.0, radius]]).all()

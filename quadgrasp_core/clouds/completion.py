@@ -8,13 +8,16 @@ the sensor sees them (Delaunay in the image plane of the viewpoint, triangles ac
 jumps and long edges at the border dropped, lightly smoothed). Behind each
 visible vertex, along its viewing ray, the surface ends where the object's solid is predicted
 to end: at the exit of a confident fitted quadric (``confident_regions``: an ellipsoid or
-elliptic cylinder that fits the visible side well and covers enough of it). What no quadric
+elliptic cylinder that fits the visible side well and covers enough of it; a central quadric
+that does not but whose cross-sections hardly change along its axis is taken as the cylinder
+it approximates, ``near_cylinder``). What no quadric
 predicts stands on the table: its back is straight below the visible vertex on the support
 plane, so the walls along the visible side's border, which close the two layers, are upright
 (a flat object's sides, not slanted along the lines of sight).
 ``CompletedObject.observed`` tells which faces were seen. For the neighbours of a planned
 object, ``occupied`` is the cautious solid (the unseen space along every unpredicted ray
-occupied down to the plane) and ``footprint`` the prism. The rule and its thresholds are in
+occupied down to the plane, but for the rays that graze a confident quadric's solid: its
+silhouette, where it ends) and ``footprint`` the prism. The rule and its thresholds are in
 docs/clouds.md.
 """
 
@@ -24,6 +27,7 @@ import math
 import numpy as np
 from quadgrasp_core import decomposition as decomposition_module
 from quadgrasp_core.clouds import backend
+from quadgrasp_core.clouds.cylinders import near_cylinder
 from quadgrasp_core.clouds.segmentation import sorted_rows
 from quadgrasp_core.decomposition import DecompositionParams
 from quadgrasp_core.decomposition.surfaces import SurfaceType
@@ -122,8 +126,10 @@ class CompletedObject:
     occupied : (n, 3) float64, m
         The vertices of the cautious solid (same ``faces``): the back of every ray no quadric
         predicts at the support plane along its line of sight (or ``max_depth``), not
-        straight below the visible vertex. What the object is as a neighbour: nothing unseen
-        behind it is taken as free.
+        straight below the visible vertex; but a ray whose visible vertex lies within
+        ``snap_distance`` of a confident solid it misses (the solid's silhouette: a can's
+        far rim, its sides) keeps its back, the solid ends there. What the object is as a
+        neighbour: nothing unseen behind it is taken as free.
     footprint : ((p, 3) float64 m, (q, 3) int64) or None
         The footprint prism as a closed convex mesh (None when the points span no volume).
 
@@ -351,17 +357,25 @@ def confident_regions(regions, vertices, params):
     total = sum(region.area for region, _ in regions)
     chosen = []
     for region, mesh in regions:
-        if region.surface_type not in PREDICTING_TYPES:
-            continue
-        if region.fit_error > params.max_fit_error or region.area < params.min_coverage * total:
-            continue
-        finite = region.semi_axes[np.isfinite(region.semi_axes)]
-        if finite.size == 0 or finite.max() > params.max_size_ratio * extent:
-            continue
-        if _arc(region, mesh) < params.min_arc or not _seen_from_outside(region, mesh):
-            continue
+        if not _confident(region, mesh, extent, total, params):
+            # A quadric that closes nothing (or is too large) may be a cylinder's.
+            region = near_cylinder(region, mesh, params.snap_distance)
+            if region is None or not _confident(region, mesh, extent, total, params):
+                continue
         chosen.append((region, mesh))
     return chosen
+
+
+def _confident(region, mesh, extent, total, params):
+    """Return whether one region's quadric predicts (``confident_regions``' rule)."""
+    if region.surface_type not in PREDICTING_TYPES:
+        return False
+    if region.fit_error > params.max_fit_error or region.area < params.min_coverage * total:
+        return False
+    finite = region.semi_axes[np.isfinite(region.semi_axes)]
+    if finite.size == 0 or finite.max() > params.max_size_ratio * extent:
+        return False
+    return _arc(region, mesh) >= params.min_arc and _seen_from_outside(region, mesh)
 
 
 def _seen_from_outside(region, mesh):
@@ -406,20 +420,23 @@ def _back_distances(rays, front, viewpoint, support, confident, prism, params):
 
     The mask tells which backs a quadric placed. A visible vertex within ``snap_distance`` of
     a confident quadric's surface along its ray moves onto it: the fit is a better estimate of
-    the surface than one noisy sample. The back of a ray no quadric predicts is only a
-    placeholder here (``complete`` puts it straight below the visible vertex); its cautious
-    back lies at the support plane. Where the quadric's depth along the line of sight was
-    poorly seen and fitted shallower than its width, the back lies on the round cross-section
-    as far as the footprint prism.
+    the surface than one noisy sample. The back of a ray no quadric predicts is where it
+    leaves the footprint prism (``complete`` then puts it straight below the visible vertex);
+    the cautious back, at the support plane, unless the visible point lies within
+    ``snap_distance`` of a confident solid its ray misses (``_near_solid``: the solid's
+    silhouette seen grazing, whose noisy points lie just outside the fit). Where the quadric's
+    depth along the line of sight was poorly seen and fitted shallower than its width, the
+    back lies on the round cross-section as far as the prism.
     """
     normal, offset = support.normal_vector, support.offset
     toward = rays @ normal
     with np.errstate(divide='ignore', invalid='ignore'):
         table = np.where(toward < -1e-9, -(viewpoint @ normal + offset) / toward, np.inf)
     cautious = np.minimum(table, front + params.max_depth)
-    back = cautious.copy()
-    leave = None
+    leave = _prism_exit(prism, viewpoint, rays)
+    back = np.minimum(cautious, leave)
     by_quadric = np.zeros(len(rays), dtype=bool)
+    grazing = np.zeros(len(rays), dtype=bool)
     view = rays.mean(axis=0)
     view /= np.linalg.norm(view)
     for region, mesh in confident:
@@ -428,7 +445,6 @@ def _back_distances(rays, front, viewpoint, support, confident, prism, params):
         rounded = predicted_solid(region, mesh, view, rounded=True)
         if not np.array_equal(rounded[0], solid[0]):
             # A shallow fit of a poorly seen depth: a round cross-section, within the prism.
-            leave = _prism_exit(prism, viewpoint, rays) if leave is None else leave
             deeper = _interval(region, *rounded, viewpoint, rays)[1]
             exit_ = np.maximum(exit_, np.minimum(deeper, leave))
         # The ray meets the solid at (or within snap_distance behind) the visible point.
@@ -438,14 +454,19 @@ def _back_distances(rays, front, viewpoint, support, confident, prism, params):
         cavity = _cavity(region, solid, viewpoint, rays, front, entry, exit_)
         if cavity is not None:
             # A hollow cylinder (a cup): behind its wall the ray enters the seen cavity.
-            inner = _interval(region, *cavity, viewpoint, rays)[0]
-            hollow = take & (inner > front) & (inner < back)
+            inner, leaves = _interval(region, *cavity, viewpoint, rays)
+            # Only a ray that crosses the cavity (an entry before its exit) enters it.
+            hollow = take & (inner < leaves) & (inner > front) & (inner < back)
             back[hollow] = inner[hollow]
         snap = take & (np.abs(entry - front) <= params.snap_distance) & (entry < exit_)
         front[snap] = entry[snap]
         by_quadric |= take
+        # A visible point just outside the solid, its ray missing it (a can's far rim, seen
+        # over its cap): the solid's edge, nothing of it lies behind along the ray.
+        grazing |= ~inside & _near_solid(region, solid, viewpoint + rays * front[:, None],
+                                         params.snap_distance)
     back = np.maximum(back, front + params.min_thickness)
-    cautious = np.where(by_quadric, back, np.maximum(cautious, back))
+    cautious = np.where(by_quadric | grazing, back, np.maximum(cautious, back))
     return front, back, cautious, by_quadric
 
 
@@ -494,6 +515,24 @@ def predicted_solid(region, mesh, view, rounded=False):
     change = np.where(finite, fitted, 0.0) - np.where(finite, axes, 0.0)
     shift = np.where(along_sight, towards * change, 0.0)
     return axes, slab, np.stack([local.min(axis=0), local.max(axis=0)]) - shift, shift
+
+
+def _near_solid(region, solid, points, distance):
+    """
+    Return (n,) bool: ``points`` ((n, 3) float64, m) within about ``distance`` (m) of a solid.
+
+    ``solid`` as ``predicted_solid`` returns it; the test is against the solid grown by
+    ``distance`` along every finite semi-axis and both ends of its slab.
+    """
+    axes, slab, extents, shift = solid
+    local = (points - region.center) @ region.rotation - shift
+    curved = np.isfinite(axes)
+    scaled = local[:, curved] / (axes[curved] + distance)
+    near = np.einsum('ij,ij->i', scaled, scaled) <= 1.0
+    if slab is not None:
+        near &= (local[:, slab] >= extents[0, slab] - distance) & (
+            local[:, slab] <= extents[1, slab] + distance)
+    return near
 
 
 def _cavity(region, solid, viewpoint, rays, front, entry, exit_):
