@@ -5,7 +5,7 @@ import dataclasses
 from cloud_scenes import two_object_scene, VIEWPOINT
 import numpy as np
 import pytest
-from quadgrasp_core.clouds import completion
+from quadgrasp_core.clouds import visible
 from quadgrasp_core.clouds.planning import facing, plan_cloud
 from quadgrasp_core.clouds.points import PointCloud
 from quadgrasp_core.clouds.segmentation import sorted_rows
@@ -30,10 +30,10 @@ def _plane_grid(count, spacing, seed):
 
 def test_thinning_leaves_small_objects_and_caps_large_ones_near_their_points():
     small = _plane_grid(40, 0.004, seed=1)  # 1,600 points: under the cap
-    assert completion.thinned(small, 2000) is small or np.array_equal(
-        completion.thinned(small, 2000), small)
+    assert visible.thinned(small, 2000) is small or np.array_equal(
+        visible.thinned(small, 2000), small)
     dense = _plane_grid(150, 0.001, seed=2)  # 22,500 points 1 mm apart on 15 cm x 15 cm
-    kept = completion.thinned(dense, 2000)
+    kept = visible.thinned(dense, 2000)
     assert 1000 < len(kept) <= 2000
     # Voxel means: every kept point lies within a few millimetres of the points it stands
     # for and inside their extent; together they still cover the whole patch.
@@ -41,7 +41,7 @@ def test_thinning_leaves_small_objects_and_caps_large_ones_near_their_points():
     assert np.all(kept.min(axis=0) >= dense.min(axis=0) - 1e-12)
     assert np.all(kept.max(axis=0) <= dense.max(axis=0) + 1e-12)
     assert cKDTree(kept).query(dense)[0].max() < 0.01
-    assert np.array_equal(completion.thinned(dense, 2000), kept)
+    assert np.array_equal(visible.thinned(dense, 2000), kept)
 
 
 def test_edge_keys_number_edges_as_the_sorted_vertex_pairs_do():
@@ -51,7 +51,7 @@ def test_edge_keys_number_edges_as_the_sorted_vertex_pairs_do():
     by_pairs = {pair: rank for rank, pair in enumerate(sorted(set(map(tuple, np.sort(
         pairs, axis=1).tolist()))))}
     expected = [by_pairs[tuple(sorted(pair))] for pair in pairs.tolist()]
-    _, inverse = np.unique(completion._edge_keys(faces), return_inverse=True)
+    _, inverse = np.unique(visible.edge_keys(faces), return_inverse=True)
     assert inverse.tolist() == expected
 
 
