@@ -391,9 +391,15 @@ def table_postures(region, gripper, mesh, plane, scene=None):
     # Each pose turned to where the squeeze would turn the object (a least span), then: a
     # chord under the pads that the open gripper cannot span is not proposed (the stroke
     # check would reject it after the costlier pad closing); the rest get the squeeze tests.
-    positions, rotations, _ = settled(scene, gripper, positions, rotations, reach,
-                                      np.asarray(plane.normal, dtype=np.float64))
-    widths, middles, cosines = squeeze_widths(scene, gripper, positions, rotations, reach)
+    base = squeeze_widths(scene, gripper, positions, rotations, reach)
+    positions, rotations, turned = settled(scene, gripper, positions, rotations, reach,
+                                           np.asarray(plane.normal, dtype=np.float64), base)
+    # An unturned pose keeps its spans; only the turned ones are cast again.
+    widths, middles, cosines = (np.array(part) for part in base)
+    moved = np.flatnonzero(turned)
+    if len(moved):
+        widths[moved], middles[moved], cosines[moved] = squeeze_widths(
+            scene, gripper, positions[moved], rotations[moved], reach)
     stable = np.zeros(len(poses), dtype=bool)
     fit = np.flatnonzero(np.isfinite(widths) & (
         widths + 2.0 * gripper.pregrasp_clearance <= gripper.max_opening + _STROKE_SLACK))
