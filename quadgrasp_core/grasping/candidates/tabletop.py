@@ -309,9 +309,11 @@ def settled(scene, gripper, positions, rotations, reach, up, base=None):
 
     spans = widths[rows].copy()
     pos, rot = positions[rows].copy(), rotations[rows].copy()
+    # One step either way about the normal: the same two turns for every pose.
+    forward = {sign: _turned(np.eye(3), 2, sign * SETTLE_STEP, up) for sign in (1.0, -1.0)}
     # The first step: both neighbours of every pose.
-    both = np.concatenate([np.full(len(rows), SETTLE_STEP), np.full(len(rows), -SETTLE_STEP)])
-    steps = np.array([_turned(np.eye(3), 2, a, up) for a in both])
+    steps = np.concatenate([np.broadcast_to(forward[1.0], (len(rows), 3, 3)),
+                            np.broadcast_to(forward[-1.0], (len(rows), 3, 3))])
     tiled = np.concatenate([pivots, pivots])
     moved = tiled + np.einsum('nij,nj->ni', steps, np.concatenate([pos, pos]) - tiled)
     frames = np.einsum('nij,njk->nik', steps, np.concatenate([rot, rot]))
@@ -325,12 +327,11 @@ def settled(scene, gripper, positions, rotations, reach, up, base=None):
     pos[active], rot[active] = moved[pick[active]], frames[pick[active]]
     spans[active] = first[side, columns][active]
     # Then one step at a time in that direction while the span decreases.
-    forward = {sign: _turned(np.eye(3), 2, sign * SETTLE_STEP, up) for sign in (1.0, -1.0)}
     for _ in range(int(round(SETTLE_LIMIT / SETTLE_STEP)) - 1):
         walking = np.flatnonzero(active)
         if len(walking) == 0:
             break
-        steps = np.array([forward[float(signs[j])] for j in walking])
+        steps = np.where(signs[walking, None, None] > 0.0, forward[1.0], forward[-1.0])
         moved = pivots[walking] + np.einsum('nij,nj->ni', steps,
                                             pos[walking] - pivots[walking])
         frames = np.einsum('nij,njk->nik', steps, rot[walking])
