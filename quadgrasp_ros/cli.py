@@ -28,11 +28,13 @@ of its job. The outputs (JSON, pictures) and ``--simulate`` come after the budge
 
 import gc
 import importlib
+import os
 import sys
 import time
 
-from quadgrasp_ros.cli_parser import build_parser, CliError, EXIT_ERROR, EXIT_USAGE
+from quadgrasp_ros.cli_parser import build_parser, CliError, EXIT_ERROR, EXIT_INTERRUPTED
 from quadgrasp_ros.cli_parser import EXIT_NO_GRASP, EXIT_OK  # noqa: F401 (the statuses, here)
+from quadgrasp_ros.cli_parser import EXIT_USAGE
 
 
 def main(argv=None):
@@ -43,14 +45,36 @@ def main(argv=None):
     ``--timeout`` budgets count from it. Called without ``argv`` (the installed command, whose
     process ends with it), the heap is frozen on return (``gc.freeze``): the interpreter's
     final collections then skip it, which saved 0.3-1 s at the exit of a ``plan`` process
-    (docs/cli_startup.md).
+    (docs/cli_startup.md). An interrupted run of the installed command (status
+    ``EXIT_INTERRUPTED``) ends its process here (``end_interrupted``).
     """
     if argv is None:
         try:
-            return _main(argv)
+            status = _main(argv)
         finally:
             gc.freeze()
+        if status == EXIT_INTERRUPTED:
+            end_interrupted(status)
+        return status
     return _main(argv)
+
+
+def end_interrupted(status):
+    """
+    End an interrupted process at once, after its output and Ray's disconnect.
+
+    By now the command has closed its database and stopped its workers and written its
+    summary. The interpreter's teardown of the native modules after an interrupt aborted the
+    process about once in a few hundred runs ("terminate called without an active exception",
+    status -6 instead of 130: a native thread pool destroyed while one of its threads still
+    ran); it is skipped. A Ray driver is disconnected first, as Ray's own exit handler would.
+    """
+    ray = sys.modules.get('ray')
+    if ray is not None and ray.is_initialized():
+        ray.shutdown()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(status)
 
 
 def _main(argv):
@@ -73,7 +97,7 @@ def _main(argv):
         return EXIT_ERROR
     except KeyboardInterrupt:
         print(f'quadgrasp {args.command}: interrupted', file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
     except Exception as error:  # a bug, not bad input: one line unless --debug
         if args.debug:
             raise

@@ -24,11 +24,8 @@ from quadgrasp_ros.cli_batch_job import planner_version
 from quadgrasp_ros.cli_batch_ray import RayBackend, runtime_env_option
 from quadgrasp_ros.cli_io import CliError, load_gripper_option
 from quadgrasp_ros.cli_io import plural, Progress, progress_enabled
-from quadgrasp_ros.cli_parser import EXIT_NO_GRASP, EXIT_OK
+from quadgrasp_ros.cli_parser import EXIT_INTERRUPTED, EXIT_NO_GRASP, EXIT_OK
 from quadgrasp_ros.cli_plan import check_plan_options, fixed_grip_force
-
-#: Exit status of an interrupted batch (128 + SIGINT).
-EXIT_INTERRUPTED = 130
 
 
 def _grippers(args):

@@ -20,6 +20,8 @@ EXIT_ERROR = 1
 EXIT_USAGE = 2
 #: Exit status when planning ran but some mesh got no grasp.
 EXIT_NO_GRASP = 3
+#: Exit status of a run stopped by SIGINT (128 + 2, the shells' convention).
+EXIT_INTERRUPTED = 130
 
 
 class CliError(Exception):
