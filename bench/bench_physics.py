@@ -6,6 +6,7 @@ Usage from the repository root (writes ``bench/results/physics.md``)::
     python bench/bench_physics.py [--trials 4] [--grasps 10] [--jobs 2] [--out FILE]
                                   [--objects NAME ...] [--poses upright|resting]
                                   [--yaws N] [--grip-force 10|auto] [--safety-factor F]
+                                  [--torsion fixed|plan]
     python bench/bench_physics.py --robust-cost      # cost of the robustness, 16k-face scan
 
 For every shared mesh (``../shared/meshes``, ``meshes.json``) and every built-in object
@@ -24,7 +25,11 @@ through its centre of mass to N equal yaws (each a separate object row, ``name@y
 ``--grip-force auto``: the planner chooses the force per grasp (``PlanParams.auto_grip_force``)
 and each grasp is simulated closing with its ``recommended_grip_force``. ``--safety-factor F``:
 ``PlanParams.safety_factor`` (default 1.5; 1.0 also returns the grasps that hold their static
-weight with less margin, a wider set of grasps to judge the metrics' calibration on). Held-out
+weight with less margin, a wider set of grasps to judge the metrics' calibration on).
+``--torsion``: the pads' torsional length in the simulation (MuJoCo's torsional friction is
+mu e_n): ``fixed``, the simulator's default ``DEFAULT_TORSIONAL_LENGTH`` (5 mm) for every grasp,
+or ``plan``, the mean e_n of the grasp's two contact patches, as ``quadgrasp plan --simulate``
+does. Held-out
 objects
 (``HELD_OUT``: every third name in sorted order, fixed before the metrics were compared)
 are summarised apart from the others.
@@ -180,7 +185,7 @@ def with_metrics(grasps, scene, hand, params, plan):
 
 def run_object(job):
     """Plan and simulate one object; return a JSON-able dict of its rows."""
-    name, source, trials, count, yaw, auto, factor = job
+    name, source, trials, count, yaw, auto, factor, torsion = job
     from quadgrasp_core.simulation import GraspSimulator, Protocol
     vertices, faces = load(name, source)
     # The simulation runs in the mesh's own frame (its convex pieces decomposed and cached
@@ -231,9 +236,14 @@ def run_object(job):
             # As simulate_grasps: grasp i uses the seed sequence [0, i].
             seed = int(np.random.SeedSequence([0, index]).generate_state(1)[0])
             force = grasp.recommended_grip_force if auto else GRIP_FORCE
+            length = None  # the simulator's default
+            if torsion == 'plan':
+                lengths = [c.e_n for c in grasp.contacts if c.e_n > 0.0]
+                length = float(np.mean(lengths)) if lengths else None
             results.append(simulator.simulate(turn.T @ (grasp.position - shift),
                                               turn.T @ grasp.rotation, grasp.opening_width,
-                                              trials, seed, FRICTION, force))
+                                              trials, seed, FRICTION, force,
+                                              torsional_length=length))
         sim_seconds = time.perf_counter() - start
         for grasp, result in zip(grasps, results):
             reasons = [t.reason for t in result.trials if not t.success]
@@ -392,12 +402,18 @@ def markdown(objects_out, table, n_rows, args, seconds_per_trial, cost):
     if args.safety_factor != PlanParams().safety_factor:
         title += (f', safety factor {args.safety_factor:g}: a wider set of grasps to judge the '
                   'calibration on')
+    if args.torsion == 'plan':
+        title += ", the pads' torsional length from the plan"
     lines = [title, '', provenance(), '',
              f'Settings: robotiq_2f85, friction {FRICTION}, grip_force '
              + ('auto (`PlanParams.auto_grip_force`; each grasp simulated at its '
                 '`recommended_grip_force`)' if args.grip_force == 'auto' else
                 f'{GRIP_FORCE:g} N per finger (planner and simulation)')
              + f'; safety factor {args.safety_factor:g} (`PlanParams.safety_factor`)'
+             + ('; pad torsional length in the simulation: the mean e_n of the two contacts '
+                '(`--torsion plan`, as `quadgrasp plan --simulate`)' if args.torsion == 'plan'
+                else '; pad torsional length in the simulation: 5 mm for every grasp '
+                '(`--torsion fixed`, `DEFAULT_TORSIONAL_LENGTH`)')
              + '; objects on a table ('
              + ('standing as the mesh is, `scene.lowest_support_plane`' if args.poses == 'upright'
                 else f'in the most probable resting pose, `clouds.resting.resting_pose`, at '
@@ -495,6 +511,9 @@ def main(argv=None):
                         help='the fixed force (default) or auto: chosen per grasp')
     parser.add_argument('--safety-factor', type=float, default=PlanParams().safety_factor,
                         help='PlanParams.safety_factor (default %(default)s)')
+    parser.add_argument('--torsion', choices=('fixed', 'plan'), default='fixed',
+                        help="the pads' torsional length in the simulation: 5 mm (default) or "
+                        "the mean e_n of the grasp's contacts")
     args = parser.parse_args(argv)
     if args.yaws < 1:
         parser.error('--yaws must be >= 1')
@@ -505,7 +524,7 @@ def main(argv=None):
     yaws = ([None] if args.poses == 'upright'
             else [360.0 * k / args.yaws for k in range(args.yaws)])
     jobs = [(name, source, args.trials, args.grasps, yaw, args.grip_force == 'auto',
-             args.safety_factor)
+             args.safety_factor, args.torsion)
             for name, source in objects() if args.objects is None or name in args.objects
             for yaw in yaws]
     with multiprocessing.get_context('spawn').Pool(args.jobs) as pool:
