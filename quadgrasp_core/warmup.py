@@ -24,15 +24,22 @@ from quadgrasp_core.grasping.planner import plan_grasps
 from quadgrasp_core.gripper import DEFAULT_GRIPPER, load_gripper
 from quadgrasp_core.objects import GraspableObject
 from quadgrasp_core.presentation import shapes
-from quadgrasp_core.scene import Scene
+from quadgrasp_core.scene import lowest_support_plane, Scene
 
 
 def compile_kernels():
-    """Plan on a small built-in shape, which runs every numba kernel; return the seconds."""
+    """
+    Plan on small built-in shapes, which runs every numba kernel; return the seconds.
+
+    Each free and on a table (its lowest support plane): the table postures' kernels run only
+    with a support plane.
+    """
     start = time.perf_counter()
     for name in ('box', 'capsule'):
-        graspable = GraspableObject.from_mesh(*shapes.builtin_object(name))
-        plan_grasps(Scene.of(graspable), load_gripper(DEFAULT_GRIPPER))
+        vertices, faces = shapes.builtin_object(name)
+        graspable = GraspableObject.from_mesh(vertices, faces)
+        for support in (None, lowest_support_plane(vertices)):
+            plan_grasps(Scene.of(graspable, support), load_gripper(DEFAULT_GRIPPER))
     return time.perf_counter() - start
 
 
