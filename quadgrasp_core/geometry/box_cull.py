@@ -4,8 +4,9 @@ The box cull of the collision checks: a two-level chunk hierarchy of a mesh and 
 ``cull_hierarchy`` orders a mesh's faces by the Morton code of their bounds and groups them in
 chunks and groups of chunks; ``box_cull`` walks it for one oriented box (a vertex inside, or
 the faces near enough for fcl to decide), ``boxes_cull`` for the boxes of many poses in one
-call, ``box_cull_reference`` by brute force (for tests and benchmarks). The callers are
-``collision.ObjectGeometry``'s box queries; model and bounds: ``docs/collision.md``.
+call, ``near_submesh`` the mesh of the faces a cull leaves, ``box_cull_reference`` by brute
+force (for tests and benchmarks). The callers are ``collision.ObjectGeometry``'s box queries;
+model and bounds: ``docs/collision.md``.
 """
 
 import numba
@@ -258,7 +259,8 @@ def boxes_cull(vertices, faces, order, chunk_bounds, group_bounds, margin, round
     n, k = centres.shape[0], centres.shape[1]
     verdicts = np.zeros((n, k), dtype=np.int64)
     ends = np.zeros((n, k), dtype=np.int64)
-    near = np.empty(0, dtype=np.int64)
+    near = np.empty(64, dtype=np.int64)  # grown by doubling: one copy per doubling
+    count = 0
     for p in range(n):
         for b in range(k):
             inside, faces_near = box_cull(vertices, faces, order, chunk_bounds, group_bounds,
@@ -266,13 +268,45 @@ def boxes_cull(vertices, faces, order, chunk_bounds, group_bounds, margin, round
                                           rotations[p], halves[p, b])
             if inside:
                 verdicts[p, b] = 1
-                ends[p, b:] = near.shape[0]
+                ends[p, b:] = count
                 break
-            if faces_near.shape[0]:
+            m = faces_near.shape[0]
+            if m:
                 verdicts[p, b] = 2
-                near = np.concatenate((near, faces_near))
-            ends[p, b] = near.shape[0]
-    return verdicts, near, ends
+                if count + m > near.shape[0]:
+                    grown = np.empty(max(2 * near.shape[0], count + m), dtype=np.int64)
+                    grown[:count] = near[:count]
+                    near = grown
+                near[count:count + m] = faces_near
+                count += m
+            ends[p, b] = count
+    return verdicts, near[:count].copy(), ends
+
+
+@numba.njit(cache=True, nogil=True)
+def near_submesh(faces, near):
+    """
+    Return the triangles ``near`` of a mesh as a mesh of their own vertices (for fcl).
+
+    ``faces`` (m, 3) int32, ``near`` (k,) int64 face indices. Returns ``used`` (u,) int64,
+    the vertices of those faces, ascending, and ``local`` (k, 3) int32, each face's corners
+    as indices into ``used``: ``np.unique(faces[near], return_inverse=True)``.
+    """
+    k = near.shape[0]
+    flat = np.empty(3 * k, dtype=np.int64)
+    for f in range(k):
+        for j in range(3):
+            flat[3 * f + j] = faces[near[f], j]
+    ordered = np.sort(flat)
+    used = np.empty(3 * k, dtype=np.int64)
+    count = 0
+    for i in range(3 * k):
+        if count == 0 or ordered[i] != used[count - 1]:
+            used[count] = ordered[i]
+            count += 1
+    used = used[:count].copy()
+    local = np.searchsorted(used, flat).astype(np.int32).reshape(k, 3)
+    return used, local
 
 
 @numba.njit(cache=True, nogil=True)

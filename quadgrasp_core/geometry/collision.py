@@ -14,13 +14,18 @@ kernel call. The cull and its kernels: ``geometry.box_cull``; model: ``docs/coll
 import fcl
 import numpy as np
 from quadgrasp_core.errors import in_batches, ParameterError
-from quadgrasp_core.geometry.box_cull import box_cull, boxes_cull, cull_hierarchy
+from quadgrasp_core.geometry.box_cull import box_cull, boxes_cull, cull_hierarchy, near_submesh
 from quadgrasp_core.geometry.rays import RayScene
 
 # Rays per side of a pad (odd, so that the pad centre is one of them): 5 x 5 = 25 rays per pad.
 PAD_RAY_GRID = 5
 # A ray origin is put this many mesh bounding-box diagonals beyond the object.
 RAY_START_FACTOR = 1.5
+# The collision boxes of a grasp (``gripper_box_arrays``), in the order they are checked.
+GRIPPER_PARTS = ('finger_-y', 'finger_+y', 'palm')
+# Most fcl meshes of near faces an ``ObjectGeometry`` keeps (then it starts afresh): the
+# boxes of nearby poses (a robustness estimate's samples) often leave the same faces to fcl.
+NEAR_MESHES_KEPT = 4096
 # Pad rays of the first batch of postures of ``close_pads`` when a deadline is checked (later
 # batches as many postures as took about ``errors.BATCH_SECONDS``).
 POSTURE_BATCH_FIRST_RAYS = 1 << 12
@@ -55,6 +60,8 @@ class ObjectGeometry:
         self._cull_vertices = np.ascontiguousarray(self.vertices[used])
         self._cull_faces = inverse.reshape(-1, 3).astype(np.int32)
         self._cull_tree = cull_hierarchy(self._cull_vertices, self._cull_faces)
+        # fcl meshes of the near faces of earlier box queries, by near set (``_culled_answer``).
+        self._near_meshes = {}
 
     def close_pads(self, gripper, positions, rotations, deadline=None, skip_unusable=False,
                    edge_contact=None, reaches=None):
@@ -214,25 +221,94 @@ class ObjectGeometry:
         ``position`` (3,) metres and ``rotation`` (3, 3) give the grasp pose, ``width`` the
         touch width (metres), ``clearance`` (metres) the pad layer left out of the fingers,
         ``approach_length`` (metres, default the mesh diagonal) the palm corridor. Centres are
-        in the mesh frame; the boxes' axes are the columns of ``rotation``.
+        in the mesh frame; the boxes' axes are the columns of ``rotation``. The boxes of
+        ``gripper_box_arrays`` for one pose.
+        """
+        halves, centres, fingers = self.gripper_box_arrays(
+            gripper, np.reshape(position, (1, 3)), np.reshape(rotation, (1, 3, 3)),
+            np.reshape(width, 1), clearance, approach_length)
+        first = 0 if fingers[0] else len(GRIPPER_PARTS) - 1
+        return [(part, halves[0, k], centres[0, k])
+                for k, part in enumerate(GRIPPER_PARTS) if k >= first]
+
+    def gripper_box_arrays(self, gripper, positions, rotations, widths, clearance,
+                           approach_length=None):
+        """
+        Return the collision boxes of n grasps (parts ``GRIPPER_PARTS``) as arrays.
+
+        Parameters
+        ----------
+        gripper : gripper.Gripper
+            The gripper's dimensions.
+        positions : (n, 3) float64, metres
+            Grasp centres (mesh frame).
+        rotations : (n, 3, 3) float64
+            Columns gripper x, y (closing), z (approach): the boxes' axes.
+        widths : (n,) float64, metres
+            Touch widths.
+        clearance : float, metres
+            The pad layer left out of the fingers.
+        approach_length : float, metres, optional
+            The palm's corridor behind it (None: the mesh diagonal).
+
+        Returns
+        -------
+        halves, centres : (n, 3, 3) float64, metres, contiguous
+            Half extents and centres of the boxes ``GRIPPER_PARTS`` of each grasp (mesh
+            frame); a grasp's finger rows are meaningless where ``fingers`` is False.
+        fingers : (n,) bool
+            Whether the grasp has finger boxes: the fingers' inner faces (``width / 2 +
+            clearance`` from the centre) lie inside their outer ones (fully open, plus the
+            finger thickness).
+
         """
         if approach_length is None:
             approach_length = self.diagonal
-        boxes = []
-        inner = 0.5 * width + clearance
+        positions = np.ascontiguousarray(positions, dtype=np.float64).reshape(-1, 3)
+        rotations = np.ascontiguousarray(rotations, dtype=np.float64).reshape(-1, 3, 3)
+        widths = np.asarray(widths, dtype=np.float64).reshape(-1)
+        n = len(positions)
+        halves = np.empty((n, len(GRIPPER_PARTS), 3))
+        local = np.zeros((n, len(GRIPPER_PARTS), 3))
+        inner = 0.5 * widths + clearance
         outer = 0.5 * gripper.max_opening + gripper.finger_thickness
-        if outer > inner:
-            z0, z1 = gripper.palm_z, gripper.fingertip_z
-            half = np.array([0.5 * gripper.finger_width, 0.5 * (outer - inner), 0.5 * (z1 - z0)])
-            for part, sign in (('finger_-y', -1.0), ('finger_+y', 1.0)):
-                local = np.array([0.0, sign * 0.5 * (outer + inner), 0.5 * (z0 + z1)])
-                boxes.append((part, half, position + rotation @ local))
+        z0, z1 = gripper.palm_z, gripper.fingertip_z
+        halves[:, :2, 0] = 0.5 * gripper.finger_width
+        halves[:, :2, 1] = (0.5 * (outer - inner))[:, None]
+        halves[:, :2, 2] = 0.5 * (z1 - z0)
+        for k, sign in enumerate((-1.0, 1.0)):
+            local[:, k, 1] = sign * 0.5 * (outer + inner)
+        local[:, :2, 2] = 0.5 * (z0 + z1)
         z1 = gripper.palm_z
         z0 = z1 - gripper.palm_thickness - approach_length
-        half = np.array([0.5 * gripper.palm_depth, 0.5 * gripper.palm_width, 0.5 * (z1 - z0)])
-        local = np.array([0.0, 0.0, 0.5 * (z0 + z1)])
-        boxes.append(('palm', half, position + rotation @ local))
-        return boxes
+        halves[:, 2] = (0.5 * gripper.palm_depth, 0.5 * gripper.palm_width, 0.5 * (z1 - z0))
+        local[:, 2, 2] = 0.5 * (z0 + z1)
+        # One matrix-vector product per box, as ``rotation @ local`` of one box.
+        turned = np.matmul(np.repeat(rotations, len(GRIPPER_PARTS), axis=0),
+                           local.reshape(-1, 3, 1)).reshape(n, len(GRIPPER_PARTS), 3)
+        centres = np.ascontiguousarray(positions[:, None, :] + turned)
+        return halves, centres, outer > inner
+
+    def collisions(self, gripper, positions, rotations, widths, clearance,
+                   approach_length=None):
+        """
+        Return ``collides`` of n grasps (list of str), their boxes culled in one call per set.
+
+        Arguments as ``gripper_box_arrays``; the grasps with finger boxes and those without
+        (the palm alone) go to ``first_collisions`` separately.
+        """
+        rotations = np.ascontiguousarray(rotations, dtype=np.float64).reshape(-1, 3, 3)
+        halves, centres, fingers = self.gripper_box_arrays(
+            gripper, positions, rotations, widths, clearance, approach_length)
+        out = [''] * len(rotations)
+        for rows, first in ((np.flatnonzero(fingers), 0),
+                            (np.flatnonzero(~fingers), len(GRIPPER_PARTS) - 1)):
+            if len(rows):
+                for i, part in zip(rows.tolist(), self.first_collisions(
+                        GRIPPER_PARTS[first:], np.ascontiguousarray(halves[rows, first:]),
+                        np.ascontiguousarray(centres[rows, first:]), rotations[rows])):
+                    out[i] = part
+        return out
 
     @staticmethod
     def box_arrays(boxes):
@@ -253,10 +329,9 @@ class ObjectGeometry:
         Parts are checked in the order fingers (-y, +y), palm; see ``gripper_boxes`` for the
         arguments and the module docstring for the model.
         """
-        rotation = np.asarray(rotation, dtype=np.float64)
-        return self.first_collision(*self.box_arrays(self.gripper_boxes(
-            gripper, np.asarray(position, dtype=np.float64), rotation, width, clearance,
-            approach_length)), rotation)
+        return self.collisions(gripper, np.reshape(position, (1, 3)),
+                               np.reshape(rotation, (1, 3, 3)), np.reshape(width, 1),
+                               clearance, approach_length)[0]
 
     def first_collision(self, parts, halves, centres, rotation):
         """
@@ -279,16 +354,18 @@ class ObjectGeometry:
         verdicts, near, ends = boxes_cull(self._cull_vertices, *self._cull_tree, centres,
                                           rotations, halves)
         out = [''] * len(verdicts)
-        start = 0
-        for p in range(len(verdicts)):
-            for k, part in enumerate(parts):
-                if verdicts[p, k] == 1 or (verdicts[p, k] == 2 and self._culled_answer(
-                        (False, near[start:ends[p, k]]), halves[p, k], centres[p, k],
+        if not verdicts.size:
+            return out
+        # Each box's run of ``near`` starts where the one before it (in pose order) ends.
+        starts = np.concatenate(([0], ends.reshape(-1)[:-1])).reshape(ends.shape)
+        # Only the poses with a box the cull did not decide need a look, box by box.
+        for p in np.flatnonzero(verdicts.any(axis=1)).tolist():
+            for k, verdict in enumerate(verdicts[p].tolist()):
+                if verdict == 1 or (verdict == 2 and self._culled_answer(
+                        (False, near[starts[p, k]:ends[p, k]]), halves[p, k], centres[p, k],
                         rotations[p])):
-                    out[p] = part
+                    out[p] = parts[k]
                     break
-                start = ends[p, k]
-            start = ends[p, -1] if len(parts) else start
         return out
 
     def box_collides(self, half, centre, rotation):
@@ -317,15 +394,21 @@ class ObjectGeometry:
             return True  # a vertex inside the closed box: its triangles meet it
         if len(near) == 0:
             return False  # every triangle lies beyond one face plane of the box
-        faces = self._cull_faces[near]
-        used, inverse = np.unique(faces, return_inverse=True)
-        bvh = fcl.BVHModel()
-        bvh.beginModel(len(used), len(faces))
-        bvh.addSubModel(self._cull_vertices[used], inverse.reshape(-1, 3).astype(np.int32))
-        bvh.endModel()
+        key = near.tobytes()
+        mesh = self._near_meshes.get(key)
+        if mesh is None:
+            # fcl's BVH of the near faces (the same near set, the same BVH: kept, reused).
+            used, local = near_submesh(self._cull_faces, near)
+            bvh = fcl.BVHModel()
+            bvh.beginModel(len(used), len(near))
+            bvh.addSubModel(self._cull_vertices[used], local)
+            bvh.endModel()
+            mesh = fcl.CollisionObject(bvh, fcl.Transform())
+            if len(self._near_meshes) >= NEAR_MESHES_KEPT:
+                self._near_meshes.clear()
+            self._near_meshes[key] = mesh
         box = fcl.CollisionObject(fcl.Box(*(2.0 * half)), fcl.Transform(rotation, centre))
-        return fcl.collide(box, fcl.CollisionObject(bvh, fcl.Transform()),
-                           fcl.CollisionRequest(), fcl.CollisionResult()) > 0
+        return fcl.collide(box, mesh, fcl.CollisionRequest(), fcl.CollisionResult()) > 0
 
 
 def point_in_box(points, half, centre, rotation):

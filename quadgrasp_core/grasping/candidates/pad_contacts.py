@@ -83,7 +83,7 @@ def pose_contacts(poses, rows, deadline):
     # Poses that press the same pads on the same spots (a posture and the one approaching from
     # the opposite side, the pad rectangles turned half a turn about their normals) share
     # their contact patches: computed once.
-    keys = [frames.key(i) for i in rows.tolist()]
+    keys = frames.keys(rows)
     first = {}
     for k, key in enumerate(keys):
         first.setdefault(key, k)

@@ -17,7 +17,7 @@ import time
 
 import numpy as np
 from quadgrasp_core.decomposition.surfaces import principal_curvatures_at
-from quadgrasp_core.errors import check_deadline, ParameterError
+from quadgrasp_core.errors import check_deadline, in_batches, ParameterError
 from quadgrasp_core.grasping import approach
 from quadgrasp_core.grasping.candidates.pad_contacts import pose_contacts, PoseContacts
 from quadgrasp_core.grasping.candidates.squeeze import squeeze_rejection
@@ -28,6 +28,9 @@ from quadgrasp_core.mechanics.contact import DEFAULT_MESH_RESOLUTION
 # below any geometric difference of two distinct placements, above the round-off of one
 # placement computed along two paths.
 PAD_KEY_STEP = 1e-12
+# Poses of the first batch of collision checks when a deadline is checked (later batches as
+# many as took about ``errors.BATCH_SECONDS``).
+COLLISION_BATCH_FIRST = 64
 CONTACT_MODELS = ('mesh', 'analytic')
 
 
@@ -228,16 +231,23 @@ class PadFrames:
         their sign: two poses with one key press the same pad rectangles on the same spots (a
         posture and its half-turn twin approaching from the opposite side).
         """
-        xs = np.array(self.xs[i], dtype=np.float64)
-        for row in xs:
-            if row[np.argmax(np.abs(row))] < 0.0:
-                row *= -1.0
-        points = np.ravel(self.points[i])
-        values = np.concatenate([np.ravel(self.centres[i]), np.ravel(self.normals[i]),
-                                 xs.ravel(),
-                                 np.nan_to_num(points, nan=0.0, posinf=0.0, neginf=0.0)])
-        return (tuple(np.round(values / PAD_KEY_STEP).astype(np.int64).tolist()),
-                tuple(np.isfinite(points).tolist()))
+        return self.keys([i])[0]
+
+    def keys(self, rows):
+        """Return the ``key`` of each pose of ``rows`` (a sequence of int), as a list."""
+        rows = np.asarray(rows, dtype=np.int64).reshape(-1)
+        xs = np.array(self.xs[rows], dtype=np.float64)
+        # Each x axis with its largest component (the first of equal ones) positive.
+        largest = np.take_along_axis(xs, np.argmax(np.abs(xs), axis=2)[..., None], axis=2)
+        xs = np.where(largest < 0.0, -xs, xs)
+        points = self.points[rows].reshape(-1, 6)
+        values = np.concatenate([self.centres[rows].reshape(-1, 6),
+                                 self.normals[rows].reshape(-1, 6), xs.reshape(-1, 6),
+                                 np.nan_to_num(points, nan=0.0, posinf=0.0, neginf=0.0)],
+                                axis=1)
+        steps = np.round(values / PAD_KEY_STEP).astype(np.int64).tolist()
+        finite = np.isfinite(points).tolist()
+        return [(tuple(step), tuple(hit)) for step, hit in zip(steps, finite)]
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -283,7 +293,7 @@ class PoseEvaluation:
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class PoseView:
-    """What the per-pose checks read (one call of ``evaluate_poses``)."""
+    """What the per-pose checks read (one call of ``evaluate_poses``, and its deadline)."""
 
     graspable: object
     gripper: object
@@ -294,33 +304,48 @@ class PoseView:
     rotations: np.ndarray
     labels: np.ndarray
     collision: list
+    deadline: object = None
 
 
 def _off_surface(poses, i):
     """Reject a pose whose pad misses the object, or whose centre ray must hit but misses."""
-    if not np.all(np.isfinite(poses.closed.offset[i])) or (
-            not poses.flags.edge_contact[i] and np.any(poses.closed.center_face[i] < 0)):
-        return Rejection.OFF_SURFACE
-    return None
+    return _off_surface_rows(poses, [i])[0]
+
+
+def _off_surface_rows(poses, rows):
+    """Return ``_off_surface`` of the poses ``rows`` (list of Rejection or None)."""
+    closed = poses.closed
+    missed = ~np.isfinite(closed.offset[rows]).all(axis=1) | (
+        ~poses.flags.edge_contact[rows] & (closed.center_face[rows] < 0).any(axis=1))
+    return _reasons(missed, Rejection.OFF_SURFACE)
 
 
 def _opening(poses, i):
     """Reject a touch width beyond the stroke, or below it once pressed on both sides."""
-    width = float(poses.closed.width[i])
+    return _opening_rows(poses, [i])[0]
+
+
+def _opening_rows(poses, rows):
+    """Return ``_opening`` of the poses ``rows`` (list of Rejection or None)."""
+    width = poses.closed.width[rows]
     gripper = poses.gripper
-    if width > gripper.max_opening or width - 2.0 * gripper.indentation_depth < (
-            gripper.min_opening):
-        return Rejection.OPENING
-    return None
+    return _reasons((width > gripper.max_opening)
+                    | (width - 2.0 * gripper.indentation_depth < gripper.min_opening),
+                    Rejection.OPENING)
 
 
 def _stroke(poses, i):
     """Reject a pose the gripper cannot approach open wider (``approach.stroke_ok``)."""
+    return _stroke_rows(poses, [i])[0]
+
+
+def _stroke_rows(poses, rows):
+    """Return ``_stroke`` of the poses ``rows`` (list of Rejection or None)."""
     gripper = poses.gripper
-    if poses.options.stroke and not approach.stroke_ok(float(poses.closed.width[i]), gripper,
-                                                       gripper.pregrasp_clearance):
-        return Rejection.STROKE
-    return None
+    if not poses.options.stroke:
+        return [None] * len(rows)
+    return _reasons(~approach.stroke_ok(poses.closed.width[rows], gripper,
+                                        gripper.pregrasp_clearance), Rejection.STROKE)
 
 
 def _off_target(poses, i):
@@ -332,50 +357,79 @@ def _off_target(poses, i):
     another surface more than the indentation before its centre touches would press there
     (a shoulder beside a short neck): a collision.
     """
+    return _off_target_rows(poses, [i])[0]
+
+
+def _off_target_rows(poses, rows):
+    """Return ``_off_target`` of the poses ``rows`` (list of Rejection or None)."""
     flags, closed, labels = poses.flags, poses.closed, poses.labels
-    if flags.any_region[i]:
-        return None
-    pads = (0, 1) if flags.both_pads_on_target[i] else (0,)
-    target = flags.surface_id[i]
-    if flags.edge_contact[i]:
-        if any(labels[closed.touch_face[i, pad]] != target for pad in pads):
-            return Rejection.OFF_SURFACE
-        return None
-    d = poses.gripper.indentation_depth
-    for pad in pads:
-        if closed.center_gap[i, pad] > d and labels[closed.touch_face[i, pad]] != target:
-            return Rejection.COLLISION
-    if any(labels[closed.center_face[i, pad]] != target for pad in pads):
-        return Rejection.OFF_SURFACE
-    return None
+    target = flags.surface_id[rows][:, None]
+    # The pads that must land on the target: (m, 2) bool.
+    pads = np.stack([np.ones(len(target), dtype=bool), flags.both_pads_on_target[rows]],
+                    axis=1)
+    off_touch = ((labels[closed.touch_face[rows]] != target) & pads).any(axis=1)
+    off_centre = ((labels[closed.center_face[rows]] != target) & pads).any(axis=1)
+    shoulder = ((closed.center_gap[rows] > poses.gripper.indentation_depth)
+                & (labels[closed.touch_face[rows]] != target) & pads).any(axis=1)
+    edge = flags.edge_contact[rows]
+    free = flags.any_region[rows]
+    reasons = np.full(len(target), None, dtype=object)
+    reasons[~free & edge & off_touch] = Rejection.OFF_SURFACE
+    reasons[~free & ~edge & off_centre] = Rejection.OFF_SURFACE
+    reasons[~free & ~edge & shoulder] = Rejection.COLLISION
+    return reasons.tolist()
 
 
 def _curvature(poses, i):
     """Reject a target sharper than ``max_curvature`` where a pad centre touches it."""
-    if not poses.flags.both_pads_on_target[i]:
-        return None
-    region = poses.graspable.regions[poses.flags.surface_id[i]]
-    k1 = np.asarray(principal_curvatures_at(region, poses.frames.points[i])[0],
-                    dtype=np.float64)
-    if not np.all(np.isfinite(k1)) or np.any(k1 > poses.options.max_curvature):
-        return Rejection.CURVATURE
-    return None
+    return _curvature_rows(poses, [i])[0]
+
+
+def _curvature_rows(poses, rows):
+    """Return ``_curvature`` of the poses ``rows`` (list of Rejection or None)."""
+    rows = np.asarray(rows, dtype=np.int64).reshape(-1)
+    reasons = [None] * len(rows)
+    both = poses.flags.both_pads_on_target[rows]
+    targets = poses.flags.surface_id[rows]
+    # The pad centre hits of every pose on one region: one curvature call.
+    for target in np.unique(targets[both]).tolist():
+        picked = np.flatnonzero(both & (targets == target))
+        k1 = np.asarray(principal_curvatures_at(
+            poses.graspable.regions[target], poses.frames.points[rows[picked]].reshape(-1, 3))[0],
+            dtype=np.float64).reshape(-1, 2)
+        sharp = ~np.isfinite(k1).all(axis=1) | (k1 > poses.options.max_curvature).any(axis=1)
+        for k in picked[sharp].tolist():
+            reasons[k] = Rejection.CURVATURE
+    return reasons
 
 
 def _collision(poses, i):
     """Reject a finger (with its sweep) or the palm (with its corridor) meeting the mesh."""
+    return _collision_rows(poses, [i])[0]
+
+
+def _collision_rows(poses, rows):
+    """Return ``_collision`` of the poses ``rows`` (list of Rejection or None), in batches."""
     geometry = poses.graspable.geometry
     options = poses.options
     clearance = (poses.gripper.indentation_depth if options.clearance is None
                  else options.clearance)
     length = geometry.diagonal if options.approach_length is None else options.approach_length
-    part = geometry.collides(poses.gripper, poses.closed.position[i], poses.rotations[i],
-                             float(poses.closed.width[i]), clearance=clearance,
-                             approach_length=length)
-    if part:
-        poses.collision[i] = part
-        return Rejection.COLLISION
-    return None
+    rows = np.asarray(rows, dtype=np.int64).reshape(-1)
+    reasons = [None] * len(rows)
+
+    def check(lo, hi):
+        picked = rows[lo:hi]
+        parts = geometry.collisions(poses.gripper, poses.closed.position[picked],
+                                    poses.rotations[picked], poses.closed.width[picked],
+                                    clearance, length)
+        for k, (i, part) in enumerate(zip(picked.tolist(), parts), start=lo):
+            if part:
+                poses.collision[i] = part
+                reasons[k] = Rejection.COLLISION
+
+    in_batches(len(rows), poses.deadline, 'collision checking', check, COLLISION_BATCH_FIRST)
+    return reasons
 
 
 def _path(poses, i):
@@ -401,11 +455,23 @@ def _squeeze(poses, i):
                              float(poses.closed.width[i]), poses.closed.touch_face[i])
 
 
-# The built-in pose checks, in the order they run (``rejections.POSE_CHECKS``).
-for _name, _run in (('off_surface', _off_surface), ('opening', _opening), ('stroke', _stroke),
-                    ('off_target', _off_target), ('curvature', _curvature),
-                    ('collision', _collision), ('path', _path), ('squeeze', _squeeze)):
+def _reasons(rejected, reason):
+    """Return ``reason`` where ``rejected`` (m,) bool is True, else None (a list)."""
+    return [reason if r else None for r in np.asarray(rejected, dtype=bool).tolist()]
+
+
+# The built-in pose checks, in the order they run (``rejections.POSE_CHECKS``), and the
+# versions of them that check many poses in one call (``evaluate_poses`` runs a registered
+# check that has none pose by pose).
+_ROWS = {}
+for _name, _run, _rows in (
+        ('off_surface', _off_surface, _off_surface_rows), ('opening', _opening, _opening_rows),
+        ('stroke', _stroke, _stroke_rows), ('off_target', _off_target, _off_target_rows),
+        ('curvature', _curvature, _curvature_rows), ('collision', _collision, _collision_rows),
+        ('path', _path, None), ('squeeze', _squeeze, None)):
     POSE_CHECKS.register(_name, PoseCheck('', _run, _run.__doc__.strip().split('\n')[0]))
+    if _rows is not None:
+        _ROWS[_run] = _rows
 
 
 def path_implied(gripper, width):
@@ -472,12 +538,9 @@ def evaluate_poses(graspable, gripper, positions, rotations, *, flags=None, opti
     closed = ClosedPads.scattered(arrays, rows, n, positions)
     frames = PadFrames.of(closed, rotations)
     poses = PoseView(graspable, gripper, options, flags, closed, frames, rotations,
-                     np.asarray(graspable.face_labels, dtype=np.int64), [''] * n)
+                     np.asarray(graspable.face_labels, dtype=np.int64), [''] * n, deadline)
     rejections = [Rejection.OPENING] * n
-    for i in rows.tolist():
-        check_deadline(deadline, 'collision checking')
-        rejections[i] = _first_rejection(poses, i)
-    passing = np.array([i for i in rows.tolist() if rejections[i] is None], dtype=np.int64)
+    passing = _check_poses(poses, rows, rejections)
     start = time.perf_counter()
     contacts = pose_contacts(poses, passing, deadline)
     return PoseEvaluation(closed=closed, pads_closed=~too_wide, frames=frames,
@@ -485,10 +548,34 @@ def evaluate_poses(graspable, gripper, positions, rotations, *, flags=None, opti
                           contacts=contacts, contact_seconds=time.perf_counter() - start)
 
 
-def _first_rejection(poses, i):
-    """Return the ``Rejection`` of pose ``i``'s first failing check, or None."""
+def _check_poses(poses, rows, rejections):
+    """
+    Run the ``POSE_CHECKS`` on the poses ``rows``, in order, each on the poses still passing.
+
+    Sets ``rejections[i]`` of each pose to its first failing check's reason (None: it passed
+    every one) and returns the poses that passed, (m,) int64 ascending: the outcome of
+    running every check on one pose after the other (a check decides each pose alone).
+    """
+    pending = np.asarray(rows, dtype=np.int64)
+    for i in pending.tolist():
+        rejections[i] = None
     for name in POSE_CHECKS:
-        reason = POSE_CHECKS[name].run(poses, i)
-        if reason is not None:
-            return reason
-    return None
+        if not len(pending):
+            break
+        run = POSE_CHECKS[name].run
+        check_deadline(poses.deadline, 'collision checking')
+        if run in _ROWS:
+            reasons = _ROWS[run](poses, pending)
+        else:
+            reasons = []
+            for i in pending.tolist():
+                check_deadline(poses.deadline, 'collision checking')
+                reasons.append(run(poses, i))
+        kept = []
+        for i, reason in zip(pending.tolist(), reasons):
+            if reason is None:
+                kept.append(i)
+            else:
+                rejections[i] = reason
+        pending = np.array(kept, dtype=np.int64)
+    return pending
