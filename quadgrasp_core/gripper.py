@@ -365,13 +365,15 @@ def gripper_rotation(closing, approach):
     ``closing``, ``approach`` : (3,) float64, unit, orthogonal. Raises ``ValueError`` when
     they are not (within 1e-6).
     """
-    y = np.asarray(closing, dtype=np.float64)
-    z = np.asarray(approach, dtype=np.float64)
+    y = np.ascontiguousarray(closing, dtype=np.float64)
+    z = np.ascontiguousarray(approach, dtype=np.float64)
     if y.shape != (3,) or z.shape != (3,):
         raise ValueError(f'closing and approach must have shape (3,), got {y.shape}, {z.shape}')
-    if (abs(np.linalg.norm(y) - 1.0) > 1e-6 or abs(np.linalg.norm(z) - 1.0) > 1e-6
+    # (The norms as ``np.linalg.norm`` computes them, sqrt(v . v) of contiguous v; Python
+    # floats from here: a few times faster than small-array operations, the same products.)
+    if (abs(math.sqrt(y.dot(y)) - 1.0) > 1e-6 or abs(math.sqrt(z.dot(z)) - 1.0) > 1e-6
             or abs(float(y @ z)) > 1e-6):
         raise ValueError('closing and approach must be orthogonal unit vectors')
-    x = np.array([y[1] * z[2] - y[2] * z[1], y[2] * z[0] - y[0] * z[2],
-                  y[0] * z[1] - y[1] * z[0]])
-    return np.column_stack([x, y, z])
+    (y0, y1, y2), (z0, z1, z2) = y.tolist(), z.tolist()
+    return np.array([[y1 * z2 - y2 * z1, y0, z0], [y2 * z0 - y0 * z2, y1, z1],
+                     [y0 * z1 - y1 * z0, y2, z2]])

@@ -396,3 +396,42 @@ def test_cull_hierarchy_bounds_hold_their_faces():
     assert np.median(np.linalg.norm(2 * chunks[:, 1], axis=1)) < 3 * share
     assert margin == pytest.approx(roundoff * np.abs(cull_vertices).max())
     assert roundoff > 0.0 and floor > 0.0
+
+
+def test_batched_gripper_collisions_are_the_one_pose_answers(gripper):
+    # Random grasps around a mug (handle: palm and finger hits, misses), widths from closed to
+    # beyond the stroke (no finger boxes): the batched boxes are the one-pose boxes bit for bit,
+    # and ``collisions`` answers, for every grasp, what ``box_collides`` on its boxes in turn
+    # (the one-box cull, then fcl) answers; ``near_submesh`` is np.unique's compaction.
+    vertices, faces = shapes.mug()
+    geometry = ObjectGeometry(RayScene(vertices, faces))
+    rng = np.random.default_rng(41)
+    n = 300
+    positions = geometry.center + rng.uniform(-0.08, 0.08, size=(n, 3))
+    rotations = np.stack([_pose(*np.linalg.qr(rng.normal(size=(3, 3)))[0][:, :2].T)
+                          for _ in range(n)])
+    widths = rng.uniform(0.0, gripper.max_opening + 3.0 * gripper.finger_thickness, size=n)
+    clearance, length = gripper.indentation_depth, 0.12
+    halves, centres, fingers = geometry.gripper_box_arrays(gripper, positions, rotations,
+                                                           widths, clearance, length)
+    assert 0 < fingers.sum() < n
+    expected = []
+    for i in range(n):
+        boxes = geometry.gripper_boxes(gripper, positions[i], rotations[i], float(widths[i]),
+                                       clearance, length)
+        parts = [part for part, _, _ in boxes]
+        assert parts == (['finger_-y', 'finger_+y', 'palm'] if fingers[i] else ['palm'])
+        for k, (_, half, centre) in enumerate(boxes, start=3 - len(boxes)):
+            np.testing.assert_array_equal(halves[i, k], half)
+            np.testing.assert_array_equal(centres[i, k], centre)
+        expected.append(next((part for part, half, centre in boxes
+                              if geometry.box_collides(half, centre, rotations[i])), ''))
+    geometry._near_meshes.clear()  # fcl meshes built afresh for the batched answers
+    found = geometry.collisions(gripper, positions, rotations, widths, clearance, length)
+    assert found == expected
+    assert {'', 'palm', 'finger_-y', 'finger_+y'} <= set(found)
+    near = np.sort(rng.choice(len(geometry._cull_faces), size=40, replace=False))
+    used, local = box_cull.near_submesh(geometry._cull_faces, near)
+    expected_used, inverse = np.unique(geometry._cull_faces[near], return_inverse=True)
+    np.testing.assert_array_equal(used, expected_used)
+    np.testing.assert_array_equal(local, inverse.reshape(-1, 3))

@@ -221,15 +221,27 @@ class ObjectGeometry:
         ``position`` (3,) metres and ``rotation`` (3, 3) give the grasp pose, ``width`` the
         touch width (metres), ``clearance`` (metres) the pad layer left out of the fingers,
         ``approach_length`` (metres, default the mesh diagonal) the palm corridor. Centres are
-        in the mesh frame; the boxes' axes are the columns of ``rotation``. The boxes of
-        ``gripper_box_arrays`` for one pose.
+        in the mesh frame; the boxes' axes are the columns of ``rotation``. One pose's
+        ``gripper_box_arrays``, bit for bit (as Python floats and ``rotation @ local``: a few
+        times faster for one pose).
         """
-        halves, centres, fingers = self.gripper_box_arrays(
-            gripper, np.reshape(position, (1, 3)), np.reshape(rotation, (1, 3, 3)),
-            np.reshape(width, 1), clearance, approach_length)
-        first = 0 if fingers[0] else len(GRIPPER_PARTS) - 1
-        return [(part, halves[0, k], centres[0, k])
-                for k, part in enumerate(GRIPPER_PARTS) if k >= first]
+        if approach_length is None:
+            approach_length = self.diagonal
+        boxes = []
+        inner = 0.5 * width + clearance
+        outer = 0.5 * gripper.max_opening + gripper.finger_thickness
+        if outer > inner:
+            z0, z1 = gripper.palm_z, gripper.fingertip_z
+            half = np.array([0.5 * gripper.finger_width, 0.5 * (outer - inner), 0.5 * (z1 - z0)])
+            for part, sign in (('finger_-y', -1.0), ('finger_+y', 1.0)):
+                local = np.array([0.0, sign * 0.5 * (outer + inner), 0.5 * (z0 + z1)])
+                boxes.append((part, half, position + rotation @ local))
+        z1 = gripper.palm_z
+        z0 = z1 - gripper.palm_thickness - approach_length
+        half = np.array([0.5 * gripper.palm_depth, 0.5 * gripper.palm_width, 0.5 * (z1 - z0)])
+        local = np.array([0.0, 0.0, 0.5 * (z0 + z1)])
+        boxes.append(('palm', half, position + rotation @ local))
+        return boxes
 
     def gripper_box_arrays(self, gripper, positions, rotations, widths, clearance,
                            approach_length=None):
@@ -264,29 +276,23 @@ class ObjectGeometry:
         """
         if approach_length is None:
             approach_length = self.diagonal
-        positions = np.ascontiguousarray(positions, dtype=np.float64).reshape(-1, 3)
-        rotations = np.ascontiguousarray(rotations, dtype=np.float64).reshape(-1, 3, 3)
-        widths = np.asarray(widths, dtype=np.float64).reshape(-1)
-        n = len(positions)
-        halves = np.empty((n, len(GRIPPER_PARTS), 3))
-        local = np.zeros((n, len(GRIPPER_PARTS), 3))
-        inner = 0.5 * widths + clearance
+        positions = np.asarray(positions, dtype=np.float64).reshape(-1, 1, 3)
+        rotations = np.asarray(rotations, dtype=np.float64).reshape(-1, 1, 3, 3)
+        inner = 0.5 * np.asarray(widths, dtype=np.float64).reshape(-1) + clearance
         outer = 0.5 * gripper.max_opening + gripper.finger_thickness
         z0, z1 = gripper.palm_z, gripper.fingertip_z
-        halves[:, :2, 0] = 0.5 * gripper.finger_width
+        palm_z0 = z0 - gripper.palm_thickness - approach_length
+        # Box k's centre in the grasp frame, (n, 3, 3): the fingers at -y and +y, the palm.
+        local = np.zeros((len(inner), 3, 3))
+        local[:, 1, 1] = 0.5 * (outer + inner)
+        local[:, 0, 1] = -local[:, 1, 1]
+        local[:, :, 2] = (0.5 * (z0 + z1), 0.5 * (z0 + z1), 0.5 * (palm_z0 + z0))
+        halves = np.empty((len(inner), 3, 3))
+        halves[:, :2] = (0.5 * gripper.finger_width, 0.0, 0.5 * (z1 - z0))
         halves[:, :2, 1] = (0.5 * (outer - inner))[:, None]
-        halves[:, :2, 2] = 0.5 * (z1 - z0)
-        for k, sign in enumerate((-1.0, 1.0)):
-            local[:, k, 1] = sign * 0.5 * (outer + inner)
-        local[:, :2, 2] = 0.5 * (z0 + z1)
-        z1 = gripper.palm_z
-        z0 = z1 - gripper.palm_thickness - approach_length
-        halves[:, 2] = (0.5 * gripper.palm_depth, 0.5 * gripper.palm_width, 0.5 * (z1 - z0))
-        local[:, 2, 2] = 0.5 * (z0 + z1)
+        halves[:, 2] = (0.5 * gripper.palm_depth, 0.5 * gripper.palm_width, 0.5 * (z0 - palm_z0))
         # One matrix-vector product per box, as ``rotation @ local`` of one box.
-        turned = np.matmul(np.repeat(rotations, len(GRIPPER_PARTS), axis=0),
-                           local.reshape(-1, 3, 1)).reshape(n, len(GRIPPER_PARTS), 3)
-        centres = np.ascontiguousarray(positions[:, None, :] + turned)
+        centres = positions + np.matmul(rotations, local[..., None])[..., 0]
         return halves, centres, outer > inner
 
     def collisions(self, gripper, positions, rotations, widths, clearance,
@@ -329,9 +335,10 @@ class ObjectGeometry:
         Parts are checked in the order fingers (-y, +y), palm; see ``gripper_boxes`` for the
         arguments and the module docstring for the model.
         """
-        return self.collisions(gripper, np.reshape(position, (1, 3)),
-                               np.reshape(rotation, (1, 3, 3)), np.reshape(width, 1),
-                               clearance, approach_length)[0]
+        rotation = np.asarray(rotation, dtype=np.float64)
+        return self.first_collision(*self.box_arrays(self.gripper_boxes(
+            gripper, np.asarray(position, dtype=np.float64), rotation, width, clearance,
+            approach_length)), rotation)
 
     def first_collision(self, parts, halves, centres, rotation):
         """
