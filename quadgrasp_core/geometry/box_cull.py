@@ -280,7 +280,7 @@ def boxes_cull(vertices, faces, order, chunk_bounds, group_bounds, margin, round
                 near[count:count + m] = faces_near
                 count += m
             ends[p, b] = count
-    return verdicts, near[:count].copy(), ends
+    return verdicts, near[:count], ends
 
 
 @numba.njit(cache=True, nogil=True)

@@ -361,18 +361,19 @@ class ObjectGeometry:
         verdicts, near, ends = boxes_cull(self._cull_vertices, *self._cull_tree, centres,
                                           rotations, halves)
         out = [''] * len(verdicts)
-        if not verdicts.size:
-            return out
-        # Each box's run of ``near`` starts where the one before it (in pose order) ends.
-        starts = np.concatenate(([0], ends.reshape(-1)[:-1])).reshape(ends.shape)
-        # Only the poses with a box the cull did not decide need a look, box by box.
-        for p in np.flatnonzero(verdicts.any(axis=1)).tolist():
-            for k, verdict in enumerate(verdicts[p].tolist()):
-                if verdict == 1 or (verdict == 2 and self._culled_answer(
-                        (False, near[starts[p, k]:ends[p, k]]), halves[p, k], centres[p, k],
-                        rotations[p])):
-                    out[p] = parts[k]
-                    break
+        k = len(parts)
+        # Each box's run of ``near`` starts where the one before it (in pose order) ends; only
+        # the boxes the cull did not decide need a look, in order, up to a pose's first hit.
+        flat = verdicts.ravel()
+        ends = ends.ravel().tolist()
+        decided = -1
+        for index in np.flatnonzero(flat).tolist():
+            p, b = divmod(index, k)
+            if p != decided and (flat[index] == 1 or self._culled_answer(
+                    (False, near[ends[index - 1] if index else 0:ends[index]]), halves[p, b],
+                    centres[p, b], rotations[p])):
+                out[p] = parts[b]
+                decided = p
         return out
 
     def box_collides(self, half, centre, rotation):
