@@ -8,7 +8,9 @@ each pad centre; ``collides`` checks the fingers (with the volume swept while cl
 pads' soft layer left out) and the palm (with its approach corridor) at the grasp pose;
 ``box_collides`` answers one box exactly as fcl against the whole mesh would, after a
 hierarchical cull; ``first_collisions`` the same for the boxes of many poses, culled in one
-kernel call. The cull and its kernels: ``geometry.box_cull``; model: ``docs/collision.md``.
+kernel call, and ``collisions`` the ``collides`` of many grasps (``gripper_box_arrays``: their
+boxes, bit for bit those of ``gripper_boxes``). The cull and its kernels: ``geometry.box_cull``;
+model: ``docs/collision.md``.
 """
 
 import fcl
