@@ -426,7 +426,6 @@ def test_batched_gripper_collisions_are_the_one_pose_answers(gripper):
             np.testing.assert_array_equal(centres[i, k], centre)
         expected.append(next((part for part, half, centre in boxes
                               if geometry.box_collides(half, centre, rotations[i])), ''))
-    geometry._near_meshes.clear()  # fcl meshes built afresh for the batched answers
     found = geometry.collisions(gripper, positions, rotations, widths, clearance, length)
     assert found == expected
     assert {'', 'palm', 'finger_-y', 'finger_+y'} <= set(found)

@@ -25,9 +25,6 @@ PAD_RAY_GRID = 5
 RAY_START_FACTOR = 1.5
 # The collision boxes of a grasp (``gripper_box_arrays``), in the order they are checked.
 GRIPPER_PARTS = ('finger_-y', 'finger_+y', 'palm')
-# Most fcl meshes of near faces an ``ObjectGeometry`` keeps (then it starts afresh): the
-# boxes of nearby poses (a robustness estimate's samples) often leave the same faces to fcl.
-NEAR_MESHES_KEPT = 4096
 # Pad rays of the first batch of postures of ``close_pads`` when a deadline is checked (later
 # batches as many postures as took about ``errors.BATCH_SECONDS``).
 POSTURE_BATCH_FIRST_RAYS = 1 << 12
@@ -62,8 +59,6 @@ class ObjectGeometry:
         self._cull_vertices = np.ascontiguousarray(self.vertices[used])
         self._cull_faces = inverse.reshape(-1, 3).astype(np.int32)
         self._cull_tree = cull_hierarchy(self._cull_vertices, self._cull_faces)
-        # fcl meshes of the near faces of earlier box queries, by near set (``_culled_answer``).
-        self._near_meshes = {}
 
     def close_pads(self, gripper, positions, rotations, deadline=None, skip_unusable=False,
                    edge_contact=None, reaches=None):
@@ -369,11 +364,14 @@ class ObjectGeometry:
         flat = verdicts.ravel()
         ends = ends.ravel().tolist()
         decided = -1
+        # The fcl mesh of each near set, built once per call: the boxes of nearby poses (a
+        # robustness estimate's samples) often leave the same faces.
+        meshes = {}
         for index in np.flatnonzero(flat).tolist():
             p, b = divmod(index, k)
             if p != decided and (flat[index] == 1 or self._culled_answer(
                     (False, near[ends[index - 1] if index else 0:ends[index]]), halves[p, b],
-                    centres[p, b], rotations[p])):
+                    centres[p, b], rotations[p], meshes)):
                 out[p] = parts[b]
                 decided = p
         return out
@@ -392,12 +390,13 @@ class ObjectGeometry:
             box_cull(self._cull_vertices, *self._cull_tree, centre, rotation, half), half,
             centre, rotation)
 
-    def _culled_answer(self, cull, half, centre, rotation):
+    def _culled_answer(self, cull, half, centre, rotation, meshes=None):
         """
         Return whether the box meets the mesh, given its cull ``(inside, near)``.
 
         ``near`` (k,) int64 indices into ``_cull_faces``, ascending (fcl decides on them); box
-        arguments as in ``box_collides``, float64 and contiguous.
+        arguments as in ``box_collides``, float64 and contiguous. ``meshes``: a dict of the fcl
+        meshes of near sets built so far (by ``near.tobytes()``), used and filled; None: none.
         """
         inside, near = cull
         if inside:
@@ -405,18 +404,16 @@ class ObjectGeometry:
         if len(near) == 0:
             return False  # every triangle lies beyond one face plane of the box
         key = near.tobytes()
-        mesh = self._near_meshes.get(key)
+        mesh = None if meshes is None else meshes.get(key)
         if mesh is None:
-            # fcl's BVH of the near faces (the same near set, the same BVH: kept, reused).
             used, local = near_submesh(self._cull_faces, near)
             bvh = fcl.BVHModel()
             bvh.beginModel(len(used), len(near))
             bvh.addSubModel(self._cull_vertices[used], local)
             bvh.endModel()
             mesh = fcl.CollisionObject(bvh, fcl.Transform())
-            if len(self._near_meshes) >= NEAR_MESHES_KEPT:
-                self._near_meshes.clear()
-            self._near_meshes[key] = mesh
+            if meshes is not None:
+                meshes[key] = mesh
         box = fcl.CollisionObject(fcl.Box(*(2.0 * half)), fcl.Transform(rotation, centre))
         return fcl.collide(box, mesh, fcl.CollisionRequest(), fcl.CollisionResult()) > 0
 
