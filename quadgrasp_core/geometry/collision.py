@@ -8,19 +8,23 @@ each pad centre; ``collides`` checks the fingers (with the volume swept while cl
 pads' soft layer left out) and the palm (with its approach corridor) at the grasp pose;
 ``box_collides`` answers one box exactly as fcl against the whole mesh would, after a
 hierarchical cull; ``first_collisions`` the same for the boxes of many poses, culled in one
-kernel call. The cull and its kernels: ``geometry.box_cull``; model: ``docs/collision.md``.
+kernel call, and ``collisions`` the ``collides`` of many grasps (``gripper_box_arrays``: their
+boxes, bit for bit those of ``gripper_boxes``). The cull and its kernels: ``geometry.box_cull``;
+model: ``docs/collision.md``.
 """
 
 import fcl
 import numpy as np
 from quadgrasp_core.errors import in_batches, ParameterError
-from quadgrasp_core.geometry.box_cull import box_cull, boxes_cull, cull_hierarchy
+from quadgrasp_core.geometry.box_cull import box_cull, boxes_cull, cull_hierarchy, near_submesh
 from quadgrasp_core.geometry.rays import RayScene
 
 # Rays per side of a pad (odd, so that the pad centre is one of them): 5 x 5 = 25 rays per pad.
 PAD_RAY_GRID = 5
 # A ray origin is put this many mesh bounding-box diagonals beyond the object.
 RAY_START_FACTOR = 1.5
+# The collision boxes of a grasp (``gripper_box_arrays``), in the order they are checked.
+GRIPPER_PARTS = ('finger_-y', 'finger_+y', 'palm')
 # Pad rays of the first batch of postures of ``close_pads`` when a deadline is checked (later
 # batches as many postures as took about ``errors.BATCH_SECONDS``).
 POSTURE_BATCH_FIRST_RAYS = 1 << 12
@@ -214,7 +218,9 @@ class ObjectGeometry:
         ``position`` (3,) metres and ``rotation`` (3, 3) give the grasp pose, ``width`` the
         touch width (metres), ``clearance`` (metres) the pad layer left out of the fingers,
         ``approach_length`` (metres, default the mesh diagonal) the palm corridor. Centres are
-        in the mesh frame; the boxes' axes are the columns of ``rotation``.
+        in the mesh frame; the boxes' axes are the columns of ``rotation``. One pose's
+        ``gripper_box_arrays``, bit for bit (as Python floats and ``rotation @ local``: a few
+        times faster for one pose).
         """
         if approach_length is None:
             approach_length = self.diagonal
@@ -233,6 +239,79 @@ class ObjectGeometry:
         local = np.array([0.0, 0.0, 0.5 * (z0 + z1)])
         boxes.append(('palm', half, position + rotation @ local))
         return boxes
+
+    def gripper_box_arrays(self, gripper, positions, rotations, widths, clearance,
+                           approach_length=None):
+        """
+        Return the collision boxes of n grasps (parts ``GRIPPER_PARTS``) as arrays.
+
+        Parameters
+        ----------
+        gripper : gripper.Gripper
+            The gripper's dimensions.
+        positions : (n, 3) float64, metres
+            Grasp centres (mesh frame).
+        rotations : (n, 3, 3) float64
+            Columns gripper x, y (closing), z (approach): the boxes' axes.
+        widths : (n,) float64, metres
+            Touch widths.
+        clearance : float, metres
+            The pad layer left out of the fingers.
+        approach_length : float, metres, optional
+            The palm's corridor behind it (None: the mesh diagonal).
+
+        Returns
+        -------
+        halves, centres : (n, 3, 3) float64, metres, contiguous
+            Half extents and centres of the boxes ``GRIPPER_PARTS`` of each grasp (mesh
+            frame); a grasp's finger rows are meaningless where ``fingers`` is False.
+        fingers : (n,) bool
+            Whether the grasp has finger boxes: the fingers' inner faces (``width / 2 +
+            clearance`` from the centre) lie inside their outer ones (fully open, plus the
+            finger thickness).
+
+        """
+        if approach_length is None:
+            approach_length = self.diagonal
+        positions = np.asarray(positions, dtype=np.float64).reshape(-1, 1, 3)
+        rotations = np.asarray(rotations, dtype=np.float64).reshape(-1, 1, 3, 3)
+        inner = 0.5 * np.asarray(widths, dtype=np.float64).reshape(-1) + clearance
+        outer = 0.5 * gripper.max_opening + gripper.finger_thickness
+        z0, z1 = gripper.palm_z, gripper.fingertip_z
+        palm_z0 = z0 - gripper.palm_thickness - approach_length
+        # Box k's centre in the grasp frame, (n, 3, 3): the fingers at -y and +y, the palm.
+        local = np.zeros((len(inner), 3, 3))
+        local[:, 1, 1] = 0.5 * (outer + inner)
+        local[:, 0, 1] = -local[:, 1, 1]
+        local[:, :, 2] = (0.5 * (z0 + z1), 0.5 * (z0 + z1), 0.5 * (palm_z0 + z0))
+        halves = np.empty((len(inner), 3, 3))
+        halves[:, :2] = (0.5 * gripper.finger_width, 0.0, 0.5 * (z1 - z0))
+        halves[:, :2, 1] = (0.5 * (outer - inner))[:, None]
+        halves[:, 2] = (0.5 * gripper.palm_depth, 0.5 * gripper.palm_width, 0.5 * (z0 - palm_z0))
+        # One matrix-vector product per box, as ``rotation @ local`` of one box.
+        centres = positions + np.matmul(rotations, local[..., None])[..., 0]
+        return halves, centres, outer > inner
+
+    def collisions(self, gripper, positions, rotations, widths, clearance,
+                   approach_length=None):
+        """
+        Return ``collides`` of n grasps (list of str), their boxes culled in one call per set.
+
+        Arguments as ``gripper_box_arrays``; the grasps with finger boxes and those without
+        (the palm alone) go to ``first_collisions`` separately.
+        """
+        rotations = np.ascontiguousarray(rotations, dtype=np.float64).reshape(-1, 3, 3)
+        halves, centres, fingers = self.gripper_box_arrays(
+            gripper, positions, rotations, widths, clearance, approach_length)
+        out = [''] * len(rotations)
+        for rows, first in ((np.flatnonzero(fingers), 0),
+                            (np.flatnonzero(~fingers), len(GRIPPER_PARTS) - 1)):
+            if len(rows):
+                for i, part in zip(rows.tolist(), self.first_collisions(
+                        GRIPPER_PARTS[first:], np.ascontiguousarray(halves[rows, first:]),
+                        np.ascontiguousarray(centres[rows, first:]), rotations[rows])):
+                    out[i] = part
+        return out
 
     @staticmethod
     def box_arrays(boxes):
@@ -279,16 +358,22 @@ class ObjectGeometry:
         verdicts, near, ends = boxes_cull(self._cull_vertices, *self._cull_tree, centres,
                                           rotations, halves)
         out = [''] * len(verdicts)
-        start = 0
-        for p in range(len(verdicts)):
-            for k, part in enumerate(parts):
-                if verdicts[p, k] == 1 or (verdicts[p, k] == 2 and self._culled_answer(
-                        (False, near[start:ends[p, k]]), halves[p, k], centres[p, k],
-                        rotations[p])):
-                    out[p] = part
-                    break
-                start = ends[p, k]
-            start = ends[p, -1] if len(parts) else start
+        k = len(parts)
+        # Each box's run of ``near`` starts where the one before it (in pose order) ends; only
+        # the boxes the cull did not decide need a look, in order, up to a pose's first hit.
+        flat = verdicts.ravel()
+        ends = ends.ravel().tolist()
+        decided = -1
+        # The fcl mesh of each near set, built once per call: the boxes of nearby poses (a
+        # robustness estimate's samples) often leave the same faces.
+        meshes = {}
+        for index in np.flatnonzero(flat).tolist():
+            p, b = divmod(index, k)
+            if p != decided and (flat[index] == 1 or self._culled_answer(
+                    (False, near[ends[index - 1] if index else 0:ends[index]]), halves[p, b],
+                    centres[p, b], rotations[p], meshes)):
+                out[p] = parts[b]
+                decided = p
         return out
 
     def box_collides(self, half, centre, rotation):
@@ -305,27 +390,32 @@ class ObjectGeometry:
             box_cull(self._cull_vertices, *self._cull_tree, centre, rotation, half), half,
             centre, rotation)
 
-    def _culled_answer(self, cull, half, centre, rotation):
+    def _culled_answer(self, cull, half, centre, rotation, meshes=None):
         """
         Return whether the box meets the mesh, given its cull ``(inside, near)``.
 
         ``near`` (k,) int64 indices into ``_cull_faces``, ascending (fcl decides on them); box
-        arguments as in ``box_collides``, float64 and contiguous.
+        arguments as in ``box_collides``, float64 and contiguous. ``meshes``: a dict of the fcl
+        meshes of near sets built so far (by ``near.tobytes()``), used and filled; None: none.
         """
         inside, near = cull
         if inside:
             return True  # a vertex inside the closed box: its triangles meet it
         if len(near) == 0:
             return False  # every triangle lies beyond one face plane of the box
-        faces = self._cull_faces[near]
-        used, inverse = np.unique(faces, return_inverse=True)
-        bvh = fcl.BVHModel()
-        bvh.beginModel(len(used), len(faces))
-        bvh.addSubModel(self._cull_vertices[used], inverse.reshape(-1, 3).astype(np.int32))
-        bvh.endModel()
+        key = near.tobytes()
+        mesh = None if meshes is None else meshes.get(key)
+        if mesh is None:
+            used, local = near_submesh(self._cull_faces, near)
+            bvh = fcl.BVHModel()
+            bvh.beginModel(len(used), len(near))
+            bvh.addSubModel(self._cull_vertices[used], local)
+            bvh.endModel()
+            mesh = fcl.CollisionObject(bvh, fcl.Transform())
+            if meshes is not None:
+                meshes[key] = mesh
         box = fcl.CollisionObject(fcl.Box(*(2.0 * half)), fcl.Transform(rotation, centre))
-        return fcl.collide(box, fcl.CollisionObject(bvh, fcl.Transform()),
-                           fcl.CollisionRequest(), fcl.CollisionResult()) > 0
+        return fcl.collide(box, mesh, fcl.CollisionRequest(), fcl.CollisionResult()) > 0
 
 
 def point_in_box(points, half, centre, rotation):
