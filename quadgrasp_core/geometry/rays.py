@@ -10,7 +10,14 @@ slower) and answers the two queries the grasping stages ask:
 - ``surface_distances``: the distance along each ray to the plane of the first face hit
   (mesh contact patches, ``mechanics.contact.mesh``: the plane of the hit face gives the
   distance without the intersector's location round-off, which matters for the sub-cell
-  integration of the penetration field).
+  integration of the penetration field); ``surface_hits`` also returns those faces and takes
+  one direction for a whole group of rays (the table postures' pad grids);
+- ``first_faces``: the faces ``first_hits`` reports, without the distances.
+
+With embree the scene calls trimesh's embree wrapper directly, with the arithmetic of
+trimesh's ``intersects_id`` / ``intersects_first`` (the same rays reach embree, so the answers
+are those of the trimesh calls), without their per-call overhead (a hash of the mesh on every
+call, the unit directions of every ray).
 
 A prepared object (``quadgrasp_core.objects.GraspableObject``) builds its scene once, on first
 use, and hands the same scene to both stages.
@@ -29,6 +36,8 @@ import numpy as np
 from quadgrasp_core.decomposition.meshes import validated_mesh_arrays
 from quadgrasp_core.errors import in_batches, MeshError
 import trimesh
+from trimesh.intersections import planes_lines
+from trimesh.util import unitize
 
 # Rays in the first batch of a query with a deadline (a few ms on any mesh).
 RAY_BATCH_FIRST = 1024
@@ -102,7 +111,10 @@ class RayScene:
                                     validate=False)
         self._plane_points = np.ascontiguousarray(self.mesh.triangles[:, 0, :], dtype=np.float64)
         self._plane_normals = np.ascontiguousarray(self.mesh.face_normals, dtype=np.float64)
+        #: (m, 3) float64, unit: the faces' outward normals (trimesh's ``face_normals``).
+        self.face_normals = self._plane_normals
         self._intersector = None
+        self._embree = None
         if use_embree:
             try:
                 from trimesh.ray import ray_pyembree
@@ -114,6 +126,12 @@ class RayScene:
             from trimesh.ray import ray_triangle
             self._intersector = ray_triangle.RayMeshIntersector(self.mesh)
             self.backend = 'trimesh'
+
+    def __getstate__(self):
+        """Return the state to pickle: the embree wrapper is rebuilt on first use."""
+        state = self.__dict__.copy()
+        state['_embree'] = None
+        return state
 
     def first_hits(self, origins, directions, deadline=None, stage='casting rays'):
         """
@@ -153,8 +171,7 @@ class RayScene:
 
         def cast(lo, hi):
             o, d = origins[lo:hi], directions[lo:hi]
-            tri, ray, locations = self._intersector.intersects_id(
-                o, d, multiple_hits=False, return_locations=True)
+            tri, ray, locations = self._nearest_hits(o, d)
             if len(tri):
                 tri = np.asarray(tri, dtype=np.int64)
                 ray = np.asarray(ray, dtype=np.int64)
@@ -169,6 +186,30 @@ class RayScene:
 
         _batched(len(origins), deadline, stage, cast)
         return faces, distances
+
+    def first_faces(self, origins, directions):
+        """
+        Return the faces ``first_hits`` reports for these rays, without the distances.
+
+        Parameters
+        ----------
+        origins, directions
+            As for ``first_hits`` (one cast: no deadline checks, for a few rays).
+
+        Returns
+        -------
+        (r,) int64
+            Face index, -1 for a miss (or a hit whose face plane is parallel to the ray within
+            1e-5, which ``first_hits`` does not report either).
+
+        """
+        origins = np.asarray(origins, dtype=np.float64).reshape(-1, 3)
+        directions = np.asarray(directions, dtype=np.float64).reshape(-1, 3)
+        faces = np.full(len(origins), -1, dtype=np.int64)
+        if len(origins):
+            tri, ray, _ = self._nearest_hits(origins, directions)
+            faces[ray] = tri
+        return faces
 
     def surface_distances(self, origins, directions, deadline=None, stage='casting rays'):
         """
@@ -185,17 +226,95 @@ class RayScene:
             ``inf`` on a miss (or a hit whose face plane lies behind the origin).
 
         """
-        origins = np.ascontiguousarray(origins, dtype=np.float64).reshape(-1, 3)
-        directions = np.ascontiguousarray(directions, dtype=np.float64).reshape(-1, 3)
+        return self.surface_hits(origins, directions, deadline, stage)[1]
+
+    def surface_hits(self, origins, directions, deadline=None, stage='casting rays'):
+        """
+        Return the first face each ray hits and the distance along the ray to its plane.
+
+        Parameters
+        ----------
+        origins : (..., 3) float64, metres
+            Ray origins.
+        directions : (..., 3) float64, unit
+            Ray directions, broadcast against ``origins`` (one row may serve a group of rays).
+        deadline, stage
+            As for ``first_hits``.
+
+        Returns
+        -------
+        faces : (r,) int64
+            The first face hit (-1 for a miss), r the rays of the broadcast shape, in C order.
+        distances : (r,) float64, metres
+            As ``surface_distances``.
+
+        """
+        origins = np.asarray(origins, dtype=np.float64)
+        directions = np.asarray(directions, dtype=np.float64)
+        shape = np.broadcast_shapes(origins.shape, directions.shape)
+        if directions.shape == shape:
+            units = None
+        else:
+            # trimesh's ``intersects_first`` arithmetic, once per given direction row.
+            units = np.broadcast_to(unitize(directions.astype(np.float32).reshape(-1, 3))
+                                    .reshape(directions.shape), shape).reshape(-1, 3)
+        origins = np.ascontiguousarray(np.broadcast_to(origins, shape)).reshape(-1, 3)
+        directions = np.ascontiguousarray(np.broadcast_to(directions, shape)).reshape(-1, 3)
         tri = np.full(len(origins), -1, dtype=np.int64)
 
         def cast(lo, hi):
-            tri[lo:hi] = self._intersector.intersects_first(origins[lo:hi], directions[lo:hi])
+            tri[lo:hi] = self._first_faces(origins[lo:hi], directions[lo:hi],
+                                           None if units is None else units[lo:hi])
 
         if len(origins):
             _batched(len(origins), deadline, stage, cast)
-        return _nb_plane_distances(tri, origins, directions, self._plane_points,
-                                   self._plane_normals)
+        return tri, _nb_plane_distances(tri, origins, directions, self._plane_points,
+                                        self._plane_normals)
+
+    def _wrapper(self):
+        """Return trimesh's embree scene wrapper (``run``), None for the other backend."""
+        if self._embree is None and self.backend == 'embree':
+            self._embree = self._intersector._scene
+        return self._embree
+
+    def _first_faces(self, origins, directions, units=None):
+        """
+        Return ``intersects_first`` of the rays: the first face (int, -1 for a miss).
+
+        ``units``: the unit directions as ``intersects_first`` computes them, when known.
+        """
+        wrapper = self._wrapper()
+        if wrapper is None:
+            return self._intersector.intersects_first(origins, directions)
+        if units is None:
+            units = unitize(np.array(directions, dtype=np.float32))
+        return wrapper.run(np.array(origins, dtype=np.float32), units)
+
+    def _nearest_hits(self, origins, directions):
+        """
+        Return ``intersects_id(multiple_hits=False, return_locations=True)`` of the rays.
+
+        Returns
+        -------
+        faces, rays : (h,) int64
+            The face each hitting ray hits first, and the ray's row.
+        locations : (h, 3) float64, metres
+            Where the ray meets that face's plane.
+
+        """
+        wrapper = self._wrapper()
+        if wrapper is None:
+            return self._intersector.intersects_id(origins, directions, multiple_hits=False,
+                                                   return_locations=True)
+        origins = np.array(origins, dtype=np.float64)
+        units = unitize(np.array(directions, dtype=np.float64))
+        query = np.asarray(wrapper.run(origins, units))
+        rays = np.flatnonzero(query != -1)
+        faces = query[rays].astype(np.int64)
+        # Rays nearly parallel to the face's plane are dropped, as trimesh does.
+        locations, valid = planes_lines(self._plane_points[faces], self._plane_normals[faces],
+                                        origins[rays], units[rays])
+        return faces[valid], rays[valid], locations
 
 
 @numba.njit(cache=True, nogil=True, error_model='numpy')

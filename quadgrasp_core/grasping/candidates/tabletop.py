@@ -55,6 +55,8 @@ SETTLE_STEP = math.radians(5.0)
 SETTLE_LIMIT = math.radians(45.0)
 # Rays per pad side in the squeeze test (a 7 x 3 grid over 90 % of the pad face).
 _GRID = np.array([(u, v) for u in np.linspace(-0.45, 0.45, 7) for v in (-0.45, 0.0, 0.45)])
+# The two pads' sides along the closing axis (y): the first at -reach.
+_SIDES = np.array([-1.0, 1.0])
 # Slack of the level test: a tessellation's facet at exactly TABLE_NORMAL_TILT (a 48-gon's
 # every second facet is 15 degrees from the next level one) is level at every pose.
 _LEVEL_SLACK = 1e-9
@@ -154,12 +156,70 @@ def table_points(region, gripper, mesh, plane):
     return np.array(points), np.array(closings)
 
 
-def _turned(rotation, axis, angle, about=None):
-    """Return ``rotation`` (3, 3) turned by ``angle`` about its column ``axis`` (or ``about``)."""
-    k = rotation[:, axis] if about is None else np.asarray(about, dtype=np.float64)
+def _turns(axes, angle):
+    """Return the turns (n, 3, 3) by ``angle`` (radians) about each unit row of ``axes``."""
+    k = np.asarray(axes, dtype=np.float64).reshape(-1, 3)
     c, s = math.cos(angle), math.sin(angle)
-    cross = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    return (c * np.eye(3) + s * cross + (1.0 - c) * np.outer(k, k)) @ rotation
+    cross = np.zeros((len(k), 3, 3))
+    cross[:, 0, 1], cross[:, 0, 2] = -k[:, 2], k[:, 1]
+    cross[:, 1, 0], cross[:, 1, 2] = k[:, 2], -k[:, 0]
+    cross[:, 2, 0], cross[:, 2, 1] = -k[:, 1], k[:, 0]
+    # Times the identity, as a turn of a frame (it makes the zeros' signs those of a product).
+    return (c * np.eye(3) + s * cross + (1.0 - c) * (k[:, :, None] * k[:, None, :])) @ np.eye(3)
+
+
+def _squeeze(scene, gripper, positions, rotations, reach, touches=True):
+    """
+    Cast both pads' ray grids of each pose at once (see ``squeeze_widths``).
+
+    Returns
+    -------
+    widths : (n,) float64, metres
+        As ``squeeze_widths``.
+    middles : (n, 3) float64, metres, or None (``touches`` False)
+        As ``squeeze_widths``.
+    rays : tuple or None (``touches`` False)
+        ``(starts, closings, touched)``: the origin (2, n, 3) of each pad's ray that touched
+        first and its direction (2, n, 3), and whether it touched (2, n) bool; pad 0 the one
+        at ``-reach`` along y (``_cosines`` finds the faces touched).
+
+    """
+    positions = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
+    rotations = np.asarray(rotations, dtype=np.float64).reshape(-1, 3, 3)
+    offsets = (_GRID[:, 0, None, None] * gripper.pad_width * rotations[None, :, :, 0]
+               + _GRID[:, 1, None, None] * gripper.pad_length * rotations[None, :, :, 2])
+    # (2, grid, n, 3): the pads' ray origins, each pad closing towards the other.
+    origins = (positions[None, None] + offsets[None]
+               + _SIDES[:, None, None, None] * reach * rotations[None, None, :, :, 1])
+    closings = -_SIDES[:, None, None] * rotations[None, :, :, 1]
+    _, hits = scene.surface_hits(origins, closings[:, None], stage='testing table postures')
+    hits = hits.reshape(2, len(_GRID), -1)
+    first = np.argmin(hits, axis=1)
+    touch = np.take_along_axis(hits, first[:, None], axis=1)[:, 0]
+    widths = 2.0 * reach - touch[0] - touch[1]
+    widths = np.where(np.isfinite(widths), widths, np.nan)
+    if not touches:
+        return widths, None, None
+    touched = np.isfinite(touch)
+    starts = np.take_along_axis(origins, first[:, None, :, None], axis=1)[:, 0]
+    points = starts + np.where(touched, touch, np.nan)[:, :, None] * closings
+    return widths, 0.5 * (points[0] + points[1]), (starts, closings, touched)
+
+
+def _cosines(scene, rays):
+    """
+    Return the lesser cosine of the two touched faces of each pose (see ``squeeze_widths``).
+
+    ``rays``: the third result of ``_squeeze``; the faces are those ``first_hits`` reports for
+    the rays that touched first.
+    """
+    starts, closings, touched = rays
+    closings = closings.reshape(-1, 3)
+    face = scene.first_faces(starts.reshape(-1, 3), closings)
+    face = np.where(touched.reshape(-1), face, -1)
+    cosine = -np.einsum('ij,ij->i', scene.face_normals[np.maximum(face, 0)], closings)
+    cosine = np.where(face >= 0, cosine, np.nan).reshape(touched.shape)
+    return np.minimum(cosine[0], cosine[1])
 
 
 def squeeze_widths(scene, gripper, positions, rotations, reach, touches=True):
@@ -193,39 +253,10 @@ def squeeze_widths(scene, gripper, positions, rotations, reach, touches=True):
         pad's normal (1: the face lies flat on the pad; NaN where a pad's rays all miss).
 
     """
-    positions = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
-    rotations = np.asarray(rotations, dtype=np.float64).reshape(-1, 3, 3)
-    offsets = (_GRID[:, 0, None, None] * gripper.pad_width * rotations[None, :, :, 0]
-               + _GRID[:, 1, None, None] * gripper.pad_length * rotations[None, :, :, 2])
-    first_touch, points, cosines = [], [], []
-    columns = np.arange(len(positions))
-    face_normals = np.asarray(scene.mesh.face_normals, dtype=np.float64)
-    for side in (-1.0, 1.0):
-        closing = -side * rotations[:, :, 1]
-        origins = (positions[None] + offsets + side * reach * rotations[None, :, :, 1]
-                   ).reshape(-1, 3)
-        directions = np.broadcast_to(closing, (len(_GRID),) + closing.shape).reshape(-1, 3)
-        hits = np.asarray(scene.surface_distances(origins, directions,
-                                                  stage='testing table postures'),
-                          dtype=np.float64).reshape(len(_GRID), -1)
-        first = np.argmin(hits, axis=0)
-        touch = hits[first, columns]
-        first_touch.append(touch)
-        if not touches:
-            continue
-        # The touched faces: one more ray per pad, the one that touched first.
-        face, _ = scene.first_hits(origins.reshape(len(_GRID), -1, 3)[first, columns], closing,
-                                   stage='testing table postures')
-        face = np.where(np.isfinite(touch), np.asarray(face, dtype=np.int64), -1)
-        cosine = -np.einsum('ij,ij->i', face_normals[np.maximum(face, 0)], closing)
-        cosines.append(np.where(face >= 0, cosine, np.nan))
-        points.append(origins.reshape(len(_GRID), -1, 3)[first, columns] + np.where(
-            np.isfinite(touch), touch, np.nan)[:, None] * closing)
-    width = 2.0 * reach - first_touch[0] - first_touch[1]
-    width = np.where(np.isfinite(width), width, np.nan)
+    widths, middles, rays = _squeeze(scene, gripper, positions, rotations, reach, touches)
     if not touches:
-        return width, None, None
-    return width, 0.5 * (points[0] + points[1]), np.minimum(cosines[0], cosines[1])
+        return widths, None, None
+    return widths, middles, _cosines(scene, rays)
 
 
 def squeeze_stable(scene, gripper, positions, rotations, reach, base=None):
@@ -256,13 +287,16 @@ def squeeze_stable(scene, gripper, positions, rotations, reach, base=None):
     cone = friction_cosine(gripper)
     narrower = np.nan_to_num(cosines, nan=1.0) < cone
     rows = np.flatnonzero(~narrower)
-    for sign in (1.0, -1.0):
-        turns = np.array([_turned(np.eye(3), 2, sign * SQUEEZE_TURN, rotations[i][:, 2])
-                          for i in rows]).reshape(-1, 3, 3)
-        turned = np.einsum('nij,njk->nik', turns, rotations[rows])
-        moved = middles[rows] + np.einsum('nij,nj->ni', turns, positions[rows] - middles[rows])
-        spans, _, _ = squeeze_widths(scene, gripper, moved, turned, reach, touches=False)
-        narrower[rows] |= np.nan_to_num(spans - widths[rows] + SQUEEZE_TOLERANCE, nan=1.0) < 0.0
+    # Both turns of every pose in one cast.
+    axes = rotations[rows][:, :, 2]
+    turns = np.concatenate([_turns(axes, SQUEEZE_TURN), _turns(axes, -SQUEEZE_TURN)])
+    turned = np.einsum('nij,njk->nik', turns, np.concatenate([rotations[rows]] * 2))
+    pivots = np.concatenate([middles[rows]] * 2)
+    moved = pivots + np.einsum('nij,nj->ni', turns,
+                               np.concatenate([positions[rows] - middles[rows]] * 2))
+    spans, _, _ = _squeeze(scene, gripper, moved, turned, reach, touches=False)
+    for span in spans.reshape(2, len(rows)):
+        narrower[rows] |= np.nan_to_num(span - widths[rows] + SQUEEZE_TOLERANCE, nan=1.0) < 0.0
     return ~narrower
 
 
@@ -296,28 +330,37 @@ def settled(scene, gripper, positions, rotations, reach, up, base=None):
         Which poses were turned.
 
     """
-    positions = np.array(positions, dtype=np.float64).reshape(-1, 3)
-    rotations = np.array(rotations, dtype=np.float64).reshape(-1, 3, 3)
     if base is None:
         base = squeeze_widths(scene, gripper, positions, rotations, reach)
-    widths, middles, _ = base
+    return _settle(scene, gripper, positions, rotations, reach, up, base[0], base[1])[:3]
+
+
+def _settle(scene, gripper, positions, rotations, reach, up, widths, middles):
+    """
+    Return ``settled``'s three results and ``_squeeze``'s of the turned poses.
+
+    The last: ``(widths, middles, rays)`` of the poses ``turned`` marks, in their order, from
+    the cast of the step each walk ended on.
+    """
+    positions = np.array(positions, dtype=np.float64).reshape(-1, 3)
+    rotations = np.array(rotations, dtype=np.float64).reshape(-1, 3, 3)
     rows = np.flatnonzero(np.isfinite(widths))
     turned = np.zeros(len(positions), dtype=bool)
     if len(rows) == 0:
-        return positions, rotations, turned
+        return positions, rotations, turned, None
     pivots = middles[rows]
 
     spans = widths[rows].copy()
     pos, rot = positions[rows].copy(), rotations[rows].copy()
     # One step either way about the normal: the same two turns for every pose.
-    forward = {sign: _turned(np.eye(3), 2, sign * SETTLE_STEP, up) for sign in (1.0, -1.0)}
+    forward = {sign: _turns(up, sign * SETTLE_STEP)[0] for sign in (1.0, -1.0)}
     # The first step: both neighbours of every pose.
     steps = np.concatenate([np.broadcast_to(forward[1.0], (len(rows), 3, 3)),
                             np.broadcast_to(forward[-1.0], (len(rows), 3, 3))])
     tiled = np.concatenate([pivots, pivots])
     moved = tiled + np.einsum('nij,nj->ni', steps, np.concatenate([pos, pos]) - tiled)
     frames = np.einsum('nij,njk->nik', steps, np.concatenate([rot, rot]))
-    first, _, _ = squeeze_widths(scene, gripper, moved, frames, reach, touches=False)
+    first, mids, rays = _squeeze(scene, gripper, moved, frames, reach)
     first = np.where(np.isfinite(first), first, np.inf).reshape(2, len(rows))
     side = np.argmin(first, axis=0)
     columns = np.arange(len(rows))
@@ -326,6 +369,8 @@ def settled(scene, gripper, positions, rotations, reach, up, base=None):
     pick = side * len(rows) + columns
     pos[active], rot[active] = moved[pick[active]], frames[pick[active]]
     spans[active] = first[side, columns][active]
+    # The touches where each walk stands (meaningful where it moved).
+    mid, (starts, closings, touched) = mids[pick], (part[:, pick] for part in rays)
     # Then one step at a time in that direction while the span decreases.
     for _ in range(int(round(SETTLE_LIMIT / SETTLE_STEP)) - 1):
         walking = np.flatnonzero(active)
@@ -335,15 +380,20 @@ def settled(scene, gripper, positions, rotations, reach, up, base=None):
         moved = pivots[walking] + np.einsum('nij,nj->ni', steps,
                                             pos[walking] - pivots[walking])
         frames = np.einsum('nij,njk->nik', steps, rot[walking])
-        ahead, _, _ = squeeze_widths(scene, gripper, moved, frames, reach, touches=False)
+        ahead, mids, rays = _squeeze(scene, gripper, moved, frames, reach)
         better = np.isfinite(ahead) & (ahead < spans[walking])
         keep = walking[better]
         pos[keep], rot[keep], spans[keep] = moved[better], frames[better], ahead[better]
+        mid[keep] = mids[better]
+        starts[:, keep], closings[:, keep] = rays[0][:, better], rays[1][:, better]
+        touched[:, keep] = rays[2][:, better]
         active[walking[~better]] = False
     narrower = spans < widths[rows] - SQUEEZE_TOLERANCE
     positions[rows[narrower]], rotations[rows[narrower]] = pos[narrower], rot[narrower]
     turned[rows[narrower]] = True
-    return positions, rotations, turned
+    last = (spans[narrower], mid[narrower],
+            (starts[:, narrower], closings[:, narrower], touched[:, narrower]))
+    return positions, rotations, turned, last
 
 
 def table_postures(region, gripper, mesh, plane, scene=None):
@@ -392,20 +442,23 @@ def table_postures(region, gripper, mesh, plane, scene=None):
     # Each pose turned to where the squeeze would turn the object (a least span), then: a
     # chord under the pads that the open gripper cannot span is not proposed (the stroke
     # check would reject it after the costlier pad closing); the rest get the squeeze tests.
-    base = squeeze_widths(scene, gripper, positions, rotations, reach)
-    positions, rotations, turned = settled(scene, gripper, positions, rotations, reach,
-                                           np.asarray(plane.normal, dtype=np.float64), base)
-    # An unturned pose keeps its spans; only the turned ones are cast again.
-    widths, middles, cosines = (np.array(part) for part in base)
+    widths, middles, rays = _squeeze(scene, gripper, positions, rotations, reach)
+    positions, rotations, turned, last = _settle(
+        scene, gripper, positions, rotations, reach, np.asarray(plane.normal, dtype=np.float64),
+        widths, middles)
+    # An unturned pose keeps its spans; a turned one those of its walk's last step.
     moved = np.flatnonzero(turned)
     if len(moved):
-        widths[moved], middles[moved], cosines[moved] = squeeze_widths(
-            scene, gripper, positions[moved], rotations[moved], reach)
+        widths[moved], middles[moved] = last[0], last[1]
+        for part, turned_part in zip(rays, last[2]):
+            part[:, moved] = turned_part
     stable = np.zeros(len(poses), dtype=bool)
     fit = np.flatnonzero(np.isfinite(widths) & (
         widths + 2.0 * gripper.pregrasp_clearance <= gripper.max_opening + _STROKE_SLACK))
+    # The touched faces only of the poses the squeeze tests look at.
+    cosines = _cosines(scene, tuple(part[:, fit] for part in rays))
     stable[fit] = squeeze_stable(scene, gripper, positions[fit], rotations[fit], reach,
-                                 base=(widths[fit], middles[fit], cosines[fit]))
+                                 base=(widths[fit], middles[fit], cosines))
     postures = []
     kept = zip(poses, positions, rotations, stable.tolist())
     for (index, _, _, raised), position, rotation, keep in kept:
