@@ -251,15 +251,17 @@ class RayScene:
         """
         origins = np.asarray(origins, dtype=np.float64)
         directions = np.asarray(directions, dtype=np.float64)
-        shape = np.broadcast_shapes(origins.shape, directions.shape)
-        if directions.shape == shape:
-            units = None
-        else:
+        units = None
+        if directions.shape != origins.shape:
+            shape = np.broadcast_shapes(origins.shape, directions.shape)
             # trimesh's ``intersects_first`` arithmetic, once per given direction row.
             units = np.broadcast_to(unitize(directions.astype(np.float32).reshape(-1, 3))
-                                    .reshape(directions.shape), shape).reshape(-1, 3)
-        origins = np.ascontiguousarray(np.broadcast_to(origins, shape)).reshape(-1, 3)
-        directions = np.ascontiguousarray(np.broadcast_to(directions, shape)).reshape(-1, 3)
+                                    .reshape(directions.shape).astype(np.float32),
+                                    shape).reshape(-1, 3)
+            origins = np.broadcast_to(origins, shape)
+            directions = np.broadcast_to(directions, shape)
+        origins = np.ascontiguousarray(origins).reshape(-1, 3)
+        directions = np.ascontiguousarray(directions).reshape(-1, 3)
         tri = np.full(len(origins), -1, dtype=np.int64)
 
         def cast(lo, hi):

@@ -22,6 +22,7 @@ measurements: docs/postures.md ("Table postures").
 
 import math
 
+import numba
 import numpy as np
 from quadgrasp_core.decomposition.surfaces import SurfaceType
 from quadgrasp_core.geometry.rays import RayScene
@@ -184,26 +185,81 @@ def _squeeze(scene, gripper, positions, rotations, reach, touches=True):
         at ``-reach`` along y (``_cosines`` finds the faces touched).
 
     """
-    positions = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
-    rotations = np.asarray(rotations, dtype=np.float64).reshape(-1, 3, 3)
-    offsets = (_GRID[:, 0, None, None] * gripper.pad_width * rotations[None, :, :, 0]
-               + _GRID[:, 1, None, None] * gripper.pad_length * rotations[None, :, :, 2])
-    # (2, grid, n, 3): the pads' ray origins, each pad closing towards the other.
-    origins = (positions[None, None] + offsets[None]
-               + _SIDES[:, None, None, None] * reach * rotations[None, None, :, :, 1])
-    closings = -_SIDES[:, None, None] * rotations[None, :, :, 1]
+    positions = np.ascontiguousarray(positions, dtype=np.float64).reshape(-1, 3)
+    rotations = np.ascontiguousarray(rotations, dtype=np.float64).reshape(-1, 3, 3)
+    origins, closings = _nb_pad_rays(positions, rotations, _GRID, float(gripper.pad_width),
+                                     float(gripper.pad_length), float(reach))
     _, hits = scene.surface_hits(origins, closings[:, None], stage='testing table postures')
-    hits = hits.reshape(2, len(_GRID), -1)
-    first = np.argmin(hits, axis=1)
-    touch = np.take_along_axis(hits, first[:, None], axis=1)[:, 0]
-    widths = 2.0 * reach - touch[0] - touch[1]
-    widths = np.where(np.isfinite(widths), widths, np.nan)
+    widths, middles, starts, touched = _nb_first_touches(hits.reshape(2, len(_GRID), -1),
+                                                         origins, closings, float(reach))
     if not touches:
         return widths, None, None
-    touched = np.isfinite(touch)
-    starts = np.take_along_axis(origins, first[:, None, :, None], axis=1)[:, 0]
-    points = starts + np.where(touched, touch, np.nan)[:, :, None] * closings
-    return widths, 0.5 * (points[0] + points[1]), (starts, closings, touched)
+    return widths, middles, (starts, closings, touched)
+
+
+@numba.njit(cache=True, nogil=True)
+def _nb_pad_rays(positions, rotations, grid, pad_width, pad_length, reach):
+    """
+    Return the pads' ray origins (2, g, n, 3) and closing directions (2, n, 3).
+
+    Pad 0 at ``-reach`` along each frame's y, pad 1 at ``+reach``, each closing towards the
+    other; grid point ``(u, v)`` at ``u pad_width`` along x and ``v pad_length`` along z.
+    Each coordinate is ``(p + ((u w) x + (v l) z)) + (side reach) y``, the order of the
+    array expression this replaces.
+    """
+    n, g = positions.shape[0], grid.shape[0]
+    origins = np.empty((2, g, n, 3))
+    closings = np.empty((2, n, 3))
+    for s in range(2):
+        side = -1.0 if s == 0 else 1.0
+        far = side * reach
+        for i in range(n):
+            for k in range(3):
+                closings[s, i, k] = -side * rotations[i, k, 1]
+        for j in range(g):
+            across, along = grid[j, 0] * pad_width, grid[j, 1] * pad_length
+            for i in range(n):
+                for k in range(3):
+                    origins[s, j, i, k] = ((positions[i, k] + (across * rotations[i, k, 0]
+                                                               + along * rotations[i, k, 2]))
+                                           + far * rotations[i, k, 1])
+    return origins, closings
+
+
+@numba.njit(cache=True, nogil=True)
+def _nb_first_touches(hits, origins, closings, reach):
+    """
+    Return each pose's span, touches' middle, and each pad's first-touching ray.
+
+    ``hits`` (2, g, n): the distances along the rays (``inf`` for a miss). Returns widths
+    (n,) (NaN where a pad misses), middles (n, 3) (NaN likewise), the origins (2, n, 3) of the
+    first ray of each pad to touch (the first of the nearest) and whether it touched (2, n).
+    """
+    g, n = hits.shape[1], hits.shape[2]
+    starts = np.empty((2, n, 3))
+    touch = np.empty((2, n))
+    touched = np.empty((2, n), dtype=np.bool_)
+    points = np.empty((2, n, 3))
+    for s in range(2):
+        for i in range(n):
+            best, first = hits[s, 0, i], 0
+            for j in range(1, g):
+                if hits[s, j, i] < best:
+                    best, first = hits[s, j, i], j
+            touch[s, i] = best
+            touched[s, i] = np.isfinite(best)
+            t = best if touched[s, i] else np.nan
+            for k in range(3):
+                starts[s, i, k] = origins[s, first, i, k]
+                points[s, i, k] = starts[s, i, k] + t * closings[s, i, k]
+    widths = np.empty(n)
+    middles = np.empty((n, 3))
+    for i in range(n):
+        width = 2.0 * reach - touch[0, i] - touch[1, i]
+        widths[i] = width if np.isfinite(width) else np.nan
+        for k in range(3):
+            middles[i, k] = 0.5 * (points[0, i, k] + points[1, i, k])
+    return widths, middles, starts, touched
 
 
 def _cosines(scene, rays):
