@@ -30,7 +30,6 @@ from quadgrasp_core.grasping.candidates.postures import Posture, raised_above
 from quadgrasp_core.grasping.candidates.postures import surface_approaches
 from quadgrasp_core.grasping.candidates.region_frames import region_face_areas
 from quadgrasp_core.grasping.candidates.squeeze import friction_cosine
-from quadgrasp_core.gripper import gripper_rotation
 
 __all__ = ['SETTLE_LIMIT', 'SETTLE_STEP', 'TABLE_DIRECTIONS', 'TABLE_FIRST_INDEX',
            'TABLE_NORMAL_TILT', 'TABLE_POINTS', 'is_table_index', 'settled', 'table_applies',
@@ -83,17 +82,42 @@ def table_applies(region, frame, plane):
 
 def _farthest(centroids, first, spacing, count):
     """Return up to ``count`` row indices by farthest-point sampling from row ``first``."""
-    def squared(point):
-        return ((centroids - point) ** 2).sum(axis=1)
-    chosen = [first]
-    far = squared(centroids[first])
-    while len(chosen) < min(count, len(centroids)):
-        j = int(np.flatnonzero(far >= far.max() * (1.0 - _TIE))[0])
-        if not far[j] >= spacing ** 2:
+    return _nb_farthest(np.ascontiguousarray(centroids, dtype=np.float64), int(first),
+                        float(spacing) ** 2, int(count), _TIE).tolist()
+
+
+@numba.njit(cache=True, nogil=True)
+def _nb_farthest(centroids, first, least, count, tie):
+    """
+    Return ``_farthest``'s rows (k,) int64; ``least`` the squared spacing, metres^2.
+
+    The next row is the first whose squared distance to the chosen ones is within ``tie``
+    (relative) of the largest; the sampling stops below ``least``. Squared distances add
+    their terms as ``((c - p) ** 2).sum(axis=1)`` does (x + y, then z).
+    """
+    m = centroids.shape[0]
+    far = np.empty(m)
+    for r in range(m):
+        dx, dy = centroids[r, 0] - centroids[first, 0], centroids[r, 1] - centroids[first, 1]
+        dz = centroids[r, 2] - centroids[first, 2]
+        far[r] = (dx * dx + dy * dy) + dz * dz
+    chosen = np.empty(max(min(count, m), 1), dtype=np.int64)
+    chosen[0] = first
+    k = 1
+    while k < min(count, m):
+        bound = far.max() * (1.0 - tie)
+        j = 0
+        while not far[j] >= bound:
+            j += 1
+        if not far[j] >= least:
             break
-        chosen.append(j)
-        far = np.minimum(far, squared(centroids[j]))
-    return chosen
+        chosen[k] = j
+        k += 1
+        for r in range(m):
+            dx, dy = centroids[r, 0] - centroids[j, 0], centroids[r, 1] - centroids[j, 1]
+            dz = centroids[r, 2] - centroids[j, 2]
+            far[r] = min(far[r], (dx * dx + dy * dy) + dz * dz)
+    return chosen[:k]
 
 
 def table_points(region, gripper, mesh, plane):
@@ -155,6 +179,19 @@ def table_points(region, gripper, mesh, plane):
     if not points:
         return empty
     return np.array(points), np.array(closings)
+
+
+def _frames(closings, approaches):
+    """
+    Return the gripper frames (n, 3, 3) of closing and approach rows (n, 3) each.
+
+    ``gripper.gripper_rotation`` of every row (x = y cross z, y closing, z approach); the
+    closings are level and unit and the approaches orthogonal to them by construction.
+    """
+    y, z = closings, approaches
+    x = np.stack([y[:, 1] * z[:, 2] - y[:, 2] * z[:, 1], y[:, 2] * z[:, 0] - y[:, 0] * z[:, 2],
+                  y[:, 0] * z[:, 1] - y[:, 1] * z[:, 0]], axis=1)
+    return np.stack([x, y, z], axis=2)
 
 
 def _turns(axes, angle):
@@ -480,15 +517,16 @@ def table_postures(region, gripper, mesh, plane, scene=None):
     surface_type = SurfaceType(int(region.surface_type))
     # The outer finger face of the open gripper, for the raise (level closing: no term).
     half_span = 0.5 * gripper.max_opening + gripper.finger_thickness
-    poses = []
-    for k in range(len(points)):
-        for d, approach in enumerate(surface_approaches(closings[k], closings[k], plane)):
-            rotation = gripper_rotation(closings[k], approach)
-            position, raised = raised_above(plane, gripper, points[k], rotation, half_span)
-            poses.append((TABLE_FIRST_INDEX + TABLE_DIRECTIONS * k + d, position, rotation,
-                          raised))
-    if not poses:
+    frames = [(k, d, approach) for k in range(len(points))
+              for d, approach in enumerate(surface_approaches(closings[k], closings[k], plane))]
+    if not frames:
         return []
+    rows = np.array([k for k, _, _ in frames])
+    poses = []
+    for (k, d, _), rotation in zip(frames, _frames(closings[rows],
+                                                   np.array([a for _, _, a in frames]))):
+        position, raised = raised_above(plane, gripper, points[k], rotation, half_span)
+        poses.append((TABLE_FIRST_INDEX + TABLE_DIRECTIONS * k + d, position, rotation, raised))
     vertices = np.asarray(mesh.vertices, dtype=np.float64)
     reach = float(np.linalg.norm(vertices.max(axis=0) - vertices.min(axis=0))) + 0.01
     if scene is None:
