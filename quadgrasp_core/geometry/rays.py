@@ -3,7 +3,7 @@ The ray scene of one mesh: the one place where rays are cast on an object.
 
 ``RayScene`` holds one ray intersector of a triangle mesh (embree through trimesh when the
 ``embreex`` wheel is installed, else trimesh's pure-python intersector, a few hundred times
-slower) and answers the two queries the grasping stages ask:
+slower) and answers the queries the grasping stages ask:
 
 - ``first_hits``: the first face each ray hits and the distance along the ray to the reported
   hit location (pad closing and collision, ``geometry.collision``);

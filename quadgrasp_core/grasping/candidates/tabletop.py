@@ -17,7 +17,9 @@ close from outside the whole mesh, so the stroke spans the object's whole chord 
 pads; a pose whose chord (a ray grid over the pads) clearly exceeds the stroke is not
 proposed, and the others must pass two squeeze tests (``squeeze_stable``).
 Candidate indices ``TABLE_FIRST_INDEX + TABLE_DIRECTIONS * point + direction``. Rule and
-measurements: docs/postures.md ("Table postures").
+measurements: docs/postures.md ("Table postures"). Casts: both pads' ray grids of a set of
+poses go in one ``RayScene.surface_hits`` call; the faces the pads touch first (the friction
+cone test) are found only for the poses the squeeze tests see.
 """
 
 import math
@@ -55,8 +57,6 @@ SETTLE_STEP = math.radians(5.0)
 SETTLE_LIMIT = math.radians(45.0)
 # Rays per pad side in the squeeze test (a 7 x 3 grid over 90 % of the pad face).
 _GRID = np.array([(u, v) for u in np.linspace(-0.45, 0.45, 7) for v in (-0.45, 0.0, 0.45)])
-# The two pads' sides along the closing axis (y): the first at -reach.
-_SIDES = np.array([-1.0, 1.0])
 # Slack of the level test: a tessellation's facet at exactly TABLE_NORMAL_TILT (a 48-gon's
 # every second facet is 15 degrees from the next level one) is level at every pose.
 _LEVEL_SLACK = 1e-9
