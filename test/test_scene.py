@@ -8,7 +8,7 @@ from quadgrasp_core.errors import ParameterError
 from quadgrasp_core.grasping import approach
 from quadgrasp_core.grasping.params import PlanParams
 from quadgrasp_core.grasping.planner import plan_grasps
-from quadgrasp_core.grasping.selection import ranking, robustness, weight
+from quadgrasp_core.grasping.selection import robustness, weight
 from quadgrasp_core.gripper import load_gripper
 from quadgrasp_core.objects import GraspableObject
 from quadgrasp_core.presentation import shapes
@@ -108,8 +108,9 @@ def test_obstacles_reach_the_robustness_samples(box):
     context = weight.weight_context(box, params)
     standoff = approach.standoff_of(GRIPPER, params)
     # The nominal grasp is clear of the obstacle: the selection keeps it.
-    assert not ranking._meets_obstacle(grasp, scene.collision_geometries(), GRIPPER, standoff,
-                                       math.inf)
+    assert not approach.grasps_meet(scene.collision_geometries(), GRIPPER, [grasp.position],
+                                    [grasp.rotation], [grasp.opening_width], standoff,
+                                    GRIPPER.pregrasp_clearance)[0]
     free, = robustness.robustness([grasp], Scene.of(box), GRIPPER, params, context)
     near, = robustness.robustness([grasp], scene, GRIPPER, params, context)
     far_scene = Scene.of(box, obstacles=[_finger_side_obstacle(grasp, 1.0)])

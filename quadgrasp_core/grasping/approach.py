@@ -24,8 +24,8 @@ from quadgrasp_core.vectors import check_finite, float_array, unit_vector3, vect
 
 __all__ = ['DEFAULT_APPROACH_CONE', 'DEFAULT_PREGRASP_CLEARANCE', 'DEFAULT_STANDOFF',
            'PATH_PARTS', 'Box', 'approach_angles', 'approach_direction_from_vector',
-           'approach_path_box_arrays', 'approach_path_boxes', 'path_collides', 'path_collisions',
-           'path_meets', 'poses_meet',
+           'approach_path_box_arrays', 'approach_path_boxes', 'grasps_meet', 'path_collides',
+           'path_collisions', 'path_meets', 'poses_meet',
            'pregrasp_positions', 'standoff_of', 'stroke_ok', 'within_approach_cone']
 
 #: Extra opening per side, metres, of the open gripper on the approach path (object pose error
@@ -340,18 +340,82 @@ def poses_meet(geometries, gripper, positions, rotations, widths, standoff):
     return met
 
 
+def grasps_meet(geometries, gripper, positions, rotations, widths, standoff,
+                clearance=DEFAULT_PREGRASP_CLEARANCE):
+    """
+    Return per grasp whether the gripper meets one of ``geometries`` at the pose or on the path.
+
+    (n,) bool: ``pose_meets`` (``standoff`` m, a float) or ``path_meets`` (``clearance`` and
+    ``standoff``, palm included) of each grasp; ``positions`` (n, 3) metres, ``rotations``
+    (n, 3, 3), ``widths`` (n,) metres. The boxes of both are built once for all grasps, and
+    each geometry culls those of the grasps not yet met in one call.
+    """
+    positions, rotations = poses(positions, rotations)
+    widths = per_grasp('widths', widths, len(positions))
+    standoff = scalar('standoff', standoff)
+    met = np.zeros(len(positions), dtype=bool)
+    geometries = list(geometries)
+    if not geometries or not len(positions):
+        return met
+    parts, halves, centres, turns = _pose_boxes(geometries[0], gripper, positions, rotations,
+                                                widths, standoff)
+    path_halves, path_centres = _path_box_arrays(gripper, positions, turns, widths,
+                                                 scalar('clearance', clearance), standoff)
+    parts = parts + list(PATH_PARTS)
+    halves = np.ascontiguousarray(np.concatenate([halves, path_halves], axis=1))
+    centres = np.ascontiguousarray(np.concatenate([centres, path_centres], axis=1))
+    for geometry in geometries:
+        rows = np.flatnonzero(~met)
+        if not len(rows):
+            break
+        met[rows] = [bool(part) for part in geometry.first_collisions(
+            parts, halves[rows], centres[rows], turns[rows])]
+    return met
+
+
 def _pose_boxes(geometry, gripper, positions, rotations, widths, standoff):
-    """Return the ``ObjectGeometry.first_collisions`` arguments of poses (and the parts)."""
-    parts, halves, centres = [], [], []
-    for position, rotation, width in zip(positions, rotations, widths):
-        parts, half, centre = geometry.box_arrays(geometry.gripper_boxes(
-            gripper, np.asarray(position, dtype=np.float64),
-            np.asarray(rotation, dtype=np.float64), width, 0.0, standoff))
-        halves.append(half)
-        centres.append(centre)
-    return (parts, np.ascontiguousarray(halves, dtype=np.float64).reshape(-1, len(parts), 3),
-            np.ascontiguousarray(centres, dtype=np.float64).reshape(-1, len(parts), 3),
-            np.ascontiguousarray(rotations, dtype=np.float64).reshape(-1, 3, 3))
+    """
+    Return the ``ObjectGeometry.first_collisions`` arguments of poses (and the parts).
+
+    The boxes of ``ObjectGeometry.gripper_boxes`` (no pad clearance) for all poses at once,
+    with the same arithmetic (so the same numbers): the fingers when their boxes exist, for
+    every pose, else the palm alone.
+    """
+    positions = np.ascontiguousarray(positions, dtype=np.float64).reshape(-1, 3)
+    rotations = np.ascontiguousarray(rotations, dtype=np.float64).reshape(-1, 3, 3)
+    widths = np.asarray(widths, dtype=np.float64).reshape(-1)
+    halves, local = _pose_box_frames(geometry, gripper, widths, standoff)
+    parts = list(PATH_PARTS) if halves.shape[1] == len(PATH_PARTS) else ['palm']
+    centres = positions[:, None, :] + np.matmul(rotations[:, None], local[..., None])[..., 0]
+    return parts, halves, np.ascontiguousarray(centres), rotations
+
+
+def _pose_box_frames(geometry, gripper, widths, standoff):
+    """Return the half extents (n, k, 3) and grasp-frame centres (n, k, 3) of the pose boxes."""
+    n = len(widths)
+    approach_length = geometry.diagonal if standoff is None else standoff
+    inner = 0.5 * widths + 0.0
+    outer = 0.5 * gripper.max_opening + gripper.finger_thickness
+    fingers = outer > inner
+    if n and fingers.any() and not fingers.all():
+        raise ParameterError('the poses must all have finger boxes or none (widths up to '
+                             'max_opening)')
+    z1 = gripper.palm_z
+    z0 = z1 - gripper.palm_thickness - approach_length
+    k = 3 if n and fingers.all() else 1
+    halves = np.empty((n, k, 3))
+    local = np.zeros((n, k, 3))
+    halves[:, -1] = (0.5 * gripper.palm_depth, 0.5 * gripper.palm_width, 0.5 * (z1 - z0))
+    local[:, -1, 2] = 0.5 * (z0 + z1)
+    if k == 3:
+        tip, palm = gripper.fingertip_z, gripper.palm_z
+        halves[:, 0:2, 0] = 0.5 * gripper.finger_width
+        halves[:, 0:2, 1] = (0.5 * (outer - inner))[:, None]
+        halves[:, 0:2, 2] = 0.5 * (tip - palm)
+        for side, sign in enumerate((-1.0, 1.0)):
+            local[:, side, 1] = sign * 0.5 * (outer + inner)
+        local[:, 0:2, 2] = 0.5 * (palm + tip)
+    return halves, local
 
 
 def path_meets(geometries, gripper, position, rotation, width,

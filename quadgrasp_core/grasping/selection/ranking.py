@@ -20,7 +20,7 @@ import time
 import numpy as np
 from quadgrasp_core import tolerances
 from quadgrasp_core.errors import check_deadline, ParameterError, PlanningTimeout
-from quadgrasp_core.grasping.approach import approach_angles, path_meets, pose_meets
+from quadgrasp_core.grasping.approach import approach_angles, grasps_meet
 from quadgrasp_core.grasping.approach import standoff_of
 from quadgrasp_core.grasping.metrics import metric_values, METRICS
 from quadgrasp_core.grasping.params import PlanParams
@@ -34,6 +34,8 @@ from quadgrasp_core.scene import Scene
 
 # The stage named by the deadline checks between the steps of ``select_grasps``.
 STAGE = 'selecting grasps'
+#: Grasps whose obstacle boxes are checked in one call (the deadline is checked between them).
+OBSTACLE_BATCH = 64
 
 
 def _poses(grasps):
@@ -128,26 +130,6 @@ def _with_robustness(grasps, indices, stage):
                                         sample_squeeze_margins=outcomes.squeeze[row],
                                         recommended_grip_force=float(recommended[row]))
     return _with_metric_values(grasps, stage)
-
-
-def _meets_obstacle(grasp, obstacles, gripper, standoff, end):
-    """
-    Return True when a gripper part of ``grasp`` meets one of ``obstacles`` (mesh frame).
-
-    ``obstacles``: their ``collision.ObjectGeometry`` (``Scene.collision_geometries``).
-
-    At the grasp pose (``approach.pose_meets``) or along the approach: the open gripper's
-    swept boxes from the standoff (``approach.path_meets``, palm included).
-    """
-    if time.perf_counter() > end:
-        raise PlanningTimeout('planning ran out of its budget while checking the obstacles; '
-                              'give a longer timeout or send fewer obstacles')
-    position = np.asarray(grasp.position, dtype=np.float64)
-    rotation = np.asarray(grasp.rotation, dtype=np.float64)
-    width = float(grasp.opening_width)
-    return pose_meets(obstacles, gripper, position, rotation, width, standoff) or path_meets(
-        obstacles, gripper, position, rotation, width, clearance=gripper.pregrasp_clearance,
-        standoff=standoff, include_palm=True)
 
 
 def _scene_of(evaluated, scene):
@@ -310,12 +292,28 @@ def _support_check(grasps, stage):
 
 
 def _obstacle_check(grasps, stage):
-    """Reject grasps of which a gripper part meets the scene's obstacles (``_meets_obstacle``)."""
+    """
+    Reject grasps of which a gripper part meets the scene's obstacles (mesh frame).
+
+    The obstacles' ``collision.ObjectGeometry`` (``Scene.collision_geometries``) at the grasp
+    pose (``approach.pose_meets``) or along the approach: the open gripper's swept boxes from
+    the standoff (``approach.path_meets``, palm included); ``OBSTACLE_BATCH`` grasps in one
+    ``approach.grasps_meet`` call, the deadline checked between them.
+    """
     obstacles = stage.scene.collision_geometries()
     if not obstacles:
         return grasps, np.zeros(len(grasps), dtype=bool)
-    return grasps, np.array([_meets_obstacle(g, obstacles, stage.gripper, stage.standoff,
-                                             stage.end) for g in grasps], dtype=bool)
+    positions, rotations, widths = _poses(grasps)
+    met = np.zeros(len(grasps), dtype=bool)
+    for lo in range(0, len(grasps), OBSTACLE_BATCH):
+        if time.perf_counter() > stage.end:
+            raise PlanningTimeout('planning ran out of its budget while checking the '
+                                  'obstacles; give a longer timeout or send fewer obstacles')
+        part = slice(lo, lo + OBSTACLE_BATCH)
+        met[part] = grasps_meet(obstacles, stage.gripper, positions[part], rotations[part],
+                                widths[part], stage.standoff,
+                                clearance=stage.gripper.pregrasp_clearance)
+    return grasps, met
 
 
 def _approach_check(grasps, stage):
