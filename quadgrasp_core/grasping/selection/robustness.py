@@ -31,8 +31,9 @@ from quadgrasp_core.grasping.selection import weight
 from quadgrasp_core.scene import Scene
 from scipy.spatial.transform import Rotation
 
-#: Samples between two deadline checks in the per-sample obstacle loop.
-CHECK_EVERY = 16
+#: Samples whose obstacle boxes are checked in one call (the deadline is checked between them;
+#: 64 rather than 16: a third less time in the samples' obstacle check, the same verdicts).
+CHECK_EVERY = 64
 #: Grasps whose samples are evaluated in one batch (the deadline is checked between batches;
 #: 16 rather than 4: a tenth less time on the cloud scenes' leading grasps, the same forces).
 BATCH_GRASPS = 16

@@ -35,9 +35,12 @@ from quadgrasp_core.mechanics.contact.patches import e_n_field
 STANDARD_GRAVITY = holding.STANDARD_GRAVITY
 # Gravity directions sampled for the cone: the nominal one and a ring of 8 on the cone's edge.
 GRAVITY_SAMPLES = 9
-# Grasps of the first batch of ``contact_grip_forces`` when a deadline is checked (about 3 ms
-# at 8 friction edges; later batches as many as took about ``errors.BATCH_SECONDS``).
-WEIGHT_BATCH_FIRST = 32
+# Grasps of the first batch of ``contact_grip_forces`` when a deadline is checked (about 5 ms
+# at 8 friction edges, ``errors.BATCH_SECONDS``; later batches as many as took about that).
+# 128 rather than 32: a batch costs about 1 ms besides its grasps, and the robustness samples
+# of one call (100 to 200) then take 1 or 2 batches instead of 3 to 5 (0.16 -> 0.08 s for the
+# weight stage of cloud scenes 1 + 22, the same forces).
+WEIGHT_BATCH_FIRST = 128
 
 
 @dataclasses.dataclass(frozen=True)
