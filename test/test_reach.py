@@ -8,11 +8,14 @@ import numpy as np
 import pytest
 from quadgrasp_core import scene
 from quadgrasp_core.errors import ParameterError
+from quadgrasp_core.geometry.collision import ObjectGeometry
+from quadgrasp_core.geometry.rays import RayScene
 from quadgrasp_core.grasping import approach
 from quadgrasp_core.grasping import support
 from quadgrasp_core.grasping.params import PlanParams
 from quadgrasp_core.gripper import load_gripper
 from scipy.spatial.transform import Rotation
+import trimesh
 
 
 @pytest.fixture(scope='module')
@@ -534,3 +537,75 @@ def test_stroke_ok(gripper):
         approach.stroke_ok([-0.02], gripper)
     with pytest.raises(ParameterError, match='clearance'):
         approach.stroke_ok([0.02], gripper, clearance=-0.001)
+
+
+def _fcl_mesh_collides(vertices, faces):
+    """Return ``box_collides(half, centre, rotation)`` of fcl against a whole triangle mesh."""
+    bvh = fcl.BVHModel()
+    bvh.beginModel(len(vertices), len(faces))
+    bvh.addSubModel(np.asarray(vertices, dtype=np.float64), np.asarray(faces, dtype=np.int32))
+    bvh.endModel()
+    mesh = fcl.CollisionObject(bvh, fcl.Transform())
+
+    def box_collides(half, centre, rotation):
+        box = fcl.CollisionObject(fcl.Box(*(2.0 * np.asarray(half))),
+                                  fcl.Transform(np.asarray(rotation), np.asarray(centre)))
+        return fcl.collide(box, mesh, fcl.CollisionRequest(), fcl.CollisionResult()) > 0
+    return box_collides
+
+
+def test_grasps_meet_is_the_pose_or_the_path_of_each_grasp(gripper):
+    # Two 4 cm cubes as obstacles and 300 random grasps around them: a grasp meets them when
+    # one of its grasp-pose boxes (fingers with their sweep, the palm with a corridor of the
+    # standoff) or of its approach-path boxes meets either cube, each box tested by fcl
+    # against the whole mesh.
+    cubes = [trimesh.creation.box((0.04, 0.04, 0.04)) for _ in range(2)]
+    cubes[1].apply_translation((0.0, 0.09, 0.0))
+    geometries = [ObjectGeometry(RayScene(c.vertices, c.faces)) for c in cubes]
+    references = [_fcl_mesh_collides(c.vertices, c.faces) for c in cubes]
+    rng = np.random.default_rng(5)
+    n = 300
+    positions = rng.uniform(-0.12, 0.2, (n, 3)) * (0.6, 1.0, 0.6)
+    rotations = _random_rotations(n, 6)
+    widths = rng.uniform(0.0, gripper.max_opening - 2.0 * gripper.pregrasp_clearance, n)
+    standoff, clearance = 0.07, gripper.pregrasp_clearance
+    got = approach.grasps_meet(geometries, gripper, positions, rotations, widths, standoff,
+                               clearance)
+    expected = []
+    for position, rotation, width in zip(positions, rotations, widths):
+        boxes = [(half, centre) for _, half, centre in geometries[0].gripper_boxes(
+            gripper, position, rotation, width, 0.0, standoff)]
+        boxes += [(box.half_extents, box.centre) for box in approach.approach_path_boxes(
+            gripper, position, rotation, width, clearance, standoff)]
+        expected.append(any(collides(half, centre, rotation) for collides in references
+                            for half, centre in boxes))
+    assert got.tolist() == expected
+    assert 30 < sum(expected) < n - 30
+    # The grasp-pose half alone is ``poses_meet``, whose boxes are those of gripper_boxes.
+    alone = approach.poses_meet(geometries, gripper, positions, rotations, widths, standoff)
+    assert alone.tolist() == [approach.pose_meets(geometries, gripper, p, r, w, standoff)
+                              for p, r, w in zip(positions, rotations, widths)]
+    assert np.all(got[alone])
+    assert approach.grasps_meet([], gripper, positions, rotations, widths, standoff).sum() == 0
+
+
+def test_pose_boxes_are_those_of_gripper_boxes(gripper):
+    # The boxes of all poses at once hold the numbers of ObjectGeometry.gripper_boxes, pose by
+    # pose (the same arithmetic), for a given corridor and for the mesh diagonal's.
+    cube = trimesh.creation.box((0.05, 0.05, 0.05))
+    geometry = ObjectGeometry(RayScene(cube.vertices, cube.faces))
+    rng = np.random.default_rng(7)
+    n = 500
+    positions = rng.normal(0.0, 0.1, (n, 3))
+    rotations = _random_rotations(n, 8)
+    widths = rng.uniform(0.0, gripper.max_opening, n)
+    for standoff in (0.1, None):
+        parts, halves, centres, turns = approach._pose_boxes(geometry, gripper, positions,
+                                                             rotations, widths, standoff)
+        for i in range(n):
+            boxes = geometry.gripper_boxes(gripper, positions[i], rotations[i], widths[i], 0.0,
+                                           standoff)
+            assert parts == [part for part, _, _ in boxes]
+            assert np.array_equal(halves[i], [half for _, half, _ in boxes])
+            assert np.array_equal(centres[i], [centre for _, _, centre in boxes])
+            assert np.array_equal(turns[i], rotations[i])

@@ -19,6 +19,7 @@ times ``max_grasps`` of the rest; they are re-ranked by quality times the mean
 """
 
 import dataclasses
+import itertools
 import time
 
 import numpy as np
@@ -332,19 +333,30 @@ def facing(grasps, points, normals, friction, tree=None, support=None):
     rows = np.flatnonzero(np.isfinite(centroids).all(axis=1))
     # Unsorted, as a single point's query returns them (the sums keep their order).
     balls = tree.query_ball_point(centroids[rows], FACING_DISTANCE, return_sorted=False)
-    for row, near in zip(rows.tolist(), balls):
-        near = np.asarray(near, dtype=int)
-        # Faces the pad slides along (seen edge-on from it) say nothing of the one it presses.
-        near = near[np.abs(normals[near] @ pushes[row]) >= edge_on]
-        if not len(near):
-            continue
-        if support is not None and abs(float(pushes[row] @ support.normal_vector)) <= edge_on \
-                and float(support.signed_distances(points[near]).max()) < THIN_HEIGHT:
-            continue
-        outward = normals[near].sum(axis=0)
-        length = np.linalg.norm(outward)
-        # Normals that cancel out (a thin edge seen from both sides) face no pad.
-        ok[row] = length > 0.0 and float(-pushes[row] @ outward) >= limit * length
+    counts = np.fromiter(map(len, balls), dtype=np.intp, count=len(balls))
+    near = np.fromiter(itertools.chain.from_iterable(balls), dtype=np.intp,
+                       count=int(counts.sum()))
+    owner = np.repeat(np.arange(len(rows)), counts)
+    push = pushes[rows]
+    # Faces the pad slides along (seen edge-on from it) say nothing of the one it presses.
+    kept = np.abs(np.einsum('ij,ij->i', normals[near], push[owner])) >= edge_on
+    near, owner = near[kept], owner[kept]
+    # The contacts left with points, each a segment of them in their order.
+    judged = np.flatnonzero(np.bincount(owner, minlength=len(rows)))
+    if not len(judged):
+        return ok.reshape(len(grasps), -1).all(axis=1)
+    starts = np.searchsorted(owner, judged)
+    valid = np.ones(len(judged), dtype=bool)
+    if support is not None:
+        level = np.abs(push[judged] @ support.normal_vector) <= edge_on
+        heights = np.maximum.reduceat(support.signed_distances(points[near]), starts)
+        valid = ~(level & (heights < THIN_HEIGHT))
+    outward = np.add.reduceat(normals[near], starts, axis=0)
+    length = np.linalg.norm(outward, axis=1)
+    # Normals that cancel out (a thin edge seen from both sides) face no pad.
+    facing_pad = (length > 0.0) & (
+        -np.einsum('ij,ij->i', push[judged], outward) >= limit * length)
+    ok[rows[judged[valid]]] = facing_pad[valid]
     return ok.reshape(len(grasps), -1).all(axis=1)
 
 
