@@ -377,45 +377,21 @@ def _pose_boxes(geometry, gripper, positions, rotations, widths, standoff):
     """
     Return the ``ObjectGeometry.first_collisions`` arguments of poses (and the parts).
 
-    The boxes of ``ObjectGeometry.gripper_boxes`` (no pad clearance) for all poses at once,
-    with the same arithmetic (so the same numbers): the fingers when their boxes exist, for
-    every pose, else the palm alone.
+    The boxes of ``ObjectGeometry.gripper_box_arrays`` (no pad clearance; bit for bit those of
+    ``gripper_boxes``): the fingers and the palm when every pose has finger boxes, else the
+    palm alone.
     """
     positions = np.ascontiguousarray(positions, dtype=np.float64).reshape(-1, 3)
     rotations = np.ascontiguousarray(rotations, dtype=np.float64).reshape(-1, 3, 3)
     widths = np.asarray(widths, dtype=np.float64).reshape(-1)
-    halves, local = _pose_box_frames(geometry, gripper, widths, standoff)
-    parts = list(PATH_PARTS) if halves.shape[1] == len(PATH_PARTS) else ['palm']
-    centres = positions[:, None, :] + np.matmul(rotations[:, None], local[..., None])[..., 0]
-    return parts, halves, np.ascontiguousarray(centres), rotations
-
-
-def _pose_box_frames(geometry, gripper, widths, standoff):
-    """Return the half extents (n, k, 3) and grasp-frame centres (n, k, 3) of the pose boxes."""
-    n = len(widths)
-    approach_length = geometry.diagonal if standoff is None else standoff
-    inner = 0.5 * widths + 0.0
-    outer = 0.5 * gripper.max_opening + gripper.finger_thickness
-    fingers = outer > inner
-    if n and fingers.any() and not fingers.all():
+    halves, centres, fingers = geometry.gripper_box_arrays(gripper, positions, rotations,
+                                                           widths, 0.0, standoff)
+    if len(widths) and fingers.any() and not fingers.all():
         raise ParameterError('the poses must all have finger boxes or none (widths up to '
                              'max_opening)')
-    z1 = gripper.palm_z
-    z0 = z1 - gripper.palm_thickness - approach_length
-    k = 3 if n and fingers.all() else 1
-    halves = np.empty((n, k, 3))
-    local = np.zeros((n, k, 3))
-    halves[:, -1] = (0.5 * gripper.palm_depth, 0.5 * gripper.palm_width, 0.5 * (z1 - z0))
-    local[:, -1, 2] = 0.5 * (z0 + z1)
-    if k == 3:
-        tip, palm = gripper.fingertip_z, gripper.palm_z
-        halves[:, 0:2, 0] = 0.5 * gripper.finger_width
-        halves[:, 0:2, 1] = (0.5 * (outer - inner))[:, None]
-        halves[:, 0:2, 2] = 0.5 * (tip - palm)
-        for side, sign in enumerate((-1.0, 1.0)):
-            local[:, side, 1] = sign * 0.5 * (outer + inner)
-        local[:, 0:2, 2] = 0.5 * (palm + tip)
-    return halves, local
+    first = 0 if len(widths) and fingers.all() else len(PATH_PARTS) - 1
+    return (list(PATH_PARTS[first:]), np.ascontiguousarray(halves[:, first:]),
+            np.ascontiguousarray(centres[:, first:]), rotations)
 
 
 def path_meets(geometries, gripper, position, rotation, width,
