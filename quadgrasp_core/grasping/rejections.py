@@ -135,10 +135,21 @@ class PoseCheck(Check):
 
     The fields of ``Check``, with ``run(poses, i) -> Rejection, count key or None`` on the
     closed pads of pose ``i`` (``poses``: ``candidates.poses.PoseView``; None passes it on) and
-    ``key`` '' for a check that returns only built-in ``Rejection`` values.
+    ``key`` '' for a check that returns only built-in ``Rejection`` values; and ``rows``,
+    optional: ``rows(poses, rows) -> list`` of ``run``'s answers for the poses ``rows``
+    ((m,) int64) in one call (None: ``evaluate_poses`` calls ``run`` pose by pose).
     """
 
+    rows: object = None
+
     EMPTY_KEY = True
+
+    def __post_init__(self):
+        """Check the key and the functions."""
+        super().__post_init__()
+        if self.rows is not None and not callable(self.rows):
+            raise ParameterError(f"a pose check's rows must be callable or None, got "
+                                 f'{self.rows!r}')
 
 
 #: The candidate stage's checks of one closed pose, in order: the first that rejects a pose

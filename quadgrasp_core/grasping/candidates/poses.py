@@ -460,18 +460,15 @@ def _reasons(rejected, reason):
     return [reason if r else None for r in np.asarray(rejected, dtype=bool).tolist()]
 
 
-# The built-in pose checks, in the order they run (``rejections.POSE_CHECKS``), and the
-# versions of them that check many poses in one call (``evaluate_poses`` runs a registered
-# check that has none pose by pose).
-_ROWS = {}
+# The built-in pose checks, in the order they run (``rejections.POSE_CHECKS``), with the
+# versions of them that check many poses in one call where there is one.
 for _name, _run, _rows in (
         ('off_surface', _off_surface, _off_surface_rows), ('opening', _opening, _opening_rows),
         ('stroke', _stroke, _stroke_rows), ('off_target', _off_target, _off_target_rows),
         ('curvature', _curvature, _curvature_rows), ('collision', _collision, _collision_rows),
         ('path', _path, None), ('squeeze', _squeeze, None)):
-    POSE_CHECKS.register(_name, PoseCheck('', _run, _run.__doc__.strip().split('\n')[0]))
-    if _rows is not None:
-        _ROWS[_run] = _rows
+    POSE_CHECKS.register(_name, PoseCheck('', _run, _run.__doc__.strip().split('\n')[0],
+                                          rows=_rows))
 
 
 def path_implied(gripper, width):
@@ -562,15 +559,15 @@ def _check_poses(poses, rows, rejections):
     for name in POSE_CHECKS:
         if not len(pending):
             break
-        run = POSE_CHECKS[name].run
+        check = POSE_CHECKS[name]
         check_deadline(poses.deadline, 'collision checking')
-        if run in _ROWS:
-            reasons = _ROWS[run](poses, pending)
+        if check.rows is not None:
+            reasons = check.rows(poses, pending)
         else:
             reasons = []
             for i in pending.tolist():
                 check_deadline(poses.deadline, 'collision checking')
-                reasons.append(run(poses, i))
+                reasons.append(check.run(poses, i))
         kept = []
         for i, reason in zip(pending.tolist(), reasons):
             if reason is None:
