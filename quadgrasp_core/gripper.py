@@ -377,3 +377,24 @@ def gripper_rotation(closing, approach):
     (y0, y1, y2), (z0, z1, z2) = y.tolist(), z.tolist()
     return np.array([[y1 * z2 - y2 * z1, y0, z0], [y2 * z0 - y0 * z2, y1, z1],
                      [y0 * z1 - y1 * z0, y2, z2]])
+
+
+def gripper_rotations(closings, approaches):
+    """
+    Return ``gripper_rotation`` of every row: (n, 3, 3) float64, the same numbers.
+
+    ``closings``, ``approaches`` : (n, 3) float64, unit, orthogonal row by row. Raises
+    ``ValueError`` when they are not (within 1e-6).
+    """
+    y = np.asarray(closings, dtype=np.float64)
+    z = np.asarray(approaches, dtype=np.float64)
+    if y.ndim != 2 or y.shape[1:] != (3,) or z.shape != y.shape:
+        raise ValueError(f'closings and approaches must have one shape (n, 3), got {y.shape}, '
+                         f'{z.shape}')
+    if (np.any(np.abs(np.linalg.norm(y, axis=1) - 1.0) > 1e-6)
+            or np.any(np.abs(np.linalg.norm(z, axis=1) - 1.0) > 1e-6)
+            or np.any(np.abs(np.einsum('ij,ij->i', y, z)) > 1e-6)):
+        raise ValueError('closings and approaches must be orthogonal unit vectors, row by row')
+    x = np.stack([y[:, 1] * z[:, 2] - y[:, 2] * z[:, 1], y[:, 2] * z[:, 0] - y[:, 0] * z[:, 2],
+                  y[:, 0] * z[:, 1] - y[:, 1] * z[:, 0]], axis=1)
+    return np.stack([x, y, z], axis=2)

@@ -2,9 +2,11 @@
 
 import dataclasses
 
+import numpy as np
 import pytest
 from quadgrasp_core.errors import GripperError
 from quadgrasp_core.gripper import DEFAULT_GRIPPER, Gripper, GRIPPER_PRESETS, load_gripper
+from quadgrasp_core.gripper import gripper_rotation, gripper_rotations
 from quadgrasp_core.presets import available_grippers
 import yaml
 
@@ -98,3 +100,21 @@ def test_with_overrides_keeps_non_positive_values():
         gripper.with_overrides(colour=1.0)
     with pytest.raises(GripperError, match='NaN'):
         gripper.with_overrides(max_opening=float('nan'))
+
+
+def test_gripper_rotations_are_right_handed_frames_equal_to_gripper_rotation_row_by_row():
+    rng = np.random.default_rng(11)
+    closings = rng.normal(size=(200, 3))
+    closings /= np.linalg.norm(closings, axis=1)[:, None]
+    approaches = np.cross(closings, rng.normal(size=(200, 3)))
+    approaches /= np.linalg.norm(approaches, axis=1)[:, None]
+    frames = gripper_rotations(closings, approaches)
+    assert frames.shape == (200, 3, 3)
+    np.testing.assert_allclose(frames[:, :, 0], np.cross(closings, approaches), atol=1e-15)
+    np.testing.assert_allclose(np.linalg.det(frames), 1.0, atol=1e-12)
+    for i in range(200):
+        assert np.array_equal(frames[i], gripper_rotation(closings[i], approaches[i]))
+    with pytest.raises(ValueError, match='orthogonal unit'):
+        gripper_rotations(closings, closings)
+    with pytest.raises(ValueError, match='shape'):
+        gripper_rotations(closings, approaches[:3])

@@ -32,6 +32,7 @@ from quadgrasp_core.grasping.candidates.postures import Posture, raised_above
 from quadgrasp_core.grasping.candidates.postures import surface_approaches
 from quadgrasp_core.grasping.candidates.region_frames import region_face_areas
 from quadgrasp_core.grasping.candidates.squeeze import friction_cosine
+from quadgrasp_core.gripper import gripper_rotations
 
 __all__ = ['SETTLE_LIMIT', 'SETTLE_STEP', 'TABLE_DIRECTIONS', 'TABLE_FIRST_INDEX',
            'TABLE_NORMAL_TILT', 'TABLE_POINTS', 'is_table_index', 'settled', 'table_applies',
@@ -179,19 +180,6 @@ def table_points(region, gripper, mesh, plane):
     if not points:
         return empty
     return np.array(points), np.array(closings)
-
-
-def _frames(closings, approaches):
-    """
-    Return the gripper frames (n, 3, 3) of closing and approach rows (n, 3) each.
-
-    ``gripper.gripper_rotation`` of every row (x = y cross z, y closing, z approach); the
-    closings are level and unit and the approaches orthogonal to them by construction.
-    """
-    y, z = closings, approaches
-    x = np.stack([y[:, 1] * z[:, 2] - y[:, 2] * z[:, 1], y[:, 2] * z[:, 0] - y[:, 0] * z[:, 2],
-                  y[:, 0] * z[:, 1] - y[:, 1] * z[:, 0]], axis=1)
-    return np.stack([x, y, z], axis=2)
 
 
 def _turns(axes, angle):
@@ -523,8 +511,8 @@ def table_postures(region, gripper, mesh, plane, scene=None):
         return []
     rows = np.array([k for k, _, _ in frames])
     poses = []
-    for (k, d, _), rotation in zip(frames, _frames(closings[rows],
-                                                   np.array([a for _, _, a in frames]))):
+    rotations = gripper_rotations(closings[rows], np.array([a for _, _, a in frames]))
+    for (k, d, _), rotation in zip(frames, rotations):
         position, raised = raised_above(plane, gripper, points[k], rotation, half_span)
         poses.append((TABLE_FIRST_INDEX + TABLE_DIRECTIONS * k + d, position, rotation, raised))
     vertices = np.asarray(mesh.vertices, dtype=np.float64)
@@ -532,7 +520,6 @@ def table_postures(region, gripper, mesh, plane, scene=None):
     if scene is None:
         scene = RayScene.of_clean_mesh(mesh)
     positions = np.array([p[1] for p in poses])
-    rotations = np.array([p[2] for p in poses])
     # Each pose turned to where the squeeze would turn the object (a least span), then: a
     # chord under the pads that the open gripper cannot span is not proposed (the stroke
     # check would reject it after the costlier pad closing); the rest get the squeeze tests.
