@@ -1,14 +1,17 @@
 """scene.Scene, Obstacle and SupportPlane: validation, content keys, obstacles in the samples."""
 
+import dataclasses
 import math
+import time
+import types
 
 import numpy as np
 import pytest
-from quadgrasp_core.errors import ParameterError
+from quadgrasp_core.errors import ParameterError, PlanningTimeout
 from quadgrasp_core.grasping import approach
 from quadgrasp_core.grasping.params import PlanParams
 from quadgrasp_core.grasping.planner import plan_grasps
-from quadgrasp_core.grasping.selection import robustness, weight
+from quadgrasp_core.grasping.selection import ranking, robustness, weight
 from quadgrasp_core.gripper import load_gripper
 from quadgrasp_core.objects import GraspableObject
 from quadgrasp_core.presentation import shapes
@@ -122,3 +125,33 @@ def test_obstacles_reach_the_robustness_samples(box):
     hits = len(along) * (1.0 - near)
     assert np.sum(along > gap + 2e-4) <= hits <= np.sum(along > gap - 2e-4)
     assert 0.1 < 1.0 - near < 0.5  # P(offset > sigma / 2) = 0.31
+
+
+def test_obstacle_check_batches_answer_as_one_call_and_honour_the_deadline(box):
+    # The selection's obstacle check runs approach.grasps_meet in batches (errors.in_batches);
+    # whatever the batches, each grasp gets the answer of one call over all of them, and a
+    # deadline already passed stops it with the stage named.
+    params = PlanParams(mass=0.05, robust_candidates=0, max_grasps=1000, keep_twins=True,
+                        min_separation=0.0)
+    found = plan_grasps(box, GRIPPER, params).candidates  # every feasible candidate
+    # ... and the same poses 2 cm higher and lower: more grasps than two batches.
+    grasps = [dataclasses.replace(g, position=np.asarray(g.position) + (0.0, 0.0, dz))
+              for dz in (-0.02, 0.0, 0.02) for g in found]
+    wall = Obstacle(*_cube((0.0, 0.0, 0.075), (0.2, 0.2, 0.01)))  # a lid 1.5 cm over the top
+    scene = Scene.of(box, obstacles=[wall])
+    standoff = approach.standoff_of(GRIPPER, params)
+    positions = np.array([g.position for g in grasps])
+    rotations = np.array([g.rotation for g in grasps])
+    widths = np.array([g.opening_width for g in grasps])
+    expected = approach.grasps_meet(scene.collision_geometries(), GRIPPER, positions, rotations,
+                                    widths, standoff, GRIPPER.pregrasp_clearance)
+    assert len(grasps) > 2 * ranking.OBSTACLE_BATCH
+    assert 0 < expected.sum() < len(grasps)  # the top-down grasps meet the lid
+    for end in (math.inf, time.perf_counter() + 1e3):
+        stage = types.SimpleNamespace(scene=scene, gripper=GRIPPER, standoff=standoff, end=end)
+        kept, met = ranking._obstacle_check(grasps, stage)
+        assert kept is grasps and met.tolist() == expected.tolist()
+    stage = types.SimpleNamespace(scene=scene, gripper=GRIPPER, standoff=standoff,
+                                  end=time.perf_counter() - 1.0)
+    with pytest.raises(PlanningTimeout, match='obstacle check'):
+        ranking._obstacle_check(grasps, stage)

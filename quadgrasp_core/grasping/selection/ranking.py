@@ -19,7 +19,7 @@ import time
 
 import numpy as np
 from quadgrasp_core import tolerances
-from quadgrasp_core.errors import check_deadline, ParameterError, PlanningTimeout
+from quadgrasp_core.errors import check_deadline, in_batches, ParameterError, PlanningTimeout
 from quadgrasp_core.grasping.approach import approach_angles, grasps_meet
 from quadgrasp_core.grasping.approach import standoff_of
 from quadgrasp_core.grasping.metrics import metric_values, METRICS
@@ -34,7 +34,8 @@ from quadgrasp_core.scene import Scene
 
 # The stage named by the deadline checks between the steps of ``select_grasps``.
 STAGE = 'selecting grasps'
-#: Grasps whose obstacle boxes are checked in one call (the deadline is checked between them).
+#: Grasps whose obstacle boxes are checked in the first call (the deadline is checked between
+#: calls; without one, every call takes this many).
 OBSTACLE_BATCH = 64
 
 
@@ -297,22 +298,24 @@ def _obstacle_check(grasps, stage):
 
     The obstacles' ``collision.ObjectGeometry`` (``Scene.collision_geometries``) at the grasp
     pose (``approach.pose_meets``) or along the approach: the open gripper's swept boxes from
-    the standoff (``approach.path_meets``, palm included); ``OBSTACLE_BATCH`` grasps in one
-    ``approach.grasps_meet`` call, the deadline checked between them.
+    the standoff (``approach.path_meets``, palm included). ``approach.grasps_meet`` takes the
+    first ``OBSTACLE_BATCH`` grasps in one call, the later batches as many as took about
+    ``errors.BATCH_SECONDS`` (``errors.in_batches``), the deadline checked between them.
     """
     obstacles = stage.scene.collision_geometries()
     if not obstacles:
         return grasps, np.zeros(len(grasps), dtype=bool)
     positions, rotations, widths = _poses(grasps)
     met = np.zeros(len(grasps), dtype=bool)
-    for lo in range(0, len(grasps), OBSTACLE_BATCH):
-        if time.perf_counter() > stage.end:
-            raise PlanningTimeout('planning ran out of its budget while checking the '
-                                  'obstacles; give a longer timeout or send fewer obstacles')
-        part = slice(lo, lo + OBSTACLE_BATCH)
-        met[part] = grasps_meet(obstacles, stage.gripper, positions[part], rotations[part],
-                                widths[part], stage.standoff,
-                                clearance=stage.gripper.pregrasp_clearance)
+
+    def check(lo, hi):
+        met[lo:hi] = grasps_meet(obstacles, stage.gripper, positions[lo:hi], rotations[lo:hi],
+                                 widths[lo:hi], stage.standoff,
+                                 clearance=stage.gripper.pregrasp_clearance)
+
+    in_batches(len(grasps), None if stage.end == math.inf else stage.end,
+               'the obstacle check (fewer obstacles take less)', check, OBSTACLE_BATCH,
+               plain=OBSTACLE_BATCH)
     return grasps, met
 
 
