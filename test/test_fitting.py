@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 from quadgrasp_core.decomposition import fitting
 from quadgrasp_core.decomposition import moments
+from quadgrasp_core.decomposition import shift_source, shift_unrolled
 import trimesh
 
 
@@ -106,6 +107,25 @@ def test_quadric_to_world_maps_surface():
     ratio = f(aw, pts) / f(a, (pts - origin) / scale)
     np.testing.assert_allclose(ratio, ratio[0], rtol=1e-9)
     assert np.linalg.norm(aw) == pytest.approx(1.0)
+
+
+def test_unrolled_shift_is_the_generated_file_and_equals_the_table_loop_to_the_bit():
+    # The checked-in kernels are what the generator writes from the current tables ...
+    assert shift_source.TARGET.read_text() == shift_source.source()
+    # ... and give the table loop's bits (the same sums in the same order), over moments and
+    # offsets of many magnitudes, a unit scale (the clustering's merges) included.
+    rng = np.random.default_rng(7)
+    for trial in range(400):
+        mom = rng.normal(size=35) * 10.0 ** rng.integers(-9, 3)
+        g = rng.normal(size=3) * 10.0 ** rng.integers(-6, 1)
+        scale = 1.0 if trial % 4 == 0 else float(np.exp(rng.normal()))
+        for n_terms, kernel in ((fitting.SHIFT_TERMS, shift_unrolled.nb_shift_all),
+                                (fitting.SHIFT_TERMS_LOW, shift_unrolled.nb_shift_low)):
+            table, unrolled = np.full(35, 7.0), np.full(35, 7.0)
+            fitting.nb_shift_table(mom, g, scale, table, n_terms)
+            kernel(mom, g, scale, unrolled)
+            assert table.tobytes() == unrolled.tobytes()
+            assert np.all(unrolled[10 if n_terms == fitting.SHIFT_TERMS_LOW else 35:] == 7.0)
 
 
 def test_shift_moments_equals_moments_in_shifted_frame():

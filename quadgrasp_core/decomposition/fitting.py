@@ -17,6 +17,7 @@ from quadgrasp_core import tolerances
 from quadgrasp_core.decomposition.moments import M_INDEX, MONOMIAL_INDEX, MONOMIALS, N_MOMENTS
 from quadgrasp_core.decomposition.moments import taubin_matrices
 from quadgrasp_core.decomposition.moments import V_COEF, V_INDEX
+from quadgrasp_core.decomposition.shift_unrolled import nb_shift_all, nb_shift_low
 import scipy.linalg
 
 _I_X = MONOMIAL_INDEX[1, 0, 0]
@@ -138,8 +139,21 @@ def nb_shift_moments(mom, g, s, out, n_terms=SHIFT_TERMS):
 
     Only the first ``n_terms`` translation terms are summed (they run by destination moment,
     the moments by degree): ``SHIFT_TERMS`` gives all 35, ``SHIFT_TERMS_LOW`` the 10 of degree
-    <= 2 (the rest of ``out`` is then left as it was).
+    <= 2 (the rest of ``out`` is then left as it was). These two go to the unrolled kernels of
+    ``shift_unrolled`` (the same sums, 6-10 times faster), any other count to the table loop.
     """
+    if n_terms == SHIFT_TERMS:
+        nb_shift_all(mom, g, s, out)
+        return
+    if n_terms == SHIFT_TERMS_LOW:
+        nb_shift_low(mom, g, s, out)
+        return
+    nb_shift_table(mom, g, s, out, n_terms)
+
+
+@numba.njit(cache=True, nogil=True)
+def nb_shift_table(mom, g, s, out, n_terms):
+    """Write the moments of the frame (x - g) / s from the first ``n_terms`` table terms."""
     gp = np.empty((3, 5))
     for d in range(3):
         gp[d, 0] = 1.0
