@@ -7,7 +7,8 @@ to the ceiling. A merge costs the larger of the two parts' mean squared distance
 union's best fit (quadric unless a plane pair, else plane), computed in the union's own frame
 (``merge_costs``), so the order follows the surface, not the mesh's axes. Unions
 whose normals face two opposite ways (thin plates) are never merged. The loop is a numba
-kernel; it checks ``deadline`` every ``DEADLINE_TICKS`` steps and raises ``PlanningTimeout``.
+kernel (merge costs from ``merge_costs``, whose moment translations are unrolled); it checks
+``deadline`` every ``DEADLINE_TICKS`` steps and raises ``PlanningTimeout``.
 Merge order, costs, shortcuts and measurements: ``docs/decomposition.md``, "Hierarchical face
 clustering".
 """

@@ -6,8 +6,9 @@ unit diagonal) and that centroid. A merge cost is evaluated in the union's frame
 centroid, scaled to its RMS radius; the children's moments are moved there exactly (binomial
 translation), the fits are made there and the cost is brought back to the object's units. The
 frame follows the clusters, not the mesh's axes or origin, so a rigid motion of the mesh
-changes the costs by round-off of the clusters' own size only. Derivation and measurements:
-``docs/decomposition.md``, "Frame-free merge costs".
+changes the costs by round-off of the clusters' own size only. The translations are
+``fitting.nb_shift_moments``'s unrolled kernels (``shift_unrolled``). Derivation and
+measurements: ``docs/decomposition.md``, "Frame-free merge costs".
 """
 
 import math
