@@ -6,7 +6,7 @@ Usage from the repository root (writes ``bench/results/physics.md``)::
     python bench/bench_physics.py [--trials 4] [--grasps 10] [--jobs 2] [--out FILE]
                                   [--objects NAME ...] [--poses upright|resting]
                                   [--yaws N] [--grip-force 10|auto] [--safety-factor F]
-                                  [--torsion fixed|plan]
+                                  [--torsion fixed|plan] [--pad-model ellipsoid|grid]
     python bench/bench_physics.py --robust-cost      # cost of the robustness, 16k-face scan
 
 For every shared mesh (``../shared/meshes``, ``meshes.json``) and every built-in object
@@ -29,7 +29,9 @@ weight with less margin, a wider set of grasps to judge the metrics' calibration
 ``--torsion``: the pads' torsional length in the simulation (MuJoCo's torsional friction is
 mu e_n): ``fixed``, the simulator's default ``DEFAULT_TORSIONAL_LENGTH`` (5 mm) for every grasp,
 or ``plan``, the mean e_n of the grasp's two contact patches, as ``quadgrasp plan --simulate``
-does. Held-out
+does. ``--pad-model grid``: each pad a grid of sliding-friction points
+(``Protocol.pad_model``, ``DEFAULT_PAD_GRID`` points) instead of one soft-finger ellipsoid, so
+torsion comes from the simulated point forces and ``--torsion`` is not used. Held-out
 objects
 (``HELD_OUT``: every third name in sorted order, fixed before the metrics were compared)
 are summarised apart from the others.
@@ -67,9 +69,12 @@ from quadgrasp_core.objects import GraspableObject  # noqa: E402
 from quadgrasp_core.presentation import shapes  # noqa: E402
 from quadgrasp_core.scene import lowest_support_plane  # noqa: E402
 from quadgrasp_core.scene import Scene  # noqa: E402
+from quadgrasp_core.simulation.model import DEFAULT_PAD_GRID  # noqa: E402
+from quadgrasp_core.simulation.model import PAD_MODELS  # noqa: E402
 
 REPO_ROOT = pathlib.Path(__file__).resolve().parents[1]
-SHARED_MESHES = REPO_ROOT.parent / 'shared' / 'meshes'
+SHARED_MESHES = pathlib.Path(os.environ.get('QUADGRASP_SHARED_MESHES',
+                                           REPO_ROOT.parent / 'shared' / 'meshes'))
 FRICTION = 0.5
 GRIP_FORCE = 10.0
 # Display names of the built-in metrics (a registered one shows its name).
@@ -185,7 +190,7 @@ def with_metrics(grasps, scene, hand, params, plan):
 
 def run_object(job):
     """Plan and simulate one object; return a JSON-able dict of its rows."""
-    name, source, trials, count, yaw, auto, factor, torsion = job
+    name, source, trials, count, yaw, auto, factor, torsion, pad_model = job
     from quadgrasp_core.simulation import GraspSimulator, Protocol
     vertices, faces = load(name, source)
     # The simulation runs in the mesh's own frame (its convex pieces decomposed and cached
@@ -227,7 +232,8 @@ def run_object(job):
     sim_seconds = 0.0
     if grasps:
         start = time.perf_counter()
-        protocol = Protocol(gravity=tuple(turn.T @ np.array([0.0, 0.0, -1.0])))
+        protocol = Protocol(gravity=tuple(turn.T @ np.array([0.0, 0.0, -1.0])),
+                            pad_model=pad_model)
         simulator = GraspSimulator(mesh_vertices, faces, hand, default.mass,
                                    center_of_mass=turn.T @ (default.center_of_mass - shift),
                                    protocol=protocol, visual=False)
@@ -396,13 +402,29 @@ def provenance():
             f'{platform.python_version()}; code: working tree on top of {head_commit()}.')
 
 
+def pad_text(args):
+    """Return the settings clause that says which pad model and torsion the run used."""
+    if args.pad_model == 'grid':
+        across, along = DEFAULT_PAD_GRID
+        return (f'; pads in the simulation: a grid of {across} x {along} sliding-friction '
+                'points each (`--pad-model grid`), torsion and tilting from the point forces, '
+                'no torsional length')
+    return ('; pads in the simulation: one soft-finger ellipsoid each (`--pad-model '
+            'ellipsoid`), torsional length '
+            + ('the mean e_n of the two contacts (`--torsion plan`, as `quadgrasp plan '
+               '--simulate`)' if args.torsion == 'plan'
+               else '5 mm for every grasp (`--torsion fixed`, `DEFAULT_TORSIONAL_LENGTH`)'))
+
+
 def markdown(objects_out, table, n_rows, args, seconds_per_trial, cost):
     """Return the results table as markdown."""
     title = '# Physics check of the ranking (bench/bench_physics.py)'
     if args.safety_factor != PlanParams().safety_factor:
         title += (f', safety factor {args.safety_factor:g}: a wider set of grasps to judge the '
                   'calibration on')
-    if args.torsion == 'plan':
+    if args.pad_model == 'grid':
+        title += ', grid pads (torsion from the simulated point forces)'
+    elif args.torsion == 'plan':
         title += ", the pads' torsional length from the plan"
     lines = [title, '', provenance(), '',
              f'Settings: robotiq_2f85, friction {FRICTION}, grip_force '
@@ -410,10 +432,7 @@ def markdown(objects_out, table, n_rows, args, seconds_per_trial, cost):
                 '`recommended_grip_force`)' if args.grip_force == 'auto' else
                 f'{GRIP_FORCE:g} N per finger (planner and simulation)')
              + f'; safety factor {args.safety_factor:g} (`PlanParams.safety_factor`)'
-             + ('; pad torsional length in the simulation: the mean e_n of the two contacts '
-                '(`--torsion plan`, as `quadgrasp plan --simulate`)' if args.torsion == 'plan'
-                else '; pad torsional length in the simulation: 5 mm for every grasp '
-                '(`--torsion fixed`, `DEFAULT_TORSIONAL_LENGTH`)')
+             + pad_text(args)
              + '; objects on a table ('
              + ('standing as the mesh is, `scene.lowest_support_plane`' if args.poses == 'upright'
                 else f'in the most probable resting pose, `clouds.resting.resting_pose`, at '
@@ -511,6 +530,9 @@ def main(argv=None):
                         help='the fixed force (default) or auto: chosen per grasp')
     parser.add_argument('--safety-factor', type=float, default=PlanParams().safety_factor,
                         help='PlanParams.safety_factor (default %(default)s)')
+    parser.add_argument('--pad-model', choices=PAD_MODELS, default='ellipsoid',
+                        help='the simulated pads: one soft-finger ellipsoid (default) or a grid '
+                        'of sliding-friction points (torsion from their forces)')
     parser.add_argument('--torsion', choices=('fixed', 'plan'), default='fixed',
                         help="the pads' torsional length in the simulation: 5 mm (default) or "
                         "the mean e_n of the grasp's contacts")
@@ -524,7 +546,7 @@ def main(argv=None):
     yaws = ([None] if args.poses == 'upright'
             else [360.0 * k / args.yaws for k in range(args.yaws)])
     jobs = [(name, source, args.trials, args.grasps, yaw, args.grip_force == 'auto',
-             args.safety_factor, args.torsion)
+             args.safety_factor, args.torsion, args.pad_model)
             for name, source in objects() if args.objects is None or name in args.objects
             for yaw in yaws]
     with multiprocessing.get_context('spawn').Pool(args.jobs) as pool:

@@ -5,10 +5,12 @@ World frame = the mesh frame of the object. The object is a free body (the calle
 properties, collision geoms = the convex pieces of ``convex.py``); the hand rides a carriage
 of six position-driven joints, so it follows a prescribed trajectory while contact forces act
 on it; the two fingers slide along the gripper's y, coupled by an equality constraint, each
-closed by a velocity actuator whose force is clamped to the grip force. Pads are flat
-ellipsoids (one soft-finger contact, condim 6) whose MuJoCo stiffness is set from the Winkler
-pad stiffness (``pad_contact_parameters``). Bodies, geometry, soft-pad mapping and its limits:
-``docs/simulation.md``, "The model".
+closed by a velocity actuator whose force is clamped to the grip force. A pad is either a flat
+ellipsoid (``pad_model='ellipsoid'``: one soft-finger contact, condim 6, torsion mu e_n given)
+or a grid of small spheres over its footprint (``'grid'``: sliding friction only, condim 3;
+torsion and tilting come from the distribution of the point forces); its MuJoCo stiffness is
+set from the Winkler pad stiffness (``pad_contact_parameters``). Bodies, geometry, soft-pad
+mapping and its limits: ``docs/simulation.md``, "The model".
 """
 
 import ctypes.util
@@ -27,6 +29,11 @@ PAD_DAMPING_RATIO = 1.0
 ROLLING_LENGTH = 1.0e-4
 #: Iterations of MuJoCo's no-slip solver (removes the creep of soft friction).
 NOSLIP = 5
+
+#: The pad models of ``build_mjcf``.
+PAD_MODELS = ('ellipsoid', 'grid')
+#: Default points of a grid pad across (gripper x) and along (gripper z) the pad.
+DEFAULT_PAD_GRID = (5, 7)
 
 GRIPPER_JOINTS = ('slide_x', 'slide_y', 'slide_z', 'hinge_x', 'hinge_y', 'hinge_z')
 
@@ -69,7 +76,31 @@ class HandDynamics:
     hinge_armature: float = 0.02
 
 
-def pad_contact_parameters(gripper, inverse_mass, timestep):
+def pad_grid_points(gripper, grid=DEFAULT_PAD_GRID):
+    """
+    Return the contact points of a grid pad in the pad plane: the centres of equal cells.
+
+    Parameters
+    ----------
+    gripper : Gripper
+        The gripper (pad_width along x, pad_length along z).
+    grid : (2,) int
+        Points across (x) and along (z) the pad.
+
+    Returns
+    -------
+    (grid[0] * grid[1], 2) float64, metres
+        (x, z) of each point from the pad centre, x varying fastest.
+
+    """
+    across, along = (int(n) for n in grid)
+    x = gripper.pad_width * ((np.arange(across) + 0.5) / across - 0.5)
+    z = gripper.pad_length * ((np.arange(along) + 0.5) / along - 0.5)
+    zz, xx = np.meshgrid(z, x, indexing='ij')
+    return np.column_stack([xx.ravel(), zz.ravel()])
+
+
+def pad_contact_parameters(gripper, inverse_mass, timestep, points=1):
     """
     Return the MuJoCo solref, solimp and stiffness of the pad contacts.
 
@@ -82,20 +113,24 @@ def pad_contact_parameters(gripper, inverse_mass, timestep):
         translational ``body_invweight0`` of the object and of a finger.
     timestep : float, seconds
         Simulation timestep.
+    points : int
+        Contacts the pad's stiffness is split between (1: the ellipsoid pad; a grid pad's
+        point count: each point gets the stiffness of its share of the area).
 
     Returns
     -------
     solref : (2,) float64
-        (time constant s, damping ratio).
+        (time constant s, damping ratio) of one contact.
     solimp : (5,) float64
         (d, d, width m, midpoint, power).
     stiffness : float, N/m
-        The normal stiffness obtained, ``pad_stiffness * pad area`` unless capped.
+        The normal stiffness of the whole pad obtained (``points`` times a contact's),
+        ``pad_stiffness * pad area`` unless capped.
     capped : bool
         Whether the stability limit (tc >= 2 timesteps) lowered the stiffness.
 
     """
-    stiffness = gripper.pad_stiffness * gripper.pad_width * gripper.pad_length
+    stiffness = gripper.pad_stiffness * gripper.pad_width * gripper.pad_length / points
     d = PAD_IMPEDANCE
     zeta = PAD_DAMPING_RATIO
     timeconst = math.sqrt(1.0 / ((1.0 - d) * stiffness * inverse_mass)) / zeta
@@ -106,15 +141,28 @@ def pad_contact_parameters(gripper, inverse_mass, timestep):
         capped = True
     solref = np.array([timeconst, zeta])
     solimp = np.array([d, d, 0.001, 0.5, 2.0])
-    return solref, solimp, float(stiffness), capped
+    return solref, solimp, float(stiffness * points), capped
 
 
 def _numbers(values):
     return ' '.join(f'{float(v):.10g}' for v in np.ravel(values))
 
 
+def _pad_geoms(name, side, gripper, pad_height, pad_model, grid):
+    if pad_model == 'ellipsoid':
+        return (f'<geom name="{name}_pad" class="pad" type="ellipsoid" '
+                f'pos="0 {side * pad_height:.10g} 0" size="{0.5 * gripper.pad_width:.10g} '
+                f'{pad_height:.10g} {0.5 * gripper.pad_length:.10g}"/>')
+    # Spheres whose apex is the pad face; they fill the soft layer's depth (pad_height).
+    radius = 0.5 * pad_height
+    return '\n'.join(
+        f'<geom name="{name}_pad{index}" class="pad_point" type="sphere" size="{radius:.10g}" '
+        f'pos="{x:.10g} {side * radius:.10g} {z:.10g}"/>'
+        for index, (x, z) in enumerate(pad_grid_points(gripper, grid)))
+
+
 def build_mjcf(pieces, gripper, mass_properties, visual=None, timestep=0.001,
-               dynamics=None):
+               dynamics=None, pad_model='ellipsoid', pad_grid=DEFAULT_PAD_GRID):
     """
     Return the MJCF text of the object and the gripper (see the module docstring).
 
@@ -132,10 +180,15 @@ def build_mjcf(pieces, gripper, mass_properties, visual=None, timestep=0.001,
         Simulation timestep.
     dynamics : HandDynamics, optional
         Hand masses and gains.
+    pad_model : str
+        ``'ellipsoid'`` (one soft-finger contact per pad) or ``'grid'`` (``pad_grid`` spheres).
+    pad_grid : (2,) int
+        Points of a grid pad across and along it (``pad_grid_points``).
 
     """
     dynamics = HandDynamics() if dynamics is None else dynamics
     g = gripper
+    finger_condim = 6 if pad_model == 'ellipsoid' else 3
     assets = []
     geoms = []
     for index, points in enumerate(pieces):
@@ -171,8 +224,7 @@ def build_mjcf(pieces, gripper, mass_properties, visual=None, timestep=0.001,
                 pos="0 {box_y:.10g} {finger_z:.10g}"
                 size="{0.5 * g.finger_width:.10g} {0.5 * (g.finger_thickness - pad_height):.10g}
                       {0.5 * g.finger_depth:.10g}"/>
-          <geom name="{name}_pad" class="pad" type="ellipsoid" pos="0 {side * pad_height:.10g} 0"
-                size="{0.5 * g.pad_width:.10g} {pad_height:.10g} {0.5 * g.pad_length:.10g}"/>
+          {_pad_geoms(name, side, g, pad_height, pad_model, pad_grid)}
         </body>""")
     joints = []
     for axis_name, axis in zip('xyz', ('1 0 0', '0 1 0', '0 0 1')):
@@ -213,13 +265,17 @@ def build_mjcf(pieces, gripper, mass_properties, visual=None, timestep=0.001,
             rgba="0.35 0.35 0.4 1"/>
     </default>
     <default class="finger">
-      <geom contype="2" conaffinity="1" condim="6" priority="1"
+      <geom contype="2" conaffinity="1" condim="{finger_condim:d}" priority="1"
             friction="{mu:.10g} {mu * 0.005:.10g} {mu * ROLLING_LENGTH:.10g}"
             rgba="0.35 0.35 0.4 1"/>
     </default>
     <default class="pad">
       <geom contype="2" conaffinity="1" condim="6" priority="2"
             friction="{mu:.10g} {mu * 0.005:.10g} {mu * ROLLING_LENGTH:.10g}"
+            rgba="0.1 0.45 0.8 1"/>
+    </default>
+    <default class="pad_point">
+      <geom contype="2" conaffinity="1" condim="3" priority="2" friction="{mu:.10g} 0 0"
             rgba="0.1 0.45 0.8 1"/>
     </default>
   </default>
@@ -295,19 +351,23 @@ class SimModel:
         Simulation timestep.
     dynamics : HandDynamics, optional
         Hand masses and gains.
+    pad_model, pad_grid :
+        As for ``build_mjcf``.
 
     """
 
     def __init__(self, pieces, gripper, mass_properties, visual=None, timestep=0.001,
-                 dynamics=None):
+                 dynamics=None, pad_model='ellipsoid', pad_grid=DEFAULT_PAD_GRID):
         """Compile the model (see the class docstring)."""
         mujoco = import_mujoco()
         self.mujoco = mujoco
         self.gripper = gripper
         self.dynamics = HandDynamics() if dynamics is None else dynamics
         self.mass_properties = mass_properties
+        self.pad_model = pad_model
+        self.pad_grid = tuple(int(n) for n in pad_grid)
         self.xml = build_mjcf(pieces, gripper, mass_properties, visual, timestep,
-                              self.dynamics)
+                              self.dynamics, pad_model, self.pad_grid)
         self.model = mujoco.MjModel.from_xml_string(self.xml)
         self.data = mujoco.MjData(self.model)
         model = self.model
@@ -316,8 +376,13 @@ class SimModel:
         self.object_body = mujoco.mj_name2id(model, body, 'object')
         self.carriage_body = mujoco.mj_name2id(model, body, 'carriage')
         self.hand_body = mujoco.mj_name2id(model, body, 'hand')
-        self.pad_geoms = tuple(mujoco.mj_name2id(model, geom, f'{name}_pad')
-                               for name in ('finger_minus', 'finger_plus'))
+        #: The pad geoms of each finger, -y first: (1,) for the ellipsoid, (n,) for a grid.
+        count = 1 if pad_model == 'ellipsoid' else self.pad_grid[0] * self.pad_grid[1]
+        suffixes = [''] if pad_model == 'ellipsoid' else [str(k) for k in range(count)]
+        self.pad_geoms = tuple(
+            np.array([mujoco.mj_name2id(model, geom, f'{name}_pad{suffix}')
+                      for suffix in suffixes])
+            for name in ('finger_minus', 'finger_plus'))
         #: The finger box geoms, -y first (a contact on a box's inner face within the pad's
         #: footprint is a pad contact: see ``pad_footprint_contacts``).
         self.finger_geoms = tuple(mujoco.mj_name2id(model, geom, f'{name}_body')
@@ -356,30 +421,38 @@ class SimModel:
         friction : float
             Sliding friction coefficient of the pads (and fingers, palm).
         torsional_length : float, metres
-            e_n: the torsional friction coefficient is ``friction * torsional_length``.
+            e_n: the torsional friction coefficient is ``friction * torsional_length``
+            (the ellipsoid pad; a grid pad has no torsional parameter and ignores it).
         grip_force : float, newtons
             Largest force of each finger actuator.
 
-        Returns the pad stiffness used (N/m) and whether it was capped.
+        Returns the pad stiffness used (N/m, the whole pad's) and whether it was capped.
 
         """
         model = self.model
+        points = np.concatenate(self.pad_geoms)
         # The finger boxes carry the pad layer over their inner faces (the protocol counts a
         # contact there within the pad's footprint as the pad's touch): the pads' friction.
-        layer = self.pad_geoms + self.finger_geoms
+        layer = set(int(g) for g in points) | set(int(g) for g in self.finger_geoms)
+        torsion = friction * torsional_length if self.pad_model == 'ellipsoid' else 0.0
         for geom in layer:
-            model.geom_friction[geom] = (friction, friction * torsional_length,
-                                         friction * ROLLING_LENGTH)
+            model.geom_friction[geom] = (friction, torsion, friction * ROLLING_LENGTH)
         for geom in self.gripper_geoms:
-            if geom not in layer:
+            if int(geom) not in layer:
                 model.geom_friction[geom] = (friction, 0.0, 0.0)
-        finger = self.model.body_invweight0[self.model.geom_bodyid[self.pad_geoms[0]], 0]
+        finger = self.model.body_invweight0[self.finger_bodies[0], 0]
         inverse_mass = float(self.model.body_invweight0[self.object_body, 0] + finger)
         solref, solimp, stiffness, capped = pad_contact_parameters(
             self.gripper, inverse_mass, model.opt.timestep)
         for geom in self.gripper_geoms:
             model.geom_solref[geom] = solref
             model.geom_solimp[geom] = solimp
+        if self.pad_model != 'ellipsoid':
+            # Each point is the spring of its share of the pad's area.
+            solref, solimp, stiffness, capped = pad_contact_parameters(
+                self.gripper, inverse_mass, model.opt.timestep, len(self.pad_geoms[0]))
+            for geom in points:
+                model.geom_solref[geom] = solref
         for actuator in self.finger_actuators:
             model.actuator_forcerange[actuator] = (-grip_force, grip_force)
         return stiffness, capped

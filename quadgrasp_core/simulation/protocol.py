@@ -16,6 +16,8 @@ import time
 import numpy as np
 from quadgrasp_core.errors import ParameterError
 from quadgrasp_core.simulation import results
+from quadgrasp_core.simulation.model import DEFAULT_PAD_GRID
+from quadgrasp_core.simulation.model import PAD_MODELS
 from quadgrasp_core.simulation.rotations import euler_xyz
 from quadgrasp_core.simulation.rotations import quaternion_wxyz
 from quadgrasp_core.simulation.rotations import rotation_angle
@@ -88,6 +90,12 @@ class Protocol:
         MuJoCo timestep.
     control_period : float, s
         How often the hand targets are updated and the state is checked.
+    pad_model : str
+        ``'ellipsoid'``: each pad one soft-finger contact whose torsional friction is mu times
+        the given torsional length; ``'grid'``: each pad ``pad_grid`` sliding-friction points
+        over its footprint, torsion from their force distribution (``model.build_mjcf``).
+    pad_grid : (2,) int
+        Points of a grid pad across (gripper x) and along (gripper z) it, each >= 1.
 
     """
 
@@ -114,12 +122,15 @@ class Protocol:
     angle_noise: float = math.radians(2.0)
     timestep: float = 0.001
     control_period: float = 0.004
+    pad_model: str = 'ellipsoid'
+    pad_grid: tuple = DEFAULT_PAD_GRID
 
     def __post_init__(self):
         """Check every value; raise ``ParameterError`` naming it."""
         for field in dataclasses.fields(self):
             value = getattr(self, field.name)
-            if field.name in ('gravity', 'standoff', 'shake_cycles', 'pre_grasp_opening'):
+            if field.name in ('gravity', 'standoff', 'shake_cycles', 'pre_grasp_opening',
+                              'pad_model', 'pad_grid'):
                 continue
             if (isinstance(value, bool) or not isinstance(value, (int, float))
                     or not math.isfinite(value) or value < 0.0):
@@ -147,6 +158,15 @@ class Protocol:
         if self.pre_grasp_opening not in ('clearance', 'max'):
             raise ParameterError(f"protocol pre_grasp_opening must be 'clearance' or 'max', got "
                                  f'{self.pre_grasp_opening!r}')
+        if self.pad_model not in PAD_MODELS:
+            raise ParameterError(f'protocol pad_model must be one of {PAD_MODELS}, got '
+                                 f'{self.pad_model!r}')
+        grid = self.pad_grid
+        if (not isinstance(grid, (tuple, list)) or len(grid) != 2
+                or not all(isinstance(n, int) and not isinstance(n, bool) and 1 <= n <= 50
+                           for n in grid)):
+            raise ParameterError(f'protocol pad_grid must be two integers in [1, 50] (points '
+                                 f'across and along the pad), got {grid!r}')
         gravity_vector(self.gravity)
 
     @property
@@ -220,8 +240,8 @@ class _Trial:
             dist = data.contact.dist[:count]
             on_object = np.isin(pairs, self.sim.object_geoms).any(axis=1)
             gripper = self.sim.gripper
-            for side, geom in enumerate(self.sim.pad_geoms):
-                touching[side] = bool(np.any(on_object & (pairs == geom).any(axis=1)
+            for side, geoms in enumerate(self.sim.pad_geoms):
+                touching[side] = bool(np.any(on_object & np.isin(pairs, geoms).any(axis=1)
                                              & (dist < 0.0)))
                 if touching[side]:
                     continue

@@ -110,7 +110,8 @@ class SimulationResult:
     friction : float
         Pad friction coefficient used.
     torsional_length : float, metres
-        Torsional length scale e_n used (MuJoCo's torsional coefficient is friction * e_n).
+        Torsional length scale e_n used (MuJoCo's torsional coefficient is friction * e_n);
+        NaN for the grid pad, which has none.
     pad_stiffness : float, N/m
         Normal contact stiffness of a pad used in MuJoCo (Winkler modulus times pad area,
         capped for stability; see ``model.pad_contact_parameters``).
@@ -118,6 +119,8 @@ class SimulationResult:
         Object mass.
     warnings : tuple of str
         Fallbacks used (open mesh, clipped force, capped stiffness).
+    pad_model : str
+        The pad model simulated (``Protocol.pad_model``).
 
     """
 
@@ -128,6 +131,7 @@ class SimulationResult:
     pad_stiffness: float
     mass: float
     warnings: tuple = ()
+    pad_model: str = 'ellipsoid'
 
     @property
     def success_rate(self):
@@ -174,6 +178,7 @@ class SimulationResult:
             'friction': _number(self.friction),
             'torsional_length': _number(self.torsional_length),
             'pad_stiffness': _number(self.pad_stiffness),
+            'pad_model': self.pad_model,
             'mass': _number(self.mass),
             'wall_time': _number(self.wall_time),
             'warnings': list(self.warnings),

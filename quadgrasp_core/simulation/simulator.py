@@ -154,9 +154,15 @@ class GraspSimulator:
                                             inertia)
         self.pieces = convex.convex_pieces(vertices, faces, coacd_params, cache_dir)
         self.vertices, self.faces = vertices, faces
-        self.sim = model_module.SimModel(
-            self.pieces.vertices, gripper, self.mass_properties,
-            visual=(vertices, faces) if visual else None, timestep=self.protocol.timestep)
+        self.visual = visual
+        self.sim = self._model(self.protocol)
+
+    def _model(self, protocol):
+        return model_module.SimModel(
+            self.pieces.vertices, self.gripper, self.mass_properties,
+            visual=(self.vertices, self.faces) if self.visual else None,
+            timestep=protocol.timestep, pad_model=protocol.pad_model,
+            pad_grid=protocol.pad_grid)
 
     def simulate(self, position, rotation, opening_width, trials=1, seed=0, friction=None,
                  grip_force=DEFAULT_GRIP_FORCE, torsional_length=None, protocol=None,
@@ -181,7 +187,8 @@ class GraspSimulator:
         grip_force : float, newtons
             Force per finger, clipped to the gripper's ``max_grip_force``.
         torsional_length : float or None, metres
-            Torsional length e_n; None: ``DEFAULT_TORSIONAL_LENGTH``.
+            Torsional length e_n; None: ``DEFAULT_TORSIONAL_LENGTH``. Not used by the grid
+            pad (``Protocol.pad_model='grid'``), whose torsion comes from its points.
         protocol : Protocol or None
             Trial parameters; None: the simulator's (the timestep must match it).
         keep_snapshots : bool
@@ -198,6 +205,9 @@ class GraspSimulator:
         protocol = self.protocol if protocol is None else protocol
         if not isinstance(protocol, protocol_module.Protocol):
             raise ParameterError(f'protocol must be a Protocol, got {type(protocol).__name__}')
+        if (protocol.pad_model, tuple(protocol.pad_grid)) != (self.sim.pad_model,
+                                                               self.sim.pad_grid):
+            self.sim = self._model(protocol)  # another pad geometry: compile it
         if protocol.timestep != self.sim.model.opt.timestep:
             self.sim.model.opt.timestep = protocol.timestep
         friction = (self.gripper.friction_coefficient if friction is None
@@ -234,8 +244,10 @@ class GraspSimulator:
             outcomes.append(_with_noise(outcome, offset, turn))
         return results.SimulationResult(
             trials=tuple(outcomes), grip_force=grip_force, friction=friction,
-            torsional_length=torsional_length, pad_stiffness=stiffness,
-            mass=self.mass_properties.mass, warnings=tuple(warnings))
+            torsional_length=(torsional_length if self.sim.pad_model == 'ellipsoid'
+                              else float('nan')),
+            pad_stiffness=stiffness, mass=self.mass_properties.mass, warnings=tuple(warnings),
+            pad_model=self.sim.pad_model)
 
 
 def _with_noise(outcome, offset, turn):
