@@ -73,8 +73,8 @@ from quadgrasp_core.simulation.model import DEFAULT_PAD_GRID  # noqa: E402
 from quadgrasp_core.simulation.model import PAD_MODELS  # noqa: E402
 
 REPO_ROOT = pathlib.Path(__file__).resolve().parents[1]
-SHARED_MESHES = pathlib.Path(os.environ.get('QUADGRASP_SHARED_MESHES',
-                                           REPO_ROOT.parent / 'shared' / 'meshes'))
+SHARED_MESHES = pathlib.Path(
+    os.environ.get('QUADGRASP_SHARED_MESHES', REPO_ROOT.parent / 'shared' / 'meshes'))
 FRICTION = 0.5
 GRIP_FORCE = 10.0
 # Display names of the built-in metrics (a registered one shows its name).

@@ -231,6 +231,10 @@ def add_simulate_parser(subparsers):
     parser.add_argument('--clearance', type=float, default=None, metavar='M',
                         help='extra opening per side before closing, metres (default 0.005; '
                              'opening + 2 clearance must fit the stroke)')
+    parser.add_argument('--pad-model', choices=('ellipsoid', 'grid'), default='ellipsoid',
+                        help='the simulated pads: one soft-finger contact whose torsion is the '
+                             "plan's e_n (default), or a grid of sliding-friction points whose "
+                             'torsion comes from the simulated point forces')
     parser.add_argument('--json', metavar='FILE', help='write the results as JSON (- stdout)')
     parser.add_argument('--png', metavar='FILE',
                         help='write a picture: one tile per grasp at the end of the hold')

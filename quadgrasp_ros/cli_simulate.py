@@ -168,7 +168,9 @@ def cmd_simulate(args):
     from quadgrasp_core.errors import QuadgraspError
     from quadgrasp_core.simulation import GraspSimulator
     from quadgrasp_core.simulation import Protocol
-    protocol = Protocol() if clearance is None else Protocol(clearance=clearance)
+    pad_model = getattr(args, 'pad_model', 'ellipsoid')
+    protocol = (Protocol(pad_model=pad_model) if clearance is None
+                else Protocol(clearance=clearance, pad_model=pad_model))
     try:
         simulator = GraspSimulator(vertices, faces, gripper, mass=args.mass,
                                    density=args.density, protocol=protocol,
@@ -196,7 +198,7 @@ def cmd_simulate(args):
         'gripper': gripper.to_dict(),
         'params': {'trials': args.trials, 'friction': args.friction, 'force': args.force,
                    'mass': args.mass, 'density': args.density, 'seed': args.seed,
-                   'clearance': protocol.clearance},
+                   'clearance': protocol.clearance, 'pad_model': protocol.pad_model},
         'grasps': [dict(rank=rank, **result.to_dict()) for rank, result in rows],
     }
     if args.json:

@@ -433,7 +433,7 @@ class SimModel:
         points = np.concatenate(self.pad_geoms)
         # The finger boxes carry the pad layer over their inner faces (the protocol counts a
         # contact there within the pad's footprint as the pad's touch): the pads' friction.
-        layer = set(int(g) for g in points) | set(int(g) for g in self.finger_geoms)
+        layer = {int(g) for g in points} | {int(g) for g in self.finger_geoms}
         torsion = friction * torsional_length if self.pad_model == 'ellipsoid' else 0.0
         for geom in layer:
             model.geom_friction[geom] = (friction, torsion, friction * ROLLING_LENGTH)

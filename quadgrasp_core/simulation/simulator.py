@@ -205,8 +205,8 @@ class GraspSimulator:
         protocol = self.protocol if protocol is None else protocol
         if not isinstance(protocol, protocol_module.Protocol):
             raise ParameterError(f'protocol must be a Protocol, got {type(protocol).__name__}')
-        if (protocol.pad_model, tuple(protocol.pad_grid)) != (self.sim.pad_model,
-                                                               self.sim.pad_grid):
+        pads = (protocol.pad_model, tuple(protocol.pad_grid))
+        if pads != (self.sim.pad_model, self.sim.pad_grid):
             self.sim = self._model(protocol)  # another pad geometry: compile it
         if protocol.timestep != self.sim.model.opt.timestep:
             self.sim.model.opt.timestep = protocol.timestep

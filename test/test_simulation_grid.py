@@ -1,0 +1,183 @@
+"""Tests of the grid pad of the physics check (Protocol.pad_model='grid') against closed forms."""
+
+import dataclasses
+import json
+import math
+
+import numpy as np
+import pytest
+from quadgrasp_core.errors import ParameterError
+from quadgrasp_core.gripper import load_gripper
+from quadgrasp_core.simulation import GraspSimulator
+from quadgrasp_core.simulation import Protocol
+from quadgrasp_core.simulation.model import import_mujoco
+import trimesh
+
+try:  # through the package, so that MUJOCO_GL=egl is chosen before MuJoCo loads
+    import_mujoco()
+except ImportError:
+    pytest.skip('mujoco is not installed', allow_module_level=True)
+
+G = 9.81
+# Approach from above (gripper z = world -z), closing along world +y, gripper x = world -x.
+TOP_DOWN = np.column_stack([[-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, -1.0]])
+GRID = (5, 7)
+# As test_simulation.QUIET (a slow 20 mm lift, peak acceleration 1 % of g, no shaking, no
+# noise), with grid pads.
+QUIET = Protocol(lift_height=0.02, lift_time=1.0, hold_time=0.5, shake_cycles=0,
+                 position_noise=0.0, angle_noise=0.0, pad_model='grid', pad_grid=GRID)
+
+
+@pytest.fixture(scope='module')
+def gripper():
+    return load_gripper('robotiq_2f85')
+
+
+def cell_centres(gripper, grid):
+    """Return the (n, 2) (x, z) centres of grid equal cells of the pad rectangle, metres."""
+    xs = [(-0.5 + (i + 0.5) / grid[0]) * gripper.pad_width for i in range(grid[0])]
+    zs = [(-0.5 + (j + 0.5) / grid[1]) * gripper.pad_length for j in range(grid[1])]
+    return np.array([(x, z) for z in zs for x in xs])
+
+
+def bisect(simulator, low, high, halvings, position, width, friction, protocol):
+    """Return the least grip force (N) that holds, by bisection between low and high."""
+    def holds(force):
+        return simulator.simulate(position, TOP_DOWN, width, grip_force=force,
+                                  friction=friction, protocol=protocol).trials[0].success
+    assert not holds(low) and holds(high)
+    for _ in range(halvings):
+        middle = 0.5 * (low + high)
+        if holds(middle):
+            high = middle
+        else:
+            low = middle
+    return 0.5 * (low + high)
+
+
+def test_grid_points_sit_on_the_pad_face_at_the_cell_centres(gripper):
+    cube = trimesh.creation.box((0.04, 0.04, 0.04))
+    simulator = GraspSimulator(cube.vertices, cube.faces, gripper, mass=0.2, protocol=QUIET,
+                               cache_dir=False, visual=False)
+    sim = simulator.sim
+    expected = cell_centres(gripper, GRID)
+    for side, geoms in zip((-1.0, 1.0), sim.pad_geoms):
+        assert len(geoms) == GRID[0] * GRID[1]
+        positions = sim.model.geom_pos[geoms]
+        radii = sim.model.geom_size[geoms, 0]
+        np.testing.assert_allclose(positions[:, [0, 2]], expected, atol=1e-12)
+        # The apex of each sphere (towards the object, -side along y) is the pad face y = 0.
+        np.testing.assert_allclose(positions[:, 1] - side * radii, 0.0, atol=1e-12)
+        assert np.all(sim.model.geom_condim[geoms] == 3)
+        assert np.all(sim.model.geom_friction[geoms, 1:] == 0.0)
+
+
+def test_grid_points_share_the_winkler_stiffness(gripper):
+    # Pressed flat with F, every point penetrates F / K (K = pad_stiffness * pad area, the
+    # whole pad's stiffness split evenly) and carries F / n.
+    cube = trimesh.creation.box((0.04, 0.04, 0.04))
+    simulator = GraspSimulator(cube.vertices, cube.faces, gripper, mass=0.2, protocol=QUIET,
+                               cache_dir=False, visual=False)
+    force = 20.0
+    result = simulator.simulate((0, 0, 0), TOP_DOWN, 0.04, grip_force=force,
+                                protocol=dataclasses.replace(QUIET, hold_time=0.1,
+                                                             lift_height=0.01))
+    assert result.success and result.pad_model == 'grid'
+    assert math.isnan(result.torsional_length)
+    stiffness = gripper.pad_stiffness * gripper.pad_width * gripper.pad_length
+    assert result.pad_stiffness == pytest.approx(stiffness)
+    mujoco, model, data = simulator.sim.mujoco, simulator.sim.model, simulator.sim.data
+    count = GRID[0] * GRID[1]
+    assert data.ncon == 2 * count
+    depths = -np.array([data.contact.dist[i] for i in range(data.ncon)])
+    np.testing.assert_allclose(depths, force / stiffness, rtol=0.05)
+    normals = []
+    for index in range(data.ncon):
+        wrench = np.zeros(6)
+        mujoco.mj_contactForce(model, data, index, wrench)
+        normals.append(wrench[0])
+    np.testing.assert_allclose(normals, force / count, rtol=0.05)
+
+
+def test_grid_pad_box_slips_at_coulomb_limit(gripper):
+    # Gravity along gripper x, perpendicular to the closing axis: two pads hold m g when
+    # 2 mu F >= m g, whatever the distribution of the normal force over the points.
+    cube = trimesh.creation.box((0.04, 0.04, 0.04))
+    simulator = GraspSimulator(cube.vertices, cube.faces, gripper, mass=0.2, protocol=QUIET,
+                               cache_dir=False, visual=False)
+    mu = 0.5
+    expected = 0.2 * G / (2.0 * mu)
+    # 5 halvings of [0.5, 2] F*: resolution 1.5 / 64 = 2.3 % of F*; the lift adds 1 % of g.
+    threshold = bisect(simulator, 0.5 * expected, 2.0 * expected, 5, (0.0, 0.0, 0.0), 0.04, mu,
+                       dataclasses.replace(QUIET, gravity='-x'))
+    assert threshold == pytest.approx(expected, rel=0.05)
+
+
+def test_grid_pad_torsion_of_an_off_centre_rod_follows_its_own_e_n(gripper):
+    # A 200 x 20 x 60 mm rod along world x (its side face covers the whole 22 x 35 mm pad),
+    # grasped d = 50 mm from its centre; the weight's torque m g d acts about the closing axis.
+    # The point forces' moments about the pad's in-plane axes cancel between the two pads, so
+    # the pressure stays uniform: each of the n points presses F / n and can carry mu F / n in
+    # any direction. For pure torsion that is mu F e_n with e_n the mean distance of the points
+    # from the pad centre; the soft-finger ellipse (f_t / mu)^2 + (tau / (mu e_n))^2 <= F^2 then
+    # gives the limit F* = m g / (2 mu) sqrt(1 + (d / e_n)^2) (f_t = m g / 2, tau = m g d / 2
+    # per pad). The exact limit of the n Coulomb points (the support function of their
+    # disc sum) differs from the ellipse by 0.4 % here (docs/simulation.md).
+    rod = trimesh.creation.box((0.2, 0.02, 0.06))
+    mass, mu, d = 0.1, 0.5, 0.05
+    points = cell_centres(gripper, GRID)
+    e_n = float(np.mean(np.hypot(points[:, 0], points[:, 1])))
+    assert 0.010 < e_n < 0.012  # near the continuous rectangle's 11.08 mm
+    limit = mass * G / (2.0 * mu) * math.sqrt(1.0 + (d / e_n) ** 2)
+    simulator = GraspSimulator(rod.vertices, rod.faces, gripper, mass=mass, protocol=QUIET,
+                               cache_dir=False, visual=False)
+    # The onset of turning: a rod that turns more than 1 deg fails. (Under the default 10 deg
+    # rule a rod just below F* turns a few degrees and then sticks: once it turns the normal
+    # forces shift to the outer points, docs/simulation.md.) 5 halvings of [0.5, 2] F*:
+    # resolution 2.3 %; the lift 1 %; tolerance 5 %.
+    strict = dataclasses.replace(QUIET, slip_angle=math.radians(1.0))
+    threshold = bisect(simulator, 0.5 * limit, 2.0 * limit, 5, (d, 0.0, 0.0), 0.02, mu, strict)
+    assert threshold == pytest.approx(limit, rel=0.05)
+
+
+def test_a_simulator_recompiles_for_another_pad_model(gripper):
+    cube = trimesh.creation.box((0.04, 0.04, 0.04))
+    simulator = GraspSimulator(cube.vertices, cube.faces, gripper, mass=0.2,
+                               protocol=dataclasses.replace(QUIET, pad_model='ellipsoid'),
+                               cache_dir=False, visual=False)
+    assert [len(g) for g in simulator.sim.pad_geoms] == [1, 1]
+    result = simulator.simulate((0, 0, 0), TOP_DOWN, 0.04, grip_force=10.0,
+                                protocol=dataclasses.replace(QUIET, pad_grid=(3, 4)))
+    assert result.pad_model == 'grid' and result.success
+    assert [len(g) for g in simulator.sim.pad_geoms] == [12, 12]
+
+
+@pytest.mark.parametrize('changes', [{'pad_model': 'box'}, {'pad_grid': (0, 3)},
+                                     {'pad_grid': (3,)}, {'pad_grid': (2.0, 3)}])
+def test_protocol_rejects_bad_pad_settings(changes):
+    with pytest.raises(ParameterError):
+        Protocol(**changes)
+
+
+def test_cli_simulates_with_grid_pads(tmp_path, gripper):
+    from quadgrasp_ros import cli
+    cube = trimesh.creation.box((0.04, 0.04, 0.04))
+    mesh_path = tmp_path / 'cube.obj'
+    cube.export(mesh_path)
+    # Gripper frame = TOP_DOWN: quaternion (x, y, z, w) of a half turn about world y.
+    plan = {'format': 'quadgrasp-plan', 'version': 1, 'gripper': gripper.to_dict(),
+            'results': [{'mesh': {'name': 'cube', 'source': str(mesh_path), 'scale': 1.0},
+                         'grasps': [{'rank': 1, 'position': [0, 0, 0],
+                                     'quaternion_xyzw': [0, 1, 0, 0], 'opening_width': 0.04,
+                                     'quality': 0.1}]}]}
+    plan_path = tmp_path / 'plan.json'
+    plan_path.write_text(json.dumps(plan))
+    out = tmp_path / 'sim.json'
+    status = cli.main(['simulate', str(mesh_path), '--grasps', str(plan_path), '--mass', '0.1',
+                       '--pad-model', 'grid', '--json', str(out)])
+    assert status == 0
+    document = json.loads(out.read_text())
+    assert document['params']['pad_model'] == 'grid'
+    grasp = document['grasps'][0]
+    assert grasp['pad_model'] == 'grid' and grasp['torsional_length'] is None
+    assert grasp['success_rate'] == 1.0
