@@ -31,7 +31,9 @@ mu e_n): ``fixed``, the simulator's default ``DEFAULT_TORSIONAL_LENGTH`` (5 mm) 
 or ``plan``, the mean e_n of the grasp's two contact patches, as ``quadgrasp plan --simulate``
 does. ``--pad-model grid``: each pad a grid of sliding-friction points
 (``Protocol.pad_model``, ``DEFAULT_PAD_GRID`` points) instead of one soft-finger ellipsoid, so
-torsion comes from the simulated point forces and ``--torsion`` is not used. Held-out
+torsion comes from the simulated point forces and ``--torsion`` is not used.
+``--contact-depth force``: ``PlanParams.contact_depth = 'force'``, each pad pressed only until
+it carries the grip force (docs/contact_model.md, "Depth from the grip force"). Held-out
 objects
 (``HELD_OUT``: every third name in sorted order, fixed before the metrics were compared)
 are summarised apart from the others.
@@ -59,7 +61,7 @@ sys.path.insert(0, os.environ.get('QUADGRASP_BENCH_TREE',
 from quadgrasp_core.clouds.resting import resting_pose  # noqa: E402
 from quadgrasp_core.grasping.approach import standoff_of  # noqa: E402
 from quadgrasp_core.grasping.metrics import METRICS  # noqa: E402
-from quadgrasp_core.grasping.params import PlanParams  # noqa: E402
+from quadgrasp_core.grasping.params import CONTACT_DEPTHS, PlanParams  # noqa: E402
 from quadgrasp_core.grasping.planner import plan_grasps  # noqa: E402
 from quadgrasp_core.grasping.selection import robustness  # noqa: E402
 from quadgrasp_core.grasping.selection import weight  # noqa: E402
@@ -190,7 +192,7 @@ def with_metrics(grasps, scene, hand, params, plan):
 
 def run_object(job):
     """Plan and simulate one object; return a JSON-able dict of its rows."""
-    name, source, trials, count, yaw, auto, factor, torsion, pad_model = job
+    name, source, trials, count, yaw, auto, factor, torsion, pad_model, depth = job
     from quadgrasp_core.simulation import GraspSimulator, Protocol
     vertices, faces = load(name, source)
     # The simulation runs in the mesh's own frame (its convex pieces decomposed and cached
@@ -204,7 +206,8 @@ def run_object(job):
     graspable = GraspableObject.from_mesh(vertices, faces, name=name)
     # The ranking under test is the default one (PlanParams defaults, robust_candidates
     # included); the robustness of every simulated grasp is then computed for the Spearman.
-    base = PlanParams(max_grasps=count, auto_grip_force=auto, safety_factor=factor)
+    base = PlanParams(max_grasps=count, auto_grip_force=auto, safety_factor=factor,
+                      contact_depth=depth)
     scene = Scene.of(graspable, lowest_support_plane(vertices))
     start = time.perf_counter()
     plans = {}
@@ -426,12 +429,17 @@ def markdown(objects_out, table, n_rows, args, seconds_per_trial, cost):
         title += ', grid pads (torsion from the simulated point forces)'
     elif args.torsion == 'plan':
         title += ", the pads' torsional length from the plan"
+    if args.contact_depth != PlanParams().contact_depth:
+        title += f', contact depth {args.contact_depth}'
     lines = [title, '', provenance(), '',
              f'Settings: robotiq_2f85, friction {FRICTION}, grip_force '
              + ('auto (`PlanParams.auto_grip_force`; each grasp simulated at its '
                 '`recommended_grip_force`)' if args.grip_force == 'auto' else
                 f'{GRIP_FORCE:g} N per finger (planner and simulation)')
              + f'; safety factor {args.safety_factor:g} (`PlanParams.safety_factor`)'
+             + f'; contact depth {args.contact_depth} (`PlanParams.contact_depth`: '
+             + ('each pad pressed until it carries the grip force' if args.contact_depth == 'force'
+                else "every pad pressed the gripper's indentation_depth") + ')'
              + pad_text(args)
              + '; objects on a table ('
              + ('standing as the mesh is, `scene.lowest_support_plane`' if args.poses == 'upright'
@@ -530,6 +538,10 @@ def main(argv=None):
                         help='the fixed force (default) or auto: chosen per grasp')
     parser.add_argument('--safety-factor', type=float, default=PlanParams().safety_factor,
                         help='PlanParams.safety_factor (default %(default)s)')
+    parser.add_argument('--contact-depth', choices=CONTACT_DEPTHS,
+                        default=PlanParams().contact_depth,
+                        help="PlanParams.contact_depth: the gripper's indentation_depth "
+                        '(default %(default)s) or the depth the grip force presses the pads')
     parser.add_argument('--pad-model', choices=PAD_MODELS, default='ellipsoid',
                         help='the simulated pads: one soft-finger ellipsoid (default) or a grid '
                         'of sliding-friction points (torsion from their forces)')
@@ -546,7 +558,7 @@ def main(argv=None):
     yaws = ([None] if args.poses == 'upright'
             else [360.0 * k / args.yaws for k in range(args.yaws)])
     jobs = [(name, source, args.trials, args.grasps, yaw, args.grip_force == 'auto',
-             args.safety_factor, args.torsion, args.pad_model)
+             args.safety_factor, args.torsion, args.pad_model, args.contact_depth)
             for name, source in objects() if args.objects is None or name in args.objects
             for yaw in yaws]
     with multiprocessing.get_context('spawn').Pool(args.jobs) as pool:

@@ -45,6 +45,10 @@
     # Torsional eccentricity e_n: stress (Winkler pressure, the paper) or ciocarlie (8/15
     # sqrt(ab)). One of: stress, ciocarlie.
     e_n_model: stress
+    # Pad depth: fixed (the gripper's indentation_depth) or force (each pad pressed only until
+    # it carries grip_force, min_grip_force with auto_grip_force; at most indentation_depth).
+    # One of: fixed, force.
+    contact_depth: fixed
     # Edges of the linearised friction ellipsoid per contact. Range [3, 32].
     friction_edges: 8
     # Plane the object stands on, a x + b y + c z + d = 0 in the request's frame, (a, b, c)

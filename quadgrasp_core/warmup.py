@@ -20,6 +20,7 @@ import gc
 import sys
 import time
 
+from quadgrasp_core.grasping.params import PlanParams
 from quadgrasp_core.grasping.planner import plan_grasps
 from quadgrasp_core.gripper import DEFAULT_GRIPPER, load_gripper
 from quadgrasp_core.objects import GraspableObject
@@ -32,7 +33,8 @@ def compile_kernels():
     Plan on small built-in shapes, which runs every numba kernel; return the seconds.
 
     Each free and on a table (its lowest support plane): the table postures' kernels run only
-    with a support plane.
+    with a support plane. The capsule also free with ``contact_depth = 'force'`` (the kernel
+    that solves each pad's depth).
     """
     start = time.perf_counter()
     for name in ('box', 'capsule'):
@@ -40,6 +42,7 @@ def compile_kernels():
         graspable = GraspableObject.from_mesh(vertices, faces)
         for support in (None, lowest_support_plane(vertices)):
             plan_grasps(Scene.of(graspable, support), load_gripper(DEFAULT_GRIPPER))
+    plan_grasps(graspable, load_gripper(DEFAULT_GRIPPER), PlanParams(contact_depth='force'))
     return time.perf_counter() - start
 
 

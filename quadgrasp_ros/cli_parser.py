@@ -160,6 +160,9 @@ def add_plan_options(parser, what='plan', mass=True):
     parser.add_argument('--safety-factor', type=float, default=None, metavar='F',
                         help='factor of safety on the load (default 1.5): grasps need at most '
                         'the grip force / F and are recommended F times what they need')
+    parser.add_argument('--contact-depth', default=None, choices=('fixed', 'force'),
+                        help="pad depth: fixed (the gripper's indentation_depth, default) or "
+                        'force (each pad pressed only until it carries the grip force)')
     parser.add_argument('--metric', default=None, metavar='NAME',
                         help="ranking metric by name (default: the planner's; a name it does "
                         'not know is an error that lists them)')

@@ -205,7 +205,8 @@ def plan_params_option(args):
             values['approach_direction'] = _numbers(args.approach, 3, '--approach')
         for option, field in (('max_approach_angle', 'max_approach_angle'), ('mass', 'mass'),
                               ('density', 'density'), ('metric', 'metric'),
-                              ('safety_factor', 'safety_factor')):
+                              ('safety_factor', 'safety_factor'),
+                              ('contact_depth', 'contact_depth')):
             if getattr(args, option, None) is not None:
                 values[field] = getattr(args, option)
         return PlanParams(**values)

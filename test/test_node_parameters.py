@@ -60,7 +60,7 @@ def test_core_defaults_equal_the_shipped_yaml(repo_root):
     decomposition = DecompositionParams()
     assert values['gripper'] == DEFAULT_GRIPPER
     for name in ('max_grasps', 'min_quality', 'max_curvature', 'metric', 'contact_model',
-                 'e_n_model', 'friction_edges'):
+                 'e_n_model', 'contact_depth', 'friction_edges'):
         assert values[name] == getattr(plan, name), name
     for name in ('fit_tolerance', 'plane_tolerance', 'hierarchy_factor', 'plane_skip'):
         assert values[f'decomposition.{name}'] == getattr(decomposition, name), name

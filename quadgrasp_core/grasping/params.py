@@ -28,7 +28,10 @@ GRIP_FORCE_SAFETY_FACTOR = 1.5
 #: only select and rank them. The scene's support plane changes them too (it adds the top-down
 #: support postures, ``postures.support_postures``): a plan cache keys candidates by both.
 CANDIDATE_FIELDS = ('min_quality', 'surface_types', 'max_curvature', 'epsilon_metric',
-                    'contact_model', 'e_n_model', 'friction_edges', 'standoff', 'surface_postures')
+                    'contact_model', 'e_n_model', 'friction_edges', 'standoff', 'surface_postures',
+                    'contact_depth_key')
+#: Choices of ``PlanParams.contact_depth``.
+CONTACT_DEPTHS = ('fixed', 'force')
 
 
 @dataclasses.dataclass(frozen=True)
@@ -60,6 +63,12 @@ class PlanParams:
     e_n_model : str
         ``'stress'`` (e_n of the Winkler stress, the paper) or ``'ciocarlie'`` (8/15 sqrt(ab),
         the baseline).
+    contact_depth : str
+        ``'fixed'`` (default): every pad is pressed the gripper's ``indentation_depth``.
+        ``'force'``: each pad is pressed only until it carries the force the grasps are
+        closed with (``contact_force``: ``grip_force``; with ``auto_grip_force`` the
+        gripper's ``min_grip_force``, the least it closes with), at most
+        ``indentation_depth`` (docs/contact_model.md, "Depth from the grip force").
     friction_edges : int
         Edges of the linearised friction ellipsoid per contact (>= 3), see ``wrenches.py``.
     standoff : float, metres, or None
@@ -127,6 +136,7 @@ class PlanParams:
     metric: str = DEFAULT_METRIC
     contact_model: str = 'mesh'
     e_n_model: str = 'stress'
+    contact_depth: str = 'fixed'
     friction_edges: int = 8
     standoff: object = None
     approach_direction: object = None
@@ -155,6 +165,28 @@ class PlanParams:
         """Return the epsilon variant computed for every candidate (``'l1'`` or ``'linf'``)."""
         return self.metric if self.metric in EPSILON_METRICS else 'l1'
 
+    @property
+    def contact_depth_key(self):
+        """Return what of the fields sets the pads' depth: ``'fixed'`` or ``('force', auto)``."""
+        if self.contact_depth == 'fixed':
+            return 'fixed'
+        return ('force', bool(self.auto_grip_force))
+
+    def contact_force(self, gripper):
+        """
+        Return the normal force (N) each pad is pressed to, or None for the fixed depth.
+
+        With ``contact_depth = 'force'``: the gripper's ``grip_force``, or with
+        ``auto_grip_force`` its ``min_grip_force`` (the least force a recommended one can be:
+        e_n grows with the force, so the least is the conservative one), its ``grip_force``
+        when that is 0 (no least force published).
+        """
+        if self.contact_depth == 'fixed':
+            return None
+        if self.auto_grip_force and gripper.min_grip_force > 0.0:
+            return float(gripper.min_grip_force)
+        return float(gripper.grip_force)
+
     def candidate_key(self):
         """Return the fields that change the candidates (``CANDIDATE_FIELDS``), as a tuple."""
         return tuple(getattr(self, name) for name in CANDIDATE_FIELDS)
@@ -180,6 +212,9 @@ class PlanParams:
         if self.e_n_model not in ('stress', 'ciocarlie'):
             raise ParameterError(f"e_n_model must be 'stress' or 'ciocarlie', got "
                                  f'{self.e_n_model!r}')
+        if self.contact_depth not in CONTACT_DEPTHS:
+            raise ParameterError(f'contact_depth must be one of {CONTACT_DEPTHS}, got '
+                                 f'{self.contact_depth!r}')
         if (isinstance(self.friction_edges, bool)
                 or not isinstance(self.friction_edges, (int, np.integer))
                 or not 3 <= self.friction_edges <= 32):

@@ -14,7 +14,7 @@ from quadgrasp_core.decomposition import DecompositionParams
 from quadgrasp_core.end_effector import load_end_effector
 from quadgrasp_core.errors import ParameterError
 from quadgrasp_core.grasping.metrics import METRICS
-from quadgrasp_core.grasping.params import PlanParams
+from quadgrasp_core.grasping.params import CONTACT_DEPTHS, PlanParams
 from quadgrasp_core.gripper import DEFAULT_GRIPPER, Gripper, GRIPPER_FIELDS, load_gripper
 from quadgrasp_core.scene import support_plane_from_coefficients
 from quadgrasp_core.serving.database import DatabaseError, GraspDatabase
@@ -120,6 +120,10 @@ def _planner_threshold_specs(plan):
         ParameterSpec('e_n_model', str(plan.e_n_model),
                       'Torsional eccentricity e_n: stress (Winkler pressure, the paper) or '
                       'ciocarlie (8/15 sqrt(ab)).', choices=('stress', 'ciocarlie')),
+        ParameterSpec('contact_depth', str(plan.contact_depth),
+                      "Pad depth: fixed (the gripper's indentation_depth) or force (each pad "
+                      'pressed only until it carries grip_force, min_grip_force with '
+                      'auto_grip_force; at most indentation_depth).', choices=CONTACT_DEPTHS),
         ParameterSpec('friction_edges', int(plan.friction_edges),
                       'Edges of the linearised friction ellipsoid per contact.', 3, 32),
     ]
@@ -291,6 +295,7 @@ def settings_from_values(values):
         max_grasps=values['max_grasps'], min_quality=values['min_quality'],
         max_curvature=values['max_curvature'], metric=values['metric'],
         contact_model=values['contact_model'], e_n_model=values['e_n_model'],
+        contact_depth=values['contact_depth'],
         friction_edges=values['friction_edges'],
         max_approach_angle=values['max_approach_angle'],
         standoff=values['standoff'] or None, keep_twins=values['keep_twins'],

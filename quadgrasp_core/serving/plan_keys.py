@@ -51,7 +51,7 @@ def canonical(value):
 
 # PlanParams fields added after plans were stored, with the value that plans them as before:
 # left out of the settings at that value, so the hashes of stored plans stay.
-_LATER_FIELDS = {'auto_grip_force': False}
+_LATER_FIELDS = {'auto_grip_force': False, 'contact_depth': 'fixed'}
 _NONE = object()
 
 

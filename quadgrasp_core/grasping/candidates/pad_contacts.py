@@ -1,7 +1,8 @@
 """
 The contact patches of both pads of checked gripper poses (``poses.evaluate_poses``).
 
-``pose_contacts`` presses both pads of each pose ``indentation_depth`` into the object: the
+``pose_contacts`` presses both pads of each pose ``indentation_depth`` into the object (or, with
+``PoseOptions.contact_force``, only until each carries that force, at most that deep): the
 mesh model (``MeshContact``) or the analytic one (the region's quadric, ``analytic_patch``; the
 mesh where the closed forms do not apply), as ``ContactPatch`` pairs computed once per pad
 placement (a posture and its half-turn twin press the same spots), or the mesh patches as
@@ -74,7 +75,7 @@ def pose_contacts(poses, rows, deadline):
             frames.centres[rows].reshape(-1, 3), frames.normals[rows].reshape(-1, 3),
             frames.xs[rows].reshape(-1, 3), (gripper.pad_width, gripper.pad_length),
             gripper.indentation_depth, gripper.pad_stiffness, resolution=options.resolution,
-            deadline=deadline)
+            deadline=deadline, force=options.contact_force)
         e_n = getattr(arrays, field).reshape(-1, 2)
         check_deadline(deadline, 'contact modelling')
         return PoseContacts(rows=rows, usable=usable_pairs(arrays.in_contact, arrays.area, e_n),
@@ -141,7 +142,8 @@ def _pad_patches(poses, centres, normals, xs, points, faces, deadline):
     def mesh_patches(rows):
         return graspable.mesh_contact.patches(
             centres[rows], normals[rows], xs[rows], pad_size, gripper.indentation_depth,
-            gripper.pad_stiffness, resolution=options.resolution, deadline=deadline)
+            gripper.pad_stiffness, resolution=options.resolution, deadline=deadline,
+            force=options.contact_force)
 
     if options.contact_model == 'mesh':
         return mesh_patches(slice(None))
@@ -166,7 +168,7 @@ def _pad_patches(poses, centres, normals, xs, points, faces, deadline):
             result[i] = analytic_patch(
                 k1, k2, d1, d2, points[i], normals[i], centres[i], xs[i], pad_size,
                 gripper.indentation_depth, gripper.pad_stiffness,
-                d2_limits=_d2_limits(region, points[i], d2))
+                d2_limits=_d2_limits(region, points[i], d2), force=options.contact_force)
         except ParameterError:
             # The quadric's local frame does not suit the closed forms here (a direction
             # along the pad normal, say): integrate the mesh instead.

@@ -107,7 +107,9 @@ class PoseOptions:
     fingers' collision boxes; ``approach_length`` (metres, None: the mesh diagonal): the palm's
     corridor; ``skip_unusable``: cast the pad centre rays first (``close_pads``); ``squeeze``:
     reject a pose whose pads cannot squeeze the object in place (``squeeze.squeeze_rejection``;
-    off by default, see docs/holding.md).
+    off by default, see docs/holding.md); ``contact_force`` (newtons, None: the fixed
+    ``indentation_depth``): press each pad only until it carries this force
+    (``PlanParams.contact_force``, docs/contact_model.md "Depth from the grip force").
     """
 
     contact_model: str = 'mesh'
@@ -121,6 +123,7 @@ class PoseOptions:
     approach_length: object = None
     skip_unusable: bool = False
     squeeze: bool = False
+    contact_force: object = None
 
     def __post_init__(self):
         """Check the contact model choice."""

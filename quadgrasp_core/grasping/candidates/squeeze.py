@@ -4,10 +4,11 @@ The squeeze on the true mesh: whether two pads closing on an object hold it wher
 ``squeeze_rejection`` is the rule of the pose check ``squeeze`` (``poses.PoseOptions.squeeze``,
 off by default): a pose whose first touch (the closing grid's, ``touch_cosines``) lies inside
 both pads' friction cones passes; otherwise each pad is pressed ``indentation_depth`` into the
-true mesh (``pad_patch_points``, rays over the whole pad face), its Winkler resultant taken
-(``squeeze_resultants``: pressure-weighted centroid and mean inward surface normal), and the
-pose passes when the line through the two centroids lies within both friction cones
-(``squeeze_line_cosines``: the two-contact equilibrium of a squeezed free body). Rule,
+true mesh (``pad_patch_points``, rays over the whole pad face; whatever
+``PlanParams.contact_depth``, docs/contact_model.md "Depth from the grip force"), its Winkler
+resultant taken (``squeeze_resultants``: pressure-weighted centroid and mean inward surface
+normal), and the pose passes when the line through the two centroids lies within both friction
+cones (``squeeze_line_cosines``: the two-contact equilibrium of a squeezed free body). Rule,
 closed-form check and measurements: docs/holding.md ("The squeeze on the true mesh").
 ``squeeze_margins`` grades the same rule for many poses (the robustness samples): the factor
 ``mu / tan(theta)`` by which friction could shrink before the squeeze slides the object

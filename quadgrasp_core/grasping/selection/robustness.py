@@ -208,7 +208,8 @@ def _sample_forces(batch, scene, gripper, params, context, deadline, squeeze):
     evaluated = evaluate_poses(graspable, gripper, positions, rotations, flags=flags,
                                options=PoseOptions(resolution=SAMPLE_MESH_RESOLUTION,
                                                    patch_objects=False,
-                                                   e_n_model=params.e_n_model, stroke=False),
+                                                   e_n_model=params.e_n_model, stroke=False,
+                                                   contact_force=params.contact_force(gripper)),
                                deadline=deadline)
     _check(deadline)
     contacts = evaluated.contacts

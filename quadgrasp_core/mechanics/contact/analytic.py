@@ -19,6 +19,7 @@ from quadgrasp_core.errors import ParameterError
 from quadgrasp_core.mechanics.contact.closed_forms import e_n_ciocarlie_from_area
 from quadgrasp_core.mechanics.contact.closed_forms import e_n_ellipse_exact, e_n_rectangle
 from quadgrasp_core.mechanics.contact.closed_forms import e_n_rectangle_uniform
+from quadgrasp_core.mechanics.contact.mesh_kernels import DEPTH_ITERATIONS, LOAD_TOLERANCE
 from quadgrasp_core.mechanics.contact.patches import ContactPatch, pad_axes, pad_dimensions
 from quadgrasp_core.vectors import positive, unit_vector3, vector3
 
@@ -149,7 +150,7 @@ def _clipped_moments(quad, normals, offsets):
 
 
 def analytic_patch(k1, k2, d1, d2, point, normal, pad_center, pad_x, pad_size, indentation,
-                   stiffness, d2_limits=None):
+                   stiffness, d2_limits=None, force=None):
     """
     Return the contact patch of a pad pressed into a quadric, from the curvatures at the contact.
 
@@ -193,6 +194,10 @@ def analytic_patch(k1, k2, d1, d2, point, normal, pad_center, pad_x, pad_size, i
     d2_limits : (2,) float64, metres, optional
         ``(lo, hi)``, ``lo < 0 < hi``: where the surface ends along ``d2``, measured from
         ``point`` (for a cylinder: the ends of the covered part of its axis). None: unbounded.
+    force : float, newtons, optional
+        > 0: press the pad only until its normal force is ``force``, at most ``indentation``
+        (``force_pressed``; docs/contact_model.md "Depth from the grip force"). None: press it
+        ``indentation``.
 
     Returns
     -------
@@ -208,6 +213,10 @@ def analytic_patch(k1, k2, d1, d2, point, normal, pad_center, pad_x, pad_size, i
     """
     depth = positive('indentation', indentation)
     stiffness = positive('stiffness', stiffness)
+    if force is not None:
+        return force_pressed(lambda d: analytic_patch(
+            k1, k2, d1, d2, point, normal, pad_center, pad_x, pad_size, d, stiffness,
+            d2_limits), depth, positive('force', force))
     width, length = pad_dimensions(pad_size)
     point = vector3('point', point)
     pad_center = vector3('pad_center', pad_center)
@@ -286,6 +295,46 @@ def analytic_patch(k1, k2, d1, d2, point, normal, pad_center, pad_x, pad_size, i
         area=float(area), normal_force=float(p_max * load), e_n=float(e_n),
         e_n_ciocarlie=float(e_n_ciocarlie_from_area(area)), centroid=centroid, normal=normal,
         max_pressure=float(p_max), method='analytic', shape=shape, in_contact=True)
+
+
+def force_pressed(patch_at, max_depth, force):
+    """
+    Return the patch of a pad pressed until its normal force is ``force`` (newtons).
+
+    ``patch_at(depth)`` gives the ``ContactPatch`` at an indentation (metres) in
+    ``(0, max_depth]``. The rule of ``mesh_kernels.nb_integrate_pads_at_load``: Newton's method
+    on the depth (the force's derivative in the depth is the stiffness times the area) inside a
+    shrinking bracket, from the power-law guess at ``max_depth``, until the force is within
+    ``LOAD_TOLERANCE`` of ``force``; the patch at ``max_depth`` when that carries at most
+    ``force`` (the layer bottoms out).
+    """
+    patch = patch_at(max_depth)
+    if not (patch.in_contact and patch.normal_force > force and patch.area > 0.0):
+        return patch
+    best = patch
+    lo, hi = 0.0, max_depth
+    # Stiffness times the depth is the largest pressure: area * depth / load in stiffness-free
+    # terms is the power of a load c d^p.
+    power = min(max(patch.area * patch.max_pressure / patch.normal_force, 1.0), 3.0)
+    step = max_depth * (force / patch.normal_force) ** (1.0 / power)
+    for _ in range(DEPTH_ITERATIONS):
+        if not lo < step < hi:
+            step = 0.5 * (lo + hi)
+        if step <= lo or step >= hi:
+            break
+        patch = patch_at(step)
+        if abs(patch.normal_force - force) < abs(best.normal_force - force):
+            best = patch
+        if abs(patch.normal_force - force) <= LOAD_TOLERANCE * force:
+            break
+        if patch.normal_force > force:
+            hi = step
+        else:
+            lo = step
+        slope = patch.area * patch.max_pressure / step  # stiffness times the area, N/m
+        step = (step - (patch.normal_force - force) / slope if slope > 0.0
+                else 0.5 * (lo + hi))
+    return best
 
 
 def _closed_form(k1, k2, depth, u1, u2, normals, offsets):

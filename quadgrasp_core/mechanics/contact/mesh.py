@@ -13,7 +13,8 @@ import numpy as np
 from quadgrasp_core import tolerances
 from quadgrasp_core.errors import in_batches, ParameterError
 from quadgrasp_core.geometry.rays import RayScene
-from quadgrasp_core.mechanics.contact.mesh_kernels import nb_integrate_pads, nb_pad_rays
+from quadgrasp_core.mechanics.contact.mesh_kernels import nb_integrate_pads
+from quadgrasp_core.mechanics.contact.mesh_kernels import nb_integrate_pads_at_load, nb_pad_rays
 from quadgrasp_core.mechanics.contact.patches import ContactPatch, pad_dimensions
 from quadgrasp_core.vectors import positive
 
@@ -51,7 +52,8 @@ class PatchArrays:
     normal : (k, 3) float64, unit
         Pad normals, into the object.
     max_pressure : (k,) float64, Pa
-        Stiffness times the indentation (0 where not in contact).
+        Stiffness times the indentation (the pad's own with a target force; 0 where not in
+        contact).
 
     """
 
@@ -99,7 +101,8 @@ class PatchArrays:
         return result
 
 
-def _integrate_pads(gap, gx, gz, hx, hz, depth, stiffness, centers, normals, e1, e2):
+def _integrate_pads(gap, gx, gz, hx, hz, depth, stiffness, centers, normals, e1, e2,
+                    force=None):
     """
     Integrate sampled gaps of ``k`` pads into contact patches.
 
@@ -112,18 +115,26 @@ def _integrate_pads(gap, gx, gz, hx, hz, depth, stiffness, centers, normals, e1,
     hx, hz : float, metres
         Cell sizes.
     depth, stiffness : float
-        Indentation (m) and Winkler modulus (Pa/m).
+        Indentation (m; with ``force`` the deepest) and Winkler modulus (Pa/m).
     centers, normals, e1, e2 : (k, 3) float64
         Pad centres (m), normals (unit, into the object) and in-plane axes (unit).
+    force : float, newtons, optional
+        Press each pad until its normal force is this (at most ``depth``:
+        ``mesh_kernels.nb_integrate_pads_at_load``); None: press every pad ``depth``.
 
     Returns
     -------
     PatchArrays
 
     """
-    touch, hit, area, load, cx, cz, torsion = nb_integrate_pads(
-        np.ascontiguousarray(gap, dtype=np.float64), np.ascontiguousarray(gx, dtype=np.float64),
-        np.ascontiguousarray(gz, dtype=np.float64), float(hx), float(hz), float(depth))
+    arrays = (np.ascontiguousarray(gap, dtype=np.float64),
+              np.ascontiguousarray(gx, dtype=np.float64),
+              np.ascontiguousarray(gz, dtype=np.float64), float(hx), float(hz), float(depth))
+    if force is None:
+        touch, hit, area, load, cx, cz, torsion = nb_integrate_pads(*arrays)
+    else:
+        touch, hit, area, load, cx, cz, torsion, depth = nb_integrate_pads_at_load(
+            *arrays, float(force) / stiffness)
     contact = hit & (load > 0.0) & (area > 0.0)
     nan = np.full(len(gap), np.nan)
     with np.errstate(invalid='ignore', divide='ignore'):
@@ -183,7 +194,7 @@ class MeshContact:
 
     def patches(self, pad_centers, pad_normals, pad_xs, pad_size, indentation, stiffness,
                 resolution=DEFAULT_MESH_RESOLUTION, search_distance=DEFAULT_SEARCH_DISTANCE,
-                deadline=None):
+                deadline=None, force=None):
         """
         Return the contact patches of several pads as a list of ``ContactPatch``.
 
@@ -191,11 +202,12 @@ class MeshContact:
         ``in_contact = False``, zero area and force, NaN e_n and centroid.
         """
         return self.patch_arrays(pad_centers, pad_normals, pad_xs, pad_size, indentation,
-                                 stiffness, resolution, search_distance, deadline).patches()
+                                 stiffness, resolution, search_distance, deadline,
+                                 force).patches()
 
     def patch_arrays(self, pad_centers, pad_normals, pad_xs, pad_size, indentation, stiffness,
                      resolution=DEFAULT_MESH_RESOLUTION, search_distance=DEFAULT_SEARCH_DISTANCE,
-                     deadline=None):
+                     deadline=None, force=None):
         """
         Return the contact patches of several pads as ``PatchArrays``, rays cast in batches.
 
@@ -210,7 +222,7 @@ class MeshContact:
         pad_size : (2,) float64, metres
             ``(pad_width, pad_length)``, shared by all pads.
         indentation : float, metres
-            Depth pressed in beyond first touch, > 0.
+            Depth pressed in beyond first touch, > 0 (with ``force``: the deepest).
         stiffness : float, Pa/m
             Winkler modulus, > 0.
         resolution : (2,) int
@@ -225,6 +237,11 @@ class MeshContact:
             each, at most ``CONTACT_BATCH_RAYS`` rays) and between batches of rays
             (``PlanningTimeout``); None: the thread's ambient deadline, if any. The patches
             do not depend on the grouping.
+        force : float, newtons, optional
+            > 0: press each pad only until its normal force is ``force`` (a depth in
+            ``(0, indentation]`` solved per pad, docs/contact_model.md "Depth from the grip
+            force"; a pad that ``indentation`` does not load that much keeps ``indentation``,
+            its layer bottomed out). None: every pad is pressed ``indentation``.
 
         Returns
         -------
@@ -249,6 +266,8 @@ class MeshContact:
         depth = positive('indentation', indentation)
         stiffness = positive('stiffness', stiffness)
         search = positive('search_distance', search_distance)
+        if force is not None:
+            force = positive('force', force)
         if search <= depth:
             raise ParameterError(
                 f'search_distance ({search} m) must exceed the indentation ({depth} m)')
@@ -297,7 +316,8 @@ class MeshContact:
             gap = dist.reshape(-1, nx, nz) - search
             gap[gap > search] = np.inf
             result.append(_integrate_pads(gap, gx, gz, hx, hz, depth, stiffness,
-                                          centers[part], normals[part], e1[part], e2[part]))
+                                          centers[part], normals[part], e1[part], e2[part],
+                                          force))
 
         # Groups sized by time, so that the deadline is checked every few milliseconds however
         # long a pad takes (a loaded machine, a mesh whose rays are slow), at most
@@ -308,16 +328,18 @@ class MeshContact:
         return PatchArrays.concatenate(result)
 
     def patch(self, pad_center, pad_normal, pad_x, pad_size, indentation, stiffness,
-              resolution=DEFAULT_MESH_RESOLUTION, search_distance=DEFAULT_SEARCH_DISTANCE):
+              resolution=DEFAULT_MESH_RESOLUTION, search_distance=DEFAULT_SEARCH_DISTANCE,
+              force=None):
         """Return the contact patch of one pad (see ``patches`` for the parameters)."""
         return self.patches(np.asarray(pad_center, dtype=np.float64)[None],
                             np.asarray(pad_normal, dtype=np.float64)[None],
                             np.asarray(pad_x, dtype=np.float64)[None], pad_size, indentation,
-                            stiffness, resolution, search_distance)[0]
+                            stiffness, resolution, search_distance, force=force)[0]
 
 
 def mesh_patch(mesh, pad_center, pad_normal, pad_x, pad_size, indentation, stiffness,
-               resolution=DEFAULT_MESH_RESOLUTION, search_distance=DEFAULT_SEARCH_DISTANCE):
+               resolution=DEFAULT_MESH_RESOLUTION, search_distance=DEFAULT_SEARCH_DISTANCE,
+               force=None):
     """
     Return the contact patch of one pad pressed into a mesh (see ``MeshContact.patches``).
 
@@ -327,4 +349,4 @@ def mesh_patch(mesh, pad_center, pad_normal, pad_x, pad_size, indentation, stiff
     if not isinstance(mesh, MeshContact):
         mesh = MeshContact(RayScene(mesh.vertices, mesh.faces))
     return mesh.patch(pad_center, pad_normal, pad_x, pad_size, indentation, stiffness,
-                      resolution, search_distance)
+                      resolution, search_distance, force)

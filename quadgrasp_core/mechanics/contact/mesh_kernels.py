@@ -4,7 +4,8 @@ The numba kernels of the mesh contact model (``contact.mesh.MeshContact``).
 ``nb_pad_rays`` builds the rays of a grid of cells on each pad; ``nb_integrate_pads`` integrates
 the sampled gaps of each pad into its patch (first touch, area, load, pressure centroid and
 torsional moment), pad by pad with the operations of the array formulation they replaced
-(``test_contact`` checks them against it). Arrays are float64 and C-contiguous; lengths in m.
+(``test_contact`` checks them against it); ``nb_integrate_pads_at_load`` presses each pad to a
+given load instead of a given depth. Arrays are float64 and C-contiguous; lengths in m.
 """
 
 import math
@@ -17,6 +18,11 @@ _EDGE_SUBCELLS = 4
 # Block size of numpy's pairwise summation (``PW_BLOCKSIZE``), which ``_nb_pairwise_sum``
 # reproduces so that the patch areas are the sums ``np.sum`` gives.
 _PAIRWISE_BLOCK = 128
+#: Relative error of the load at which ``nb_integrate_pads_at_load`` stops refining a depth.
+LOAD_TOLERANCE = 1e-6
+#: Most Newton or bisection steps of ``nb_integrate_pads_at_load`` per pad (bisection alone
+# halves the bracket to 2^-60 of the depth).
+DEPTH_ITERATIONS = 60
 # Depth of ``_nb_pairwise_sum``'s stack: runs of up to 2^64 items (each level halves a run).
 _PAIRWISE_STACK = 64
 
@@ -270,6 +276,130 @@ def _nb_refined_minimum(gap):
 
 
 @numba.njit(cache=True, nogil=True, error_model='numpy')
+def _nb_integrate_pad(g, lift, gx, gz, hx, hz, depth, sub, work, sub_frac, sub_load):
+    """
+    Return ``(hit, area, load, cx, cz, torsion)`` of one pad pressed ``depth`` past first touch.
+
+    ``g`` (nx, nz) are the pad's gaps, ``lift`` its refined smallest gap
+    (``_nb_refined_minimum``); ``sub``, ``work`` (6, nx, nz), ``sub_frac`` and ``sub_load``
+    are scratch arrays (``nb_integrate_pads``). The outputs are those of ``nb_integrate_pads``
+    for the pad.
+    """
+    nx, nz = g.shape
+    n_sub = _EDGE_SUBCELLS * _EDGE_SUBCELLS
+    field = work[0]
+    value = work[1]
+    slope_x = work[2]
+    slope_z = work[3]
+    frac = work[4]
+    mean = work[5]
+    cell = hx * hz
+    hit = False
+    for a in range(nx):
+        for c in range(nz):
+            if np.isfinite(g[a, c]):
+                hit = True
+                field[a, c] = depth - (g[a, c] - lift)
+                value[a, c] = field[a, c]
+            else:
+                field[a, c] = math.nan
+                value[a, c] = -1.0
+    for a in range(nx):
+        for c in range(nz):
+            f = field[a, c]
+            back = f - field[a - 1, c] if a > 0 else math.nan
+            fwd = field[a + 1, c] - f if a < nx - 1 else math.nan
+            slope_x[a, c] = _nb_limited_slope(back, fwd)
+            back = f - field[a, c - 1] if c > 0 else math.nan
+            fwd = field[a, c + 1] - f if c < nz - 1 else math.nan
+            slope_z[a, c] = _nb_limited_slope(back, fwd)
+            if np.isfinite(g[a, c]):
+                frac[a, c], mean[a, c] = _nb_box_positive_part(
+                    value[a, c], 0.5 * abs(slope_x[a, c]), 0.5 * abs(slope_z[a, c]))
+            else:
+                frac[a, c] = 0.0
+                mean[a, c] = 0.0
+    # Second-order correction of the cell means of a fully penetrated field: the mean of a
+    # quadratic over a cell exceeds its centre value by (f_xx h_x^2 + f_zz h_z^2) / 24,
+    # applied along an axis only where the cell and both neighbours along it are full.
+    for a in range(nx):
+        for c in range(nz):
+            correction = 0.0
+            if 0 < a < nx - 1:
+                if frac[a - 1, c] >= 1.0 and frac[a, c] >= 1.0 and frac[a + 1, c] >= 1.0:
+                    correction += (field[a - 1, c] - 2.0 * field[a, c]
+                                   + field[a + 1, c]) / 24.0
+            if 0 < c < nz - 1:
+                if frac[a, c - 1] >= 1.0 and frac[a, c] >= 1.0 and frac[a, c + 1] >= 1.0:
+                    correction += (field[a, c - 1] - 2.0 * field[a, c]
+                                   + field[a, c + 1]) / 24.0
+            mean[a, c] = mean[a, c] + correction
+    # Cells the patch boundary crosses: sub-cells of the field's quadratic model (slope
+    # plus smooth second differences) for their area and load.
+    for a in range(nx):
+        for c in range(nz):
+            if not (np.isfinite(g[a, c]) and 0.0 < frac[a, c] < 1.0):
+                continue
+            f = field[a, c]
+            cxx = _nb_curvature(f - field[a - 1, c] if a > 0 else math.nan,
+                                field[a + 1, c] - f if a < nx - 1 else math.nan)
+            czz = _nb_curvature(f - field[a, c - 1] if c > 0 else math.nan,
+                                field[a, c + 1] - f if c < nz - 1 else math.nan)
+            sx = slope_x[a, c]
+            sz = slope_z[a, c]
+            for p in range(_EDGE_SUBCELLS):
+                ox = sub[p]
+                for q in range(_EDGE_SUBCELLS):
+                    oz = sub[q]
+                    f_sub = (value[a, c] + sx * ox + sz * oz
+                             + 0.5 * (cxx * (ox * ox) + czz * (oz * oz)))
+                    part, m = _nb_box_positive_part(
+                        f_sub, 0.5 * abs(sx + cxx * ox) / _EDGE_SUBCELLS,
+                        0.5 * abs(sz + czz * oz) / _EDGE_SUBCELLS)
+                    sub_frac[p * _EDGE_SUBCELLS + q] = part
+                    sub_load[a, c, p * _EDGE_SUBCELLS + q] = m / n_sub * cell
+            frac[a, c] = _nb_pairwise_sum(sub_frac, 0, n_sub) / n_sub
+            mean[a, c] = math.nan  # marks an edge cell for the sums below
+    area = _nb_pairwise_sum(frac.ravel(), 0, nx * nz) * cell
+    # Load and its first moments: the inner cells, then the edge cells' sub-cells.
+    sum_l = 0.0
+    sum_x = 0.0
+    sum_z = 0.0
+    for sweep in range(2):
+        for a in range(nx):
+            for c in range(nz):
+                if sweep == 0 and mean[a, c] > 0.0:
+                    load = mean[a, c] * cell
+                    sum_l += load
+                    sum_x += load * gx[a, c]
+                    sum_z += load * gz[a, c]
+                elif sweep == 1 and math.isnan(mean[a, c]):
+                    for p in range(_EDGE_SUBCELLS):
+                        px = gx[a, c] + hx * sub[p]
+                        for q in range(_EDGE_SUBCELLS):
+                            load = sub_load[a, c, p * _EDGE_SUBCELLS + q]
+                            sum_l += load
+                            sum_x += load * px
+                            sum_z += load * (gz[a, c] + hz * sub[q])
+    mx = sum_x / sum_l
+    mz = sum_z / sum_l
+    moment = 0.0
+    for sweep in range(2):
+        for a in range(nx):
+            for c in range(nz):
+                if sweep == 0 and mean[a, c] > 0.0:
+                    moment += mean[a, c] * cell * math.hypot(gx[a, c] - mx, gz[a, c] - mz)
+                elif sweep == 1 and math.isnan(mean[a, c]):
+                    for p in range(_EDGE_SUBCELLS):
+                        px = gx[a, c] + hx * sub[p]
+                        for q in range(_EDGE_SUBCELLS):
+                            pz = gz[a, c] + hz * sub[q]
+                            moment += (sub_load[a, c, p * _EDGE_SUBCELLS + q]
+                                       * math.hypot(px - mx, pz - mz))
+    return hit, area, sum_l, mx, mz, moment
+
+
+@numba.njit(cache=True, nogil=True, error_model='numpy')
 def nb_integrate_pads(gap, gx, gz, hx, hz, depth):
     """
     Return the touch offsets and the patch integrals of ``k`` pads (``mesh._integrate_pads``).
@@ -299,10 +429,7 @@ def nb_integrate_pads(gap, gx, gz, hx, hz, depth):
 
     """
     k, nx, nz = gap.shape
-    n_sub = _EDGE_SUBCELLS * _EDGE_SUBCELLS
-    sub = np.empty(_EDGE_SUBCELLS)
-    for a in range(_EDGE_SUBCELLS):
-        sub[a] = (a + 0.5) / _EDGE_SUBCELLS - 0.5
+    sub, work, sub_frac, sub_load = _nb_scratch(nx, nz)
     touch = np.empty(k)
     hit_any = np.zeros(k, dtype=np.bool_)
     area = np.empty(k)
@@ -310,125 +437,100 @@ def nb_integrate_pads(gap, gx, gz, hx, hz, depth):
     cx = np.empty(k)
     cz = np.empty(k)
     torsion = np.empty(k)
-    field = np.empty((nx, nz))
-    value = np.empty((nx, nz))
-    slope_x = np.empty((nx, nz))
-    slope_z = np.empty((nx, nz))
-    frac = np.empty((nx, nz))
-    mean = np.empty((nx, nz))
-    sub_frac = np.empty(n_sub)
-    sub_load = np.empty((nx, nz, n_sub))
-    cell = hx * hz
     for pad in range(k):
         g = gap[pad]
         lift = _nb_refined_minimum(g)
         touch[pad] = lift
-        for a in range(nx):
-            for c in range(nz):
-                if np.isfinite(g[a, c]):
-                    hit_any[pad] = True
-                    field[a, c] = depth - (g[a, c] - lift)
-                    value[a, c] = field[a, c]
+        (hit_any[pad], area[pad], total[pad], cx[pad], cz[pad],
+         torsion[pad]) = _nb_integrate_pad(g, lift, gx, gz, hx, hz, depth, sub, work,
+                                           sub_frac, sub_load)
+    return touch, hit_any, area, total, cx, cz, torsion
+
+
+@numba.njit(cache=True, nogil=True, error_model='numpy')
+def nb_integrate_pads_at_load(gap, gx, gz, hx, hz, max_depth, target):
+    """
+    Return the patch integrals of ``k`` pads each pressed until its load is ``target``.
+
+    ``gap``, ``gx``, ``gz``, ``hx``, ``hz`` are those of ``nb_integrate_pads``; ``max_depth``
+    (m) is the deepest a pad is pressed, ``target`` (m^3) the load sought (the normal force
+    over the stiffness). Per pad the depth ``d`` in ``(0, max_depth]`` with ``load(d) =
+    target`` is found by Newton's method on the integration itself (the load's derivative in
+    the depth is the patch area), kept inside a shrinking bracket (bisection where a step
+    leaves it), from the power-law guess of the load and area at ``max_depth``; it stops at a
+    relative load error of ``LOAD_TOLERANCE``. A pad whose load at ``max_depth`` is at most
+    ``target`` (the layer bottoms out) keeps ``max_depth``.
+
+    Returns
+    -------
+    touch, hit, area, load, cx, cz, torsion
+        As ``nb_integrate_pads``, at each pad's depth.
+    depth : (k,) float64, metres
+        The depth of each pad.
+
+    """
+    k, nx, nz = gap.shape
+    sub, work, sub_frac, sub_load = _nb_scratch(nx, nz)
+    touch = np.empty(k)
+    hit_any = np.zeros(k, dtype=np.bool_)
+    area = np.empty(k)
+    total = np.empty(k)
+    cx = np.empty(k)
+    cz = np.empty(k)
+    torsion = np.empty(k)
+    depths = np.empty(k)
+    for pad in range(k):
+        g = gap[pad]
+        lift = _nb_refined_minimum(g)
+        touch[pad] = lift
+        d = max_depth
+        hit, a, load, mx, mz, moment = _nb_integrate_pad(g, lift, gx, gz, hx, hz, d, sub,
+                                                         work, sub_frac, sub_load)
+        if hit and load > target and a > 0.0:
+            lo = 0.0
+            hi = max_depth
+            best = (abs(load - target), d, a, load, mx, mz, moment)
+            # The load of a power law c d^p has area p c d^(p - 1): p = area d / load (1 for a
+            # flat face, 2 for a sphere, 1.5 for a cylinder).
+            power = min(max(a * d / load, 1.0), 3.0)
+            step = d * (target / load) ** (1.0 / power)
+            for _ in range(DEPTH_ITERATIONS):
+                if not (lo < step < hi):
+                    step = 0.5 * (lo + hi)
+                if step <= lo or step >= hi:
+                    break
+                d = step
+                hit, a, load, mx, mz, moment = _nb_integrate_pad(
+                    g, lift, gx, gz, hx, hz, d, sub, work, sub_frac, sub_load)
+                error = abs(load - target)
+                if error < best[0]:
+                    best = (error, d, a, load, mx, mz, moment)
+                if error <= LOAD_TOLERANCE * target:
+                    break
+                if load > target:
+                    hi = d
                 else:
-                    field[a, c] = math.nan
-                    value[a, c] = -1.0
-        for a in range(nx):
-            for c in range(nz):
-                f = field[a, c]
-                back = f - field[a - 1, c] if a > 0 else math.nan
-                fwd = field[a + 1, c] - f if a < nx - 1 else math.nan
-                slope_x[a, c] = _nb_limited_slope(back, fwd)
-                back = f - field[a, c - 1] if c > 0 else math.nan
-                fwd = field[a, c + 1] - f if c < nz - 1 else math.nan
-                slope_z[a, c] = _nb_limited_slope(back, fwd)
-                if np.isfinite(g[a, c]):
-                    frac[a, c], mean[a, c] = _nb_box_positive_part(
-                        value[a, c], 0.5 * abs(slope_x[a, c]), 0.5 * abs(slope_z[a, c]))
-                else:
-                    frac[a, c] = 0.0
-                    mean[a, c] = 0.0
-        # Second-order correction of the cell means of a fully penetrated field: the mean of a
-        # quadratic over a cell exceeds its centre value by (f_xx h_x^2 + f_zz h_z^2) / 24,
-        # applied along an axis only where the cell and both neighbours along it are full.
-        for a in range(nx):
-            for c in range(nz):
-                correction = 0.0
-                if 0 < a < nx - 1:
-                    if frac[a - 1, c] >= 1.0 and frac[a, c] >= 1.0 and frac[a + 1, c] >= 1.0:
-                        correction += (field[a - 1, c] - 2.0 * field[a, c]
-                                       + field[a + 1, c]) / 24.0
-                if 0 < c < nz - 1:
-                    if frac[a, c - 1] >= 1.0 and frac[a, c] >= 1.0 and frac[a, c + 1] >= 1.0:
-                        correction += (field[a, c - 1] - 2.0 * field[a, c]
-                                       + field[a, c + 1]) / 24.0
-                mean[a, c] = mean[a, c] + correction
-        # Cells the patch boundary crosses: sub-cells of the field's quadratic model (slope
-        # plus smooth second differences) for their area and load.
-        for a in range(nx):
-            for c in range(nz):
-                if not (np.isfinite(g[a, c]) and 0.0 < frac[a, c] < 1.0):
-                    continue
-                f = field[a, c]
-                cxx = _nb_curvature(f - field[a - 1, c] if a > 0 else math.nan,
-                                    field[a + 1, c] - f if a < nx - 1 else math.nan)
-                czz = _nb_curvature(f - field[a, c - 1] if c > 0 else math.nan,
-                                    field[a, c + 1] - f if c < nz - 1 else math.nan)
-                sx = slope_x[a, c]
-                sz = slope_z[a, c]
-                for p in range(_EDGE_SUBCELLS):
-                    ox = sub[p]
-                    for q in range(_EDGE_SUBCELLS):
-                        oz = sub[q]
-                        f_sub = (value[a, c] + sx * ox + sz * oz
-                                 + 0.5 * (cxx * (ox * ox) + czz * (oz * oz)))
-                        part, m = _nb_box_positive_part(
-                            f_sub, 0.5 * abs(sx + cxx * ox) / _EDGE_SUBCELLS,
-                            0.5 * abs(sz + czz * oz) / _EDGE_SUBCELLS)
-                        sub_frac[p * _EDGE_SUBCELLS + q] = part
-                        sub_load[a, c, p * _EDGE_SUBCELLS + q] = m / n_sub * cell
-                frac[a, c] = _nb_pairwise_sum(sub_frac, 0, n_sub) / n_sub
-                mean[a, c] = math.nan  # marks an edge cell for the sums below
-        area[pad] = _nb_pairwise_sum(frac.ravel(), 0, nx * nz) * cell
-        # Load and its first moments: the inner cells, then the edge cells' sub-cells.
-        sum_l = 0.0
-        sum_x = 0.0
-        sum_z = 0.0
-        for sweep in range(2):
-            for a in range(nx):
-                for c in range(nz):
-                    if sweep == 0 and mean[a, c] > 0.0:
-                        load = mean[a, c] * cell
-                        sum_l += load
-                        sum_x += load * gx[a, c]
-                        sum_z += load * gz[a, c]
-                    elif sweep == 1 and math.isnan(mean[a, c]):
-                        for p in range(_EDGE_SUBCELLS):
-                            px = gx[a, c] + hx * sub[p]
-                            for q in range(_EDGE_SUBCELLS):
-                                load = sub_load[a, c, p * _EDGE_SUBCELLS + q]
-                                sum_l += load
-                                sum_x += load * px
-                                sum_z += load * (gz[a, c] + hz * sub[q])
-        mx = sum_x / sum_l
-        mz = sum_z / sum_l
-        moment = 0.0
-        for sweep in range(2):
-            for a in range(nx):
-                for c in range(nz):
-                    if sweep == 0 and mean[a, c] > 0.0:
-                        moment += mean[a, c] * cell * math.hypot(gx[a, c] - mx, gz[a, c] - mz)
-                    elif sweep == 1 and math.isnan(mean[a, c]):
-                        for p in range(_EDGE_SUBCELLS):
-                            px = gx[a, c] + hx * sub[p]
-                            for q in range(_EDGE_SUBCELLS):
-                                pz = gz[a, c] + hz * sub[q]
-                                moment += (sub_load[a, c, p * _EDGE_SUBCELLS + q]
-                                           * math.hypot(px - mx, pz - mz))
-        total[pad] = sum_l
+                    lo = d
+                step = d - (load - target) / a if a > 0.0 else 0.5 * (lo + hi)
+            _, d, a, load, mx, mz, moment = best
+        hit_any[pad] = hit
+        depths[pad] = d
+        area[pad] = a
+        total[pad] = load
         cx[pad] = mx
         cz[pad] = mz
         torsion[pad] = moment
-    return touch, hit_any, area, total, cx, cz, torsion
+    return touch, hit_any, area, total, cx, cz, torsion, depths
+
+
+@numba.njit(cache=True, nogil=True)
+def _nb_scratch(nx, nz):
+    """Return the scratch arrays of ``_nb_integrate_pad`` for pads of nx x nz cells."""
+    n_sub = _EDGE_SUBCELLS * _EDGE_SUBCELLS
+    sub = np.empty(_EDGE_SUBCELLS)
+    for a in range(_EDGE_SUBCELLS):
+        sub[a] = (a + 0.5) / _EDGE_SUBCELLS - 0.5
+    return sub, np.empty((6, nx, nz)), np.empty(n_sub), np.empty((nx, nz, n_sub))
 
 
 @numba.njit(cache=True, nogil=True)
