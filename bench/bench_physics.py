@@ -59,9 +59,10 @@ sys.path.insert(0, os.environ.get('QUADGRASP_BENCH_TREE',
                                   str(pathlib.Path(__file__).resolve().parents[1])))
 
 from quadgrasp_core.clouds.resting import resting_pose  # noqa: E402
+from quadgrasp_core.grasping import params as plan_params  # noqa: E402
 from quadgrasp_core.grasping.approach import standoff_of  # noqa: E402
 from quadgrasp_core.grasping.metrics import METRICS  # noqa: E402
-from quadgrasp_core.grasping.params import CONTACT_DEPTHS, PlanParams  # noqa: E402
+from quadgrasp_core.grasping.params import PlanParams  # noqa: E402
 from quadgrasp_core.grasping.planner import plan_grasps  # noqa: E402
 from quadgrasp_core.grasping.selection import robustness  # noqa: E402
 from quadgrasp_core.grasping.selection import weight  # noqa: E402
@@ -71,8 +72,9 @@ from quadgrasp_core.objects import GraspableObject  # noqa: E402
 from quadgrasp_core.presentation import shapes  # noqa: E402
 from quadgrasp_core.scene import lowest_support_plane  # noqa: E402
 from quadgrasp_core.scene import Scene  # noqa: E402
-from quadgrasp_core.simulation.model import DEFAULT_PAD_GRID  # noqa: E402
-from quadgrasp_core.simulation.model import PAD_MODELS  # noqa: E402
+# The module, not its names: bench_cloud_speed imports this file (through bench_clouds) with
+# older trees first on the path, which lack the constants of later options.
+from quadgrasp_core.simulation import model as sim_model  # noqa: E402
 
 REPO_ROOT = pathlib.Path(__file__).resolve().parents[1]
 SHARED_MESHES = pathlib.Path(
@@ -408,7 +410,7 @@ def provenance():
 def pad_text(args):
     """Return the settings clause that says which pad model and torsion the run used."""
     if args.pad_model == 'grid':
-        across, along = DEFAULT_PAD_GRID
+        across, along = sim_model.DEFAULT_PAD_GRID
         return (f'; pads in the simulation: a grid of {across} x {along} sliding-friction '
                 'points each (`--pad-model grid`), torsion and tilting from the point forces, '
                 'no torsional length')
@@ -538,11 +540,11 @@ def main(argv=None):
                         help='the fixed force (default) or auto: chosen per grasp')
     parser.add_argument('--safety-factor', type=float, default=PlanParams().safety_factor,
                         help='PlanParams.safety_factor (default %(default)s)')
-    parser.add_argument('--contact-depth', choices=CONTACT_DEPTHS,
+    parser.add_argument('--contact-depth', choices=plan_params.CONTACT_DEPTHS,
                         default=PlanParams().contact_depth,
                         help="PlanParams.contact_depth: the gripper's indentation_depth "
                         '(default %(default)s) or the depth the grip force presses the pads')
-    parser.add_argument('--pad-model', choices=PAD_MODELS, default='ellipsoid',
+    parser.add_argument('--pad-model', choices=sim_model.PAD_MODELS, default='ellipsoid',
                         help='the simulated pads: one soft-finger ellipsoid (default) or a grid '
                         'of sliding-friction points (torsion from their forces)')
     parser.add_argument('--torsion', choices=('fixed', 'plan'), default='fixed',
