@@ -399,6 +399,13 @@ def _nb_integrate_pad(g, lift, gx, gz, hx, hz, depth, sub, work, sub_frac, sub_l
     return hit, area, sum_l, mx, mz, moment
 
 
+@numba.njit(cache=True, nogil=True)
+def _nb_pad_outputs(k):
+    """Return the per-pad output arrays of the integration kernels (``nb_integrate_pads``)."""
+    return (np.empty(k), np.zeros(k, dtype=np.bool_), np.empty(k), np.empty(k), np.empty(k),
+            np.empty(k), np.empty(k))
+
+
 @numba.njit(cache=True, nogil=True, error_model='numpy')
 def nb_integrate_pads(gap, gx, gz, hx, hz, depth):
     """
@@ -430,13 +437,7 @@ def nb_integrate_pads(gap, gx, gz, hx, hz, depth):
     """
     k, nx, nz = gap.shape
     sub, work, sub_frac, sub_load = _nb_scratch(nx, nz)
-    touch = np.empty(k)
-    hit_any = np.zeros(k, dtype=np.bool_)
-    area = np.empty(k)
-    total = np.empty(k)
-    cx = np.empty(k)
-    cz = np.empty(k)
-    torsion = np.empty(k)
+    touch, hit_any, area, total, cx, cz, torsion = _nb_pad_outputs(k)
     for pad in range(k):
         g = gap[pad]
         lift = _nb_refined_minimum(g)
@@ -471,13 +472,7 @@ def nb_integrate_pads_at_load(gap, gx, gz, hx, hz, max_depth, target):
     """
     k, nx, nz = gap.shape
     sub, work, sub_frac, sub_load = _nb_scratch(nx, nz)
-    touch = np.empty(k)
-    hit_any = np.zeros(k, dtype=np.bool_)
-    area = np.empty(k)
-    total = np.empty(k)
-    cx = np.empty(k)
-    cz = np.empty(k)
-    torsion = np.empty(k)
+    touch, hit_any, area, total, cx, cz, torsion = _nb_pad_outputs(k)
     depths = np.empty(k)
     for pad in range(k):
         g = gap[pad]
