@@ -16,8 +16,8 @@ from quadgrasp_core.objects import GraspableObject
 from quadgrasp_core.presentation import shapes
 from quadgrasp_ros.cli_parser import build_parser
 from quadgrasp_ros.cli_plan import plan_params_option
-from scipy.integrate import quad
 from scipy.optimize import brentq
+from test_contact import _sphere_cap_reference as sphere_cap
 import trimesh
 
 DEPTH = 0.002  # m, the presets' indentation_depth
@@ -26,18 +26,6 @@ PAD = (0.022, 0.035)  # m, the Robotiq 2F-85 pad
 X = np.array([1.0, 0.0, 0.0])
 Y = np.array([0.0, 1.0, 0.0])
 Z = np.array([0.0, 0.0, 1.0])
-
-
-def _cap(radius, depth):
-    """Return area, load (m^3), e_n of a plane pressed ``depth`` into an exact sphere."""
-    r0 = math.sqrt(2 * radius * depth - depth * depth)
-
-    def pen(r):
-        return depth - (radius - math.sqrt(radius * radius - r * r))
-
-    load = quad(lambda r: pen(r) * 2 * math.pi * r, 0, r0, epsabs=0, epsrel=1e-12)[0]
-    torsion = quad(lambda r: pen(r) * 2 * math.pi * r * r, 0, r0, epsabs=0, epsrel=1e-12)[0]
-    return math.pi * r0 * r0, load, torsion / load
 
 
 def _cap_depth(radius, force):
@@ -64,7 +52,7 @@ def test_sphere_pressed_to_a_force_matches_the_closed_forms(ball, force):
     assert arrays.normal_force[0] == pytest.approx(force, rel=1e-6)
     # The exact sphere: the cap of volume F / k.
     exact = _cap_depth(radius, force)
-    area, _, e_n = _cap(radius, exact)
+    area, _, e_n = sphere_cap(radius, exact)
     assert depth == pytest.approx(exact, rel=0.01)
     assert arrays.area[0] == pytest.approx(area, rel=0.01)
     assert arrays.e_n[0] == pytest.approx(e_n, rel=0.01)

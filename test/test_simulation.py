@@ -238,8 +238,8 @@ def test_importing_the_package_does_not_import_mujoco(repo_root):
     assert output == ['False', 'False']
 
 
-def test_cli_simulates_a_plan(tmp_path, gripper):
-    from quadgrasp_ros import cli_simulate
+def write_cube_plan(tmp_path, gripper):
+    """Write a 40 mm cube mesh and a plan of one top-down grasp across it; return both paths."""
     cube = trimesh.creation.box((0.04, 0.04, 0.04))
     mesh_path = tmp_path / 'cube.obj'
     cube.export(mesh_path)
@@ -251,6 +251,12 @@ def test_cli_simulates_a_plan(tmp_path, gripper):
                                      'quality': 0.1}]}]}
     plan_path = tmp_path / 'plan.json'
     plan_path.write_text(json.dumps(plan))
+    return mesh_path, plan_path
+
+
+def test_cli_simulates_a_plan(tmp_path, gripper):
+    from quadgrasp_ros import cli_simulate
+    mesh_path, plan_path = write_cube_plan(tmp_path, gripper)
     out = tmp_path / 'sim.json'
     png = tmp_path / 'sim.png'
     from quadgrasp_ros import cli

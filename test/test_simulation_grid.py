@@ -11,6 +11,7 @@ from quadgrasp_core.gripper import load_gripper
 from quadgrasp_core.simulation import GraspSimulator
 from quadgrasp_core.simulation import Protocol
 from quadgrasp_core.simulation.model import import_mujoco
+from test_simulation import write_cube_plan
 import trimesh
 
 try:  # through the package, so that MUJOCO_GL=egl is chosen before MuJoCo loads
@@ -161,17 +162,7 @@ def test_protocol_rejects_bad_pad_settings(changes):
 
 def test_cli_simulates_with_grid_pads(tmp_path, gripper):
     from quadgrasp_ros import cli
-    cube = trimesh.creation.box((0.04, 0.04, 0.04))
-    mesh_path = tmp_path / 'cube.obj'
-    cube.export(mesh_path)
-    # Gripper frame = TOP_DOWN: quaternion (x, y, z, w) of a half turn about world y.
-    plan = {'format': 'quadgrasp-plan', 'version': 1, 'gripper': gripper.to_dict(),
-            'results': [{'mesh': {'name': 'cube', 'source': str(mesh_path), 'scale': 1.0},
-                         'grasps': [{'rank': 1, 'position': [0, 0, 0],
-                                     'quaternion_xyzw': [0, 1, 0, 0], 'opening_width': 0.04,
-                                     'quality': 0.1}]}]}
-    plan_path = tmp_path / 'plan.json'
-    plan_path.write_text(json.dumps(plan))
+    mesh_path, plan_path = write_cube_plan(tmp_path, gripper)
     out = tmp_path / 'sim.json'
     status = cli.main(['simulate', str(mesh_path), '--grasps', str(plan_path), '--mass', '0.1',
                        '--pad-model', 'grid', '--json', str(out)])
