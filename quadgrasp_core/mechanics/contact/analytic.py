@@ -20,6 +20,8 @@ from quadgrasp_core.mechanics.contact.closed_forms import e_n_ciocarlie_from_are
 from quadgrasp_core.mechanics.contact.closed_forms import e_n_ellipse_exact, e_n_rectangle
 from quadgrasp_core.mechanics.contact.closed_forms import e_n_rectangle_uniform
 from quadgrasp_core.mechanics.contact.mesh_kernels import DEPTH_ITERATIONS, LOAD_TOLERANCE
+from quadgrasp_core.mechanics.contact.mesh_kernels import nb_bracketed, nb_first_depth
+from quadgrasp_core.mechanics.contact.mesh_kernels import nb_next_depth
 from quadgrasp_core.mechanics.contact.patches import ContactPatch, pad_axes, pad_dimensions
 from quadgrasp_core.vectors import positive, unit_vector3, vector3
 
@@ -313,27 +315,21 @@ def force_pressed(patch_at, max_depth, force):
         return patch
     best = patch
     lo, hi = 0.0, max_depth
-    # Stiffness times the depth is the largest pressure: area * depth / load in stiffness-free
-    # terms is the power of a load c d^p.
-    power = min(max(patch.area * patch.max_pressure / patch.normal_force, 1.0), 3.0)
-    step = max_depth * (force / patch.normal_force) ** (1.0 / power)
+    # The force's derivative in the depth: the stiffness (the largest pressure over the
+    # depth) times the area.
+    slope = patch.area * patch.max_pressure / max_depth
+    step = nb_first_depth(max_depth, slope, patch.normal_force, force)
     for _ in range(DEPTH_ITERATIONS):
+        step = nb_bracketed(step, lo, hi)
         if not lo < step < hi:
-            step = 0.5 * (lo + hi)
-        if step <= lo or step >= hi:
             break
         patch = patch_at(step)
         if abs(patch.normal_force - force) < abs(best.normal_force - force):
             best = patch
         if abs(patch.normal_force - force) <= LOAD_TOLERANCE * force:
             break
-        if patch.normal_force > force:
-            hi = step
-        else:
-            lo = step
-        slope = patch.area * patch.max_pressure / step  # stiffness times the area, N/m
-        step = (step - (patch.normal_force - force) / slope if slope > 0.0
-                else 0.5 * (lo + hi))
+        slope = patch.area * patch.max_pressure / step
+        lo, hi, step = nb_next_depth(step, slope, patch.normal_force, force, lo, hi)
     return best
 
 

@@ -448,6 +448,50 @@ def nb_integrate_pads(gap, gx, gz, hx, hz, depth):
     return touch, hit_any, area, total, cx, cz, torsion
 
 
+@numba.njit(cache=True, nogil=True)
+def nb_first_depth(depth, slope, load, target):
+    """
+    Return the first depth to try for a load ``target``, from the load at ``depth``.
+
+    ``slope`` is the load's derivative in the depth there. The power law ``c d^p`` through
+    that point has slope ``p c d^(p - 1)``, so ``p = slope depth / load`` (1 for a flat face,
+    2 for a sphere, 1.5 for a cylinder; kept in [1, 3]) and the law reaches ``target`` at
+    ``depth (target / load)^(1 / p)``. Any consistent units (m^3 and m^2 in the kernels,
+    newtons and N/m in ``analytic.force_pressed``).
+    """
+    power = min(max(slope * depth / load, 1.0), 3.0)
+    return depth * (target / load) ** (1.0 / power)
+
+
+@numba.njit(cache=True, nogil=True)
+def nb_bracketed(step, lo, hi):
+    """
+    Return ``step``, or the bracket's midpoint when it leaves ``(lo, hi)``.
+
+    The caller stops when the result is not inside ``(lo, hi)`` (the bracket collapsed).
+    """
+    if not (lo < step < hi):
+        return 0.5 * (lo + hi)
+    return step
+
+
+@numba.njit(cache=True, nogil=True)
+def nb_next_depth(depth, slope, load, target, lo, hi):
+    """
+    Return ``(lo, hi, step)``: the bracket shrunk by the load at ``depth``, and Newton's step.
+
+    The load grows with the depth, so a load above ``target`` bounds the depth from above,
+    one below from below; Newton's step uses ``slope``, the load's derivative in the depth
+    (the bracket's midpoint where it is not positive).
+    """
+    if load > target:
+        hi = depth
+    else:
+        lo = depth
+    step = depth - (load - target) / slope if slope > 0.0 else 0.5 * (lo + hi)
+    return lo, hi, step
+
+
 @numba.njit(cache=True, nogil=True, error_model='numpy')
 def nb_integrate_pads_at_load(gap, gx, gz, hx, hz, max_depth, target):
     """
@@ -485,14 +529,11 @@ def nb_integrate_pads_at_load(gap, gx, gz, hx, hz, max_depth, target):
             lo = 0.0
             hi = max_depth
             best = (abs(load - target), d, a, load, mx, mz, moment)
-            # The load of a power law c d^p has area p c d^(p - 1): p = area d / load (1 for a
-            # flat face, 2 for a sphere, 1.5 for a cylinder).
-            power = min(max(a * d / load, 1.0), 3.0)
-            step = d * (target / load) ** (1.0 / power)
+            # The load's derivative in the depth is the patch area.
+            step = nb_first_depth(d, a, load, target)
             for _ in range(DEPTH_ITERATIONS):
+                step = nb_bracketed(step, lo, hi)
                 if not (lo < step < hi):
-                    step = 0.5 * (lo + hi)
-                if step <= lo or step >= hi:
                     break
                 d = step
                 hit, a, load, mx, mz, moment = _nb_integrate_pad(
@@ -502,11 +543,7 @@ def nb_integrate_pads_at_load(gap, gx, gz, hx, hz, max_depth, target):
                     best = (error, d, a, load, mx, mz, moment)
                 if error <= LOAD_TOLERANCE * target:
                     break
-                if load > target:
-                    hi = d
-                else:
-                    lo = d
-                step = d - (load - target) / a if a > 0.0 else 0.5 * (lo + hi)
+                lo, hi, step = nb_next_depth(d, a, load, target, lo, hi)
             _, d, a, load, mx, mz, moment = best
         hit_any[pad] = hit
         depths[pad] = d
