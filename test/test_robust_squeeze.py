@@ -8,7 +8,8 @@ from quadgrasp_core.decomposition.surfaces import SurfaceType
 from quadgrasp_core.errors import ParameterError
 from quadgrasp_core.geometry.collision import ObjectGeometry
 from quadgrasp_core.geometry.rays import RayScene
-from quadgrasp_core.grasping.candidates.squeeze import squeeze_margins
+from quadgrasp_core.grasping.candidates.squeeze import line_margins, squeeze_margins
+from quadgrasp_core.grasping.candidates.squeeze import SQUEEZE_GRID
 from quadgrasp_core.grasping.metrics import DEFAULT_METRIC, METRICS
 from quadgrasp_core.grasping.metrics import robust_log_margin_values
 from quadgrasp_core.grasping.metrics import robust_squeeze_margin_values
@@ -17,6 +18,7 @@ from quadgrasp_core.grasping.results import Grasp
 from quadgrasp_core.grasping.selection import robustness, weight
 from quadgrasp_core.gripper import load_gripper
 from quadgrasp_core.objects import GraspableObject
+from quadgrasp_core.primitives import elliptic_cylinder
 from quadgrasp_core.scene import Scene
 from test_squeeze import _tapered_block as tapered_block
 
@@ -54,6 +56,95 @@ def test_the_squeeze_margin_of_a_tapered_block_is_mu_over_tan_taper(degrees, mu)
     taper = math.radians(degrees)
     expected = math.inf if taper <= math.atan(mu) else mu / math.tan(taper)
     assert _nominal_margin(taper, mu) == pytest.approx(expected, rel=1e-9)
+
+
+def _ellipse_reference(a, b, phi, hand, mu):
+    """
+    Return the line margin of pads closing along ``phi`` on the ellipse x^2/a^2 + y^2/b^2 = 1.
+
+    Independent of the mesh: each ray of the pad's grid (the same offsets across the pad as
+    ``squeeze._pressed_grids``) meets the exact ellipse where the quadratic along the ray has
+    its first root; the penetration is the pad's ``indentation_depth`` past the first touch
+    less the ray's distance beyond it; the resultant is the penetration-weighted centroid and
+    the direction of the penetration-weighted inward normals (x / a^2, y / b^2), and the pad
+    at +y mirrors the one at -y through the centre (the ellipse is centrally symmetric).
+    """
+    closing = np.array([math.cos(phi), math.sin(phi)])
+    across = np.array([math.sin(phi), -math.cos(phi)])
+    u = np.linspace(-0.5, 0.5, SQUEEZE_GRID) * hand.pad_width
+    inverse = np.array([1.0 / a ** 2, 1.0 / b ** 2])
+    quad_a = np.sum(closing ** 2 * inverse)
+    quad_b = 2.0 * u * np.sum(across * closing * inverse)
+    quad_c = u ** 2 * np.sum(across ** 2 * inverse) - 1.0
+    disc = quad_b ** 2 - 4.0 * quad_a * quad_c
+    meets = disc >= 0.0
+    t = np.where(meets, (-quad_b - np.sqrt(np.where(meets, disc, 0.0))) / (2.0 * quad_a), np.inf)
+    depth = np.where(meets, t.min() + hand.indentation_depth - t, 0.0).clip(min=0.0)
+    points = u[:, None] * across + t[:, None] * closing
+    inward = -points * inverse
+    inward /= np.linalg.norm(inward, axis=1)[:, None]
+    centroid = (depth[:, None] * np.where(meets[:, None], points, 0.0)).sum(axis=0) / depth.sum()
+    normal = (depth[:, None] * np.where(meets[:, None], inward, 0.0)).sum(axis=0)
+    cosine = (-centroid / np.linalg.norm(centroid)) @ (normal / np.linalg.norm(normal))
+    return mu * cosine / math.sqrt(1.0 - cosine ** 2)
+
+
+def _ellipse_pose(degrees):
+    """Return the pose closing along ``degrees`` in the xy plane, approaching along z."""
+    phi = math.radians(degrees)
+    closing = np.array([math.cos(phi), math.sin(phi), 0.0])
+    approach = np.array([0.0, 0.0, 1.0])
+    return np.column_stack([np.cross(closing, approach), closing, approach])
+
+
+@pytest.mark.parametrize('degrees', [20.0, 45.0, 70.0])
+def test_pads_closing_off_the_axes_of_an_ellipse_spend_friction_on_the_squeeze(degrees):
+    # Flat pads closing on an elliptic cylinder along a direction that is not an axis of the
+    # ellipse first touch where the surface is parallel to them (inside any friction cone:
+    # squeeze_margins gives inf), yet the two contacts do not face each other along the
+    # closing axis: the squeeze turns the object unless friction holds it, and its line margin
+    # is mu / tan of the angle between the resultants' line and their normals. Reference: the
+    # exact ellipse at the same rays. Tolerance: the 512-sided mesh's facets tilt the face
+    # normals up to pi / 512 x a / b = 0.5 degrees from the ellipse's, which is up to 5 % of
+    # the 11 degree line angle at 20 degrees; their penetration-weighted mean is nearer (0.1-0.5
+    # % at 512 sides, 2-3 % at 128 and 256, converging as the sides double): 2 %.
+    a, b, mu = 0.03, 0.02, 0.5
+    vertices, faces = elliptic_cylinder(a, b, 0.1, segments=512)
+    scene = RayScene(vertices, faces)
+    pose = _ellipse_pose(degrees)
+    closed = ObjectGeometry(scene).close_pads(HAND, np.zeros((1, 3)), pose[None])
+    args = (scene, HAND, closed['position'], pose[None], closed['width'])
+    expected = _ellipse_reference(a, b, math.radians(degrees), HAND, mu)
+    assert 1.0 < expected < 10.0  # inside the cone, with friction spent
+    assert line_margins(*args, mu)[0] == pytest.approx(expected, rel=0.02)
+    assert squeeze_margins(*args, closed['touch_face'], mu)[0] == math.inf
+
+
+def test_the_samples_of_an_ellipse_grasp_off_its_axes_keep_the_nominal_twist():
+    # The robustness samples of that grasp (45 degrees: a line margin of 1.24) first touch
+    # inside their cones, yet each is bounded by the nominal line margin with its own friction
+    # (the exact ellipse's, within 3 % for the 128-sided mesh as above), so the quality is at most
+    # log(1.24 x the largest friction factor) / log(100), far below robust_log_margin.
+    a, b = 0.03, 0.02
+    vertices, faces = elliptic_cylinder(a, b, 0.03, segments=128)
+    graspable = GraspableObject.from_mesh(vertices, faces)
+    phi = math.radians(45.0)
+    width = 2.0 * math.hypot(a * math.cos(phi), b * math.sin(phi))
+    grasp = Grasp(rank=1, position=np.zeros(3), rotation=_ellipse_pose(45.0), quality=0.0,
+                  opening_width=width, surface_id=0, surface_type=SurfaceType.ELLIPTIC_CYLINDER,
+                  contacts=(), candidate_index=0)
+    params = PlanParams(mass=0.02, robust_samples=16)
+    context = weight.weight_context(graspable, params)
+    outcomes = robustness.sample_outcomes([grasp], Scene.of(graspable), HAND, params, context)
+    factors = robustness.sample_perturbations(grasp, params)[2]
+    held = np.isfinite(outcomes.forces[0])
+    assert held.sum() >= 12
+    nominal = _ellipse_reference(a, b, phi, HAND, HAND.friction_coefficient)
+    assert np.all(outcomes.squeeze[0][held] <= 1.03 * nominal * factors[held])
+    force = weight.check_force(HAND, params)
+    squeezed = robust_squeeze_margin_values(outcomes.forces, outcomes.squeeze, force)[0]
+    assert squeezed <= math.log(1.03 * nominal * factors.max()) / math.log(100.0)
+    assert squeezed < 0.5 * robust_log_margin_values(outcomes.forces, force)[0]
 
 
 def _grasp(vertices):

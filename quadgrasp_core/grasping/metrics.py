@@ -147,7 +147,7 @@ def robust_squeeze_margin_values(forces, squeeze, grip_force, margin_force=None,
 
     ``robust_log_margin_values`` with each sample's weight margin ``m_i`` replaced by
     ``min(m_i, q_i)``: ``q_i`` its squeeze margin (``squeeze`` (k, s), the factor by which
-    friction could shrink before closing the pads slides the object along them, inf: none to
+    friction could shrink before closing the pads slides or turns the object, inf: none to
     spend; ``candidates.squeeze.squeeze_margins``). Both are factors on the friction the
     sample holds with, so the smaller one is its margin; a sample the squeeze pushes out of
     the friction cone (``q_i < 1``) adds 0 (docs/grasp_quality.md, "The squeeze in the robust
@@ -239,8 +239,9 @@ METRICS.register('robust_log_margin', Metric(
     '[0, 1]', '1', compute=_robust_log_margin_of, needs_robustness=True))
 METRICS.register('robust_squeeze_margin', Metric(
     "robust_log_margin with each sample's margin the smaller of its weight margin and its "
-    'squeeze margin (mu / tan of the angle by which closing the pads pushes the object out '
-    'of their friction cones, where a first touch lies outside them); in [0, 1]', '1',
+    'squeeze margin (mu / tan of the angle between the line through the resultants of the '
+    'pressed pads and their normals, where a first touch lies outside a friction cone, and at '
+    'most that of the nominal pose); in [0, 1]', '1',
     compute=_robust_squeeze_margin_of, needs_robustness=True))
 
 

@@ -83,7 +83,7 @@ class Grasp:
         evaluated.
     sample_squeeze_margins : (s,) float64, or None
         The squeeze margin of each robustness sample (``squeeze.squeeze_margins``: the factor
-        by which friction could shrink before closing the pads slides the object along them;
+        by which friction could shrink before closing the pads slides or turns the object;
         inf: nothing to spend; ``robustness.sample_outcomes``); None: not evaluated.
     recommended_grip_force : float, newtons
         The force per finger to close with: ``PlanParams.safety_factor`` (1.5) times the

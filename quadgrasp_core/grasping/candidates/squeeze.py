@@ -11,14 +11,16 @@ normal), and the pose passes when the line through the two centroids lies within
 cones (``squeeze_line_cosines``: the two-contact equilibrium of a squeezed free body). Rule,
 closed-form check and measurements: docs/holding.md ("The squeeze on the true mesh").
 ``squeeze_margins`` grades the same rule for many poses (the robustness samples): the factor
-``mu / tan(theta)`` by which friction could shrink before the squeeze slides the object
-(docs/grasp_quality.md, "The squeeze in the robust quality").
+``mu / tan(theta)`` by which friction could shrink before the squeeze slides the object;
+``line_margins`` is that factor wherever the first touches lie (the nominal grasp's own twist:
+contacts that do not face each other along the closing axis) (docs/grasp_quality.md, "The
+squeeze in the robust quality").
 """
 
 import numpy as np
 from quadgrasp_core.grasping.rejections import Rejection
 
-__all__ = ['SQUEEZE_GRID', 'cone_cosine', 'friction_cosine', 'pad_patch_points',
+__all__ = ['SQUEEZE_GRID', 'cone_cosine', 'friction_cosine', 'line_margins', 'pad_patch_points',
            'squeeze_line_cosines', 'squeeze_line_cosines_many', 'squeeze_margins',
            'squeeze_rejection', 'squeeze_resultants', 'touch_cosines']
 
@@ -220,16 +222,33 @@ def squeeze_margins(scene, gripper, positions, rotations, widths, touch_faces, f
     out = np.full(n, np.inf)
     touch = touch_cosines(scene.mesh.face_normals, rotations, touch_faces)
     rows = np.flatnonzero(np.any(touch < cone[:, None], axis=1))
-    if not len(rows):
-        return out
-    cosines = np.clip(squeeze_line_cosines_many(scene, gripper, positions[rows],
-                                                rotations[rows],
-                                                np.asarray(widths, dtype=np.float64)[rows])
+    if len(rows):
+        out[rows] = line_margins(scene, gripper, positions[rows], rotations[rows],
+                                 np.asarray(widths, dtype=np.float64)[rows], mu[rows])
+    return out
+
+
+def line_margins(scene, gripper, positions, rotations, widths, friction):
+    """
+    Return (n,) float64: ``mu / tan(theta)`` of each pose, wherever its first touches lie.
+
+    ``theta`` the larger angle between the pressed resultants' line and a resultant normal
+    (``squeeze_line_cosines_many``): the friction the two-contact equilibrium spends, inf where
+    the line runs along both normals, 0 where it points out of a pad. ``friction``: (n,) or a
+    number. ``squeeze_margins`` is this where a first touch leaves its friction cone (inf
+    elsewhere); taken at a grasp's nominal pose it is the twist of its own contacts, such as
+    flat pads closing on an ellipse off its axes (docs/grasp_quality.md, "The squeeze in the
+    robust quality"). Other arguments as ``squeeze_line_cosines_many``.
+    """
+    positions = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
+    mu = np.broadcast_to(np.asarray(friction, dtype=np.float64), (len(positions),))
+    if not len(positions):
+        return np.full(0, np.inf)
+    cosines = np.clip(squeeze_line_cosines_many(scene, gripper, positions, rotations, widths)
                       .min(axis=1), -1.0, 1.0)
     with np.errstate(divide='ignore'):
         tangent = np.sqrt(1.0 - cosines ** 2) / cosines
-        out[rows] = np.where(cosines > 0.0, mu[rows] / tangent, 0.0)
-    return out
+        return np.where(cosines > 0.0, mu / tangent, 0.0)
 
 
 def squeeze_rejection(scene, gripper, position, rotation, width, touch_face):

@@ -26,7 +26,7 @@ import numpy as np
 from quadgrasp_core.errors import ParameterError, PlanningTimeout
 from quadgrasp_core.grasping.approach import poses_meet, standoff_of
 from quadgrasp_core.grasping.candidates.poses import evaluate_poses, PoseFlags, PoseOptions
-from quadgrasp_core.grasping.candidates.squeeze import squeeze_margins
+from quadgrasp_core.grasping.candidates.squeeze import line_margins, squeeze_margins
 from quadgrasp_core.grasping.selection import weight
 from quadgrasp_core.scene import Scene
 from scipy.spatial.transform import Rotation
@@ -121,8 +121,9 @@ class SampleOutcomes:
         ``max_grip_force`` holds.
     squeeze : (k, s) float64 or None
         Each sample's squeeze margin (``squeeze.squeeze_margins`` at the sample's closed pads
-        and friction; inf where both first touches lie in their friction cones or the sample
-        fails its pose check); None: not evaluated.
+        and friction where a first touch leaves its friction cone, at most the grasp's own
+        ``squeeze.line_margins`` with the sample's friction; inf where neither spends friction
+        or the sample fails its pose check); None: not evaluated.
 
     """
 
@@ -237,7 +238,15 @@ def _sample_forces(batch, scene, gripper, params, context, deadline, squeeze):
             graspable.geometry.scene, gripper, closed.position[passing], rotations[passing],
             closed.width[passing], closed.touch_face[passing],
             gripper.friction_coefficient * factors[passing])
-        squeezed = squeezed.reshape(b, s)
+        # Where the first touches stay in their cones, a sample's line is the nominal one
+        # turned by the pads' tilt, which the object follows (the re-seating): the nominal
+        # pose's own line margin, with the sample's friction, bounds every sample.
+        nominal = line_margins(graspable.geometry.scene, gripper,
+                               np.array([g.position for g in batch], dtype=np.float64),
+                               np.array([g.rotation for g in batch], dtype=np.float64),
+                               np.array([g.opening_width for g in batch], dtype=np.float64),
+                               gripper.friction_coefficient)
+        squeezed = np.minimum(squeezed.reshape(b, s), nominal[:, None] * factors.reshape(b, s))
         _check(deadline)
     held = contacts.usable & ok[contacts.rows]
     out = np.full(len(ok), np.inf)
