@@ -86,6 +86,7 @@ def build_parser():
                       help='check every returned grasp in MuJoCo and add the result to it')
     plan.add_argument('--trials', type=int, default=3, metavar='N',
                       help='simulated trials per grasp with --simulate (default 3)')
+    add_pad_model_option(plan)
     add_common(plan)
     add_cloud_options(plan)
     plan.set_defaults(func='quadgrasp_ros.cli_plan:cmd_plan')
@@ -201,6 +202,14 @@ def add_scene_parser(sub):
     return scene
 
 
+def add_pad_model_option(parser):
+    """Add ``--pad-model`` (the simulated pads, ``Protocol.pad_model``) to a parser."""
+    parser.add_argument('--pad-model', choices=('ellipsoid', 'grid'), default='ellipsoid',
+                        help='the simulated pads: one soft-finger contact whose torsion is the '
+                             "plan's e_n (default), or a grid of sliding-friction points whose "
+                             'torsion comes from the simulated point forces')
+
+
 def add_simulate_parser(subparsers):
     """
     Add the ``simulate`` subcommand to an argparse subparsers object and return its parser.
@@ -234,10 +243,7 @@ def add_simulate_parser(subparsers):
     parser.add_argument('--clearance', type=float, default=None, metavar='M',
                         help='extra opening per side before closing, metres (default 0.005; '
                              'opening + 2 clearance must fit the stroke)')
-    parser.add_argument('--pad-model', choices=('ellipsoid', 'grid'), default='ellipsoid',
-                        help='the simulated pads: one soft-finger contact whose torsion is the '
-                             "plan's e_n (default), or a grid of sliding-friction points whose "
-                             'torsion comes from the simulated point forces')
+    add_pad_model_option(parser)
     parser.add_argument('--json', metavar='FILE', help='write the results as JSON (- stdout)')
     parser.add_argument('--png', metavar='FILE',
                         help='write a picture: one tile per grasp at the end of the hold')

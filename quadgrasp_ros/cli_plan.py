@@ -132,7 +132,8 @@ def simulate_plan(mesh, result, gripper, args, progress, tag):
         raise CliError(f'--simulate needs mujoco and coacd (scripts/setup.sh installs them): '
                        f'{error}') from error
     progress.stage(f'{tag}: simulating {len(result.grasps)} grasps')
-    protocol = Protocol(clearance=gripper.pregrasp_clearance)
+    protocol = Protocol(clearance=gripper.pregrasp_clearance,
+                        pad_model=getattr(args, 'pad_model', 'ellipsoid'))
 
     def simulate(grasps, force):
         return simulate_grasps(

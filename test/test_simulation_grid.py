@@ -172,3 +172,16 @@ def test_cli_simulates_with_grid_pads(tmp_path, gripper):
     grasp = document['grasps'][0]
     assert grasp['pad_model'] == 'grid' and grasp['torsional_length'] is None
     assert grasp['success_rate'] == 1.0
+
+
+def test_cli_plan_simulates_its_grasps_with_grid_pads(tmp_path):
+    # quadgrasp plan --simulate takes the simulated pads as quadgrasp simulate does.
+    from quadgrasp_ros import cli
+    out = tmp_path / 'plan.json'
+    status = cli.main(['plan', 'box', '--top', '1', '--simulate', '--trials', '1',
+                       '--pad-model', 'grid', '--json', str(out)])
+    assert status == 0
+    grasp = json.loads(out.read_text())['results'][0]['grasps'][0]
+    assert grasp['simulation']['pad_model'] == 'grid'
+    assert grasp['simulation']['torsional_length'] is None
+    assert grasp['simulation']['success_rate'] == 1.0
