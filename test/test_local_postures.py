@@ -51,14 +51,20 @@ def test_frame_is_tangent_at_the_apex():
 
 
 def _checked_scan_plan(path):
-    """Plan on the scan at ``path``; check it has feasible grasps of positive quality that fit."""
+    """
+    Plan on the scan at ``path``: feasible grasps that fit, the best of positive quality.
+
+    Every grasp is force closure (epsilon > 0); the default quality of a later one may be 0
+    (its squeeze or weight margin below 1 in every robustness sample).
+    """
     scan = trimesh.load(path, force='mesh', process=False)
     gripper = load_gripper(DEFAULT_GRIPPER)
     graspable = GraspableObject.from_mesh(np.asarray(scan.vertices), np.asarray(scan.faces))
     result = plan_grasps(graspable, gripper)
     assert result.counts['feasible'] >= 1
+    assert result.grasps[0].quality > 0.0
     for grasp in result.grasps:
-        assert grasp.quality > 0.0
+        assert grasp.epsilon > 0.0 and 0.0 <= grasp.quality <= 1.0
         assert grasp.opening_width <= gripper.max_opening
     return result
 
