@@ -7,6 +7,7 @@ from quadgrasp_core.decomposition.surfaces import SurfaceType
 from quadgrasp_core.grasping.candidates.postures import near_cylinder_postures
 from quadgrasp_core.grasping.candidates.region_frames import local_ellipsoid_frame
 from quadgrasp_core.grasping.candidates.region_frames import near_cylinder_frame
+from quadgrasp_core.grasping.metrics import ROBUST_SQUEEZE_TIE_WEIGHT
 from quadgrasp_core.grasping.planner import plan_grasps
 from quadgrasp_core.gripper import DEFAULT_GRIPPER, load_gripper
 from quadgrasp_core.objects import GraspableObject
@@ -55,7 +56,7 @@ def _checked_scan_plan(path):
     Plan on the scan at ``path``: feasible grasps that fit, the best of positive quality.
 
     Every grasp is force closure (epsilon > 0); the default quality of a later one may be 0
-    (its squeeze or weight margin below 1 in every robustness sample).
+    or its tie term alone (its squeeze or weight margin below 1 in every robustness sample).
     """
     scan = trimesh.load(path, force='mesh', process=False)
     gripper = load_gripper(DEFAULT_GRIPPER)
@@ -64,7 +65,7 @@ def _checked_scan_plan(path):
     assert result.counts['feasible'] >= 1
     assert result.grasps[0].quality > 0.0
     for grasp in result.grasps:
-        assert grasp.epsilon > 0.0 and 0.0 <= grasp.quality <= 1.0
+        assert grasp.epsilon > 0.0 and 0.0 <= grasp.quality <= 1.0 + ROBUST_SQUEEZE_TIE_WEIGHT
         assert grasp.opening_width <= gripper.max_opening
     return result
 

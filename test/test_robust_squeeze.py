@@ -13,6 +13,7 @@ from quadgrasp_core.grasping.candidates.squeeze import SQUEEZE_GRID
 from quadgrasp_core.grasping.metrics import DEFAULT_METRIC, METRICS
 from quadgrasp_core.grasping.metrics import robust_log_margin_values
 from quadgrasp_core.grasping.metrics import robust_squeeze_margin_values
+from quadgrasp_core.grasping.metrics import ROBUST_SQUEEZE_TIE_WEIGHT
 from quadgrasp_core.grasping.params import PlanParams
 from quadgrasp_core.grasping.results import Grasp
 from quadgrasp_core.grasping.selection import robustness, weight
@@ -142,7 +143,8 @@ def test_the_samples_of_an_ellipse_grasp_off_its_axes_keep_the_nominal_twist():
     nominal = _ellipse_reference(a, b, phi, HAND, HAND.friction_coefficient)
     assert np.all(outcomes.squeeze[0][held] <= 1.03 * nominal * factors[held])
     force = weight.check_force(HAND, params)
-    squeezed = robust_squeeze_margin_values(outcomes.forces, outcomes.squeeze, force)[0]
+    squeezed = robust_squeeze_margin_values(outcomes.forces, outcomes.squeeze, force,
+                                            tie_weight=0.0)[0]
     assert squeezed <= math.log(1.03 * nominal * factors.max()) / math.log(100.0)
     assert squeezed < 0.5 * robust_log_margin_values(outcomes.forces, force)[0]
 
@@ -185,8 +187,10 @@ def test_a_grasp_whose_closing_pushes_the_object_loses_its_robust_quality():
     # ... and the planner's statics (pad normals) hold the weight in those samples anyway.
     force = weight.check_force(HAND, params)
     log_margin = robust_log_margin_values(tapered.forces, force)[0]
-    squeezed = robust_squeeze_margin_values(tapered.forces, tapered.squeeze, force)[0]
-    square_value = robust_squeeze_margin_values(square.forces, square.squeeze, force)[0]
+    squeezed = robust_squeeze_margin_values(tapered.forces, tapered.squeeze, force,
+                                            tie_weight=0.0)[0]
+    square_value = robust_squeeze_margin_values(square.forces, square.squeeze, force,
+                                                tie_weight=0.0)[0]
     assert log_margin > 0.3 and square_value > 0.3
     # The quality of the squeezed grasp counts each sample at min(m_i, q_i) < 1.2: at most
     # log(1.2) / log(100) = 0.04, below a tenth of the square grasp's.
@@ -201,14 +205,34 @@ def test_the_metric_in_closed_form():
     forces = [[1.0, 2.0, math.inf, 5.0]]
     squeeze = [[math.inf, 4.0, math.inf, 0.5]]
     expected = (0.5 + math.log(4.0) / math.log(100.0)) / 4.0
-    assert robust_squeeze_margin_values(forces, squeeze, 10.0)[0] == pytest.approx(expected)
-    # Without a squeeze to spend it is robust_log_margin.
+    assert robust_squeeze_margin_values(forces, squeeze, 10.0, tie_weight=0.0)[0] == (
+        pytest.approx(expected))
+    # The default adds 0.01 robust_log_margin: the samples at 10, 5, 0 and 2.
+    log_margin = (0.5 + math.log(5.0) / math.log(100.0) + math.log(2.0) / math.log(100.0)) / 4.0
+    assert ROBUST_SQUEEZE_TIE_WEIGHT == 0.01
+    assert robust_squeeze_margin_values(forces, squeeze, 10.0)[0] == pytest.approx(
+        expected + 0.01 * log_margin)
+    # Without a squeeze to spend it is robust_log_margin (times 1.01).
     assert robust_squeeze_margin_values(forces, [[math.inf] * 4], 10.0)[0] == pytest.approx(
-        robust_log_margin_values(forces, 10.0)[0])
+        1.01 * robust_log_margin_values(forces, 10.0)[0])
+    assert robust_log_margin_values(forces, 10.0)[0] == pytest.approx(log_margin)
     with pytest.raises(ParameterError, match='squeeze'):
         robust_squeeze_margin_values(forces, [[1.0]], 10.0)
     with pytest.raises(ParameterError, match='saturation'):
         robust_squeeze_margin_values(forces, squeeze, 10.0, saturation=1.0)
+
+
+def test_grasps_the_squeeze_zeroes_are_ordered_by_their_weight_margins():
+    # Every sample of both grasps is squeezed out of the cone (q = 0.8): the squeeze part is 0
+    # for both, and the term 0.01 robust_log_margin ranks the one holding 20 times its weight
+    # (0.01 log 20 / log 100) above the one holding 2 times it (0.01 log 2 / log 100).
+    forces = [[0.5] * 4, [5.0] * 4]
+    squeeze = [[0.8] * 4, [0.8] * 4]
+    values = robust_squeeze_margin_values(forces, squeeze, 10.0)
+    assert values == pytest.approx([0.01 * math.log(20.0) / math.log(100.0),
+                                    0.01 * math.log(2.0) / math.log(100.0)])
+    with pytest.raises(ParameterError, match='tie_weight'):
+        robust_squeeze_margin_values(forces, squeeze, 10.0, tie_weight=-1.0)
 
 
 def test_it_is_the_default_and_the_old_metrics_stay_selectable():

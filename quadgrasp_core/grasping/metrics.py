@@ -18,7 +18,7 @@ from quadgrasp_core.registry import Registry
 
 __all__ = ['DEFAULT_METRIC', 'Metric', 'METRICS', 'metric_values', 'robust_log_margin_values',
            'ROBUST_LOG_MARGIN_SATURATION', 'robust_margin_values', 'robust_margins',
-           'robust_squeeze_margin_values',
+           'robust_squeeze_margin_values', 'ROBUST_SQUEEZE_TIE_WEIGHT',
            'ROBUST_MARGIN_EPSILON_WEIGHT', 'ROBUST_MARGIN_QUANTILE', 'ROBUST_MARGIN_SATURATION',
            'sample_margins', 'stored_value']
 
@@ -37,6 +37,11 @@ ROBUST_MARGIN_EPSILON_WEIGHT = 1.0e-3
 #: sample holding this many times its weight counts as fully safe (docs/holding.md, "A
 #: log-margin robust quality").
 ROBUST_LOG_MARGIN_SATURATION = 100.0
+#: Weight of ``robust_log_margin`` in ``robust_squeeze_margin``: the term (at most 0.01) orders
+#: the grasps whose squeeze margins zero or nearly zero every sample by their weight margins
+#: instead of leaving them tied at 0 for the epsilon to order (docs/grasp_quality.md, "The
+#: squeeze in the robust quality", item 5).
+ROBUST_SQUEEZE_TIE_WEIGHT = 0.01
 # Least force a sample's margin is divided by, newtons: a sample holding at no force (no
 # weight) gets a large finite margin, not a division by zero.
 _LEAST_FORCE = 1.0e-9
@@ -136,14 +141,15 @@ def robust_log_margin_values(forces, grip_force, margin_force=None,
     (docs/holding.md, "A log-margin robust quality").
     """
     forces = np.asarray(forces, dtype=np.float64)
-    return robust_squeeze_margin_values(forces, np.full(forces.shape, np.inf), grip_force,
-                                        margin_force, saturation)
+    return _log_terms(forces, np.full(forces.shape, np.inf), grip_force, margin_force,
+                      saturation).mean(axis=1)
 
 
 def robust_squeeze_margin_values(forces, squeeze, grip_force, margin_force=None,
-                                 saturation=ROBUST_LOG_MARGIN_SATURATION):
+                                 saturation=ROBUST_LOG_MARGIN_SATURATION,
+                                 tie_weight=ROBUST_SQUEEZE_TIE_WEIGHT):
     """
-    Return (k,) float64 in [0, 1]: the ``robust_squeeze_margin`` metric of grasps.
+    Return (k,) float64 in [0, 1 + tie_weight]: the ``robust_squeeze_margin`` metric of grasps.
 
     ``robust_log_margin_values`` with each sample's weight margin ``m_i`` replaced by
     ``min(m_i, q_i)``: ``q_i`` its squeeze margin (``squeeze`` (k, s), the factor by which
@@ -151,19 +157,33 @@ def robust_squeeze_margin_values(forces, squeeze, grip_force, margin_force=None,
     spend; ``candidates.squeeze.squeeze_margins``). Both are factors on the friction the
     sample holds with, so the smaller one is its margin; a sample the squeeze pushes out of
     the friction cone (``q_i < 1``) adds 0 (docs/grasp_quality.md, "The squeeze in the robust
-    quality"). Other arguments as ``robust_log_margin_values``.
+    quality"); plus ``tie_weight`` times ``robust_log_margin``, which orders the grasps the
+    squeeze zeroes by their weight margins (``ROBUST_SQUEEZE_TIE_WEIGHT``). Other arguments as
+    ``robust_log_margin_values``.
     """
-    if not saturation > 1.0:
-        raise ParameterError(f'saturation must be a margin > 1, got {saturation!r}')
     forces = np.asarray(forces, dtype=np.float64)
     squeeze = np.asarray(squeeze, dtype=np.float64)
     if squeeze.shape != forces.shape:
         raise ParameterError(f'squeeze margins {squeeze.shape} must match the forces '
                              f'{forces.shape}')
+    if not (math.isfinite(tie_weight) and tie_weight >= 0.0):
+        raise ParameterError(f'tie_weight must be a finite weight >= 0, got {tie_weight!r}')
+    squeezed = _log_terms(forces, squeeze, grip_force, margin_force, saturation).mean(axis=1)
+    if tie_weight == 0.0:
+        return squeezed
+    free = _log_terms(forces, np.full(forces.shape, np.inf), grip_force, margin_force,
+                      saturation).mean(axis=1)
+    return squeezed + tie_weight * free
+
+
+def _log_terms(forces, squeeze, grip_force, margin_force, saturation):
+    """Return (k, s) float64: each sample's clip(log(min(m_i, q_i)) / log(S), 0, 1)."""
+    if not saturation > 1.0:
+        raise ParameterError(f'saturation must be a margin > 1, got {saturation!r}')
     margin_force = grip_force if margin_force is None else margin_force
     margins = np.where(forces <= grip_force, sample_margins(forces, margin_force), 0.0)
     terms = np.log(np.maximum(np.minimum(margins, squeeze), 1.0)) / math.log(saturation)
-    return np.minimum(terms, 1.0).mean(axis=1)
+    return np.minimum(terms, 1.0)
 
 
 def robust_margin_values(forces, epsilons, grip_force, margin_force=None):
@@ -241,7 +261,8 @@ METRICS.register('robust_squeeze_margin', Metric(
     "robust_log_margin with each sample's margin the smaller of its weight margin and its "
     'squeeze margin (mu / tan of the angle between the line through the resultants of the '
     'pressed pads and their normals, where a first touch lies outside a friction cone, and at '
-    'most that of the nominal pose); in [0, 1]', '1',
+    f'most that of the nominal pose), plus {ROBUST_SQUEEZE_TIE_WEIGHT:g} robust_log_margin; '
+    f'in [0, {1.0 + ROBUST_SQUEEZE_TIE_WEIGHT:g}]', '1',
     compute=_robust_squeeze_margin_of, needs_robustness=True))
 
 
