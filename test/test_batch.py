@@ -149,6 +149,17 @@ def test_two_workers_give_the_records_of_one(batch_db, mesh_dir, tmp_path, capsy
     assert records(out) == records(batch_db)
 
 
+def default_sigint():
+    """
+    Give a child process SIGINT's default action (``preexec_fn`` of its ``Popen``).
+
+    A harness that starts the tests as a background job leaves SIGINT ignored, the children
+    inherit that, and Python then never raises KeyboardInterrupt: the batch would run to its
+    end instead of stopping.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def test_sigint_leaves_a_consistent_database_and_the_rerun_finishes(
         batch_db, mesh_dir, tmp_path, repo_root):
     out = tmp_path / 'interrupted.sqlite'
@@ -157,7 +168,7 @@ def test_sigint_leaves_a_consistent_database_and_the_rerun_finishes(
     for gripper in GRIPPERS:
         argv += ['--gripper', gripper]
     process = subprocess.Popen(argv, cwd=repo_root, stdout=subprocess.PIPE,
-                               stderr=subprocess.PIPE, text=True)
+                               stderr=subprocess.PIPE, text=True, preexec_fn=default_sigint)
     deadline = time.monotonic() + 60.0
     plans = 0
     while time.monotonic() < deadline and process.poll() is None:

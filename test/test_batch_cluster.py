@@ -23,7 +23,7 @@ import time
 import pytest
 from quadgrasp_ros import cli
 from ray_cluster import LocalCluster, Unavailable
-from test_batch import records, write_meshes
+from test_batch import default_sigint, records, write_meshes
 
 OBJECTS = ('box', 'can', 'duck', 'sphere', 'torus', 'capsule')
 GRIPPERS = ('robotiq_2f85', 'franka_hand')
@@ -84,7 +84,8 @@ def _run(cwd, argv):
     """Start ``quadgrasp`` with ``argv`` in a subprocess importing from ``cwd``; return it."""
     env = {key: value for key, value in os.environ.items() if key != 'PYTHONPATH'}
     return subprocess.Popen([sys.executable, '-m', 'quadgrasp_ros.cli', *argv], cwd=cwd,
-                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=default_sigint)
 
 
 def _finish(process):
