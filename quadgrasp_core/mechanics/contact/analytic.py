@@ -19,9 +19,9 @@ from quadgrasp_core.errors import ParameterError
 from quadgrasp_core.mechanics.contact.closed_forms import e_n_ciocarlie_from_area
 from quadgrasp_core.mechanics.contact.closed_forms import e_n_ellipse_exact, e_n_rectangle
 from quadgrasp_core.mechanics.contact.closed_forms import e_n_rectangle_uniform
-from quadgrasp_core.mechanics.contact.mesh_kernels import DEPTH_ITERATIONS, LOAD_TOLERANCE
-from quadgrasp_core.mechanics.contact.mesh_kernels import nb_bracketed, nb_first_depth
-from quadgrasp_core.mechanics.contact.mesh_kernels import nb_next_depth
+from quadgrasp_core.mechanics.contact.depth_steps import DEPTH_ITERATIONS, LOAD_TOLERANCE
+from quadgrasp_core.mechanics.contact.depth_steps import nb_bracketed, nb_first_depth
+from quadgrasp_core.mechanics.contact.depth_steps import nb_next_depth
 from quadgrasp_core.mechanics.contact.patches import ContactPatch, pad_axes, pad_dimensions
 from quadgrasp_core.vectors import positive, unit_vector3, vector3
 

@@ -12,17 +12,15 @@ import math
 
 import numba
 import numpy as np
+from quadgrasp_core.mechanics.contact.depth_steps import DEPTH_ITERATIONS, LOAD_TOLERANCE
+from quadgrasp_core.mechanics.contact.depth_steps import nb_bracketed, nb_first_depth
+from quadgrasp_core.mechanics.contact.depth_steps import nb_next_depth
 
 # Sub-cells per side of the pad cells that the boundary of a mesh patch crosses.
 _EDGE_SUBCELLS = 4
 # Block size of numpy's pairwise summation (``PW_BLOCKSIZE``), which ``_nb_pairwise_sum``
 # reproduces so that the patch areas are the sums ``np.sum`` gives.
 _PAIRWISE_BLOCK = 128
-#: Relative error of the load at which ``nb_integrate_pads_at_load`` stops refining a depth.
-LOAD_TOLERANCE = 1e-6
-#: Most Newton or bisection steps of ``nb_integrate_pads_at_load`` per pad (bisection alone
-# halves the bracket to 2^-60 of the depth).
-DEPTH_ITERATIONS = 60
 # Depth of ``_nb_pairwise_sum``'s stack: runs of up to 2^64 items (each level halves a run).
 _PAIRWISE_STACK = 64
 
@@ -446,50 +444,6 @@ def nb_integrate_pads(gap, gx, gz, hx, hz, depth):
          torsion[pad]) = _nb_integrate_pad(g, lift, gx, gz, hx, hz, depth, sub, work,
                                            sub_frac, sub_load)
     return touch, hit_any, area, total, cx, cz, torsion
-
-
-@numba.njit(cache=True, nogil=True)
-def nb_first_depth(depth, slope, load, target):
-    """
-    Return the first depth to try for a load ``target``, from the load at ``depth``.
-
-    ``slope`` is the load's derivative in the depth there. The power law ``c d^p`` through
-    that point has slope ``p c d^(p - 1)``, so ``p = slope depth / load`` (1 for a flat face,
-    2 for a sphere, 1.5 for a cylinder; kept in [1, 3]) and the law reaches ``target`` at
-    ``depth (target / load)^(1 / p)``. Any consistent units (m^3 and m^2 in the kernels,
-    newtons and N/m in ``analytic.force_pressed``).
-    """
-    power = min(max(slope * depth / load, 1.0), 3.0)
-    return depth * (target / load) ** (1.0 / power)
-
-
-@numba.njit(cache=True, nogil=True)
-def nb_bracketed(step, lo, hi):
-    """
-    Return ``step``, or the bracket's midpoint when it leaves ``(lo, hi)``.
-
-    The caller stops when the result is not inside ``(lo, hi)`` (the bracket collapsed).
-    """
-    if not (lo < step < hi):
-        return 0.5 * (lo + hi)
-    return step
-
-
-@numba.njit(cache=True, nogil=True)
-def nb_next_depth(depth, slope, load, target, lo, hi):
-    """
-    Return ``(lo, hi, step)``: the bracket shrunk by the load at ``depth``, and Newton's step.
-
-    The load grows with the depth, so a load above ``target`` bounds the depth from above,
-    one below from below; Newton's step uses ``slope``, the load's derivative in the depth
-    (the bracket's midpoint where it is not positive).
-    """
-    if load > target:
-        hi = depth
-    else:
-        lo = depth
-    step = depth - (load - target) / slope if slope > 0.0 else 0.5 * (lo + hi)
-    return lo, hi, step
 
 
 @numba.njit(cache=True, nogil=True, error_model='numpy')
