@@ -133,7 +133,7 @@ def simulate_plan(mesh, result, gripper, args, progress, tag):
                        f'{error}') from error
     progress.stage(f'{tag}: simulating {len(result.grasps)} grasps')
     protocol = Protocol(clearance=gripper.pregrasp_clearance,
-                        pad_model=getattr(args, 'pad_model', 'ellipsoid'))
+                        pad_model=args.pad_model)
 
     def simulate(grasps, force):
         return simulate_grasps(

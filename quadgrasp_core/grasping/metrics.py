@@ -140,9 +140,8 @@ def robust_log_margin_values(forces, grip_force, margin_force=None,
     A sample that holds just its weight adds 0, one that holds ``S`` times it adds 1 / s
     (docs/holding.md, "A log-margin robust quality").
     """
-    forces = np.asarray(forces, dtype=np.float64)
-    return _log_terms(forces, np.full(forces.shape, np.inf), grip_force, margin_force,
-                      saturation).mean(axis=1)
+    margins = _held_margins(np.asarray(forces, dtype=np.float64), grip_force, margin_force)
+    return _log_terms(margins, saturation).mean(axis=1)
 
 
 def robust_squeeze_margin_values(forces, squeeze, grip_force, margin_force=None,
@@ -168,22 +167,24 @@ def robust_squeeze_margin_values(forces, squeeze, grip_force, margin_force=None,
                              f'{forces.shape}')
     if not (math.isfinite(tie_weight) and tie_weight >= 0.0):
         raise ParameterError(f'tie_weight must be a finite weight >= 0, got {tie_weight!r}')
-    squeezed = _log_terms(forces, squeeze, grip_force, margin_force, saturation).mean(axis=1)
+    margins = _held_margins(forces, grip_force, margin_force)
+    squeezed = _log_terms(np.minimum(margins, squeeze), saturation).mean(axis=1)
     if tie_weight == 0.0:
         return squeezed
-    free = _log_terms(forces, np.full(forces.shape, np.inf), grip_force, margin_force,
-                      saturation).mean(axis=1)
-    return squeezed + tie_weight * free
+    return squeezed + tie_weight * _log_terms(margins, saturation).mean(axis=1)
 
 
-def _log_terms(forces, squeeze, grip_force, margin_force, saturation):
-    """Return (k, s) float64: each sample's clip(log(min(m_i, q_i)) / log(S), 0, 1)."""
+def _held_margins(forces, grip_force, margin_force):
+    """Return (k, s) float64: each sample's weight margin, 0 where it fails at ``grip_force``."""
+    margin_force = grip_force if margin_force is None else margin_force
+    return np.where(forces <= grip_force, sample_margins(forces, margin_force), 0.0)
+
+
+def _log_terms(margins, saturation):
+    """Return (k, s) float64: each sample's clip(log(margin) / log(S), 0, 1), S ``saturation``."""
     if not saturation > 1.0:
         raise ParameterError(f'saturation must be a margin > 1, got {saturation!r}')
-    margin_force = grip_force if margin_force is None else margin_force
-    margins = np.where(forces <= grip_force, sample_margins(forces, margin_force), 0.0)
-    terms = np.log(np.maximum(np.minimum(margins, squeeze), 1.0)) / math.log(saturation)
-    return np.minimum(terms, 1.0)
+    return np.minimum(np.log(np.maximum(margins, 1.0)) / math.log(saturation), 1.0)
 
 
 def robust_margin_values(forces, epsilons, grip_force, margin_force=None):
