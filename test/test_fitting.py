@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from quadgrasp_core.decomposition import fitting
 from quadgrasp_core.decomposition import moments
-from quadgrasp_core.decomposition import shift_source, shift_unrolled
+from quadgrasp_core.decomposition import shift_source, shift_unrolled, translation
 import trimesh
 
 
@@ -119,13 +119,13 @@ def test_unrolled_shift_is_the_generated_file_and_equals_the_table_loop_to_the_b
         mom = rng.normal(size=35) * 10.0 ** rng.integers(-9, 3)
         g = rng.normal(size=3) * 10.0 ** rng.integers(-6, 1)
         scale = 1.0 if trial % 4 == 0 else float(np.exp(rng.normal()))
-        for n_terms, kernel in ((fitting.SHIFT_TERMS, shift_unrolled.nb_shift_all),
-                                (fitting.SHIFT_TERMS_LOW, shift_unrolled.nb_shift_low)):
+        for n_terms, kernel in ((translation.SHIFT_TERMS, shift_unrolled.nb_shift_all),
+                                (translation.SHIFT_TERMS_LOW, shift_unrolled.nb_shift_low)):
             table, unrolled = np.full(35, 7.0), np.full(35, 7.0)
-            fitting.nb_shift_table(mom, g, scale, table, n_terms)
+            translation.nb_shift_table(mom, g, scale, table, n_terms)
             kernel(mom, g, scale, unrolled)
             assert table.tobytes() == unrolled.tobytes()
-            assert np.all(unrolled[10 if n_terms == fitting.SHIFT_TERMS_LOW else 35:] == 7.0)
+            assert np.all(unrolled[10 if n_terms == translation.SHIFT_TERMS_LOW else 35:] == 7.0)
 
 
 def test_shift_moments_equals_moments_in_shifted_frame():
@@ -135,7 +135,7 @@ def test_shift_moments_equals_moments_in_shifted_frame():
     g = np.array([0.35, -0.05, 0.15])
     scale = 0.07
     out = np.zeros(35)
-    fitting.nb_shift_moments(mom, g, scale, out)
+    translation.nb_shift_moments(mom, g, scale, out)
     ref = _moments(v, s.faces, g, scale)
     np.testing.assert_allclose(out, ref, rtol=1e-9, atol=1e-9 * np.abs(ref).max())
     centre = np.zeros(3)

@@ -20,11 +20,11 @@ import time
 import numba
 import numpy as np
 from quadgrasp_core import tolerances
-from quadgrasp_core.decomposition.fitting import nb_shift_moments
 from quadgrasp_core.decomposition.merge_costs import COST_FLOOR, COST_STEPS  # noqa: F401
 from quadgrasp_core.decomposition.merge_costs import cost_scratch, merge_cost, merge_into
 from quadgrasp_core.decomposition.merge_costs import MIN_QUADRIC_FACES  # noqa: F401
 from quadgrasp_core.decomposition.merge_costs import spread
+from quadgrasp_core.decomposition.translation import nb_shift_moments
 from quadgrasp_core.errors import check_deadline, deadline_end, ParameterError
 from quadgrasp_core.errors import PlanningTimeout
 

@@ -9,15 +9,13 @@ kernels (prefix ``nb_``) are shared with :mod:`decomposition.clustering`; the Py
 """
 
 import dataclasses
-from math import comb
 
 import numba
 import numpy as np
 from quadgrasp_core import tolerances
-from quadgrasp_core.decomposition.moments import M_INDEX, MONOMIAL_INDEX, MONOMIALS, N_MOMENTS
+from quadgrasp_core.decomposition.moments import M_INDEX, MONOMIAL_INDEX, N_MOMENTS
 from quadgrasp_core.decomposition.moments import taubin_matrices
 from quadgrasp_core.decomposition.moments import V_COEF, V_INDEX
-from quadgrasp_core.decomposition.shift_unrolled import nb_shift_all, nb_shift_low
 import scipy.linalg
 
 _I_X = MONOMIAL_INDEX[1, 0, 0]
@@ -72,24 +70,6 @@ class QuadricFit:
     rejected_plane_pairs: int
 
 
-def _shift_tables():
-    """Return the terms of the binomial expansion of x'^a = ((x - g) / s)^a over moments."""
-    dst, src, coef, gexp = [], [], [], []
-    for k, (a, b, c) in enumerate(MONOMIALS):
-        for i in range(a + 1):
-            for j in range(b + 1):
-                for m in range(c + 1):
-                    dst.append(k)
-                    src.append(MONOMIAL_INDEX[i, j, m])
-                    sign = (-1) ** ((a - i) + (b - j) + (c - m))
-                    coef.append(sign * comb(a, i) * comb(b, j) * comb(c, m))
-                    gexp.append((a - i, b - j, c - m))
-    degree = MONOMIALS.sum(axis=1)
-    return (np.array(dst, dtype=np.int64), np.array(src, dtype=np.int64),
-            np.array(coef, dtype=np.float64), np.array(gexp, dtype=np.int64),
-            degree.astype(np.int64))
-
-
 def _matrix_terms():
     """Return the upper-triangle terms of M and the non-zero upper-triangle terms of V."""
     mi, mj, mk = [], [], []
@@ -114,14 +94,6 @@ def _matrix_terms():
 M_TERM_I, M_TERM_J, M_TERM_K, V_TERM_I, V_TERM_J, V_TERM_C, V_TERM_K = _matrix_terms()
 
 
-# Terms of the moment translation: out[DST] += COEF * g^GEXP * mom[SRC], then out[k] is
-# divided by s^(DEGREE[k] + 2) (the area element scales by s^2).
-SHIFT_DST, SHIFT_SRC, SHIFT_COEF, SHIFT_GEXP, MOMENT_DEGREE = _shift_tables()
-# All the terms, and the first ones, which give the 10 moments of degree <= 2 (a plane fit's).
-SHIFT_TERMS = int(len(SHIFT_DST))
-SHIFT_TERMS_LOW = int(np.searchsorted(SHIFT_DST, np.count_nonzero(MOMENT_DEGREE <= 2)))
-
-
 # The Cholesky shift of the reduced pencil is SHIFT_WEIGHT times a scalar: the coefficient
 # norm |A|_F^2 + |b|^2 of x^T A x + b^T x in the weights of [x2, y2, z2, xy, yz, zx, x, y, z]
 # (the xy coefficient is 2 A_xy), which a rotation about the frame's origin keeps; the scalar
@@ -130,48 +102,6 @@ SHIFT_WEIGHT = np.array([1.0, 1.0, 1.0, 0.5, 0.5, 0.5, 1.0, 1.0, 1.0])
 
 # ---------------------------------------------------------------------------------------------
 # numba kernels
-
-
-@numba.njit(cache=True, nogil=True)
-def nb_shift_moments(mom, g, s, out, n_terms=SHIFT_TERMS):
-    """
-    Write the moments of a region in the frame (x - g) / s (exact binomial translation).
-
-    Only the first ``n_terms`` translation terms are summed (they run by destination moment,
-    the moments by degree): ``SHIFT_TERMS`` gives all 35, ``SHIFT_TERMS_LOW`` the 10 of degree
-    <= 2 (the rest of ``out`` is then left as it was). These two go to the unrolled kernels of
-    ``shift_unrolled`` (the same sums, 6-10 times faster), any other count to the table loop.
-    """
-    if n_terms == SHIFT_TERMS:
-        nb_shift_all(mom, g, s, out)
-        return
-    if n_terms == SHIFT_TERMS_LOW:
-        nb_shift_low(mom, g, s, out)
-        return
-    nb_shift_table(mom, g, s, out, n_terms)
-
-
-@numba.njit(cache=True, nogil=True)
-def nb_shift_table(mom, g, s, out, n_terms):
-    """Write the moments of the frame (x - g) / s from the first ``n_terms`` table terms."""
-    gp = np.empty((3, 5))
-    for d in range(3):
-        gp[d, 0] = 1.0
-        for k in range(1, 5):
-            gp[d, k] = gp[d, k - 1] * g[d]
-    n_out = SHIFT_DST[n_terms - 1] + 1
-    for k in range(n_out):
-        out[k] = 0.0
-    for t in range(n_terms):
-        out[SHIFT_DST[t]] += (SHIFT_COEF[t] * gp[0, SHIFT_GEXP[t, 0]] * gp[1, SHIFT_GEXP[t, 1]]
-                              * gp[2, SHIFT_GEXP[t, 2]] * mom[SHIFT_SRC[t]])
-    inv = 1.0 / s
-    pw = np.empty(7)
-    pw[0] = 1.0
-    for k in range(1, 7):
-        pw[k] = pw[k - 1] * inv
-    for k in range(n_out):
-        out[k] *= pw[MOMENT_DEGREE[k] + 2]
 
 
 @numba.njit(cache=True, nogil=True)

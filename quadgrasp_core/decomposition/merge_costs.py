@@ -17,9 +17,10 @@ import numba
 import numpy as np
 from quadgrasp_core.decomposition.fitting import nb_plane_fit, nb_plane_pair_measure
 from quadgrasp_core.decomposition.fitting import nb_plane_residual, nb_quadric_residual
-from quadgrasp_core.decomposition.fitting import nb_shift_moments, nb_taubin_smallest
-from quadgrasp_core.decomposition.fitting import SHIFT_TERMS, SHIFT_TERMS_LOW
+from quadgrasp_core.decomposition.fitting import nb_taubin_smallest
 from quadgrasp_core.decomposition.moments import MONOMIAL_INDEX, MONOMIALS
+from quadgrasp_core.decomposition.translation import nb_shift_moments
+from quadgrasp_core.decomposition.translation import SHIFT_TERMS, SHIFT_TERMS_LOW
 
 # Smallest merged cluster (faces) for which the quadric is solved: two triangles always lie
 # exactly on the pair of their planes, which is rejected.
