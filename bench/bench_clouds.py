@@ -3,7 +3,7 @@ Grasps from one depth view of a table: segmentation, grasps that hold, clutter, 
 
 Usage from the repository root (writes ``bench/results/clouds.md`` and ``clouds.json``)::
 
-    python bench/bench_clouds.py [--scenes 24] [--trials 3] [--meshes DIR] [--out FILE]
+    python bench/bench_clouds.py [--scenes 24] [--trials 9] [--meshes DIR] [--out FILE]
 
 Each scene (seed = its number) lays 1 to 5 objects, drawn from the shared meshes
 (``../shared/meshes``, ``meshes.json``; the built-in objects when that folder is absent or
@@ -330,7 +330,7 @@ def main(argv=None):
     """Run the benchmark; return the exit status."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[1])
     parser.add_argument('--scenes', type=int, default=24)
-    parser.add_argument('--trials', type=int, default=3)
+    parser.add_argument('--trials', type=int, default=9)
     parser.add_argument('--meshes', default=str(SHARED_MESHES))
     parser.add_argument('--builtin', action='store_true', help='built-in objects only')
     parser.add_argument('--out', default=str(REPO_ROOT / 'bench' / 'results' / 'clouds.md'))
