@@ -73,7 +73,7 @@
     # Angle (rad) of the non-maximum suppression. Range [0, 3.14159].
     min_separation_angle: 0.2617993877991494
     # Rank the best grasp of every contact pair before the grasps that close on the same places
-    # by another approach; false: by quality only.
+    # by another approach; false: by quality only (predicted failures last either way).
     contact_pairs_first: true
     # Direction of gravity in the request's frame when the request sends none and has no
     # support plane.

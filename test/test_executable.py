@@ -210,11 +210,25 @@ def _repeats(grasps):
     return flags
 
 
+def _predicted_to_hold(grasp):
+    """Return whether a robustness sample holds (force within grip_force, min(m, q) > 1)."""
+    if grasp.sample_grip_forces is None:
+        return True
+    force = GRIPPER.grip_force
+    forces = np.asarray(grasp.sample_grip_forces, dtype=np.float64)
+    margins = np.where(forces <= force, force / forces, 0.0)
+    return bool(np.any(np.minimum(margins, grasp.sample_squeeze_margins) > 1.0))
+
+
 def test_returned_grasps_give_every_contact_pair_before_its_repeats(table_plans):
     for name, (_, result) in table_plans.items():
-        flags = _repeats(result.grasps)
-        # Once a repeat appears, only repeats follow: the distinct holds come first.
-        assert flags == sorted(flags), (name, flags)
+        holds = [_predicted_to_hold(g) for g in result.grasps]
+        # The grasps no robustness sample holds come last ...
+        assert holds == sorted(holds, reverse=True), (name, holds)
+        # ... and in each part, once a repeat appears, only repeats follow.
+        for part in (True, False):
+            flags = _repeats([g for g, h in zip(result.grasps, holds) if h == part])
+            assert flags == sorted(flags), (name, part, flags)
 
 
 @pytest.mark.parametrize('name', ['duck', 'can', 'bottle'])

@@ -13,14 +13,16 @@ from quadgrasp_core.grasping.candidates.squeeze import SQUEEZE_GRID
 from quadgrasp_core.grasping.metrics import DEFAULT_METRIC, METRICS
 from quadgrasp_core.grasping.metrics import robust_log_margin_values
 from quadgrasp_core.grasping.metrics import robust_squeeze_margin_values
-from quadgrasp_core.grasping.metrics import ROBUST_SQUEEZE_TIE_WEIGHT
+from quadgrasp_core.grasping.metrics import ROBUST_SQUEEZE_TIE_WEIGHT, squeeze_held_samples
 from quadgrasp_core.grasping.params import PlanParams
+from quadgrasp_core.grasping.planner import plan_grasps
 from quadgrasp_core.grasping.results import Grasp
 from quadgrasp_core.grasping.selection import robustness, weight
 from quadgrasp_core.gripper import load_gripper
 from quadgrasp_core.objects import GraspableObject
+from quadgrasp_core.presentation.shapes import builtin_object
 from quadgrasp_core.primitives import elliptic_cylinder
-from quadgrasp_core.scene import Scene
+from quadgrasp_core.scene import lowest_support_plane, Scene
 from test_squeeze import _tapered_block as tapered_block
 
 HAND = load_gripper('robotiq_2f85').with_overrides(friction_coefficient=0.5, grip_force=10.0)
@@ -240,3 +242,37 @@ def test_it_is_the_default_and_the_old_metrics_stay_selectable():
     for name in ('l1', 'linf', 'margin', 'robust', 'robust_margin', 'robust_log_margin'):
         assert name in METRICS.names()
         assert PlanParams(metric=name).metric == name
+
+
+def test_the_samples_that_hold_are_those_with_a_margin_above_one():
+    # The closed-form case above: margins 10, 5, 0 (fails), 2 against squeeze inf, 4, inf, 0.5:
+    # the first two hold, the third fails its weight, the fourth is squeezed out.
+    forces = [[1.0, 2.0, math.inf, 5.0]]
+    squeeze = [[math.inf, 4.0, math.inf, 0.5]]
+    assert squeeze_held_samples(forces, squeeze, 10.0).tolist() == [[True, True, False, False]]
+    # Exactly the weight (margin 1) is not more than it: that sample's term is 0.
+    assert squeeze_held_samples([[10.0]], [[math.inf]], 10.0).tolist() == [[False]]
+    with pytest.raises(ParameterError, match='squeeze'):
+        squeeze_held_samples(forces, [[1.0]], 10.0)
+
+
+def _holds_some_sample(grasp, grip_force):
+    """Return whether a sample holds: its force within grip_force, min(margin, squeeze) > 1."""
+    forces = np.asarray(grasp.sample_grip_forces, dtype=np.float64)
+    margins = np.where(forces <= grip_force, grip_force / forces, 0.0)
+    return bool(np.any(np.minimum(margins, grasp.sample_squeeze_margins) > 1.0))
+
+
+def test_no_grasp_that_no_sample_holds_is_ranked_before_one_that_a_sample_holds():
+    # The built-in duck on its table, 17 grasps at safety factor 1: among them are grasps no
+    # robustness sample holds (squeezed out or too heavy in every sample); the contact pairs
+    # first ordering used to put one of them, a new contact pair, before a repeat that holds.
+    vertices, faces = builtin_object('duck')
+    scene = Scene.of(GraspableObject.from_mesh(vertices, faces), lowest_support_plane(vertices))
+    result = plan_grasps(scene, HAND, PlanParams(max_grasps=17, safety_factor=1.0))
+    holds = [_holds_some_sample(g, HAND.grip_force) for g in result.grasps]
+    assert len(holds) == 17 and holds[0] and not all(holds)
+    first_failure = holds.index(False)
+    assert not any(holds[first_failure:])
+    # Within each part the metric's order stands, but for the contact pairs first.
+    assert result.grasps[0].quality == max(g.quality for g in result.grasps)

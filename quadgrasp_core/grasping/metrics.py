@@ -20,7 +20,7 @@ __all__ = ['DEFAULT_METRIC', 'Metric', 'METRICS', 'metric_values', 'robust_log_m
            'ROBUST_LOG_MARGIN_SATURATION', 'robust_margin_values', 'robust_margins',
            'robust_squeeze_margin_values', 'ROBUST_SQUEEZE_TIE_WEIGHT',
            'ROBUST_MARGIN_EPSILON_WEIGHT', 'ROBUST_MARGIN_QUANTILE', 'ROBUST_MARGIN_SATURATION',
-           'sample_margins', 'stored_value']
+           'sample_margins', 'squeeze_held_samples', 'stored_value']
 
 #: The quantile of the robustness samples' weight margins that ``robust_margin`` takes, and
 #: the margin it saturates at (the recommended grip force's safety factor,
@@ -70,6 +70,11 @@ class Metric:
     cached : callable or None
         For an ``attribute`` computed on first access at a cost (the epsilon variant not
         ranked by): ``cached(grasp) -> value`` without computing it (NaN when not yet).
+    viable : callable or None
+        ``viable(grasps, context) -> (k,) bool``: False for a grasp that by this metric's own
+        terms no robustness sample holds (a predicted failure), True where one does or the
+        samples were not drawn; the ranking never orders a grasp it marks False before one it
+        marks True (``ranking.select_grasps``). None: every grasp counts as viable.
 
     """
 
@@ -79,6 +84,7 @@ class Metric:
     compute: object = None
     needs_robustness: bool = False
     cached: object = None
+    viable: object = None
 
     def __post_init__(self):
         """Check that exactly one of ``attribute`` and ``compute`` is given."""
@@ -87,6 +93,8 @@ class Metric:
                                  'attribute) and compute (a function of the grasps)')
         if self.compute is not None and not callable(self.compute):
             raise ParameterError(f'compute must be callable, got {self.compute!r}')
+        if self.viable is not None and not callable(self.viable):
+            raise ParameterError(f'viable must be callable, got {self.viable!r}')
 
 
 #: The ranking metrics, in the order of the .srv's ``metric_names`` and the JSON's ``metrics``.
@@ -174,6 +182,23 @@ def robust_squeeze_margin_values(forces, squeeze, grip_force, margin_force=None,
     return squeezed + tie_weight * _log_terms(margins, saturation).mean(axis=1)
 
 
+def squeeze_held_samples(forces, squeeze, grip_force, margin_force=None):
+    """
+    Return (k, s) bool: the samples ``robust_squeeze_margin`` counts as holding.
+
+    Those whose margin ``min(m_i, q_i)`` exceeds 1 (arguments as
+    ``robust_squeeze_margin_values``): they hold their weight at ``grip_force`` and their
+    squeeze leaves them in place, so their term of the metric is above 0. A grasp with none
+    is a predicted failure: its value is the tie term alone.
+    """
+    forces = np.asarray(forces, dtype=np.float64)
+    squeeze = np.asarray(squeeze, dtype=np.float64)
+    if squeeze.shape != forces.shape:
+        raise ParameterError(f'squeeze margins {squeeze.shape} must match the forces '
+                             f'{forces.shape}')
+    return np.minimum(_held_margins(forces, grip_force, margin_force), squeeze) > 1.0
+
+
 def _held_margins(forces, grip_force, margin_force):
     """Return (k, s) float64: each sample's weight margin, 0 where it fails at ``grip_force``."""
     margin_force = grip_force if margin_force is None else margin_force
@@ -248,6 +273,15 @@ def _robust_squeeze_margin_of(grasps, context):
         else math.nan for g in grasps], dtype=np.float64)
 
 
+def _robust_squeeze_viable(grasps, context):
+    """Return (k,) bool: some sample of each grasp holds (``squeeze_held_samples``)."""
+    return np.array([bool(np.any(squeeze_held_samples(
+        np.reshape(g.sample_grip_forces, (1, -1)), np.reshape(g.sample_squeeze_margins, (1, -1)),
+        context.grip_force, context.gripper.grip_force)))
+        if g.sample_grip_forces is not None and g.sample_squeeze_margins is not None
+        else True for g in grasps], dtype=bool)
+
+
 METRICS.register('robust_margin', Metric(
     'p (1 + min(Q, S) / S) / 2 + w epsilon: p the fraction of perturbed samples that hold, Q '
     f'their lower {ROBUST_MARGIN_QUANTILE:g} quantile of grip_force / min_grip_force (0 for a '
@@ -264,7 +298,7 @@ METRICS.register('robust_squeeze_margin', Metric(
     'pressed pads and their normals, where a first touch lies outside a friction cone, and at '
     f'most that of the nominal pose), plus {ROBUST_SQUEEZE_TIE_WEIGHT:g} robust_log_margin; '
     f'in [0, {1.0 + ROBUST_SQUEEZE_TIE_WEIGHT:g}]', '1',
-    compute=_robust_squeeze_margin_of, needs_robustness=True))
+    compute=_robust_squeeze_margin_of, needs_robustness=True, viable=_robust_squeeze_viable))
 
 
 def stored_value(grasp, name, compute=True):

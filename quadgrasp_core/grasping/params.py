@@ -93,6 +93,8 @@ class PlanParams:
         True: the best grasp of every contact pair (centres within ``min_separation``,
         closing axes within ``min_separation_angle``) is ranked before the grasps that repeat
         a pair by another approach (``distinct.contact_pairs_first``); False: by quality only.
+        Either way a grasp the metric predicts to fail (``metrics.Metric.viable``) comes after
+        the others.
     mass : float, kg, or None
         Object mass; None: volume x ``density`` (of the closed mesh).
     density : float, kg/m^3

@@ -156,7 +156,8 @@ def _execution_specs(plan):
                       'Angle (rad) of the non-maximum suppression.', 0.0, math.pi),
         ParameterSpec('contact_pairs_first', bool(plan.contact_pairs_first), 'Rank the best '
                       'grasp of every contact pair before the grasps that close on the same '
-                      'places by another approach; false: by quality only.'),
+                      'places by another approach; false: by quality only (predicted failures '
+                      'last either way).'),
         ParameterSpec('gravity', [0.0, 0.0, -1.0], "Direction of gravity in the request's "
                       'frame when the request sends none and has no support plane.'),
         ParameterSpec('gravity_cone', float(plan.gravity_cone), 'Grasps must hold the weight '

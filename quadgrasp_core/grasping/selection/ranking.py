@@ -8,8 +8,9 @@ The selection stage: from evaluated candidates to the grasps a robot can execute
 ``rejected_grip_force`` are registered at the end of this module); ranks the rest by
 ``params.metric`` (``metrics.METRICS``; robustness only for the leading ``robust_candidates``);
 keeps distinct grasps (twins, non-maximum suppression, counted in ``suppressed``); orders the
-best grasp of every contact pair before its repeats; returns the first ``max_grasps``, ranked
-1, 2, ... The steps in full: ``docs/executable_grasps.md``, "The
+grasps the metric predicts to fail (``Metric.viable``) after the others and, within each
+part, the best grasp of every contact pair before its repeats; returns the first
+``max_grasps``, ranked 1, 2, ... The steps in full: ``docs/executable_grasps.md``, "The
 selection stage".
 """
 
@@ -105,6 +106,31 @@ def _contact_pairs_first(ranked, params):
     order = distinct.contact_pairs_first(positions, rotations, params.min_separation,
                                          min(params.min_separation_angle, 0.5 * math.pi))
     return [ranked[i] for i in order]
+
+
+def _arranged(ranked, stage):
+    """
+    Return ``ranked`` (in rank order) with its predicted failures after the other grasps.
+
+    The metric's ``viable`` (``metrics.Metric``) marks the predicted failures; each part keeps
+    its rank order, and with ``contact_pairs_first`` the first grasp of every contact pair
+    comes before the repeats within it (a new contact pair that no sample holds does not pass
+    a repeat that holds).
+    """
+    metric = METRICS[stage.params.metric]
+    viable = np.ones(len(ranked), dtype=bool)
+    if metric.viable is not None:
+        viable = np.asarray(metric.viable(ranked, stage), dtype=bool)
+        if viable.shape != (len(ranked),):
+            raise ParameterError(f'the ranking metric {stage.params.metric!r} marked '
+                                 f'{viable.size} grasps viable or not for {len(ranked)}')
+    out = []
+    for part in ([g for g, keep in zip(ranked, viable) if keep],
+                 [g for g, keep in zip(ranked, viable) if not keep]):
+        if part and stage.params.contact_pairs_first:
+            part = _contact_pairs_first(part, stage.params)
+        out.extend(part)
+    return out
 
 
 def _with_robustness(grasps, indices, stage):
@@ -240,8 +266,8 @@ def select_grasps(evaluated, gripper, params=None, timeout=None, scene=None):
             positions, rotations, params.min_separation, params.min_separation_angle,
             symmetric=not params.keep_twins)]
         check_deadline(end, STAGE)
-    if ranked and params.contact_pairs_first:
-        ranked = _contact_pairs_first(ranked, params)
+    if ranked:
+        ranked = _arranged(ranked, stage)
         check_deadline(end, STAGE)
     if ranked and metric.needs_robustness:
         # Every returned grasp is scored: the twins and near duplicates dropped above may
@@ -257,8 +283,7 @@ def select_grasps(evaluated, gripper, params=None, timeout=None, scene=None):
             values = metric_values(head, params.metric)
             head = [dataclasses.replace(head[i], quality=float(values[i]))
                     for i in _order(head, values)]
-            if params.contact_pairs_first:
-                head = _contact_pairs_first(head, params)
+            head = _arranged(head, stage)
             ranked = head + ranked[size:]
     if ranked and not metric.needs_robustness and params.robust_candidates > 0:
         # Reported, not ranked by: the robustness of the first returned grasps.
