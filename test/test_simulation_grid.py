@@ -153,8 +153,22 @@ def test_a_simulator_recompiles_for_another_pad_model(gripper):
     assert [len(g) for g in simulator.sim.pad_geoms] == [12, 12]
 
 
+def test_a_fine_grid_pressed_flat_on_a_face_fits_the_contact_solver(gripper):
+    # A 40 mm cube held across two faces by 15 x 23 points a pad: all 690 points press at
+    # once, 2070 constraint rows; MuJoCo's own arena guess (14 MiB) overflowed in the noslip
+    # solver's dense matrices at 435 contacts (a can's side), the model now sizes it.
+    cube = trimesh.creation.box((0.04, 0.04, 0.04))
+    fine = dataclasses.replace(QUIET, pad_grid=(15, 23), lift_time=0.3, hold_time=0.1)
+    simulator = GraspSimulator(cube.vertices, cube.faces, gripper, mass=0.1, protocol=fine,
+                               cache_dir=False, visual=False)
+    assert [len(g) for g in simulator.sim.pad_geoms] == [345, 345]
+    # 0.1 kg holds at 10 N (mu 0.5 per pad: 10 N of friction against 0.98 N).
+    assert simulator.simulate((0, 0, 0), TOP_DOWN, 0.04, grip_force=10.0).success
+
+
 @pytest.mark.parametrize('changes', [{'pad_model': 'box'}, {'pad_grid': (0, 3)},
-                                     {'pad_grid': (3,)}, {'pad_grid': (2.0, 3)}])
+                                     {'pad_grid': (3,)}, {'pad_grid': (2.0, 3)},
+                                     {'pad_grid': (21, 20)}])
 def test_protocol_rejects_bad_pad_settings(changes):
     with pytest.raises(ParameterError):
         Protocol(**changes)

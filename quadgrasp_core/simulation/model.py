@@ -34,6 +34,15 @@ NOSLIP = 5
 PAD_MODELS = ('ellipsoid', 'grid')
 #: Default points of a grid pad across (gripper x) and along (gripper z) the pad.
 DEFAULT_PAD_GRID = (5, 7)
+#: Most points of one grid pad (``Protocol.pad_grid``): the noslip solver builds dense
+#: matrices of the square of the constraint rows, 3 per pressed point (``arena_bytes``).
+MAX_PAD_GRID_POINTS = 400
+# Bytes of MuJoCo's arena per squared constraint row (the noslip solver's dense AR matrix and
+# its workspace, 8-byte floats, twice), the rows besides the pads' points (finger boxes, palm,
+# table), and the least arena of a grid model (MuJoCo's own guess for these models is 14 MiB).
+_ARENA_BYTES_PER_ROW2 = 16
+_OTHER_ROWS = 64
+_MIN_ARENA = 16 * 2 ** 20
 
 GRIPPER_JOINTS = ('slide_x', 'slide_y', 'slide_z', 'hinge_x', 'hinge_y', 'hinge_z')
 
@@ -161,6 +170,19 @@ def _pad_geoms(name, side, gripper, pad_height, pad_model, grid):
         for index, (x, z) in enumerate(pad_grid_points(gripper, grid)))
 
 
+def arena_bytes(pad_grid):
+    """
+    Return the bytes of MuJoCo's arena a grid-pad model is given (``<size memory>``).
+
+    Every point of both pads may press at once (a flat face): 3 constraint rows each (an
+    elliptic cone of dimension 3), and the noslip solver's dense matrices take
+    ``_ARENA_BYTES_PER_ROW2`` bytes per squared row; at least ``_MIN_ARENA``. MuJoCo's own guess
+    (14 MiB) overflowed at 15 x 23 points on a can's side (435 contacts).
+    """
+    rows = 3 * 2 * int(pad_grid[0]) * int(pad_grid[1]) + _OTHER_ROWS
+    return max(_MIN_ARENA, _ARENA_BYTES_PER_ROW2 * rows * rows)
+
+
 def build_mjcf(pieces, gripper, mass_properties, visual=None, timestep=0.001,
                dynamics=None, pad_model='ellipsoid', pad_grid=DEFAULT_PAD_GRID):
     """
@@ -246,10 +268,11 @@ def build_mjcf(pieces, gripper, mass_properties, visual=None, timestep=0.001,
                          f'{g.max_grip_force:.10g}"/>')
     extent = max(float(np.max(np.ptp(np.concatenate(pieces), axis=0))), g.max_opening)
     mu = g.friction_coefficient
+    size = (f'\n  <size memory="{arena_bytes(pad_grid):d}"/>' if pad_model == 'grid' else '')
     return f"""<mujoco model="quadgrasp_physics_check">
   <compiler angle="radian" autolimits="true" inertiafromgeom="false"/>
   <option timestep="{timestep:.10g}" gravity="0 0 0" cone="elliptic" impratio="10"
-          integrator="implicitfast" noslip_iterations="{NOSLIP:d}"/>
+          integrator="implicitfast" noslip_iterations="{NOSLIP:d}"/>{size}
   <statistic extent="{2.0 * extent:.10g}" center="0 0 0"/>
   <visual>
     <global offwidth="640" offheight="480"/>

@@ -16,7 +16,7 @@ import time
 import numpy as np
 from quadgrasp_core.errors import ParameterError
 from quadgrasp_core.simulation import results
-from quadgrasp_core.simulation.model import DEFAULT_PAD_GRID
+from quadgrasp_core.simulation.model import DEFAULT_PAD_GRID, MAX_PAD_GRID_POINTS
 from quadgrasp_core.simulation.model import PAD_MODELS
 from quadgrasp_core.simulation.rotations import euler_xyz
 from quadgrasp_core.simulation.rotations import quaternion_wxyz
@@ -95,7 +95,8 @@ class Protocol:
         the given torsional length; ``'grid'``: each pad ``pad_grid`` sliding-friction points
         over its footprint, torsion from their force distribution (``model.build_mjcf``).
     pad_grid : (2,) int
-        Points of a grid pad across (gripper x) and along (gripper z) it, each >= 1.
+        Points of a grid pad across (gripper x) and along (gripper z) it, each in [1, 50],
+        at most ``model.MAX_PAD_GRID_POINTS`` (400) in all.
 
     """
 
@@ -167,6 +168,11 @@ class Protocol:
                            for n in grid)):
             raise ParameterError(f'protocol pad_grid must be two integers in [1, 50] (points '
                                  f'across and along the pad), got {grid!r}')
+        if grid[0] * grid[1] > MAX_PAD_GRID_POINTS:
+            raise ParameterError(f'protocol pad_grid {tuple(grid)} has {grid[0] * grid[1]} '
+                                 f'points per pad, more than {MAX_PAD_GRID_POINTS} (the '
+                                 f"contact solver's memory grows with their square); use a "
+                                 f'coarser grid such as (15, 23)')
         gravity_vector(self.gravity)
 
     @property
