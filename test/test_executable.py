@@ -25,6 +25,7 @@ from quadgrasp_core.objects import GraspableObject
 from quadgrasp_core.presentation import shapes
 from quadgrasp_core.scene import lowest_support_plane, Scene, support_plane_from_coefficients
 from quadgrasp_core.scene import SupportPlane
+from test_robust_squeeze import holds_some_sample
 import trimesh
 
 GRIPPER = load_gripper(DEFAULT_GRIPPER)
@@ -210,19 +211,9 @@ def _repeats(grasps):
     return flags
 
 
-def _predicted_to_hold(grasp):
-    """Return whether a robustness sample holds (force within grip_force, min(m, q) > 1)."""
-    if grasp.sample_grip_forces is None:
-        return True
-    force = GRIPPER.grip_force
-    forces = np.asarray(grasp.sample_grip_forces, dtype=np.float64)
-    margins = np.where(forces <= force, force / forces, 0.0)
-    return bool(np.any(np.minimum(margins, grasp.sample_squeeze_margins) > 1.0))
-
-
 def test_returned_grasps_give_every_contact_pair_before_its_repeats(table_plans):
     for name, (_, result) in table_plans.items():
-        holds = [_predicted_to_hold(g) for g in result.grasps]
+        holds = [holds_some_sample(g, GRIPPER.grip_force) for g in result.grasps]
         # The grasps no robustness sample holds come last ...
         assert holds == sorted(holds, reverse=True), (name, holds)
         # ... and in each part, once a repeat appears, only repeats follow.

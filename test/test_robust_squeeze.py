@@ -256,8 +256,14 @@ def test_the_samples_that_hold_are_those_with_a_margin_above_one():
         squeeze_held_samples(forces, [[1.0]], 10.0)
 
 
-def _holds_some_sample(grasp, grip_force):
-    """Return whether a sample holds: its force within grip_force, min(margin, squeeze) > 1."""
+def holds_some_sample(grasp, grip_force):
+    """
+    Return whether a sample holds: its force within grip_force, min(margin, squeeze) > 1.
+
+    True for a grasp whose samples were not drawn (nothing predicts it to fail).
+    """
+    if grasp.sample_grip_forces is None:
+        return True
     forces = np.asarray(grasp.sample_grip_forces, dtype=np.float64)
     margins = np.where(forces <= grip_force, grip_force / forces, 0.0)
     return bool(np.any(np.minimum(margins, grasp.sample_squeeze_margins) > 1.0))
@@ -270,7 +276,7 @@ def test_no_grasp_that_no_sample_holds_is_ranked_before_one_that_a_sample_holds(
     vertices, faces = builtin_object('duck')
     scene = Scene.of(GraspableObject.from_mesh(vertices, faces), lowest_support_plane(vertices))
     result = plan_grasps(scene, HAND, PlanParams(max_grasps=17, safety_factor=1.0))
-    holds = [_holds_some_sample(g, HAND.grip_force) for g in result.grasps]
+    holds = [holds_some_sample(g, HAND.grip_force) for g in result.grasps]
     assert len(holds) == 17 and holds[0] and not all(holds)
     first_failure = holds.index(False)
     assert not any(holds[first_failure:])

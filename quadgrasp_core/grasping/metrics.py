@@ -168,11 +168,7 @@ def robust_squeeze_margin_values(forces, squeeze, grip_force, margin_force=None,
     squeeze zeroes by their weight margins (``ROBUST_SQUEEZE_TIE_WEIGHT``). Other arguments as
     ``robust_log_margin_values``.
     """
-    forces = np.asarray(forces, dtype=np.float64)
-    squeeze = np.asarray(squeeze, dtype=np.float64)
-    if squeeze.shape != forces.shape:
-        raise ParameterError(f'squeeze margins {squeeze.shape} must match the forces '
-                             f'{forces.shape}')
+    forces, squeeze = _forces_and_squeeze(forces, squeeze)
     if not (math.isfinite(tie_weight) and tie_weight >= 0.0):
         raise ParameterError(f'tie_weight must be a finite weight >= 0, got {tie_weight!r}')
     margins = _held_margins(forces, grip_force, margin_force)
@@ -191,12 +187,18 @@ def squeeze_held_samples(forces, squeeze, grip_force, margin_force=None):
     squeeze leaves them in place, so their term of the metric is above 0. A grasp with none
     is a predicted failure: its value is the tie term alone.
     """
+    forces, squeeze = _forces_and_squeeze(forces, squeeze)
+    return np.minimum(_held_margins(forces, grip_force, margin_force), squeeze) > 1.0
+
+
+def _forces_and_squeeze(forces, squeeze):
+    """Return the samples' forces and squeeze margins as float64 arrays of one (k, s) shape."""
     forces = np.asarray(forces, dtype=np.float64)
     squeeze = np.asarray(squeeze, dtype=np.float64)
     if squeeze.shape != forces.shape:
         raise ParameterError(f'squeeze margins {squeeze.shape} must match the forces '
                              f'{forces.shape}')
-    return np.minimum(_held_margins(forces, grip_force, margin_force), squeeze) > 1.0
+    return forces, squeeze
 
 
 def _held_margins(forces, grip_force, margin_force):

@@ -197,10 +197,10 @@ def _sample_forces(batch, scene, gripper, params, context, deadline, squeeze):
     offsets = np.concatenate(offsets)
     turns = np.concatenate(turns)
     factors = np.concatenate(factors)
-    centres = np.repeat(np.array([g.position for g in batch], dtype=np.float64), s, axis=0)
-    nominal = np.repeat(np.array([g.rotation for g in batch], dtype=np.float64), s, axis=0)
-    rotations = turns @ nominal
-    positions = centres + offsets
+    grasp_positions = np.array([g.position for g in batch], dtype=np.float64)
+    grasp_rotations = np.array([g.rotation for g in batch], dtype=np.float64)
+    rotations = turns @ np.repeat(grasp_rotations, s, axis=0)
+    positions = np.repeat(grasp_positions, s, axis=0) + offsets
     # Re-close the pads from the perturbed poses, the pose checks the samples share with the
     # planner (no target or approach checks) and the mesh patches of both pads. The pads close
     # from the open gripper of the pre-grasp (``pregrasp_reaches``), as the robot closes them.
@@ -241,9 +241,8 @@ def _sample_forces(batch, scene, gripper, params, context, deadline, squeeze):
         # Where the first touches stay in their cones, a sample's line is the nominal one
         # turned by the pads' tilt, which the object follows (the re-seating): the nominal
         # pose's own line margin, with the sample's friction, bounds every sample.
-        nominal = line_margins(graspable.geometry.scene, gripper,
-                               np.array([g.position for g in batch], dtype=np.float64),
-                               np.array([g.rotation for g in batch], dtype=np.float64),
+        nominal = line_margins(graspable.geometry.scene, gripper, grasp_positions,
+                               grasp_rotations,
                                np.array([g.opening_width for g in batch], dtype=np.float64),
                                gripper.friction_coefficient)
         squeezed = np.minimum(squeezed.reshape(b, s), nominal[:, None] * factors.reshape(b, s))
