@@ -194,7 +194,7 @@ def with_metrics(grasps, scene, hand, params, plan):
 
 def run_object(job):
     """Plan and simulate one object; return a JSON-able dict of its rows."""
-    name, source, trials, count, yaw, auto, factor, torsion, pad_model, depth = job
+    name, source, trials, count, yaw, auto, factor, torsion, pad_model, depth, grid = job
     from quadgrasp_core.simulation import GraspSimulator, Protocol
     vertices, faces = load(name, source)
     # The simulation runs in the mesh's own frame (its convex pieces decomposed and cached
@@ -238,7 +238,7 @@ def run_object(job):
     if grasps:
         start = time.perf_counter()
         protocol = Protocol(gravity=tuple(turn.T @ np.array([0.0, 0.0, -1.0])),
-                            pad_model=pad_model)
+                            pad_model=pad_model, pad_grid=grid)
         simulator = GraspSimulator(mesh_vertices, faces, hand, default.mass,
                                    center_of_mass=turn.T @ (default.center_of_mass - shift),
                                    protocol=protocol, visual=False)
@@ -407,13 +407,25 @@ def provenance():
             f'{platform.python_version()}; code: working tree on top of {head_commit()}.')
 
 
+def pad_grid(text):
+    """Return the (across, along) points of ``--pad-grid`` ('ACROSS,ALONG')."""
+    try:
+        across, along = (int(part) for part in text.split(','))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'expected two integers ACROSS,ALONG, got {text!r}')
+    if across < 1 or along < 1 or across * along > sim_model.MAX_PAD_GRID_POINTS:
+        raise argparse.ArgumentTypeError(
+            f'a pad needs 1 to {sim_model.MAX_PAD_GRID_POINTS} points, got {across} x {along}')
+    return across, along
+
+
 def pad_text(args):
     """Return the settings clause that says which pad model and torsion the run used."""
     if args.pad_model == 'grid':
-        across, along = sim_model.DEFAULT_PAD_GRID
+        across, along = args.pad_grid
         return (f'; pads in the simulation: a grid of {across} x {along} sliding-friction '
-                'points each (`--pad-model grid`), torsion and tilting from the point forces, '
-                'no torsional length')
+                f'points each (`--pad-model grid --pad-grid {across},{along}`), torsion and '
+                'tilting from the point forces, no torsional length')
     return ('; pads in the simulation: one soft-finger ellipsoid each (`--pad-model '
             'ellipsoid`), torsional length '
             + ('the mean e_n of the two contacts (`--torsion plan`, as `quadgrasp plan '
@@ -550,6 +562,10 @@ def main(argv=None):
     parser.add_argument('--torsion', choices=('fixed', 'plan'), default='fixed',
                         help="the pads' torsional length in the simulation: 5 mm (default) or "
                         "the mean e_n of the grasp's contacts")
+    parser.add_argument('--pad-grid', type=pad_grid, default=sim_model.DEFAULT_PAD_GRID,
+                        metavar='ACROSS,ALONG',
+                        help='grid pads: points across and along each pad (default %s,%s)'
+                        % sim_model.DEFAULT_PAD_GRID)
     args = parser.parse_args(argv)
     if args.yaws < 1:
         parser.error('--yaws must be >= 1')
@@ -560,7 +576,8 @@ def main(argv=None):
     yaws = ([None] if args.poses == 'upright'
             else [360.0 * k / args.yaws for k in range(args.yaws)])
     jobs = [(name, source, args.trials, args.grasps, yaw, args.grip_force == 'auto',
-             args.safety_factor, args.torsion, args.pad_model, args.contact_depth)
+             args.safety_factor, args.torsion, args.pad_model, args.contact_depth,
+             args.pad_grid)
             for name, source in objects() if args.objects is None or name in args.objects
             for yaw in yaws]
     with multiprocessing.get_context('spawn').Pool(args.jobs) as pool:
