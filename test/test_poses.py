@@ -12,6 +12,7 @@ from quadgrasp_core.gripper import load_gripper
 from quadgrasp_core.mechanics import contact
 from quadgrasp_core.objects import GraspableObject
 from quadgrasp_core.presentation import shapes
+from quadgrasp_core.scene import SupportPlane
 
 GRIPPER = load_gripper('robotiq_2f85')
 D = GRIPPER.indentation_depth
@@ -187,6 +188,25 @@ def test_pads_must_land_on_the_target_region(box):
                                     any_region=np.array([False]),
                                     edge_contact=np.array([False]))
         assert _evaluate(box, (0.0, 0.0, CENTRE_Z), flags=flags).rejections == (expected,)
+
+
+@pytest.mark.parametrize('standoff', [None, 0.1])
+def test_support_plane_too_near_the_fingertips_rejects_the_pose(box, standoff):
+    # Approaching from above, the fingertips (gripper z = +pad_length / 2) are the lowest
+    # points: at CENTRE_Z - pad_length / 2, the pre-grasp pose higher. A plane z = c rejects
+    # the pose once the tips come within support_clearance of it; the pads are not pressed.
+    tips = CENTRE_Z - 0.5 * GRIPPER.pad_length
+    limit = tips - GRIPPER.support_clearance
+    for c, expected in ((limit - 5e-4, None), (limit + 5e-4, Rejection.SUPPORT),
+                        (tips + 0.01, Rejection.SUPPORT)):
+        plane = SupportPlane.from_coefficients((0.0, 0.0, 1.0, -c))
+        evaluation = _evaluate(box, (0.0, 0.0, CENTRE_Z), support=plane, path_standoff=standoff)
+        assert evaluation.rejections == (expected,)
+        assert len(evaluation.contacts.rows) == (1 if expected is None else 0)
+    # A pose a check before it rejects keeps that check's reason.
+    wide = _box((0.08, 0.06, 0.08))
+    plane = SupportPlane.from_coefficients((0.0, 0.0, 1.0, -(tips + 0.01)))
+    assert _evaluate(wide, (0.0, 0.0, CENTRE_Z), support=plane).rejections == (Rejection.STROKE,)
 
 
 def test_options_are_checked(box):

@@ -122,7 +122,8 @@ def evaluate_candidates(scene, gripper, params=None, timeout=None):
         graspable, gripper, positions, rotations, flags=flags, options=PoseOptions(
             contact_model=params.contact_model, e_n_model=params.e_n_model,
             path_standoff=standoff_of(gripper, params), max_curvature=params.max_curvature,
-            skip_unusable=True, contact_force=params.contact_force(gripper)), deadline=deadline)
+            skip_unusable=True, contact_force=params.contact_force(gripper), support=plane),
+        deadline=deadline)
     # Rejections in the order of the checks: the nominal opening, then the closed pads.
     for closed in (False, True):
         for i in np.flatnonzero(evaluated.pads_closed == closed).tolist():

@@ -22,6 +22,7 @@ from quadgrasp_core.grasping import approach
 from quadgrasp_core.grasping.candidates.pad_contacts import pose_contacts, PoseContacts
 from quadgrasp_core.grasping.candidates.squeeze import squeeze_rejection
 from quadgrasp_core.grasping.rejections import POSE_CHECKS, PoseCheck, Rejection
+from quadgrasp_core.grasping.support import path_support_clearances
 from quadgrasp_core.mechanics.contact import DEFAULT_MESH_RESOLUTION
 
 # Resolution of the pad placement keys (``pad_key``), metres and unit vector components: far
@@ -109,7 +110,10 @@ class PoseOptions:
     reject a pose whose pads cannot squeeze the object in place (``squeeze.squeeze_rejection``;
     off by default, see docs/holding.md); ``contact_force`` (newtons, None: the fixed
     ``indentation_depth``): press each pad only until it carries this force
-    (``PlanParams.contact_force``, docs/contact_model.md "Depth from the grip force").
+    (``PlanParams.contact_force``, docs/contact_model.md "Depth from the grip force");
+    ``support`` (``scene.SupportPlane``, None: no check): reject a pose whose gripper comes
+    within ``support_clearance`` of the plane over its motion (from ``path_standoff``, 0 when
+    None), before its pads are pressed: the selection's support check, made early.
     """
 
     contact_model: str = 'mesh'
@@ -124,6 +128,7 @@ class PoseOptions:
     skip_unusable: bool = False
     squeeze: bool = False
     contact_force: object = None
+    support: object = None
 
     def __post_init__(self):
         """Check the contact model choice."""
@@ -458,6 +463,31 @@ def _squeeze(poses, i):
                              float(poses.closed.width[i]), poses.closed.touch_face[i])
 
 
+def _support(poses, i):
+    """Reject a gripper coming within ``support_clearance`` of the support plane."""
+    return _support_rows(poses, [i])[0]
+
+
+def _support_rows(poses, rows):
+    """
+    Return ``_support`` of the poses ``rows`` (list of Rejection or None).
+
+    ``support.path_support_clearances`` of the closed pose, the open pose and the pre-grasp
+    pose ``PoseOptions.path_standoff`` back (the selection's ``rejected_support`` with the
+    same arguments: a pose rejected here would be rejected there, its patches unpressed).
+    """
+    plane = poses.options.support
+    if plane is None:
+        return [None] * len(rows)
+    gripper = poses.gripper
+    standoff = poses.options.path_standoff
+    clearances = path_support_clearances(
+        plane, gripper, poses.closed.position[rows], poses.rotations[rows],
+        poses.closed.width[rows], clearance=gripper.pregrasp_clearance,
+        standoff=0.0 if standoff is None else standoff)
+    return _reasons(clearances < gripper.support_clearance, Rejection.SUPPORT)
+
+
 def _reasons(rejected, reason):
     """Return ``reason`` where ``rejected`` (m,) bool is True, else None (a list)."""
     return [reason if r else None for r in np.asarray(rejected, dtype=bool).tolist()]
@@ -469,7 +499,8 @@ for _name, _run, _rows in (
         ('off_surface', _off_surface, _off_surface_rows), ('opening', _opening, _opening_rows),
         ('stroke', _stroke, _stroke_rows), ('off_target', _off_target, _off_target_rows),
         ('curvature', _curvature, _curvature_rows), ('collision', _collision, _collision_rows),
-        ('path', _path, None), ('squeeze', _squeeze, None)):
+        ('path', _path, None), ('squeeze', _squeeze, None),
+        ('support', _support, _support_rows)):
     POSE_CHECKS.register(_name, PoseCheck('', _run, _run.__doc__.strip().split('\n')[0],
                                           rows=_rows))
 
