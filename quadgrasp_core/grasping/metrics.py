@@ -233,6 +233,25 @@ def robust_margin_values(forces, epsilons, grip_force, margin_force=None):
             + ROBUST_MARGIN_EPSILON_WEIGHT * np.asarray(epsilons, dtype=np.float64))
 
 
+def _sampled(grasps, value, missing, squeeze=False, dtype=np.float64):
+    """
+    Return (k,) ``dtype``: ``value(forces, margins, grasp)[0]`` of each grasp, else ``missing``.
+
+    ``forces`` and ``margins``: the grasp's ``sample_grip_forces`` and
+    ``sample_squeeze_margins`` as (1, s) rows (``margins`` None when it has none); ``missing``
+    for a grasp without samples (or, ``squeeze`` True, without squeeze margins).
+    """
+    out = []
+    for grasp in grasps:
+        forces, margins = grasp.sample_grip_forces, grasp.sample_squeeze_margins
+        if forces is None or (squeeze and margins is None):
+            out.append(missing)
+            continue
+        out.append(value(np.reshape(forces, (1, -1)),
+                         None if margins is None else np.reshape(margins, (1, -1)), grasp)[0])
+    return np.array(out, dtype=dtype)
+
+
 def _robust_margin_of(grasps, context):
     """
     Return (k,) float64: ``robust_margin_values`` at the selection's force, NaN: none.
@@ -240,11 +259,8 @@ def _robust_margin_of(grasps, context):
     The samples hold at the checked force (``context.grip_force``); their margins are taken
     against the gripper's ``grip_force`` (the same force unless it is chosen per grasp).
     """
-    return np.array([robust_margin_values(np.reshape(g.sample_grip_forces, (1, -1)),
-                                          [g.epsilon], context.grip_force,
-                                          context.gripper.grip_force)[0]
-                     if g.sample_grip_forces is not None else math.nan for g in grasps],
-                    dtype=np.float64)
+    return _sampled(grasps, lambda forces, _, grasp: robust_margin_values(
+        forces, [grasp.epsilon], context.grip_force, context.gripper.grip_force), math.nan)
 
 
 def _robust_log_margin_of(grasps, context):
@@ -254,11 +270,8 @@ def _robust_log_margin_of(grasps, context):
     Forces as for ``_robust_margin_of``: samples hold at ``context.grip_force``, margins
     against the gripper's ``grip_force``.
     """
-    return np.array([robust_log_margin_values(np.reshape(g.sample_grip_forces, (1, -1)),
-                                              context.grip_force,
-                                              context.gripper.grip_force)[0]
-                     if g.sample_grip_forces is not None else math.nan for g in grasps],
-                    dtype=np.float64)
+    return _sampled(grasps, lambda forces, _, __: robust_log_margin_values(
+        forces, context.grip_force, context.gripper.grip_force), math.nan)
 
 
 def _robust_squeeze_margin_of(grasps, context):
@@ -268,20 +281,16 @@ def _robust_squeeze_margin_of(grasps, context):
     Forces as for ``_robust_margin_of``; the samples' squeeze margins
     (``Grasp.sample_squeeze_margins``).
     """
-    return np.array([robust_squeeze_margin_values(
-        np.reshape(g.sample_grip_forces, (1, -1)), np.reshape(g.sample_squeeze_margins, (1, -1)),
-        context.grip_force, context.gripper.grip_force)[0]
-        if g.sample_grip_forces is not None and g.sample_squeeze_margins is not None
-        else math.nan for g in grasps], dtype=np.float64)
+    return _sampled(grasps, lambda forces, margins, _: robust_squeeze_margin_values(
+        forces, margins, context.grip_force, context.gripper.grip_force), math.nan,
+        squeeze=True)
 
 
 def _robust_squeeze_viable(grasps, context):
     """Return (k,) bool: some sample of each grasp holds (``squeeze_held_samples``)."""
-    return np.array([bool(np.any(squeeze_held_samples(
-        np.reshape(g.sample_grip_forces, (1, -1)), np.reshape(g.sample_squeeze_margins, (1, -1)),
-        context.grip_force, context.gripper.grip_force)))
-        if g.sample_grip_forces is not None and g.sample_squeeze_margins is not None
-        else True for g in grasps], dtype=bool)
+    return _sampled(grasps, lambda forces, margins, _: [bool(np.any(squeeze_held_samples(
+        forces, margins, context.grip_force, context.gripper.grip_force)))], True,
+        squeeze=True, dtype=bool)
 
 
 METRICS.register('robust_margin', Metric(
