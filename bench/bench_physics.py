@@ -59,6 +59,7 @@ sys.path.insert(0, os.environ.get('QUADGRASP_BENCH_TREE',
                                   str(pathlib.Path(__file__).resolve().parents[1])))
 
 from quadgrasp_core.clouds.resting import resting_pose  # noqa: E402
+from quadgrasp_core.errors import ParameterError  # noqa: E402
 from quadgrasp_core.grasping import params as plan_params  # noqa: E402
 from quadgrasp_core.grasping.approach import standoff_of  # noqa: E402
 from quadgrasp_core.grasping.metrics import METRICS  # noqa: E402
@@ -75,6 +76,7 @@ from quadgrasp_core.scene import Scene  # noqa: E402
 # The module, not its names: bench_cloud_speed imports this file (through bench_clouds) with
 # older trees first on the path, which lack the constants of later options.
 from quadgrasp_core.simulation import model as sim_model  # noqa: E402
+from quadgrasp_core.simulation import protocol as sim_protocol  # noqa: E402
 
 REPO_ROOT = pathlib.Path(__file__).resolve().parents[1]
 SHARED_MESHES = pathlib.Path(
@@ -408,14 +410,15 @@ def provenance():
 
 
 def pad_grid(text):
-    """Return the (across, along) points of ``--pad-grid`` ('ACROSS,ALONG')."""
+    """Return the (across, along) points of ``--pad-grid`` ('ACROSS,ALONG'), as Protocol takes."""
     try:
         across, along = (int(part) for part in text.split(','))
     except ValueError:
         raise argparse.ArgumentTypeError(f'expected two integers ACROSS,ALONG, got {text!r}')
-    if across < 1 or along < 1 or across * along > sim_model.MAX_PAD_GRID_POINTS:
-        raise argparse.ArgumentTypeError(
-            f'a pad needs 1 to {sim_model.MAX_PAD_GRID_POINTS} points, got {across} x {along}')
+    try:
+        sim_protocol.Protocol(pad_model='grid', pad_grid=(across, along))
+    except ParameterError as error:
+        raise argparse.ArgumentTypeError(str(error))
     return across, along
 
 

@@ -16,7 +16,7 @@ import pytest
 from quadgrasp_core.decomposition.surfaces import SurfaceType
 from quadgrasp_core.errors import ParameterError
 from quadgrasp_core.grasping import approach
-from quadgrasp_core.grasping.candidates import poses
+from quadgrasp_core.grasping.candidates import pose_checks
 from quadgrasp_core.grasping.candidates.postures import SURFACE_FIRST_INDEX
 from quadgrasp_core.grasping.params import PlanParams
 from quadgrasp_core.grasping.planner import plan_grasps
@@ -306,8 +306,8 @@ def test_path_implied_by_the_grasp_pose_check(monkeypatch, name):
     vertices, faces = shapes.builtin_object(name)
     params = PlanParams(max_grasps=100, robust_candidates=0)
     skipped = plan_grasps(GraspableObject.from_mesh(vertices, faces), GRIPPER, params)
-    assert poses.path_implied(GRIPPER, 0.05)
-    monkeypatch.setattr(poses, 'path_implied', lambda gripper, width: False)
+    assert pose_checks.path_implied(GRIPPER, 0.05)
+    monkeypatch.setattr(pose_checks, 'path_implied', lambda gripper, width: False)
     queried = plan_grasps(GraspableObject.from_mesh(vertices, faces), GRIPPER, params)
     assert queried.counts == skipped.counts
     assert [(g.surface_id, g.candidate_index) for g in queried.grasps] == [
