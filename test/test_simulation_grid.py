@@ -11,6 +11,7 @@ from quadgrasp_core.gripper import load_gripper
 from quadgrasp_core.simulation import GraspSimulator
 from quadgrasp_core.simulation import Protocol
 from quadgrasp_core.simulation.model import import_mujoco
+from scipy.optimize import brentq
 from test_simulation import write_cube_plan
 import trimesh
 
@@ -139,6 +140,65 @@ def test_grid_pad_torsion_of_an_off_centre_rod_follows_its_own_e_n(gripper):
     strict = dataclasses.replace(QUIET, slip_angle=math.radians(1.0))
     threshold = bisect(simulator, 0.5 * limit, 2.0 * limit, 5, (d, 0.0, 0.0), 0.02, mu, strict)
     assert threshold == pytest.approx(limit, rel=0.05)
+
+
+def sphere_patch(gripper, grid, radius, force):
+    """
+    Return a grid pad's (sum of normal forces N, torsion per unit friction N m) on a sphere.
+
+    The pad presses ``force`` N along the closing axis onto a sphere of ``radius`` m at its
+    equator. The closed form of the grid's Winkler points: a point at (x, z) on the pad is a
+    sphere of radius rho (half the soft layer) whose apex is on the pad face; with the face
+    moved delta past the first touch, its centre lies at c = (x, R - delta + rho, z) from the
+    sphere's centre and it presses k (R + rho - |c|) along c (k: its share of the pad
+    stiffness). The friction of a point can act along the circle about the closing axis (tangent
+    to the sphere), at the lever R sqrt(x^2 + z^2) / |c| of its contact point.
+    """
+    points = cell_centres(gripper, grid)
+    k = gripper.pad_stiffness * gripper.pad_width * gripper.pad_length / len(points)
+    rho = 0.5 * min(gripper.indentation_depth, 0.5 * gripper.finger_thickness)
+    lateral = np.hypot(points[:, 0], points[:, 1])
+
+    def state(delta):
+        centre = np.hypot(lateral, radius - delta + rho)
+        pressed = k * np.clip(radius + rho - centre, 0.0, None)
+        return pressed, (radius - delta + rho) / centre, radius * lateral / centre
+
+    delta = brentq(lambda t: float(np.sum(np.prod(state(t)[:2], axis=0))) - force, 0.0,
+                   0.5 * radius)
+    pressed, _, lever = state(delta)
+    return float(pressed.sum()), float(np.sum(pressed * lever))
+
+
+def test_grid_pad_torsion_on_a_sphere_follows_the_winkler_closed_form(gripper):
+    # A 40 mm sphere grasped at its equator, its centre of mass d = 60 mm off the closing axis:
+    # the weight's torque m g d about that axis is carried by the torsion of two small, curved
+    # patches (about 5 mm across at 10 N), where soft friction turned the patch early
+    # (docs/simulation.md). The limit force F* of the soft-finger ellipse per pad,
+    # (m g / 2 / (mu N))^2 + (m g d / 2 / (mu T))^2 = 1 with N and T of ``sphere_patch`` at F*
+    # (the force term is 0.3 % of it at d / e_n = 20, so the ellipse's approximation of the
+    # points' exact limit hardly enters). The onset of turning by more than 1 deg, 5 halvings
+    # of [0.5, 2] F* (2.3 %), the lift 1 %, tolerance 8 %: the points on the polyhedral sphere
+    # and its tilted normals.
+    grid, radius, mass, d, mu = (10, 15), 0.02, 0.05, 0.06, 0.5
+    weight = mass * G
+
+    def excess(force):
+        total, torsion = sphere_patch(gripper, grid, radius, force)
+        return ((0.5 * weight / (mu * total)) ** 2
+                + (0.5 * weight * d / (mu * torsion)) ** 2 - 1.0)
+
+    limit = brentq(excess, 0.5, 60.0)
+    total, torsion = sphere_patch(gripper, grid, radius, limit)
+    assert 0.002 < torsion / total < 0.004  # e_n of the patch: about 3 mm
+    sphere = trimesh.creation.icosphere(subdivisions=4, radius=radius)
+    protocol = dataclasses.replace(QUIET, pad_grid=grid, slip_angle=math.radians(1.0))
+    simulator = GraspSimulator(sphere.vertices, sphere.faces, gripper, mass=mass,
+                               center_of_mass=(d, 0.0, 0.0), protocol=protocol,
+                               cache_dir=False, visual=False)
+    threshold = bisect(simulator, 0.5 * limit, 2.0 * limit, 5, (0.0, 0.0, 0.0), 2.0 * radius,
+                       mu, protocol)
+    assert threshold == pytest.approx(limit, rel=0.08)
 
 
 def test_a_simulator_recompiles_for_another_pad_model(gripper):

@@ -29,6 +29,11 @@ PAD_DAMPING_RATIO = 1.0
 ROLLING_LENGTH = 1.0e-4
 #: Iterations of MuJoCo's no-slip solver (removes the creep of soft friction).
 NOSLIP = 5
+#: MuJoCo's ratio of frictional to normal impedance (elliptic cones) of the ellipsoid pad.
+IMPRATIO = 10.0
+#: The same for the grid pad: at 10 its points' soft friction let a small curved patch turn
+#: from 0.4 of its Coulomb torsion on (docs/simulation.md, "Hard friction of the grid pad").
+GRID_IMPRATIO = 1000.0
 
 #: The pad models of ``build_mjcf``.
 PAD_MODELS = ('ellipsoid', 'grid')
@@ -269,9 +274,10 @@ def build_mjcf(pieces, gripper, mass_properties, visual=None, timestep=0.001,
     extent = max(float(np.max(np.ptp(np.concatenate(pieces), axis=0))), g.max_opening)
     mu = g.friction_coefficient
     size = (f'\n  <size memory="{arena_bytes(pad_grid):d}"/>' if pad_model == 'grid' else '')
+    impratio = GRID_IMPRATIO if pad_model == 'grid' else IMPRATIO
     return f"""<mujoco model="quadgrasp_physics_check">
   <compiler angle="radian" autolimits="true" inertiafromgeom="false"/>
-  <option timestep="{timestep:.10g}" gravity="0 0 0" cone="elliptic" impratio="10"
+  <option timestep="{timestep:.10g}" gravity="0 0 0" cone="elliptic" impratio="{impratio:.10g}"
           integrator="implicitfast" noslip_iterations="{NOSLIP:d}"/>{size}
   <statistic extent="{2.0 * extent:.10g}" center="0 0 0"/>
   <visual>
