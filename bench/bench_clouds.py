@@ -42,7 +42,7 @@ REPO_ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, os.environ.get('QUADGRASP_BENCH_TREE', str(REPO_ROOT)))
 sys.path.insert(0, str(REPO_ROOT / 'bench'))
 
-from bench_physics import head_commit, minimal_width  # noqa: E402, I100 (through the path above)
+from bench_physics import code_state, minimal_width  # noqa: E402, I100 (through the path above)
 import cloud_truth  # noqa: E402
 import numpy as np  # noqa: E402
 from quadgrasp_core.clouds import synthetic  # noqa: E402
@@ -260,7 +260,7 @@ def report(records, args):
         f'Python {platform.python_version()}; {len(records)} scenes (seeds 0-{len(records) - 1}),'
         f' {args.trials} trials per best grasp, friction {FRICTION}, {GRIP_FORCE:g} N per '
         f'finger, robotiq_2f85. Objects: {args.pool}.', '',
-        f'Code: working tree on top of {head_commit()}.', '',
+        f'Code: {args.code}.', '',
         '| measure | value | target |', '|---|---|---|',
         f'| objects with >= 500 visible points found | {found} / {len(counted)} '
         f'({found / max(len(counted), 1):.0%}) | >= 95 % |',
@@ -338,6 +338,7 @@ def main(argv=None):
                         help='run only these scenes (same objects as in the whole run); '
                              'prints them and writes no table')
     args = parser.parse_args(argv)
+    args.code = code_state()
     objects = pool(args.meshes, args.builtin)
     args.pool = ', '.join(name for name, _, _ in objects)
     hand = gripper()

@@ -398,15 +398,28 @@ def failed_grasps(objects_out, top=5):
 
 
 def head_commit():
-    """Return the short hash of this repository's HEAD (the working tree is on top of it)."""
+    """Return the short hash of this repository's HEAD."""
     return subprocess.run(['git', 'rev-parse', '--short', 'HEAD'], cwd=REPO_ROOT,
                           capture_output=True, text=True).stdout.strip()
 
 
-def provenance():
-    """Return the line that names the machine and the code a results file was made on."""
+def code_state():
+    """
+    Return the code a run is made with: HEAD's hash, and the tracked files changed on top of it.
+
+    Taken when the run starts (the tree may move on while it runs): ``'1a2f7f7'``, or
+    ``'1a2f7f7 with uncommitted changes to bench/bench_physics.py'``.
+    """
+    changed = subprocess.run(['git', 'diff', '--name-only', 'HEAD'], cwd=REPO_ROOT,
+                             capture_output=True, text=True).stdout.split()
+    commit = head_commit()
+    return commit + (f' with uncommitted changes to {", ".join(changed)}' if changed else '')
+
+
+def provenance(code=None):
+    """Return the line that names the machine and the code (``code_state``; None: now)."""
     return (f'Machine: {platform.machine()}, {multiprocessing.cpu_count()} cores, Python '
-            f'{platform.python_version()}; code: working tree on top of {head_commit()}.')
+            f'{platform.python_version()}; code: {code_state() if code is None else code}.')
 
 
 def pad_grid(text):
@@ -428,12 +441,14 @@ def pad_text(args):
         across, along = args.pad_grid
         return (f'; pads in the simulation: a grid of {across} x {along} sliding-friction '
                 f'points each (`--pad-model grid --pad-grid {across},{along}`), torsion and '
-                'tilting from the point forces, no torsional length')
+                'tilting from the point forces, no torsional length, MuJoCo impratio '
+                f'{sim_model.GRID_IMPRATIO:g}')
     return ('; pads in the simulation: one soft-finger ellipsoid each (`--pad-model '
             'ellipsoid`), torsional length '
             + ('the mean e_n of the two contacts (`--torsion plan`, as `quadgrasp plan '
                '--simulate`)' if args.torsion == 'plan'
-               else '5 mm for every grasp (`--torsion fixed`, `DEFAULT_TORSIONAL_LENGTH`)'))
+               else '5 mm for every grasp (`--torsion fixed`, `DEFAULT_TORSIONAL_LENGTH`)')
+            + f', MuJoCo impratio {sim_model.IMPRATIO:g}')
 
 
 def markdown(objects_out, table, n_rows, args, seconds_per_trial, cost):
@@ -448,7 +463,7 @@ def markdown(objects_out, table, n_rows, args, seconds_per_trial, cost):
         title += ", the pads' torsional length from the plan"
     if args.contact_depth != PlanParams().contact_depth:
         title += f', contact depth {args.contact_depth}'
-    lines = [title, '', provenance(), '',
+    lines = [title, '', provenance(args.code), '',
              f'Settings: robotiq_2f85, friction {FRICTION}, grip_force '
              + ('auto (`PlanParams.auto_grip_force`; each grasp simulated at its '
                 '`recommended_grip_force`)' if args.grip_force == 'auto' else
@@ -572,6 +587,7 @@ def main(argv=None):
     args = parser.parse_args(argv)
     if args.yaws < 1:
         parser.error('--yaws must be >= 1')
+    args.code = code_state()
     cost = robust_cost()
     if args.robust_cost:
         print(f'{cost[1]} x {cost[2]} samples on {cost[0]} faces: {cost[3] * 1e3:.1f} ms')

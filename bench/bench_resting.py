@@ -25,7 +25,7 @@ import json
 import pathlib
 import sys
 
-from bench_physics import minimal_width, provenance
+from bench_physics import code_state, minimal_width, provenance
 import numpy as np
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
@@ -262,6 +262,7 @@ def main():
     parser.add_argument('--forces', default='',
                         help='comma-separated grip forces, N: only the rim-force sweep')
     args = parser.parse_args()
+    code = code_state()
     if args.forces:
         forces = [float(f) for f in args.forces.split(',')]
         lines = ['# Rim grasps at lower grip forces (bench/bench_resting.py --forces)', '',
@@ -292,7 +293,7 @@ def main():
                      f"{dict(collections.Counter(t for t in trials if t != 'success'))}.")
     text = ['# Resting poses and rim grasps (bench/bench_resting.py)', '',
             f'robotiq_2f85, friction {FRICTION}, {GRIP_FORCE:g} N; MuJoCo lift-and-shake, '
-            f'{args.trials} trials per simulated grasp (seed 0).', provenance(), '',
+            f'{args.trials} trials per simulated grasp (seed 0).', provenance(code), '',
             'Resting placements:'] + summary(rows) + ['', 'Rim grasps:'] + lines + [''] + table(
                 rows)
     pathlib.Path(args.out).write_text('\n'.join(text) + '\n')
