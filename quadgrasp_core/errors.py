@@ -37,6 +37,10 @@ class ParameterError(QuadgraspError, ValueError):
     """A planning or decomposition parameter is out of its documented range."""
 
 
+class SimulationError(QuadgraspError, RuntimeError):
+    """The physics check could not simulate a trial faithfully (MuJoCo dropped constraints)."""
+
+
 class PlanningTimeout(QuadgraspError):
     """The time budget of a planning request ran out."""
 

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from quadgrasp_core.errors import ParameterError
+from quadgrasp_core.errors import MeshError, ParameterError
 from quadgrasp_core.gripper import load_gripper
 from quadgrasp_core.simulation import GraspSimulator
 from quadgrasp_core.simulation import Protocol
@@ -199,6 +199,44 @@ def test_grid_pad_torsion_on_a_sphere_follows_the_winkler_closed_form(gripper):
     threshold = bisect(simulator, 0.5 * limit, 2.0 * limit, 5, (0.0, 0.0, 0.0), 2.0 * radius,
                        mu, protocol)
     assert threshold == pytest.approx(limit, rel=0.08)
+
+
+def test_grid_points_on_seams_of_convex_pieces_get_the_arena_they_need(gripper):
+    # A 120 x 17 x 40 mm bar pressed flat over its side by 10 x 17 points a pad (the least
+    # grid whose arena is above the 16 MiB floor), as one convex piece and as seven whose
+    # seams run through six of the ten columns of points. A point on a seam touches two
+    # pieces: more contacts than the arena sized for one a point holds. MuJoCo only warns and
+    # steps on without some of them (checked: the bar is then pushed away as the pads close).
+    # The simulator compiles the model again with arena for two contacts a point and runs the
+    # trial again; the bar holds, as the one piece does.
+    length, thick, tall = 0.12, 0.017, 0.04
+    grid = (10, 17)
+    columns = np.unique(np.round(cell_centres(gripper, grid)[:, 0], 12))
+    cuts = [-0.5 * length] + [columns[i] for i in (1, 2, 4, 5, 7, 8)] + [0.5 * length]
+
+    def piece(a, b):
+        box = trimesh.creation.box((b - a, thick, tall))
+        box.apply_translation((0.5 * (a + b), 0.0, 0.0))
+        return np.asarray(box.vertices)
+
+    whole = trimesh.creation.box((length, thick, tall))
+    protocol = dataclasses.replace(QUIET, pad_grid=grid)
+    outcomes = []
+    for pieces in ([piece(cuts[0], cuts[-1])], [piece(a, b) for a, b in zip(cuts, cuts[1:])]):
+        simulator = GraspSimulator(whole.vertices, whole.faces, gripper, mass=0.05,
+                                   protocol=protocol, cache_dir=False, visual=False,
+                                   pieces=pieces)
+        trial = simulator.simulate((0.0, 0.0, 0.0), TOP_DOWN, thick).trials[0]
+        outcomes.append((trial.success, simulator.sim.contacts_per_point))
+    assert outcomes == [(True, 1), (True, 2)]
+
+
+def test_simulator_takes_only_valid_convex_pieces(gripper):
+    cube = trimesh.creation.box((0.04, 0.04, 0.04))
+    for pieces in ([], [np.zeros((3, 3))], [np.zeros((8, 3))], [np.full((8, 3), np.nan)]):
+        with pytest.raises(MeshError, match='convex piece|at least one'):
+            GraspSimulator(cube.vertices, cube.faces, gripper, cache_dir=False, visual=False,
+                           pieces=pieces)
 
 
 def test_a_simulator_recompiles_for_another_pad_model(gripper):

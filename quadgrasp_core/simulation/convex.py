@@ -211,6 +211,29 @@ def _valid_piece(points):
     return bool(singular[-1] > 1e-7 * max(singular[0], 1e-12))
 
 
+def given_pieces(pieces):
+    """
+    Return the caller's own convex pieces as ``ConvexPieces`` (``method`` ``'given'``).
+
+    ``pieces``: a sequence of (k_i, 3) float64 arrays, metres, mesh frame (MuJoCo collides with
+    their convex hulls). Raises ``MeshError`` for an empty sequence, or a piece that is not
+    finite, has fewer than 4 points or spans no volume.
+    """
+    out = []
+    for index, piece in enumerate(pieces):
+        points = np.asarray(piece, dtype=np.float64)
+        if points.ndim != 2 or points.shape[1] != 3 or not np.all(np.isfinite(points)):
+            raise MeshError(f'convex piece {index} must be a finite (k, 3) array of points '
+                            f'(metres), got shape {points.shape}')
+        if not _valid_piece(points):
+            raise MeshError(f'convex piece {index} must have at least 4 points spanning a '
+                            'volume')
+        out.append(points)
+    if not out:
+        raise MeshError('pieces must hold at least one convex piece')
+    return ConvexPieces(vertices=tuple(out), method='given')
+
+
 def convex_pieces(vertices, faces, params=None, cache_dir=None):
     """
     Return the convex pieces of a mesh (from the cache when present).

@@ -175,21 +175,23 @@ def _pad_geoms(name, side, gripper, pad_height, pad_model, grid):
         for index, (x, z) in enumerate(pad_grid_points(gripper, grid)))
 
 
-def arena_bytes(pad_grid):
+def arena_bytes(pad_grid, contacts_per_point=1):
     """
     Return the bytes of MuJoCo's arena a grid-pad model is given (``<size memory>``).
 
-    Every point of both pads may press at once (a flat face): 3 constraint rows each (an
-    elliptic cone of dimension 3), and the noslip solver's dense matrices take
+    Every point of both pads may press at once (a flat face), on ``contacts_per_point`` convex
+    pieces each (a point over a seam of the object's pieces touches both): 3 constraint rows a
+    contact (an elliptic cone of dimension 3), and the noslip solver's dense matrices take
     ``_ARENA_BYTES_PER_ROW2`` bytes per squared row; at least ``_MIN_ARENA``. MuJoCo's own guess
     (14 MiB) overflowed at 15 x 23 points on a can's side (435 contacts).
     """
-    rows = 3 * 2 * int(pad_grid[0]) * int(pad_grid[1]) + _OTHER_ROWS
+    rows = 3 * 2 * int(pad_grid[0]) * int(pad_grid[1]) * int(contacts_per_point) + _OTHER_ROWS
     return max(_MIN_ARENA, _ARENA_BYTES_PER_ROW2 * rows * rows)
 
 
 def build_mjcf(pieces, gripper, mass_properties, visual=None, timestep=0.001,
-               dynamics=None, pad_model='ellipsoid', pad_grid=DEFAULT_PAD_GRID):
+               dynamics=None, pad_model='ellipsoid', pad_grid=DEFAULT_PAD_GRID,
+               contacts_per_point=1):
     """
     Return the MJCF text of the object and the gripper (see the module docstring).
 
@@ -211,6 +213,8 @@ def build_mjcf(pieces, gripper, mass_properties, visual=None, timestep=0.001,
         ``'ellipsoid'`` (one soft-finger contact per pad) or ``'grid'`` (``pad_grid`` spheres).
     pad_grid : (2,) int
         Points of a grid pad across and along it (``pad_grid_points``).
+    contacts_per_point : int
+        Contacts a grid point is given arena for (``arena_bytes``).
 
     """
     dynamics = HandDynamics() if dynamics is None else dynamics
@@ -273,7 +277,8 @@ def build_mjcf(pieces, gripper, mass_properties, visual=None, timestep=0.001,
                          f'{g.max_grip_force:.10g}"/>')
     extent = max(float(np.max(np.ptp(np.concatenate(pieces), axis=0))), g.max_opening)
     mu = g.friction_coefficient
-    size = (f'\n  <size memory="{arena_bytes(pad_grid):d}"/>' if pad_model == 'grid' else '')
+    size = (f'\n  <size memory="{arena_bytes(pad_grid, contacts_per_point):d}"/>'
+            if pad_model == 'grid' else '')
     impratio = GRID_IMPRATIO if pad_model == 'grid' else IMPRATIO
     return f"""<mujoco model="quadgrasp_physics_check">
   <compiler angle="radian" autolimits="true" inertiafromgeom="false"/>
@@ -380,13 +385,14 @@ class SimModel:
         Simulation timestep.
     dynamics : HandDynamics, optional
         Hand masses and gains.
-    pad_model, pad_grid :
+    pad_model, pad_grid, contacts_per_point :
         As for ``build_mjcf``.
 
     """
 
     def __init__(self, pieces, gripper, mass_properties, visual=None, timestep=0.001,
-                 dynamics=None, pad_model='ellipsoid', pad_grid=DEFAULT_PAD_GRID):
+                 dynamics=None, pad_model='ellipsoid', pad_grid=DEFAULT_PAD_GRID,
+                 contacts_per_point=1):
         """Compile the model (see the class docstring)."""
         mujoco = import_mujoco()
         self.mujoco = mujoco
@@ -395,8 +401,9 @@ class SimModel:
         self.mass_properties = mass_properties
         self.pad_model = pad_model
         self.pad_grid = tuple(int(n) for n in pad_grid)
+        self.contacts_per_point = int(contacts_per_point)
         self.xml = build_mjcf(pieces, gripper, mass_properties, visual, timestep,
-                              self.dynamics, pad_model, self.pad_grid)
+                              self.dynamics, pad_model, self.pad_grid, self.contacts_per_point)
         self.model = mujoco.MjModel.from_xml_string(self.xml)
         self.data = mujoco.MjData(self.model)
         model = self.model
@@ -440,6 +447,17 @@ class SimModel:
         self.stroke = 0.5 * (gripper.max_opening - gripper.min_opening)
         #: Largest extent of the object's collision pieces, metres.
         self.object_size = float(np.max(np.ptp(np.concatenate(pieces), axis=0)))
+
+    def constraints_dropped(self):
+        """
+        Return whether MuJoCo dropped contacts or constraints since the data was last reset.
+
+        MuJoCo only warns when its arena is too small for the contacts a step generates, and
+        steps on without them; a trial that did is not a faithful one.
+        """
+        warning = self.mujoco.mjtWarning
+        return any(int(self.data.warning[kind].number) > 0
+                   for kind in (warning.mjWARN_CNSTRFULL, warning.mjWARN_CONTACTFULL))
 
     def set_contact(self, friction, torsional_length, grip_force):
         """

@@ -12,7 +12,7 @@ import numbers
 
 import numpy as np
 from quadgrasp_core import mass as mass_module
-from quadgrasp_core.errors import MeshError, ParameterError
+from quadgrasp_core.errors import MeshError, ParameterError, SimulationError
 from quadgrasp_core.simulation import convex
 from quadgrasp_core.simulation import model as model_module
 from quadgrasp_core.simulation import protocol as protocol_module
@@ -25,6 +25,8 @@ DEFAULT_TORSIONAL_LENGTH = 0.005
 DEFAULT_GRIP_FORCE = 10.0
 # Largest number of trials per grasp (a unit mistake beyond).
 _MAX_TRIALS = 100000
+#: Most contacts a grid point is given arena for when MuJoCo drops some (``_trial``).
+MAX_CONTACTS_PER_POINT = 4
 # Lightest and heaviest object the simulation accepts (kg); outside is a unit mistake.
 _MASS_RANGE = (1.0e-5, 1.0e3)
 
@@ -133,12 +135,15 @@ class GraspSimulator:
         Decomposition cache directory (None: the default, False: none).
     visual : bool
         Keep the full mesh as a visual geom (for pictures).
+    pieces : sequence of (k_i, 3) float64 arrays, metres, or None
+        Convex collision pieces (mesh frame) to use instead of decomposing the mesh
+        (``convex.given_pieces``); None: ``convex.convex_pieces``.
 
     """
 
     def __init__(self, vertices, faces, gripper, mass=None, density=mass_module.DEFAULT_DENSITY,
                  center_of_mass=None, inertia=None, protocol=None, coacd_params=None,
-                 cache_dir=None, visual=True):
+                 cache_dir=None, visual=True, pieces=None):
         """Build the object model (see the class docstring)."""
         if not hasattr(gripper, 'pad_stiffness') or not hasattr(gripper, 'max_opening'):
             raise ParameterError(f'gripper must be a quadgrasp_core.gripper.Gripper (e.g. '
@@ -152,17 +157,42 @@ class GraspSimulator:
         self.gripper = gripper
         self.mass_properties = resolve_mass(vertices, faces, mass, density, center_of_mass,
                                             inertia)
-        self.pieces = convex.convex_pieces(vertices, faces, coacd_params, cache_dir)
+        self.pieces = (convex.convex_pieces(vertices, faces, coacd_params, cache_dir)
+                       if pieces is None else convex.given_pieces(pieces))
         self.vertices, self.faces = vertices, faces
         self.visual = visual
         self.sim = self._model(self.protocol)
 
-    def _model(self, protocol):
+    def _model(self, protocol, contacts_per_point=1):
         return model_module.SimModel(
             self.pieces.vertices, self.gripper, self.mass_properties,
             visual=(self.vertices, self.faces) if self.visual else None,
             timestep=protocol.timestep, pad_model=protocol.pad_model,
-            pad_grid=protocol.pad_grid)
+            pad_grid=protocol.pad_grid, contacts_per_point=contacts_per_point)
+
+    def _trial(self, contact, protocol, *pose, keep_snapshot=False):
+        """
+        Run one trial (``protocol.run_trial``) on this simulator's model and return it.
+
+        ``contact``: the ``SimModel.set_contact`` arguments. When MuJoCo dropped contacts for
+        want of arena (grid points pressing on two convex pieces at a seam), the model is
+        compiled again with arena for twice as many contacts a point and the trial run again,
+        up to ``MAX_CONTACTS_PER_POINT``; past that, ``SimulationError``.
+        """
+        while True:
+            outcome = protocol_module.run_trial(self.sim, *pose, protocol,
+                                                keep_snapshot=keep_snapshot)
+            if not self.sim.constraints_dropped():
+                return outcome
+            if (self.sim.pad_model != 'grid'
+                    or self.sim.contacts_per_point >= MAX_CONTACTS_PER_POINT):
+                raise SimulationError(
+                    f'MuJoCo dropped contacts in a trial ({self.sim.pad_model} pads, '
+                    f'{len(self.pieces.vertices)} convex pieces, arena for '
+                    f'{self.sim.contacts_per_point} contacts a pad point): simulate with '
+                    'fewer pad grid points (Protocol.pad_grid)')
+            self.sim = self._model(protocol, 2 * self.sim.contacts_per_point)
+            self.sim.set_contact(*contact)
 
     def simulate(self, position, rotation, opening_width, trials=1, seed=0, friction=None,
                  grip_force=DEFAULT_GRIP_FORCE, torsional_length=None, protocol=None,
@@ -238,9 +268,9 @@ class GraspSimulator:
                 offset = rng.normal(0.0, protocol.position_noise, 3)
                 turn = rng.normal(0.0, protocol.angle_noise, 3)
             noisy_rotation = rotations.rotation_matrix(turn) @ rotation
-            outcome = protocol_module.run_trial(
-                self.sim, position + offset, noisy_rotation, opening_width, grip_force,
-                protocol, keep_snapshot=keep_snapshots)
+            outcome = self._trial((friction, torsional_length, grip_force), protocol,
+                                  position + offset, noisy_rotation, opening_width, grip_force,
+                                  keep_snapshot=keep_snapshots)
             outcomes.append(_with_noise(outcome, offset, turn))
         return results.SimulationResult(
             trials=tuple(outcomes), grip_force=grip_force, friction=friction,
