@@ -10,6 +10,7 @@ from quadgrasp_core.errors import MeshError, ParameterError
 from quadgrasp_core.gripper import load_gripper
 from quadgrasp_core.simulation import GraspSimulator
 from quadgrasp_core.simulation import Protocol
+from quadgrasp_core.simulation import protocol as protocol_module
 from quadgrasp_core.simulation.model import import_mujoco
 from scipy.optimize import brentq
 from test_simulation import write_cube_plan
@@ -229,6 +230,36 @@ def test_grid_points_on_seams_of_convex_pieces_get_the_arena_they_need(gripper):
         trial = simulator.simulate((0.0, 0.0, 0.0), TOP_DOWN, thick).trials[0]
         outcomes.append((trial.success, simulator.sim.contacts_per_point))
     assert outcomes == [(True, 1), (True, 2)]
+
+
+def test_a_trial_out_of_arena_is_run_again_with_more(gripper, monkeypatch):
+    # MuJoCo raises FatalError when its noslip solver's dense matrices do not fit the arena
+    # (seen on a bottle at 10 x 15 points: 468 contacts, 1405 rows, where 300 points were
+    # sized for). The first attempt fails so; the simulator compiles a model with arena for two
+    # contacts a point and the trial runs again. Another FatalError is not caught.
+    cube = trimesh.creation.box((0.04, 0.04, 0.04))
+    simulator = GraspSimulator(cube.vertices, cube.faces, gripper, mass=0.2, protocol=QUIET,
+                               cache_dir=False, visual=False)
+    mujoco = simulator.sim.mujoco
+    real = protocol_module.run_trial
+    calls = []
+
+    def once_out_of_memory(sim, *args, **kwargs):
+        calls.append(sim.contacts_per_point)
+        if len(calls) == 1:
+            raise mujoco.FatalError('mj_stackAlloc: out of memory, stack overflow')
+        return real(sim, *args, **kwargs)
+
+    monkeypatch.setattr(protocol_module, 'run_trial', once_out_of_memory)
+    assert simulator.simulate((0.0, 0.0, 0.0), TOP_DOWN, 0.04).trials[0].success
+    assert calls == [1, 2]
+
+    def broken(sim, *args, **kwargs):
+        raise mujoco.FatalError('mj_someOtherFailure')
+
+    monkeypatch.setattr(protocol_module, 'run_trial', broken)
+    with pytest.raises(mujoco.FatalError, match='mj_someOtherFailure'):
+        simulator.simulate((0.0, 0.0, 0.0), TOP_DOWN, 0.04)
 
 
 def test_simulator_takes_only_valid_convex_pieces(gripper):

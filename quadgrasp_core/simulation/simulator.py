@@ -175,15 +175,21 @@ class GraspSimulator:
         Run one trial (``protocol.run_trial``) on this simulator's model and return it.
 
         ``contact``: the ``SimModel.set_contact`` arguments. When MuJoCo dropped contacts for
-        want of arena (grid points pressing on two convex pieces at a seam), the model is
-        compiled again with arena for twice as many contacts a point and the trial run again,
-        up to ``MAX_CONTACTS_PER_POINT``; past that, ``SimulationError``.
+        want of arena, or ran out of it (``mujoco.FatalError``: out of memory), as grid points
+        pressing on two convex pieces at a seam make it, the model is compiled again with
+        arena for twice as many contacts a point and the trial run again, up to
+        ``MAX_CONTACTS_PER_POINT``; past that, ``SimulationError``.
         """
         while True:
-            outcome = protocol_module.run_trial(self.sim, *pose, protocol,
-                                                keep_snapshot=keep_snapshot)
-            if not self.sim.constraints_dropped():
-                return outcome
+            try:
+                outcome = protocol_module.run_trial(self.sim, *pose, protocol,
+                                                    keep_snapshot=keep_snapshot)
+                if not self.sim.constraints_dropped():
+                    return outcome
+            except self.sim.mujoco.FatalError as error:
+                # The noslip solver's dense matrices did not fit (the constraints did).
+                if 'out of memory' not in str(error):
+                    raise
             if (self.sim.pad_model != 'grid'
                     or self.sim.contacts_per_point >= MAX_CONTACTS_PER_POINT):
                 raise SimulationError(
