@@ -234,9 +234,10 @@ def test_grid_points_on_seams_of_convex_pieces_get_the_arena_they_need(gripper):
 
 def test_a_trial_out_of_arena_is_run_again_with_more(gripper, monkeypatch):
     # MuJoCo raises FatalError when its noslip solver's dense matrices do not fit the arena
-    # (seen on a bottle at 10 x 15 points: 468 contacts, 1405 rows, where 300 points were
-    # sized for). The first attempt fails so; the simulator compiles a model with arena for two
-    # contacts a point and the trial runs again. Another FatalError is not caught.
+    # (seen on the built-in elliptic bottle at 10 x 15 points: 468 contacts, 1405 rows, where
+    # 300 points were sized for). The first attempt fails so; the simulator compiles a model
+    # with arena for two contacts a point and the trial runs again. Another FatalError is not
+    # caught.
     cube = trimesh.creation.box((0.04, 0.04, 0.04))
     simulator = GraspSimulator(cube.vertices, cube.faces, gripper, mass=0.2, protocol=QUIET,
                                cache_dir=False, visual=False)
