@@ -416,10 +416,10 @@ def code_state():
     return commit + (f' with uncommitted changes to {", ".join(changed)}' if changed else '')
 
 
-def provenance(code=None):
-    """Return the line that names the machine and the code (``code_state``; None: now)."""
+def provenance(code):
+    """Return the line that names the machine and ``code`` (``code_state`` at the start)."""
     return (f'Machine: {platform.machine()}, {multiprocessing.cpu_count()} cores, Python '
-            f'{platform.python_version()}; code: {code_state() if code is None else code}.')
+            f'{platform.python_version()}; code: {code}.')
 
 
 def pad_grid(text):
