@@ -192,11 +192,14 @@ class GraspSimulator:
                     raise
             if (self.sim.pad_model != 'grid'
                     or self.sim.contacts_per_point >= MAX_CONTACTS_PER_POINT):
+                remedy = ('fewer pad grid points (Protocol.pad_grid)'
+                          if self.sim.pad_model == 'grid'
+                          else 'fewer convex pieces (CoacdParams.max_convex_hull)')
                 raise SimulationError(
                     f'MuJoCo dropped contacts in a trial ({self.sim.pad_model} pads, '
                     f'{len(self.pieces.vertices)} convex pieces, arena for '
                     f'{self.sim.contacts_per_point} contacts a pad point): simulate with '
-                    'fewer pad grid points (Protocol.pad_grid)')
+                    f'{remedy}')
             self.sim = self._model(protocol, 2 * self.sim.contacts_per_point)
             self.sim.set_contact(*contact)
 
